@@ -1,0 +1,311 @@
+"""The seven translational tracking laws of the paper and their observers, as pure step functions.
+
+Conventions are those of :mod:`quadlog.conventions` (NED/FRD, ``D`` mass-normalised in 1/s,
+``Lambda = m R D R^T`` in kg/s). With ``e_p = p_d - p``, ``v_r = v_d + K_P e_p``,
+``a_r = a_d + K_P (v_d - v)`` and ``s = v_r - v``, every method returns a desired force ``F``
+(world frame, N):
+
+============== ====================================================================
+method id      desired force
+============== ====================================================================
+baseline       ``F0 = -m g e3 + m a_r + K_D s``                       (paper eq. 6)
+compensation   ``F0 + Lambda v``                       (feed-forward drag cancelling)
+drag_utiliz.   ``F1 = F0 + Lambda v_r``                               (paper eq. 11)
+adaptive       ``F0 + m R Q d_hat``, ``Q = diag(R^T v_r)``      (paper eq. 14 and 17)
+do             ``F0 - dhat_DO`` (lumped disturbance observer)
+du_do          ``F1 - dhat_DO`` (observer on the wind part only)
+wso            ``F2 = F1 - Lambda v_w_hat``                       (paper eq. 20, 21)
+============== ====================================================================
+
+Observer states (one 3-vector per method, ``x``):
+
+- ``adaptive``: ``x = d_hat`` (1/s); ``d_hat_dot = Gamma Q R^T s`` (the mass factor of the
+  paper's law is absorbed in ``Gamma``), projected onto ``d_hat >= 0`` after each step.
+- ``do``: ``x = z`` (N), ``dhat = z + m L_DO v``,
+  ``z_dot = -L_DO z - L_DO (m L_DO v + F_app + m g e3)``, so ``dhat_dot = L_DO (F_w - dhat)``.
+- ``du_do``: as ``do`` with the model drag ``-Lambda v`` moved into the prediction, so that
+  ``dhat`` estimates only the wind part ``Lambda v_w``.
+- ``wso``: ``x = mu`` (m/s), ``v_w_hat = mu + L v``,
+  ``mu_dot = -(1/m) L Lambda mu - (1/m) L (Lambda L v + F_app - Lambda v + m g e3)``, so that in
+  constant wind ``e_dot = -(1/m) L Lambda e`` for ``e = v_w - v_w_hat``.
+
+``F_app`` is the force the vehicle applies, ``-f b3``: in the simulator the commanded collective
+thrust along the measured ``b3``; in a replay the logged thrust along the logged ``b3``. The
+observers are integrated with forward Euler at the translational-loop period, as an onboard
+implementation would.
+
+The parameter vector ``prm`` (see :func:`law_params`) is laid out as
+``[m, kp(3), kd(3), d(3), gamma(3), l_do(3), l_wso(3)]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.conventions import G
+from quadlog.core._jit import jit
+from quadlog.core.rotations import (
+    Mat9,
+    Vec3,
+    add3,
+    matvec,
+    mattvec,
+    mul3,
+    quat_to_rot9,
+    scale3,
+    sub3,
+)
+
+__all__ = [
+    "ADAPTIVE",
+    "BASELINE",
+    "COMPENSATION",
+    "DO",
+    "DRAG_UTILIZATION",
+    "DU_DO",
+    "METHODS",
+    "N_PARAMS",
+    "WSO",
+    "desired_force",
+    "lambda_times",
+    "law_params",
+    "method_id",
+    "observer_init",
+    "observer_update",
+    "run_law",
+]
+
+BASELINE = 0
+COMPENSATION = 1
+DRAG_UTILIZATION = 2
+ADAPTIVE = 3
+DO = 4
+DU_DO = 5
+WSO = 6
+
+METHODS: tuple[str, ...] = (
+    "baseline",
+    "compensation",
+    "drag_utilization",
+    "adaptive",
+    "do",
+    "du_do",
+    "wso",
+)
+"""Method ids in the order of their integer codes."""
+
+N_PARAMS = 19
+
+
+def method_id(name: str) -> int:
+    """Integer code of a method id; raises ``ValueError`` for an unknown one."""
+    try:
+        return METHODS.index(name)
+    except ValueError:
+        msg = f"unknown method {name!r}; known methods: {', '.join(METHODS)}"
+        raise ValueError(msg) from None
+
+
+def law_params(
+    mass: float,
+    kp: NDArray[np.float64] | list[float],
+    kd: NDArray[np.float64] | list[float],
+    d: NDArray[np.float64] | list[float],
+    gamma: NDArray[np.float64] | list[float] = (0.0, 0.0, 0.0),  # type: ignore[assignment]
+    l_do: NDArray[np.float64] | list[float] = (0.0, 0.0, 0.0),  # type: ignore[assignment]
+    l_wso: NDArray[np.float64] | list[float] = (0.0, 0.0, 0.0),  # type: ignore[assignment]
+) -> NDArray[np.float64]:
+    """Pack the parameters of the translational laws into the vector the kernels read.
+
+    Parameters
+    ----------
+    mass : kg.
+    kp : diagonal of ``K_P``, 1/s.
+    kd : diagonal of ``K_D``, N s/m.
+    d : diagonal of ``D`` (mass-normalised), 1/s. For ``adaptive`` it is unused (``d_hat`` is
+        the observer state).
+    gamma : diagonal of the adaptive gain ``Gamma``.
+    l_do : diagonal of the disturbance-observer gain ``L_DO``, 1/s.
+    l_wso : diagonal of the wind-speed-observer gain ``L`` (dimensionless).
+    """
+    if not mass > 0.0:
+        msg = f"mass must be positive, got {mass}"
+        raise ValueError(msg)
+    parts = [np.asarray(a, dtype=np.float64).reshape(-1) for a in (kp, kd, d, gamma, l_do, l_wso)]
+    for name, a in zip(("kp", "kd", "d", "gamma", "l_do", "l_wso"), parts, strict=True):
+        if a.shape != (3,):
+            msg = f"{name} must have 3 entries (a diagonal), got {a.shape[0]}"
+            raise ValueError(msg)
+        if not np.all(np.isfinite(a)):
+            msg = f"{name} must be finite, got {a.tolist()}"
+            raise ValueError(msg)
+    return np.concatenate([[float(mass)], *parts])
+
+
+@jit
+def _v(prm: NDArray[np.float64], i: int) -> Vec3:
+    return (prm[i], prm[i + 1], prm[i + 2])
+
+
+@jit
+def lambda_times(m: float, r: Mat9, d: Vec3, x: Vec3) -> Vec3:
+    """``Lambda x = m R D R^T x``."""
+    return scale3(m, matvec(r, mul3(d, mattvec(r, x))))
+
+
+@jit
+def desired_force(
+    method: int,
+    prm: NDArray[np.float64],
+    p: Vec3,
+    v: Vec3,
+    r: Mat9,
+    p_d: Vec3,
+    v_d: Vec3,
+    a_d: Vec3,
+    x: Vec3,
+) -> tuple[Vec3, Vec3]:
+    """Desired force of ``method`` and its estimate output.
+
+    Returns ``(F, est)``: ``F`` in N (world); ``est`` is ``d_hat`` (adaptive, 1/s), the
+    disturbance estimate ``dhat`` (do, du_do; N), ``v_w_hat`` (wso; m/s) and zeros otherwise.
+    """
+    m = prm[0]
+    kp = _v(prm, 1)
+    kd = _v(prm, 4)
+    d = _v(prm, 7)
+    e_p = sub3(p_d, p)
+    v_r = add3(v_d, mul3(kp, e_p))
+    a_r = add3(a_d, mul3(kp, sub3(v_d, v)))
+    s = sub3(v_r, v)
+    f0 = add3(add3((0.0, 0.0, -m * G), scale3(m, a_r)), mul3(kd, s))
+    zero = (0.0, 0.0, 0.0)
+    if method == BASELINE:
+        return f0, zero
+    if method == COMPENSATION:
+        return add3(f0, lambda_times(m, r, d, v)), zero
+    f1 = add3(f0, lambda_times(m, r, d, v_r))
+    if method == DRAG_UTILIZATION:
+        return f1, zero
+    if method == ADAPTIVE:
+        qd = mul3(mattvec(r, v_r), x)
+        return add3(f0, scale3(m, matvec(r, qd))), x
+    if method == DO or method == DU_DO:
+        l_do = _v(prm, 13)
+        dhat = add3(x, scale3(m, mul3(l_do, v)))
+        if method == DO:
+            return sub3(f0, dhat), dhat
+        return sub3(f1, dhat), dhat
+    if method == WSO:
+        l_w = _v(prm, 16)
+        vw_hat = add3(x, mul3(l_w, v))
+        return sub3(f1, lambda_times(m, r, d, vw_hat)), vw_hat
+    return (np.nan, np.nan, np.nan), zero
+
+
+@jit
+def observer_update(
+    method: int,
+    prm: NDArray[np.float64],
+    p: Vec3,
+    v: Vec3,
+    r: Mat9,
+    p_d: Vec3,
+    v_d: Vec3,
+    f_app: Vec3,
+    x: Vec3,
+    dt: float,
+) -> Vec3:
+    """Observer state after one forward-Euler step of length ``dt`` (s).
+
+    ``f_app`` is the applied force ``-f b3`` (N, world) held over the step. Methods without an
+    observer return ``x`` unchanged.
+    """
+    m = prm[0]
+    if method == ADAPTIVE:
+        kp = _v(prm, 1)
+        gamma = _v(prm, 10)
+        v_r = add3(v_d, mul3(kp, sub3(p_d, p)))
+        s = sub3(v_r, v)
+        rate = mul3(gamma, mul3(mattvec(r, v_r), mattvec(r, s)))
+        nx = add3(x, scale3(dt, rate))
+        return (max(nx[0], 0.0), max(nx[1], 0.0), max(nx[2], 0.0))
+    if method == DO or method == DU_DO:
+        l_do = _v(prm, 13)
+        pred = add3(add3(scale3(m, mul3(l_do, v)), f_app), (0.0, 0.0, m * G))
+        if method == DU_DO:
+            pred = sub3(pred, lambda_times(m, r, _v(prm, 7), v))
+        z_dot = sub3(scale3(-1.0, mul3(l_do, x)), mul3(l_do, pred))
+        return add3(x, scale3(dt, z_dot))
+    if method == WSO:
+        d = _v(prm, 7)
+        l_w = _v(prm, 16)
+        # (1/m) L Lambda y = L R D R^T y
+        a = mul3(l_w, matvec(r, mul3(d, mattvec(r, x))))
+        inner = add3(
+            sub3(add3(lambda_times(m, r, d, mul3(l_w, v)), f_app), lambda_times(m, r, d, v)),
+            (0.0, 0.0, m * G),
+        )
+        mu_dot = sub3(scale3(-1.0, a), scale3(1.0 / m, mul3(l_w, inner)))
+        return add3(x, scale3(dt, mu_dot))
+    return x
+
+
+@jit
+def observer_init(method: int, prm: NDArray[np.float64], v: Vec3, est0: Vec3) -> Vec3:
+    """Observer state whose estimate output equals ``est0`` at velocity ``v``."""
+    m = prm[0]
+    if method == DO or method == DU_DO:
+        return sub3(est0, scale3(m, mul3(_v(prm, 13), v)))
+    if method == WSO:
+        return sub3(est0, mul3(_v(prm, 16), v))
+    return est0
+
+
+@jit
+def run_law(
+    method: int,
+    prm: NDArray[np.float64],
+    t: NDArray[np.float64],
+    p: NDArray[np.float64],
+    v: NDArray[np.float64],
+    q: NDArray[np.float64],
+    p_d: NDArray[np.float64],
+    v_d: NDArray[np.float64],
+    a_d: NDArray[np.float64],
+    thrust: NDArray[np.float64],
+    x0: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Run one law and its observer over recorded arrays (the offline-replay kernel).
+
+    Inputs are ``(N,)`` times (s), ``(N, 3)`` positions, velocities and setpoints, ``(N, 4)``
+    attitudes and ``(N,)`` applied collective thrust (N, along ``-b3``). If ``thrust[k]`` is
+    NaN, the thrust the law itself commands, ``f = -F . b3``, is used (closed-loop ideal).
+    Returns ``(F, est, x)``, each ``(N, 3)``: the desired force, the estimate output and the
+    observer state at each sample (before that sample's update). ``x0`` is the initial state.
+    """
+    n = t.shape[0]
+    f_out = np.empty((n, 3))
+    est_out = np.empty((n, 3))
+    x_out = np.empty((n, 3))
+    x = (x0[0], x0[1], x0[2])
+    for k in range(n):
+        r = quat_to_rot9(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
+        pk = (p[k, 0], p[k, 1], p[k, 2])
+        vk = (v[k, 0], v[k, 1], v[k, 2])
+        pdk = (p_d[k, 0], p_d[k, 1], p_d[k, 2])
+        vdk = (v_d[k, 0], v_d[k, 1], v_d[k, 2])
+        adk = (a_d[k, 0], a_d[k, 1], a_d[k, 2])
+        f, est = desired_force(method, prm, pk, vk, r, pdk, vdk, adk, x)
+        x_out[k, 0], x_out[k, 1], x_out[k, 2] = x
+        f_out[k, 0], f_out[k, 1], f_out[k, 2] = f
+        est_out[k, 0], est_out[k, 1], est_out[k, 2] = est
+        if k + 1 < n:
+            b3 = (r[2], r[5], r[8])
+            fk = thrust[k]
+            if np.isnan(fk):
+                fk = max(-(f[0] * b3[0] + f[1] * b3[1] + f[2] * b3[2]), 0.0)
+            f_app = (-fk * b3[0], -fk * b3[1], -fk * b3[2])
+            x = observer_update(method, prm, pk, vk, r, pdk, vdk, f_app, x, t[k + 1] - t[k])
+    return f_out, est_out, x_out

@@ -1,0 +1,257 @@
+"""The aligned, validated flight log every analysis consumes.
+
+One time base (``t``, float64 seconds from the first sample), NED world, FRD body, SI units.
+Column names are those of the design reference and are used verbatim in Parquet, CSV and JSON:
+
+==========================  =======  ============================================  =========
+column(s)                   unit     frame                                          required
+==========================  =======  ============================================  =========
+t                           s        -                                              yes
+p_x p_y p_z                 m        world                                          yes
+v_x v_y v_z                 m/s      world                                          yes
+q_w q_x q_y q_z             -        body to world (Hamilton, scalar first)         yes
+omega_x omega_y omega_z     rad/s    body                                           no
+acc_x acc_y acc_z           m/s^2    body, specific force (what an accelerometer    no
+                                     reads)
+thrust                      N        along -b3                                      no
+rotor_speed_1..n            rad/s    -                                              no
+p_d_* v_d_* a_d_*, yaw_d    SI       world                                          no
+wind_x wind_y wind_z        m/s      world (ground truth, simulator only)           no
+==========================  =======  ============================================  =========
+
+Further columns are allowed (the simulator adds ground truth ``p_true_*``, ``v_true_*``,
+``q_true_*``, the desired force ``f_des_*`` and observer outputs); they are validated the same
+way (1-D, finite, same length).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.errors import LogValidationError
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = [
+    "OPTIONAL_GROUPS",
+    "QUAT_NORM_TOL",
+    "REQUIRED_COLUMNS",
+    "FlightLog",
+    "LogMeta",
+]
+
+REQUIRED_COLUMNS: tuple[str, ...] = (
+    "t",
+    "p_x",
+    "p_y",
+    "p_z",
+    "v_x",
+    "v_y",
+    "v_z",
+    "q_w",
+    "q_x",
+    "q_y",
+    "q_z",
+)
+
+OPTIONAL_GROUPS: dict[str, tuple[str, ...]] = {
+    "omega": ("omega_x", "omega_y", "omega_z"),
+    "acc": ("acc_x", "acc_y", "acc_z"),
+    "thrust": ("thrust",),
+    "p_d": ("p_d_x", "p_d_y", "p_d_z"),
+    "v_d": ("v_d_x", "v_d_y", "v_d_z"),
+    "a_d": ("a_d_x", "a_d_y", "a_d_z"),
+    "yaw_d": ("yaw_d",),
+    "wind": ("wind_x", "wind_y", "wind_z"),
+}
+
+QUAT_NORM_TOL = 1e-5
+"""Largest accepted deviation of ``|q|`` from 1 (float32 quaternions are within ~1e-7)."""
+
+
+@dataclasses.dataclass
+class LogMeta:
+    """Metadata that travels with a log (Parquet key-value metadata, MCAP metadata records).
+
+    ``true_d`` (1/s, the diagonal of D) and ``true_wind`` are ground truth, known only for
+    simulated logs. ``extra`` holds everything else (frames, topic map, resampling settings,
+    source files, software version, scenario definition).
+    """
+
+    vehicle: str | None = None
+    mass: float | None = None
+    method: str | None = None
+    scenario: str | None = None
+    seed: int | None = None
+    true_d: list[float] | None = None
+    true_wind: dict[str, Any] | None = None
+    start_time_ns: int = 0
+    derived: list[str] = dataclasses.field(default_factory=list)
+    extra: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True, allow_nan=False)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> LogMeta:
+        names = {f.name for f in dataclasses.fields(cls)}
+        known = {k: v for k, v in data.items() if k in names}
+        rest = {k: v for k, v in data.items() if k not in names}
+        meta = cls(**known)
+        meta.extra.update(rest)
+        return meta
+
+
+class FlightLog:
+    """Columns of equal length plus :class:`LogMeta`; validated on construction.
+
+    Parameters
+    ----------
+    columns : mapping of column name to a 1-D array (converted to float64).
+    meta : metadata; a fresh :class:`LogMeta` when omitted.
+    source : a name (file, topic) used in error messages.
+
+    Raises
+    ------
+    LogValidationError
+        Naming the column and the first bad sample: a required column missing, columns of
+        different lengths, time not strictly increasing, non-finite values, or quaternions
+        that are not unit length.
+    """
+
+    __slots__ = ("_cols", "meta", "source")
+
+    def __init__(
+        self,
+        columns: Mapping[str, NDArray[Any] | list[float]],
+        meta: LogMeta | None = None,
+        source: str = "",
+    ) -> None:
+        self.source = source
+        self.meta = meta if meta is not None else LogMeta()
+        self._cols: dict[str, NDArray[np.float64]] = {}
+        for name, values in columns.items():
+            arr = np.asarray(values)
+            if arr.dtype.kind not in "fiub":
+                raise LogValidationError(name, None, f"is not numeric (dtype {arr.dtype})", source)
+            arr = arr.astype(np.float64, copy=False)
+            if arr.ndim != 1:
+                raise LogValidationError(name, None, f"must be 1-D, has shape {arr.shape}", source)
+            self._cols[name] = arr
+        self._validate()
+
+    # -- validation -------------------------------------------------------------------------
+    def _validate(self) -> None:
+        src = self.source
+        for name in REQUIRED_COLUMNS:
+            if name not in self._cols:
+                have = ", ".join(sorted(self._cols)) or "none"
+                raise LogValidationError(name, None, f"required column missing (have: {have})", src)
+        n = self._cols["t"].shape[0]
+        if n < 1:
+            raise LogValidationError("t", None, "log has no samples", src)
+        for name, arr in self._cols.items():
+            if arr.shape[0] != n:
+                msg = f"has {arr.shape[0]} samples, 't' has {n}"
+                raise LogValidationError(name, None, msg, src)
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                raise LogValidationError(name, int(bad[0]), f"value {arr[bad[0]]} is not finite", src)
+        t = self._cols["t"]
+        step = np.diff(t)
+        bad = np.flatnonzero(step <= 0.0)
+        if bad.size:
+            k = int(bad[0]) + 1
+            what = "repeats" if step[k - 1] == 0.0 else "goes backwards"
+            msg = f"time {what}: t[{k}] = {t[k]!r} after t[{k - 1}] = {t[k - 1]!r}"
+            raise LogValidationError("t", k, msg, src)
+        qn = np.sqrt(sum(self._cols[c] ** 2 for c in ("q_w", "q_x", "q_y", "q_z")))
+        bad = np.flatnonzero(np.abs(qn - 1.0) > QUAT_NORM_TOL)
+        if bad.size:
+            k = int(bad[0])
+            msg = f"quaternion is not unit length (|q| = {qn[k]:.6g})"
+            raise LogValidationError("q_w", k, msg, src)
+
+    # -- access -----------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return int(self._cols["t"].shape[0])
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._cols
+
+    def __getitem__(self, name: str) -> NDArray[np.float64]:
+        try:
+            return self._cols[name]
+        except KeyError:
+            msg = f"column {name!r} not in log (have: {', '.join(self.columns)})"
+            raise KeyError(msg) from None
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._cols)
+
+    def __repr__(self) -> str:
+        dur = self.duration
+        return f"FlightLog(n={len(self)}, duration={dur:.3f} s, columns={len(self._cols)})"
+
+    @property
+    def columns(self) -> list[str]:
+        return list(self._cols)
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        return self._cols["t"]
+
+    @property
+    def duration(self) -> float:
+        t = self._cols["t"]
+        return float(t[-1] - t[0])
+
+    def has(self, group: str) -> bool:
+        """Whether all columns of an optional group (``'acc'``, ``'thrust'``, ...) are present."""
+        return all(c in self._cols for c in OPTIONAL_GROUPS.get(group, (group,)))
+
+    def vec(self, prefix: str, suffixes: tuple[str, ...] = ("x", "y", "z")) -> NDArray[np.float64]:
+        """Stack ``prefix_x, prefix_y, prefix_z`` into an ``(N, 3)`` array."""
+        return np.stack([self[f"{prefix}_{s}"] for s in suffixes], axis=1)
+
+    @property
+    def p(self) -> NDArray[np.float64]:
+        return self.vec("p")
+
+    @property
+    def v(self) -> NDArray[np.float64]:
+        return self.vec("v")
+
+    @property
+    def q(self) -> NDArray[np.float64]:
+        return self.vec("q", ("w", "x", "y", "z"))
+
+    def to_dict(self) -> dict[str, NDArray[np.float64]]:
+        return dict(self._cols)
+
+    def to_frame(self) -> pd.DataFrame:
+        """The columns as a pandas DataFrame (metadata in ``attrs``)."""
+        import pandas as pd
+
+        frame = pd.DataFrame(self._cols)
+        frame.attrs["quadlog"] = self.meta.to_dict()
+        return frame
+
+    def equals(self, other: FlightLog) -> bool:
+        """Exact equality of columns (names, order-insensitive, values bitwise) and metadata."""
+        if set(self._cols) != set(other._cols):
+            return False
+        for name, arr in self._cols.items():
+            if not np.array_equal(arr, other._cols[name]):
+                return False
+        return self.meta.to_dict() == other.meta.to_dict()
