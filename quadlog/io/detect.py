@@ -1,0 +1,69 @@
+"""Which of the project's own formats a file is, from its first bytes and its suffix."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Literal
+
+from quadlog.io.errors import LogReadError
+from quadlog.io.tabular import check_input_file
+
+__all__ = ["FORMAT_SUFFIXES", "LogFormat", "detect_format"]
+
+LogFormat = Literal["mcap", "ros1bag", "parquet", "csv"]
+
+FORMAT_SUFFIXES: dict[str, LogFormat] = {
+    ".mcap": "mcap",
+    ".bag": "ros1bag",
+    ".parquet": "parquet",
+    ".csv": "csv",
+}
+
+_MAGIC: tuple[tuple[bytes, LogFormat], ...] = (
+    (b"\x89MCAP", "mcap"),
+    (b"#ROSBAG V2.0", "ros1bag"),
+    (b"PAR1", "parquet"),
+)
+_NAMES: dict[LogFormat, str] = {
+    "mcap": "an MCAP file",
+    "ros1bag": "a ROS 1 bag",
+    "parquet": "a Parquet file",
+    "csv": "a CSV text file",
+}
+
+
+def _looks_like_text(head: bytes) -> bool:
+    if b"\x00" in head:
+        return False
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as err:
+        # A multi-byte character cut at the end of the sample is still text.
+        return err.start >= len(head) - 3 and err.reason == "unexpected end of data"
+    return True
+
+
+def detect_format(path: str | os.PathLike[str]) -> LogFormat:
+    """Detect the format by content (magic bytes; CSV when it is text), checked against suffix.
+
+    Raises
+    ------
+    LogReadError
+        The file is missing, empty, of unknown content, or its content contradicts a known
+        suffix (e.g. ``x.parquet`` that is text).
+    """
+    p: Path = check_input_file(path)
+    with p.open("rb") as fh:
+        head = fh.read(4096)
+    found: LogFormat | None = next((fmt for magic, fmt in _MAGIC if head.startswith(magic)), None)
+    if found is None and _looks_like_text(head):
+        found = "csv"
+    expected = FORMAT_SUFFIXES.get(p.suffix.lower())
+    if found is None:
+        what = f"not {_NAMES[expected]}" if expected else "unknown format"
+        raise LogReadError(str(path), f"{what} (content is not MCAP, ROS 1 bag, Parquet or CSV)")
+    if expected is not None and expected != found:
+        msg = f"has suffix {p.suffix!r} but the content is {_NAMES[found]}"
+        raise LogReadError(str(path), msg)
+    return found

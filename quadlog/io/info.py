@@ -1,0 +1,188 @@
+"""``describe(path)``: what a log file written by quadlog holds, as a JSON-serialisable dict."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+
+from quadlog.errors import QuadlogError
+from quadlog.io import ros
+from quadlog.io.detect import detect_format
+from quadlog.io.errors import LogReadError
+from quadlog.io.tabular import (
+    CSV_META_PREFIX,
+    PARQUET_META_KEY,
+    meta_from_json,
+    read_csv,
+    read_parquet,
+)
+
+__all__ = ["PROFILE_QUADLOG", "describe"]
+
+PROFILE_QUADLOG = "quadlog-sim"
+"""Profile name of files written by quadlog's own writers."""
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _describe_table(path: Path, fmt: str, out: dict[str, Any]) -> None:
+    if fmt == "parquet":
+        log = read_parquet(path)
+        schema_meta = pq.read_schema(path).metadata or {}
+        by_quadlog = PARQUET_META_KEY.encode() in schema_meta
+    else:
+        log = read_csv(path)
+        with path.open("rb") as fh:
+            by_quadlog = fh.readline().startswith(CSV_META_PREFIX.encode())
+    out["profile"] = PROFILE_QUADLOG if by_quadlog else None
+    out["duration_s"] = log.duration
+    out["start_time_ns"] = int(log.meta.start_time_ns)
+    out["n_samples"] = len(log)
+    out["columns"] = log.columns
+    out["meta"] = log.meta.to_dict()
+
+
+def _describe_mcap(path: Path, out: dict[str, Any]) -> None:
+    from mcap.reader import make_reader
+
+    source = str(path)
+    ros.check_mcap_complete(path)
+    with path.open("rb") as fh:
+        reader = make_reader(fh)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        if summary is None or summary.statistics is None:
+            raise LogReadError(source, "MCAP file has no summary section (not written by quadlog)")
+        stats = summary.statistics
+        topics = []
+        for cid, channel in summary.channels.items():
+            schema = summary.schemas.get(channel.schema_id)
+            topics.append(
+                {
+                    "topic": channel.topic,
+                    "type": schema.name if schema is not None else None,
+                    "count": int(stats.channel_message_counts.get(cid, 0)),
+                    "encoding": channel.message_encoding,
+                }
+            )
+        records = {rec.name: dict(rec.metadata) for rec in reader.iter_metadata()}
+    out["topics"] = sorted(topics, key=lambda x: x["topic"])
+    out["mcap_profile"] = header.profile
+    out["library"] = header.library
+    if stats.message_count:
+        out["duration_s"] = (stats.message_end_time - stats.message_start_time) / 1e9
+        out["start_time_ns"] = int(stats.message_start_time)
+    record = records.get(ros.META_RECORD)
+    if record is not None:
+        meta = ros.meta_from_record(record, source)
+        if record.get("software", "").startswith("quadlog"):
+            out["profile"] = PROFILE_QUADLOG
+        out["meta"] = meta.to_dict()
+        out["start_time_ns"] = int(meta.start_time_ns)
+        if "columns" in record:
+            out["columns"] = ros.columns_from_json(record["columns"], source)
+    counts = {t["topic"]: t["count"] for t in out["topics"]}
+    if ros.TOPIC_POSE in counts:
+        out["n_samples"] = counts[ros.TOPIC_POSE]
+
+
+def _describe_bag(path: Path, out: dict[str, Any]) -> None:
+    from rosbags.rosbag1 import Reader
+
+    source = str(path)
+    with Reader(path) as reader:
+        out["topics"] = sorted(
+            (
+                {
+                    "topic": c.topic,
+                    "type": c.msgtype.replace("/msg/", "/"),
+                    "count": int(c.msgcount),
+                    "encoding": "ros1",
+                }
+                for c in reader.connections
+            ),
+            key=lambda x: x["topic"],
+        )
+        if reader.message_count:
+            # rosbags reports end_time one nanosecond after the last message.
+            out["duration_s"] = (reader.end_time - 1 - reader.start_time) / 1e9
+            out["start_time_ns"] = int(reader.start_time)
+        singles = [c for c in reader.connections if c.topic in {ros.TOPIC_META, ros.TOPIC_COLUMNS}]
+        texts: dict[str, str] = {}
+        if singles:
+            store = ros.Messages(ros1=True)
+            for conn, _, raw in reader.messages(connections=singles):
+                texts.setdefault(conn.topic, store.deserialize(raw, conn.msgtype).data)
+    if ros.TOPIC_META in texts:
+        meta = meta_from_json(texts[ros.TOPIC_META], source, f"topic {ros.TOPIC_META}")
+        out["profile"] = PROFILE_QUADLOG
+        out["meta"] = meta.to_dict()
+        out["start_time_ns"] = int(meta.start_time_ns)
+    if ros.TOPIC_COLUMNS in texts:
+        out["columns"] = ros.columns_from_json(texts[ros.TOPIC_COLUMNS], source)
+    counts = {t["topic"]: t["count"] for t in out["topics"]}
+    if ros.TOPIC_POSE in counts:
+        out["n_samples"] = counts[ros.TOPIC_POSE]
+
+
+def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Describe a log written by quadlog (MCAP, ROS 1 bag, Parquet or CSV).
+
+    Returns a JSON-serialisable dict with the keys ``path``, ``format`` (``mcap``, ``ros1bag``,
+    ``parquet`` or ``csv``), ``size_bytes``, ``sha256``, ``profile`` (``"quadlog-sim"`` when
+    written by quadlog, else None), ``duration_s``, ``start_time_ns`` (the log's absolute
+    start, ``meta.start_time_ns``), ``n_samples``, ``topics`` (list of ``topic``, ``type``,
+    ``count``, ``encoding``; empty for tables), ``columns`` (the FlightLog columns the file
+    can fill) and ``meta`` (the LogMeta dict, or None). MCAP adds ``mcap_profile`` and
+    ``library`` from its header.
+
+    For MCAP the counts are the summary's ``channel_message_counts``; for bags the
+    connections' message counts. ``duration_s`` of ROS files comes from the message stamps
+    (nanosecond resolution); of tables, from ``t``.
+
+    Raises
+    ------
+    LogReadError
+        Missing, empty, truncated, or not a log (one line naming the file).
+    """
+    p = Path(path)
+    fmt = detect_format(p)
+    out: dict[str, Any] = {
+        "path": str(path),
+        "format": fmt,
+        "size_bytes": p.stat().st_size,
+        "sha256": _sha256(p),
+        "profile": None,
+        "duration_s": None,
+        "start_time_ns": None,
+        "n_samples": None,
+        "topics": [],
+        "columns": [],
+        "meta": None,
+    }
+    if fmt in {"parquet", "csv"}:
+        _describe_table(p, fmt, out)
+    else:
+        try:
+            if fmt == "mcap":
+                _describe_mcap(p, out)
+            else:
+                _describe_bag(p, out)
+        except QuadlogError:
+            raise
+        except ros.read_errors() as err:
+            what = "MCAP file" if fmt == "mcap" else "ROS 1 bag"
+            raise LogReadError(str(path), f"corrupt or truncated {what} ({ros.first_line(err)})") from err
+    json.dumps(out)  # fail here, not in the caller, if something is not serialisable
+    return out

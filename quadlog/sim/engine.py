@@ -1,0 +1,387 @@
+"""The closed-loop simulator kernel: 6-DoF rigid body, rotors, sensors and the control loops.
+
+Physics (NED/FRD, SI): ``m a = -f b3 + m g e3 + F_drag``, ``J w_dot = tau - w x J w``, rotor
+speeds with a first-order lag towards their commands, thrust ``k_f w_i^2`` per rotor, yaw
+torque ``c k_f w_i^2``. Drag ``F_drag = -m R D_eff R^T v_a - m R (C |v_ab| v_ab)`` with
+``v_a = v - v_w``, ``v_ab = R^T v_a``; ``D_eff = D (sum w_i)/(4 w_hover)`` when the drag is
+rotor-speed dependent (rotor drag is proportional to rotor speed), else ``D``. Integrated with
+RK4 at the physics rate, quaternion renormalised every step.
+
+Feedback, as on the paper's vehicles: motion capture at ``mocap_rate`` with latency and noise;
+velocity is the first-order low-passed finite difference of successive mocap positions;
+position is held between mocap samples. The IMU runs at the physics rate with white noise and
+a constant per-flight bias; the onboard attitude estimate is the truth with white noise.
+
+Loops: translational law at ``translation_rate`` (the laws of :mod:`quadlog.core.laws`), thrust
+``f = -F . b3`` with the measured attitude, held until the next tick, desired attitude, rates
+and accelerations from :func:`quadlog.core.attitude.force_to_attitude` with ``F_dot = m j_d``,
+``F_ddot = m s_d``; attitude law (eq. 10) at ``attitude_rate``; rotor thrusts from the inverse
+allocation, each clipped to its limits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.conventions import G
+from quadlog.core._jit import jit
+from quadlog.core.attitude import attitude_torque, force_to_attitude
+from quadlog.core.laws import desired_force, observer_update
+from quadlog.core.rotations import quat_to_rot9, rot9_to_quat
+from quadlog.core.random import std_normal
+from quadlog.sim.fields import reference, wind_at
+
+__all__ = ["LOG_COLUMNS", "N_STATE", "VEH_LAYOUT", "run_closed_loop"]
+
+N_STATE = 17  # p(3) v(3) q(4) w(3) rotor speeds(4)
+
+VEH_LAYOUT = (
+    "mass", "jx", "jy", "jz", "k_f", "torque_coefficient", "motor_tau", "w_min", "w_max",
+    "rotor_dependent", "d1", "d2", "d3", "c1", "c2", "c3", "w_hover",
+)
+
+SENS_LAYOUT = (
+    "mocap_div", "latency_steps", "pos_noise", "vel_alpha", "att_noise", "gyro_noise",
+    "gyro_bias", "acc_noise", "acc_bias", "estimator", "gain_p", "gain_v",
+)
+
+LOG_COLUMNS: tuple[str, ...] = (
+    "t",
+    "p_x", "p_y", "p_z",
+    "v_x", "v_y", "v_z",
+    "q_w", "q_x", "q_y", "q_z",
+    "omega_x", "omega_y", "omega_z",
+    "acc_x", "acc_y", "acc_z",
+    "thrust",
+    "rotor_speed_1", "rotor_speed_2", "rotor_speed_3", "rotor_speed_4",
+    "p_d_x", "p_d_y", "p_d_z",
+    "v_d_x", "v_d_y", "v_d_z",
+    "a_d_x", "a_d_y", "a_d_z",
+    "yaw_d",
+    "wind_x", "wind_y", "wind_z",
+    "p_true_x", "p_true_y", "p_true_z",
+    "v_true_x", "v_true_y", "v_true_z",
+    "q_true_w", "q_true_x", "q_true_y", "q_true_z",
+    "f_des_x", "f_des_y", "f_des_z",
+    "est_1", "est_2", "est_3",
+    "obs_1", "obs_2", "obs_3",
+)
+"""Columns of the kernel's log array, one row per translational-loop tick."""
+
+
+@jit
+def _deriv(
+    x: NDArray[np.float64],
+    out: NDArray[np.float64],
+    t: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    w: tuple[float, float, float],
+) -> None:
+    """State derivative into ``out[:17]``; specific force (body) into ``out[17:20]``."""
+    m = veh[0]
+    kf = veh[4]
+    r = quat_to_rot9(x[6], x[7], x[8], x[9])
+    t1 = kf * x[13] * x[13]
+    t2 = kf * x[14] * x[14]
+    t3 = kf * x[15] * x[15]
+    t4 = kf * x[16] * x[16]
+    f = t1 + t2 + t3 + t4
+    tx = alloc[1, 0] * t1 + alloc[1, 1] * t2 + alloc[1, 2] * t3 + alloc[1, 3] * t4
+    ty = alloc[2, 0] * t1 + alloc[2, 1] * t2 + alloc[2, 2] * t3 + alloc[2, 3] * t4
+    tz = alloc[3, 0] * t1 + alloc[3, 1] * t2 + alloc[3, 2] * t3 + alloc[3, 3] * t4
+    vax = x[3] - w[0]
+    vay = x[4] - w[1]
+    vaz = x[5] - w[2]
+    # body-frame airspeed R^T v_a
+    bx = r[0] * vax + r[3] * vay + r[6] * vaz
+    by = r[1] * vax + r[4] * vay + r[7] * vaz
+    bz = r[2] * vax + r[5] * vay + r[8] * vaz
+    ds = 1.0
+    if veh[9] > 0.0:
+        ds = (x[13] + x[14] + x[15] + x[16]) / (4.0 * veh[16])
+    nb = math.sqrt(bx * bx + by * by + bz * bz)
+    fbx = -m * (ds * veh[10] * bx + veh[13] * nb * bx)
+    fby = -m * (ds * veh[11] * by + veh[14] * nb * by)
+    fbz = -m * (ds * veh[12] * bz + veh[15] * nb * bz) - f
+    out[0] = x[3]
+    out[1] = x[4]
+    out[2] = x[5]
+    out[3] = (r[0] * fbx + r[1] * fby + r[2] * fbz) / m
+    out[4] = (r[3] * fbx + r[4] * fby + r[5] * fbz) / m
+    out[5] = (r[6] * fbx + r[7] * fby + r[8] * fbz) / m + G
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    out[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    jx, jy, jz = veh[1], veh[2], veh[3]
+    out[10] = (tx - (wy * jz * wz - wz * jy * wy)) / jx
+    out[11] = (ty - (wz * jx * wx - wx * jz * wz)) / jy
+    out[12] = (tz - (wx * jy * wy - wy * jx * wx)) / jz
+    tau_m = veh[6]
+    for i in range(4):
+        out[13 + i] = (cmd[i] - x[13 + i]) / tau_m
+    out[17] = fbx / m
+    out[18] = fby / m
+    out[19] = fbz / m
+
+
+@jit
+def _noisy_quat(
+    qw: float, qx: float, qy: float, qz: float, sigma: float, st: NDArray[np.uint64]
+) -> tuple[float, float, float, float]:
+    if sigma <= 0.0:
+        return (qw, qx, qy, qz)
+    # q * (1, n/2), normalised: a small rotation error n ~ N(0, sigma^2) per body axis
+    hx = 0.5 * sigma * std_normal(st)
+    hy = 0.5 * sigma * std_normal(st)
+    hz = 0.5 * sigma * std_normal(st)
+    w = qw - qx * hx - qy * hy - qz * hz
+    x = qx + qw * hx + qy * hz - qz * hy
+    y = qy + qw * hy - qx * hz + qz * hx
+    z = qz + qw * hz + qx * hy - qy * hx
+    n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0.0:
+        n = -n
+    return (w * n, x * n, y * n, z * n)
+
+
+@jit
+def run_closed_loop(
+    method: int,
+    prm: NDArray[np.float64],
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    alloc_inv: NDArray[np.float64],
+    k_r: NDArray[np.float64],
+    k_w: NDArray[np.float64],
+    sens: NDArray[np.float64],
+    traj: NDArray[np.float64],
+    wbase: NDArray[np.float64],
+    fans: NDArray[np.float64],
+    gust_time_scale: float,
+    dt: float,
+    n_steps: int,
+    att_div: int,
+    ctrl_div: int,
+    est0: NDArray[np.float64],
+    st: NDArray[np.uint64],
+) -> NDArray[np.float64]:
+    """Fly one closed-loop run; returns the log array (rows per translational tick,
+    columns :data:`LOG_COLUMNS`)."""
+    m = veh[0]
+    kf = veh[4]
+    w_min = veh[7]
+    w_max = veh[8]
+    mocap_div = int(sens[0])
+    lat = int(sens[1])
+    pos_noise = sens[2]
+    vel_alpha = sens[3]
+    att_noise = sens[4]
+    gyro_noise = sens[5]
+    acc_noise = sens[7]
+    est_mode = int(sens[9])
+    gain_p = sens[10]
+    gain_v = sens[11]
+    gb = (std_normal(st) * sens[6], std_normal(st) * sens[6], std_normal(st) * sens[6])
+    ab = (std_normal(st) * sens[8], std_normal(st) * sens[8], std_normal(st) * sens[8])
+    j = (veh[1], veh[2], veh[3])
+    gphi = math.exp(-dt / gust_time_scale)
+    gsig = math.sqrt(1.0 - gphi * gphi)
+    gusty = wbase[3] > 0.0 or wbase[4] > 0.0
+    gst = (0.0, 0.0, 0.0)
+    if gusty:
+        gst = (std_normal(st), std_normal(st), std_normal(st))
+    kr = (k_r[0], k_r[1], k_r[2])
+    kw = (k_w[0], k_w[1], k_w[2])
+
+    # initial state: on the reference, attitude and rotor speeds of the feed-forward force
+    p0, v0, a0, j0, s0, yaw0, yr0, ya0 = reference(traj, 0.0)
+    f_ff = (m * a0[0], m * a0[1], m * a0[2] - m * G)
+    fd0 = (m * j0[0], m * j0[1], m * j0[2])
+    fdd0 = (m * s0[0], m * s0[1], m * s0[2])
+    thr0, rd0, wd0, ad0 = force_to_attitude(f_ff, fd0, fdd0, yaw0, yr0, ya0)
+    q0 = rot9_to_quat(rd0)
+    x = np.zeros(20)
+    x[0], x[1], x[2] = p0
+    x[3], x[4], x[5] = v0
+    x[6], x[7], x[8], x[9] = q0
+    x[10], x[11], x[12] = wd0
+    w_init = math.sqrt(max(thr0, 0.0) / (4.0 * kf))
+    for i in range(4):
+        x[13 + i] = w_init
+    cmd = np.full(4, w_init)
+    tb = np.zeros(4)
+    ty = np.zeros(4)
+    k1 = np.zeros(20)
+    k2 = np.zeros(20)
+    k3 = np.zeros(20)
+    k4 = np.zeros(20)
+    xt = np.zeros(20)
+
+    # true-position history for the delayed mocap; before t = 0 the vehicle was on the reference
+    hist = np.zeros((n_steps + lat + 1, 3))
+    for i in range(lat):
+        pr = reference(traj, (i - lat) * dt)[0]
+        hist[i, 0], hist[i, 1], hist[i, 2] = pr
+    p_meas = p0
+    phat = np.zeros((n_steps + 1, 3))
+    phat[0, 0], phat[0, 1], phat[0, 2] = p0
+    p_prev = p0
+    v_est = v0
+
+    n_log = (n_steps + ctrl_div - 1) // ctrl_div
+    log = np.zeros((n_log, 54))
+    row = 0
+    ctrl_dt = ctrl_div * dt
+    xo = (est0[0], est0[1], est0[2])
+    # the observers start with a zero estimate (adaptive: est0); convert to their state
+    if method == 4 or method == 5:
+        xo = (-m * prm[13] * v0[0], -m * prm[14] * v0[1], -m * prm[15] * v0[2])
+    elif method == 6:
+        xo = (-prm[16] * v0[0], -prm[17] * v0[1], -prm[18] * v0[2])
+    f_cmd = thr0
+    rd = rd0
+    wd = (0.0, 0.0, 0.0)
+    ad = (0.0, 0.0, 0.0)
+    for k in range(n_steps):
+        t = k * dt
+        hist[k + lat, 0] = x[0]
+        hist[k + lat, 1] = x[1]
+        hist[k + lat, 2] = x[2]
+        # wind at the vehicle, held over the physics step; gusts are a first-order
+        # Gauss-Markov (Dryden-type) process of unit variance per axis
+        wnow = wind_at(wbase, fans, gst, (x[0], x[1], x[2]))
+        if gusty:
+            gst = (
+                gphi * gst[0] + gsig * std_normal(st),
+                gphi * gst[1] + gsig * std_normal(st),
+                gphi * gst[2] + gsig * std_normal(st),
+            )
+        # IMU and attitude estimate
+        _deriv(x, k1, t, veh, alloc, cmd, wnow)
+        gyro = (
+            x[10] + gb[0] + std_normal(st) * gyro_noise,
+            x[11] + gb[1] + std_normal(st) * gyro_noise,
+            x[12] + gb[2] + std_normal(st) * gyro_noise,
+        )
+        acc = (
+            k1[17] + ab[0] + std_normal(st) * acc_noise,
+            k1[18] + ab[1] + std_normal(st) * acc_noise,
+            k1[19] + ab[2] + std_normal(st) * acc_noise,
+        )
+        q_est = _noisy_quat(x[6], x[7], x[8], x[9], att_noise, st)
+        r_est = quat_to_rot9(q_est[0], q_est[1], q_est[2], q_est[3])
+        b3 = (r_est[2], r_est[5], r_est[8])
+        # delayed motion capture
+        ks = k - lat
+        if ks % mocap_div == 0:
+            pm = (
+                hist[k, 0] + std_normal(st) * pos_noise,
+                hist[k, 1] + std_normal(st) * pos_noise,
+                hist[k, 2] + std_normal(st) * pos_noise,
+            )
+            if est_mode == 0:
+                # velocity: low-passed finite difference of mocap; position held
+                mdt = mocap_div * dt
+                v_est = (
+                    v_est[0] + vel_alpha * ((pm[0] - p_prev[0]) / mdt - v_est[0]),
+                    v_est[1] + vel_alpha * ((pm[1] - p_prev[1]) / mdt - v_est[1]),
+                    v_est[2] + vel_alpha * ((pm[2] - p_prev[2]) / mdt - v_est[2]),
+                )
+                p_prev = pm
+                p_meas = pm
+            else:
+                # complementary filter: innovation against the estimate at the capture time
+                j_h = max(ks, 0)
+                inn = (pm[0] - phat[j_h, 0], pm[1] - phat[j_h, 1], pm[2] - phat[j_h, 2])
+                p_meas = (p_meas[0] + gain_p * inn[0], p_meas[1] + gain_p * inn[1],
+                          p_meas[2] + gain_p * inn[2])
+                v_est = (v_est[0] + gain_v * inn[0], v_est[1] + gain_v * inn[1],
+                         v_est[2] + gain_v * inn[2])
+        if k % ctrl_div == 0:
+            pd, vd, a_d, jd, sd, yaw, yaw_rate, yaw_acc = reference(traj, t)
+            f, est = desired_force(method, prm, p_meas, v_est, r_est, pd, vd, a_d, xo)
+            fd1 = (m * jd[0], m * jd[1], m * jd[2])
+            fd2 = (m * sd[0], m * sd[1], m * sd[2])
+            _, rd, wd, ad = force_to_attitude(f, fd1, fd2, yaw, yaw_rate, yaw_acc)
+            f_cmd = max(-(f[0] * b3[0] + f[1] * b3[1] + f[2] * b3[2]), 0.0)
+            lr = log[row]
+            lr[0] = t
+            lr[1], lr[2], lr[3] = p_meas
+            lr[4], lr[5], lr[6] = v_est
+            lr[7], lr[8], lr[9], lr[10] = q_est
+            lr[11], lr[12], lr[13] = gyro
+            lr[14], lr[15], lr[16] = acc
+            lr[17] = f_cmd
+            lr[18], lr[19], lr[20], lr[21] = x[13], x[14], x[15], x[16]
+            lr[22], lr[23], lr[24] = pd
+            lr[25], lr[26], lr[27] = vd
+            lr[28], lr[29], lr[30] = a_d
+            lr[31] = yaw
+            lr[32], lr[33], lr[34] = wnow
+            for i in range(10):
+                lr[35 + i] = x[i]
+            lr[45], lr[46], lr[47] = f
+            lr[48], lr[49], lr[50] = est
+            lr[51], lr[52], lr[53] = xo
+            row += 1
+            f_app = (-f_cmd * b3[0], -f_cmd * b3[1], -f_cmd * b3[2])
+            xo = observer_update(method, prm, p_meas, v_est, r_est, pd, vd, f_app, xo, ctrl_dt)
+        if k % att_div == 0:
+            tau = attitude_torque(r_est, gyro, rd, wd, ad, j, kr, kw)
+            # rotor thrusts: collective and roll/pitch first, yaw scaled down to fit the limits
+            t_min = kf * w_min * w_min
+            t_max = kf * w_max * w_max
+            lam = 1.0
+            for i in range(4):
+                base_i = alloc_inv[i, 0] * f_cmd + alloc_inv[i, 1] * tau[0] + alloc_inv[i, 2] * tau[1]
+                yaw_i = alloc_inv[i, 3] * tau[2]
+                tb[i] = base_i
+                ty[i] = yaw_i
+                if yaw_i > 0.0 and base_i + yaw_i > t_max:
+                    lam = min(lam, max(t_max - base_i, 0.0) / yaw_i)
+                elif yaw_i < 0.0 and base_i + yaw_i < t_min:
+                    lam = min(lam, max(base_i - t_min, 0.0) / -yaw_i)
+            for i in range(4):
+                ti = min(max(tb[i] + lam * ty[i], t_min), t_max)
+                cmd[i] = math.sqrt(ti / kf)
+        if est_mode == 1:
+            # propagate the estimate with the IMU: a = R acc + g e3
+            aw = (
+                r_est[0] * acc[0] + r_est[1] * acc[1] + r_est[2] * acc[2],
+                r_est[3] * acc[0] + r_est[4] * acc[1] + r_est[5] * acc[2],
+                r_est[6] * acc[0] + r_est[7] * acc[1] + r_est[8] * acc[2] + G,
+            )
+            p_meas = (p_meas[0] + dt * v_est[0] + 0.5 * dt * dt * aw[0],
+                      p_meas[1] + dt * v_est[1] + 0.5 * dt * dt * aw[1],
+                      p_meas[2] + dt * v_est[2] + 0.5 * dt * dt * aw[2])
+            v_est = (v_est[0] + dt * aw[0], v_est[1] + dt * aw[1], v_est[2] + dt * aw[2])
+            phat[k + 1, 0], phat[k + 1, 1], phat[k + 1, 2] = p_meas
+        # RK4 (k1 was computed with the previous rotor command: refresh its rotor part)
+        for i in range(4):
+            k1[13 + i] = (cmd[i] - x[13 + i]) / veh[6]
+        for i in range(N_STATE):
+            xt[i] = x[i] + 0.5 * dt * k1[i]
+        _deriv(xt, k2, t + 0.5 * dt, veh, alloc, cmd, wnow)
+        for i in range(N_STATE):
+            xt[i] = x[i] + 0.5 * dt * k2[i]
+        _deriv(xt, k3, t + 0.5 * dt, veh, alloc, cmd, wnow)
+        for i in range(N_STATE):
+            xt[i] = x[i] + dt * k3[i]
+        _deriv(xt, k4, t + dt, veh, alloc, cmd, wnow)
+        for i in range(N_STATE):
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+        for i in range(6, 10):
+            x[i] /= qn
+        if not (math.isfinite(x[0]) and math.isfinite(x[6])):
+            return log[:row]
+    return log[:row]
+

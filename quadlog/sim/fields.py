@@ -1,0 +1,120 @@
+"""Reference trajectories and wind fields as compiled functions of time (and position).
+
+Both are parameterised by small arrays built in :mod:`quadlog.sim.scenario`:
+
+- A reference is a sum of sinusoids per channel (x, y, z in NED metres and yaw in radians):
+  ``c + sum_k A_k sin(w_k t + phi_k)``. Circles, hover and figure-eights are special cases, and
+  every derivative is exact: ``d^n/dt^n sin(w t + phi) = w^n sin(w t + phi + n pi/2)``.
+- A wind field is ``base + sum of fan jets(p) + (sigma_gust + turb |jets(p)|) g(t)`` where
+  ``g`` is a unit-variance first-order Gauss-Markov process per axis (the Dryden form for the
+  longitudinal component) with the scenario's gust time scale, advanced by the simulator. A fan jet is a round free jet: zero behind the
+  fan, centre-line speed ``u_max`` up to ``core`` metres in front of it and ``u_max core / xi``
+  beyond, with a Gaussian cross-section of 1/e radius ``b0 + spread xi``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.core._jit import jit
+from quadlog.core.rotations import Vec3
+
+__all__ = ["MAX_TERMS", "reference", "wind_at"]
+
+MAX_TERMS = 4
+"""Sinusoid terms per reference channel."""
+
+Ref = tuple[Vec3, Vec3, Vec3, Vec3, Vec3, float, float, float]
+
+
+@jit
+def _channel(row: NDArray[np.float64], t: float) -> tuple[float, float, float, float, float]:
+    """Value and first four derivatives of ``row = [c, n, A1, w1, phi1, ...]`` at ``t``."""
+    y0 = row[0]
+    y1 = 0.0
+    y2 = 0.0
+    y3 = 0.0
+    y4 = 0.0
+    n = int(row[1])
+    for k in range(n):
+        a = row[2 + 3 * k]
+        w = row[3 + 3 * k]
+        th = w * t + row[4 + 3 * k]
+        s = math.sin(th)
+        c = math.cos(th)
+        y0 += a * s
+        y1 += a * w * c
+        y2 -= a * w * w * s
+        y3 -= a * w * w * w * c
+        y4 += a * w * w * w * w * s
+    return y0, y1, y2, y3, y4
+
+
+@jit
+def reference(traj: NDArray[np.float64], t: float) -> Ref:
+    """``(p, v, a, jerk, snap, yaw, yaw_rate, yaw_acc)`` of the reference at time ``t`` (s)."""
+    x = _channel(traj[0], t)
+    y = _channel(traj[1], t)
+    z = _channel(traj[2], t)
+    w = _channel(traj[3], t)
+    return (
+        (x[0], y[0], z[0]),
+        (x[1], y[1], z[1]),
+        (x[2], y[2], z[2]),
+        (x[3], y[3], z[3]),
+        (x[4], y[4], z[4]),
+        w[0],
+        w[1],
+        w[2],
+    )
+
+
+@jit
+def _jets(fans: NDArray[np.float64], p: Vec3) -> Vec3:
+    wx = 0.0
+    wy = 0.0
+    wz = 0.0
+    for i in range(fans.shape[0]):
+        f = fans[i]
+        rx = p[0] - f[0]
+        ry = p[1] - f[1]
+        rz = p[2] - f[2]
+        xi = rx * f[3] + ry * f[4] + rz * f[5]
+        if xi <= 0.0:
+            continue
+        ox = rx - xi * f[3]
+        oy = ry - xi * f[4]
+        oz = rz - xi * f[5]
+        rho2 = ox * ox + oy * oy + oz * oz
+        u = f[6] if xi <= f[7] else f[6] * f[7] / xi
+        b = f[8] + f[9] * xi
+        u *= math.exp(-rho2 / (b * b))
+        wx += u * f[3]
+        wy += u * f[4]
+        wz += u * f[5]
+    return (wx, wy, wz)
+
+
+@jit
+def wind_at(
+    base: NDArray[np.float64],
+    fans: NDArray[np.float64],
+    g: Vec3,
+    p: Vec3,
+) -> Vec3:
+    """Wind velocity (m/s, NED world) at position ``p`` given the gust process value ``g``.
+
+    ``base = [wx, wy, wz, sigma_gust, turbulence]``; ``fans`` is ``(n, 10)`` rows
+    ``[px, py, pz, dx, dy, dz, u_max, core, b0, spread]`` (unit direction); ``g`` is the
+    unit-variance gust process (one value per axis) at the current time.
+    """
+    j = _jets(fans, p) if fans.shape[0] > 0 else (0.0, 0.0, 0.0)
+    sig = base[3]
+    if base[4] > 0.0:
+        sig += base[4] * math.sqrt(j[0] * j[0] + j[1] * j[1] + j[2] * j[2])
+    if sig > 0.0:
+        return (base[0] + j[0] + sig * g[0], base[1] + j[1] + sig * g[1], base[2] + j[2] + sig * g[2])
+    return (base[0] + j[0], base[1] + j[1], base[2] + j[2])

@@ -1,0 +1,506 @@
+"""Scenario and vehicle definitions: TOML files, validated into typed objects and kernel arrays.
+
+A scenario names a vehicle (``datasets/vehicles/NAME.toml``), a reference trajectory, a wind
+field, sensor and loop-rate settings, the methods it compares and, for the paper's tests, the
+paper's numbers. Every value the paper does not give is written in the vehicle file's
+``[assumed]`` table. Units are SI throughout; see ``datasets/scenarios/README.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.conventions import G
+from quadlog.core.laws import METHODS, law_params
+from quadlog.errors import ScenarioError, UnknownMethodError
+from quadlog.sim.fields import MAX_TERMS
+
+__all__ = [
+    "Gains",
+    "Scenario",
+    "Sensors",
+    "Vehicle",
+    "find_scenario",
+    "list_scenarios",
+    "load_scenario",
+    "load_vehicle",
+]
+
+
+def _data_dirs(kind: str) -> list[Path]:
+    here = Path(__file__).resolve().parent.parent
+    return [here.parent / "datasets" / kind, here / "_data" / kind]
+
+
+def list_scenarios() -> list[str]:
+    """Ids of the bundled scenarios."""
+    names: set[str] = set()
+    for d in _data_dirs("scenarios"):
+        if d.is_dir():
+            names.update(p.stem for p in d.glob("*.toml"))
+    return sorted(names)
+
+
+def find_scenario(name: str) -> Path:
+    """Path of a scenario given its id (``test1``) or a path to a TOML file."""
+    p = Path(name)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ScenarioError(name, "scenario file does not exist")
+        return p
+    for d in _data_dirs("scenarios"):
+        cand = d / f"{name}.toml"
+        if cand.is_file():
+            return cand
+    known = ", ".join(list_scenarios()) or "none found"
+    raise ScenarioError(name, f"unknown scenario; known scenarios: {known}")
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except OSError as err:
+        raise ScenarioError(str(path), f"cannot read: {err.strerror}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(str(path), f"not valid TOML: {err}") from None
+
+
+class _Table:
+    """Typed access to one TOML table, with errors that name the file and the key."""
+
+    def __init__(self, data: dict[str, Any], src: str, prefix: str = "") -> None:
+        self.data = data
+        self.src = src
+        self.prefix = prefix
+        self.used: set[str] = set()
+
+    def _name(self, key: str) -> str:
+        return f"{self.prefix}{key}"
+
+    def num(self, key: str, default: float | None = None, *, positive: bool = False,
+            nonneg: bool = False) -> float:
+        self.used.add(key)
+        if key not in self.data:
+            if default is None:
+                raise ScenarioError(self.src, f"missing value '{self._name(key)}'")
+            return default
+        v = self.data[key]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ScenarioError(self.src, f"'{self._name(key)}' must be a finite number, got {v!r}")
+        if positive and not v > 0:
+            raise ScenarioError(self.src, f"'{self._name(key)}' must be positive, got {v!r}")
+        if nonneg and v < 0:
+            raise ScenarioError(self.src, f"'{self._name(key)}' must be >= 0, got {v!r}")
+        return float(v)
+
+    def vec(self, key: str, default: list[float] | None = None, n: int = 3, *,
+            nonneg: bool = False, positive: bool = False) -> NDArray[np.float64]:
+        self.used.add(key)
+        if key not in self.data:
+            if default is None:
+                raise ScenarioError(self.src, f"missing value '{self._name(key)}'")
+            return np.asarray(default, dtype=np.float64)
+        v = self.data[key]
+        ok = isinstance(v, list) and len(v) == n and all(
+            isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
+        )
+        if not ok:
+            raise ScenarioError(self.src, f"'{self._name(key)}' must be {n} finite numbers, got {v!r}")
+        arr = np.asarray(v, dtype=np.float64)
+        if nonneg and np.any(arr < 0):
+            raise ScenarioError(self.src, f"'{self._name(key)}' must be >= 0, got {v!r}")
+        if positive and np.any(arr <= 0):
+            raise ScenarioError(self.src, f"'{self._name(key)}' must be positive, got {v!r}")
+        return arr
+
+    def text(self, key: str, default: str | None = None, choices: tuple[str, ...] = ()) -> str:
+        self.used.add(key)
+        if key not in self.data:
+            if default is None:
+                raise ScenarioError(self.src, f"missing value '{self._name(key)}'")
+            return default
+        v = self.data[key]
+        if not isinstance(v, str):
+            raise ScenarioError(self.src, f"'{self._name(key)}' must be a string, got {v!r}")
+        if choices and v not in choices:
+            raise ScenarioError(
+                self.src, f"'{self._name(key)}' must be one of {', '.join(choices)}, got {v!r}"
+            )
+        return v
+
+    def flag(self, key: str, default: bool) -> bool:
+        self.used.add(key)
+        v = self.data.get(key, default)
+        if not isinstance(v, bool):
+            raise ScenarioError(self.src, f"'{self._name(key)}' must be true or false, got {v!r}")
+        return v
+
+    def sub(self, key: str) -> _Table:
+        self.used.add(key)
+        v = self.data.get(key, {})
+        if not isinstance(v, dict):
+            raise ScenarioError(self.src, f"'{self._name(key)}' must be a table")
+        return _Table(v, self.src, f"{self.prefix}{key}.")
+
+    def check_unknown(self, allowed_extra: tuple[str, ...] = ()) -> None:
+        extra = set(self.data) - self.used - set(allowed_extra)
+        if extra:
+            raise ScenarioError(
+                self.src, f"unknown key(s) {', '.join(self._name(k) for k in sorted(extra))}"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class Gains:
+    """Controller gains (paper Table I). Diagonals; SI after :meth:`attitude_si`."""
+
+    kp: NDArray[np.float64]  # 1/s
+    kd: NDArray[np.float64]  # N s/m
+    kr: NDArray[np.float64]  # as written in the file, see attitude_form
+    kw: NDArray[np.float64]
+    gamma: NDArray[np.float64]
+    l_do: NDArray[np.float64]  # 1/s
+    l_wso: NDArray[np.float64]  # dimensionless
+    attitude_form: str  # "cascade", "si" or "natural_frequency"
+    attitude_wn: NDArray[np.float64]  # rad/s, used by "natural_frequency"
+    attitude_damping: float  # used by "natural_frequency"
+
+    def attitude_si(self, inertia: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(K_R, K_w)`` of eq. (10) in N m/rad and N m s/rad.
+
+        ``cascade`` reads Table I as an angle loop ``K_R`` (1/s) feeding a rate loop ``K_w``
+        (1/s): in eq. (10) form ``K_R,SI = J K_w K_R`` and ``K_w,SI = J K_w`` (critically
+        damped at ``sqrt(K_R K_w)`` rad/s for the paper's values). ``si`` uses the numbers as
+        given.
+        """
+        if self.attitude_form == "si":
+            return self.kr.copy(), self.kw.copy()
+        if self.attitude_form == "natural_frequency":
+            wn = self.attitude_wn
+            return inertia * wn * wn, 2.0 * self.attitude_damping * inertia * wn
+        return inertia * self.kw * self.kr, inertia * self.kw
+
+
+@dataclasses.dataclass(frozen=True)
+class Vehicle:
+    """A quadrotor: mass, inertia, rotors, drag and gains. Units SI."""
+
+    name: str
+    description: str
+    mass: float  # kg
+    inertia: NDArray[np.float64]  # diagonal, kg m^2
+    arm_length: float  # m, centre to rotor
+    thrust_to_weight: float
+    motor_time_constant: float  # s, first-order lag of rotor speed
+    rotor_max_speed: float  # rad/s
+    torque_coefficient: float  # m, yaw torque per unit rotor thrust
+    drag_d: NDArray[np.float64]  # 1/s, mass-normalised D diagonal
+    drag_rotor_speed_dependent: bool
+    drag_quadratic: NDArray[np.float64]  # 1/m, body axes
+    gains: Gains
+    source: str
+
+    @property
+    def k_f(self) -> float:
+        """Rotor thrust coefficient, N s^2/rad^2, from the thrust-to-weight ratio."""
+        return self.thrust_to_weight * self.mass * G / (4.0 * self.rotor_max_speed**2)
+
+    @property
+    def hover_speed(self) -> float:
+        return math.sqrt(self.mass * G / (4.0 * self.k_f))
+
+    def allocation(self) -> NDArray[np.float64]:
+        """``[f, tau_x, tau_y, tau_z] = A @ T`` for rotor thrusts ``T`` (quad X, PX4 order)."""
+        a = self.arm_length / math.sqrt(2.0)
+        pos = np.array([[a, a], [-a, -a], [a, -a], [-a, a]])  # front-right, back-left, ...
+        spin = np.array([1.0, 1.0, -1.0, -1.0])
+        return np.vstack([np.ones(4), -pos[:, 1], pos[:, 0], spin * self.torque_coefficient])
+
+
+@dataclasses.dataclass(frozen=True)
+class Sensors:
+    """Feedback chain: motion capture over a radio link, velocity from it, IMU, attitude.
+
+    Defaults are the project's assumptions for an indoor mocap set-up like the paper's.
+    """
+
+    mocap_rate: float = 50.0  # Hz
+    mocap_latency: float = 0.02  # s, capture to controller (radio link)
+    pos_noise: float = 0.001  # m, std per axis
+    vel_filter_hz: float = 15.0  # first-order low-pass on the finite-difference velocity
+    att_noise: float = 0.003  # rad, std per axis of the onboard attitude estimate
+    gyro_noise: float = 0.005  # rad/s, std per sample
+    gyro_bias: float = 0.005  # rad/s, std of the per-flight constant bias
+    acc_noise: float = 0.05  # m/s^2, std per sample
+    acc_bias: float = 0.05  # m/s^2, std of the per-flight constant bias
+    # onboard position/velocity estimate: "complementary" (IMU-propagated, corrected by the
+    # delayed mocap against the estimate at capture time, as flight controllers do) or
+    # "differentiate" (position held, velocity = low-passed finite difference of mocap)
+    estimator: str = "complementary"
+    estimator_bandwidth_hz: float = 2.0  # complementary filter bandwidth
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A closed-loop experiment definition."""
+
+    id: str
+    title: str
+    vehicle: Vehicle
+    methods: tuple[str, ...]
+    duration: float  # s
+    metric_start: float  # s, RMSE is taken over [metric_start, duration]
+    runs: int
+    trajectory: dict[str, Any]
+    traj_table: NDArray[np.float64]  # (4, 2 + 3 MAX_TERMS)
+    wind: dict[str, Any]
+    wind_base: NDArray[np.float64]
+    wind_fans: NDArray[np.float64]
+    wind_gust_scale: float  # s, time scale of the gust spectrum
+    sensors: Sensors
+    physics_rate: float
+    attitude_rate: float
+    translation_rate: float
+    paper: dict[str, Any]
+    source: str
+    toml_text: str
+
+    def law_params(self, method: str) -> NDArray[np.float64]:
+        g = self.vehicle.gains
+        return law_params(self.vehicle.mass, g.kp, g.kd, self.vehicle.drag_d, g.gamma, g.l_do,
+                          g.l_wso)
+
+    def true_wind_summary(self) -> dict[str, Any]:
+        return dict(self.wind)
+
+
+def load_vehicle(name: str, src: str = "") -> Vehicle:
+    """Load ``datasets/vehicles/NAME.toml`` (or a path to a vehicle TOML)."""
+    p = Path(name)
+    if not (p.suffix == ".toml" and p.is_file()):
+        for d in _data_dirs("vehicles"):
+            if (d / f"{name}.toml").is_file():
+                p = d / f"{name}.toml"
+                break
+        else:
+            raise ScenarioError(src or name, f"unknown vehicle {name!r}")
+    data = _read_toml(p)
+    t = _Table(data, str(p))
+    drag = t.sub("drag")
+    gains = t.sub("gains")
+    ass = t.sub("assumed")
+    g = Gains(
+        kp=gains.vec("kp", positive=True),
+        kd=gains.vec("kd", positive=True),
+        kr=gains.vec("kr", positive=True),
+        kw=gains.vec("kw", positive=True),
+        gamma=gains.vec("gamma", nonneg=True),
+        l_do=gains.vec("l_do", nonneg=True),
+        l_wso=gains.vec("l_wso", nonneg=True),
+        attitude_form=gains.text("attitude_form", "cascade", ("cascade", "si", "natural_frequency")),
+        attitude_wn=gains.vec("attitude_natural_frequency", [0.0, 0.0, 0.0], nonneg=True),
+        attitude_damping=gains.num("attitude_damping", 1.0, positive=True),
+    )
+    gains.check_unknown()
+    if g.attitude_form == "natural_frequency" and np.any(g.attitude_wn <= 0):
+        raise ScenarioError(str(p), "'gains.attitude_natural_frequency' must be 3 positive numbers")
+    v = Vehicle(
+        name=t.text("name", p.stem),
+        description=t.text("description", ""),
+        mass=ass.num("mass", positive=True),
+        inertia=ass.vec("inertia", positive=True),
+        arm_length=ass.num("arm_length", positive=True),
+        thrust_to_weight=ass.num("thrust_to_weight", positive=True),
+        motor_time_constant=ass.num("motor_time_constant", positive=True),
+        rotor_max_speed=ass.num("rotor_max_speed", positive=True),
+        torque_coefficient=ass.num("torque_coefficient", positive=True),
+        drag_d=drag.vec("d", nonneg=True),
+        drag_rotor_speed_dependent=drag.flag("rotor_speed_dependent", False),
+        drag_quadratic=drag.vec("quadratic", [0.0, 0.0, 0.0], nonneg=True),
+        gains=g,
+        source=str(p),
+    )
+    for tab in (t, drag, ass):
+        tab.check_unknown(("notes",))
+    if v.thrust_to_weight <= 1.0:
+        raise ScenarioError(str(p), f"thrust_to_weight must exceed 1, got {v.thrust_to_weight}")
+    return v
+
+
+def _sines(terms: list[tuple[float, float, float]]) -> list[float]:
+    row = [0.0] * (2 + 3 * MAX_TERMS)
+    row[1] = float(len(terms))
+    for k, (a, w, ph) in enumerate(terms):
+        row[2 + 3 * k : 5 + 3 * k] = [a, w, ph]
+    return row
+
+
+def _trajectory(t: _Table) -> NDArray[np.float64]:
+    kind = t.text("kind", choices=("hover", "circle", "lemniscate"))
+    tab = np.zeros((4, 2 + 3 * MAX_TERMS))
+    if kind == "hover":
+        pos = t.vec("position")
+        tab[0, :] = _sines([])
+        tab[1, :] = _sines([])
+        tab[2, :] = _sines([])
+        tab[3, :] = _sines([])
+        tab[:3, 0] = pos
+        tab[3, 0] = t.num("yaw", 0.0)
+    elif kind == "circle":
+        r = t.num("radius", positive=True)
+        speed = t.num("speed", positive=True)
+        h = t.num("height", positive=True)
+        c = t.vec("center", [0.0, 0.0], n=2)
+        w = speed / r
+        # p_d = [r sin(w t), r cos(w t), -h] (DESIGN.md), cos = sin(. + pi/2)
+        tab[0, :] = _sines([(r, w, 0.0)])
+        tab[1, :] = _sines([(r, w, math.pi / 2)])
+        tab[2, :] = _sines([])
+        tab[3, :] = _sines([])
+        tab[0, 0], tab[1, 0], tab[2, 0] = c[0], c[1], -h
+        tab[3, 0] = t.num("yaw", 0.0)
+    else:  # lemniscate of Gerono with height and yaw excitation
+        ax = t.num("size_x", positive=True)
+        ay = t.num("size_y", positive=True)
+        period = t.num("period", positive=True)
+        h = t.num("height", positive=True)
+        dz = t.num("height_amplitude", 0.0, nonneg=True)
+        pz = t.num("height_period", period, positive=True)
+        yaw_amp = t.num("yaw_amplitude", 0.0, nonneg=True)
+        yaw_period = t.num("yaw_period", period, positive=True)
+        w = 2 * math.pi / period
+        tab[0, :] = _sines([(ax, w, 0.0)])
+        tab[1, :] = _sines([(ay / 2.0, 2 * w, 0.0)])
+        tab[2, :] = _sines([(dz, 2 * math.pi / pz, 0.0)] if dz > 0 else [])
+        tab[3, :] = _sines([(yaw_amp, 2 * math.pi / yaw_period, 0.0)] if yaw_amp > 0 else [])
+        tab[2, 0] = -h
+        tab[3, 0] = t.num("yaw", 0.0)
+    t.check_unknown(("notes",))
+    return tab
+
+
+def _wind(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    kind = t.text("kind", "none", ("none", "constant", "gusty", "fans"))
+    base = np.zeros(5)
+    fans = np.zeros((0, 10))
+    scale = t.num("gust_time_scale", 1.0, positive=True)
+    if kind in ("constant", "gusty"):
+        base[:3] = t.vec("velocity", [0.0, 0.0, 0.0])
+    if kind == "gusty":
+        base[3] = t.num("gust_std", nonneg=True)
+    if kind == "fans":
+        raw = t.data.get("fan", [])
+        t.used.add("fan")
+        if not isinstance(raw, list) or not raw:
+            raise ScenarioError(t.src, "wind kind 'fans' needs at least one [[wind.fan]] table")
+        rows = []
+        for i, fd in enumerate(raw):
+            ft = _Table(fd, t.src, f"wind.fan[{i}].")
+            pos = ft.vec("position")
+            direction = ft.vec("direction", [1.0, 0.0, 0.0])
+            nrm = float(np.linalg.norm(direction))
+            if nrm == 0:
+                raise ScenarioError(t.src, f"wind.fan[{i}].direction must not be zero")
+            rows.append([
+                *pos, *(direction / nrm),
+                ft.num("max_speed", positive=True),
+                ft.num("core_length", positive=True),
+                ft.num("radius", positive=True),
+                ft.num("spread", nonneg=True),
+            ])
+            ft.check_unknown(("notes",))
+        fans = np.asarray(rows, dtype=np.float64)
+        base[:3] = t.vec("velocity", [0.0, 0.0, 0.0])
+        base[3] = t.num("gust_std", 0.0, nonneg=True)
+        base[4] = t.num("turbulence", 0.0, nonneg=True)
+    t.check_unknown(("notes",))
+    return base, fans, scale
+
+
+def load_scenario(name: str) -> Scenario:
+    """Load a scenario by id (``test1``) or path; raises :class:`ScenarioError` on bad input."""
+    path = find_scenario(name)
+    text = path.read_text(encoding="utf-8")
+    data = _read_toml(path)
+    src = str(path)
+    t = _Table(data, src)
+    vehicle = load_vehicle(t.text("vehicle"), src)
+    if "drag" in data:  # per-scenario drag model overrides (e.g. rotor-speed-dependent drag)
+        dt_ = t.sub("drag")
+        vehicle = dataclasses.replace(
+            vehicle,
+            drag_d=dt_.vec("d", list(vehicle.drag_d), nonneg=True),
+            drag_rotor_speed_dependent=dt_.flag("rotor_speed_dependent",
+                                                vehicle.drag_rotor_speed_dependent),
+            drag_quadratic=dt_.vec("quadratic", list(vehicle.drag_quadratic), nonneg=True),
+        )
+        dt_.check_unknown(("notes",))
+    methods = data.get("methods", list(METHODS))
+    t.used.add("methods")
+    if not isinstance(methods, list) or not methods:
+        raise ScenarioError(src, "'methods' must be a non-empty list of method ids")
+    for m in methods:
+        if m not in METHODS:
+            raise ScenarioError(src, str(UnknownMethodError(str(m), METHODS)))
+    traj_t = t.sub("trajectory")
+    wind_t = t.sub("wind")
+    sens_t = t.sub("sensors")
+    rates_t = t.sub("rates")
+    defaults = Sensors()
+    sensors = Sensors(**{
+        f.name: (sens_t.text(f.name, defaults.estimator, ("complementary", "differentiate"))
+                 if f.name == "estimator" else sens_t.num(f.name, getattr(defaults, f.name), nonneg=True))
+        for f in dataclasses.fields(Sensors)
+    })
+    sens_t.check_unknown(("notes",))
+    if sensors.mocap_rate <= 0:
+        raise ScenarioError(src, "'sensors.mocap_rate' must be positive")
+    physics = rates_t.num("physics", 1000.0, positive=True)
+    attitude = rates_t.num("attitude", 1000.0, positive=True)
+    translation = rates_t.num("translation", 100.0, positive=True)
+    rates_t.check_unknown(("notes",))
+    for label, r in (("attitude", attitude), ("translation", translation),
+                     ("sensors.mocap_rate", sensors.mocap_rate)):
+        ratio = physics / r
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ScenarioError(src, f"'{label}' rate {r} Hz must divide the physics rate {physics} Hz")
+    traj = _trajectory(traj_t)
+    base, fans, scale = _wind(wind_t)
+    paper = data.get("paper", {})
+    t.used.add("paper")
+    duration = t.num("duration", 30.0, positive=True)
+    metric_start = t.num("metric_start", 0.0, nonneg=True)
+    if metric_start >= duration:
+        raise ScenarioError(src, f"'metric_start' {metric_start} must be below 'duration' {duration}")
+    sc = Scenario(
+        id=t.text("id", path.stem),
+        title=t.text("title", path.stem),
+        vehicle=vehicle,
+        methods=tuple(methods),
+        duration=duration,
+        metric_start=metric_start,
+        runs=int(t.num("runs", 3.0, positive=True)),
+        trajectory=dict(traj_t.data),
+        traj_table=traj,
+        wind=dict(wind_t.data) if wind_t.data else {"kind": "none"},
+        wind_base=base,
+        wind_fans=fans,
+        wind_gust_scale=scale,
+        sensors=sensors,
+        physics_rate=physics,
+        attitude_rate=attitude,
+        translation_rate=translation,
+        paper=paper if isinstance(paper, dict) else {},
+        source=src,
+        toml_text=text,
+    )
+    t.check_unknown(("notes", "description"))
+    return sc

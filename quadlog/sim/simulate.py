@@ -1,0 +1,197 @@
+"""Run scenarios: build the kernel's arrays from a :class:`Scenario`, fly, return FlightLogs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from importlib import metadata as _md
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.core.laws import ADAPTIVE, DO, DU_DO, METHODS, WSO, method_id
+from quadlog.errors import ScenarioError, UnknownMethodError
+from quadlog.model.flightlog import FlightLog, LogMeta
+from quadlog.sim.engine import LOG_COLUMNS, run_closed_loop
+from quadlog.core.random import rng_state
+from quadlog.sim.scenario import Scenario
+
+__all__ = ["SimRun", "rmse", "simulate", "software_version"]
+
+
+def software_version() -> str:
+    try:
+        return _md.version("quadlog")
+    except _md.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        return "0+unknown"
+
+
+_EST_NAMES: dict[int, tuple[str, str, str]] = {
+    ADAPTIVE: ("d_hat_1", "d_hat_2", "d_hat_3"),
+    DO: ("dist_hat_x", "dist_hat_y", "dist_hat_z"),
+    DU_DO: ("dist_hat_x", "dist_hat_y", "dist_hat_z"),
+    WSO: ("v_w_hat_x", "v_w_hat_y", "v_w_hat_z"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class SimRun:
+    """One closed-loop flight: the log plus the figures a summary needs."""
+
+    scenario: str
+    method: str
+    seed: int
+    log: FlightLog
+    rmse: float  # m, 3-D position error of the true position over the metric window
+    metric_start: float
+    diverged: bool
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "scenario": self.scenario,
+            "method": self.method,
+            "seed": self.seed,
+            "duration_s": self.log.duration,
+            "n_samples": len(self.log),
+            "rmse_m": self.rmse,
+            "metric_window_s": [self.metric_start, self.log.duration],
+            "diverged": self.diverged,
+        }
+        lg = self.log
+        win = lg.t >= self.metric_start
+        if "v_w_hat_x" in lg:
+            last = lg.t >= lg.t[-1] - 5.0
+            out["v_w_hat_mean_last5s"] = [float(np.mean(lg[f"v_w_hat_{a}"][last])) for a in "xyz"]
+            out["wind_true_mean_last5s"] = [float(np.mean(lg[f"wind_{a}"][last])) for a in "xyz"]
+        if "d_hat_1" in lg:
+            out["d_hat_final"] = [float(lg[f"d_hat_{i}"][-1]) for i in (1, 2, 3)]
+        out["max_position_error_m"] = float(np.max(_err_norm(lg)[win])) if win.any() else None
+        return out
+
+
+def _err_norm(lg: FlightLog) -> NDArray[np.float64]:
+    e = lg.vec("p_true") - lg.vec("p_d")
+    return np.sqrt(np.sum(e * e, axis=1))
+
+
+def rmse(log: FlightLog, start: float = 0.0, *, truth: bool = True) -> float:
+    """The paper's eq. (28): RMS of the 3-D position error norm over ``t >= start``.
+
+    Uses the true position when the log has it (``truth=True``), else the logged position.
+    """
+    p = log.vec("p_true") if truth and "p_true_x" in log else log.p
+    e = p - log.vec("p_d")
+    sel = log.t >= start
+    if not sel.any():
+        msg = f"no samples at or after t = {start} s (log ends at {log.t[-1]:.3f} s)"
+        raise ScenarioError("metric window", msg)
+    return float(np.sqrt(np.mean(np.sum(e[sel] ** 2, axis=1))))
+
+
+def _vehicle_array(sc: Scenario) -> NDArray[np.float64]:
+    v = sc.vehicle
+    return np.array([
+        v.mass, *v.inertia, v.k_f, v.torque_coefficient, v.motor_time_constant,
+        0.1 * v.rotor_max_speed, v.rotor_max_speed, 1.0 if v.drag_rotor_speed_dependent else 0.0,
+        *v.drag_d, *v.drag_quadratic, v.hover_speed,
+    ])
+
+
+def _sensor_array(sc: Scenario) -> NDArray[np.float64]:
+    s = sc.sensors
+    dt = 1.0 / sc.physics_rate
+    mocap_div = round(sc.physics_rate / s.mocap_rate)
+    lat = round(s.mocap_latency / dt)
+    alpha = 1.0 - math.exp(-2.0 * math.pi * s.vel_filter_hz * mocap_div * dt) if s.vel_filter_hz > 0 else 1.0
+    # complementary filter gains per mocap update: second order, damping 0.7, bandwidth w
+    w = 2.0 * math.pi * s.estimator_bandwidth_hz
+    md = mocap_div * dt
+    gain_p = min(2.0 * 0.7 * w * md, 1.0)
+    gain_v = w * w * md
+    mode = 1.0 if s.estimator == "complementary" else 0.0
+    return np.array([mocap_div, lat, s.pos_noise, alpha, s.att_noise, s.gyro_noise, s.gyro_bias,
+                     s.acc_noise, s.acc_bias, mode, gain_p, gain_v], dtype=np.float64)
+
+
+def simulate(
+    sc: Scenario,
+    method: str,
+    seed: int = 0,
+    duration: float | None = None,
+) -> SimRun:
+    """Fly ``method`` through scenario ``sc`` with noise seed ``seed``.
+
+    Raises :class:`UnknownMethodError` for a method id that is not one of the seven.
+    """
+    if method not in METHODS:
+        raise UnknownMethodError(method, METHODS)
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ScenarioError("--duration", f"must be a positive number of seconds, got {duration}")
+    if seed < 0:
+        raise ScenarioError("--seed", f"must be >= 0, got {seed}")
+    mid = method_id(method)
+    dur = sc.duration if duration is None else float(duration)
+    veh = sc.vehicle
+    prm = sc.law_params(method)
+    k_r, k_w = veh.gains.attitude_si(veh.inertia)
+    alloc = veh.allocation()
+    dt = 1.0 / sc.physics_rate
+    n_steps = round(dur * sc.physics_rate)
+    att_div = round(sc.physics_rate / sc.attitude_rate)
+    ctrl_div = round(sc.physics_rate / sc.translation_rate)
+    est0 = np.zeros(3)
+    raw = run_closed_loop(
+        mid, prm, _vehicle_array(sc), alloc, np.linalg.inv(alloc), k_r, k_w, _sensor_array(sc),
+        sc.traj_table, sc.wind_base, sc.wind_fans, sc.wind_gust_scale, dt, n_steps, att_div,
+        ctrl_div, est0, rng_state(seed),
+    )
+    expected = (n_steps + ctrl_div - 1) // ctrl_div
+    diverged = raw.shape[0] < expected or not np.all(np.isfinite(raw))
+    if diverged:
+        good = np.all(np.isfinite(raw), axis=1)
+        raw = raw[: int(np.argmin(good)) if not good.all() else raw.shape[0]]
+    cols: dict[str, NDArray[np.float64]] = {}
+    for i, name in enumerate(LOG_COLUMNS):
+        if name.startswith("est_"):
+            names = _EST_NAMES.get(mid)
+            if names is not None:
+                cols[names[int(name[-1]) - 1]] = raw[:, i]
+            continue
+        if name.startswith("obs_") and mid not in _EST_NAMES:
+            continue
+        cols[name] = raw[:, i]
+    meta = LogMeta(
+        vehicle=veh.name,
+        mass=veh.mass,
+        method=method,
+        scenario=sc.id,
+        seed=int(seed),
+        true_d=[float(x) for x in veh.drag_d],
+        true_wind=sc.true_wind_summary(),
+        start_time_ns=0,
+        extra={
+            "source": "quadlog-sim",
+            "software": f"quadlog {software_version()}",
+            "frames": "NED/FRD",
+            "scenario_title": sc.title,
+            "scenario_toml": sc.toml_text,
+            "metric_start": sc.metric_start,
+            "rates_hz": {"physics": sc.physics_rate, "attitude": sc.attitude_rate,
+                         "translation": sc.translation_rate, "log": sc.translation_rate,
+                         "mocap": sc.sensors.mocap_rate},
+            "sensors": dataclasses.asdict(sc.sensors),
+            "drag_rotor_speed_dependent": veh.drag_rotor_speed_dependent,
+            "drag_quadratic": [float(x) for x in veh.drag_quadratic],
+            "gains": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                      for k, v in dataclasses.asdict(veh.gains).items()},
+            "logged_state": "onboard estimate (mocap position, filtered velocity, noisy attitude); "
+                            "ground truth in p_true_*, v_true_*, q_true_*",
+            "diverged": diverged,
+        },
+    )
+    log = FlightLog(cols, meta, source=f"sim:{sc.id}:{method}:{seed}")
+    err = rmse(log, sc.metric_start) if log.t[-1] >= sc.metric_start else float("inf")
+    if diverged:
+        err = float("inf")
+    return SimRun(sc.id, method, int(seed), log, err, sc.metric_start, diverged)
