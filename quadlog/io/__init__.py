@@ -1,0 +1,89 @@
+"""Readers and writers of the project's own log formats.
+
+- :func:`write_log` / :func:`read_log` pick the format from the suffix (and, when reading, the
+  content): ``.mcap`` (ROS 2, ENU/FLU, with the exact NED table attached), ``.bag`` (ROS 1),
+  ``.parquet`` and ``.csv`` (exact FlightLog round trips, metadata included).
+- :func:`describe` summarises a file (format, topics, counts, duration, columns, metadata).
+- Every writer goes through :func:`atomic_output`: nothing half-written is left behind.
+
+Errors: :class:`~quadlog.errors.OutputError` for paths that cannot be written,
+:class:`LogReadError` for files that cannot be read, and
+:class:`~quadlog.errors.LogValidationError` for content that is not a valid FlightLog.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from quadlog.errors import OutputError
+from quadlog.io.atomic import atomic_output
+from quadlog.io.detect import FORMAT_SUFFIXES, LogFormat, detect_format
+from quadlog.io.errors import LogReadError
+from quadlog.io.info import describe
+from quadlog.io.ros import flightlog_from_ros_topics, read_quadlog_ros, write_bag, write_mcap
+from quadlog.io.tabular import read_csv, read_parquet, write_csv, write_parquet
+from quadlog.model.flightlog import FlightLog
+
+__all__ = [
+    "FORMAT_SUFFIXES",
+    "LogFormat",
+    "LogReadError",
+    "atomic_output",
+    "describe",
+    "detect_format",
+    "flightlog_from_ros_topics",
+    "read_csv",
+    "read_log",
+    "read_parquet",
+    "read_quadlog_ros",
+    "write_bag",
+    "write_csv",
+    "write_log",
+    "write_mcap",
+    "write_parquet",
+]
+
+_WRITERS = {
+    "mcap": write_mcap,
+    "ros1bag": write_bag,
+    "parquet": write_parquet,
+    "csv": write_csv,
+}
+
+
+def write_log(log: FlightLog, path: str | os.PathLike[str]) -> None:
+    """Write ``log`` in the format its suffix names: ``.mcap``, ``.bag``, ``.parquet``, ``.csv``.
+
+    Raises
+    ------
+    OutputError
+        Unknown suffix, or the path cannot be written.
+    """
+    suffix = Path(path).suffix
+    fmt = FORMAT_SUFFIXES.get(suffix.lower())
+    if fmt is None:
+        reason = f"unknown output format {suffix!r}" if suffix else "no format suffix"
+        raise OutputError(str(path), f"{reason}; use .mcap, .bag, .parquet or .csv")
+    _WRITERS[fmt](log, path)
+
+
+def read_log(path: str | os.PathLike[str]) -> FlightLog:
+    """Read a log written by quadlog (Parquet, CSV, MCAP or ROS 1 bag) back into a FlightLog.
+
+    The format is detected from the content (magic bytes; text means CSV) and checked against
+    the suffix. Parquet, CSV and MCAP come back exactly; bags are rebuilt from their topics.
+
+    Raises
+    ------
+    LogReadError
+        Missing, empty, truncated, foreign or unknown content.
+    LogValidationError
+        The content does not make a valid FlightLog.
+    """
+    fmt = detect_format(path)
+    if fmt == "parquet":
+        return read_parquet(path)
+    if fmt == "csv":
+        return read_csv(path)
+    return read_quadlog_ros(path)

@@ -183,6 +183,8 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
             raise
         except ros.read_errors() as err:
             what = "MCAP file" if fmt == "mcap" else "ROS 1 bag"
-            raise LogReadError(str(path), f"corrupt or truncated {what} ({ros.first_line(err)})") from err
+            raise LogReadError(
+                str(path), f"corrupt or truncated {what} ({ros.first_line(err)})"
+            ) from err
     json.dumps(out)  # fail here, not in the caller, if something is not serialisable
     return out

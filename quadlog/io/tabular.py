@@ -22,7 +22,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from quadlog.errors import LogValidationError
+from quadlog.errors import LogValidationError, OutputError
 from quadlog.io.atomic import atomic_output
 from quadlog.io.errors import LogReadError
 from quadlog.model.flightlog import FlightLog, LogMeta
@@ -170,7 +170,7 @@ def write_csv(log: FlightLog, path: str | os.PathLike[str]) -> None:
     names = log.columns
     for name in names:
         if any(ch in name for ch in ',"\r\n') or name.startswith("#"):
-            raise LogValidationError(name, None, "column name cannot be written to CSV")
+            raise OutputError(str(path), f"column name {name!r} cannot be written to CSV")
     cols = [list(map(repr, log[name].tolist())) for name in names]
     with atomic_output(path) as tmp, tmp.open("w", encoding="utf-8", newline="\n") as fh:
         fh.write(CSV_META_PREFIX + log.meta.to_json() + "\n")

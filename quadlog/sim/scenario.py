@@ -256,6 +256,7 @@ class Scenario:
     title: str
     vehicle: Vehicle
     methods: tuple[str, ...]
+    proposed: str  # the method the scenario showcases (default for `quadlog sim`)
     duration: float  # s
     metric_start: float  # s, RMSE is taken over [metric_start, duration]
     runs: int
@@ -485,6 +486,7 @@ def load_scenario(name: str) -> Scenario:
         title=t.text("title", path.stem),
         vehicle=vehicle,
         methods=tuple(methods),
+        proposed=t.text("proposed", str(methods[0]), tuple(METHODS)),
         duration=duration,
         metric_start=metric_start,
         runs=int(t.num("runs", 3.0, positive=True)),

@@ -1,0 +1,250 @@
+"""The ``quadlog`` command line: thin wrappers over the library, one error policy.
+
+Exit codes: 0 success, 2 bad input or usage (one line naming the file, topic or value), 1 an
+unexpected internal error. With ``--json`` a command prints exactly one JSON object on stdout;
+progress and messages go to stderr.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from quadlog.errors import QuadlogError
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="quadlog",
+    help="Quadrotor flight logs: rotor drag, wind and drag-aware tracking controllers.\n\n"
+    "Example: quadlog sim test1 -o flight.mcap --method drag_utilization",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+err_console = Console(stderr=True)
+
+T = TypeVar("T")
+
+
+class _BadInput(Exception):
+    """Raised inside commands to exit with code 2 after printing one line."""
+
+
+def _fail(msg: str) -> None:
+    err_console.print(f"[bold red]quadlog: error:[/] {msg}", highlight=False, soft_wrap=True)
+
+
+def _run(fn: Callable[[], T]) -> T:
+    """Run a command body under the project's error policy."""
+    try:
+        return fn()
+    except QuadlogError as err:
+        _fail(str(err))
+        raise typer.Exit(2) from None
+    except KeyboardInterrupt:
+        _fail("interrupted")
+        raise typer.Exit(130) from None
+    except typer.Exit:
+        raise
+    except Exception as err:  # noqa: BLE001 - the last line of defence
+        if os.environ.get("QUADLOG_DEBUG"):
+            traceback.print_exc()
+        _fail(f"internal error: {type(err).__name__}: {err} (set QUADLOG_DEBUG=1 for a traceback)")
+        raise typer.Exit(1) from None
+
+
+def _emit_json(obj: Any) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.floating | np.integer):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    msg = f"not JSON serialisable: {type(o).__name__}"
+    raise TypeError(msg)
+
+
+def _finite_or_none(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+@app.command()
+def sim(
+    scenario: Annotated[str, typer.Argument(help="Scenario id (test1..test5, hover, excitation, ...) or a TOML file.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Output log; the suffix picks the format: .mcap (ROS 2), .bag (ROS 1), .parquet, .csv.")],
+    method: Annotated[str | None, typer.Option("--method", "-m", help="Tracking method (default: the scenario's proposed method).")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Noise seed.")] = 0,
+    duration: Annotated[float | None, typer.Option("--duration", help="Flight time in seconds (default: the scenario's).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON summary on stdout.")] = False,
+) -> None:
+    """Fly a closed-loop simulation and write its log.
+
+    Example: quadlog sim test3 -o wind.mcap --method wso --seed 1
+    """
+
+    def body() -> None:
+        from quadlog.io import write_log
+        from quadlog.io.atomic import check_output_path
+        from quadlog.sim import load_scenario, simulate
+
+        check_output_path(output)
+        sc = load_scenario(scenario)
+        m = method or sc.proposed
+        run = simulate(sc, m, seed=seed, duration=duration)
+        write_log(run.log, output)
+        summary = run.summary()
+        summary["rmse_m"] = _finite_or_none(run.rmse)
+        summary["output"] = str(output)
+        summary["title"] = sc.title
+        if as_json:
+            _emit_json(summary)
+            return
+        t = Table(title=sc.title, show_header=False)
+        t.add_row("method", m)
+        t.add_row("seed", str(seed))
+        t.add_row("duration", f"{run.log.duration:.2f} s ({len(run.log)} samples at {sc.translation_rate:g} Hz)")
+        if run.diverged:
+            t.add_row("result", "[red]diverged[/]")
+        else:
+            t.add_row("RMSE (eq. 28)", f"{run.rmse:.4f} m over t >= {sc.metric_start:g} s")
+        if "v_w_hat_mean_last5s" in summary:
+            e = summary["v_w_hat_mean_last5s"]
+            w = summary["wind_true_mean_last5s"]
+            t.add_row("wind estimate (last 5 s)", f"[{e[0]:.2f}, {e[1]:.2f}, {e[2]:.2f}] m/s")
+            t.add_row("true wind (last 5 s)", f"[{w[0]:.2f}, {w[1]:.2f}, {w[2]:.2f}] m/s")
+            zero = [i for i, d in enumerate(sc.vehicle.drag_d) if d == 0.0]
+            if zero:
+                axes = ", ".join("xyz"[i] for i in zero)
+                t.add_row("note", f"body {axes}: d = 0, wind along it is unobservable")
+        if "d_hat_final" in summary:
+            d = summary["d_hat_final"]
+            t.add_row("d_hat (final)", f"[{d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}] 1/s")
+        t.add_row("log", str(output))
+        err_console.print(t)
+
+    _run(body)
+
+
+@app.command()
+def info(
+    log: Annotated[Path, typer.Argument(help="A log file written by quadlog (.mcap, .bag, .parquet, .csv).")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")] = False,
+) -> None:
+    """Describe a log: format, topics, counts, duration and the FlightLog columns it fills.
+
+    Example: quadlog info flight.mcap --json
+    """
+
+    def body() -> None:
+        from quadlog.io import describe
+
+        d = describe(log)
+        if as_json:
+            _emit_json(d)
+            return
+        t = Table(title=str(log), show_header=False)
+        for key in ("format", "profile", "duration_s", "n_samples", "size_bytes", "sha256"):
+            t.add_row(key, str(d.get(key)))
+        err_console.print(t)
+        if d.get("topics"):
+            tt = Table("topic", "type", "count")
+            for tp in d["topics"]:
+                tt.add_row(str(tp["topic"]), str(tp["type"]), str(tp["count"]))
+            err_console.print(tt)
+        err_console.print("columns: " + ", ".join(d.get("columns", [])), soft_wrap=True)
+
+    _run(body)
+
+
+@app.command()
+def demo(
+    output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the study's results.")] = Path("quadlog-demo"),
+    seeds: Annotated[int, typer.Option("--seeds", help="Runs per method (the paper: 3, median kept).")] = 3,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")] = False,
+) -> None:
+    """Reproduce the paper's study in simulation: Tests #1-#4 with every method, Test #5 wind.
+
+    Example: quadlog demo -o quadlog-demo
+    """
+
+    def body() -> None:
+        from rich.progress import Progress
+
+        from quadlog.io.atomic import atomic_output
+        from quadlog.sim.study import paper_tests, wind_estimate_study
+
+        if seeds < 1:
+            raise _BadValue("--seeds", f"must be at least 1, got {seeds}")
+        if output.exists() and not output.is_dir():
+            raise _BadValue(str(output), "exists and is not a directory")
+        try:
+            output.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise _BadValue(str(output), f"cannot create directory: {err.strerror}") from None
+        with Progress(console=err_console, transient=True) as prog:
+            task = prog.add_task("simulating", total=None)
+            results = paper_tests(seeds=range(seeds), progress=lambda s: prog.update(task, description=s))
+            prog.update(task, description="test5 wind estimate (10 runs)")
+            wind = wind_estimate_study()
+        rows = [r.to_dict() for r in results]
+        doc = {"tests": rows, "test5": wind.to_dict(), "seeds": seeds}
+        target = output / "summary.json"
+        with atomic_output(target) as tmp:
+            tmp.write_text(json.dumps(doc, indent=2) + "\n")
+        if as_json:
+            _emit_json(doc)
+            return
+        t = Table("test", "method", "RMSE sim (m)", "RMSE paper (m)")
+        for r in results:
+            paper = f"{r.paper_rmse:.4f}" if r.paper_rmse is not None else "-"
+            t.add_row(r.scenario, r.method, f"{r.rmse:.4f}", paper)
+        err_console.print(t)
+        w = wind.to_dict()
+        err_console.print(
+            f"Test #5 WSO wind estimate: {w['estimate_mean_m_s'][0]:.2f} m/s along x "
+            f"(truth {w['truth_mean_m_s'][0]:.2f}), std over {w['runs']} runs "
+            f"{w['estimate_std_m_s'][0]:.2f} m/s; paper: std < 0.3 m/s, error about 40 %."
+        )
+        err_console.print(f"Results written to {target}")
+
+    _run(body)
+
+
+class _BadValue(QuadlogError, ValueError):
+    def __init__(self, what: str, reason: str) -> None:
+        self.what = what
+        self.reason = reason
+        super().__init__(what, reason)
+
+    def __str__(self) -> str:
+        return f"{self.what}: {self.reason}"
+
+
+def main() -> None:
+    """Entry point of the ``quadlog`` script."""
+    try:
+        app(standalone_mode=True)
+    except SystemExit:
+        raise
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
