@@ -38,10 +38,6 @@ err_console = Console(stderr=True)
 T = TypeVar("T")
 
 
-class _BadInput(Exception):
-    """Raised inside commands to exit with code 2 after printing one line."""
-
-
 def _fail(msg: str) -> None:
     err_console.print(f"[bold red]quadlog: error:[/] {msg}", highlight=False, soft_wrap=True)
 
@@ -58,7 +54,7 @@ def _run(fn: Callable[[], T]) -> T:
         raise typer.Exit(130) from None
     except typer.Exit:
         raise
-    except Exception as err:  # noqa: BLE001 - the last line of defence
+    except Exception as err:
         if os.environ.get("QUADLOG_DEBUG"):
             traceback.print_exc()
         _fail(f"internal error: {type(err).__name__}: {err} (set QUADLOG_DEBUG=1 for a traceback)")
@@ -88,12 +84,33 @@ def _finite_or_none(x: float) -> float | None:
 
 @app.command()
 def sim(
-    scenario: Annotated[str, typer.Argument(help="Scenario id (test1..test5, hover, excitation, ...) or a TOML file.")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Output log; the suffix picks the format: .mcap (ROS 2), .bag (ROS 1), .parquet, .csv.")],
-    method: Annotated[str | None, typer.Option("--method", "-m", help="Tracking method (default: the scenario's proposed method).")] = None,
+    scenario: Annotated[
+        str,
+        typer.Argument(help="Scenario id (test1..test5, hover, excitation, ...) or a TOML file."),
+    ],
+    output: Annotated[
+        Path,
+        typer.Option(
+            "-o",
+            "--output",
+            help="Output log; the suffix picks the format: .mcap (ROS 2), .bag (ROS 1), "
+            ".parquet, .csv.",
+        ),
+    ],
+    method: Annotated[
+        str | None,
+        typer.Option(
+            "--method", "-m", help="Tracking method (default: the scenario's proposed method)."
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Noise seed.")] = 0,
-    duration: Annotated[float | None, typer.Option("--duration", help="Flight time in seconds (default: the scenario's).")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON summary on stdout.")] = False,
+    duration: Annotated[
+        float | None,
+        typer.Option("--duration", help="Flight time in seconds (default: the scenario's)."),
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON summary on stdout.")
+    ] = False,
 ) -> None:
     """Fly a closed-loop simulation and write its log.
 
@@ -120,7 +137,10 @@ def sim(
         t = Table(title=sc.title, show_header=False)
         t.add_row("method", m)
         t.add_row("seed", str(seed))
-        t.add_row("duration", f"{run.log.duration:.2f} s ({len(run.log)} samples at {sc.translation_rate:g} Hz)")
+        t.add_row(
+            "duration",
+            f"{run.log.duration:.2f} s ({len(run.log)} samples at {sc.translation_rate:g} Hz)",
+        )
         if run.diverged:
             t.add_row("result", "[red]diverged[/]")
         else:
@@ -145,8 +165,12 @@ def sim(
 
 @app.command()
 def info(
-    log: Annotated[Path, typer.Argument(help="A log file written by quadlog (.mcap, .bag, .parquet, .csv).")],
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")] = False,
+    log: Annotated[
+        Path, typer.Argument(help="A log file written by quadlog (.mcap, .bag, .parquet, .csv).")
+    ],
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
 ) -> None:
     """Describe a log: format, topics, counts, duration and the FlightLog columns it fills.
 
@@ -176,9 +200,15 @@ def info(
 
 @app.command()
 def demo(
-    output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the study's results.")] = Path("quadlog-demo"),
-    seeds: Annotated[int, typer.Option("--seeds", help="Runs per method (the paper: 3, median kept).")] = 3,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")] = False,
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Directory for the study's results.")
+    ] = Path("quadlog-demo"),
+    seeds: Annotated[
+        int, typer.Option("--seeds", help="Runs per method (the paper: 3, median kept).")
+    ] = 3,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
 ) -> None:
     """Reproduce the paper's study in simulation: Tests #1-#4 with every method, Test #5 wind.
 
@@ -192,16 +222,18 @@ def demo(
         from quadlog.sim.study import paper_tests, wind_estimate_study
 
         if seeds < 1:
-            raise _BadValue("--seeds", f"must be at least 1, got {seeds}")
+            raise _BadValueError("--seeds", f"must be at least 1, got {seeds}")
         if output.exists() and not output.is_dir():
-            raise _BadValue(str(output), "exists and is not a directory")
+            raise _BadValueError(str(output), "exists and is not a directory")
         try:
             output.mkdir(parents=True, exist_ok=True)
         except OSError as err:
-            raise _BadValue(str(output), f"cannot create directory: {err.strerror}") from None
+            raise _BadValueError(str(output), f"cannot create directory: {err.strerror}") from None
         with Progress(console=err_console, transient=True) as prog:
             task = prog.add_task("simulating", total=None)
-            results = paper_tests(seeds=range(seeds), progress=lambda s: prog.update(task, description=s))
+            results = paper_tests(
+                seeds=range(seeds), progress=lambda s: prog.update(task, description=s)
+            )
             prog.update(task, description="test5 wind estimate (10 runs)")
             wind = wind_estimate_study()
         rows = [r.to_dict() for r in results]
@@ -228,7 +260,7 @@ def demo(
     _run(body)
 
 
-class _BadValue(QuadlogError, ValueError):
+class _BadValueError(QuadlogError, ValueError):
     def __init__(self, what: str, reason: str) -> None:
         self.what = what
         self.reason = reason

@@ -23,9 +23,9 @@ from numpy.typing import NDArray
 __all__ = [
     "B_FLU_FRD",
     "E3",
-    "G",
     "NS_PER_S",
     "T_ENU_NED",
+    "G",
     "enu_to_ned",
     "flu_to_frd",
     "frd_to_flu",

@@ -61,13 +61,13 @@ def _next(state: NDArray[np.uint64]) -> np.uint64:
     x ^= x << np.uint64(25)
     x ^= x >> np.uint64(27)
     state[0] = x
-    return x * np.uint64(0x2545F4914F6CDD1D)
+    return np.uint64(x * np.uint64(0x2545F4914F6CDD1D))
 
 
 @jit
 def uniform01(state: NDArray[np.uint64]) -> float:
     """Uniform on the open interval (0, 1)."""
-    return ((_next(state) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+    return float(((_next(state) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0))
 
 
 @jit
@@ -87,10 +87,10 @@ def std_normal(state: NDArray[np.uint64]) -> float:
     hz = _int32(state)
     iz = hz & 127
     if abs(hz) < kn[iz]:
-        return hz * wn[iz]
+        return float(hz * wn[iz])
     r = 3.442620
     while True:
-        x = hz * wn[iz]
+        x = float(hz * wn[iz])
         if iz == 0:
             while True:
                 x = -math.log(uniform01(state)) * 0.2904764
@@ -103,4 +103,4 @@ def std_normal(state: NDArray[np.uint64]) -> float:
         hz = _int32(state)
         iz = hz & 127
         if abs(hz) < kn[iz]:
-            return hz * wn[iz]
+            return float(hz * wn[iz])

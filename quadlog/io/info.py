@@ -10,7 +10,7 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
-from quadlog.errors import QuadlogError
+from quadlog.errors import LogValidationError, QuadlogError
 from quadlog.io import ros
 from quadlog.io.detect import detect_format
 from quadlog.io.errors import LogReadError
@@ -154,7 +154,8 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
     Raises
     ------
     LogReadError
-        Missing, empty, truncated, or not a log (one line naming the file).
+        Missing, empty, truncated, or not a log (one line naming the file); a table that is
+        not a valid FlightLog is reported as a LogReadError too.
     """
     p = Path(path)
     fmt = detect_format(p)
@@ -172,7 +173,12 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
         "meta": None,
     }
     if fmt in {"parquet", "csv"}:
-        _describe_table(p, fmt, out)
+        try:
+            _describe_table(p, fmt, out)
+        except LogValidationError as err:
+            at = f" at sample {err.index}" if err.index is not None else ""
+            reason = f"not a valid flight log: column {err.column!r}{at}: {err.reason}"
+            raise LogReadError(str(path), reason) from err
     else:
         try:
             if fmt == "mcap":

@@ -166,7 +166,9 @@ class FlightLog:
                 raise LogValidationError(name, None, msg, src)
             bad = np.flatnonzero(~np.isfinite(arr))
             if bad.size:
-                raise LogValidationError(name, int(bad[0]), f"value {arr[bad[0]]} is not finite", src)
+                raise LogValidationError(
+                    name, int(bad[0]), f"value {arr[bad[0]]} is not finite", src
+                )
         t = self._cols["t"]
         step = np.diff(t)
         bad = np.flatnonzero(step <= 0.0)

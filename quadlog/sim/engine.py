@@ -30,8 +30,8 @@ from quadlog.conventions import G
 from quadlog.core._jit import jit
 from quadlog.core.attitude import attitude_torque, force_to_attitude
 from quadlog.core.laws import desired_force, observer_update
-from quadlog.core.rotations import quat_to_rot9, rot9_to_quat
 from quadlog.core.random import std_normal
+from quadlog.core.rotations import quat_to_rot9, rot9_to_quat
 from quadlog.sim.fields import reference, wind_at
 
 __all__ = ["LOG_COLUMNS", "N_STATE", "VEH_LAYOUT", "run_closed_loop"]
@@ -39,35 +39,95 @@ __all__ = ["LOG_COLUMNS", "N_STATE", "VEH_LAYOUT", "run_closed_loop"]
 N_STATE = 17  # p(3) v(3) q(4) w(3) rotor speeds(4)
 
 VEH_LAYOUT = (
-    "mass", "jx", "jy", "jz", "k_f", "torque_coefficient", "motor_tau", "w_min", "w_max",
-    "rotor_dependent", "d1", "d2", "d3", "c1", "c2", "c3", "w_hover",
+    "mass",
+    "jx",
+    "jy",
+    "jz",
+    "k_f",
+    "torque_coefficient",
+    "motor_tau",
+    "w_min",
+    "w_max",
+    "rotor_dependent",
+    "d1",
+    "d2",
+    "d3",
+    "c1",
+    "c2",
+    "c3",
+    "w_hover",
 )
 
 SENS_LAYOUT = (
-    "mocap_div", "latency_steps", "pos_noise", "vel_alpha", "att_noise", "gyro_noise",
-    "gyro_bias", "acc_noise", "acc_bias", "estimator", "gain_p", "gain_v",
+    "mocap_div",
+    "latency_steps",
+    "pos_noise",
+    "vel_alpha",
+    "att_noise",
+    "gyro_noise",
+    "gyro_bias",
+    "acc_noise",
+    "acc_bias",
+    "estimator",
+    "gain_p",
+    "gain_v",
 )
 
 LOG_COLUMNS: tuple[str, ...] = (
     "t",
-    "p_x", "p_y", "p_z",
-    "v_x", "v_y", "v_z",
-    "q_w", "q_x", "q_y", "q_z",
-    "omega_x", "omega_y", "omega_z",
-    "acc_x", "acc_y", "acc_z",
+    "p_x",
+    "p_y",
+    "p_z",
+    "v_x",
+    "v_y",
+    "v_z",
+    "q_w",
+    "q_x",
+    "q_y",
+    "q_z",
+    "omega_x",
+    "omega_y",
+    "omega_z",
+    "acc_x",
+    "acc_y",
+    "acc_z",
     "thrust",
-    "rotor_speed_1", "rotor_speed_2", "rotor_speed_3", "rotor_speed_4",
-    "p_d_x", "p_d_y", "p_d_z",
-    "v_d_x", "v_d_y", "v_d_z",
-    "a_d_x", "a_d_y", "a_d_z",
+    "rotor_speed_1",
+    "rotor_speed_2",
+    "rotor_speed_3",
+    "rotor_speed_4",
+    "p_d_x",
+    "p_d_y",
+    "p_d_z",
+    "v_d_x",
+    "v_d_y",
+    "v_d_z",
+    "a_d_x",
+    "a_d_y",
+    "a_d_z",
     "yaw_d",
-    "wind_x", "wind_y", "wind_z",
-    "p_true_x", "p_true_y", "p_true_z",
-    "v_true_x", "v_true_y", "v_true_z",
-    "q_true_w", "q_true_x", "q_true_y", "q_true_z",
-    "f_des_x", "f_des_y", "f_des_z",
-    "est_1", "est_2", "est_3",
-    "obs_1", "obs_2", "obs_3",
+    "wind_x",
+    "wind_y",
+    "wind_z",
+    "p_true_x",
+    "p_true_y",
+    "p_true_z",
+    "v_true_x",
+    "v_true_y",
+    "v_true_z",
+    "q_true_w",
+    "q_true_x",
+    "q_true_y",
+    "q_true_z",
+    "f_des_x",
+    "f_des_y",
+    "f_des_z",
+    "est_1",
+    "est_2",
+    "est_3",
+    "obs_1",
+    "obs_2",
+    "obs_3",
 )
 """Columns of the kernel's log array, one row per translational-loop tick."""
 
@@ -206,7 +266,7 @@ def run_closed_loop(
     f_ff = (m * a0[0], m * a0[1], m * a0[2] - m * G)
     fd0 = (m * j0[0], m * j0[1], m * j0[2])
     fdd0 = (m * s0[0], m * s0[1], m * s0[2])
-    thr0, rd0, wd0, ad0 = force_to_attitude(f_ff, fd0, fdd0, yaw0, yr0, ya0)
+    thr0, rd0, wd0, _ = force_to_attitude(f_ff, fd0, fdd0, yaw0, yr0, ya0)
     q0 = rot9_to_quat(rd0)
     x = np.zeros(20)
     x[0], x[1], x[2] = p0
@@ -301,10 +361,16 @@ def run_closed_loop(
                 # complementary filter: innovation against the estimate at the capture time
                 j_h = max(ks, 0)
                 inn = (pm[0] - phat[j_h, 0], pm[1] - phat[j_h, 1], pm[2] - phat[j_h, 2])
-                p_meas = (p_meas[0] + gain_p * inn[0], p_meas[1] + gain_p * inn[1],
-                          p_meas[2] + gain_p * inn[2])
-                v_est = (v_est[0] + gain_v * inn[0], v_est[1] + gain_v * inn[1],
-                         v_est[2] + gain_v * inn[2])
+                p_meas = (
+                    p_meas[0] + gain_p * inn[0],
+                    p_meas[1] + gain_p * inn[1],
+                    p_meas[2] + gain_p * inn[2],
+                )
+                v_est = (
+                    v_est[0] + gain_v * inn[0],
+                    v_est[1] + gain_v * inn[1],
+                    v_est[2] + gain_v * inn[2],
+                )
         if k % ctrl_div == 0:
             pd, vd, a_d, jd, sd, yaw, yaw_rate, yaw_acc = reference(traj, t)
             f, est = desired_force(method, prm, p_meas, v_est, r_est, pd, vd, a_d, xo)
@@ -341,7 +407,9 @@ def run_closed_loop(
             t_max = kf * w_max * w_max
             lam = 1.0
             for i in range(4):
-                base_i = alloc_inv[i, 0] * f_cmd + alloc_inv[i, 1] * tau[0] + alloc_inv[i, 2] * tau[1]
+                base_i = (
+                    alloc_inv[i, 0] * f_cmd + alloc_inv[i, 1] * tau[0] + alloc_inv[i, 2] * tau[1]
+                )
                 yaw_i = alloc_inv[i, 3] * tau[2]
                 tb[i] = base_i
                 ty[i] = yaw_i
@@ -359,9 +427,11 @@ def run_closed_loop(
                 r_est[3] * acc[0] + r_est[4] * acc[1] + r_est[5] * acc[2],
                 r_est[6] * acc[0] + r_est[7] * acc[1] + r_est[8] * acc[2] + G,
             )
-            p_meas = (p_meas[0] + dt * v_est[0] + 0.5 * dt * dt * aw[0],
-                      p_meas[1] + dt * v_est[1] + 0.5 * dt * dt * aw[1],
-                      p_meas[2] + dt * v_est[2] + 0.5 * dt * dt * aw[2])
+            p_meas = (
+                p_meas[0] + dt * v_est[0] + 0.5 * dt * dt * aw[0],
+                p_meas[1] + dt * v_est[1] + 0.5 * dt * dt * aw[1],
+                p_meas[2] + dt * v_est[2] + 0.5 * dt * dt * aw[2],
+            )
             v_est = (v_est[0] + dt * aw[0], v_est[1] + dt * aw[1], v_est[2] + dt * aw[2])
             phat[k + 1, 0], phat[k + 1, 1], phat[k + 1, 2] = p_meas
         # RK4 (k1 was computed with the previous rotor command: refresh its rotor part)
@@ -384,4 +454,3 @@ def run_closed_loop(
         if not (math.isfinite(x[0]) and math.isfinite(x[6])):
             return log[:row]
     return log[:row]
-

@@ -7,7 +7,8 @@ Both are parameterised by small arrays built in :mod:`quadlog.sim.scenario`:
   every derivative is exact: ``d^n/dt^n sin(w t + phi) = w^n sin(w t + phi + n pi/2)``.
 - A wind field is ``base + sum of fan jets(p) + (sigma_gust + turb |jets(p)|) g(t)`` where
   ``g`` is a unit-variance first-order Gauss-Markov process per axis (the Dryden form for the
-  longitudinal component) with the scenario's gust time scale, advanced by the simulator. A fan jet is a round free jet: zero behind the
+  longitudinal component) with the scenario's gust time scale, advanced by the simulator.
+  A fan jet is a round free jet: zero behind the
   fan, centre-line speed ``u_max`` up to ``core`` metres in front of it and ``u_max core / xi``
   beyond, with a Gaussian cross-section of 1/e radius ``b0 + spread xi``.
 """
@@ -116,5 +117,9 @@ def wind_at(
     if base[4] > 0.0:
         sig += base[4] * math.sqrt(j[0] * j[0] + j[1] * j[1] + j[2] * j[2])
     if sig > 0.0:
-        return (base[0] + j[0] + sig * g[0], base[1] + j[1] + sig * g[1], base[2] + j[2] + sig * g[2])
+        return (
+            base[0] + j[0] + sig * g[0],
+            base[1] + j[1] + sig * g[1],
+            base[2] + j[2] + sig * g[2],
+        )
     return (base[0] + j[0], base[1] + j[1], base[2] + j[2])

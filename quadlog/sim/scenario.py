@@ -85,8 +85,14 @@ class _Table:
     def _name(self, key: str) -> str:
         return f"{self.prefix}{key}"
 
-    def num(self, key: str, default: float | None = None, *, positive: bool = False,
-            nonneg: bool = False) -> float:
+    def num(
+        self,
+        key: str,
+        default: float | None = None,
+        *,
+        positive: bool = False,
+        nonneg: bool = False,
+    ) -> float:
         self.used.add(key)
         if key not in self.data:
             if default is None:
@@ -101,19 +107,33 @@ class _Table:
             raise ScenarioError(self.src, f"'{self._name(key)}' must be >= 0, got {v!r}")
         return float(v)
 
-    def vec(self, key: str, default: list[float] | None = None, n: int = 3, *,
-            nonneg: bool = False, positive: bool = False) -> NDArray[np.float64]:
+    def vec(
+        self,
+        key: str,
+        default: list[float] | None = None,
+        n: int = 3,
+        *,
+        nonneg: bool = False,
+        positive: bool = False,
+    ) -> NDArray[np.float64]:
         self.used.add(key)
         if key not in self.data:
             if default is None:
                 raise ScenarioError(self.src, f"missing value '{self._name(key)}'")
             return np.asarray(default, dtype=np.float64)
         v = self.data[key]
-        ok = isinstance(v, list) and len(v) == n and all(
-            isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
+        ok = (
+            isinstance(v, list)
+            and len(v) == n
+            and all(
+                isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+                for x in v
+            )
         )
         if not ok:
-            raise ScenarioError(self.src, f"'{self._name(key)}' must be {n} finite numbers, got {v!r}")
+            raise ScenarioError(
+                self.src, f"'{self._name(key)}' must be {n} finite numbers, got {v!r}"
+            )
         arr = np.asarray(v, dtype=np.float64)
         if nonneg and np.any(arr < 0):
             raise ScenarioError(self.src, f"'{self._name(key)}' must be >= 0, got {v!r}")
@@ -173,7 +193,9 @@ class Gains:
     attitude_wn: NDArray[np.float64]  # rad/s, used by "natural_frequency"
     attitude_damping: float  # used by "natural_frequency"
 
-    def attitude_si(self, inertia: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def attitude_si(
+        self, inertia: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(K_R, K_w)`` of eq. (10) in N m/rad and N m s/rad.
 
         ``cascade`` reads Table I as an angle loop ``K_R`` (1/s) feeding a rate loop ``K_w``
@@ -222,7 +244,10 @@ class Vehicle:
         a = self.arm_length / math.sqrt(2.0)
         pos = np.array([[a, a], [-a, -a], [a, -a], [-a, a]])  # front-right, back-left, ...
         spin = np.array([1.0, 1.0, -1.0, -1.0])
-        return np.vstack([np.ones(4), -pos[:, 1], pos[:, 0], spin * self.torque_coefficient])
+        out: NDArray[np.float64] = np.vstack(
+            [np.ones(4), -pos[:, 1], pos[:, 0], spin * self.torque_coefficient]
+        )
+        return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -276,8 +301,9 @@ class Scenario:
 
     def law_params(self, method: str) -> NDArray[np.float64]:
         g = self.vehicle.gains
-        return law_params(self.vehicle.mass, g.kp, g.kd, self.vehicle.drag_d, g.gamma, g.l_do,
-                          g.l_wso)
+        return law_params(
+            self.vehicle.mass, g.kp, g.kd, self.vehicle.drag_d, g.gamma, g.l_do, g.l_wso
+        )
 
     def true_wind_summary(self) -> dict[str, Any]:
         return dict(self.wind)
@@ -306,7 +332,9 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
         gamma=gains.vec("gamma", nonneg=True),
         l_do=gains.vec("l_do", nonneg=True),
         l_wso=gains.vec("l_wso", nonneg=True),
-        attitude_form=gains.text("attitude_form", "cascade", ("cascade", "si", "natural_frequency")),
+        attitude_form=gains.text(
+            "attitude_form", "cascade", ("cascade", "si", "natural_frequency")
+        ),
         attitude_wn=gains.vec("attitude_natural_frequency", [0.0, 0.0, 0.0], nonneg=True),
         attitude_damping=gains.num("attitude_damping", 1.0, positive=True),
     )
@@ -410,13 +438,16 @@ def _wind(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
             nrm = float(np.linalg.norm(direction))
             if nrm == 0:
                 raise ScenarioError(t.src, f"wind.fan[{i}].direction must not be zero")
-            rows.append([
-                *pos, *(direction / nrm),
-                ft.num("max_speed", positive=True),
-                ft.num("core_length", positive=True),
-                ft.num("radius", positive=True),
-                ft.num("spread", nonneg=True),
-            ])
+            rows.append(
+                [
+                    *pos,
+                    *(direction / nrm),
+                    ft.num("max_speed", positive=True),
+                    ft.num("core_length", positive=True),
+                    ft.num("radius", positive=True),
+                    ft.num("spread", nonneg=True),
+                ]
+            )
             ft.check_unknown(("notes",))
         fans = np.asarray(rows, dtype=np.float64)
         base[:3] = t.vec("velocity", [0.0, 0.0, 0.0])
@@ -439,8 +470,9 @@ def load_scenario(name: str) -> Scenario:
         vehicle = dataclasses.replace(
             vehicle,
             drag_d=dt_.vec("d", list(vehicle.drag_d), nonneg=True),
-            drag_rotor_speed_dependent=dt_.flag("rotor_speed_dependent",
-                                                vehicle.drag_rotor_speed_dependent),
+            drag_rotor_speed_dependent=dt_.flag(
+                "rotor_speed_dependent", vehicle.drag_rotor_speed_dependent
+            ),
             drag_quadratic=dt_.vec("quadratic", list(vehicle.drag_quadratic), nonneg=True),
         )
         dt_.check_unknown(("notes",))
@@ -456,11 +488,13 @@ def load_scenario(name: str) -> Scenario:
     sens_t = t.sub("sensors")
     rates_t = t.sub("rates")
     defaults = Sensors()
-    sensors = Sensors(**{
-        f.name: (sens_t.text(f.name, defaults.estimator, ("complementary", "differentiate"))
-                 if f.name == "estimator" else sens_t.num(f.name, getattr(defaults, f.name), nonneg=True))
-        for f in dataclasses.fields(Sensors)
-    })
+    kw: dict[str, Any] = {}
+    for f in dataclasses.fields(Sensors):
+        if f.name == "estimator":
+            kw[f.name] = sens_t.text(f.name, defaults.estimator, ("complementary", "differentiate"))
+        else:
+            kw[f.name] = sens_t.num(f.name, getattr(defaults, f.name), nonneg=True)
+    sensors = Sensors(**kw)
     sens_t.check_unknown(("notes",))
     if sensors.mocap_rate <= 0:
         raise ScenarioError(src, "'sensors.mocap_rate' must be positive")
@@ -468,11 +502,16 @@ def load_scenario(name: str) -> Scenario:
     attitude = rates_t.num("attitude", 1000.0, positive=True)
     translation = rates_t.num("translation", 100.0, positive=True)
     rates_t.check_unknown(("notes",))
-    for label, r in (("attitude", attitude), ("translation", translation),
-                     ("sensors.mocap_rate", sensors.mocap_rate)):
+    for label, r in (
+        ("attitude", attitude),
+        ("translation", translation),
+        ("sensors.mocap_rate", sensors.mocap_rate),
+    ):
         ratio = physics / r
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ScenarioError(src, f"'{label}' rate {r} Hz must divide the physics rate {physics} Hz")
+            raise ScenarioError(
+                src, f"'{label}' rate {r} Hz must divide the physics rate {physics} Hz"
+            )
     traj = _trajectory(traj_t)
     base, fans, scale = _wind(wind_t)
     paper = data.get("paper", {})
@@ -480,7 +519,9 @@ def load_scenario(name: str) -> Scenario:
     duration = t.num("duration", 30.0, positive=True)
     metric_start = t.num("metric_start", 0.0, nonneg=True)
     if metric_start >= duration:
-        raise ScenarioError(src, f"'metric_start' {metric_start} must be below 'duration' {duration}")
+        raise ScenarioError(
+            src, f"'metric_start' {metric_start} must be below 'duration' {duration}"
+        )
     sc = Scenario(
         id=t.text("id", path.stem),
         title=t.text("title", path.stem),

@@ -11,10 +11,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.laws import ADAPTIVE, DO, DU_DO, METHODS, WSO, method_id
+from quadlog.core.random import rng_state
 from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.model.flightlog import FlightLog, LogMeta
 from quadlog.sim.engine import LOG_COLUMNS, run_closed_loop
-from quadlog.core.random import rng_state
 from quadlog.sim.scenario import Scenario
 
 __all__ = ["SimRun", "rmse", "simulate", "software_version"]
@@ -72,7 +72,8 @@ class SimRun:
 
 def _err_norm(lg: FlightLog) -> NDArray[np.float64]:
     e = lg.vec("p_true") - lg.vec("p_d")
-    return np.sqrt(np.sum(e * e, axis=1))
+    out: NDArray[np.float64] = np.sqrt(np.sum(e * e, axis=1))
+    return out
 
 
 def rmse(log: FlightLog, start: float = 0.0, *, truth: bool = True) -> float:
@@ -91,11 +92,21 @@ def rmse(log: FlightLog, start: float = 0.0, *, truth: bool = True) -> float:
 
 def _vehicle_array(sc: Scenario) -> NDArray[np.float64]:
     v = sc.vehicle
-    return np.array([
-        v.mass, *v.inertia, v.k_f, v.torque_coefficient, v.motor_time_constant,
-        0.1 * v.rotor_max_speed, v.rotor_max_speed, 1.0 if v.drag_rotor_speed_dependent else 0.0,
-        *v.drag_d, *v.drag_quadratic, v.hover_speed,
-    ])
+    return np.array(
+        [
+            v.mass,
+            *v.inertia,
+            v.k_f,
+            v.torque_coefficient,
+            v.motor_time_constant,
+            0.1 * v.rotor_max_speed,
+            v.rotor_max_speed,
+            1.0 if v.drag_rotor_speed_dependent else 0.0,
+            *v.drag_d,
+            *v.drag_quadratic,
+            v.hover_speed,
+        ]
+    )
 
 
 def _sensor_array(sc: Scenario) -> NDArray[np.float64]:
@@ -103,15 +114,34 @@ def _sensor_array(sc: Scenario) -> NDArray[np.float64]:
     dt = 1.0 / sc.physics_rate
     mocap_div = round(sc.physics_rate / s.mocap_rate)
     lat = round(s.mocap_latency / dt)
-    alpha = 1.0 - math.exp(-2.0 * math.pi * s.vel_filter_hz * mocap_div * dt) if s.vel_filter_hz > 0 else 1.0
+    alpha = (
+        1.0 - math.exp(-2.0 * math.pi * s.vel_filter_hz * mocap_div * dt)
+        if s.vel_filter_hz > 0
+        else 1.0
+    )
     # complementary filter gains per mocap update: second order, damping 0.7, bandwidth w
     w = 2.0 * math.pi * s.estimator_bandwidth_hz
     md = mocap_div * dt
     gain_p = min(2.0 * 0.7 * w * md, 1.0)
     gain_v = w * w * md
     mode = 1.0 if s.estimator == "complementary" else 0.0
-    return np.array([mocap_div, lat, s.pos_noise, alpha, s.att_noise, s.gyro_noise, s.gyro_bias,
-                     s.acc_noise, s.acc_bias, mode, gain_p, gain_v], dtype=np.float64)
+    return np.array(
+        [
+            mocap_div,
+            lat,
+            s.pos_noise,
+            alpha,
+            s.att_noise,
+            s.gyro_noise,
+            s.gyro_bias,
+            s.acc_noise,
+            s.acc_bias,
+            mode,
+            gain_p,
+            gain_v,
+        ],
+        dtype=np.float64,
+    )
 
 
 def simulate(
@@ -142,9 +172,24 @@ def simulate(
     ctrl_div = round(sc.physics_rate / sc.translation_rate)
     est0 = np.zeros(3)
     raw = run_closed_loop(
-        mid, prm, _vehicle_array(sc), alloc, np.linalg.inv(alloc), k_r, k_w, _sensor_array(sc),
-        sc.traj_table, sc.wind_base, sc.wind_fans, sc.wind_gust_scale, dt, n_steps, att_div,
-        ctrl_div, est0, rng_state(seed),
+        mid,
+        prm,
+        _vehicle_array(sc),
+        alloc,
+        np.asarray(np.linalg.inv(alloc), dtype=np.float64),
+        k_r,
+        k_w,
+        _sensor_array(sc),
+        sc.traj_table,
+        sc.wind_base,
+        sc.wind_fans,
+        sc.wind_gust_scale,
+        dt,
+        n_steps,
+        att_div,
+        ctrl_div,
+        est0,
+        rng_state(seed),
     )
     expected = (n_steps + ctrl_div - 1) // ctrl_div
     diverged = raw.shape[0] < expected or not np.all(np.isfinite(raw))
@@ -177,16 +222,22 @@ def simulate(
             "scenario_title": sc.title,
             "scenario_toml": sc.toml_text,
             "metric_start": sc.metric_start,
-            "rates_hz": {"physics": sc.physics_rate, "attitude": sc.attitude_rate,
-                         "translation": sc.translation_rate, "log": sc.translation_rate,
-                         "mocap": sc.sensors.mocap_rate},
+            "rates_hz": {
+                "physics": sc.physics_rate,
+                "attitude": sc.attitude_rate,
+                "translation": sc.translation_rate,
+                "log": sc.translation_rate,
+                "mocap": sc.sensors.mocap_rate,
+            },
             "sensors": dataclasses.asdict(sc.sensors),
             "drag_rotor_speed_dependent": veh.drag_rotor_speed_dependent,
             "drag_quadratic": [float(x) for x in veh.drag_quadratic],
-            "gains": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
-                      for k, v in dataclasses.asdict(veh.gains).items()},
+            "gains": {
+                k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                for k, v in dataclasses.asdict(veh.gains).items()
+            },
             "logged_state": "onboard estimate (mocap position, filtered velocity, noisy attitude); "
-                            "ground truth in p_true_*, v_true_*, q_true_*",
+            "ground truth in p_true_*, v_true_*, q_true_*",
             "diverged": diverged,
         },
     )

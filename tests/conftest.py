@@ -1,0 +1,77 @@
+"""Shared fixtures."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from quadlog.model.flightlog import FlightLog, LogMeta
+
+SCENARIO_TOML = '# test scenario\n[vehicle]\nname = "5-inch"\nmass = 0.75  # kg, "assumed"\n'
+
+
+def synthetic_log(n: int = 500, seed: int = 0) -> FlightLog:
+    """A random but valid, fully populated FlightLog at ~100 Hz (jittered time base).
+
+    Attitudes are arbitrary (any quaternion, either sign), yaw_d spans several turns, and an
+    extra column holds awkward floats (subnormal, huge, negative zero, many digits).
+    """
+    rng = np.random.default_rng(seed)
+    cols: dict[str, np.ndarray] = {"t": np.cumsum(rng.uniform(0.009, 0.011, n)) - 0.01}
+    cols["t"][0] = 0.0
+
+    def vec(prefix: str, scale: float, names: str = "xyz") -> None:
+        for s in names:
+            cols[f"{prefix}_{s}"] = rng.normal(scale=scale, size=n)
+
+    def quat(prefix: str) -> None:
+        q = rng.normal(size=(n, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        for i, s in enumerate("wxyz"):
+            cols[f"{prefix}_{s}"] = q[:, i]
+
+    vec("p", 5.0)
+    vec("v", 3.0)
+    quat("q")
+    vec("omega", 2.0)
+    vec("acc", 9.0)
+    cols["thrust"] = rng.uniform(0.0, 25.0, n)
+    for i in range(4):
+        cols[f"rotor_speed_{i + 1}"] = rng.uniform(500.0, 3000.0, n)
+    vec("p_d", 5.0)
+    vec("v_d", 3.0)
+    vec("a_d", 2.0)
+    cols["yaw_d"] = rng.uniform(-10.0, 10.0, n)
+    vec("wind", 2.0)
+    vec("p_true", 5.0)
+    vec("v_true", 3.0)
+    quat("q_true")
+    vec("f_des", 8.0)
+    vec("v_w_hat", 2.0)
+    vec("dist_hat", 1.0)
+    vec("d_hat", 0.3, "123")
+    vec("obs", 1.0, "123")
+    odd = rng.normal(size=n) * 10.0 ** rng.integers(-300, 300, n)
+    odd[:4] = [5e-324, -0.0, 1.7976931348623157e308, 0.1 + 0.2]
+    cols["custom_signal"] = odd
+    meta = LogMeta(
+        vehicle="5-inch",
+        mass=0.75,
+        method="wso",
+        scenario="test3_fan_wind",
+        seed=seed,
+        true_d=[0.28, 0.26, 0.0],
+        true_wind={"kind": "constant", "v": [1.5, -0.5, 0.0], "gust": None},
+        start_time_ns=1_700_000_000_123_456_789,
+        derived=[],
+        extra={"scenario_toml": SCENARIO_TOML, "note": "ünïcode ✓"},
+    )
+    return FlightLog(cols, meta)
+
+
+@pytest.fixture(scope="session")
+def make_log() -> Callable[..., FlightLog]:
+    """Factory for synthetic flight logs: ``make_log(n=500, seed=0)``."""
+    return synthetic_log

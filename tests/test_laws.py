@@ -1,0 +1,219 @@
+"""Exact identities of the seven laws (DESIGN.md section 2), in the ideal model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.linalg import expm
+
+from quadlog.conventions import G
+from quadlog.core import laws
+from quadlog.core.laws import desired_force, law_params, method_id, observer_update
+from quadlog.core.rotations import quat_to_rot9
+
+M = 0.65
+KP = np.array([2.7, 2.6, 1.6])
+KD = np.array([10.8, 10.4, 6.4])
+D = np.array([0.28, 0.26, 0.0])
+PRM = law_params(M, KP, KD, D, [0.07] * 3, [0.4] * 3, [0.4] * 3)
+
+vec = st.tuples(*[st.floats(-5, 5, allow_nan=False) for _ in range(3)])
+quat = st.tuples(*[st.floats(-1, 1, allow_nan=False) for _ in range(4)]).filter(
+    lambda q: sum(x * x for x in q) > 0.1
+)
+
+
+def _rot(q: tuple[float, ...]) -> tuple[float, ...]:
+    return quat_to_rot9(*q)
+
+
+def _lam(r: tuple[float, ...], x: np.ndarray, d: np.ndarray = D) -> np.ndarray:
+    rm = np.array(r).reshape(3, 3)
+    return M * rm @ np.diag(d) @ rm.T @ x
+
+
+def _s_and_ar(p, v, pd, vd, ad):
+    p, v, pd, vd, ad = map(np.asarray, (p, v, pd, vd, ad))
+    vr = vd + KP * (pd - p)
+    ar = ad + KP * (vd - v)
+    return vr - v, ar, vr
+
+
+def _msdot(method: str, p, v, q, pd, vd, ad, x=(0.0, 0.0, 0.0), wind=(0.0, 0.0, 0.0)):
+    """m s_dot when the law's force is applied exactly: m a = F + m g e3 - Lambda (v - v_w)."""
+    r = _rot(q)
+    f, est = desired_force(method_id(method), PRM, p, v, r, pd, vd, ad, x)
+    acc = (np.array(f) + M * G * np.array([0, 0, 1.0]) - _lam(r, np.subtract(v, wind))) / M
+    s, ar, vr = _s_and_ar(p, v, pd, vd, ad)
+    return M * (ar - acc), s, r, np.array(est), vr
+
+
+@settings(max_examples=60, deadline=None)
+@given(vec, vec, quat, vec, vec, vec)
+def test_drag_utilization_closes_loop_with_drag_as_damping(p, v, q, pd, vd, ad):
+    msd, s, r, _, _ = _msdot("drag_utilization", p, v, q, pd, vd, ad)
+    np.testing.assert_allclose(msd, -(KD * s) - _lam(r, s), atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(vec, vec, quat, vec, vec, vec)
+def test_baseline_and_compensation(p, v, q, pd, vd, ad):
+    msd, s, r, _, _ = _msdot("baseline", p, v, q, pd, vd, ad)
+    # m s_dot = -K_D s - F_w with F_w = -Lambda v in zero wind
+    np.testing.assert_allclose(msd, -(KD * s) + _lam(r, np.asarray(v)), atol=1e-9)
+    msd, s, r, _, _ = _msdot("compensation", p, v, q, pd, vd, ad)
+    np.testing.assert_allclose(msd, -(KD * s), atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(vec, vec, quat, vec, vec, vec, vec)
+def test_wso_with_exact_wind_estimate_cancels_wind(p, v, q, pd, vd, ad, wind):
+    # with v_w_hat = v_w the WSO closes the same loop as drag-utilization in zero wind
+    mu = tuple(np.asarray(wind) - PRM[16:19] * np.asarray(v))
+    msd, s, r, est, _ = _msdot("wso", p, v, q, pd, vd, ad, x=mu, wind=wind)
+    np.testing.assert_allclose(est, wind, atol=1e-12)
+    np.testing.assert_allclose(msd, -(KD * s) - _lam(r, s), atol=1e-9)
+
+
+def _euler_plant_observer(method: str, q, wind, steps: int, dt: float, d=D):
+    """Fly the ideal translational model (fixed attitude) with Euler, the observer alongside."""
+    prm = law_params(M, KP, KD, d, [0.07] * 3, [0.4] * 3, [0.4] * 3)
+    mid = method_id(method)
+    r = _rot(q)
+    p = np.zeros(3)
+    v = np.array([0.3, -0.2, 0.1])
+    x = laws.observer_init(mid, prm, tuple(v), (0.0, 0.0, 0.0))
+    ests = []
+    for _ in range(steps):
+        f, est = desired_force(mid, prm, tuple(p), tuple(v), r, (0, 0, 0), (0, 0, 0), (0, 0, 0), x)
+        ests.append(np.array(est))
+        fw = -_lam(r, v - wind, d)
+        acc = (np.array(f) + M * G * np.array([0, 0, 1.0]) + fw) / M
+        x = observer_update(mid, prm, tuple(p), tuple(v), r, (0, 0, 0), (0, 0, 0), tuple(f), x, dt)
+        p = p + dt * v
+        v = v + dt * acc
+    return np.array(ests), r
+
+
+def test_wso_error_decays_at_L_Lambda_over_m_and_stays_where_d_is_zero():
+    q = (math.cos(0.3), 0.2, math.sin(0.3), 0.1)
+    wind = np.array([2.0, -1.0, 0.5])
+    dt = 1e-3
+    ests, r = _euler_plant_observer("wso", q, wind, 4000, dt)
+    rm = np.array(r).reshape(3, 3)
+    a = 0.4 * rm @ np.diag(D) @ rm.T  # (1/m) L Lambda with L = 0.4 I
+    e = wind - ests
+    # exact discrete identity of forward Euler: e_{k+1} = (I - dt A) e_k
+    step = np.eye(3) - dt * a
+    np.testing.assert_allclose(e[1:], e[:-1] @ step.T, atol=1e-10)
+    # and the continuous rate: e(t) = expm(-A t) e(0) within the Euler error
+    t = 3999 * dt
+    np.testing.assert_allclose(e[-1], expm(-a * t) @ e[0], atol=2e-3)
+    # along body z (d3 = 0) the error does not decay at all
+    b3 = rm[:, 2]
+    np.testing.assert_allclose(e @ b3, e[0] @ b3, atol=1e-9)
+    # along body x it decays at l*d1
+    b1 = rm[:, 0]
+    assert e[-1] @ b1 == pytest.approx(math.exp(-0.4 * 0.28 * t) * (e[0] @ b1), rel=2e-3)
+
+
+def test_do_tracks_a_constant_disturbance():
+    q = (1.0, 0.0, 0.0, 0.0)
+    wind = np.array([1.5, 0.7, 0.0])
+    dt = 1e-3
+    # DO with zero drag model: the lumped disturbance is F_w, constant at constant v - v_w
+    d_flat = np.array([0.28, 0.26, 0.1])
+    ests, r = _euler_plant_observer("do", q, wind, 20000, dt, d=d_flat)
+    # at the end the vehicle is at rest (s -> 0): F_w = Lambda v_w
+    fw_end = _lam(r, wind, d_flat)
+    np.testing.assert_allclose(ests[-1], fw_end, rtol=2e-3, atol=2e-3)
+    ests2, r = _euler_plant_observer("du_do", q, wind, 20000, dt, d=d_flat)
+    np.testing.assert_allclose(ests2[-1], fw_end, rtol=2e-3, atol=2e-3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(vec, vec, quat, vec, vec, vec, st.tuples(*[st.floats(0.05, 1.0) for _ in range(3)]))
+def test_adaptive_lyapunov_derivative(p, v, q, pd, vd, ad, dhat):
+    """V2 = m/2 s's + m/2 d~' Gamma^-1 d~ has V2_dot = -s'(K_D + Lambda)s <= 0 (no projection)."""
+    dhat = np.asarray(dhat)
+    msd, s, r, _, _ = _msdot("adaptive", p, v, q, pd, vd, ad, x=tuple(dhat))
+    dt = 1e-7
+    nx = np.array(
+        observer_update(method_id("adaptive"), PRM, p, v, r, pd, vd, (0, 0, 0), tuple(dhat), dt)
+    )
+    if np.any(nx == 0.0):  # projection active: the identity needs the unprojected law
+        return
+    ddot = (nx - dhat) / dt
+    gamma = PRM[10:13]
+    dtil = D - dhat
+    v2dot = s @ msd - M * dtil @ (ddot / gamma)
+    lam_s = _lam(r, s)
+    assert v2dot == pytest.approx(-(s @ (KD * s)) - s @ lam_s, rel=1e-6, abs=1e-7)
+    assert v2dot <= 1e-7
+
+
+def test_adaptive_projection_keeps_d_hat_nonnegative():
+    r = _rot((1.0, 0.0, 0.0, 0.0))
+    # s and v_r of opposite sign drive d_hat down
+    nx = observer_update(
+        method_id("adaptive"),
+        PRM,
+        (0, 0, 0),
+        (2.0, 2.0, 2.0),
+        r,
+        (0.0, 0, 0),
+        (1.0, 1.0, 1.0),
+        (0, 0, 0),
+        (0.01, 0.01, 0.01),
+        1.0,
+    )
+    assert min(nx) == 0.0
+
+
+def test_run_law_equals_the_step_functions():
+    rng = np.random.default_rng(3)
+    n = 200
+    t = np.cumsum(rng.uniform(0.005, 0.015, n))
+    p, v, pd, vd, ad = (rng.normal(size=(n, 3)) for _ in range(5))
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    thrust = rng.uniform(3, 10, n)
+    for name in laws.METHODS:
+        mid = method_id(name)
+        f_all, _, x_all = laws.run_law(mid, PRM, t, p, v, q, pd, vd, ad, thrust, np.zeros(3))
+        x = (0.0, 0.0, 0.0)
+        for k in range(n):
+            r = quat_to_rot9(*q[k])
+            f, _ = desired_force(
+                mid, PRM, tuple(p[k]), tuple(v[k]), r, tuple(pd[k]), tuple(vd[k]), tuple(ad[k]), x
+            )
+            # compiled in another context (FMA contraction may differ): equal to rounding
+            np.testing.assert_allclose(f_all[k], f, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(x_all[k], x, rtol=1e-12, atol=1e-12)
+            b3 = np.array([r[2], r[5], r[8]])
+            if k + 1 < n:
+                x = observer_update(
+                    mid,
+                    PRM,
+                    tuple(p[k]),
+                    tuple(v[k]),
+                    r,
+                    tuple(pd[k]),
+                    tuple(vd[k]),
+                    tuple(-thrust[k] * b3),
+                    x,
+                    t[k + 1] - t[k],
+                )
+
+
+def test_law_params_rejects_bad_shapes():
+    with pytest.raises(ValueError, match="kp must have 3 entries"):
+        law_params(1.0, [1, 2], [1, 2, 3], [0, 0, 0])
+    with pytest.raises(ValueError, match="mass must be positive"):
+        law_params(0.0, [1, 2, 3], [1, 2, 3], [0, 0, 0])
+    with pytest.raises(ValueError, match="unknown method"):
+        method_id("pid")

@@ -1,0 +1,148 @@
+"""Closed-loop simulator: determinism, the paper's robust orderings, observers in the loop."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from quadlog.core.laws import method_id, run_law
+from quadlog.errors import ScenarioError, UnknownMethodError
+from quadlog.sim import load_scenario, simulate
+from quadlog.sim.study import paper_tests
+
+
+def test_same_seed_same_flight_other_seed_other_noise():
+    sc = load_scenario("test1")
+    a = simulate(sc, "drag_utilization", seed=4, duration=3.0).log
+    b = simulate(sc, "drag_utilization", seed=4, duration=3.0).log
+    c = simulate(sc, "drag_utilization", seed=5, duration=3.0).log
+    assert a.equals(b)
+    assert not np.array_equal(a["p_x"], c["p_x"])
+    assert len(a) == 300 and a.t[1] - a.t[0] == pytest.approx(0.01)
+
+
+def test_logged_state_is_the_onboard_estimate_with_truth_beside_it():
+    sc = load_scenario("test2")
+    lg = simulate(sc, "baseline", seed=0, duration=5.0).log
+    err = lg.p - lg.vec("p_true")
+    # mocap noise 1 mm and a 2 Hz complementary filter: centimetre-level, not zero
+    rms = float(np.sqrt(np.mean(err**2)))
+    assert 1e-4 < rms < 0.05
+    # the accelerometer reads specific force: about -g along body z in steady flight
+    assert np.mean(lg["acc_z"]) < -9.0
+    # thrust within the vehicle's limits (TWR 4)
+    assert np.all(lg["thrust"] <= 4.0 * 0.65 * 9.80665 + 1e-9)
+
+
+def test_replay_kernel_reproduces_simulated_observer_states():
+    """The simulator and run_law share one implementation: same samples, same states."""
+    for scen, method in (
+        ("test4", "wso"),
+        ("test3", "du_do"),
+        ("test1", "adaptive"),
+        ("test1", "do"),
+    ):
+        sc = load_scenario(scen)
+        lg = simulate(sc, method, seed=1, duration=8.0).log
+        prm = sc.law_params(method)
+        obs = lg.vec("obs", ("1", "2", "3"))
+        f, _, x = run_law(
+            method_id(method),
+            prm,
+            lg.t,
+            lg.p,
+            lg.v,
+            lg.q,
+            lg.vec("p_d"),
+            lg.vec("v_d"),
+            lg.vec("a_d"),
+            lg["thrust"],
+            obs[0].copy(),
+        )
+        np.testing.assert_allclose(x, obs, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(f, lg.vec("f_des"), atol=1e-9, rtol=0)
+
+
+def test_wso_estimates_constant_wind_in_hover_and_flags_nothing_else():
+    sc = load_scenario("hover")
+    run = simulate(sc, "wso", seed=0)
+    s = run.summary()
+    est = np.array(s["v_w_hat_mean_last5s"])
+    true = np.array([2.0, -1.0, 0.0])
+    # observable (horizontal) axes within 5 %
+    assert np.linalg.norm(est[:2] - true[:2]) / np.linalg.norm(true[:2]) < 0.05
+    # and the WSO cancels the wind: hover error small
+    assert run.rmse < 0.02
+
+
+@pytest.fixture(scope="module")
+def study():
+    return {(r.scenario, r.method): r for r in paper_tests(seeds=(0, 1, 2))}
+
+
+def test_paper_ordering_drag_utilization_and_compensation_beat_baseline(study):
+    for test in ("test1", "test2"):
+        base = study[(test, "baseline")].rmse
+        assert study[(test, "drag_utilization")].rmse < 0.7 * base
+        assert study[(test, "compensation")].rmse < 0.7 * base
+
+
+def test_paper_ordering_wso_beats_drag_utilization_in_wind(study):
+    # Test #4 (4 m/s through the jets) gives no robust ordering in simulation: the observers'
+    # time constants (about 9 s for the WSO, 2.5 s for the DO at the paper's gains) are longer
+    # than a lap, see datasets/scenarios/README.md. Only Test #3 is asserted.
+    assert study[("test3", "wso")].rmse < study[("test3", "drag_utilization")].rmse
+    assert study[("test3", "du_do")].rmse < study[("test3", "drag_utilization")].rmse
+    assert study[("test3", "wso")].rmse < study[("test3", "du_do")].rmse
+
+
+def test_table_beside_paper(study, capsys):
+    """Not an assertion on the paper's numbers (see datasets/scenarios/README.md): printed."""
+    with capsys.disabled():
+        sys.stderr.write("\n test   method            sim RMSE  paper RMSE\n")
+        for (test, m), r in study.items():
+            paper = f"{r.paper_rmse:.4f}" if r.paper_rmse is not None else "  -   "
+            sys.stderr.write(f" {test:6s} {m:17s} {r.rmse:.4f}    {paper}\n")
+    assert all(np.isfinite(r.rmse) for r in study.values())
+
+
+def test_rotor_speed_dependent_drag_changes_the_flight():
+    a = simulate(load_scenario("excitation"), "drag_utilization", seed=0, duration=6.0).log
+    b = simulate(
+        load_scenario("excitation-rotordrag"), "drag_utilization", seed=0, duration=6.0
+    ).log
+    assert b.meta.extra["drag_rotor_speed_dependent"] is True
+    assert not np.allclose(a["acc_x"], b["acc_x"])
+
+
+def test_bad_method_and_duration():
+    sc = load_scenario("test1")
+    with pytest.raises(UnknownMethodError, match="unknown method 'pid'"):
+        simulate(sc, "pid")
+    with pytest.raises(ScenarioError, match="--duration"):
+        simulate(sc, "baseline", duration=-1.0)
+    with pytest.raises(ScenarioError, match="unknown scenario"):
+        load_scenario("test9")
+
+
+def test_bad_scenario_values_name_the_key(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text(
+        'vehicle = "5inch"\n[trajectory]\nkind = "circle"\nradius = -1.0\n'
+        "speed = 2.0\nheight = 1.0\n"
+    )
+    with pytest.raises(ScenarioError, match=r"trajectory\.radius' must be positive"):
+        load_scenario(str(p))
+    p.write_text(
+        'vehicle = "5inch"\nmethods = ["wso", "lqr"]\n[trajectory]\nkind = "hover"\n'
+        "position = [0, 0, -1]\n"
+    )
+    with pytest.raises(ScenarioError, match="unknown method 'lqr'"):
+        load_scenario(str(p))
+    p.write_text(
+        'vehicle = "5inch"\n[trajectory]\nkind = "hover"\nposition = [0, 0, -1]\nradius = 2\n'
+    )
+    with pytest.raises(ScenarioError, match="unknown key"):
+        load_scenario(str(p))
