@@ -200,7 +200,8 @@ def desired_force(
     if method == WSO:
         l_w = _v(prm, 16)
         vw_hat = add3(x, mul3(l_w, v))
-        return sub3(f1, lambda_times(m, r, d, vw_hat)), vw_hat
+        # F1 - Lambda v_w_hat = F0 + Lambda (v_r - v_w_hat): one rotation pair instead of two
+        return add3(f0, lambda_times(m, r, d, sub3(v_r, vw_hat))), vw_hat
     return (np.nan, np.nan, np.nan), zero
 
 
@@ -241,13 +242,12 @@ def observer_update(
     if method == WSO:
         d = _v(prm, 7)
         l_w = _v(prm, 16)
-        # (1/m) L Lambda y = L R D R^T y
-        a = mul3(l_w, matvec(r, mul3(d, mattvec(r, x))))
-        inner = add3(
-            sub3(add3(lambda_times(m, r, d, mul3(l_w, v)), f_app), lambda_times(m, r, d, v)),
-            (0.0, 0.0, m * G),
-        )
-        mu_dot = sub3(scale3(-1.0, a), scale3(1.0 / m, mul3(l_w, inner)))
+        # (1/m) L Lambda y = L R D R^T y, so
+        # mu_dot = -L R D R^T (mu + L v - v) - (1/m) L (F_app + m g e3)
+        y = add3(x, sub3(mul3(l_w, v), v))
+        a = mul3(l_w, matvec(r, mul3(d, mattvec(r, y))))
+        g = add3(f_app, (0.0, 0.0, m * G))
+        mu_dot = sub3(scale3(-1.0, a), scale3(1.0 / m, mul3(l_w, g)))
         return add3(x, scale3(dt, mu_dot))
     return x
 
