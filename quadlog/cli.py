@@ -20,7 +20,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from quadlog.errors import QuadlogError
+from quadlog.errors import InvalidValueError, QuadlogError
 
 __all__ = ["app", "main"]
 
@@ -222,13 +222,15 @@ def demo(
         from quadlog.sim.study import paper_tests, wind_estimate_study
 
         if seeds < 1:
-            raise _BadValueError("--seeds", f"must be at least 1, got {seeds}")
+            raise InvalidValueError("--seeds", f"must be at least 1, got {seeds}")
         if output.exists() and not output.is_dir():
-            raise _BadValueError(str(output), "exists and is not a directory")
+            raise InvalidValueError(str(output), "exists and is not a directory")
         try:
             output.mkdir(parents=True, exist_ok=True)
         except OSError as err:
-            raise _BadValueError(str(output), f"cannot create directory: {err.strerror}") from None
+            raise InvalidValueError(
+                str(output), f"cannot create directory: {err.strerror}"
+            ) from None
         with Progress(console=err_console, transient=True) as prog:
             task = prog.add_task("simulating", total=None)
             results = paper_tests(
@@ -258,16 +260,6 @@ def demo(
         err_console.print(f"Results written to {target}")
 
     _run(body)
-
-
-class _BadValueError(QuadlogError, ValueError):
-    def __init__(self, what: str, reason: str) -> None:
-        self.what = what
-        self.reason = reason
-        super().__init__(what, reason)
-
-    def __str__(self) -> str:
-        return f"{self.what}: {self.reason}"
 
 
 def main() -> None:

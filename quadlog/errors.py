@@ -7,6 +7,7 @@ pickles (so it crosses process boundaries in distributed runs).
 from __future__ import annotations
 
 __all__ = [
+    "InvalidValueError",
     "LogValidationError",
     "OutputError",
     "QuadlogError",
@@ -69,3 +70,15 @@ class OutputError(QuadlogError, OSError):
 
     def __str__(self) -> str:
         return f"{self.path}: cannot write output: {self.reason}"
+
+
+class InvalidValueError(QuadlogError, ValueError):
+    """A command-line or API value that is out of range (names the option and the reason)."""
+
+    def __init__(self, what: str, reason: str) -> None:
+        self.what = what
+        self.reason = reason
+        super().__init__(what, reason)
+
+    def __str__(self) -> str:
+        return f"{self.what}: {self.reason}"
