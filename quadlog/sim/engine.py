@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from quadlog.conventions import G
 from quadlog.core._jit import jit
 from quadlog.core.attitude import attitude_torque, force_to_attitude
-from quadlog.core.laws import desired_force, observer_update
+from quadlog.core.laws import desired_force, observer_init, observer_update
 from quadlog.core.random import std_normal
 from quadlog.core.rotations import quat_to_rot9, rot9_to_quat
 from quadlog.sim.fields import reference, wind_at
@@ -285,13 +285,15 @@ def run_closed_loop(
     k4 = np.zeros(20)
     xt = np.zeros(20)
 
-    # true-position history for the delayed mocap; before t = 0 the vehicle was on the reference
-    hist = np.zeros((n_steps + lat + 1, 3))
-    for i in range(lat):
-        pr = reference(traj, (i - lat) * dt)[0]
-        hist[i, 0], hist[i, 1], hist[i, 2] = pr
+    # ring buffers over the mocap latency: true positions (slot k % nh holds step k; before
+    # t = 0 the vehicle was on the reference) and onboard estimates (for the innovation)
+    nh = lat + 1
+    hist = np.zeros((nh, 3))
+    for i in range(-lat, 0):
+        pr = reference(traj, i * dt)[0]
+        hist[i % nh, 0], hist[i % nh, 1], hist[i % nh, 2] = pr
     p_meas = p0
-    phat = np.zeros((n_steps + 1, 3))
+    phat = np.zeros((nh, 3))
     phat[0, 0], phat[0, 1], phat[0, 2] = p0
     p_prev = p0
     v_est = v0
@@ -300,21 +302,18 @@ def run_closed_loop(
     log = np.zeros((n_log, 54))
     row = 0
     ctrl_dt = ctrl_div * dt
-    xo = (est0[0], est0[1], est0[2])
-    # the observers start with a zero estimate (adaptive: est0); convert to their state
-    if method == 4 or method == 5:
-        xo = (-m * prm[13] * v0[0], -m * prm[14] * v0[1], -m * prm[15] * v0[2])
-    elif method == 6:
-        xo = (-prm[16] * v0[0], -prm[17] * v0[1], -prm[18] * v0[2])
+    # observer state whose estimate output is est0 at the initial velocity
+    xo = observer_init(method, prm, v0, (est0[0], est0[1], est0[2]))
     f_cmd = thr0
     rd = rd0
     wd = (0.0, 0.0, 0.0)
     ad = (0.0, 0.0, 0.0)
     for k in range(n_steps):
         t = k * dt
-        hist[k + lat, 0] = x[0]
-        hist[k + lat, 1] = x[1]
-        hist[k + lat, 2] = x[2]
+        slot = k % nh
+        hist[slot, 0] = x[0]
+        hist[slot, 1] = x[1]
+        hist[slot, 2] = x[2]
         # wind at the vehicle, held over the physics step; gusts are a first-order
         # Gauss-Markov (Dryden-type) process of unit variance per axis
         wnow = wind_at(wbase, fans, gst, (x[0], x[1], x[2]))
@@ -343,9 +342,9 @@ def run_closed_loop(
         ks = k - lat
         if ks % mocap_div == 0:
             pm = (
-                hist[k, 0] + std_normal(st) * pos_noise,
-                hist[k, 1] + std_normal(st) * pos_noise,
-                hist[k, 2] + std_normal(st) * pos_noise,
+                hist[ks % nh, 0] + std_normal(st) * pos_noise,
+                hist[ks % nh, 1] + std_normal(st) * pos_noise,
+                hist[ks % nh, 2] + std_normal(st) * pos_noise,
             )
             if est_mode == 0:
                 # velocity: low-passed finite difference of mocap; position held
@@ -359,7 +358,7 @@ def run_closed_loop(
                 p_meas = pm
             else:
                 # complementary filter: innovation against the estimate at the capture time
-                j_h = max(ks, 0)
+                j_h = max(ks, 0) % nh
                 inn = (pm[0] - phat[j_h, 0], pm[1] - phat[j_h, 1], pm[2] - phat[j_h, 2])
                 p_meas = (
                     p_meas[0] + gain_p * inn[0],
@@ -433,7 +432,8 @@ def run_closed_loop(
                 p_meas[2] + dt * v_est[2] + 0.5 * dt * dt * aw[2],
             )
             v_est = (v_est[0] + dt * aw[0], v_est[1] + dt * aw[1], v_est[2] + dt * aw[2])
-            phat[k + 1, 0], phat[k + 1, 1], phat[k + 1, 2] = p_meas
+            ph = (k + 1) % nh
+            phat[ph, 0], phat[ph, 1], phat[ph, 2] = p_meas
         # RK4 (k1 was computed with the previous rotor command: refresh its rotor part)
         for i in range(4):
             k1[13 + i] = (cmd[i] - x[13 + i]) / veh[6]
