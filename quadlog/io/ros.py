@@ -46,7 +46,6 @@ on ``/quadlog/columns``, both at the first stamp; reading a bag rebuilds the log
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
 import json
 import os
 import struct
@@ -58,6 +57,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog._version import software_version
 from quadlog.conventions import (
     NS_PER_S,
     enu_to_ned,
@@ -88,7 +88,6 @@ __all__ = [
     "TOPIC_META",
     "TOPIC_POSE",
     "flightlog_from_ros_topics",
-    "quadlog_version",
     "read_quadlog_ros",
     "write_bag",
     "write_mcap",
@@ -119,14 +118,6 @@ FRAME_BODY = "base_link"
 
 _XYZ = ("x", "y", "z")
 _WXYZ = ("w", "x", "y", "z")
-
-
-def quadlog_version() -> str:
-    """The installed quadlog version, ``0+unknown`` when not installed."""
-    try:
-        return importlib.metadata.version("quadlog")
-    except importlib.metadata.PackageNotFoundError:
-        return "0+unknown"
 
 
 def _cols(prefix: str, suffixes: Sequence[str] = _XYZ) -> tuple[str, ...]:
@@ -522,7 +513,7 @@ def _meta_record(log: FlightLog) -> dict[str, str]:
         for f in dataclasses.fields(LogMeta)
     }
     record["frames"] = FRAMES
-    record["software"] = f"quadlog {quadlog_version()}"
+    record["software"] = f"quadlog {software_version()}"
     record["columns"] = json.dumps(log.columns)
     record["format"] = FORMAT
     return record
@@ -547,7 +538,7 @@ def write_mcap(log: FlightLog, path: str | os.PathLike[str]) -> None:
     with atomic_output(path) as tmp, tmp.open("wb") as fh:
         # mcap's Writer only opens a path when given a ``str``; hand it the open file instead.
         writer = Writer(fh, chunk_size=1 << 20, compression=CompressionType.ZSTD)
-        writer.start(profile="ros2", library=f"quadlog {quadlog_version()}; {LIBRARY_IDENTIFIER}")
+        writer.start(profile="ros2", library=f"quadlog {software_version()}; {LIBRARY_IDENTIFIER}")
         schema_ids: dict[str, int] = {}
         channels: list[tuple[int, list[bytes]]] = []
         for plan in planned:

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from importlib import metadata as _md
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog._version import software_version
 from quadlog.core.laws import ADAPTIVE, DO, DU_DO, METHODS, WSO, method_id
 from quadlog.core.random import rng_state
 from quadlog.errors import ScenarioError, UnknownMethodError
@@ -17,14 +17,7 @@ from quadlog.model.flightlog import FlightLog, LogMeta
 from quadlog.sim.engine import LOG_COLUMNS, run_closed_loop
 from quadlog.sim.scenario import Scenario
 
-__all__ = ["SimRun", "rmse", "simulate", "software_version"]
-
-
-def software_version() -> str:
-    try:
-        return _md.version("quadlog")
-    except _md.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
-        return "0+unknown"
+__all__ = ["SimRun", "rmse", "simulate"]
 
 
 _EST_NAMES: dict[int, tuple[str, str, str]] = {
