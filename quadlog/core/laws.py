@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import G
-from quadlog.core._jit import jit
+from quadlog.core._jit import jit, jit_inline
 from quadlog.core.rotations import (
     Mat9,
     Vec3,
@@ -74,6 +74,7 @@ __all__ = [
     "observer_init",
     "observer_update",
     "run_law",
+    "run_law_into",
 ]
 
 BASELINE = 0
@@ -143,7 +144,7 @@ def law_params(
     return np.concatenate([[float(mass)], *parts])
 
 
-@jit
+@jit_inline
 def _v(prm: NDArray[np.float64], i: int) -> Vec3:
     return (prm[i], prm[i + 1], prm[i + 2])
 
@@ -154,7 +155,7 @@ def lambda_times(m: float, r: Mat9, d: Vec3, x: Vec3) -> Vec3:
     return scale3(m, matvec(r, mul3(d, mattvec(r, x))))
 
 
-@jit
+@jit_inline
 def desired_force(
     method: int,
     prm: NDArray[np.float64],
@@ -205,7 +206,7 @@ def desired_force(
     return (np.nan, np.nan, np.nan), zero
 
 
-@jit
+@jit_inline
 def observer_update(
     method: int,
     prm: NDArray[np.float64],
@@ -264,6 +265,46 @@ def observer_init(method: int, prm: NDArray[np.float64], v: Vec3, est0: Vec3) ->
 
 
 @jit
+def run_law_into(
+    method: int,
+    prm: NDArray[np.float64],
+    t: NDArray[np.float64],
+    p: NDArray[np.float64],
+    v: NDArray[np.float64],
+    q: NDArray[np.float64],
+    p_d: NDArray[np.float64],
+    v_d: NDArray[np.float64],
+    a_d: NDArray[np.float64],
+    thrust: NDArray[np.float64],
+    x0: NDArray[np.float64],
+    f_out: NDArray[np.float64],
+    est_out: NDArray[np.float64],
+    x_out: NDArray[np.float64],
+) -> None:
+    """:func:`run_law` writing into caller-provided ``(N, 3)`` outputs (reusable buffers)."""
+    n = t.shape[0]
+    x = (x0[0], x0[1], x0[2])
+    for k in range(n):
+        r = quat_to_rot9(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
+        pk = (p[k, 0], p[k, 1], p[k, 2])
+        vk = (v[k, 0], v[k, 1], v[k, 2])
+        pdk = (p_d[k, 0], p_d[k, 1], p_d[k, 2])
+        vdk = (v_d[k, 0], v_d[k, 1], v_d[k, 2])
+        adk = (a_d[k, 0], a_d[k, 1], a_d[k, 2])
+        f, est = desired_force(method, prm, pk, vk, r, pdk, vdk, adk, x)
+        x_out[k, 0], x_out[k, 1], x_out[k, 2] = x
+        f_out[k, 0], f_out[k, 1], f_out[k, 2] = f
+        est_out[k, 0], est_out[k, 1], est_out[k, 2] = est
+        if k + 1 < n:
+            b3 = (r[2], r[5], r[8])
+            fk = thrust[k]
+            if np.isnan(fk):
+                fk = max(-(f[0] * b3[0] + f[1] * b3[1] + f[2] * b3[2]), 0.0)
+            f_app = (-fk * b3[0], -fk * b3[1], -fk * b3[2])
+            x = observer_update(method, prm, pk, vk, r, pdk, vdk, f_app, x, t[k + 1] - t[k])
+
+
+@jit
 def run_law(
     method: int,
     prm: NDArray[np.float64],
@@ -284,28 +325,11 @@ def run_law(
     NaN, the thrust the law itself commands, ``f = -F . b3``, is used (closed-loop ideal).
     Returns ``(F, est, x)``, each ``(N, 3)``: the desired force, the estimate output and the
     observer state at each sample (before that sample's update). ``x0`` is the initial state.
+    See :func:`run_law_into` to reuse output buffers.
     """
     n = t.shape[0]
     f_out = np.empty((n, 3))
     est_out = np.empty((n, 3))
     x_out = np.empty((n, 3))
-    x = (x0[0], x0[1], x0[2])
-    for k in range(n):
-        r = quat_to_rot9(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
-        pk = (p[k, 0], p[k, 1], p[k, 2])
-        vk = (v[k, 0], v[k, 1], v[k, 2])
-        pdk = (p_d[k, 0], p_d[k, 1], p_d[k, 2])
-        vdk = (v_d[k, 0], v_d[k, 1], v_d[k, 2])
-        adk = (a_d[k, 0], a_d[k, 1], a_d[k, 2])
-        f, est = desired_force(method, prm, pk, vk, r, pdk, vdk, adk, x)
-        x_out[k, 0], x_out[k, 1], x_out[k, 2] = x
-        f_out[k, 0], f_out[k, 1], f_out[k, 2] = f
-        est_out[k, 0], est_out[k, 1], est_out[k, 2] = est
-        if k + 1 < n:
-            b3 = (r[2], r[5], r[8])
-            fk = thrust[k]
-            if np.isnan(fk):
-                fk = max(-(f[0] * b3[0] + f[1] * b3[1] + f[2] * b3[2]), 0.0)
-            f_app = (-fk * b3[0], -fk * b3[1], -fk * b3[2])
-            x = observer_update(method, prm, pk, vk, r, pdk, vdk, f_app, x, t[k + 1] - t[k])
+    run_law_into(method, prm, t, p, v, q, p_d, v_d, a_d, thrust, x0, f_out, est_out, x_out)
     return f_out, est_out, x_out

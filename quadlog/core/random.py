@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core._jit import jit
+from quadlog.core._jit import jit_inline
 
 __all__ = ["rng_state", "std_normal", "uniform01"]
 
@@ -54,7 +54,7 @@ def rng_state(seed: int) -> NDArray[np.uint64]:
     return np.array([z or 1], dtype=np.uint64)
 
 
-@jit
+@jit_inline
 def _next(state: NDArray[np.uint64]) -> np.uint64:
     x = state[0]
     x ^= x >> np.uint64(12)
@@ -64,13 +64,13 @@ def _next(state: NDArray[np.uint64]) -> np.uint64:
     return np.uint64(x * np.uint64(0x2545F4914F6CDD1D))
 
 
-@jit
+@jit_inline
 def uniform01(state: NDArray[np.uint64]) -> float:
     """Uniform on the open interval (0, 1)."""
     return float(((_next(state) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0))
 
 
-@jit
+@jit_inline
 def _int32(state: NDArray[np.uint64]) -> int:
     u = np.int64(_next(state) >> np.uint64(32))
     if u >= 2147483648:
@@ -78,7 +78,7 @@ def _int32(state: NDArray[np.uint64]) -> int:
     return int(u)
 
 
-@jit
+@jit_inline
 def std_normal(state: NDArray[np.uint64]) -> float:
     """One standard normal draw."""
     kn = _KN

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import G
-from quadlog.core._jit import jit
+from quadlog.core._jit import jit, jit_inline
 from quadlog.core.attitude import attitude_torque, force_to_attitude
 from quadlog.core.laws import desired_force, observer_init, observer_update
 from quadlog.core.random import std_normal
@@ -132,7 +132,7 @@ LOG_COLUMNS: tuple[str, ...] = (
 """Columns of the kernel's log array, one row per translational-loop tick."""
 
 
-@jit
+@jit_inline
 def _deriv(
     x: NDArray[np.float64],
     out: NDArray[np.float64],
@@ -192,7 +192,7 @@ def _deriv(
     out[19] = fbz / m
 
 
-@jit
+@jit_inline
 def _noisy_quat(
     qw: float, qx: float, qy: float, qz: float, sigma: float, st: NDArray[np.uint64]
 ) -> tuple[float, float, float, float]:

@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core._jit import jit
+from quadlog.core._jit import jit_inline
 from quadlog.core.rotations import Vec3
 
 __all__ = ["MAX_TERMS", "reference", "wind_at"]
@@ -31,7 +31,7 @@ MAX_TERMS = 4
 Ref = tuple[Vec3, Vec3, Vec3, Vec3, Vec3, float, float, float]
 
 
-@jit
+@jit_inline
 def _channel(row: NDArray[np.float64], t: float) -> tuple[float, float, float, float, float]:
     """Value and first four derivatives of ``row = [c, n, A1, w1, phi1, ...]`` at ``t``."""
     y0 = row[0]
@@ -54,7 +54,7 @@ def _channel(row: NDArray[np.float64], t: float) -> tuple[float, float, float, f
     return y0, y1, y2, y3, y4
 
 
-@jit
+@jit_inline
 def reference(traj: NDArray[np.float64], t: float) -> Ref:
     """``(p, v, a, jerk, snap, yaw, yaw_rate, yaw_acc)`` of the reference at time ``t`` (s)."""
     x = _channel(traj[0], t)
@@ -73,7 +73,7 @@ def reference(traj: NDArray[np.float64], t: float) -> Ref:
     )
 
 
-@jit
+@jit_inline
 def _jets(fans: NDArray[np.float64], p: Vec3) -> Vec3:
     wx = 0.0
     wy = 0.0
@@ -99,7 +99,7 @@ def _jets(fans: NDArray[np.float64], p: Vec3) -> Vec3:
     return (wx, wy, wz)
 
 
-@jit
+@jit_inline
 def wind_at(
     base: NDArray[np.float64],
     fans: NDArray[np.float64],
