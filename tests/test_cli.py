@@ -69,10 +69,13 @@ def test_sim_mcap_and_info(tmp_path):
         (["sim", "test1", "-o", "{tmp}/x.txt"], "unknown output format '.txt'"),
         (["sim", "test1", "-o", "{tmp}/x.mcap", "--duration", "-3"], "--duration"),
         (["info", "{tmp}/missing.mcap"], "missing.mcap"),
+        (["info", "{paper}"], "not a CSV flight log"),
     ],
 )
 def test_bad_input_exit_2_one_line_nothing_written(tmp_path, args, needle):
-    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    foreign = tmp_path.parent / f"{tmp_path.name}-notes.md"  # a foreign text file, outside tmp_path
+    foreign.write_text("# Notes\n\nSome prose, not a flight log.\nsecond, line\n")
+    argv = [a.replace("{tmp}", str(tmp_path)).replace("{paper}", str(foreign)) for a in args]
     res = _run(*argv)
     assert res.exit_code == 2, res.output
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]

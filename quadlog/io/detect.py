@@ -44,6 +44,14 @@ def _looks_like_text(head: bytes) -> bool:
     return True
 
 
+def _has_time_header(head: bytes) -> bool:
+    """Whether the first non-comment line of a text file is a CSV header with a ``t`` column."""
+    for line in head.decode("utf-8", errors="replace").splitlines():
+        if line.strip() and not line.startswith("#"):
+            return "t" in [f.strip() for f in line.split(",")]
+    return False
+
+
 def detect_format(path: str | os.PathLike[str]) -> LogFormat:
     """Detect the format by content (magic bytes; CSV when it is text), checked against suffix.
 
@@ -59,6 +67,10 @@ def detect_format(path: str | os.PathLike[str]) -> LogFormat:
     found: LogFormat | None = next((fmt for magic, fmt in _MAGIC if head.startswith(magic)), None)
     if found is None and _looks_like_text(head):
         found = "csv"
+        if p.suffix.lower() not in FORMAT_SUFFIXES and not _has_time_header(head):
+            raise LogReadError(
+                str(path), "unknown format: text that is not a CSV flight log (no header with 't')"
+            )
     expected = FORMAT_SUFFIXES.get(p.suffix.lower())
     if found is None:
         what = f"not {_NAMES[expected]}" if expected else "unknown format"
