@@ -26,12 +26,15 @@ __all__ = [
     "NS_PER_S",
     "T_ENU_NED",
     "G",
+    "body_to_frd",
     "enu_to_ned",
     "flu_to_frd",
     "frd_to_flu",
     "ned_to_enu",
     "quat_enu_flu_to_ned_frd",
     "quat_ned_frd_to_enu_flu",
+    "quat_to_ned_frd",
+    "world_to_ned",
 ]
 
 G: float = 9.80665
@@ -112,3 +115,42 @@ def quat_ned_frd_to_enu_flu(q: NDArray[np.float64]) -> NDArray[np.float64]:
     # T and B are half turns, so their inverses are their conjugates: -q_T, -q_B (same rotation).
     out = _qmul(_qmul(np.broadcast_to(_Q_T, qq.shape), qq), np.broadcast_to(_Q_B, qq.shape))
     return np.where(out[..., :1] < 0.0, -out, out)
+
+
+def world_to_ned(vec: NDArray[np.float64], world: str) -> NDArray[np.float64]:
+    """World vectors from a declared frame (``"enu"`` or ``"ned"``) to NED."""
+    if world == "ned":
+        return np.asarray(vec, dtype=np.float64)
+    if world == "enu":
+        return enu_to_ned(vec)
+    msg = f"unknown world frame {world!r}; use 'enu' or 'ned'"
+    raise ValueError(msg)
+
+
+def body_to_frd(vec: NDArray[np.float64], body: str) -> NDArray[np.float64]:
+    """Body vectors from a declared frame (``"flu"`` or ``"frd"``) to FRD."""
+    if body == "frd":
+        return np.asarray(vec, dtype=np.float64)
+    if body == "flu":
+        return flu_to_frd(vec)
+    msg = f"unknown body frame {body!r}; use 'flu' or 'frd'"
+    raise ValueError(msg)
+
+
+def quat_to_ned_frd(q: NDArray[np.float64], world: str, body: str) -> NDArray[np.float64]:
+    """Attitude (body to world, scalar first) in declared frames to FRD->NED, ``w >= 0``.
+
+    ``R_ned_frd = T_w R B_b`` with ``T_w = T_ENU_NED`` for an ENU world (identity for NED) and
+    ``B_b = B_FLU_FRD`` for an FLU body (identity for FRD). Mixed declarations such as a z-up
+    world with a z-down body (the Blackbird data) are handled the same way.
+    """
+    for name, val, ok in (("world", world, ("enu", "ned")), ("body", body, ("flu", "frd"))):
+        if val not in ok:
+            msg = f"unknown {name} frame {val!r}; use {' or '.join(repr(o) for o in ok)}"
+            raise ValueError(msg)
+    qq = np.asarray(q, dtype=np.float64)
+    if world == "enu":
+        qq = _qmul(np.broadcast_to(_Q_T, qq.shape), qq)
+    if body == "flu":
+        qq = _qmul(qq, np.broadcast_to(_Q_B, qq.shape))
+    return np.where(qq[..., :1] < 0.0, -qq, qq)

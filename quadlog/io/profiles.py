@@ -1,0 +1,274 @@
+"""Topic maps: which topic feeds which FlightLog role, in which frames and units.
+
+A map is either one of the built-in profiles, chosen by :func:`detect_profile` from the topics a
+log holds (and it says which and why), or a user TOML file (``--map FILE``)::
+
+    [topics]
+    pose = "/blackbird/pose"        # PoseStamped, PoseWithCovarianceStamped, Odometry, ...
+    velocity = "/blackbird/vel"     # optional; TwistStamped, Vector3Stamped or Odometry
+    imu = "/blackbird/imu"          # optional; Imu
+    thrust = "/blackbird/thrust"    # optional; WrenchStamped, Vector3Stamped, AttitudeTarget, ...
+    setpoint = "/reference"         # optional; MultiDOFJointTrajectory or PoseStamped
+    rotor_speeds = "/motors"        # optional; JointState (velocity) or mav_msgs Actuators
+    wind = "/wind"                  # optional; Vector3Stamped, ground truth
+    [frames]
+    world = "enu"                   # enu | ned (default for every source)
+    body = "frd"                    # flu | frd
+    velocity = "world"              # world | body: the frame of the velocity source's vectors
+    [frames.imu]                    # per-source override, any role
+    body = "flu"
+    [units]
+    thrust = "mass_normalized"      # newton | mass_normalized | normalized (0..1)
+    [vehicle]
+    mass = 0.915                    # kg
+    [align]                         # quadlog.io.align.AlignSettings
+    stamps = "header"
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from quadlog.io.errors import LogReadError
+from quadlog.io.raw import RawLog, TopicInfo
+
+__all__ = ["ROLES", "TopicMap", "detect_profile", "load_map"]
+
+ROLES = ("pose", "velocity", "imu", "thrust", "setpoint", "rotor_speeds", "wind")
+
+POSE_TYPES = (
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/TransformStamped",
+)
+VELOCITY_TYPES = (
+    "geometry_msgs/msg/TwistStamped",
+    "geometry_msgs/msg/Vector3Stamped",
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/TwistWithCovarianceStamped",
+)
+THRUST_TYPES = (
+    "geometry_msgs/msg/WrenchStamped",
+    "geometry_msgs/msg/Vector3Stamped",
+    "mavros_msgs/msg/AttitudeTarget",
+    "std_msgs/msg/Float64",
+    "std_msgs/msg/Float32",
+)
+SETPOINT_TYPES = ("trajectory_msgs/msg/MultiDOFJointTrajectory", "geometry_msgs/msg/PoseStamped")
+
+
+@dataclasses.dataclass
+class TopicMap:
+    """Roles to topics, with frames, units and vehicle facts. ``profile`` names the source."""
+
+    topics: dict[str, str]
+    world: str = "enu"
+    body: str = "flu"
+    velocity_frame: str | None = None  # None: body for Odometry, world otherwise
+    per_source: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
+    thrust_units: str = "newton"
+    mass: float | None = None
+    align: dict[str, Any] = dataclasses.field(default_factory=dict)
+    profile: str = "user"
+    reason: str = ""
+
+    def frames_of(self, role: str) -> tuple[str, str]:
+        o = self.per_source.get(role, {})
+        return o.get("world", self.world), o.get("body", self.body)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _choice(src: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in allowed:
+        raise LogReadError(src, f"'{key}' must be one of {', '.join(allowed)}, got {value!r}")
+    return value
+
+
+def load_map(path: str | Path) -> TopicMap:
+    """Read a user topic map (TOML); errors name the file and the key."""
+    p = Path(path)
+    src = str(p)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise LogReadError(src, "topic map does not exist") from None
+    except OSError as err:
+        raise LogReadError(src, f"cannot read topic map: {err.strerror}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise LogReadError(src, f"topic map is not valid TOML: {err}") from None
+    unknown = set(data) - {"topics", "frames", "units", "vehicle", "align"}
+    if unknown:
+        raise LogReadError(src, f"unknown table(s) {', '.join(sorted(unknown))} in topic map")
+    topics = data.get("topics", {})
+    if not isinstance(topics, dict) or "pose" not in topics:
+        raise LogReadError(src, 'topic map needs [topics] pose = "/your/pose/topic"')
+    bad = set(topics) - set(ROLES)
+    if bad:
+        raise LogReadError(
+            src, f"unknown role(s) {', '.join(sorted(bad))}; roles: {', '.join(ROLES)}"
+        )
+    for role, name in topics.items():
+        if not isinstance(name, str) or not name:
+            raise LogReadError(src, f"topics.{role} must be a topic name, got {name!r}")
+    frames = data.get("frames", {})
+    world = _choice(src, "frames.world", frames.get("world", "enu"), ("enu", "ned"))
+    body = _choice(src, "frames.body", frames.get("body", "flu"), ("flu", "frd"))
+    vframe = frames.get("velocity")
+    if vframe is not None:
+        vframe = _choice(src, "frames.velocity", vframe, ("world", "body"))
+    per: dict[str, dict[str, str]] = {}
+    for role in ROLES:
+        sub = frames.get(role)
+        if isinstance(sub, dict):
+            per[role] = {}
+            if "world" in sub:
+                per[role]["world"] = _choice(
+                    src, f"frames.{role}.world", sub["world"], ("enu", "ned")
+                )
+            if "body" in sub:
+                per[role]["body"] = _choice(src, f"frames.{role}.body", sub["body"], ("flu", "frd"))
+    units = data.get("units", {})
+    thrust_units = _choice(
+        src,
+        "units.thrust",
+        units.get("thrust", "newton"),
+        ("newton", "mass_normalized", "normalized"),
+    )
+    mass = data.get("vehicle", {}).get("mass")
+    if mass is not None and (
+        isinstance(mass, bool) or not isinstance(mass, int | float) or mass <= 0
+    ):
+        raise LogReadError(src, f"vehicle.mass must be a positive number of kg, got {mass!r}")
+    align = data.get("align", {})
+    if not isinstance(align, dict):
+        raise LogReadError(src, "[align] must be a table")
+    return TopicMap(
+        topics=dict(topics),
+        world=world,
+        body=body,
+        velocity_frame=vframe,
+        per_source=per,
+        thrust_units=thrust_units,
+        mass=float(mass) if mass is not None else None,
+        align=dict(align),
+        profile=f"map:{p.name}",
+        reason=f"topic map {p}",
+    )
+
+
+def _by_type(raw: RawLog, types: tuple[str, ...], prefer: tuple[str, ...] = ()) -> TopicInfo | None:
+    cands = [t for t in raw.topics if t.msgtype in types and t.count > 0]
+    if not cands:
+        return None
+
+    def score(t: TopicInfo) -> tuple[int, int, int]:
+        named = any(k in t.topic.lower() for k in prefer)
+        return (int(named), -types.index(t.msgtype), t.count)
+
+    return max(cands, key=score)
+
+
+def detect_profile(raw: RawLog) -> TopicMap:
+    """Choose a built-in profile from the topics present; ``reason`` says which and why.
+
+    Raises :class:`LogReadError` naming what is there when no pose source can be found.
+    """
+    names = {t.topic for t in raw.topics}
+    if "/quadlog/pose" in names:
+        topics = {"pose": "/quadlog/pose"}
+        for role, topic in (
+            ("velocity", "/quadlog/velocity"),
+            ("imu", "/quadlog/imu"),
+            ("thrust", "/quadlog/thrust"),
+            ("setpoint", "/quadlog/setpoint"),
+            ("rotor_speeds", "/quadlog/rotor_speeds"),
+            ("wind", "/quadlog/wind_truth"),
+        ):
+            if topic in names:
+                topics[role] = topic
+        return TopicMap(
+            topics,
+            "enu",
+            "flu",
+            "world",
+            profile="quadlog-sim",
+            reason="topics /quadlog/* written by quadlog's simulator",
+        )
+    if "/mavros/local_position/pose" in names:
+        topics = {"pose": "/mavros/local_position/pose"}
+        for role, topic in (
+            ("velocity", "/mavros/local_position/velocity_local"),
+            ("imu", "/mavros/imu/data"),
+            ("thrust", "/mavros/setpoint_raw/target_attitude"),
+            ("setpoint", "/mavros/setpoint_position/local"),
+        ):
+            if topic in names:
+                topics[role] = topic
+        return TopicMap(
+            topics,
+            "enu",
+            "flu",
+            "world",
+            thrust_units="normalized",
+            profile="mavros",
+            reason="MAVROS topics (/mavros/local_position/pose); ENU/FLU per REP-103, "
+            "thrust of AttitudeTarget normalised",
+        )
+    pose = _by_type(
+        raw, POSE_TYPES, ("pose", "odom", "mocap", "vicon", "optitrack", "ground_truth")
+    )
+    if pose is None:
+        have = ", ".join(f"{t.topic} ({t.msgtype})" for t in raw.topics) or "no topics"
+        raise LogReadError(
+            raw.path, f"no pose topic (PoseStamped, Odometry, ...) found; the log has: {have}"
+        )
+    topics = {"pose": pose.topic}
+    vel = _by_type(
+        raw,
+        ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/TwistWithCovarianceStamped"),
+        ("vel", "twist"),
+    )
+    if vel is not None:
+        topics["velocity"] = vel.topic
+    elif pose.msgtype == "nav_msgs/msg/Odometry":
+        topics["velocity"] = pose.topic
+    imu = _by_type(raw, ("sensor_msgs/msg/Imu",), ("imu",))
+    if imu is not None:
+        topics["imu"] = imu.topic
+    thrust = next(
+        (
+            t
+            for t in raw.topics
+            if t.msgtype in THRUST_TYPES and "thrust" in t.topic.lower() and t.count > 0
+        ),
+        None,
+    )
+    if thrust is not None:
+        topics["thrust"] = thrust.topic
+    sp = _by_type(
+        raw, ("trajectory_msgs/msg/MultiDOFJointTrajectory",), ("traj", "command", "setpoint")
+    )
+    if sp is not None:
+        topics["setpoint"] = sp.topic
+    rot = _by_type(
+        raw, ("sensor_msgs/msg/JointState", "mav_msgs/msg/Actuators"), ("motor", "rotor")
+    )
+    if rot is not None:
+        topics["rotor_speeds"] = rot.topic
+    chosen = ", ".join(f"{k}={v}" for k, v in topics.items())
+    return TopicMap(
+        topics,
+        "enu",
+        "flu",
+        None,
+        profile="ros-mocap",
+        reason=f"generic ROS set-up chosen by message type ({chosen}); frames assumed "
+        "ENU/FLU (REP-103): pass --map to declare others",
+    )
