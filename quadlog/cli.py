@@ -166,34 +166,55 @@ def sim(
 @app.command()
 def info(
     log: Annotated[
-        Path, typer.Argument(help="A log file written by quadlog (.mcap, .bag, .parquet, .csv).")
+        Path,
+        typer.Argument(
+            help="A log: MCAP, ROS 1 bag, rosbag2 directory, PX4 ULog, or quadlog Parquet/CSV."
+        ),
     ],
+    topic_map: Annotated[
+        Path | None, typer.Option("--map", help="Topic map (TOML) instead of auto-detection.")
+    ] = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
 ) -> None:
-    """Describe a log: format, topics, counts, duration and the FlightLog columns it fills.
+    """Describe a log: format, topics, counts, duration, the profile it would be read with (and
+    why), and the FlightLog columns it can fill.
 
     Example: quadlog info flight.mcap --json
     """
 
     def body() -> None:
-        from quadlog.io import describe
+        from quadlog.io.info import describe_source
+        from quadlog.io.profiles import load_map
 
-        d = describe(log)
+        tmap = load_map(topic_map) if topic_map is not None else None
+        d = describe_source(log, tmap)
         if as_json:
             _emit_json(d)
             return
         t = Table(title=str(log), show_header=False)
-        for key in ("format", "profile", "duration_s", "n_samples", "size_bytes", "sha256"):
-            t.add_row(key, str(d.get(key)))
+        for key in (
+            "format",
+            "profile",
+            "profile_reason",
+            "duration_s",
+            "n_samples",
+            "n_messages",
+            "size_bytes",
+            "sha256",
+        ):
+            if key in d:
+                t.add_row(key, str(d.get(key)))
         err_console.print(t)
         if d.get("topics"):
             tt = Table("topic", "type", "count")
             for tp in d["topics"]:
                 tt.add_row(str(tp["topic"]), str(tp["type"]), str(tp["count"]))
             err_console.print(tt)
-        err_console.print("columns: " + ", ".join(d.get("columns", [])), soft_wrap=True)
+        for w in d.get("warnings", []):
+            err_console.print(f"[yellow]warning:[/] {w}", soft_wrap=True)
+        err_console.print("columns: " + (", ".join(d.get("columns", [])) or "none"), soft_wrap=True)
 
     _run(body)
 

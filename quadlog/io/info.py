@@ -194,3 +194,129 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
             ) from err
     json.dumps(out)  # fail here, not in the caller, if something is not serialisable
     return out
+
+
+_ROLE_COLUMNS: dict[str, list[str]] = {
+    "pose": ["t", "p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z"],
+    "velocity": ["v_x", "v_y", "v_z"],
+    "imu": ["omega_x", "omega_y", "omega_z", "acc_x", "acc_y", "acc_z"],
+    "setpoint": [
+        "p_d_x",
+        "p_d_y",
+        "p_d_z",
+        "v_d_x",
+        "v_d_y",
+        "v_d_z",
+        "a_d_x",
+        "a_d_y",
+        "a_d_z",
+        "yaw_d",
+    ],
+    "rotor_speeds": ["rotor_speed_*"],
+    "wind": ["wind_x", "wind_y", "wind_z"],
+}
+
+_PX4_COLUMNS: list[tuple[str, list[str]]] = [
+    (
+        "vehicle_local_position",
+        [
+            "t",
+            "p_x",
+            "p_y",
+            "p_z",
+            "v_x",
+            "v_y",
+            "v_z",
+            "valid_xy",
+            "valid_z",
+            "valid_v_xy",
+            "valid_v_z",
+        ],
+    ),
+    ("vehicle_attitude", ["q_w", "q_x", "q_y", "q_z"]),
+    ("vehicle_angular_velocity", ["omega_x", "omega_y", "omega_z"]),
+    ("sensor_combined", ["acc_x", "acc_y", "acc_z"]),
+    ("vehicle_thrust_setpoint", ["thrust_normalized"]),
+    ("trajectory_setpoint", ["p_d_x", "p_d_y", "p_d_z", "v_d_x", "v_d_y", "v_d_z", "yaw_d"]),
+    ("esc_status", ["rotor_speed_*"]),
+    ("wind_estimate", ["px4_wind_x", "px4_wind_y"]),
+]
+
+
+def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str, Any]:
+    """Describe any supported log: the project's own files via :func:`describe`; ROS logs and
+    PX4 ULog by their topics (the file's own counts), the profile that would be used and why,
+    and the FlightLog columns it can fill. ``tmap`` is a :class:`~quadlog.io.profiles.TopicMap`.
+    """
+    from quadlog.io.profiles import detect_profile
+    from quadlog.io.sources import scan_raw, source_format
+
+    fmt = source_format(path)
+    if fmt in {"parquet", "csv"}:
+        return describe(path)
+    if fmt in {"mcap", "ros1bag"} and tmap is None:
+        own = describe(path)
+        if own.get("profile") == "quadlog-sim":
+            own["profile_reason"] = "written by quadlog (metadata record)"
+            return own
+    raw = scan_raw(path)
+    p = Path(path)
+    size = (
+        p.stat().st_size
+        if p.is_file()
+        else sum(f.stat().st_size for f in p.rglob("*") if f.is_file())
+    )
+    out: dict[str, Any] = {
+        "path": str(path),
+        "format": fmt,
+        "size_bytes": size,
+        "sha256": _sha256(p) if p.is_file() else None,
+        "duration_s": raw.duration_s,
+        "start_time_ns": raw.start_ns,
+        "n_messages": raw.message_count(),
+        "topics": [
+            {
+                "topic": t.topic,
+                "type": t.msgtype,
+                "count": t.count,
+                "encoding": t.encoding,
+                "connections": t.connections,
+            }
+            for t in raw.topics
+        ],
+        "warnings": list(raw.warnings),
+        "profile": None,
+        "profile_reason": None,
+        "columns": [],
+        "metadata": {k: v for k, v in raw.metadata.items() if k != "parameters"},
+    }
+    if fmt == "ulog":
+        names = {t.topic for t in raw.topics if t.count > 0}
+        out["profile"] = "px4-ulog"
+        out["profile_reason"] = "PX4 ULog file"
+        for topic, px4_cols in _PX4_COLUMNS:
+            if topic in names:
+                out["columns"] += px4_cols
+    else:
+        try:
+            chosen = tmap if tmap is not None else detect_profile(raw)
+        except QuadlogError as err:
+            out["profile_reason"] = str(err)
+        else:
+            out["profile"] = chosen.profile
+            out["profile_reason"] = chosen.reason
+            out["topic_map"] = chosen.topics
+            cols: list[str] = []
+            for role in chosen.topics:
+                if role == "thrust":
+                    cols.append(
+                        "thrust_normalized" if chosen.thrust_units == "normalized" else "thrust"
+                    )
+                else:
+                    cols += _ROLE_COLUMNS.get(role, [])
+            if "velocity" not in chosen.topics:
+                cols += ["v_x", "v_y", "v_z"]
+                out["derived"] = ["v_x", "v_y", "v_z"]
+            out["columns"] = cols
+    json.dumps(out, default=str)
+    return out
