@@ -445,12 +445,16 @@ def open_log(
     tmap: TopicMap | None = None,
     mass: float | None = None,
     settings: AlignSettings | None = None,
+    *,
+    cache: bool = True,
 ) -> FlightLog:
     """Open any supported log as a FlightLog.
 
     The project's own Parquet/CSV come back exactly. ROS logs (MCAP, bag, rosbag2) are decoded
     for the topics of ``tmap`` (or of the profile detected from their topics) and aligned;
-    PX4 ULog uses the PX4 profile. Raises :class:`LogReadError` (one line) for bad input.
+    PX4 ULog uses the PX4 profile. With ``cache`` the aligned result is kept in the user's
+    cache directory (:mod:`quadlog.io.cache`) and reused while the file and the settings are
+    unchanged. Raises :class:`LogReadError` (one line) for bad input.
     """
     from quadlog.io.sources import read_raw, scan_raw, source_format
 
@@ -459,6 +463,22 @@ def open_log(
         from quadlog.io import read_log
 
         return read_log(path)
+    key = None
+    if cache:
+        from quadlog.io.cache import cache_key, load_cached
+
+        key = cache_key(
+            path,
+            {
+                "map": tmap.to_dict() if tmap is not None else None,
+                "mass": mass,
+                "settings": settings.to_dict() if settings is not None else None,
+            },
+        )
+        hit = load_cached(key)
+        if hit is not None:
+            hit.meta.extra["cache"] = "hit"
+            return hit
     if fmt == "ulog":
         from quadlog.io.readers.ulog import read_ulog, ulog_to_flightlog_columns
 
@@ -475,8 +495,14 @@ def open_log(
                 "reader_warnings": list(raw.warnings),
             },
         )
-        return FlightLog(cols, meta, source=str(path))
-    scanned = scan_raw(path)
-    chosen = tmap if tmap is not None else detect_profile(scanned)
-    raw = read_raw(path, topics=sorted(set(chosen.topics.values())))
-    return build_flightlog(raw, chosen, settings, mass)
+        log = FlightLog(cols, meta, source=str(path))
+    else:
+        scanned = scan_raw(path)
+        chosen = tmap if tmap is not None else detect_profile(scanned)
+        raw = read_raw(path, topics=sorted(set(chosen.topics.values())))
+        log = build_flightlog(raw, chosen, settings, mass)
+    if key is not None:
+        from quadlog.io.cache import store_cached
+
+        store_cached(key, log)
+    return log
