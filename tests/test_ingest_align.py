@@ -25,6 +25,7 @@ def simlog():
 
 
 def _series(topic, msgtype, t_ns, fields, frame_id="map"):
+    fields = {k: np.array(v, dtype=np.float64) for k, v in fields.items()}  # own copies
     return Series(topic, msgtype, t_ns.copy(), t_ns.copy(), fields, frame_id, "header")
 
 
@@ -261,3 +262,18 @@ def test_align_settings_rate_resamples(simlog):
     assert len(lg) == pytest.approx(len(simlog) / 2, abs=1)
     np.testing.assert_allclose(np.diff(lg.t), 0.02, atol=1e-9)
     assert lg.meta.extra["alignment"]["settings"]["rate"] == 50.0
+
+
+def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog):
+    raw = ros_rawlog(simlog)
+    raw.series["/imu"].fields["angular_velocity.y"][[5, 6]] = np.nan
+    raw.series["/imu"].fields["orientation.w"][:] = np.nan  # a field the imu role does not read
+    lg = build_flightlog(raw, TopicMap(dict(MAP), velocity_frame="world"))
+    warn = " ".join(lg.meta.extra["alignment"]["warnings"])
+    assert "2 message(s) with NaN/inf values dropped (first: message 5)" in warn
+    assert np.all(np.isfinite(lg["omega_y"]))
+    np.testing.assert_allclose(lg["omega_y"][:5], simlog["omega_y"][:5], atol=1e-12)
+    raw.series["/mocap/pose"].fields["pose.position.x"][::2] = np.nan
+    raw.series["/mocap/pose"].fields["pose.position.x"][1] = np.nan
+    with pytest.raises(LogReadError, match="messages hold NaN/inf values"):
+        build_flightlog(raw, TopicMap(dict(MAP), velocity_frame="world"))

@@ -108,6 +108,30 @@ def _indexed(s: Series, base: str) -> list[str]:
     return out
 
 
+_USED_FIELDS: dict[str, tuple[str, ...]] = {
+    "pose": (
+        "pose.position.",
+        "pose.orientation.",
+        "pose.pose.position.",
+        "pose.pose.orientation.",
+        "transform.",
+    ),
+    "velocity": ("twist.linear.", "twist.twist.linear.", "vector."),
+    "imu": ("angular_velocity.", "linear_acceleration."),
+    "thrust": ("wrench.force.z", "vector.z", "thrust", "data"),
+    "setpoint": (
+        "points[0].transforms[0].",
+        "points[0].velocities[0].linear.",
+        "points[0].accelerations[0].linear.",
+        "pose.position.",
+        "pose.orientation.",
+    ),
+    "rotor_speeds": ("velocity[", "angular_velocities["),
+    "wind": ("vector.",),
+}
+"""Field prefixes each role reads: a message with NaN/inf in one of them is dropped (and said)."""
+
+
 class _Aligner:
     def __init__(self, raw: RawLog, tmap: TopicMap, settings: AlignSettings) -> None:
         self.raw = raw
@@ -143,15 +167,38 @@ class _Aligner:
 
     def clean(self, role: str, s: Series) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         assert self.t0 is not None
-        cs = clean_stamps(self.stamps(s), self.t0)
+        prefixes = _USED_FIELDS.get(role, ())
+        used = [k for k in s.fields if k.startswith(prefixes)]
+        good = np.ones(len(s), dtype=bool)
+        for k in used:
+            a = np.asarray(s.fields[k])
+            if a.dtype.kind == "f":
+                good &= np.isfinite(a)
+        n_bad = int(np.count_nonzero(~good))
+        rows = np.flatnonzero(good)
+        cs = clean_stamps(self.stamps(s)[rows], self.t0)
+        cs = type(cs)(cs.t, rows[cs.index], cs.n_out_of_order, cs.n_duplicates)
         info = {
             "topic": s.topic,
             "type": s.msgtype,
             "messages": len(s),
             "out_of_order": cs.n_out_of_order,
             "duplicates_dropped": cs.n_duplicates,
+            "non_finite_dropped": n_bad,
             "frame_id": s.frame_id,
         }
+        if n_bad:
+            first = int(np.flatnonzero(~good)[0])
+            self.report["warnings"].append(
+                f"{s.topic}: {n_bad} message(s) with NaN/inf values dropped "
+                f"(first: message {first})"
+            )
+            if n_bad > len(s) // 2:
+                raise LogReadError(
+                    self.raw.path,
+                    f"topic {s.topic!r}: {n_bad} of {len(s)} messages hold NaN/inf values "
+                    f"(first: message {first})",
+                )
         if cs.n_out_of_order:
             self.report["warnings"].append(
                 f"{s.topic}: {cs.n_out_of_order} out-of-order stamp(s) sorted into place"
