@@ -216,32 +216,6 @@ _ROLE_COLUMNS: dict[str, list[str]] = {
     "wind": ["wind_x", "wind_y", "wind_z"],
 }
 
-_PX4_COLUMNS: list[tuple[str, list[str]]] = [
-    (
-        "vehicle_local_position",
-        [
-            "t",
-            "p_x",
-            "p_y",
-            "p_z",
-            "v_x",
-            "v_y",
-            "v_z",
-            "valid_xy",
-            "valid_z",
-            "valid_v_xy",
-            "valid_v_z",
-        ],
-    ),
-    ("vehicle_attitude", ["q_w", "q_x", "q_y", "q_z"]),
-    ("vehicle_angular_velocity", ["omega_x", "omega_y", "omega_z"]),
-    ("sensor_combined", ["acc_x", "acc_y", "acc_z"]),
-    ("vehicle_thrust_setpoint", ["thrust_normalized"]),
-    ("trajectory_setpoint", ["p_d_x", "p_d_y", "p_d_z", "v_d_x", "v_d_y", "v_d_z", "yaw_d"]),
-    ("esc_status", ["rotor_speed_*"]),
-    ("wind_estimate", ["px4_wind_x", "px4_wind_y"]),
-]
-
 
 def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str, Any]:
     """Describe any supported log: the project's own files via :func:`describe`; ROS logs and
@@ -291,12 +265,13 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         "metadata": {k: v for k, v in raw.metadata.items() if k != "parameters"},
     }
     if fmt == "ulog":
-        names = {t.topic for t in raw.topics if t.count > 0}
+        from quadlog.io.readers.ulog import PX4_PROFILE_TOPICS, read_ulog, ulog_to_flightlog_columns
+
+        cols_px4, ulog_info = ulog_to_flightlog_columns(read_ulog(path, PX4_PROFILE_TOPICS))
         out["profile"] = "px4-ulog"
         out["profile_reason"] = "PX4 ULog file"
-        for topic, px4_cols in _PX4_COLUMNS:
-            if topic in names:
-                out["columns"] += px4_cols
+        out["columns"] = list(cols_px4)
+        out["warnings"] += [w for w in ulog_info.get("warnings", []) if w not in out["warnings"]]
     else:
         try:
             chosen = tmap if tmap is not None else detect_profile(raw)

@@ -527,9 +527,13 @@ def open_log(
             hit.meta.extra["cache"] = "hit"
             return hit
     if fmt == "ulog":
-        from quadlog.io.readers.ulog import read_ulog, ulog_to_flightlog_columns
+        from quadlog.io.readers.ulog import (
+            PX4_PROFILE_TOPICS,
+            read_ulog,
+            ulog_to_flightlog_columns,
+        )
 
-        raw = read_ulog(path)
+        raw = read_ulog(path, PX4_PROFILE_TOPICS)
         cols, info = ulog_to_flightlog_columns(raw)
         meta = LogMeta(
             mass=mass,

@@ -1,0 +1,948 @@
+"""PX4 ULog: a raw reader (:func:`scan_ulog`, :func:`read_ulog`) and the PX4 profile
+(:func:`ulog_to_flightlog_columns`) that turns the raw topics into FlightLog columns.
+
+Raw side
+--------
+Files are parsed with pyulog. Every (topic, multi_id) becomes one :class:`~quadlog.io.raw.Series`
+keyed ``name`` for instance 0 and ``name_1``, ``name_2``, ... otherwise, message type
+``px4/<name>``, encoding ``"ulog"``. Fields keep pyulog's flattened names (``x``, ``q[0]``,
+``esc[2].esc_rpm``) and dtypes (the arrays are pyulog's own, not copied); pyulog's ``_padding``
+bytes are dropped. ``stamp_ns = log_time_ns = timestamp (us) * 1000`` as int64 (a ULog has one
+clock, microseconds since boot), ``stamp_source = "ulog_timestamp"``. Topic counts are the number
+of samples in the file (a ULog has no index: the whole file is parsed to count them).
+
+``start_ns`` / ``end_ns`` are the file header's start timestamp and pyulog's last data timestamp.
+Not the smallest data timestamp: PX4 logs latched topics with the time they were last
+published, which may be long before logging started (``0`` in one of the test logs).
+
+Failure modes. Missing, empty, not a ULog (the first 7 bytes are not ``ULog\\x01\\x12\\x35``)
+and anything pyulog raises on become :class:`LogReadError` (one line, naming the file).
+A *truncated* file (the last message runs past the end of the file, e.g. a log cut by a power
+loss or a partial copy) is read up to the cut: pyulog keeps the complete messages before it
+without saying anything, so this reader walks the message framing itself, and returns the
+:class:`RawLog` with ``metadata["truncated"] = True`` and a warning that says so. A cut before
+the first data message is a LogReadError. Files in which pyulog found corrupt messages (and
+skipped them) are returned with ``metadata["file_corruption"] = True`` and a warning.
+pyulog prints its diagnostics on stdout; they are captured and become warnings (stdout must stay
+clean for ``--json``).
+
+PX4 profile
+-----------
+PX4 is natively NED world / FRD body, scalar-first Hamilton quaternions rotating body to world,
+which is exactly :mod:`quadlog.conventions`: no frame conversion is needed, only alignment.
+See :func:`ulog_to_flightlog_columns` for the time base and the source of every column.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import mmap
+import os
+import struct
+from collections.abc import Callable, Collection, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pyulog import ULog
+from pyulog.exceptions import ULogException
+
+from quadlog.io.errors import LogReadError
+from quadlog.io.raw import RawLog, Series, TopicInfo
+from quadlog.io.tabular import build_flightlog, check_input_file
+from quadlog.model.flightlog import FlightLog, LogMeta
+
+__all__ = [
+    "PX4_PROFILE_TOPICS",
+    "ULOG_MAGIC",
+    "read_ulog",
+    "read_ulog_flightlog",
+    "scan_ulog",
+    "slerp",
+    "ulog_to_flightlog_columns",
+]
+
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+"""The first 7 bytes of every ULog file (the 8th is the file version, the next 8 the start time)."""
+
+PX4_PROFILE_TOPICS: tuple[str, ...] = (
+    "vehicle_local_position",
+    "vehicle_attitude",
+    "vehicle_angular_velocity",
+    "vehicle_acceleration",
+    "sensor_combined",
+    "vehicle_thrust_setpoint",
+    "actuator_controls_0",
+    "esc_status",
+    "trajectory_setpoint",
+    "wind",
+    "wind_estimate",
+    "vehicle_gps_position",
+    "sensor_gps",
+)
+"""Topics :func:`ulog_to_flightlog_columns` can use: ``read_ulog(path, PX4_PROFILE_TOPICS)``."""
+
+_HEADER_SIZE = 16
+_MSG_DATA = ord("D")
+_INT32_MAX = 2**31 - 1  # PX4's RELATIVE_TIMESTAMP_INVALID
+_RPM_TO_RAD_S = 2.0 * np.pi / 60.0
+
+# Alignment tolerances (seconds / multiples of a source's median sample period).
+_GAP_FACTOR = 5.0  # a time-base interval longer than 5x its median period is a gap
+_HOLD_PERIODS = 5.0  # continuous sources: hold the end value this many periods ...
+_HOLD_MIN_S = 2.0  # ... or at least this long beyond the source's span, else drop the column
+_STALE_PERIODS = 10.0  # setpoints: older than this many periods ...
+_STALE_MIN_S = 2.0  # ... and this long means "no longer published", i.e. not controlled
+_WINDOW_BELOW = 0.75  # sources with a period below 0.75 time-base periods are window-averaged
+
+
+# =============================================================================================
+# Raw reader
+# =============================================================================================
+def scan_ulog(path: str | os.PathLike[str]) -> RawLog:
+    """Topics (with their sample counts), metadata and warnings of a ULog; no series decoded.
+
+    Raises
+    ------
+    LogReadError
+        Missing, empty, not a ULog, unreadable by pyulog, or cut before its first data message.
+    """
+    return _read(path, wanted=lambda _key, _name: False, requested=())
+
+
+def read_ulog(path: str | os.PathLike[str], topics: Collection[str] | None = None) -> RawLog:
+    """Read a ULog: every topic listed with its count, and series for ``topics`` (all if None).
+
+    ``topics`` holds topic names (``"vehicle_attitude"``: every instance) or series keys
+    (``"actuator_outputs_1"``: that instance only). Names not in the file are reported in
+    ``warnings``. The file is opened read-only and never modified.
+
+    Raises
+    ------
+    LogReadError
+        Missing, empty, not a ULog, unreadable by pyulog, or cut before its first data message.
+    """
+    if topics is None:
+        return _read(path, wanted=lambda _key, _name: True, requested=())
+    names = {topics} if isinstance(topics, str) else set(topics)
+    return _read(path, wanted=lambda key, name: key in names or name in names, requested=names)
+
+
+def _series_key(name: str, multi_id: int) -> str:
+    return name if multi_id == 0 else f"{name}_{multi_id}"
+
+
+def _is_padding(field: str) -> bool:
+    return any(part.startswith("_padding") for part in field.split("."))
+
+
+def _plain(value: Any) -> Any:
+    """JSON-friendly python scalars (pyulog mostly returns them already; numpy ones slip in)."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def _walk_framing(path: Path) -> tuple[int, int]:
+    """Follow the ULog message framing from the header; return (end of last message, size).
+
+    ``end > size`` means the last message is cut off (the file is truncated). With corrupt
+    content the walk may go astray; its result is then only used together with pyulog's flag.
+    """
+    with path.open("rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        if size <= _HEADER_SIZE:
+            return _HEADER_SIZE, size
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            unpack = struct.Struct("<HB").unpack_from
+            pos = _HEADER_SIZE
+            while pos + 3 <= size:
+                msg_size, _ = unpack(buf, pos)
+                pos += 3 + msg_size
+            if pos < size:  # 1 or 2 stray bytes: a header cut in half
+                pos = size + 1
+    return pos, size
+
+
+def _parse(path: Path, source: str) -> tuple[ULog, list[str]]:
+    captured = io.StringIO()
+    try:
+        # pyulog only opens str paths itself; handing it the file object also keeps it
+        # read-only. It closes the handle when done.
+        with path.open("rb") as fh, contextlib.redirect_stdout(captured):
+            ulog = ULog(fh, None)
+    except ULogException as err:
+        raise LogReadError(source, f"not a readable ULog ({err})") from err
+    except (OSError, struct.error, ValueError, KeyError, IndexError, OverflowError) as err:
+        # pyulog seeks to negative offsets (OSError EINVAL) or fails to unpack on garbage.
+        reason = f"malformed ULog content ({type(err).__name__}: {err})"
+        raise LogReadError(source, reason) from err
+    printed = [" ".join(line.split()) for line in captured.getvalue().splitlines()]
+    return ulog, [f"pyulog: {line}" for line in printed if line]
+
+
+def _read(
+    path: str | os.PathLike[str],
+    wanted: Callable[[str, str], bool],
+    requested: Collection[str],
+) -> RawLog:
+    source = str(path)
+    p = check_input_file(path)
+    with p.open("rb") as fh:
+        head = fh.read(_HEADER_SIZE)
+    if not head.startswith(ULOG_MAGIC):
+        msg = (
+            f"not a ULog file (first bytes {head[:7].hex(' ')}, a ULog starts with "
+            f"{ULOG_MAGIC.hex(' ')}, 'ULog' 01 12 35)"
+        )
+        raise LogReadError(source, msg)
+    if len(head) < _HEADER_SIZE:
+        raise LogReadError(source, f"truncated ULog header ({len(head)} of 16 bytes)")
+
+    ulog, warnings = _parse(p, source)
+    end, size = _walk_framing(p)
+    truncated = end > size
+    corrupt = bool(ulog.file_corruption)
+    n_data = sum(len(d.data["timestamp"]) for d in ulog.data_list if "timestamp" in d.data)
+    if n_data == 0 and (truncated or corrupt):
+        what = "truncated" if truncated else "corrupt"
+        raise LogReadError(source, f"{what} ULog: no complete data message ({size} bytes)")
+    if n_data == 0 and not ulog.message_formats:
+        reason = f"ULog without definitions or data ({size} bytes): the file is truncated"
+        raise LogReadError(source, reason)
+    if truncated:
+        warnings.append(
+            f"file is truncated: its last message runs past the end of the file ({size} bytes);"
+            " the complete messages before the cut were read"
+        )
+    if corrupt:
+        warnings.append("file is corrupt: pyulog skipped malformed messages")
+    if n_data == 0:
+        warnings.append("the log holds no data messages")
+
+    topics: list[TopicInfo] = []
+    series: dict[str, Series] = {}
+    present: set[str] = set()
+    for data in ulog.data_list:
+        key = _series_key(data.name, data.multi_id)
+        present.update((key, data.name))
+        msgtype = f"px4/{data.name}"
+        if "timestamp" not in data.data:
+            warnings.append(f"topic {key!r} has no timestamp field; not decoded")
+            topics.append(TopicInfo(key, msgtype, 0, "ulog"))
+            continue
+        stamp_us = data.data["timestamp"]
+        topics.append(TopicInfo(key, msgtype, int(stamp_us.shape[0]), "ulog"))
+        if not wanted(key, data.name):
+            continue
+        stamp_ns = stamp_us.astype(np.int64) * 1000
+        fields = {k: v for k, v in data.data.items() if not _is_padding(k)}
+        series[key] = Series(
+            topic=key,
+            msgtype=msgtype,
+            stamp_ns=stamp_ns,
+            log_time_ns=stamp_ns.copy(),
+            fields=fields,
+            stamp_source="ulog_timestamp",
+        )
+    missing = sorted(set(requested) - present)
+    if missing:
+        warnings.append(f"requested topics not in the log: {', '.join(missing)}")
+    metadata = _metadata(ulog, size, truncated, corrupt)
+    if metadata["is_simulation"]:
+        warnings.append(f"simulated flight ({metadata['simulation']}), not a real vehicle")
+    dropouts = metadata["dropouts"]
+    if dropouts["count"]:
+        warnings.append(
+            f"logger dropouts: {dropouts['count']}, {dropouts['total_ms']} ms in total"
+            f" (longest {dropouts['max_ms']} ms)"
+        )
+    return RawLog(
+        path=source,
+        format="ulog",
+        topics=topics,
+        series=series,
+        metadata=metadata,
+        warnings=warnings,
+        start_ns=int(ulog.start_timestamp) * 1000 if n_data else None,
+        end_ns=int(ulog.last_timestamp) * 1000 if n_data else None,
+    )
+
+
+def _metadata(ulog: ULog, size: int, truncated: bool, corrupt: bool) -> dict[str, Any]:
+    info = {str(k): _plain(v) for k, v in ulog.msg_info_dict.items()}
+    params = {str(k): _plain(v) for k, v in ulog.initial_parameters.items()}
+    hitl = params.get("SYS_HITL")
+    hw = str(info.get("ver_hw", ""))
+    simulation = None
+    if hitl not in (None, 0):
+        simulation = f"SYS_HITL={hitl} (hardware in the loop)"
+    elif "SITL" in hw.upper():
+        simulation = f"ver_hw={hw} (software in the loop)"
+    durations = [int(d.duration) for d in ulog.dropouts]
+    vehicle_keys = ("SYS_HITL", "SYS_AUTOSTART", "MAV_TYPE", "CA_AIRFRAME", "SYS_AUTOCONFIG")
+    return {
+        "format": "ulog",
+        "frames": "NED world / FRD body (PX4 native)",
+        "file_size": size,
+        "px4_version": ulog.get_version_info_str(),
+        "ver_sw_release": info.get("ver_sw_release"),
+        "ver_sw": info.get("ver_sw"),
+        "ver_hw": info.get("ver_hw"),
+        "sys_name": info.get("sys_name"),
+        "info": info,
+        "info_multiple_keys": sorted(str(k) for k in ulog.msg_info_multiple_dict),
+        "parameters": params,
+        "changed_parameters": [
+            [int(t), str(name), _plain(value)] for t, name, value in ulog.changed_parameters
+        ],
+        "vehicle": {k: params[k] for k in vehicle_keys if k in params},
+        "is_simulation": simulation is not None,
+        "simulation": simulation,
+        "start_timestamp_us": int(ulog.start_timestamp),
+        "last_timestamp_us": int(ulog.last_timestamp),
+        "dropouts": {
+            "count": len(durations),
+            "total_ms": int(sum(durations)),
+            "max_ms": max(durations, default=0),
+        },
+        "logged_messages": [
+            {
+                "timestamp_us": int(m.timestamp),
+                "level": m.log_level_str(),
+                "message": m.message.strip(),
+            }
+            for m in ulog.logged_messages
+        ],
+        "appended_data": bool(ulog.has_data_appended),
+        "file_corruption": corrupt,
+        "truncated": truncated,
+    }
+
+
+# =============================================================================================
+# Quaternion interpolation
+# =============================================================================================
+def slerp(
+    t_src: NDArray[np.floating[Any]],
+    q_src: NDArray[np.floating[Any]],
+    t: NDArray[np.floating[Any]],
+) -> NDArray[np.float64]:
+    """Spherical linear interpolation of unit quaternions (scalar first) at the times ``t``.
+
+    ``t_src`` must be strictly increasing, ``q_src`` has shape ``(n, 4)``; ``q`` and ``-q``
+    are the same rotation, and each interval takes the shorter arc. Times outside the span hold
+    the end attitude. The result is normalised and has ``w >= 0`` (as in
+    :mod:`quadlog.conventions`).
+    """
+    ts = np.asarray(t_src, dtype=np.float64)
+    qs = np.asarray(q_src, dtype=np.float64)
+    tq = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    if qs.ndim != 2 or qs.shape[1] != 4 or ts.shape != (qs.shape[0],) or qs.shape[0] < 1:
+        msg = f"need t_src (n,) and q_src (n, 4) with n >= 1, got {ts.shape} and {qs.shape}"
+        raise ValueError(msg)
+    qs = qs / np.linalg.norm(qs, axis=1, keepdims=True)
+    if qs.shape[0] == 1:
+        out = np.repeat(qs, tq.shape[0], axis=0)
+    else:
+        i = np.clip(np.searchsorted(ts, tq, side="right") - 1, 0, ts.shape[0] - 2)
+        u = np.clip((tq - ts[i]) / (ts[i + 1] - ts[i]), 0.0, 1.0)[:, None]
+        q0 = qs[i]
+        q1 = qs[i + 1]
+        dot = np.sum(q0 * q1, axis=1, keepdims=True)
+        q1 = np.where(dot < 0.0, -q1, q1)
+        dot = np.abs(dot)
+        # angle between q0 and q1 from atan2 (accurate for tiny angles, unlike arccos)
+        theta = np.arctan2(np.linalg.norm(q1 - dot * q0, axis=1, keepdims=True), dot)
+        sin_t = np.sin(theta)
+        small = sin_t < 1e-12
+        safe = np.where(small, 1.0, sin_t)
+        w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
+        w1 = np.where(small, u, np.sin(u * theta) / safe)
+        out = w0 * q0 + w1 * q1
+    out = out / np.linalg.norm(out, axis=1, keepdims=True)
+    result: NDArray[np.float64] = np.where(out[:, :1] < 0.0, -out, out)
+    return result
+
+
+# =============================================================================================
+# PX4 profile
+# =============================================================================================
+class _Source:
+    """A topic's times (s from the time-base origin), sorted and strictly increasing."""
+
+    def __init__(self, series: Series, t0_ns: int, stamp_ns: NDArray[np.int64] | None = None):
+        stamps = series.stamp_ns if stamp_ns is None else stamp_ns
+        order = np.argsort(stamps, kind="stable")
+        s = stamps[order]
+        keep = np.ones(s.shape[0], dtype=bool)
+        keep[1:] = s[1:] > s[:-1]
+        self.series = series
+        self.index = order[keep]
+        self.t = (s[keep] - t0_ns).astype(np.float64) / 1e9
+        self.n_dropped = int(s.shape[0] - self.index.shape[0])
+
+    def values(self, fields: Sequence[str]) -> NDArray[np.float64]:
+        return np.stack([self.series.field(f)[self.index] for f in fields], axis=1)
+
+    @property
+    def period(self) -> float | None:
+        return float(np.median(np.diff(self.t))) if self.t.shape[0] > 1 else None
+
+    def summary(self) -> dict[str, Any]:
+        n = int(self.t.shape[0])
+        span = float(self.t[-1] - self.t[0]) if n > 1 else 0.0
+        out: dict[str, Any] = {"n": n, "rate_hz": (n - 1) / span if span > 0 else None}
+        if n > 2:
+            dt = np.diff(self.t)
+            big = dt > _GAP_FACTOR * np.median(dt)
+            out["gaps"] = int(np.count_nonzero(big))
+            out["longest_interval_s"] = float(dt.max())
+        if self.n_dropped:
+            out["dropped_unsorted_or_repeated"] = self.n_dropped
+        return out
+
+
+def _group(names: Sequence[str]) -> str:
+    """``("acc_x", "acc_y", "acc_z")`` -> ``"acc"``; a single column is its own group."""
+    return names[0].rsplit("_", 1)[0] if len(names) > 1 else names[0]
+
+
+def _fields_present(series: Series, fields: Sequence[str]) -> bool:
+    return all(f in series.fields for f in fields)
+
+
+def _vec(prefix: str, n: int = 3) -> list[str]:
+    return [f"{prefix}[{i}]" for i in range(n)]
+
+
+def _window_mean(
+    ts: NDArray[np.float64], y: NDArray[np.float64], t: NDArray[np.float64], half: float
+) -> NDArray[np.float64]:
+    """Mean of the samples in ``[t - half, t + half)``; linear interpolation where there is none."""
+    lo = np.searchsorted(ts, t - half, side="left")
+    hi = np.searchsorted(ts, t + half, side="left")
+    cs = np.concatenate([np.zeros((1, y.shape[1])), np.cumsum(y, axis=0)])
+    count = (hi - lo)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (cs[hi] - cs[lo]) / count
+    lin = np.stack([np.interp(t, ts, y[:, k]) for k in range(y.shape[1])], axis=1)
+    return np.where(count > 0, mean, lin)
+
+
+class _Builder:
+    """Collects columns on the time base, plus the info dict that documents each of them."""
+
+    def __init__(self, raw: RawLog, tb_ns: NDArray[np.int64]) -> None:
+        self.raw = raw
+        self.t0_ns = int(tb_ns[0])
+        self.t = (tb_ns - self.t0_ns).astype(np.float64) / 1e9
+        self.base_period = float(np.median(np.diff(self.t))) if self.t.shape[0] > 1 else 0.0
+        self.cols: dict[str, NDArray[np.float64]] = {}
+        self.sources: dict[str, str] = {}
+        self.methods: dict[str, str] = {}
+        self.rates: dict[str, Any] = {}
+        self.dropped: dict[str, str] = {}
+        self.held: dict[str, list[float]] = {}
+        self.warnings: list[str] = []
+
+    def source(self, topic: str, stamp_ns: NDArray[np.int64] | None = None) -> _Source | None:
+        series = self.raw.series.get(topic)
+        if series is None or len(series) == 0:
+            return None
+        src = _Source(series, self.t0_ns, stamp_ns)
+        self.rates.setdefault(topic, src.summary())
+        return src
+
+    def put(
+        self, names: Sequence[str], values: NDArray[np.float64], src: Sequence[str], how: str
+    ) -> None:
+        """Store columns ``names`` (fed by ``src[k]``, "topic.field") and the group's method."""
+        for k, name in enumerate(names):
+            self.cols[name] = np.ascontiguousarray(values[:, k], dtype=np.float64)
+            self.sources[name] = src[k]
+        self.methods[_group(names)] = how
+
+    def continuous(
+        self,
+        names: Sequence[str],
+        src: _Source,
+        fields: Sequence[str],
+        scale: float = 1.0,
+    ) -> bool:
+        """Linear interpolation, or a centred window mean when the source is much faster.
+
+        Non-finite source samples are skipped. Outside the source's span the end value is held
+        for at most max(2 s, 5 source periods); a longer overhang drops the column (reported).
+        """
+        group = _group(names)
+        y = src.values(fields) * scale
+        ok = np.all(np.isfinite(y), axis=1)
+        ts, y = src.t[ok], y[ok]
+        if ts.shape[0] < 2:
+            self.dropped[group] = f"{src.series.topic}: fewer than 2 finite samples"
+            return False
+        period = float(np.median(np.diff(ts)))
+        lead = max(0.0, float(ts[0] - self.t[0]))
+        trail = max(0.0, float(self.t[-1] - ts[-1]))
+        limit = max(_HOLD_MIN_S, _HOLD_PERIODS * period)
+        if max(lead, trail) > limit:
+            self.dropped[group] = (
+                f"{src.series.topic} covers {ts[0]:.2f}..{ts[-1]:.2f} s of the time base "
+                f"0..{self.t[-1]:.2f} s (more than {limit:.2f} s would have to be held)"
+            )
+            return False
+        if self.base_period > 0 and period < _WINDOW_BELOW * self.base_period:
+            out = _window_mean(ts, y, self.t, 0.5 * self.base_period)
+            how = f"centred window mean over {self.base_period:.3f} s (source {1 / period:.0f} Hz)"
+        else:
+            out = np.stack([np.interp(self.t, ts, y[:, k]) for k in range(y.shape[1])], axis=1)
+            how = "linear"
+        if lead > 0 or trail > 0:
+            self.held[group] = [lead, trail]
+        if max(lead, trail) >= 0.01:
+            how += f"; end values held {lead:.2f} s before / {trail:.2f} s after the source"
+        if (~ok).any():
+            how += f"; {int(np.count_nonzero(~ok))} non-finite source samples skipped"
+        if scale != 1.0:
+            how += f"; scaled by {scale:.6g}"
+        self.put(names, out, [f"{src.series.topic}.{f}" for f in fields], how)
+        return True
+
+    def setpoint(self, names: Sequence[str], src: _Source, fields: Sequence[str]) -> bool:
+        """Zero-order hold (previous sample). NaN, no sample yet, or a stale one (the topic is
+        no longer published for max(2 s, 10 periods)) mean "not controlled": the group is
+        left out and the reason reported, since FlightLog columns must be finite."""
+        group = _group(names)
+        y = src.values(fields)
+        i = np.searchsorted(src.t, self.t, side="right") - 1
+        have = i >= 0
+        ic = np.clip(i, 0, None)
+        age = self.t - src.t[ic]
+        period = src.period
+        stale_after = max(_STALE_MIN_S, _STALE_PERIODS * period if period else 0.0)
+        fresh = have & (age <= stale_after)
+        out = np.where(fresh[:, None], y[ic], np.nan)
+        finite = np.all(np.isfinite(out), axis=1)
+        if not finite.all():
+            per_col = {
+                n: round(float(np.mean(np.isfinite(out[:, k]))), 4) for k, n in enumerate(names)
+            }
+            self.dropped[group] = (
+                f"{src.series.topic}.{','.join(fields)}: finite on only "
+                f"{100 * finite.mean():.1f}% of the time base (NaN or not yet/no longer "
+                f"published = not controlled); per column {per_col}"
+            )
+            return False
+        topic = src.series.topic
+        self.put(names, out, [f"{topic}.{f}" for f in fields], "previous (zero-order hold)")
+        return True
+
+
+def _first_source(
+    b: _Builder, options: Sequence[tuple[str, Sequence[str]]]
+) -> tuple[_Source, Sequence[str]] | None:
+    for topic, fields in options:
+        series = b.raw.series.get(topic)
+        if series is not None and len(series) > 0 and _fields_present(series, fields):
+            src = b.source(topic)
+            if src is not None:
+                return src, fields
+    return None
+
+
+def _time_base(
+    raw: RawLog,
+) -> tuple[NDArray[np.int64], NDArray[np.intp], dict[str, Any], Series, Series]:
+    for topic in ("vehicle_local_position", "vehicle_attitude"):
+        listed = raw.topic_info(topic)
+        if listed is None:
+            why = "it is not in the log"
+        elif listed.count == 0:
+            why = "it has no samples"
+        elif topic not in raw.series:
+            why = "it was not decoded: read with read_ulog(path, PX4_PROFILE_TOPICS)"
+        else:
+            continue
+        raise LogReadError(raw.path, f"the PX4 profile needs topic {topic!r}, but {why}")
+    lp = raw.series["vehicle_local_position"]
+    att = raw.series["vehicle_attitude"]
+    for series, fields in ((lp, ("x", "y", "z", "vx", "vy", "vz")), (att, _vec("q", 4))):
+        if not _fields_present(series, fields):
+            have = ", ".join(sorted(series.fields)[:40])
+            msg = f"topic {series.topic!r} lacks fields {list(fields)} (has: {have})"
+            raise LogReadError(raw.path, msg)
+
+    lp_src = _Source(lp, 0)
+    att_src = _Source(att, 0)
+    q_ok = np.all(np.isfinite(att_src.values(_vec("q", 4))), axis=1)
+    lp_ok = np.all(np.isfinite(lp_src.values(("x", "y", "z", "vx", "vy", "vz"))), axis=1)
+    lp_ns = lp.stamp_ns[lp_src.index]
+    att_ns = att.stamp_ns[att_src.index][q_ok]
+    if att_ns.shape[0] == 0 or not lp_ok.any():
+        raise LogReadError(raw.path, "no finite local position or attitude samples")
+    lo = max(int(lp_ns[lp_ok][0]), int(att_ns[0]))
+    hi = min(int(lp_ns[lp_ok][-1]), int(att_ns[-1]))
+    keep = lp_ok & (lp_ns >= lo) & (lp_ns <= hi)
+    if np.count_nonzero(keep) < 2:
+        msg = "vehicle_local_position and vehicle_attitude overlap in fewer than 2 samples"
+        raise LogReadError(raw.path, msg)
+    tb = lp_ns[keep]
+    lp_idx = lp_src.index[keep]
+    info = {
+        "topic": "vehicle_local_position",
+        "stamp": "timestamp (publication time, us since boot), for every topic",
+        "choice": (
+            "the local position samples themselves: p and v (the required columns) are then "
+            "exact, and only attitude and optional signals are interpolated onto them"
+        ),
+        "n": int(tb.shape[0]),
+        "n_source": len(lp),
+        "cropped_to": "span where vehicle_local_position and vehicle_attitude both have data",
+        "cropped_start_s": (int(tb[0]) - int(lp_ns[0])) / 1e9,
+        "cropped_end_s": (int(lp_ns[-1]) - int(tb[-1])) / 1e9,
+        "dropped_nonfinite": int(np.count_nonzero(~lp_ok)),
+        "dropped_unsorted_or_repeated": lp_src.n_dropped,
+    }
+    return tb, lp_idx, info, lp, att
+
+
+def _frac(x: NDArray[Any]) -> float:
+    return float(np.mean(x)) if x.size else 0.0
+
+
+def ulog_to_flightlog_columns(
+    raw: RawLog,
+) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
+    """The PX4 profile: FlightLog columns (NED/FRD, SI) from a ULog :class:`RawLog`.
+
+    Time base
+        The ``vehicle_local_position`` samples (their ``timestamp``), cropped to the span where
+        ``vehicle_attitude`` also has data, and without samples whose position or velocity is
+        not finite. Rationale: p and v are the required columns and the ones drag
+        identification differentiates, so they stay exactly as the EKF published them (no
+        interpolation, no invented samples); every other signal is interpolated onto them.
+        The rate is the logged local-position rate (about 10 Hz here; the logger subsamples).
+        Every topic is aligned on its ``timestamp`` field (publication time, the one clock all
+        PX4 versions log). ``t`` is seconds from the first sample; the absolute stamp of
+        ``t = 0`` (ns since boot) is ``info["start_time_ns"]``.
+
+    Columns (source, method)
+        - ``p_*``, ``v_*``: local position ``x,y,z`` / ``vx,vy,vz`` (NED, m, m/s), exact.
+        - ``q_*``: ``vehicle_attitude.q[0..3]`` (w,x,y,z; FRD body to NED, Hamilton), slerp.
+        - ``omega_*`` (rad/s, FRD): ``vehicle_angular_velocity.xyz`` (bias corrected), else
+          ``vehicle_attitude.rollspeed,pitchspeed,yawspeed`` (PX4 <= 1.10, bias corrected),
+          else ``sensor_combined.gyro_rad``.
+        - ``acc_*`` (m/s^2, FRD specific force): ``vehicle_acceleration.xyz``, else
+          ``sensor_combined.accelerometer_m_s2`` at its own time stamp (``timestamp +
+          accelerometer_timestamp_relative``). PX4's definition of vehicle_acceleration.xyz is
+          "bias corrected acceleration (including gravity) in the FRD body frame": "including
+          gravity" means it is what the accelerometer reads (the specific force, z about
+          -9.8 m/s^2 in hover; checked on the test logs: mean z -9.81 .. -9.87), not the
+          kinematic acceleration, so it maps to ``acc_*`` unchanged, like sensor_combined.
+        - ``thrust_normalized`` (0..1): ``-vehicle_thrust_setpoint.xyz[2]`` (body z, -1..0),
+          else ``actuator_controls_0.control[3]`` (PX4 <= 1.13). ``thrust`` (N) is *not*
+          filled: converting needs the vehicle's thrust curve and mass.
+        - ``rotor_speed_i`` (rad/s): ``esc_status.esc[i-1].esc_rpm`` * 2 pi / 60, for
+          ``esc_count`` ESCs, when any is non-zero (sign as the ESC reports it).
+        - ``p_d_*``, ``v_d_*``, ``a_d_*``, ``yaw_d``: ``trajectory_setpoint`` (new array fields
+          ``position[i]``, ``velocity[i]``, ``acceleration[i]``, ``yaw``, or the old split
+          ``x``, ``vx``, ``acc_x``, ``yaw``), previous-sample hold. A group is left out when it
+          is not finite on the whole time base (NaN = not controlled), reported in
+          ``info["dropped"]``.
+        - ``valid_xy``, ``valid_z``, ``valid_v_xy``, ``valid_v_z``, ``dead_reckoning`` (0/1):
+          the local position flags at the time-base samples (exact: same topic), when present.
+        - ``px4_wind_x``, ``px4_wind_y`` (NED, m/s) and ``px4_wind_var_x/_y`` (m^2/s^2): the
+          autopilot's wind estimate, topic ``wind`` (newer PX4) or ``wind_estimate``, fields
+          ``windspeed_north/east``, ``variance_north/east``, linear interpolation.
+
+        Continuous signals are interpolated linearly, or by a centred window mean over one
+        time-base period when the source is faster (period below 0.75 time-base periods:
+        averaging instead of picking samples avoids aliasing sensor noise); the end
+        value is held for at most max(2 s, 5 source periods) outside the source's span, else
+        the column is dropped. All columns are 1-D float64, finite, of equal length.
+
+    Returns
+    -------
+    columns, info
+        ``info`` (JSON-serialisable) holds ``time_base``, ``start_time_ns``, ``columns``
+        (column -> topic.field), ``interpolation`` (group -> method), ``rates`` (per source
+        topic: samples, rate, gaps), ``dropped`` (group -> reason), ``validity`` (fractions of
+        invalid samples), ``gaps`` (time-base intervals longer than 5x its median period),
+        ``estimator_resets`` and ``warnings`` (plain language, e.g. invalid horizontal
+        velocity), plus ``raw_warnings`` from the reader.
+
+    Raises
+    ------
+    LogReadError
+        The local position or attitude topic is missing, lacks its fields, or they do not
+        overlap.
+    """
+    tb, lp_idx, tb_info, lp, att = _time_base(raw)
+    b = _Builder(raw, tb)
+    lp_src = b.source("vehicle_local_position")
+    att_src = b.source("vehicle_attitude")
+    assert lp_src is not None and att_src is not None
+
+    b.cols["t"] = b.t.copy()
+    b.sources["t"] = "vehicle_local_position.timestamp"
+    for axis, (pf, vf) in zip("xyz", (("x", "vx"), ("y", "vy"), ("z", "vz")), strict=True):
+        b.cols[f"p_{axis}"] = lp.field(pf)[lp_idx]
+        b.cols[f"v_{axis}"] = lp.field(vf)[lp_idx]
+        b.sources[f"p_{axis}"] = f"vehicle_local_position.{pf}"
+        b.sources[f"v_{axis}"] = f"vehicle_local_position.{vf}"
+    b.methods["p"] = b.methods["v"] = "exact (time base)"
+
+    qv = att_src.values(_vec("q", 4))
+    q_ok = np.all(np.isfinite(qv), axis=1) & (np.linalg.norm(qv, axis=1) > 0.5)
+    q = slerp(att_src.t[q_ok], qv[q_ok], b.t)
+    q_src = [f"vehicle_attitude.{f}" for f in _vec("q", 4)]
+    b.put(("q_w", "q_x", "q_y", "q_z"), q, q_src, "slerp, normalised, w >= 0")
+
+    omega = _first_source(
+        b,
+        (
+            ("vehicle_angular_velocity", _vec("xyz")),
+            ("vehicle_attitude", ("rollspeed", "pitchspeed", "yawspeed")),
+            ("sensor_combined", _vec("gyro_rad")),
+        ),
+    )
+    if omega is not None:
+        b.continuous(("omega_x", "omega_y", "omega_z"), *omega)
+
+    acc_names = ("acc_x", "acc_y", "acc_z")
+    acc = _first_source(b, (("vehicle_acceleration", _vec("xyz")),))
+    if acc is not None:
+        b.continuous(acc_names, *acc)
+    elif "sensor_combined" in raw.series and _fields_present(
+        raw.series["sensor_combined"], _vec("accelerometer_m_s2")
+    ):
+        sc = raw.series["sensor_combined"]
+        stamp = sc.stamp_ns
+        if "accelerometer_timestamp_relative" in sc.fields:
+            rel = sc.fields["accelerometer_timestamp_relative"].astype(np.int64)
+            stamp = stamp + np.where(rel == _INT32_MAX, 0, rel) * 1000
+        src = b.source("sensor_combined", stamp_ns=stamp)
+        if src is not None:
+            b.continuous(acc_names, src, _vec("accelerometer_m_s2"))
+
+    thrust = _first_source(b, (("vehicle_thrust_setpoint", ("xyz[2]",)),))
+    if thrust is not None:
+        b.continuous(("thrust_normalized",), *thrust, scale=-1.0)
+    else:
+        thrust = _first_source(b, (("actuator_controls_0", ("control[3]",)),))
+        if thrust is not None:
+            b.continuous(("thrust_normalized",), *thrust)
+
+    _rotor_speeds(b)
+    _setpoints(b)
+
+    flags = (
+        ("valid_xy", "xy_valid"),
+        ("valid_z", "z_valid"),
+        ("valid_v_xy", "v_xy_valid"),
+        ("valid_v_z", "v_z_valid"),
+        ("dead_reckoning", "dead_reckoning"),
+    )
+    for col, field in flags:
+        if field in lp.fields:
+            b.cols[col] = (lp.field(field)[lp_idx] != 0).astype(np.float64)
+            b.sources[col] = f"vehicle_local_position.{field}"
+            b.methods[col] = "exact (time base)"
+        else:
+            b.dropped[col] = f"vehicle_local_position has no field {field!r} (older PX4)"
+
+    wind = _first_source(
+        b,
+        (
+            ("wind", ("windspeed_north", "windspeed_east")),
+            ("wind_estimate", ("windspeed_north", "windspeed_east")),
+        ),
+    )
+    if wind is not None:
+        src, _ = wind
+        b.continuous(("px4_wind_x", "px4_wind_y"), src, ("windspeed_north", "windspeed_east"))
+        if _fields_present(src.series, ("variance_north", "variance_east")):
+            b.continuous(
+                ("px4_wind_var_x", "px4_wind_var_y"), src, ("variance_north", "variance_east")
+            )
+
+    validity = _validity(b, lp, lp_idx)
+    info: dict[str, Any] = {
+        "profile": "px4",
+        "frames": "NED world / FRD body (PX4 native, no conversion)",
+        "time_base": tb_info,
+        "start_time_ns": b.t0_ns,
+        "duration_s": float(b.t[-1]),
+        "columns": b.sources,
+        "interpolation": b.methods,
+        "rates": b.rates,
+        "dropped": b.dropped,
+        "held_s": b.held,
+        "validity": validity,
+        "gaps": _gaps(b.t),
+        "estimator_resets": _resets(lp, att, lp_idx, tb),
+        "warnings": b.warnings,
+        "raw_warnings": list(raw.warnings),
+    }
+    if raw.metadata.get("is_simulation"):
+        b.warnings.append(f"simulated flight: {raw.metadata.get('simulation')}")
+    if raw.metadata.get("truncated"):
+        b.warnings.append("the ULog file is truncated: the flight ends where the file was cut")
+    if raw.metadata.get("file_corruption"):
+        b.warnings.append("the ULog file is corrupt: pyulog skipped malformed messages")
+    if info["gaps"]:
+        longest = max(g["duration_s"] for g in info["gaps"])
+        b.warnings.append(
+            f"{len(info['gaps'])} gaps in the local position time base (longest {longest:.2f} s)"
+        )
+    return b.cols, info
+
+
+def read_ulog_flightlog(path: str | os.PathLike[str]) -> FlightLog:
+    """Read a ULog and build its FlightLog with the PX4 profile (convenience).
+
+    ``meta.extra`` holds the source file, PX4 version and hardware, the profile's info dict
+    (``ulog_profile``: topic map, methods, validity, warnings) and the reader's warnings.
+
+    Raises
+    ------
+    LogReadError
+        As :func:`read_ulog` and :func:`ulog_to_flightlog_columns`.
+    LogValidationError
+        The columns do not make a valid FlightLog.
+    """
+    raw = read_ulog(path, PX4_PROFILE_TOPICS)
+    cols, info = ulog_to_flightlog_columns(raw)
+    md = raw.metadata
+    meta = LogMeta(
+        vehicle=str(md.get("ver_hw") or "PX4 vehicle"),
+        start_time_ns=int(info["start_time_ns"]),
+        extra={
+            "source_files": [str(path)],
+            "format": "ulog",
+            "frames": "NED/FRD",
+            "px4_version": md.get("px4_version"),
+            "ver_hw": md.get("ver_hw"),
+            "vehicle_params": md.get("vehicle", {}),
+            "topic_map": info["columns"],
+            "ulog_profile": info,
+        },
+    )
+    return build_flightlog(cols, meta, str(path))
+
+
+def _rotor_speeds(b: _Builder) -> None:
+    series = b.raw.series.get("esc_status")
+    if series is None or len(series) == 0:
+        return
+    n_esc = int(np.max(series.field("esc_count"))) if "esc_count" in series.fields else 8
+    fields = [f"esc[{i}].esc_rpm" for i in range(n_esc) if f"esc[{i}].esc_rpm" in series.fields]
+    if not fields:
+        b.dropped["rotor_speed"] = "esc_status has no esc_rpm fields"
+        return
+    if not np.any(np.stack([series.field(f) for f in fields]) != 0):
+        b.dropped["rotor_speed"] = "esc_status.esc_rpm is zero throughout (no ESC telemetry)"
+        return
+    src = b.source("esc_status")
+    if src is None:
+        return
+    names = [f"rotor_speed_{i + 1}" for i in range(len(fields))]
+    if b.continuous(names, src, fields, scale=_RPM_TO_RAD_S):
+        b.methods["rotor_speed"] += " (rpm to rad/s)"
+
+
+def _setpoints(b: _Builder) -> None:
+    series = b.raw.series.get("trajectory_setpoint")
+    if series is None or len(series) == 0:
+        b.dropped["setpoints"] = "no trajectory_setpoint topic"
+        return
+    src = b.source("trajectory_setpoint")
+    assert src is not None
+    groups = (
+        ("p_d", (_vec("position"), ("x", "y", "z"))),
+        ("v_d", (_vec("velocity"), ("vx", "vy", "vz"))),
+        ("a_d", (_vec("acceleration"), ("acc_x", "acc_y", "acc_z"))),
+    )
+    for group, variants in groups:
+        fields = next((f for f in variants if _fields_present(series, f)), None)
+        if fields is None:
+            b.dropped[group] = "trajectory_setpoint has neither the array nor the split fields"
+            continue
+        b.setpoint([f"{group}_{a}" for a in "xyz"], src, fields)
+    if "yaw" in series.fields:
+        b.setpoint(["yaw_d"], src, ["yaw"])
+    else:
+        b.dropped["yaw_d"] = "trajectory_setpoint has no yaw field"
+
+
+def _gps_summary(b: _Builder) -> dict[str, Any] | None:
+    for topic in ("vehicle_gps_position", "sensor_gps"):
+        series = b.raw.series.get(topic)
+        if series is not None and len(series) > 0 and "fix_type" in series.fields:
+            fix = series.field("fix_type")
+            return {"topic": topic, "frac_3d_fix": _frac(fix >= 3), "max_fix_type": int(fix.max())}
+    return None
+
+
+def _validity(b: _Builder, lp: Series, lp_idx: NDArray[np.intp]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name in ("xy_valid", "z_valid", "v_xy_valid", "v_z_valid"):
+        if name in lp.fields:
+            out[f"frac_invalid_{name.removesuffix('_valid')}"] = _frac(lp.field(name)[lp_idx] == 0)
+    if "dead_reckoning" in lp.fields:
+        out["frac_dead_reckoning"] = _frac(lp.field("dead_reckoning")[lp_idx] != 0)
+    gps = _gps_summary(b)
+    out["gps"] = gps
+    bad = out.get("frac_invalid_v_xy")
+    if bad:
+        why = []
+        if gps is not None and gps["frac_3d_fix"] == 0.0:
+            why.append("no GPS fix")
+        if out.get("frac_dead_reckoning", 0.0) >= 0.5:
+            why.append("dead reckoning")
+        reason = f" ({', '.join(why)})" if why else ""
+        pct = f"{100 * bad:.0f}%" if bad >= 0.01 else f"{100 * bad:.2f}%"
+        if bad >= 0.5:
+            tail = "drag and wind cannot be identified from this log"
+        else:
+            tail = "exclude samples with valid_v_xy == 0 before identifying drag or wind"
+        b.warnings.append(f"horizontal velocity invalid for {pct} of the flight{reason}: {tail}")
+    frac_vz = out.get("frac_invalid_v_z")
+    if frac_vz:
+        b.warnings.append(f"vertical velocity invalid for {100 * frac_vz:.1f}% of the flight")
+    return out
+
+
+def _gaps(t: NDArray[np.float64]) -> list[dict[str, float]]:
+    if t.shape[0] < 3:
+        return []
+    dt = np.diff(t)
+    limit = _GAP_FACTOR * float(np.median(dt))
+    return [
+        {"t_start": float(t[k]), "t_end": float(t[k + 1]), "duration_s": float(dt[k])}
+        for k in np.flatnonzero(dt > limit)
+    ]
+
+
+def _resets(
+    lp: Series, att: Series, lp_idx: NDArray[np.intp], tb: NDArray[np.int64]
+) -> dict[str, int]:
+    """Number of estimator resets (a reset counter changes) inside the time base."""
+    out: dict[str, int] = {}
+    for name in ("xy_reset_counter", "z_reset_counter", "vxy_reset_counter", "vz_reset_counter"):
+        if name in lp.fields:
+            c = lp.field(name)[lp_idx]
+            out[name] = int(np.count_nonzero(np.diff(c)))
+    if "quat_reset_counter" in att.fields:
+        order = np.argsort(att.stamp_ns, kind="stable")
+        inside = (att.stamp_ns[order] >= tb[0]) & (att.stamp_ns[order] <= tb[-1])
+        c = att.field("quat_reset_counter")[order][inside]
+        out["quat_reset_counter"] = int(np.count_nonzero(np.diff(c)))
+    return out
