@@ -1,0 +1,18 @@
+"""Drag identification: D (mass-normalised, 1/s) from logs, with honest uncertainty."""
+
+from quadlog.identify.fit import DragData, DragFit, fit_drag, hac_covariance
+from quadlog.identify.run import IdentifyError, IdentifyOptions, IdentifyResult, identify
+from quadlog.identify.select import Selection, select_samples
+
+__all__ = [
+    "DragData",
+    "DragFit",
+    "IdentifyError",
+    "IdentifyOptions",
+    "IdentifyResult",
+    "Selection",
+    "fit_drag",
+    "hac_covariance",
+    "identify",
+    "select_samples",
+]

@@ -1,0 +1,318 @@
+"""Least-squares identification of the drag matrix D from body-frame specific force.
+
+Numerics only: arrays in, a :class:`DragFit` out (no I/O, no pandas).
+
+Model, per body axis ``a`` and log ``k`` (DESIGN.md section 1 conventions):
+
+    acc_a = -d_a (R^T (v - w_k))_a + b_{k,a} [ - c_a |u_a| u_a ]         for a = x, y
+    acc_z + s f = -d_3 (R^T (v - w_k))_z + b_{k,z}                        (needs thrust f)
+
+``acc`` is the accelerometer's specific force (body FRD), ``v`` the world velocity, ``R`` the
+attitude, ``w_k`` a constant wind per log (optional), ``b`` a per-axis bias per log (optional,
+it absorbs accelerometer bias and misalignment), ``u = R^T (v - w)``, ``c_a`` the optional
+quadratic (bluff-body) term of PX4/ArduPilot, ``s = 1/m`` for thrust in newtons (known) or an
+estimated scale for normalised thrust. Without wind the model is linear and solved in closed
+form; with wind it is bilinear and solved by variable projection (Gauss-Newton over the wind,
+closed-form least squares for everything else at each step), started from the no-wind
+solution.
+
+Uncertainty: a heteroskedasticity-and-autocorrelation-consistent (Newey-West, Bartlett
+kernel) sandwich covariance of all parameters, with the bandwidth chosen by Andrews' AR(1)
+plug-in rule from the residuals; residuals of a flight log are strongly autocorrelated, and
+the i.i.d. formula would give intervals several times too narrow.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+__all__ = ["DragData", "DragFit", "fit_drag", "hac_covariance"]
+
+Z95 = 1.959963984540054
+
+
+@dataclasses.dataclass(frozen=True)
+class DragData:
+    """Samples of one log: ``acc`` (N,3) body specific force, ``v`` (N,3) world velocity,
+    ``r`` (N,3,3) attitude, optional ``thrust`` (N,) with ``thrust_scale`` (1/m, or None to
+    estimate it), and ``t`` (N,) seconds (for the time split and diagnostics)."""
+
+    t: NDArray[np.float64]
+    acc: NDArray[np.float64]
+    v: NDArray[np.float64]
+    r: NDArray[np.float64]
+    thrust: NDArray[np.float64] | None = None
+    thrust_scale: float | None = None
+    name: str = ""
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclasses.dataclass
+class DragFit:
+    """Result of :func:`fit_drag`. Parameters are named in ``names``; ``cov`` is HAC."""
+
+    names: list[str]
+    params: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    cov_iid: NDArray[np.float64]
+    residuals: NDArray[np.float64]  # (N_total, n_axes)
+    axes: tuple[int, ...]
+    n_samples: int
+    bandwidth: int
+    rss: float
+    r2: list[float]
+    condition_number: float
+    correlations: dict[str, float]
+    wind: bool
+    bias: bool
+    quadratic: bool
+    log_names: list[str]
+
+    def value(self, name: str) -> float:
+        return float(self.params[self.names.index(name)])
+
+    def std(self, name: str) -> float:
+        i = self.names.index(name)
+        return float(math.sqrt(max(self.cov[i, i], 0.0)))
+
+    def ci95(self, name: str) -> tuple[float, float]:
+        v = self.value(name)
+        s = self.std(name)
+        return (v - Z95 * s, v + Z95 * s)
+
+
+def _andrews_bandwidth(e: NDArray[np.float64]) -> int:
+    """Bartlett-kernel bandwidth from an AR(1) fit of each residual column (Andrews 1991)."""
+    n = e.shape[0]
+    num = 0.0
+    den = 0.0
+    for j in range(e.shape[1]):
+        x = e[:, j] - e[:, j].mean()
+        if n < 3 or not np.any(x):
+            continue
+        rho = float(np.dot(x[1:], x[:-1]) / np.dot(x[:-1], x[:-1]))
+        rho = min(max(rho, -0.99), 0.99)
+        s2 = float(np.mean((x[1:] - rho * x[:-1]) ** 2))
+        num += 4 * rho**2 * s2**2 / ((1 - rho) ** 6 * (1 + rho) ** 2)
+        den += s2**2 / (1 - rho) ** 4
+    alpha = num / den if den > 0 else 0.0
+    bw = int(math.ceil(1.1447 * (alpha * n) ** (1.0 / 3.0)))  # noqa: RUF046
+    return max(1, min(bw, n // 4))
+
+
+def hac_covariance(
+    j: NDArray[np.float64],
+    e: NDArray[np.float64],
+    bandwidth: int,
+    groups: NDArray[np.int64] | None = None,
+) -> NDArray[np.float64]:
+    """Newey-West sandwich ``(J'J)^-1 S (J'J)^-1`` for residuals ``e`` (rows in time order).
+
+    ``j`` is ``(n, p)``; lags do not cross ``groups`` boundaries (separate logs).
+    """
+    jtj_inv = np.linalg.pinv(j.T @ j)
+    sc = j * e[:, None]
+    s = sc.T @ sc
+    for lag in range(1, bandwidth + 1):
+        w = 1.0 - lag / (bandwidth + 1.0)
+        a = sc[lag:]
+        b = sc[:-lag]
+        if groups is not None:
+            same = groups[lag:] == groups[:-lag]
+            a = a[same]
+            b = b[same]
+        g = a.T @ b
+        s += w * (g + g.T)
+    out: NDArray[np.float64] = jtj_inv @ s @ jtj_inv
+    return out
+
+
+def _body_rel(d: DragData, w: NDArray[np.float64]) -> NDArray[np.float64]:
+    out: NDArray[np.float64] = np.einsum("nji,nj->ni", d.r, d.v - w)
+    return out
+
+
+class _Problem:
+    """Design matrices of the model for given winds; parameters per axis solved linearly."""
+
+    def __init__(
+        self, data: Sequence[DragData], axes: tuple[int, ...], bias: bool, quadratic: bool
+    ) -> None:
+        self.data = list(data)
+        self.axes = axes
+        self.bias = bias
+        self.quadratic = quadratic
+        self.nk = len(self.data)
+        self.groups = np.concatenate([np.full(len(d), k) for k, d in enumerate(self.data)])
+        self.estimate_scale = 2 in axes and any(d.thrust_scale is None for d in self.data)
+
+    def axis_design(
+        self, a: int, winds: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], list[str]]:
+        rows_x = []
+        rows_y = []
+        names = [f"d{a + 1}"]
+        if self.quadratic and a < 2:
+            names.append(f"c{a + 1}")
+        if self.bias:
+            names += [f"bias_{'xyz'[a]}[{k}]" for k in range(self.nk)]
+        if a == 2 and self.estimate_scale:
+            names.append("thrust_scale")
+        for k, d in enumerate(self.data):
+            u = _body_rel(d, winds[k])[:, a]
+            cols = [-u]
+            if self.quadratic and a < 2:
+                cols.append(-np.abs(u) * u)
+            if self.bias:
+                for kk in range(self.nk):
+                    cols.append(np.full(len(d), 1.0 if kk == k else 0.0))
+            y = d.acc[:, a].copy()
+            if a == 2:
+                assert d.thrust is not None
+                if self.estimate_scale:
+                    cols.append(-d.thrust)
+                else:
+                    assert d.thrust_scale is not None
+                    y = y + d.thrust_scale * d.thrust
+            rows_x.append(np.stack(cols, axis=1))
+            rows_y.append(y)
+        return np.concatenate(rows_x), np.concatenate(rows_y), names
+
+    def solve(
+        self, winds: NDArray[np.float64]
+    ) -> tuple[
+        list[NDArray[np.float64]],
+        NDArray[np.float64],
+        list[tuple[NDArray[np.float64], NDArray[np.float64], list[str]]],
+    ]:
+        coefs = []
+        res = []
+        designs = []
+        for a in self.axes:
+            x, y, names = self.axis_design(a, winds)
+            beta, *_ = np.linalg.lstsq(x, y, rcond=None)
+            coefs.append(np.asarray(beta, dtype=np.float64))
+            res.append(y - x @ beta)
+            designs.append((x, y, names))
+        return coefs, np.stack(res, axis=1), designs
+
+
+def fit_drag(
+    data: Sequence[DragData],
+    axes: Sequence[int] = (0, 1),
+    *,
+    bias: bool = True,
+    wind: bool = False,
+    quadratic: bool = False,
+) -> DragFit:
+    """Fit ``d`` on ``axes`` (0, 1: x, y; 2: z, needs thrust), shared by all logs in ``data``."""
+    ax = tuple(sorted({int(a) for a in axes}))
+    if not ax or any(a not in (0, 1, 2) for a in ax):
+        msg = f"axes must be a subset of 0, 1, 2, got {list(axes)}"
+        raise ValueError(msg)
+    if 2 in ax and any(d.thrust is None for d in data):
+        msg = "the z axis needs thrust in every log"
+        raise ValueError(msg)
+    prob = _Problem(data, ax, bias, quadratic)
+    nk = prob.nk
+    # the vertical wind is only estimated with the z axis: without d3 it would enter through
+    # tilt alone and be unconstrained; it is then held at zero (and said by the caller)
+    nw = 3 if 2 in ax else 2
+    winds = np.zeros((nk, 3))
+    if wind:
+
+        def full(wflat: NDArray[np.float64]) -> NDArray[np.float64]:
+            w = np.zeros((nk, 3))
+            w[:, :nw] = wflat.reshape(nk, nw)
+            return w
+
+        def resid(wflat: NDArray[np.float64]) -> NDArray[np.float64]:
+            _, r, _ = prob.solve(full(wflat))
+            return r.ravel()
+
+        sol = least_squares(resid, np.zeros(nk * nw), method="lm", xtol=1e-10, ftol=1e-12)
+        winds = full(sol.x)
+    coefs, res, designs = prob.solve(winds)
+
+    # full Jacobian over all parameters (linear ones per axis + winds) for the covariance
+    names: list[str] = []
+    blocks: list[tuple[int, int]] = []
+    for _, _, nm in designs:
+        start = len(names)
+        names += nm
+        blocks.append((start, len(names)))
+    if wind:
+        names += [f"wind_{c}[{k}]" for k in range(nk) for c in "xyz"[:nw]]
+    n = res.shape[0]
+    p = len(names)
+    jac = np.zeros((n * len(ax), p))
+    for i, (a, (x, _, _), (s0, s1)) in enumerate(zip(ax, designs, blocks, strict=True)):
+        jac[i :: len(ax), s0:s1] = x
+        if wind:
+            d_a = coefs[i][0]
+            w0 = len(names) - nw * nk
+            off = 0
+            for k, d in enumerate(prob.data):
+                # d model / d w_k = d_a (R^T)_{a,:} (+ the quadratic term's derivative)
+                g = d_a * d.r[:, :nw, a]
+                if quadratic and a < 2:
+                    u = _body_rel(d, winds[k])[:, a]
+                    g = g + coefs[i][1] * 2.0 * np.abs(u)[:, None] * d.r[:, :nw, a]
+                rows = np.arange(off, off + len(d)) * len(ax) + i
+                jac[rows, w0 + nw * k : w0 + nw * (k + 1)] = g
+                off += len(d)
+    e = res.ravel()
+    params = np.concatenate([*coefs, winds[:, :nw].ravel()]) if wind else np.concatenate(coefs)
+    # time-ordered residual rows for the bandwidth: one column per axis
+    bw = _andrews_bandwidth(res)
+    groups = np.repeat(prob.groups, len(ax))
+    cov = hac_covariance(jac, e, bw * len(ax), groups)
+    dof = max(e.shape[0] - p, 1)
+    cov_iid = np.linalg.pinv(jac.T @ jac) * float(e @ e) / dof
+    sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    corr_m = cov / np.outer(sd, sd)
+    corrs: dict[str, float] = {}
+    if wind and bias:
+        for k in range(nk):
+            for a in ax:
+                bi = names.index(f"bias_{'xyz'[a]}[{k}]")
+                for c in "xyz"[:nw]:
+                    wi = names.index(f"wind_{c}[{k}]")
+                    corrs[f"bias_{'xyz'[a]}[{k}]~wind_{c}[{k}]"] = float(corr_m[bi, wi])
+    for a in ax:
+        if bias:
+            for k in range(nk):
+                corrs[f"d{a + 1}~bias_{'xyz'[a]}[{k}]"] = float(
+                    corr_m[names.index(f"d{a + 1}"), names.index(f"bias_{'xyz'[a]}[{k}]")]
+                )
+    r2 = []
+    for i, (_x, y, _) in enumerate(designs):
+        ss = float(np.sum((y - y.mean()) ** 2))
+        r2.append(1.0 - float(np.sum(res[:, i] ** 2)) / ss if ss > 0 else float("nan"))
+    cn = float(np.linalg.cond(jac / np.maximum(np.linalg.norm(jac, axis=0), 1e-300)))
+    return DragFit(
+        names=names,
+        params=params,
+        cov=cov,
+        cov_iid=cov_iid,
+        residuals=res,
+        axes=ax,
+        n_samples=n,
+        bandwidth=bw,
+        rss=float(e @ e),
+        r2=r2,
+        condition_number=cn,
+        correlations=corrs,
+        wind=wind,
+        bias=bias,
+        quadratic=quadratic,
+        log_names=[d.name for d in prob.data],
+    )

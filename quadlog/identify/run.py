@@ -1,0 +1,441 @@
+"""``identify``: the drag matrix D from one or several FlightLogs of one vehicle.
+
+Selects samples (:mod:`quadlog.identify.select`), fits (:mod:`quadlog.identify.fit`),
+diagnoses what the data can and cannot separate, validates on held-out data, and returns an
+:class:`IdentifyResult` that serialises to the JSON contract of DESIGN.md section 5, to a
+``drag.toml`` and to autopilot parameter lines.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.core.rotations import quat_to_rot
+from quadlog.errors import QuadlogError
+from quadlog.identify.fit import DragData, DragFit, fit_drag
+from quadlog.identify.select import Selection, select_samples
+from quadlog.model.flightlog import FlightLog
+
+__all__ = ["IdentifyError", "IdentifyOptions", "IdentifyResult", "identify"]
+
+RHO_ISA = 1.225  # kg/m^3, sea-level ISA density assumed for the bluff-body coefficients
+MIN_SAMPLES = 200
+
+
+class IdentifyError(QuadlogError, ValueError):
+    """The data cannot give an answer (too few samples, no excitation, missing columns)."""
+
+    def __init__(self, source: str, reason: str) -> None:
+        self.source = source
+        self.reason = reason
+        super().__init__(source, reason)
+
+    def __str__(self) -> str:
+        return f"{self.source}: {self.reason}"
+
+
+@dataclasses.dataclass(frozen=True)
+class IdentifyOptions:
+    axes: str = "auto"  # "xy", "xyz" or "auto" (xyz when every log has thrust and a mass)
+    bias: bool = True
+    wind: bool = False
+    model: str = "linear"  # "linear" or "quadratic" (adds PX4/ArduPilot's bluff-body term)
+    min_speed: float = 0.0
+    windows: tuple[tuple[float, float], ...] = ()
+    holdout: float = 0.3  # last fraction of a single log held out for validation (0: none)
+    mass: float | None = None
+
+
+@dataclasses.dataclass
+class IdentifyResult:
+    fit: DragFit
+    options: IdentifyOptions
+    selections: list[dict[str, Any]]
+    warnings: list[str]
+    diagnostics: dict[str, Any]
+    validation: dict[str, Any]
+    sources: list[str]
+
+    @property
+    def d(self) -> list[float | None]:
+        return [self.fit.value(f"d{i}") if f"d{i}" in self.fit.names else None for i in (1, 2, 3)]
+
+    def to_dict(self) -> dict[str, Any]:
+        f = self.fit
+        d_ci = [list(f.ci95(f"d{i}")) if f"d{i}" in f.names else None for i in (1, 2, 3)]
+        nk = len(f.log_names)
+        bias = None
+        if f.bias:
+            bias = [
+                [f.value(f"bias_{c}[{k}]") if f"bias_{c}[{k}]" in f.names else None for c in "xyz"]
+                for k in range(nk)
+            ]
+        wind = None
+        wind_ci = None
+        if f.wind:
+            wind = [
+                [f.value(f"wind_{c}[{k}]") if f"wind_{c}[{k}]" in f.names else None for c in "xyz"]
+                for k in range(nk)
+            ]
+            wind_ci = [
+                [
+                    list(f.ci95(f"wind_{c}[{k}]")) if f"wind_{c}[{k}]" in f.names else None
+                    for c in "xyz"
+                ]
+                for k in range(nk)
+            ]
+        quad = None
+        if f.quadratic:
+            quad = {f"c{i}": f.value(f"c{i}") for i in (1, 2)}
+        rmse = float(np.sqrt(np.mean(f.residuals**2, axis=0))[0]) if f.residuals.size else None
+        return {
+            "d": self.d,
+            "d_ci95": d_ci,
+            "d_std": [f.std(f"d{i}") if f"d{i}" in f.names else None for i in (1, 2, 3)],
+            "bias": bias if nk > 1 or bias is None else bias[0],
+            "wind": wind if nk > 1 or wind is None else wind[0],
+            "wind_ci95": wind_ci if nk > 1 or wind_ci is None else wind_ci[0],
+            "quadratic": quad,
+            "r2": f.r2,
+            "rmse": [float(x) for x in np.sqrt(np.mean(f.residuals**2, axis=0))],
+            "rmse_overall": rmse,
+            "n_samples": f.n_samples,
+            "model": {
+                "kind": self.options.model,
+                "axes": ["xyz"[a] for a in f.axes],
+                "bias": f.bias,
+                "wind": f.wind,
+                "equation": "acc_a = -d_a (R^T (v - w))_a + b_a"
+                + (" - c_a |u_a| u_a" if f.quadratic else ""),
+                "units": {"d": "1/s (mass-normalised)", "bias": "m/s^2", "wind": "m/s NED"},
+            },
+            "uncertainty": {
+                "method": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth",
+                "bandwidth_samples": f.bandwidth,
+                "level": 0.95,
+            },
+            "diagnostics": self.diagnostics,
+            "validation": self.validation,
+            "selection": self.selections,
+            "warnings": self.warnings,
+            "sources": self.sources,
+        }
+
+    def to_toml(self) -> str:
+        d = self.to_dict()
+        vals = ", ".join("0.0" if x is None else f"{x:.6g}" for x in d["d"])
+        lines = [
+            "# Drag identified by quadlog identify (mass-normalised D, 1/s).",
+            "# Axes without an estimate are written as 0.0 and listed in 'not_identified'.",
+            "[drag]",
+            f"d = [{vals}]",
+            "d_ci95 = ["
+            + ", ".join("[]" if c is None else f"[{c[0]:.6g}, {c[1]:.6g}]" for c in d["d_ci95"])
+            + "]",
+            "not_identified = ["
+            + ", ".join(f'"d{i + 1}"' for i, x in enumerate(d["d"]) if x is None)
+            + "]",
+            f'model = "{self.options.model}"',
+            f"n_samples = {d['n_samples']}",
+            "sources = [" + ", ".join(_toml_str(s) for s in self.sources) + "]",
+        ]
+        return "\n".join(lines) + "\n"
+
+    def export(self, autopilot: str) -> str:
+        """Parameter lines for PX4 (``param set``) or ArduPilot (``param set`` via MAVProxy)."""
+        d = self.to_dict()
+        dx, dy = d["d"][0], d["d"][1]
+        if dx is None or dy is None:
+            raise IdentifyError("--export", "needs d1 and d2")
+        mcoef = 0.5 * (dx + dy)
+        noise = float(np.std(self.fit.residuals[:, :2]))
+        quad = d["quadratic"]
+        px4 = autopilot == "px4"
+        names = (
+            ("EKF2_MCOEF", "EKF2_BCOEF_X", "EKF2_BCOEF_Y", "EKF2_DRAG_NOISE")
+            if px4
+            else ("EK3_DRAG_MCOEF", "EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y", "EK3_DRAG_M_NSE")
+        )
+        out = [
+            f"# quadlog identify: {len(self.sources)} log(s), {d['n_samples']} samples",
+            f"# momentum drag: mean of d1 = {dx:.4f} and d2 = {dy:.4f} 1/s "
+            "(the autopilot uses one coefficient for both axes)",
+            f"param set {names[0]} {mcoef:.4f}",
+        ]
+        if quad is not None:
+            for key, name in (("c1", names[1]), ("c2", names[2])):
+                c = quad[key]
+                if c > 1e-6:
+                    out.append(f"param set {name} {RHO_ISA / (2 * c):.2f}")
+                else:
+                    out.append(
+                        f"# {name}: quadratic term not significant (c = {c:.2e}); leave unset"
+                    )
+            out.append(f"# BCOEF = rho / (2 c) with rho = {RHO_ISA} kg/m^3 (ISA sea level assumed)")
+        else:
+            out.append(f"# {names[1]}/{names[2]}: not identified; fit with --model quadratic")
+        out.append(f"param set {names[3]} {noise:.3f}")
+        out.append("# drag noise = std of the specific-force residuals (m/s^2)")
+        return "\n".join(out) + "\n"
+
+
+def _toml_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _heading_span(q: NDArray[np.float64]) -> float:
+    """Smallest arc (deg) that contains every heading of the log."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    yaw = np.sort(np.mod(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)), 2 * np.pi))
+    if yaw.size < 2:
+        return 0.0
+    gaps = np.diff(np.r_[yaw, yaw[0] + 2 * np.pi])
+    return float(np.degrees(2 * np.pi - np.max(gaps)))
+
+
+def _data_of(log: FlightLog, mask: NDArray[np.bool_], use_z: bool, mass: float | None) -> DragData:
+    if not {"acc_x", "acc_y", "acc_z"} <= set(log.columns):
+        raise IdentifyError(
+            log.source or "log",
+            "no accelerometer columns (acc_x, acc_y, acc_z): "
+            "identification needs the IMU's specific force",
+        )
+    thrust = None
+    scale = None
+    if use_z:
+        if "thrust" in log and mass is not None:
+            thrust = log["thrust"][mask]
+            scale = 1.0 / mass
+        elif "thrust_normalized" in log:
+            thrust = log["thrust_normalized"][mask]
+    return DragData(
+        log.t[mask],
+        log.vec("acc")[mask],
+        log.v[mask],
+        quat_to_rot(log.q[mask]),
+        thrust,
+        scale,
+        log.source,
+    )
+
+
+def identify(
+    logs: Sequence[FlightLog],
+    options: IdentifyOptions | None = None,
+    validate: Sequence[FlightLog] = (),
+) -> IdentifyResult:
+    """Identify D shared by ``logs`` (one vehicle); per-log bias and wind when enabled."""
+    opt = options or IdentifyOptions()
+    if not logs:
+        raise IdentifyError("identify", "no logs given")
+    if opt.model not in ("linear", "quadratic"):
+        raise IdentifyError("--model", f"must be linear or quadratic, got {opt.model!r}")
+    warnings: list[str] = []
+    masses = [opt.mass if opt.mass is not None else lg.meta.mass for lg in logs]
+    can_z = all(
+        ("thrust" in lg and m is not None) or "thrust_normalized" in lg
+        for lg, m in zip(logs, masses, strict=True)
+    )
+    if opt.axes == "auto":
+        axes = (0, 1, 2) if can_z else (0, 1)
+        if not can_z:
+            warnings.append(
+                "d3 not identified: it needs thrust (and the mass for thrust in newtons)"
+            )
+    elif opt.axes in ("xy", "xyz"):
+        axes = (0, 1) if opt.axes == "xy" else (0, 1, 2)
+        if 2 in axes and not can_z:
+            raise IdentifyError(
+                "--axes xyz", "d3 needs thrust in every log (and --mass for thrust in N)"
+            )
+    else:
+        raise IdentifyError("--axes", f"must be xy, xyz or auto, got {opt.axes!r}")
+    train: list[DragData] = []
+    held: list[DragData] = []
+    selections = []
+    for lg, m in zip(logs, masses, strict=True):
+        sel: Selection = select_samples(
+            lg.to_dict(), m, min_speed=opt.min_speed, windows=opt.windows
+        )
+        sd = sel.to_dict()
+        sd["source"] = lg.source
+        selections.append(sd)
+        n_kept = int(sel.mask.sum())
+        if n_kept < MIN_SAMPLES:
+            worst = max(sel.counts.items(), key=lambda kv: kv[1], default=("", 0))
+            why = f" (most removed: {worst[0]}, {worst[1]} samples)" if worst[1] else ""
+            raise IdentifyError(
+                lg.source or "log",
+                f"only {n_kept} usable samples of {len(lg)}; need at least {MIN_SAMPLES}{why}",
+            )
+        data = _data_of(lg, sel.mask, 2 in axes, m)
+        vb = np.einsum("nji,nj->ni", data.r, data.v)
+        p90 = float(np.percentile(np.hypot(vb[:, 0], vb[:, 1]), 90))
+        if p90 < 0.5:
+            raise IdentifyError(
+                lg.source or "log",
+                f"no speed excitation: 90 % of the horizontal "
+                f"body speed is below {p90:.2f} m/s (need > 0.5)",
+            )
+        if len(logs) == 1 and opt.holdout > 0 and not validate:
+            cut = int(len(data) * (1 - opt.holdout))
+            train.append(_slice(data, slice(0, cut)))
+            held.append(_slice(data, slice(cut, None)))
+        else:
+            train.append(data)
+    fit = fit_drag(train, axes, bias=opt.bias, wind=opt.wind, quadratic=opt.model == "quadratic")
+    diag: dict[str, Any] = {
+        "condition_number": fit.condition_number,
+        "heading_span_deg": [_heading_span(lg.q) for lg in logs],
+        "correlations": fit.correlations,
+        "bandwidth_samples": fit.bandwidth,
+        "iid_std_d": [
+            math.sqrt(fit.cov_iid[fit.names.index(f"d{i}"), fit.names.index(f"d{i}")])
+            if f"d{i}" in fit.names
+            else None
+            for i in (1, 2, 3)
+        ],
+    }
+    if opt.wind and 2 not in axes:
+        warnings.append("vertical wind not estimated (held at 0): it needs the z axis (thrust)")
+    for i, span in enumerate(diag["heading_span_deg"]):
+        if opt.wind and opt.bias and span < 90:
+            warnings.append(
+                f"{logs[i].source}: heading spans only {span:.0f} deg: a constant wind "
+                "and an accelerometer bias look alike and cannot be separated well"
+            )
+    bad_corr = {k: v for k, v in fit.correlations.items() if "wind" in k and abs(v) > 0.9}
+    if bad_corr:
+        k, v = max(bad_corr.items(), key=lambda kv: abs(kv[1]))
+        warnings.append(
+            f"wind and bias strongly correlated ({k}: {v:+.2f}); their split is unreliable"
+        )
+    for i in (1, 2, 3):
+        if f"d{i}" in fit.names:
+            lo, hi = fit.ci95(f"d{i}")
+            if hi < 0:
+                warnings.append(
+                    f"d{i} is negative ({fit.value(f'd{i}'):.3f} 1/s): the model does not "
+                    "fit this axis (thrust lag, unmodelled forces or wrong frames)"
+                )
+            elif lo <= 0:
+                warnings.append(
+                    f"d{i} is not distinguishable from zero (95 % interval {lo:.3f} .. {hi:.3f})"
+                )
+    if fit.condition_number > 1e3:
+        warnings.append(f"ill-conditioned fit (condition number {fit.condition_number:.0f})")
+    validation = _validate(fit, train, held, validate, opt, axes, masses)
+    return IdentifyResult(
+        fit, opt, selections, warnings, diag, validation, [lg.source for lg in logs]
+    )
+
+
+def _wind_vec(fit: DragFit, k: int = 0) -> NDArray[np.float64]:
+    return np.array(
+        [fit.value(f"wind_{c}[{k}]") if f"wind_{c}[{k}]" in fit.names else 0.0 for c in "xyz"]
+    )
+
+
+def _slice(d: DragData, s: slice) -> DragData:
+    return DragData(
+        d.t[s],
+        d.acc[s],
+        d.v[s],
+        d.r[s],
+        None if d.thrust is None else d.thrust[s],
+        d.thrust_scale,
+        d.name,
+    )
+
+
+def _predict(
+    fit: DragFit,
+    d: DragData,
+    k: int,
+    wind: NDArray[np.float64] | None,
+    bias: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    w = np.zeros(3) if wind is None else wind
+    u = np.einsum("nji,nj->ni", d.r, d.v - w)
+    ys = []
+    ps = []
+    for a in fit.axes:
+        pred = -fit.value(f"d{a + 1}") * u[:, a]
+        if fit.quadratic and a < 2:
+            pred -= fit.value(f"c{a + 1}") * np.abs(u[:, a]) * u[:, a]
+        if bias is not None:
+            pred += bias[a]
+        y = d.acc[:, a].copy()
+        if a == 2 and d.thrust is not None:
+            s = d.thrust_scale if d.thrust_scale is not None else fit.value("thrust_scale")
+            y = y + s * d.thrust
+        ys.append(y)
+        ps.append(pred)
+    return np.stack(ys, axis=1), np.stack(ps, axis=1)
+
+
+def _scores(y: NDArray[np.float64], p: NDArray[np.float64]) -> dict[str, Any]:
+    e = y - p
+    ss = np.sum((y - y.mean(axis=0)) ** 2, axis=0)
+    return {
+        "r2": [
+            float(1 - np.sum(e[:, i] ** 2) / ss[i]) if ss[i] > 0 else None
+            for i in range(y.shape[1])
+        ],
+        "rmse": [float(x) for x in np.sqrt(np.mean(e**2, axis=0))],
+        "n_samples": int(y.shape[0]),
+    }
+
+
+def _validate(
+    fit: DragFit,
+    train: list[DragData],
+    held: list[DragData],
+    others: Sequence[FlightLog],
+    opt: IdentifyOptions,
+    axes: tuple[int, ...],
+    masses: list[float | None],
+) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if held:
+        bias = None
+        if fit.bias:
+            bias = np.array(
+                [fit.value(f"bias_{c}[0]") if f"bias_{c}[0]" in fit.names else 0.0 for c in "xyz"]
+            )
+        wind = _wind_vec(fit) if fit.wind else None
+        y, p = _predict(fit, held[0], 0, wind, bias)
+        out["holdout"] = {
+            "method": f"time split: last {opt.holdout:.0%} of the log",
+            **_scores(y, p),
+        }
+    for lg in others:
+        m = opt.mass if opt.mass is not None else lg.meta.mass
+        sel = select_samples(lg.to_dict(), m, min_speed=opt.min_speed)
+        if int(sel.mask.sum()) < MIN_SAMPLES:
+            out.setdefault("logs", []).append(
+                {"source": lg.source, "error": "too few usable samples"}
+            )
+            continue
+        d = _data_of(lg, sel.mask, 2 in axes, m)
+        # D fixed; the nuisance terms (bias, wind) of the new log refitted
+        nuis = fit_drag([d], axes, bias=fit.bias, wind=fit.wind, quadratic=fit.quadratic)
+        bias = (
+            np.array(
+                [nuis.value(f"bias_{c}[0]") if f"bias_{c}[0]" in nuis.names else 0.0 for c in "xyz"]
+            )
+            if fit.bias
+            else None
+        )
+        wind = _wind_vec(nuis) if fit.wind else None
+        y, p = _predict(fit, d, 0, wind, bias)
+        out.setdefault("logs", []).append(
+            {"source": lg.source, "method": "D fixed, bias/wind refitted", **_scores(y, p)}
+        )
+    return out

@@ -1,0 +1,783 @@
+"""Decoding of serialised ROS messages (ROS 2 CDR, ROS 1, JSON) into flat numeric columns.
+
+Container readers (:mod:`quadlog.io.readers.ros`) hand over the raw payloads of one topic as
+:class:`RawMessages`; :func:`decode` turns them into a :class:`Decoded`: one array per numeric
+leaf field, named by its dotted path (``pose.position.x``, ``orientation_covariance[4]``,
+``points[0].transforms[0].translation.x``), plus the header stamps and frame id.
+
+Flattening rules (the general decoder, rosbags' deserialisers underneath):
+
+- ints, floats and bools become columns of their own dtype (``byte``/``char`` as ``uint8``);
+  strings are skipped, except ``header.frame_id`` which becomes :attr:`Decoded.frame_id`;
+- a top-level ``header`` of type ``std_msgs/msg/Header`` gives the stamps
+  (``sec * 1e9 + nanosec``, ROS 1 ``secs``/``nsecs`` alike) and is not repeated as columns;
+- fixed-length arrays become ``name[i]``; variable-length sequences (of numbers or messages)
+  too when every message has the first message's length, else the field is skipped and named
+  in :attr:`Decoded.skipped`; arrays longer than :data:`MAX_ARRAY` elements are skipped.
+
+The fast path (:func:`decode_fast`) covers every stamped message whose body after the header
+(and any strings right after it, like ``child_frame_id``) is only ``float64`` scalars and
+fixed arrays: ``geometry_msgs`` PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped,
+PointStamped, AccelStamped, ``nav_msgs/Odometry``, ``sensor_msgs/Imu`` and the like, in CDR
+and ROS 1. Header and strings are the only variable-length parts of such a message, and the
+float block is the fixed-size end of it, so every field is read for all messages at once with
+numpy: the string lengths give each message's float-block offset (CDR aligns it to 8 bytes
+from the start of the payload, after the 4-byte encapsulation header; ROS 1 packs it), and the
+float blocks are gathered as rows of one ``(n, 8 k)`` byte array viewed as ``float64``. Any
+layout check that fails, and any difference from the general decoder on the first, middle and
+last message, sends the topic through the general decoder instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import re
+from collections.abc import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+from numpy.lib.stride_tricks import as_strided, sliding_window_view
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+__all__ = [
+    "MAX_ARRAY",
+    "DecodeError",
+    "Decoded",
+    "Kind",
+    "RawMessages",
+    "TypeLibrary",
+    "copy_rows",
+    "decode",
+    "decode_fast",
+    "decode_general",
+    "decode_json",
+    "fast_layout",
+    "gather",
+    "normalize_msgtype",
+    "same",
+]
+
+Kind = Literal["cdr", "ros1"]
+
+#: Arrays (numeric or of messages) longer than this are not flattened (an image is not a signal).
+MAX_ARRAY = 256
+
+NS_PER_S = 1_000_000_000
+HEADER_TYPE = "std_msgs/msg/Header"
+TIME_TYPE = "builtin_interfaces/msg/Time"
+_SEPARATOR = "=" * 80 + "\n"
+
+# rosbags' parse-tree node types (rosbags.interfaces.Nodetype, an IntEnum).
+_BASE, _NAME, _ARRAY, _SEQUENCE = 1, 2, 3, 4
+
+_NUMERIC: dict[str, type[np.generic]] = {
+    "bool": np.bool_,
+    "byte": np.uint8,
+    "char": np.uint8,
+    "int8": np.int8,
+    "uint8": np.uint8,
+    "int16": np.int16,
+    "uint16": np.uint16,
+    "int32": np.int32,
+    "uint32": np.uint32,
+    "int64": np.int64,
+    "uint64": np.uint64,
+    "float32": np.float32,
+    "float64": np.float64,
+}
+
+
+class DecodeError(Exception):
+    """A topic cannot be decoded; ``str()`` is a short plain reason."""
+
+
+def normalize_msgtype(name: str) -> str:
+    """``pkg/Type`` -> ``pkg/msg/Type``; names that already have a kind part are kept."""
+    parts = [p for p in name.strip().split("/") if p]
+    if len(parts) == 2:
+        return f"{parts[0]}/msg/{parts[1]}"
+    return "/".join(parts) if parts else name
+
+
+# -- raw messages -----------------------------------------------------------------------------
+@dataclasses.dataclass
+class RawMessages:
+    """The serialised payloads of one topic, in file order.
+
+    Payloads live in one or more byte buffers (``uint8`` arrays, e.g. decompressed MCAP
+    chunks); message ``i`` of part ``j`` is ``buffers[j][starts[j][i] : starts[j][i] +
+    lengths[j][i]]``.
+    """
+
+    buffers: list[NDArray[np.uint8]] = dataclasses.field(default_factory=list)
+    starts: list[NDArray[np.int64]] = dataclasses.field(default_factory=list)
+    lengths: list[NDArray[np.int64]] = dataclasses.field(default_factory=list)
+    log_times: list[NDArray[np.int64]] = dataclasses.field(default_factory=list)
+
+    @classmethod
+    def from_payloads(cls, payloads: Sequence[bytes], log_times: Sequence[int]) -> RawMessages:
+        raw = cls()
+        raw.add_payloads(payloads, log_times)
+        return raw
+
+    def add_payloads(self, payloads: Sequence[bytes], log_times: Sequence[int]) -> None:
+        """Append messages given as separate byte strings (joined into one buffer)."""
+        if not payloads:
+            return
+        lengths = np.fromiter((len(p) for p in payloads), dtype=np.int64, count=len(payloads))
+        starts = np.zeros(len(payloads), dtype=np.int64)
+        np.cumsum(lengths[:-1], out=starts[1:])
+        self.add(
+            np.frombuffer(b"".join(payloads), dtype=np.uint8),
+            starts,
+            lengths,
+            np.asarray(log_times, dtype=np.int64),
+        )
+
+    def add(
+        self,
+        buffer: NDArray[np.uint8],
+        starts: NDArray[np.int64],
+        lengths: NDArray[np.int64],
+        log_times: NDArray[np.int64],
+    ) -> None:
+        if len(starts):
+            self.buffers.append(buffer)
+            self.starts.append(starts)
+            self.lengths.append(lengths)
+            self.log_times.append(log_times)
+
+    def extend(self, other: RawMessages) -> None:
+        self.buffers += other.buffers
+        self.starts += other.starts
+        self.lengths += other.lengths
+        self.log_times += other.log_times
+
+    def __len__(self) -> int:
+        return sum(len(s) for s in self.starts)
+
+    def log_time_ns(self) -> NDArray[np.int64]:
+        if not self.log_times:
+            return np.zeros(0, dtype=np.int64)
+        return np.concatenate(self.log_times).astype(np.int64, copy=False)
+
+    def payloads(self) -> Iterator[memoryview]:
+        """Each message's bytes (views into the buffers)."""
+        for buf, starts, lengths in zip(self.buffers, self.starts, self.lengths, strict=True):
+            mv = buf.data
+            for s, n in zip(starts.tolist(), lengths.tolist(), strict=True):
+                yield mv[s : s + n]
+
+    def pick(self, indices: Sequence[int]) -> list[memoryview]:
+        """The payloads of the messages at the given (global, sorted) indices."""
+        out: list[memoryview] = []
+        offset = 0
+        want = list(indices)
+        k = 0
+        for buf, starts, lengths in zip(self.buffers, self.starts, self.lengths, strict=True):
+            n = len(starts)
+            mv = buf.data
+            while k < len(want) and want[k] < offset + n:
+                i = want[k] - offset
+                out.append(mv[int(starts[i]) : int(starts[i]) + int(lengths[i])])
+                k += 1
+            offset += n
+        return out
+
+    def map_payloads(self, fn: Callable[[memoryview], bytes]) -> RawMessages:
+        """A copy with every payload replaced by ``fn(payload)`` (e.g. decompressed)."""
+        out = RawMessages()
+        out.add_payloads([fn(p) for p in self.payloads()], self.log_time_ns().tolist())
+        return out
+
+
+@dataclasses.dataclass
+class Decoded:
+    """Numeric columns of one topic, header stamps (None: no header) and frame id."""
+
+    fields: dict[str, NDArray[Any]]
+    stamp_ns: NDArray[np.int64] | None
+    frame_id: str = ""
+    frame_id_varies: bool = False
+    skipped: list[str] = dataclasses.field(default_factory=list)
+    fast: bool = False
+
+
+# -- type library -----------------------------------------------------------------------------
+_SERVICE_EVENT_INFO = """\
+uint8 REQUEST_SENT = 0
+uint8 REQUEST_RECEIVED = 1
+uint8 RESPONSE_SENT = 2
+uint8 RESPONSE_RECEIVED = 3
+uint8 event_type
+builtin_interfaces/msg/Time stamp
+char[16] client_gid
+int64 sequence_number
+"""
+
+
+def _service_event_text(msgtype: str, text: str) -> str | None:
+    """An ``X_Event`` message definition for a service whose schema is the ``.srv`` text.
+
+    rosbag2 records service events with the service definition (request ``---`` response)
+    as schema; the event message itself is ``info``, ``request[<=1]``, ``response[<=1]``.
+    """
+    m = re.fullmatch(r"([a-z][a-z0-9_]*)/srv/([A-Za-z][A-Za-z0-9_]*)_Event", msgtype)
+    parts = re.split(r"^---[ \t]*$", text, flags=re.MULTILINE)
+    if m is None or len(parts) != 2:
+        return None
+    pkg, name = m.groups()
+    request, response = parts
+    return (
+        "service_msgs/msg/ServiceEventInfo info\n"
+        f"{pkg}/srv/{name}_Request[<=1] request\n"
+        f"{pkg}/srv/{name}_Response[<=1] response\n"
+        f"{_SEPARATOR}MSG: service_msgs/msg/ServiceEventInfo\n{_SERVICE_EVENT_INFO}"
+        f"{_SEPARATOR}MSG: {pkg}/srv/{name}_Request\n{request.strip()}\n"
+        f"{_SEPARATOR}MSG: {pkg}/srv/{name}_Response\n{response.strip()}\n"
+    )
+
+
+@functools.cache
+def _default_store(ros1: bool) -> Typestore:
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.LATEST)
+
+
+def _referenced(typs: dict[str, Any]) -> set[str]:
+    out: set[str] = set()
+    for _, fields in typs.values():
+        for _, desc in fields:
+            node, detail = desc
+            if node == _NAME:
+                out.add(detail)
+            elif node in (_ARRAY, _SEQUENCE) and detail[0][0] == _NAME:
+                out.add(detail[0][1])
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class _Resolved:
+    store: Typestore
+    root: str  # the type name inside the store (may differ from the schema's own name)
+
+
+class TypeLibrary:
+    """Typestores built from the files' own message definitions, cached per definition.
+
+    Each distinct definition gets its own rosbags typestore (two schemas may define the same
+    type name differently); types a definition refers to but does not contain are taken from
+    rosbags' bundled store (ROS 1 Noetic or the latest ROS 2). Without any definition the
+    bundled store is used as it is. Building a typestore and its generated (de)serialisers
+    costs ~20 ms per type, so one library is shared by all reads of a process.
+    """
+
+    def __init__(self, max_entries: int = 512) -> None:
+        self._cache: dict[tuple[str, str, str, bool], _Resolved | DecodeError] = {}
+        self._max = max_entries
+
+    def resolve(self, msgtype: str, schema_encoding: str, text: str, ros1: bool) -> _Resolved:
+        key = (msgtype, schema_encoding, text, ros1)
+        if key not in self._cache:
+            if len(self._cache) >= self._max:
+                self._cache.clear()
+            try:
+                self._cache[key] = self._build(msgtype, schema_encoding, text, ros1)
+            except DecodeError as err:
+                self._cache[key] = err
+        found = self._cache[key]
+        if isinstance(found, DecodeError):
+            raise found
+        return found
+
+    def _build(self, msgtype: str, schema_encoding: str, text: str, ros1: bool) -> _Resolved:
+        from rosbags.typesys import (
+            Stores,
+            TypesysError,
+            get_types_from_idl,
+            get_types_from_msg,
+            get_typestore,
+        )
+
+        default = _default_store(ros1)
+        if not text.strip() and schema_encoding in ("", "none"):
+            if msgtype not in default.fielddefs:
+                msg = "no message definition in the file and not a standard type"
+                raise DecodeError(msg)
+            return _Resolved(default, msgtype)
+        typs: dict[str, Any]
+        try:
+            if schema_encoding in ("ros2msg", "ros1msg", "msg"):
+                try:
+                    typs = dict(get_types_from_msg(text, msgtype))
+                except TypesysError:
+                    event = _service_event_text(msgtype, text)
+                    if event is None:
+                        raise
+                    typs = dict(get_types_from_msg(event, msgtype))
+            elif schema_encoding in ("ros2idl", "omgidl", "idl"):
+                typs = {}
+                if text.startswith(f"{_SEPARATOR}IDL: "):
+                    for part in text.split(_SEPARATOR)[1:]:
+                        typs.update(get_types_from_idl(part.split("\n", 1)[1]))
+                else:
+                    typs.update(get_types_from_idl(text))
+            else:
+                msg = f"unsupported schema encoding {schema_encoding!r}"
+                raise DecodeError(msg)
+        except TypesysError as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else "parse error"
+            msg = f"message definition could not be parsed ({first})"
+            raise DecodeError(msg) from err
+        if not typs:
+            msg = "message definition defines no type"
+            raise DecodeError(msg)
+        root = msgtype if msgtype in typs else next(iter(typs))
+        store = get_typestore(Stores.EMPTY)
+        missing = _referenced(typs) - typs.keys() - store.fielddefs.keys()
+        while missing:
+            name = missing.pop()
+            if name not in default.fielddefs:
+                msg = f"message definition refers to an undefined type {name!r}"
+                raise DecodeError(msg)
+            typs[name] = default.fielddefs[name]
+            missing |= _referenced({name: typs[name]}) - typs.keys() - store.fielddefs.keys()
+        try:
+            store.register(typs)
+        except TypesysError as err:
+            msg = f"message definition conflicts with a builtin type ({err})"
+            raise DecodeError(msg) from err
+        return _Resolved(store, root)
+
+
+# -- general decoder --------------------------------------------------------------------------
+def _attr(name: str) -> str:
+    import keyword
+
+    return f"{name}_" if keyword.iskeyword(name) else name
+
+
+def _column(values: list[Any], dtype: type[np.generic]) -> NDArray[Any]:
+    try:
+        return np.array(values, dtype=dtype)
+    except (OverflowError, ValueError, TypeError):
+        return np.array(values)
+
+
+def _flatten(
+    store: Typestore,
+    fields: Sequence[tuple[str, Any]],
+    objs: list[Any],
+    prefix: str,
+    out: dict[str, NDArray[Any]],
+    skipped: list[str],
+) -> None:
+    """Column-wise flattening of ``objs`` (messages with ``fields``) into ``out``."""
+    for fname, desc in fields:
+        attr = _attr(fname)
+        vals = [getattr(o, attr) for o in objs]
+        name = prefix + fname
+        node, detail = desc
+        if node == _BASE:
+            dtype = _NUMERIC.get(detail[0])
+            if dtype is not None:
+                out[name] = _column(vals, dtype)
+        elif node == _NAME:
+            _flatten(store, store.fielddefs[detail][1], vals, f"{name}.", out, skipped)
+        elif node in (_ARRAY, _SEQUENCE):
+            inner, _size = detail
+            if not vals:
+                continue
+            k = len(vals[0])
+            if any(len(v) != k for v in vals):
+                skipped.append(name)
+                continue
+            if k > MAX_ARRAY:
+                skipped.append(name)
+                continue
+            if inner[0] == _BASE:
+                dtype = _NUMERIC.get(inner[1][0])
+                if dtype is None or k == 0:
+                    continue
+                first = vals[0]
+                own = first.dtype if isinstance(first, np.ndarray) else dtype
+                try:
+                    mat = np.array([np.asarray(v) for v in vals], dtype=own)
+                except (OverflowError, ValueError, TypeError):
+                    mat = np.array([np.asarray(v) for v in vals])
+                for i in range(k):
+                    out[f"{name}[{i}]"] = np.ascontiguousarray(mat[:, i])
+            elif inner[0] == _NAME:
+                for i in range(k):
+                    elems = [v[i] for v in vals]
+                    sub = store.fielddefs[inner[1]][1]
+                    _flatten(store, sub, elems, f"{name}[{i}].", out, skipped)
+
+
+def _has_header(store: Typestore, typename: str) -> bool:
+    fields = store.fielddefs[typename][1]
+    return any(f == "header" and d == (_NAME, HEADER_TYPE) for f, d in fields)
+
+
+def _to_ns(sec: Sequence[int], nsec: Sequence[int]) -> NDArray[np.int64]:
+    return np.array(sec, dtype=np.int64) * NS_PER_S + np.array(nsec, dtype=np.int64)
+
+
+def decode_general(
+    resolved: _Resolved, kind: Kind, payloads: Sequence[bytes | memoryview]
+) -> Decoded:
+    """Deserialise every message with rosbags and flatten the numeric fields."""
+    from rosbags.serde import SerdeError
+
+    store, root = resolved.store, resolved.root
+    deser = store.deserialize_cdr if kind == "cdr" else store.deserialize_ros1
+    try:
+        msgs = [deser(p, root) for p in payloads]
+    except (SerdeError, KeyError, ValueError, IndexError, TypeError) as err:
+        text = str(err).strip().splitlines()
+        msg = f"messages could not be deserialised ({text[0] if text else type(err).__name__})"
+        raise DecodeError(msg) from err
+    return _flatten_messages(store, root, msgs)
+
+
+def _flatten_messages(store: Typestore, root: str, msgs: list[Any]) -> Decoded:
+    fields: dict[str, NDArray[Any]] = {}
+    skipped: list[str] = []
+    stamp: NDArray[np.int64] | None = None
+    frame_id = ""
+    varies = False
+    if _has_header(store, root):
+        headers = [m.header for m in msgs]
+        stamp = _to_ns([h.stamp.sec for h in headers], [h.stamp.nanosec for h in headers])
+        if headers:
+            frame_id = str(headers[0].frame_id)
+            varies = any(h.frame_id != frame_id for h in headers)
+    body = [
+        (f, d) for f, d in store.fielddefs[root][1] if (f, d) != ("header", (_NAME, HEADER_TYPE))
+    ]
+    _flatten(store, body, msgs, "", fields, skipped)
+    return Decoded(fields, stamp, frame_id, varies, skipped)
+
+
+# -- fast path --------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    strings: int  # strings right after the header (child_frame_id, ...)
+    names: tuple[str, ...]  # float64 leaves, in serialisation order
+    sec_dtype: str  # '<i4' or '<u4', as the type's Time says
+
+
+def _float_leaves(
+    store: Typestore, fields: Sequence[tuple[str, Any]], prefix: str
+) -> list[str] | None:
+    """Names of the float64 leaves of ``fields``; None unless every leaf is a float64."""
+    if not fields:
+        return None
+    names: list[str] = []
+    for fname, desc in fields:
+        node, detail = desc
+        if node == _BASE:
+            if detail[0] != "float64":
+                return None
+            names.append(prefix + fname)
+        elif node == _NAME:
+            sub = _float_leaves(store, store.fielddefs[detail][1], f"{prefix}{fname}.")
+            if sub is None:
+                return None
+            names += sub
+        elif node == _ARRAY:
+            inner, size = detail
+            if inner[0] != _BASE or inner[1][0] != "float64" or not 0 < size <= MAX_ARRAY:
+                return None
+            names += [f"{prefix}{fname}[{i}]" for i in range(size)]
+        else:
+            return None
+    return names
+
+
+def fast_layout(store: Typestore, typename: str, kind: Kind) -> _Layout | None:
+    """The fast-path layout of ``typename``, or None when it does not have one."""
+    fields = store.fielddefs.get(typename, ([], []))[1]
+    if not fields or fields[0] != ("header", (_NAME, HEADER_TYPE)):
+        return None
+    header = store.fielddefs[HEADER_TYPE][1]
+    stamp = ("stamp", (_NAME, TIME_TYPE))
+    frame = ("frame_id", (_BASE, ("string", 0)))
+    expected = [stamp, frame] if kind == "cdr" else [("seq", (_BASE, ("uint32", 0))), stamp, frame]
+    if list(header) != expected:
+        return None
+    time = store.fielddefs[TIME_TYPE][1]
+    if [f for f, _ in time] != ["sec", "nanosec"] or time[1][1] != (_BASE, ("uint32", 0)):
+        return None
+    sec_base = time[0][1]
+    if sec_base not in ((_BASE, ("int32", 0)), (_BASE, ("uint32", 0))):
+        return None
+    strings = 0
+    rest = list(fields[1:])
+    while rest and rest[0][1][0] == _BASE and rest[0][1][1][0] == "string":
+        strings += 1
+        rest.pop(0)
+    names = _float_leaves(store, rest, "")
+    if not names:
+        return None
+    sec_dtype = "<i4" if sec_base[1][0] == "int32" else "<u4"
+    return _Layout(strings, tuple(names), sec_dtype)
+
+
+def gather(arr: NDArray[np.uint8], offsets: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
+    """Rows ``arr[o : o + width]`` for every offset (offsets must be in bounds).
+
+    Equally spaced offsets (fixed-size messages, also when interleaved with other fixed-size
+    channels in an MCAP chunk) give a strided view without copying; others a gathered copy.
+    """
+    k = len(offsets)
+    if k > 1 and arr.strides == (1,):
+        start, step = int(offsets[0]), int(offsets[1] - offsets[0])
+        if (
+            step > 0
+            and start >= 0
+            and start + (k - 1) * step + width <= len(arr)
+            and (k == 2 or bool(np.all(np.diff(offsets) == step)))
+        ):
+            view: NDArray[np.uint8] = as_strided(
+                arr[start:], shape=(k, width), strides=(step, 1), writeable=False
+            )
+            return view
+    rows: NDArray[np.uint8] = sliding_window_view(arr, width)[offsets]
+    return rows
+
+
+def _u32(arr: NDArray[np.uint8], offsets: NDArray[np.int64], dtype: str = "<u4") -> NDArray[Any]:
+    return gather(arr, offsets, 4).view(dtype)[:, 0]
+
+
+class _MismatchError(Exception):
+    pass
+
+
+def _fast_segment(
+    arr: NDArray[np.uint8],
+    starts: NDArray[np.int64],
+    lengths: NDArray[np.int64],
+    layout: _Layout,
+    kind: Kind,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Float-block offsets, stamps, frame-id offsets and lengths of one buffer's messages."""
+    ends = starts + lengths
+    width = 8 * len(layout.names)
+    if kind == "cdr":
+        if np.any(lengths < 4 + 12) or np.any(gather(arr, starts, 2) != (0, 1)):
+            raise _MismatchError  # too short, or not little-endian CDR
+        base = starts + 4
+        sec = _u32(arr, base, layout.sec_dtype)
+        nsec = _u32(arr, base + 4)
+        flen = _u32(arr, base + 8).astype(np.int64)  # includes the NUL
+        fstart = base + 12
+        pos = fstart + flen
+        if np.any(flen < 1) or np.any(pos > ends) or np.any(arr[pos - 1] != 0):
+            raise _MismatchError
+        flen = flen - 1
+        for _ in range(layout.strings):
+            pos = base + ((pos - base + 3) & ~3)
+            if np.any(pos + 4 > ends):
+                raise _MismatchError
+            slen = _u32(arr, pos).astype(np.int64)
+            pos = pos + 4 + slen
+            if np.any(slen < 1) or np.any(pos > ends) or np.any(arr[pos - 1] != 0):
+                raise _MismatchError
+        tail = base + ((pos - base + 7) & ~7)
+        # rosbags accepts up to 3 bytes of trailing padding after a CDR message
+        if np.any(tail + width > ends) or np.any(ends - (tail + width) > 3):
+            raise _MismatchError
+    else:
+        if np.any(lengths < 16):
+            raise _MismatchError
+        sec = _u32(arr, starts + 4, layout.sec_dtype)
+        nsec = _u32(arr, starts + 8)
+        flen = _u32(arr, starts + 12).astype(np.int64)
+        fstart = starts + 16
+        pos = fstart + flen
+        if np.any(pos > ends):
+            raise _MismatchError
+        for _ in range(layout.strings):
+            if np.any(pos + 4 > ends):
+                raise _MismatchError
+            pos = pos + 4 + _u32(arr, pos).astype(np.int64)
+            if np.any(pos > ends):
+                raise _MismatchError
+        tail = pos
+        if np.any(tail + width != ends):
+            raise _MismatchError
+    stamps = sec.astype(np.int64) * NS_PER_S + nsec.astype(np.int64)
+    return tail, stamps, fstart, flen
+
+
+def copy_rows(
+    out: NDArray[np.uint8], arr: NDArray[np.uint8], offsets: NDArray[np.int64], width: int
+) -> None:
+    """``out[i] = arr[offsets[i] : offsets[i] + width]`` (offsets checked to be in bounds)."""
+    np.copyto(out, gather(arr, offsets, width))
+
+
+def decode_fast(raw: RawMessages, layout: _Layout, kind: Kind) -> Decoded | None:
+    """Vectorised decoding of a fast-path type; None when a layout check fails.
+
+    The fields are columns of one ``(n, k)`` float64 block (strided views, no per-field copy).
+    """
+    n = len(raw)
+    width = 8 * len(layout.names)
+    block = np.empty((n, width), dtype=np.uint8)
+    stamps = np.empty(n, dtype=np.int64)
+    frame_id = ""
+    varies = False
+    first: bytes | None = None
+    row = 0
+    try:
+        for arr, starts, lengths in zip(raw.buffers, raw.starts, raw.lengths, strict=True):
+            tail, stamp, fstart, flen = _fast_segment(arr, starts, lengths, layout, kind)
+            k = len(tail)
+            copy_rows(block[row : row + k], arr, tail, width)
+            stamps[row : row + k] = stamp
+            row += k
+            if first is None:
+                first = arr[int(fstart[0]) : int(fstart[0]) + int(flen[0])].tobytes()
+                frame_id = first.decode("utf-8")
+            if not varies:
+                if not np.all(flen == len(first)):
+                    varies = True
+                elif len(first):
+                    rows = gather(arr, fstart, len(first))
+                    varies = not np.all(rows == np.frombuffer(first, dtype=np.uint8))
+    except (_MismatchError, UnicodeDecodeError, IndexError, ValueError):
+        return None
+    if not n:
+        return None
+    values = block.view("<f8")
+    fields = {name: values[:, j] for j, name in enumerate(layout.names)}
+    return Decoded(fields, stamps, frame_id, varies, [], fast=True)
+
+
+def same(a: Decoded, b: Decoded) -> bool:
+    """Bitwise equality of two decodings (field names and order, dtypes, values, stamps)."""
+    if list(a.fields) != list(b.fields) or a.frame_id != b.frame_id:
+        return False
+    sa = None if a.stamp_ns is None else a.stamp_ns.tolist()
+    sb = None if b.stamp_ns is None else b.stamp_ns.tolist()
+    if sa != sb:
+        return False
+    return all(
+        x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+        for x, y in ((a.fields[k], b.fields[k]) for k in a.fields)
+    )
+
+
+def _sample(d: Decoded, idx: Sequence[int]) -> Decoded:
+    sel = np.asarray(idx, dtype=np.int64)
+    stamp = None if d.stamp_ns is None else d.stamp_ns[sel]
+    fields = {k: np.ascontiguousarray(v[sel]) for k, v in d.fields.items()}
+    return Decoded(fields, stamp, d.frame_id)
+
+
+def decode(resolved: _Resolved, kind: Kind, raw: RawMessages, fast: bool = True) -> Decoded:
+    """Decode a topic: fast path when the type has one and it checks out, else general."""
+    n = len(raw)
+    if fast and n:
+        layout = fast_layout(resolved.store, resolved.root, kind)
+        if layout is not None:
+            got = decode_fast(raw, layout, kind)
+            if got is not None:
+                idx = sorted({0, n // 2, n - 1})
+                ref = decode_general(resolved, kind, raw.pick(idx))
+                if same(_sample(got, idx), ref):
+                    return got
+    return decode_general(resolved, kind, list(raw.payloads()))
+
+
+# -- JSON -------------------------------------------------------------------------------------
+_MISSING = object()
+
+
+def _json_scalars(
+    vals: list[Any], name: str, out: dict[str, NDArray[Any]], skipped: list[str]
+) -> None:
+    """A column from JSON scalars: all bools, or all numbers (int64 if all ints)."""
+    first = vals[0]
+    if isinstance(first, bool):
+        if all(isinstance(v, bool) for v in vals):
+            out[name] = np.array(vals, dtype=np.bool_)
+        else:
+            skipped.append(name)
+    elif isinstance(first, int | float):
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
+            skipped.append(name)
+        elif all(isinstance(v, int) for v in vals):
+            out[name] = _column(vals, np.int64)
+        else:
+            out[name] = np.array([float(v) for v in vals], dtype=np.float64)
+
+
+def _json_dotted(vals: list[Any], prefix: str, out: dict[str, NDArray[Any]], sk: list[str]) -> None:
+    first = vals[0]
+    if isinstance(first, dict):
+        for key in first:
+            sub = [v.get(key, _MISSING) if isinstance(v, dict) else _MISSING for v in vals]
+            path = f"{prefix}.{key}" if prefix else key
+            if any(s is _MISSING for s in sub):
+                sk.append(path)
+                continue
+            _json_dotted(sub, path, out, sk)
+    elif isinstance(first, list):
+        k = len(first)
+        if any(not isinstance(v, list) or len(v) != k for v in vals) or k > MAX_ARRAY:
+            sk.append(prefix)
+            return
+        for i in range(k):
+            _json_dotted([v[i] for v in vals], f"{prefix}[{i}]", out, sk)
+    else:
+        _json_scalars(vals, prefix, out, sk)
+
+
+def _json_stamp(header: Any) -> int | None:
+    if not isinstance(header, dict) or not isinstance(header.get("stamp"), dict):
+        return None
+    stamp = header["stamp"]
+    sec = stamp.get("sec", stamp.get("secs"))
+    nsec = stamp.get("nanosec", stamp.get("nsecs", stamp.get("nsec")))
+    if not isinstance(sec, int) or not isinstance(nsec, int):
+        return None
+    return sec * NS_PER_S + nsec
+
+
+def decode_json(raw: RawMessages) -> Decoded:
+    """Decode JSON-encoded messages (one JSON object per message)."""
+    try:
+        objs = [json.loads(bytes(p)) for p in raw.payloads()]
+    except (ValueError, UnicodeDecodeError) as err:
+        msg = f"a message is not valid JSON ({err})"
+        raise DecodeError(msg) from err
+    if objs and not all(isinstance(o, dict) for o in objs):
+        msg = "messages are not JSON objects"
+        raise DecodeError(msg)
+    fields: dict[str, NDArray[Any]] = {}
+    skipped: list[str] = []
+    stamp: NDArray[np.int64] | None = None
+    frame_id = ""
+    varies = False
+    if objs:
+        stamps = [_json_stamp(o.get("header")) for o in objs]
+        if all(s is not None for s in stamps):
+            stamp = np.array(stamps, dtype=np.int64)
+            frames = [o["header"].get("frame_id", "") for o in objs]
+            frame_id = str(frames[0])
+            varies = any(f != frames[0] for f in frames)
+            body = [{k: v for k, v in o.items() if k != "header"} for o in objs]
+        else:
+            body = objs
+        _json_dotted(body, "", fields, skipped)
+    return Decoded(fields, stamp, frame_id, varies, skipped)
