@@ -91,7 +91,7 @@ class DragFit:
 
 def _andrews_bandwidth(e: NDArray[np.float64]) -> int:
     """Bartlett-kernel bandwidth from an AR(1) fit of each residual column (Andrews 1991)."""
-    n = e.shape[0]
+    n = int(e.shape[0])
     num = 0.0
     den = 0.0
     for j in range(e.shape[1]):
