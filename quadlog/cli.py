@@ -219,6 +219,129 @@ def info(
     _run(body)
 
 
+def _parse_windows(spec: list[str]) -> tuple[tuple[float, float], ...]:
+    out = []
+    for w in spec:
+        try:
+            a, b = (float(x) for x in w.split(":"))
+        except ValueError:
+            raise InvalidValueError(
+                "--window", f"expected START:END in seconds, got {w!r}"
+            ) from None
+        if not b > a:
+            raise InvalidValueError("--window", f"END must be after START, got {w!r}")
+        out.append((a, b))
+    return tuple(out)
+
+
+@app.command()
+def identify(
+    logs: Annotated[list[Path], typer.Argument(help="One or more logs of the same vehicle.")],
+    topic_map: Annotated[
+        Path | None, typer.Option("--map", help="Topic map (TOML) for ROS logs.")
+    ] = None,
+    mass: Annotated[
+        float | None, typer.Option("--mass", help="Vehicle mass in kg (for thrust in newtons).")
+    ] = None,
+    wind: Annotated[
+        bool, typer.Option("--wind", help="Estimate a constant wind per log jointly with D.")
+    ] = False,
+    no_bias: Annotated[
+        bool, typer.Option("--no-bias", help="No per-axis accelerometer bias term.")
+    ] = False,
+    model: Annotated[
+        str, typer.Option("--model", help="linear, or quadratic (adds PX4/ArduPilot's term).")
+    ] = "linear",
+    axes: Annotated[str, typer.Option("--axes", help="xy, xyz or auto.")] = "auto",
+    min_speed: Annotated[
+        float, typer.Option("--min-speed", help="Use samples above this ground speed (m/s).")
+    ] = 0.0,
+    window: Annotated[
+        list[str] | None, typer.Option("--window", help="Time window START:END (s); repeatable.")
+    ] = None,
+    validate: Annotated[
+        list[Path] | None, typer.Option("--validate", help="Held-out log(s) of the same vehicle.")
+    ] = None,
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="Write the result as drag.toml.")
+    ] = None,
+    export: Annotated[
+        str | None, typer.Option("--export", help="Print autopilot parameters: px4 or ardupilot.")
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+) -> None:
+    """Identify the drag matrix D (mass-normalised, 1/s) with 95 % intervals.
+
+    Example: quadlog identify flight.ulg --wind --export px4
+    """
+
+    def body() -> None:
+        from quadlog.identify import IdentifyOptions
+        from quadlog.identify import identify as run_identify
+        from quadlog.io.atomic import atomic_output, check_output_path
+        from quadlog.io.ingest import open_log
+        from quadlog.io.profiles import load_map
+
+        if export is not None and export not in ("px4", "ardupilot"):
+            raise InvalidValueError("--export", f"must be px4 or ardupilot, got {export!r}")
+        if mass is not None and not mass > 0:
+            raise InvalidValueError("--mass", f"must be a positive number of kg, got {mass}")
+        if output is not None:
+            check_output_path(output)
+        tmap = load_map(topic_map) if topic_map is not None else None
+        opts = IdentifyOptions(
+            axes=axes,
+            bias=not no_bias,
+            wind=wind,
+            model=model,
+            min_speed=min_speed,
+            windows=_parse_windows(window or []),
+            mass=mass,
+        )
+        flights = [open_log(p, tmap, mass) for p in logs]
+        held = [open_log(p, tmap, mass) for p in (validate or [])]
+        res = run_identify(flights, opts, held)
+        d = res.to_dict()
+        if output is not None:
+            with atomic_output(output) as tmp:
+                tmp.write_text(res.to_toml())
+            d["output"] = str(output)
+        if export is not None:
+            d["export"] = res.export(export)
+        if as_json:
+            _emit_json(d)
+            return
+        t = Table("axis", "d (1/s)", "95 % interval", "R^2", title="drag (mass-normalised)")
+        for i in range(3):
+            val = d["d"][i]
+            if val is None:
+                t.add_row("xyz"[i], "not identified", "", "")
+                continue
+            lo, hi = d["d_ci95"][i]
+            r2 = d["r2"][res.fit.axes.index(i)]
+            t.add_row("xyz"[i], f"{val:.4f}", f"{lo:.4f} .. {hi:.4f}", f"{r2:.3f}")
+        err_console.print(t)
+        if d["wind"] is not None:
+            w = d["wind"] if isinstance(d["wind"][0], float | None) else d["wind"][0]
+            txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w)
+            err_console.print(f"wind (NED, m/s): [{txt}]")
+        ho = d["validation"].get("holdout")
+        if ho:
+            r2s = ", ".join("-" if x is None else f"{x:.3f}" for x in ho["r2"])
+            err_console.print(f"held-out R^2 ({ho['method']}): {r2s}")
+        err_console.print(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
+        for w_ in d["warnings"]:
+            err_console.print(f"[yellow]warning:[/] {w_}", soft_wrap=True)
+        if output is not None:
+            err_console.print(f"written: {output}")
+        if export is not None:
+            sys.stdout.write(d["export"])
+
+    _run(body)
+
+
 @app.command()
 def demo(
     output: Annotated[

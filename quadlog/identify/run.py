@@ -328,6 +328,11 @@ def identify(
                 warnings.append(
                     f"d{i} is not distinguishable from zero (95 % interval {lo:.3f} .. {hi:.3f})"
                 )
+    if opt.wind and "d3" in fit.names and fit.ci95("d3")[0] <= 0:
+        warnings.append(
+            "vertical wind unreliable: d3 is not clearly above zero, so the vertical "
+            "airspeed barely changes the forces"
+        )
     if fit.condition_number > 1e3:
         warnings.append(f"ill-conditioned fit (condition number {fit.condition_number:.0f})")
     validation = _validate(fit, train, held, validate, opt, axes, masses)

@@ -66,7 +66,7 @@ def select_samples(
         notes.append("no thrust: airborne samples chosen by height above the lowest point")
     for flag in ("valid_xy", "valid_v_xy", "valid_z", "valid_v_z"):
         if flag in cols:
-            apply(f"invalid ({flag} = 0)", cols[flag] > 0.5)
+            apply(f"flagged invalid by the autopilot ({flag} = 0)", cols[flag] > 0.5)
     if "dead_reckoning" in cols:
         apply("dead reckoning", cols["dead_reckoning"] < 0.5)
     if min_speed > 0:

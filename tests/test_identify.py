@@ -1,0 +1,169 @@
+"""Drag identification against known truth (simulator) and on real logs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+from typer.testing import CliRunner
+
+from quadlog.cli import app
+from quadlog.core.rotations import quat_to_rot
+from quadlog.identify import IdentifyError, IdentifyOptions, identify
+from quadlog.identify.fit import fit_px4_model, px4_model_cost
+from quadlog.io import write_parquet
+from quadlog.model.flightlog import FlightLog
+from quadlog.sim import load_scenario, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data"
+needs_data = pytest.mark.skipif(
+    not DATA.is_dir(), reason="../shared/data is absent (real logs are not shipped)"
+)
+TRUE_D = np.array([0.28, 0.26])
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
+
+
+def _fly(name: str, seed: int = 0, duration: float | None = None) -> FlightLog:
+    return simulate(load_scenario(name), "drag_utilization", seed=seed, duration=duration).log
+
+
+@pytest.mark.parametrize("scenario", ["excitation", "excitation-rotordrag"])
+def test_d_recovered_within_2_percent(scenario):
+    r = identify([_fly(scenario)], IdentifyOptions(axes="xy"))
+    d = np.array(r.d[:2])
+    assert np.all(np.abs(d / TRUE_D - 1) < 0.02), d
+    assert r.d[2] is None
+
+
+def test_intervals_cover_truth_at_about_the_nominal_rate():
+    hits = np.zeros(2)
+    n = 10
+    for seed in range(n):
+        r = identify([_fly("excitation", seed)], IdentifyOptions(axes="xy", holdout=0.0))
+        for i in range(2):
+            lo, hi = r.fit.ci95(f"d{i + 1}")
+            hits[i] += lo <= TRUE_D[i] <= hi
+    # nominal 95 %: 10 of 10 expected, 8 or more with probability 0.99
+    assert np.all(hits >= 8), hits
+
+
+def test_constant_wind_recovered_when_heading_varies():
+    lg = _fly("excitation-wind")
+    r = identify([lg], IdentifyOptions(axes="xy", wind=True))
+    w = r.to_dict()["wind"]
+    assert abs(w[0] - 1.5) < 0.2 and abs(w[1] + 1.0) < 0.2
+    assert w[2] is None  # vertical wind needs the z axis
+    assert np.all(np.abs(np.array(r.d[:2]) / TRUE_D - 1) < 0.02)
+    # without the wind term the same log gives biased coefficients
+    r0 = identify([lg], IdentifyOptions(axes="xy"))
+    assert abs(r0.d[0] / 0.28 - 1) > abs(r.d[0] / 0.28 - 1)
+
+
+def test_wind_and_bias_inseparable_at_constant_heading_is_said(tmp_path):
+    text = (ROOT / "datasets" / "scenarios" / "excitation-wind.toml").read_text()
+    text = text.replace("yaw_amplitude = 3.0", "yaw_amplitude = 0.0")
+    p = tmp_path / "const_heading.toml"
+    p.write_text(text)
+    lg = simulate(load_scenario(str(p)), "drag_utilization", seed=0).log
+    r = identify([lg], IdentifyOptions(axes="xy", wind=True))
+    warn = " ".join(r.warnings)
+    assert "cannot be separated" in warn
+    assert r.diagnostics["heading_span_deg"][0] < 20  # yaw held at 0; tilt and noise only
+
+
+def test_holdout_validation_reported():
+    r = identify([_fly("excitation")], IdentifyOptions(axes="xy"))
+    ho = r.to_dict()["validation"]["holdout"]
+    assert ho["n_samples"] > 1000 and min(ho["r2"]) > 0.9
+
+
+def test_px4_model_fitted_exactly_beats_nelder_mead():
+    lg = _fly("excitation-rotordrag")
+    u = np.einsum("nji,nj->ni", quat_to_rot(lg.q), lg.v)
+    acc = lg.vec("acc")
+    exact = fit_px4_model(u, acc)
+    nm = minimize(px4_model_cost, x0=[0.15, 100.0, 100.0], args=(u, acc), method="Nelder-Mead")
+    assert px4_model_cost(exact, u, acc) <= nm.fun + 1e-9
+
+
+def test_bad_input_is_refused_with_one_reason(tmp_path):
+    with pytest.raises(IdentifyError, match="usable samples"):
+        identify([_fly("excitation", duration=1.5)])
+    hover = simulate(load_scenario("hover"), "baseline", seed=0, duration=10.0).log
+    with pytest.raises(IdentifyError, match="no speed excitation"):
+        identify([hover])
+    lg = _fly("excitation", duration=10.0)
+    cols = {k: lg[k] for k in lg.columns if not k.startswith("acc_")}
+    with pytest.raises(IdentifyError, match="no accelerometer columns"):
+        identify([FlightLog(cols, lg.meta)])
+    p = tmp_path / "hover.parquet"
+    write_parquet(hover, p)
+    res = CliRunner().invoke(app, ["identify", str(p), "--json"])
+    assert res.exit_code == 2
+    assert "no speed excitation" in res.stderr and "Traceback" not in res.output
+
+
+def test_cli_json_toml_and_export(tmp_path):
+    p = tmp_path / "ex.parquet"
+    write_parquet(_fly("excitation"), p)
+    out = tmp_path / "drag.toml"
+    res = CliRunner().invoke(app, ["identify", str(p), "--json", "-o", str(out), "--export", "px4"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert set(d) >= {"d", "d_ci95", "bias", "wind", "r2", "rmse", "n_samples", "model"}
+    import tomllib
+
+    t = tomllib.loads(out.read_text())
+    np.testing.assert_allclose(t["drag"]["d"][:2], d["d"][:2], rtol=1e-5)
+    assert "param set EKF2_MCOEF" in d["export"] and "EKF2_DRAG_NOISE" in d["export"]
+
+
+@needs_data
+def test_blackbird_splits_agree_and_validate():
+    from quadlog.io.ingest import open_log
+    from quadlog.io.profiles import load_map
+
+    tmap = load_map(ROOT / "datasets" / "maps" / "blackbird.toml")
+    split = {
+        s: open_log(
+            DATA / "flights" / "blackbird" / "mcap" / f"clover_yawForward_5p0_{s}_zstd", tmap
+        )
+        for s in ("train", "val", "test")
+    }
+    res = {s: identify([lg], IdentifyOptions(axes="xy", holdout=0.0)) for s, lg in split.items()}
+    for i in (1, 2):
+        cis = [res[s].fit.ci95(f"d{i}") for s in res]
+        assert max(lo for lo, _ in cis) <= min(hi for _, hi in cis), (i, cis)  # common overlap
+    r = identify([split["train"]], IdentifyOptions(axes="xy"), validate=[split["test"]])
+    v = r.to_dict()["validation"]["logs"][0]
+    assert v["r2"][0] > 0.3 and v["r2"][1] > 0.3, v
+
+
+@needs_data
+def test_octocopter_logs_agree_or_say_why():
+    from quadlog.io.ingest import open_log
+
+    a, b = (
+        identify([open_log(DATA / "ulog" / f"fsyrh_octo_log{n}.ulg")], IdentifyOptions(axes="xy"))
+        for n in (61, 123)
+    )
+    lo_a, hi_a = a.fit.ci95("d1")
+    lo_b, hi_b = b.fit.ci95("d1")
+    assert (max(lo_a, lo_b) <= min(hi_a, hi_b)) or a.warnings or b.warnings
+
+
+@needs_data
+def test_no_gps_ulog_refused():
+    from quadlog.io.ingest import open_log
+
+    lg = open_log(DATA / "ulog" / "auterion_quad_nogps.ulg")
+    with pytest.raises(IdentifyError, match="flagged invalid by the autopilot"):
+        identify([lg])
