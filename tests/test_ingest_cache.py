@@ -47,7 +47,7 @@ def test_store_and_load_round_trip_and_settings_in_key(cache_env, tmp_path):
     store_cached(k1, log)
     back = load_cached(k1)
     assert back is not None and back.equals(log)
-    assert list(cache_env.iterdir()) == [cache_env / f"{k1}.parquet"]  # nothing beside the log
-    (cache_env / f"{k1}.parquet").write_bytes(b"garbage")
+    assert list(cache_env.iterdir()) == [cache_env / f"{k1}.arrow"]  # nothing beside the log
+    (cache_env / f"{k1}.arrow").write_bytes(b"garbage")
     assert load_cached(k1) is None  # a damaged entry is dropped, not an error
-    assert not (cache_env / f"{k1}.parquet").exists()
+    assert not (cache_env / f"{k1}.arrow").exists()

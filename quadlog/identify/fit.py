@@ -344,8 +344,9 @@ def px4_model_cost(
     return cost
 
 
-def fit_px4_model(u: NDArray[np.float64], acc: NDArray[np.float64], rho: float = 1.225
-                  ) -> NDArray[np.float64]:
+def fit_px4_model(
+    u: NDArray[np.float64], acc: NDArray[np.float64], rho: float = 1.225
+) -> NDArray[np.float64]:
     """Exact least squares of PX4's model, which is linear in ``(mcoef, 1/bcoef_x, 1/bcoef_y)``,
     with the physical constraint ``1/bcoef >= 0`` (a bounded linear least-squares problem, so
     the global optimum). Returns ``[mcoef, bcoef_x, bcoef_y]``; ``inf`` means no quadratic drag

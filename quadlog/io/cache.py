@@ -1,6 +1,8 @@
 """A cache of aligned logs, so that opening the same log again costs almost nothing.
 
-Entries are Parquet FlightLogs in the user's cache directory (``$QUADLOG_CACHE_DIR``, else
+Entries are FlightLogs as uncompressed Arrow IPC files (memory-mapped on load, so reopening
+costs little more than reading the metadata) in the user's cache directory
+(``$QUADLOG_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/quadlog``, else ``~/.cache/quadlog``), never beside the user's log. The key
 is a fingerprint of the file's content plus everything that shapes the result (topic map,
 alignment settings, mass, quadlog version). The fingerprint hashes the size and sampled
@@ -67,15 +69,28 @@ def cache_key(path: str | os.PathLike[str], settings: dict[str, Any]) -> str:
     return h.hexdigest()
 
 
+def _entry(key: str) -> Path:
+    return cache_dir() / f"{key}.arrow"
+
+
 def load_cached(key: str) -> FlightLog | None:
     """The cached log for ``key``, or None (a damaged entry is removed and ignored)."""
-    from quadlog.io.tabular import read_parquet
+    import pyarrow as pa
 
-    p = cache_dir() / f"{key}.parquet"
+    from quadlog.model.flightlog import LogMeta
+
+    p = _entry(key)
     if not p.is_file():
         return None
     try:
-        return read_parquet(p)
+        # the map stays open while the arrays use it (closed when they are collected)
+        table = pa.ipc.open_file(pa.memory_map(str(p), "r")).read_all()
+        meta = LogMeta.from_dict(json.loads((table.schema.metadata or {})[b"quadlog"]))
+        cols = {
+            n: (c.chunk(0).to_numpy(zero_copy_only=True) if c.num_chunks == 1 else c.to_numpy())
+            for n, c in zip(table.column_names, table.columns, strict=True)
+        }
+        return FlightLog.from_validated(cols, meta, source=str(meta.extra.get("source", "")))
     except Exception:
         p.unlink(missing_ok=True)
         return None
@@ -83,13 +98,23 @@ def load_cached(key: str) -> FlightLog | None:
 
 def store_cached(key: str, log: FlightLog) -> None:
     """Store ``log`` under ``key``; a cache that cannot be written is silently skipped."""
-    from quadlog.io.tabular import write_parquet
+    import pyarrow as pa
+
+    from quadlog.io.atomic import atomic_output
 
     d = cache_dir()
     try:
         d.mkdir(parents=True, exist_ok=True)
-        write_parquet(log, d / f"{key}.parquet")
-    except OSError:
-        return
+        schema = pa.schema(
+            [pa.field(n, pa.float64(), nullable=False) for n in log.columns],
+            metadata={"quadlog": log.meta.to_json()},
+        )
+        table = pa.Table.from_arrays([pa.array(log[n]) for n in log.columns], schema=schema)
+        with (
+            atomic_output(_entry(key)) as tmp,
+            pa.OSFile(str(tmp), "wb") as sink,
+            pa.ipc.new_file(sink, schema) as writer,
+        ):
+            writer.write_table(table)
     except Exception:
         return

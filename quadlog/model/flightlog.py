@@ -152,6 +152,20 @@ class FlightLog:
             self._cols[name] = arr
         self._validate()
 
+    @classmethod
+    def from_validated(
+        cls, columns: Mapping[str, NDArray[np.float64]], meta: LogMeta, source: str = ""
+    ) -> FlightLog:
+        """A FlightLog from float64 columns that passed validation before (the ingest cache).
+
+        Skips re-validation; columns are used as given (possibly read-only memory maps).
+        """
+        obj = cls.__new__(cls)
+        obj.source = source
+        obj.meta = meta
+        obj._cols = dict(columns)
+        return obj
+
     # -- validation -------------------------------------------------------------------------
     def _validate(self) -> None:
         src = self.source
