@@ -177,18 +177,22 @@ def main(argv: list[str] | None = None) -> int:
     from quadlog.io.profiles import TopicMap
     from quadlog.io.sources import read_raw
 
-    tracemalloc.start()
     t0 = time.perf_counter()
     raw = read_raw(path, ["/odom", "/imu"])
     dt = time.perf_counter() - t0
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
     n_dec = sum(len(s) for s in raw.series.values())
     arrays = sum(
         a_.nbytes
         for s in raw.series.values()
         for a_ in [s.stamp_ns, s.log_time_ns, *s.fields.values()]
     )
+    del raw
+    # memory in a second, separate pass: tracing slows allocation, so it is not timed
+    tracemalloc.start()
+    raw = read_raw(path, ["/odom", "/imu"])
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    del raw
     out.update(
         read_raw_msgs_per_s=_rate(n_dec, dt),
         read_raw_messages=n_dec,

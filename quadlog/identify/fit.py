@@ -120,23 +120,29 @@ def hac_covariance(
     e: NDArray[np.float64],
     bandwidth: int,
     groups: NDArray[np.int64] | None = None,
+    rows_per_sample: int = 1,
+    jtj: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
-    """Newey-West sandwich ``(J'J)^-1 S (J'J)^-1`` for residuals ``e`` (rows in time order).
+    """Newey-West sandwich ``(J'J)^-1 S (J'J)^-1`` for residuals ``e`` in time order.
 
-    ``j`` is ``(n, p)``; lags do not cross ``groups`` boundaries (separate logs).
+    ``j`` is ``(n * rows_per_sample, p)`` (one row per axis of each sample, interleaved); the
+    scores of one sample are summed so that lags count samples. ``groups`` (one entry per
+    sample) marks separate logs: lags never cross their boundaries.
     """
-    jtj_inv = np.linalg.pinv(j.T @ j)
+    jtj_inv = np.linalg.pinv(j.T @ j if jtj is None else jtj)
     sc = j * e[:, None]
+    if rows_per_sample > 1:
+        sc = sc.reshape(-1, rows_per_sample, sc.shape[1]).sum(axis=1)
     s = sc.T @ sc
-    for lag in range(1, bandwidth + 1):
+    starts = np.flatnonzero(np.diff(groups)) + 1 if groups is not None else np.array([], int)
+    for lag in range(1, min(bandwidth, sc.shape[0] - 1) + 1):
         w = 1.0 - lag / (bandwidth + 1.0)
-        a = sc[lag:]
-        b = sc[:-lag]
-        if groups is not None:
-            same = groups[lag:] == groups[:-lag]
-            a = a[same]
-            b = b[same]
-        g = a.T @ b
+        g = sc[lag:].T @ sc[:-lag]
+        for b in starts:  # remove the pairs that straddle a boundary between logs
+            lo = max(b, lag)
+            hi = min(b + lag, sc.shape[0])
+            if hi > lo:
+                g -= sc[lo:hi].T @ sc[lo - lag : hi - lag]
         s += w * (g + g.T)
     out: NDArray[np.float64] = jtj_inv @ s @ jtj_inv
     return out
@@ -144,6 +150,12 @@ def hac_covariance(
 
 def _body_rel(d: DragData, w: NDArray[np.float64]) -> NDArray[np.float64]:
     out: NDArray[np.float64] = np.einsum("nji,nj->ni", d.r, d.v - w)
+    return out
+
+
+def _axis_rel(d: DragData, w: NDArray[np.float64], a: int) -> NDArray[np.float64]:
+    """``(R^T (v - w))_a``: one body component of the airspeed."""
+    out: NDArray[np.float64] = np.einsum("nj,nj->n", d.r[:, :, a], d.v - w)
     return out
 
 
@@ -174,7 +186,7 @@ class _Problem:
         if a == 2 and self.estimate_scale:
             names.append("thrust_scale")
         for k, d in enumerate(self.data):
-            u = _body_rel(d, winds[k])[:, a]
+            u = _axis_rel(d, winds[k], a)
             cols = [-u]
             if self.quadratic and a < 2:
                 cols.append(-np.abs(u) * u)
@@ -271,7 +283,7 @@ def fit_drag(
                 # d model / d w_k = d_a (R^T)_{a,:} (+ the quadratic term's derivative)
                 g = d_a * d.r[:, :nw, a]
                 if quadratic and a < 2:
-                    u = _body_rel(d, winds[k])[:, a]
+                    u = _axis_rel(d, winds[k], a)
                     g = g + coefs[i][1] * 2.0 * np.abs(u)[:, None] * d.r[:, :nw, a]
                 rows = np.arange(off, off + len(d)) * len(ax) + i
                 jac[rows, w0 + nw * k : w0 + nw * (k + 1)] = g
@@ -280,10 +292,10 @@ def fit_drag(
     params = np.concatenate([*coefs, winds[:, :nw].ravel()]) if wind else np.concatenate(coefs)
     # time-ordered residual rows for the bandwidth: one column per axis
     bw = _andrews_bandwidth(res)
-    groups = np.repeat(prob.groups, len(ax))
-    cov = hac_covariance(jac, e, bw * len(ax), groups)
+    jtj = jac.T @ jac
+    cov = hac_covariance(jac, e, bw, prob.groups, rows_per_sample=len(ax), jtj=jtj)
     dof = max(e.shape[0] - p, 1)
-    cov_iid = np.linalg.pinv(jac.T @ jac) * float(e @ e) / dof
+    cov_iid = np.linalg.pinv(jtj) * float(e @ e) / dof
     sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
     corr_m = cov / np.outer(sd, sd)
     corrs: dict[str, float] = {}
@@ -304,7 +316,8 @@ def fit_drag(
     for i, (_x, y, _) in enumerate(designs):
         ss = float(np.sum((y - y.mean()) ** 2))
         r2.append(1.0 - float(np.sum(res[:, i] ** 2)) / ss if ss > 0 else float("nan"))
-    cn = float(np.linalg.cond(jac / np.maximum(np.linalg.norm(jac, axis=0), 1e-300)))
+    scale = 1.0 / np.sqrt(np.maximum(np.diag(jtj), 1e-300))
+    cn = float(np.sqrt(np.linalg.cond(jtj * np.outer(scale, scale))))
     return DragFit(
         names=names,
         params=params,
