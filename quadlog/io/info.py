@@ -229,7 +229,10 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
     if fmt in {"parquet", "csv"}:
         return describe(path)
     if fmt in {"mcap", "ros1bag"} and tmap is None:
-        own = describe(path)
+        try:
+            own = describe(path)
+        except QuadlogError:
+            own = {}  # not readable as a complete quadlog file: the general reader says why
         if own.get("profile") == "quadlog-sim":
             own["profile_reason"] = "written by quadlog (metadata record)"
             return own
