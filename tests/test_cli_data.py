@@ -20,9 +20,12 @@ def _inputs() -> list[Path]:
     for p in sorted(DATA.rglob("*")):
         if p.is_dir() and (p / "metadata.yaml").is_file():
             out.append(p)
-        elif p.is_file() and p.suffix in {".mcap", ".bag", ".ulg", ".db3"}:
-            if not (p.parent / "metadata.yaml").is_file():
-                out.append(p)
+        elif (
+            p.is_file()
+            and p.suffix in {".mcap", ".bag", ".ulg", ".db3"}
+            and not (p.parent / "metadata.yaml").is_file()
+        ):
+            out.append(p)
     return out
 
 
