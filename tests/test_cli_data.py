@@ -18,9 +18,7 @@ def _inputs() -> list[Path]:
         return []
     out: list[Path] = []
     for p in sorted(DATA.rglob("*")):
-        if p.is_dir() and (p / "metadata.yaml").is_file():
-            out.append(p)
-        elif (
+        if (p.is_dir() and (p / "metadata.yaml").is_file()) or (
             p.is_file()
             and p.suffix in {".mcap", ".bag", ".ulg", ".db3"}
             and not (p.parent / "metadata.yaml").is_file()
