@@ -167,3 +167,15 @@ def test_no_gps_ulog_refused():
     lg = open_log(DATA / "ulog" / "auterion_quad_nogps.ulg")
     with pytest.raises(IdentifyError, match="flagged invalid by the autopilot"):
         identify([lg])
+
+
+def test_several_logs_share_d_with_their_own_bias_and_wind():
+    a = _fly("excitation", seed=1)
+    b = _fly("excitation-wind", seed=2)
+    r = identify([a, b], IdentifyOptions(axes="xy", wind=True))
+    d = r.to_dict()
+    assert np.all(np.abs(np.array(r.d[:2]) / TRUE_D - 1) < 0.02)
+    w0, w1 = d["wind"]
+    assert np.hypot(w0[0], w0[1]) < 0.2  # the first flight had no wind
+    assert abs(w1[0] - 1.5) < 0.2 and abs(w1[1] + 1.0) < 0.2
+    assert len(d["bias"]) == 2 and len(r.sources) == 2

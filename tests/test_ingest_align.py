@@ -277,3 +277,33 @@ def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog):
     raw.series["/mocap/pose"].fields["pose.position.x"][1] = np.nan
     with pytest.raises(LogReadError, match="messages hold NaN/inf values"):
         build_flightlog(raw, TopicMap(dict(MAP), velocity_frame="world"))
+
+
+def test_mavros_profile_detected_and_thrust_normalised(simlog):
+    raw = ros_rawlog(simlog)
+    ren = {
+        "/mocap/pose": "/mavros/local_position/pose",
+        "/mocap/vel": "/mavros/local_position/velocity_local",
+        "/imu": "/mavros/imu/data",
+    }
+    series = {}
+    for old, s in raw.series.items():
+        if old in ren:
+            s.topic = ren[old]
+            series[s.topic] = s
+    t_ns = series["/mavros/local_position/pose"].stamp_ns
+    series["/mavros/setpoint_raw/target_attitude"] = _series(
+        "/mavros/setpoint_raw/target_attitude",
+        "mavros_msgs/msg/AttitudeTarget",
+        t_ns,
+        {"thrust": simlog["thrust"] / (4 * 0.65 * 9.80665)},
+    )
+    topics = [TopicInfo(s.topic, s.msgtype, len(s), "cdr") for s in series.values()]
+    raw2 = RawLog("mavros.bag", "ros1bag", topics, series)
+    tm = detect_profile(raw2)
+    assert tm.profile == "mavros" and tm.thrust_units == "normalized"
+    lg = build_flightlog(raw2, tm)
+    np.testing.assert_allclose(lg.p, simlog.p, atol=1e-9)
+    np.testing.assert_allclose(
+        lg["thrust_normalized"] * 4 * 0.65 * 9.80665, simlog["thrust"], rtol=1e-12
+    )
