@@ -108,6 +108,12 @@ def sim(
         float | None,
         typer.Option("--duration", help="Flight time in seconds (default: the scenario's)."),
     ] = None,
+    drag: Annotated[
+        Path | None,
+        typer.Option(
+            "--drag", help="drag.toml (from quadlog identify -o) replacing the vehicle's D."
+        ),
+    ] = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON summary on stdout.")
     ] = False,
@@ -124,6 +130,14 @@ def sim(
 
         check_output_path(output)
         sc = load_scenario(scenario)
+        if drag is not None:
+            import dataclasses
+
+            from quadlog.io.dragfile import read_drag_toml
+
+            sc = dataclasses.replace(
+                sc, vehicle=dataclasses.replace(sc.vehicle, drag_d=read_drag_toml(drag))
+            )
         m = method or sc.proposed
         run = simulate(sc, m, seed=seed, duration=duration)
         write_log(run.log, output)

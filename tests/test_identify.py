@@ -179,3 +179,27 @@ def test_several_logs_share_d_with_their_own_bias_and_wind():
     assert np.hypot(w0[0], w0[1]) < 0.2  # the first flight had no wind
     assert abs(w1[0] - 1.5) < 0.2 and abs(w1[1] + 1.0) < 0.2
     assert len(d["bias"]) == 2 and len(r.sources) == 2
+
+
+def test_simulator_reads_the_drag_file_identify_writes(tmp_path):
+    p = tmp_path / "ex.parquet"
+    write_parquet(_fly("excitation", duration=30.0), p)
+    drag = tmp_path / "drag.toml"
+    runner = CliRunner()
+    assert runner.invoke(app, ["identify", str(p), "-o", str(drag)]).exit_code == 0
+    out = tmp_path / "again.parquet"
+    res = runner.invoke(
+        app, ["sim", "hover", "-o", str(out), "--drag", str(drag), "--duration", "1"]
+    )
+    assert res.exit_code == 0, res.output
+    from quadlog.io import read_log
+
+    true_d = read_log(out).meta.true_d
+    assert true_d is not None
+    assert abs(true_d[0] - 0.28) < 0.01 and true_d[2] == 0.0
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[drag]\nd = [0.3, -1, 0]\n")
+    res = runner.invoke(
+        app, ["sim", "hover", "-o", str(tmp_path / "x.parquet"), "--drag", str(bad)]
+    )
+    assert res.exit_code == 2 and "must be >= 0" in res.stderr

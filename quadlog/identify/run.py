@@ -128,18 +128,21 @@ class IdentifyResult:
         }
 
     def to_toml(self) -> str:
+        """``drag.toml``: identified values; an axis without a usable estimate (not fitted, or
+        negative, which no physical drag is) is written as 0.0 and listed in ``not_identified``."""
         d = self.to_dict()
-        vals = ", ".join("0.0" if x is None else f"{x:.6g}" for x in d["d"])
+        usable = [x if x is not None and x >= 0 else None for x in d["d"]]
+        vals = ", ".join("0.0" if x is None else f"{x:.6g}" for x in usable)
         lines = [
             "# Drag identified by quadlog identify (mass-normalised D, 1/s).",
-            "# Axes without an estimate are written as 0.0 and listed in 'not_identified'.",
+            "# Axes without a usable estimate are written as 0.0 and listed in 'not_identified'.",
             "[drag]",
             f"d = [{vals}]",
             "d_ci95 = ["
             + ", ".join("[]" if c is None else f"[{c[0]:.6g}, {c[1]:.6g}]" for c in d["d_ci95"])
             + "]",
             "not_identified = ["
-            + ", ".join(f'"d{i + 1}"' for i, x in enumerate(d["d"]) if x is None)
+            + ", ".join(f'"d{i + 1}"' for i, x in enumerate(usable) if x is None)
             + "]",
             f'model = "{self.options.model}"',
             f"n_samples = {d['n_samples']}",
