@@ -267,6 +267,10 @@ def identify(
         str, typer.Option("--model", help="linear, or quadratic (adds PX4/ArduPilot's term).")
     ] = "linear",
     axes: Annotated[str, typer.Option("--axes", help="xy, xyz or auto.")] = "auto",
+    loss: Annotated[
+        str, typer.Option("--loss", help="l2, or huber (robust to outliers; cvxpy).")
+    ] = "l2",
+    nonneg: Annotated[bool, typer.Option("--nonneg", help="Constrain d >= 0 (cvxpy).")] = False,
     min_speed: Annotated[
         float, typer.Option("--min-speed", help="Use samples above this ground speed (m/s).")
     ] = 0.0,
@@ -313,6 +317,8 @@ def identify(
             min_speed=min_speed,
             windows=_parse_windows(window or []),
             mass=mass,
+            loss=loss,
+            nonneg=nonneg,
         )
         flights = [open_log(p, tmap, mass) for p in logs]
         held = [open_log(p, tmap, mass) for p in (validate or [])]

@@ -203,3 +203,31 @@ def test_simulator_reads_the_drag_file_identify_writes(tmp_path):
         app, ["sim", "hover", "-o", str(tmp_path / "x.parquet"), "--drag", str(bad)]
     )
     assert res.exit_code == 2 and "must be >= 0" in res.stderr
+
+
+def test_huber_loss_resists_outliers_that_bias_least_squares():
+    lg = _fly("excitation")
+    rng = np.random.default_rng(1)
+    cols = lg.to_dict()
+    acc_x = cols["acc_x"].copy()
+    idx = rng.choice(acc_x.size, 300, replace=False)
+    acc_x[idx] += rng.choice([-1.0, 1.0], idx.size) * 8.0  # 5 % spikes of 8 m/s^2
+    cols["acc_x"] = acc_x
+    spiky = FlightLog(cols, lg.meta, source="spiky")
+    ls = identify([spiky], IdentifyOptions(axes="xy", holdout=0.0))
+    hub = identify([spiky], IdentifyOptions(axes="xy", holdout=0.0, loss="huber"))
+    assert abs(ls.d[0] / 0.28 - 1) > 0.05  # least squares is pulled off by the spikes
+    assert abs(hub.d[0] / 0.28 - 1) < 0.02
+    lo, hi = hub.fit.ci95("d1")
+    assert lo < 0.28 < hi + 0.002
+    assert hub.to_dict()["model"]["solver"].startswith("cvxpy")
+
+
+def test_nonneg_constraint_is_exact_and_said():
+    lg = _fly("excitation")
+    free = identify([lg], IdentifyOptions(axes="xyz", holdout=0.0))
+    assert free.d[2] < 0  # commanded thrust lags the motors: d3 comes out negative
+    con = identify([lg], IdentifyOptions(axes="xyz", holdout=0.0, nonneg=True))
+    assert con.d[2] == 0.0
+    np.testing.assert_allclose(con.d[:2], free.d[:2], rtol=1e-6)  # inactive constraints
+    assert any("d3 is at its bound 0" in w for w in con.warnings)

@@ -36,6 +36,7 @@ __all__ = [
     "DragData",
     "DragFit",
     "fit_drag",
+    "fit_drag_convex",
     "fit_px4_model",
     "hac_covariance",
     "px4_model_cost",
@@ -82,6 +83,7 @@ class DragFit:
     bias: bool
     quadratic: bool
     log_names: list[str]
+    extra: dict[str, object] = dataclasses.field(default_factory=dict)
 
     def value(self, name: str) -> float:
         return float(self.params[self.names.index(name)])
@@ -378,3 +380,133 @@ def fit_px4_model(
     k = sol.x[1:]
     inv = np.where(k > 0, 1.0 / np.where(k > 0, k, 1.0), np.inf)
     return np.array([sol.x[0], inv[0], inv[1]])
+
+
+def fit_drag_convex(
+    data: Sequence[DragData],
+    axes: Sequence[int] = (0, 1),
+    *,
+    bias: bool = True,
+    loss: str = "l2",
+    huber_delta: float | None = None,
+    nonneg: bool = False,
+    winds: NDArray[np.float64] | None = None,
+    max_samples: int = 100_000,
+) -> DragFit:
+    """The linear model with constraints and robust losses, solved with cvxpy.
+
+    - ``nonneg``: ``d >= 0`` on every fitted axis.
+    - ``loss="l2"``: squared error. The problem is reduced to its Gram matrix first, so its
+      size does not depend on the number of samples (exact for any log length).
+    - ``loss="huber"``: Huber loss with threshold ``huber_delta`` (m/s^2; default 1.345 times
+      the robust (MAD) scale of the least-squares residuals). Huber has no such reduction: the
+      solve uses at most ``max_samples`` samples, evenly spaced in time (said in the result's
+      ``names``-independent field ``subsampled``), residuals and intervals use every sample.
+    - ``winds`` (``(n_logs, 3)``, m/s) are held fixed (e.g. from :func:`fit_drag` with
+      ``wind=True``).
+
+    Intervals: HAC sandwich with the loss's score (``psi`` of the residual) and bread
+    ``X' W X`` (``W`` = 1 inside the Huber threshold, else 0). With an active constraint the
+    interval of that coefficient is not meaningful and is reported as its point.
+    """
+    import importlib
+    from typing import Any
+
+    cp: Any = importlib.import_module("cvxpy")
+
+    ax = tuple(sorted({int(a) for a in axes}))
+    if loss not in ("l2", "huber"):
+        msg = f"loss must be l2 or huber, got {loss!r}"
+        raise ValueError(msg)
+    prob = _Problem(data, ax, bias, quadratic=False)
+    nk = prob.nk
+    w = np.zeros((nk, 3)) if winds is None else np.asarray(winds, dtype=np.float64)
+    coefs0, res0, designs = prob.solve(w)
+    coefs: list[NDArray[np.float64]] = []
+    psi_cols = []
+    weight_cols = []
+    active: list[bool] = []
+    deltas: list[float] = []
+    for i, (x, y, _) in enumerate(designs):
+        beta = cp.Variable(x.shape[1])
+        cons = [beta[0] >= 0] if nonneg else []
+        if loss == "l2":
+            g = x.T @ x
+            c = x.T @ y
+            lch = np.linalg.cholesky(g + 1e-12 * np.trace(g) * np.eye(g.shape[0]))
+            obj = cp.sum_squares(lch.T @ beta) - 2 * c @ beta
+            delta = math.inf
+        else:
+            r0 = res0[:, i]
+            mad = float(np.median(np.abs(r0 - np.median(r0)))) * 1.4826
+            delta = huber_delta if huber_delta is not None else 1.345 * max(mad, 1e-12)
+            step = max(1, x.shape[0] // max_samples)
+            obj = cp.sum(cp.huber(y[::step] - x[::step] @ beta, delta))
+        cp.Problem(cp.Minimize(obj), cons).solve(solver=cp.CLARABEL)
+        b = np.asarray(beta.value, dtype=np.float64)
+        if nonneg and b[0] <= 1e-8 * max(1.0, abs(float(coefs0[i][0]))):
+            b[0] = 0.0  # at the bound (solvers stop a hair inside it)
+        coefs.append(b)
+        e = y - x @ b
+        inside = np.abs(e) <= delta
+        psi_cols.append(np.clip(e, -delta, delta))
+        weight_cols.append(inside.astype(np.float64))
+        active.append(bool(nonneg and b[0] == 0.0 and coefs0[i][0] < 0))
+        deltas.append(delta)
+    res = np.stack([d_[1] - d_[0] @ b for d_, b in zip(designs, coefs, strict=True)], axis=1)
+    names: list[str] = []
+    blocks = []
+    for _, _, nm in designs:
+        s0 = len(names)
+        names += nm
+        blocks.append((s0, len(names)))
+    n = res.shape[0]
+    jac = np.zeros((n * len(ax), len(names)))
+    wts = np.zeros(n * len(ax))
+    psi = np.zeros(n * len(ax))
+    for i, ((x, _, _), (s0, s1)) in enumerate(zip(designs, blocks, strict=True)):
+        jac[i :: len(ax), s0:s1] = x
+        wts[i :: len(ax)] = weight_cols[i]
+        psi[i :: len(ax)] = psi_cols[i]
+    bread = (jac * wts[:, None]).T @ jac
+    bw = _andrews_bandwidth(np.stack(psi_cols, axis=1))
+    cov = hac_covariance(jac, psi, bw, prob.groups, rows_per_sample=len(ax), jtj=bread)
+    for i, (s0, _) in enumerate(blocks):
+        if active[i]:
+            cov[s0, :] = 0.0
+            cov[:, s0] = 0.0
+    dof = max(psi.shape[0] - len(names), 1)
+    cov_iid = np.linalg.pinv(bread) * float(psi @ psi) / dof
+    r2 = []
+    for i, (_x, y, _) in enumerate(designs):
+        ss = float(np.sum((y - y.mean()) ** 2))
+        r2.append(1.0 - float(np.sum(res[:, i] ** 2)) / ss if ss > 0 else float("nan"))
+    jtj = jac.T @ jac
+    scale = 1.0 / np.sqrt(np.maximum(np.diag(jtj), 1e-300))
+    fit = DragFit(
+        names=names,
+        params=np.concatenate(coefs),
+        cov=cov,
+        cov_iid=cov_iid,
+        residuals=res,
+        axes=ax,
+        n_samples=n,
+        bandwidth=bw,
+        rss=float(np.sum(res**2)),
+        r2=r2,
+        condition_number=float(np.sqrt(np.linalg.cond(jtj * np.outer(scale, scale)))),
+        correlations={},
+        wind=False,
+        bias=bias,
+        quadratic=False,
+        log_names=[d.name for d in prob.data],
+    )
+    fit.extra = {
+        "loss": loss,
+        "huber_delta": deltas if loss == "huber" else None,
+        "nonneg": nonneg,
+        "active_constraints": [f"d{a + 1}" for a, on in zip(ax, active, strict=True) if on],
+        "solve_samples": min(n, max_samples) if loss == "huber" else n,
+        "winds_fixed": None if winds is None else w.tolist(),
+    }
+    return fit

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import QuadlogError
-from quadlog.identify.fit import DragData, DragFit, fit_drag
+from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex
 from quadlog.identify.select import Selection, select_samples
 from quadlog.model.flightlog import FlightLog
 
@@ -50,6 +50,9 @@ class IdentifyOptions:
     windows: tuple[tuple[float, float], ...] = ()
     holdout: float = 0.3  # last fraction of a single log held out for validation (0: none)
     mass: float | None = None
+    loss: str = "l2"  # "l2" or "huber" (robust; solved with cvxpy)
+    huber_delta: float | None = None  # m/s^2; None: 1.345 x the MAD scale of the residuals
+    nonneg: bool = False  # constrain d >= 0 (cvxpy)
 
 
 @dataclasses.dataclass
@@ -108,6 +111,10 @@ class IdentifyResult:
             "n_samples": f.n_samples,
             "model": {
                 "kind": self.options.model,
+                "loss": self.options.loss,
+                "nonneg": self.options.nonneg,
+                "solver": "closed form" if not f.extra else "cvxpy (CLARABEL)",
+                "convex": f.extra or None,
                 "axes": ["xyz"[a] for a in f.axes],
                 "bias": f.bias,
                 "wind": f.wind,
@@ -292,7 +299,37 @@ def identify(
             held.append(_slice(data, slice(cut, None)))
         else:
             train.append(data)
+    if opt.loss not in ("l2", "huber"):
+        raise IdentifyError("--loss", f"must be l2 or huber, got {opt.loss!r}")
+    convex = opt.loss != "l2" or opt.nonneg
+    if convex and opt.model == "quadratic":
+        raise IdentifyError("--model quadratic", "is not available with --loss huber or --nonneg")
     fit = fit_drag(train, axes, bias=opt.bias, wind=opt.wind, quadratic=opt.model == "quadratic")
+    if convex:
+        winds = None
+        if opt.wind:
+            winds = np.stack([_wind_vec(fit, k) for k in range(len(train))])
+            warnings.append(
+                "wind estimated by least squares and held fixed in the "
+                f"{'robust' if opt.loss == 'huber' else 'constrained'} fit"
+            )
+        fit = fit_drag_convex(
+            train,
+            axes,
+            bias=opt.bias,
+            loss=opt.loss,
+            huber_delta=opt.huber_delta,
+            nonneg=opt.nonneg,
+            winds=winds,
+        )
+        if winds is not None:
+            fit = _with_winds(fit, winds, axes)
+        active = fit.extra.get("active_constraints", [])
+        for name in active if isinstance(active, list) else []:
+            warnings.append(
+                f"{name} is at its bound 0 (d >= 0 active): the data would prefer a "
+                "negative value; its interval is not meaningful"
+            )
     diag: dict[str, Any] = {
         "condition_number": fit.condition_number,
         "heading_span_deg": [_heading_span(lg.q) for lg in logs],
@@ -341,6 +378,26 @@ def identify(
     validation = _validate(fit, train, held, validate, opt, axes, masses)
     return IdentifyResult(
         fit, opt, selections, warnings, diag, validation, [lg.source for lg in logs]
+    )
+
+
+def _with_winds(fit: DragFit, winds: NDArray[np.float64], axes: tuple[int, ...]) -> DragFit:
+    """Attach fixed winds to a convex fit as parameters with zero variance (held, not fitted)."""
+    nw = 3 if 2 in axes else 2
+    names = fit.names + [f"wind_{c}[{k}]" for k in range(winds.shape[0]) for c in "xyz"[:nw]]
+    p = len(fit.names)
+    q = len(names)
+    cov = np.zeros((q, q))
+    cov[:p, :p] = fit.cov
+    cov_iid = np.zeros((q, q))
+    cov_iid[:p, :p] = fit.cov_iid
+    return dataclasses.replace(
+        fit,
+        names=names,
+        params=np.concatenate([fit.params, winds[:, :nw].ravel()]),
+        cov=cov,
+        cov_iid=cov_iid,
+        wind=True,
     )
 
 
