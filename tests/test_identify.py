@@ -196,7 +196,7 @@ def test_simulator_reads_the_drag_file_identify_writes(tmp_path):
 
     true_d = read_log(out).meta.true_d
     assert true_d is not None
-    assert abs(true_d[0] - 0.28) < 0.01 and true_d[2] == 0.0
+    assert abs(true_d[0] - 0.28) < 0.01 and 0.0 <= true_d[2] < 0.02
     bad = tmp_path / "bad.toml"
     bad.write_text("[drag]\nd = [0.3, -1, 0]\n")
     res = runner.invoke(
@@ -225,9 +225,18 @@ def test_huber_loss_resists_outliers_that_bias_least_squares():
 
 def test_nonneg_constraint_is_exact_and_said():
     lg = _fly("excitation")
-    free = identify([lg], IdentifyOptions(axes="xyz", holdout=0.0))
+    opts = {"axes": "xyz", "holdout": 0.0, "thrust_source": "thrust"}
+    free = identify([lg], IdentifyOptions(**opts))
     assert free.d[2] < 0  # commanded thrust lags the motors: d3 comes out negative
-    con = identify([lg], IdentifyOptions(axes="xyz", holdout=0.0, nonneg=True))
+    con = identify([lg], IdentifyOptions(**opts, nonneg=True))
     assert con.d[2] == 0.0
     np.testing.assert_allclose(con.d[:2], free.d[:2], rtol=1e-6)  # inactive constraints
     assert any("d3 is at its bound 0" in w for w in con.warnings)
+
+
+def test_d3_from_measured_rotor_speeds():
+    r = identify([_fly("excitation")], IdentifyOptions(axes="xyz", holdout=0.0))
+    lo, hi = r.fit.ci95("d3")
+    assert lo <= 0.0 <= hi and hi < 0.02  # truth d3 = 0, within a tight interval
+    k_f_over_m = 4.0 * 9.80665 / (4 * 3000.0**2)  # 5-inch: TWR 4, 3000 rad/s
+    assert r.fit.value("thrust_scale") == pytest.approx(k_f_over_m, rel=0.01)

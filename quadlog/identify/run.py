@@ -53,6 +53,7 @@ class IdentifyOptions:
     loss: str = "l2"  # "l2" or "huber" (robust; solved with cvxpy)
     huber_delta: float | None = None  # m/s^2; None: 1.345 x the MAD scale of the residuals
     nonneg: bool = False  # constrain d >= 0 (cvxpy)
+    thrust_source: str = "auto"  # z axis: "auto" (rotor speeds if logged), "rotor_speeds", "thrust"
 
 
 @dataclasses.dataclass
@@ -209,7 +210,22 @@ def _heading_span(q: NDArray[np.float64]) -> float:
     return float(np.degrees(2 * np.pi - np.max(gaps)))
 
 
-def _data_of(log: FlightLog, mask: NDArray[np.bool_], use_z: bool, mass: float | None) -> DragData:
+def _rotor_columns(log: FlightLog) -> list[str]:
+    cols = []
+    i = 1
+    while f"rotor_speed_{i}" in log:
+        cols.append(f"rotor_speed_{i}")
+        i += 1
+    return cols
+
+
+def _data_of(
+    log: FlightLog, mask: NDArray[np.bool_], use_z: bool, mass: float | None, source: str = "auto"
+) -> DragData:
+    """Samples for the fit. The z axis's thrust comes, with ``source="auto"``, from measured
+    rotor speeds when the log has them (``sum w_i^2``, its scale ``k_f/m`` estimated: rotor
+    thrust is proportional to the square of rotor speed), else from the logged thrust (newtons
+    with the mass, or normalised with an estimated scale)."""
     if not {"acc_x", "acc_y", "acc_z"} <= set(log.columns):
         raise IdentifyError(
             log.source or "log",
@@ -219,10 +235,13 @@ def _data_of(log: FlightLog, mask: NDArray[np.bool_], use_z: bool, mass: float |
     thrust = None
     scale = None
     if use_z:
-        if "thrust" in log and mass is not None:
+        rotors = _rotor_columns(log)
+        if rotors and source in ("auto", "rotor_speeds"):
+            thrust = np.sum([log[c][mask] ** 2 for c in rotors], axis=0)
+        elif "thrust" in log and mass is not None and source != "rotor_speeds":
             thrust = log["thrust"][mask]
             scale = 1.0 / mass
-        elif "thrust_normalized" in log:
+        elif "thrust_normalized" in log and source != "rotor_speeds":
             thrust = log["thrust_normalized"][mask]
     return DragData(
         log.t[mask],
@@ -249,7 +268,7 @@ def identify(
     warnings: list[str] = []
     masses = [opt.mass if opt.mass is not None else lg.meta.mass for lg in logs]
     can_z = all(
-        ("thrust" in lg and m is not None) or "thrust_normalized" in lg
+        ("thrust" in lg and m is not None) or "thrust_normalized" in lg or bool(_rotor_columns(lg))
         for lg, m in zip(logs, masses, strict=True)
     )
     if opt.axes == "auto":
@@ -284,7 +303,7 @@ def identify(
                 lg.source or "log",
                 f"only {n_kept} usable samples of {len(lg)}; need at least {MIN_SAMPLES}{why}",
             )
-        data = _data_of(lg, sel.mask, 2 in axes, m)
+        data = _data_of(lg, sel.mask, 2 in axes, m, opt.thrust_source)
         vb = np.einsum("nji,nj->ni", data.r, data.v)
         p90 = float(np.percentile(np.hypot(vb[:, 0], vb[:, 1]), 90))
         if p90 < 0.5:
@@ -488,7 +507,7 @@ def _validate(
                 {"source": lg.source, "error": "too few usable samples"}
             )
             continue
-        d = _data_of(lg, sel.mask, 2 in axes, m)
+        d = _data_of(lg, sel.mask, 2 in axes, m, opt.thrust_source)
         # D fixed; the nuisance terms (bias, wind) of the new log refitted
         nuis = fit_drag([d], axes, bias=fit.bias, wind=fit.wind, quadratic=fit.quadratic)
         bias = (
