@@ -271,6 +271,12 @@ def identify(
         str, typer.Option("--loss", help="l2, or huber (robust to outliers; cvxpy).")
     ] = "l2",
     nonneg: Annotated[bool, typer.Option("--nonneg", help="Constrain d >= 0 (cvxpy).")] = False,
+    thrust_source: Annotated[
+        str,
+        typer.Option(
+            "--thrust-source", help="z axis: auto (rotor speeds if logged), rotor_speeds, thrust."
+        ),
+    ] = "auto",
     min_speed: Annotated[
         float, typer.Option("--min-speed", help="Use samples above this ground speed (m/s).")
     ] = 0.0,
@@ -319,6 +325,7 @@ def identify(
             mass=mass,
             loss=loss,
             nonneg=nonneg,
+            thrust_source=thrust_source,
         )
         flights = [open_log(p, tmap, mass) for p in logs]
         held = [open_log(p, tmap, mass) for p in (validate or [])]
