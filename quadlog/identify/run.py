@@ -265,6 +265,10 @@ def identify(
         raise IdentifyError("identify", "no logs given")
     if opt.model not in ("linear", "quadratic"):
         raise IdentifyError("--model", f"must be linear or quadratic, got {opt.model!r}")
+    if opt.thrust_source not in ("auto", "rotor_speeds", "thrust"):
+        raise IdentifyError(
+            "--thrust-source", f"must be auto, rotor_speeds or thrust, got {opt.thrust_source!r}"
+        )
     warnings: list[str] = []
     masses = [opt.mass if opt.mass is not None else lg.meta.mass for lg in logs]
     can_z = all(
@@ -318,10 +322,6 @@ def identify(
             held.append(_slice(data, slice(cut, None)))
         else:
             train.append(data)
-    if opt.thrust_source not in ("auto", "rotor_speeds", "thrust"):
-        raise IdentifyError(
-            "--thrust-source", f"must be auto, rotor_speeds or thrust, got {opt.thrust_source!r}"
-        )
     if opt.loss not in ("l2", "huber"):
         raise IdentifyError("--loss", f"must be l2 or huber, got {opt.loss!r}")
     convex = opt.loss != "l2" or opt.nonneg
