@@ -39,6 +39,7 @@ __all__ = [
     "fit_drag_convex",
     "fit_px4_model",
     "hac_covariance",
+    "hac_from_scores",
     "px4_model_cost",
 ]
 
@@ -131,10 +132,20 @@ def hac_covariance(
     scores of one sample are summed so that lags count samples. ``groups`` (one entry per
     sample) marks separate logs: lags never cross their boundaries.
     """
-    jtj_inv = np.linalg.pinv(j.T @ j if jtj is None else jtj)
     sc = j * e[:, None]
     if rows_per_sample > 1:
         sc = sc.reshape(-1, rows_per_sample, sc.shape[1]).sum(axis=1)
+    return hac_from_scores(sc, bandwidth, groups, j.T @ j if jtj is None else jtj)
+
+
+def hac_from_scores(
+    sc: NDArray[np.float64],
+    bandwidth: int,
+    groups: NDArray[np.int64] | None,
+    bread: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Newey-West sandwich from per-sample scores ``(n, p)`` and the bread ``J'J``."""
+    jtj_inv = np.linalg.pinv(bread)
     s = sc.T @ sc
     starts = np.flatnonzero(np.diff(groups)) + 1 if groups is not None else np.array([], int)
     for lag in range(1, min(bandwidth, sc.shape[0] - 1) + 1):
@@ -274,10 +285,21 @@ def fit_drag(
         names += [f"wind_{c}[{k}]" for k in range(nk) for c in "xyz"[:nw]]
     n = res.shape[0]
     p = len(names)
-    jac = np.zeros((n * len(ax), p))
-    for i, (a, (x, _, _), (s0, s1)) in enumerate(zip(ax, designs, blocks, strict=True)):
-        jac[i :: len(ax), s0:s1] = x
-        if wind:
+    params = np.concatenate([*coefs, winds[:, :nw].ravel()]) if wind else np.concatenate(coefs)
+    bw = _andrews_bandwidth(res)
+    e = res.ravel()
+    if not wind:
+        # block structure: per-sample scores and J'J straight from the axis designs
+        sc = np.zeros((n, p))
+        jtj = np.zeros((p, p))
+        for i, ((x, _, _), (s0, s1)) in enumerate(zip(designs, blocks, strict=True)):
+            sc[:, s0:s1] = x * res[:, i : i + 1]
+            jtj[s0:s1, s0:s1] = x.T @ x
+        cov = hac_from_scores(sc, bw, prob.groups, jtj)
+    else:
+        jac = np.zeros((n * len(ax), p))
+        for i, (a, (x, _, _), (s0, s1)) in enumerate(zip(ax, designs, blocks, strict=True)):
+            jac[i :: len(ax), s0:s1] = x
             d_a = coefs[i][0]
             w0 = len(names) - nw * nk
             off = 0
@@ -290,12 +312,8 @@ def fit_drag(
                 rows = np.arange(off, off + len(d)) * len(ax) + i
                 jac[rows, w0 + nw * k : w0 + nw * (k + 1)] = g
                 off += len(d)
-    e = res.ravel()
-    params = np.concatenate([*coefs, winds[:, :nw].ravel()]) if wind else np.concatenate(coefs)
-    # time-ordered residual rows for the bandwidth: one column per axis
-    bw = _andrews_bandwidth(res)
-    jtj = jac.T @ jac
-    cov = hac_covariance(jac, e, bw, prob.groups, rows_per_sample=len(ax), jtj=jtj)
+        jtj = jac.T @ jac
+        cov = hac_covariance(jac, e, bw, prob.groups, rows_per_sample=len(ax), jtj=jtj)
     dof = max(e.shape[0] - p, 1)
     cov_iid = np.linalg.pinv(jtj) * float(e @ e) / dof
     sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
