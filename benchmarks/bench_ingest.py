@@ -177,6 +177,12 @@ def main(argv: list[str] | None = None) -> int:
     from quadlog.io.profiles import TopicMap
     from quadlog.io.sources import read_raw
 
+    # warm-up on a small file of the same types: imports and decoder set-up, once per process
+    small = tmp / "small.mcap"
+    generate(small, 10_000)
+    t0 = time.perf_counter()
+    read_raw(small, ["/odom", "/imu"])
+    out["first_read_in_process_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     raw = read_raw(path, ["/odom", "/imu"])
     dt = time.perf_counter() - t0
@@ -224,6 +230,10 @@ def main(argv: list[str] | None = None) -> int:
     say(
         f"peak traced memory {r['peak_traced_bytes'] / 1e6:.0f} MB = {ratio_mem:.2f}x the final arrays "
         f"({r['final_array_bytes'] / 1e6:.0f} MB)"
+    )
+    say(
+        f"(first read in a process, 10k messages, imports and decoder set-up: "
+        f"{out['first_read_in_process_s'] * 1e3:.0f} ms; not in the rate above)"
     )
     say(f"open_log cold {cold:.2f} s, from cache {warm * 1e3:.1f} ms ({cold / warm:.0f}x)")
     checks = {
