@@ -240,3 +240,16 @@ def test_d3_from_measured_rotor_speeds():
     assert lo <= 0.0 <= hi and hi < 0.02  # truth d3 = 0, within a tight interval
     k_f_over_m = 4.0 * 9.80665 / (4 * 3000.0**2)  # 5-inch: TWR 4, 3000 rad/s
     assert r.fit.value("thrust_scale") == pytest.approx(k_f_over_m, rel=0.01)
+
+
+def test_quadratic_model_recovers_the_bluff_body_term(tmp_path):
+    text = (ROOT / "datasets" / "scenarios" / "excitation.toml").read_text()
+    p = tmp_path / "quad.toml"
+    p.write_text(text + "\n[drag]\nquadratic = [0.05, 0.04, 0.0]\n")
+    lg = simulate(load_scenario(str(p)), "drag_utilization", seed=0).log
+    r = identify([lg], IdentifyOptions(axes="xy", model="quadratic", holdout=0.0))
+    q = r.to_dict()["quadratic"]
+    assert q["c1"] == pytest.approx(0.05, abs=0.01) and q["c2"] == pytest.approx(0.04, abs=0.01)
+    assert np.all(np.abs(np.array(r.d[:2]) / TRUE_D - 1) < 0.05)
+    exp = r.export("ardupilot")
+    assert "EK3_DRAG_BCOEF_X" in exp and "1.225" in exp
