@@ -370,6 +370,148 @@ def identify(
 
 
 @app.command()
+def replay(
+    log: Annotated[Path, typer.Argument(help="A flight log (any supported format).")],
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="Per-step results (.parquet, .csv, ...).")
+    ] = None,
+    drag: Annotated[
+        Path | None, typer.Option("--drag", help="drag.toml from quadlog identify.")
+    ] = None,
+    d: Annotated[str | None, typer.Option("--d", help="D as d1,d2,d3 (1/s).")] = None,
+    gains: Annotated[
+        Path | None, typer.Option("--gains", help="TOML with a [gains] table.")
+    ] = None,
+    preset: Annotated[
+        str | None, typer.Option("--preset", help="Gains of a bundled vehicle: 5inch or 6inch.")
+    ] = None,
+    estimators: Annotated[
+        str, typer.Option("--estimators", help="Comma list of adaptive, do, du_do, wso.")
+    ] = "adaptive,do,du_do,wso",
+    methods: Annotated[
+        str, typer.Option("--methods", help="Methods whose desired force to compute (comma list).")
+    ] = "baseline,compensation,drag_utilization,adaptive,do,du_do,wso",
+    topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
+    mass: Annotated[float | None, typer.Option("--mass", help="Vehicle mass, kg.")] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+) -> None:
+    """Replay a recorded flight through the observers and controllers of the paper.
+
+    Example: quadlog replay flight.ulg --d 0.3,0.3,0 --preset 5inch -o replay.parquet --json
+    """
+
+    def body() -> None:
+        import numpy as np
+
+        from quadlog.io import write_log
+        from quadlog.io.atomic import check_output_path
+        from quadlog.io.dragfile import read_drag_toml
+        from quadlog.io.ingest import open_log
+        from quadlog.io.profiles import load_map
+        from quadlog.replay import gains_from_file, gains_from_vehicle
+        from quadlog.replay import replay as run_replay
+
+        if output is not None:
+            check_output_path(output)
+        if drag is not None and d is not None:
+            raise InvalidValueError("--drag/--d", "give one of them, not both")
+        if gains is not None and preset is not None:
+            raise InvalidValueError("--gains/--preset", "give one of them, not both")
+        if mass is not None and not mass > 0:
+            raise InvalidValueError("--mass", f"must be a positive number of kg, got {mass}")
+        flight = open_log(log, load_map(topic_map) if topic_map is not None else None, mass)
+        if drag is not None:
+            dd = read_drag_toml(drag)
+        elif d is not None:
+            try:
+                dd = np.array([float(x) for x in d.split(",")])
+            except ValueError:
+                raise InvalidValueError(
+                    "--d", f"expected three numbers d1,d2,d3, got {d!r}"
+                ) from None
+            if dd.shape != (3,):
+                raise InvalidValueError(
+                    "--d", f"D has 3 diagonal entries, got {dd.shape[0]}: {d!r}"
+                )
+        elif flight.meta.true_d is not None:
+            dd = np.asarray(flight.meta.true_d, dtype=float)
+        else:
+            raise InvalidValueError(str(log), "no D: give --drag drag.toml or --d d1,d2,d3")
+        note = None
+        if gains is not None:
+            g = gains_from_file(str(gains))
+        else:
+            name = preset or (
+                flight.meta.vehicle if flight.meta.vehicle in ("5inch", "6inch") else None
+            )
+            if name is None:
+                name = "5inch"
+                note = "no --gains or --preset: the 5-inch gains of the paper's Table I are assumed"
+            g = gains_from_vehicle(name)
+        res = run_replay(
+            flight,
+            dd,
+            g,
+            mass=mass,
+            estimators=[e for e in estimators.split(",") if e],
+            methods=[m for m in methods.split(",") if m],
+        )
+        out = res.to_dict()
+        if note:
+            out["warnings"].append(note)
+        if output is not None:
+            write_log(res.to_flightlog(flight), output)
+            out["output"] = str(output)
+        if as_json:
+            _emit_json(out)
+            return
+        t = Table("estimator", "result", title=f"replay of {log}")
+        for name_, e in out["estimators"].items():
+            if name_ == "wso":
+                w = ", ".join(
+                    "unobservable" if x is None else f"{x:.2f}" for x in e["v_w_hat_mean_last5s"]
+                )
+                t.add_row("wso", f"wind (NED, last 5 s) [{w}] m/s")
+                if "autopilot_wind" in e:
+                    a = e["autopilot_wind"]
+                    t.add_row(
+                        "",
+                        "autopilot wind ["
+                        + ", ".join(f"{x:.2f}" for x in a["autopilot_mean"])
+                        + "], difference ["
+                        + ", ".join(f"{x:+.2f}" for x in a["mean_difference"])
+                        + "]",
+                    )
+                gc = e["gain_condition"]
+                t.add_row(
+                    "",
+                    "Theorem 1 gain condition: "
+                    + ("holds" if gc["holds"] else gc.get("reason", "fails")),
+                )
+            elif name_ == "adaptive":
+                t.add_row(
+                    "adaptive",
+                    "d_hat final [" + ", ".join(f"{x:.3f}" for x in e["d_hat_final"]) + "] 1/s",
+                )
+            else:
+                t.add_row(
+                    name_,
+                    "disturbance (last 5 s) ["
+                    + ", ".join(f"{x:.2f}" for x in e["disturbance_mean_last5s"])
+                    + f"] {e['unit']}",
+                )
+        err_console.print(t)
+        for w_ in out["warnings"]:
+            err_console.print(f"[yellow]warning:[/] {w_}", soft_wrap=True)
+        if output is not None:
+            err_console.print(f"written: {output}")
+
+    _run(body)
+
+
+@app.command()
 def demo(
     output: Annotated[
         Path, typer.Option("-o", "--output", help="Directory for the study's results.")

@@ -1,0 +1,21 @@
+"""Offline replay of recorded flights through the paper's observers and controllers."""
+
+from quadlog.replay.run import (
+    ESTIMATORS,
+    ReplayError,
+    ReplayGains,
+    ReplayResult,
+    gains_from_file,
+    gains_from_vehicle,
+    replay,
+)
+
+__all__ = [
+    "ESTIMATORS",
+    "ReplayError",
+    "ReplayGains",
+    "ReplayResult",
+    "gains_from_file",
+    "gains_from_vehicle",
+    "replay",
+]

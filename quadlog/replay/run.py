@@ -1,0 +1,405 @@
+"""Open-loop replay: a recorded flight through the paper's observers and controllers.
+
+The laws and observers are those of :mod:`quadlog.core.laws` (``run_law_into``, the same
+compiled code the simulator flies). Inputs are the logged states (position, velocity,
+attitude), the setpoints, and the force the vehicle applied, ``-f b3``, from the logged
+thrust: in newtons with the mass, or mass-normalised (``thrust_normalized`` scaled by the
+hover balance of the accelerometer, or the rotor speeds' ``sum w^2`` likewise). The observers
+only ever see what the vehicle did; the desired force of every method is what it *would*
+have commanded at each recorded state.
+
+The WSO and the adaptive law depend on the thrust only through ``f/m`` and on the drag only
+through ``D``: without a mass they run with ``m = 1`` on the mass-normalised thrust, and their
+outputs are exact. The DO's disturbance (N) and the desired forces need the mass.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.core.laws import METHODS, law_params, method_id, run_law_into
+from quadlog.core.rotations import quat_to_rot
+from quadlog.errors import QuadlogError
+from quadlog.model.flightlog import FlightLog
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = [
+    "ESTIMATORS",
+    "ReplayError",
+    "ReplayGains",
+    "ReplayResult",
+    "gains_from_vehicle",
+    "replay",
+]
+
+ESTIMATORS = ("adaptive", "do", "du_do", "wso")
+
+
+class ReplayError(QuadlogError, ValueError):
+    def __init__(self, what: str, reason: str) -> None:
+        self.what = what
+        self.reason = reason
+        super().__init__(what, reason)
+
+    def __str__(self) -> str:
+        return f"{self.what}: {self.reason}"
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayGains:
+    """Diagonals of the translational gains (paper Table I)."""
+
+    kp: NDArray[np.float64]
+    kd: NDArray[np.float64]
+    gamma: NDArray[np.float64]
+    l_do: NDArray[np.float64]
+    l_wso: NDArray[np.float64]
+    source: str = ""
+
+
+def _thrust_per_mass(log: FlightLog, mass: float | None) -> tuple[NDArray[np.float64], str]:
+    """Collective thrust over mass (m/s^2) and how it was obtained."""
+    if "thrust" in log and mass is not None:
+        return log["thrust"] / mass, f"thrust column (N) / mass {mass:g} kg"
+    raw = None
+    what = ""
+    rotors = [c for c in log.columns if c.startswith("rotor_speed_")]
+    if "thrust_normalized" in log:
+        raw, what = log["thrust_normalized"], "thrust_normalized"
+    elif rotors:
+        raw, what = np.sum([log[c] ** 2 for c in rotors], axis=0), "sum of rotor speeds squared"
+    elif "thrust" in log:
+        raw, what = log["thrust"], "thrust column (no mass given)"
+    if raw is None:
+        raise ReplayError(
+            log.source or "log",
+            "no thrust channel (thrust, thrust_normalized or "
+            "rotor_speed_*): the WSO and the DOs cannot run; without it only the "
+            "desired forces and the adaptive law can be replayed",
+        )
+    if not {"acc_x", "acc_y", "acc_z"} <= set(log.columns):
+        raise ReplayError(
+            log.source or "log",
+            f"{what} needs a scale and there is no accelerometer "
+            "to take it from the hover balance; give --mass with thrust in newtons",
+        )
+    good = raw > 0.2 * np.median(raw)
+    scale = float(np.median(-log["acc_z"][good] / raw[good]))
+    if not scale > 0:
+        raise ReplayError(
+            log.source or "log",
+            f"{what}: the hover balance gives a non-positive "
+            "scale (check the body frame of the accelerometer)",
+        )
+    return raw * scale, (
+        f"{what} x {scale:.6g}, the scale from the hover balance (median of -acc_z / thrust)"
+    )
+
+
+def _convergence_time(
+    t: NDArray[np.float64], est: NDArray[np.float64], tol_rel: float = 0.05, tol_abs: float = 0.05
+) -> float | None:
+    """First time after which the estimate stays within tolerance of its final 5 s mean."""
+    last = t >= t[-1] - 5.0
+    final = est[last].mean()
+    band = max(tol_rel * abs(final), tol_abs)
+    outside = np.flatnonzero(np.abs(est - final) > band)
+    if outside.size == 0:
+        return float(t[0])
+    k = int(outside[-1]) + 1
+    return float(t[k]) if k < t.shape[0] and not last[k - 1] else None
+
+
+@dataclasses.dataclass
+class ReplayResult:
+    """Per-step outputs (``columns``) and the summary (``summary``) of a replay."""
+
+    t: NDArray[np.float64]
+    columns: dict[str, NDArray[np.float64]]
+    summary: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.summary
+
+    def to_frame(self) -> pd.DataFrame:
+        import pandas as pd
+
+        return pd.DataFrame({"t": self.t, **self.columns})
+
+    def to_flightlog(self, log: FlightLog) -> FlightLog:
+        cols = {**log.to_dict(), **self.columns}
+        meta = dataclasses.replace(log.meta, extra={**log.meta.extra, "replay": self.summary})
+        return FlightLog(cols, meta, source=log.source)
+
+
+def replay(
+    log: FlightLog,
+    d: Sequence[float] | NDArray[np.float64],
+    gains: ReplayGains,
+    *,
+    mass: float | None = None,
+    estimators: Sequence[str] = ESTIMATORS,
+    methods: Sequence[str] = METHODS,
+) -> ReplayResult:
+    """Replay ``log`` through the estimators and the desired force of every method."""
+    dd = np.asarray(d, dtype=np.float64).reshape(-1)
+    if dd.shape != (3,) or not np.all(np.isfinite(dd)) or np.any(dd < 0):
+        raise ReplayError(
+            "--d",
+            f"D must be 3 finite non-negative numbers (1/s), got {list(np.asarray(d).ravel())}",
+        )
+    bad = [e for e in estimators if e not in ESTIMATORS]
+    if bad:
+        raise ReplayError(
+            "--estimators", f"unknown {', '.join(bad)}; known: {', '.join(ESTIMATORS)}"
+        )
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise ReplayError("--methods", f"unknown {', '.join(bad)}; known: {', '.join(METHODS)}")
+    mass = mass if mass is not None else log.meta.mass
+    has_sp = log.has("p_d") and log.has("v_d") and log.has("a_d")
+    warnings: list[str] = []
+    if not has_sp:
+        dropped = [e for e in estimators if e == "adaptive"]
+        if dropped or methods:
+            warnings.append(
+                "no setpoints (p_d, v_d, a_d): desired forces and the adaptive law "
+                "cannot be replayed; the wind and disturbance observers can"
+            )
+        estimators = [e for e in estimators if e != "adaptive"]
+        methods = []
+    need_thrust = [e for e in estimators if e in ("do", "du_do", "wso")]
+    thrust_note = None
+    f_per_m = None
+    if need_thrust:
+        f_per_m, thrust_note = _thrust_per_mass(log, mass)
+    if mass is None and (methods or "do" in estimators or "du_do" in estimators):
+        warnings.append(
+            "no mass: desired forces and DO disturbances are per unit mass "
+            "(m = 1 kg used); WSO and adaptive outputs do not depend on it"
+        )
+    m_eff = mass if mass is not None else 1.0
+    prm = law_params(m_eff, gains.kp, gains.kd, dd, gains.gamma, gains.l_do, gains.l_wso)
+    t = log.t
+    n = t.shape[0]
+    p = np.ascontiguousarray(log.p)
+    v = np.ascontiguousarray(log.v)
+    q = np.ascontiguousarray(log.q)
+    zeros = np.zeros((n, 3))
+    p_d = np.ascontiguousarray(log.vec("p_d")) if has_sp else zeros
+    v_d = np.ascontiguousarray(log.vec("v_d")) if has_sp else zeros
+    a_d = np.ascontiguousarray(log.vec("a_d")) if has_sp else zeros
+    thrust = (f_per_m * m_eff) if f_per_m is not None else np.full(n, np.nan)
+    r = quat_to_rot(q)
+    b3 = r[:, :, 2]
+    cols: dict[str, NDArray[np.float64]] = {}
+    if f_per_m is not None:
+        f_log = -(f_per_m * m_eff)[:, None] * b3
+        for j, c in enumerate("xyz"):
+            cols[f"f_applied_{c}"] = f_log[:, j]
+    f_buf, e_buf, x_buf = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    summ: dict[str, Any] = {"estimators": {}, "methods": {}}
+    x0 = np.zeros(3)
+    for name in sorted(set(estimators) | set(methods), key=METHODS.index):
+        mid = method_id(name)
+        if name == log.meta.method and "obs_1" in log:
+            # a quadlog simulation logs its observer's state: start exactly where it started
+            x_init = np.array([log["obs_1"][0], log["obs_2"][0], log["obs_3"][0]])
+        elif name in ("do", "du_do"):
+            x_init = -m_eff * gains.l_do * v[0]  # zero disturbance estimate at the first sample
+        elif name == "wso":
+            x_init = -gains.l_wso * v[0]  # zero wind estimate at the first sample
+        else:
+            x_init = x0
+        run_law_into(mid, prm, t, p, v, q, p_d, v_d, a_d, thrust, x_init, f_buf, e_buf, x_buf)
+        if name in methods:
+            for j, c in enumerate("xyz"):
+                cols[f"f_des_{name}_{c}"] = f_buf[:, j].copy()
+            summ["methods"][name] = {
+                "mean_force_difference_N": None
+                if f_per_m is None
+                else float(np.mean(np.linalg.norm(f_buf - f_log, axis=1)))
+            }
+        if name not in estimators:
+            continue
+        est = e_buf.copy()
+        entry: dict[str, Any] = {}
+        last = t >= t[-1] - 5.0
+        if name == "adaptive":
+            for j in range(3):
+                cols[f"d_hat_{j + 1}"] = est[:, j]
+            entry["d_hat_final"] = est[-1].tolist()
+            entry["convergence_time_s"] = [
+                _convergence_time(t, est[:, j], tol_abs=0.01) for j in range(3)
+            ]
+        elif name in ("do", "du_do"):
+            unit = "N" if mass is not None else "N per kg"
+            for j, c in enumerate("xyz"):
+                cols[f"dist_hat_{name}_{c}"] = est[:, j]
+            entry["disturbance_mean_last5s"] = est[last].mean(axis=0).tolist()
+            entry["unit"] = unit
+            entry["convergence_time_s"] = [_convergence_time(t, est[:, j]) for j in range(3)]
+        else:  # wso
+            fw2 = np.einsum("nij,j,nkj,nk->ni", r, dd, r, est) * m_eff
+            for j, c in enumerate("xyz"):
+                cols[f"v_w_hat_{c}"] = est[:, j]
+                cols[f"f_w2_hat_{c}"] = fw2[:, j]
+            mean = est[last].mean(axis=0)
+            obs = _observability(dd, r)
+            entry["v_w_hat_mean_last5s"] = [
+                float(mean[j]) if obs["world"][j] else None for j in range(3)
+            ]
+            entry["v_w_hat_mean_last5s_raw"] = mean.tolist()
+            entry["observable"] = obs
+            entry["convergence_time_s"] = [
+                _convergence_time(t, est[:, j]) if obs["world"][j] else None for j in range(3)
+            ]
+            entry["gain_condition"] = _gain_condition(gains.l_wso, dd)
+            entry["time_constant_s"] = _time_constants(gains.l_wso, dd)
+            if "px4_wind_x" in log and "px4_wind_y" in log:
+                entry["autopilot_wind"] = _compare_autopilot(t, est, log, obs)
+                cols["px4_wind_x"] = log["px4_wind_x"]
+                cols["px4_wind_y"] = log["px4_wind_y"]
+        summ["estimators"][name] = entry
+    summ.update(
+        {
+            "n_samples": n,
+            "duration_s": log.duration,
+            "d": dd.tolist(),
+            "mass": mass,
+            "gains": {
+                "kp": gains.kp.tolist(),
+                "kd": gains.kd.tolist(),
+                "gamma": gains.gamma.tolist(),
+                "l_do": gains.l_do.tolist(),
+                "l_wso": gains.l_wso.tolist(),
+                "source": gains.source,
+            },
+            "thrust": thrust_note,
+            "setpoints": has_sp,
+            "warnings": warnings,
+            "integration": "forward Euler at the log's sample times (as onboard)",
+        }
+    )
+    return ReplayResult(t, cols, summ)
+
+
+def _observability(d: NDArray[np.float64], r: NDArray[np.float64]) -> dict[str, Any]:
+    """Body axes with ``d_i`` near 0 carry no wind information; in the world frame a direction
+    is observable when the information matrix ``sum R D^2 R^T`` is not degenerate along it."""
+    dmax = float(np.max(d)) if np.max(d) > 0 else 1.0
+    body = [bool(x > 0.05 * dmax) for x in d]
+    info = np.einsum("nij,j,nkj->ik", r, d * d, r) / r.shape[0]
+    world = [bool(info[j, j] > 0.05 * dmax * dmax) for j in range(3)]
+    notes = [
+        f"body {'xyz'[i]}: d{i + 1} = {d[i]:.3g} 1/s, wind along it is unobservable"
+        for i in range(3)
+        if not body[i]
+    ]
+    notes += [
+        f"world {'xyz'[j]}: not observable on this flight (attitude never turned a drag "
+        "axis towards it); its estimate is not reported"
+        for j in range(3)
+        if not world[j]
+    ]
+    return {"body": body, "world": world, "notes": notes}
+
+
+def _gain_condition(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> dict[str, Any]:
+    """Theorem 1: ``min(L) > (max(D)/min(D))^2 / 4``; impossible when some ``d_i = 0``."""
+    lmin = float(np.min(l_wso))
+    if float(np.min(d)) <= 0:
+        pos = d[d > 0]
+        sub = None
+        if pos.size:
+            need = float((pos.max() / pos.min()) ** 2 / 4)
+            sub = {
+                "axes_with_drag": [f"d{i + 1}" for i in range(3) if d[i] > 0],
+                "required_min_L": need,
+                "holds": lmin > need,
+            }
+        return {
+            "holds": False,
+            "reason": "some d_i = 0: (max D / min D)^2 / 4 is infinite, the "
+            "theorem's condition cannot hold",
+            "on_axes_with_drag": sub,
+            "min_L": lmin,
+        }
+    need = float((d.max() / d.min()) ** 2 / 4)
+    return {"holds": lmin > need, "required_min_L": need, "min_L": lmin}
+
+
+def _time_constants(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> list[float | None]:
+    """Body-axis time constants ``1 / (l_i d_i)`` of the WSO error (s)."""
+    return [
+        1.0 / (float(l_wso[i]) * float(d[i])) if d[i] > 0 and l_wso[i] > 0 else None
+        for i in range(3)
+    ]
+
+
+def _compare_autopilot(
+    t: NDArray[np.float64], est: NDArray[np.float64], log: FlightLog, obs: dict[str, Any]
+) -> dict[str, Any]:
+    ap = np.stack([log["px4_wind_x"], log["px4_wind_y"]], axis=1)
+    diff = est[:, :2] - ap
+    half = t >= t[0] + 0.5 * (t[-1] - t[0])
+    return {
+        "columns": ["px4_wind_x", "px4_wind_y"],
+        "autopilot_mean": ap[half].mean(axis=0).tolist(),
+        "wso_mean": est[half, :2].mean(axis=0).tolist(),
+        "mean_difference": diff[half].mean(axis=0).tolist(),
+        "rms_difference": np.sqrt(np.mean(diff[half] ** 2, axis=0)).tolist(),
+        "window": "second half of the flight (after the observers converge)",
+        "observable": obs["world"][:2],
+    }
+
+
+def gains_from_vehicle(name: str) -> ReplayGains:
+    """The gains of a bundled vehicle (``5inch``, ``6inch``) or a vehicle TOML file."""
+    from quadlog.sim.scenario import load_vehicle
+
+    v = load_vehicle(name)
+    g = v.gains
+    return ReplayGains(
+        g.kp, g.kd, g.gamma, g.l_do, g.l_wso, source=f"vehicle {v.name} ({v.source})"
+    )
+
+
+def gains_from_file(path: str) -> ReplayGains:
+    """Gains from a TOML file with a ``[gains]`` table (kp, kd, gamma, l_do, l_wso: 3 each);
+    a vehicle file (``datasets/vehicles/*.toml``) works as it is."""
+    import tomllib
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ReplayError(str(p), "gains file does not exist") from None
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise ReplayError(str(p), f"cannot read gains file: {err}") from None
+    g = data.get("gains")
+    if not isinstance(g, dict):
+        raise ReplayError(str(p), "no [gains] table")
+    vals = {}
+    for key in ("kp", "kd", "gamma", "l_do", "l_wso"):
+        v = g.get(key)
+        ok = (
+            isinstance(v, list)
+            and len(v) == 3
+            and all(isinstance(x, int | float) and not isinstance(x, bool) and x >= 0 for x in v)
+        )
+        if not ok:
+            raise ReplayError(str(p), f"gains.{key} must be 3 non-negative numbers, got {v!r}")
+        vals[key] = np.asarray(v, dtype=np.float64)
+    return ReplayGains(
+        vals["kp"], vals["kd"], vals["gamma"], vals["l_do"], vals["l_wso"], source=str(p)
+    )

@@ -1,0 +1,115 @@
+"""Replay: the simulator's own observer states, constant wind in hover, real-log comparison."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from quadlog.cli import app
+from quadlog.io import write_parquet
+from quadlog.model.flightlog import FlightLog
+from quadlog.replay import ReplayError, gains_from_vehicle, replay
+from quadlog.sim import load_scenario, simulate
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
+
+
+@pytest.mark.parametrize(
+    ("scenario", "method", "col", "logged"),
+    [
+        ("hover", "wso", "v_w_hat", "v_w_hat"),
+        ("test3", "du_do", "dist_hat_du_do", "dist_hat"),
+        ("test1", "do", "dist_hat_do", "dist_hat"),
+    ],
+)
+def test_replay_reproduces_the_simulators_observer_states(scenario, method, col, logged):
+    sc = load_scenario(scenario)
+    lg = simulate(sc, method, seed=3, duration=8.0).log
+    r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle(sc.vehicle.name))
+    for c in "xyz":
+        np.testing.assert_allclose(r.columns[f"{col}_{c}"], lg[f"{logged}_{c}"], atol=1e-9, rtol=0)
+        np.testing.assert_allclose(
+            r.columns[f"f_des_{method}_{c}"], lg[f"f_des_{c}"], atol=1e-9, rtol=0
+        )
+
+
+def test_adaptive_replay_reproduces_d_hat():
+    sc = load_scenario("test1")
+    lg = simulate(sc, "adaptive", seed=0, duration=8.0).log
+    r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle("6inch"))
+    for i in (1, 2, 3):
+        np.testing.assert_allclose(r.columns[f"d_hat_{i}"], lg[f"d_hat_{i}"], atol=1e-9, rtol=0)
+
+
+def test_hover_in_constant_wind_observable_axes_within_5_percent():
+    sc = load_scenario("hover")
+    lg = simulate(sc, "drag_utilization", seed=1).log  # the WSO did not fly: pure replay
+    r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle("5inch"), estimators=["wso"])
+    w = r.to_dict()["estimators"]["wso"]
+    est = w["v_w_hat_mean_last5s"]
+    assert abs(est[0] / 2.0 - 1) < 0.05 and abs(est[1] / -1.0 - 1) < 0.05
+    assert est[2] is None  # d3 = 0: vertical wind unobservable, not a number
+    assert w["observable"]["body"] == [True, True, False]
+    assert any("unobservable" in n for n in w["observable"]["notes"])
+    assert w["gain_condition"]["holds"] is False and "cannot hold" in w["gain_condition"]["reason"]
+    assert w["gain_condition"]["on_axes_with_drag"]["holds"] is True
+    assert w["time_constant_s"][0] == pytest.approx(1 / (0.4 * 0.28))
+
+
+def test_bad_input_says_what_can_still_run(tmp_path):
+    sc = load_scenario("hover")
+    lg = simulate(sc, "baseline", seed=0, duration=3.0).log
+    keep = {
+        k: lg[k] for k in lg.columns if k != "thrust" and not k.startswith(("rotor_speed", "acc_"))
+    }
+    with pytest.raises(
+        ReplayError, match=r"no thrust channel .* only the desired forces and the adaptive law"
+    ):
+        replay(FlightLog(keep, lg.meta), sc.vehicle.drag_d, gains_from_vehicle("5inch"))
+    nosp = {k: lg[k] for k in lg.columns if not k.startswith(("p_d", "v_d", "a_d"))}
+    r = replay(FlightLog(nosp, lg.meta), sc.vehicle.drag_d, gains_from_vehicle("5inch"))
+    assert "adaptive" not in r.to_dict()["estimators"] and "wso" in r.to_dict()["estimators"]
+    assert any("no setpoints" in w for w in r.to_dict()["warnings"])
+    p = tmp_path / "h.parquet"
+    write_parquet(lg, p)
+    runner = CliRunner()
+    res = runner.invoke(app, ["replay", str(p), "--d", "0.3,0.3"])
+    assert res.exit_code == 2 and "D has 3 diagonal entries" in res.stderr
+    res = runner.invoke(app, ["replay", str(p), "--d", "0.3,-0.3,0"])
+    assert res.exit_code == 2 and "non-negative" in res.stderr
+    out = tmp_path / "r.parquet"
+    res = runner.invoke(app, ["replay", str(p), "-o", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert d["d"] == [0.28, 0.26, 0.0] and out.is_file()
+
+
+@pytest.mark.skipif(
+    not DATA.is_dir(), reason="../shared/data is absent (real logs are not shipped)"
+)
+def test_wso_beside_the_autopilots_wind_estimate(tmp_path):
+    path = DATA / "ulog" / "auterion_quad_dragfusion.ulg"
+    out = tmp_path / "r.parquet"
+    res = CliRunner().invoke(
+        app,
+        ["replay", str(path), "--d", "0.3,0.3,0", "--preset", "5inch", "-o", str(out), "--json"],
+    )
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    ap = d["estimators"]["wso"]["autopilot_wind"]
+    assert ap["autopilot_mean"][0] == pytest.approx(-0.5, abs=0.3)  # manifest: N -0.51, E -1.72
+    assert ap["autopilot_mean"][1] == pytest.approx(-1.7, abs=0.3)
+    assert len(ap["mean_difference"]) == 2 and len(ap["rms_difference"]) == 2
+    from quadlog.io import read_log
+
+    back = read_log(out)
+    assert {"px4_wind_x", "v_w_hat_x", "v_w_hat_y"} <= set(back.columns)
