@@ -393,6 +393,13 @@ def replay(
     ] = "baseline,compensation,drag_utilization,adaptive,do,du_do,wso",
     topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
     mass: Annotated[float | None, typer.Option("--mass", help="Vehicle mass, kg.")] = None,
+    closed_loop: Annotated[
+        bool,
+        typer.Option(
+            "--closed-loop",
+            help="Also fly --methods on the log's reference in the WSO's wind (simulator).",
+        ),
+    ] = False,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
@@ -459,6 +466,23 @@ def replay(
             methods=[m for m in methods.split(",") if m],
         )
         out = res.to_dict()
+        if closed_loop:
+            from quadlog.replay import what_if
+
+            wso = out["estimators"].get("wso")
+            if wso is None:
+                raise InvalidValueError(
+                    "--closed-loop", "needs the WSO's wind estimate: include wso in --estimators"
+                )
+            vehicle = g.vehicle or "5inch"
+            out["closed_loop"] = what_if(
+                flight,
+                dd,
+                vehicle,
+                mass=mass,
+                wind=wso["v_w_hat_mean_last5s"],
+                methods=[m for m in methods.split(",") if m],
+            )
         if note:
             out["warnings"].append(note)
         if output is not None:
@@ -503,6 +527,13 @@ def replay(
                     + f"] {e['unit']}",
                 )
         err_console.print(t)
+        if "closed_loop" in out:
+            ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
+            for row in out["closed_loop"]["table"]:
+                ct.add_row(row["method"], f"{row['rmse_m']:.4f}")
+            err_console.print(ct)
+            for a_ in out["closed_loop"]["assumptions"]:
+                err_console.print(f"assumption: {a_}", soft_wrap=True)
         for w_ in out["warnings"]:
             err_console.print(f"[yellow]warning:[/] {w_}", soft_wrap=True)
         if output is not None:

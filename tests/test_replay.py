@@ -113,3 +113,43 @@ def test_wso_beside_the_autopilots_wind_estimate(tmp_path):
 
     back = read_log(out)
     assert {"px4_wind_x", "v_w_hat_x", "v_w_hat_y"} <= set(back.columns)
+
+
+def test_closed_loop_what_if_predicts_the_flight_it_came_from():
+    sc = load_scenario("test1")
+    seeds = (0, 1, 2)
+    actual = float(np.median([simulate(sc, "baseline", seed=s).rmse for s in seeds]))
+    lg = simulate(sc, "baseline", seed=0).log
+    from quadlog.replay import what_if
+
+    res = what_if(
+        lg,
+        sc.vehicle.drag_d,
+        "6inch",
+        mass=None,
+        wind=[0.0, 0.0, 0.0],
+        methods=["baseline", "drag_utilization"],
+        seeds=seeds,
+    )
+    rows = {r["method"]: r for r in res["table"]}
+    # same vehicle model, the reference re-sampled from the log: the same RMSE within 15 %
+    # (the what-if's metric window is the first 30 % cut instead of 10 s, so not identical)
+    assert rows["baseline"]["rmse_m"] == pytest.approx(actual, rel=0.15)
+    assert rows["drag_utilization"]["rmse_m"] < rows["baseline"]["rmse_m"]
+    assert res["best"] == "drag_utilization"
+    assert any("constant wind" in a for a in res["assumptions"])
+
+
+def test_closed_loop_cli(tmp_path):
+    sc = load_scenario("test3")
+    p = tmp_path / "t3.parquet"
+    write_parquet(simulate(sc, "drag_utilization", seed=0, duration=20.0).log, p)
+    res = CliRunner().invoke(
+        app, ["replay", str(p), "--closed-loop", "--methods", "drag_utilization,wso", "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    table = {r["method"]: r["rmse_m"] for r in d["closed_loop"]["table"]}
+    assert table["wso"] < table["drag_utilization"]  # in the estimated wind, the WSO helps
+    res = CliRunner().invoke(app, ["replay", str(p), "--closed-loop", "--estimators", "do"])
+    assert res.exit_code == 2 and "include wso" in res.stderr

@@ -7,7 +7,9 @@ from quadlog.replay.run import (
     ReplayResult,
     gains_from_file,
     gains_from_vehicle,
+    reference_table_from_log,
     replay,
+    what_if,
 )
 
 __all__ = [
@@ -17,5 +19,7 @@ __all__ = [
     "ReplayResult",
     "gains_from_file",
     "gains_from_vehicle",
+    "reference_table_from_log",
     "replay",
+    "what_if",
 ]

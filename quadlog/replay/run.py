@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -62,6 +63,7 @@ class ReplayGains:
     l_do: NDArray[np.float64]
     l_wso: NDArray[np.float64]
     source: str = ""
+    vehicle: str | None = None  # the bundled vehicle the gains belong to, if any
 
 
 def _thrust_per_mass(log: FlightLog, mass: float | None) -> tuple[NDArray[np.float64], str]:
@@ -368,7 +370,7 @@ def gains_from_vehicle(name: str) -> ReplayGains:
     v = load_vehicle(name)
     g = v.gains
     return ReplayGains(
-        g.kp, g.kd, g.gamma, g.l_do, g.l_wso, source=f"vehicle {v.name} ({v.source})"
+        g.kp, g.kd, g.gamma, g.l_do, g.l_wso, source=f"vehicle {v.name} ({v.source})", vehicle=name
     )
 
 
@@ -403,3 +405,94 @@ def gains_from_file(path: str) -> ReplayGains:
     return ReplayGains(
         vals["kp"], vals["kd"], vals["gamma"], vals["l_do"], vals["l_wso"], source=str(p)
     )
+
+
+def reference_table_from_log(log: FlightLog, rate: float = 100.0) -> NDArray[np.float64]:
+    """The log's setpoints as a sampled reference for the simulator (uniform ``rate`` grid).
+
+    Jerk and snap, which logs do not carry, are the gradients of the logged acceleration
+    setpoint smoothed over 0.1 s (they only feed the attitude feed-forward).
+    """
+    from quadlog.io.align import derive_velocity, interp_linear
+
+    if not (log.has("p_d") and log.has("v_d") and log.has("a_d")):
+        raise ReplayError(
+            log.source or "log", "closed-loop what-if needs the setpoints p_d, v_d, a_d"
+        )
+    t = np.arange(log.t[0], log.t[-1], 1.0 / rate)
+    p = interp_linear(log.t, log.vec("p_d"), t)
+    v = interp_linear(log.t, log.vec("v_d"), t)
+    a = interp_linear(log.t, log.vec("a_d"), t)
+    j = derive_velocity(t, a, 0.1)
+    s = derive_velocity(t, j, 0.1)
+    yaw = np.interp(t, log.t, np.unwrap(log["yaw_d"])) if "yaw_d" in log else np.zeros_like(t)
+    yr = np.gradient(yaw, t)
+    ya = np.gradient(yr, t)
+    return np.column_stack([t - t[0], p, v, a, j, s, yaw, yr, ya])
+
+
+def what_if(
+    log: FlightLog,
+    d: NDArray[np.float64],
+    vehicle: str,
+    *,
+    mass: float | None,
+    wind: Sequence[float | None],
+    methods: Sequence[str],
+    seeds: Sequence[int] = (0, 1, 2),
+) -> dict[str, Any]:
+    """Fly every method on the log's reference with this vehicle's D and mass in the estimated
+    (constant) wind, through the engine's simulator: the predicted RMSE per method."""
+    from quadlog.sim import load_scenario, simulate
+    from quadlog.sim.scenario import load_vehicle
+
+    base = load_scenario("hover")  # sensors, rates and defaults; trajectory and wind replaced
+    veh = load_vehicle(vehicle)
+    m = mass if mass is not None else log.meta.mass
+    veh = dataclasses.replace(
+        veh, drag_d=np.asarray(d, dtype=np.float64), mass=float(m) if m is not None else veh.mass
+    )
+    w = np.array([0.0 if x is None else float(x) for x in wind])
+    tab = reference_table_from_log(log)
+    dur = float(tab[-1, 0])
+    sc = dataclasses.replace(
+        base,
+        id=f"what-if:{Path(log.source).name if log.source else 'log'}",
+        vehicle=veh,
+        methods=tuple(methods),
+        duration=dur,
+        metric_start=min(10.0, 0.3 * dur),
+        wind={"kind": "constant", "velocity": w.tolist()},
+        wind_base=np.array([w[0], w[1], w[2], 0.0, 0.0]),
+        wind_fans=np.zeros((0, 10)),
+        ref_table=tab,
+        title="closed-loop what-if on a recorded reference",
+    )
+    rows: list[dict[str, Any]] = []
+    for name in methods:
+        runs = [simulate(sc, name, seed=s) for s in seeds]
+        rm = [r.rmse for r in runs]
+        rows.append(
+            {
+                "method": name,
+                "rmse_m": float(np.median(rm)),
+                "rmse_runs_m": rm,
+                "diverged": any(r.diverged for r in runs),
+            }
+        )
+    rows.sort(key=lambda r: float(r["rmse_m"]))
+    return {
+        "table": rows,
+        "best": rows[0]["method"] if rows else None,
+        "assumptions": [
+            f"vehicle model: {veh.name} ({veh.source}) with mass {veh.mass:g} kg and D = "
+            f"{[round(float(x), 4) for x in veh.drag_d]} 1/s; inertia, rotors, motor lag and "
+            "thrust-to-weight of that vehicle file",
+            f"constant wind {w.round(3).tolist()} m/s NED (the WSO's estimate; unobservable "
+            "components set to 0)",
+            "reference: the log's setpoints (jerk and snap from smoothed gradients)",
+            "sensors and loop rates: the simulator's defaults (50 Hz mocap with 20 ms latency, "
+            "complementary filter, 100 Hz / 1 kHz loops)",
+            f"RMSE over t >= {sc.metric_start:g} s of {dur:.1f} s, median of {len(seeds)} seeds",
+        ],
+    }

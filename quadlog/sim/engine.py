@@ -33,7 +33,7 @@ from quadlog.core.attitude import attitude_torque, force_to_attitude
 from quadlog.core.laws import desired_force, observer_init, observer_update
 from quadlog.core.random import std_normal
 from quadlog.core.rotations import quat_to_rot9, rot9_to_quat
-from quadlog.sim.fields import reference, wind_at
+from quadlog.sim.fields import Ref, reference, reference_table, wind_at
 
 __all__ = ["LOG_COLUMNS", "N_STATE", "VEH_LAYOUT", "run_closed_loop"]
 
@@ -193,6 +193,14 @@ def _deriv(
 
 
 @jit_inline
+def _ref(traj: NDArray[np.float64], tab: NDArray[np.float64], t: float) -> Ref:
+    """The reference: a sampled table when one is given (a recorded flight), else sinusoids."""
+    if tab.shape[0] > 0:
+        return reference_table(tab, t)
+    return reference(traj, t)
+
+
+@jit_inline
 def _noisy_quat(
     qw: float, qx: float, qy: float, qz: float, sigma: float, st: NDArray[np.uint64]
 ) -> tuple[float, float, float, float]:
@@ -223,6 +231,7 @@ def run_closed_loop(
     k_w: NDArray[np.float64],
     sens: NDArray[np.float64],
     traj: NDArray[np.float64],
+    ref_tab: NDArray[np.float64],
     wbase: NDArray[np.float64],
     fans: NDArray[np.float64],
     gust_time_scale: float,
@@ -262,7 +271,7 @@ def run_closed_loop(
     kw = (k_w[0], k_w[1], k_w[2])
 
     # initial state: on the reference, attitude and rotor speeds of the feed-forward force
-    p0, v0, a0, j0, s0, yaw0, yr0, ya0 = reference(traj, 0.0)
+    p0, v0, a0, j0, s0, yaw0, yr0, ya0 = _ref(traj, ref_tab, 0.0)
     f_ff = (m * a0[0], m * a0[1], m * a0[2] - m * G)
     fd0 = (m * j0[0], m * j0[1], m * j0[2])
     fdd0 = (m * s0[0], m * s0[1], m * s0[2])
@@ -290,7 +299,7 @@ def run_closed_loop(
     nh = lat + 1
     hist = np.zeros((nh, 3))
     for i in range(-lat, 0):
-        pr = reference(traj, i * dt)[0]
+        pr = _ref(traj, ref_tab, i * dt)[0]
         hist[i % nh, 0], hist[i % nh, 1], hist[i % nh, 2] = pr
     p_meas = p0
     phat = np.zeros((nh, 3))
@@ -371,7 +380,7 @@ def run_closed_loop(
                     v_est[2] + gain_v * inn[2],
                 )
         if k % ctrl_div == 0:
-            pd, vd, a_d, jd, sd, yaw, yaw_rate, yaw_acc = reference(traj, t)
+            pd, vd, a_d, jd, sd, yaw, yaw_rate, yaw_acc = _ref(traj, ref_tab, t)
             f, est = desired_force(method, prm, p_meas, v_est, r_est, pd, vd, a_d, xo)
             fd1 = (m * jd[0], m * jd[1], m * jd[2])
             fd2 = (m * sd[0], m * sd[1], m * sd[2])

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from quadlog.core._jit import jit_inline
 from quadlog.core.rotations import Vec3
 
-__all__ = ["MAX_TERMS", "reference", "wind_at"]
+__all__ = ["MAX_TERMS", "TABLE_COLUMNS", "reference", "reference_table", "wind_at"]
 
 MAX_TERMS = 4
 """Sinusoid terms per reference channel."""
@@ -70,6 +70,45 @@ def reference(traj: NDArray[np.float64], t: float) -> Ref:
         w[0],
         w[1],
         w[2],
+    )
+
+
+TABLE_COLUMNS = 19
+"""A sampled reference: rows ``[t, p(3), v(3), a(3), jerk(3), snap(3), yaw, yaw_rate, yaw_acc]``
+on a uniform time grid (e.g. the setpoints of a recorded flight)."""
+
+
+@jit_inline
+def reference_table(tab: NDArray[np.float64], t: float) -> Ref:
+    """The sampled reference at ``t``, linearly interpolated (held beyond the ends)."""
+    n = tab.shape[0]
+    t0 = tab[0, 0]
+    h = (tab[n - 1, 0] - t0) / (n - 1) if n > 1 else 1.0
+    x = (t - t0) / h
+    if x <= 0.0:
+        i = 0
+        u = 0.0
+    elif x >= n - 1:
+        i = n - 2 if n > 1 else 0
+        u = 1.0 if n > 1 else 0.0
+    else:
+        i = int(x)
+        u = x - i
+    j = i + 1 if n > 1 else i
+    r = tab[i]
+    s = tab[j]
+    o = np.empty(18)
+    for k in range(18):
+        o[k] = r[k + 1] + u * (s[k + 1] - r[k + 1])
+    return (
+        (o[0], o[1], o[2]),
+        (o[3], o[4], o[5]),
+        (o[6], o[7], o[8]),
+        (o[9], o[10], o[11]),
+        (o[12], o[13], o[14]),
+        o[15],
+        o[16],
+        o[17],
     )
 
 

@@ -298,6 +298,9 @@ class Scenario:
     paper: dict[str, Any]
     source: str
     toml_text: str
+    ref_table: NDArray[np.float64] = dataclasses.field(
+        default_factory=lambda: np.zeros((0, 19))
+    )  # a sampled reference (quadlog.sim.fields.TABLE_COLUMNS) replacing the sinusoids
 
     def law_params(self, method: str) -> NDArray[np.float64]:
         g = self.vehicle.gains

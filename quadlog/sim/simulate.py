@@ -174,6 +174,7 @@ def simulate(
         k_w,
         _sensor_array(sc),
         sc.traj_table,
+        sc.ref_table,
         sc.wind_base,
         sc.wind_fans,
         sc.wind_gust_scale,
