@@ -153,3 +153,18 @@ def test_closed_loop_cli(tmp_path):
     assert table["wso"] < table["drag_utilization"]  # in the estimated wind, the WSO helps
     res = CliRunner().invoke(app, ["replay", str(p), "--closed-loop", "--estimators", "do"])
     assert res.exit_code == 2 and "include wso" in res.stderr
+
+
+def test_plot_delegates_to_the_report_layer(tmp_path):
+    sc = load_scenario("hover")
+    lg = simulate(sc, "drag_utilization", seed=0, duration=10.0).log
+    r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle("5inch"))
+    fig = r.plot()
+    axes = fig.get_axes()
+    assert len(axes) == 4  # wso, adaptive, do, du_do
+    labels = [ln.get_label() for ln in axes[0].get_lines()]
+    assert labels == ["WSO x", "WSO y"]  # the unobservable vertical wind is not drawn
+    out = tmp_path / "replay.png"
+    fig.savefig(out)
+    assert out.stat().st_size > 10_000
+    assert "t" in r.to_frame().columns and len(r.to_frame()) == len(lg)

@@ -135,6 +135,12 @@ class ReplayResult:
 
         return pd.DataFrame({"t": self.t, **self.columns})
 
+    def plot(self) -> Any:
+        """A matplotlib Figure of the estimates over time (see :mod:`quadlog.report.plots`)."""
+        from quadlog.report.plots import plot_replay
+
+        return plot_replay(self)
+
     def to_flightlog(self, log: FlightLog) -> FlightLog:
         cols = {**log.to_dict(), **self.columns}
         meta = dataclasses.replace(log.meta, extra={**log.meta.extra, "replay": self.summary})
