@@ -193,6 +193,23 @@ def _deriv(
 
 
 @jit_inline
+def _normal3(st: NDArray[np.uint64]) -> tuple[float, float, float]:
+    """Three standard normal draws, in order (one inlined generator site per call)."""
+    a = 0.0
+    b = 0.0
+    c = 0.0
+    for i in range(3):
+        z = std_normal(st)
+        if i == 0:
+            a = z
+        elif i == 1:
+            b = z
+        else:
+            c = z
+    return (a, b, c)
+
+
+@jit_inline
 def _ref(traj: NDArray[np.float64], tab: NDArray[np.float64], t: float) -> Ref:
     """The reference: a sampled table when one is given (a recorded flight), else sinusoids."""
     if tab.shape[0] > 0:
@@ -207,9 +224,10 @@ def _noisy_quat(
     if sigma <= 0.0:
         return (qw, qx, qy, qz)
     # q * (1, n/2), normalised: a small rotation error n ~ N(0, sigma^2) per body axis
-    hx = 0.5 * sigma * std_normal(st)
-    hy = 0.5 * sigma * std_normal(st)
-    hz = 0.5 * sigma * std_normal(st)
+    nq = _normal3(st)
+    hx = 0.5 * sigma * nq[0]
+    hy = 0.5 * sigma * nq[1]
+    hz = 0.5 * sigma * nq[2]
     w = qw - qx * hx - qy * hy - qz * hz
     x = qx + qw * hx + qy * hz - qz * hy
     y = qy + qw * hy - qx * hz + qz * hx
@@ -258,15 +276,17 @@ def run_closed_loop(
     est_mode = int(sens[9])
     gain_p = sens[10]
     gain_v = sens[11]
-    gb = (std_normal(st) * sens[6], std_normal(st) * sens[6], std_normal(st) * sens[6])
-    ab = (std_normal(st) * sens[8], std_normal(st) * sens[8], std_normal(st) * sens[8])
+    n3 = _normal3(st)
+    gb = (n3[0] * sens[6], n3[1] * sens[6], n3[2] * sens[6])
+    n3 = _normal3(st)
+    ab = (n3[0] * sens[8], n3[1] * sens[8], n3[2] * sens[8])
     j = (veh[1], veh[2], veh[3])
     gphi = math.exp(-dt / gust_time_scale)
     gsig = math.sqrt(1.0 - gphi * gphi)
     gusty = wbase[3] > 0.0 or wbase[4] > 0.0
     gst = (0.0, 0.0, 0.0)
     if gusty:
-        gst = (std_normal(st), std_normal(st), std_normal(st))
+        gst = _normal3(st)
     kr = (k_r[0], k_r[1], k_r[2])
     kw = (k_w[0], k_w[1], k_w[2])
 
@@ -288,10 +308,7 @@ def run_closed_loop(
     cmd = np.full(4, w_init)
     tb = np.zeros(4)
     ty = np.zeros(4)
-    k1 = np.zeros(20)
-    k2 = np.zeros(20)
-    k3 = np.zeros(20)
-    k4 = np.zeros(20)
+    kk = np.zeros((4, 20))  # RK4 stage derivatives (and the specific force in 17:20)
     xt = np.zeros(20)
 
     # ring buffers over the mocap latency: true positions (slot k % nh holds step k; before
@@ -327,22 +344,25 @@ def run_closed_loop(
         # Gauss-Markov (Dryden-type) process of unit variance per axis
         wnow = wind_at(wbase, fans, gst, (x[0], x[1], x[2]))
         if gusty:
+            n3g = _normal3(st)
             gst = (
-                gphi * gst[0] + gsig * std_normal(st),
-                gphi * gst[1] + gsig * std_normal(st),
-                gphi * gst[2] + gsig * std_normal(st),
+                gphi * gst[0] + gsig * n3g[0],
+                gphi * gst[1] + gsig * n3g[1],
+                gphi * gst[2] + gsig * n3g[2],
             )
         # IMU and attitude estimate
-        _deriv(x, k1, t, veh, alloc, cmd, wnow)
+        _deriv(x, kk[0], t, veh, alloc, cmd, wnow)
+        n3i = _normal3(st)
         gyro = (
-            x[10] + gb[0] + std_normal(st) * gyro_noise,
-            x[11] + gb[1] + std_normal(st) * gyro_noise,
-            x[12] + gb[2] + std_normal(st) * gyro_noise,
+            x[10] + gb[0] + n3i[0] * gyro_noise,
+            x[11] + gb[1] + n3i[1] * gyro_noise,
+            x[12] + gb[2] + n3i[2] * gyro_noise,
         )
+        n3a = _normal3(st)
         acc = (
-            k1[17] + ab[0] + std_normal(st) * acc_noise,
-            k1[18] + ab[1] + std_normal(st) * acc_noise,
-            k1[19] + ab[2] + std_normal(st) * acc_noise,
+            kk[0, 17] + ab[0] + n3a[0] * acc_noise,
+            kk[0, 18] + ab[1] + n3a[1] * acc_noise,
+            kk[0, 19] + ab[2] + n3a[2] * acc_noise,
         )
         q_est = _noisy_quat(x[6], x[7], x[8], x[9], att_noise, st)
         r_est = quat_to_rot9(q_est[0], q_est[1], q_est[2], q_est[3])
@@ -350,10 +370,11 @@ def run_closed_loop(
         # delayed motion capture
         ks = k - lat
         if ks % mocap_div == 0:
+            n3m = _normal3(st)
             pm = (
-                hist[ks % nh, 0] + std_normal(st) * pos_noise,
-                hist[ks % nh, 1] + std_normal(st) * pos_noise,
-                hist[ks % nh, 2] + std_normal(st) * pos_noise,
+                hist[ks % nh, 0] + n3m[0] * pos_noise,
+                hist[ks % nh, 1] + n3m[1] * pos_noise,
+                hist[ks % nh, 2] + n3m[2] * pos_noise,
             )
             if est_mode == 0:
                 # velocity: low-passed finite difference of mocap; position held
@@ -443,20 +464,17 @@ def run_closed_loop(
             v_est = (v_est[0] + dt * aw[0], v_est[1] + dt * aw[1], v_est[2] + dt * aw[2])
             ph = (k + 1) % nh
             phat[ph, 0], phat[ph, 1], phat[ph, 2] = p_meas
-        # RK4 (k1 was computed with the previous rotor command: refresh its rotor part)
+        # RK4 (stage 0 was computed with the previous rotor command: refresh its rotor part);
+        # one call site per stage loop keeps the compiled code small
         for i in range(4):
-            k1[13 + i] = (cmd[i] - x[13 + i]) / veh[6]
+            kk[0, 13 + i] = (cmd[i] - x[13 + i]) / veh[6]
+        for sg in range(1, 4):
+            h = 0.5 * dt if sg < 3 else dt
+            for i in range(N_STATE):
+                xt[i] = x[i] + h * kk[sg - 1, i]
+            _deriv(xt, kk[sg], t + h, veh, alloc, cmd, wnow)
         for i in range(N_STATE):
-            xt[i] = x[i] + 0.5 * dt * k1[i]
-        _deriv(xt, k2, t + 0.5 * dt, veh, alloc, cmd, wnow)
-        for i in range(N_STATE):
-            xt[i] = x[i] + 0.5 * dt * k2[i]
-        _deriv(xt, k3, t + 0.5 * dt, veh, alloc, cmd, wnow)
-        for i in range(N_STATE):
-            xt[i] = x[i] + dt * k3[i]
-        _deriv(xt, k4, t + dt, veh, alloc, cmd, wnow)
-        for i in range(N_STATE):
-            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            x[i] += dt / 6.0 * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
         qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
         for i in range(6, 10):
             x[i] /= qn
