@@ -543,6 +543,56 @@ def replay(
 
 
 @app.command()
+def rmse(
+    logs: Annotated[list[Path], typer.Argument(help="Flight logs (any supported format).")],
+    group_by: Annotated[
+        str, typer.Option("--group-by", help="scenario, vehicle or none.")
+    ] = "scenario",
+    proposed: Annotated[
+        str | None, typer.Option("--proposed", help="Method the improvements are computed for.")
+    ] = None,
+    start: Annotated[
+        float | None, typer.Option("--start", help="Metric window start, s (default: the log's).")
+    ] = None,
+    topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+) -> None:
+    """RMSE of the 3-D position error (paper eq. 28) per log, medians per method and the
+    improvement of the proposed method over each compared one (paper Fig. 7).
+
+    Example: quadlog rmse runs/*.parquet --group-by scenario --json
+    """
+
+    def body() -> None:
+        from quadlog.io.ingest import open_log
+        from quadlog.io.profiles import load_map
+        from quadlog.report import rmse_table
+
+        tmap = load_map(topic_map) if topic_map is not None else None
+        table = rmse_table([open_log(p, tmap) for p in logs], group_by, proposed, start)
+        d = table.to_dict()
+        if as_json:
+            _emit_json(d)
+            return
+        for g in d["groups"]:
+            t = Table(
+                "method",
+                "median RMSE (m)",
+                "runs",
+                f"{g['proposed'] or '-'} vs it",
+                title=f"{group_by}: {g['group']}",
+            )
+            for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
+                imp = (g["improvement_percent"] or {}).get(m)
+                t.add_row(m, f"{v:.4f}", str(g["runs"][m]), "" if imp is None else f"{imp:+.1f} %")
+            err_console.print(t)
+
+    _run(body)
+
+
+@app.command()
 def demo(
     output: Annotated[
         Path, typer.Option("-o", "--output", help="Directory for the study's results.")

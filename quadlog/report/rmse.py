@@ -1,0 +1,126 @@
+"""RMSE tables: the paper's eq. (28) per log, medians over repeats, and Fig. 7's improvement.
+
+``mu = sqrt(mean ||p - p_d||^2)`` over the metric window (the true position when a simulated
+log carries it, else the logged one), per log; per group (scenario by default) and method the
+median over repeats (as the paper keeps the median of three runs); and the improvement of the
+proposed method over each compared one, ``(mu_proposed - mu_compared) / mu_compared * 100 %``
+(negative = better).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from quadlog.errors import QuadlogError
+from quadlog.model.flightlog import FlightLog
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["RmseError", "RmseTable", "log_rmse", "rmse_table"]
+
+_PROPOSED_ORDER = ("wso", "drag_utilization")
+
+
+class RmseError(QuadlogError, ValueError):
+    def __init__(self, what: str, reason: str) -> None:
+        self.what = what
+        self.reason = reason
+        super().__init__(what, reason)
+
+    def __str__(self) -> str:
+        return f"{self.what}: {self.reason}"
+
+
+def log_rmse(log: FlightLog, start: float | None = None) -> tuple[float, str, float]:
+    """``(rmse, position source, window start)`` for one log."""
+    if not log.has("p_d"):
+        raise RmseError(
+            log.source or "log",
+            "no setpoints (p_d_x, p_d_y, p_d_z): RMSE needs the desired trajectory",
+        )
+    s = start if start is not None else float(log.meta.extra.get("metric_start", 0.0) or 0.0)
+    sel = log.t >= s
+    if not sel.any():
+        raise RmseError(
+            log.source or "log", f"no samples at or after t = {s} s (it ends at {log.t[-1]:.2f} s)"
+        )
+    truth = "p_true_x" in log
+    p = log.vec("p_true") if truth else log.p
+    e = p[sel] - log.vec("p_d")[sel]
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=1)))), ("true" if truth else "logged"), s
+
+
+@dataclasses.dataclass
+class RmseTable:
+    rows: list[dict[str, Any]]  # one per log
+    groups: list[dict[str, Any]]  # one per group: medians per method and improvements
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "logs": self.rows,
+            "groups": self.groups,
+            "definition": "eq. (28): sqrt(mean ||p - p_d||^2) over the metric window; "
+            "median over repeats; improvement (mu_pro - mu_com)/mu_com x 100",
+        }
+
+    def to_frame(self) -> pd.DataFrame:
+        import pandas as pd
+
+        return pd.DataFrame(self.rows)
+
+
+def rmse_table(
+    logs: Sequence[FlightLog],
+    group_by: str = "scenario",
+    proposed: str | None = None,
+    start: float | None = None,
+) -> RmseTable:
+    """RMSE of each log, and per group the median per method and the improvements."""
+    if group_by not in ("scenario", "vehicle", "none"):
+        raise RmseError("--group-by", f"must be scenario, vehicle or none, got {group_by!r}")
+    rows: list[dict[str, Any]] = []
+    for lg in logs:
+        mu, src, s = log_rmse(lg, start)
+        rows.append(
+            {
+                "log": lg.source,
+                "scenario": lg.meta.scenario,
+                "vehicle": lg.meta.vehicle,
+                "method": lg.meta.method or "logged",
+                "seed": lg.meta.seed,
+                "rmse_m": mu,
+                "position": src,
+                "window_start_s": s,
+                "duration_s": lg.duration,
+            }
+        )
+
+    def keyf(r: dict[str, Any]) -> str:
+        return "all" if group_by == "none" else str(r[group_by] or "unknown")
+
+    groups = []
+    for key in sorted({keyf(r) for r in rows}):
+        members = [r for r in rows if keyf(r) == key]
+        by_method: dict[str, list[float]] = {}
+        for r in members:
+            by_method.setdefault(r["method"], []).append(r["rmse_m"])
+        med = {m: float(np.median(v)) for m, v in by_method.items()}
+        pro = proposed if proposed in med else next((m for m in _PROPOSED_ORDER if m in med), None)
+        impr = None
+        if pro is not None and len(med) > 1:
+            impr = {m: 100.0 * (med[pro] - v) / v for m, v in med.items() if m != pro and v > 0}
+        groups.append(
+            {
+                "group": key,
+                "median_rmse_m": med,
+                "runs": {m: len(v) for m, v in by_method.items()},
+                "proposed": pro,
+                "improvement_percent": impr,
+            }
+        )
+    return RmseTable(rows, groups)
