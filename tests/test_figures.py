@@ -1,0 +1,55 @@
+"""Figures: each draws what it says (axes, lines, bars) and renders to SVG."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from quadlog.identify import IdentifyOptions, identify
+from quadlog.report import figures
+from quadlog.sim import load_scenario, simulate
+
+
+def _logs():
+    sc = load_scenario("test3")
+    return {m: simulate(sc, m, seed=0, duration=6.0).log for m in sc.methods}
+
+
+def test_trajectory_topview_one_panel_per_method_desired_and_actual():
+    logs = _logs()
+    fig = figures.trajectory_topview(logs, "Test #3")
+    axes = fig.get_axes()
+    assert len(axes) == 3
+    assert [ln.get_label() for ln in axes[0].get_lines()] == ["desired", "actual"]
+    x, y = axes[0].get_lines()[1].get_data()
+    lg = logs["drag_utilization"]
+    np.testing.assert_array_equal(x, lg["p_true_y"])  # east to the right
+    np.testing.assert_array_equal(y, lg["p_true_x"])  # north up
+    svg = figures.to_svg(fig)
+    assert svg.lstrip().startswith("<?xml") and "<svg" in svg
+
+
+def test_bars_and_improvement_chart_values():
+    med = {"baseline": 0.05, "drag_utilization": 0.013}
+    fig = figures.rmse_bars(med, {"baseline": 0.0972, "drag_utilization": 0.0652})
+    bars = [p.get_height() for p in fig.get_axes()[0].patches]
+    assert bars == [0.05, 0.013, 0.0972, 0.0652]
+    fig = figures.improvement_chart(
+        {"Test #1": {"baseline": -73.0}, "Test #2": {"baseline": -61.0}}, "drag_utilization"
+    )
+    assert [p.get_height() for p in fig.get_axes()[0].patches] == [-73.0, -61.0]
+
+
+def test_wind_band_mean_and_spread():
+    t = np.linspace(0, 10, 50)
+    runs = np.stack([np.full(50, 3.0), np.full(50, 4.0)])
+    fig = figures.wind_band(t, runs, truth=3.6)
+    ax = fig.get_axes()[0]
+    np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), 3.5)
+    assert len(ax.collections) == 1  # the +-1 std band
+
+
+def test_error_over_time_and_identification_fit():
+    lg = simulate(load_scenario("excitation"), "drag_utilization", seed=0, duration=20.0).log
+    assert len(figures.error_over_time(lg).get_axes()[0].get_lines()) == 3
+    r = identify([lg], IdentifyOptions(axes="xy", holdout=0.0))
+    assert len(figures.identification_fit(r).get_axes()) == 4  # two axes x (series, histogram)
