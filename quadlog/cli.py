@@ -593,6 +593,47 @@ def rmse(
 
 
 @app.command()
+def report(
+    inputs: Annotated[list[Path], typer.Argument(help="Flight logs (any supported format).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="The HTML file to write.")],
+    title: Annotated[str, typer.Option("--title", help="Report title.")] = "quadlog report",
+    group_by: Annotated[
+        str, typer.Option("--group-by", help="scenario, vehicle or none.")
+    ] = "scenario",
+    topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
+) -> None:
+    """Write one self-contained HTML report (inline styles and SVG figures, works offline).
+
+    Example: quadlog report runs/*.parquet -o report.html
+    """
+
+    def body() -> None:
+        from quadlog.io.atomic import atomic_output, check_output_path
+        from quadlog.io.ingest import open_log
+        from quadlog.io.profiles import load_map
+        from quadlog.report.html import build_report
+
+        check_output_path(output)
+        tmap = load_map(topic_map) if topic_map is not None else None
+        logs = [open_log(p, tmap) for p in inputs]
+        html = build_report(
+            logs,
+            title,
+            group_by,
+            settings={
+                "inputs": [str(p) for p in inputs],
+                "group_by": group_by,
+                "map": str(topic_map) if topic_map else None,
+            },
+        )
+        with atomic_output(output) as tmp:
+            tmp.write_text(html, encoding="utf-8")
+        err_console.print(f"report written: {output}")
+
+    _run(body)
+
+
+@app.command()
 def demo(
     output: Annotated[
         Path, typer.Option("-o", "--output", help="Directory for the study's results.")

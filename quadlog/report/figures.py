@@ -96,7 +96,7 @@ def rmse_bars(
     """RMSE per method (simulated beside the paper's when given)."""
     methods = list(median)
     x = np.arange(len(methods))
-    fig, axes = _figure(1.2 + 0.9 * len(methods), 2.8)
+    fig, axes = _figure(2.4 + 0.9 * len(methods), 3.2)
     ax = axes[0][0]
     w = 0.38 if paper else 0.6
     ax.bar(x - (w / 2 if paper else 0), [median[m] for m in methods], w, label="simulated")
@@ -114,7 +114,7 @@ def improvement_chart(improvement: Mapping[str, Mapping[str, float]], proposed: 
     """Fig. 7: improvement (%) of ``proposed`` over each compared method, per test."""
     tests = list(improvement)
     methods = sorted({m for v in improvement.values() for m in v})
-    fig, axes = _figure(1.5 + 1.1 * len(tests), 2.8)
+    fig, axes = _figure(3.0 + 1.1 * len(tests), 3.2)
     ax = axes[0][0]
     w = 0.8 / max(len(methods), 1)
     for i, m in enumerate(methods):

@@ -1,0 +1,176 @@
+"""The self-contained HTML report: styles inline, figures as inline SVG, no network requests.
+
+Every string that comes from a log (sources, scenario and method names, metadata) goes through
+Jinja2's autoescaping; only the SVG the project renders itself is inserted as markup.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from quadlog._version import software_version
+from quadlog.model.flightlog import FlightLog
+from quadlog.report import figures
+from quadlog.report.rmse import rmse_table
+
+__all__ = ["build_report", "template_dir"]
+
+
+def template_dir() -> Path:
+    here = Path(__file__).resolve().parent.parent
+    for cand in (here.parent / "reports" / "templates", here / "_data" / "templates"):
+        if (cand / "report.html.j2").is_file():
+            return cand
+    msg = "report template report.html.j2 not found (package installed without its data?)"
+    raise FileNotFoundError(msg)
+
+
+def _sha256(path: str) -> tuple[str | None, int | None]:
+    p = Path(path)
+    if not p.is_file():
+        return None, None
+    h = hashlib.sha256()
+    with p.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest(), p.stat().st_size
+
+
+def _paper_rmse(scenario: str | None) -> dict[str, float]:
+    if not scenario:
+        return {}
+    try:
+        from quadlog.sim import load_scenario
+
+        paper = load_scenario(scenario).paper.get("rmse", {})
+    except Exception:
+        return {}
+    return dict(paper) if isinstance(paper, dict) else {}
+
+
+def build_report(
+    logs: Sequence[FlightLog],
+    title: str = "quadlog report",
+    group_by: str = "scenario",
+    settings: dict[str, Any] | None = None,
+) -> str:
+    """The report as one HTML string."""
+    from jinja2 import Environment, FileSystemLoader, select_autoescape
+
+    table = rmse_table(logs, group_by)
+    by_source = {lg.source: lg for lg in logs}
+    groups = []
+    warnings: list[str] = []
+    improvements: dict[str, dict[str, float]] = {}
+    proposed_all: str | None = None
+    for g in table.groups:
+        members = [
+            r
+            for r in table.rows
+            if (g["group"] == "all" or str(r[group_by] or "unknown") == g["group"])
+        ]
+        paper = _paper_rmse(g["group"]) if group_by == "scenario" else {}
+        rows = []
+        for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
+            imp = (g["improvement_percent"] or {}).get(m)
+            rows.append(
+                {
+                    "method": m,
+                    "rmse": v,
+                    "runs": g["runs"][m],
+                    "paper": f"{paper[m]:.4f}" if m in paper else "-",
+                    "improvement": "" if imp is None else f"{imp:+.1f} %",
+                    "cls": "" if imp is None else ("better" if imp < 0 else "worse"),
+                }
+            )
+        figs = []
+        # median run of each method for the trajectory figure (as the paper shows it)
+        chosen: dict[str, FlightLog] = {}
+        for m in g["median_rmse_m"]:
+            cands = sorted((r for r in members if r["method"] == m), key=lambda r: r["rmse_m"])
+            if cands:
+                lg = by_source.get(cands[len(cands) // 2]["log"])
+                if lg is not None and lg.has("p_d"):
+                    chosen[m] = lg
+        if chosen:
+            figs.append(
+                {
+                    "svg": figures.to_svg(figures.trajectory_topview(chosen)),
+                    "caption": "Top view, desired (dashed) and actual path; the median run of "
+                    "each method.",
+                }
+            )
+        figs.append(
+            {
+                "svg": figures.to_svg(figures.rmse_bars(g["median_rmse_m"], paper or None)),
+                "caption": "Median RMSE per method"
+                + (" beside the paper's Table II." if paper else "."),
+            }
+        )
+        if g["improvement_percent"]:
+            improvements[g["group"]] = g["improvement_percent"]
+            proposed_all = proposed_all or g["proposed"]
+        groups.append(
+            {
+                "group": g["group"],
+                "proposed": g["proposed"],
+                "paper": bool(paper),
+                "rows": rows,
+                "figures": figs,
+            }
+        )
+    if improvements and proposed_all:
+        groups.append(
+            {
+                "group": "improvement",
+                "proposed": proposed_all,
+                "paper": False,
+                "rows": [],
+                "figures": [
+                    {
+                        "svg": figures.to_svg(
+                            figures.improvement_chart(improvements, proposed_all)
+                        ),
+                        "caption": "Change of the proposed method's RMSE relative to "
+                        "each compared method (paper Fig. 7; negative is "
+                        "better).",
+                    }
+                ],
+            }
+        )
+    summary = []
+    for g in table.groups:
+        best = min(g["median_rmse_m"].items(), key=lambda kv: kv[1])
+        summary.append(
+            f"{group_by} {g['group']}: lowest median RMSE {best[1]:.4f} m with {best[0]} "
+            f"({sum(g['runs'].values())} runs)"
+        )
+    for lg in logs:
+        for w in lg.meta.extra.get("reader_warnings", []) or []:
+            warnings.append(f"{lg.source}: {w}")
+    inputs = []
+    for lg in logs:
+        digest, size = _sha256(lg.source)
+        inputs.append({"path": lg.source, "sha256": digest or "(not a file)", "size": size or ""})
+    env = Environment(
+        loader=FileSystemLoader(str(template_dir())), autoescape=select_autoescape(["html", "j2"])
+    )
+    tpl = env.get_template("report.html.j2")
+    return tpl.render(
+        title=title,
+        version=software_version(),
+        n_logs=len(logs),
+        generated=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        summary=summary,
+        warnings=warnings,
+        groups=groups,
+        group_by=group_by,
+        rows=table.rows,
+        inputs=inputs,
+        settings=json.dumps(settings or {}, indent=2, default=str),
+    )

@@ -1,0 +1,110 @@
+"""The HTML report: numbers agree with `quadlog rmse`, log strings are escaped, and it renders
+in a real headless browser with every figure, no console errors and no network requests."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from quadlog.cli import app
+from quadlog.io import write_parquet
+from quadlog.model.flightlog import FlightLog
+from quadlog.sim import load_scenario, simulate
+
+
+@pytest.fixture(scope="module")
+def logs_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("runs")
+    sc = load_scenario("test1")
+    for m in ("baseline", "drag_utilization", "compensation"):
+        for s in (0, 1):
+            write_parquet(simulate(sc, m, seed=s, duration=12.0).log, d / f"{m}_{s}.parquet")
+    return d
+
+
+def _report(logs_dir, out):
+    paths = sorted(str(p) for p in logs_dir.glob("*.parquet"))
+    res = CliRunner().invoke(app, ["report", *paths, "-o", str(out), "--title", "Test #1"])
+    assert res.exit_code == 0, res.output
+    return paths, out.read_text(encoding="utf-8")
+
+
+def test_numbers_agree_with_rmse_json(logs_dir, tmp_path):
+    paths, html = _report(logs_dir, tmp_path / "r.html")
+    res = CliRunner().invoke(app, ["rmse", *paths, "--json"])
+    d = json.loads(res.stdout)
+    for m, v in d["groups"][0]["median_rmse_m"].items():
+        assert f"<td>{m}</td><td>{v:.4f}</td>" in html
+    for row in d["logs"]:
+        assert f"{row['rmse_m']:.4f}" in html
+    assert "0.0972" in html  # the paper's Table II beside the simulated numbers
+    assert html.count("<svg") == 3  # top view, RMSE bars, improvement chart
+
+
+def test_log_supplied_script_is_escaped(tmp_path):
+    lg = simulate(load_scenario("test1"), "baseline", seed=0, duration=11.0).log
+    lg.meta.scenario = "<script>alert('x')</script>"
+    lg.meta.extra["reader_warnings"] = ["<img src=x onerror=alert(1)>"]
+    p = tmp_path / "evil.parquet"
+    write_parquet(FlightLog(lg.to_dict(), lg.meta, source=str(p)), p)
+    out = tmp_path / "r.html"
+    res = CliRunner().invoke(app, ["report", str(p), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    html = out.read_text()
+    assert "<script>alert" not in html and "&lt;script&gt;alert(&#39;x&#39;)&lt;/script&gt;" in html
+    assert "<img src=x" not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
+
+
+def test_report_is_self_contained(logs_dir, tmp_path):
+    _, html = _report(logs_dir, tmp_path / "r.html")
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
+    assert "@import" not in html and "url(http" not in html and "<script" not in html
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (.ci/run installs it)")
+def test_renders_in_headless_chromium(logs_dir, tmp_path):
+    out = tmp_path / "r.html"
+    _report(logs_dir, out)
+    png = tmp_path / "shot.png"
+    cmd = [
+        CHROMIUM,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={tmp_path / 'profile'}",
+        "--enable-logging=stderr",
+        "--v=0",
+        "--window-size=1200,2400",
+        f"--screenshot={png}",
+        out.as_uri(),
+    ]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    assert png.is_file(), res.stderr[-2000:]
+    console = [ln for ln in res.stderr.splitlines() if "CONSOLE" in ln]
+    assert not [ln for ln in console if "error" in ln.lower()], console
+    from matplotlib.image import imread
+
+    img = imread(png)
+    assert img.shape[0] > 1000 and float(np.std(img[..., :3])) > 0.02  # not blank
+    dom = subprocess.run(
+        [*cmd[:-2], "--dump-dom", out.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    ).stdout
+    assert dom.count("<svg") == 3  # every figure is in the rendered document
