@@ -633,68 +633,68 @@ def report(
     _run(body)
 
 
+def _run_pipeline_cli(pipeline: str, output: Path, as_json: bool) -> None:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from quadlog.pipeline import run_pipeline
+
+    tasks: dict[str, Any] = {}
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    ) as prog:
+
+        def tick(stage: str, i: int, n: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = prog.add_task(stage, total=n)
+            prog.update(tasks[stage], completed=i + 1, total=n)
+
+        summary = run_pipeline(pipeline, output, tick)
+    if as_json:
+        _emit_json(summary)
+        return
+    ran = ", ".join(summary["ran"]) or "nothing (all stages up to date)"
+    err_console.print(f"stages run: {ran}")
+    if summary["skipped"]:
+        err_console.print(f"unchanged, skipped: {', '.join(summary['skipped'])}")
+    err_console.print(f"report: [bold]{summary['report']}[/]")
+
+
+@app.command()
+def run(
+    pipeline: Annotated[str, typer.Argument(help="Pipeline TOML file, or a bundled name (paper).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Output directory.")],
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+) -> None:
+    """Run a study defined as data: identification, tests, wind runs, tables, figures, report.
+
+    Stages whose inputs did not change are skipped on a rerun.
+
+    Example: quadlog run pipelines/paper.toml -o study
+    """
+    _run(lambda: _run_pipeline_cli(pipeline, output, as_json))
+
+
 @app.command()
 def demo(
     output: Annotated[
         Path, typer.Option("-o", "--output", help="Directory for the study's results.")
     ] = Path("quadlog-demo"),
-    seeds: Annotated[
-        int, typer.Option("--seeds", help="Runs per method (the paper: 3, median kept).")
-    ] = 3,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
 ) -> None:
-    """Reproduce the paper's study in simulation: Tests #1-#4 with every method, Test #5 wind.
+    """Reproduce the paper's study in simulation (pipelines/paper.toml) and say where the report is.
 
     Example: quadlog demo -o quadlog-demo
     """
-
-    def body() -> None:
-        from rich.progress import Progress
-
-        from quadlog.io.atomic import atomic_output
-        from quadlog.sim.study import paper_tests, wind_estimate_study
-
-        if seeds < 1:
-            raise InvalidValueError("--seeds", f"must be at least 1, got {seeds}")
-        if output.exists() and not output.is_dir():
-            raise InvalidValueError(str(output), "exists and is not a directory")
-        try:
-            output.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise InvalidValueError(
-                str(output), f"cannot create directory: {err.strerror}"
-            ) from None
-        with Progress(console=err_console, transient=True) as prog:
-            task = prog.add_task("simulating", total=None)
-            results = paper_tests(
-                seeds=range(seeds), progress=lambda s: prog.update(task, description=s)
-            )
-            prog.update(task, description="test5 wind estimate (10 runs)")
-            wind = wind_estimate_study()
-        rows = [r.to_dict() for r in results]
-        doc = {"tests": rows, "test5": wind.to_dict(), "seeds": seeds}
-        target = output / "summary.json"
-        with atomic_output(target) as tmp:
-            tmp.write_text(json.dumps(doc, indent=2) + "\n")
-        if as_json:
-            _emit_json(doc)
-            return
-        t = Table("test", "method", "RMSE sim (m)", "RMSE paper (m)")
-        for r in results:
-            paper = f"{r.paper_rmse:.4f}" if r.paper_rmse is not None else "-"
-            t.add_row(r.scenario, r.method, f"{r.rmse:.4f}", paper)
-        err_console.print(t)
-        w = wind.to_dict()
-        err_console.print(
-            f"Test #5 WSO wind estimate: {w['estimate_mean_m_s'][0]:.2f} m/s along x "
-            f"(truth {w['truth_mean_m_s'][0]:.2f}), std over {w['runs']} runs "
-            f"{w['estimate_std_m_s'][0]:.2f} m/s; paper: std < 0.3 m/s, error about 40 %."
-        )
-        err_console.print(f"Results written to {target}")
-
-    _run(body)
+    _run(lambda: _run_pipeline_cli("paper", output, as_json))
 
 
 def main() -> None:

@@ -58,8 +58,9 @@ def build_report(
     title: str = "quadlog report",
     group_by: str = "scenario",
     settings: dict[str, Any] | None = None,
+    extra_sections: Sequence[dict[str, str]] = (),
 ) -> str:
-    """The report as one HTML string."""
+    """The report as one HTML string; ``extra_sections`` add figures (heading, svg, caption)."""
     from jinja2 import Environment, FileSystemLoader, select_autoescape
 
     table = rmse_table(logs, group_by)
@@ -141,6 +142,17 @@ def build_report(
                         "better).",
                     }
                 ],
+            }
+        )
+    for sec in extra_sections:
+        groups.append(
+            {
+                "group": sec["heading"],
+                "heading": sec["heading"],
+                "proposed": None,
+                "paper": False,
+                "rows": [],
+                "figures": [{"svg": sec["svg"], "caption": sec["caption"]}],
             }
         )
     summary = []

@@ -142,8 +142,12 @@ def simulate(
     method: str,
     seed: int = 0,
     duration: float | None = None,
+    controller_d: NDArray[np.float64] | None = None,
 ) -> SimRun:
     """Fly ``method`` through scenario ``sc`` with noise seed ``seed``.
+
+    ``controller_d`` is the D the controllers and observers use (e.g. identified beforehand, as
+    the paper did); by default the vehicle's true D. The physics always uses the true D.
 
     Raises :class:`UnknownMethodError` for a method id that is not one of the seven.
     """
@@ -157,6 +161,12 @@ def simulate(
     dur = sc.duration if duration is None else float(duration)
     veh = sc.vehicle
     prm = sc.law_params(method)
+    if controller_d is not None:
+        cd = np.asarray(controller_d, dtype=np.float64)
+        if cd.shape != (3,) or not np.all(np.isfinite(cd)) or np.any(cd < 0):
+            raise ScenarioError("controller D", f"must be 3 finite numbers >= 0, got {cd.tolist()}")
+        prm = prm.copy()
+        prm[7:10] = cd
     k_r, k_w = veh.gains.attitude_si(veh.inertia)
     alloc = veh.allocation()
     dt = 1.0 / sc.physics_rate
@@ -233,6 +243,7 @@ def simulate(
             "logged_state": "onboard estimate (mocap position, filtered velocity, noisy attitude); "
             "ground truth in p_true_*, v_true_*, q_true_*",
             "diverged": diverged,
+            "controller_d": None if controller_d is None else [float(x) for x in controller_d],
         },
     )
     log = FlightLog(cols, meta, source=f"sim:{sc.id}:{method}:{seed}")

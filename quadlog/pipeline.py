@@ -1,0 +1,337 @@
+"""``quadlog run PIPELINE.toml -o DIR``: a study as data, with stages that are skipped when
+their inputs did not change.
+
+Stages: ``identify`` (D per vehicle from an excitation flight), ``tests`` (every method of each
+scenario, its runs, the identified D in the controllers), ``wind`` (the WSO's estimate over
+repeated hover runs), ``outputs`` (tables CSV/JSON, figures SVG/PNG, ``report.html``). Each
+stage's key is a hash of its configuration, the software version and the keys of the stages
+it depends on; ``DIR/.quadlog-state.json`` records the keys of finished stages. Every file is
+written atomically, so a failure leaves the outputs of finished stages intact, and the error
+names the stage, the input and the reason.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadlog._version import software_version
+from quadlog.errors import QuadlogError
+
+__all__ = ["PipelineError", "find_pipeline", "run_pipeline"]
+
+
+class PipelineError(QuadlogError, ValueError):
+    def __init__(self, stage: str, what: str, reason: str) -> None:
+        self.stage = stage
+        self.what = what
+        self.reason = reason
+        super().__init__(stage, what, reason)
+
+    def __str__(self) -> str:
+        return f"stage {self.stage}: {self.what}: {self.reason}"
+
+
+def find_pipeline(name: str) -> Path:
+    p = Path(name)
+    if p.is_file():
+        return p
+    here = Path(__file__).resolve().parent
+    for d in (here.parent / "pipelines", here / "_data" / "pipelines"):
+        if (d / f"{name}.toml").is_file():
+            return d / f"{name}.toml"
+    raise PipelineError("load", name, "pipeline file does not exist")
+
+
+def _key(*parts: Any) -> str:
+    h = hashlib.sha256()
+    h.update(json.dumps([software_version(), *parts], sort_keys=True, default=str).encode())
+    return h.hexdigest()[:16]
+
+
+def _write_text(path: Path, text: str) -> None:
+    from quadlog.io.atomic import atomic_output
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    _write_text(path, json.dumps(obj, indent=2, default=_np) + "\n")
+
+
+def _np(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.floating | np.integer):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+
+@dataclasses.dataclass
+class _State:
+    path: Path
+    keys: dict[str, str]
+
+    @classmethod
+    def load(cls, out: Path) -> _State:
+        p = out / ".quadlog-state.json"
+        try:
+            keys = json.loads(p.read_text())["stages"]
+        except (OSError, ValueError, KeyError, TypeError):
+            keys = {}
+        return cls(p, dict(keys))
+
+    def done(self, stage: str, key: str) -> bool:
+        return self.keys.get(stage) == key
+
+    def mark(self, stage: str, key: str) -> None:
+        self.keys[stage] = key
+        _write_json(self.path, {"stages": self.keys})
+
+
+def run_pipeline(
+    pipeline: str | Path,
+    out: Path,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Run a pipeline into ``out``; returns a summary (what ran, what was skipped, where)."""
+    from quadlog.identify import IdentifyOptions, identify
+    from quadlog.io import read_log, write_parquet
+    from quadlog.report import figures
+    from quadlog.report.html import build_report
+    from quadlog.report.rmse import rmse_table
+    from quadlog.sim import load_scenario, load_vehicle, simulate
+
+    path = find_pipeline(str(pipeline))
+    try:
+        cfg = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as err:
+        raise PipelineError("load", str(path), f"not valid TOML: {err}") from None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise PipelineError(
+            "load", str(out), f"cannot create the output directory: {err.strerror}"
+        ) from None
+    state = _State.load(out)
+    summary: dict[str, Any] = {"pipeline": str(path), "output": str(out), "ran": [], "skipped": []}
+    tick = progress or (lambda _s, _i, _n: None)
+
+    def stage_error(stage: str, what: str) -> Callable[[Exception], PipelineError]:
+        def wrap(err: Exception) -> PipelineError:
+            return PipelineError(stage, what, str(err))
+
+        return wrap
+
+    # 1. identify ---------------------------------------------------------------------------
+    ident_cfg = cfg.get("identify", [])
+    ident: dict[str, list[float]] = {}
+    k_ident = _key("identify", ident_cfg)
+    ident_file = out / "tables" / "identify.json"
+    if state.done("identify", k_ident) and ident_file.is_file():
+        ident = {k: v["d"] for k, v in json.loads(ident_file.read_text()).items()}
+        summary["skipped"].append("identify")
+    else:
+        results = {}
+        for i, item in enumerate(ident_cfg):
+            what = f"identify[{i}] ({item.get('vehicle')}, {item.get('scenario')})"
+            tick("identify", i, len(ident_cfg))
+            try:
+                sc = load_scenario(str(item["scenario"]))
+                veh = load_vehicle(str(item["vehicle"]))
+                sc = dataclasses.replace(sc, vehicle=veh)
+                lg = simulate(sc, sc.proposed, seed=int(item.get("seed", 0))).log
+                r = identify([lg], IdentifyOptions(axes=str(item.get("axes", "xy"))))
+            except (QuadlogError, KeyError) as err:
+                raise stage_error("identify", what)(err) from None
+            d = [x if x is not None else 0.0 for x in r.d]
+            results[veh.name] = {
+                "d": d,
+                "d_ci95": r.to_dict()["d_ci95"],
+                "true_d": veh.drag_d.tolist(),
+                "scenario": sc.id,
+                "warnings": r.warnings,
+            }
+            ident[veh.name] = d
+        _write_json(ident_file, results)
+        state.mark("identify", k_ident)
+        summary["ran"].append("identify")
+
+    # 2. tests ------------------------------------------------------------------------------
+    tests_cfg = cfg.get("tests", [])
+    k_tests = _key("tests", tests_cfg, k_ident)
+    logdir = out / "logs"
+    plan: list[tuple[str, str, int]] = []
+    scenarios = {}
+    for i, item in enumerate(tests_cfg):
+        try:
+            sc = load_scenario(str(item["scenario"]))
+        except (QuadlogError, KeyError) as err:
+            raise stage_error("tests", f"tests[{i}]")(err) from None
+        scenarios[sc.id] = sc
+        seeds = item.get("seeds", list(range(sc.runs)))
+        for m in item.get("methods", list(sc.methods)):
+            for s in seeds:
+                plan.append((sc.id, str(m), int(s)))
+    log_paths = [logdir / sc_id / f"{m}_s{s}.parquet" for sc_id, m, s in plan]
+    if state.done("tests", k_tests) and all(p.is_file() for p in log_paths):
+        summary["skipped"].append("tests")
+    else:
+        for j, ((sc_id, m, s), lp) in enumerate(zip(plan, log_paths, strict=True)):
+            tick("tests", j, len(plan))
+            sc = scenarios[sc_id]
+            try:
+                run = simulate(
+                    sc,
+                    m,
+                    seed=s,
+                    controller_d=np.array(ident[sc.vehicle.name])
+                    if sc.vehicle.name in ident
+                    else None,
+                )
+                lp.parent.mkdir(parents=True, exist_ok=True)
+                write_parquet(run.log, lp)
+            except QuadlogError as err:
+                raise stage_error("tests", f"{sc_id} {m} seed {s}")(err) from None
+        state.mark("tests", k_tests)
+        summary["ran"].append("tests")
+
+    # 3. wind -------------------------------------------------------------------------------
+    wind_cfg = cfg.get("wind")
+    k_wind = _key("wind", wind_cfg, k_ident)
+    wind_file = out / "tables" / "test5.json"
+    wind: dict[str, Any] | None = None
+    if wind_cfg:
+        if state.done("wind", k_wind) and wind_file.is_file():
+            wind = json.loads(wind_file.read_text())
+            summary["skipped"].append("wind")
+        else:
+            try:
+                sc5 = load_scenario(str(wind_cfg["scenario"]))
+            except (QuadlogError, KeyError) as err:
+                raise stage_error("wind", str(wind_cfg.get("scenario")))(err) from None
+            n_runs = int(wind_cfg.get("runs", sc5.runs))
+            d5 = ident.get(sc5.vehicle.name)
+            series, finals, truths = [], [], []
+            t5 = None
+            for s in range(n_runs):
+                tick("wind", s, n_runs)
+                run = simulate(
+                    sc5, "wso", seed=s, controller_d=None if d5 is None else np.array(d5)
+                )
+                lg = run.log
+                t5 = lg.t[::10]
+                series.append(lg["v_w_hat_x"][::10])
+                summ = run.summary()
+                finals.append(summ["v_w_hat_mean_last5s"])
+                truths.append(summ["wind_true_mean_last5s"])
+            est = np.asarray(finals)
+            tru = np.asarray(truths)
+            rel = np.linalg.norm(est[:, :2] - tru[:, :2], axis=1) / np.linalg.norm(
+                tru[:, :2], axis=1
+            )
+            wind = {
+                "scenario": sc5.id,
+                "runs": n_runs,
+                "estimates": est.tolist(),
+                "truth": tru.tolist(),
+                "estimate_mean_m_s": est.mean(axis=0).tolist(),
+                "estimate_std_m_s": est.std(axis=0, ddof=1).tolist() if n_runs > 1 else None,
+                "truth_mean_m_s": tru.mean(axis=0).tolist(),
+                "horizontal_relative_error_mean": float(rel.mean()),
+                "t": [] if t5 is None else t5.tolist(),
+                "v_w_hat_x_runs": [x.tolist() for x in series],
+                "controller_d": d5,
+            }
+            _write_json(wind_file, wind)
+            state.mark("wind", k_wind)
+            summary["ran"].append("wind")
+
+    # 4. outputs ----------------------------------------------------------------------------
+    k_out = _key("outputs", k_tests, k_wind, cfg.get("title"))
+    report = out / "report.html"
+    if state.done("outputs", k_out) and report.is_file():
+        summary["skipped"].append("outputs")
+    else:
+        tick("outputs", 0, 1)
+        logs = [read_log(p) for p in log_paths]
+        table = rmse_table(logs)
+        tdict = table.to_dict()
+        _write_json(out / "tables" / "rmse.json", tdict)
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(tdict["logs"][0]) if tdict["logs"] else ["log"])
+        w.writeheader()
+        for row in tdict["logs"]:
+            w.writerow(row)
+        _write_text(out / "tables" / "rmse.csv", buf.getvalue())
+        figdir = out / "figures"
+        figdir.mkdir(parents=True, exist_ok=True)
+        for g in table.groups:
+            scg = scenarios.get(g["group"])
+            paper = (
+                scg.paper.get("rmse")
+                if scg is not None and isinstance(scg.paper.get("rmse"), dict)
+                else None
+            )
+            _save(
+                figures.rmse_bars(
+                    g["median_rmse_m"], paper, title=scg.title if scg else g["group"]
+                ),
+                figdir / f"rmse_{g['group']}",
+            )
+        imp = {
+            g["group"]: g["improvement_percent"] for g in table.groups if g["improvement_percent"]
+        }
+        if imp:
+            pro = next(g["proposed"] for g in table.groups if g["improvement_percent"])
+            _save(figures.improvement_chart(imp, pro), figdir / "improvement")
+        extra = []
+        if wind is not None and wind.get("v_w_hat_x_runs"):
+            fig = figures.wind_band(
+                np.asarray(wind["t"]),
+                np.asarray(wind["v_w_hat_x_runs"]),
+                truth=float(np.asarray(wind["truth"])[:, 0].mean()),
+            )
+            _save(fig, figdir / "wind_estimate")
+            extra.append(
+                {
+                    "heading": "Test #5: wind estimate over repeated runs (paper Fig. 6b)",
+                    "svg": figures.to_svg(fig),
+                    "caption": f"WSO estimate (x) over {wind['runs']} hover runs: mean and "
+                    f"+-1 std; final spread {wind['estimate_std_m_s'][0]:.2f} m/s, "
+                    f"error {100 * wind['horizontal_relative_error_mean']:.0f} %. "
+                    "Paper: spread below 0.3 m/s, error about 40 %.",
+                }
+            )
+        html = build_report(
+            logs,
+            cfg.get("title", "quadlog study"),
+            settings={"pipeline": str(path), "identified_d": ident, "test5": wind},
+            extra_sections=extra,
+        )
+        _write_text(report, html)
+        state.mark("outputs", k_out)
+        summary["ran"].append("outputs")
+    summary["report"] = str(report)
+    summary["identified_d"] = ident
+    return summary
+
+
+def _save(fig: Any, stem: Path) -> None:
+    from quadlog.io.atomic import atomic_output
+    from quadlog.report.figures import to_svg
+
+    _write_text(stem.with_suffix(".svg"), to_svg(fig))
+    with atomic_output(stem.with_suffix(".png")) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
