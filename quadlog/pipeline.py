@@ -125,7 +125,22 @@ def run_pipeline(
             "load", str(out), f"cannot create the output directory: {err.strerror}"
         ) from None
     state = _State.load(out)
-    summary: dict[str, Any] = {"pipeline": str(path), "output": str(out), "ran": [], "skipped": []}
+    summary: dict[str, Any] = {
+        "pipeline": str(path),
+        "output": str(out),
+        "ran": [],
+        "skipped": [],
+        "seconds": {},
+    }
+    import time
+
+    clock = [time.perf_counter()]
+
+    def lap(stage: str) -> None:
+        now = time.perf_counter()
+        summary["seconds"][stage] = now - clock[0]
+        clock[0] = now
+
     tick = progress or (lambda _s, _i, _n: None)
 
     def stage_error(stage: str, what: str) -> Callable[[Exception], PipelineError]:
@@ -168,6 +183,8 @@ def run_pipeline(
         state.mark("identify", k_ident)
         summary["ran"].append("identify")
 
+    lap("identify")
+
     # 2. tests ------------------------------------------------------------------------------
     tests_cfg = cfg.get("tests", [])
     k_tests = _key("tests", tests_cfg, k_ident)
@@ -206,6 +223,8 @@ def run_pipeline(
                 raise stage_error("tests", f"{sc_id} {m} seed {s}")(err) from None
         state.mark("tests", k_tests)
         summary["ran"].append("tests")
+
+    lap("tests")
 
     # 3. wind -------------------------------------------------------------------------------
     wind_cfg = cfg.get("wind")
@@ -257,6 +276,8 @@ def run_pipeline(
             _write_json(wind_file, wind)
             state.mark("wind", k_wind)
             summary["ran"].append("wind")
+
+    lap("wind")
 
     # 4. outputs ----------------------------------------------------------------------------
     k_out = _key("outputs", k_tests, k_wind, cfg.get("title"))
@@ -323,6 +344,7 @@ def run_pipeline(
         _write_text(report, html)
         state.mark("outputs", k_out)
         summary["ran"].append("outputs")
+    lap("outputs")
     summary["report"] = str(report)
     summary["identified_d"] = ident
     return summary
