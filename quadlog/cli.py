@@ -633,6 +633,50 @@ def report(
     _run(body)
 
 
+@app.command()
+def view(
+    logs: Annotated[list[Path], typer.Argument(help="Flight logs (any supported format).")],
+    save: Annotated[
+        Path | None, typer.Option("--save", help="Write a .rrd file instead of opening the viewer.")
+    ] = None,
+    topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
+) -> None:
+    """Inspect flights in rerun: 3-D paths, vehicle pose and axes, drag and wind arrows, error
+    and estimator time series, several logs side by side on one timeline.
+
+    Example: quadlog view wso.parquet du_do.parquet --save flights.rrd
+    """
+
+    def body() -> None:
+        from quadlog.io.atomic import atomic_output, check_output_path
+        from quadlog.io.ingest import open_log
+        from quadlog.io.profiles import load_map
+        from quadlog.report.view import record_flights
+
+        if save is not None:
+            check_output_path(save)
+            if save.suffix != ".rrd":
+                raise InvalidValueError("--save", f"expected a .rrd file, got {save.name!r}")
+        tmap = load_map(topic_map) if topic_map is not None else None
+        flights = {}
+        for p in logs:
+            lg = open_log(p, tmap)
+            name = lg.meta.method or p.stem
+            while name in flights:
+                name += "_"
+            flights[name] = lg
+        if save is None:
+            record_flights(flights, spawn=True)
+            return
+        with atomic_output(save) as tmp:
+            rec = record_flights(flights, save=tmp)
+            rec.flush()
+            rec.disconnect()  # closes the file sink before the rename
+        err_console.print(f"recording written: {save}")
+
+    _run(body)
+
+
 def _run_pipeline_cli(pipeline: str, output: Path, as_json: bool) -> None:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 

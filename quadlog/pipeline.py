@@ -342,6 +342,7 @@ def run_pipeline(
             extra_sections=extra,
         )
         _write_text(report, html)
+        _write_rrd(out / "study.rrd", logs)
         state.mark("outputs", k_out)
         summary["ran"].append("outputs")
     lap("outputs")
@@ -357,3 +358,18 @@ def _save(fig: Any, stem: Path) -> None:
     _write_text(stem.with_suffix(".svg"), to_svg(fig))
     with atomic_output(stem.with_suffix(".png")) as tmp:
         fig.savefig(tmp, format="png", dpi=120)
+
+
+def _write_rrd(path: Path, logs: list[Any]) -> None:
+    """One rerun recording: the first run of every method of every scenario, side by side."""
+    from quadlog.io.atomic import atomic_output
+    from quadlog.report.view import record_flights
+
+    chosen: dict[str, Any] = {}
+    for lg in logs:
+        key = f"{lg.meta.scenario}_{lg.meta.method}"
+        chosen.setdefault(key, lg)
+    with atomic_output(path) as tmp:
+        rec = record_flights(chosen, save=tmp)
+        rec.flush()
+        rec.disconnect()  # closes the file sink before the rename

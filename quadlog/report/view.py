@@ -1,0 +1,134 @@
+"""rerun recordings of flights: 3-D paths, the vehicle with its body axes, drag and wind arrows,
+error and estimator time series, several methods side by side on one timeline, a blueprint.
+
+Entity layout (one subtree per log, named by its method or file):
+``world/<name>/desired`` and ``world/<name>/actual`` (line strips), ``world/<name>/vehicle``
+(transform with body axes), ``world/<name>/vehicle/drag`` and ``.../wind`` (arrows, world
+frame), ``plots/error/<name>/{x,y,z}``, ``plots/d_hat/<name>/{1,2,3}``,
+``plots/wind/<name>/{x,y,z}`` and ``plots/wind/<name>/true_{x,y,z}``. Timeline ``time``
+(seconds of flight). Positions are NED as everywhere in quadlog (the 3-D view's up is -z).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadlog.model.flightlog import FlightLog
+
+__all__ = ["record_flights"]
+
+_MAX_POSES = 2000  # vehicle poses and arrows per flight (the series keep every sample)
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "_-" else "_" for c in name) or "log"
+
+
+def record_flights(
+    flights: Mapping[str, FlightLog], save: str | Path | None = None, spawn: bool = False
+) -> Any:
+    """Log ``flights`` (name -> FlightLog) to a rerun recording; save to ``save`` (.rrd) or
+    spawn the viewer. Returns the RecordingStream."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    rec = rr.RecordingStream("quadlog")
+    if save is not None:
+        rec.save(str(save))
+    elif spawn:
+        rec.spawn()
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
+    names = []
+    for raw_name, lg in flights.items():
+        name = _safe(raw_name)
+        names.append(name)
+        t = lg.t
+        p = lg.vec("p_true") if "p_true_x" in lg else lg.p
+        q = lg.vec("q_true", ("w", "x", "y", "z")) if "q_true_w" in lg else lg.q
+        if lg.has("p_d"):
+            rec.log(
+                f"world/{name}/desired",
+                rr.LineStrips3D([lg.vec("p_d")], colors=[[120, 120, 120]]),
+                static=True,
+            )
+        rec.log(f"world/{name}/actual", rr.LineStrips3D([p]), static=True)
+        step = max(1, t.shape[0] // _MAX_POSES)
+        idx = np.arange(0, t.shape[0], step)
+        times = rr.TimeColumn("time", duration=t[idx])
+        rec.send_columns(
+            f"world/{name}/vehicle",
+            indexes=[times],
+            columns=rr.Transform3D.columns(
+                translation=p[idx],
+                quaternion=q[idx][:, [1, 2, 3, 0]],  # rerun: x, y, z, w
+            ),
+        )
+        rec.log(f"world/{name}/vehicle", rr.TransformAxes3D(0.3), static=True)
+        if lg.has("wind"):
+            w = lg.vec("wind")[idx]
+            rec.send_columns(
+                f"world/{name}/wind",
+                indexes=[times],
+                columns=rr.Arrows3D.columns(origins=p[idx], vectors=0.2 * w),
+            )
+        if lg.meta.true_d is not None and lg.meta.mass:
+            from quadlog.core.rotations import quat_to_rot
+
+            r = quat_to_rot(q[idx])
+            v = lg.vec("v_true")[idx] if "v_true_x" in lg else lg.v[idx]
+            va = v - (lg.vec("wind")[idx] if lg.has("wind") else 0.0)
+            drag = -np.einsum("nij,j,nkj,nk->ni", r, np.asarray(lg.meta.true_d), r, va)
+            rec.send_columns(
+                f"world/{name}/drag",
+                indexes=[times],
+                columns=rr.Arrows3D.columns(origins=p[idx], vectors=drag),
+            )
+        full = [rr.TimeColumn("time", duration=t)]
+        if lg.has("p_d"):
+            e = lg.vec("p_d") - p
+            for j, c in enumerate("xyz"):
+                rec.send_columns(
+                    f"plots/error/{name}/{c}",
+                    indexes=full,
+                    columns=rr.Scalars.columns(scalars=e[:, j]),
+                )
+        if "d_hat_1" in lg:
+            for i in (1, 2, 3):
+                rec.send_columns(
+                    f"plots/d_hat/{name}/{i}",
+                    indexes=full,
+                    columns=rr.Scalars.columns(scalars=lg[f"d_hat_{i}"]),
+                )
+        if "v_w_hat_x" in lg:
+            for c in "xyz":
+                rec.send_columns(
+                    f"plots/wind/{name}/{c}",
+                    indexes=full,
+                    columns=rr.Scalars.columns(scalars=lg[f"v_w_hat_{c}"]),
+                )
+        if lg.has("wind"):
+            for c in "xyz":
+                rec.send_columns(
+                    f"plots/wind/{name}/true_{c}",
+                    indexes=full,
+                    columns=rr.Scalars.columns(scalars=lg[f"wind_{c}"]),
+                )
+    blueprint = rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(name="flights", origin="world"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="position error (m)", origin="plots/error"),
+                rrb.TimeSeriesView(name="wind estimate and truth (m/s)", origin="plots/wind"),
+                rrb.TimeSeriesView(name="d_hat (1/s)", origin="plots/d_hat"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+    rec.send_blueprint(blueprint)
+    rec.flush()
+    return rec

@@ -1,0 +1,70 @@
+"""`quadlog view --save`: the .rrd is read back with rerun's own tools and holds the expected
+entities and timelines."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from quadlog.cli import app
+from quadlog.io import write_parquet
+from quadlog.sim import load_scenario, simulate
+
+RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+
+
+def _print(rrd: Path) -> str:
+    res = subprocess.run(
+        [RERUN, "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    return res.stdout
+
+
+def test_saved_recording_has_entities_and_timeline(tmp_path):
+    sc = load_scenario("test3")
+    paths = []
+    for m in ("du_do", "wso"):
+        p = tmp_path / f"{m}.parquet"
+        write_parquet(simulate(sc, m, seed=0, duration=4.0).log, p)
+        paths.append(str(p))
+    rrd = tmp_path / "flights.rrd"
+    res = CliRunner().invoke(app, ["view", *paths, "--save", str(rrd)])
+    assert res.exit_code == 0, res.output
+    ver = subprocess.run(
+        [RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert ver.returncode == 0, ver.stderr[-2000:]
+    out = _print(rrd)
+    for m in ("du_do", "wso"):
+        for ent in ("actual", "desired", "vehicle", "wind", "drag"):
+            assert f"world/{m}/{ent}" in out
+        for c in "xyz":
+            assert f"plots/error/{m}/{c}" in out
+            assert f"plots/wind/{m}/true_{c}" in out
+    assert "plots/wind/wso/x" in out and "plots/wind/du_do/x" not in out  # WSO only
+    assert '"time"' in out or "time" in out
+    assert not list(tmp_path.glob(".flights*"))  # no temporary file left
+
+
+def test_view_refuses_a_non_rrd_target(tmp_path):
+    p = tmp_path / "h.parquet"
+    write_parquet(simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log, p)
+    res = CliRunner().invoke(app, ["view", str(p), "--save", str(tmp_path / "x.mp4")])
+    assert res.exit_code == 2 and "expected a .rrd file" in res.stderr
+
+
+@pytest.mark.parametrize("_", [0])
+def test_pipeline_writes_a_recording(_, tmp_path):
+    from quadlog.pipeline import run_pipeline
+
+    pl = tmp_path / "p.toml"
+    pl.write_text('[[tests]]\nscenario = "test3"\nmethods = ["wso"]\nseeds = [0]\n')
+    run_pipeline(pl, tmp_path / "s")
+    out = _print(tmp_path / "s" / "study.rrd")
+    assert "world/test3_wso/vehicle" in out
