@@ -317,7 +317,42 @@ def run_pipeline(
         if imp:
             pro = next(g["proposed"] for g in table.groups if g["improvement_percent"])
             _save(figures.improvement_chart(imp, pro), figdir / "improvement")
-        extra = []
+        extra: list[dict[str, Any]] = []
+        if ident_file.is_file():
+            idr = json.loads(ident_file.read_text())
+            rows = []
+            notes = []
+            for veh, r in idr.items():
+                for i in (0, 1, 2):
+                    ci = r["d_ci95"][i]
+                    rows.append(
+                        [
+                            veh,
+                            f"d{i + 1}",
+                            f"{r['d'][i]:.4f}",
+                            "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
+                            f"{r['true_d'][i]:.4f}",
+                        ]
+                    )
+                notes += [f"{veh}: {w}" for w in r.get("warnings", [])]
+            extra.append(
+                {
+                    "heading": "Drag identified from the excitation flights (used by the "
+                    "controllers)",
+                    "table": {
+                        "header": [
+                            "vehicle",
+                            "coefficient",
+                            "identified (1/s)",
+                            "95 % interval",
+                            "true (1/s)",
+                        ],
+                        "rows": rows,
+                    },
+                    "notes": notes,
+                    "caption": "",
+                }
+            )
         if wind is not None and wind.get("v_w_hat_x_runs"):
             fig = figures.wind_band(
                 np.asarray(wind["t"]),

@@ -81,3 +81,13 @@ def test_failing_input_names_the_stage_and_keeps_finished_outputs(tmp_path):
     assert (out / "tables" / "identify.json").is_file()  # the finished stage's output stays
     res = CliRunner().invoke(app, ["run", str(p), "-o", str(out)])
     assert res.exit_code == 2 and "stage tests" in res.stderr
+
+
+def test_report_shows_the_identification_with_intervals(mini, tmp_path):
+    out = tmp_path / "study"
+    run_pipeline(mini, out)
+    html = (out / "report.html").read_text()
+    ident = json.loads((out / "tables" / "identify.json").read_text())["5inch"]
+    assert "Drag identified from the excitation flights" in html
+    lo, hi = ident["d_ci95"][0]
+    assert f"{ident['d'][0]:.4f}" in html and f"{lo:.4f} .. {hi:.4f}" in html

@@ -58,7 +58,7 @@ def build_report(
     title: str = "quadlog report",
     group_by: str = "scenario",
     settings: dict[str, Any] | None = None,
-    extra_sections: Sequence[dict[str, str]] = (),
+    extra_sections: Sequence[dict[str, Any]] = (),
 ) -> str:
     """The report as one HTML string; ``extra_sections`` add figures (heading, svg, caption)."""
     from jinja2 import Environment, FileSystemLoader, select_autoescape
@@ -152,7 +152,11 @@ def build_report(
                 "proposed": None,
                 "paper": False,
                 "rows": [],
-                "figures": [{"svg": sec["svg"], "caption": sec["caption"]}],
+                "table": sec.get("table"),
+                "notes": sec.get("notes", []),
+                "figures": [{"svg": sec["svg"], "caption": sec["caption"]}]
+                if sec.get("svg")
+                else [],
             }
         )
     summary = []
