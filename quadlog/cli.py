@@ -677,6 +677,83 @@ def view(
     _run(body)
 
 
+batch_app = typer.Typer(
+    help="Batches of logs on Dask (in process, local workers or a cluster).", no_args_is_help=True
+)
+app.add_typer(batch_app, name="batch")
+
+
+@batch_app.command("identify")
+def batch_identify(
+    logs: Annotated[list[str], typer.Argument(help="Logs or glob patterns (quoted).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="fleet.parquet to write.")],
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Start a local Dask cluster of N processes.")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="Use an existing scheduler, tcp://HOST:PORT.")
+    ] = None,
+    wind: Annotated[bool, typer.Option("--wind", help="Estimate a constant wind per log.")] = False,
+    mass: Annotated[float | None, typer.Option("--mass", help="Vehicle mass, kg.")] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+) -> None:
+    """Identify D for every log: one row per log (errors as rows) and a drift check per vehicle.
+
+    Example: quadlog batch identify "flights/*.ulg" -o fleet.parquet --workers 2
+    """
+
+    def body() -> None:
+        import glob
+
+        from quadlog.batch import drift_check, executor, run_batch_identify, write_fleet
+        from quadlog.io.atomic import check_output_path
+
+        check_output_path(output)
+        paths: list[str] = []
+        for pat in logs:
+            hits = sorted(glob.glob(pat)) if any(ch in pat for ch in "*?[") else [pat]
+            if not hits:
+                raise InvalidValueError(pat, "the pattern matches no file")
+            paths += hits
+        if workers is not None and workers < 1:
+            raise InvalidValueError("--workers", f"must be at least 1, got {workers}")
+        client = executor(workers, scheduler)
+        try:
+            rows = run_batch_identify(paths, {"axes": "xy", "wind": wind}, mass, client)
+        finally:
+            if client is not None:
+                client.close()
+        write_fleet(rows, output)
+        drift = drift_check(rows)
+        doc = {
+            "output": str(output),
+            "logs": len(rows),
+            "errors": sum(r["error"] is not None for r in rows),
+            "rows": rows,
+            "drift": drift,
+        }
+        if as_json:
+            _emit_json(doc)
+            return
+        t = Table("log", "vehicle", "d1", "d2", "error or warnings", title=str(output))
+        for r in rows:
+            t.add_row(
+                Path(r["log"]).name,
+                str(r["vehicle"] or "-"),
+                "-" if r.get("d1") is None else f"{r['d1']:.3f}",
+                "-" if r.get("d2") is None else f"{r['d2']:.3f}",
+                r["error"] or r.get("warnings") or "",
+            )
+        err_console.print(t)
+        for d_ in drift:
+            if d_["drift"]:
+                err_console.print(f"[yellow]drift:[/] {d_['vehicle']} {d_['log']}: {d_['detail']}")
+
+    _run(body)
+
+
 def _run_pipeline_cli(pipeline: str, output: Path, as_json: bool) -> None:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 

@@ -1,0 +1,148 @@
+"""Fleet-scale batches on Dask: one task per log, errors as rows, drift per vehicle.
+
+``executor(workers, scheduler)`` gives a ``dask.distributed.Client``: an existing scheduler
+(``tcp://HOST:PORT``), a local cluster of ``workers`` processes, or ``None`` to run in this
+process. Tasks are pure functions of their inputs (a path and options), so a task whose worker
+dies is simply run again elsewhere by the scheduler, and results do not depend on where they
+ran.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadlog.errors import QuadlogError
+
+__all__ = [
+    "BatchError",
+    "drift_check",
+    "executor",
+    "identify_one",
+    "run_batch_identify",
+    "write_fleet",
+]
+
+
+class BatchError(QuadlogError, ValueError):
+    def __init__(self, what: str, reason: str) -> None:
+        self.what = what
+        self.reason = reason
+        super().__init__(what, reason)
+
+    def __str__(self) -> str:
+        return f"{self.what}: {self.reason}"
+
+
+def identify_one(path: str, options: dict[str, Any], mass: float | None) -> dict[str, Any]:
+    """One row: D with intervals, wind, fit quality and warnings, or the error of this log."""
+    from quadlog.identify import IdentifyOptions, identify
+    from quadlog.io.ingest import open_log
+
+    row: dict[str, Any] = {"log": path, "vehicle": None, "start_time_ns": None, "error": None}
+    try:
+        lg = open_log(path, None, mass, cache=False)
+        row["vehicle"] = lg.meta.vehicle or Path(path).parent.name
+        row["start_time_ns"] = int(lg.meta.start_time_ns)
+        r = identify([lg], IdentifyOptions(**options))
+        d = r.to_dict()
+        for i in range(3):
+            row[f"d{i + 1}"] = d["d"][i]
+            ci = d["d_ci95"][i]
+            row[f"d{i + 1}_lo"] = None if ci is None else ci[0]
+            row[f"d{i + 1}_hi"] = None if ci is None else ci[1]
+        w = d["wind"]
+        for j, c in enumerate("xyz"):
+            row[f"wind_{c}"] = None if w is None else w[j]
+        row["r2_x"], row["r2_y"] = d["r2"][0], d["r2"][1]
+        row["n_samples"] = d["n_samples"]
+        row["warnings"] = " | ".join(d["warnings"])
+    except QuadlogError as err:
+        row["error"] = str(err)
+    except Exception as err:
+        row["error"] = f"internal error: {type(err).__name__}: {err}"
+    return row
+
+
+def executor(workers: int | None = None, scheduler: str | None = None) -> Any:
+    """A Dask client for ``scheduler`` or a local cluster of ``workers``; None: in process."""
+    if scheduler is None and not workers:
+        return None
+    import importlib
+
+    dist: Any = importlib.import_module("distributed")
+    Client, LocalCluster = dist.Client, dist.LocalCluster
+    if scheduler is not None:
+        return Client(scheduler, timeout="20s")
+    cluster = LocalCluster(
+        n_workers=int(workers or 1), threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    return Client(cluster)
+
+
+def run_batch_identify(
+    paths: Sequence[str],
+    options: dict[str, Any] | None = None,
+    mass: float | None = None,
+    client: Any = None,
+) -> list[dict[str, Any]]:
+    """Rows in the order of ``paths``; on Dask when a client is given (retries on lost workers)."""
+    opts = dict(options or {})
+    if client is None:
+        return [identify_one(p, opts, mass) for p in paths]
+    futures = client.map(
+        identify_one, list(paths), [opts] * len(paths), [mass] * len(paths), pure=True, retries=2
+    )
+    return list(client.gather(futures))
+
+
+def drift_check(rows: Sequence[dict[str, Any]], z: float = 3.0) -> list[dict[str, Any]]:
+    """Per vehicle, in time order: a flight whose d1 or d2 leaves the interval of the vehicle's
+    pooled estimate from the earlier flights by more than ``z`` combined standard errors."""
+    out = []
+    ok = [r for r in rows if r.get("error") is None and r.get("d1") is not None]
+    for veh in sorted({str(r["vehicle"]) for r in ok}):
+        flights = sorted(
+            (r for r in ok if str(r["vehicle"]) == veh),
+            key=lambda r: (r["start_time_ns"] or 0, r["log"]),
+        )
+        for k in range(1, len(flights)):
+            cur = flights[k]
+            prev = flights[:k]
+            flags = []
+            for name in ("d1", "d2"):
+                sd = [(p[f"{name}_hi"] - p[f"{name}_lo"]) / 3.92 for p in prev]
+                w = np.array([1 / max(s, 1e-9) ** 2 for s in sd])
+                pooled = float(np.sum(w * np.array([p[name] for p in prev])) / w.sum())
+                se_pool = float(1 / np.sqrt(w.sum()))
+                se_cur = (cur[f"{name}_hi"] - cur[f"{name}_lo"]) / 3.92
+                score = (cur[name] - pooled) / float(np.hypot(se_pool, se_cur))
+                if abs(score) > z:
+                    flags.append(
+                        f"{name} {cur[name]:.3f} vs {pooled:.3f} before (z = {score:+.1f})"
+                    )
+            out.append(
+                {
+                    "vehicle": veh,
+                    "log": cur["log"],
+                    "drift": bool(flags),
+                    "detail": "; ".join(flags),
+                }
+            )
+    return out
+
+
+def write_fleet(rows: Sequence[dict[str, Any]], path: Path) -> None:
+    """``fleet.parquet``: one row per log (errors included), written atomically."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from quadlog.io.atomic import atomic_output
+
+    cols = sorted({k for r in rows for k in r}, key=lambda k: (k != "log", k))
+    table = pa.table({c: [r.get(c) for r in rows] for c in cols})
+    with atomic_output(path) as tmp:
+        pq.write_table(table, tmp)

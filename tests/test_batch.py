@@ -1,0 +1,150 @@
+"""`quadlog batch identify`: errors as rows, drift per vehicle, and the same results on a real
+Dask scheduler with two worker processes (one of them killed during the run)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from quadlog.batch import drift_check, run_batch_identify
+from quadlog.cli import app
+from quadlog.io import write_parquet
+from quadlog.sim import load_scenario, simulate
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fleet")
+    paths = []
+    for s in range(3):
+        p = d / f"good_{s}.parquet"
+        write_parquet(
+            simulate(load_scenario("excitation"), "drag_utilization", seed=s, duration=20.0).log, p
+        )
+        paths.append(str(p))
+    bad = d / "corrupted.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + os.urandom(500))
+    paths.append(str(bad))
+    if DATA.is_dir():
+        paths.append(str(DATA / "ulog" / "auterion_quad_nogps.ulg"))
+    return paths
+
+
+def test_errors_become_rows_and_the_others_finish(fleet, tmp_path, monkeypatch):
+    monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "fleet.parquet"
+    res = CliRunner().invoke(app, ["batch", "identify", *fleet, "-o", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    rows = {Path(r["log"]).name: r for r in d["rows"]}
+    for s in range(3):
+        r = rows[f"good_{s}.parquet"]
+        assert r["error"] is None and abs(r["d1"] / 0.28 - 1) < 0.03
+    assert "corrupted.mcap" in rows["corrupted.mcap"]["error"]
+    if DATA.is_dir():
+        assert "flagged invalid by the autopilot" in rows["auterion_quad_nogps.ulg"]["error"]
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out).to_pylist()
+    assert len(table) == len(fleet) and sum(r["error"] is not None for r in table) == len(fleet) - 3
+    assert not any(dd["drift"] for dd in d["drift"])  # the same vehicle, the same D
+
+
+def test_drift_is_flagged_when_d_changes():
+    base = {"vehicle": "v", "error": None, "d2": 0.26, "d2_lo": 0.258, "d2_hi": 0.262}
+    rows = [
+        {**base, "log": "a", "start_time_ns": 1, "d1": 0.280, "d1_lo": 0.278, "d1_hi": 0.282},
+        {**base, "log": "b", "start_time_ns": 2, "d1": 0.281, "d1_lo": 0.279, "d1_hi": 0.283},
+        {**base, "log": "c", "start_time_ns": 3, "d1": 0.330, "d1_lo": 0.328, "d1_hi": 0.332},
+    ]
+    flags = {r["log"]: r["drift"] for r in drift_check(rows)}
+    assert flags == {"b": False, "c": True}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_worker(fleet, tmp_path):
+    from distributed import Client
+
+    bindir = Path(sys.executable).parent
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "QUADLOG_CACHE_DIR": str(tmp_path / "cache")}
+    procs = [
+        subprocess.Popen(
+            [
+                str(bindir / "dask"),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--no-dashboard",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
+    try:
+        for _ in range(2):
+            procs.append(
+                subprocess.Popen(
+                    [
+                        str(bindir / "dask"),
+                        "worker",
+                        addr,
+                        "--nthreads",
+                        "1",
+                        "--nworkers",
+                        "1",
+                        "--no-dashboard",
+                    ],
+                    env=env,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        client = Client(addr, timeout="60s")
+        client.wait_for_workers(2, timeout=60)
+        local = run_batch_identify(fleet, {"axes": "xy"})
+        # kill one worker while the batch runs: its tasks are run again on the other
+        futures = client.map(
+            __import__("quadlog.batch", fromlist=["x"]).identify_one,
+            fleet,
+            [{"axes": "xy"}] * len(fleet),
+            [None] * len(fleet),
+            pure=False,
+            retries=3,
+        )
+        time.sleep(0.5)
+        procs[1].send_signal(signal.SIGKILL)
+        remote = client.gather(futures)
+        client.close()
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait(timeout=30)
+    assert len(remote) == len(local)
+    for a, b in zip(local, remote, strict=True):
+        assert a["log"] == b["log"] and a["error"] == b["error"]
+        for k in ("d1", "d2", "d1_lo", "d1_hi"):
+            if a.get(k) is not None:
+                assert np.float64(a[k]) == np.float64(b[k])  # bitwise identical
