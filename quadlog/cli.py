@@ -754,7 +754,13 @@ def batch_identify(
     _run(body)
 
 
-def _run_pipeline_cli(pipeline: str, output: Path, as_json: bool) -> None:
+def _run_pipeline_cli(
+    pipeline: str,
+    output: Path,
+    as_json: bool,
+    workers: int | None = None,
+    scheduler: str | None = None,
+) -> None:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from quadlog.pipeline import run_pipeline
@@ -774,7 +780,14 @@ def _run_pipeline_cli(pipeline: str, output: Path, as_json: bool) -> None:
                 tasks[stage] = prog.add_task(stage, total=n)
             prog.update(tasks[stage], completed=i + 1, total=n)
 
-        summary = run_pipeline(pipeline, output, tick)
+        from quadlog.batch import executor
+
+        client = executor(workers, scheduler)
+        try:
+            summary = run_pipeline(pipeline, output, tick, client)
+        finally:
+            if client is not None:
+                client.close()
     if as_json:
         _emit_json(summary)
         return
@@ -789,6 +802,12 @@ def _run_pipeline_cli(pipeline: str, output: Path, as_json: bool) -> None:
 def run(
     pipeline: Annotated[str, typer.Argument(help="Pipeline TOML file, or a bundled name (paper).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Output directory.")],
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Start a local Dask cluster of N processes.")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="Use an existing scheduler, tcp://HOST:PORT.")
+    ] = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
@@ -799,7 +818,7 @@ def run(
 
     Example: quadlog run pipelines/paper.toml -o study
     """
-    _run(lambda: _run_pipeline_cli(pipeline, output, as_json))
+    _run(lambda: _run_pipeline_cli(pipeline, output, as_json, workers, scheduler))
 
 
 @app.command()

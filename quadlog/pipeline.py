@@ -27,7 +27,7 @@ import numpy as np
 from quadlog._version import software_version
 from quadlog.errors import QuadlogError
 
-__all__ = ["PipelineError", "find_pipeline", "run_pipeline"]
+__all__ = ["PipelineError", "find_pipeline", "fly_and_write", "run_pipeline"]
 
 
 class PipelineError(QuadlogError, ValueError):
@@ -100,14 +100,40 @@ class _State:
         _write_json(self.path, {"stages": self.keys})
 
 
+def fly_and_write(
+    scenario: str, method: str, seed: int, controller_d: list[float] | None, path: str
+) -> str | None:
+    """One simulated run written to ``path`` (a Dask task); the error message, or None."""
+    from quadlog.io import write_parquet
+    from quadlog.sim import load_scenario, simulate
+
+    try:
+        run = simulate(
+            load_scenario(scenario),
+            method,
+            seed=seed,
+            controller_d=None if controller_d is None else np.asarray(controller_d),
+        )
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        write_parquet(run.log, path)
+    except QuadlogError as err:
+        return str(err)
+    return None
+
+
 def run_pipeline(
     pipeline: str | Path,
     out: Path,
     progress: Callable[[str, int, int], None] | None = None,
+    client: Any = None,
 ) -> dict[str, Any]:
-    """Run a pipeline into ``out``; returns a summary (what ran, what was skipped, where)."""
+    """Run a pipeline into ``out``; returns a summary (what ran, what was skipped, where).
+
+    With a Dask ``client`` the independent runs of the tests stage are Dask tasks; the results
+    (files) are identical to an in-process run.
+    """
     from quadlog.identify import IdentifyOptions, identify
-    from quadlog.io import read_log, write_parquet
+    from quadlog.io import read_log
     from quadlog.report import figures
     from quadlog.report.html import build_report
     from quadlog.report.rmse import rmse_table
@@ -205,22 +231,23 @@ def run_pipeline(
     if state.done("tests", k_tests) and all(p.is_file() for p in log_paths):
         summary["skipped"].append("tests")
     else:
-        for j, ((sc_id, m, s), lp) in enumerate(zip(plan, log_paths, strict=True)):
-            tick("tests", j, len(plan))
-            sc = scenarios[sc_id]
-            try:
-                run = simulate(
-                    sc,
-                    m,
-                    seed=s,
-                    controller_d=np.array(ident[sc.vehicle.name])
-                    if sc.vehicle.name in ident
-                    else None,
-                )
-                lp.parent.mkdir(parents=True, exist_ok=True)
-                write_parquet(run.log, lp)
-            except QuadlogError as err:
-                raise stage_error("tests", f"{sc_id} {m} seed {s}")(err) from None
+        jobs = [
+            (sc_id, m, s, ident.get(scenarios[sc_id].vehicle.name), str(lp))
+            for (sc_id, m, s), lp in zip(plan, log_paths, strict=True)
+        ]
+        if client is None:
+            for j, job in enumerate(jobs):
+                tick("tests", j, len(jobs))
+                failure = fly_and_write(*job)
+                if failure is not None:
+                    raise PipelineError("tests", f"{job[0]} {job[1]} seed {job[2]}", failure)
+        else:
+            futures = client.map(fly_and_write, *zip(*jobs, strict=True), pure=False, retries=2)
+            for j, (job, fut) in enumerate(zip(jobs, futures, strict=True)):
+                failure = fut.result()
+                tick("tests", j, len(jobs))
+                if failure is not None:
+                    raise PipelineError("tests", f"{job[0]} {job[1]} seed {job[2]}", failure)
         state.mark("tests", k_tests)
         summary["ran"].append("tests")
 

@@ -148,3 +148,66 @@ def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_work
         for k in ("d1", "d2", "d1_lo", "d1_hi"):
             if a.get(k) is not None:
                 assert np.float64(a[k]) == np.float64(b[k])  # bitwise identical
+
+
+def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
+    from distributed import Client
+
+    from quadlog.io import read_log
+    from quadlog.pipeline import run_pipeline
+
+    pl = tmp_path / "p.toml"
+    pl.write_text(
+        '[[tests]]\nscenario = "test3"\nmethods = ["drag_utilization", "wso"]\nseeds = [0, 1, 2]\n'
+    )
+    local = tmp_path / "local"
+    run_pipeline(pl, local)
+    bindir = Path(sys.executable).parent
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    procs = [
+        subprocess.Popen(
+            [
+                str(bindir / "dask"),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--no-dashboard",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
+    try:
+        for _ in range(2):
+            procs.append(
+                subprocess.Popen(
+                    [str(bindir / "dask"), "worker", addr, "--nthreads", "1", "--no-dashboard"],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        client = Client(addr, timeout="60s")
+        client.wait_for_workers(2, timeout=60)
+        remote = tmp_path / "remote"
+        killer = __import__("threading").Timer(1.0, lambda: procs[2].send_signal(signal.SIGKILL))
+        killer.start()
+        summary = run_pipeline(pl, remote, client=client)
+        killer.cancel()
+        client.close()
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait(timeout=30)
+    assert "tests" in summary["ran"]
+    for f in sorted(local.glob("logs/**/*.parquet")):
+        a = read_log(f)
+        b = read_log(remote / f.relative_to(local))
+        for c in a.columns:
+            assert np.array_equal(a[c], b[c]), (f.name, c)
+    ta = json.loads((local / "tables" / "rmse.json").read_text())["groups"]
+    tb = json.loads((remote / "tables" / "rmse.json").read_text())["groups"]
+    assert ta == tb
