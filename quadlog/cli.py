@@ -601,6 +601,9 @@ def report(
         str, typer.Option("--group-by", help="scenario, vehicle or none.")
     ] = "scenario",
     topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
+    fleet: Annotated[
+        Path | None, typer.Option("--fleet", help="fleet.parquet from quadlog batch identify.")
+    ] = None,
 ) -> None:
     """Write one self-contained HTML report (inline styles and SVG figures, works offline).
 
@@ -616,6 +619,11 @@ def report(
         check_output_path(output)
         tmap = load_map(topic_map) if topic_map is not None else None
         logs = [open_log(p, tmap) for p in inputs]
+        extra = []
+        if fleet is not None:
+            from quadlog.report.html import fleet_section
+
+            extra.append(fleet_section(fleet))
         html = build_report(
             logs,
             title,
@@ -624,7 +632,9 @@ def report(
                 "inputs": [str(p) for p in inputs],
                 "group_by": group_by,
                 "map": str(topic_map) if topic_map else None,
+                "fleet": str(fleet) if fleet else None,
             },
+            extra_sections=extra,
         )
         with atomic_output(output) as tmp:
             tmp.write_text(html, encoding="utf-8")

@@ -211,3 +211,16 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
     ta = json.loads((local / "tables" / "rmse.json").read_text())["groups"]
     tb = json.loads((remote / "tables" / "rmse.json").read_text())["groups"]
     assert ta == tb
+
+
+def test_report_has_a_fleet_section(fleet, tmp_path, monkeypatch):
+    monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "fleet.parquet"
+    runner = CliRunner()
+    assert runner.invoke(app, ["batch", "identify", *fleet, "-o", str(out)]).exit_code == 0
+    html_path = tmp_path / "r.html"
+    res = runner.invoke(app, ["report", fleet[0], "--fleet", str(out), "-o", str(html_path)])
+    assert res.exit_code == 0, res.output
+    html = html_path.read_text()
+    assert f"Fleet: {len(fleet)} logs, {len(fleet) - 3} with errors" in html
+    assert "corrupted.mcap" in html and html.count("<svg") >= 3

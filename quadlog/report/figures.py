@@ -7,7 +7,7 @@ display); :func:`to_svg` renders one to an SVG string for self-contained HTML.
 from __future__ import annotations
 
 import io
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -22,6 +22,7 @@ if TYPE_CHECKING:
 __all__ = [
     "STYLE",
     "error_over_time",
+    "fleet_drift",
     "identification_fit",
     "improvement_chart",
     "rmse_bars",
@@ -183,4 +184,27 @@ def identification_fit(result: IdentifyResult, max_points: int = 4000) -> Figure
         hx.hist(res[:, i], bins=60)
         hx.set_xlabel("m/s^2")
     axes[-1][0].set_xlabel("sample")
+    return fig
+
+
+def fleet_drift(rows: Sequence[Mapping[str, Any]]) -> Figure:
+    """d1 and d2 with 95 % intervals per flight, in time order, one colour per vehicle."""
+    ok = [r for r in rows if r.get("error") is None and r.get("d1") is not None]
+    fig, axes = _figure(6.5, 3.0, 1, 2)
+    vehicles = sorted({str(r.get("vehicle")) for r in ok})
+    for vi, veh in enumerate(vehicles):
+        fl = sorted(
+            (r for r in ok if str(r.get("vehicle")) == veh),
+            key=lambda r: (r.get("start_time_ns") or 0, r["log"]),
+        )
+        x = np.arange(len(fl))
+        for ax, name in zip(axes[0], ("d1", "d2"), strict=True):
+            y = np.array([r[name] for r in fl])
+            lo = y - np.array([r[f"{name}_lo"] for r in fl])
+            hi = np.array([r[f"{name}_hi"] for r in fl]) - y
+            ax.errorbar(x + 0.1 * vi, y, yerr=[lo, hi], fmt="o", ms=3, capsize=2, label=veh)
+            ax.set_title(name)
+            ax.set_xlabel("flight (time order)")
+    axes[0][0].set_ylabel("1/s")
+    axes[0][1].legend()
     return fig

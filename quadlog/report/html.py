@@ -190,3 +190,47 @@ def build_report(
         inputs=inputs,
         settings=json.dumps(settings or {}, indent=2, default=str),
     )
+
+
+def fleet_section(path: str | Path) -> dict[str, Any]:
+    """A report section from ``fleet.parquet``: one row per log, errors, drift flags, figure."""
+    import pyarrow.parquet as pq
+
+    from quadlog.batch import drift_check
+    from quadlog.io.errors import LogReadError
+
+    try:
+        rows = pq.read_table(str(path)).to_pylist()
+    except (OSError, ValueError) as err:
+        raise LogReadError(str(path), f"not a fleet table: {err}") from None
+    drift = {d["log"]: d for d in drift_check(rows)}
+
+    def fmt(r: dict[str, Any], k: str) -> str:
+        v = r.get(k)
+        if v is None:
+            return "-"
+        lo, hi = r.get(f"{k}_lo"), r.get(f"{k}_hi")
+        return f"{v:.4f}" + ("" if lo is None else f" [{lo:.4f}, {hi:.4f}]")
+
+    table_rows = [
+        [
+            Path(str(r["log"])).name,
+            str(r.get("vehicle") or "-"),
+            fmt(r, "d1"),
+            fmt(r, "d2"),
+            "drift: " + drift[r["log"]]["detail"]
+            if drift.get(r["log"], {}).get("drift")
+            else (r.get("error") or "ok"),
+        ]
+        for r in rows
+    ]
+    return {
+        "heading": f"Fleet: {len(rows)} logs, {sum(r.get('error') is not None for r in rows)} "
+        "with errors",
+        "table": {
+            "header": ["log", "vehicle", "d1 (1/s) [95 %]", "d2 (1/s) [95 %]", "status"],
+            "rows": table_rows,
+        },
+        "svg": figures.to_svg(figures.fleet_drift(rows)),
+        "caption": "D per flight with 95 % intervals, per vehicle in time order.",
+    }
