@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from quadlog.errors import QuadlogError
+from quadlog.errors import InvalidValueError, QuadlogError
 
 __all__ = [
     "BatchError",
@@ -27,14 +27,8 @@ __all__ = [
 ]
 
 
-class BatchError(QuadlogError, ValueError):
-    def __init__(self, what: str, reason: str) -> None:
-        self.what = what
-        self.reason = reason
-        super().__init__(what, reason)
-
-    def __str__(self) -> str:
-        return f"{self.what}: {self.reason}"
+class BatchError(InvalidValueError):
+    """Bad input to batch: names the value or file and the reason."""
 
 
 def identify_one(path: str, options: dict[str, Any], mass: float | None) -> dict[str, Any]:

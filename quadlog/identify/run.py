@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.rotations import quat_to_rot
-from quadlog.errors import QuadlogError
+from quadlog.errors import InvalidValueError
 from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex
 from quadlog.identify.select import Selection, select_samples
 from quadlog.model.flightlog import FlightLog
@@ -28,16 +28,8 @@ RHO_ISA = 1.225  # kg/m^3, sea-level ISA density assumed for the bluff-body coef
 MIN_SAMPLES = 200
 
 
-class IdentifyError(QuadlogError, ValueError):
+class IdentifyError(InvalidValueError):
     """The data cannot give an answer (too few samples, no excitation, missing columns)."""
-
-    def __init__(self, source: str, reason: str) -> None:
-        self.source = source
-        self.reason = reason
-        super().__init__(source, reason)
-
-    def __str__(self) -> str:
-        return f"{self.source}: {self.reason}"
 
 
 @dataclasses.dataclass(frozen=True)

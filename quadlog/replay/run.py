@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from quadlog.core.laws import METHODS, law_params, method_id, run_law_into
 from quadlog.core.rotations import quat_to_rot
-from quadlog.errors import QuadlogError
+from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
 
 if TYPE_CHECKING:
@@ -43,14 +43,8 @@ __all__ = [
 ESTIMATORS = ("adaptive", "do", "du_do", "wso")
 
 
-class ReplayError(QuadlogError, ValueError):
-    def __init__(self, what: str, reason: str) -> None:
-        self.what = what
-        self.reason = reason
-        super().__init__(what, reason)
-
-    def __str__(self) -> str:
-        return f"{self.what}: {self.reason}"
+class ReplayError(InvalidValueError):
+    """Bad input to replay: names the value or file and the reason."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from quadlog.errors import QuadlogError
+from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
 
 if TYPE_CHECKING:
@@ -26,14 +26,8 @@ __all__ = ["RmseError", "RmseTable", "log_rmse", "rmse_table"]
 _PROPOSED_ORDER = ("wso", "drag_utilization")
 
 
-class RmseError(QuadlogError, ValueError):
-    def __init__(self, what: str, reason: str) -> None:
-        self.what = what
-        self.reason = reason
-        super().__init__(what, reason)
-
-    def __str__(self) -> str:
-        return f"{self.what}: {self.reason}"
+class RmseError(InvalidValueError):
+    """Bad input to rmse: names the value or file and the reason."""
 
 
 def log_rmse(log: FlightLog, start: float | None = None) -> tuple[float, str, float]:
