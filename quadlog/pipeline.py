@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import hashlib
 import io
 import json
@@ -27,7 +28,16 @@ import numpy as np
 from quadlog._version import software_version
 from quadlog.errors import QuadlogError
 
-__all__ = ["PipelineError", "find_pipeline", "fly_and_write", "run_pipeline"]
+__all__ = [
+    "PipelineError",
+    "find_pipeline",
+    "fly_and_write",
+    "identify_item",
+    "log_metrics",
+    "map_jobs",
+    "run_pipeline",
+    "wind_run",
+]
 
 
 class PipelineError(QuadlogError, ValueError):
@@ -121,6 +131,116 @@ def fly_and_write(
     return None
 
 
+def identify_item(item: dict[str, Any]) -> dict[str, Any]:
+    """One ``[[identify]]`` entry (a Dask task): the excitation flight simulated and D fitted;
+    ``{"vehicle", "result"}`` or ``{"error"}``."""
+    from quadlog.identify import IdentifyOptions, identify
+    from quadlog.sim import load_scenario, load_vehicle, simulate
+
+    try:
+        sc = load_scenario(str(item["scenario"]))
+        veh = load_vehicle(str(item["vehicle"]))
+        sc = dataclasses.replace(sc, vehicle=veh)
+        lg = simulate(sc, sc.proposed, seed=int(item.get("seed", 0))).log
+        r = identify([lg], IdentifyOptions(axes=str(item.get("axes", "xy"))))
+    except QuadlogError as err:
+        return {"error": str(err)}
+    except KeyError as err:
+        return {"error": f"missing key {err}"}
+    return {
+        "vehicle": veh.name,
+        "result": {
+            "d": [x if x is not None else 0.0 for x in r.d],
+            "d_ci95": r.to_dict()["d_ci95"],
+            "true_d": veh.drag_d.tolist(),
+            "scenario": sc.id,
+            "warnings": r.warnings,
+        },
+    }
+
+
+def wind_run(scenario: str, seed: int, controller_d: list[float] | None) -> dict[str, Any]:
+    """One hover run of the wind stage (a Dask task): the WSO's estimate over time (every 10th
+    sample), its mean over the last 5 s and the true wind's; or ``{"error"}``."""
+    from quadlog.sim import load_scenario, simulate
+
+    try:
+        run = simulate(
+            load_scenario(scenario),
+            "wso",
+            seed=seed,
+            controller_d=None if controller_d is None else np.asarray(controller_d),
+        )
+    except QuadlogError as err:
+        return {"error": str(err)}
+    lg = run.log
+    summ = run.summary()
+    return {
+        "t": lg.t[::10].tolist(),
+        "v_w_hat_x": lg["v_w_hat_x"][::10].tolist(),
+        "final": list(summ["v_w_hat_mean_last5s"]),
+        "truth": list(summ["wind_true_mean_last5s"]),
+    }
+
+
+def log_metrics(path: str) -> dict[str, Any]:
+    """Per-run metrics of one written log (a Dask task): its RMSE row and the facts the report
+    lists (checksum, size, reader warnings); or ``{"error"}``."""
+    from quadlog.io import read_log
+    from quadlog.report.html import log_facts
+    from quadlog.report.rmse import log_row
+
+    try:
+        lg = read_log(path)
+        return {"row": log_row(lg), "facts": log_facts(lg)}
+    except QuadlogError as err:
+        return {"error": str(err)}
+
+
+TASKS_PER_WORKER = 4
+"""Independent runs are grouped into about this many Dask tasks per worker: enough for the
+load to balance and for a lost worker to cost little, few enough that the scheduler's few
+milliseconds per task stay negligible next to the runs."""
+
+
+def _run_chunk(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> list[Any]:
+    return [fn(*job) for job in jobs]
+
+
+def map_jobs(
+    client: Any,
+    fn: Callable[..., Any],
+    jobs: list[tuple[Any, ...]],
+    tick: Callable[[str, int, int], None] = lambda _s, _i, _n: None,
+    stage: str = "",
+) -> list[Any]:
+    """``[fn(*job) for job in jobs]``, in order: in this process without a client, else as
+    Dask tasks of a few jobs each (retried on another worker if theirs dies). ``fn`` must be a
+    pure function of its arguments, so where a job ran never changes its result."""
+    n = len(jobs)
+    if client is None or n == 0:
+        out = []
+        for j, job in enumerate(jobs):
+            tick(stage, j, n)
+            out.append(fn(*job))
+        return out
+    from distributed import as_completed
+
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    per = max(1, -(-n // (TASKS_PER_WORKER * n_workers)))
+    chunks = [jobs[i : i + per] for i in range(0, n, per)]
+    futures = client.map(_run_chunk, [fn] * len(chunks), chunks, pure=False, retries=3)
+    where = {f.key: k for k, f in enumerate(futures)}
+    results: list[list[Any]] = [[] for _ in chunks]
+    done = 0
+    for fut in as_completed(futures):
+        k = where[fut.key]
+        results[k] = fut.result()
+        done += len(chunks[k])
+        tick(stage, done - 1, n)
+    return [r for chunk in results for r in chunk]
+
+
 def run_pipeline(
     pipeline: str | Path,
     out: Path,
@@ -132,12 +252,11 @@ def run_pipeline(
     With a Dask ``client`` the independent runs of the tests stage are Dask tasks; the results
     (files) are identical to an in-process run.
     """
-    from quadlog.identify import IdentifyOptions, identify
     from quadlog.io import read_log
     from quadlog.report import figures
-    from quadlog.report.html import build_report
-    from quadlog.report.rmse import rmse_table
-    from quadlog.sim import load_scenario, load_vehicle, simulate
+    from quadlog.report.html import build_report_from_rows
+    from quadlog.report.rmse import table_from_rows
+    from quadlog.sim import load_scenario
 
     path = find_pipeline(str(pipeline))
     try:
@@ -185,26 +304,14 @@ def run_pipeline(
         summary["skipped"].append("identify")
     else:
         results = {}
-        for i, item in enumerate(ident_cfg):
-            what = f"identify[{i}] ({item.get('vehicle')}, {item.get('scenario')})"
-            tick("identify", i, len(ident_cfg))
-            try:
-                sc = load_scenario(str(item["scenario"]))
-                veh = load_vehicle(str(item["vehicle"]))
-                sc = dataclasses.replace(sc, vehicle=veh)
-                lg = simulate(sc, sc.proposed, seed=int(item.get("seed", 0))).log
-                r = identify([lg], IdentifyOptions(axes=str(item.get("axes", "xy"))))
-            except (QuadlogError, KeyError) as err:
-                raise stage_error("identify", what)(err) from None
-            d = [x if x is not None else 0.0 for x in r.d]
-            results[veh.name] = {
-                "d": d,
-                "d_ci95": r.to_dict()["d_ci95"],
-                "true_d": veh.drag_d.tolist(),
-                "scenario": sc.id,
-                "warnings": r.warnings,
-            }
-            ident[veh.name] = d
+        items = [(dict(item),) for item in ident_cfg]
+        for i, res in enumerate(map_jobs(client, identify_item, items, tick, "identify")):
+            item = ident_cfg[i]
+            if "error" in res:
+                what = f"identify[{i}] ({item.get('vehicle')}, {item.get('scenario')})"
+                raise PipelineError("identify", what, res["error"])
+            results[res["vehicle"]] = res["result"]
+            ident[res["vehicle"]] = res["result"]["d"]
         _write_json(ident_file, results)
         state.mark("identify", k_ident)
         summary["ran"].append("identify")
@@ -217,12 +324,14 @@ def run_pipeline(
     logdir = out / "logs"
     plan: list[tuple[str, str, int]] = []
     scenarios = {}
+    specs: dict[str, str] = {}  # scenario id -> as the pipeline names it (a name or a file)
     for i, item in enumerate(tests_cfg):
         try:
             sc = load_scenario(str(item["scenario"]))
         except (QuadlogError, KeyError) as err:
             raise stage_error("tests", f"tests[{i}]")(err) from None
         scenarios[sc.id] = sc
+        specs[sc.id] = str(item["scenario"])
         seeds = item.get("seeds", list(range(sc.runs)))
         for m in item.get("methods", list(sc.methods)):
             for s in seeds:
@@ -232,22 +341,14 @@ def run_pipeline(
         summary["skipped"].append("tests")
     else:
         jobs = [
-            (sc_id, m, s, ident.get(scenarios[sc_id].vehicle.name), str(lp))
+            (specs[sc_id], m, s, ident.get(scenarios[sc_id].vehicle.name), str(lp))
             for (sc_id, m, s), lp in zip(plan, log_paths, strict=True)
         ]
-        if client is None:
-            for j, job in enumerate(jobs):
-                tick("tests", j, len(jobs))
-                failure = fly_and_write(*job)
-                if failure is not None:
-                    raise PipelineError("tests", f"{job[0]} {job[1]} seed {job[2]}", failure)
-        else:
-            futures = client.map(fly_and_write, *zip(*jobs, strict=True), pure=False, retries=2)
-            for j, (job, fut) in enumerate(zip(jobs, futures, strict=True)):
-                failure = fut.result()
-                tick("tests", j, len(jobs))
-                if failure is not None:
-                    raise PipelineError("tests", f"{job[0]} {job[1]} seed {job[2]}", failure)
+        for job, failure in zip(
+            jobs, map_jobs(client, fly_and_write, jobs, tick, "tests"), strict=True
+        ):
+            if failure is not None:
+                raise PipelineError("tests", f"{job[0]} {job[1]} seed {job[2]}", failure)
         state.mark("tests", k_tests)
         summary["ran"].append("tests")
 
@@ -269,19 +370,20 @@ def run_pipeline(
                 raise stage_error("wind", str(wind_cfg.get("scenario")))(err) from None
             n_runs = int(wind_cfg.get("runs", sc5.runs))
             d5 = ident.get(sc5.vehicle.name)
-            series, finals, truths = [], [], []
-            t5 = None
-            for s in range(n_runs):
-                tick("wind", s, n_runs)
-                run = simulate(
-                    sc5, "wso", seed=s, controller_d=None if d5 is None else np.array(d5)
-                )
-                lg = run.log
-                t5 = lg.t[::10]
-                series.append(lg["v_w_hat_x"][::10])
-                summ = run.summary()
-                finals.append(summ["v_w_hat_mean_last5s"])
-                truths.append(summ["wind_true_mean_last5s"])
+            runs = map_jobs(
+                client,
+                wind_run,
+                [(str(wind_cfg["scenario"]), s, d5) for s in range(n_runs)],
+                tick,
+                "wind",
+            )
+            for s, r in enumerate(runs):
+                if "error" in r:
+                    raise PipelineError("wind", f"{sc5.id} seed {s}", r["error"])
+            t5 = runs[0]["t"] if runs else []
+            series = [r["v_w_hat_x"] for r in runs]
+            finals = [r["final"] for r in runs]
+            truths = [r["truth"] for r in runs]
             est = np.asarray(finals)
             tru = np.asarray(truths)
             rel = np.linalg.norm(est[:, :2] - tru[:, :2], axis=1) / np.linalg.norm(
@@ -296,8 +398,8 @@ def run_pipeline(
                 "estimate_std_m_s": est.std(axis=0, ddof=1).tolist() if n_runs > 1 else None,
                 "truth_mean_m_s": tru.mean(axis=0).tolist(),
                 "horizontal_relative_error_mean": float(rel.mean()),
-                "t": [] if t5 is None else t5.tolist(),
-                "v_w_hat_x_runs": [x.tolist() for x in series],
+                "t": t5,
+                "v_w_hat_x_runs": series,
                 "controller_d": d5,
             }
             _write_json(wind_file, wind)
@@ -312,9 +414,14 @@ def run_pipeline(
     if state.done("outputs", k_out) and report.is_file():
         summary["skipped"].append("outputs")
     else:
+        metrics = map_jobs(client, log_metrics, [(str(p),) for p in log_paths], tick, "metrics")
+        for lp, m in zip(log_paths, metrics, strict=True):
+            if "error" in m:
+                raise PipelineError("outputs", str(lp), m["error"])
+        log_rows = [m["row"] for m in metrics]
+        facts = [m["facts"] for m in metrics]
+        table = table_from_rows(log_rows)
         tick("outputs", 0, 1)
-        logs = [read_log(p) for p in log_paths]
-        table = rmse_table(logs)
         tdict = table.to_dict()
         _write_json(out / "tables" / "rmse.json", tdict)
         buf = io.StringIO()
@@ -397,14 +504,17 @@ def run_pipeline(
                     "Paper: spread below 0.3 m/s, error about 40 %.",
                 }
             )
-        html = build_report(
-            logs,
+        load = functools.lru_cache(maxsize=None)(read_log)
+        html = build_report_from_rows(
+            log_rows,
+            facts,
+            load,
             cfg.get("title", "quadlog study"),
             settings={"pipeline": str(path), "identified_d": ident, "test5": wind},
             extra_sections=extra,
         )
         _write_text(report, html)
-        _write_rrd(out / "study.rrd", logs)
+        _write_rrd(out / "study.rrd", log_rows, load)
         state.mark("outputs", k_out)
         summary["ran"].append("outputs")
     lap("outputs")
@@ -422,15 +532,15 @@ def _save(fig: Any, stem: Path) -> None:
         fig.savefig(tmp, format="png", dpi=120)
 
 
-def _write_rrd(path: Path, logs: list[Any]) -> None:
+def _write_rrd(path: Path, rows: list[dict[str, Any]], load: Callable[[str], Any]) -> None:
     """One rerun recording: the first run of every method of every scenario, side by side."""
     from quadlog.io.atomic import atomic_output
     from quadlog.report.view import record_flights
 
-    chosen: dict[str, Any] = {}
-    for lg in logs:
-        key = f"{lg.meta.scenario}_{lg.meta.method}"
-        chosen.setdefault(key, lg)
+    first: dict[str, str] = {}
+    for r in rows:
+        first.setdefault(f"{r['scenario']}_{r['method']}", r["log"])
+    chosen = {k: load(src) for k, src in first.items()}
     with atomic_output(path) as tmp:
         rec = record_flights(chosen, save=tmp)
         rec.flush()

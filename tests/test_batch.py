@@ -158,7 +158,9 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
 
     pl = tmp_path / "p.toml"
     pl.write_text(
+        '[[identify]]\nvehicle = "5inch"\nscenario = "excitation"\nseed = 7\n'
         '[[tests]]\nscenario = "test3"\nmethods = ["drag_utilization", "wso"]\nseeds = [0, 1, 2]\n'
+        '[wind]\nscenario = "test5"\nruns = 3\n'
     )
     local = tmp_path / "local"
     run_pipeline(pl, local)
@@ -196,21 +198,33 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
         killer.start()
         summary = run_pipeline(pl, remote, client=client)
         killer.cancel()
+        killed_during_run = procs[2].poll() is not None
         client.close()
     finally:
         for p in procs:
             p.kill()
         for p in procs:
             p.wait(timeout=30)
-    assert "tests" in summary["ran"]
-    for f in sorted(local.glob("logs/**/*.parquet")):
+    assert summary["ran"] == ["identify", "tests", "wind", "outputs"]
+    assert killed_during_run  # the study finished on the surviving worker
+    # every stage ran as Dask tasks, and each gives what the in-process run gave
+    for name in ("identify.json", "test5.json"):
+        assert json.loads((local / "tables" / name).read_text()) == json.loads(
+            (remote / "tables" / name).read_text()
+        ), name
+    files = sorted(local.glob("logs/**/*.parquet"))
+    assert len(files) == 6
+    for f in files:
         a = read_log(f)
         b = read_log(remote / f.relative_to(local))
         for c in a.columns:
             assert np.array_equal(a[c], b[c]), (f.name, c)
-    ta = json.loads((local / "tables" / "rmse.json").read_text())["groups"]
-    tb = json.loads((remote / "tables" / "rmse.json").read_text())["groups"]
-    assert ta == tb
+    ta = json.loads((local / "tables" / "rmse.json").read_text())
+    tb = json.loads((remote / "tables" / "rmse.json").read_text())
+    assert ta["groups"] == tb["groups"]
+    for ra, rb in zip(ta["logs"], tb["logs"], strict=True):  # per-run metrics, in plan order
+        assert Path(ra.pop("log")).relative_to(local) == Path(rb.pop("log")).relative_to(remote)
+        assert ra == rb
 
 
 def test_report_has_a_fleet_section(fleet, tmp_path, monkeypatch):

@@ -9,16 +9,16 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from quadlog._version import software_version
 from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
-from quadlog.report.rmse import rmse_table
+from quadlog.report.rmse import log_row, table_from_rows
 
-__all__ = ["build_report", "template_dir"]
+__all__ = ["build_report", "build_report_from_rows", "log_facts", "template_dir"]
 
 
 def template_dir() -> Path:
@@ -53,6 +53,17 @@ def _paper_rmse(scenario: str | None) -> dict[str, float]:
     return dict(paper) if isinstance(paper, dict) else {}
 
 
+def log_facts(log: FlightLog) -> dict[str, Any]:
+    """What the report lists about one input: its path, SHA-256, size and reader warnings."""
+    digest, size = _sha256(log.source)
+    return {
+        "path": log.source,
+        "sha256": digest or "(not a file)",
+        "size": size or "",
+        "warnings": [str(w) for w in log.meta.extra.get("reader_warnings", []) or []],
+    }
+
+
 def build_report(
     logs: Sequence[FlightLog],
     title: str = "quadlog report",
@@ -61,10 +72,33 @@ def build_report(
     extra_sections: Sequence[dict[str, Any]] = (),
 ) -> str:
     """The report as one HTML string; ``extra_sections`` add figures (heading, svg, caption)."""
+    by_source = {lg.source: lg for lg in logs}
+    return build_report_from_rows(
+        [log_row(lg) for lg in logs],
+        [log_facts(lg) for lg in logs],
+        by_source.get,
+        title,
+        group_by,
+        settings,
+        extra_sections,
+    )
+
+
+def build_report_from_rows(
+    rows: Sequence[dict[str, Any]],
+    facts: Sequence[dict[str, Any]],
+    load: Callable[[str], FlightLog | None],
+    title: str = "quadlog report",
+    group_by: str = "scenario",
+    settings: dict[str, Any] | None = None,
+    extra_sections: Sequence[dict[str, Any]] = (),
+) -> str:
+    """The report from per-log rows (``log_row``) and facts (``log_facts``), computed wherever
+    the logs are (Dask workers in a pipeline); ``load(source)`` gives the few logs the figures
+    draw (the median run of each method)."""
     from jinja2 import Environment, FileSystemLoader, select_autoescape
 
-    table = rmse_table(logs, group_by)
-    by_source = {lg.source: lg for lg in logs}
+    table = table_from_rows(rows, group_by)
     groups = []
     warnings: list[str] = []
     improvements: dict[str, dict[str, float]] = {}
@@ -95,7 +129,7 @@ def build_report(
         for m in g["median_rmse_m"]:
             cands = sorted((r for r in members if r["method"] == m), key=lambda r: r["rmse_m"])
             if cands:
-                lg = by_source.get(cands[len(cands) // 2]["log"])
+                lg = load(cands[len(cands) // 2]["log"])
                 if lg is not None and lg.has("p_d"):
                     chosen[m] = lg
         if chosen:
@@ -166,13 +200,9 @@ def build_report(
             f"{group_by} {g['group']}: lowest median RMSE {best[1]:.4f} m with {best[0]} "
             f"({sum(g['runs'].values())} runs)"
         )
-    for lg in logs:
-        for w in lg.meta.extra.get("reader_warnings", []) or []:
-            warnings.append(f"{lg.source}: {w}")
-    inputs = []
-    for lg in logs:
-        digest, size = _sha256(lg.source)
-        inputs.append({"path": lg.source, "sha256": digest or "(not a file)", "size": size or ""})
+    for f in facts:
+        warnings += [f"{f['path']}: {w}" for w in f["warnings"]]
+    inputs = [{k: f[k] for k in ("path", "sha256", "size")} for f in facts]
     env = Environment(
         loader=FileSystemLoader(str(template_dir())), autoescape=select_autoescape(["html", "j2"])
     )
@@ -180,7 +210,7 @@ def build_report(
     return tpl.render(
         title=title,
         version=software_version(),
-        n_logs=len(logs),
+        n_logs=len(rows),
         generated=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         summary=summary,
         warnings=warnings,

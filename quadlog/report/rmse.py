@@ -21,7 +21,7 @@ from quadlog.model.flightlog import FlightLog
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["RmseError", "RmseTable", "log_rmse", "rmse_table"]
+__all__ = ["RmseError", "RmseTable", "log_rmse", "log_row", "rmse_table", "table_from_rows"]
 
 _PROPOSED_ORDER = ("wso", "drag_utilization")
 
@@ -68,6 +68,22 @@ class RmseTable:
         return pd.DataFrame(self.rows)
 
 
+def log_row(log: FlightLog, start: float | None = None) -> dict[str, Any]:
+    """The table's row for one log (a per-run metric: computed where the log is)."""
+    mu, src, s = log_rmse(log, start)
+    return {
+        "log": log.source,
+        "scenario": log.meta.scenario,
+        "vehicle": log.meta.vehicle,
+        "method": log.meta.method or "logged",
+        "seed": log.meta.seed,
+        "rmse_m": mu,
+        "position": src,
+        "window_start_s": s,
+        "duration_s": log.duration,
+    }
+
+
 def rmse_table(
     logs: Sequence[FlightLog],
     group_by: str = "scenario",
@@ -77,22 +93,16 @@ def rmse_table(
     """RMSE of each log, and per group the median per method and the improvements."""
     if group_by not in ("scenario", "vehicle", "none"):
         raise RmseError("--group-by", f"must be scenario, vehicle or none, got {group_by!r}")
-    rows: list[dict[str, Any]] = []
-    for lg in logs:
-        mu, src, s = log_rmse(lg, start)
-        rows.append(
-            {
-                "log": lg.source,
-                "scenario": lg.meta.scenario,
-                "vehicle": lg.meta.vehicle,
-                "method": lg.meta.method or "logged",
-                "seed": lg.meta.seed,
-                "rmse_m": mu,
-                "position": src,
-                "window_start_s": s,
-                "duration_s": lg.duration,
-            }
-        )
+    return table_from_rows([log_row(lg, start) for lg in logs], group_by, proposed)
+
+
+def table_from_rows(
+    rows: Sequence[dict[str, Any]], group_by: str = "scenario", proposed: str | None = None
+) -> RmseTable:
+    """The table from per-log rows (``log_row``), wherever they were computed."""
+    if group_by not in ("scenario", "vehicle", "none"):
+        raise RmseError("--group-by", f"must be scenario, vehicle or none, got {group_by!r}")
+    rows = list(rows)
 
     def keyf(r: dict[str, Any]) -> str:
         return "all" if group_by == "none" else str(r[group_by] or "unknown")
