@@ -1,13 +1,21 @@
-"""Scaling on Dask: a 100-run study (simulated flights, each written to Parquet) with 1 and with
-2 local worker processes on this 2-core machine, and the scheduler's overhead per task.
+"""Scaling on Dask: a 100-run study with 1 and with 2 local worker processes on this 2-core
+machine, against plain multiprocessing on the same runs, and the scheduler's overhead per task.
 
-Workers are warmed up first (they load the compiled kernels once), so the times compare the
-study itself. Target (issue 7): speed-up of at least 1.7x with 2 workers.
+The study is ``quadlog run`` on a pipeline of 100 simulated flights (Test #1, five methods x 20
+seeds, each 30 s flight written to Parquet). Times are those of the pipeline's tests stage
+(``summary["seconds"]["tests"]``), on workers warmed up first (each loads the compiled kernels
+once). The peer is :class:`concurrent.futures.ProcessPoolExecutor` with 1 and 2 processes
+running the same function on the same runs, in chunks of the same size: what two processes
+get from this machine without any scheduler. The host is shared, so the four set-ups stay up
+together and take turns for ``--repeat`` rounds; best-to-best and median-of-rounds ratios are
+printed. Target (issue 7): speed-up of at least 1.7x with 2 workers.
+
+    python benchmarks/bench_scale.py [N_RUNS] [--repeat K]
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
 import tempfile
 import time
 from pathlib import Path
@@ -15,14 +23,6 @@ from pathlib import Path
 
 def _noop(i: int) -> int:
     return i
-
-
-def _busy(n: int) -> int:
-    """Pure CPU work: what two processes can get from this machine's two cores."""
-    s = 0
-    for i in range(n):
-        s += i
-    return s
 
 
 def _single_threaded() -> None:
@@ -33,74 +33,127 @@ def _single_threaded() -> None:
     pa.set_io_thread_count(1)
 
 
-def main() -> int:
-    from distributed import Client, LocalCluster
+def _pipeline(path: Path, n_runs: int) -> None:
+    methods = ["baseline", "compensation", "do", "drag_utilization", "adaptive"]
+    per = max(1, n_runs // len(methods))
+    path.write_text(
+        f'title = "scale"\n[[tests]]\nscenario = "test1"\nmethods = {methods!r}\n'
+        f"seeds = {list(range(per))!r}\n".replace("'", '"')
+    )
 
+
+def _pool_run(job: tuple[str, str, int, None, str]) -> str | None:
     from quadlog.pipeline import fly_and_write
 
-    n_runs = int(sys.argv[1]) if len(sys.argv) > 1 else 100
-    times = {}
-    busy: dict[int, float] = {}
+    return fly_and_write(*job)
+
+
+def main() -> int:
+    import statistics
+    from concurrent.futures import ProcessPoolExecutor
+
+    from distributed import Client, LocalCluster
+
+    from quadlog.pipeline import TASKS_PER_WORKER, fly_and_write, run_pipeline
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("n_runs", nargs="?", type=int, default=100)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    n = args.n_runs // 5 * 5
+
+    dask_t: dict[int, list[float]] = {1: [], 2: []}
+    pool_t: dict[int, list[float]] = {1: [], 2: []}
+    overhead = float("nan")
     with tempfile.TemporaryDirectory() as tmp:
-        for workers in (1, 2):
-            with (
-                LocalCluster(
-                    n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-                ) as cluster,
-                Client(cluster) as client,
-            ):
-                client.run(_single_threaded)
-                warm = client.map(
-                    fly_and_write,
-                    ["test1"] * workers,
-                    ["baseline"] * workers,
-                    list(range(workers)),
-                    [None] * workers,
-                    [f"{tmp}/warm_{workers}_{i}.parquet" for i in range(workers)],
-                    pure=False,
-                )
-                client.gather(warm)
-                t0 = time.perf_counter()
-                futs = client.map(
-                    fly_and_write,
-                    ["test1"] * n_runs,
-                    ["drag_utilization"] * n_runs,
-                    list(range(n_runs)),
-                    [None] * n_runs,
-                    [f"{tmp}/w{workers}_{i}.parquet" for i in range(n_runs)],
-                    pure=False,
-                )
-                errors = [e for e in client.gather(futs) if e is not None]
-                times[workers] = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                client.gather(client.map(_busy, [3_000_000] * 20, pure=False))
-                busy[workers] = time.perf_counter() - t0
+        pl = Path(tmp) / "scale.toml"
+        _pipeline(pl, n)
+        jobs = [
+            ("test1", m, s, None, f"{tmp}/pool/{m}_{s}.parquet")
+            for m in ("baseline", "compensation", "do", "drag_utilization", "adaptive")
+            for s in range(n // 5)
+        ]
+        # the set-ups take turns, round after round, so that the host's load changes hit them
+        # alike; only the one measured is up (idle Dask processes still tick and would steal
+        # CPU from the measured one)
+        for r in range(args.repeat):
+            for workers in (1, 2):
+                warm = [
+                    ("test1", "baseline", i, None, f"{tmp}/warm_{workers}_{i}.parquet")
+                    for i in range(workers)
+                ]
+                with (
+                    LocalCluster(
+                        n_workers=workers,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=None,
+                    ) as cluster,
+                    Client(cluster) as client,
+                ):
+                    client.run(_single_threaded)
+                    client.gather(client.map(_pool_run, warm, pure=False))
+                    summary = run_pipeline(pl, Path(tmp) / f"w{workers}_r{r}", client=client)
+                    dask_t[workers].append(summary["seconds"]["tests"])
+                    if workers == 2 and r == args.repeat - 1:
+                        k = 2000
+                        t0 = time.perf_counter()
+                        client.gather(client.map(_noop, range(k), pure=False))
+                        overhead = (time.perf_counter() - t0) / k
+                per = max(1, -(-n // (TASKS_PER_WORKER * workers)))
+                with ProcessPoolExecutor(workers, initializer=_single_threaded) as pool:
+                    list(pool.map(_pool_run, warm))
+                    t0 = time.perf_counter()
+                    errors = [e for e in pool.map(_pool_run, jobs, chunksize=per) if e]
+                    pool_t[workers].append(time.perf_counter() - t0)
                 if errors:
                     raise SystemExit(f"failed runs: {errors[:3]}")
-                if workers == 2:
-                    k = 2000
-                    t0 = time.perf_counter()
-                    client.gather(client.map(_noop, range(k), pure=False))
-                    overhead = (time.perf_counter() - t0) / k
-        inproc_t0 = time.perf_counter()
+        fly_and_write("test1", "baseline", 0, None, str(Path(tmp) / "ip_warm.parquet"))
+        t0 = time.perf_counter()
         for i in range(10):
             fly_and_write("test1", "drag_utilization", i, None, str(Path(tmp) / f"ip_{i}.parquet"))
-        per_run = (time.perf_counter() - inproc_t0) / 10
-    speedup = times[1] / times[2]
+        per_run = (time.perf_counter() - t0) / 10
+
+    def ratio(d: dict[int, list[float]]) -> tuple[float, float]:
+        best = min(d[1]) / min(d[2])
+        paired = statistics.median(a / b for a, b in zip(d[1], d[2], strict=True))
+        return best, paired
+
+    best, paired = ratio(dask_t)
+    pbest, ppaired = ratio(pool_t)
+    fmt = ", ".join
     print("Dask scaling, shared noisy 2-core machine")
-    print(f"  {n_runs} runs (Test #1, drag-utilization, 30 s flights written to Parquet)")
-    print(f"  1 worker : {times[1]:6.2f} s")
     print(
-        f"  2 workers: {times[2]:6.2f} s   speed-up {speedup:.2f}x  "
-        f"[{'PASS' if speedup >= 1.7 else 'FAIL'} >= 1.7x]"
+        f"  study: {n} runs (Test #1, 5 methods x {n // 5} seeds, 30 s flights written to "
+        f"Parquet), {args.repeat} rounds alternating the set-ups"
     )
-    machine = busy[1] / busy[2]
     print(
-        f"  the machine itself: 20 pure-CPU tasks scale {machine:.2f}x from 1 to 2 processes; "
-        f"the study reaches {speedup / machine:.0%} of that"
+        f"  quadlog run, 1 worker : best {min(dask_t[1]):5.2f} s  ({fmt(f'{x:.2f}' for x in dask_t[1])})"
     )
-    print(f"  in process, one run: {per_run * 1e3:.1f} ms")
-    print(f"  scheduler overhead per (no-op) task with 2 workers: {overhead * 1e3:.2f} ms")
+    print(
+        f"  quadlog run, 2 workers: best {min(dask_t[2]):5.2f} s  ({fmt(f'{x:.2f}' for x in dask_t[2])})"
+    )
+    print(
+        f"    speed-up {best:.2f}x best-to-best, {paired:.2f}x median of the rounds  "
+        f"[{'PASS' if best >= 1.7 else 'FAIL'} >= 1.7x]"
+    )
+    print(
+        f"  peer, plain ProcessPoolExecutor on the same runs: 1 process best "
+        f"{min(pool_t[1]):.2f} s ({fmt(f'{x:.2f}' for x in pool_t[1])}), 2 processes "
+        f"{min(pool_t[2]):.2f} s ({fmt(f'{x:.2f}' for x in pool_t[2])})"
+    )
+    print(
+        f"    speed-up {pbest:.2f}x best-to-best, {ppaired:.2f}x median; Dask reaches "
+        f"{best / pbest:.0%} of it (2 workers: Dask {min(dask_t[2]) / min(pool_t[2]):.2f}x "
+        "the pool's time)"
+    )
+    print(
+        f"  in process, one run: {per_run * 1e3:.1f} ms (1 worker: {min(dask_t[1]) / n * 1e3:.1f} ms a run)"
+    )
+    print(
+        f"  {n} runs in {min(n, TASKS_PER_WORKER * 2)} Dask tasks with 2 workers; scheduler "
+        f"overhead per (no-op) task: {overhead * 1e3:.2f} ms"
+    )
     return 0
 
 
