@@ -9,7 +9,7 @@ ran.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ __all__ = [
     "drift_check",
     "executor",
     "identify_one",
+    "map_jobs",
     "run_batch_identify",
     "write_fleet",
 ]
@@ -31,14 +32,28 @@ class BatchError(InvalidValueError):
     """Bad input to batch: names the value or file and the reason."""
 
 
-def identify_one(path: str, options: dict[str, Any], mass: float | None) -> dict[str, Any]:
-    """One row: D with intervals, wind, fit quality and warnings, or the error of this log."""
+def identify_one(
+    path: str,
+    options: dict[str, Any],
+    mass: float | None,
+    topic_map: str | None = None,
+    replay_gains: str | None = None,
+) -> dict[str, Any]:
+    """One row: D with intervals, wind, fit quality and warnings, or the error of this log.
+
+    With ``replay_gains`` (a bundled vehicle's name, or a gains TOML file) the flight is also
+    replayed through the wind speed observer with the D just identified, and the WSO's mean
+    wind over the last 5 s is added (``wso_wind_*``; None on an axis the flight cannot
+    observe). A replay that fails leaves the identification and says why in ``replay_error``.
+    """
     from quadlog.identify import IdentifyOptions, identify
     from quadlog.io.ingest import open_log
+    from quadlog.io.profiles import load_map
 
     row: dict[str, Any] = {"log": path, "vehicle": None, "start_time_ns": None, "error": None}
     try:
-        lg = open_log(path, None, mass, cache=False)
+        tmap = load_map(topic_map) if topic_map is not None else None
+        lg = open_log(path, tmap, mass, cache=False)
         row["vehicle"] = lg.meta.vehicle or Path(path).parent.name
         row["start_time_ns"] = int(lg.meta.start_time_ns)
         r = identify([lg], IdentifyOptions(**options))
@@ -56,9 +71,36 @@ def identify_one(path: str, options: dict[str, Any], mass: float | None) -> dict
         row["warnings"] = " | ".join(d["warnings"])
     except QuadlogError as err:
         row["error"] = str(err)
+        return row
     except Exception as err:
         row["error"] = f"internal error: {type(err).__name__}: {err}"
+        return row
+    if replay_gains is not None:
+        row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass))
     return row
+
+
+def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) -> dict[str, Any]:
+    from quadlog.replay import gains_from_file, gains_from_vehicle, replay
+
+    out: dict[str, Any] = {f"wso_wind_{c}": None for c in "xyz"}
+    out["replay_error"] = None
+    if d[0] is None or d[1] is None:
+        out["replay_error"] = "no D identified in x and y: the WSO needs it"
+        return out
+    try:
+        g = gains_from_file(gains) if Path(gains).suffix == ".toml" else gains_from_vehicle(gains)
+        res = replay(lg, [d[0], d[1], d[2] or 0.0], g, mass=mass, estimators=["wso"], methods=[])
+    except QuadlogError as err:
+        out["replay_error"] = str(err)
+        return out
+    wso = res.summary["estimators"].get("wso")
+    if wso is None:
+        out["replay_error"] = "; ".join(res.summary["warnings"]) or "the WSO could not run"
+        return out
+    for j, c in enumerate("xyz"):
+        out[f"wso_wind_{c}"] = wso["v_w_hat_mean_last5s"][j]
+    return out
 
 
 def executor(workers: int | None = None, scheduler: str | None = None) -> Any:
@@ -82,15 +124,59 @@ def run_batch_identify(
     options: dict[str, Any] | None = None,
     mass: float | None = None,
     client: Any = None,
+    *,
+    topic_map: str | None = None,
+    replay_gains: str | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Rows in the order of ``paths``; on Dask when a client is given (retries on lost workers)."""
     opts = dict(options or {})
-    if client is None:
-        return [identify_one(p, opts, mass) for p in paths]
-    futures = client.map(
-        identify_one, list(paths), [opts] * len(paths), [mass] * len(paths), pure=True, retries=2
-    )
-    return list(client.gather(futures))
+    jobs = [(p, opts, mass, topic_map, replay_gains) for p in paths]
+    return map_jobs(client, identify_one, jobs, progress or (lambda _s, _i, _n: None), "logs")
+
+
+TASKS_PER_WORKER = 4
+"""Independent runs are grouped into about this many Dask tasks per worker: enough for the
+load to balance and for a lost worker to cost little, few enough that the scheduler's few
+milliseconds per task stay negligible next to the runs."""
+
+
+def _run_chunk(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> list[Any]:
+    return [fn(*job) for job in jobs]
+
+
+def map_jobs(
+    client: Any,
+    fn: Callable[..., Any],
+    jobs: list[tuple[Any, ...]],
+    tick: Callable[[str, int, int], None] = lambda _s, _i, _n: None,
+    stage: str = "",
+) -> list[Any]:
+    """``[fn(*job) for job in jobs]``, in order: in this process without a client, else as
+    Dask tasks of a few jobs each (retried on another worker if theirs dies). ``fn`` must be a
+    pure function of its arguments, so where a job ran never changes its result."""
+    n = len(jobs)
+    if client is None or n == 0:
+        out = []
+        for j, job in enumerate(jobs):
+            tick(stage, j, n)
+            out.append(fn(*job))
+        return out
+    from distributed import as_completed
+
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    per = max(1, -(-n // (TASKS_PER_WORKER * n_workers)))
+    chunks = [jobs[i : i + per] for i in range(0, n, per)]
+    futures = client.map(_run_chunk, [fn] * len(chunks), chunks, pure=False, retries=3)
+    where = {f.key: k for k, f in enumerate(futures)}
+    results: list[list[Any]] = [[] for _ in chunks]
+    done = 0
+    for fut in as_completed(futures):
+        k = where[fut.key]
+        results[k] = fut.result()
+        done += len(chunks[k])
+        tick(stage, done - 1, n)
+    return [r for chunk in results for r in chunk]
 
 
 def drift_check(rows: Sequence[dict[str, Any]], z: float = 3.0) -> list[dict[str, Any]]:

@@ -705,13 +705,24 @@ def batch_identify(
     ] = None,
     wind: Annotated[bool, typer.Option("--wind", help="Estimate a constant wind per log.")] = False,
     mass: Annotated[float | None, typer.Option("--mass", help="Vehicle mass, kg.")] = None,
+    topic_map: Annotated[
+        Path | None, typer.Option("--map", help="Topic map TOML for ROS logs (see quadlog info).")
+    ] = None,
+    replay_gains: Annotated[
+        str | None,
+        typer.Option(
+            "--replay",
+            help="Also replay each flight through the WSO with its D: the gains of a bundled "
+            "vehicle (5inch, 6inch) or a gains TOML; adds wso_wind_x/y/z.",
+        ),
+    ] = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
 ) -> None:
     """Identify D for every log: one row per log (errors as rows) and a drift check per vehicle.
 
-    Example: quadlog batch identify "flights/*.ulg" -o fleet.parquet --workers 2
+    Example: quadlog batch identify "flights/*.ulg" -o fleet.parquet --workers 2 --replay 5inch
     """
 
     def body() -> None:
@@ -729,9 +740,27 @@ def batch_identify(
             paths += hits
         if workers is not None and workers < 1:
             raise InvalidValueError("--workers", f"must be at least 1, got {workers}")
+        if topic_map is not None:
+            from quadlog.io.profiles import load_map
+
+            load_map(topic_map)  # a bad map is one error here, not one per log
+        if replay_gains is not None:
+            from quadlog.replay import gains_from_file, gains_from_vehicle
+
+            if replay_gains.endswith(".toml"):
+                gains_from_file(replay_gains)
+            else:
+                gains_from_vehicle(replay_gains)
         client = executor(workers, scheduler)
         try:
-            rows = run_batch_identify(paths, {"axes": "xy", "wind": wind}, mass, client)
+            rows = run_batch_identify(
+                paths,
+                {"axes": "xy", "wind": wind},
+                mass,
+                client,
+                topic_map=None if topic_map is None else str(topic_map),
+                replay_gains=replay_gains,
+            )
         finally:
             if client is not None:
                 client.close()

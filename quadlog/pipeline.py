@@ -3,7 +3,11 @@ their inputs did not change.
 
 Stages: ``identify`` (D per vehicle from an excitation flight), ``tests`` (every method of each
 scenario, its runs, the identified D in the controllers), ``wind`` (the WSO's estimate over
-repeated hover runs), ``outputs`` (tables CSV/JSON, figures SVG/PNG, ``report.html``). Each
+repeated hover runs), ``logs`` (recorded flights: each ingested, its D identified and the
+flight replayed through the WSO, a row per log in ``tables/fleet.parquet`` with a drift check
+per vehicle), ``outputs`` (per-run metrics, tables CSV/JSON, figures SVG/PNG, ``report.html``).
+Everything independent per run or per log is a Dask task when a client is given
+(:func:`quadlog.batch.map_jobs`); the results are the same wherever the tasks ran. Each
 stage's key is a hash of its configuration, the software version and the keys of the stages
 it depends on; ``DIR/.quadlog-state.json`` records the keys of finished stages. Every file is
 written atomically, so a failure leaves the outputs of finished stages intact, and the error
@@ -26,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from quadlog._version import software_version
+from quadlog.batch import map_jobs
 from quadlog.errors import QuadlogError
 
 __all__ = [
@@ -34,7 +39,6 @@ __all__ = [
     "fly_and_write",
     "identify_item",
     "log_metrics",
-    "map_jobs",
     "run_pipeline",
     "wind_run",
 ]
@@ -197,50 +201,6 @@ def log_metrics(path: str) -> dict[str, Any]:
         return {"error": str(err)}
 
 
-TASKS_PER_WORKER = 4
-"""Independent runs are grouped into about this many Dask tasks per worker: enough for the
-load to balance and for a lost worker to cost little, few enough that the scheduler's few
-milliseconds per task stay negligible next to the runs."""
-
-
-def _run_chunk(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> list[Any]:
-    return [fn(*job) for job in jobs]
-
-
-def map_jobs(
-    client: Any,
-    fn: Callable[..., Any],
-    jobs: list[tuple[Any, ...]],
-    tick: Callable[[str, int, int], None] = lambda _s, _i, _n: None,
-    stage: str = "",
-) -> list[Any]:
-    """``[fn(*job) for job in jobs]``, in order: in this process without a client, else as
-    Dask tasks of a few jobs each (retried on another worker if theirs dies). ``fn`` must be a
-    pure function of its arguments, so where a job ran never changes its result."""
-    n = len(jobs)
-    if client is None or n == 0:
-        out = []
-        for j, job in enumerate(jobs):
-            tick(stage, j, n)
-            out.append(fn(*job))
-        return out
-    from distributed import as_completed
-
-    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-    per = max(1, -(-n // (TASKS_PER_WORKER * n_workers)))
-    chunks = [jobs[i : i + per] for i in range(0, n, per)]
-    futures = client.map(_run_chunk, [fn] * len(chunks), chunks, pure=False, retries=3)
-    where = {f.key: k for k, f in enumerate(futures)}
-    results: list[list[Any]] = [[] for _ in chunks]
-    done = 0
-    for fut in as_completed(futures):
-        k = where[fut.key]
-        results[k] = fut.result()
-        done += len(chunks[k])
-        tick(stage, done - 1, n)
-    return [r for chunk in results for r in chunk]
-
-
 def run_pipeline(
     pipeline: str | Path,
     out: Path,
@@ -299,7 +259,9 @@ def run_pipeline(
     ident: dict[str, list[float]] = {}
     k_ident = _key("identify", ident_cfg)
     ident_file = out / "tables" / "identify.json"
-    if state.done("identify", k_ident) and ident_file.is_file():
+    if not ident_cfg:
+        pass  # no identification flights: the controllers use the vehicles' own D
+    elif state.done("identify", k_ident) and ident_file.is_file():
         ident = {k: v["d"] for k, v in json.loads(ident_file.read_text()).items()}
         summary["skipped"].append("identify")
     else:
@@ -337,7 +299,9 @@ def run_pipeline(
             for s in seeds:
                 plan.append((sc.id, str(m), int(s)))
     log_paths = [logdir / sc_id / f"{m}_s{s}.parquet" for sc_id, m, s in plan]
-    if state.done("tests", k_tests) and all(p.is_file() for p in log_paths):
+    if not plan:
+        pass
+    elif state.done("tests", k_tests) and all(p.is_file() for p in log_paths):
         summary["skipped"].append("tests")
     else:
         jobs = [
@@ -408,8 +372,45 @@ def run_pipeline(
 
     lap("wind")
 
-    # 4. outputs ----------------------------------------------------------------------------
-    k_out = _key("outputs", k_tests, k_wind, cfg.get("title"))
+    # 4. logs: recorded flights, ingested, identified and replayed one task per log ---------
+    logs_cfg = cfg.get("logs")
+    fleet_file = out / "tables" / "fleet.parquet"
+    fleet_paths: list[str] = []
+    if logs_cfg:
+        fleet_paths, logs_spec = _recorded_logs(logs_cfg, path.parent)
+        stats = [(p, *_stat(p)) for p in fleet_paths]
+        k_logs = _key("logs", logs_spec, stats)
+    else:
+        k_logs = _key("logs", None)
+    if logs_cfg:
+        if state.done("logs", k_logs) and fleet_file.is_file():
+            summary["skipped"].append("logs")
+        else:
+            from quadlog.batch import drift_check, run_batch_identify, write_fleet
+
+            rows = run_batch_identify(
+                fleet_paths,
+                logs_spec["identify"],
+                logs_spec["mass"],
+                client,
+                topic_map=logs_spec["map"],
+                replay_gains=logs_spec["replay"],
+                progress=tick,
+            )
+            fleet_file.parent.mkdir(parents=True, exist_ok=True)
+            write_fleet(rows, fleet_file)
+            _write_json(
+                out / "tables" / "fleet.json",
+                {"rows": rows, "drift": drift_check(rows, float(logs_spec["drift_z"]))},
+            )
+            state.mark("logs", k_logs)
+            summary["ran"].append("logs")
+        summary["fleet"] = str(fleet_file)
+
+    lap("logs")
+
+    # 5. outputs ----------------------------------------------------------------------------
+    k_out = _key("outputs", k_tests, k_wind, k_logs, cfg.get("title"))
     report = out / "report.html"
     if state.done("outputs", k_out) and report.is_file():
         summary["skipped"].append("outputs")
@@ -487,6 +488,10 @@ def run_pipeline(
                     "caption": "",
                 }
             )
+        if logs_cfg and fleet_file.is_file():
+            from quadlog.report.html import fleet_section
+
+            extra.append(fleet_section(fleet_file))
         if wind is not None and wind.get("v_w_hat_x_runs"):
             fig = figures.wind_band(
                 np.asarray(wind["t"]),
@@ -521,6 +526,95 @@ def run_pipeline(
     summary["report"] = str(report)
     summary["identified_d"] = ident
     return summary
+
+
+_LOGS_KEYS = {"paths", "map", "mass", "axes", "wind", "replay", "drift_z"}
+
+
+def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
+    """The ``[logs]`` table: the files its globs match (relative to the pipeline file) and
+    its options, checked; errors name the key or the pattern."""
+    import glob
+
+    if not isinstance(cfg, dict):
+        raise PipelineError("logs", "[logs]", "must be a table (paths = [...], ...)")
+    unknown = sorted(set(cfg) - _LOGS_KEYS)
+    if unknown:
+        raise PipelineError(
+            "logs", f"[logs] {unknown[0]}", f"unknown key; known: {', '.join(sorted(_LOGS_KEYS))}"
+        )
+    pats = cfg.get("paths")
+    if isinstance(pats, str):
+        pats = [pats]
+    if not pats or not all(isinstance(p, str) for p in pats):
+        raise PipelineError("logs", "[logs] paths", "give a list of files or glob patterns")
+    files: list[str] = []
+    for pat in pats:
+        full = pat if Path(pat).is_absolute() else str(base / pat)
+        hits = sorted(glob.glob(full)) if any(ch in pat for ch in "*?[") else [full]
+        if not hits:
+            raise PipelineError("logs", pat, "the pattern matches no file")
+        missing = [h for h in hits if not Path(h).is_file()]
+        if missing:
+            raise PipelineError("logs", missing[0], "no such file")
+        files += hits
+
+    def rel(key: str) -> str | None:
+        v = cfg.get(key)
+        if v is None:
+            return None
+        if not isinstance(v, str):
+            raise PipelineError("logs", f"[logs] {key}", f"must be a string, got {v!r}")
+        if key == "replay" and Path(v).suffix != ".toml":
+            return v  # a bundled vehicle's gains
+        return v if Path(v).is_absolute() else str(base / v)
+
+    mass = cfg.get("mass")
+    if mass is not None and (
+        isinstance(mass, bool) or not isinstance(mass, int | float) or not mass > 0
+    ):
+        raise PipelineError("logs", "[logs] mass", f"must be a positive number (kg), got {mass!r}")
+    axes = cfg.get("axes", "xy")
+    if axes not in ("auto", "xy", "xyz"):
+        raise PipelineError("logs", "[logs] axes", f"must be auto, xy or xyz, got {axes!r}")
+    z = cfg.get("drift_z", 3.0)
+    if isinstance(z, bool) or not isinstance(z, int | float) or not z > 0:
+        raise PipelineError("logs", "[logs] drift_z", f"must be a positive number, got {z!r}")
+    for key, check in (("map", _check_map), ("replay", _check_gains)):
+        value = rel(key)
+        if value is not None:
+            try:
+                check(value)
+            except QuadlogError as err:
+                raise PipelineError("logs", f"[logs] {key}", str(err)) from None
+    spec = {
+        "map": rel("map"),
+        "mass": None if mass is None else float(mass),
+        "identify": {"axes": axes, "wind": bool(cfg.get("wind", False))},
+        "replay": rel("replay"),
+        "drift_z": float(z),
+    }
+    return files, spec
+
+
+def _check_map(path: str) -> None:
+    from quadlog.io.profiles import load_map
+
+    load_map(path)
+
+
+def _check_gains(spec: str) -> None:
+    from quadlog.replay import gains_from_file, gains_from_vehicle
+
+    if spec.endswith(".toml"):
+        gains_from_file(spec)
+    else:
+        gains_from_vehicle(spec)
+
+
+def _stat(p: str) -> tuple[int, int]:
+    st = Path(p).stat()
+    return st.st_size, st.st_mtime_ns
 
 
 def _save(fig: Any, stem: Path) -> None:

@@ -9,7 +9,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -123,19 +122,13 @@ def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_work
             )
         client = Client(addr, timeout="60s")
         client.wait_for_workers(2, timeout=60)
-        local = run_batch_identify(fleet, {"axes": "xy"})
+        local = run_batch_identify(fleet, {"axes": "xy"}, replay_gains="5inch")
         # kill one worker while the batch runs: its tasks are run again on the other
-        futures = client.map(
-            __import__("quadlog.batch", fromlist=["x"]).identify_one,
-            fleet,
-            [{"axes": "xy"}] * len(fleet),
-            [None] * len(fleet),
-            pure=False,
-            retries=3,
-        )
-        time.sleep(0.5)
-        procs[1].send_signal(signal.SIGKILL)
-        remote = client.gather(futures)
+        killer = __import__("threading").Timer(0.5, lambda: procs[1].send_signal(signal.SIGKILL))
+        killer.start()
+        remote = run_batch_identify(fleet, {"axes": "xy"}, client=client, replay_gains="5inch")
+        killer.cancel()
+        assert procs[1].poll() is not None  # the worker did die during the batch
         client.close()
     finally:
         for p in procs:
@@ -145,7 +138,7 @@ def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_work
     assert len(remote) == len(local)
     for a, b in zip(local, remote, strict=True):
         assert a["log"] == b["log"] and a["error"] == b["error"]
-        for k in ("d1", "d2", "d1_lo", "d1_hi"):
+        for k in ("d1", "d2", "d1_lo", "d1_hi", "wso_wind_x", "wso_wind_y"):
             if a.get(k) is not None:
                 assert np.float64(a[k]) == np.float64(b[k])  # bitwise identical
 
@@ -238,3 +231,12 @@ def test_report_has_a_fleet_section(fleet, tmp_path, monkeypatch):
     html = html_path.read_text()
     assert f"Fleet: {len(fleet)} logs, {len(fleet) - 3} with errors" in html
     assert "corrupted.mcap" in html and html.count("<svg") >= 3
+
+
+def test_batch_bad_replay_gains_is_one_line_before_any_work(fleet, tmp_path):
+    out = tmp_path / "fleet.parquet"
+    res = CliRunner().invoke(
+        app, ["batch", "identify", fleet[0], "-o", str(out), "--replay", "7inch"]
+    )
+    assert res.exit_code == 2 and "7inch" in res.stderr and "Traceback" not in res.output
+    assert len(res.stderr.strip().splitlines()) == 1 and not out.exists()

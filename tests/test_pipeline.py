@@ -91,3 +91,76 @@ def test_report_shows_the_identification_with_intervals(mini, tmp_path):
     assert "Drag identified from the excitation flights" in html
     lo, hi = ident["d_ci95"][0]
     assert f"{ident['d'][0]:.4f}" in html and f"{lo:.4f} .. {hi:.4f}" in html
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    """Recorded flights for a ``[logs]`` stage: two in constant wind, and a corrupted file."""
+    import os
+
+    from quadlog.io import write_parquet
+    from quadlog.sim import load_scenario, simulate
+
+    base = tmp_path_factory.mktemp("recorded")
+    d = base / "flights"
+    d.mkdir()
+    sc = load_scenario("excitation-wind")
+    for s in (0, 1):
+        write_parquet(
+            simulate(sc, "drag_utilization", seed=s, duration=30.0).log, d / f"f{s}.parquet"
+        )
+    (d / "f9_broken.mcap").write_bytes(b"\x89MCAP0\r\n" + os.urandom(300))
+    return base, sc
+
+
+def test_logs_stage_identifies_and_replays_each_recorded_flight(flights):
+    import pyarrow.parquet as pq
+
+    base, sc = flights
+    p = base / "fleet.toml"
+    p.write_text('title = "fleet"\n[logs]\npaths = ["flights/*"]\nwind = true\nreplay = "5inch"\n')
+    out = base / "out"
+    s = run_pipeline(p, out)
+    assert s["ran"] == ["logs", "outputs"]
+    rows = {
+        r["log"].rsplit("/", 1)[-1]: r
+        for r in pq.read_table(out / "tables" / "fleet.parquet").to_pylist()
+    }
+    assert sorted(rows) == ["f0.parquet", "f1.parquet", "f9_broken.mcap"]
+    true_d = sc.vehicle.drag_d
+    wind = sc.wind_base
+    for name in ("f0.parquet", "f1.parquet"):
+        r = rows[name]
+        assert r["error"] is None and r["replay_error"] is None
+        assert r["d1_lo"] <= r["d1"] <= r["d1_hi"] and abs(r["d1"] / true_d[0] - 1) < 0.05
+        # the WSO, fed the D this flight gave, recovers the wind it flew in
+        assert abs(r["wso_wind_x"] - wind[0]) < 0.15 and abs(r["wso_wind_y"] - wind[1]) < 0.15
+    assert (
+        "f9_broken.mcap" in rows["f9_broken.mcap"]["error"] and rows["f9_broken.mcap"]["d1"] is None
+    )
+    html = (out / "report.html").read_text()
+    assert "Fleet: 3 logs, 1 with errors" in html
+    again = run_pipeline(p, out)
+    assert again["skipped"] == ["logs", "outputs"]
+    import os
+
+    f0 = base / "flights" / "f0.parquet"
+    os.utime(f0, ns=(f0.stat().st_atime_ns, f0.stat().st_mtime_ns + 10**9))  # a log changed
+    assert run_pipeline(p, out)["ran"] == ["logs", "outputs"]
+
+
+@pytest.mark.parametrize(
+    ("logs", "match"),
+    [
+        ('paths = ["nowhere/*.ulg"]', r"stage logs: nowhere/\*\.ulg: the pattern matches no file"),
+        ('paths = ["flights/*"]\nmas = 1.0', r"stage logs: \[logs\] mas: unknown key"),
+        ('paths = ["flights/*"]\nmass = -1', r"stage logs: \[logs\] mass: must be a positive"),
+        ('paths = ["flights/*"]\nreplay = "7inch"', r"stage logs: \[logs\] replay: .*7inch"),
+    ],
+)
+def test_logs_stage_bad_input_names_the_key_or_pattern(flights, logs, match):
+    base, _ = flights
+    p = base / "bad.toml"
+    p.write_text(f"[logs]\n{logs}\n")
+    with pytest.raises(PipelineError, match=match):
+        run_pipeline(p, base / "bad_out")
