@@ -162,8 +162,9 @@ def map_jobs(
             tick(stage, j, n)
             out.append(fn(*job))
         return out
-    from distributed import as_completed
+    import importlib
 
+    as_completed: Any = importlib.import_module("distributed").as_completed
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     per = max(1, -(-n // (TASKS_PER_WORKER * n_workers)))
     chunks = [jobs[i : i + per] for i in range(0, n, per)]

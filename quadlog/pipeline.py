@@ -388,7 +388,7 @@ def run_pipeline(
         else:
             from quadlog.batch import drift_check, run_batch_identify, write_fleet
 
-            rows = run_batch_identify(
+            fleet_rows = run_batch_identify(
                 fleet_paths,
                 logs_spec["identify"],
                 logs_spec["mass"],
@@ -398,10 +398,13 @@ def run_pipeline(
                 progress=tick,
             )
             fleet_file.parent.mkdir(parents=True, exist_ok=True)
-            write_fleet(rows, fleet_file)
+            write_fleet(fleet_rows, fleet_file)
             _write_json(
                 out / "tables" / "fleet.json",
-                {"rows": rows, "drift": drift_check(rows, float(logs_spec["drift_z"]))},
+                {
+                    "rows": fleet_rows,
+                    "drift": drift_check(fleet_rows, float(logs_spec["drift_z"])),
+                },
             )
             state.mark("logs", k_logs)
             summary["ran"].append("logs")
@@ -491,7 +494,7 @@ def run_pipeline(
         if logs_cfg and fleet_file.is_file():
             from quadlog.report.html import fleet_section
 
-            extra.append(fleet_section(fleet_file))
+            extra.append(fleet_section(fleet_file, float(logs_spec["drift_z"])))
         if wind is not None and wind.get("v_w_hat_x_runs"):
             fig = figures.wind_band(
                 np.asarray(wind["t"]),

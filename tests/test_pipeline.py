@@ -140,6 +140,8 @@ def test_logs_stage_identifies_and_replays_each_recorded_flight(flights):
     )
     html = (out / "report.html").read_text()
     assert "Fleet: 3 logs, 1 with errors" in html
+    r0 = rows["f0.parquet"]
+    assert f"{r0['wso_wind_x']:+.2f}, {r0['wso_wind_y']:+.2f} (WSO)" in html
     again = run_pipeline(p, out)
     assert again["skipped"] == ["logs", "outputs"]
     import os

@@ -222,7 +222,7 @@ def build_report_from_rows(
     )
 
 
-def fleet_section(path: str | Path) -> dict[str, Any]:
+def fleet_section(path: str | Path, z: float = 3.0) -> dict[str, Any]:
     """A report section from ``fleet.parquet``: one row per log, errors, drift flags, figure."""
     import pyarrow.parquet as pq
 
@@ -233,7 +233,7 @@ def fleet_section(path: str | Path) -> dict[str, Any]:
         rows = pq.read_table(str(path)).to_pylist()
     except (OSError, ValueError) as err:
         raise LogReadError(str(path), f"not a fleet table: {err}") from None
-    drift = {d["log"]: d for d in drift_check(rows)}
+    drift = {d["log"]: d for d in drift_check(rows, z)}
 
     def fmt(r: dict[str, Any], k: str) -> str:
         v = r.get(k)
@@ -242,12 +242,20 @@ def fleet_section(path: str | Path) -> dict[str, Any]:
         lo, hi = r.get(f"{k}_lo"), r.get(f"{k}_hi")
         return f"{v:.4f}" + ("" if lo is None else f" [{lo:.4f}, {hi:.4f}]")
 
+    def wind(r: dict[str, Any]) -> str:
+        for pre, what in (("wso_wind", "WSO"), ("wind", "fit")):
+            x, y = r.get(f"{pre}_x"), r.get(f"{pre}_y")
+            if x is not None and y is not None:
+                return f"{x:+.2f}, {y:+.2f} ({what})"
+        return "-"
+
     table_rows = [
         [
             Path(str(r["log"])).name,
             str(r.get("vehicle") or "-"),
             fmt(r, "d1"),
             fmt(r, "d2"),
+            wind(r),
             "drift: " + drift[r["log"]]["detail"]
             if drift.get(r["log"], {}).get("drift")
             else (r.get("error") or "ok"),
@@ -258,9 +266,18 @@ def fleet_section(path: str | Path) -> dict[str, Any]:
         "heading": f"Fleet: {len(rows)} logs, {sum(r.get('error') is not None for r in rows)} "
         "with errors",
         "table": {
-            "header": ["log", "vehicle", "d1 (1/s) [95 %]", "d2 (1/s) [95 %]", "status"],
+            "header": [
+                "log",
+                "vehicle",
+                "d1 (1/s) [95 %]",
+                "d2 (1/s) [95 %]",
+                "wind x, y (m/s, NED)",
+                "status",
+            ],
             "rows": table_rows,
         },
         "svg": figures.to_svg(figures.fleet_drift(rows)),
-        "caption": "D per flight with 95 % intervals, per vehicle in time order.",
+        "caption": "D per flight with 95 % intervals, per vehicle in time order. Wind: the "
+        "WSO replayed with the flight's own D (mean of the last 5 s), else the constant wind "
+        "fitted with D.",
     }
