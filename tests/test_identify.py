@@ -253,3 +253,18 @@ def test_quadratic_model_recovers_the_bluff_body_term(tmp_path):
     assert np.all(np.abs(np.array(r.d[:2]) / TRUE_D - 1) < 0.05)
     exp = r.export("ardupilot")
     assert "EK3_DRAG_BCOEF_X" in exp and "1.225" in exp
+
+
+def test_a_wind_left_out_of_the_fit_is_detected_and_named():
+    windy = identify([_fly("excitation-wind", seed=3)], IdentifyOptions(axes="xy"))
+    (c,) = windy.diagnostics["wind_check"]
+    assert c["flag"] and c["rms_with"] < 0.5 * c["rms_without"]
+    np.testing.assert_allclose(c["wind_m_s"][:2], [1.5, -1.0], atol=0.05)  # the scenario's wind
+    (w,) = [w for w in windy.warnings if "fit a constant wind" in w]
+    assert f"({c['wind_m_s'][0]:+.2f}, {c['wind_m_s'][1]:+.2f}) m/s" in w and "--wind" in w
+    for scenario in ("excitation", "excitation-rotordrag"):  # calm air: nothing to report
+        calm = identify([_fly(scenario, seed=3)], IdentifyOptions(axes="xy"))
+        assert not calm.diagnostics["wind_check"][0]["flag"]
+        assert not any("constant wind" in w for w in calm.warnings)
+    fitted = identify([_fly("excitation-wind", seed=3)], IdentifyOptions(axes="xy", wind=True))
+    assert "wind_check" not in fitted.diagnostics  # asked for: fitted, not checked

@@ -357,6 +357,18 @@ def identify(
             for i in (1, 2, 3)
         ],
     }
+    if not opt.wind:
+        check = _wind_check(train, axes, opt, fit)
+        diag["wind_check"] = check
+        for k, c in enumerate(check):
+            if c["flag"]:
+                wx, wy = c["wind_m_s"][:2]
+                warnings.append(
+                    f"{logs[k].source if k < len(logs) else c['log']}: the data fit a constant "
+                    f"wind of ({wx:+.2f}, {wy:+.2f}) m/s (NED): with it the residual RMS falls "
+                    f"from {c['rms_without']:.3f} to {c['rms_with']:.3f} m/s^2. D fitted "
+                    "without wind is then biased: fit it with --wind"
+                )
     if opt.wind and 2 not in axes:
         warnings.append("vertical wind not estimated (held at 0): it needs the z axis (thrust)")
     for i, span in enumerate(diag["heading_span_deg"]):
@@ -414,6 +426,58 @@ def _with_winds(fit: DragFit, winds: NDArray[np.float64], axes: tuple[int, ...])
         cov_iid=cov_iid,
         wind=True,
     )
+
+
+WIND_CHECK_SPEED = 0.5  # m/s: a fitted wind slower than this is not reported
+WIND_CHECK_Z = 5.0  # the fitted wind must be this many (HAC) standard errors from zero
+WIND_CHECK_RMS = 0.9  # ... and lower the residual RMS to this fraction or below
+
+
+def _wind_check(
+    train: list[DragData], axes: tuple[int, ...], opt: IdentifyOptions, fit: DragFit
+) -> list[dict[str, Any]]:
+    """Does a constant wind explain the data that the no-wind fit left? Per log: the wind a
+    wind fit finds, its z-score, the residual RMS with and without it, and whether all three
+    say so (then D without wind is biased, and the user is told)."""
+    try:
+        alt = fit_drag(train, axes, bias=opt.bias, wind=True, quadratic=opt.model == "quadratic")
+    except (ValueError, np.linalg.LinAlgError):
+        return []
+    out = []
+    off = 0
+    nw = 3 if 2 in axes else 2
+    for k, d in enumerate(train):
+        n = len(d)
+        r0 = (
+            fit.residuals[off : off + n]
+            if fit.residuals.shape[0] == alt.residuals.shape[0]
+            else None
+        )
+        r1 = alt.residuals[off : off + n]
+        off += n
+        w = _wind_vec(alt, k)
+        idx = [alt.names.index(f"wind_{c}[{k}]") for c in "xyz"[:nw]]
+        cov = alt.cov[np.ix_(idx, idx)]
+        try:
+            z = float(np.sqrt(w[:nw] @ np.linalg.solve(cov, w[:nw])))
+        except np.linalg.LinAlgError:
+            z = 0.0
+        rms0 = float(np.sqrt(np.mean(r0**2))) if r0 is not None else float("nan")
+        rms1 = float(np.sqrt(np.mean(r1**2)))
+        speed = float(np.hypot(w[0], w[1]))
+        out.append(
+            {
+                "log": d.name,
+                "wind_m_s": w.tolist(),
+                "z": z,
+                "rms_without": rms0,
+                "rms_with": rms1,
+                "flag": bool(
+                    speed > WIND_CHECK_SPEED and z > WIND_CHECK_Z and rms1 <= WIND_CHECK_RMS * rms0
+                ),
+            }
+        )
+    return out
 
 
 def _wind_vec(fit: DragFit, k: int = 0) -> NDArray[np.float64]:
