@@ -431,6 +431,7 @@ def _with_winds(fit: DragFit, winds: NDArray[np.float64], axes: tuple[int, ...])
 WIND_CHECK_SPEED = 0.5  # m/s: a fitted wind slower than this is not reported
 WIND_CHECK_Z = 5.0  # the fitted wind must be this many (HAC) standard errors from zero
 WIND_CHECK_RMS = 0.9  # ... and lower the residual RMS to this fraction or below
+WIND_CHECK_SAMPLES = 20_000  # per log: longer logs are checked on evenly strided samples
 
 
 def _wind_check(
@@ -438,7 +439,9 @@ def _wind_check(
 ) -> list[dict[str, Any]]:
     """Does a constant wind explain the data that the no-wind fit left? Per log: the wind a
     wind fit finds, its z-score, the residual RMS with and without it, and whether all three
-    say so (then D without wind is biased, and the user is told)."""
+    say so (then D without wind is biased, and the user is told). Logs longer than
+    ``WIND_CHECK_SAMPLES`` are checked on evenly strided samples, so that the check costs
+    about as much for a one-hour log as for a five-minute one."""
     try:
         alt = fit_drag(train, axes, bias=opt.bias, wind=True, quadratic=opt.model == "quadratic")
     except (ValueError, np.linalg.LinAlgError):
