@@ -54,7 +54,8 @@ def main() -> int:
 
     from distributed import Client, LocalCluster
 
-    from quadlog.pipeline import TASKS_PER_WORKER, fly_and_write, run_pipeline
+    from quadlog.batch import TASKS_PER_WORKER
+    from quadlog.pipeline import fly_and_write, run_pipeline
 
     ap = argparse.ArgumentParser()
     ap.add_argument("n_runs", nargs="?", type=int, default=100)

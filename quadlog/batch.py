@@ -9,6 +9,7 @@ ran.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -103,8 +104,17 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
     return out
 
 
-def executor(workers: int | None = None, scheduler: str | None = None) -> Any:
-    """A Dask client for ``scheduler`` or a local cluster of ``workers``; None: in process."""
+def executor(
+    workers: int | None = None, scheduler: str | None = None, timeout: float = 20.0
+) -> Any:
+    """A Dask client for ``scheduler`` or a local cluster of ``workers``; None: in process.
+
+    Raises :class:`BatchError` (naming the option) for ``workers < 1``, both options at once,
+    or a scheduler that cannot be reached within ``timeout`` seconds."""
+    if workers is not None and workers < 1:
+        raise BatchError("--workers", f"must be at least 1, got {workers}")
+    if workers is not None and scheduler is not None:
+        raise BatchError("--workers/--scheduler", "give one of them, not both")
     if scheduler is None and not workers:
         return None
     import importlib
@@ -112,7 +122,13 @@ def executor(workers: int | None = None, scheduler: str | None = None) -> Any:
     dist: Any = importlib.import_module("distributed")
     Client, LocalCluster = dist.Client, dist.LocalCluster
     if scheduler is not None:
-        return Client(scheduler, timeout="20s")
+        try:
+            return Client(scheduler, timeout=f"{timeout}s")
+        except (OSError, ValueError, TypeError) as err:
+            raise BatchError(
+                f"--scheduler {scheduler}",
+                f"cannot connect ({err}); is `dask scheduler` running there and reachable?",
+            ) from None
     cluster = LocalCluster(
         n_workers=int(workers or 1), threads_per_worker=1, processes=True, dashboard_address=None
     )
@@ -172,11 +188,26 @@ def map_jobs(
     where = {f.key: k for k, f in enumerate(futures)}
     results: list[list[Any]] = [[] for _ in chunks]
     done = 0
-    for fut in as_completed(futures):
-        k = where[fut.key]
-        results[k] = fut.result()
-        done += len(chunks[k])
-        tick(stage, done - 1, n)
+    try:
+        for fut in as_completed(futures):
+            k = where[fut.key]
+            results[k] = fut.result()
+            done += len(chunks[k])
+            tick(stage, done - 1, n)
+    except Exception as err:
+        name = type(err).__name__
+        if not (type(err).__module__.startswith("distributed") or "Cancelled" in name):
+            raise  # the task's own error (a bug): not the cluster's
+        with contextlib.suppress(Exception):
+            client.cancel(futures)
+        if name == "KilledWorker":
+            reason = (
+                "a task was lost with every worker that ran it (4 in a row: out of memory, "
+                "or killed); the stage's other tasks were cancelled"
+            )
+        else:
+            reason = f"lost the Dask cluster during the run ({name}: {err})"
+        raise BatchError(f"stage {stage or 'batch'}", reason) from None
     return [r for chunk in results for r in chunk]
 
 

@@ -738,8 +738,6 @@ def batch_identify(
             if not hits:
                 raise InvalidValueError(pat, "the pattern matches no file")
             paths += hits
-        if workers is not None and workers < 1:
-            raise InvalidValueError("--workers", f"must be at least 1, got {workers}")
         if topic_map is not None:
             from quadlog.io.profiles import load_map
 
@@ -851,9 +849,11 @@ def run(
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
 ) -> None:
-    """Run a study defined as data: identification, tests, wind runs, tables, figures, report.
+    """Run a study defined as data: identification, tests, wind runs, recorded flights ([logs]),
+    tables, figures, report.
 
-    Stages whose inputs did not change are skipped on a rerun.
+    Stages whose inputs did not change are skipped on a rerun; with --workers or --scheduler
+    every run and every log is a Dask task.
 
     Example: quadlog run pipelines/paper.toml -o study
     """

@@ -240,3 +240,33 @@ def test_batch_bad_replay_gains_is_one_line_before_any_work(fleet, tmp_path):
     )
     assert res.exit_code == 2 and "7inch" in res.stderr and "Traceback" not in res.output
     assert len(res.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_unreachable_scheduler_and_bad_workers_are_named():
+    from quadlog.batch import BatchError, executor
+
+    addr = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
+    with pytest.raises(BatchError, match=rf"--scheduler {addr}: .*cannot connect"):
+        executor(scheduler=addr, timeout=1.0)
+    with pytest.raises(BatchError, match="--workers: must be at least 1, got 0"):
+        executor(workers=0)
+    res = CliRunner().invoke(app, ["run", "paper", "-o", "x", "--workers", "0"])
+    assert res.exit_code == 2 and "--workers" in res.stderr
+
+
+def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
+    """A task that takes down each worker it lands on (as an out-of-memory kill would) ends
+    the stage with an error naming it, after Dask's retries, instead of hanging."""
+    from distributed import Client, LocalCluster
+
+    from quadlog.batch import BatchError, map_jobs
+
+    with (
+        LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        assert map_jobs(client, abs, [(-1,), (-2,)]) == [1, 2]
+        with pytest.raises(BatchError, match="stage tests: a task was lost with every worker"):
+            map_jobs(client, os._exit, [(1,)], stage="tests")

@@ -360,11 +360,11 @@ def identify(
     if not opt.wind:
         check = _wind_check(train, axes, opt, fit)
         diag["wind_check"] = check
-        for k, c in enumerate(check):
+        for j, c in enumerate(check):
             if c["flag"]:
                 wx, wy = c["wind_m_s"][:2]
                 warnings.append(
-                    f"{logs[k].source if k < len(logs) else c['log']}: the data fit a constant "
+                    f"{logs[j].source if j < len(logs) else c['log']}: the data fit a constant "
                     f"wind of ({wx:+.2f}, {wy:+.2f}) m/s (NED): with it the residual RMS falls "
                     f"from {c['rms_without']:.3f} to {c['rms_with']:.3f} m/s^2. D fitted "
                     "without wind is then biased: fit it with --wind"
