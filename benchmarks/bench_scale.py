@@ -1,7 +1,8 @@
 """Scaling on Dask: a 100-run study with 1 and with 2 local worker processes on this 2-core
 machine, against plain multiprocessing on the same runs, and the scheduler's overhead per task.
 
-The study is ``quadlog run`` on a pipeline of 100 simulated flights (Test #1, five methods x 20
+The workers are those ``quadlog run --workers N`` starts (``quadlog.batch.executor``, with its
+``LOCAL_CLUSTER_CONFIG``). The study is ``quadlog run`` on a pipeline of 100 simulated flights (Test #1, five methods x 20
 seeds, each 30 s flight written to Parquet). Times are those of the pipeline's tests stage
 (``summary["seconds"]["tests"]``), on workers warmed up first (each loads the compiled kernels
 once). The peer is :class:`concurrent.futures.ProcessPoolExecutor` with 1 and 2 processes
@@ -16,6 +17,7 @@ printed. Target (issue 7): speed-up of at least 1.7x with 2 workers.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import tempfile
 import time
 from pathlib import Path
@@ -26,7 +28,8 @@ def _noop(i: int) -> int:
 
 
 def _single_threaded() -> None:
-    """One task per core: keep each worker's libraries from using the other core too."""
+    """One task per core in the pool's processes, as Dask's OMP_NUM_THREADS=1 (which Arrow's
+    thread pool honours) gives its workers: no library uses the other core too."""
     import pyarrow as pa
 
     pa.set_cpu_count(1)
@@ -52,9 +55,7 @@ def main() -> int:
     import statistics
     from concurrent.futures import ProcessPoolExecutor
 
-    from distributed import Client, LocalCluster
-
-    from quadlog.batch import TASKS_PER_WORKER
+    from quadlog.batch import TASKS_PER_WORKER, executor
     from quadlog.pipeline import fly_and_write, run_pipeline
 
     ap = argparse.ArgumentParser()
@@ -64,6 +65,8 @@ def main() -> int:
     n = args.n_runs // 5 * 5
 
     dask_t: dict[int, list[float]] = {1: [], 2: []}
+    metrics_t: dict[int, list[float]] = {1: [], 2: []}
+    whole_t: dict[int, list[float]] = {1: [], 2: []}
     pool_t: dict[int, list[float]] = {1: [], 2: []}
     overhead = float("nan")
     with tempfile.TemporaryDirectory() as tmp:
@@ -83,19 +86,13 @@ def main() -> int:
                     ("test1", "baseline", i, None, f"{tmp}/warm_{workers}_{i}.parquet")
                     for i in range(workers)
                 ]
-                with (
-                    LocalCluster(
-                        n_workers=workers,
-                        threads_per_worker=1,
-                        processes=True,
-                        dashboard_address=None,
-                    ) as cluster,
-                    Client(cluster) as client,
-                ):
-                    client.run(_single_threaded)
+                with contextlib.closing(executor(workers)) as client:
                     client.gather(client.map(_pool_run, warm, pure=False))
                     summary = run_pipeline(pl, Path(tmp) / f"w{workers}_r{r}", client=client)
-                    dask_t[workers].append(summary["seconds"]["tests"])
+                    sec = summary["seconds"]
+                    dask_t[workers].append(sec["tests"])
+                    metrics_t[workers].append(sec["metrics"])
+                    whole_t[workers].append(sum(sec.values()))
                     if workers == 2 and r == args.repeat - 1:
                         k = 2000
                         t0 = time.perf_counter()
@@ -137,6 +134,17 @@ def main() -> int:
     print(
         f"    speed-up {best:.2f}x best-to-best, {paired:.2f}x median of the rounds  "
         f"[{'PASS' if best >= 1.7 else 'FAIL'} >= 1.7x]"
+    )
+    mb, _ = ratio(metrics_t)
+    wb, wp = ratio(whole_t)
+    print(
+        f"  per-run metrics stage ({n} logs read, RMSE rows): 1 worker {min(metrics_t[1]):.2f} s, "
+        f"2 workers {min(metrics_t[2]):.2f} s, {mb:.2f}x best-to-best"
+    )
+    print(
+        f"  whole study (with the report, figures and recording drawn in the client): "
+        f"{min(whole_t[1]):.2f} s vs {min(whole_t[2]):.2f} s, {wb:.2f}x best-to-best, "
+        f"{wp:.2f}x median"
     )
     print(
         f"  peer, plain ProcessPoolExecutor on the same runs: 1 process best "

@@ -104,6 +104,20 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
     return out
 
 
+LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
+    # Dask sets MALLOC_TRIM_THRESHOLD_=65536 in its workers. Setting it also switches off
+    # glibc's dynamic mmap threshold, so every array above 128 KiB (a log's columns) is mapped
+    # and unmapped afresh: runs were 12 % slower with it (1.58-1.65 s against 1.28-1.50 s for
+    # 100 runs on 2 workers). quadlog's tasks are short and array-sized; glibc's own tuning
+    # suits them.
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # the statistical profiler samples each busy worker's stack every 10 ms
+    "distributed.worker.profile.enabled": False,
+}
+"""Dask settings for the local clusters quadlog starts (``--workers N``); the README shows
+the same as a YAML file for workers started with ``dask worker``."""
+
+
 def executor(
     workers: int | None = None, scheduler: str | None = None, timeout: float = 20.0
 ) -> Any:
@@ -120,7 +134,7 @@ def executor(
     import importlib
 
     dist: Any = importlib.import_module("distributed")
-    Client, LocalCluster = dist.Client, dist.LocalCluster
+    Client = dist.Client
     if scheduler is not None:
         try:
             return Client(scheduler, timeout=f"{timeout}s")
@@ -129,10 +143,15 @@ def executor(
                 f"--scheduler {scheduler}",
                 f"cannot connect ({err}); is `dask scheduler` running there and reachable?",
             ) from None
-    cluster = LocalCluster(
-        n_workers=int(workers or 1), threads_per_worker=1, processes=True, dashboard_address=None
-    )
-    return Client(cluster)
+    dask: Any = importlib.import_module("dask")
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        # the client owns its cluster: closing it stops the workers
+        return Client(
+            n_workers=int(workers or 1),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+        )
 
 
 def run_batch_identify(

@@ -425,6 +425,7 @@ def run_pipeline(
         log_rows = [m["row"] for m in metrics]
         facts = [m["facts"] for m in metrics]
         table = table_from_rows(log_rows)
+        lap("metrics")  # the per-run part of the outputs stage, timed apart
         tick("outputs", 0, 1)
         tdict = table.to_dict()
         _write_json(out / "tables" / "rmse.json", tdict)

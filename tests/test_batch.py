@@ -257,16 +257,38 @@ def test_unreachable_scheduler_and_bad_workers_are_named():
 def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
     """A task that takes down each worker it lands on (as an out-of-memory kill would) ends
     the stage with an error naming it, after Dask's retries, instead of hanging."""
-    from distributed import Client, LocalCluster
+    import contextlib
 
-    from quadlog.batch import BatchError, map_jobs
+    from quadlog.batch import BatchError, executor, map_jobs
 
-    with (
-        LocalCluster(
-            n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    with contextlib.closing(executor(workers=1)) as client:
         assert map_jobs(client, abs, [(-1,), (-2,)]) == [1, 2]
         with pytest.raises(BatchError, match="stage tests: a task was lost with every worker"):
             map_jobs(client, os._exit, [(1,)], stage="tests")
+
+
+def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
+    fleet, tmp_path, monkeypatch
+):
+    import contextlib
+
+    import dask
+
+    from quadlog.batch import executor
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
+    with contextlib.closing(executor(workers=2)) as client:
+        env = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+        prof = client.run(lambda: dask.config.get("distributed.worker.profile.enabled"))
+        assert len(env) == 2 and set(env.values()) == {None} and set(prof.values()) == {False}
+    out = tmp_path / "fleet.parquet"
+    res = CliRunner().invoke(
+        app, ["batch", "identify", *fleet, "-o", str(out), "--workers", "2", "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    remote = json.loads(res.stdout)["rows"]
+    local = run_batch_identify(fleet, {"axes": "xy", "wind": False})
+    assert [r["log"] for r in remote] == [r["log"] for r in local]
+    for a, b in zip(local, remote, strict=True):
+        assert a["error"] == b["error"] and a.get("d1") == b.get("d1")
