@@ -1,10 +1,13 @@
-"""Fleet-scale batches on Dask: one task per log, errors as rows, drift per vehicle.
+"""Fleet-scale work on Dask: one row per log with errors as rows, drift per vehicle, and the
+task mapping every pipeline stage uses.
 
 ``executor(workers, scheduler)`` gives a ``dask.distributed.Client``: an existing scheduler
 (``tcp://HOST:PORT``), a local cluster of ``workers`` processes, or ``None`` to run in this
-process. Tasks are pure functions of their inputs (a path and options), so a task whose worker
-dies is simply run again elsewhere by the scheduler, and results do not depend on where they
-ran.
+process. ``map_jobs`` runs independent jobs (flights, logs) in order, grouped into a few tasks
+per worker. Tasks are pure functions of their inputs (a path and options, a scenario and a
+seed), so a task whose worker dies is simply run again elsewhere by the scheduler, and results
+do not depend on where they ran. A cluster that fails (every worker lost, the scheduler gone)
+ends the call with a :class:`BatchError` that names the stage.
 """
 
 from __future__ import annotations
