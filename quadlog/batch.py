@@ -48,7 +48,9 @@ def identify_one(
     With ``replay_gains`` (a bundled vehicle's name, or a gains TOML file) the flight is also
     replayed through the wind speed observer with the D just identified, and the WSO's mean
     wind over the last 5 s is added (``wso_wind_*``; None on an axis the flight cannot
-    observe). A replay that fails leaves the identification and says why in ``replay_error``.
+    observe), with ``wso_unsettled_fraction``, the part of a constant wind the observer's
+    start-up transient still hides from that mean, and the replay's warnings. A replay that
+    fails leaves the identification and says why in ``replay_error``.
     """
     from quadlog.identify import IdentifyOptions, identify
     from quadlog.io.ingest import open_log
@@ -89,6 +91,8 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
 
     out: dict[str, Any] = {f"wso_wind_{c}": None for c in "xyz"}
     out["replay_error"] = None
+    out["wso_unsettled_fraction"] = None
+    out["replay_warnings"] = ""
     if d[0] is None or d[1] is None:
         out["replay_error"] = "no D identified in x and y: the WSO needs it"
         return out
@@ -104,6 +108,8 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
         return out
     for j, c in enumerate("xyz"):
         out[f"wso_wind_{c}"] = wso["v_w_hat_mean_last5s"][j]
+    out["wso_unsettled_fraction"] = wso.get("unsettled_fraction")
+    out["replay_warnings"] = " | ".join(res.summary["warnings"])
     return out
 
 

@@ -366,6 +366,19 @@ def run_pipeline(
                 "v_w_hat_x_runs": series,
                 "controller_d": d5,
             }
+            # the estimate starts at zero and its error decays as exp(-t / tau), tau =
+            # 1 / (l_wso d): the last-5 s mean of a short run still misses part of the wind
+            d_obs = np.asarray(d5 if d5 is not None else sc5.vehicle.drag_d, dtype=float)
+            l_obs = sc5.vehicle.gains.l_wso
+            taus = [
+                1.0 / (float(l_obs[i]) * float(d_obs[i])) if l_obs[i] * d_obs[i] > 0 else None
+                for i in (0, 1)
+            ]
+            slow = max((x for x in taus if x is not None), default=None)
+            wind["time_constant_s"] = taus
+            wind["unsettled_fraction"] = (
+                None if slow is None else float(np.exp(-(sc5.duration - 5.0) / slow))
+            )
             _write_json(wind_file, wind)
             state.mark("wind", k_wind)
             summary["ran"].append("wind")
@@ -510,7 +523,7 @@ def run_pipeline(
                     "caption": f"WSO estimate (x) over {wind['runs']} hover runs: mean and "
                     f"+-1 std; final spread {wind['estimate_std_m_s'][0]:.2f} m/s, "
                     f"error {100 * wind['horizontal_relative_error_mean']:.0f} %. "
-                    "Paper: spread below 0.3 m/s, error about 40 %.",
+                    "Paper: spread below 0.3 m/s, error about 40 %." + _transient_note(wind),
                 }
             )
         load = functools.lru_cache(maxsize=None)(read_log)
@@ -619,6 +632,18 @@ def _check_gains(spec: str) -> None:
 def _stat(p: str) -> tuple[int, int]:
     st = Path(p).stat()
     return st.st_size, st.st_mtime_ns
+
+
+def _transient_note(wind: dict[str, Any]) -> str:
+    taus = [x for x in wind.get("time_constant_s") or [] if x is not None]
+    frac = wind.get("unsettled_fraction")
+    if not taus or frac is None:
+        return ""
+    return (
+        f" The observer's time constant 1 / (l_wso d) is {max(taus):.1f} s and its estimate "
+        f"starts at zero, so the last-5 s mean of these runs still misses up to "
+        f"{100 * frac:.0f} % of a constant wind: a start-up transient, not a bias."
+    )
 
 
 def _save(fig: Any, stem: Path) -> None:

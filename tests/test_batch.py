@@ -263,6 +263,10 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
 
     with contextlib.closing(executor(workers=1)) as client:
         assert map_jobs(client, abs, [(-1,), (-2,)]) == [1, 2]
+        # 25 jobs on one worker: 4 tasks of up to 7 jobs, results back in the jobs' order
+        seen: list[tuple[int, int]] = []
+        out = map_jobs(client, abs, [(-i,) for i in range(25)], lambda s, i, n: seen.append((i, n)))
+        assert out == list(range(25)) and len(seen) == 4 and seen[-1] == (24, 25)
         with pytest.raises(BatchError, match="stage tests: a task was lost with every worker"):
             map_jobs(client, os._exit, [(1,)], stage="tests")
 

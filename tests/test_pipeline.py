@@ -56,6 +56,10 @@ def test_study_outputs_and_numbers_agree(mini, tmp_path):
         out / "tables" / "rmse.csv"
     ).is_file()
     assert "Fig. 6b" in html
+    wind = json.loads((out / "tables" / "test5.json").read_text())
+    tau = 1 / (0.4 * wind["controller_d"][0])  # l_wso = 0.4 (Table I), the identified d1
+    assert wind["time_constant_s"][0] == pytest.approx(tau)
+    assert f"time constant 1 / (l_wso d) is {max(wind['time_constant_s']):.1f} s" in html
 
 
 def test_rerun_skips_unchanged_stages_and_redoes_dependents(mini, tmp_path):
@@ -133,15 +137,24 @@ def test_logs_stage_identifies_and_replays_each_recorded_flight(flights):
         r = rows[name]
         assert r["error"] is None and r["replay_error"] is None
         assert r["d1_lo"] <= r["d1"] <= r["d1_hi"] and abs(r["d1"] / true_d[0] - 1) < 0.05
-        # the WSO, fed the D this flight gave, recovers the wind it flew in
-        assert abs(r["wso_wind_x"] - wind[0]) < 0.15 and abs(r["wso_wind_y"] - wind[1]) < 0.15
+        # the WSO, fed the D this flight gave, recovers the wind it flew in, short of the part
+        # its start-up transient still hides (it starts at zero)
+        for i, c in enumerate("xy"):
+            missing = 1 - r[f"wso_wind_{c}"] / wind[i]
+            assert 0 < missing <= r["wso_unsettled_fraction"] + 0.01, (c, missing)
     assert (
         "f9_broken.mcap" in rows["f9_broken.mcap"]["error"] and rows["f9_broken.mcap"]["d1"] is None
     )
     html = (out / "report.html").read_text()
     assert "Fleet: 3 logs, 1 with errors" in html
     r0 = rows["f0.parquet"]
-    assert f"{r0['wso_wind_x']:+.2f}, {r0['wso_wind_y']:+.2f} (WSO)" in html
+    # 30 s flights: about 3 of the WSO's time constants, so it has not settled (and says so)
+    frac = r0["wso_unsettled_fraction"]
+    assert 0.05 < frac < 0.1 and "WSO not settled" in r0["replay_warnings"]
+    assert (
+        f"{r0['wso_wind_x']:+.2f}, {r0['wso_wind_y']:+.2f} (WSO, {100 * frac:.0f} % unsettled)"
+        in html
+    )
     again = run_pipeline(p, out)
     assert again["skipped"] == ["logs", "outputs"]
     import os

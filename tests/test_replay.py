@@ -168,3 +168,28 @@ def test_plot_delegates_to_the_report_layer(tmp_path):
     fig.savefig(out)
     assert out.stat().st_size > 10_000
     assert "t" in r.to_frame().columns and len(r.to_frame()) == len(lg)
+
+
+def test_wso_start_up_transient_is_quantified_and_warned_about():
+    """The WSO starts at zero and its error decays as exp(-t / tau), tau = 1 / (l_wso d): a
+    30 s flight's last-5 s mean still misses a part of the wind that these bounds predict."""
+    import math
+
+    sc = load_scenario("excitation-wind")
+    g = gains_from_vehicle("5inch")
+    short = simulate(sc, "drag_utilization", seed=0, duration=30.0).log
+    w = replay(short, [0.28, 0.26, 0.0], g, estimators=["wso"], methods=[]).summary
+    wso = w["estimators"]["wso"]
+    taus = wso["time_constant_s"]
+    assert taus[:2] == pytest.approx([1 / (0.4 * 0.28), 1 / (0.4 * 0.26)])
+    into = short.t[short.t >= short.t[-1] - 5.0][0] - short.t[0]  # where the last-5 s mean starts
+    assert wso["unsettled_fraction"] == pytest.approx(math.exp(-into / taus[1]), rel=1e-9)
+    for i in (0, 1):
+        missing = 1 - wso["v_w_hat_mean_last5s"][i] / sc.wind_base[i]
+        assert math.exp(-30.0 / taus[i]) < missing < math.exp(-25.0 / taus[i])  # window 25-30 s
+    assert any(x.startswith("WSO not settled") and "7 %" in x for x in w["warnings"])
+    long = simulate(sc, "drag_utilization", seed=0, duration=90.0).log
+    w = replay(long, [0.28, 0.26, 0.0], g, estimators=["wso"], methods=[]).summary
+    assert not any("not settled" in x for x in w["warnings"])
+    est = w["estimators"]["wso"]["v_w_hat_mean_last5s"]
+    np.testing.assert_allclose(est[:2], sc.wind_base[:2], atol=0.01)

@@ -16,6 +16,7 @@ outputs are exact. The DO's disturbance (N) and the desired forces need the mass
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -264,7 +265,23 @@ def replay(
                 _convergence_time(t, est[:, j]) if obs["world"][j] else None for j in range(3)
             ]
             entry["gain_condition"] = _gain_condition(gains.l_wso, dd)
-            entry["time_constant_s"] = _time_constants(gains.l_wso, dd)
+            taus = _time_constants(gains.l_wso, dd)
+            entry["time_constant_s"] = taus
+            # the estimate starts at zero: the start-up error decays as exp(-t / tau), so the
+            # last-5 s mean still misses this fraction of a constant wind
+            slow = max((x for x in taus[:2] if x is not None), default=None)
+            if slow is not None and any(obs["world"][:2]):
+                into = float(t[last][0] - t[0])
+                frac = math.exp(-into / slow)
+                entry["unsettled_fraction"] = frac
+                if frac > UNSETTLED_WARN:
+                    warnings.append(
+                        f"WSO not settled: its slowest time constant is {slow:.1f} s "
+                        f"(1 / (l_wso d)) and the last-5 s mean starts {into:.1f} s into the "
+                        f"log, so it still misses up to {100 * frac:.0f} % of a constant wind "
+                        f"(the estimate starts at zero); {5 * slow + 5:.0f} s of flight, or a "
+                        "larger l_wso, would settle it"
+                    )
             if "px4_wind_x" in log and "px4_wind_y" in log:
                 entry["autopilot_wind"] = _compare_autopilot(t, est, log, obs)
                 cols["px4_wind_x"] = log["px4_wind_x"]
@@ -336,6 +353,9 @@ def _gain_condition(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> dict[
         }
     need = float((d.max() / d.min()) ** 2 / 4)
     return {"holds": lmin > need, "required_min_L": need, "min_L": lmin}
+
+
+UNSETTLED_WARN = 0.02  # warn when the WSO's start-up error left in the last-5 s mean exceeds this
 
 
 def _time_constants(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> list[float | None]:

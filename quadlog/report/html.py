@@ -246,7 +246,9 @@ def fleet_section(path: str | Path, z: float = 3.0) -> dict[str, Any]:
         for pre, what in (("wso_wind", "WSO"), ("wind", "fit")):
             x, y = r.get(f"{pre}_x"), r.get(f"{pre}_y")
             if x is not None and y is not None:
-                return f"{x:+.2f}, {y:+.2f} ({what})"
+                frac = r.get("wso_unsettled_fraction") if pre == "wso_wind" else None
+                late = f", {100 * frac:.0f} % unsettled" if frac is not None and frac > 0.02 else ""
+                return f"{x:+.2f}, {y:+.2f} ({what}{late})"
         return "-"
 
     table_rows = [
@@ -278,6 +280,7 @@ def fleet_section(path: str | Path, z: float = 3.0) -> dict[str, Any]:
         },
         "svg": figures.to_svg(figures.fleet_drift(rows)),
         "caption": "D per flight with 95 % intervals, per vehicle in time order. Wind: the "
-        "WSO replayed with the flight's own D (mean of the last 5 s), else the constant wind "
+        "WSO replayed with the flight's own D (mean of the last 5 s; 'unsettled': the part of "
+        "a constant wind its start-up transient still hides there), else the constant wind "
         "fitted with D.",
     }
