@@ -27,6 +27,14 @@ def _noop(i: int) -> int:
     return i
 
 
+def _cpu_seconds() -> float:
+    """This process's CPU time (user + system), run on each worker."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def _single_threaded() -> None:
     """One task per core in the pool's processes, as Dask's OMP_NUM_THREADS=1 (which Arrow's
     thread pool honours) gives its workers: no library uses the other core too."""
@@ -68,6 +76,7 @@ def main() -> int:
     metrics_t: dict[int, list[float]] = {1: [], 2: []}
     whole_t: dict[int, list[float]] = {1: [], 2: []}
     pool_t: dict[int, list[float]] = {1: [], 2: []}
+    cpu_t: dict[int, list[float]] = {1: [], 2: []}
     overhead = float("nan")
     with tempfile.TemporaryDirectory() as tmp:
         pl = Path(tmp) / "scale.toml"
@@ -88,7 +97,10 @@ def main() -> int:
                 ]
                 with contextlib.closing(executor(workers)) as client:
                     client.gather(client.map(_pool_run, warm, pure=False))
+                    c0 = client.run(_cpu_seconds)
                     summary = run_pipeline(pl, Path(tmp) / f"w{workers}_r{r}", client=client)
+                    c1 = client.run(_cpu_seconds)
+                    cpu_t[workers].append(sum(c1[w] - c0[w] for w in c0) / n)
                     sec = summary["seconds"]
                     dask_t[workers].append(sec["tests"])
                     metrics_t[workers].append(sec["metrics"])
@@ -155,6 +167,12 @@ def main() -> int:
         f"    speed-up {pbest:.2f}x best-to-best, {ppaired:.2f}x median; Dask reaches "
         f"{best / pbest:.0%} of it (2 workers: Dask {min(dask_t[2]) / min(pool_t[2]):.2f}x "
         "the pool's time)"
+    )
+    c1, c2 = statistics.median(cpu_t[1]), statistics.median(cpu_t[2])
+    print(
+        f"  workers' own CPU time per run, whole pipeline (median of rounds): 1 worker "
+        f"{c1 * 1e3:.1f} ms, 2 workers {c2 * 1e3:.1f} ms ({100 * (c2 / c1 - 1):+.0f} %: the "
+        "two busy cores slow each other's runs; the scheduler's time is not in it)"
     )
     print(
         f"  in process, one run: {per_run * 1e3:.1f} ms (1 worker: {min(dask_t[1]) / n * 1e3:.1f} ms a run)"
