@@ -22,8 +22,13 @@ def test_trajectory_topview_one_panel_per_method_desired_and_actual():
     assert [ln.get_label() for ln in axes[0].get_lines()] == ["desired", "actual"]
     x, y = axes[0].get_lines()[1].get_data()
     lg = logs["drag_utilization"]
-    np.testing.assert_array_equal(x, lg["p_true_y"])  # east to the right
-    np.testing.assert_array_equal(y, lg["p_true_x"])  # north up
+    # east to the right, north up; long paths drawn from evenly spaced samples, ends kept
+    n = len(lg)
+    k = -(-n // figures.PATH_POINTS)
+    idx = np.unique(np.r_[np.arange(0, n, k), n - 1])
+    assert len(x) <= figures.PATH_POINTS + 1 and (k > 1) == (n > figures.PATH_POINTS)
+    np.testing.assert_array_equal(x, lg["p_true_y"][idx])
+    np.testing.assert_array_equal(y, lg["p_true_x"][idx])
     svg = figures.to_svg(fig)
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
 

@@ -72,13 +72,29 @@ def to_svg(fig: Figure) -> str:
     return buf.getvalue()
 
 
+PATH_POINTS = 500
+"""Points drawn per path: a 2.6-inch panel shows no more detail, and the SVG stays small (the
+numbers in tables always come from every sample)."""
+
+
+def _thin(x: NDArray[Any], n: int = PATH_POINTS) -> NDArray[Any]:
+    """Every k-th row so that at most about ``n`` are left, the last row always kept."""
+    k = max(1, -(-x.shape[0] // n))
+    if k == 1:
+        return x
+    idx = np.arange(0, x.shape[0], k)
+    if idx[-1] != x.shape[0] - 1:
+        idx = np.append(idx, x.shape[0] - 1)
+    return x[idx]
+
+
 def trajectory_topview(logs: Mapping[str, FlightLog], title: str = "") -> Figure:
     """Top view (east right, north up) of desired and actual paths, one panel per method."""
     n = len(logs)
     fig, axes = _figure(2.6 * n, 2.8, 1, max(n, 1))
     for ax, (method, lg) in zip(axes[0], logs.items(), strict=False):
-        p = lg.vec("p_true") if "p_true_x" in lg else lg.p
-        pd = lg.vec("p_d")
+        p = _thin(lg.vec("p_true") if "p_true_x" in lg else lg.p)
+        pd = _thin(lg.vec("p_d"))
         ax.plot(pd[:, 1], pd[:, 0], "k--", lw=0.8, label="desired")
         ax.plot(p[:, 1], p[:, 0], lw=1.0, label="actual")
         ax.set_aspect("equal")
