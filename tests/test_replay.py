@@ -188,8 +188,11 @@ def test_wso_start_up_transient_is_quantified_and_warned_about():
         missing = 1 - wso["v_w_hat_mean_last5s"][i] / sc.wind_base[i]
         assert math.exp(-30.0 / taus[i]) < missing < math.exp(-25.0 / taus[i])  # window 25-30 s
     assert any(x.startswith("WSO not settled") and "7 %" in x for x in w["warnings"])
+    assert wso["convergence_time_s"][:2] == [None, None]  # 7 % off: not converged, no time
     long = simulate(sc, "drag_utilization", seed=0, duration=90.0).log
     w = replay(long, [0.28, 0.26, 0.0], g, estimators=["wso"], methods=[]).summary
     assert not any("not settled" in x for x in w["warnings"])
     est = w["estimators"]["wso"]["v_w_hat_mean_last5s"]
     np.testing.assert_allclose(est[:2], sc.wind_base[:2], atol=0.01)
+    conv = w["estimators"]["wso"]["convergence_time_s"]
+    assert all(20 < c < 60 for c in conv[:2])  # 5 % of the final value: about 3 tau = 27-29 s

@@ -101,7 +101,10 @@ def _thrust_per_mass(log: FlightLog, mass: float | None) -> tuple[NDArray[np.flo
 
 
 def _convergence_time(
-    t: NDArray[np.float64], est: NDArray[np.float64], tol_rel: float = 0.05, tol_abs: float = 0.05
+    t: NDArray[np.float64],
+    est: NDArray[np.float64],
+    tol_rel: float = 0.05,  # CONVERGENCE_TOL
+    tol_abs: float = 0.05,
 ) -> float | None:
     """First time after which the estimate stays within tolerance of its final 5 s mean."""
     last = t >= t[-1] - 5.0
@@ -274,6 +277,11 @@ def replay(
                 into = float(t[last][0] - t[0])
                 frac = math.exp(-into / slow)
                 entry["unsettled_fraction"] = frac
+                # a settling time measured against a mean that is itself further off than the
+                # settling band would be a number without meaning
+                no_times = frac > CONVERGENCE_TOL
+                if no_times:
+                    entry["convergence_time_s"] = [None, None, entry["convergence_time_s"][2]]
                 if frac > UNSETTLED_WARN:
                     warnings.append(
                         f"WSO not settled: its slowest time constant is {slow:.1f} s "
@@ -281,6 +289,7 @@ def replay(
                         f"log, so it still misses up to {100 * frac:.0f} % of a constant wind "
                         f"(the estimate starts at zero); {5 * slow + 5:.0f} s of flight, or a "
                         "larger l_wso, would settle it"
+                        + ("; no horizontal convergence time is given" if no_times else "")
                     )
             if "px4_wind_x" in log and "px4_wind_y" in log:
                 entry["autopilot_wind"] = _compare_autopilot(t, est, log, obs)
@@ -355,6 +364,7 @@ def _gain_condition(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> dict[
     return {"holds": lmin > need, "required_min_L": need, "min_L": lmin}
 
 
+CONVERGENCE_TOL = 0.05  # the relative band of _convergence_time
 UNSETTLED_WARN = 0.02  # warn when the WSO's start-up error left in the last-5 s mean exceeds this
 
 
