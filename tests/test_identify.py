@@ -268,3 +268,15 @@ def test_a_wind_left_out_of_the_fit_is_detected_and_named():
         assert not any("constant wind" in w for w in calm.warnings)
     fitted = identify([_fly("excitation-wind", seed=3)], IdentifyOptions(axes="xy", wind=True))
     assert "wind_check" not in fitted.diagnostics  # asked for: fitted, not checked
+
+
+def test_the_wind_check_of_a_long_log_uses_strided_samples(monkeypatch):
+    import quadlog.identify.run as run
+
+    monkeypatch.setattr(run, "WIND_CHECK_SAMPLES", 500)
+    r = identify([_fly("excitation-wind", seed=3)], IdentifyOptions(axes="xy"))
+    (c,) = r.diagnostics["wind_check"]
+    n_train = r.to_dict()["n_samples"]
+    assert c["samples"] <= 500 < n_train and c["samples"] >= 500 * 0.5
+    assert c["flag"] and c["rms_with"] < 0.5 * c["rms_without"]
+    np.testing.assert_allclose(c["wind_m_s"][:2], [1.5, -1.0], atol=0.1)

@@ -442,22 +442,23 @@ def _wind_check(
     say so (then D without wind is biased, and the user is told). Logs longer than
     ``WIND_CHECK_SAMPLES`` are checked on evenly strided samples, so that the check costs
     about as much for a one-hour log as for a five-minute one."""
+    steps = [max(1, -(-len(d) // WIND_CHECK_SAMPLES)) for d in train]
+    sub = [_slice(d, slice(None, None, k)) for d, k in zip(train, steps, strict=True)]
     try:
-        alt = fit_drag(train, axes, bias=opt.bias, wind=True, quadratic=opt.model == "quadratic")
+        alt = fit_drag(sub, axes, bias=opt.bias, wind=True, quadratic=opt.model == "quadratic")
     except (ValueError, np.linalg.LinAlgError):
         return []
     out = []
-    off = 0
+    off = off_sub = 0
     nw = 3 if 2 in axes else 2
-    for k, d in enumerate(train):
-        n = len(d)
-        r0 = (
-            fit.residuals[off : off + n]
-            if fit.residuals.shape[0] == alt.residuals.shape[0]
-            else None
-        )
-        r1 = alt.residuals[off : off + n]
+    # the no-wind fit's residuals on the same samples (a convex fit keeps the same layout)
+    same = fit.residuals.shape[0] == sum(len(d) for d in train)
+    for k, (d, step) in enumerate(zip(train, steps, strict=True)):
+        n, n_sub = len(d), len(sub[k])
+        r0 = fit.residuals[off : off + n : step] if same else None
+        r1 = alt.residuals[off_sub : off_sub + n_sub]
         off += n
+        off_sub += n_sub
         w = _wind_vec(alt, k)
         idx = [alt.names.index(f"wind_{c}[{k}]") for c in "xyz"[:nw]]
         cov = alt.cov[np.ix_(idx, idx)]
@@ -471,6 +472,7 @@ def _wind_check(
         out.append(
             {
                 "log": d.name,
+                "samples": n_sub,
                 "wind_m_s": w.tolist(),
                 "z": z,
                 "rms_without": rms0,
