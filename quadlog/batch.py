@@ -102,6 +102,9 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
     except QuadlogError as err:
         out["replay_error"] = str(err)
         return out
+    except Exception as err:
+        out["replay_error"] = f"internal error: {type(err).__name__}: {err}"
+        return out
     wso = res.summary["estimators"].get("wso")
     if wso is None:
         out["replay_error"] = "; ".join(res.summary["warnings"]) or "the WSO could not run"
@@ -122,6 +125,9 @@ LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     # the statistical profiler samples each busy worker's stack every 10 ms
     "distributed.worker.profile.enabled": False,
+    # one task in hand per worker thread, not 1.1 (rounded up: 2): when a log takes its
+    # worker down, no innocent task held by the same worker is blamed with it
+    "distributed.scheduler.worker-saturation": 1.0,
 }
 """Dask settings for the local clusters quadlog starts (``--workers N``); the README shows
 the same as a YAML file for workers started with ``dask worker``."""
@@ -173,10 +179,29 @@ def run_batch_identify(
     replay_gains: str | None = None,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Rows in the order of ``paths``; on Dask when a client is given (retries on lost workers)."""
+    """Rows in the order of ``paths``; on Dask when a client is given, one task per log (a log
+    that takes down every worker that reads it becomes a row with that error)."""
     opts = dict(options or {})
     jobs = [(p, opts, mass, topic_map, replay_gains) for p in paths]
-    return map_jobs(client, identify_one, jobs, progress or (lambda _s, _i, _n: None), "logs")
+    return map_jobs(
+        client,
+        identify_one,
+        jobs,
+        progress or (lambda _s, _i, _n: None),
+        "logs",
+        per_task=1,  # one task per log: a log that takes its worker down costs only its row
+        lost=_lost_row,
+    )
+
+
+def _lost_row(job: tuple[Any, ...]) -> dict[str, Any]:
+    return {
+        "log": job[0],
+        "vehicle": None,
+        "start_time_ns": None,
+        "error": "every worker that read this log died (4 in a row): it needs more memory "
+        "than a worker has, or it crashes the reader",
+    }
 
 
 TASKS_PER_WORKER = 4
@@ -195,10 +220,20 @@ def map_jobs(
     jobs: list[tuple[Any, ...]],
     tick: Callable[[str, int, int], None] = lambda _s, _i, _n: None,
     stage: str = "",
+    *,
+    per_task: int | None = None,
+    lost: Callable[[tuple[Any, ...]], Any] | None = None,
 ) -> list[Any]:
     """``[fn(*job) for job in jobs]``, in order: in this process without a client, else as
-    Dask tasks of a few jobs each (retried on another worker if theirs dies). ``fn`` must be a
-    pure function of its arguments, so where a job ran never changes its result."""
+    Dask tasks.
+
+    ``fn`` must be a pure function of its arguments, so where a job ran never changes its
+    result. Jobs are grouped ``per_task`` to a task (default: about ``TASKS_PER_WORKER`` tasks
+    per worker thread). A task whose worker dies is run again on another (Dask's
+    ``allowed-failures``, 3 by default); one that has taken down every worker it ran on gives
+    ``lost(job)`` for each of its jobs when ``lost`` is given (a row that says so), else a
+    :class:`BatchError` naming the stage. An error raised by ``fn`` itself is not retried and
+    propagates. Either way the stage's other tasks are cancelled."""
     n = len(jobs)
     if client is None or n == 0:
         out = []
@@ -209,32 +244,40 @@ def map_jobs(
     import importlib
 
     as_completed: Any = importlib.import_module("distributed").as_completed
-    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-    per = max(1, -(-n // (TASKS_PER_WORKER * n_workers)))
+    if per_task is None:
+        threads = max(1, sum(client.nthreads().values()))
+        per_task = -(-n // (TASKS_PER_WORKER * threads))
+    per = max(1, int(per_task))
     chunks = [jobs[i : i + per] for i in range(0, n, per)]
-    futures = client.map(_run_chunk, [fn] * len(chunks), chunks, pure=False, retries=3)
+    futures = client.map(_run_chunk, [fn] * len(chunks), chunks, pure=False)
     where = {f.key: k for k, f in enumerate(futures)}
     results: list[list[Any]] = [[] for _ in chunks]
     done = 0
     try:
         for fut in as_completed(futures):
             k = where[fut.key]
-            results[k] = fut.result()
+            try:
+                results[k] = fut.result()
+            except Exception as err:
+                if lost is None or type(err).__name__ != "KilledWorker":
+                    raise
+                results[k] = [lost(job) for job in chunks[k]]
             done += len(chunks[k])
             tick(stage, done - 1, n)
     except Exception as err:
+        with contextlib.suppress(Exception):
+            client.cancel(futures)
         name = type(err).__name__
         if not (type(err).__module__.startswith("distributed") or "Cancelled" in name):
             raise  # the task's own error (a bug): not the cluster's
-        with contextlib.suppress(Exception):
-            client.cancel(futures)
         if name == "KilledWorker":
             reason = (
                 "a task was lost with every worker that ran it (4 in a row: out of memory, "
                 "or killed); the stage's other tasks were cancelled"
             )
         else:
-            reason = f"lost the Dask cluster during the run ({name}: {err})"
+            first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+            reason = f"lost the Dask cluster during the run ({name}{': ' if first else ''}{first})"
         raise BatchError(f"stage {stage or 'batch'}", reason) from None
     return [r for chunk in results for r in chunk]
 

@@ -737,7 +737,8 @@ def batch_identify(
             hits = sorted(glob.glob(pat)) if any(ch in pat for ch in "*?[") else [pat]
             if not hits:
                 raise InvalidValueError(pat, "the pattern matches no file")
-            paths += hits
+            # absolute: workers elsewhere read them; each log once if patterns overlap
+            paths += [h for h in map(os.path.abspath, hits) if h not in paths]
         if topic_map is not None:
             from quadlog.io.profiles import load_map
 
@@ -756,8 +757,10 @@ def batch_identify(
                 {"axes": "xy", "wind": wind},
                 mass,
                 client,
-                topic_map=None if topic_map is None else str(topic_map),
-                replay_gains=replay_gains,
+                topic_map=None if topic_map is None else os.path.abspath(topic_map),
+                replay_gains=replay_gains
+                if replay_gains is None or not replay_gains.endswith(".toml")
+                else os.path.abspath(replay_gains),
             )
         finally:
             if client is not None:

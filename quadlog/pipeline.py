@@ -209,8 +209,9 @@ def run_pipeline(
 ) -> dict[str, Any]:
     """Run a pipeline into ``out``; returns a summary (what ran, what was skipped, where).
 
-    With a Dask ``client`` the independent runs of the tests stage are Dask tasks; the results
-    (files) are identical to an in-process run.
+    With a Dask ``client`` every run and every log is a Dask task; the results (files) are
+    identical to an in-process run. Paths are made absolute first (the pipeline file, the
+    output directory, the ``[logs]`` files), since workers run in their own directories.
     """
     from quadlog.io import read_log
     from quadlog.report import figures
@@ -218,11 +219,18 @@ def run_pipeline(
     from quadlog.report.rmse import table_from_rows
     from quadlog.sim import load_scenario
 
-    path = find_pipeline(str(pipeline))
+    path = find_pipeline(str(pipeline)).resolve()
+    out = Path(out).resolve()
     try:
         cfg = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise PipelineError("load", str(path), f"not valid TOML: {err}") from None
+    # the recorded flights and their options are checked before any stage runs
+    logs_cfg = cfg.get("logs")
+    fleet_paths: list[str] = []
+    logs_spec: dict[str, Any] = {}
+    if logs_cfg is not None:
+        fleet_paths, logs_spec = _recorded_logs(logs_cfg, path.parent)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -332,7 +340,12 @@ def run_pipeline(
                 sc5 = load_scenario(str(wind_cfg["scenario"]))
             except (QuadlogError, KeyError) as err:
                 raise stage_error("wind", str(wind_cfg.get("scenario")))(err) from None
-            n_runs = int(wind_cfg.get("runs", sc5.runs))
+            runs_v = wind_cfg.get("runs", sc5.runs)
+            if isinstance(runs_v, bool) or not isinstance(runs_v, int) or runs_v < 1:
+                raise PipelineError(
+                    "wind", "[wind] runs", f"must be a whole number of at least 1, got {runs_v!r}"
+                )
+            n_runs = int(runs_v)
             d5 = ident.get(sc5.vehicle.name)
             runs = map_jobs(
                 client,
@@ -386,16 +399,15 @@ def run_pipeline(
     lap("wind")
 
     # 4. logs: recorded flights, ingested, identified and replayed one task per log ---------
-    logs_cfg = cfg.get("logs")
     fleet_file = out / "tables" / "fleet.parquet"
-    fleet_paths: list[str] = []
-    if logs_cfg:
-        fleet_paths, logs_spec = _recorded_logs(logs_cfg, path.parent)
-        stats = [(p, *_stat(p)) for p in fleet_paths]
-        k_logs = _key("logs", logs_spec, stats)
+    if logs_cfg is not None:
+        # a log's files by size and modification time, the map and gains files by content
+        stats = [(p, _stat(p)) for p in fleet_paths]
+        inputs = {k: _content(logs_spec[k]) for k in ("map", "replay") if logs_spec[k]}
+        k_logs = _key("logs", logs_spec, stats, inputs)
     else:
         k_logs = _key("logs", None)
-    if logs_cfg:
+    if logs_cfg is not None:
         if state.done("logs", k_logs) and fleet_file.is_file():
             summary["skipped"].append("logs")
         else:
@@ -470,7 +482,7 @@ def run_pipeline(
             pro = next(g["proposed"] for g in table.groups if g["improvement_percent"])
             _save(figures.improvement_chart(imp, pro), figdir / "improvement")
         extra: list[dict[str, Any]] = []
-        if ident_file.is_file():
+        if ident_cfg and ident_file.is_file():
             idr = json.loads(ident_file.read_text())
             rows = []
             notes = []
@@ -505,7 +517,7 @@ def run_pipeline(
                     "caption": "",
                 }
             )
-        if logs_cfg and fleet_file.is_file():
+        if logs_cfg is not None and fleet_file.is_file():
             from quadlog.report.html import fleet_section
 
             extra.append(fleet_section(fleet_file, float(logs_spec["drift_z"])))
@@ -521,8 +533,12 @@ def run_pipeline(
                     "heading": "Test #5: wind estimate over repeated runs (paper Fig. 6b)",
                     "svg": figures.to_svg(fig),
                     "caption": f"WSO estimate (x) over {wind['runs']} hover runs: mean and "
-                    f"+-1 std; final spread {wind['estimate_std_m_s'][0]:.2f} m/s, "
-                    f"error {100 * wind['horizontal_relative_error_mean']:.0f} %. "
+                    + (
+                        f"+-1 std; final spread {wind['estimate_std_m_s'][0]:.2f} m/s, "
+                        if wind["estimate_std_m_s"] is not None
+                        else "(one run: no spread); "
+                    )
+                    + f"error {100 * wind['horizontal_relative_error_mean']:.0f} %. "
                     "Paper: spread below 0.3 m/s, error about 40 %." + _transient_note(wind),
                 }
             )
@@ -553,8 +569,8 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     its options, checked; errors name the key or the pattern."""
     import glob
 
-    if not isinstance(cfg, dict):
-        raise PipelineError("logs", "[logs]", "must be a table (paths = [...], ...)")
+    if not isinstance(cfg, dict) or not cfg:
+        raise PipelineError("logs", "[logs]", "must be a table with paths = [...] (and options)")
     unknown = sorted(set(cfg) - _LOGS_KEYS)
     if unknown:
         raise PipelineError(
@@ -567,14 +583,20 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
         raise PipelineError("logs", "[logs] paths", "give a list of files or glob patterns")
     files: list[str] = []
     for pat in pats:
-        full = pat if Path(pat).is_absolute() else str(base / pat)
-        hits = sorted(glob.glob(full)) if any(ch in pat for ch in "*?[") else [full]
-        if not hits:
-            raise PipelineError("logs", pat, "the pattern matches no file")
-        missing = [h for h in hits if not Path(h).is_file()]
-        if missing:
-            raise PipelineError("logs", missing[0], "no such file")
-        files += hits
+        if any(ch in pat for ch in "*?["):
+            full = pat if Path(pat).is_absolute() else f"{glob.escape(str(base))}/{pat}"
+            # files, and directories that are rosbag2 bags; other directories are not logs
+            hits = [h for h in sorted(glob.glob(full)) if Path(h).is_file() or _is_bag(h)]
+            if not hits:
+                raise PipelineError("logs", pat, "the pattern matches no log file")
+        else:
+            hit = pat if Path(pat).is_absolute() else str(base / pat)
+            if Path(hit).is_dir() and not _is_bag(hit):
+                raise PipelineError("logs", pat, "is a directory, not a rosbag2 bag")
+            if not Path(hit).exists():
+                raise PipelineError("logs", pat, "no such file")
+            hits = [hit]
+        files += [h for h in hits if h not in files]  # overlapping patterns: each log once
 
     def rel(key: str) -> str | None:
         v = cfg.get(key)
@@ -629,9 +651,33 @@ def _check_gains(spec: str) -> None:
         gains_from_vehicle(spec)
 
 
-def _stat(p: str) -> tuple[int, int]:
-    st = Path(p).stat()
-    return st.st_size, st.st_mtime_ns
+def _is_bag(path: str) -> bool:
+    from quadlog.io.sources import source_format
+
+    try:
+        return source_format(path) == "rosbag2"
+    except QuadlogError:
+        return False
+
+
+def _stat(p: str) -> list[tuple[str, int, int]]:
+    """Size and modification time of a log file, or of every file in a bag directory (whose
+    own time does not change when a file in it does)."""
+    root = Path(p)
+    files = sorted(f for f in root.rglob("*") if f.is_file()) if root.is_dir() else [root]
+    out = []
+    for f in files:
+        st = f.stat()
+        out.append((str(f.relative_to(root)) if root.is_dir() else "", st.st_size, st.st_mtime_ns))
+    return out
+
+
+def _content(p: str) -> str:
+    """SHA-256 of a small input file (topic map, gains); a bundled name stands for itself."""
+    f = Path(p)
+    if not f.is_file():
+        return p
+    return hashlib.sha256(f.read_bytes()).hexdigest()
 
 
 def _transient_note(wind: dict[str, Any]) -> str:

@@ -269,6 +269,14 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
         assert out == list(range(25)) and len(seen) == 4 and seen[-1] == (24, 25)
         with pytest.raises(BatchError, match="stage tests: a task was lost with every worker"):
             map_jobs(client, os._exit, [(1,)], stage="tests")
+        # with a ``lost`` row (as batch identify gives) only that job's row says so
+        import operator
+
+        jobs = [(abs, -3), (os._exit, 1), (abs, -4)]
+        out = map_jobs(client, operator.call, jobs, per_task=1, lost=lambda job: "lost")
+        assert out == [3, "lost", 4]
+        with pytest.raises(ValueError, match="invalid literal"):  # fn's own error: as raised
+            map_jobs(client, operator.call, [(int, "x")])
 
 
 def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -114,6 +115,8 @@ def flights(tmp_path_factory):
             simulate(sc, "drag_utilization", seed=s, duration=30.0).log, d / f"f{s}.parquet"
         )
     (d / "f9_broken.mcap").write_bytes(b"\x89MCAP0\r\n" + os.urandom(300))
+    (d / "old").mkdir()  # a directory that is not a log
+    (d / "old" / "notes.txt").write_text("not a log")
     return base, sc
 
 
@@ -167,10 +170,15 @@ def test_logs_stage_identifies_and_replays_each_recorded_flight(flights):
 @pytest.mark.parametrize(
     ("logs", "match"),
     [
-        ('paths = ["nowhere/*.ulg"]', r"stage logs: nowhere/\*\.ulg: the pattern matches no file"),
+        (
+            'paths = ["nowhere/*.ulg"]',
+            r"stage logs: nowhere/\*\.ulg: the pattern matches no log file",
+        ),
         ('paths = ["flights/*"]\nmas = 1.0', r"stage logs: \[logs\] mas: unknown key"),
         ('paths = ["flights/*"]\nmass = -1', r"stage logs: \[logs\] mass: must be a positive"),
         ('paths = ["flights/*"]\nreplay = "7inch"', r"stage logs: \[logs\] replay: .*7inch"),
+        ("paths = []", r"stage logs: \[logs\] paths: give a list"),
+        ('paths = ["flights/old"]', r"stage logs: flights/old: is a directory, not a rosbag2"),
     ],
 )
 def test_logs_stage_bad_input_names_the_key_or_pattern(flights, logs, match):
@@ -179,3 +187,67 @@ def test_logs_stage_bad_input_names_the_key_or_pattern(flights, logs, match):
     p.write_text(f"[logs]\n{logs}\n")
     with pytest.raises(PipelineError, match=match):
         run_pipeline(p, base / "bad_out")
+
+
+def test_logs_stage_inputs_paths_and_reruns(flights, tmp_path, monkeypatch):
+    """Relative paths from another directory, overlapping patterns, non-log directories, and
+    reruns when the gains file (not only a log) changes."""
+    import pyarrow.parquet as pq
+
+    base, _ = flights
+    gains = base / "gains.toml"
+    gains.write_text(
+        "[gains]\nkp = [1, 1, 1]\nkd = [1, 1, 1]\ngamma = [0, 0, 0]\nl_do = [0.3, 0.3, 0.3]\n"
+        "l_wso = [0.4, 0.4, 0.4]\n"
+    )
+    p = base / "rel.toml"
+    p.write_text(
+        '[logs]\npaths = ["flights/*.parquet", "flights/f0.parquet", "flights/*"]\n'
+        'wind = true\nreplay = "gains.toml"\n'
+    )
+    monkeypatch.chdir(tmp_path)  # somewhere else: the paths are the pipeline file's
+    rel_pipeline = Path(p).relative_to(Path(p).anchor)
+    monkeypatch.chdir(Path(p).anchor)
+    s = run_pipeline(str(rel_pipeline), Path(tmp_path.relative_to(tmp_path.anchor)) / "o")
+    rows = pq.read_table(Path(s["fleet"])).to_pylist()
+    names = [Path(r["log"]).name for r in rows]
+    assert names == ["f0.parquet", "f1.parquet", "f9_broken.mcap"]  # each log once, no 'old'
+    assert all(Path(r["log"]).is_absolute() for r in rows)
+    assert Path(s["output"]).is_absolute()
+    x0 = rows[0]["wso_wind_x"]
+    assert run_pipeline(str(rel_pipeline), Path(s["output"]))["ran"] == []
+    gains.write_text(gains.read_text().replace("l_wso = [0.4, 0.4, 0.4]", "l_wso = [2, 2, 2]"))
+    again = run_pipeline(str(rel_pipeline), Path(s["output"]))
+    assert again["ran"] == ["logs", "outputs"]  # the gains changed: the WSO is replayed
+    x1 = pq.read_table(Path(s["fleet"])).to_pylist()[0]["wso_wind_x"]
+    assert abs(x1 - 1.5) < abs(x0 - 1.5)  # a faster observer settles closer to the wind
+
+
+def test_bad_logs_table_stops_the_run_before_any_stage(tmp_path):
+    p = tmp_path / "p.toml"
+    p.write_text(
+        '[[tests]]\nscenario = "test3"\nmethods = ["wso"]\nseeds = [0]\n'
+        '[logs]\npaths = ["none/*.ulg"]\n'
+    )
+    with pytest.raises(PipelineError, match="stage logs: none"):
+        run_pipeline(p, tmp_path / "out")
+    assert not (tmp_path / "out" / "logs").exists()  # no flight was simulated first
+
+
+def test_stale_identification_is_not_reported_once_removed(mini, tmp_path):
+    out = tmp_path / "study"
+    run_pipeline(mini, out)
+    mini.write_text(mini.read_text().replace("[[identify]]", "[[unused]]"))
+    s = run_pipeline(mini, out)
+    assert s["identified_d"] == {}
+    assert "Drag identified from the excitation flights" not in (out / "report.html").read_text()
+
+
+def test_wind_stage_with_one_run_and_with_none(tmp_path):
+    p = tmp_path / "w.toml"
+    p.write_text('[wind]\nscenario = "test5"\nruns = 1\n')
+    run_pipeline(p, tmp_path / "one")
+    assert "(one run: no spread)" in (tmp_path / "one" / "report.html").read_text()
+    p.write_text('[wind]\nscenario = "test5"\nruns = 0\n')
+    with pytest.raises(PipelineError, match=r"stage wind: \[wind\] runs: must be a whole number"):
+        run_pipeline(p, tmp_path / "none")
