@@ -109,6 +109,12 @@ class _State:
     def done(self, stage: str, key: str) -> bool:
         return self.keys.get(stage) == key
 
+    def begin(self, stage: str) -> None:
+        """The stage is running: until it is marked again it counts as not done (a stage that
+        fails half-way must not be skipped later, whatever its configuration is then)."""
+        if self.keys.pop(stage, None) is not None:
+            _write_json(self.path, {"stages": self.keys})
+
     def mark(self, stage: str, key: str) -> None:
         self.keys[stage] = key
         _write_json(self.path, {"stages": self.keys})
@@ -273,6 +279,7 @@ def run_pipeline(
         ident = {k: v["d"] for k, v in json.loads(ident_file.read_text()).items()}
         summary["skipped"].append("identify")
     else:
+        state.begin("identify")
         results = {}
         items = [(dict(item),) for item in ident_cfg]
         for i, res in enumerate(map_jobs(client, identify_item, items, tick, "identify")):
@@ -312,6 +319,7 @@ def run_pipeline(
     elif state.done("tests", k_tests) and all(p.is_file() for p in log_paths):
         summary["skipped"].append("tests")
     else:
+        state.begin("tests")
         jobs = [
             (specs[sc_id], m, s, ident.get(scenarios[sc_id].vehicle.name), str(lp))
             for (sc_id, m, s), lp in zip(plan, log_paths, strict=True)
@@ -336,6 +344,7 @@ def run_pipeline(
             wind = json.loads(wind_file.read_text())
             summary["skipped"].append("wind")
         else:
+            state.begin("wind")
             try:
                 sc5 = load_scenario(str(wind_cfg["scenario"]))
             except (QuadlogError, KeyError) as err:
@@ -413,6 +422,8 @@ def run_pipeline(
         else:
             from quadlog.batch import drift_check, run_batch_identify, write_fleet
 
+            state.begin("logs")
+
             fleet_rows = run_batch_identify(
                 fleet_paths,
                 logs_spec["identify"],
@@ -443,6 +454,7 @@ def run_pipeline(
     if state.done("outputs", k_out) and report.is_file():
         summary["skipped"].append("outputs")
     else:
+        state.begin("outputs")
         metrics = map_jobs(client, log_metrics, [(str(p),) for p in log_paths], tick, "metrics")
         for lp, m in zip(log_paths, metrics, strict=True):
             if "error" in m:

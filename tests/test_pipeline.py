@@ -251,3 +251,14 @@ def test_wind_stage_with_one_run_and_with_none(tmp_path):
     p.write_text('[wind]\nscenario = "test5"\nruns = 0\n')
     with pytest.raises(PipelineError, match=r"stage wind: \[wind\] runs: must be a whole number"):
         run_pipeline(p, tmp_path / "none")
+
+
+def test_a_stage_that_failed_half_way_is_never_skipped_later(mini, tmp_path):
+    out = tmp_path / "study"
+    good = mini.read_text()
+    run_pipeline(mini, out)
+    mini.write_text(MINI.format(methods='["drag_utilization", "nosuch"]'))
+    with pytest.raises(PipelineError, match="stage tests: test3 nosuch seed 0"):
+        run_pipeline(mini, out)
+    mini.write_text(good)  # back to the configuration that had finished before
+    assert "tests" in run_pipeline(mini, out)["ran"]
