@@ -23,6 +23,7 @@ from quadlog.errors import InvalidValueError, QuadlogError
 
 __all__ = [
     "BatchError",
+    "JobError",
     "drift_check",
     "executor",
     "identify_one",
@@ -34,6 +35,14 @@ __all__ = [
 
 class BatchError(InvalidValueError):
     """Bad input to batch: names the value or file and the reason."""
+
+
+class JobError(Exception):
+    """A job of :func:`map_jobs` gave a failing result: its index, the job and why."""
+
+    def __init__(self, index: int, job: tuple[Any, ...], reason: str) -> None:
+        super().__init__(index, job, reason)
+        self.index, self.job, self.reason = index, job, reason
 
 
 def identify_one(
@@ -223,6 +232,7 @@ def map_jobs(
     *,
     per_task: int | None = None,
     lost: Callable[[tuple[Any, ...]], Any] | None = None,
+    failure: Callable[[Any], str | None] | None = None,
 ) -> list[Any]:
     """``[fn(*job) for job in jobs]``, in order: in this process without a client, else as
     Dask tasks.
@@ -233,13 +243,20 @@ def map_jobs(
     ``allowed-failures``, 3 by default); one that has taken down every worker it ran on gives
     ``lost(job)`` for each of its jobs when ``lost`` is given (a row that says so), else a
     :class:`BatchError` naming the stage. An error raised by ``fn`` itself is not retried and
-    propagates. Either way the stage's other tasks are cancelled."""
+    propagates. Either way the stage's other tasks are cancelled.
+
+    ``failure(result)`` says why a result is a failure (None: it is not): the first one (in
+    job order in process, the first to finish on Dask) raises :class:`JobError` at once, and
+    the jobs not yet run are not run."""
     n = len(jobs)
     if client is None or n == 0:
         out = []
         for j, job in enumerate(jobs):
             tick(stage, j, n)
             out.append(fn(*job))
+            why = failure(out[-1]) if failure is not None else None
+            if why is not None:
+                raise JobError(j, job, why)
         return out
     import importlib
 
@@ -262,6 +279,11 @@ def map_jobs(
                 if lost is None or type(err).__name__ != "KilledWorker":
                     raise
                 results[k] = [lost(job) for job in chunks[k]]
+            if failure is not None:
+                for i, r in enumerate(results[k]):
+                    why = failure(r)
+                    if why is not None:
+                        raise JobError(k * per + i, chunks[k][i], why)
             done += len(chunks[k])
             tick(stage, done - 1, n)
     except Exception as err:

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from quadlog._version import software_version
-from quadlog.batch import map_jobs
+from quadlog.batch import JobError, map_jobs
 from quadlog.errors import QuadlogError
 
 __all__ = [
@@ -282,11 +282,13 @@ def run_pipeline(
         state.begin("identify")
         results = {}
         items = [(dict(item),) for item in ident_cfg]
-        for i, res in enumerate(map_jobs(client, identify_item, items, tick, "identify")):
-            item = ident_cfg[i]
-            if "error" in res:
-                what = f"identify[{i}] ({item.get('vehicle')}, {item.get('scenario')})"
-                raise PipelineError("identify", what, res["error"])
+        try:
+            done_items = map_jobs(client, identify_item, items, tick, "identify", failure=_error_of)
+        except JobError as f:
+            item = ident_cfg[f.index]
+            what = f"identify[{f.index}] ({item.get('vehicle')}, {item.get('scenario')})"
+            raise PipelineError("identify", what, f.reason) from None
+        for res in done_items:
             results[res["vehicle"]] = res["result"]
             ident[res["vehicle"]] = res["result"]["d"]
         _write_json(ident_file, results)
@@ -324,11 +326,11 @@ def run_pipeline(
             (specs[sc_id], m, s, ident.get(scenarios[sc_id].vehicle.name), str(lp))
             for (sc_id, m, s), lp in zip(plan, log_paths, strict=True)
         ]
-        for job, failure in zip(
-            jobs, map_jobs(client, fly_and_write, jobs, tick, "tests"), strict=True
-        ):
-            if failure is not None:
-                raise PipelineError("tests", f"{job[0]} {job[1]} seed {job[2]}", failure)
+        try:
+            map_jobs(client, fly_and_write, jobs, tick, "tests", failure=lambda r: r)
+        except JobError as f:
+            job = f.job
+            raise PipelineError("tests", f"{job[0]} {job[1]} seed {job[2]}", f.reason) from None
         state.mark("tests", k_tests)
         summary["ran"].append("tests")
 
@@ -356,16 +358,17 @@ def run_pipeline(
                 )
             n_runs = int(runs_v)
             d5 = ident.get(sc5.vehicle.name)
-            runs = map_jobs(
-                client,
-                wind_run,
-                [(str(wind_cfg["scenario"]), s, d5) for s in range(n_runs)],
-                tick,
-                "wind",
-            )
-            for s, r in enumerate(runs):
-                if "error" in r:
-                    raise PipelineError("wind", f"{sc5.id} seed {s}", r["error"])
+            try:
+                runs = map_jobs(
+                    client,
+                    wind_run,
+                    [(str(wind_cfg["scenario"]), s, d5) for s in range(n_runs)],
+                    tick,
+                    "wind",
+                    failure=_error_of,
+                )
+            except JobError as f:
+                raise PipelineError("wind", f"{sc5.id} seed {f.index}", f.reason) from None
             t5 = runs[0]["t"] if runs else []
             series = [r["v_w_hat_x"] for r in runs]
             finals = [r["final"] for r in runs]
@@ -455,10 +458,17 @@ def run_pipeline(
         summary["skipped"].append("outputs")
     else:
         state.begin("outputs")
-        metrics = map_jobs(client, log_metrics, [(str(p),) for p in log_paths], tick, "metrics")
-        for lp, m in zip(log_paths, metrics, strict=True):
-            if "error" in m:
-                raise PipelineError("outputs", str(lp), m["error"])
+        try:
+            metrics = map_jobs(
+                client,
+                log_metrics,
+                [(str(p),) for p in log_paths],
+                tick,
+                "metrics",
+                failure=_error_of,
+            )
+        except JobError as f:
+            raise PipelineError("outputs", str(f.job[0]), f.reason) from None
         log_rows = [m["row"] for m in metrics]
         facts = [m["facts"] for m in metrics]
         table = table_from_rows(log_rows)
@@ -690,6 +700,10 @@ def _content(p: str) -> str:
     if not f.is_file():
         return p
     return hashlib.sha256(f.read_bytes()).hexdigest()
+
+
+def _error_of(result: dict[str, Any]) -> str | None:
+    return result.get("error")
 
 
 def _transient_note(wind: dict[str, Any]) -> str:

@@ -277,6 +277,14 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
         assert out == [3, "lost", 4]
         with pytest.raises(ValueError, match="invalid literal"):  # fn's own error: as raised
             map_jobs(client, operator.call, [(int, "x")])
+        from quadlog.batch import JobError
+
+        def why(r):
+            return r if isinstance(r, str) else None
+
+        with pytest.raises(JobError) as failed:  # a failing result stops the stage
+            map_jobs(client, operator.call, [(abs, -1), (str, "bad"), (abs, -2)], failure=why)
+        assert failed.value.index == 1 and failed.value.reason == "bad"
 
 
 def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(

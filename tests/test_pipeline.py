@@ -262,3 +262,21 @@ def test_a_stage_that_failed_half_way_is_never_skipped_later(mini, tmp_path):
         run_pipeline(mini, out)
     mini.write_text(good)  # back to the configuration that had finished before
     assert "tests" in run_pipeline(mini, out)["ran"]
+
+
+def test_the_first_failing_run_stops_the_stage_at_once(tmp_path, monkeypatch):
+    import quadlog.pipeline as pl
+
+    calls = []
+    real = pl.fly_and_write
+
+    def counted(*job):
+        calls.append(job)
+        return real(*job)
+
+    monkeypatch.setattr(pl, "fly_and_write", counted)
+    p = tmp_path / "p.toml"
+    p.write_text('[[tests]]\nscenario = "test3"\nmethods = ["nosuch", "wso"]\nseeds = [0, 1, 2]\n')
+    with pytest.raises(PipelineError, match="stage tests: test3 nosuch seed 0"):
+        run_pipeline(p, tmp_path / "out")
+    assert len(calls) == 1  # the five runs after the failing one were not flown
