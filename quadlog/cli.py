@@ -750,18 +750,30 @@ def batch_identify(
                 gains_from_file(replay_gains)
             else:
                 gains_from_vehicle(replay_gains)
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
         client = executor(workers, scheduler)
         try:
-            rows = run_batch_identify(
-                paths,
-                {"axes": "xy", "wind": wind},
-                mass,
-                client,
-                topic_map=None if topic_map is None else os.path.abspath(topic_map),
-                replay_gains=replay_gains
-                if replay_gains is None or not replay_gains.endswith(".toml")
-                else os.path.abspath(replay_gains),
-            )
+            with Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                TextColumn("{task.completed}/{task.total}"),
+                TimeElapsedColumn(),
+                console=err_console,
+                transient=True,
+            ) as prog:
+                bar = prog.add_task("logs", total=len(paths))
+                rows = run_batch_identify(
+                    paths,
+                    {"axes": "xy", "wind": wind},
+                    mass,
+                    client,
+                    topic_map=None if topic_map is None else os.path.abspath(topic_map),
+                    replay_gains=replay_gains
+                    if replay_gains is None or not replay_gains.endswith(".toml")
+                    else os.path.abspath(replay_gains),
+                    progress=lambda _s, i, _n: prog.update(bar, completed=i + 1),
+                )
         finally:
             if client is not None:
                 client.close()
