@@ -24,6 +24,7 @@ from quadlog.errors import InvalidValueError, QuadlogError
 __all__ = [
     "BatchError",
     "JobError",
+    "check_workers",
     "drift_check",
     "executor",
     "identify_one",
@@ -161,12 +162,18 @@ def executor(
     Client = dist.Client
     if scheduler is not None:
         try:
-            return Client(scheduler, timeout=f"{timeout}s")
+            client = Client(scheduler, timeout=f"{timeout}s")
         except (OSError, ValueError, TypeError) as err:
             raise BatchError(
                 f"--scheduler {scheduler}",
                 f"cannot connect ({err}); is `dask scheduler` running there and reachable?",
             ) from None
+        try:
+            check_workers(client, scheduler)
+        except BatchError:
+            client.close()
+            raise
+        return client
     dask: Any = importlib.import_module("dask")
     with dask.config.set(LOCAL_CLUSTER_CONFIG):
         # the client owns its cluster: closing it stops the workers
@@ -175,6 +182,38 @@ def executor(
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
+        )
+
+
+def _worker_version() -> str:
+    from quadlog._version import software_version
+
+    return software_version()
+
+
+def check_workers(client: Any, scheduler: str) -> None:
+    """Every worker connected now runs this quadlog version (results are only the same
+    wherever they ran if the code is); a worker without quadlog, or with another version, is
+    named. Workers that join later are not checked."""
+    from quadlog._version import software_version
+
+    mine = software_version()
+    try:
+        theirs = client.run(_worker_version)
+    except Exception as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise BatchError(
+            f"--scheduler {scheduler}",
+            f"a worker cannot run quadlog ({type(err).__name__}: {first}); install quadlog "
+            f"{mine} on every worker",
+        ) from None
+    other = {w: v for w, v in theirs.items() if v != mine}
+    if other:
+        w, v = sorted(other.items())[0]
+        raise BatchError(
+            f"--scheduler {scheduler}",
+            f"worker {w} runs quadlog {v}, this machine {mine} ({len(other)} of "
+            f"{len(theirs)} differ): install the same version everywhere",
         )
 
 

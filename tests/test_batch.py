@@ -184,8 +184,11 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
                     stderr=subprocess.DEVNULL,
                 )
             )
-        client = Client(addr, timeout="60s")
-        client.wait_for_workers(2, timeout=60)
+        with Client(addr, timeout="60s") as probe:
+            probe.wait_for_workers(2, timeout=60)
+        from quadlog.batch import executor
+
+        client = executor(scheduler=addr)  # as --scheduler does: both workers checked
         remote = tmp_path / "remote"
         killer = __import__("threading").Timer(1.0, lambda: procs[2].send_signal(signal.SIGKILL))
         killer.start()
@@ -312,3 +315,21 @@ def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
     assert [r["log"] for r in remote] == [r["log"] for r in local]
     for a, b in zip(local, remote, strict=True):
         assert a["error"] == b["error"] and a.get("d1") == b.get("d1")
+
+
+def test_workers_running_another_quadlog_version_are_named(monkeypatch):
+    import contextlib
+
+    from quadlog import batch
+
+    with contextlib.closing(batch.executor(workers=1)) as local:
+        addr = local.scheduler.address
+        with contextlib.closing(batch.executor(scheduler=addr)) as same:  # same version: fine
+            assert set(same.run(batch._worker_version).values()) == {batch._worker_version()}
+        monkeypatch.setattr("quadlog._version.software_version", lambda: "0.0-elsewhere")
+        with pytest.raises(
+            batch.BatchError,
+            match=r"--scheduler tcp://.*: worker tcp://\S+ runs quadlog \S+, this machine "
+            r"0\.0-elsewhere \(1 of 1 differ\)",
+        ):
+            batch.executor(scheduler=addr)
