@@ -733,12 +733,16 @@ def batch_identify(
 
         check_output_path(output)
         paths: list[str] = []
+        seen: set[str] = set()
         for pat in logs:
             hits = sorted(glob.glob(pat)) if any(ch in pat for ch in "*?[") else [pat]
             if not hits:
                 raise InvalidValueError(pat, "the pattern matches no file")
             # absolute: workers elsewhere read them; each log once if patterns overlap
-            paths += [h for h in map(os.path.abspath, hits) if h not in paths]
+            for h in map(os.path.abspath, hits):
+                if h not in seen:
+                    seen.add(h)
+                    paths.append(h)
         if topic_map is not None:
             from quadlog.io.profiles import load_map
 

@@ -22,6 +22,7 @@ import functools
 import hashlib
 import io
 import json
+import os
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -604,21 +605,29 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     if not pats or not all(isinstance(p, str) for p in pats):
         raise PipelineError("logs", "[logs] paths", "give a list of files or glob patterns")
     files: list[str] = []
+    seen: set[str] = set()
     for pat in pats:
         if any(ch in pat for ch in "*?["):
             full = pat if Path(pat).is_absolute() else f"{glob.escape(str(base))}/{pat}"
             # files, and directories that are rosbag2 bags; other directories are not logs
-            hits = [h for h in sorted(glob.glob(full)) if Path(h).is_file() or _is_bag(h)]
+            hits = [
+                os.path.normpath(h)
+                for h in sorted(glob.glob(full))
+                if Path(h).is_file() or _is_bag(h)
+            ]
             if not hits:
                 raise PipelineError("logs", pat, "the pattern matches no log file")
         else:
-            hit = pat if Path(pat).is_absolute() else str(base / pat)
+            hit = os.path.normpath(pat if Path(pat).is_absolute() else str(base / pat))
             if Path(hit).is_dir() and not _is_bag(hit):
                 raise PipelineError("logs", pat, "is a directory, not a rosbag2 bag")
             if not Path(hit).exists():
                 raise PipelineError("logs", pat, "no such file")
             hits = [hit]
-        files += [h for h in hits if h not in files]  # overlapping patterns: each log once
+        for h in hits:  # overlapping patterns: each log once
+            if h not in seen:
+                seen.add(h)
+                files.append(h)
 
     def rel(key: str) -> str | None:
         v = cfg.get(key)
@@ -638,6 +647,9 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     axes = cfg.get("axes", "xy")
     if axes not in ("auto", "xy", "xyz"):
         raise PipelineError("logs", "[logs] axes", f"must be auto, xy or xyz, got {axes!r}")
+    wind = cfg.get("wind", False)
+    if not isinstance(wind, bool):
+        raise PipelineError("logs", "[logs] wind", f"must be true or false, got {wind!r}")
     z = cfg.get("drift_z", 3.0)
     if isinstance(z, bool) or not isinstance(z, int | float) or not z > 0:
         raise PipelineError("logs", "[logs] drift_z", f"must be a positive number, got {z!r}")
@@ -651,7 +663,7 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     spec = {
         "map": rel("map"),
         "mass": None if mass is None else float(mass),
-        "identify": {"axes": axes, "wind": bool(cfg.get("wind", False))},
+        "identify": {"axes": axes, "wind": wind},
         "replay": rel("replay"),
         "drift_z": float(z),
     }

@@ -178,6 +178,10 @@ def test_logs_stage_identifies_and_replays_each_recorded_flight(flights):
         ('paths = ["flights/*"]\nmass = -1', r"stage logs: \[logs\] mass: must be a positive"),
         ('paths = ["flights/*"]\nreplay = "7inch"', r"stage logs: \[logs\] replay: .*7inch"),
         ("paths = []", r"stage logs: \[logs\] paths: give a list"),
+        (
+            'paths = ["flights/*"]\nwind = "yes"',
+            r"stage logs: \[logs\] wind: must be true or false",
+        ),
         ('paths = ["flights/old"]', r"stage logs: flights/old: is a directory, not a rosbag2"),
     ],
 )
