@@ -85,15 +85,20 @@ def identify_one(
         row["r2_x"], row["r2_y"] = d["r2"][0], d["r2"][1]
         row["n_samples"] = d["n_samples"]
         row["warnings"] = " | ".join(d["warnings"])
-    except QuadlogError as err:
-        row["error"] = str(err)
-        return row
     except Exception as err:
-        row["error"] = f"internal error: {type(err).__name__}: {err}"
+        row["error"] = _error_text(err)
         return row
     if replay_gains is not None:
         row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass))
     return row
+
+
+def _error_text(err: Exception) -> str:
+    """A row's error: quadlog's own message for bad input, else marked as an internal error
+    (a row, not a crash: the other logs finish)."""
+    if isinstance(err, QuadlogError):
+        return str(err)
+    return f"internal error: {type(err).__name__}: {err}"
 
 
 def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) -> dict[str, Any]:
@@ -109,11 +114,8 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
     try:
         g = gains_from_file(gains) if Path(gains).suffix == ".toml" else gains_from_vehicle(gains)
         res = replay(lg, [d[0], d[1], d[2] or 0.0], g, mass=mass, estimators=["wso"], methods=[])
-    except QuadlogError as err:
-        out["replay_error"] = str(err)
-        return out
     except Exception as err:
-        out["replay_error"] = f"internal error: {type(err).__name__}: {err}"
+        out["replay_error"] = _error_text(err)
         return out
     wso = res.summary["estimators"].get("wso")
     if wso is None:

@@ -7,12 +7,13 @@ progress and messages go to stderr.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import sys
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -34,6 +35,45 @@ app = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 err_console = Console(stderr=True)
+
+# options shared by several commands: one declaration each
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+MapOpt = Annotated[
+    Path | None, typer.Option("--map", help="Topic map (TOML) for ROS logs, instead of detection.")
+]
+MassOpt = Annotated[
+    float | None, typer.Option("--mass", help="Vehicle mass in kg (for thrust in newtons).")
+]
+WorkersOpt = Annotated[
+    int | None, typer.Option("--workers", help="Start a local Dask cluster of N processes.")
+]
+SchedulerOpt = Annotated[
+    str | None, typer.Option("--scheduler", help="Use an existing scheduler, tcp://HOST:PORT.")
+]
+
+
+@contextlib.contextmanager
+def _stage_progress() -> Iterator[Callable[[str, int, int], None]]:
+    """Progress bars on stderr, one per stage: yields ``tick(stage, i, n)`` (item i of n done)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bars: dict[str, Any] = {}
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    ) as prog:
+
+        def tick(stage: str, i: int, n: int) -> None:
+            if stage not in bars:
+                bars[stage] = prog.add_task(stage, total=n)
+            prog.update(bars[stage], completed=i + 1, total=n)
+
+        yield tick
+
 
 T = TypeVar("T")
 
@@ -114,9 +154,7 @@ def sim(
             "--drag", help="drag.toml (from quadlog identify -o) replacing the vehicle's D."
         ),
     ] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON summary on stdout.")
-    ] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Fly a closed-loop simulation and write its log.
 
@@ -185,12 +223,8 @@ def info(
             help="A log: MCAP, ROS 1 bag, rosbag2 directory, PX4 ULog, or quadlog Parquet/CSV."
         ),
     ],
-    topic_map: Annotated[
-        Path | None, typer.Option("--map", help="Topic map (TOML) instead of auto-detection.")
-    ] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    topic_map: MapOpt = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """Describe a log: format, topics, counts, duration, the profile it would be read with (and
     why), and the FlightLog columns it can fill.
@@ -251,12 +285,8 @@ def _parse_windows(spec: list[str]) -> tuple[tuple[float, float], ...]:
 @app.command()
 def identify(
     logs: Annotated[list[Path], typer.Argument(help="One or more logs of the same vehicle.")],
-    topic_map: Annotated[
-        Path | None, typer.Option("--map", help="Topic map (TOML) for ROS logs.")
-    ] = None,
-    mass: Annotated[
-        float | None, typer.Option("--mass", help="Vehicle mass in kg (for thrust in newtons).")
-    ] = None,
+    topic_map: MapOpt = None,
+    mass: MassOpt = None,
     wind: Annotated[
         bool, typer.Option("--wind", help="Estimate a constant wind per log jointly with D.")
     ] = False,
@@ -292,9 +322,7 @@ def identify(
     export: Annotated[
         str | None, typer.Option("--export", help="Print autopilot parameters: px4 or ardupilot.")
     ] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Identify the drag matrix D (mass-normalised, 1/s) with 95 % intervals.
 
@@ -391,8 +419,8 @@ def replay(
     methods: Annotated[
         str, typer.Option("--methods", help="Methods whose desired force to compute (comma list).")
     ] = "baseline,compensation,drag_utilization,adaptive,do,du_do,wso",
-    topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
-    mass: Annotated[float | None, typer.Option("--mass", help="Vehicle mass, kg.")] = None,
+    topic_map: MapOpt = None,
+    mass: MassOpt = None,
     closed_loop: Annotated[
         bool,
         typer.Option(
@@ -400,9 +428,7 @@ def replay(
             help="Also fly --methods on the log's reference in the WSO's wind (simulator).",
         ),
     ] = False,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Replay a recorded flight through the observers and controllers of the paper.
 
@@ -554,10 +580,8 @@ def rmse(
     start: Annotated[
         float | None, typer.Option("--start", help="Metric window start, s (default: the log's).")
     ] = None,
-    topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    topic_map: MapOpt = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """RMSE of the 3-D position error (paper eq. 28) per log, medians per method and the
     improvement of the proposed method over each compared one (paper Fig. 7).
@@ -600,7 +624,7 @@ def report(
     group_by: Annotated[
         str, typer.Option("--group-by", help="scenario, vehicle or none.")
     ] = "scenario",
-    topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
+    topic_map: MapOpt = None,
     fleet: Annotated[
         Path | None, typer.Option("--fleet", help="fleet.parquet from quadlog batch identify.")
     ] = None,
@@ -649,7 +673,7 @@ def view(
     save: Annotated[
         Path | None, typer.Option("--save", help="Write a .rrd file instead of opening the viewer.")
     ] = None,
-    topic_map: Annotated[Path | None, typer.Option("--map", help="Topic map for ROS logs.")] = None,
+    topic_map: MapOpt = None,
 ) -> None:
     """Inspect flights in rerun: 3-D paths, vehicle pose and axes, drag and wind arrows, error
     and estimator time series, several logs side by side on one timeline.
@@ -697,17 +721,11 @@ app.add_typer(batch_app, name="batch")
 def batch_identify(
     logs: Annotated[list[str], typer.Argument(help="Logs or glob patterns (quoted).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="fleet.parquet to write.")],
-    workers: Annotated[
-        int | None, typer.Option("--workers", help="Start a local Dask cluster of N processes.")
-    ] = None,
-    scheduler: Annotated[
-        str | None, typer.Option("--scheduler", help="Use an existing scheduler, tcp://HOST:PORT.")
-    ] = None,
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
     wind: Annotated[bool, typer.Option("--wind", help="Estimate a constant wind per log.")] = False,
-    mass: Annotated[float | None, typer.Option("--mass", help="Vehicle mass, kg.")] = None,
-    topic_map: Annotated[
-        Path | None, typer.Option("--map", help="Topic map TOML for ROS logs (see quadlog info).")
-    ] = None,
+    mass: MassOpt = None,
+    topic_map: MapOpt = None,
     replay_gains: Annotated[
         str | None,
         typer.Option(
@@ -716,9 +734,7 @@ def batch_identify(
             "vehicle (5inch, 6inch) or a gains TOML; adds wso_wind_x/y/z.",
         ),
     ] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Identify D for every log: one row per log (errors as rows) and a drift check per vehicle.
 
@@ -754,19 +770,9 @@ def batch_identify(
                 gains_from_file(replay_gains)
             else:
                 gains_from_vehicle(replay_gains)
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
         client = executor(workers, scheduler)
         try:
-            with Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                TextColumn("{task.completed}/{task.total}"),
-                TimeElapsedColumn(),
-                console=err_console,
-                transient=True,
-            ) as prog:
-                bar = prog.add_task("logs", total=len(paths))
+            with _stage_progress() as tick:
                 rows = run_batch_identify(
                     paths,
                     {"axes": "xy", "wind": wind},
@@ -776,7 +782,7 @@ def batch_identify(
                     replay_gains=replay_gains
                     if replay_gains is None or not replay_gains.endswith(".toml")
                     else os.path.abspath(replay_gains),
-                    progress=lambda _s, i, _n: prog.update(bar, completed=i + 1),
+                    progress=tick,
                 )
         finally:
             if client is not None:
@@ -817,25 +823,9 @@ def _run_pipeline_cli(
     workers: int | None = None,
     scheduler: str | None = None,
 ) -> None:
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     from quadlog.pipeline import run_pipeline
 
-    tasks: dict[str, Any] = {}
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TimeElapsedColumn(),
-        console=err_console,
-        transient=True,
-    ) as prog:
-
-        def tick(stage: str, i: int, n: int) -> None:
-            if stage not in tasks:
-                tasks[stage] = prog.add_task(stage, total=n)
-            prog.update(tasks[stage], completed=i + 1, total=n)
-
+    with _stage_progress() as tick:
         from quadlog.batch import executor
 
         client = executor(workers, scheduler)
@@ -858,15 +848,9 @@ def _run_pipeline_cli(
 def run(
     pipeline: Annotated[str, typer.Argument(help="Pipeline TOML file, or a bundled name (paper).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Output directory.")],
-    workers: Annotated[
-        int | None, typer.Option("--workers", help="Start a local Dask cluster of N processes.")
-    ] = None,
-    scheduler: Annotated[
-        str | None, typer.Option("--scheduler", help="Use an existing scheduler, tcp://HOST:PORT.")
-    ] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """Run a study defined as data: identification, tests, wind runs, recorded flights ([logs]),
     tables, figures, report.
@@ -884,9 +868,7 @@ def demo(
     output: Annotated[
         Path, typer.Option("-o", "--output", help="Directory for the study's results.")
     ] = Path("quadlog-demo"),
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Reproduce the paper's study in simulation (pipelines/paper.toml) and say where the report is.
 

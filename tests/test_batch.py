@@ -3,12 +3,14 @@ Dask scheduler with two worker processes (one of them killed during the run)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -78,63 +80,50 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_worker(fleet, tmp_path):
+@contextlib.contextmanager
+def _dask_cluster(env=None):
+    """A real ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1: yields the
+    scheduler address and the processes (scheduler first); all are killed at the end."""
     from distributed import Client
 
     bindir = Path(sys.executable).parent
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
-    env = {**os.environ, "QUADLOG_CACHE_DIR": str(tmp_path / "cache")}
-    procs = [
-        subprocess.Popen(
-            [
-                str(bindir / "dask"),
-                "scheduler",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                str(port),
-                "--no-dashboard",
-            ],
+
+    def start(*args):
+        return subprocess.Popen(
+            [str(bindir / "dask"), *args],
             env=env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
-    ]
+
+    procs = [start("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")]
     try:
         for _ in range(2):
-            procs.append(
-                subprocess.Popen(
-                    [
-                        str(bindir / "dask"),
-                        "worker",
-                        addr,
-                        "--nthreads",
-                        "1",
-                        "--nworkers",
-                        "1",
-                        "--no-dashboard",
-                    ],
-                    env=env,
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL,
-                )
-            )
-        client = Client(addr, timeout="60s")
-        client.wait_for_workers(2, timeout=60)
-        local = run_batch_identify(fleet, {"axes": "xy"}, replay_gains="5inch")
-        # kill one worker while the batch runs: its tasks are run again on the other
-        killer = __import__("threading").Timer(0.5, lambda: procs[1].send_signal(signal.SIGKILL))
-        killer.start()
-        remote = run_batch_identify(fleet, {"axes": "xy"}, client=client, replay_gains="5inch")
-        killer.cancel()
-        assert procs[1].poll() is not None  # the worker did die during the batch
-        client.close()
+            procs.append(start("worker", addr, "--nthreads", "1", "--no-dashboard"))
+        with Client(addr, timeout="60s") as probe:
+            probe.wait_for_workers(2, timeout=60)
+        yield addr, procs
     finally:
         for p in procs:
             p.kill()
         for p in procs:
             p.wait(timeout=30)
+
+
+def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_worker(fleet, tmp_path):
+    from quadlog.batch import executor
+
+    env = {**os.environ, "QUADLOG_CACHE_DIR": str(tmp_path / "cache")}
+    local = run_batch_identify(fleet, {"axes": "xy"}, replay_gains="5inch")
+    with _dask_cluster(env) as (addr, procs), contextlib.closing(executor(scheduler=addr)) as c:
+        # kill one worker while the batch runs: its tasks are run again on the other
+        killer = threading.Timer(0.5, lambda: procs[1].send_signal(signal.SIGKILL))
+        killer.start()
+        remote = run_batch_identify(fleet, {"axes": "xy"}, client=c, replay_gains="5inch")
+        killer.cancel()
+        assert procs[1].poll() is not None  # the worker did die during the batch
     assert len(remote) == len(local)
     for a, b in zip(local, remote, strict=True):
         assert a["log"] == b["log"] and a["error"] == b["error"]
@@ -144,8 +133,6 @@ def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_work
 
 
 def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
-    from distributed import Client
-
     from quadlog.io import read_log
     from quadlog.pipeline import run_pipeline
 
@@ -157,50 +144,15 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
     )
     local = tmp_path / "local"
     run_pipeline(pl, local)
-    bindir = Path(sys.executable).parent
-    port = _free_port()
-    addr = f"tcp://127.0.0.1:{port}"
-    procs = [
-        subprocess.Popen(
-            [
-                str(bindir / "dask"),
-                "scheduler",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                str(port),
-                "--no-dashboard",
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-    ]
-    try:
-        for _ in range(2):
-            procs.append(
-                subprocess.Popen(
-                    [str(bindir / "dask"), "worker", addr, "--nthreads", "1", "--no-dashboard"],
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL,
-                )
-            )
-        with Client(addr, timeout="60s") as probe:
-            probe.wait_for_workers(2, timeout=60)
-        from quadlog.batch import executor
+    from quadlog.batch import executor
 
-        client = executor(scheduler=addr)  # as --scheduler does: both workers checked
-        remote = tmp_path / "remote"
-        killer = __import__("threading").Timer(1.0, lambda: procs[2].send_signal(signal.SIGKILL))
+    with _dask_cluster() as (addr, procs), contextlib.closing(executor(scheduler=addr)) as c:
+        remote = tmp_path / "remote"  # executor: as --scheduler does, both workers checked
+        killer = threading.Timer(1.0, lambda: procs[2].send_signal(signal.SIGKILL))
         killer.start()
-        summary = run_pipeline(pl, remote, client=client)
+        summary = run_pipeline(pl, remote, client=c)
         killer.cancel()
         killed_during_run = procs[2].poll() is not None
-        client.close()
-    finally:
-        for p in procs:
-            p.kill()
-        for p in procs:
-            p.wait(timeout=30)
     assert summary["ran"] == ["identify", "tests", "wind", "outputs"]
     assert killed_during_run  # the study finished on the surviving worker
     # every stage ran as Dask tasks, and each gives what the in-process run gave
@@ -260,8 +212,6 @@ def test_unreachable_scheduler_and_bad_workers_are_named():
 def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
     """A task that takes down each worker it lands on (as an out-of-memory kill would) ends
     the stage with an error naming it, after Dask's retries, instead of hanging."""
-    import contextlib
-
     from quadlog.batch import BatchError, executor, map_jobs
 
     with contextlib.closing(executor(workers=1)) as client:
@@ -293,8 +243,6 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
 def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
     fleet, tmp_path, monkeypatch
 ):
-    import contextlib
-
     import dask
 
     from quadlog.batch import executor
@@ -318,8 +266,6 @@ def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
 
 
 def test_workers_running_another_quadlog_version_are_named(monkeypatch):
-    import contextlib
-
     from quadlog import batch
 
     with contextlib.closing(batch.executor(workers=1)) as local:

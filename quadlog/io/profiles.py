@@ -175,52 +175,49 @@ def _by_type(raw: RawLog, types: tuple[str, ...], prefer: tuple[str, ...] = ()) 
     return max(cands, key=score)
 
 
+# profiles known by their topic names: the pose topic that identifies them, the other roles'
+# topics (used when present) and the map's options
+_NAMED_PROFILES: tuple[tuple[str, dict[str, str], dict[str, Any]], ...] = (
+    (
+        "/quadlog/pose",
+        {
+            "velocity": "/quadlog/velocity",
+            "imu": "/quadlog/imu",
+            "thrust": "/quadlog/thrust",
+            "setpoint": "/quadlog/setpoint",
+            "rotor_speeds": "/quadlog/rotor_speeds",
+            "wind": "/quadlog/wind_truth",
+        },
+        {"profile": "quadlog-sim", "reason": "topics /quadlog/* written by quadlog's simulator"},
+    ),
+    (
+        "/mavros/local_position/pose",
+        {
+            "velocity": "/mavros/local_position/velocity_local",
+            "imu": "/mavros/imu/data",
+            "thrust": "/mavros/setpoint_raw/target_attitude",
+            "setpoint": "/mavros/setpoint_position/local",
+        },
+        {
+            "thrust_units": "normalized",
+            "profile": "mavros",
+            "reason": "MAVROS topics (/mavros/local_position/pose); ENU/FLU per REP-103, "
+            "thrust of AttitudeTarget normalised",
+        },
+    ),
+)
+
+
 def detect_profile(raw: RawLog) -> TopicMap:
     """Choose a built-in profile from the topics present; ``reason`` says which and why.
 
     Raises :class:`LogReadError` naming what is there when no pose source can be found.
     """
     names = {t.topic for t in raw.topics}
-    if "/quadlog/pose" in names:
-        topics = {"pose": "/quadlog/pose"}
-        for role, topic in (
-            ("velocity", "/quadlog/velocity"),
-            ("imu", "/quadlog/imu"),
-            ("thrust", "/quadlog/thrust"),
-            ("setpoint", "/quadlog/setpoint"),
-            ("rotor_speeds", "/quadlog/rotor_speeds"),
-            ("wind", "/quadlog/wind_truth"),
-        ):
-            if topic in names:
-                topics[role] = topic
-        return TopicMap(
-            topics,
-            "enu",
-            "flu",
-            "world",
-            profile="quadlog-sim",
-            reason="topics /quadlog/* written by quadlog's simulator",
-        )
-    if "/mavros/local_position/pose" in names:
-        topics = {"pose": "/mavros/local_position/pose"}
-        for role, topic in (
-            ("velocity", "/mavros/local_position/velocity_local"),
-            ("imu", "/mavros/imu/data"),
-            ("thrust", "/mavros/setpoint_raw/target_attitude"),
-            ("setpoint", "/mavros/setpoint_position/local"),
-        ):
-            if topic in names:
-                topics[role] = topic
-        return TopicMap(
-            topics,
-            "enu",
-            "flu",
-            "world",
-            thrust_units="normalized",
-            profile="mavros",
-            reason="MAVROS topics (/mavros/local_position/pose); ENU/FLU per REP-103, "
-            "thrust of AttitudeTarget normalised",
-        )
+    for pose_topic, roles, options in _NAMED_PROFILES:
+        if pose_topic in names:
+            topics = {"pose": pose_topic} | {r: t for r, t in roles.items() if t in names}
+            return TopicMap(topics, "enu", "flu", "world", **options)
     pose = _by_type(
         raw, POSE_TYPES, ("pose", "odom", "mocap", "vicon", "optitrack", "ground_truth")
     )

@@ -48,27 +48,15 @@ def source_format(path: str | os.PathLike[str]) -> str:
 def scan_raw(path: str | os.PathLike[str]) -> RawLog:
     """Topics, types and counts (the file's own statistics) without decoding messages."""
     fmt = source_format(path)
-    out: RawLog
-    if fmt == "mcap":
-        from quadlog.io.readers.ros import scan_mcap
+    if fmt in ("mcap", "ros1bag", "rosbag2"):
+        from quadlog.io.readers import ros
 
-        out = scan_mcap(path)
-        return out
-    if fmt == "ros1bag":
-        from quadlog.io.readers.ros import scan_bag
-
-        out = scan_bag(path)
-        return out
-    if fmt == "rosbag2":
-        from quadlog.io.readers.ros import scan_rosbag2
-
-        out = scan_rosbag2(path)
-        return out
+        scan = {"mcap": ros.scan_mcap, "ros1bag": ros.scan_bag, "rosbag2": ros.scan_rosbag2}
+        return scan[fmt](path)
     if fmt == "ulog":
         from quadlog.io.readers.ulog import scan_ulog
 
-        out = scan_ulog(path)
-        return out
+        return scan_ulog(path)
     raise LogReadError(str(path), f"{fmt} files hold an aligned FlightLog, not raw topics")
 
 
