@@ -21,6 +21,7 @@ from quadlog.io.tabular import (
     read_csv,
     read_parquet,
 )
+from quadlog.model.flightlog import OPTIONAL_GROUPS, REQUIRED_COLUMNS
 
 __all__ = ["PROFILE_QUADLOG", "describe"]
 
@@ -196,24 +197,15 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
     return out
 
 
+_G = OPTIONAL_GROUPS
+# the FlightLog columns each role's topic fills (the model's own column groups)
 _ROLE_COLUMNS: dict[str, list[str]] = {
-    "pose": ["t", "p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z"],
-    "velocity": ["v_x", "v_y", "v_z"],
-    "imu": ["omega_x", "omega_y", "omega_z", "acc_x", "acc_y", "acc_z"],
-    "setpoint": [
-        "p_d_x",
-        "p_d_y",
-        "p_d_z",
-        "v_d_x",
-        "v_d_y",
-        "v_d_z",
-        "a_d_x",
-        "a_d_y",
-        "a_d_z",
-        "yaw_d",
-    ],
+    "pose": [c for c in REQUIRED_COLUMNS if not c.startswith("v_")],
+    "velocity": [c for c in REQUIRED_COLUMNS if c.startswith("v_")],
+    "imu": [*_G["omega"], *_G["acc"]],
+    "setpoint": [*_G["p_d"], *_G["v_d"], *_G["a_d"], *_G["yaw_d"]],
     "rotor_speeds": ["rotor_speed_*"],
-    "wind": ["wind_x", "wind_y", "wind_z"],
+    "wind": list(_G["wind"]),
 }
 
 
