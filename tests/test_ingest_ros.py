@@ -680,3 +680,17 @@ def test_damaged_index_or_summary(tmp_path: Path) -> None:
         VARIANTS / "waypoint_example_chunked_zstd.mcap"
     )
     assert sum(len(s) for s in log.series.values()) == 4098
+
+
+def test_a_log_cut_before_its_first_message_says_it_is_truncated(tmp_path) -> None:
+    from quadlog.io.errors import LogReadError
+    from quadlog.io.ingest import open_log
+    from quadlog.io.ros import write_mcap
+    from quadlog.sim import load_scenario, simulate
+
+    full = tmp_path / "full.mcap"
+    write_mcap(simulate(load_scenario("hover"), "wso", seed=0, duration=5.0).log, full)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[:3000])  # header and schemas, no complete chunk
+    with pytest.raises(LogReadError, match=r"no pose topic .*\(file is truncated: the last \d+ b"):
+        open_log(cut, cache=False)

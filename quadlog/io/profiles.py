@@ -224,7 +224,9 @@ def detect_profile(raw: RawLog) -> TopicMap:
     if pose is None:
         have = ", ".join(f"{t.topic} ({t.msgtype})" for t in raw.topics) or "no topics"
         raise LogReadError(
-            raw.path, f"no pose topic (PoseStamped, Odometry, ...) found; the log has: {have}"
+            raw.path,
+            f"no pose topic (PoseStamped, Odometry, ...) found; the log has: {have}"
+            + "".join(f" ({w})" for w in raw.warnings if "truncated" in w),
         )
     topics = {"pose": pose.topic}
     vel = _by_type(
