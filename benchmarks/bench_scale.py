@@ -6,8 +6,9 @@ The workers are those ``quadlog run --workers N`` starts (``quadlog.batch.execut
 seeds, each 30 s flight written to Parquet). Times are those of the pipeline's tests stage
 (``summary["seconds"]["tests"]``), on workers warmed up first (each loads the compiled kernels
 once). The peer is :class:`concurrent.futures.ProcessPoolExecutor` with 1 and 2 processes
-running the same function on the same runs, in chunks of the same size: what two processes
-get from this machine without any scheduler. The host is shared, so the four set-ups stay up
+running the same function on the same runs, one run per call (its best balance: a process
+takes the next run the moment it is free): what two processes get from this machine without
+any scheduler. The host is shared, so the four set-ups stay up
 together and take turns for ``--repeat`` rounds; best-to-best and median-of-rounds ratios are
 printed. Target (issue 7): speed-up of at least 1.7x with 2 workers.
 
@@ -63,7 +64,7 @@ def main() -> int:
     import statistics
     from concurrent.futures import ProcessPoolExecutor
 
-    from quadlog.batch import TASKS_PER_WORKER, executor
+    from quadlog.batch import chunk_sizes, executor
     from quadlog.pipeline import fly_and_write, run_pipeline
 
     ap = argparse.ArgumentParser()
@@ -110,11 +111,10 @@ def main() -> int:
                         t0 = time.perf_counter()
                         client.gather(client.map(_noop, range(k), pure=False))
                         overhead = (time.perf_counter() - t0) / k
-                per = max(1, -(-n // (TASKS_PER_WORKER * workers)))
                 with ProcessPoolExecutor(workers, initializer=_single_threaded) as pool:
                     list(pool.map(_pool_run, warm))
                     t0 = time.perf_counter()
-                    errors = [e for e in pool.map(_pool_run, jobs, chunksize=per) if e]
+                    errors = [e for e in pool.map(_pool_run, jobs) if e]
                     pool_t[workers].append(time.perf_counter() - t0)
                 if errors:
                     raise SystemExit(f"failed runs: {errors[:3]}")
@@ -178,7 +178,8 @@ def main() -> int:
         f"  in process, one run: {per_run * 1e3:.1f} ms (1 worker: {min(dask_t[1]) / n * 1e3:.1f} ms a run)"
     )
     print(
-        f"  {n} runs in {min(n, TASKS_PER_WORKER * 2)} Dask tasks with 2 workers; scheduler "
+        f"  {n} runs in {len(chunk_sizes(n, 2))} Dask tasks with 2 workers "
+        f"({', '.join(map(str, chunk_sizes(n, 2)))} runs); scheduler "
         f"overhead per (no-op) task: {overhead * 1e3:.2f} ms"
     )
     return 0

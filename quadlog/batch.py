@@ -3,8 +3,8 @@ task mapping every pipeline stage uses.
 
 ``executor(workers, scheduler)`` gives a ``dask.distributed.Client``: an existing scheduler
 (``tcp://HOST:PORT``), a local cluster of ``workers`` processes, or ``None`` to run in this
-process. ``map_jobs`` runs independent jobs (flights, logs) in order, grouped into a few tasks
-per worker. Tasks are pure functions of their inputs (a path and options, a scenario and a
+process. ``map_jobs`` runs independent jobs (flights, logs) in order, grouped into tasks that
+shrink towards the end (guided self-scheduling: the workers finish together). Tasks are pure functions of their inputs (a path and options, a scenario and a
 seed), so a task whose worker dies is simply run again elsewhere by the scheduler, and results
 do not depend on where they ran. A cluster that fails (every worker lost, the scheduler gone)
 ends the call with a :class:`BatchError` that names the stage.
@@ -13,6 +13,7 @@ ends the call with a :class:`BatchError` that names the stage.
 from __future__ import annotations
 
 import contextlib
+import itertools
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ __all__ = [
     "BatchError",
     "JobError",
     "check_workers",
+    "chunk_sizes",
     "drift_check",
     "executor",
     "identify_one",
@@ -140,6 +142,16 @@ LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
     # one task in hand per worker thread, not 1.1 (rounded up: 2): when a log takes its
     # worker down, no innocent task held by the same worker is blamed with it
     "distributed.scheduler.worker-saturation": 1.0,
+    # Background work each Dask process does while the runs compute. Each wake-up of a
+    # worker's event loop also takes the GIL from the task thread. With Dask's defaults an
+    # idle 2-worker cluster kept 9 % of a core busy: the client process (scheduler and
+    # nannies) 5.0 %, the workers 4.3 %. With these settings it was 1.3 %, and per-run time on
+    # 2 busy workers was 5-13 % lower, level with a plain process pool.
+    "distributed.admin.tick.interval": "500ms",  # event-loop health check (20 ms); a metric
+    "distributed.admin.system-monitor.interval": "5s",  # CPU/network samples (500 ms)
+    "distributed.worker.memory.monitor-interval": "500ms",  # memory limits, nanny too (100 ms)
+    # moves replicas of results between workers; quadlog's results are small and gathered
+    "distributed.scheduler.active-memory-manager.start": False,
 }
 """Dask settings for the local clusters quadlog starts (``--workers N``); the README shows
 the same as a YAML file for workers started with ``dask worker``."""
@@ -254,10 +266,29 @@ def _lost_row(job: tuple[Any, ...]) -> dict[str, Any]:
     }
 
 
-TASKS_PER_WORKER = 4
-"""Independent runs are grouped into about this many Dask tasks per worker: enough for the
-load to balance and for a lost worker to cost little, few enough that the scheduler's few
-milliseconds per task stay negligible next to the runs."""
+GUIDED = 2
+"""Guided self-scheduling: each task takes ``1 / (GUIDED * threads)`` of the jobs not yet
+grouped (see :func:`chunk_sizes`)."""
+
+
+def chunk_sizes(n: int, threads: int) -> list[int]:
+    """How ``n`` independent jobs are grouped into Dask tasks for ``threads`` worker threads:
+    guided self-scheduling, as OpenMP's ``schedule(guided)``. Each task takes
+    ``ceil(left / (GUIDED * threads))`` of the ``left`` jobs not yet grouped, so the first
+    tasks are large (few tasks: the scheduler's few milliseconds each stay negligible) and the
+    last are single jobs, which the scheduler hands to whichever worker is free, so all
+    workers finish within about one job of each other. With equal tasks, the one worker still
+    busy on the last would idle the others for up to a whole task. The sizes sum to ``n``
+    and never increase; about ``2 * GUIDED * threads * ln(n / threads)`` tasks in all."""
+    if n < 0 or threads < 1:
+        raise ValueError(f"chunk_sizes: n = {n}, threads = {threads}")
+    sizes = []
+    left = n
+    while left:
+        k = -(-left // (GUIDED * threads))
+        sizes.append(k)
+        left -= k
+    return sizes
 
 
 def _run_chunk(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> list[Any]:
@@ -279,8 +310,8 @@ def map_jobs(
     Dask tasks.
 
     ``fn`` must be a pure function of its arguments, so where a job ran never changes its
-    result. Jobs are grouped ``per_task`` to a task (default: about ``TASKS_PER_WORKER`` tasks
-    per worker thread). A task whose worker dies is run again on another (Dask's
+    result. Jobs are grouped ``per_task`` to a task, or by :func:`chunk_sizes` (the default:
+    large tasks first, single jobs last), and tasks start in job order. A task whose worker dies is run again on another (Dask's
     ``allowed-failures``, 3 by default); one that has taken down every worker it ran on gives
     ``lost(job)`` for each of its jobs when ``lost`` is given (a row that says so), else a
     :class:`BatchError` naming the stage. An error raised by ``fn`` itself is not retried and
@@ -303,10 +334,12 @@ def map_jobs(
 
     as_completed: Any = importlib.import_module("distributed").as_completed
     if per_task is None:
-        threads = max(1, sum(client.nthreads().values()))
-        per_task = -(-n // (TASKS_PER_WORKER * threads))
-    per = max(1, int(per_task))
-    chunks = [jobs[i : i + per] for i in range(0, n, per)]
+        sizes = chunk_sizes(n, max(1, sum(client.nthreads().values())))
+    else:
+        sizes = [max(1, int(per_task))] * -(-n // max(1, int(per_task)))
+    starts = [0, *itertools.accumulate(sizes)][:-1]
+    chunks = [jobs[a : a + k] for a, k in zip(starts, sizes, strict=True)]
+    # client.map gives its tasks priorities in list order: the large ones start first
     futures = client.map(_run_chunk, [fn] * len(chunks), chunks, pure=False)
     where = {f.key: k for k, f in enumerate(futures)}
     results: list[list[Any]] = [[] for _ in chunks]
@@ -324,7 +357,7 @@ def map_jobs(
                 for i, r in enumerate(results[k]):
                     why = failure(r)
                     if why is not None:
-                        raise JobError(k * per + i, chunks[k][i], why)
+                        raise JobError(starts[k] + i, chunks[k][i], why)
             done += len(chunks[k])
             tick(stage, done - 1, n)
     except Exception as err:

@@ -63,6 +63,28 @@ def test_errors_become_rows_and_the_others_finish(fleet, tmp_path, monkeypatch):
     assert not any(dd["drift"] for dd in d["drift"])  # the same vehicle, the same D
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3, 8, 64])
+def test_guided_chunks_cover_every_job_once_and_shrink_to_single_jobs(threads):
+    from quadlog.batch import GUIDED, chunk_sizes
+
+    for n in [0, 1, 2, 5, 7, 25, 100, 101, 1000, 4099]:
+        sizes = chunk_sizes(n, threads)
+        assert sum(sizes) == n and all(k >= 1 for k in sizes)
+        assert sizes == sorted(sizes, reverse=True)
+        left = n
+        for k in sizes:  # each takes its share of what is left, rounded up
+            assert k == -(-left // (GUIDED * threads))
+            left -= k
+        if n:
+            assert sizes[-1] == 1  # the workers finish within one job of each other
+        # at most one task per job, and about 2 G T ln(n / T) of them
+        assert len(sizes) <= n
+        if n >= 10 * threads:
+            assert len(sizes) <= 2 * GUIDED * threads * (np.log(n / threads) + 1)
+    with pytest.raises(ValueError):
+        chunk_sizes(5, 0)
+
+
 def test_drift_is_flagged_when_d_changes():
     base = {"vehicle": "v", "error": None, "d2": 0.26, "d2_lo": 0.258, "d2_hi": 0.262}
     rows = [
@@ -216,10 +238,15 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
 
     with contextlib.closing(executor(workers=1)) as client:
         assert map_jobs(client, abs, [(-1,), (-2,)]) == [1, 2]
-        # 25 jobs on one worker: 4 tasks of up to 7 jobs, results back in the jobs' order
+        # 25 jobs on one worker: tasks of 13, 6, 3, 2 and 1 jobs, results in the jobs' order
         seen: list[tuple[int, int]] = []
         out = map_jobs(client, abs, [(-i,) for i in range(25)], lambda s, i, n: seen.append((i, n)))
-        assert out == list(range(25)) and len(seen) == 4 and seen[-1] == (24, 25)
+        assert out == list(range(25)) and seen == [(12, 25), (18, 25), (21, 25), (23, 25), (24, 25)]
+        # and they start in the jobs' order (large tasks first), not in the order of their keys
+        import time
+
+        started = map_jobs(client, time.monotonic_ns, [()] * 40)
+        assert started == sorted(started) and len(set(started)) == 40
         with pytest.raises(BatchError, match="stage tests: a task was lost with every worker"):
             map_jobs(client, os._exit, [(1,)], stage="tests")
         # with a ``lost`` row (as batch identify gives) only that job's row says so
@@ -245,14 +272,18 @@ def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
 ):
     import dask
 
-    from quadlog.batch import executor
+    from quadlog.batch import LOCAL_CLUSTER_CONFIG, executor
 
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
     with contextlib.closing(executor(workers=2)) as client:
         env = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
-        prof = client.run(lambda: dask.config.get("distributed.worker.profile.enabled"))
-        assert len(env) == 2 and set(env.values()) == {None} and set(prof.values()) == {False}
+        assert len(env) == 2 and set(env.values()) == {None}
+        for key, want in LOCAL_CLUSTER_CONFIG.items():
+            if key.startswith("distributed.nanny.pre-spawn-environ"):
+                continue
+            seen = client.run(lambda key=key: dask.config.get(key))
+            assert set(seen.values()) == {want}, key
     out = tmp_path / "fleet.parquet"
     res = CliRunner().invoke(
         app, ["batch", "identify", *fleet, "-o", str(out), "--workers", "2", "--json"]
@@ -263,6 +294,23 @@ def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
     assert [r["log"] for r in remote] == [r["log"] for r in local]
     for a, b in zip(local, remote, strict=True):
         assert a["error"] == b["error"] and a.get("d1") == b.get("d1")
+
+
+def test_readme_dask_config_for_clusters_is_the_local_clusters_own():
+    import yaml
+
+    from quadlog.batch import LOCAL_CLUSTER_CONFIG
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    block = readme.split("```yaml\n", 1)[1].split("```", 1)[0]
+
+    def flat(d: dict, pre: str = "") -> dict:
+        out = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{pre}{k}.") if isinstance(v, dict) else {f"{pre}{k}": v})
+        return out
+
+    assert flat(yaml.safe_load(block)) == LOCAL_CLUSTER_CONFIG
 
 
 def test_workers_running_another_quadlog_version_are_named(monkeypatch):
