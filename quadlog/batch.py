@@ -4,10 +4,11 @@ task mapping every pipeline stage uses.
 ``executor(workers, scheduler)`` gives a ``dask.distributed.Client``: an existing scheduler
 (``tcp://HOST:PORT``), a local cluster of ``workers`` processes, or ``None`` to run in this
 process. ``map_jobs`` runs independent jobs (flights, logs) in order, grouped into tasks that
-shrink towards the end (guided self-scheduling: the workers finish together). Tasks are pure functions of their inputs (a path and options, a scenario and a
-seed), so a task whose worker dies is simply run again elsewhere by the scheduler, and results
-do not depend on where they ran. A cluster that fails (every worker lost, the scheduler gone)
-ends the call with a :class:`BatchError` that names the stage.
+shrink towards the end (guided self-scheduling: the workers finish together). Tasks are pure
+functions of their inputs (a path and options, a scenario and a seed), so a task whose worker
+dies is simply run again elsewhere by the scheduler, and results do not depend on where they
+ran. A cluster that fails (every worker lost, the scheduler gone) ends the call with a
+:class:`BatchError` that names the stage.
 """
 
 from __future__ import annotations
@@ -311,11 +312,12 @@ def map_jobs(
 
     ``fn`` must be a pure function of its arguments, so where a job ran never changes its
     result. Jobs are grouped ``per_task`` to a task, or by :func:`chunk_sizes` (the default:
-    large tasks first, single jobs last), and tasks start in job order. A task whose worker dies is run again on another (Dask's
-    ``allowed-failures``, 3 by default); one that has taken down every worker it ran on gives
-    ``lost(job)`` for each of its jobs when ``lost`` is given (a row that says so), else a
-    :class:`BatchError` naming the stage. An error raised by ``fn`` itself is not retried and
-    propagates. Either way the stage's other tasks are cancelled.
+    large tasks first, single jobs last), and tasks start in job order. A task whose worker
+    dies is run again on another (Dask's ``allowed-failures``, 3 by default); one that has
+    taken down every worker it ran on gives ``lost(job)`` for each of its jobs when ``lost`` is
+    given (a row that says so), else a :class:`BatchError` naming the stage. An error raised by
+    ``fn`` itself is not retried and propagates. Either way the stage's other tasks are
+    cancelled.
 
     ``failure(result)`` says why a result is a failure (None: it is not): the first one (in
     job order in process, the first to finish on Dask) raises :class:`JobError` at once, and

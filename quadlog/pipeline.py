@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import functools
 import hashlib
 import io
 import json
@@ -221,8 +220,7 @@ def run_pipeline(
     output directory, the ``[logs]`` files), since workers run in their own directories.
     """
     from quadlog.io import read_log
-    from quadlog.report import figures
-    from quadlog.report.html import build_report_from_rows
+    from quadlog.report.html import build_report_from_rows, figure_jobs
     from quadlog.report.rmse import table_from_rows
     from quadlog.sim import load_scenario
 
@@ -485,25 +483,22 @@ def run_pipeline(
         _write_text(out / "tables" / "rmse.csv", buf.getvalue())
         figdir = out / "figures"
         figdir.mkdir(parents=True, exist_ok=True)
-        for g in table.groups:
-            scg = scenarios.get(g["group"])
-            paper = (
-                scg.paper.get("rmse")
-                if scg is not None and isinstance(scg.paper.get("rmse"), dict)
-                else None
-            )
-            _save(
-                figures.rmse_bars(
-                    g["median_rmse_m"], paper, title=scg.title if scg else g["group"]
-                ),
-                figdir / f"rmse_{g['group']}",
-            )
-        imp = {
-            g["group"]: g["improvement_percent"] for g in table.groups if g["improvement_percent"]
+        papers = {
+            sc_id: dict(sc.paper["rmse"])
+            for sc_id, sc in scenarios.items()
+            if isinstance(sc.paper.get("rmse"), dict)
         }
-        if imp:
-            pro = next(g["proposed"] for g in table.groups if g["improvement_percent"])
-            _save(figures.improvement_chart(imp, pro), figdir / "improvement")
+        titles = {sc_id: sc.title for sc_id, sc in scenarios.items()}
+        fig_jobs = figure_jobs(log_rows, papers=papers, titles=titles)
+        # every figure, and the recording, is drawn as a task of its own (saved beside the
+        # report as SVG and PNG); the slowest (recording, top views) first
+        out_jobs: list[tuple[str, dict[str, Any], str]] = [
+            ("rrd", {"logs": _first_runs(log_rows)}, str(out / "study.rrd"))
+        ]
+        out_jobs += sorted(
+            ((kind, spec, str(figdir / key)) for key, kind, spec in fig_jobs),
+            key=lambda j: j[0] != "topview",
+        )
         extra: list[dict[str, Any]] = []
         if ident_cfg and ident_file.is_file():
             idr = json.loads(ident_file.read_text())
@@ -544,17 +539,24 @@ def run_pipeline(
             from quadlog.report.html import fleet_section
 
             extra.append(fleet_section(fleet_file, float(logs_spec["drift_z"])))
-        if wind is not None and wind.get("v_w_hat_x_runs"):
-            fig = figures.wind_band(
-                np.asarray(wind["t"]),
-                np.asarray(wind["v_w_hat_x_runs"]),
-                truth=float(np.asarray(wind["truth"])[:, 0].mean()),
-            )
-            _save(fig, figdir / "wind_estimate")
+        wind_fig = wind is not None and bool(wind.get("v_w_hat_x_runs"))
+        if wind is not None and wind_fig:
+            spec = {
+                "t": wind["t"],
+                "runs": wind["v_w_hat_x_runs"],
+                "truth": float(np.asarray(wind["truth"])[:, 0].mean()),
+            }
+            out_jobs.append(("wind_band", spec, str(figdir / "wind_estimate")))
+        try:
+            drawn = map_jobs(client, output_task, out_jobs, tick, "figures", per_task=1)
+        except QuadlogError as err:
+            raise stage_error("outputs", "figures")(err) from None
+        svgs = {Path(j[2]).name: svg for j, svg in zip(out_jobs, drawn, strict=True)}
+        if wind is not None and wind_fig:
             extra.append(
                 {
                     "heading": "Test #5: wind estimate over repeated runs (paper Fig. 6b)",
-                    "svg": figures.to_svg(fig),
+                    "svg": svgs["wind_estimate"],
                     "caption": f"WSO estimate (x) over {wind['runs']} hover runs: mean and "
                     + (
                         f"+-1 std; final spread {wind['estimate_std_m_s'][0]:.2f} m/s, "
@@ -565,17 +567,18 @@ def run_pipeline(
                     "Paper: spread below 0.3 m/s, error about 40 %." + _transient_note(wind),
                 }
             )
-        load = functools.lru_cache(maxsize=None)(read_log)
         html = build_report_from_rows(
             log_rows,
             facts,
-            load,
+            read_log,
             cfg.get("title", "quadlog study"),
             settings={"pipeline": str(path), "identified_d": ident, "test5": wind},
             extra_sections=extra,
+            papers=papers,
+            titles=titles,
+            svgs=svgs,
         )
         _write_text(report, html)
-        _write_rrd(out / "study.rrd", log_rows, load)
         state.mark("outputs", k_out)
         summary["ran"].append("outputs")
     lap("outputs")
@@ -730,24 +733,33 @@ def _transient_note(wind: dict[str, Any]) -> str:
     )
 
 
-def _save(fig: Any, stem: Path) -> None:
-    from quadlog.io.atomic import atomic_output
-    from quadlog.report.figures import to_svg
+def output_task(kind: str, spec: dict[str, Any], path: str) -> str | None:
+    """One output of a pipeline's outputs stage (a Dask task): a report figure drawn and saved
+    as ``path``.svg and .png (its SVG text returned, see
+    :func:`quadlog.report.html.draw_figure`), or with ``kind`` ``rrd`` the rerun recording."""
+    if kind == "rrd":
+        _write_rrd(Path(path), spec["logs"])
+        return None
+    from quadlog.report.html import draw_figure
 
-    _write_text(stem.with_suffix(".svg"), to_svg(fig))
-    with atomic_output(stem.with_suffix(".png")) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
+    return draw_figure(kind, spec, path)
 
 
-def _write_rrd(path: Path, rows: list[dict[str, Any]], load: Callable[[str], Any]) -> None:
-    """One rerun recording: the first run of every method of every scenario, side by side."""
+def _first_runs(rows: list[dict[str, Any]]) -> dict[str, str]:
+    """The first run of every method of every scenario, by ``SCENARIO_METHOD``."""
+    first: dict[str, str] = {}
+    for r in rows:
+        first.setdefault(f"{r['scenario']}_{r['method']}", str(r["log"]))
+    return first
+
+
+def _write_rrd(path: Path, logs: dict[str, str]) -> None:
+    """One rerun recording of ``logs`` (name: path), side by side."""
+    from quadlog.io import read_log
     from quadlog.io.atomic import atomic_output
     from quadlog.report.view import record_flights
 
-    first: dict[str, str] = {}
-    for r in rows:
-        first.setdefault(f"{r['scenario']}_{r['method']}", r["log"])
-    chosen = {k: load(src) for k, src in first.items()}
+    chosen = {k: read_log(src) for k, src in logs.items()}
     with atomic_output(path) as tmp:
         rec = record_flights(chosen, save=tmp)
         rec.flush()

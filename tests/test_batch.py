@@ -81,7 +81,7 @@ def test_guided_chunks_cover_every_job_once_and_shrink_to_single_jobs(threads):
         assert len(sizes) <= n
         if n >= 10 * threads:
             assert len(sizes) <= 2 * GUIDED * threads * (np.log(n / threads) + 1)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="threads = 0"):
         chunk_sizes(5, 0)
 
 
@@ -189,6 +189,12 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
         b = read_log(remote / f.relative_to(local))
         for c in a.columns:
             assert np.array_equal(a[c], b[c]), (f.name, c)
+    # the figures too (drawn as tasks on the workers here, in this process there)
+    figs = sorted(p.name for p in (local / "figures").iterdir())
+    assert figs == sorted(p.name for p in (remote / "figures").iterdir())
+    assert {"topview_test3.svg", "rmse_test3.png", "wind_estimate.svg"} <= set(figs)
+    for name in figs:
+        assert (local / "figures" / name).read_bytes() == (remote / "figures" / name).read_bytes()
     ta = json.loads((local / "tables" / "rmse.json").read_text())
     tb = json.loads((remote / "tables" / "rmse.json").read_text())
     assert ta["groups"] == tb["groups"]

@@ -57,6 +57,15 @@ def test_study_outputs_and_numbers_agree(mini, tmp_path):
         out / "tables" / "rmse.csv"
     ).is_file()
     assert "Fig. 6b" in html
+    # every figure is drawn once, saved beside the report as SVG and PNG, and the report shows
+    # those same SVGs: the top view and RMSE bars of test3, Fig. 7 and Fig. 6b
+    saved = sorted(p.stem for p in (out / "figures").glob("*.svg"))
+    assert saved == ["improvement", "rmse_test3", "topview_test3", "wind_estimate"]
+    for stem in saved:
+        svg = (out / "figures" / f"{stem}.svg").read_text()
+        assert svg in html and html.count(svg) == 1
+        assert (out / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert html.count("<svg") == 4
     wind = json.loads((out / "tables" / "test5.json").read_text())
     tau = 1 / (0.4 * wind["controller_d"][0])  # l_wso = 0.4 (Table I), the identified d1
     assert wind["time_constant_s"][0] == pytest.approx(tau)

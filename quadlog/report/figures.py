@@ -39,6 +39,9 @@ STYLE: dict[str, Any] = {
     "axes.spines.right": False,
     "legend.fontsize": 8,
     "svg.fonttype": "none",
+    # ids of clip paths and markers from a fixed salt (not a random one), so that the same
+    # figure gives the same SVG in any process: a study's figures are identical wherever drawn
+    "svg.hashsalt": "quadlog",
 }
 
 METHOD_LABELS = {
@@ -68,7 +71,7 @@ def to_svg(fig: Figure) -> str:
 
     buf = io.StringIO()
     with rc_context(STYLE):  # type: ignore[arg-type]
-        fig.savefig(buf, format="svg")
+        fig.savefig(buf, format="svg", metadata={"Date": None})
     return buf.getvalue()
 
 

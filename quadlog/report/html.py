@@ -9,16 +9,26 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from quadlog._version import software_version
 from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
 from quadlog.report.rmse import log_row, table_from_rows
 
-__all__ = ["build_report", "build_report_from_rows", "log_facts", "template_dir"]
+__all__ = [
+    "FigureJob",
+    "build_report",
+    "build_report_from_rows",
+    "draw_figure",
+    "figure_jobs",
+    "log_facts",
+    "template_dir",
+]
 
 
 def template_dir() -> Path:
@@ -84,6 +94,115 @@ def build_report(
     )
 
 
+FigureJob = tuple[str, str, dict[str, Any]]
+"""A report figure to draw: its key (``topview_G``, ``rmse_G``, ``improvement``), its kind
+and its inputs as plain data (numbers, names, log paths), so it can be drawn anywhere."""
+
+
+def _paper_of(
+    group: str, group_by: str, papers: Mapping[str, Mapping[str, float]] | None
+) -> dict[str, float]:
+    if papers is not None and group in papers:
+        return dict(papers[group])
+    return _paper_rmse(group) if group_by == "scenario" else {}
+
+
+def figure_jobs(
+    rows: Sequence[dict[str, Any]],
+    group_by: str = "scenario",
+    *,
+    papers: Mapping[str, Mapping[str, float]] | None = None,
+    titles: Mapping[str, str] | None = None,
+) -> list[FigureJob]:
+    """The figures of the report built from ``rows``, in the order it shows them: per group
+    the top view of each method's median run and the RMSE bars (beside ``papers[group]``, or
+    the bundled scenario's Table II values), then the improvement chart (Fig. 7). Each is
+    drawn by :func:`draw_figure`, in this process or as a Dask task."""
+    table = table_from_rows(rows, group_by)
+    jobs: list[FigureJob] = []
+    improvements: dict[str, dict[str, float]] = {}
+    proposed_all: str | None = None
+    for g in table.groups:
+        name = g["group"]
+        members = [
+            r for r in table.rows if (name == "all" or str(r[group_by] or "unknown") == name)
+        ]
+        median_logs = {}
+        for m in g["median_rmse_m"]:  # the median run of each method, as the paper shows it
+            cands = sorted((r for r in members if r["method"] == m), key=lambda r: r["rmse_m"])
+            if cands:
+                median_logs[m] = str(cands[len(cands) // 2]["log"])
+        if median_logs:
+            jobs.append((f"topview_{name}", "topview", {"logs": median_logs}))
+        paper = _paper_of(name, group_by, papers)
+        jobs.append(
+            (
+                f"rmse_{name}",
+                "rmse_bars",
+                {
+                    "median": dict(g["median_rmse_m"]),
+                    "paper": paper or None,
+                    "title": (titles or {}).get(name, ""),
+                },
+            )
+        )
+        if g["improvement_percent"]:
+            improvements[name] = dict(g["improvement_percent"])
+            proposed_all = proposed_all or g["proposed"]
+    if improvements and proposed_all:
+        jobs.append(
+            ("improvement", "improvement", {"improvement": improvements, "proposed": proposed_all})
+        )
+    return jobs
+
+
+def draw_figure(
+    kind: str,
+    spec: dict[str, Any],
+    stem: str | Path | None = None,
+    load: Callable[[str], FlightLog | None] | None = None,
+) -> str | None:
+    """One figure (a :data:`FigureJob`'s kind and inputs, or ``wind_band`` with ``t``,
+    ``runs`` and ``truth``) as SVG text, and with ``stem`` also written to ``stem.svg`` and
+    ``stem.png`` (atomically). ``load`` reads a log (default: from its file). None: nothing to
+    draw (no median run has a desired path)."""
+    if kind == "topview":
+        if load is None:
+            from quadlog.io import read_log
+
+            load = read_log
+        chosen = {}
+        for method, src in spec["logs"].items():
+            lg = load(src)
+            if lg is not None and lg.has("p_d"):
+                chosen[method] = lg
+        if not chosen:
+            return None
+        fig = figures.trajectory_topview(chosen)
+    elif kind == "rmse_bars":
+        fig = figures.rmse_bars(spec["median"], spec["paper"], title=spec["title"])
+    elif kind == "improvement":
+        fig = figures.improvement_chart(spec["improvement"], spec["proposed"])
+    elif kind == "wind_band":
+        fig = figures.wind_band(
+            np.asarray(spec["t"], dtype=np.float64),
+            np.asarray(spec["runs"], dtype=np.float64),
+            truth=spec["truth"],
+        )
+    else:
+        raise ValueError(f"draw_figure: unknown kind {kind!r}")
+    svg = figures.to_svg(fig)
+    if stem is not None:
+        from quadlog.io.atomic import atomic_output
+
+        stem = Path(stem)
+        with atomic_output(stem.with_suffix(".svg")) as tmp:
+            tmp.write_text(svg, encoding="utf-8")
+        with atomic_output(stem.with_suffix(".png")) as tmp:
+            fig.savefig(tmp, format="png", dpi=120)
+    return svg
+
+
 def build_report_from_rows(
     rows: Sequence[dict[str, Any]],
     facts: Sequence[dict[str, Any]],
@@ -92,24 +211,28 @@ def build_report_from_rows(
     group_by: str = "scenario",
     settings: dict[str, Any] | None = None,
     extra_sections: Sequence[dict[str, Any]] = (),
+    *,
+    papers: Mapping[str, Mapping[str, float]] | None = None,
+    titles: Mapping[str, str] | None = None,
+    svgs: Mapping[str, str | None] | None = None,
 ) -> str:
     """The report from per-log rows (``log_row``) and facts (``log_facts``), computed wherever
-    the logs are (Dask workers in a pipeline); ``load(source)`` gives the few logs the figures
-    draw (the median run of each method)."""
+    the logs are (Dask workers in a pipeline). ``svgs`` are the :func:`figure_jobs` figures
+    already drawn, by key (a pipeline draws them as Dask tasks); without them they are drawn
+    here, ``load(source)`` giving the few logs they show (the median run of each method)."""
     from jinja2 import Environment, FileSystemLoader, select_autoescape
 
+    if svgs is None:
+        svgs = {
+            key: draw_figure(kind, spec, load=load)
+            for key, kind, spec in figure_jobs(rows, group_by, papers=papers, titles=titles)
+        }
     table = table_from_rows(rows, group_by)
     groups = []
     warnings: list[str] = []
-    improvements: dict[str, dict[str, float]] = {}
-    proposed_all: str | None = None
+    improved = False
     for g in table.groups:
-        members = [
-            r
-            for r in table.rows
-            if (g["group"] == "all" or str(r[group_by] or "unknown") == g["group"])
-        ]
-        paper = _paper_rmse(g["group"]) if group_by == "scenario" else {}
+        paper = _paper_of(g["group"], group_by, papers)
         rows = []
         for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
             imp = (g["improvement_percent"] or {}).get(m)
@@ -124,32 +247,25 @@ def build_report_from_rows(
                 }
             )
         figs = []
-        # median run of each method for the trajectory figure (as the paper shows it)
-        chosen: dict[str, FlightLog] = {}
-        for m in g["median_rmse_m"]:
-            cands = sorted((r for r in members if r["method"] == m), key=lambda r: r["rmse_m"])
-            if cands:
-                lg = load(cands[len(cands) // 2]["log"])
-                if lg is not None and lg.has("p_d"):
-                    chosen[m] = lg
-        if chosen:
+        top = svgs.get(f"topview_{g['group']}")
+        if top:
             figs.append(
                 {
-                    "svg": figures.to_svg(figures.trajectory_topview(chosen)),
+                    "svg": top,
                     "caption": "Top view, desired (dashed) and actual path; the median run of "
                     "each method.",
                 }
             )
-        figs.append(
-            {
-                "svg": figures.to_svg(figures.rmse_bars(g["median_rmse_m"], paper or None)),
-                "caption": "Median RMSE per method"
-                + (" beside the paper's Table II." if paper else "."),
-            }
-        )
-        if g["improvement_percent"]:
-            improvements[g["group"]] = g["improvement_percent"]
-            proposed_all = proposed_all or g["proposed"]
+        bars = svgs.get(f"rmse_{g['group']}")
+        if bars:
+            figs.append(
+                {
+                    "svg": bars,
+                    "caption": "Median RMSE per method"
+                    + (" beside the paper's Table II." if paper else "."),
+                }
+            )
+        improved = improved or bool(g["improvement_percent"])
         groups.append(
             {
                 "group": g["group"],
@@ -159,18 +275,17 @@ def build_report_from_rows(
                 "figures": figs,
             }
         )
-    if improvements and proposed_all:
+    chart = svgs.get("improvement")
+    if improved and chart:
         groups.append(
             {
                 "group": "improvement",
-                "proposed": proposed_all,
+                "proposed": next(g["proposed"] for g in table.groups if g["improvement_percent"]),
                 "paper": False,
                 "rows": [],
                 "figures": [
                     {
-                        "svg": figures.to_svg(
-                            figures.improvement_chart(improvements, proposed_all)
-                        ),
+                        "svg": chart,
                         "caption": "Change of the proposed method's RMSE relative to "
                         "each compared method (paper Fig. 7; negative is "
                         "better).",
