@@ -209,7 +209,7 @@ def _worker_version() -> str:
 def check_workers(client: Any, scheduler: str) -> None:
     """Every worker connected now runs this quadlog version (results are only the same
     wherever they ran if the code is); a worker without quadlog, or with another version, is
-    named. Workers that join later are not checked."""
+    named. Workers that join later are checked by each task :func:`map_jobs` gives them."""
     from quadlog._version import software_version
 
     mine = software_version()
@@ -292,8 +292,34 @@ def chunk_sizes(n: int, threads: int) -> list[int]:
     return sizes
 
 
-def _run_chunk(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> list[Any]:
-    return [fn(*job) for job in jobs]
+_MISMATCH = "quadlog version mismatch:"
+
+
+def _chunk_task(version: str) -> Callable[[Callable[..., Any], list[tuple[Any, ...]]], list[Any]]:
+    """The Dask task that runs a chunk of jobs, after checking that its worker runs quadlog
+    ``version``: every worker is checked, also those that join after the client connected.
+
+    A closure, so Dask sends its code with the task (cloudpickle, by value): the check runs
+    whatever quadlog the worker has installed, or none."""
+
+    def run_chunk(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> list[Any]:
+        try:
+            from quadlog._version import software_version
+
+            theirs = software_version()
+        except ImportError:
+            theirs = "(none: it cannot import quadlog)"
+        if theirs != version:
+            try:
+                from distributed import get_worker
+
+                where = f"worker {get_worker().address}"
+            except (ImportError, ValueError):
+                where = "a worker"
+            raise RuntimeError(f"{_MISMATCH} {where} runs quadlog {theirs}, this machine {version}")
+        return [fn(*job) for job in jobs]
+
+    return run_chunk
 
 
 def map_jobs(
@@ -342,7 +368,8 @@ def map_jobs(
     starts = [0, *itertools.accumulate(sizes)][:-1]
     chunks = [jobs[a : a + k] for a, k in zip(starts, sizes, strict=True)]
     # client.map gives its tasks priorities in list order: the large ones start first
-    futures = client.map(_run_chunk, [fn] * len(chunks), chunks, pure=False)
+    task = _chunk_task(_worker_version())
+    futures = client.map(task, [fn] * len(chunks), chunks, pure=False)
     where = {f.key: k for k, f in enumerate(futures)}
     results: list[list[Any]] = [[] for _ in chunks]
     done = 0
@@ -366,6 +393,12 @@ def map_jobs(
         with contextlib.suppress(Exception):
             client.cancel(futures)
         name = type(err).__name__
+        if isinstance(err, RuntimeError) and str(err).startswith(_MISMATCH):
+            raise BatchError(
+                f"stage {stage or 'batch'}",
+                f"{str(err).removeprefix(_MISMATCH).strip()}: install the same version "
+                "everywhere (the stage's other tasks were cancelled)",
+            ) from None
         if not (type(err).__module__.startswith("distributed") or "Cancelled" in name):
             raise  # the task's own error (a bug): not the cluster's
         if name == "KilledWorker":

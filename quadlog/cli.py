@@ -734,9 +734,20 @@ def batch_identify(
             "vehicle (5inch, 6inch) or a gains TOML; adds wso_wind_x/y/z.",
         ),
     ] = None,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="Exit with code 2 when any log failed (the table is still written, errors "
+            "included); the line names the first failed log and how many failed.",
+        ),
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Identify D for every log: one row per log (errors as rows) and a drift check per vehicle.
+
+    A log that cannot be read or fitted becomes a row with its error and the others finish;
+    the exit code is 0 unless --strict is given.
 
     Example: quadlog batch identify "flights/*.ulg" -o fleet.parquet --workers 2 --replay 5inch
     """
@@ -796,8 +807,11 @@ def batch_identify(
             "rows": rows,
             "drift": drift,
         }
+        failed = [r for r in rows if r["error"] is not None]
         if as_json:
             _emit_json(doc)
+            if strict and failed:
+                raise InvalidValueError("--strict", _failed_line(failed, len(rows), output))
             return
         t = Table("log", "vehicle", "d1", "d2", "error or warnings", title=str(output))
         for r in rows:
@@ -812,8 +826,22 @@ def batch_identify(
         for d_ in drift:
             if d_["drift"]:
                 err_console.print(f"[yellow]drift:[/] {d_['vehicle']} {d_['log']}: {d_['detail']}")
+        if failed and strict:
+            raise InvalidValueError("--strict", _failed_line(failed, len(rows), output))
+        if failed:
+            err_console.print(
+                f"[yellow]warning:[/] {len(failed)} of {len(rows)} logs failed (their rows say "
+                f"why; --strict makes that exit code 2); the table is {output}"
+            )
 
     _run(body)
+
+
+def _failed_line(failed: list[dict[str, Any]], n: int, table: Path) -> str:
+    first = str(failed[0]["error"])
+    if failed[0]["log"] not in first:
+        first = f"{failed[0]['log']}: {first}"
+    return f"{len(failed)} of {n} logs failed (all are rows of {table}); the first: {first}"
 
 
 def _run_pipeline_cli(

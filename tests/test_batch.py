@@ -61,6 +61,17 @@ def test_errors_become_rows_and_the_others_finish(fleet, tmp_path, monkeypatch):
     table = pq.read_table(out).to_pylist()
     assert len(table) == len(fleet) and sum(r["error"] is not None for r in table) == len(fleet) - 3
     assert not any(dd["drift"] for dd in d["drift"])  # the same vehicle, the same D
+    # --strict: the same table, and exit code 2 with one line naming the first failed log
+    out.unlink()
+    res = CliRunner().invoke(app, ["batch", "identify", *fleet, "-o", str(out), "--strict"])
+    first = next(p for p in fleet if not Path(p).name.startswith("good_"))
+    assert res.exit_code == 2, res.output
+    last = res.stderr.strip().splitlines()[-1]  # after the table (stderr), the error line
+    assert f"--strict: {len(fleet) - 3} of {len(fleet)} logs failed" in last
+    assert first in last and "Traceback" not in res.output
+    assert len(pq.read_table(out)) == len(fleet)
+    res = CliRunner().invoke(app, ["batch", "identify", *fleet, "-o", str(out)])
+    assert res.exit_code == 0 and f"{len(fleet) - 3} of {len(fleet)} logs failed" in res.stderr
 
 
 @pytest.mark.parametrize("threads", [1, 2, 3, 8, 64])
@@ -333,3 +344,11 @@ def test_workers_running_another_quadlog_version_are_named(monkeypatch):
             r"0\.0-elsewhere \(1 of 1 differ\)",
         ):
             batch.executor(scheduler=addr)
+        # every task checks its worker too, so one that joined after the client connected
+        # (here: the client's version changed after it connected) is named, with no result
+        with pytest.raises(
+            batch.BatchError,
+            match=r"^stage tests: worker tcp://\S+ runs quadlog \S+, this machine "
+            r"0\.0-elsewhere: install the same version everywhere",
+        ):
+            batch.map_jobs(local, abs, [(-1,), (-2,)], stage="tests")

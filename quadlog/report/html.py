@@ -198,6 +198,9 @@ def draw_figure(
         stem = Path(stem)
         with atomic_output(stem.with_suffix(".svg")) as tmp:
             tmp.write_text(svg, encoding="utf-8")
+        # the layout the SVG was drawn with, kept: constrained layout is not worked out again
+        # for the PNG (a third of its time)
+        fig.set_layout_engine("none")
         with atomic_output(stem.with_suffix(".png")) as tmp:
             fig.savefig(tmp, format="png", dpi=120)
     return svg
