@@ -154,7 +154,8 @@ def main() -> int:
         f"2 workers {min(metrics_t[2]):.2f} s, {mb:.2f}x best-to-best"
     )
     print(
-        f"  whole study (with the report, figures and recording drawn in the client): "
+        f"  whole study (every stage; figures and recording as tasks, the HTML in the "
+        f"client, fresh workers importing matplotlib): "
         f"{min(whole_t[1]):.2f} s vs {min(whole_t[2]):.2f} s, {wb:.2f}x best-to-best, "
         f"{wp:.2f}x median"
     )

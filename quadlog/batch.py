@@ -28,6 +28,7 @@ __all__ = [
     "JobError",
     "check_workers",
     "chunk_sizes",
+    "close_executor",
     "drift_check",
     "executor",
     "identify_one",
@@ -198,6 +199,24 @@ def executor(
             processes=True,
             dashboard_address=None,
         )
+
+
+def close_executor(client: Any, timeout: float = 10.0) -> None:
+    """Close a client from :func:`executor`. A local cluster's workers are stopped first, and
+    only then the scheduler: a worker whose heartbeat is in flight when the scheduler closes
+    logs a traceback to the terminal (a known race in Dask, dask/distributed#7105), and the
+    work has finished by then. A client of a scheduler elsewhere only disconnects (the
+    cluster is not ours to stop)."""
+    import time
+
+    cluster = getattr(client, "cluster", None)
+    if cluster is not None:
+        with contextlib.suppress(Exception):
+            cluster.scale(0)
+            end = time.monotonic() + timeout
+            while client.scheduler_info(n_workers=-1)["workers"] and time.monotonic() < end:
+                time.sleep(0.02)
+    client.close()
 
 
 def _worker_version() -> str:

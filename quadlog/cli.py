@@ -755,7 +755,13 @@ def batch_identify(
     def body() -> None:
         import glob
 
-        from quadlog.batch import drift_check, executor, run_batch_identify, write_fleet
+        from quadlog.batch import (
+            close_executor,
+            drift_check,
+            executor,
+            run_batch_identify,
+            write_fleet,
+        )
         from quadlog.io.atomic import check_output_path
 
         check_output_path(output)
@@ -797,7 +803,7 @@ def batch_identify(
                 )
         finally:
             if client is not None:
-                client.close()
+                close_executor(client)
         write_fleet(rows, output)
         drift = drift_check(rows)
         doc = {
@@ -854,14 +860,14 @@ def _run_pipeline_cli(
     from quadlog.pipeline import run_pipeline
 
     with _stage_progress() as tick:
-        from quadlog.batch import executor
+        from quadlog.batch import close_executor, executor
 
         client = executor(workers, scheduler)
         try:
             summary = run_pipeline(pipeline, output, tick, client)
         finally:
             if client is not None:
-                client.close()
+                close_executor(client)
     if as_json:
         _emit_json(summary)
         return

@@ -352,3 +352,21 @@ def test_workers_running_another_quadlog_version_are_named(monkeypatch):
             r"0\.0-elsewhere: install the same version everywhere",
         ):
             batch.map_jobs(local, abs, [(-1,), (-2,)], stage="tests")
+
+
+def test_closing_stops_a_local_clusters_workers_before_its_scheduler_and_leaves_others_alone():
+    """Workers first (a heartbeat that meets a closed scheduler prints a traceback); a client
+    of someone else's scheduler only disconnects."""
+    from quadlog.batch import close_executor, executor
+
+    with contextlib.closing(executor(workers=1)) as other:
+        remote = executor(scheduler=other.scheduler.address)
+        close_executor(remote)
+        assert remote.status == "closed" and len(other.scheduler_info()["workers"]) == 1
+    local = executor(workers=2)
+    seen: list[int] = []
+    close = local.close
+    local.close = lambda: (seen.append(len(local.scheduler_info()["workers"])), close())
+    close_executor(local)
+    del local.close  # the class's own again (Client.__del__ calls it)
+    assert seen == [0] and local.status == "closed"
