@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import logging
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -191,26 +192,33 @@ def executor(
             raise
         return client
     dask: Any = importlib.import_module("dask")
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+    # Ctrl-C is the client's to answer: the workers it starts ignore it (not those of a
+    # cluster started by hand, which are stopped with it)
+    local_only = {"distributed.worker.preload": ["quadlog._dask_worker"]}
+    with dask.config.set({**LOCAL_CLUSTER_CONFIG, **local_only}):
         # the client owns its cluster: closing it stops the workers
         return Client(
             n_workers=int(workers or 1),
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
+            # the workers' own warnings (a task cancelled on Ctrl-C, memory use) are Dask's
+            # internals: quadlog reports what they mean (a row's error, a stage that failed)
+            silence_logs=logging.ERROR,
         )
 
 
-def close_executor(client: Any, timeout: float = 10.0) -> None:
+def close_executor(client: Any, timeout: float = 10.0, *, wait: bool = True) -> None:
     """Close a client from :func:`executor`. A local cluster's workers are stopped first, and
     only then the scheduler: a worker whose heartbeat is in flight when the scheduler closes
     logs a traceback to the terminal (a known race in Dask, dask/distributed#7105), and the
-    work has finished by then. A client of a scheduler elsewhere only disconnects (the
-    cluster is not ours to stop)."""
+    work has finished by then. With ``wait=False`` (after Ctrl-C) the cluster is closed at
+    once, without waiting for running tasks. A client of a scheduler elsewhere only
+    disconnects (the cluster is not ours to stop)."""
     import time
 
     cluster = getattr(client, "cluster", None)
-    if cluster is not None:
+    if cluster is not None and wait:
         with contextlib.suppress(Exception):
             cluster.scale(0)
             end = time.monotonic() + timeout

@@ -801,9 +801,12 @@ def batch_identify(
                     else os.path.abspath(replay_gains),
                     progress=tick,
                 )
-        finally:
+        except BaseException:
             if client is not None:
-                close_executor(client)
+                close_executor(client, wait=False)
+            raise
+        if client is not None:
+            close_executor(client)
         write_fleet(rows, output)
         drift = drift_check(rows)
         doc = {
@@ -865,9 +868,12 @@ def _run_pipeline_cli(
         client = executor(workers, scheduler)
         try:
             summary = run_pipeline(pipeline, output, tick, client)
-        finally:
+        except BaseException:
             if client is not None:
-                close_executor(client)
+                close_executor(client, wait=False)
+            raise
+        if client is not None:
+            close_executor(client)
     if as_json:
         _emit_json(summary)
         return

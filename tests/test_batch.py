@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -370,3 +371,43 @@ def test_closing_stops_a_local_clusters_workers_before_its_scheduler_and_leaves_
     close_executor(local)
     del local.close  # the class's own again (Client.__del__ calls it)
     assert seen == [0] and local.status == "closed"
+
+
+def test_ctrl_c_during_a_run_on_local_workers_is_one_line_and_leaves_nothing_running(tmp_path):
+    """Ctrl-C reaches the whole process group (client and workers): the client answers it
+    with one line and exit code 130, the workers print nothing and are gone, no file is left
+    half-written and the interrupted stage is not marked done."""
+    pl = tmp_path / "p.toml"
+    pl.write_text(
+        f'[[tests]]\nscenario = "test1"\nmethods = ["baseline", "do"]\nseeds = {list(range(300))}\n'
+    )
+    out = tmp_path / "out"
+    exe = Path(sys.executable).with_name("quadlog")
+    proc = subprocess.Popen(
+        [str(exe), "run", str(pl), "-o", str(out), "--workers", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's job
+    )
+    deadline = time.monotonic() + 120
+    while not list(out.glob("logs/test1/*.parquet")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and err.strip() == "quadlog: error: interrupted", err
+    # no process of the group is left running (an exited one may wait a moment to be reaped)
+    left = ["?"]
+    while left and time.monotonic() < deadline:
+        ps = subprocess.run(["ps", "-o", "stat=", "-g", str(proc.pid)], capture_output=True)
+        left = [s for s in ps.stdout.decode().split() if not s.startswith("Z")]
+        time.sleep(0.1)
+    assert not left
+    assert not [p for p in out.rglob("*") if ".tmp-" in p.name]
+    state = (
+        json.loads((out / ".quadlog-state.json").read_text())
+        if (out / ".quadlog-state.json").is_file()
+        else {"stages": {}}
+    )
+    assert "tests" not in state["stages"]

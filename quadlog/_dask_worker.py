@@ -1,0 +1,14 @@
+"""Preload of the Dask workers that ``quadlog ... --workers N`` starts (not of workers started
+by hand): Ctrl-C in the terminal reaches the whole process group, and the client alone should
+answer it (one line, ``interrupted``), closing its cluster. Without this, each worker process
+also prints a ``KeyboardInterrupt`` traceback."""
+
+from __future__ import annotations
+
+import signal
+from typing import Any
+
+
+def dask_setup(worker: Any) -> None:
+    """Called by Dask in the worker process, in its main thread, before it takes tasks."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
