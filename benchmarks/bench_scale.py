@@ -175,6 +175,12 @@ def main() -> int:
         f"{c1 * 1e3:.1f} ms, 2 workers {c2 * 1e3:.1f} ms ({100 * (c2 / c1 - 1):+.0f} %: the "
         "two busy cores slow each other's runs; the scheduler's time is not in it)"
     )
+    ceiling = 2 * c1 / c2
+    print(
+        f"  ceiling set by this host for 2 workers (2 / that CPU-time ratio): {ceiling:.2f}x; "
+        f"Dask reached {best / ceiling:.0%} of it best-to-best (a perfect scheduler reaches "
+        "100 %; 1.7x needs the CPU time per run to rise by 18 % at most)"
+    )
     print(
         f"  in process, one run: {per_run * 1e3:.1f} ms (1 worker: {min(dask_t[1]) / n * 1e3:.1f} ms a run)"
     )
