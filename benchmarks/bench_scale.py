@@ -10,7 +10,9 @@ running the same function on the same runs, one run per call (its best balance: 
 takes the next run the moment it is free): what two processes get from this machine without
 any scheduler. The host is shared, so the four set-ups stay up
 together and take turns for ``--repeat`` rounds; best-to-best and median-of-rounds ratios are
-printed. Target (issue 7): speed-up of at least 1.7x with 2 workers.
+printed. Before each timed part the file system is synced, so that the kernel's write-back of
+the logs an earlier set-up wrote (some 90 MB a set-up, flushed 5-30 s later) does not fall
+into the next one's time. Target (issue 7): speed-up of at least 1.7x with 2 workers.
 
     python benchmarks/bench_scale.py [N_RUNS] [--repeat K]
 """
@@ -19,9 +21,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 
 def _noop(i: int) -> int:
@@ -34,6 +38,17 @@ def _cpu_seconds() -> float:
 
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
+
+
+def _stolen() -> float:
+    """Seconds of CPU time the hypervisor has taken from this machine's CPUs so far (the
+    ``steal`` column of /proc/stat, all CPUs); nan where there is none."""
+    try:
+        with open("/proc/stat") as fh:
+            fields = fh.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
 
 
 def _single_threaded() -> None:
@@ -60,6 +75,13 @@ def _pool_run(job: tuple[str, str, int, None, str]) -> str | None:
     return fly_and_write(*job)
 
 
+def _pool_run_cpu(job: tuple[str, str, int, None, str]) -> tuple[str | None, float]:
+    """The run's error (or None) and the CPU time the process spent on it."""
+    t0 = time.process_time()
+    err = _pool_run(job)
+    return err, time.process_time() - t0
+
+
 def main() -> int:
     import statistics
     from concurrent.futures import ProcessPoolExecutor
@@ -78,6 +100,10 @@ def main() -> int:
     whole_t: dict[int, list[float]] = {1: [], 2: []}
     pool_t: dict[int, list[float]] = {1: [], 2: []}
     cpu_t: dict[int, list[float]] = {1: [], 2: []}
+    pool_cpu: dict[int, list[float]] = {1: [], 2: []}
+    steal_t: dict[tuple[str, int], list[float]] = {
+        (k, w): [] for k in ("dask", "pool") for w in (1, 2)
+    }
     overhead = float("nan")
     with tempfile.TemporaryDirectory() as tmp:
         pl = Path(tmp) / "scale.toml"
@@ -98,10 +124,23 @@ def main() -> int:
                 ]
                 with contextlib.closing(executor(workers)) as client:
                     client.gather(client.map(_pool_run, warm, pure=False))
+                    os.sync()  # the earlier set-ups' logs reach the disk before, not during
                     c0 = client.run(_cpu_seconds)
-                    summary = run_pipeline(pl, Path(tmp) / f"w{workers}_r{r}", client=client)
-                    c1 = client.run(_cpu_seconds)
+                    s0 = _stolen()
+                    c1: dict[str, float] = {}
+
+                    def tick(
+                        stage: str, i: int, k: int, client: Any = client, c1: dict = c1
+                    ) -> None:
+                        if stage == "tests" and i == k - 1:  # the last flight is written
+                            c1.update(client.run(_cpu_seconds))
+                            c1["stolen"] = _stolen()
+
+                    summary = run_pipeline(pl, Path(tmp) / f"w{workers}_r{r}", tick, client=client)
                     cpu_t[workers].append(sum(c1[w] - c0[w] for w in c0) / n)
+                    steal_t[("dask", workers)].append(
+                        (c1["stolen"] - s0) / (2 * summary["seconds"]["tests"])
+                    )
                     sec = summary["seconds"]
                     dask_t[workers].append(sec["tests"])
                     metrics_t[workers].append(sec["metrics"])
@@ -113,9 +152,14 @@ def main() -> int:
                         overhead = (time.perf_counter() - t0) / k
                 with ProcessPoolExecutor(workers, initializer=_single_threaded) as pool:
                     list(pool.map(_pool_run, warm))
+                    os.sync()
+                    s0 = _stolen()
                     t0 = time.perf_counter()
-                    errors = [e for e in pool.map(_pool_run, jobs) if e]
+                    done = list(pool.map(_pool_run_cpu, jobs))
                     pool_t[workers].append(time.perf_counter() - t0)
+                    steal_t[("pool", workers)].append((_stolen() - s0) / (2 * pool_t[workers][-1]))
+                    errors = [e for e, _ in done if e]
+                    pool_cpu[workers].append(sum(c for _, c in done) / n)
                 if errors:
                     raise SystemExit(f"failed runs: {errors[:3]}")
         fly_and_write("test1", "baseline", 0, None, str(Path(tmp) / "ip_warm.parquet"))
@@ -170,16 +214,27 @@ def main() -> int:
         "the pool's time)"
     )
     c1, c2 = statistics.median(cpu_t[1]), statistics.median(cpu_t[2])
+    p1, p2 = statistics.median(pool_cpu[1]), statistics.median(pool_cpu[2])
     print(
-        f"  workers' own CPU time per run, whole pipeline (median of rounds): 1 worker "
-        f"{c1 * 1e3:.1f} ms, 2 workers {c2 * 1e3:.1f} ms ({100 * (c2 / c1 - 1):+.0f} %: the "
-        "two busy cores slow each other's runs; the scheduler's time is not in it)"
+        f"  CPU time per run in the tests stage (median of rounds): Dask workers (all their "
+        f"threads) {c1 * 1e3:.1f} ms with 1, {c2 * 1e3:.1f} ms with 2 "
+        f"({100 * (c2 / c1 - 1):+.0f} %); pool processes {p1 * 1e3:.1f} ms with 1, "
+        f"{p2 * 1e3:.1f} ms with 2 ({100 * (p2 / p1 - 1):+.0f} %): what two busy cores cost each "
+        "other's runs"
+    )
+    print(
+        "  CPU time the hypervisor took from this machine's 2 CPUs while the runs ran (steal, "
+        "/proc/stat), share of 2 x the wall time per round: "
+        + "; ".join(
+            f"{k} {w}: {fmt(f'{100 * x:.0f} %' for x in steal_t[(k, w)])}"
+            for k in ("dask", "pool")
+            for w in (1, 2)
+        )
     )
     ceiling = 2 * c1 / c2
     print(
-        f"  ceiling set by this host for 2 workers (2 / that CPU-time ratio): {ceiling:.2f}x; "
-        f"Dask reached {best / ceiling:.0%} of it best-to-best (a perfect scheduler reaches "
-        "100 %; 1.7x needs the CPU time per run to rise by 18 % at most)"
+        f"  ceiling that rise sets for 2 Dask workers (2 / CPU-time ratio): {ceiling:.2f}x; "
+        f"reached {best / ceiling:.0%} best-to-best (1.7x needs a rise of 18 % at most)"
     )
     print(
         f"  in process, one run: {per_run * 1e3:.1f} ms (1 worker: {min(dask_t[1]) / n * 1e3:.1f} ms a run)"
