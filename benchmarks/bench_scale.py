@@ -12,7 +12,10 @@ any scheduler. The host is shared, so the four set-ups stay up
 together and take turns for ``--repeat`` rounds; best-to-best and median-of-rounds ratios are
 printed. Before each timed part the file system is synced, so that the kernel's write-back of
 the logs an earlier set-up wrote (some 90 MB a set-up, flushed 5-30 s later) does not fall
-into the next one's time. Target (issue 7): speed-up of at least 1.7x with 2 workers.
+into the next one's time. The host is a virtual machine on a shared server: the time its
+hypervisor takes from the 2 CPUs while they are busy (``steal`` in /proc/stat) is printed per
+round and set-up, and the speed-up of the rounds in which it took under 5 %. Target (issue 7):
+speed-up of at least 1.7x with 2 workers (PASS/FAIL on all rounds, best-to-best).
 
     python benchmarks/bench_scale.py [N_RUNS] [--repeat K]
 """
@@ -231,6 +234,19 @@ def main() -> int:
             for w in (1, 2)
         )
     )
+    calm = [
+        r
+        for r in range(len(dask_t[1]))
+        if steal_t[("dask", 1)][r] < 0.05 and steal_t[("dask", 2)][r] < 0.05
+    ]
+    if calm:
+        print(
+            f"  rounds in which the hypervisor took under 5 % from both Dask set-ups: "
+            f"{len(calm)} of {len(dask_t[1])}, speed-up "
+            + fmt(f"{dask_t[1][r] / dask_t[2][r]:.2f}x" for r in calm)
+        )
+    else:
+        print(f"  no round of {len(dask_t[1])} had under 5 % taken by the hypervisor")
     ceiling = 2 * c1 / c2
     print(
         f"  ceiling that rise sets for 2 Dask workers (2 / CPU-time ratio): {ceiling:.2f}x; "
