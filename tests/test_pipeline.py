@@ -64,7 +64,11 @@ def test_study_outputs_and_numbers_agree(mini, tmp_path):
     for stem in saved:
         svg = (out / "figures" / f"{stem}.svg").read_text()
         assert svg in html and html.count(svg) == 1
-        assert (out / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        png = out / "figures" / f"{stem}.png"
+        if stem.startswith("topview"):
+            assert not png.exists()
+        else:
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert html.count("<svg") == 4
     wind = json.loads((out / "tables" / "test5.json").read_text())
     tau = 1 / (0.4 * wind["controller_d"][0])  # l_wso = 0.4 (Table I), the identified d1

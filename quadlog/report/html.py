@@ -162,10 +162,10 @@ def draw_figure(
     stem: str | Path | None = None,
     load: Callable[[str], FlightLog | None] | None = None,
 ) -> str | None:
-    """One figure (a :data:`FigureJob`'s kind and inputs, or ``wind_band`` with ``t``,
-    ``runs`` and ``truth``) as SVG text, and with ``stem`` also written to ``stem.svg`` and
-    ``stem.png`` (atomically). ``load`` reads a log (default: from its file). None: nothing to
-    draw (no median run has a desired path)."""
+    """One figure (a :data:`FigureJob`'s kind and inputs, or ``wind_band`` with ``t``, ``runs`` and
+    ``truth``) as SVG text, and with ``stem`` also written to ``stem.svg`` and (but for the
+    top views, whose SVG is the one to zoom into) ``stem.png``, atomically. ``load`` reads a
+    log (default: from its file). None: nothing to draw (no median run has a desired path)."""
     if kind == "topview":
         if load is None:
             from quadlog.io import read_log
@@ -198,11 +198,12 @@ def draw_figure(
         stem = Path(stem)
         with atomic_output(stem.with_suffix(".svg")) as tmp:
             tmp.write_text(svg, encoding="utf-8")
-        # the layout the SVG was drawn with, kept: constrained layout is not worked out again
-        # for the PNG (a third of its time)
-        fig.set_layout_engine("none")
-        with atomic_output(stem.with_suffix(".png")) as tmp:
-            fig.savefig(tmp, format="png", dpi=120)
+        if kind != "topview":  # the PNG of the five path panels took 0.3 s of their 0.9 s
+            # the layout the SVG was drawn with, kept: constrained layout is not worked out
+            # again for the PNG
+            fig.set_layout_engine("none")
+            with atomic_output(stem.with_suffix(".png")) as tmp:
+                fig.savefig(tmp, format="png", dpi=120)
     return svg
 
 
