@@ -16,7 +16,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +30,10 @@ __all__ = [
     "check_workers",
     "chunk_sizes",
     "close_executor",
+    "dask_client",
     "drift_check",
     "executor",
+    "find_logs",
     "identify_one",
     "map_jobs",
     "run_batch_identify",
@@ -107,7 +109,7 @@ def _error_text(err: Exception) -> str:
 
 
 def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) -> dict[str, Any]:
-    from quadlog.replay import gains_from_file, gains_from_vehicle, replay
+    from quadlog.replay import gains_from_spec, replay
 
     out: dict[str, Any] = {f"wso_wind_{c}": None for c in "xyz"}
     out["replay_error"] = None
@@ -117,8 +119,14 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
         out["replay_error"] = "no D identified in x and y: the WSO needs it"
         return out
     try:
-        g = gains_from_file(gains) if Path(gains).suffix == ".toml" else gains_from_vehicle(gains)
-        res = replay(lg, [d[0], d[1], d[2] or 0.0], g, mass=mass, estimators=["wso"], methods=[])
+        res = replay(
+            lg,
+            [d[0], d[1], d[2] or 0.0],
+            gains_from_spec(gains),
+            mass=mass,
+            estimators=["wso"],
+            methods=[],
+        )
     except Exception as err:
         out["replay_error"] = _error_text(err)
         return out
@@ -225,6 +233,60 @@ def close_executor(client: Any, timeout: float = 10.0, *, wait: bool = True) -> 
             while client.scheduler_info(n_workers=-1)["workers"] and time.monotonic() < end:
                 time.sleep(0.02)
     client.close()
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """:func:`executor` as a context: yields the client (None: in process) and closes it with
+    :func:`close_executor`, at once if the body was interrupted or failed."""
+    client = executor(workers, scheduler)
+    try:
+        yield client
+    except BaseException:
+        if client is not None:
+            close_executor(client, wait=False)
+        raise
+    if client is not None:
+        close_executor(client)
+
+
+def find_logs(patterns: Sequence[str], base: Path) -> list[str]:
+    """The logs that ``patterns`` name (files, or glob patterns relative to ``base``), as
+    absolute paths (workers elsewhere read them), each once where patterns overlap. A glob
+    keeps files and rosbag2 bag directories; a pattern that matches no log, a named file that
+    does not exist, or a directory that is not a bag raises :class:`BatchError` naming it."""
+    import glob
+    import os
+
+    from quadlog.io.sources import source_format
+
+    def is_bag(p: str) -> bool:
+        try:
+            return source_format(p) == "rosbag2"
+        except QuadlogError:
+            return False
+
+    out: list[str] = []
+    seen: set[str] = set()
+    for pat in patterns:
+        rel = not Path(pat).is_absolute()
+        if any(ch in pat for ch in "*?["):
+            full = f"{glob.escape(str(base))}/{pat}" if rel else pat
+            hits = [h for h in sorted(glob.glob(full)) if Path(h).is_file() or is_bag(h)]
+            if not hits:
+                raise BatchError(pat, "the pattern matches no log file")
+        else:
+            full = str(base / pat) if rel else pat
+            if Path(full).is_dir() and not is_bag(full):
+                raise BatchError(pat, "is a directory, not a rosbag2 bag")
+            if not Path(full).exists():
+                raise BatchError(pat, "no such file")
+            hits = [full]
+        for h in map(os.path.normpath, map(os.path.abspath, hits)):
+            if h not in seen:
+                seen.add(h)
+                out.append(h)
+    return out
 
 
 def _worker_version() -> str:
@@ -379,11 +441,11 @@ def map_jobs(
     if client is None or n == 0:
         out = []
         for j, job in enumerate(jobs):
-            tick(stage, j, n)
             out.append(fn(*job))
             why = failure(out[-1]) if failure is not None else None
             if why is not None:
                 raise JobError(j, job, why)
+            tick(stage, j, n)
         return out
     import importlib
 
@@ -391,7 +453,8 @@ def map_jobs(
     if per_task is None:
         sizes = chunk_sizes(n, max(1, sum(client.nthreads().values())))
     else:
-        sizes = [max(1, int(per_task))] * -(-n // max(1, int(per_task)))
+        k = max(1, int(per_task))
+        sizes = [min(k, n - a) for a in range(0, n, k)]
     starts = [0, *itertools.accumulate(sizes)][:-1]
     chunks = [jobs[a : a + k] for a, k in zip(starts, sizes, strict=True)]
     # client.map gives its tasks priorities in list order: the large ones start first

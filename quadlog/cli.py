@@ -753,60 +753,37 @@ def batch_identify(
     """
 
     def body() -> None:
-        import glob
-
         from quadlog.batch import (
-            close_executor,
+            dask_client,
             drift_check,
-            executor,
+            find_logs,
             run_batch_identify,
             write_fleet,
         )
         from quadlog.io.atomic import check_output_path
 
         check_output_path(output)
-        paths: list[str] = []
-        seen: set[str] = set()
-        for pat in logs:
-            hits = sorted(glob.glob(pat)) if any(ch in pat for ch in "*?[") else [pat]
-            if not hits:
-                raise InvalidValueError(pat, "the pattern matches no file")
-            # absolute: workers elsewhere read them; each log once if patterns overlap
-            for h in map(os.path.abspath, hits):
-                if h not in seen:
-                    seen.add(h)
-                    paths.append(h)
+        paths = find_logs(logs, Path.cwd())
         if topic_map is not None:
             from quadlog.io.profiles import load_map
 
             load_map(topic_map)  # a bad map is one error here, not one per log
         if replay_gains is not None:
-            from quadlog.replay import gains_from_file, gains_from_vehicle
+            from quadlog.replay import gains_from_spec
 
-            if replay_gains.endswith(".toml"):
-                gains_from_file(replay_gains)
-            else:
-                gains_from_vehicle(replay_gains)
-        client = executor(workers, scheduler)
-        try:
-            with _stage_progress() as tick:
-                rows = run_batch_identify(
-                    paths,
-                    {"axes": "xy", "wind": wind},
-                    mass,
-                    client,
-                    topic_map=None if topic_map is None else os.path.abspath(topic_map),
-                    replay_gains=replay_gains
-                    if replay_gains is None or not replay_gains.endswith(".toml")
-                    else os.path.abspath(replay_gains),
-                    progress=tick,
-                )
-        except BaseException:
-            if client is not None:
-                close_executor(client, wait=False)
-            raise
-        if client is not None:
-            close_executor(client)
+            gains_from_spec(replay_gains)  # likewise bad gains
+        with dask_client(workers, scheduler) as client, _stage_progress() as tick:
+            rows = run_batch_identify(
+                paths,
+                {"axes": "xy", "wind": wind},
+                mass,
+                client,
+                topic_map=None if topic_map is None else os.path.abspath(topic_map),
+                replay_gains=replay_gains
+                if replay_gains is None or not replay_gains.endswith(".toml")
+                else os.path.abspath(replay_gains),
+                progress=tick,
+            )
         write_fleet(rows, output)
         drift = drift_check(rows)
         doc = {
@@ -819,25 +796,25 @@ def batch_identify(
         failed = [r for r in rows if r["error"] is not None]
         if as_json:
             _emit_json(doc)
-            if strict and failed:
-                raise InvalidValueError("--strict", _failed_line(failed, len(rows), output))
-            return
-        t = Table("log", "vehicle", "d1", "d2", "error or warnings", title=str(output))
-        for r in rows:
-            t.add_row(
-                Path(r["log"]).name,
-                str(r["vehicle"] or "-"),
-                "-" if r.get("d1") is None else f"{r['d1']:.3f}",
-                "-" if r.get("d2") is None else f"{r['d2']:.3f}",
-                r["error"] or r.get("warnings") or "",
-            )
-        err_console.print(t)
-        for d_ in drift:
-            if d_["drift"]:
-                err_console.print(f"[yellow]drift:[/] {d_['vehicle']} {d_['log']}: {d_['detail']}")
+        else:
+            t = Table("log", "vehicle", "d1", "d2", "error or warnings", title=str(output))
+            for r in rows:
+                t.add_row(
+                    Path(r["log"]).name,
+                    str(r["vehicle"] or "-"),
+                    "-" if r.get("d1") is None else f"{r['d1']:.3f}",
+                    "-" if r.get("d2") is None else f"{r['d2']:.3f}",
+                    r["error"] or r.get("warnings") or "",
+                )
+            err_console.print(t)
+            for d_ in drift:
+                if d_["drift"]:
+                    err_console.print(
+                        f"[yellow]drift:[/] {d_['vehicle']} {d_['log']}: {d_['detail']}"
+                    )
         if failed and strict:
             raise InvalidValueError("--strict", _failed_line(failed, len(rows), output))
-        if failed:
+        if failed and not as_json:
             err_console.print(
                 f"[yellow]warning:[/] {len(failed)} of {len(rows)} logs failed (their rows say "
                 f"why; --strict makes that exit code 2); the table is {output}"
@@ -860,20 +837,11 @@ def _run_pipeline_cli(
     workers: int | None = None,
     scheduler: str | None = None,
 ) -> None:
+    from quadlog.batch import dask_client
     from quadlog.pipeline import run_pipeline
 
-    with _stage_progress() as tick:
-        from quadlog.batch import close_executor, executor
-
-        client = executor(workers, scheduler)
-        try:
-            summary = run_pipeline(pipeline, output, tick, client)
-        except BaseException:
-            if client is not None:
-                close_executor(client, wait=False)
-            raise
-        if client is not None:
-            close_executor(client)
+    with dask_client(workers, scheduler) as client, _stage_progress() as tick:
+        summary = run_pipeline(pipeline, output, tick, client)
     if as_json:
         _emit_json(summary)
         return

@@ -21,7 +21,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -30,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from quadlog._version import software_version
-from quadlog.batch import JobError, map_jobs
+from quadlog.batch import BatchError, JobError, find_logs, map_jobs
 from quadlog.errors import QuadlogError
 
 __all__ = [
@@ -489,7 +488,7 @@ def run_pipeline(
             if isinstance(sc.paper.get("rmse"), dict)
         }
         titles = {sc_id: sc.title for sc_id, sc in scenarios.items()}
-        fig_jobs = figure_jobs(log_rows, papers=papers, titles=titles)
+        fig_jobs = figure_jobs(table, papers=papers, titles=titles)
         # every figure, and the recording, is drawn as a task of its own (saved beside the
         # report as SVG and PNG); the slowest (recording, top views) first
         out_jobs: list[tuple[str, dict[str, Any], str]] = [
@@ -539,8 +538,7 @@ def run_pipeline(
             from quadlog.report.html import fleet_section
 
             extra.append(fleet_section(fleet_file, float(logs_spec["drift_z"])))
-        wind_fig = wind is not None and bool(wind.get("v_w_hat_x_runs"))
-        if wind is not None and wind_fig:
+        if wind is not None and wind.get("v_w_hat_x_runs"):
             spec = {
                 "t": wind["t"],
                 "runs": wind["v_w_hat_x_runs"],
@@ -552,7 +550,7 @@ def run_pipeline(
         except QuadlogError as err:
             raise stage_error("outputs", "figures")(err) from None
         svgs = {Path(j[2]).name: svg for j, svg in zip(out_jobs, drawn, strict=True)}
-        if wind is not None and wind_fig:
+        if wind is not None and "wind_estimate" in svgs:
             extra.append(
                 {
                     "heading": "Test #5: wind estimate over repeated runs (paper Fig. 6b)",
@@ -593,8 +591,6 @@ _LOGS_KEYS = {"paths", "map", "mass", "axes", "wind", "replay", "drift_z"}
 def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     """The ``[logs]`` table: the files its globs match (relative to the pipeline file) and
     its options, checked; errors name the key or the pattern."""
-    import glob
-
     if not isinstance(cfg, dict) or not cfg:
         raise PipelineError("logs", "[logs]", "must be a table with paths = [...] (and options)")
     unknown = sorted(set(cfg) - _LOGS_KEYS)
@@ -607,30 +603,10 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
         pats = [pats]
     if not pats or not all(isinstance(p, str) for p in pats):
         raise PipelineError("logs", "[logs] paths", "give a list of files or glob patterns")
-    files: list[str] = []
-    seen: set[str] = set()
-    for pat in pats:
-        if any(ch in pat for ch in "*?["):
-            full = pat if Path(pat).is_absolute() else f"{glob.escape(str(base))}/{pat}"
-            # files, and directories that are rosbag2 bags; other directories are not logs
-            hits = [
-                os.path.normpath(h)
-                for h in sorted(glob.glob(full))
-                if Path(h).is_file() or _is_bag(h)
-            ]
-            if not hits:
-                raise PipelineError("logs", pat, "the pattern matches no log file")
-        else:
-            hit = os.path.normpath(pat if Path(pat).is_absolute() else str(base / pat))
-            if Path(hit).is_dir() and not _is_bag(hit):
-                raise PipelineError("logs", pat, "is a directory, not a rosbag2 bag")
-            if not Path(hit).exists():
-                raise PipelineError("logs", pat, "no such file")
-            hits = [hit]
-        for h in hits:  # overlapping patterns: each log once
-            if h not in seen:
-                seen.add(h)
-                files.append(h)
+    try:
+        files = find_logs(pats, base)
+    except BatchError as err:
+        raise PipelineError("logs", err.what, err.reason) from None
 
     def rel(key: str) -> str | None:
         v = cfg.get(key)
@@ -680,21 +656,9 @@ def _check_map(path: str) -> None:
 
 
 def _check_gains(spec: str) -> None:
-    from quadlog.replay import gains_from_file, gains_from_vehicle
+    from quadlog.replay import gains_from_spec
 
-    if spec.endswith(".toml"):
-        gains_from_file(spec)
-    else:
-        gains_from_vehicle(spec)
-
-
-def _is_bag(path: str) -> bool:
-    from quadlog.io.sources import source_format
-
-    try:
-        return source_format(path) == "rosbag2"
-    except QuadlogError:
-        return False
+    gains_from_spec(spec)
 
 
 def _stat(p: str) -> list[tuple[str, int, int]]:

@@ -411,3 +411,17 @@ def test_ctrl_c_during_a_run_on_local_workers_is_one_line_and_leaves_nothing_run
         else {"stages": {}}
     )
     assert "tests" not in state["stages"]
+
+
+def test_batch_names_a_missing_log_or_a_plain_directory_before_any_work(fleet, tmp_path):
+    out = tmp_path / "fleet.parquet"
+    runner = CliRunner()
+    for bad, why in (
+        (str(tmp_path / "nope.mcap"), "no such file"),
+        (str(tmp_path), "is a directory, not a rosbag2 bag"),
+        (str(tmp_path / "*.ulg"), "the pattern matches no log file"),
+    ):
+        res = runner.invoke(app, ["batch", "identify", fleet[0], bad, "-o", str(out)])
+        assert res.exit_code == 2, res.output
+        assert res.stderr.strip().splitlines() == [f"quadlog: error: {bad}: {why}"]
+        assert not out.exists()

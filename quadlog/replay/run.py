@@ -37,6 +37,7 @@ __all__ = [
     "ReplayError",
     "ReplayGains",
     "ReplayResult",
+    "gains_from_spec",
     "gains_from_vehicle",
     "replay",
 ]
@@ -402,6 +403,11 @@ def gains_from_vehicle(name: str) -> ReplayGains:
     return ReplayGains(
         g.kp, g.kd, g.gamma, g.l_do, g.l_wso, source=f"vehicle {v.name} ({v.source})", vehicle=name
     )
+
+
+def gains_from_spec(spec: str) -> ReplayGains:
+    """A gains TOML file (``*.toml``), else a bundled vehicle's gains by name."""
+    return gains_from_file(spec) if spec.endswith(".toml") else gains_from_vehicle(spec)
 
 
 def gains_from_file(path: str) -> ReplayGains:

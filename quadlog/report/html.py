@@ -18,7 +18,7 @@ import numpy as np
 from quadlog._version import software_version
 from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
-from quadlog.report.rmse import log_row, table_from_rows
+from quadlog.report.rmse import RmseTable, log_row, table_from_rows
 
 __all__ = [
     "FigureJob",
@@ -108,17 +108,17 @@ def _paper_of(
 
 
 def figure_jobs(
-    rows: Sequence[dict[str, Any]],
+    table: RmseTable,
     group_by: str = "scenario",
     *,
     papers: Mapping[str, Mapping[str, float]] | None = None,
     titles: Mapping[str, str] | None = None,
 ) -> list[FigureJob]:
-    """The figures of the report built from ``rows``, in the order it shows them: per group
+    """The figures of the report on ``table`` (grouped by ``group_by``), in the order it
+    shows them: per group
     the top view of each method's median run and the RMSE bars (beside ``papers[group]``, or
     the bundled scenario's Table II values), then the improvement chart (Fig. 7). Each is
     drawn by :func:`draw_figure`, in this process or as a Dask task."""
-    table = table_from_rows(rows, group_by)
     jobs: list[FigureJob] = []
     improvements: dict[str, dict[str, float]] = {}
     proposed_all: str | None = None
@@ -226,12 +226,12 @@ def build_report_from_rows(
     here, ``load(source)`` giving the few logs they show (the median run of each method)."""
     from jinja2 import Environment, FileSystemLoader, select_autoescape
 
+    table = table_from_rows(rows, group_by)
     if svgs is None:
         svgs = {
             key: draw_figure(kind, spec, load=load)
-            for key, kind, spec in figure_jobs(rows, group_by, papers=papers, titles=titles)
+            for key, kind, spec in figure_jobs(table, group_by, papers=papers, titles=titles)
         }
-    table = table_from_rows(rows, group_by)
     groups = []
     warnings: list[str] = []
     improved = False

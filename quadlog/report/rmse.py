@@ -91,17 +91,20 @@ def rmse_table(
     start: float | None = None,
 ) -> RmseTable:
     """RMSE of each log, and per group the median per method and the improvements."""
+    _check_group_by(group_by)  # before any log is measured
+    return table_from_rows([log_row(lg, start) for lg in logs], group_by, proposed)
+
+
+def _check_group_by(group_by: str) -> None:
     if group_by not in ("scenario", "vehicle", "none"):
         raise RmseError("--group-by", f"must be scenario, vehicle or none, got {group_by!r}")
-    return table_from_rows([log_row(lg, start) for lg in logs], group_by, proposed)
 
 
 def table_from_rows(
     rows: Sequence[dict[str, Any]], group_by: str = "scenario", proposed: str | None = None
 ) -> RmseTable:
     """The table from per-log rows (``log_row``), wherever they were computed."""
-    if group_by not in ("scenario", "vehicle", "none"):
-        raise RmseError("--group-by", f"must be scenario, vehicle or none, got {group_by!r}")
+    _check_group_by(group_by)
     rows = list(rows)
 
     def keyf(r: dict[str, Any]) -> str:
