@@ -216,38 +216,46 @@ def executor(
         )
 
 
-def close_executor(client: Any, timeout: float = 10.0, *, wait: bool = True) -> None:
-    """Close a client from :func:`executor`. A local cluster's workers are stopped first, and
-    only then the scheduler: a worker whose heartbeat is in flight when the scheduler closes
-    logs a traceback to the terminal (a known race in Dask, dask/distributed#7105), and the
-    work has finished by then. With ``wait=False`` (after Ctrl-C) the cluster is closed at
-    once, without waiting for running tasks. A client of a scheduler elsewhere only
-    disconnects (the cluster is not ours to stop)."""
+def close_executor(client: Any, timeout: float = 10.0) -> None:
+    """Close a client from :func:`executor`. A local cluster's workers are stopped first, each
+    after the task it is running (up to ``timeout`` seconds; after Ctrl-C the stage's other
+    tasks are already cancelled): a worker killed mid-task would leave its output's temporary
+    file behind, and one whose heartbeat is in flight when the scheduler closes logs a
+    traceback to the terminal (a known race in Dask, dask/distributed#7105). Only then is the
+    scheduler closed. A client of a scheduler elsewhere only disconnects (the cluster is not
+    ours to stop)."""
     import time
 
     cluster = getattr(client, "cluster", None)
-    if cluster is not None and wait:
-        with contextlib.suppress(Exception):
-            cluster.scale(0)
-            end = time.monotonic() + timeout
-            while client.scheduler_info(n_workers=-1)["workers"] and time.monotonic() < end:
-                time.sleep(0.02)
-    client.close()
+    try:
+        if cluster is not None:
+            with contextlib.suppress(Exception):
+                end = time.monotonic() + timeout
+                # a task whose future was cancelled still runs to its end on its worker
+                while any(client.run(_executing).values()) and time.monotonic() < end:
+                    time.sleep(0.05)
+                cluster.scale(0)
+                while cluster.workers and time.monotonic() < end:  # nannies gone: exited
+                    time.sleep(0.02)
+    finally:
+        client.close()
+
+
+def _executing(dask_worker: Any) -> int:
+    """How many tasks the worker is running now (``client.run`` passes the worker)."""
+    return len(dask_worker.state.executing)
 
 
 @contextlib.contextmanager
 def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
     """:func:`executor` as a context: yields the client (None: in process) and closes it with
-    :func:`close_executor`, at once if the body was interrupted or failed."""
+    :func:`close_executor`, whether the body finished, failed or was interrupted."""
     client = executor(workers, scheduler)
     try:
         yield client
-    except BaseException:
+    finally:
         if client is not None:
-            close_executor(client, wait=False)
-        raise
-    if client is not None:
-        close_executor(client)
+            close_executor(client)
 
 
 def find_logs(patterns: Sequence[str], base: Path) -> list[str]:
@@ -406,7 +414,24 @@ def _chunk_task(version: str) -> Callable[[Callable[..., Any], list[tuple[Any, .
             except (ImportError, ValueError):
                 where = "a worker"
             raise RuntimeError(f"{_MISMATCH} {where} runs quadlog {theirs}, this machine {version}")
-        return [fn(*job) for job in jobs]
+        out = []
+        for job in jobs:
+            if _cancelled():
+                break  # its result is dropped: the rest of the chunk need not run
+            out.append(fn(*job))
+        return out
+
+    def _cancelled() -> bool:
+        """The task was cancelled while it runs (Ctrl-C, a failed stage): Dask cannot stop a
+        running task, so it stops itself between jobs."""
+        try:
+            from distributed import get_worker
+
+            w = get_worker()
+            ts = w.state.tasks.get(w.get_current_task())
+        except Exception:  # not on a worker (no task state to look at)
+            return False
+        return ts is None or ts.state in ("cancelled", "released", "forgotten")
 
     return run_chunk
 
@@ -431,8 +456,8 @@ def map_jobs(
     dies is run again on another (Dask's ``allowed-failures``, 3 by default); one that has
     taken down every worker it ran on gives ``lost(job)`` for each of its jobs when ``lost`` is
     given (a row that says so), else a :class:`BatchError` naming the stage. An error raised by
-    ``fn`` itself is not retried and propagates. Either way the stage's other tasks are
-    cancelled.
+    ``fn`` itself is not retried and propagates. Either way (and on Ctrl-C) the stage's other
+    tasks are cancelled, and a task already running stops before its next job.
 
     ``failure(result)`` says why a result is a failure (None: it is not): the first one (in
     job order in process, the first to finish on Dask) raises :class:`JobError` at once, and
@@ -479,9 +504,11 @@ def map_jobs(
                         raise JobError(starts[k] + i, chunks[k][i], why)
             done += len(chunks[k])
             tick(stage, done - 1, n)
-    except Exception as err:
+    except BaseException as err:
         with contextlib.suppress(Exception):
-            client.cancel(futures)
+            client.cancel(futures)  # no task of the stage starts any more (Ctrl-C included)
+        if not isinstance(err, Exception):
+            raise
         name = type(err).__name__
         if isinstance(err, RuntimeError) and str(err).startswith(_MISMATCH):
             raise BatchError(

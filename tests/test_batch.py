@@ -425,3 +425,29 @@ def test_batch_names_a_missing_log_or_a_plain_directory_before_any_work(fleet, t
         assert res.exit_code == 2, res.output
         assert res.stderr.strip().splitlines() == [f"quadlog: error: {bad}: {why}"]
         assert not out.exists()
+
+
+def test_a_failed_stage_stops_the_chunks_still_running_between_their_jobs(tmp_path):
+    """Dask cannot stop a running task: a chunk whose task was cancelled stops itself before
+    its next job, so a failure (or Ctrl-C) does not wait for, or write, the rest of it."""
+    from quadlog.batch import JobError, chunk_sizes, executor, map_jobs
+
+    def job(i: int, where: str) -> str | None:
+        import pathlib
+        import time
+
+        if i == 10:
+            return "bad"  # the first job of the second chunk fails at once
+        if i < 10:
+            time.sleep(0.3)  # the first chunk: ten slow jobs on the other worker
+            pathlib.Path(where, f"{i}.done").touch()
+        return None
+
+    assert chunk_sizes(40, 2)[:2] == [10, 8]
+    with contextlib.closing(executor(workers=2)) as client:
+        with pytest.raises(JobError) as failed:
+            map_jobs(client, job, [(i, str(tmp_path)) for i in range(40)], failure=lambda r: r)
+        assert failed.value.index == 10
+        time.sleep(1.5)  # the first chunk would have written 5 more by now had it gone on
+    done = sorted(int(p.stem) for p in tmp_path.glob("*.done"))
+    assert done == list(range(len(done))) and len(done) <= 3, done
