@@ -19,6 +19,7 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from quadlog.errors import InvalidValueError, QuadlogError
@@ -79,7 +80,14 @@ T = TypeVar("T")
 
 
 def _fail(msg: str) -> None:
-    err_console.print(f"[bold red]quadlog: error:[/] {msg}", highlight=False, soft_wrap=True)
+    # the message is text, not markup: "[logs] mass" must print as it is
+    err_console.print(
+        f"[bold red]quadlog: error:[/] {escape(msg)}", highlight=False, soft_wrap=True
+    )
+
+
+def _warn(msg: str) -> None:
+    err_console.print(f"[yellow]warning:[/] {escape(msg)}", soft_wrap=True)
 
 
 def _run(fn: Callable[[], T]) -> T:
@@ -261,7 +269,7 @@ def info(
                 tt.add_row(str(tp["topic"]), str(tp["type"]), str(tp["count"]))
             err_console.print(tt)
         for w in d.get("warnings", []):
-            err_console.print(f"[yellow]warning:[/] {w}", soft_wrap=True)
+            _warn(str(w))
         err_console.print("columns: " + (", ".join(d.get("columns", [])) or "none"), soft_wrap=True)
 
     _run(body)
@@ -388,7 +396,7 @@ def identify(
             err_console.print(f"held-out R^2 ({ho['method']}): {r2s}")
         err_console.print(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
         for w_ in d["warnings"]:
-            err_console.print(f"[yellow]warning:[/] {w_}", soft_wrap=True)
+            _warn(str(w_))
         if output is not None:
             err_console.print(f"written: {output}")
         if export is not None:
@@ -561,7 +569,7 @@ def replay(
             for a_ in out["closed_loop"]["assumptions"]:
                 err_console.print(f"assumption: {a_}", soft_wrap=True)
         for w_ in out["warnings"]:
-            err_console.print(f"[yellow]warning:[/] {w_}", soft_wrap=True)
+            _warn(str(w_))
         if output is not None:
             err_console.print(f"written: {output}")
 
@@ -804,20 +812,21 @@ def batch_identify(
                     str(r["vehicle"] or "-"),
                     "-" if r.get("d1") is None else f"{r['d1']:.3f}",
                     "-" if r.get("d2") is None else f"{r['d2']:.3f}",
-                    r["error"] or r.get("warnings") or "",
+                    escape(r["error"] or r.get("warnings") or ""),
                 )
             err_console.print(t)
             for d_ in drift:
                 if d_["drift"]:
                     err_console.print(
-                        f"[yellow]drift:[/] {d_['vehicle']} {d_['log']}: {d_['detail']}"
+                        "[yellow]drift:[/] "
+                        + escape(f"{d_['vehicle']} {d_['log']}: {d_['detail']}")
                     )
         if failed and strict:
             raise InvalidValueError("--strict", _failed_line(failed, len(rows), output))
         if failed and not as_json:
-            err_console.print(
-                f"[yellow]warning:[/] {len(failed)} of {len(rows)} logs failed (their rows say "
-                f"why; --strict makes that exit code 2); the table is {output}"
+            _warn(
+                f"{len(failed)} of {len(rows)} logs failed (their rows say why; --strict "
+                f"makes that exit code 2); the table is {output}"
             )
 
     _run(body)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -204,6 +205,12 @@ def test_logs_stage_bad_input_names_the_key_or_pattern(flights, logs, match):
     p.write_text(f"[logs]\n{logs}\n")
     with pytest.raises(PipelineError, match=match):
         run_pipeline(p, base / "bad_out")
+    # the command says the same in one line, brackets and all (not read as markup)
+    res = CliRunner().invoke(app, ["run", str(p), "-o", str(base / "bad_out")])
+    lines = res.stderr.strip().splitlines()
+    assert res.exit_code == 2 and len(lines) == 1, res.output
+    assert re.search(f"^quadlog: error: {match}", lines[0]), lines[0]
+    assert not (base / "bad_out" / "report.html").exists()
 
 
 def test_logs_stage_inputs_paths_and_reruns(flights, tmp_path, monkeypatch):
