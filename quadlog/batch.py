@@ -74,9 +74,11 @@ def identify_one(
     from quadlog.io.profiles import load_map
 
     row: dict[str, Any] = {"log": path, "vehicle": None, "start_time_ns": None, "error": None}
+    reader: list[str] = []
     try:
         tmap = load_map(topic_map) if topic_map is not None else None
         lg = open_log(path, tmap, mass, cache=False)
+        reader = [str(w) for w in lg.meta.extra.get("reader_warnings") or []]
         row["vehicle"] = lg.meta.vehicle or Path(path).parent.name
         row["start_time_ns"] = int(lg.meta.start_time_ns)
         r = identify([lg], IdentifyOptions(**options))
@@ -94,6 +96,8 @@ def identify_one(
         row["warnings"] = " | ".join(d["warnings"])
     except Exception as err:
         row["error"] = _error_text(err)
+        if reader:  # what the reader saw may be why (a truncated file: too few samples)
+            row["warnings"] = " | ".join(reader)
         return row
     if replay_gains is not None:
         row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass))

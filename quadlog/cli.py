@@ -812,7 +812,7 @@ def batch_identify(
                     str(r["vehicle"] or "-"),
                     "-" if r.get("d1") is None else f"{r['d1']:.3f}",
                     "-" if r.get("d2") is None else f"{r['d2']:.3f}",
-                    escape(r["error"] or r.get("warnings") or ""),
+                    escape(" | ".join(x for x in (r["error"], r.get("warnings")) if x)),
                 )
             err_console.print(t)
             for d_ in drift:

@@ -451,3 +451,12 @@ def test_a_failed_stage_stops_the_chunks_still_running_between_their_jobs(tmp_pa
         time.sleep(1.5)  # the first chunk would have written 5 more by now had it gone on
     done = sorted(int(p.stem) for p in tmp_path.glob("*.done"))
     assert done == list(range(len(done))) and len(done) <= 3, done
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data is absent (real logs not shipped)")
+def test_an_error_row_keeps_what_the_reader_saw():
+    """A truncated MCAP gives too few samples to fit; its row says so and that it was cut."""
+    path = DATA / "bags" / "mcap_variants" / "waypoint_example_chunked_zstd_truncated.mcap"
+    (row,) = run_batch_identify([str(path)], {"axes": "xy", "wind": False})
+    assert "usable samples" in row["error"] and row.get("d1") is None
+    assert "file is truncated" in row["warnings"]
