@@ -1,7 +1,7 @@
 """Scaling on Dask: a 100-run study with 1 and with 2 local worker processes on this 2-core
 machine, against plain multiprocessing on the same runs, and the scheduler's overhead per task.
 
-The workers are those ``quadlog run --workers N`` starts (``quadlog.batch.executor``, with its
+The workers are those ``quadlog run --workers N`` starts (``quadlog.batch.dask_client``, with its
 ``LOCAL_CLUSTER_CONFIG``). The study is ``quadlog run`` on a pipeline of 100 simulated flights (Test #1, five methods x 20
 seeds, each 30 s flight written to Parquet). Times are those of the pipeline's tests stage
 (``summary["seconds"]["tests"]``), on workers warmed up first (each loads the compiled kernels
@@ -23,7 +23,6 @@ speed-up of at least 1.7x with 2 workers (PASS/FAIL on all rounds, best-to-best)
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import tempfile
 import time
@@ -89,7 +88,7 @@ def main() -> int:
     import statistics
     from concurrent.futures import ProcessPoolExecutor
 
-    from quadlog.batch import chunk_sizes, executor
+    from quadlog.batch import chunk_sizes, dask_client
     from quadlog.pipeline import fly_and_write, run_pipeline
 
     ap = argparse.ArgumentParser()
@@ -125,7 +124,7 @@ def main() -> int:
                     ("test1", "baseline", i, None, f"{tmp}/warm_{workers}_{i}.parquet")
                     for i in range(workers)
                 ]
-                with contextlib.closing(executor(workers)) as client:
+                with dask_client(workers) as client:  # as quadlog run --workers does
                     client.gather(client.map(_pool_run, warm, pure=False))
                     os.sync()  # the earlier set-ups' logs reach the disk before, not during
                     c0 = client.run(_cpu_seconds)
