@@ -126,6 +126,12 @@ def _json_default(o: Any) -> Any:
     raise TypeError(msg)
 
 
+def _existing(*paths: str | Path | None) -> list[Path]:
+    """The given paths that name existing files or directories (inputs an output must not
+    overwrite; a bundled name such as ``test1`` or ``5inch`` is no file and is left out)."""
+    return [Path(p) for p in paths if p is not None and Path(p).exists()]
+
+
 def _finite_or_none(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
@@ -174,7 +180,7 @@ def sim(
         from quadlog.io.atomic import check_output_path
         from quadlog.sim import load_scenario, simulate
 
-        check_output_path(output)
+        check_output_path(output, _existing(scenario, drag))
         sc = load_scenario(scenario)
         if drag is not None:
             import dataclasses
@@ -349,7 +355,7 @@ def identify(
         if mass is not None and not mass > 0:
             raise InvalidValueError("--mass", f"must be a positive number of kg, got {mass}")
         if output is not None:
-            check_output_path(output)
+            check_output_path(output, [*logs, *(validate or []), *_existing(topic_map)])
         tmap = load_map(topic_map) if topic_map is not None else None
         opts = IdentifyOptions(
             axes=axes,
@@ -455,7 +461,7 @@ def replay(
         from quadlog.replay import replay as run_replay
 
         if output is not None:
-            check_output_path(output)
+            check_output_path(output, [log, *_existing(drag, gains, topic_map)])
         if drag is not None and d is not None:
             raise InvalidValueError("--drag/--d", "give one of them, not both")
         if gains is not None and preset is not None:
@@ -648,7 +654,7 @@ def report(
         from quadlog.io.profiles import load_map
         from quadlog.report.html import build_report
 
-        check_output_path(output)
+        check_output_path(output, [*inputs, *_existing(topic_map, fleet)])
         tmap = load_map(topic_map) if topic_map is not None else None
         logs = [open_log(p, tmap) for p in inputs]
         extra = []
@@ -696,7 +702,7 @@ def view(
         from quadlog.report.view import record_flights
 
         if save is not None:
-            check_output_path(save)
+            check_output_path(save, [*logs, *_existing(topic_map)])
             if save.suffix != ".rrd":
                 raise InvalidValueError("--save", f"expected a .rrd file, got {save.name!r}")
         tmap = load_map(topic_map) if topic_map is not None else None
@@ -772,6 +778,7 @@ def batch_identify(
 
         check_output_path(output)
         paths = find_logs(logs, Path.cwd())
+        check_output_path(output, [*paths, *_existing(topic_map, replay_gains)])
         if topic_map is not None:
             from quadlog.io.profiles import load_map
 

@@ -221,7 +221,6 @@ def run_pipeline(
     from quadlog.io import read_log
     from quadlog.report.html import build_report_from_rows, figure_jobs
     from quadlog.report.rmse import table_from_rows
-    from quadlog.sim import load_scenario
 
     path = find_pipeline(str(pipeline)).resolve()
     out = Path(out).resolve()
@@ -235,6 +234,16 @@ def run_pipeline(
     logs_spec: dict[str, Any] = {}
     if logs_cfg is not None:
         fleet_paths, logs_spec = _recorded_logs(logs_cfg, path.parent)
+    # every scenario and vehicle is loaded and checked before any stage runs; each stage's key
+    # covers the content of every file the stage reads
+    ident_cfg, ident_files = _identify_plan(cfg)
+    tests_cfg, plan, scenarios, specs, tests_files = _tests_plan(cfg)
+    wind_cfg, wind_plan, wind_files = _wind_plan(cfg)
+    inputs = [str(path), *fleet_paths, *ident_files, *tests_files, *wind_files]
+    inputs += [
+        logs_spec[k] for k in ("map", "replay") if logs_spec.get(k) and Path(logs_spec[k]).exists()
+    ]
+    _check_outputs_apart(out, inputs)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -267,9 +276,8 @@ def run_pipeline(
         return wrap
 
     # 1. identify ---------------------------------------------------------------------------
-    ident_cfg = cfg.get("identify", [])
     ident: dict[str, list[float]] = {}
-    k_ident = _key("identify", ident_cfg)
+    k_ident = _key("identify", ident_cfg, _contents(ident_files))
     ident_file = out / "tables" / "identify.json"
     if not ident_cfg:
         pass  # no identification flights: the controllers use the vehicles' own D
@@ -296,24 +304,11 @@ def run_pipeline(
     lap("identify")
 
     # 2. tests ------------------------------------------------------------------------------
-    tests_cfg = cfg.get("tests", [])
-    k_tests = _key("tests", tests_cfg, k_ident)
+    k_tests = _key("tests", tests_cfg, k_ident, _contents(tests_files))
     logdir = out / "logs"
-    plan: list[tuple[str, str, int]] = []
-    scenarios = {}
-    specs: dict[str, str] = {}  # scenario id -> as the pipeline names it (a name or a file)
-    for i, item in enumerate(tests_cfg):
-        try:
-            sc = load_scenario(str(item["scenario"]))
-        except (QuadlogError, KeyError) as err:
-            raise stage_error("tests", f"tests[{i}]")(err) from None
-        scenarios[sc.id] = sc
-        specs[sc.id] = str(item["scenario"])
-        seeds = item.get("seeds", list(range(sc.runs)))
-        for m in item.get("methods", list(sc.methods)):
-            for s in seeds:
-                plan.append((sc.id, str(m), int(s)))
     log_paths = [logdir / sc_id / f"{m}_s{s}.parquet" for sc_id, m, s in plan]
+    for lp in log_paths:
+        _check_inside(out, lp)
     if not plan:
         pass
     elif state.done("tests", k_tests) and all(p.is_file() for p in log_paths):
@@ -335,8 +330,7 @@ def run_pipeline(
     lap("tests")
 
     # 3. wind -------------------------------------------------------------------------------
-    wind_cfg = cfg.get("wind")
-    k_wind = _key("wind", wind_cfg, k_ident)
+    k_wind = _key("wind", wind_cfg, k_ident, _contents(wind_files))
     wind_file = out / "tables" / "test5.json"
     wind: dict[str, Any] | None = None
     if wind_cfg:
@@ -345,16 +339,8 @@ def run_pipeline(
             summary["skipped"].append("wind")
         else:
             state.begin("wind")
-            try:
-                sc5 = load_scenario(str(wind_cfg["scenario"]))
-            except (QuadlogError, KeyError) as err:
-                raise stage_error("wind", str(wind_cfg.get("scenario")))(err) from None
-            runs_v = wind_cfg.get("runs", sc5.runs)
-            if isinstance(runs_v, bool) or not isinstance(runs_v, int) or runs_v < 1:
-                raise PipelineError(
-                    "wind", "[wind] runs", f"must be a whole number of at least 1, got {runs_v!r}"
-                )
-            n_runs = int(runs_v)
+            assert wind_plan is not None
+            sc5, n_runs = wind_plan
             d5 = ident.get(sc5.vehicle.name)
             try:
                 runs = map_jobs(
@@ -411,10 +397,12 @@ def run_pipeline(
     # 4. logs: recorded flights, ingested, identified and replayed one task per log ---------
     fleet_file = out / "tables" / "fleet.parquet"
     if logs_cfg is not None:
-        # a log's files by size and modification time, the map and gains files by content
-        stats = [(p, _stat(p)) for p in fleet_paths]
-        inputs = {k: _content(logs_spec[k]) for k in ("map", "replay") if logs_spec[k]}
-        k_logs = _key("logs", logs_spec, stats, inputs)
+        # every log, the map and the gains by their whole content (and a log's size and time)
+        from quadlog.io.cache import fingerprint
+
+        stats = [(p, fingerprint(p)) for p in fleet_paths]
+        option_files = {k: _content(logs_spec[k]) for k in ("map", "replay") if logs_spec[k]}
+        k_logs = _key("logs", logs_spec, stats, option_files)
     else:
         k_logs = _key("logs", None)
     if logs_cfg is not None:
@@ -661,16 +649,141 @@ def _check_gains(spec: str) -> None:
     gains_from_spec(spec)
 
 
-def _stat(p: str) -> list[tuple[str, int, int]]:
-    """Size and modification time of a log file, or of every file in a bag directory (whose
-    own time does not change when a file in it does)."""
-    root = Path(p)
-    files = sorted(f for f in root.rglob("*") if f.is_file()) if root.is_dir() else [root]
-    out = []
-    for f in files:
-        st = f.stat()
-        out.append((str(f.relative_to(root)) if root.is_dir() else "", st.st_size, st.st_mtime_ns))
-    return out
+_MANAGED = ("logs", "tables", "figures", "report.html", "study.rrd", ".quadlog-state.json")
+
+
+def _check_outputs_apart(out: Path, inputs: list[str]) -> None:
+    """Refuse a pipeline whose inputs lie where ``quadlog run -o DIR`` writes (``DIR/logs``,
+    ``DIR/tables``, ``DIR/figures``, the report, the recording, the state file)."""
+    from quadlog.io.atomic import is_same_or_inside
+
+    for inp in inputs:
+        for name in _MANAGED:
+            if is_same_or_inside(inp, out / name):
+                raise PipelineError(
+                    "load",
+                    inp,
+                    f"is an input but lies in {out / name}, which this run writes; "
+                    "move it or choose another -o",
+                )
+
+
+def _check_inside(out: Path, p: Path) -> None:
+    """Every file a run writes lies inside its output directory."""
+    if out != p.resolve() and out not in p.resolve().parents:
+        raise PipelineError("load", str(p), f"would be written outside the output {out}")
+
+
+def _table_list(cfg: dict[str, Any], key: str) -> list[dict[str, Any]]:
+    v = cfg.get(key, [])
+    if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+        raise PipelineError("load", f"[[{key}]]", "must be an array of tables ([[" + key + "]])")
+    return v
+
+
+def _scenario_files(sc: Any) -> list[str]:
+    return [str(sc.source), str(sc.vehicle.source)]
+
+
+def _identify_plan(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
+    from quadlog.sim import load_scenario, load_vehicle
+
+    items = _table_list(cfg, "identify")
+    files: list[str] = []
+    for i, item in enumerate(items):
+        what = f"identify[{i}]"
+        for k in ("scenario", "vehicle"):
+            if not isinstance(item.get(k), str):
+                raise PipelineError(
+                    "identify", f"{what} {k}", "must be a scenario or vehicle name or file"
+                )
+        try:
+            sc = load_scenario(item["scenario"])
+            veh = load_vehicle(item["vehicle"])
+        except QuadlogError as err:
+            raise PipelineError("identify", what, str(err)) from None
+        files += [*_scenario_files(sc), str(veh.source)]
+    return items, files
+
+
+def _tests_plan(
+    cfg: dict[str, Any],
+) -> tuple[
+    list[dict[str, Any]], list[tuple[str, str, int]], dict[str, Any], dict[str, str], list[str]
+]:
+    """The ``[[tests]]`` runs as (scenario id, method, seed), checked: methods are method ids,
+    seeds whole numbers."""
+    from quadlog.core.laws import METHODS
+    from quadlog.sim import load_scenario
+
+    items = _table_list(cfg, "tests")
+    plan: list[tuple[str, str, int]] = []
+    scenarios: dict[str, Any] = {}
+    specs: dict[str, str] = {}  # scenario id -> as the pipeline names it (a name or a file)
+    files: list[str] = []
+    for i, item in enumerate(items):
+        what = f"tests[{i}]"
+        if not isinstance(item.get("scenario"), str):
+            raise PipelineError("tests", f"{what} scenario", "must be a scenario name or file")
+        try:
+            sc = load_scenario(item["scenario"])
+        except QuadlogError as err:
+            raise PipelineError("tests", what, str(err)) from None
+        scenarios[sc.id] = sc
+        specs[sc.id] = item["scenario"]
+        files += _scenario_files(sc)
+        methods = item.get("methods", list(sc.methods))
+        if (
+            not isinstance(methods, list)
+            or not methods
+            or not all(isinstance(m, str) for m in methods)
+        ):
+            raise PipelineError(
+                "tests", f"{what} methods", f"must be a list of method ids, got {methods!r}"
+            )
+        for m in methods:
+            if m not in METHODS:
+                raise PipelineError(
+                    "tests", f"{what} methods", f"unknown method {m!r}; known: {', '.join(METHODS)}"
+                )
+        seeds = item.get("seeds", list(range(sc.runs)))
+        if (
+            not isinstance(seeds, list)
+            or not seeds
+            or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in seeds)
+        ):
+            raise PipelineError(
+                "tests", f"{what} seeds", f"must be a list of whole numbers >= 0, got {seeds!r}"
+            )
+        for m in methods:
+            for seed in seeds:
+                plan.append((sc.id, m, seed))
+    return items, plan, scenarios, specs, files
+
+
+def _wind_plan(cfg: dict[str, Any]) -> tuple[Any, tuple[Any, int] | None, list[str]]:
+    from quadlog.sim import load_scenario
+
+    wind_cfg = cfg.get("wind")
+    if not wind_cfg:
+        return wind_cfg, None, []
+    if not isinstance(wind_cfg, dict) or not isinstance(wind_cfg.get("scenario"), str):
+        raise PipelineError("wind", "[wind] scenario", "must be a scenario name or file")
+    try:
+        sc5 = load_scenario(wind_cfg["scenario"])
+    except QuadlogError as err:
+        raise PipelineError("wind", wind_cfg["scenario"], str(err)) from None
+    runs_v = wind_cfg.get("runs", sc5.runs)
+    if isinstance(runs_v, bool) or not isinstance(runs_v, int) or runs_v < 1:
+        raise PipelineError(
+            "wind", "[wind] runs", f"must be a whole number of at least 1, got {runs_v!r}"
+        )
+    return wind_cfg, (sc5, int(runs_v)), _scenario_files(sc5)
+
+
+def _contents(files: list[str]) -> list[tuple[str, str]]:
+    """Each file read by a stage with the SHA-256 of its content, sorted, once each."""
+    return sorted({(f, _content(f)) for f in files})
 
 
 def _content(p: str) -> str:

@@ -17,13 +17,14 @@ def cache_env(tmp_path, monkeypatch):
     return d
 
 
-def test_fingerprint_follows_content_not_name_or_time(tmp_path):
+def test_fingerprint_follows_content_and_time(tmp_path):
     a = tmp_path / "a.bin"
     big = os.urandom(5 * 1024 * 1024)
     a.write_bytes(big)
     f0 = fingerprint(a)
     os.utime(a, (0, 0))
-    assert fingerprint(a) == f0  # mtime does not matter
+    assert fingerprint(a) != f0  # the modification time is part of it (touch: read again)
+    f0 = fingerprint(a)
     a.write_bytes(big[:-1] + bytes([big[-1] ^ 1]))  # last byte changed
     assert fingerprint(a) != f0
     a.write_bytes(big + b"x")  # appended
@@ -47,7 +48,8 @@ def test_store_and_load_round_trip_and_settings_in_key(cache_env, tmp_path):
     store_cached(k1, log)
     back = load_cached(k1)
     assert back is not None and back.equals(log)
-    assert list(cache_env.iterdir()) == [cache_env / f"{k1}.arrow"]  # nothing beside the log
+    names = sorted(p.name for p in cache_env.iterdir())
+    assert names == [f"{k1}.arrow", f"{k1}.arrow.xxh3"]  # the entry and its checksum only
     (cache_env / f"{k1}.arrow").write_bytes(b"garbage")
     assert load_cached(k1) is None  # a damaged entry is dropped, not an error
     assert not (cache_env / f"{k1}.arrow").exists()

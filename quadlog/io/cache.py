@@ -2,30 +2,36 @@
 
 Entries are FlightLogs as uncompressed Arrow IPC files (memory-mapped on load, so reopening
 costs little more than reading the metadata) in the user's cache directory
-(``$QUADLOG_CACHE_DIR``, else
-``$XDG_CACHE_HOME/quadlog``, else ``~/.cache/quadlog``), never beside the user's log. The key
-is a fingerprint of the file's content plus everything that shapes the result (topic map,
-alignment settings, mass, quadlog version). The fingerprint hashes the size and sampled
-blocks of the content (the first and last MiB and 16 blocks of 64 KiB spread over the file):
-any append, truncation or rewrite of a log format with a summary or index at its end changes
-it, without reading a large log in full. Entries are written atomically.
+(``$QUADLOG_CACHE_DIR``, else ``$XDG_CACHE_HOME/quadlog``, else ``~/.cache/quadlog``), never
+beside the user's log.
+
+Freshness: the key is a fingerprint of the log plus everything that shapes the result (topic
+map, alignment settings, mass, quadlog version). The fingerprint is the XXH3-128 hash of the
+whole content of the file (of every file, for a rosbag2 directory) with its name, size and
+modification time: any changed byte, even with the size and time kept, gives another key, and
+so does ``touch``. XXH3 hashes several GB/s, so a one-hour log costs a fraction of a second.
+
+Integrity: each entry ``KEY.arrow`` has a checksum beside it (``KEY.arrow.xxh3``, the XXH3-128
+of the entry's bytes), checked on every load; an entry that fails it (damaged, or rewritten by
+hand) is removed and the log is read again from its source. Entries are written atomically.
 """
 
 from __future__ import annotations
 
-import hashlib
+import contextlib
 import json
 import os
 from pathlib import Path
 from typing import Any
+
+import xxhash
 
 from quadlog._version import software_version
 from quadlog.model.flightlog import FlightLog
 
 __all__ = ["cache_dir", "cache_key", "fingerprint", "load_cached", "store_cached"]
 
-_BLOCK = 64 * 1024
-_EDGE = 1024 * 1024
+_READ = 8 * 1024 * 1024
 
 
 def cache_dir() -> Path:
@@ -36,41 +42,59 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "quadlog"
 
 
-def _file_digest(p: Path, h: Any) -> None:
-    size = p.stat().st_size
-    h.update(f"{p.name}:{size};".encode())
+def _hash_file(p: Path, h: Any, name: str) -> None:
     with p.open("rb") as fh:
-        if size <= 2 * _EDGE + 16 * _BLOCK:
-            h.update(fh.read())
-            return
-        h.update(fh.read(_EDGE))
-        for i in range(16):
-            fh.seek(_EDGE + (size - 2 * _EDGE) * i // 16)
-            h.update(fh.read(_BLOCK))
-        fh.seek(size - _EDGE)
-        h.update(fh.read(_EDGE))
+        st = os.fstat(fh.fileno())
+        h.update(f"{name}:{st.st_size}:{st.st_mtime_ns};".encode("utf-8", "surrogateescape"))
+        buf = bytearray(_READ)
+        view = memoryview(buf)
+        while n := fh.readinto(buf):
+            h.update(view[:n])
+
+
+def _digest_of(p: Path) -> str:
+    h = xxhash.xxh3_128()
+    with p.open("rb") as fh:
+        buf = bytearray(_READ)
+        view = memoryview(buf)
+        while n := fh.readinto(buf):
+            h.update(view[:n])
+    return str(h.hexdigest())
 
 
 def fingerprint(path: str | os.PathLike[str]) -> str:
-    """Content fingerprint of a file or of every file in a directory (rosbag2)."""
+    """Content fingerprint of a file, or of every file in a directory (rosbag2): XXH3-128 of
+    each file's name, size, modification time and whole content."""
     p = Path(path)
-    h = hashlib.blake2b(digest_size=20)
-    files = sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else [p]
-    for f in files:
-        _file_digest(f, h)
-    return h.hexdigest()
+    h = xxhash.xxh3_128()
+    if p.is_dir():
+        for f in sorted(f for f in p.rglob("*") if f.is_file()):
+            _hash_file(f, h, f.relative_to(p).as_posix())
+    else:
+        _hash_file(p, h, p.name)
+    return str(h.hexdigest())
 
 
 def cache_key(path: str | os.PathLike[str], settings: dict[str, Any]) -> str:
-    h = hashlib.blake2b(digest_size=20)
+    h = xxhash.xxh3_128()
     h.update(fingerprint(path).encode())
     h.update(json.dumps(settings, sort_keys=True, default=str).encode())
     h.update(software_version().encode())
-    return h.hexdigest()
+    return str(h.hexdigest())
 
 
 def _entry(key: str) -> Path:
     return cache_dir() / f"{key}.arrow"
+
+
+def _checksum_file(entry: Path) -> Path:
+    return entry.with_name(entry.name + ".xxh3")
+
+
+def _drop(entry: Path) -> None:
+    for f in (entry, _checksum_file(entry)):
+        with contextlib.suppress(OSError):
+            f.unlink()
 
 
 def load_cached(key: str) -> FlightLog | None:
@@ -83,8 +107,14 @@ def load_cached(key: str) -> FlightLog | None:
     if not p.is_file():
         return None
     try:
-        # the map stays open while the arrays use it (closed when they are collected)
-        table = pa.ipc.open_file(pa.memory_map(str(p), "r")).read_all()
+        expected = _checksum_file(p).read_text(encoding="ascii").strip()
+        # the bytes checked are the bytes parsed: one map of the entry for both (it stays
+        # open while the arrays use it, and is closed when they are collected)
+        data = pa.memory_map(str(p), "r").read_buffer()
+        if str(xxhash.xxh3_128(memoryview(data)).hexdigest()) != expected:
+            _drop(p)
+            return None
+        table = pa.ipc.open_file(data).read_all()
         meta = LogMeta.from_dict(json.loads((table.schema.metadata or {})[b"quadlog"]))
         cols = {
             n: (c.chunk(0).to_numpy(zero_copy_only=True) if c.num_chunks == 1 else c.to_numpy())
@@ -92,7 +122,7 @@ def load_cached(key: str) -> FlightLog | None:
         }
         return FlightLog.from_validated(cols, meta, source=str(meta.extra.get("source", "")))
     except Exception:
-        p.unlink(missing_ok=True)
+        _drop(p)
         return None
 
 
@@ -110,11 +140,12 @@ def store_cached(key: str, log: FlightLog) -> None:
             metadata={"quadlog": log.meta.to_json()},
         )
         table = pa.Table.from_arrays([pa.array(log[n]) for n in log.columns], schema=schema)
-        with (
-            atomic_output(_entry(key)) as tmp,
-            pa.OSFile(str(tmp), "wb") as sink,
-            pa.ipc.new_file(sink, schema) as writer,
-        ):
-            writer.write_table(table)
+        entry = _entry(key)
+        with atomic_output(entry) as tmp:
+            with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, schema) as writer:
+                writer.write_table(table)
+            # the checksum first: killed between the two renames, the old entry fails it
+            with atomic_output(_checksum_file(entry)) as tmp_sum:
+                tmp_sum.write_text(_digest_of(tmp) + "\n", encoding="ascii")
     except Exception:
         return

@@ -49,6 +49,7 @@ import dataclasses
 import json
 import os
 import struct
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -696,6 +697,51 @@ def _wrong_type(source: str, topic: str, got: str) -> LogReadError:
     return LogReadError(source, f"topic {topic!r} has type {got!r}, expected {_MSGTYPES[topic]!r}")
 
 
+def _verified_attachment(fh: Any, reader: Any, source: str) -> bytes | None:
+    """The data of the ``flightlog.parquet`` attachment once its CRC is checked, or None when
+    the file has none (or no summary to find it by, or no CRC to check it with: the log is
+    then rebuilt from its topics, never restored from bytes nobody vouched for).
+
+    The ``mcap`` library skips attachment CRCs when reading (mcap 1.6
+    ``records.Attachment.read``), so the record is read and checked here: the CRC covers
+    everything in the record after its opcode and length, up to the CRC itself.
+    """
+    summary = reader.get_summary()
+    if summary is None:
+        return None
+    size = os.fstat(fh.fileno()).st_size
+    for idx in summary.attachment_indexes:
+        if idx.name != ATTACHMENT_NAME:
+            continue
+        if idx.offset < 0 or idx.length < 9 + 32 or idx.offset + idx.length > size:
+            raise LogReadError(
+                source, f"attachment {ATTACHMENT_NAME!r}: index points outside the file"
+            )
+        fh.seek(idx.offset)
+        rec = fh.read(idx.length)
+        body = memoryview(rec)[9:]
+        if rec[0] != 0x09 or int.from_bytes(rec[1:9], "little") != len(body):
+            raise LogReadError(
+                source, f"attachment {ATTACHMENT_NAME!r}: index points at another record"
+            )
+        stored = int.from_bytes(body[-4:], "little")
+        if stored == 0:
+            return None
+        if zlib.crc32(body[:-4]) != stored:
+            raise LogReadError(
+                source,
+                f"attachment {ATTACHMENT_NAME!r} fails its CRC check (the file is damaged)",
+            )
+        pos = 16  # log_time, create_time
+        for _ in range(2):  # name, media type
+            pos += 4 + int.from_bytes(body[pos : pos + 4], "little")
+        n = int.from_bytes(body[pos : pos + 8], "little")
+        if pos + 8 + n + 4 != len(body):
+            raise LogReadError(source, f"attachment {ATTACHMENT_NAME!r}: its lengths do not add up")
+        return bytes(body[pos + 8 : pos + 8 + n])
+    return None
+
+
 def _read_mcap(path: Path, with_messages: bool) -> _RosContents:
     from mcap.reader import make_reader
 
@@ -707,15 +753,13 @@ def _read_mcap(path: Path, with_messages: bool) -> _RosContents:
     columns: list[str] | None = None
     attachment: bytes | None = None
     with path.open("rb") as fh:
-        reader = make_reader(fh)
+        reader = make_reader(fh, validate_crcs=True)
         for record in reader.iter_metadata():
             if record.name == META_RECORD:
                 meta = meta_from_record(dict(record.metadata), source)
                 if "columns" in record.metadata:
                     columns = columns_from_json(record.metadata["columns"], source)
-        for att in reader.iter_attachments():
-            if att.name == ATTACHMENT_NAME:
-                attachment = bytes(att.data)
+        attachment = _verified_attachment(fh, reader, source)
         if with_messages:
             wanted = set(_MSGTYPES)
             for schema, channel, message in reader.iter_messages(topics=sorted(wanted)):

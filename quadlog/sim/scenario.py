@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,11 @@ __all__ = [
     "load_scenario",
     "load_vehicle",
 ]
+
+
+# a scenario id names directories and files of a study (DIR/logs/ID/...): no separators,
+# no leading dot, nothing a file system could read as a path of its own
+_SAFE_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 
 
 def _data_dirs(kind: str) -> list[Path]:
@@ -525,8 +531,15 @@ def load_scenario(name: str) -> Scenario:
         raise ScenarioError(
             src, f"'metric_start' {metric_start} must be below 'duration' {duration}"
         )
+    sc_id = t.text("id", path.stem)
+    if not _SAFE_ID.fullmatch(sc_id):
+        raise ScenarioError(
+            src,
+            f"'id' {sc_id!r} must be 1-64 letters, digits, '_', '-' or '.', starting with a "
+            "letter or digit (it names the run's files)",
+        )
     sc = Scenario(
-        id=t.text("id", path.stem),
+        id=sc_id,
         title=t.text("title", path.stem),
         vehicle=vehicle,
         methods=tuple(methods),

@@ -47,6 +47,7 @@ import shutil
 import sqlite3
 import struct
 import tempfile
+import zlib
 from collections import Counter, defaultdict, deque
 from collections.abc import Callable, Collection, Iterator
 from contextlib import ExitStack, contextmanager
@@ -569,11 +570,15 @@ class _Mcap:
         if p + 8 + n > nxt:
             raise _ReadError(f"chunk at offset {pos} is malformed")
         try:
-            return comp, _decompress(comp, self.buf.data[p + 8 : p + 8 + n], usize)
+            records = _decompress(comp, self.buf.data[p + 8 : p + 8 + n], usize)
         except _ReadError:
             raise
         except Exception as err:
             raise _ReadError(f"chunk at offset {pos} cannot be decompressed ({comp})") from err
+        crc = self.buf.u32(body + 24)  # of the uncompressed records; 0: not computed
+        if crc and zlib.crc32(records) != crc:
+            raise _ReadError(f"chunk at offset {pos} fails its CRC check (the file is damaged)")
+        return comp, records
 
     def _walk(self, start: int, end: int) -> None:
         """Read records one by one (no summary, unchunked or truncated files)."""
