@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from quadlog._version import software_version
+from quadlog._version import code_version
 from quadlog.batch import BatchError, JobError, find_logs, map_jobs
 from quadlog.errors import QuadlogError
 
@@ -67,7 +67,7 @@ def find_pipeline(name: str) -> Path:
 
 def _key(*parts: Any) -> str:
     h = hashlib.sha256()
-    h.update(json.dumps([software_version(), *parts], sort_keys=True, default=str).encode())
+    h.update(json.dumps([code_version(), *parts], sort_keys=True, default=str).encode())
     return h.hexdigest()[:16]
 
 

@@ -101,7 +101,9 @@ def test_foreign_mcap_is_rejected(tmp_path: Path) -> None:
         cid = writer.register_channel("/chatter", "cdr", sid)
         writer.add_message(cid, 1, b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00", 1)
         writer.finish()
-    assert "/quadlog/pose" in one_line_error(path)
+    # read through the one read path: no pose topic, and the line names what the file has
+    line = one_line_error(path)
+    assert "no pose topic" in line and "/chatter (std_msgs/msg/String)" in line
     info = describe(path)
     assert info["profile"] is None
     assert info["topics"] == [

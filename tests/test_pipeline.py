@@ -87,17 +87,20 @@ def test_rerun_skips_unchanged_stages_and_redoes_dependents(mini, tmp_path):
     assert third["skipped"] == ["identify", "wind"] and third["ran"] == ["tests", "outputs"]
 
 
-def test_failing_input_names_the_stage_and_keeps_finished_outputs(tmp_path):
+def test_failing_input_names_the_stage_and_keeps_finished_outputs(mini, tmp_path):
+    out = tmp_path / "study"
+    run_pipeline(mini, out)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     p = tmp_path / "bad.toml"
     p.write_text(
         MINI.format(methods='["drag_utilization"]').replace(
             'scenario = "test3"', 'scenario = "test33"'
         )
     )
-    out = tmp_path / "study"
+    # every scenario is loaded before any stage runs: nothing is flown, nothing rewritten
     with pytest.raises(PipelineError, match=r"stage tests: tests\[0\]: .*unknown scenario"):
         run_pipeline(p, out)
-    assert (out / "tables" / "identify.json").is_file()  # the finished stage's output stays
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     res = CliRunner().invoke(app, ["run", str(p), "-o", str(out)])
     assert res.exit_code == 2 and "stage tests" in res.stderr
 
@@ -277,30 +280,49 @@ def test_wind_stage_with_one_run_and_with_none(tmp_path):
         run_pipeline(p, tmp_path / "none")
 
 
-def test_a_stage_that_failed_half_way_is_never_skipped_later(mini, tmp_path):
-    out = tmp_path / "study"
-    good = mini.read_text()
-    run_pipeline(mini, out)
-    mini.write_text(MINI.format(methods='["drag_utilization", "nosuch"]'))
-    with pytest.raises(PipelineError, match="stage tests: test3 nosuch seed 0"):
-        run_pipeline(mini, out)
-    mini.write_text(good)  # back to the configuration that had finished before
-    assert "tests" in run_pipeline(mini, out)["ran"]
-
-
-def test_the_first_failing_run_stops_the_stage_at_once(tmp_path, monkeypatch):
+def _failing_run(monkeypatch, bad_method: str) -> list[tuple[object, ...]]:
+    """fly_and_write that fails the runs of ``bad_method`` (as a run that cannot be flown or
+    written does), counting every call."""
     import quadlog.pipeline as pl
 
     calls = []
     real = pl.fly_and_write
 
-    def counted(*job):
+    def flaky(*job):
         calls.append(job)
+        if job[1] == bad_method:
+            return f"{job[0]}: the run could not be written"
         return real(*job)
 
-    monkeypatch.setattr(pl, "fly_and_write", counted)
+    monkeypatch.setattr(pl, "fly_and_write", flaky)
+    return calls
+
+
+def test_a_stage_that_failed_half_way_is_never_skipped_later(mini, tmp_path, monkeypatch):
+    out = tmp_path / "study"
+    good = mini.read_text()
+    run_pipeline(mini, out)
+    mini.write_text(MINI.format(methods='["drag_utilization", "du_do"]'))
+    with monkeypatch.context() as m:
+        _failing_run(m, "du_do")
+        with pytest.raises(PipelineError, match="stage tests: test3 du_do seed 0"):
+            run_pipeline(mini, out)
+    mini.write_text(good)  # back to the configuration that had finished before
+    assert "tests" in run_pipeline(mini, out)["ran"]
+
+
+def test_an_unknown_method_is_refused_before_any_run(mini, tmp_path, monkeypatch):
+    calls = _failing_run(monkeypatch, "")
+    mini.write_text(MINI.format(methods='["drag_utilization", "nosuch"]'))
+    with pytest.raises(PipelineError, match=r"stage tests: tests\[0\] methods: unknown method"):
+        run_pipeline(mini, tmp_path / "out")
+    assert calls == [] and not (tmp_path / "out").exists()
+
+
+def test_the_first_failing_run_stops_the_stage_at_once(tmp_path, monkeypatch):
+    calls = _failing_run(monkeypatch, "du_do")
     p = tmp_path / "p.toml"
-    p.write_text('[[tests]]\nscenario = "test3"\nmethods = ["nosuch", "wso"]\nseeds = [0, 1, 2]\n')
-    with pytest.raises(PipelineError, match="stage tests: test3 nosuch seed 0"):
+    p.write_text('[[tests]]\nscenario = "test3"\nmethods = ["du_do", "wso"]\nseeds = [0, 1, 2]\n')
+    with pytest.raises(PipelineError, match="stage tests: test3 du_do seed 0"):
         run_pipeline(p, tmp_path / "out")
     assert len(calls) == 1  # the five runs after the failing one were not flown

@@ -17,26 +17,36 @@ import os
 from pathlib import Path
 
 from quadlog.errors import OutputError
+from quadlog.io.align import AlignSettings
 from quadlog.io.atomic import atomic_output
 from quadlog.io.detect import FORMAT_SUFFIXES, LogFormat, detect_format
 from quadlog.io.errors import LogReadError
 from quadlog.io.info import describe
+from quadlog.io.ingest import open_log
+from quadlog.io.profiles import TopicMap, load_map
 from quadlog.io.ros import flightlog_from_ros_topics, read_quadlog_ros, write_bag, write_mcap
+from quadlog.io.sources import read_raw, scan_raw
 from quadlog.io.tabular import read_csv, read_parquet, write_csv, write_parquet
 from quadlog.model.flightlog import FlightLog
 
 __all__ = [
     "FORMAT_SUFFIXES",
+    "AlignSettings",
     "LogFormat",
     "LogReadError",
+    "TopicMap",
     "atomic_output",
     "describe",
     "detect_format",
     "flightlog_from_ros_topics",
+    "load_map",
+    "open_log",
     "read_csv",
     "read_log",
     "read_parquet",
     "read_quadlog_ros",
+    "read_raw",
+    "scan_raw",
     "write_bag",
     "write_csv",
     "write_log",
@@ -68,11 +78,18 @@ def write_log(log: FlightLog, path: str | os.PathLike[str]) -> None:
     _WRITERS[fmt](log, path)
 
 
-def read_log(path: str | os.PathLike[str]) -> FlightLog:
-    """Read a log written by quadlog (Parquet, CSV, MCAP or ROS 1 bag) back into a FlightLog.
+def read_log(
+    path: str | os.PathLike[str],
+    tmap: TopicMap | None = None,
+    mass: float | None = None,
+    settings: AlignSettings | None = None,
+    *,
+    cache: bool = True,
+) -> FlightLog:
+    """Read any supported log into a FlightLog: the same as :func:`open_log` (one read path).
 
-    The format is detected from the content (magic bytes; text means CSV) and checked against
-    the suffix. Parquet, CSV and MCAP come back exactly; bags are rebuilt from their topics.
+    The project's own Parquet, CSV and MCAP come back exactly, ROS 1 bags it wrote are rebuilt
+    from their topics; other ROS logs and PX4 ULog go through a profile and the aligner.
 
     Raises
     ------
@@ -81,9 +98,4 @@ def read_log(path: str | os.PathLike[str]) -> FlightLog:
     LogValidationError
         The content does not make a valid FlightLog.
     """
-    fmt = detect_format(path)
-    if fmt == "parquet":
-        return read_parquet(path)
-    if fmt == "csv":
-        return read_csv(path)
-    return read_quadlog_ros(path)
+    return open_log(path, tmap, mass, settings, cache=cache)

@@ -6,8 +6,9 @@ costs little more than reading the metadata) in the user's cache directory
 beside the user's log.
 
 Freshness: the key is a fingerprint of the log plus everything that shapes the result (topic
-map, alignment settings, mass, quadlog version). The fingerprint is the XXH3-128 hash of the
-whole content of the file (of every file, for a rosbag2 directory) with its name, size and
+map, alignment settings, mass, quadlog's version and a hash of its code,
+:func:`quadlog._version.code_version`). The fingerprint is the XXH3-128 hash of the whole
+content of the file (of every file, for a rosbag2 directory) with its name, size and
 modification time: any changed byte, even with the size and time kept, gives another key, and
 so does ``touch``. XXH3 hashes several GB/s, so a one-hour log costs a fraction of a second.
 
@@ -26,7 +27,7 @@ from typing import Any
 
 import xxhash
 
-from quadlog._version import software_version
+from quadlog._version import code_version
 from quadlog.model.flightlog import FlightLog
 
 __all__ = ["cache_dir", "cache_key", "fingerprint", "load_cached", "store_cached"]
@@ -79,7 +80,7 @@ def cache_key(path: str | os.PathLike[str], settings: dict[str, Any]) -> str:
     h = xxhash.xxh3_128()
     h.update(fingerprint(path).encode())
     h.update(json.dumps(settings, sort_keys=True, default=str).encode())
-    h.update(software_version().encode())
+    h.update(code_version().encode())
     return str(h.hexdigest())
 
 

@@ -487,6 +487,29 @@ def _thrust_columns(
     return {"thrust": f_src}
 
 
+def _with_mass(log: FlightLog, mass: float | None) -> FlightLog:
+    """The log with the user's mass (``--mass``) in place of the one it recorded."""
+    if mass is not None and log.meta.mass != mass:
+        import dataclasses
+
+        log.meta = dataclasses.replace(log.meta, mass=float(mass))
+    return log
+
+
+def _written_by_quadlog(scanned: RawLog, chosen: TopicMap) -> bool:
+    return scanned.format in ("mcap", "ros1bag") and chosen.profile == "quadlog-sim"
+
+
+def _quadlog_own(path: str | os.PathLike[str], mass: float | None) -> FlightLog:
+    """A log quadlog wrote: restored exactly from its attachment (MCAP, CRC checked), else
+    rebuilt from its topics with the metadata it recorded (ROS 1 bag). Either way it is the
+    FlightLog that was written, columns and metadata, as through every other door; nothing is
+    added to its metadata, so that it stays equal to the Parquet of the same flight."""
+    from quadlog.io.ros import read_quadlog_ros
+
+    return _with_mass(read_quadlog_ros(path), mass)
+
+
 def open_log(
     path: str | os.PathLike[str],
     tmap: TopicMap | None = None,
@@ -506,10 +529,14 @@ def open_log(
     from quadlog.io.sources import read_raw, scan_raw, source_format
 
     fmt = source_format(path)
-    if fmt in ("parquet", "csv"):
-        from quadlog.io import read_log
+    if fmt == "parquet":
+        from quadlog.io.tabular import read_parquet
 
-        return read_log(path)
+        return _with_mass(read_parquet(path), mass)
+    if fmt == "csv":
+        from quadlog.io.tabular import read_csv
+
+        return _with_mass(read_csv(path), mass)
     key = None
     if cache:
         from quadlog.io.cache import cache_key, load_cached
@@ -550,8 +577,11 @@ def open_log(
     else:
         scanned = scan_raw(path)
         chosen = tmap if tmap is not None else detect_profile(scanned)
-        raw = read_raw(path, topics=sorted(set(chosen.topics.values())))
-        log = build_flightlog(raw, chosen, settings, mass)
+        if tmap is None and settings is None and _written_by_quadlog(scanned, chosen):
+            log = _quadlog_own(path, mass)
+        else:
+            raw = read_raw(path, topics=sorted(set(chosen.topics.values())))
+            log = build_flightlog(raw, chosen, settings, mass)
     if key is not None:
         from quadlog.io.cache import store_cached
 
