@@ -136,6 +136,32 @@ def _finite_or_none(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from quadlog._version import software_version
+
+        sys.stdout.write(f"quadlog {software_version()}\n")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main_options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            help="Print quadlog's version and exit.",
+            callback=_print_version,
+            is_eager=True,
+        ),
+    ] = False,
+) -> None:
+    """Quadrotor flight logs: rotor drag, wind and drag-aware tracking controllers.
+
+    Example: quadlog sim test1 -o flight.mcap --method drag_utilization
+    """
+
+
 @app.command()
 def sim(
     scenario: Annotated[

@@ -25,6 +25,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.core.rotations import slerp
+from quadlog.core.signal import derive_velocity, gap_mask, interp_linear
+
 __all__ = [
     "AlignSettings",
     "CleanStamps",
@@ -75,83 +78,3 @@ def clean_stamps(stamp_ns: NDArray[np.int64], t0_ns: int) -> CleanStamps:
     return CleanStamps(t, idx.astype(np.int64), n_ooo, n_dup)
 
 
-def interp_linear(
-    t_src: NDArray[np.float64], y: NDArray[np.float64], t: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Linear interpolation of ``(n,)`` or ``(n, k)`` samples onto ``t``."""
-    y = np.asarray(y, dtype=np.float64)
-    if y.ndim == 1:
-        return np.interp(t, t_src, y)
-    return np.stack([np.interp(t, t_src, y[:, j]) for j in range(y.shape[1])], axis=1)
-
-
-def slerp(
-    t_src: NDArray[np.float64], q: NDArray[np.float64], t: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Spherical linear interpolation of ``(n, 4)`` unit quaternions (scalar first) onto ``t``.
-
-    Consecutive source quaternions are first made sign-continuous (``q`` and ``-q`` are the
-    same attitude), so interpolation follows the short arc. The result has ``w >= 0``.
-    """
-    qq = np.asarray(q, dtype=np.float64)
-    qq = qq / np.linalg.norm(qq, axis=1, keepdims=True)
-    flip = np.cumsum(np.r_[0, (np.sum(qq[1:] * qq[:-1], axis=1) < 0).astype(np.int64)]) % 2
-    qq = np.where(flip[:, None] == 1, -qq, qq)
-    n = qq.shape[0]
-    if n == 1:
-        out = np.repeat(qq, t.shape[0], axis=0)
-    else:
-        i = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, n - 2)
-        h = t_src[i + 1] - t_src[i]
-        u = np.clip((t - t_src[i]) / np.where(h > 0, h, 1.0), 0.0, 1.0)
-        a = qq[i]
-        b = qq[i + 1]
-        cos = np.clip(np.sum(a * b, axis=1), -1.0, 1.0)
-        ang = np.arccos(cos)
-        small = ang < 1e-9
-        sin = np.where(small, 1.0, np.sin(ang))
-        wa = np.where(small, 1.0 - u, np.sin((1.0 - u) * ang) / sin)
-        wb = np.where(small, u, np.sin(u * ang) / sin)
-        out = wa[:, None] * a + wb[:, None] * b
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
-    return np.where(out[:, :1] < 0.0, -out, out)
-
-
-def gap_mask(
-    t_src: NDArray[np.float64], t: NDArray[np.float64], max_gap: float | None
-) -> tuple[NDArray[np.bool_], float]:
-    """True where ``t`` lies inside the source's span and not inside a gap over ``max_gap``.
-
-    Returns the mask and the gap threshold used (s).
-    """
-    if t_src.shape[0] < 2:
-        return np.zeros(t.shape[0], dtype=bool), 0.0
-    dt = np.diff(t_src)
-    thr = max_gap if max_gap is not None else max(5.0 * float(np.median(dt)), 0.05)
-    inside = (t >= t_src[0]) & (t <= t_src[-1])
-    i = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, t_src.shape[0] - 2)
-    ok = inside & (dt[i] <= thr)
-    exact = np.isin(t, t_src)  # a sample on a source stamp is never in a gap
-    return ok | (exact & inside), thr
-
-
-def derive_velocity(
-    t: NDArray[np.float64], p: NDArray[np.float64], window: float
-) -> NDArray[np.float64]:
-    """Velocity from position: ``numpy.gradient`` then a centred moving average of ``window`` s."""
-    v = np.stack([np.gradient(p[:, j], t) for j in range(3)], axis=1)
-    if t.shape[0] < 3 or window <= 0:
-        return v
-    period = float(np.median(np.diff(t)))
-    k = max(1, round(window / period))
-    if k % 2 == 0:
-        k += 1
-    if k == 1:
-        return v
-    kernel = np.ones(k) / k
-    pad = k // 2
-    out = np.empty_like(v)
-    for j in range(3):
-        padded = np.pad(v[:, j], pad, mode="edge")
-        out[:, j] = np.convolve(padded, kernel, mode="valid")
-    return out

@@ -578,7 +578,7 @@ def open_log(
         scanned = scan_raw(path)
         chosen = tmap if tmap is not None else detect_profile(scanned)
         if tmap is None and settings is None and _written_by_quadlog(scanned, chosen):
-            log = _quadlog_own(path, mass)
+            return _quadlog_own(path, mass)  # exact as it is: not cached (nor marked a hit)
         else:
             raw = read_raw(path, topics=sorted(set(chosen.topics.values())))
             log = build_flightlog(raw, chosen, settings, mass)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections.abc import Iterator, Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -77,12 +77,15 @@ QUAT_NORM_TOL = 1e-5
 
 
 @dataclasses.dataclass
-class LogMeta:
+class LogMeta(Mapping[str, Any]):
     """Metadata that travels with a log (Parquet key-value metadata, MCAP metadata records).
 
     ``true_d`` (1/s, the diagonal of D) and ``true_wind`` are ground truth, known only for
     simulated logs. ``extra`` holds everything else (frames, topic map, resampling settings,
     source files, software version, scenario definition).
+
+    Also a read-only mapping of its fields (``meta["scenario"]``, ``dict(meta)``,
+    ``meta.get("seed")``); the mapping has no item assignment.
     """
 
     vehicle: str | None = None
@@ -95,6 +98,19 @@ class LogMeta:
     start_time_ns: int = 0
     derived: list[str] = dataclasses.field(default_factory=list)
     extra: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    # the read-only mapping: the dataclass fields, in their order
+    def __getitem__(self, key: str) -> Any:
+        if key not in _META_FIELDS:
+            msg = f"LogMeta has no field {key!r} (fields: {', '.join(_META_FIELDS)})"
+            raise KeyError(msg)
+        return getattr(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(_META_FIELDS)
+
+    def __len__(self) -> int:
+        return len(_META_FIELDS)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON types (tuples become lists), so equality survives a file round trip."""
@@ -112,6 +128,9 @@ class LogMeta:
         meta = cls(**known)
         meta.extra.update(rest)
         return meta
+
+
+_META_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(LogMeta))
 
 
 class FlightLog:
@@ -207,12 +226,61 @@ class FlightLog:
     def __contains__(self, name: object) -> bool:
         return name in self._cols
 
-    def __getitem__(self, name: str) -> NDArray[np.float64]:
-        try:
-            return self._cols[name]
-        except KeyError:
-            msg = f"column {name!r} not in log (have: {', '.join(self.columns)})"
-            raise KeyError(msg) from None
+    @overload
+    def __getitem__(self, key: str) -> NDArray[np.float64]: ...
+
+    @overload
+    def __getitem__(
+        self, key: slice | NDArray[np.bool_] | NDArray[np.integer[Any]]
+    ) -> FlightLog: ...
+
+    def __getitem__(
+        self, key: str | slice | NDArray[np.bool_] | NDArray[np.integer[Any]]
+    ) -> NDArray[np.float64] | FlightLog:
+        """A column by name (``log["p_x"]``), or the samples of a slice, boolean mask or index
+        array as a new FlightLog (``log[100:200]``, ``log[log.t > 5]``; times and metadata kept
+        as they are, so ``t`` starts where the selection does)."""
+        if isinstance(key, str):
+            try:
+                return self._cols[key]
+            except KeyError:
+                msg = f"column {key!r} not in log (have: {', '.join(self.columns)})"
+                raise KeyError(msg) from None
+        return self._select(key)
+
+    def _select(self, key: slice | NDArray[Any]) -> FlightLog:
+        if isinstance(key, slice):
+            if key.step is not None and key.step <= 0:
+                msg = f"a slice keeps time increasing: step must be positive, got {key.step}"
+                raise ValueError(msg)
+            cols = {n: a[key] for n, a in self._cols.items()}
+        else:
+            idx = np.asarray(key)
+            if idx.dtype == np.bool_:
+                if idx.shape != (len(self),):
+                    msg = f"boolean mask has shape {idx.shape}, the log {len(self)} samples"
+                    raise IndexError(msg)
+                idx = np.flatnonzero(idx)
+            elif idx.dtype.kind not in "iu":
+                msg = f"select samples by slice, boolean mask or integer indices, not {idx.dtype}"
+                raise TypeError(msg)
+            cols = {n: a[idx] for n, a in self._cols.items()}
+        # a selection of valid samples stays valid, except that it may be empty or reorder time
+        return FlightLog(
+            cols, dataclasses.replace(self.meta, extra=dict(self.meta.extra)), self.source
+        )
+
+    def between(self, t0: float, t1: float) -> FlightLog:
+        """The samples with ``t0 <= t < t1`` (seconds on the log's own time base).
+
+        Raises :class:`~quadlog.errors.LogValidationError` when no sample falls in the window.
+        """
+        if not t1 > t0:
+            msg = f"between({t0}, {t1}): the end must be after the start"
+            raise ValueError(msg)
+        t = self._cols["t"]
+        lo, hi = np.searchsorted(t, [t0, t1], side="left")
+        return self._select(slice(int(lo), int(hi)))
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._cols)

@@ -449,7 +449,7 @@ def reference_table_from_log(log: FlightLog, rate: float = 100.0) -> NDArray[np.
     Jerk and snap, which logs do not carry, are the gradients of the logged acceleration
     setpoint smoothed over 0.1 s (they only feed the attitude feed-forward).
     """
-    from quadlog.io.align import derive_velocity, interp_linear
+    from quadlog.core.signal import derive_velocity, interp_linear
 
     if not (log.has("p_d") and log.has("v_d") and log.has("a_d")):
         raise ReplayError(

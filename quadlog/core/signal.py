@@ -1,0 +1,63 @@
+"""Signal helpers on sampled series: linear interpolation, gap masks, smoothed derivatives.
+
+Pure functions on arrays (no I/O), used by the aligner of :mod:`quadlog.io.align` and by the
+offline tools of :mod:`quadlog.replay` alike. Attitude interpolation is
+:func:`quadlog.core.rotations.slerp`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["derive_velocity", "gap_mask", "interp_linear"]
+
+
+def interp_linear(
+    t_src: NDArray[np.float64], y: NDArray[np.float64], t: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Linear interpolation of ``(n,)`` or ``(n, k)`` samples onto ``t``."""
+    y = np.asarray(y, dtype=np.float64)
+    if y.ndim == 1:
+        return np.interp(t, t_src, y)
+    return np.stack([np.interp(t, t_src, y[:, j]) for j in range(y.shape[1])], axis=1)
+
+
+def gap_mask(
+    t_src: NDArray[np.float64], t: NDArray[np.float64], max_gap: float | None
+) -> tuple[NDArray[np.bool_], float]:
+    """True where ``t`` lies inside the source's span and not inside a gap over ``max_gap``.
+
+    Returns the mask and the gap threshold used (s).
+    """
+    if t_src.shape[0] < 2:
+        return np.zeros(t.shape[0], dtype=bool), 0.0
+    dt = np.diff(t_src)
+    thr = max_gap if max_gap is not None else max(5.0 * float(np.median(dt)), 0.05)
+    inside = (t >= t_src[0]) & (t <= t_src[-1])
+    i = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, t_src.shape[0] - 2)
+    ok = inside & (dt[i] <= thr)
+    exact = np.isin(t, t_src)  # a sample on a source stamp is never in a gap
+    return ok | (exact & inside), thr
+
+
+def derive_velocity(
+    t: NDArray[np.float64], p: NDArray[np.float64], window: float
+) -> NDArray[np.float64]:
+    """Velocity from position: ``numpy.gradient`` then a centred moving average of ``window`` s."""
+    v = np.stack([np.gradient(p[:, j], t) for j in range(3)], axis=1)
+    if t.shape[0] < 3 or window <= 0:
+        return v
+    period = float(np.median(np.diff(t)))
+    k = max(1, round(window / period))
+    if k % 2 == 0:
+        k += 1
+    if k == 1:
+        return v
+    kernel = np.ones(k) / k
+    pad = k // 2
+    out = np.empty_like(v)
+    for j in range(3):
+        padded = np.pad(v[:, j], pad, mode="edge")
+        out[:, j] = np.convolve(padded, kernel, mode="valid")
+    return out

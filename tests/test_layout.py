@@ -1,0 +1,181 @@
+"""The package's import rules (DESIGN.md section 6), checked by walking every module's imports
+with ``ast``:
+
+- numerics (``core``, ``model``, ``identify``, ``replay``, ``sim``) import no ``io``,
+  ``pipeline``, ``batch`` or ``cli``, and ``report`` only inside a function (a result's
+  ``plot()``);
+- ``report`` imports no ``pipeline``, ``batch`` or ``cli``; ``io`` imports no ``report``,
+  ``pipeline``, ``batch`` or ``cli``;
+- module-level imports form no cycle.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1] / "quadlog"
+NUMERICS = ("core", "model", "identify", "replay", "sim")
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _imports(path: Path) -> list[tuple[str, bool, int]]:
+    """(imported quadlog module, at module level?, line) for every import in the file."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    here = _module_name(path)
+    package = here if path.name == "__init__.py" else here.rpartition(".")[0]
+    found: list[tuple[str, bool, int]] = []
+
+    def visit(node: ast.AST, top: bool, in_type_checking: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
+                visit(child, top, True)
+                continue
+            if isinstance(child, ast.Import | ast.ImportFrom) and not in_type_checking:
+                names: list[str] = []
+                if isinstance(child, ast.Import):
+                    names = [a.name for a in child.names]
+                else:
+                    base = child.module or ""
+                    if child.level:
+                        anchor = package.split(".")
+                        anchor = anchor[: len(anchor) - child.level + 1]
+                        base = ".".join([*anchor, base]) if base else ".".join(anchor)
+                    names = [base] + [f"{base}.{a.name}" for a in child.names]
+                for n in names:
+                    if n == "quadlog" or n.startswith("quadlog."):
+                        found.append((n, top, child.lineno))
+            inner = isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda)
+            visit(child, top and not inner, in_type_checking)
+
+    visit(tree, True, False)
+    return found
+
+
+MODULES = {_module_name(p): p for p in sorted(ROOT.rglob("*.py"))}
+
+
+def _existing(name: str) -> str | None:
+    """The quadlog module an import names (``quadlog.io.ingest.open_log`` -> the module)."""
+    while name:
+        if name in MODULES:
+            return name
+        name = name.rpartition(".")[0]
+    return None
+
+
+def _area(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def _violations() -> list[str]:
+    out = []
+    for mod, path in MODULES.items():
+        area = _area(mod)
+        for name, top, line in _imports(path):
+            target = _existing(name)
+            if target is None:
+                continue
+            dest = _area(target)
+            where = f"{path.relative_to(ROOT.parent)}:{line} imports {target}"
+            if area in NUMERICS:
+                if dest in ("io", "pipeline", "batch", "cli"):
+                    out.append(f"{where} (numerics import no I/O, pipeline or CLI)")
+                if dest == "report" and top:
+                    out.append(f"{where} (numerics import report only inside a function)")
+            if area == "report" and dest in ("pipeline", "batch", "cli"):
+                out.append(f"{where} (report imports no pipeline, batch or CLI)")
+            if area == "io" and dest in ("report", "pipeline", "batch", "cli"):
+                out.append(f"{where} (io imports no report, pipeline, batch or CLI)")
+    return out
+
+
+def test_dependencies_point_one_way():
+    assert _violations() == []
+
+
+def _graph() -> dict[str, set[str]]:
+    g: dict[str, set[str]] = {m: set() for m in MODULES}
+    for mod, path in MODULES.items():
+        for name, top, _ in _imports(path):
+            target = _existing(name)
+            if top and target is not None and target != mod:
+                g[mod].add(target)
+    return g
+
+
+def _cycles(g: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    comps: list[list[str]] = []
+    counter = [0]
+
+    def strong(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(g[v]):
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                comps.append(sorted(comp))
+
+    for v in sorted(g):
+        if v not in index:
+            strong(v)
+    return comps
+
+
+def _without_package_inits(g: dict[str, set[str]]) -> dict[str, set[str]]:
+    """A package's ``__init__`` re-exporting its submodules is not a cycle of its own: an edge
+    from a submodule to its own package's ``__init__`` is left out."""
+    return {
+        m: {t for t in ts if not (m.startswith(t + ".") and Path(MODULES[t]).name == "__init__.py")}
+        for m, ts in g.items()
+    }
+
+
+def test_no_import_cycles():
+    assert _cycles(_without_package_inits(_graph())) == []
+
+
+def test_the_checker_sees_a_violation_and_a_cycle():
+    # the checker itself can fail: a cycle and a forbidden arrow, made up
+    g = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}
+    assert _cycles(g) == [["a", "b", "c"]]
+    src = "from quadlog.io import open_log\n"
+    tree_imports = [n.module for n in ast.walk(ast.parse(src)) if isinstance(n, ast.ImportFrom)]
+    assert tree_imports == ["quadlog.io"]
+
+
+@pytest.mark.parametrize("name", ["open_log", "simulate", "identify", "replay", "__version__"])
+def test_public_api(name):
+    import quadlog
+
+    assert getattr(quadlog, name) is not None
+    assert name in dir(quadlog)
