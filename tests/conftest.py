@@ -3,11 +3,22 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from quadlog.model.flightlog import FlightLog, LogMeta
+
+SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """A test marked ``data`` needs ``../shared/data`` (real third-party logs, not shipped):
+    skipped, saying so, where that folder is absent (as on a user's machine)."""
+    if item.get_closest_marker("data") is not None and not SHARED_DATA.is_dir():
+        pytest.skip(f"{SHARED_DATA} is absent (real third-party logs are not shipped)")
+
 
 SCENARIO_TOML = '# test scenario\n[vehicle]\nname = "5-inch"\nmass = 0.75  # kg, "assumed"\n'
 

@@ -30,6 +30,7 @@ def _inputs() -> list[Path]:
 INPUTS = _inputs()
 
 
+@pytest.mark.data
 @pytest.mark.skipif(not INPUTS, reason="../shared/data is absent (real logs are not shipped)")
 @pytest.mark.parametrize("path", INPUTS, ids=[str(p.relative_to(DATA)) for p in INPUTS] or None)
 def test_info_answers_every_shared_file(path: Path, monkeypatch, tmp_path):
@@ -47,9 +48,7 @@ def test_info_answers_every_shared_file(path: Path, monkeypatch, tmp_path):
         assert len(lines) == 1 and path.name in lines[0], res.stderr
 
 
-@pytest.mark.skipif(
-    not DATA.is_dir(), reason="../shared/data is absent (real logs are not shipped)"
-)
+@pytest.mark.data
 def test_truncated_mcap_loads_its_prefix_and_says_how_much_was_lost(monkeypatch, tmp_path):
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path))
     path = DATA / "bags" / "mcap_variants" / "waypoint_example_chunked_zstd_truncated.mcap"

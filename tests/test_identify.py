@@ -20,9 +20,7 @@ from quadlog.sim import load_scenario, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
-needs_data = pytest.mark.skipif(
-    not DATA.is_dir(), reason="../shared/data is absent (real logs are not shipped)"
-)
+needs_data = pytest.mark.data  # skipped without ../shared/data (conftest.py)
 TRUE_D = np.array([0.28, 0.26])
 
 

@@ -18,9 +18,7 @@ from quadlog.sim import load_scenario, simulate
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
 BLACKBIRD = DATA / "flights" / "blackbird" / "mcap"
-needs_data = pytest.mark.skipif(
-    not DATA.is_dir(), reason="../shared/data is absent (real logs are not shipped)"
-)
+needs_data = pytest.mark.data  # skipped without ../shared/data (conftest.py)
 
 
 @pytest.fixture(autouse=True)

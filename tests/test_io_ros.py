@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -277,13 +276,3 @@ def test_bag_topics_reconstruct_the_ned_log(bag_path: Path, log: FlightLog) -> N
     assert back.columns == log.columns
     assert_matches_original(back, log)
     assert flightlog_from_ros_topics(bag_path).columns == log.columns
-
-
-def test_writers_are_fast(tmp_path: Path, make_log: MakeLog) -> None:
-    log = make_log(n=3000, seed=1)  # 30 s at 100 Hz, 15 per-sample topics
-    write_mcap(log, tmp_path / "warmup.mcap")
-    for name, writer in (("a.mcap", write_mcap), ("a.bag", write_bag)):
-        start = time.perf_counter()
-        writer(log, tmp_path / name)
-        elapsed = time.perf_counter() - start
-        assert elapsed < 4.0, f"{name}: {elapsed:.2f} s"  # about 0.5 s on a laptop

@@ -93,9 +93,7 @@ def test_bad_input_says_what_can_still_run(tmp_path):
     assert d["d"] == [0.28, 0.26, 0.0] and out.is_file()
 
 
-@pytest.mark.skipif(
-    not DATA.is_dir(), reason="../shared/data is absent (real logs are not shipped)"
-)
+@pytest.mark.data
 def test_wso_beside_the_autopilots_wind_estimate(tmp_path):
     path = DATA / "ulog" / "auterion_quad_dragfusion.ulg"
     out = tmp_path / "r.parquet"
