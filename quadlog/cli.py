@@ -19,8 +19,8 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
-from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
 
 from quadlog.errors import InvalidValueError, QuadlogError
 
@@ -35,7 +35,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
-err_console = Console(stderr=True)
+# Text is data: nothing printed is parsed as rich markup (a topic "[/]", a directory "x[" or a
+# title "[/b]" from a log prints as it is); the few styled words are Text objects
+err_console = Console(stderr=True, markup=False, highlight=False)
 
 # options shared by several commands: one declaration each
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
@@ -81,19 +83,24 @@ T = TypeVar("T")
 
 def _fail(msg: str) -> None:
     # the message is text, not markup: "[logs] mass" must print as it is
-    err_console.print(
-        f"[bold red]quadlog: error:[/] {escape(msg)}", highlight=False, soft_wrap=True
-    )
+    err_console.print(Text.assemble(("quadlog: error: ", "bold red"), msg), soft_wrap=True)
 
 
 def _warn(msg: str) -> None:
-    err_console.print(f"[yellow]warning:[/] {escape(msg)}", soft_wrap=True)
+    err_console.print(Text.assemble(("warning: ", "yellow"), msg), soft_wrap=True)
 
 
 def _run(fn: Callable[[], T]) -> T:
-    """Run a command body under the project's error policy."""
+    """Run a command body under the project's error policy (numpy's floating-point warnings
+    never reach the user: a result they would concern is flagged in the output instead)."""
+    import warnings
+
+    import numpy as np
+
     try:
-        return fn()
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return fn()
     except QuadlogError as err:
         _fail(str(err))
         raise typer.Exit(2) from None
@@ -110,7 +117,26 @@ def _run(fn: Callable[[], T]) -> T:
 
 
 def _emit_json(obj: Any) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+    """One JSON object on stdout; always valid JSON (a non-finite number is written ``null``)."""
+    text = json.dumps(
+        _finite(obj), indent=2, sort_keys=False, default=_json_default, allow_nan=False
+    )
+    sys.stdout.write(text + "\n")
+
+
+def _finite(o: Any) -> Any:
+    """``o`` with every non-finite float (NaN, +-inf, numpy ones too) replaced by None."""
+    import numpy as np
+
+    if isinstance(o, float | np.floating):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _finite(o.tolist())
+    return o
 
 
 def _json_default(o: Any) -> Any:
@@ -234,7 +260,7 @@ def sim(
             f"{run.log.duration:.2f} s ({len(run.log)} samples at {sc.translation_rate:g} Hz)",
         )
         if run.diverged:
-            t.add_row("result", "[red]diverged[/]")
+            t.add_row("result", Text("diverged", style="red"))
         else:
             t.add_row("RMSE (eq. 28)", f"{run.rmse:.4f} m over t >= {sc.metric_start:g} s")
         if "v_w_hat_mean_last5s" in summary:
@@ -845,14 +871,15 @@ def batch_identify(
                     str(r["vehicle"] or "-"),
                     "-" if r.get("d1") is None else f"{r['d1']:.3f}",
                     "-" if r.get("d2") is None else f"{r['d2']:.3f}",
-                    escape(" | ".join(x for x in (r["error"], r.get("warnings")) if x)),
+                    " | ".join(x for x in (r["error"], r.get("warnings")) if x),
                 )
             err_console.print(t)
             for d_ in drift:
                 if d_["drift"]:
                     err_console.print(
-                        "[yellow]drift:[/] "
-                        + escape(f"{d_['vehicle']} {d_['log']}: {d_['detail']}")
+                        Text.assemble(
+                            ("drift: ", "yellow"), f"{d_['vehicle']} {d_['log']}: {d_['detail']}"
+                        )
                     )
         if failed and strict:
             raise InvalidValueError("--strict", _failed_line(failed, len(rows), output))
@@ -891,7 +918,7 @@ def _run_pipeline_cli(
     err_console.print(f"stages run: {ran}")
     if summary["skipped"]:
         err_console.print(f"unchanged, skipped: {', '.join(summary['skipped'])}")
-    err_console.print(f"report: [bold]{summary['report']}[/]")
+    err_console.print(Text.assemble("report: ", (str(summary["report"]), "bold")))
 
 
 @app.command()
