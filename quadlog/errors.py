@@ -9,6 +9,7 @@ from __future__ import annotations
 __all__ = [
     "InvalidValueError",
     "LogValidationError",
+    "MetadataError",
     "OutputError",
     "QuadlogError",
     "ScenarioError",
@@ -82,3 +83,15 @@ class InvalidValueError(QuadlogError, ValueError):
 
     def __str__(self) -> str:
         return f"{self.what}: {self.reason}"
+
+
+class MetadataError(QuadlogError, ValueError):
+    """A log's metadata value of the wrong type or out of range (names the key and the value)."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        self.key = key
+        self.reason = reason
+        super().__init__(key, reason)
+
+    def __str__(self) -> str:
+        return f"metadata {self.key!r}: {self.reason}"

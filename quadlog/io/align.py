@@ -27,8 +27,10 @@ from numpy.typing import NDArray
 
 from quadlog.core.rotations import slerp
 from quadlog.core.signal import derive_velocity, gap_mask, interp_linear
+from quadlog.errors import InvalidValueError
 
 __all__ = [
+    "MAX_RATE_HZ",
     "AlignSettings",
     "CleanStamps",
     "clean_stamps",
@@ -37,6 +39,10 @@ __all__ = [
     "interp_linear",
     "slerp",
 ]
+
+
+MAX_RATE_HZ = 10_000.0
+"""The highest resampling rate a map may ask for (a one-hour log at it is 36 M samples)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +54,43 @@ class AlignSettings:
     max_gap: float | None = None  # s; None: 5 x the source's median period (>= 0.05 s)
     min_coverage: float = 0.8  # optional sources covering less of the pose span are left out
     velocity_window: float = 0.05  # s, moving average for the derived velocity
+
+    def __post_init__(self) -> None:
+        """Types and ranges, checked where the settings come in (a map's ``[align]`` table)."""
+
+        def num(key: str, lo: float, hi: float, unit: str) -> None:
+            v = getattr(self, key)
+            ok = isinstance(v, int | float) and not isinstance(v, bool) and lo < v <= hi
+            if not ok:
+                raise InvalidValueError(
+                    f"[align] {key}", f"must be a number in ({lo:g}, {hi:g}] {unit}, got {v!r}"
+                )
+
+        if self.stamps not in ("header", "log_time"):
+            raise InvalidValueError(
+                "[align] stamps", f"must be header or log_time, got {self.stamps!r}"
+            )
+        if self.rate is not None:
+            num("rate", 0.0, MAX_RATE_HZ, "Hz")
+        if self.max_gap is not None:
+            num("max_gap", 0.0, 3600.0, "s")
+        num("min_coverage", 0.0, 1.0, "(a fraction)")
+        v = self.velocity_window
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 10.0:
+            raise InvalidValueError(
+                "[align] velocity_window", f"must be a number in [0, 10] s, got {v!r}"
+            )
+
+    @classmethod
+    def from_table(cls, table: dict[str, Any]) -> AlignSettings:
+        """From a map's ``[align]`` table: unknown keys are refused, naming the known ones."""
+        known = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(table) - set(known))
+        if unknown:
+            raise InvalidValueError(
+                f"[align] {unknown[0]}", f"unknown key; known: {', '.join(known)}"
+            )
+        return cls(**table)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -76,5 +119,3 @@ def clean_stamps(stamp_ns: NDArray[np.int64], t0_ns: int) -> CleanStamps:
     idx = order[keep]
     t = (ss[keep] - t0_ns).astype(np.float64) / 1e9
     return CleanStamps(t, idx.astype(np.int64), n_ooo, n_dup)
-
-

@@ -188,7 +188,7 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
                 _describe_bag(p, out)
         except QuadlogError:
             raise
-        except ros.read_errors() as err:
+        except Exception as err:  # nothing but LogReadError leaves a reader (lz4: RuntimeError)
             what = "MCAP file" if fmt == "mcap" else "ROS 1 bag"
             raise LogReadError(
                 str(path), f"corrupt or truncated {what} ({ros.first_line(err)})"

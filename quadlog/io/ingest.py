@@ -217,7 +217,7 @@ def build_flightlog(
     raw: RawLog, tmap: TopicMap, settings: AlignSettings | None = None, mass: float | None = None
 ) -> FlightLog:
     """Align a decoded RawLog with a topic map into a FlightLog (NED/FRD, SI)."""
-    st = settings or AlignSettings(**tmap.align)
+    st = settings or AlignSettings.from_table(tmap.align)
     mass = mass if mass is not None else tmap.mass
     al = _Aligner(raw, tmap, st)
     pose = al.series("pose")

@@ -34,6 +34,7 @@ from typing import Any
 
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog, TopicInfo
+from quadlog.model.flightlog import MASS_RANGE
 
 __all__ = ["ROLES", "TopicMap", "detect_profile", "load_map"]
 
@@ -142,13 +143,23 @@ def load_map(path: str | Path) -> TopicMap:
         ("newton", "mass_normalized", "normalized"),
     )
     mass = data.get("vehicle", {}).get("mass")
+    lo, hi = MASS_RANGE
     if mass is not None and (
-        isinstance(mass, bool) or not isinstance(mass, int | float) or mass <= 0
+        isinstance(mass, bool) or not isinstance(mass, int | float) or not lo <= mass <= hi
     ):
-        raise LogReadError(src, f"vehicle.mass must be a positive number of kg, got {mass!r}")
+        raise LogReadError(
+            src, f"vehicle.mass must be a number of kg from {lo:g} to {hi:g}, got {mass!r}"
+        )
     align = data.get("align", {})
     if not isinstance(align, dict):
         raise LogReadError(src, "[align] must be a table")
+    from quadlog.errors import InvalidValueError
+    from quadlog.io.align import AlignSettings
+
+    try:
+        AlignSettings.from_table(align)
+    except InvalidValueError as err:
+        raise LogReadError(src, str(err)) from None
     return TopicMap(
         topics=dict(topics),
         world=world,

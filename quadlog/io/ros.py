@@ -68,7 +68,7 @@ from quadlog.conventions import (
     quat_enu_flu_to_ned_frd,
     quat_ned_frd_to_enu_flu,
 )
-from quadlog.errors import OutputError, QuadlogError
+from quadlog.errors import MetadataError, OutputError, QuadlogError
 from quadlog.io.atomic import atomic_output, check_output_path
 from quadlog.io.errors import LogReadError
 from quadlog.io.tabular import (
@@ -629,32 +629,6 @@ def sniff(path: Path) -> str:
     return ""
 
 
-def read_errors() -> tuple[type[BaseException], ...]:
-    from mcap.exceptions import McapError
-    from rosbags.rosbag1 import ReaderError as Reader1Error
-    from rosbags.serde import SerdeError
-
-    errors: list[type[BaseException]] = [
-        McapError,
-        Reader1Error,
-        SerdeError,
-        struct.error,
-        EOFError,
-        ValueError,
-        KeyError,
-        IndexError,
-        AssertionError,
-        OSError,
-    ]
-    try:
-        import zstandard
-
-        errors.append(zstandard.ZstdError)
-    except ImportError:  # pragma: no cover
-        pass
-    return tuple(errors)
-
-
 def first_line(err: BaseException) -> str:
     """The first line of an exception's message (its type name when the message is empty)."""
     text = str(err).strip()
@@ -680,7 +654,12 @@ def meta_from_record(record: dict[str, str], source: str) -> LogMeta:
         except ValueError as err:
             msg = f"metadata record 'quadlog' key {key!r} is not valid JSON"
             raise LogReadError(source, msg) from err
-    return LogMeta.from_dict(data)
+    try:
+        return LogMeta.from_dict(data)
+    except MetadataError as err:
+        raise LogReadError(
+            source, f"metadata record 'quadlog', key {err.key!r}: {err.reason}"
+        ) from None
 
 
 def columns_from_json(text: str, source: str) -> list[str]:
@@ -805,7 +784,7 @@ def _read_contents(path: str | os.PathLike[str], with_messages: bool = True) -> 
         return _read_bag(p)
     except QuadlogError:
         raise
-    except read_errors() as err:
+    except Exception as err:  # a reader leaks nothing but LogReadError (lz4 raises RuntimeError)
         what = "MCAP file" if kind == "mcap" else "ROS 1 bag"
         raise LogReadError(str(path), f"corrupt or truncated {what} ({first_line(err)})") from err
 

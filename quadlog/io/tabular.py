@@ -22,7 +22,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from quadlog.errors import LogValidationError, OutputError
+from quadlog.errors import LogValidationError, MetadataError, OutputError
 from quadlog.io.atomic import atomic_output
 from quadlog.io.errors import LogReadError
 from quadlog.model.flightlog import FlightLog, LogMeta
@@ -74,6 +74,8 @@ def meta_from_json(text: str | bytes, source: str, where: str) -> LogMeta:
         raise LogReadError(source, f"{where} is not a JSON object")
     try:
         return LogMeta.from_dict(data)
+    except MetadataError as err:
+        raise LogReadError(source, f"{where}, key {err.key!r}: {err.reason}") from None
     except TypeError as err:  # pragma: no cover - from_dict only takes known fields
         raise LogReadError(source, f"{where} has unexpected content ({err})") from err
 

@@ -28,13 +28,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import numbers
 from collections.abc import Iterator, Mapping
 from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.errors import LogValidationError
+from quadlog.errors import LogValidationError, MetadataError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -99,6 +101,10 @@ class LogMeta(Mapping[str, Any]):
     derived: list[str] = dataclasses.field(default_factory=list)
     extra: dict[str, Any] = dataclasses.field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        """Types and ranges checked at the boundary: metadata read from a file is data."""
+        _check_meta(self)
+
     # the read-only mapping: the dataclass fields, in their order
     def __getitem__(self, key: str) -> Any:
         if key not in _META_FIELDS:
@@ -131,6 +137,46 @@ class LogMeta(Mapping[str, Any]):
 
 
 _META_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(LogMeta))
+
+MASS_RANGE = (1e-3, 1e4)
+"""Vehicle masses quadlog accepts, kg (a gram to ten tonnes)."""
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+
+
+def _is_num(x: object) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(float(x))
+
+
+def _check_meta(m: LogMeta) -> None:
+    def bad(key: str, want: str, got: object) -> MetadataError:
+        return MetadataError(key, f"must be {want}, got {got!r:.80}")
+
+    for key in ("vehicle", "method", "scenario"):
+        v = getattr(m, key)
+        if v is not None and not isinstance(v, str):
+            raise bad(key, "a string or null", v)
+    lo, hi = MASS_RANGE
+    if m.mass is not None and not (_is_num(m.mass) and lo <= float(m.mass) <= hi):
+        raise bad("mass", f"a number of kg from {lo:g} to {hi:g}", m.mass)
+    if m.seed is not None and not _is_int(m.seed):
+        raise bad("seed", "a whole number or null", m.seed)
+    if m.true_d is not None and (
+        not isinstance(m.true_d, list | tuple)
+        or len(m.true_d) != 3
+        or not all(_is_num(x) and float(x) >= 0.0 for x in m.true_d)
+    ):
+        raise bad("true_d", "three non-negative numbers (1/s) or null", m.true_d)
+    if m.true_wind is not None and not isinstance(m.true_wind, dict):
+        raise bad("true_wind", "a table or null", m.true_wind)
+    if not _is_int(m.start_time_ns):
+        raise bad("start_time_ns", "a whole number of nanoseconds", m.start_time_ns)
+    if not isinstance(m.derived, list) or not all(isinstance(x, str) for x in m.derived):
+        raise bad("derived", "a list of column names", m.derived)
+    if not isinstance(m.extra, dict):
+        raise bad("extra", "a table", m.extra)
 
 
 class FlightLog:

@@ -35,6 +35,30 @@ __all__ = [
 ]
 
 
+# Documented caps: what one simulated flight or one study may ask for. Past them the request is
+# refused with one line naming the key, before anything is allocated (a typo such as
+# duration = 1e9 would otherwise ask for terabytes, or run for days).
+MAX_DURATION_S = 4 * 3600.0  # one flight: four hours
+MAX_PHYSICS_RATE_HZ = 100_000.0
+MAX_PHYSICS_STEPS = 150_000_000  # duration x physics rate: 4 h at 10 kHz
+MAX_RUNS = 1000  # repeats of one scenario in a study
+
+
+def check_flight_size(src: str, key: str, duration: float, physics_rate: float) -> None:
+    """Refuse a flight past the caps (:data:`MAX_DURATION_S`, :data:`MAX_PHYSICS_STEPS`)."""
+    if duration > MAX_DURATION_S:
+        raise ScenarioError(
+            src, f"{key} {duration:g} s is over the limit of {MAX_DURATION_S:g} s (4 hours)"
+        )
+    steps = duration * physics_rate
+    if steps > MAX_PHYSICS_STEPS:
+        raise ScenarioError(
+            src,
+            f"{key} {duration:g} s at the physics rate {physics_rate:g} Hz is {steps:.3g} steps, "
+            f"over the limit of {MAX_PHYSICS_STEPS:.3g}",
+        )
+
+
 # a scenario id names directories and files of a study (DIR/logs/ID/...): no separators,
 # no leading dot, nothing a file system could read as a path of its own
 _SAFE_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -508,6 +532,10 @@ def load_scenario(name: str) -> Scenario:
     if sensors.mocap_rate <= 0:
         raise ScenarioError(src, "'sensors.mocap_rate' must be positive")
     physics = rates_t.num("physics", 1000.0, positive=True)
+    if physics > MAX_PHYSICS_RATE_HZ:
+        raise ScenarioError(
+            src, f"'rates.physics' {physics:g} Hz is over the limit of {MAX_PHYSICS_RATE_HZ:g} Hz"
+        )
     attitude = rates_t.num("attitude", 1000.0, positive=True)
     translation = rates_t.num("translation", 100.0, positive=True)
     rates_t.check_unknown(("notes",))
@@ -527,6 +555,12 @@ def load_scenario(name: str) -> Scenario:
     t.used.add("paper")
     duration = t.num("duration", 30.0, positive=True)
     metric_start = t.num("metric_start", 0.0, nonneg=True)
+    check_flight_size(src, "'duration'", duration, physics)
+    runs = t.num("runs", 3.0, positive=True)
+    if runs != int(runs) or runs > MAX_RUNS:
+        raise ScenarioError(
+            src, f"'runs' must be a whole number from 1 to {MAX_RUNS}, got {runs:g}"
+        )
     if metric_start >= duration:
         raise ScenarioError(
             src, f"'metric_start' {metric_start} must be below 'duration' {duration}"
@@ -546,7 +580,7 @@ def load_scenario(name: str) -> Scenario:
         proposed=t.text("proposed", str(methods[0]), tuple(METHODS)),
         duration=duration,
         metric_start=metric_start,
-        runs=int(t.num("runs", 3.0, positive=True)),
+        runs=int(runs),
         trajectory=dict(traj_t.data),
         traj_table=traj,
         wind=dict(wind_t.data) if wind_t.data else {"kind": "none"},

@@ -15,7 +15,7 @@ from quadlog.core.random import rng_state
 from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.model.flightlog import FlightLog, LogMeta
 from quadlog.sim.engine import LOG_COLUMNS, run_closed_loop
-from quadlog.sim.scenario import Scenario
+from quadlog.sim.scenario import Scenario, check_flight_size
 
 __all__ = ["SimRun", "rmse", "simulate"]
 
@@ -159,6 +159,8 @@ def simulate(
         raise ScenarioError("--seed", f"must be >= 0, got {seed}")
     mid = method_id(method)
     dur = sc.duration if duration is None else float(duration)
+    if duration is not None:
+        check_flight_size("--duration", "flight time", dur, sc.physics_rate)
     veh = sc.vehicle
     prm = sc.law_params(method)
     if controller_d is not None:

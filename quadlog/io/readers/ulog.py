@@ -170,7 +170,47 @@ def _walk_framing(path: Path) -> tuple[int, int]:
     return pos, size
 
 
+_DEFINITION_TYPES = frozenset(b"BIMFPQ")  # flag bits, info, info multiple, format, parameters
+_DATA_TYPES = frozenset(b"ALC")  # the first of these ends the definitions section
+
+
+def _check_definitions(path: Path, source: str) -> None:
+    """Walk the definitions section before pyulog does, and refuse content that is not one.
+
+    pyulog's corruption recovery in that section seeks back by more than it read when a
+    message runs past the end of the file (pyulog 1.2 ``_read_file_definitions``), so a ULog
+    magic followed by other bytes makes it cycle over the same offsets for ever. A real log's
+    definitions are messages of the types above, each inside the file, up to the first data
+    message; anything else is refused here, naming the offset.
+    """
+    with path.open("rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        if size <= _HEADER_SIZE:
+            return
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            pos = _HEADER_SIZE
+            while pos + 3 <= size:
+                msg_size, typ = struct.unpack_from("<HB", buf, pos)
+                if typ in _DATA_TYPES:
+                    return
+                if typ not in _DEFINITION_TYPES:
+                    shown = repr(chr(typ)) if 32 <= typ < 127 else f"0x{typ:02x}"
+                    raise LogReadError(
+                        source,
+                        f"not a readable ULog: message type {shown} at offset {pos} of its "
+                        "definitions section (corrupt, or not a ULog after its first bytes)",
+                    )
+                if pos + 3 + msg_size > size:
+                    raise LogReadError(
+                        source,
+                        f"truncated ULog: the definitions section is cut at offset {pos} "
+                        f"({size} bytes), before any data",
+                    )
+                pos += 3 + msg_size
+
+
 def _parse(path: Path, source: str) -> tuple[ULog, list[str]]:
+    _check_definitions(path, source)
     captured = io.StringIO()
     try:
         # pyulog only opens str paths itself; handing it the file object also keeps it
