@@ -1,7 +1,7 @@
 """Scaling on Dask: a 100-run study with 1 and with 2 local worker processes on this 2-core
 machine, against plain multiprocessing on the same runs, and the scheduler's overhead per task.
 
-The workers are those ``quadlog run --workers N`` starts (``quadlog.batch.dask_client``, with its
+The workers are those ``quadlog run --workers N`` starts (``quadlog.pipeline.executor.dask_client``, with its
 ``LOCAL_CLUSTER_CONFIG``). The study is ``quadlog run`` on a pipeline of 100 simulated flights (Test #1, five methods x 20
 seeds, each 30 s flight written to Parquet). Times are those of the pipeline's tests stage
 (``summary["seconds"]["tests"]``), on workers warmed up first (each loads the compiled kernels
@@ -72,7 +72,7 @@ def _pipeline(path: Path, n_runs: int) -> None:
 
 
 def _pool_run(job: tuple[str, str, int, None, str]) -> str | None:
-    from quadlog.pipeline import fly_and_write
+    from quadlog.pipeline.stages.tests import fly_and_write
 
     return fly_and_write(*job)
 
@@ -88,8 +88,9 @@ def main() -> int:
     import statistics
     from concurrent.futures import ProcessPoolExecutor
 
-    from quadlog.batch import chunk_sizes, dask_client
-    from quadlog.pipeline import fly_and_write, run_pipeline
+    from quadlog.pipeline import run_pipeline
+    from quadlog.pipeline.executor import chunk_sizes, dask_client
+    from quadlog.pipeline.stages.tests import fly_and_write
 
     ap = argparse.ArgumentParser()
     ap.add_argument("n_runs", nargs="?", type=int, default=100)

@@ -659,9 +659,11 @@ def report(
         logs = [open_log(p, tmap) for p in inputs]
         extra = []
         if fleet is not None:
-            from quadlog.report.html import fleet_section
+            from quadlog.pipeline.fleet import drift_check, read_fleet
+            from quadlog.report.sections import fleet_section
 
-            extra.append(fleet_section(fleet))
+            fleet_rows = read_fleet(fleet)
+            extra.append(fleet_section(fleet_rows, drift_check(fleet_rows)))
         html = build_report(
             logs,
             title,
@@ -767,14 +769,9 @@ def batch_identify(
     """
 
     def body() -> None:
-        from quadlog.batch import (
-            dask_client,
-            drift_check,
-            find_logs,
-            run_batch_identify,
-            write_fleet,
-        )
         from quadlog.io.atomic import check_output_path
+        from quadlog.pipeline.executor import dask_client
+        from quadlog.pipeline.fleet import drift_check, find_logs, run_batch_identify, write_fleet
 
         check_output_path(output)
         paths = find_logs(logs, Path.cwd())
@@ -853,8 +850,8 @@ def _run_pipeline_cli(
     workers: int | None = None,
     scheduler: str | None = None,
 ) -> None:
-    from quadlog.batch import dask_client
     from quadlog.pipeline import run_pipeline
+    from quadlog.pipeline.executor import dask_client
 
     with dask_client(workers, scheduler) as client, _stage_progress() as tick:
         summary = run_pipeline(pipeline, output, tick, client)

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from quadlog.batch import drift_check, run_batch_identify
 from quadlog.cli import app
 from quadlog.io import write_parquet
+from quadlog.pipeline.fleet import drift_check, run_batch_identify
 from quadlog.sim import load_scenario, simulate
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -77,7 +77,7 @@ def test_errors_become_rows_and_the_others_finish(fleet, tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("threads", [1, 2, 3, 8, 64])
 def test_guided_chunks_cover_every_job_once_and_shrink_to_single_jobs(threads):
-    from quadlog.batch import GUIDED, chunk_sizes
+    from quadlog.pipeline.executor import GUIDED, chunk_sizes
 
     for n in [0, 1, 2, 5, 7, 25, 100, 101, 1000, 4099]:
         sizes = chunk_sizes(n, threads)
@@ -147,7 +147,7 @@ def _dask_cluster(env=None):
 
 
 def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_worker(fleet, tmp_path):
-    from quadlog.batch import executor
+    from quadlog.pipeline.executor import executor
 
     env = {**os.environ, "QUADLOG_CACHE_DIR": str(tmp_path / "cache")}
     local = run_batch_identify(fleet, {"axes": "xy"}, replay_gains="5inch")
@@ -178,7 +178,7 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
     )
     local = tmp_path / "local"
     run_pipeline(pl, local)
-    from quadlog.batch import executor
+    from quadlog.pipeline.executor import executor
 
     with _dask_cluster() as (addr, procs), contextlib.closing(executor(scheduler=addr)) as c:
         remote = tmp_path / "remote"  # executor: as --scheduler does, both workers checked
@@ -238,7 +238,7 @@ def test_batch_bad_replay_gains_is_one_line_before_any_work(fleet, tmp_path):
 
 
 def test_unreachable_scheduler_and_bad_workers_are_named():
-    from quadlog.batch import BatchError, executor
+    from quadlog.pipeline.executor import BatchError, executor
 
     addr = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
     with pytest.raises(BatchError, match=rf"--scheduler {addr}: .*cannot connect"):
@@ -252,7 +252,7 @@ def test_unreachable_scheduler_and_bad_workers_are_named():
 def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
     """A task that takes down each worker it lands on (as an out-of-memory kill would) ends
     the stage with an error naming it, after Dask's retries, instead of hanging."""
-    from quadlog.batch import BatchError, executor, map_jobs
+    from quadlog.pipeline.executor import BatchError, executor, map_jobs
 
     with contextlib.closing(executor(workers=1)) as client:
         assert map_jobs(client, abs, [(-1,), (-2,)]) == [1, 2]
@@ -275,7 +275,7 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
         assert out == [3, "lost", 4]
         with pytest.raises(ValueError, match="invalid literal"):  # fn's own error: as raised
             map_jobs(client, operator.call, [(int, "x")])
-        from quadlog.batch import JobError
+        from quadlog.pipeline.executor import JobError
 
         def why(r):
             return r if isinstance(r, str) else None
@@ -290,7 +290,7 @@ def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
 ):
     import dask
 
-    from quadlog.batch import LOCAL_CLUSTER_CONFIG, executor
+    from quadlog.pipeline.executor import LOCAL_CLUSTER_CONFIG, executor
 
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
@@ -317,7 +317,7 @@ def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
 def test_readme_dask_config_for_clusters_is_the_local_clusters_own():
     import yaml
 
-    from quadlog.batch import LOCAL_CLUSTER_CONFIG
+    from quadlog.pipeline.executor import LOCAL_CLUSTER_CONFIG
 
     readme = (Path(__file__).parents[1] / "README.md").read_text()
     block = readme.split("```yaml\n", 1)[1].split("```", 1)[0]
@@ -332,33 +332,33 @@ def test_readme_dask_config_for_clusters_is_the_local_clusters_own():
 
 
 def test_workers_running_another_quadlog_version_are_named(monkeypatch):
-    from quadlog import batch
+    from quadlog.pipeline import executor as ex
 
-    with contextlib.closing(batch.executor(workers=1)) as local:
+    with contextlib.closing(ex.executor(workers=1)) as local:
         addr = local.scheduler.address
-        with contextlib.closing(batch.executor(scheduler=addr)) as same:  # same version: fine
-            assert set(same.run(batch._worker_version).values()) == {batch._worker_version()}
+        with contextlib.closing(ex.executor(scheduler=addr)) as same:  # same version: fine
+            assert set(same.run(ex._worker_version).values()) == {ex._worker_version()}
         monkeypatch.setattr("quadlog._version.software_version", lambda: "0.0-elsewhere")
         with pytest.raises(
-            batch.BatchError,
+            ex.BatchError,
             match=r"--scheduler tcp://.*: worker tcp://\S+ runs quadlog \S+, this machine "
             r"0\.0-elsewhere \(1 of 1 differ\)",
         ):
-            batch.executor(scheduler=addr)
+            ex.executor(scheduler=addr)
         # every task checks its worker too, so one that joined after the client connected
         # (here: the client's version changed after it connected) is named, with no result
         with pytest.raises(
-            batch.BatchError,
+            ex.BatchError,
             match=r"^stage tests: worker tcp://\S+ runs quadlog \S+, this machine "
             r"0\.0-elsewhere: install the same version everywhere",
         ):
-            batch.map_jobs(local, abs, [(-1,), (-2,)], stage="tests")
+            ex.map_jobs(local, abs, [(-1,), (-2,)], stage="tests")
 
 
 def test_closing_stops_a_local_clusters_workers_before_its_scheduler_and_leaves_others_alone():
     """Workers first (a heartbeat that meets a closed scheduler prints a traceback); a client
     of someone else's scheduler only disconnects."""
-    from quadlog.batch import close_executor, executor
+    from quadlog.pipeline.executor import close_executor, executor
 
     with contextlib.closing(executor(workers=1)) as other:
         remote = executor(scheduler=other.scheduler.address)
@@ -430,7 +430,7 @@ def test_batch_names_a_missing_log_or_a_plain_directory_before_any_work(fleet, t
 def test_a_failed_stage_stops_the_chunks_still_running_between_their_jobs(tmp_path):
     """Dask cannot stop a running task: a chunk whose task was cancelled stops itself before
     its next job, so a failure (or Ctrl-C) does not wait for, or write, the rest of it."""
-    from quadlog.batch import JobError, chunk_sizes, executor, map_jobs
+    from quadlog.pipeline.executor import JobError, chunk_sizes, executor, map_jobs
 
     def job(i: int, where: str) -> str | None:
         import pathlib

@@ -289,7 +289,7 @@ def test_a_stage_that_failed_half_way_is_never_skipped_later(mini, tmp_path):
 
 
 def test_the_first_failing_run_stops_the_stage_at_once(tmp_path, monkeypatch):
-    import quadlog.pipeline as pl
+    import quadlog.pipeline.stages.tests as pl
 
     calls = []
     real = pl.fly_and_write

@@ -14,6 +14,7 @@ import numpy as np
 
 from quadlog.sim.scenario import load_scenario
 from quadlog.sim.simulate import SimRun, simulate
+from quadlog.sim.wind_stats import horizontal_relative_error
 
 __all__ = ["MethodResult", "WindEstimateResult", "paper_tests", "wind_estimate_study"]
 
@@ -73,7 +74,7 @@ class WindEstimateResult:
     def to_dict(self) -> dict[str, Any]:
         est = self.estimates
         tru = self.truth
-        err = np.linalg.norm(est[:, :2] - tru[:, :2], axis=1) / np.linalg.norm(tru[:, :2], axis=1)
+        err = horizontal_relative_error(est, tru)
         return {
             "scenario": self.scenario,
             "runs": int(est.shape[0]),

@@ -1,0 +1,255 @@
+"""Fleet science on recorded flights: one row per log (errors as rows), the drift check per
+vehicle, the fleet table (``fleet.parquet``) and the globbing that finds the logs.
+
+:func:`run_batch_identify` maps :func:`identify_one` over the logs with
+:func:`quadlog.pipeline.executor.map_jobs`, one Dask task per log when a client is given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadlog.errors import QuadlogError
+from quadlog.pipeline.executor import BatchError, map_jobs
+
+__all__ = [
+    "drift_check",
+    "find_logs",
+    "identify_one",
+    "read_fleet",
+    "run_batch_identify",
+    "write_fleet",
+]
+
+
+def identify_one(
+    path: str,
+    options: dict[str, Any],
+    mass: float | None,
+    topic_map: str | None = None,
+    replay_gains: str | None = None,
+) -> dict[str, Any]:
+    """One row: D with intervals, wind, fit quality and warnings, or the error of this log.
+
+    With ``replay_gains`` (a bundled vehicle's name, or a gains TOML file) the flight is also
+    replayed through the wind speed observer with the D just identified, and the WSO's mean
+    wind over the last 5 s is added (``wso_wind_*``; None on an axis the flight cannot
+    observe), with ``wso_unsettled_fraction``, the part of a constant wind the observer's
+    start-up transient still hides from that mean, and the replay's warnings. A replay that
+    fails leaves the identification and says why in ``replay_error``.
+    """
+    from quadlog.identify import IdentifyOptions, identify
+    from quadlog.io.ingest import open_log
+    from quadlog.io.profiles import load_map
+
+    row: dict[str, Any] = {"log": path, "vehicle": None, "start_time_ns": None, "error": None}
+    reader: list[str] = []
+    try:
+        tmap = load_map(topic_map) if topic_map is not None else None
+        lg = open_log(path, tmap, mass, cache=False)
+        reader = [str(w) for w in lg.meta.extra.get("reader_warnings") or []]
+        row["vehicle"] = lg.meta.vehicle or Path(path).parent.name
+        row["start_time_ns"] = int(lg.meta.start_time_ns)
+        r = identify([lg], IdentifyOptions(**options))
+        d = r.to_dict()
+        for i in range(3):
+            row[f"d{i + 1}"] = d["d"][i]
+            ci = d["d_ci95"][i]
+            row[f"d{i + 1}_lo"] = None if ci is None else ci[0]
+            row[f"d{i + 1}_hi"] = None if ci is None else ci[1]
+        w = d["wind"]
+        for j, c in enumerate("xyz"):
+            row[f"wind_{c}"] = None if w is None else w[j]
+        row["r2_x"], row["r2_y"] = d["r2"][0], d["r2"][1]
+        row["n_samples"] = d["n_samples"]
+        row["warnings"] = " | ".join(d["warnings"])
+    except Exception as err:
+        row["error"] = _error_text(err)
+        if reader:  # what the reader saw may be why (a truncated file: too few samples)
+            row["warnings"] = " | ".join(reader)
+        return row
+    if replay_gains is not None:
+        row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass))
+    return row
+
+
+def _error_text(err: Exception) -> str:
+    """A row's error: quadlog's own message for bad input, else marked as an internal error
+    (a row, not a crash: the other logs finish)."""
+    if isinstance(err, QuadlogError):
+        return str(err)
+    return f"internal error: {type(err).__name__}: {err}"
+
+
+def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) -> dict[str, Any]:
+    from quadlog.replay import gains_from_spec, replay
+
+    out: dict[str, Any] = {f"wso_wind_{c}": None for c in "xyz"}
+    out["replay_error"] = None
+    out["wso_unsettled_fraction"] = None
+    out["replay_warnings"] = ""
+    if d[0] is None or d[1] is None:
+        out["replay_error"] = "no D identified in x and y: the WSO needs it"
+        return out
+    try:
+        res = replay(
+            lg,
+            [d[0], d[1], d[2] or 0.0],
+            gains_from_spec(gains),
+            mass=mass,
+            estimators=["wso"],
+            methods=[],
+        )
+    except Exception as err:
+        out["replay_error"] = _error_text(err)
+        return out
+    wso = res.summary["estimators"].get("wso")
+    if wso is None:
+        out["replay_error"] = "; ".join(res.summary["warnings"]) or "the WSO could not run"
+        return out
+    for j, c in enumerate("xyz"):
+        out[f"wso_wind_{c}"] = wso["v_w_hat_mean_last5s"][j]
+    out["wso_unsettled_fraction"] = wso.get("unsettled_fraction")
+    out["replay_warnings"] = " | ".join(res.summary["warnings"])
+    return out
+
+
+def find_logs(patterns: Sequence[str], base: Path) -> list[str]:
+    """The logs that ``patterns`` name (files, or glob patterns relative to ``base``), as
+    absolute paths (workers elsewhere read them), each once where patterns overlap. A glob
+    keeps files and rosbag2 bag directories; a pattern that matches no log, a named file that
+    does not exist, or a directory that is not a bag raises :class:`BatchError` naming it."""
+    import glob
+    import os
+
+    from quadlog.io.sources import source_format
+
+    def is_bag(p: str) -> bool:
+        try:
+            return source_format(p) == "rosbag2"
+        except QuadlogError:
+            return False
+
+    out: list[str] = []
+    seen: set[str] = set()
+    for pat in patterns:
+        rel = not Path(pat).is_absolute()
+        if any(ch in pat for ch in "*?["):
+            full = f"{glob.escape(str(base))}/{pat}" if rel else pat
+            hits = [h for h in sorted(glob.glob(full)) if Path(h).is_file() or is_bag(h)]
+            if not hits:
+                raise BatchError(pat, "the pattern matches no log file")
+        else:
+            full = str(base / pat) if rel else pat
+            if Path(full).is_dir() and not is_bag(full):
+                raise BatchError(pat, "is a directory, not a rosbag2 bag")
+            if not Path(full).exists():
+                raise BatchError(pat, "no such file")
+            hits = [full]
+        for h in map(os.path.normpath, map(os.path.abspath, hits)):
+            if h not in seen:
+                seen.add(h)
+                out.append(h)
+    return out
+
+
+def run_batch_identify(
+    paths: Sequence[str],
+    options: dict[str, Any] | None = None,
+    mass: float | None = None,
+    client: Any = None,
+    *,
+    topic_map: str | None = None,
+    replay_gains: str | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Rows in the order of ``paths``; on Dask when a client is given, one task per log (a log
+    that takes down every worker that reads it becomes a row with that error)."""
+    opts = dict(options or {})
+    jobs = [(p, opts, mass, topic_map, replay_gains) for p in paths]
+    return map_jobs(
+        client,
+        identify_one,
+        jobs,
+        progress or (lambda _s, _i, _n: None),
+        "logs",
+        per_task=1,  # one task per log: a log that takes its worker down costs only its row
+        lost=_lost_row,
+    )
+
+
+def _lost_row(job: tuple[Any, ...]) -> dict[str, Any]:
+    return {
+        "log": job[0],
+        "vehicle": None,
+        "start_time_ns": None,
+        "error": "every worker that read this log died (4 in a row): it needs more memory "
+        "than a worker has, or it crashes the reader",
+    }
+
+
+def drift_check(rows: Sequence[dict[str, Any]], z: float = 3.0) -> list[dict[str, Any]]:
+    """Per vehicle, in time order: a flight whose d1 or d2 leaves the interval of the vehicle's
+    pooled estimate from the earlier flights by more than ``z`` combined standard errors."""
+    out = []
+    ok = [r for r in rows if r.get("error") is None and r.get("d1") is not None]
+    for veh in sorted({str(r["vehicle"]) for r in ok}):
+        flights = sorted(
+            (r for r in ok if str(r["vehicle"]) == veh),
+            key=lambda r: (r["start_time_ns"] or 0, r["log"]),
+        )
+        for k in range(1, len(flights)):
+            cur = flights[k]
+            prev = flights[:k]
+            flags = []
+            for name in ("d1", "d2"):
+                sd = [(p[f"{name}_hi"] - p[f"{name}_lo"]) / 3.92 for p in prev]
+                w = np.array([1 / max(s, 1e-9) ** 2 for s in sd])
+                pooled = float(np.sum(w * np.array([p[name] for p in prev])) / w.sum())
+                se_pool = float(1 / np.sqrt(w.sum()))
+                se_cur = (cur[f"{name}_hi"] - cur[f"{name}_lo"]) / 3.92
+                score = (cur[name] - pooled) / float(np.hypot(se_pool, se_cur))
+                if abs(score) > z:
+                    flags.append(
+                        f"{name} {cur[name]:.3f} vs {pooled:.3f} before (z = {score:+.1f})"
+                    )
+            out.append(
+                {
+                    "vehicle": veh,
+                    "log": cur["log"],
+                    "drift": bool(flags),
+                    "detail": "; ".join(flags),
+                }
+            )
+    return out
+
+
+def write_fleet(rows: Sequence[dict[str, Any]], path: Path) -> None:
+    """``fleet.parquet``: one row per log (errors included), written atomically."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from quadlog.io.atomic import atomic_output
+
+    cols = sorted({k for r in rows for k in r}, key=lambda k: (k != "log", k))
+    table = pa.table({c: [r.get(c) for r in rows] for c in cols})
+    with atomic_output(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def read_fleet(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of a ``fleet.parquet`` (from :func:`write_fleet`); a file that is not one
+    raises :class:`quadlog.io.errors.LogReadError` naming it."""
+    import pyarrow.parquet as pq
+
+    from quadlog.io.errors import LogReadError
+
+    try:
+        rows: list[dict[str, Any]] = pq.read_table(str(path)).to_pylist()
+    except (OSError, ValueError) as err:
+        raise LogReadError(str(path), f"not a fleet table: {err}") from None
+    return rows

@@ -1,0 +1,10 @@
+"""Report sections built from results given as plain data (rows, dicts, SVG text): each is a
+``{"heading", "table", "notes", "svg", "caption"}`` dict for
+:func:`quadlog.report.html.build_report_from_rows`'s ``extra_sections``. Nothing here reads a
+pipeline's files or computes its science: the caller passes the results in."""
+
+from quadlog.report.sections.fleet import fleet_section
+from quadlog.report.sections.identified import identified_d_section
+from quadlog.report.sections.wind import wind_band_section
+
+__all__ = ["fleet_section", "identified_d_section", "wind_band_section"]
