@@ -95,9 +95,14 @@ def test_failing_input_names_the_stage_and_keeps_finished_outputs(tmp_path):
         )
     )
     out = tmp_path / "study"
+    # the identification alone first: a stage that finished before
+    good = tmp_path / "good.toml"
+    good.write_text(MINI.split("[[tests]]")[0])
+    assert run_pipeline(good, out)["ran"] == ["identify", "outputs"]
     with pytest.raises(PipelineError, match=r"stage tests: tests\[0\]: .*unknown scenario"):
         run_pipeline(p, out)
     assert (out / "tables" / "identify.json").is_file()  # the finished stage's output stays
+    assert not (out / "logs").exists()  # the scenarios are checked before any stage runs
     res = CliRunner().invoke(app, ["run", str(p), "-o", str(out)])
     assert res.exit_code == 2 and "stage tests" in res.stderr
 
@@ -261,7 +266,8 @@ def test_bad_logs_table_stops_the_run_before_any_stage(tmp_path):
 def test_stale_identification_is_not_reported_once_removed(mini, tmp_path):
     out = tmp_path / "study"
     run_pipeline(mini, out)
-    mini.write_text(mini.read_text().replace("[[identify]]", "[[unused]]"))
+    text = mini.read_text()  # the [[identify]] table removed
+    mini.write_text(text[: text.index("[[identify]]")] + text[text.index("[[tests]]") :])
     s = run_pipeline(mini, out)
     assert s["identified_d"] == {}
     assert "Drag identified from the excitation flights" not in (out / "report.html").read_text()
@@ -277,30 +283,39 @@ def test_wind_stage_with_one_run_and_with_none(tmp_path):
         run_pipeline(p, tmp_path / "none")
 
 
-def test_a_stage_that_failed_half_way_is_never_skipped_later(mini, tmp_path):
+def _failing_run(monkeypatch, method, calls=None):
+    """Runs of ``method`` fail as a run does (its error returned); every job is counted in
+    ``calls``. Method ids are checked before any stage, so a bad run is made here."""
+    import quadlog.pipeline.stages.tests as pl
+
+    real = pl.fly_and_write
+
+    def counted(*job):
+        if calls is not None:
+            calls.append(job)
+        return f"{method}: injected failure" if job[1] == method else real(*job)
+
+    monkeypatch.setattr(pl, "fly_and_write", counted)
+
+
+def test_a_stage_that_failed_half_way_is_never_skipped_later(mini, tmp_path, monkeypatch):
     out = tmp_path / "study"
     good = mini.read_text()
     run_pipeline(mini, out)
-    mini.write_text(MINI.format(methods='["drag_utilization", "nosuch"]'))
-    with pytest.raises(PipelineError, match="stage tests: test3 nosuch seed 0"):
-        run_pipeline(mini, out)
+    mini.write_text(MINI.format(methods='["drag_utilization", "du_do"]'))
+    with monkeypatch.context() as m:
+        _failing_run(m, "du_do")
+        with pytest.raises(PipelineError, match="stage tests: test3 du_do seed 0"):
+            run_pipeline(mini, out)
     mini.write_text(good)  # back to the configuration that had finished before
     assert "tests" in run_pipeline(mini, out)["ran"]
 
 
 def test_the_first_failing_run_stops_the_stage_at_once(tmp_path, monkeypatch):
-    import quadlog.pipeline.stages.tests as pl
-
     calls = []
-    real = pl.fly_and_write
-
-    def counted(*job):
-        calls.append(job)
-        return real(*job)
-
-    monkeypatch.setattr(pl, "fly_and_write", counted)
+    _failing_run(monkeypatch, "du_do", calls)
     p = tmp_path / "p.toml"
-    p.write_text('[[tests]]\nscenario = "test3"\nmethods = ["nosuch", "wso"]\nseeds = [0, 1, 2]\n')
-    with pytest.raises(PipelineError, match="stage tests: test3 nosuch seed 0"):
+    p.write_text('[[tests]]\nscenario = "test3"\nmethods = ["du_do", "wso"]\nseeds = [0, 1, 2]\n')
+    with pytest.raises(PipelineError, match="stage tests: test3 du_do seed 0"):
         run_pipeline(p, tmp_path / "out")
     assert len(calls) == 1  # the five runs after the failing one were not flown

@@ -195,7 +195,7 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     pats = cfg.get("paths")
     if isinstance(pats, str):
         pats = [pats]
-    if not pats or not all(isinstance(p, str) for p in pats):
+    if not pats or not isinstance(pats, list) or not all(isinstance(p, str) for p in pats):
         raise PipelineError("logs", "[logs] paths", "give a list of files or glob patterns")
     try:
         files = find_logs(pats, base)

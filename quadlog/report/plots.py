@@ -1,18 +1,38 @@
-"""Figures (matplotlib, Agg-safe). Results objects delegate their ``.plot()`` here."""
+"""Figures (matplotlib, Agg-safe). Results objects delegate their ``.plot()`` here.
+
+A result is taken by what it holds (:class:`ReplayLike`), so this module imports nothing from
+the packages whose results it draws: ``ReplayResult.plot()`` imports it lazily, and the
+arrow points one way.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
+    import numpy as np
     from matplotlib.figure import Figure
+    from numpy.typing import NDArray
 
-    from quadlog.replay.run import ReplayResult
-
-__all__ = ["plot_replay"]
+__all__ = ["ReplayLike", "plot_replay"]
 
 
-def plot_replay(result: ReplayResult) -> Figure:
+class ReplayLike(Protocol):
+    """What :func:`plot_replay` reads of a replay's result
+    (:class:`quadlog.replay.ReplayResult`): the time, the per-step columns, the summary."""
+
+    @property
+    def t(self) -> NDArray[np.float64]: ...
+
+    @property
+    def columns(self) -> Mapping[str, NDArray[np.float64]]: ...
+
+    @property
+    def summary(self) -> Mapping[str, Any]: ...
+
+
+def plot_replay(result: ReplayLike) -> Figure:
     """Estimates over time: WSO wind (with the autopilot's when logged, unobservable axes
     left out), adaptive ``d_hat``, and the DO disturbances. One panel per estimator."""
     from matplotlib.figure import Figure
