@@ -179,3 +179,17 @@ def test_public_api(name):
 
     assert getattr(quadlog, name) is not None
     assert name in dir(quadlog)
+
+
+def test_report_and_replay_do_not_import_each_other_at_module_level():
+    for mod, path in MODULES.items():
+        for name, top, line in _imports(path):
+            target = _existing(name) or ""
+            if _area(mod) == "report":
+                assert _area(target) != "replay", f"{path}:{line} imports {target}"
+            if _area(mod) == "replay" and top:
+                assert _area(target) != "report", f"{path}:{line} imports {target}"
+
+
+def test_the_wind_stage_numbers_are_pure():
+    assert _imports(ROOT / "sim" / "wind_stats.py") == []
