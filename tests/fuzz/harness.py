@@ -31,7 +31,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -229,7 +229,8 @@ def _parquet_semantic(b: bytes, rng: np.random.Generator) -> tuple[str, bytes]:
     return k, buf.getvalue()
 
 
-CONFIGS: dict[str, list[str]] = {
+_HOVER = '[trajectory]\nkind = "hover"\nposition = [0.0, 0.0, -1.0]\n'
+CONFIGS: dict[str, list[str | bytes]] = {
     "map": [
         "[topics]\npose = 3\n",
         '[topics]\npose = "/quadlog/pose"\nimu = "/quadlog/pose"\n',
@@ -238,7 +239,7 @@ CONFIGS: dict[str, list[str]] = {
         '[topics]\npose = "/quadlog/pose"\n[align]\nsedes = 1\n',
         '[topics]\npose = "/quadlog/pose"\n[vehicle]\nmass = "heavy"\n',
         "[topics\n",
-        "\xff\xfe[topics]\n",
+        b"\xff\xfe[topics]\n",  # not UTF-8
     ],
     "drag": [
         "d = [1e300, 0.3, 0.0]\n",
@@ -255,11 +256,11 @@ CONFIGS: dict[str, list[str]] = {
         "[gainz]\n",
     ],
     "scenario": [
-        'vehicle = "5inch"\nruns = 10000000\n[trajectory]\nkind = "hover"\nposition = [0.0, 0.0, -1.0]\n',
-        'vehicle = "5inch"\nduration = 1e9\n[trajectory]\nkind = "hover"\nposition = [0.0, 0.0, -1.0]\n',
-        'vehicle = "5inch"\nduration = 2.0\n[rates]\nphysics = 1e12\n[trajectory]\nkind = "hover"\nposition = [0.0, 0.0, -1.0]\n',
-        'id = "../../ESCAPED"\nvehicle = "5inch"\nduration = 2.0\n[trajectory]\nkind = "hover"\nposition = [0.0, 0.0, -1.0]\n',
-        'title = "[/b]"\nvehicle = "5inch"\nduration = 2.0\n[trajectory]\nkind = "hover"\nposition = [0.0, 0.0, -1.0]\n',
+        'vehicle = "5inch"\nruns = 10000000\n' + _HOVER,
+        'vehicle = "5inch"\nduration = 1e9\n' + _HOVER,
+        'vehicle = "5inch"\nduration = 2.0\n[rates]\nphysics = 1e12\n' + _HOVER,
+        'id = "../../ESCAPED"\nvehicle = "5inch"\nduration = 2.0\n' + _HOVER,
+        'title = "[/b]"\nvehicle = "5inch"\nduration = 2.0\n' + _HOVER,
         'vehicle = "nosuch"\n',
         "vehicle = 5\n",
     ],
@@ -313,11 +314,7 @@ def generate(n: int, seed: int, tmp: Path, with_shared: bool = True) -> list[Cas
             fixed.append(Case(f"special-{special}-{cmd}", cmd, args, {}, special, js))
     for kind, texts in CONFIGS.items():
         for j, text in enumerate(texts):
-            files = {
-                f"c.toml": text.encode("utf-8", "surrogateescape")
-                if isinstance(text, str)
-                else text
-            }
+            files = {"c.toml": text.encode() if isinstance(text, str) else text}
             if kind == "map":
                 files["log.mcap"] = hover
                 args = ["identify", "{in}/log.mcap", "--map", "{in}/c.toml", "--json"]
