@@ -9,10 +9,10 @@ import pytest
 
 from quadlog.conventions import G
 from quadlog.core.rotations import quat_to_rot
-from quadlog.io import write_bag, write_mcap
+from quadlog.io import scan_raw, write_bag, write_mcap
 from quadlog.io.errors import LogReadError
 from quadlog.io.ingest import open_log
-from quadlog.io.profiles import load_map
+from quadlog.io.profiles import detect_profile, load_map
 from quadlog.sim import load_scenario, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,7 +36,11 @@ def test_ros_round_trip_gives_the_ned_log(simlog, tmp_path, writer):
     suffix = ".mcap" if writer is write_mcap else ".bag"
     path = tmp_path / f"f{suffix}"
     writer(simlog, path)
-    lg = open_log(path, cache=False)
+    # the exact restore (what open_log gives) and reading the topics through the profile and
+    # the aligner give the same flight where they overlap
+    exact = open_log(path, cache=False)
+    assert exact.meta.to_dict() == simlog.meta.to_dict()
+    lg = open_log(path, detect_profile(scan_raw(path)), cache=False)
     assert lg.meta.extra["profile"] == "quadlog-sim"
     assert len(lg) == len(simlog)
     np.testing.assert_allclose(lg.t, simlog.t, atol=1e-9)
@@ -52,8 +56,9 @@ def test_ros_round_trip_gives_the_ned_log(simlog, tmp_path, writer):
 def test_reopen_comes_from_the_cache(simlog, tmp_path):
     path = tmp_path / "f.mcap"
     write_mcap(simlog, path)
-    a = open_log(path)
-    b = open_log(path)
+    tmap = detect_profile(scan_raw(path))  # through the profile: an exact restore is not cached
+    a = open_log(path, tmap)
+    b = open_log(path, tmap)
     assert b.meta.extra.get("cache") == "hit"
     for c in a.columns:
         np.testing.assert_array_equal(a[c], b[c])
