@@ -20,11 +20,12 @@ import pytest
 from typer.testing import CliRunner
 
 from quadlog.cli import app
-from quadlog.io import read_log, write_log
+from quadlog.io import read_log, scan_raw, write_log
 from quadlog.io.atomic import atomic_output, clean_stale_temporaries
 from quadlog.io.cache import cache_key, fingerprint, load_cached, store_cached
 from quadlog.io.errors import LogReadError
 from quadlog.io.ingest import open_log
+from quadlog.io.profiles import detect_profile
 from quadlog.sim import load_scenario, simulate
 
 runner = CliRunner()
@@ -286,10 +287,12 @@ def test_forged_cache_entries_are_not_served(tmp_path, monkeypatch):
     cache = tmp_path / "cache"
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(cache))
     p, _ = _hover_bag(tmp_path)
-    first = open_log(p)
+    # read through its profile and the aligner (quadlog's own exact restore is never cached)
+    tmap = detect_profile(scan_raw(p))
+    first = open_log(p, tmap)
     entries = list(cache.glob("*.arrow"))
     assert len(entries) == 1 and (cache / (entries[0].name + ".xxh3")).is_file()
-    again = open_log(p)
+    again = open_log(p, tmap)
     assert again.meta.extra.get("cache") == "hit" and np.array_equal(again["acc_x"], first["acc_x"])
     for forge in ("x3", "nan"):
         table = pa.ipc.open_file(pa.memory_map(str(entries[0]))).read_all()
@@ -301,7 +304,7 @@ def test_forged_cache_entries_are_not_served(tmp_path, monkeypatch):
         forged = pa.Table.from_pydict(cols).replace_schema_metadata(table.schema.metadata)
         with pa.OSFile(str(entries[0]), "wb") as sink, pa.ipc.new_file(sink, forged.schema) as w:
             w.write_table(forged)
-        back = open_log(p)
+        back = open_log(p, tmap)
         assert back.meta.extra.get("cache") != "hit"
         assert np.array_equal(back["acc_x"], first["acc_x"])
 
