@@ -115,6 +115,9 @@ def executor(
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
+            # no dashboard, and the scheduler's HTTP routes on a free port: two runs at once
+            # (or a cluster already on 8787) do not warn that port 8787 is taken
+            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
             # the workers' own warnings (a task cancelled on Ctrl-C, memory use) are Dask's
             # internals: quadlog reports what they mean (a row's error, a stage that failed)
             silence_logs=logging.ERROR,
