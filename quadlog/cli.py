@@ -511,6 +511,7 @@ def replay(
         from quadlog.io.profiles import load_map
         from quadlog.replay import gains_from_file, gains_from_vehicle
         from quadlog.replay import replay as run_replay
+        from quadlog.replay.results import AdaptiveEstimate, WindEstimate
 
         if output is not None:
             check_output_path(output, [log, *_existing(drag, gains, topic_map)])
@@ -557,26 +558,28 @@ def replay(
             estimators=[e for e in estimators.split(",") if e],
             methods=[m for m in methods.split(",") if m],
         )
-        out = res.to_dict()
+        summ = res.summary
+        if note:
+            summ.warnings.append(note)
+        closed = None
         if closed_loop:
             from quadlog.replay import what_if
 
-            wso = out["estimators"].get("wso")
-            if wso is None:
+            if summ.wso is None:
                 raise InvalidValueError(
                     "--closed-loop", "needs the WSO's wind estimate: include wso in --estimators"
                 )
-            vehicle = g.vehicle or "5inch"
-            out["closed_loop"] = what_if(
+            closed = what_if(
                 flight,
                 dd,
-                vehicle,
+                g.vehicle or "5inch",
                 mass=mass,
-                wind=wso["v_w_hat_mean_last5s"],
+                wind=summ.wso.v_w_hat_mean_last5s,
                 methods=[m for m in methods.split(",") if m],
             )
-        if note:
-            out["warnings"].append(note)
+        out = res.to_dict()
+        if closed is not None:
+            out["closed_loop"] = closed
         if output is not None:
             write_log(res.to_flightlog(flight), output)
             out["output"] = str(output)
@@ -584,39 +587,38 @@ def replay(
             _emit_json(out)
             return
         t = Table("estimator", "result", title=f"replay of {log}")
-        for name_, e in out["estimators"].items():
-            if name_ == "wso":
+        for name_, e in summ.estimators.items():
+            if isinstance(e, WindEstimate):
                 w = ", ".join(
-                    "unobservable" if x is None else f"{x:.2f}" for x in e["v_w_hat_mean_last5s"]
+                    "unobservable" if x is None else f"{x:.2f}" for x in e.v_w_hat_mean_last5s
                 )
                 t.add_row("wso", f"wind (NED, last 5 s) [{w}] m/s")
-                if "autopilot_wind" in e:
-                    a = e["autopilot_wind"]
+                if e.autopilot_wind is not None:
+                    a = e.autopilot_wind
                     t.add_row(
                         "",
                         "autopilot wind ["
-                        + ", ".join(f"{x:.2f}" for x in a["autopilot_mean"])
+                        + ", ".join(f"{x:.2f}" for x in a.autopilot_mean)
                         + "], difference ["
-                        + ", ".join(f"{x:+.2f}" for x in a["mean_difference"])
+                        + ", ".join(f"{x:+.2f}" for x in a.mean_difference)
                         + "]",
                     )
-                gc = e["gain_condition"]
+                gc = e.gain_condition
                 t.add_row(
                     "",
-                    "Theorem 1 gain condition: "
-                    + ("holds" if gc["holds"] else gc.get("reason", "fails")),
+                    "Theorem 1 gain condition: " + ("holds" if gc.holds else gc.reason or "fails"),
                 )
-            elif name_ == "adaptive":
+            elif isinstance(e, AdaptiveEstimate):
                 t.add_row(
                     "adaptive",
-                    "d_hat final [" + ", ".join(f"{x:.3f}" for x in e["d_hat_final"]) + "] 1/s",
+                    "d_hat final [" + ", ".join(f"{x:.3f}" for x in e.d_hat_final) + "] 1/s",
                 )
             else:
                 t.add_row(
                     name_,
                     "disturbance (last 5 s) ["
-                    + ", ".join(f"{x:.2f}" for x in e["disturbance_mean_last5s"])
-                    + f"] {e['unit']}",
+                    + ", ".join(f"{x:.2f}" for x in e.disturbance_mean_last5s)
+                    + f"] {e.unit}",
                 )
         err_console.print(t)
         if "closed_loop" in out:
@@ -626,7 +628,7 @@ def replay(
             err_console.print(ct)
             for a_ in out["closed_loop"]["assumptions"]:
                 err_console.print(f"assumption: {a_}", soft_wrap=True)
-        for w_ in out["warnings"]:
+        for w_ in summ.warnings:
             _warn(str(w_))
         if output is not None:
             err_console.print(f"written: {output}")

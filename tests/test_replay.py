@@ -176,7 +176,7 @@ def test_wso_start_up_transient_is_quantified_and_warned_about():
     sc = load_scenario("excitation-wind")
     g = gains_from_vehicle("5inch")
     short = simulate(sc, "drag_utilization", seed=0, duration=30.0).log
-    w = replay(short, [0.28, 0.26, 0.0], g, estimators=["wso"], methods=[]).summary
+    w = replay(short, [0.28, 0.26, 0.0], g, estimators=["wso"], methods=[]).to_dict()
     wso = w["estimators"]["wso"]
     taus = wso["time_constant_s"]
     assert taus[:2] == pytest.approx([1 / (0.4 * 0.28), 1 / (0.4 * 0.26)])
@@ -188,9 +188,33 @@ def test_wso_start_up_transient_is_quantified_and_warned_about():
     assert any(x.startswith("WSO not settled") and "7 %" in x for x in w["warnings"])
     assert wso["convergence_time_s"][:2] == [None, None]  # 7 % off: not converged, no time
     long = simulate(sc, "drag_utilization", seed=0, duration=90.0).log
-    w = replay(long, [0.28, 0.26, 0.0], g, estimators=["wso"], methods=[]).summary
-    assert not any("not settled" in x for x in w["warnings"])
+    summ = replay(long, [0.28, 0.26, 0.0], g, estimators=["wso"], methods=[]).summary
+    assert not any("not settled" in x for x in summ.warnings)
+    w = summ.to_dict()
     est = w["estimators"]["wso"]["v_w_hat_mean_last5s"]
     np.testing.assert_allclose(est[:2], sc.wind_base[:2], atol=0.01)
     conv = w["estimators"]["wso"]["convergence_time_s"]
     assert all(20 < c < 60 for c in conv[:2])  # 5 % of the final value: about 3 tau = 27-29 s
+
+
+def test_typed_summary_and_its_json_say_the_same():
+    """The summary is read by attribute; its to_dict() is the --json contract."""
+    import json
+
+    from quadlog.replay.results import AdaptiveEstimate, DisturbanceEstimate, WindEstimate
+
+    sc = load_scenario("excitation-wind")
+    lg = simulate(sc, "wso", seed=0, duration=8.0).log
+    res = replay(lg, [0.28, 0.26, 0.0], gains_from_vehicle("5inch"))
+    summ = res.summary
+    d = json.loads(json.dumps(res.to_dict()))
+    assert isinstance(summ.estimators["wso"], WindEstimate) and summ.wso is not None
+    assert isinstance(summ.estimators["adaptive"], AdaptiveEstimate)
+    assert isinstance(summ.estimators["do"], DisturbanceEstimate)
+    assert d["estimators"]["wso"]["v_w_hat_mean_last5s"] == summ.wso.v_w_hat_mean_last5s
+    assert d["estimators"]["adaptive"]["d_hat_final"] == summ.estimators["adaptive"].d_hat_final
+    gc = d["estimators"]["wso"]["gain_condition"]
+    # d3 = 0: Theorem 1 cannot hold, and the JSON says why, with the axes that have drag
+    assert gc["holds"] is False and "d_i = 0" in gc["reason"] and "on_axes_with_drag" in gc
+    assert "required_min_L" not in gc and "autopilot_wind" not in d["estimators"]["wso"]
+    assert set(d["methods"]) == set(summ.methods) and d["n_samples"] == len(lg)

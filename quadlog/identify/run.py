@@ -62,9 +62,15 @@ class IdentifyResult:
     def d(self) -> list[float | None]:
         return [self.fit.value(f"d{i}") if f"d{i}" in self.fit.names else None for i in (1, 2, 3)]
 
+    @property
+    def d_ci95(self) -> list[list[float] | None]:
+        """The 95 % interval of each of d1, d2, d3 (1/s); None where not identified."""
+        f = self.fit
+        return [list(f.ci95(f"d{i}")) if f"d{i}" in f.names else None for i in (1, 2, 3)]
+
     def to_dict(self) -> dict[str, Any]:
         f = self.fit
-        d_ci = [list(f.ci95(f"d{i}")) if f"d{i}" in f.names else None for i in (1, 2, 3)]
+        d_ci = self.d_ci95
         nk = len(f.log_names)
         bias = None
         if f.bias:

@@ -107,14 +107,14 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
     except Exception as err:
         out["replay_error"] = _error_text(err)
         return out
-    wso = res.summary["estimators"].get("wso")
+    wso = res.summary.wso
     if wso is None:
-        out["replay_error"] = "; ".join(res.summary["warnings"]) or "the WSO could not run"
+        out["replay_error"] = "; ".join(res.summary.warnings) or "the WSO could not run"
         return out
     for j, c in enumerate("xyz"):
-        out[f"wso_wind_{c}"] = wso["v_w_hat_mean_last5s"][j]
-    out["wso_unsettled_fraction"] = wso.get("unsettled_fraction")
-    out["replay_warnings"] = " | ".join(res.summary["warnings"])
+        out[f"wso_wind_{c}"] = wso.v_w_hat_mean_last5s[j]
+    out["wso_unsettled_fraction"] = wso.unsettled_fraction
+    out["replay_warnings"] = " | ".join(res.summary.warnings)
     return out
 
 

@@ -28,6 +28,18 @@ from quadlog.core.laws import METHODS, law_params, method_id, run_law_into
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
+from quadlog.replay.results import (
+    AdaptiveEstimate,
+    AutopilotWind,
+    DisturbanceEstimate,
+    Estimate,
+    GainCondition,
+    MethodForce,
+    Observability,
+    ReplayGainsInfo,
+    ReplaySummary,
+    WindEstimate,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -120,14 +132,14 @@ def _convergence_time(
 
 @dataclasses.dataclass
 class ReplayResult:
-    """Per-step outputs (``columns``) and the summary (``summary``) of a replay."""
+    """Per-step outputs (``columns``) and the typed summary (``summary``) of a replay."""
 
     t: NDArray[np.float64]
     columns: dict[str, NDArray[np.float64]]
-    summary: dict[str, Any]
+    summary: ReplaySummary
 
     def to_dict(self) -> dict[str, Any]:
-        return self.summary
+        return self.summary.to_dict()
 
     def to_frame(self) -> pd.DataFrame:
         import pandas as pd
@@ -142,7 +154,7 @@ class ReplayResult:
 
     def to_flightlog(self, log: FlightLog) -> FlightLog:
         cols = {**log.to_dict(), **self.columns}
-        meta = dataclasses.replace(log.meta, extra={**log.meta.extra, "replay": self.summary})
+        meta = dataclasses.replace(log.meta, extra={**log.meta.extra, "replay": self.to_dict()})
         return FlightLog(cols, meta, source=log.source)
 
 
@@ -212,7 +224,8 @@ def replay(
         for j, c in enumerate("xyz"):
             cols[f"f_applied_{c}"] = f_log[:, j]
     f_buf, e_buf, x_buf = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
-    summ: dict[str, Any] = {"estimators": {}, "methods": {}}
+    estimates: dict[str, Estimate] = {}
+    forces: dict[str, MethodForce] = {}
     x0 = np.zeros(3)
     for name in sorted(set(estimators) | set(methods), key=METHODS.index):
         mid = method_id(name)
@@ -229,30 +242,28 @@ def replay(
         if name in methods:
             for j, c in enumerate("xyz"):
                 cols[f"f_des_{name}_{c}"] = f_buf[:, j].copy()
-            summ["methods"][name] = {
-                "mean_force_difference_N": None
-                if f_per_m is None
-                else float(np.mean(np.linalg.norm(f_buf - f_log, axis=1)))
-            }
+            forces[name] = MethodForce(
+                None if f_per_m is None else float(np.mean(np.linalg.norm(f_buf - f_log, axis=1)))
+            )
         if name not in estimators:
             continue
         est = e_buf.copy()
-        entry: dict[str, Any] = {}
         last = t >= t[-1] - 5.0
         if name == "adaptive":
             for j in range(3):
                 cols[f"d_hat_{j + 1}"] = est[:, j]
-            entry["d_hat_final"] = est[-1].tolist()
-            entry["convergence_time_s"] = [
-                _convergence_time(t, est[:, j], tol_abs=0.01) for j in range(3)
-            ]
+            estimates[name] = AdaptiveEstimate(
+                est[-1].tolist(), [_convergence_time(t, est[:, j], tol_abs=0.01) for j in range(3)]
+            )
         elif name in ("do", "du_do"):
             unit = "N" if mass is not None else "N per kg"
             for j, c in enumerate("xyz"):
                 cols[f"dist_hat_{name}_{c}"] = est[:, j]
-            entry["disturbance_mean_last5s"] = est[last].mean(axis=0).tolist()
-            entry["unit"] = unit
-            entry["convergence_time_s"] = [_convergence_time(t, est[:, j]) for j in range(3)]
+            estimates[name] = DisturbanceEstimate(
+                est[last].mean(axis=0).tolist(),
+                unit,
+                [_convergence_time(t, est[:, j]) for j in range(3)],
+            )
         else:  # wso
             fw2 = np.einsum("nij,j,nkj,nk->ni", r, dd, r, est) * m_eff
             for j, c in enumerate("xyz"):
@@ -260,29 +271,21 @@ def replay(
                 cols[f"f_w2_hat_{c}"] = fw2[:, j]
             mean = est[last].mean(axis=0)
             obs = _observability(dd, r)
-            entry["v_w_hat_mean_last5s"] = [
-                float(mean[j]) if obs["world"][j] else None for j in range(3)
-            ]
-            entry["v_w_hat_mean_last5s_raw"] = mean.tolist()
-            entry["observable"] = obs
-            entry["convergence_time_s"] = [
-                _convergence_time(t, est[:, j]) if obs["world"][j] else None for j in range(3)
-            ]
-            entry["gain_condition"] = _gain_condition(gains.l_wso, dd)
+            conv = [_convergence_time(t, est[:, j]) if obs.world[j] else None for j in range(3)]
             taus = _time_constants(gains.l_wso, dd)
-            entry["time_constant_s"] = taus
+            frac: float | None = None
+            autopilot = None
             # the estimate starts at zero: the start-up error decays as exp(-t / tau), so the
             # last-5 s mean still misses this fraction of a constant wind
             slow = max((x for x in taus[:2] if x is not None), default=None)
-            if slow is not None and any(obs["world"][:2]):
+            if slow is not None and any(obs.world[:2]):
                 into = float(t[last][0] - t[0])
                 frac = math.exp(-into / slow)
-                entry["unsettled_fraction"] = frac
                 # a settling time measured against a mean that is itself further off than the
                 # settling band would be a number without meaning
                 no_times = frac > CONVERGENCE_TOL
                 if no_times:
-                    entry["convergence_time_s"] = [None, None, entry["convergence_time_s"][2]]
+                    conv = [None, None, conv[2]]
                 if frac > UNSETTLED_WARN:
                     warnings.append(
                         f"WSO not settled: its slowest time constant is {slow:.1f} s "
@@ -293,34 +296,43 @@ def replay(
                         + ("; no horizontal convergence time is given" if no_times else "")
                     )
             if "px4_wind_x" in log and "px4_wind_y" in log:
-                entry["autopilot_wind"] = _compare_autopilot(t, est, log, obs)
+                autopilot = _compare_autopilot(t, est, log, obs)
                 cols["px4_wind_x"] = log["px4_wind_x"]
                 cols["px4_wind_y"] = log["px4_wind_y"]
-        summ["estimators"][name] = entry
-    summ.update(
-        {
-            "n_samples": n,
-            "duration_s": log.duration,
-            "d": dd.tolist(),
-            "mass": mass,
-            "gains": {
-                "kp": gains.kp.tolist(),
-                "kd": gains.kd.tolist(),
-                "gamma": gains.gamma.tolist(),
-                "l_do": gains.l_do.tolist(),
-                "l_wso": gains.l_wso.tolist(),
-                "source": gains.source,
-            },
-            "thrust": thrust_note,
-            "setpoints": has_sp,
-            "warnings": warnings,
-            "integration": "forward Euler at the log's sample times (as onboard)",
-        }
+            estimates[name] = WindEstimate(
+                v_w_hat_mean_last5s=[float(mean[j]) if obs.world[j] else None for j in range(3)],
+                v_w_hat_mean_last5s_raw=mean.tolist(),
+                observable=obs,
+                convergence_time_s=conv,
+                gain_condition=_gain_condition(gains.l_wso, dd),
+                time_constant_s=taus,
+                unsettled_fraction=frac,
+                autopilot_wind=autopilot,
+            )
+    summ = ReplaySummary(
+        estimators=estimates,
+        methods=forces,
+        n_samples=n,
+        duration_s=log.duration,
+        d=dd.tolist(),
+        mass=mass,
+        gains=ReplayGainsInfo(
+            gains.kp.tolist(),
+            gains.kd.tolist(),
+            gains.gamma.tolist(),
+            gains.l_do.tolist(),
+            gains.l_wso.tolist(),
+            gains.source,
+        ),
+        thrust=thrust_note,
+        setpoints=has_sp,
+        warnings=warnings,
+        integration="forward Euler at the log's sample times (as onboard)",
     )
     return ReplayResult(t, cols, summ)
 
 
-def _observability(d: NDArray[np.float64], r: NDArray[np.float64]) -> dict[str, Any]:
+def _observability(d: NDArray[np.float64], r: NDArray[np.float64]) -> Observability:
     """Body axes with ``d_i`` near 0 carry no wind information; in the world frame a direction
     is observable when the information matrix ``sum R D^2 R^T`` is not degenerate along it."""
     dmax = float(np.max(d)) if np.max(d) > 0 else 1.0
@@ -338,10 +350,10 @@ def _observability(d: NDArray[np.float64], r: NDArray[np.float64]) -> dict[str, 
         for j in range(3)
         if not world[j]
     ]
-    return {"body": body, "world": world, "notes": notes}
+    return Observability(body, world, notes)
 
 
-def _gain_condition(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> dict[str, Any]:
+def _gain_condition(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> GainCondition:
     """Theorem 1: ``min(L) > (max(D)/min(D))^2 / 4``; impossible when some ``d_i = 0``."""
     lmin = float(np.min(l_wso))
     if float(np.min(d)) <= 0:
@@ -354,15 +366,15 @@ def _gain_condition(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> dict[
                 "required_min_L": need,
                 "holds": lmin > need,
             }
-        return {
-            "holds": False,
-            "reason": "some d_i = 0: (max D / min D)^2 / 4 is infinite, the "
+        return GainCondition(
+            holds=False,
+            min_L=lmin,
+            reason="some d_i = 0: (max D / min D)^2 / 4 is infinite, the "
             "theorem's condition cannot hold",
-            "on_axes_with_drag": sub,
-            "min_L": lmin,
-        }
+            on_axes_with_drag=sub,
+        )
     need = float((d.max() / d.min()) ** 2 / 4)
-    return {"holds": lmin > need, "required_min_L": need, "min_L": lmin}
+    return GainCondition(holds=lmin > need, min_L=lmin, required_min_L=need)
 
 
 CONVERGENCE_TOL = 0.05  # the relative band of _convergence_time
@@ -378,20 +390,20 @@ def _time_constants(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> list[
 
 
 def _compare_autopilot(
-    t: NDArray[np.float64], est: NDArray[np.float64], log: FlightLog, obs: dict[str, Any]
-) -> dict[str, Any]:
+    t: NDArray[np.float64], est: NDArray[np.float64], log: FlightLog, obs: Observability
+) -> AutopilotWind:
     ap = np.stack([log["px4_wind_x"], log["px4_wind_y"]], axis=1)
     diff = est[:, :2] - ap
     half = t >= t[0] + 0.5 * (t[-1] - t[0])
-    return {
-        "columns": ["px4_wind_x", "px4_wind_y"],
-        "autopilot_mean": ap[half].mean(axis=0).tolist(),
-        "wso_mean": est[half, :2].mean(axis=0).tolist(),
-        "mean_difference": diff[half].mean(axis=0).tolist(),
-        "rms_difference": np.sqrt(np.mean(diff[half] ** 2, axis=0)).tolist(),
-        "window": "second half of the flight (after the observers converge)",
-        "observable": obs["world"][:2],
-    }
+    return AutopilotWind(
+        columns=["px4_wind_x", "px4_wind_y"],
+        autopilot_mean=ap[half].mean(axis=0).tolist(),
+        wso_mean=est[half, :2].mean(axis=0).tolist(),
+        mean_difference=diff[half].mean(axis=0).tolist(),
+        rms_difference=np.sqrt(np.mean(diff[half] ** 2, axis=0)).tolist(),
+        window="second half of the flight (after the observers converge)",
+        observable=obs.world[:2],
+    )
 
 
 def gains_from_vehicle(name: str) -> ReplayGains:

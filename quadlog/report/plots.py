@@ -18,6 +18,17 @@ if TYPE_CHECKING:
 __all__ = ["ReplayLike", "plot_replay"]
 
 
+class SummaryLike(Protocol):
+    """What is read of a replay's summary (:class:`quadlog.replay.results.ReplaySummary`):
+    the estimators by name (the WSO's ``observable.world``) and the D replayed."""
+
+    @property
+    def estimators(self) -> Mapping[str, Any]: ...
+
+    @property
+    def d(self) -> list[float]: ...
+
+
 class ReplayLike(Protocol):
     """What :func:`plot_replay` reads of a replay's result
     (:class:`quadlog.replay.ReplayResult`): the time, the per-step columns, the summary."""
@@ -29,7 +40,7 @@ class ReplayLike(Protocol):
     def columns(self) -> Mapping[str, NDArray[np.float64]]: ...
 
     @property
-    def summary(self) -> Mapping[str, Any]: ...
+    def summary(self) -> SummaryLike: ...
 
 
 def plot_replay(result: ReplayLike) -> Figure:
@@ -39,13 +50,13 @@ def plot_replay(result: ReplayLike) -> Figure:
 
     cols = result.columns
     t = result.t
-    est = result.summary["estimators"]
+    est = result.summary.estimators
     panels = [name for name in ("wso", "adaptive", "do", "du_do") if name in est]
     fig = Figure(figsize=(8, 2.4 * max(len(panels), 1)), layout="constrained")
     axes = fig.subplots(max(len(panels), 1), 1, sharex=True, squeeze=False)[:, 0]
     for ax, name in zip(axes, panels, strict=False):
         if name == "wso":
-            obs = est["wso"]["observable"]["world"]
+            obs = est["wso"].observable.world
             for j, c in enumerate("xyz"):
                 if obs[j]:
                     ax.plot(t, cols[f"v_w_hat_{c}"], label=f"WSO {c}")
@@ -56,13 +67,13 @@ def plot_replay(result: ReplayLike) -> Figure:
         elif name == "adaptive":
             for i in (1, 2, 3):
                 ax.plot(t, cols[f"d_hat_{i}"], label=f"d_hat_{i}")
-            for i, dv in enumerate(result.summary["d"]):
+            for i, dv in enumerate(result.summary.d):
                 ax.axhline(dv, color=f"C{i}", lw=0.8, ls=":")
             ax.set_ylabel("d (1/s)")
         else:
             for c in "xyz":
                 ax.plot(t, cols[f"dist_hat_{name}_{c}"], label=f"{name} {c}")
-            ax.set_ylabel(f"disturbance ({est[name]['unit']})")
+            ax.set_ylabel(f"disturbance ({est[name].unit})")
         ax.legend(loc="upper right", fontsize="small", ncols=3)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t (s)")

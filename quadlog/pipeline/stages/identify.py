@@ -84,7 +84,7 @@ def identify_item(item: dict[str, Any]) -> dict[str, Any]:
         "vehicle": veh.name,
         "result": {
             "d": [x if x is not None else 0.0 for x in r.d],
-            "d_ci95": r.to_dict()["d_ci95"],
+            "d_ci95": r.d_ci95,
             "true_d": veh.drag_d.tolist(),
             "scenario": sc.id,
             "warnings": r.warnings,

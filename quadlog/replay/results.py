@@ -1,0 +1,192 @@
+"""What a replay gives, as typed results: one dataclass per estimator and for the whole run.
+
+Every result has ``to_dict()`` (plain JSON types; the ``--json`` contract of ``quadlog replay``,
+keys as documented there) and is read by attribute everywhere else, so that renaming a field is
+an error the type checker finds, not a key that silently goes missing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+__all__ = [
+    "AdaptiveEstimate",
+    "AutopilotWind",
+    "DisturbanceEstimate",
+    "GainCondition",
+    "MethodForce",
+    "Observability",
+    "ReplayGainsInfo",
+    "ReplaySummary",
+    "WindEstimate",
+]
+
+
+def _plain(obj: Any) -> dict[str, Any]:
+    """``dataclasses.asdict`` without the fields left at None that the JSON never had."""
+    out: dict[str, Any] = dataclasses.asdict(obj)
+    for f in dataclasses.fields(obj):
+        if f.metadata.get("omit_none") and out[f.name] is None:
+            del out[f.name]
+    return out
+
+
+_OMIT = {"omit_none": True}
+
+
+@dataclasses.dataclass(frozen=True)
+class Observability:
+    """Which axes carry wind information: body axes with drag, world axes the attitude turned
+    a drag axis towards; ``notes`` says why an axis is not reported."""
+
+    body: list[bool]
+    world: list[bool]
+    notes: list[str]
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class GainCondition:
+    """The paper's Theorem 1 condition ``min(L) > (max D / min D)^2 / 4``."""
+
+    holds: bool
+    min_L: float  # noqa: N815 (the paper's L; a JSON key)
+    required_min_L: float | None = dataclasses.field(default=None, metadata=_OMIT)  # noqa: N815
+    reason: str | None = dataclasses.field(default=None, metadata=_OMIT)
+    # with some d_i = 0: the condition restricted to the axes that have drag
+    on_axes_with_drag: dict[str, Any] | None = dataclasses.field(default=None, metadata=_OMIT)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = _plain(self)
+        if self.reason is not None:  # the JSON always had this key beside the reason
+            out.setdefault("on_axes_with_drag", None)
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class AutopilotWind:
+    """The autopilot's own wind estimate beside the WSO's (second half of the flight)."""
+
+    columns: list[str]
+    autopilot_mean: list[float]
+    wso_mean: list[float]
+    mean_difference: list[float]
+    rms_difference: list[float]
+    window: str
+    observable: list[bool]
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class AdaptiveEstimate:
+    """The adaptive law's ``d_hat`` (1/s)."""
+
+    d_hat_final: list[float]
+    convergence_time_s: list[float | None]
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class DisturbanceEstimate:
+    """A disturbance observer's (``do``, ``du_do``) lumped disturbance."""
+
+    disturbance_mean_last5s: list[float]
+    unit: str  # "N", or "N per kg" without a mass
+    convergence_time_s: list[float | None]
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class WindEstimate:
+    """The wind speed observer's wind (NED, m/s); None on axes the flight cannot tell."""
+
+    v_w_hat_mean_last5s: list[float | None]
+    v_w_hat_mean_last5s_raw: list[float]
+    observable: Observability
+    convergence_time_s: list[float | None]
+    gain_condition: GainCondition
+    time_constant_s: list[float | None]
+    unsettled_fraction: float | None = dataclasses.field(default=None, metadata=_OMIT)
+    autopilot_wind: AutopilotWind | None = dataclasses.field(default=None, metadata=_OMIT)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = _plain(self)
+        out["gain_condition"] = self.gain_condition.to_dict()
+        out["observable"] = self.observable.to_dict()
+        if self.autopilot_wind is not None:
+            out["autopilot_wind"] = self.autopilot_wind.to_dict()
+        return out
+
+
+Estimate = AdaptiveEstimate | DisturbanceEstimate | WindEstimate
+
+
+@dataclasses.dataclass(frozen=True)
+class MethodForce:
+    """A method's desired force replayed beside the applied one."""
+
+    mean_force_difference_N: float | None  # noqa: N815 (unit N; a JSON key)
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayGainsInfo:
+    kp: list[float]
+    kd: list[float]
+    gamma: list[float]
+    l_do: list[float]
+    l_wso: list[float]
+    source: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(self)
+
+
+@dataclasses.dataclass
+class ReplaySummary:
+    """The whole replay: every estimator's result, every method's force, and the run's facts.
+
+    ``warnings`` is a list the caller may extend (the command line adds its own notes)."""
+
+    estimators: dict[str, Estimate]
+    methods: dict[str, MethodForce]
+    n_samples: int
+    duration_s: float
+    d: list[float]
+    mass: float | None
+    gains: ReplayGainsInfo
+    thrust: str | None
+    setpoints: bool
+    warnings: list[str]
+    integration: str
+
+    @property
+    def wso(self) -> WindEstimate | None:
+        w = self.estimators.get("wso")
+        return w if isinstance(w, WindEstimate) else None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "estimators": {k: v.to_dict() for k, v in self.estimators.items()},
+            "methods": {k: v.to_dict() for k, v in self.methods.items()},
+            "n_samples": self.n_samples,
+            "duration_s": self.duration_s,
+            "d": list(self.d),
+            "mass": self.mass,
+            "gains": self.gains.to_dict(),
+            "thrust": self.thrust,
+            "setpoints": self.setpoints,
+            "warnings": list(self.warnings),
+            "integration": self.integration,
+        }
