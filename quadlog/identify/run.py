@@ -20,7 +20,7 @@ from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex
 from quadlog.identify.select import Selection, select_samples
-from quadlog.model.flightlog import FlightLog
+from quadlog.model.flightlog import FlightLog, implausible
 
 __all__ = ["IdentifyError", "IdentifyOptions", "IdentifyResult", "identify"]
 
@@ -269,6 +269,10 @@ def identify(
         )
     warnings: list[str] = []
     masses = [opt.mass if opt.mass is not None else lg.meta.mass for lg in logs]
+    for lg, m in [*zip(logs, masses, strict=True), *((v, opt.mass) for v in validate)]:
+        why = implausible(lg, m)
+        if why is not None:
+            raise IdentifyError(lg.source or "log", f"refused before the fit: {why}")
     can_z = all(
         ("thrust" in lg and m is not None) or "thrust_normalized" in lg or bool(_rotor_columns(lg))
         for lg, m in zip(logs, masses, strict=True)

@@ -25,7 +25,7 @@ def read_drag_toml(path: str | os.PathLike[str]) -> NDArray[np.float64]:
         raise LogReadError(str(p), "drag file does not exist") from None
     except OSError as err:
         raise LogReadError(str(p), f"cannot read drag file: {err.strerror}") from None
-    except tomllib.TOMLDecodeError as err:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:  # TOML is UTF-8
         raise LogReadError(str(p), f"drag file is not valid TOML: {err}") from None
     d = data.get("drag", {}).get("d") if isinstance(data.get("drag"), dict) else None
     ok = (

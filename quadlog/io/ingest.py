@@ -581,7 +581,13 @@ def open_log(
             return _quadlog_own(path, mass)  # exact as it is: not cached (nor marked a hit)
         else:
             raw = read_raw(path, topics=sorted(set(chosen.topics.values())))
-            log = build_flightlog(raw, chosen, settings, mass)
+            try:
+                log = build_flightlog(raw, chosen, settings, mass)
+            except KeyError as err:  # a role mapped to a topic of another kind (imu -> a pose)
+                what = err.args[0] if err.args else str(err)
+                raise LogReadError(
+                    str(path), f"{what}; does the topic map give each role the right topic?"
+                ) from None
     if key is not None:
         from quadlog.io.cache import store_cached
 

@@ -102,7 +102,7 @@ def load_map(path: str | Path) -> TopicMap:
         raise LogReadError(src, "topic map does not exist") from None
     except OSError as err:
         raise LogReadError(src, f"cannot read topic map: {err.strerror}") from None
-    except tomllib.TOMLDecodeError as err:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:  # TOML is UTF-8
         raise LogReadError(src, f"topic map is not valid TOML: {err}") from None
     unknown = set(data) - {"topics", "frames", "units", "vehicle", "align"}
     if unknown:

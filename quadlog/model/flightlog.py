@@ -42,11 +42,14 @@ if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
+    "MASS_RANGE",
     "OPTIONAL_GROUPS",
+    "PLAUSIBLE_LIMITS",
     "QUAT_NORM_TOL",
     "REQUIRED_COLUMNS",
     "FlightLog",
     "LogMeta",
+    "implausible",
 ]
 
 REQUIRED_COLUMNS: tuple[str, ...] = (
@@ -137,6 +140,53 @@ class LogMeta(Mapping[str, Any]):
 
 
 _META_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(LogMeta))
+
+# What no flying vehicle does: a value past these limits means wrong units, frames or a
+# corrupt log, not a flight (a fit on it would give a number with no meaning, or not finish).
+PLAUSIBLE_LIMITS: dict[str, tuple[float, str]] = {
+    "p": (1e7, "m"),
+    "v": (300.0, "m/s"),
+    "acc": (1000.0, "m/s^2"),
+    "omega": (200.0, "rad/s"),
+}
+MAX_THRUST_TO_WEIGHT = 100.0
+MAX_SAMPLE_PERIOD_S = 10.0  # a median step over this: t is not seconds (ns, ms?) or not a flight
+MIN_SAMPLE_PERIOD_S = 1e-5
+
+
+def implausible(log: FlightLog, mass: float | None = None) -> str | None:
+    """Why ``log`` holds values no flying vehicle has (naming the column, the sample, the value
+    and the limit), or None. Thrust is checked against ``mass`` (else ``log.meta.mass``)."""
+    for prefix, (limit, unit) in PLAUSIBLE_LIMITS.items():
+        for c in ("x", "y", "z"):
+            name = f"{prefix}_{c}"
+            if name not in log:
+                continue
+            a = np.abs(log[name])
+            k = int(np.argmax(a))
+            if a[k] > limit:
+                return (
+                    f"column {name!r} at sample {k}: {log[name][k]:.6g} {unit} is beyond what a "
+                    f"flying vehicle does (|{prefix}| > {limit:g} {unit}); wrong units or frames?"
+                )
+    m = mass if mass is not None else log.meta.mass
+    if "thrust" in log and m is not None and m > 0:
+        ratio = float(np.max(np.abs(log["thrust"]))) / (m * 9.80665)
+        if ratio > MAX_THRUST_TO_WEIGHT:
+            return (
+                f"column 'thrust': {ratio:.3g} x the weight of {m:g} kg "
+                f"(over {MAX_THRUST_TO_WEIGHT:g} x); is it in newtons?"
+            )
+    t = log.t
+    if t.shape[0] > 1:
+        step = float(np.median(np.diff(t)))
+        if not MIN_SAMPLE_PERIOD_S <= step <= MAX_SAMPLE_PERIOD_S:
+            return (
+                f"column 't': the median sample period is {step:.3g} s, not a flight log's "
+                f"({MIN_SAMPLE_PERIOD_S:g} .. {MAX_SAMPLE_PERIOD_S:g} s); is t in seconds?"
+            )
+    return None
+
 
 MASS_RANGE = (1e-3, 1e4)
 """Vehicle masses quadlog accepts, kg (a gram to ten tonnes)."""

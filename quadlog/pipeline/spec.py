@@ -151,8 +151,10 @@ def load_spec(pipeline: str | Path) -> PipelineSpec:
     path = find_pipeline(str(pipeline)).resolve()
     try:
         cfg = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as err:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:  # TOML is UTF-8
         raise PipelineError("load", str(path), f"not valid TOML: {err}") from None
+    except OSError as err:
+        raise PipelineError("load", str(path), f"cannot read: {err.strerror or err}") from None
     _refuse_unknown(cfg, _TOP_KEYS, "load", "")
     title = cfg.get("title")
     if title is not None and not isinstance(title, str):

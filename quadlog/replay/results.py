@@ -8,6 +8,7 @@ an error the type checker finds, not a key that silently goes missing.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 __all__ = [
@@ -33,6 +34,16 @@ def _plain(obj: Any) -> dict[str, Any]:
 
 
 _OMIT = {"omit_none": True}
+
+
+def _finite(o: Any) -> Any:
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    return o
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,6 +188,10 @@ class ReplaySummary:
         return w if isinstance(w, WindEstimate) else None
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain JSON types; a non-finite number (an observer that overflowed) is None."""
+        return _finite(self._dict())
+
+    def _dict(self) -> dict[str, Any]:
         return {
             "estimators": {k: v.to_dict() for k, v in self.estimators.items()},
             "methods": {k: v.to_dict() for k, v in self.methods.items()},

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from quadlog.core.laws import METHODS, law_params, method_id, run_law_into
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
-from quadlog.model.flightlog import FlightLog
+from quadlog.model.flightlog import FlightLog, implausible
 from quadlog.replay.results import (
     AdaptiveEstimate,
     AutopilotWind,
@@ -183,6 +183,9 @@ def replay(
     if bad:
         raise ReplayError("--methods", f"unknown {', '.join(bad)}; known: {', '.join(METHODS)}")
     mass = mass if mass is not None else log.meta.mass
+    why = implausible(log, mass)
+    if why is not None:
+        raise ReplayError(log.source or "log", f"refused before the replay: {why}")
     has_sp = log.has("p_d") and log.has("v_d") and log.has("a_d")
     warnings: list[str] = []
     if not has_sp:
@@ -434,7 +437,7 @@ def gains_from_file(path: str) -> ReplayGains:
             data = tomllib.load(fh)
     except FileNotFoundError:
         raise ReplayError(str(p), "gains file does not exist") from None
-    except (OSError, tomllib.TOMLDecodeError) as err:
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ReplayError(str(p), f"cannot read gains file: {err}") from None
     g = data.get("gains")
     if not isinstance(g, dict):

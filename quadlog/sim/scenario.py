@@ -99,7 +99,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except OSError as err:
         raise ScenarioError(str(path), f"cannot read: {err.strerror}") from None
-    except tomllib.TOMLDecodeError as err:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:  # TOML is UTF-8
         raise ScenarioError(str(path), f"not valid TOML: {err}") from None
 
 
