@@ -189,7 +189,8 @@ class ReplaySummary:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON types; a non-finite number (an observer that overflowed) is None."""
-        return _finite(self._dict())
+        out: dict[str, Any] = _finite(self._dict())
+        return out
 
     def _dict(self) -> dict[str, Any]:
         return {
