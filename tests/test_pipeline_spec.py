@@ -83,7 +83,7 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         ('wind = "test5"\n', "stage wind: [wind] scenario: must be a scenario name or file"),
         (
             WIND + 'runs = "2"\n',
-            "stage wind: [wind] runs: must be a whole number of at least 1, got '2'",
+            "stage wind: [wind] runs: must be a whole number from 1 to 1000, got '2'",
         ),
         (
             LOGS + 'mass = "1"\n',

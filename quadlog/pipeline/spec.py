@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 from quadlog.errors import QuadlogError
 from quadlog.pipeline.executor import BatchError
 from quadlog.pipeline.fleet import find_logs
+from quadlog.sim.scenario import MAX_RUNS
 
 if TYPE_CHECKING:
     from quadlog.sim import Scenario
@@ -375,6 +376,12 @@ def _tests_plan(
             raise PipelineError(
                 "tests", f"{what} seeds", f"must be a list of whole numbers >= 0, got {seeds!r}"
             )
+        if len(seeds) > MAX_RUNS:
+            raise PipelineError(
+                "tests", f"{what} seeds", f"{len(seeds)} seeds: at most {MAX_RUNS} runs a scenario"
+                f"{what} seeds",
+                f"{len(seeds)} seeds: at most {MAX_RUNS} runs per scenario",
+            )
         for m in methods:
             for seed in seeds:
                 plan.append((sc.id, m, seed))
@@ -396,9 +403,11 @@ def _wind_plan(cfg: dict[str, Any]) -> tuple[Any, tuple[Any, int] | None, list[s
     except QuadlogError as err:
         raise PipelineError("wind", wind_cfg["scenario"], str(err)) from None
     runs_v = wind_cfg.get("runs", sc5.runs)
-    if isinstance(runs_v, bool) or not isinstance(runs_v, int) or runs_v < 1:
+    if isinstance(runs_v, bool) or not isinstance(runs_v, int) or not 1 <= runs_v <= MAX_RUNS:
         raise PipelineError(
-            "wind", "[wind] runs", f"must be a whole number of at least 1, got {runs_v!r}"
+            "wind",
+            "[wind] runs",
+            f"must be a whole number from 1 to {MAX_RUNS}, got {runs_v!r}",
         )
     return wind_cfg, (sc5, int(runs_v)), _scenario_files(sc5)
 

@@ -382,7 +382,7 @@ def generate(n: int, seed: int, tmp: Path, with_shared: bool = True) -> list[Cas
             tag = f"{Path(name).suffix[1:]}-{mname}"
         cmd, args, js = _log_commands(rel)[int(rng.integers(0, 4))]
         cases.append(Case(f"{tag}-{cmd}-{len(cases)}", cmd, args, {rel: data}, "", js))
-    return cases[:n] if n < len(fixed) else cases
+    return cases  # the fixed cases always, then drawn ones up to n in all
 
 
 # -- running -----------------------------------------------------------------------------------
