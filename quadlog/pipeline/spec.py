@@ -378,7 +378,7 @@ def _tests_plan(
             )
         if len(seeds) > MAX_RUNS:
             raise PipelineError(
-                "tests", f"{what} seeds", f"{len(seeds)} seeds: at most {MAX_RUNS} runs a scenario"
+                "tests",
                 f"{what} seeds",
                 f"{len(seeds)} seeds: at most {MAX_RUNS} runs per scenario",
             )

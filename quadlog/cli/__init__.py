@@ -1,0 +1,9 @@
+"""The ``quadlog`` command line: thin wrappers over the library, one error policy
+(:mod:`quadlog.cli._app`), one module per group of commands."""
+
+from __future__ import annotations
+
+from quadlog.cli import flights, logs, study  # noqa: F401  (registers the commands, in order)
+from quadlog.cli._app import _emit_json, app, main
+
+__all__ = ["_emit_json", "app", "main"]

@@ -1,0 +1,198 @@
+"""Studies and batches: ``run``, ``demo``, ``batch identify`` (in process or on Dask)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+from rich.text import Text
+
+from quadlog.cli._app import (
+    JsonOpt,
+    MapOpt,
+    MassOpt,
+    SchedulerOpt,
+    WorkersOpt,
+    _emit_json,
+    _existing,
+    _run,
+    _stage_progress,
+    _warn,
+    app,
+    err_console,
+)
+from quadlog.errors import InvalidValueError
+
+batch_app = typer.Typer(
+    help="Batches of logs on Dask (in process, local workers or a cluster).", no_args_is_help=True
+)
+app.add_typer(batch_app, name="batch")
+
+
+@batch_app.command("identify")
+def batch_identify(
+    logs: Annotated[list[str], typer.Argument(help="Logs or glob patterns (quoted).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="fleet.parquet to write.")],
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
+    wind: Annotated[bool, typer.Option("--wind", help="Estimate a constant wind per log.")] = False,
+    mass: MassOpt = None,
+    topic_map: MapOpt = None,
+    replay_gains: Annotated[
+        str | None,
+        typer.Option(
+            "--replay",
+            help="Also replay each flight through the WSO with its D: the gains of a bundled "
+            "vehicle (5inch, 6inch) or a gains TOML; adds wso_wind_x/y/z.",
+        ),
+    ] = None,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="Exit with code 2 when any log failed (the table is still written, errors "
+            "included); the line names the first failed log and how many failed.",
+        ),
+    ] = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Identify D for every log: one row per log (errors as rows) and a drift check per vehicle.
+
+    A log that cannot be read or fitted becomes a row with its error and the others finish;
+    the exit code is 0 unless --strict is given.
+
+    Example: quadlog batch identify "flights/*.ulg" -o fleet.parquet --workers 2 --replay 5inch
+    """
+
+    def body() -> None:
+        from quadlog.io.atomic import check_output_path
+        from quadlog.pipeline.executor import dask_client
+        from quadlog.pipeline.fleet import drift_check, find_logs, run_batch_identify, write_fleet
+
+        check_output_path(output)
+        paths = find_logs(logs, Path.cwd())
+        check_output_path(output, [*paths, *_existing(topic_map, replay_gains)])
+        if topic_map is not None:
+            from quadlog.io.profiles import load_map
+
+            load_map(topic_map)  # a bad map is one error here, not one per log
+        if replay_gains is not None:
+            from quadlog.replay import gains_from_spec
+
+            gains_from_spec(replay_gains)  # likewise bad gains
+        with dask_client(workers, scheduler) as client, _stage_progress() as tick:
+            rows = run_batch_identify(
+                paths,
+                {"axes": "xy", "wind": wind},
+                mass,
+                client,
+                topic_map=None if topic_map is None else os.path.abspath(topic_map),
+                replay_gains=replay_gains
+                if replay_gains is None or not replay_gains.endswith(".toml")
+                else os.path.abspath(replay_gains),
+                progress=tick,
+            )
+        write_fleet(rows, output)
+        drift = drift_check(rows)
+        doc = {
+            "output": str(output),
+            "logs": len(rows),
+            "errors": sum(r["error"] is not None for r in rows),
+            "rows": rows,
+            "drift": drift,
+        }
+        failed = [r for r in rows if r["error"] is not None]
+        if as_json:
+            _emit_json(doc)
+        else:
+            t = Table("log", "vehicle", "d1", "d2", "error or warnings", title=str(output))
+            for r in rows:
+                t.add_row(
+                    Path(r["log"]).name,
+                    str(r["vehicle"] or "-"),
+                    "-" if r.get("d1") is None else f"{r['d1']:.3f}",
+                    "-" if r.get("d2") is None else f"{r['d2']:.3f}",
+                    " | ".join(x for x in (r["error"], r.get("warnings")) if x),
+                )
+            err_console.print(t)
+            for d_ in drift:
+                if d_["drift"]:
+                    err_console.print(
+                        Text.assemble(
+                            ("drift: ", "yellow"), f"{d_['vehicle']} {d_['log']}: {d_['detail']}"
+                        )
+                    )
+        if failed and strict:
+            raise InvalidValueError("--strict", _failed_line(failed, len(rows), output))
+        if failed and not as_json:
+            _warn(
+                f"{len(failed)} of {len(rows)} logs failed (their rows say why; --strict "
+                f"makes that exit code 2); the table is {output}"
+            )
+
+    _run(body)
+
+
+def _failed_line(failed: list[dict[str, Any]], n: int, table: Path) -> str:
+    first = str(failed[0]["error"])
+    if failed[0]["log"] not in first:
+        first = f"{failed[0]['log']}: {first}"
+    return f"{len(failed)} of {n} logs failed (all are rows of {table}); the first: {first}"
+
+
+def _run_pipeline_cli(
+    pipeline: str,
+    output: Path,
+    as_json: bool,
+    workers: int | None = None,
+    scheduler: str | None = None,
+) -> None:
+    from quadlog.pipeline import run_pipeline
+    from quadlog.pipeline.executor import dask_client
+
+    with dask_client(workers, scheduler) as client, _stage_progress() as tick:
+        summary = run_pipeline(pipeline, output, tick, client)
+    if as_json:
+        _emit_json(summary)
+        return
+    ran = ", ".join(summary["ran"]) or "nothing (all stages up to date)"
+    err_console.print(f"stages run: {ran}")
+    if summary["skipped"]:
+        err_console.print(f"unchanged, skipped: {', '.join(summary['skipped'])}")
+    err_console.print(Text.assemble("report: ", (str(summary["report"]), "bold")))
+
+
+@app.command()
+def run(
+    pipeline: Annotated[str, typer.Argument(help="Pipeline TOML file, or a bundled name (paper).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Output directory.")],
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Run a study defined as data: identification, tests, wind runs, recorded flights
+    (a logs table), tables, figures, report.
+
+    Stages whose inputs did not change are skipped on a rerun; with --workers or --scheduler
+    every run and every log is a Dask task.
+
+    Example: quadlog run pipelines/paper.toml -o study
+    """
+    _run(lambda: _run_pipeline_cli(pipeline, output, as_json, workers, scheduler))
+
+
+@app.command()
+def demo(
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Directory for the study's results.")
+    ] = Path("quadlog-demo"),
+    as_json: JsonOpt = False,
+) -> None:
+    """Reproduce the paper's study in simulation (pipelines/paper.toml) and say where the report is.
+
+    Example: quadlog demo -o quadlog-demo
+    """
+    _run(lambda: _run_pipeline_cli("paper", output, as_json))
