@@ -95,17 +95,17 @@ def sim(
             t.add_row("result", Text("diverged", style="red"))
         else:
             t.add_row("RMSE (eq. 28)", f"{run.rmse:.4f} m over t >= {sc.metric_start:g} s")
-        if "v_w_hat_mean_last5s" in summary:
-            e = summary["v_w_hat_mean_last5s"]
-            w = summary["wind_true_mean_last5s"]
+        if run.wind_estimate_last5s is not None and run.wind_true_last5s is not None:
+            e = run.wind_estimate_last5s
+            w = run.wind_true_last5s
             t.add_row("wind estimate (last 5 s)", f"[{e[0]:.2f}, {e[1]:.2f}, {e[2]:.2f}] m/s")
             t.add_row("true wind (last 5 s)", f"[{w[0]:.2f}, {w[1]:.2f}, {w[2]:.2f}] m/s")
             zero = [i for i, d in enumerate(sc.vehicle.drag_d) if d == 0.0]
             if zero:
                 axes = ", ".join("xyz"[i] for i in zero)
                 t.add_row("note", f"body {axes}: d = 0, wind along it is unobservable")
-        if "d_hat_final" in summary:
-            d = summary["d_hat_final"]
+        if run.d_hat_final is not None:
+            d = run.d_hat_final
             t.add_row("d_hat (final)", f"[{d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}] 1/s")
         t.add_row("log", str(output))
         err_console.print(t)

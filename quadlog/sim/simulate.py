@@ -40,7 +40,38 @@ class SimRun:
     metric_start: float
     diverged: bool
 
+    @property
+    def wind_estimate_last5s(self) -> list[float] | None:
+        """The WSO's wind (NED, m/s) averaged over the last 5 s; None when it did not fly."""
+        lg = self.log
+        if "v_w_hat_x" not in lg:
+            return None
+        last = lg.t >= lg.t[-1] - 5.0
+        return [float(np.mean(lg[f"v_w_hat_{a}"][last])) for a in "xyz"]
+
+    @property
+    def wind_true_last5s(self) -> list[float] | None:
+        """The true wind (NED, m/s) over the same window, beside the WSO's."""
+        lg = self.log
+        if "v_w_hat_x" not in lg:
+            return None
+        last = lg.t >= lg.t[-1] - 5.0
+        return [float(np.mean(lg[f"wind_{a}"][last])) for a in "xyz"]
+
+    @property
+    def d_hat_final(self) -> list[float] | None:
+        """The adaptive law's final ``d_hat`` (1/s); None when it did not fly."""
+        if "d_hat_1" not in self.log:
+            return None
+        return [float(self.log[f"d_hat_{i}"][-1]) for i in (1, 2, 3)]
+
+    @property
+    def max_position_error_m(self) -> float | None:
+        win = self.log.t >= self.metric_start
+        return float(np.max(_err_norm(self.log)[win])) if win.any() else None
+
     def summary(self) -> dict[str, Any]:
+        """The run as plain JSON types (the ``--json`` contract of ``quadlog sim``)."""
         out: dict[str, Any] = {
             "scenario": self.scenario,
             "method": self.method,
@@ -51,16 +82,20 @@ class SimRun:
             "metric_window_s": [self.metric_start, self.log.duration],
             "diverged": self.diverged,
         }
-        lg = self.log
-        win = lg.t >= self.metric_start
-        if "v_w_hat_x" in lg:
-            last = lg.t >= lg.t[-1] - 5.0
-            out["v_w_hat_mean_last5s"] = [float(np.mean(lg[f"v_w_hat_{a}"][last])) for a in "xyz"]
-            out["wind_true_mean_last5s"] = [float(np.mean(lg[f"wind_{a}"][last])) for a in "xyz"]
-        if "d_hat_1" in lg:
-            out["d_hat_final"] = [float(lg[f"d_hat_{i}"][-1]) for i in (1, 2, 3)]
-        out["max_position_error_m"] = float(np.max(_err_norm(lg)[win])) if win.any() else None
+        if self.wind_estimate_last5s is not None:
+            out["v_w_hat_mean_last5s"] = self.wind_estimate_last5s
+            out["wind_true_mean_last5s"] = self.wind_true_last5s
+        if self.d_hat_final is not None:
+            out["d_hat_final"] = self.d_hat_final
+        out["max_position_error_m"] = self.max_position_error_m
         return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.summary()
+
+    def to_frame(self) -> Any:
+        """The flight's log as a pandas DataFrame."""
+        return self.log.to_frame()
 
 
 def _err_norm(lg: FlightLog) -> NDArray[np.float64]:

@@ -93,7 +93,6 @@ def wind_estimate_study(scenario: str = "test5", runs: int | None = None) -> Win
     tru = []
     for s in range(n):
         r: SimRun = simulate(sc, "wso", s)
-        summ = r.summary()
-        est.append(summ["v_w_hat_mean_last5s"])
-        tru.append(summ["wind_true_mean_last5s"])
+        est.append(r.wind_estimate_last5s)
+        tru.append(r.wind_true_last5s)
     return WindEstimateResult(sc.id, np.asarray(est), np.asarray(tru))

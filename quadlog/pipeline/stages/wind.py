@@ -105,10 +105,11 @@ def wind_run(scenario: str, seed: int, controller_d: list[float] | None) -> dict
     except QuadlogError as err:
         return {"error": str(err)}
     lg = run.log
-    summ = run.summary()
+    if run.wind_estimate_last5s is None or run.wind_true_last5s is None:
+        return {"error": f"{scenario} seed {seed}: the WSO logged no wind estimate"}
     return {
         "t": lg.t[::10].tolist(),
         "v_w_hat_x": lg["v_w_hat_x"][::10].tolist(),
-        "final": list(summ["v_w_hat_mean_last5s"]),
-        "truth": list(summ["wind_true_mean_last5s"]),
+        "final": run.wind_estimate_last5s,
+        "truth": run.wind_true_last5s,
     }
