@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 __all__ = [
     "B_FLU_FRD",
     "E3",
+    "MAX_DRAG_D",
     "NS_PER_S",
     "T_ENU_NED",
     "G",
@@ -44,6 +45,10 @@ E3: NDArray[np.float64] = np.array([0.0, 0.0, 1.0])
 """Unit vector along world z (down in NED)."""
 
 NS_PER_S: int = 1_000_000_000
+
+MAX_DRAG_D = 10.0
+"""The largest mass-normalised drag coefficient quadlog accepts (1/s). Quadrotors have 0.01-1
+1/s (PX4's EKF2_MCOEF defaults to 0.15); a value past this is a unit or sign error."""
 
 T_ENU_NED: NDArray[np.float64] = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 """Maps ENU world vectors to NED (and back: it is its own inverse)."""

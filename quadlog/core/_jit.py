@@ -7,9 +7,34 @@ reference-counts it, which costs more than the helper's arithmetic on a per-samp
 
 from __future__ import annotations
 
+import os
+import tempfile
+from pathlib import Path
 from typing import Any, TypeVar
 
-import numba
+
+def _cache_dir_fallback() -> None:
+    """numba caches beside the sources, else in the user's cache directory; where neither can
+    be written (an installed package and a read-only HOME) it refuses to compile ("cannot
+    cache function ...: no locator available"). Then the cache goes to the temporary directory.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    here = Path(__file__).resolve().parent
+    if os.access(here, os.W_OK):
+        return
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    user = Path(xdg) if xdg else Path.home() / ".cache"
+    probe = user if user.exists() else user.parent
+    if os.access(probe, os.W_OK):
+        return
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    os.environ["NUMBA_CACHE_DIR"] = str(Path(tempfile.gettempdir()) / f"quadlog-numba-{uid}")
+
+
+_cache_dir_fallback()
+
+import numba  # noqa: E402  (after the cache directory is settled: numba reads it on import)
 
 __all__ = ["jit", "jit_inline"]
 

@@ -57,6 +57,16 @@ def check_output_path(path: str | os.PathLike[str], inputs: InputPaths = ()) -> 
     """
     target = Path(path)
     parent = target.parent
+    try:
+        limit = os.pathconf(parent if parent.is_dir() else ".", "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    # the temporary beside it is named .NAME.tmp-HOST-PID-RANDOM.SUFFIX: 40 bytes more at most
+    if len(os.fsencode(target.name)) + 40 > limit:
+        raise OutputError(
+            str(path),
+            f"file name too long ({len(os.fsencode(target.name))} bytes; at most {limit - 40})",
+        )
     for inp in inputs:
         if is_same_or_inside(target, inp):
             inside = Path(inp).is_dir() and _resolve(target) != _resolve(Path(inp))
@@ -64,6 +74,12 @@ def check_output_path(path: str | os.PathLike[str], inputs: InputPaths = ()) -> 
                 f"inside the input directory {str(inp)!r}" if inside else f"the input {str(inp)!r}"
             )
             raise OutputError(str(path), f"is {what}; refusing to overwrite an input")
+    try:
+        target.stat()
+    except FileNotFoundError:
+        pass
+    except OSError as err:
+        raise OutputError(str(path), err.strerror or str(err)) from None
     if target.is_dir():
         raise OutputError(str(path), "is an existing directory")
     if not parent.exists():

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.conventions import MAX_DRAG_D
 from quadlog.io.errors import LogReadError
 
 __all__ = ["read_drag_toml"]
@@ -38,6 +39,8 @@ def read_drag_toml(path: str | os.PathLike[str]) -> NDArray[np.float64]:
     if not ok:
         raise LogReadError(str(p), f"[drag] d must be 3 finite numbers (1/s), got {d!r}")
     arr = np.asarray(d, dtype=np.float64)
-    if np.any(arr < 0):
-        raise LogReadError(str(p), f"[drag] d must be >= 0 (mass-normalised, 1/s), got {d!r}")
+    if np.any(arr < 0) or np.any(arr > MAX_DRAG_D):
+        raise LogReadError(
+            str(p), f"[drag] d must be from 0 to {MAX_DRAG_D:g} (mass-normalised, 1/s), got {d!r}"
+        )
     return arr

@@ -651,7 +651,7 @@ def meta_from_record(record: dict[str, str], source: str) -> LogMeta:
     for key in names & set(record):
         try:
             data[key] = json.loads(record[key])
-        except ValueError as err:
+        except (ValueError, RecursionError) as err:
             msg = f"metadata record 'quadlog' key {key!r} is not valid JSON"
             raise LogReadError(source, msg) from err
     try:

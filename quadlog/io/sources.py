@@ -23,6 +23,12 @@ _ULOG_MAGIC = b"ULog\x01\x12\x35"
 def source_format(path: str | os.PathLike[str]) -> str:
     """``"rosbag2"``, ``"ulog"``, ``"mcap"``, ``"ros1bag"``, ``"parquet"`` or ``"csv"``."""
     p = Path(path)
+    try:
+        p.stat()
+    except FileNotFoundError:
+        pass  # said below, by the reader that is asked
+    except OSError as err:  # a name over NAME_MAX, a symlink loop
+        raise LogReadError(str(path), f"cannot access: {err.strerror or err}") from None
     if p.is_dir():
         if (p / "metadata.yaml").is_file():
             return "rosbag2"

@@ -14,6 +14,7 @@ import csv
 import io
 import json
 import os
+import stat
 from pathlib import Path
 from typing import IO, Any
 
@@ -51,14 +52,15 @@ PARQUET_MAGIC = b"PAR1"
 def check_input_file(path: str | os.PathLike[str]) -> Path:
     """The path as :class:`Path` if it is an existing, non-empty regular file, else LogReadError."""
     p = Path(path)
-    if not p.exists():
-        raise LogReadError(str(path), "file does not exist")
-    if p.is_dir():
-        raise LogReadError(str(path), "is a directory, not a log file")
     try:
-        size = p.stat().st_size
-    except OSError as err:
-        raise LogReadError(str(path), f"cannot access file: {err.strerror}") from err
+        st = p.stat()
+    except FileNotFoundError:
+        raise LogReadError(str(path), "file does not exist") from None
+    except OSError as err:  # a name over NAME_MAX, a symlink loop, no permission
+        raise LogReadError(str(path), f"cannot access file: {err.strerror or err}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise LogReadError(str(path), "is a directory, not a log file")
+    size = st.st_size
     if size == 0:
         raise LogReadError(str(path), "file is empty")
     return p
@@ -68,7 +70,7 @@ def meta_from_json(text: str | bytes, source: str, where: str) -> LogMeta:
     """Parse LogMeta JSON, raising LogReadError (naming ``where``) if it is malformed."""
     try:
         data = json.loads(text)
-    except (ValueError, UnicodeDecodeError) as err:
+    except (ValueError, UnicodeDecodeError, RecursionError) as err:  # RecursionError: nested deep
         raise LogReadError(source, f"{where} is not valid JSON ({err})") from err
     if not isinstance(data, dict):
         raise LogReadError(source, f"{where} is not a JSON object")
@@ -117,7 +119,19 @@ def parquet_bytes(log: FlightLog) -> bytes:
 def write_parquet(log: FlightLog, path: str | os.PathLike[str]) -> None:
     """Write ``log`` to a Parquet file (atomically), metadata under the key ``quadlog``."""
     with atomic_output(path) as tmp:
-        _write_parquet_to(log, str(tmp))
+        if _arrow_can_name(tmp):
+            _write_parquet_to(log, str(tmp))
+        else:  # Arrow takes UTF-8 paths only; any name the OS allows goes through a file
+            with tmp.open("wb") as fh:
+                _write_parquet_to(log, fh)
+
+
+def _arrow_can_name(p: Path) -> bool:
+    try:
+        str(p).encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
 
 
 def _table_to_flightlog(table: pa.Table, source: str) -> FlightLog:
@@ -161,7 +175,10 @@ def read_parquet(path: str | os.PathLike[str]) -> FlightLog:
         head = fh.read(4)
     if head != PARQUET_MAGIC:
         raise LogReadError(str(path), "not a Parquet file (no 'PAR1' magic)")
-    return _table_to_flightlog(_read_table(str(p), str(path)), str(path))
+    if _arrow_can_name(p):
+        return _table_to_flightlog(_read_table(str(p), str(path)), str(path))
+    with p.open("rb") as fh:
+        return _table_to_flightlog(_read_table(pa.PythonFile(fh, mode="r"), str(path)), str(path))
 
 
 def flightlog_from_parquet_bytes(data: bytes, source: str) -> FlightLog:
@@ -223,7 +240,10 @@ def read_csv(path: str | os.PathLike[str]) -> FlightLog:
         start += 1
     if start >= len(lines):
         raise LogReadError(source, "no header line with column names")
-    rows = list(csv.reader(io.StringIO("\n".join(lines[start:]))))
+    try:
+        rows = list(csv.reader(io.StringIO("\n".join(lines[start:]))))
+    except csv.Error as err:  # a field over csv's limit (131,072 characters), a stray quote
+        raise LogReadError(source, f"not a CSV flight log ({err})") from None
     header = [h.strip() for h in rows[0]]
     if any(not h for h in header):
         raise LogReadError(source, "header line has an empty column name")

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.conventions import MAX_DRAG_D
 from quadlog.core.laws import METHODS, law_params, method_id, run_law_into
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
@@ -169,10 +170,10 @@ def replay(
 ) -> ReplayResult:
     """Replay ``log`` through the estimators and the desired force of every method."""
     dd = np.asarray(d, dtype=np.float64).reshape(-1)
-    if dd.shape != (3,) or not np.all(np.isfinite(dd)) or np.any(dd < 0):
+    if dd.shape != (3,) or not np.all(np.isfinite(dd)) or np.any(dd < 0) or np.any(dd > MAX_DRAG_D):
         raise ReplayError(
             "--d",
-            f"D must be 3 finite non-negative numbers (1/s), got {list(np.asarray(d).ravel())}",
+            f"D must be 3 numbers from 0 to {MAX_DRAG_D:g} 1/s, got {list(np.asarray(d).ravel())}",
         )
     bad = [e for e in estimators if e not in ESTIMATORS]
     if bad:
@@ -448,10 +449,15 @@ def gains_from_file(path: str) -> ReplayGains:
         ok = (
             isinstance(v, list)
             and len(v) == 3
-            and all(isinstance(x, int | float) and not isinstance(x, bool) and x >= 0 for x in v)
+            and all(
+                isinstance(x, int | float) and not isinstance(x, bool) and 0 <= x < math.inf
+                for x in v
+            )
         )
         if not ok:
-            raise ReplayError(str(p), f"gains.{key} must be 3 non-negative numbers, got {v!r}")
+            raise ReplayError(
+                str(p), f"gains.{key} must be 3 finite non-negative numbers, got {v!r}"
+            )
         vals[key] = np.asarray(v, dtype=np.float64)
     return ReplayGains(
         vals["kp"], vals["kd"], vals["gamma"], vals["l_do"], vals["l_wso"], source=str(p)

@@ -39,6 +39,8 @@ STYLE: dict[str, Any] = {
     "axes.spines.right": False,
     "legend.fontsize": 8,
     "svg.fonttype": "none",
+    # text is data: a method or scenario name from a log ("wso$\\foo$") is never mathtext
+    "text.parse_math": False,
     # ids of clip paths and markers from a fixed salt (not a random one), so that the same
     # figure gives the same SVG in any process: a study's figures are identical wherever drawn
     "svg.hashsalt": "quadlog",

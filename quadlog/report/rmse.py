@@ -106,6 +106,13 @@ def table_from_rows(
     """The table from per-log rows (``log_row``), wherever they were computed."""
     _check_group_by(group_by)
     rows = list(rows)
+    if proposed is not None:
+        have = sorted({str(r["method"]) for r in rows})
+        if proposed not in have:
+            raise RmseError(
+                "--proposed",
+                f"{proposed!r} is not a method of these logs (they have: {', '.join(have)})",
+            )
 
     def keyf(r: dict[str, Any]) -> str:
         return "all" if group_by == "none" else str(r[group_by] or "unknown")

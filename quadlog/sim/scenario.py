@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from quadlog.conventions import G
 from quadlog.core.laws import METHODS, law_params
 from quadlog.errors import ScenarioError, UnknownMethodError
+from quadlog.model.flightlog import MASS_RANGE
 from quadlog.sim.fields import MAX_TERMS
 
 __all__ = [
@@ -392,6 +393,11 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
     )
     for tab in (t, drag, ass):
         tab.check_unknown(("notes",))
+    lo, hi = MASS_RANGE
+    if not lo <= v.mass <= hi:
+        raise ScenarioError(
+            str(p), f"'assumed.mass' must be from {lo:g} to {hi:g} kg, got {v.mass:g}"
+        )
     if v.thrust_to_weight <= 1.0:
         raise ScenarioError(str(p), f"thrust_to_weight must exceed 1, got {v.thrust_to_weight}")
     return v

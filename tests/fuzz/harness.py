@@ -10,7 +10,8 @@ done once), with a budget of ``timeout`` seconds and ``memory`` bytes that the p
 Outcome classes: ``ok`` (exit 0), ``refused`` (exit 2, one line), and the failures
 ``long_refusal`` (exit 2 with more than one line), ``internal`` (exit 1), ``traceback``,
 ``hang``, ``memory``, ``crash``, ``data_loss`` (an input changed), ``outside_write`` (a file
-written outside ``out/`` and the cache), ``bad_json`` (``--json`` printed what is not JSON).
+written outside ``out/`` and the cache), ``bad_json`` (``--json`` printed what is not JSON),
+``absurd`` (exit 0 with a D over 10 1/s or a wind over 60 m/s: a number nobody should act on).
 
 ``python tests/fuzz/harness.py --cases 2000`` runs the full set and prints the counts per class
 and command; the test suite runs a fixed sample (``tests/fuzz/test_fuzz_sample.py``).
@@ -48,6 +49,7 @@ FAILURES = (
     "data_loss",
     "outside_write",
     "bad_json",
+    "absurd",
 )
 
 
@@ -385,6 +387,43 @@ def generate(n: int, seed: int, tmp: Path, with_shared: bool = True) -> list[Cas
     return cases  # the fixed cases always, then drawn ones up to n in all
 
 
+# -- sanity of an answer ----------------------------------------------------------------------
+MAX_WIND = 60.0  # m/s: beyond a hurricane's mean wind, no quadrotor flies in it
+MAX_D = 10.0  # 1/s: rotor drag of a quadrotor is 0.01-1 1/s
+
+
+def _numbers(x: Any) -> list[float]:
+    if isinstance(x, bool) or x is None:
+        return []
+    if isinstance(x, int | float):
+        return [float(x)]
+    if isinstance(x, list):
+        return [v for e in x for v in _numbers(e)]
+    return []
+
+
+def _absurd(command: str, doc: Any) -> str:
+    """Why an exit-0 answer holds a number a user could act on that no vehicle has, or ''."""
+    if not isinstance(doc, dict):
+        return ""
+    if command == "identify":
+        d = [abs(v) for v in _numbers(doc.get("d"))]
+        if any(v > MAX_D for v in d):
+            return f"d = {doc.get('d')} 1/s"
+        w = [abs(v) for v in _numbers(doc.get("wind"))]
+        if any(v > MAX_WIND for v in w):
+            return f"wind = {doc.get('wind')} m/s"
+    if command == "replay":
+        wso = (doc.get("estimators") or {}).get("wso") or {}
+        w = [abs(v) for v in _numbers(wso.get("v_w_hat_mean_last5s"))]
+        if any(v > MAX_WIND for v in w):
+            return f"WSO wind = {wso.get('v_w_hat_mean_last5s')} m/s"
+        ad = (doc.get("estimators") or {}).get("adaptive") or {}
+        if any(abs(v) > MAX_D for v in _numbers(ad.get("d_hat_final"))):
+            return f"d_hat = {ad.get('d_hat_final')} 1/s"
+    return ""
+
+
 # -- running -----------------------------------------------------------------------------------
 def _tree(root: Path) -> dict[str, str]:
     out = {}
@@ -570,9 +609,14 @@ class Pool:
         if code == 0:
             if case.json:
                 try:
-                    json.loads(out, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
+                    doc = json.loads(
+                        out, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c))
+                    )
                 except ValueError as e:
                     return "bad_json", str(e)[:200]
+                why = _absurd(case.command, doc)
+                if why:
+                    return "absurd", why
             return "ok", ""
         return "crash", f"exit {code}"
 
