@@ -218,3 +218,23 @@ def test_typed_summary_and_its_json_say_the_same():
     assert gc["holds"] is False and "d_i = 0" in gc["reason"] and "on_axes_with_drag" in gc
     assert "required_min_L" not in gc and "autopilot_wind" not in d["estimators"]["wso"]
     assert set(d["methods"]) == set(summ.methods) and d["n_samples"] == len(lg)
+
+
+@pytest.mark.data
+def test_an_adaptive_d_hat_outside_rotor_drag_is_not_reported():
+    """On a real PX4 flight the adaptive law integrates the tracking error PX4's controller
+    left and runs past any rotor drag (27 1/s on x): null with the reason, not a number."""
+    from quadlog.conventions import MAX_DRAG_D
+    from quadlog.io import open_log
+
+    lg = open_log(DATA / "ulog" / "auterion_quad_dragfusion.ulg")
+    res = replay(lg, [0.3, 0.3, 0.0], gains_from_vehicle("5inch"))
+    ad = res.summary.estimators["adaptive"]
+    raw = ad.d_hat_final_raw
+    for j in range(3):
+        if 0.0 <= raw[j] <= MAX_DRAG_D:
+            assert ad.d_hat_final[j] == raw[j]
+        else:
+            assert ad.d_hat_final[j] is None and ad.convergence_time_s[j] is None
+    assert any(not 0.0 <= x <= MAX_DRAG_D for x in raw)  # the case this guards
+    assert any(w.startswith("adaptive: d_hat left the range") for w in res.summary.warnings)

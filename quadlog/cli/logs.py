@@ -353,7 +353,9 @@ def replay(
             elif isinstance(e, AdaptiveEstimate):
                 t.add_row(
                     "adaptive",
-                    "d_hat final [" + ", ".join(f"{x:.3f}" for x in e.d_hat_final) + "] 1/s",
+                    "d_hat final ["
+                    + ", ".join("-" if x is None else f"{x:.3f}" for x in e.d_hat_final)
+                    + "] 1/s",
                 )
             else:
                 t.add_row(

@@ -95,10 +95,12 @@ class AutopilotWind:
 
 @dataclasses.dataclass(frozen=True)
 class AdaptiveEstimate:
-    """The adaptive law's ``d_hat`` (1/s)."""
+    """The adaptive law's ``d_hat`` (1/s); None on an axis where it left the range of rotor
+    drag (``d_hat_final_raw`` keeps what it reached)."""
 
-    d_hat_final: list[float]
+    d_hat_final: list[float | None]
     convergence_time_s: list[float | None]
+    d_hat_final_raw: list[float] = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return _plain(self)

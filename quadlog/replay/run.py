@@ -256,8 +256,23 @@ def replay(
         if name == "adaptive":
             for j in range(3):
                 cols[f"d_hat_{j + 1}"] = est[:, j]
+            final = est[-1].tolist()
+            out_of_range = [j for j in range(3) if not 0.0 <= final[j] <= MAX_DRAG_D]
+            if out_of_range:
+                axes_ = ", ".join(f"d{j + 1} = {final[j]:.3g}" for j in out_of_range)
+                warnings.append(
+                    f"adaptive: d_hat left the range of rotor drag (0 .. {MAX_DRAG_D:g} 1/s): "
+                    f"{axes_}; not reported. In a replay the adaptive law integrates the "
+                    "tracking error the log's own controller left, so its d_hat is no estimate "
+                    "of D here (quadlog identify is)"
+                )
             estimates[name] = AdaptiveEstimate(
-                est[-1].tolist(), [_convergence_time(t, est[:, j], tol_abs=0.01) for j in range(3)]
+                [None if j in out_of_range else final[j] for j in range(3)],
+                [
+                    None if j in out_of_range else _convergence_time(t, est[:, j], tol_abs=0.01)
+                    for j in range(3)
+                ],
+                d_hat_final_raw=final,
             )
         elif name in ("do", "du_do"):
             unit = "N" if mass is not None else "N per kg"
