@@ -85,7 +85,7 @@ def test_bad_input_says_what_can_still_run(tmp_path):
     res = runner.invoke(app, ["replay", str(p), "--d", "0.3,0.3"])
     assert res.exit_code == 2 and "D has 3 diagonal entries" in res.stderr
     res = runner.invoke(app, ["replay", str(p), "--d", "0.3,-0.3,0"])
-    assert res.exit_code == 2 and "non-negative" in res.stderr
+    assert res.exit_code == 2 and "from 0 to 10 1/s, got [0.3, -0.3, 0.0]" in res.stderr
     out = tmp_path / "r.parquet"
     res = runner.invoke(app, ["replay", str(p), "-o", str(out), "--json"])
     assert res.exit_code == 0, res.output
