@@ -173,7 +173,7 @@ def replay(
     if dd.shape != (3,) or not np.all(np.isfinite(dd)) or np.any(dd < 0) or np.any(dd > MAX_DRAG_D):
         raise ReplayError(
             "--d",
-            f"D must be 3 numbers from 0 to {MAX_DRAG_D:g} 1/s, got {np.asarray(d).ravel().tolist()}",
+            f"D must be 3 numbers from 0 to {MAX_DRAG_D:g} 1/s, got {np.ravel(d).tolist()}",
         )
     bad = [e for e in estimators if e not in ESTIMATORS]
     if bad:
