@@ -313,3 +313,27 @@ def test_an_output_name_over_name_max(flight: dict[str, Path], tmp_path: Path) -
     code, line = _line(["identify", flight["parquet"], "-o", tmp_path / ("x" * 300 + ".toml")])
     assert code == 2 and "cannot write output" in line
     assert np.all([len(p.name) < 255 for p in tmp_path.iterdir()])
+
+
+@pytest.mark.parametrize(
+    ("frames", "expected"),
+    [
+        ('world = "enu"\nbody = "flu"\n', None),  # as written: accepted
+        ('world = "ned"\nbody = "frd"\n', "specific force rotated into the world averages"),
+        ('world = "enu"\nbody = "flu"\nvelocity = "body"\n', "does not follow d/dt of position"),
+    ],
+    ids=["right", "ned-declared", "velocity-in-body"],
+)
+def test_frames_are_checked_against_physics(
+    flight: dict[str, Path], tmp_path: Path, frames: str, expected: str | None
+) -> None:
+    m = tmp_path / "m.toml"
+    m.write_text(
+        '[topics]\npose = "/quadlog/pose"\nvelocity = "/quadlog/velocity"\nimu = "/quadlog/imu"\n'
+        "[frames]\n" + frames
+    )
+    code, line = _line(["identify", flight["mcap"], "--map", m])
+    if expected is None:
+        assert code == 0, line
+    else:
+        assert code == 2 and "frames look wrong" in line and expected in line, line

@@ -302,6 +302,12 @@ def identify(
         sd["source"] = lg.source
         selections.append(sd)
         n_kept = int(sel.mask.sum())
+        if n_kept < 0.5 * len(lg) and n_kept >= MIN_SAMPLES:
+            removed = ", ".join(f"{k} {v}" for k, v in sorted(sel.counts.items()) if v)
+            warnings.append(
+                f"{lg.source or 'log'}: only {n_kept} of {len(lg)} samples used "
+                f"(removed: {removed}); check the frames and the selection"
+            )
         if n_kept < MIN_SAMPLES:
             worst = max(sel.counts.items(), key=lambda kv: kv[1], default=("", 0))
             why = f" (most removed: {worst[0]}, {worst[1]} samples)" if worst[1] else ""

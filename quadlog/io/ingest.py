@@ -28,7 +28,7 @@ from quadlog.io.align import (
 from quadlog.io.errors import LogReadError
 from quadlog.io.profiles import TopicMap, detect_profile
 from quadlog.io.raw import RawLog, Series
-from quadlog.model.flightlog import FlightLog, LogMeta
+from quadlog.model.flightlog import FlightLog, LogMeta, frames_evidence
 
 __all__ = ["build_flightlog", "open_log"]
 
@@ -588,6 +588,12 @@ def open_log(
                 raise LogReadError(
                     str(path), f"{what}; does the topic map give each role the right topic?"
                 ) from None
+    why = frames_evidence(log)
+    if why is not None:
+        raise LogReadError(
+            str(path),
+            f"frames look wrong: {why}; declare them in a topic map ([frames], --map FILE)",
+        )
     if key is not None:
         from quadlog.io.cache import store_cached
 

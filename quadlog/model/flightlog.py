@@ -49,6 +49,7 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "FlightLog",
     "LogMeta",
+    "frames_evidence",
     "implausible",
 ]
 
@@ -152,6 +153,51 @@ PLAUSIBLE_LIMITS: dict[str, tuple[float, str]] = {
 MAX_THRUST_TO_WEIGHT = 100.0
 MAX_SAMPLE_PERIOD_S = 10.0  # a median step over this: t is not seconds (ns, ms?) or not a flight
 MIN_SAMPLE_PERIOD_S = 1e-5
+
+
+SPECIFIC_FORCE_Z = (-13.0, -6.5)
+"""The flight's mean specific force on world z (NED, m/s^2): about -g (the accelerometer reads
+the reaction to gravity, up); +g means a z-up world or a z-flipped body read as NED/FRD."""
+MOVING_STD = 0.3  # m/s: an axis along which d/dt of position says the vehicle moved
+
+
+def frames_evidence(log: FlightLog) -> str | None:
+    """Why ``log``'s frames or units look wrong by physics, naming the evidence, or None.
+
+    Two checks, each only where the log can tell: the mean specific force in the world frame
+    (IMU rotated by the attitude) must be about ``-g`` on the down axis; and velocity must
+    follow d/dt of position (least-squares slope 0.5-2) along every axis it moved on.
+    """
+    from quadlog.core.rotations import quat_to_rot
+
+    if log.has("acc") and len(log) >= 10:
+        f = np.einsum("nij,nj->ni", quat_to_rot(log.q), log.vec("acc"))
+        fz = float(np.mean(f[:, 2]))
+        lo, hi = SPECIFIC_FORCE_Z
+        if not lo <= fz <= hi:
+            hint = (
+                "the world's z axis points up, or the body's down (a ROS ENU/FLU log read as "
+                "NED/FRD, or a mixed convention)"
+                if 6.5 <= fz <= 13.0
+                else "the accelerometer is not in m/s^2 or not a specific force"
+            )
+            return (
+                f"the specific force rotated into the world averages {fz:.3g} m/s^2 on z, where "
+                f"NED gives -9.81 (hover and flight alike): {hint}"
+            )
+    if len(log) >= 10:
+        dp = np.gradient(log.p, log.t, axis=0)
+        v = log.v
+        for j, c in enumerate("xyz"):
+            if float(np.std(dp[:, j])) < MOVING_STD:
+                continue
+            slope = float(np.sum(v[:, j] * dp[:, j]) / np.sum(dp[:, j] ** 2))
+            if not 0.5 <= slope <= 2.0:
+                return (
+                    f"velocity {c} does not follow d/dt of position {c} (slope {slope:.3g}, "
+                    "expected 1): its frame (world or body) or sign is declared wrong"
+                )
+    return None
 
 
 def implausible(log: FlightLog, mass: float | None = None) -> str | None:
