@@ -200,7 +200,7 @@ def test_simulator_reads_the_drag_file_identify_writes(tmp_path):
     res = runner.invoke(
         app, ["sim", "hover", "-o", str(tmp_path / "x.parquet"), "--drag", str(bad)]
     )
-    assert res.exit_code == 2 and "must be >= 0" in res.stderr
+    assert res.exit_code == 2 and "d must be from 0 to 10" in res.stderr
 
 
 def test_huber_loss_resists_outliers_that_bias_least_squares():
