@@ -21,7 +21,7 @@ runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def one_flight(tmp_path_factory):
+def one_flight(tmp_path_factory: pytest.TempPathFactory):
     """One simulated Test #3 flight (WSO, seed 2) as MCAP, ROS 1 bag, Parquet and CSV."""
     d = tmp_path_factory.mktemp("doors")
     run = simulate(load_scenario("test3"), "wso", seed=2, duration=12.0)
@@ -32,7 +32,9 @@ def one_flight(tmp_path_factory):
     return run, paths
 
 
-def test_every_container_of_one_flight_gives_the_same_log(one_flight, tmp_path, monkeypatch):
+def test_every_container_of_one_flight_gives_the_same_log(
+    one_flight, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
     run, paths = one_flight
     logs = {k: open_log(p) for k, p in paths.items()}
@@ -51,7 +53,9 @@ def test_every_container_of_one_flight_gives_the_same_log(one_flight, tmp_path, 
     assert read_log(paths["mcap"]).equals(logs["mcap"])
 
 
-def test_rmse_scenario_method_seed_agree_across_containers_and_commands(one_flight, tmp_path):
+def test_rmse_scenario_method_seed_agree_across_containers_and_commands(
+    one_flight, tmp_path: Path
+) -> None:
     run, paths = one_flight
     rows = {}
     for k, p in paths.items():
@@ -72,7 +76,7 @@ def test_rmse_scenario_method_seed_agree_across_containers_and_commands(one_flig
     assert f"{rows['mcap']['rmse_m']:.4f}" in out.read_text()
 
 
-def test_the_pipeline_reads_its_logs_through_the_same_door(tmp_path):
+def test_the_pipeline_reads_its_logs_through_the_same_door(tmp_path: Path) -> None:
     from quadlog.pipeline import run_pipeline
 
     pipe = tmp_path / "p.toml"
@@ -85,7 +89,7 @@ def test_the_pipeline_reads_its_logs_through_the_same_door(tmp_path):
     assert json.loads(res.stdout)["logs"][0]["rmse_m"] == table["logs"][0]["rmse_m"]
 
 
-def test_flightlog_slicing_by_index_mask_and_time(make_log):
+def test_flightlog_slicing_by_index_mask_and_time(make_log) -> None:
     log = make_log(n=400)
     part = log[100:200]
     assert isinstance(part, FlightLog) and len(part) == 100
@@ -110,7 +114,7 @@ def test_flightlog_slicing_by_index_mask_and_time(make_log):
         log[np.array([5, 2])]
 
 
-def test_logmeta_is_a_read_only_mapping():
+def test_logmeta_is_a_read_only_mapping() -> None:
     meta = LogMeta(vehicle="5inch", scenario="test3", seed=4)
     assert meta["scenario"] == "test3" and meta.get("seed") == 4 and "vehicle" in meta
     assert dict(meta)["vehicle"] == "5inch" and len(meta) == len(dict(meta))
@@ -122,7 +126,7 @@ def test_logmeta_is_a_read_only_mapping():
     assert meta == LogMeta(vehicle="5inch", scenario="test3", seed=4)
 
 
-def test_version_everywhere():
+def test_version_everywhere() -> None:
     from importlib.metadata import version
 
     assert quadlog.__version__ == version("quadlog")
@@ -134,7 +138,7 @@ def test_version_everywhere():
     assert mod.returncode == 0 and mod.stdout.strip() == f"quadlog {quadlog.__version__}"
 
 
-def test_top_level_api_runs_the_real_functions():
+def test_top_level_api_runs_the_real_functions() -> None:
     run = quadlog.simulate(quadlog.load_scenario("hover"), "baseline", seed=0, duration=1.0)
     assert isinstance(run.log, quadlog.FlightLog)
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):

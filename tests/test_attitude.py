@@ -3,16 +3,33 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
+from numpy.typing import NDArray
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from quadlog.core.attitude import attitude_torque, force_to_attitude
-from quadlog.core.rotations import quat_exp_integrate, quat_to_rot, quat_to_rot9, rot_to_quat
+from quadlog.core.rotations import (
+    Quat,
+    Vec3,
+    quat_exp_integrate,
+    quat_to_rot,
+    quat_to_rot9,
+    rot_to_quat,
+)
+
+Arr = NDArray[np.float64]
 
 
-def _force(t: float, a: float, w: float, yaw_a: float):
+def _v3(a: Iterable[float]) -> Vec3:
+    t = tuple(a)
+    assert len(t) == 3
+    return t
+
+
+def _force(t: float, a: float, w: float, yaw_a: float) -> tuple[Arr, Arr, Arr, Vec3]:
     m = 0.65
     acc = np.array(
         [-a * w * w * math.sin(w * t), -a * w * w * math.cos(2 * w * t) * 2, 0.5 * math.sin(t)]
@@ -32,15 +49,17 @@ def _force(t: float, a: float, w: float, yaw_a: float):
     return f, m * jerk, m * snap, yaw
 
 
-def _att(t, a, w, yaw_a):
+def _att(t: float, a: float, w: float, yaw_a: float) -> tuple[float, Arr, Arr, Arr, Arr, float]:
     f, fd, fdd, (y, yr, ya) = _force(t, a, w, yaw_a)
-    thrust, rd, wd, ad = force_to_attitude(tuple(f), tuple(fd), tuple(fdd), y, yr, ya)
+    thrust, rd, wd, ad = force_to_attitude(_v3(f), _v3(fd), _v3(fdd), y, yr, ya)
     return thrust, np.array(rd).reshape(3, 3), np.array(wd), np.array(ad), f, y
 
 
 @settings(max_examples=40, deadline=None)
 @given(st.floats(0, 10), st.floats(0.1, 2.0), st.floats(0.5, 3.0), st.floats(0.0, 2.5))
-def test_flatness_rates_match_numerical_derivatives(t, a, w, yaw_a):
+def test_flatness_rates_match_numerical_derivatives(
+    t: float, a: float, w: float, yaw_a: float
+) -> None:
     thrust, r, wd, ad, f, yaw = _att(t, a, w, yaw_a)
     # the construction: thrust along -b3, heading from yaw, a proper rotation
     np.testing.assert_allclose(-thrust * r[:, 2], f, atol=1e-9)
@@ -55,7 +74,7 @@ def test_flatness_rates_match_numerical_derivatives(t, a, w, yaw_a):
     np.testing.assert_allclose((wp - wm) / (2 * h), ad, rtol=1e-4, atol=1e-4)
 
 
-def _fly_attitude(q0, seconds=1.5, dt=1e-3):
+def _fly_attitude(q0: Quat, seconds: float = 1.5, dt: float = 1e-3) -> Arr:
     j = (0.003, 0.003, 0.0052)
     kw = np.array([40.0, 40.0, 16.0])
     kr = np.array([10.0, 10.0, 4.0])
@@ -76,7 +95,7 @@ def _fly_attitude(q0, seconds=1.5, dt=1e-3):
     return np.array(psi)
 
 
-def test_attitude_law_converges_from_90_degrees():
+def test_attitude_law_converges_from_90_degrees() -> None:
     for axis in (
         np.array([1.0, 0, 0]),
         np.array([0, 1.0, 0]),
@@ -90,7 +109,7 @@ def test_attitude_law_converges_from_90_degrees():
         assert np.all(np.diff(psi) <= 1e-12)  # the error function never grows
 
 
-def test_rotation_round_trip():
+def test_rotation_round_trip() -> None:
     rng = np.random.default_rng(0)
     q = rng.normal(size=(500, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)

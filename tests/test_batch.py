@@ -27,7 +27,7 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 @pytest.fixture(scope="module")
-def fleet(tmp_path_factory):
+def fleet(tmp_path_factory: pytest.TempPathFactory):
     d = tmp_path_factory.mktemp("fleet")
     paths = []
     for s in range(3):
@@ -44,7 +44,9 @@ def fleet(tmp_path_factory):
     return paths
 
 
-def test_errors_become_rows_and_the_others_finish(fleet, tmp_path, monkeypatch):
+def test_errors_become_rows_and_the_others_finish(
+    fleet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "fleet.parquet"
     res = CliRunner().invoke(app, ["batch", "identify", *fleet, "-o", str(out), "--json"])
@@ -76,7 +78,7 @@ def test_errors_become_rows_and_the_others_finish(fleet, tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("threads", [1, 2, 3, 8, 64])
-def test_guided_chunks_cover_every_job_once_and_shrink_to_single_jobs(threads):
+def test_guided_chunks_cover_every_job_once_and_shrink_to_single_jobs(threads) -> None:
     from quadlog.pipeline.executor import GUIDED, chunk_sizes
 
     for n in [0, 1, 2, 5, 7, 25, 100, 101, 1000, 4099]:
@@ -97,7 +99,7 @@ def test_guided_chunks_cover_every_job_once_and_shrink_to_single_jobs(threads):
         chunk_sizes(5, 0)
 
 
-def test_drift_is_flagged_when_d_changes():
+def test_drift_is_flagged_when_d_changes() -> None:
     base = {"vehicle": "v", "error": None, "d2": 0.26, "d2_lo": 0.258, "d2_hi": 0.262}
     rows = [
         {**base, "log": "a", "start_time_ns": 1, "d1": 0.280, "d1_lo": 0.278, "d1_hi": 0.282},
@@ -146,7 +148,9 @@ def _dask_cluster(env=None):
             p.wait(timeout=30)
 
 
-def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_worker(fleet, tmp_path):
+def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_worker(
+    fleet, tmp_path: Path
+) -> None:
     from quadlog.pipeline.executor import executor
 
     env = {**os.environ, "QUADLOG_CACHE_DIR": str(tmp_path / "cache")}
@@ -166,7 +170,7 @@ def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_work
                 assert np.float64(a[k]) == np.float64(b[k])  # bitwise identical
 
 
-def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
+def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path: Path) -> None:
     from quadlog.io import read_log
     from quadlog.pipeline import run_pipeline
 
@@ -215,7 +219,7 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path):
         assert ra == rb
 
 
-def test_report_has_a_fleet_section(fleet, tmp_path, monkeypatch):
+def test_report_has_a_fleet_section(fleet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "fleet.parquet"
     runner = CliRunner()
@@ -228,7 +232,7 @@ def test_report_has_a_fleet_section(fleet, tmp_path, monkeypatch):
     assert "corrupted.mcap" in html and html.count("<svg") >= 3
 
 
-def test_batch_bad_replay_gains_is_one_line_before_any_work(fleet, tmp_path):
+def test_batch_bad_replay_gains_is_one_line_before_any_work(fleet, tmp_path: Path) -> None:
     out = tmp_path / "fleet.parquet"
     res = CliRunner().invoke(
         app, ["batch", "identify", fleet[0], "-o", str(out), "--replay", "7inch"]
@@ -237,7 +241,7 @@ def test_batch_bad_replay_gains_is_one_line_before_any_work(fleet, tmp_path):
     assert len(res.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
-def test_unreachable_scheduler_and_bad_workers_are_named():
+def test_unreachable_scheduler_and_bad_workers_are_named() -> None:
     from quadlog.pipeline.executor import BatchError, executor
 
     addr = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
@@ -249,7 +253,7 @@ def test_unreachable_scheduler_and_bad_workers_are_named():
     assert res.exit_code == 2 and "--workers" in res.stderr
 
 
-def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
+def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line() -> None:
     """A task that takes down each worker it lands on (as an out-of-memory kill would) ends
     the stage with an error naming it, after Dask's retries, instead of hanging."""
     from quadlog.pipeline.executor import BatchError, executor, map_jobs
@@ -286,8 +290,8 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line():
 
 
 def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
-    fleet, tmp_path, monkeypatch
-):
+    fleet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import dask
 
     from quadlog.pipeline.executor import LOCAL_CLUSTER_CONFIG, executor
@@ -314,7 +318,7 @@ def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
         assert a["error"] == b["error"] and a.get("d1") == b.get("d1")
 
 
-def test_readme_dask_config_for_clusters_is_the_local_clusters_own():
+def test_readme_dask_config_for_clusters_is_the_local_clusters_own() -> None:
     import yaml
 
     from quadlog.pipeline.executor import LOCAL_CLUSTER_CONFIG
@@ -331,7 +335,7 @@ def test_readme_dask_config_for_clusters_is_the_local_clusters_own():
     assert flat(yaml.safe_load(block)) == LOCAL_CLUSTER_CONFIG
 
 
-def test_workers_running_another_quadlog_version_are_named(monkeypatch):
+def test_workers_running_another_quadlog_version_are_named(monkeypatch: pytest.MonkeyPatch) -> None:
     from quadlog.pipeline import executor as ex
 
     with contextlib.closing(ex.executor(workers=1)) as local:
@@ -355,7 +359,9 @@ def test_workers_running_another_quadlog_version_are_named(monkeypatch):
             ex.map_jobs(local, abs, [(-1,), (-2,)], stage="tests")
 
 
-def test_closing_stops_a_local_clusters_workers_before_its_scheduler_and_leaves_others_alone():
+def test_closing_stops_a_local_clusters_workers_before_its_scheduler_and_leaves_others_alone() -> (
+    None
+):
     """Workers first (a heartbeat that meets a closed scheduler prints a traceback); a client
     of someone else's scheduler only disconnects."""
     from quadlog.pipeline.executor import close_executor, executor
@@ -373,7 +379,9 @@ def test_closing_stops_a_local_clusters_workers_before_its_scheduler_and_leaves_
     assert seen == [0] and local.status == "closed"
 
 
-def test_ctrl_c_during_a_run_on_local_workers_is_one_line_and_leaves_nothing_running(tmp_path):
+def test_ctrl_c_during_a_run_on_local_workers_is_one_line_and_leaves_nothing_running(
+    tmp_path: Path,
+) -> None:
     """Ctrl-C reaches the whole process group (client and workers): the client answers it
     with one line and exit code 130, the workers print nothing and are gone, no file is left
     half-written and the interrupted stage is not marked done."""
@@ -413,7 +421,9 @@ def test_ctrl_c_during_a_run_on_local_workers_is_one_line_and_leaves_nothing_run
     assert "tests" not in state["stages"]
 
 
-def test_batch_names_a_missing_log_or_a_plain_directory_before_any_work(fleet, tmp_path):
+def test_batch_names_a_missing_log_or_a_plain_directory_before_any_work(
+    fleet, tmp_path: Path
+) -> None:
     out = tmp_path / "fleet.parquet"
     runner = CliRunner()
     for bad, why in (
@@ -427,7 +437,7 @@ def test_batch_names_a_missing_log_or_a_plain_directory_before_any_work(fleet, t
         assert not out.exists()
 
 
-def test_a_failed_stage_stops_the_chunks_still_running_between_their_jobs(tmp_path):
+def test_a_failed_stage_stops_the_chunks_still_running_between_their_jobs(tmp_path: Path) -> None:
     """Dask cannot stop a running task: a chunk whose task was cancelled stops itself before
     its next job, so a failure (or Ctrl-C) does not wait for, or write, the rest of it."""
     from quadlog.pipeline.executor import JobError, chunk_sizes, executor, map_jobs
@@ -454,7 +464,7 @@ def test_a_failed_stage_stops_the_chunks_still_running_between_their_jobs(tmp_pa
 
 
 @pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data is absent (real logs not shipped)")
-def test_an_error_row_keeps_what_the_reader_saw():
+def test_an_error_row_keeps_what_the_reader_saw() -> None:
     """A truncated MCAP gives too few samples to fit; its row says so and that it was cut."""
     path = DATA / "bags" / "mcap_variants" / "waypoint_example_chunked_zstd_truncated.mcap"
     (row,) = run_batch_identify([str(path)], {"axes": "xy", "wind": False})

@@ -22,7 +22,7 @@ def _run(*args: str):
     return runner.invoke(app, list(args))
 
 
-def test_sim_parquet_is_the_simulated_log_exactly(tmp_path):
+def test_sim_parquet_is_the_simulated_log_exactly(tmp_path: Path) -> None:
     out = tmp_path / "f.parquet"
     res = _run(
         "sim",
@@ -47,7 +47,7 @@ def test_sim_parquet_is_the_simulated_log_exactly(tmp_path):
     assert summary["rmse_m"] is None
 
 
-def test_sim_mcap_and_info(tmp_path):
+def test_sim_mcap_and_info(tmp_path: Path) -> None:
     out = tmp_path / "f.mcap"
     res = _run("sim", "test3", "-o", str(out), "--duration", "2")
     assert res.exit_code == 0, res.output
@@ -72,7 +72,7 @@ def test_sim_mcap_and_info(tmp_path):
         (["info", "{paper}"], "not a CSV flight log"),
     ],
 )
-def test_bad_input_exit_2_one_line_nothing_written(tmp_path, args, needle):
+def test_bad_input_exit_2_one_line_nothing_written(tmp_path: Path, args, needle) -> None:
     foreign = tmp_path.parent / f"{tmp_path.name}-notes.md"  # a foreign text file, outside tmp_path
     foreign.write_text("# Notes\n\nSome prose, not a flight log.\nsecond, line\n")
     argv = [a.replace("{tmp}", str(tmp_path)).replace("{paper}", str(foreign)) for a in args]
@@ -98,15 +98,15 @@ def _csv_with(tmp_path: Path, mutate) -> Path:
     return bad
 
 
-def test_nan_and_non_monotonic_time_are_refused(tmp_path):
-    def put_nan(header, row, lines):
+def test_nan_and_non_monotonic_time_are_refused(tmp_path: Path) -> None:
+    def put_nan(header, row, lines) -> None:
         row[header.index("v_y")] = "nan"
 
     bad = _csv_with(tmp_path, put_nan)
     res = _run("info", str(bad))
     assert res.exit_code == 2 and "v_y" in res.stderr and "not finite" in res.stderr, res.stderr
 
-    def back_in_time(header, row, lines):
+    def back_in_time(header, row, lines) -> None:
         row[header.index("t")] = "0.0"
 
     bad = _csv_with(tmp_path, back_in_time)
@@ -114,7 +114,7 @@ def test_nan_and_non_monotonic_time_are_refused(tmp_path):
     assert res.exit_code == 2 and "'t'" in res.stderr and "time" in res.stderr, res.stderr
 
 
-def test_console_script_help_shows_an_example():
+def test_console_script_help_shows_an_example() -> None:
     exe = Path(sys.executable).with_name("quadlog")
     out = subprocess.run(
         [str(exe), "sim", "--help"],

@@ -33,7 +33,9 @@ INPUTS = _inputs()
 @pytest.mark.data
 @pytest.mark.skipif(not INPUTS, reason="../shared/data is absent (real logs are not shipped)")
 @pytest.mark.parametrize("path", INPUTS, ids=[str(p.relative_to(DATA)) for p in INPUTS] or None)
-def test_info_answers_every_shared_file(path: Path, monkeypatch, tmp_path):
+def test_info_answers_every_shared_file(
+    path: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path))
     res = CliRunner().invoke(app, ["info", str(path), "--json"])
     assert res.exit_code in (0, 2), res.output
@@ -49,7 +51,9 @@ def test_info_answers_every_shared_file(path: Path, monkeypatch, tmp_path):
 
 
 @pytest.mark.data
-def test_truncated_mcap_loads_its_prefix_and_says_how_much_was_lost(monkeypatch, tmp_path):
+def test_truncated_mcap_loads_its_prefix_and_says_how_much_was_lost(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path))
     path = DATA / "bags" / "mcap_variants" / "waypoint_example_chunked_zstd_truncated.mcap"
     res = CliRunner().invoke(app, ["info", str(path), "--json"])

@@ -15,7 +15,7 @@ from quadlog.sim import load_scenario, simulate
 runner = CliRunner()
 
 
-def test_markup_like_names_print_as_they_are(tmp_path):
+def test_markup_like_names_print_as_they_are(tmp_path: Path) -> None:
     d = tmp_path / "x["
     d.mkdir()
     res = runner.invoke(app, ["info", str(d)])
@@ -29,7 +29,7 @@ def test_markup_like_names_print_as_they_are(tmp_path):
     assert "[bold]f[red]" in res.output  # the title, literally (not bold, not red)
 
 
-def test_json_is_always_valid(capsys):
+def test_json_is_always_valid(capsys: pytest.CaptureFixture[str]) -> None:
     _emit_json(
         {"a": math.nan, "b": [1.0, math.inf, np.float64("-inf")], "c": np.array([np.nan, 2])}
     )

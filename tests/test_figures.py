@@ -14,7 +14,7 @@ def _logs():
     return {m: simulate(sc, m, seed=0, duration=6.0).log for m in sc.methods}
 
 
-def test_trajectory_topview_one_panel_per_method_desired_and_actual():
+def test_trajectory_topview_one_panel_per_method_desired_and_actual() -> None:
     logs = _logs()
     fig = figures.trajectory_topview(logs, "Test #3")
     axes = fig.get_axes()
@@ -33,7 +33,7 @@ def test_trajectory_topview_one_panel_per_method_desired_and_actual():
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
 
 
-def test_bars_and_improvement_chart_values():
+def test_bars_and_improvement_chart_values() -> None:
     med = {"baseline": 0.05, "drag_utilization": 0.013}
     fig = figures.rmse_bars(med, {"baseline": 0.0972, "drag_utilization": 0.0652})
     bars = [p.get_height() for p in fig.get_axes()[0].patches]
@@ -44,7 +44,7 @@ def test_bars_and_improvement_chart_values():
     assert [p.get_height() for p in fig.get_axes()[0].patches] == [-73.0, -61.0]
 
 
-def test_wind_band_mean_and_spread():
+def test_wind_band_mean_and_spread() -> None:
     t = np.linspace(0, 10, 50)
     runs = np.stack([np.full(50, 3.0), np.full(50, 4.0)])
     fig = figures.wind_band(t, runs, truth=3.6)
@@ -53,7 +53,7 @@ def test_wind_band_mean_and_spread():
     assert len(ax.collections) == 1  # the +-1 std band
 
 
-def test_error_over_time_and_identification_fit():
+def test_error_over_time_and_identification_fit() -> None:
     lg = simulate(load_scenario("excitation"), "drag_utilization", seed=0, duration=20.0).log
     assert len(figures.error_over_time(lg).get_axes()[0].get_lines()) == 3
     r = identify([lg], IdentifyOptions(axes="xy", holdout=0.0))

@@ -25,7 +25,7 @@ TRUE_D = np.array([0.28, 0.26])
 
 
 @pytest.fixture(autouse=True)
-def _private_cache(tmp_path, monkeypatch):
+def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
 
 
@@ -34,14 +34,14 @@ def _fly(name: str, seed: int = 0, duration: float | None = None) -> FlightLog:
 
 
 @pytest.mark.parametrize("scenario", ["excitation", "excitation-rotordrag"])
-def test_d_recovered_within_2_percent(scenario):
+def test_d_recovered_within_2_percent(scenario) -> None:
     r = identify([_fly(scenario)], IdentifyOptions(axes="xy"))
     d = np.array(r.d[:2])
     assert np.all(np.abs(d / TRUE_D - 1) < 0.02), d
     assert r.d[2] is None
 
 
-def test_intervals_cover_truth_at_about_the_nominal_rate():
+def test_intervals_cover_truth_at_about_the_nominal_rate() -> None:
     hits = np.zeros(2)
     n = 10
     for seed in range(n):
@@ -53,7 +53,7 @@ def test_intervals_cover_truth_at_about_the_nominal_rate():
     assert np.all(hits >= 8), hits
 
 
-def test_constant_wind_recovered_when_heading_varies():
+def test_constant_wind_recovered_when_heading_varies() -> None:
     lg = _fly("excitation-wind")
     r = identify([lg], IdentifyOptions(axes="xy", wind=True))
     w = r.to_dict()["wind"]
@@ -65,7 +65,7 @@ def test_constant_wind_recovered_when_heading_varies():
     assert abs(r0.d[0] / 0.28 - 1) > abs(r.d[0] / 0.28 - 1)
 
 
-def test_wind_and_bias_inseparable_at_constant_heading_is_said(tmp_path):
+def test_wind_and_bias_inseparable_at_constant_heading_is_said(tmp_path: Path) -> None:
     text = (ROOT / "datasets" / "scenarios" / "excitation-wind.toml").read_text()
     text = text.replace("yaw_amplitude = 3.0", "yaw_amplitude = 0.0")
     p = tmp_path / "const_heading.toml"
@@ -77,13 +77,13 @@ def test_wind_and_bias_inseparable_at_constant_heading_is_said(tmp_path):
     assert r.diagnostics["heading_span_deg"][0] < 20  # yaw held at 0; tilt and noise only
 
 
-def test_holdout_validation_reported():
+def test_holdout_validation_reported() -> None:
     r = identify([_fly("excitation")], IdentifyOptions(axes="xy"))
     ho = r.to_dict()["validation"]["holdout"]
     assert ho["n_samples"] > 1000 and min(ho["r2"]) > 0.9
 
 
-def test_px4_model_fitted_exactly_beats_nelder_mead():
+def test_px4_model_fitted_exactly_beats_nelder_mead() -> None:
     lg = _fly("excitation-rotordrag")
     u = np.einsum("nji,nj->ni", quat_to_rot(lg.q), lg.v)
     acc = lg.vec("acc")
@@ -92,7 +92,7 @@ def test_px4_model_fitted_exactly_beats_nelder_mead():
     assert px4_model_cost(exact, u, acc) <= nm.fun + 1e-9
 
 
-def test_bad_input_is_refused_with_one_reason(tmp_path):
+def test_bad_input_is_refused_with_one_reason(tmp_path: Path) -> None:
     with pytest.raises(IdentifyError, match="usable samples"):
         identify([_fly("excitation", duration=1.5)])
     hover = simulate(load_scenario("hover"), "baseline", seed=0, duration=10.0).log
@@ -109,7 +109,7 @@ def test_bad_input_is_refused_with_one_reason(tmp_path):
     assert "no speed excitation" in res.stderr and "Traceback" not in res.output
 
 
-def test_cli_json_toml_and_export(tmp_path):
+def test_cli_json_toml_and_export(tmp_path: Path) -> None:
     p = tmp_path / "ex.parquet"
     write_parquet(_fly("excitation"), p)
     out = tmp_path / "drag.toml"
@@ -125,7 +125,7 @@ def test_cli_json_toml_and_export(tmp_path):
 
 
 @needs_data
-def test_blackbird_splits_agree_and_validate():
+def test_blackbird_splits_agree_and_validate() -> None:
     from quadlog.io.ingest import open_log
     from quadlog.io.profiles import load_map
 
@@ -146,7 +146,7 @@ def test_blackbird_splits_agree_and_validate():
 
 
 @needs_data
-def test_octocopter_logs_agree_or_say_why():
+def test_octocopter_logs_agree_or_say_why() -> None:
     from quadlog.io.ingest import open_log
 
     a, b = (
@@ -159,7 +159,7 @@ def test_octocopter_logs_agree_or_say_why():
 
 
 @needs_data
-def test_no_gps_ulog_refused():
+def test_no_gps_ulog_refused() -> None:
     from quadlog.io.ingest import open_log
 
     lg = open_log(DATA / "ulog" / "auterion_quad_nogps.ulg")
@@ -167,7 +167,7 @@ def test_no_gps_ulog_refused():
         identify([lg])
 
 
-def test_several_logs_share_d_with_their_own_bias_and_wind():
+def test_several_logs_share_d_with_their_own_bias_and_wind() -> None:
     a = _fly("excitation", seed=1)
     b = _fly("excitation-wind", seed=2)
     r = identify([a, b], IdentifyOptions(axes="xy", wind=True))
@@ -179,7 +179,7 @@ def test_several_logs_share_d_with_their_own_bias_and_wind():
     assert len(d["bias"]) == 2 and len(r.sources) == 2
 
 
-def test_simulator_reads_the_drag_file_identify_writes(tmp_path):
+def test_simulator_reads_the_drag_file_identify_writes(tmp_path: Path) -> None:
     p = tmp_path / "ex.parquet"
     write_parquet(_fly("excitation", duration=30.0), p)
     drag = tmp_path / "drag.toml"
@@ -203,7 +203,7 @@ def test_simulator_reads_the_drag_file_identify_writes(tmp_path):
     assert res.exit_code == 2 and "must be >= 0" in res.stderr
 
 
-def test_huber_loss_resists_outliers_that_bias_least_squares():
+def test_huber_loss_resists_outliers_that_bias_least_squares() -> None:
     lg = _fly("excitation")
     rng = np.random.default_rng(1)
     cols = lg.to_dict()
@@ -221,7 +221,7 @@ def test_huber_loss_resists_outliers_that_bias_least_squares():
     assert hub.to_dict()["model"]["solver"].startswith("cvxpy")
 
 
-def test_nonneg_constraint_is_exact_and_said():
+def test_nonneg_constraint_is_exact_and_said() -> None:
     lg = _fly("excitation")
     opts = {"axes": "xyz", "holdout": 0.0, "thrust_source": "thrust"}
     free = identify([lg], IdentifyOptions(**opts))
@@ -232,7 +232,7 @@ def test_nonneg_constraint_is_exact_and_said():
     assert any("d3 is at its bound 0" in w for w in con.warnings)
 
 
-def test_d3_from_measured_rotor_speeds():
+def test_d3_from_measured_rotor_speeds() -> None:
     r = identify([_fly("excitation")], IdentifyOptions(axes="xyz", holdout=0.0))
     lo, hi = r.fit.ci95("d3")
     assert lo <= 0.0 <= hi and hi < 0.02  # truth d3 = 0, within a tight interval
@@ -240,7 +240,7 @@ def test_d3_from_measured_rotor_speeds():
     assert r.fit.value("thrust_scale") == pytest.approx(k_f_over_m, rel=0.01)
 
 
-def test_quadratic_model_recovers_the_bluff_body_term(tmp_path):
+def test_quadratic_model_recovers_the_bluff_body_term(tmp_path: Path) -> None:
     text = (ROOT / "datasets" / "scenarios" / "excitation.toml").read_text()
     p = tmp_path / "quad.toml"
     p.write_text(text + "\n[drag]\nquadratic = [0.05, 0.04, 0.0]\n")
@@ -253,7 +253,7 @@ def test_quadratic_model_recovers_the_bluff_body_term(tmp_path):
     assert "EK3_DRAG_BCOEF_X" in exp and "1.225" in exp
 
 
-def test_a_wind_left_out_of_the_fit_is_detected_and_named():
+def test_a_wind_left_out_of_the_fit_is_detected_and_named() -> None:
     windy = identify([_fly("excitation-wind", seed=3)], IdentifyOptions(axes="xy"))
     (c,) = windy.diagnostics["wind_check"]
     assert c["flag"] and c["rms_with"] < 0.5 * c["rms_without"]
@@ -268,7 +268,7 @@ def test_a_wind_left_out_of_the_fit_is_detected_and_named():
     assert "wind_check" not in fitted.diagnostics  # asked for: fitted, not checked
 
 
-def test_the_wind_check_of_a_long_log_uses_strided_samples(monkeypatch):
+def test_the_wind_check_of_a_long_log_uses_strided_samples(monkeypatch: pytest.MonkeyPatch) -> None:
     import quadlog.identify.run as run
 
     monkeypatch.setattr(run, "WIND_CHECK_SAMPLES", 500)

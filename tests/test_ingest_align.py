@@ -117,7 +117,7 @@ MAP = {
 
 
 @pytest.mark.parametrize("body", ["flu", "frd"])
-def test_ros_frames_give_back_the_ned_log(simlog, body):
+def test_ros_frames_give_back_the_ned_log(simlog, body) -> None:
     raw = ros_rawlog(simlog, body)
     lg = build_flightlog(raw, TopicMap(dict(MAP), world="enu", body=body, velocity_frame="world"))
     assert len(lg) == len(simlog)
@@ -130,7 +130,7 @@ def test_ros_frames_give_back_the_ned_log(simlog, body):
     assert lg.meta.start_time_ns == T0
 
 
-def test_odometry_twist_in_body_frame_is_rotated_to_world(simlog):
+def test_odometry_twist_in_body_frame_is_rotated_to_world(simlog) -> None:
     raw = ros_rawlog(simlog, "flu", pose_type="nav_msgs/msg/Odometry")
     m = {"pose": "/mocap/pose", "velocity": "/mocap/pose"}
     lg = build_flightlog(raw, TopicMap(m, world="enu", body="flu"))
@@ -138,13 +138,13 @@ def test_odometry_twist_in_body_frame_is_rotated_to_world(simlog):
     np.testing.assert_allclose(lg.v, simlog.v, atol=1e-9)
 
 
-def test_stamps_sorted_and_duplicates_dropped_and_said():
+def test_stamps_sorted_and_duplicates_dropped_and_said() -> None:
     c = clean_stamps(np.array([30, 10, 20, 20, 50]), 0)
     assert c.n_out_of_order == 1 and c.n_duplicates == 1
     np.testing.assert_array_equal(c.index, [1, 2, 0, 4])
 
 
-def test_duplicate_and_out_of_order_pose_stamps_reported(simlog):
+def test_duplicate_and_out_of_order_pose_stamps_reported(simlog) -> None:
     raw = ros_rawlog(simlog)
     s = raw.series["/mocap/pose"]
     s.stamp_ns[10], s.stamp_ns[11] = s.stamp_ns[11], s.stamp_ns[10]
@@ -155,7 +155,7 @@ def test_duplicate_and_out_of_order_pose_stamps_reported(simlog):
     assert len(lg) == len(simlog) - 1
 
 
-def test_gap_in_a_source_drops_samples_instead_of_interpolating(simlog):
+def test_gap_in_a_source_drops_samples_instead_of_interpolating(simlog) -> None:
     raw = ros_rawlog(simlog)
     imu = raw.series["/imu"]
     keep = np.r_[0:100, 150 : len(imu)]  # a 0.5 s hole at 100 Hz
@@ -172,7 +172,7 @@ def test_gap_in_a_source_drops_samples_instead_of_interpolating(simlog):
     assert np.max(np.diff(lg.t)) == pytest.approx(0.51, abs=1e-9)
 
 
-def test_velocity_derived_when_absent_and_marked(simlog):
+def test_velocity_derived_when_absent_and_marked(simlog) -> None:
     raw = ros_rawlog(simlog)
     m = {"pose": "/mocap/pose"}
     lg = build_flightlog(raw, TopicMap(m))
@@ -181,7 +181,7 @@ def test_velocity_derived_when_absent_and_marked(simlog):
     assert np.median(err) < 0.05  # the complementary-filter velocity vs the derivative of position
 
 
-def test_thrust_units_checked_by_hover_balance(simlog):
+def test_thrust_units_checked_by_hover_balance(simlog) -> None:
     raw = ros_rawlog(simlog)
     s = raw.series["/thrust"]
     s.fields["wrench.force.z"] = s.fields["wrench.force.z"] / (4.0 * 0.65 * 9.80665)  # normalised
@@ -196,20 +196,20 @@ def test_thrust_units_checked_by_hover_balance(simlog):
     np.testing.assert_allclose(lg["thrust"], simlog["thrust"], rtol=1e-12)
 
 
-def test_missing_topic_names_it_and_lists_what_is_there(simlog):
+def test_missing_topic_names_it_and_lists_what_is_there(simlog) -> None:
     raw = ros_rawlog(simlog)
     with pytest.raises(LogReadError, match=r"'/nope' \(imu\) not in the log; topics: /mocap/pose"):
         build_flightlog(raw, TopicMap({"pose": "/mocap/pose", "imu": "/nope"}))
 
 
-def test_non_unit_quaternion_refused(simlog):
+def test_non_unit_quaternion_refused(simlog) -> None:
     raw = ros_rawlog(simlog)
     raw.series["/mocap/pose"].fields["pose.orientation.w"][7] *= 3.0
     with pytest.raises(LogReadError, match="message 7 is not unit length"):
         build_flightlog(raw, TopicMap(dict(MAP)))
 
 
-def test_profile_detection_says_why(simlog):
+def test_profile_detection_says_why(simlog) -> None:
     raw = ros_rawlog(simlog)
     tm = detect_profile(raw)
     assert tm.profile == "ros-mocap" and tm.topics["pose"] == "/mocap/pose"
@@ -220,7 +220,7 @@ def test_profile_detection_says_why(simlog):
         detect_profile(empty)
 
 
-def test_user_map_parsed_and_errors_name_the_key(tmp_path):
+def test_user_map_parsed_and_errors_name_the_key(tmp_path: Path) -> None:
     p = tmp_path / "m.toml"
     p.write_text(
         '[topics]\npose = "/bb/pose"\nthrust = "/bb/thrust"\n[frames]\nworld = "enu"\n'
@@ -238,7 +238,7 @@ def test_user_map_parsed_and_errors_name_the_key(tmp_path):
         load_map(p)
 
 
-def test_slerp_midpoint_is_the_half_rotation():
+def test_slerp_midpoint_is_the_half_rotation() -> None:
     q = np.array([[1.0, 0, 0, 0], [math.cos(0.6), 0, math.sin(0.6), 0]])
     mid = slerp(np.array([0.0, 1.0]), q, np.array([0.5]))
     np.testing.assert_allclose(mid[0], [math.cos(0.3), 0, math.sin(0.3), 0], atol=1e-15)
@@ -248,7 +248,7 @@ def test_slerp_midpoint_is_the_half_rotation():
     np.testing.assert_allclose(slerp(np.array([0.0, 1.0]), q2, np.array([0.5])), mid, atol=1e-15)
 
 
-def test_derive_velocity_exact_on_a_line():
+def test_derive_velocity_exact_on_a_line() -> None:
     t = np.arange(0, 2, 0.01)
     p = np.stack([3 * t, -t, 0 * t], axis=1)
     np.testing.assert_allclose(
@@ -256,7 +256,7 @@ def test_derive_velocity_exact_on_a_line():
     )
 
 
-def test_align_settings_rate_resamples(simlog):
+def test_align_settings_rate_resamples(simlog) -> None:
     raw = ros_rawlog(simlog)
     lg = build_flightlog(raw, TopicMap(dict(MAP), velocity_frame="world"), AlignSettings(rate=50.0))
     assert len(lg) == pytest.approx(len(simlog) / 2, abs=1)
@@ -264,7 +264,7 @@ def test_align_settings_rate_resamples(simlog):
     assert lg.meta.extra["alignment"]["settings"]["rate"] == 50.0
 
 
-def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog):
+def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog) -> None:
     raw = ros_rawlog(simlog)
     raw.series["/imu"].fields["angular_velocity.y"][[5, 6]] = np.nan
     raw.series["/imu"].fields["orientation.w"][:] = np.nan  # a field the imu role does not read
@@ -279,7 +279,7 @@ def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog):
         build_flightlog(raw, TopicMap(dict(MAP), velocity_frame="world"))
 
 
-def test_mavros_profile_detected_and_thrust_normalised(simlog):
+def test_mavros_profile_detected_and_thrust_normalised(simlog) -> None:
     raw = ros_rawlog(simlog)
     ren = {
         "/mocap/pose": "/mavros/local_position/pose",

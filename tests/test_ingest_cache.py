@@ -11,13 +11,13 @@ from quadlog.sim import load_scenario, simulate
 
 
 @pytest.fixture
-def cache_env(tmp_path, monkeypatch):
+def cache_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     d = tmp_path / "cache"
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(d))
     return d
 
 
-def test_fingerprint_follows_content_and_time(tmp_path):
+def test_fingerprint_follows_content_and_time(tmp_path: Path) -> None:
     a = tmp_path / "a.bin"
     big = os.urandom(5 * 1024 * 1024)
     a.write_bytes(big)
@@ -37,7 +37,7 @@ def test_fingerprint_follows_content_and_time(tmp_path):
     assert fingerprint(d) != g0
 
 
-def test_store_and_load_round_trip_and_settings_in_key(cache_env, tmp_path):
+def test_store_and_load_round_trip_and_settings_in_key(cache_env, tmp_path: Path) -> None:
     log = simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log
     src = tmp_path / "x.mcap"
     src.write_bytes(b"\x89MCAP0\r\n" + b"0" * 100)

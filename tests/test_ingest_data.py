@@ -22,7 +22,7 @@ needs_data = pytest.mark.data  # skipped without ../shared/data (conftest.py)
 
 
 @pytest.fixture(autouse=True)
-def _private_cache(tmp_path, monkeypatch):
+def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
 
 
@@ -32,7 +32,7 @@ def simlog():
 
 
 @pytest.mark.parametrize("writer", [write_mcap, write_bag], ids=["mcap", "ros1bag"])
-def test_ros_round_trip_gives_the_ned_log(simlog, tmp_path, writer):
+def test_ros_round_trip_gives_the_ned_log(simlog, tmp_path: Path, writer) -> None:
     suffix = ".mcap" if writer is write_mcap else ".bag"
     path = tmp_path / f"f{suffix}"
     writer(simlog, path)
@@ -53,7 +53,7 @@ def test_ros_round_trip_gives_the_ned_log(simlog, tmp_path, writer):
         np.testing.assert_allclose(lg[f"rotor_speed_{i}"], simlog[f"rotor_speed_{i}"], atol=1e-9)
 
 
-def test_reopen_comes_from_the_cache(simlog, tmp_path):
+def test_reopen_comes_from_the_cache(simlog, tmp_path: Path) -> None:
     path = tmp_path / "f.mcap"
     write_mcap(simlog, path)
     tmap = detect_profile(scan_raw(path))  # through the profile: an exact restore is not cached
@@ -64,7 +64,7 @@ def test_reopen_comes_from_the_cache(simlog, tmp_path):
         np.testing.assert_array_equal(a[c], b[c])
 
 
-def test_missing_topic_in_a_map_is_named(simlog, tmp_path):
+def test_missing_topic_in_a_map_is_named(simlog, tmp_path: Path) -> None:
     path = tmp_path / "f.mcap"
     write_mcap(simlog, path)
     m = tmp_path / "m.toml"
@@ -77,7 +77,7 @@ def test_missing_topic_in_a_map_is_named(simlog, tmp_path):
 
 @needs_data
 @pytest.mark.parametrize("split", ["train", "val", "test"])
-def test_blackbird_frames_and_units(split):
+def test_blackbird_frames_and_units(split) -> None:
     path = BLACKBIRD / f"clover_yawForward_5p0_{split}_zstd"
     tmap = load_map(ROOT / "datasets" / "maps" / "blackbird.toml")
     lg = open_log(path, tmap, cache=False)

@@ -682,7 +682,7 @@ def test_damaged_index_or_summary(tmp_path: Path) -> None:
     assert sum(len(s) for s in log.series.values()) == 4098
 
 
-def test_a_log_cut_before_its_first_message_says_it_is_truncated(tmp_path) -> None:
+def test_a_log_cut_before_its_first_message_says_it_is_truncated(tmp_path: Path) -> None:
     from quadlog.io.errors import LogReadError
     from quadlog.io.ingest import open_log
     from quadlog.io.ros import write_mcap

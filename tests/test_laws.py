@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
+from numpy.typing import ArrayLike
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -13,7 +15,7 @@ from scipy.linalg import expm
 from quadlog.conventions import G
 from quadlog.core import laws
 from quadlog.core.laws import desired_force, law_params, method_id, observer_update
-from quadlog.core.rotations import quat_to_rot9
+from quadlog.core.rotations import Mat9, Quat, Vec3, quat_to_rot9
 
 M = 0.65
 KP = np.array([2.7, 2.6, 1.6])
@@ -27,23 +29,42 @@ quat = st.tuples(*[st.floats(-1, 1, allow_nan=False) for _ in range(4)]).filter(
 )
 
 
-def _rot(q: tuple[float, ...]) -> tuple[float, ...]:
+def _v3(a: Iterable[float]) -> Vec3:
+    t = tuple(a)
+    assert len(t) == 3
+    return t
+
+
+def _rot(q: Quat) -> Mat9:
     return quat_to_rot9(*q)
 
 
-def _lam(r: tuple[float, ...], x: np.ndarray, d: np.ndarray = D) -> np.ndarray:
+def _lam(r: Mat9, x: np.ndarray, d: np.ndarray = D) -> np.ndarray:
     rm = np.array(r).reshape(3, 3)
-    return M * rm @ np.diag(d) @ rm.T @ x
+    lam_x: np.ndarray = M * rm @ np.diag(d) @ rm.T @ x
+    return lam_x
 
 
-def _s_and_ar(p, v, pd, vd, ad):
+def _s_and_ar(
+    p: ArrayLike, v: ArrayLike, pd: ArrayLike, vd: ArrayLike, ad: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     p, v, pd, vd, ad = map(np.asarray, (p, v, pd, vd, ad))
     vr = vd + KP * (pd - p)
     ar = ad + KP * (vd - v)
     return vr - v, ar, vr
 
 
-def _msdot(method: str, p, v, q, pd, vd, ad, x=(0.0, 0.0, 0.0), wind=(0.0, 0.0, 0.0)):
+def _msdot(
+    method: str,
+    p: Vec3,
+    v: Vec3,
+    q: Quat,
+    pd: Vec3,
+    vd: Vec3,
+    ad: Vec3,
+    x: Vec3 = (0.0, 0.0, 0.0),
+    wind: Vec3 = (0.0, 0.0, 0.0),
+) -> tuple[np.ndarray, np.ndarray, Mat9, np.ndarray, np.ndarray]:
     """m s_dot when the law's force is applied exactly: m a = F + m g e3 - Lambda (v - v_w)."""
     r = _rot(q)
     f, est = desired_force(method_id(method), PRM, p, v, r, pd, vd, ad, x)
@@ -54,14 +75,16 @@ def _msdot(method: str, p, v, q, pd, vd, ad, x=(0.0, 0.0, 0.0), wind=(0.0, 0.0, 
 
 @settings(max_examples=60, deadline=None)
 @given(vec, vec, quat, vec, vec, vec)
-def test_drag_utilization_closes_loop_with_drag_as_damping(p, v, q, pd, vd, ad):
+def test_drag_utilization_closes_loop_with_drag_as_damping(
+    p: Vec3, v: Vec3, q: Quat, pd: Vec3, vd: Vec3, ad: Vec3
+) -> None:
     msd, s, r, _, _ = _msdot("drag_utilization", p, v, q, pd, vd, ad)
     np.testing.assert_allclose(msd, -(KD * s) - _lam(r, s), atol=1e-9)
 
 
 @settings(max_examples=60, deadline=None)
 @given(vec, vec, quat, vec, vec, vec)
-def test_baseline_and_compensation(p, v, q, pd, vd, ad):
+def test_baseline_and_compensation(p: Vec3, v: Vec3, q: Quat, pd: Vec3, vd: Vec3, ad: Vec3) -> None:
     msd, s, r, _, _ = _msdot("baseline", p, v, q, pd, vd, ad)
     # m s_dot = -K_D s - F_w with F_w = -Lambda v in zero wind
     np.testing.assert_allclose(msd, -(KD * s) + _lam(r, np.asarray(v)), atol=1e-9)
@@ -71,7 +94,9 @@ def test_baseline_and_compensation(p, v, q, pd, vd, ad):
 
 @settings(max_examples=60, deadline=None)
 @given(vec, vec, quat, vec, vec, vec, vec)
-def test_wso_with_exact_wind_estimate_cancels_wind(p, v, q, pd, vd, ad, wind):
+def test_wso_with_exact_wind_estimate_cancels_wind(
+    p: Vec3, v: Vec3, q: Quat, pd: Vec3, vd: Vec3, ad: Vec3, wind: Vec3
+) -> None:
     # with v_w_hat = v_w the WSO closes the same loop as drag-utilization in zero wind
     mu = tuple(np.asarray(wind) - PRM[16:19] * np.asarray(v))
     msd, s, r, est, _ = _msdot("wso", p, v, q, pd, vd, ad, x=mu, wind=wind)
@@ -79,27 +104,29 @@ def test_wso_with_exact_wind_estimate_cancels_wind(p, v, q, pd, vd, ad, wind):
     np.testing.assert_allclose(msd, -(KD * s) - _lam(r, s), atol=1e-9)
 
 
-def _euler_plant_observer(method: str, q, wind, steps: int, dt: float, d=D):
+def _euler_plant_observer(
+    method: str, q: Quat, wind: np.ndarray, steps: int, dt: float, d: np.ndarray = D
+) -> tuple[np.ndarray, Mat9]:
     """Fly the ideal translational model (fixed attitude) with Euler, the observer alongside."""
     prm = law_params(M, KP, KD, d, [0.07] * 3, [0.4] * 3, [0.4] * 3)
     mid = method_id(method)
     r = _rot(q)
     p = np.zeros(3)
     v = np.array([0.3, -0.2, 0.1])
-    x = laws.observer_init(mid, prm, tuple(v), (0.0, 0.0, 0.0))
+    x = laws.observer_init(mid, prm, _v3(v), (0.0, 0.0, 0.0))
     ests = []
     for _ in range(steps):
-        f, est = desired_force(mid, prm, tuple(p), tuple(v), r, (0, 0, 0), (0, 0, 0), (0, 0, 0), x)
+        f, est = desired_force(mid, prm, _v3(p), _v3(v), r, (0, 0, 0), (0, 0, 0), (0, 0, 0), x)
         ests.append(np.array(est))
         fw = -_lam(r, v - wind, d)
         acc = (np.array(f) + M * G * np.array([0, 0, 1.0]) + fw) / M
-        x = observer_update(mid, prm, tuple(p), tuple(v), r, (0, 0, 0), (0, 0, 0), tuple(f), x, dt)
+        x = observer_update(mid, prm, _v3(p), _v3(v), r, (0, 0, 0), (0, 0, 0), _v3(f), x, dt)
         p = p + dt * v
         v = v + dt * acc
     return np.array(ests), r
 
 
-def test_wso_error_decays_at_L_Lambda_over_m_and_stays_where_d_is_zero():
+def test_wso_error_decays_at_L_Lambda_over_m_and_stays_where_d_is_zero() -> None:
     q = (math.cos(0.3), 0.2, math.sin(0.3), 0.1)
     wind = np.array([2.0, -1.0, 0.5])
     dt = 1e-3
@@ -121,7 +148,7 @@ def test_wso_error_decays_at_L_Lambda_over_m_and_stays_where_d_is_zero():
     assert e[-1] @ b1 == pytest.approx(math.exp(-0.4 * 0.28 * t) * (e[0] @ b1), rel=2e-3)
 
 
-def test_do_tracks_a_constant_disturbance():
+def test_do_tracks_a_constant_disturbance() -> None:
     q = (1.0, 0.0, 0.0, 0.0)
     wind = np.array([1.5, 0.7, 0.0])
     dt = 1e-3
@@ -137,26 +164,28 @@ def test_do_tracks_a_constant_disturbance():
 
 @settings(max_examples=60, deadline=None)
 @given(vec, vec, quat, vec, vec, vec, st.tuples(*[st.floats(0.05, 1.0) for _ in range(3)]))
-def test_adaptive_lyapunov_derivative(p, v, q, pd, vd, ad, dhat):
+def test_adaptive_lyapunov_derivative(
+    p: Vec3, v: Vec3, q: Quat, pd: Vec3, vd: Vec3, ad: Vec3, dhat: Vec3
+) -> None:
     """V2 = m/2 s's + m/2 d~' Gamma^-1 d~ has V2_dot = -s'(K_D + Lambda)s <= 0 (no projection)."""
-    dhat = np.asarray(dhat)
-    msd, s, r, _, _ = _msdot("adaptive", p, v, q, pd, vd, ad, x=tuple(dhat))
+    dh = np.asarray(dhat)
+    msd, s, r, _, _ = _msdot("adaptive", p, v, q, pd, vd, ad, x=_v3(dh))
     dt = 1e-7
     nx = np.array(
-        observer_update(method_id("adaptive"), PRM, p, v, r, pd, vd, (0, 0, 0), tuple(dhat), dt)
+        observer_update(method_id("adaptive"), PRM, p, v, r, pd, vd, (0, 0, 0), _v3(dh), dt)
     )
     if np.any(nx == 0.0):  # projection active: the identity needs the unprojected law
         return
-    ddot = (nx - dhat) / dt
+    ddot = (nx - dh) / dt
     gamma = PRM[10:13]
-    dtil = D - dhat
+    dtil = D - dh
     v2dot = s @ msd - M * dtil @ (ddot / gamma)
     lam_s = _lam(r, s)
     assert v2dot == pytest.approx(-(s @ (KD * s)) - s @ lam_s, rel=1e-6, abs=1e-7)
     assert v2dot <= 1e-7
 
 
-def test_adaptive_projection_keeps_d_hat_nonnegative():
+def test_adaptive_projection_keeps_d_hat_nonnegative() -> None:
     r = _rot((1.0, 0.0, 0.0, 0.0))
     # s and v_r of opposite sign drive d_hat down
     nx = observer_update(
@@ -174,7 +203,7 @@ def test_adaptive_projection_keeps_d_hat_nonnegative():
     assert min(nx) == 0.0
 
 
-def test_run_law_equals_the_step_functions():
+def test_run_law_equals_the_step_functions() -> None:
     rng = np.random.default_rng(3)
     n = 200
     t = np.cumsum(rng.uniform(0.005, 0.015, n))
@@ -210,7 +239,7 @@ def test_run_law_equals_the_step_functions():
                 )
 
 
-def test_law_params_rejects_bad_shapes():
+def test_law_params_rejects_bad_shapes() -> None:
     with pytest.raises(ValueError, match="kp must have 3 entries"):
         law_params(1.0, [1, 2], [1, 2, 3], [0, 0, 0])
     with pytest.raises(ValueError, match="mass must be positive"):

@@ -100,7 +100,7 @@ def _violations() -> list[str]:
     return out
 
 
-def test_dependencies_point_one_way():
+def test_dependencies_point_one_way() -> None:
     assert _violations() == []
 
 
@@ -160,11 +160,11 @@ def _without_package_inits(g: dict[str, set[str]]) -> dict[str, set[str]]:
     }
 
 
-def test_no_import_cycles():
+def test_no_import_cycles() -> None:
     assert _cycles(_without_package_inits(_graph())) == []
 
 
-def test_the_checker_sees_a_violation_and_a_cycle():
+def test_the_checker_sees_a_violation_and_a_cycle() -> None:
     # the checker itself can fail: a cycle and a forbidden arrow, made up
     g = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}
     assert _cycles(g) == [["a", "b", "c"]]
@@ -174,14 +174,14 @@ def test_the_checker_sees_a_violation_and_a_cycle():
 
 
 @pytest.mark.parametrize("name", ["open_log", "simulate", "identify", "replay", "__version__"])
-def test_public_api(name):
+def test_public_api(name) -> None:
     import quadlog
 
     assert getattr(quadlog, name) is not None
     assert name in dir(quadlog)
 
 
-def test_report_and_replay_do_not_import_each_other_at_module_level():
+def test_report_and_replay_do_not_import_each_other_at_module_level() -> None:
     for mod, path in MODULES.items():
         for name, top, line in _imports(path):
             target = _existing(name) or ""
@@ -191,5 +191,5 @@ def test_report_and_replay_do_not_import_each_other_at_module_level():
                 assert _area(target) != "report", f"{path}:{line} imports {target}"
 
 
-def test_the_wind_stage_numbers_are_pure():
+def test_the_wind_stage_numbers_are_pure() -> None:
     assert _imports(ROOT / "sim" / "wind_stats.py") == []

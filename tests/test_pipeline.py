@@ -29,13 +29,13 @@ runs = 2
 
 
 @pytest.fixture
-def mini(tmp_path):
+def mini(tmp_path: Path):
     p = tmp_path / "mini.toml"
     p.write_text(MINI.format(methods='["drag_utilization", "wso"]'))
     return p
 
 
-def test_study_outputs_and_numbers_agree(mini, tmp_path):
+def test_study_outputs_and_numbers_agree(mini, tmp_path: Path) -> None:
     out = tmp_path / "study"
     s = run_pipeline(mini, out)
     assert s["ran"] == ["identify", "tests", "wind", "outputs"]
@@ -77,7 +77,7 @@ def test_study_outputs_and_numbers_agree(mini, tmp_path):
     assert f"time constant 1 / (l_wso d) is {max(wind['time_constant_s']):.1f} s" in html
 
 
-def test_rerun_skips_unchanged_stages_and_redoes_dependents(mini, tmp_path):
+def test_rerun_skips_unchanged_stages_and_redoes_dependents(mini, tmp_path: Path) -> None:
     out = tmp_path / "study"
     run_pipeline(mini, out)
     again = run_pipeline(mini, out)
@@ -87,7 +87,7 @@ def test_rerun_skips_unchanged_stages_and_redoes_dependents(mini, tmp_path):
     assert third["skipped"] == ["identify", "wind"] and third["ran"] == ["tests", "outputs"]
 
 
-def test_failing_input_names_the_stage_and_keeps_finished_outputs(tmp_path):
+def test_failing_input_names_the_stage_and_keeps_finished_outputs(tmp_path: Path) -> None:
     p = tmp_path / "bad.toml"
     p.write_text(
         MINI.format(methods='["drag_utilization"]').replace(
@@ -107,7 +107,7 @@ def test_failing_input_names_the_stage_and_keeps_finished_outputs(tmp_path):
     assert res.exit_code == 2 and "stage tests" in res.stderr
 
 
-def test_report_shows_the_identification_with_intervals(mini, tmp_path):
+def test_report_shows_the_identification_with_intervals(mini, tmp_path: Path) -> None:
     out = tmp_path / "study"
     run_pipeline(mini, out)
     html = (out / "report.html").read_text()
@@ -118,7 +118,7 @@ def test_report_shows_the_identification_with_intervals(mini, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def flights(tmp_path_factory):
+def flights(tmp_path_factory: pytest.TempPathFactory):
     """Recorded flights for a ``[logs]`` stage: two in constant wind, and a corrupted file."""
     import os
 
@@ -139,7 +139,7 @@ def flights(tmp_path_factory):
     return base, sc
 
 
-def test_logs_stage_identifies_and_replays_each_recorded_flight(flights):
+def test_logs_stage_identifies_and_replays_each_recorded_flight(flights) -> None:
     import pyarrow.parquet as pq
 
     base, sc = flights
@@ -204,7 +204,7 @@ def test_logs_stage_identifies_and_replays_each_recorded_flight(flights):
         ('paths = ["flights/old"]', r"stage logs: flights/old: is a directory, not a rosbag2"),
     ],
 )
-def test_logs_stage_bad_input_names_the_key_or_pattern(flights, logs, match):
+def test_logs_stage_bad_input_names_the_key_or_pattern(flights, logs, match) -> None:
     base, _ = flights
     p = base / "bad.toml"
     p.write_text(f"[logs]\n{logs}\n")
@@ -218,7 +218,9 @@ def test_logs_stage_bad_input_names_the_key_or_pattern(flights, logs, match):
     assert not (base / "bad_out" / "report.html").exists()
 
 
-def test_logs_stage_inputs_paths_and_reruns(flights, tmp_path, monkeypatch):
+def test_logs_stage_inputs_paths_and_reruns(
+    flights, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Relative paths from another directory, overlapping patterns, non-log directories, and
     reruns when the gains file (not only a log) changes."""
     import pyarrow.parquet as pq
@@ -252,7 +254,7 @@ def test_logs_stage_inputs_paths_and_reruns(flights, tmp_path, monkeypatch):
     assert abs(x1 - 1.5) < abs(x0 - 1.5)  # a faster observer settles closer to the wind
 
 
-def test_bad_logs_table_stops_the_run_before_any_stage(tmp_path):
+def test_bad_logs_table_stops_the_run_before_any_stage(tmp_path: Path) -> None:
     p = tmp_path / "p.toml"
     p.write_text(
         '[[tests]]\nscenario = "test3"\nmethods = ["wso"]\nseeds = [0]\n'
@@ -263,7 +265,7 @@ def test_bad_logs_table_stops_the_run_before_any_stage(tmp_path):
     assert not (tmp_path / "out" / "logs").exists()  # no flight was simulated first
 
 
-def test_stale_identification_is_not_reported_once_removed(mini, tmp_path):
+def test_stale_identification_is_not_reported_once_removed(mini, tmp_path: Path) -> None:
     out = tmp_path / "study"
     run_pipeline(mini, out)
     text = mini.read_text()  # the [[identify]] table removed
@@ -273,7 +275,7 @@ def test_stale_identification_is_not_reported_once_removed(mini, tmp_path):
     assert "Drag identified from the excitation flights" not in (out / "report.html").read_text()
 
 
-def test_wind_stage_with_one_run_and_with_none(tmp_path):
+def test_wind_stage_with_one_run_and_with_none(tmp_path: Path) -> None:
     p = tmp_path / "w.toml"
     p.write_text('[wind]\nscenario = "test5"\nruns = 1\n')
     run_pipeline(p, tmp_path / "one")
@@ -283,7 +285,7 @@ def test_wind_stage_with_one_run_and_with_none(tmp_path):
         run_pipeline(p, tmp_path / "none")
 
 
-def _failing_run(monkeypatch, method, calls=None):
+def _failing_run(monkeypatch: pytest.MonkeyPatch, method, calls=None) -> None:
     """Runs of ``method`` fail as a run does (its error returned); every job is counted in
     ``calls``. Method ids are checked before any stage, so a bad run is made here."""
     import quadlog.pipeline.stages.tests as pl
@@ -298,7 +300,9 @@ def _failing_run(monkeypatch, method, calls=None):
     monkeypatch.setattr(pl, "fly_and_write", counted)
 
 
-def test_a_stage_that_failed_half_way_is_never_skipped_later(mini, tmp_path, monkeypatch):
+def test_a_stage_that_failed_half_way_is_never_skipped_later(
+    mini, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     out = tmp_path / "study"
     good = mini.read_text()
     run_pipeline(mini, out)
@@ -311,7 +315,9 @@ def test_a_stage_that_failed_half_way_is_never_skipped_later(mini, tmp_path, mon
     assert "tests" in run_pipeline(mini, out)["ran"]
 
 
-def test_the_first_failing_run_stops_the_stage_at_once(tmp_path, monkeypatch):
+def test_the_first_failing_run_stops_the_stage_at_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     calls = []
     _failing_run(monkeypatch, "du_do", calls)
     p = tmp_path / "p.toml"
@@ -321,7 +327,9 @@ def test_the_first_failing_run_stops_the_stage_at_once(tmp_path, monkeypatch):
     assert len(calls) == 1  # the five runs after the failing one were not flown
 
 
-def test_an_unknown_method_is_refused_before_any_run(mini, tmp_path, monkeypatch):
+def test_an_unknown_method_is_refused_before_any_run(
+    mini, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     calls: list[tuple[object, ...]] = []
     _failing_run(monkeypatch, "", calls)
     mini.write_text(MINI.format(methods='["drag_utilization", "nosuch"]'))

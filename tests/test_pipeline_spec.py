@@ -95,7 +95,7 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         ("[logs]\npaths = 3\n", "stage logs: [logs] paths: give a list of files or glob patterns"),
     ],
 )
-def test_a_bad_key_or_value_is_refused_in_one_line_naming_it(tmp_path, text, message):
+def test_a_bad_key_or_value_is_refused_in_one_line_naming_it(tmp_path: Path, text, message) -> None:
     (tmp_path / "f.parquet").write_bytes(b"")  # what [logs] paths names: the file exists
     p = tmp_path / "p.toml"
     p.write_text(text)
@@ -110,7 +110,7 @@ def test_a_bad_key_or_value_is_refused_in_one_line_naming_it(tmp_path, text, mes
     assert not out.exists()
 
 
-def test_the_bundled_pipeline_is_valid_and_planned():
+def test_the_bundled_pipeline_is_valid_and_planned() -> None:
     spec = load_spec("paper")
     assert spec.title.startswith("Drag-utilization paper")
     assert [i["vehicle"] for i in spec.identify.items] == ["5inch", "6inch"]

@@ -19,7 +19,7 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 @pytest.fixture(autouse=True)
-def _private_cache(tmp_path, monkeypatch):
+def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
 
 
@@ -31,7 +31,7 @@ def _private_cache(tmp_path, monkeypatch):
         ("test1", "do", "dist_hat_do", "dist_hat"),
     ],
 )
-def test_replay_reproduces_the_simulators_observer_states(scenario, method, col, logged):
+def test_replay_reproduces_the_simulators_observer_states(scenario, method, col, logged) -> None:
     sc = load_scenario(scenario)
     lg = simulate(sc, method, seed=3, duration=8.0).log
     r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle(sc.vehicle.name))
@@ -42,7 +42,7 @@ def test_replay_reproduces_the_simulators_observer_states(scenario, method, col,
         )
 
 
-def test_adaptive_replay_reproduces_d_hat():
+def test_adaptive_replay_reproduces_d_hat() -> None:
     sc = load_scenario("test1")
     lg = simulate(sc, "adaptive", seed=0, duration=8.0).log
     r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle("6inch"))
@@ -50,7 +50,7 @@ def test_adaptive_replay_reproduces_d_hat():
         np.testing.assert_allclose(r.columns[f"d_hat_{i}"], lg[f"d_hat_{i}"], atol=1e-9, rtol=0)
 
 
-def test_hover_in_constant_wind_observable_axes_within_5_percent():
+def test_hover_in_constant_wind_observable_axes_within_5_percent() -> None:
     sc = load_scenario("hover")
     lg = simulate(sc, "drag_utilization", seed=1).log  # the WSO did not fly: pure replay
     r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle("5inch"), estimators=["wso"])
@@ -65,7 +65,7 @@ def test_hover_in_constant_wind_observable_axes_within_5_percent():
     assert w["time_constant_s"][0] == pytest.approx(1 / (0.4 * 0.28))
 
 
-def test_bad_input_says_what_can_still_run(tmp_path):
+def test_bad_input_says_what_can_still_run(tmp_path: Path) -> None:
     sc = load_scenario("hover")
     lg = simulate(sc, "baseline", seed=0, duration=3.0).log
     keep = {
@@ -94,7 +94,7 @@ def test_bad_input_says_what_can_still_run(tmp_path):
 
 
 @pytest.mark.data
-def test_wso_beside_the_autopilots_wind_estimate(tmp_path):
+def test_wso_beside_the_autopilots_wind_estimate(tmp_path: Path) -> None:
     path = DATA / "ulog" / "auterion_quad_dragfusion.ulg"
     out = tmp_path / "r.parquet"
     res = CliRunner().invoke(
@@ -113,7 +113,7 @@ def test_wso_beside_the_autopilots_wind_estimate(tmp_path):
     assert {"px4_wind_x", "v_w_hat_x", "v_w_hat_y"} <= set(back.columns)
 
 
-def test_closed_loop_what_if_predicts_the_flight_it_came_from():
+def test_closed_loop_what_if_predicts_the_flight_it_came_from() -> None:
     sc = load_scenario("test1")
     seeds = (0, 1, 2)
     actual = float(np.median([simulate(sc, "baseline", seed=s).rmse for s in seeds]))
@@ -138,7 +138,7 @@ def test_closed_loop_what_if_predicts_the_flight_it_came_from():
     assert any("constant wind" in a for a in res["assumptions"])
 
 
-def test_closed_loop_cli(tmp_path):
+def test_closed_loop_cli(tmp_path: Path) -> None:
     sc = load_scenario("test3")
     p = tmp_path / "t3.parquet"
     write_parquet(simulate(sc, "drag_utilization", seed=0, duration=20.0).log, p)
@@ -153,7 +153,7 @@ def test_closed_loop_cli(tmp_path):
     assert res.exit_code == 2 and "include wso" in res.stderr
 
 
-def test_plot_delegates_to_the_report_layer(tmp_path):
+def test_plot_delegates_to_the_report_layer(tmp_path: Path) -> None:
     sc = load_scenario("hover")
     lg = simulate(sc, "drag_utilization", seed=0, duration=10.0).log
     r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle("5inch"))
@@ -168,7 +168,7 @@ def test_plot_delegates_to_the_report_layer(tmp_path):
     assert "t" in r.to_frame().columns and len(r.to_frame()) == len(lg)
 
 
-def test_wso_start_up_transient_is_quantified_and_warned_about():
+def test_wso_start_up_transient_is_quantified_and_warned_about() -> None:
     """The WSO starts at zero and its error decays as exp(-t / tau), tau = 1 / (l_wso d): a
     30 s flight's last-5 s mean still misses a part of the wind that these bounds predict."""
     import math
@@ -197,7 +197,7 @@ def test_wso_start_up_transient_is_quantified_and_warned_about():
     assert all(20 < c < 60 for c in conv[:2])  # 5 % of the final value: about 3 tau = 27-29 s
 
 
-def test_typed_summary_and_its_json_say_the_same():
+def test_typed_summary_and_its_json_say_the_same() -> None:
     """The summary is read by attribute; its to_dict() is the --json contract."""
     import json
 

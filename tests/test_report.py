@@ -19,7 +19,7 @@ from quadlog.sim import load_scenario, simulate
 
 
 @pytest.fixture(scope="module")
-def logs_dir(tmp_path_factory):
+def logs_dir(tmp_path_factory: pytest.TempPathFactory):
     d = tmp_path_factory.mktemp("runs")
     sc = load_scenario("test1")
     for m in ("baseline", "drag_utilization", "compensation"):
@@ -35,7 +35,7 @@ def _report(logs_dir, out):
     return paths, out.read_text(encoding="utf-8")
 
 
-def test_numbers_agree_with_rmse_json(logs_dir, tmp_path):
+def test_numbers_agree_with_rmse_json(logs_dir, tmp_path: Path) -> None:
     paths, html = _report(logs_dir, tmp_path / "r.html")
     res = CliRunner().invoke(app, ["rmse", *paths, "--json"])
     d = json.loads(res.stdout)
@@ -47,7 +47,7 @@ def test_numbers_agree_with_rmse_json(logs_dir, tmp_path):
     assert html.count("<svg") == 3  # top view, RMSE bars, improvement chart
 
 
-def test_log_supplied_script_is_escaped(tmp_path):
+def test_log_supplied_script_is_escaped(tmp_path: Path) -> None:
     lg = simulate(load_scenario("test1"), "baseline", seed=0, duration=11.0).log
     lg.meta.scenario = "<script>alert('x')</script>"
     lg.meta.extra["reader_warnings"] = ["<img src=x onerror=alert(1)>"]
@@ -61,7 +61,7 @@ def test_log_supplied_script_is_escaped(tmp_path):
     assert "<img src=x" not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
 
 
-def test_report_is_self_contained(logs_dir, tmp_path):
+def test_report_is_self_contained(logs_dir, tmp_path: Path) -> None:
     _, html = _report(logs_dir, tmp_path / "r.html")
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
     assert "@import" not in html and "url(http" not in html and "<script" not in html
@@ -71,7 +71,7 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (.ci/run installs it)")
-def test_renders_in_headless_chromium(logs_dir, tmp_path):
+def test_renders_in_headless_chromium(logs_dir, tmp_path: Path) -> None:
     out = tmp_path / "r.html"
     _report(logs_dir, out)
     png = tmp_path / "shot.png"

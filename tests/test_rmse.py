@@ -15,7 +15,7 @@ from quadlog.sim import load_scenario, simulate
 from quadlog.sim.study import paper_tests
 
 
-def test_rmse_is_eq_28_and_matches_the_simulators_own():
+def test_rmse_is_eq_28_and_matches_the_simulators_own() -> None:
     run = simulate(load_scenario("test1"), "baseline", seed=0)
     mu, src, start = log_rmse(run.log)
     assert src == "true" and start == 10.0
@@ -25,7 +25,7 @@ def test_rmse_is_eq_28_and_matches_the_simulators_own():
     assert mu == pytest.approx(float(np.sqrt(np.mean(np.sum(e[sel] ** 2, axis=1)))), rel=1e-15)
 
 
-def test_medians_and_improvements_agree_with_the_study(tmp_path):
+def test_medians_and_improvements_agree_with_the_study(tmp_path: Path) -> None:
     sc = load_scenario("test3")
     paths = []
     for m in sc.methods:
@@ -47,7 +47,7 @@ def test_medians_and_improvements_agree_with_the_study(tmp_path):
     assert imp["drag_utilization"] < 0  # the WSO is better in this scenario
 
 
-def test_bad_input(tmp_path):
+def test_bad_input(tmp_path: Path) -> None:
     lg = simulate(load_scenario("hover"), "baseline", seed=0, duration=2.0).log
     cols = {k: lg[k] for k in lg.columns if not k.startswith("p_d")}
     from quadlog.model.flightlog import FlightLog

@@ -50,7 +50,7 @@ def _last_line(res) -> str:
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory) -> Path:
+def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A short simulated flight with rotor drag and wind, as Parquet (the log a user has)."""
     d = tmp_path_factory.mktemp("flight")
     log = simulate(load_scenario("excitation-wind"), "wso", seed=0, duration=6.0).log
@@ -71,7 +71,7 @@ def flight(tmp_path_factory) -> Path:
     ],
     ids=["identify", "report", "replay", "batch", "view"],
 )
-def test_output_onto_the_input_is_refused_and_the_input_kept(flight, tmp_path, cmd):
+def test_output_onto_the_input_is_refused_and_the_input_kept(flight, tmp_path: Path, cmd) -> None:
     log = tmp_path / flight.name
     shutil.copy(flight, log)
     before = _sha(log)
@@ -83,7 +83,7 @@ def test_output_onto_the_input_is_refused_and_the_input_kept(flight, tmp_path, c
     assert sorted(p.name for p in tmp_path.iterdir()) == [log.name]  # not even a temporary
 
 
-def test_output_through_a_link_or_inside_a_bag_directory_is_refused(flight, tmp_path):
+def test_output_through_a_link_or_inside_a_bag_directory_is_refused(flight, tmp_path: Path) -> None:
     log = tmp_path / "v.parquet"
     shutil.copy(flight, log)
     before = _sha(log)
@@ -105,7 +105,7 @@ def test_output_through_a_link_or_inside_a_bag_directory_is_refused(flight, tmp_
         check_output_path(bag / "drag.toml", [bag])
 
 
-def test_sim_refuses_to_write_over_its_scenario_file(tmp_path):
+def test_sim_refuses_to_write_over_its_scenario_file(tmp_path: Path) -> None:
     sc = tmp_path / "mine.toml"
     sc.write_text(load_scenario("hover").toml_text)
     before = _sha(sc)
@@ -114,7 +114,7 @@ def test_sim_refuses_to_write_over_its_scenario_file(tmp_path):
     assert _sha(sc) == before
 
 
-def test_batch_output_matched_by_its_own_glob_is_refused(flight, tmp_path):
+def test_batch_output_matched_by_its_own_glob_is_refused(flight, tmp_path: Path) -> None:
     d = tmp_path / "flights"
     d.mkdir()
     shutil.copy(flight, d / "a.parquet")
@@ -128,7 +128,7 @@ def test_batch_output_matched_by_its_own_glob_is_refused(flight, tmp_path):
 
 # -- 2. writes outside -o DIR ------------------------------------------------------------------
 @pytest.mark.parametrize("bad_id", ["../../../ESCAPED", "/tmp/quadlog-ESCAPED-abs", ".hidden", ""])
-def test_a_scenario_id_cannot_name_a_path(tmp_path, bad_id):
+def test_a_scenario_id_cannot_name_a_path(tmp_path: Path, bad_id) -> None:
     base = tmp_path / "work"
     base.mkdir()
     text = load_scenario("hover").toml_text
@@ -145,7 +145,7 @@ def test_a_scenario_id_cannot_name_a_path(tmp_path, bad_id):
     assert not (tmp_path / "ESCAPED").exists() and not Path("/tmp/quadlog-ESCAPED-abs").exists()
 
 
-def test_run_refuses_inputs_inside_the_directories_it_writes(flight, tmp_path):
+def test_run_refuses_inputs_inside_the_directories_it_writes(flight, tmp_path: Path) -> None:
     out = tmp_path / "study"
     (out / "logs").mkdir(parents=True)
     mine = out / "logs" / "mine.parquet"
@@ -167,7 +167,9 @@ def test_run_refuses_inputs_inside_the_directories_it_writes(flight, tmp_path):
         ("seeds", "[1.7]", "must be a list of whole numbers"),
     ],
 )
-def test_pipeline_tests_values_are_checked_before_any_stage(tmp_path, field, value, message):
+def test_pipeline_tests_values_are_checked_before_any_stage(
+    tmp_path: Path, field, value, message
+) -> None:
     other = {"methods": '["wso"]', "seeds": "[0]"}
     other[field] = value
     pipe = tmp_path / "p.toml"
@@ -180,7 +182,7 @@ def test_pipeline_tests_values_are_checked_before_any_stage(tmp_path, field, val
     assert not (tmp_path / "out").exists()
 
 
-def test_a_killed_writers_temporary_is_cleaned_by_the_next_write(tmp_path):
+def test_a_killed_writers_temporary_is_cleaned_by_the_next_write(tmp_path: Path) -> None:
     target = tmp_path / "big.mcap"
     # a writer killed by SIGKILL mid-write: its temporary stays behind
     code = (
@@ -219,7 +221,7 @@ seeds = [0]
 """
 
 
-def test_a_changed_scenario_file_reruns_its_stage(tmp_path):
+def test_a_changed_scenario_file_reruns_its_stage(tmp_path: Path) -> None:
     from quadlog.pipeline import run_pipeline
 
     sc = tmp_path / "sc.toml"
@@ -238,7 +240,7 @@ def test_a_changed_scenario_file_reruns_its_stage(tmp_path):
     assert read_log(logf).duration == pytest.approx(3.0, abs=0.02)
 
 
-def test_a_changed_vehicle_file_reruns_its_stage(tmp_path):
+def test_a_changed_vehicle_file_reruns_its_stage(tmp_path: Path) -> None:
     from quadlog.pipeline import run_pipeline
 
     veh_src = Path(load_scenario("hover").vehicle.source)
@@ -255,7 +257,7 @@ def test_a_changed_vehicle_file_reruns_its_stage(tmp_path):
     assert "tests" in run_pipeline(pipe, out)["ran"]
 
 
-def test_fingerprint_reads_every_byte_and_the_time(tmp_path):
+def test_fingerprint_reads_every_byte_and_the_time(tmp_path: Path) -> None:
     a = tmp_path / "a.bin"
     big = os.urandom(8 * 1024 * 1024)
     a.write_bytes(big)
@@ -281,7 +283,9 @@ def _hover_bag(tmp_path: Path) -> tuple[Path, object]:
     return p, log
 
 
-def test_forged_cache_entries_are_not_served(tmp_path, monkeypatch):
+def test_forged_cache_entries_are_not_served(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import pyarrow as pa
 
     cache = tmp_path / "cache"
@@ -309,7 +313,9 @@ def test_forged_cache_entries_are_not_served(tmp_path, monkeypatch):
         assert np.array_equal(back["acc_x"], first["acc_x"])
 
 
-def test_cache_entry_without_its_checksum_is_dropped(tmp_path, monkeypatch):
+def test_cache_entry_without_its_checksum_is_dropped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "c"))
     log = simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log
     src = tmp_path / "x.bin"
@@ -330,7 +336,7 @@ def _attachment_span(p: Path) -> tuple[int, int]:
     return idx.offset, idx.length
 
 
-def test_mcap_attachment_bit_flips_never_return_changed_data(tmp_path):
+def test_mcap_attachment_bit_flips_never_return_changed_data(tmp_path: Path) -> None:
     p, log = _hover_bag(tmp_path)
     off, length = _attachment_span(p)
     raw = p.read_bytes()
@@ -348,7 +354,7 @@ def test_mcap_attachment_bit_flips_never_return_changed_data(tmp_path):
     assert read_log(p).equals(log)
 
 
-def test_mcap_chunk_damage_is_an_error_not_data(tmp_path):
+def test_mcap_chunk_damage_is_an_error_not_data(tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
     p, _ = _hover_bag(tmp_path)
@@ -374,7 +380,9 @@ def test_mcap_chunk_damage_is_an_error_not_data(tmp_path):
 
 
 @pytest.mark.data
-def test_zeroed_ulog_copy_gives_the_fresh_answer(tmp_path, monkeypatch):
+def test_zeroed_ulog_copy_gives_the_fresh_answer(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     src = DATA / "ulog" / "fsyrh_octo_log61.ulg"
     if not src.is_file():
         pytest.skip(f"{src} is absent (../shared/data is not on this machine)")

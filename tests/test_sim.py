@@ -13,7 +13,7 @@ from quadlog.sim import load_scenario, simulate
 from quadlog.sim.study import paper_tests
 
 
-def test_same_seed_same_flight_other_seed_other_noise():
+def test_same_seed_same_flight_other_seed_other_noise() -> None:
     sc = load_scenario("test1")
     a = simulate(sc, "drag_utilization", seed=4, duration=3.0).log
     b = simulate(sc, "drag_utilization", seed=4, duration=3.0).log
@@ -23,7 +23,7 @@ def test_same_seed_same_flight_other_seed_other_noise():
     assert len(a) == 300 and a.t[1] - a.t[0] == pytest.approx(0.01)
 
 
-def test_logged_state_is_the_onboard_estimate_with_truth_beside_it():
+def test_logged_state_is_the_onboard_estimate_with_truth_beside_it() -> None:
     sc = load_scenario("test2")
     lg = simulate(sc, "baseline", seed=0, duration=5.0).log
     err = lg.p - lg.vec("p_true")
@@ -36,7 +36,7 @@ def test_logged_state_is_the_onboard_estimate_with_truth_beside_it():
     assert np.all(lg["thrust"] <= 4.0 * 0.65 * 9.80665 + 1e-9)
 
 
-def test_replay_kernel_reproduces_simulated_observer_states():
+def test_replay_kernel_reproduces_simulated_observer_states() -> None:
     """The simulator and run_law share one implementation: same samples, same states."""
     for scen, method in (
         ("test4", "wso"),
@@ -65,7 +65,7 @@ def test_replay_kernel_reproduces_simulated_observer_states():
         np.testing.assert_allclose(f, lg.vec("f_des"), atol=1e-9, rtol=0)
 
 
-def test_wso_estimates_constant_wind_in_hover_and_flags_nothing_else():
+def test_wso_estimates_constant_wind_in_hover_and_flags_nothing_else() -> None:
     sc = load_scenario("hover")
     run = simulate(sc, "wso", seed=0)
     s = run.summary()
@@ -82,14 +82,14 @@ def study():
     return {(r.scenario, r.method): r for r in paper_tests(seeds=(0, 1, 2))}
 
 
-def test_paper_ordering_drag_utilization_and_compensation_beat_baseline(study):
+def test_paper_ordering_drag_utilization_and_compensation_beat_baseline(study) -> None:
     for test in ("test1", "test2"):
         base = study[(test, "baseline")].rmse
         assert study[(test, "drag_utilization")].rmse < 0.7 * base
         assert study[(test, "compensation")].rmse < 0.7 * base
 
 
-def test_paper_ordering_wso_beats_drag_utilization_in_wind(study):
+def test_paper_ordering_wso_beats_drag_utilization_in_wind(study) -> None:
     # Test #4 (4 m/s through the jets) gives no robust ordering in simulation: the observers'
     # time constants (about 9 s for the WSO, 2.5 s for the DO at the paper's gains) are longer
     # than a lap, see datasets/scenarios/README.md. Only Test #3 is asserted.
@@ -98,7 +98,7 @@ def test_paper_ordering_wso_beats_drag_utilization_in_wind(study):
     assert study[("test3", "wso")].rmse < study[("test3", "du_do")].rmse
 
 
-def test_table_beside_paper(study, capsys):
+def test_table_beside_paper(study, capsys: pytest.CaptureFixture[str]) -> None:
     """Not an assertion on the paper's numbers (see datasets/scenarios/README.md): printed."""
     with capsys.disabled():
         sys.stderr.write("\n test   method            sim RMSE  paper RMSE\n")
@@ -108,7 +108,7 @@ def test_table_beside_paper(study, capsys):
     assert all(np.isfinite(r.rmse) for r in study.values())
 
 
-def test_rotor_speed_dependent_drag_changes_the_flight():
+def test_rotor_speed_dependent_drag_changes_the_flight() -> None:
     a = simulate(load_scenario("excitation"), "drag_utilization", seed=0, duration=6.0).log
     b = simulate(
         load_scenario("excitation-rotordrag"), "drag_utilization", seed=0, duration=6.0
@@ -117,7 +117,7 @@ def test_rotor_speed_dependent_drag_changes_the_flight():
     assert not np.allclose(a["acc_x"], b["acc_x"])
 
 
-def test_bad_method_and_duration():
+def test_bad_method_and_duration() -> None:
     sc = load_scenario("test1")
     with pytest.raises(UnknownMethodError, match="unknown method 'pid'"):
         simulate(sc, "pid")
@@ -127,7 +127,7 @@ def test_bad_method_and_duration():
         load_scenario("test9")
 
 
-def test_bad_scenario_values_name_the_key(tmp_path):
+def test_bad_scenario_values_name_the_key(tmp_path: Path) -> None:
     p = tmp_path / "bad.toml"
     p.write_text(
         'vehicle = "5inch"\n[trajectory]\nkind = "circle"\nradius = -1.0\n'

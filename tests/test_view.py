@@ -26,7 +26,7 @@ def _print(rrd: Path) -> str:
     return res.stdout
 
 
-def test_saved_recording_has_entities_and_timeline(tmp_path):
+def test_saved_recording_has_entities_and_timeline(tmp_path: Path) -> None:
     sc = load_scenario("test3")
     paths = []
     for m in ("du_do", "wso"):
@@ -52,7 +52,7 @@ def test_saved_recording_has_entities_and_timeline(tmp_path):
     assert not list(tmp_path.glob(".flights*"))  # no temporary file left
 
 
-def test_view_refuses_a_non_rrd_target(tmp_path):
+def test_view_refuses_a_non_rrd_target(tmp_path: Path) -> None:
     p = tmp_path / "h.parquet"
     write_parquet(simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log, p)
     res = CliRunner().invoke(app, ["view", str(p), "--save", str(tmp_path / "x.mp4")])
@@ -60,7 +60,7 @@ def test_view_refuses_a_non_rrd_target(tmp_path):
 
 
 @pytest.mark.parametrize("_", [0])
-def test_pipeline_writes_a_recording(_, tmp_path):
+def test_pipeline_writes_a_recording(_, tmp_path: Path) -> None:
     from quadlog.pipeline import run_pipeline
 
     pl = tmp_path / "p.toml"

@@ -15,7 +15,7 @@ from quadlog.sim.wind_stats import (
 )
 
 
-def test_relative_error_is_zero_for_the_truth_and_scales_with_the_estimate():
+def test_relative_error_is_zero_for_the_truth_and_scales_with_the_estimate() -> None:
     truth = np.array([[1.5, -0.5, 0.0], [1.4, -0.6, 0.1]])
     assert np.all(horizontal_relative_error(truth, truth) == 0.0)
     for k in (0.0, 0.6, 1.3):  # an estimate k times the truth misses |k - 1| of it
@@ -27,14 +27,14 @@ def test_relative_error_is_zero_for_the_truth_and_scales_with_the_estimate():
     assert horizontal_relative_error([[1.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])[0] == 1.0
 
 
-def test_time_constants_are_one_over_l_times_d():
+def test_time_constants_are_one_over_l_times_d() -> None:
     taus = wso_time_constants([0.4, 0.5, 0.4], [0.28, 0.25, 0.0])
     assert taus == [1 / (0.4 * 0.28), 1 / (0.5 * 0.25)]
     assert wso_time_constants([0.4, 0.4, 0.4], [0.28, 0.25, 0.0], axes=(0, 1, 2))[2] is None
     assert wso_time_constants([0.0, 0.4, 0.4], [0.28, 0.25, 0.0]) == [None, 1 / (0.4 * 0.25)]
 
 
-def test_unsettled_fraction_is_the_slowest_decay_at_the_window_start():
+def test_unsettled_fraction_is_the_slowest_decay_at_the_window_start() -> None:
     taus = [2.0, 8.0]
     frac = unsettled_fraction(taus, duration=30.0)
     assert frac == pytest.approx(math.exp(-25.0 / 8.0))
@@ -45,7 +45,7 @@ def test_unsettled_fraction_is_the_slowest_decay_at_the_window_start():
     assert unsettled_fraction([3.0], duration=13.0, window=10.0) == pytest.approx(math.exp(-1.0))
 
 
-def test_summary_of_hover_runs():
+def test_summary_of_hover_runs() -> None:
     est = np.array([[1.0, 0.5, 0.0], [1.2, 0.3, 0.1]])
     tru = np.array([[1.5, 0.0, 0.0], [1.5, 0.0, 0.0]])
     s = wso_hover_summary(est, tru, [0.4, 0.4, 0.4], [0.25, 0.5, 0.0], duration=30.0)

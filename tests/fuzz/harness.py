@@ -437,6 +437,7 @@ def _worker(conn: Any) -> None:
         if res.exception is not None and not isinstance(res.exception, SystemExit):
             import traceback
 
+            assert res.exc_info is not None  # click records it with the exception
             tb = "".join(traceback.format_exception(*res.exc_info))
         conn.send((res.exit_code, res.stdout, res.stderr, tb))
 

@@ -19,7 +19,7 @@ import harness
 
 
 @pytest.fixture(scope="module")
-def results(tmp_path_factory):
+def results(tmp_path_factory: pytest.TempPathFactory) -> list[harness.Result]:
     tmp = tmp_path_factory.mktemp("fuzz")
     # the fixed cases (special files, configs, options) plus 40 drawn ones
     cases = harness.generate(0, seed=20261216, tmp=tmp, with_shared=False)
@@ -28,18 +28,18 @@ def results(tmp_path_factory):
     return harness.run_cases(cases, workers=2, timeout=60.0)
 
 
-def test_no_case_breaks_the_promise(results):
+def test_no_case_breaks_the_promise(results: list[harness.Result]) -> None:
     bad = [f"{r.outcome}: {r.case}: {r.detail}" for r in results if r.outcome in harness.FAILURES]
     assert bad == [], "\n".join(bad)
 
 
-def test_the_sample_exercises_both_answers(results):
+def test_the_sample_exercises_both_answers(results: list[harness.Result]) -> None:
     outcomes = {r.outcome for r in results}
     assert {"ok", "refused"} <= outcomes  # the harness can tell a good input from a bad one
     assert len(results) >= 80
 
 
-def test_the_classifier_catches_what_it_must(tmp_path):
+def test_the_classifier_catches_what_it_must(tmp_path: Path) -> None:
     """The harness itself can fail: a case that overwrites its input, one that writes beside
     its directory, and one that never ends are classified as such."""
     box = tmp_path / "c" / "box"

@@ -232,7 +232,9 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_container_opens_to_its_golden_flightlog(case, tmp_path, monkeypatch):
+def test_container_opens_to_its_golden_flightlog(
+    case, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
     name, write = CASES[case]
     src = write(tmp_path / name)
@@ -258,7 +260,7 @@ def test_container_opens_to_its_golden_flightlog(case, tmp_path, monkeypatch):
         assert log.meta[key] == want.meta[key], key
 
 
-def test_the_three_containers_agree():
+def test_the_three_containers_agree() -> None:
     logs = {c: read_parquet(GOLDEN / f"{c}.parquet") for c in CASES}
     base = logs["ros2_mcap"]
     for c, lg in logs.items():
