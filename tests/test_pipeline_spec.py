@@ -3,6 +3,8 @@ with one line naming the key, before any stage runs (nothing is written)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from typer.testing import CliRunner
 
