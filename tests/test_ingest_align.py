@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.typing import ArrayLike, NDArray
 
 from quadlog.conventions import B_FLU_FRD, ned_to_enu, quat_ned_frd_to_enu_flu
 from quadlog.core.rotations import quat_to_rot, rot_to_quat
@@ -15,30 +16,39 @@ from quadlog.io.errors import LogReadError
 from quadlog.io.ingest import build_flightlog
 from quadlog.io.profiles import TopicMap, detect_profile, load_map
 from quadlog.io.raw import RawLog, Series, TopicInfo
+from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
 
 T0 = 1_700_000_000_000_000_000
 
 
 @pytest.fixture(scope="module")
-def simlog():
+def simlog() -> FlightLog:
     return simulate(load_scenario("test3"), "wso", seed=2, duration=3.0).log
 
 
-def _series(topic, msgtype, t_ns, fields, frame_id="map"):
-    fields = {k: np.array(v, dtype=np.float64) for k, v in fields.items()}  # own copies
-    return Series(topic, msgtype, t_ns.copy(), t_ns.copy(), fields, frame_id, "header")
+def _series(
+    topic: str,
+    msgtype: str,
+    t_ns: NDArray[np.int64],
+    fields: dict[str, ArrayLike],
+    frame_id: str = "map",
+) -> Series:
+    own = {k: np.array(v, dtype=np.float64) for k, v in fields.items()}  # own copies
+    return Series(topic, msgtype, t_ns.copy(), t_ns.copy(), own, frame_id, "header")
 
 
-def _xyz(prefix, a):
+def _xyz(prefix: str, a: NDArray[np.float64]) -> dict[str, ArrayLike]:
     return {f"{prefix}.{c}": a[:, i] for i, c in enumerate("xyz")}
 
 
-def _wxyz(prefix, q):
+def _wxyz(prefix: str, q: NDArray[np.float64]) -> dict[str, ArrayLike]:
     return {f"{prefix}.{c}": q[:, i] for i, c in enumerate("wxyz")}
 
 
-def ros_rawlog(lg, body="flu", pose_type="geometry_msgs/msg/PoseStamped"):
+def ros_rawlog(
+    lg: FlightLog, body: str = "flu", pose_type: str = "geometry_msgs/msg/PoseStamped"
+) -> RawLog:
     """The simulated NED/FRD log as ENU-world ROS topics, body frame ``body``."""
     t_ns = T0 + np.round(lg.t * 1e9).astype(np.int64)
     q_ros = quat_ned_frd_to_enu_flu(lg.q)
@@ -46,7 +56,10 @@ def ros_rawlog(lg, body="flu", pose_type="geometry_msgs/msg/PoseStamped"):
         r = quat_to_rot(q_ros) @ B_FLU_FRD
         q_ros = rot_to_quat(r)
     up = 1.0 if body == "flu" else -1.0
-    conv_b = (lambda a: a * np.array([1.0, -1.0, -1.0])) if body == "flu" else (lambda a: a)
+
+    def conv_b(a: NDArray[np.float64]) -> NDArray[np.float64]:  # body vectors FRD -> ``body``
+        return a * np.array([1.0, -1.0, -1.0]) if body == "flu" else a
+
     pos = ned_to_enu(lg.p)
     if pose_type == "geometry_msgs/msg/PoseStamped":
         pose = _series(
@@ -118,7 +131,7 @@ MAP = {
 
 
 @pytest.mark.parametrize("body", ["flu", "frd"])
-def test_ros_frames_give_back_the_ned_log(simlog, body) -> None:
+def test_ros_frames_give_back_the_ned_log(simlog: FlightLog, body: str) -> None:
     raw = ros_rawlog(simlog, body)
     lg = build_flightlog(raw, TopicMap(dict(MAP), world="enu", body=body, velocity_frame="world"))
     assert len(lg) == len(simlog)
@@ -131,7 +144,7 @@ def test_ros_frames_give_back_the_ned_log(simlog, body) -> None:
     assert lg.meta.start_time_ns == T0
 
 
-def test_odometry_twist_in_body_frame_is_rotated_to_world(simlog) -> None:
+def test_odometry_twist_in_body_frame_is_rotated_to_world(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog, "flu", pose_type="nav_msgs/msg/Odometry")
     m = {"pose": "/mocap/pose", "velocity": "/mocap/pose"}
     lg = build_flightlog(raw, TopicMap(m, world="enu", body="flu"))
@@ -145,7 +158,7 @@ def test_stamps_sorted_and_duplicates_dropped_and_said() -> None:
     np.testing.assert_array_equal(c.index, [1, 2, 0, 4])
 
 
-def test_duplicate_and_out_of_order_pose_stamps_reported(simlog) -> None:
+def test_duplicate_and_out_of_order_pose_stamps_reported(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     s = raw.series["/mocap/pose"]
     s.stamp_ns[10], s.stamp_ns[11] = s.stamp_ns[11], s.stamp_ns[10]
@@ -156,7 +169,7 @@ def test_duplicate_and_out_of_order_pose_stamps_reported(simlog) -> None:
     assert len(lg) == len(simlog) - 1
 
 
-def test_gap_in_a_source_drops_samples_instead_of_interpolating(simlog) -> None:
+def test_gap_in_a_source_drops_samples_instead_of_interpolating(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     imu = raw.series["/imu"]
     keep = np.r_[0:100, 150 : len(imu)]  # a 0.5 s hole at 100 Hz
@@ -173,7 +186,7 @@ def test_gap_in_a_source_drops_samples_instead_of_interpolating(simlog) -> None:
     assert np.max(np.diff(lg.t)) == pytest.approx(0.51, abs=1e-9)
 
 
-def test_velocity_derived_when_absent_and_marked(simlog) -> None:
+def test_velocity_derived_when_absent_and_marked(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     m = {"pose": "/mocap/pose"}
     lg = build_flightlog(raw, TopicMap(m))
@@ -182,7 +195,7 @@ def test_velocity_derived_when_absent_and_marked(simlog) -> None:
     assert np.median(err) < 0.05  # the complementary-filter velocity vs the derivative of position
 
 
-def test_thrust_units_checked_by_hover_balance(simlog) -> None:
+def test_thrust_units_checked_by_hover_balance(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     s = raw.series["/thrust"]
     s.fields["wrench.force.z"] = s.fields["wrench.force.z"] / (4.0 * 0.65 * 9.80665)  # normalised
@@ -197,20 +210,20 @@ def test_thrust_units_checked_by_hover_balance(simlog) -> None:
     np.testing.assert_allclose(lg["thrust"], simlog["thrust"], rtol=1e-12)
 
 
-def test_missing_topic_names_it_and_lists_what_is_there(simlog) -> None:
+def test_missing_topic_names_it_and_lists_what_is_there(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     with pytest.raises(LogReadError, match=r"'/nope' \(imu\) not in the log; topics: /mocap/pose"):
         build_flightlog(raw, TopicMap({"pose": "/mocap/pose", "imu": "/nope"}))
 
 
-def test_non_unit_quaternion_refused(simlog) -> None:
+def test_non_unit_quaternion_refused(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     raw.series["/mocap/pose"].fields["pose.orientation.w"][7] *= 3.0
     with pytest.raises(LogReadError, match="message 7 is not unit length"):
         build_flightlog(raw, TopicMap(dict(MAP)))
 
 
-def test_profile_detection_says_why(simlog) -> None:
+def test_profile_detection_says_why(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     tm = detect_profile(raw)
     assert tm.profile == "ros-mocap" and tm.topics["pose"] == "/mocap/pose"
@@ -257,7 +270,7 @@ def test_derive_velocity_exact_on_a_line() -> None:
     )
 
 
-def test_align_settings_rate_resamples(simlog) -> None:
+def test_align_settings_rate_resamples(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     lg = build_flightlog(raw, TopicMap(dict(MAP), velocity_frame="world"), AlignSettings(rate=50.0))
     assert len(lg) == pytest.approx(len(simlog) / 2, abs=1)
@@ -265,7 +278,7 @@ def test_align_settings_rate_resamples(simlog) -> None:
     assert lg.meta.extra["alignment"]["settings"]["rate"] == 50.0
 
 
-def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog) -> None:
+def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     raw.series["/imu"].fields["angular_velocity.y"][[5, 6]] = np.nan
     raw.series["/imu"].fields["orientation.w"][:] = np.nan  # a field the imu role does not read
@@ -280,7 +293,7 @@ def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog) -> N
         build_flightlog(raw, TopicMap(dict(MAP), velocity_frame="world"))
 
 
-def test_mavros_profile_detected_and_thrust_normalised(simlog) -> None:
+def test_mavros_profile_detected_and_thrust_normalised(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     ren = {
         "/mocap/pose": "/mavros/local_position/pose",

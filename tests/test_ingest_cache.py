@@ -12,7 +12,7 @@ from quadlog.sim import load_scenario, simulate
 
 
 @pytest.fixture
-def cache_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def cache_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     d = tmp_path / "cache"
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(d))
     return d
@@ -38,7 +38,7 @@ def test_fingerprint_follows_content_and_time(tmp_path: Path) -> None:
     assert fingerprint(d) != g0
 
 
-def test_store_and_load_round_trip_and_settings_in_key(cache_env, tmp_path: Path) -> None:
+def test_store_and_load_round_trip_and_settings_in_key(cache_env: Path, tmp_path: Path) -> None:
     log = simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log
     src = tmp_path / "x.mcap"
     src.write_bytes(b"\x89MCAP0\r\n" + b"0" * 100)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from quadlog.io import scan_raw, write_bag, write_mcap
 from quadlog.io.errors import LogReadError
 from quadlog.io.ingest import open_log
 from quadlog.io.profiles import detect_profile, load_map
+from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,12 +29,12 @@ def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @pytest.fixture(scope="module")
-def simlog():
+def simlog() -> FlightLog:
     return simulate(load_scenario("test3"), "wso", seed=5, duration=3.0).log
 
 
 @pytest.mark.parametrize("writer", [write_mcap, write_bag], ids=["mcap", "ros1bag"])
-def test_ros_round_trip_gives_the_ned_log(simlog, tmp_path: Path, writer) -> None:
+def test_ros_round_trip_gives_the_ned_log(simlog: FlightLog, tmp_path: Path, writer: Callable[[FlightLog, Path], None]) -> None:
     suffix = ".mcap" if writer is write_mcap else ".bag"
     path = tmp_path / f"f{suffix}"
     writer(simlog, path)
@@ -53,7 +55,7 @@ def test_ros_round_trip_gives_the_ned_log(simlog, tmp_path: Path, writer) -> Non
         np.testing.assert_allclose(lg[f"rotor_speed_{i}"], simlog[f"rotor_speed_{i}"], atol=1e-9)
 
 
-def test_reopen_comes_from_the_cache(simlog, tmp_path: Path) -> None:
+def test_reopen_comes_from_the_cache(simlog: FlightLog, tmp_path: Path) -> None:
     path = tmp_path / "f.mcap"
     write_mcap(simlog, path)
     tmap = detect_profile(scan_raw(path))  # through the profile: an exact restore is not cached
@@ -64,7 +66,7 @@ def test_reopen_comes_from_the_cache(simlog, tmp_path: Path) -> None:
         np.testing.assert_array_equal(a[c], b[c])
 
 
-def test_missing_topic_in_a_map_is_named(simlog, tmp_path: Path) -> None:
+def test_missing_topic_in_a_map_is_named(simlog: FlightLog, tmp_path: Path) -> None:
     path = tmp_path / "f.mcap"
     write_mcap(simlog, path)
     m = tmp_path / "m.toml"
@@ -77,7 +79,7 @@ def test_missing_topic_in_a_map_is_named(simlog, tmp_path: Path) -> None:
 
 @needs_data
 @pytest.mark.parametrize("split", ["train", "val", "test"])
-def test_blackbird_frames_and_units(split) -> None:
+def test_blackbird_frames_and_units(split: str) -> None:
     path = BLACKBIRD / f"clover_yawForward_5p0_{split}_zstd"
     tmap = load_map(ROOT / "datasets" / "maps" / "blackbird.toml")
     lg = open_log(path, tmap, cache=False)

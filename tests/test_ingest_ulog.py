@@ -11,12 +11,13 @@ import hashlib
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from pyulog import ULog
 
-from quadlog.core.rotations import quat_to_rot
+from quadlog.core.rotations import quat_to_rot, slerp  # the slerp the ULog reader uses
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog, Series, TopicInfo
 from quadlog.io.readers.ulog import (
@@ -24,7 +25,6 @@ from quadlog.io.readers.ulog import (
     read_ulog,
     read_ulog_flightlog,
     scan_ulog,
-    slerp,
     ulog_to_flightlog_columns,
 )
 from quadlog.model.flightlog import FlightLog, LogMeta
@@ -47,10 +47,10 @@ def _path(name: str) -> Path:
     return p
 
 
-_CACHE: dict[str, tuple[RawLog, dict[str, np.ndarray], dict]] = {}
+_CACHE: dict[str, tuple[RawLog, dict[str, np.ndarray], dict[str, Any]]] = {}
 
 
-def _profile(name: str) -> tuple[RawLog, dict[str, np.ndarray], dict]:
+def _profile(name: str) -> tuple[RawLog, dict[str, np.ndarray], dict[str, Any]]:
     if name not in _CACHE:
         raw = read_ulog(_path(name), PX4_PROFILE_TOPICS)
         cols, info = ulog_to_flightlog_columns(raw)

@@ -11,7 +11,7 @@ import pytest
 from quadlog.core.laws import method_id, run_law
 from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.sim import load_scenario, simulate
-from quadlog.sim.study import paper_tests
+from quadlog.sim.study import MethodResult, paper_tests
 
 
 def test_same_seed_same_flight_other_seed_other_noise() -> None:
@@ -79,18 +79,18 @@ def test_wso_estimates_constant_wind_in_hover_and_flags_nothing_else() -> None:
 
 
 @pytest.fixture(scope="module")
-def study():
+def study() -> dict[tuple[str, str], MethodResult]:
     return {(r.scenario, r.method): r for r in paper_tests(seeds=(0, 1, 2))}
 
 
-def test_paper_ordering_drag_utilization_and_compensation_beat_baseline(study) -> None:
+def test_paper_ordering_drag_utilization_and_compensation_beat_baseline(study: dict[tuple[str, str], MethodResult]) -> None:
     for test in ("test1", "test2"):
         base = study[(test, "baseline")].rmse
         assert study[(test, "drag_utilization")].rmse < 0.7 * base
         assert study[(test, "compensation")].rmse < 0.7 * base
 
 
-def test_paper_ordering_wso_beats_drag_utilization_in_wind(study) -> None:
+def test_paper_ordering_wso_beats_drag_utilization_in_wind(study: dict[tuple[str, str], MethodResult]) -> None:
     # Test #4 (4 m/s through the jets) gives no robust ordering in simulation: the observers'
     # time constants (about 9 s for the WSO, 2.5 s for the DO at the paper's gains) are longer
     # than a lap, see datasets/scenarios/README.md. Only Test #3 is asserted.
@@ -99,7 +99,7 @@ def test_paper_ordering_wso_beats_drag_utilization_in_wind(study) -> None:
     assert study[("test3", "wso")].rmse < study[("test3", "du_do")].rmse
 
 
-def test_table_beside_paper(study, capsys: pytest.CaptureFixture[str]) -> None:
+def test_table_beside_paper(study: dict[tuple[str, str], MethodResult], capsys: pytest.CaptureFixture[str]) -> None:
     """Not an assertion on the paper's numbers (see datasets/scenarios/README.md): printed."""
     with capsys.disabled():
         sys.stderr.write("\n test   method            sim RMSE  paper RMSE\n")
