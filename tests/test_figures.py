@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.patches import Rectangle
 
 from quadlog.identify import IdentifyOptions, identify
+from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
 from quadlog.sim import load_scenario, simulate
 
 
-def _logs():
+def _bar_heights(ax: Axes) -> list[float]:
+    heights = []
+    for p in ax.patches:
+        assert isinstance(p, Rectangle)  # a bar
+        heights.append(p.get_height())
+    return heights
+
+
+def _logs() -> dict[str, FlightLog]:
     sc = load_scenario("test3")
     return {m: simulate(sc, m, seed=0, duration=6.0).log for m in sc.methods}
 
@@ -20,7 +31,7 @@ def test_trajectory_topview_one_panel_per_method_desired_and_actual() -> None:
     axes = fig.get_axes()
     assert len(axes) == 3
     assert [ln.get_label() for ln in axes[0].get_lines()] == ["desired", "actual"]
-    x, y = axes[0].get_lines()[1].get_data()
+    x, y = map(np.asarray, axes[0].get_lines()[1].get_data())
     lg = logs["drag_utilization"]
     # east to the right, north up; long paths drawn from evenly spaced samples, ends kept
     n = len(lg)
@@ -36,12 +47,12 @@ def test_trajectory_topview_one_panel_per_method_desired_and_actual() -> None:
 def test_bars_and_improvement_chart_values() -> None:
     med = {"baseline": 0.05, "drag_utilization": 0.013}
     fig = figures.rmse_bars(med, {"baseline": 0.0972, "drag_utilization": 0.0652})
-    bars = [p.get_height() for p in fig.get_axes()[0].patches]
+    bars = _bar_heights(fig.get_axes()[0])
     assert bars == [0.05, 0.013, 0.0972, 0.0652]
     fig = figures.improvement_chart(
         {"Test #1": {"baseline": -73.0}, "Test #2": {"baseline": -61.0}}, "drag_utilization"
     )
-    assert [p.get_height() for p in fig.get_axes()[0].patches] == [-73.0, -61.0]
+    assert _bar_heights(fig.get_axes()[0]) == [-73.0, -61.0]
 
 
 def test_wind_band_mean_and_spread() -> None:
@@ -49,7 +60,7 @@ def test_wind_band_mean_and_spread() -> None:
     runs = np.stack([np.full(50, 3.0), np.full(50, 4.0)])
     fig = figures.wind_band(t, runs, truth=3.6)
     ax = fig.get_axes()[0]
-    np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), 3.5)
+    np.testing.assert_allclose(np.asarray(ax.get_lines()[0].get_ydata()), 3.5)
     assert len(ax.collections) == 1  # the +-1 std band
 
 

@@ -34,7 +34,9 @@ def simlog() -> FlightLog:
 
 
 @pytest.mark.parametrize("writer", [write_mcap, write_bag], ids=["mcap", "ros1bag"])
-def test_ros_round_trip_gives_the_ned_log(simlog: FlightLog, tmp_path: Path, writer: Callable[[FlightLog, Path], None]) -> None:
+def test_ros_round_trip_gives_the_ned_log(
+    simlog: FlightLog, tmp_path: Path, writer: Callable[[FlightLog, Path], None]
+) -> None:
     suffix = ".mcap" if writer is write_mcap else ".bag"
     path = tmp_path / f"f{suffix}"
     writer(simlog, path)

@@ -85,9 +85,7 @@ def test_read_only_directory(tmp_path: Path, make_log: MakeLog) -> None:
 def test_unwritable_directory_is_reported(
     tmp_path: Path, make_log: MakeLog, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import quadlog.io.atomic as atomic_module
-
-    monkeypatch.setattr(atomic_module.os, "access", lambda *_: False)
+    monkeypatch.setattr("quadlog.io.atomic.os.access", lambda *_: False)
     with pytest.raises(OutputError, match="permission denied"):
         write_mcap(make_log(n=5), tmp_path / "x.mcap")
     assert list(tmp_path.iterdir()) == []

@@ -100,7 +100,7 @@ def test_foreign_mcap_is_rejected(tmp_path: Path) -> None:
         sid = writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
         cid = writer.register_channel("/chatter", "cdr", sid)
         writer.add_message(cid, 1, b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00", 1)
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer.finish is unannotated
     # read through the one read path: no pose topic, and the line names what the file has
     line = one_line_error(path)
     assert "no pose topic" in line and "/chatter (std_msgs/msg/String)" in line

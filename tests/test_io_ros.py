@@ -6,7 +6,7 @@ import json
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -15,6 +15,11 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag2 import Reader as Reader2
+
+# AnyReader.deserialize returns ``object`` (classes built from the file's definitions): the
+# messages are read through the typestore's classes of the same definitions
+from rosbags.typesys.stores import ros1_noetic as ros1
+from rosbags.typesys.stores import ros2_humble as ros2
 
 from quadlog.conventions import G
 from quadlog.io import flightlog_from_ros_topics, read_quadlog_ros, write_bag, write_mcap
@@ -131,18 +136,21 @@ def test_mcap_opens_in_rosbags_reader_and_anyreader(mcap_path: Path, log: Flight
             msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == "/quadlog/pose" and seen[conn.topic] == 0:
                 assert stamp == log.meta.start_time_ns
-                pos = msg.pose.position
+                pose = cast(ros2.geometry_msgs__msg__PoseStamped, msg)
+                pos = pose.pose.position
                 # NED (north, east, down) -> ENU (east, north, up)
                 assert (pos.x, pos.y, pos.z) == (log["p_y"][0], log["p_x"][0], -log["p_z"][0])
-                assert msg.header.frame_id == "map"
+                assert pose.header.frame_id == "map"
             if conn.topic == "/quadlog/rotor_speeds" and seen[conn.topic] == 0:
-                assert list(msg.name) == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
+                joints = cast(ros2.sensor_msgs__msg__JointState, msg)
+                assert list(joints.name) == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
                 np.testing.assert_array_equal(
-                    msg.velocity, [log[f"rotor_speed_{i}"][0] for i in range(1, 5)]
+                    joints.velocity, [log[f"rotor_speed_{i}"][0] for i in range(1, 5)]
                 )
             if conn.topic == "/quadlog/extra" and seen[conn.topic] == 0:
-                assert msg.layout.dim[0].label == "custom_signal"
-                assert msg.data[0] == log["custom_signal"][0]
+                extra = cast(ros2.std_msgs__msg__Float64MultiArray, msg)
+                assert extra.layout.dim[0].label == "custom_signal"
+                assert extra.data[0] == log["custom_signal"][0]
             seen[conn.topic] += 1
     assert seen == dict.fromkeys(PER_SAMPLE_TOPICS, len(log))
 
@@ -264,9 +272,10 @@ def test_bag_readable_by_rosbags(bag_path: Path, log: FlightLog) -> None:
         for conn, _, data in reader.messages():
             msg = reader.deserialize(data, conn.msgtype)
             if conn.topic == "/quadlog/metadata":
-                assert msg.data == log.meta.to_json()
+                assert cast(ros1.std_msgs__msg__String, msg).data == log.meta.to_json()
             if conn.topic == "/quadlog/pose":
-                assert msg.header.seq == seen[conn.topic]
+                pose = cast(ros1.geometry_msgs__msg__PoseStamped, msg)
+                assert pose.header.seq == seen[conn.topic]
             seen[conn.topic] += 1
     assert seen["/quadlog/pose"] == len(log)
 

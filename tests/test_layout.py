@@ -174,7 +174,7 @@ def test_the_checker_sees_a_violation_and_a_cycle() -> None:
 
 
 @pytest.mark.parametrize("name", ["open_log", "simulate", "identify", "replay", "__version__"])
-def test_public_api(name) -> None:
+def test_public_api(name: str) -> None:
     import quadlog
 
     assert getattr(quadlog, name) is not None

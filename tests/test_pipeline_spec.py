@@ -97,7 +97,9 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         ("[logs]\npaths = 3\n", "stage logs: [logs] paths: give a list of files or glob patterns"),
     ],
 )
-def test_a_bad_key_or_value_is_refused_in_one_line_naming_it(tmp_path: Path, text, message) -> None:
+def test_a_bad_key_or_value_is_refused_in_one_line_naming_it(
+    tmp_path: Path, text: str, message: str
+) -> None:
     (tmp_path / "f.parquet").write_bytes(b"")  # what [logs] paths names: the file exists
     p = tmp_path / "p.toml"
     p.write_text(text)

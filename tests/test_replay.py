@@ -31,7 +31,9 @@ def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
         ("test1", "do", "dist_hat_do", "dist_hat"),
     ],
 )
-def test_replay_reproduces_the_simulators_observer_states(scenario, method, col, logged) -> None:
+def test_replay_reproduces_the_simulators_observer_states(
+    scenario: str, method: str, col: str, logged: str
+) -> None:
     sc = load_scenario(scenario)
     lg = simulate(sc, method, seed=3, duration=8.0).log
     r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle(sc.vehicle.name))

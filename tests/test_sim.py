@@ -83,14 +83,18 @@ def study() -> dict[tuple[str, str], MethodResult]:
     return {(r.scenario, r.method): r for r in paper_tests(seeds=(0, 1, 2))}
 
 
-def test_paper_ordering_drag_utilization_and_compensation_beat_baseline(study: dict[tuple[str, str], MethodResult]) -> None:
+def test_paper_ordering_drag_utilization_and_compensation_beat_baseline(
+    study: dict[tuple[str, str], MethodResult],
+) -> None:
     for test in ("test1", "test2"):
         base = study[(test, "baseline")].rmse
         assert study[(test, "drag_utilization")].rmse < 0.7 * base
         assert study[(test, "compensation")].rmse < 0.7 * base
 
 
-def test_paper_ordering_wso_beats_drag_utilization_in_wind(study: dict[tuple[str, str], MethodResult]) -> None:
+def test_paper_ordering_wso_beats_drag_utilization_in_wind(
+    study: dict[tuple[str, str], MethodResult],
+) -> None:
     # Test #4 (4 m/s through the jets) gives no robust ordering in simulation: the observers'
     # time constants (about 9 s for the WSO, 2.5 s for the DO at the paper's gains) are longer
     # than a lap, see datasets/scenarios/README.md. Only Test #3 is asserted.
@@ -99,7 +103,9 @@ def test_paper_ordering_wso_beats_drag_utilization_in_wind(study: dict[tuple[str
     assert study[("test3", "wso")].rmse < study[("test3", "du_do")].rmse
 
 
-def test_table_beside_paper(study: dict[tuple[str, str], MethodResult], capsys: pytest.CaptureFixture[str]) -> None:
+def test_table_beside_paper(
+    study: dict[tuple[str, str], MethodResult], capsys: pytest.CaptureFixture[str]
+) -> None:
     """Not an assertion on the paper's numbers (see datasets/scenarios/README.md): printed."""
     with capsys.disabled():
         sys.stderr.write("\n test   method            sim RMSE  paper RMSE\n")

@@ -60,7 +60,7 @@ def test_view_refuses_a_non_rrd_target(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("_", [0])
-def test_pipeline_writes_a_recording(_, tmp_path: Path) -> None:
+def test_pipeline_writes_a_recording(_: int, tmp_path: Path) -> None:
     from quadlog.pipeline import run_pipeline
 
     pl = tmp_path / "p.toml"

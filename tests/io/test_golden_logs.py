@@ -233,7 +233,7 @@ CASES = {
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_container_opens_to_its_golden_flightlog(
-    case, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    case: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
     name, write = CASES[case]
