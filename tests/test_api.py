@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -16,13 +17,13 @@ from quadlog.cli import app
 from quadlog.io import open_log, read_log, write_log
 from quadlog.model.flightlog import FlightLog, LogMeta
 from quadlog.report import rmse_table
-from quadlog.sim import load_scenario, simulate
+from quadlog.sim import SimRun, load_scenario, simulate
 
 runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def one_flight(tmp_path_factory: pytest.TempPathFactory):
+def one_flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[SimRun, dict[str, Path]]:
     """One simulated Test #3 flight (WSO, seed 2) as MCAP, ROS 1 bag, Parquet and CSV."""
     d = tmp_path_factory.mktemp("doors")
     run = simulate(load_scenario("test3"), "wso", seed=2, duration=12.0)
@@ -34,7 +35,7 @@ def one_flight(tmp_path_factory: pytest.TempPathFactory):
 
 
 def test_every_container_of_one_flight_gives_the_same_log(
-    one_flight, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    one_flight: tuple[SimRun, dict[str, Path]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
     run, paths = one_flight
@@ -55,7 +56,7 @@ def test_every_container_of_one_flight_gives_the_same_log(
 
 
 def test_rmse_scenario_method_seed_agree_across_containers_and_commands(
-    one_flight, tmp_path: Path
+    one_flight: tuple[SimRun, dict[str, Path]], tmp_path: Path
 ) -> None:
     run, paths = one_flight
     rows = {}
@@ -90,7 +91,7 @@ def test_the_pipeline_reads_its_logs_through_the_same_door(tmp_path: Path) -> No
     assert json.loads(res.stdout)["logs"][0]["rmse_m"] == table["logs"][0]["rmse_m"]
 
 
-def test_flightlog_slicing_by_index_mask_and_time(make_log) -> None:
+def test_flightlog_slicing_by_index_mask_and_time(make_log: Callable[..., FlightLog]) -> None:
     log = make_log(n=400)
     part = log[100:200]
     assert isinstance(part, FlightLog) and len(part) == 100

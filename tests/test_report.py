@@ -20,7 +20,7 @@ from quadlog.sim import load_scenario, simulate
 
 
 @pytest.fixture(scope="module")
-def logs_dir(tmp_path_factory: pytest.TempPathFactory):
+def logs_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("runs")
     sc = load_scenario("test1")
     for m in ("baseline", "drag_utilization", "compensation"):
@@ -29,14 +29,14 @@ def logs_dir(tmp_path_factory: pytest.TempPathFactory):
     return d
 
 
-def _report(logs_dir, out):
+def _report(logs_dir: Path, out: Path) -> tuple[list[str], str]:
     paths = sorted(str(p) for p in logs_dir.glob("*.parquet"))
     res = CliRunner().invoke(app, ["report", *paths, "-o", str(out), "--title", "Test #1"])
     assert res.exit_code == 0, res.output
     return paths, out.read_text(encoding="utf-8")
 
 
-def test_numbers_agree_with_rmse_json(logs_dir, tmp_path: Path) -> None:
+def test_numbers_agree_with_rmse_json(logs_dir: Path, tmp_path: Path) -> None:
     paths, html = _report(logs_dir, tmp_path / "r.html")
     res = CliRunner().invoke(app, ["rmse", *paths, "--json"])
     d = json.loads(res.stdout)
@@ -62,7 +62,7 @@ def test_log_supplied_script_is_escaped(tmp_path: Path) -> None:
     assert "<img src=x" not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
 
 
-def test_report_is_self_contained(logs_dir, tmp_path: Path) -> None:
+def test_report_is_self_contained(logs_dir: Path, tmp_path: Path) -> None:
     _, html = _report(logs_dir, tmp_path / "r.html")
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
     assert "@import" not in html and "url(http" not in html and "<script" not in html
@@ -72,7 +72,8 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (.ci/run installs it)")
-def test_renders_in_headless_chromium(logs_dir, tmp_path: Path) -> None:
+def test_renders_in_headless_chromium(logs_dir: Path, tmp_path: Path) -> None:
+    assert CHROMIUM is not None  # the skipif above
     out = tmp_path / "r.html"
     _report(logs_dir, out)
     png = tmp_path / "shot.png"

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 from quadlog.cli import app
 from quadlog.io import read_log, scan_raw, write_log
@@ -26,13 +26,14 @@ from quadlog.io.cache import cache_key, fingerprint, load_cached, store_cached
 from quadlog.io.errors import LogReadError
 from quadlog.io.ingest import open_log
 from quadlog.io.profiles import detect_profile
+from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
 
 runner = CliRunner()
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
-def _run(*args: str):
+def _run(*args: str | Path) -> Result:
     return runner.invoke(app, [str(a) for a in args])
 
 
@@ -44,7 +45,7 @@ def _sha(p: Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
-def _last_line(res) -> str:
+def _last_line(res: Result) -> str:
     lines = [x for x in res.output.strip().splitlines() if x.strip()]
     return lines[-1] if lines else ""
 
@@ -71,7 +72,9 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ],
     ids=["identify", "report", "replay", "batch", "view"],
 )
-def test_output_onto_the_input_is_refused_and_the_input_kept(flight, tmp_path: Path, cmd) -> None:
+def test_output_onto_the_input_is_refused_and_the_input_kept(
+    flight: Path, tmp_path: Path, cmd: list[str]
+) -> None:
     log = tmp_path / flight.name
     shutil.copy(flight, log)
     before = _sha(log)
@@ -83,7 +86,9 @@ def test_output_onto_the_input_is_refused_and_the_input_kept(flight, tmp_path: P
     assert sorted(p.name for p in tmp_path.iterdir()) == [log.name]  # not even a temporary
 
 
-def test_output_through_a_link_or_inside_a_bag_directory_is_refused(flight, tmp_path: Path) -> None:
+def test_output_through_a_link_or_inside_a_bag_directory_is_refused(
+    flight: Path, tmp_path: Path
+) -> None:
     log = tmp_path / "v.parquet"
     shutil.copy(flight, log)
     before = _sha(log)
@@ -114,7 +119,7 @@ def test_sim_refuses_to_write_over_its_scenario_file(tmp_path: Path) -> None:
     assert _sha(sc) == before
 
 
-def test_batch_output_matched_by_its_own_glob_is_refused(flight, tmp_path: Path) -> None:
+def test_batch_output_matched_by_its_own_glob_is_refused(flight: Path, tmp_path: Path) -> None:
     d = tmp_path / "flights"
     d.mkdir()
     shutil.copy(flight, d / "a.parquet")
@@ -128,7 +133,7 @@ def test_batch_output_matched_by_its_own_glob_is_refused(flight, tmp_path: Path)
 
 # -- 2. writes outside -o DIR ------------------------------------------------------------------
 @pytest.mark.parametrize("bad_id", ["../../../ESCAPED", "/tmp/quadlog-ESCAPED-abs", ".hidden", ""])
-def test_a_scenario_id_cannot_name_a_path(tmp_path: Path, bad_id) -> None:
+def test_a_scenario_id_cannot_name_a_path(tmp_path: Path, bad_id: str) -> None:
     base = tmp_path / "work"
     base.mkdir()
     text = load_scenario("hover").toml_text
@@ -145,7 +150,7 @@ def test_a_scenario_id_cannot_name_a_path(tmp_path: Path, bad_id) -> None:
     assert not (tmp_path / "ESCAPED").exists() and not Path("/tmp/quadlog-ESCAPED-abs").exists()
 
 
-def test_run_refuses_inputs_inside_the_directories_it_writes(flight, tmp_path: Path) -> None:
+def test_run_refuses_inputs_inside_the_directories_it_writes(flight: Path, tmp_path: Path) -> None:
     out = tmp_path / "study"
     (out / "logs").mkdir(parents=True)
     mine = out / "logs" / "mine.parquet"
@@ -168,7 +173,7 @@ def test_run_refuses_inputs_inside_the_directories_it_writes(flight, tmp_path: P
     ],
 )
 def test_pipeline_tests_values_are_checked_before_any_stage(
-    tmp_path: Path, field, value, message
+    tmp_path: Path, field: str, value: str, message: str
 ) -> None:
     other = {"methods": '["wso"]', "seeds": "[0]"}
     other[field] = value
@@ -276,7 +281,7 @@ def test_fingerprint_reads_every_byte_and_the_time(tmp_path: Path) -> None:
     assert fingerprint(a) != f1
 
 
-def _hover_bag(tmp_path: Path) -> tuple[Path, object]:
+def _hover_bag(tmp_path: Path) -> tuple[Path, FlightLog]:
     log = simulate(load_scenario("hover"), "baseline", seed=0, duration=2.0).log
     p = tmp_path / "h.mcap"
     write_log(log, p)
@@ -332,6 +337,7 @@ def _attachment_span(p: Path) -> tuple[int, int]:
 
     with p.open("rb") as fh:
         summary = make_reader(fh).get_summary()
+    assert summary is not None  # quadlog's MCAP files end with a summary section
     (idx,) = [a for a in summary.attachment_indexes if a.name == "flightlog.parquet"]
     return idx.offset, idx.length
 
@@ -359,7 +365,9 @@ def test_mcap_chunk_damage_is_an_error_not_data(tmp_path: Path) -> None:
 
     p, _ = _hover_bag(tmp_path)
     with p.open("rb") as fh:
-        chunks = make_reader(fh).get_summary().chunk_indexes
+        summary = make_reader(fh).get_summary()
+    assert summary is not None  # quadlog's MCAP files end with a summary section
+    chunks = summary.chunk_indexes
     assert chunks
     raw = bytearray(p.read_bytes())
     ci = chunks[0]
