@@ -6,19 +6,22 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 from quadlog.cli import app
 from quadlog.io import read_log, write_csv
 from quadlog.sim import load_scenario, simulate
 
 runner = CliRunner()
+# edits a CSV log in place: its header, its sixth line as a row, and all its lines
+Mutation = Callable[[list[str], list[str], list[str]], None]
 
 
-def _run(*args: str):
+def _run(*args: str) -> Result:
     return runner.invoke(app, list(args))
 
 
@@ -72,7 +75,9 @@ def test_sim_mcap_and_info(tmp_path: Path) -> None:
         (["info", "{paper}"], "not a CSV flight log"),
     ],
 )
-def test_bad_input_exit_2_one_line_nothing_written(tmp_path: Path, args, needle) -> None:
+def test_bad_input_exit_2_one_line_nothing_written(
+    tmp_path: Path, args: list[str], needle: str
+) -> None:
     foreign = tmp_path.parent / f"{tmp_path.name}-notes.md"  # a foreign text file, outside tmp_path
     foreign.write_text("# Notes\n\nSome prose, not a flight log.\nsecond, line\n")
     argv = [a.replace("{tmp}", str(tmp_path)).replace("{paper}", str(foreign)) for a in args]
@@ -84,7 +89,7 @@ def test_bad_input_exit_2_one_line_nothing_written(tmp_path: Path, args, needle)
     assert [p.name for p in tmp_path.iterdir()] == []  # no partial or temporary output
 
 
-def _csv_with(tmp_path: Path, mutate) -> Path:
+def _csv_with(tmp_path: Path, mutate: Mutation) -> Path:
     lg = simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log
     p = tmp_path / "good.csv"
     write_csv(lg, p)
@@ -99,14 +104,14 @@ def _csv_with(tmp_path: Path, mutate) -> Path:
 
 
 def test_nan_and_non_monotonic_time_are_refused(tmp_path: Path) -> None:
-    def put_nan(header, row, lines) -> None:
+    def put_nan(header: list[str], row: list[str], lines: list[str]) -> None:
         row[header.index("v_y")] = "nan"
 
     bad = _csv_with(tmp_path, put_nan)
     res = _run("info", str(bad))
     assert res.exit_code == 2 and "v_y" in res.stderr and "not finite" in res.stderr, res.stderr
 
-    def back_in_time(header, row, lines) -> None:
+    def back_in_time(header: list[str], row: list[str], lines: list[str]) -> None:
         row[header.index("t")] = "0.0"
 
     bad = _csv_with(tmp_path, back_in_time)

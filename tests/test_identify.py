@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from typer.testing import CliRunner
 
 from quadlog.cli import app
 from quadlog.core.rotations import quat_to_rot
-from quadlog.identify import IdentifyError, IdentifyOptions, identify
+from quadlog.identify import IdentifyError, IdentifyOptions, IdentifyResult, identify
 from quadlog.identify.fit import fit_px4_model, px4_model_cost
 from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
@@ -29,12 +30,19 @@ def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
 
 
+def _di(r: IdentifyResult, i: int) -> float:
+    """The fitted coefficient ``d[i]`` (None is an axis that was not fitted)."""
+    d = r.d[i]
+    assert d is not None, f"d{i + 1} was not fitted"
+    return d
+
+
 def _fly(name: str, seed: int = 0, duration: float | None = None) -> FlightLog:
     return simulate(load_scenario(name), "drag_utilization", seed=seed, duration=duration).log
 
 
 @pytest.mark.parametrize("scenario", ["excitation", "excitation-rotordrag"])
-def test_d_recovered_within_2_percent(scenario) -> None:
+def test_d_recovered_within_2_percent(scenario: str) -> None:
     r = identify([_fly(scenario)], IdentifyOptions(axes="xy"))
     d = np.array(r.d[:2])
     assert np.all(np.abs(d / TRUE_D - 1) < 0.02), d
@@ -62,7 +70,7 @@ def test_constant_wind_recovered_when_heading_varies() -> None:
     assert np.all(np.abs(np.array(r.d[:2]) / TRUE_D - 1) < 0.02)
     # without the wind term the same log gives biased coefficients
     r0 = identify([lg], IdentifyOptions(axes="xy"))
-    assert abs(r0.d[0] / 0.28 - 1) > abs(r.d[0] / 0.28 - 1)
+    assert abs(_di(r0, 0) / 0.28 - 1) > abs(_di(r, 0) / 0.28 - 1)
 
 
 def test_wind_and_bias_inseparable_at_constant_heading_is_said(tmp_path: Path) -> None:
@@ -214,8 +222,8 @@ def test_huber_loss_resists_outliers_that_bias_least_squares() -> None:
     spiky = FlightLog(cols, lg.meta, source="spiky")
     ls = identify([spiky], IdentifyOptions(axes="xy", holdout=0.0))
     hub = identify([spiky], IdentifyOptions(axes="xy", holdout=0.0, loss="huber"))
-    assert abs(ls.d[0] / 0.28 - 1) > 0.05  # least squares is pulled off by the spikes
-    assert abs(hub.d[0] / 0.28 - 1) < 0.02
+    assert abs(_di(ls, 0) / 0.28 - 1) > 0.05  # least squares is pulled off by the spikes
+    assert abs(_di(hub, 0) / 0.28 - 1) < 0.02
     lo, hi = hub.fit.ci95("d1")
     assert lo < 0.28 < hi + 0.002
     assert hub.to_dict()["model"]["solver"].startswith("cvxpy")
@@ -223,12 +231,14 @@ def test_huber_loss_resists_outliers_that_bias_least_squares() -> None:
 
 def test_nonneg_constraint_is_exact_and_said() -> None:
     lg = _fly("excitation")
-    opts = {"axes": "xyz", "holdout": 0.0, "thrust_source": "thrust"}
-    free = identify([lg], IdentifyOptions(**opts))
-    assert free.d[2] < 0  # commanded thrust lags the motors: d3 comes out negative
-    con = identify([lg], IdentifyOptions(**opts, nonneg=True))
+    opts = IdentifyOptions(axes="xyz", holdout=0.0, thrust_source="thrust")
+    free = identify([lg], opts)
+    assert _di(free, 2) < 0  # commanded thrust lags the motors: d3 comes out negative
+    con = identify([lg], dataclasses.replace(opts, nonneg=True))
     assert con.d[2] == 0.0
-    np.testing.assert_allclose(con.d[:2], free.d[:2], rtol=1e-6)  # inactive constraints
+    np.testing.assert_allclose(
+        [_di(con, 0), _di(con, 1)], [_di(free, 0), _di(free, 1)], rtol=1e-6
+    )  # inactive constraints
     assert any("d3 is at its bound 0" in w for w in con.warnings)
 
 

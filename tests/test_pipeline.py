@@ -5,12 +5,14 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
 
 from quadlog.cli import app
 from quadlog.pipeline import PipelineError, run_pipeline
+from quadlog.sim.scenario import Scenario
 
 MINI = """
 title = "mini study"
@@ -29,13 +31,13 @@ runs = 2
 
 
 @pytest.fixture
-def mini(tmp_path: Path):
+def mini(tmp_path: Path) -> Path:
     p = tmp_path / "mini.toml"
     p.write_text(MINI.format(methods='["drag_utilization", "wso"]'))
     return p
 
 
-def test_study_outputs_and_numbers_agree(mini, tmp_path: Path) -> None:
+def test_study_outputs_and_numbers_agree(mini: Path, tmp_path: Path) -> None:
     out = tmp_path / "study"
     s = run_pipeline(mini, out)
     assert s["ran"] == ["identify", "tests", "wind", "outputs"]
@@ -77,7 +79,7 @@ def test_study_outputs_and_numbers_agree(mini, tmp_path: Path) -> None:
     assert f"time constant 1 / (l_wso d) is {max(wind['time_constant_s']):.1f} s" in html
 
 
-def test_rerun_skips_unchanged_stages_and_redoes_dependents(mini, tmp_path: Path) -> None:
+def test_rerun_skips_unchanged_stages_and_redoes_dependents(mini: Path, tmp_path: Path) -> None:
     out = tmp_path / "study"
     run_pipeline(mini, out)
     again = run_pipeline(mini, out)
@@ -107,7 +109,7 @@ def test_failing_input_names_the_stage_and_keeps_finished_outputs(tmp_path: Path
     assert res.exit_code == 2 and "stage tests" in res.stderr
 
 
-def test_report_shows_the_identification_with_intervals(mini, tmp_path: Path) -> None:
+def test_report_shows_the_identification_with_intervals(mini: Path, tmp_path: Path) -> None:
     out = tmp_path / "study"
     run_pipeline(mini, out)
     html = (out / "report.html").read_text()
@@ -118,7 +120,7 @@ def test_report_shows_the_identification_with_intervals(mini, tmp_path: Path) ->
 
 
 @pytest.fixture(scope="module")
-def flights(tmp_path_factory: pytest.TempPathFactory):
+def flights(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Scenario]:
     """Recorded flights for a ``[logs]`` stage: two in constant wind, and a corrupted file."""
     import os
 
@@ -139,7 +141,9 @@ def flights(tmp_path_factory: pytest.TempPathFactory):
     return base, sc
 
 
-def test_logs_stage_identifies_and_replays_each_recorded_flight(flights) -> None:
+def test_logs_stage_identifies_and_replays_each_recorded_flight(
+    flights: tuple[Path, Scenario],
+) -> None:
     import pyarrow.parquet as pq
 
     base, sc = flights
@@ -204,7 +208,9 @@ def test_logs_stage_identifies_and_replays_each_recorded_flight(flights) -> None
         ('paths = ["flights/old"]', r"stage logs: flights/old: is a directory, not a rosbag2"),
     ],
 )
-def test_logs_stage_bad_input_names_the_key_or_pattern(flights, logs, match) -> None:
+def test_logs_stage_bad_input_names_the_key_or_pattern(
+    flights: tuple[Path, Scenario], logs: str, match: str
+) -> None:
     base, _ = flights
     p = base / "bad.toml"
     p.write_text(f"[logs]\n{logs}\n")
@@ -219,7 +225,7 @@ def test_logs_stage_bad_input_names_the_key_or_pattern(flights, logs, match) -> 
 
 
 def test_logs_stage_inputs_paths_and_reruns(
-    flights, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    flights: tuple[Path, Scenario], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Relative paths from another directory, overlapping patterns, non-log directories, and
     reruns when the gains file (not only a log) changes."""
@@ -265,7 +271,7 @@ def test_bad_logs_table_stops_the_run_before_any_stage(tmp_path: Path) -> None:
     assert not (tmp_path / "out" / "logs").exists()  # no flight was simulated first
 
 
-def test_stale_identification_is_not_reported_once_removed(mini, tmp_path: Path) -> None:
+def test_stale_identification_is_not_reported_once_removed(mini: Path, tmp_path: Path) -> None:
     out = tmp_path / "study"
     run_pipeline(mini, out)
     text = mini.read_text()  # the [[identify]] table removed
@@ -285,14 +291,16 @@ def test_wind_stage_with_one_run_and_with_none(tmp_path: Path) -> None:
         run_pipeline(p, tmp_path / "none")
 
 
-def _failing_run(monkeypatch: pytest.MonkeyPatch, method, calls=None) -> None:
+def _failing_run(
+    monkeypatch: pytest.MonkeyPatch, method: str, calls: list[tuple[Any, ...]] | None = None
+) -> None:
     """Runs of ``method`` fail as a run does (its error returned); every job is counted in
     ``calls``. Method ids are checked before any stage, so a bad run is made here."""
     import quadlog.pipeline.stages.tests as pl
 
     real = pl.fly_and_write
 
-    def counted(*job):
+    def counted(*job: Any) -> str | None:  # the stage's positional job
         if calls is not None:
             calls.append(job)
         return f"{method}: injected failure" if job[1] == method else real(*job)
@@ -301,7 +309,7 @@ def _failing_run(monkeypatch: pytest.MonkeyPatch, method, calls=None) -> None:
 
 
 def test_a_stage_that_failed_half_way_is_never_skipped_later(
-    mini, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    mini: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     out = tmp_path / "study"
     good = mini.read_text()
@@ -318,7 +326,7 @@ def test_a_stage_that_failed_half_way_is_never_skipped_later(
 def test_the_first_failing_run_stops_the_stage_at_once(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    calls = []
+    calls: list[tuple[object, ...]] = []
     _failing_run(monkeypatch, "du_do", calls)
     p = tmp_path / "p.toml"
     p.write_text('[[tests]]\nscenario = "test3"\nmethods = ["du_do", "wso"]\nseeds = [0, 1, 2]\n')
@@ -328,7 +336,7 @@ def test_the_first_failing_run_stops_the_stage_at_once(
 
 
 def test_an_unknown_method_is_refused_before_any_run(
-    mini, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    mini: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     calls: list[tuple[object, ...]] = []
     _failing_run(monkeypatch, "", calls)
