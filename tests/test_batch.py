@@ -12,7 +12,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -27,7 +29,7 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 @pytest.fixture(scope="module")
-def fleet(tmp_path_factory: pytest.TempPathFactory):
+def fleet(tmp_path_factory: pytest.TempPathFactory) -> list[str]:
     d = tmp_path_factory.mktemp("fleet")
     paths = []
     for s in range(3):
@@ -45,7 +47,7 @@ def fleet(tmp_path_factory: pytest.TempPathFactory):
 
 
 def test_errors_become_rows_and_the_others_finish(
-    fleet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    fleet: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "fleet.parquet"
@@ -78,7 +80,7 @@ def test_errors_become_rows_and_the_others_finish(
 
 
 @pytest.mark.parametrize("threads", [1, 2, 3, 8, 64])
-def test_guided_chunks_cover_every_job_once_and_shrink_to_single_jobs(threads) -> None:
+def test_guided_chunks_cover_every_job_once_and_shrink_to_single_jobs(threads: int) -> None:
     from quadlog.pipeline.executor import GUIDED, chunk_sizes
 
     for n in [0, 1, 2, 5, 7, 25, 100, 101, 1000, 4099]:
@@ -117,7 +119,9 @@ def _free_port() -> int:
 
 
 @contextlib.contextmanager
-def _dask_cluster(env=None):
+def _dask_cluster(
+    env: dict[str, str] | None = None,
+) -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
     """A real ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1: yields the
     scheduler address and the processes (scheduler first); all are killed at the end."""
     from distributed import Client
@@ -126,7 +130,7 @@ def _dask_cluster(env=None):
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
 
-    def start(*args):
+    def start(*args: str) -> subprocess.Popen[bytes]:
         return subprocess.Popen(
             [str(bindir / "dask"), *args],
             env=env,
@@ -138,7 +142,8 @@ def _dask_cluster(env=None):
     try:
         for _ in range(2):
             procs.append(start("worker", addr, "--nthreads", "1", "--no-dashboard"))
-        with Client(addr, timeout="60s") as probe:
+        # distributed's Client.__init__ has no annotations
+        with Client(addr, timeout="60s") as probe:  # type: ignore[no-untyped-call]
             probe.wait_for_workers(2, timeout=60)
         yield addr, procs
     finally:
@@ -149,7 +154,7 @@ def _dask_cluster(env=None):
 
 
 def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_worker(
-    fleet, tmp_path: Path
+    fleet: list[str], tmp_path: Path
 ) -> None:
     from quadlog.pipeline.executor import executor
 
@@ -219,7 +224,9 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path: Path)
         assert ra == rb
 
 
-def test_report_has_a_fleet_section(fleet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_report_has_a_fleet_section(
+    fleet: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "fleet.parquet"
     runner = CliRunner()
@@ -232,7 +239,9 @@ def test_report_has_a_fleet_section(fleet, tmp_path: Path, monkeypatch: pytest.M
     assert "corrupted.mcap" in html and html.count("<svg") >= 3
 
 
-def test_batch_bad_replay_gains_is_one_line_before_any_work(fleet, tmp_path: Path) -> None:
+def test_batch_bad_replay_gains_is_one_line_before_any_work(
+    fleet: list[str], tmp_path: Path
+) -> None:
     out = tmp_path / "fleet.parquet"
     res = CliRunner().invoke(
         app, ["batch", "identify", fleet[0], "-o", str(out), "--replay", "7inch"]
@@ -281,7 +290,7 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line() -> None:
             map_jobs(client, operator.call, [(int, "x")])
         from quadlog.pipeline.executor import JobError
 
-        def why(r):
+        def why(r: object) -> str | None:
             return r if isinstance(r, str) else None
 
         with pytest.raises(JobError) as failed:  # a failing result stops the stage
@@ -290,7 +299,7 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line() -> None:
 
 
 def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
-    fleet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    fleet: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import dask
 
@@ -326,8 +335,8 @@ def test_readme_dask_config_for_clusters_is_the_local_clusters_own() -> None:
     readme = (Path(__file__).parents[1] / "README.md").read_text()
     block = readme.split("```yaml\n", 1)[1].split("```", 1)[0]
 
-    def flat(d: dict, pre: str = "") -> dict:
-        out = {}
+    def flat(d: dict[str, Any], pre: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
         for k, v in d.items():
             out.update(flat(v, f"{pre}{k}.") if isinstance(v, dict) else {f"{pre}{k}": v})
         return out
@@ -373,7 +382,12 @@ def test_closing_stops_a_local_clusters_workers_before_its_scheduler_and_leaves_
     local = executor(workers=2)
     seen: list[int] = []
     close = local.close
-    local.close = lambda: (seen.append(len(local.scheduler_info()["workers"])), close())
+
+    def counting_close() -> None:
+        seen.append(len(local.scheduler_info()["workers"]))
+        close()
+
+    local.close = counting_close
     close_executor(local)
     del local.close  # the class's own again (Client.__del__ calls it)
     assert seen == [0] and local.status == "closed"
@@ -422,7 +436,7 @@ def test_ctrl_c_during_a_run_on_local_workers_is_one_line_and_leaves_nothing_run
 
 
 def test_batch_names_a_missing_log_or_a_plain_directory_before_any_work(
-    fleet, tmp_path: Path
+    fleet: list[str], tmp_path: Path
 ) -> None:
     out = tmp_path / "fleet.parquet"
     runner = CliRunner()
