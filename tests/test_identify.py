@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from typer.testing import CliRunner
 
 from quadlog.cli import app
 from quadlog.core.rotations import quat_to_rot
-from quadlog.identify import IdentifyError, IdentifyOptions, identify
+from quadlog.identify import IdentifyError, IdentifyOptions, IdentifyResult, identify
 from quadlog.identify.fit import fit_px4_model, px4_model_cost
 from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
@@ -25,8 +26,15 @@ TRUE_D = np.array([0.28, 0.26])
 
 
 @pytest.fixture(autouse=True)
-def _private_cache(tmp_path, monkeypatch):
+def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
+
+
+def _di(r: IdentifyResult, i: int) -> float:
+    """The fitted coefficient ``d[i]`` (None is an axis that was not fitted)."""
+    d = r.d[i]
+    assert d is not None, f"d{i + 1} was not fitted"
+    return d
 
 
 def _fly(name: str, seed: int = 0, duration: float | None = None) -> FlightLog:
@@ -34,14 +42,14 @@ def _fly(name: str, seed: int = 0, duration: float | None = None) -> FlightLog:
 
 
 @pytest.mark.parametrize("scenario", ["excitation", "excitation-rotordrag"])
-def test_d_recovered_within_2_percent(scenario):
+def test_d_recovered_within_2_percent(scenario: str) -> None:
     r = identify([_fly(scenario)], IdentifyOptions(axes="xy"))
     d = np.array(r.d[:2])
     assert np.all(np.abs(d / TRUE_D - 1) < 0.02), d
     assert r.d[2] is None
 
 
-def test_intervals_cover_truth_at_about_the_nominal_rate():
+def test_intervals_cover_truth_at_about_the_nominal_rate() -> None:
     hits = np.zeros(2)
     n = 10
     for seed in range(n):
@@ -53,7 +61,7 @@ def test_intervals_cover_truth_at_about_the_nominal_rate():
     assert np.all(hits >= 8), hits
 
 
-def test_constant_wind_recovered_when_heading_varies():
+def test_constant_wind_recovered_when_heading_varies() -> None:
     lg = _fly("excitation-wind")
     r = identify([lg], IdentifyOptions(axes="xy", wind=True))
     w = r.to_dict()["wind"]
@@ -62,10 +70,10 @@ def test_constant_wind_recovered_when_heading_varies():
     assert np.all(np.abs(np.array(r.d[:2]) / TRUE_D - 1) < 0.02)
     # without the wind term the same log gives biased coefficients
     r0 = identify([lg], IdentifyOptions(axes="xy"))
-    assert abs(r0.d[0] / 0.28 - 1) > abs(r.d[0] / 0.28 - 1)
+    assert abs(_di(r0, 0) / 0.28 - 1) > abs(_di(r, 0) / 0.28 - 1)
 
 
-def test_wind_and_bias_inseparable_at_constant_heading_is_said(tmp_path):
+def test_wind_and_bias_inseparable_at_constant_heading_is_said(tmp_path: Path) -> None:
     text = (ROOT / "datasets" / "scenarios" / "excitation-wind.toml").read_text()
     text = text.replace("yaw_amplitude = 3.0", "yaw_amplitude = 0.0")
     p = tmp_path / "const_heading.toml"
@@ -77,13 +85,13 @@ def test_wind_and_bias_inseparable_at_constant_heading_is_said(tmp_path):
     assert r.diagnostics["heading_span_deg"][0] < 20  # yaw held at 0; tilt and noise only
 
 
-def test_holdout_validation_reported():
+def test_holdout_validation_reported() -> None:
     r = identify([_fly("excitation")], IdentifyOptions(axes="xy"))
     ho = r.to_dict()["validation"]["holdout"]
     assert ho["n_samples"] > 1000 and min(ho["r2"]) > 0.9
 
 
-def test_px4_model_fitted_exactly_beats_nelder_mead():
+def test_px4_model_fitted_exactly_beats_nelder_mead() -> None:
     lg = _fly("excitation-rotordrag")
     u = np.einsum("nji,nj->ni", quat_to_rot(lg.q), lg.v)
     acc = lg.vec("acc")
@@ -92,7 +100,7 @@ def test_px4_model_fitted_exactly_beats_nelder_mead():
     assert px4_model_cost(exact, u, acc) <= nm.fun + 1e-9
 
 
-def test_bad_input_is_refused_with_one_reason(tmp_path):
+def test_bad_input_is_refused_with_one_reason(tmp_path: Path) -> None:
     with pytest.raises(IdentifyError, match="usable samples"):
         identify([_fly("excitation", duration=1.5)])
     hover = simulate(load_scenario("hover"), "baseline", seed=0, duration=10.0).log
@@ -109,7 +117,7 @@ def test_bad_input_is_refused_with_one_reason(tmp_path):
     assert "no speed excitation" in res.stderr and "Traceback" not in res.output
 
 
-def test_cli_json_toml_and_export(tmp_path):
+def test_cli_json_toml_and_export(tmp_path: Path) -> None:
     p = tmp_path / "ex.parquet"
     write_parquet(_fly("excitation"), p)
     out = tmp_path / "drag.toml"
@@ -125,7 +133,7 @@ def test_cli_json_toml_and_export(tmp_path):
 
 
 @needs_data
-def test_blackbird_splits_agree_and_validate():
+def test_blackbird_splits_agree_and_validate() -> None:
     from quadlog.io.ingest import open_log
     from quadlog.io.profiles import load_map
 
@@ -146,7 +154,7 @@ def test_blackbird_splits_agree_and_validate():
 
 
 @needs_data
-def test_octocopter_logs_agree_or_say_why():
+def test_octocopter_logs_agree_or_say_why() -> None:
     from quadlog.io.ingest import open_log
 
     a, b = (
@@ -159,7 +167,7 @@ def test_octocopter_logs_agree_or_say_why():
 
 
 @needs_data
-def test_no_gps_ulog_refused():
+def test_no_gps_ulog_refused() -> None:
     from quadlog.io.ingest import open_log
 
     lg = open_log(DATA / "ulog" / "auterion_quad_nogps.ulg")
@@ -167,7 +175,7 @@ def test_no_gps_ulog_refused():
         identify([lg])
 
 
-def test_several_logs_share_d_with_their_own_bias_and_wind():
+def test_several_logs_share_d_with_their_own_bias_and_wind() -> None:
     a = _fly("excitation", seed=1)
     b = _fly("excitation-wind", seed=2)
     r = identify([a, b], IdentifyOptions(axes="xy", wind=True))
@@ -179,7 +187,7 @@ def test_several_logs_share_d_with_their_own_bias_and_wind():
     assert len(d["bias"]) == 2 and len(r.sources) == 2
 
 
-def test_simulator_reads_the_drag_file_identify_writes(tmp_path):
+def test_simulator_reads_the_drag_file_identify_writes(tmp_path: Path) -> None:
     p = tmp_path / "ex.parquet"
     write_parquet(_fly("excitation", duration=30.0), p)
     drag = tmp_path / "drag.toml"
@@ -203,7 +211,7 @@ def test_simulator_reads_the_drag_file_identify_writes(tmp_path):
     assert res.exit_code == 2 and "d must be from 0 to 10" in res.stderr
 
 
-def test_huber_loss_resists_outliers_that_bias_least_squares():
+def test_huber_loss_resists_outliers_that_bias_least_squares() -> None:
     lg = _fly("excitation")
     rng = np.random.default_rng(1)
     cols = lg.to_dict()
@@ -214,25 +222,27 @@ def test_huber_loss_resists_outliers_that_bias_least_squares():
     spiky = FlightLog(cols, lg.meta, source="spiky")
     ls = identify([spiky], IdentifyOptions(axes="xy", holdout=0.0))
     hub = identify([spiky], IdentifyOptions(axes="xy", holdout=0.0, loss="huber"))
-    assert abs(ls.d[0] / 0.28 - 1) > 0.05  # least squares is pulled off by the spikes
-    assert abs(hub.d[0] / 0.28 - 1) < 0.02
+    assert abs(_di(ls, 0) / 0.28 - 1) > 0.05  # least squares is pulled off by the spikes
+    assert abs(_di(hub, 0) / 0.28 - 1) < 0.02
     lo, hi = hub.fit.ci95("d1")
     assert lo < 0.28 < hi + 0.002
     assert hub.to_dict()["model"]["solver"].startswith("cvxpy")
 
 
-def test_nonneg_constraint_is_exact_and_said():
+def test_nonneg_constraint_is_exact_and_said() -> None:
     lg = _fly("excitation")
-    opts = {"axes": "xyz", "holdout": 0.0, "thrust_source": "thrust"}
-    free = identify([lg], IdentifyOptions(**opts))
-    assert free.d[2] < 0  # commanded thrust lags the motors: d3 comes out negative
-    con = identify([lg], IdentifyOptions(**opts, nonneg=True))
+    opts = IdentifyOptions(axes="xyz", holdout=0.0, thrust_source="thrust")
+    free = identify([lg], opts)
+    assert _di(free, 2) < 0  # commanded thrust lags the motors: d3 comes out negative
+    con = identify([lg], dataclasses.replace(opts, nonneg=True))
     assert con.d[2] == 0.0
-    np.testing.assert_allclose(con.d[:2], free.d[:2], rtol=1e-6)  # inactive constraints
+    np.testing.assert_allclose(
+        [_di(con, 0), _di(con, 1)], [_di(free, 0), _di(free, 1)], rtol=1e-6
+    )  # inactive constraints
     assert any("d3 is at its bound 0" in w for w in con.warnings)
 
 
-def test_d3_from_measured_rotor_speeds():
+def test_d3_from_measured_rotor_speeds() -> None:
     r = identify([_fly("excitation")], IdentifyOptions(axes="xyz", holdout=0.0))
     lo, hi = r.fit.ci95("d3")
     assert lo <= 0.0 <= hi and hi < 0.02  # truth d3 = 0, within a tight interval
@@ -240,7 +250,7 @@ def test_d3_from_measured_rotor_speeds():
     assert r.fit.value("thrust_scale") == pytest.approx(k_f_over_m, rel=0.01)
 
 
-def test_quadratic_model_recovers_the_bluff_body_term(tmp_path):
+def test_quadratic_model_recovers_the_bluff_body_term(tmp_path: Path) -> None:
     text = (ROOT / "datasets" / "scenarios" / "excitation.toml").read_text()
     p = tmp_path / "quad.toml"
     p.write_text(text + "\n[drag]\nquadratic = [0.05, 0.04, 0.0]\n")
@@ -253,7 +263,7 @@ def test_quadratic_model_recovers_the_bluff_body_term(tmp_path):
     assert "EK3_DRAG_BCOEF_X" in exp and "1.225" in exp
 
 
-def test_a_wind_left_out_of_the_fit_is_detected_and_named():
+def test_a_wind_left_out_of_the_fit_is_detected_and_named() -> None:
     windy = identify([_fly("excitation-wind", seed=3)], IdentifyOptions(axes="xy"))
     (c,) = windy.diagnostics["wind_check"]
     assert c["flag"] and c["rms_with"] < 0.5 * c["rms_without"]
@@ -268,7 +278,7 @@ def test_a_wind_left_out_of_the_fit_is_detected_and_named():
     assert "wind_check" not in fitted.diagnostics  # asked for: fitted, not checked
 
 
-def test_the_wind_check_of_a_long_log_uses_strided_samples(monkeypatch):
+def test_the_wind_check_of_a_long_log_uses_strided_samples(monkeypatch: pytest.MonkeyPatch) -> None:
     import quadlog.identify.run as run
 
     monkeypatch.setattr(run, "WIND_CHECK_SAMPLES", 500)

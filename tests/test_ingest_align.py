@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.typing import ArrayLike, NDArray
 
 from quadlog.conventions import B_FLU_FRD, ned_to_enu, quat_ned_frd_to_enu_flu
 from quadlog.core.rotations import quat_to_rot, rot_to_quat
@@ -14,30 +16,39 @@ from quadlog.io.errors import LogReadError
 from quadlog.io.ingest import build_flightlog
 from quadlog.io.profiles import TopicMap, detect_profile, load_map
 from quadlog.io.raw import RawLog, Series, TopicInfo
+from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
 
 T0 = 1_700_000_000_000_000_000
 
 
 @pytest.fixture(scope="module")
-def simlog():
+def simlog() -> FlightLog:
     return simulate(load_scenario("test3"), "wso", seed=2, duration=3.0).log
 
 
-def _series(topic, msgtype, t_ns, fields, frame_id="map"):
-    fields = {k: np.array(v, dtype=np.float64) for k, v in fields.items()}  # own copies
-    return Series(topic, msgtype, t_ns.copy(), t_ns.copy(), fields, frame_id, "header")
+def _series(
+    topic: str,
+    msgtype: str,
+    t_ns: NDArray[np.int64],
+    fields: dict[str, ArrayLike],
+    frame_id: str = "map",
+) -> Series:
+    own = {k: np.array(v, dtype=np.float64) for k, v in fields.items()}  # own copies
+    return Series(topic, msgtype, t_ns.copy(), t_ns.copy(), own, frame_id, "header")
 
 
-def _xyz(prefix, a):
+def _xyz(prefix: str, a: NDArray[np.float64]) -> dict[str, ArrayLike]:
     return {f"{prefix}.{c}": a[:, i] for i, c in enumerate("xyz")}
 
 
-def _wxyz(prefix, q):
+def _wxyz(prefix: str, q: NDArray[np.float64]) -> dict[str, ArrayLike]:
     return {f"{prefix}.{c}": q[:, i] for i, c in enumerate("wxyz")}
 
 
-def ros_rawlog(lg, body="flu", pose_type="geometry_msgs/msg/PoseStamped"):
+def ros_rawlog(
+    lg: FlightLog, body: str = "flu", pose_type: str = "geometry_msgs/msg/PoseStamped"
+) -> RawLog:
     """The simulated NED/FRD log as ENU-world ROS topics, body frame ``body``."""
     t_ns = T0 + np.round(lg.t * 1e9).astype(np.int64)
     q_ros = quat_ned_frd_to_enu_flu(lg.q)
@@ -45,7 +56,10 @@ def ros_rawlog(lg, body="flu", pose_type="geometry_msgs/msg/PoseStamped"):
         r = quat_to_rot(q_ros) @ B_FLU_FRD
         q_ros = rot_to_quat(r)
     up = 1.0 if body == "flu" else -1.0
-    conv_b = (lambda a: a * np.array([1.0, -1.0, -1.0])) if body == "flu" else (lambda a: a)
+
+    def conv_b(a: NDArray[np.float64]) -> NDArray[np.float64]:  # body vectors FRD -> ``body``
+        return a * np.array([1.0, -1.0, -1.0]) if body == "flu" else a
+
     pos = ned_to_enu(lg.p)
     if pose_type == "geometry_msgs/msg/PoseStamped":
         pose = _series(
@@ -117,7 +131,7 @@ MAP = {
 
 
 @pytest.mark.parametrize("body", ["flu", "frd"])
-def test_ros_frames_give_back_the_ned_log(simlog, body):
+def test_ros_frames_give_back_the_ned_log(simlog: FlightLog, body: str) -> None:
     raw = ros_rawlog(simlog, body)
     lg = build_flightlog(raw, TopicMap(dict(MAP), world="enu", body=body, velocity_frame="world"))
     assert len(lg) == len(simlog)
@@ -130,7 +144,7 @@ def test_ros_frames_give_back_the_ned_log(simlog, body):
     assert lg.meta.start_time_ns == T0
 
 
-def test_odometry_twist_in_body_frame_is_rotated_to_world(simlog):
+def test_odometry_twist_in_body_frame_is_rotated_to_world(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog, "flu", pose_type="nav_msgs/msg/Odometry")
     m = {"pose": "/mocap/pose", "velocity": "/mocap/pose"}
     lg = build_flightlog(raw, TopicMap(m, world="enu", body="flu"))
@@ -138,13 +152,13 @@ def test_odometry_twist_in_body_frame_is_rotated_to_world(simlog):
     np.testing.assert_allclose(lg.v, simlog.v, atol=1e-9)
 
 
-def test_stamps_sorted_and_duplicates_dropped_and_said():
+def test_stamps_sorted_and_duplicates_dropped_and_said() -> None:
     c = clean_stamps(np.array([30, 10, 20, 20, 50]), 0)
     assert c.n_out_of_order == 1 and c.n_duplicates == 1
     np.testing.assert_array_equal(c.index, [1, 2, 0, 4])
 
 
-def test_duplicate_and_out_of_order_pose_stamps_reported(simlog):
+def test_duplicate_and_out_of_order_pose_stamps_reported(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     s = raw.series["/mocap/pose"]
     s.stamp_ns[10], s.stamp_ns[11] = s.stamp_ns[11], s.stamp_ns[10]
@@ -155,7 +169,7 @@ def test_duplicate_and_out_of_order_pose_stamps_reported(simlog):
     assert len(lg) == len(simlog) - 1
 
 
-def test_gap_in_a_source_drops_samples_instead_of_interpolating(simlog):
+def test_gap_in_a_source_drops_samples_instead_of_interpolating(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     imu = raw.series["/imu"]
     keep = np.r_[0:100, 150 : len(imu)]  # a 0.5 s hole at 100 Hz
@@ -172,7 +186,7 @@ def test_gap_in_a_source_drops_samples_instead_of_interpolating(simlog):
     assert np.max(np.diff(lg.t)) == pytest.approx(0.51, abs=1e-9)
 
 
-def test_velocity_derived_when_absent_and_marked(simlog):
+def test_velocity_derived_when_absent_and_marked(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     m = {"pose": "/mocap/pose"}
     lg = build_flightlog(raw, TopicMap(m))
@@ -181,7 +195,7 @@ def test_velocity_derived_when_absent_and_marked(simlog):
     assert np.median(err) < 0.05  # the complementary-filter velocity vs the derivative of position
 
 
-def test_thrust_units_checked_by_hover_balance(simlog):
+def test_thrust_units_checked_by_hover_balance(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     s = raw.series["/thrust"]
     s.fields["wrench.force.z"] = s.fields["wrench.force.z"] / (4.0 * 0.65 * 9.80665)  # normalised
@@ -196,20 +210,20 @@ def test_thrust_units_checked_by_hover_balance(simlog):
     np.testing.assert_allclose(lg["thrust"], simlog["thrust"], rtol=1e-12)
 
 
-def test_missing_topic_names_it_and_lists_what_is_there(simlog):
+def test_missing_topic_names_it_and_lists_what_is_there(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     with pytest.raises(LogReadError, match=r"'/nope' \(imu\) not in the log; topics: /mocap/pose"):
         build_flightlog(raw, TopicMap({"pose": "/mocap/pose", "imu": "/nope"}))
 
 
-def test_non_unit_quaternion_refused(simlog):
+def test_non_unit_quaternion_refused(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     raw.series["/mocap/pose"].fields["pose.orientation.w"][7] *= 3.0
     with pytest.raises(LogReadError, match="message 7 is not unit length"):
         build_flightlog(raw, TopicMap(dict(MAP)))
 
 
-def test_profile_detection_says_why(simlog):
+def test_profile_detection_says_why(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     tm = detect_profile(raw)
     assert tm.profile == "ros-mocap" and tm.topics["pose"] == "/mocap/pose"
@@ -220,7 +234,7 @@ def test_profile_detection_says_why(simlog):
         detect_profile(empty)
 
 
-def test_user_map_parsed_and_errors_name_the_key(tmp_path):
+def test_user_map_parsed_and_errors_name_the_key(tmp_path: Path) -> None:
     p = tmp_path / "m.toml"
     p.write_text(
         '[topics]\npose = "/bb/pose"\nthrust = "/bb/thrust"\n[frames]\nworld = "enu"\n'
@@ -238,7 +252,7 @@ def test_user_map_parsed_and_errors_name_the_key(tmp_path):
         load_map(p)
 
 
-def test_slerp_midpoint_is_the_half_rotation():
+def test_slerp_midpoint_is_the_half_rotation() -> None:
     q = np.array([[1.0, 0, 0, 0], [math.cos(0.6), 0, math.sin(0.6), 0]])
     mid = slerp(np.array([0.0, 1.0]), q, np.array([0.5]))
     np.testing.assert_allclose(mid[0], [math.cos(0.3), 0, math.sin(0.3), 0], atol=1e-15)
@@ -248,7 +262,7 @@ def test_slerp_midpoint_is_the_half_rotation():
     np.testing.assert_allclose(slerp(np.array([0.0, 1.0]), q2, np.array([0.5])), mid, atol=1e-15)
 
 
-def test_derive_velocity_exact_on_a_line():
+def test_derive_velocity_exact_on_a_line() -> None:
     t = np.arange(0, 2, 0.01)
     p = np.stack([3 * t, -t, 0 * t], axis=1)
     np.testing.assert_allclose(
@@ -256,7 +270,7 @@ def test_derive_velocity_exact_on_a_line():
     )
 
 
-def test_align_settings_rate_resamples(simlog):
+def test_align_settings_rate_resamples(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     lg = build_flightlog(raw, TopicMap(dict(MAP), velocity_frame="world"), AlignSettings(rate=50.0))
     assert len(lg) == pytest.approx(len(simlog) / 2, abs=1)
@@ -264,7 +278,7 @@ def test_align_settings_rate_resamples(simlog):
     assert lg.meta.extra["alignment"]["settings"]["rate"] == 50.0
 
 
-def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog):
+def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     raw.series["/imu"].fields["angular_velocity.y"][[5, 6]] = np.nan
     raw.series["/imu"].fields["orientation.w"][:] = np.nan  # a field the imu role does not read
@@ -279,7 +293,7 @@ def test_nan_messages_dropped_and_said_or_refused_when_most_are_bad(simlog):
         build_flightlog(raw, TopicMap(dict(MAP), velocity_frame="world"))
 
 
-def test_mavros_profile_detected_and_thrust_normalised(simlog):
+def test_mavros_profile_detected_and_thrust_normalised(simlog: FlightLog) -> None:
     raw = ros_rawlog(simlog)
     ren = {
         "/mocap/pose": "/mavros/local_position/pose",
