@@ -49,7 +49,7 @@ def _parquet_with(
     return dst
 
 
-def _line(args: list[str]) -> tuple[int, str]:
+def _line(args: list[str | Path]) -> tuple[int, str]:
     res = runner.invoke(app, [str(a) for a in args])
     lines = [x for x in res.stderr.strip().splitlines() if x.strip()]
     if res.exit_code == 2:

@@ -223,15 +223,17 @@ def test_typed_summary_and_its_json_say_the_same() -> None:
 
 
 @pytest.mark.data
-def test_an_adaptive_d_hat_outside_rotor_drag_is_not_reported():
+def test_an_adaptive_d_hat_outside_rotor_drag_is_not_reported() -> None:
     """On a real PX4 flight the adaptive law integrates the tracking error PX4's controller
     left and runs past any rotor drag (27 1/s on x): null with the reason, not a number."""
     from quadlog.conventions import MAX_DRAG_D
     from quadlog.io import open_log
+    from quadlog.replay.results import AdaptiveEstimate
 
     lg = open_log(DATA / "ulog" / "auterion_quad_dragfusion.ulg")
     res = replay(lg, [0.3, 0.3, 0.0], gains_from_vehicle("5inch"))
     ad = res.summary.estimators["adaptive"]
+    assert isinstance(ad, AdaptiveEstimate)
     raw = ad.d_hat_final_raw
     for j in range(3):
         if 0.0 <= raw[j] <= MAX_DRAG_D:
