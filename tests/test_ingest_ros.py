@@ -408,9 +408,7 @@ def _topic_payloads(path: Path, topic: str) -> tuple[rd.RawMessages, Any, rd.Kin
 
 
 def _assert_fast_equals_general(raw: rd.RawMessages, resolved: Any, kind: rd.Kind) -> rd.Decoded:
-    layout = rd.fast_layout(resolved.store, resolved.root, kind)
-    assert layout is not None
-    fast = rd.decode_fast(raw, layout, kind)
+    fast = rd.decode_fast(resolved, kind, raw)
     assert fast is not None and fast.fast
     general = rd.decode_general(resolved, kind, list(raw.payloads()))
     assert not general.fast
@@ -453,10 +451,12 @@ def test_fast_path_equals_general_decoder_on_own_files(
         fast = _assert_fast_equals_general(raw, resolved, kind)
         for name, values in fast.fields.items():
             assert log.series[topic].fields[name].tobytes() == values.tobytes()
-    # headerless and variable-length types have no fast layout
+    # variable-length types (strings and sequences) are on the fast path too
     for topic in ("/quadlog/rotor_speeds", "/quadlog/setpoint"):
-        _, resolved, kind = _topic_payloads(path, topic)
-        assert rd.fast_layout(resolved.store, resolved.root, kind) is None
+        raw, resolved, kind = _topic_payloads(path, topic)
+        fast = _assert_fast_equals_general(raw, resolved, kind)
+        for name, values in fast.fields.items():
+            assert log.series[topic].fields[name].tobytes() == values.tobytes()
 
 
 def _odometry(store: Any, i: int, frame: str, child: str) -> Any:
@@ -520,16 +520,10 @@ def test_fast_path_falls_back_on_layouts_it_does_not_cover() -> None:
     msgs = [_odometry(store, i, "odom", "base") for i in range(5)]
     big_endian = [bytes(store.serialize_cdr(m, msgtype, little_endian=False)) for m in msgs]
     raw = rd.RawMessages.from_payloads(big_endian, list(range(5)))
-    layout = rd.fast_layout(resolved.store, resolved.root, "cdr")
-    assert layout is not None
-    assert rd.decode_fast(raw, layout, "cdr") is None
+    assert rd.decode_fast(resolved, "cdr", raw) is None
     decoded = rd.decode(resolved, "cdr", raw)
     assert not decoded.fast
     assert decoded.fields["pose.pose.orientation.w"].tolist() == [i / 7 for i in range(5)]
-    # a message type whose body is not all float64 has no fast layout
-    jtype = "sensor_msgs/msg/JointState"
-    jres = rd.TypeLibrary().resolve(jtype, "ros2msg", store.generate_msgdef(jtype)[0], False)
-    assert rd.fast_layout(jres.store, jres.root, "cdr") is None
 
 
 # -- other encodings, errors, read-only -----------------------------------------------------------

@@ -339,7 +339,7 @@ def test_mcap_attachment_bit_flips_never_return_changed_data(tmp_path):
         q = tmp_path / f"flip{i}.mcap"
         q.write_bytes(bytes(b))
         # the CRC covers every byte of the record after its length: each flip is caught
-        with pytest.raises(LogReadError, match="attachment 'flightlog.parquet'") as info:
+        with pytest.raises(LogReadError, match=r"attachment 'flightlog\.parquet'") as info:
             read_log(q)
         assert str(q) in str(info.value)
     assert read_log(p).equals(log)

@@ -56,7 +56,6 @@ __all__ = [
     "decode_fast",
     "decode_general",
     "decode_json",
-    "fast_layout",
     "gather",
     "normalize_msgtype",
     "same",
@@ -466,70 +465,6 @@ def _flatten_messages(store: Typestore, root: str, msgs: list[Any]) -> Decoded:
 
 
 # -- fast path --------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class _Layout:
-    strings: int  # strings right after the header (child_frame_id, ...)
-    names: tuple[str, ...]  # float64 leaves, in serialisation order
-    sec_dtype: str  # '<i4' or '<u4', as the type's Time says
-
-
-def _float_leaves(
-    store: Typestore, fields: Sequence[tuple[str, Any]], prefix: str
-) -> list[str] | None:
-    """Names of the float64 leaves of ``fields``; None unless every leaf is a float64."""
-    if not fields:
-        return None
-    names: list[str] = []
-    for fname, desc in fields:
-        node, detail = desc
-        if node == _BASE:
-            if detail[0] != "float64":
-                return None
-            names.append(prefix + fname)
-        elif node == _NAME:
-            sub = _float_leaves(store, store.fielddefs[detail][1], f"{prefix}{fname}.")
-            if sub is None:
-                return None
-            names += sub
-        elif node == _ARRAY:
-            inner, size = detail
-            if inner[0] != _BASE or inner[1][0] != "float64" or not 0 < size <= MAX_ARRAY:
-                return None
-            names += [f"{prefix}{fname}[{i}]" for i in range(size)]
-        else:
-            return None
-    return names
-
-
-def fast_layout(store: Typestore, typename: str, kind: Kind) -> _Layout | None:
-    """The fast-path layout of ``typename``, or None when it does not have one."""
-    fields = store.fielddefs.get(typename, ([], []))[1]
-    if not fields or fields[0] != ("header", (_NAME, HEADER_TYPE)):
-        return None
-    header = store.fielddefs[HEADER_TYPE][1]
-    stamp = ("stamp", (_NAME, TIME_TYPE))
-    frame = ("frame_id", (_BASE, ("string", 0)))
-    expected = [stamp, frame] if kind == "cdr" else [("seq", (_BASE, ("uint32", 0))), stamp, frame]
-    if list(header) != expected:
-        return None
-    time = store.fielddefs[TIME_TYPE][1]
-    if [f for f, _ in time] != ["sec", "nanosec"] or time[1][1] != (_BASE, ("uint32", 0)):
-        return None
-    sec_base = time[0][1]
-    if sec_base not in ((_BASE, ("int32", 0)), (_BASE, ("uint32", 0))):
-        return None
-    strings = 0
-    rest = list(fields[1:])
-    while rest and rest[0][1][0] == _BASE and rest[0][1][1][0] == "string":
-        strings += 1
-        rest.pop(0)
-    names = _float_leaves(store, rest, "")
-    if not names:
-        return None
-    sec_dtype = "<i4" if sec_base[1][0] == "int32" else "<u4"
-    return _Layout(strings, tuple(names), sec_dtype)
-
-
 def gather(arr: NDArray[np.uint8], offsets: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
     """Rows ``arr[o : o + width]`` for every offset (offsets must be in bounds).
 
@@ -553,114 +488,11 @@ def gather(arr: NDArray[np.uint8], offsets: NDArray[np.int64], width: int) -> ND
     return rows
 
 
-def _u32(arr: NDArray[np.uint8], offsets: NDArray[np.int64], dtype: str = "<u4") -> NDArray[Any]:
-    return gather(arr, offsets, 4).view(dtype)[:, 0]
-
-
-class _MismatchError(Exception):
-    pass
-
-
-def _fast_segment(
-    arr: NDArray[np.uint8],
-    starts: NDArray[np.int64],
-    lengths: NDArray[np.int64],
-    layout: _Layout,
-    kind: Kind,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-    """Float-block offsets, stamps, frame-id offsets and lengths of one buffer's messages."""
-    ends = starts + lengths
-    width = 8 * len(layout.names)
-    if kind == "cdr":
-        if np.any(lengths < 4 + 12) or np.any(gather(arr, starts, 2) != (0, 1)):
-            raise _MismatchError  # too short, or not little-endian CDR
-        base = starts + 4
-        sec = _u32(arr, base, layout.sec_dtype)
-        nsec = _u32(arr, base + 4)
-        flen = _u32(arr, base + 8).astype(np.int64)  # includes the NUL
-        fstart = base + 12
-        pos = fstart + flen
-        if np.any(flen < 1) or np.any(pos > ends) or np.any(arr[pos - 1] != 0):
-            raise _MismatchError
-        flen = flen - 1
-        for _ in range(layout.strings):
-            pos = base + ((pos - base + 3) & ~3)
-            if np.any(pos + 4 > ends):
-                raise _MismatchError
-            slen = _u32(arr, pos).astype(np.int64)
-            pos = pos + 4 + slen
-            if np.any(slen < 1) or np.any(pos > ends) or np.any(arr[pos - 1] != 0):
-                raise _MismatchError
-        tail = base + ((pos - base + 7) & ~7)
-        # rosbags accepts up to 3 bytes of trailing padding after a CDR message
-        if np.any(tail + width > ends) or np.any(ends - (tail + width) > 3):
-            raise _MismatchError
-    else:
-        if np.any(lengths < 16):
-            raise _MismatchError
-        sec = _u32(arr, starts + 4, layout.sec_dtype)
-        nsec = _u32(arr, starts + 8)
-        flen = _u32(arr, starts + 12).astype(np.int64)
-        fstart = starts + 16
-        pos = fstart + flen
-        if np.any(pos > ends):
-            raise _MismatchError
-        for _ in range(layout.strings):
-            if np.any(pos + 4 > ends):
-                raise _MismatchError
-            pos = pos + 4 + _u32(arr, pos).astype(np.int64)
-            if np.any(pos > ends):
-                raise _MismatchError
-        tail = pos
-        if np.any(tail + width != ends):
-            raise _MismatchError
-    stamps = sec.astype(np.int64) * NS_PER_S + nsec.astype(np.int64)
-    return tail, stamps, fstart, flen
-
-
 def copy_rows(
     out: NDArray[np.uint8], arr: NDArray[np.uint8], offsets: NDArray[np.int64], width: int
 ) -> None:
     """``out[i] = arr[offsets[i] : offsets[i] + width]`` (offsets checked to be in bounds)."""
     np.copyto(out, gather(arr, offsets, width))
-
-
-def decode_fast(raw: RawMessages, layout: _Layout, kind: Kind) -> Decoded | None:
-    """Vectorised decoding of a fast-path type; None when a layout check fails.
-
-    The fields are columns of one ``(n, k)`` float64 block (strided views, no per-field copy).
-    """
-    n = len(raw)
-    width = 8 * len(layout.names)
-    block = np.empty((n, width), dtype=np.uint8)
-    stamps = np.empty(n, dtype=np.int64)
-    frame_id = ""
-    varies = False
-    first: bytes | None = None
-    row = 0
-    try:
-        for arr, starts, lengths in zip(raw.buffers, raw.starts, raw.lengths, strict=True):
-            tail, stamp, fstart, flen = _fast_segment(arr, starts, lengths, layout, kind)
-            k = len(tail)
-            copy_rows(block[row : row + k], arr, tail, width)
-            stamps[row : row + k] = stamp
-            row += k
-            if first is None:
-                first = arr[int(fstart[0]) : int(fstart[0]) + int(flen[0])].tobytes()
-                frame_id = first.decode("utf-8")
-            if not varies:
-                if not np.all(flen == len(first)):
-                    varies = True
-                elif len(first):
-                    rows = gather(arr, fstart, len(first))
-                    varies = not np.all(rows == np.frombuffer(first, dtype=np.uint8))
-    except (_MismatchError, UnicodeDecodeError, IndexError, ValueError):
-        return None
-    if not n:
-        return None
-    values = block.view("<f8")
-    fields = {name: values[:, j] for j, name in enumerate(layout.names)}
-    return Decoded(fields, stamps, frame_id, varies, [], fast=True)
 
 
 def same(a: Decoded, b: Decoded) -> bool:
@@ -677,26 +509,103 @@ def same(a: Decoded, b: Decoded) -> bool:
     )
 
 
+def _wanted(fields: Sequence[str] | None) -> Callable[[str], bool]:
+    if fields is None:
+        return lambda _name: True
+    prefixes = tuple(fields)
+    return lambda name: name.startswith(prefixes)
+
+
+def _select(d: Decoded, fields: Sequence[str] | None) -> Decoded:
+    """``d`` with only the fields whose names start with one of ``fields`` (None: all)."""
+    if fields is None:
+        return d
+    want = _wanted(fields)
+    kept = {k: v for k, v in d.fields.items() if want(k)}
+    return dataclasses.replace(d, fields=kept)
+
+
 def _sample(d: Decoded, idx: Sequence[int]) -> Decoded:
     sel = np.asarray(idx, dtype=np.int64)
     stamp = None if d.stamp_ns is None else d.stamp_ns[sel]
     fields = {k: np.ascontiguousarray(v[sel]) for k, v in d.fields.items()}
-    return Decoded(fields, stamp, d.frame_id)
+    return Decoded(fields, stamp, d.frame_id, skipped=list(d.skipped))
 
 
-def decode(resolved: _Resolved, kind: Kind, raw: RawMessages, fast: bool = True) -> Decoded:
-    """Decode a topic: fast path when the type has one and it checks out, else general."""
+def _agrees(got: Decoded, ref: Decoded) -> bool:
+    """The fast decoding matches the general one on the sampled messages.
+
+    Fields the fast path left out because their length varies in other messages (named in
+    ``got.skipped``) may be in ``ref``; everything else must be the same, bitwise.
+    """
+    extra = [k for k in ref.fields if k not in got.fields]
+    if any(not any(k.startswith(f"{s}[") for s in got.skipped) for k in extra):
+        return False
+    trimmed = dataclasses.replace(
+        ref, fields={k: v for k, v in ref.fields.items() if k in got.fields}
+    )
+    return same(got, trimmed)
+
+
+def decode_fast(
+    resolved: _Resolved, kind: Kind, raw: RawMessages, fields: Sequence[str] | None = None
+) -> Decoded | None:
+    """Compiled decoding (:mod:`quadlog.io.readers._rosfast`); None when it cannot be used.
+
+    The program is unrolled from the first message; the first, middle and last messages are
+    also decoded by rosbags, and any difference sends the topic to the general decoder.
+    """
+    from rosbags.serde import SerdeError
+
+    from quadlog.io.readers import _rosfast
+
     n = len(raw)
-    if fast and n:
-        layout = fast_layout(resolved.store, resolved.root, kind)
-        if layout is not None:
-            got = decode_fast(raw, layout, kind)
-            if got is not None:
-                idx = sorted({0, n // 2, n - 1})
-                ref = decode_general(resolved, kind, raw.pick(idx))
-                if same(_sample(got, idx), ref):
-                    return got
-    return decode_general(resolved, kind, list(raw.payloads()))
+    if not n:
+        return None
+    store, root = resolved.store, resolved.root
+    deser = store.deserialize_cdr if kind == "cdr" else store.deserialize_ros1
+    idx = sorted({0, n // 2, n - 1})
+    try:
+        objs = [deser(p, root) for p in raw.pick(idx)]
+    except (SerdeError, KeyError, ValueError, IndexError, TypeError):
+        return None
+    prog = _rosfast.build_program(
+        store, root, kind == "cdr", objs[0], _wanted(fields), _NUMERIC, MAX_ARRAY
+    )
+    if prog is None:
+        return None
+    parts = zip(raw.buffers, raw.starts, raw.lengths, strict=True)
+    walked = _rosfast.run_program(prog, list(parts), n)
+    if walked is None:
+        return None
+    got = Decoded(
+        walked.fields,
+        walked.stamp_ns,
+        prog.frame0.decode("ascii"),
+        walked.frame_id_varies,
+        walked.skipped,
+        fast=True,
+    )
+    ref = _select(_flatten_messages(store, root, objs), fields)
+    return got if _agrees(_sample(got, idx), ref) else None
+
+
+def decode(
+    resolved: _Resolved,
+    kind: Kind,
+    raw: RawMessages,
+    fast: bool = True,
+    fields: Sequence[str] | None = None,
+) -> Decoded:
+    """Decode a topic: compiled fast path when it checks out, else the general decoder.
+
+    ``fields``: prefixes of the field names wanted (None: all); others are not decoded.
+    """
+    if fast and len(raw):
+        got = decode_fast(resolved, kind, raw, fields)
+        if got is not None:
+            return got
+    return _select(decode_general(resolved, kind, list(raw.payloads())), fields)
 
 
 # -- JSON -------------------------------------------------------------------------------------
