@@ -50,7 +50,7 @@ def _check(raw: Any, resolved: Any, kind: Any, fields: Any = None) -> rd.Decoded
     assert fast is not None and fast.fast
     general = rd.decode_general(resolved, kind, list(raw.payloads()))
     assert not general.fast
-    want = rd._select(general, fields)
+    want = rd.select_fields(general, fields)
     assert rd.same(fast, want)
     assert list(fast.fields) == list(want.fields)
     assert fast.skipped == general.skipped

@@ -20,20 +20,44 @@ Every step is explicit and recorded in the log's metadata (``extra["alignment"]`
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "BLOCK",
     "AlignSettings",
     "CleanStamps",
+    "by_rows",
     "clean_stamps",
     "derive_velocity",
     "gap_mask",
     "interp_linear",
     "slerp",
 ]
+
+
+#: Rows per block of the row-wise steps (bounded temporaries; same values as one pass).
+BLOCK = 1 << 16
+
+
+def by_rows(fn: Callable[..., NDArray[Any]], *arrays: NDArray[Any]) -> NDArray[Any]:
+    """``fn(*arrays)`` for a row-wise ``fn``, computed in blocks of :data:`BLOCK` rows.
+
+    Every output row depends only on the same rows of the inputs, so the result is the one
+    of a single call, while the temporaries of ``fn`` stay the size of one block.
+    """
+    n = arrays[0].shape[0]
+    if n <= BLOCK:
+        return fn(*arrays)
+    first = fn(*(a[:BLOCK] for a in arrays))
+    out = np.empty((n, *first.shape[1:]), dtype=first.dtype)
+    out[:BLOCK] = first
+    for s in range(BLOCK, n, BLOCK):
+        out[s : s + BLOCK] = fn(*(a[s : s + BLOCK] for a in arrays))
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,10 +117,24 @@ def slerp(
     Consecutive source quaternions are first made sign-continuous (``q`` and ``-q`` are the
     same attitude), so interpolation follows the short arc. The result has ``w >= 0``.
     """
-    qq = np.asarray(q, dtype=np.float64)
-    qq = qq / np.linalg.norm(qq, axis=1, keepdims=True)
+    qq = by_rows(_unit, np.asarray(q, dtype=np.float64))
     flip = np.cumsum(np.r_[0, (np.sum(qq[1:] * qq[:-1], axis=1) < 0).astype(np.int64)]) % 2
-    qq = np.where(flip[:, None] == 1, -qq, qq)
+    qq = by_rows(_flipped, qq, flip)
+    return by_rows(lambda tt: _slerp_at(t_src, qq, tt), t)
+
+
+def _unit(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    out: NDArray[np.float64] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    return out
+
+
+def _flipped(q: NDArray[np.float64], flip: NDArray[np.int64]) -> NDArray[np.float64]:
+    return np.where(flip[:, None] == 1, -q, q)
+
+
+def _slerp_at(
+    t_src: NDArray[np.float64], qq: NDArray[np.float64], t: NDArray[np.float64]
+) -> NDArray[np.float64]:
     n = qq.shape[0]
     if n == 1:
         out = np.repeat(qq, t.shape[0], axis=0)
@@ -131,7 +169,9 @@ def gap_mask(
     inside = (t >= t_src[0]) & (t <= t_src[-1])
     i = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, t_src.shape[0] - 2)
     ok = inside & (dt[i] <= thr)
-    exact = np.isin(t, t_src)  # a sample on a source stamp is never in a gap
+    # a sample on a source stamp is never in a gap (t_src is sorted: a search finds it)
+    j = np.minimum(np.searchsorted(t_src, t), t_src.shape[0] - 1)
+    exact = t_src[j] == t
     return ok | (exact & inside), thr
 
 

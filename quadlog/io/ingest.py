@@ -19,6 +19,7 @@ from quadlog.conventions import G, body_to_frd, quat_to_ned_frd, world_to_ned
 from quadlog.core.rotations import quat_to_rot
 from quadlog.io.align import (
     AlignSettings,
+    by_rows,
     clean_stamps,
     derive_velocity,
     gap_mask,
@@ -26,11 +27,11 @@ from quadlog.io.align import (
     slerp,
 )
 from quadlog.io.errors import LogReadError
-from quadlog.io.profiles import TopicMap, detect_profile
+from quadlog.io.profiles import ROLES, TopicMap, detect_profile
 from quadlog.io.raw import RawLog, Series
 from quadlog.model.flightlog import FlightLog, LogMeta
 
-__all__ = ["build_flightlog", "open_log"]
+__all__ = ["build_flightlog", "open_log", "used_fields"]
 
 _XYZ = ("x", "y", "z")
 _WXYZ = ("w", "x", "y", "z")
@@ -94,6 +95,12 @@ def _thrust_field(s: Series, body: str) -> NDArray[np.float64]:
     )
 
 
+def _rotate(q: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``R(q) v`` row by row (attitudes scalar first)."""
+    out: NDArray[np.float64] = np.einsum("nij,nj->ni", quat_to_rot(q), v)
+    return out
+
+
 def _yaw_ned(q: NDArray[np.float64]) -> NDArray[np.float64]:
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -130,6 +137,21 @@ _USED_FIELDS: dict[str, tuple[str, ...]] = {
     "wind": ("vector.",),
 }
 """Field prefixes each role reads: a message with NaN/inf in one of them is dropped (and said)."""
+
+
+def used_fields(tmap: TopicMap) -> dict[str, list[str]]:
+    """Per topic of ``tmap``, the prefixes of the fields :func:`build_flightlog` reads.
+
+    A velocity source of type Odometry also needs its own orientation (body-frame twist).
+    """
+    out: dict[str, list[str]] = {}
+    for role, topic in tmap.topics.items():
+        prefixes = out.setdefault(topic, [])
+        extra = _USED_FIELDS["pose"] if role == "velocity" else ()
+        for p in (*_USED_FIELDS.get(role, ()), *extra):
+            if p not in prefixes:
+                prefixes.append(p)
+    return out
 
 
 class _Aligner:
@@ -214,12 +236,28 @@ class _Aligner:
 
 
 def build_flightlog(
-    raw: RawLog, tmap: TopicMap, settings: AlignSettings | None = None, mass: float | None = None
+    raw: RawLog,
+    tmap: TopicMap,
+    settings: AlignSettings | None = None,
+    mass: float | None = None,
+    *,
+    consume: bool = False,
 ) -> FlightLog:
-    """Align a decoded RawLog with a topic map into a FlightLog (NED/FRD, SI)."""
+    """Align a decoded RawLog with a topic map into a FlightLog (NED/FRD, SI).
+
+    With ``consume`` the series of ``raw`` are dropped from it once their last role is
+    aligned (a RawLog nobody else holds: its arrays are freed as the FlightLog is built).
+    """
     st = settings or AlignSettings(**tmap.align)
     mass = mass if mass is not None else tmap.mass
     al = _Aligner(raw, tmap, st)
+    order = [r for r in ROLES if r in tmap.topics]
+
+    def release(role: str) -> None:
+        topic = tmap.topics[role]
+        if consume and all(tmap.topics[r] != topic for r in order[order.index(role) + 1 :]):
+            raw.series.pop(topic, None)
+
     pose = al.series("pose")
     al.t0 = int(np.min(al.stamps(pose)))
     tp, ip = al.clean("pose", pose)
@@ -236,7 +274,7 @@ def build_flightlog(
             f"topic {pose.topic!r}: quaternion at message {int(ip[bad[0]])} "
             f"is not unit length (|q| = {qn[bad[0]]:.6g})",
         )
-    q_src = quat_to_ned_frd(quat_src[ip] / qn[:, None], pw, pb)
+    q_src = by_rows(lambda q, m: quat_to_ned_frd(q / m[:, None], pw, pb), quat_src[ip], qn)
 
     if st.rate is not None:
         if not (st.rate > 0 and math.isfinite(st.rate)):
@@ -278,10 +316,10 @@ def build_flightlog(
     q_t = slerp(tp, q_src, t)
     cols["q"] = q_t
     derived: list[str] = []
-    r_world = quat_to_rot(q_t)
+    del pose, pos_src, quat_src, q_src, qn
+    release("pose")
 
-    vel = optional("velocity")
-    if vel is not None:
+    def velocity(vel: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
         s, ts, idx = vel
         vw, vb = tmap.frames_of("velocity")
         v_src, default_frame = _velocity_fields(s)
@@ -289,30 +327,33 @@ def build_flightlog(
         v_src = v_src[idx]
         if frame == "body":
             if s.msgtype == "nav_msgs/msg/Odometry":
-                _, q_own = _pose_fields(s)
-                q_own = quat_to_ned_frd(q_own[idx], vw, vb)
-                v_world = np.einsum("nij,nj->ni", quat_to_rot(q_own), body_to_frd(v_src, vb))
+                q_own = _quat(s, "pose.pose.orientation")
+                v_world = by_rows(
+                    lambda q, v: _rotate(quat_to_ned_frd(q, vw, vb), body_to_frd(v, vb)),
+                    q_own[idx],
+                    v_src,
+                )
                 cols["v"] = interp_linear(ts, v_world, t)
             else:
                 vb_t = interp_linear(ts, body_to_frd(v_src, vb), t)
-                cols["v"] = np.einsum("nij,nj->ni", r_world, vb_t)
+                cols["v"] = by_rows(_rotate, q_t, vb_t)
         else:
             cols["v"] = interp_linear(ts, world_to_ned(v_src, vw), t)
         al.report["sources"]["velocity"]["frame"] = frame
-    imu = optional("imu")
-    if imu is not None:
-        s, ts, idx = imu
+
+    def imu(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         _, ib = tmap.frames_of("imu")
         cols["omega"] = interp_linear(ts, body_to_frd(_vec(s, "angular_velocity")[idx], ib), t)
         cols["acc"] = interp_linear(ts, body_to_frd(_vec(s, "linear_acceleration")[idx], ib), t)
-    thrust = optional("thrust")
-    if thrust is not None:
-        s, ts, idx = thrust
+
+    def thrust(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         _, tb = tmap.frames_of("thrust")
         cols["thrust_src"] = interp_linear(ts, _thrust_field(s, tb)[idx], t)
-    sp = optional("setpoint")
-    if sp is not None:
-        s, ts, idx = sp
+
+    def setpoint(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         sw, sb = tmap.frames_of("setpoint")
         if s.msgtype == "trajectory_msgs/msg/MultiDOFJointTrajectory":
             base = "points[0]"
@@ -342,19 +383,35 @@ def build_flightlog(
             cols["yaw_d"] = np.unwrap(
                 _yaw_ned(slerp(ts, quat_to_ned_frd(qd / qdn[:, None], sw, sb), t))
             )
-    rot = optional("rotor_speeds")
-    if rot is not None:
-        s, ts, idx = rot
+
+    def rotor_speeds(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         names = _indexed(s, "velocity") or _indexed(s, "angular_velocities")
         if names:
             cols["rotors"] = np.stack(
                 [interp_linear(ts, s.field(n)[idx], t) for n in names], axis=1
             )
-    wind = optional("wind")
-    if wind is not None:
-        s, ts, idx = wind
+
+    def wind(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         ww, _ = tmap.frames_of("wind")
         cols["wind"] = interp_linear(ts, world_to_ned(_vec(s, "vector")[idx], ww), t)
+
+    steps = (
+        ("velocity", velocity),
+        ("imu", imu),
+        ("thrust", thrust),
+        ("setpoint", setpoint),
+        ("rotor_speeds", rotor_speeds),
+        ("wind", wind),
+    )
+    for role, step in steps:
+        found = optional(role)
+        if found is not None:
+            step(found)
+        del found
+        if role in tmap.topics:
+            release(role)
 
     n_dropped = int(np.count_nonzero(~keep))
     if n_dropped:
@@ -550,8 +607,8 @@ def open_log(
     else:
         scanned = scan_raw(path)
         chosen = tmap if tmap is not None else detect_profile(scanned)
-        raw = read_raw(path, topics=sorted(set(chosen.topics.values())))
-        log = build_flightlog(raw, chosen, settings, mass)
+        raw = read_raw(path, topics=sorted(set(chosen.topics.values())), fields=used_fields(chosen))
+        log = build_flightlog(raw, chosen, settings, mass, consume=True)
     if key is not None:
         from quadlog.io.cache import store_cached
 

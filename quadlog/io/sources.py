@@ -8,7 +8,7 @@ rosbag2 bag) as well as by name.
 from __future__ import annotations
 
 import os
-from collections.abc import Collection
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 
 from quadlog.io.detect import detect_format
@@ -60,24 +60,32 @@ def scan_raw(path: str | os.PathLike[str]) -> RawLog:
     raise LogReadError(str(path), f"{fmt} files hold an aligned FlightLog, not raw topics")
 
 
-def read_raw(path: str | os.PathLike[str], topics: Collection[str] | None = None) -> RawLog:
-    """Decode ``topics`` (all decodable ones when None) into per-topic series."""
+def read_raw(
+    path: str | os.PathLike[str],
+    topics: Collection[str] | None = None,
+    fields: Mapping[str, Sequence[str]] | None = None,
+) -> RawLog:
+    """Decode ``topics`` (all decodable ones when None) into per-topic series.
+
+    ``fields``: for ROS logs, per topic, the prefixes of the field names to decode (the
+    others are not decoded at all); topics it does not name get every field.
+    """
     fmt = source_format(path)
     out: RawLog
     if fmt == "mcap":
         from quadlog.io.readers.ros import read_mcap
 
-        out = read_mcap(path, topics)
+        out = read_mcap(path, topics, fields)
         return out
     if fmt == "ros1bag":
         from quadlog.io.readers.ros import read_bag
 
-        out = read_bag(path, topics)
+        out = read_bag(path, topics, fields)
         return out
     if fmt == "rosbag2":
         from quadlog.io.readers.ros import read_rosbag2
 
-        out = read_rosbag2(path, topics)
+        out = read_rosbag2(path, topics, fields)
         return out
     if fmt == "ulog":
         from quadlog.io.readers.ulog import read_ulog

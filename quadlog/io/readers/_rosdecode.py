@@ -50,6 +50,7 @@ __all__ = [
     "Decoded",
     "Kind",
     "RawMessages",
+    "StreamDecoder",
     "TypeLibrary",
     "copy_rows",
     "decode",
@@ -59,6 +60,7 @@ __all__ = [
     "gather",
     "normalize_msgtype",
     "same",
+    "select_fields",
 ]
 
 Kind = Literal["cdr", "ros1"]
@@ -516,7 +518,7 @@ def _wanted(fields: Sequence[str] | None) -> Callable[[str], bool]:
     return lambda name: name.startswith(prefixes)
 
 
-def _select(d: Decoded, fields: Sequence[str] | None) -> Decoded:
+def select_fields(d: Decoded, fields: Sequence[str] | None) -> Decoded:
     """``d`` with only the fields whose names start with one of ``fields`` (None: all)."""
     if fields is None:
         return d
@@ -575,7 +577,18 @@ def decode_fast(
     if prog is None:
         return None
     parts = zip(raw.buffers, raw.starts, raw.lengths, strict=True)
-    walked = _rosfast.run_program(prog, list(parts), n)
+    return _checked(resolved, prog, _rosfast.run_program(prog, list(parts), n), idx, objs, fields)
+
+
+def _checked(
+    resolved: _Resolved,
+    prog: Any,
+    walked: Any,
+    idx: Sequence[int],
+    objs: list[Any],
+    fields: Sequence[str] | None,
+) -> Decoded | None:
+    """The compiled result when it matches rosbags on the sampled messages, else None."""
     if walked is None:
         return None
     got = Decoded(
@@ -586,8 +599,100 @@ def decode_fast(
         walked.skipped,
         fast=True,
     )
-    ref = _select(_flatten_messages(store, root, objs), fields)
+    ref = select_fields(_flatten_messages(resolved.store, resolved.root, objs), fields)
     return got if _agrees(_sample(got, idx), ref) else None
+
+
+class StreamDecoder:
+    """The compiled decoding of one connection, fed part by part as a reader produces them.
+
+    A reader that knows a connection's message count ``n`` up front (an indexed MCAP) feeds
+    each decompressed chunk's messages and drops the chunk: the payloads are never all held
+    at once. The result is exactly :func:`decode_fast`'s on the same messages (the program
+    from the first message, the check against rosbags on messages ``0``, ``n // 2`` and
+    ``n - 1``). :meth:`feed` returns False once the compiled walk cannot be used; when that
+    happens after messages were fed (:attr:`fed` > 0), they must be read again.
+    """
+
+    def __init__(
+        self, resolved: _Resolved, kind: Kind, n: int, fields: Sequence[str] | None
+    ) -> None:
+        self.resolved = resolved
+        self.kind: Kind = kind
+        self.n = n
+        self.fields = fields
+        self.idx = sorted({0, n // 2, n - 1})
+        self.samples: dict[int, bytes] = {}
+        self.log_times: list[NDArray[np.int64]] = []
+        self.fed = 0
+        self.failed = n <= 0
+        self.prog: Any = None
+        self.runner: Any = None
+
+    def _deser(self, payload: bytes) -> Any:
+        store = self.resolved.store
+        deser = store.deserialize_cdr if self.kind == "cdr" else store.deserialize_ros1
+        return deser(payload, self.resolved.root)
+
+    def feed(
+        self,
+        buf: NDArray[np.uint8],
+        starts: NDArray[np.int64],
+        lengths: NDArray[np.int64],
+        log_times: NDArray[np.int64],
+    ) -> bool:
+        from rosbags.serde import SerdeError
+
+        from quadlog.io.readers import _rosfast
+
+        k = len(starts)
+        if self.failed or self.fed + k > self.n:
+            self.failed = True
+            return False
+        for g in self.idx:
+            if self.fed <= g < self.fed + k:
+                s = int(starts[g - self.fed])
+                self.samples[g] = buf[s : s + int(lengths[g - self.fed])].tobytes()
+        if self.runner is None and k:
+            try:
+                first = self._deser(self.samples[0])
+            except (SerdeError, KeyError, ValueError, IndexError, TypeError):
+                self.failed = True
+                return False
+            self.prog = _rosfast.build_program(
+                self.resolved.store,
+                self.resolved.root,
+                self.kind == "cdr",
+                first,
+                _wanted(self.fields),
+                _NUMERIC,
+                MAX_ARRAY,
+            )
+            if self.prog is None:
+                self.failed = True
+                return False
+            self.runner = _rosfast.Runner(self.prog, self.n)
+        if k and not self.runner.feed(buf, starts, lengths):
+            self.failed = True
+            return False
+        self.log_times.append(log_times)
+        self.fed += k
+        return True
+
+    def result(self) -> tuple[Decoded, NDArray[np.int64]] | None:
+        """The decoded connection and its log times; None when it must be decoded otherwise."""
+        from rosbags.serde import SerdeError
+
+        if self.failed or self.fed != self.n or self.runner is None:
+            return None
+        try:
+            objs = [self._deser(self.samples[g]) for g in self.idx]
+        except (SerdeError, KeyError, ValueError, IndexError, TypeError):
+            return None
+        got = _checked(self.resolved, self.prog, self.runner.result(), self.idx, objs, self.fields)
+        if got is None:
+            return None
+        return got, np.concatenate(self.log_times).astype(np.int64, copy=False)
 
 
 def decode(
@@ -605,7 +710,7 @@ def decode(
         got = decode_fast(resolved, kind, raw, fields)
         if got is not None:
             return got
-    return _select(decode_general(resolved, kind, list(raw.payloads())), fields)
+    return select_fields(decode_general(resolved, kind, list(raw.payloads())), fields)
 
 
 # -- JSON -------------------------------------------------------------------------------------

@@ -43,6 +43,8 @@ OP_PSEQ = 4  # a: element size, b: alignment (0: none), c: expected, d: first sl
 OP_STRS = 5  # a: expected count, b: seq id (strings: skipped; a varying count is noted)
 OP_SKIP = 6  # a: bytes
 
+_PAD = 5 * 64 + 8  # bytes between column regions (cache-set spread, 8-byte aligned)
+
 # slot ids of the header stamp
 SLOT_SEC = 0
 SLOT_NSEC = 1
@@ -311,6 +313,20 @@ class _Builder:
         return min(4, _align_after(inner, self.store))
 
 
+def _merge_skips(ops: list[tuple[int, ...]]) -> list[tuple[int, ...]]:
+    """Runs of primitives nobody wants (and skips) become one skip."""
+    out: list[tuple[int, ...]] = []
+    for row in ops:
+        skip = row[1] if row[0] == OP_SKIP else row[1] if row[0] == OP_PRIM and row[2] < 0 else -1
+        if skip >= 0 and out and out[-1][0] == OP_SKIP:
+            out[-1] = (OP_SKIP, out[-1][1] + skip, 0, 0, 0, 0)
+        elif skip >= 0:
+            out.append((OP_SKIP, skip, 0, 0, 0, 0))
+        else:
+            out.append(row)
+    return out
+
+
 def build_program(
     store: Typestore,
     root: str,
@@ -338,7 +354,7 @@ def build_program(
             frame0 = str(first.header.frame_id).encode("ascii")
         except UnicodeEncodeError:
             return None
-    ops = np.array(b.ops, dtype=np.int64).reshape(-1, 6)
+    ops = np.array(_merge_skips(b.ops), dtype=np.int64).reshape(-1, 6)
     return Program(
         ops,
         b.slot_dtypes,
@@ -363,6 +379,22 @@ def _u32(buf: Any, p: int) -> Any:
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
+def _put(out: Any, o2: Any, o4: Any, o8: Any, dst: int, buf: Any, src: int, size: int) -> None:
+    """Copy one primitive of ``size`` bytes (``dst`` a multiple of ``size``) as one store."""
+    if size == 8:
+        v = np.uint64(0)
+        for b in range(8):
+            v |= np.uint64(buf[src + b]) << np.uint64(8 * b)
+        o8[dst >> 3] = v
+    elif size == 4:
+        o4[dst >> 2] = np.uint32(_u32(buf, src))
+    elif size == 2:
+        o2[dst >> 1] = np.uint16(buf[src]) | (np.uint16(buf[src + 1]) << 8)
+    else:
+        out[dst] = buf[src]
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
 def _walk(
     buf: Any,
     starts: Any,
@@ -372,6 +404,9 @@ def _walk(
     slot_size: Any,
     row0: int,
     out: Any,
+    o2: Any,
+    o4: Any,
+    o8: Any,
     vflags: Any,
     frame0: Any,
     frame_flag: Any,
@@ -409,8 +444,7 @@ def _walk(
                     if ops[j, 3] == 1:
                         out[dst] = 1 if buf[base + pos] != 0 else 0
                     else:
-                        for b in range(size):
-                            out[dst + b] = buf[base + pos + b]
+                        _put(out, o2, o4, o8, dst, buf, base + pos, size)
                 pos += size
             elif code == 2 or code == 5:  # string(s)
                 count = 1
@@ -478,8 +512,7 @@ def _walk(
                     s = ops[j, 4]
                     for e in range(n):
                         dst = slot_off[s + e] + row * size
-                        for b in range(size):
-                            out[dst + b] = buf[base + pos + e * size + b]
+                        _put(out, o2, o4, o8, dst, buf, base + pos + e * size, size)
                 pos += n * size
             else:  # skip
                 pos += ops[j, 1]
@@ -510,12 +543,15 @@ class Runner:
         self.prog = prog
         self.n = n
         sizes = np.array([d.itemsize for d in prog.slot_dtypes], dtype=np.int64)
+        # column regions start _PAD bytes apart beyond their sizes: regions a multiple of
+        # 4 KiB apart would share cache sets (every message writes to all of them)
+        span = (sizes * n + 7) // 8 * 8 + _PAD
         off = np.zeros(len(sizes), dtype=np.int64)
         if len(sizes) > 1:
-            np.cumsum(sizes[:-1] * n, out=off[1:])
+            np.cumsum(span[:-1], out=off[1:])
         self.slot_size = sizes
         self.slot_off = off
-        self.out = np.empty(int(sizes.sum()) * n, dtype=np.uint8)
+        self.out = np.empty(int(span.sum()), dtype=np.uint8)
         self.vflags = np.zeros(max(prog.n_seq, 1), dtype=np.int8)
         self.frame_flag = np.zeros(1, dtype=np.int8)
         self.frame0 = (
@@ -543,6 +579,9 @@ class Runner:
                 self.slot_size,
                 self.row,
                 self.out,
+                self.out.view(np.uint16),
+                self.out.view(np.uint32),
+                self.out.view(np.uint64),
                 self.vflags,
                 self.frame0,
                 self.frame_flag,

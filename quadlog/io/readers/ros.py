@@ -49,7 +49,7 @@ import struct
 import tempfile
 import zlib
 from collections import Counter, defaultdict, deque
-from collections.abc import Callable, Collection, Iterator
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from contextlib import ExitStack, contextmanager
 from pathlib import Path, PurePath
 from typing import Any
@@ -64,13 +64,18 @@ from quadlog.io.readers._rosdecode import (
     DecodeError,
     Kind,
     RawMessages,
+    StreamDecoder,
     TypeLibrary,
     copy_rows,
     decode,
     decode_json,
     gather,
     normalize_msgtype,
+    select_fields,
 )
+
+#: Per topic, prefixes of the field names to decode (topics not named: every field).
+Fields = Mapping[str, Sequence[str]]
 
 __all__ = ["read_bag", "read_mcap", "read_rosbag2", "scan_bag", "scan_mcap", "scan_rosbag2"]
 
@@ -142,9 +147,13 @@ class _Source:
     end_ns: int | None = None
     zstd_payloads: set[int] = dataclasses.field(default_factory=set)  # conn ids
     counts_checked: bool = True  # False: counts came from the stream, nothing to compare
+    decoded: dict[int, tuple[Decoded, NDArray[np.int64]]] = dataclasses.field(
+        default_factory=dict
+    )  # conn ids decoded while reading (StreamDecoder), with their log times
 
 
 Want = Callable[[str], bool]
+Streamer = Callable[[_Conn, int], "StreamDecoder | None"]
 
 #: Typestores built from the files' definitions, shared by every read of the process.
 _TYPES = TypeLibrary()
@@ -348,9 +357,14 @@ def _ordered_map(
 class _Mcap:
     """One MCAP file (or in-memory image): summary if it has one, else a streaming walk."""
 
-    def __init__(self, data: bytes | mmap.mmap, want: Want | None) -> None:
+    def __init__(
+        self, data: bytes | mmap.mmap, want: Want | None, stream: Streamer | None = None
+    ) -> None:
         self.buf = _Buf(data)
         self.want = want  # None: scan only
+        self.stream = stream
+        self.sinks: dict[int, StreamDecoder] = {}
+        self.decoded: dict[int, tuple[Decoded, NDArray[np.int64]]] = {}
         self.schemas: dict[int, tuple[str, str, bytes]] = {}
         self.conns: dict[int, _Conn] = {}
         self.want_ids: set[int] = set()
@@ -502,6 +516,8 @@ class _Mcap:
         if self.has_summary and self.chunk_indexes and self._read_indexed():
             return
         self.raw.clear()
+        self.sinks.clear()
+        self.decoded.clear()
         self.counts.clear()
         self.times.clear()
         self._walk(self.data_start, self.data_end)
@@ -533,24 +549,68 @@ class _Mcap:
                     self.times += [ci.start_ns, ci.end_ns]
                 if wanted:
                     jobs.append((ci.offset, wanted))
+            self._open_sinks()
+            redo: set[int] = set()
             for parts in _ordered_map(self._load_chunk, jobs):
                 for cid, part in parts.items():
-                    self.raw[cid].add(*part)
+                    sink = self.sinks.get(cid)
+                    if sink is not None and sink.feed(*part):
+                        continue
+                    if sink is not None and sink.fed:
+                        redo.add(cid)  # payloads already dropped: read again below
+                    elif cid not in redo:
+                        self.raw[cid].add(*part)
+            for cid, sink in self.sinks.items():
+                got = None if cid in redo else sink.result()
+                if got is not None:
+                    self.decoded[cid] = got
+                elif not sink.failed or sink.fed:
+                    redo.add(cid)
+            if redo:
+                self.sinks.clear()
+                for cid in redo:
+                    self.raw.pop(cid, None)
+                again = [(off, {c: p for c, p in w.items() if c in redo}) for off, w in jobs]
+                for parts in _ordered_map(self._load_chunk, [j for j in again if j[1]]):
+                    for cid, part in parts.items():
+                        self.raw[cid].add(*part)
+            for cid in self.decoded:
+                self.raw.pop(cid, None)
         except _BadIndexError:
+            self.sinks.clear()
+            self.decoded.clear()
             return False
         if self.stats is not None:
             return all(self.counts[c] == self.stats.get(c, 0) for c in self.conns)
         return True
 
+    def _open_sinks(self) -> None:
+        """A StreamDecoder for every wanted channel that is its topic's only channel."""
+        if self.stream is None:
+            return
+        per_topic = Counter(c.topic for c in self.conns.values())
+        for cid in self.want_ids:
+            c = self.conns[cid]
+            if per_topic[c.topic] == 1 and c.supported:
+                sink = self.stream(c, self.counts[cid])
+                if sink is not None:
+                    self.sinks[cid] = sink
+
     def _load_chunk(self, job: tuple[int, dict[int, NDArray[np.int64]]]) -> dict[int, _Part]:
-        """Decompress one chunk and cut out the messages of the wanted channels."""
+        """Decompress one chunk and cut out the messages of the wanted channels.
+
+        Messages of channels decoded while reading stay in the chunk (it is dropped once they
+        are decoded); the others are compacted to keep memory in proportion to them.
+        """
         offset, wanted = job
         op, body, nxt = self._record_at(offset, self.buf.size)
         if op != 0x06:
             raise _ReadError(f"chunk index points at a {_OP_NAMES.get(op, 'unknown')} record")
         chunk = np.frombuffer(self._chunk_body(body, nxt, offset)[1], dtype=np.uint8)
         parts = {cid: _cut(chunk, pos, cid, check=True) for cid, pos in wanted.items()}
-        return _compact(chunk, parts)
+        streamed = {cid: p for cid, p in parts.items() if cid in self.sinks}
+        rest = {cid: p for cid, p in parts.items() if cid not in self.sinks}
+        return {**streamed, **_compact(chunk, rest)} if rest else streamed
 
     def _index_positions(self, off: int) -> NDArray[np.int64]:
         op, body, nxt = self._record_at(off, self.buf.size)
@@ -701,8 +761,10 @@ class _Mcap:
         }
 
 
-def _mcap_source(data: bytes | mmap.mmap, source: str, want: Want | None) -> _Source:
-    m = _Mcap(data, want)
+def _mcap_source(
+    data: bytes | mmap.mmap, source: str, want: Want | None, stream: Streamer | None = None
+) -> _Source:
+    m = _Mcap(data, want, stream)
     m.open()
     if want is None:
         m.scan()
@@ -717,14 +779,34 @@ def _mcap_source(data: bytes | mmap.mmap, source: str, want: Want | None) -> _So
     src.counts_checked = m.stats is not None and not m.truncated
     if want is not None:
         src.raw = {cid: raw for cid, raw in m.raw.items() if cid in m.want_ids}
+        src.decoded = {cid: d for cid, d in m.decoded.items() if cid in m.want_ids}
         src.read_counts = {cid: len(src.raw.get(cid, RawMessages())) for cid in m.want_ids}
+        for cid, (_, logs) in src.decoded.items():
+            src.read_counts[cid] = len(logs)
     return src
 
 
-def _mcap_file_source(path: Path, want: Want | None) -> _Source:
+def _mcap_file_source(path: Path, want: Want | None, stream: Streamer | None = None) -> _Source:
     _check_file(path)
     with _mapped(path) as mm:
-        return _mcap_source(mm, str(path), want)
+        return _mcap_source(mm, str(path), want, stream)
+
+
+def _streamer(fields: Fields | None) -> Streamer:
+    """StreamDecoders for CDR and ROS 1 channels whose type resolves (else None)."""
+
+    def make(c: _Conn, n: int) -> StreamDecoder | None:
+        if c.encoding not in ("cdr", "ros1") or not c.msgtype or n <= 0:
+            return None
+        ros1 = c.encoding == "ros1"
+        try:
+            resolved = _TYPES.resolve(c.msgtype, c.schema_encoding, c.schema, ros1)
+        except DecodeError:
+            return None
+        wanted = None if fields is None else fields.get(c.topic)
+        return StreamDecoder(resolved, "ros1" if ros1 else "cdr", n, wanted)
+
+    return make
 
 
 # -- ROS 1 bags -------------------------------------------------------------------------------
@@ -1077,7 +1159,12 @@ def _check_encodings(src: _Source, topics: Collection[str] | None) -> None:
 
 
 def _decode_group(
-    lib: TypeLibrary, conns: list[_Conn], raw: RawMessages, zstd_payloads: bool, notes: list[str]
+    lib: TypeLibrary,
+    conns: list[_Conn],
+    raw: RawMessages,
+    zstd_payloads: bool,
+    notes: list[str],
+    fields: Sequence[str] | None = None,
 ) -> Decoded:
     """Decode the messages of connections that share type, encoding and definition.
 
@@ -1094,18 +1181,19 @@ def _decode_group(
         except Exception as err:
             raise DecodeError(f"payloads cannot be zstd-decompressed ({_first_line(err)})") from err
     if c.encoding == "json":
-        return decode_json(raw)
+        return select_fields(decode_json(raw), fields)
     if not c.msgtype:
         raise DecodeError("the channel has no schema")
     ros1 = c.encoding == "ros1"
     kind: Kind = "ros1" if ros1 else "cdr"
     try:
-        return decode(lib.resolve(c.msgtype, c.schema_encoding, c.schema, ros1), kind, raw)
+        resolved = lib.resolve(c.msgtype, c.schema_encoding, c.schema, ros1)
+        return decode(resolved, kind, raw, fields=fields)
     except DecodeError as err:
         if not c.schema_encoding:
             raise
         try:
-            decoded = decode(lib.resolve(c.msgtype, "", "", ros1), kind, raw)
+            decoded = decode(lib.resolve(c.msgtype, "", "", ros1), kind, raw, fields=fields)
         except DecodeError:
             raise err from None
         notes.append(
@@ -1134,7 +1222,12 @@ def _combine(parts: list[Decoded]) -> Decoded:
     return Decoded(fields, stamp, first.frame_id, varies, skipped)
 
 
-def _assemble(src: _Source, topics: Collection[str] | None, decode_topics: bool) -> RawLog:
+def _assemble(
+    src: _Source,
+    topics: Collection[str] | None,
+    decode_topics: bool,
+    fields: Fields | None = None,
+) -> RawLog:
     log = RawLog(
         path=src.path,
         format=src.format,
@@ -1174,11 +1267,17 @@ def _assemble(src: _Source, topics: Collection[str] | None, decode_topics: bool)
         logs: list[NDArray[np.int64]] = []
         try:
             for group in groups.values():
+                if len(group) == 1 and group[0].id in src.decoded:
+                    done, done_logs = src.decoded[group[0].id]
+                    parts.append(done)
+                    logs.append(done_logs)
+                    continue
                 raw = RawMessages()
                 for c in group:
                     raw.extend(src.raw.get(c.id, RawMessages()))
                 zstd = group[0].id in src.zstd_payloads
-                parts.append(_decode_group(lib, group, raw, zstd, log.warnings))
+                wanted = None if fields is None else fields.get(topic)
+                parts.append(_decode_group(lib, group, raw, zstd, log.warnings, wanted))
                 logs.append(raw.log_time_ns())
             decoded = _combine(parts)
         except DecodeError as err:
@@ -1275,7 +1374,11 @@ def scan_mcap(path: str | os.PathLike[str]) -> RawLog:
     return _run(path, run)
 
 
-def read_mcap(path: str | os.PathLike[str], topics: Collection[str] | None = None) -> RawLog:
+def read_mcap(
+    path: str | os.PathLike[str],
+    topics: Collection[str] | None = None,
+    fields: Fields | None = None,
+) -> RawLog:
     """Topics, counts and decoded series of an MCAP file (all topics when ``topics`` is None).
 
     Raises
@@ -1285,10 +1388,10 @@ def read_mcap(path: str | os.PathLike[str], topics: Collection[str] | None = Non
     """
 
     def run() -> RawLog:
-        src = _mcap_file_source(Path(path), _want(topics))
+        src = _mcap_file_source(Path(path), _want(topics), _streamer(fields))
         _check_topics(src, topics)
         _check_encodings(src, topics)
-        return _assemble(src, topics, decode_topics=True)
+        return _assemble(src, topics, decode_topics=True, fields=fields)
 
     return _run(path, run)
 
@@ -1304,7 +1407,11 @@ def scan_bag(path: str | os.PathLike[str]) -> RawLog:
     return _run(path, lambda: _assemble(_bag_source(Path(path), None), None, decode_topics=False))
 
 
-def read_bag(path: str | os.PathLike[str], topics: Collection[str] | None = None) -> RawLog:
+def read_bag(
+    path: str | os.PathLike[str],
+    topics: Collection[str] | None = None,
+    fields: Fields | None = None,
+) -> RawLog:
     """Topics, counts and decoded series of a ROS 1 bag (all topics when ``topics`` is None).
 
     Raises
@@ -1316,7 +1423,7 @@ def read_bag(path: str | os.PathLike[str], topics: Collection[str] | None = None
     def run() -> RawLog:
         src = _bag_source(Path(path), _want(topics))
         _check_topics(src, topics)
-        return _assemble(src, topics, decode_topics=True)
+        return _assemble(src, topics, decode_topics=True, fields=fields)
 
     return _run(path, run)
 
@@ -1342,7 +1449,11 @@ def scan_rosbag2(path: str | os.PathLike[str]) -> RawLog:
     return _run(path, run)
 
 
-def read_rosbag2(path: str | os.PathLike[str], topics: Collection[str] | None = None) -> RawLog:
+def read_rosbag2(
+    path: str | os.PathLike[str],
+    topics: Collection[str] | None = None,
+    fields: Fields | None = None,
+) -> RawLog:
     """Topics, counts and decoded series of a rosbag2 bag (all topics when ``topics`` is None).
 
     Messages are read from every storage file directly and attributed to the metadata's
@@ -1360,6 +1471,6 @@ def read_rosbag2(path: str | os.PathLike[str], topics: Collection[str] | None = 
         src = _rosbag2_source(Path(path), _want(topics))
         _check_topics(src, topics)
         _check_encodings(src, topics)
-        return _assemble(src, topics, decode_topics=True)
+        return _assemble(src, topics, decode_topics=True, fields=fields)
 
     return _run(path, run)
