@@ -1,18 +1,27 @@
 """Ingest speed: quadlog's reader beside raw mcap iteration, mcap_ros2 and rosbags, in one run.
 
 A ROS 2 MCAP of Odometry + Imu (``--messages``, default 1,000,000, half each, zstd chunks) is
-generated once into a temporary directory, then:
+generated once into a temporary directory; with ``--hour``, instead, a one-hour flight of
+quadlog's simulator (``excitation`` scenario, 3.6 M messages on 10 topics, JointState rotor
+speeds, MultiDOFJointTrajectory setpoints and the Parquet attachment) written by quadlog's
+MCAP writer, cached in ``$TMPDIR/quadlog-bench-hour/`` between runs. Then, on the same file:
 
 1. raw ``mcap`` iteration without decoding (the floor: reading and decompressing chunks),
 2. ``mcap_ros2`` decoding (``iter_decoded_messages``) on a subset, normalised,
 3. ``rosbags`` deserialisation (``typestore.deserialize_cdr``) on a subset, normalised,
-4. quadlog ``read_raw`` (decoded into numpy arrays) on every message, with its peak traced
-   memory beside the size of the arrays it returns,
-5. quadlog ``open_log`` (decode + align into a FlightLog) cold, then reopened from the cache.
+4. quadlog ``read_raw`` (every field of the topics the map reads, into numpy arrays),
+5. quadlog ``open_log`` end to end, cold (decode only the fields the roles read, align into a
+   FlightLog), then reopened from the cache,
 
-Targets (issue 3): >= 1 M messages/s and >= 10x rosbags for read_raw; peak memory <= 3x the
-final arrays; cache reopen >= 50x faster than the first read. The machine is shared and
-noisy: compare the ratios printed, which are measured in the same run.
+each as messages/s and as a ratio to rosbags and to raw iteration, with the peak traced memory
+of ``read_raw`` and ``open_log`` beside the size of the arrays they return. ``--identify`` also
+runs ``quadlog identify --json`` on the file in a child process (cold cache) and reports its
+peak resident memory.
+
+Targets (issue 3): >= 1 M messages/s and >= 10x rosbags for open_log end to end; peak memory
+<= 3x the final arrays; cache reopen >= 50x faster than the first read; the one-hour file opens
+cold in under 5 s and ``identify`` on it peaks below 1 GB. The machine is shared and noisy:
+compare the ratios printed, which are measured in the same run.
 """
 
 from __future__ import annotations
@@ -117,27 +126,94 @@ def generate(path: Path, n_messages: int) -> None:
         w.finish()
 
 
+def generate_hour(directory: Path) -> Path:
+    """The one-hour simulated flight (quadlog's simulator and MCAP writer), made once."""
+    path = directory / "excitation_3600s.mcap"
+    if not path.exists():
+        from quadlog.io import write_log
+        from quadlog.sim import load_scenario, simulate
+
+        directory.mkdir(parents=True, exist_ok=True)
+        sc = load_scenario("excitation")
+        run = simulate(sc, sc.proposed, seed=0, duration=3600.0)
+        part = path.with_suffix(".part.mcap")
+        write_log(run.log, part)
+        part.replace(path)
+    return path
+
+
 def _rate(n: int, s: float) -> float:
     return n / s if s > 0 else float("inf")
+
+
+def _traced(fn: Any) -> tuple[Any, int]:
+    """``fn()`` and its peak traced memory (a separate pass: tracing slows allocation)."""
+    tracemalloc.start()
+    try:
+        out = fn()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return out, peak
+
+
+def _identify_peak(path: Path, cache: Path) -> tuple[float, int, int]:
+    """Wall time, peak RSS (bytes) and exit code of ``quadlog identify --json`` (cold cache)."""
+    import resource
+    import subprocess
+
+    env = dict(os.environ, QUADLOG_CACHE_DIR=str(cache))
+    t0 = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-m", "quadlog.cli", "identify", str(path), "--json"],
+        env=env,
+        capture_output=True,
+        check=False,
+    )
+    dt = time.perf_counter() - t0
+    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return dt, peak_kib * 1024, done.returncode
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--messages", type=int, default=1_000_000)
     ap.add_argument("--subset", type=int, default=50_000, help="messages for the slow peers")
+    ap.add_argument("--hour", action="store_true", help="the one-hour simulated flight instead")
+    ap.add_argument("--identify", action="store_true", help="also identify's peak memory")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     say = (lambda s: print(s, file=sys.stderr)) if a.json else print
     say("quadlog ingest benchmark (shared, noisy machine: compare the ratios)")
     tmp = Path(tempfile.mkdtemp(prefix="quadlog-bench-"))
     os.environ["QUADLOG_CACHE_DIR"] = str(tmp / "cache")
-    path = tmp / "odom_imu.mcap"
     t0 = time.perf_counter()
-    generate(path, a.messages)
+    from quadlog.io.profiles import TopicMap, detect_profile
+    from quadlog.io.sources import scan_raw
+
+    if a.hour:
+        path = generate_hour(Path(tempfile.gettempdir()) / "quadlog-bench-hour")
+        tmap = detect_profile(scan_raw(path))
+        what = "one-hour simulated flight"
+    else:
+        path = tmp / "odom_imu.mcap"
+        generate(path, a.messages)
+        tmap = TopicMap({"pose": "/odom", "velocity": "/odom", "imu": "/imu"}, "enu", "flu")
+        what = "Odometry + Imu"
+    scanned = scan_raw(path)
+    n_file = scanned.message_count()
+    topics = sorted(set(tmap.topics.values()))
+    n_topics = sum(t.count for t in scanned.topics if t.topic in topics)
     say(
-        f"generated {a.messages:,} messages ({path.stat().st_size / 1e6:.0f} MB) in {time.perf_counter() - t0:.1f} s"
+        f"{what}: {n_file:,} messages ({path.stat().st_size / 1e6:.0f} MB), {n_topics:,} on the "
+        f"{len(topics)} topics the map reads; ready in {time.perf_counter() - t0:.1f} s"
     )
-    out: dict[str, Any] = {"messages": a.messages, "file_bytes": path.stat().st_size}
+    out: dict[str, Any] = {
+        "file": str(path),
+        "messages": n_file,
+        "map_messages": n_topics,
+        "file_bytes": path.stat().st_size,
+    }
 
     from mcap.reader import make_reader
 
@@ -150,7 +226,9 @@ def main(argv: list[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     with path.open("rb") as fh:
-        it = make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+        it = make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            topics=topics
+        )
         n = 0
         for _ in it:
             n += 1
@@ -163,85 +241,114 @@ def main(argv: list[str] | None = None) -> int:
     ts = get_typestore(Stores.ROS2_HUMBLE)
     with path.open("rb") as fh:
         msgs = []
-        for _s, ch, m in make_reader(fh).iter_messages():
-            msgs.append((ch.topic, m.data))
+        for sch, _ch, m in make_reader(fh).iter_messages(topics=topics):
+            msgs.append((sch.name if sch is not None else "", m.data))
             if len(msgs) >= a.subset:
                 break
-    types = {"/odom": "nav_msgs/msg/Odometry", "/imu": "sensor_msgs/msg/Imu"}
+    types = {name: name if "/msg/" in name else name.replace("/", "/msg/") for name, _ in msgs}
     t0 = time.perf_counter()
-    for topic, data in msgs:
-        ts.deserialize_cdr(data, types[topic])
+    for name, data in msgs:
+        ts.deserialize_cdr(data, types[name])
     out["rosbags_msgs_per_s"] = _rate(len(msgs), time.perf_counter() - t0)
+    del msgs
 
     from quadlog.io.ingest import open_log
-    from quadlog.io.profiles import TopicMap
     from quadlog.io.sources import read_raw
 
-    # warm-up on a small file of the same types: imports and decoder set-up, once per process
+    # warm-up on a small file: imports and the compiled decoder, once per process
     small = tmp / "small.mcap"
     generate(small, 10_000)
     t0 = time.perf_counter()
     read_raw(small, ["/odom", "/imu"])
+    open_log(small, TopicMap({"pose": "/odom", "imu": "/imu"}, "enu", "flu"), cache=False)
     out["first_read_in_process_s"] = time.perf_counter() - t0
+
+    def arrays_of_raw(raw: Any) -> int:
+        return sum(
+            a_.nbytes
+            for s in raw.series.values()
+            for a_ in [s.stamp_ns, s.log_time_ns, *s.fields.values()]
+        )
+
     t0 = time.perf_counter()
-    raw = read_raw(path, ["/odom", "/imu"])
+    raw = read_raw(path, topics)
     dt = time.perf_counter() - t0
     n_dec = sum(len(s) for s in raw.series.values())
-    arrays = sum(
-        a_.nbytes
-        for s in raw.series.values()
-        for a_ in [s.stamp_ns, s.log_time_ns, *s.fields.values()]
-    )
+    raw_arrays = arrays_of_raw(raw)
     del raw
-    # memory in a second, separate pass: tracing slows allocation, so it is not timed
-    tracemalloc.start()
-    raw = read_raw(path, ["/odom", "/imu"])
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    raw, raw_peak = _traced(lambda: read_raw(path, topics))
     del raw
     out.update(
         read_raw_msgs_per_s=_rate(n_dec, dt),
         read_raw_messages=n_dec,
-        peak_traced_bytes=peak,
-        final_array_bytes=arrays,
+        read_raw_peak_bytes=raw_peak,
+        read_raw_array_bytes=raw_arrays,
     )
 
-    tmap = TopicMap({"pose": "/odom", "velocity": "/odom", "imu": "/imu"}, "enu", "flu")
     t0 = time.perf_counter()
     lg = open_log(path, tmap)
     cold = time.perf_counter() - t0
     t0 = time.perf_counter()
     lg2 = open_log(path, tmap)
     warm = time.perf_counter() - t0
-    assert len(lg2) == len(lg)
-    out.update(open_log_cold_s=cold, open_log_cached_s=warm, flightlog_rows=len(lg))
+    assert len(lg2) == len(lg) and lg2.meta.extra.get("cache") == "hit"
+    log_arrays = sum(lg[c].nbytes for c in lg.columns)
+    del lg, lg2
+    lg, log_peak = _traced(lambda: open_log(path, tmap, cache=False))
+    del lg
+    out.update(
+        open_log_cold_s=cold,
+        open_log_cached_s=warm,
+        open_log_msgs_per_s=_rate(n_topics, cold),
+        open_log_peak_bytes=log_peak,
+        flightlog_array_bytes=log_arrays,
+    )
+    if a.identify:
+        dt_id, rss, code = _identify_peak(path, tmp / "identify-cache")
+        out.update(identify_s=dt_id, identify_peak_rss_bytes=rss, identify_exit=code)
 
     r = out
-    say(f"raw mcap iteration (no decoding)   {r['raw_mcap_msgs_per_s'] / 1e6:8.2f} M msg/s")
-    say(f"mcap_ros2 decoding ({a.subset:,})      {r['mcap_ros2_msgs_per_s'] / 1e6:8.3f} M msg/s")
-    say(f"rosbags deserialize_cdr ({a.subset:,}) {r['rosbags_msgs_per_s'] / 1e6:8.3f} M msg/s")
+    rb, floor = r["rosbags_msgs_per_s"], r["raw_mcap_msgs_per_s"]
+
+    def line(label: str, rate: float) -> None:
+        say(
+            f"{label:36s} {rate / 1e6:8.3f} M msg/s  {rate / rb:7.1f}x rosbags  {rate / floor:5.2f}x raw"
+        )
+
+    line("raw mcap iteration (no decoding)", floor)
+    line(f"mcap_ros2 decoding ({a.subset:,})", r["mcap_ros2_msgs_per_s"])
+    line(f"rosbags deserialize_cdr ({a.subset:,})", rb)
+    line("quadlog read_raw (all fields)", r["read_raw_msgs_per_s"])
+    line("quadlog open_log cold, end to end", r["open_log_msgs_per_s"])
+    mem_raw = r["read_raw_peak_bytes"] / r["read_raw_array_bytes"]
+    mem_log = r["open_log_peak_bytes"] / r["flightlog_array_bytes"]
     say(
-        f"quadlog read_raw (all, to numpy)   {r['read_raw_msgs_per_s'] / 1e6:8.2f} M msg/s "
-        f"({r['read_raw_msgs_per_s'] / r['rosbags_msgs_per_s']:.0f}x rosbags, "
-        f"{r['read_raw_msgs_per_s'] / r['mcap_ros2_msgs_per_s']:.0f}x mcap_ros2, "
-        f"{r['read_raw_msgs_per_s'] / r['raw_mcap_msgs_per_s']:.2f}x raw iteration)"
-    )
-    ratio_mem = r["peak_traced_bytes"] / r["final_array_bytes"]
-    say(
-        f"peak traced memory {r['peak_traced_bytes'] / 1e6:.0f} MB = {ratio_mem:.2f}x the final arrays "
-        f"({r['final_array_bytes'] / 1e6:.0f} MB)"
+        f"read_raw peak traced memory {r['read_raw_peak_bytes'] / 1e6:.0f} MB = {mem_raw:.2f}x "
+        f"its arrays ({r['read_raw_array_bytes'] / 1e6:.0f} MB)"
     )
     say(
-        f"(first read in a process, 10k messages, imports and decoder set-up: "
-        f"{out['first_read_in_process_s'] * 1e3:.0f} ms; not in the rate above)"
+        f"open_log peak traced memory {r['open_log_peak_bytes'] / 1e6:.0f} MB = {mem_log:.2f}x "
+        f"the FlightLog ({r['flightlog_array_bytes'] / 1e6:.0f} MB)"
     )
-    say(f"open_log cold {cold:.2f} s, from cache {warm * 1e3:.1f} ms ({cold / warm:.0f}x)")
+    say(
+        f"open_log cold {cold:.2f} s, from cache {warm * 1e3:.1f} ms ({cold / warm:.0f}x); "
+        f"first read in a process (imports, compiled decoder): "
+        f"{out['first_read_in_process_s']:.2f} s, not in the rates"
+    )
     checks = {
-        ">= 1 M msg/s": r["read_raw_msgs_per_s"] >= 1e6,
-        ">= 10x rosbags": r["read_raw_msgs_per_s"] >= 10 * r["rosbags_msgs_per_s"],
-        "peak <= 3x arrays": ratio_mem <= 3.0,
+        "open_log >= 1 M msg/s": r["open_log_msgs_per_s"] >= 1e6,
+        "open_log >= 10x rosbags": r["open_log_msgs_per_s"] >= 10 * rb,
+        "open_log peak <= 3x FlightLog": mem_log <= 3.0,
         "cache >= 50x": cold / warm >= 50,
     }
+    if a.hour:
+        checks["one-hour file cold < 5 s"] = cold < 5.0
+    if a.identify:
+        say(
+            f"quadlog identify --json (child process, cold): {r['identify_s']:.1f} s, peak RSS "
+            f"{r['identify_peak_rss_bytes'] / 1e9:.2f} GB (exit {r['identify_exit']})"
+        )
+        checks["identify peak < 1 GB"] = r["identify_peak_rss_bytes"] < 1e9
     for k, ok in checks.items():
         say(f"[{'PASS' if ok else 'FAIL'}] {k}")
     out["checks"] = checks

@@ -37,22 +37,35 @@ _XYZ = ("x", "y", "z")
 _WXYZ = ("w", "x", "y", "z")
 
 
-def _vec(s: Series, prefix: str) -> NDArray[np.float64]:
-    return np.stack([s.field(f"{prefix}.{a}") for a in _XYZ], axis=1)
+Rows = NDArray[np.int64] | None
 
 
-def _quat(s: Series, prefix: str) -> NDArray[np.float64]:
-    return np.stack([s.field(f"{prefix}.{a}") for a in _WXYZ], axis=1)
+def _stacked(s: Series, names: list[str], rows: Rows) -> NDArray[np.float64]:
+    """Fields as the columns of one ``(n, k)`` array, only ``rows`` of them (None: all)."""
+    cols = [s.field(name) for name in names]
+    n = cols[0].shape[0] if rows is None else rows.shape[0]
+    out = np.empty((n, len(cols)))
+    for j, c in enumerate(cols):
+        out[:, j] = c if rows is None else c[rows]
+    return out
 
 
-def _pose_fields(s: Series) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _vec(s: Series, prefix: str, rows: Rows = None) -> NDArray[np.float64]:
+    return _stacked(s, [f"{prefix}.{a}" for a in _XYZ], rows)
+
+
+def _quat(s: Series, prefix: str, rows: Rows = None) -> NDArray[np.float64]:
+    return _stacked(s, [f"{prefix}.{a}" for a in _WXYZ], rows)
+
+
+def _pose_fields(s: Series, rows: Rows = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     t = s.msgtype
     if t == "geometry_msgs/msg/PoseStamped":
-        return _vec(s, "pose.position"), _quat(s, "pose.orientation")
+        return _vec(s, "pose.position", rows), _quat(s, "pose.orientation", rows)
     if t in ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseWithCovarianceStamped"):
-        return _vec(s, "pose.pose.position"), _quat(s, "pose.pose.orientation")
+        return _vec(s, "pose.pose.position", rows), _quat(s, "pose.pose.orientation", rows)
     if t == "geometry_msgs/msg/TransformStamped":
-        return _vec(s, "transform.translation"), _quat(s, "transform.rotation")
+        return _vec(s, "transform.translation", rows), _quat(s, "transform.rotation", rows)
     raise LogReadError(
         s.topic,
         f"pose topic has type {t}; expected PoseStamped, Odometry, "
@@ -60,17 +73,17 @@ def _pose_fields(s: Series) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     )
 
 
-def _velocity_fields(s: Series) -> tuple[NDArray[np.float64], str]:
+def _velocity_fields(s: Series, rows: Rows = None) -> tuple[NDArray[np.float64], str]:
     """Velocity vectors and their default frame ("world" or "body")."""
     t = s.msgtype
     if t == "geometry_msgs/msg/TwistStamped":
-        return _vec(s, "twist.linear"), "world"
+        return _vec(s, "twist.linear", rows), "world"
     if t == "geometry_msgs/msg/TwistWithCovarianceStamped":
-        return _vec(s, "twist.twist.linear"), "world"
+        return _vec(s, "twist.twist.linear", rows), "world"
     if t == "geometry_msgs/msg/Vector3Stamped":
-        return _vec(s, "vector"), "world"
+        return _vec(s, "vector", rows), "world"
     if t == "nav_msgs/msg/Odometry":
-        return _vec(s, "twist.twist.linear"), "body"  # REP-105: twist in child_frame_id
+        return _vec(s, "twist.twist.linear", rows), "body"  # REP-105: twist in child_frame_id
     raise LogReadError(
         s.topic, f"velocity topic has type {t}; expected TwistStamped, Vector3Stamped or Odometry"
     )
@@ -264,9 +277,9 @@ def build_flightlog(
     if tp.shape[0] < 2:
         raise LogReadError(raw.path, f"pose topic {pose.topic!r} has fewer than 2 distinct stamps")
     pw, pb = tmap.frames_of("pose")
-    pos_src, quat_src = _pose_fields(pose)
-    pos_src = world_to_ned(pos_src[ip], pw)
-    qn = np.linalg.norm(quat_src[ip], axis=1)
+    pos_src, quat_src = _pose_fields(pose, ip)
+    pos_src = world_to_ned(pos_src, pw)
+    qn = np.linalg.norm(quat_src, axis=1)
     bad = np.flatnonzero(~np.isfinite(qn) | (np.abs(qn - 1.0) > 1e-3))
     if bad.size:
         raise LogReadError(
@@ -274,7 +287,7 @@ def build_flightlog(
             f"topic {pose.topic!r}: quaternion at message {int(ip[bad[0]])} "
             f"is not unit length (|q| = {qn[bad[0]]:.6g})",
         )
-    q_src = by_rows(lambda q, m: quat_to_ned_frd(q / m[:, None], pw, pb), quat_src[ip], qn)
+    q_src = by_rows(lambda q, m: quat_to_ned_frd(q / m[:, None], pw, pb), quat_src, qn)
 
     if st.rate is not None:
         if not (st.rate > 0 and math.isfinite(st.rate)):
@@ -322,15 +335,14 @@ def build_flightlog(
     def velocity(vel: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
         s, ts, idx = vel
         vw, vb = tmap.frames_of("velocity")
-        v_src, default_frame = _velocity_fields(s)
+        v_src, default_frame = _velocity_fields(s, idx)
         frame = tmap.velocity_frame or default_frame
-        v_src = v_src[idx]
         if frame == "body":
             if s.msgtype == "nav_msgs/msg/Odometry":
-                q_own = _quat(s, "pose.pose.orientation")
+                q_own = _quat(s, "pose.pose.orientation", idx)
                 v_world = by_rows(
                     lambda q, v: _rotate(quat_to_ned_frd(q, vw, vb), body_to_frd(v, vb)),
-                    q_own[idx],
+                    q_own,
                     v_src,
                 )
                 cols["v"] = interp_linear(ts, v_world, t)
@@ -344,8 +356,8 @@ def build_flightlog(
     def imu(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
         s, ts, idx = src
         _, ib = tmap.frames_of("imu")
-        cols["omega"] = interp_linear(ts, body_to_frd(_vec(s, "angular_velocity")[idx], ib), t)
-        cols["acc"] = interp_linear(ts, body_to_frd(_vec(s, "linear_acceleration")[idx], ib), t)
+        cols["omega"] = interp_linear(ts, body_to_frd(_vec(s, "angular_velocity", idx), ib), t)
+        cols["acc"] = interp_linear(ts, body_to_frd(_vec(s, "linear_acceleration", idx), ib), t)
 
     def thrust(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
         s, ts, idx = src
@@ -358,20 +370,20 @@ def build_flightlog(
         if s.msgtype == "trajectory_msgs/msg/MultiDOFJointTrajectory":
             base = "points[0]"
             cols["p_d"] = interp_linear(
-                ts, world_to_ned(_vec(s, f"{base}.transforms[0].translation")[idx], sw), t
+                ts, world_to_ned(_vec(s, f"{base}.transforms[0].translation", idx), sw), t
             )
             if f"{base}.velocities[0].linear.x" in s.fields:
                 cols["v_d"] = interp_linear(
-                    ts, world_to_ned(_vec(s, f"{base}.velocities[0].linear")[idx], sw), t
+                    ts, world_to_ned(_vec(s, f"{base}.velocities[0].linear", idx), sw), t
                 )
             if f"{base}.accelerations[0].linear.x" in s.fields:
                 cols["a_d"] = interp_linear(
-                    ts, world_to_ned(_vec(s, f"{base}.accelerations[0].linear")[idx], sw), t
+                    ts, world_to_ned(_vec(s, f"{base}.accelerations[0].linear", idx), sw), t
                 )
-            qd = _quat(s, f"{base}.transforms[0].rotation")[idx]
+            qd = _quat(s, f"{base}.transforms[0].rotation", idx)
         elif s.msgtype == "geometry_msgs/msg/PoseStamped":
-            cols["p_d"] = interp_linear(ts, world_to_ned(_vec(s, "pose.position")[idx], sw), t)
-            qd = _quat(s, "pose.orientation")[idx]
+            cols["p_d"] = interp_linear(ts, world_to_ned(_vec(s, "pose.position", idx), sw), t)
+            qd = _quat(s, "pose.orientation", idx)
         else:
             raise LogReadError(
                 s.topic,
@@ -395,7 +407,7 @@ def build_flightlog(
     def wind(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
         s, ts, idx = src
         ww, _ = tmap.frames_of("wind")
-        cols["wind"] = interp_linear(ts, world_to_ned(_vec(s, "vector")[idx], ww), t)
+        cols["wind"] = interp_linear(ts, world_to_ned(_vec(s, "vector", idx), ww), t)
 
     steps = (
         ("velocity", velocity),
