@@ -10,8 +10,8 @@ MCAP writer, cached in ``$TMPDIR/quadlog-bench-hour/`` between runs. Then, on th
 2. ``mcap_ros2`` decoding (``iter_decoded_messages``) on a subset, normalised,
 3. ``rosbags`` deserialisation (``typestore.deserialize_cdr``) on a subset, normalised,
 4. quadlog ``read_raw`` (every field of the topics the map reads, into numpy arrays),
-5. quadlog ``open_log`` end to end, cold (decode only the fields the roles read, align into a
-   FlightLog), then reopened from the cache,
+5. quadlog ``open_log`` end to end, cold and without the cache (decode only the fields the
+   roles read, align into a FlightLog); then once storing into the cache, and reopened from it,
 
 each as messages/s and as a ratio to rosbags and to raw iteration, with the peak traced memory
 of ``read_raw`` and ``open_log`` beside the size of the arrays they return. ``--identify`` also
@@ -286,18 +286,24 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     t0 = time.perf_counter()
-    lg = open_log(path, tmap)
+    lg = open_log(path, tmap, cache=False)
     cold = time.perf_counter() - t0
+    log_arrays = sum(lg[c].nbytes for c in lg.columns)
+    del lg
+    lg, log_peak = _traced(lambda: open_log(path, tmap, cache=False))
+    del lg
+    # the cache: a first open that also stores the result, then the reopen
+    t0 = time.perf_counter()
+    lg = open_log(path, tmap)
+    storing = time.perf_counter() - t0
     t0 = time.perf_counter()
     lg2 = open_log(path, tmap)
     warm = time.perf_counter() - t0
     assert len(lg2) == len(lg) and lg2.meta.extra.get("cache") == "hit"
-    log_arrays = sum(lg[c].nbytes for c in lg.columns)
     del lg, lg2
-    lg, log_peak = _traced(lambda: open_log(path, tmap, cache=False))
-    del lg
     out.update(
         open_log_cold_s=cold,
+        open_log_storing_s=storing,
         open_log_cached_s=warm,
         open_log_msgs_per_s=_rate(n_topics, cold),
         open_log_peak_bytes=log_peak,
@@ -331,7 +337,8 @@ def main(argv: list[str] | None = None) -> int:
         f"the FlightLog ({r['flightlog_array_bytes'] / 1e6:.0f} MB)"
     )
     say(
-        f"open_log cold {cold:.2f} s, from cache {warm * 1e3:.1f} ms ({cold / warm:.0f}x); "
+        f"open_log cold (no cache) {cold:.2f} s; storing in the cache {storing:.2f} s, reopened "
+        f"from it in {warm * 1e3:.1f} ms ({cold / warm:.0f}x); "
         f"first read in a process (imports, compiled decoder): "
         f"{out['first_read_in_process_s']:.2f} s, not in the rates"
     )

@@ -369,32 +369,6 @@ def build_program(
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def _u32(buf: Any, p: int) -> Any:
-    return (
-        np.int64(buf[p])
-        | (np.int64(buf[p + 1]) << 8)
-        | (np.int64(buf[p + 2]) << 16)
-        | (np.int64(buf[p + 3]) << 24)
-    )
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _put(out: Any, o2: Any, o4: Any, o8: Any, dst: int, buf: Any, src: int, size: int) -> None:
-    """Copy one primitive of ``size`` bytes (``dst`` a multiple of ``size``) as one store."""
-    if size == 8:
-        v = np.uint64(0)
-        for b in range(8):
-            v |= np.uint64(buf[src + b]) << np.uint64(8 * b)
-        o8[dst >> 3] = v
-    elif size == 4:
-        o4[dst >> 2] = np.uint32(_u32(buf, src))
-    elif size == 2:
-        o2[dst >> 1] = np.uint16(buf[src]) | (np.uint16(buf[src + 1]) << 8)
-    else:
-        out[dst] = buf[src]
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
 def _walk(
     buf: Any,
     starts: Any,
@@ -414,6 +388,8 @@ def _walk(
     max_seq: int,
 ) -> int:
     """Walk every message; -1 when all fit, else the index of the first that does not."""
+    count: Any
+    n: Any
     nops = ops.shape[0]
     nf = frame0.shape[0]
     for i in range(starts.shape[0]):
@@ -444,7 +420,29 @@ def _walk(
                     if ops[j, 3] == 1:
                         out[dst] = 1 if buf[base + pos] != 0 else 0
                     else:
-                        _put(out, o2, o4, o8, dst, buf, base + pos, size)
+                        q = base + pos
+                        if size == 8:
+                            o8[dst >> 3] = (
+                                (np.uint64(buf[q + 0]) << np.uint64(0))
+                                | (np.uint64(buf[q + 1]) << np.uint64(8))
+                                | (np.uint64(buf[q + 2]) << np.uint64(16))
+                                | (np.uint64(buf[q + 3]) << np.uint64(24))
+                                | (np.uint64(buf[q + 4]) << np.uint64(32))
+                                | (np.uint64(buf[q + 5]) << np.uint64(40))
+                                | (np.uint64(buf[q + 6]) << np.uint64(48))
+                                | (np.uint64(buf[q + 7]) << np.uint64(56))
+                            )
+                        elif size == 4:
+                            o4[dst >> 2] = np.uint32(
+                                np.int64(buf[q])
+                                | (np.int64(buf[q + 1]) << 8)
+                                | (np.int64(buf[q + 2]) << 16)
+                                | (np.int64(buf[q + 3]) << 24)
+                            )
+                        elif size == 2:
+                            o2[dst >> 1] = np.uint16(np.int64(buf[q]) | (np.int64(buf[q + 1]) << 8))
+                        else:
+                            out[dst] = buf[q]
                 pos += size
             elif code == 2 or code == 5:  # string(s)
                 count = 1
@@ -452,7 +450,12 @@ def _walk(
                     if pos + 4 > end:
                         return i
                     p = base + pos
-                    count = _u32(buf, p)
+                    count = (
+                        np.int64(buf[p])
+                        | (np.int64(buf[p + 1]) << 8)
+                        | (np.int64(buf[p + 2]) << 16)
+                        | (np.int64(buf[p + 3]) << 24)
+                    )
                     pos += 4
                     if count > max_seq or pos + count * (5 if cdr else 4) > end:
                         return i
@@ -464,7 +467,12 @@ def _walk(
                     if pos + 4 > end:
                         return i
                     p = base + pos
-                    n = _u32(buf, p)
+                    n = (
+                        np.int64(buf[p])
+                        | (np.int64(buf[p + 1]) << 8)
+                        | (np.int64(buf[p + 2]) << 16)
+                        | (np.int64(buf[p + 3]) << 24)
+                    )
                     s0 = pos + 4
                     pos = s0 + n
                     if pos > end:
@@ -488,7 +496,12 @@ def _walk(
                 if pos + 4 > end:
                     return i
                 p = base + pos
-                n = _u32(buf, p)
+                n = (
+                    np.int64(buf[p])
+                    | (np.int64(buf[p + 1]) << 8)
+                    | (np.int64(buf[p + 2]) << 16)
+                    | (np.int64(buf[p + 3]) << 24)
+                )
                 if n != ops[j, 1]:
                     return i
                 pos += 4
@@ -496,7 +509,12 @@ def _walk(
                 if pos + 4 > end:
                     return i
                 p = base + pos
-                n = _u32(buf, p)
+                n = (
+                    np.int64(buf[p])
+                    | (np.int64(buf[p + 1]) << 8)
+                    | (np.int64(buf[p + 2]) << 16)
+                    | (np.int64(buf[p + 3]) << 24)
+                )
                 pos += 4
                 size = ops[j, 1]
                 if n > max_seq or pos + n * size > end:
@@ -512,7 +530,29 @@ def _walk(
                     s = ops[j, 4]
                     for e in range(n):
                         dst = slot_off[s + e] + row * size
-                        _put(out, o2, o4, o8, dst, buf, base + pos + e * size, size)
+                        q = base + pos + e * size
+                        if size == 8:
+                            o8[dst >> 3] = (
+                                (np.uint64(buf[q + 0]) << np.uint64(0))
+                                | (np.uint64(buf[q + 1]) << np.uint64(8))
+                                | (np.uint64(buf[q + 2]) << np.uint64(16))
+                                | (np.uint64(buf[q + 3]) << np.uint64(24))
+                                | (np.uint64(buf[q + 4]) << np.uint64(32))
+                                | (np.uint64(buf[q + 5]) << np.uint64(40))
+                                | (np.uint64(buf[q + 6]) << np.uint64(48))
+                                | (np.uint64(buf[q + 7]) << np.uint64(56))
+                            )
+                        elif size == 4:
+                            o4[dst >> 2] = np.uint32(
+                                np.int64(buf[q])
+                                | (np.int64(buf[q + 1]) << 8)
+                                | (np.int64(buf[q + 2]) << 16)
+                                | (np.int64(buf[q + 3]) << 24)
+                            )
+                        elif size == 2:
+                            o2[dst >> 1] = np.uint16(np.int64(buf[q]) | (np.int64(buf[q + 1]) << 8))
+                        else:
+                            out[dst] = buf[q]
                 pos += n * size
             else:  # skip
                 pos += ops[j, 1]
