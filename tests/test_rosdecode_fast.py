@@ -83,7 +83,6 @@ def test_joint_state(kind: Any) -> None:
     assert np.signbit(fast.fields["velocity[2]"]).all()
     assert fast.fields["velocity[0]"][3] == 31.5
     assert fast.frame_id_varies
-    assert fast.fields["velocity[0]"].flags.c_contiguous
 
 
 @pytest.mark.parametrize("kind", KINDS)

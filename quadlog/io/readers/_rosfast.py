@@ -9,11 +9,12 @@ known and pads only where its generated code pads). Sequences of messages (``poi
 sequences of numbers may vary between messages (the field is then skipped, as the general
 decoder does). Only the wanted columns are written; the others are stepped over.
 
-Each column is one contiguous region of a single output buffer, so the fields come back as
-contiguous arrays without per-field copies. Strings other than ``header.frame_id`` are
-skipped, and any non-ASCII byte in a string makes the walk give up (the general decoder
-then decides, with its UTF-8 check). Any walk that does not end exactly where rosbags would
-accept the message also gives up; the caller then uses the general decoder.
+Each message's values are one row of a single output buffer (one stream of writes), so the
+fields come back as strided views of it, without per-field copies. Strings other than
+``header.frame_id`` are skipped, and any non-ASCII byte in a string makes the walk give up
+(the general decoder then decides, with its UTF-8 check). Any walk that does not end exactly
+where rosbags would accept the message also gives up; the caller then uses the general
+decoder.
 """
 
 from __future__ import annotations
@@ -42,8 +43,6 @@ OP_COUNT = 3  # a: expected count of a sequence of messages (must match)
 OP_PSEQ = 4  # a: element size, b: alignment (0: none), c: expected, d: first slot, e: seq id
 OP_STRS = 5  # a: expected count, b: seq id (strings: skipped; a varying count is noted)
 OP_SKIP = 6  # a: bytes
-
-_PAD = 5 * 64 + 8  # bytes between column regions (cache-set spread, 8-byte aligned)
 
 # slot ids of the header stamp
 SLOT_SEC = 0
@@ -375,7 +374,7 @@ def _walk(
     lengths: Any,
     ops: Any,
     slot_off: Any,
-    slot_size: Any,
+    stride: int,
     row0: int,
     out: Any,
     o2: Any,
@@ -416,7 +415,7 @@ def _walk(
                     return i
                 slot = ops[j, 2]
                 if slot >= 0:
-                    dst = slot_off[slot] + row * size
+                    dst = row * stride + slot_off[slot]
                     if ops[j, 3] == 1:
                         out[dst] = 1 if buf[base + pos] != 0 else 0
                     else:
@@ -529,7 +528,7 @@ def _walk(
                 elif ops[j, 4] >= 0:
                     s = ops[j, 4]
                     for e in range(n):
-                        dst = slot_off[s + e] + row * size
+                        dst = row * stride + slot_off[s + e]
                         q = base + pos + e * size
                         if size == 8:
                             o8[dst >> 3] = (
@@ -582,16 +581,17 @@ class Runner:
     def __init__(self, prog: Program, n: int) -> None:
         self.prog = prog
         self.n = n
-        sizes = np.array([d.itemsize for d in prog.slot_dtypes], dtype=np.int64)
-        # column regions start _PAD bytes apart beyond their sizes: regions a multiple of
-        # 4 KiB apart would share cache sets (every message writes to all of them)
-        span = (sizes * n + 7) // 8 * 8 + _PAD
-        off = np.zeros(len(sizes), dtype=np.int64)
-        if len(sizes) > 1:
-            np.cumsum(span[:-1], out=off[1:])
-        self.slot_size = sizes
+        # one row per message (each message's values written side by side: one stream of
+        # writes, not one per field), every slot aligned to its size, rows to 8 bytes
+        off = np.zeros(len(prog.slot_dtypes), dtype=np.int64)
+        cur = 0
+        for k, d in enumerate(prog.slot_dtypes):
+            cur = -(-cur // d.itemsize) * d.itemsize
+            off[k] = cur
+            cur += d.itemsize
+        self.stride = max(8, -(-cur // 8) * 8)
         self.slot_off = off
-        self.out = np.empty(int(span.sum()), dtype=np.uint8)
+        self.out = np.empty(self.stride * n, dtype=np.uint8)
         self.vflags = np.zeros(max(prog.n_seq, 1), dtype=np.int8)
         self.frame_flag = np.zeros(1, dtype=np.int8)
         self.frame0 = (
@@ -616,7 +616,7 @@ class Runner:
                 np.ascontiguousarray(lengths, dtype=np.int64),
                 self.prog.ops,
                 self.slot_off,
-                self.slot_size,
+                self.stride,
                 self.row,
                 self.out,
                 self.out.view(np.uint16),
@@ -638,10 +638,11 @@ class Runner:
         if not self.ok or self.row != self.n:
             return None
         n = self.n
+        rows = self.out.reshape(n, self.stride)
         cols: list[NDArray[Any]] = []
         for s, dtype in enumerate(self.prog.slot_dtypes):
             o = int(self.slot_off[s])
-            cols.append(self.out[o : o + n * dtype.itemsize].view(dtype))
+            cols.append(rows[:, o : o + dtype.itemsize].view(dtype)[:, 0])
         stamp = None
         if self.prog.has_header:
             stamp = cols[SLOT_SEC].astype(np.int64) * 1_000_000_000 + cols[SLOT_NSEC].astype(
