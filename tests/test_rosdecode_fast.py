@@ -271,3 +271,50 @@ def test_truncated_message_goes_to_the_general_decoder() -> None:
     assert rd.decode_fast(resolved, "cdr", raw) is None
     with pytest.raises(rd.DecodeError):
         rd.decode(resolved, "cdr", raw)
+
+
+def _write_mcap(path: Any, msgtype: str, msgs: list[Any], store: Any) -> None:
+    from mcap.writer import CompressionType, Writer
+
+    with path.open("wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD, chunk_size=2048)
+        w.start(profile="ros2", library="test")
+        text = store.generate_msgdef(msgtype, ros_version=2)[0]
+        sid = w.register_schema(name=msgtype, encoding="ros2msg", data=text.encode())
+        cid = w.register_channel(topic="/t", message_encoding="cdr", schema_id=sid)
+        for i, m in enumerate(msgs):
+            data = bytes(store.serialize_cdr(m, msgtype))
+            w.add_message(cid, log_time=1000 + i, data=data, publish_time=1000 + i)
+        w.finish()
+
+
+@pytest.mark.parametrize("vary_at", [None, 0, 37])
+def test_indexed_mcap_decoded_while_reading(tmp_path: Any, vary_at: int | None) -> None:
+    """Chunk-by-chunk decoding equals the general decoder; a message that does not fit the
+    program after chunks were dropped makes the reader read the topic again (vary_at)."""
+    from quadlog.io.readers.ros import read_mcap
+
+    store = _store("cdr")
+    msgtype = "trajectory_msgs/msg/MultiDOFJointTrajectory"
+    msgs = [_trajectory(store, i, 1 + (i == vary_at), 1, False) for i in range(60)]
+    path = tmp_path / "t.mcap"
+    _write_mcap(path, msgtype, msgs, store)
+    log = read_mcap(path)
+    raw, resolved = _raw(store, "cdr", msgtype, msgs)
+    general = rd.decode_general(resolved, "cdr", list(raw.payloads()))
+    series = log.series["/t"]
+    assert list(series.fields) == list(general.fields)
+    for name, values in general.fields.items():
+        assert series.fields[name].tobytes() == values.tobytes()
+    assert general.stamp_ns is not None
+    assert series.stamp_ns.tolist() == general.stamp_ns.tolist()
+    assert series.log_time_ns.tolist() == list(range(1000, 1060))
+    assert log.metadata["messages_read"] == {"/t": 60}
+    if vary_at is not None:
+        assert log.metadata["skipped_fields"] == {"/t": ["points"]}
+    # only some fields (none left when the points are skipped)
+    some = read_mcap(path, fields={"/t": ["points[0].transforms[0].translation."]})
+    want = (
+        [] if vary_at is not None else [f"points[0].transforms[0].translation.{a}" for a in "xyz"]
+    )
+    assert list(some.series["/t"].fields) == want
