@@ -245,8 +245,11 @@ def slerp(
     ``t_src`` must be strictly increasing, ``q_src`` has shape ``(n, 4)``; ``q`` and ``-q``
     are the same rotation, and each interval takes the shorter arc. Times outside the span hold
     the end attitude. The result is normalised and has ``w >= 0`` (as in
-    :mod:`quadlog.conventions`).
+    :mod:`quadlog.conventions`). Evaluated in blocks of ``t`` (each row depends only on its own
+    time), so its temporaries stay small on an hour-long log.
     """
+    from quadlog.core.signal import by_rows
+
     ts = np.asarray(t_src, dtype=np.float64)
     qs = np.asarray(q_src, dtype=np.float64)
     tq = np.atleast_1d(np.asarray(t, dtype=np.float64))
@@ -254,6 +257,13 @@ def slerp(
         msg = f"need t_src (n,) and q_src (n, 4) with n >= 1, got {ts.shape} and {qs.shape}"
         raise ValueError(msg)
     qs = qs / np.linalg.norm(qs, axis=1, keepdims=True)
+    out: NDArray[np.float64] = by_rows(lambda tb: _slerp_block(ts, qs, tb), tq)
+    return out
+
+
+def _slerp_block(
+    ts: NDArray[np.float64], qs: NDArray[np.float64], tq: NDArray[np.float64]
+) -> NDArray[np.float64]:
     if qs.shape[0] == 1:
         out = np.repeat(qs, tq.shape[0], axis=0)
     else:

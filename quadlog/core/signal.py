@@ -7,10 +7,33 @@ offline tools of :mod:`quadlog.replay` alike. Attitude interpolation is
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["derive_velocity", "gap_mask", "interp_linear"]
+__all__ = ["BLOCK", "by_rows", "derive_velocity", "gap_mask", "interp_linear"]
+
+#: Rows per block of the row-wise steps (bounded temporaries; same values as one pass).
+BLOCK = 1 << 16
+
+
+def by_rows(fn: Callable[..., NDArray[Any]], *arrays: NDArray[Any]) -> NDArray[Any]:
+    """``fn(*arrays)`` for a row-wise ``fn``, computed in blocks of :data:`BLOCK` rows.
+
+    Every output row depends only on the same rows of the inputs, so the result is the one
+    of a single call, while the temporaries of ``fn`` stay the size of one block.
+    """
+    n = arrays[0].shape[0]
+    if n <= BLOCK:
+        return fn(*arrays)
+    first = fn(*(a[:BLOCK] for a in arrays))
+    out = np.empty((n, *first.shape[1:]), dtype=first.dtype)
+    out[:BLOCK] = first
+    for s in range(BLOCK, n, BLOCK):
+        out[s : s + BLOCK] = fn(*(a[s : s + BLOCK] for a in arrays))
+    return out
 
 
 def interp_linear(
@@ -37,7 +60,9 @@ def gap_mask(
     inside = (t >= t_src[0]) & (t <= t_src[-1])
     i = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, t_src.shape[0] - 2)
     ok = inside & (dt[i] <= thr)
-    exact = np.isin(t, t_src)  # a sample on a source stamp is never in a gap
+    # a sample on a source stamp is never in a gap (t_src is sorted: a search finds it)
+    j = np.minimum(np.searchsorted(t_src, t), t_src.shape[0] - 1)
+    exact = t_src[j] == t
     return ok | (exact & inside), thr
 
 

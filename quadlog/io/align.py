@@ -26,13 +26,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.rotations import slerp
-from quadlog.core.signal import derive_velocity, gap_mask, interp_linear
+from quadlog.core.signal import BLOCK, by_rows, derive_velocity, gap_mask, interp_linear
 from quadlog.errors import InvalidValueError
 
 __all__ = [
+    "BLOCK",
     "MAX_RATE_HZ",
     "AlignSettings",
     "CleanStamps",
+    "by_rows",
     "clean_stamps",
     "derive_velocity",
     "gap_mask",

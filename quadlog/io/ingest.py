@@ -19,6 +19,7 @@ from quadlog.conventions import G, body_to_frd, quat_to_ned_frd, world_to_ned
 from quadlog.core.rotations import quat_to_rot
 from quadlog.io.align import (
     AlignSettings,
+    by_rows,
     clean_stamps,
     derive_velocity,
     gap_mask,
@@ -26,32 +27,45 @@ from quadlog.io.align import (
     slerp,
 )
 from quadlog.io.errors import LogReadError
-from quadlog.io.profiles import TopicMap, detect_profile
+from quadlog.io.profiles import ROLES, TopicMap, detect_profile
 from quadlog.io.raw import RawLog, Series
 from quadlog.model.flightlog import FlightLog, LogMeta, frames_evidence
 
-__all__ = ["build_flightlog", "open_log"]
+__all__ = ["build_flightlog", "open_log", "used_fields"]
 
 _XYZ = ("x", "y", "z")
 _WXYZ = ("w", "x", "y", "z")
 
 
-def _vec(s: Series, prefix: str) -> NDArray[np.float64]:
-    return np.stack([s.field(f"{prefix}.{a}") for a in _XYZ], axis=1)
+Rows = NDArray[np.int64] | None
 
 
-def _quat(s: Series, prefix: str) -> NDArray[np.float64]:
-    return np.stack([s.field(f"{prefix}.{a}") for a in _WXYZ], axis=1)
+def _stacked(s: Series, names: list[str], rows: Rows) -> NDArray[np.float64]:
+    """Fields as the columns of one ``(n, k)`` array, only ``rows`` of them (None: all)."""
+    cols = [s.field(name) for name in names]
+    n = cols[0].shape[0] if rows is None else rows.shape[0]
+    out = np.empty((n, len(cols)))
+    for j, c in enumerate(cols):
+        out[:, j] = c if rows is None else c[rows]
+    return out
 
 
-def _pose_fields(s: Series) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _vec(s: Series, prefix: str, rows: Rows = None) -> NDArray[np.float64]:
+    return _stacked(s, [f"{prefix}.{a}" for a in _XYZ], rows)
+
+
+def _quat(s: Series, prefix: str, rows: Rows = None) -> NDArray[np.float64]:
+    return _stacked(s, [f"{prefix}.{a}" for a in _WXYZ], rows)
+
+
+def _pose_fields(s: Series, rows: Rows = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     t = s.msgtype
     if t == "geometry_msgs/msg/PoseStamped":
-        return _vec(s, "pose.position"), _quat(s, "pose.orientation")
+        return _vec(s, "pose.position", rows), _quat(s, "pose.orientation", rows)
     if t in ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseWithCovarianceStamped"):
-        return _vec(s, "pose.pose.position"), _quat(s, "pose.pose.orientation")
+        return _vec(s, "pose.pose.position", rows), _quat(s, "pose.pose.orientation", rows)
     if t == "geometry_msgs/msg/TransformStamped":
-        return _vec(s, "transform.translation"), _quat(s, "transform.rotation")
+        return _vec(s, "transform.translation", rows), _quat(s, "transform.rotation", rows)
     raise LogReadError(
         s.topic,
         f"pose topic has type {t}; expected PoseStamped, Odometry, "
@@ -59,17 +73,17 @@ def _pose_fields(s: Series) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     )
 
 
-def _velocity_fields(s: Series) -> tuple[NDArray[np.float64], str]:
+def _velocity_fields(s: Series, rows: Rows = None) -> tuple[NDArray[np.float64], str]:
     """Velocity vectors and their default frame ("world" or "body")."""
     t = s.msgtype
     if t == "geometry_msgs/msg/TwistStamped":
-        return _vec(s, "twist.linear"), "world"
+        return _vec(s, "twist.linear", rows), "world"
     if t == "geometry_msgs/msg/TwistWithCovarianceStamped":
-        return _vec(s, "twist.twist.linear"), "world"
+        return _vec(s, "twist.twist.linear", rows), "world"
     if t == "geometry_msgs/msg/Vector3Stamped":
-        return _vec(s, "vector"), "world"
+        return _vec(s, "vector", rows), "world"
     if t == "nav_msgs/msg/Odometry":
-        return _vec(s, "twist.twist.linear"), "body"  # REP-105: twist in child_frame_id
+        return _vec(s, "twist.twist.linear", rows), "body"  # REP-105: twist in child_frame_id
     raise LogReadError(
         s.topic, f"velocity topic has type {t}; expected TwistStamped, Vector3Stamped or Odometry"
     )
@@ -92,6 +106,12 @@ def _thrust_field(s: Series, body: str) -> NDArray[np.float64]:
         f"thrust topic has type {t}; expected WrenchStamped, "
         "Vector3Stamped, AttitudeTarget or Float64",
     )
+
+
+def _rotate(q: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``R(q) v`` row by row (attitudes scalar first)."""
+    out: NDArray[np.float64] = np.einsum("nij,nj->ni", quat_to_rot(q), v)
+    return out
 
 
 def _yaw_ned(q: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -130,6 +150,21 @@ _USED_FIELDS: dict[str, tuple[str, ...]] = {
     "wind": ("vector.",),
 }
 """Field prefixes each role reads: a message with NaN/inf in one of them is dropped (and said)."""
+
+
+def used_fields(tmap: TopicMap) -> dict[str, list[str]]:
+    """Per topic of ``tmap``, the prefixes of the fields :func:`build_flightlog` reads.
+
+    A velocity source of type Odometry also needs its own orientation (body-frame twist).
+    """
+    out: dict[str, list[str]] = {}
+    for role, topic in tmap.topics.items():
+        prefixes = out.setdefault(topic, [])
+        extra = _USED_FIELDS["pose"] if role == "velocity" else ()
+        for p in (*_USED_FIELDS.get(role, ()), *extra):
+            if p not in prefixes:
+                prefixes.append(p)
+    return out
 
 
 class _Aligner:
@@ -214,21 +249,37 @@ class _Aligner:
 
 
 def build_flightlog(
-    raw: RawLog, tmap: TopicMap, settings: AlignSettings | None = None, mass: float | None = None
+    raw: RawLog,
+    tmap: TopicMap,
+    settings: AlignSettings | None = None,
+    mass: float | None = None,
+    *,
+    consume: bool = False,
 ) -> FlightLog:
-    """Align a decoded RawLog with a topic map into a FlightLog (NED/FRD, SI)."""
+    """Align a decoded RawLog with a topic map into a FlightLog (NED/FRD, SI).
+
+    With ``consume`` the series of ``raw`` are dropped from it once their last role is
+    aligned (a RawLog nobody else holds: its arrays are freed as the FlightLog is built).
+    """
     st = settings or AlignSettings.from_table(tmap.align)
     mass = mass if mass is not None else tmap.mass
     al = _Aligner(raw, tmap, st)
+    order = [r for r in ROLES if r in tmap.topics]
+
+    def release(role: str) -> None:
+        topic = tmap.topics[role]
+        if consume and all(tmap.topics[r] != topic for r in order[order.index(role) + 1 :]):
+            raw.series.pop(topic, None)
+
     pose = al.series("pose")
     al.t0 = int(np.min(al.stamps(pose)))
     tp, ip = al.clean("pose", pose)
     if tp.shape[0] < 2:
         raise LogReadError(raw.path, f"pose topic {pose.topic!r} has fewer than 2 distinct stamps")
     pw, pb = tmap.frames_of("pose")
-    pos_src, quat_src = _pose_fields(pose)
-    pos_src = world_to_ned(pos_src[ip], pw)
-    qn = np.linalg.norm(quat_src[ip], axis=1)
+    pos_src, quat_src = _pose_fields(pose, ip)
+    pos_src = world_to_ned(pos_src, pw)
+    qn = np.linalg.norm(quat_src, axis=1)
     bad = np.flatnonzero(~np.isfinite(qn) | (np.abs(qn - 1.0) > 1e-3))
     if bad.size:
         raise LogReadError(
@@ -236,7 +287,7 @@ def build_flightlog(
             f"topic {pose.topic!r}: quaternion at message {int(ip[bad[0]])} "
             f"is not unit length (|q| = {qn[bad[0]]:.6g})",
         )
-    q_src = quat_to_ned_frd(quat_src[ip] / qn[:, None], pw, pb)
+    q_src = by_rows(lambda q, m: quat_to_ned_frd(q / m[:, None], pw, pb), quat_src, qn)
 
     if st.rate is not None:
         if not (st.rate > 0 and math.isfinite(st.rate)):
@@ -278,59 +329,61 @@ def build_flightlog(
     q_t = slerp(tp, q_src, t)
     cols["q"] = q_t
     derived: list[str] = []
-    r_world = quat_to_rot(q_t)
+    del pose, pos_src, quat_src, q_src, qn
+    release("pose")
 
-    vel = optional("velocity")
-    if vel is not None:
+    def velocity(vel: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
         s, ts, idx = vel
         vw, vb = tmap.frames_of("velocity")
-        v_src, default_frame = _velocity_fields(s)
+        v_src, default_frame = _velocity_fields(s, idx)
         frame = tmap.velocity_frame or default_frame
-        v_src = v_src[idx]
         if frame == "body":
             if s.msgtype == "nav_msgs/msg/Odometry":
-                _, q_own = _pose_fields(s)
-                q_own = quat_to_ned_frd(q_own[idx], vw, vb)
-                v_world = np.einsum("nij,nj->ni", quat_to_rot(q_own), body_to_frd(v_src, vb))
+                q_own = _quat(s, "pose.pose.orientation", idx)
+                v_world = by_rows(
+                    lambda q, v: _rotate(quat_to_ned_frd(q, vw, vb), body_to_frd(v, vb)),
+                    q_own,
+                    v_src,
+                )
                 cols["v"] = interp_linear(ts, v_world, t)
             else:
                 vb_t = interp_linear(ts, body_to_frd(v_src, vb), t)
-                cols["v"] = np.einsum("nij,nj->ni", r_world, vb_t)
+                cols["v"] = by_rows(_rotate, q_t, vb_t)
         else:
             cols["v"] = interp_linear(ts, world_to_ned(v_src, vw), t)
         al.report["sources"]["velocity"]["frame"] = frame
-    imu = optional("imu")
-    if imu is not None:
-        s, ts, idx = imu
+
+    def imu(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         _, ib = tmap.frames_of("imu")
-        cols["omega"] = interp_linear(ts, body_to_frd(_vec(s, "angular_velocity")[idx], ib), t)
-        cols["acc"] = interp_linear(ts, body_to_frd(_vec(s, "linear_acceleration")[idx], ib), t)
-    thrust = optional("thrust")
-    if thrust is not None:
-        s, ts, idx = thrust
+        cols["omega"] = interp_linear(ts, body_to_frd(_vec(s, "angular_velocity", idx), ib), t)
+        cols["acc"] = interp_linear(ts, body_to_frd(_vec(s, "linear_acceleration", idx), ib), t)
+
+    def thrust(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         _, tb = tmap.frames_of("thrust")
         cols["thrust_src"] = interp_linear(ts, _thrust_field(s, tb)[idx], t)
-    sp = optional("setpoint")
-    if sp is not None:
-        s, ts, idx = sp
+
+    def setpoint(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         sw, sb = tmap.frames_of("setpoint")
         if s.msgtype == "trajectory_msgs/msg/MultiDOFJointTrajectory":
             base = "points[0]"
             cols["p_d"] = interp_linear(
-                ts, world_to_ned(_vec(s, f"{base}.transforms[0].translation")[idx], sw), t
+                ts, world_to_ned(_vec(s, f"{base}.transforms[0].translation", idx), sw), t
             )
             if f"{base}.velocities[0].linear.x" in s.fields:
                 cols["v_d"] = interp_linear(
-                    ts, world_to_ned(_vec(s, f"{base}.velocities[0].linear")[idx], sw), t
+                    ts, world_to_ned(_vec(s, f"{base}.velocities[0].linear", idx), sw), t
                 )
             if f"{base}.accelerations[0].linear.x" in s.fields:
                 cols["a_d"] = interp_linear(
-                    ts, world_to_ned(_vec(s, f"{base}.accelerations[0].linear")[idx], sw), t
+                    ts, world_to_ned(_vec(s, f"{base}.accelerations[0].linear", idx), sw), t
                 )
-            qd = _quat(s, f"{base}.transforms[0].rotation")[idx]
+            qd = _quat(s, f"{base}.transforms[0].rotation", idx)
         elif s.msgtype == "geometry_msgs/msg/PoseStamped":
-            cols["p_d"] = interp_linear(ts, world_to_ned(_vec(s, "pose.position")[idx], sw), t)
-            qd = _quat(s, "pose.orientation")[idx]
+            cols["p_d"] = interp_linear(ts, world_to_ned(_vec(s, "pose.position", idx), sw), t)
+            qd = _quat(s, "pose.orientation", idx)
         else:
             raise LogReadError(
                 s.topic,
@@ -342,19 +395,35 @@ def build_flightlog(
             cols["yaw_d"] = np.unwrap(
                 _yaw_ned(slerp(ts, quat_to_ned_frd(qd / qdn[:, None], sw, sb), t))
             )
-    rot = optional("rotor_speeds")
-    if rot is not None:
-        s, ts, idx = rot
+
+    def rotor_speeds(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         names = _indexed(s, "velocity") or _indexed(s, "angular_velocities")
         if names:
             cols["rotors"] = np.stack(
                 [interp_linear(ts, s.field(n)[idx], t) for n in names], axis=1
             )
-    wind = optional("wind")
-    if wind is not None:
-        s, ts, idx = wind
+
+    def wind(src: tuple[Series, NDArray[np.float64], NDArray[np.int64]]) -> None:
+        s, ts, idx = src
         ww, _ = tmap.frames_of("wind")
-        cols["wind"] = interp_linear(ts, world_to_ned(_vec(s, "vector")[idx], ww), t)
+        cols["wind"] = interp_linear(ts, world_to_ned(_vec(s, "vector", idx), ww), t)
+
+    steps = (
+        ("velocity", velocity),
+        ("imu", imu),
+        ("thrust", thrust),
+        ("setpoint", setpoint),
+        ("rotor_speeds", rotor_speeds),
+        ("wind", wind),
+    )
+    for role, step in steps:
+        found = optional(role)
+        if found is not None:
+            step(found)
+        del found
+        if role in tmap.topics:
+            release(role)
 
     n_dropped = int(np.count_nonzero(~keep))
     if n_dropped:
@@ -579,15 +648,14 @@ def open_log(
         chosen = tmap if tmap is not None else detect_profile(scanned)
         if tmap is None and settings is None and _written_by_quadlog(scanned, chosen):
             return _quadlog_own(path, mass)  # exact as it is: not cached (nor marked a hit)
-        else:
-            raw = read_raw(path, topics=sorted(set(chosen.topics.values())))
-            try:
-                log = build_flightlog(raw, chosen, settings, mass)
-            except KeyError as err:  # a role mapped to a topic of another kind (imu -> a pose)
-                what = err.args[0] if err.args else str(err)
-                raise LogReadError(
-                    str(path), f"{what}; does the topic map give each role the right topic?"
-                ) from None
+        raw = read_raw(path, topics=sorted(set(chosen.topics.values())), fields=used_fields(chosen))
+        try:
+            log = build_flightlog(raw, chosen, settings, mass, consume=True)
+        except KeyError as err:  # a role mapped to a topic of another kind (imu -> a pose)
+            what = err.args[0] if err.args else str(err)
+            raise LogReadError(
+                str(path), f"{what}; does the topic map give each role the right topic?"
+            ) from None
     why = frames_evidence(log)
     if why is not None:
         raise LogReadError(
