@@ -285,7 +285,7 @@ def _write_mcap(path: Any, msgtype: str, msgs: list[Any], store: Any) -> None:
         for i, m in enumerate(msgs):
             data = bytes(store.serialize_cdr(m, msgtype))
             w.add_message(cid, log_time=1000 + i, data=data, publish_time=1000 + i)
-        w.finish()  # type: ignore[no-untyped-call]  (mcap has no annotations)
+        w.finish()  # type: ignore[no-untyped-call]
 
 
 @pytest.mark.parametrize("vary_at", [None, 0, 37])
