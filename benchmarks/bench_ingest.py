@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ["QUADLOG_CACHE_DIR"] = str(tmp / "cache")
     t0 = time.perf_counter()
     from quadlog.io.profiles import TopicMap, detect_profile
-    from quadlog.io.sources import scan_raw
+    from quadlog.io.registry import scan_raw
 
     if a.hour:
         path = generate_hour(Path(tempfile.gettempdir()) / "quadlog-bench-hour")
@@ -253,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     del msgs
 
     from quadlog.io.ingest import open_log
-    from quadlog.io.sources import read_raw
+    from quadlog.io.registry import read_raw
 
     # warm-up on a small file: imports and the compiled decoder, once per process
     small = tmp / "small.mcap"

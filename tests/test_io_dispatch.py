@@ -176,3 +176,42 @@ def test_mcap_without_scenario_or_extra(tmp_path: Path, log: FlightLog) -> None:
     info = describe(path)
     assert "/quadlog/extra" not in {t["topic"] for t in info["topics"]}
     assert read_log(path).equals(plain)
+
+
+def test_one_registry_reads_every_raw_format_and_takes_a_reader_of_ones_own(
+    tmp_path: Path,
+) -> None:
+    """Each raw format has its reader in the registry; a registered reader replaces it (the
+    facade, open_log and info all go through it), and quadlog's tables have none."""
+    from quadlog.io import registry
+    from quadlog.io.raw import RawLog, TopicInfo
+    from quadlog.sim import load_scenario, simulate
+
+    assert set(registry.READERS) == {"mcap", "ros1bag", "rosbag2", "ulog"}
+    log = simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log
+    p = tmp_path / "f.mcap"
+    write_log(log, p)
+    seen: list[str] = []
+
+    class Fake:
+        name = "fake"
+
+        def scan(self, path: object) -> RawLog:
+            seen.append("scan")
+            return RawLog(str(path), "mcap", [TopicInfo("/x", "std_msgs/msg/Empty", 7, "cdr")])
+
+        def read(self, path: object, topics: object, fields: object) -> RawLog:
+            seen.append("read")
+            return self.scan(path)
+
+    real = registry.READERS["mcap"]
+    registry.register("mcap", Fake())
+    try:
+        assert registry.scan_raw(p).topics[0].count == 7 and seen == ["scan"]
+    finally:
+        registry.register("mcap", real)
+    assert registry.scan_raw(p).topics[0].topic.startswith("/quadlog")
+    q = tmp_path / "f.parquet"
+    write_log(log, q)
+    with pytest.raises(LogReadError, match="hold an aligned FlightLog"):
+        registry.scan_raw(q)

@@ -24,8 +24,8 @@ from quadlog.io.errors import LogReadError
 from quadlog.io.info import describe
 from quadlog.io.ingest import open_log
 from quadlog.io.profiles import TopicMap, load_map
+from quadlog.io.registry import read_raw, scan_raw
 from quadlog.io.ros import flightlog_from_ros_topics, read_quadlog_ros, write_bag, write_mcap
-from quadlog.io.sources import read_raw, scan_raw
 from quadlog.io.tabular import read_csv, read_parquet, write_csv, write_parquet
 from quadlog.model.flightlog import FlightLog
 

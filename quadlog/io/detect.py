@@ -1,4 +1,9 @@
-"""Which of the project's own formats a file is, from its first bytes and its suffix."""
+"""The one sniffer: which format a path holds, from its content (checked against its suffix).
+
+Formats: ``rosbag2`` (a directory with ``metadata.yaml``, or its ``.db3``), ``ulog`` (PX4),
+``mcap``, ``ros1bag``, and the project's own ``parquet`` and ``csv``. Every reader, the facade
+and ``quadlog info`` ask this module; nothing else looks at magic bytes.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +14,14 @@ from typing import Literal
 from quadlog.io.errors import LogReadError
 from quadlog.io.tabular import check_input_file
 
-__all__ = ["FORMAT_SUFFIXES", "LogFormat", "detect_format"]
+__all__ = ["FORMAT_SUFFIXES", "Format", "LogFormat", "detect_format"]
 
 LogFormat = Literal["mcap", "ros1bag", "parquet", "csv"]
+"""The formats quadlog writes (the suffix of ``-o`` picks one)."""
+Format = Literal["mcap", "ros1bag", "rosbag2", "ulog", "parquet", "csv"]
+"""Every format quadlog reads."""
+
+ULOG_MAGIC = b"ULog\x01\x12\x35"
 
 FORMAT_SUFFIXES: dict[str, LogFormat] = {
     ".mcap": "mcap",
@@ -52,8 +62,11 @@ def _has_time_header(head: bytes) -> bool:
     return False
 
 
-def detect_format(path: str | os.PathLike[str]) -> LogFormat:
+def detect_format(path: str | os.PathLike[str]) -> Format:
     """Detect the format by content (magic bytes; CSV when it is text), checked against suffix.
+
+    A directory is a rosbag2 bag when it has ``metadata.yaml`` (or ``*.mcap``/``*.db3``
+    storage files); a ``.db3`` file is rosbag2 storage.
 
     Raises
     ------
@@ -61,9 +74,26 @@ def detect_format(path: str | os.PathLike[str]) -> LogFormat:
         The file is missing, empty, of unknown content, or its content contradicts a known
         suffix (e.g. ``x.parquet`` that is text).
     """
-    p: Path = check_input_file(path)
+    p = Path(path)
+    try:
+        p.stat()
+    except FileNotFoundError:
+        pass  # said by check_input_file below
+    except OSError as err:  # a name over NAME_MAX, a symlink loop
+        raise LogReadError(str(path), f"cannot access: {err.strerror or err}") from None
+    if p.is_dir():
+        if (p / "metadata.yaml").is_file() or any(p.glob("*.mcap")) or any(p.glob("*.db3")):
+            return "rosbag2"
+        raise LogReadError(str(path), "directory is not a rosbag2 bag (no metadata.yaml)")
+    p = check_input_file(path)
     with p.open("rb") as fh:
         head = fh.read(4096)
+    if head.startswith(ULOG_MAGIC):
+        return "ulog"
+    if p.suffix.lower() == ".ulg":
+        raise LogReadError(str(path), "has suffix '.ulg' but is not a PX4 ULog (bad magic bytes)")
+    if p.suffix.lower() == ".db3":
+        return "rosbag2"
     found: LogFormat | None = next((fmt for magic, fmt in _MAGIC if head.startswith(magic)), None)
     if found is None and _looks_like_text(head):
         found = "csv"

@@ -214,10 +214,11 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
     PX4 ULog by their topics (the file's own counts), the profile that would be used and why,
     and the FlightLog columns it can fill. ``tmap`` is a :class:`~quadlog.io.profiles.TopicMap`.
     """
+    from quadlog.io.detect import detect_format
     from quadlog.io.profiles import detect_profile
-    from quadlog.io.sources import scan_raw, source_format
+    from quadlog.io.registry import scan_raw
 
-    fmt = source_format(path)
+    fmt = detect_format(path)
     if fmt in {"parquet", "csv"}:
         return describe(path)
     if fmt in {"mcap", "ros1bag"} and tmap is None:

@@ -595,9 +595,10 @@ def open_log(
     cache directory (:mod:`quadlog.io.cache`) and reused while the file and the settings are
     unchanged. Raises :class:`LogReadError` (one line) for bad input.
     """
-    from quadlog.io.sources import read_raw, scan_raw, source_format
+    from quadlog.io.detect import detect_format
+    from quadlog.io.registry import read_raw, scan_raw
 
-    fmt = source_format(path)
+    fmt = detect_format(path)
     if fmt == "parquet":
         from quadlog.io.tabular import read_parquet
 

@@ -618,17 +618,6 @@ class _RosContents:
     attachment: bytes | None
 
 
-def sniff(path: Path) -> str:
-    """``'mcap'``, ``'ros1bag'`` or ``''`` from the first bytes of the file."""
-    with path.open("rb") as fh:
-        head = fh.read(len(BAG_MAGIC))
-    if head.startswith(MCAP_MAGIC):
-        return "mcap"
-    if head == BAG_MAGIC:
-        return "ros1bag"
-    return ""
-
-
 def first_line(err: BaseException) -> str:
     """The first line of an exception's message (its type name when the message is empty)."""
     text = str(err).strip()
@@ -775,9 +764,11 @@ def _read_bag(path: Path) -> _RosContents:
 
 def _read_contents(path: str | os.PathLike[str], with_messages: bool = True) -> _RosContents:
     p = check_input_file(path)
-    kind = sniff(p)
-    if not kind:
-        raise LogReadError(str(path), "not an MCAP file or ROS 1 bag (unknown magic bytes)")
+    from quadlog.io.detect import detect_format
+
+    kind = detect_format(p)
+    if kind not in ("mcap", "ros1bag"):
+        raise LogReadError(str(path), f"not an MCAP file or ROS 1 bag (the content is {kind})")
     try:
         if kind == "mcap":
             return _read_mcap(p, with_messages)

@@ -126,11 +126,11 @@ def find_logs(patterns: Sequence[str], base: Path) -> list[str]:
     import glob
     import os
 
-    from quadlog.io.sources import source_format
+    from quadlog.io.detect import detect_format
 
     def is_bag(p: str) -> bool:
         try:
-            return source_format(p) == "rosbag2"
+            return detect_format(p) == "rosbag2"
         except QuadlogError:
             return False
 

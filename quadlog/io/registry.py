@@ -1,0 +1,103 @@
+"""The one reader registry: a :class:`ContainerReader` per raw format, and the two calls every
+reader answers (``scan``: topics and the file's own counts, nothing decoded; ``read``: the
+topics asked for, decoded into :class:`~quadlog.io.raw.Series`).
+
+The format comes from :func:`quadlog.io.detect.detect_format` (the one sniffer); the project's
+own Parquet and CSV hold an aligned FlightLog and have no raw reader. Tests (or a plugin) can
+register a reader of their own with :func:`register`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+from quadlog.io.detect import Format, detect_format
+from quadlog.io.errors import LogReadError
+from quadlog.io.raw import RawLog
+
+__all__ = ["READERS", "ContainerReader", "read_raw", "reader_for", "register", "scan_raw"]
+
+Path_ = str | os.PathLike[str]
+Fields = Mapping[str, Sequence[str]] | None
+
+
+class ContainerReader(Protocol):
+    """A file format's reader: ``file -> RawLog``, raising only :class:`LogReadError`."""
+
+    @property
+    def name(self) -> str: ...
+
+    def scan(self, path: Path_) -> RawLog: ...
+
+    def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog: ...
+
+
+@dataclass(frozen=True)
+class _Ros:
+    name: str
+
+    def scan(self, path: Path_) -> RawLog:
+        from quadlog.io.readers import ros
+
+        scan = {"mcap": ros.scan_mcap, "ros1bag": ros.scan_bag, "rosbag2": ros.scan_rosbag2}
+        return scan[self.name](path)
+
+    def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog:
+        from quadlog.io.readers import ros
+
+        read = {"mcap": ros.read_mcap, "ros1bag": ros.read_bag, "rosbag2": ros.read_rosbag2}
+        return read[self.name](path, topics, fields)
+
+
+@dataclass(frozen=True)
+class _Ulog:
+    name: str = "ulog"
+
+    def scan(self, path: Path_) -> RawLog:
+        from quadlog.io.readers.ulog import scan_ulog
+
+        return scan_ulog(path)
+
+    def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog:
+        from quadlog.io.readers.ulog import read_ulog
+
+        return read_ulog(path, topics)  # a ULog's topics are flat already: fields are cheap
+
+
+READERS: dict[str, ContainerReader] = {
+    "mcap": _Ros("mcap"),
+    "ros1bag": _Ros("ros1bag"),
+    "rosbag2": _Ros("rosbag2"),
+    "ulog": _Ulog(),
+}
+
+
+def register(fmt: str, reader: ContainerReader) -> None:
+    """Read ``fmt`` with ``reader`` from now on (replacing the built-in one, if any)."""
+    READERS[fmt] = reader
+
+
+def reader_for(path: Path_) -> ContainerReader:
+    """The reader of the raw format at ``path``; LogReadError for quadlog's own tables."""
+    fmt: Format = detect_format(path)
+    reader = READERS.get(fmt)
+    if reader is None:
+        raise LogReadError(str(path), f"{fmt} files hold an aligned FlightLog, not raw topics")
+    return reader
+
+
+def scan_raw(path: Path_) -> RawLog:
+    """Topics, types and counts (the file's own statistics) without decoding messages."""
+    return reader_for(path).scan(path)
+
+
+def read_raw(path: Path_, topics: Collection[str] | None = None, fields: Fields = None) -> RawLog:
+    """Decode ``topics`` (all decodable ones when None) into per-topic series.
+
+    ``fields``: for ROS logs, per topic, the prefixes of the field names to decode (the
+    others are not decoded at all); topics it does not name get every field.
+    """
+    return reader_for(path).read(path, topics, fields)
