@@ -337,3 +337,92 @@ def test_frames_are_checked_against_physics(
         assert code == 0, line
     else:
         assert code == 2 and "frames look wrong" in line and expected in line, line
+
+
+def test_a_correct_noisy_log_passes_the_frame_check() -> None:
+    """Position noise differentiated at a high rate must not read as a wrong frame."""
+    from quadlog.model.flightlog import FlightLog, frames_evidence
+
+    rng = np.random.default_rng(4)
+    t = np.arange(0.0, 20.0, 1 / 250)
+    n = t.size
+    x = 0.5 * np.sin(2 * np.pi * 0.2 * t)
+    vx = 0.5 * 2 * np.pi * 0.2 * np.cos(2 * np.pi * 0.2 * t)
+    cols: dict[str, Any] = {"t": t}
+    for c, p, v in (("x", x, vx), ("y", 0 * t, 0 * t), ("z", 0 * t - 1.0, 0 * t)):
+        cols[f"p_{c}"] = p + rng.normal(scale=0.003, size=n)
+        cols[f"v_{c}"] = v + rng.normal(scale=0.02, size=n)
+    cols.update(q_w=np.ones(n), q_x=np.zeros(n), q_y=np.zeros(n), q_z=np.zeros(n))
+    cols.update(acc_x=np.zeros(n), acc_y=np.zeros(n), acc_z=np.full(n, -9.81))
+    assert frames_evidence(FlightLog(cols)) is None
+    cols["v_x"] = -cols["v_x"]  # a sign error is still caught
+    assert "velocity x does not follow" in (frames_evidence(FlightLog(cols)) or "")
+
+
+def test_two_scenarios_with_one_id_or_a_repeated_run_are_refused(tmp_path: Path) -> None:
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "hover.toml").write_text('vehicle = "5inch"\nduration = 2.0\n' + HOVER)
+    pipe = tmp_path / "p.toml"
+    pipe.write_text(
+        "".join(
+            f'[[tests]]\nscenario = "{tmp_path / d / "hover.toml"}"\n'
+            'methods = ["wso"]\nseeds = [0]\n'
+            for d in ("a", "b")
+        )
+    )
+    code, line = _line(["run", pipe, "-o", tmp_path / "out"])
+    assert code == 2 and "id 'hover' is also the id of" in line
+    pipe.write_text('[[tests]]\nscenario = "hover"\nmethods = ["wso", "wso"]\nseeds = [0]\n')
+    code, line = _line(["run", pipe, "-o", tmp_path / "out"])
+    assert code == 2 and "hover wso seed 0 is planned twice" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_log_size_cap(tmp_path: Path) -> None:
+    sc = tmp_path / "sc.toml"
+    sc.write_text(
+        'vehicle = "5inch"\nduration = 1500.0\n[rates]\nphysics = 100000.0\nattitude = 100000.0\n'
+        "translation = 100000.0\n[sensors]\nmocap_rate = 100000.0\n" + HOVER
+    )
+    code, line = _line(["sim", sc, "-o", tmp_path / "o.parquet"])
+    assert code == 2 and "over the limit of 4e+06" in line
+
+
+def test_a_cache_hit_names_the_path_it_was_opened_by(
+    flight: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from quadlog.io import open_log, scan_raw
+    from quadlog.io.profiles import detect_profile
+
+    monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
+    a = tmp_path / "a"
+    b = tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    src = a / "f.mcap"
+    src.write_bytes(flight["mcap"].read_bytes())
+    tmap = detect_profile(scan_raw(src))
+    open_log(src, tmap)
+    moved = b / "f.mcap"
+    os.replace(src, moved)
+    hit = open_log(moved, tmap)
+    assert hit.meta.extra["cache"] == "hit" and hit.source == str(moved)
+    assert hit.meta.extra["source"] == str(moved)
+
+
+def test_odd_leftovers_beside_an_output_do_not_break_writes(tmp_path: Path) -> None:
+    from quadlog.io.atomic import _host_tag, atomic_output
+
+    odd = tmp_path / f".out.tmp-{_host_tag()}-\u00b2-abc.csv"  # a Unicode digit
+    odd.write_text("x")
+    with atomic_output(tmp_path / "out.csv") as tmp:
+        tmp.write_text("t\n0\n")
+    assert (tmp_path / "out.csv").read_text() == "t\n0\n" and odd.exists()
+
+
+def test_numpy_scalars_in_metadata_stay_json() -> None:
+    from quadlog.model.flightlog import LogMeta
+
+    m = LogMeta(seed=np.int64(3), mass=np.float32(0.5), start_time_ns=np.int64(7))  # type: ignore[arg-type]
+    assert json.loads(m.to_json())["seed"] == 3 and isinstance(m.seed, int)

@@ -56,6 +56,7 @@ class AlignSettings:
     max_gap: float | None = None  # s; None: 5 x the source's median period (>= 0.05 s)
     min_coverage: float = 0.8  # optional sources covering less of the pose span are left out
     velocity_window: float = 0.05  # s, moving average for the derived velocity
+    frame_check: bool = True  # refuse a log whose frames physics contradicts (see open_log)
 
     def __post_init__(self) -> None:
         """Types and ranges, checked where the settings come in (a map's ``[align]`` table)."""
@@ -77,6 +78,10 @@ class AlignSettings:
         if self.max_gap is not None:
             num("max_gap", 0.0, 3600.0, "s")
         num("min_coverage", 0.0, 1.0, "(a fraction)")
+        if not isinstance(self.frame_check, bool):
+            raise InvalidValueError(
+                "[align] frame_check", f"must be true or false, got {self.frame_check!r}"
+            )
         v = self.velocity_window
         if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 10.0:
             raise InvalidValueError(

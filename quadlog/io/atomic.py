@@ -133,7 +133,7 @@ def clean_stale_temporaries(target: Path) -> list[Path]:
         if not (name.startswith(prefix) and name.endswith(target.suffix)):
             continue
         rest = name[len(prefix) :].split("-", 1)
-        if len(rest) != 2 or not rest[0].isdigit():
+        if len(rest) != 2 or not (rest[0].isascii() and rest[0].isdigit()):
             continue
         pid = int(rest[0])
         if pid == os.getpid() or _pid_alive(pid):

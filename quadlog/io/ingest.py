@@ -566,7 +566,14 @@ def _with_mass(log: FlightLog, mass: float | None) -> FlightLog:
 
 
 def _written_by_quadlog(scanned: RawLog, chosen: TopicMap) -> bool:
-    return scanned.format in ("mcap", "ros1bag") and chosen.profile == "quadlog-sim"
+    """quadlog's own file: its topics, and its marker (the MCAP metadata record ``quadlog``,
+    the bag's ``/quadlog/metadata`` topic), not merely topics that happen to be named so."""
+    if scanned.format not in ("mcap", "ros1bag") or chosen.profile != "quadlog-sim":
+        return False
+    if scanned.format == "mcap":
+        records = scanned.metadata.get("records") or {}
+        return isinstance(records, dict) and "quadlog" in records
+    return scanned.topic_info("/quadlog/metadata") is not None
 
 
 def _quadlog_own(path: str | os.PathLike[str], mass: float | None) -> FlightLog:
@@ -622,6 +629,8 @@ def open_log(
         hit = load_cached(key)
         if hit is not None:
             hit.meta.extra["cache"] = "hit"
+            hit.meta.extra["source"] = str(path)  # a moved copy: the path it was opened by
+            hit.source = str(path)
             return hit
     if fmt == "ulog":
         from quadlog.io.readers.ulog import (
@@ -657,11 +666,13 @@ def open_log(
             raise LogReadError(
                 str(path), f"{what}; does the topic map give each role the right topic?"
             ) from None
-    why = frames_evidence(log)
+    st = settings or (AlignSettings.from_table(tmap.align) if tmap is not None else None)
+    why = frames_evidence(log) if st is None or st.frame_check else None
     if why is not None:
         raise LogReadError(
             str(path),
-            f"frames look wrong: {why}; declare them in a topic map ([frames], --map FILE)",
+            f"frames look wrong: {why}; declare them in a topic map ([frames], --map FILE; "
+            "[align] frame_check = false reads it as declared)",
         )
     if key is not None:
         from quadlog.io.cache import store_cached

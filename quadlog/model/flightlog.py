@@ -108,6 +108,12 @@ class LogMeta(Mapping[str, Any]):
     def __post_init__(self) -> None:
         """Types and ranges checked at the boundary: metadata read from a file is data."""
         _check_meta(self)
+        # numpy scalars pass the checks; plain Python numbers keep the metadata JSON-able
+        if self.seed is not None:
+            self.seed = int(self.seed)
+        self.start_time_ns = int(self.start_time_ns)
+        if self.mass is not None:
+            self.mass = float(self.mass)
 
     # the read-only mapping: the dataclass fields, in their order
     def __getitem__(self, key: str) -> Any:
@@ -158,7 +164,9 @@ MIN_SAMPLE_PERIOD_S = 1e-5
 SPECIFIC_FORCE_Z = (-13.0, -6.5)
 """The flight's mean specific force on world z (NED, m/s^2): about -g (the accelerometer reads
 the reaction to gravity, up); +g means a z-up world or a z-flipped body read as NED/FRD."""
-MOVING_STD = 0.3  # m/s: an axis along which d/dt of position says the vehicle moved
+MOVING_STD = 0.3  # m/s: an axis along which (smoothed) d/dt of position says the vehicle moved
+SMOOTH_S = 0.25  # s: both signals averaged over this before they are compared (position noise
+# differentiated at a high rate would otherwise pull the slope towards zero)
 
 
 def frames_evidence(log: FlightLog) -> str | None:
@@ -186,12 +194,21 @@ def frames_evidence(log: FlightLog) -> str | None:
                 f"NED gives -9.81 (hover and flight alike): {hint}"
             )
     if len(log) >= 10:
-        dp = np.gradient(log.p, log.t, axis=0)
+        t = log.t
+        k = max(1, round(SMOOTH_S / float(np.median(np.diff(t)))))
+        kernel = np.ones(k) / k
+
+        def smooth(x: NDArray[np.float64]) -> NDArray[np.float64]:
+            out: NDArray[np.float64] = np.convolve(x, kernel, mode="valid")
+            return out
+
+        dp = np.gradient(log.p, t, axis=0)
         v = log.v
         for j, c in enumerate("xyz"):
-            if float(np.std(dp[:, j])) < MOVING_STD:
+            dps, vs = smooth(dp[:, j]), smooth(v[:, j])
+            if dps.size < 10 or float(np.std(dps)) < MOVING_STD:
                 continue
-            slope = float(np.sum(v[:, j] * dp[:, j]) / np.sum(dp[:, j] ** 2))
+            slope = float(np.sum(vs * dps) / np.sum(dps**2))
             if not 0.5 <= slope <= 2.0:
                 return (
                     f"velocity {c} does not follow d/dt of position {c} (slope {slope:.3g}, "

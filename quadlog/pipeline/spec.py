@@ -337,6 +337,7 @@ def _tests_plan(
     from quadlog.sim import load_scenario
 
     items = _table_list(cfg, "tests")
+    planned: set[tuple[str, str, int]] = set()
     plan: list[tuple[str, str, int]] = []
     scenarios: dict[str, Any] = {}
     specs: dict[str, str] = {}  # scenario id -> as the pipeline names it (a name or a file)
@@ -350,6 +351,16 @@ def _tests_plan(
             sc = load_scenario(item["scenario"])
         except QuadlogError as err:
             raise PipelineError("tests", what, str(err)) from None
+        if (
+            sc.id in scenarios
+            and Path(sc.source).resolve() != Path(scenarios[sc.id].source).resolve()
+        ):
+            raise PipelineError(
+                "tests",
+                f"{what} scenario",
+                f"id {sc.id!r} is also the id of {scenarios[sc.id].source} (an id names the "
+                "run's files: give each scenario its own)",
+            )
         scenarios[sc.id] = sc
         specs[sc.id] = item["scenario"]
         files += _scenario_files(sc)
@@ -384,7 +395,16 @@ def _tests_plan(
             )
         for m in methods:
             for seed in seeds:
-                plan.append((sc.id, m, seed))
+                run = (sc.id, m, seed)
+                if run in planned:
+                    raise PipelineError(
+                        "tests",
+                        f"{what}",
+                        f"{sc.id} {m} seed {seed} is planned twice (repeated method, seed or "
+                        "[[tests]] entry): each run writes one file",
+                    )
+                plan.append(run)
+                planned.add(run)
     return items, plan, scenarios, specs, files
 
 

@@ -43,10 +43,14 @@ MAX_DURATION_S = 4 * 3600.0  # one flight: four hours
 MAX_PHYSICS_RATE_HZ = 100_000.0
 MAX_PHYSICS_STEPS = 150_000_000  # duration x physics rate: 4 h at 10 kHz
 MAX_RUNS = 1000  # repeats of one scenario in a study
+MAX_LOG_SAMPLES = 4_000_000  # duration x translation (log) rate: 54 columns, 1.7 GB
 
 
-def check_flight_size(src: str, key: str, duration: float, physics_rate: float) -> None:
-    """Refuse a flight past the caps (:data:`MAX_DURATION_S`, :data:`MAX_PHYSICS_STEPS`)."""
+def check_flight_size(
+    src: str, key: str, duration: float, physics_rate: float, log_rate: float | None = None
+) -> None:
+    """Refuse a flight past the caps (:data:`MAX_DURATION_S`, :data:`MAX_PHYSICS_STEPS`,
+    :data:`MAX_LOG_SAMPLES` at the log's rate)."""
     if duration > MAX_DURATION_S:
         raise ScenarioError(
             src, f"{key} {duration:g} s is over the limit of {MAX_DURATION_S:g} s (4 hours)"
@@ -57,6 +61,12 @@ def check_flight_size(src: str, key: str, duration: float, physics_rate: float) 
             src,
             f"{key} {duration:g} s at the physics rate {physics_rate:g} Hz is {steps:.3g} steps, "
             f"over the limit of {MAX_PHYSICS_STEPS:.3g}",
+        )
+    if log_rate is not None and duration * log_rate > MAX_LOG_SAMPLES:
+        raise ScenarioError(
+            src,
+            f"{key} {duration:g} s logged at {log_rate:g} Hz is {duration * log_rate:.3g} samples, "
+            f"over the limit of {MAX_LOG_SAMPLES:.3g} (lower 'rates.translation' or the duration)",
         )
 
 
@@ -561,7 +571,7 @@ def load_scenario(name: str) -> Scenario:
     t.used.add("paper")
     duration = t.num("duration", 30.0, positive=True)
     metric_start = t.num("metric_start", 0.0, nonneg=True)
-    check_flight_size(src, "'duration'", duration, physics)
+    check_flight_size(src, "'duration'", duration, physics, translation)
     runs = t.num("runs", 3.0, positive=True)
     if runs != int(runs) or runs > MAX_RUNS:
         raise ScenarioError(

@@ -195,7 +195,7 @@ def simulate(
     mid = method_id(method)
     dur = sc.duration if duration is None else float(duration)
     if duration is not None:
-        check_flight_size("--duration", "flight time", dur, sc.physics_rate)
+        check_flight_size("--duration", "flight time", dur, sc.physics_rate, sc.translation_rate)
     veh = sc.vehicle
     prm = sc.law_params(method)
     if controller_d is not None:
