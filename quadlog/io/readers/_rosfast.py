@@ -367,6 +367,41 @@ def build_program(
     )
 
 
+@numba.njit(cache=True, nogil=True, boundscheck=False, inline="always")
+def _u32(buf: Any, p: int) -> Any:
+    """The little-endian uint32 at ``buf[p]`` (as int64). Inlined at numba's IR level: a call
+    that passes the array would cost reference counting per message."""
+    return (
+        np.int64(buf[p])
+        | (np.int64(buf[p + 1]) << 8)
+        | (np.int64(buf[p + 2]) << 16)
+        | (np.int64(buf[p + 3]) << 24)
+    )
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False, inline="always")
+def _store(buf: Any, q: int, size: int, dst: int, out: Any, o2: Any, o4: Any, o8: Any) -> None:
+    """Copy the ``size``-byte little-endian primitive at ``buf[q]`` to byte ``dst`` of the
+    output row, as one store of its width (inlined, as :func:`_u32`)."""
+    if size == 8:
+        o8[dst >> 3] = (
+            (np.uint64(buf[q + 0]) << np.uint64(0))
+            | (np.uint64(buf[q + 1]) << np.uint64(8))
+            | (np.uint64(buf[q + 2]) << np.uint64(16))
+            | (np.uint64(buf[q + 3]) << np.uint64(24))
+            | (np.uint64(buf[q + 4]) << np.uint64(32))
+            | (np.uint64(buf[q + 5]) << np.uint64(40))
+            | (np.uint64(buf[q + 6]) << np.uint64(48))
+            | (np.uint64(buf[q + 7]) << np.uint64(56))
+        )
+    elif size == 4:
+        o4[dst >> 2] = np.uint32(_u32(buf, q))
+    elif size == 2:
+        o2[dst >> 1] = np.uint16(np.int64(buf[q]) | (np.int64(buf[q + 1]) << 8))
+    else:
+        out[dst] = buf[q]
+
+
 @numba.njit(cache=True, nogil=True, boundscheck=False)
 def _walk(
     buf: Any,
@@ -419,29 +454,7 @@ def _walk(
                     if ops[j, 3] == 1:
                         out[dst] = 1 if buf[base + pos] != 0 else 0
                     else:
-                        q = base + pos
-                        if size == 8:
-                            o8[dst >> 3] = (
-                                (np.uint64(buf[q + 0]) << np.uint64(0))
-                                | (np.uint64(buf[q + 1]) << np.uint64(8))
-                                | (np.uint64(buf[q + 2]) << np.uint64(16))
-                                | (np.uint64(buf[q + 3]) << np.uint64(24))
-                                | (np.uint64(buf[q + 4]) << np.uint64(32))
-                                | (np.uint64(buf[q + 5]) << np.uint64(40))
-                                | (np.uint64(buf[q + 6]) << np.uint64(48))
-                                | (np.uint64(buf[q + 7]) << np.uint64(56))
-                            )
-                        elif size == 4:
-                            o4[dst >> 2] = np.uint32(
-                                np.int64(buf[q])
-                                | (np.int64(buf[q + 1]) << 8)
-                                | (np.int64(buf[q + 2]) << 16)
-                                | (np.int64(buf[q + 3]) << 24)
-                            )
-                        elif size == 2:
-                            o2[dst >> 1] = np.uint16(np.int64(buf[q]) | (np.int64(buf[q + 1]) << 8))
-                        else:
-                            out[dst] = buf[q]
+                        _store(buf, base + pos, size, dst, out, o2, o4, o8)
                 pos += size
             elif code == 2 or code == 5:  # string(s)
                 count = 1
@@ -449,12 +462,7 @@ def _walk(
                     if pos + 4 > end:
                         return i
                     p = base + pos
-                    count = (
-                        np.int64(buf[p])
-                        | (np.int64(buf[p + 1]) << 8)
-                        | (np.int64(buf[p + 2]) << 16)
-                        | (np.int64(buf[p + 3]) << 24)
-                    )
+                    count = _u32(buf, p)
                     pos += 4
                     if count > max_seq or pos + count * (5 if cdr else 4) > end:
                         return i
@@ -466,12 +474,7 @@ def _walk(
                     if pos + 4 > end:
                         return i
                     p = base + pos
-                    n = (
-                        np.int64(buf[p])
-                        | (np.int64(buf[p + 1]) << 8)
-                        | (np.int64(buf[p + 2]) << 16)
-                        | (np.int64(buf[p + 3]) << 24)
-                    )
+                    n = _u32(buf, p)
                     s0 = pos + 4
                     pos = s0 + n
                     if pos > end:
@@ -495,12 +498,7 @@ def _walk(
                 if pos + 4 > end:
                     return i
                 p = base + pos
-                n = (
-                    np.int64(buf[p])
-                    | (np.int64(buf[p + 1]) << 8)
-                    | (np.int64(buf[p + 2]) << 16)
-                    | (np.int64(buf[p + 3]) << 24)
-                )
+                n = _u32(buf, p)
                 if n != ops[j, 1]:
                     return i
                 pos += 4
@@ -508,12 +506,7 @@ def _walk(
                 if pos + 4 > end:
                     return i
                 p = base + pos
-                n = (
-                    np.int64(buf[p])
-                    | (np.int64(buf[p + 1]) << 8)
-                    | (np.int64(buf[p + 2]) << 16)
-                    | (np.int64(buf[p + 3]) << 24)
-                )
+                n = _u32(buf, p)
                 pos += 4
                 size = ops[j, 1]
                 if n > max_seq or pos + n * size > end:
@@ -529,29 +522,7 @@ def _walk(
                     s = ops[j, 4]
                     for e in range(n):
                         dst = row * stride + slot_off[s + e]
-                        q = base + pos + e * size
-                        if size == 8:
-                            o8[dst >> 3] = (
-                                (np.uint64(buf[q + 0]) << np.uint64(0))
-                                | (np.uint64(buf[q + 1]) << np.uint64(8))
-                                | (np.uint64(buf[q + 2]) << np.uint64(16))
-                                | (np.uint64(buf[q + 3]) << np.uint64(24))
-                                | (np.uint64(buf[q + 4]) << np.uint64(32))
-                                | (np.uint64(buf[q + 5]) << np.uint64(40))
-                                | (np.uint64(buf[q + 6]) << np.uint64(48))
-                                | (np.uint64(buf[q + 7]) << np.uint64(56))
-                            )
-                        elif size == 4:
-                            o4[dst >> 2] = np.uint32(
-                                np.int64(buf[q])
-                                | (np.int64(buf[q + 1]) << 8)
-                                | (np.int64(buf[q + 2]) << 16)
-                                | (np.int64(buf[q + 3]) << 24)
-                            )
-                        elif size == 2:
-                            o2[dst >> 1] = np.uint16(np.int64(buf[q]) | (np.int64(buf[q + 1]) << 8))
-                        else:
-                            out[dst] = buf[q]
+                        _store(buf, base + pos + e * size, size, dst, out, o2, o4, o8)
                 pos += n * size
             else:  # skip
                 pos += ops[j, 1]
