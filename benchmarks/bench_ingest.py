@@ -39,6 +39,10 @@ from typing import Any
 
 import numpy as np
 
+# the generated messages hold probe values, not a flight: the physics check of the frames
+# (open_log refuses a log whose gravity or velocity contradict its declared frames) is off
+_NOT_PHYSICAL = {"frame_check": False}
+
 
 def _probe(k: int) -> float:
     return 12345.678 + 1.0009765625 * k
@@ -198,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         path = tmp / "odom_imu.mcap"
         generate(path, a.messages)
-        tmap = TopicMap({"pose": "/odom", "velocity": "/odom", "imu": "/imu"}, "enu", "flu")
+        tmap = TopicMap({"pose": "/odom", "velocity": "/odom", "imu": "/imu"}, "enu", "flu", align=_NOT_PHYSICAL)
         what = "Odometry + Imu"
     scanned = scan_raw(path)
     n_file = scanned.message_count()
@@ -260,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     generate(small, 10_000)
     t0 = time.perf_counter()
     read_raw(small, ["/odom", "/imu"])
-    open_log(small, TopicMap({"pose": "/odom", "imu": "/imu"}, "enu", "flu"), cache=False)
+    open_log(small, TopicMap({"pose": "/odom", "imu": "/imu"}, "enu", "flu", align=_NOT_PHYSICAL), cache=False)
     out["first_read_in_process_s"] = time.perf_counter() - t0
 
     def arrays_of_raw(raw: Any) -> int:
