@@ -78,24 +78,7 @@ def write_log(log: FlightLog, path: str | os.PathLike[str]) -> None:
     _WRITERS[fmt](log, path)
 
 
-def read_log(
-    path: str | os.PathLike[str],
-    tmap: TopicMap | None = None,
-    mass: float | None = None,
-    settings: AlignSettings | None = None,
-    *,
-    cache: bool = True,
-) -> FlightLog:
-    """Read any supported log into a FlightLog: the same as :func:`open_log` (one read path).
-
-    The project's own Parquet, CSV and MCAP come back exactly, ROS 1 bags it wrote are rebuilt
-    from their topics; other ROS logs and PX4 ULog go through a profile and the aligner.
-
-    Raises
-    ------
-    LogReadError
-        Missing, empty, truncated, foreign or unknown content.
-    LogValidationError
-        The content does not make a valid FlightLog.
-    """
-    return open_log(path, tmap, mass, settings, cache=cache)
+read_log = open_log
+"""Read any supported log into a FlightLog: another name of :func:`open_log` (one read path).
+The project's own Parquet, CSV and MCAP come back exactly, ROS 1 bags it wrote are rebuilt
+from their topics; other ROS logs and PX4 ULog go through a profile and the aligner."""

@@ -40,23 +40,23 @@ class SimRun:
     metric_start: float
     diverged: bool
 
-    @property
-    def wind_estimate_last5s(self) -> list[float] | None:
-        """The WSO's wind (NED, m/s) averaged over the last 5 s; None when it did not fly."""
+    def _mean_last5s(self, prefix: str) -> list[float] | None:
+        """``prefix_x, _y, _z`` averaged over the last 5 s, when the WSO flew (else None)."""
         lg = self.log
         if "v_w_hat_x" not in lg:
             return None
         last = lg.t >= lg.t[-1] - 5.0
-        return [float(np.mean(lg[f"v_w_hat_{a}"][last])) for a in "xyz"]
+        return [float(np.mean(lg[f"{prefix}_{a}"][last])) for a in "xyz"]
+
+    @property
+    def wind_estimate_last5s(self) -> list[float] | None:
+        """The WSO's wind (NED, m/s) averaged over the last 5 s; None when it did not fly."""
+        return self._mean_last5s("v_w_hat")
 
     @property
     def wind_true_last5s(self) -> list[float] | None:
         """The true wind (NED, m/s) over the same window, beside the WSO's."""
-        lg = self.log
-        if "v_w_hat_x" not in lg:
-            return None
-        last = lg.t >= lg.t[-1] - 5.0
-        return [float(np.mean(lg[f"wind_{a}"][last])) for a in "xyz"]
+        return self._mean_last5s("wind")
 
     @property
     def d_hat_final(self) -> list[float] | None:

@@ -170,36 +170,32 @@ def _messages(store: Any) -> list[tuple[str, str, int, Any]]:
     return out
 
 
-def _write_rosbag2(path: Path) -> Path:
+def _write_rosbags(path: Path, ros1: bool) -> Path:
+    """The flight through rosbags' own writers: a ROS 1 bag, or a rosbag2 bag with MCAP storage."""
+    from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    store = get_typestore(Stores.ROS2_HUMBLE)
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
     msgs = _messages(store)
-    with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+    writer = Writer1(path) if ros1 else Writer(path, version=8, storage_plugin=StoragePlugin.MCAP)
+    with writer as w:
         conns = {}
         for topic, typ, _, _ in msgs:
             if topic not in conns:
                 conns[topic] = w.add_connection(topic, typ, typestore=store)
         for topic, typ, ns, msg in msgs:
-            w.write(conns[topic], ns, store.serialize_cdr(msg, typ))
+            w.write(conns[topic], ns, serialize(msg, typ))
     return path
+
+
+def _write_rosbag2(path: Path) -> Path:
+    return _write_rosbags(path, ros1=False)
 
 
 def _write_bag(path: Path) -> Path:
-    from rosbags.rosbag1 import Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS1_NOETIC)
-    msgs = _messages(store)
-    with Writer(path) as w:
-        conns = {}
-        for topic, typ, _, _ in msgs:
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, typ, typestore=store)
-        for topic, typ, ns, msg in msgs:
-            w.write(conns[topic], ns, store.serialize_ros1(msg, typ))
-    return path
+    return _write_rosbags(path, ros1=True)
 
 
 def _write_mcap(path: Path) -> Path:
