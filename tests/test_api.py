@@ -145,3 +145,18 @@ def test_top_level_api_runs_the_real_functions() -> None:
     assert isinstance(run.log, quadlog.FlightLog)
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         quadlog.nothing  # noqa: B018
+
+
+def test_a_cut_copy_of_quadlogs_own_mcap_is_read_up_to_the_cut(
+    one_flight: tuple[SimRun, dict[str, Path]], tmp_path: Path
+) -> None:
+    """The exact restore needs the complete file (its table is at the end): a cut copy is read
+    from its topics up to the cut, with the reader's warning, not refused."""
+    run, paths = one_flight
+    raw = paths["mcap"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(raw[: len(raw) // 2])
+    lg = open_log(cut, cache=False)
+    assert 0 < len(lg) < len(run.log)
+    assert any("truncated" in w for w in lg.meta.extra.get("reader_warnings", []))
+    np.testing.assert_allclose(lg["p_x"], run.log["p_x"][: len(lg)], atol=1e-9)

@@ -167,6 +167,12 @@ def identify(
         held = [open_log(p, tmap, mass) for p in (validate or [])]
         res = run_identify(flights, opts, held)
         d = res.to_dict()
+        # what a reader found (a truncated file, skipped messages) belongs beside the answer
+        d["warnings"] = [
+            f"{lg.source}: {w}"
+            for lg in flights
+            for w in lg.meta.extra.get("reader_warnings") or []
+        ] + list(d["warnings"])
         if output is not None:
             with atomic_output(output) as tmp:
                 tmp.write_text(res.to_toml())

@@ -571,8 +571,11 @@ def _written_by_quadlog(scanned: RawLog, chosen: TopicMap) -> bool:
     if scanned.format not in ("mcap", "ros1bag") or chosen.profile != "quadlog-sim":
         return False
     if scanned.format == "mcap":
+        # a complete file only: a truncated one is read from its topics, up to the cut, with
+        # the reader's warning (its exact table, at the end of the file, is lost anyway)
         records = scanned.metadata.get("records") or {}
-        return isinstance(records, dict) and "quadlog" in records
+        complete = scanned.metadata.get("summary") is True
+        return complete and isinstance(records, dict) and "quadlog" in records
     return scanned.topic_info("/quadlog/metadata") is not None
 
 
