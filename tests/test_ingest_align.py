@@ -13,8 +13,8 @@ from quadlog.conventions import B_FLU_FRD, ned_to_enu, quat_ned_frd_to_enu_flu
 from quadlog.core.rotations import quat_to_rot, rot_to_quat
 from quadlog.io.align import AlignSettings, clean_stamps, derive_velocity, slerp
 from quadlog.io.errors import LogReadError
-from quadlog.io.ingest import build_flightlog
 from quadlog.io.profiles import TopicMap, detect_profile, load_map
+from quadlog.io.profiles.ros import build_flightlog
 from quadlog.io.raw import RawLog, Series, TopicInfo
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate

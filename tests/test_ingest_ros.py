@@ -21,17 +21,12 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 from rosbags.typesys import Stores, get_typestore
 
+from quadlog.io.containers import _decode as rd
+from quadlog.io.containers.bag import read_bag, scan_bag
+from quadlog.io.containers.mcap import read_mcap, scan_mcap
+from quadlog.io.containers.rosbag2 import read_rosbag2, scan_rosbag2
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog
-from quadlog.io.readers import _rosdecode as rd
-from quadlog.io.readers.ros import (
-    read_bag,
-    read_mcap,
-    read_rosbag2,
-    scan_bag,
-    scan_mcap,
-    scan_rosbag2,
-)
 
 DATA = Path(__file__).parents[2] / "shared" / "data"
 NO_DATA = "../shared/data (the project's shared test logs) is not present"
@@ -679,7 +674,7 @@ def test_damaged_index_or_summary(tmp_path: Path) -> None:
 def test_a_log_cut_before_its_first_message_says_it_is_truncated(tmp_path: Path) -> None:
     from quadlog.io.errors import LogReadError
     from quadlog.io.ingest import open_log
-    from quadlog.io.ros import write_mcap
+    from quadlog.io.writers.ros import write_mcap
     from quadlog.sim import load_scenario, simulate
 
     full = tmp_path / "full.mcap"

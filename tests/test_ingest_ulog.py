@@ -18,15 +18,10 @@ import pytest
 from pyulog import ULog
 
 from quadlog.core.rotations import quat_to_rot, slerp  # the slerp the ULog reader uses
+from quadlog.io.containers.ulog import read_ulog, scan_ulog
 from quadlog.io.errors import LogReadError
+from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
 from quadlog.io.raw import RawLog, Series, TopicInfo
-from quadlog.io.readers.ulog import (
-    PX4_PROFILE_TOPICS,
-    read_ulog,
-    read_ulog_flightlog,
-    scan_ulog,
-    ulog_to_flightlog_columns,
-)
 from quadlog.model.flightlog import FlightLog, LogMeta
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -390,10 +385,13 @@ def test_dragfusion_log_wind_rotors_setpoints() -> None:
 
 
 @pytest.mark.data
-def test_read_ulog_flightlog_convenience() -> None:
-    log = read_ulog_flightlog(_path(DRAG))
-    assert log.meta.extra["px4_version"] == "v1.9.0 (beta)"
-    assert log.meta.extra["topic_map"]["q_w"] == "vehicle_attitude.q[0]"
+def test_open_log_records_the_px4_profile_choices() -> None:
+    """One door: a ULog opens through open_log (the PX4 profile), saying what it chose."""
+    from quadlog.io import open_log
+
+    log = open_log(_path(DRAG), cache=False)
+    assert log.meta.extra["profile"] == "px4-ulog"
+    assert log.meta.extra["ulog"]["columns"]["q_w"] == "vehicle_attitude.q[0]"
     assert json.loads(log.meta.to_json())["start_time_ns"] == log.meta.start_time_ns
 
 

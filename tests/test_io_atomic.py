@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-import quadlog.io.ros as ros_module
+import quadlog.io.profiles.quadlog as ros_module
 from quadlog.errors import OutputError
 from quadlog.io import atomic_output, write_bag, write_csv, write_log, write_mcap, write_parquet
 from quadlog.model.flightlog import FlightLog

@@ -6,6 +6,8 @@ with ``ast``:
   ``plot()``);
 - ``report`` imports no ``pipeline``, ``batch`` or ``cli``; ``io`` imports no ``report``,
   ``pipeline``, ``batch`` or ``cli``;
+- inside ``io``, containers (file -> RawLog) import no profile, writer or the facade; profiles
+  (RawLog -> columns) no writer or facade; writers no facade;
 - module-level imports form no cycle.
 """
 
@@ -97,7 +99,27 @@ def _violations() -> list[str]:
                 out.append(f"{where} (report imports no pipeline, batch or CLI)")
             if area == "io" and dest in ("report", "pipeline", "batch", "cli"):
                 out.append(f"{where} (io imports no report, pipeline, batch or CLI)")
+            room, dest_room = _io_room(mod), _io_room(target)
+            if room == "containers" and dest_room in ("profiles", "writers", "facade"):
+                out.append(f"{where} (containers read files: no profile, writer or facade)")
+            if room == "profiles" and dest_room in ("writers", "facade"):
+                out.append(f"{where} (profiles read: no writer or facade)")
+            if room == "writers" and dest_room == "facade":
+                out.append(f"{where} (writers import no facade)")
     return out
+
+
+def _io_room(module: str) -> str:
+    """Inside io: containers (file -> RawLog), profiles (RawLog -> columns), writers, or the
+    facade (``open_log``, ``describe``, the cache) that puts them together."""
+    parts = module.split(".")
+    if parts[:2] != ["quadlog", "io"]:
+        return ""
+    if len(parts) > 2 and parts[2] in ("containers", "profiles", "writers"):
+        return parts[2]
+    if module in ("quadlog.io", "quadlog.io.ingest", "quadlog.io.info", "quadlog.io.cache"):
+        return "facade"
+    return "shared"
 
 
 def test_dependencies_point_one_way() -> None:

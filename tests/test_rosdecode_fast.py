@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from quadlog.io.readers import _rosdecode as rd
+from quadlog.io.containers import _decode as rd
 
 KINDS = ["cdr", "ros1"]
 
@@ -292,7 +292,7 @@ def _write_mcap(path: Any, msgtype: str, msgs: list[Any], store: Any) -> None:
 def test_indexed_mcap_decoded_while_reading(tmp_path: Any, vary_at: int | None) -> None:
     """Chunk-by-chunk decoding equals the general decoder; a message that does not fit the
     program after chunks were dropped makes the reader read the topic again (vary_at)."""
-    from quadlog.io.readers.ros import read_mcap
+    from quadlog.io.containers.mcap import read_mcap
 
     store = _store("cdr")
     msgtype = "trajectory_msgs/msg/MultiDOFJointTrajectory"

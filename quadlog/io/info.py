@@ -11,16 +11,16 @@ from typing import Any
 import pyarrow.parquet as pq
 
 from quadlog.errors import LogValidationError, QuadlogError
-from quadlog.io import ros
-from quadlog.io.detect import detect_format
-from quadlog.io.errors import LogReadError
-from quadlog.io.tabular import (
+from quadlog.io.containers.tabular import (
     CSV_META_PREFIX,
     PARQUET_META_KEY,
     meta_from_json,
     read_csv,
     read_parquet,
 )
+from quadlog.io.detect import detect_format
+from quadlog.io.errors import LogReadError
+from quadlog.io.profiles import quadlog as ros
 from quadlog.model.flightlog import OPTIONAL_GROUPS, REQUIRED_COLUMNS
 
 __all__ = ["PROFILE_QUADLOG", "describe"]
@@ -261,7 +261,8 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         "metadata": {k: v for k, v in raw.metadata.items() if k != "parameters"},
     }
     if fmt == "ulog":
-        from quadlog.io.readers.ulog import PX4_PROFILE_TOPICS, read_ulog, ulog_to_flightlog_columns
+        from quadlog.io.containers.ulog import read_ulog
+        from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
 
         cols_px4, ulog_info = ulog_to_flightlog_columns(read_ulog(path, PX4_PROFILE_TOPICS))
         out["profile"] = "px4-ulog"

@@ -40,15 +40,15 @@ class _Ros:
     name: str
 
     def scan(self, path: Path_) -> RawLog:
-        from quadlog.io.readers import ros
+        from quadlog.io.containers import bag, mcap, rosbag2
 
-        scan = {"mcap": ros.scan_mcap, "ros1bag": ros.scan_bag, "rosbag2": ros.scan_rosbag2}
+        scan = {"mcap": mcap.scan_mcap, "ros1bag": bag.scan_bag, "rosbag2": rosbag2.scan_rosbag2}
         return scan[self.name](path)
 
     def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog:
-        from quadlog.io.readers import ros
+        from quadlog.io.containers import bag, mcap, rosbag2
 
-        read = {"mcap": ros.read_mcap, "ros1bag": ros.read_bag, "rosbag2": ros.read_rosbag2}
+        read = {"mcap": mcap.read_mcap, "ros1bag": bag.read_bag, "rosbag2": rosbag2.read_rosbag2}
         return read[self.name](path, topics, fields)
 
 
@@ -57,12 +57,12 @@ class _Ulog:
     name: str = "ulog"
 
     def scan(self, path: Path_) -> RawLog:
-        from quadlog.io.readers.ulog import scan_ulog
+        from quadlog.io.containers.ulog import scan_ulog
 
         return scan_ulog(path)
 
     def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog:
-        from quadlog.io.readers.ulog import read_ulog
+        from quadlog.io.containers.ulog import read_ulog
 
         return read_ulog(path, topics)  # a ULog's topics are flat already: fields are cheap
 

@@ -1,9 +1,10 @@
 """Decoding of serialised ROS messages (ROS 2 CDR, ROS 1, JSON) into flat numeric columns.
 
-Container readers (:mod:`quadlog.io.readers.ros`) hand over the raw payloads of one topic as
-:class:`RawMessages`; :func:`decode` turns them into a :class:`Decoded`: one array per numeric
-leaf field, named by its dotted path (``pose.position.x``, ``orientation_covariance[4]``,
-``points[0].transforms[0].translation.x``), plus the header stamps and frame id.
+The ROS container readers (:mod:`quadlog.io.containers.mcap`, ``bag``, ``rosbag2``) hand
+over the raw payloads of one topic as :class:`RawMessages`; :func:`decode` turns them into
+a :class:`Decoded`: one array per numeric leaf field, named by its dotted path
+(``pose.position.x``, ``orientation_covariance[4]``, ``points[0].transforms[0].translation.x``),
+plus the header stamps and frame id.
 
 Flattening rules (the general decoder, rosbags' deserialisers underneath):
 
@@ -552,14 +553,14 @@ def _agrees(got: Decoded, ref: Decoded) -> bool:
 def decode_fast(
     resolved: _Resolved, kind: Kind, raw: RawMessages, fields: Sequence[str] | None = None
 ) -> Decoded | None:
-    """Compiled decoding (:mod:`quadlog.io.readers._rosfast`); None when it cannot be used.
+    """Compiled decoding (:mod:`quadlog.io.containers._rosfast`); None when it cannot be used.
 
     The program is unrolled from the first message; the first, middle and last messages are
     also decoded by rosbags, and any difference sends the topic to the general decoder.
     """
     from rosbags.serde import SerdeError
 
-    from quadlog.io.readers import _rosfast
+    from quadlog.io.containers import _rosfast
 
     n = len(raw)
     if not n:
@@ -643,7 +644,7 @@ class StreamDecoder:
     ) -> bool:
         from rosbags.serde import SerdeError
 
-        from quadlog.io.readers import _rosfast
+        from quadlog.io.containers import _rosfast
 
         k = len(starts)
         if self.failed or self.fed + k > self.n:

@@ -1,4 +1,5 @@
-"""The project's own tabular formats: Parquet and CSV, both exact round trips of a FlightLog.
+"""The project's own tabular formats, read: Parquet and CSV, both exact round trips of a
+FlightLog (the writers are in :mod:`quadlog.io.writers.tabular`).
 
 - Parquet: one float64 column per FlightLog column, names verbatim and in order; the metadata
   (``LogMeta.to_json()``) is stored in the Arrow schema's key-value metadata under ``quadlog``.
@@ -16,39 +17,40 @@ import json
 import os
 import stat
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from quadlog.errors import LogValidationError, MetadataError, OutputError
-from quadlog.io.atomic import atomic_output
+from quadlog.errors import LogValidationError, MetadataError
 from quadlog.io.errors import LogReadError
 from quadlog.model.flightlog import FlightLog, LogMeta
 
 __all__ = [
     "CSV_META_PREFIX",
     "PARQUET_META_KEY",
+    "check_input_file",
+    "flightlog_from_columns",
     "flightlog_from_parquet_bytes",
-    "parquet_bytes",
+    "meta_from_json",
     "read_csv",
     "read_parquet",
-    "write_csv",
-    "write_parquet",
 ]
+
 
 PARQUET_META_KEY = "quadlog"
 """Key of the LogMeta JSON in the Parquet (Arrow schema) key-value metadata."""
 
+
 CSV_META_PREFIX = "# quadlog-meta: "
 """Prefix of the first line of a quadlog CSV file; the LogMeta JSON follows on the same line."""
+
 
 PARQUET_MAGIC = b"PAR1"
 
 
-# -- shared helpers ---------------------------------------------------------------------------
 def check_input_file(path: str | os.PathLike[str]) -> Path:
     """The path as :class:`Path` if it is an existing, non-empty regular file, else LogReadError."""
     p = Path(path)
@@ -82,7 +84,9 @@ def meta_from_json(text: str | bytes, source: str, where: str) -> LogMeta:
         raise LogReadError(source, f"{where} has unexpected content ({err})") from err
 
 
-def build_flightlog(columns: dict[str, NDArray[Any]], meta: LogMeta, source: str) -> FlightLog:
+def flightlog_from_columns(
+    columns: dict[str, NDArray[Any]], meta: LogMeta, source: str
+) -> FlightLog:
     """Construct a FlightLog; LogValidationError names ``source``."""
     try:
         return FlightLog(columns, meta, source=source)
@@ -90,40 +94,6 @@ def build_flightlog(columns: dict[str, NDArray[Any]], meta: LogMeta, source: str
         if not err.source:
             raise LogValidationError(err.column, err.index, err.reason, source) from err
         raise
-
-
-# -- Parquet ----------------------------------------------------------------------------------
-def _arrow_table(log: FlightLog) -> pa.Table:
-    arrays = [pa.array(log[name], type=pa.float64()) for name in log.columns]
-    schema = pa.schema(
-        [pa.field(name, pa.float64(), nullable=False) for name in log.columns],
-        metadata={PARQUET_META_KEY: log.meta.to_json()},
-    )
-    return pa.Table.from_arrays(arrays, schema=schema)
-
-
-def _write_parquet_to(log: FlightLog, where: str | IO[bytes] | pa.NativeFile) -> None:
-    # No dictionary encoding: flight-log columns are floats that rarely repeat, so the dictionary
-    # is built only to be discarded; without it a 30 s log at 100 Hz (48 columns) is written
-    # 2.4x faster and comes out about 17 % smaller (7.5 vs 18 ms, 896 vs 1,078 KiB, zstd).
-    pq.write_table(_arrow_table(log), where, compression="zstd", use_dictionary=False)
-
-
-def parquet_bytes(log: FlightLog) -> bytes:
-    """The Parquet encoding of ``log`` as bytes (used for the MCAP attachment)."""
-    sink = pa.BufferOutputStream()
-    _write_parquet_to(log, sink)
-    return bytes(sink.getvalue().to_pybytes())
-
-
-def write_parquet(log: FlightLog, path: str | os.PathLike[str]) -> None:
-    """Write ``log`` to a Parquet file (atomically), metadata under the key ``quadlog``."""
-    with atomic_output(path) as tmp:
-        if _arrow_can_name(tmp):
-            _write_parquet_to(log, str(tmp))
-        else:  # Arrow takes UTF-8 paths only; any name the OS allows goes through a file
-            with tmp.open("wb") as fh:
-                _write_parquet_to(log, fh)
 
 
 def _arrow_can_name(p: Path) -> bool:
@@ -149,7 +119,7 @@ def _table_to_flightlog(table: pa.Table, source: str) -> FlightLog:
         columns[name] = col.to_numpy()
     raw = (table.schema.metadata or {}).get(PARQUET_META_KEY.encode())
     meta = meta_from_json(raw, source, "metadata 'quadlog'") if raw is not None else LogMeta()
-    return build_flightlog(columns, meta, source)
+    return flightlog_from_columns(columns, meta, source)
 
 
 def _read_table(where: str | pa.NativeFile, source: str) -> pa.Table:
@@ -184,20 +154,6 @@ def read_parquet(path: str | os.PathLike[str]) -> FlightLog:
 def flightlog_from_parquet_bytes(data: bytes, source: str) -> FlightLog:
     """Read a FlightLog from in-memory Parquet bytes (e.g. an MCAP attachment)."""
     return _table_to_flightlog(_read_table(pa.BufferReader(data), source), source)
-
-
-# -- CSV --------------------------------------------------------------------------------------
-def write_csv(log: FlightLog, path: str | os.PathLike[str]) -> None:
-    """Write ``log`` to CSV (atomically): meta comment line, header, shortest-repr floats."""
-    names = log.columns
-    for name in names:
-        if any(ch in name for ch in ',"\r\n') or name.startswith("#"):
-            raise OutputError(str(path), f"column name {name!r} cannot be written to CSV")
-    cols = [list(map(repr, log[name].tolist())) for name in names]
-    with atomic_output(path) as tmp, tmp.open("w", encoding="utf-8", newline="\n") as fh:
-        fh.write(CSV_META_PREFIX + log.meta.to_json() + "\n")
-        fh.write(",".join(names) + "\n")
-        fh.writelines(",".join(row) + "\n" for row in zip(*cols, strict=True))
 
 
 def _first_bad(values: list[str]) -> tuple[int, str] | None:
@@ -266,4 +222,4 @@ def read_csv(path: str | os.PathLike[str]) -> FlightLog:
             assert bad is not None
             msg = f"column {name!r} is not numeric: {bad[1]!r} at sample {bad[0]}"
             raise LogReadError(source, msg) from None
-    return build_flightlog(columns, meta, source)
+    return flightlog_from_columns(columns, meta, source)

@@ -1,0 +1,113 @@
+"""ROS 1 bags v2.0 into :class:`~quadlog.io.raw.RawLog` (:func:`scan_bag`, :func:`read_bag`):
+rosbags' reader (uncompressed, bz2 and lz4 chunks, unsorted chunks, gaps before the index),
+messages decoded on quadlog's fast path.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+from collections.abc import Collection
+from pathlib import Path
+
+from quadlog.io.containers._decode import (
+    RawMessages,
+    normalize_msgtype,
+)
+from quadlog.io.containers._roscommon import (
+    BAG_MAGIC,
+    Fields,
+    Want,
+    _assemble,
+    _check_file,
+    _check_topics,
+    _Conn,
+    _first_line,
+    _ReadError,
+    _run,
+    _Source,
+    _want,
+)
+from quadlog.io.raw import RawLog
+
+__all__ = ["read_bag", "scan_bag"]
+
+
+def _bag_source(path: Path, want: Want | None) -> _Source:
+    from rosbags.rosbag1 import Reader, ReaderError
+
+    _check_file(path)
+    with path.open("rb") as fh:
+        head = fh.read(len(BAG_MAGIC))
+    if not head.startswith(b"#ROSBAG V"):
+        raise _ReadError("not a ROS 1 bag (no '#ROSBAG V2.0' magic)")
+    if head != BAG_MAGIC:
+        version = head.decode("ascii", "replace").strip()
+        raise _ReadError(f"unsupported bag version {version!r} (only V2.0 is read)")
+    try:
+        with Reader(path) as reader:
+            conns = [
+                _Conn(
+                    c.id,
+                    c.topic,
+                    normalize_msgtype(c.msgtype),
+                    "ros1",
+                    "ros1msg",
+                    c.msgdef.data,
+                    int(c.msgcount),
+                )
+                for c in reader.connections
+            ]
+            src = _Source(str(path), "ros1bag", conns)
+            times = [t.time for idx in reader.indexes.values() for t in idx[:1] + idx[-1:]]
+            if times:
+                src.start_ns, src.end_ns = min(times), max(times)
+            src.metadata = {"version": "2.0", "chunks": len(reader.chunk_infos)}
+            if want is not None:
+                chosen = [c for c in reader.connections if want(c.topic)]
+                payloads: dict[int, list[bytes]] = defaultdict(list)
+                logs: dict[int, list[int]] = defaultdict(list)
+                if chosen:
+                    for conn, stamp, data in reader.messages(connections=chosen):
+                        payloads[conn.id].append(data)
+                        logs[conn.id].append(stamp)
+                src.raw = {
+                    c.id: RawMessages.from_payloads(payloads[c.id], logs[c.id]) for c in chosen
+                }
+                src.read_counts = {c.id: len(payloads[c.id]) for c in chosen}
+    except ReaderError as err:
+        raise _ReadError(f"unreadable ROS 1 bag ({_first_line(err)})") from err
+    return src
+
+
+# -- public API -------------------------------------------------------------------------------
+def scan_bag(path: str | os.PathLike[str]) -> RawLog:
+    """Topics and counts (from the bag's index) of a ROS 1 bag.
+
+    Raises
+    ------
+    LogReadError
+        Missing, empty, not a v2.0 bag, or an unreadable index.
+    """
+    return _run(path, lambda: _assemble(_bag_source(Path(path), None), None, decode_topics=False))
+
+
+def read_bag(
+    path: str | os.PathLike[str],
+    topics: Collection[str] | None = None,
+    fields: Fields | None = None,
+) -> RawLog:
+    """Topics, counts and decoded series of a ROS 1 bag (all topics when ``topics`` is None).
+
+    Raises
+    ------
+    LogReadError
+        As :func:`scan_bag`. Requested topics the bag does not have are named in a warning.
+    """
+
+    def run() -> RawLog:
+        src = _bag_source(Path(path), _want(topics))
+        _check_topics(src, topics)
+        return _assemble(src, topics, decode_topics=True, fields=fields)
+
+    return _run(path, run)

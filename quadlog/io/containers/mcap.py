@@ -1,0 +1,692 @@
+"""MCAP files into :class:`~quadlog.io.raw.RawLog` (:func:`scan_mcap`, :func:`read_mcap`).
+
+Any MCAP file: Profiles ``ros2`` (CDR messages,
+  ``ros2msg``/``ros2idl`` schemas), ``ros1`` (``ros1msg`` schemas) and self-describing JSON
+  (``json`` messages, decoded with :mod:`json`); chunks compressed with zstd, lz4 or not at
+  all, or no chunks; with a summary (schemas, channels, statistics, chunk and message indexes)
+  or without one, in which case the file is read as a stream and the counts are those of the
+  stream. A truncated file is read up to its last complete record, with a warning saying how
+  many bytes were lost. Indexed chunks are decompressed on a few threads.
+
+See :mod:`quadlog.io.containers._roscommon` for what every ROS reader returns and raises.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import mmap
+import os
+import struct
+import zlib
+from collections import Counter, defaultdict, deque
+from collections.abc import Callable, Collection, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.io.containers._decode import (
+    Decoded,
+    DecodeError,
+    RawMessages,
+    StreamDecoder,
+    copy_rows,
+    gather,
+    normalize_msgtype,
+)
+from quadlog.io.containers._roscommon import (
+    _OP_NAMES,
+    _TYPES,
+    MCAP_MAGIC,
+    Fields,
+    Streamer,
+    Want,
+    _assemble,
+    _BadIndexError,
+    _check_encodings,
+    _check_file,
+    _check_topics,
+    _Conn,
+    _decompress,
+    _first_line,
+    _mapped,
+    _ReadError,
+    _run,
+    _Source,
+    _want,
+)
+from quadlog.io.raw import RawLog
+
+__all__ = ["read_mcap", "scan_mcap"]
+
+
+# -- MCAP -------------------------------------------------------------------------------------
+class _Buf:
+    """Little-endian field access on bytes / mmap."""
+
+    def __init__(self, data: bytes | mmap.mmap) -> None:
+        self.data = data
+        self.size = len(data)
+
+    def u16(self, pos: int) -> int:
+        return int(struct.unpack_from("<H", self.data, pos)[0])
+
+    def u32(self, pos: int) -> int:
+        return int(struct.unpack_from("<I", self.data, pos)[0])
+
+    def u64(self, pos: int) -> int:
+        return int(struct.unpack_from("<Q", self.data, pos)[0])
+
+    def string(self, pos: int) -> tuple[str, int]:
+        n = self.u32(pos)
+        end = pos + 4 + n
+        if end > self.size:
+            raise _ReadError("string runs past its record")
+        return bytes(self.data[pos + 4 : end]).decode("utf-8", "replace"), end
+
+    def blob(self, pos: int) -> tuple[bytes, int]:
+        n = self.u32(pos)
+        end = pos + 4 + n
+        if end > self.size:
+            raise _ReadError("byte array runs past its record")
+        return bytes(self.data[pos + 4 : end]), end
+
+    def str_map(self, pos: int) -> tuple[dict[str, str], int]:
+        n = self.u32(pos)
+        end = pos + 4 + n
+        out: dict[str, str] = {}
+        p = pos + 4
+        while p < end:
+            key, p = self.string(p)
+            val, p = self.string(p)
+            out[key] = val
+        return out, end
+
+    def id_map(self, pos: int) -> tuple[dict[int, int], int]:
+        n = self.u32(pos)
+        end = pos + 4 + n
+        if end > self.size or n % 10:
+            raise _ReadError("malformed map in a summary record")
+        out = {}
+        for p in range(pos + 4, end, 10):
+            out[self.u16(p)] = self.u64(p + 2)
+        return out, end
+
+
+@dataclasses.dataclass
+class _ChunkIndex:
+    start_ns: int
+    end_ns: int
+    offset: int
+    index_offsets: dict[int, int]
+
+
+_Part = tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]
+
+
+def _cut(chunk: NDArray[np.uint8], pos: NDArray[np.int64], cid: int, check: bool) -> _Part:
+    """(buffer, payload starts, lengths, log times) of the Message records at ``pos``."""
+    n = len(chunk)
+    if not len(pos):
+        return chunk, pos, pos, pos
+    if int(pos[0]) < 0 or int(pos[-1]) + 31 > n:
+        raise _BadIndexError
+    lens = gather(chunk, pos + 1, 8).view("<u8")[:, 0].astype(np.int64)
+    if check:
+        channel = gather(chunk, pos + 9, 2).view("<u2")[:, 0]
+        if (
+            np.any(chunk[pos] != 0x05)
+            or np.any(channel != cid)
+            or np.any(lens < 22)
+            or np.any(pos + 9 + lens > n)
+        ):
+            raise _BadIndexError
+    log = gather(chunk, pos + 15, 8).view("<u8")[:, 0].astype(np.int64)
+    return chunk, pos + 31, lens - 22, log
+
+
+def _compact(chunk: NDArray[np.uint8], parts: dict[int, _Part]) -> dict[int, _Part]:
+    """Copy the wanted payloads out of a chunk they fill less than half of.
+
+    Keeps memory in proportion to what was asked for (a chunk of camera images must not stay
+    alive for one pose topic); chunks that are mostly wanted are kept as they are.
+    """
+    wanted = sum(int(p[2].sum()) for p in parts.values())
+    if 2 * wanted >= len(chunk):
+        return parts
+    out: dict[int, _Part] = {}
+    for cid, (_, starts, lengths, logs) in parts.items():
+        k = len(starts)
+        if k and np.all(lengths == lengths[0]):
+            size = int(lengths[0])
+            rows = np.empty((k, size), dtype=np.uint8)
+            if size:
+                copy_rows(rows, chunk, starts, size)
+            out[cid] = (rows.reshape(-1), np.arange(k, dtype=np.int64) * size, lengths, logs)
+        else:
+            mv = chunk.data
+            pairs = zip(starts.tolist(), lengths.tolist(), strict=True)
+            joined = b"".join(mv[s : s + m] for s, m in pairs)
+            new = np.zeros(k, dtype=np.int64)
+            np.cumsum(lengths[:-1], out=new[1:])
+            out[cid] = (np.frombuffer(joined, dtype=np.uint8), new, lengths, logs)
+    return out
+
+
+def _ordered_map(
+    fn: Callable[[Any], dict[int, _Part]], jobs: list[Any]
+) -> Iterator[dict[int, _Part]]:
+    """``map(fn, jobs)`` in order, on a few threads with a bounded look-ahead."""
+    workers = min(4, os.cpu_count() or 1, len(jobs))
+    if workers <= 1:
+        yield from map(fn, jobs)
+        return
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        pending: deque[Future[dict[int, _Part]]] = deque()
+        todo = iter(jobs)
+        for job in itertools.islice(todo, 2 * workers):
+            pending.append(pool.submit(fn, job))
+        while pending:
+            result = pending.popleft().result()
+            for job in itertools.islice(todo, 1):
+                pending.append(pool.submit(fn, job))
+            yield result
+
+
+class _Mcap:
+    """One MCAP file (or in-memory image): summary if it has one, else a streaming walk."""
+
+    def __init__(
+        self, data: bytes | mmap.mmap, want: Want | None, stream: Streamer | None = None
+    ) -> None:
+        self.buf = _Buf(data)
+        self.want = want  # None: scan only
+        self.stream = stream
+        self.sinks: dict[int, StreamDecoder] = {}
+        self.decoded: dict[int, tuple[Decoded, NDArray[np.int64]]] = {}
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}
+        self.conns: dict[int, _Conn] = {}
+        self.want_ids: set[int] = set()
+        self.stats: dict[int, int] | None = None
+        self.stat_times: tuple[int, int] | None = None
+        self.chunk_indexes: list[_ChunkIndex] = []
+        self.metadata_offsets: list[int] = []
+        self.records: dict[str, dict[str, str]] = {}
+        self.compressions: set[str] = set()
+        self.raw: dict[int, RawMessages] = defaultdict(RawMessages)
+        self.counts: Counter[int] = Counter()
+        self.times: list[int] = []  # min/max candidates of message log times
+        self.warnings: list[str] = []
+        self.profile = ""
+        self.library = ""
+        self.has_summary = False
+        self.truncated = False
+
+    # records
+    def _schema(self, p: int, buf: _Buf | None = None) -> None:
+        buf = buf or self.buf
+        sid = buf.u16(p)
+        name, p = buf.string(p + 2)
+        enc, p = buf.string(p)
+        data, _ = buf.blob(p)
+        self.schemas.setdefault(sid, (name, enc, data))
+
+    def _channel(self, p: int, buf: _Buf | None = None) -> None:
+        buf = buf or self.buf
+        cid = buf.u16(p)
+        if cid in self.conns:
+            return
+        sid = buf.u16(p + 2)
+        topic, p = buf.string(p + 4)
+        enc, p = buf.string(p)
+        name, senc, data = self.schemas.get(sid, ("", "", b""))
+        msgtype = normalize_msgtype(name) if name else ""
+        text = data.decode("utf-8", "replace")
+        self.conns[cid] = _Conn(cid, topic, msgtype, enc, senc, text, None)
+        if self.want is not None and self.want(topic):
+            self.want_ids.add(cid)
+
+    def _metadata(self, p: int) -> None:
+        name, p = self.buf.string(p)
+        values, _ = self.buf.str_map(p)
+        self.records[name] = values
+
+    def _record_at(self, pos: int, end: int) -> tuple[int, int, int]:
+        """(opcode, body start, next record) of the record at ``pos``; _ReadError if cut."""
+        if pos + 9 > end:
+            raise _ReadError(f"record at offset {pos} runs past the end of its section")
+        op = self.buf.data[pos]
+        nxt = pos + 9 + self.buf.u64(pos + 1)
+        if nxt > end:
+            raise _ReadError(f"record at offset {pos} runs past the end of its section")
+        return op, pos + 9, nxt
+
+    # opening
+    def open(self) -> None:
+        size = self.buf.size
+        if bytes(self.buf.data[:8]) != MCAP_MAGIC:
+            raise _ReadError("not an MCAP file (no MCAP magic bytes)")
+        try:
+            op, body, self.data_start = self._record_at(8, size)
+        except _ReadError:
+            raise _ReadError("truncated MCAP file: no complete header record") from None
+        if op != 0x01:
+            raise _ReadError("not a valid MCAP file: the first record is not a header")
+        self.profile, p = self.buf.string(body)
+        self.library, _ = self.buf.string(p)
+        self.data_end = size
+        if size >= 8 + 9 + 20 + 8 and bytes(self.buf.data[size - 8 :]) == MCAP_MAGIC:
+            footer = size - 8 - 29
+            if self.buf.data[footer] == 0x02 and self.buf.u64(footer + 1) == 20:
+                summary = self.buf.u64(footer + 9)
+                if summary:
+                    try:
+                        self._read_summary(summary, footer)
+                        self.has_summary = True
+                        self.data_end = summary
+                    except (_ReadError, struct.error, IndexError) as err:
+                        self.warnings.append(
+                            f"the MCAP summary is unreadable ({_first_line(err)}); "
+                            "the file was read as a stream"
+                        )
+                        self.schemas.clear()
+                        self.conns.clear()
+                        self.want_ids.clear()
+                        self.stats = None
+                        self.chunk_indexes.clear()
+
+    def _read_summary(self, start: int, end: int) -> None:
+        pos = start
+        if not 0 < start <= end:
+            raise _ReadError("summary offset outside the file")
+        while pos < end:
+            op, body, nxt = self._record_at(pos, end)
+            if op == 0x03:
+                self._schema(body)
+            elif op == 0x04:
+                self._channel(body)
+            elif op == 0x0B:
+                self._statistics(body)
+            elif op == 0x08:
+                self._chunk_index(body)
+            elif op == 0x0D:
+                self.metadata_offsets.append(self.buf.u64(body))
+            pos = nxt
+        for off in self.metadata_offsets:
+            op, body, _ = self._record_at(off, self.buf.size)
+            if op == 0x0C:
+                self._metadata(body)
+
+    def _statistics(self, p: int) -> None:
+        count, _, _, _, _, _, t0, t1 = struct.unpack_from("<QHIIIIQQ", self.buf.data, p)
+        self.stats, _ = self.buf.id_map(p + 42)
+        self.stat_times = (t0, t1) if count else None
+
+    def _chunk_index(self, p: int) -> None:
+        t0, t1, offset, _length = struct.unpack_from("<QQQQ", self.buf.data, p)
+        offsets, p = self.buf.id_map(p + 32)
+        comp, _ = self.buf.string(p + 8)
+        self.compressions.add(comp or "none")
+        self.chunk_indexes.append(_ChunkIndex(t0, t1, offset, offsets))
+
+    # reading
+    def scan(self) -> None:
+        """Counts without decoding: statistics, else message indexes, else a stream walk."""
+        if self.stats is not None:
+            return
+        if self.chunk_indexes and all(ci.index_offsets for ci in self.chunk_indexes):
+            try:
+                for ci in self.chunk_indexes:
+                    before = self.counts.total()
+                    for cid, off in ci.index_offsets.items():
+                        op, body, _ = self._record_at(off, self.buf.size)
+                        if op != 0x07 or self.buf.u16(body) != cid:
+                            raise _BadIndexError
+                        self.counts[cid] += self.buf.u32(body + 2) // 16
+                    if self.counts.total() > before:
+                        self.times += [ci.start_ns, ci.end_ns]
+                return
+            except (_BadIndexError, _ReadError, struct.error):
+                self.counts.clear()
+                self.times.clear()
+        self._walk(self.data_start, self.data_end)
+
+    def read(self) -> None:
+        if self.has_summary and self.chunk_indexes and self._read_indexed():
+            return
+        self.raw.clear()
+        self.sinks.clear()
+        self.decoded.clear()
+        self.counts.clear()
+        self.times.clear()
+        self._walk(self.data_start, self.data_end)
+
+    def _read_indexed(self) -> bool:
+        """Chunks via their message indexes; False when the result disagrees with the stats.
+
+        Chunks are decompressed and cut into messages in worker threads (zstd and lz4 release
+        the GIL), in file order.
+        """
+        known = set(self.conns)
+        jobs: list[tuple[int, dict[int, NDArray[np.int64]]]] = []
+        try:
+            for ci in sorted(self.chunk_indexes, key=lambda c: c.offset):
+                if not ci.index_offsets or not set(ci.index_offsets) <= known:
+                    return False  # a chunk whose content the index does not describe
+                before = self.counts.total()
+                wanted: dict[int, NDArray[np.int64]] = {}
+                for cid, off in ci.index_offsets.items():
+                    if cid in self.want_ids:
+                        wanted[cid] = self._index_positions(off)
+                        self.counts[cid] += len(wanted[cid])
+                    else:
+                        op, body, _ = self._record_at(off, self.buf.size)
+                        if op != 0x07:
+                            return False
+                        self.counts[cid] += self.buf.u32(body + 2) // 16
+                if self.counts.total() > before:
+                    self.times += [ci.start_ns, ci.end_ns]
+                if wanted:
+                    jobs.append((ci.offset, wanted))
+            self._open_sinks()
+            redo: set[int] = set()
+            for parts in _ordered_map(self._load_chunk, jobs):
+                for cid, part in parts.items():
+                    sink = self.sinks.get(cid)
+                    if sink is not None and sink.feed(*part):
+                        continue
+                    if sink is not None and sink.fed:
+                        redo.add(cid)  # payloads already dropped: read again below
+                    elif cid not in redo:
+                        self.raw[cid].add(*part)
+            for cid, sink in self.sinks.items():
+                got = None if cid in redo else sink.result()
+                if got is not None:
+                    self.decoded[cid] = got
+                elif not sink.failed or sink.fed:
+                    redo.add(cid)
+            if redo:
+                self.sinks.clear()
+                for cid in redo:
+                    self.raw.pop(cid, None)
+                again = [(off, {c: p for c, p in w.items() if c in redo}) for off, w in jobs]
+                for parts in _ordered_map(self._load_chunk, [j for j in again if j[1]]):
+                    for cid, part in parts.items():
+                        self.raw[cid].add(*part)
+            for cid in self.decoded:
+                self.raw.pop(cid, None)
+        except _BadIndexError:
+            self.sinks.clear()
+            self.decoded.clear()
+            return False
+        if self.stats is not None:
+            return all(self.counts[c] == self.stats.get(c, 0) for c in self.conns)
+        return True
+
+    def _open_sinks(self) -> None:
+        """A StreamDecoder for every wanted channel that is its topic's only channel."""
+        if self.stream is None:
+            return
+        per_topic = Counter(c.topic for c in self.conns.values())
+        for cid in self.want_ids:
+            c = self.conns[cid]
+            if per_topic[c.topic] == 1 and c.supported:
+                sink = self.stream(c, self.counts[cid])
+                if sink is not None:
+                    self.sinks[cid] = sink
+
+    def _load_chunk(self, job: tuple[int, dict[int, NDArray[np.int64]]]) -> dict[int, _Part]:
+        """Decompress one chunk and cut out the messages of the wanted channels.
+
+        Messages of channels decoded while reading stay in the chunk (it is dropped once they
+        are decoded); the others are compacted to keep memory in proportion to them.
+        """
+        offset, wanted = job
+        op, body, nxt = self._record_at(offset, self.buf.size)
+        if op != 0x06:
+            raise _ReadError(f"chunk index points at a {_OP_NAMES.get(op, 'unknown')} record")
+        chunk = np.frombuffer(self._chunk_body(body, nxt, offset)[1], dtype=np.uint8)
+        parts = {cid: _cut(chunk, pos, cid, check=True) for cid, pos in wanted.items()}
+        streamed = {cid: p for cid, p in parts.items() if cid in self.sinks}
+        rest = {cid: p for cid, p in parts.items() if cid not in self.sinks}
+        return {**streamed, **_compact(chunk, rest)} if rest else streamed
+
+    def _index_positions(self, off: int) -> NDArray[np.int64]:
+        op, body, nxt = self._record_at(off, self.buf.size)
+        n = self.buf.u32(body + 2)
+        if op != 0x07 or n % 16 or body + 6 + n > nxt:
+            raise _BadIndexError
+        entries = np.frombuffer(bytes(self.buf.data[body + 6 : body + 6 + n]), dtype="<u8")
+        positions = entries.reshape(-1, 2)[:, 1].astype(np.int64)
+        positions.sort(kind="stable")  # file order
+        return positions
+
+    def _chunk_body(self, body: int, nxt: int, pos: int) -> tuple[str, bytes]:
+        """Compression and decompressed records of the chunk record at ``pos``."""
+        usize = self.buf.u64(body + 16)
+        comp, p = self.buf.string(body + 28)
+        n = self.buf.u64(p)
+        if p + 8 + n > nxt:
+            raise _ReadError(f"chunk at offset {pos} is malformed")
+        try:
+            records = _decompress(comp, self.buf.data[p + 8 : p + 8 + n], usize)
+        except _ReadError:
+            raise
+        except Exception as err:
+            raise _ReadError(f"chunk at offset {pos} cannot be decompressed ({comp})") from err
+        crc = self.buf.u32(body + 24)  # of the uncompressed records; 0: not computed
+        if crc and zlib.crc32(records) != crc:
+            raise _ReadError(f"chunk at offset {pos} fails its CRC check (the file is damaged)")
+        return comp, records
+
+    def _walk(self, start: int, end: int) -> None:
+        """Read records one by one (no summary, unchunked or truncated files)."""
+        pos = start
+        buf = self.buf
+        top: dict[int, tuple[list[bytes], list[int]]] = defaultdict(lambda: ([], []))
+        while pos < end:
+            if pos + 9 > end or pos + 9 + buf.u64(pos + 1) > end:
+                if self.has_summary:
+                    raise _ReadError(f"record at offset {pos} runs into the summary section")
+                self._truncated(pos, end)
+                break
+            op = buf.data[pos]
+            body = pos + 9
+            nxt = body + buf.u64(pos + 1)
+            if op == 0x05:
+                cid = buf.u16(body)
+                log = buf.u64(body + 6)
+                self.counts[cid] += 1
+                self.times.append(log)
+                if cid in self.want_ids:
+                    payloads, logs = top[cid]
+                    payloads.append(bytes(buf.data[body + 22 : nxt]))
+                    logs.append(log)
+            elif op == 0x06:
+                before = self.counts.total()
+                try:
+                    comp, data = self._chunk_body(body, nxt, pos)
+                    self.compressions.add(comp or "none")
+                    self._walk_chunk(data)
+                except (_ReadError, struct.error) as err:
+                    if self.has_summary:
+                        raise
+                    self.warnings.append(
+                        f"chunk at offset {pos} is corrupt ({_first_line(err)}); the "
+                        f"{end - pos} bytes from there on were not read, topic counts are "
+                        "those of the readable part"
+                    )
+                    self.truncated = True
+                    break
+                if self.counts.total() > before:
+                    self.times += [buf.u64(body), buf.u64(body + 8)]
+            elif op == 0x03:
+                self._schema(body)
+            elif op == 0x04:
+                self._channel(body)
+            elif op == 0x0C:
+                self._metadata(body)
+            elif op in (0x0F, 0x02):  # DataEnd, Footer: the data section is over
+                break
+            pos = nxt
+        for cid, (payloads, logs) in top.items():
+            self.raw[cid].add_payloads(payloads, logs)
+
+    def _walk_chunk(self, data: bytes) -> None:
+        n = len(data)
+        pos = 0
+        unpack = struct.unpack_from
+        found: dict[int, list[int]] = defaultdict(list)
+        sub = _Buf(data)
+        while pos < n:
+            if pos + 9 > n:
+                raise _ReadError("chunk records run past the chunk")
+            op = data[pos]
+            nxt = pos + 9 + unpack("<Q", data, pos + 1)[0]
+            if nxt > n:
+                raise _ReadError("chunk records run past the chunk")
+            if op == 0x05:
+                cid = unpack("<H", data, pos + 9)[0]
+                self.counts[cid] += 1
+                if cid in self.want_ids:
+                    found[cid].append(pos)
+            elif op == 0x03:
+                self._schema(pos + 9, sub)
+            elif op == 0x04:
+                self._channel(pos + 9, sub)
+            pos = nxt
+        if found:
+            chunk = np.frombuffer(data, dtype=np.uint8)
+            parts = {
+                cid: _cut(chunk, np.array(positions, dtype=np.int64), cid, check=False)
+                for cid, positions in found.items()
+            }
+            for cid, part in _compact(chunk, parts).items():
+                self.raw[cid].add(*part)
+
+    def _truncated(self, pos: int, end: int) -> None:
+        self.truncated = True
+        lost = end - pos
+        what = _OP_NAMES.get(self.buf.data[pos], "unknown") if pos < end else "unknown"
+        total = sum(self.counts.values())
+        self.warnings.append(
+            f"file is truncated: the last {lost} bytes (from offset {pos}, an incomplete "
+            f"{what} record) were lost; messages and topic counts are those of the readable "
+            f"prefix ({total} messages)"
+        )
+
+    # results
+    def count(self, cid: int) -> int:
+        if self.stats is not None:
+            return self.stats.get(cid, 0)
+        return self.counts[cid]
+
+    def time_range(self) -> tuple[int | None, int | None]:
+        if self.stats is not None and self.stat_times is not None:
+            return self.stat_times
+        if self.stats is not None and not sum(self.stats.values()):
+            return None, None
+        if not self.times:
+            return None, None
+        return min(self.times), max(self.times)
+
+    def metadata(self) -> dict[str, Any]:
+        return {
+            "profile": self.profile,
+            "library": self.library,
+            "summary": self.has_summary,
+            "chunk_compression": sorted(self.compressions),
+            "records": dict(self.records),
+        }
+
+
+def _mcap_source(
+    data: bytes | mmap.mmap, source: str, want: Want | None, stream: Streamer | None = None
+) -> _Source:
+    m = _Mcap(data, want, stream)
+    m.open()
+    if want is None:
+        m.scan()
+    else:
+        m.read()
+    conns = list(m.conns.values())
+    for c in conns:
+        c.count = m.count(c.id)
+    start, end = m.time_range()
+    src = _Source(source, "mcap", conns, metadata=m.metadata(), warnings=m.warnings)
+    src.start_ns, src.end_ns = start, end
+    src.counts_checked = m.stats is not None and not m.truncated
+    if want is not None:
+        src.raw = {cid: raw for cid, raw in m.raw.items() if cid in m.want_ids}
+        src.decoded = {cid: d for cid, d in m.decoded.items() if cid in m.want_ids}
+        src.read_counts = {cid: len(src.raw.get(cid, RawMessages())) for cid in m.want_ids}
+        for cid, (_, logs) in src.decoded.items():
+            src.read_counts[cid] = len(logs)
+    return src
+
+
+def _mcap_file_source(path: Path, want: Want | None, stream: Streamer | None = None) -> _Source:
+    _check_file(path)
+    with _mapped(path) as mm:
+        return _mcap_source(mm, str(path), want, stream)
+
+
+def _streamer(fields: Fields | None) -> Streamer:
+    """StreamDecoders for CDR and ROS 1 channels whose type resolves (else None)."""
+
+    def make(c: _Conn, n: int) -> StreamDecoder | None:
+        if c.encoding not in ("cdr", "ros1") or not c.msgtype or n <= 0:
+            return None
+        ros1 = c.encoding == "ros1"
+        try:
+            resolved = _TYPES.resolve(c.msgtype, c.schema_encoding, c.schema, ros1)
+        except DecodeError:
+            return None
+        wanted = None if fields is None else fields.get(c.topic)
+        return StreamDecoder(resolved, "ros1" if ros1 else "cdr", n, wanted)
+
+    return make
+
+
+# -- public API -------------------------------------------------------------------------------
+def scan_mcap(path: str | os.PathLike[str]) -> RawLog:
+    """Topics and counts of an MCAP file (statistics; counted from the stream if it has none).
+
+    Raises
+    ------
+    LogReadError
+        Missing, empty, not MCAP, no readable header, or no topic in a supported encoding.
+    """
+
+    def run() -> RawLog:
+        src = _mcap_file_source(Path(path), None)
+        _check_encodings(src, None)
+        return _assemble(src, None, decode_topics=False)
+
+    return _run(path, run)
+
+
+def read_mcap(
+    path: str | os.PathLike[str],
+    topics: Collection[str] | None = None,
+    fields: Fields | None = None,
+) -> RawLog:
+    """Topics, counts and decoded series of an MCAP file (all topics when ``topics`` is None).
+
+    Raises
+    ------
+    LogReadError
+        As :func:`scan_mcap`. Requested topics the file does not have are named in a warning.
+    """
+
+    def run() -> RawLog:
+        src = _mcap_file_source(Path(path), _want(topics), _streamer(fields))
+        _check_topics(src, topics)
+        _check_encodings(src, topics)
+        return _assemble(src, topics, decode_topics=True, fields=fields)
+
+    return _run(path, run)
