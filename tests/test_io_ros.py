@@ -285,3 +285,28 @@ def test_bag_topics_reconstruct_the_ned_log(bag_path: Path, log: FlightLog) -> N
     assert back.columns == log.columns
     assert_matches_original(back, log)
     assert flightlog_from_ros_topics(bag_path).columns == log.columns
+
+
+def test_own_topics_come_through_the_one_reader_path(
+    bag_path: Path, mcap_path: Path, log: FlightLog, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """quadlog's own bag (and an MCAP read from its topics) is decoded by the containers' one
+    path, the compiled walk, not message by message: rosbags deserialises only the bag's two
+    String messages (metadata, column list), and the log is the one that was written."""
+    import quadlog.io.profiles.quadlog as own
+
+    calls: list[str] = []
+    real = own.Messages.deserialize
+
+    def counting(self: own.Messages, data: bytes | memoryview, msgtype: str) -> object:
+        calls.append(msgtype)
+        return real(self, data, msgtype)
+
+    monkeypatch.setattr(own.Messages, "deserialize", counting)
+    back = read_quadlog_ros(bag_path)
+    assert calls == ["std_msgs/msg/String"] * 2
+    assert back.columns == log.columns
+    assert_matches_original(back, log)
+    calls.clear()
+    assert flightlog_from_ros_topics(mcap_path).columns == log.columns
+    assert calls == []

@@ -119,12 +119,7 @@ def _describe_bag(path: Path, out: dict[str, Any]) -> None:
             # rosbags reports end_time one nanosecond after the last message.
             out["duration_s"] = (reader.end_time - 1 - reader.start_time) / 1e9
             out["start_time_ns"] = int(reader.start_time)
-        singles = [c for c in reader.connections if c.topic in {ros.TOPIC_META, ros.TOPIC_COLUMNS}]
-        texts: dict[str, str] = {}
-        if singles:
-            store = ros.Messages(ros1=True)
-            for conn, _, raw in reader.messages(connections=singles):
-                texts.setdefault(conn.topic, store.deserialize(raw, conn.msgtype).data)
+    texts = ros.bag_texts(path)
     if ros.TOPIC_META in texts:
         meta = meta_from_json(texts[ros.TOPIC_META], source, f"topic {ros.TOPIC_META}")
         out["profile"] = PROFILE_QUADLOG

@@ -72,6 +72,7 @@ from quadlog.io.containers.tabular import (
     meta_from_json,
 )
 from quadlog.io.errors import LogReadError
+from quadlog.io.raw import RawLog, Series
 from quadlog.model.flightlog import REQUIRED_COLUMNS, FlightLog, LogMeta
 
 __all__ = [
@@ -83,6 +84,7 @@ __all__ = [
     "TOPIC_META",
     "TOPIC_POSE",
     "Messages",
+    "bag_texts",
     "flightlog_from_ros_topics",
     "read_quadlog_ros",
 ]
@@ -287,10 +289,10 @@ class Messages:
 
 
 @dataclass
-class _RosContents:
-    """What a reader found: messages per topic (stamp, decoded message) and metadata."""
+class _Written:
+    """What quadlog recorded beside its topics: the metadata, the column list, the exact table
+    (MCAP only, its CRC checked; None when the file has none)."""
 
-    topics: dict[str, list[tuple[int, Any]]]
     meta: LogMeta | None
     columns: list[str] | None
     attachment: bytes | None
@@ -388,16 +390,13 @@ def _verified_attachment(fh: Any, reader: Any, source: str) -> bytes | None:
     return None
 
 
-def _read_mcap(path: Path, with_messages: bool) -> _RosContents:
+def _written_mcap(path: Path) -> _Written:
     from mcap.reader import make_reader
 
     source = str(path)
     check_mcap_complete(path)
-    m = Messages(ros1=False)
-    topics: dict[str, list[tuple[int, Any]]] = {}
     meta: LogMeta | None = None
     columns: list[str] | None = None
-    attachment: bytes | None = None
     with path.open("rb") as fh:
         reader = make_reader(fh, validate_crcs=True)
         for record in reader.iter_metadata():
@@ -406,41 +405,40 @@ def _read_mcap(path: Path, with_messages: bool) -> _RosContents:
                 if "columns" in record.metadata:
                     columns = columns_from_json(record.metadata["columns"], source)
         attachment = _verified_attachment(fh, reader, source)
-        if with_messages:
-            wanted = set(_MSGTYPES)
-            for schema, channel, message in reader.iter_messages(topics=sorted(wanted)):
-                if schema is None or schema.name != _MSGTYPES[channel.topic]:
-                    got = schema.name if schema is not None else "no schema"
-                    raise _wrong_type(source, channel.topic, got)
-                msg_obj = m.deserialize(message.data, schema.name)
-                topics.setdefault(channel.topic, []).append((message.log_time, msg_obj))
-    return _RosContents(topics, meta, columns, attachment)
+    return _Written(meta, columns, attachment)
 
 
-def _read_bag(path: Path) -> _RosContents:
+def bag_texts(path: Path) -> dict[str, str]:
+    """The ``std_msgs/String`` of ``/quadlog/metadata`` and ``/quadlog/columns`` in a ROS 1 bag
+    (one message each, at the first stamp), by topic."""
     from rosbags.rosbag1 import Reader
 
-    source = str(path)
-    m = Messages(ros1=True)
-    topics: dict[str, list[tuple[int, Any]]] = {}
+    texts: dict[str, str] = {}
     with Reader(path) as reader:
-        conns = [c for c in reader.connections if c.topic in _MSGTYPES]
-        for conn in conns:
+        singles = [c for c in reader.connections if c.topic in (TOPIC_META, TOPIC_COLUMNS)]
+        for conn in singles:
             if conn.msgtype != _MSGTYPES[conn.topic]:
-                raise _wrong_type(source, conn.topic, conn.msgtype)
-        if conns:
-            for conn, stamp, raw in reader.messages(connections=conns):
-                topics.setdefault(conn.topic, []).append((stamp, m.deserialize(raw, conn.msgtype)))
+                raise _wrong_type(str(path), conn.topic, conn.msgtype)
+        if singles:
+            m = Messages(ros1=True)
+            for conn, _, raw in reader.messages(connections=singles):
+                texts.setdefault(conn.topic, str(m.deserialize(raw, conn.msgtype).data))
+    return texts
+
+
+def _written_bag(path: Path) -> _Written:
+    source = str(path)
+    texts = bag_texts(path)
     meta = None
     columns = None
-    if TOPIC_META in topics:
-        meta = meta_from_json(topics.pop(TOPIC_META)[0][1].data, source, f"topic {TOPIC_META}")
-    if TOPIC_COLUMNS in topics:
-        columns = columns_from_json(topics.pop(TOPIC_COLUMNS)[0][1].data, source)
-    return _RosContents(topics, meta, columns, None)
+    if TOPIC_META in texts:
+        meta = meta_from_json(texts[TOPIC_META], source, f"topic {TOPIC_META}")
+    if TOPIC_COLUMNS in texts:
+        columns = columns_from_json(texts[TOPIC_COLUMNS], source)
+    return _Written(meta, columns, None)
 
 
-def _read_contents(path: str | os.PathLike[str], with_messages: bool = True) -> _RosContents:
+def _written(path: str | os.PathLike[str]) -> tuple[Path, _Written]:
     p = check_input_file(path)
     from quadlog.io.detect import detect_format
 
@@ -448,9 +446,7 @@ def _read_contents(path: str | os.PathLike[str], with_messages: bool = True) -> 
     if kind not in ("mcap", "ros1bag"):
         raise LogReadError(str(path), f"not an MCAP file or ROS 1 bag (the content is {kind})")
     try:
-        if kind == "mcap":
-            return _read_mcap(p, with_messages)
-        return _read_bag(p)
+        return p, (_written_mcap(p) if kind == "mcap" else _written_bag(p))
     except QuadlogError:
         raise
     except Exception as err:  # a reader leaks nothing but LogReadError (lz4 raises RuntimeError)
@@ -458,109 +454,130 @@ def _read_contents(path: str | os.PathLike[str], with_messages: bool = True) -> 
         raise LogReadError(str(path), f"corrupt or truncated {what} ({first_line(err)})") from err
 
 
-def _v3(v: Any) -> tuple[float, float, float]:
-    return (v.x, v.y, v.z)
+def _topics_raw(path: Path) -> RawLog:
+    """quadlog's numeric topics through the one reader path (the containers' fast decoding),
+    each checked to have the type the writer gives it."""
+    from quadlog.io.registry import read_raw, scan_raw
 
-
-def _q4(q: Any) -> tuple[float, float, float, float]:
-    return (q.w, q.x, q.y, q.z)
-
-
-def _header_stamp(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
-
-
-def _rebuild(contents: _RosContents, source: str) -> FlightLog:
-    """Columns (NED/FRD) from decoded topics, aligned on the stamps of ``/quadlog/pose``."""
-    topics = contents.topics
-    if TOPIC_POSE not in topics:
+    source = str(path)
+    scanned = scan_raw(path)
+    wanted = [t for t in _MSGTYPES if t not in (TOPIC_META, TOPIC_COLUMNS)]
+    present = []
+    for topic in wanted:
+        info = scanned.topic_info(topic)
+        if info is None:
+            continue
+        if info.msgtype != _MSGTYPES[topic]:
+            raise _wrong_type(source, topic, info.msgtype)
+        present.append(topic)
+    if TOPIC_POSE not in present:
         raise LogReadError(source, f"no messages on {TOPIC_POSE}; not a quadlog ROS log")
-    pose_msgs = [msg for _, msg in topics[TOPIC_POSE]]
-    stamps = np.array([_header_stamp(msg) for msg in pose_msgs], dtype=np.int64)
-    meta = contents.meta if contents.meta is not None else LogMeta(start_time_ns=int(stamps[0]))
+    return read_raw(path, present)
+
+
+def _rebuild(raw: RawLog, written: _Written, source: str) -> FlightLog:
+    """Columns (NED/FRD) from the decoded topics, aligned on the stamps of ``/quadlog/pose``."""
+    series = raw.series
+    pose = series.get(TOPIC_POSE)
+    if pose is None or len(pose) == 0:
+        raise LogReadError(source, f"no messages on {TOPIC_POSE}; not a quadlog ROS log")
+    stamps = pose.stamp_ns
+    meta = written.meta if written.meta is not None else LogMeta(start_time_ns=int(stamps[0]))
     cols: dict[str, NDArray[np.float64]] = {
         "t": (stamps - int(meta.start_time_ns)).astype(np.float64) / 1e9
     }
 
-    def msgs_of(topic: str) -> list[Any] | None:
-        entries = topics.get(topic)
-        if entries is None:
+    def of(topic: str) -> Series | None:
+        s = series.get(topic)
+        if s is None:
             return None
-        msgs = [msg for _, msg in entries]
-        if hasattr(msgs[0], "header"):
-            own = np.array([_header_stamp(msg) for msg in msgs], dtype=np.int64)
-        else:  # Float64MultiArray has no header: use the record time
-            own = np.array([stamp for stamp, _ in entries], dtype=np.int64)
-        if own.shape != stamps.shape or not np.array_equal(own, stamps):
-            n_own, n_pose = len(own), len(stamps)
+        if s.stamp_ns.shape != stamps.shape or not np.array_equal(s.stamp_ns, stamps):
+            n_own, n_pose = len(s), len(stamps)
             msg = f"topic {topic!r} is not stamped like {TOPIC_POSE} ({n_own} vs {n_pose} messages)"
             raise LogReadError(source, msg)
-        return msgs
+        return s
+
+    def fields(s: Series, names: Sequence[str]) -> NDArray[np.float64]:
+        try:
+            return np.column_stack([s.field(name) for name in names])
+        except KeyError as err:
+            raise LogReadError(source, str(err.args[0])) from None
+
+    def vec(s: Series, prefix: str, axes: Sequence[str] = _XYZ) -> NDArray[np.float64]:
+        return fields(s, [f"{prefix}.{a}" for a in axes])
+
+    def indexed(s: Series, name: str) -> list[str]:
+        k = 0
+        while f"{name}[{k}]" in s.fields:
+            k += 1
+        return [f"{name}[{i}]" for i in range(k)]
 
     def put(names: Sequence[str], values: NDArray[np.float64]) -> None:
         for j, name in enumerate(names):
             cols[name] = np.ascontiguousarray(values[:, j])
 
     for pt in _POSE_TOPICS:
-        msgs = pose_msgs if pt.topic == TOPIC_POSE else msgs_of(pt.topic)
-        if msgs is not None:
-            put(pt.position, enu_to_ned(np.array([_v3(x.pose.position) for x in msgs])))
-            q = np.array([_q4(x.pose.orientation) for x in msgs])
-            put(pt.orientation, quat_enu_flu_to_ned_frd(q))
+        s = of(pt.topic)
+        if s is not None:
+            put(pt.position, enu_to_ned(vec(s, "pose.position")))
+            put(pt.orientation, quat_enu_flu_to_ned_frd(vec(s, "pose.orientation", _WXYZ)))
 
-    listed = set(contents.columns) if contents.columns is not None else None
+    listed = set(written.columns) if written.columns is not None else None
     for tt in _TWIST_TOPICS:
-        msgs = msgs_of(tt.topic)
-        if msgs is not None:
-            put(tt.linear, enu_to_ned(np.array([_v3(x.twist.linear) for x in msgs])))
+        s = of(tt.topic)
+        if s is not None:
+            put(tt.linear, enu_to_ned(vec(s, "twist.linear")))
             # twist.angular is zero when the log had no rates: restore it only when the
             # writer's column list says so.
             if tt.angular is not None and listed is not None and set(tt.angular) <= listed:
-                put(tt.angular, flu_to_frd(np.array([_v3(x.twist.angular) for x in msgs])))
+                put(tt.angular, flu_to_frd(vec(s, "twist.angular")))
 
-    msgs = msgs_of(TOPIC_IMU)
-    if msgs is not None:
-        put(_IMU[0], flu_to_frd(np.array([_v3(x.angular_velocity) for x in msgs])))
-        put(_IMU[1], flu_to_frd(np.array([_v3(x.linear_acceleration) for x in msgs])))
+    s = of(TOPIC_IMU)
+    if s is not None:
+        put(_IMU[0], flu_to_frd(vec(s, "angular_velocity")))
+        put(_IMU[1], flu_to_frd(vec(s, "linear_acceleration")))
 
-    msgs = msgs_of(TOPIC_THRUST)
-    if msgs is not None:
-        cols["thrust"] = np.array([x.wrench.force.z for x in msgs], dtype=np.float64)
+    s = of(TOPIC_THRUST)
+    if s is not None:
+        cols["thrust"] = vec(s, "wrench.force", ("z",))[:, 0]
 
-    msgs = msgs_of(TOPIC_ROTORS)
-    if msgs is not None:
-        speeds = np.array([np.asarray(x.velocity, dtype=np.float64) for x in msgs])
-        put([f"rotor_speed_{i + 1}" for i in range(speeds.shape[1])], speeds)
+    s = of(TOPIC_ROTORS)
+    if s is not None:
+        speeds = indexed(s, "velocity")
+        if not speeds:
+            raise LogReadError(source, f"topic {TOPIC_ROTORS!r}: no rotor speeds in its messages")
+        put([f"rotor_speed_{i + 1}" for i in range(len(speeds))], fields(s, speeds))
 
-    msgs = msgs_of(TOPIC_SETPOINT)
-    if msgs is not None:
-        pts = [x.points[0] for x in msgs]
-        put(_SETPOINT[0], enu_to_ned(np.array([_v3(p.transforms[0].translation) for p in pts])))
-        put(_SETPOINT[1], enu_to_ned(np.array([_v3(p.velocities[0].linear) for p in pts])))
-        put(_SETPOINT[2], enu_to_ned(np.array([_v3(p.accelerations[0].linear) for p in pts])))
+    s = of(TOPIC_SETPOINT)
+    if s is not None:
+        pt0 = "points[0]"
+        put(_SETPOINT[0], enu_to_ned(vec(s, f"{pt0}.transforms[0].translation")))
+        put(_SETPOINT[1], enu_to_ned(vec(s, f"{pt0}.velocities[0].linear")))
+        put(_SETPOINT[2], enu_to_ned(vec(s, f"{pt0}.accelerations[0].linear")))
         if listed is None or "yaw_d" in listed:
-            q = quat_enu_flu_to_ned_frd(np.array([_q4(p.transforms[0].rotation) for p in pts]))
+            q = quat_enu_flu_to_ned_frd(vec(s, f"{pt0}.transforms[0].rotation", _WXYZ))
             cols["yaw_d"] = _quat_yaw(q)
 
     for vt in _VEC3_TOPICS:
-        msgs = msgs_of(vt.topic)
-        if msgs is not None:
-            vals = np.array([_v3(x.vector) for x in msgs])
+        s = of(vt.topic)
+        if s is not None:
+            vals = vec(s, "vector")
             put(vt.columns, enu_to_ned(vals) if vt.world else vals)
 
-    msgs = msgs_of(TOPIC_EXTRA)
-    if msgs is not None:
-        names = msgs[0].layout.dim[0].label.split(",") if msgs[0].layout.dim else []
-        data = np.array([np.asarray(x.data, dtype=np.float64) for x in msgs])
-        if data.ndim != 2 or data.shape[1] != len(names):
+    s = of(TOPIC_EXTRA)
+    if s is not None:
+        # the writer's label is every column no other topic carries, in the log's order
+        data = indexed(s, "data")
+        names = [c for c in written.columns or [] if c not in cols]
+        if written.columns is None or len(names) != len(data):
             raise LogReadError(source, f"topic {TOPIC_EXTRA!r}: data does not match its labels")
-        put(names, data)
+        put(names, fields(s, data))
 
-    if contents.columns is not None:
-        missing = [c for c in contents.columns if c not in cols]
+    if written.columns is not None:
+        missing = [c for c in written.columns if c not in cols]
         if missing:
             raise LogReadError(source, f"columns listed but not found on any topic: {missing}")
-        cols = {c: cols[c] for c in contents.columns}
+        cols = {c: cols[c] for c in written.columns}
     for name in REQUIRED_COLUMNS:
         if name not in cols:
             raise LogReadError(source, f"no topic provides required column {name!r}")
@@ -570,28 +587,28 @@ def _rebuild(contents: _RosContents, source: str) -> FlightLog:
 def flightlog_from_ros_topics(path: str | os.PathLike[str]) -> FlightLog:
     """Rebuild a FlightLog from the ROS topics alone (ENU/FLU -> NED/FRD), MCAP or ROS 1 bag.
 
-    Ignores the MCAP attachment. ``t`` is ``(stamp - meta.start_time_ns) / 1e9`` (within 1 ns
-    of the original), ``yaw_d`` comes back wrapped to (-pi, pi], quaternions with a
-    non-negative scalar part; everything else equals the original up to rounding of the
+    Ignores the MCAP attachment. The topics are decoded by the containers' one reader path
+    (:func:`quadlog.io.registry.read_raw`). ``t`` is ``(stamp - meta.start_time_ns) / 1e9``
+    (within 1 ns of the original), ``yaw_d`` comes back wrapped to (-pi, pi], quaternions with
+    a non-negative scalar part; everything else equals the original up to rounding of the
     frame conversion (about 1e-16 relative). Columns come back in the writer's order.
     """
-    return _rebuild(_read_contents(path), str(path))
+    p, written = _written(path)
+    return _rebuild(_topics_raw(p), written, str(path))
 
 
 def read_quadlog_ros(path: str | os.PathLike[str]) -> FlightLog:
-    """Read a file written by :func:`write_mcap` or :func:`write_bag`.
+    """Read a file written by :func:`~quadlog.io.writers.ros.write_mcap` or ``write_bag``.
 
     MCAP: the ``flightlog.parquet`` attachment restores the log exactly (bitwise, with its
     metadata); without it the log is rebuilt from the topics. Bag: rebuilt from the topics and
     the ``/quadlog/metadata`` message (see :func:`flightlog_from_ros_topics`).
     """
     source = str(path)
-    contents = _read_contents(path, with_messages=False)
-    if contents.attachment is not None:
-        log = flightlog_from_parquet_bytes(contents.attachment, source)
-        if contents.meta is not None and log.meta.to_dict() == LogMeta().to_dict():
-            log.meta = contents.meta
+    p, written = _written(path)
+    if written.attachment is not None:
+        log = flightlog_from_parquet_bytes(written.attachment, source)
+        if written.meta is not None and log.meta.to_dict() == LogMeta().to_dict():
+            log.meta = written.meta
         return log
-    if not contents.topics:  # an MCAP without the attachment: read the messages too
-        contents = _read_contents(path, with_messages=True)
-    return _rebuild(contents, source)
+    return _rebuild(_topics_raw(p), written, source)
