@@ -393,6 +393,10 @@ def test_open_log_records_the_px4_profile_choices() -> None:
     assert log.meta.extra["profile"] == "px4-ulog"
     assert log.meta.extra["ulog"]["columns"]["q_w"] == "vehicle_attitude.q[0]"
     assert json.loads(log.meta.to_json())["start_time_ns"] == log.meta.start_time_ns
+    # the profile's candidate topics this log lacks are no warning; a topic asked for by name is
+    asked = read_ulog(_path(DRAG), PX4_PROFILE_TOPICS).warnings
+    assert any(w.startswith("requested topics not in the log: ") for w in asked)
+    assert not any("requested topics" in w for w in log.meta.extra["reader_warnings"])
 
 
 # -- bad input --------------------------------------------------------------------------------

@@ -259,7 +259,9 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         from quadlog.io.containers.ulog import read_ulog
         from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
 
-        cols_px4, ulog_info = ulog_to_flightlog_columns(read_ulog(path, PX4_PROFILE_TOPICS))
+        cols_px4, ulog_info = ulog_to_flightlog_columns(
+            read_ulog(path, PX4_PROFILE_TOPICS, candidates=True)
+        )
         out["profile"] = "px4-ulog"
         out["profile_reason"] = "PX4 ULog file"
         out["columns"] = list(cols_px4)

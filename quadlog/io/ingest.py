@@ -105,7 +105,7 @@ def open_log(
         from quadlog.io.containers.ulog import read_ulog
         from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
 
-        raw = read_ulog(path, PX4_PROFILE_TOPICS)
+        raw = read_ulog(path, PX4_PROFILE_TOPICS, candidates=True)
         cols, info = ulog_to_flightlog_columns(raw)
         meta = LogMeta(
             mass=mass,

@@ -67,12 +67,18 @@ def scan_ulog(path: str | os.PathLike[str]) -> RawLog:
     return _read(path, wanted=lambda _key, _name: False, requested=())
 
 
-def read_ulog(path: str | os.PathLike[str], topics: Collection[str] | None = None) -> RawLog:
+def read_ulog(
+    path: str | os.PathLike[str],
+    topics: Collection[str] | None = None,
+    *,
+    candidates: bool = False,
+) -> RawLog:
     """Read a ULog: every topic listed with its count, and series for ``topics`` (all if None).
 
     ``topics`` holds topic names (``"vehicle_attitude"``: every instance) or series keys
     (``"actuator_outputs_1"``: that instance only). Names not in the file are reported in
-    ``warnings``. The file is opened read-only and never modified.
+    ``warnings``, unless they are ``candidates`` (a profile's topics, any of which a log may
+    lack). The file is opened read-only and never modified.
 
     Raises
     ------
@@ -82,7 +88,13 @@ def read_ulog(path: str | os.PathLike[str], topics: Collection[str] | None = Non
     if topics is None:
         return _read(path, wanted=lambda _key, _name: True, requested=())
     names = {topics} if isinstance(topics, str) else set(topics)
-    return _read(path, wanted=lambda key, name: key in names or name in names, requested=names)
+    # a profile's candidate topics may be absent (a log without ESCs has no esc_status): that
+    # is no warning; topics a user asked for by name are
+    return _read(
+        path,
+        wanted=lambda key, name: key in names or name in names,
+        requested=() if candidates else names,
+    )
 
 
 def _series_key(name: str, multi_id: int) -> str:
