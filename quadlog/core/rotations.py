@@ -248,7 +248,7 @@ def slerp(
     :mod:`quadlog.conventions`). Evaluated in blocks of ``t`` (each row depends only on its own
     time), so its temporaries stay small on an hour-long log.
     """
-    from quadlog.core.signal import by_rows
+    from quadlog.core.signal import by_rows, same_times
 
     ts = np.asarray(t_src, dtype=np.float64)
     qs = np.asarray(q_src, dtype=np.float64)
@@ -257,8 +257,17 @@ def slerp(
         msg = f"need t_src (n,) and q_src (n, 4) with n >= 1, got {ts.shape} and {qs.shape}"
         raise ValueError(msg)
     qs = qs / np.linalg.norm(qs, axis=1, keepdims=True)
+    if same_times(ts, tq):  # at the knots: the samples, as _slerp_block gives them there
+        on: NDArray[np.float64] = by_rows(_normalised_w_positive, qs)
+        return on
     out: NDArray[np.float64] = by_rows(lambda tb: _slerp_block(ts, qs, tb), tq)
     return out
+
+
+def _normalised_w_positive(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    out = q / np.linalg.norm(q, axis=1, keepdims=True)
+    result: NDArray[np.float64] = np.where(out[:, :1] < 0.0, -out, out)
+    return result
 
 
 def _slerp_block(
@@ -282,6 +291,4 @@ def _slerp_block(
         w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
         w1 = np.where(small, u, np.sin(u * theta) / safe)
         out = w0 * q0 + w1 * q1
-    out = out / np.linalg.norm(out, axis=1, keepdims=True)
-    result: NDArray[np.float64] = np.where(out[:, :1] < 0.0, -out, out)
-    return result
+    return _normalised_w_positive(out)

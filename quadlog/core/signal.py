@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BLOCK", "by_rows", "derive_velocity", "gap_mask", "interp_linear"]
+__all__ = ["BLOCK", "by_rows", "derive_velocity", "gap_mask", "interp_linear", "same_times"]
 
 #: Rows per block of the row-wise steps (bounded temporaries; same values as one pass).
 BLOCK = 1 << 16
@@ -36,11 +36,23 @@ def by_rows(fn: Callable[..., NDArray[Any]], *arrays: NDArray[Any]) -> NDArray[A
     return out
 
 
+def same_times(t_src: NDArray[np.float64], t: NDArray[np.float64]) -> bool:
+    """True when ``t`` is ``t_src`` itself, element for element (a source sampled on the time
+    base: interpolating it is the identity, which the callers then skip)."""
+    return t is t_src or (t.shape == t_src.shape and bool(np.array_equal(t, t_src)))
+
+
 def interp_linear(
     t_src: NDArray[np.float64], y: NDArray[np.float64], t: NDArray[np.float64]
 ) -> NDArray[np.float64]:
-    """Linear interpolation of ``(n,)`` or ``(n, k)`` samples onto ``t``."""
+    """Linear interpolation of ``(n,)`` or ``(n, k)`` samples onto ``t``.
+
+    At the source's own times the result is the samples themselves, bitwise (so a source on
+    the time base is copied, not searched).
+    """
     y = np.asarray(y, dtype=np.float64)
+    if same_times(t_src, t):
+        return y.copy()
     if y.ndim == 1:
         return np.interp(t, t_src, y)
     return np.stack([np.interp(t, t_src, y[:, j]) for j in range(y.shape[1])], axis=1)
@@ -57,6 +69,8 @@ def gap_mask(
         return np.zeros(t.shape[0], dtype=bool), 0.0
     dt = np.diff(t_src)
     thr = max_gap if max_gap is not None else max(5.0 * float(np.median(dt)), 0.05)
+    if same_times(t_src, t):  # every sample on a source stamp: none in a gap
+        return np.ones(t.shape[0], dtype=bool), thr
     inside = (t >= t_src[0]) & (t <= t_src[-1])
     i = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, t_src.shape[0] - 2)
     ok = inside & (dt[i] <= thr)
