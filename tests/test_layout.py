@@ -18,7 +18,9 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1] / "quadlog"
+from tests.paths import REPO
+
+ROOT = REPO / "quadlog"
 NUMERICS = ("core", "model", "identify", "replay", "sim")
 
 

@@ -28,9 +28,10 @@ from quadlog.io.ingest import open_log
 from quadlog.io.profiles import detect_profile
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
+from tests.paths import SHARED_DATA
 
 runner = CliRunner()
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = SHARED_DATA
 
 
 def _run(*args: str | Path) -> Result:

@@ -8,14 +8,11 @@ file; the full run (thousands of cases) is ``python tests/fuzz/harness.py --case
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import harness
+from tests.fuzz import harness
 
 
 @pytest.fixture(scope="module")

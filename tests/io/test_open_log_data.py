@@ -16,8 +16,9 @@ from quadlog.io.ingest import open_log
 from quadlog.io.profiles import detect_profile, load_map
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
+from tests.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 DATA = ROOT.parent / "shared" / "data"
 BLACKBIRD = DATA / "flights" / "blackbird" / "mcap"
 needs_data = pytest.mark.data  # skipped without ../shared/data (conftest.py)

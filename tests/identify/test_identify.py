@@ -18,8 +18,9 @@ from quadlog.identify.fit import fit_px4_model, px4_model_cost
 from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
+from tests.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 DATA = ROOT.parent / "shared" / "data"
 needs_data = pytest.mark.data  # skipped without ../shared/data (conftest.py)
 TRUE_D = np.array([0.28, 0.26])

@@ -14,8 +14,9 @@ from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
 from quadlog.replay import ReplayError, gains_from_vehicle, replay
 from quadlog.sim import load_scenario, simulate
+from tests.paths import SHARED_DATA
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = SHARED_DATA
 
 
 @pytest.fixture(autouse=True)

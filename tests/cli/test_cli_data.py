@@ -9,8 +9,9 @@ import pytest
 from typer.testing import CliRunner
 
 from quadlog.cli import app
+from tests.paths import SHARED_DATA
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = SHARED_DATA
 
 
 def _inputs() -> list[Path]:

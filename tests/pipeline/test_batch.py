@@ -24,8 +24,9 @@ from quadlog.cli import app
 from quadlog.io import write_parquet
 from quadlog.pipeline.fleet import drift_check, run_batch_identify
 from quadlog.sim import load_scenario, simulate
+from tests.paths import REPO, SHARED_DATA
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = SHARED_DATA
 
 
 @pytest.fixture(scope="module")
@@ -332,7 +333,7 @@ def test_readme_dask_config_for_clusters_is_the_local_clusters_own() -> None:
 
     from quadlog.pipeline.executor import LOCAL_CLUSTER_CONFIG
 
-    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    readme = (REPO / "README.md").read_text()
     block = readme.split("```yaml\n", 1)[1].split("```", 1)[0]
 
     def flat(d: dict[str, Any], pre: str = "") -> dict[str, Any]:

@@ -27,8 +27,9 @@ from quadlog.io.containers.mcap import read_mcap, scan_mcap
 from quadlog.io.containers.rosbag2 import read_rosbag2, scan_rosbag2
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog
+from tests.paths import SHARED_DATA
 
-DATA = Path(__file__).parents[2] / "shared" / "data"
+DATA = SHARED_DATA
 NO_DATA = "../shared/data (the project's shared test logs) is not present"
 BLACKBIRD = DATA / "flights/blackbird/mcap/clover_yawForward_5p0_test_zstd"
 BLACKBIRD_MCAP = BLACKBIRD / "clover_yawForward_5p0_test_zstd.mcap"

@@ -23,8 +23,9 @@ from quadlog.io.errors import LogReadError
 from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
 from quadlog.io.raw import RawLog, Series, TopicInfo
 from quadlog.model.flightlog import FlightLog, LogMeta
+from tests.paths import SHARED_DATA
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = SHARED_DATA
 ULOG_DIR = DATA / "ulog"
 LOG61 = "fsyrh_octo_log61.ulg"
 LOG123 = "fsyrh_octo_log123.ulg"
