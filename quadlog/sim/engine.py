@@ -3,7 +3,8 @@
 Physics (NED/FRD, SI): ``m a = -f b3 + m g e3 + F_drag``, ``J w_dot = tau - w x J w``, rotor
 speeds with a first-order lag towards their commands, thrust ``k_f w_i^2`` per rotor, yaw
 torque ``c k_f w_i^2``. Drag ``F_drag = -m R D_eff R^T v_a - m R (C |v_ab| v_ab)`` (the
-quadratic bluff-body term per body axis, as PX4 and ArduPilot model it) with
+quadratic bluff-body term per body axis, as PX4 and ArduPilot model it, or on the airspeed
+norm, ``C ||v_ab|| v_ab``, when ``quadratic_on_norm``) with
 ``v_a = v - v_w``, ``v_ab = R^T v_a``; ``D_eff = D (sum w_i)/(4 w_hover)`` when the drag is
 rotor-speed dependent (rotor drag is proportional to rotor speed), else ``D``. Integrated with
 RK4 at the physics rate, quaternion renormalised every step.
@@ -57,6 +58,7 @@ VEH_LAYOUT = (
     "c2",
     "c3",
     "w_hover",
+    "quadratic_on_norm",
 )
 
 SENS_LAYOUT = (
@@ -165,9 +167,18 @@ def _deriv(
     ds = 1.0
     if veh[9] > 0.0:
         ds = (x[13] + x[14] + x[15] + x[16]) / (4.0 * veh[16])
-    fbx = -m * (ds * veh[10] * bx + veh[13] * abs(bx) * bx)
-    fby = -m * (ds * veh[11] * by + veh[14] * abs(by) * by)
-    fbz = -m * (ds * veh[12] * bz + veh[15] * abs(bz) * bz) - f
+    if veh[17] > 0.0:  # quadratic term on the airspeed norm, c_i |u| u_i
+        un = math.sqrt(bx * bx + by * by + bz * bz)
+        nx = un
+        ny = un
+        nz = un
+    else:  # per body axis, c_i |u_i| u_i
+        nx = abs(bx)
+        ny = abs(by)
+        nz = abs(bz)
+    fbx = -m * (ds * veh[10] * bx + veh[13] * nx * bx)
+    fby = -m * (ds * veh[11] * by + veh[14] * ny * by)
+    fbz = -m * (ds * veh[12] * bz + veh[15] * nz * bz) - f
     out[0] = x[3]
     out[1] = x[4]
     out[2] = x[5]

@@ -270,6 +270,12 @@ class Vehicle:
     drag_quadratic: NDArray[np.float64]  # 1/m, body axes
     gains: Gains
     source: str
+    # "axis": c_i |u_i| u_i per body axis (PX4/ArduPilot); "norm": c_i |u| u_i (airspeed norm)
+    drag_quadratic_form: str = "axis"
+    # logged thrust: "newton" (the thrust column, N) or "normalized" (thrust / maximum thrust,
+    # times 1 + thrust_scale_error: a normalised-thrust map that is off by that fraction)
+    thrust_log: str = "newton"
+    thrust_scale_error: float = 0.0
 
     @property
     def k_f(self) -> float:
@@ -400,6 +406,9 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
         drag_quadratic=drag.vec("quadratic", [0.0, 0.0, 0.0], nonneg=True),
         gains=g,
         source=str(p),
+        drag_quadratic_form=drag.text("quadratic_form", "axis", ("axis", "norm")),
+        thrust_log=ass.text("thrust_log", "newton", ("newton", "normalized")),
+        thrust_scale_error=ass.num("thrust_scale_error", 0.0),
     )
     for tab in (t, drag, ass):
         tab.check_unknown(("notes",))
@@ -523,6 +532,9 @@ def load_scenario(name: str) -> Scenario:
                 "rotor_speed_dependent", vehicle.drag_rotor_speed_dependent
             ),
             drag_quadratic=dt_.vec("quadratic", list(vehicle.drag_quadratic), nonneg=True),
+            drag_quadratic_form=dt_.text(
+                "quadratic_form", vehicle.drag_quadratic_form, ("axis", "norm")
+            ),
         )
         dt_.check_unknown(("notes",))
     methods = data.get("methods", list(METHODS))

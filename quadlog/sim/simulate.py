@@ -133,6 +133,7 @@ def _vehicle_array(sc: Scenario) -> NDArray[np.float64]:
             *v.drag_d,
             *v.drag_quadratic,
             v.hover_speed,
+            1.0 if v.drag_quadratic_form == "norm" else 0.0,
         ]
     )
 
@@ -247,6 +248,10 @@ def simulate(
         if name.startswith("obs_") and mid not in _EST_NAMES:
             continue
         cols[name] = raw[:, i]
+    if veh.thrust_log == "normalized":
+        # what an autopilot logs: thrust over its maximum, through a map off by the error
+        f_max = 4.0 * veh.k_f * veh.rotor_max_speed**2
+        cols["thrust_normalized"] = cols.pop("thrust") / f_max * (1.0 + veh.thrust_scale_error)
     meta = LogMeta(
         vehicle=veh.name,
         mass=veh.mass,
@@ -273,6 +278,9 @@ def simulate(
             "sensors": dataclasses.asdict(sc.sensors),
             "drag_rotor_speed_dependent": veh.drag_rotor_speed_dependent,
             "drag_quadratic": [float(x) for x in veh.drag_quadratic],
+            "drag_quadratic_form": veh.drag_quadratic_form,
+            "thrust_log": veh.thrust_log,
+            "thrust_scale_error": veh.thrust_scale_error,
             "gains": {
                 k: (v.tolist() if isinstance(v, np.ndarray) else v)
                 for k, v in dataclasses.asdict(veh.gains).items()

@@ -1,0 +1,519 @@
+"""The drag-model family, fitted by least squares; the wind with a calibrated model.
+
+Numerics only: arrays in, dataclasses out (no I/O, no pandas).
+
+Per fitted body axis ``a`` of log ``k`` (NED/FRD, DESIGN.md section 1), with the body airspeed
+``u = R^T (v - w_k)`` and its norm ``|u|``:
+
+    acc_a [+ k_T T  (a = z)] = -(d_a s u_a + c_a |u| u_a) + b_{k,a}
+
+============ =============================== ==============================================
+form         ``s``                           ``c_a``
+============ =============================== ==============================================
+linear       1                               0          (the paper's ``D``)
+quadratic    1                               fitted     (bluff-body term on ``|u|``)
+rotor        ``sum(w) / rotor_ref``          0          (rotor drag scales with rotor speed)
+============ =============================== ==============================================
+
+``acc`` is the body specific force, ``b_{k,a}`` the accelerometer offset of flight ``k``,
+``T`` the z axis's thrust input (newtons with ``k_T = 1/m`` known, or a normalised thrust or
+``sum w_i^2`` with the map ``k_T`` fitted). For a known wind every parameter enters linearly:
+one least-squares solve per axis (:func:`fit_model`). With the model held, the wind of a new
+flight enters through ``u`` (nonlinearly for the quadratic form) and is solved by Gauss-Newton,
+constant or per time window (:func:`fit_wind`); its covariance is the HAC sandwich of the
+wind's own scores plus the calibration's uncertainty propagated through
+``dw/dtheta = (G'G)^-1 G' J_theta`` (coefficients, thrust map and the held offset, whose
+variance includes the spread between calibration flights).
+
+Model selection (:func:`select_model`) is by held-out error across flights: each calibration
+flight in turn is left out, every form is fitted on the others and predicts the left-out
+flight's specific force with its known wind and the others' mean offset. The simplest form
+whose mean held-out RMS is within ``SELECT_TOLERANCE`` of the best is chosen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.identify.fit import _andrews_bandwidth, hac_from_scores
+
+__all__ = [
+    "FORMS",
+    "SELECT_TOLERANCE",
+    "DragModel",
+    "ModelData",
+    "ModelSelection",
+    "WindFit",
+    "fit_model",
+    "fit_wind",
+    "predict",
+    "select_model",
+]
+
+FORMS = ("linear", "quadratic", "rotor")
+SELECT_TOLERANCE = 0.02  # a richer form must lower the held-out RMS by more than 2 %
+Z95 = 1.959963984540054
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelData:
+    """Samples of one flight: ``t`` (N,) s, ``acc`` (N, 3) body specific force (m/s^2), ``v``
+    (N, 3) world velocity (m/s), ``r`` (N, 3, 3) attitude, optional ``thrust`` (N,) the z
+    axis's thrust input with ``thrust_scale`` (1/m for newtons, None to fit the map), optional
+    ``rotor`` (N,) sum of rotor speeds (rad/s, or of motor commands) for the rotor form."""
+
+    t: NDArray[np.float64]
+    acc: NDArray[np.float64]
+    v: NDArray[np.float64]
+    r: NDArray[np.float64]
+    thrust: NDArray[np.float64] | None = None
+    thrust_scale: float | None = None
+    rotor: NDArray[np.float64] | None = None
+    name: str = ""
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class DragModel:
+    """A calibrated force model. ``d`` (1/s) and ``c`` (1/m) per body axis (0 where not
+    fitted or not in the form); ``thrust_scale`` the z axis's thrust map (None without z);
+    ``offset`` (m/s^2) the accelerometer offset held for new flights (the calibration
+    flights' mean; ``offsets`` per flight); ``cov`` the covariance of ``theta`` (named in
+    ``theta_names``: coefficients, fitted thrust map, held offset); ``airspeed_range`` (m/s)
+    the range of ``|u|`` the model was calibrated over."""
+
+    form: str
+    axes: tuple[int, ...]
+    d: NDArray[np.float64]
+    c: NDArray[np.float64]
+    thrust_scale: float | None
+    thrust_scale_fitted: bool
+    rotor_ref: float | None
+    offset: NDArray[np.float64]
+    offsets: NDArray[np.float64]
+    theta_names: list[str]
+    cov: NDArray[np.float64]
+    airspeed_range: tuple[float, float]
+    n_samples: int
+    rss: float = 0.0
+    rmse: tuple[float, ...] = ()
+    flights: tuple[str, ...] = ()
+    winds: NDArray[np.float64] | None = None
+
+    def coefficient_names(self) -> list[str]:
+        out = []
+        for a in self.axes:
+            out.append(f"d{a + 1}")
+            if self.form == "quadratic":
+                out.append(f"c{a + 1}")
+        return out
+
+    def theta(self) -> NDArray[np.float64]:
+        vals = []
+        for n in self.theta_names:
+            if n.startswith("offset_"):
+                vals.append(float(self.offset["xyz".index(n[-1])]))
+            elif n == "thrust_scale":
+                vals.append(float(self.thrust_scale or 0.0))
+            else:
+                arr = self.d if n[0] == "d" else self.c
+                vals.append(float(arr[int(n[1]) - 1]))
+        return np.asarray(vals, dtype=np.float64)
+
+
+@dataclasses.dataclass(frozen=True)
+class WindFit:
+    """Wind per window: ``wind`` (W, 3) m/s NED (z is 0 and ``components == 2`` when it is
+    not estimated), ``cov`` (W, 3, 3) with the calibration's uncertainty, ``cov_data`` the
+    part from this flight's noise alone; ``windows`` (W, 2) s; ``airspeed_p95`` (W,) m/s."""
+
+    wind: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    cov_data: NDArray[np.float64]
+    windows: NDArray[np.float64]
+    components: int
+    airspeed_p95: NDArray[np.float64]
+    rmse: tuple[float, ...]
+    n_samples: NDArray[np.int64]
+    iterations: int
+
+    def ci95(self) -> NDArray[np.float64]:
+        """(W, 3, 2) intervals; NaN for components not estimated."""
+        sd = np.sqrt(np.clip(np.einsum("wii->wi", self.cov), 0.0, None))
+        out = np.stack([self.wind - Z95 * sd, self.wind + Z95 * sd], axis=2)
+        out[:, self.components :, :] = np.nan
+        return out
+
+
+def _check_form(form: str, data: Sequence[ModelData]) -> None:
+    if form not in FORMS:
+        msg = f"model form must be one of {', '.join(FORMS)}, got {form!r}"
+        raise ValueError(msg)
+    if form == "rotor" and any(d.rotor is None for d in data):
+        msg = "the rotor form needs rotor speeds (or motor commands) in every log"
+        raise ValueError(msg)
+
+
+def _airspeed(d: ModelData, w: NDArray[np.float64]) -> NDArray[np.float64]:
+    out: NDArray[np.float64] = np.einsum("nji,nj->ni", d.r, d.v - w)
+    return out
+
+
+def _scale(d: ModelData, form: str, rotor_ref: float | None) -> NDArray[np.float64] | float:
+    if form == "rotor":
+        assert d.rotor is not None and rotor_ref is not None
+        out: NDArray[np.float64] = d.rotor / rotor_ref
+        return out
+    return 1.0
+
+
+def _target(d: ModelData, a: int, scale: float | None) -> NDArray[np.float64]:
+    """Left-hand side of axis ``a``: ``acc_a`` (+ ``k_T T`` on z with the map known)."""
+    y = d.acc[:, a].copy()
+    if a == 2 and scale is not None:
+        assert d.thrust is not None
+        y += scale * d.thrust
+    return y
+
+
+def _axis_design(
+    form: str,
+    a: int,
+    data: Sequence[ModelData],
+    winds: NDArray[np.float64],
+    rotor_ref: float | None,
+    fit_scale: bool,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], list[str]]:
+    nk = len(data)
+    names = [f"d{a + 1}"] + ([f"c{a + 1}"] if form == "quadratic" else [])
+    names += [f"offset_{'xyz'[a]}[{k}]" for k in range(nk)]
+    if a == 2 and fit_scale:
+        names.append("thrust_scale")
+    xs = []
+    ys = []
+    for k, d in enumerate(data):
+        u = _airspeed(d, winds[k])
+        s = _scale(d, form, rotor_ref)
+        cols = [-s * u[:, a]]
+        if form == "quadratic":
+            cols.append(-np.linalg.norm(u, axis=1) * u[:, a])
+        one = np.zeros((len(d), nk))
+        one[:, k] = 1.0
+        x = np.column_stack([*cols, one])
+        if a == 2 and fit_scale:
+            assert d.thrust is not None
+            x = np.column_stack([x, -d.thrust])
+        xs.append(x)
+        ys.append(_target(d, a, None if fit_scale or a != 2 else d.thrust_scale))
+    return np.concatenate(xs), np.concatenate(ys), names
+
+
+def fit_model(
+    data: Sequence[ModelData],
+    form: str,
+    winds: NDArray[np.float64] | Sequence[Sequence[float]],
+    axes: Sequence[int] = (0, 1),
+) -> DragModel:
+    """Fit ``form`` on ``data`` with each flight's wind held at ``winds`` (K, 3) m/s NED.
+
+    Every coefficient and offset enters linearly: one least-squares solve per axis; the
+    covariance is the Newey-West sandwich over all parameters (lags within one flight, the
+    bandwidth from the scores by Andrews' AR(1) rule).
+    """
+    _check_form(form, data)
+    ax = tuple(sorted({int(a) for a in axes}))
+    w = np.asarray(winds, dtype=np.float64).reshape(len(data), 3)
+    if 2 in ax and any(d.thrust is None for d in data):
+        msg = "the z axis needs a thrust input in every log"
+        raise ValueError(msg)
+    fit_scale = 2 in ax and any(d.thrust_scale is None for d in data)
+    rotor_ref = None
+    if form == "rotor":
+        rotor_ref = float(np.median(np.concatenate([np.asarray(d.rotor) for d in data])))
+        if not rotor_ref > 0:
+            msg = "the rotor speeds' median is not positive"
+            raise ValueError(msg)
+    nk = len(data)
+    groups = np.concatenate([np.full(len(d), k) for k, d in enumerate(data)])
+    names: list[str] = []
+    params: list[NDArray[np.float64]] = []
+    scores: list[NDArray[np.float64]] = []
+    breads: list[NDArray[np.float64]] = []
+    res = []
+    for a in ax:
+        x, y, nm = _axis_design(form, a, data, w, rotor_ref, fit_scale)
+        beta, *_ = np.linalg.lstsq(x, y, rcond=None)
+        e = y - x @ beta
+        names += nm
+        params.append(np.asarray(beta, dtype=np.float64))
+        scores.append(x * e[:, None])
+        breads.append(x.T @ x)
+        res.append(e)
+    sc = np.concatenate(scores, axis=1)
+    p = sc.shape[1]
+    bread = np.zeros((p, p))
+    i0 = 0
+    for b in breads:
+        bread[i0 : i0 + b.shape[0], i0 : i0 + b.shape[0]] = b
+        i0 += b.shape[0]
+    coef_cols = [i for i, n in enumerate(names) if n[0] in "dc" and not n.startswith("offset")]
+    bw = _andrews_bandwidth(sc[:, coef_cols])
+    cov_all = hac_from_scores(sc, bw, groups, bread)
+    theta = np.concatenate(params)
+    val = dict(zip(names, theta, strict=True))
+    d = np.zeros(3)
+    c = np.zeros(3)
+    offs = np.zeros((nk, 3))
+    for a in ax:
+        d[a] = val[f"d{a + 1}"]
+        if form == "quadratic":
+            c[a] = val[f"c{a + 1}"]
+        for k in range(nk):
+            offs[k, a] = val[f"offset_{'xyz'[a]}[{k}]"]
+    scale = None
+    if 2 in ax:
+        scale = float(val["thrust_scale"]) if fit_scale else data[0].thrust_scale
+    # theta = coefficients, thrust map, mean offset: a linear map T of all parameters
+    tnames = [n for n in names if not n.startswith("offset")]
+    tnames += [f"offset_{'xyz'[a]}" for a in ax]
+    t_map = np.zeros((len(tnames), p))
+    for i, n in enumerate(tnames):
+        if n.startswith("offset_"):
+            for k in range(nk):
+                t_map[i, names.index(f"{n}[{k}]")] = 1.0 / nk
+        else:
+            t_map[i, names.index(n)] = 1.0
+    cov = t_map @ cov_all @ t_map.T
+    if nk > 1:  # a new flight's offset is as uncertain as the flights' offsets differ
+        for a in ax:
+            i = tnames.index(f"offset_{'xyz'[a]}")
+            cov[i, i] += float(np.var(offs[:, a], ddof=1))
+    speeds = np.concatenate(
+        [np.linalg.norm(_airspeed(dd, w[k]), axis=1) for k, dd in enumerate(data)]
+    )
+    r = np.stack(res, axis=1)
+    return DragModel(
+        form=form,
+        axes=ax,
+        d=d,
+        c=c,
+        thrust_scale=scale,
+        thrust_scale_fitted=fit_scale,
+        rotor_ref=rotor_ref,
+        offset=offs.mean(axis=0),
+        offsets=offs,
+        theta_names=tnames,
+        cov=cov,
+        airspeed_range=(float(speeds.min()), float(speeds.max())),
+        n_samples=int(r.shape[0]),
+        rss=float(np.sum(r**2)),
+        rmse=tuple(float(x) for x in np.sqrt(np.mean(r**2, axis=0))),
+        flights=tuple(dd.name for dd in data),
+        winds=w,
+    )
+
+
+def predict(
+    model: DragModel, d: ModelData, wind: NDArray[np.float64] | Sequence[float]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(y, pred)``, each (N, n_axes): the left-hand sides and the model's prediction with
+    the held offset and the given wind (3,) m/s NED."""
+    w = np.asarray(wind, dtype=np.float64)
+    u = _airspeed(d, w)
+    un = np.linalg.norm(u, axis=1)
+    s = _scale(d, model.form, model.rotor_ref)
+    ys = []
+    ps = []
+    for a in model.axes:
+        ys.append(_target(d, a, model.thrust_scale))
+        ps.append(-(model.d[a] * s * u[:, a] + model.c[a] * un * u[:, a]) + model.offset[a])
+    return np.stack(ys, axis=1), np.stack(ps, axis=1)
+
+
+def _window_index(t: NDArray[np.float64], window: float | None) -> NDArray[np.int64]:
+    if window is None:
+        return np.zeros(t.shape[0], dtype=np.int64)
+    out: NDArray[np.int64] = np.floor((t - t[0]) / window).astype(np.int64)
+    return out
+
+
+def fit_wind(
+    model: DragModel,
+    d: ModelData,
+    window: float | None = None,
+    components: int | None = None,
+    max_iter: int = 30,
+    tol: float = 1e-10,
+) -> WindFit:
+    """The wind of flight ``d`` with ``model`` (coefficients, thrust map, offset) held.
+
+    Constant over the flight, or one per ``window`` seconds. ``components`` 3 (with the z
+    axis in the model, default) or 2 (horizontal; the vertical wind held at 0). Gauss-Newton
+    from zero wind (one step is exact for the linear forms).
+    """
+    if d.thrust is None and 2 in model.axes:
+        msg = "the model has a z axis and the log no thrust input"
+        raise ValueError(msg)
+    if model.form == "rotor" and d.rotor is None:
+        msg = "the rotor form needs rotor speeds (or motor commands) in the log"
+        raise ValueError(msg)
+    nc = components if components is not None else (3 if 2 in model.axes else 2)
+    win = _window_index(d.t, window)
+    nw = int(win[-1]) + 1 if win.size else 0
+    # drop empty windows by relabelling
+    used, win = np.unique(win, return_inverse=True)
+    nw = int(used.size)
+    starts = np.flatnonzero(np.r_[True, np.diff(win) != 0])
+    ax = model.axes
+    y = np.stack([_target(d, a, model.thrust_scale) for a in ax], axis=1)
+    s = _scale(d, model.form, model.rotor_ref)
+    s_arr = np.broadcast_to(np.asarray(s, dtype=np.float64), d.t.shape)
+    dv = model.d[list(ax)]
+    cv = model.c[list(ax)]
+    off = model.offset[list(ax)]
+    eye = np.eye(3)[list(ax)]  # (A, 3)
+    wind = np.zeros((nw, 3))
+    it = 0
+
+    def parts(
+        wk: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        u = np.einsum("nji,nj->ni", d.r, d.v - wk[win])
+        un = np.linalg.norm(u, axis=1)
+        ua = u[:, list(ax)]
+        pred = -(dv * s_arr[:, None] * ua + cv * un[:, None] * ua) + off
+        # G[n, a, :] = R (d_a s e_a + c_a (|u| e_a + u_a u / |u|)): d pred_a / d w
+        safe = np.where(un > 0, un, 1.0)
+        dh = (dv * s_arr[:, None] + cv * un[:, None])[:, :, None] * eye[None, :, :]
+        dh = dh + (cv[None, :, None] * ua[:, :, None]) * (u / safe[:, None])[:, None, :]
+        g = np.einsum("nij,naj->nai", d.r, dh)[:, :, :nc]
+        return y - pred, g, u, un
+
+    for it in range(1, max_iter + 1):  # noqa: B007
+        e, g, _, _ = parts(wind)
+        gtg = np.add.reduceat(np.einsum("nai,naj->nij", g, g), starts, axis=0)
+        gte = np.add.reduceat(np.einsum("nai,na->ni", g, e), starts, axis=0)
+        step = np.linalg.solve(gtg, gte[:, :, None])[:, :, 0]
+        wind[:, :nc] += step
+        if float(np.max(np.abs(step))) < tol * (1.0 + float(np.max(np.abs(wind)))):
+            break
+        if model.form != "quadratic":  # linear in the wind: one step is the solution
+            break
+    e, g, u, un = parts(wind)
+    # this flight's noise: HAC of the wind's scores, window by window
+    sc = np.einsum("nai,na->ni", g, e)
+    # the calibration's uncertainty: d w / d theta = (G'G)^-1 G' J_theta, J_theta = d e / d theta
+    jt = np.zeros((d.t.shape[0], len(ax), len(model.theta_names)))
+    for j, n in enumerate(model.theta_names):
+        if n.startswith("offset_"):
+            jt[:, ax.index("xyz".index(n[-1])), j] = -1.0
+        elif n == "thrust_scale":
+            assert d.thrust is not None
+            jt[:, ax.index(2), j] = d.thrust
+        else:
+            a = int(n[1]) - 1
+            col = s_arr * u[:, a] if n[0] == "d" else un * u[:, a]
+            jt[:, ax.index(a), j] = col  # e = y - pred, pred = -(d s u + c |u| u) + b
+    cov = np.zeros((nw, 3, 3))
+    cov_data = np.zeros((nw, 3, 3))
+    counts = np.zeros(nw, dtype=np.int64)
+    p95 = np.zeros(nw)
+    ends = [*starts[1:].tolist(), d.t.shape[0]]
+    for k, (i0, i1) in enumerate(zip(starts.tolist(), ends, strict=True)):
+        gk = g[i0:i1]
+        bread = np.einsum("nai,naj->ij", gk, gk)
+        sk = sc[i0:i1]
+        bw = _andrews_bandwidth(sk)
+        cd = hac_from_scores(sk, bw, None, bread)
+        m = np.linalg.solve(bread, np.einsum("nai,naj->ij", gk, jt[i0:i1]))
+        ct = cd + m @ model.cov @ m.T
+        cov_data[k, :nc, :nc] = cd
+        cov[k, :nc, :nc] = ct
+        counts[k] = i1 - i0
+        p95[k] = float(np.percentile(un[i0:i1], 95))
+    t0 = d.t[starts]
+    t1 = d.t[np.asarray(ends) - 1]
+    return WindFit(
+        wind=wind,
+        cov=cov,
+        cov_data=cov_data,
+        windows=np.stack([t0, t1], axis=1),
+        components=nc,
+        airspeed_p95=p95,
+        rmse=tuple(float(x) for x in np.sqrt(np.mean(e**2, axis=0))),
+        n_samples=counts,
+        iterations=it,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelSelection:
+    """Leave-one-flight-out scores: per form, per left-out flight, the held-out RMS of the
+    specific force (m/s^2, over the fitted axes) and the wind error ``|w_hat - w|`` (m/s) of a
+    wind fit with the held model; ``chosen`` the selected form."""
+
+    chosen: str
+    forms: tuple[str, ...]
+    heldout_rms: dict[str, list[float]]
+    wind_error: dict[str, list[float]]
+    wind_estimate: dict[str, list[list[float]]]
+    skipped: dict[str, str]
+
+    def mean_rms(self, form: str) -> float:
+        return float(np.mean(self.heldout_rms[form]))
+
+
+def select_model(
+    data: Sequence[ModelData],
+    winds: NDArray[np.float64] | Sequence[Sequence[float]],
+    axes: Sequence[int] = (0, 1),
+    forms: Sequence[str] = FORMS,
+    tolerance: float = SELECT_TOLERANCE,
+) -> ModelSelection:
+    """Choose the form by leave-one-flight-out error (needs at least two flights)."""
+    if len(data) < 2:
+        msg = "model selection by held-out error needs at least two flights"
+        raise ValueError(msg)
+    w = np.asarray(winds, dtype=np.float64).reshape(len(data), 3)
+    rms: dict[str, list[float]] = {}
+    werr: dict[str, list[float]] = {}
+    west: dict[str, list[list[float]]] = {}
+    skipped: dict[str, str] = {}
+    nc = 3 if 2 in axes else 2
+    for form in forms:
+        if form == "rotor" and any(dd.rotor is None for dd in data):
+            skipped[form] = "no rotor speeds (or motor commands) in every log"
+            continue
+        rms[form], werr[form], west[form] = [], [], []
+        for k in range(len(data)):
+            train = [dd for i, dd in enumerate(data) if i != k]
+            mdl = fit_model(train, form, np.delete(w, k, axis=0), axes)
+            y, p = predict(mdl, data[k], w[k])
+            rms[form].append(float(np.sqrt(np.mean((y - p) ** 2))))
+            wf = fit_wind(mdl, data[k])
+            west[form].append(wf.wind[0].tolist())
+            werr[form].append(float(np.linalg.norm(wf.wind[0, :nc] - w[k, :nc])))
+    ranked = list(rms)
+    best = min(float(np.mean(rms[f])) for f in ranked)
+    chosen = next(f for f in ranked if float(np.mean(rms[f])) <= best * (1.0 + tolerance))
+    return ModelSelection(chosen, tuple(ranked), rms, werr, west, skipped)
+
+
+def model_equation(form: str) -> str:
+    """The model's equation in words (for the JSON output)."""
+    s = " sum(w)/rotor_ref" if form == "rotor" else ""
+    q = " + c_a |u| u_a" if form == "quadratic" else ""
+    return f"acc_a [+ k_T T on z] = -(d_a{s} u_a{q}) + offset_a, u = R^T (v - w)"
+
+
+def is_finite_model(m: DragModel) -> bool:
+    return bool(np.all(np.isfinite(m.d)) and np.all(np.isfinite(m.c))) and all(
+        math.isfinite(x) for x in m.theta()
+    )
