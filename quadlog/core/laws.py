@@ -29,6 +29,12 @@ Observer states (one 3-vector per method, ``x``):
   ``mu_dot = -(1/m) L Lambda mu - (1/m) L (Lambda L v + F_app - Lambda v + m g e3)``, so that in
   constant wind ``e_dot = -(1/m) L Lambda e`` for ``e = v_w - v_w_hat``.
 
+``wso`` on a calibrated force model (:func:`wso_model_update`): the drag force
+``F_w = -m R h(u)``, ``u = R^T (v - v_w)``, ``h_i(u) = d_i s u_i + c_i |u| u_i`` (``s`` the
+rotor-speed scale, 1 without it), and ``mu_dot = -(1/m) L (F_app + m g e3 + F_w(v_w_hat))``,
+so that ``v_w_hat_dot = (1/m) L (F_w - F_w(v_w_hat))``. With every ``c_i = 0`` and ``s = 1`` it
+is the WSO above, operation for operation.
+
 ``F_app`` is the force the vehicle applies, ``-f b3``: in the simulator the commanded collective
 thrust along the measured ``b3``; in a replay the logged thrust along the logged ``b3``. The
 observers are integrated with forward Euler at the translational-loop period, as an onboard
@@ -39,6 +45,8 @@ The parameter vector ``prm`` (see :func:`law_params`) is laid out as
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,6 +83,8 @@ __all__ = [
     "observer_update",
     "run_law",
     "run_law_into",
+    "run_wso_model",
+    "wso_model_update",
 ]
 
 BASELINE = 0
@@ -251,6 +261,71 @@ def observer_update(
         mu_dot = sub3(scale3(-1.0, a), scale3(1.0 / m, mul3(l_w, g)))
         return add3(x, scale3(dt, mu_dot))
     return x
+
+
+@jit_inline
+def wso_model_update(
+    prm: NDArray[np.float64],
+    c: Vec3,
+    s: float,
+    v: Vec3,
+    r: Mat9,
+    f_app: Vec3,
+    x: Vec3,
+    dt: float,
+) -> Vec3:
+    """One forward-Euler step of the WSO on the force model ``h_i(u) = d_i s u_i + c_i |u| u_i``.
+
+    ``c`` (1/m) the quadratic coefficients on the airspeed norm, ``s`` the rotor-speed scale
+    of the linear term (1 without it); ``d`` and ``L`` come from ``prm``. Reduces to the
+    ``wso`` branch of :func:`observer_update` when ``c = 0`` and ``s = 1``.
+    """
+    m = prm[0]
+    d = _v(prm, 7)
+    l_w = _v(prm, 16)
+    # y = v_w_hat - v = -(v - v_w_hat), so R^T y = -u and h(-u) = -h(u) (h is odd)
+    y = add3(x, sub3(mul3(l_w, v), v))
+    uy = mattvec(r, y)
+    n = math.sqrt(uy[0] * uy[0] + uy[1] * uy[1] + uy[2] * uy[2])
+    h = add3(scale3(s, mul3(d, uy)), scale3(n, mul3(c, uy)))
+    a = mul3(l_w, matvec(r, h))
+    g = add3(f_app, (0.0, 0.0, m * G))
+    mu_dot = sub3(scale3(-1.0, a), scale3(1.0 / m, mul3(l_w, g)))
+    return add3(x, scale3(dt, mu_dot))
+
+
+@jit
+def run_wso_model(
+    prm: NDArray[np.float64],
+    c: NDArray[np.float64],
+    t: NDArray[np.float64],
+    v: NDArray[np.float64],
+    q: NDArray[np.float64],
+    thrust: NDArray[np.float64],
+    scale: NDArray[np.float64],
+    x0: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Run :func:`wso_model_update` over recorded arrays: ``(N,)`` times (s), ``(N, 3)``
+    velocities, ``(N, 4)`` attitudes, ``(N,)`` applied collective thrust (N, along ``-b3``)
+    and rotor-speed scale ``s``. Returns ``(v_w_hat, x)``, each ``(N, 3)``, at each sample
+    before that sample's update."""
+    n = t.shape[0]
+    est = np.empty((n, 3))
+    xs = np.empty((n, 3))
+    cc = (c[0], c[1], c[2])
+    l_w = _v(prm, 16)
+    x = (x0[0], x0[1], x0[2])
+    for k in range(n):
+        r = quat_to_rot9(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
+        vk = (v[k, 0], v[k, 1], v[k, 2])
+        w_hat = add3(x, mul3(l_w, vk))
+        xs[k, 0], xs[k, 1], xs[k, 2] = x
+        est[k, 0], est[k, 1], est[k, 2] = w_hat
+        if k + 1 < n:
+            fk = thrust[k]
+            f_app = (-fk * r[2], -fk * r[5], -fk * r[8])
+            x = wso_model_update(prm, cc, scale[k], vk, r, f_app, x, t[k + 1] - t[k])
+    return est, xs
 
 
 @jit

@@ -11,12 +11,13 @@ Per fitted body axis ``a`` of log ``k`` (NED/FRD, DESIGN.md section 1), with the
 form         ``s``                           ``c_a``
 ============ =============================== ==============================================
 linear       1                               0          (the paper's ``D``)
-quadratic    1                               fitted     (bluff-body term on ``|u|``)
+quadratic    1                               fitted     (bluff-body term on ``|u|``, x, y)
 rotor        ``sum(w) / rotor_ref``          0          (rotor drag scales with rotor speed)
 ============ =============================== ==============================================
 
 ``acc`` is the body specific force, ``b_{k,a}`` the accelerometer offset of flight ``k``,
-``T`` the z axis's thrust input (newtons with ``k_T = 1/m`` known, or a normalised thrust or
+The quadratic term is fitted on the horizontal body axes only (as EKF2's ``BCOEF_X/Y``): on z
+it is nearly collinear with the thrust map over flights at constant heading. ``T`` the z axis's thrust input (newtons with ``k_T = 1/m`` known, or a normalised thrust or
 ``sum w_i^2`` with the map ``k_T`` fitted). For a known wind every parameter enters linearly:
 one least-squares solve per axis (:func:`fit_model`). With the model held, the wind of a new
 flight enters through ``u`` (nonlinearly for the quadratic form) and is solved by Gauss-Newton,
@@ -49,8 +50,10 @@ __all__ = [
     "ModelData",
     "ModelSelection",
     "WindFit",
+    "default_components",
     "fit_model",
     "fit_wind",
+    "model_equation",
     "predict",
     "select_model",
 ]
@@ -111,7 +114,7 @@ class DragModel:
         out = []
         for a in self.axes:
             out.append(f"d{a + 1}")
-            if self.form == "quadratic":
+            if self.form == "quadratic" and a < 2:
                 out.append(f"c{a + 1}")
         return out
 
@@ -192,7 +195,8 @@ def _axis_design(
     fit_scale: bool,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], list[str]]:
     nk = len(data)
-    names = [f"d{a + 1}"] + ([f"c{a + 1}"] if form == "quadratic" else [])
+    quad = form == "quadratic" and a < 2
+    names = [f"d{a + 1}"] + ([f"c{a + 1}"] if quad else [])
     names += [f"offset_{'xyz'[a]}[{k}]" for k in range(nk)]
     if a == 2 and fit_scale:
         names.append("thrust_scale")
@@ -202,7 +206,7 @@ def _axis_design(
         u = _airspeed(d, winds[k])
         s = _scale(d, form, rotor_ref)
         cols = [-s * u[:, a]]
-        if form == "quadratic":
+        if quad:
             cols.append(-np.linalg.norm(u, axis=1) * u[:, a])
         one = np.zeros((len(d), nk))
         one[:, k] = 1.0
@@ -273,7 +277,7 @@ def fit_model(
     offs = np.zeros((nk, 3))
     for a in ax:
         d[a] = val[f"d{a + 1}"]
-        if form == "quadratic":
+        if form == "quadratic" and a < 2:
             c[a] = val[f"c{a + 1}"]
         for k in range(nk):
             offs[k, a] = val[f"offset_{'xyz'[a]}[{k}]"]
@@ -337,6 +341,15 @@ def predict(
     return np.stack(ys, axis=1), np.stack(ps, axis=1)
 
 
+def default_components(model: DragModel) -> int:
+    """3 when the vertical wind is observable (z axis fitted, ``d3`` 2 sigma above 0), else 2."""
+    if 2 not in model.axes or "d3" not in model.theta_names:
+        return 2
+    i = model.theta_names.index("d3")
+    sd = math.sqrt(max(float(model.cov[i, i]), 0.0))
+    return 3 if model.d[2] - 2.0 * sd > 0 else 2
+
+
 def _window_index(t: NDArray[np.float64], window: float | None) -> NDArray[np.int64]:
     if window is None:
         return np.zeros(t.shape[0], dtype=np.int64)
@@ -355,7 +368,8 @@ def fit_wind(
     """The wind of flight ``d`` with ``model`` (coefficients, thrust map, offset) held.
 
     Constant over the flight, or one per ``window`` seconds. ``components`` 3 (with the z
-    axis in the model, default) or 2 (horizontal; the vertical wind held at 0). Gauss-Newton
+    axis in the model and ``d3`` clearly above zero: the default) or 2 (horizontal; the
+    vertical wind held at 0: with ``d3`` about 0 it barely changes the forces). Gauss-Newton
     from zero wind (one step is exact for the linear forms).
     """
     if d.thrust is None and 2 in model.axes:
@@ -364,7 +378,7 @@ def fit_wind(
     if model.form == "rotor" and d.rotor is None:
         msg = "the rotor form needs rotor speeds (or motor commands) in the log"
         raise ValueError(msg)
-    nc = components if components is not None else (3 if 2 in model.axes else 2)
+    nc = components if components is not None else default_components(model)
     win = _window_index(d.t, window)
     nw = int(win[-1]) + 1 if win.size else 0
     # drop empty windows by relabelling
@@ -486,7 +500,6 @@ def select_model(
     werr: dict[str, list[float]] = {}
     west: dict[str, list[list[float]]] = {}
     skipped: dict[str, str] = {}
-    nc = 3 if 2 in axes else 2
     for form in forms:
         if form == "rotor" and any(dd.rotor is None for dd in data):
             skipped[form] = "no rotor speeds (or motor commands) in every log"
@@ -498,6 +511,7 @@ def select_model(
             y, p = predict(mdl, data[k], w[k])
             rms[form].append(float(np.sqrt(np.mean((y - p) ** 2))))
             wf = fit_wind(mdl, data[k])
+            nc = wf.components
             west[form].append(wf.wind[0].tolist())
             werr[form].append(float(np.linalg.norm(wf.wind[0, :nc] - w[k, :nc])))
     ranked = list(rms)
@@ -512,8 +526,3 @@ def model_equation(form: str) -> str:
     q = " + c_a |u| u_a" if form == "quadratic" else ""
     return f"acc_a [+ k_T T on z] = -(d_a{s} u_a{q}) + offset_a, u = R^T (v - w)"
 
-
-def is_finite_model(m: DragModel) -> bool:
-    return bool(np.all(np.isfinite(m.d)) and np.all(np.isfinite(m.c))) and all(
-        math.isfinite(x) for x in m.theta()
-    )

@@ -1,0 +1,138 @@
+"""The drag-model family (quadlog.identify.models) and the WSO on a calibrated force model.
+
+Exact identities (the model WSO is eq. 20 when c = 0 and s = 1) and recovered parameters
+against known truth on synthetic data generated from the models' own equations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from quadlog.core.laws import WSO, law_params, run_law, run_wso_model
+from quadlog.core.rotations import quat_to_rot
+from quadlog.identify.models import ModelData, fit_model, fit_wind, select_model
+
+
+def _flight(
+    seed: int,
+    wind: tuple[float, float, float],
+    d: tuple[float, float, float] = (0.25, 0.25, 0.0),
+    c: tuple[float, float, float] = (0.03, 0.03, 0.0),
+    rotor: bool = False,
+    offset: tuple[float, float, float] = (0.04, -0.08, 0.02),
+    n: int = 4000,
+    noise: float = 0.05,
+) -> ModelData:
+    """Figure-eights at constant heading with small tilts; specific force from the model."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.01
+    ph = rng.uniform(0, 2 * np.pi)
+    v = np.stack(
+        [1.8 * np.cos(0.8 * t + ph), 1.2 * np.cos(1.6 * t), 0.4 * np.sin(0.8 * t)], axis=1
+    )
+    roll = 0.15 * np.sin(0.9 * t + ph)
+    pitch = 0.2 * np.sin(0.7 * t) - 0.02 * wind[0]
+    q = np.stack(
+        [
+            np.cos(roll / 2) * np.cos(pitch / 2),
+            np.sin(roll / 2) * np.cos(pitch / 2),
+            np.cos(roll / 2) * np.sin(pitch / 2),
+            -np.sin(roll / 2) * np.sin(pitch / 2),
+        ],
+        axis=1,
+    )
+    r = quat_to_rot(q)
+    u = np.einsum("nji,nj->ni", r, v - np.asarray(wind))
+    un = np.linalg.norm(u, axis=1)
+    w_rot = 4 * 600.0 * (1.0 + 0.1 * np.sin(1.3 * t))
+    s = w_rot / 2400.0 if rotor else np.ones(n)
+    cc = np.array([c[0], c[1], 0.0])
+    acc = -(np.asarray(d) * s[:, None] * u + cc * un[:, None] * u) + np.asarray(offset)
+    f_per_m = 9.80665 + 0.5 * np.sin(0.5 * t)
+    acc[:, 2] = -(d[2] * s * u[:, 2]) + offset[2] - f_per_m
+    acc += noise * rng.standard_normal(acc.shape)
+    thr = f_per_m / 23.8  # a normalised thrust whose map the fit must find
+    return ModelData(t, acc, v, r, thr, None, w_rot if rotor else None, f"f{seed}")
+
+
+def test_quadratic_model_recovered_with_known_wind() -> None:
+    data = [_flight(1, (0.0, 0.0, 0.0)), _flight(2, (12.0, 0.0, 0.0))]
+    m = fit_model(data, "quadratic", [[0, 0, 0], [12, 0, 0]], axes=(0, 1, 2))
+    assert m.d[:2] == pytest.approx([0.25, 0.25], abs=0.01)
+    assert m.c[:2] == pytest.approx([0.03, 0.03], abs=0.002)
+    assert m.thrust_scale == pytest.approx(23.8, rel=0.005)
+    assert m.offset == pytest.approx([0.04, -0.08, 0.02], abs=0.02)
+    assert m.airspeed_range[1] > 12.0
+
+
+def test_held_model_wind_within_tolerance_and_interval_covers() -> None:
+    data = [_flight(1, (0.0, 0.0, 0.0)), _flight(2, (12.0, 0.0, 0.0))]
+    m = fit_model(data, "quadratic", [[0, 0, 0], [12, 0, 0]], axes=(0, 1, 2))
+    for seed, w in ((3, 4.0), (4, 8.0)):
+        wf = fit_wind(m, _flight(seed, (w, 1.0, 0.0)))
+        assert wf.components == 2  # d3 = 0: the vertical wind is not estimated
+        assert wf.wind[0, :2] == pytest.approx([w, 1.0], abs=0.05 * w)
+        lo, hi = wf.ci95()[0, 0]
+        assert lo < w < hi
+        # the calibration's uncertainty is included: the interval is wider than the data's
+        assert wf.cov[0, 0, 0] > wf.cov_data[0, 0, 0]
+
+
+def test_wind_per_window() -> None:
+    m = fit_model([_flight(1, (0.0, 0.0, 0.0)), _flight(2, (8.0, 0.0, 0.0))], "linear",
+                  [[0, 0, 0], [8, 0, 0]], axes=(0, 1))
+    wf = fit_wind(m, _flight(5, (0.0, 0.0, 0.0), c=(0.0, 0.0, 0.0)), window=10.0)
+    assert wf.wind.shape == (4, 3)
+    assert wf.windows[1, 0] == pytest.approx(10.0)
+
+
+def test_selection_picks_the_generating_form() -> None:
+    winds = [[0, 0, 0], [4, 0, 0], [8, 0, 0], [12, 0, 0]]
+    for form, c, rotor in (("quadratic", (0.03, 0.03, 0.0), False),
+                           ("linear", (0.0, 0.0, 0.0), False),
+                           ("rotor", (0.0, 0.0, 0.0), True)):
+        data = [_flight(10 + k, tuple(w), c=c, rotor=rotor) for k, w in enumerate(winds)]
+        sel = select_model(data, winds, axes=(0, 1))
+        assert sel.chosen == form, (form, {f: sel.mean_rms(f) for f in sel.forms})
+
+
+def _wso_inputs(seed: int) -> tuple[NDArray[np.float64], ...]:
+    rng = np.random.default_rng(seed)
+    n = 500
+    t = np.cumsum(rng.uniform(0.005, 0.015, n))
+    v = rng.normal(0, 2, (n, 3))
+    q = rng.normal(0, 1, (n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    thrust = rng.uniform(5, 30, n)
+    return t, v, q, thrust
+
+
+def test_model_wso_is_eq20_when_c_is_zero_bitwise() -> None:
+    t, v, q, thrust = _wso_inputs(0)
+    prm = law_params(2.5, [1, 1, 1], [1, 1, 1], [0.3, 0.25, 0.1], l_wso=[2.0, 1.5, 1.0])
+    x0 = np.array([0.3, -0.2, 0.1])
+    z = np.zeros((len(t), 3))
+    _, est, x = run_law(WSO, prm, t, z, v, q, z, z, z, thrust, x0)
+    est2, x2 = run_wso_model(prm, np.zeros(3), t, v, q, thrust, np.ones(len(t)), x0)
+    assert np.array_equal(est, est2)
+    assert np.array_equal(x, x2)
+
+
+def test_model_wso_converges_to_a_constant_wind_on_the_quadratic_model() -> None:
+    """Integrate the true dynamics of the quadratic model; the observer finds the wind."""
+    m, d, c, w = 2.5, np.array([0.25, 0.25, 0.1]), np.array([0.03, 0.03, 0.0]), np.array([8.0, -3.0, 0.0])
+    n, dt = 6000, 0.005
+    t = np.arange(n) * dt
+    v = np.zeros((n, 3))
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    r = quat_to_rot(q)
+    thrust = np.full(n, m * 9.80665)
+    for k in range(n - 1):  # level attitude, free drift in the wind
+        u = r[k].T @ (v[k] - w)
+        fw = -m * r[k] @ (d * u + c * np.linalg.norm(u) * u)
+        v[k + 1] = v[k] + dt * (fw + np.array([0, 0, m * 9.80665]) - thrust[k] * r[k][:, 2]) / m
+    prm = law_params(m, [1, 1, 1], [1, 1, 1], d, l_wso=[2.0, 2.0, 2.0])
+    est, _ = run_wso_model(prm, c, t, v, q, thrust, np.ones(n), -2.0 * v[0])
+    assert est[-1] == pytest.approx(w, abs=0.02)
