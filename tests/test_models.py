@@ -27,11 +27,9 @@ def _flight(
 ) -> ModelData:
     """Figure-eights at constant heading with small tilts; specific force from the model."""
     rng = np.random.default_rng(seed)
-    t = np.arange(n) * 0.01
+    t = np.asarray(np.arange(n) * 0.01, dtype=np.float64)
     ph = rng.uniform(0, 2 * np.pi)
-    v = np.stack(
-        [1.8 * np.cos(0.8 * t + ph), 1.2 * np.cos(1.6 * t), 0.4 * np.sin(0.8 * t)], axis=1
-    )
+    v = np.stack([1.8 * np.cos(0.8 * t + ph), 1.2 * np.cos(1.6 * t), 0.4 * np.sin(0.8 * t)], axis=1)
     roll = 0.15 * np.sin(0.9 * t + ph)
     pitch = 0.2 * np.sin(0.7 * t) - 0.02 * wind[0]
     q = np.stack(
@@ -53,7 +51,7 @@ def _flight(
     f_per_m = 9.80665 + 0.5 * np.sin(0.5 * t)
     acc[:, 2] = -(d[2] * s * u[:, 2]) + offset[2] - f_per_m
     acc += noise * rng.standard_normal(acc.shape)
-    thr = f_per_m / 23.8  # a normalised thrust whose map the fit must find
+    thr = np.asarray(f_per_m / 23.8, dtype=np.float64)  # a normalised thrust: the fit finds the map
     return ModelData(t, acc, v, r, thr, None, w_rot if rotor else None, f"f{seed}")
 
 
@@ -81,19 +79,25 @@ def test_held_model_wind_within_tolerance_and_interval_covers() -> None:
 
 
 def test_wind_per_window() -> None:
-    m = fit_model([_flight(1, (0.0, 0.0, 0.0)), _flight(2, (8.0, 0.0, 0.0))], "linear",
-                  [[0, 0, 0], [8, 0, 0]], axes=(0, 1))
+    m = fit_model(
+        [_flight(1, (0.0, 0.0, 0.0)), _flight(2, (8.0, 0.0, 0.0))],
+        "linear",
+        [[0, 0, 0], [8, 0, 0]],
+        axes=(0, 1),
+    )
     wf = fit_wind(m, _flight(5, (0.0, 0.0, 0.0), c=(0.0, 0.0, 0.0)), window=10.0)
     assert wf.wind.shape == (4, 3)
     assert wf.windows[1, 0] == pytest.approx(10.0)
 
 
 def test_selection_picks_the_generating_form() -> None:
-    winds = [[0, 0, 0], [4, 0, 0], [8, 0, 0], [12, 0, 0]]
-    for form, c, rotor in (("quadratic", (0.03, 0.03, 0.0), False),
-                           ("linear", (0.0, 0.0, 0.0), False),
-                           ("rotor", (0.0, 0.0, 0.0), True)):
-        data = [_flight(10 + k, tuple(w), c=c, rotor=rotor) for k, w in enumerate(winds)]
+    winds = [[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [8.0, 0.0, 0.0], [12.0, 0.0, 0.0]]
+    for form, c, rotor in (
+        ("quadratic", (0.03, 0.03, 0.0), False),
+        ("linear", (0.0, 0.0, 0.0), False),
+        ("rotor", (0.0, 0.0, 0.0), True),
+    ):
+        data = [_flight(10 + k, (w[0], 0.0, 0.0), c=c, rotor=rotor) for k, w in enumerate(winds)]
         sel = select_model(data, winds, axes=(0, 1))
         assert sel.chosen == form, (form, {f: sel.mean_rms(f) for f in sel.forms})
 
@@ -122,13 +126,18 @@ def test_model_wso_is_eq20_when_c_is_zero_bitwise() -> None:
 
 def test_model_wso_converges_to_a_constant_wind_on_the_quadratic_model() -> None:
     """Integrate the true dynamics of the quadratic model; the observer finds the wind."""
-    m, d, c, w = 2.5, np.array([0.25, 0.25, 0.1]), np.array([0.03, 0.03, 0.0]), np.array([8.0, -3.0, 0.0])
+    m, d, c, w = (
+        2.5,
+        np.array([0.25, 0.25, 0.1]),
+        np.array([0.03, 0.03, 0.0]),
+        np.array([8.0, -3.0, 0.0]),
+    )
     n, dt = 6000, 0.005
-    t = np.arange(n) * dt
+    t = np.asarray(np.arange(n) * dt, dtype=np.float64)
     v = np.zeros((n, 3))
     q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
     r = quat_to_rot(q)
-    thrust = np.full(n, m * 9.80665)
+    thrust = np.full(n, m * 9.80665, dtype=np.float64)
     for k in range(n - 1):  # level attitude, free drift in the wind
         u = r[k].T @ (v[k] - w)
         fw = -m * r[k] @ (d * u + c * np.linalg.norm(u) * u)

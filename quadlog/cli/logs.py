@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -90,6 +92,124 @@ def _parse_windows(spec: list[str]) -> tuple[tuple[float, float], ...]:
     return tuple(out)
 
 
+def _parse_wind(w: str) -> tuple[float, float, float]:
+    try:
+        vals = [float(x) for x in w.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != 3 or not all(math.isfinite(x) for x in vals):
+        raise InvalidValueError("--known-wind", f"expected X,Y,Z in m/s (NED), got {w!r}")
+    return (vals[0], vals[1], vals[2])
+
+
+def _identify_model(
+    logs: list[Path],
+    tmap: object,
+    mass: float | None,
+    model: str | None,
+    known: list[tuple[float, float, float]],
+    drag: Path | None,
+    wind: bool,
+    wind_window: float | None,
+    axes: str,
+    thrust_source: str,
+    min_speed: float,
+    windows: tuple[tuple[float, float], ...],
+    output: Path | None,
+    as_json: bool,
+    unsupported: bool,
+) -> None:
+    """``identify`` with the drag-model family: calibration (``--known-wind``) or the wind
+    with a calibrated model (``--drag vehicle.toml --wind``)."""
+    from quadlog.identify import IdentifyOptions
+    from quadlog.identify.calibrate import calibrate, wind_with_model
+    from quadlog.io.atomic import atomic_output
+    from quadlog.io.dragfile import read_drag_model
+    from quadlog.io.ingest import open_log
+
+    if unsupported:
+        raise InvalidValueError(
+            "--known-wind/--drag",
+            "not combined with --validate, --export, --no-bias, --loss or --nonneg",
+        )
+    if drag is not None and known:
+        raise InvalidValueError("--drag/--known-wind", "give one of them, not both")
+    if drag is None and not known:
+        raise InvalidValueError(
+            f"--model {model}", "needs --known-wind X,Y,Z (0,0,0 for calm or indoor flights)"
+        )
+    if drag is None and wind_window is not None:
+        raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
+    opts = IdentifyOptions(
+        axes=axes,
+        wind=wind and drag is None,
+        model=model or ("linear" if drag is None else "auto"),
+        min_speed=min_speed,
+        windows=windows,
+        mass=mass,
+        thrust_source=thrust_source,
+    )
+    flights = [open_log(p, tmap, mass) for p in logs]  # type: ignore[arg-type]
+    if drag is not None:
+        if not wind:
+            raise InvalidValueError("--drag", "with identify it fits the wind: add --wind")
+        if output is not None:
+            raise InvalidValueError("-o", "not with --drag (the model is held, nothing is fitted)")
+        form = model if model not in (None, "auto") else None
+        mdl, thr_in, m_file, _ = read_drag_model(drag, form)
+        if not mdl.theta_names:
+            raise InvalidValueError(
+                str(drag),
+                "an old drag file (no offsets, no covariance): calibrate with --known-wind "
+                "-o vehicle.toml first",
+            )
+        if mass is None and m_file is not None:
+            opts = dataclasses.replace(opts, mass=m_file)
+        d = wind_with_model(flights, opts, mdl, str(drag), thr_in, wind_window).to_dict()
+    else:
+        res = calibrate(flights, opts, known)
+        d = res.to_dict()
+        if output is not None:
+            with atomic_output(output) as tmp:
+                tmp.write_text(res.to_toml())
+            d["output"] = str(output)
+    if as_json:
+        _emit_json(d)
+        return
+    if drag is None:
+        t = Table(
+            "axis", "d (1/s)", "c (1/m)", "offset (m/s^2)", title=f"{d['model']['form']} model"
+        )
+        for i in range(3):
+            if d["d"][i] is None:
+                continue
+            c = d["c"][i]
+            t.add_row(
+                "xyz"[i],
+                f"{d['d'][i]:.4f}",
+                "-" if c is None else f"{c:.4f}",
+                f"{d['offset'][i]:.3f}",
+            )
+        err_console.print(t)
+        if d["selection"] is not None:
+            for f, v in d["selection"]["mean_heldout_rms"].items():
+                err_console.print(f"held-out RMS {f}: {v:.4f} m/s^2")
+    else:
+        for w_ in d["windows"] if isinstance(d["windows"][0], dict) else d["windows"][0]:
+            if w_["wind"] is None:
+                err_console.print(
+                    f"wind t {w_['t'][0]:.1f}-{w_['t'][1]:.1f} s: not determined "
+                    f"({w_['not_determined']})"
+                )
+            else:
+                txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w_["wind"])
+                err_console.print(f"wind t {w_['t'][0]:.1f}-{w_['t'][1]:.1f} s (NED, m/s): [{txt}]")
+    for w_ in d["warnings"]:
+        _warn(str(w_))
+    if output is not None:
+        err_console.print(f"written: {output}")
+
+
 @app.command()
 def identify(
     logs: Annotated[list[Path], typer.Argument(help="One or more logs of the same vehicle.")],
@@ -102,8 +222,30 @@ def identify(
         bool, typer.Option("--no-bias", help="No per-axis accelerometer bias term.")
     ] = False,
     model: Annotated[
-        str, typer.Option("--model", help="linear, or quadratic (adds PX4/ArduPilot's term).")
-    ] = "linear",
+        str | None,
+        typer.Option(
+            "--model",
+            help="linear (default), quadratic (adds the bluff-body term), rotor (rotor-speed "
+            "scaled; with --known-wind) or auto (leave-one-flight-out selection; with "
+            "--known-wind).",
+        ),
+    ] = None,
+    known_wind: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--known-wind",
+            help="Calibration: the wind X,Y,Z (NED, m/s) held during the fit; once for all logs "
+            "or once per log in order (0,0,0 for calm or indoor flights).",
+        ),
+    ] = None,
+    drag: Annotated[
+        Path | None,
+        typer.Option("--drag", help="A calibrated vehicle.toml: with --wind, fit only the wind."),
+    ] = None,
+    wind_window: Annotated[
+        float | None,
+        typer.Option("--wind-window", help="With --drag: one wind per this many seconds."),
+    ] = None,
     axes: Annotated[str, typer.Option("--axes", help="xy, xyz or auto.")] = "auto",
     loss: Annotated[
         str, typer.Option("--loss", help="l2, or huber (robust to outliers; cvxpy).")
@@ -149,13 +291,35 @@ def identify(
         if mass is not None and not mass > 0:
             raise InvalidValueError("--mass", f"must be a positive number of kg, got {mass}")
         if output is not None:
-            check_output_path(output, [*logs, *(validate or []), *_existing(topic_map)])
+            check_output_path(output, [*logs, *(validate or []), *_existing(topic_map, drag)])
         tmap = load_map(topic_map) if topic_map is not None else None
+        kw = [_parse_wind(w) for w in known_wind or []]
+        if drag is not None or kw or model in ("rotor", "auto"):
+            _identify_model(
+                logs,
+                tmap,
+                mass,
+                model,
+                kw,
+                drag,
+                wind,
+                wind_window,
+                axes,
+                thrust_source,
+                min_speed,
+                _parse_windows(window or []),
+                output,
+                as_json,
+                bool(validate or export or no_bias or loss != "l2" or nonneg),
+            )
+            return
+        if wind_window is not None:
+            raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
         opts = IdentifyOptions(
             axes=axes,
             bias=not no_bias,
             wind=wind,
-            model=model,
+            model=model or "linear",
             min_speed=min_speed,
             windows=_parse_windows(window or []),
             mass=mass,

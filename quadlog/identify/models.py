@@ -17,7 +17,8 @@ rotor        ``sum(w) / rotor_ref``          0          (rotor drag scales with 
 
 ``acc`` is the body specific force, ``b_{k,a}`` the accelerometer offset of flight ``k``,
 The quadratic term is fitted on the horizontal body axes only (as EKF2's ``BCOEF_X/Y``): on z
-it is nearly collinear with the thrust map over flights at constant heading. ``T`` the z axis's thrust input (newtons with ``k_T = 1/m`` known, or a normalised thrust or
+it is nearly collinear with the thrust map over flights at constant heading. ``T`` is the z
+axis's thrust input (newtons with ``k_T = 1/m`` known, or a normalised thrust or
 ``sum w_i^2`` with the map ``k_T`` fitted). For a known wind every parameter enters linearly:
 one least-squares solve per axis (:func:`fit_model`). With the model held, the wind of a new
 flight enters through ``u`` (nonlinearly for the quadratic form) and is solved by Gauss-Newton,
@@ -525,4 +526,3 @@ def model_equation(form: str) -> str:
     s = " sum(w)/rotor_ref" if form == "rotor" else ""
     q = " + c_a |u| u_a" if form == "quadratic" else ""
     return f"acc_a [+ k_T T on z] = -(d_a{s} u_a{q}) + offset_a, u = R^T (v - w)"
-

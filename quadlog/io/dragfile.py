@@ -1,4 +1,5 @@
-"""``drag.toml``: the file ``quadlog identify -o`` writes and the simulator and replay read."""
+"""``drag.toml``: the file ``quadlog identify -o`` writes and the simulator and replay read;
+``vehicle.toml``: its extension with a calibrated drag model (``identify --known-wind -o``)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import MAX_DRAG_D
+from quadlog.identify.models import FORMS, DragModel
 from quadlog.io.errors import LogReadError
 
-__all__ = ["read_drag_toml"]
+__all__ = ["read_drag_model", "read_drag_toml"]
 
 
 def read_drag_toml(path: str | os.PathLike[str]) -> NDArray[np.float64]:
@@ -44,3 +46,133 @@ def read_drag_toml(path: str | os.PathLike[str]) -> NDArray[np.float64]:
             str(p), f"[drag] d must be from 0 to {MAX_DRAG_D:g} (mass-normalised, 1/s), got {d!r}"
         )
     return arr
+
+
+def _num_list(p: Path, tab: dict[str, object], key: str, n: int | None = 3) -> list[float]:
+    x = tab.get(key)
+    ok = (
+        isinstance(x, list)
+        and (n is None or len(x) == n)
+        and all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in x
+        )
+    )
+    if not ok:
+        want = f"{n} finite numbers" if n is not None else "a list of finite numbers"
+        raise LogReadError(str(p), f"[model] {key} must be {want}, got {x!r}")
+    assert isinstance(x, list)
+    return [float(v) for v in x]
+
+
+def read_drag_model(
+    path: str | os.PathLike[str], form: str | None = None
+) -> tuple[DragModel, str | None, float | None, str | None]:
+    """A calibrated model from ``vehicle.toml`` (``identify --known-wind -o``): the model, its
+    thrust input column, the mass and the vehicle name. An old ``drag.toml`` (no ``[model]``
+    table) reads as a linear model without offsets or covariance. ``form``, when given, must
+    match the file's. Errors name the file and what is wrong."""
+    p = Path(path)
+    d_lin = read_drag_toml(p)
+    with p.open("rb") as fh:
+        data = tomllib.load(fh)
+    tab = data.get("model")
+    veh = data.get("vehicle") if isinstance(data.get("vehicle"), dict) else {}
+    assert isinstance(veh, dict)
+    mass = veh.get("mass")
+    mass_f = float(mass) if isinstance(mass, int | float) and not isinstance(mass, bool) else None
+    name = veh.get("name") if isinstance(veh.get("name"), str) else None
+    if tab is None:
+        if form is not None and form != "linear":
+            raise LogReadError(
+                str(p), f"an old drag file (linear D, no [model] table), not a {form} model"
+            )
+        z3 = np.zeros(3)
+        m = DragModel(
+            "linear",
+            (0, 1, 2),
+            d_lin,
+            z3,
+            None,
+            False,
+            None,
+            z3,
+            z3[None, :],
+            [],
+            np.zeros((0, 0)),
+            (0.0, math.inf),
+            0,
+        )
+        return m, None, mass_f, name
+    if not isinstance(tab, dict):
+        raise LogReadError(str(p), "[model] must be a table")
+    f = tab.get("form")
+    if f not in FORMS:
+        raise LogReadError(str(p), f"[model] form must be one of {', '.join(FORMS)}, got {f!r}")
+    assert isinstance(f, str)
+    if form is not None and form != f:
+        raise LogReadError(str(p), f"holds a {f} model, not the {form} model asked for")
+    axes_raw = tab.get("axes")
+    if not (
+        isinstance(axes_raw, list) and axes_raw and all(a in ("x", "y", "z") for a in axes_raw)
+    ):
+        raise LogReadError(str(p), f"[model] axes must be a list of x, y, z, got {axes_raw!r}")
+    axes = tuple(sorted("xyz".index(a) for a in axes_raw))
+    need = ["d", "offset", "airspeed_range", "covariance_names", "covariance"]
+    if f == "quadratic":
+        need.append("c")
+    if f == "rotor":
+        need.append("rotor_ref")
+    if 2 in axes:
+        need.append("thrust_scale")
+    missing = [k for k in need if k not in tab]
+    if missing:
+        raise LogReadError(str(p), f"[model] ({f}) is missing {', '.join(missing)}")
+    d = np.asarray(_num_list(p, tab, "d"))
+    c = np.asarray(_num_list(p, tab, "c")) if f == "quadratic" else np.zeros(3)
+    off = np.asarray(_num_list(p, tab, "offset"))
+    rng = _num_list(p, tab, "airspeed_range", 2)
+    names = tab.get("covariance_names")
+    if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+        raise LogReadError(str(p), "[model] covariance_names must be a list of names")
+    cov_raw = tab.get("covariance")
+    try:
+        cov = np.asarray(cov_raw, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise LogReadError(str(p), "[model] covariance must be a square table of numbers") from None
+    if cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
+        raise LogReadError(
+            str(p), f"[model] covariance must be {len(names)} x {len(names)} finite numbers"
+        )
+
+    def scalar(key: str) -> float | None:
+        x = tab.get(key)
+        if x is None:
+            return None
+        if not (
+            isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+        ):
+            raise LogReadError(str(p), f"[model] {key} must be a positive number, got {x!r}")
+        return float(x)
+
+    offs_raw = tab.get("offsets", [list(off)])
+    try:
+        offs = np.asarray(offs_raw, dtype=np.float64).reshape(-1, 3)
+    except (TypeError, ValueError):
+        raise LogReadError(str(p), "[model] offsets must be rows of 3 numbers") from None
+    thr_in = tab.get("thrust_input")
+    m = DragModel(
+        form=f,
+        axes=axes,
+        d=d,
+        c=c,
+        thrust_scale=scalar("thrust_scale"),
+        thrust_scale_fitted=bool(tab.get("thrust_scale_fitted", False)),
+        rotor_ref=scalar("rotor_ref"),
+        offset=off,
+        offsets=offs,
+        theta_names=list(names),
+        cov=cov,
+        airspeed_range=(rng[0], rng[1]),
+        n_samples=int(tab.get("n_samples", 0)),
+    )
+    return m, thr_in if isinstance(thr_in, str) else None, mass_f, name

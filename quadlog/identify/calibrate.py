@@ -1,0 +1,463 @@
+"""``identify`` with the drag-model family: calibration on flights of known wind, and the wind
+of a new flight with a calibrated model held (:mod:`quadlog.identify.models` does the numbers).
+
+- :func:`calibrate`: ``identify LOG... --known-wind X,Y,Z [--model F|auto] -o vehicle.toml``.
+- :func:`wind_with_model`: ``identify LOG --drag vehicle.toml --wind [--wind-window S]``.
+
+A wind is given only when the data determine it; otherwise ``null`` with the reason, the raw
+figure apart under ``raw``: an interval wider than +-``WIND_CI_MAX``, a speed beyond the
+physical bounds, or an airspeed more than ``EXTRAPOLATION`` beyond the calibrated range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.identify.models import (
+    FORMS,
+    DragModel,
+    ModelData,
+    ModelSelection,
+    WindFit,
+    fit_model,
+    fit_wind,
+    model_equation,
+    select_model,
+)
+from quadlog.identify.run import MIN_SAMPLES, IdentifyError, IdentifyOptions, _data_of
+from quadlog.identify.select import select_samples
+from quadlog.model.flightlog import FlightLog, implausible
+
+__all__ = [
+    "EXTRAPOLATION",
+    "WIND_CI_MAX",
+    "WIND_MAX_HORIZONTAL",
+    "WIND_MAX_VERTICAL",
+    "Calibration",
+    "ModelWind",
+    "calibrate",
+    "model_to_toml",
+    "wind_with_model",
+]
+
+WIND_CI_MAX = 5.0  # m/s: a wind whose 95 % half-interval is wider is not determined
+WIND_MAX_HORIZONTAL = 25.0  # m/s
+WIND_MAX_VERTICAL = 5.0  # m/s
+EXTRAPOLATION = 0.25  # airspeed (p95) more than 25 % above the calibrated maximum
+
+
+def _thrust_input(log: FlightLog, use_z: bool, mass: float | None, source: str) -> str | None:
+    """Which column the z axis's thrust comes from (the rule of ``run._data_of``)."""
+    if not use_z:
+        return None
+    rotors = "rotor_speed_1" in log
+    if rotors and source in ("auto", "rotor_speeds"):
+        return "rotor_speeds"
+    if "thrust" in log and mass is not None and source != "rotor_speeds":
+        return "thrust"
+    if "thrust_normalized" in log and source != "rotor_speeds":
+        return "thrust_normalized"
+    return None
+
+
+def _rotor_sum(log: FlightLog) -> NDArray[np.float64] | None:
+    cols = [c for c in log.columns if c.startswith("rotor_speed_")]
+    if not cols:
+        return None
+    out: NDArray[np.float64] = np.sum([log[c] for c in cols], axis=0)
+    return out
+
+
+def _model_data(
+    log: FlightLog, opt: IdentifyOptions, use_z: bool, mass: float | None, source: str
+) -> ModelData:
+    why = implausible(log, mass)
+    if why is not None:
+        raise IdentifyError(log.source or "log", f"refused before the fit: {why}")
+    sel = select_samples(log.to_dict(), mass, min_speed=opt.min_speed, windows=opt.windows)
+    n_kept = int(sel.mask.sum())
+    if n_kept < MIN_SAMPLES:
+        raise IdentifyError(
+            log.source or "log",
+            f"only {n_kept} usable samples of {len(log)}; need at least {MIN_SAMPLES}",
+        )
+    d = _data_of(log, sel.mask, use_z, mass, source)
+    if use_z and d.thrust is None:
+        raise IdentifyError(log.source or "log", "the model's z axis needs a thrust input")
+    rot = _rotor_sum(log)
+    return ModelData(
+        d.t,
+        d.acc,
+        d.v,
+        d.r,
+        d.thrust,
+        d.thrust_scale,
+        None if rot is None else rot[sel.mask],
+        log.source,
+    )
+
+
+def _can_z(log: FlightLog, mass: float | None) -> bool:
+    return (
+        ("thrust" in log and mass is not None)
+        or "thrust_normalized" in log
+        or "rotor_speed_1" in log
+    )
+
+
+@dataclasses.dataclass
+class Calibration:
+    """A model calibrated on flights of known wind (``identify --known-wind``)."""
+
+    model: DragModel
+    selection: ModelSelection | None
+    thrust_input: str | None
+    mass: float | None
+    vehicle: str | None
+    sources: list[str]
+    warnings: list[str]
+
+    def to_dict(self) -> dict[str, Any]:
+        m = self.model
+        sd = {n: math.sqrt(max(float(m.cov[i, i]), 0.0)) for i, n in enumerate(m.theta_names)}
+        d = [float(m.d[a]) if a in m.axes else None for a in range(3)]
+        ci: list[list[float] | None] = []
+        for a, x in enumerate(d):
+            h = 1.959963984540054 * sd.get(f"d{a + 1}", 0.0)
+            ci.append(None if x is None else [x - h, x + h])
+        out: dict[str, Any] = {
+            "d": d,
+            "d_ci95": ci,
+            "c": [float(m.c[a]) if f"c{a + 1}" in sd else None for a in range(3)],
+            "thrust_scale": m.thrust_scale,
+            "thrust_input": self.thrust_input,
+            "rotor_ref": m.rotor_ref,
+            "offset": [float(m.offset[a]) if a in m.axes else None for a in range(3)],
+            "offsets": m.offsets.tolist(),
+            "std": sd,
+            "airspeed_range": list(m.airspeed_range),
+            "known_wind": None if m.winds is None else m.winds.tolist(),
+            "rmse": list(m.rmse),
+            "n_samples": m.n_samples,
+            "model": {
+                "kind": m.form,
+                "form": m.form,
+                "equation": model_equation(m.form),
+                "axes": ["xyz"[a] for a in m.axes],
+                "wind": "held at the known values",
+                "units": {"d": "1/s", "c": "1/m", "offset": "m/s^2", "wind": "m/s NED"},
+            },
+            "uncertainty": {
+                "method": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth of the scores; "
+                "the held offset's variance includes the spread between flights",
+                "level": 0.95,
+            },
+            "selection": None,
+            "mass": self.mass,
+            "vehicle": self.vehicle,
+            "warnings": self.warnings,
+            "sources": self.sources,
+        }
+        if self.selection is not None:
+            s = self.selection
+            out["selection"] = {
+                "method": "leave one flight out: fit on the others with their known winds, "
+                "predict the left-out flight's specific force (its known wind, the others' "
+                f"mean offset); simplest form within {100 * 0.02:.0f} % of the best",
+                "chosen": s.chosen,
+                "heldout_rms": s.heldout_rms,
+                "mean_heldout_rms": {f: s.mean_rms(f) for f in s.forms},
+                "wind_error_m_s": s.wind_error,
+                "wind_estimate": s.wind_estimate,
+                "skipped": s.skipped,
+            }
+        return out
+
+    def to_toml(self) -> str:
+        return model_to_toml(self.model, self.thrust_input, self.mass, self.vehicle)
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x))
+
+
+def _vec(xs: Sequence[float] | NDArray[np.float64]) -> str:
+    return "[" + ", ".join(_fmt(x) for x in xs) + "]"
+
+
+def _toml_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def model_to_toml(
+    m: DragModel, thrust_input: str | None, mass: float | None, vehicle: str | None
+) -> str:
+    """``vehicle.toml``: an extended ``drag.toml`` (its ``[drag] d`` is the linear part, so
+    readers of the old file still read it), with the model in ``[model]``."""
+    lin = [max(float(x), 0.0) if a in m.axes else 0.0 for a, x in enumerate(m.d)]
+    lines = [
+        "# Vehicle drag model calibrated by quadlog identify --known-wind.",
+        "# [drag] d is the linear part (mass-normalised D, 1/s; negative values written as 0).",
+        "[drag]",
+        f"d = {_vec(lin)}",
+        f'model = "{m.form}"',
+        "",
+        "[model]",
+        f'form = "{m.form}"',
+        "axes = [" + ", ".join(f'"{"xyz"[a]}"' for a in m.axes) + "]",
+        f"d = {_vec(m.d)}",
+    ]
+    if m.form == "quadratic":
+        lines.append(f"c = {_vec(m.c)}")
+    if m.thrust_scale is not None:
+        lines.append(f"thrust_scale = {_fmt(m.thrust_scale)}")
+        lines.append(f"thrust_scale_fitted = {'true' if m.thrust_scale_fitted else 'false'}")
+    if thrust_input is not None:
+        lines.append(f'thrust_input = "{thrust_input}"')
+    if m.rotor_ref is not None:
+        lines.append(f"rotor_ref = {_fmt(m.rotor_ref)}")
+    lines += [
+        f"offset = {_vec(m.offset)}",
+        "offsets = [" + ", ".join(_vec(o) for o in m.offsets) + "]",
+        f"airspeed_range = {_vec(m.airspeed_range)}",
+        "covariance_names = [" + ", ".join(f'"{n}"' for n in m.theta_names) + "]",
+        "covariance = [" + ", ".join(_vec(row) for row in m.cov) + "]",
+        f"n_samples = {m.n_samples}",
+        "",
+        "[calibration]",
+        "flights = [" + ", ".join(_toml_str(s) for s in m.flights) + "]",
+        "known_wind = ["
+        + ", ".join(_vec(w) for w in (m.winds if m.winds is not None else []))
+        + "]",
+        "",
+        "[vehicle]",
+    ]
+    if vehicle:
+        lines.append(f"name = {_toml_str(vehicle)}")
+    if mass is not None:
+        lines.append(f"mass = {_fmt(mass)}")
+    return "\n".join(lines) + "\n"
+
+
+def calibrate(
+    logs: Sequence[FlightLog],
+    opt: IdentifyOptions,
+    known_winds: Sequence[Sequence[float]],
+) -> Calibration:
+    """Fit ``opt.model`` (a form or ``auto``) on ``logs`` with the winds held at
+    ``known_winds`` (one for all logs, or one per log in order)."""
+    if not logs:
+        raise IdentifyError("identify", "no logs given")
+    kw = [tuple(float(x) for x in w) for w in known_winds]
+    if len(kw) == 1:
+        kw = kw * len(logs)
+    if len(kw) != len(logs):
+        raise IdentifyError(
+            "--known-wind",
+            f"given {len(known_winds)} times for {len(logs)} logs: give it once for all "
+            "logs or once per log, in order",
+        )
+    if opt.model not in (*FORMS, "auto"):
+        raise IdentifyError(
+            "--model", f"must be linear, quadratic, rotor or auto, got {opt.model!r}"
+        )
+    if opt.wind:
+        raise IdentifyError("--wind", "with --known-wind the wind is held, not fitted")
+    masses = [opt.mass if opt.mass is not None else lg.meta.mass for lg in logs]
+    can_z = all(_can_z(lg, m) for lg, m in zip(logs, masses, strict=True))
+    if opt.axes == "auto":
+        axes = (0, 1, 2) if can_z else (0, 1)
+    elif opt.axes in ("xy", "xyz"):
+        axes = (0, 1) if opt.axes == "xy" else (0, 1, 2)
+        if 2 in axes and not can_z:
+            raise IdentifyError("--axes xyz", "the z axis needs thrust in every log")
+    else:
+        raise IdentifyError("--axes", f"must be xy, xyz or auto, got {opt.axes!r}")
+    data = [
+        _model_data(lg, opt, 2 in axes, m, opt.thrust_source)
+        for lg, m in zip(logs, masses, strict=True)
+    ]
+    inputs = {
+        _thrust_input(lg, 2 in axes, m, opt.thrust_source)
+        for lg, m in zip(logs, masses, strict=True)
+    }
+    if len(inputs) > 1:
+        raise IdentifyError(
+            "identify", f"the logs' thrust inputs differ ({sorted(map(str, inputs))}): one map"
+        )
+    warnings: list[str] = []
+    winds = np.asarray(kw, dtype=np.float64)
+    if opt.model == "rotor" and any(d.rotor is None for d in data):
+        raise IdentifyError("--model rotor", "needs rotor speeds (rotor_speed_*) in every log")
+    selection = None
+    form = opt.model
+    if form == "auto":
+        if len(data) < 2:
+            raise IdentifyError(
+                "--model auto", "needs at least two flights (it selects by held-out error)"
+            )
+        selection = select_model(data, winds, axes)
+        form = selection.chosen
+        for f, why in selection.skipped.items():
+            warnings.append(f"--model auto: {f} not tried: {why}")
+    model = fit_model(data, form, winds, axes)
+    for a in model.axes:
+        if model.d[a] < 0:
+            warnings.append(
+                f"d{a + 1} is negative ({model.d[a]:.3f} 1/s): the model does not fit this "
+                "axis; it is written as 0 in [drag] d"
+            )
+    vehicle = next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None)
+    return Calibration(
+        model,
+        selection,
+        inputs.pop(),
+        masses[0],
+        vehicle,
+        [lg.source for lg in logs],
+        warnings,
+    )
+
+
+@dataclasses.dataclass
+class ModelWind:
+    """The wind of each log with a calibrated model held (``identify --drag F --wind``)."""
+
+    model: DragModel
+    fits: list[WindFit]
+    sources: list[str]
+    model_file: str
+    warnings: list[str]
+
+    def _window(self, wf: WindFit, k: int) -> dict[str, Any]:
+        nc = wf.components
+        w = wf.wind[k]
+        ci = wf.ci95()[k]
+        reasons = []
+        half = (ci[:nc, 1] - ci[:nc, 0]) / 2.0
+        if np.any(half > WIND_CI_MAX):
+            reasons.append(
+                f"95 % interval wider than +-{WIND_CI_MAX:g} m/s "
+                f"(+-{float(np.max(half)):.1f}): the data do not determine it"
+            )
+        if math.hypot(w[0], w[1]) > WIND_MAX_HORIZONTAL or abs(w[2]) > WIND_MAX_VERTICAL:
+            reasons.append(
+                f"beyond the physical bound ({WIND_MAX_HORIZONTAL:g} m/s horizontal, "
+                f"{WIND_MAX_VERTICAL:g} m/s vertical)"
+            )
+        hi = self.model.airspeed_range[1]
+        if wf.airspeed_p95[k] > (1.0 + EXTRAPOLATION) * hi:
+            reasons.append(
+                f"airspeed {wf.airspeed_p95[k]:.1f} m/s (95th percentile) is beyond the "
+                f"calibrated range (up to {hi:.1f} m/s) by more than {100 * EXTRAPOLATION:.0f} "
+                f"%: the {self.model.form} model would be extrapolated"
+            )
+        vals: list[float | None] = [float(x) for x in w[:nc]] + [None] * (3 - nc)
+        cis: list[list[float] | None] = [[float(a), float(b)] for a, b in ci[:nc]]
+        cis += [None] * (3 - nc)
+        return {
+            "t": [float(x) for x in wf.windows[k]],
+            "wind": None if reasons else vals,
+            "wind_ci95": None if reasons else cis,
+            "not_determined": "; ".join(reasons) if reasons else None,
+            "raw": {
+                "wind": vals,
+                "wind_ci95": cis,
+                "wind_std_data_only": [
+                    math.sqrt(max(float(wf.cov_data[k, i, i]), 0.0)) for i in range(nc)
+                ],
+            },
+            "airspeed_p95": float(wf.airspeed_p95[k]),
+            "n_samples": int(wf.n_samples[k]),
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        m = self.model
+        per_log = []
+        for wf in self.fits:
+            wins = [self._window(wf, k) for k in range(wf.wind.shape[0])]
+            per_log.append(wins)
+        one = [w[0] if len(w) == 1 else None for w in per_log]
+        windowed = any(len(w) > 1 for w in per_log)
+        single = len(per_log) == 1
+        wind: Any
+        wind_ci: Any
+        if windowed:
+            wind = [[x["wind"] for x in w] for w in per_log]
+            wind_ci = [[x["wind_ci95"] for x in w] for w in per_log]
+        else:
+            wind = [o["wind"] if o else None for o in one]
+            wind_ci = [o["wind_ci95"] if o else None for o in one]
+        rmse = [list(wf.rmse) for wf in self.fits]
+        vertical = [wf.components == 3 for wf in self.fits]
+        warnings = list(self.warnings)
+        if not all(vertical):
+            warnings.append(
+                "vertical wind not estimated (held at 0): the model's d3 is not clearly "
+                "above zero, so the vertical airspeed barely changes the forces"
+            )
+        return {
+            "wind": wind[0] if single else wind,
+            "wind_ci95": wind_ci[0] if single else wind_ci,
+            "windows": per_log[0] if single else per_log,
+            "d": [float(x) if a in m.axes else None for a, x in enumerate(m.d)],
+            "c": [float(x) for x in m.c] if m.form == "quadratic" else None,
+            "bias": [float(x) for x in m.offset],
+            "rmse": rmse[0] if single else rmse,
+            "n_samples": int(sum(int(wf.n_samples.sum()) for wf in self.fits)),
+            "model": {
+                "kind": m.form,
+                "form": m.form,
+                "equation": model_equation(m.form),
+                "axes": ["xyz"[a] for a in m.axes],
+                "held": "coefficients, thrust map and offset from " + self.model_file,
+                "wind": "fitted (Gauss-Newton)",
+                "calibrated_airspeed_range": list(m.airspeed_range),
+                "units": {"wind": "m/s NED", "airspeed": "m/s"},
+            },
+            "uncertainty": {
+                "method": "Newey-West HAC of the wind's scores plus the calibration's "
+                "covariance propagated (dw/dtheta)",
+                "level": 0.95,
+            },
+            "warnings": warnings,
+            "sources": self.sources,
+        }
+
+
+def wind_with_model(
+    logs: Sequence[FlightLog],
+    opt: IdentifyOptions,
+    model: DragModel,
+    model_file: str,
+    thrust_input: str | None,
+    window: float | None = None,
+) -> ModelWind:
+    """The wind of each log with ``model`` held (constant, or per ``window`` seconds)."""
+    if window is not None and not window > 0:
+        raise IdentifyError("--wind-window", f"must be a positive number of seconds, got {window}")
+    fits = []
+    for lg in logs:
+        mass = opt.mass if opt.mass is not None else lg.meta.mass
+        use_z = 2 in model.axes
+        if use_z:
+            have = _thrust_input(lg, True, mass, opt.thrust_source)
+            if thrust_input is not None and have != thrust_input:
+                raise IdentifyError(
+                    lg.source or "log",
+                    f"the model's thrust map is for {thrust_input}, the log gives "
+                    f"{have or 'no thrust'}",
+                )
+        d = _model_data(lg, opt, use_z, mass, opt.thrust_source)
+        if model.form == "rotor" and d.rotor is None:
+            raise IdentifyError(lg.source or "log", "the rotor model needs rotor speeds")
+        if use_z and d.thrust_scale is not None and model.thrust_scale_fitted:
+            d = dataclasses.replace(d, thrust_scale=None)
+        fits.append(fit_wind(model, d, window))
+    return ModelWind(model, fits, [lg.source for lg in logs], model_file, [])
