@@ -382,7 +382,12 @@ def replay(
         Path | None, typer.Option("-o", "--output", help="Per-step results (.parquet, .csv, ...).")
     ] = None,
     drag: Annotated[
-        Path | None, typer.Option("--drag", help="drag.toml from quadlog identify.")
+        Path | None,
+        typer.Option(
+            "--drag",
+            help="drag.toml from quadlog identify, or a calibrated vehicle.toml (the WSO then "
+            "runs on its force model and thrust map).",
+        ),
     ] = None,
     d: Annotated[str | None, typer.Option("--d", help="D as d1,d2,d3 (1/s).")] = None,
     gains: Annotated[
@@ -418,7 +423,7 @@ def replay(
 
         from quadlog.io import write_log
         from quadlog.io.atomic import check_output_path
-        from quadlog.io.dragfile import read_drag_toml
+        from quadlog.io.dragfile import read_drag_model
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
         from quadlog.replay import gains_from_file, gains_from_vehicle
@@ -434,8 +439,13 @@ def replay(
         if mass is not None and not mass > 0:
             raise InvalidValueError("--mass", f"must be a positive number of kg, got {mass}")
         flight = open_log(log, load_map(topic_map) if topic_map is not None else None, mass)
+        model = None
+        thr_in = None
         if drag is not None:
-            dd = read_drag_toml(drag)
+            model, thr_in, _, _ = read_drag_model(drag)
+            dd = np.clip(model.d, 0.0, None)
+            if not model.theta_names:  # an old drag.toml: the paper's linear D only
+                model = None
         elif d is not None:
             try:
                 dd = np.array([float(x) for x in d.split(",")])
@@ -469,6 +479,8 @@ def replay(
             mass=mass,
             estimators=[e for e in estimators.split(",") if e],
             methods=[m for m in methods.split(",") if m],
+            model=model,
+            thrust_input=thr_in,
         )
         summ = res.summary
         if note:

@@ -400,7 +400,8 @@ class ModelWind:
         if not all(vertical):
             warnings.append(
                 "vertical wind not estimated (held at 0): the model's d3 is not clearly "
-                "above zero, so the vertical airspeed barely changes the forces"
+                "above zero (2 sigma and a tenth of the horizontal d), so the vertical "
+                "airspeed barely changes the forces"
             )
         return {
             "wind": wind[0] if single else wind,

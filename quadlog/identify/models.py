@@ -19,7 +19,8 @@ rotor        ``sum(w) / rotor_ref``          0          (rotor drag scales with 
 The quadratic term is fitted on the horizontal body axes only (as EKF2's ``BCOEF_X/Y``): on z
 it is nearly collinear with the thrust map over flights at constant heading. ``T`` is the z
 axis's thrust input (newtons with ``k_T = 1/m`` known, or a normalised thrust or
-``sum w_i^2`` with the map ``k_T`` fitted). For a known wind every parameter enters linearly:
+``sum w_i^2`` with the map ``k_T`` fitted; the map then absorbs the z offset, which is
+collinear with it when the thrust barely varies). For a known wind every parameter enters linearly:
 one least-squares solve per axis (:func:`fit_model`). With the model held, the wind of a new
 flight enters through ``u`` (nonlinearly for the quadratic form) and is solved by Gauss-Newton,
 constant or per time window (:func:`fit_wind`); its covariance is the HAC sandwich of the
@@ -47,6 +48,7 @@ from quadlog.identify.fit import _andrews_bandwidth, hac_from_scores
 __all__ = [
     "FORMS",
     "SELECT_TOLERANCE",
+    "VERTICAL_MIN_RATIO",
     "DragModel",
     "ModelData",
     "ModelSelection",
@@ -62,6 +64,7 @@ __all__ = [
 FORMS = ("linear", "quadratic", "rotor")
 SELECT_TOLERANCE = 0.02  # a richer form must lower the held-out RMS by more than 2 %
 Z95 = 1.959963984540054
+VERTICAL_MIN_RATIO = 0.1  # d3 below a tenth of the horizontal d: vertical wind not estimated
 
 
 @dataclasses.dataclass(frozen=True)
@@ -198,7 +201,12 @@ def _axis_design(
     nk = len(data)
     quad = form == "quadratic" and a < 2
     names = [f"d{a + 1}"] + ([f"c{a + 1}"] if quad else [])
-    names += [f"offset_{'xyz'[a]}[{k}]" for k in range(nk)]
+    # the z offset and a fitted thrust map are collinear when the thrust barely varies (as in
+    # level flight): the map absorbs the z offset instead (an error of b_z / g, well under 1 %
+    # for an accelerometer), so that the map itself stays the applied thrust the WSO needs
+    z_off = not (a == 2 and fit_scale)
+    if z_off:
+        names += [f"offset_{'xyz'[a]}[{k}]" for k in range(nk)]
     if a == 2 and fit_scale:
         names.append("thrust_scale")
     xs = []
@@ -209,8 +217,9 @@ def _axis_design(
         cols = [-s * u[:, a]]
         if quad:
             cols.append(-np.linalg.norm(u, axis=1) * u[:, a])
-        one = np.zeros((len(d), nk))
-        one[:, k] = 1.0
+        one = np.zeros((len(d), nk if z_off else 0))
+        if z_off:
+            one[:, k] = 1.0
         x = np.column_stack([*cols, one])
         if a == 2 and fit_scale:
             assert d.thrust is not None
@@ -281,13 +290,13 @@ def fit_model(
         if form == "quadratic" and a < 2:
             c[a] = val[f"c{a + 1}"]
         for k in range(nk):
-            offs[k, a] = val[f"offset_{'xyz'[a]}[{k}]"]
+            offs[k, a] = val.get(f"offset_{'xyz'[a]}[{k}]", 0.0)
     scale = None
     if 2 in ax:
         scale = float(val["thrust_scale"]) if fit_scale else data[0].thrust_scale
     # theta = coefficients, thrust map, mean offset: a linear map T of all parameters
     tnames = [n for n in names if not n.startswith("offset")]
-    tnames += [f"offset_{'xyz'[a]}" for a in ax]
+    tnames += [f"offset_{'xyz'[a]}" for a in ax if f"offset_{'xyz'[a]}[0]" in names]
     t_map = np.zeros((len(tnames), p))
     for i, n in enumerate(tnames):
         if n.startswith("offset_"):
@@ -297,7 +306,7 @@ def fit_model(
             t_map[i, names.index(n)] = 1.0
     cov = t_map @ cov_all @ t_map.T
     if nk > 1:  # a new flight's offset is as uncertain as the flights' offsets differ
-        for a in ax:
+        for a in (a for a in ax if f"offset_{'xyz'[a]}" in tnames):
             i = tnames.index(f"offset_{'xyz'[a]}")
             cov[i, i] += float(np.var(offs[:, a], ddof=1))
     speeds = np.concatenate(
@@ -343,12 +352,16 @@ def predict(
 
 
 def default_components(model: DragModel) -> int:
-    """3 when the vertical wind is observable (z axis fitted, ``d3`` 2 sigma above 0), else 2."""
+    """3 when the vertical wind is observable, else 2: the z axis fitted and ``d3`` both 2
+    sigma above 0 and at least ``VERTICAL_MIN_RATIO`` of the smaller horizontal ``d`` (below
+    that the vertical wind moves the forces so little that a thrust map's smallest error or a
+    motor lag masquerades as one)."""
     if 2 not in model.axes or "d3" not in model.theta_names:
         return 2
     i = model.theta_names.index("d3")
     sd = math.sqrt(max(float(model.cov[i, i]), 0.0))
-    return 3 if model.d[2] - 2.0 * sd > 0 else 2
+    floor = VERTICAL_MIN_RATIO * float(min(model.d[0], model.d[1]))
+    return 3 if model.d[2] - 2.0 * sd > 0 and model.d[2] >= floor else 2
 
 
 def _window_index(t: NDArray[np.float64], window: float | None) -> NDArray[np.int64]:

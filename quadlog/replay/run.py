@@ -25,9 +25,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import MAX_DRAG_D
-from quadlog.core.laws import METHODS, law_params, method_id, run_law_into
+from quadlog.core.laws import METHODS, law_params, method_id, run_law_into, run_wso_model
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
+from quadlog.identify.models import DragModel, default_components
 from quadlog.model.flightlog import FlightLog, implausible
 from quadlog.replay.results import (
     AdaptiveEstimate,
@@ -114,6 +115,38 @@ def _thrust_per_mass(log: FlightLog, mass: float | None) -> tuple[NDArray[np.flo
     )
 
 
+def _calibrated_thrust(
+    log: FlightLog, model: DragModel, thrust_input: str
+) -> tuple[NDArray[np.float64], str]:
+    """Thrust over mass through the model's calibrated thrust map."""
+    assert model.thrust_scale is not None
+    if thrust_input == "rotor_speeds":
+        rotors = [c for c in log.columns if c.startswith("rotor_speed_")]
+        if not rotors:
+            raise ReplayError(log.source or "log", "the model's thrust map needs rotor speeds")
+        raw = np.sum([log[c] ** 2 for c in rotors], axis=0)
+    elif thrust_input in log:
+        raw = log[thrust_input]
+    else:
+        raise ReplayError(
+            log.source or "log", f"the model's thrust map is for {thrust_input}: not in the log"
+        )
+    return raw * model.thrust_scale, (
+        f"{thrust_input} x {model.thrust_scale:.6g}, the calibrated thrust map"
+    )
+
+
+def _rotor_scale(log: FlightLog, model: DragModel) -> NDArray[np.float64]:
+    """``sum(w) / rotor_ref`` for the rotor form, else ones."""
+    if model.form != "rotor":
+        return np.ones(len(log))
+    rotors = [c for c in log.columns if c.startswith("rotor_speed_")]
+    if not rotors or model.rotor_ref is None:
+        raise ReplayError(log.source or "log", "the rotor model needs rotor speeds")
+    out: NDArray[np.float64] = np.sum([log[c] for c in rotors], axis=0) / model.rotor_ref
+    return out
+
+
 def _convergence_time(
     t: NDArray[np.float64],
     est: NDArray[np.float64],
@@ -167,8 +200,15 @@ def replay(
     mass: float | None = None,
     estimators: Sequence[str] = ESTIMATORS,
     methods: Sequence[str] = METHODS,
+    model: DragModel | None = None,
+    thrust_input: str | None = None,
 ) -> ReplayResult:
-    """Replay ``log`` through the estimators and the desired force of every method."""
+    """Replay ``log`` through the estimators and the desired force of every method.
+
+    ``model``: a calibrated force model (``identify --known-wind``; ``thrust_input`` the column
+    its thrust map is for). The WSO then runs on that model
+    (:func:`quadlog.core.laws.run_wso_model`) with the thrust through the calibrated map;
+    ``d`` stays the linear part the other laws use."""
     dd = np.asarray(d, dtype=np.float64).reshape(-1)
     if dd.shape != (3,) or not np.all(np.isfinite(dd)) or np.any(dd < 0) or np.any(dd > MAX_DRAG_D):
         raise ReplayError(
@@ -203,6 +243,8 @@ def replay(
     f_per_m = None
     if need_thrust:
         f_per_m, thrust_note = _thrust_per_mass(log, mass)
+        if model is not None and model.thrust_scale is not None and thrust_input is not None:
+            f_per_m, thrust_note = _calibrated_thrust(log, model, thrust_input)
     if mass is None and (methods or "do" in estimators or "du_do" in estimators):
         warnings.append(
             "no mass: desired forces and DO disturbances are per unit mass "
@@ -243,6 +285,23 @@ def replay(
         else:
             x_init = x0
         run_law_into(mid, prm, t, p, v, q, p_d, v_d, a_d, thrust, x_init, f_buf, e_buf, x_buf)
+        if name == "wso" and model is not None and name in estimators:
+            prm_w = prm
+            if default_components(model) == 2:
+                # d3 about 0: the vertical wind does not change the modelled forces, yet it
+                # enters |u| of the quadratic term; left free it drifts and drags x, y along
+                prm_w = prm.copy()
+                prm_w[18] = 0.0
+                x_init = x_init.copy()
+                x_init[2] = 0.0
+                warnings.append(
+                    "wso (calibrated model): vertical wind held at 0 (its gain set to 0): "
+                    "the model's d3 is not clearly above zero (2 sigma and a tenth of the "
+                    "horizontal d)"
+                )
+            e_buf[:], _ = run_wso_model(
+                prm_w, model.c, t, v, q, thrust, _rotor_scale(log, model), x_init
+            )
         if name in methods:
             for j, c in enumerate("xyz"):
                 cols[f"f_des_{name}_{c}"] = f_buf[:, j].copy()
