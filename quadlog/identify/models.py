@@ -64,6 +64,7 @@ __all__ = [
 FORMS = ("linear", "quadratic", "rotor")
 SELECT_TOLERANCE = 0.02  # a richer form must lower the held-out RMS by more than 2 %
 Z95 = 1.959963984540054
+SUBSAMPLE = 100_000  # Gauss-Newton iterates on about this many samples before the full log
 VERTICAL_MIN_RATIO = 0.1  # d3 below a tenth of the horizontal d: vertical wind not estimated
 
 
@@ -384,7 +385,8 @@ def fit_wind(
     Constant over the flight, or one per ``window`` seconds. ``components`` 3 (with the z
     axis in the model and ``d3`` clearly above zero: the default) or 2 (horizontal; the
     vertical wind held at 0: with ``d3`` about 0 it barely changes the forces). Gauss-Newton
-    from zero wind (one step is exact for the linear forms).
+    from zero wind (one step is exact for the linear forms), iterated on an evenly strided
+    subsample of about ``SUBSAMPLE`` samples and then finished on all of them.
     """
     if d.thrust is None and 2 in model.axes:
         msg = "the model has a z axis and the log no thrust input"
@@ -406,64 +408,97 @@ def fit_wind(
     dv = model.d[list(ax)]
     cv = model.c[list(ax)]
     off = model.offset[list(ax)]
-    eye = np.eye(3)[list(ax)]  # (A, 3)
+    axl = list(ax)
     wind = np.zeros((nw, 3))
     it = 0
 
     def parts(
-        wk: NDArray[np.float64],
+        wk: NDArray[np.float64], idx: NDArray[np.int64] | slice
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        u = np.einsum("nji,nj->ni", d.r, d.v - wk[win])
-        un = np.linalg.norm(u, axis=1)
-        ua = u[:, list(ax)]
-        pred = -(dv * s_arr[:, None] * ua + cv * un[:, None] * ua) + off
-        # G[n, a, :] = R (d_a s e_a + c_a (|u| e_a + u_a u / |u|)): d pred_a / d w
-        safe = np.where(un > 0, un, 1.0)
-        dh = (dv * s_arr[:, None] + cv * un[:, None])[:, :, None] * eye[None, :, :]
-        dh = dh + (cv[None, :, None] * ua[:, :, None]) * (u / safe[:, None])[:, None, :]
-        g = np.einsum("nij,naj->nai", d.r, dh)[:, :, :nc]
-        return y - pred, g, u, un
+        """Residuals (n, A), ``G = d pred / d w`` (n, A, nc), ``u`` (n, 3), ``|u|`` on ``idx``."""
+        r = d.r[idx]
+        va = d.v[idx] - wk[win[idx]]
+        # R^T (v - w), written out (small batched matmuls are slow in numpy)
+        u = va[:, 0:1] * r[:, 0, :] + va[:, 1:2] * r[:, 1, :] + va[:, 2:3] * r[:, 2, :]
+        un = np.sqrt(u[:, 0] ** 2 + u[:, 1] ** 2 + u[:, 2] ** 2)
+        ua = u[:, axl]
+        slope = dv * s_arr[idx][:, None] + cv * un[:, None]  # d s + c |u|, per axis
+        pred = -slope * ua + off
+        # G[n, a] = R (slope_a e_a + c_a u_a u / |u|) = slope_a R e_a + c_a u_a / |u| (v - w)
+        inv = np.where(un > 0, 1.0 / np.where(un > 0, un, 1.0), 0.0)
+        g = np.empty((ua.shape[0], len(axl), nc))
+        for i, a in enumerate(axl):
+            g[:, i, :] = slope[:, i : i + 1] * r[:, :nc, a]
+            if cv[i] != 0.0:
+                g[:, i, :] += (cv[i] * ua[:, i] * inv)[:, None] * va[:, :nc]
+        return y[idx] - pred, g, u, un
 
-    for it in range(1, max_iter + 1):  # noqa: B007
-        e, g, _, _ = parts(wind)
-        gtg = np.add.reduceat(np.einsum("nai,naj->nij", g, g), starts, axis=0)
-        gte = np.add.reduceat(np.einsum("nai,na->ni", g, e), starts, axis=0)
-        step = np.linalg.solve(gtg, gte[:, :, None])[:, :, 0]
-        wind[:, :nc] += step
-        if float(np.max(np.abs(step))) < tol * (1.0 + float(np.max(np.abs(wind)))):
-            break
-        if model.form != "quadratic":  # linear in the wind: one step is the solution
-            break
-    e, g, u, un = parts(wind)
+    def normal(
+        e: NDArray[np.float64], g: NDArray[np.float64], st: NDArray[np.int64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per window ``G'G`` (W, nc, nc) and ``G'e`` (W, nc)."""
+        gtg = np.empty((st.size, nc, nc))
+        gte = np.empty((st.size, nc))
+        for i in range(nc):
+            gte[:, i] = np.add.reduceat(np.sum(g[:, :, i] * e, axis=1), st)
+            for j in range(i, nc):
+                gtg[:, i, j] = np.add.reduceat(np.sum(g[:, :, i] * g[:, :, j], axis=1), st)
+                gtg[:, j, i] = gtg[:, i, j]
+        return gtg, gte
+
+    # Gauss-Newton on an evenly strided subsample first (the same windows), then on all samples
+    n_all = d.t.shape[0]
+    stride = max(1, n_all // SUBSAMPLE)
+    sub = np.arange(0, n_all, stride)
+    sub_starts = np.flatnonzero(np.r_[True, np.diff(win[sub]) != 0])
+    if stride > 1 and sub_starts.size != nw:
+        stride, sub, sub_starts = 1, np.arange(n_all), starts
+    full = slice(None)  # a slice, not an index array: no copies of the whole log
+    stages: list[tuple[NDArray[np.int64] | slice, NDArray[np.int64]]] = (
+        [(sub, sub_starts)] if stride > 1 else []
+    )
+    stages.append((full, starts))
+    for idx, st in stages:
+        for _ in range(max_iter):
+            it += 1
+            e, g, _, _ = parts(wind, idx)
+            gtg, gte = normal(e, g, st)
+            step = np.linalg.solve(gtg, gte[:, :, None])[:, :, 0]
+            wind[:, :nc] += step
+            if float(np.max(np.abs(step))) < tol * (1.0 + float(np.max(np.abs(wind)))):
+                break
+            if model.form != "quadratic":  # linear in the wind: one step is the solution
+                break
+    e, g, u, un = parts(wind, full)
+    bread_all, _ = normal(e, g, starts)
     # this flight's noise: HAC of the wind's scores, window by window
-    sc = np.einsum("nai,na->ni", g, e)
+    sc = np.sum(g * e[:, :, None], axis=1)
     # the calibration's uncertainty: d w / d theta = (G'G)^-1 G' J_theta, J_theta = d e / d theta
-    jt = np.zeros((d.t.shape[0], len(ax), len(model.theta_names)))
-    for j, n in enumerate(model.theta_names):
-        if n.startswith("offset_"):
-            jt[:, ax.index("xyz".index(n[-1])), j] = -1.0
-        elif n == "thrust_scale":
+    # (e = y - pred, pred = -(d s u + c |u| u) + b); G' J_theta per window, column by column
+    gj = np.zeros((nw, nc, len(model.theta_names)))
+    for j, name in enumerate(model.theta_names):
+        if name.startswith("offset_"):
+            a = "xyz".index(name[-1])
+            col = -np.ones(n_all)
+        elif name == "thrust_scale":
             assert d.thrust is not None
-            jt[:, ax.index(2), j] = d.thrust
+            a, col = 2, d.thrust
         else:
-            a = int(n[1]) - 1
-            col = s_arr * u[:, a] if n[0] == "d" else un * u[:, a]
-            jt[:, ax.index(a), j] = col  # e = y - pred, pred = -(d s u + c |u| u) + b
+            a = int(name[1]) - 1
+            col = s_arr * u[:, a] if name[0] == "d" else un * u[:, a]
+        gj[:, :, j] = np.add.reduceat(g[:, axl.index(a), :] * col[:, None], starts, axis=0)
     cov = np.zeros((nw, 3, 3))
     cov_data = np.zeros((nw, 3, 3))
     counts = np.zeros(nw, dtype=np.int64)
     p95 = np.zeros(nw)
-    ends = [*starts[1:].tolist(), d.t.shape[0]]
+    ends = [*starts[1:].tolist(), n_all]
     for k, (i0, i1) in enumerate(zip(starts.tolist(), ends, strict=True)):
-        gk = g[i0:i1]
-        bread = np.einsum("nai,naj->ij", gk, gk)
+        bread = bread_all[k]
         sk = sc[i0:i1]
-        bw = _andrews_bandwidth(sk)
-        cd = hac_from_scores(sk, bw, None, bread)
-        m = np.linalg.solve(bread, np.einsum("nai,naj->ij", gk, jt[i0:i1]))
-        ct = cd + m @ model.cov @ m.T
+        cd = hac_from_scores(sk, _andrews_bandwidth(sk), None, bread)
+        m = np.linalg.solve(bread, gj[k])
         cov_data[k, :nc, :nc] = cd
-        cov[k, :nc, :nc] = ct
+        cov[k, :nc, :nc] = cd + m @ model.cov @ m.T
         counts[k] = i1 - i0
         p95[k] = float(np.percentile(un[i0:i1], 95))
     t0 = d.t[starts]
