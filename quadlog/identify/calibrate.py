@@ -313,6 +313,13 @@ def calibrate(
                 f"d{a + 1} is negative ({model.d[a]:.3f} 1/s): the model does not fit this "
                 "axis; it is written as 0 in [drag] d"
             )
+    if model.form == "quadratic":
+        for a in (a for a in model.axes if a < 2 and model.c[a] < 0):
+            warnings.append(
+                f"c{a + 1} is negative ({model.c[a]:.4f} 1/m): bluff-body drag cannot be, so "
+                "the quadratic form does not fit this axis (wrong known wind, frames, or an "
+                "airspeed range too small to tell); compare with --model auto"
+            )
     vehicle = next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None)
     return Calibration(
         model,
@@ -341,7 +348,9 @@ class ModelWind:
         ci = wf.ci95()[k]
         reasons = []
         half = (ci[:nc, 1] - ci[:nc, 0]) / 2.0
-        if np.any(half > WIND_CI_MAX):
+        if not np.all(np.isfinite(half)):
+            reasons.append("the flight does not excite every wind direction (singular fit)")
+        elif np.any(half > WIND_CI_MAX):
             reasons.append(
                 f"95 % interval wider than +-{WIND_CI_MAX:g} m/s "
                 f"(+-{float(np.max(half)):.1f}): the data do not determine it"
@@ -359,7 +368,10 @@ class ModelWind:
                 f"%: the {self.model.form} model would be extrapolated"
             )
         vals: list[float | None] = [float(x) for x in w[:nc]] + [None] * (3 - nc)
-        cis: list[list[float] | None] = [[float(a), float(b)] for a, b in ci[:nc]]
+        cis: list[list[float] | None] = [
+            [float(a), float(b)] if math.isfinite(a) and math.isfinite(b) else None
+            for a, b in ci[:nc]
+        ]
         cis += [None] * (3 - nc)
         return {
             "t": [float(x) for x in wf.windows[k]],
@@ -370,7 +382,10 @@ class ModelWind:
                 "wind": vals,
                 "wind_ci95": cis,
                 "wind_std_data_only": [
-                    math.sqrt(max(float(wf.cov_data[k, i, i]), 0.0)) for i in range(nc)
+                    math.sqrt(max(float(wf.cov_data[k, i, i]), 0.0))
+                    if math.isfinite(wf.cov_data[k, i, i])
+                    else None
+                    for i in range(nc)
                 ],
             },
             "airspeed_p95": float(wf.airspeed_p95[k]),

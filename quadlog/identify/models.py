@@ -64,6 +64,7 @@ __all__ = [
 FORMS = ("linear", "quadratic", "rotor")
 SELECT_TOLERANCE = 0.02  # a richer form must lower the held-out RMS by more than 2 %
 Z95 = 1.959963984540054
+SINGULAR = 1e10  # condition number of G'G beyond which a window's wind is not determined
 SUBSAMPLE = 100_000  # Gauss-Newton iterates on about this many samples before the full log
 VERTICAL_MIN_RATIO = 0.1  # d3 below a tenth of the horizontal d: vertical wind not estimated
 
@@ -463,7 +464,7 @@ def fit_wind(
             it += 1
             e, g, _, _ = parts(wind, idx)
             gtg, gte = normal(e, g, st)
-            step = np.linalg.solve(gtg, gte[:, :, None])[:, :, 0]
+            step = np.einsum("wij,wj->wi", np.linalg.pinv(gtg), gte)  # pinv: a flat window
             wind[:, :nc] += step
             if float(np.max(np.abs(step))) < tol * (1.0 + float(np.max(np.abs(wind)))):
                 break
@@ -495,12 +496,16 @@ def fit_wind(
     for k, (i0, i1) in enumerate(zip(starts.tolist(), ends, strict=True)):
         bread = bread_all[k]
         sk = sc[i0:i1]
+        counts[k] = i1 - i0
+        p95[k] = float(np.percentile(un[i0:i1], 95))
+        if not np.linalg.cond(bread) < SINGULAR:  # a wind direction the data do not see
+            cov_data[k, :nc, :nc] = np.diag(np.full(nc, np.inf))
+            cov[k, :nc, :nc] = cov_data[k, :nc, :nc]
+            continue
         cd = hac_from_scores(sk, _andrews_bandwidth(sk), None, bread)
         m = np.linalg.solve(bread, gj[k])
         cov_data[k, :nc, :nc] = cd
         cov[k, :nc, :nc] = cd + m @ model.cov @ m.T
-        counts[k] = i1 - i0
-        p95[k] = float(np.percentile(un[i0:i1], 95))
     t0 = d.t[starts]
     t1 = d.t[np.asarray(ends) - 1]
     return WindFit(
