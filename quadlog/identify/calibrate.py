@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from quadlog.identify.models import (
     FORMS,
+    SELECT_TOLERANCE,
     DragModel,
     ModelData,
     ModelSelection,
@@ -306,6 +307,19 @@ def calibrate(
         form = selection.chosen
         for f, why in selection.skipped.items():
             warnings.append(f"--model auto: {f} not tried: {why}")
+        best = min(selection.mean_rms(f) for f in selection.forms)
+        tied = [
+            f
+            for f in selection.forms
+            if f != "linear" and selection.mean_rms(f) <= best * (1.0 + SELECT_TOLERANCE)
+        ]
+        if form != "linear" and len(tied) > 1:
+            rms = ", ".join(f"{f} {selection.mean_rms(f):.4f}" for f in tied)
+            warnings.append(
+                f"--model auto: {' and '.join(tied)} predict the held-out flights equally well "
+                f"(mean RMS {rms} m/s^2, within {100 * SELECT_TOLERANCE:.0f} %): these flights "
+                f"do not tell them apart; {form} is taken by the order of the list"
+            )
     model = fit_model(data, form, winds, axes)
     for a in model.axes:
         if model.d[a] < 0:

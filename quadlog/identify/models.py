@@ -379,7 +379,7 @@ def fit_wind(
     window: float | None = None,
     components: int | None = None,
     max_iter: int = 30,
-    tol: float = 1e-10,
+    tol: float = 1e-7,
 ) -> WindFit:
     """The wind of flight ``d`` with ``model`` (coefficients, thrust map, offset) held.
 
