@@ -43,6 +43,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.core._jit import jit
 from quadlog.identify.fit import _andrews_bandwidth, hac_from_scores
 
 __all__ = [
@@ -413,65 +414,29 @@ def fit_wind(
     wind = np.zeros((nw, 3))
     it = 0
 
-    def parts(
-        wk: NDArray[np.float64], idx: NDArray[np.int64] | slice
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Residuals (n, A), ``G = d pred / d w`` (n, A, nc), ``u`` (n, 3), ``|u|`` on ``idx``."""
-        r = d.r[idx]
-        va = d.v[idx] - wk[win[idx]]
-        # R^T (v - w), written out (small batched matmuls are slow in numpy)
-        u = va[:, 0:1] * r[:, 0, :] + va[:, 1:2] * r[:, 1, :] + va[:, 2:3] * r[:, 2, :]
-        un = np.sqrt(u[:, 0] ** 2 + u[:, 1] ** 2 + u[:, 2] ** 2)
-        ua = u[:, axl]
-        slope = dv * s_arr[idx][:, None] + cv * un[:, None]  # d s + c |u|, per axis
-        pred = -slope * ua + off
-        # G[n, a] = R (slope_a e_a + c_a u_a u / |u|) = slope_a R e_a + c_a u_a / |u| (v - w)
-        inv = np.where(un > 0, 1.0 / np.where(un > 0, un, 1.0), 0.0)
-        g = np.empty((ua.shape[0], len(axl), nc))
-        for i, a in enumerate(axl):
-            g[:, i, :] = slope[:, i : i + 1] * r[:, :nc, a]
-            if cv[i] != 0.0:
-                g[:, i, :] += (cv[i] * ua[:, i] * inv)[:, None] * va[:, :nc]
-        return y[idx] - pred, g, u, un
-
-    def normal(
-        e: NDArray[np.float64], g: NDArray[np.float64], st: NDArray[np.int64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Per window ``G'G`` (W, nc, nc) and ``G'e`` (W, nc)."""
-        gtg = np.empty((st.size, nc, nc))
-        gte = np.empty((st.size, nc))
-        for i in range(nc):
-            gte[:, i] = np.add.reduceat(np.sum(g[:, :, i] * e, axis=1), st)
-            for j in range(i, nc):
-                gtg[:, i, j] = np.add.reduceat(np.sum(g[:, :, i] * g[:, :, j], axis=1), st)
-                gtg[:, j, i] = gtg[:, i, j]
-        return gtg, gte
-
-    # Gauss-Newton on an evenly strided subsample first (the same windows), then on all samples
+    # Gauss-Newton (compiled normal equations) on an evenly strided subsample first, then on
+    # all samples
     n_all = d.t.shape[0]
     stride = max(1, n_all // SUBSAMPLE)
-    sub = np.arange(0, n_all, stride)
-    sub_starts = np.flatnonzero(np.r_[True, np.diff(win[sub]) != 0])
-    if stride > 1 and sub_starts.size != nw:
-        stride, sub, sub_starts = 1, np.arange(n_all), starts
-    full = slice(None)  # a slice, not an index array: no copies of the whole log
-    stages: list[tuple[NDArray[np.int64] | slice, NDArray[np.int64]]] = (
-        [(sub, sub_starts)] if stride > 1 else []
-    )
-    stages.append((full, starts))
-    for idx, st in stages:
+    s_c = np.ascontiguousarray(s_arr)
+    ax_arr = np.asarray(axl, dtype=np.int64)
+    win64 = np.ascontiguousarray(win, dtype=np.int64)
+    for st in [stride, 1] if stride > 1 else [1]:
         for _ in range(max_iter):
             it += 1
-            e, g, _, _ = parts(wind, idx)
-            gtg, gte = normal(e, g, st)
+            gtg, gte, cnt = _wind_normal(
+                d.r, d.v, y, s_c, win64, wind, dv, cv, off, ax_arr, nc, st, nw
+            )
+            if st > 1 and np.any(cnt < 3 * nc):  # a window the subsample misses: all samples
+                break
             step = np.einsum("wij,wj->wi", np.linalg.pinv(gtg), gte)  # pinv: a flat window
             wind[:, :nc] += step
             if float(np.max(np.abs(step))) < tol * (1.0 + float(np.max(np.abs(wind)))):
                 break
             if model.form != "quadratic":  # linear in the wind: one step is the solution
                 break
-    e, g, u, un = parts(wind, full)
-    bread_all, _ = normal(e, g, starts)
+    e, g, u, un = _wind_parts(d.r, d.v, y, s_c, win64, wind, dv, cv, off, ax_arr, nc)
+    bread_all, _, _ = _wind_normal(d.r, d.v, y, s_c, win64, wind, dv, cv, off, ax_arr, nc, 1, nw)
     # this flight's noise: HAC of the wind's scores, window by window
     sc = np.sum(g * e[:, :, None], axis=1)
     # the calibration's uncertainty: d w / d theta = (G'G)^-1 G' J_theta, J_theta = d e / d theta
@@ -519,6 +484,96 @@ def fit_wind(
         n_samples=counts,
         iterations=it,
     )
+
+
+@jit
+def _wind_parts(
+    r: NDArray[np.float64],
+    v: NDArray[np.float64],
+    y: NDArray[np.float64],
+    s: NDArray[np.float64],
+    win: NDArray[np.int64],
+    wind: NDArray[np.float64],
+    dv: NDArray[np.float64],
+    cv: NDArray[np.float64],
+    off: NDArray[np.float64],
+    axl: NDArray[np.int64],
+    nc: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Residuals ``e`` (N, A), ``G = d pred / d w`` (N, A, nc), ``u`` (N, 3) and ``|u|`` (N,)
+    at the winds ``wind[win]``: with ``slope_a = d_a s + c_a |u|``, ``pred_a = -slope_a u_a +
+    b_a`` and ``G_a = R (slope_a e_a + c_a u_a u / |u|) = slope_a R e_a + c_a u_a / |u| (v - w)``.
+    """
+    n = r.shape[0]
+    na = axl.shape[0]
+    e = np.empty((n, na))
+    g = np.empty((n, na, nc))
+    u = np.empty((n, 3))
+    un = np.empty(n)
+    va = np.empty(3)
+    for k in range(n):
+        w = win[k]
+        for j in range(3):
+            va[j] = v[k, j] - wind[w, j]
+        for i in range(3):
+            u[k, i] = va[0] * r[k, 0, i] + va[1] * r[k, 1, i] + va[2] * r[k, 2, i]
+        nk = np.sqrt(u[k, 0] * u[k, 0] + u[k, 1] * u[k, 1] + u[k, 2] * u[k, 2])
+        un[k] = nk
+        inv = 1.0 / nk if nk > 0.0 else 0.0
+        for i in range(na):
+            a = axl[i]
+            slope = dv[i] * s[k] + cv[i] * nk
+            e[k, i] = y[k, i] + slope * u[k, a] - off[i]
+            for j in range(nc):
+                g[k, i, j] = slope * r[k, j, a] + cv[i] * u[k, a] * inv * va[j]
+    return e, g, u, un
+
+
+@jit
+def _wind_normal(
+    r: NDArray[np.float64],
+    v: NDArray[np.float64],
+    y: NDArray[np.float64],
+    s: NDArray[np.float64],
+    win: NDArray[np.int64],
+    wind: NDArray[np.float64],
+    dv: NDArray[np.float64],
+    cv: NDArray[np.float64],
+    off: NDArray[np.float64],
+    axl: NDArray[np.int64],
+    nc: int,
+    stride: int,
+    nw: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Per window ``G'G``, ``G'e`` and the sample count over every ``stride``-th sample: one
+    pass of the Gauss-Newton step of :func:`fit_wind` (the equations of :func:`_wind_parts`)."""
+    na = axl.shape[0]
+    gtg = np.zeros((nw, nc, nc))
+    gte = np.zeros((nw, nc))
+    cnt = np.zeros(nw, dtype=np.int64)
+    g = np.empty(3)
+    va = np.empty(3)
+    u = np.empty(3)
+    for k in range(0, r.shape[0], stride):
+        w = win[k]
+        cnt[w] += 1
+        for j in range(3):
+            va[j] = v[k, j] - wind[w, j]
+        for i in range(3):
+            u[i] = va[0] * r[k, 0, i] + va[1] * r[k, 1, i] + va[2] * r[k, 2, i]
+        un = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        inv = 1.0 / un if un > 0.0 else 0.0
+        for i in range(na):
+            a = axl[i]
+            slope = dv[i] * s[k] + cv[i] * un
+            e = y[k, i] + slope * u[a] - off[i]
+            for j in range(nc):
+                g[j] = slope * r[k, j, a] + cv[i] * u[a] * inv * va[j]
+            for j in range(nc):
+                gte[w, j] += g[j] * e
+                for m in range(nc):
+                    gtg[w, j, m] += g[j] * g[m]
+    return gtg, gte, cnt
 
 
 @dataclasses.dataclass(frozen=True)
