@@ -188,7 +188,7 @@ def _identify_model(
                 "xyz"[i],
                 f"{d['d'][i]:.4f}",
                 "-" if c is None else f"{c:.4f}",
-                f"{d['offset'][i]:.3f}",
+                "-" if d["offset"][i] is None else f"{d['offset'][i]:.3f}",
             )
         err_console.print(t)
         if d["selection"] is not None:

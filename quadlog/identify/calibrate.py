@@ -132,6 +132,8 @@ class Calibration:
         for a, x in enumerate(d):
             h = 1.959963984540054 * sd.get(f"d{a + 1}", 0.0)
             ci.append(None if x is None else [x - h, x + h])
+        # the z offset is absorbed by a fitted thrust map: not an estimate of its own
+        off = [float(m.offset[a]) if f"offset_{'xyz'[a]}" in sd else None for a in range(3)]
         out: dict[str, Any] = {
             "d": d,
             "d_ci95": ci,
@@ -139,11 +141,17 @@ class Calibration:
             "thrust_scale": m.thrust_scale,
             "thrust_input": self.thrust_input,
             "rotor_ref": m.rotor_ref,
-            "offset": [float(m.offset[a]) if a in m.axes else None for a in range(3)],
+            "offset": off,
             "offsets": m.offsets.tolist(),
+            "bias": m.offsets.tolist() if len(m.offsets) > 1 else m.offsets[0].tolist(),
+            "wind": None
+            if m.winds is None
+            else (m.winds.tolist() if len(m.winds) > 1 else m.winds[0].tolist()),
+            "r2": list(m.r2),
             "std": sd,
             "airspeed_range": list(m.airspeed_range),
             "known_wind": None if m.winds is None else m.winds.tolist(),
+            "wind_note": "held at --known-wind, not fitted",
             "rmse": list(m.rmse),
             "n_samples": m.n_samples,
             "model": {

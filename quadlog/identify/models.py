@@ -114,6 +114,7 @@ class DragModel:
     n_samples: int
     rss: float = 0.0
     rmse: tuple[float, ...] = ()
+    r2: tuple[float, ...] = ()
     flights: tuple[str, ...] = ()
     winds: NDArray[np.float64] | None = None
 
@@ -264,6 +265,7 @@ def fit_model(
     scores: list[NDArray[np.float64]] = []
     breads: list[NDArray[np.float64]] = []
     res = []
+    r2: list[float] = []
     for a in ax:
         x, y, nm = _axis_design(form, a, data, w, rotor_ref, fit_scale)
         beta, *_ = np.linalg.lstsq(x, y, rcond=None)
@@ -273,6 +275,8 @@ def fit_model(
         scores.append(x * e[:, None])
         breads.append(x.T @ x)
         res.append(e)
+        ss = float(np.sum((y - y.mean()) ** 2))
+        r2.append(1.0 - float(e @ e) / ss if ss > 0 else float("nan"))
     sc = np.concatenate(scores, axis=1)
     p = sc.shape[1]
     bread = np.zeros((p, p))
@@ -332,6 +336,7 @@ def fit_model(
         n_samples=int(r.shape[0]),
         rss=float(np.sum(r**2)),
         rmse=tuple(float(x) for x in np.sqrt(np.mean(r**2, axis=0))),
+        r2=tuple(r2),
         flights=tuple(dd.name for dd in data),
         winds=w,
     )
