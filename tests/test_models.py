@@ -6,6 +6,8 @@ against known truth on synthetic data generated from the models' own equations.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -145,3 +147,25 @@ def test_model_wso_converges_to_a_constant_wind_on_the_quadratic_model() -> None
     prm = law_params(m, [1, 1, 1], [1, 1, 1], d, l_wso=[2.0, 2.0, 2.0])
     est, _ = run_wso_model(prm, c, t, v, q, thrust, np.ones(n), -2.0 * v[0])
     assert est[-1] == pytest.approx(w, abs=0.02)
+
+
+@pytest.mark.parametrize("form", ["linear", "quadratic", "rotor"])
+def test_vehicle_toml_round_trip(form: str, tmp_path: Path) -> None:
+    from quadlog.identify.calibrate import model_to_toml
+    from quadlog.io.dragfile import read_drag_model
+
+    rotor = form == "rotor"
+    data = [_flight(1, (0.0, 0.0, 0.0), rotor=rotor), _flight(2, (8.0, 0.0, 0.0), rotor=rotor)]
+    m = fit_model(data, form, [[0, 0, 0], [8, 0, 0]], axes=(0, 1, 2))
+    p = tmp_path / "vehicle.toml"
+    p.write_text(model_to_toml(m, "thrust_normalized", 2.5, 'x "quoted"'))
+    back, thr_in, mass, name = read_drag_model(p, form)
+    assert (thr_in, mass, name) == ("thrust_normalized", 2.5, 'x "quoted"')
+    for f in ("d", "c", "offset", "cov"):
+        assert np.array_equal(getattr(back, f), getattr(m, f)), f
+    assert back.theta_names == m.theta_names and back.axes == m.axes
+    assert (back.thrust_scale, back.rotor_ref) == (m.thrust_scale, m.rotor_ref)
+    assert back.airspeed_range == m.airspeed_range
+    # the held-model wind is the same from the file as from the fit
+    new = _flight(3, (4.0, 0.0, 0.0), rotor=rotor)
+    assert np.array_equal(fit_wind(back, new).wind, fit_wind(m, new).wind)
