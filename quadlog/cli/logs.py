@@ -6,7 +6,7 @@ import dataclasses
 import math
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.table import Table
@@ -23,6 +23,9 @@ from quadlog.cli._app import (
     err_console,
 )
 from quadlog.errors import InvalidValueError
+
+if TYPE_CHECKING:
+    from quadlog.io.profiles import TopicMap
 
 
 @app.command()
@@ -104,7 +107,7 @@ def _parse_wind(w: str) -> tuple[float, float, float]:
 
 def _identify_model(
     logs: list[Path],
-    tmap: object,
+    tmap: TopicMap | None,
     mass: float | None,
     model: str | None,
     known: list[tuple[float, float, float]],
@@ -149,7 +152,7 @@ def _identify_model(
         mass=mass,
         thrust_source=thrust_source,
     )
-    flights = [open_log(p, tmap, mass) for p in logs]  # type: ignore[arg-type]
+    flights = [open_log(p, tmap, mass) for p in logs]
     if drag is not None:
         if not wind:
             raise InvalidValueError("--drag", "with identify it fits the wind: add --wind")
