@@ -8,13 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
 from typer.testing import CliRunner
 
 from quadlog.cli import app
-from quadlog.core.rotations import quat_to_rot
 from quadlog.identify import IdentifyError, IdentifyOptions, IdentifyResult, identify
-from quadlog.identify.fit import fit_px4_model, px4_model_cost
 from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
@@ -89,15 +86,6 @@ def test_holdout_validation_reported() -> None:
     r = identify([_fly("excitation")], IdentifyOptions(axes="xy"))
     ho = r.to_dict()["validation"]["holdout"]
     assert ho["n_samples"] > 1000 and min(ho["r2"]) > 0.9
-
-
-def test_px4_model_fitted_exactly_beats_nelder_mead() -> None:
-    lg = _fly("excitation-rotordrag")
-    u = np.einsum("nji,nj->ni", quat_to_rot(lg.q), lg.v)
-    acc = lg.vec("acc")
-    exact = fit_px4_model(u, acc)
-    nm = minimize(px4_model_cost, x0=[0.15, 100.0, 100.0], args=(u, acc), method="Nelder-Mead")
-    assert px4_model_cost(exact, u, acc) <= nm.fun + 1e-9
 
 
 def test_bad_input_is_refused_with_one_reason(tmp_path: Path) -> None:
@@ -259,8 +247,6 @@ def test_quadratic_model_recovers_the_bluff_body_term(tmp_path: Path) -> None:
     q = r.to_dict()["quadratic"]
     assert q["c1"] == pytest.approx(0.05, abs=0.01) and q["c2"] == pytest.approx(0.04, abs=0.01)
     assert np.all(np.abs(np.array(r.d[:2]) / TRUE_D - 1) < 0.05)
-    exp = r.export("ardupilot")
-    assert "EK3_DRAG_BCOEF_X" in exp and "1.225" in exp
 
 
 def test_a_wind_left_out_of_the_fit_is_detected_and_named() -> None:

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from quadlog.cli import flights, logs, study  # noqa: F401  (registers the commands, in order)
+from quadlog.cli import flights, logs, study, tune  # noqa: F401  (registers the commands, in order)
 from quadlog.cli._app import _emit_json, app, main
 
 __all__ = ["_emit_json", "app", "main"]

@@ -128,7 +128,10 @@ def identify(
         Path | None, typer.Option("-o", "--output", help="Write the result as drag.toml.")
     ] = None,
     export: Annotated[
-        str | None, typer.Option("--export", help="Print autopilot parameters: px4 or ardupilot.")
+        str | None,
+        typer.Option(
+            "--export", help="Print autopilot parameters (as quadlog tune): px4 or ardupilot."
+        ),
     ] = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -178,7 +181,12 @@ def identify(
                 tmp.write_text(res.to_toml())
             d["output"] = str(output)
         if export is not None:
-            d["export"] = res.export(export)
+            from quadlog.cli.tune import autopilot_recommendation
+
+            rec = autopilot_recommendation(flights, logs, export)
+            d["export"] = rec["param_set"]
+            d["export_parameters"] = rec["parameters"]
+            d["warnings"] = list(d["warnings"]) + list(rec["warnings"])
         if as_json:
             _emit_json(d)
             return

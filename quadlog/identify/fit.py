@@ -37,10 +37,8 @@ __all__ = [
     "DragFit",
     "fit_drag",
     "fit_drag_convex",
-    "fit_px4_model",
     "hac_covariance",
     "hac_from_scores",
-    "px4_model_cost",
 ]
 
 Z95 = 1.959963984540054
@@ -356,48 +354,6 @@ def fit_drag(
         quadratic=quadratic,
         log_names=[d.name for d in prob.data],
     )
-
-
-def px4_model_cost(
-    params: NDArray[np.float64],
-    u: NDArray[np.float64],
-    acc: NDArray[np.float64],
-    rho: float = 1.225,
-) -> float:
-    """Sum of squares of PX4's tuning model on x and y: ``acc = -(mcoef u + rho u|u| / (2 bcoef))``.
-
-    ``params = [mcoef, bcoef_x, bcoef_y]``; ``u`` body airspeed (N, >=2), ``acc`` body specific
-    force (N, >=2). No bias and no wind, as the PX4 script assumes.
-    """
-    m, bx, by = (float(x) for x in params)
-    cost = 0.0
-    for a, b in ((0, bx), (1, by)):
-        pred = -(m * u[:, a] + rho * u[:, a] * np.abs(u[:, a]) / (2.0 * b))
-        cost += float(np.sum((acc[:, a] - pred) ** 2))
-    return cost
-
-
-def fit_px4_model(
-    u: NDArray[np.float64], acc: NDArray[np.float64], rho: float = 1.225
-) -> NDArray[np.float64]:
-    """Exact least squares of PX4's model, which is linear in ``(mcoef, 1/bcoef_x, 1/bcoef_y)``,
-    with the physical constraint ``1/bcoef >= 0`` (a bounded linear least-squares problem, so
-    the global optimum). Returns ``[mcoef, bcoef_x, bcoef_y]``; ``inf`` means no quadratic drag
-    on that axis.
-    """
-    from scipy.optimize import lsq_linear
-
-    n = u.shape[0]
-    x = np.zeros((2 * n, 3))
-    x[:n, 0] = -u[:, 0]
-    x[n:, 0] = -u[:, 1]
-    x[:n, 1] = -rho * u[:, 0] * np.abs(u[:, 0]) / 2.0
-    x[n:, 2] = -rho * u[:, 1] * np.abs(u[:, 1]) / 2.0
-    y = np.concatenate([acc[:, 0], acc[:, 1]])
-    sol = lsq_linear(x, y, bounds=([-np.inf, 0.0, 0.0], [np.inf, np.inf, np.inf]), tol=1e-12)
-    k = sol.x[1:]
-    inv = np.where(k > 0, 1.0 / np.where(k > 0, k, 1.0), np.inf)
-    return np.array([sol.x[0], inv[0], inv[1]])
 
 
 def fit_drag_convex(

@@ -2,8 +2,8 @@
 
 Selects samples (:mod:`quadlog.identify.select`), fits (:mod:`quadlog.identify.fit`),
 diagnoses what the data can and cannot separate, validates on held-out data, and returns an
-:class:`IdentifyResult` that serialises to the JSON contract of DESIGN.md section 5, to a
-``drag.toml`` and to autopilot parameter lines.
+:class:`IdentifyResult` that serialises to the JSON contract of DESIGN.md section 5 and to a
+``drag.toml`` (autopilot parameters: :mod:`quadlog.identify.autopilot`).
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from quadlog.model.flightlog import FlightLog, implausible
 
 __all__ = ["IdentifyError", "IdentifyOptions", "IdentifyResult", "identify"]
 
-RHO_ISA = 1.225  # kg/m^3, sea-level ISA density assumed for the bluff-body coefficients
 MIN_SAMPLES = 200
 
 
@@ -155,43 +154,6 @@ class IdentifyResult:
             "sources = [" + ", ".join(_toml_str(s) for s in self.sources) + "]",
         ]
         return "\n".join(lines) + "\n"
-
-    def export(self, autopilot: str) -> str:
-        """Parameter lines for PX4 (``param set``) or ArduPilot (``param set`` via MAVProxy)."""
-        d = self.to_dict()
-        dx, dy = d["d"][0], d["d"][1]
-        if dx is None or dy is None:
-            raise IdentifyError("--export", "needs d1 and d2")
-        mcoef = 0.5 * (dx + dy)
-        noise = float(np.std(self.fit.residuals[:, :2]))
-        quad = d["quadratic"]
-        px4 = autopilot == "px4"
-        names = (
-            ("EKF2_MCOEF", "EKF2_BCOEF_X", "EKF2_BCOEF_Y", "EKF2_DRAG_NOISE")
-            if px4
-            else ("EK3_DRAG_MCOEF", "EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y", "EK3_DRAG_M_NSE")
-        )
-        out = [
-            f"# quadlog identify: {len(self.sources)} log(s), {d['n_samples']} samples",
-            f"# momentum drag: mean of d1 = {dx:.4f} and d2 = {dy:.4f} 1/s "
-            "(the autopilot uses one coefficient for both axes)",
-            f"param set {names[0]} {mcoef:.4f}",
-        ]
-        if quad is not None:
-            for key, name in (("c1", names[1]), ("c2", names[2])):
-                c = quad[key]
-                if c > 1e-6:
-                    out.append(f"param set {name} {RHO_ISA / (2 * c):.2f}")
-                else:
-                    out.append(
-                        f"# {name}: quadratic term not significant (c = {c:.2e}); leave unset"
-                    )
-            out.append(f"# BCOEF = rho / (2 c) with rho = {RHO_ISA} kg/m^3 (ISA sea level assumed)")
-        else:
-            out.append(f"# {names[1]}/{names[2]}: not identified; fit with --model quadratic")
-        out.append(f"param set {names[3]} {noise:.3f}")
-        out.append("# drag noise = std of the specific-force residuals (m/s^2)")
-        return "\n".join(out) + "\n"
 
 
 def _toml_str(s: str) -> str:

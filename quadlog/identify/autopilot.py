@@ -1,0 +1,679 @@
+"""The drag models of the autopilots' wind estimators, fitted jointly, and the parameters a user
+can paste.
+
+Numerics only (arrays and FlightLogs in, results out; no I/O). Sources read, and restated here
+in this toolkit's conventions (body FRD, NED world, ``u = R^T (v - w)`` with the horizontal wind
+``w = (w_n, w_e, 0)``; the autopilots use the full vertical velocity and no vertical wind):
+
+- PX4 EKF2, ``PX4/PX4-Autopilot`` ``src/modules/ekf2/EKF/aid_sources/drag/drag_fusion.cpp``
+  (commit dd0e187eecd6849ef1a2db829be6e9aae949602c; the same equations at
+  ``src/modules/ekf2/EKF/drag_fusion.cpp``, commit ce5991dca3178deb6998dfbb614b0b94b07a2688),
+  parameters ``src/modules/ekf2/params_drag.yaml`` (commit
+  15c4f0887da95b50c9b17e2a64dabe42dbd7a683)::
+
+      rho   = max(rho_air, 0.1)                        (kg/m^3, EKF2's air density)
+      m_eff = max(MCOEF sqrt(rho / 1.225), 0)          momentum term, used when MCOEF > 0.001
+      k_a   = 1 / BCOEF_a                              bluff-body term, used when BCOEF_a > 1
+      both bluff terms used:  k_x = k_y = |(k_x u_x, k_y u_y)| / |(u_x, u_y)|   (elliptic blend)
+      acc_a = -0.5 k_a rho u_a |u| - m_eff u_a         a = x, y;  |u| the 3-D norm
+      R_ACC = max(DRAG_NOISE, 0.5)                     DRAG_NOISE a VARIANCE, (m/s^2)^2
+
+  An axis with neither term is not fused. Units from the yaml: BCOEF kg/m^2 (range 0..200),
+  MCOEF 1/s (0..1), DRAG_NOISE (m/s^2)^2 (0.5..10).
+
+- ArduPilot EKF3, ``ArduPilot/ardupilot`` ``libraries/AP_NavEKF3/AP_NavEKF3_AirDataFusion.cpp``
+  ``FuseDragForces`` (commit 031de060998969664a78390930c70f5c2b1b6b7e), parameter docs in
+  ``libraries/AP_NavEKF3/AP_NavEKF3.cpp``::
+
+      dr    = sqrt(EAS2TAS);  rho = max(1.225 dr, 0.1)
+      acc_a = -(0.5 / BCOEF_a) rho u_a |u_a| - MCOEF dr u_a      per axis, no blend
+      terms used when BCOEF_a > 1 and MCOEF > 0.001; an axis with neither is not fused
+      R_ACC = max(DRAG_M_NSE, 0.5)^2                   DRAG_M_NSE a STANDARD DEVIATION, m/s/s
+
+  Units from the docs: BCOEF kg/m/m, MCOEF 1/s, DRAG_M_NSE m/s/s (range 0.1..2.0). (Other
+  versions of that file write ``density_ratio = 1/EAS2TAS^2``; at sea level, EAS2TAS = 1, both
+  give ``dr = 1``, which is what the fit assumes unless told otherwise.)
+
+Fit: one MCOEF shared by x and y (as the estimators use it), ``k_a = 1/BCOEF_a``, and per log a
+bias per axis (the estimators subtract their accelerometer-bias state) and optionally a constant
+horizontal wind, by nonlinear least squares (the blend and the wind make it nonlinear), with a
+Newey-West (HAC) sandwich covariance (the residuals of a flight are autocorrelated). Terms whose
+interval does not exclude zero are switched off and the rest refitted with exactly the
+structure the estimator then runs (with one bluff term off, EKF2 does not blend), until every
+remaining term is significant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from quadlog.identify.fit import Z95, DragData, _andrews_bandwidth, hac_covariance
+from quadlog.identify.run import MIN_SAMPLES, IdentifyError, _data_of
+from quadlog.identify.select import select_samples
+from quadlog.model.flightlog import FlightLog, implausible
+
+__all__ = [
+    "AUTOPILOTS",
+    "PARAMETERS",
+    "RHO_SL",
+    "AutopilotFit",
+    "ParamRow",
+    "TuneResult",
+    "ardupilot_predicted_specific_force",
+    "fit_autopilot_model",
+    "predicted_specific_force",
+    "px4_predicted_specific_force",
+    "recommend",
+    "tune",
+]
+
+RHO_SL = 1.225  # kg/m^3: both estimators' sea-level density
+AUTOPILOTS = ("px4", "ardupilot")
+R2_MIN = 0.3  # below this on an axis the model is said not to fit that axis
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    unit: str
+    lo: float  # documented range
+    hi: float
+    kind: str  # "mcoef", "bcoef_x", "bcoef_y", "noise"
+
+
+PARAMETERS: dict[str, tuple[ParamSpec, ...]] = {
+    "px4": (
+        ParamSpec("EKF2_MCOEF", "1/s", 0.0, 1.0, "mcoef"),
+        ParamSpec("EKF2_BCOEF_X", "kg/m^2", 0.0, 200.0, "bcoef_x"),
+        ParamSpec("EKF2_BCOEF_Y", "kg/m^2", 0.0, 200.0, "bcoef_y"),
+        ParamSpec("EKF2_DRAG_NOISE", "(m/s^2)^2", 0.5, 10.0, "noise"),
+    ),
+    "ardupilot": (
+        ParamSpec("EK3_DRAG_MCOEF", "1/s", 0.0, 1.0, "mcoef"),
+        ParamSpec("EK3_DRAG_BCOEF_X", "kg/m^2", 0.0, 1000.0, "bcoef_x"),
+        ParamSpec("EK3_DRAG_BCOEF_Y", "kg/m^2", 0.0, 1000.0, "bcoef_y"),
+        ParamSpec("EK3_DRAG_M_NSE", "m/s^2 (standard deviation)", 0.1, 2.0, "noise"),
+    ),
+}
+NOISE_FLOOR = 0.5  # both: R_ACC uses max(noise, 0.5) (a variance in PX4, a std in ArduPilot)
+
+
+def _check_autopilot(autopilot: str) -> None:
+    if autopilot not in AUTOPILOTS:
+        raise IdentifyError("--autopilot", f"must be px4 or ardupilot, got {autopilot!r}")
+
+
+def _terms_px4(
+    u: NDArray[np.float64],
+    m: float,
+    kx: float,
+    ky: float,
+    use: tuple[bool, bool, bool],
+    rho: float,
+) -> NDArray[np.float64]:
+    """EKF2's predicted specific force (N, 2) with the terms ``use = (mcoef, bx, by)`` on;
+    ``m`` is MCOEF before the density correction, ``k = 1/BCOEF``."""
+    rho = max(rho, 0.1)
+    # EKF2 clamps the corrected MCOEF at 0; a used term has MCOEF > 0.001, so the clamp is
+    # left out here and a fit can show a negative value (a sign the model does not fit)
+    m_eff = m * math.sqrt(rho / RHO_SL) if use[0] else 0.0
+    speed = np.linalg.norm(u, axis=1)
+    kxa = np.full(len(u), kx if use[1] else 0.0)
+    kya = np.full(len(u), ky if use[2] else 0.0)
+    if use[1] and use[2]:
+        nxy = np.hypot(u[:, 0], u[:, 1])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            blend = np.hypot(kx * u[:, 0], ky * u[:, 1]) / nxy
+        blend = np.where(nxy > 0, blend, 0.0)
+        kxa = kya = blend
+    out = np.empty((len(u), 2))
+    out[:, 0] = -0.5 * kxa * rho * u[:, 0] * speed - m_eff * u[:, 0]
+    out[:, 1] = -0.5 * kya * rho * u[:, 1] * speed - m_eff * u[:, 1]
+    return out
+
+
+def _terms_ardupilot(
+    u: NDArray[np.float64],
+    m: float,
+    kx: float,
+    ky: float,
+    use: tuple[bool, bool, bool],
+    eas2tas: float,
+) -> NDArray[np.float64]:
+    """EKF3's predicted specific force (N, 2), terms ``use = (mcoef, bx, by)``, ``k = 1/BCOEF``."""
+    dr = math.sqrt(eas2tas)
+    rho = max(RHO_SL * dr, 0.1)
+    out = np.empty((len(u), 2))
+    for a, k, on in ((0, kx, use[1]), (1, ky, use[2])):
+        ua = u[:, a]
+        out[:, a] = (-0.5 * k * rho * ua * np.abs(ua) if on else 0.0) - (
+            m * dr * ua if use[0] else 0.0
+        )
+    return out
+
+
+def _uses(mcoef: float, bcoef_x: float, bcoef_y: float) -> tuple[bool, bool, bool]:
+    """The switches both estimators apply: MCOEF > 0.001, BCOEF > 1."""
+    return (mcoef > 0.001, bcoef_x > 1.0, bcoef_y > 1.0)
+
+
+def _fused_mask(out: NDArray[np.float64], use: tuple[bool, bool, bool]) -> NDArray[np.float64]:
+    for a in (0, 1):
+        if not (use[0] or use[1 + a]):
+            out[:, a] = np.nan  # the estimator does not fuse this axis
+    return out
+
+
+def px4_predicted_specific_force(
+    u: NDArray[np.float64], mcoef: float, bcoef_x: float, bcoef_y: float, rho: float = RHO_SL
+) -> NDArray[np.float64]:
+    """EKF2's predicted body specific force on x and y (N, 2; m/s^2) for the body airspeed ``u``
+    (N, 3; m/s, FRD) with its parameters as set (thresholds applied); NaN on an axis EKF2 does
+    not fuse with these parameters. ``rho`` is EKF2's air density (kg/m^3)."""
+    use = _uses(mcoef, bcoef_x, bcoef_y)
+    kx = 1.0 / bcoef_x if use[1] else 0.0
+    ky = 1.0 / bcoef_y if use[2] else 0.0
+    return _fused_mask(_terms_px4(u, mcoef, kx, ky, use, rho), use)
+
+
+def ardupilot_predicted_specific_force(
+    u: NDArray[np.float64], mcoef: float, bcoef_x: float, bcoef_y: float, eas2tas: float = 1.0
+) -> NDArray[np.float64]:
+    """EKF3's predicted body specific force on x and y (N, 2; m/s^2), as
+    :func:`px4_predicted_specific_force`; ``eas2tas`` is the EAS-to-TAS ratio EKF3 uses."""
+    use = _uses(mcoef, bcoef_x, bcoef_y)
+    kx = 1.0 / bcoef_x if use[1] else 0.0
+    ky = 1.0 / bcoef_y if use[2] else 0.0
+    return _fused_mask(_terms_ardupilot(u, mcoef, kx, ky, use, eas2tas), use)
+
+
+def predicted_specific_force(
+    autopilot: str,
+    u: NDArray[np.float64],
+    mcoef: float,
+    bcoef_x: float,
+    bcoef_y: float,
+    density: float | None = None,
+) -> NDArray[np.float64]:
+    """Either autopilot's prediction; ``density`` is rho (PX4) or EAS2TAS (ArduPilot)."""
+    _check_autopilot(autopilot)
+    if autopilot == "px4":
+        return px4_predicted_specific_force(u, mcoef, bcoef_x, bcoef_y, density or RHO_SL)
+    return ardupilot_predicted_specific_force(u, mcoef, bcoef_x, bcoef_y, density or 1.0)
+
+
+@dataclasses.dataclass
+class AutopilotFit:
+    """A joint fit of one autopilot's drag model. Parameters named in ``names``: ``mcoef``,
+    ``k_x``, ``k_y`` (1/BCOEF, m^2/kg) when their term is on, then per log ``bias_x[k]``,
+    ``bias_y[k]`` and ``wind_n[k]``, ``wind_e[k]``; ``cov`` is HAC."""
+
+    autopilot: str
+    use: tuple[bool, bool, bool]
+    names: list[str]
+    params: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    residuals: NDArray[np.float64]  # (N, 2)
+    r2: list[float]
+    n_samples: int
+    bandwidth: int
+    density: float
+    dropped: list[str]  # why terms were switched off
+    log_names: list[str]
+    full: dict[str, tuple[float, float, float]]  # term -> (value, lo, hi) of the first fit
+
+    def value(self, name: str) -> float:
+        return float(self.params[self.names.index(name)])
+
+    def ci95(self, name: str) -> tuple[float, float]:
+        i = self.names.index(name)
+        s = math.sqrt(max(float(self.cov[i, i]), 0.0))
+        v = float(self.params[i])
+        return (v - Z95 * s, v + Z95 * s)
+
+    def wind(self, k: int = 0) -> tuple[float, float] | None:
+        if f"wind_n[{k}]" not in self.names:
+            return None
+        return (self.value(f"wind_n[{k}]"), self.value(f"wind_e[{k}]"))
+
+    def noise_variance(self) -> tuple[float, float, float]:
+        """Mean squared residual over x and y (m/s^2)^2 with its HAC 95 % interval."""
+        e2 = np.mean(self.residuals**2, axis=1)
+        mean = float(e2.mean())
+        sc = (e2 - mean)[:, None]
+        bw = _andrews_bandwidth(sc)
+        var = float(hac_covariance(np.ones((len(e2), 1)), sc[:, 0], bw)[0, 0])
+        s = math.sqrt(max(var, 0.0))
+        return mean, mean - Z95 * s, mean + Z95 * s
+
+
+_TERM_NAMES = ("mcoef", "k_x", "k_y")
+
+
+def _solve(
+    data: Sequence[DragData],
+    autopilot: str,
+    use: tuple[bool, bool, bool],
+    density: float,
+    wind: bool,
+    bias: bool,
+    x0: dict[str, float],
+) -> tuple[list[str], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int]:
+    nk = len(data)
+    names = [n for n, on in zip(_TERM_NAMES, use, strict=True) if on]
+    if bias:
+        names += [f"bias_{c}[{k}]" for k in range(nk) for c in "xy"]
+    if wind:
+        names += [f"wind_{c}[{k}]" for k in range(nk) for c in "ne"]
+    idx = {n: i for i, n in enumerate(names)}
+    terms = _terms_px4 if autopilot == "px4" else _terms_ardupilot
+
+    def resid(p: NDArray[np.float64]) -> NDArray[np.float64]:
+        m = p[idx["mcoef"]] if use[0] else 0.0
+        kx = p[idx["k_x"]] if use[1] else 0.0
+        ky = p[idx["k_y"]] if use[2] else 0.0
+        out = []
+        for k, d in enumerate(data):
+            w = np.zeros(3)
+            if wind:
+                w[0], w[1] = p[idx[f"wind_n[{k}]"]], p[idx[f"wind_e[{k}]"]]
+            u = np.einsum("nji,nj->ni", d.r, d.v - w)
+            e = d.acc[:, :2] - terms(u, float(m), float(kx), float(ky), use, density)
+            if bias:
+                e = e - np.array([p[idx[f"bias_x[{k}]"]], p[idx[f"bias_y[{k}]"]]])
+            out.append(e)
+        return np.concatenate(out).ravel()  # x, y interleaved per sample
+
+    p0 = np.array([x0.get(n, 0.0) for n in names])
+    sol = least_squares(resid, p0, method="lm", x_scale="jac")
+    e = sol.fun
+    j = sol.jac
+    res2 = e.reshape(-1, 2)
+    bw = _andrews_bandwidth(res2)
+    groups = np.concatenate([np.full(len(d), k) for k, d in enumerate(data)]).astype(np.int64)
+    cov = hac_covariance(j, e, bw, groups, rows_per_sample=2)
+    return names, sol.x, cov, res2, bw
+
+
+def _start(data: Sequence[DragData], density: float, autopilot: str) -> dict[str, float]:
+    """Linear least squares of the per-axis model without wind: a starting point."""
+    rows_x: list[NDArray[np.float64]] = []
+    rows_y: list[NDArray[np.float64]] = []
+    ys: list[NDArray[np.float64]] = []
+    rho = max(density, 0.1) if autopilot == "px4" else RHO_SL * math.sqrt(density)
+    for d in data:
+        u = np.einsum("nji,nj->ni", d.r, d.v)
+        mag = np.linalg.norm(u, axis=1) if autopilot == "px4" else None
+        for a, rows in ((0, rows_x), (1, rows_y)):
+            q = u[:, a] * (mag if mag is not None else np.abs(u[:, a]))
+            rows.append(np.stack([-u[:, a], -0.5 * rho * q, np.ones(len(u))], axis=1))
+        ys.append(d.acc[:, :2])
+    xx, xy = np.concatenate(rows_x), np.concatenate(rows_y)
+    n = xx.shape[0]
+    x = np.zeros((2 * n, 5))
+    x[:n, 0], x[n:, 0] = xx[:, 0], xy[:, 0]
+    x[:n, 1], x[n:, 2] = xx[:, 1], xy[:, 1]
+    x[:n, 3], x[n:, 4] = 1.0, 1.0
+    y = np.concatenate([np.concatenate(ys)[:, 0], np.concatenate(ys)[:, 1]])
+    b = np.linalg.lstsq(x, y, rcond=None)[0]
+    out = {"mcoef": float(b[0]), "k_x": abs(float(b[1])), "k_y": abs(float(b[2]))}
+    for k in range(len(data)):
+        out[f"bias_x[{k}]"], out[f"bias_y[{k}]"] = float(b[3]), float(b[4])
+    return out
+
+
+_SUBSETS: tuple[tuple[bool, bool, bool], ...] = (
+    (True, True, True),
+    (True, True, False),
+    (True, False, True),
+    (False, True, True),
+    (True, False, False),
+    (False, True, False),
+    (False, False, True),
+)
+
+_Solved = tuple[list[str], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int]
+
+
+def _term_intervals(
+    fit: _Solved, autopilot: str, use: tuple[bool, bool, bool]
+) -> dict[str, tuple[float, float, float]]:
+    """``term -> (value, lo, hi)`` (95 %) of the drag terms of one solve."""
+    names, p, cov = fit[0], fit[1], fit[2]
+    out = {}
+    for t in _TERM_NAMES:
+        if t not in names:
+            continue
+        i = names.index(t)
+        v = float(p[i])
+        if t != "mcoef" and autopilot == "px4" and use[1] and use[2]:
+            v = abs(v)  # the elliptic blend sees only |k|
+        s = math.sqrt(max(float(cov[i, i]), 0.0))
+        out[t] = (v, v - Z95 * s, v + Z95 * s)
+    return out
+
+
+def _significant(iv: tuple[float, float, float]) -> bool:
+    """Positive with an interval that excludes zero (a zero-width interval determines nothing)."""
+    return iv[1] > 0 and iv[2] > iv[1]
+
+
+def _why(iv: tuple[float, float, float]) -> str:
+    if iv[2] < 0:
+        return "negative"
+    if iv[1] > 0:
+        return "significant alone, not with the other terms"
+    return "not distinguishable from zero"
+
+
+def fit_autopilot_model(
+    data: Sequence[DragData],
+    autopilot: str,
+    *,
+    density: float | None = None,
+    wind: bool = True,
+    bias: bool = True,
+    use: tuple[bool, bool, bool] = (True, True, True),
+    select_terms: bool = True,
+) -> AutopilotFit:
+    """Fit ``autopilot``'s drag model jointly over the logs ``data`` (one vehicle).
+
+    ``density``: EKF2's air density rho (kg/m^3, default 1.225) or EKF3's EAS2TAS (default 1).
+    ``use``: the terms (MCOEF, BCOEF_X, BCOEF_Y) allowed. With ``select_terms``, when a term of
+    the full fit is negative or its 95 % interval does not exclude zero, every structure of
+    fewer terms is fitted as the estimator would run it, and the one with the smallest
+    residual whose terms are all significant is kept (``use`` of the result; all False when
+    none is).
+    """
+    _check_autopilot(autopilot)
+    if not data:
+        raise IdentifyError("tune", "no logs given")
+    dens = density if density is not None else (RHO_SL if autopilot == "px4" else 1.0)
+    if not dens > 0:
+        raise IdentifyError("--air-density", f"must be positive, got {dens}")
+    if not any(use):
+        raise IdentifyError("tune", "no drag term to fit (all three switched off)")
+    x0 = _start(data, dens, autopilot)
+    first = _solve(data, autopilot, use, dens, wind, bias, x0)
+    x0 = dict(zip(first[0], (float(v) for v in first[1]), strict=True))
+    full = _term_intervals(first, autopilot, use)
+    best, cur = first, use
+    if select_terms and not all(_significant(iv) for iv in full.values()):
+        # every sub-structure the estimator can run (with one bluff term off EKF2 does not
+        # blend, so each is fitted as it would run); of those whose terms are all significant
+        # the one with the smallest residual; none: the full fit stays, every term off
+        best_rss = math.inf
+        cur = (False, False, False)
+        for sub in _SUBSETS:
+            if any(on and not allowed for on, allowed in zip(sub, use, strict=True)):
+                continue
+            fit_s = first if sub == use else _solve(data, autopilot, sub, dens, wind, bias, x0)
+            ivs = _term_intervals(fit_s, autopilot, sub)
+            rss = float(np.sum(fit_s[3] ** 2))
+            if all(_significant(iv) for iv in ivs.values()) and rss < best_rss:
+                best, cur, best_rss = fit_s, sub, rss
+    names, p, cov, res, bw = best
+    dropped = [
+        f"{_label(t)} {_why(full[t])} ({full[t][0]:.4g}, 95 % {full[t][1]:.4g} .. {full[t][2]:.4g})"
+        for t, on in zip(_TERM_NAMES, cur, strict=True)
+        if not on and t in full
+    ]
+    if autopilot == "px4" and cur[1] and cur[2]:
+        for t in ("k_x", "k_y"):
+            p[names.index(t)] = abs(p[names.index(t)])  # the elliptic blend sees only |k|
+    r2 = []
+    for a in (0, 1):
+        y = np.concatenate([d.acc[:, a] for d in data])
+        ss = float(np.sum((y - y.mean()) ** 2))
+        r2.append(1.0 - float(np.sum(res[:, a] ** 2)) / ss if ss > 0 else float("nan"))
+    return AutopilotFit(
+        autopilot=autopilot,
+        use=cur,
+        names=names,
+        params=p,
+        cov=cov,
+        residuals=res,
+        r2=r2,
+        n_samples=int(res.shape[0]),
+        bandwidth=bw,
+        density=dens,
+        dropped=dropped,
+        log_names=[d.name for d in data],
+        full=full,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamRow:
+    """One parameter: its current value (None: unknown), the recommendation (None: keep the
+    current value), its 95 % interval, what to do and why."""
+
+    name: str
+    unit: str
+    current: float | None
+    recommended: float | None
+    ci95: tuple[float, float] | None
+    action: str  # "set", "keep current" or "disable (0)"
+    reason: str
+    raw: float | None = None  # the fitted figure when it is not recommended
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "unit": self.unit,
+            "current": self.current,
+            "recommended": self.recommended,
+            "ci95": list(self.ci95) if self.ci95 is not None else None,
+            "action": self.action,
+            "reason": self.reason,
+            "raw": self.raw,
+        }
+
+
+def recommend(fit: AutopilotFit, current: Mapping[str, float]) -> list[ParamRow]:
+    """Rows for the four drag parameters of ``fit.autopilot``. A value is recommended only when
+    its term is in the final model (interval excludes zero, positive), the model fits both axes
+    (R^2 >= 0.3) and the value lies in the parameter's documented range; a term the data put at
+    zero is "disable (0)" (the other values were fitted without it); anything else "keep
+    current"."""
+    specs = PARAMETERS[fit.autopilot]
+    bad_axes = [f"{'xy'[a]} (R^2 = {fit.r2[a]:.2f})" for a in (0, 1) if not fit.r2[a] >= R2_MIN]
+    rows: list[ParamRow] = []
+    any_set = False
+    term_of = {"mcoef": "mcoef", "bcoef_x": "k_x", "bcoef_y": "k_y"}
+    for sp in specs:
+        cur = current.get(sp.name)
+        if sp.kind == "noise":
+            continue
+        t = term_of[sp.kind]
+        if bad_axes:
+            rows.append(
+                ParamRow(
+                    sp.name,
+                    sp.unit,
+                    cur,
+                    None,
+                    None,
+                    "keep current",
+                    f"the model does not fit axis {', '.join(bad_axes)} (need >= {R2_MIN})",
+                    _raw(fit, t),
+                )
+            )
+            continue
+        if not fit.use[_TERM_NAMES.index(t)]:
+            why = next((d for d in fit.dropped if d.startswith(_label(t))), "term off")
+            rows.append(
+                ParamRow(sp.name, sp.unit, cur, 0.0, None, "disable (0)", why, _raw(fit, t))
+            )
+            continue
+        v = fit.value(t)
+        lo, hi = fit.ci95(t)
+        if t == "mcoef":
+            val, ci = v, (lo, hi)
+        else:
+            val = 1.0 / v
+            ci = (1.0 / hi, 1.0 / lo if lo > 0 else math.inf)
+        if not sp.lo <= val <= sp.hi or (t != "mcoef" and val <= 1.0):
+            rows.append(
+                ParamRow(
+                    sp.name,
+                    sp.unit,
+                    cur,
+                    None,
+                    None,
+                    "keep current",
+                    f"fitted {val:.4g} {sp.unit} is outside the documented range "
+                    f"{sp.lo:g} .. {sp.hi:g}",
+                    val,
+                )
+            )
+            continue
+        any_set = True
+        rows.append(ParamRow(sp.name, sp.unit, cur, val, ci, "set", "interval excludes zero", None))
+    if not any_set:  # a "disable" alone would switch drag fusion off: say keep instead
+        rows = [
+            dataclasses.replace(r, recommended=None, action="keep current")
+            if r.action == "disable (0)"
+            else r
+            for r in rows
+        ]
+    rows.append(_noise_row(fit, specs[3], current.get(specs[3].name), any_set))
+    return rows
+
+
+def _label(t: str) -> str:
+    return {"mcoef": "momentum term", "k_x": "bluff-body x", "k_y": "bluff-body y"}[t]
+
+
+def _raw(fit: AutopilotFit, t: str) -> float | None:
+    """The fitted figure of a term: from the final fit when the term is in it, else from the
+    fit of every term."""
+    if fit.use[_TERM_NAMES.index(t)]:
+        v = fit.value(t)
+    elif t in fit.full:
+        v = fit.full[t][0]
+    else:
+        return None
+    if t == "mcoef":
+        return v
+    return 1.0 / v if v != 0 else math.inf
+
+
+def _noise_row(fit: AutopilotFit, sp: ParamSpec, cur: float | None, any_set: bool) -> ParamRow:
+    var, lo, hi = fit.noise_variance()
+    px4 = fit.autopilot == "px4"
+    val, vlo, vhi = (var, lo, hi) if px4 else tuple(math.sqrt(max(x, 0.0)) for x in (var, lo, hi))
+    what = "variance" if px4 else "standard deviation"
+    if not any_set:
+        return ParamRow(
+            sp.name, sp.unit, cur, None, None, "keep current", "no drag term recommended", val
+        )
+    if val < NOISE_FLOOR:
+        return ParamRow(
+            sp.name,
+            sp.unit,
+            cur,
+            NOISE_FLOOR,
+            None,
+            "set",
+            f"residual {what} {val:.3g} (95 % {vlo:.3g} .. {vhi:.3g}) is below the "
+            f"estimator's floor {NOISE_FLOOR}: it uses max(noise, {NOISE_FLOOR})",
+            val,
+        )
+    if val > sp.hi:
+        return ParamRow(
+            sp.name,
+            sp.unit,
+            cur,
+            None,
+            None,
+            "keep current",
+            f"residual {what} {val:.3g} is above the documented maximum {sp.hi:g}",
+            val,
+        )
+    return ParamRow(
+        sp.name, sp.unit, cur, val, (vlo, vhi), "set", f"residual {what} of the fit", None
+    )
+
+
+@dataclasses.dataclass
+class TuneResult:
+    fit: AutopilotFit
+    rows: list[ParamRow]
+    warnings: list[str]
+    sources: list[str]
+
+    def recommended(self) -> dict[str, float]:
+        """The parameters to write (set or disabled), in the autopilot's names."""
+        return {r.name: r.recommended for r in self.rows if r.recommended is not None}
+
+    def to_dict(self) -> dict[str, Any]:
+        f = self.fit
+        winds = [f.wind(k) for k in range(len(f.log_names))]
+        return {
+            "autopilot": f.autopilot,
+            "parameters": [r.to_dict() for r in self.rows],
+            "model": {
+                "terms_on": dict(zip(("mcoef", "bcoef_x", "bcoef_y"), f.use, strict=True)),
+                "terms_dropped": f.dropped,
+                "density": f.density,
+                "density_kind": "rho kg/m^3" if f.autopilot == "px4" else "EAS2TAS",
+                "r2": f.r2,
+                "rmse": [float(x) for x in np.sqrt(np.mean(f.residuals**2, axis=0))],
+                "n_samples": f.n_samples,
+                "wind": winds if any(w is not None for w in winds) else None,
+                "uncertainty": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth",
+                "bandwidth_samples": f.bandwidth,
+            },
+            "warnings": self.warnings,
+            "sources": self.sources,
+        }
+
+
+def tune(
+    logs: Sequence[FlightLog],
+    autopilot: str,
+    current: Mapping[str, float] | None = None,
+    *,
+    density: float | None = None,
+    wind: bool = True,
+    bias: bool = True,
+) -> TuneResult:
+    """Fit ``autopilot``'s drag model on the airborne samples of ``logs`` (one vehicle) and
+    recommend its parameters against ``current`` (the vehicle's values, by name)."""
+    _check_autopilot(autopilot)
+    if not logs:
+        raise IdentifyError("tune", "no logs given")
+    data = []
+    warnings: list[str] = []
+    for lg in logs:
+        why = implausible(lg, lg.meta.mass)
+        if why is not None:
+            raise IdentifyError(lg.source or "log", f"refused before the fit: {why}")
+        sel = select_samples(lg.to_dict(), lg.meta.mass)
+        n = int(sel.mask.sum())
+        if n < MIN_SAMPLES:
+            raise IdentifyError(
+                lg.source or "log", f"only {n} usable samples of {len(lg)}; need {MIN_SAMPLES}"
+            )
+        d = _data_of(lg, sel.mask, False, None)
+        vb = np.einsum("nji,nj->ni", d.r, d.v)
+        p90 = float(np.percentile(np.hypot(vb[:, 0], vb[:, 1]), 90))
+        if p90 < 0.5:
+            raise IdentifyError(
+                lg.source or "log",
+                f"no speed excitation: 90 % of the horizontal body speed is below {p90:.2f} m/s",
+            )
+        data.append(d)
+    fit = fit_autopilot_model(data, autopilot, density=density, wind=wind, bias=bias)
+    rows = recommend(fit, current or {})
+    if fit.dropped:
+        warnings.extend(f"switched off: {d}" for d in fit.dropped)
+    return TuneResult(fit, rows, warnings, [lg.source for lg in logs])
