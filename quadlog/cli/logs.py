@@ -236,8 +236,19 @@ def replay(
         str | None, typer.Option("--preset", help="Gains of a bundled vehicle: 5inch or 6inch.")
     ] = None,
     estimators: Annotated[
-        str, typer.Option("--estimators", help="Comma list of adaptive, do, du_do, wso.")
+        str,
+        typer.Option(
+            "--estimators",
+            help="Comma list of adaptive, do, du_do, wso, px4_drag, ardupilot_drag.",
+        ),
     ] = "adaptive,do,du_do,wso",
+    params: Annotated[
+        Path | None,
+        typer.Option(
+            "--params",
+            help="Autopilot parameters for px4_drag/ardupilot_drag (default: the ULog's own).",
+        ),
+    ] = None,
     methods: Annotated[
         str, typer.Option("--methods", help="Methods whose desired force to compute (comma list).")
     ] = "baseline,compensation,drag_utilization,adaptive,do,du_do,wso",
@@ -265,12 +276,12 @@ def replay(
         from quadlog.io.dragfile import read_drag_toml
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
-        from quadlog.replay import gains_from_file, gains_from_vehicle
+        from quadlog.replay import DRAG_ESTIMATORS, gains_from_file, gains_from_vehicle
         from quadlog.replay import replay as run_replay
-        from quadlog.replay.results import AdaptiveEstimate, WindEstimate
+        from quadlog.replay.results import AdaptiveEstimate, DragFusionEstimate, WindEstimate
 
         if output is not None:
-            check_output_path(output, [log, *_existing(drag, gains, topic_map)])
+            check_output_path(output, [log, *_existing(drag, gains, topic_map, params)])
         if drag is not None and d is not None:
             raise InvalidValueError("--drag/--d", "give one of them, not both")
         if gains is not None and preset is not None:
@@ -278,6 +289,19 @@ def replay(
         if mass is not None and not mass > 0:
             raise InvalidValueError("--mass", f"must be a positive number of kg, got {mass}")
         flight = open_log(log, load_map(topic_map) if topic_map is not None else None, mass)
+        est_list = [e for e in estimators.split(",") if e]
+        method_list = [m for m in methods.split(",") if m]
+        drag_params = None
+        drag_from = None
+        wanted = [e for e in est_list if e in DRAG_ESTIMATORS]
+        if wanted:  # a ULog's own parameters, and those of --params over them
+            from quadlog.cli.tune import _current_params
+
+            drag_params, drag_from = _current_params([log], "px4", None)
+            if params is not None:
+                more, where = _current_params([log], "ardupilot", params)
+                drag_params = {**drag_params, **more}
+                drag_from = where if not drag_params else f"{drag_from}; {where}"
         if drag is not None:
             dd = read_drag_toml(drag)
         elif d is not None:
@@ -293,6 +317,9 @@ def replay(
                 )
         elif flight.meta.true_d is not None:
             dd = np.asarray(flight.meta.true_d, dtype=float)
+        elif est_list and all(e in DRAG_ESTIMATORS for e in est_list):
+            dd = np.zeros(3)  # the drag-fusion replicas need no D (nor any desired force)
+            method_list = []
         else:
             raise InvalidValueError(str(log), "no D: give --drag drag.toml or --d d1,d2,d3")
         note = None
@@ -311,12 +338,15 @@ def replay(
             dd,
             g,
             mass=mass,
-            estimators=[e for e in estimators.split(",") if e],
-            methods=[m for m in methods.split(",") if m],
+            estimators=est_list,
+            methods=method_list,
+            drag_params=drag_params,
         )
         summ = res.summary
-        if note:
+        if note and method_list:
             summ.warnings.append(note)
+        if drag_from is not None:
+            summ.warnings.append(f"drag-fusion parameters from: {drag_from}")
         closed = None
         if closed_loop:
             from quadlog.replay import what_if
@@ -364,6 +394,19 @@ def replay(
                     "",
                     "Theorem 1 gain condition: " + ("holds" if gc.holds else gc.reason or "fails"),
                 )
+            elif isinstance(e, DragFusionEstimate):
+                w = ", ".join(f"{x:.2f}" for x in e.v_w_hat_mean_last5s)
+                t.add_row(name_, f"{e.model}: wind (N, E, last 5 s) [{w}] m/s")
+                if e.autopilot_wind is not None:
+                    c = e.autopilot_wind
+                    t.add_row(
+                        "",
+                        "logged autopilot wind ["
+                        + ", ".join(f"{x:.2f}" for x in c.autopilot_mean)
+                        + "], RMS difference ["
+                        + ", ".join(f"{x:.2f}" for x in c.rms_difference)
+                        + "] m/s (second half)",
+                    )
             elif isinstance(e, AdaptiveEstimate):
                 t.add_row(
                     "adaptive",

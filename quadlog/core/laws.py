@@ -62,17 +62,22 @@ __all__ = [
     "BASELINE",
     "COMPENSATION",
     "DO",
+    "DRAG_EKF2",
+    "DRAG_MODEL_LEN",
+    "DRAG_PER_AXIS",
     "DRAG_UTILIZATION",
     "DU_DO",
     "METHODS",
     "N_PARAMS",
     "WSO",
     "desired_force",
+    "drag_specific_force",
     "lambda_times",
     "law_params",
     "method_id",
     "observer_init",
     "observer_update",
+    "run_drag_fusion",
     "run_law",
     "run_law_into",
 ]
@@ -333,3 +338,167 @@ def run_law(
     x_out = np.empty((n, 3))
     run_law_into(method, prm, t, p, v, q, p_d, v_d, a_d, thrust, x0, f_out, est_out, x_out)
     return f_out, est_out, x_out
+
+
+# --- the autopilots' drag-fusion wind filters (quadlog.identify.autopilot cites the sources) ---
+
+DRAG_EKF2 = 0  # PX4 EKF2 (v1.13+): momentum + elliptic-blend bluff body, |u| the 3-D norm
+DRAG_PER_AXIS = 1  # ArduPilot EKF3, and PX4's ECL EKF before MCOEF: per-axis u_a |u_a|
+RHO_SL = 1.225  # kg/m^3, both estimators' sea-level density
+DRAG_MODEL_LEN = 8
+"""``model`` vector: ``[kind, mcoef, k_x, k_y, use_m, use_bx, use_by, density]`` with
+``k = 1/BCOEF`` (m^2/kg), the ``use_*`` switches 0/1 and ``density`` EKF2's rho (kg/m^3) or
+EKF3's EAS2TAS."""
+
+
+@jit_inline
+def _drag_one(model: NDArray[np.float64], u0: float, u1: float, u2: float) -> Vec3:
+    """Predicted x, y specific force (m/s^2) and the momentum factor for body airspeed u."""
+    kind = model[0]
+    m = model[1] if model[4] > 0.5 else 0.0
+    kx = model[2] if model[5] > 0.5 else 0.0
+    ky = model[3] if model[6] > 0.5 else 0.0
+    if kind == DRAG_EKF2:
+        rho = max(model[7], 0.1)
+        m_eff = m * np.sqrt(rho / RHO_SL)
+        if model[5] > 0.5 and model[6] > 0.5:
+            nxy = np.sqrt(u0 * u0 + u1 * u1)
+            blend = np.sqrt((kx * u0) ** 2 + (ky * u1) ** 2) / nxy if nxy > 0 else 0.0
+            kx = blend
+            ky = blend
+        speed = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        return (
+            -0.5 * kx * rho * u0 * speed - m_eff * u0,
+            -0.5 * ky * rho * u1 * speed - m_eff * u1,
+            m_eff,
+        )
+    dr = np.sqrt(model[7])
+    rho = max(RHO_SL * dr, 0.1)
+    return (
+        -0.5 * kx * rho * u0 * abs(u0) - m * dr * u0,
+        -0.5 * ky * rho * u1 * abs(u1) - m * dr * u1,
+        m * dr,
+    )
+
+
+@jit
+def drag_specific_force(model: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The autopilot's predicted body specific force on x and y, ``(N, 2)`` (m/s^2), for body
+    airspeeds ``u`` ``(N, 3)`` (m/s, FRD) and a ``model`` vector (see ``DRAG_MODEL_LEN``)."""
+    n = u.shape[0]
+    out = np.empty((n, 2))
+    for k in range(n):
+        p = _drag_one(model, u[k, 0], u[k, 1], u[k, 2])
+        out[k, 0] = p[0]
+        out[k, 1] = p[1]
+    return out
+
+
+@jit
+def run_drag_fusion(
+    model: NDArray[np.float64],
+    filt: NDArray[np.float64],
+    t: NDArray[np.float64],
+    v: NDArray[np.float64],
+    q: NDArray[np.float64],
+    acc: NDArray[np.float64],
+    w_out: NDArray[np.float64],
+    var_out: NDArray[np.float64],
+    innov_out: NDArray[np.float64],
+    fused_out: NDArray[np.float64],
+) -> None:
+    """A two-state (north, east wind) Kalman filter with an autopilot's drag measurement model,
+    fed by recorded velocity ``v`` (N, 3), attitude ``q`` (N, 4) and body specific force
+    ``acc`` (N, 2). ``filt = [r_acc, q_rate, p0, gate, stop_on_reject]``: the measurement
+    variance ((m/s^2)^2, as the estimator computes it from its parameter), the wind process
+    variance per second (m^2/s^3), the initial wind variance (m^2/s^2), the innovation gate
+    (sigmas) and 1 when a rejected x sample skips y as well (EKF3). Each sample: predict
+    (``P += q_rate dt``), then fuse x then y sequentially, each gated by
+    ``innov^2 < gate^2 S``. The observation Jacobian is EKF2's (the derivative of its predicted
+    force with the blended coefficient held fixed) or, for the per-axis model, the EKF3/ECL
+    one: ``-Kacc du_a/dw`` with ``Kacc`` the slope at the airspeed the measured force implies.
+    Writes the wind before each sample's update, its variance, the innovations (NaN where an
+    axis is not fused) and 1 where the sample was fused (0 where the gate rejected it)."""
+    n = t.shape[0]
+    w0 = 0.0
+    w1 = 0.0
+    p00 = filt[2]
+    p01 = 0.0
+    p11 = filt[2]
+    r_acc = filt[0]
+    gate2 = filt[3] * filt[3]
+    for k in range(n):
+        if k > 0:
+            dq = filt[1] * (t[k] - t[k - 1])
+            p00 += dq
+            p11 += dq
+        w_out[k, 0] = w0
+        w_out[k, 1] = w1
+        var_out[k, 0] = p00
+        var_out[k, 1] = p11
+        innov_out[k, 0] = np.nan
+        innov_out[k, 1] = np.nan
+        fused_out[k, 0] = 0.0
+        fused_out[k, 1] = 0.0
+        r = quat_to_rot9(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
+        for a in range(2):
+            if model[4] < 0.5 and model[5 + a] < 0.5:
+                continue  # the estimator does not fuse this axis
+            rel = (v[k, 0] - w0, v[k, 1] - w1, v[k, 2])
+            u = mattvec(r, rel)
+            pred = _drag_one(model, u[0], u[1], u[2])
+            # d u_b / d w_j = -R[j, b]
+            h0 = 0.0
+            h1 = 0.0
+            if model[0] == DRAG_EKF2:
+                rho = max(model[7], 0.1)
+                k_a = model[2 + a] if model[5 + a] > 0.5 else 0.0
+                if model[5] > 0.5 and model[6] > 0.5:
+                    nxy = np.sqrt(u[0] * u[0] + u[1] * u[1])
+                    k_a = (
+                        np.sqrt((model[2] * u[0]) ** 2 + (model[3] * u[1]) ** 2) / nxy
+                        if nxy > 0
+                        else 0.0
+                    )
+                speed = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+                for b in range(3):
+                    dpdu = -pred[2] * (1.0 if b == a else 0.0)
+                    if speed > 0:
+                        dpdu -= 0.5 * k_a * rho * ((speed if b == a else 0.0) + u[a] * u[b] / speed)
+                    h0 -= dpdu * r[0 * 3 + b]
+                    h1 -= dpdu * r[1 * 3 + b]
+            else:
+                dr = np.sqrt(model[7])
+                rho = max(RHO_SL * dr, 0.1)
+                meas = abs(acc[k, a])
+                m = model[1] * dr if model[4] > 0.5 else 0.0
+                if model[5 + a] > 0.5:
+                    bc = 1.0 / model[2 + a]
+                    if m > 0:
+                        spd = (bc / rho) * (
+                            -model[1] + np.sqrt(model[1] ** 2 + 2 * (rho / bc) * meas)
+                        )
+                    else:
+                        spd = np.sqrt(2.0 * bc * meas / rho)
+                    kacc = max(0.1, (rho / bc) * spd + m)
+                else:
+                    kacc = max(0.1, m)
+                h0 = kacc * r[0 * 3 + a]
+                h1 = kacc * r[1 * 3 + a]
+            innov = pred[a] - acc[k, a]
+            ph0 = p00 * h0 + p01 * h1
+            ph1 = p01 * h0 + p11 * h1
+            s = h0 * ph0 + h1 * ph1 + r_acc
+            innov_out[k, a] = innov
+            if not s >= r_acc or innov * innov >= gate2 * s:
+                if filt[4] > 0.5:
+                    break
+                continue
+            fused_out[k, a] = 1.0
+            k0 = ph0 / s
+            k1 = ph1 / s
+            w0 -= k0 * innov
+            w1 -= k1 * innov
+            p00 -= k0 * ph0
+            p01 -= k0 * ph1
+            p11 -= k1 * ph1

@@ -54,6 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
+from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, drag_specific_force
 from quadlog.identify.fit import Z95, DragData, _andrews_bandwidth, hac_covariance, hac_from_scores
 from quadlog.identify.run import MIN_SAMPLES, IdentifyError, _data_of
 from quadlog.identify.select import select_samples
@@ -110,52 +111,30 @@ def _check_autopilot(autopilot: str) -> None:
         raise IdentifyError("--autopilot", f"must be px4 or ardupilot, got {autopilot!r}")
 
 
-def _terms_px4(
+def _model(
+    autopilot: str, m: float, kx: float, ky: float, use: tuple[bool, bool, bool], dens: float
+) -> NDArray[np.float64]:
+    """The model vector of :func:`quadlog.core.laws.drag_specific_force` (``k = 1/BCOEF``;
+    ``dens`` EKF2's rho or EKF3's EAS2TAS)."""
+    kind = DRAG_EKF2 if autopilot == "px4" else DRAG_PER_AXIS
+    return np.array([kind, m, kx, ky, *(1.0 if on else 0.0 for on in use), dens])
+
+
+def _terms(
+    autopilot: str,
     u: NDArray[np.float64],
     m: float,
     kx: float,
     ky: float,
     use: tuple[bool, bool, bool],
-    rho: float,
+    dens: float,
 ) -> NDArray[np.float64]:
-    """EKF2's predicted specific force (N, 2) with the terms ``use = (mcoef, bx, by)`` on;
-    ``m`` is MCOEF before the density correction, ``k = 1/BCOEF``."""
-    rho = max(rho, 0.1)
-    # EKF2 clamps the corrected MCOEF at 0; a used term has MCOEF > 0.001, so the clamp is
-    # left out here and a fit can show a negative value (a sign the model does not fit)
-    m_eff = m * math.sqrt(rho / RHO_SL) if use[0] else 0.0
-    speed = np.linalg.norm(u, axis=1)
-    kxa = np.full(len(u), kx if use[1] else 0.0)
-    kya = np.full(len(u), ky if use[2] else 0.0)
-    if use[1] and use[2]:
-        nxy = np.hypot(u[:, 0], u[:, 1])
-        with np.errstate(invalid="ignore", divide="ignore"):
-            blend = np.hypot(kx * u[:, 0], ky * u[:, 1]) / nxy
-        blend = np.where(nxy > 0, blend, 0.0)
-        kxa = kya = blend
-    out = np.empty((len(u), 2))
-    out[:, 0] = -0.5 * kxa * rho * u[:, 0] * speed - m_eff * u[:, 0]
-    out[:, 1] = -0.5 * kya * rho * u[:, 1] * speed - m_eff * u[:, 1]
-    return out
-
-
-def _terms_ardupilot(
-    u: NDArray[np.float64],
-    m: float,
-    kx: float,
-    ky: float,
-    use: tuple[bool, bool, bool],
-    eas2tas: float,
-) -> NDArray[np.float64]:
-    """EKF3's predicted specific force (N, 2), terms ``use = (mcoef, bx, by)``, ``k = 1/BCOEF``."""
-    dr = math.sqrt(eas2tas)
-    rho = max(RHO_SL * dr, 0.1)
-    out = np.empty((len(u), 2))
-    for a, k, on in ((0, kx, use[1]), (1, ky, use[2])):
-        ua = u[:, a]
-        out[:, a] = (-0.5 * k * rho * ua * np.abs(ua) if on else 0.0) - (
-            m * dr * ua if use[0] else 0.0
-        )
+    """The predicted specific force (N, 2) with the terms ``use = (mcoef, bx, by)`` on; ``m``
+    is MCOEF before EKF2's density correction (EKF2 clamps the corrected value at 0; a used
+    term has MCOEF > 0.001, so a fit sees the unclamped value and can show a negative one)."""
+    out: NDArray[np.float64] = drag_specific_force(
+        _model(autopilot, m, kx, ky, use, dens), np.ascontiguousarray(u, dtype=np.float64)
+    )
     return out
 
 
@@ -180,7 +159,7 @@ def px4_predicted_specific_force(
     use = _uses(mcoef, bcoef_x, bcoef_y)
     kx = 1.0 / bcoef_x if use[1] else 0.0
     ky = 1.0 / bcoef_y if use[2] else 0.0
-    return _fused_mask(_terms_px4(u, mcoef, kx, ky, use, rho), use)
+    return _fused_mask(_terms("px4", u, mcoef, kx, ky, use, rho), use)
 
 
 def ardupilot_predicted_specific_force(
@@ -191,7 +170,7 @@ def ardupilot_predicted_specific_force(
     use = _uses(mcoef, bcoef_x, bcoef_y)
     kx = 1.0 / bcoef_x if use[1] else 0.0
     ky = 1.0 / bcoef_y if use[2] else 0.0
-    return _fused_mask(_terms_ardupilot(u, mcoef, kx, ky, use, eas2tas), use)
+    return _fused_mask(_terms("ardupilot", u, mcoef, kx, ky, use, eas2tas), use)
 
 
 def predicted_specific_force(
@@ -273,7 +252,6 @@ def _solve(
     if wind:
         names += [f"wind_{c}[{k}]" for k in range(nk) for c in "ne"]
     idx = {n: i for i, n in enumerate(names)}
-    terms = _terms_px4 if autopilot == "px4" else _terms_ardupilot
 
     def resid(p: NDArray[np.float64]) -> NDArray[np.float64]:
         m = p[idx["mcoef"]] if use[0] else 0.0
@@ -285,7 +263,7 @@ def _solve(
             if wind:
                 w[0], w[1] = p[idx[f"wind_n[{k}]"]], p[idx[f"wind_e[{k}]"]]
             u = np.einsum("nji,nj->ni", d.r, d.v - w)
-            e = d.acc[:, :2] - terms(u, float(m), float(kx), float(ky), use, density)
+            e = d.acc[:, :2] - _terms(autopilot, u, float(m), float(kx), float(ky), use, density)
             if bias:
                 e = e - np.array([p[idx[f"bias_x[{k}]"]], p[idx[f"bias_y[{k}]"]]])
             out.append(e)

@@ -1,5 +1,6 @@
 """Offline replay of recorded flights through the paper's observers and controllers."""
 
+from quadlog.replay.dragfusion import DRAG_ESTIMATORS, drag_fusion_replay
 from quadlog.replay.run import (
     ESTIMATORS,
     ReplayError,
@@ -14,10 +15,12 @@ from quadlog.replay.run import (
 )
 
 __all__ = [
+    "DRAG_ESTIMATORS",
     "ESTIMATORS",
     "ReplayError",
     "ReplayGains",
     "ReplayResult",
+    "drag_fusion_replay",
     "gains_from_file",
     "gains_from_spec",
     "gains_from_vehicle",

@@ -15,11 +15,13 @@ __all__ = [
     "AdaptiveEstimate",
     "AutopilotWind",
     "DisturbanceEstimate",
+    "DragFusionEstimate",
     "GainCondition",
     "MethodForce",
     "Observability",
     "ReplayGainsInfo",
     "ReplaySummary",
+    "ReplicaComparison",
     "WindEstimate",
 ]
 
@@ -140,7 +142,40 @@ class WindEstimate:
         return out
 
 
-Estimate = AdaptiveEstimate | DisturbanceEstimate | WindEstimate
+@dataclasses.dataclass(frozen=True)
+class ReplicaComparison:
+    """A drag-fusion replica's wind beside the wind the autopilot logged (NED, m/s)."""
+
+    columns: list[str]
+    autopilot_mean: list[float]
+    replica_mean: list[float]
+    mean_difference: list[float]
+    rms_difference: list[float]
+    window: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class DragFusionEstimate:
+    """An offline replica of an autopilot's drag-fusion wind estimate (north, east; m/s)."""
+
+    model: str
+    parameters: dict[str, float | None]
+    settings: dict[str, float]  # r_acc, q_rate, p0, gate as the replica used them
+    v_w_hat_mean_last5s: list[float]
+    fused_fraction: list[float]  # share of samples whose x / y innovation passed the gate
+    autopilot_wind: ReplicaComparison | None = dataclasses.field(default=None, metadata=_OMIT)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = _plain(self)
+        if self.autopilot_wind is not None:
+            out["autopilot_wind"] = self.autopilot_wind.to_dict()
+        return out
+
+
+Estimate = AdaptiveEstimate | DisturbanceEstimate | WindEstimate | DragFusionEstimate
 
 
 @dataclasses.dataclass(frozen=True)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -29,6 +29,7 @@ from quadlog.core.laws import METHODS, law_params, method_id, run_law_into
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog, implausible
+from quadlog.replay.dragfusion import DRAG_ESTIMATORS, drag_fusion_replay
 from quadlog.replay.results import (
     AdaptiveEstimate,
     AutopilotWind,
@@ -167,19 +168,24 @@ def replay(
     mass: float | None = None,
     estimators: Sequence[str] = ESTIMATORS,
     methods: Sequence[str] = METHODS,
+    drag_params: Mapping[str, float] | None = None,
 ) -> ReplayResult:
-    """Replay ``log`` through the estimators and the desired force of every method."""
+    """Replay ``log`` through the estimators and the desired force of every method.
+
+    ``px4_drag`` and ``ardupilot_drag`` in ``estimators`` run the autopilots' drag-fusion
+    replicas (:mod:`quadlog.replay.dragfusion`) with the vehicle's ``drag_params``."""
     dd = np.asarray(d, dtype=np.float64).reshape(-1)
     if dd.shape != (3,) or not np.all(np.isfinite(dd)) or np.any(dd < 0) or np.any(dd > MAX_DRAG_D):
         raise ReplayError(
             "--d",
             f"D must be 3 numbers from 0 to {MAX_DRAG_D:g} 1/s, got {np.ravel(d).tolist()}",
         )
-    bad = [e for e in estimators if e not in ESTIMATORS]
+    known = (*ESTIMATORS, *DRAG_ESTIMATORS)
+    bad = [e for e in estimators if e not in known]
     if bad:
-        raise ReplayError(
-            "--estimators", f"unknown {', '.join(bad)}; known: {', '.join(ESTIMATORS)}"
-        )
+        raise ReplayError("--estimators", f"unknown {', '.join(bad)}; known: {', '.join(known)}")
+    drag_names = [e for e in estimators if e in DRAG_ESTIMATORS]
+    estimators = [e for e in estimators if e not in DRAG_ESTIMATORS]
     bad = [m for m in methods if m not in METHODS]
     if bad:
         raise ReplayError("--methods", f"unknown {', '.join(bad)}; known: {', '.join(METHODS)}")
@@ -328,6 +334,14 @@ def replay(
                 unsettled_fraction=frac,
                 autopilot_wind=autopilot,
             )
+    for name in drag_names:
+        run = drag_fusion_replay(log, name, drag_params or {})
+        cols.update(run.columns)
+        if run.estimate.autopilot_wind is not None:
+            cols["px4_wind_x"] = log["px4_wind_x"]
+            cols["px4_wind_y"] = log["px4_wind_y"]
+        estimates[name] = run.estimate
+        warnings.extend(run.warnings)
     summ = ReplaySummary(
         estimators=estimates,
         methods=forces,
