@@ -401,3 +401,69 @@ def test_real_logs_never_get_a_negative_insignificant_or_unit_wrong_parameter(
                 assert v >= 0.5  # both estimators floor the noise at 0.5
     # only the no-GPS log is refused (its horizontal velocity is flagged invalid)
     assert all("auterion_quad_nogps" in r and "usable samples" in r for r in refused), refused
+
+
+# --- the drag-fusion replicas (replay --estimators px4_drag,ardupilot_drag) ---------------------
+
+REPLICA_PARAMS = {
+    "px4": {
+        "EKF2_MCOEF": 0.18,
+        "EKF2_BCOEF_X": 40.0,
+        "EKF2_BCOEF_Y": 60.0,
+        "EKF2_DRAG_NOISE": 0.5,
+        "EKF2_WIND_NSD": 0.05,
+    },
+    "ardupilot": {
+        "EK3_DRAG_MCOEF": 0.18,
+        "EK3_DRAG_BCOEF_X": 40.0,
+        "EK3_DRAG_BCOEF_Y": 60.0,
+        "EK3_DRAG_M_NSE": 0.5,
+        "EK3_WIND_P_NSE": 0.2,
+    },
+}
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_replica_converges_to_the_wind_of_a_flight_that_follows_its_model(autopilot: str) -> None:
+    from quadlog.replay import drag_fusion_replay
+
+    f = _flight(autopilot, 11, n=6000, noise=0.3)
+    f["acc"][:, :2] -= np.array([0.05, -0.03])  # the replica has no accelerometer-bias state
+    name = f"{autopilot}_drag"
+    run = drag_fusion_replay(_log(f), name, REPLICA_PARAMS[autopilot])
+    half = slice(3000, None)
+    for c, true in zip("xy", WIND, strict=True):
+        w = run.columns[f"v_w_hat_{name}_{c}"][half]
+        assert abs(float(np.mean(w)) - true) < 0.2, (c, float(np.mean(w)))
+    assert min(run.estimate.fused_fraction) > 0.95 and not run.warnings
+
+
+def test_old_px4_without_mcoef_runs_the_ecl_per_axis_model() -> None:
+    from quadlog.replay import drag_fusion_replay
+
+    f = _flight("ardupilot", 12, n=6000, noise=0.3, coefs=(0.0, 40.0, 60.0))
+    f["acc"][:, :2] -= np.array([0.05, -0.03])
+    prm = {"EKF2_BCOEF_X": 40.0, "EKF2_BCOEF_Y": 60.0, "EKF2_DRAG_NOISE": 0.5}
+    run = drag_fusion_replay(_log(f), "px4_drag", {**prm, "EKF2_WIND_NOISE": 0.1})
+    assert "ECL" in run.estimate.model
+    w = run.columns["v_w_hat_px4_drag_x"][3000:]
+    assert abs(float(np.mean(w)) - WIND[0]) < 0.2
+    # a parameter the log lacks is said, not silently assumed
+    run = drag_fusion_replay(_log(f), "px4_drag", prm)
+    assert any("EKF2_WIND_NOISE" in w_ for w_ in run.warnings)
+
+
+def test_cli_replay_with_drag_replicas(tmp_path: Path) -> None:
+    lg = tmp_path / "f.parquet"
+    write_parquet(_log(_flight("px4", 13, n=3000, noise=0.1)), lg)
+    prm = tmp_path / "v.params"
+    prm.write_text(format_qgc_params(REPLICA_PARAMS["px4"]))
+    out = tmp_path / "r.parquet"
+    args = ["replay", str(lg), "--estimators", "px4_drag", "--params", str(prm), "-o", str(out)]
+    res = CliRunner().invoke(app, [*args, "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)["estimators"]["px4_drag"]
+    assert d["parameters"]["EKF2_MCOEF"] == 0.18 and "EKF2" in d["model"]
+    np.testing.assert_allclose(d["v_w_hat_mean_last5s"], WIND, atol=0.3)
+    res = CliRunner().invoke(app, ["replay", str(lg), "--d", "0.3,0.3,0", "--estimators", "inav"])
+    assert res.exit_code == 2 and "px4_drag" in res.stderr
