@@ -56,7 +56,7 @@ from scipy.optimize import least_squares
 
 from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, drag_specific_force
 from quadlog.identify.fit import Z95, DragData, _andrews_bandwidth, hac_covariance, hac_from_scores
-from quadlog.identify.run import MIN_SAMPLES, IdentifyError, _data_of
+from quadlog.identify.run import MIN_SAMPLES, IdentifyError, _data_of, _heading_span
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
 
@@ -678,6 +678,13 @@ def tune(
         data.append(d)
     fit = fit_autopilot_model(data, autopilot, density=density, wind=wind, bias=bias)
     rows = recommend(fit, current or {})
+    for lg in logs:
+        span = _heading_span(lg.q)
+        if wind and bias and span < 90:
+            warnings.append(
+                f"{lg.source or 'log'}: heading spans only {span:.0f} deg: its wind and the "
+                "accelerometer bias look alike and are poorly separated"
+            )
     if fit.dropped:
         warnings.extend(f"switched off: {d}" for d in fit.dropped)
     return TuneResult(fit, rows, warnings, [lg.source for lg in logs])
