@@ -37,10 +37,11 @@ in this toolkit's conventions (body FRD, NED world, ``u = R^T (v - w)`` with the
 Fit: one MCOEF shared by x and y (as the estimators use it), ``k_a = 1/BCOEF_a``, and per log a
 bias per axis (the estimators subtract their accelerometer-bias state) and optionally a constant
 horizontal wind, by nonlinear least squares (the blend and the wind make it nonlinear), with a
-Newey-West (HAC) sandwich covariance (the residuals of a flight are autocorrelated). Terms whose
-interval does not exclude zero are switched off and the rest refitted with exactly the
-structure the estimator then runs (with one bluff term off, EKF2 does not blend), until every
-remaining term is significant.
+HAC sandwich covariance (the residuals of a flight are autocorrelated; per parameter the larger
+of Newey-West and AR(1)-prewhitened Newey-West, see :func:`_prewhitened_hac`). When a term's
+interval does not exclude zero, every structure with fewer terms is fitted exactly as the
+estimator would run it (with one bluff term off, EKF2 does not blend) and the best one whose
+terms are all significant is kept.
 """
 
 from __future__ import annotations
@@ -282,12 +283,19 @@ def _solve(
 def _prewhitened_hac(
     j: NDArray[np.float64], e: NDArray[np.float64], groups: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], int]:
-    """HAC sandwich with AR(1) prewhitening of each score (Andrews & Monahan 1992): the
-    Bartlett kernel alone under-covers strongly autocorrelated residuals (measured: 88-90 %
-    for a nominal 95 % at AR(1) 0.8 and 6000 samples). Scores of a sample's x and y rows are
+    """The larger of two HAC sandwiches, per parameter: Newey-West (Bartlett, Andrews
+    bandwidth) and the same after AR(1) prewhitening of each score (Andrews & Monahan 1992).
+    Measured: on simulated AR(1) 0.8 residuals Bartlett alone covers 88-92 % for a nominal
+    95 % (prewhitened: 92-98 %); on the Blackbird flights prewhitening gave intervals a third
+    narrower than Bartlett's, too narrow for the train and test flights of one vehicle to agree.
+    The result keeps the prewhitened correlations with each standard error the larger of the
+    two (a valid covariance, never the narrower answer). Scores of a sample's x and y rows are
     summed; lags never cross a boundary between logs. Returns the covariance and the
-    bandwidth (samples) used on the whitened scores."""
+    Bartlett bandwidth (samples)."""
     sc = (j * e[:, None]).reshape(-1, 2, j.shape[1]).sum(axis=1)
+    bread = np.linalg.pinv(j.T @ j)
+    bw = _andrews_bandwidth(e.reshape(-1, 2))
+    cov_nw = bread @ hac_from_scores(sc, bw, groups, np.eye(sc.shape[1])) @ bread
     a = np.zeros(sc.shape[1])
     first = np.r_[True, np.diff(groups) != 0]
     for c in range(sc.shape[1]):
@@ -297,12 +305,15 @@ def _prewhitened_hac(
     eta = sc.copy()
     eta[1:] -= a * sc[:-1]
     eta[first] = sc[first]
-    bw = _andrews_bandwidth(eta)
-    s_eta = hac_from_scores(eta, bw, groups, np.eye(sc.shape[1]))
+    s_eta = hac_from_scores(eta, _andrews_bandwidth(eta), groups, np.eye(sc.shape[1]))
     recolor = np.diag(1.0 / (1.0 - a))
-    s = recolor @ s_eta @ recolor
-    bread = np.linalg.pinv(j.T @ j)
-    cov: NDArray[np.float64] = bread @ s @ bread
+    cov_pw = bread @ (recolor @ s_eta @ recolor) @ bread
+    sd_pw = np.sqrt(np.maximum(np.diag(cov_pw), 0.0))
+    sd = np.maximum(sd_pw, np.sqrt(np.maximum(np.diag(cov_nw), 0.0)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = np.where(np.outer(sd_pw, sd_pw) > 0, cov_pw / np.outer(sd_pw, sd_pw), 0.0)
+    np.fill_diagonal(corr, 1.0)
+    cov: NDArray[np.float64] = corr * np.outer(sd, sd)
     return cov, bw
 
 
@@ -633,7 +644,8 @@ class TuneResult:
                 "rmse": [float(x) for x in np.sqrt(np.mean(f.residuals**2, axis=0))],
                 "n_samples": f.n_samples,
                 "wind": winds if any(w is not None for w in winds) else None,
-                "uncertainty": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth",
+                "uncertainty": "HAC, per parameter the larger of Newey-West (Bartlett, Andrews "
+                "bandwidth) and the same on AR(1)-prewhitened scores",
                 "bandwidth_samples": f.bandwidth,
             },
             "warnings": self.warnings,
