@@ -3,6 +3,7 @@ entities and timelines."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -68,3 +69,60 @@ def test_pipeline_writes_a_recording(_: int, tmp_path: Path) -> None:
     run_pipeline(pl, tmp_path / "s")
     out = _print(tmp_path / "s" / "study.rrd")
     assert "world/test3_wso/vehicle" in out
+
+
+def _bare_env() -> dict[str, str]:
+    """The environment of a user who did not activate the venv: PATH without its bin/."""
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    venv_bin = str(Path(sys.executable).parent)
+    env["PATH"] = os.pathsep.join(
+        d for d in ("/usr/bin", "/bin") if d != venv_bin and not Path(d, "rerun").exists()
+    )
+    env.pop("VIRTUAL_ENV", None)
+    return env
+
+
+def test_viewer_is_found_beside_the_interpreter_without_the_venv_on_path(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from quadlog.report.view import find_viewer
+
+    monkeypatch.setenv("PATH", _bare_env()["PATH"])
+    assert shutil.which("rerun") is None  # the venv is not on this PATH
+    assert find_viewer() == Path(sys.executable).parent / "rerun"
+
+
+def test_view_spawns_the_venv_viewer_without_the_venv_on_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import rerun as rr
+
+    p = tmp_path / "h.parquet"
+    write_parquet(simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log, p)
+    monkeypatch.setenv("PATH", _bare_env()["PATH"])
+    monkeypatch.setenv("DISPLAY", ":99")
+    spawned: list[str | None] = []
+
+    def fake_spawn(**kw: object) -> None:  # no real window on a test machine
+        spawned.append(kw.get("executable_path"))  # type: ignore[arg-type]
+
+    monkeypatch.setattr(rr, "spawn", fake_spawn)
+    res = CliRunner().invoke(app, ["view", str(p)])
+    assert res.exit_code == 0, res.output
+    assert spawned == [str(Path(sys.executable).parent / "rerun")]
+
+
+def test_view_without_a_display_says_so_in_one_line(tmp_path: Path) -> None:
+    p = tmp_path / "h.parquet"
+    write_parquet(simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log, p)
+    res = subprocess.run(
+        [sys.executable, "-m", "quadlog", "view", str(p)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        env=_bare_env(),
+    )
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no display" in lines[0] and "--save" in lines[0], res.stderr

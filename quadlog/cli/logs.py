@@ -505,9 +505,11 @@ def view(
         from quadlog.io.atomic import atomic_output, check_output_path
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
-        from quadlog.report.view import record_flights
+        from quadlog.report.view import record_flights, viewer_or_error
 
-        if save is not None:
+        if save is None:
+            viewer_or_error()  # no display or no viewer: say so before reading any log
+        else:
             check_output_path(save, [*logs, *_existing(topic_map)])
             if save.suffix != ".rrd":
                 raise InvalidValueError("--save", f"expected a .rrd file, got {save.name!r}")

@@ -11,15 +11,20 @@ frame), ``plots/error/<name>/{x,y,z}``, ``plots/d_hat/<name>/{1,2,3}``,
 
 from __future__ import annotations
 
+import os
+import shutil
+import sys
+import sysconfig
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
 
-__all__ = ["record_flights"]
+__all__ = ["find_viewer", "has_display", "record_flights", "viewer_or_error"]
 
 _MAX_POSES = 2000  # vehicle poses and arrows per flight (the series keep every sample)
 
@@ -28,11 +33,54 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "_-" else "_" for c in name) or "log"
 
 
+def find_viewer() -> Path | None:
+    """The rerun viewer executable: the one installed beside this interpreter (the venv's own
+    ``bin/``, found without an activated venv), then the interpreter's scripts directory, then
+    ``PATH``. None: no viewer installed."""
+    exe = "rerun.exe" if sys.platform == "win32" else "rerun"
+    dirs = [Path(sys.executable).parent]
+    scripts = sysconfig.get_path("scripts")
+    if scripts:
+        dirs.append(Path(scripts))
+    for d in dirs:
+        cand = d / exe
+        if cand.is_file() and os.access(cand, os.X_OK):
+            return cand
+    found = shutil.which("rerun")
+    return Path(found) if found else None
+
+
+def has_display() -> bool:
+    """Whether a window can open: on Linux and the BSDs an X11 or Wayland display is set."""
+    if sys.platform in ("win32", "darwin"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def viewer_or_error() -> Path:
+    """The viewer to spawn, or a user error (one line) when there is no display or no viewer."""
+    if not has_display():
+        raise InvalidValueError(
+            "quadlog view",
+            "no display to open the viewer on (neither DISPLAY nor WAYLAND_DISPLAY is set): "
+            "write a recording with --save FILE.rrd and open it where there is a screen",
+        )
+    viewer = find_viewer()
+    if viewer is None:
+        raise InvalidValueError(
+            "quadlog view",
+            f"no rerun viewer beside {sys.executable} nor on PATH: install rerun-sdk into this "
+            "environment, or write a recording with --save FILE.rrd",
+        )
+    return viewer
+
+
 def record_flights(
     flights: Mapping[str, FlightLog], save: str | Path | None = None, spawn: bool = False
 ) -> Any:
     """Log ``flights`` (name -> FlightLog) to a rerun recording; save to ``save`` (.rrd) or
-    spawn the viewer. Returns the RecordingStream."""
+    spawn the viewer (:func:`find_viewer`; a user error without a display or a viewer).
+    Returns the RecordingStream."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -40,7 +88,7 @@ def record_flights(
     if save is not None:
         rec.save(str(save))
     elif spawn:
-        rec.spawn()
+        rr.spawn(executable_path=str(viewer_or_error()), recording=rec)
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
     names = []
     for raw_name, lg in flights.items():
