@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
@@ -196,12 +196,10 @@ def identify(
             w = d["wind"] if isinstance(d["wind"][0], float | None) else d["wind"][0]
             txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w)
             err_console.print(f"wind (NED, m/s): [{txt}]")
-        ho = d["validation"].get("holdout")
-        if ho:
-            r2s = ", ".join("-" if x is None else f"{x:.3f}" for x in ho["r2"])
-            err_console.print(f"held-out R^2 ({ho['method']}): {r2s}")
+        for line in _identify_headlines(d):
+            err_console.print(line, soft_wrap=True)
         err_console.print(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
-        for w_ in d["warnings"]:
+        for w_ in [*d["warnings"], *_quadratic_warnings(d)]:
             _warn(str(w_))
         if output is not None:
             err_console.print(f"written: {output}")
@@ -209,6 +207,42 @@ def identify(
             sys.stdout.write(d["export"])
 
     _run(body)
+
+
+def _fmt_r2(r2: list[float | None] | None) -> str:
+    return ", ".join("-" if x is None else f"{x:.3f}" for x in (r2 or []))
+
+
+def _identify_headlines(d: dict[str, Any]) -> list[str]:
+    """The lines under identify's table: the quadratic term and every held-out score of the
+    JSON (the time split of one log, each ``--validate`` log)."""
+    out = []
+    quad = d.get("quadratic")
+    if quad:
+        txt = ", ".join(f"{k} {'-' if v is None else f'{v:.3e}'}" for k, v in sorted(quad.items()))
+        out.append(f"quadratic drag c_a |u_a| u_a (1/m): {txt}")
+    val = d.get("validation") or {}
+    ho = val.get("holdout")
+    if ho:
+        out.append(f"held-out R^2 ({ho['method']}): {_fmt_r2(ho.get('r2'))}")
+    for v in val.get("logs") or []:
+        if v.get("error"):
+            out.append(f"held-out {v['source']}: {v['error']}")
+        else:
+            out.append(f"held-out R^2 {v['source']} ({v['method']}): {_fmt_r2(v.get('r2'))}")
+    return out
+
+
+def _quadratic_warnings(d: dict[str, Any]) -> list[str]:
+    """A negative quadratic coefficient is drag that pushes: not physical, a sign of a model
+    that does not fit (or of too little speed range to separate the two terms)."""
+    quad = d.get("quadratic") or {}
+    return [
+        f"quadratic coefficient {k} = {v:.3e} 1/m is negative (drag cannot push): not a "
+        "physical coefficient; do not use it as an autopilot parameter"
+        for k, v in sorted(quad.items())
+        if v is not None and v < 0
+    ]
 
 
 @app.command()

@@ -1,0 +1,61 @@
+"""The console shows the JSON's headline numbers: every held-out R^2, the quadratic
+coefficients, and a warning for a negative one."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from quadlog.cli import app
+from quadlog.cli.logs import _quadratic_warnings
+from quadlog.io import write_parquet
+from quadlog.sim import load_scenario, simulate
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def two_flights(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    d = tmp_path_factory.mktemp("ex")
+    sc = load_scenario("excitation")
+    out = []
+    for s in (0, 1):
+        p = d / f"ex{s}.parquet"
+        write_parquet(simulate(sc, "baseline", seed=s, duration=15.0).log, p)
+        out.append(p)
+    return out[0], out[1]
+
+
+def test_identify_console_shows_validation_and_quadratic_terms(
+    two_flights: tuple[Path, Path],
+) -> None:
+    a, b = two_flights
+    args = ["identify", str(a), "--validate", str(b), "--model", "quadratic"]
+    d = json.loads(runner.invoke(app, [*args, "--json"]).stdout)
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    text = res.stderr
+    (val,) = d["validation"]["logs"]
+    line = next(ln for ln in text.splitlines() if ln.startswith("held-out R^2 " + str(b)))
+    for r2 in val["r2"]:
+        assert f"{r2:.3f}" in line
+    for k, c in d["quadratic"].items():
+        assert f"{k} {c:.3e}" in text
+    assert ("is negative" in text) == any(c < 0 for c in d["quadratic"].values())
+
+
+def test_identify_console_keeps_the_time_split_score(two_flights: tuple[Path, Path]) -> None:
+    a, _ = two_flights
+    d = json.loads(runner.invoke(app, ["identify", str(a), "--json"]).stdout)
+    text = runner.invoke(app, ["identify", str(a)]).stderr
+    ho = d["validation"]["holdout"]
+    assert "held-out R^2 (" + ho["method"] + "): " + ", ".join(f"{x:.3f}" for x in ho["r2"]) in text
+
+
+def test_a_negative_quadratic_coefficient_is_named() -> None:
+    w = _quadratic_warnings({"quadratic": {"c1": -2.0e-3, "c2": 1.0e-3}})
+    assert len(w) == 1 and "c1 = -2.000e-03" in w[0] and "negative" in w[0]
+    assert _quadratic_warnings({"quadratic": None}) == []
