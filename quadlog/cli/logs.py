@@ -480,21 +480,38 @@ def report(
     fleet: Annotated[
         Path | None, typer.Option("--fleet", help="fleet.parquet from quadlog batch identify.")
     ] = None,
+    drag: Annotated[
+        Path | None,
+        typer.Option("--drag", help="drag.toml (D, 1/s) for the WSO on recorded flights."),
+    ] = None,
 ) -> None:
     """Write one self-contained HTML report (inline styles and SVG figures, works offline).
 
-    Example: quadlog report runs/*.parquet -o report.html
+    A recorded flight (a log that is no simulated run of a method) gets the sections its data
+    allow: data, drag identification, wind, observers, tracking; each missing one says why.
+    Simulated runs are compared by RMSE per scenario and method.
+
+    Example: quadlog report flight.ulg -o report.html --drag vehicle.toml
     """
 
     def body() -> None:
         from quadlog.io.atomic import atomic_output, check_output_path
+        from quadlog.io.dragfile import read_drag_toml
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
+        from quadlog.pipeline.logreport import report_blocks
         from quadlog.report.html import build_report
 
-        check_output_path(output, [*inputs, *_existing(topic_map, fleet)])
+        check_output_path(output, [*inputs, *_existing(topic_map, fleet, drag)])
+        dd = read_drag_toml(drag) if drag is not None else None  # before any log is read
         tmap = load_map(topic_map) if topic_map is not None else None
         logs = [open_log(p, tmap) for p in inputs]
+        recorded = [lg for lg in logs if lg.meta.method is None]
+        blocks = report_blocks(recorded, dd)
+        if not blocks and not any(lg.has("p_d") for lg in logs) and fleet is None:
+            raise InvalidValueError(
+                str(inputs[0]), "nothing to report: no recorded flight and no run with setpoints"
+            )
         extra = []
         if fleet is not None:
             from quadlog.pipeline.fleet import drift_check, read_fleet
@@ -511,8 +528,10 @@ def report(
                 "group_by": group_by,
                 "map": str(topic_map) if topic_map else None,
                 "fleet": str(fleet) if fleet else None,
+                "drag": str(drag) if drag else None,
             },
             extra_sections=extra,
+            log_blocks=blocks,
         )
         with atomic_output(output) as tmp:
             tmp.write_text(html, encoding="utf-8")

@@ -25,7 +25,10 @@ __all__ = [
     "fleet_drift",
     "identification_fit",
     "improvement_chart",
+    "residual_panels",
     "rmse_bars",
+    "selection_timeline",
+    "series_panels",
     "to_svg",
     "trajectory_topview",
     "wind_band",
@@ -228,4 +231,72 @@ def fleet_drift(rows: Sequence[Mapping[str, Any]]) -> Figure:
             ax.set_xlabel("flight (time order)")
     axes[0][0].set_ylabel("1/s")
     axes[0][1].legend()
+    return fig
+
+
+def selection_timeline(t: NDArray[np.float64], rows: Mapping[str, NDArray[np.bool_]]) -> Figure:
+    """Which samples pass each stage of the selection, as bars over time (one row per stage,
+    top to bottom in the given order)."""
+    fig, axes = _figure(6.5, 0.5 + 0.35 * max(len(rows), 1))
+    ax = axes[0][0]
+    dt = np.diff(t, append=t[-1] + (t[-1] - t[-2] if t.shape[0] > 1 else 0.01))
+    for i, mask in enumerate(rows.values()):
+        y = len(rows) - 1 - i
+        on = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
+        spans = [
+            (t[a], t[b - 1] + dt[b - 1] - t[a]) for a, b in zip(on[::2], on[1::2], strict=True)
+        ]
+        ax.broken_barh(spans, (y - 0.35, 0.7), color=f"C{i}")
+    ax.set_yticks(np.arange(len(rows)), list(reversed(list(rows))))
+    ax.set_xlabel("t (s)")
+    ax.grid(False)
+    ax.set_xlim(float(t[0]), float(t[-1]))
+    return fig
+
+
+def series_panels(
+    t: NDArray[np.float64],
+    panels: Sequence[tuple[str, Mapping[str, NDArray[np.float64] | float]]],
+    title: str = "",
+) -> Figure:
+    """Time series in stacked panels: each ``(y label, {legend label: values})``; a float is a
+    constant (a fitted value) drawn as a dashed line. Legends sit outside the data, right."""
+    n = max(len(panels), 1)
+    fig, axes = _figure(7.0, 0.6 + 1.7 * n, n, 1)
+    tt = _thin(t)
+    for ax, (ylabel, curves) in zip(axes[:, 0], panels, strict=False):
+        for k, (label, y) in enumerate(curves.items()):
+            if isinstance(y, float):
+                ax.axhline(y, color=f"C{k}", ls="--", lw=1.0, label=label)
+            else:
+                ax.plot(tt, _thin(np.asarray(y)), color=f"C{k}", lw=0.9, label=label)
+        ax.set_ylabel(ylabel)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    axes[-1][0].set_xlabel("t (s)")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def residual_panels(
+    t: NDArray[np.float64],
+    airspeed: NDArray[np.float64],
+    residual: NDArray[np.float64],
+    used: NDArray[np.bool_],
+    axes_names: Sequence[str],
+) -> Figure:
+    """The drag model's residual per axis over time and against the body-axis airspeed: used
+    samples dark, the others (not airborne, invalid, held out) light."""
+    nax = len(axes_names)
+    fig, axes = _figure(7.0, 0.5 + 1.9 * nax, nax, 2)
+    for i, name in enumerate(axes_names):
+        ax, sx = axes[i]
+        for sel, kw in ((~used, {"color": "0.75"}), (used, {"color": "C0"})):
+            ax.plot(_thin(t[sel]), _thin(residual[sel, i]), ".", ms=1.5, **kw)
+            sx.plot(_thin(airspeed[sel, i]), _thin(residual[sel, i]), ".", ms=1.5, **kw)
+        ax.axhline(0, color="k", lw=0.6)
+        sx.axhline(0, color="k", lw=0.6)
+        ax.set_ylabel(f"residual {name} (m/s^2)")
+        sx.set_xlabel(f"body airspeed {name} (m/s)")
+    axes[-1][0].set_xlabel("t (s)")
     return fig

@@ -80,18 +80,37 @@ def build_report(
     group_by: str = "scenario",
     settings: dict[str, Any] | None = None,
     extra_sections: Sequence[dict[str, Any]] = (),
+    log_blocks: Sequence[dict[str, Any]] = (),
 ) -> str:
-    """The report as one HTML string; ``extra_sections`` add figures (heading, svg, caption)."""
+    """The report as one HTML string; ``extra_sections`` add figures (heading, svg, caption);
+    ``log_blocks`` are per-log sections (``{"log", "sections"}``, see
+    :mod:`quadlog.report.sections`). The RMSE comparison is over the simulated runs (logs with
+    a method and setpoints); a recorded flight's tracking error is in its own block."""
     by_source = {lg.source: lg for lg in logs}
     return build_report_from_rows(
-        [log_row(lg) for lg in logs],
+        [log_row(lg) for lg in logs if lg.has("p_d") and lg.meta.method is not None],
         [log_facts(lg) for lg in logs],
         by_source.get,
         title,
         group_by,
         settings,
         extra_sections,
+        log_blocks=log_blocks,
     )
+
+
+def _block(sec: dict[str, Any]) -> dict[str, Any]:
+    """A section dict as the template shows it (one ``figures`` list, ``missing`` or not)."""
+    figs = list(sec.get("figures") or [])
+    if sec.get("svg"):
+        figs.append({"svg": sec["svg"], "caption": sec.get("caption", "")})
+    return {
+        "heading": sec["heading"],
+        "missing": sec.get("missing"),
+        "table": sec.get("table"),
+        "notes": list(sec.get("notes") or []),
+        "figures": figs,
+    }
 
 
 FigureJob = tuple[str, str, dict[str, Any]]
@@ -219,6 +238,7 @@ def build_report_from_rows(
     papers: Mapping[str, Mapping[str, float]] | None = None,
     titles: Mapping[str, str] | None = None,
     svgs: Mapping[str, str | None] | None = None,
+    log_blocks: Sequence[dict[str, Any]] = (),
 ) -> str:
     """The report from per-log rows (``log_row``) and facts (``log_facts``), computed wherever
     the logs are (Dask workers in a pipeline). ``svgs`` are the :func:`figure_jobs` figures
@@ -237,10 +257,10 @@ def build_report_from_rows(
     improved = False
     for g in table.groups:
         paper = _paper_of(g["group"], group_by, papers)
-        rows = []
+        group_rows = []
         for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
             imp = (g["improvement_percent"] or {}).get(m)
-            rows.append(
+            group_rows.append(
                 {
                     "method": m,
                     "rmse": v,
@@ -275,7 +295,7 @@ def build_report_from_rows(
                 "group": g["group"],
                 "proposed": g["proposed"],
                 "paper": bool(paper),
-                "rows": rows,
+                "rows": group_rows,
                 "figures": figs,
             }
         )
@@ -319,6 +339,14 @@ def build_report_from_rows(
             f"{group_by} {g['group']}: lowest median RMSE {best[1]:.4f} m with {best[0]} "
             f"({sum(g['runs'].values())} runs)"
         )
+    for b in log_blocks:
+        built = [sec["heading"] for sec in b["sections"] if not sec.get("missing")]
+        missing = [sec["heading"] for sec in b["sections"] if sec.get("missing")]
+        summary.append(
+            f"{b['log']}: "
+            + ", ".join(built)
+            + (f" (not possible: {', '.join(missing)})" if missing else "")
+        )
     for f in facts:
         warnings += [f"{f['path']}: {w}" for w in f["warnings"]]
     inputs = [{k: f[k] for k in ("path", "sha256", "size")} for f in facts]
@@ -329,7 +357,11 @@ def build_report_from_rows(
     return tpl.render(
         title=title,
         version=software_version(),
-        n_logs=len(rows),
+        n_logs=len(facts),
+        blocks=[
+            {"log": b["log"], "sections": [_block(sec) for sec in b["sections"]]}
+            for b in log_blocks
+        ],
         generated=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         summary=summary,
         warnings=warnings,

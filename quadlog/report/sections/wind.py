@@ -1,11 +1,17 @@
-"""Test #5: the WSO's wind estimate over repeated hover runs (paper Fig. 6b) and its caption."""
+"""Wind sections: Test #5's WSO estimate over repeated hover runs (paper Fig. 6b), and one
+log's wind estimates (fitted, WSO, autopilot) over time."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["wind_band_section"]
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.report import figures
+
+__all__ = ["wind_band_section", "wind_estimates_section"]
 
 
 def wind_band_section(wind: Mapping[str, Any], svg: str) -> dict[str, Any]:
@@ -36,3 +42,87 @@ def _transient_note(wind: Mapping[str, Any]) -> str:
         f"starts at zero, so the last-5 s mean of these runs still misses up to "
         f"{100 * frac:.0f} % of a constant wind: a start-up transient, not a bias."
     )
+
+
+def _vec(x: Sequence[Any] | None) -> str:
+    return "[" + ", ".join("-" if v is None else f"{float(v):+.2f}" for v in (x or [])) + "]"
+
+
+def wind_estimates_section(
+    t: NDArray[np.float64],
+    identified: Mapping[str, Any] | None,
+    wso: NDArray[np.float64] | None,
+    wso_summary: Mapping[str, Any] | None,
+    autopilot: NDArray[np.float64] | None,
+    reasons: Sequence[str] = (),
+) -> dict[str, Any]:
+    """One log's wind: the constant wind fitted with D (from identify's dict: ``wind``,
+    ``wind_ci95`` and whatever verdict keys it carries), the WSO's estimate over time (N, 3)
+    with its summary (observability, gain condition, comparison with the autopilot), and the
+    autopilot's own estimate (N, 2: north, east). ``reasons``: why an estimate is missing."""
+    notes: list[str] = list(reasons)
+    const: dict[str, float] = {}
+    if identified is not None:
+        w = identified.get("wind")
+        if w is not None and not isinstance(w[0], list):
+            ci = identified.get("wind_ci95") or [None, None, None]
+            notes.append(
+                "fitted with D (constant over the log, NED, m/s): "
+                + ", ".join(
+                    f"{c} {'-' if v is None else f'{v:+.2f}'}"
+                    + ("" if ci[i] is None else f" [{ci[i][0]:+.2f}, {ci[i][1]:+.2f}]")
+                    for i, (c, v) in enumerate(zip("xyz", w, strict=True))
+                )
+            )
+            for i, c in enumerate("xy"):
+                if w[i] is not None:
+                    const[f"fitted {c}"] = float(w[i])
+        elif "wind" in identified:
+            notes.append("fitted wind: not determined by this log (identify gives null)")
+        for k, v in identified.items():
+            if k.startswith("wind") and k not in ("wind", "wind_ci95") and v is not None:
+                notes.append(f"identify {k}: {v}")
+        notes += [
+            f"identify: {x}" for x in identified.get("warnings") or [] if "wind" in str(x).lower()
+        ]
+    if wso_summary is not None:
+        notes.append(
+            "WSO mean of the last 5 s (NED, m/s): " + _vec(wso_summary.get("v_w_hat_mean_last5s"))
+        )
+        notes += [f"WSO: {n}" for n in (wso_summary.get("observable") or {}).get("notes", [])]
+        gc = wso_summary.get("gain_condition") or {}
+        if gc:
+            notes.append(
+                "WSO Theorem 1 gain condition: "
+                + ("holds" if gc.get("holds") else str(gc.get("reason") or "fails"))
+            )
+        ap = wso_summary.get("autopilot_wind")
+        if ap:
+            notes.append(
+                f"WSO against the autopilot ({ap['window']}): autopilot mean "
+                f"{_vec(ap['autopilot_mean'])}, WSO mean {_vec(ap['wso_mean'])}, "
+                f"RMS difference {_vec(ap['rms_difference'])} m/s"
+            )
+    panels: list[tuple[str, Mapping[str, NDArray[np.float64] | float]]] = []
+    for i, c in enumerate(("north", "east")):
+        curves: dict[str, NDArray[np.float64] | float] = {}
+        if wso is not None:
+            curves["WSO"] = wso[:, i]
+        if autopilot is not None:
+            curves["autopilot"] = autopilot[:, i]
+        if f"fitted {'xy'[i]}" in const:
+            curves["fitted (constant)"] = const[f"fitted {'xy'[i]}"]
+        if curves:
+            panels.append((f"wind {c} (m/s)", curves))
+    if not panels and not const and len(notes) == len(reasons):
+        return {"heading": "Wind", "missing": "; ".join(reasons) or "no wind estimate possible"}
+    figs = []
+    if panels:
+        figs.append(
+            {
+                "svg": figures.to_svg(figures.series_panels(t, panels)),
+                "caption": "Wind (NED, horizontal): the WSO's estimate over time, the "
+                "autopilot's onboard estimate, and the constant wind fitted with D.",
+            }
+        )
+    return {"heading": "Wind", "notes": notes, "figures": figs}

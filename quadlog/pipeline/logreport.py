@@ -1,0 +1,198 @@
+"""One recorded flight's report sections: what the log's data allow, each section built or
+named as missing with the reason (``quadlog report LOG...``).
+
+Per log: the data (signals, rate, gaps, the selection timeline), the drag identification (D
+with a constant wind, intervals, held-out fit, residuals), the wind (fitted, the WSO replayed
+with a known D, the autopilot's own estimate), the observers (adaptive d_hat with setpoints,
+the DO) and the tracking error (with setpoints). The science is identify's and replay's; this
+module only runs them and hands their results to :mod:`quadlog.report.sections`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.core.rotations import quat_to_rot
+from quadlog.errors import QuadlogError
+from quadlog.identify import IdentifyOptions, identify
+from quadlog.identify.select import select_samples
+from quadlog.model.flightlog import FlightLog
+from quadlog.replay import gains_from_vehicle, replay
+from quadlog.report.sections import (
+    data_section,
+    identification_section,
+    observers_section,
+    tracking_section,
+    wind_estimates_section,
+)
+
+__all__ = [
+    "REPORT_IDENTIFY",
+    "log_sections",
+    "model_residuals",
+    "report_blocks",
+    "selection_timeline",
+]
+
+REPORT_IDENTIFY = IdentifyOptions(wind=True)
+"""How the report identifies D: a constant wind fitted jointly (a recorded flight is rarely in
+still air), a per-axis bias, the last 30 % of the log held out."""
+
+
+def selection_timeline(
+    log: FlightLog, opt: IdentifyOptions = REPORT_IDENTIFY
+) -> dict[str, NDArray[np.bool_]]:
+    """Per-sample masks of the selection stages identify applies: airborne (thrust or
+    height alone), valid (airborne and not flagged invalid or dead-reckoned), used for the
+    fit (the first part of the valid samples, the rest held out: ``opt.holdout``)."""
+    cols = log.to_dict()
+    mass = opt.mass if opt.mass is not None else log.meta.mass
+    keys: tuple[str, ...] = ("t", "p_z", "thrust", "thrust_normalized")
+    basic = {k: cols[k] for k in keys if k in cols}
+    air = select_samples(basic, mass).mask
+    valid = select_samples(cols, mass, min_speed=opt.min_speed, windows=opt.windows).mask
+    idx = np.flatnonzero(valid)
+    used = np.zeros_like(valid)
+    cut = int(idx.size * (1 - opt.holdout)) if opt.holdout > 0 else idx.size
+    used[idx[:cut]] = True
+    out = {"airborne": air, "valid": valid, "used for the fit": used}
+    if cut < idx.size:
+        out["held out"] = valid & ~used
+    return out
+
+
+def model_residuals(
+    log: FlightLog, result: dict[str, Any]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], list[str]]:
+    """``(airspeed, residual, axes)`` of identify's model on the horizontal body axes at every
+    sample: ``u = R^T (v - w)``, ``r_a = acc_a - (-d_a u_a + b_a - c_a |u_a| u_a)`` (the
+    equation of ``result['model']``, with the fitted wind, bias and quadratic term)."""
+    axes = [a for a in (0, 1) if result["d"][a] is not None]
+    w = result.get("wind")
+    wind = np.zeros(3) if w is None or isinstance(w[0], list) else np.nan_to_num(np.array(w, float))
+    b = result.get("bias")
+    bias = np.zeros(3) if b is None or isinstance(b[0], list) else np.array(b, dtype=float)
+    quad = result.get("quadratic") or {}
+    u = np.einsum("nji,nj->ni", quat_to_rot(log.q), log.v - wind)
+    acc = log.vec("acc")
+    res = np.empty((log.t.shape[0], len(axes)))
+    for k, a in enumerate(axes):
+        model = -float(result["d"][a]) * u[:, a] + float(bias[a])
+        c = quad.get(f"c{a + 1}")
+        if c is not None:
+            model -= float(c) * np.abs(u[:, a]) * u[:, a]
+        res[:, k] = acc[:, a] - model
+    return u[:, axes], res, ["xyz"[a] for a in axes]
+
+
+def _replay_drag(
+    log: FlightLog, drag: NDArray[np.float64] | None, result: dict[str, Any] | None
+) -> tuple[NDArray[np.float64] | None, str]:
+    """The D the WSO and DU + DO run with, and where it came from (or why there is none)."""
+    if drag is not None:
+        return drag, "D from --drag"
+    if log.meta.true_d is not None:
+        return np.asarray(log.meta.true_d, dtype=float), "D: the simulator's true D"
+    if result is None:
+        return None, "no D: it could not be identified from this log and no --drag was given"
+    d = []
+    for i in range(3):
+        ci = result["d_ci95"][i]
+        if result["d"][i] is not None and ci is not None and ci[0] > 0:
+            d.append(float(result["d"][i]))
+        elif i == 2:
+            d.append(0.0)  # the paper's d3 = 0: vertical wind unobservable, said by the WSO
+        else:
+            return None, (
+                f"no D for the WSO: d{i + 1} is not determined by this log (its 95 % interval "
+                "is not above zero); give --drag vehicle.toml"
+            )
+    return np.array(d), "D identified from this log (d3 = 0 where not above zero)"
+
+
+def log_sections(log: FlightLog, drag: NDArray[np.float64] | None = None) -> list[dict[str, Any]]:
+    """The sections of one log, each built or ``{"heading", "missing": reason}``."""
+    timeline: dict[str, NDArray[np.bool_]] = {}
+    notes: list[str] = []
+    try:
+        timeline = selection_timeline(log)
+    except (QuadlogError, KeyError) as err:
+        notes.append(f"no selection timeline: {err}")
+    result: dict[str, Any] | None = None
+    why = None
+    residuals = None
+    axes_names: list[str] = []
+    try:
+        result = identify([log], REPORT_IDENTIFY).to_dict()
+    except QuadlogError as err:
+        why = str(err)
+    if result is not None and timeline:
+        airspeed, res, axes_names = model_residuals(log, result)
+        if axes_names:
+            residuals = {
+                "t": log.t,
+                "airspeed": airspeed,
+                "residual": res,
+                "used": timeline["used for the fit"],
+            }
+    sections = [
+        data_section(log, timeline, notes),
+        identification_section(result, why, residuals, axes_names),
+    ]
+    dd, d_note = _replay_drag(log, drag, result)
+    estimators = ["adaptive", "do"] + (["du_do", "wso"] if dd is not None else [])
+    gains_note = None
+    vehicle = log.meta.vehicle if log.meta.vehicle in ("5inch", "6inch") else None
+    if vehicle is None:
+        gains_note = "observer gains: the paper's 5-inch Table I values (assumed)"
+    rep = None
+    rep_why = None
+    try:
+        rep = replay(
+            log,
+            dd if dd is not None else np.zeros(3),  # the adaptive law and the DO use no D
+            gains_from_vehicle(vehicle or "5inch"),
+            estimators=estimators,
+            methods=[],
+        )
+    except QuadlogError as err:
+        rep_why = f"no replay: {err}"
+    summ = rep.to_dict() if rep is not None else None
+    wso_summary = (summ or {}).get("estimators", {}).get("wso")
+    wso = rep.columns.get("v_w_hat_x") if rep is not None else None
+    wso_xyz = (
+        np.stack([rep.columns[f"v_w_hat_{c}"] for c in "xyz"], axis=1)
+        if rep is not None and wso is not None
+        else None
+    )
+    auto = log.vec("px4_wind", ("x", "y")) if "px4_wind_x" in log else None
+    reasons = []
+    if wso_xyz is None:
+        reasons.append("WSO: " + (rep_why or d_note))
+    else:
+        reasons.append(d_note)
+    if auto is None:
+        reasons.append("no autopilot wind estimate in this log")
+    sections.append(wind_estimates_section(log.t, result, wso_xyz, wso_summary, auto, reasons))
+    obs_notes = [n for n in (gains_note, *(summ or {}).get("warnings", [])) if n]
+    sections.append(
+        observers_section(
+            rep.t if rep is not None else None,
+            rep.columns if rep is not None else None,
+            obs_notes,
+            rep_why,
+        )
+    )
+    sections.append(tracking_section(log))
+    return sections
+
+
+def report_blocks(
+    logs: Sequence[FlightLog], drag: NDArray[np.float64] | None = None
+) -> list[dict[str, Any]]:
+    """One block per log: ``{"log": source, "sections": [...]}``."""
+    return [{"log": lg.source, "sections": log_sections(lg, drag)} for lg in logs]

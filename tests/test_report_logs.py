@@ -1,0 +1,185 @@
+"""`quadlog report` on recorded flights: the sections each log's data allow, the missing ones
+named with their reason, the residuals an exact identity of identify's fit, bad input exit 2,
+and every loadable real log in ../shared/data rendered in headless Chromium."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from quadlog.cli import app
+from quadlog.identify import identify
+from quadlog.io import write_parquet
+from quadlog.model.flightlog import FlightLog
+from quadlog.pipeline.logreport import REPORT_IDENTIFY, model_residuals, selection_timeline
+from quadlog.sim import load_scenario, simulate
+
+SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+runner = CliRunner()
+HEADINGS = ("Data", "Drag identification", "Wind", "Observers", "Tracking")
+
+
+def _recorded(lg: FlightLog, path: Path, drop: tuple[str, ...] = ()) -> Path:
+    """A simulated flight as a recorded one: no method id, no true D, some columns dropped."""
+    cols = {k: v for k, v in lg.to_dict().items() if not k.startswith(drop) or k == "t"}
+    meta = dataclasses.replace(lg.meta, method=None, true_d=None, extra={})
+    write_parquet(FlightLog(cols, meta, source=str(path)), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def flight() -> FlightLog:
+    return simulate(load_scenario("test1"), "baseline", seed=0, duration=14.0).log
+
+
+def test_residuals_are_the_fits_own_on_the_used_samples(flight: FlightLog) -> None:
+    lg = FlightLog(flight.to_dict(), dataclasses.replace(flight.meta, method=None), source="sim")
+    res = identify([lg], REPORT_IDENTIFY)
+    _, r, names = model_residuals(lg, res.to_dict())
+    used = selection_timeline(lg)["used for the fit"]
+    assert names == ["x", "y"]
+    for k, a in enumerate((0, 1)):
+        j = res.fit.axes.index(a)
+        np.testing.assert_allclose(r[used, k], res.fit.residuals[:, j], rtol=0, atol=1e-9)
+
+
+def test_a_recorded_flight_gets_every_section(flight: FlightLog, tmp_path: Path) -> None:
+    p = _recorded(flight, tmp_path / "rec.parquet")
+    drag = tmp_path / "d.toml"
+    drag.write_text("[drag]\nd = [0.32, 0.31, 0.0]\n")
+    out = tmp_path / "r.html"
+    res = runner.invoke(app, ["report", str(p), "-o", str(out), "--drag", str(drag)])
+    assert res.exit_code == 0, res.output
+    html = out.read_text()
+    for h in HEADINGS:
+        assert f"<h3>{h}</h3>" in html
+    assert "Not possible:" not in html
+    assert "D from --drag" in html and "WSO mean of the last 5 s" in html
+    assert "1 log(s)" in html
+
+
+def test_missing_signals_are_named_not_refused(flight: FlightLog, tmp_path: Path) -> None:
+    p = _recorded(flight, tmp_path / "bare.parquet", drop=("p_d", "v_d", "a_d", "yaw_d", "acc"))
+    out = tmp_path / "r.html"
+    res = runner.invoke(app, ["report", str(p), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    html = out.read_text()
+    assert "no accelerometer columns" in html  # identification: why not
+    assert "no setpoints (p_d_x, p_d_y, p_d_z) in this log" in html  # tracking: why not
+    assert "<h3>Observers</h3>" in html and "adaptive d_hat: needs setpoints" in html
+
+
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [(None, "does not exist"), ("[drag]\nd = [0.3, 0.3]\n", "must be 3 finite numbers")],
+)
+def test_bad_drag_file_exits_2_in_one_line(
+    flight: FlightLog, tmp_path: Path, content: str | None, why: str
+) -> None:
+    p = _recorded(flight, tmp_path / "rec.parquet")
+    drag = tmp_path / "v.toml"
+    if content is not None:
+        drag.write_text(content)
+    res = runner.invoke(
+        app, ["report", str(p), "-o", str(tmp_path / "r.html"), "--drag", str(drag)]
+    )
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(drag) in lines[0] and why in lines[0], res.stderr
+    assert not (tmp_path / "r.html").exists()
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _render(html: Path, tmp: Path) -> None:
+    """Headless Chromium: a non-blank page, every figure in the DOM, no console errors."""
+    assert CHROMIUM is not None
+    png = tmp / f"{html.stem}.png"
+    cmd = [
+        CHROMIUM,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={tmp / 'profile'}",
+        "--enable-logging=stderr",
+        "--v=0",
+        "--window-size=1200,3000",
+        f"--screenshot={png}",
+        html.as_uri(),
+    ]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+    assert png.is_file(), res.stderr[-2000:]
+    console = [ln for ln in res.stderr.splitlines() if "CONSOLE" in ln]
+    assert not [ln for ln in console if "error" in ln.lower()], console
+    from matplotlib.image import imread
+
+    img = imread(png)
+    assert float(np.std(img[..., :3])) > 0.02  # not blank
+    dom = subprocess.run(
+        [*cmd[:-2], "--dump-dom", html.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    ).stdout
+    text = html.read_text(encoding="utf-8")
+    assert dom.count("<svg") == text.count("<svg") > 0
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)
+    assert "@import" not in text and "url(http" not in text and "<script" not in text
+
+
+def _loadable() -> tuple[list[Path], list[Path]]:
+    """(logs read by detection, Blackbird splits read with their map)."""
+    d = SHARED_DATA
+    plain = [
+        *sorted((d / "ulog").glob("*.ulg")),
+        d / "bags/ros1_rotors/waypoint_example.bag",
+        *sorted((d / "bags/mcap_variants").glob("*.mcap")),
+        d / "bags/mcap_variants/waypoint_example_ros2_mcap_zstdmsg",
+    ]
+    return plain, sorted((d / "flights/blackbird/mcap").iterdir())
+
+
+@pytest.mark.data
+@pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (.ci/run installs it)")
+def test_every_loadable_real_log_has_a_report(tmp_path: Path) -> None:
+    plain, blackbird = _loadable()
+    bb_map = Path(__file__).resolve().parents[1] / "datasets/maps/blackbird.toml"
+    for name, logs, extra in (
+        ("plain", plain, []),
+        ("blackbird", blackbird, ["--map", str(bb_map)]),
+    ):
+        out = tmp_path / f"{name}.html"
+        res = runner.invoke(app, ["report", *map(str, logs), *extra, "-o", str(out)])
+        assert res.exit_code == 0, res.output
+        html = out.read_text(encoding="utf-8")
+        assert f"{len(logs)} log(s)" in html
+        for lg in logs:
+            assert f"Log: {lg}" in html
+        assert html.count("<h3>Data</h3>") == len(logs)
+        _render(out, tmp_path)
+    # what each kind of log allows
+    assert "auterion_quad_dragfusion" in (tmp_path / "plain.html").read_text()
+
+
+@pytest.mark.data
+def test_a_log_with_no_flight_in_it_exits_2(tmp_path: Path) -> None:
+    bag = SHARED_DATA / "bags/ros1_rosbagjs/example.bag"
+    res = runner.invoke(app, ["report", str(bag), "-o", str(tmp_path / "r.html")])
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no pose topic" in lines[0]
