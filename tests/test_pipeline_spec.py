@@ -24,11 +24,11 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         # an unknown key in each table
         (
             'title = "t"\nunknown = 1\n',
-            "stage load: unknown: unknown key; known: identify, logs, tests, title, wind",
+            "stage load: unknown: unknown key; known: identify, logs, runs, tests, title, wind",
         ),
         (
             '[[unused]]\nscenario = "test3"\n',
-            "stage load: unused: unknown key; known: identify, logs, tests, title, wind",
+            "stage load: unused: unknown key; known: identify, logs, runs, tests, title, wind",
         ),
         (
             IDENT + "sed = 1\n",

@@ -16,6 +16,7 @@ from typer.testing import CliRunner
 from quadlog.cli import app
 from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
+from quadlog.report.figures import method_label
 from quadlog.sim import load_scenario, simulate
 
 
@@ -40,12 +41,15 @@ def test_numbers_agree_with_rmse_json(logs_dir: Path, tmp_path: Path) -> None:
     paths, html = _report(logs_dir, tmp_path / "r.html")
     res = CliRunner().invoke(app, ["rmse", *paths, "--json"])
     d = json.loads(res.stdout)
-    for m, v in d["groups"][0]["median_rmse_m"].items():
-        assert f"<td>{m}</td><td>{v:.4f}</td>" in html
+    g = d["groups"][0]
+    for m, v in g["median_rmse_m"].items():
+        lo, hi = g["median_rmse_ci95"][m]
+        assert f"<td>{method_label(m)}</td><td>{v:.4f}</td><td>{lo:.4f} .. {hi:.4f}</td>" in html
     for row in d["logs"]:
         assert f"{row['rmse_m']:.4f}" in html
     assert "0.0972" in html  # the paper's Table II beside the simulated numbers
-    assert html.count("<svg") == 3  # top view, RMSE bars, improvement chart
+    assert html.count("<svg") == 3  # top view, RMSE bars, improvement chart (Fig. 7)
+    assert f"{len(paths)} log(s)" in html  # the header counts what it lists
 
 
 def test_log_supplied_script_is_escaped(tmp_path: Path) -> None:

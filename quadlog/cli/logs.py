@@ -452,18 +452,33 @@ def rmse(
         if as_json:
             _emit_json(d)
             return
+        from quadlog.report.claims import bootstrap_text, improvement_text, summary_line
+        from quadlog.report.figures import method_label
+
         for g in d["groups"]:
             t = Table(
                 "method",
                 "median RMSE (m)",
+                "95 % interval",
                 "runs",
-                f"{g['proposed'] or '-'} vs it",
+                f"{method_label(g['proposed']) if g['proposed'] else '-'} vs it [95 %]",
                 title=f"{group_by}: {g['group']}",
             )
+            med_ci = g.get("median_rmse_ci95") or {}
+            imp_ci = g.get("improvement_ci95") or {}
             for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
                 imp = (g["improvement_percent"] or {}).get(m)
-                t.add_row(m, f"{v:.4f}", str(g["runs"][m]), "" if imp is None else f"{imp:+.1f} %")
+                ci = med_ci.get(m)
+                t.add_row(
+                    method_label(m),
+                    f"{v:.4f}",
+                    "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
+                    str(g["runs"][m]),
+                    improvement_text(imp, imp_ci.get(m)),
+                )
             err_console.print(t)
+            err_console.print(summary_line(g, group_by), soft_wrap=True)
+            err_console.print(bootstrap_text(g.get("bootstrap")), soft_wrap=True)
 
     _run(body)
 

@@ -5,7 +5,9 @@ one line naming the key (:class:`PipelineError`). Every scenario and vehicle is 
 so a bad one is named before any flight is flown, and each plan lists the files its stage
 reads (the stage key covers their contents, :func:`_contents`).
 
-The tables: ``title`` (a string), ``[[identify]]`` (``vehicle``, ``scenario``, ``seed``,
+The tables: ``title`` (a string), ``runs`` (seeds per test: seeds ``0 .. runs - 1`` for every
+``[[tests]]`` entry without its own ``seeds``; default: the scenario's ``runs``),
+``[[identify]]`` (``vehicle``, ``scenario``, ``seed``,
 ``axes``), ``[[tests]]`` (``scenario``, ``methods``, ``seeds``), ``[wind]`` (``scenario``,
 ``runs``) and ``[logs]`` (``paths``, ``map``, ``mass``, ``axes``, ``wind``, ``replay``,
 ``drift_z``).
@@ -131,7 +133,7 @@ class PipelineSpec:
         return inputs
 
 
-_TOP_KEYS = ("identify", "logs", "tests", "title", "wind")
+_TOP_KEYS = ("identify", "logs", "runs", "tests", "title", "wind")
 _IDENTIFY_KEYS = ("axes", "scenario", "seed", "vehicle")
 _TESTS_KEYS = ("methods", "scenario", "seeds")
 _WIND_KEYS = ("runs", "scenario")
@@ -336,7 +338,19 @@ def _tests_plan(
     from quadlog.core.laws import METHODS
     from quadlog.sim import load_scenario
 
-    items = _table_list(cfg, "tests")
+    runs = cfg.get("runs")
+    if runs is not None and (
+        isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= MAX_RUNS
+    ):
+        raise PipelineError(
+            "tests", "runs", f"must be a whole number 1 .. {MAX_RUNS}, got {runs!r}"
+        )
+    items = [
+        {**it, "seeds": list(range(runs))}
+        if runs is not None and isinstance(it, dict) and "seeds" not in it
+        else it
+        for it in _table_list(cfg, "tests")
+    ]  # the seeds each entry flies, as the stage key hashes them
     planned: set[tuple[str, str, int]] = set()
     plan: list[tuple[str, str, int]] = []
     scenarios: dict[str, Any] = {}

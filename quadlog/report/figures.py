@@ -25,6 +25,7 @@ __all__ = [
     "fleet_drift",
     "identification_fit",
     "improvement_chart",
+    "method_label",
     "residual_panels",
     "rmse_bars",
     "selection_timeline",
@@ -106,54 +107,100 @@ def trajectory_topview(logs: Mapping[str, FlightLog], title: str = "") -> Figure
         ax.plot(pd[:, 1], pd[:, 0], "k--", lw=0.8, label="desired")
         ax.plot(p[:, 1], p[:, 0], lw=1.0, label="actual")
         ax.set_aspect("equal")
-        ax.set_title(METHOD_LABELS.get(method, method))
+        ax.set_title(method_label(method))
         ax.set_xlabel("east (m)")
     axes[0][0].set_ylabel("north (m)")
-    axes[0][0].legend(loc="lower left")
+    axes[0][-1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     if title:
         fig.suptitle(title)
     return fig
 
 
+def method_label(method: str) -> str:
+    """The one display name of a method id, in tables and figures alike."""
+    return METHOD_LABELS.get(method, method)
+
+
+def _yerr(
+    values: Sequence[float], ci: Sequence[Sequence[float] | None]
+) -> NDArray[np.float64] | None:
+    """Asymmetric error bars (2, n) from 95 % intervals; NaN where there is none."""
+    if not any(c is not None for c in ci):
+        return None
+    lo = [v - c[0] if c is not None else np.nan for v, c in zip(values, ci, strict=True)]
+    hi = [c[1] - v if c is not None else np.nan for v, c in zip(values, ci, strict=True)]
+    return np.array([lo, hi], dtype=np.float64)
+
+
+def _legend_outside(ax: Any) -> None:
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
 def rmse_bars(
-    median: Mapping[str, float], paper: Mapping[str, float] | None = None, title: str = ""
+    median: Mapping[str, float],
+    paper: Mapping[str, float] | None = None,
+    title: str = "",
+    ci95: Mapping[str, Sequence[float] | None] | None = None,
 ) -> Figure:
-    """RMSE per method (simulated beside the paper's when given)."""
+    """Median RMSE per method with its 95 % bootstrap interval as an error bar (simulated
+    beside the paper's Table II when given); the legend outside the bars."""
     methods = list(median)
     x = np.arange(len(methods))
-    fig, axes = _figure(2.4 + 0.9 * len(methods), 3.2)
+    fig, axes = _figure(3.6 + 0.9 * len(methods), 3.2)
     ax = axes[0][0]
     w = 0.38 if paper else 0.6
-    ax.bar(x - (w / 2 if paper else 0), [median[m] for m in methods], w, label="simulated")
+    vals = [median[m] for m in methods]
+    err = _yerr(vals, [(ci95 or {}).get(m) for m in methods])
+    ax.bar(
+        x - (w / 2 if paper else 0),
+        vals,
+        w,
+        yerr=err,
+        capsize=3,
+        error_kw={"lw": 0.8},
+        label="simulated, median" + (" (95 % CI)" if err is not None else ""),
+    )
     if paper:
         ax.bar(x + w / 2, [paper.get(m, np.nan) for m in methods], w, label="paper Table II")
-        ax.legend()
-    ax.set_xticks(x, [METHOD_LABELS.get(m, m) for m in methods], rotation=20, ha="right")
+    _legend_outside(ax)
+    ax.set_xticks(x, [method_label(m) for m in methods], rotation=20, ha="right")
     ax.set_ylabel("RMSE (m)")
     if title:
         ax.set_title(title)
     return fig
 
 
-def improvement_chart(improvement: Mapping[str, Mapping[str, float]], proposed: str) -> Figure:
-    """Fig. 7: improvement (%) of ``proposed`` over each compared method, per test."""
+def improvement_chart(
+    improvement: Mapping[str, Mapping[str, float]],
+    proposed: str,
+    ci95: Mapping[str, Mapping[str, Sequence[float] | None]] | None = None,
+    title: str = "",
+) -> Figure:
+    """Fig. 7: improvement (%) of ``proposed`` over each compared method, per test, with the
+    95 % bootstrap intervals as error bars; titled with the proposed method, the legend
+    outside the bars (one chart per test, so that each names its own proposed method)."""
     tests = list(improvement)
     methods = sorted({m for v in improvement.values() for m in v})
-    fig, axes = _figure(3.0 + 1.1 * len(tests), 3.2)
+    fig, axes = _figure(4.2 + 0.5 * len(methods) * len(tests), 3.2)
     ax = axes[0][0]
     w = 0.8 / max(len(methods), 1)
     for i, m in enumerate(methods):
         vals = [improvement[t].get(m, np.nan) for t in tests]
+        err = _yerr(vals, [((ci95 or {}).get(t) or {}).get(m) for t in tests])
         ax.bar(
             np.arange(len(tests)) + (i - (len(methods) - 1) / 2) * w,
             vals,
             w,
-            label=f"vs {METHOD_LABELS.get(m, m)}",
+            yerr=err,
+            capsize=3,
+            error_kw={"lw": 0.8},
+            label=f"vs {method_label(m)}",
         )
     ax.axhline(0, color="k", lw=0.6)
     ax.set_xticks(np.arange(len(tests)), tests)
-    ax.set_ylabel(f"{METHOD_LABELS.get(proposed, proposed)} RMSE change (%)")
-    ax.legend(ncols=2)
+    ax.set_ylabel(f"{method_label(proposed)} RMSE change (%)")
+    ax.set_title((f"{title}: " if title else "") + f"{method_label(proposed)} against the others")
+    _legend_outside(ax)
     return fig
 
 

@@ -18,6 +18,7 @@ import numpy as np
 from quadlog._version import software_version
 from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
+from quadlog.report.claims import bootstrap_text, improvement_text, summary_line
 from quadlog.report.rmse import RmseTable, log_row, table_from_rows
 
 __all__ = [
@@ -114,7 +115,7 @@ def _block(sec: dict[str, Any]) -> dict[str, Any]:
 
 
 FigureJob = tuple[str, str, dict[str, Any]]
-"""A report figure to draw: its key (``topview_G``, ``rmse_G``, ``improvement``), its kind
+"""A report figure to draw: its key (``topview_G``, ``rmse_G``, ``improvement_G``), its kind
 and its inputs as plain data (numbers, names, log paths), so it can be drawn anywhere."""
 
 
@@ -139,8 +140,6 @@ def figure_jobs(
     the bundled scenario's Table II values), then the improvement chart (Fig. 7). Each is
     drawn by :func:`draw_figure`, in this process or as a Dask task."""
     jobs: list[FigureJob] = []
-    improvements: dict[str, dict[str, float]] = {}
-    proposed_all: str | None = None
     for g in table.groups:
         name = g["group"]
         members = [
@@ -162,16 +161,23 @@ def figure_jobs(
                     "median": dict(g["median_rmse_m"]),
                     "paper": paper or None,
                     "title": (titles or {}).get(name, ""),
+                    "ci95": dict(g.get("median_rmse_ci95") or {}),
                 },
             )
         )
         if g["improvement_percent"]:
-            improvements[name] = dict(g["improvement_percent"])
-            proposed_all = proposed_all or g["proposed"]
-    if improvements and proposed_all:
-        jobs.append(
-            ("improvement", "improvement", {"improvement": improvements, "proposed": proposed_all})
-        )
+            jobs.append(
+                (
+                    f"improvement_{name}",
+                    "improvement",
+                    {
+                        "improvement": {name: dict(g["improvement_percent"])},
+                        "proposed": g["proposed"],
+                        "ci95": {name: dict(g.get("improvement_ci95") or {})},
+                        "title": (titles or {}).get(name, ""),
+                    },
+                )
+            )
     return jobs
 
 
@@ -199,9 +205,16 @@ def draw_figure(
             return None
         fig = figures.trajectory_topview(chosen)
     elif kind == "rmse_bars":
-        fig = figures.rmse_bars(spec["median"], spec["paper"], title=spec["title"])
+        fig = figures.rmse_bars(
+            spec["median"], spec["paper"], title=spec["title"], ci95=spec.get("ci95")
+        )
     elif kind == "improvement":
-        fig = figures.improvement_chart(spec["improvement"], spec["proposed"])
+        fig = figures.improvement_chart(
+            spec["improvement"],
+            spec["proposed"],
+            ci95=spec.get("ci95"),
+            title=spec.get("title", ""),
+        )
     elif kind == "wind_band":
         fig = figures.wind_band(
             np.asarray(spec["t"], dtype=np.float64),
@@ -224,6 +237,12 @@ def draw_figure(
             with atomic_output(stem.with_suffix(".png")) as tmp:
                 fig.savefig(tmp, format="png", dpi=120)
     return svg
+
+
+def _improvement_class(imp: float | None, ci: Sequence[float] | None) -> str:
+    if imp is None or ci is None or not (ci[0] > 0 or ci[1] < 0):
+        return ""
+    return "better" if imp < 0 else "worse"
 
 
 def build_report_from_rows(
@@ -254,20 +273,24 @@ def build_report_from_rows(
         }
     groups = []
     warnings: list[str] = []
-    improved = False
     for g in table.groups:
         paper = _paper_of(g["group"], group_by, papers)
         group_rows = []
+        med_ci = g.get("median_rmse_ci95") or {}
+        imp_ci = g.get("improvement_ci95") or {}
         for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
             imp = (g["improvement_percent"] or {}).get(m)
+            ci = med_ci.get(m)
+            ici = imp_ci.get(m)
             group_rows.append(
                 {
-                    "method": m,
+                    "method": figures.method_label(m),
                     "rmse": v,
+                    "ci": "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
                     "runs": g["runs"][m],
                     "paper": f"{paper[m]:.4f}" if m in paper else "-",
-                    "improvement": "" if imp is None else f"{imp:+.1f} %",
-                    "cls": "" if imp is None else ("better" if imp < 0 else "worse"),
+                    "improvement": improvement_text(imp, ici),
+                    "cls": _improvement_class(imp, ici),
                 }
             )
         figs = []
@@ -285,36 +308,29 @@ def build_report_from_rows(
             figs.append(
                 {
                     "svg": bars,
-                    "caption": "Median RMSE per method"
+                    "caption": "Median RMSE per method with its 95 % bootstrap interval"
                     + (" beside the paper's Table II." if paper else "."),
                 }
             )
-        improved = improved or bool(g["improvement_percent"])
+        chart = svgs.get(f"improvement_{g['group']}")
+        if chart and g["improvement_percent"]:
+            figs.append(
+                {
+                    "svg": chart,
+                    "caption": f"Change of {figures.method_label(g['proposed'])}'s median "
+                    "RMSE relative to each compared method, with 95 % bootstrap intervals "
+                    "(paper Fig. 7; negative is better; a bar whose interval covers zero is "
+                    "not distinguishable).",
+                }
+            )
         groups.append(
             {
                 "group": g["group"],
-                "proposed": g["proposed"],
+                "proposed": figures.method_label(g["proposed"]) if g["proposed"] else None,
                 "paper": bool(paper),
                 "rows": group_rows,
                 "figures": figs,
-            }
-        )
-    chart = svgs.get("improvement")
-    if improved and chart:
-        groups.append(
-            {
-                "group": "improvement",
-                "proposed": next(g["proposed"] for g in table.groups if g["improvement_percent"]),
-                "paper": False,
-                "rows": [],
-                "figures": [
-                    {
-                        "svg": chart,
-                        "caption": "Change of the proposed method's RMSE relative to "
-                        "each compared method (paper Fig. 7; negative is "
-                        "better).",
-                    }
-                ],
+                "bootstrap": bootstrap_text(g.get("bootstrap")),
             }
         )
     for sec in extra_sections:
@@ -332,13 +348,7 @@ def build_report_from_rows(
                 else [],
             }
         )
-    summary = []
-    for g in table.groups:
-        best = min(g["median_rmse_m"].items(), key=lambda kv: kv[1])
-        summary.append(
-            f"{group_by} {g['group']}: lowest median RMSE {best[1]:.4f} m with {best[0]} "
-            f"({sum(g['runs'].values())} runs)"
-        )
+    summary = [summary_line(g, group_by) for g in table.groups]
     for b in log_blocks:
         built = [sec["heading"] for sec in b["sections"] if not sec.get("missing")]
         missing = [sec["heading"] for sec in b["sections"] if sec.get("missing")]
@@ -358,6 +368,7 @@ def build_report_from_rows(
         title=title,
         version=software_version(),
         n_logs=len(facts),
+        labels=figures.METHOD_LABELS,
         blocks=[
             {"log": b["log"], "sections": [_block(sec) for sec in b["sections"]]}
             for b in log_blocks

@@ -5,6 +5,14 @@ log carries it, else the logged one), per log; per group (scenario by default) a
 median over repeats (as the paper keeps the median of three runs); and the improvement of the
 proposed method over each compared one, ``(mu_proposed - mu_compared) / mu_compared * 100 %``
 (negative = better).
+
+Uncertainty: runs are paired by seed (a seed flies the same noise and gusts for every method).
+Per group, a paired bootstrap resamples the seeds every method shares (with replacement,
+``BOOTSTRAP_RESAMPLES`` times, RNG seed ``BOOTSTRAP_RNG_SEED``): each resample gives every
+method's median and every improvement, and the 2.5 and 97.5 percentiles of these are the 95 %
+intervals. Without shared seeds (recorded logs, uneven repeats) each method's runs are
+resampled on their own (unpaired). One run: no interval. An improvement, or the gap between
+the lowest median and another, is *distinguishable* only when its interval excludes zero.
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
@@ -21,9 +30,21 @@ from quadlog.model.flightlog import FlightLog
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["RmseError", "RmseTable", "log_rmse", "log_row", "rmse_table", "table_from_rows"]
+__all__ = [
+    "BOOTSTRAP_RESAMPLES",
+    "BOOTSTRAP_RNG_SEED",
+    "RmseError",
+    "RmseTable",
+    "bootstrap_group",
+    "log_rmse",
+    "log_row",
+    "rmse_table",
+    "table_from_rows",
+]
 
 _PROPOSED_ORDER = ("wso", "drag_utilization")
+BOOTSTRAP_RESAMPLES = 4000
+BOOTSTRAP_RNG_SEED = 28  # fixed: the same runs give the same intervals in any process
 
 
 class RmseError(InvalidValueError):
@@ -59,7 +80,9 @@ class RmseTable:
             "logs": self.rows,
             "groups": self.groups,
             "definition": "eq. (28): sqrt(mean ||p - p_d||^2) over the metric window; "
-            "median over repeats; improvement (mu_pro - mu_com)/mu_com x 100",
+            "median over repeats; improvement (mu_pro - mu_com)/mu_com x 100; 95 % intervals: "
+            "percentile bootstrap resampling the seeds (paired across methods); an "
+            "improvement whose interval covers zero is not distinguishable",
         }
 
     def to_frame(self) -> pd.DataFrame:
@@ -135,6 +158,96 @@ def table_from_rows(
                 "runs": {m: len(v) for m, v in by_method.items()},
                 "proposed": pro,
                 "improvement_percent": impr,
+                **bootstrap_group(members, pro if impr is not None else None),
             }
         )
     return RmseTable(rows, groups)
+
+
+def _interval(x: NDArray[np.float64]) -> list[float]:
+    lo, hi = np.percentile(x, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
+def _excludes_zero(ci: list[float] | None) -> bool | None:
+    return None if ci is None else bool(ci[0] > 0 or ci[1] < 0)
+
+
+def bootstrap_group(
+    members: Sequence[dict[str, Any]],
+    proposed: str | None,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    rng_seed: int = BOOTSTRAP_RNG_SEED,
+) -> dict[str, Any]:
+    """95 % bootstrap intervals of one group's medians and improvements (see the module
+    docstring): ``median_rmse_ci95``, ``improvement_ci95`` (with ``improvement_distinguishable``),
+    ``lowest`` (the lowest median and the methods it is not distinguishable from) and
+    ``bootstrap`` (how: paired by seed or not, resamples, RNG seed, seeds)."""
+    by_method: dict[str, dict[Any, float]] = {}
+    runs: dict[str, list[float]] = {}
+    for r in members:
+        by_method.setdefault(r["method"], {})[r.get("seed")] = float(r["rmse_m"])
+        runs.setdefault(r["method"], []).append(float(r["rmse_m"]))
+    methods = list(runs)
+    shared = set.intersection(*(set(v) for v in by_method.values())) if by_method else set()
+    paired = (
+        None not in shared
+        and len(shared) >= 2
+        and all(len(runs[m]) == len(by_method[m]) == len(shared) for m in methods)
+    )
+    rng = np.random.default_rng(rng_seed)
+    draws: dict[str, NDArray[np.float64]] = {}
+    if paired:
+        seeds = sorted(shared)
+        vals = np.array([[by_method[m][s] for s in seeds] for m in methods])
+        idx = rng.integers(0, len(seeds), size=(resamples, len(seeds)))
+        meds = np.median(vals[:, idx], axis=2)
+        draws = {m: meds[i] for i, m in enumerate(methods)}
+    else:
+        for m in methods:  # unpaired: each method's runs on their own
+            v = np.asarray(runs[m])
+            if v.size >= 2:
+                draws[m] = np.median(v[rng.integers(0, v.size, size=(resamples, v.size))], axis=1)
+    med = {m: float(np.median(runs[m])) for m in methods}
+    med_ci = {m: (_interval(draws[m]) if m in draws else None) for m in methods}
+
+    def rel(a: str, b: str) -> list[float] | None:
+        if a not in draws or b not in draws or med[b] <= 0:
+            return None
+        return _interval(100.0 * (draws[a] - draws[b]) / draws[b])
+
+    imp_ci = None
+    if proposed is not None:
+        imp_ci = {m: rel(proposed, m) for m in methods if m != proposed and med[m] > 0}
+    best = min(med, key=lambda m: med[m]) if med else None
+    lowest = None
+    if best is not None and len(med) > 1:
+        gaps = {m: rel(best, m) for m in methods if m != best}
+        lowest = {
+            "method": best,
+            "gap_ci95_percent": gaps,
+            "not_distinguishable_from": sorted(
+                m for m, ci in gaps.items() if not _excludes_zero(ci)
+            ),
+        }
+    return {
+        "median_rmse_ci95": med_ci,
+        "improvement_ci95": imp_ci,
+        "improvement_distinguishable": None
+        if imp_ci is None
+        else {m: _excludes_zero(ci) for m, ci in imp_ci.items()},
+        "lowest": lowest,
+        "bootstrap": {
+            "level": 0.95,
+            "paired_by": "seed" if paired else None,
+            "seeds": len(shared) if paired else None,
+            "resamples": resamples,
+            "rng_seed": rng_seed,
+            "method": "percentile bootstrap of the median, resampling "
+            + (
+                "the seeds all methods share (paired)"
+                if paired
+                else "each method's runs (unpaired)"
+            ),
+        },
+    }

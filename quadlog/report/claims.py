@@ -1,0 +1,61 @@
+"""What the RMSE table lets one say, as text for tables, the summary and the console: an
+improvement with its interval ("not distinguishable" where it covers zero), how the intervals
+were made, and one group's claim (a winner named only where the intervals allow)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from quadlog.report.figures import method_label
+
+__all__ = ["bootstrap_text", "improvement_text", "summary_line"]
+
+
+def improvement_text(imp: float | None, ci: Sequence[float] | None) -> str:
+    if imp is None:
+        return ""
+    if ci is None:
+        return f"{imp:+.1f} % (one run: no interval)"
+    txt = f"{imp:+.1f} % [{ci[0]:+.1f}, {ci[1]:+.1f}]"
+    return txt if ci[0] > 0 or ci[1] < 0 else txt + " not distinguishable"
+
+
+def bootstrap_text(b: Mapping[str, Any] | None) -> str:
+    if not b:
+        return ""
+    how = (
+        f"paired by seed over {b['seeds']} seeds"
+        if b.get("paired_by")
+        else "unpaired (the methods share no common set of seeds)"
+    )
+    return (
+        f"95 % intervals: percentile bootstrap of the median, {how}, {b['resamples']} "
+        f"resamples, RNG seed {b['rng_seed']}."
+    )
+
+
+def summary_line(g: Mapping[str, Any], group_by: str) -> str:
+    """One group's claim, only as strong as its intervals allow."""
+    best, val = min(g["median_rmse_m"].items(), key=lambda kv: kv[1])
+    n = sum(g["runs"].values())
+    head = f"{group_by} {g['group']} ({n} runs)"
+    label = method_label(best)
+    low = g.get("lowest")
+    if low is None or len(g["median_rmse_m"]) < 2:
+        return f"{head}: median RMSE {val:.4f} m with {label}"
+    if any(ci is None for ci in low["gap_ci95_percent"].values()):
+        return (
+            f"{head}: lowest median RMSE {val:.4f} m with {label}; one run per method: no "
+            "interval, so no winner is named"
+        )
+    tied = [method_label(m) for m in low["not_distinguishable_from"]]
+    if not tied:
+        return (
+            f"{head}: {label} has the lowest median RMSE ({val:.4f} m), distinguishable from "
+            "every other method (95 % bootstrap)"
+        )
+    return (
+        f"{head}: no winner: the lowest median RMSE ({val:.4f} m, {label}) is not "
+        f"distinguishable from {', '.join(tied)} (95 % bootstrap intervals cover zero)"
+    )

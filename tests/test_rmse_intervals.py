@@ -1,0 +1,106 @@
+"""Comparisons with their uncertainty: the bootstrap pairs runs by seed, is reproducible, and
+the tables, the summary and Fig. 7 say "not distinguishable" where an interval covers zero."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadlog.pipeline.spec import PipelineError, load_spec
+from quadlog.report.claims import improvement_text, summary_line
+from quadlog.report.html import draw_figure, figure_jobs
+from quadlog.report.rmse import table_from_rows
+
+
+def _rows(scenario: str, rmse: dict[str, list[float]]) -> list[dict[str, object]]:
+    return [
+        {
+            "log": f"{scenario}_{m}_{s}",
+            "scenario": scenario,
+            "vehicle": "5inch",
+            "method": m,
+            "seed": s,
+            "rmse_m": v,
+        }
+        for m, vals in rmse.items()
+        for s, v in enumerate(vals)
+    ]
+
+
+def test_pairing_by_seed_removes_the_seed_noise() -> None:
+    # seed noise is large, but drag_utilization is exactly 10 % better on every seed: paired,
+    # every resample's improvement is the same number; unpaired it would spread widely
+    base = [0.05, 0.09, 0.07, 0.12, 0.06]
+    rows = _rows("test1", {"baseline": base, "drag_utilization": [0.9 * b for b in base]})
+    (g,) = table_from_rows(rows).groups
+    assert g["bootstrap"]["paired_by"] == "seed" and g["bootstrap"]["seeds"] == 5
+    lo, hi = g["improvement_ci95"]["baseline"]
+    assert lo == pytest.approx(-10.0, abs=1e-9) and hi == pytest.approx(-10.0, abs=1e-9)
+    assert g["improvement_distinguishable"]["baseline"] is True
+    assert g["lowest"]["method"] == "drag_utilization"
+    assert g["lowest"]["not_distinguishable_from"] == []
+    # the medians' own intervals are the spread over seeds, not zero
+    mlo, mhi = g["median_rmse_ci95"]["baseline"]
+    assert mlo < g["median_rmse_m"]["baseline"] < mhi
+    # shuffle one method's seeds: no longer paired the same way, the interval widens
+    shuffled = _rows("test1", {"baseline": base, "drag_utilization": [0.9 * b for b in base[::-1]]})
+    (g2,) = table_from_rows(shuffled).groups
+    lo2, hi2 = g2["improvement_ci95"]["baseline"]
+    assert hi2 - lo2 > 10.0
+
+
+def test_intervals_are_reproducible_and_cover_zero_in_seed_noise() -> None:
+    rng = np.random.default_rng(5)
+    noise = rng.normal(0.10, 0.02, size=3)
+    rmse = {
+        "baseline": list(noise + rng.normal(0, 0.01, 3)),
+        "compensation": list(noise + rng.normal(0, 0.01, 3)),
+        "drag_utilization": list(noise + rng.normal(0, 0.01, 3)),
+    }
+    rows = _rows("test1", rmse)
+    a, b = table_from_rows(rows).groups[0], table_from_rows(rows).groups[0]
+    assert a == b  # fixed RNG seed: the same runs give the same intervals
+    for m, ci in a["improvement_ci95"].items():
+        assert ci[0] <= a["improvement_percent"][m] <= ci[1]
+        text = improvement_text(a["improvement_percent"][m], ci)
+        assert text.endswith("not distinguishable") == (ci[0] <= 0 <= ci[1])
+    line = summary_line(a, "scenario")
+    if a["lowest"]["not_distinguishable_from"]:
+        assert "no winner" in line and "not distinguishable" in line
+    else:
+        assert "distinguishable from every other method" in line
+
+
+def test_one_run_per_method_gives_no_interval_and_no_winner() -> None:
+    (g,) = table_from_rows(_rows("t", {"baseline": [0.1], "drag_utilization": [0.08]})).groups
+    assert g["median_rmse_ci95"] == {"baseline": None, "drag_utilization": None}
+    assert g["improvement_ci95"] == {"baseline": None}
+    assert "no winner is named" in summary_line(g, "scenario")
+
+
+def test_fig7_is_one_chart_per_test_named_by_its_proposed_method() -> None:
+    rows = _rows("test1", {"baseline": [0.1, 0.12, 0.11], "drag_utilization": [0.08, 0.1, 0.09]})
+    rows += _rows("test3", {"drag_utilization": [0.1, 0.12, 0.11], "wso": [0.08, 0.1, 0.09]})
+    jobs = {k: (kind, spec) for k, kind, spec in figure_jobs(table_from_rows(rows))}
+    assert "improvement" not in jobs
+    for test, label in (("test1", "Drag-utilization"), ("test3", "WSO")):
+        kind, spec = jobs[f"improvement_{test}"]
+        assert list(spec["improvement"]) == [test]
+        svg = draw_figure(kind, spec)
+        assert svg is not None and f"{label} RMSE change (%)" in svg
+        assert f"{label} against the others" in svg
+
+
+def test_runs_is_a_pipeline_setting(tmp_path: Path) -> None:
+    p = tmp_path / "p.toml"
+    p.write_text('runs = 5\n[[tests]]\nscenario = "test1"\nmethods = ["baseline"]\n')
+    spec = load_spec(p)
+    assert [s for _, _, s in spec.tests.runs] == [0, 1, 2, 3, 4]
+    p.write_text('runs = 0\n[[tests]]\nscenario = "test1"\n')
+    with pytest.raises(PipelineError, match="runs"):
+        load_spec(p)
+    bundled = Path(__file__).resolve().parents[1] / "pipelines"
+    assert {s for _, _, s in load_spec(bundled / "paper.toml").tests.runs} == {0, 1, 2}
+    assert len({s for _, _, s in load_spec(bundled / "paper-20seeds.toml").tests.runs}) == 20
