@@ -126,3 +126,19 @@ def test_view_without_a_display_says_so_in_one_line(tmp_path: Path) -> None:
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "no display" in lines[0] and "--save" in lines[0], res.stderr
+
+
+@pytest.mark.data
+def test_a_real_logs_recording_carries_the_autopilots_wind(tmp_path: Path) -> None:
+    ulg = Path(__file__).resolve().parents[2] / "shared/data/ulog/auterion_quad_dragfusion.ulg"
+    rrd = tmp_path / "real.rrd"
+    res = CliRunner().invoke(app, ["view", str(ulg), "--save", str(rrd)])
+    assert res.exit_code == 0, res.output
+    out = _print(rrd)
+    name = "auterion_quad_dragfusion"
+    for ent in (
+        "plots/wind/{n}/autopilot_x",
+        "plots/wind/{n}/autopilot_y",
+        "world/{n}/autopilot_wind",
+    ):
+        assert ent.format(n=name) in out

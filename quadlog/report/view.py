@@ -5,7 +5,9 @@ Entity layout (one subtree per log, named by its method or file):
 ``world/<name>/desired`` and ``world/<name>/actual`` (line strips), ``world/<name>/vehicle``
 (transform with body axes), ``world/<name>/vehicle/drag`` and ``.../wind`` (arrows, world
 frame), ``plots/error/<name>/{x,y,z}``, ``plots/d_hat/<name>/{1,2,3}``,
-``plots/wind/<name>/{x,y,z}`` and ``plots/wind/<name>/true_{x,y,z}``. Timeline ``time``
+``plots/wind/<name>/{x,y,z}`` (a replay's WSO), ``plots/wind/<name>/autopilot_{x,y}`` (the
+autopilot's own estimate, with the arrows ``world/<name>/autopilot_wind`` and
+``world/<name>/wso_wind``) and ``plots/wind/<name>/true_{x,y,z}``. Timeline ``time``
 (seconds of flight). Positions are NED as everywhere in quadlog (the 3-D view's up is -z).
 """
 
@@ -158,6 +160,26 @@ def record_flights(
                     indexes=full,
                     columns=rr.Scalars.columns(scalars=lg[f"v_w_hat_{c}"]),
                 )
+        if "px4_wind_x" in lg:  # the autopilot's own estimate (horizontal, NED)
+            for c in "xy":
+                rec.send_columns(
+                    f"plots/wind/{name}/autopilot_{c}",
+                    indexes=full,
+                    columns=rr.Scalars.columns(scalars=lg[f"px4_wind_{c}"]),
+                )
+            aw = np.stack([lg["px4_wind_x"][idx], lg["px4_wind_y"][idx], np.zeros(idx.size)], 1)
+            rec.send_columns(
+                f"world/{name}/autopilot_wind",
+                indexes=[times],
+                columns=rr.Arrows3D.columns(origins=p[idx], vectors=0.2 * aw),
+            )
+        if "v_w_hat_x" in lg:  # a replay's WSO estimate, as an arrow beside the series
+            ww = np.nan_to_num(lg.vec("v_w_hat")[idx])
+            rec.send_columns(
+                f"world/{name}/wso_wind",
+                indexes=[times],
+                columns=rr.Arrows3D.columns(origins=p[idx], vectors=0.2 * ww),
+            )
         if lg.has("wind"):
             for c in "xyz":
                 rec.send_columns(
