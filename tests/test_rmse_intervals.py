@@ -32,10 +32,10 @@ def _rows(scenario: str, rmse: dict[str, list[float]]) -> list[dict[str, object]
 def test_pairing_by_seed_removes_the_seed_noise() -> None:
     # seed noise is large, but drag_utilization is exactly 10 % better on every seed: paired,
     # every resample's improvement is the same number; unpaired it would spread widely
-    base = [0.05, 0.09, 0.07, 0.12, 0.06]
+    base = [0.05, 0.09, 0.07, 0.12, 0.06, 0.10]
     rows = _rows("test1", {"baseline": base, "drag_utilization": [0.9 * b for b in base]})
     (g,) = table_from_rows(rows).groups
-    assert g["bootstrap"]["paired_by"] == "seed" and g["bootstrap"]["seeds"] == 5
+    assert g["bootstrap"]["paired_by"] == "seed" and g["bootstrap"]["seeds"] == 6
     lo, hi = g["improvement_ci95"]["baseline"]
     assert lo == pytest.approx(-10.0, abs=1e-9) and hi == pytest.approx(-10.0, abs=1e-9)
     assert g["improvement_distinguishable"]["baseline"] is True
@@ -64,13 +64,27 @@ def test_intervals_are_reproducible_and_cover_zero_in_seed_noise() -> None:
     assert a == b  # fixed RNG seed: the same runs give the same intervals
     for m, ci in a["improvement_ci95"].items():
         assert ci[0] <= a["improvement_percent"][m] <= ci[1]
-        text = improvement_text(a["improvement_percent"][m], ci)
-        assert text.endswith("not distinguishable") == (ci[0] <= 0 <= ci[1])
+        # three seeds: nothing is distinguishable, whatever the interval
+        assert a["improvement_distinguishable"][m] is False
+        text = improvement_text(a["improvement_percent"][m], ci, False)
+        assert "not distinguishable" in text
+    assert a["bootstrap"]["too_few_seeds"] is True
     line = summary_line(a, "scenario")
-    if a["lowest"]["not_distinguishable_from"]:
-        assert "no winner" in line and "not distinguishable" in line
-    else:
-        assert "distinguishable from every other method" in line
+    assert "no winner" in line and "not distinguishable" in line
+
+
+def test_three_seeds_of_one_sign_are_not_a_claim_six_are() -> None:
+    # every seed says drag_utilization is better: with 3 seeds that happens by chance with
+    # probability 1/4, with 6 seeds with 1/32
+    base = [0.05, 0.09, 0.07, 0.12, 0.06, 0.08]
+    better = [b * f for b, f in zip(base, (0.97, 0.9, 0.99, 0.95, 0.93, 0.96), strict=True)]
+    for n, claim in ((3, False), (6, True)):
+        (g,) = table_from_rows(
+            _rows("t", {"baseline": base[:n], "drag_utilization": better[:n]})
+        ).groups
+        assert g["improvement_ci95"]["baseline"][1] < 0  # the interval excludes zero either way
+        assert g["improvement_distinguishable"]["baseline"] is claim
+        assert (g["lowest"]["not_distinguishable_from"] == []) is claim
 
 
 def test_one_run_per_method_gives_no_interval_and_no_winner() -> None:

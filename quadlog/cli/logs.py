@@ -466,6 +466,7 @@ def rmse(
             )
             med_ci = g.get("median_rmse_ci95") or {}
             imp_ci = g.get("improvement_ci95") or {}
+            dist = g.get("improvement_distinguishable") or {}
             for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
                 imp = (g["improvement_percent"] or {}).get(m)
                 ci = med_ci.get(m)
@@ -474,7 +475,7 @@ def rmse(
                     f"{v:.4f}",
                     "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
                     str(g["runs"][m]),
-                    improvement_text(imp, imp_ci.get(m)),
+                    improvement_text(imp, imp_ci.get(m), dist.get(m)),
                 )
             err_console.print(t)
             err_console.print(summary_line(g, group_by), soft_wrap=True)

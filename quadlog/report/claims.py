@@ -12,13 +12,19 @@ from quadlog.report.figures import method_label
 __all__ = ["bootstrap_text", "improvement_text", "summary_line"]
 
 
-def improvement_text(imp: float | None, ci: Sequence[float] | None) -> str:
+def improvement_text(
+    imp: float | None, ci: Sequence[float] | None, distinguishable: bool | None
+) -> str:
+    """``-3.9 % [-4.2, -3.4]``, followed by "not distinguishable" unless it is."""
     if imp is None:
         return ""
     if ci is None:
         return f"{imp:+.1f} % (one run: no interval)"
     txt = f"{imp:+.1f} % [{ci[0]:+.1f}, {ci[1]:+.1f}]"
-    return txt if ci[0] > 0 or ci[1] < 0 else txt + " not distinguishable"
+    if distinguishable:
+        return txt
+    covers = ci[0] <= 0 <= ci[1]
+    return txt + " not distinguishable" + ("" if covers else " (too few seeds)")
 
 
 def bootstrap_text(b: Mapping[str, Any] | None) -> str:
@@ -29,10 +35,18 @@ def bootstrap_text(b: Mapping[str, Any] | None) -> str:
         if b.get("paired_by")
         else "unpaired (the methods share no common set of seeds)"
     )
-    return (
+    txt = (
         f"95 % intervals: percentile bootstrap of the median, {how}, {b['resamples']} "
         f"resamples, RNG seed {b['rng_seed']}."
     )
+    if b.get("too_few_seeds"):
+        n = b["min_seeds_for_a_claim"]
+        txt += (
+            f" Fewer than {n} seeds: the intervals describe the runs, but no difference is "
+            f"called distinguishable (with n seeds all resamples agree in sign with "
+            f"probability 2 x 0.5^n even without a difference; n >= {n} brings it below 5 %)."
+        )
+    return txt
 
 
 def summary_line(g: Mapping[str, Any], group_by: str) -> str:
@@ -50,6 +64,7 @@ def summary_line(g: Mapping[str, Any], group_by: str) -> str:
             "interval, so no winner is named"
         )
     tied = [method_label(m) for m in low["not_distinguishable_from"]]
+    few = (g.get("bootstrap") or {}).get("too_few_seeds")
     if not tied:
         return (
             f"{head}: {label} has the lowest median RMSE ({val:.4f} m), distinguishable from "
@@ -57,5 +72,7 @@ def summary_line(g: Mapping[str, Any], group_by: str) -> str:
         )
     return (
         f"{head}: no winner: the lowest median RMSE ({val:.4f} m, {label}) is not "
-        f"distinguishable from {', '.join(tied)} (95 % bootstrap intervals cover zero)"
+        f"distinguishable from {', '.join(tied)} ("
+        + ("too few seeds for a claim" if few else "95 % bootstrap intervals cover zero")
+        + ")"
     )

@@ -239,8 +239,8 @@ def draw_figure(
     return svg
 
 
-def _improvement_class(imp: float | None, ci: Sequence[float] | None) -> str:
-    if imp is None or ci is None or not (ci[0] > 0 or ci[1] < 0):
+def _improvement_class(imp: float | None, distinguishable: bool | None) -> str:
+    if imp is None or not distinguishable:
         return ""
     return "better" if imp < 0 else "worse"
 
@@ -278,6 +278,7 @@ def build_report_from_rows(
         group_rows = []
         med_ci = g.get("median_rmse_ci95") or {}
         imp_ci = g.get("improvement_ci95") or {}
+        dist = g.get("improvement_distinguishable") or {}
         for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
             imp = (g["improvement_percent"] or {}).get(m)
             ci = med_ci.get(m)
@@ -289,8 +290,8 @@ def build_report_from_rows(
                     "ci": "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
                     "runs": g["runs"][m],
                     "paper": f"{paper[m]:.4f}" if m in paper else "-",
-                    "improvement": improvement_text(imp, ici),
-                    "cls": _improvement_class(imp, ici),
+                    "improvement": improvement_text(imp, ici, dist.get(m)),
+                    "cls": _improvement_class(imp, dist.get(m)),
                 }
             )
         figs = []

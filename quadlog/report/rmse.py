@@ -12,7 +12,10 @@ Per group, a paired bootstrap resamples the seeds every method shares (with repl
 method's median and every improvement, and the 2.5 and 97.5 percentiles of these are the 95 %
 intervals. Without shared seeds (recorded logs, uneven repeats) each method's runs are
 resampled on their own (unpaired). One run: no interval. An improvement, or the gap between
-the lowest median and another, is *distinguishable* only when its interval excludes zero.
+the lowest median and another, is *distinguishable* only when its interval excludes zero and
+at least ``MIN_SEEDS_FOR_A_CLAIM`` seeds (runs) went into it: with ``n`` seeds every resample
+agrees in sign with probability ``2 * 0.5**n`` even when two methods do not differ (0.25 for
+the paper's three runs), so fewer seeds cannot exclude chance whatever the interval says.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ if TYPE_CHECKING:
 __all__ = [
     "BOOTSTRAP_RESAMPLES",
     "BOOTSTRAP_RNG_SEED",
+    "MIN_SEEDS_FOR_A_CLAIM",
     "RmseError",
     "RmseTable",
     "bootstrap_group",
@@ -45,6 +49,7 @@ __all__ = [
 _PROPOSED_ORDER = ("wso", "drag_utilization")
 BOOTSTRAP_RESAMPLES = 4000
 BOOTSTRAP_RNG_SEED = 28  # fixed: the same runs give the same intervals in any process
+MIN_SEEDS_FOR_A_CLAIM = 6  # 2 * 0.5**6 = 0.031 < 0.05: the smallest n a sign can be trusted at
 
 
 class RmseError(InvalidValueError):
@@ -169,8 +174,11 @@ def _interval(x: NDArray[np.float64]) -> list[float]:
     return [float(lo), float(hi)]
 
 
-def _excludes_zero(ci: list[float] | None) -> bool | None:
-    return None if ci is None else bool(ci[0] > 0 or ci[1] < 0)
+def _excludes_zero(ci: list[float] | None, n: int) -> bool | None:
+    """Distinguishable: the interval excludes zero on enough seeds; None: no interval."""
+    if ci is None:
+        return None
+    return bool(ci[0] > 0 or ci[1] < 0) and n >= MIN_SEEDS_FOR_A_CLAIM
 
 
 def bootstrap_group(
@@ -209,6 +217,7 @@ def bootstrap_group(
             if v.size >= 2:
                 draws[m] = np.median(v[rng.integers(0, v.size, size=(resamples, v.size))], axis=1)
     med = {m: float(np.median(runs[m])) for m in methods}
+    n_of = {m: len(shared) if paired else len(runs[m]) for m in methods}
     med_ci = {m: (_interval(draws[m]) if m in draws else None) for m in methods}
 
     def rel(a: str, b: str) -> list[float] | None:
@@ -227,7 +236,7 @@ def bootstrap_group(
             "method": best,
             "gap_ci95_percent": gaps,
             "not_distinguishable_from": sorted(
-                m for m, ci in gaps.items() if not _excludes_zero(ci)
+                m for m, ci in gaps.items() if not _excludes_zero(ci, min(n_of[m], n_of[best]))
             ),
         }
     return {
@@ -235,7 +244,7 @@ def bootstrap_group(
         "improvement_ci95": imp_ci,
         "improvement_distinguishable": None
         if imp_ci is None
-        else {m: _excludes_zero(ci) for m, ci in imp_ci.items()},
+        else {m: _excludes_zero(ci, min(n_of[m], n_of[proposed or m])) for m, ci in imp_ci.items()},
         "lowest": lowest,
         "bootstrap": {
             "level": 0.95,
@@ -243,6 +252,8 @@ def bootstrap_group(
             "seeds": len(shared) if paired else None,
             "resamples": resamples,
             "rng_seed": rng_seed,
+            "min_seeds_for_a_claim": MIN_SEEDS_FOR_A_CLAIM,
+            "too_few_seeds": min(n_of.values(), default=0) < MIN_SEEDS_FOR_A_CLAIM,
             "method": "percentile bootstrap of the median, resampling "
             + (
                 "the seeds all methods share (paired)"
