@@ -213,7 +213,7 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path: Path)
     # the figures too (drawn as tasks on the workers here, in this process there)
     figs = sorted(p.name for p in (local / "figures").iterdir())
     assert figs == sorted(p.name for p in (remote / "figures").iterdir())
-    assert {"topview_test3.svg", "rmse_test3.png", "wind_estimate.svg"} <= set(figs)
+    assert {"error_test3.svg", "rmse_test3.png", "wind_estimate.svg"} <= set(figs)
     for name in figs:
         assert (local / "figures" / name).read_bytes() == (remote / "figures" / name).read_bytes()
     ta = json.loads((local / "tables" / "rmse.json").read_text())

@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from quadlog.cli import app
 from quadlog.pipeline import PipelineError, run_pipeline
+from quadlog.report.figures import method_label
 from quadlog.sim.scenario import Scenario
 
 MINI = """
@@ -55,23 +56,20 @@ def test_study_outputs_and_numbers_agree(mini: Path, tmp_path: Path) -> None:
     )
     html = (out / "report.html").read_text()
     for m, v in table["groups"][0]["median_rmse_m"].items():
-        assert f"<td>{m}</td><td>{v:.4f}</td>" in html
+        assert f"<td>{method_label(m)}</td><td>{v:.4f}</td>" in html
     assert (out / "figures" / "wind_estimate.svg").is_file() and (
         out / "tables" / "rmse.csv"
     ).is_file()
     assert "Fig. 6b" in html
     # every figure is drawn once, saved beside the report as SVG and PNG, and the report shows
-    # those same SVGs: the top view and RMSE bars of test3, Fig. 7 and Fig. 6b
+    # those same SVGs: the tracking error and RMSE bars of test3, its Fig. 7 and Fig. 6b
     saved = sorted(p.stem for p in (out / "figures").glob("*.svg"))
-    assert saved == ["improvement", "rmse_test3", "topview_test3", "wind_estimate"]
+    assert saved == ["error_test3", "improvement_test3", "rmse_test3", "wind_estimate"]
     for stem in saved:
         svg = (out / "figures" / f"{stem}.svg").read_text()
         assert svg in html and html.count(svg) == 1
         png = out / "figures" / f"{stem}.png"
-        if stem.startswith("topview"):
-            assert not png.exists()
-        else:
-            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert html.count("<svg") == 4
     wind = json.loads((out / "tables" / "test5.json").read_text())
     tau = 1 / (0.4 * wind["controller_d"][0])  # l_wso = 0.4 (Table I), the identified d1

@@ -48,7 +48,7 @@ def test_numbers_agree_with_rmse_json(logs_dir: Path, tmp_path: Path) -> None:
     for row in d["logs"]:
         assert f"{row['rmse_m']:.4f}" in html
     assert "0.0972" in html  # the paper's Table II beside the simulated numbers
-    assert html.count("<svg") == 3  # top view, RMSE bars, improvement chart (Fig. 7)
+    assert html.count("<svg") == 3  # tracking error, RMSE bars, improvement chart (Fig. 7)
     assert f"{len(paths)} log(s)" in html  # the header counts what it lists
 
 

@@ -7,6 +7,7 @@ display); :func:`to_svg` renders one to an SVG string for self-contained HTML.
 from __future__ import annotations
 
 import io
+import textwrap
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -31,6 +32,7 @@ __all__ = [
     "selection_timeline",
     "series_panels",
     "to_svg",
+    "tracking_error_by_method",
     "trajectory_topview",
     "wind_band",
 ]
@@ -136,6 +138,36 @@ def _legend_outside(ax: Any) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 
+def tracking_error_by_method(logs: Mapping[str, FlightLog], title: str = "") -> Figure:
+    """Per method (one line each): the 3-D position error ``|p_d - p|`` and the radial error
+    (distance from the desired path's centre, actual minus desired; positive: outside the
+    circle) over time, the metric window's errors at a scale a reader can see (a top view of
+    cm errors on a 1.8 m circle cannot tell the paths apart)."""
+    fig, axes = _figure(7.0, 4.2, 2, 1)
+    for k, (method, lg) in enumerate(logs.items()):
+        p = lg.vec("p_true") if "p_true_x" in lg else lg.p
+        pd = lg.vec("p_d")
+        centre = pd[:, :2].mean(axis=0)
+        radial = np.hypot(*(p[:, :2] - centre).T) - np.hypot(*(pd[:, :2] - centre).T)
+        t = _thin(lg.t)
+        axes[0][0].plot(
+            t,
+            _thin(np.linalg.norm(pd - p, axis=1)),
+            lw=0.9,
+            color=f"C{k}",
+            label=method_label(method),
+        )
+        axes[1][0].plot(t, _thin(radial), lw=0.9, color=f"C{k}")
+    axes[0][0].set_ylabel("|p_d - p| (m)")
+    axes[1][0].set_ylabel("radial error (m)")
+    axes[1][0].axhline(0, color="k", lw=0.6)
+    axes[1][0].set_xlabel("t (s)")
+    _legend_outside(axes[0][0])
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
 def rmse_bars(
     median: Mapping[str, float],
     paper: Mapping[str, float] | None = None,
@@ -199,7 +231,8 @@ def improvement_chart(
     ax.axhline(0, color="k", lw=0.6)
     ax.set_xticks(np.arange(len(tests)), tests)
     ax.set_ylabel(f"{method_label(proposed)} RMSE change (%)")
-    ax.set_title((f"{title}: " if title else "") + f"{method_label(proposed)} against the others")
+    head = textwrap.fill(title, 70) + "\n" if title else ""
+    fig.suptitle(f"{head}{method_label(proposed)} against the others", fontsize=10)
     _legend_outside(ax)
     return fig
 

@@ -41,6 +41,20 @@ def template_dir() -> Path:
     raise FileNotFoundError(msg)
 
 
+def magnitudes_note() -> str | None:
+    """Why simulated RMSEs differ from the paper's measured ones: the "Magnitudes" finding of
+    ``datasets/scenarios/README.md`` (None where the scenarios' README is not installed)."""
+    import re
+
+    readme = template_dir().parent.parent / "datasets" / "scenarios" / "README.md"
+    if not readme.is_file():
+        return None
+    m = re.search(
+        r"\*\*Magnitudes\.\*\*(.*?)(?=\n\d+\. \*\*|\n\n|\Z)", readme.read_text("utf-8"), re.S
+    )
+    return None if m is None else "Beside the paper: " + " ".join(m.group(1).split())
+
+
 def _sha256(path: str) -> tuple[str | None, int | None]:
     p = Path(path)
     if not p.is_file():
@@ -115,7 +129,7 @@ def _block(sec: dict[str, Any]) -> dict[str, Any]:
 
 
 FigureJob = tuple[str, str, dict[str, Any]]
-"""A report figure to draw: its key (``topview_G``, ``rmse_G``, ``improvement_G``), its kind
+"""A report figure to draw: its key (``error_G``, ``rmse_G``, ``improvement_G``), its kind
 and its inputs as plain data (numbers, names, log paths), so it can be drawn anywhere."""
 
 
@@ -135,9 +149,9 @@ def figure_jobs(
     titles: Mapping[str, str] | None = None,
 ) -> list[FigureJob]:
     """The figures of the report on ``table`` (grouped by ``group_by``), in the order it
-    shows them: per group
-    the top view of each method's median run and the RMSE bars (beside ``papers[group]``, or
-    the bundled scenario's Table II values), then the improvement chart (Fig. 7). Each is
+    shows them: per group the tracking error over time of each method's median run, the RMSE
+    bars (beside ``papers[group]``, or the bundled scenario's Table II values) and the
+    improvement chart (Fig. 7) of its proposed method. Each is
     drawn by :func:`draw_figure`, in this process or as a Dask task."""
     jobs: list[FigureJob] = []
     for g in table.groups:
@@ -151,7 +165,7 @@ def figure_jobs(
             if cands:
                 median_logs[m] = str(cands[len(cands) // 2]["log"])
         if median_logs:
-            jobs.append((f"topview_{name}", "topview", {"logs": median_logs}))
+            jobs.append((f"error_{name}", "tracking_error", {"logs": median_logs}))
         paper = _paper_of(name, group_by, papers)
         jobs.append(
             (
@@ -191,7 +205,7 @@ def draw_figure(
     ``truth``) as SVG text, and with ``stem`` also written to ``stem.svg`` and (but for the
     top views, whose SVG is the one to zoom into) ``stem.png``, atomically. ``load`` reads a
     log (default: from its file). None: nothing to draw (no median run has a desired path)."""
-    if kind == "topview":
+    if kind in ("topview", "tracking_error"):
         if load is None:
             from quadlog.io import read_log
 
@@ -203,7 +217,10 @@ def draw_figure(
                 chosen[method] = lg
         if not chosen:
             return None
-        fig = figures.trajectory_topview(chosen)
+        if kind == "topview":
+            fig = figures.trajectory_topview(chosen)
+        else:
+            fig = figures.tracking_error_by_method(chosen)
     elif kind == "rmse_bars":
         fig = figures.rmse_bars(
             spec["median"], spec["paper"], title=spec["title"], ci95=spec.get("ci95")
@@ -271,7 +288,7 @@ def build_report_from_rows(
             key: draw_figure(kind, spec, load=load)
             for key, kind, spec in figure_jobs(table, group_by, papers=papers, titles=titles)
         }
-    groups = []
+    groups: list[dict[str, Any]] = []
     warnings: list[str] = []
     for g in table.groups:
         paper = _paper_of(g["group"], group_by, papers)
@@ -295,13 +312,13 @@ def build_report_from_rows(
                 }
             )
         figs = []
-        top = svgs.get(f"topview_{g['group']}")
+        top = svgs.get(f"error_{g['group']}")
         if top:
             figs.append(
                 {
                     "svg": top,
-                    "caption": "Top view, desired (dashed) and actual path; the median run of "
-                    "each method.",
+                    "caption": "Tracking error over time of the median run of each method: "
+                    "the 3-D error norm and the radial error (outside the circle positive).",
                 }
             )
         bars = svgs.get(f"rmse_{g['group']}")
@@ -324,9 +341,14 @@ def build_report_from_rows(
                     "not distinguishable).",
                 }
             )
+        notes = []
+        if paper and not any(x.get("paper") for x in groups):
+            note = magnitudes_note()
+            notes += [note] if note else []
         groups.append(
             {
                 "group": g["group"],
+                "notes": notes,
                 "proposed": figures.method_label(g["proposed"]) if g["proposed"] else None,
                 "paper": bool(paper),
                 "rows": group_rows,

@@ -104,7 +104,7 @@ def run_outputs(
     ]
     out_jobs += sorted(
         ((kind, spec_, str(figdir / key)) for key, kind, spec_ in fig_jobs),
-        key=lambda j: j[0] != "topview",
+        key=lambda j: j[0] not in ("topview", "tracking_error"),
     )
     extra: list[dict[str, Any]] = []
     ident_file = out / IDENTIFY_JSON
