@@ -64,7 +64,7 @@ def test_intervals_are_reproducible_and_cover_zero_in_seed_noise() -> None:
     assert a == b  # fixed RNG seed: the same runs give the same intervals
     for m, ci in a["improvement_ci95"].items():
         assert ci[0] <= a["improvement_percent"][m] <= ci[1]
-        # three seeds: nothing is distinguishable, whatever the interval
+        # three seeds inside the seed noise: nothing is distinguishable
         assert a["improvement_distinguishable"][m] is False
         text = improvement_text(a["improvement_percent"][m], ci, False)
         assert "not distinguishable" in text
@@ -73,18 +73,24 @@ def test_intervals_are_reproducible_and_cover_zero_in_seed_noise() -> None:
     assert "no winner" in line and "not distinguishable" in line
 
 
-def test_three_seeds_of_one_sign_are_not_a_claim_six_are() -> None:
-    # every seed says drag_utilization is better: with 3 seeds that happens by chance with
-    # probability 1/4, with 6 seeds with 1/32
-    base = [0.05, 0.09, 0.07, 0.12, 0.06, 0.08]
-    better = [b * f for b, f in zip(base, (0.97, 0.9, 0.99, 0.95, 0.93, 0.96), strict=True)]
-    for n, claim in ((3, False), (6, True)):
-        (g,) = table_from_rows(
-            _rows("t", {"baseline": base[:n], "drag_utilization": better[:n]})
-        ).groups
-        assert g["improvement_ci95"]["baseline"][1] < 0  # the interval excludes zero either way
+def test_three_seeds_of_one_sign_need_the_paired_t_check() -> None:
+    # every seed says drag_utilization is better, so the bootstrap interval excludes zero;
+    # with 3 seeds that happens by chance with probability 1/4: the claim needs the paired
+    # t-interval too, which holds for consistent seeds and fails for scattered ones
+    base = np.array([0.05, 0.09, 0.07, 0.12, 0.06, 0.08])
+    consistent = base * np.array([0.90, 0.91, 0.89, 0.90, 0.91, 0.90])
+    scattered = base * np.array([0.99, 0.60, 0.98, 0.95, 0.62, 0.97])
+    for n, du, claim in ((3, consistent, True), (3, scattered, False), (6, scattered, True)):
+        rows = _rows("t", {"baseline": list(base[:n]), "drag_utilization": list(du[:n])})
+        (g,) = table_from_rows(rows).groups
+        assert g["improvement_ci95"]["baseline"][1] < 0  # the bootstrap excludes zero each time
         assert g["improvement_distinguishable"]["baseline"] is claim
         assert (g["lowest"]["not_distinguishable_from"] == []) is claim
+        if n < 6:
+            rel = 100 * (du[:n] - base[:n]) / base[:n]
+            half = 4.303 * rel.std(ddof=1) / np.sqrt(n)  # Student t, 2 dof
+            lo, hi = g["paired_t_ci95_percent"]["drag_utilization"]["baseline"]
+            assert lo == pytest.approx(rel.mean() - half) and hi == pytest.approx(rel.mean() + half)
 
 
 def test_one_run_per_method_gives_no_interval_and_no_winner() -> None:

@@ -24,7 +24,7 @@ def improvement_text(
     if distinguishable:
         return txt
     covers = ci[0] <= 0 <= ci[1]
-    return txt + " not distinguishable" + ("" if covers else " (too few seeds)")
+    return txt + " not distinguishable" + ("" if covers else " (the seeds disagree)")
 
 
 def bootstrap_text(b: Mapping[str, Any] | None) -> str:
@@ -42,9 +42,10 @@ def bootstrap_text(b: Mapping[str, Any] | None) -> str:
     if b.get("too_few_seeds"):
         n = b["min_seeds_for_a_claim"]
         txt += (
-            f" Fewer than {n} seeds: the intervals describe the runs, but no difference is "
-            f"called distinguishable (with n seeds all resamples agree in sign with "
-            f"probability 2 x 0.5^n even without a difference; n >= {n} brings it below 5 %)."
+            f" Fewer than {n} seeds: a difference is called distinguishable only where the "
+            "paired t-interval of the per-seed differences excludes zero too (with n seeds "
+            "all bootstrap resamples agree in sign with probability 2 x 0.5^n even without a "
+            "difference)."
         )
     return txt
 
@@ -73,6 +74,10 @@ def summary_line(g: Mapping[str, Any], group_by: str) -> str:
     return (
         f"{head}: no winner: the lowest median RMSE ({val:.4f} m, {label}) is not "
         f"distinguishable from {', '.join(tied)} ("
-        + ("too few seeds for a claim" if few else "95 % bootstrap intervals cover zero")
+        + (
+            "95 % bootstrap or paired-t intervals cover zero"
+            if few
+            else "95 % bootstrap intervals cover zero"
+        )
         + ")"
     )

@@ -12,10 +12,13 @@ Per group, a paired bootstrap resamples the seeds every method shares (with repl
 method's median and every improvement, and the 2.5 and 97.5 percentiles of these are the 95 %
 intervals. Without shared seeds (recorded logs, uneven repeats) each method's runs are
 resampled on their own (unpaired). One run: no interval. An improvement, or the gap between
-the lowest median and another, is *distinguishable* only when its interval excludes zero and
-at least ``MIN_SEEDS_FOR_A_CLAIM`` seeds (runs) went into it: with ``n`` seeds every resample
-agrees in sign with probability ``2 * 0.5**n`` even when two methods do not differ (0.25 for
-the paper's three runs), so fewer seeds cannot exclude chance whatever the interval says.
+the lowest median and another, is *distinguishable* only when its interval excludes zero.
+Below ``MIN_SEEDS_FOR_A_CLAIM`` seeds the percentile bootstrap alone cannot carry that claim
+(with ``n`` seeds every resample agrees in sign with probability ``2 * 0.5**n`` even when two
+methods do not differ: 0.25 for the paper's three runs), so there the paired Student-t
+interval of the per-seed relative differences must exclude zero too (exact for normal
+differences at any ``n``; it weighs how consistent the seeds are, not only their signs);
+unpaired runs that few are never called distinguishable.
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ _PROPOSED_ORDER = ("wso", "drag_utilization")
 BOOTSTRAP_RESAMPLES = 4000
 BOOTSTRAP_RNG_SEED = 28  # fixed: the same runs give the same intervals in any process
 MIN_SEEDS_FOR_A_CLAIM = 6  # 2 * 0.5**6 = 0.031 < 0.05: the smallest n a sign can be trusted at
+_T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571}  # Student t, 97.5 %, by dof
 
 
 class RmseError(InvalidValueError):
@@ -174,11 +178,15 @@ def _interval(x: NDArray[np.float64]) -> list[float]:
     return [float(lo), float(hi)]
 
 
-def _excludes_zero(ci: list[float] | None, n: int) -> bool | None:
-    """Distinguishable: the interval excludes zero on enough seeds; None: no interval."""
-    if ci is None:
-        return None
-    return bool(ci[0] > 0 or ci[1] < 0) and n >= MIN_SEEDS_FOR_A_CLAIM
+def _excludes_zero(ci: list[float] | None) -> bool:
+    return ci is not None and bool(ci[0] > 0 or ci[1] < 0)
+
+
+def _paired_t(a: NDArray[np.float64], b: NDArray[np.float64]) -> list[float]:
+    """95 % Student-t interval of the mean per-seed relative difference ``100 (a - b) / b``."""
+    d = 100.0 * (a - b) / b
+    half = _T975[d.size - 1] * float(np.std(d, ddof=1)) / np.sqrt(d.size)
+    return [float(d.mean() - half), float(d.mean() + half)]
 
 
 def bootstrap_group(
@@ -189,8 +197,10 @@ def bootstrap_group(
 ) -> dict[str, Any]:
     """95 % bootstrap intervals of one group's medians and improvements (see the module
     docstring): ``median_rmse_ci95``, ``improvement_ci95`` (with ``improvement_distinguishable``),
-    ``lowest`` (the lowest median and the methods it is not distinguishable from) and
-    ``bootstrap`` (how: paired by seed or not, resamples, RNG seed, seeds)."""
+    ``lowest`` (the lowest median and the methods it is not distinguishable from),
+    ``paired_t_ci95_percent`` (below ``MIN_SEEDS_FOR_A_CLAIM`` seeds: the t-check, by method
+    and compared method) and ``bootstrap`` (how: paired by seed or not, resamples, RNG seed,
+    seeds)."""
     by_method: dict[str, dict[Any, float]] = {}
     runs: dict[str, list[float]] = {}
     for r in members:
@@ -205,6 +215,7 @@ def bootstrap_group(
     )
     rng = np.random.default_rng(rng_seed)
     draws: dict[str, NDArray[np.float64]] = {}
+    vals = np.zeros((len(methods), 0))
     if paired:
         seeds = sorted(shared)
         vals = np.array([[by_method[m][s] for s in seeds] for m in methods])
@@ -217,17 +228,31 @@ def bootstrap_group(
             if v.size >= 2:
                 draws[m] = np.median(v[rng.integers(0, v.size, size=(resamples, v.size))], axis=1)
     med = {m: float(np.median(runs[m])) for m in methods}
-    n_of = {m: len(shared) if paired else len(runs[m]) for m in methods}
+    n_seeds = len(shared) if paired else min((len(v) for v in runs.values()), default=0)
     med_ci = {m: (_interval(draws[m]) if m in draws else None) for m in methods}
+    small: dict[str, dict[str, list[float]]] = {}  # the paired t-check below MIN seeds
 
     def rel(a: str, b: str) -> list[float] | None:
         if a not in draws or b not in draws or med[b] <= 0:
             return None
         return _interval(100.0 * (draws[a] - draws[b]) / draws[b])
 
+    def distinguishable(a: str, b: str, ci: list[float] | None) -> bool | None:
+        if ci is None:
+            return None
+        if n_seeds >= MIN_SEEDS_FOR_A_CLAIM:
+            return _excludes_zero(ci)
+        if not paired:
+            return False
+        tci = _paired_t(vals[methods.index(a)], vals[methods.index(b)])
+        small.setdefault(a, {})[b] = tci
+        return _excludes_zero(ci) and _excludes_zero(tci)
+
     imp_ci = None
+    imp_dist = None
     if proposed is not None:
         imp_ci = {m: rel(proposed, m) for m in methods if m != proposed and med[m] > 0}
+        imp_dist = {m: distinguishable(proposed, m, ci) for m, ci in imp_ci.items()}
     best = min(med, key=lambda m: med[m]) if med else None
     lowest = None
     if best is not None and len(med) > 1:
@@ -236,15 +261,14 @@ def bootstrap_group(
             "method": best,
             "gap_ci95_percent": gaps,
             "not_distinguishable_from": sorted(
-                m for m, ci in gaps.items() if not _excludes_zero(ci, min(n_of[m], n_of[best]))
+                m for m, ci in gaps.items() if not distinguishable(best, m, ci)
             ),
         }
     return {
         "median_rmse_ci95": med_ci,
         "improvement_ci95": imp_ci,
-        "improvement_distinguishable": None
-        if imp_ci is None
-        else {m: _excludes_zero(ci, min(n_of[m], n_of[proposed or m])) for m, ci in imp_ci.items()},
+        "improvement_distinguishable": imp_dist,
+        "paired_t_ci95_percent": small or None,
         "lowest": lowest,
         "bootstrap": {
             "level": 0.95,
@@ -253,7 +277,7 @@ def bootstrap_group(
             "resamples": resamples,
             "rng_seed": rng_seed,
             "min_seeds_for_a_claim": MIN_SEEDS_FOR_A_CLAIM,
-            "too_few_seeds": min(n_of.values(), default=0) < MIN_SEEDS_FOR_A_CLAIM,
+            "too_few_seeds": n_seeds < MIN_SEEDS_FOR_A_CLAIM,
             "method": "percentile bootstrap of the median, resampling "
             + (
                 "the seeds all methods share (paired)"
