@@ -59,3 +59,16 @@ def test_a_negative_quadratic_coefficient_is_named() -> None:
     w = _quadratic_warnings({"quadratic": {"c1": -2.0e-3, "c2": 1.0e-3}})
     assert len(w) == 1 and "c1 = -2.000e-03" in w[0] and "negative" in w[0]
     assert _quadratic_warnings({"quadratic": None}) == []
+
+
+def test_replay_console_shows_time_constants_and_convergence(tmp_path: Path) -> None:
+    p = tmp_path / "t3.parquet"
+    write_parquet(simulate(load_scenario("test3"), "wso", seed=0, duration=20.0).log, p)
+    d = json.loads(runner.invoke(app, ["replay", str(p), "--json"]).stdout)
+    text = runner.invoke(app, ["replay", str(p)]).stderr
+    wso = d["estimators"]["wso"]
+    taus = ", ".join("-" if x is None else f"{x:.1f}" for x in wso["time_constant_s"])
+    assert f"time constant 1/(L d) [{taus}] s" in " ".join(text.split())
+    for e in d["estimators"].values():
+        conv = ", ".join("not" if x is None else f"{x:.1f}" for x in e["convergence_time_s"])
+        assert f"converged after [{conv}] s" in text

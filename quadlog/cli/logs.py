@@ -390,6 +390,17 @@ def replay(
                     "",
                     "Theorem 1 gain condition: " + ("holds" if gc.holds else gc.reason or "fails"),
                 )
+                t.add_row(
+                    "",
+                    "time constant 1/(L d) ["
+                    + ", ".join("-" if x is None else f"{x:.1f}" for x in e.time_constant_s)
+                    + "] s"
+                    + (
+                        ""
+                        if e.unsettled_fraction is None
+                        else f"; still unsettled at the end: {100 * e.unsettled_fraction:.1f} %"
+                    ),
+                )
             elif isinstance(e, AdaptiveEstimate):
                 t.add_row(
                     "adaptive",
@@ -404,6 +415,13 @@ def replay(
                     + ", ".join(f"{x:.2f}" for x in e.disturbance_mean_last5s)
                     + f"] {e.unit}",
                 )
+            conv = e.convergence_time_s
+            t.add_row(
+                "",
+                "converged after ["
+                + ", ".join("not" if x is None else f"{x:.1f}" for x in conv)
+                + "] s",
+            )
         err_console.print(t)
         if "closed_loop" in out:
             ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
