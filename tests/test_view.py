@@ -129,16 +129,27 @@ def test_view_without_a_display_says_so_in_one_line(tmp_path: Path) -> None:
 
 
 @pytest.mark.data
-def test_a_real_logs_recording_carries_the_autopilots_wind(tmp_path: Path) -> None:
+def test_a_real_logs_recording_carries_its_wind_estimates_and_residuals(tmp_path: Path) -> None:
     ulg = Path(__file__).resolve().parents[2] / "shared/data/ulog/auterion_quad_dragfusion.ulg"
     rrd = tmp_path / "real.rrd"
     res = CliRunner().invoke(app, ["view", str(ulg), "--save", str(rrd)])
     assert res.exit_code == 0, res.output
     out = _print(rrd)
     name = "auterion_quad_dragfusion"
+    # the autopilot's wind, the fitted wind, d_hat and the model residual; no WSO (D is not
+    # determined by this log and no --drag was given)
     for ent in (
         "plots/wind/{n}/autopilot_x",
-        "plots/wind/{n}/autopilot_y",
         "world/{n}/autopilot_wind",
+        "plots/wind/{n}/fitted_x",
+        "plots/d_hat/{n}/1",
+        "plots/residual/{n}/x",
     ):
         assert ent.format(n=name) in out
+    assert f"plots/wind/{name}/x" not in out
+    drag = tmp_path / "d.toml"
+    drag.write_text("[drag]\nd = [0.3, 0.3, 0.0]\n")
+    res = CliRunner().invoke(app, ["view", str(ulg), "--save", str(rrd), "--drag", str(drag)])
+    assert res.exit_code == 0, res.output
+    out = _print(rrd)
+    assert f"plots/wind/{name}/x" in out and f"world/{name}/wso_wind" in out

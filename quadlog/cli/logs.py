@@ -581,9 +581,22 @@ def view(
         Path | None, typer.Option("--save", help="Write a .rrd file instead of opening the viewer.")
     ] = None,
     topic_map: MapOpt = None,
+    drag: Annotated[
+        Path | None,
+        typer.Option("--drag", help="drag.toml (D, 1/s) for the WSO on recorded flights."),
+    ] = None,
+    estimates: Annotated[
+        bool,
+        typer.Option(
+            "--estimates/--no-estimates",
+            help="On recorded flights: identify D and replay the observers for the recording.",
+        ),
+    ] = True,
 ) -> None:
     """Inspect flights in rerun: 3-D paths, vehicle pose and axes, drag and wind arrows, error
-    and estimator time series, several logs side by side on one timeline.
+    and estimator time series, several logs side by side on one timeline. A recorded flight
+    also gets the estimates its data allow: the wind fitted with D, the WSO's (with a known D)
+    and the autopilot's, d_hat, the DO's disturbance and the drag model's residual.
 
     Example: quadlog view wso.parquet du_do.parquet --save flights.rrd
     """
@@ -600,10 +613,22 @@ def view(
             check_output_path(save, [*logs, *_existing(topic_map)])
             if save.suffix != ".rrd":
                 raise InvalidValueError("--save", f"expected a .rrd file, got {save.name!r}")
+        dd = None
+        if drag is not None:
+            from quadlog.io.dragfile import read_drag_toml
+
+            dd = read_drag_toml(drag)
         tmap = load_map(topic_map) if topic_map is not None else None
         flights = {}
         for p in logs:
             lg = open_log(p, tmap)
+            if estimates and lg.meta.method is None:
+                from quadlog.model.flightlog import FlightLog
+                from quadlog.pipeline.logreport import analyse_log
+
+                extra = analyse_log(lg, dd).extra_columns()
+                extra = {k: v for k, v in extra.items() if k not in lg}
+                lg = FlightLog({**lg.to_dict(), **extra}, lg.meta, source=lg.source)
             name = lg.meta.method or p.stem
             while name in flights:
                 name += "_"

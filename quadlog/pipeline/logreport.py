@@ -10,6 +10,7 @@ module only runs them and hands their results to :mod:`quadlog.report.sections`.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
@@ -21,7 +22,7 @@ from quadlog.errors import QuadlogError
 from quadlog.identify import IdentifyOptions, identify
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog
-from quadlog.replay import gains_from_vehicle, replay
+from quadlog.replay import ReplayResult, gains_from_vehicle, replay
 from quadlog.report.sections import (
     data_section,
     identification_section,
@@ -32,6 +33,8 @@ from quadlog.report.sections import (
 
 __all__ = [
     "REPORT_IDENTIFY",
+    "LogAnalysis",
+    "analyse_log",
     "log_sections",
     "model_residuals",
     "report_blocks",
@@ -114,14 +117,52 @@ def _replay_drag(
     return np.array(d), "D identified from this log (d3 = 0 where not above zero)"
 
 
-def log_sections(log: FlightLog, drag: NDArray[np.float64] | None = None) -> list[dict[str, Any]]:
-    """The sections of one log, each built or ``{"heading", "missing": reason}``."""
+@dataclasses.dataclass
+class LogAnalysis:
+    """What the report and the viewer show of one recorded flight: the selection timeline,
+    identify's result (its JSON dict) or why there is none, the model's residuals, and the
+    replay of the observers (with the D it used) or why there is none."""
+
+    timeline: dict[str, NDArray[np.bool_]]
+    timeline_note: str | None
+    identified: dict[str, Any] | None
+    identify_why: str | None
+    residuals: dict[str, Any] | None
+    residual_axes: list[str]
+    replayed: ReplayResult | None
+    replay_why: str | None
+    drag_note: str
+    gains_note: str | None
+
+    def extra_columns(self) -> dict[str, NDArray[np.float64]]:
+        """Per-sample columns a recording adds to the log: the replay's (``v_w_hat_*``,
+        ``d_hat_*``, ``dist_hat_*``), the fitted constant wind (``wind_fit_*``) and the
+        residual specific force on the horizontal body axes (``residual_acc_*``, m/s^2)."""
+        cols: dict[str, NDArray[np.float64]] = {}
+        if self.replayed is not None:
+            cols.update(self.replayed.columns)
+        if self.residuals is None:
+            return cols
+        n = int(self.residuals["t"].shape[0])
+        w = (self.identified or {}).get("wind")
+        if w is not None and not isinstance(w[0], list):
+            for c, v in zip("xyz", w, strict=True):
+                if v is not None:
+                    cols[f"wind_fit_{c}"] = np.full(n, float(v))
+        for k, c in enumerate(self.residual_axes):
+            cols[f"residual_acc_{c}"] = self.residuals["residual"][:, k]
+        return cols
+
+
+def analyse_log(log: FlightLog, drag: NDArray[np.float64] | None = None) -> LogAnalysis:
+    """Identify D (with a constant wind) and replay the observers over one recorded flight;
+    every step that the log's data do not allow gives its reason instead."""
     timeline: dict[str, NDArray[np.bool_]] = {}
-    notes: list[str] = []
+    note = None
     try:
         timeline = selection_timeline(log)
     except (QuadlogError, KeyError) as err:
-        notes.append(f"no selection timeline: {err}")
+        note = f"no selection timeline: {err}"
     result: dict[str, Any] | None = None
     why = None
     residuals = None
@@ -139,10 +180,6 @@ def log_sections(log: FlightLog, drag: NDArray[np.float64] | None = None) -> lis
                 "residual": res,
                 "used": timeline["used for the fit"],
             }
-    sections = [
-        data_section(log, timeline, notes),
-        identification_section(result, why, residuals, axes_names),
-    ]
     dd, d_note = _replay_drag(log, drag, result)
     estimators = ["adaptive", "do"] + (["du_do", "wso"] if dd is not None else [])
     gains_note = None
@@ -161,30 +198,42 @@ def log_sections(log: FlightLog, drag: NDArray[np.float64] | None = None) -> lis
         )
     except QuadlogError as err:
         rep_why = f"no replay: {err}"
+    return LogAnalysis(
+        timeline, note, result, why, residuals, axes_names, rep, rep_why, d_note, gains_note
+    )
+
+
+def log_sections(log: FlightLog, drag: NDArray[np.float64] | None = None) -> list[dict[str, Any]]:
+    """The sections of one log, each built or ``{"heading", "missing": reason}``."""
+    an = analyse_log(log, drag)
+    rep, result = an.replayed, an.identified
+    sections = [
+        data_section(log, an.timeline, [an.timeline_note] if an.timeline_note else []),
+        identification_section(result, an.identify_why, an.residuals, an.residual_axes),
+    ]
     summ = rep.to_dict() if rep is not None else None
     wso_summary = (summ or {}).get("estimators", {}).get("wso")
-    wso = rep.columns.get("v_w_hat_x") if rep is not None else None
     wso_xyz = (
         np.stack([rep.columns[f"v_w_hat_{c}"] for c in "xyz"], axis=1)
-        if rep is not None and wso is not None
+        if rep is not None and "v_w_hat_x" in rep.columns
         else None
     )
     auto = log.vec("px4_wind", ("x", "y")) if "px4_wind_x" in log else None
     reasons = []
     if wso_xyz is None:
-        reasons.append("WSO: " + (rep_why or d_note))
+        reasons.append("WSO: " + (an.replay_why or an.drag_note))
     else:
-        reasons.append(d_note)
+        reasons.append(an.drag_note)
     if auto is None:
         reasons.append("no autopilot wind estimate in this log")
     sections.append(wind_estimates_section(log.t, result, wso_xyz, wso_summary, auto, reasons))
-    obs_notes = [n for n in (gains_note, *(summ or {}).get("warnings", [])) if n]
+    obs_notes = [n for n in (an.gains_note, *(summ or {}).get("warnings", [])) if n]
     sections.append(
         observers_section(
             rep.t if rep is not None else None,
             rep.columns if rep is not None else None,
             obs_notes,
-            rep_why,
+            an.replay_why,
         )
     )
     sections.append(tracking_section(log))

@@ -7,7 +7,9 @@ Entity layout (one subtree per log, named by its method or file):
 frame), ``plots/error/<name>/{x,y,z}``, ``plots/d_hat/<name>/{1,2,3}``,
 ``plots/wind/<name>/{x,y,z}`` (a replay's WSO), ``plots/wind/<name>/autopilot_{x,y}`` (the
 autopilot's own estimate, with the arrows ``world/<name>/autopilot_wind`` and
-``world/<name>/wso_wind``) and ``plots/wind/<name>/true_{x,y,z}``. Timeline ``time``
+``world/<name>/wso_wind``), ``plots/wind/<name>/fitted_{x,y,z}`` (the constant wind fitted
+with D) and ``plots/wind/<name>/true_{x,y,z}``, ``plots/residual/<name>/{x,y}`` (the drag
+model's residual specific force, body axes). Timeline ``time``
 (seconds of flight). Positions are NED as everywhere in quadlog (the 3-D view's up is -z).
 """
 
@@ -180,6 +182,21 @@ def record_flights(
                 indexes=[times],
                 columns=rr.Arrows3D.columns(origins=p[idx], vectors=0.2 * ww),
             )
+        if "wind_fit_x" in lg:  # the constant wind fitted with D (a recorded flight)
+            for c in "xyz":
+                if f"wind_fit_{c}" in lg:
+                    rec.send_columns(
+                        f"plots/wind/{name}/fitted_{c}",
+                        indexes=full,
+                        columns=rr.Scalars.columns(scalars=lg[f"wind_fit_{c}"]),
+                    )
+        for c in "xyz":  # the drag model's residual specific force (a recorded flight)
+            if f"residual_acc_{c}" in lg:
+                rec.send_columns(
+                    f"plots/residual/{name}/{c}",
+                    indexes=full,
+                    columns=rr.Scalars.columns(scalars=lg[f"residual_acc_{c}"]),
+                )
         if lg.has("wind"):
             for c in "xyz":
                 rec.send_columns(
@@ -194,6 +211,9 @@ def record_flights(
                 rrb.TimeSeriesView(name="position error (m)", origin="plots/error"),
                 rrb.TimeSeriesView(name="wind estimate and truth (m/s)", origin="plots/wind"),
                 rrb.TimeSeriesView(name="d_hat (1/s)", origin="plots/d_hat"),
+                rrb.TimeSeriesView(
+                    name="drag model residual (m/s^2, body)", origin="plots/residual"
+                ),
             ),
             column_shares=[3, 2],
         ),
