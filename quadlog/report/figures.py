@@ -112,7 +112,7 @@ def trajectory_topview(logs: Mapping[str, FlightLog], title: str = "") -> Figure
         ax.set_title(method_label(method))
         ax.set_xlabel("east (m)")
     axes[0][0].set_ylabel("north (m)")
-    axes[0][-1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    _legend_outside(axes[0][-1])
     if title:
         fig.suptitle(title)
     return fig
@@ -255,7 +255,7 @@ def wind_band(
         ax.axhline(truth, color="k", ls="--", lw=0.8, label="true (mean)")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("wind (m/s)")
-    ax.legend()
+    _legend_outside(ax)
     return fig
 
 
@@ -269,7 +269,7 @@ def error_over_time(log: FlightLog, title: str = "") -> Figure:
         ax.plot(log.t, e[:, j], lw=0.8, label=f"e_{c}")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("position error (m)")
-    ax.legend(ncols=3)
+    _legend_outside(ax)
     if title:
         ax.set_title(title)
     return fig
@@ -310,7 +310,7 @@ def fleet_drift(rows: Sequence[Mapping[str, Any]]) -> Figure:
             ax.set_title(name)
             ax.set_xlabel("flight (time order)")
     axes[0][0].set_ylabel("1/s")
-    axes[0][1].legend()
+    _legend_outside(axes[0][1])
     return fig
 
 
@@ -351,7 +351,7 @@ def series_panels(
             else:
                 ax.plot(tt, _thin(np.asarray(y)), color=f"C{k}", lw=0.9, label=label)
         ax.set_ylabel(ylabel)
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        _legend_outside(ax)
     axes[-1][0].set_xlabel("t (s)")
     if title:
         fig.suptitle(title)

@@ -74,7 +74,7 @@ def plot_replay(result: ReplayLike) -> Figure:
             for c in "xyz":
                 ax.plot(t, cols[f"dist_hat_{name}_{c}"], label=f"{name} {c}")
             ax.set_ylabel(f"disturbance ({est[name].unit})")
-        ax.legend(loc="upper right", fontsize="small", ncols=3)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t (s)")
     return fig
