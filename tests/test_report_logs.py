@@ -172,8 +172,26 @@ def test_every_loadable_real_log_has_a_report(tmp_path: Path) -> None:
             assert f"Log: {lg}" in html
         assert html.count("<h3>Data</h3>") == len(logs)
         _render(out, tmp_path)
-    # what each kind of log allows
-    assert "auterion_quad_dragfusion" in (tmp_path / "plain.html").read_text()
+    # what each kind of log allows, and why not where not
+    blocks = _blocks((tmp_path / "plain.html").read_text(encoding="utf-8"))
+    aut = blocks["auterion_quad_dragfusion.ulg"]
+    assert "Not possible" not in aut  # setpoints, thrust, IMU, the autopilot's wind
+    assert "WSO against the autopilot" in aut or "WSO: no D" in aut
+    assert "valid_xy = 0" in blocks["auterion_quad_nogps.ulg"]  # identification refused
+    assert "no setpoints" in blocks["fsyrh_octo_log61.ulg"]
+    for name, text in blocks.items():
+        if "waypoint_example" in name:  # pose and velocity only
+            assert "no accelerometer columns" in text or "only 77 usable samples" in text
+            assert "no thrust channel" in text
+    bb = _blocks((tmp_path / "blackbird.html").read_text(encoding="utf-8"))
+    for text in bb.values():  # D determined: the WSO runs with it
+        assert "D identified from this log" in text and "WSO mean of the last 5 s" in text
+
+
+def _blocks(html: str) -> dict[str, str]:
+    """Each log's part of a report, by file name."""
+    parts = re.split(r'<h2 id="log-\d+">Log: ', html)[1:]
+    return {Path(p.split("</h2>", 1)[0]).name: p for p in parts}
 
 
 @pytest.mark.data
