@@ -69,7 +69,7 @@ def summary_line(g: Mapping[str, Any], group_by: str) -> str:
     if not tied:
         return (
             f"{head}: {label} has the lowest median RMSE ({val:.4f} m), distinguishable from "
-            "every other method (95 % bootstrap)"
+            "every other method (95 % bootstrap" + (" and paired t)" if few else ")")
         )
     return (
         f"{head}: no winner: the lowest median RMSE ({val:.4f} m, {label}) is not "
