@@ -6,7 +6,7 @@ import dataclasses
 import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.table import Table
@@ -371,12 +371,10 @@ def identify(
             w = d["wind"] if isinstance(d["wind"][0], float | None) else d["wind"][0]
             txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w)
             err_console.print(f"wind (NED, m/s): [{txt}]")
-        ho = d["validation"].get("holdout")
-        if ho:
-            r2s = ", ".join("-" if x is None else f"{x:.3f}" for x in ho["r2"])
-            err_console.print(f"held-out R^2 ({ho['method']}): {r2s}")
+        for line in _identify_headlines(d):
+            err_console.print(line, soft_wrap=True)
         err_console.print(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
-        for w_ in d["warnings"]:
+        for w_ in [*d["warnings"], *_quadratic_warnings(d)]:
             _warn(str(w_))
         if output is not None:
             err_console.print(f"written: {output}")
@@ -384,6 +382,42 @@ def identify(
             sys.stdout.write(d["export"])
 
     _run(body)
+
+
+def _fmt_r2(r2: list[float | None] | None) -> str:
+    return ", ".join("-" if x is None else f"{x:.3f}" for x in (r2 or []))
+
+
+def _identify_headlines(d: dict[str, Any]) -> list[str]:
+    """The lines under identify's table: the quadratic term and every held-out score of the
+    JSON (the time split of one log, each ``--validate`` log)."""
+    out = []
+    quad = d.get("quadratic")
+    if quad:
+        txt = ", ".join(f"{k} {'-' if v is None else f'{v:.3e}'}" for k, v in sorted(quad.items()))
+        out.append(f"quadratic drag c_a |u_a| u_a (1/m): {txt}")
+    val = d.get("validation") or {}
+    ho = val.get("holdout")
+    if ho:
+        out.append(f"held-out R^2 ({ho['method']}): {_fmt_r2(ho.get('r2'))}")
+    for v in val.get("logs") or []:
+        if v.get("error"):
+            out.append(f"held-out {v['source']}: {v['error']}")
+        else:
+            out.append(f"held-out R^2 {v['source']} ({v['method']}): {_fmt_r2(v.get('r2'))}")
+    return out
+
+
+def _quadratic_warnings(d: dict[str, Any]) -> list[str]:
+    """A negative quadratic coefficient is drag that pushes: not physical, a sign of a model
+    that does not fit (or of too little speed range to separate the two terms)."""
+    quad = d.get("quadratic") or {}
+    return [
+        f"quadratic coefficient {k} = {v:.3e} 1/m is negative (drag cannot push): not a "
+        "physical coefficient; do not use it as an autopilot parameter"
+        for k, v in sorted(quad.items())
+        if v is not None and v < 0
+    ]
 
 
 @app.command()
@@ -573,6 +607,17 @@ def replay(
                     "",
                     "Theorem 1 gain condition: " + ("holds" if gc.holds else gc.reason or "fails"),
                 )
+                t.add_row(
+                    "",
+                    "time constant 1/(L d) ["
+                    + ", ".join("-" if x is None else f"{x:.1f}" for x in e.time_constant_s)
+                    + "] s"
+                    + (
+                        ""
+                        if e.unsettled_fraction is None
+                        else f"; still unsettled at the end: {100 * e.unsettled_fraction:.1f} %"
+                    ),
+                )
             elif isinstance(e, DragFusionEstimate):
                 w = ", ".join(f"{x:.2f}" for x in e.v_w_hat_mean_last5s)
                 t.add_row(name_, f"{e.model}: wind (N, E, last 5 s) [{w}] m/s")
@@ -600,6 +645,13 @@ def replay(
                     + ", ".join(f"{x:.2f}" for x in e.disturbance_mean_last5s)
                     + f"] {e.unit}",
                 )
+            conv = e.convergence_time_s
+            t.add_row(
+                "",
+                "converged after ["
+                + ", ".join("not" if x is None else f"{x:.1f}" for x in conv)
+                + "] s",
+            )
         err_console.print(t)
         if "closed_loop" in out:
             ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
@@ -648,18 +700,34 @@ def rmse(
         if as_json:
             _emit_json(d)
             return
+        from quadlog.report.claims import bootstrap_text, improvement_text, summary_line
+        from quadlog.report.figures import method_label
+
         for g in d["groups"]:
             t = Table(
                 "method",
                 "median RMSE (m)",
+                "95 % interval",
                 "runs",
-                f"{g['proposed'] or '-'} vs it",
+                f"{method_label(g['proposed']) if g['proposed'] else '-'} vs it [95 %]",
                 title=f"{group_by}: {g['group']}",
             )
+            med_ci = g.get("median_rmse_ci95") or {}
+            imp_ci = g.get("improvement_ci95") or {}
+            dist = g.get("improvement_distinguishable") or {}
             for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
                 imp = (g["improvement_percent"] or {}).get(m)
-                t.add_row(m, f"{v:.4f}", str(g["runs"][m]), "" if imp is None else f"{imp:+.1f} %")
+                ci = med_ci.get(m)
+                t.add_row(
+                    method_label(m),
+                    f"{v:.4f}",
+                    "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
+                    str(g["runs"][m]),
+                    improvement_text(imp, imp_ci.get(m), dist.get(m)),
+                )
             err_console.print(t)
+            err_console.print(summary_line(g, group_by), soft_wrap=True)
+            err_console.print(bootstrap_text(g.get("bootstrap")), soft_wrap=True)
 
     _run(body)
 
@@ -676,21 +744,38 @@ def report(
     fleet: Annotated[
         Path | None, typer.Option("--fleet", help="fleet.parquet from quadlog batch identify.")
     ] = None,
+    drag: Annotated[
+        Path | None,
+        typer.Option("--drag", help="drag.toml (D, 1/s) for the WSO on recorded flights."),
+    ] = None,
 ) -> None:
     """Write one self-contained HTML report (inline styles and SVG figures, works offline).
 
-    Example: quadlog report runs/*.parquet -o report.html
+    A recorded flight (a log that is no simulated run of a method) gets the sections its data
+    allow: data, drag identification, wind, observers, tracking; each missing one says why.
+    Simulated runs are compared by RMSE per scenario and method.
+
+    Example: quadlog report flight.ulg -o report.html --drag vehicle.toml
     """
 
     def body() -> None:
         from quadlog.io.atomic import atomic_output, check_output_path
+        from quadlog.io.dragfile import read_drag_toml
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
+        from quadlog.pipeline.logreport import report_blocks
         from quadlog.report.html import build_report
 
-        check_output_path(output, [*inputs, *_existing(topic_map, fleet)])
+        check_output_path(output, [*inputs, *_existing(topic_map, fleet, drag)])
+        dd = read_drag_toml(drag) if drag is not None else None  # before any log is read
         tmap = load_map(topic_map) if topic_map is not None else None
         logs = [open_log(p, tmap) for p in inputs]
+        recorded = [lg for lg in logs if lg.meta.method is None]
+        blocks = report_blocks(recorded, dd)
+        if not blocks and not any(lg.has("p_d") for lg in logs) and fleet is None:
+            raise InvalidValueError(
+                str(inputs[0]), "nothing to report: no recorded flight and no run with setpoints"
+            )
         extra = []
         if fleet is not None:
             from quadlog.pipeline.fleet import drift_check, read_fleet
@@ -707,8 +792,10 @@ def report(
                 "group_by": group_by,
                 "map": str(topic_map) if topic_map else None,
                 "fleet": str(fleet) if fleet else None,
+                "drag": str(drag) if drag else None,
             },
             extra_sections=extra,
+            log_blocks=blocks,
         )
         with atomic_output(output) as tmp:
             tmp.write_text(html, encoding="utf-8")
@@ -724,9 +811,22 @@ def view(
         Path | None, typer.Option("--save", help="Write a .rrd file instead of opening the viewer.")
     ] = None,
     topic_map: MapOpt = None,
+    drag: Annotated[
+        Path | None,
+        typer.Option("--drag", help="drag.toml (D, 1/s) for the WSO on recorded flights."),
+    ] = None,
+    estimates: Annotated[
+        bool,
+        typer.Option(
+            "--estimates/--no-estimates",
+            help="On recorded flights: identify D and replay the observers for the recording.",
+        ),
+    ] = True,
 ) -> None:
     """Inspect flights in rerun: 3-D paths, vehicle pose and axes, drag and wind arrows, error
-    and estimator time series, several logs side by side on one timeline.
+    and estimator time series, several logs side by side on one timeline. A recorded flight
+    also gets the estimates its data allow: the wind fitted with D, the WSO's (with a known D)
+    and the autopilot's, d_hat, the DO's disturbance and the drag model's residual.
 
     Example: quadlog view wso.parquet du_do.parquet --save flights.rrd
     """
@@ -735,16 +835,30 @@ def view(
         from quadlog.io.atomic import atomic_output, check_output_path
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
-        from quadlog.report.view import record_flights
+        from quadlog.report.view import record_flights, viewer_or_error
 
-        if save is not None:
+        if save is None:
+            viewer_or_error()  # no display or no viewer: say so before reading any log
+        else:
             check_output_path(save, [*logs, *_existing(topic_map)])
             if save.suffix != ".rrd":
                 raise InvalidValueError("--save", f"expected a .rrd file, got {save.name!r}")
+        dd = None
+        if drag is not None:
+            from quadlog.io.dragfile import read_drag_toml
+
+            dd = read_drag_toml(drag)
         tmap = load_map(topic_map) if topic_map is not None else None
         flights = {}
         for p in logs:
             lg = open_log(p, tmap)
+            if estimates and lg.meta.method is None:
+                from quadlog.model.flightlog import FlightLog
+                from quadlog.pipeline.logreport import analyse_log
+
+                extra = analyse_log(lg, dd).extra_columns()
+                extra = {k: v for k, v in extra.items() if k not in lg}
+                lg = FlightLog({**lg.to_dict(), **extra}, lg.meta, source=lg.source)
             name = lg.meta.method or p.stem
             while name in flights:
                 name += "_"

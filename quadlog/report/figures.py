@@ -7,6 +7,7 @@ display); :func:`to_svg` renders one to an SVG string for self-contained HTML.
 from __future__ import annotations
 
 import io
+import textwrap
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -25,8 +26,13 @@ __all__ = [
     "fleet_drift",
     "identification_fit",
     "improvement_chart",
+    "method_label",
+    "residual_panels",
     "rmse_bars",
+    "selection_timeline",
+    "series_panels",
     "to_svg",
+    "tracking_error_by_method",
     "trajectory_topview",
     "wind_band",
 ]
@@ -103,54 +109,131 @@ def trajectory_topview(logs: Mapping[str, FlightLog], title: str = "") -> Figure
         ax.plot(pd[:, 1], pd[:, 0], "k--", lw=0.8, label="desired")
         ax.plot(p[:, 1], p[:, 0], lw=1.0, label="actual")
         ax.set_aspect("equal")
-        ax.set_title(METHOD_LABELS.get(method, method))
+        ax.set_title(method_label(method))
         ax.set_xlabel("east (m)")
     axes[0][0].set_ylabel("north (m)")
-    axes[0][0].legend(loc="lower left")
+    _legend_outside(axes[0][-1])
     if title:
         fig.suptitle(title)
     return fig
 
 
+def method_label(method: str) -> str:
+    """The one display name of a method id, in tables and figures alike."""
+    return METHOD_LABELS.get(method, method)
+
+
+def _yerr(
+    values: Sequence[float], ci: Sequence[Sequence[float] | None]
+) -> NDArray[np.float64] | None:
+    """Asymmetric error bars (2, n) from 95 % intervals; NaN where there is none."""
+    if not any(c is not None for c in ci):
+        return None
+    lo = [v - c[0] if c is not None else np.nan for v, c in zip(values, ci, strict=True)]
+    hi = [c[1] - v if c is not None else np.nan for v, c in zip(values, ci, strict=True)]
+    return np.array([lo, hi], dtype=np.float64)
+
+
+def _legend_outside(ax: Any) -> None:
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
+def tracking_error_by_method(logs: Mapping[str, FlightLog], title: str = "") -> Figure:
+    """Per method (one line each): the 3-D position error ``|p_d - p|`` and the radial error
+    (distance from the desired path's centre, actual minus desired; positive: outside the
+    circle) over time, the metric window's errors at a scale a reader can see (a top view of
+    cm errors on a 1.8 m circle cannot tell the paths apart)."""
+    fig, axes = _figure(7.0, 4.2, 2, 1)
+    for k, (method, lg) in enumerate(logs.items()):
+        p = lg.vec("p_true") if "p_true_x" in lg else lg.p
+        pd = lg.vec("p_d")
+        centre = pd[:, :2].mean(axis=0)
+        radial = np.hypot(*(p[:, :2] - centre).T) - np.hypot(*(pd[:, :2] - centre).T)
+        t = _thin(lg.t)
+        axes[0][0].plot(
+            t,
+            _thin(np.linalg.norm(pd - p, axis=1)),
+            lw=0.9,
+            color=f"C{k}",
+            label=method_label(method),
+        )
+        axes[1][0].plot(t, _thin(radial), lw=0.9, color=f"C{k}")
+    axes[0][0].set_ylabel("|p_d - p| (m)")
+    axes[1][0].set_ylabel("radial error (m)")
+    axes[1][0].axhline(0, color="k", lw=0.6)
+    axes[1][0].set_xlabel("t (s)")
+    _legend_outside(axes[0][0])
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
 def rmse_bars(
-    median: Mapping[str, float], paper: Mapping[str, float] | None = None, title: str = ""
+    median: Mapping[str, float],
+    paper: Mapping[str, float] | None = None,
+    title: str = "",
+    ci95: Mapping[str, Sequence[float] | None] | None = None,
 ) -> Figure:
-    """RMSE per method (simulated beside the paper's when given)."""
+    """Median RMSE per method with its 95 % bootstrap interval as an error bar (simulated
+    beside the paper's Table II when given); the legend outside the bars."""
     methods = list(median)
     x = np.arange(len(methods))
-    fig, axes = _figure(2.4 + 0.9 * len(methods), 3.2)
+    fig, axes = _figure(3.6 + 0.9 * len(methods), 3.2)
     ax = axes[0][0]
     w = 0.38 if paper else 0.6
-    ax.bar(x - (w / 2 if paper else 0), [median[m] for m in methods], w, label="simulated")
+    vals = [median[m] for m in methods]
+    err = _yerr(vals, [(ci95 or {}).get(m) for m in methods])
+    ax.bar(
+        x - (w / 2 if paper else 0),
+        vals,
+        w,
+        yerr=err,
+        capsize=3,
+        error_kw={"lw": 0.8},
+        label="simulated, median" + (" (95 % CI)" if err is not None else ""),
+    )
     if paper:
         ax.bar(x + w / 2, [paper.get(m, np.nan) for m in methods], w, label="paper Table II")
-        ax.legend()
-    ax.set_xticks(x, [METHOD_LABELS.get(m, m) for m in methods], rotation=20, ha="right")
+    _legend_outside(ax)
+    ax.set_xticks(x, [method_label(m) for m in methods], rotation=20, ha="right")
     ax.set_ylabel("RMSE (m)")
     if title:
         ax.set_title(title)
     return fig
 
 
-def improvement_chart(improvement: Mapping[str, Mapping[str, float]], proposed: str) -> Figure:
-    """Fig. 7: improvement (%) of ``proposed`` over each compared method, per test."""
+def improvement_chart(
+    improvement: Mapping[str, Mapping[str, float]],
+    proposed: str,
+    ci95: Mapping[str, Mapping[str, Sequence[float] | None]] | None = None,
+    title: str = "",
+) -> Figure:
+    """Fig. 7: improvement (%) of ``proposed`` over each compared method, per test, with the
+    95 % bootstrap intervals as error bars; titled with the proposed method, the legend
+    outside the bars (one chart per test, so that each names its own proposed method)."""
     tests = list(improvement)
     methods = sorted({m for v in improvement.values() for m in v})
-    fig, axes = _figure(3.0 + 1.1 * len(tests), 3.2)
+    fig, axes = _figure(4.2 + 0.5 * len(methods) * len(tests), 3.2)
     ax = axes[0][0]
     w = 0.8 / max(len(methods), 1)
     for i, m in enumerate(methods):
         vals = [improvement[t].get(m, np.nan) for t in tests]
+        err = _yerr(vals, [((ci95 or {}).get(t) or {}).get(m) for t in tests])
         ax.bar(
             np.arange(len(tests)) + (i - (len(methods) - 1) / 2) * w,
             vals,
             w,
-            label=f"vs {METHOD_LABELS.get(m, m)}",
+            yerr=err,
+            capsize=3,
+            error_kw={"lw": 0.8},
+            label=f"vs {method_label(m)}",
         )
     ax.axhline(0, color="k", lw=0.6)
     ax.set_xticks(np.arange(len(tests)), tests)
-    ax.set_ylabel(f"{METHOD_LABELS.get(proposed, proposed)} RMSE change (%)")
-    ax.legend(ncols=2)
+    ax.set_ylabel(f"{method_label(proposed)} RMSE change (%)")
+    head = textwrap.fill(title, 70) + "\n" if title else ""
+    fig.suptitle(f"{head}{method_label(proposed)} against the others", fontsize=10)
+    _legend_outside(ax)
     return fig
 
 
@@ -172,7 +255,7 @@ def wind_band(
         ax.axhline(truth, color="k", ls="--", lw=0.8, label="true (mean)")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("wind (m/s)")
-    ax.legend()
+    _legend_outside(ax)
     return fig
 
 
@@ -186,7 +269,7 @@ def error_over_time(log: FlightLog, title: str = "") -> Figure:
         ax.plot(log.t, e[:, j], lw=0.8, label=f"e_{c}")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("position error (m)")
-    ax.legend(ncols=3)
+    _legend_outside(ax)
     if title:
         ax.set_title(title)
     return fig
@@ -227,5 +310,73 @@ def fleet_drift(rows: Sequence[Mapping[str, Any]]) -> Figure:
             ax.set_title(name)
             ax.set_xlabel("flight (time order)")
     axes[0][0].set_ylabel("1/s")
-    axes[0][1].legend()
+    _legend_outside(axes[0][1])
+    return fig
+
+
+def selection_timeline(t: NDArray[np.float64], rows: Mapping[str, NDArray[np.bool_]]) -> Figure:
+    """Which samples pass each stage of the selection, as bars over time (one row per stage,
+    top to bottom in the given order)."""
+    fig, axes = _figure(6.5, 0.5 + 0.35 * max(len(rows), 1))
+    ax = axes[0][0]
+    dt = np.diff(t, append=t[-1] + (t[-1] - t[-2] if t.shape[0] > 1 else 0.01))
+    for i, mask in enumerate(rows.values()):
+        y = len(rows) - 1 - i
+        on = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
+        spans = [
+            (t[a], t[b - 1] + dt[b - 1] - t[a]) for a, b in zip(on[::2], on[1::2], strict=True)
+        ]
+        ax.broken_barh(spans, (y - 0.35, 0.7), color=f"C{i}")
+    ax.set_yticks(np.arange(len(rows)), list(reversed(list(rows))))
+    ax.set_xlabel("t (s)")
+    ax.grid(False)
+    ax.set_xlim(float(t[0]), float(t[-1]))
+    return fig
+
+
+def series_panels(
+    t: NDArray[np.float64],
+    panels: Sequence[tuple[str, Mapping[str, NDArray[np.float64] | float]]],
+    title: str = "",
+) -> Figure:
+    """Time series in stacked panels: each ``(y label, {legend label: values})``; a float is a
+    constant (a fitted value) drawn as a dashed line. Legends sit outside the data, right."""
+    n = max(len(panels), 1)
+    fig, axes = _figure(7.0, 0.6 + 1.7 * n, n, 1)
+    tt = _thin(t)
+    for ax, (ylabel, curves) in zip(axes[:, 0], panels, strict=False):
+        for k, (label, y) in enumerate(curves.items()):
+            if isinstance(y, float):
+                ax.axhline(y, color=f"C{k}", ls="--", lw=1.0, label=label)
+            else:
+                ax.plot(tt, _thin(np.asarray(y)), color=f"C{k}", lw=0.9, label=label)
+        ax.set_ylabel(ylabel)
+        _legend_outside(ax)
+    axes[-1][0].set_xlabel("t (s)")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def residual_panels(
+    t: NDArray[np.float64],
+    airspeed: NDArray[np.float64],
+    residual: NDArray[np.float64],
+    used: NDArray[np.bool_],
+    axes_names: Sequence[str],
+) -> Figure:
+    """The drag model's residual per axis over time and against the body-axis airspeed: used
+    samples dark, the others (not airborne, invalid, held out) light."""
+    nax = len(axes_names)
+    fig, axes = _figure(7.0, 0.5 + 1.9 * nax, nax, 2)
+    for i, name in enumerate(axes_names):
+        ax, sx = axes[i]
+        for sel, kw in ((~used, {"color": "0.75"}), (used, {"color": "C0"})):
+            ax.plot(_thin(t[sel]), _thin(residual[sel, i]), ".", ms=1.5, **kw)
+            sx.plot(_thin(airspeed[sel, i]), _thin(residual[sel, i]), ".", ms=1.5, **kw)
+        ax.axhline(0, color="k", lw=0.6)
+        sx.axhline(0, color="k", lw=0.6)
+        ax.set_ylabel(f"residual {name} (m/s^2)")
+        sx.set_xlabel(f"body airspeed {name} (m/s)")
+    axes[-1][0].set_xlabel("t (s)")
     return fig

@@ -18,6 +18,7 @@ import numpy as np
 from quadlog._version import software_version
 from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
+from quadlog.report.claims import bootstrap_text, improvement_text, summary_line
 from quadlog.report.rmse import RmseTable, log_row, table_from_rows
 
 __all__ = [
@@ -38,6 +39,20 @@ def template_dir() -> Path:
             return cand
     msg = "report template report.html.j2 not found (package installed without its data?)"
     raise FileNotFoundError(msg)
+
+
+def magnitudes_note() -> str | None:
+    """Why simulated RMSEs differ from the paper's measured ones: the "Magnitudes" finding of
+    ``datasets/scenarios/README.md`` (None where the scenarios' README is not installed)."""
+    import re
+
+    readme = template_dir().parent.parent / "datasets" / "scenarios" / "README.md"
+    if not readme.is_file():
+        return None
+    m = re.search(
+        r"\*\*Magnitudes\.\*\*(.*?)(?=\n\d+\. \*\*|\n\n|\Z)", readme.read_text("utf-8"), re.S
+    )
+    return None if m is None else "Beside the paper: " + " ".join(m.group(1).split())
 
 
 def _sha256(path: str) -> tuple[str | None, int | None]:
@@ -80,22 +95,41 @@ def build_report(
     group_by: str = "scenario",
     settings: dict[str, Any] | None = None,
     extra_sections: Sequence[dict[str, Any]] = (),
+    log_blocks: Sequence[dict[str, Any]] = (),
 ) -> str:
-    """The report as one HTML string; ``extra_sections`` add figures (heading, svg, caption)."""
+    """The report as one HTML string; ``extra_sections`` add figures (heading, svg, caption);
+    ``log_blocks`` are per-log sections (``{"log", "sections"}``, see
+    :mod:`quadlog.report.sections`). The RMSE comparison is over the simulated runs (logs with
+    a method and setpoints); a recorded flight's tracking error is in its own block."""
     by_source = {lg.source: lg for lg in logs}
     return build_report_from_rows(
-        [log_row(lg) for lg in logs],
+        [log_row(lg) for lg in logs if lg.has("p_d") and lg.meta.method is not None],
         [log_facts(lg) for lg in logs],
         by_source.get,
         title,
         group_by,
         settings,
         extra_sections,
+        log_blocks=log_blocks,
     )
 
 
+def _block(sec: dict[str, Any]) -> dict[str, Any]:
+    """A section dict as the template shows it (one ``figures`` list, ``missing`` or not)."""
+    figs = list(sec.get("figures") or [])
+    if sec.get("svg"):
+        figs.append({"svg": sec["svg"], "caption": sec.get("caption", "")})
+    return {
+        "heading": sec["heading"],
+        "missing": sec.get("missing"),
+        "table": sec.get("table"),
+        "notes": list(sec.get("notes") or []),
+        "figures": figs,
+    }
+
+
 FigureJob = tuple[str, str, dict[str, Any]]
-"""A report figure to draw: its key (``topview_G``, ``rmse_G``, ``improvement``), its kind
+"""A report figure to draw: its key (``error_G``, ``rmse_G``, ``improvement_G``), its kind
 and its inputs as plain data (numbers, names, log paths), so it can be drawn anywhere."""
 
 
@@ -115,13 +149,11 @@ def figure_jobs(
     titles: Mapping[str, str] | None = None,
 ) -> list[FigureJob]:
     """The figures of the report on ``table`` (grouped by ``group_by``), in the order it
-    shows them: per group
-    the top view of each method's median run and the RMSE bars (beside ``papers[group]``, or
-    the bundled scenario's Table II values), then the improvement chart (Fig. 7). Each is
+    shows them: per group the tracking error over time of each method's median run, the RMSE
+    bars (beside ``papers[group]``, or the bundled scenario's Table II values) and the
+    improvement chart (Fig. 7) of its proposed method. Each is
     drawn by :func:`draw_figure`, in this process or as a Dask task."""
     jobs: list[FigureJob] = []
-    improvements: dict[str, dict[str, float]] = {}
-    proposed_all: str | None = None
     for g in table.groups:
         name = g["group"]
         members = [
@@ -133,7 +165,7 @@ def figure_jobs(
             if cands:
                 median_logs[m] = str(cands[len(cands) // 2]["log"])
         if median_logs:
-            jobs.append((f"topview_{name}", "topview", {"logs": median_logs}))
+            jobs.append((f"error_{name}", "tracking_error", {"logs": median_logs}))
         paper = _paper_of(name, group_by, papers)
         jobs.append(
             (
@@ -143,16 +175,23 @@ def figure_jobs(
                     "median": dict(g["median_rmse_m"]),
                     "paper": paper or None,
                     "title": (titles or {}).get(name, ""),
+                    "ci95": dict(g.get("median_rmse_ci95") or {}),
                 },
             )
         )
         if g["improvement_percent"]:
-            improvements[name] = dict(g["improvement_percent"])
-            proposed_all = proposed_all or g["proposed"]
-    if improvements and proposed_all:
-        jobs.append(
-            ("improvement", "improvement", {"improvement": improvements, "proposed": proposed_all})
-        )
+            jobs.append(
+                (
+                    f"improvement_{name}",
+                    "improvement",
+                    {
+                        "improvement": {name: dict(g["improvement_percent"])},
+                        "proposed": g["proposed"],
+                        "ci95": {name: dict(g.get("improvement_ci95") or {})},
+                        "title": (titles or {}).get(name, ""),
+                    },
+                )
+            )
     return jobs
 
 
@@ -166,7 +205,7 @@ def draw_figure(
     ``truth``) as SVG text, and with ``stem`` also written to ``stem.svg`` and (but for the
     top views, whose SVG is the one to zoom into) ``stem.png``, atomically. ``load`` reads a
     log (default: from its file). None: nothing to draw (no median run has a desired path)."""
-    if kind == "topview":
+    if kind in ("topview", "tracking_error"):
         if load is None:
             from quadlog.io import read_log
 
@@ -178,11 +217,21 @@ def draw_figure(
                 chosen[method] = lg
         if not chosen:
             return None
-        fig = figures.trajectory_topview(chosen)
+        if kind == "topview":
+            fig = figures.trajectory_topview(chosen)
+        else:
+            fig = figures.tracking_error_by_method(chosen)
     elif kind == "rmse_bars":
-        fig = figures.rmse_bars(spec["median"], spec["paper"], title=spec["title"])
+        fig = figures.rmse_bars(
+            spec["median"], spec["paper"], title=spec["title"], ci95=spec.get("ci95")
+        )
     elif kind == "improvement":
-        fig = figures.improvement_chart(spec["improvement"], spec["proposed"])
+        fig = figures.improvement_chart(
+            spec["improvement"],
+            spec["proposed"],
+            ci95=spec.get("ci95"),
+            title=spec.get("title", ""),
+        )
     elif kind == "wind_band":
         fig = figures.wind_band(
             np.asarray(spec["t"], dtype=np.float64),
@@ -207,6 +256,12 @@ def draw_figure(
     return svg
 
 
+def _improvement_class(imp: float | None, distinguishable: bool | None) -> str:
+    if imp is None or not distinguishable:
+        return ""
+    return "better" if imp < 0 else "worse"
+
+
 def build_report_from_rows(
     rows: Sequence[dict[str, Any]],
     facts: Sequence[dict[str, Any]],
@@ -219,6 +274,7 @@ def build_report_from_rows(
     papers: Mapping[str, Mapping[str, float]] | None = None,
     titles: Mapping[str, str] | None = None,
     svgs: Mapping[str, str | None] | None = None,
+    log_blocks: Sequence[dict[str, Any]] = (),
 ) -> str:
     """The report from per-log rows (``log_row``) and facts (``log_facts``), computed wherever
     the logs are (Dask workers in a pipeline). ``svgs`` are the :func:`figure_jobs` figures
@@ -232,32 +288,37 @@ def build_report_from_rows(
             key: draw_figure(kind, spec, load=load)
             for key, kind, spec in figure_jobs(table, group_by, papers=papers, titles=titles)
         }
-    groups = []
+    groups: list[dict[str, Any]] = []
     warnings: list[str] = []
-    improved = False
     for g in table.groups:
         paper = _paper_of(g["group"], group_by, papers)
-        rows = []
+        group_rows = []
+        med_ci = g.get("median_rmse_ci95") or {}
+        imp_ci = g.get("improvement_ci95") or {}
+        dist = g.get("improvement_distinguishable") or {}
         for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
             imp = (g["improvement_percent"] or {}).get(m)
-            rows.append(
+            ci = med_ci.get(m)
+            ici = imp_ci.get(m)
+            group_rows.append(
                 {
-                    "method": m,
+                    "method": figures.method_label(m),
                     "rmse": v,
+                    "ci": "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
                     "runs": g["runs"][m],
                     "paper": f"{paper[m]:.4f}" if m in paper else "-",
-                    "improvement": "" if imp is None else f"{imp:+.1f} %",
-                    "cls": "" if imp is None else ("better" if imp < 0 else "worse"),
+                    "improvement": improvement_text(imp, ici, dist.get(m)),
+                    "cls": _improvement_class(imp, dist.get(m)),
                 }
             )
         figs = []
-        top = svgs.get(f"topview_{g['group']}")
+        top = svgs.get(f"error_{g['group']}")
         if top:
             figs.append(
                 {
                     "svg": top,
-                    "caption": "Top view, desired (dashed) and actual path; the median run of "
-                    "each method.",
+                    "caption": "Tracking error over time of the median run of each method: "
+                    "the 3-D error norm and the radial error (outside the circle positive).",
                 }
             )
         bars = svgs.get(f"rmse_{g['group']}")
@@ -265,36 +326,34 @@ def build_report_from_rows(
             figs.append(
                 {
                     "svg": bars,
-                    "caption": "Median RMSE per method"
+                    "caption": "Median RMSE per method with its 95 % bootstrap interval"
                     + (" beside the paper's Table II." if paper else "."),
                 }
             )
-        improved = improved or bool(g["improvement_percent"])
+        chart = svgs.get(f"improvement_{g['group']}")
+        if chart and g["improvement_percent"]:
+            figs.append(
+                {
+                    "svg": chart,
+                    "caption": f"Change of {figures.method_label(g['proposed'])}'s median "
+                    "RMSE relative to each compared method, with 95 % bootstrap intervals "
+                    "(paper Fig. 7; negative is better; a bar whose interval covers zero is "
+                    "not distinguishable).",
+                }
+            )
+        notes = []
+        if paper and not any(x.get("paper") for x in groups):
+            note = magnitudes_note()
+            notes += [note] if note else []
         groups.append(
             {
                 "group": g["group"],
-                "proposed": g["proposed"],
+                "notes": notes,
+                "proposed": figures.method_label(g["proposed"]) if g["proposed"] else None,
                 "paper": bool(paper),
-                "rows": rows,
+                "rows": group_rows,
                 "figures": figs,
-            }
-        )
-    chart = svgs.get("improvement")
-    if improved and chart:
-        groups.append(
-            {
-                "group": "improvement",
-                "proposed": next(g["proposed"] for g in table.groups if g["improvement_percent"]),
-                "paper": False,
-                "rows": [],
-                "figures": [
-                    {
-                        "svg": chart,
-                        "caption": "Change of the proposed method's RMSE relative to "
-                        "each compared method (paper Fig. 7; negative is "
-                        "better).",
-                    }
-                ],
+                "bootstrap": bootstrap_text(g.get("bootstrap")),
             }
         )
     for sec in extra_sections:
@@ -312,12 +371,14 @@ def build_report_from_rows(
                 else [],
             }
         )
-    summary = []
-    for g in table.groups:
-        best = min(g["median_rmse_m"].items(), key=lambda kv: kv[1])
+    summary = [summary_line(g, group_by) for g in table.groups]
+    for b in log_blocks:
+        built = [sec["heading"] for sec in b["sections"] if not sec.get("missing")]
+        missing = [sec["heading"] for sec in b["sections"] if sec.get("missing")]
         summary.append(
-            f"{group_by} {g['group']}: lowest median RMSE {best[1]:.4f} m with {best[0]} "
-            f"({sum(g['runs'].values())} runs)"
+            f"{b['log']}: "
+            + ", ".join(built)
+            + (f" (not possible: {', '.join(missing)})" if missing else "")
         )
     for f in facts:
         warnings += [f"{f['path']}: {w}" for w in f["warnings"]]
@@ -329,7 +390,12 @@ def build_report_from_rows(
     return tpl.render(
         title=title,
         version=software_version(),
-        n_logs=len(rows),
+        n_logs=len(facts),
+        labels=figures.METHOD_LABELS,
+        blocks=[
+            {"log": b["log"], "sections": [_block(sec) for sec in b["sections"]]}
+            for b in log_blocks
+        ],
         generated=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         summary=summary,
         warnings=warnings,

@@ -5,6 +5,20 @@ log carries it, else the logged one), per log; per group (scenario by default) a
 median over repeats (as the paper keeps the median of three runs); and the improvement of the
 proposed method over each compared one, ``(mu_proposed - mu_compared) / mu_compared * 100 %``
 (negative = better).
+
+Uncertainty: runs are paired by seed (a seed flies the same noise and gusts for every method).
+Per group, a paired bootstrap resamples the seeds every method shares (with replacement,
+``BOOTSTRAP_RESAMPLES`` times, RNG seed ``BOOTSTRAP_RNG_SEED``): each resample gives every
+method's median and every improvement, and the 2.5 and 97.5 percentiles of these are the 95 %
+intervals. Without shared seeds (recorded logs, uneven repeats) each method's runs are
+resampled on their own (unpaired). One run: no interval. An improvement, or the gap between
+the lowest median and another, is *distinguishable* only when its interval excludes zero.
+Below ``MIN_SEEDS_FOR_A_CLAIM`` seeds the percentile bootstrap alone cannot carry that claim
+(with ``n`` seeds every resample agrees in sign with probability ``2 * 0.5**n`` even when two
+methods do not differ: 0.25 for the paper's three runs), so there the paired Student-t
+interval of the per-seed relative differences must exclude zero too (exact for normal
+differences at any ``n``; it weighs how consistent the seeds are, not only their signs);
+unpaired runs that few are never called distinguishable.
 """
 
 from __future__ import annotations
@@ -14,6 +28,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
@@ -21,9 +36,24 @@ from quadlog.model.flightlog import FlightLog
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["RmseError", "RmseTable", "log_rmse", "log_row", "rmse_table", "table_from_rows"]
+__all__ = [
+    "BOOTSTRAP_RESAMPLES",
+    "BOOTSTRAP_RNG_SEED",
+    "MIN_SEEDS_FOR_A_CLAIM",
+    "RmseError",
+    "RmseTable",
+    "bootstrap_group",
+    "log_rmse",
+    "log_row",
+    "rmse_table",
+    "table_from_rows",
+]
 
 _PROPOSED_ORDER = ("wso", "drag_utilization")
+BOOTSTRAP_RESAMPLES = 4000
+BOOTSTRAP_RNG_SEED = 28  # fixed: the same runs give the same intervals in any process
+MIN_SEEDS_FOR_A_CLAIM = 6  # 2 * 0.5**6 = 0.031 < 0.05: the smallest n a sign can be trusted at
+_T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571}  # Student t, 97.5 %, by dof
 
 
 class RmseError(InvalidValueError):
@@ -59,7 +89,9 @@ class RmseTable:
             "logs": self.rows,
             "groups": self.groups,
             "definition": "eq. (28): sqrt(mean ||p - p_d||^2) over the metric window; "
-            "median over repeats; improvement (mu_pro - mu_com)/mu_com x 100",
+            "median over repeats; improvement (mu_pro - mu_com)/mu_com x 100; 95 % intervals: "
+            "percentile bootstrap resampling the seeds (paired across methods); an "
+            "improvement whose interval covers zero is not distinguishable",
         }
 
     def to_frame(self) -> pd.DataFrame:
@@ -135,6 +167,122 @@ def table_from_rows(
                 "runs": {m: len(v) for m, v in by_method.items()},
                 "proposed": pro,
                 "improvement_percent": impr,
+                **bootstrap_group(members, pro if impr is not None else None),
             }
         )
     return RmseTable(rows, groups)
+
+
+def _interval(x: NDArray[np.float64]) -> list[float]:
+    lo, hi = np.percentile(x, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
+def _excludes_zero(ci: list[float] | None) -> bool:
+    return ci is not None and bool(ci[0] > 0 or ci[1] < 0)
+
+
+def _paired_t(a: NDArray[np.float64], b: NDArray[np.float64]) -> list[float]:
+    """95 % Student-t interval of the mean per-seed relative difference ``100 (a - b) / b``."""
+    d = 100.0 * (a - b) / b
+    half = _T975[d.size - 1] * float(np.std(d, ddof=1)) / np.sqrt(d.size)
+    return [float(d.mean() - half), float(d.mean() + half)]
+
+
+def bootstrap_group(
+    members: Sequence[dict[str, Any]],
+    proposed: str | None,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    rng_seed: int = BOOTSTRAP_RNG_SEED,
+) -> dict[str, Any]:
+    """95 % bootstrap intervals of one group's medians and improvements (see the module
+    docstring): ``median_rmse_ci95``, ``improvement_ci95`` (with ``improvement_distinguishable``),
+    ``lowest`` (the lowest median and the methods it is not distinguishable from),
+    ``paired_t_ci95_percent`` (below ``MIN_SEEDS_FOR_A_CLAIM`` seeds: the t-check, by method
+    and compared method) and ``bootstrap`` (how: paired by seed or not, resamples, RNG seed,
+    seeds)."""
+    by_method: dict[str, dict[Any, float]] = {}
+    runs: dict[str, list[float]] = {}
+    for r in members:
+        by_method.setdefault(r["method"], {})[r.get("seed")] = float(r["rmse_m"])
+        runs.setdefault(r["method"], []).append(float(r["rmse_m"]))
+    methods = list(runs)
+    shared = set.intersection(*(set(v) for v in by_method.values())) if by_method else set()
+    paired = (
+        None not in shared
+        and len(shared) >= 2
+        and all(len(runs[m]) == len(by_method[m]) == len(shared) for m in methods)
+    )
+    rng = np.random.default_rng(rng_seed)
+    draws: dict[str, NDArray[np.float64]] = {}
+    vals = np.zeros((len(methods), 0))
+    if paired:
+        seeds = sorted(shared)
+        vals = np.array([[by_method[m][s] for s in seeds] for m in methods])
+        idx = rng.integers(0, len(seeds), size=(resamples, len(seeds)))
+        meds = np.median(vals[:, idx], axis=2)
+        draws = {m: meds[i] for i, m in enumerate(methods)}
+    else:
+        for m in methods:  # unpaired: each method's runs on their own
+            v = np.asarray(runs[m])
+            if v.size >= 2:
+                draws[m] = np.median(v[rng.integers(0, v.size, size=(resamples, v.size))], axis=1)
+    med = {m: float(np.median(runs[m])) for m in methods}
+    n_seeds = len(shared) if paired else min((len(v) for v in runs.values()), default=0)
+    med_ci = {m: (_interval(draws[m]) if m in draws else None) for m in methods}
+    small: dict[str, dict[str, list[float]]] = {}  # the paired t-check below MIN seeds
+
+    def rel(a: str, b: str) -> list[float] | None:
+        if a not in draws or b not in draws or med[b] <= 0:
+            return None
+        return _interval(100.0 * (draws[a] - draws[b]) / draws[b])
+
+    def distinguishable(a: str, b: str, ci: list[float] | None) -> bool | None:
+        if ci is None:
+            return None
+        if n_seeds >= MIN_SEEDS_FOR_A_CLAIM:
+            return _excludes_zero(ci)
+        if not paired:
+            return False
+        tci = _paired_t(vals[methods.index(a)], vals[methods.index(b)])
+        small.setdefault(a, {})[b] = tci
+        return _excludes_zero(ci) and _excludes_zero(tci)
+
+    imp_ci = None
+    imp_dist = None
+    if proposed is not None:
+        imp_ci = {m: rel(proposed, m) for m in methods if m != proposed and med[m] > 0}
+        imp_dist = {m: distinguishable(proposed, m, ci) for m, ci in imp_ci.items()}
+    best = min(med, key=lambda m: med[m]) if med else None
+    lowest = None
+    if best is not None and len(med) > 1:
+        gaps = {m: rel(best, m) for m in methods if m != best}
+        lowest = {
+            "method": best,
+            "gap_ci95_percent": gaps,
+            "not_distinguishable_from": sorted(
+                m for m, ci in gaps.items() if not distinguishable(best, m, ci)
+            ),
+        }
+    return {
+        "median_rmse_ci95": med_ci,
+        "improvement_ci95": imp_ci,
+        "improvement_distinguishable": imp_dist,
+        "paired_t_ci95_percent": small or None,
+        "lowest": lowest,
+        "bootstrap": {
+            "level": 0.95,
+            "paired_by": "seed" if paired else None,
+            "seeds": len(shared) if paired else None,
+            "resamples": resamples,
+            "rng_seed": rng_seed,
+            "min_seeds_for_a_claim": MIN_SEEDS_FOR_A_CLAIM,
+            "too_few_seeds": n_seeds < MIN_SEEDS_FOR_A_CLAIM,
+            "method": "percentile bootstrap of the median, resampling "
+            + (
+                "the seeds all methods share (paired)"
+                if paired
+                else "each method's runs (unpaired)"
+            ),
+        },
+    }

@@ -5,21 +5,30 @@ Entity layout (one subtree per log, named by its method or file):
 ``world/<name>/desired`` and ``world/<name>/actual`` (line strips), ``world/<name>/vehicle``
 (transform with body axes), ``world/<name>/vehicle/drag`` and ``.../wind`` (arrows, world
 frame), ``plots/error/<name>/{x,y,z}``, ``plots/d_hat/<name>/{1,2,3}``,
-``plots/wind/<name>/{x,y,z}`` and ``plots/wind/<name>/true_{x,y,z}``. Timeline ``time``
+``plots/wind/<name>/{x,y,z}`` (a replay's WSO), ``plots/wind/<name>/autopilot_{x,y}`` (the
+autopilot's own estimate, with the arrows ``world/<name>/autopilot_wind`` and
+``world/<name>/wso_wind``), ``plots/wind/<name>/fitted_{x,y,z}`` (the constant wind fitted
+with D) and ``plots/wind/<name>/true_{x,y,z}``, ``plots/residual/<name>/{x,y}`` (the drag
+model's residual specific force, body axes). Timeline ``time``
 (seconds of flight). Positions are NED as everywhere in quadlog (the 3-D view's up is -z).
 """
 
 from __future__ import annotations
 
+import os
+import shutil
+import sys
+import sysconfig
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
 
-__all__ = ["record_flights"]
+__all__ = ["find_viewer", "has_display", "record_flights", "viewer_or_error"]
 
 _MAX_POSES = 2000  # vehicle poses and arrows per flight (the series keep every sample)
 
@@ -28,11 +37,54 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "_-" else "_" for c in name) or "log"
 
 
+def find_viewer() -> Path | None:
+    """The rerun viewer executable: the one installed beside this interpreter (the venv's own
+    ``bin/``, found without an activated venv), then the interpreter's scripts directory, then
+    ``PATH``. None: no viewer installed."""
+    exe = "rerun.exe" if sys.platform == "win32" else "rerun"
+    dirs = [Path(sys.executable).parent]
+    scripts = sysconfig.get_path("scripts")
+    if scripts:
+        dirs.append(Path(scripts))
+    for d in dirs:
+        cand = d / exe
+        if cand.is_file() and os.access(cand, os.X_OK):
+            return cand
+    found = shutil.which("rerun")
+    return Path(found) if found else None
+
+
+def has_display() -> bool:
+    """Whether a window can open: on Linux and the BSDs an X11 or Wayland display is set."""
+    if sys.platform in ("win32", "darwin"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def viewer_or_error() -> Path:
+    """The viewer to spawn, or a user error (one line) when there is no display or no viewer."""
+    if not has_display():
+        raise InvalidValueError(
+            "quadlog view",
+            "no display to open the viewer on (neither DISPLAY nor WAYLAND_DISPLAY is set): "
+            "write a recording with --save FILE.rrd and open it where there is a screen",
+        )
+    viewer = find_viewer()
+    if viewer is None:
+        raise InvalidValueError(
+            "quadlog view",
+            f"no rerun viewer beside {sys.executable} nor on PATH: install rerun-sdk into this "
+            "environment, or write a recording with --save FILE.rrd",
+        )
+    return viewer
+
+
 def record_flights(
     flights: Mapping[str, FlightLog], save: str | Path | None = None, spawn: bool = False
 ) -> Any:
     """Log ``flights`` (name -> FlightLog) to a rerun recording; save to ``save`` (.rrd) or
-    spawn the viewer. Returns the RecordingStream."""
+    spawn the viewer (:func:`find_viewer`; a user error without a display or a viewer).
+    Returns the RecordingStream."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -40,7 +92,7 @@ def record_flights(
     if save is not None:
         rec.save(str(save))
     elif spawn:
-        rec.spawn()
+        rr.spawn(executable_path=str(viewer_or_error()), recording=rec)
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
     names = []
     for raw_name, lg in flights.items():
@@ -110,6 +162,41 @@ def record_flights(
                     indexes=full,
                     columns=rr.Scalars.columns(scalars=lg[f"v_w_hat_{c}"]),
                 )
+        if "px4_wind_x" in lg:  # the autopilot's own estimate (horizontal, NED)
+            for c in "xy":
+                rec.send_columns(
+                    f"plots/wind/{name}/autopilot_{c}",
+                    indexes=full,
+                    columns=rr.Scalars.columns(scalars=lg[f"px4_wind_{c}"]),
+                )
+            aw = np.stack([lg["px4_wind_x"][idx], lg["px4_wind_y"][idx], np.zeros(idx.size)], 1)
+            rec.send_columns(
+                f"world/{name}/autopilot_wind",
+                indexes=[times],
+                columns=rr.Arrows3D.columns(origins=p[idx], vectors=0.2 * aw),
+            )
+        if "v_w_hat_x" in lg:  # a replay's WSO estimate, as an arrow beside the series
+            ww = np.nan_to_num(lg.vec("v_w_hat")[idx])
+            rec.send_columns(
+                f"world/{name}/wso_wind",
+                indexes=[times],
+                columns=rr.Arrows3D.columns(origins=p[idx], vectors=0.2 * ww),
+            )
+        if "wind_fit_x" in lg:  # the constant wind fitted with D (a recorded flight)
+            for c in "xyz":
+                if f"wind_fit_{c}" in lg:
+                    rec.send_columns(
+                        f"plots/wind/{name}/fitted_{c}",
+                        indexes=full,
+                        columns=rr.Scalars.columns(scalars=lg[f"wind_fit_{c}"]),
+                    )
+        for c in "xyz":  # the drag model's residual specific force (a recorded flight)
+            if f"residual_acc_{c}" in lg:
+                rec.send_columns(
+                    f"plots/residual/{name}/{c}",
+                    indexes=full,
+                    columns=rr.Scalars.columns(scalars=lg[f"residual_acc_{c}"]),
+                )
         if lg.has("wind"):
             for c in "xyz":
                 rec.send_columns(
@@ -124,6 +211,9 @@ def record_flights(
                 rrb.TimeSeriesView(name="position error (m)", origin="plots/error"),
                 rrb.TimeSeriesView(name="wind estimate and truth (m/s)", origin="plots/wind"),
                 rrb.TimeSeriesView(name="d_hat (1/s)", origin="plots/d_hat"),
+                rrb.TimeSeriesView(
+                    name="drag model residual (m/s^2, body)", origin="plots/residual"
+                ),
             ),
             column_shares=[3, 2],
         ),
