@@ -645,6 +645,8 @@ def replay(
                     + ", ".join(f"{x:.2f}" for x in e.disturbance_mean_last5s)
                     + f"] {e.unit}",
                 )
+            if isinstance(e, DragFusionEstimate):
+                continue  # a replica's convergence is its RMS difference to the logged wind
             conv = e.convergence_time_s
             t.add_row(
                 "",
