@@ -34,8 +34,9 @@ from quadlog.io.params import (
     read_qgc_params,
 )
 from quadlog.model.flightlog import FlightLog, LogMeta
+from tests.paths import SHARED_DATA
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = SHARED_DATA
 TRUTH = {"mcoef": 0.18, "bx": 40.0, "by": 60.0}
 WIND = (1.0, -0.8)
 PREDICT = {"px4": px4_predicted_specific_force, "ardupilot": ardupilot_predicted_specific_force}

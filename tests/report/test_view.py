@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from quadlog.cli import app
 from quadlog.io import write_parquet
 from quadlog.sim import load_scenario, simulate
+from tests.paths import SHARED_DATA
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 
@@ -130,7 +131,7 @@ def test_view_without_a_display_says_so_in_one_line(tmp_path: Path) -> None:
 
 @pytest.mark.data
 def test_a_real_logs_recording_carries_its_wind_estimates_and_residuals(tmp_path: Path) -> None:
-    ulg = Path(__file__).resolve().parents[2] / "shared/data/ulog/auterion_quad_dragfusion.ulg"
+    ulg = SHARED_DATA / "ulog/auterion_quad_dragfusion.ulg"
     rrd = tmp_path / "real.rrd"
     res = CliRunner().invoke(app, ["view", str(ulg), "--save", str(rrd)])
     assert res.exit_code == 0, res.output

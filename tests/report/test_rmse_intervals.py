@@ -12,6 +12,7 @@ from quadlog.pipeline.spec import PipelineError, load_spec
 from quadlog.report.claims import improvement_text, summary_line
 from quadlog.report.html import draw_figure, figure_jobs
 from quadlog.report.rmse import table_from_rows
+from tests.paths import REPO
 
 
 def _rows(scenario: str, rmse: dict[str, list[float]]) -> list[dict[str, object]]:
@@ -121,6 +122,6 @@ def test_runs_is_a_pipeline_setting(tmp_path: Path) -> None:
     p.write_text('runs = 0\n[[tests]]\nscenario = "test1"\n')
     with pytest.raises(PipelineError, match="runs"):
         load_spec(p)
-    bundled = Path(__file__).resolve().parents[1] / "pipelines"
+    bundled = REPO / "pipelines"
     assert {s for _, _, s in load_spec(bundled / "paper.toml").tests.runs} == {0, 1, 2}
     assert len({s for _, _, s in load_spec(bundled / "paper-20seeds.toml").tests.runs}) == 20

@@ -20,8 +20,7 @@ from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
 from quadlog.pipeline.logreport import REPORT_IDENTIFY, model_residuals, selection_timeline
 from quadlog.sim import load_scenario, simulate
-
-SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+from tests.paths import REPO, SHARED_DATA
 
 runner = CliRunner()
 HEADINGS = ("Data", "Drag identification", "Wind", "Observers", "Tracking")
@@ -158,7 +157,7 @@ def _loadable() -> tuple[list[Path], list[Path]]:
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (.ci/run installs it)")
 def test_every_loadable_real_log_has_a_report(tmp_path: Path) -> None:
     plain, blackbird = _loadable()
-    bb_map = Path(__file__).resolve().parents[1] / "datasets/maps/blackbird.toml"
+    bb_map = REPO / "datasets/maps/blackbird.toml"
     for name, logs, extra in (
         ("plain", plain, []),
         ("blackbird", blackbird, ["--map", str(bb_map)]),
