@@ -18,13 +18,15 @@ solution.
 
 Uncertainty: a heteroskedasticity-and-autocorrelation-consistent (Newey-West, Bartlett
 kernel) sandwich covariance of all parameters, with the bandwidth chosen by Andrews' AR(1)
-plug-in rule from the residuals; residuals of a flight log are strongly autocorrelated, and
-the i.i.d. formula would give intervals several times too narrow.
+plug-in rule from the scores ``x_t e_t``, and lag pairs only within one log; residuals of a
+flight log are strongly autocorrelated, and the i.i.d. formula would give intervals several
+times too narrow.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -41,6 +43,7 @@ __all__ = [
     "hac_covariance",
     "hac_from_scores",
     "px4_model_cost",
+    "sample_scores",
 ]
 
 Z95 = 1.959963984540054
@@ -99,18 +102,37 @@ class DragFit:
         return (v - Z95 * s, v + Z95 * s)
 
 
-def _andrews_bandwidth(e: NDArray[np.float64]) -> int:
-    """Bartlett-kernel bandwidth from an AR(1) fit of each residual column (Andrews 1991)."""
-    n = int(e.shape[0])
+def _segments(groups: NDArray[np.int64] | None, n: int) -> list[tuple[int, int]]:
+    """``[start, end)`` of each run of equal ``groups`` (one run per log, in time order)."""
+    if groups is None or n == 0:
+        return [(0, n)]
+    cuts = [0, *(np.flatnonzero(np.diff(groups)) + 1).tolist(), n]
+    return [(int(a), int(b)) for a, b in itertools.pairwise(cuts)]
+
+
+def _andrews_bandwidth(sc: NDArray[np.float64], groups: NDArray[np.int64] | None = None) -> int:
+    """Bartlett-kernel bandwidth by Andrews' (1991) AR(1) plug-in rule.
+
+    ``sc`` are the per-sample scores ``x_t e_t`` (``(n, p)``), the series whose long-run
+    variance the sandwich estimates (not the residuals: a regressor's own autocorrelation
+    enters the scores). Each column gets an AR(1) coefficient from the lag-1 pairs within one
+    log (``groups``), and the columns are weighted equally, as Andrews does.
+    """
+    n = int(sc.shape[0])
+    segs = _segments(groups, n)
     num = 0.0
     den = 0.0
-    for j in range(e.shape[1]):
-        x = e[:, j] - e[:, j].mean()
+    for j in range(sc.shape[1]):
+        x = sc[:, j] - sc[:, j].mean()
         if n < 3 or not np.any(x):
             continue
-        rho = float(np.dot(x[1:], x[:-1]) / np.dot(x[:-1], x[:-1]))
-        rho = min(max(rho, -0.99), 0.99)
-        s2 = float(np.mean((x[1:] - rho * x[:-1]) ** 2))
+        cross = sum(float(np.dot(x[a + 1 : b], x[a : b - 1])) for a, b in segs if b - a > 1)
+        lagged = sum(float(np.dot(x[a : b - 1], x[a : b - 1])) for a, b in segs if b - a > 1)
+        if not lagged > 0:
+            continue
+        rho = min(max(cross / lagged, -0.99), 0.99)
+        innov = [x[a + 1 : b] - rho * x[a : b - 1] for a, b in segs if b - a > 1]
+        s2 = float(np.mean(np.concatenate(innov) ** 2))
         num += 4 * rho**2 * s2**2 / ((1 - rho) ** 6 * (1 + rho) ** 2)
         den += s2**2 / (1 - rho) ** 4
     alpha = num / den if den > 0 else 0.0
@@ -132,10 +154,19 @@ def hac_covariance(
     scores of one sample are summed so that lags count samples. ``groups`` (one entry per
     sample) marks separate logs: lags never cross their boundaries.
     """
+    sc = sample_scores(j, e, rows_per_sample)
+    return hac_from_scores(sc, bandwidth, groups, j.T @ j if jtj is None else jtj)
+
+
+def sample_scores(
+    j: NDArray[np.float64], e: NDArray[np.float64], rows_per_sample: int = 1
+) -> NDArray[np.float64]:
+    """Per-sample scores ``x_t e_t`` (``(n, p)``): the rows of one sample summed."""
     sc = j * e[:, None]
     if rows_per_sample > 1:
         sc = sc.reshape(-1, rows_per_sample, sc.shape[1]).sum(axis=1)
-    return hac_from_scores(sc, bandwidth, groups, j.T @ j if jtj is None else jtj)
+    out: NDArray[np.float64] = sc
+    return out
 
 
 def hac_from_scores(
@@ -144,18 +175,22 @@ def hac_from_scores(
     groups: NDArray[np.int64] | None,
     bread: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    """Newey-West sandwich from per-sample scores ``(n, p)`` and the bread ``J'J``."""
+    """Newey-West sandwich from per-sample scores ``(n, p)`` and the bread ``J'J``.
+
+    ``S = sum_t s_t s_t' + sum_{l=1}^{L} (1 - l/(L+1)) sum_t (s_t s_{t-l}' + s_{t-l} s_t')``
+    where the inner sum runs only over pairs of samples of the same log (``groups``, one
+    entry per sample, constant over each log's run of samples): a lag never crosses a
+    boundary, however short a log is against the lag window.
+    """
     jtj_inv = np.linalg.pinv(bread)
     s = sc.T @ sc
-    starts = np.flatnonzero(np.diff(groups)) + 1 if groups is not None else np.array([], int)
+    segs = _segments(groups, int(sc.shape[0]))
     for lag in range(1, min(bandwidth, sc.shape[0] - 1) + 1):
         w = 1.0 - lag / (bandwidth + 1.0)
-        g = sc[lag:].T @ sc[:-lag]
-        for b in starts:  # remove the pairs that straddle a boundary between logs
-            lo = max(b, lag)
-            hi = min(b + lag, sc.shape[0])
-            if hi > lo:
-                g -= sc[lo:hi].T @ sc[lo - lag : hi - lag]
+        g = np.zeros_like(s)
+        for a, b in segs:
+            if b - a > lag:
+                g += sc[a + lag : b].T @ sc[a : b - lag]
         s += w * (g + g.T)
     out: NDArray[np.float64] = jtj_inv @ s @ jtj_inv
     return out
@@ -286,7 +321,6 @@ def fit_drag(
     n = res.shape[0]
     p = len(names)
     params = np.concatenate([*coefs, winds[:, :nw].ravel()]) if wind else np.concatenate(coefs)
-    bw = _andrews_bandwidth(res)
     e = res.ravel()
     if not wind:
         # block structure: per-sample scores and J'J straight from the axis designs
@@ -295,6 +329,7 @@ def fit_drag(
         for i, ((x, _, _), (s0, s1)) in enumerate(zip(designs, blocks, strict=True)):
             sc[:, s0:s1] = x * res[:, i : i + 1]
             jtj[s0:s1, s0:s1] = x.T @ x
+        bw = _andrews_bandwidth(sc, prob.groups)
         cov = hac_from_scores(sc, bw, prob.groups, jtj)
     else:
         jac = np.zeros((n * len(ax), p))
@@ -313,7 +348,9 @@ def fit_drag(
                 jac[rows, w0 + nw * k : w0 + nw * (k + 1)] = g
                 off += len(d)
         jtj = jac.T @ jac
-        cov = hac_covariance(jac, e, bw, prob.groups, rows_per_sample=len(ax), jtj=jtj)
+        sc = sample_scores(jac, e, len(ax))
+        bw = _andrews_bandwidth(sc, prob.groups)
+        cov = hac_from_scores(sc, bw, prob.groups, jtj)
     dof = max(e.shape[0] - p, 1)
     cov_iid = np.linalg.pinv(jtj) * float(e @ e) / dof
     sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
@@ -487,8 +524,9 @@ def fit_drag_convex(
         wts[i :: len(ax)] = weight_cols[i]
         psi[i :: len(ax)] = psi_cols[i]
     bread = (jac * wts[:, None]).T @ jac
-    bw = _andrews_bandwidth(np.stack(psi_cols, axis=1))
-    cov = hac_covariance(jac, psi, bw, prob.groups, rows_per_sample=len(ax), jtj=bread)
+    sc = sample_scores(jac, psi, len(ax))
+    bw = _andrews_bandwidth(sc, prob.groups)
+    cov = hac_from_scores(sc, bw, prob.groups, bread)
     for i, (s0, _) in enumerate(blocks):
         if active[i]:
             cov[s0, :] = 0.0

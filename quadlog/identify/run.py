@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import least_squares
 
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
@@ -558,6 +559,44 @@ def _scores(y: NDArray[np.float64], p: NDArray[np.float64]) -> dict[str, Any]:
     }
 
 
+VALIDATE_METHOD = (
+    "D fixed (with c and the thrust scale where fitted); only the offsets refitted on this "
+    "log: the bias, and the wind when fitted with --wind"
+)
+
+
+def _refit_offsets(
+    fit: DragFit, d: DragData
+) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+    """The nuisance terms of a new log with every drag term of ``fit`` held fixed: the
+    per-axis bias (closed form, the mean residual) and, for a wind fit, the constant wind
+    (Gauss-Newton over the wind with the bias solved at each step). Returns ``(bias, wind)``
+    as 3-vectors, None where the fit has no such term."""
+    ax = list(fit.axes)
+    nw = 3 if 2 in fit.axes else 2
+
+    def resid(wv: NDArray[np.float64]) -> NDArray[np.float64]:
+        w = np.zeros(3)
+        w[:nw] = wv
+        y, p = _predict(fit, d, 0, w, None)
+        r = y - p
+        return r - r.mean(axis=0) if fit.bias else r
+
+    wind = None
+    if fit.wind:
+        sol = least_squares(
+            lambda wv: resid(wv).ravel(), np.zeros(nw), method="lm", xtol=1e-10, ftol=1e-12
+        )
+        wind = np.zeros(3)
+        wind[:nw] = sol.x
+    bias = None
+    if fit.bias:
+        y, p = _predict(fit, d, 0, wind, None)
+        bias = np.zeros(3)
+        bias[ax] = (y - p).mean(axis=0)
+    return bias, wind
+
+
 def _validate(
     fit: DragFit,
     train: list[DragData],
@@ -589,18 +628,12 @@ def _validate(
             )
             continue
         d = _data_of(lg, sel.mask, 2 in axes, m, opt.thrust_source)
-        # D fixed; the nuisance terms (bias, wind) of the new log refitted
-        nuis = fit_drag([d], axes, bias=fit.bias, wind=fit.wind, quadratic=fit.quadratic)
-        bias = (
-            np.array(
-                [nuis.value(f"bias_{c}[0]") if f"bias_{c}[0]" in nuis.names else 0.0 for c in "xyz"]
-            )
-            if fit.bias
-            else None
-        )
-        wind = _wind_vec(nuis) if fit.wind else None
-        y, p = _predict(fit, d, 0, wind, bias)
+        bias, wind = _refit_offsets(fit, d)
         out.setdefault("logs", []).append(
-            {"source": lg.source, "method": "D fixed, bias/wind refitted", **_scores(y, p)}
+            {
+                "source": lg.source,
+                "method": VALIDATE_METHOD,
+                **_scores(*_predict(fit, d, 0, wind, bias)),
+            }
         )
     return out

@@ -1,0 +1,124 @@
+"""The fit's statistics against their definitions: Newey-West lag pairs within one log (a
+brute-force sum), Andrews' bandwidth from the scores, and ``--validate`` with D held fixed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from quadlog.core.rotations import quat_to_rot
+from quadlog.identify.fit import DragData, _andrews_bandwidth, fit_drag, hac_from_scores
+from quadlog.identify.run import _predict, _refit_offsets
+
+
+def _brute_force_s(
+    sc: NDArray[np.float64], groups: NDArray[np.int64], bw: int
+) -> NDArray[np.float64]:
+    """``S`` of the Newey-West estimator by its definition: every pair of samples of the same
+    log at a lag up to ``bw``, Bartlett-weighted, one pair at a time."""
+    n, p = sc.shape
+    s = np.zeros((p, p))
+    for t in range(n):
+        s += np.outer(sc[t], sc[t])
+        for lag in range(1, bw + 1):
+            if t - lag >= 0 and groups[t] == groups[t - lag]:
+                w = 1.0 - lag / (bw + 1.0)
+                s += w * (np.outer(sc[t], sc[t - lag]) + np.outer(sc[t - lag], sc[t]))
+    return s
+
+
+@pytest.mark.parametrize("sizes", [(40, 3, 37), (5, 2, 1, 4, 30), (60,)])
+def test_hac_lag_pairs_stay_within_one_log(sizes: tuple[int, ...]) -> None:
+    """Logs shorter than the lag window (3, 2, 1 samples against a window of 6) used to lose
+    the pairs that straddle two boundaries twice; now every pair is counted once or not."""
+    rng = np.random.default_rng(4)
+    n = sum(sizes)
+    sc = rng.normal(size=(n, 3)) + 0.5
+    groups = np.concatenate([np.full(k, i) for i, k in enumerate(sizes)]).astype(np.int64)
+    bw = 6
+    bread = np.eye(3)  # the sandwich is then S itself
+    np.testing.assert_allclose(
+        hac_from_scores(sc, bw, groups, bread), _brute_force_s(sc, groups, bw), rtol=1e-12
+    )
+
+
+def test_bandwidth_comes_from_the_scores_not_the_residuals() -> None:
+    """Residuals that are AR(1) with rho = 0.9 times a regressor that flips sign at random give
+    white scores x_t e_t: their long-run variance needs no lags, and the bandwidth says so.
+    The residuals alone would ask for about 1.1447 (4 rho^2 / (1 - rho^2)^2 n)^(1/3) = 88."""
+    rng = np.random.default_rng(0)
+    n = 5000
+    e = np.zeros(n)
+    for t in range(1, n):
+        e[t] = 0.9 * e[t - 1] + rng.normal()
+    x = rng.choice([-1.0, 1.0], size=n)
+    assert _andrews_bandwidth(e[:, None]) > 60  # what the residuals would give
+    assert _andrews_bandwidth((x * e)[:, None]) <= 3
+    # the same through fit_drag: body x airspeed flips sign, the noise is AR(1)
+    speed = 2.0 * x
+    zero = np.zeros(n)
+    acc = np.stack([-0.3 * speed + 0.05 * e, -0.2 * speed[::-1] + 0.05 * e[::-1], zero], axis=1)
+    v = np.stack([speed, speed[::-1], zero], axis=1)
+    d = DragData(np.arange(n) * 0.01, acc, v, np.broadcast_to(np.eye(3), (n, 3, 3)).copy())
+    fit = fit_drag([d], (0, 1), bias=False)
+    assert fit.bandwidth <= 3
+    assert fit.value("d1") == pytest.approx(0.3, abs=0.01)
+
+
+def _flight(
+    d: NDArray[np.float64], bias: NDArray[np.float64], wind: NDArray[np.float64], seed: int
+) -> DragData:
+    """Noise-free specific force of a vehicle turning through every heading."""
+    rng = np.random.default_rng(seed)
+    n = 3000
+    t = np.arange(n) * 0.02
+    yaw = 0.7 * t + 0.3 * np.sin(0.9 * t)
+    half = 0.5 * yaw
+    q = np.stack([np.cos(half), 0 * half, 0 * half, np.sin(half)], axis=1)
+    r = quat_to_rot(q)
+    v = np.stack([3 * np.sin(0.4 * t), 2.5 * np.cos(0.55 * t), 0.3 * np.sin(1.3 * t)], axis=1)
+    v += 0.01 * rng.normal(size=v.shape)
+    u = np.einsum("nji,nj->ni", r, v - wind)
+    acc = -d * u + bias
+    return DragData(t, acc, v, r, name=f"flight{seed}")
+
+
+@pytest.mark.parametrize("wind", [False, True])
+def test_validate_holds_d_fixed_and_refits_only_the_offsets(wind: bool) -> None:
+    d_fit = np.array([0.3, 0.25, 0.0])
+    b_true = np.array([0.12, -0.08, 0.0])
+    w_true = np.array([1.5, -1.0, 0.0]) if wind else np.zeros(3)
+    fit = fit_drag([_flight(d_fit, b_true, w_true, 1)], (0, 1), bias=True, wind=wind)
+    np.testing.assert_allclose([fit.value("d1"), fit.value("d2")], d_fit[:2], rtol=1e-6)
+    # the validation log's vehicle has 40 % more drag: with D held at the fit's values the
+    # offsets take what they can of the misfit (and refitting D would have hidden it)
+    val = _flight(1.4 * d_fit, b_true, w_true, 2)
+    bias, w = _refit_offsets(fit, val)
+    assert bias is not None
+    if not wind:
+        assert w is None
+        u = np.einsum("nji,nj->ni", val.r, val.v)
+        expect = (val.acc + d_fit * u).mean(axis=0)  # the mean residual with D fixed
+        np.testing.assert_allclose(bias[:2], expect[:2], rtol=1e-10, atol=1e-12)
+    else:
+        assert w is not None
+
+        def rss(wv: NDArray[np.float64]) -> float:
+            y, p = _predict(fit, val, 0, np.r_[wv, 0.0], None)
+            r = y - p
+            return float(np.sum((r - r.mean(axis=0)) ** 2))
+
+        best = rss(w[:2])
+        for dw in ([1e-3, 0], [-1e-3, 0], [0, 1e-3], [0, -1e-3]):
+            assert rss(w[:2] + np.array(dw)) >= best  # the wind minimises with D fixed
+    y, p = _predict(fit, val, 0, w, bias)
+    assert np.sqrt(np.mean((y - p) ** 2)) > 0.05  # the misfit shows
+    # and on the training vehicle itself, the same offsets come back exactly
+    same = _flight(d_fit, b_true, w_true, 3)
+    bias2, w2 = _refit_offsets(fit, same)
+    assert bias2 is not None
+    np.testing.assert_allclose(bias2[:2], b_true[:2], atol=1e-6)
+    if wind:
+        assert w2 is not None
+        np.testing.assert_allclose(w2[:2], w_true[:2], atol=1e-5)
