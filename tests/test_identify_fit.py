@@ -60,7 +60,9 @@ def test_bandwidth_comes_from_the_scores_not_the_residuals() -> None:
     zero = np.zeros(n)
     acc = np.stack([-0.3 * speed + 0.05 * e, -0.2 * speed[::-1] + 0.05 * e[::-1], zero], axis=1)
     v = np.stack([speed, speed[::-1], zero], axis=1)
-    d = DragData(np.arange(n) * 0.01, acc, v, np.broadcast_to(np.eye(3), (n, 3, 3)).copy())
+    d = DragData(
+        np.arange(n, dtype=np.float64) * 0.01, acc, v, np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    )
     fit = fit_drag([d], (0, 1), bias=False)
     assert fit.bandwidth <= 3
     assert fit.value("d1") == pytest.approx(0.3, abs=0.01)
@@ -72,7 +74,7 @@ def _flight(
     """Noise-free specific force of a vehicle turning through every heading."""
     rng = np.random.default_rng(seed)
     n = 3000
-    t = np.arange(n) * 0.02
+    t = np.arange(n, dtype=np.float64) * 0.02
     yaw = 0.7 * t + 0.3 * np.sin(0.9 * t)
     half = 0.5 * yaw
     q = np.stack([np.cos(half), 0 * half, 0 * half, np.sin(half)], axis=1)

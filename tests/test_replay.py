@@ -36,7 +36,8 @@ def test_replay_reproduces_the_simulators_observer_states(
 ) -> None:
     sc = load_scenario(scenario)
     lg = simulate(sc, method, seed=3, duration=8.0).log
-    r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle(sc.vehicle.name))
+    # the simulator's observer saw the commanded thrust: replay it on the same input
+    r = replay(lg, sc.vehicle.drag_d, gains_from_vehicle(sc.vehicle.name), thrust_source="command")
     for c in "xyz":
         np.testing.assert_allclose(r.columns[f"{col}_{c}"], lg[f"{logged}_{c}"], atol=1e-9, rtol=0)
         np.testing.assert_allclose(

@@ -235,6 +235,14 @@ def replay(
     ] = "baseline,compensation,drag_utilization,adaptive,do,du_do,wso",
     topic_map: MapOpt = None,
     mass: MassOpt = None,
+    thrust_source: Annotated[
+        str,
+        typer.Option(
+            "--thrust-source",
+            help="Applied thrust from: auto (measured rotor speeds, else -acc_z where d3 = 0, "
+            "else the command), rotor_speeds, acc_z or command.",
+        ),
+    ] = "auto",
     closed_loop: Annotated[
         bool,
         typer.Option(
@@ -305,6 +313,7 @@ def replay(
             mass=mass,
             estimators=[e for e in estimators.split(",") if e],
             methods=[m for m in methods.split(",") if m],
+            thrust_source=thrust_source,
         )
         summ = res.summary
         if note:
@@ -371,6 +380,8 @@ def replay(
                     + f"] {e.unit}",
                 )
         err_console.print(t)
+        if summ.thrust is not None:
+            err_console.print(f"thrust ({summ.thrust_source}): {summ.thrust}", soft_wrap=True)
         if "closed_loop" in out:
             ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
             for row in out["closed_loop"]["table"]:

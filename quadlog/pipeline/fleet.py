@@ -91,6 +91,7 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
     out: dict[str, Any] = {f"wso_wind_{c}": None for c in "xyz"}
     out["replay_error"] = None
     out["wso_unsettled_fraction"] = None
+    out["replay_thrust_source"] = None
     out["replay_warnings"] = ""
     if d[0] is None or d[1] is None:
         out["replay_error"] = "no D identified in x and y: the WSO needs it"
@@ -114,6 +115,7 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
     for j, c in enumerate("xyz"):
         out[f"wso_wind_{c}"] = wso.v_w_hat_mean_last5s[j]
     out["wso_unsettled_fraction"] = wso.unsettled_fraction
+    out["replay_thrust_source"] = res.summary.thrust_source
     out["replay_warnings"] = " | ".join(res.summary.warnings)
     return out
 

@@ -183,6 +183,7 @@ class ReplaySummary:
     setpoints: bool
     warnings: list[str]
     integration: str
+    thrust_source: str | None = None  # rotor_speeds, acc_z or command (None: not needed)
 
     @property
     def wso(self) -> WindEstimate | None:
@@ -204,6 +205,7 @@ class ReplaySummary:
             "mass": self.mass,
             "gains": self.gains.to_dict(),
             "thrust": self.thrust,
+            "thrust_source": self.thrust_source,
             "setpoints": self.setpoints,
             "warnings": list(self.warnings),
             "integration": self.integration,

@@ -2,9 +2,11 @@
 
 The laws and observers are those of :mod:`quadlog.core.laws` (``run_law_into``, the same
 compiled code the simulator flies). Inputs are the logged states (position, velocity,
-attitude), the setpoints, and the force the vehicle applied, ``-f b3``, from the logged
-thrust: in newtons with the mass, or mass-normalised (``thrust_normalized`` scaled by the
-hover balance of the accelerometer, or the rotor speeds' ``sum w^2`` likewise). The observers
+attitude), the setpoints, and the force the vehicle applied, ``-f b3``, from the most direct
+measurement of the thrust the log holds: measured rotor speeds (``sum w^2`` scaled by the
+hover balance of the accelerometer), else ``-acc_z`` where ``d3 = 0`` (then exactly ``f/m``),
+else the commanded thrust (newtons with the mass, or ``thrust_normalized`` scaled by the
+hover balance); the summary says which (``thrust_source``). The observers
 only ever see what the vehicle did; the desired force of every method is what it *would*
 have commanded at each recorded state.
 
@@ -47,6 +49,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ESTIMATORS",
+    "THRUST_SOURCES",
     "ReplayError",
     "ReplayGains",
     "ReplayResult",
@@ -75,32 +78,95 @@ class ReplayGains:
     vehicle: str | None = None  # the bundled vehicle the gains belong to, if any
 
 
-def _thrust_per_mass(log: FlightLog, mass: float | None) -> tuple[NDArray[np.float64], str]:
-    """Collective thrust over mass (m/s^2) and how it was obtained."""
+THRUST_SOURCES = ("auto", "rotor_speeds", "acc_z", "command")
+
+
+def _thrust_per_mass(
+    log: FlightLog, mass: float | None, d3: float, source: str = "auto"
+) -> tuple[NDArray[np.float64], str, str]:
+    """Collective thrust over mass (m/s^2), how it was obtained, and its source.
+
+    With ``source="auto"`` the most direct measurement the log holds: measured rotor speeds
+    (``sum w_i^2``, scaled to the thrust in newtons where the log has it with the mass, else
+    by the hover balance), else, when ``d3 = 0``, the accelerometer
+    itself (the body-z specific force is then exactly ``-f/m``), else the commanded thrust (a
+    setpoint: newtons with the mass, or normalised and scaled by the hover balance). A
+    command leads or lags what the rotors did, which biases the observers; the source is
+    said in the summary. ``source`` forces one of ``rotor_speeds``, ``acc_z``, ``command``.
+    """
+    if source not in THRUST_SOURCES:
+        raise ReplayError(
+            "--thrust-source", f"must be one of {', '.join(THRUST_SOURCES)}, got {source!r}"
+        )
+    where = log.source or "log"
+    has_acc = {"acc_x", "acc_y", "acc_z"} <= set(log.columns)
+    rotors = [c for c in log.columns if c.startswith("rotor_speed_")]
+    with_n = "thrust" in log and mass is not None
+    if source in ("auto", "rotor_speeds") and rotors and (has_acc or with_n):
+        raw = np.sum([log[c] ** 2 for c in rotors], axis=0)
+        what = "measured rotor speeds (sum of squares)"
+        if with_n:
+            # the level of the thrust in newtons (a command: right on average, late or early
+            # in a transient), the timing of the rotors; no accelerometer bias enters
+            assert mass is not None
+            cmd = log["thrust"] / mass
+            good = raw > 0.2 * np.median(raw)
+            scale = float(np.median(cmd[good] / raw[good]))
+            if scale > 0:
+                return (
+                    raw * scale,
+                    f"{what} x {scale:.6g}, the scale of the thrust column (N) / mass "
+                    f"{mass:g} kg (median ratio)",
+                    "rotor_speeds",
+                )
+        if has_acc:
+            f, note = _hover_scaled(log, raw, what)
+            return f, note, "rotor_speeds"
+    if source == "rotor_speeds":
+        why = "no rotor_speed_* columns" if not rotors else "no accelerometer for their scale"
+        raise ReplayError(where, f"--thrust-source rotor_speeds: {why}")
+    if source in ("auto", "acc_z") and has_acc and d3 == 0.0:
+        return (
+            -np.asarray(log["acc_z"], dtype=np.float64),
+            "-acc_z: with d3 = 0 the body-z specific force is the thrust per mass",
+            "acc_z",
+        )
+    if source == "acc_z":
+        why = "no accelerometer" if not has_acc else f"d3 = {d3:g}, not 0"
+        raise ReplayError(where, f"--thrust-source acc_z needs d3 = 0 and an accelerometer: {why}")
     if "thrust" in log and mass is not None:
-        return log["thrust"] / mass, f"thrust column (N) / mass {mass:g} kg"
+        return (
+            log["thrust"] / mass,
+            f"commanded thrust: thrust column (N) / mass {mass:g} kg",
+            "command",
+        )
     raw = None
     what = ""
-    rotors = [c for c in log.columns if c.startswith("rotor_speed_")]
     if "thrust_normalized" in log:
-        raw, what = log["thrust_normalized"], "thrust_normalized"
-    elif rotors:
-        raw, what = np.sum([log[c] ** 2 for c in rotors], axis=0), "sum of rotor speeds squared"
+        raw, what = log["thrust_normalized"], "commanded thrust: thrust_normalized"
     elif "thrust" in log:
-        raw, what = log["thrust"], "thrust column (no mass given)"
+        raw, what = log["thrust"], "commanded thrust: thrust column (no mass given)"
     if raw is None:
         raise ReplayError(
-            log.source or "log",
+            where,
             "no thrust channel (thrust, thrust_normalized or "
             "rotor_speed_*): the WSO and the DOs cannot run; without it only the "
             "desired forces and the adaptive law can be replayed",
         )
-    if not {"acc_x", "acc_y", "acc_z"} <= set(log.columns):
+    if not has_acc:
         raise ReplayError(
-            log.source or "log",
+            where,
             f"{what} needs a scale and there is no accelerometer "
             "to take it from the hover balance; give --mass with thrust in newtons",
         )
+    f, note = _hover_scaled(log, raw, what)
+    return f, note, "command"
+
+
+def _hover_scaled(
+    log: FlightLog, raw: NDArray[np.float64], what: str
+) -> tuple[NDArray[np.float64], str]:
+    """``raw`` times the hover balance's scale (the median of ``-acc_z / raw``)."""
     good = raw > 0.2 * np.median(raw)
     scale = float(np.median(-log["acc_z"][good] / raw[good]))
     if not scale > 0:
@@ -167,8 +233,13 @@ def replay(
     mass: float | None = None,
     estimators: Sequence[str] = ESTIMATORS,
     methods: Sequence[str] = METHODS,
+    thrust_source: str = "auto",
 ) -> ReplayResult:
-    """Replay ``log`` through the estimators and the desired force of every method."""
+    """Replay ``log`` through the estimators and the desired force of every method.
+
+    ``thrust_source``: where the applied thrust comes from (see :func:`_thrust_per_mass`):
+    ``auto`` (measured rotor speeds, else ``-acc_z`` when ``d3 = 0``, else the command),
+    ``rotor_speeds``, ``acc_z`` or ``command``."""
     dd = np.asarray(d, dtype=np.float64).reshape(-1)
     if dd.shape != (3,) or not np.all(np.isfinite(dd)) or np.any(dd < 0) or np.any(dd > MAX_DRAG_D):
         raise ReplayError(
@@ -200,9 +271,10 @@ def replay(
         methods = []
     need_thrust = [e for e in estimators if e in ("do", "du_do", "wso")]
     thrust_note = None
+    thrust_kind = None
     f_per_m = None
     if need_thrust:
-        f_per_m, thrust_note = _thrust_per_mass(log, mass)
+        f_per_m, thrust_note, thrust_kind = _thrust_per_mass(log, mass, float(dd[2]), thrust_source)
     if mass is None and (methods or "do" in estimators or "du_do" in estimators):
         warnings.append(
             "no mass: desired forces and DO disturbances are per unit mass "
@@ -344,6 +416,7 @@ def replay(
             gains.source,
         ),
         thrust=thrust_note,
+        thrust_source=thrust_kind,
         setpoints=has_sp,
         warnings=warnings,
         integration="forward Euler at the log's sample times (as onboard)",
