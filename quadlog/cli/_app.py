@@ -53,6 +53,81 @@ WorkersOpt = Annotated[
 SchedulerOpt = Annotated[
     str | None, typer.Option("--scheduler", help="Use an existing scheduler, tcp://HOST:PORT.")
 ]
+# identify and batch identify: the same options, the same defaults, the same fit
+WindOpt = Annotated[
+    bool, typer.Option("--wind", help="Estimate a constant wind per log jointly with D.")
+]
+NoBiasOpt = Annotated[bool, typer.Option("--no-bias", help="No per-axis accelerometer bias term.")]
+ModelOpt = Annotated[
+    str, typer.Option("--model", help="linear, or quadratic (adds PX4/ArduPilot's term).")
+]
+AxesOpt = Annotated[
+    str,
+    typer.Option(
+        "--axes", help="xy, xyz or auto (xyz when thrust allows, x and y when z does not fit)."
+    ),
+]
+ThrustSourceOpt = Annotated[
+    str,
+    typer.Option(
+        "--thrust-source", help="z axis: auto (rotor speeds if logged), rotor_speeds, thrust."
+    ),
+]
+MinSpeedOpt = Annotated[
+    float, typer.Option("--min-speed", help="Use samples above this ground speed (m/s).")
+]
+MaxWindHOpt = Annotated[
+    float,
+    typer.Option("--max-wind-horizontal", help="A faster horizontal wind is not determined (m/s)."),
+]
+MaxWindVOpt = Annotated[
+    float,
+    typer.Option("--max-wind-vertical", help="A faster vertical wind is not determined (m/s)."),
+]
+MaxWindCiOpt = Annotated[
+    float,
+    typer.Option(
+        "--max-wind-ci", help="A wind whose 95 % interval is wider than +- this is not determined."
+    ),
+]
+MaxOffsetOpt = Annotated[
+    float,
+    typer.Option(
+        "--max-offset",
+        help="An accelerometer offset beyond this (m/s^2): the model does not fit that axis.",
+    ),
+]
+
+
+def identify_spec(
+    *,
+    axes: str,
+    no_bias: bool,
+    wind: bool,
+    model: str,
+    min_speed: float,
+    thrust_source: str,
+    max_wind_horizontal: float,
+    max_wind_vertical: float,
+    max_wind_ci: float,
+    max_offset: float,
+) -> dict[str, Any]:
+    """The identify options that ``identify``, ``batch identify`` and a pipeline's ``[logs]``
+    share, as plain values (:func:`quadlog.identify.options_from_dict` reads them)."""
+    return {
+        "axes": axes,
+        "bias": not no_bias,
+        "wind": wind,
+        "model": model,
+        "min_speed": min_speed,
+        "thrust_source": thrust_source,
+        "plausibility": {
+            "max_wind_horizontal": max_wind_horizontal,
+            "max_wind_vertical": max_wind_vertical,
+            "max_wind_ci": max_wind_ci,
+            "max_offset": max_offset,
+        },
+    }
 
 
 @contextlib.contextmanager

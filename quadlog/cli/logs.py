@@ -10,15 +10,26 @@ import typer
 from rich.table import Table
 
 from quadlog.cli._app import (
+    AxesOpt,
     JsonOpt,
     MapOpt,
     MassOpt,
+    MaxOffsetOpt,
+    MaxWindCiOpt,
+    MaxWindHOpt,
+    MaxWindVOpt,
+    MinSpeedOpt,
+    ModelOpt,
+    NoBiasOpt,
+    ThrustSourceOpt,
+    WindOpt,
     _emit_json,
     _existing,
     _run,
     _warn,
     app,
     err_console,
+    identify_spec,
 )
 from quadlog.errors import InvalidValueError
 
@@ -95,29 +106,20 @@ def identify(
     logs: Annotated[list[Path], typer.Argument(help="One or more logs of the same vehicle.")],
     topic_map: MapOpt = None,
     mass: MassOpt = None,
-    wind: Annotated[
-        bool, typer.Option("--wind", help="Estimate a constant wind per log jointly with D.")
-    ] = False,
-    no_bias: Annotated[
-        bool, typer.Option("--no-bias", help="No per-axis accelerometer bias term.")
-    ] = False,
-    model: Annotated[
-        str, typer.Option("--model", help="linear, or quadratic (adds PX4/ArduPilot's term).")
-    ] = "linear",
-    axes: Annotated[str, typer.Option("--axes", help="xy, xyz or auto.")] = "auto",
+    wind: WindOpt = False,
+    no_bias: NoBiasOpt = False,
+    model: ModelOpt = "linear",
+    axes: AxesOpt = "auto",
     loss: Annotated[
         str, typer.Option("--loss", help="l2, or huber (robust to outliers; cvxpy).")
     ] = "l2",
     nonneg: Annotated[bool, typer.Option("--nonneg", help="Constrain d >= 0 (cvxpy).")] = False,
-    thrust_source: Annotated[
-        str,
-        typer.Option(
-            "--thrust-source", help="z axis: auto (rotor speeds if logged), rotor_speeds, thrust."
-        ),
-    ] = "auto",
-    min_speed: Annotated[
-        float, typer.Option("--min-speed", help="Use samples above this ground speed (m/s).")
-    ] = 0.0,
+    thrust_source: ThrustSourceOpt = "auto",
+    min_speed: MinSpeedOpt = 0.0,
+    max_wind_horizontal: MaxWindHOpt = 25.0,
+    max_wind_vertical: MaxWindVOpt = 5.0,
+    max_wind_ci: MaxWindCiOpt = 5.0,
+    max_offset: MaxOffsetOpt = 1.5,
     window: Annotated[
         list[str] | None, typer.Option("--window", help="Time window START:END (s); repeatable.")
     ] = None,
@@ -138,8 +140,8 @@ def identify(
     """
 
     def body() -> None:
-        from quadlog.identify import IdentifyOptions
         from quadlog.identify import identify as run_identify
+        from quadlog.identify import options_from_dict
         from quadlog.io.atomic import atomic_output, check_output_path
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
@@ -151,17 +153,26 @@ def identify(
         if output is not None:
             check_output_path(output, [*logs, *(validate or []), *_existing(topic_map)])
         tmap = load_map(topic_map) if topic_map is not None else None
-        opts = IdentifyOptions(
+        spec = identify_spec(
             axes=axes,
-            bias=not no_bias,
+            no_bias=no_bias,
             wind=wind,
             model=model,
             min_speed=min_speed,
-            windows=_parse_windows(window or []),
-            mass=mass,
-            loss=loss,
-            nonneg=nonneg,
             thrust_source=thrust_source,
+            max_wind_horizontal=max_wind_horizontal,
+            max_wind_vertical=max_wind_vertical,
+            max_wind_ci=max_wind_ci,
+            max_offset=max_offset,
+        )
+        opts = options_from_dict(
+            {
+                **spec,
+                "windows": _parse_windows(window or []),
+                "mass": mass,
+                "loss": loss,
+                "nonneg": nonneg,
+            }
         )
         flights = [open_log(p, tmap, mass) for p in logs]
         held = [open_log(p, tmap, mass) for p in (validate or [])]
@@ -183,19 +194,25 @@ def identify(
             _emit_json(d)
             return
         t = Table("axis", "d (1/s)", "95 % interval", "R^2", title="drag (mass-normalised)")
+        why = d["not_determined"]
         for i in range(3):
             val = d["d"][i]
             if val is None:
-                t.add_row("xyz"[i], "not identified", "", "")
+                fitted = i in res.fit.axes
+                t.add_row("xyz"[i], "not determined" if fitted else "not identified", "", "")
                 continue
             lo, hi = d["d_ci95"][i]
             r2 = d["r2"][res.fit.axes.index(i)]
             t.add_row("xyz"[i], f"{val:.4f}", f"{lo:.4f} .. {hi:.4f}", f"{r2:.3f}")
         err_console.print(t)
         if d["wind"] is not None:
-            w = d["wind"] if isinstance(d["wind"][0], float | None) else d["wind"][0]
-            txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w)
-            err_console.print(f"wind (NED, m/s): [{txt}]")
+            rows = d["wind"] if len(res.fit.log_names) > 1 else [d["wind"]]
+            for k, w in enumerate(rows):
+                txt = ", ".join("not determined" if x is None else f"{x:.2f}" for x in w)
+                who = f" {res.sources[k]}" if len(rows) > 1 else ""
+                err_console.print(f"wind{who} (NED, m/s): [{txt}]", soft_wrap=True)
+        for key, reason in why.items():
+            err_console.print(f"{key} not determined: {reason}", soft_wrap=True)
         ho = d["validation"].get("holdout")
         if ho:
             r2s = ", ".join("-" if x is None else f"{x:.3f}" for x in ho["r2"])

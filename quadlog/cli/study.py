@@ -11,10 +11,20 @@ from rich.table import Table
 from rich.text import Text
 
 from quadlog.cli._app import (
+    AxesOpt,
     JsonOpt,
     MapOpt,
     MassOpt,
+    MaxOffsetOpt,
+    MaxWindCiOpt,
+    MaxWindHOpt,
+    MaxWindVOpt,
+    MinSpeedOpt,
+    ModelOpt,
+    NoBiasOpt,
     SchedulerOpt,
+    ThrustSourceOpt,
+    WindOpt,
     WorkersOpt,
     _emit_json,
     _existing,
@@ -23,6 +33,7 @@ from quadlog.cli._app import (
     _warn,
     app,
     err_console,
+    identify_spec,
 )
 from quadlog.errors import InvalidValueError
 
@@ -38,7 +49,16 @@ def batch_identify(
     output: Annotated[Path, typer.Option("-o", "--output", help="fleet.parquet to write.")],
     workers: WorkersOpt = None,
     scheduler: SchedulerOpt = None,
-    wind: Annotated[bool, typer.Option("--wind", help="Estimate a constant wind per log.")] = False,
+    wind: WindOpt = False,
+    no_bias: NoBiasOpt = False,
+    model: ModelOpt = "linear",
+    axes: AxesOpt = "auto",
+    thrust_source: ThrustSourceOpt = "auto",
+    min_speed: MinSpeedOpt = 0.0,
+    max_wind_horizontal: MaxWindHOpt = 25.0,
+    max_wind_vertical: MaxWindVOpt = 5.0,
+    max_wind_ci: MaxWindCiOpt = 5.0,
+    max_offset: MaxOffsetOpt = 1.5,
     mass: MassOpt = None,
     topic_map: MapOpt = None,
     replay_gains: Annotated[
@@ -61,6 +81,10 @@ def batch_identify(
 ) -> None:
     """Identify D for every log: one row per log (errors as rows) and a drift check per vehicle.
 
+    The options and their defaults are those of ``quadlog identify``, and so are the numbers
+    (one log at a time); what the data do not determine is empty with the reason in
+    ``not_determined`` and the fitted figure in the ``raw_*`` columns.
+
     A log that cannot be read or fitted becomes a row with its error and the others finish;
     the exit code is 0 unless --strict is given.
 
@@ -68,10 +92,24 @@ def batch_identify(
     """
 
     def body() -> None:
+        from quadlog.identify import options_from_dict
         from quadlog.io.atomic import check_output_path
         from quadlog.pipeline.executor import dask_client
         from quadlog.pipeline.fleet import drift_check, find_logs, run_batch_identify, write_fleet
 
+        spec = identify_spec(
+            axes=axes,
+            no_bias=no_bias,
+            wind=wind,
+            model=model,
+            min_speed=min_speed,
+            thrust_source=thrust_source,
+            max_wind_horizontal=max_wind_horizontal,
+            max_wind_vertical=max_wind_vertical,
+            max_wind_ci=max_wind_ci,
+            max_offset=max_offset,
+        )
+        options_from_dict(spec)  # bad bounds are one error here, not one per log
         check_output_path(output)
         paths = find_logs(logs, Path.cwd())
         check_output_path(output, [*paths, *_existing(topic_map, replay_gains)])
@@ -86,7 +124,7 @@ def batch_identify(
         with dask_client(workers, scheduler) as client, _stage_progress() as tick:
             rows = run_batch_identify(
                 paths,
-                {"axes": "xy", "wind": wind},
+                spec,
                 mass,
                 client,
                 topic_map=None if topic_map is None else os.path.abspath(topic_map),

@@ -20,10 +20,11 @@ from scipy.optimize import least_squares
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex
+from quadlog.identify.plausible import Plausibility, axis_misfit, wind_undetermined
 from quadlog.identify.select import Selection, select_samples
 from quadlog.model.flightlog import FlightLog, implausible
 
-__all__ = ["IdentifyError", "IdentifyOptions", "IdentifyResult", "identify"]
+__all__ = ["IdentifyError", "IdentifyOptions", "IdentifyResult", "identify", "options_from_dict"]
 
 RHO_ISA = 1.225  # kg/m^3, sea-level ISA density assumed for the bluff-body coefficients
 MIN_SAMPLES = 200
@@ -47,6 +48,29 @@ class IdentifyOptions:
     huber_delta: float | None = None  # m/s^2; None: 1.345 x the MAD scale of the residuals
     nonneg: bool = False  # constrain d >= 0 (cvxpy)
     thrust_source: str = "auto"  # z axis: "auto" (rotor speeds if logged), "rotor_speeds", "thrust"
+    # what is reported (quadlog.identify.plausible)
+    plausibility: Plausibility = dataclasses.field(default_factory=Plausibility)
+
+
+def options_from_dict(spec: dict[str, Any]) -> IdentifyOptions:
+    """:class:`IdentifyOptions` from plain values (a command line's, a batch job's, a
+    pipeline's): ``plausibility`` is a mapping of :class:`Plausibility`'s fields. Errors name
+    the option."""
+    spec = dict(spec)
+    known = {f.name for f in dataclasses.fields(IdentifyOptions)}
+    bad = sorted(set(spec) - known)
+    if bad:
+        raise IdentifyError("identify options", f"unknown {', '.join(bad)}")
+    bounds = spec.pop("plausibility", None) or {}
+    if isinstance(bounds, Plausibility):
+        bounds = dataclasses.asdict(bounds)
+    try:
+        plaus = Plausibility(**bounds)
+    except (TypeError, ValueError) as err:
+        raise IdentifyError("plausibility bounds", str(err)) from None
+    if "windows" in spec:
+        spec["windows"] = tuple(tuple(w) for w in spec["windows"])
+    return IdentifyOptions(**spec, plausibility=plaus)
 
 
 @dataclasses.dataclass
@@ -69,42 +93,119 @@ class IdentifyResult:
         f = self.fit
         return [list(f.ci95(f"d{i}")) if f"d{i}" in f.names else None for i in (1, 2, 3)]
 
-    def to_dict(self) -> dict[str, Any]:
+    def _raw(self) -> dict[str, Any]:
+        """The fitted numbers as they came out of the fit, before any verdict (per log)."""
         f = self.fit
-        d_ci = self.d_ci95
         nk = len(f.log_names)
-        bias = None
-        if f.bias:
-            bias = [
-                [f.value(f"bias_{c}[{k}]") if f"bias_{c}[{k}]" in f.names else None for c in "xyz"]
-                for k in range(nk)
-            ]
-        wind = None
-        wind_ci = None
-        if f.wind:
-            wind = [
-                [f.value(f"wind_{c}[{k}]") if f"wind_{c}[{k}]" in f.names else None for c in "xyz"]
-                for k in range(nk)
-            ]
-            wind_ci = [
+
+        def per_log(pre: str, ci: bool = False) -> list[list[Any]]:
+            return [
                 [
-                    list(f.ci95(f"wind_{c}[{k}]")) if f"wind_{c}[{k}]" in f.names else None
+                    (list(f.ci95(n)) if ci else f.value(n))
+                    if (n := f"{pre}_{c}[{k}]") in f.names
+                    else None
                     for c in "xyz"
                 ]
                 for k in range(nk)
             ]
-        quad = None
-        if f.quadratic:
-            quad = {f"c{i}": f.value(f"c{i}") for i in (1, 2)}
-        rmse = float(np.sqrt(np.mean(f.residuals**2, axis=0))[0]) if f.residuals.size else None
+
         return {
             "d": self.d,
-            "d_ci95": d_ci,
+            "d_ci95": self.d_ci95,
             "d_std": [f.std(f"d{i}") if f"d{i}" in f.names else None for i in (1, 2, 3)],
-            "bias": bias if nk > 1 or bias is None else bias[0],
-            "wind": wind if nk > 1 or wind is None else wind[0],
-            "wind_ci95": wind_ci if nk > 1 or wind_ci is None else wind_ci[0],
+            "bias": per_log("bias") if f.bias else None,
+            "wind": per_log("wind") if f.wind else None,
+            "wind_ci95": per_log("wind", ci=True) if f.wind else None,
+            "quadratic": {f"c{i}": f.value(f"c{i}") for i in (1, 2)} if f.quadratic else None,
+        }
+
+    def verdicts(self) -> tuple[list[str | None], list[list[str | None]]]:
+        """Why an axis is not reported (per body axis x, y, z: the model does not fit it) and
+        why a wind component is not determined (per log, per world component x, y, z); None
+        where the number is reported. See :mod:`quadlog.identify.plausible`."""
+        raw = self._raw()
+        b = self.options.plausibility
+        quad = raw["quadratic"] or {}
+        axes: list[str | None] = []
+        for a in range(3):
+            offs = [row[a] for row in raw["bias"]] if raw["bias"] is not None else []
+            axes.append(
+                axis_misfit(a, raw["d"][a], quad.get(f"c{a + 1}"), offs, b, raw["d_ci95"][a])
+            )
+        dropped = self.diagnostics.get("z_axis_dropped")
+        if raw["d"][2] is None and isinstance(dropped, str):
+            axes[2] = dropped  # tried, did not fit, and x and y were fitted without it
+        winds: list[list[str | None]] = []
+        if raw["wind"] is not None:
+            bad = [f"d{a + 1}" for a in (0, 1) if axes[a] is not None]
+            horiz = (
+                f"the model does not fit axis {' and '.join('xyz'[int(x[1]) - 1] for x in bad)} "
+                f"(see {', '.join(bad)})"
+                if bad
+                else None
+            )
+            z_why = "the model does not fit axis z (see d3)" if axes[2] is not None else None
+            if raw["d"][2] is None and z_why is None:
+                z_why = "the vertical wind needs the z axis (thrust)"
+            elif z_why is None and raw["d_ci95"][2][0] <= 0:
+                z_why = (
+                    "d3 is not clearly above zero, so the vertical airspeed barely "
+                    "changes the forces"
+                )
+            for w, ci in zip(raw["wind"], raw["wind_ci95"], strict=True):
+                winds.append(wind_undetermined(w, ci, [horiz, horiz, z_why], b))
+        return axes, winds
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON contract (DESIGN.md section 5). A number the data do not determine is
+        None, its reason in ``not_determined`` and the number itself under ``raw``."""
+        f = self.fit
+        nk = len(f.log_names)
+        raw = self._raw()
+        axes_why, winds_why = self.verdicts()
+        why: dict[str, str] = {}
+        d = list(raw["d"])
+        d_ci = list(raw["d_ci95"])
+        d_std = list(raw["d_std"])
+        bias = None if raw["bias"] is None else [list(r) for r in raw["bias"]]
+        quad = None if raw["quadratic"] is None else dict(raw["quadratic"])
+        for a, reason in enumerate(axes_why):
+            if reason is None:
+                continue
+            why[f"d{a + 1}"] = reason
+            d[a] = d_ci[a] = d_std[a] = None
+            for row in bias or []:
+                row[a] = None
+            if quad is not None and f"c{a + 1}" in quad:
+                quad[f"c{a + 1}"] = None
+        wind = None if raw["wind"] is None else [list(r) for r in raw["wind"]]
+        wind_ci = None if raw["wind_ci95"] is None else [list(r) for r in raw["wind_ci95"]]
+        for k, comps in enumerate(winds_why):
+            for j, reason in enumerate(comps):
+                if reason is None:
+                    continue
+                assert wind is not None and wind_ci is not None
+                why[f"wind_{'xyz'[j]}" + (f"[{k}]" if nk > 1 else "")] = reason
+                wind[k][j] = None
+                wind_ci[k][j] = None
+
+        def one(x: Any) -> Any:
+            return x if nk > 1 or x is None else x[0]
+
+        rmse = float(np.sqrt(np.mean(f.residuals**2, axis=0))[0]) if f.residuals.size else None
+        raw_out = {**raw, "bias": one(raw["bias"]), "wind": one(raw["wind"])}
+        raw_out["wind_ci95"] = one(raw["wind_ci95"])
+        return {
+            "d": d,
+            "d_ci95": d_ci,
+            "d_std": d_std,
+            "bias": one(bias),
+            "wind": one(wind),
+            "wind_ci95": one(wind_ci),
             "quadratic": quad,
+            "not_determined": why,
+            "raw": raw_out,
+            "plausibility": dataclasses.asdict(self.options.plausibility),
             "r2": f.r2,
             "rmse": [float(x) for x in np.sqrt(np.mean(f.residuals**2, axis=0))],
             "rmse_overall": rmse,
@@ -123,7 +224,7 @@ class IdentifyResult:
                 "units": {"d": "1/s (mass-normalised)", "bias": "m/s^2", "wind": "m/s NED"},
             },
             "uncertainty": {
-                "method": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth",
+                "method": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth from the scores",
                 "bandwidth_samples": f.bandwidth,
                 "level": 0.95,
             },
@@ -136,7 +237,8 @@ class IdentifyResult:
 
     def to_toml(self) -> str:
         """``drag.toml``: identified values; an axis without a usable estimate (not fitted, or
-        negative, which no physical drag is) is written as 0.0 and listed in ``not_identified``."""
+        one the model does not fit) is written as 0.0 and listed in ``not_identified``, with
+        the reason in ``[drag.not_determined]``."""
         d = self.to_dict()
         usable = [x if x is not None and x >= 0 else None for x in d["d"]]
         vals = ", ".join("0.0" if x is None else f"{x:.6g}" for x in usable)
@@ -155,15 +257,16 @@ class IdentifyResult:
             f"n_samples = {d['n_samples']}",
             "sources = [" + ", ".join(_toml_str(s) for s in self.sources) + "]",
         ]
+        reasons = {k: v for k, v in d["not_determined"].items() if k.startswith("d")}
+        if reasons:
+            lines.append("[drag.not_determined]")
+            lines += [f"{k} = {_toml_str(v)}" for k, v in reasons.items()]
         return "\n".join(lines) + "\n"
 
     def export(self, autopilot: str) -> str:
         """Parameter lines for PX4 (``param set``) or ArduPilot (``param set`` via MAVProxy)."""
         d = self.to_dict()
         dx, dy = d["d"][0], d["d"][1]
-        if dx is None or dy is None:
-            raise IdentifyError("--export", "needs d1 and d2")
-        mcoef = 0.5 * (dx + dy)
         noise = float(np.std(self.fit.residuals[:, :2]))
         quad = d["quadratic"]
         px4 = autopilot == "px4"
@@ -172,16 +275,33 @@ class IdentifyResult:
             if px4
             else ("EK3_DRAG_MCOEF", "EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y", "EK3_DRAG_M_NSE")
         )
-        out = [
-            f"# quadlog identify: {len(self.sources)} log(s), {d['n_samples']} samples",
-            f"# momentum drag: mean of d1 = {dx:.4f} and d2 = {dy:.4f} 1/s "
-            "(the autopilot uses one coefficient for both axes)",
-            f"param set {names[0]} {mcoef:.4f}",
-        ]
+        out = [f"# quadlog identify: {len(self.sources)} log(s), {d['n_samples']} samples"]
+        why = d["not_determined"]
+        for i in (1, 2):
+            if f"d{i}" in why:
+                out.append(f"# d{i} left out: {why[f'd{i}']}")
+        usable = [(f"d{i}", x) for i, x in ((1, dx), (2, dy)) if x is not None]
+        if not usable:
+            out.append(f"# {names[0]}: not determined (no axis the model fits); leave unset")
+            return "\n".join(out) + "\n"
+        mcoef = float(np.mean([x for _, x in usable]))
+        if len(usable) == 2:
+            out.append(
+                f"# momentum drag: mean of d1 = {dx:.4f} and d2 = {dy:.4f} 1/s "
+                "(the autopilot uses one coefficient for both axes)"
+            )
+        else:
+            out.append(
+                f"# momentum drag: {usable[0][0]} = {mcoef:.4f} 1/s alone (the autopilot uses "
+                "one coefficient for both axes; the other axis is left out)"
+            )
+        out.append(f"param set {names[0]} {mcoef:.4f}")
         if quad is not None:
             for key, name in (("c1", names[1]), ("c2", names[2])):
                 c = quad[key]
-                if c > 1e-6:
+                if c is None:
+                    out.append(f"# {name}: not determined (the model does not fit that axis)")
+                elif c > 1e-6:
                     out.append(f"param set {name} {RHO_ISA / (2 * c):.2f}")
                 else:
                     out.append(
@@ -337,6 +457,21 @@ def identify(
     if convex and opt.model == "quadratic":
         raise IdentifyError("--model quadratic", "is not available with --loss huber or --nonneg")
     fit = fit_drag(train, axes, bias=opt.bias, wind=opt.wind, quadratic=opt.model == "quadratic")
+    z_dropped = None
+    if opt.axes == "auto" and 2 in axes:
+        # a z axis the model does not fit (its offset absorbs gravity, or d3 < 0) would pass
+        # its error on to x and y through the shared wind: fit those without it
+        z_why = _z_misfit(fit, opt.plausibility)
+        if z_why is not None:
+            z_dropped = z_why
+            axes = (0, 1)
+            warnings.append(
+                "the z axis was fitted and left out, the model does not fit it (see d3): "
+                f"D{' and the wind' if opt.wind else ''} fitted on x and y only"
+            )
+            fit = fit_drag(
+                train, axes, bias=opt.bias, wind=opt.wind, quadratic=opt.model == "quadratic"
+            )
     if convex:
         winds = None
         if opt.wind:
@@ -363,6 +498,7 @@ def identify(
                 "negative value; its interval is not meaningful"
             )
     diag: dict[str, Any] = {
+        "z_axis_dropped": z_dropped,
         "condition_number": fit.condition_number,
         "heading_span_deg": [_heading_span(lg.q) for lg in logs],
         "correlations": fit.correlations,
@@ -379,12 +515,21 @@ def identify(
         diag["wind_check"] = check
         for j, c in enumerate(check):
             if c["flag"]:
+                name = logs[j].source if j < len(logs) else c["log"]
+                rms = (
+                    f"the residual RMS falls from {c['rms_without']:.3f} to "
+                    f"{c['rms_with']:.3f} m/s^2. D fitted without wind is then biased"
+                )
+                if c["wind_m_s"] is None:
+                    warnings.append(
+                        f"{name}: the data fit a constant wind ({c['not_determined']}): with "
+                        f"it {rms}; its speed is not determined"
+                    )
+                    continue
                 wx, wy = c["wind_m_s"][:2]
                 warnings.append(
-                    f"{logs[j].source if j < len(logs) else c['log']}: the data fit a constant "
-                    f"wind of ({wx:+.2f}, {wy:+.2f}) m/s (NED): with it the residual RMS falls "
-                    f"from {c['rms_without']:.3f} to {c['rms_with']:.3f} m/s^2. D fitted "
-                    "without wind is then biased: fit it with --wind"
+                    f"{name}: the data fit a constant wind of ({wx:+.2f}, {wy:+.2f}) m/s "
+                    f"(NED): with it {rms}: fit it with --wind"
                 )
     if opt.wind and 2 not in axes:
         warnings.append("vertical wind not estimated (held at 0): it needs the z axis (thrust)")
@@ -403,12 +548,7 @@ def identify(
     for i in (1, 2, 3):
         if f"d{i}" in fit.names:
             lo, hi = fit.ci95(f"d{i}")
-            if hi < 0:
-                warnings.append(
-                    f"d{i} is negative ({fit.value(f'd{i}'):.3f} 1/s): the model does not "
-                    "fit this axis (thrust lag, unmodelled forces or wrong frames)"
-                )
-            elif lo <= 0:
+            if fit.value(f"d{i}") >= 0 and lo <= 0:
                 warnings.append(
                     f"d{i} is not distinguishable from zero (95 % interval {lo:.3f} .. {hi:.3f})"
                 )
@@ -423,6 +563,14 @@ def identify(
     return IdentifyResult(
         fit, opt, selections, warnings, diag, validation, [lg.source for lg in logs]
     )
+
+
+def _z_misfit(fit: DragFit, bounds: Plausibility) -> str | None:
+    """Why the model does not fit the z axis of ``fit`` (None: it may)."""
+    offs = [
+        fit.value(f"bias_z[{k}]") for k in range(len(fit.log_names)) if f"bias_z[{k}]" in fit.names
+    ]
+    return axis_misfit(2, fit.value("d3"), None, offs, bounds, fit.ci95("d3"))
 
 
 def _with_winds(fit: DragFit, winds: NDArray[np.float64], axes: tuple[int, ...]) -> DragFit:
@@ -486,11 +634,21 @@ def _wind_check(
         rms0 = float(np.sqrt(np.mean(r0**2))) if r0 is not None else float("nan")
         rms1 = float(np.sqrt(np.mean(r1**2)))
         speed = float(np.hypot(w[0], w[1]))
+        ci = [list(alt.ci95(f"wind_{c}[{k}]")) for c in "xy"]
+        why = [
+            x
+            for x in wind_undetermined(
+                [w[0], w[1], None], [*ci, None], [None, None, "not checked"], opt.plausibility
+            )[:2]
+            if x is not None
+        ]
         out.append(
             {
                 "log": d.name,
                 "samples": n_sub,
-                "wind_m_s": w.tolist(),
+                "wind_m_s": None if why else w.tolist(),
+                "not_determined": why[0] if why else None,
+                "raw": {"wind_m_s": w.tolist()},
                 "z": z,
                 "rms_without": rms0,
                 "rms_with": rms1,

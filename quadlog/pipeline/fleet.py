@@ -42,7 +42,7 @@ def identify_one(
     start-up transient still hides from that mean, and the replay's warnings. A replay that
     fails leaves the identification and says why in ``replay_error``.
     """
-    from quadlog.identify import IdentifyOptions, identify
+    from quadlog.identify import identify, options_from_dict
     from quadlog.io.ingest import open_log
     from quadlog.io.profiles import load_map
 
@@ -54,16 +54,21 @@ def identify_one(
         reader = [str(w) for w in lg.meta.extra.get("reader_warnings") or []]
         row["vehicle"] = lg.meta.vehicle or Path(path).parent.name
         row["start_time_ns"] = int(lg.meta.start_time_ns)
-        r = identify([lg], IdentifyOptions(**options))
+        r = identify([lg], options_from_dict({**options, "mass": mass}))
         d = r.to_dict()
+        raw = d["raw"]
         for i in range(3):
             row[f"d{i + 1}"] = d["d"][i]
             ci = d["d_ci95"][i]
             row[f"d{i + 1}_lo"] = None if ci is None else ci[0]
             row[f"d{i + 1}_hi"] = None if ci is None else ci[1]
+            row[f"raw_d{i + 1}"] = raw["d"][i]
         w = d["wind"]
         for j, c in enumerate("xyz"):
             row[f"wind_{c}"] = None if w is None else w[j]
+            row[f"raw_wind_{c}"] = None if raw["wind"] is None else raw["wind"][j]
+        row["not_determined"] = " | ".join(f"{k}: {v}" for k, v in d["not_determined"].items())
+        row["axes"] = "".join(d["model"]["axes"])
         row["r2_x"], row["r2_y"] = d["r2"][0], d["r2"][1]
         row["n_samples"] = d["n_samples"]
         row["warnings"] = " | ".join(d["warnings"])
@@ -198,7 +203,11 @@ def drift_check(rows: Sequence[dict[str, Any]], z: float = 3.0) -> list[dict[str
     """Per vehicle, in time order: a flight whose d1 or d2 leaves the interval of the vehicle's
     pooled estimate from the earlier flights by more than ``z`` combined standard errors."""
     out = []
-    ok = [r for r in rows if r.get("error") is None and r.get("d1") is not None]
+    ok = [
+        r
+        for r in rows
+        if r.get("error") is None and (r.get("d1") is not None or r.get("d2") is not None)
+    ]
     for veh in sorted({str(r["vehicle"]) for r in ok}):
         flights = sorted(
             (r for r in ok if str(r["vehicle"]) == veh),
@@ -209,9 +218,12 @@ def drift_check(rows: Sequence[dict[str, Any]], z: float = 3.0) -> list[dict[str
             prev = flights[:k]
             flags = []
             for name in ("d1", "d2"):
-                sd = [(p[f"{name}_hi"] - p[f"{name}_lo"]) / 3.92 for p in prev]
+                prev_n = [p for p in prev if p.get(name) is not None]
+                if cur.get(name) is None or not prev_n:
+                    continue  # not determined on this flight or on every earlier one
+                sd = [(p[f"{name}_hi"] - p[f"{name}_lo"]) / 3.92 for p in prev_n]
                 w = np.array([1 / max(s, 1e-9) ** 2 for s in sd])
-                pooled = float(np.sum(w * np.array([p[name] for p in prev])) / w.sum())
+                pooled = float(np.sum(w * np.array([p[name] for p in prev_n])) / w.sum())
                 se_pool = float(1 / np.sqrt(w.sum()))
                 se_cur = (cur[f"{name}_hi"] - cur[f"{name}_lo"]) / 3.92
                 score = (cur[name] - pooled) / float(np.hypot(se_pool, se_cur))

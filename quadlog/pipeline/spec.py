@@ -7,8 +7,10 @@ reads (the stage key covers their contents, :func:`_contents`).
 
 The tables: ``title`` (a string), ``[[identify]]`` (``vehicle``, ``scenario``, ``seed``,
 ``axes``), ``[[tests]]`` (``scenario``, ``methods``, ``seeds``), ``[wind]`` (``scenario``,
-``runs``) and ``[logs]`` (``paths``, ``map``, ``mass``, ``axes``, ``wind``, ``replay``,
-``drift_z``).
+``runs``) and ``[logs]`` (``paths``, ``map``, ``mass``, ``axes``, ``wind``, ``model``, the
+plausibility bounds ``max_wind_horizontal``, ``max_wind_vertical``, ``max_wind_ci`` and
+``max_offset``, ``replay``, ``drift_z``; the identify options default as in ``quadlog
+identify``, so a log gives the same numbers on every path).
 """
 
 from __future__ import annotations
@@ -186,7 +188,27 @@ def load_spec(pipeline: str | Path) -> PipelineSpec:
     )
 
 
-_LOGS_KEYS = ("axes", "drift_z", "map", "mass", "paths", "replay", "wind")
+_LOGS_KEYS = (
+    "axes",
+    "drift_z",
+    "map",
+    "mass",
+    "max_offset",
+    "max_wind_ci",
+    "max_wind_horizontal",
+    "max_wind_vertical",
+    "model",
+    "paths",
+    "replay",
+    "wind",
+)
+# the defaults of ``quadlog identify`` (and ``batch identify``): the same fit on every path
+_BOUNDS = {
+    "max_wind_horizontal": 25.0,
+    "max_wind_vertical": 5.0,
+    "max_wind_ci": 5.0,
+    "max_offset": 1.5,
+}
 
 
 def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
@@ -220,12 +242,21 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
         isinstance(mass, bool) or not isinstance(mass, int | float) or not mass > 0
     ):
         raise PipelineError("logs", "[logs] mass", f"must be a positive number (kg), got {mass!r}")
-    axes = cfg.get("axes", "xy")
+    axes = cfg.get("axes", "auto")
     if axes not in ("auto", "xy", "xyz"):
         raise PipelineError("logs", "[logs] axes", f"must be auto, xy or xyz, got {axes!r}")
     wind = cfg.get("wind", False)
     if not isinstance(wind, bool):
         raise PipelineError("logs", "[logs] wind", f"must be true or false, got {wind!r}")
+    model = cfg.get("model", "linear")
+    if model not in ("linear", "quadratic"):
+        raise PipelineError("logs", "[logs] model", f"must be linear or quadratic, got {model!r}")
+    bounds = {}
+    for key, default in _BOUNDS.items():
+        v = cfg.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+            raise PipelineError("logs", f"[logs] {key}", f"must be a positive number, got {v!r}")
+        bounds[key] = float(v)
     z = cfg.get("drift_z", 3.0)
     if isinstance(z, bool) or not isinstance(z, int | float) or not z > 0:
         raise PipelineError("logs", "[logs] drift_z", f"must be a positive number, got {z!r}")
@@ -239,7 +270,7 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     spec = {
         "map": rel("map"),
         "mass": None if mass is None else float(mass),
-        "identify": {"axes": axes, "wind": wind},
+        "identify": {"axes": axes, "wind": wind, "model": model, "plausibility": bounds},
         "replay": rel("replay"),
         "drift_z": float(z),
     }
