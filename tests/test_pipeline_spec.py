@@ -45,8 +45,9 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         (WIND + "run = 2\n", "stage wind: [wind] run: unknown key; known: runs, scenario"),
         (
             LOGS + "mas = 1.0\n",
-            "stage logs: [logs] mas: unknown key; known: axes, drift_z, map, mass, paths, "
-            "replay, wind",
+            "stage logs: [logs] mas: unknown key; known: axes, drift_z, map, mass, max_offset, "
+            "max_wind_ci, max_wind_horizontal, max_wind_vertical, model, paths, replay, vehicle, "
+            "wind",
         ),
         # wrong types
         ("title = 3\n", "stage load: title: must be a string, got 3"),

@@ -61,6 +61,14 @@ def batch_identify(
     max_offset: MaxOffsetOpt = 1.5,
     mass: MassOpt = None,
     topic_map: MapOpt = None,
+    vehicle: Annotated[
+        str | None,
+        typer.Option(
+            "--vehicle",
+            help="The vehicle of every log (else each log says: a ULog's flight controller and "
+            "airframe, a map's [vehicle] name); the drift check compares one vehicle's flights.",
+        ),
+    ] = None,
     replay_gains: Annotated[
         str | None,
         typer.Option(
@@ -110,6 +118,8 @@ def batch_identify(
             max_offset=max_offset,
         )
         options_from_dict(spec)  # bad bounds are one error here, not one per log
+        if vehicle is not None and not vehicle.strip():
+            raise InvalidValueError("--vehicle", "must be a vehicle name, got an empty string")
         check_output_path(output)
         paths = find_logs(logs, Path.cwd())
         check_output_path(output, [*paths, *_existing(topic_map, replay_gains)])
@@ -132,6 +142,7 @@ def batch_identify(
                 if replay_gains is None or not replay_gains.endswith(".toml")
                 else os.path.abspath(replay_gains),
                 progress=tick,
+                vehicle=vehicle,
             )
         write_fleet(rows, output)
         drift = drift_check(rows)

@@ -479,7 +479,7 @@ def build_flightlog(
         )
     t_shift = float(t[0])
     meta = LogMeta(
-        vehicle=None,
+        vehicle=tmap.vehicle_name,
         mass=mass,
         start_time_ns=int(al.t0 + round(t_shift * 1e9)),
         derived=derived,
@@ -644,14 +644,18 @@ def open_log(
 
         raw = read_ulog(path, PX4_PROFILE_TOPICS)
         cols, info = ulog_to_flightlog_columns(raw)
+        vehicle, start_ns, clock = _ulog_identity(raw.metadata, info)
         meta = LogMeta(
+            vehicle=vehicle,
             mass=mass,
+            start_time_ns=start_ns,
             extra={
                 "source": str(path),
                 "format": "ulog",
                 "profile": "px4-ulog",
                 "profile_reason": "PX4 ULog file",
                 "ulog": info,
+                "start_time_source": clock,
                 "reader_warnings": list(raw.warnings),
             },
         )
@@ -682,3 +686,27 @@ def open_log(
 
         store_cached(key, log)
     return log
+
+
+def _ulog_identity(metadata: dict[str, Any], info: dict[str, Any]) -> tuple[str | None, int, str]:
+    """Which vehicle flew a ULog and when: ``(vehicle, start_time_ns, clock)``.
+
+    The vehicle is the flight controller's ``sys_uuid`` with the airframe
+    (``SYS_AUTOSTART``): one board moved to another airframe is another vehicle. The start is
+    UTC nanoseconds from the GPS time (``time_utc_usec`` against the boot clock) when the log
+    has it; else 0 with ``clock`` saying so (PX4's ``time_ref_utc`` is a time-zone offset, not
+    a date)."""
+    inf = metadata.get("info") or {}
+    params = metadata.get("parameters") or {}
+    uuid = inf.get("sys_uuid")
+    airframe = params.get("SYS_AUTOSTART")
+    vehicle = None
+    if uuid:
+        name = str(inf.get("sys_name") or "PX4")
+        vehicle = f"{name} {uuid}" + (f" airframe {int(airframe)}" if airframe is not None else "")
+    gps = (info.get("validity") or {}).get("gps") or {}
+    offset = gps.get("utc_minus_boot_ns")
+    boot_start = int(info.get("start_time_ns") or 0)
+    if offset is not None:
+        return vehicle, int(offset) + boot_start, f"GPS time ({gps.get('topic')}.time_utc_usec)"
+    return vehicle, 0, "none: no GPS time in the log (its boot clock only)"

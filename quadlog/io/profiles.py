@@ -21,6 +21,7 @@ log holds (and it says which and why), or a user TOML file (``--map FILE``)::
     thrust = "mass_normalized"      # newton | mass_normalized | normalized (0..1)
     [vehicle]
     mass = 0.915                    # kg
+    name = "bb-quad"                # optional: which vehicle flew (fleet rows, drift check)
     [align]                         # quadlog.io.align.AlignSettings
     stamps = "header"
 """
@@ -75,6 +76,7 @@ class TopicMap:
     mass: float | None = None
     align: dict[str, Any] = dataclasses.field(default_factory=dict)
     profile: str = "user"
+    vehicle_name: str | None = None  # [vehicle] name: which vehicle flew (fleet rows, drift)
     reason: str = ""
 
     def frames_of(self, role: str) -> tuple[str, str]:
@@ -150,6 +152,9 @@ def load_map(path: str | Path) -> TopicMap:
         raise LogReadError(
             src, f"vehicle.mass must be a number of kg from {lo:g} to {hi:g}, got {mass!r}"
         )
+    name = data.get("vehicle", {}).get("name")
+    if name is not None and (not isinstance(name, str) or not name.strip()):
+        raise LogReadError(src, f"vehicle.name must be a non-empty string, got {name!r}")
     align = data.get("align", {})
     if not isinstance(align, dict):
         raise LogReadError(src, "[align] must be a table")
@@ -171,6 +176,7 @@ def load_map(path: str | Path) -> TopicMap:
         align=dict(align),
         profile=f"map:{p.name}",
         reason=f"topic map {p}",
+        vehicle_name=name.strip() if name is not None else None,
     )
 
 

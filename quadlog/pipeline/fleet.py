@@ -32,8 +32,15 @@ def identify_one(
     mass: float | None,
     topic_map: str | None = None,
     replay_gains: str | None = None,
+    vehicle: str | None = None,
 ) -> dict[str, Any]:
     """One row: D with intervals, wind, fit quality and warnings, or the error of this log.
+
+    ``vehicle`` and ``start_time_ns`` say which vehicle flew and when, from the log itself
+    (a ULog's flight controller and airframe and its GPS time, a topic map's ``[vehicle]
+    name``, quadlog's own metadata, a ROS log's clock), or ``vehicle`` from the caller (the
+    ``--vehicle`` option wins); None where the log does not say (such a row joins no drift
+    check). ``vehicle_source`` and ``start_time_source`` say where each came from.
 
     With ``replay_gains`` (a bundled vehicle's name, or a gains TOML file) the flight is also
     replayed through the wind speed observer with the D just identified, and the WSO's mean
@@ -46,14 +53,30 @@ def identify_one(
     from quadlog.io.ingest import open_log
     from quadlog.io.profiles import load_map
 
-    row: dict[str, Any] = {"log": path, "vehicle": None, "start_time_ns": None, "error": None}
+    row: dict[str, Any] = {"log": path, "vehicle": vehicle, "start_time_ns": None, "error": None}
+    row["vehicle_source"] = "--vehicle" if vehicle is not None else None
+    row["start_time_source"] = None
     reader: list[str] = []
     try:
         tmap = load_map(topic_map) if topic_map is not None else None
         lg = open_log(path, tmap, mass, cache=False)
         reader = [str(w) for w in lg.meta.extra.get("reader_warnings") or []]
-        row["vehicle"] = lg.meta.vehicle or Path(path).parent.name
-        row["start_time_ns"] = int(lg.meta.start_time_ns)
+        if vehicle is None and lg.meta.vehicle:
+            row["vehicle"] = lg.meta.vehicle
+            fmt = lg.meta.extra.get("format")
+            row["vehicle_source"] = (
+                "ULog sys_uuid and SYS_AUTOSTART"
+                if fmt == "ulog"
+                else "topic map [vehicle] name"
+                if tmap is not None and tmap.vehicle_name
+                else "log metadata"
+            )
+        clock = lg.meta.extra.get("start_time_source")
+        if lg.meta.start_time_ns > 0:
+            row["start_time_ns"] = int(lg.meta.start_time_ns)
+            row["start_time_source"] = str(clock or "the log's clock")
+        else:
+            row["start_time_source"] = str(clock or "none: the log has no clock time")
         r = identify([lg], options_from_dict({**options, "mass": mass}))
         d = r.to_dict()
         raw = d["raw"]
@@ -173,11 +196,13 @@ def run_batch_identify(
     topic_map: str | None = None,
     replay_gains: str | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    vehicle: str | None = None,
 ) -> list[dict[str, Any]]:
     """Rows in the order of ``paths``; on Dask when a client is given, one task per log (a log
-    that takes down every worker that reads it becomes a row with that error)."""
+    that takes down every worker that reads it becomes a row with that error). ``vehicle``
+    names the vehicle of every log (else each log says, see :func:`identify_one`)."""
     opts = dict(options or {})
-    jobs = [(p, opts, mass, topic_map, replay_gains) for p in paths]
+    jobs = [(p, opts, mass, topic_map, replay_gains, vehicle) for p in paths]
     return map_jobs(
         client,
         identify_one,
@@ -192,7 +217,7 @@ def run_batch_identify(
 def _lost_row(job: tuple[Any, ...]) -> dict[str, Any]:
     return {
         "log": job[0],
-        "vehicle": None,
+        "vehicle": job[5] if len(job) > 5 else None,
         "start_time_ns": None,
         "error": "every worker that read this log died (4 in a row): it needs more memory "
         "than a worker has, or it crashes the reader",
@@ -201,17 +226,34 @@ def _lost_row(job: tuple[Any, ...]) -> dict[str, Any]:
 
 def drift_check(rows: Sequence[dict[str, Any]], z: float = 3.0) -> list[dict[str, Any]]:
     """Per vehicle, in time order: a flight whose d1 or d2 leaves the interval of the vehicle's
-    pooled estimate from the earlier flights by more than ``z`` combined standard errors."""
+    pooled estimate from the earlier flights by more than ``z`` combined standard errors.
+
+    Only flights of one known vehicle are compared (a row without a vehicle joins none), and
+    only flights with a start time (the log's own clock), in that order: "earlier" needs a
+    clock. A vehicle's flights without one are listed, not checked."""
     out = []
     ok = [
         r
         for r in rows
-        if r.get("error") is None and (r.get("d1") is not None or r.get("d2") is not None)
+        if r.get("error") is None
+        and r.get("vehicle") is not None
+        and (r.get("d1") is not None or r.get("d2") is not None)
     ]
     for veh in sorted({str(r["vehicle"]) for r in ok}):
+        mine = [r for r in ok if str(r["vehicle"]) == veh]
+        for r in mine:
+            if not r.get("start_time_ns"):
+                out.append(
+                    {
+                        "vehicle": veh,
+                        "log": r["log"],
+                        "drift": False,
+                        "detail": "not checked: the log has no start time, so no order",
+                    }
+                )
         flights = sorted(
-            (r for r in ok if str(r["vehicle"]) == veh),
-            key=lambda r: (r["start_time_ns"] or 0, r["log"]),
+            (r for r in mine if r.get("start_time_ns")),
+            key=lambda r: (int(r["start_time_ns"]), r["log"]),
         )
         for k in range(1, len(flights)):
             cur = flights[k]

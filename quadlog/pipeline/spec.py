@@ -9,7 +9,8 @@ The tables: ``title`` (a string), ``[[identify]]`` (``vehicle``, ``scenario``, `
 ``axes``), ``[[tests]]`` (``scenario``, ``methods``, ``seeds``), ``[wind]`` (``scenario``,
 ``runs``) and ``[logs]`` (``paths``, ``map``, ``mass``, ``axes``, ``wind``, ``model``, the
 plausibility bounds ``max_wind_horizontal``, ``max_wind_vertical``, ``max_wind_ci`` and
-``max_offset``, ``replay``, ``drift_z``; the identify options default as in ``quadlog
+``max_offset``, ``replay``, ``vehicle`` (every log's, else each log says), ``drift_z``; the
+identify options default as in ``quadlog
 identify``, so a log gives the same numbers on every path).
 """
 
@@ -200,6 +201,7 @@ _LOGS_KEYS = (
     "model",
     "paths",
     "replay",
+    "vehicle",
     "wind",
 )
 # the defaults of ``quadlog identify`` (and ``batch identify``): the same fit on every path
@@ -257,6 +259,11 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
         if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
             raise PipelineError("logs", f"[logs] {key}", f"must be a positive number, got {v!r}")
         bounds[key] = float(v)
+    vehicle = cfg.get("vehicle")
+    if vehicle is not None and (not isinstance(vehicle, str) or not vehicle.strip()):
+        raise PipelineError(
+            "logs", "[logs] vehicle", f"must be a vehicle name (a string), got {vehicle!r}"
+        )
     z = cfg.get("drift_z", 3.0)
     if isinstance(z, bool) or not isinstance(z, int | float) or not z > 0:
         raise PipelineError("logs", "[logs] drift_z", f"must be a positive number, got {z!r}")
@@ -272,6 +279,7 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
         "mass": None if mass is None else float(mass),
         "identify": {"axes": axes, "wind": wind, "model": model, "plausibility": bounds},
         "replay": rel("replay"),
+        "vehicle": None if vehicle is None else vehicle.strip(),
         "drift_z": float(z),
     }
     return files, spec

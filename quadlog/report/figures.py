@@ -209,8 +209,9 @@ def identification_fit(result: IdentifyResult, max_points: int = 4000) -> Figure
 
 
 def fleet_drift(rows: Sequence[Mapping[str, Any]]) -> Figure:
-    """d1 and d2 with 95 % intervals per flight, in time order, one colour per vehicle."""
-    ok = [r for r in rows if r.get("error") is None and r.get("d1") is not None]
+    """d1 and d2 with 95 % intervals per flight, in time order, one colour per vehicle (a
+    coefficient the data do not determine is left out)."""
+    ok = [r for r in rows if r.get("error") is None]
     fig, axes = _figure(6.5, 3.0, 1, 2)
     vehicles = sorted({str(r.get("vehicle")) for r in ok})
     for vi, veh in enumerate(vehicles):
@@ -218,11 +219,14 @@ def fleet_drift(rows: Sequence[Mapping[str, Any]]) -> Figure:
             (r for r in ok if str(r.get("vehicle")) == veh),
             key=lambda r: (r.get("start_time_ns") or 0, r["log"]),
         )
-        x = np.arange(len(fl))
         for ax, name in zip(axes[0], ("d1", "d2"), strict=True):
-            y = np.array([r[name] for r in fl])
-            lo = y - np.array([r[f"{name}_lo"] for r in fl])
-            hi = np.array([r[f"{name}_hi"] for r in fl]) - y
+            idx = [i for i, r in enumerate(fl) if r.get(name) is not None]
+            if not idx:
+                continue
+            y = np.array([fl[i][name] for i in idx])
+            lo = y - np.array([fl[i][f"{name}_lo"] for i in idx])
+            hi = np.array([fl[i][f"{name}_hi"] for i in idx]) - y
+            x = np.array(idx, dtype=np.float64)
             ax.errorbar(x + 0.1 * vi, y, yerr=[lo, hi], fmt="o", ms=3, capsize=2, label=veh)
             ax.set_title(name)
             ax.set_xlabel("flight (time order)")

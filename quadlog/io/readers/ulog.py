@@ -882,7 +882,19 @@ def _gps_summary(b: _Builder) -> dict[str, Any] | None:
         series = b.raw.series.get(topic)
         if series is not None and len(series) > 0 and "fix_type" in series.fields:
             fix = series.field("fix_type")
-            return {"topic": topic, "frac_3d_fix": _frac(fix >= 3), "max_fix_type": int(fix.max())}
+            out: dict[str, Any] = {
+                "topic": topic,
+                "frac_3d_fix": _frac(fix >= 3),
+                "max_fix_type": int(fix.max()),
+                "utc_minus_boot_ns": None,  # GPS UTC time minus the boot clock, where it has one
+            }
+            if "time_utc_usec" in series.fields:
+                utc = np.asarray(series.fields["time_utc_usec"], dtype=np.int64)
+                ok = utc > 0
+                if np.any(ok):
+                    diff = utc[ok] * 1000 - series.stamp_ns[ok]
+                    out["utc_minus_boot_ns"] = int(np.median(diff))
+            return out
     return None
 
 

@@ -58,6 +58,7 @@ def run_logs(plan: LogsPlan, run: StageRun) -> LogsOutcome:
         topic_map=spec["map"],
         replay_gains=spec["replay"],
         progress=run.tick,
+        vehicle=spec.get("vehicle"),
     )
     fleet_file.parent.mkdir(parents=True, exist_ok=True)
     write_fleet(fleet_rows, fleet_file)

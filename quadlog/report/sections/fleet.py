@@ -13,6 +13,11 @@ from quadlog.report import figures
 __all__ = ["fleet_section"]
 
 
+def _not_determined(r: dict[str, Any]) -> str:
+    why = r.get("not_determined")
+    return f"ok; not determined: {why}" if why else "ok"
+
+
 def fleet_section(
     rows: Sequence[dict[str, Any]], drift: Sequence[dict[str, Any]]
 ) -> dict[str, Any]:
@@ -45,7 +50,7 @@ def fleet_section(
             wind(r),
             "drift: " + by_log[r["log"]]["detail"]
             if by_log.get(r["log"], {}).get("drift")
-            else (r.get("error") or "ok"),
+            else (r.get("error") or _not_determined(r)),
         ]
         for r in rows
     ]
