@@ -134,3 +134,20 @@ def test_an_offset_beyond_an_accelerometer_leaves_the_axis_out_of_every_export(
     ).to_dict()
     assert wide["d"][0] == pytest.approx(base["d"][0], abs=1e-8)
     assert wide["bias"][0] == pytest.approx(base["bias"][0] + 3.0, abs=1e-6)
+
+
+def test_fleet_rows_apply_the_same_verdicts_to_the_wso_wind(
+    windy: FlightLog, tmp_path: Path
+) -> None:
+    from quadlog.pipeline.fleet import identify_one
+
+    p = tmp_path / "w.parquet"
+    write_parquet(windy, p)
+    ok = identify_one(str(p), {"axes": "xy"}, None, replay_gains="5inch")
+    assert ok["error"] is None and ok["wso_wind_x"] is not None
+    assert ok["wso_wind_x"] == ok["raw_wso_wind_x"] and ok["wso_not_determined"] == ""
+    tight = {"axes": "xy", "plausibility": {"max_wind_horizontal": 1.0}}
+    row = identify_one(str(p), tight, None, replay_gains="5inch")
+    assert row["wso_wind_x"] is None and row["wso_wind_y"] is None
+    assert row["raw_wso_wind_x"] == ok["raw_wso_wind_x"]
+    assert "physical bound (1 m/s)" in row["wso_not_determined"]

@@ -101,7 +101,8 @@ def identify_one(
             row["warnings"] = " | ".join(reader)
         return row
     if replay_gains is not None:
-        row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass))
+        bounds = options_from_dict(options).plausibility
+        row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass, bounds))
     return row
 
 
@@ -113,10 +114,18 @@ def _error_text(err: Exception) -> str:
     return f"internal error: {type(err).__name__}: {err}"
 
 
-def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) -> dict[str, Any]:
+def _replay_wso(
+    lg: Any, d: list[float | None], gains: str, mass: float | None, bounds: Any
+) -> dict[str, Any]:
+    """The WSO's wind with the flight's D; a component beyond the physical bounds of
+    ``bounds`` (a :class:`quadlog.identify.Plausibility`) is None, its figure in
+    ``raw_wso_wind_*`` and the reason in ``wso_not_determined``."""
+    from quadlog.identify.plausible import wind_undetermined
     from quadlog.replay import gains_from_spec, replay
 
     out: dict[str, Any] = {f"wso_wind_{c}": None for c in "xyz"}
+    out.update({f"raw_wso_wind_{c}": None for c in "xyz"})
+    out["wso_not_determined"] = ""
     out["replay_error"] = None
     out["wso_unsettled_fraction"] = None
     out["replay_thrust_source"] = None
@@ -140,8 +149,14 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
     if wso is None:
         out["replay_error"] = "; ".join(res.summary.warnings) or "the WSO could not run"
         return out
+    w = list(wso.v_w_hat_mean_last5s)
+    why = wind_undetermined(w, [None, None, None], [None, None, None], bounds)
     for j, c in enumerate("xyz"):
-        out[f"wso_wind_{c}"] = wso.v_w_hat_mean_last5s[j]
+        out[f"raw_wso_wind_{c}"] = w[j]
+        out[f"wso_wind_{c}"] = w[j] if why[j] is None else None
+    out["wso_not_determined"] = " | ".join(
+        f"wso_wind_{c}: {r}" for c, r, x in zip("xyz", why, w, strict=True) if r and x is not None
+    )
     out["wso_unsettled_fraction"] = wso.unsettled_fraction
     out["replay_thrust_source"] = res.summary.thrust_source
     out["replay_warnings"] = " | ".join(res.summary.warnings)
