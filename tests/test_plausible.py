@@ -119,9 +119,16 @@ def test_an_offset_beyond_an_accelerometer_leaves_the_axis_out_of_every_export(
     assert d["raw"]["d"] == pytest.approx([*base["d"][:2], None], abs=1e-8)
     offset = f"accelerometer offset ({d['raw']['bias'][0]:+.2f} m/s^2)"
     assert offset in d["not_determined"]["d1"]
-    assert d["d"][1] == pytest.approx(0.26, rel=0.05)
     assert d["wind"] == [None, None, None]  # the wind needs both horizontal axes
     assert d["not_determined"]["wind_x"] == "unobservable: the model does not fit axis x (see d1)"
+    # one wind fitted to both axes: the x axis shaped it, so d2 is not determined either
+    assert d["d"][1] is None and "fitted jointly with a wind" in d["not_determined"]["d2"]
+    assert d["raw"]["d"][1] == pytest.approx(base["d"][1], abs=1e-8)
+    # without the wind, d2 stands on its own and is the only coefficient exported
+    r = identify([lg], options_from_dict({"axes": "xy"}))
+    d = r.to_dict()
+    calm = identify([windy], options_from_dict({"axes": "xy"})).to_dict()
+    assert d["d"][0] is None and d["d"][1] == pytest.approx(calm["d"][1], abs=1e-10)
     px4 = r.export("px4")
     assert f"param set EKF2_MCOEF {d['d'][1]:.4f}" in px4 and "# d1 left out" in px4
     assert f"{d['raw']['d'][0]:.4f}" not in px4

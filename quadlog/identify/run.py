@@ -85,6 +85,8 @@ class IdentifyResult:
 
     @property
     def d(self) -> list[float | None]:
+        """The fitted d1, d2, d3 (1/s; None where not fitted), before any verdict: what a user
+        may act on is :meth:`to_dict`'s ``d`` (None where the data do not determine it)."""
         return [self.fit.value(f"d{i}") if f"d{i}" in self.fit.names else None for i in (1, 2, 3)]
 
     @property
@@ -135,16 +137,33 @@ class IdentifyResult:
         dropped = self.diagnostics.get("z_axis_dropped")
         if raw["d"][2] is None and isinstance(dropped, str):
             axes[2] = dropped  # tried, did not fit, and x and y were fitted without it
+        own = list(axes)  # each axis's own verdict, before the shared wind's
+        if self.fit.wind:
+            # one wind is fitted to every axis: an axis the model does not fit shapes that
+            # wind, and through it the coefficients of the others
+            bad = [a for a in self.fit.axes if axes[a] is not None]
+            if bad:
+                names = " and ".join("xyz"[a] for a in bad)
+                see = ", ".join(f"d{a + 1}" for a in bad)
+                for a in self.fit.axes:
+                    if axes[a] is None:
+                        axes[a] = (
+                            f"fitted jointly with a wind that axis {names} also shaped, which "
+                            f"the model does not fit (see {see}); fit without the wind, or "
+                            "without that axis"
+                        )
         winds: list[list[str | None]] = []
         if raw["wind"] is not None:
-            bad = [f"d{a + 1}" for a in (0, 1) if axes[a] is not None]
-            horiz = (
-                f"the model does not fit axis {' and '.join('xyz'[int(x[1]) - 1] for x in bad)} "
-                f"(see {', '.join(bad)})"
-                if bad
-                else None
-            )
-            z_why = "the model does not fit axis z (see d3)" if axes[2] is not None else None
+            bad_xy = [a for a in (0, 1) if own[a] is not None]
+            horiz = None
+            if bad_xy:
+                horiz = (
+                    f"the model does not fit axis {' and '.join('xyz'[a] for a in bad_xy)} "
+                    f"(see {', '.join(f'd{a + 1}' for a in bad_xy)})"
+                )
+            elif 2 in self.fit.axes and own[2] is not None:
+                horiz = "the wind was fitted with axis z, which the model does not fit (see d3)"
+            z_why = "the model does not fit axis z (see d3)" if own[2] is not None else None
             if raw["d"][2] is None and z_why is None:
                 z_why = "the vertical wind needs the z axis (thrust)"
             elif z_why is None and raw["d_ci95"][2][0] <= 0:
