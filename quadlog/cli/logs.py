@@ -12,15 +12,25 @@ import typer
 from rich.table import Table
 
 from quadlog.cli._app import (
+    AxesOpt,
     JsonOpt,
     MapOpt,
     MassOpt,
+    MaxOffsetOpt,
+    MaxWindCiOpt,
+    MaxWindHOpt,
+    MaxWindVOpt,
+    MinSpeedOpt,
+    NoBiasOpt,
+    ThrustSourceOpt,
+    WindOpt,
     _emit_json,
     _existing,
     _run,
     _warn,
     app,
     err_console,
+    identify_spec,
 )
 from quadlog.errors import InvalidValueError
 
@@ -218,12 +228,8 @@ def identify(
     logs: Annotated[list[Path], typer.Argument(help="One or more logs of the same vehicle.")],
     topic_map: MapOpt = None,
     mass: MassOpt = None,
-    wind: Annotated[
-        bool, typer.Option("--wind", help="Estimate a constant wind per log jointly with D.")
-    ] = False,
-    no_bias: Annotated[
-        bool, typer.Option("--no-bias", help="No per-axis accelerometer bias term.")
-    ] = False,
+    wind: WindOpt = False,
+    no_bias: NoBiasOpt = False,
     model: Annotated[
         str | None,
         typer.Option(
@@ -249,20 +255,17 @@ def identify(
         float | None,
         typer.Option("--wind-window", help="With --drag: one wind per this many seconds."),
     ] = None,
-    axes: Annotated[str, typer.Option("--axes", help="xy, xyz or auto.")] = "auto",
+    axes: AxesOpt = "auto",
     loss: Annotated[
         str, typer.Option("--loss", help="l2, or huber (robust to outliers; cvxpy).")
     ] = "l2",
     nonneg: Annotated[bool, typer.Option("--nonneg", help="Constrain d >= 0 (cvxpy).")] = False,
-    thrust_source: Annotated[
-        str,
-        typer.Option(
-            "--thrust-source", help="z axis: auto (rotor speeds if logged), rotor_speeds, thrust."
-        ),
-    ] = "auto",
-    min_speed: Annotated[
-        float, typer.Option("--min-speed", help="Use samples above this ground speed (m/s).")
-    ] = 0.0,
+    thrust_source: ThrustSourceOpt = "auto",
+    min_speed: MinSpeedOpt = 0.0,
+    max_wind_horizontal: MaxWindHOpt = 25.0,
+    max_wind_vertical: MaxWindVOpt = 5.0,
+    max_wind_ci: MaxWindCiOpt = 5.0,
+    max_offset: MaxOffsetOpt = 1.5,
     window: Annotated[
         list[str] | None, typer.Option("--window", help="Time window START:END (s); repeatable.")
     ] = None,
@@ -286,8 +289,8 @@ def identify(
     """
 
     def body() -> None:
-        from quadlog.identify import IdentifyOptions
         from quadlog.identify import identify as run_identify
+        from quadlog.identify import options_from_dict
         from quadlog.io.atomic import atomic_output, check_output_path
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
@@ -321,17 +324,26 @@ def identify(
             return
         if wind_window is not None:
             raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
-        opts = IdentifyOptions(
+        spec = identify_spec(
             axes=axes,
-            bias=not no_bias,
+            no_bias=no_bias,
             wind=wind,
             model=model or "linear",
             min_speed=min_speed,
-            windows=_parse_windows(window or []),
-            mass=mass,
-            loss=loss,
-            nonneg=nonneg,
             thrust_source=thrust_source,
+            max_wind_horizontal=max_wind_horizontal,
+            max_wind_vertical=max_wind_vertical,
+            max_wind_ci=max_wind_ci,
+            max_offset=max_offset,
+        )
+        opts = options_from_dict(
+            {
+                **spec,
+                "windows": _parse_windows(window or []),
+                "mass": mass,
+                "loss": loss,
+                "nonneg": nonneg,
+            }
         )
         flights = [open_log(p, tmap, mass) for p in logs]
         held = [open_log(p, tmap, mass) for p in (validate or [])]
@@ -358,19 +370,25 @@ def identify(
             _emit_json(d)
             return
         t = Table("axis", "d (1/s)", "95 % interval", "R^2", title="drag (mass-normalised)")
+        why = d["not_determined"]
         for i in range(3):
             val = d["d"][i]
             if val is None:
-                t.add_row("xyz"[i], "not identified", "", "")
+                fitted = i in res.fit.axes
+                t.add_row("xyz"[i], "not determined" if fitted else "not identified", "", "")
                 continue
             lo, hi = d["d_ci95"][i]
             r2 = d["r2"][res.fit.axes.index(i)]
             t.add_row("xyz"[i], f"{val:.4f}", f"{lo:.4f} .. {hi:.4f}", f"{r2:.3f}")
         err_console.print(t)
         if d["wind"] is not None:
-            w = d["wind"] if isinstance(d["wind"][0], float | None) else d["wind"][0]
-            txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w)
-            err_console.print(f"wind (NED, m/s): [{txt}]")
+            rows = d["wind"] if len(res.fit.log_names) > 1 else [d["wind"]]
+            for k, w in enumerate(rows):
+                txt = ", ".join("not determined" if x is None else f"{x:.2f}" for x in w)
+                who = f" {res.sources[k]}" if len(rows) > 1 else ""
+                err_console.print(f"wind{who} (NED, m/s): [{txt}]", soft_wrap=True)
+        for key, reason in why.items():
+            err_console.print(f"{key} not determined: {reason}", soft_wrap=True)
         for line in _identify_headlines(d):
             err_console.print(line, soft_wrap=True)
         err_console.print(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
@@ -460,6 +478,14 @@ def replay(
     ] = "baseline,compensation,drag_utilization,adaptive,do,du_do,wso",
     topic_map: MapOpt = None,
     mass: MassOpt = None,
+    thrust_source: Annotated[
+        str,
+        typer.Option(
+            "--thrust-source",
+            help="Applied thrust from: auto (measured rotor speeds, else -acc_z where d3 = 0, "
+            "else the command), rotor_speeds, acc_z or command.",
+        ),
+    ] = "auto",
     closed_loop: Annotated[
         bool,
         typer.Option(
@@ -554,6 +580,7 @@ def replay(
             model=model,
             thrust_input=thr_in,
             drag_params=drag_params,
+            thrust_source=thrust_source,
         )
         summ = res.summary
         if note and method_list:
@@ -655,6 +682,8 @@ def replay(
                 + "] s",
             )
         err_console.print(t)
+        if summ.thrust is not None:
+            err_console.print(f"thrust ({summ.thrust_source}): {summ.thrust}", soft_wrap=True)
         if "closed_loop" in out:
             ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
             for row in out["closed_loop"]["table"]:

@@ -103,18 +103,26 @@ def open_log(
             return hit
     if fmt == "ulog":
         from quadlog.io.containers.ulog import read_ulog
-        from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
+        from quadlog.io.profiles.px4 import (
+            PX4_PROFILE_TOPICS,
+            ulog_identity,
+            ulog_to_flightlog_columns,
+        )
 
         raw = read_ulog(path, PX4_PROFILE_TOPICS, candidates=True)
         cols, info = ulog_to_flightlog_columns(raw)
+        vehicle, start_ns, clock = ulog_identity(raw.metadata, info)
         meta = LogMeta(
+            vehicle=vehicle,
             mass=mass,
+            start_time_ns=start_ns,
             extra={
                 "source": str(path),
                 "format": "ulog",
                 "profile": "px4-ulog",
                 "profile_reason": "PX4 ULog file",
                 "ulog": info,
+                "start_time_source": clock,
                 "reader_warnings": list(raw.warnings),
             },
         )

@@ -32,8 +32,15 @@ def identify_one(
     mass: float | None,
     topic_map: str | None = None,
     replay_gains: str | None = None,
+    vehicle: str | None = None,
 ) -> dict[str, Any]:
     """One row: D with intervals, wind, fit quality and warnings, or the error of this log.
+
+    ``vehicle`` and ``start_time_ns`` say which vehicle flew and when, from the log itself
+    (a ULog's flight controller and airframe and its GPS time, a topic map's ``[vehicle]
+    name``, quadlog's own metadata, a ROS log's clock), or ``vehicle`` from the caller (the
+    ``--vehicle`` option wins); None where the log does not say (such a row joins no drift
+    check). ``vehicle_source`` and ``start_time_source`` say where each came from.
 
     With ``replay_gains`` (a bundled vehicle's name, or a gains TOML file) the flight is also
     replayed through the wind speed observer with the D just identified, and the WSO's mean
@@ -42,28 +49,49 @@ def identify_one(
     start-up transient still hides from that mean, and the replay's warnings. A replay that
     fails leaves the identification and says why in ``replay_error``.
     """
-    from quadlog.identify import IdentifyOptions, identify
+    from quadlog.identify import identify, options_from_dict
     from quadlog.io.ingest import open_log
     from quadlog.io.profiles import load_map
 
-    row: dict[str, Any] = {"log": path, "vehicle": None, "start_time_ns": None, "error": None}
+    row: dict[str, Any] = {"log": path, "vehicle": vehicle, "start_time_ns": None, "error": None}
+    row["vehicle_source"] = "--vehicle" if vehicle is not None else None
+    row["start_time_source"] = None
     reader: list[str] = []
     try:
         tmap = load_map(topic_map) if topic_map is not None else None
         lg = open_log(path, tmap, mass, cache=False)
         reader = [str(w) for w in lg.meta.extra.get("reader_warnings") or []]
-        row["vehicle"] = lg.meta.vehicle or Path(path).parent.name
-        row["start_time_ns"] = int(lg.meta.start_time_ns)
-        r = identify([lg], IdentifyOptions(**options))
+        if vehicle is None and lg.meta.vehicle:
+            row["vehicle"] = lg.meta.vehicle
+            fmt = lg.meta.extra.get("format")
+            row["vehicle_source"] = (
+                "ULog sys_uuid and SYS_AUTOSTART"
+                if fmt == "ulog"
+                else "topic map [vehicle] name"
+                if tmap is not None and tmap.vehicle_name
+                else "log metadata"
+            )
+        clock = lg.meta.extra.get("start_time_source")
+        if lg.meta.start_time_ns > 0:
+            row["start_time_ns"] = int(lg.meta.start_time_ns)
+            row["start_time_source"] = str(clock or "the log's clock")
+        else:
+            row["start_time_source"] = str(clock or "none: the log has no clock time")
+        r = identify([lg], options_from_dict({**options, "mass": mass}))
         d = r.to_dict()
+        raw = d["raw"]
         for i in range(3):
             row[f"d{i + 1}"] = d["d"][i]
             ci = d["d_ci95"][i]
             row[f"d{i + 1}_lo"] = None if ci is None else ci[0]
             row[f"d{i + 1}_hi"] = None if ci is None else ci[1]
+            row[f"raw_d{i + 1}"] = raw["d"][i]
         w = d["wind"]
         for j, c in enumerate("xyz"):
             row[f"wind_{c}"] = None if w is None else w[j]
+            row[f"raw_wind_{c}"] = None if raw["wind"] is None else raw["wind"][j]
+        row["not_determined"] = " | ".join(f"{k}: {v}" for k, v in d["not_determined"].items())
+        row["axes"] = "".join(d["model"]["axes"])
         row["r2_x"], row["r2_y"] = d["r2"][0], d["r2"][1]
         row["n_samples"] = d["n_samples"]
         row["warnings"] = " | ".join(d["warnings"])
@@ -73,7 +101,8 @@ def identify_one(
             row["warnings"] = " | ".join(reader)
         return row
     if replay_gains is not None:
-        row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass))
+        bounds = options_from_dict(options).plausibility
+        row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass, bounds))
     return row
 
 
@@ -85,12 +114,21 @@ def _error_text(err: Exception) -> str:
     return f"internal error: {type(err).__name__}: {err}"
 
 
-def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) -> dict[str, Any]:
+def _replay_wso(
+    lg: Any, d: list[float | None], gains: str, mass: float | None, bounds: Any
+) -> dict[str, Any]:
+    """The WSO's wind with the flight's D; a component beyond the physical bounds of
+    ``bounds`` (a :class:`quadlog.identify.Plausibility`) is None, its figure in
+    ``raw_wso_wind_*`` and the reason in ``wso_not_determined``."""
+    from quadlog.identify.plausible import wind_undetermined
     from quadlog.replay import gains_from_spec, replay
 
     out: dict[str, Any] = {f"wso_wind_{c}": None for c in "xyz"}
+    out.update({f"raw_wso_wind_{c}": None for c in "xyz"})
+    out["wso_not_determined"] = ""
     out["replay_error"] = None
     out["wso_unsettled_fraction"] = None
+    out["replay_thrust_source"] = None
     out["replay_warnings"] = ""
     if d[0] is None or d[1] is None:
         out["replay_error"] = "no D identified in x and y: the WSO needs it"
@@ -111,9 +149,16 @@ def _replay_wso(lg: Any, d: list[float | None], gains: str, mass: float | None) 
     if wso is None:
         out["replay_error"] = "; ".join(res.summary.warnings) or "the WSO could not run"
         return out
+    w = list(wso.v_w_hat_mean_last5s)
+    why = wind_undetermined(w, [None, None, None], [None, None, None], bounds)
     for j, c in enumerate("xyz"):
-        out[f"wso_wind_{c}"] = wso.v_w_hat_mean_last5s[j]
+        out[f"raw_wso_wind_{c}"] = w[j]
+        out[f"wso_wind_{c}"] = w[j] if why[j] is None else None
+    out["wso_not_determined"] = " | ".join(
+        f"wso_wind_{c}: {r}" for c, r, x in zip("xyz", why, w, strict=True) if r and x is not None
+    )
     out["wso_unsettled_fraction"] = wso.unsettled_fraction
+    out["replay_thrust_source"] = res.summary.thrust_source
     out["replay_warnings"] = " | ".join(res.summary.warnings)
     return out
 
@@ -166,11 +211,13 @@ def run_batch_identify(
     topic_map: str | None = None,
     replay_gains: str | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    vehicle: str | None = None,
 ) -> list[dict[str, Any]]:
     """Rows in the order of ``paths``; on Dask when a client is given, one task per log (a log
-    that takes down every worker that reads it becomes a row with that error)."""
+    that takes down every worker that reads it becomes a row with that error). ``vehicle``
+    names the vehicle of every log (else each log says, see :func:`identify_one`)."""
     opts = dict(options or {})
-    jobs = [(p, opts, mass, topic_map, replay_gains) for p in paths]
+    jobs = [(p, opts, mass, topic_map, replay_gains, vehicle) for p in paths]
     return map_jobs(
         client,
         identify_one,
@@ -185,7 +232,7 @@ def run_batch_identify(
 def _lost_row(job: tuple[Any, ...]) -> dict[str, Any]:
     return {
         "log": job[0],
-        "vehicle": None,
+        "vehicle": job[5] if len(job) > 5 else None,
         "start_time_ns": None,
         "error": "every worker that read this log died (4 in a row): it needs more memory "
         "than a worker has, or it crashes the reader",
@@ -194,22 +241,46 @@ def _lost_row(job: tuple[Any, ...]) -> dict[str, Any]:
 
 def drift_check(rows: Sequence[dict[str, Any]], z: float = 3.0) -> list[dict[str, Any]]:
     """Per vehicle, in time order: a flight whose d1 or d2 leaves the interval of the vehicle's
-    pooled estimate from the earlier flights by more than ``z`` combined standard errors."""
+    pooled estimate from the earlier flights by more than ``z`` combined standard errors.
+
+    Only flights of one known vehicle are compared (a row without a vehicle joins none), and
+    only flights with a start time (the log's own clock), in that order: "earlier" needs a
+    clock. A vehicle's flights without one are listed, not checked."""
     out = []
-    ok = [r for r in rows if r.get("error") is None and r.get("d1") is not None]
+    ok = [
+        r
+        for r in rows
+        if r.get("error") is None
+        and r.get("vehicle") is not None
+        and (r.get("d1") is not None or r.get("d2") is not None)
+    ]
     for veh in sorted({str(r["vehicle"]) for r in ok}):
+        mine = [r for r in ok if str(r["vehicle"]) == veh]
+        for r in mine:
+            if not r.get("start_time_ns"):
+                out.append(
+                    {
+                        "vehicle": veh,
+                        "log": r["log"],
+                        "drift": False,
+                        "detail": "not checked: the log has no start time, so no order",
+                    }
+                )
         flights = sorted(
-            (r for r in ok if str(r["vehicle"]) == veh),
-            key=lambda r: (r["start_time_ns"] or 0, r["log"]),
+            (r for r in mine if r.get("start_time_ns")),
+            key=lambda r: (int(r["start_time_ns"]), r["log"]),
         )
         for k in range(1, len(flights)):
             cur = flights[k]
             prev = flights[:k]
             flags = []
             for name in ("d1", "d2"):
-                sd = [(p[f"{name}_hi"] - p[f"{name}_lo"]) / 3.92 for p in prev]
+                prev_n = [p for p in prev if p.get(name) is not None]
+                if cur.get(name) is None or not prev_n:
+                    continue  # not determined on this flight or on every earlier one
+                sd = [(p[f"{name}_hi"] - p[f"{name}_lo"]) / 3.92 for p in prev_n]
                 w = np.array([1 / max(s, 1e-9) ** 2 for s in sd])
-                pooled = float(np.sum(w * np.array([p[name] for p in prev])) / w.sum())
+                pooled = float(np.sum(w * np.array([p[name] for p in prev_n])) / w.sum())
                 se_pool = float(1 / np.sqrt(w.sum()))
                 se_cur = (cur[f"{name}_hi"] - cur[f"{name}_lo"]) / 3.92
                 score = (cur[name] - pooled) / float(np.hypot(se_pool, se_cur))

@@ -18,7 +18,7 @@ from quadlog.core.rotations import slerp
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog, Series
 
-__all__ = ["PX4_PROFILE_TOPICS", "ulog_to_flightlog_columns"]
+__all__ = ["PX4_PROFILE_TOPICS", "ulog_identity", "ulog_to_flightlog_columns"]
 
 PX4_PROFILE_TOPICS: tuple[str, ...] = (
     "vehicle_local_position",
@@ -530,7 +530,19 @@ def _gps_summary(b: _Builder) -> dict[str, Any] | None:
         series = b.raw.series.get(topic)
         if series is not None and len(series) > 0 and "fix_type" in series.fields:
             fix = series.field("fix_type")
-            return {"topic": topic, "frac_3d_fix": _frac(fix >= 3), "max_fix_type": int(fix.max())}
+            out: dict[str, Any] = {
+                "topic": topic,
+                "frac_3d_fix": _frac(fix >= 3),
+                "max_fix_type": int(fix.max()),
+                "utc_minus_boot_ns": None,  # GPS UTC time minus the boot clock, where it has one
+            }
+            if "time_utc_usec" in series.fields:
+                utc = np.asarray(series.fields["time_utc_usec"], dtype=np.int64)
+                ok = utc > 0
+                if np.any(ok):
+                    diff = utc[ok] * 1000 - series.stamp_ns[ok]
+                    out["utc_minus_boot_ns"] = int(np.median(diff))
+            return out
     return None
 
 
@@ -589,3 +601,27 @@ def _resets(
         c = att.field("quat_reset_counter")[order][inside]
         out["quat_reset_counter"] = int(np.count_nonzero(np.diff(c)))
     return out
+
+
+def ulog_identity(metadata: dict[str, Any], info: dict[str, Any]) -> tuple[str | None, int, str]:
+    """Which vehicle flew a ULog and when: ``(vehicle, start_time_ns, clock)``.
+
+    The vehicle is the flight controller's ``sys_uuid`` with the airframe
+    (``SYS_AUTOSTART``): one board moved to another airframe is another vehicle. The start is
+    UTC nanoseconds from the GPS time (``time_utc_usec`` against the boot clock) when the log
+    has it; else 0 with ``clock`` saying so (PX4's ``time_ref_utc`` is a time-zone offset, not
+    a date)."""
+    inf = metadata.get("info") or {}
+    params = metadata.get("parameters") or {}
+    uuid = inf.get("sys_uuid")
+    airframe = params.get("SYS_AUTOSTART")
+    vehicle = None
+    if uuid:
+        name = str(inf.get("sys_name") or "PX4")
+        vehicle = f"{name} {uuid}" + (f" airframe {int(airframe)}" if airframe is not None else "")
+    gps = (info.get("validity") or {}).get("gps") or {}
+    offset = gps.get("utc_minus_boot_ns")
+    boot_start = int(info.get("start_time_ns") or 0)
+    if offset is not None:
+        return vehicle, int(offset) + boot_start, f"GPS time ({gps.get('topic')}.time_utc_usec)"
+    return vehicle, 0, "none: no GPS time in the log (its boot clock only)"

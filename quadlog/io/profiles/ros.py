@@ -477,7 +477,7 @@ def build_flightlog(
         )
     t_shift = float(t[0])
     meta = LogMeta(
-        vehicle=None,
+        vehicle=tmap.vehicle_name,
         mass=mass,
         start_time_ns=int(al.t0 + round(t_shift * 1e9)),
         derived=derived,
