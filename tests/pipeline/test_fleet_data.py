@@ -16,8 +16,9 @@ from typer.testing import CliRunner
 
 from quadlog.cli import app
 from quadlog.pipeline.fleet import drift_check, run_batch_identify
+from tests.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 DATA = ROOT.parent / "shared" / "data"
 BB_MAP = ROOT / "datasets" / "maps" / "blackbird.toml"
 BB = DATA / "flights" / "blackbird" / "mcap"
