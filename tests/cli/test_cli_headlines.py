@@ -42,9 +42,13 @@ def test_identify_console_shows_validation_and_quadratic_terms(
     line = next(ln for ln in text.splitlines() if ln.startswith("held-out R^2 " + str(b)))
     for r2 in val["r2"]:
         assert f"{r2:.3f}" in line
-    for k, c in d["quadratic"].items():
-        assert f"{k} {c:.3e}" in text
-    assert ("is negative" in text) == any(c < 0 for c in d["quadratic"].values())
+    for k, c in d["quadratic"].items():  # a coefficient not determined is printed as "-"
+        assert f"{k} {'-' if c is None else f'{c:.3e}'}" in text
+    # a negative coefficient is no drag: the axis is not determined and the console says why
+    raw = d["raw"]["quadratic"]
+    assert ("is negative" in text) == any(c is not None and c < 0 for c in raw.values())
+    for k, c in raw.items():
+        assert (d["quadratic"][k] is None) == (c is not None and c < 0)
 
 
 def test_identify_console_keeps_the_time_split_score(two_flights: tuple[Path, Path]) -> None:

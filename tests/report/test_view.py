@@ -137,17 +137,13 @@ def test_a_real_logs_recording_carries_its_wind_estimates_and_residuals(tmp_path
     assert res.exit_code == 0, res.output
     out = _print(rrd)
     name = "auterion_quad_dragfusion"
-    # the autopilot's wind, the fitted wind, d_hat and the model residual; no WSO (D is not
-    # determined by this log and no --drag was given)
-    for ent in (
-        "plots/wind/{n}/autopilot_x",
-        "world/{n}/autopilot_wind",
-        "plots/wind/{n}/fitted_x",
-        "plots/d_hat/{n}/1",
-        "plots/residual/{n}/x",
-    ):
+    # the autopilot's wind and d_hat; no fitted wind and no drag-model residual (identify says
+    # this log determines neither D nor the wind: d2 < 0, a z offset of -21 m/s^2) and no WSO
+    # (no D, and no --drag given)
+    for ent in ("plots/wind/{n}/autopilot_x", "world/{n}/autopilot_wind", "plots/d_hat/{n}/1"):
         assert ent.format(n=name) in out
-    assert f"plots/wind/{name}/x" not in out
+    for ent in ("plots/wind/{n}/fitted_x", "plots/residual/{n}/x", "plots/wind/{n}/x"):
+        assert ent.format(n=name) not in out
     drag = tmp_path / "d.toml"
     drag.write_text("[drag]\nd = [0.3, 0.3, 0.0]\n")
     res = CliRunner().invoke(app, ["view", str(ulg), "--save", str(rrd), "--drag", str(drag)])
