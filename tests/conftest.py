@@ -10,8 +10,6 @@ import pytest
 from quadlog.model.flightlog import FlightLog, LogMeta
 from tests.paths import SHARED_DATA
 
-SHARED_DATA = SHARED_DATA
-
 
 def pytest_runtest_setup(item: pytest.Item) -> None:
     """A test marked ``data`` needs ``../shared/data`` (real third-party logs, not shipped):

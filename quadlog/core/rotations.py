@@ -257,7 +257,10 @@ def slerp(
         msg = f"need t_src (n,) and q_src (n, 4) with n >= 1, got {ts.shape} and {qs.shape}"
         raise ValueError(msg)
     qs = qs / np.linalg.norm(qs, axis=1, keepdims=True)
-    if same_times(ts, tq):  # at the knots: the samples, as _slerp_block gives them there
+    # at the knots: the samples themselves, as the general evaluation gives them there (up to
+    # the sign of zeros, and of the whole quaternion where w is exactly 0 at the last knot:
+    # q and -q, the same rotation)
+    if same_times(ts, tq):
         on: NDArray[np.float64] = by_rows(_normalised_w_positive, qs)
         return on
     out: NDArray[np.float64] = by_rows(lambda tb: _slerp_block(ts, qs, tb), tq)

@@ -478,7 +478,7 @@ def test_a_failed_stage_stops_the_chunks_still_running_between_their_jobs(tmp_pa
     assert done == list(range(len(done))) and len(done) <= 3, done
 
 
-@pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data is absent (real logs not shipped)")
+@pytest.mark.data
 def test_an_error_row_keeps_what_the_reader_saw() -> None:
     """A truncated MCAP gives too few samples to fit; its row says so and that it was cut."""
     path = DATA / "bags" / "mcap_variants" / "waypoint_example_chunked_zstd_truncated.mcap"

@@ -1,5 +1,6 @@
 """PX4 ULog files into :class:`~quadlog.io.raw.RawLog` (:func:`scan_ulog`, :func:`read_ulog`).
 
+Files are parsed with pyulog. Every (topic, multi_id) becomes one :class:`~quadlog.io.raw.Series`
 keyed ``name`` for instance 0 and ``name_1``, ``name_2``, ... otherwise, message type
 ``px4/<name>``, encoding ``"ulog"``. Fields keep pyulog's flattened names (``x``, ``q[0]``,
 ``esc[2].esc_rpm``) and dtypes (the arrays are pyulog's own, not copied); pyulog's ``_padding``

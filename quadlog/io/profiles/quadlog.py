@@ -469,10 +469,28 @@ def _topics_raw(path: Path) -> RawLog:
             continue
         if info.msgtype != _MSGTYPES[topic]:
             raise _wrong_type(source, topic, info.msgtype)
+        if info.connections > 1:
+            msg = f"topic {topic!r} has {info.connections} connections; quadlog writes one"
+            raise LogReadError(source, msg)
         present.append(topic)
     if TOPIC_POSE not in present:
         raise LogReadError(source, f"no messages on {TOPIC_POSE}; not a quadlog ROS log")
-    return read_raw(path, present)
+    raw = read_raw(path, present)
+    # quadlog wrote every message of these topics: one that does not decode, or a count that
+    # is not the file's own, is a damaged file, not a topic to leave out
+    for w in raw.warnings:
+        if "could not be decoded" in w or "message counts differ" in w:
+            raise LogReadError(source, f"damaged quadlog log: {w}")
+    missing = [t for t in present if t not in raw.series]
+    if missing:
+        raise LogReadError(source, f"damaged quadlog log: no messages decoded on {missing}")
+    varying = sorted(set(raw.metadata.get("skipped_fields") or {}) & set(present))
+    if varying:
+        fields = {t: raw.metadata["skipped_fields"][t] for t in varying}
+        raise LogReadError(
+            source, f"damaged quadlog log: array lengths vary between messages: {fields}"
+        )
+    return raw
 
 
 def _rebuild(raw: RawLog, written: _Written, source: str) -> FlightLog:
@@ -568,8 +586,11 @@ def _rebuild(raw: RawLog, written: _Written, source: str) -> FlightLog:
     if s is not None:
         # the writer's label is every column no other topic carries, in the log's order
         data = indexed(s, "data")
-        names = [c for c in written.columns or [] if c not in cols]
-        if written.columns is None or len(names) != len(data):
+        if written.columns is None:
+            msg = f"topic {TOPIC_EXTRA!r}: no column list ({TOPIC_COLUMNS}) to name its data"
+            raise LogReadError(source, msg)
+        names = [c for c in written.columns if c not in cols]
+        if len(names) != len(data):
             raise LogReadError(source, f"topic {TOPIC_EXTRA!r}: data does not match its labels")
         put(names, fields(s, data))
 

@@ -310,3 +310,65 @@ def test_own_topics_come_through_the_one_reader_path(
     calls.clear()
     assert flightlog_from_ros_topics(mcap_path).columns == log.columns
     assert calls == []
+
+
+def _edited_bag(src: Path, dst: Path, edit: Callable[[str, int, bytes], bytes | None]) -> Path:
+    """A copy of ``src`` with each message's payload through ``edit(topic, index, data)``
+    (None drops the message)."""
+    from rosbags.rosbag1 import Writer
+
+    counts: Counter[str] = Counter()
+    with Reader1(src) as reader, Writer(dst) as writer:
+        conns = {
+            c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest)
+            for c in reader.connections
+        }
+        for conn, stamp, data in reader.messages():
+            out = edit(conn.topic, counts[conn.topic], data)
+            counts[conn.topic] += 1
+            if out is not None:
+                writer.write(conns[conn.id], stamp, out)
+    return dst
+
+
+def test_a_damaged_message_in_an_own_bag_is_refused_not_dropped(
+    bag_path: Path, tmp_path: Path
+) -> None:
+    """A message of quadlog's own bag that does not decode makes the file damaged (one line,
+    naming the topic): its column is never silently left out."""
+    from quadlog.io import LogReadError, open_log
+
+    def cut_thrust(topic: str, i: int, data: bytes) -> bytes:
+        return data[:20] if topic == "/quadlog/thrust" and i == 7 else data
+
+    bad = _edited_bag(bag_path, tmp_path / "cut.bag", cut_thrust)
+    for read in (read_quadlog_ros, flightlog_from_ros_topics, open_log):
+        with pytest.raises(LogReadError, match=r"damaged quadlog log.*/quadlog/thrust") as err:
+            read(bad)
+        assert "\n" not in str(err.value)
+
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+
+    def fewer_rotors(topic: str, i: int, data: bytes) -> bytes:
+        if topic != "/quadlog/rotor_speeds" or i != 3:
+            return data
+        msg = cast(
+            ros1.sensor_msgs__msg__JointState,
+            ts.deserialize_ros1(data, "sensor_msgs/msg/JointState"),
+        )
+        msg.velocity = msg.velocity[:2]
+        msg.name = msg.name[:2]
+        return bytes(ts.serialize_ros1(msg, "sensor_msgs/msg/JointState"))
+
+    bad = _edited_bag(bag_path, tmp_path / "rotors.bag", fewer_rotors)
+    with pytest.raises(LogReadError, match=r"array lengths vary.*rotor_speeds"):
+        read_quadlog_ros(bad)
+
+    def no_columns(topic: str, i: int, data: bytes) -> bytes | None:
+        return None if topic == "/quadlog/columns" else data
+
+    bad = _edited_bag(bag_path, tmp_path / "nocols.bag", no_columns)
+    with pytest.raises(LogReadError, match="no column list"):
+        read_quadlog_ros(bad)
