@@ -34,7 +34,7 @@ class ScenarioError(QuadlogError, ValueError):
 
 
 class UnknownMethodError(QuadlogError, ValueError):
-    """A method id that is not one of the seven methods."""
+    """A method id that is not one of the known methods."""
 
     def __init__(self, method: str, known: tuple[str, ...]) -> None:
         self.method = method

@@ -1,4 +1,4 @@
-"""Exact identities of the seven laws (DESIGN.md section 2), in the ideal model."""
+"""Exact identities of the eight laws (DESIGN.md section 2), in the ideal model."""
 
 from __future__ import annotations
 
@@ -246,3 +246,40 @@ def test_law_params_rejects_bad_shapes() -> None:
         law_params(0.0, [1, 2, 3], [1, 2, 3], [0, 0, 0])
     with pytest.raises(ValueError, match="unknown method"):
         method_id("pid")
+
+
+@settings(max_examples=60, deadline=None)
+@given(vec, vec, quat, vec, vec, vec)
+def test_faessler_with_no_drag_is_the_baseline_bitwise(
+    p: Vec3, v: Vec3, q: Quat, pd: Vec3, vd: Vec3, ad: Vec3
+) -> None:
+    prm0 = law_params(M, KP, KD, [0.0, 0.0, 0.0])
+    r = _rot(q)
+    base, _ = desired_force(method_id("baseline"), prm0, p, v, r, pd, vd, ad, (0.0, 0.0, 0.0))
+    fa, est = desired_force(method_id("faessler"), prm0, p, v, r, pd, vd, ad, (0.0, 0.0, 0.0))
+    assert np.array_equal(fa, base) and est == (0.0, 0.0, 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(vec, vec, st.floats(-math.pi, math.pi), st.floats(0.0, 0.6), st.floats(0.0, 0.6))
+def test_faessler_on_its_reference_attitude_meets_the_reference_exactly(
+    vd: Vec3, ad: Vec3, yaw: float, d1: float, d2: float
+) -> None:
+    """On the reference (p = p_d, v = v_d) with the attitude R_ref that the drag's flatness
+    gives, the desired force lies along -b3 (the rotors can produce it) and the plant
+    ``m a = F + m g e3 - m R D R^T v`` meets ``a_d`` exactly: the drag is cancelled."""
+    d = np.array([d1, d2, 0.1])
+    prm = law_params(M, KP, KD, d)
+    heading = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+    r_ref = laws.reference_attitude(_v3(d), vd, ad, _rot(heading))
+    rm = np.array(r_ref).reshape(3, 3)
+    assert np.allclose(rm.T @ rm, np.eye(3), atol=1e-12) and np.linalg.det(rm) > 0
+    pd = (0.3, -1.0, -2.0)
+    f, _ = desired_force(method_id("faessler"), prm, pd, vd, r_ref, pd, vd, ad, (0.0, 0.0, 0.0))
+    fv = np.asarray(f)
+    b3 = rm[:, 2]
+    assert np.allclose(np.cross(fv, b3), 0.0, atol=1e-9 * max(1.0, float(np.linalg.norm(fv))))
+    acc = (fv + M * G * np.array([0.0, 0.0, 1.0]) - M * rm @ np.diag(d) @ rm.T @ np.asarray(vd)) / M
+    np.testing.assert_allclose(acc, ad, atol=1e-9)
+    # the heading is kept: b1 has no component along y_c of the vehicle's yaw
+    assert abs(rm[:, 0] @ np.array([-math.sin(yaw), math.cos(yaw), 0.0])) < 1e-9

@@ -92,7 +92,13 @@ def sim(
             f"{run.log.duration:.2f} s ({len(run.log)} samples at {sc.translation_rate:g} Hz)",
         )
         if run.diverged:
-            t.add_row("result", Text("diverged", style="red"))
+            t.add_row(
+                "result",
+                Text(
+                    f"diverged at t = {run.diverged_at:.2f} s: {run.divergence_cause}",
+                    style="red",
+                ),
+            )
         else:
             t.add_row("RMSE (eq. 28)", f"{run.rmse:.4f} m over t >= {sc.metric_start:g} s")
         if run.wind_estimate_last5s is not None and run.wind_true_last5s is not None:

@@ -374,7 +374,8 @@ def replay(
         if "closed_loop" in out:
             ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
             for row in out["closed_loop"]["table"]:
-                ct.add_row(row["method"], f"{row['rmse_m']:.4f}")
+                v_ = row["rmse_m"]
+                ct.add_row(row["method"], "diverged" if v_ is None else f"{v_:.4f}")
             err_console.print(ct)
             for a_ in out["closed_loop"]["assumptions"]:
                 err_console.print(f"assumption: {a_}", soft_wrap=True)
@@ -429,7 +430,16 @@ def rmse(
             for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
                 imp = (g["improvement_percent"] or {}).get(m)
                 t.add_row(m, f"{v:.4f}", str(g["runs"][m]), "" if imp is None else f"{imp:+.1f} %")
+            for m, n in sorted(g["diverged"].items()):
+                if n and m not in g["median_rmse_m"]:
+                    t.add_row(m, "diverged", "0", "")
             err_console.print(t)
+            for m, n in sorted(g["diverged"].items()):
+                if n:
+                    _warn(f"{m}: {n} run(s) diverged, left out of the median")
+        for row in d["logs"]:
+            if row["diverged"]:
+                _warn(f"{row['log']}: {row['rmse_reason']}")
 
     _run(body)
 

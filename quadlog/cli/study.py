@@ -162,6 +162,17 @@ def _run_pipeline_cli(
     err_console.print(f"stages run: {ran}")
     if summary["skipped"]:
         err_console.print(f"unchanged, skipped: {', '.join(summary['skipped'])}")
+    for d in summary["diverged"]:
+        at = d["diverged_at_s"]
+        when = "" if at is None else f" at t = {at:.2f} s"
+        err_console.print(
+            Text(
+                f"diverged: {d['scenario']} {d['method']} seed {d['seed']}{when}: "
+                f"{d['divergence_cause']} (left out of the medians)",
+                style="red",
+            ),
+            soft_wrap=True,
+        )
     err_console.print(Text.assemble("report: ", (str(summary["report"]), "bold")))
 
 

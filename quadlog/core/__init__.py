@@ -1,4 +1,4 @@
-"""Numerics: rotations, the seven translational laws with their observers, thrust/attitude
+"""Numerics: rotations, the eight translational laws with their observers, thrust/attitude
 extraction and the attitude law. Pure functions on arrays and tuples; no file I/O, no pandas,
 no plotting.
 """

@@ -1,4 +1,5 @@
-"""The seven translational tracking laws of the paper and their observers, as pure step functions.
+"""The translational tracking laws (the paper's seven and one comparator from outside it) and
+their observers, as pure step functions.
 
 Conventions are those of :mod:`quadlog.conventions` (NED/FRD, ``D`` mass-normalised in 1/s,
 ``Lambda = m R D R^T`` in kg/s). With ``e_p = p_d - p``, ``v_r = v_d + K_P e_p``,
@@ -15,7 +16,22 @@ adaptive       ``F0 + m R Q d_hat``, ``Q = diag(R^T v_r)``      (paper eq. 14 an
 do             ``F0 - dhat_DO`` (lumped disturbance observer)
 du_do          ``F1 - dhat_DO`` (observer on the wind part only)
 wso            ``F2 = F1 - Lambda v_w_hat``                       (paper eq. 20, 21)
+faessler       ``F0 + m R_ref D R_ref^T v_d``   (reference-based drag compensation)
 ============== ====================================================================
+
+``faessler`` is the rotor-drag feed-forward of Faessler, Franchi and Scaramuzza (2018,
+"Differential flatness of quadrotor dynamics subject to rotor drag"), the comparator most of
+the field uses: the drag is cancelled as the reference would meet it, with the reference's
+velocity ``v_d`` and the attitude ``R_ref`` that the flatness of the drag model gives for the
+reference. In NED/FRD with ``m a = -f b3 + m g e3 - m R D R^T v``, projecting on ``b1`` and
+``b2`` gives ``b1 . alpha = 0`` and ``b2 . beta = 0`` with ``alpha = a_d - g e3 + d1 v_d`` and
+``beta = a_d - g e3 + d2 v_d``; with the heading axis ``y_c``:
+``b1 = (alpha x y_c)/|.|``, ``b2 = (b1 x beta)/|.|``, ``b3 = b1 x b2`` (their eqs. 14-16). The
+feed-forward ``m (a_d - g e3) + m R_ref D R_ref^T v_d`` then lies along ``-b3_ref`` exactly, so
+a vehicle on the reference with that attitude meets ``a_d`` exactly. The heading ``y_c`` is
+taken from the vehicle's attitude (the laws do not receive the reference yaw; the heading only
+enters through ``d1 - d2``, and on the reference the two coincide). With ``D = 0`` the law is
+``baseline``.
 
 Observer states (one 3-vector per method, ``x``):
 
@@ -49,9 +65,11 @@ from quadlog.core.rotations import (
     Mat9,
     Vec3,
     add3,
+    cross3,
     mattvec,
     matvec,
     mul3,
+    norm3,
     quat_to_rot9,
     scale3,
     sub3,
@@ -64,6 +82,7 @@ __all__ = [
     "DO",
     "DRAG_UTILIZATION",
     "DU_DO",
+    "FAESSLER",
     "METHODS",
     "N_PARAMS",
     "WSO",
@@ -73,6 +92,7 @@ __all__ = [
     "method_id",
     "observer_init",
     "observer_update",
+    "reference_attitude",
     "run_law",
     "run_law_into",
 ]
@@ -84,6 +104,7 @@ ADAPTIVE = 3
 DO = 4
 DU_DO = 5
 WSO = 6
+FAESSLER = 7
 
 METHODS: tuple[str, ...] = (
     "baseline",
@@ -93,6 +114,7 @@ METHODS: tuple[str, ...] = (
     "do",
     "du_do",
     "wso",
+    "faessler",
 )
 """Method ids in the order of their integer codes."""
 
@@ -155,6 +177,35 @@ def lambda_times(m: float, r: Mat9, d: Vec3, x: Vec3) -> Vec3:
     return scale3(m, matvec(r, mul3(d, mattvec(r, x))))
 
 
+@jit
+def reference_attitude(d: Vec3, v_d: Vec3, a_d: Vec3, r: Mat9) -> Mat9:
+    """``R_ref`` of the reference ``(v_d, a_d)`` under rotor drag ``D`` (Faessler et al. 2018).
+
+    The heading axis ``y_c`` is that of the attitude ``r``. Where the construction degenerates
+    (``alpha`` along ``y_c``, or ``beta`` along ``b1``: a reference in free fall) ``r`` itself
+    is returned.
+    """
+    xh = norm3((r[0], r[3], 0.0))
+    if xh < 1e-9:
+        return r
+    yc = (-r[3] / xh, r[0] / xh, 0.0)
+    g3 = (0.0, 0.0, G)
+    alpha = add3(sub3(a_d, g3), scale3(d[0], v_d))
+    beta = add3(sub3(a_d, g3), scale3(d[1], v_d))
+    b1 = cross3(alpha, yc)
+    n1 = norm3(b1)
+    if n1 < 1e-9:
+        return r
+    b1 = scale3(1.0 / n1, b1)
+    b2 = cross3(b1, beta)
+    n2 = norm3(b2)
+    if n2 < 1e-9:
+        return r
+    b2 = scale3(1.0 / n2, b2)
+    b3 = cross3(b1, b2)
+    return (b1[0], b2[0], b3[0], b1[1], b2[1], b3[1], b1[2], b2[2], b3[2])
+
+
 @jit_inline
 def desired_force(
     method: int,
@@ -203,6 +254,9 @@ def desired_force(
         vw_hat = add3(x, mul3(l_w, v))
         # F1 - Lambda v_w_hat = F0 + Lambda (v_r - v_w_hat): one rotation pair instead of two
         return add3(f0, lambda_times(m, r, d, sub3(v_r, vw_hat))), vw_hat
+    if method == FAESSLER:
+        r_ref = reference_attitude(d, v_d, a_d, r)
+        return add3(f0, lambda_times(m, r_ref, d, v_d)), zero
     return (np.nan, np.nan, np.nan), zero
 
 

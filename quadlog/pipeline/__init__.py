@@ -96,4 +96,27 @@ def run_pipeline(
     done("outputs", run_outputs(spec, ident.d, tests, wind, logs, run))
     summary["report"] = str(out / "report.html")
     summary["identified_d"] = ident.d
+    summary["diverged"] = _diverged_runs(out)
     return summary
+
+
+def _diverged_runs(out: Path) -> list[dict[str, Any]]:
+    """The simulated runs of the study that diverged (from its RMSE table), when and why."""
+    import json
+
+    table = out / "tables" / "rmse.json"
+    if not table.is_file():
+        return []
+    rows = json.loads(table.read_text(encoding="utf-8")).get("logs", [])
+    return [
+        {
+            "log": r["log"],
+            "scenario": r["scenario"],
+            "method": r["method"],
+            "seed": r["seed"],
+            "diverged_at_s": r.get("diverged_at_s"),
+            "divergence_cause": r.get("divergence_cause"),
+        }
+        for r in rows
+        if r.get("diverged")
+    ]

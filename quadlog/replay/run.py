@@ -503,6 +503,10 @@ def reference_table_from_log(log: FlightLog, rate: float = 100.0) -> NDArray[np.
     return np.column_stack([t - t[0], p, v, a, j, s, yaw, yr, ya])
 
 
+def _divergence_text(run: Any) -> str:
+    return f"seed {run.seed} at t = {run.diverged_at:.2f} s, {run.divergence_cause}"
+
+
 def what_if(
     log: FlightLog,
     d: NDArray[np.float64],
@@ -543,19 +547,29 @@ def what_if(
     rows: list[dict[str, Any]] = []
     for name in methods:
         runs = [simulate(sc, name, seed=s) for s in seeds]
-        rm = [r.rmse for r in runs]
-        rows.append(
-            {
-                "method": name,
-                "rmse_m": float(np.median(rm)),
-                "rmse_runs_m": rm,
-                "diverged": any(r.diverged for r in runs),
-            }
-        )
-    rows.sort(key=lambda r: float(r["rmse_m"]))
+        flown = [r.rmse for r in runs if not r.diverged]
+        div = [r for r in runs if r.diverged]
+        row: dict[str, Any] = {
+            "method": name,
+            "rmse_m": float(np.median(flown)) if flown else None,
+            "rmse_runs_m": [None if r.diverged else r.rmse for r in runs],
+            "diverged": bool(div),
+            "diverged_runs": len(div),
+            "divergences": [
+                {"seed": r.seed, "at_s": r.diverged_at, "cause": r.divergence_cause} for r in div
+            ],
+        }
+        if not flown:
+            row["rmse_reason"] = f"every run diverged (first: {_divergence_text(div[0])})"
+        elif div:
+            row["rmse_note"] = f"median of the {len(flown)} of {len(runs)} runs that flew"
+        rows.append(row)
+    ranked = sorted((r for r in rows if r["rmse_m"] is not None), key=lambda r: r["rmse_m"])
+    rows = ranked + [r for r in rows if r["rmse_m"] is None]
     return {
         "table": rows,
-        "best": rows[0]["method"] if rows else None,
+        "best": ranked[0]["method"] if ranked else None,
+        "diverged_runs": sum(r["diverged_runs"] for r in rows),
         "assumptions": [
             f"vehicle model: {veh.name} ({veh.source}) with mass {veh.mass:g} kg and D = "
             f"{[round(float(x), 4) for x in veh.drag_d]} 1/s; inertia, rotors, motor lag and "
@@ -565,6 +579,8 @@ def what_if(
             "reference: the log's setpoints (jerk and snap from smoothed gradients)",
             "sensors and loop rates: the simulator's defaults (50 Hz mocap with 20 ms latency, "
             "complementary filter, 100 Hz / 1 kHz loops)",
-            f"RMSE over t >= {sc.metric_start:g} s of {dur:.1f} s, median of {len(seeds)} seeds",
+            f"RMSE over t >= {sc.metric_start:g} s of {dur:.1f} s, median of {len(seeds)} seeds "
+            "(runs that diverged are left out and counted; a method none of whose runs flew is "
+            "not ranked)",
         ],
     }

@@ -54,6 +54,7 @@ METHOD_LABELS = {
     "do": "DO",
     "du_do": "DU + DO",
     "wso": "WSO",
+    "faessler": "Faessler et al.",
 }
 
 

@@ -129,7 +129,10 @@ def figure_jobs(
         ]
         median_logs = {}
         for m in g["median_rmse_m"]:  # the median run of each method, as the paper shows it
-            cands = sorted((r for r in members if r["method"] == m), key=lambda r: r["rmse_m"])
+            cands = sorted(
+                (r for r in members if r["method"] == m and not r.get("diverged")),
+                key=lambda r: r["rmse_m"],
+            )
             if cands:
                 median_logs[m] = str(cands[len(cands) // 2]["log"])
         if median_logs:
@@ -314,11 +317,19 @@ def build_report_from_rows(
         )
     summary = []
     for g in table.groups:
+        n_div = sum((g.get("diverged") or {}).values())
+        div = f", {n_div} diverged run(s) left out" if n_div else ""
+        if not g["median_rmse_m"]:
+            summary.append(f"{group_by} {g['group']}: every run diverged{div}")
+            continue
         best = min(g["median_rmse_m"].items(), key=lambda kv: kv[1])
         summary.append(
             f"{group_by} {g['group']}: lowest median RMSE {best[1]:.4f} m with {best[0]} "
-            f"({sum(g['runs'].values())} runs)"
+            f"({sum(g['runs'].values())} runs{div})"
         )
+    for r in table.rows:
+        if r.get("diverged"):
+            warnings.append(f"{r['log']}: {r['rmse_reason']}; left out of the medians")
     for f in facts:
         warnings += [f"{f['path']}: {w}" for w in f["warnings"]]
     inputs = [{k: f[k] for k in ("path", "sha256", "size")} for f in facts]

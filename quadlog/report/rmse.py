@@ -5,6 +5,11 @@ log carries it, else the logged one), per log; per group (scenario by default) a
 median over repeats (as the paper keeps the median of three runs); and the improvement of the
 proposed method over each compared one, ``(mu_proposed - mu_compared) / mu_compared * 100 %``
 (negative = better).
+
+A simulated run that diverged (its log's metadata says when and why) has no tracking RMSE: its
+row keeps ``rmse_m`` null with the reason and the figure up to the divergence under
+``raw_rmse_m``; the medians leave it out and each group counts such runs per method
+(``diverged``). A method whose every run diverged has a null median.
 """
 
 from __future__ import annotations
@@ -70,6 +75,31 @@ class RmseTable:
 
 def log_row(log: FlightLog, start: float | None = None) -> dict[str, Any]:
     """The table's row for one log (a per-run metric: computed where the log is)."""
+    ex = log.meta.extra
+    if ex.get("diverged"):
+        at = ex.get("diverged_at_s")
+        when = f" at t = {float(at):.2f} s" if isinstance(at, int | float) else ""
+        s = start if start is not None else float(ex.get("metric_start", 0.0) or 0.0)
+        mu_raw: float | None = None
+        src = "true" if "p_true_x" in log else "logged"
+        if log.has("p_d") and bool(np.any(log.t >= s)):
+            mu_raw = log_rmse(log, start)[0]  # up to the divergence: not a tracking figure
+        return {
+            "log": log.source,
+            "scenario": log.meta.scenario,
+            "vehicle": log.meta.vehicle,
+            "method": log.meta.method or "logged",
+            "seed": log.meta.seed,
+            "rmse_m": None,
+            "position": src,
+            "window_start_s": s,
+            "duration_s": log.duration,
+            "diverged": True,
+            "diverged_at_s": at,
+            "divergence_cause": ex.get("divergence_cause"),
+            "rmse_reason": f"the run diverged{when} ({ex.get('divergence_cause')})",
+            "raw_rmse_m": mu_raw,
+        }
     mu, src, s = log_rmse(log, start)
     return {
         "log": log.source,
@@ -81,6 +111,7 @@ def log_row(log: FlightLog, start: float | None = None) -> dict[str, Any]:
         "position": src,
         "window_start_s": s,
         "duration_s": log.duration,
+        "diverged": False,
     }
 
 
@@ -121,9 +152,15 @@ def table_from_rows(
     for key in sorted({keyf(r) for r in rows}):
         members = [r for r in rows if keyf(r) == key]
         by_method: dict[str, list[float]] = {}
+        n_div: dict[str, int] = {}
         for r in members:
-            by_method.setdefault(r["method"], []).append(r["rmse_m"])
-        med = {m: float(np.median(v)) for m, v in by_method.items()}
+            runs = by_method.setdefault(r["method"], [])
+            n_div.setdefault(r["method"], 0)
+            if r.get("diverged") or r["rmse_m"] is None:
+                n_div[r["method"]] += 1
+            else:
+                runs.append(r["rmse_m"])
+        med = {m: float(np.median(v)) for m, v in by_method.items() if v}
         pro = proposed if proposed in med else next((m for m in _PROPOSED_ORDER if m in med), None)
         impr = None
         if pro is not None and len(med) > 1:
@@ -133,6 +170,7 @@ def table_from_rows(
                 "group": key,
                 "median_rmse_m": med,
                 "runs": {m: len(v) for m, v in by_method.items()},
+                "diverged": n_div,
                 "proposed": pro,
                 "improvement_percent": impr,
             }

@@ -8,10 +8,24 @@ quadratic bluff-body term per body axis, as PX4 and ArduPilot model it) with
 rotor-speed dependent (rotor drag is proportional to rotor speed), else ``D``. Integrated with
 RK4 at the physics rate, quaternion renormalised every step.
 
-Feedback, as on the paper's vehicles: motion capture at ``mocap_rate`` with latency and noise;
-velocity is the first-order low-passed finite difference of successive mocap positions;
-position is held between mocap samples. The IMU runs at the physics rate with white noise and
-a constant per-flight bias; the onboard attitude estimate is the truth with white noise.
+Feedback, as on the paper's vehicles: motion capture at ``mocap_rate`` with latency and noise.
+The onboard position and velocity come from one of two estimators. ``differentiate``: velocity
+is the first-order low-passed finite difference of successive mocap positions, position is
+held between mocap samples. ``complementary``: position and velocity are propagated with the
+IMU at the physics rate and corrected by each mocap sample against the estimate at its capture
+time; the correction is carried forward over the latency as a re-propagation from the capture
+time would (EKF2's output predictor): the propagation is linear in ``(p, v)`` with the IMU as a
+known input, so a correction ``(dp, dv)`` at the capture time ``t_c`` is ``(dp + (t - t_c)
+dv, dv)`` at ``t``, and it is applied to the current estimate and to every buffered estimate
+since ``t_c`` (so the next innovation is taken against the corrected past). The filter's error
+dynamics are then those of the undelayed filter, whatever the latency. The IMU runs at the
+physics rate with white noise and a constant per-flight bias; the onboard attitude estimate is
+the truth with white noise.
+
+Divergence: at every translational tick the run is checked against the bounds ``lim`` (true
+position error from the reference, onboard position estimate error from the truth, tilt of
+``b3`` from the vertical) and for non-finite values; the first bound left ends the run, and
+``status`` receives ``(time, cause)`` (:data:`DIVERGENCE_CAUSES`; cause 0: none).
 
 Loops: translational law at ``translation_rate`` (the laws of :mod:`quadlog.core.laws`), thrust
 ``f = -F . b3`` with the measured attitude, held until the next tick, desired attitude, rates
@@ -35,7 +49,14 @@ from quadlog.core.random import std_normal
 from quadlog.core.rotations import quat_to_rot9, rot9_to_quat
 from quadlog.sim.fields import Ref, reference, reference_table, wind_at
 
-__all__ = ["LOG_COLUMNS", "N_STATE", "VEH_LAYOUT", "run_closed_loop"]
+__all__ = [
+    "DIVERGENCE_CAUSES",
+    "LIM_LAYOUT",
+    "LOG_COLUMNS",
+    "N_STATE",
+    "VEH_LAYOUT",
+    "run_closed_loop",
+]
 
 N_STATE = 17  # p(3) v(3) q(4) w(3) rotor speeds(4)
 
@@ -73,6 +94,18 @@ SENS_LAYOUT = (
     "gain_p",
     "gain_v",
 )
+
+LIM_LAYOUT = ("position_error_m", "estimate_error_m", "tilt_rad")
+"""The kernel's ``lim`` array: the bounds a run must stay within."""
+
+DIVERGENCE_CAUSES: tuple[str, ...] = (
+    "",
+    "position error beyond its bound",
+    "onboard position estimate off the truth beyond its bound",
+    "tilt beyond its bound",
+    "non-finite state",
+)
+"""Meaning of ``status[1]``: index 0 is no divergence."""
 
 LOG_COLUMNS: tuple[str, ...] = (
     "t",
@@ -238,6 +271,40 @@ def _noisy_quat(
     return (w * n, x * n, y * n, z * n)
 
 
+@jit_inline
+def _bound_left(
+    x: NDArray[np.float64],
+    p_est: tuple[float, float, float],
+    pd: tuple[float, float, float],
+    f: tuple[float, float, float],
+    xo: tuple[float, float, float],
+    lim: NDArray[np.float64],
+    cos_tilt: float,
+) -> int:
+    """The first bound the state has left (a :data:`DIVERGENCE_CAUSES` index), or 0."""
+    tot = 0.0
+    for i in range(N_STATE):
+        tot += x[i]
+    tot += p_est[0] + p_est[1] + p_est[2] + f[0] + f[1] + f[2] + xo[0] + xo[1] + xo[2]
+    if not math.isfinite(tot):
+        return 4
+    ex = x[0] - pd[0]
+    ey = x[1] - pd[1]
+    ez = x[2] - pd[2]
+    if ex * ex + ey * ey + ez * ez > lim[0] * lim[0]:
+        return 1
+    ex = p_est[0] - x[0]
+    ey = p_est[1] - x[1]
+    ez = p_est[2] - x[2]
+    if ex * ex + ey * ey + ez * ez > lim[1] * lim[1]:
+        return 2
+    # R33 = 1 - 2 (qx^2 + qy^2) for a unit quaternion: the world z of b3
+    r33 = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
+    if r33 < cos_tilt:
+        return 3
+    return 0
+
+
 @jit
 def run_closed_loop(
     method: int,
@@ -259,9 +326,19 @@ def run_closed_loop(
     ctrl_div: int,
     est0: NDArray[np.float64],
     st: NDArray[np.uint64],
+    lim: NDArray[np.float64],
+    status: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """Fly one closed-loop run; returns the log array (rows per translational tick,
-    columns :data:`LOG_COLUMNS`)."""
+    columns :data:`LOG_COLUMNS`).
+
+    ``lim`` holds the bounds (:data:`LIM_LAYOUT`); ``status`` (2,) receives the time (s) and
+    the cause code (:data:`DIVERGENCE_CAUSES`) of a divergence, ``(nan, 0)`` when none. A
+    diverged run's log ends at the tick where the bound was left (that row included).
+    """
+    status[0] = np.nan
+    status[1] = 0.0
+    cos_tilt = math.cos(min(lim[2], math.pi))
     m = veh[0]
     kf = veh[4]
     w_min = veh[7]
@@ -388,18 +465,28 @@ def run_closed_loop(
                 p_meas = pm
             else:
                 # complementary filter: innovation against the estimate at the capture time
-                j_h = max(ks, 0) % nh
-                inn = (pm[0] - phat[j_h, 0], pm[1] - phat[j_h, 1], pm[2] - phat[j_h, 2])
+                # (before t = 0 the vehicle was on the reference and the estimate exact), the
+                # correction carried forward to now and into the buffered estimates since then
+                j_h = ks % nh
+                if ks >= 0:
+                    inn = (pm[0] - phat[j_h, 0], pm[1] - phat[j_h, 1], pm[2] - phat[j_h, 2])
+                else:
+                    inn = (pm[0] - hist[j_h, 0], pm[1] - hist[j_h, 1], pm[2] - hist[j_h, 2])
+                dp = (gain_p * inn[0], gain_p * inn[1], gain_p * inn[2])
+                dv = (gain_v * inn[0], gain_v * inn[1], gain_v * inn[2])
+                for jj in range(max(ks, 0), k + 1):
+                    tau_c = (jj - ks) * dt
+                    sl = jj % nh
+                    phat[sl, 0] += dp[0] + tau_c * dv[0]
+                    phat[sl, 1] += dp[1] + tau_c * dv[1]
+                    phat[sl, 2] += dp[2] + tau_c * dv[2]
+                tau_c = (k - ks) * dt
                 p_meas = (
-                    p_meas[0] + gain_p * inn[0],
-                    p_meas[1] + gain_p * inn[1],
-                    p_meas[2] + gain_p * inn[2],
+                    p_meas[0] + dp[0] + tau_c * dv[0],
+                    p_meas[1] + dp[1] + tau_c * dv[1],
+                    p_meas[2] + dp[2] + tau_c * dv[2],
                 )
-                v_est = (
-                    v_est[0] + gain_v * inn[0],
-                    v_est[1] + gain_v * inn[1],
-                    v_est[2] + gain_v * inn[2],
-                )
+                v_est = (v_est[0] + dv[0], v_est[1] + dv[1], v_est[2] + dv[2])
         if k % ctrl_div == 0:
             pd, vd, a_d, jd, sd, yaw, yaw_rate, yaw_acc = _ref(traj, ref_tab, t)
             f, est = desired_force(method, prm, p_meas, v_est, r_est, pd, vd, a_d, xo)
@@ -427,6 +514,11 @@ def run_closed_loop(
             lr[48], lr[49], lr[50] = est
             lr[51], lr[52], lr[53] = xo
             row += 1
+            cause = _bound_left(x, p_meas, pd, f, xo, lim, cos_tilt)
+            if cause > 0:
+                status[0] = t
+                status[1] = cause
+                return log[:row]
             f_app = (-f_cmd * b3[0], -f_cmd * b3[1], -f_cmd * b3[2])
             xo = observer_update(method, prm, p_meas, v_est, r_est, pd, vd, f_app, xo, ctrl_dt)
         if k % att_div == 0:
@@ -479,5 +571,7 @@ def run_closed_loop(
         for i in range(6, 10):
             x[i] /= qn
         if not (math.isfinite(x[0]) and math.isfinite(x[6])):
+            status[0] = t + dt
+            status[1] = 4.0
             return log[:row]
     return log[:row]

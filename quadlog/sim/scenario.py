@@ -26,6 +26,7 @@ from quadlog.sim.fields import MAX_TERMS
 
 __all__ = [
     "Gains",
+    "Limits",
     "Scenario",
     "Sensors",
     "Vehicle",
@@ -315,6 +316,34 @@ class Sensors:
 
 
 @dataclasses.dataclass(frozen=True)
+class Limits:
+    """The bounds a run must stay within; leaving one ends it, marked diverged (``[limits]``).
+
+    A tracking flight that is this far off has failed whatever the method: the bounds are wide
+    so that no flight that recovers is cut, and finite so that a run that blows up is caught
+    when it starts to, not reported with an RMSE of kilometres.
+    """
+
+    position_error: float = 10.0  # m, true position from the reference
+    estimate_error: float = 5.0  # m, onboard position estimate from the true position
+    tilt: float = 90.0  # deg, b3 from the vertical (beyond 90: upside down)
+
+    def as_array(self) -> NDArray[np.float64]:
+        """The kernel's ``lim`` array (``quadlog.sim.engine.LIM_LAYOUT``)."""
+        return np.array([self.position_error, self.estimate_error, math.radians(self.tilt)])
+
+    def describe(self, cause: int) -> str:
+        """The bound a cause code (``quadlog.sim.engine.DIVERGENCE_CAUSES``) stands for."""
+        texts = {
+            1: f"position error above {self.position_error:g} m",
+            2: f"onboard position estimate more than {self.estimate_error:g} m off the truth",
+            3: f"tilt beyond {self.tilt:g} deg",
+            4: "non-finite state (the simulation blew up)",
+        }
+        return texts.get(cause, "unknown cause")
+
+
+@dataclasses.dataclass(frozen=True)
 class Scenario:
     """A closed-loop experiment definition."""
 
@@ -342,6 +371,7 @@ class Scenario:
     ref_table: NDArray[np.float64] = dataclasses.field(
         default_factory=lambda: np.zeros((0, 19))
     )  # a sampled reference (quadlog.sim.fields.TABLE_COLUMNS) replacing the sinusoids
+    limits: Limits = dataclasses.field(default_factory=Limits)
 
     def law_params(self, method: str) -> NDArray[np.float64]:
         g = self.vehicle.gains
@@ -536,6 +566,16 @@ def load_scenario(name: str) -> Scenario:
     wind_t = t.sub("wind")
     sens_t = t.sub("sensors")
     rates_t = t.sub("rates")
+    lim_t = t.sub("limits")
+    dl = Limits()
+    limits = Limits(
+        position_error=lim_t.num("position_error", dl.position_error, positive=True),
+        estimate_error=lim_t.num("estimate_error", dl.estimate_error, positive=True),
+        tilt=lim_t.num("tilt", dl.tilt, positive=True),
+    )
+    lim_t.check_unknown(("notes",))
+    if limits.tilt > 180.0:
+        raise ScenarioError(src, f"'limits.tilt' must be at most 180 deg, got {limits.tilt:g}")
     defaults = Sensors()
     kw: dict[str, Any] = {}
     for f in dataclasses.fields(Sensors):
@@ -610,6 +650,7 @@ def load_scenario(name: str) -> Scenario:
         paper=paper if isinstance(paper, dict) else {},
         source=src,
         toml_text=text,
+        limits=limits,
     )
     t.check_unknown(("notes", "description"))
     return sc

@@ -39,6 +39,8 @@ class SimRun:
     rmse: float  # m, 3-D position error of the true position over the metric window
     metric_start: float
     diverged: bool
+    diverged_at: float | None = None  # s, when the run left a bound (None: it did not)
+    divergence_cause: str | None = None  # which bound, in words
 
     def _mean_last5s(self, prefix: str) -> list[float] | None:
         """``prefix_x, _y, _z`` averaged over the last 5 s, when the WSO flew (else None)."""
@@ -78,10 +80,17 @@ class SimRun:
             "seed": self.seed,
             "duration_s": self.log.duration,
             "n_samples": len(self.log),
-            "rmse_m": self.rmse,
+            "rmse_m": None if self.diverged else self.rmse,
             "metric_window_s": [self.metric_start, self.log.duration],
             "diverged": self.diverged,
+            "diverged_at_s": self.diverged_at,
+            "divergence_cause": self.divergence_cause,
         }
+        if self.diverged:
+            out["rmse_reason"] = (
+                f"diverged at t = {self.diverged_at:.2f} s ({self.divergence_cause}): "
+                "no tracking RMSE"
+            )
         if self.wind_estimate_last5s is not None:
             out["v_w_hat_mean_last5s"] = self.wind_estimate_last5s
             out["wind_true_mean_last5s"] = self.wind_true_last5s
@@ -184,7 +193,8 @@ def simulate(
     ``controller_d`` is the D the controllers and observers use (e.g. identified beforehand, as
     the paper did); by default the vehicle's true D. The physics always uses the true D.
 
-    Raises :class:`UnknownMethodError` for a method id that is not one of the seven.
+    Raises :class:`UnknownMethodError` for a method id not in
+    :data:`quadlog.core.laws.METHODS`.
     """
     if method not in METHODS:
         raise UnknownMethodError(method, METHODS)
@@ -211,6 +221,7 @@ def simulate(
     att_div = round(sc.physics_rate / sc.attitude_rate)
     ctrl_div = round(sc.physics_rate / sc.translation_rate)
     est0 = np.zeros(3)
+    status = np.array([np.nan, 0.0])
     raw = run_closed_loop(
         mid,
         prm,
@@ -231,12 +242,21 @@ def simulate(
         ctrl_div,
         est0,
         rng_state(seed),
+        sc.limits.as_array(),
+        status,
     )
-    expected = (n_steps + ctrl_div - 1) // ctrl_div
-    diverged = raw.shape[0] < expected or not np.all(np.isfinite(raw))
-    if diverged:
-        good = np.all(np.isfinite(raw), axis=1)
-        raw = raw[: int(np.argmin(good)) if not good.all() else raw.shape[0]]
+    cause = int(status[1])
+    good = np.all(np.isfinite(raw), axis=1)
+    if not good.all():  # the bound check runs on the state; a row can still hold a NaN
+        raw = raw[: int(np.argmin(good))]
+        if cause == 0:
+            cause = 4
+            status[0] = raw[-1, 0] if raw.shape[0] else 0.0
+    diverged = cause > 0
+    diverged_at = float(status[0]) if diverged else None
+    why = sc.limits.describe(cause) if diverged else None
+    if raw.shape[0] == 0:
+        raise ScenarioError(sc.source, f"the run diverged at once ({why}): nothing to log")
     cols: dict[str, NDArray[np.float64]] = {}
     for i, name in enumerate(LOG_COLUMNS):
         if name.startswith("est_"):
@@ -280,6 +300,9 @@ def simulate(
             "logged_state": "onboard estimate (mocap position, filtered velocity, noisy attitude); "
             "ground truth in p_true_*, v_true_*, q_true_*",
             "diverged": diverged,
+            "diverged_at_s": diverged_at,
+            "divergence_cause": why,
+            "limits": dataclasses.asdict(sc.limits),
             "controller_d": None if controller_d is None else [float(x) for x in controller_d],
         },
     )
@@ -287,4 +310,4 @@ def simulate(
     err = rmse(log, sc.metric_start) if log.t[-1] >= sc.metric_start else float("inf")
     if diverged:
         err = float("inf")
-    return SimRun(sc.id, method, int(seed), log, err, sc.metric_start, diverged)
+    return SimRun(sc.id, method, int(seed), log, err, sc.metric_start, diverged, diverged_at, why)
