@@ -225,9 +225,11 @@ def _deriv(
     out[19] = fbz / m
 
 
-@jit_inline
+@jit
 def _normal3(st: NDArray[np.uint64]) -> tuple[float, float, float]:
-    """Three standard normal draws, in order (one inlined generator site per call)."""
+    """Three standard normal draws, in order (one generator site). Called, not inlined: the
+    kernel draws at eight places, and eight inlined copies of the ziggurat cost a third of
+    the kernel's compile time (68 s of CPU against 47 s) for no speed."""
     a = 0.0
     b = 0.0
     c = 0.0
@@ -242,9 +244,12 @@ def _normal3(st: NDArray[np.uint64]) -> tuple[float, float, float]:
     return (a, b, c)
 
 
-@jit_inline
+@jit
 def _ref(traj: NDArray[np.float64], tab: NDArray[np.float64], t: float) -> Ref:
-    """The reference: a sampled table when one is given (a recorded flight), else sinusoids."""
+    """The reference: a sampled table when one is given (a recorded flight), else sinusoids.
+
+    Called, not inlined (three call sites, each would carry both references: 17 s of compile
+    CPU); it runs at the translational rate, where a call costs nothing measurable."""
     if tab.shape[0] > 0:
         return reference_table(tab, t)
     return reference(traj, t)
