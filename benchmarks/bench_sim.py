@@ -16,7 +16,7 @@ It measures, in one process and one run:
    ``quadlog.sim.simulate`` calls for the duration of the benchmark);
 2. RotorPy (optional extra ``bench``) flying the same circle at the same 1 kHz step with its own
    SE3 controller and ``Multirotor`` model, normalised the same way;
-3. the seven compiled laws of ``quadlog.core.laws.run_law`` over recorded arrays (samples per
+3. the eight compiled laws of ``quadlog.core.laws.run_law`` over recorded arrays (samples per
    second), beside a plain per-sample numpy loop implementing the same equations, whose output
    is checked against ``run_law`` so that both time the same computation.
 
@@ -330,7 +330,7 @@ def numpy_law(
     thrust: np.ndarray,
     x0: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The seven laws and observers of ``quadlog.core.laws`` as a plain per-sample numpy loop.
+    """The eight laws and observers of ``quadlog.core.laws`` as a plain per-sample numpy loop.
 
     Written the way one would without a compiler: 3x3 matrices, ``@`` products, ``np.diag``.
     """
@@ -381,10 +381,19 @@ def numpy_law(
             dhat = x + m * Ldo @ vk
             F = (F0 if method == 4 else F1) - dhat
             est = dhat
-        else:  # wso
+        elif method == 6:  # wso
             vw_hat = x + Lw @ vk
             F = F1 - Lam @ vw_hat
             est = vw_hat
+        else:  # faessler: R_ref from the drag's flatness, heading from R
+            xh = np.array([R[0, 0], R[1, 0], 0.0]) / np.hypot(R[0, 0], R[1, 0])
+            yc = np.array([-xh[1], xh[0], 0.0])
+            b1 = np.cross(a_d[k] - G * e3 + D[0, 0] * v_d[k], yc)
+            b1 /= np.linalg.norm(b1)
+            b2 = np.cross(b1, a_d[k] - G * e3 + D[1, 1] * v_d[k])
+            b2 /= np.linalg.norm(b2)
+            R_ref = np.column_stack([b1, b2, np.cross(b1, b2)])
+            F = F0 + m * R_ref @ D @ R_ref.T @ v_d[k]
         x_out[k] = x
         F_out[k] = F
         est_out[k] = est
@@ -737,7 +746,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument(
         "--numpy-methods",
         default=None,
-        help="comma-separated methods for the numpy loop (default all seven)",
+        help="comma-separated methods for the numpy loop (default all eight)",
     )
     a = ap.parse_args(argv)
     q = a.quick
