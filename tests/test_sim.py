@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -153,3 +154,16 @@ def test_bad_scenario_values_name_the_key(tmp_path: Path) -> None:
     )
     with pytest.raises(ScenarioError, match="unknown key"):
         load_scenario(str(p))
+
+
+def test_faessler_flies_as_the_baseline_when_d_is_zero_and_cancels_drag_otherwise() -> None:
+    sc = load_scenario("test1")
+    no_drag = dataclasses.replace(sc, vehicle=dataclasses.replace(sc.vehicle, drag_d=np.zeros(3)))
+    a = simulate(no_drag, "baseline", seed=2, duration=2.0).log
+    b = simulate(no_drag, "faessler", seed=2, duration=2.0).log
+    for col in ("p_true_x", "p_true_y", "p_true_z", "thrust", "f_des_x", "f_des_y"):
+        assert np.array_equal(a[col], b[col]), col
+    # with drag: the reference-based feed-forward cancels most of it (robustly, not a number)
+    base = simulate(sc, "baseline", seed=2, duration=14.0)
+    fa = simulate(sc, "faessler", seed=2, duration=14.0)
+    assert not fa.diverged and fa.rmse < 0.5 * base.rmse
