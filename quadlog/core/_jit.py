@@ -36,7 +36,7 @@ _cache_dir_fallback()
 
 import numba  # noqa: E402  (after the cache directory is settled: numba reads it on import)
 
-__all__ = ["jit", "jit_inline"]
+__all__ = ["jit", "jit_called", "jit_inline"]
 
 F = TypeVar("F")
 
@@ -50,4 +50,16 @@ def jit(fn: F) -> F:
 def jit_inline(fn: F) -> F:
     """As :func:`jit`, and inlined into compiled callers."""
     compiled: Any = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)
+    return compiled  # type: ignore[no-any-return]
+
+
+def jit_called(fn: F) -> F:
+    """The same function as a :func:`jit_inline` one, compiled to be called, not inlined.
+
+    For a caller that runs it rarely (a kernel's translational-rate tick) the call costs
+    nothing measurable, while an inlined copy makes the caller's compile slower.
+    """
+    compiled: Any = numba.njit(cache=True, nogil=True, error_model="numpy")(
+        getattr(fn, "py_func", fn)
+    )
     return compiled  # type: ignore[no-any-return]
