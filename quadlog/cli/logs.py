@@ -687,7 +687,8 @@ def replay(
         if "closed_loop" in out:
             ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
             for row in out["closed_loop"]["table"]:
-                ct.add_row(row["method"], f"{row['rmse_m']:.4f}")
+                v_ = row["rmse_m"]
+                ct.add_row(row["method"], "diverged" if v_ is None else f"{v_:.4f}")
             err_console.print(ct)
             for a_ in out["closed_loop"]["assumptions"]:
                 err_console.print(f"assumption: {a_}", soft_wrap=True)
@@ -756,9 +757,18 @@ def rmse(
                     str(g["runs"][m]),
                     improvement_text(imp, imp_ci.get(m), dist.get(m)),
                 )
+            for m, n in sorted((g.get("diverged") or {}).items()):
+                if n and m not in g["median_rmse_m"]:
+                    t.add_row(method_label(m), "diverged", "-", "0", "")
             err_console.print(t)
             err_console.print(summary_line(g, group_by), soft_wrap=True)
             err_console.print(bootstrap_text(g.get("bootstrap")), soft_wrap=True)
+            for m, n in sorted((g.get("diverged") or {}).items()):
+                if n:
+                    _warn(f"{m}: {n} run(s) diverged, left out of the median")
+        for row in d["logs"]:
+            if row["diverged"]:
+                _warn(f"{row['log']}: {row['rmse_reason']}")
 
     _run(body)
 

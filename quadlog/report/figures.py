@@ -60,6 +60,7 @@ METHOD_LABELS = {
     "do": "DO",
     "du_do": "DU + DO",
     "wso": "WSO",
+    "faessler": "Faessler et al.",
 }
 
 

@@ -161,7 +161,10 @@ def figure_jobs(
         ]
         median_logs = {}
         for m in g["median_rmse_m"]:  # the median run of each method, as the paper shows it
-            cands = sorted((r for r in members if r["method"] == m), key=lambda r: r["rmse_m"])
+            cands = sorted(
+                (r for r in members if r["method"] == m and not r.get("diverged")),
+                key=lambda r: r["rmse_m"],
+            )
             if cands:
                 median_logs[m] = str(cands[len(cands) // 2]["log"])
         if median_logs:
@@ -372,6 +375,12 @@ def build_report_from_rows(
             }
         )
     summary = [summary_line(g, group_by) for g in table.groups]
+    for g in table.groups:
+        n_div = sum((g.get("diverged") or {}).values())
+        if n_div:
+            summary.append(
+                f"{group_by} {g['group']}: {n_div} diverged run(s) left out of the medians"
+            )
     for b in log_blocks:
         built = [sec["heading"] for sec in b["sections"] if not sec.get("missing")]
         missing = [sec["heading"] for sec in b["sections"] if sec.get("missing")]
@@ -380,6 +389,9 @@ def build_report_from_rows(
             + ", ".join(built)
             + (f" (not possible: {', '.join(missing)})" if missing else "")
         )
+    for r in table.rows:
+        if r.get("diverged"):
+            warnings.append(f"{r['log']}: {r['rmse_reason']}; left out of the medians")
     for f in facts:
         warnings += [f"{f['path']}: {w}" for w in f["warnings"]]
     inputs = [{k: f[k] for k in ("path", "sha256", "size")} for f in facts]
