@@ -16,8 +16,9 @@ from quadlog.io import read_log
 from quadlog.report.rmse import table_from_rows
 from quadlog.sim import load_scenario, simulate
 from quadlog.sim.scenario import Limits
+from tests.paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 @pytest.fixture
