@@ -138,8 +138,25 @@ def _zstd_decompress(data: bytes | memoryview) -> bytes:
     return _zstd()(data)
 
 
+#: The largest chunk read (uncompressed bytes): a stated size beyond it is refused before
+#: anything is allocated. MCAP writers cut chunks of 1-64 MiB.
+_MAX_CHUNK = 1 << 30
+# the most one compressed byte can expand to: zstd (an RLE block: 4 bytes for 128 KiB) and
+# LZ4 (about 255)
+_RATIO = {"": 1, "zstd": 1 << 15, "lz4": 256}
+
+
+def _max_uncompressed(compression: str, n: int) -> int:
+    """The largest uncompressed size ``n`` stored bytes of ``compression`` can give."""
+    return min(_MAX_CHUNK, _RATIO.get(compression, 1 << 15) * n + 1024)
+
+
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    """A chunk's records; zstd through ``zstandard`` (mcap's own dependency) when present."""
+    """A chunk's records; zstd through ``zstandard`` (mcap's own dependency) when present.
+
+    Never produces more than ``size`` bytes (the caller has checked ``size`` against the
+    compressed length and the chunk limit): a frame that claims more is an error.
+    """
     if compression == "":
         out = data
     elif compression == "zstd":
@@ -152,7 +169,10 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     elif compression == "lz4":
         import lz4.frame
 
-        out = lz4.frame.decompress(data)
+        dec = lz4.frame.LZ4FrameDecompressor()
+        out = dec.decompress(data, max_length=size)
+        if not dec.eof or dec.unused_data:
+            raise _ReadError(f"chunk does not decompress to the {size} bytes its header says")
     else:
         raise _ReadError(f"unsupported chunk compression {compression!r}")
     if len(out) != size:

@@ -6,6 +6,7 @@ messages decoded on quadlog's fast path.
 from __future__ import annotations
 
 import os
+import struct
 from collections import defaultdict
 from collections.abc import Collection
 from pathlib import Path
@@ -77,6 +78,9 @@ def _bag_source(path: Path, want: Want | None) -> _Source:
                 src.read_counts = {c.id: len(payloads[c.id]) for c in chosen}
     except ReaderError as err:
         raise _ReadError(f"unreadable ROS 1 bag ({_first_line(err)})") from err
+    except (struct.error, AssertionError) as err:  # rosbags' own checks of the records
+        reason = _first_line(err) if str(err) else "a record is not as the format says"
+        raise _ReadError(f"unreadable ROS 1 bag ({reason})") from err
     return src
 
 
