@@ -42,7 +42,10 @@ err_console = Console(stderr=True, markup=False, highlight=False)
 # options shared by several commands: one declaration each
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 MapOpt = Annotated[
-    Path | None, typer.Option("--map", help="Topic map (TOML) for ROS logs, instead of detection.")
+    Path | None,
+    typer.Option(
+        "--map", help="Topic map (TOML) for ROS logs, instead of detection.", readable=False
+    ),
 ]
 MassOpt = Annotated[
     float | None, typer.Option("--mass", help="Vehicle mass in kg (for thrust in newtons).")

@@ -33,6 +33,7 @@ def sim(
             "--output",
             help="Output log; the suffix picks the format: .mcap (ROS 2), .bag (ROS 1), "
             ".parquet, .csv.",
+            readable=False,
         ),
     ],
     method: Annotated[
@@ -49,7 +50,9 @@ def sim(
     drag: Annotated[
         Path | None,
         typer.Option(
-            "--drag", help="drag.toml (from quadlog identify -o) replacing the vehicle's D."
+            "--drag",
+            help="drag.toml (from quadlog identify -o) replacing the vehicle's D.",
+            readable=False,
         ),
     ] = None,
     as_json: JsonOpt = False,

@@ -28,7 +28,8 @@ def info(
     log: Annotated[
         Path,
         typer.Argument(
-            help="A log: MCAP, ROS 1 bag, rosbag2 directory, PX4 ULog, or quadlog Parquet/CSV."
+            help="A log: MCAP, ROS 1 bag, rosbag2 directory, PX4 ULog, or quadlog Parquet/CSV.",
+            readable=False,
         ),
     ],
     topic_map: MapOpt = None,
@@ -92,7 +93,9 @@ def _parse_windows(spec: list[str]) -> tuple[tuple[float, float], ...]:
 
 @app.command()
 def identify(
-    logs: Annotated[list[Path], typer.Argument(help="One or more logs of the same vehicle.")],
+    logs: Annotated[
+        list[Path], typer.Argument(help="One or more logs of the same vehicle.", readable=False)
+    ],
     topic_map: MapOpt = None,
     mass: MassOpt = None,
     wind: Annotated[
@@ -122,10 +125,12 @@ def identify(
         list[str] | None, typer.Option("--window", help="Time window START:END (s); repeatable.")
     ] = None,
     validate: Annotated[
-        list[Path] | None, typer.Option("--validate", help="Held-out log(s) of the same vehicle.")
+        list[Path] | None,
+        typer.Option("--validate", help="Held-out log(s) of the same vehicle.", readable=False),
     ] = None,
     output: Annotated[
-        Path | None, typer.Option("-o", "--output", help="Write the result as drag.toml.")
+        Path | None,
+        typer.Option("-o", "--output", help="Write the result as drag.toml.", readable=False),
     ] = None,
     export: Annotated[
         str | None, typer.Option("--export", help="Print autopilot parameters: px4 or ardupilot.")
@@ -213,16 +218,21 @@ def identify(
 
 @app.command()
 def replay(
-    log: Annotated[Path, typer.Argument(help="A flight log (any supported format).")],
+    log: Annotated[
+        Path, typer.Argument(help="A flight log (any supported format).", readable=False)
+    ],
     output: Annotated[
-        Path | None, typer.Option("-o", "--output", help="Per-step results (.parquet, .csv, ...).")
+        Path | None,
+        typer.Option(
+            "-o", "--output", help="Per-step results (.parquet, .csv, ...).", readable=False
+        ),
     ] = None,
     drag: Annotated[
-        Path | None, typer.Option("--drag", help="drag.toml from quadlog identify.")
+        Path | None, typer.Option("--drag", help="drag.toml from quadlog identify.", readable=False)
     ] = None,
     d: Annotated[str | None, typer.Option("--d", help="D as d1,d2,d3 (1/s).")] = None,
     gains: Annotated[
-        Path | None, typer.Option("--gains", help="TOML with a [gains] table.")
+        Path | None, typer.Option("--gains", help="TOML with a [gains] table.", readable=False)
     ] = None,
     preset: Annotated[
         str | None, typer.Option("--preset", help="Gains of a bundled vehicle: 5inch or 6inch.")
@@ -388,7 +398,9 @@ def replay(
 
 @app.command()
 def rmse(
-    logs: Annotated[list[Path], typer.Argument(help="Flight logs (any supported format).")],
+    logs: Annotated[
+        list[Path], typer.Argument(help="Flight logs (any supported format).", readable=False)
+    ],
     group_by: Annotated[
         str, typer.Option("--group-by", help="scenario, vehicle or none.")
     ] = "scenario",
@@ -436,15 +448,20 @@ def rmse(
 
 @app.command()
 def report(
-    inputs: Annotated[list[Path], typer.Argument(help="Flight logs (any supported format).")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="The HTML file to write.")],
+    inputs: Annotated[
+        list[Path], typer.Argument(help="Flight logs (any supported format).", readable=False)
+    ],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="The HTML file to write.", readable=False)
+    ],
     title: Annotated[str, typer.Option("--title", help="Report title.")] = "quadlog report",
     group_by: Annotated[
         str, typer.Option("--group-by", help="scenario, vehicle or none.")
     ] = "scenario",
     topic_map: MapOpt = None,
     fleet: Annotated[
-        Path | None, typer.Option("--fleet", help="fleet.parquet from quadlog batch identify.")
+        Path | None,
+        typer.Option("--fleet", help="fleet.parquet from quadlog batch identify.", readable=False),
     ] = None,
 ) -> None:
     """Write one self-contained HTML report (inline styles and SVG figures, works offline).
@@ -489,9 +506,14 @@ def report(
 
 @app.command()
 def view(
-    logs: Annotated[list[Path], typer.Argument(help="Flight logs (any supported format).")],
+    logs: Annotated[
+        list[Path], typer.Argument(help="Flight logs (any supported format).", readable=False)
+    ],
     save: Annotated[
-        Path | None, typer.Option("--save", help="Write a .rrd file instead of opening the viewer.")
+        Path | None,
+        typer.Option(
+            "--save", help="Write a .rrd file instead of opening the viewer.", readable=False
+        ),
     ] = None,
     topic_map: MapOpt = None,
 ) -> None:

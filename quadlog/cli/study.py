@@ -35,7 +35,9 @@ app.add_typer(batch_app, name="batch")
 @batch_app.command("identify")
 def batch_identify(
     logs: Annotated[list[str], typer.Argument(help="Logs or glob patterns (quoted).")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="fleet.parquet to write.")],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="fleet.parquet to write.", readable=False)
+    ],
     workers: WorkersOpt = None,
     scheduler: SchedulerOpt = None,
     wind: Annotated[bool, typer.Option("--wind", help="Estimate a constant wind per log.")] = False,
@@ -168,7 +170,9 @@ def _run_pipeline_cli(
 @app.command()
 def run(
     pipeline: Annotated[str, typer.Argument(help="Pipeline TOML file, or a bundled name (paper).")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Output directory.")],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Output directory.", readable=False)
+    ],
     workers: WorkersOpt = None,
     scheduler: SchedulerOpt = None,
     as_json: JsonOpt = False,
@@ -187,7 +191,8 @@ def run(
 @app.command()
 def demo(
     output: Annotated[
-        Path, typer.Option("-o", "--output", help="Directory for the study's results.")
+        Path,
+        typer.Option("-o", "--output", help="Directory for the study's results.", readable=False),
     ] = Path("quadlog-demo"),
     as_json: JsonOpt = False,
 ) -> None:

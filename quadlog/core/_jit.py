@@ -25,8 +25,11 @@ def _cache_dir_fallback() -> None:
         return
     xdg = os.environ.get("XDG_CACHE_HOME")
     user = Path(xdg) if xdg else Path.home() / ".cache"
-    probe = user if user.exists() else user.parent
-    if os.access(probe, os.W_OK):
+    try:
+        probe = user if user.exists() else user.parent
+    except OSError:  # a HOME the user cannot enter (EACCES)
+        probe = None
+    if probe is not None and os.access(probe, os.W_OK):
         return
     uid = os.getuid() if hasattr(os, "getuid") else 0
     os.environ["NUMBA_CACHE_DIR"] = str(Path(tempfile.gettempdir()) / f"quadlog-numba-{uid}")

@@ -105,7 +105,10 @@ def load_cached(key: str) -> FlightLog | None:
     from quadlog.model.flightlog import LogMeta
 
     p = _entry(key)
-    if not p.is_file():
+    try:
+        if not p.is_file():
+            return None
+    except OSError:  # a cache directory the user cannot enter: no cache
         return None
     try:
         expected = _checksum_file(p).read_text(encoding="ascii").strip()

@@ -81,13 +81,16 @@ def detect_format(path: str | os.PathLike[str]) -> Format:
         pass  # said by check_input_file below
     except OSError as err:  # a name over NAME_MAX, a symlink loop
         raise LogReadError(str(path), f"cannot access: {err.strerror or err}") from None
-    if p.is_dir():
-        if (p / "metadata.yaml").is_file() or any(p.glob("*.mcap")) or any(p.glob("*.db3")):
-            return "rosbag2"
-        raise LogReadError(str(path), "directory is not a rosbag2 bag (no metadata.yaml)")
-    p = check_input_file(path)
-    with p.open("rb") as fh:
-        head = fh.read(4096)
+    try:
+        if p.is_dir():
+            if (p / "metadata.yaml").is_file() or any(p.glob("*.mcap")) or any(p.glob("*.db3")):
+                return "rosbag2"
+            raise LogReadError(str(path), "directory is not a rosbag2 bag (no metadata.yaml)")
+        p = check_input_file(path)
+        with p.open("rb") as fh:
+            head = fh.read(4096)
+    except OSError as err:  # unreadable (EACCES), a directory that cannot be listed
+        raise LogReadError(str(path), f"cannot read: {err.strerror or err}") from None
     if head.startswith(ULOG_MAGIC):
         return "ulog"
     if p.suffix.lower() == ".ulg":

@@ -509,8 +509,8 @@ def _wind(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
 def load_scenario(name: str) -> Scenario:
     """Load a scenario by id (``test1``) or path; raises :class:`ScenarioError` on bad input."""
     path = find_scenario(name)
+    data = _read_toml(path)  # first: says an unreadable or non-UTF-8 file in one line
     text = path.read_text(encoding="utf-8")
-    data = _read_toml(path)
     src = str(path)
     t = _Table(data, src)
     vehicle = load_vehicle(t.text("vehicle"), src)
