@@ -23,6 +23,7 @@ import argparse
 import contextlib
 import dataclasses
 import hashlib
+import importlib
 import io
 import json
 import multiprocessing as mp
@@ -37,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import semantic
 
 SHARED = Path(__file__).resolve().parents[3] / "shared" / "data"
 FAILURES = (
@@ -360,9 +362,14 @@ def generate(n: int, seed: int, tmp: Path, with_shared: bool = True) -> list[Cas
             )
         )
     cases.extend(fixed)
+    pool = _semantic_pool(max(0, n - len(cases)), seed, seeds)
     while len(cases) < n:
         r = float(rng.random())
-        if r < 0.2 and "hover.parquet" in seeds:
+        if r < 0.15 and pool:
+            name, command, args, files = pool.pop()
+            cases.append(Case(f"{name}-{len(cases)}", command, args, files, "", True))
+            continue
+        if r < 0.3 and "hover.parquet" in seeds:
             base = seeds["wind.parquet" if rng.random() < 0.5 else "hover.parquet"]
             kind, data = _parquet_semantic(base, rng)
             rel = "log.parquet"
@@ -385,6 +392,136 @@ def generate(n: int, seed: int, tmp: Path, with_shared: bool = True) -> list[Cas
         cmd, args, js = _log_commands(rel)[int(rng.integers(0, 4))]
         cases.append(Case(f"{tag}-{cmd}-{len(cases)}", cmd, args, {rel: data}, "", js))
     return cases  # the fixed cases always, then drawn ones up to n in all
+
+
+_SEMANTIC_KINDS = (*semantic.KINDS, "meta", "columns")
+
+
+def _semantic_pool(
+    n: int, seed: int, seeds: dict[str, bytes]
+) -> list[tuple[str, str, list[str], dict[str, bytes]]]:
+    """About ``n`` // 6 cases from the hypothesis mutators (``semantic.py``), drawn with
+    ``seed``: every config kind, log metadata and the columns of a valid table."""
+    import pyarrow.parquet as pq
+
+    k = -(-n // (6 * len(_SEMANTIC_KINDS))) if n else 0
+    if not k:
+        return []
+    base = seeds["wind.parquet"]
+    table = pq.read_table(io.BytesIO(base))
+    meta = json.loads((table.schema.metadata or {})[b"quadlog"])
+    drawn = semantic.draw_cases(k, seed, meta)
+    columns = semantic._draw(semantic.column_mutation(table.column_names, table.num_rows), k, seed)
+    scen = semantic.to_toml(semantic.SCENARIO).encode()
+    veh_scen = scen.replace(b'"5inch"', b'"{in}/v.toml"')
+    out: list[tuple[str, str, list[str], dict[str, bytes]]] = []
+    for kind, texts in drawn.items():
+        for what, text in texts:
+            c = text.encode("utf-8", "surrogateescape")
+            name = f"hyp-{kind}[{what[:60]}]"
+            if kind == "map":
+                out.append(
+                    (
+                        name,
+                        "identify",
+                        ["identify", "{in}/log.mcap", "--map", "{in}/c.toml", "--json"],
+                        {"c.toml": c, "log.mcap": seeds["wind.mcap"]},
+                    )
+                )
+            elif kind == "drag":
+                out.append(
+                    (
+                        name,
+                        "replay",
+                        [
+                            "replay",
+                            "{in}/log.parquet",
+                            "--drag",
+                            "{in}/c.toml",
+                            "--preset",
+                            "5inch",
+                            "--json",
+                        ],
+                        {"c.toml": c, "log.parquet": base},
+                    )
+                )
+            elif kind == "gains":
+                out.append(
+                    (
+                        name,
+                        "replay",
+                        [
+                            "replay",
+                            "{in}/log.parquet",
+                            "--d",
+                            "0.3,0.3,0",
+                            "--gains",
+                            "{in}/c.toml",
+                            "--json",
+                        ],
+                        {"c.toml": c, "log.parquet": base},
+                    )
+                )
+            elif kind == "vehicle":
+                out.append(
+                    (
+                        name,
+                        "sim",
+                        [
+                            "sim",
+                            "{in}/s.toml",
+                            "-o",
+                            "{out}/s.parquet",
+                            "--duration",
+                            "1",
+                            "--json",
+                        ],
+                        {"v.toml": c, "s.toml": veh_scen},
+                    )
+                )
+            elif kind == "scenario":
+                out.append(
+                    (
+                        name,
+                        "sim",
+                        [
+                            "sim",
+                            "{in}/c.toml",
+                            "-o",
+                            "{out}/s.parquet",
+                            "--duration",
+                            "1",
+                            "--json",
+                        ],
+                        {"c.toml": c},
+                    )
+                )
+            elif kind == "pipeline":
+                out.append(
+                    (
+                        name,
+                        "run",
+                        ["run", "{in}/c.toml", "-o", "{out}/study", "--json"],
+                        {"c.toml": c, "s.toml": scen},
+                    )
+                )
+            else:
+                data = semantic.parquet_with(base, text, None)
+                cmd = ("info", "identify", "rmse")[len(out) % 3]
+                out.append((name, cmd, [cmd, "{in}/log.parquet", "--json"], {"log.parquet": data}))
+    for i, (what, change) in enumerate(columns):
+        try:
+            data = semantic.parquet_with(base, None, change)
+        except Exception:  # a change pyarrow cannot even write: no case
+            continue
+        cmd = ("identify", "replay", "rmse")[i % 3]
+        args = [cmd, "{in}/log.parquet", "--json"]
+        if cmd == "replay":
+            args[2:2] = ["--d", "0.3,0.3,0", "--preset", "5inch"]
+        out.append((f"hyp-columns[{what[:60]}]", cmd, args, {"log.parquet": data}))
+    order = np.random.default_rng(seed).permutation(len(out))
+    out = [out[int(i)] for i in order]
+    return out
 
 
 # -- sanity of an answer ----------------------------------------------------------------------
@@ -444,6 +581,8 @@ def _prepare(case: Case, d: Path) -> None:
     for rel, data in case.files.items():
         p = d / "in" / rel
         p.parent.mkdir(parents=True, exist_ok=True)
+        if p.suffix == ".toml":  # a config naming another input of the case
+            data = data.replace(b"{in}", os.fsencode(d / "in"))
         p.write_bytes(data)
     target = d / "in" / "special.mcap"
     if case.special == "fifo":
@@ -462,7 +601,15 @@ def _worker(conn: Any) -> None:
 
     from quadlog.cli import app
 
+    # every command's modules imported (and their kernels loaded) before the first case: a
+    # case's budget is its own work, not the start-up of a fresh worker on a loaded machine
+
+    for mod in ("identify", "pipeline", "replay", "report", "sim"):
+        importlib.import_module(f"quadlog.{mod}")
+
     runner = CliRunner()
+    runner.invoke(app, ["info", "/nonexistent.mcap"])
+    conn.send("ready")
     while True:
         msg = conn.recv()
         if msg is None:
@@ -493,8 +640,9 @@ class Result:
 class Pool:
     """Warm workers with a time and memory budget per case (kill and restart past either)."""
 
-    def __init__(self, n: int, timeout: float, memory: int) -> None:
+    def __init__(self, n: int, timeout: float, memory: int, startup: float = 300.0) -> None:
         self.ctx = mp.get_context("spawn")
+        self.startup = startup  # seconds a fresh worker may take to be ready
         self.timeout = timeout
         self.memory = memory
         self.n = n
@@ -503,6 +651,8 @@ class Pool:
         parent, child = self.ctx.Pipe()
         p = self.ctx.Process(target=_worker, args=(child,), daemon=True)
         p.start()
+        if parent.poll(self.startup):  # warm before its first case (else that case's budget)
+            parent.recv()
         return p, parent
 
     def run(
@@ -537,7 +687,10 @@ class Pool:
                 outcome = None
                 if conn.poll():
                     try:
-                        code, out, err, tb = conn.recv()
+                        msg = conn.recv()
+                        if msg == "ready":  # a worker that was not waited for
+                            continue
+                        code, out, err, tb = msg
                         outcome = self._classify(cases[i], d, code, out, err, tb, before[i], root)
                     except EOFError:
                         outcome = ("crash", "worker died")

@@ -58,9 +58,10 @@ def test_the_classifier_catches_what_it_must(tmp_path: Path) -> None:
     js = harness.Case("j", "info", [], {}, json=True)
     assert harness.Pool._classify(js, box, 0, "NaN", "", "", before, tmp_path)[0] == "bad_json"
     hang = harness.Case("h", "info", ["info", "/dev/null"], {})
-    pool = harness.Pool(1, timeout=0.5, memory=2**40)
+    pool = harness.Pool(1, timeout=0.5, memory=2**40, startup=0.0)
     (tmp_path / "r").mkdir()
     # a worker that is busy past the budget: sleep in the command by a monkeypatched CLI is not
     # possible across processes, so the budget is tested with a timeout shorter than start-up
+    # (a worker not waited for: its start-up counts against its first case)
     res = pool.run([hang], tmp_path / "r")
     assert res[0].outcome == "hang"

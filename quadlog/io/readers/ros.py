@@ -179,8 +179,25 @@ def _zstd_decompress(data: bytes | memoryview) -> bytes:
     return _zstd()(data)
 
 
+#: The largest chunk read (uncompressed bytes): a stated size beyond it is refused before
+#: anything is allocated. MCAP writers cut chunks of 1-64 MiB.
+_MAX_CHUNK = 1 << 30
+# the most one compressed byte can expand to: zstd (an RLE block: 4 bytes for 128 KiB) and
+# LZ4 (about 255)
+_RATIO = {"": 1, "zstd": 1 << 15, "lz4": 256}
+
+
+def _max_uncompressed(compression: str, n: int) -> int:
+    """The largest uncompressed size ``n`` stored bytes of ``compression`` can give."""
+    return min(_MAX_CHUNK, _RATIO.get(compression, 1 << 15) * n + 1024)
+
+
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    """A chunk's records; zstd through ``zstandard`` (mcap's own dependency) when present."""
+    """A chunk's records; zstd through ``zstandard`` (mcap's own dependency) when present.
+
+    Never produces more than ``size`` bytes (the caller has checked ``size`` against the
+    compressed length and the chunk limit): a frame that claims more is an error.
+    """
     if compression == "":
         out = data
     elif compression == "zstd":
@@ -193,7 +210,10 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     elif compression == "lz4":
         import lz4.frame
 
-        out = lz4.frame.decompress(data)
+        dec = lz4.frame.LZ4FrameDecompressor()
+        out = dec.decompress(data, max_length=size)
+        if not dec.eof or dec.unused_data:
+            raise _ReadError(f"chunk does not decompress to the {size} bytes its header says")
     else:
         raise _ReadError(f"unsupported chunk compression {compression!r}")
     if len(out) != size:
@@ -221,7 +241,11 @@ def _mapped(path: Path) -> Iterator[mmap.mmap]:
 
 # -- MCAP -------------------------------------------------------------------------------------
 class _Buf:
-    """Little-endian field access on bytes / mmap."""
+    """Little-endian field access on bytes / mmap.
+
+    Every length a record states is checked against the bytes of that record (``end``, the
+    whole buffer when not given) before anything is sliced or allocated.
+    """
 
     def __init__(self, data: bytes | mmap.mmap) -> None:
         self.data = data
@@ -236,35 +260,37 @@ class _Buf:
     def u64(self, pos: int) -> int:
         return int(struct.unpack_from("<Q", self.data, pos)[0])
 
-    def string(self, pos: int) -> tuple[str, int]:
-        n = self.u32(pos)
-        end = pos + 4 + n
-        if end > self.size:
-            raise _ReadError("string runs past its record")
-        return bytes(self.data[pos + 4 : end]).decode("utf-8", "replace"), end
+    def _length(self, pos: int, limit: int | None, what: str) -> tuple[int, int]:
+        """(start, end) of the ``what`` whose u32 length is at ``pos``, inside ``limit``."""
+        limit = self.size if limit is None else min(limit, self.size)
+        if pos + 4 > limit:
+            raise _ReadError(f"the length of a {what} runs past its record")
+        end = pos + 4 + self.u32(pos)
+        if end > limit:
+            raise _ReadError(f"a {what} of {end - pos - 4} bytes runs past its record")
+        return pos + 4, end
 
-    def blob(self, pos: int) -> tuple[bytes, int]:
-        n = self.u32(pos)
-        end = pos + 4 + n
-        if end > self.size:
-            raise _ReadError("byte array runs past its record")
-        return bytes(self.data[pos + 4 : end]), end
+    def string(self, pos: int, limit: int | None = None) -> tuple[str, int]:
+        start, end = self._length(pos, limit, "string")
+        return bytes(self.data[start:end]).decode("utf-8", "replace"), end
 
-    def str_map(self, pos: int) -> tuple[dict[str, str], int]:
-        n = self.u32(pos)
-        end = pos + 4 + n
+    def blob(self, pos: int, limit: int | None = None) -> tuple[bytes, int]:
+        start, end = self._length(pos, limit, "byte array")
+        return bytes(self.data[start:end]), end
+
+    def str_map(self, pos: int, limit: int | None = None) -> tuple[dict[str, str], int]:
+        p, end = self._length(pos, limit, "map")
         out: dict[str, str] = {}
-        p = pos + 4
         while p < end:
-            key, p = self.string(p)
-            val, p = self.string(p)
+            key, p = self.string(p, end)
+            val, p = self.string(p, end)
             out[key] = val
         return out, end
 
-    def id_map(self, pos: int) -> tuple[dict[int, int], int]:
-        n = self.u32(pos)
-        end = pos + 4 + n
-        if end > self.size or n % 10:
+    def id_map(self, pos: int, limit: int | None = None) -> tuple[dict[int, int], int]:
+        _, end = self._length(pos, limit, "map")
+        n = end - pos - 4
+        if n % 10:
             raise _ReadError("malformed map in a summary record")
         out = {}
         for p in range(pos + 4, end, 10):
@@ -384,22 +410,26 @@ class _Mcap:
         self.truncated = False
 
     # records
-    def _schema(self, p: int, buf: _Buf | None = None) -> None:
+    def _schema(self, p: int, end: int, buf: _Buf | None = None) -> None:
         buf = buf or self.buf
+        if p + 2 > end:
+            raise _ReadError("record too short for its fields")
         sid = buf.u16(p)
-        name, p = buf.string(p + 2)
-        enc, p = buf.string(p)
-        data, _ = buf.blob(p)
+        name, p = buf.string(p + 2, end)
+        enc, p = buf.string(p, end)
+        data, _ = buf.blob(p, end)
         self.schemas.setdefault(sid, (name, enc, data))
 
-    def _channel(self, p: int, buf: _Buf | None = None) -> None:
+    def _channel(self, p: int, end: int, buf: _Buf | None = None) -> None:
         buf = buf or self.buf
+        if p + 4 > end:
+            raise _ReadError("record too short for its fields")
         cid = buf.u16(p)
         if cid in self.conns:
             return
         sid = buf.u16(p + 2)
-        topic, p = buf.string(p + 4)
-        enc, p = buf.string(p)
+        topic, p = buf.string(p + 4, end)
+        enc, p = buf.string(p, end)
         name, senc, data = self.schemas.get(sid, ("", "", b""))
         msgtype = normalize_msgtype(name) if name else ""
         text = data.decode("utf-8", "replace")
@@ -407,10 +437,19 @@ class _Mcap:
         if self.want is not None and self.want(topic):
             self.want_ids.add(cid)
 
-    def _metadata(self, p: int) -> None:
-        name, p = self.buf.string(p)
-        values, _ = self.buf.str_map(p)
+    def _metadata(self, p: int, end: int) -> None:
+        name, p = self.buf.string(p, end)
+        values, _ = self.buf.str_map(p, end)
         self.records[name] = values
+
+    @staticmethod
+    def _parse(op: int, pos: int, body: int, nxt: int, parse: Callable[[int, int], None]) -> None:
+        """``parse(body, nxt)`` of the record at ``pos``; a bad length in it names the record."""
+        try:
+            parse(body, nxt)
+        except (_ReadError, struct.error) as err:
+            what = _OP_NAMES.get(op, f"opcode 0x{op:02x}")
+            raise _ReadError(f"{what} record at offset {pos}: {_first_line(err)}") from None
 
     def _record_at(self, pos: int, end: int) -> tuple[int, int, int]:
         """(opcode, body start, next record) of the record at ``pos``; _ReadError if cut."""
@@ -433,8 +472,11 @@ class _Mcap:
             raise _ReadError("truncated MCAP file: no complete header record") from None
         if op != 0x01:
             raise _ReadError("not a valid MCAP file: the first record is not a header")
-        self.profile, p = self.buf.string(body)
-        self.library, _ = self.buf.string(p)
+        try:
+            self.profile, p = self.buf.string(body, self.data_start)
+            self.library, _ = self.buf.string(p, self.data_start)
+        except _ReadError as err:
+            raise _ReadError(f"Header record at offset 8: {err}") from None
         self.data_end = size
         if size >= 8 + 9 + 20 + 8 and bytes(self.buf.data[size - 8 :]) == MCAP_MAGIC:
             footer = size - 8 - 29
@@ -463,30 +505,38 @@ class _Mcap:
         while pos < end:
             op, body, nxt = self._record_at(pos, end)
             if op == 0x03:
-                self._schema(body)
+                self._parse(op, pos, body, nxt, self._schema)
             elif op == 0x04:
-                self._channel(body)
+                self._parse(op, pos, body, nxt, self._channel)
             elif op == 0x0B:
-                self._statistics(body)
+                self._parse(op, pos, body, nxt, self._statistics)
             elif op == 0x08:
-                self._chunk_index(body)
+                self._parse(op, pos, body, nxt, self._chunk_index)
             elif op == 0x0D:
+                if body + 8 > nxt:
+                    raise _ReadError(f"MetadataIndex record at offset {pos} is too short")
                 self.metadata_offsets.append(self.buf.u64(body))
             pos = nxt
         for off in self.metadata_offsets:
-            op, body, _ = self._record_at(off, self.buf.size)
+            op, body, nxt = self._record_at(off, self.buf.size)
             if op == 0x0C:
-                self._metadata(body)
+                self._parse(op, off, body, nxt, self._metadata)
 
-    def _statistics(self, p: int) -> None:
+    def _statistics(self, p: int, end: int) -> None:
+        if p + 42 > end:
+            raise _ReadError("record too short for its fields")
         count, _, _, _, _, _, t0, t1 = struct.unpack_from("<QHIIIIQQ", self.buf.data, p)
-        self.stats, _ = self.buf.id_map(p + 42)
+        self.stats, _ = self.buf.id_map(p + 42, end)
         self.stat_times = (t0, t1) if count else None
 
-    def _chunk_index(self, p: int) -> None:
-        t0, t1, offset, _length = struct.unpack_from("<QQQQ", self.buf.data, p)
-        offsets, p = self.buf.id_map(p + 32)
-        comp, _ = self.buf.string(p + 8)
+    def _chunk_index(self, p: int, end: int) -> None:
+        if p + 32 > end:
+            raise _ReadError("record too short for its fields")
+        t0, t1, offset, length = struct.unpack_from("<QQQQ", self.buf.data, p)
+        if offset + length > self.buf.size:
+            raise _ReadError(f"it points at a chunk of {length} bytes at {offset}, past the file")
+        offsets, p = self.buf.id_map(p + 32, end)
+        comp, _ = self.buf.string(p + 8, end)
         self.compressions.add(comp or "none")
         self.chunk_indexes.append(_ChunkIndex(t0, t1, offset, offsets))
 
@@ -624,11 +674,21 @@ class _Mcap:
 
     def _chunk_body(self, body: int, nxt: int, pos: int) -> tuple[str, bytes]:
         """Compression and decompressed records of the chunk record at ``pos``."""
+        if body + 32 > nxt:
+            raise _ReadError(f"chunk at offset {pos} is malformed (too short for its fields)")
         usize = self.buf.u64(body + 16)
-        comp, p = self.buf.string(body + 28)
-        n = self.buf.u64(p)
+        try:
+            comp, p = self.buf.string(body + 28, nxt)
+        except _ReadError as err:
+            raise _ReadError(f"chunk at offset {pos} is malformed: {err}") from None
+        n = self.buf.u64(p) if p + 8 <= nxt else nxt
         if p + 8 + n > nxt:
-            raise _ReadError(f"chunk at offset {pos} is malformed")
+            raise _ReadError(f"chunk at offset {pos} is malformed: its records run past it")
+        if usize > _max_uncompressed(comp, n):
+            raise _ReadError(
+                f"chunk at offset {pos} states {usize} uncompressed bytes, which {n} bytes of "
+                f"{comp or 'uncompressed'} records cannot hold (limit {_MAX_CHUNK} bytes)"
+            )
         try:
             records = _decompress(comp, self.buf.data[p + 8 : p + 8 + n], usize)
         except _ReadError:
@@ -655,6 +715,11 @@ class _Mcap:
             body = pos + 9
             nxt = body + buf.u64(pos + 1)
             if op == 0x05:
+                if nxt - body < 22:
+                    raise _ReadError(
+                        f"Message record at offset {pos}: {nxt - body} bytes, shorter than its "
+                        "22 bytes of fields"
+                    )
                 cid = buf.u16(body)
                 log = buf.u64(body + 6)
                 self.counts[cid] += 1
@@ -682,11 +747,11 @@ class _Mcap:
                 if self.counts.total() > before:
                     self.times += [buf.u64(body), buf.u64(body + 8)]
             elif op == 0x03:
-                self._schema(body)
+                self._parse(op, pos, body, nxt, self._schema)
             elif op == 0x04:
-                self._channel(body)
+                self._parse(op, pos, body, nxt, self._channel)
             elif op == 0x0C:
-                self._metadata(body)
+                self._parse(op, pos, body, nxt, self._metadata)
             elif op in (0x0F, 0x02):  # DataEnd, Footer: the data section is over
                 break
             pos = nxt
@@ -707,14 +772,19 @@ class _Mcap:
             if nxt > n:
                 raise _ReadError("chunk records run past the chunk")
             if op == 0x05:
+                if nxt - pos - 9 < 22:
+                    raise _ReadError(
+                        f"Message record at chunk offset {pos}: {nxt - pos - 9} bytes, shorter "
+                        "than its 22 bytes of fields"
+                    )
                 cid = unpack("<H", data, pos + 9)[0]
                 self.counts[cid] += 1
                 if cid in self.want_ids:
                     found[cid].append(pos)
             elif op == 0x03:
-                self._schema(pos + 9, sub)
+                self._chunk_record(op, pos, nxt, lambda p, e: self._schema(p, e, sub))
             elif op == 0x04:
-                self._channel(pos + 9, sub)
+                self._chunk_record(op, pos, nxt, lambda p, e: self._channel(p, e, sub))
             pos = nxt
         if found:
             chunk = np.frombuffer(data, dtype=np.uint8)
@@ -724,6 +794,14 @@ class _Mcap:
             }
             for cid, part in _compact(chunk, parts).items():
                 self.raw[cid].add(*part)
+
+    @staticmethod
+    def _chunk_record(op: int, pos: int, nxt: int, parse: Callable[[int, int], None]) -> None:
+        try:
+            parse(pos + 9, nxt)
+        except (_ReadError, struct.error) as err:
+            what = _OP_NAMES.get(op, f"opcode 0x{op:02x}")
+            raise _ReadError(f"{what} record at chunk offset {pos}: {_first_line(err)}") from None
 
     def _truncated(self, pos: int, end: int) -> None:
         self.truncated = True
