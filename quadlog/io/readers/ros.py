@@ -454,12 +454,20 @@ class _Mcap:
     def _record_at(self, pos: int, end: int) -> tuple[int, int, int]:
         """(opcode, body start, next record) of the record at ``pos``; _ReadError if cut."""
         if pos + 9 > end:
-            raise _ReadError(f"record at offset {pos} runs past the end of its section")
+            raise _ReadError(f"{self._name(pos)} record at offset {pos} runs past its section")
         op = self.buf.data[pos]
         nxt = pos + 9 + self.buf.u64(pos + 1)
         if nxt > end:
-            raise _ReadError(f"record at offset {pos} runs past the end of its section")
+            raise _ReadError(
+                f"{self._name(pos)} record at offset {pos} states a length of "
+                f"{nxt - pos - 9} bytes, past the end of its section"
+            )
         return op, pos + 9, nxt
+
+    def _name(self, pos: int) -> str:
+        """The record type at ``pos`` (as the specification names it)."""
+        op = self.buf.data[pos] if 0 <= pos < self.buf.size else -1
+        return _OP_NAMES.get(op, "unknown")
 
     # opening
     def open(self) -> None:
@@ -708,7 +716,9 @@ class _Mcap:
         while pos < end:
             if pos + 9 > end or pos + 9 + buf.u64(pos + 1) > end:
                 if self.has_summary:
-                    raise _ReadError(f"record at offset {pos} runs into the summary section")
+                    raise _ReadError(
+                        f"{self._name(pos)} record at offset {pos} runs into the summary section"
+                    )
                 self._truncated(pos, end)
                 break
             op = buf.data[pos]
@@ -932,6 +942,9 @@ def _bag_source(path: Path, want: Want | None) -> _Source:
                 src.read_counts = {c.id: len(payloads[c.id]) for c in chosen}
     except ReaderError as err:
         raise _ReadError(f"unreadable ROS 1 bag ({_first_line(err)})") from err
+    except (struct.error, AssertionError) as err:  # rosbags' own checks of the records
+        reason = _first_line(err) if str(err) else "a record is not as the format says"
+        raise _ReadError(f"unreadable ROS 1 bag ({reason})") from err
     return src
 
 
