@@ -426,3 +426,63 @@ def test_numpy_scalars_in_metadata_stay_json() -> None:
 
     m = LogMeta(seed=np.int64(3), mass=np.float32(0.5), start_time_ns=np.int64(7))  # type: ignore[arg-type]
     assert json.loads(m.to_json())["seed"] == 3 and isinstance(m.seed, int)
+
+
+@pytest.mark.parametrize(
+    ("toml", "expected"),
+    [
+        (
+            'frames = false\n[topics]\npose = "/quadlog/pose"\n',
+            "[frames] must be a table, got False",
+        ),
+        ('vehicle = 0.5\n[topics]\npose = "/quadlog/pose"\n', "[vehicle] must be a table, got 0.5"),
+        (
+            '[topics]\npose = "/quadlog/pose"\n[frames]\nwrold = "ned"\n',
+            "[frames] wrold: unknown key",
+        ),
+        (
+            '[topics]\npose = "/quadlog/pose"\n[frames]\nimu = 3\n',
+            "frames.imu must be a table, got 3",
+        ),
+        (
+            '[topics]\npose = "/quadlog/pose"\n[units]\nthrust = "newton"\nmass = 1\n',
+            "[units] mass",
+        ),
+    ],
+    ids=[
+        "frames-scalar",
+        "vehicle-scalar",
+        "frames-unknown",
+        "frames-role-scalar",
+        "units-unknown",
+    ],
+)
+def test_topic_map_tables_of_the_wrong_type(
+    flight: dict[str, Path], tmp_path: Path, toml: str, expected: str
+) -> None:
+    """Found by the hypothesis mutators: a table replaced by a value was an AttributeError."""
+    m = tmp_path / "m.toml"
+    m.write_text(toml)
+    code, line = _line(["identify", flight["mcap"], "--map", m])
+    assert code == 2 and str(m) in line and expected in line, line
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "expected"),
+    [
+        ("extra", {"gains": {"kd": [1.0, 2.0, float("nan")]}}, "'extra.gains.kd[2]'"),
+        ("extra", {"x": float("inf")}, "'extra.x': must be a finite number, got inf"),
+        ("true_wind", {"velocity": [float("-inf"), 0.0, 0.0]}, "'true_wind.velocity[0]'"),
+        ("true_d", [0.3, float("inf"), 0.0], "key 'true_d'"),
+    ],
+    ids=["extra-nan", "extra-inf", "true-wind-inf", "true-d-inf"],
+)
+def test_non_finite_metadata_is_refused_in_one_line(
+    flight: dict[str, Path], tmp_path: Path, key: str, value: Any, expected: str
+) -> None:
+    """Found by the hypothesis mutators: a NaN inside ``extra`` gave ``info --json`` an
+    internal error (the metadata could not be written back as JSON)."""
+    p = _parquet_with(flight["parquet"], tmp_path / "nan.parquet", _meta(key, value))
+    for cmd in ("info", "identify"):
+        code, line = _line([cmd, p, "--json"])
+        assert code == 2 and str(p) in line and expected in line, (cmd, line)

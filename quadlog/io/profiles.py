@@ -91,6 +91,12 @@ def _choice(src: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
     return value
 
 
+def _short(value: Any) -> str:
+    """``repr(value)``, cut to a readable length (a value can be a huge string)."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 def load_map(path: str | Path) -> TopicMap:
     """Read a user topic map (TOML); errors name the file and the key."""
     p = Path(path)
@@ -107,6 +113,17 @@ def load_map(path: str | Path) -> TopicMap:
     unknown = set(data) - {"topics", "frames", "units", "vehicle", "align"}
     if unknown:
         raise LogReadError(src, f"unknown table(s) {', '.join(sorted(unknown))} in topic map")
+    known = {
+        "frames": {"world", "body", "velocity", *ROLES},
+        "units": {"thrust"},
+        "vehicle": {"mass"},
+    }
+    for table, keys in known.items():
+        value = data.get(table, {})
+        if not isinstance(value, dict):
+            raise LogReadError(src, f"[{table}] must be a table, got {_short(value)}")
+        if extra := sorted(set(value) - keys):
+            raise LogReadError(src, f"[{table}] {', '.join(extra)}: unknown key")
     topics = data.get("topics", {})
     if not isinstance(topics, dict) or "pose" not in topics:
         raise LogReadError(src, 'topic map needs [topics] pose = "/your/pose/topic"')
@@ -135,6 +152,10 @@ def load_map(path: str | Path) -> TopicMap:
                 )
             if "body" in sub:
                 per[role]["body"] = _choice(src, f"frames.{role}.body", sub["body"], ("flu", "frd"))
+            if extra := sorted(set(sub) - {"world", "body"}):
+                raise LogReadError(src, f"[frames.{role}] {', '.join(extra)}: unknown key")
+        elif sub is not None and role != "velocity":  # frames.velocity: the velocity's frame
+            raise LogReadError(src, f"frames.{role} must be a table, got {_short(sub)}")
     units = data.get("units", {})
     thrust_units = _choice(
         src,

@@ -30,7 +30,7 @@ import dataclasses
 import json
 import math
 import numbers
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
@@ -279,7 +279,7 @@ def _check_meta(m: LogMeta) -> None:
     if m.true_d is not None and (
         not isinstance(m.true_d, list | tuple)
         or len(m.true_d) != 3
-        or not all(_is_num(x) and float(x) >= 0.0 for x in m.true_d)
+        or not all(_is_num(x) and 0.0 <= float(x) < math.inf for x in m.true_d)
     ):
         raise bad("true_d", "three non-negative numbers (1/s) or null", m.true_d)
     if m.true_wind is not None and not isinstance(m.true_wind, dict):
@@ -290,6 +290,27 @@ def _check_meta(m: LogMeta) -> None:
         raise bad("derived", "a list of column names", m.derived)
     if not isinstance(m.extra, dict):
         raise bad("extra", "a table", m.extra)
+    for key in ("true_wind", "extra"):
+        found = _non_finite(getattr(m, key), key)
+        if found is not None:
+            raise MetadataError(found[0], f"must be a finite number, got {found[1]!r}")
+
+
+def _non_finite(x: object, where: str) -> tuple[str, float] | None:
+    """(key path, value) of the first NaN or infinity inside ``x`` (JSON has neither)."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return where, x
+    if isinstance(x, dict):
+        items: Iterable[tuple[object, object]] = x.items()
+    elif isinstance(x, list | tuple):
+        items = enumerate(x)
+    else:
+        return None
+    for k, v in items:
+        found = _non_finite(v, f"{where}.{k}" if isinstance(k, str) else f"{where}[{k}]")
+        if found is not None:
+            return found
+    return None
 
 
 class FlightLog:
