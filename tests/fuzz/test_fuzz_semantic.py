@@ -11,7 +11,6 @@ import json
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -29,7 +28,7 @@ from quadlog.sim import load_scenario, simulate
 runner = CliRunner()
 
 
-def _few(n: int) -> Any:
+def _few(n: int) -> settings:
     return settings(
         max_examples=n,
         derandomize=True,
