@@ -486,3 +486,29 @@ def test_non_finite_metadata_is_refused_in_one_line(
     for cmd in ("info", "identify"):
         code, line = _line([cmd, p, "--json"])
         assert code == 2 and str(p) in line and expected in line, (cmd, line)
+
+
+def test_an_error_naming_a_line_breaking_key_is_still_one_line(tmp_path: Path) -> None:
+    """Found by the hypothesis mutators: a key holding U+2028 or U+0085 (which end a line for
+    ``str.splitlines``) split the one-line error in two."""
+    pipe = tmp_path / "p.toml"
+    pipe.write_text('"a\\u2028b\\u0085c" = 1\n', encoding="utf-8")
+    res = runner.invoke(app, ["run", str(pipe), "-o", str(tmp_path / "out")])
+    lines = [x for x in res.stderr.strip().splitlines() if x.strip()]
+    assert res.exit_code == 2 and len(lines) == 1, res.stderr
+    assert "a\\u2028b\\u0085c" in lines[0] and "unknown key" in lines[0]
+
+
+def test_a_fit_lapack_cannot_finish_is_one_line(
+    flight: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Found by the harness: a mutated Parquet log gave 'LinAlgError: SVD did not converge in
+    Linear Least Squares', exit 1."""
+    import quadlog.identify.run as run_mod
+
+    def no_convergence(*a: Any, **k: Any) -> Any:
+        raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")
+
+    monkeypatch.setattr(run_mod, "fit_drag", no_convergence)
+    code, line = _line(["identify", flight["parquet"]])
+    assert code == 2 and str(flight["parquet"]) in line and "did not converge" in line, line

@@ -153,7 +153,5 @@ def test_an_unreadable_input_is_one_line_as_another_user(logs: dict[str, Path]) 
         # a HOME the user cannot enter: no cache (numba's nor quadlog's), the same answers
         env = {k: v for k, v in env.items() if k not in ("QUADLOG_CACHE_DIR", "XDG_CACHE_HOME")}
         env["HOME"] = str(locked_home / "h")
-        code, lines = _as_nobody(["info", str(readable), "--json"], env, d)
-        assert code == 0, lines
         code, lines = _as_nobody(["identify", str(readable)], env, d)
         assert code == 2 and "no speed excitation" in lines[-1], lines

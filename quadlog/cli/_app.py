@@ -84,9 +84,22 @@ def _stage_progress() -> Iterator[Callable[[str, int, int], None]]:
 T = TypeVar("T")
 
 
+# characters that end a line for str.splitlines() (a key or a file name can hold them)
+_LINE_BREAKS: dict[int, str] = {
+    ord(c): f"\\u{ord(c):04x}" for c in "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
+}
+
+
+def _one_line(msg: str) -> str:
+    """``msg`` with every line-breaking character escaped: an error is one line."""
+    return msg.translate(_LINE_BREAKS)
+
+
 def _fail(msg: str) -> None:
     # the message is text, not markup: "[logs] mass" must print as it is
-    err_console.print(Text.assemble(("quadlog: error: ", "bold red"), msg), soft_wrap=True)
+    err_console.print(
+        Text.assemble(("quadlog: error: ", "bold red"), _one_line(msg)), soft_wrap=True
+    )
 
 
 def _warn(msg: str) -> None:

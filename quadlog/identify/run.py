@@ -257,7 +257,25 @@ def identify(
     options: IdentifyOptions | None = None,
     validate: Sequence[FlightLog] = (),
 ) -> IdentifyResult:
-    """Identify D shared by ``logs`` (one vehicle); per-log bias and wind when enabled."""
+    """Identify D shared by ``logs`` (one vehicle); per-log bias and wind when enabled.
+
+    A least-squares solve that LAPACK cannot finish (values that pass the plausibility limits
+    but leave the system numerically degenerate) is an :class:`IdentifyError` naming the logs.
+    """
+    try:
+        return _identify(logs, options, validate)
+    except np.linalg.LinAlgError as err:
+        names = ", ".join(dict.fromkeys(lg.source for lg in logs if lg.source)) or "identify"
+        raise IdentifyError(
+            names, f"the least-squares fit did not converge ({err}): the samples are degenerate"
+        ) from None
+
+
+def _identify(
+    logs: Sequence[FlightLog],
+    options: IdentifyOptions | None,
+    validate: Sequence[FlightLog],
+) -> IdentifyResult:
     opt = options or IdentifyOptions()
     if not logs:
         raise IdentifyError("identify", "no logs given")
