@@ -374,7 +374,7 @@ def generate(n: int, seed: int, tmp: Path, with_shared: bool = True) -> list[Cas
             kind, data = _parquet_semantic(base, rng)
             rel = "log.parquet"
             tag = f"semantic-{kind}"
-        elif r < 0.27 and bag2 is not None:
+        elif r < 0.37 and bag2 is not None:
             files = dict(bag2)
             keys = sorted(k for k in files if not k.endswith("metadata.yaml")) or sorted(files)
             key = keys[int(rng.integers(0, len(keys)))]
