@@ -426,3 +426,89 @@ def test_numpy_scalars_in_metadata_stay_json() -> None:
 
     m = LogMeta(seed=np.int64(3), mass=np.float32(0.5), start_time_ns=np.int64(7))  # type: ignore[arg-type]
     assert json.loads(m.to_json())["seed"] == 3 and isinstance(m.seed, int)
+
+
+@pytest.mark.parametrize(
+    ("toml", "expected"),
+    [
+        (
+            'frames = false\n[topics]\npose = "/quadlog/pose"\n',
+            "[frames] must be a table, got False",
+        ),
+        ('vehicle = 0.5\n[topics]\npose = "/quadlog/pose"\n', "[vehicle] must be a table, got 0.5"),
+        (
+            '[topics]\npose = "/quadlog/pose"\n[frames]\nwrold = "ned"\n',
+            "[frames] wrold: unknown key",
+        ),
+        (
+            '[topics]\npose = "/quadlog/pose"\n[frames]\nimu = 3\n',
+            "frames.imu must be a table, got 3",
+        ),
+        (
+            '[topics]\npose = "/quadlog/pose"\n[units]\nthrust = "newton"\nmass = 1\n',
+            "[units] mass",
+        ),
+    ],
+    ids=[
+        "frames-scalar",
+        "vehicle-scalar",
+        "frames-unknown",
+        "frames-role-scalar",
+        "units-unknown",
+    ],
+)
+def test_topic_map_tables_of_the_wrong_type(
+    flight: dict[str, Path], tmp_path: Path, toml: str, expected: str
+) -> None:
+    """Found by the hypothesis mutators: a table replaced by a value was an AttributeError."""
+    m = tmp_path / "m.toml"
+    m.write_text(toml)
+    code, line = _line(["identify", flight["mcap"], "--map", m])
+    assert code == 2 and str(m) in line and expected in line, line
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "expected"),
+    [
+        ("extra", {"gains": {"kd": [1.0, 2.0, float("nan")]}}, "'extra.gains.kd[2]'"),
+        ("extra", {"x": float("inf")}, "'extra.x': must be a finite number, got inf"),
+        ("true_wind", {"velocity": [float("-inf"), 0.0, 0.0]}, "'true_wind.velocity[0]'"),
+        ("true_d", [0.3, float("inf"), 0.0], "key 'true_d'"),
+    ],
+    ids=["extra-nan", "extra-inf", "true-wind-inf", "true-d-inf"],
+)
+def test_non_finite_metadata_is_refused_in_one_line(
+    flight: dict[str, Path], tmp_path: Path, key: str, value: Any, expected: str
+) -> None:
+    """Found by the hypothesis mutators: a NaN inside ``extra`` gave ``info --json`` an
+    internal error (the metadata could not be written back as JSON)."""
+    p = _parquet_with(flight["parquet"], tmp_path / "nan.parquet", _meta(key, value))
+    for cmd in ("info", "identify"):
+        code, line = _line([cmd, p, "--json"])
+        assert code == 2 and str(p) in line and expected in line, (cmd, line)
+
+
+def test_an_error_naming_a_line_breaking_key_is_still_one_line(tmp_path: Path) -> None:
+    """Found by the hypothesis mutators: a key holding U+2028 or U+0085 (which end a line for
+    ``str.splitlines``) split the one-line error in two."""
+    pipe = tmp_path / "p.toml"
+    pipe.write_text('"a\\u2028b\\u0085c" = 1\n', encoding="utf-8")
+    res = runner.invoke(app, ["run", str(pipe), "-o", str(tmp_path / "out")])
+    lines = [x for x in res.stderr.strip().splitlines() if x.strip()]
+    assert res.exit_code == 2 and len(lines) == 1, res.stderr
+    assert "a\\u2028b\\u0085c" in lines[0] and "unknown key" in lines[0]
+
+
+def test_a_fit_lapack_cannot_finish_is_one_line(
+    flight: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Found by the harness: a mutated Parquet log gave 'LinAlgError: SVD did not converge in
+    Linear Least Squares', exit 1."""
+    import quadlog.identify.run as run_mod
+
+    def no_convergence(*a: Any, **k: Any) -> Any:
+        raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")
+
+    monkeypatch.setattr(run_mod, "fit_drag", no_convergence)
+    code, line = _line(["identify", flight["parquet"]])
+    assert code == 2 and str(flight["parquet"]) in line and "did not converge" in line, line

@@ -42,7 +42,10 @@ err_console = Console(stderr=True, markup=False, highlight=False)
 # options shared by several commands: one declaration each
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 MapOpt = Annotated[
-    Path | None, typer.Option("--map", help="Topic map (TOML) for ROS logs, instead of detection.")
+    Path | None,
+    typer.Option(
+        "--map", help="Topic map (TOML) for ROS logs, instead of detection.", readable=False
+    ),
 ]
 MassOpt = Annotated[
     float | None, typer.Option("--mass", help="Vehicle mass in kg (for thrust in newtons).")
@@ -156,9 +159,22 @@ def _stage_progress() -> Iterator[Callable[[str, int, int], None]]:
 T = TypeVar("T")
 
 
+# characters that end a line for str.splitlines() (a key or a file name can hold them)
+_LINE_BREAKS: dict[int, str] = {
+    ord(c): f"\\u{ord(c):04x}" for c in "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
+}
+
+
+def _one_line(msg: str) -> str:
+    """``msg`` with every line-breaking character escaped: an error is one line."""
+    return msg.translate(_LINE_BREAKS)
+
+
 def _fail(msg: str) -> None:
     # the message is text, not markup: "[logs] mass" must print as it is
-    err_console.print(Text.assemble(("quadlog: error: ", "bold red"), msg), soft_wrap=True)
+    err_console.print(
+        Text.assemble(("quadlog: error: ", "bold red"), _one_line(msg)), soft_wrap=True
+    )
 
 
 def _warn(msg: str) -> None:

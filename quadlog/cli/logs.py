@@ -43,7 +43,8 @@ def info(
     log: Annotated[
         Path,
         typer.Argument(
-            help="A log: MCAP, ROS 1 bag, rosbag2 directory, PX4 ULog, or quadlog Parquet/CSV."
+            help="A log: MCAP, ROS 1 bag, rosbag2 directory, PX4 ULog, or quadlog Parquet/CSV.",
+            readable=False,
         ),
     ],
     topic_map: MapOpt = None,
@@ -225,7 +226,9 @@ def _identify_model(
 
 @app.command()
 def identify(
-    logs: Annotated[list[Path], typer.Argument(help="One or more logs of the same vehicle.")],
+    logs: Annotated[
+        list[Path], typer.Argument(help="One or more logs of the same vehicle.", readable=False)
+    ],
     topic_map: MapOpt = None,
     mass: MassOpt = None,
     wind: WindOpt = False,
@@ -249,7 +252,11 @@ def identify(
     ] = None,
     drag: Annotated[
         Path | None,
-        typer.Option("--drag", help="A calibrated vehicle.toml: with --wind, fit only the wind."),
+        typer.Option(
+            "--drag",
+            help="A calibrated vehicle.toml: with --wind, fit only the wind.",
+            readable=False,
+        ),
     ] = None,
     wind_window: Annotated[
         float | None,
@@ -270,10 +277,12 @@ def identify(
         list[str] | None, typer.Option("--window", help="Time window START:END (s); repeatable.")
     ] = None,
     validate: Annotated[
-        list[Path] | None, typer.Option("--validate", help="Held-out log(s) of the same vehicle.")
+        list[Path] | None,
+        typer.Option("--validate", help="Held-out log(s) of the same vehicle.", readable=False),
     ] = None,
     output: Annotated[
-        Path | None, typer.Option("-o", "--output", help="Write the result as drag.toml.")
+        Path | None,
+        typer.Option("-o", "--output", help="Write the result as drag.toml.", readable=False),
     ] = None,
     export: Annotated[
         str | None,
@@ -440,9 +449,14 @@ def _quadratic_warnings(d: dict[str, Any]) -> list[str]:
 
 @app.command()
 def replay(
-    log: Annotated[Path, typer.Argument(help="A flight log (any supported format).")],
+    log: Annotated[
+        Path, typer.Argument(help="A flight log (any supported format).", readable=False)
+    ],
     output: Annotated[
-        Path | None, typer.Option("-o", "--output", help="Per-step results (.parquet, .csv, ...).")
+        Path | None,
+        typer.Option(
+            "-o", "--output", help="Per-step results (.parquet, .csv, ...).", readable=False
+        ),
     ] = None,
     drag: Annotated[
         Path | None,
@@ -450,11 +464,12 @@ def replay(
             "--drag",
             help="drag.toml from quadlog identify, or a calibrated vehicle.toml (the WSO then "
             "runs on its force model and thrust map).",
+            readable=False,
         ),
     ] = None,
     d: Annotated[str | None, typer.Option("--d", help="D as d1,d2,d3 (1/s).")] = None,
     gains: Annotated[
-        Path | None, typer.Option("--gains", help="TOML with a [gains] table.")
+        Path | None, typer.Option("--gains", help="TOML with a [gains] table.", readable=False)
     ] = None,
     preset: Annotated[
         str | None, typer.Option("--preset", help="Gains of a bundled vehicle: 5inch or 6inch.")
@@ -471,6 +486,7 @@ def replay(
         typer.Option(
             "--params",
             help="Autopilot parameters for px4_drag/ardupilot_drag (default: the ULog's own).",
+            readable=False,
         ),
     ] = None,
     methods: Annotated[
@@ -702,7 +718,9 @@ def replay(
 
 @app.command()
 def rmse(
-    logs: Annotated[list[Path], typer.Argument(help="Flight logs (any supported format).")],
+    logs: Annotated[
+        list[Path], typer.Argument(help="Flight logs (any supported format).", readable=False)
+    ],
     group_by: Annotated[
         str, typer.Option("--group-by", help="scenario, vehicle or none.")
     ] = "scenario",
@@ -775,19 +793,26 @@ def rmse(
 
 @app.command()
 def report(
-    inputs: Annotated[list[Path], typer.Argument(help="Flight logs (any supported format).")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="The HTML file to write.")],
+    inputs: Annotated[
+        list[Path], typer.Argument(help="Flight logs (any supported format).", readable=False)
+    ],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="The HTML file to write.", readable=False)
+    ],
     title: Annotated[str, typer.Option("--title", help="Report title.")] = "quadlog report",
     group_by: Annotated[
         str, typer.Option("--group-by", help="scenario, vehicle or none.")
     ] = "scenario",
     topic_map: MapOpt = None,
     fleet: Annotated[
-        Path | None, typer.Option("--fleet", help="fleet.parquet from quadlog batch identify.")
+        Path | None,
+        typer.Option("--fleet", help="fleet.parquet from quadlog batch identify.", readable=False),
     ] = None,
     drag: Annotated[
         Path | None,
-        typer.Option("--drag", help="drag.toml (D, 1/s) for the WSO on recorded flights."),
+        typer.Option(
+            "--drag", help="drag.toml (D, 1/s) for the WSO on recorded flights.", readable=False
+        ),
     ] = None,
 ) -> None:
     """Write one self-contained HTML report (inline styles and SVG figures, works offline).
@@ -847,14 +872,21 @@ def report(
 
 @app.command()
 def view(
-    logs: Annotated[list[Path], typer.Argument(help="Flight logs (any supported format).")],
+    logs: Annotated[
+        list[Path], typer.Argument(help="Flight logs (any supported format).", readable=False)
+    ],
     save: Annotated[
-        Path | None, typer.Option("--save", help="Write a .rrd file instead of opening the viewer.")
+        Path | None,
+        typer.Option(
+            "--save", help="Write a .rrd file instead of opening the viewer.", readable=False
+        ),
     ] = None,
     topic_map: MapOpt = None,
     drag: Annotated[
         Path | None,
-        typer.Option("--drag", help="drag.toml (D, 1/s) for the WSO on recorded flights."),
+        typer.Option(
+            "--drag", help="drag.toml (D, 1/s) for the WSO on recorded flights.", readable=False
+        ),
     ] = None,
     estimates: Annotated[
         bool,

@@ -60,20 +60,26 @@ def autopilot_recommendation(
 
 @app.command()
 def tune(
-    logs: Annotated[list[Path], typer.Argument(help="One or more logs of the same vehicle.")],
+    logs: Annotated[
+        list[Path], typer.Argument(help="One or more logs of the same vehicle.", readable=False)
+    ],
     autopilot: Annotated[
         str, typer.Option("--autopilot", help="px4 (EKF2) or ardupilot (EKF3).")
     ] = "px4",
     params: Annotated[
         Path | None,
         typer.Option(
-            "--params", help="Current parameters: ArduPilot .param/.parm or QGC .params file."
+            "--params",
+            help="Current parameters: ArduPilot .param/.parm or QGC .params file.",
+            readable=False,
         ),
     ] = None,
     topic_map: MapOpt = None,
     output: Annotated[
         Path | None,
-        typer.Option("-o", "--output", help="Write the recommendation (.params / .param)."),
+        typer.Option(
+            "-o", "--output", help="Write the recommendation (.params / .param).", readable=False
+        ),
     ] = None,
     as_json: JsonOpt = False,
 ) -> None:
