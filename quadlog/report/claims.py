@@ -52,9 +52,11 @@ def bootstrap_text(b: Mapping[str, Any] | None) -> str:
 
 def summary_line(g: Mapping[str, Any], group_by: str) -> str:
     """One group's claim, only as strong as its intervals allow."""
-    best, val = min(g["median_rmse_m"].items(), key=lambda kv: kv[1])
     n = sum(g["runs"].values())
     head = f"{group_by} {g['group']} ({n} runs)"
+    if not g["median_rmse_m"]:  # every run diverged: nothing to compare
+        return f"{head}: every run diverged; no median RMSE, no winner"
+    best, val = min(g["median_rmse_m"].items(), key=lambda kv: kv[1])
     label = method_label(best)
     low = g.get("lowest")
     if low is None or len(g["median_rmse_m"]) < 2:

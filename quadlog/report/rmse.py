@@ -242,6 +242,8 @@ def bootstrap_group(
     by_method: dict[str, dict[Any, float]] = {}
     runs: dict[str, list[float]] = {}
     for r in members:
+        if r["rmse_m"] is None:  # a run that diverged has no tracking RMSE: not resampled
+            continue
         by_method.setdefault(r["method"], {})[r.get("seed")] = float(r["rmse_m"])
         runs.setdefault(r["method"], []).append(float(r["rmse_m"]))
     methods = list(runs)
