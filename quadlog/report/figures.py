@@ -77,7 +77,12 @@ def _figure(w: float, h: float, rows: int = 1, cols: int = 1) -> tuple[Figure, N
 def to_svg(fig: Figure) -> str:
     """The figure as an SVG document (text)."""
     from matplotlib import rc_context
+    from matplotlib.text import Text
 
+    # text is data: every label, title and legend entry, however the figure was built, is
+    # drawn as written, never parsed as mathtext (a method named "wso$\\foo$")
+    for text in fig.findobj(Text):
+        text.set_parse_math(False)
     buf = io.StringIO()
     with rc_context(STYLE):  # type: ignore[arg-type]
         fig.savefig(buf, format="svg", metadata={"Date": None})
