@@ -139,21 +139,27 @@ def _stage_progress() -> Iterator[Callable[[str, int, int], None]]:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     bars: dict[str, Any] = {}
-    with Progress(
+    prog = Progress(
         TextColumn("{task.description}"),
         BarColumn(),
         TextColumn("{task.completed}/{task.total}"),
         TimeElapsedColumn(),
         console=err_console,
         transient=True,
-    ) as prog:
+    )
 
-        def tick(stage: str, i: int, n: int) -> None:
-            if stage not in bars:
-                bars[stage] = prog.add_task(stage, total=n)
-            prog.update(bars[stage], completed=i + 1, total=n)
+    def tick(stage: str, i: int, n: int) -> None:
+        if not bars:  # shown from the first item on: an early refusal stays one line
+            prog.start()
+        if stage not in bars:
+            bars[stage] = prog.add_task(stage, total=n)
+        prog.update(bars[stage], completed=i + 1, total=n)
 
+    try:
         yield tick
+    finally:
+        if bars:
+            prog.stop()
 
 
 T = TypeVar("T")

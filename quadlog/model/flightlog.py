@@ -390,7 +390,7 @@ class FlightLog:
         if bad.size:
             k = int(bad[0]) + 1
             what = "repeats" if step[k - 1] == 0.0 else "goes backwards"
-            msg = f"time {what}: t[{k}] = {t[k]!r} after t[{k - 1}] = {t[k - 1]!r}"
+            msg = f"time {what}: t[{k}] = {float(t[k])!r} after t[{k - 1}] = {float(t[k - 1])!r}"
             raise LogValidationError("t", k, msg, src)
         qn = np.sqrt(sum(self._cols[c] ** 2 for c in ("q_w", "q_x", "q_y", "q_z")))
         bad = np.flatnonzero(np.abs(qn - 1.0) > QUAT_NORM_TOL)

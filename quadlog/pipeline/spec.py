@@ -45,14 +45,19 @@ __all__ = [
 
 
 class PipelineError(QuadlogError, ValueError):
-    def __init__(self, stage: str, what: str, reason: str) -> None:
+    """A pipeline that cannot run: the stage, the key or file, the reason, and (once the file
+    is known) the pipeline file it is in."""
+
+    def __init__(self, stage: str, what: str, reason: str, source: str | None = None) -> None:
         self.stage = stage
         self.what = what
         self.reason = reason
+        self.source = source
         super().__init__(stage, what, reason)
 
     def __str__(self) -> str:
-        return f"stage {self.stage}: {self.what}: {self.reason}"
+        where = f"{self.source}: " if self.source is not None else ""
+        return f"{where}stage {self.stage}: {self.what}: {self.reason}"
 
 
 def find_pipeline(name: str) -> Path:
@@ -161,6 +166,15 @@ def load_spec(pipeline: str | Path) -> PipelineSpec:
         raise PipelineError("load", str(path), f"not valid TOML: {err}") from None
     except OSError as err:
         raise PipelineError("load", str(path), f"cannot read: {err.strerror or err}") from None
+    try:
+        return _spec(path, cfg)
+    except PipelineError as err:  # the one line names the pipeline file too
+        if err.source is None and err.what != str(path):
+            err.source = str(path)
+        raise
+
+
+def _spec(path: Path, cfg: dict[str, Any]) -> PipelineSpec:
     _refuse_unknown(cfg, _TOP_KEYS, "load", "")
     title = cfg.get("title")
     if title is not None and not isinstance(title, str):

@@ -218,7 +218,8 @@ def test_logs_stage_bad_input_names_the_key_or_pattern(
     res = CliRunner().invoke(app, ["run", str(p), "-o", str(base / "bad_out")])
     lines = res.stderr.strip().splitlines()
     assert res.exit_code == 2 and len(lines) == 1, res.output
-    assert re.search(f"^quadlog: error: {match}", lines[0]), lines[0]
+    # the pipeline file first, then the stage, the key and the reason
+    assert re.search(f"^quadlog: error: {re.escape(str(p.resolve()))}: {match}", lines[0]), lines[0]
     assert not (base / "bad_out" / "report.html").exists()
 
 

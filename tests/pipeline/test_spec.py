@@ -106,12 +106,13 @@ def test_a_bad_key_or_value_is_refused_in_one_line_naming_it(
     p.write_text(text)
     with pytest.raises(PipelineError) as info:
         load_spec(p)
+    message = f"{p.resolve()}: {message}"  # the line names the pipeline file first
     assert str(info.value) == message
     # the command: that line, exit code 2, nothing written
     out = tmp_path / "out"
     res = CliRunner().invoke(app, ["run", str(p), "-o", str(out)])
     assert res.exit_code == 2, res.output
-    assert res.stderr.strip().splitlines() == [f"quadlog: error: {message}"]
+    assert res.stderr.splitlines() == [f"quadlog: error: {message}"]  # no blank line first
     assert not out.exists()
 
 
