@@ -632,7 +632,8 @@ def replay(
         for name_, e in summ.estimators.items():
             if isinstance(e, WindEstimate):
                 w = ", ".join(
-                    "unobservable" if x is None else f"{x:.2f}" for x in e.v_w_hat_mean_last5s
+                    f"{x:.2f}" if x is not None else "not determined" if ok else "unobservable"
+                    for x, ok in zip(e.v_w_hat_mean_last5s, e.observable.world, strict=True)
                 )
                 t.add_row("wso", f"wind (NED, last 5 s) [{w}] m/s")
                 if e.autopilot_wind is not None:

@@ -31,6 +31,7 @@ from quadlog.identify.models import (
     model_equation,
     select_model,
 )
+from quadlog.identify.plausible import Plausibility
 from quadlog.identify.run import MIN_SAMPLES, IdentifyError, IdentifyOptions, _data_of
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
@@ -47,10 +48,12 @@ __all__ = [
     "wind_with_model",
 ]
 
-WIND_CI_MAX = 5.0  # m/s: a wind whose 95 % half-interval is wider is not determined
-WIND_MAX_HORIZONTAL = 25.0  # m/s
-WIND_MAX_VERTICAL = 5.0  # m/s
-EXTRAPOLATION = 0.25  # airspeed (p95) more than 25 % above the calibrated maximum
+# the bounds are identify's (one place: quadlog.identify.plausible.Plausibility's defaults)
+_BOUNDS = Plausibility()
+WIND_CI_MAX = _BOUNDS.max_wind_ci  # m/s: a wind whose 95 % half-interval is wider
+WIND_MAX_HORIZONTAL = _BOUNDS.max_wind_horizontal  # m/s
+WIND_MAX_VERTICAL = _BOUNDS.max_wind_vertical  # m/s
+EXTRAPOLATION = _BOUNDS.extrapolation  # airspeed (p95) more than this above the calibrated max
 
 
 def _thrust_input(log: FlightLog, use_z: bool, mass: float | None, source: str) -> str | None:

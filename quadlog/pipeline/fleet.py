@@ -149,7 +149,12 @@ def _replay_wso(
     if wso is None:
         out["replay_error"] = "; ".join(res.summary.warnings) or "the WSO could not run"
         return out
-    w = list(wso.v_w_hat_mean_last5s)
+    # the observer's own figures (replay leaves out what its default bounds refuse): the
+    # row applies this batch's bounds
+    w = [
+        float(x) if ok else None
+        for x, ok in zip(wso.v_w_hat_mean_last5s_raw, wso.observable.world, strict=True)
+    ]
     why = wind_undetermined(w, [None, None, None], [None, None, None], bounds)
     for j, c in enumerate("xyz"):
         out[f"raw_wso_wind_{c}"] = w[j]

@@ -31,6 +31,7 @@ from quadlog.core.laws import METHODS, law_params, method_id, run_law_into, run_
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.identify.models import DragModel, default_components
+from quadlog.identify.plausible import Plausibility, wind_undetermined
 from quadlog.model.flightlog import FlightLog, implausible
 from quadlog.replay.dragfusion import DRAG_ESTIMATORS, drag_fusion_replay
 from quadlog.replay.results import (
@@ -454,8 +455,20 @@ def replay(
                 autopilot = _compare_autopilot(t, est, log, obs)
                 cols["px4_wind_x"] = log["px4_wind_x"]
                 cols["px4_wind_y"] = log["px4_wind_y"]
+            # a wind no flying vehicle meets (identify's physical bounds) is not determined:
+            # null, its figure kept under v_w_hat_mean_last5s_raw, the reason said
+            seen = [float(mean[j]) if obs.world[j] else None for j in range(3)]
+            beyond = wind_undetermined(seen, [None] * 3, [None] * 3, Plausibility())
+            for j in range(3):
+                if seen[j] is not None and beyond[j] is not None:
+                    warnings.append(
+                        f"WSO wind {'xyz'[j]} not determined: {beyond[j]} "
+                        f"(the observer's figure, {seen[j]:.1f} m/s, is under "
+                        "v_w_hat_mean_last5s_raw)"
+                    )
+                    seen[j] = None
             estimates[name] = WindEstimate(
-                v_w_hat_mean_last5s=[float(mean[j]) if obs.world[j] else None for j in range(3)],
+                v_w_hat_mean_last5s=seen,
                 v_w_hat_mean_last5s_raw=mean.tolist(),
                 observable=obs,
                 convergence_time_s=conv,

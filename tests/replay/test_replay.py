@@ -244,3 +244,32 @@ def test_an_adaptive_d_hat_outside_rotor_drag_is_not_reported() -> None:
             assert ad.d_hat_final[j] is None and ad.convergence_time_s[j] is None
     assert any(not 0.0 <= x <= MAX_DRAG_D for x in raw)  # the case this guards
     assert any(w.startswith("adaptive: d_hat left the range") for w in res.summary.warnings)
+
+
+def test_a_wso_wind_beyond_the_physical_bounds_is_not_determined() -> None:
+    """A velocity biased by 40 m/s makes the observer explain it as wind: a horizontal wind
+    no vehicle flies in (identify's 25 m/s bound) is null, its figure kept under ``_raw`` and
+    the reason said; the vertical component, inside its bound, stays."""
+    from quadlog.model.flightlog import FlightLog
+    from quadlog.replay import gains_from_spec
+    from quadlog.replay import replay as run_replay
+    from quadlog.sim import load_scenario, simulate
+
+    lg = simulate(load_scenario("test3"), "wso", seed=0, duration=20.0).log
+    d = lg.meta.true_d
+    assert d is not None
+    good = run_replay(lg, d, gains_from_spec("5inch"), estimators=["wso"], methods=[])
+    assert good.summary.wso is not None
+    assert all(x is not None for x in good.summary.wso.v_w_hat_mean_last5s[:2])
+    cols = {c: lg[c].copy() for c in lg.columns}
+    cols["v_x"] = cols["v_x"] + 40.0
+    res = run_replay(
+        FlightLog(cols, lg.meta), d, gains_from_spec("5inch"), estimators=["wso"], methods=[]
+    )
+    w = res.summary.wso
+    assert w is not None
+    assert w.v_w_hat_mean_last5s[:2] == [None, None]
+    assert w.v_w_hat_mean_last5s_raw[0] > 25.0
+    assert w.v_w_hat_mean_last5s[2] == w.v_w_hat_mean_last5s_raw[2]
+    said = [x for x in res.summary.warnings if "not determined" in x]
+    assert len(said) == 2 and all("physical bound (25 m/s)" in x for x in said)
