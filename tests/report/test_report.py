@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +16,7 @@ from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
 from quadlog.report.figures import method_label
 from quadlog.sim import load_scenario, simulate
+from tests.report.browser import CHROMIUM, render
 
 
 @pytest.fixture(scope="module")
@@ -72,45 +71,11 @@ def test_report_is_self_contained(logs_dir: Path, tmp_path: Path) -> None:
     assert "@import" not in html and "url(http" not in html and "<script" not in html
 
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-
-
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (.ci/run installs it)")
 def test_renders_in_headless_chromium(logs_dir: Path, tmp_path: Path) -> None:
-    assert CHROMIUM is not None  # the skipif above
     out = tmp_path / "r.html"
     _report(logs_dir, out)
-    png = tmp_path / "shot.png"
-    cmd = [
-        CHROMIUM,
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        f"--user-data-dir={tmp_path / 'profile'}",
-        "--enable-logging=stderr",
-        "--v=0",
-        "--window-size=1200,2400",
-        f"--screenshot={png}",
-        out.as_uri(),
-    ]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
-    assert png.is_file(), res.stderr[-2000:]
-    console = [ln for ln in res.stderr.splitlines() if "CONSOLE" in ln]
-    assert not [ln for ln in console if "error" in ln.lower()], console
-    from matplotlib.image import imread
-
-    img = imread(png)
+    img, dom, errors = render(out, tmp_path, height=2400, timeout=120)
+    assert not errors, errors
     assert img.shape[0] > 1000 and float(np.std(img[..., :3])) > 0.02  # not blank
-    dom = subprocess.run(
-        [*cmd[:-2], "--dump-dom", out.as_uri()],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    ).stdout
     assert dom.count("<svg") == 3  # every figure is in the rendered document

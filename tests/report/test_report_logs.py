@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +19,7 @@ from quadlog.model.flightlog import FlightLog
 from quadlog.pipeline.logreport import REPORT_IDENTIFY, model_residuals, selection_timeline
 from quadlog.sim import load_scenario, simulate
 from tests.paths import REPO, SHARED_DATA
+from tests.report.browser import CHROMIUM, render
 
 runner = CliRunner()
 HEADINGS = ("Data", "Drag identification", "Wind", "Observers", "Tracking")
@@ -96,45 +95,11 @@ def test_bad_drag_file_exits_2_in_one_line(
     assert not (tmp_path / "r.html").exists()
 
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-
-
 def _render(html: Path, tmp: Path) -> None:
     """Headless Chromium: a non-blank page, every figure in the DOM, no console errors."""
-    assert CHROMIUM is not None
-    png = tmp / f"{html.stem}.png"
-    cmd = [
-        CHROMIUM,
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        f"--user-data-dir={tmp / 'profile'}",
-        "--enable-logging=stderr",
-        "--v=0",
-        "--window-size=1200,3000",
-        f"--screenshot={png}",
-        html.as_uri(),
-    ]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
-    assert png.is_file(), res.stderr[-2000:]
-    console = [ln for ln in res.stderr.splitlines() if "CONSOLE" in ln]
-    assert not [ln for ln in console if "error" in ln.lower()], console
-    from matplotlib.image import imread
-
-    img = imread(png)
+    img, dom, errors = render(html, tmp, height=3000, timeout=300)
+    assert not errors, errors
     assert float(np.std(img[..., :3])) > 0.02  # not blank
-    dom = subprocess.run(
-        [*cmd[:-2], "--dump-dom", html.as_uri()],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    ).stdout
     text = html.read_text(encoding="utf-8")
     assert dom.count("<svg") == text.count("<svg") > 0
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)

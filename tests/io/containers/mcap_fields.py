@@ -10,27 +10,12 @@ from __future__ import annotations
 
 import struct
 
+from quadlog.io.containers._roscommon import _OP_NAMES, MCAP_MAGIC
+
 __all__ = ["MCAP_MAGIC", "Field", "length_fields"]
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 Field = tuple[str, int, str, int, int]
-NAMES = {
-    0x01: "Header",
-    0x02: "Footer",
-    0x03: "Schema",
-    0x04: "Channel",
-    0x05: "Message",
-    0x06: "Chunk",
-    0x07: "MessageIndex",
-    0x08: "ChunkIndex",
-    0x09: "Attachment",
-    0x0A: "AttachmentIndex",
-    0x0B: "Statistics",
-    0x0C: "Metadata",
-    0x0D: "MetadataIndex",
-    0x0E: "SummaryOffset",
-    0x0F: "DataEnd",
-}
+NAMES = _OP_NAMES  # the opcodes' names, as the reader says them
 
 
 def _u32(b: bytes, p: int) -> int:
