@@ -379,29 +379,6 @@ def _u32(buf: Any, p: int) -> Any:
     )
 
 
-@numba.njit(cache=True, nogil=True, boundscheck=False, inline="always")
-def _store(buf: Any, q: int, size: int, dst: int, out: Any, o2: Any, o4: Any, o8: Any) -> None:
-    """Copy the ``size``-byte little-endian primitive at ``buf[q]`` to byte ``dst`` of the
-    output row, as one store of its width (inlined, as :func:`_u32`)."""
-    if size == 8:
-        o8[dst >> 3] = (
-            (np.uint64(buf[q + 0]) << np.uint64(0))
-            | (np.uint64(buf[q + 1]) << np.uint64(8))
-            | (np.uint64(buf[q + 2]) << np.uint64(16))
-            | (np.uint64(buf[q + 3]) << np.uint64(24))
-            | (np.uint64(buf[q + 4]) << np.uint64(32))
-            | (np.uint64(buf[q + 5]) << np.uint64(40))
-            | (np.uint64(buf[q + 6]) << np.uint64(48))
-            | (np.uint64(buf[q + 7]) << np.uint64(56))
-        )
-    elif size == 4:
-        o4[dst >> 2] = np.uint32(_u32(buf, q))
-    elif size == 2:
-        o2[dst >> 1] = np.uint16(np.int64(buf[q]) | (np.int64(buf[q + 1]) << 8))
-    else:
-        out[dst] = buf[q]
-
-
 @numba.njit(cache=True, nogil=True, boundscheck=False)
 def _walk(
     buf: Any,
@@ -412,9 +389,6 @@ def _walk(
     stride: int,
     row0: int,
     out: Any,
-    o2: Any,
-    o4: Any,
-    o8: Any,
     vflags: Any,
     frame0: Any,
     frame_flag: Any,
@@ -454,7 +428,9 @@ def _walk(
                     if ops[j, 3] == 1:
                         out[dst] = 1 if buf[base + pos] != 0 else 0
                     else:
-                        _store(buf, base + pos, size, dst, out, o2, o4, o8)
+                        q = base + pos
+                        for b in range(size):
+                            out[dst + b] = buf[q + b]
                 pos += size
             elif code == 2 or code == 5:  # string(s)
                 count = 1
@@ -522,7 +498,9 @@ def _walk(
                     s = ops[j, 4]
                     for e in range(n):
                         dst = row * stride + slot_off[s + e]
-                        _store(buf, base + pos + e * size, size, dst, out, o2, o4, o8)
+                        q = base + pos + e * size
+                        for b in range(size):
+                            out[dst + b] = buf[q + b]
                 pos += n * size
             else:  # skip
                 pos += ops[j, 1]
@@ -534,6 +512,207 @@ def _walk(
         elif pos != end:
             return i
     return -1
+
+
+@dataclasses.dataclass
+class Layout:
+    """Where one message's walk read everything: the fixed layout every message of the same
+    length and the same counts and string lengths shares (CDR alignment is relative to the
+    payload, so those alone decide every position)."""
+
+    length: int
+    u32: NDArray[np.int64]  # (k, 2): payload offset of a count or string length, its value
+    zero: NDArray[np.int64]  # payload offsets of string terminators (CDR)
+    text: NDArray[np.int64]  # (m, 2): payload offset and length of each string's bytes
+    frame: tuple[int, int]  # payload offset and length of header.frame_id, (-1, 0) if none
+    copies: NDArray[np.int64]  # (c, 4): payload offset, size, slot, 1 for bool
+    varied: list[int]  # sequence ids whose count differs from the program's
+    runs: NDArray[np.int64] | None = None  # the copies as runs of bytes (Runner._runs)
+
+
+def trace(prog: Program, msg: NDArray[np.uint8]) -> Layout | None:
+    """Follow :func:`_walk` over one message in Python, recording where it reads; None when
+    the walk would not accept the message."""
+    cdr = prog.cdr
+    if cdr:
+        if len(msg) < 4 or msg[0] != 0 or msg[1] != 1:
+            return None
+        base, end = 4, len(msg) - 4
+    else:
+        base, end = 0, len(msg)
+
+    def u32(p: int) -> int:
+        return int.from_bytes(msg[base + p : base + p + 4].tobytes(), "little")
+
+    u32s: list[tuple[int, int]] = []
+    zero: list[int] = []
+    text: list[tuple[int, int]] = []
+    copies: list[tuple[int, int, int, int]] = []
+    varied: list[int] = []
+    frame = (-1, 0)
+    pos = 0
+    for row in prog.ops.tolist():
+        code = row[0]
+        if code == OP_ALIGN:
+            a = row[1]
+            pos = (pos + a - 1) & -a
+        elif code == OP_PRIM:
+            size, slot = row[1], row[2]
+            if pos + size > end:
+                return None
+            if slot >= 0:
+                copies.append((pos, size, slot, row[3]))
+            pos += size
+        elif code in (OP_STR, OP_STRS):
+            count = 1
+            if code == OP_STRS:
+                if pos + 4 > end:
+                    return None
+                count = u32(pos)
+                u32s.append((pos, count))
+                pos += 4
+                if count > prog.max_sequence or pos + count * (5 if cdr else 4) > end:
+                    return None
+                if count != row[1]:
+                    varied.append(row[2])
+            for _ in range(count):
+                if code == OP_STRS and cdr:
+                    pos = (pos + 3) & -4
+                if pos + 4 > end:
+                    return None
+                n = u32(pos)
+                u32s.append((pos, n))
+                s0 = pos + 4
+                pos = s0 + n
+                if pos > end:
+                    return None
+                if cdr:
+                    if n < 1:
+                        return None
+                    zero.append(pos - 1)
+                    n -= 1
+                text.append((s0, n))
+                if code == OP_STR and row[1] == -2:
+                    frame = (s0, n)
+        elif code == OP_COUNT:
+            if pos + 4 > end:
+                return None
+            n = u32(pos)
+            if n != row[1]:
+                return None
+            u32s.append((pos, n))
+            pos += 4
+        elif code == OP_PSEQ:
+            if pos + 4 > end:
+                return None
+            n = u32(pos)
+            u32s.append((pos, n))
+            pos += 4
+            size = row[1]
+            if n > prog.max_sequence or pos + n * size > end:
+                return None
+            a = row[2]
+            if n and a:
+                pos = (pos + a - 1) & -a
+            if pos + n * size > end:
+                return None
+            if n != row[3]:
+                varied.append(row[5])
+            elif row[4] >= 0:
+                copies.extend((pos + e * size, size, row[4] + e, 0) for e in range(n))
+            pos += n * size
+        else:
+            pos += row[1]
+            if pos > end:
+                return None
+    if (cdr and (pos > end or end - pos > 3)) or (not cdr and pos != end):
+        return None
+
+    def arr(rows: Sequence[Any], width: int) -> NDArray[np.int64]:
+        return np.array(rows, dtype=np.int64).reshape(-1, width)
+
+    return Layout(
+        len(msg),
+        arr(u32s, 2),
+        np.array(zero, dtype=np.int64),
+        arr(text, 2),
+        frame,
+        arr(copies, 4),
+        varied,
+    )
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _gather(
+    buf: Any,
+    starts: Any,
+    lengths: Any,
+    length: int,
+    cdr: bool,
+    u32s: Any,
+    zero: Any,
+    text: Any,
+    frame_off: int,
+    frame0: Any,
+    frame_flag: Any,
+    runs: Any,
+    stride: int,
+    row0: int,
+    out: Any,
+    o8: Any,
+) -> bool:
+    """Every message of one fixed layout: check what decides the layout and copy the wanted
+    values; False (nothing decided) at the first message that does not share it."""
+    nf = frame0.shape[0]
+    for i in range(starts.shape[0]):
+        if lengths[i] != length:
+            return False
+        base = starts[i]
+        if cdr:
+            if buf[base] != 0 or buf[base + 1] != 1:
+                return False
+            base += 4
+        for k in range(u32s.shape[0]):
+            if _u32(buf, base + u32s[k, 0]) != u32s[k, 1]:
+                return False
+        for k in range(zero.shape[0]):
+            if buf[base + zero[k]] != 0:
+                return False
+        for k in range(text.shape[0]):
+            p = base + text[k, 0]
+            for b in range(text[k, 1]):
+                if buf[p + b] >= 128:
+                    return False
+        if frame_off >= 0 and frame_flag[0] == 0:
+            p = base + frame_off
+            for b in range(nf):
+                if buf[p + b] != frame0[b]:
+                    frame_flag[0] = 1
+                    break
+        row = (row0 + i) * stride
+        for k in range(runs.shape[0]):
+            q = base + runs[k, 0]
+            d = row + runs[k, 2]
+            n = runs[k, 1]
+            if runs[k, 3] == 1:
+                out[d] = 1 if buf[q] != 0 else 0
+            elif (d | n) & 7 == 0:  # whole 8-byte words (doubles): one store each
+                for w in range(n >> 3):
+                    p = q + 8 * w
+                    o8[(d >> 3) + w] = (
+                        np.uint64(buf[p])
+                        | (np.uint64(buf[p + 1]) << np.uint64(8))
+                        | (np.uint64(buf[p + 2]) << np.uint64(16))
+                        | (np.uint64(buf[p + 3]) << np.uint64(24))
+                        | (np.uint64(buf[p + 4]) << np.uint64(32))
+                        | (np.uint64(buf[p + 5]) << np.uint64(40))
+                        | (np.uint64(buf[p + 6]) << np.uint64(48))
+                        | (np.uint64(buf[p + 7]) << np.uint64(56))
+                    )
+            else:
+                for b in range(n):
+                    out[d + b] = buf[q + b]
+    return True
 
 
 @dataclasses.dataclass
@@ -572,6 +751,76 @@ class Runner:
         )
         self.row = 0
         self.ok = True
+        self.layout: Layout | None = None
+        self.no_layout = 0
+
+    def _runs(self, lay: Layout) -> NDArray[np.int64]:
+        """The layout's copies as runs of bytes (payload offset, bytes, row offset, bool):
+        neighbours in the message that are neighbours in the row are one run."""
+        if lay.runs is None:
+            rows: list[list[int]] = []
+            for src, size, slot, flag in lay.copies.tolist():
+                dst = int(self.slot_off[slot])
+                last = rows[-1] if rows else None
+                if (
+                    last is not None
+                    and not flag
+                    and not last[3]
+                    and last[0] + last[1] == src
+                    and last[2] + last[1] == dst
+                ):
+                    last[1] += size
+                else:
+                    rows.append([src, size, dst, flag])
+            lay.runs = np.array(rows, dtype=np.int64).reshape(-1, 4)
+        return lay.runs
+
+    def _fixed(
+        self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lengths: NDArray[np.int64]
+    ) -> bool:
+        """The part through :func:`_gather` when its messages share one layout (the usual
+        case: one frame id, fixed covariance arrays); False leaves it to :func:`_walk`."""
+        if self.no_layout > 2:  # layouts keep changing: the general walk alone
+            return False
+        s0, n0 = int(starts[0]), int(lengths[0])
+        lay = self.layout
+        for attempt in range(2):
+            if lay is None or lay.length != n0:
+                lay = trace(self.prog, buf[s0 : s0 + n0])
+                if lay is None:
+                    break
+            fr_off, fr_n = lay.frame
+            if fr_off >= 0 and fr_n != self.frame0.shape[0]:
+                self.frame_flag[0] = 1
+            ok = _gather(
+                buf,
+                np.ascontiguousarray(starts, dtype=np.int64),
+                np.ascontiguousarray(lengths, dtype=np.int64),
+                lay.length,
+                self.prog.cdr,
+                lay.u32,
+                lay.zero,
+                lay.text,
+                fr_off if fr_n == self.frame0.shape[0] else -1,
+                self.frame0,
+                self.frame_flag,
+                self._runs(lay),
+                self.stride,
+                self.row,
+                self.out,
+                self.out.view(np.uint64),
+            )
+            if ok:
+                for seq in lay.varied:
+                    self.vflags[seq] = 1
+                self.layout = lay
+                return True
+            if attempt == 0 and lay is self.layout:
+                lay = None  # the part's own first message may have another layout
+                continue
+            break
+        self.no_layout += 1
+        return False
 
     def feed(
         self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lengths: NDArray[np.int64]
@@ -580,6 +829,9 @@ class Runner:
         if not self.ok or self.row + k > self.n:
             self.ok = False
             return False
+        if k and self._fixed(buf, starts, lengths):
+            self.row += k
+            return True
         if k:
             bad = _walk(
                 buf,
@@ -590,9 +842,6 @@ class Runner:
                 self.stride,
                 self.row,
                 self.out,
-                self.out.view(np.uint16),
-                self.out.view(np.uint32),
-                self.out.view(np.uint64),
                 self.vflags,
                 self.frame0,
                 self.frame_flag,
