@@ -289,11 +289,17 @@ def main(argv: list[str] | None = None) -> int:
         read_raw_array_bytes=raw_arrays,
     )
 
-    t0 = time.perf_counter()
-    lg = open_log(path, tmap, cache=False)
-    cold = time.perf_counter() - t0
-    log_arrays = sum(lg[c].nbytes for c in lg.columns)
-    del lg
+    # best of three (a shared machine: the least disturbed run), with the CPU time of all
+    # threads beside the wall time
+    cold, cold_cpu = float("inf"), float("inf")
+    for _ in range(3):
+        t0, c0 = time.perf_counter(), time.process_time()
+        lg = open_log(path, tmap, cache=False)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if wall < cold:
+            cold, cold_cpu = wall, cpu
+        log_arrays = sum(lg[c].nbytes for c in lg.columns)
+        del lg
     lg, log_peak = _traced(lambda: open_log(path, tmap, cache=False))
     del lg
     # the cache: a first open that also stores the result, then the reopen
@@ -307,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     del lg, lg2
     out.update(
         open_log_cold_s=cold,
+        open_log_cold_cpu_s=cold_cpu,
         open_log_storing_s=storing,
         open_log_cached_s=warm,
         open_log_msgs_per_s=_rate(n_topics, cold),
@@ -341,7 +348,8 @@ def main(argv: list[str] | None = None) -> int:
         f"the FlightLog ({r['flightlog_array_bytes'] / 1e6:.0f} MB)"
     )
     say(
-        f"open_log cold (no cache) {cold:.2f} s; storing in the cache {storing:.2f} s, reopened "
+        f"open_log cold (no cache, best of 3) {cold:.2f} s wall, {cold_cpu:.2f} s CPU (all "
+        f"threads); storing in the cache {storing:.2f} s, reopened "
         f"from it in {warm * 1e3:.1f} ms ({cold / warm:.0f}x); "
         f"first read in a process (imports, compiled decoder): "
         f"{out['first_read_in_process_s']:.2f} s, not in the rates"

@@ -38,9 +38,16 @@ _WXYZ = ("w", "x", "y", "z")
 Rows = NDArray[np.int64] | None
 
 
+def _every_row(rows: NDArray[np.int64], n: int) -> bool:
+    """True when ``rows`` is ``0, 1, ..., n - 1`` (nothing dropped or reordered)."""
+    return rows.shape[0] == n and (n == 0 or (rows[0] == 0 and bool(np.all(np.diff(rows) == 1))))
+
+
 def _stacked(s: Series, names: list[str], rows: Rows) -> NDArray[np.float64]:
     """Fields as the columns of one ``(n, k)`` array, only ``rows`` of them (None: all)."""
     cols = [s.field(name) for name in names]
+    if rows is not None and _every_row(rows, cols[0].shape[0]):
+        rows = None  # a strided copy, not a gather
     n = cols[0].shape[0] if rows is None else rows.shape[0]
     out = np.empty((n, len(cols)))
     for j, c in enumerate(cols):
