@@ -202,7 +202,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         path = tmp / "odom_imu.mcap"
         generate(path, a.messages)
-        tmap = TopicMap({"pose": "/odom", "velocity": "/odom", "imu": "/imu"}, "enu", "flu", align=_NOT_PHYSICAL)
+        tmap = TopicMap(
+            {"pose": "/odom", "velocity": "/odom", "imu": "/imu"}, "enu", "flu", align=_NOT_PHYSICAL
+        )
         what = "Odometry + Imu"
     scanned = scan_raw(path)
     n_file = scanned.message_count()
@@ -264,7 +266,11 @@ def main(argv: list[str] | None = None) -> int:
     generate(small, 10_000)
     t0 = time.perf_counter()
     read_raw(small, ["/odom", "/imu"])
-    open_log(small, TopicMap({"pose": "/odom", "imu": "/imu"}, "enu", "flu", align=_NOT_PHYSICAL), cache=False)
+    open_log(
+        small,
+        TopicMap({"pose": "/odom", "imu": "/imu"}, "enu", "flu", align=_NOT_PHYSICAL),
+        cache=False,
+    )
     out["first_read_in_process_s"] = time.perf_counter() - t0
 
     def arrays_of_raw(raw: Any) -> int:

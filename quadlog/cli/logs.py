@@ -747,47 +747,45 @@ def rmse(
 
         tmap = load_map(topic_map) if topic_map is not None else None
         table = rmse_table([open_log(p, tmap) for p in logs], group_by, proposed, start)
-        d = table.to_dict()
         if as_json:
-            _emit_json(d)
+            _emit_json(table.to_dict())
             return
         from quadlog.report.claims import bootstrap_text, improvement_text, summary_line
         from quadlog.report.figures import method_label
 
-        for g in d["groups"]:
+        for g in table.groups:
             t = Table(
                 "method",
                 "median RMSE (m)",
                 "95 % interval",
                 "runs",
-                f"{method_label(g['proposed']) if g['proposed'] else '-'} vs it [95 %]",
-                title=f"{group_by}: {g['group']}",
+                f"{method_label(g.proposed) if g.proposed else '-'} vs it [95 %]",
+                title=f"{group_by}: {g.group}",
             )
-            med_ci = g.get("median_rmse_ci95") or {}
-            imp_ci = g.get("improvement_ci95") or {}
-            dist = g.get("improvement_distinguishable") or {}
-            for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
-                imp = (g["improvement_percent"] or {}).get(m)
-                ci = med_ci.get(m)
+            imp_ci = g.improvement_ci95 or {}
+            dist = g.improvement_distinguishable or {}
+            for m, v in sorted(g.median_rmse_m.items(), key=lambda kv: kv[1]):
+                imp = (g.improvement_percent or {}).get(m)
+                ci = g.median_rmse_ci95.get(m)
                 t.add_row(
                     method_label(m),
                     f"{v:.4f}",
                     "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
-                    str(g["runs"][m]),
+                    str(g.runs[m]),
                     improvement_text(imp, imp_ci.get(m), dist.get(m)),
                 )
-            for m, n in sorted((g.get("diverged") or {}).items()):
-                if n and m not in g["median_rmse_m"]:
+            for m, n in sorted(g.diverged.items()):
+                if n and m not in g.median_rmse_m:
                     t.add_row(method_label(m), "diverged", "-", "0", "")
             err_console.print(t)
             err_console.print(summary_line(g, group_by), soft_wrap=True)
-            err_console.print(bootstrap_text(g.get("bootstrap")), soft_wrap=True)
-            for m, n in sorted((g.get("diverged") or {}).items()):
+            err_console.print(bootstrap_text(g.bootstrap), soft_wrap=True)
+            for m, n in sorted(g.diverged.items()):
                 if n:
                     _warn(f"{m}: {n} run(s) diverged, left out of the median")
-        for row in d["logs"]:
-            if row["diverged"]:
-                _warn(f"{row['log']}: {row['rmse_reason']}")
+        for row in table.rows:
+            if row.diverged:
+                _warn(f"{row.log}: {row.rmse_reason}")
 
     _run(body)
 

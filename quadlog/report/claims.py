@@ -4,10 +4,10 @@ were made, and one group's claim (a winner named only where the intervals allow)
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 from quadlog.report.figures import method_label
+from quadlog.report.rmse import Bootstrap, RmseGroup
 
 __all__ = ["bootstrap_text", "improvement_text", "summary_line"]
 
@@ -27,20 +27,20 @@ def improvement_text(
     return txt + " not distinguishable" + ("" if covers else " (the seeds disagree)")
 
 
-def bootstrap_text(b: Mapping[str, Any] | None) -> str:
-    if not b:
+def bootstrap_text(b: Bootstrap | None) -> str:
+    if b is None:
         return ""
     how = (
-        f"paired by seed over {b['seeds']} seeds"
-        if b.get("paired_by")
+        f"paired by seed over {b.seeds} seeds"
+        if b.paired_by
         else "unpaired (the methods share no common set of seeds)"
     )
     txt = (
-        f"95 % intervals: percentile bootstrap of the median, {how}, {b['resamples']} "
-        f"resamples, RNG seed {b['rng_seed']}."
+        f"95 % intervals: percentile bootstrap of the median, {how}, {b.resamples} "
+        f"resamples, RNG seed {b.rng_seed}."
     )
-    if b.get("too_few_seeds"):
-        n = b["min_seeds_for_a_claim"]
+    if b.too_few_seeds:
+        n = b.min_seeds_for_a_claim
         txt += (
             f" Fewer than {n} seeds: a difference is called distinguishable only where the "
             "paired t-interval of the per-seed differences excludes zero too (with n seeds "
@@ -50,24 +50,24 @@ def bootstrap_text(b: Mapping[str, Any] | None) -> str:
     return txt
 
 
-def summary_line(g: Mapping[str, Any], group_by: str) -> str:
+def summary_line(g: RmseGroup, group_by: str) -> str:
     """One group's claim, only as strong as its intervals allow."""
-    n = sum(g["runs"].values())
-    head = f"{group_by} {g['group']} ({n} runs)"
-    if not g["median_rmse_m"]:  # every run diverged: nothing to compare
+    n = sum(g.runs.values())
+    head = f"{group_by} {g.group} ({n} runs)"
+    if not g.median_rmse_m:  # every run diverged: nothing to compare
         return f"{head}: every run diverged; no median RMSE, no winner"
-    best, val = min(g["median_rmse_m"].items(), key=lambda kv: kv[1])
+    best, val = min(g.median_rmse_m.items(), key=lambda kv: kv[1])
     label = method_label(best)
-    low = g.get("lowest")
-    if low is None or len(g["median_rmse_m"]) < 2:
+    low = g.lowest
+    if low is None or len(g.median_rmse_m) < 2:
         return f"{head}: median RMSE {val:.4f} m with {label}"
-    if any(ci is None for ci in low["gap_ci95_percent"].values()):
+    if any(ci is None for ci in low.gap_ci95_percent.values()):
         return (
             f"{head}: lowest median RMSE {val:.4f} m with {label}; one run per method: no "
             "interval, so no winner is named"
         )
-    tied = [method_label(m) for m in low["not_distinguishable_from"]]
-    few = (g.get("bootstrap") or {}).get("too_few_seeds")
+    tied = [method_label(m) for m in low.not_distinguishable_from]
+    few = g.bootstrap.too_few_seeds
     if not tied:
         return (
             f"{head}: {label} has the lowest median RMSE ({val:.4f} m), distinguishable from "

@@ -19,7 +19,7 @@ from quadlog._version import software_version
 from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
 from quadlog.report.claims import bootstrap_text, improvement_text, summary_line
-from quadlog.report.rmse import RmseTable, log_row, table_from_rows
+from quadlog.report.rmse import RmseRow, RmseTable, log_row, table_from_rows
 
 __all__ = [
     "FigureJob",
@@ -155,18 +155,16 @@ def figure_jobs(
     drawn by :func:`draw_figure`, in this process or as a Dask task."""
     jobs: list[FigureJob] = []
     for g in table.groups:
-        name = g["group"]
-        members = [
-            r for r in table.rows if (name == "all" or str(r[group_by] or "unknown") == name)
-        ]
+        name = g.group
+        members = [r for r in table.rows if r.group_key(group_by) == name]
         median_logs = {}
-        for m in g["median_rmse_m"]:  # the median run of each method, as the paper shows it
+        for m in g.median_rmse_m:  # the median run of each method, as the paper shows it
             cands = sorted(
-                (r for r in members if r["method"] == m and not r.get("diverged")),
-                key=lambda r: r["rmse_m"],
+                (r for r in members if r.method == m and r.rmse_m is not None),
+                key=lambda r: float(r.rmse_m or 0.0),
             )
             if cands:
-                median_logs[m] = str(cands[len(cands) // 2]["log"])
+                median_logs[m] = str(cands[len(cands) // 2].log)
         if median_logs:
             jobs.append((f"error_{name}", "tracking_error", {"logs": median_logs}))
         paper = _paper_of(name, group_by, papers)
@@ -175,22 +173,22 @@ def figure_jobs(
                 f"rmse_{name}",
                 "rmse_bars",
                 {
-                    "median": dict(g["median_rmse_m"]),
+                    "median": dict(g.median_rmse_m),
                     "paper": paper or None,
                     "title": (titles or {}).get(name, ""),
-                    "ci95": dict(g.get("median_rmse_ci95") or {}),
+                    "ci95": dict(g.median_rmse_ci95),
                 },
             )
         )
-        if g["improvement_percent"]:
+        if g.improvement_percent:
             jobs.append(
                 (
                     f"improvement_{name}",
                     "improvement",
                     {
-                        "improvement": {name: dict(g["improvement_percent"])},
-                        "proposed": g["proposed"],
-                        "ci95": {name: dict(g.get("improvement_ci95") or {})},
+                        "improvement": {name: dict(g.improvement_percent)},
+                        "proposed": g.proposed,
+                        "ci95": {name: dict(g.improvement_ci95 or {})},
                         "title": (titles or {}).get(name, ""),
                     },
                 )
@@ -266,7 +264,7 @@ def _improvement_class(imp: float | None, distinguishable: bool | None) -> str:
 
 
 def build_report_from_rows(
-    rows: Sequence[dict[str, Any]],
+    rows: Sequence[RmseRow],
     facts: Sequence[dict[str, Any]],
     load: Callable[[str], FlightLog | None],
     title: str = "quadlog report",
@@ -294,13 +292,13 @@ def build_report_from_rows(
     groups: list[dict[str, Any]] = []
     warnings: list[str] = []
     for g in table.groups:
-        paper = _paper_of(g["group"], group_by, papers)
+        paper = _paper_of(g.group, group_by, papers)
         group_rows = []
-        med_ci = g.get("median_rmse_ci95") or {}
-        imp_ci = g.get("improvement_ci95") or {}
-        dist = g.get("improvement_distinguishable") or {}
-        for m, v in sorted(g["median_rmse_m"].items(), key=lambda kv: kv[1]):
-            imp = (g["improvement_percent"] or {}).get(m)
+        med_ci = g.median_rmse_ci95
+        imp_ci = g.improvement_ci95 or {}
+        dist = g.improvement_distinguishable or {}
+        for m, v in sorted(g.median_rmse_m.items(), key=lambda kv: kv[1]):
+            imp = (g.improvement_percent or {}).get(m)
             ci = med_ci.get(m)
             ici = imp_ci.get(m)
             group_rows.append(
@@ -308,14 +306,14 @@ def build_report_from_rows(
                     "method": figures.method_label(m),
                     "rmse": v,
                     "ci": "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
-                    "runs": g["runs"][m],
+                    "runs": g.runs[m],
                     "paper": f"{paper[m]:.4f}" if m in paper else "-",
                     "improvement": improvement_text(imp, ici, dist.get(m)),
                     "cls": _improvement_class(imp, dist.get(m)),
                 }
             )
         figs = []
-        top = svgs.get(f"error_{g['group']}")
+        top = svgs.get(f"error_{g.group}")
         if top:
             figs.append(
                 {
@@ -324,7 +322,7 @@ def build_report_from_rows(
                     "the 3-D error norm and the radial error (outside the circle positive).",
                 }
             )
-        bars = svgs.get(f"rmse_{g['group']}")
+        bars = svgs.get(f"rmse_{g.group}")
         if bars:
             figs.append(
                 {
@@ -333,12 +331,12 @@ def build_report_from_rows(
                     + (" beside the paper's Table II." if paper else "."),
                 }
             )
-        chart = svgs.get(f"improvement_{g['group']}")
-        if chart and g["improvement_percent"]:
+        chart = svgs.get(f"improvement_{g.group}")
+        if chart and g.improvement_percent and g.proposed:
             figs.append(
                 {
                     "svg": chart,
-                    "caption": f"Change of {figures.method_label(g['proposed'])}'s median "
+                    "caption": f"Change of {figures.method_label(g.proposed)}'s median "
                     "RMSE relative to each compared method, with 95 % bootstrap intervals "
                     "(paper Fig. 7; negative is better; a bar whose interval covers zero is "
                     "not distinguishable).",
@@ -350,13 +348,13 @@ def build_report_from_rows(
             notes += [note] if note else []
         groups.append(
             {
-                "group": g["group"],
+                "group": g.group,
                 "notes": notes,
-                "proposed": figures.method_label(g["proposed"]) if g["proposed"] else None,
+                "proposed": figures.method_label(g.proposed) if g.proposed else None,
                 "paper": bool(paper),
                 "rows": group_rows,
                 "figures": figs,
-                "bootstrap": bootstrap_text(g.get("bootstrap")),
+                "bootstrap": bootstrap_text(g.bootstrap),
             }
         )
     for sec in extra_sections:
@@ -376,11 +374,9 @@ def build_report_from_rows(
         )
     summary = [summary_line(g, group_by) for g in table.groups]
     for g in table.groups:
-        n_div = sum((g.get("diverged") or {}).values())
+        n_div = sum(g.diverged.values())
         if n_div:
-            summary.append(
-                f"{group_by} {g['group']}: {n_div} diverged run(s) left out of the medians"
-            )
+            summary.append(f"{group_by} {g.group}: {n_div} diverged run(s) left out of the medians")
     for b in log_blocks:
         built = [sec["heading"] for sec in b["sections"] if not sec.get("missing")]
         missing = [sec["heading"] for sec in b["sections"] if sec.get("missing")]
@@ -390,8 +386,8 @@ def build_report_from_rows(
             + (f" (not possible: {', '.join(missing)})" if missing else "")
         )
     for r in table.rows:
-        if r.get("diverged"):
-            warnings.append(f"{r['log']}: {r['rmse_reason']}; left out of the medians")
+        if r.diverged:
+            warnings.append(f"{r.log}: {r.rmse_reason}; left out of the medians")
     for f in facts:
         warnings += [f"{f['path']}: {w}" for w in f["warnings"]]
     inputs = [{k: f[k] for k in ("path", "sha256", "size")} for f in facts]
@@ -413,7 +409,7 @@ def build_report_from_rows(
         warnings=warnings,
         groups=groups,
         group_by=group_by,
-        rows=table.rows,
+        rows=[r.to_dict() for r in table.rows],
         inputs=inputs,
         settings=json.dumps(settings or {}, indent=2, default=str),
     )

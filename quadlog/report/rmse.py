@@ -45,7 +45,12 @@ __all__ = [
     "BOOTSTRAP_RESAMPLES",
     "BOOTSTRAP_RNG_SEED",
     "MIN_SEEDS_FOR_A_CLAIM",
+    "Bootstrap",
+    "GroupIntervals",
+    "Lowest",
     "RmseError",
+    "RmseGroup",
+    "RmseRow",
     "RmseTable",
     "bootstrap_group",
     "log_rmse",
@@ -84,15 +89,112 @@ def log_rmse(log: FlightLog, start: float | None = None) -> tuple[float, str, fl
     return float(np.sqrt(np.mean(np.sum(e * e, axis=1)))), ("true" if truth else "logged"), s
 
 
+GROUP_BY = ("scenario", "vehicle", "none")
+
+
+@dataclasses.dataclass(frozen=True)
+class RmseRow:
+    """One log's eq. (28) RMSE (a per-run metric: computed where the log is).
+
+    A run that diverged has ``rmse_m`` None, the reason in ``rmse_reason`` and the figure up
+    to the divergence in ``raw_rmse_m``.
+    """
+
+    log: str | None
+    scenario: str | None
+    vehicle: str | None
+    method: str
+    seed: int | None
+    rmse_m: float | None
+    position: str
+    window_start_s: float
+    duration_s: float
+    diverged: bool = False
+    diverged_at_s: float | None = None
+    divergence_cause: str | None = None
+    rmse_reason: str | None = None
+    raw_rmse_m: float | None = None
+
+    def group_key(self, group_by: str) -> str:
+        """The group this row falls in (``"all"`` when not grouped)."""
+        if group_by == "none":
+            return "all"
+        return str((self.scenario if group_by == "scenario" else self.vehicle) or "unknown")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        if not self.diverged:  # the divergence's fields only where there was one
+            for k in ("diverged_at_s", "divergence_cause", "rmse_reason", "raw_rmse_m"):
+                del d[k]
+        return d
+
+
+@dataclasses.dataclass(frozen=True)
+class Lowest:
+    """The lowest median of a group and the methods it cannot be told apart from."""
+
+    method: str
+    gap_ci95_percent: dict[str, list[float] | None]
+    not_distinguishable_from: list[str]
+
+
+@dataclasses.dataclass(frozen=True)
+class Bootstrap:
+    """How a group's intervals were made."""
+
+    level: float
+    paired_by: str | None
+    seeds: int | None
+    resamples: int
+    rng_seed: int
+    min_seeds_for_a_claim: int
+    too_few_seeds: bool
+    method: str
+
+
+@dataclasses.dataclass(frozen=True)
+class GroupIntervals:
+    """A group's 95 % intervals (:func:`bootstrap_group`)."""
+
+    median_rmse_ci95: dict[str, list[float] | None]
+    improvement_ci95: dict[str, list[float] | None] | None
+    improvement_distinguishable: dict[str, bool | None] | None
+    paired_t_ci95_percent: dict[str, dict[str, list[float]]] | None
+    lowest: Lowest | None
+    bootstrap: Bootstrap
+
+
+@dataclasses.dataclass(frozen=True)
+class RmseGroup:
+    """One group of the table: per method the median over repeats, the runs and diverged runs
+    counted, the improvement of the proposed method over each other one, and the intervals."""
+
+    group: str
+    median_rmse_m: dict[str, float]
+    runs: dict[str, int]
+    diverged: dict[str, int]
+    proposed: str | None
+    improvement_percent: dict[str, float] | None
+    median_rmse_ci95: dict[str, list[float] | None]
+    improvement_ci95: dict[str, list[float] | None] | None
+    improvement_distinguishable: dict[str, bool | None] | None
+    paired_t_ci95_percent: dict[str, dict[str, list[float]]] | None
+    lowest: Lowest | None
+    bootstrap: Bootstrap
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
 @dataclasses.dataclass
 class RmseTable:
-    rows: list[dict[str, Any]]  # one per log
-    groups: list[dict[str, Any]]  # one per group: medians per method and improvements
+    rows: list[RmseRow]  # one per log
+    groups: list[RmseGroup]  # one per group: medians per method and improvements
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "logs": self.rows,
-            "groups": self.groups,
+            "logs": [r.to_dict() for r in self.rows],
+            "groups": [g.to_dict() for g in self.groups],
             "definition": "eq. (28): sqrt(mean ||p - p_d||^2) over the metric window; "
             "median over repeats; improvement (mu_pro - mu_com)/mu_com x 100; 95 % intervals: "
             "percentile bootstrap resampling the seeds (paired across methods); an "
@@ -102,12 +204,13 @@ class RmseTable:
     def to_frame(self) -> pd.DataFrame:
         import pandas as pd
 
-        return pd.DataFrame(self.rows)
+        return pd.DataFrame([r.to_dict() for r in self.rows])
 
 
-def log_row(log: FlightLog, start: float | None = None) -> dict[str, Any]:
+def log_row(log: FlightLog, start: float | None = None) -> RmseRow:
     """The table's row for one log (a per-run metric: computed where the log is)."""
     ex = log.meta.extra
+    m = log.meta
     if ex.get("diverged"):
         at = ex.get("diverged_at_s")
         when = f" at t = {float(at):.2f} s" if isinstance(at, int | float) else ""
@@ -116,35 +219,27 @@ def log_row(log: FlightLog, start: float | None = None) -> dict[str, Any]:
         src = "true" if "p_true_x" in log else "logged"
         if log.has("p_d") and bool(np.any(log.t >= s)):
             mu_raw = log_rmse(log, start)[0]  # up to the divergence: not a tracking figure
-        return {
-            "log": log.source,
-            "scenario": log.meta.scenario,
-            "vehicle": log.meta.vehicle,
-            "method": log.meta.method or "logged",
-            "seed": log.meta.seed,
-            "rmse_m": None,
-            "position": src,
-            "window_start_s": s,
-            "duration_s": log.duration,
-            "diverged": True,
-            "diverged_at_s": at,
-            "divergence_cause": ex.get("divergence_cause"),
-            "rmse_reason": f"the run diverged{when} ({ex.get('divergence_cause')})",
-            "raw_rmse_m": mu_raw,
-        }
+        cause = ex.get("divergence_cause")
+        return RmseRow(
+            log.source,
+            m.scenario,
+            m.vehicle,
+            m.method or "logged",
+            m.seed,
+            None,
+            src,
+            s,
+            log.duration,
+            diverged=True,
+            diverged_at_s=float(at) if isinstance(at, int | float) else None,
+            divergence_cause=None if cause is None else str(cause),
+            rmse_reason=f"the run diverged{when} ({cause})",
+            raw_rmse_m=mu_raw,
+        )
     mu, src, s = log_rmse(log, start)
-    return {
-        "log": log.source,
-        "scenario": log.meta.scenario,
-        "vehicle": log.meta.vehicle,
-        "method": log.meta.method or "logged",
-        "seed": log.meta.seed,
-        "rmse_m": mu,
-        "position": src,
-        "window_start_s": s,
-        "duration_s": log.duration,
-        "diverged": False,
-    }
+    return RmseRow(
+        log.source, m.scenario, m.vehicle, m.method or "logged", m.seed, mu, src, s, log.duration
+    )
 
 
 def rmse_table(
@@ -159,54 +254,56 @@ def rmse_table(
 
 
 def _check_group_by(group_by: str) -> None:
-    if group_by not in ("scenario", "vehicle", "none"):
+    if group_by not in GROUP_BY:
         raise RmseError("--group-by", f"must be scenario, vehicle or none, got {group_by!r}")
 
 
 def table_from_rows(
-    rows: Sequence[dict[str, Any]], group_by: str = "scenario", proposed: str | None = None
+    rows: Sequence[RmseRow], group_by: str = "scenario", proposed: str | None = None
 ) -> RmseTable:
     """The table from per-log rows (``log_row``), wherever they were computed."""
     _check_group_by(group_by)
     rows = list(rows)
     if proposed is not None:
-        have = sorted({str(r["method"]) for r in rows})
+        have = sorted({r.method for r in rows})
         if proposed not in have:
             raise RmseError(
                 "--proposed",
                 f"{proposed!r} is not a method of these logs (they have: {', '.join(have)})",
             )
-
-    def keyf(r: dict[str, Any]) -> str:
-        return "all" if group_by == "none" else str(r[group_by] or "unknown")
-
     groups = []
-    for key in sorted({keyf(r) for r in rows}):
-        members = [r for r in rows if keyf(r) == key]
+    for key in sorted({r.group_key(group_by) for r in rows}):
+        members = [r for r in rows if r.group_key(group_by) == key]
         by_method: dict[str, list[float]] = {}
         n_div: dict[str, int] = {}
         for r in members:
-            runs = by_method.setdefault(r["method"], [])
-            n_div.setdefault(r["method"], 0)
-            if r.get("diverged") or r["rmse_m"] is None:
-                n_div[r["method"]] += 1
+            runs = by_method.setdefault(r.method, [])
+            n_div.setdefault(r.method, 0)
+            if r.diverged or r.rmse_m is None:
+                n_div[r.method] += 1
             else:
-                runs.append(r["rmse_m"])
+                runs.append(r.rmse_m)
         med = {m: float(np.median(v)) for m, v in by_method.items() if v}
         pro = proposed if proposed in med else next((m for m in _PROPOSED_ORDER if m in med), None)
         impr = None
         if pro is not None and len(med) > 1:
             impr = {m: 100.0 * (med[pro] - v) / v for m, v in med.items() if m != pro and v > 0}
+        iv = bootstrap_group(members, pro if impr is not None else None)
         groups.append(
-            {
-                "group": key,
-                "median_rmse_m": med,
-                "runs": {m: len(v) for m, v in by_method.items()},
-                "diverged": n_div,
-                "proposed": pro,
-                "improvement_percent": impr,
-                **bootstrap_group(members, pro if impr is not None else None),
-            }
+            RmseGroup(
+                key,
+                med,
+                {m: len(v) for m, v in by_method.items()},
+                n_div,
+                pro,
+                impr,
+                iv.median_rmse_ci95,
+                iv.improvement_ci95,
+                iv.improvement_distinguishable,
+                iv.paired_t_ci95_percent,
+                iv.lowest,
+                iv.bootstrap,
+            )
         )
     return RmseTable(rows, groups)
 
@@ -228,11 +325,11 @@ def _paired_t(a: NDArray[np.float64], b: NDArray[np.float64]) -> list[float]:
 
 
 def bootstrap_group(
-    members: Sequence[dict[str, Any]],
+    members: Sequence[RmseRow],
     proposed: str | None,
     resamples: int = BOOTSTRAP_RESAMPLES,
     rng_seed: int = BOOTSTRAP_RNG_SEED,
-) -> dict[str, Any]:
+) -> GroupIntervals:
     """95 % bootstrap intervals of one group's medians and improvements (see the module
     docstring): ``median_rmse_ci95``, ``improvement_ci95`` (with ``improvement_distinguishable``),
     ``lowest`` (the lowest median and the methods it is not distinguishable from),
@@ -242,10 +339,10 @@ def bootstrap_group(
     by_method: dict[str, dict[Any, float]] = {}
     runs: dict[str, list[float]] = {}
     for r in members:
-        if r["rmse_m"] is None:  # a run that diverged has no tracking RMSE: not resampled
+        if r.rmse_m is None:  # a run that diverged has no tracking RMSE: not resampled
             continue
-        by_method.setdefault(r["method"], {})[r.get("seed")] = float(r["rmse_m"])
-        runs.setdefault(r["method"], []).append(float(r["rmse_m"]))
+        by_method.setdefault(r.method, {})[r.seed] = float(r.rmse_m)
+        runs.setdefault(r.method, []).append(float(r.rmse_m))
     methods = list(runs)
     shared = set.intersection(*(set(v) for v in by_method.values())) if by_method else set()
     paired = (
@@ -297,32 +394,30 @@ def bootstrap_group(
     lowest = None
     if best is not None and len(med) > 1:
         gaps = {m: rel(best, m) for m in methods if m != best}
-        lowest = {
-            "method": best,
-            "gap_ci95_percent": gaps,
-            "not_distinguishable_from": sorted(
-                m for m, ci in gaps.items() if not distinguishable(best, m, ci)
-            ),
-        }
-    return {
-        "median_rmse_ci95": med_ci,
-        "improvement_ci95": imp_ci,
-        "improvement_distinguishable": imp_dist,
-        "paired_t_ci95_percent": small or None,
-        "lowest": lowest,
-        "bootstrap": {
-            "level": 0.95,
-            "paired_by": "seed" if paired else None,
-            "seeds": len(shared) if paired else None,
-            "resamples": resamples,
-            "rng_seed": rng_seed,
-            "min_seeds_for_a_claim": MIN_SEEDS_FOR_A_CLAIM,
-            "too_few_seeds": n_seeds < MIN_SEEDS_FOR_A_CLAIM,
-            "method": "percentile bootstrap of the median, resampling "
+        lowest = Lowest(
+            best,
+            gaps,
+            sorted(m for m, ci in gaps.items() if not distinguishable(best, m, ci)),
+        )
+    return GroupIntervals(
+        med_ci,
+        imp_ci,
+        imp_dist,
+        small or None,
+        lowest,
+        Bootstrap(
+            level=0.95,
+            paired_by="seed" if paired else None,
+            seeds=len(shared) if paired else None,
+            resamples=resamples,
+            rng_seed=rng_seed,
+            min_seeds_for_a_claim=MIN_SEEDS_FOR_A_CLAIM,
+            too_few_seeds=n_seeds < MIN_SEEDS_FOR_A_CLAIM,
+            method="percentile bootstrap of the median, resampling "
             + (
                 "the seeds all methods share (paired)"
                 if paired
                 else "each method's runs (unpaired)"
             ),
-        },
-    }
+        ),
+    )

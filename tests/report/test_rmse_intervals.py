@@ -4,6 +4,7 @@ the tables, the summary and Fig. 7 say "not distinguishable" where an interval c
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,23 +12,21 @@ import pytest
 from quadlog.pipeline.spec import PipelineError, load_spec
 from quadlog.report.claims import improvement_text, summary_line
 from quadlog.report.html import draw_figure, figure_jobs
-from quadlog.report.rmse import table_from_rows
+from quadlog.report.rmse import RmseRow, table_from_rows
 from tests.paths import REPO
 
 
-def _rows(scenario: str, rmse: dict[str, list[float]]) -> list[dict[str, object]]:
+def _rows(scenario: str, rmse: dict[str, list[float]]) -> list[RmseRow]:
     return [
-        {
-            "log": f"{scenario}_{m}_{s}",
-            "scenario": scenario,
-            "vehicle": "5inch",
-            "method": m,
-            "seed": s,
-            "rmse_m": v,
-        }
+        RmseRow(f"{scenario}_{m}_{s}", scenario, "5inch", m, s, v, "true", 0.0, 10.0)
         for m, vals in rmse.items()
         for s, v in enumerate(vals)
     ]
+
+
+def _groups(rows: list[RmseRow]) -> list[Any]:
+    """The groups as rmse.json has them (the JSON contract)."""
+    return [g.to_dict() for g in table_from_rows(rows).groups]
 
 
 def test_pairing_by_seed_removes_the_seed_noise() -> None:
@@ -35,7 +34,7 @@ def test_pairing_by_seed_removes_the_seed_noise() -> None:
     # every resample's improvement is the same number; unpaired it would spread widely
     base = [0.05, 0.09, 0.07, 0.12, 0.06, 0.10]
     rows = _rows("test1", {"baseline": base, "drag_utilization": [0.9 * b for b in base]})
-    (g,) = table_from_rows(rows).groups
+    (g,) = _groups(rows)
     assert g["bootstrap"]["paired_by"] == "seed" and g["bootstrap"]["seeds"] == 6
     lo, hi = g["improvement_ci95"]["baseline"]
     assert lo == pytest.approx(-10.0, abs=1e-9) and hi == pytest.approx(-10.0, abs=1e-9)
@@ -47,7 +46,7 @@ def test_pairing_by_seed_removes_the_seed_noise() -> None:
     assert mlo < g["median_rmse_m"]["baseline"] < mhi
     # shuffle one method's seeds: no longer paired the same way, the interval widens
     shuffled = _rows("test1", {"baseline": base, "drag_utilization": [0.9 * b for b in base[::-1]]})
-    (g2,) = table_from_rows(shuffled).groups
+    (g2,) = _groups(shuffled)
     lo2, hi2 = g2["improvement_ci95"]["baseline"]
     assert hi2 - lo2 > 10.0
 
@@ -61,7 +60,7 @@ def test_intervals_are_reproducible_and_cover_zero_in_seed_noise() -> None:
         "drag_utilization": list(noise + rng.normal(0, 0.01, 3)),
     }
     rows = _rows("test1", rmse)
-    a, b = table_from_rows(rows).groups[0], table_from_rows(rows).groups[0]
+    a, b = _groups(rows)[0], _groups(rows)[0]
     assert a == b  # fixed RNG seed: the same runs give the same intervals
     for m, ci in a["improvement_ci95"].items():
         assert ci[0] <= a["improvement_percent"][m] <= ci[1]
@@ -70,7 +69,7 @@ def test_intervals_are_reproducible_and_cover_zero_in_seed_noise() -> None:
         text = improvement_text(a["improvement_percent"][m], ci, False)
         assert "not distinguishable" in text
     assert a["bootstrap"]["too_few_seeds"] is True
-    line = summary_line(a, "scenario")
+    line = summary_line(table_from_rows(rows).groups[0], "scenario")
     assert "no winner" in line and "not distinguishable" in line
 
 
@@ -83,7 +82,7 @@ def test_three_seeds_of_one_sign_need_the_paired_t_check() -> None:
     scattered = base * np.array([0.99, 0.60, 0.98, 0.95, 0.62, 0.97])
     for n, du, claim in ((3, consistent, True), (3, scattered, False), (6, scattered, True)):
         rows = _rows("t", {"baseline": list(base[:n]), "drag_utilization": list(du[:n])})
-        (g,) = table_from_rows(rows).groups
+        (g,) = _groups(rows)
         assert g["improvement_ci95"]["baseline"][1] < 0  # the bootstrap excludes zero each time
         assert g["improvement_distinguishable"]["baseline"] is claim
         assert (g["lowest"]["not_distinguishable_from"] == []) is claim
@@ -95,10 +94,11 @@ def test_three_seeds_of_one_sign_need_the_paired_t_check() -> None:
 
 
 def test_one_run_per_method_gives_no_interval_and_no_winner() -> None:
-    (g,) = table_from_rows(_rows("t", {"baseline": [0.1], "drag_utilization": [0.08]})).groups
+    (grp,) = table_from_rows(_rows("t", {"baseline": [0.1], "drag_utilization": [0.08]})).groups
+    g = grp.to_dict()
     assert g["median_rmse_ci95"] == {"baseline": None, "drag_utilization": None}
     assert g["improvement_ci95"] == {"baseline": None}
-    assert "no winner is named" in summary_line(g, "scenario")
+    assert "no winner is named" in summary_line(grp, "scenario")
 
 
 def test_fig7_is_one_chart_per_test_named_by_its_proposed_method() -> None:

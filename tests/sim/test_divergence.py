@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from quadlog.cli import app
 from quadlog.io import read_log
-from quadlog.report.rmse import table_from_rows
+from quadlog.report.rmse import RmseRow, table_from_rows
 from quadlog.sim import load_scenario, simulate
 from quadlog.sim.scenario import Limits
 from tests.paths import REPO
@@ -110,13 +110,13 @@ def test_run_counts_and_excludes_diverged_runs(unstable: Path, tmp_path: Path) -
 
 
 def test_rmse_table_leaves_diverged_runs_out_of_the_median() -> None:
-    def row(m: str, mu: float | None, seed: int) -> dict[str, object]:
-        return {"scenario": "s", "method": m, "rmse_m": mu, "seed": seed, "diverged": mu is None}
+    def row(m: str, mu: float | None, seed: int) -> RmseRow:
+        return RmseRow(f"{m}{seed}", "s", None, m, seed, mu, "true", 0.0, 4.0, mu is None)
 
     rows = [row("a", 0.1, 0), row("a", 0.3, 1), row("a", None, 2), row("b", 0.2, 0)]
     g = table_from_rows(rows, proposed="b").groups[0]
-    assert g["median_rmse_m"] == {"a": pytest.approx(0.2), "b": 0.2}
-    assert g["runs"] == {"a": 2, "b": 1} and g["diverged"] == {"a": 1, "b": 0}
+    assert g.median_rmse_m == {"a": pytest.approx(0.2), "b": 0.2}
+    assert g.runs == {"a": 2, "b": 1} and g.diverged == {"a": 1, "b": 0}
 
 
 def test_what_if_reports_diverged_methods_and_ranks_none_of_them(unstable: Path) -> None:

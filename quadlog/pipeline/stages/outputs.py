@@ -11,6 +11,7 @@ Outputs: ``tables/rmse.json``, ``tables/rmse.csv``, ``figures/*``, ``study.rrd``
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 from pathlib import Path
@@ -33,6 +34,7 @@ from quadlog.pipeline.state import (
     write_json,
     write_text,
 )
+from quadlog.report.rmse import RmseRow
 
 __all__ = ["OUTPUT", "log_metrics", "output_task", "outputs_key", "run_outputs"]
 
@@ -83,10 +85,12 @@ def run_outputs(
     tdict = table.to_dict()
     write_json(out / "tables" / "rmse.json", tdict)
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(tdict["logs"][0]) if tdict["logs"] else ["log"])
+    # every column of a row, a diverged run's too (empty where a run has none)
+    names = [f.name for f in dataclasses.fields(RmseRow)]
+    w = csv.DictWriter(buf, fieldnames=names)
     w.writeheader()
-    for row in tdict["logs"]:
-        w.writerow(row)
+    for r in table.rows:
+        w.writerow({k: getattr(r, k) for k in names})
     write_text(out / "tables" / "rmse.csv", buf.getvalue())
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
@@ -172,11 +176,11 @@ def output_task(kind: str, spec: dict[str, Any], path: str) -> str | None:
     return draw_figure(kind, spec, path)
 
 
-def _first_runs(rows: list[dict[str, Any]]) -> dict[str, str]:
+def _first_runs(rows: list[RmseRow]) -> dict[str, str]:
     """The first run of every method of every scenario, by ``SCENARIO_METHOD``."""
     first: dict[str, str] = {}
     for r in rows:
-        first.setdefault(f"{r['scenario']}_{r['method']}", str(r["log"]))
+        first.setdefault(f"{r.scenario}_{r.method}", str(r.log))
     return first
 
 
