@@ -38,8 +38,11 @@ __all__ = [
     "clean_stamps",
     "derive_velocity",
     "gap_mask",
+    "gaps",
     "interp_linear",
+    "previous_sample",
     "slerp",
+    "window_mean",
 ]
 
 
@@ -126,3 +129,43 @@ def clean_stamps(stamp_ns: NDArray[np.int64], t0_ns: int) -> CleanStamps:
     idx = order[keep]
     t = (ss[keep] - t0_ns).astype(np.float64) / 1e9
     return CleanStamps(t, idx.astype(np.int64), n_ooo, n_dup)
+
+
+def window_mean(
+    ts: NDArray[np.float64], y: NDArray[np.float64], t: NDArray[np.float64], half: float
+) -> NDArray[np.float64]:
+    """Mean of the ``(n, k)`` samples in ``[t - half, t + half)``: a source much faster than the
+    time base, averaged instead of picked; linear interpolation where a window holds none."""
+    lo = np.searchsorted(ts, t - half, side="left")
+    hi = np.searchsorted(ts, t + half, side="left")
+    cs = np.concatenate([np.zeros((1, y.shape[1])), np.cumsum(y, axis=0)])
+    count = (hi - lo)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (cs[hi] - cs[lo]) / count
+    lin = interp_linear(ts, y, t)
+    out: NDArray[np.float64] = np.where(count > 0, mean, lin)
+    return out
+
+
+def previous_sample(
+    ts: NDArray[np.float64], t: NDArray[np.float64], stale_after: float
+) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    """Zero-order hold: per time ``t`` the index of the latest sample at or before it, and
+    whether there is one no older than ``stale_after`` seconds (else "not published")."""
+    i = np.searchsorted(ts, t, side="right") - 1
+    have = i >= 0
+    ic = np.clip(i, 0, None)
+    fresh = have & ((t - ts[ic]) <= stale_after)
+    return ic, fresh
+
+
+def gaps(t: NDArray[np.float64], factor: float = 5.0) -> list[dict[str, float]]:
+    """The intervals of ``t`` longer than ``factor`` times its median interval."""
+    if t.shape[0] < 3:
+        return []
+    dt = np.diff(t)
+    limit = factor * float(np.median(dt))
+    return [
+        {"t_start": float(t[k]), "t_end": float(t[k + 1]), "duration_s": float(dt[k])}
+        for k in np.flatnonzero(dt > limit)
+    ]

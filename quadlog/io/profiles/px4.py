@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.rotations import slerp
+from quadlog.io.align import clean_stamps, gaps, interp_linear, previous_sample, window_mean
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog, Series
 
@@ -51,18 +52,15 @@ _WINDOW_BELOW = 0.75  # sources with a period below 0.75 time-base periods are w
 
 
 class _Source:
-    """A topic's times (s from the time-base origin), sorted and strictly increasing."""
+    """A topic's times (s from the time-base origin), sorted and strictly increasing
+    (:func:`quadlog.io.align.clean_stamps`: repeated stamps keep the first sample)."""
 
     def __init__(self, series: Series, t0_ns: int, stamp_ns: NDArray[np.int64] | None = None):
-        stamps = series.stamp_ns if stamp_ns is None else stamp_ns
-        order = np.argsort(stamps, kind="stable")
-        s = stamps[order]
-        keep = np.ones(s.shape[0], dtype=bool)
-        keep[1:] = s[1:] > s[:-1]
+        cs = clean_stamps(series.stamp_ns if stamp_ns is None else stamp_ns, t0_ns)
         self.series = series
-        self.index = order[keep]
-        self.t = (s[keep] - t0_ns).astype(np.float64) / 1e9
-        self.n_dropped = int(s.shape[0] - self.index.shape[0])
+        self.index = cs.index
+        self.t = cs.t
+        self.n_dropped = cs.n_duplicates
 
     def values(self, fields: Sequence[str]) -> NDArray[np.float64]:
         return np.stack([self.series.field(f)[self.index] for f in fields], axis=1)
@@ -96,20 +94,6 @@ def _fields_present(series: Series, fields: Sequence[str]) -> bool:
 
 def _vec(prefix: str, n: int = 3) -> list[str]:
     return [f"{prefix}[{i}]" for i in range(n)]
-
-
-def _window_mean(
-    ts: NDArray[np.float64], y: NDArray[np.float64], t: NDArray[np.float64], half: float
-) -> NDArray[np.float64]:
-    """Mean of the samples in ``[t - half, t + half)``; linear interpolation where there is none."""
-    lo = np.searchsorted(ts, t - half, side="left")
-    hi = np.searchsorted(ts, t + half, side="left")
-    cs = np.concatenate([np.zeros((1, y.shape[1])), np.cumsum(y, axis=0)])
-    count = (hi - lo)[:, None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = (cs[hi] - cs[lo]) / count
-    lin = np.stack([np.interp(t, ts, y[:, k]) for k in range(y.shape[1])], axis=1)
-    return np.where(count > 0, mean, lin)
 
 
 class _Builder:
@@ -175,10 +159,10 @@ class _Builder:
             )
             return False
         if self.base_period > 0 and period < _WINDOW_BELOW * self.base_period:
-            out = _window_mean(ts, y, self.t, 0.5 * self.base_period)
+            out = window_mean(ts, y, self.t, 0.5 * self.base_period)
             how = f"centred window mean over {self.base_period:.3f} s (source {1 / period:.0f} Hz)"
         else:
-            out = np.stack([np.interp(self.t, ts, y[:, k]) for k in range(y.shape[1])], axis=1)
+            out = interp_linear(ts, y, self.t)
             how = "linear"
         if lead > 0 or trail > 0:
             self.held[group] = [lead, trail]
@@ -197,13 +181,9 @@ class _Builder:
         left out and the reason reported, since FlightLog columns must be finite."""
         group = _group(names)
         y = src.values(fields)
-        i = np.searchsorted(src.t, self.t, side="right") - 1
-        have = i >= 0
-        ic = np.clip(i, 0, None)
-        age = self.t - src.t[ic]
         period = src.period
         stale_after = max(_STALE_MIN_S, _STALE_PERIODS * period if period else 0.0)
-        fresh = have & (age <= stale_after)
+        ic, fresh = previous_sample(src.t, self.t, stale_after)
         out = np.where(fresh[:, None], y[ic], np.nan)
         finite = np.all(np.isfinite(out), axis=1)
         if not finite.all():
@@ -462,7 +442,7 @@ def ulog_to_flightlog_columns(
         "dropped": b.dropped,
         "held_s": b.held,
         "validity": validity,
-        "gaps": _gaps(b.t),
+        "gaps": gaps(b.t, _GAP_FACTOR),
         "estimator_resets": _resets(lp, att, lp_idx, tb),
         "warnings": b.warnings,
         "raw_warnings": list(raw.warnings),
@@ -573,17 +553,6 @@ def _validity(b: _Builder, lp: Series, lp_idx: NDArray[np.intp]) -> dict[str, An
     if frac_vz:
         b.warnings.append(f"vertical velocity invalid for {100 * frac_vz:.1f}% of the flight")
     return out
-
-
-def _gaps(t: NDArray[np.float64]) -> list[dict[str, float]]:
-    if t.shape[0] < 3:
-        return []
-    dt = np.diff(t)
-    limit = _GAP_FACTOR * float(np.median(dt))
-    return [
-        {"t_start": float(t[k]), "t_end": float(t[k + 1]), "duration_s": float(dt[k])}
-        for k in np.flatnonzero(dt > limit)
-    ]
 
 
 def _resets(
