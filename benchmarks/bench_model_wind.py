@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     model = fit_model(cal, "quadratic", [[0, 0, 0], [12, 0, 0]], axes=(0, 1))
     log = make(n, WIND, 3)
     say(f"synthetic log: {n:,} samples ({a.seconds / 3600:.2f} h at 1 kHz); shared machine")
-    fit_wind(model, make(5000, WIND, 4))  # warm-up
+    fit_wind(model, make(2 * 100_000 + 1, WIND, 4))  # warm-up: both passes (subsample, all)
     fit_drag([DragData(log.t[:5000], log.acc[:5000], log.v[:5000], log.r[:5000])])
     t0 = time.perf_counter()
     wf = fit_wind(model, log)

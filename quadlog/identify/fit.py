@@ -124,13 +124,17 @@ def _andrews_bandwidth(sc: NDArray[np.float64], groups: NDArray[np.int64] | None
         x = sc[:, j] - sc[:, j].mean()
         if n < 3 or not np.any(x):
             continue
-        cross = sum(float(np.dot(x[a + 1 : b], x[a : b - 1])) for a, b in segs if b - a > 1)
-        lagged = sum(float(np.dot(x[a : b - 1], x[a : b - 1])) for a, b in segs if b - a > 1)
+        pairs = [(a, b) for a, b in segs if b - a > 1]
+        cross = sum(float(np.dot(x[a + 1 : b], x[a : b - 1])) for a, b in pairs)
+        lagged = sum(float(np.dot(x[a : b - 1], x[a : b - 1])) for a, b in pairs)
         if not lagged > 0:
             continue
         rho = min(max(cross / lagged, -0.99), 0.99)
-        innov = [x[a + 1 : b] - rho * x[a : b - 1] for a, b in segs if b - a > 1]
-        s2 = float(np.mean(np.concatenate(innov) ** 2))
+        # the innovations' mean square, sum (x_t - rho x_{t-1})^2 / count, from the sums above
+        # (no temporary per sample: this runs on hour-long 1 kHz logs)
+        lead = sum(float(np.dot(x[a + 1 : b], x[a + 1 : b])) for a, b in pairs)
+        count = sum(b - a - 1 for a, b in pairs)
+        s2 = max(lead - 2.0 * rho * cross + rho * rho * lagged, 0.0) / count
         num += 4 * rho**2 * s2**2 / ((1 - rho) ** 6 * (1 + rho) ** 2)
         den += s2**2 / (1 - rho) ** 4
     alpha = num / den if den > 0 else 0.0

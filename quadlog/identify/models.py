@@ -403,15 +403,28 @@ def fit_wind(
         raise ValueError(msg)
     nc = components if components is not None else default_components(model)
     win = _window_index(d.t, window)
-    nw = int(win[-1]) + 1 if win.size else 0
-    # drop empty windows by relabelling
-    used, win = np.unique(win, return_inverse=True)
-    nw = int(used.size)
-    starts = np.flatnonzero(np.r_[True, np.diff(win) != 0])
+    # drop empty windows by relabelling (the windows of a time-ordered log are non-decreasing:
+    # relabelled by their runs, without a sort)
+    if window is None:
+        nw = 1
+    elif win.size and bool(np.all(win[1:] >= win[:-1])):
+        brk = np.empty(win.shape[0], dtype=bool)
+        brk[0] = False
+        np.not_equal(win[1:], win[:-1], out=brk[1:])
+        win = np.cumsum(brk, dtype=np.int64)
+        nw = int(win[-1]) + 1
+    else:
+        used, win = np.unique(win, return_inverse=True)
+        nw = int(used.size)
+    if nw == 1:
+        starts = np.zeros(1, dtype=np.int64)
+    else:
+        starts = np.flatnonzero(np.r_[True, np.diff(win) != 0])
     ax = model.axes
     y = np.stack([_target(d, a, model.thrust_scale) for a in ax], axis=1)
     s = _scale(d, model.form, model.rotor_ref)
-    s_arr = np.broadcast_to(np.asarray(s, dtype=np.float64), d.t.shape)
+    # the scale per sample, or one value for all (no per-sample copy of a constant)
+    s_c = np.ascontiguousarray(np.atleast_1d(np.asarray(s, dtype=np.float64)))
     dv = model.d[list(ax)]
     cv = model.c[list(ax)]
     off = model.offset[list(ax)]
@@ -419,20 +432,38 @@ def fit_wind(
     wind = np.zeros((nw, 3))
     it = 0
 
+    # the calibration's uncertainty: d w / d theta = (G'G)^-1 G' J_theta, J_theta = d e / d theta
+    # (e = y - pred, pred = -(d s u + c |u| u) + b); G' J_theta per window, column by column,
+    # accumulated in the compiled pass over all samples together with G'G, G'e and the scores
+    th_axis = np.zeros(len(model.theta_names), dtype=np.int64)
+    th_kind = np.zeros(len(model.theta_names), dtype=np.int64)
+    for j, name in enumerate(model.theta_names):
+        if name.startswith("offset_"):
+            th_axis[j], th_kind[j] = axl.index("xyz".index(name[-1])), _TH_OFFSET
+        elif name == "thrust_scale":
+            assert d.thrust is not None
+            th_axis[j], th_kind[j] = axl.index(2), _TH_THRUST
+        else:
+            th_axis[j] = axl.index(int(name[1]) - 1)
+            th_kind[j] = _TH_D if name[0] == "d" else _TH_C
+    thrust = d.thrust if d.thrust is not None else np.zeros(1)
+
     # Gauss-Newton (compiled normal equations) on an evenly strided subsample first, then on
-    # all samples
+    # all samples. On all samples each pass also gives the scores, G'G and G' J_theta at its
+    # wind: the pass whose step is below the tolerance (or the one step of a form linear in
+    # the wind) is the last, its statistics those of the wind before that final step (which
+    # moves the wind by less than tol: the linearisation point of the covariance)
     n_all = d.t.shape[0]
     stride = max(1, n_all // SUBSAMPLE)
-    s_c = np.ascontiguousarray(s_arr)
     ax_arr = np.asarray(axl, dtype=np.int64)
     win64 = np.ascontiguousarray(win, dtype=np.int64)
-    for st in [stride, 1] if stride > 1 else [1]:
+    if stride > 1:
         for _ in range(max_iter):
             it += 1
             gtg, gte, cnt = _wind_normal(
-                d.r, d.v, y, s_c, win64, wind, dv, cv, off, ax_arr, nc, st, nw
+                d.r, d.v, y, s_c, win64, wind, dv, cv, off, ax_arr, nc, stride, nw
             )
-            if st > 1 and np.any(cnt < 3 * nc):  # a window the subsample misses: all samples
+            if np.any(cnt < 3 * nc):  # a window the subsample misses: all samples
                 break
             step = np.einsum("wij,wj->wi", np.linalg.pinv(gtg), gte)  # pinv: a flat window
             wind[:, :nc] += step
@@ -440,24 +471,34 @@ def fit_wind(
                 break
             if model.form != "quadratic":  # linear in the wind: one step is the solution
                 break
-    e, g, u, un = _wind_parts(d.r, d.v, y, s_c, win64, wind, dv, cv, off, ax_arr, nc)
-    bread_all, _, _ = _wind_normal(d.r, d.v, y, s_c, win64, wind, dv, cv, off, ax_arr, nc, 1, nw)
-    # this flight's noise: HAC of the wind's scores, window by window
-    sc = np.sum(g * e[:, :, None], axis=1)
-    # the calibration's uncertainty: d w / d theta = (G'G)^-1 G' J_theta, J_theta = d e / d theta
-    # (e = y - pred, pred = -(d s u + c |u| u) + b); G' J_theta per window, column by column
-    gj = np.zeros((nw, nc, len(model.theta_names)))
-    for j, name in enumerate(model.theta_names):
-        if name.startswith("offset_"):
-            a = "xyz".index(name[-1])
-            col = -np.ones(n_all)
-        elif name == "thrust_scale":
-            assert d.thrust is not None
-            a, col = 2, d.thrust
-        else:
-            a = int(name[1]) - 1
-            col = s_arr * u[:, a] if name[0] == "d" else un * u[:, a]
-        gj[:, :, j] = np.add.reduceat(g[:, axl.index(a), :] * col[:, None], starts, axis=0)
+    for _ in range(max_iter):
+        it += 1
+        sc, un, bread_all, gte, gj, sse = _wind_final(
+            d.r, d.v, y, s_c, thrust, win64, wind, dv, cv, off, ax_arr, nc, nw, th_axis, th_kind
+        )
+        step = np.einsum("wij,wj->wi", np.linalg.pinv(bread_all), gte)
+        wind[:, :nc] += step
+        if float(np.max(np.abs(step))) < tol * (1.0 + float(np.max(np.abs(wind)))):
+            break
+        if model.form != "quadratic":  # one step is the solution: the statistics at it
+            sc, un, bread_all, gte, gj, sse = _wind_final(
+                d.r,
+                d.v,
+                y,
+                s_c,
+                thrust,
+                win64,
+                wind,
+                dv,
+                cv,
+                off,
+                ax_arr,
+                nc,
+                nw,
+                th_axis,
+                th_kind,
+            )
+            break
     cov = np.zeros((nw, 3, 3))
     cov_data = np.zeros((nw, 3, 3))
     counts = np.zeros(nw, dtype=np.int64)
@@ -485,53 +526,10 @@ def fit_wind(
         windows=np.stack([t0, t1], axis=1),
         components=nc,
         airspeed_p95=p95,
-        rmse=tuple(float(x) for x in np.sqrt(np.mean(e**2, axis=0))),
+        rmse=tuple(float(x) for x in np.sqrt(sse / max(n_all, 1))),
         n_samples=counts,
         iterations=it,
     )
-
-
-@jit
-def _wind_parts(
-    r: NDArray[np.float64],
-    v: NDArray[np.float64],
-    y: NDArray[np.float64],
-    s: NDArray[np.float64],
-    win: NDArray[np.int64],
-    wind: NDArray[np.float64],
-    dv: NDArray[np.float64],
-    cv: NDArray[np.float64],
-    off: NDArray[np.float64],
-    axl: NDArray[np.int64],
-    nc: int,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Residuals ``e`` (N, A), ``G = d pred / d w`` (N, A, nc), ``u`` (N, 3) and ``|u|`` (N,)
-    at the winds ``wind[win]``: with ``slope_a = d_a s + c_a |u|``, ``pred_a = -slope_a u_a +
-    b_a`` and ``G_a = R (slope_a e_a + c_a u_a u / |u|) = slope_a R e_a + c_a u_a / |u| (v - w)``.
-    """
-    n = r.shape[0]
-    na = axl.shape[0]
-    e = np.empty((n, na))
-    g = np.empty((n, na, nc))
-    u = np.empty((n, 3))
-    un = np.empty(n)
-    va = np.empty(3)
-    for k in range(n):
-        w = win[k]
-        for j in range(3):
-            va[j] = v[k, j] - wind[w, j]
-        for i in range(3):
-            u[k, i] = va[0] * r[k, 0, i] + va[1] * r[k, 1, i] + va[2] * r[k, 2, i]
-        nk = np.sqrt(u[k, 0] * u[k, 0] + u[k, 1] * u[k, 1] + u[k, 2] * u[k, 2])
-        un[k] = nk
-        inv = 1.0 / nk if nk > 0.0 else 0.0
-        for i in range(na):
-            a = axl[i]
-            slope = dv[i] * s[k] + cv[i] * nk
-            e[k, i] = y[k, i] + slope * u[k, a] - off[i]
-            for j in range(nc):
-                g[k, i, j] = slope * r[k, j, a] + cv[i] * u[k, a] * inv * va[j]
-    return e, g, u, un
 
 
 @jit
@@ -551,7 +549,10 @@ def _wind_normal(
     nw: int,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     """Per window ``G'G``, ``G'e`` and the sample count over every ``stride``-th sample: one
-    pass of the Gauss-Newton step of :func:`fit_wind` (the equations of :func:`_wind_parts`)."""
+    pass of the Gauss-Newton step of :func:`fit_wind`. With ``slope_a = d_a s + c_a |u|``,
+    ``pred_a = -slope_a u_a + b_a`` and ``G_a = d pred_a / d w = R (slope_a e_a + c_a u_a u /
+    |u|) = slope_a R e_a + c_a u_a / |u| (v - w)``; ``s`` has one entry per sample or one for
+    all."""
     na = axl.shape[0]
     gtg = np.zeros((nw, nc, nc))
     gte = np.zeros((nw, nc))
@@ -570,7 +571,7 @@ def _wind_normal(
         inv = 1.0 / un if un > 0.0 else 0.0
         for i in range(na):
             a = axl[i]
-            slope = dv[i] * s[k] + cv[i] * un
+            slope = dv[i] * s[k if s.shape[0] > 1 else 0] + cv[i] * un
             e = y[k, i] + slope * u[a] - off[i]
             for j in range(nc):
                 g[j] = slope * r[k, j, a] + cv[i] * u[a] * inv * va[j]
@@ -579,6 +580,90 @@ def _wind_normal(
                 for m in range(nc):
                     gtg[w, j, m] += g[j] * g[m]
     return gtg, gte, cnt
+
+
+# the kinds of calibrated parameter in ``theta`` (the column of J_theta each contributes)
+_TH_D, _TH_C, _TH_OFFSET, _TH_THRUST = 0, 1, 2, 3
+
+
+@jit
+def _wind_final(
+    r: NDArray[np.float64],
+    v: NDArray[np.float64],
+    y: NDArray[np.float64],
+    s: NDArray[np.float64],
+    thrust: NDArray[np.float64],
+    win: NDArray[np.int64],
+    wind: NDArray[np.float64],
+    dv: NDArray[np.float64],
+    cv: NDArray[np.float64],
+    off: NDArray[np.float64],
+    axl: NDArray[np.int64],
+    nc: int,
+    nw: int,
+    th_axis: NDArray[np.int64],
+    th_kind: NDArray[np.int64],
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+]:
+    """One pass at the fitted winds (the equations of :func:`_wind_normal`): the per-sample
+    scores ``sum_a G_a e_a`` (N, nc), ``|u|`` (N,), per window ``G'G`` (W, nc, nc), ``G'e``
+    (W, nc) and ``G' J_theta`` (W, nc, P), and the residual sum of squares per axis (A,).
+    ``J_theta``'s column of parameter ``p`` on axis ``th_axis[p]`` is ``s u_a`` (d), ``|u|
+    u_a`` (c), ``-1`` (offset) or ``T`` (thrust map), by ``th_kind[p]``."""
+    n = r.shape[0]
+    na = axl.shape[0]
+    npar = th_axis.shape[0]
+    sc = np.zeros((n, nc))
+    unorm = np.empty(n)
+    gtg = np.zeros((nw, nc, nc))
+    gj = np.zeros((nw, nc, npar))
+    gte = np.zeros((nw, nc))
+    sse = np.zeros(na)
+    g = np.empty((na, nc))
+    va = np.empty(3)
+    u = np.empty(3)
+    for k in range(n):
+        w = win[k]
+        for j in range(3):
+            va[j] = v[k, j] - wind[w, j]
+        for i in range(3):
+            u[i] = va[0] * r[k, 0, i] + va[1] * r[k, 1, i] + va[2] * r[k, 2, i]
+        un = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        unorm[k] = un
+        inv = 1.0 / un if un > 0.0 else 0.0
+        sk = s[k if s.shape[0] > 1 else 0]
+        for i in range(na):
+            a = axl[i]
+            slope = dv[i] * sk + cv[i] * un
+            e = y[k, i] + slope * u[a] - off[i]
+            sse[i] += e * e
+            for j in range(nc):
+                g[i, j] = slope * r[k, j, a] + cv[i] * u[a] * inv * va[j]
+                sc[k, j] += g[i, j] * e
+                gte[w, j] += g[i, j] * e
+            for j in range(nc):
+                for m in range(nc):
+                    gtg[w, j, m] += g[i, j] * g[i, m]
+        for p in range(npar):
+            i = th_axis[p]
+            kind = th_kind[p]
+            if kind == 0:
+                col = sk * u[axl[i]]
+            elif kind == 1:
+                col = un * u[axl[i]]
+            elif kind == 2:
+                col = -1.0
+            else:
+                col = thrust[k]
+            for j in range(nc):
+                gj[w, j, p] += g[i, j] * col
+    return sc, unorm, gtg, gte, gj, sse
 
 
 @dataclasses.dataclass(frozen=True)
