@@ -13,7 +13,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BLOCK", "by_rows", "derive_velocity", "gap_mask", "interp_linear", "same_times"]
+__all__ = [
+    "BLOCK",
+    "by_rows",
+    "derive_specific_force",
+    "derive_velocity",
+    "gap_mask",
+    "interp_linear",
+    "same_times",
+    "smoothed_derivative",
+]
 
 #: Rows per block of the row-wise steps (bounded temporaries; same values as one pass).
 BLOCK = 1 << 16
@@ -80,23 +89,55 @@ def gap_mask(
     return ok | (exact & inside), thr
 
 
-def derive_velocity(
-    t: NDArray[np.float64], p: NDArray[np.float64], window: float
+def smoothed_derivative(
+    t: NDArray[np.float64], y: NDArray[np.float64], window: float
 ) -> NDArray[np.float64]:
-    """Velocity from position: ``numpy.gradient`` then a centred moving average of ``window`` s."""
-    v = np.stack([np.gradient(p[:, j], t) for j in range(3)], axis=1)
+    """d/dt of ``(n, k)`` samples: ``numpy.gradient`` (second-order central differences,
+    one-sided at the ends) per column, then a centred moving average over the odd number of
+    samples nearest ``window`` seconds (edges padded with the end values). ``window <= 0``
+    or fewer than 3 samples: the gradient alone.
+
+    The average is a boxcar of ``k`` samples: a sinusoid of frequency ``f`` is scaled by
+    ``sin(pi f k dt) / (k sin(pi f dt))`` (a 0.125 Hz figure-eight through a 0.1 s window at
+    50 Hz: 1 - 1.3e-4), and white noise of the differences by ``1 / sqrt(k)``.
+    """
+    d = np.stack([np.gradient(y[:, j], t) for j in range(y.shape[1])], axis=1)
     if t.shape[0] < 3 or window <= 0:
-        return v
+        return d
     period = float(np.median(np.diff(t)))
     k = max(1, round(window / period))
     if k % 2 == 0:
         k += 1
     if k == 1:
-        return v
+        return d
     kernel = np.ones(k) / k
     pad = k // 2
-    out = np.empty_like(v)
-    for j in range(3):
-        padded = np.pad(v[:, j], pad, mode="edge")
+    out = np.empty_like(d)
+    for j in range(d.shape[1]):
+        padded = np.pad(d[:, j], pad, mode="edge")
         out[:, j] = np.convolve(padded, kernel, mode="valid")
+    return out
+
+
+def derive_velocity(
+    t: NDArray[np.float64], p: NDArray[np.float64], window: float
+) -> NDArray[np.float64]:
+    """Velocity from position: :func:`smoothed_derivative` (``numpy.gradient`` then a centred
+    moving average of ``window`` s)."""
+    return smoothed_derivative(t, p, window)
+
+
+def derive_specific_force(
+    t: NDArray[np.float64], v: NDArray[np.float64], q: NDArray[np.float64], window: float
+) -> NDArray[np.float64]:
+    """What an accelerometer would read, from world velocity and attitude (NED/FRD):
+    ``f = R^T (dv/dt - g e3)``, the derivative by :func:`smoothed_derivative` over ``window``
+    seconds. For a log without an IMU (motion capture only); it carries the smoothing's lag
+    and attenuation and none of an accelerometer's own offset."""
+    from quadlog.conventions import G
+    from quadlog.core.rotations import quat_to_rot
+
+    a = smoothed_derivative(t, v, window)
+    a[:, 2] -= G
+    out: NDArray[np.float64] = np.einsum("nji,nj->ni", quat_to_rot(q), a)
     return out

@@ -32,7 +32,13 @@ from quadlog.identify.models import (
     select_model,
 )
 from quadlog.identify.plausible import Plausibility
-from quadlog.identify.run import MIN_SAMPLES, IdentifyError, IdentifyOptions, _data_of
+from quadlog.identify.run import (
+    MIN_SAMPLES,
+    IdentifyError,
+    IdentifyOptions,
+    _data_of,
+    derived_sensor_warnings,
+)
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
 
@@ -303,7 +309,7 @@ def calibrate(
         raise IdentifyError(
             "identify", f"the logs' thrust inputs differ ({sorted(map(str, inputs))}): one map"
         )
-    warnings: list[str] = []
+    warnings: list[str] = derived_sensor_warnings(logs)
     winds = np.asarray(kw, dtype=np.float64)
     if opt.model == "rotor" and any(d.rotor is None for d in data):
         raise IdentifyError("--model rotor", "needs rotor speeds (rotor_speed_*) in every log")
@@ -501,4 +507,6 @@ def wind_with_model(
         if use_z and d.thrust_scale is not None and model.thrust_scale_fitted:
             d = dataclasses.replace(d, thrust_scale=None)
         fits.append(fit_wind(model, d, window))
-    return ModelWind(model, fits, [lg.source for lg in logs], model_file, [])
+    return ModelWind(
+        model, fits, [lg.source for lg in logs], model_file, derived_sensor_warnings(logs)
+    )

@@ -51,6 +51,25 @@ class IdentifyOptions:
     plausibility: Plausibility = dataclasses.field(default_factory=Plausibility)
 
 
+ACC_COLUMNS = ("acc_x", "acc_y", "acc_z")
+
+
+def derived_sensor_warnings(logs: Sequence[FlightLog]) -> list[str]:
+    """One plain sentence per log whose accelerometer columns are derived (``meta.derived``:
+    a motion-capture export without an IMU, read through a column map), since every fitted
+    number then rests on a derivative of the velocity, not on an accelerometer."""
+    out = []
+    for lg in logs:
+        if set(ACC_COLUMNS) <= set(lg.meta.derived):
+            out.append(
+                f"{lg.source or 'log'}: the accelerometer is derived, not measured (no IMU: "
+                "the specific force comes from the velocity's derivative and the attitude), so "
+                "the fit carries the smoothing's lag and the velocity's errors, and its "
+                "offsets are not an accelerometer's"
+            )
+    return out
+
+
 def options_from_dict(spec: dict[str, Any]) -> IdentifyOptions:
     """:class:`IdentifyOptions` from plain values (a command line's, a batch job's, a
     pipeline's): ``plausibility`` is a mapping of :class:`Plausibility`'s fields. Errors name
@@ -373,7 +392,7 @@ def _identify(
         raise IdentifyError(
             "--thrust-source", f"must be auto, rotor_speeds or thrust, got {opt.thrust_source!r}"
         )
-    warnings: list[str] = []
+    warnings: list[str] = derived_sensor_warnings([*logs, *validate])
     masses = [opt.mass if opt.mass is not None else lg.meta.mass for lg in logs]
     for lg, m in [*zip(logs, masses, strict=True), *((v, opt.mass) for v in validate)]:
         why = implausible(lg, m)

@@ -204,6 +204,31 @@ _ROLE_COLUMNS: dict[str, list[str]] = {
 }
 
 
+def _describe_through_columns(path: str | os.PathLike[str], fmt: str, tmap: Any) -> dict[str, Any]:
+    """A lab's table read through the ``[columns]`` of its map: the FlightLog columns it fills,
+    which of them are derived, and the reader's warnings."""
+    from quadlog.io.ingest import open_log
+
+    log = open_log(path, tmap)
+    p = Path(path)
+    return {
+        "path": str(path),
+        "format": fmt,
+        "size_bytes": p.stat().st_size,
+        "sha256": _sha256(p),
+        "profile": log.meta.extra.get("profile"),
+        "profile_reason": log.meta.extra.get("profile_reason"),
+        "duration_s": log.duration,
+        "start_time_ns": int(log.meta.start_time_ns),
+        "n_samples": len(log),
+        "topics": [],
+        "columns": log.columns,
+        "derived": list(log.meta.derived),
+        "warnings": list(log.meta.extra.get("warnings", [])),
+        "meta": log.meta.to_dict(),
+    }
+
+
 def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str, Any]:
     """Describe any supported log: the project's own files via :func:`describe`; ROS logs and
     PX4 ULog by their topics (the file's own counts), the profile that would be used and why,
@@ -214,6 +239,8 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
     from quadlog.io.registry import scan_raw
 
     fmt = detect_format(path)
+    if fmt in {"parquet", "csv"} and tmap is not None and tmap.columns is not None:
+        return _describe_through_columns(path, fmt, tmap)
     if fmt in {"parquet", "csv"}:
         return describe(path)
     if fmt in {"mcap", "ros1bag"} and tmap is None:

@@ -55,6 +55,30 @@ def _quadlog_own(path: str | os.PathLike[str], mass: float | None) -> FlightLog:
     return _with_mass(read_quadlog_ros(path), mass)
 
 
+def _through_columns(
+    path: str | os.PathLike[str], fmt: str, tmap: TopicMap, mass: float | None
+) -> FlightLog:
+    """A lab's table (CSV or Parquet) through the ``[columns]`` of its map, checked against
+    physics like every log read through a map."""
+    from quadlog.io.containers.tabular import read_table
+    from quadlog.io.profiles.columns import flightlog_from_table
+
+    assert tmap.columns is not None
+    table = read_table(path, fmt)
+    log = flightlog_from_table(
+        table, tmap.columns, mass if mass is not None else tmap.mass, tmap.vehicle_name
+    )
+    st = AlignSettings.from_table(tmap.align)
+    why = frames_evidence(log) if st.frame_check else None
+    if why is not None:
+        raise LogReadError(
+            str(path),
+            f"frames look wrong: {why}; check [frames] in the column map {tmap.columns.source} "
+            "([align] frame_check = false reads it as declared)",
+        )
+    return log
+
+
 def open_log(
     path: str | os.PathLike[str],
     tmap: TopicMap | None = None,
@@ -65,7 +89,8 @@ def open_log(
 ) -> FlightLog:
     """Open any supported log as a FlightLog.
 
-    The project's own Parquet/CSV come back exactly. ROS logs (MCAP, bag, rosbag2) are decoded
+    The project's own Parquet/CSV come back exactly; other tables (a lab's export) are read
+    through the ``[columns]`` of ``tmap``. ROS logs (MCAP, bag, rosbag2) are decoded
     for the topics of ``tmap`` (or of the profile detected from their topics) and aligned;
     PX4 ULog uses the PX4 profile. With ``cache`` the aligned result is kept in the user's
     cache directory (:mod:`quadlog.io.cache`) and reused while the file and the settings are
@@ -75,6 +100,8 @@ def open_log(
     from quadlog.io.registry import read_raw, scan_raw
 
     fmt = detect_format(path)
+    if fmt in ("parquet", "csv") and tmap is not None and tmap.columns is not None:
+        return _through_columns(path, fmt, tmap, mass)
     if fmt == "parquet":
         from quadlog.io.containers.tabular import read_parquet
 

@@ -4,6 +4,7 @@ searched, and the copy is exactly what the general evaluation gives at the knots
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 import pytest
 
 from quadlog.core.rotations import _slerp_block, slerp
@@ -53,3 +54,48 @@ def test_other_times_are_interpolated() -> None:
     mask, thr = gap_mask(t, mid, None)
     assert not mask[24] and mask[:24].all() and mask[25:].all()  # the gap is masked
     assert thr == pytest.approx(max(5.0 * float(np.median(np.diff(t))), 0.05))
+
+
+def test_derived_specific_force_is_the_filtered_acceleration_rotated_into_the_body() -> None:
+    """``derive_specific_force`` on sinusoidal velocities: inside the log, the central
+    difference scales a sinusoid of frequency w by ``sin(w dt) / (w dt)`` and the centred
+    boxcar of k samples by ``sin(k w dt / 2) / (k sin(w dt / 2))``, both real (no lag), so the
+    derived specific force is ``R^T (H a - g e3)`` exactly; the largest deviation from the true
+    specific force is the sum of ``|1 - H(w)| a_amp`` over the sinusoids."""
+    from quadlog.conventions import G
+    from quadlog.core.rotations import quat_to_rot
+    from quadlog.core.signal import derive_specific_force
+
+    dt, window = 0.02, 0.1  # 50 Hz motion capture, k = 5
+    k = 5
+    t: NDArray[np.float64] = np.arange(1000, dtype=np.float64) * dt
+    comps = [(0, 1.8, 0.8), (1, 1.2, 1.6), (2, 0.4, 0.8), (0, 0.3, 5.0)]  # axis, amp, w
+    v = np.zeros((t.size, 3))
+    a = np.zeros((t.size, 3))
+    a_filt = np.zeros((t.size, 3))
+    bound = 0.0
+    for axis, amp, w in comps:
+        v[:, axis] += amp * np.sin(w * t)
+        a[:, axis] += amp * w * np.cos(w * t)
+        h = np.sin(w * dt) / (w * dt) * np.sin(k * w * dt / 2) / (k * np.sin(w * dt / 2))
+        a_filt[:, axis] += h * amp * w * np.cos(w * t)
+        bound += abs(1.0 - h) * amp * w
+    yaw, roll = 0.7 * np.sin(0.3 * t), 0.2 * np.sin(0.9 * t)
+    q = np.stack(
+        [
+            np.cos(yaw / 2) * np.cos(roll / 2),
+            np.cos(yaw / 2) * np.sin(roll / 2),
+            np.sin(yaw / 2) * np.sin(roll / 2),
+            np.sin(yaw / 2) * np.cos(roll / 2),
+        ],
+        axis=1,
+    )
+    r = quat_to_rot(q)
+    grav = np.array([0.0, 0.0, G])
+    f = derive_specific_force(t, v, q, window)
+    inner = slice(k, t.size - k)  # the ends: one-sided differences and padding
+    f_filt = np.einsum("nji,nj->ni", r, a_filt - grav)
+    np.testing.assert_allclose(f[inner], f_filt[inner], rtol=0, atol=1e-9)
+    f_true = np.einsum("nji,nj->ni", r, a - grav)
+    err = np.linalg.norm(f[inner] - f_true[inner], axis=1)
+    assert float(np.max(err)) <= bound + 1e-9

@@ -1,5 +1,7 @@
-"""The project's own tabular formats, read: Parquet and CSV, both exact round trips of a
-FlightLog (the writers are in :mod:`quadlog.io.writers.tabular`).
+"""Tabular files, read: the project's own Parquet and CSV, both exact round trips of a
+FlightLog (the writers are in :mod:`quadlog.io.writers.tabular`), and other tables (a lab's
+CSV or Parquet export) as named raw columns (:func:`read_table`) for a column map
+(:mod:`quadlog.io.profiles.columns`) to turn into a FlightLog.
 
 - Parquet: one float64 column per FlightLog column, names verbatim and in order; the metadata
   (``LogMeta.to_json()``) is stored in the Arrow schema's key-value metadata under ``quadlog``.
@@ -7,11 +9,16 @@ FlightLog (the writers are in :mod:`quadlog.io.writers.tabular`).
   then one row per sample with every float written as its shortest round-trip ``repr`` (at
   most 17 significant digits) and parsed back with a correctly rounded parser, so floats are
   bitwise equal after reading.
+- Other tables (:class:`RawTable`): numeric columns; list-valued columns, as Arrow lists in
+  Parquet or as JSON lists in a cell (``"[1.0, 2.0, 3.0]"``, quoted in CSV) in either; other
+  text. A column is converted only when it is asked for, so a table may hold columns nobody
+  maps (a flight mode, a comment).
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import os
@@ -21,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
@@ -31,12 +39,14 @@ from quadlog.model.flightlog import FlightLog, LogMeta
 __all__ = [
     "CSV_META_PREFIX",
     "PARQUET_META_KEY",
+    "RawTable",
     "check_input_file",
     "flightlog_from_columns",
     "flightlog_from_parquet_bytes",
     "meta_from_json",
     "read_csv",
     "read_parquet",
+    "read_table",
 ]
 
 
@@ -165,19 +175,9 @@ def _first_bad(values: list[str]) -> tuple[int, str] | None:
     return None
 
 
-def read_csv(path: str | os.PathLike[str]) -> FlightLog:
-    """Read a FlightLog from a CSV file written by :func:`write_csv` (or a plain numeric CSV).
-
-    The optional first line ``# quadlog-meta: {json}`` carries the metadata; the next line
-    names the columns. Floats are parsed with Python's correctly rounded ``float``.
-
-    Raises
-    ------
-    LogReadError
-        Missing, empty, not text, no header, ragged rows, non-numeric values, bad metadata.
-    LogValidationError
-        The table does not make a valid FlightLog (e.g. a required column is missing).
-    """
+def _csv_rows(path: str | os.PathLike[str]) -> tuple[LogMeta, list[str], list[list[str]], int]:
+    """(metadata, header, rows, line number of the header) of a CSV file; LogReadError for a
+    file that is not a CSV table (not text, no header, ragged rows, repeated names)."""
     p = check_input_file(path)
     source = str(path)
     try:
@@ -212,6 +212,24 @@ def read_csv(path: str | os.PathLike[str]) -> FlightLog:
             line = start + 2 + k
             msg = f"line {line} has {len(row)} fields, the header has {len(header)}"
             raise LogReadError(source, msg)
+    return meta, header, body, start
+
+
+def read_csv(path: str | os.PathLike[str]) -> FlightLog:
+    """Read a FlightLog from a CSV file written by :func:`write_csv` (or a plain numeric CSV).
+
+    The optional first line ``# quadlog-meta: {json}`` carries the metadata; the next line
+    names the columns. Floats are parsed with Python's correctly rounded ``float``.
+
+    Raises
+    ------
+    LogReadError
+        Missing, empty, not text, no header, ragged rows, non-numeric values, bad metadata.
+    LogValidationError
+        The table does not make a valid FlightLog (e.g. a required column is missing).
+    """
+    source = str(path)
+    meta, header, body, _ = _csv_rows(path)
     columns: dict[str, NDArray[Any]] = {}
     for j, name in enumerate(header):
         values = [row[j] for row in body]
@@ -223,3 +241,129 @@ def read_csv(path: str | os.PathLike[str]) -> FlightLog:
             msg = f"column {name!r} is not numeric: {bad[1]!r} at sample {bad[0]}"
             raise LogReadError(source, msg) from None
     return flightlog_from_columns(columns, meta, source)
+
+
+def _json_lists(values: list[str], name: str, source: str) -> NDArray[np.float64]:
+    """Cells that hold JSON lists of numbers, all of one length, as an ``(n, k)`` array."""
+    out: list[list[float]] = []
+    width = None
+    for i, text in enumerate(values):
+        try:
+            cell = json.loads(text)
+        except (ValueError, RecursionError):
+            cell = None
+        if not isinstance(cell, list) or not all(
+            isinstance(x, int | float) and not isinstance(x, bool) for x in cell
+        ):
+            shown = text if len(text) <= 40 else text[:37] + "..."
+            raise LogReadError(
+                source,
+                f"column {name!r} at sample {i}: {shown!r} is neither a number nor a JSON list "
+                "of numbers",
+            )
+        if width is None:
+            width = len(cell)
+        elif len(cell) != width:
+            raise LogReadError(
+                source,
+                f"column {name!r} at sample {i}: a list of {len(cell)} numbers, where its first "
+                f"sample has {width}",
+            )
+        out.append([float(x) for x in cell])
+    arr = np.asarray(out, dtype=np.float64)
+    return arr.reshape(len(values), width or 0)
+
+
+@dataclasses.dataclass
+class RawTable:
+    """A table's columns by name, converted when asked for (:meth:`column`): ``(n,)`` for a
+    numeric column, ``(n, k)`` for a list-valued one."""
+
+    path: str
+    format: str  # "csv" or "parquet"
+    names: list[str]
+    n_rows: int
+    _csv: dict[str, list[str]] = dataclasses.field(default_factory=dict, repr=False)
+    _arrow: pa.Table | None = dataclasses.field(default=None, repr=False)
+
+    def column(self, name: str) -> NDArray[np.float64]:
+        """Column ``name`` as float64: ``(n,)`` numbers or ``(n, k)`` lists. LogReadError
+        names the file, the column and the first bad sample."""
+        if name not in self.names:
+            raise KeyError(name)
+        if self._arrow is not None:
+            return self._arrow_column(name)
+        values = self._csv[name]
+        try:
+            return np.array([float(v) for v in values], dtype=np.float64)
+        except ValueError:
+            pass
+        if any(v.lstrip().startswith("[") for v in values):
+            return _json_lists(values, name, self.path)
+        bad = _first_bad(values)
+        assert bad is not None
+        raise LogReadError(
+            self.path, f"column {name!r} is not numeric: {bad[1]!r} at sample {bad[0]}"
+        )
+
+    def _arrow_column(self, name: str) -> NDArray[np.float64]:
+        assert self._arrow is not None
+        col = self._arrow.column(name).combine_chunks()
+        typ = col.type
+        if col.null_count:
+            raise LogReadError(self.path, f"column {name!r} has {col.null_count} missing values")
+        if pa.types.is_floating(typ) or pa.types.is_integer(typ) or pa.types.is_boolean(typ):
+            return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+        if pa.types.is_list(typ) or pa.types.is_large_list(typ) or pa.types.is_fixed_size_list(typ):
+            inner = typ.value_type
+            if not (pa.types.is_floating(inner) or pa.types.is_integer(inner)):
+                raise LogReadError(
+                    self.path, f"column {name!r} is a list of {inner}, not of numbers"
+                )
+            lengths = pc.list_value_length(col).to_numpy(zero_copy_only=False)
+            if lengths.size and np.any(lengths != lengths[0]):
+                i = int(np.flatnonzero(lengths != lengths[0])[0])
+                raise LogReadError(
+                    self.path,
+                    f"column {name!r} at sample {i}: a list of {int(lengths[i])} numbers, "
+                    f"where its first sample has {int(lengths[0])}",
+                )
+            flat = pc.list_flatten(col)
+            if flat.null_count:
+                raise LogReadError(self.path, f"column {name!r} has missing values in its lists")
+            width = int(lengths[0]) if lengths.size else 0
+            values = np.asarray(flat.to_numpy(zero_copy_only=False), dtype=np.float64)
+            return values.reshape(len(col), width)
+        if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+            texts = [str(x) for x in col.to_pylist()]
+            try:
+                return np.array([float(v) for v in texts], dtype=np.float64)
+            except ValueError:
+                return _json_lists(texts, name, self.path)
+        raise LogReadError(self.path, f"column {name!r} is not numeric (type {typ})")
+
+
+def read_table(path: str | os.PathLike[str], fmt: str) -> RawTable:
+    """A CSV (``fmt="csv"``) or Parquet file's columns by name, for a column map.
+
+    Raises
+    ------
+    LogReadError
+        Missing, empty, not a table of that format (one line naming the file).
+    """
+    source = str(path)
+    if fmt == "parquet":
+        p = check_input_file(path)
+        if _arrow_can_name(p):
+            table = _read_table(str(p), source)
+        else:
+            with p.open("rb") as fh:
+                table = _read_table(pa.PythonFile(fh, mode="r"), source)
+        names = list(table.column_names)
+        if len(set(names)) != len(names):
+            dup = next(n for n in names if names.count(n) > 1)
+            raise LogReadError(source, f"column {dup!r} appears more than once")
+        return RawTable(source, "parquet", names, table.num_rows, _arrow=table)
+    _, header, body, _ = _csv_rows(path)
+    cols = {name: [row[j] for row in body] for j, name in enumerate(header)}
+    return RawTable(source, "csv", header, len(body), _csv=cols)

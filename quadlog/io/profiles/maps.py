@@ -24,6 +24,13 @@ log holds (and it says which and why), or a user TOML file (``--map FILE``)::
     name = "bb-quad"                # optional: which vehicle flew (fleet rows, drift check)
     [align]                         # quadlog.io.align.AlignSettings
     stamps = "header"
+
+A map for tables (a lab's CSV or Parquet export) has a ``[columns]`` table instead of (or
+beside) ``[topics]``, naming the column of each quantity, with ``[frames]`` world and body
+named by their axis letters (``nwu``, ``enu``, ``ned``; ``flu``, ``frd``), ``quaternion``
+order and the ``angular_rate`` frame, ``[units]`` time and thrust, and the derivative windows
+in ``[derive]``: :mod:`quadlog.io.profiles.columns`, and ``datasets/maps/lab-mocap-zup.toml``
+for every key.
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from quadlog.io.errors import LogReadError
+from quadlog.io.profiles.columns import ColumnMap, parse_column_map
 from quadlog.io.raw import RawLog, TopicInfo
 from quadlog.model.flightlog import MASS_RANGE
 
@@ -78,6 +86,7 @@ class TopicMap:
     profile: str = "user"
     vehicle_name: str | None = None  # [vehicle] name: which vehicle flew (fleet rows, drift)
     reason: str = ""
+    columns: ColumnMap | None = None  # [columns]: a table's columns (lab CSV/Parquet exports)
 
     def frames_of(self, role: str) -> tuple[str, str]:
         o = self.per_source.get(role, {})
@@ -112,13 +121,15 @@ def load_map(path: str | Path) -> TopicMap:
         raise LogReadError(src, f"cannot read topic map: {err.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:  # TOML is UTF-8
         raise LogReadError(src, f"topic map is not valid TOML: {err}") from None
-    unknown = set(data) - {"topics", "frames", "units", "vehicle", "align"}
+    unknown = set(data) - {"topics", "frames", "units", "vehicle", "align", "columns", "derive"}
     if unknown:
         raise LogReadError(src, f"unknown table(s) {', '.join(sorted(unknown))} in topic map")
+    has_columns = "columns" in data
     known = {
-        "frames": {"world", "body", "velocity", *ROLES},
-        "units": {"thrust"},
-        "vehicle": {"mass"},
+        "frames": {"world", "body", "velocity", *ROLES}
+        | ({"angular_rate", "quaternion"} if has_columns else set()),
+        "units": {"thrust"} | ({"time", "time_origin"} if has_columns else set()),
+        "vehicle": {"mass", "name"},
     }
     for table, keys in known.items():
         value = data.get(table, {})
@@ -126,9 +137,13 @@ def load_map(path: str | Path) -> TopicMap:
             raise LogReadError(src, f"[{table}] must be a table, got {_short(value)}")
         if extra := sorted(set(value) - keys):
             raise LogReadError(src, f"[{table}] {', '.join(extra)}: unknown key")
+    cmap = parse_column_map(src, data) if has_columns else None
     topics = data.get("topics", {})
-    if not isinstance(topics, dict) or "pose" not in topics:
-        raise LogReadError(src, 'topic map needs [topics] pose = "/your/pose/topic"')
+    if not isinstance(topics, dict) or ("pose" not in topics and (cmap is None or topics)):
+        raise LogReadError(
+            src,
+            'topic map needs [topics] pose = "/your/pose/topic" (or, for a table, [columns])',
+        )
     bad = set(topics) - set(ROLES)
     if bad:
         raise LogReadError(
@@ -138,8 +153,11 @@ def load_map(path: str | Path) -> TopicMap:
         if not isinstance(name, str) or not name:
             raise LogReadError(src, f"topics.{role} must be a topic name, got {name!r}")
     frames = data.get("frames", {})
-    world = _choice(src, "frames.world", frames.get("world", "enu"), ("enu", "ned"))
-    body = _choice(src, "frames.body", frames.get("body", "flu"), ("flu", "frd"))
+    if cmap is not None and not topics:  # a table's map: its frames were checked as axis triples
+        world, body = "enu", "flu"
+    else:
+        world = _choice(src, "frames.world", frames.get("world", "enu"), ("enu", "ned"))
+        body = _choice(src, "frames.body", frames.get("body", "flu"), ("flu", "frd"))
     vframe = frames.get("velocity")
     if vframe is not None:
         vframe = _choice(src, "frames.velocity", vframe, ("world", "body"))
@@ -159,11 +177,15 @@ def load_map(path: str | Path) -> TopicMap:
         elif sub is not None and role != "velocity":  # frames.velocity: the velocity's frame
             raise LogReadError(src, f"frames.{role} must be a table, got {_short(sub)}")
     units = data.get("units", {})
-    thrust_units = _choice(
-        src,
-        "units.thrust",
-        units.get("thrust", "newton"),
-        ("newton", "mass_normalized", "normalized"),
+    thrust_units = (
+        cmap.thrust_units
+        if cmap is not None and not topics
+        else _choice(
+            src,
+            "units.thrust",
+            units.get("thrust", "newton"),
+            ("newton", "mass_normalized", "normalized"),
+        )
     )
     mass = data.get("vehicle", {}).get("mass")
     lo, hi = MASS_RANGE
@@ -198,6 +220,7 @@ def load_map(path: str | Path) -> TopicMap:
         profile=f"map:{p.name}",
         reason=f"topic map {p}",
         vehicle_name=name.strip() if name is not None else None,
+        columns=cmap,
     )
 
 

@@ -29,7 +29,7 @@ from quadlog.io.profiles.maps import ROLES, TopicMap
 from quadlog.io.raw import RawLog, Series
 from quadlog.model.flightlog import FlightLog, LogMeta
 
-__all__ = ["build_flightlog", "used_fields"]
+__all__ = ["build_flightlog", "thrust_columns", "used_fields"]
 
 _XYZ = ("x", "y", "z")
 _WXYZ = ("w", "x", "y", "z")
@@ -465,7 +465,7 @@ def build_flightlog(
             out[f"rotor_speed_{j + 1}"] = cols["rotors"][:, j]
     if "thrust_src" in cols:
         out.update(
-            _thrust_columns(
+            thrust_columns(
                 cols["thrust_src"],
                 tmap.thrust_units,
                 mass,
@@ -494,7 +494,7 @@ def build_flightlog(
     return FlightLog(out, meta, source=raw.path)
 
 
-def _thrust_columns(
+def thrust_columns(
     f_src: NDArray[np.float64],
     units: str,
     mass: float | None,
