@@ -4,8 +4,8 @@ searched, and the copy is exactly what the general evaluation gives at the knots
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 import pytest
+from numpy.typing import NDArray
 
 from quadlog.core.rotations import _slerp_block, slerp
 from quadlog.core.signal import BLOCK, gap_mask, interp_linear, same_times
