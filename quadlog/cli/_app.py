@@ -62,7 +62,8 @@ WindOpt = Annotated[
 ]
 NoBiasOpt = Annotated[bool, typer.Option("--no-bias", help="No per-axis accelerometer bias term.")]
 ModelOpt = Annotated[
-    str, typer.Option("--model", help="linear, or quadratic (adds PX4/ArduPilot's term).")
+    str,
+    typer.Option("--model", help="linear, or quadratic (adds c_a |u| u_a on the airspeed norm)."),
 ]
 AxesOpt = Annotated[
     str,

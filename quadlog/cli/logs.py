@@ -422,7 +422,7 @@ def _identify_headlines(d: dict[str, Any]) -> list[str]:
     quad = d.get("quadratic")
     if quad:
         txt = ", ".join(f"{k} {'-' if v is None else f'{v:.3e}'}" for k, v in sorted(quad.items()))
-        out.append(f"quadratic drag c_a |u_a| u_a (1/m): {txt}")
+        out.append(f"quadratic drag c_a |u| u_a (1/m): {txt}")
     val = d.get("validation") or {}
     ho = val.get("holdout")
     if ho:

@@ -4,13 +4,15 @@ Numerics only: arrays in, a :class:`DragFit` out (no I/O, no pandas).
 
 Model, per body axis ``a`` and log ``k`` (DESIGN.md section 1 conventions):
 
-    acc_a = -d_a (R^T (v - w_k))_a + b_{k,a} [ - c_a |u_a| u_a ]         for a = x, y
+    acc_a = -d_a (R^T (v - w_k))_a + b_{k,a} [ - c_a |u| u_a ]           for a = x, y
     acc_z + s f = -d_3 (R^T (v - w_k))_z + b_{k,z}                        (needs thrust f)
 
 ``acc`` is the accelerometer's specific force (body FRD), ``v`` the world velocity, ``R`` the
 attitude, ``w_k`` a constant wind per log (optional), ``b`` a per-axis bias per log (optional,
 it absorbs accelerometer bias and misalignment), ``u = R^T (v - w)``, ``c_a`` the optional
-quadratic (bluff-body) term of PX4/ArduPilot, ``s = 1/m`` for thrust in newtons (known) or an
+quadratic (bluff-body) term on the airspeed norm ``|u|`` (:func:`quadratic_term`, the one
+definition the drag-model family of :mod:`quadlog.identify.models` uses too; EKF2's runtime
+form), ``s = 1/m`` for thrust in newtons (known) or an
 estimated scale for normalised thrust. Without wind the model is linear and solved in closed
 form; with wind it is bilinear and solved by variable projection (Gauss-Newton over the wind,
 closed-form least squares for everything else at each step), started from the no-wind
@@ -41,6 +43,8 @@ __all__ = [
     "fit_drag_convex",
     "hac_covariance",
     "hac_from_scores",
+    "quadratic_term",
+    "quadratic_term_wind_gradient",
     "sample_scores",
 ]
 
@@ -203,6 +207,32 @@ def _body_rel(d: DragData, w: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def quadratic_term(u: NDArray[np.float64], a: int) -> NDArray[np.float64]:
+    """The bluff-body term's regressor on body axis ``a``: ``|u| u_a`` with ``|u|`` the norm of
+    the whole body airspeed ``u`` (``(n, 3)``), so that the drag force ``-c |u| u`` is along
+    the airspeed. The one definition of quadlog's quadratic drag (identify's ``--model
+    quadratic`` and the calibrated family alike)."""
+    out: NDArray[np.float64] = np.linalg.norm(u, axis=1) * u[:, a]
+    return out
+
+
+def quadratic_term_wind_gradient(
+    u: NDArray[np.float64], vrel: NDArray[np.float64], r: NDArray[np.float64], a: int, nw: int
+) -> NDArray[np.float64]:
+    """``-d(|u| u_a)/dw`` on the first ``nw`` world components (``(n, nw)``), with ``u = R^T
+    vrel`` and ``vrel = v - w``: ``|u| R[:, a] + u_a vrel / |u|`` (0 where ``|u| = 0``)."""
+    un = np.linalg.norm(u, axis=1)
+    inv = np.divide(1.0, un, out=np.zeros_like(un), where=un > 0)
+    out: NDArray[np.float64] = un[:, None] * r[:, :nw, a] + (u[:, a] * inv)[:, None] * vrel[:, :nw]
+    return out
+
+
+def _body_airspeed(d: DragData, w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``R^T (v - w)`` (``(n, 3)``)."""
+    out: NDArray[np.float64] = np.einsum("nji,nj->ni", d.r, d.v - w)
+    return out
+
+
 def _axis_rel(d: DragData, w: NDArray[np.float64], a: int) -> NDArray[np.float64]:
     """``(R^T (v - w))_a``: one body component of the airspeed."""
     out: NDArray[np.float64] = np.einsum("nj,nj->n", d.r[:, :, a], d.v - w)
@@ -236,10 +266,11 @@ class _Problem:
         if a == 2 and self.estimate_scale:
             names.append("thrust_scale")
         for k, d in enumerate(self.data):
-            u = _axis_rel(d, winds[k], a)
-            cols = [-u]
             if self.quadratic and a < 2:
-                cols.append(-np.abs(u) * u)
+                uu = _body_airspeed(d, winds[k])
+                cols = [-uu[:, a], -quadratic_term(uu, a)]
+            else:
+                cols = [-_axis_rel(d, winds[k], a)]
             if self.bias:
                 for kk in range(self.nk):
                     cols.append(np.full(len(d), 1.0 if kk == k else 0.0))
@@ -344,8 +375,9 @@ def fit_drag(
                 # d model / d w_k = d_a (R^T)_{a,:} (+ the quadratic term's derivative)
                 g = d_a * d.r[:, :nw, a]
                 if quadratic and a < 2:
-                    u = _axis_rel(d, winds[k], a)
-                    g = g + coefs[i][1] * 2.0 * np.abs(u)[:, None] * d.r[:, :nw, a]
+                    vrel = d.v - winds[k]
+                    uu = np.einsum("nji,nj->ni", d.r, vrel)
+                    g = g + coefs[i][1] * quadratic_term_wind_gradient(uu, vrel, d.r, a, nw)
                 rows = np.arange(off, off + len(d)) * len(ax) + i
                 jac[rows, w0 + nw * k : w0 + nw * (k + 1)] = g
                 off += len(d)

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core._jit import jit
-from quadlog.identify.fit import _andrews_bandwidth, hac_from_scores
+from quadlog.identify.fit import _andrews_bandwidth, hac_from_scores, quadratic_term
 
 __all__ = [
     "FORMS",
@@ -220,7 +220,7 @@ def _axis_design(
         s = _scale(d, form, rotor_ref)
         cols = [-s * u[:, a]]
         if quad:
-            cols.append(-np.linalg.norm(u, axis=1) * u[:, a])
+            cols.append(-quadratic_term(u, a))
         one = np.zeros((len(d), nk if z_off else 0))
         if z_off:
             one[:, k] = 1.0
@@ -349,13 +349,12 @@ def predict(
     the held offset and the given wind (3,) m/s NED."""
     w = np.asarray(wind, dtype=np.float64)
     u = _airspeed(d, w)
-    un = np.linalg.norm(u, axis=1)
     s = _scale(d, model.form, model.rotor_ref)
     ys = []
     ps = []
     for a in model.axes:
         ys.append(_target(d, a, model.thrust_scale))
-        ps.append(-(model.d[a] * s * u[:, a] + model.c[a] * un * u[:, a]) + model.offset[a])
+        ps.append(-(model.d[a] * s * u[:, a] + model.c[a] * quadratic_term(u, a)) + model.offset[a])
     return np.stack(ys, axis=1), np.stack(ps, axis=1)
 
 

@@ -19,7 +19,7 @@ from scipy.optimize import least_squares
 
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
-from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex
+from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex, quadratic_term
 from quadlog.identify.plausible import Plausibility, axis_misfit, wind_undetermined
 from quadlog.identify.select import Selection, select_samples
 from quadlog.model.flightlog import FlightLog, implausible
@@ -257,7 +257,7 @@ class IdentifyResult:
                 "bias": f.bias,
                 "wind": f.wind,
                 "equation": "acc_a = -d_a (R^T (v - w))_a + b_a"
-                + (" - c_a |u_a| u_a" if f.quadratic else ""),
+                + (" - c_a |u| u_a" if f.quadratic else ""),
                 "units": {"d": "1/s (mass-normalised)", "bias": "m/s^2", "wind": "m/s NED"},
             },
             "uncertainty": {
@@ -696,7 +696,7 @@ def _predict(
     for a in fit.axes:
         pred = -fit.value(f"d{a + 1}") * u[:, a]
         if fit.quadratic and a < 2:
-            pred -= fit.value(f"c{a + 1}") * np.abs(u[:, a]) * u[:, a]
+            pred -= fit.value(f"c{a + 1}") * quadratic_term(u, a)
         if bias is not None:
             pred += bias[a]
         y = d.acc[:, a].copy()

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import QuadlogError
 from quadlog.identify import IdentifyOptions, identify
+from quadlog.identify.fit import quadratic_term
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog
 from quadlog.replay import ReplayResult, gains_from_vehicle, replay
@@ -72,7 +73,7 @@ def model_residuals(
     log: FlightLog, result: dict[str, Any]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], list[str]]:
     """``(airspeed, residual, axes)`` of identify's model on the horizontal body axes at every
-    sample: ``u = R^T (v - w)``, ``r_a = acc_a - (-d_a u_a + b_a - c_a |u_a| u_a)`` (the
+    sample: ``u = R^T (v - w)``, ``r_a = acc_a - (-d_a u_a + b_a - c_a |u| u_a)`` (the
     equation of ``result['model']``, with the fitted wind, bias and quadratic term)."""
     axes = [a for a in (0, 1) if result["d"][a] is not None]
     w = result.get("wind")
@@ -87,7 +88,7 @@ def model_residuals(
         model = -float(result["d"][a]) * u[:, a] + float(bias[a])
         c = quad.get(f"c{a + 1}")
         if c is not None:
-            model -= float(c) * np.abs(u[:, a]) * u[:, a]
+            model -= float(c) * quadratic_term(u, a)
         res[:, k] = acc[:, a] - model
     return u[:, axes], res, ["xyz"[a] for a in axes]
 

@@ -124,3 +124,74 @@ def test_validate_holds_d_fixed_and_refits_only_the_offsets(wind: bool) -> None:
     if wind:
         assert w2 is not None
         np.testing.assert_allclose(w2[:2], w_true[:2], atol=1e-5)
+
+
+def _quadratic_flights(wind: NDArray[np.float64], seed: int, n: int = 4000) -> DragData:
+    """Specific force of the norm-form quadratic model (d 0.25, c 0.03 on x and y) with
+    noise, figure-eight velocities and tilts, in ``wind``."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.01
+    roll, pitch, yaw = 0.2 * np.sin(0.9 * t), 0.25 * np.sin(0.7 * t), 0.8 * np.sin(0.2 * t)
+    cr, sr, cp, sp, cy, sy = (f(x / 2) for x in (roll, pitch, yaw) for f in (np.cos, np.sin))
+    q = np.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        axis=1,
+    )
+    r = quat_to_rot(q)
+    v = np.stack([3.0 * np.cos(0.8 * t), 2.0 * np.cos(1.6 * t), 0.4 * np.sin(0.8 * t)], axis=1)
+    u = np.einsum("nji,nj->ni", r, v - wind)
+    un = np.linalg.norm(u, axis=1)
+    acc = np.zeros((n, 3))
+    for a, (d, c) in enumerate(((0.25, 0.03), (0.25, 0.03))):
+        acc[:, a] = -(d * u[:, a] + c * un * u[:, a]) + 0.05 + rng.normal(0, 0.05, n)
+    acc[:, 2] = -9.80665
+    return DragData(t, acc, v, r, name=f"quadratic {seed}")
+
+
+def test_one_quadratic_term_identify_and_the_family_fit_the_same_model() -> None:
+    """identify's ``--model quadratic`` (fit.py) and the calibrated family's quadratic form
+    (models.py) have one regressor, ``|u| u_a`` on the airspeed norm: on the same samples with
+    the same (zero) wind they give the same coefficients, and both recover the truth."""
+    from quadlog.identify.models import ModelData, fit_model
+
+    data = [_quadratic_flights(np.zeros(3), 1), _quadratic_flights(np.zeros(3), 2)]
+    fit = fit_drag(data, (0, 1), bias=True, quadratic=True)
+    fam = fit_model(
+        [ModelData(d.t, d.acc, d.v, d.r) for d in data], "quadratic", [[0, 0, 0]] * 2, (0, 1)
+    )
+    for a in (0, 1):
+        assert fit.value(f"d{a + 1}") == pytest.approx(float(fam.d[a]), rel=1e-10)
+        assert fit.value(f"c{a + 1}") == pytest.approx(float(fam.c[a]), rel=1e-10)
+        assert fit.value(f"d{a + 1}") == pytest.approx(0.25, abs=0.01)
+        assert fit.value(f"c{a + 1}") == pytest.approx(0.03, abs=0.003)
+
+
+def test_the_quadratic_term_wind_gradient_is_its_derivative() -> None:
+    """``quadratic_term_wind_gradient`` against central differences of ``|u| u_a`` in the
+    wind, and the wind fit with the quadratic term recovers the wind."""
+    from quadlog.identify.fit import quadratic_term, quadratic_term_wind_gradient
+
+    d = _quadratic_flights(np.array([4.0, -2.0, 0.0]), 3, n=50)
+    w = np.array([4.0, -2.0, 0.3])
+    h = 1e-6
+    for a in (0, 1):
+        vrel = d.v - w
+        u = np.einsum("nji,nj->ni", d.r, vrel)
+        g = quadratic_term_wind_gradient(u, vrel, d.r, a, 3)
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = h
+            up = np.einsum("nji,nj->ni", d.r, d.v - (w + e))
+            um = np.einsum("nji,nj->ni", d.r, d.v - (w - e))
+            fd = -(quadratic_term(up, a) - quadratic_term(um, a)) / (2 * h)
+            np.testing.assert_allclose(g[:, j], fd, rtol=1e-6, atol=1e-8)
+    windy = fit_drag(
+        [_quadratic_flights(np.array([4.0, -2.0, 0.0]), 4)], (0, 1), wind=True, quadratic=True
+    )
+    assert windy.value("wind_x[0]") == pytest.approx(4.0, abs=0.1)
+    assert windy.value("wind_y[0]") == pytest.approx(-2.0, abs=0.1)

@@ -240,9 +240,11 @@ def test_d3_from_measured_rotor_speeds() -> None:
 
 
 def test_quadratic_model_recovers_the_bluff_body_term(tmp_path: Path) -> None:
+    """identify's quadratic term is on the airspeed norm, ``c_a |u| u_a``: the simulator's
+    ``quadratic_form = "norm"`` is the model it fits."""
     text = (ROOT / "datasets" / "scenarios" / "excitation.toml").read_text()
     p = tmp_path / "quad.toml"
-    p.write_text(text + "\n[drag]\nquadratic = [0.05, 0.04, 0.0]\n")
+    p.write_text(text + '\n[drag]\nquadratic = [0.05, 0.04, 0.0]\nquadratic_form = "norm"\n')
     lg = simulate(load_scenario(str(p)), "drag_utilization", seed=0).log
     r = identify([lg], IdentifyOptions(axes="xy", model="quadratic", holdout=0.0))
     q = r.to_dict()["quadratic"]

@@ -55,7 +55,7 @@ def identification_section(
     quad = result.get("quadratic")
     if quad:
         notes.append(
-            "quadratic drag c_a |u_a| u_a (1/m): "
+            "quadratic drag c_a |u| u_a (1/m): "
             + ", ".join(f"{k} {_num(v, '.3e')}" for k, v in sorted(quad.items()))
         )
     val = result.get("validation") or {}
