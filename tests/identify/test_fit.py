@@ -130,7 +130,7 @@ def _quadratic_flights(wind: NDArray[np.float64], seed: int, n: int = 4000) -> D
     """Specific force of the norm-form quadratic model (d 0.25, c 0.03 on x and y) with
     noise, figure-eight velocities and tilts, in ``wind``."""
     rng = np.random.default_rng(seed)
-    t = np.arange(n) * 0.01
+    t: NDArray[np.float64] = np.arange(n, dtype=np.float64) * 0.01
     roll, pitch, yaw = 0.2 * np.sin(0.9 * t), 0.25 * np.sin(0.7 * t), 0.8 * np.sin(0.2 * t)
     cr, sr, cp, sp, cy, sy = (f(x / 2) for x in (roll, pitch, yaw) for f in (np.cos, np.sin))
     q = np.stack(
