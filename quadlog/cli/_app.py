@@ -61,10 +61,6 @@ WindOpt = Annotated[
     bool, typer.Option("--wind", help="Estimate a constant wind per log jointly with D.")
 ]
 NoBiasOpt = Annotated[bool, typer.Option("--no-bias", help="No per-axis accelerometer bias term.")]
-ModelOpt = Annotated[
-    str,
-    typer.Option("--model", help="linear, or quadratic (adds c_a |u| u_a on the airspeed norm)."),
-]
 AxesOpt = Annotated[
     str,
     typer.Option(
@@ -108,17 +104,30 @@ def identify_spec(
     axes: str,
     no_bias: bool,
     wind: bool,
-    model: str,
+    model: str | None,
     min_speed: float,
     thrust_source: str,
     max_wind_horizontal: float,
     max_wind_vertical: float,
     max_wind_ci: float,
     max_offset: float,
+    known_wind: list[tuple[float, float, float]] | None = None,
+    drag: str | None = None,
+    wind_window: float | None = None,
 ) -> dict[str, Any]:
     """The identify options that ``identify``, ``batch identify`` and a pipeline's ``[logs]``
-    share, as plain values (:func:`quadlog.identify.options_from_dict` reads them)."""
-    return {
+    share, as plain values (:func:`quadlog.pipeline.fleet.run_identify` takes them, and
+    :func:`quadlog.identify.options_from_dict` reads all but the drag-model family's
+    ``known_wind``, ``drag`` and ``wind_window``, present only when given). ``model`` None:
+    linear, or the calibrated file's form with ``drag``."""
+    family: dict[str, Any] = {}
+    if known_wind:
+        family["known_wind"] = [list(w) for w in known_wind]
+    if drag is not None:
+        family["drag"] = drag
+    if wind_window is not None:
+        family["wind_window"] = wind_window
+    return family | {
         "axes": axes,
         "bias": not no_bias,
         "wind": wind,

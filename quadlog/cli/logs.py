@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
@@ -33,9 +32,6 @@ from quadlog.cli._app import (
     identify_spec,
 )
 from quadlog.errors import InvalidValueError
-
-if TYPE_CHECKING:
-    from quadlog.io.profiles import TopicMap
 
 
 @app.command()
@@ -116,77 +112,18 @@ def _parse_wind(w: str) -> tuple[float, float, float]:
     return (vals[0], vals[1], vals[2])
 
 
-def _identify_model(
-    logs: list[Path],
-    tmap: TopicMap | None,
-    mass: float | None,
-    model: str | None,
-    known: list[tuple[float, float, float]],
-    drag: Path | None,
-    wind: bool,
-    wind_window: float | None,
-    axes: str,
-    thrust_source: str,
-    min_speed: float,
-    windows: tuple[tuple[float, float], ...],
-    output: Path | None,
-    as_json: bool,
-    unsupported: bool,
-) -> None:
-    """``identify`` with the drag-model family: calibration (``--known-wind``) or the wind
-    with a calibrated model (``--drag vehicle.toml --wind``)."""
-    from quadlog.identify import IdentifyOptions
-    from quadlog.identify.calibrate import calibrate, wind_with_model
+def _print_model_result(kind: str, res: Any, output: Path | None, as_json: bool) -> None:
+    """``identify`` with the drag-model family: a calibration (``--known-wind``, written to
+    ``-o vehicle.toml``) or the wind with a calibrated model (``--drag vehicle.toml
+    --wind``), as JSON or on the console."""
     from quadlog.io.atomic import atomic_output
-    from quadlog.io.dragfile import read_drag_model
-    from quadlog.io.ingest import open_log
 
-    if unsupported:
-        raise InvalidValueError(
-            "--known-wind/--drag",
-            "not combined with --validate, --export, --no-bias, --loss or --nonneg",
-        )
-    if drag is not None and known:
-        raise InvalidValueError("--drag/--known-wind", "give one of them, not both")
-    if drag is None and not known:
-        raise InvalidValueError(
-            f"--model {model}", "needs --known-wind X,Y,Z (0,0,0 for calm or indoor flights)"
-        )
-    if drag is None and wind_window is not None:
-        raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
-    opts = IdentifyOptions(
-        axes=axes,
-        wind=wind and drag is None,
-        model=model or ("linear" if drag is None else "auto"),
-        min_speed=min_speed,
-        windows=windows,
-        mass=mass,
-        thrust_source=thrust_source,
-    )
-    flights = [open_log(p, tmap, mass) for p in logs]
-    if drag is not None:
-        if not wind:
-            raise InvalidValueError("--drag", "with identify it fits the wind: add --wind")
-        if output is not None:
-            raise InvalidValueError("-o", "not with --drag (the model is held, nothing is fitted)")
-        form = model if model not in (None, "auto") else None
-        mdl, thr_in, m_file, _ = read_drag_model(drag, form)
-        if not mdl.theta_names:
-            raise InvalidValueError(
-                str(drag),
-                "an old drag file (no offsets, no covariance): calibrate with --known-wind "
-                "-o vehicle.toml first",
-            )
-        if mass is None and m_file is not None:
-            opts = dataclasses.replace(opts, mass=m_file)
-        d = wind_with_model(flights, opts, mdl, str(drag), thr_in, wind_window).to_dict()
-    else:
-        res = calibrate(flights, opts, known)
-        d = res.to_dict()
-        if output is not None:
-            with atomic_output(output) as tmp:
-                tmp.write_text(res.to_toml())
-            d["output"] = str(output)
+    d = res.to_dict()
+    if kind == "calibration" and output is not None:
+        with atomic_output(output) as tmp:
+            tmp.write_text(res.to_toml())
+        d["output"] = str(output)
+    drag = None if kind == "calibration" else res.model_file
     if as_json:
         _emit_json(d)
         return
@@ -298,11 +235,10 @@ def identify(
     """
 
     def body() -> None:
-        from quadlog.identify import identify as run_identify
-        from quadlog.identify import options_from_dict
         from quadlog.io.atomic import atomic_output, check_output_path
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
+        from quadlog.pipeline.fleet import run_identify
 
         if export is not None and export not in ("px4", "ardupilot"):
             raise InvalidValueError("--export", f"must be px4 or ardupilot, got {export!r}")
@@ -311,52 +247,38 @@ def identify(
         if output is not None:
             check_output_path(output, [*logs, *(validate or []), *_existing(topic_map, drag)])
         tmap = load_map(topic_map) if topic_map is not None else None
-        kw = [_parse_wind(w) for w in known_wind or []]
-        if drag is not None or kw or model in ("rotor", "auto"):
-            _identify_model(
-                logs,
-                tmap,
-                mass,
-                model,
-                kw,
-                drag,
-                wind,
-                wind_window,
-                axes,
-                thrust_source,
-                min_speed,
-                _parse_windows(window or []),
-                output,
-                as_json,
-                bool(validate or export or no_bias or loss != "l2" or nonneg),
-            )
-            return
-        if wind_window is not None:
-            raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
         spec = identify_spec(
             axes=axes,
             no_bias=no_bias,
             wind=wind,
-            model=model or "linear",
+            model=model,
             min_speed=min_speed,
             thrust_source=thrust_source,
             max_wind_horizontal=max_wind_horizontal,
             max_wind_vertical=max_wind_vertical,
             max_wind_ci=max_wind_ci,
             max_offset=max_offset,
+            known_wind=[_parse_wind(w) for w in known_wind or []],
+            drag=None if drag is None else str(drag),
+            wind_window=wind_window,
         )
-        opts = options_from_dict(
-            {
-                **spec,
-                "windows": _parse_windows(window or []),
-                "mass": mass,
-                "loss": loss,
-                "nonneg": nonneg,
-            }
+        spec.update(
+            {"windows": _parse_windows(window or []), "mass": mass, "loss": loss, "nonneg": nonneg}
         )
+        family = drag is not None or bool(known_wind) or model in ("rotor", "auto")
+        if family and export is not None:
+            raise InvalidValueError(
+                "--known-wind/--drag",
+                "not combined with --validate, --export, --no-bias, --loss or --nonneg",
+            )
+        if drag is not None and output is not None:
+            raise InvalidValueError("-o", "not with --drag (the model is held, nothing is fitted)")
         flights = [open_log(p, tmap, mass) for p in logs]
         held = [open_log(p, tmap, mass) for p in (validate or [])]
-        res = run_identify(flights, opts, held)
+        kind, res = run_identify(flights, spec, held)
+        if kind != "drag":
+            _print_model_result(kind, res, output, as_json)
+            return
         d = res.to_dict()
         # what a reader found (a truncated file, skipped messages) belongs beside the answer
         d["warnings"] = [

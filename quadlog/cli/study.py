@@ -20,7 +20,6 @@ from quadlog.cli._app import (
     MaxWindHOpt,
     MaxWindVOpt,
     MinSpeedOpt,
-    ModelOpt,
     NoBiasOpt,
     SchedulerOpt,
     ThrustSourceOpt,
@@ -53,7 +52,35 @@ def batch_identify(
     scheduler: SchedulerOpt = None,
     wind: WindOpt = False,
     no_bias: NoBiasOpt = False,
-    model: ModelOpt = "linear",
+    model: Annotated[
+        str | None,
+        typer.Option(
+            "--model",
+            help="As identify's: linear (default), quadratic (c_a |u| u_a on the airspeed "
+            "norm), rotor or auto (with --known-wind; auto needs two flights, so one log "
+            "each fails as its row), or the form of --drag's file.",
+        ),
+    ] = None,
+    known_wind: Annotated[
+        str | None,
+        typer.Option(
+            "--known-wind",
+            help="Calibrate each log alone with the wind X,Y,Z (NED, m/s) held (the same for "
+            "every log, e.g. 0,0,0 for indoor flights).",
+        ),
+    ] = None,
+    drag: Annotated[
+        Path | None,
+        typer.Option(
+            "--drag",
+            help="A calibrated vehicle.toml: with --wind, each log's wind with its model held.",
+            readable=False,
+        ),
+    ] = None,
+    wind_window: Annotated[
+        float | None,
+        typer.Option("--wind-window", help="With --drag: one wind per this many seconds."),
+    ] = None,
     axes: AxesOpt = "auto",
     thrust_source: ThrustSourceOpt = "auto",
     min_speed: MinSpeedOpt = 0.0,
@@ -102,10 +129,16 @@ def batch_identify(
     """
 
     def body() -> None:
-        from quadlog.identify import options_from_dict
+        from quadlog.cli.logs import _parse_wind
         from quadlog.io.atomic import check_output_path
         from quadlog.pipeline.executor import dask_client
-        from quadlog.pipeline.fleet import drift_check, find_logs, run_batch_identify, write_fleet
+        from quadlog.pipeline.fleet import (
+            check_identify_spec,
+            drift_check,
+            find_logs,
+            run_batch_identify,
+            write_fleet,
+        )
 
         spec = identify_spec(
             axes=axes,
@@ -118,13 +151,17 @@ def batch_identify(
             max_wind_vertical=max_wind_vertical,
             max_wind_ci=max_wind_ci,
             max_offset=max_offset,
+            known_wind=None if known_wind is None else [_parse_wind(known_wind)],
+            drag=None if drag is None else os.path.abspath(drag),
+            wind_window=wind_window,
         )
-        options_from_dict(spec)  # bad bounds are one error here, not one per log
+        # bad bounds, a bad vehicle.toml or combination are one error here, not one per log
+        check_identify_spec(spec)
         if vehicle is not None and not vehicle.strip():
             raise InvalidValueError("--vehicle", "must be a vehicle name, got an empty string")
         check_output_path(output)
         paths = find_logs(logs, Path.cwd())
-        check_output_path(output, [*paths, *_existing(topic_map, replay_gains)])
+        check_output_path(output, [*paths, *_existing(topic_map, replay_gains, drag)])
         if topic_map is not None:
             from quadlog.io.profiles import load_map
 

@@ -363,6 +363,20 @@ def calibrate(
     )
 
 
+def _held_ci(m: DragModel) -> list[list[float] | None]:
+    """The 95 % intervals of a held model's ``d`` (from its calibration's covariance)."""
+    out: list[list[float] | None] = []
+    for a in range(3):
+        name = f"d{a + 1}"
+        if a not in m.axes or name not in m.theta_names:
+            out.append(None)
+            continue
+        i = m.theta_names.index(name)
+        h = 1.959963984540054 * math.sqrt(max(float(m.cov[i, i]), 0.0))
+        out.append([float(m.d[a]) - h, float(m.d[a]) + h])
+    return out
+
+
 @dataclasses.dataclass
 class ModelWind:
     """The wind of each log with a calibrated model held (``identify --drag F --wind``)."""
@@ -372,8 +386,12 @@ class ModelWind:
     sources: list[str]
     model_file: str
     warnings: list[str]
+    bounds: Plausibility = dataclasses.field(default_factory=Plausibility)  # what is reported
 
     def _window(self, wf: WindFit, k: int) -> dict[str, Any]:
+        b = self.bounds
+        ci_max, h_max, v_max = b.max_wind_ci, b.max_wind_horizontal, b.max_wind_vertical
+        extrapolation = b.extrapolation
         nc = wf.components
         w = wf.wind[k]
         ci = wf.ci95()[k]
@@ -381,21 +399,20 @@ class ModelWind:
         half = (ci[:nc, 1] - ci[:nc, 0]) / 2.0
         if not np.all(np.isfinite(half)):
             reasons.append("the flight does not excite every wind direction (singular fit)")
-        elif np.any(half > WIND_CI_MAX):
+        elif np.any(half > ci_max):
             reasons.append(
-                f"95 % interval wider than +-{WIND_CI_MAX:g} m/s "
+                f"95 % interval wider than +-{ci_max:g} m/s "
                 f"(+-{float(np.max(half)):.1f}): the data do not determine it"
             )
-        if math.hypot(w[0], w[1]) > WIND_MAX_HORIZONTAL or abs(w[2]) > WIND_MAX_VERTICAL:
+        if math.hypot(w[0], w[1]) > h_max or abs(w[2]) > v_max:
             reasons.append(
-                f"beyond the physical bound ({WIND_MAX_HORIZONTAL:g} m/s horizontal, "
-                f"{WIND_MAX_VERTICAL:g} m/s vertical)"
+                f"beyond the physical bound ({h_max:g} m/s horizontal, {v_max:g} m/s vertical)"
             )
         hi = self.model.airspeed_range[1]
-        if wf.airspeed_p95[k] > (1.0 + EXTRAPOLATION) * hi:
+        if wf.airspeed_p95[k] > (1.0 + extrapolation) * hi:
             reasons.append(
                 f"airspeed {wf.airspeed_p95[k]:.1f} m/s (95th percentile) is beyond the "
-                f"calibrated range (up to {hi:.1f} m/s) by more than {100 * EXTRAPOLATION:.0f} "
+                f"calibrated range (up to {hi:.1f} m/s) by more than {100 * extrapolation:.0f} "
                 f"%: the {self.model.form} model would be extrapolated"
             )
         vals: list[float | None] = [float(x) for x in w[:nc]] + [None] * (3 - nc)
@@ -454,6 +471,7 @@ class ModelWind:
             "wind_ci95": wind_ci[0] if single else wind_ci,
             "windows": per_log[0] if single else per_log,
             "d": [float(x) if a in m.axes else None for a, x in enumerate(m.d)],
+            "d_ci95": _held_ci(m),
             "c": [float(x) for x in m.c] if m.form == "quadratic" else None,
             "bias": [float(x) for x in m.offset],
             "rmse": rmse[0] if single else rmse,
@@ -508,5 +526,10 @@ def wind_with_model(
             d = dataclasses.replace(d, thrust_scale=None)
         fits.append(fit_wind(model, d, window))
     return ModelWind(
-        model, fits, [lg.source for lg in logs], model_file, derived_sensor_warnings(logs)
+        model,
+        fits,
+        [lg.source for lg in logs],
+        model_file,
+        derived_sensor_warnings(logs),
+        opt.plausibility,
     )

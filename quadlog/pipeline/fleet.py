@@ -17,13 +17,113 @@ from quadlog.errors import QuadlogError
 from quadlog.pipeline.executor import BatchError, map_jobs
 
 __all__ = [
+    "FAMILY_KEYS",
+    "check_identify_spec",
     "drift_check",
     "find_logs",
     "identify_one",
     "read_fleet",
     "run_batch_identify",
+    "run_identify",
     "write_fleet",
 ]
+
+FAMILY_KEYS = ("known_wind", "drag", "wind_window")
+"""The keys of an identify spec that choose the drag-model family's path (calibration with
+known winds, or the wind with a calibrated model) beside :class:`IdentifyOptions`' fields."""
+
+
+def _plan(spec: dict[str, Any], n_validate: int = 0) -> tuple[str, Any, Any, Any]:
+    """``(kind, options, known winds or the held model, wind window)`` of a spec, every
+    combination and the calibrated file checked (:func:`run_identify`)."""
+    import dataclasses
+
+    from quadlog.errors import InvalidValueError
+    from quadlog.identify import options_from_dict
+
+    spec = dict(spec)
+    known = [tuple(float(x) for x in w) for w in spec.pop("known_wind", None) or []]
+    drag = spec.pop("drag", None)
+    wind_window = spec.pop("wind_window", None)
+    if wind_window is not None and (
+        isinstance(wind_window, bool)
+        or not isinstance(wind_window, int | float)
+        or not wind_window > 0
+    ):
+        raise InvalidValueError(
+            "--wind-window", f"must be a positive number of seconds, got {wind_window!r}"
+        )
+    if any(len(w) != 3 for w in known):
+        raise InvalidValueError("--known-wind", "each known wind is X,Y,Z in m/s (NED)")
+    model = spec.get("model")
+    if drag is None and not known and model not in ("rotor", "auto"):
+        if wind_window is not None:
+            raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
+        return "drag", options_from_dict({**spec, "model": model or "linear"}), None, None
+    opts = options_from_dict({**spec, "model": model or ("linear" if drag is None else "auto")})
+    if n_validate or not opts.bias or opts.loss != "l2" or opts.nonneg:
+        raise InvalidValueError(
+            "--known-wind/--drag",
+            "not combined with --validate, --export, --no-bias, --loss or --nonneg",
+        )
+    if drag is not None and known:
+        raise InvalidValueError("--drag/--known-wind", "give one of them, not both")
+    if drag is None and not known:
+        raise InvalidValueError(
+            f"--model {opts.model}", "needs --known-wind X,Y,Z (0,0,0 for calm or indoor flights)"
+        )
+    if drag is None:
+        if wind_window is not None:
+            raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
+        return "calibration", dataclasses.replace(opts, wind=False), known, None
+    from quadlog.io.dragfile import read_drag_model
+
+    if not opts.wind:
+        raise InvalidValueError("--drag", "with identify it fits the wind: add --wind")
+    form = opts.model if opts.model != "auto" else None
+    mdl, thr_in, m_file, _ = read_drag_model(drag, form)
+    if not mdl.theta_names:
+        raise InvalidValueError(
+            str(drag),
+            "an old drag file (no offsets, no covariance): calibrate with --known-wind "
+            "-o vehicle.toml first",
+        )
+    if opts.mass is None and m_file is not None:
+        opts = dataclasses.replace(opts, mass=m_file)
+    return "model_wind", opts, (mdl, str(drag), thr_in), wind_window
+
+
+def check_identify_spec(spec: dict[str, Any]) -> None:
+    """Raise what :func:`run_identify` would raise for ``spec`` before any log is read (bad
+    bounds, a bad combination, a vehicle.toml that is not one): one error for a batch, not
+    one per log."""
+    _plan(spec)
+
+
+def run_identify(
+    flights: Sequence[Any], spec: dict[str, Any], validate: Sequence[Any] = ()
+) -> tuple[str, Any]:
+    """The computation of ``quadlog identify``, ``batch identify`` (one log at a time) and a
+    pipeline's ``[logs]`` stage alike, from one spec of plain values (``identify_spec``'s:
+    :class:`quadlog.identify.IdentifyOptions`' fields, plus ``known_wind``, a list of
+    ``[x, y, z]`` m/s NED held during a calibration, once for all logs or once per log;
+    ``drag``, a calibrated ``vehicle.toml`` whose model is held while the wind is fitted; and
+    ``wind_window``, s, one wind per window with ``drag``).
+
+    Returns ``(kind, result)``: ``("drag", IdentifyResult)`` for the paper's D (linear or
+    quadratic, optional wind), ``("calibration", Calibration)`` with known winds (or ``--model
+    rotor|auto``, which need them), ``("model_wind", ModelWind)`` with ``drag``. Bad
+    combinations are an :class:`~quadlog.errors.InvalidValueError` naming the options."""
+    from quadlog.identify import identify
+    from quadlog.identify.calibrate import calibrate, wind_with_model
+
+    kind, opts, what, window = _plan(spec, len(validate))
+    if kind == "drag":
+        return kind, identify(flights, opts, validate)
+    if kind == "calibration":
+        return kind, calibrate(flights, opts, what)
+    mdl, name, thr_in = what
+    return kind, wind_with_model(flights, opts, mdl, name, thr_in, window)
 
 
 def identify_one(
@@ -49,7 +149,7 @@ def identify_one(
     start-up transient still hides from that mean, and the replay's warnings. A replay that
     fails leaves the identification and says why in ``replay_error``.
     """
-    from quadlog.identify import identify, options_from_dict
+    from quadlog.identify import options_from_dict
     from quadlog.io.ingest import open_log
     from quadlog.io.profiles import load_map
 
@@ -77,32 +177,61 @@ def identify_one(
             row["start_time_source"] = str(clock or "the log's clock")
         else:
             row["start_time_source"] = str(clock or "none: the log has no clock time")
-        r = identify([lg], options_from_dict({**options, "mass": mass}))
-        d = r.to_dict()
-        raw = d["raw"]
-        for i in range(3):
-            row[f"d{i + 1}"] = d["d"][i]
-            ci = d["d_ci95"][i]
-            row[f"d{i + 1}_lo"] = None if ci is None else ci[0]
-            row[f"d{i + 1}_hi"] = None if ci is None else ci[1]
-            row[f"raw_d{i + 1}"] = raw["d"][i]
-        w = d["wind"]
-        for j, c in enumerate("xyz"):
-            row[f"wind_{c}"] = None if w is None else w[j]
-            row[f"raw_wind_{c}"] = None if raw["wind"] is None else raw["wind"][j]
-        row["not_determined"] = " | ".join(f"{k}: {v}" for k, v in d["not_determined"].items())
-        row["axes"] = "".join(d["model"]["axes"])
-        row["r2_x"], row["r2_y"] = d["r2"][0], d["r2"][1]
-        row["n_samples"] = d["n_samples"]
-        row["warnings"] = " | ".join(d["warnings"])
+        kind, r = run_identify([lg], {**options, "mass": mass})
+        row.update(_row_of(kind, r.to_dict()))
     except Exception as err:
         row["error"] = _error_text(err)
         if reader:  # what the reader saw may be why (a truncated file: too few samples)
             row["warnings"] = " | ".join(reader)
         return row
     if replay_gains is not None:
-        bounds = options_from_dict(options).plausibility
+        bounds = options_from_dict(
+            {k: v for k, v in options.items() if k not in FAMILY_KEYS}
+        ).plausibility
         row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass, bounds))
+    return row
+
+
+def _row_of(kind: str, d: dict[str, Any]) -> dict[str, Any]:
+    """A fleet row's numbers from identify's JSON of either kind: the paper's D (with its
+    ``raw`` figures and ``not_determined``), a calibration (d, c and the known wind) or the
+    wind with a calibrated model (the held d and c, the fitted wind with its interval)."""
+    row: dict[str, Any] = {"kind": kind, "model_form": d["model"]["form"]}
+    raw = d.get("raw") or {}
+    for i in range(3):
+        row[f"d{i + 1}"] = d["d"][i]
+        ci = (d.get("d_ci95") or [None] * 3)[i]
+        row[f"d{i + 1}_lo"] = None if ci is None else ci[0]
+        row[f"d{i + 1}_hi"] = None if ci is None else ci[1]
+        row[f"raw_d{i + 1}"] = raw["d"][i] if "d" in raw else d["d"][i]
+    c = d.get("c") or (d.get("quadratic") and [d["quadratic"].get(f"c{i}") for i in (1, 2, 3)])
+    for i in range(2):
+        row[f"c{i + 1}"] = None if not c else c[i]
+    w = d["wind"] if kind != "calibration" else None
+    w_raw = raw.get("wind") if kind == "drag" else w
+    if kind == "model_wind":
+        win = d["windows"] if isinstance(d["windows"][0], dict) else d["windows"][0]
+        w_raw = win[0]["raw"]["wind"] if len(win) == 1 else None
+        if len(win) > 1:  # one wind per window: the row holds none (the JSON has them)
+            w = None
+    for j, cc in enumerate("xyz"):
+        row[f"wind_{cc}"] = None if w is None or isinstance(w[0], list) else w[j]
+        row[f"raw_wind_{cc}"] = None if w_raw is None else w_raw[j]
+    why = d.get("not_determined") or {}
+    if kind == "model_wind":
+        win = d["windows"] if isinstance(d["windows"][0], dict) else d["windows"][0]
+        why = {f"wind t {x['t'][0]:.1f}-{x['t'][1]:.1f} s": x["not_determined"] for x in win}
+        why = {k: v for k, v in why.items() if v}
+    row["not_determined"] = " | ".join(f"{k}: {v}" for k, v in why.items())
+    row["known_wind"] = (
+        None if kind != "calibration" or d.get("known_wind") is None else str(d["known_wind"])
+    )
+    row["axes"] = "".join(d["model"]["axes"])
+    r2 = d.get("r2") or []
+    row["r2_x"] = r2[0] if len(r2) > 0 and kind != "model_wind" else None
+    row["r2_y"] = r2[1] if len(r2) > 1 and kind != "model_wind" else None
+    row["n_samples"] = d["n_samples"]
+    row["warnings"] = " | ".join(d["warnings"])
     return row
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -138,6 +139,9 @@ class PipelineSpec:
             *self.wind.files,
         ]
         inputs += [opts[k] for k in ("map", "replay") if opts.get(k) and Path(opts[k]).exists()]
+        drag = (opts.get("identify") or {}).get("drag")
+        if drag and Path(drag).exists():
+            inputs.append(drag)
         return inputs
 
 
@@ -207,7 +211,9 @@ def _spec(path: Path, cfg: dict[str, Any]) -> PipelineSpec:
 
 _LOGS_KEYS = (
     "axes",
+    "drag",
     "drift_z",
+    "known_wind",
     "map",
     "mass",
     "max_offset",
@@ -219,6 +225,7 @@ _LOGS_KEYS = (
     "replay",
     "vehicle",
     "wind",
+    "wind_window",
 )
 # the defaults of ``quadlog identify`` (and ``batch identify``): the same fit on every path
 _BOUNDS = {
@@ -266,9 +273,33 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     wind = cfg.get("wind", False)
     if not isinstance(wind, bool):
         raise PipelineError("logs", "[logs] wind", f"must be true or false, got {wind!r}")
-    model = cfg.get("model", "linear")
-    if model not in ("linear", "quadratic"):
-        raise PipelineError("logs", "[logs] model", f"must be linear or quadratic, got {model!r}")
+    model = cfg.get("model")
+    if model is not None and model not in ("linear", "quadratic", "rotor", "auto"):
+        raise PipelineError(
+            "logs", "[logs] model", f"must be linear, quadratic, rotor or auto, got {model!r}"
+        )
+    family: dict[str, Any] = {}
+    kw = cfg.get("known_wind")
+    if kw is not None:
+        if not (
+            isinstance(kw, list)
+            and len(kw) == 3
+            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in kw)
+            and all(math.isfinite(x) for x in kw)
+        ):
+            raise PipelineError(
+                "logs", "[logs] known_wind", f"must be [x, y, z] in m/s (NED), got {kw!r}"
+            )
+        family["known_wind"] = [[float(x) for x in kw]]
+    if cfg.get("drag") is not None:
+        family["drag"] = rel("drag")
+    ww = cfg.get("wind_window")
+    if ww is not None:
+        if isinstance(ww, bool) or not isinstance(ww, int | float) or not ww > 0:
+            raise PipelineError(
+                "logs", "[logs] wind_window", f"must be a positive number of seconds, got {ww!r}"
+            )
+        family["wind_window"] = float(ww)
     bounds = {}
     for key, default in _BOUNDS.items():
         v = cfg.get(key, default)
@@ -290,10 +321,24 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
                 check(value)
             except QuadlogError as err:
                 raise PipelineError("logs", f"[logs] {key}", str(err)) from None
+    try:
+        from quadlog.pipeline.fleet import check_identify_spec
+
+        check_identify_spec(
+            {"axes": axes, "wind": wind, "model": model, "plausibility": bounds, **family}
+        )
+    except QuadlogError as err:
+        raise PipelineError("logs", "[logs]", str(err)) from None
     spec = {
         "map": rel("map"),
         "mass": None if mass is None else float(mass),
-        "identify": {"axes": axes, "wind": wind, "model": model, "plausibility": bounds},
+        "identify": {
+            "axes": axes,
+            "wind": wind,
+            "model": model,
+            "plausibility": bounds,
+            **family,
+        },
         "replay": rel("replay"),
         "vehicle": None if vehicle is None else vehicle.strip(),
         "drift_z": float(z),

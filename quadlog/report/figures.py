@@ -309,7 +309,13 @@ def fleet_drift(rows: Sequence[Mapping[str, Any]]) -> Figure:
             key=lambda r: (r.get("start_time_ns") or 0, r["log"]),
         )
         for ax, name in zip(axes[0], ("d1", "d2"), strict=True):
-            idx = [i for i, r in enumerate(fl) if r.get(name) is not None]
+            idx = [
+                i
+                for i, r in enumerate(fl)
+                if r.get(name) is not None
+                and r.get(f"{name}_lo") is not None
+                and r.get(f"{name}_hi") is not None
+            ]
             if not idx:
                 continue
             y = np.array([fl[i][name] for i in idx])

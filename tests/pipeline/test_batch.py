@@ -485,3 +485,129 @@ def test_an_error_row_keeps_what_the_reader_saw() -> None:
     (row,) = run_batch_identify([str(path)], {"axes": "xy", "wind": False})
     assert "usable samples" in row["error"] and row.get("d1") is None
     assert "file is truncated" in row["warnings"]
+
+
+@pytest.fixture(scope="module")
+def windy_flights(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str], Path]:
+    """The wind-study vehicle (d 0.25, c 0.03 on the airspeed norm) in 0 and 8 m/s north
+    wind, and a quadratic model calibrated on them with their known winds (vehicle.toml)."""
+    import dataclasses
+
+    d = tmp_path_factory.mktemp("windy")
+    sc = load_scenario("wind-study")
+    paths = []
+    for i, w in enumerate((0.0, 8.0)):
+        s2 = dataclasses.replace(sc, wind_base=np.array([w, 0.0, 0.0, 0.0, 0.0]))
+        p = d / f"w{int(w)}.parquet"
+        write_parquet(simulate(s2, "drag_utilization", seed=30 + i, duration=20.0).log, p)
+        paths.append(str(p))
+    veh = d / "vehicle.toml"
+    res = CliRunner().invoke(
+        app,
+        [
+            "identify",
+            *paths,
+            *("--known-wind", "0,0,0", "--known-wind", "8,0,0"),
+            *("--model", "quadratic", "-o", str(veh), "--json"),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    return d, paths, veh
+
+
+def _json(*args: str) -> dict[str, Any]:
+    res = CliRunner().invoke(app, list(args))
+    assert res.exit_code == 0, res.output
+    out: dict[str, Any] = json.loads(res.stdout)
+    return out
+
+
+@pytest.mark.parametrize(
+    "family",
+    [
+        ["--drag", "VEH", "--wind"],
+        ["--drag", "VEH", "--wind", "--model", "quadratic", "--max-wind-ci", "0.01"],
+        ["--known-wind", "8,0,0", "--model", "quadratic"],
+        ["--known-wind", "8,0,0", "--model", "linear"],
+    ],
+)
+def test_identify_and_batch_identify_give_the_same_model_family_numbers(
+    family: list[str], windy_flights: tuple[Path, list[str], Path], tmp_path: Path
+) -> None:
+    """``batch identify`` takes identify's model-family options through the same spec and
+    function (``pipeline.fleet.run_identify``): bitwise the numbers ``identify`` gives for the
+    same log, the held-model wind and its bounds, and a calibration with a known wind."""
+    _, paths, veh = windy_flights
+    opts = [str(veh) if a == "VEH" else a for a in family]
+    log = paths[1]
+    one = _json("identify", log, *opts, "--json")
+    out = tmp_path / "fleet.parquet"
+    (row,) = _json("batch", "identify", log, "-o", str(out), *opts, "--json")["rows"]
+    assert row["error"] is None, row["error"]
+    kind = "model_wind" if "--drag" in opts else "calibration"
+    assert row["kind"] == kind and row["model_form"] == one["model"]["form"]
+    for i in range(3):
+        assert row[f"d{i + 1}"] == one["d"][i]
+        if one["d_ci95"][i] is not None:
+            assert [row[f"d{i + 1}_lo"], row[f"d{i + 1}_hi"]] == one["d_ci95"][i]
+    if one["c"] is not None:
+        assert [row["c1"], row["c2"]] == one["c"][:2]
+    if kind == "model_wind":
+        (win,) = one["windows"]
+        assert [row[f"raw_wind_{c}"] for c in "xyz"] == win["raw"]["wind"]
+        want = one["wind"] or [None, None, None]
+        assert [row[f"wind_{c}"] for c in "xyz"] == want
+        if "0.01" in opts:  # the tighter interval bound of the command line holds in both
+            assert one["wind"] is None and "95 % interval wider" in row["not_determined"]
+        else:
+            assert abs(one["wind"][0] - 8.0) < 0.4  # the 8 m/s flight's wind
+    else:
+        assert row["known_wind"] == "[[8.0, 0.0, 0.0]]"
+
+
+def test_the_logs_stage_takes_the_model_family_options(
+    windy_flights: tuple[Path, list[str], Path], tmp_path: Path
+) -> None:
+    """A pipeline's ``[logs]`` with ``drag`` and ``wind``: the fleet rows are batch identify's
+    (the same function, the same spec), and a change of the vehicle.toml reruns the stage."""
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    from quadlog.pipeline import run_pipeline
+
+    _, paths, veh = windy_flights
+    mine = tmp_path / "veh.toml"
+    shutil.copy(veh, mine)
+    p = tmp_path / "p.toml"
+    p.write_text(
+        f'title = "windy"\n[logs]\npaths = {json.dumps(paths)}\ndrag = "veh.toml"\nwind = true\n'
+    )
+    s = run_pipeline(p, tmp_path / "out")
+    assert s["ran"] == ["logs", "outputs"]
+    rows = {
+        r["log"]: r
+        for r in pq.read_table(tmp_path / "out" / "tables" / "fleet.parquet").to_pylist()
+    }
+    batch = {
+        r["log"]: r
+        for r in _json(
+            "batch",
+            "identify",
+            *paths,
+            "-o",
+            str(tmp_path / "b.parquet"),
+            "--drag",
+            str(mine),
+            "--wind",
+            "--json",
+        )["rows"]
+    }
+    for log in paths:
+        for k in ("kind", "model_form", "d1", "d2", "c1", "c2", "wind_x", "wind_y", "raw_wind_x"):
+            assert rows[log][k] == batch[log][k], (log, k)
+    s = run_pipeline(p, tmp_path / "out")
+    assert "logs" not in s["ran"]
+    mine.write_text(mine.read_text() + "\n")
+    s = run_pipeline(p, tmp_path / "out")
+    assert "logs" in s["ran"]

@@ -45,9 +45,22 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         (WIND + "run = 2\n", "stage wind: [wind] run: unknown key; known: runs, scenario"),
         (
             LOGS + "mas = 1.0\n",
-            "stage logs: [logs] mas: unknown key; known: axes, drift_z, map, mass, max_offset, "
-            "max_wind_ci, max_wind_horizontal, max_wind_vertical, model, paths, replay, vehicle, "
-            "wind",
+            "stage logs: [logs] mas: unknown key; known: axes, drag, drift_z, known_wind, map, "
+            "mass, max_offset, max_wind_ci, max_wind_horizontal, max_wind_vertical, model, paths, "
+            "replay, vehicle, wind, wind_window",
+        ),
+        (
+            LOGS + 'model = "cubic"\n',
+            "stage logs: [logs] model: must be linear, quadratic, rotor or auto, got 'cubic'",
+        ),
+        (
+            LOGS + "known_wind = [1, 2]\n",
+            "stage logs: [logs] known_wind: must be [x, y, z] in m/s (NED), got [1, 2]",
+        ),
+        (
+            LOGS + 'model = "auto"\n',
+            "stage logs: [logs]: --model auto: needs --known-wind X,Y,Z (0,0,0 for calm or "
+            "indoor flights)",
         ),
         # wrong types
         ("title = 3\n", "stage load: title: must be a string, got 3"),

@@ -36,6 +36,9 @@ def logs_key(plan: LogsPlan) -> str:
     spec = plan.options
     stats = [(p, fingerprint(p)) for p in plan.paths]
     option_files = {k: _content(spec[k]) for k in ("map", "replay") if spec[k]}
+    drag = spec["identify"].get("drag")
+    if drag:  # the calibrated vehicle.toml whose model the wind fits hold
+        option_files["drag"] = _content(drag)
     return stage_key("logs", spec, stats, option_files)
 
 
