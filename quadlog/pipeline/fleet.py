@@ -196,7 +196,8 @@ def _row_of(kind: str, d: dict[str, Any]) -> dict[str, Any]:
     """A fleet row's numbers from identify's JSON of either kind: the paper's D (with its
     ``raw`` figures and ``not_determined``), a calibration (d, c and the known wind) or the
     wind with a calibrated model (the held d and c, the fitted wind with its interval)."""
-    row: dict[str, Any] = {"kind": kind, "model_form": d["model"]["form"]}
+    model = d["model"]
+    row: dict[str, Any] = {"kind": kind, "model_form": model.get("form", model.get("kind"))}
     raw = d.get("raw") or {}
     for i in range(3):
         row[f"d{i + 1}"] = d["d"][i]
