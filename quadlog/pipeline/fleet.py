@@ -75,7 +75,9 @@ def _plan(spec: dict[str, Any], n_validate: int = 0) -> tuple[str, Any, Any, Any
     if drag is None:
         if wind_window is not None:
             raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
-        return "calibration", dataclasses.replace(opts, wind=False), known, None
+        if opts.wind:
+            raise InvalidValueError("--wind", "with --known-wind the wind is held, not fitted")
+        return "calibration", opts, known, None
     from quadlog.io.dragfile import read_drag_model
 
     if not opts.wind:

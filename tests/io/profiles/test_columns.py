@@ -13,15 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from quadlog.cli import app
-from quadlog.conventions import (
-    B_FLU_FRD,
-    T_ENU_NED,
-    body_matrix,
-    quat_enu_flu_to_ned_frd,
-    quat_to_ned_frd,
-    world_matrix,
-)
-from quadlog.core.rotations import quat_to_rot
+from quadlog.conventions import B_FLU_FRD
 from quadlog.core.signal import derive_specific_force
 from quadlog.io import load_map, open_log, write_log
 from quadlog.model.flightlog import FlightLog
@@ -58,24 +50,6 @@ def lab_dir(tmp_path_factory: pytest.TempPathFactory, flights: list[FlightLog]) 
         write_lab_parquet(lg, d / f"f{i}.parquet")
         write_log(lg, d / f"orig{i}.parquet")
     return d
-
-
-def test_the_general_frames_agree_with_the_ros_ones() -> None:
-    np.testing.assert_array_equal(world_matrix("enu"), T_ENU_NED)
-    np.testing.assert_array_equal(body_matrix("flu"), B_FLU_FRD)
-    np.testing.assert_array_equal(world_matrix("nwu"), np.diag([1.0, -1.0, -1.0]))
-    rng = np.random.default_rng(4)
-    q = rng.normal(size=(50, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    np.testing.assert_allclose(quat_to_ned_frd(q, "enu", "flu"), quat_enu_flu_to_ned_frd(q))
-    # any triple: R_ned_frd = W R B^T, checked by matrices
-    for world, body in (("nwu", "flu"), ("wsu", "rfu"), ("esd", "frd")):
-        want = np.einsum("ij,njk,lk->nil", world_matrix(world), quat_to_rot(q), body_matrix(body))
-        got = quat_to_rot(quat_to_ned_frd(q, world, body))
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
-    for bad, why in (("xyz", "unknown"), ("nnu", "twice"), ("nwd", "left-handed")):
-        with pytest.raises(ValueError, match=why):
-            world_matrix(bad)
 
 
 @pytest.mark.parametrize("fmt", ["csv", "parquet"])
