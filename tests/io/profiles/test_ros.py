@@ -321,3 +321,14 @@ def test_mavros_profile_detected_and_thrust_normalised(simlog: FlightLog) -> Non
     np.testing.assert_allclose(
         lg["thrust_normalized"] * 4 * 0.65 * 9.80665, simlog["thrust"], rtol=1e-12
     )
+
+
+def test_a_topic_maps_vehicle_name_is_read(tmp_path: Path) -> None:
+    """``[vehicle] name`` (documented for fleet rows and the drift check) was refused as an
+    unknown key; it reads now, stripped, and an empty one is refused."""
+    p = tmp_path / "m.toml"
+    p.write_text('[topics]\npose = "/p"\n[vehicle]\nmass = 1.0\nname = " bb-quad "\n')
+    assert load_map(p).vehicle_name == "bb-quad"
+    p.write_text('[topics]\npose = "/p"\n[vehicle]\nname = ""\n')
+    with pytest.raises(LogReadError, match="vehicle.name must be a non-empty string"):
+        load_map(p)
