@@ -19,7 +19,7 @@ from scipy.optimize import least_squares
 
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
-from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex
+from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex, quadratic_term
 from quadlog.identify.plausible import Plausibility, axis_misfit, wind_undetermined
 from quadlog.identify.select import Selection, select_samples
 from quadlog.model.flightlog import FlightLog, implausible
@@ -49,6 +49,25 @@ class IdentifyOptions:
     thrust_source: str = "auto"  # z axis: "auto" (rotor speeds if logged), "rotor_speeds", "thrust"
     # what is reported (quadlog.identify.plausible)
     plausibility: Plausibility = dataclasses.field(default_factory=Plausibility)
+
+
+ACC_COLUMNS = ("acc_x", "acc_y", "acc_z")
+
+
+def derived_sensor_warnings(logs: Sequence[FlightLog]) -> list[str]:
+    """One plain sentence per log whose accelerometer columns are derived (``meta.derived``:
+    a motion-capture export without an IMU, read through a column map), since every fitted
+    number then rests on a derivative of the velocity, not on an accelerometer."""
+    out = []
+    for lg in logs:
+        if set(ACC_COLUMNS) <= set(lg.meta.derived):
+            out.append(
+                f"{lg.source or 'log'}: the accelerometer is derived, not measured (no IMU: "
+                "the specific force comes from the velocity's derivative and the attitude), so "
+                "the fit carries the smoothing's lag and the velocity's errors, and its "
+                "offsets are not an accelerometer's"
+            )
+    return out
 
 
 def options_from_dict(spec: dict[str, Any]) -> IdentifyOptions:
@@ -238,7 +257,7 @@ class IdentifyResult:
                 "bias": f.bias,
                 "wind": f.wind,
                 "equation": "acc_a = -d_a (R^T (v - w))_a + b_a"
-                + (" - c_a |u_a| u_a" if f.quadratic else ""),
+                + (" - c_a |u| u_a" if f.quadratic else ""),
                 "units": {"d": "1/s (mass-normalised)", "bias": "m/s^2", "wind": "m/s NED"},
             },
             "uncertainty": {
@@ -373,7 +392,7 @@ def _identify(
         raise IdentifyError(
             "--thrust-source", f"must be auto, rotor_speeds or thrust, got {opt.thrust_source!r}"
         )
-    warnings: list[str] = []
+    warnings: list[str] = derived_sensor_warnings([*logs, *validate])
     masses = [opt.mass if opt.mass is not None else lg.meta.mass for lg in logs]
     for lg, m in [*zip(logs, masses, strict=True), *((v, opt.mass) for v in validate)]:
         why = implausible(lg, m)
@@ -677,7 +696,7 @@ def _predict(
     for a in fit.axes:
         pred = -fit.value(f"d{a + 1}") * u[:, a]
         if fit.quadratic and a < 2:
-            pred -= fit.value(f"c{a + 1}") * np.abs(u[:, a]) * u[:, a]
+            pred -= fit.value(f"c{a + 1}") * quadratic_term(u, a)
         if bias is not None:
             pred += bias[a]
         y = d.acc[:, a].copy()
