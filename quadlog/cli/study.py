@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich.table import Table
@@ -35,6 +35,7 @@ from quadlog.cli._app import (
     identify_spec,
 )
 from quadlog.errors import InvalidValueError
+from quadlog.model.fleet import FleetRow
 
 batch_app = typer.Typer(
     help="Batches of logs on Dask (in process, local workers or a cluster).", no_args_is_help=True
@@ -188,11 +189,11 @@ def batch_identify(
         doc = {
             "output": str(output),
             "logs": len(rows),
-            "errors": sum(r["error"] is not None for r in rows),
+            "errors": sum(r.get("error") is not None for r in rows),
             "rows": rows,
-            "drift": drift,
+            "drift": [d_.to_dict() for d_ in drift],
         }
-        failed = [r for r in rows if r["error"] is not None]
+        failed = [r for r in rows if r.get("error") is not None]
         if as_json:
             _emit_json(doc)
         else:
@@ -200,18 +201,16 @@ def batch_identify(
             for r in rows:
                 t.add_row(
                     Path(r["log"]).name,
-                    str(r["vehicle"] or "-"),
-                    "-" if r.get("d1") is None else f"{r['d1']:.3f}",
-                    "-" if r.get("d2") is None else f"{r['d2']:.3f}",
-                    " | ".join(x for x in (r["error"], r.get("warnings")) if x),
+                    str(r.get("vehicle") or "-"),
+                    _num(r.get("d1")),
+                    _num(r.get("d2")),
+                    " | ".join(x for x in (r.get("error"), r.get("warnings")) if x),
                 )
             err_console.print(t)
             for d_ in drift:
-                if d_["drift"]:
+                if d_.drift:
                     err_console.print(
-                        Text.assemble(
-                            ("drift: ", "yellow"), f"{d_['vehicle']} {d_['log']}: {d_['detail']}"
-                        )
+                        Text.assemble(("drift: ", "yellow"), f"{d_.vehicle} {d_.log}: {d_.detail}")
                     )
         if failed and strict:
             raise InvalidValueError("--strict", _failed_line(failed, len(rows), output))
@@ -224,8 +223,12 @@ def batch_identify(
     _run(body)
 
 
-def _failed_line(failed: list[dict[str, Any]], n: int, table: Path) -> str:
-    first = str(failed[0]["error"])
+def _num(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def _failed_line(failed: list[FleetRow], n: int, table: Path) -> str:
+    first = str(failed[0].get("error"))
     if failed[0]["log"] not in first:
         first = f"{failed[0]['log']}: {first}"
     return f"{len(failed)} of {n} logs failed (all are rows of {table}); the first: {first}"

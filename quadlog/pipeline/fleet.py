@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from quadlog.errors import QuadlogError
+from quadlog.model.fleet import DriftFlag, FleetRow, d_of
 from quadlog.pipeline.executor import BatchError, map_jobs
 
 __all__ = [
@@ -135,7 +136,7 @@ def identify_one(
     topic_map: str | None = None,
     replay_gains: str | None = None,
     vehicle: str | None = None,
-) -> dict[str, Any]:
+) -> FleetRow:
     """One row: D with intervals, wind, fit quality and warnings, or the error of this log.
 
     ``vehicle`` and ``start_time_ns`` say which vehicle flew and when, from the log itself
@@ -155,9 +156,14 @@ def identify_one(
     from quadlog.io.ingest import open_log
     from quadlog.io.profiles import load_map
 
-    row: dict[str, Any] = {"log": path, "vehicle": vehicle, "start_time_ns": None, "error": None}
-    row["vehicle_source"] = "--vehicle" if vehicle is not None else None
-    row["start_time_source"] = None
+    row = FleetRow(
+        log=path,
+        vehicle=vehicle,
+        start_time_ns=None,
+        error=None,
+        vehicle_source="--vehicle" if vehicle is not None else None,
+        start_time_source=None,
+    )
     reader: list[str] = []
     try:
         tmap = load_map(topic_map) if topic_map is not None else None
@@ -190,52 +196,75 @@ def identify_one(
         bounds = options_from_dict(
             {k: v for k, v in options.items() if k not in FAMILY_KEYS}
         ).plausibility
-        row.update(_replay_wso(lg, [row["d1"], row["d2"], row["d3"]], replay_gains, mass, bounds))
+        d = [row.get("d1"), row.get("d2"), row.get("d3")]
+        row.update(_replay_wso(lg, d, replay_gains, mass, bounds))
     return row
 
 
-def _row_of(kind: str, d: dict[str, Any]) -> dict[str, Any]:
-    """A fleet row's numbers from identify's JSON of either kind: the paper's D (with its
-    ``raw`` figures and ``not_determined``), a calibration (d, c and the known wind) or the
-    wind with a calibrated model (the held d and c, the fitted wind with its interval)."""
+def _row_of(kind: str, d: dict[str, Any]) -> FleetRow:
+    """A fleet row's numbers from identify's JSON (the published contract) of either kind:
+    the paper's D (with its ``raw`` figures and ``not_determined``), a calibration (d, c and
+    the known wind) or the wind with a calibrated model (the held d and c, the fitted wind with
+    its interval)."""
     model = d["model"]
-    row: dict[str, Any] = {"kind": kind, "model_form": model.get("form", model.get("kind"))}
     raw = d.get("raw") or {}
-    for i in range(3):
-        row[f"d{i + 1}"] = d["d"][i]
-        ci = (d.get("d_ci95") or [None] * 3)[i]
-        row[f"d{i + 1}_lo"] = None if ci is None else ci[0]
-        row[f"d{i + 1}_hi"] = None if ci is None else ci[1]
-        row[f"raw_d{i + 1}"] = raw["d"][i] if "d" in raw else d["d"][i]
+    dd = list(d["d"])
+    cis = list(d.get("d_ci95") or [None] * 3)
+    raw_d = list(raw["d"]) if "d" in raw else dd
+
+    def lo(i: int) -> float | None:
+        return None if cis[i] is None else cis[i][0]
+
+    def hi(i: int) -> float | None:
+        return None if cis[i] is None else cis[i][1]
+
     c = d.get("c") or (d.get("quadratic") and [d["quadratic"].get(f"c{i}") for i in (1, 2, 3)])
-    for i in range(2):
-        row[f"c{i + 1}"] = None if not c else c[i]
     w = d["wind"] if kind != "calibration" else None
     w_raw = raw.get("wind") if kind == "drag" else w
+    why = d.get("not_determined") or {}
     if kind == "model_wind":
         win = d["windows"] if isinstance(d["windows"][0], dict) else d["windows"][0]
         w_raw = win[0]["raw"]["wind"] if len(win) == 1 else None
         if len(win) > 1:  # one wind per window: the row holds none (the JSON has them)
             w = None
-    for j, cc in enumerate("xyz"):
-        row[f"wind_{cc}"] = None if w is None or isinstance(w[0], list) else w[j]
-        row[f"raw_wind_{cc}"] = None if w_raw is None else w_raw[j]
-    why = d.get("not_determined") or {}
-    if kind == "model_wind":
-        win = d["windows"] if isinstance(d["windows"][0], dict) else d["windows"][0]
         why = {f"wind t {x['t'][0]:.1f}-{x['t'][1]:.1f} s": x["not_determined"] for x in win}
         why = {k: v for k, v in why.items() if v}
-    row["not_determined"] = " | ".join(f"{k}: {v}" for k, v in why.items())
-    row["known_wind"] = (
-        None if kind != "calibration" or d.get("known_wind") is None else str(d["known_wind"])
-    )
-    row["axes"] = "".join(d["model"]["axes"])
+    wv = [None, None, None] if w is None or isinstance(w[0], list) else list(w)
+    wr = [None, None, None] if w_raw is None else list(w_raw)
     r2 = d.get("r2") or []
-    row["r2_x"] = r2[0] if len(r2) > 0 and kind != "model_wind" else None
-    row["r2_y"] = r2[1] if len(r2) > 1 and kind != "model_wind" else None
-    row["n_samples"] = d["n_samples"]
-    row["warnings"] = " | ".join(d["warnings"])
-    return row
+    return FleetRow(
+        kind=kind,
+        model_form=model.get("form", model.get("kind")),
+        d1=dd[0],
+        d2=dd[1],
+        d3=dd[2],
+        d1_lo=lo(0),
+        d1_hi=hi(0),
+        d2_lo=lo(1),
+        d2_hi=hi(1),
+        d3_lo=lo(2),
+        d3_hi=hi(2),
+        raw_d1=raw_d[0],
+        raw_d2=raw_d[1],
+        raw_d3=raw_d[2],
+        c1=None if not c else c[0],
+        c2=None if not c else c[1],
+        wind_x=wv[0],
+        wind_y=wv[1],
+        wind_z=wv[2],
+        raw_wind_x=wr[0],
+        raw_wind_y=wr[1],
+        raw_wind_z=wr[2],
+        not_determined=" | ".join(f"{k}: {v}" for k, v in why.items()),
+        known_wind=None
+        if kind != "calibration" or d.get("known_wind") is None
+        else str(d["known_wind"]),
+        axes="".join(model["axes"]),
+        r2_x=r2[0] if len(r2) > 0 and kind != "model_wind" else None,
+        r2_y=r2[1] if len(r2) > 1 and kind != "model_wind" else None,
+        n_samples=d["n_samples"],
+        warnings=" | ".join(d["warnings"]),
+    )
 
 
 def _error_text(err: Exception) -> str:
@@ -248,20 +277,26 @@ def _error_text(err: Exception) -> str:
 
 def _replay_wso(
     lg: Any, d: list[float | None], gains: str, mass: float | None, bounds: Any
-) -> dict[str, Any]:
+) -> FleetRow:
     """The WSO's wind with the flight's D; a component beyond the physical bounds of
     ``bounds`` (a :class:`quadlog.identify.Plausibility`) is None, its figure in
     ``raw_wso_wind_*`` and the reason in ``wso_not_determined``."""
     from quadlog.identify.plausible import wind_undetermined
     from quadlog.replay import gains_from_spec, replay
 
-    out: dict[str, Any] = {f"wso_wind_{c}": None for c in "xyz"}
-    out.update({f"raw_wso_wind_{c}": None for c in "xyz"})
-    out["wso_not_determined"] = ""
-    out["replay_error"] = None
-    out["wso_unsettled_fraction"] = None
-    out["replay_thrust_source"] = None
-    out["replay_warnings"] = ""
+    out = FleetRow(
+        wso_wind_x=None,
+        wso_wind_y=None,
+        wso_wind_z=None,
+        raw_wso_wind_x=None,
+        raw_wso_wind_y=None,
+        raw_wso_wind_z=None,
+        wso_not_determined="",
+        replay_error=None,
+        wso_unsettled_fraction=None,
+        replay_thrust_source=None,
+        replay_warnings="",
+    )
     if d[0] is None or d[1] is None:
         out["replay_error"] = "no D identified in x and y: the WSO needs it"
         return out
@@ -288,9 +323,9 @@ def _replay_wso(
         for x, ok in zip(wso.v_w_hat_mean_last5s_raw, wso.observable.world, strict=True)
     ]
     why = wind_undetermined(w, [None, None, None], [None, None, None], bounds)
-    for j, c in enumerate("xyz"):
-        out[f"raw_wso_wind_{c}"] = w[j]
-        out[f"wso_wind_{c}"] = w[j] if why[j] is None else None
+    kept = [w[j] if why[j] is None else None for j in range(3)]
+    out["raw_wso_wind_x"], out["raw_wso_wind_y"], out["raw_wso_wind_z"] = w
+    out["wso_wind_x"], out["wso_wind_y"], out["wso_wind_z"] = kept
     out["wso_not_determined"] = " | ".join(
         f"wso_wind_{c}: {r}" for c, r, x in zip("xyz", why, w, strict=True) if r and x is not None
     )
@@ -349,7 +384,7 @@ def run_batch_identify(
     replay_gains: str | None = None,
     progress: Callable[[str, int, int], None] | None = None,
     vehicle: str | None = None,
-) -> list[dict[str, Any]]:
+) -> list[FleetRow]:
     """Rows in the order of ``paths``; on Dask when a client is given, one task per log (a log
     that takes down every worker that reads it becomes a row with that error). ``vehicle``
     names the vehicle of every log (else each log says, see :func:`identify_one`)."""
@@ -366,24 +401,24 @@ def run_batch_identify(
     )
 
 
-def _lost_row(job: tuple[Any, ...]) -> dict[str, Any]:
-    return {
-        "log": job[0],
-        "vehicle": job[5] if len(job) > 5 else None,
-        "start_time_ns": None,
-        "error": "every worker that read this log died (4 in a row): it needs more memory "
+def _lost_row(job: tuple[Any, ...]) -> FleetRow:
+    return FleetRow(
+        log=str(job[0]),
+        vehicle=job[5] if len(job) > 5 else None,
+        start_time_ns=None,
+        error="every worker that read this log died (4 in a row): it needs more memory "
         "than a worker has, or it crashes the reader",
-    }
+    )
 
 
-def drift_check(rows: Sequence[dict[str, Any]], z: float = 3.0) -> list[dict[str, Any]]:
+def drift_check(rows: Sequence[FleetRow], z: float = 3.0) -> list[DriftFlag]:
     """Per vehicle, in time order: a flight whose d1 or d2 leaves the interval of the vehicle's
     pooled estimate from the earlier flights by more than ``z`` combined standard errors.
 
     Only flights of one known vehicle are compared (a row without a vehicle joins none), and
     only flights with a start time (the log's own clock), in that order: "earlier" needs a
     clock. A vehicle's flights without one are listed, not checked."""
-    out = []
+    out: list[DriftFlag] = []
     ok = [
         r
         for r in rows
@@ -391,52 +426,41 @@ def drift_check(rows: Sequence[dict[str, Any]], z: float = 3.0) -> list[dict[str
         and r.get("vehicle") is not None
         and (r.get("d1") is not None or r.get("d2") is not None)
     ]
-    for veh in sorted({str(r["vehicle"]) for r in ok}):
-        mine = [r for r in ok if str(r["vehicle"]) == veh]
+    for veh in sorted({str(r.get("vehicle")) for r in ok}):
+        mine = [r for r in ok if str(r.get("vehicle")) == veh]
         for r in mine:
             if not r.get("start_time_ns"):
                 out.append(
-                    {
-                        "vehicle": veh,
-                        "log": r["log"],
-                        "drift": False,
-                        "detail": "not checked: the log has no start time, so no order",
-                    }
+                    DriftFlag(
+                        veh, r["log"], False, "not checked: the log has no start time, so no order"
+                    )
                 )
         flights = sorted(
             (r for r in mine if r.get("start_time_ns")),
-            key=lambda r: (int(r["start_time_ns"]), r["log"]),
+            key=lambda r: (int(r.get("start_time_ns") or 0), r["log"]),
         )
         for k in range(1, len(flights)):
             cur = flights[k]
             prev = flights[:k]
             flags = []
             for name in ("d1", "d2"):
-                prev_n = [p for p in prev if p.get(name) is not None]
-                if cur.get(name) is None or not prev_n:
+                v, lo, hi = d_of(cur, name)
+                prev_n = [d_of(p, name) for p in prev if d_of(p, name)[0] is not None]
+                if v is None or lo is None or hi is None or not prev_n:
                     continue  # not determined on this flight or on every earlier one
-                sd = [(p[f"{name}_hi"] - p[f"{name}_lo"]) / 3.92 for p in prev_n]
-                w = np.array([1 / max(s, 1e-9) ** 2 for s in sd])
-                pooled = float(np.sum(w * np.array([p[name] for p in prev_n])) / w.sum())
+                sd = [(float(ph or 0.0) - float(pl or 0.0)) / 3.92 for _, pl, ph in prev_n]
+                w = np.array([1 / max(x, 1e-9) ** 2 for x in sd])
+                pooled = float(np.sum(w * np.array([pv for pv, _, _ in prev_n])) / w.sum())
                 se_pool = float(1 / np.sqrt(w.sum()))
-                se_cur = (cur[f"{name}_hi"] - cur[f"{name}_lo"]) / 3.92
-                score = (cur[name] - pooled) / float(np.hypot(se_pool, se_cur))
+                se_cur = (hi - lo) / 3.92
+                score = (v - pooled) / float(np.hypot(se_pool, se_cur))
                 if abs(score) > z:
-                    flags.append(
-                        f"{name} {cur[name]:.3f} vs {pooled:.3f} before (z = {score:+.1f})"
-                    )
-            out.append(
-                {
-                    "vehicle": veh,
-                    "log": cur["log"],
-                    "drift": bool(flags),
-                    "detail": "; ".join(flags),
-                }
-            )
+                    flags.append(f"{name} {v:.3f} vs {pooled:.3f} before (z = {score:+.1f})")
+            out.append(DriftFlag(veh, cur["log"], bool(flags), "; ".join(flags)))
     return out
 
 
-def write_fleet(rows: Sequence[dict[str, Any]], path: Path) -> None:
+def write_fleet(rows: Sequence[FleetRow], path: Path) -> None:
     """``fleet.parquet``: one row per log (errors included), written atomically."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -449,7 +473,7 @@ def write_fleet(rows: Sequence[dict[str, Any]], path: Path) -> None:
         pq.write_table(table, tmp)
 
 
-def read_fleet(path: str | Path) -> list[dict[str, Any]]:
+def read_fleet(path: str | Path) -> list[FleetRow]:
     """The rows of a ``fleet.parquet`` (from :func:`write_fleet`); a file that is not one
     raises :class:`quadlog.io.errors.LogReadError` naming it."""
     import pyarrow.parquet as pq
@@ -457,7 +481,7 @@ def read_fleet(path: str | Path) -> list[dict[str, Any]]:
     from quadlog.io.errors import LogReadError
 
     try:
-        rows: list[dict[str, Any]] = pq.read_table(str(path)).to_pylist()
+        rows: list[FleetRow] = pq.read_table(str(path)).to_pylist()
     except (OSError, ValueError) as err:
         raise LogReadError(str(path), f"not a fleet table: {err}") from None
     return rows

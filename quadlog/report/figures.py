@@ -9,10 +9,12 @@ from __future__ import annotations
 import io
 import textwrap
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+
+from quadlog.model.fleet import FleetRow, d_of
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -297,7 +299,7 @@ def identification_fit(result: IdentifyResult, max_points: int = 4000) -> Figure
     return fig
 
 
-def fleet_drift(rows: Sequence[Mapping[str, Any]]) -> Figure:
+def fleet_drift(rows: Sequence[FleetRow]) -> Figure:
     """d1 and d2 with 95 % intervals per flight, in time order, one colour per vehicle (a
     coefficient the data do not determine is left out)."""
     ok = [r for r in rows if r.get("error") is None]
@@ -308,20 +310,16 @@ def fleet_drift(rows: Sequence[Mapping[str, Any]]) -> Figure:
             (r for r in ok if str(r.get("vehicle")) == veh),
             key=lambda r: (r.get("start_time_ns") or 0, r["log"]),
         )
-        for ax, name in zip(axes[0], ("d1", "d2"), strict=True):
-            idx = [
-                i
-                for i, r in enumerate(fl)
-                if r.get(name) is not None
-                and r.get(f"{name}_lo") is not None
-                and r.get(f"{name}_hi") is not None
-            ]
-            if not idx:
+        names: tuple[Literal["d1", "d2"], ...] = ("d1", "d2")
+        for ax, name in zip(axes[0], names, strict=True):
+            pts = [(i, d_of(r, name)) for i, r in enumerate(fl)]
+            full = [(i, v, lo, hi) for i, (v, lo, hi) in pts if None not in (v, lo, hi)]
+            if not full:
                 continue
-            y = np.array([fl[i][name] for i in idx])
-            lo = y - np.array([fl[i][f"{name}_lo"] for i in idx])
-            hi = np.array([fl[i][f"{name}_hi"] for i in idx]) - y
-            x = np.array(idx, dtype=np.float64)
+            y = np.array([float(v or 0.0) for _, v, _, _ in full])
+            lo = y - np.array([float(a or 0.0) for _, _, a, _ in full])
+            hi = np.array([float(b or 0.0) for _, _, _, b in full]) - y
+            x = np.array([i for i, _, _, _ in full], dtype=np.float64)
             ax.errorbar(x + 0.1 * vi, y, yerr=[lo, hi], fmt="o", ms=3, capsize=2, label=veh)
             ax.set_title(name)
             ax.set_xlabel("flight (time order)")

@@ -22,6 +22,7 @@ from typer.testing import CliRunner
 
 from quadlog.cli import app
 from quadlog.io import write_parquet
+from quadlog.model.fleet import FleetRow
 from quadlog.pipeline.fleet import drift_check, run_batch_identify
 from quadlog.sim import load_scenario, simulate
 from tests.paths import REPO, SHARED_DATA
@@ -103,13 +104,22 @@ def test_guided_chunks_cover_every_job_once_and_shrink_to_single_jobs(threads: i
 
 
 def test_drift_is_flagged_when_d_changes() -> None:
-    base = {"vehicle": "v", "error": None, "d2": 0.26, "d2_lo": 0.258, "d2_hi": 0.262}
-    rows = [
-        {**base, "log": "a", "start_time_ns": 1, "d1": 0.280, "d1_lo": 0.278, "d1_hi": 0.282},
-        {**base, "log": "b", "start_time_ns": 2, "d1": 0.281, "d1_lo": 0.279, "d1_hi": 0.283},
-        {**base, "log": "c", "start_time_ns": 3, "d1": 0.330, "d1_lo": 0.328, "d1_hi": 0.332},
-    ]
-    flags = {r["log"]: r["drift"] for r in drift_check(rows)}
+    def row(log: str, t: int, d1: float) -> FleetRow:
+        return FleetRow(
+            log=log,
+            vehicle="v",
+            error=None,
+            start_time_ns=t,
+            d1=d1,
+            d1_lo=d1 - 0.002,
+            d1_hi=d1 + 0.002,
+            d2=0.26,
+            d2_lo=0.258,
+            d2_hi=0.262,
+        )
+
+    rows = [row("a", 1, 0.280), row("b", 2, 0.281), row("c", 3, 0.330)]
+    flags = {r.log: r.drift for r in drift_check(rows)}
     assert flags == {"b": False, "c": True}
 
 
@@ -483,7 +493,7 @@ def test_an_error_row_keeps_what_the_reader_saw() -> None:
     """A truncated MCAP gives too few samples to fit; its row says so and that it was cut."""
     path = DATA / "bags" / "mcap_variants" / "waypoint_example_chunked_zstd_truncated.mcap"
     (row,) = run_batch_identify([str(path)], {"axes": "xy", "wind": False})
-    assert "usable samples" in row["error"] and row.get("d1") is None
+    assert "usable samples" in str(row["error"]) and row.get("d1") is None
     assert "file is truncated" in row["warnings"]
 
 

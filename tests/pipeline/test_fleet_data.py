@@ -15,6 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from quadlog.cli import app
+from quadlog.model.fleet import FleetRow
 from quadlog.pipeline.fleet import drift_check, run_batch_identify
 from tests.paths import REPO
 
@@ -68,9 +69,9 @@ def _as_row(d: dict[str, Any]) -> dict[str, Any]:
 
 
 @functools.cache
-def _batch(wind: bool) -> dict[str, dict[str, Any]]:
+def _batch(wind: bool) -> dict[str, FleetRow]:
     spec = {"wind": wind}  # every other option at identify's defaults
-    rows: dict[str, dict[str, Any]] = {}
+    rows: dict[str, FleetRow] = {}
     for tmap in {m for _, m in LOGS}:
         paths = [str(p) for p, m in LOGS if m == tmap]
         got = run_batch_identify(paths, spec, None, topic_map=None if tmap is None else str(tmap))
@@ -89,8 +90,9 @@ def test_identify_and_batch_identify_give_the_same_numbers(wind: bool) -> None:
             continue
         assert row["error"] is None, (log.name, row["error"])
         want = _as_row(d)
+        got: dict[str, Any] = dict(row)
         for k in KEYS + WIND_KEYS:
-            assert row[k] == want[k], (log.name, k, row[k], want[k])  # bitwise equal
+            assert got[k] == want[k], (log.name, k, got[k], want[k])  # bitwise equal
         assert row["not_determined"] == " | ".join(
             f"{k}: {v}" for k, v in d["not_determined"].items()
         )
@@ -179,12 +181,13 @@ def test_fleet_rows_know_their_vehicle_and_clock() -> None:
     # GPS time: log61 flew on 2024-02-06, log123 on 2024-03-01; no GPS time, no start time
     t61 = rows["fsyrh_octo_log61.ulg"]["start_time_ns"]
     t123 = rows["fsyrh_octo_log123.ulg"]["start_time_ns"]
+    assert t61 is not None and t123 is not None
     assert 1_707_177_600e9 <= t61 < 1_707_264_000e9 and 1_709_251_200e9 <= t123 < 1_709_337_600e9
     assert rows["auterion_quad_nogps.ulg"]["start_time_ns"] is None
-    assert "no GPS time" in rows["auterion_quad_nogps.ulg"]["start_time_source"]
+    assert "no GPS time" in str(rows["auterion_quad_nogps.ulg"]["start_time_source"])
     drift = drift_check(list(rows.values()))
     # one comparison: the octocopter's second flight against its first (never another vehicle)
-    assert [(d["vehicle"], Path(d["log"]).name) for d in drift] == [(octo, "fsyrh_octo_log123.ulg")]
+    assert [(d.vehicle, Path(d.log).name) for d in drift] == [(octo, "fsyrh_octo_log123.ulg")]
     # --vehicle names every log's vehicle
     forced = run_batch_identify(paths[:2], {"axes": "xy"}, None, vehicle="octo-1")
     assert [r["vehicle"] for r in forced] == ["octo-1", "octo-1"]

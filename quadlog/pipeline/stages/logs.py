@@ -67,7 +67,10 @@ def run_logs(plan: LogsPlan, run: StageRun) -> LogsOutcome:
     write_fleet(fleet_rows, fleet_file)
     write_json(
         run.out / "tables" / "fleet.json",
-        {"rows": fleet_rows, "drift": drift_check(fleet_rows, float(spec["drift_z"]))},
+        {
+            "rows": fleet_rows,
+            "drift": [d.to_dict() for d in drift_check(fleet_rows, float(spec["drift_z"]))],
+        },
     )
     run.state.mark("logs", k_logs)
     return LogsOutcome(k_logs, "ran", fleet_file)

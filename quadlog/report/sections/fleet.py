@@ -6,40 +6,46 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
+from quadlog.model.fleet import DriftFlag, FleetRow, d_of
 from quadlog.report import figures
 
 __all__ = ["fleet_section"]
 
 
-def _not_determined(r: dict[str, Any]) -> str:
+def _not_determined(r: FleetRow) -> str:
     why = r.get("not_determined")
     return f"ok; not determined: {why}" if why else "ok"
 
 
-def fleet_section(
-    rows: Sequence[dict[str, Any]], drift: Sequence[dict[str, Any]]
-) -> dict[str, Any]:
+def fleet_section(rows: Sequence[FleetRow], drift: Sequence[DriftFlag]) -> dict[str, Any]:
     """A report section from the fleet table's ``rows`` (one per log, errors included) and the
-    ``drift`` check's entries (``log``, ``drift``, ``detail``)."""
-    by_log = {d["log"]: d for d in drift}
+    drift check's verdicts."""
+    by_log = {d.log: d for d in drift}
 
-    def fmt(r: dict[str, Any], k: str) -> str:
-        v = r.get(k)
+    def fmt(r: FleetRow, k: Literal["d1", "d2"]) -> str:
+        v, lo, hi = d_of(r, k)
         if v is None:
             return "-"
-        lo, hi = r.get(f"{k}_lo"), r.get(f"{k}_hi")
-        return f"{v:.4f}" + ("" if lo is None else f" [{lo:.4f}, {hi:.4f}]")
+        return f"{v:.4f}" + ("" if lo is None or hi is None else f" [{lo:.4f}, {hi:.4f}]")
 
-    def wind(r: dict[str, Any]) -> str:
-        for pre, what in (("wso_wind", "WSO"), ("wind", "fit")):
-            x, y = r.get(f"{pre}_x"), r.get(f"{pre}_y")
-            if x is not None and y is not None:
-                frac = r.get("wso_unsettled_fraction") if pre == "wso_wind" else None
-                late = f", {100 * frac:.0f} % unsettled" if frac is not None and frac > 0.02 else ""
-                return f"{x:+.2f}, {y:+.2f} ({what}{late})"
+    def wind(r: FleetRow) -> str:
+        frac = r.get("wso_unsettled_fraction")
+        x, y = r.get("wso_wind_x"), r.get("wso_wind_y")
+        if x is not None and y is not None:
+            late = f", {100 * frac:.0f} % unsettled" if frac is not None and frac > 0.02 else ""
+            return f"{x:+.2f}, {y:+.2f} (WSO{late})"
+        x, y = r.get("wind_x"), r.get("wind_y")
+        if x is not None and y is not None:
+            return f"{x:+.2f}, {y:+.2f} (fit)"
         return "-"
+
+    def status(r: FleetRow) -> str:
+        flag = by_log.get(r["log"])
+        if flag is not None and flag.drift:
+            return "drift: " + flag.detail
+        return r.get("error") or _not_determined(r)
 
     table_rows = [
         [
@@ -48,9 +54,7 @@ def fleet_section(
             fmt(r, "d1"),
             fmt(r, "d2"),
             wind(r),
-            "drift: " + by_log[r["log"]]["detail"]
-            if by_log.get(r["log"], {}).get("drift")
-            else (r.get("error") or _not_determined(r)),
+            status(r),
         ]
         for r in rows
     ]
