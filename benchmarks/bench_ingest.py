@@ -162,21 +162,23 @@ def _traced(fn: Any) -> tuple[Any, int]:
 
 
 def _identify_peak(path: Path, cache: Path) -> tuple[float, int, int]:
-    """Wall time, peak RSS (bytes) and exit code of ``quadlog identify --json`` (cold cache)."""
-    import resource
+    """Wall time, peak RSS (bytes) and exit code of ``quadlog identify --json`` (cold cache),
+    the peak of that child alone (``wait4``: RUSAGE_CHILDREN would also count the simulator
+    that wrote the one-hour file)."""
     import subprocess
 
     env = dict(os.environ, QUADLOG_CACHE_DIR=str(cache))
     t0 = time.perf_counter()
-    done = subprocess.run(
+    child = subprocess.Popen(
         [sys.executable, "-m", "quadlog.cli", "identify", str(path), "--json"],
         env=env,
-        capture_output=True,
-        check=False,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
+    _, status, usage = os.wait4(child.pid, 0)
+    child.returncode = os.waitstatus_to_exitcode(status)
     dt = time.perf_counter() - t0
-    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return dt, peak_kib * 1024, done.returncode
+    return dt, usage.ru_maxrss * 1024, child.returncode
 
 
 def main(argv: list[str] | None = None) -> int:
