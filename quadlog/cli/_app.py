@@ -93,6 +93,15 @@ MaxWindCiOpt = Annotated[
         "--max-wind-ci", help="A wind whose 95 % interval is wider than +- this is not determined."
     ),
 ]
+AirDensityOpt = Annotated[
+    float,
+    typer.Option(
+        "--air-density",
+        metavar="KG_M3",
+        help="Air density the autopilot computes in flight (kg/m^3; EKF2 scales MCOEF by "
+        "sqrt(rho / 1.225)).",
+    ),
+]
 MaxOffsetOpt = Annotated[
     float,
     typer.Option(

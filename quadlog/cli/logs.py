@@ -12,6 +12,7 @@ import typer
 from rich.table import Table
 
 from quadlog.cli._app import (
+    AirDensityOpt,
     AxesOpt,
     JsonOpt,
     MapOpt,
@@ -290,6 +291,7 @@ def identify(
             "--export", help="Print autopilot parameters (as quadlog tune): px4 or ardupilot."
         ),
     ] = None,
+    air_density: AirDensityOpt = 1.225,
     as_json: JsonOpt = False,
 ) -> None:
     """Identify the drag matrix D (mass-normalised, 1/s) with 95 % intervals.
@@ -306,6 +308,10 @@ def identify(
 
         if export is not None and export not in ("px4", "ardupilot"):
             raise InvalidValueError("--export", f"must be px4 or ardupilot, got {export!r}")
+        if export is not None:
+            from quadlog.cli.tune import check_air_density
+
+            check_air_density(air_density)
         if mass is not None and not mass > 0:
             raise InvalidValueError("--mass", f"must be a positive number of kg, got {mass}")
         if output is not None:
@@ -371,7 +377,7 @@ def identify(
         if export is not None:
             from quadlog.cli.tune import autopilot_recommendation
 
-            rec = autopilot_recommendation(flights, logs, export)
+            rec = autopilot_recommendation(flights, logs, export, air_density=air_density)
             d["export"] = rec["param_set"]
             d["export_parameters"] = rec["parameters"]
             d["warnings"] = list(d["warnings"]) + list(rec["warnings"])
@@ -489,6 +495,7 @@ def replay(
             readable=False,
         ),
     ] = None,
+    air_density: AirDensityOpt = 1.225,
     methods: Annotated[
         str, typer.Option("--methods", help="Methods whose desired force to compute (comma list).")
     ] = "baseline,compensation,drag_utilization,adaptive,do,du_do,wso",
@@ -536,6 +543,9 @@ def replay(
             raise InvalidValueError("--gains/--preset", "give one of them, not both")
         if mass is not None and not mass > 0:
             raise InvalidValueError("--mass", f"must be a positive number of kg, got {mass}")
+        from quadlog.cli.tune import check_air_density
+
+        check_air_density(air_density)
         flight = open_log(log, load_map(topic_map) if topic_map is not None else None, mass)
         est_list = [e for e in estimators.split(",") if e]
         method_list = [m for m in methods.split(",") if m]
@@ -597,6 +607,7 @@ def replay(
             thrust_input=thr_in,
             drag_params=drag_params,
             thrust_source=thrust_source,
+            air_density=air_density,
         )
         summ = res.summary
         if note and method_list:
@@ -663,18 +674,35 @@ def replay(
                     ),
                 )
             elif isinstance(e, DragFusionEstimate):
-                w = ", ".join(f"{x:.2f}" for x in e.v_w_hat_mean_last5s)
-                t.add_row(name_, f"{e.model}: wind (N, E, last 5 s) [{w}] m/s")
-                if e.autopilot_wind is not None:
-                    c = e.autopilot_wind
+                runs = [("current parameters", e)]
+                if e.recommended is not None:
+                    runs.append(("recommended parameters", e.recommended.estimate))
+                for k_, (what, r_) in enumerate(runs):
+                    w = ", ".join(f"{x:.2f}" for x in r_.v_w_hat_mean_last5s)
                     t.add_row(
-                        "",
-                        "logged autopilot wind ["
-                        + ", ".join(f"{x:.2f}" for x in c.autopilot_mean)
-                        + "], RMS difference ["
-                        + ", ".join(f"{x:.2f}" for x in c.rms_difference)
-                        + "] m/s (second half)",
+                        name_ if k_ == 0 else "",
+                        f"{r_.model}, {what}: wind (N, E, last 5 s) [{w}] m/s",
                     )
+                    refs = []
+                    if r_.autopilot_wind is not None:
+                        a_w = r_.autopilot_wind
+                        refs.append(("logged autopilot", a_w.autopilot_mean, a_w.rms_difference))
+                    if r_.wso_wind is not None:
+                        refs.append(("WSO", r_.wso_wind.wso_mean, r_.wso_wind.rms_difference))
+                    for ref, ref_mean, rms in refs:
+                        t.add_row(
+                            "",
+                            f"  {ref} wind ["
+                            + ", ".join(f"{x:.2f}" for x in ref_mean)
+                            + "], RMS difference ["
+                            + ", ".join(f"{x:.2f}" for x in rms)
+                            + "] m/s (second half)",
+                        )
+                if e.recommended is not None:
+                    for n_ in e.recommended.notes:
+                        t.add_row("", f"  recommended run: {n_}")
+                elif e.recommended_why is not None:
+                    t.add_row("", e.recommended_why)
             elif isinstance(e, AdaptiveEstimate):
                 t.add_row(
                     "adaptive",

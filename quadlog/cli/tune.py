@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Annotated, Any
@@ -9,10 +10,20 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from quadlog.cli._app import JsonOpt, MapOpt, _emit_json, _existing, _run, _warn, app, err_console
+from quadlog.cli._app import (
+    AirDensityOpt,
+    JsonOpt,
+    MapOpt,
+    _emit_json,
+    _existing,
+    _run,
+    _warn,
+    app,
+    err_console,
+)
 from quadlog.errors import InvalidValueError
 
-__all__ = ["autopilot_recommendation", "tune"]
+__all__ = ["autopilot_recommendation", "check_air_density", "tune"]
 
 
 def _current_params(
@@ -32,29 +43,37 @@ def _current_params(
     return {}, "unknown (give --params)"
 
 
+def check_air_density(rho: float) -> float:
+    """``--air-density``: a positive, finite number of kg/m^3 (else a one-line user error)."""
+    if not (math.isfinite(rho) and rho > 0):
+        raise InvalidValueError("--air-density", f"must be a positive number of kg/m^3, got {rho}")
+    return rho
+
+
 def autopilot_recommendation(
-    flights: list[Any], logs: list[Path], autopilot: str, params: Path | None = None
+    flights: list[Any],
+    logs: list[Path],
+    autopilot: str,
+    params: Path | None = None,
+    air_density: float = 1.225,
 ) -> dict[str, Any]:
     """Fit, recommend and format: the dict ``tune --json`` prints (``identify --export`` uses
-    it too). ``flights`` are the opened FlightLogs of ``logs``."""
+    it too). ``flights`` are the opened FlightLogs of ``logs``. PX4: the estimator the
+    vehicle's parameters imply (the ECL model when they have no ``EKF2_MCOEF``)."""
     from quadlog.identify.autopilot import AUTOPILOTS
     from quadlog.identify.autopilot import tune as run_tune
     from quadlog.io.params import format_ardupilot_params, format_param_set, format_qgc_params
 
     if autopilot not in AUTOPILOTS:
         raise InvalidValueError("--autopilot", f"must be px4 or ardupilot, got {autopilot!r}")
+    check_air_density(air_density)
     current, where = _current_params(logs, autopilot, params)
-    res = run_tune(flights, autopilot, current)
+    res = run_tune(flights, autopilot, current, air_density=air_density)
     d = res.to_dict()
     rec = res.recommended()
     d["current_from"] = where
     d["param_set"] = format_param_set(rec)
     d["file_text"] = format_qgc_params(rec) if autopilot == "px4" else format_ardupilot_params(rec)
-    if autopilot == "px4" and current and "EKF2_MCOEF" not in current:
-        d["warnings"].append(
-            "the vehicle's firmware has no EKF2_MCOEF (older EKF2 drag model, bluff-body only): "
-            "the recommendation is for EKF2 with the momentum term (PX4 v1.13 and later)"
-        )
     return d
 
 
@@ -75,6 +94,7 @@ def tune(
         ),
     ] = None,
     topic_map: MapOpt = None,
+    air_density: AirDensityOpt = 1.225,
     output: Annotated[
         Path | None,
         typer.Option(
@@ -96,11 +116,12 @@ def tune(
 
         if autopilot not in ("px4", "ardupilot"):
             raise InvalidValueError("--autopilot", f"must be px4 or ardupilot, got {autopilot!r}")
+        check_air_density(air_density)
         if output is not None:
             check_output_path(output, [*logs, *_existing(topic_map, params)])
         tmap = load_map(topic_map) if topic_map is not None else None
         flights = [open_log(p, tmap) for p in logs]
-        d = autopilot_recommendation(flights, logs, autopilot, params)
+        d = autopilot_recommendation(flights, logs, autopilot, params, air_density)
         if output is not None:
             with atomic_output(output) as tmp:
                 tmp.write_text(d["file_text"])
@@ -124,7 +145,9 @@ def tune(
         m = d["model"]
         r2 = ", ".join(f"{x:.3f}" for x in m["r2"])
         err_console.print(
-            f"{m['n_samples']} samples; R^2 (x, y): {r2}; current values: {d['current_from']}"
+            f"{d['estimator_model']} at {d['air_density_kg_m3']:g} kg/m^3; {m['n_samples']} "
+            f"samples; R^2 (x, y): {r2}; current values: {d['current_from']}",
+            soft_wrap=True,
         )
         for w in d["warnings"]:
             _warn(str(w))

@@ -21,6 +21,19 @@ in this toolkit's conventions (body FRD, NED world, ``u = R^T (v - w)`` with the
   An axis with neither term is not fused. Units from the yaml: BCOEF kg/m^2 (range 0..200),
   MCOEF 1/s (0..1), DRAG_NOISE (m/s^2)^2 (0.5..10).
 
+- PX4's older ECL EKF (v1.9 to v1.12, no ``EKF2_MCOEF``), ``PX4/PX4-ECL`` ``EKF/drag_fusion.cpp``
+  (commit 005df7a88196cae6f95e29f83a486b5e832c8da8), parameters in ``PX4/PX4-Autopilot``
+  ``src/modules/ekf2/ekf2_params.c`` (commit 014b89c74117e57138c8a77c573496e9e2337692)::
+
+      rho   = max(rho_air, 0.1)
+      fused only when BCOEF_X >= 1 and BCOEF_Y >= 1 (both, or neither axis)
+      acc_a = -0.5 (1 / BCOEF_a) rho u_a |u_a|          a = x, y; bluff body only, per axis
+      R_ACC = DRAG_NOISE                               a VARIANCE, (m/s^2)^2, not floored
+
+  Units from ekf2_params.c: BCOEF kg/m^2 (1..100, default 25), DRAG_NOISE (m/s^2)^2 (0.5..10,
+  default 2.5). A log whose parameters have no ``EKF2_MCOEF`` runs this model
+  (:func:`px4_estimator`); ``tune`` fits it for such a log.
+
 - ArduPilot EKF3, ``ArduPilot/ardupilot`` ``libraries/AP_NavEKF3/AP_NavEKF3_AirDataFusion.cpp``
   ``FuseDragForces`` (commit 031de060998969664a78390930c70f5c2b1b6b7e), parameter docs in
   ``libraries/AP_NavEKF3/AP_NavEKF3.cpp``::
@@ -63,21 +76,32 @@ from quadlog.model.flightlog import FlightLog, implausible
 
 __all__ = [
     "AUTOPILOTS",
+    "ESTIMATORS",
+    "ESTIMATOR_LABELS",
     "PARAMETERS",
     "RHO_SL",
     "AutopilotFit",
     "ParamRow",
     "TuneResult",
     "ardupilot_predicted_specific_force",
+    "estimator_density",
     "fit_autopilot_model",
     "predicted_specific_force",
+    "px4_estimator",
     "px4_predicted_specific_force",
     "recommend",
+    "specs_of",
     "tune",
 ]
 
 RHO_SL = 1.225  # kg/m^3: both estimators' sea-level density
 AUTOPILOTS = ("px4", "ardupilot")
+ESTIMATORS = ("ekf2", "ecl", "ekf3")
+ESTIMATOR_LABELS = {
+    "ekf2": "PX4 EKF2 (v1.13+: momentum + elliptic-blend bluff body)",
+    "ecl": "PX4 ECL EKF (no EKF2_MCOEF: per-axis bluff body only)",
+    "ekf3": "ArduPilot EKF3 (per-axis momentum + bluff body)",
+}
 R2_MIN = 0.3  # below this on an axis the model is said not to fit that axis
 
 
@@ -104,7 +128,36 @@ PARAMETERS: dict[str, tuple[ParamSpec, ...]] = {
         ParamSpec("EK3_DRAG_M_NSE", "m/s^2 (standard deviation)", 0.1, 2.0, "noise"),
     ),
 }
-NOISE_FLOOR = 0.5  # both: R_ACC uses max(noise, 0.5) (a variance in PX4, a std in ArduPilot)
+ECL_PARAMETERS = (
+    ParamSpec("EKF2_BCOEF_X", "kg/m^2", 1.0, 100.0, "bcoef_x"),
+    ParamSpec("EKF2_BCOEF_Y", "kg/m^2", 1.0, 100.0, "bcoef_y"),
+    ParamSpec("EKF2_DRAG_NOISE", "(m/s^2)^2", 0.5, 10.0, "noise"),
+)
+NOISE_FLOOR = 0.5  # EKF2, EKF3: R_ACC uses max(noise, 0.5) (PX4 a variance, ArduPilot a std)
+
+
+def specs_of(estimator: str) -> tuple[ParamSpec, ...]:
+    """The drag parameters ``estimator`` (``ekf2``, ``ecl``, ``ekf3``) has, as documented."""
+    return {"ekf2": PARAMETERS["px4"], "ecl": ECL_PARAMETERS, "ekf3": PARAMETERS["ardupilot"]}[
+        estimator
+    ]
+
+
+def px4_estimator(params: Mapping[str, float] | None) -> str:
+    """Which PX4 estimator a vehicle with ``params`` runs: ``ecl`` (the older ECL EKF, bluff
+    body only) when its parameters are known and have no ``EKF2_MCOEF``, else ``ekf2``."""
+    return "ecl" if params and "EKF2_MCOEF" not in params else "ekf2"
+
+
+def estimator_density(estimator: str, air_density: float) -> float:
+    """The density figure of :func:`quadlog.core.laws.drag_specific_force`'s model vector for
+    an air density ``air_density`` (kg/m^3): EKF2's rho itself; for the per-axis kernel (ECL,
+    EKF3) the EAS2TAS that makes its ``rho = 1.225 sqrt(EAS2TAS)`` equal to it (EKF3 at commit
+    031de060 computes the density that way), i.e. ``(rho / 1.225)^2``."""
+    if not (math.isfinite(air_density) and air_density > 0):
+        msg = f"must be a positive number of kg/m^3, got {air_density}"
+        raise IdentifyError("--air-density", msg)
+    return air_density if estimator == "ekf2" else (air_density / RHO_SL) ** 2
 
 
 def _check_autopilot(autopilot: str) -> None:
@@ -196,6 +249,7 @@ class AutopilotFit:
     ``bias_y[k]`` and ``wind_n[k]``, ``wind_e[k]``; ``cov`` is HAC."""
 
     autopilot: str
+    estimator: str  # "ekf2", "ecl" or "ekf3"
     use: tuple[bool, bool, bool]
     names: list[str]
     params: NDArray[np.float64]
@@ -204,7 +258,7 @@ class AutopilotFit:
     r2: list[float]
     n_samples: int
     bandwidth: int
-    density: float
+    density: float  # the kernel's figure: EKF2 rho, ECL/EKF3 EAS2TAS (see estimator_density)
     dropped: list[str]  # why terms were switched off
     log_names: list[str]
     full: dict[str, tuple[float, float, float]]  # term -> (value, lo, hi) of the first fit
@@ -397,40 +451,52 @@ def fit_autopilot_model(
     bias: bool = True,
     use: tuple[bool, bool, bool] = (True, True, True),
     select_terms: bool = True,
+    estimator: str | None = None,
 ) -> AutopilotFit:
     """Fit ``autopilot``'s drag model jointly over the logs ``data`` (one vehicle).
 
-    ``density``: EKF2's air density rho (kg/m^3, default 1.225) or EKF3's EAS2TAS (default 1).
-    ``use``: the terms (MCOEF, BCOEF_X, BCOEF_Y) allowed. With ``select_terms``, when a term of
-    the full fit is negative or its 95 % interval does not exclude zero, every structure of
-    fewer terms is fitted as the estimator would run it, and the one with the smallest
-    residual whose terms are all significant is kept (``use`` of the result; all False when
-    none is).
+    ``estimator``: ``ekf2`` (PX4's default), ``ecl`` (PX4's older ECL EKF: bluff body only,
+    both BCOEF or neither) or ``ekf3`` (ArduPilot's). ``density``: PX4's air density rho
+    (kg/m^3, default 1.225) or EKF3's EAS2TAS (default 1). ``use``: the terms (MCOEF,
+    BCOEF_X, BCOEF_Y) allowed. With ``select_terms``, when a term of the full fit is negative
+    or its 95 % interval does not exclude zero, every structure of fewer terms is fitted as the
+    estimator would run it, and the one with the smallest residual whose terms are all
+    significant is kept (``use`` of the result; all False when none is).
     """
     _check_autopilot(autopilot)
+    est = estimator or ("ekf2" if autopilot == "px4" else "ekf3")
+    if est not in ESTIMATORS or (est == "ekf3") != (autopilot == "ardupilot"):
+        raise IdentifyError("tune", f"estimator {est!r} is not one of {autopilot}'s")
     if not data:
         raise IdentifyError("tune", "no logs given")
     dens = density if density is not None else (RHO_SL if autopilot == "px4" else 1.0)
-    if not dens > 0:
-        raise IdentifyError("--air-density", f"must be positive, got {dens}")
+    if not (math.isfinite(dens) and dens > 0):
+        raise IdentifyError("--air-density", f"must be a positive number, got {dens}")
+    kernel = autopilot
+    subsets = _SUBSETS
+    if est == "ecl":  # per-axis kernel at rho; both bluff terms or none (no momentum term)
+        kernel, dens = "ecl", estimator_density("ecl", dens)
+        use = (False, use[1] and use[2], use[1] and use[2])
+        subsets = ((False, True, True),)
     if not any(use):
         raise IdentifyError("tune", "no drag term to fit (all three switched off)")
-    x0 = _start(data, dens, autopilot)
-    first = _solve(data, autopilot, use, dens, wind, bias, x0)
+    x0 = _start(data, dens, kernel)
+    first = _solve(data, kernel, use, dens, wind, bias, x0)
     x0 = dict(zip(first[0], (float(v) for v in first[1]), strict=True))
-    full = _term_intervals(first, autopilot, use)
+    full = _term_intervals(first, kernel, use)
     best, cur = first, use
     if select_terms and not all(_significant(iv) for iv in full.values()):
         # every sub-structure the estimator can run (with one bluff term off EKF2 does not
-        # blend, so each is fitted as it would run); of those whose terms are all significant
-        # the one with the smallest residual; none: the full fit stays, every term off
+        # blend, so each is fitted as it would run; the ECL runs both bluff terms or none);
+        # of those whose terms are all significant the one with the smallest residual; none:
+        # the full fit stays, every term off
         best_rss = math.inf
         cur = (False, False, False)
-        for sub in _SUBSETS:
+        for sub in subsets:
             if any(on and not allowed for on, allowed in zip(sub, use, strict=True)):
                 continue
-            fit_s = first if sub == use else _solve(data, autopilot, sub, dens, wind, bias, x0)
-            ivs = _term_intervals(fit_s, autopilot, sub)
+            fit_s = first if sub == use else _solve(data, kernel, sub, dens, wind, bias, x0)
+            ivs = _term_intervals(fit_s, kernel, sub)
             rss = float(np.sum(fit_s[3] ** 2))
             if all(_significant(iv) for iv in ivs.values()) and rss < best_rss:
                 best, cur, best_rss = fit_s, sub, rss
@@ -450,6 +516,7 @@ def fit_autopilot_model(
         r2.append(1.0 - float(np.sum(res[:, a] ** 2)) / ss if ss > 0 else float("nan"))
     return AutopilotFit(
         autopilot=autopilot,
+        estimator=est,
         use=cur,
         names=names,
         params=p,
@@ -498,7 +565,7 @@ def recommend(fit: AutopilotFit, current: Mapping[str, float]) -> list[ParamRow]
     (R^2 >= 0.3) and the value lies in the parameter's documented range; a term the data put at
     zero is "disable (0)" (the other values were fitted without it); anything else "keep
     current"."""
-    specs = PARAMETERS[fit.autopilot]
+    specs = specs_of(fit.estimator)
     bad_axes = [f"{'xy'[a]} (R^2 = {fit.r2[a]:.2f})" for a in (0, 1) if not fit.r2[a] >= R2_MIN]
     rows: list[ParamRow] = []
     any_set = False
@@ -559,7 +626,7 @@ def recommend(fit: AutopilotFit, current: Mapping[str, float]) -> list[ParamRow]
             else r
             for r in rows
         ]
-    rows.append(_noise_row(fit, specs[3], current.get(specs[3].name), any_set))
+    rows.append(_noise_row(fit, specs[-1], current.get(specs[-1].name), any_set))
     return rows
 
 
@@ -590,7 +657,19 @@ def _noise_row(fit: AutopilotFit, sp: ParamSpec, cur: float | None, any_set: boo
         return ParamRow(
             sp.name, sp.unit, cur, None, None, "keep current", "no drag term recommended", val
         )
-    if val < NOISE_FLOOR:
+    if fit.estimator == "ecl" and val < sp.lo:
+        return ParamRow(
+            sp.name,
+            sp.unit,
+            cur,
+            sp.lo,
+            None,
+            "set",
+            f"residual {what} {val:.3g} (95 % {vlo:.3g} .. {vhi:.3g}) is below the "
+            f"parameter's documented minimum {sp.lo:g} (the ECL uses DRAG_NOISE unfloored)",
+            val,
+        )
+    if fit.estimator != "ecl" and val < NOISE_FLOOR:
         return ParamRow(
             sp.name,
             sp.unit,
@@ -624,6 +703,7 @@ class TuneResult:
     rows: list[ParamRow]
     warnings: list[str]
     sources: list[str]
+    air_density: float = RHO_SL  # kg/m^3, the density the fit assumed
 
     def recommended(self) -> dict[str, float]:
         """The parameters to write (set or disabled), in the autopilot's names."""
@@ -634,12 +714,19 @@ class TuneResult:
         winds = [f.wind(k) for k in range(len(f.log_names))]
         return {
             "autopilot": f.autopilot,
+            "estimator": f.estimator,
+            "estimator_model": ESTIMATOR_LABELS[f.estimator],
+            "air_density_kg_m3": self.air_density,
             "parameters": [r.to_dict() for r in self.rows],
             "model": {
                 "terms_on": dict(zip(("mcoef", "bcoef_x", "bcoef_y"), f.use, strict=True)),
                 "terms_dropped": f.dropped,
                 "density": f.density,
-                "density_kind": "rho kg/m^3" if f.autopilot == "px4" else "EAS2TAS",
+                "density_kind": {
+                    "ekf2": "rho kg/m^3",
+                    "ecl": "(rho / 1.225)^2, the per-axis kernel's EAS2TAS",
+                    "ekf3": "EAS2TAS",
+                }[f.estimator],
                 "r2": f.r2,
                 "rmse": [float(x) for x in np.sqrt(np.mean(f.residuals**2, axis=0))],
                 "n_samples": f.n_samples,
@@ -658,13 +745,23 @@ def tune(
     autopilot: str,
     current: Mapping[str, float] | None = None,
     *,
-    density: float | None = None,
+    air_density: float = RHO_SL,
     wind: bool = True,
     bias: bool = True,
+    estimator: str | None = None,
 ) -> TuneResult:
     """Fit ``autopilot``'s drag model on the airborne samples of ``logs`` (one vehicle) and
-    recommend its parameters against ``current`` (the vehicle's values, by name)."""
+    recommend its parameters against ``current`` (the vehicle's values, by name).
+
+    ``air_density`` (kg/m^3): the density the estimator computes in flight (EKF2 scales MCOEF
+    by ``sqrt(rho / 1.225)``; see :func:`estimator_density` for the per-axis models).
+    ``estimator``: for PX4 ``ekf2`` or ``ecl``; by default the one ``current`` implies
+    (:func:`px4_estimator`: ECL when the parameters are known and have no ``EKF2_MCOEF``)."""
     _check_autopilot(autopilot)
+    if estimator is None:
+        estimator = px4_estimator(current) if autopilot == "px4" else "ekf3"
+    density = air_density if estimator != "ekf3" else estimator_density("ekf3", air_density)
+    estimator_density(estimator, air_density)  # refuses a non-positive or non-finite density
     if not logs:
         raise IdentifyError("tune", "no logs given")
     data = []
@@ -688,7 +785,9 @@ def tune(
                 f"no speed excitation: 90 % of the horizontal body speed is below {p90:.2f} m/s",
             )
         data.append(d)
-    fit = fit_autopilot_model(data, autopilot, density=density, wind=wind, bias=bias)
+    fit = fit_autopilot_model(
+        data, autopilot, density=density, wind=wind, bias=bias, estimator=estimator
+    )
     rows = recommend(fit, current or {})
     for lg in logs:
         span = _heading_span(lg.q)
@@ -699,4 +798,9 @@ def tune(
             )
     if fit.dropped:
         warnings.extend(f"switched off: {d}" for d in fit.dropped)
-    return TuneResult(fit, rows, warnings, [lg.source for lg in logs])
+    if estimator == "ecl":
+        warnings.append(
+            "the parameters have no EKF2_MCOEF: the firmware runs the older ECL EKF (bluff body "
+            "only, both BCOEF or neither), and the fit is for that model"
+        )
+    return TuneResult(fit, rows, warnings, [lg.source for lg in logs], air_density)

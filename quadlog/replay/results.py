@@ -19,9 +19,11 @@ __all__ = [
     "GainCondition",
     "MethodForce",
     "Observability",
+    "RecommendedReplica",
     "ReplayGainsInfo",
     "ReplaySummary",
     "ReplicaComparison",
+    "ReplicaVsWso",
     "WindEstimate",
 ]
 
@@ -158,8 +160,25 @@ class ReplicaComparison:
 
 
 @dataclasses.dataclass(frozen=True)
+class ReplicaVsWso:
+    """A drag-fusion replica's wind beside the WSO's (north, east; NED, m/s)."""
+
+    wso_mean: list[float]
+    replica_mean: list[float]
+    mean_difference: list[float]
+    rms_difference: list[float]
+    window: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(self)
+
+
+@dataclasses.dataclass(frozen=True)
 class DragFusionEstimate:
-    """An offline replica of an autopilot's drag-fusion wind estimate (north, east; m/s)."""
+    """An offline replica of an autopilot's drag-fusion wind estimate (north, east; m/s).
+
+    The run with the vehicle's parameters; ``recommended`` the same replica run with what
+    ``quadlog tune`` recommends for this log (``recommended_why``: why there is no such run)."""
 
     model: str
     parameters: dict[str, float | None]
@@ -167,12 +186,49 @@ class DragFusionEstimate:
     v_w_hat_mean_last5s: list[float]
     fused_fraction: list[float]  # share of samples whose x / y innovation passed the gate
     autopilot_wind: ReplicaComparison | None = dataclasses.field(default=None, metadata=_OMIT)
+    wso_wind: ReplicaVsWso | None = dataclasses.field(default=None, metadata=_OMIT)
+    air_density_kg_m3: float = 1.225
+    recommended: RecommendedReplica | None = dataclasses.field(default=None, metadata=_OMIT)
+    recommended_why: str | None = dataclasses.field(default=None, metadata=_OMIT)
 
     def to_dict(self) -> dict[str, Any]:
-        out = _plain(self)
-        if self.autopilot_wind is not None:
-            out["autopilot_wind"] = self.autopilot_wind.to_dict()
+        out = {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if not (f.metadata.get("omit_none") and getattr(self, f.name) is None)
+        }
+        out["parameters"] = dict(self.parameters)
+        out["settings"] = dict(self.settings)
+        out["v_w_hat_mean_last5s"] = list(self.v_w_hat_mean_last5s)
+        out["fused_fraction"] = list(self.fused_fraction)
+        for k in ("autopilot_wind", "wso_wind", "recommended"):
+            v = getattr(self, k)
+            if v is not None:
+                out[k] = v.to_dict()
         return out
+
+
+@dataclasses.dataclass(frozen=True)
+class RecommendedReplica:
+    """The replica run with the recommended parameters: what the autopilot would have
+    estimated. ``recommendation``: ``quadlog tune``'s rows for this log (name, unit, current,
+    recommended, ci95, action, reason, raw); ``parameters``: what the run used (a "keep
+    current" row keeps the current value, a "disable (0)" row uses 0); ``notes`` says which."""
+
+    estimator: str  # ekf2, ecl or ekf3: the model the fit and the run used
+    parameters: dict[str, float]
+    recommendation: list[dict[str, Any]]
+    notes: list[str]
+    estimate: DragFusionEstimate
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "estimator": self.estimator,
+            "parameters": dict(self.parameters),
+            "recommendation": [dict(r) for r in self.recommendation],
+            "notes": list(self.notes),
+            "estimate": self.estimate.to_dict(),
+        }
 
 
 Estimate = AdaptiveEstimate | DisturbanceEstimate | WindEstimate | DragFusionEstimate

@@ -33,7 +33,7 @@ from quadlog.errors import InvalidValueError
 from quadlog.identify.models import DragModel, default_components
 from quadlog.identify.plausible import Plausibility, wind_undetermined
 from quadlog.model.flightlog import FlightLog, implausible
-from quadlog.replay.dragfusion import DRAG_ESTIMATORS, drag_fusion_replay
+from quadlog.replay.dragfusion import DRAG_ESTIMATORS, drag_fusion_replays
 from quadlog.replay.results import (
     AdaptiveEstimate,
     AutopilotWind,
@@ -272,6 +272,8 @@ def replay(
     thrust_input: str | None = None,
     drag_params: Mapping[str, float] | None = None,
     thrust_source: str = "auto",
+    air_density: float = 1.225,
+    drag_recommended: bool = True,
 ) -> ReplayResult:
     """Replay ``log`` through the estimators and the desired force of every method.
 
@@ -280,10 +282,13 @@ def replay(
     (:func:`quadlog.core.laws.run_wso_model`) with the thrust through the calibrated map;
     ``d`` stays the linear part the other laws use. ``px4_drag`` and ``ardupilot_drag`` in
     ``estimators`` run the autopilots' drag-fusion replicas (:mod:`quadlog.replay.dragfusion`)
-    with the vehicle's ``drag_params``. ``thrust_source``: where the applied thrust comes from
-    (see :func:`_thrust_per_mass`): ``auto`` (measured rotor speeds, else ``-acc_z`` when
-    ``d3 = 0``, else the command), ``rotor_speeds``, ``acc_z`` or ``command``; a calibrated
-    model's thrust map takes precedence (``thrust_source`` = ``calibrated_map``)."""
+    with the vehicle's ``drag_params`` at ``air_density`` (kg/m^3) and, with
+    ``drag_recommended``, again with the parameters ``quadlog tune`` recommends for this log
+    (:func:`quadlog.replay.dragfusion.drag_fusion_replays`). ``thrust_source``: where the
+    applied thrust comes from (see :func:`_thrust_per_mass`): ``auto`` (measured rotor
+    speeds, else ``-acc_z`` when ``d3 = 0``, else the command), ``rotor_speeds``, ``acc_z``
+    or ``command``; a calibrated model's thrust map takes precedence (``thrust_source`` =
+    ``calibrated_map``)."""
     dd = np.asarray(d, dtype=np.float64).reshape(-1)
     if dd.shape != (3,) or not np.all(np.isfinite(dd)) or np.any(dd < 0) or np.any(dd > MAX_DRAG_D):
         raise ReplayError(
@@ -477,8 +482,18 @@ def replay(
                 unsettled_fraction=frac,
                 autopilot_wind=autopilot,
             )
+    wso_xy = (
+        np.stack([cols["v_w_hat_x"], cols["v_w_hat_y"]], axis=1) if "v_w_hat_x" in cols else None
+    )
     for name in drag_names:
-        run = drag_fusion_replay(log, name, drag_params or {})
+        run = drag_fusion_replays(
+            log,
+            name,
+            drag_params or {},
+            air_density=air_density,
+            recommended=drag_recommended,
+            wso=wso_xy,
+        )
         cols.update(run.columns)
         if run.estimate.autopilot_wind is not None:
             cols["px4_wind_x"] = log["px4_wind_x"]
