@@ -352,6 +352,95 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path: Path) -> None:
         assert "Traceback" not in res.output
 
 
+# --- the old ECL model and the air density --------------------------------------------------------
+
+ECL_CURRENT = {"EKF2_BCOEF_X": 25.0, "EKF2_BCOEF_Y": 25.0, "EKF2_DRAG_NOISE": 2.5}
+
+
+def test_a_vehicle_without_mcoef_is_fitted_for_the_ecl_model() -> None:
+    """PX4 parameters without EKF2_MCOEF: the firmware runs the ECL EKF (per-axis bluff body
+    at rho, both BCOEF or neither), and tune fits that model, not EKF2's."""
+    from quadlog.identify.autopilot import px4_estimator, tune
+
+    assert px4_estimator(ECL_CURRENT) == "ecl" and px4_estimator({}) == "ekf2"
+    assert px4_estimator({**ECL_CURRENT, "EKF2_MCOEF": 0.15}) == "ekf2"
+    # the ECL's model is EKF3's per-axis bluff body without the momentum term
+    f = _flight("ardupilot", 21, noise=0.03, coefs=(0.0, 40.0, 60.0))
+    res = tune([_log(f)], "px4", ECL_CURRENT)
+    assert res.fit.estimator == "ecl" and res.fit.use == (False, True, True)
+    rows = {r.name: r for r in res.rows}
+    assert list(rows) == ["EKF2_BCOEF_X", "EKF2_BCOEF_Y", "EKF2_DRAG_NOISE"]  # no MCOEF row
+    assert rows["EKF2_BCOEF_X"].recommended == pytest.approx(40.0, rel=0.03)
+    assert rows["EKF2_BCOEF_Y"].recommended == pytest.approx(60.0, rel=0.03)
+    # the ECL uses DRAG_NOISE unfloored: the documented minimum 0.5 is what can be set
+    assert (
+        rows["EKF2_DRAG_NOISE"].recommended == 0.5 and "unfloored" in rows["EKF2_DRAG_NOISE"].reason
+    )
+    d = res.to_dict()
+    assert d["estimator"] == "ecl" and "ECL" in d["estimator_model"]
+    # the EKF2 model on the same flight is not the ECL's: its fit is a different structure
+    ekf2 = tune([_log(f)], "px4", {**ECL_CURRENT, "EKF2_MCOEF": 0.15})
+    assert ekf2.fit.estimator == "ekf2"
+
+
+def test_ecl_needs_both_bluff_terms_or_recommends_nothing() -> None:
+    from quadlog.identify.autopilot import tune
+
+    f = _flight("ardupilot", 22, noise=0.05, coefs=(0.0, 40.0, 0.0))  # no drag on y
+    res = tune([_log(f)], "px4", ECL_CURRENT)
+    assert res.fit.use == (False, False, False)
+    assert all(r.action == "keep current" and r.recommended is None for r in res.rows)
+
+
+def test_air_density_scales_mcoef_by_sqrt_rho_and_bcoef_by_rho() -> None:
+    """A flight flown at rho = 1.0 by EKF2's model: fitted at 1.0 the truth comes back;
+    fitted at 1.225 the same forces need MCOEF sqrt(1/1.225) and BCOEF 1.225 times smaller
+    drag per unit rho, i.e. exactly the momentum-theory correction of drag_fusion.cpp."""
+    from quadlog.identify.autopilot import tune
+
+    rho = 1.0
+    f = _flight("px4", 23, noise=0.03)
+    u = np.einsum("nji,nj->ni", f["r"], f["v"] - np.array([WIND[0], WIND[1], 0.0]))
+    noise = f["acc"][:, :2] - px4_predicted_specific_force(u, 0.18, 40.0, 60.0)  # bias + AR(1)
+    f["acc"][:, :2] = px4_predicted_specific_force(u, 0.18, 40.0, 60.0, rho) + noise
+    at = {x: tune([_log(f)], "px4", {}, air_density=x).fit for x in (rho, RHO_SL)}
+    assert at[rho].use == (True, True, True)
+    assert at[rho].value("mcoef") == pytest.approx(0.18, rel=0.03)
+    assert 1 / at[rho].value("k_x") == pytest.approx(40.0, rel=0.03)
+    ratio = at[RHO_SL].value("mcoef") / at[rho].value("mcoef")
+    assert ratio == pytest.approx(math.sqrt(rho / RHO_SL), rel=1e-4)
+    assert at[RHO_SL].value("k_x") / at[rho].value("k_x") == pytest.approx(rho / RHO_SL, rel=1e-4)
+
+
+@pytest.mark.parametrize("value", ["0", "-1.2", "nan", "inf"])
+def test_cli_air_density_must_be_positive_and_finite(tmp_path: Path, value: str) -> None:
+    good = tmp_path / "good.parquet"
+    write_parquet(_log(_flight("px4", 24, n=1500)), good)
+    for args in (
+        ["tune", str(good)],
+        ["identify", str(good), "--export", "px4"],
+        ["replay", str(good), "--estimators", "px4_drag"],
+    ):
+        res = CliRunner().invoke(app, [*args, "--air-density", value])
+        assert res.exit_code == 2, (args, res.output)
+        lines = [x for x in res.stderr.splitlines() if x.strip()]
+        assert len(lines) == 1 and "--air-density" in lines[0], (args, res.stderr)
+
+
+def test_cli_tune_at_another_density_says_so(tmp_path: Path) -> None:
+    good = tmp_path / "good.parquet"
+    write_parquet(_log(_flight("px4", 25, n=3000, noise=0.05)), good)
+    out = {}
+    for rho in ("1.225", "1.0"):
+        res = CliRunner().invoke(app, ["tune", str(good), "--air-density", rho, "--json"])
+        assert res.exit_code == 0, res.output
+        out[rho] = json.loads(res.stdout)
+    assert out["1.0"]["air_density_kg_m3"] == 1.0
+    m = {k: next(r for r in v["parameters"] if r["name"] == "EKF2_MCOEF") for k, v in out.items()}
+    ratio = m["1.0"]["recommended"] / m["1.225"]["recommended"]
+    assert ratio == pytest.approx(math.sqrt(1.225 / 1.0), rel=1e-3)
+
+
 # --- real logs -----------------------------------------------------------------------------------
 
 
@@ -368,14 +457,13 @@ def test_real_logs_never_get_a_negative_insignificant_or_unit_wrong_parameter(
     autopilot: str,
 ) -> None:
     from quadlog.cli.tune import autopilot_recommendation
-    from quadlog.identify.autopilot import PARAMETERS
+    from quadlog.identify.autopilot import specs_of
     from quadlog.identify.run import IdentifyError
     from quadlog.io.ingest import open_log
 
     logs = _real_logs()
     if not logs:
         pytest.skip(f"{DATA} is absent (real third-party logs are not part of the repository)")
-    specs = {s.name: s for s in PARAMETERS[autopilot]}
     refused: list[str] = []
     for path in logs:
         try:
@@ -383,6 +471,11 @@ def test_real_logs_never_get_a_negative_insignificant_or_unit_wrong_parameter(
         except IdentifyError as err:  # refused (e.g. no valid velocity): no numbers at all
             refused.append(str(err))
             continue
+        # the estimator the firmware runs: the v1.9 Auterion log has no EKF2_MCOEF (ECL)
+        if autopilot == "px4" and "auterion_quad_dragfusion" in path.name:
+            assert d["estimator"] == "ecl" and "EKF2_MCOEF" not in d["param_set"]
+        specs = {s.name: s for s in specs_of(d["estimator"])}
+        assert [r["name"] for r in d["parameters"]] == list(specs)
         for r in d["parameters"]:
             sp = specs[r["name"]]
             if r["action"] == "keep current":

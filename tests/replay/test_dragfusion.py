@@ -1,0 +1,143 @@
+"""The drag-fusion replicas run with the current and with the recommended parameters
+(``quadlog.replay.dragfusion``): the recommended run is the one ``quadlog tune`` recommends,
+and on a flight whose drag follows the model it finds the true wind where wrong current
+parameters do not."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from quadlog.cli import app
+from quadlog.identify.autopilot import tune
+from quadlog.io import write_parquet
+from quadlog.io.params import format_qgc_params
+from quadlog.model.flightlog import FlightLog
+from quadlog.replay import drag_fusion_replays, gains_from_vehicle, replay
+from tests.identify.test_autopilot import WIND, _flight, _log
+
+WRONG = {  # a vehicle tuned for another airframe: far too little drag
+    "EKF2_MCOEF": 0.05,
+    "EKF2_BCOEF_X": 150.0,
+    "EKF2_BCOEF_Y": 150.0,
+    "EKF2_DRAG_NOISE": 0.5,
+    "EKF2_WIND_NSD": 0.05,
+}
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
+
+
+def _model_flight(seed: int, coefs: tuple[float, float, float] = (0.18, 40.0, 60.0)) -> FlightLog:
+    f = _flight("px4", seed, n=6000, noise=0.3, coefs=coefs)
+    f["acc"][:, :2] -= np.array([0.05, -0.03])  # the replica has no accelerometer-bias state
+    return _log(f)
+
+
+def test_recommended_run_finds_the_true_wind_where_the_current_parameters_do_not() -> None:
+    log = _model_flight(31)
+    run = drag_fusion_replays(log, "px4_drag", WRONG)
+    rec = run.estimate.recommended
+    assert rec is not None and rec.estimator == "ekf2"
+    # the recommended run uses exactly what tune recommends for this log
+    rows = tune([log], "px4", WRONG).to_dict()["parameters"]
+    assert rec.recommendation == rows
+    for r in rows:
+        assert r["action"] == "set"
+        assert rec.parameters[r["name"]] == r["recommended"]
+        assert rec.estimate.parameters[r["name"]] == r["recommended"]
+    assert rec.parameters["EKF2_WIND_NSD"] == WRONG["EKF2_WIND_NSD"]  # not tuned: kept
+    half = slice(3000, None)
+    err_cur, err_rec = [], []
+    for c, true in zip("xy", WIND, strict=True):
+        err_cur.append(abs(float(np.mean(run.columns[f"v_w_hat_px4_drag_{c}"][half])) - true))
+        w = run.columns[f"v_w_hat_px4_drag_recommended_{c}"][half]
+        err_rec.append(abs(float(np.mean(w)) - true))
+    assert max(err_rec) < 0.2, err_rec
+    assert max(err_cur) > 0.4, err_cur  # the wrong parameters miss it: the test can fail
+    assert min(rec.estimate.fused_fraction) > 0.95
+
+
+def test_keep_current_and_disable_are_what_the_recommended_run_uses() -> None:
+    # no bluff-body drag: BCOEF_X/Y are "disable (0)", and the run uses 0 and says so
+    log = _model_flight(32, coefs=(0.25, 0.0, 0.0))
+    run = drag_fusion_replays(log, "px4_drag", WRONG)
+    rec = run.estimate.recommended
+    assert rec is not None
+    acts = {r["name"]: r["action"] for r in rec.recommendation}
+    assert acts["EKF2_BCOEF_X"] == acts["EKF2_BCOEF_Y"] == "disable (0)"
+    assert rec.parameters["EKF2_BCOEF_X"] == rec.parameters["EKF2_BCOEF_Y"] == 0.0
+    assert any(n.startswith("EKF2_BCOEF_X: disabled (0)") for n in rec.notes)
+    assert rec.parameters["EKF2_MCOEF"] == pytest.approx(0.25, rel=0.03)
+    w = run.columns["v_w_hat_px4_drag_recommended_x"][3000:]
+    assert abs(float(np.mean(w)) - WIND[0]) < 0.2
+    # no drag at all: every row "keep current", so the recommended run is the current one
+    log = _model_flight(33, coefs=(0.0, 0.0, 0.0))
+    run = drag_fusion_replays(log, "px4_drag", WRONG)
+    rec = run.estimate.recommended
+    assert rec is not None and all(r["action"] == "keep current" for r in rec.recommendation)
+    assert all(rec.parameters[k] == v for k, v in WRONG.items())
+    assert len(rec.notes) == 4 and all("kept at its current" in n for n in rec.notes)
+    np.testing.assert_array_equal(
+        run.columns["v_w_hat_px4_drag_x"], run.columns["v_w_hat_px4_drag_recommended_x"]
+    )
+
+
+def test_a_log_the_fit_refuses_has_no_recommended_run_and_says_why() -> None:
+    f = _flight("px4", 34, n=3000)
+    f["v"] *= 0.01  # hover: no speed excitation for the fit
+    run = drag_fusion_replays(_log(f), "px4_drag", WRONG)
+    assert run.estimate.recommended is None
+    why = run.estimate.recommended_why
+    assert why is not None and "no speed excitation" in why
+    assert "v_w_hat_px4_drag_recommended_x" not in run.columns
+    assert any("no recommended run" in w for w in run.warnings)
+
+
+def test_replay_summary_holds_both_runs_beside_the_wso() -> None:
+    log = _model_flight(35)
+    res = replay(
+        log,
+        [0.3, 0.3, 0.0],
+        gains_from_vehicle("5inch"),
+        estimators=["wso", "px4_drag"],
+        methods=[],
+        drag_params=WRONG,
+    )
+    d = res.to_dict()["estimators"]["px4_drag"]
+    assert set(d) >= {"recommended", "wso_wind", "air_density_kg_m3"}
+    rec = d["recommended"]["estimate"]
+    assert rec["wso_wind"]["window"] == "second half of the flight"
+    # the comparison is the replica's mean minus the WSO's over the same samples
+    np.testing.assert_allclose(
+        np.subtract(rec["wso_wind"]["replica_mean"], rec["wso_wind"]["wso_mean"]),
+        rec["wso_wind"]["mean_difference"],
+        atol=1e-12,
+    )
+    t = res.t
+    half = t >= t[0] + 0.5 * (t[-1] - t[0])
+    wso_x = res.columns["v_w_hat_x"][half]
+    assert rec["wso_wind"]["wso_mean"][0] == pytest.approx(float(np.mean(wso_x)))
+    assert "v_w_hat_px4_drag_recommended_y" in res.columns
+
+
+def test_cli_replay_json_has_the_recommended_run(tmp_path: Path) -> None:
+    lg = tmp_path / "f.parquet"
+    write_parquet(_model_flight(36), lg)
+    prm = tmp_path / "v.params"
+    prm.write_text(format_qgc_params(WRONG))
+    args = ["replay", str(lg), "--estimators", "px4_drag", "--params", str(prm), "--json"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)["estimators"]["px4_drag"]
+    assert d["parameters"]["EKF2_BCOEF_X"] == 150.0
+    est = d["recommended"]["estimate"]
+    np.testing.assert_allclose(est["v_w_hat_mean_last5s"], WIND, atol=0.3)
+    bx = next(r for r in d["recommended"]["recommendation"] if r["name"] == "EKF2_BCOEF_X")
+    assert est["parameters"]["EKF2_BCOEF_X"] == bx["recommended"]
