@@ -11,7 +11,8 @@ module only runs them and hands their results to :mod:`quadlog.report.sections`.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,12 +23,14 @@ from quadlog.errors import QuadlogError
 from quadlog.identify import IdentifyOptions, identify
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog
-from quadlog.replay import ReplayResult, gains_from_vehicle, replay
+from quadlog.replay import ReplayResult, drag_fusion_replays, gains_from_vehicle, replay
+from quadlog.replay.dragfusion import DragFusionRun
 from quadlog.report.sections import (
     data_section,
     identification_section,
     observers_section,
     tracking_section,
+    tuning_section,
     wind_estimates_section,
 )
 
@@ -35,6 +38,7 @@ __all__ = [
     "REPORT_IDENTIFY",
     "LogAnalysis",
     "analyse_log",
+    "log_parameters",
     "log_sections",
     "model_residuals",
     "report_blocks",
@@ -133,6 +137,9 @@ class LogAnalysis:
     replay_why: str | None
     drag_note: str
     gains_note: str | None
+    tuning: DragFusionRun | None = None  # the px4_drag replica, current and recommended
+    tuning_why: str | None = None
+    tuning_from: str | None = None  # where the current parameters came from
 
     def extra_columns(self) -> dict[str, NDArray[np.float64]]:
         """Per-sample columns a recording adds to the log: the replay's (``v_w_hat_*``,
@@ -141,6 +148,8 @@ class LogAnalysis:
         cols: dict[str, NDArray[np.float64]] = {}
         if self.replayed is not None:
             cols.update(self.replayed.columns)
+        if self.tuning is not None:  # v_w_hat_px4_drag_{x,y}, ..._recommended_{x,y}, ...
+            cols.update(self.tuning.columns)
         if self.residuals is None:
             return cols
         n = int(self.residuals["t"].shape[0])
@@ -154,9 +163,60 @@ class LogAnalysis:
         return cols
 
 
-def analyse_log(log: FlightLog, drag: NDArray[np.float64] | None = None) -> LogAnalysis:
-    """Identify D (with a constant wind) and replay the observers over one recorded flight;
-    every step that the log's data do not allow gives its reason instead."""
+TUNED = "px4_drag"  # the replica the report tunes: PX4's (quadlog reads PX4 ULogs)
+
+
+def log_parameters(log: FlightLog) -> tuple[dict[str, float] | None, str]:
+    """The autopilot parameters a log carries (a PX4 ULog's initial parameters) and where
+    from; a log of another format carries none (``{}``: the replica then runs PX4 EKF2's
+    defaults, and says so); None and why when a ULog's parameters cannot be read."""
+    src = Path(log.source) if log.source else None
+    if src is None or src.suffix.lower() != ".ulg" or not src.is_file():
+        return {}, (
+            "none in this log (only PX4 ULogs carry them): the current run uses PX4 EKF2's "
+            "defaults (params_drag.yaml); quadlog tune LOG --params FILE reads a vehicle's own"
+        )
+    try:
+        from quadlog.io.params import read_ulog_parameters
+
+        return read_ulog_parameters(src), f"{src.name} (initial parameters)"
+    except QuadlogError as err:
+        return None, str(err)
+
+
+def _tuning(
+    log: FlightLog,
+    params: Mapping[str, float] | None,
+    rep: ReplayResult | None,
+    air_density: float,
+) -> tuple[DragFusionRun | None, str | None, str | None]:
+    where = "given"
+    if params is None:
+        found, where = log_parameters(log)
+        if found is None:
+            return None, where, None
+        params = found
+    if not log.has("acc"):
+        return None, "the drag-fusion replica needs the accelerometer (acc_x, acc_y)", where
+    wso = None
+    if rep is not None and "v_w_hat_x" in rep.columns:
+        wso = np.stack([rep.columns["v_w_hat_x"], rep.columns["v_w_hat_y"]], axis=1)
+    try:
+        run = drag_fusion_replays(log, TUNED, params, air_density=air_density, wso=wso)
+    except QuadlogError as err:
+        return None, f"no drag-fusion replica: {err}", where
+    return run, None, where
+
+
+def analyse_log(
+    log: FlightLog,
+    drag: NDArray[np.float64] | None = None,
+    params: Mapping[str, float] | None = None,
+    air_density: float = 1.225,
+) -> LogAnalysis:
+    """Identify D (with a constant wind), replay the observers and the autopilot's drag
+    fusion (with ``params``, by default the ULog's own, and with the recommended ones) over one
+    recorded flight; every step that the log's data do not allow gives its reason instead."""
     timeline: dict[str, NDArray[np.bool_]] = {}
     note = None
     try:
@@ -198,8 +258,21 @@ def analyse_log(log: FlightLog, drag: NDArray[np.float64] | None = None) -> LogA
         )
     except QuadlogError as err:
         rep_why = f"no replay: {err}"
+    tun, tun_why, tun_from = _tuning(log, params, rep, air_density)
     return LogAnalysis(
-        timeline, note, result, why, residuals, axes_names, rep, rep_why, d_note, gains_note
+        timeline,
+        note,
+        result,
+        why,
+        residuals,
+        axes_names,
+        rep,
+        rep_why,
+        d_note,
+        gains_note,
+        tun,
+        tun_why,
+        tun_from,
     )
 
 
@@ -236,8 +309,31 @@ def log_sections(log: FlightLog, drag: NDArray[np.float64] | None = None) -> lis
             an.replay_why,
         )
     )
+    sections.append(_tuning_section(log, an, auto))
     sections.append(tracking_section(log))
     return sections
+
+
+def _tuning_section(
+    log: FlightLog, an: LogAnalysis, auto: NDArray[np.float64] | None
+) -> dict[str, Any]:
+    if an.tuning is None:
+        return tuning_section(None, reason=an.tuning_why)
+    cols = an.tuning.columns
+    wso = None
+    if an.replayed is not None and "v_w_hat_x" in an.replayed.columns:
+        wso = np.stack([an.replayed.columns["v_w_hat_x"], an.replayed.columns["v_w_hat_y"]], 1)
+    notes = [f"current parameters: {an.tuning_from}"]
+    notes += [w for w in an.tuning.warnings if "no recommended run" not in w]
+    return tuning_section(
+        an.tuning.estimate.to_dict(),
+        log.t,
+        cols,
+        name=TUNED,
+        autopilot=auto,
+        wso=wso,
+        notes=notes,
+    )
 
 
 def report_blocks(

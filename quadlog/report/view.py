@@ -7,10 +7,13 @@ Entity layout (one subtree per log, named by its method or file):
 frame), ``plots/error/<name>/{x,y,z}``, ``plots/d_hat/<name>/{1,2,3}``,
 ``plots/wind/<name>/{x,y,z}`` (a replay's WSO), ``plots/wind/<name>/autopilot_{x,y}`` (the
 autopilot's own estimate, with the arrows ``world/<name>/autopilot_wind`` and
-``world/<name>/wso_wind``), ``plots/wind/<name>/fitted_{x,y,z}`` (the constant wind fitted
-with D) and ``plots/wind/<name>/true_{x,y,z}``, ``plots/residual/<name>/{x,y}`` (the drag
-model's residual specific force, body axes). Timeline ``time``
-(seconds of flight). Positions are NED as everywhere in quadlog (the 3-D view's up is -z).
+``world/<name>/wso_wind``), ``plots/wind/<name>/px4_drag_{x,y}`` and
+``.../px4_drag_recommended_{x,y}`` (the replica of the autopilot's drag fusion with the log's
+and with the recommended parameters; ``ardupilot_drag`` likewise),
+``plots/wind/<name>/fitted_{x,y,z}`` (the constant wind fitted with D) and
+``plots/wind/<name>/true_{x,y,z}``, ``plots/residual/<name>/{x,y}`` (the drag model's residual
+specific force, body axes). Timeline ``time`` (seconds of flight). Positions are NED as
+everywhere in quadlog (the 3-D view's up is -z).
 """
 
 from __future__ import annotations
@@ -182,6 +185,15 @@ def record_flights(
                 indexes=[times],
                 columns=rr.Arrows3D.columns(origins=p[idx], vectors=0.2 * ww),
             )
+        for rep in ("px4_drag", "ardupilot_drag"):  # the drag-fusion replicas (N, E)
+            for run in (rep, f"{rep}_recommended"):
+                for c in "xy":
+                    if f"v_w_hat_{run}_{c}" in lg:
+                        rec.send_columns(
+                            f"plots/wind/{name}/{run}_{c}",
+                            indexes=full,
+                            columns=rr.Scalars.columns(scalars=lg[f"v_w_hat_{run}_{c}"]),
+                        )
         if "wind_fit_x" in lg:  # the constant wind fitted with D (a recorded flight)
             for c in "xyz":
                 if f"wind_fit_{c}" in lg:

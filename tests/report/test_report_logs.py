@@ -5,7 +5,9 @@ and every loadable real log in ../shared/data rendered in headless Chromium."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
+from html import unescape
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +24,7 @@ from tests.paths import REPO, SHARED_DATA
 from tests.report.browser import CHROMIUM, render
 
 runner = CliRunner()
-HEADINGS = ("Data", "Drag identification", "Wind", "Observers", "Tracking")
+HEADINGS = ("Data", "Drag identification", "Wind", "Observers", "Autopilot tuning", "Tracking")
 
 
 def _recorded(lg: FlightLog, path: Path, drop: tuple[str, ...] = ()) -> Path:
@@ -73,6 +75,65 @@ def test_missing_signals_are_named_not_refused(flight: FlightLog, tmp_path: Path
     assert "no accelerometer columns" in html  # identification: why not
     assert "no setpoints (p_d_x, p_d_y, p_d_z) in this log" in html  # tracking: why not
     assert "<h3>Observers</h3>" in html and "adaptive d_hat: needs setpoints" in html
+
+
+def _section(html: str, heading: str) -> str:
+    start = html.index(f"<h3>{heading}</h3>")
+    end = html.find("<h3>", start + 1)
+    return html[start : end if end > 0 else len(html)]
+
+
+def _cells(section: str) -> list[list[str]]:
+    rows = re.findall(r"<tr>(.*?)</tr>", section, flags=re.S)
+    return [
+        [unescape(c.strip()) for c in re.findall(r"<t[dh][^>]*>(.*?)</t[dh]>", r, flags=re.S)]
+        for r in rows
+    ]
+
+
+def test_the_tuning_section_table_is_tunes_json(flight: FlightLog, tmp_path: Path) -> None:
+    """The section's current -> recommended table holds exactly what ``quadlog tune --json``
+    gives for the log, and its figure the four winds (logged, replica with the current and
+    with the recommended parameters, WSO)."""
+    from quadlog.report.sections.tuning import tuning_table_rows
+
+    p = _recorded(flight, tmp_path / "rec.parquet")
+    drag = tmp_path / "d.toml"
+    drag.write_text("[drag]\nd = [0.32, 0.31, 0.0]\n")
+    out = tmp_path / "r.html"
+    res = runner.invoke(app, ["report", str(p), "-o", str(out), "--drag", str(drag)])
+    assert res.exit_code == 0, res.output
+    sec = _section(out.read_text(), "Autopilot tuning")
+    res = runner.invoke(app, ["tune", str(p), "--json"])
+    assert res.exit_code == 0, res.output
+    tuned = json.loads(res.stdout)
+    cells = _cells(sec)
+    assert cells[0][:4] == ["parameter", "unit", "current", "recommended"]
+    assert cells[1:] == tuning_table_rows(tuned["parameters"])
+    # the simulated vehicle's linear drag (0.32, 0.31 1/s) is EKF2's momentum term
+    mcoef = next(r for r in tuned["parameters"] if r["name"] == "EKF2_MCOEF")
+    assert mcoef["action"] == "set" and 0.29 < mcoef["recommended"] < 0.34
+    assert "PX4 EKF2&#39;s defaults" in sec
+    assert "replica, recommended parameters against the WSO" in sec
+    assert sec.count("<svg") == 1  # one figure: the four winds over time
+
+
+@pytest.mark.data
+def test_the_auterion_report_tunes_the_ecl_model_its_firmware_runs(tmp_path: Path) -> None:
+    ulg = SHARED_DATA / "ulog/auterion_quad_dragfusion.ulg"
+    if not ulg.is_file():
+        pytest.skip(f"{SHARED_DATA} is absent (real third-party logs are not in the repository)")
+    out = tmp_path / "a.html"
+    res = runner.invoke(app, ["report", str(ulg), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    sec = _section(out.read_text(), "Autopilot tuning")
+    res = runner.invoke(app, ["tune", str(ulg), "--json"])
+    tuned = json.loads(res.stdout)
+    assert tuned["estimator"] == "ecl"
+    names = [c[0] for c in _cells(sec)[1:]]
+    assert names == ["EKF2_BCOEF_X", "EKF2_BCOEF_Y", "EKF2_DRAG_NOISE"]
+    assert "PX4 ECL EKF" in sec and "against the logged autopilot wind" in sec
+    assert sec.count("<svg") == 1
 
 
 @pytest.mark.parametrize(

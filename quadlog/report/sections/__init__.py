@@ -9,6 +9,7 @@ from quadlog.report.sections.identification import identification_section
 from quadlog.report.sections.identified import identified_d_section
 from quadlog.report.sections.observers import observers_section
 from quadlog.report.sections.tracking import tracking_section
+from quadlog.report.sections.tuning import tuning_section
 from quadlog.report.sections.wind import wind_band_section, wind_estimates_section
 
 __all__ = [
@@ -18,6 +19,7 @@ __all__ = [
     "identified_d_section",
     "observers_section",
     "tracking_section",
+    "tuning_section",
     "wind_band_section",
     "wind_estimates_section",
 ]
