@@ -142,6 +142,10 @@ def test_a_real_logs_recording_carries_its_wind_estimates_and_residuals(tmp_path
     # (no D, and no --drag given)
     for ent in ("plots/wind/{n}/autopilot_x", "world/{n}/autopilot_wind", "plots/d_hat/{n}/1"):
         assert ent.format(n=name) in out
+    # the replica of its drag fusion, with the log's and with the recommended parameters
+    for run in ("px4_drag", "px4_drag_recommended"):
+        for c in "xy":
+            assert f"plots/wind/{name}/{run}_{c}" in out
     for ent in ("plots/wind/{n}/fitted_x", "plots/residual/{n}/x", "plots/wind/{n}/x"):
         assert ent.format(n=name) not in out
     drag = tmp_path / "d.toml"
