@@ -7,6 +7,7 @@ display); :func:`to_svg` renders one to an SVG string for self-contained HTML.
 from __future__ import annotations
 
 import io
+import math
 import textwrap
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
@@ -22,6 +23,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "STYLE",
+    "error_magnification",
     "error_over_time",
     "fleet_drift",
     "identification_fit",
@@ -105,15 +107,35 @@ def _thin(x: NDArray[Any], n: int = PATH_POINTS) -> NDArray[Any]:
     return x[idx]
 
 
-def trajectory_topview(logs: Mapping[str, FlightLog], title: str = "") -> Figure:
-    """Top view (east right, north up) of desired and actual paths, one panel per method."""
+def error_magnification(median_rmse_m: Mapping[str, float], target_m: float = 0.25) -> float:
+    """The factor ``k`` a magnified top view draws the error with: the largest of 1, 2, 5 x
+    10^n that shows the largest median RMSE as at most ``target_m`` (at least 1)."""
+    worst = max((float(v) for v in median_rmse_m.values() if v is not None), default=0.0)
+    if not worst > 0 or not math.isfinite(worst):
+        return 1.0
+    raw = target_m / worst
+    if raw <= 1.0:
+        return 1.0
+    e = math.floor(math.log10(raw))
+    return max(m * 10.0**e for m in (1.0, 2.0, 5.0) if m * 10.0**e <= raw * (1 + 1e-12))
+
+
+def trajectory_topview(
+    logs: Mapping[str, FlightLog], title: str = "", magnify: float = 1.0
+) -> Figure:
+    """Top view (east right, north up) of desired and actual paths, one panel per method. With
+    ``magnify = k`` the actual path is drawn as ``p_d + k (p - p_d)``: the error k times
+    larger, so that cm errors on a metre-scale path can be seen (the caller states k)."""
     n = len(logs)
     fig, axes = _figure(2.6 * n, 2.8, 1, max(n, 1))
+    label = "actual" if magnify == 1.0 else f"desired + {magnify:g} x error"
     for ax, (method, lg) in zip(axes[0], logs.items(), strict=False):
         p = _thin(lg.vec("p_true") if "p_true_x" in lg else lg.p)
         pd = _thin(lg.vec("p_d"))
+        if magnify != 1.0:
+            p = pd + magnify * (p - pd)
         ax.plot(pd[:, 1], pd[:, 0], "k--", lw=0.8, label="desired")
-        ax.plot(p[:, 1], p[:, 0], lw=1.0, label="actual")
+        ax.plot(p[:, 1], p[:, 0], lw=1.0, label=label)
         ax.set_aspect("equal")
         ax.set_title(method_label(method))
         ax.set_xlabel("east (m)")

@@ -169,6 +169,8 @@ def figure_jobs(
                 median_logs[m] = str(cands[len(cands) // 2]["log"])
         if median_logs:
             jobs.append((f"error_{name}", "tracking_error", {"logs": median_logs}))
+            k = figures.error_magnification(g["median_rmse_m"])
+            jobs.append((f"topview_{name}", "topview", {"logs": median_logs, "magnify": k}))
         paper = _paper_of(name, group_by, papers)
         jobs.append(
             (
@@ -221,7 +223,7 @@ def draw_figure(
         if not chosen:
             return None
         if kind == "topview":
-            fig = figures.trajectory_topview(chosen)
+            fig = figures.trajectory_topview(chosen, magnify=float(spec.get("magnify", 1.0)))
         else:
             fig = figures.tracking_error_by_method(chosen)
     elif kind == "rmse_bars":
@@ -322,6 +324,19 @@ def build_report_from_rows(
                     "svg": top,
                     "caption": "Tracking error over time of the median run of each method: "
                     "the 3-D error norm and the radial error (outside the circle positive).",
+                }
+            )
+        view = svgs.get(f"topview_{g['group']}")
+        if view:
+            k = figures.error_magnification(g["median_rmse_m"])
+            figs.append(
+                {
+                    "svg": view,
+                    "caption": "Top view (east right, north up) of the median run of each "
+                    f"method with the error magnified {k:g} times: the dashed line is the "
+                    f"desired path p_d, the solid one p_d + {k:g} (p - p_d), so an error of "
+                    f"1 cm is drawn as {k:g} cm (k = {k:g} shows the largest median RMSE "
+                    "as at most 0.25 m).",
                 }
             )
         bars = svgs.get(f"rmse_{g['group']}")

@@ -61,16 +61,26 @@ def test_study_outputs_and_numbers_agree(mini: Path, tmp_path: Path) -> None:
         out / "tables" / "rmse.csv"
     ).is_file()
     assert "Fig. 6b" in html
-    # every figure is drawn once, saved beside the report as SVG and PNG, and the report shows
-    # those same SVGs: the tracking error and RMSE bars of test3, its Fig. 7 and Fig. 6b
+    # every figure is drawn once, saved beside the report as SVG and PNG (the top view as
+    # SVG only, the one to zoom into), and the report shows those same SVGs: the tracking
+    # error, the magnified top view and RMSE bars of test3, its Fig. 7 and Fig. 6b
     saved = sorted(p.stem for p in (out / "figures").glob("*.svg"))
-    assert saved == ["error_test3", "improvement_test3", "rmse_test3", "wind_estimate"]
+    assert saved == [
+        "error_test3",
+        "improvement_test3",
+        "rmse_test3",
+        "topview_test3",
+        "wind_estimate",
+    ]
     for stem in saved:
         svg = (out / "figures" / f"{stem}.svg").read_text()
         assert svg in html and html.count(svg) == 1
         png = out / "figures" / f"{stem}.png"
-        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert html.count("<svg") == 4
+        assert png.is_file() == (stem != "topview_test3")
+        if png.is_file():
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert html.count("<svg") == 5
+    assert "with the error magnified" in html
     wind = json.loads((out / "tables" / "test5.json").read_text())
     tau = 1 / (0.4 * wind["controller_d"][0])  # l_wso = 0.4 (Table I), the identified d1
     assert wind["time_constant_s"][0] == pytest.approx(tau)

@@ -44,6 +44,28 @@ def test_trajectory_topview_one_panel_per_method_desired_and_actual() -> None:
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
 
 
+def test_magnified_top_view_draws_desired_plus_k_times_the_error() -> None:
+    logs = _logs()
+    k = figures.error_magnification({"a": 0.0135, "b": 0.011})
+    assert k == 10.0  # 0.25 m / 0.0135 m = 18.5: the largest 1-2-5 step not above it
+    assert figures.error_magnification({"a": 0.05}) == 5.0  # exactly 0.25 m
+    assert figures.error_magnification({"a": 0.1}) == 2.0
+    assert figures.error_magnification({"a": 0.3}) == 1.0  # never shrinks the error
+    fig = figures.trajectory_topview(logs, magnify=k)
+    ax = fig.get_axes()[0]
+    desired, actual = ax.get_lines()
+    assert actual.get_label() == "desired + 10 x error"
+    lg = logs["drag_utilization"]
+    n = len(lg)
+    step = -(-n // figures.PATH_POINTS)
+    idx = np.unique(np.r_[np.arange(0, n, step), n - 1])
+    pd, p = lg.vec("p_d")[idx], lg.vec("p_true")[idx]
+    x, y = map(np.asarray, actual.get_data())
+    np.testing.assert_allclose(x, pd[:, 1] + k * (p[:, 1] - pd[:, 1]), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(y, pd[:, 0] + k * (p[:, 0] - pd[:, 0]), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(np.asarray(desired.get_data()[0]), pd[:, 1])
+
+
 def test_bars_and_improvement_chart_values() -> None:
     med = {"baseline": 0.05, "drag_utilization": 0.013}
     fig = figures.rmse_bars(med, {"baseline": 0.0972, "drag_utilization": 0.0652})
