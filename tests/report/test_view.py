@@ -7,7 +7,10 @@ import os
 import shutil
 import subprocess
 import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -154,3 +157,125 @@ def test_a_real_logs_recording_carries_its_wind_estimates_and_residuals(tmp_path
     assert res.exit_code == 0, res.output
     out = _print(rrd)
     assert f"plots/wind/{name}/x" in out and f"world/{name}/wso_wind" in out
+
+
+# --- the viewer on a (virtual) display ----------------------------------------------------------
+
+GL_ERROR = (
+    "app creation error: The GPU/graphics driver is lacking some abilities: Adapter does not "
+    "support drawing to texture format R32Float"
+)  # rerun 0.47's viewer on Mesa's llvmpipe through OpenGL (measured on Xvfb, Mesa 22.3.6)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
+@pytest.fixture
+def xvfb_display() -> Iterator[str]:
+    """A virtual X display (Xvfb picks a free number and says it on a pipe); skips with the
+    reason when there is none."""
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        pytest.skip("no Xvfb on this machine (Debian package xvfb): no X server to start")
+    if not list(Path("/usr/share/vulkan/icd.d").glob("lvp_icd*.json")):
+        pytest.skip(
+            "no software Vulkan adapter (Debian package mesa-vulkan-drivers, lavapipe): "
+            f"through OpenGL on llvmpipe the rerun viewer exits with {GL_ERROR!r}"
+        )
+    r, w = os.pipe()
+    proc = subprocess.Popen(
+        [exe, "-displayfd", str(w), "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+        pass_fds=(w,),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    os.close(w)
+    with os.fdopen(r) as f:
+        num = f.readline().strip()
+    if not num.isdigit():
+        proc.kill()
+        err = proc.communicate(timeout=10)[1].decode(errors="replace").strip()
+        pytest.skip(f"Xvfb did not start: {err.splitlines()[-1] if err else 'no display number'}")
+    try:
+        yield f":{num}"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+
+
+def test_view_opens_the_viewer_on_a_virtual_display(
+    xvfb_display: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capfd: pytest.CaptureFixture[str],
+) -> None:
+    """``quadlog view`` without ``--save``, through quadlog's own path (the viewer found beside
+    the interpreter with the venv not on PATH, spawned by ``record_flights``) on an Xvfb
+    display: the viewer comes up (its renderer initialises on a wgpu adapter, it stays alive
+    and its gRPC port accepts connections) and the recording is streamed to it. The one
+    change: the viewer listens on a free port, not rerun's 9876, which another session's
+    viewer may hold."""
+    import socket
+
+    import rerun as rr
+    import rerun.sinks as rr_sinks
+
+    p = tmp_path / "h.parquet"
+    write_parquet(simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log, p)
+    monkeypatch.setenv("PATH", _bare_env()["PATH"])
+    monkeypatch.setenv("DISPLAY", xvfb_display)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    port = _free_port()
+    pids: list[int] = []
+    real_spawn, real_viewer = rr.spawn, rr_sinks._spawn_viewer
+
+    def spawn_on_port(**kw: Any) -> None:
+        real_spawn(**{**kw, "port": port})
+
+    def viewer(**kw: Any) -> int | None:
+        pid = real_viewer(**kw)
+        if pid is not None:
+            pids.append(pid)
+        return pid
+
+    monkeypatch.setattr(rr, "spawn", spawn_on_port)
+    monkeypatch.setattr(rr_sinks, "_spawn_viewer", viewer)
+    try:
+        res = CliRunner().invoke(app, ["view", str(p)])
+        assert res.exit_code == 0, res.output
+        assert len(pids) == 1
+        pid = pids[0]
+        # an adapter that cannot draw exits within a second (GL on llvmpipe): wait past that
+        err = ""
+        for _ in range(50):
+            err += capfd.readouterr().err
+            if "wgpu adapter backend" in err or not _alive(pid):
+                break
+            time.sleep(0.2)
+        assert _alive(pid), f"the viewer exited: {err[-2000:]}"
+        time.sleep(1.0)
+        err += capfd.readouterr().err
+        assert _alive(pid), f"the viewer exited: {err[-2000:]}"
+        adapter = next(x for x in err.splitlines() if "wgpu adapter backend" in x)
+        assert "device_type" in adapter  # the renderer is up, on this adapter
+        with socket.create_connection(("127.0.0.1", port), timeout=10):
+            pass  # its gRPC server accepts connections
+        assert " ERROR " not in err and "Exiting because of error" not in err, err[-2000:]
+    finally:
+        for pid in pids:
+            if _alive(pid):
+                os.kill(pid, 15)
