@@ -16,11 +16,18 @@ Which model and noise settings, from the parameters (sources in
 - ArduPilot EKF3: per axis, ``R = max(EK3_DRAG_M_NSE, 0.5)^2``, wind process variance
   ``(EK3_WIND_P_NSE dt)^2`` per 12 ms filter step (EKF3's target period).
 
-Both start at zero wind with variance 1 (m/s)^2 and gate innovations at 5 sigma. What the
-replica leaves out: the estimator's other states (velocity, attitude and accelerometer-bias
-uncertainty enter its innovation variance; its bias estimate corrects the measurement), its
-fusion rate (the log's accelerometer rate here) and its in-air switch (the replica runs over
-the whole log).
+Both start at zero wind with variance 1 (m/s)^2 and gate innovations at 5 sigma. As the
+onboard filters, the replica carries an accelerometer-bias state on body x and y (the
+measurement is ``acc - bias``): switch-on 1-sigma ``EKF2_ABIAS_INIT`` (0.2 m/s^2), process
+noise ``EKF2_ACC_B_NOISE`` (0.003 m/s^3) per filter step, held within ``EKF2_ABL_LIM``
+(0.4 m/s^2); EKF3: ``EK3_ABIAS_P_NSE`` with an assumed 0.2 m/s^2 and 1 m/s^2. Onboard, that
+bias is learned mostly from GPS velocity fusion; here only drag fusion and its prior inform
+it, so it separates from the wind only as the heading turns. What the replica leaves out:
+the estimator's other states (velocity and attitude uncertainty enter its innovation
+variance), its drag samples (the estimators fuse the mean of at least 5 filter-rate IMU
+samples, PX4-ECL ``EKF/estimator_interface.cpp`` ``setIMUData``; the replica the log's own
+accelerometer samples, a 4 ms integral each in the v1.9 Auterion log), its fusion rate and
+its in-air switch (the replica runs over the whole log).
 """
 
 from __future__ import annotations
@@ -73,7 +80,14 @@ DEFAULTS = {  # each parameter's default in the sources read, used when a log la
     "EK3_DRAG_BCOEF_X": 0.0,
     "EK3_DRAG_BCOEF_Y": 0.0,
     "EK3_WIND_P_NSE": 0.2,
+    # the accelerometer-bias state: ekf2_params.c / params yaml (PX4, ECL and EKF2 alike)
+    "EKF2_ABIAS_INIT": 0.2,  # 1-sigma switch-on bias, m/s^2
+    "EKF2_ACC_B_NOISE": 0.003,  # bias process noise, m/s^3
+    "EKF2_ABL_LIM": 0.4,  # bias learning limit, m/s^2
+    "EK3_ABIAS_P_NSE": 0.003,  # AP_NavEKF3.cpp ABIAS_P_NSE (m/s^3)
 }
+EK3_BIAS_INIT = 0.2  # m/s^2, assumed (EKF3's initial bias variance is not read here)
+EK3_BIAS_LIM = 1.0  # m/s^2, assumed
 
 
 @dataclasses.dataclass
@@ -98,7 +112,7 @@ def _get(
 
 
 def _settings(
-    name: str, params: Mapping[str, float], air_density: float = RHO_SL
+    name: str, params: Mapping[str, float], air_density: float = RHO_SL, bias_state: bool = True
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], str, dict[str, float | None], list[str]]:
     used: dict[str, float | None] = {}
     warnings: list[str] = []
@@ -131,6 +145,15 @@ def _settings(
         r_acc = max(_get(params, "EK3_DRAG_M_NSE", used), 0.5) ** 2
         q_rate = _get(params, "EK3_WIND_P_NSE", used) ** 2 * EKF_DT["ekf3"]
         dens = estimator_density("ekf3", air_density)
+    if bias_state and name == "px4_drag":
+        b0 = _get(params, "EKF2_ABIAS_INIT", used) ** 2
+        qb = _get(params, "EKF2_ACC_B_NOISE", used) ** 2 * EKF_DT["ecl"]
+        blim = _get(params, "EKF2_ABL_LIM", used)
+    elif bias_state:
+        b0, blim = EK3_BIAS_INIT**2, EK3_BIAS_LIM
+        qb = _get(params, "EK3_ABIAS_P_NSE", used) ** 2 * EKF_DT["ekf3"]
+    else:
+        b0 = qb = blim = 0.0
     missing = sorted(k for k, v in used.items() if v is None)
     if missing:
         warnings.append(
@@ -140,7 +163,7 @@ def _settings(
     ky = 1.0 / by if use[2] else 0.0
     model = np.array([kind, m, kx, ky, *(1.0 if on else 0.0 for on in use), dens])
     stop = 1.0 if name == "ardupilot_drag" else 0.0
-    filt = np.array([r_acc, q_rate, 1.0, 5.0, stop])
+    filt = np.array([r_acc, q_rate, 1.0, 5.0, stop, b0, qb, blim])
     return model, filt, label, used, warnings
 
 
@@ -157,12 +180,16 @@ def drag_fusion_replay(
     air_density: float = RHO_SL,
     label: str | None = None,
     wso: NDArray[np.float64] | None = None,
+    bias_state: bool = True,
 ) -> DragFusionRun:
     """Run the replica ``name`` (``px4_drag`` or ``ardupilot_drag``) over ``log`` with the
     vehicle's ``params`` (autopilot names; missing ones take the source's defaults, and the
     result says which) at ``air_density`` (kg/m^3). Columns are named after ``label``
     (default ``name``): ``v_w_hat_<label>_{x,y}``, ``wind_var_...``, ``drag_innov_...``.
-    ``wso``: the WSO's horizontal wind (N, 2; NED) to compare with over the second half."""
+    ``wso``: the WSO's horizontal wind (N, 2; NED) to compare with over the second half.
+    ``bias_state``: estimate the accelerometer bias on body x and y as well (as the onboard
+    filters do; columns ``acc_bias_hat_<label>_{x,y}``), with the estimator's switch-on
+    uncertainty, process noise and learning limit."""
     if name not in DRAG_ESTIMATORS:
         msg = f"unknown {name!r}; known: {', '.join(DRAG_ESTIMATORS)}"
         raise InvalidValueError("--estimators", msg)
@@ -171,7 +198,7 @@ def drag_fusion_replay(
             log.source or "log", f"{name} needs the accelerometer (acc_x, acc_y, acc_z)"
         )
     col = label or name
-    model, filt, model_label, used, warnings = _settings(name, params, air_density)
+    model, filt, model_label, used, warnings = _settings(name, params, air_density, bias_state)
     if not (model[4] > 0.5 or model[5] > 0.5 or model[6] > 0.5):
         warnings.append(f"{col}: with these parameters the estimator fuses no drag at all")
     n = len(log)
@@ -179,6 +206,7 @@ def drag_fusion_replay(
     var = np.empty((n, 2))
     innov = np.empty((n, 2))
     fused = np.empty((n, 2))
+    bias = np.empty((n, 2))
     acc = np.ascontiguousarray(log.vec("acc")[:, :2])
     run_drag_fusion(
         model,
@@ -191,6 +219,7 @@ def drag_fusion_replay(
         var,
         innov,
         fused,
+        bias,
     )
     t = log.t
     last = t >= t[-1] - 5.0
@@ -206,6 +235,9 @@ def drag_fusion_replay(
         f"drag_innov_{col}_x": innov[:, 0],
         f"drag_innov_{col}_y": innov[:, 1],
     }
+    if bias_state:
+        cols[f"acc_bias_hat_{col}_x"] = bias[:, 0]
+        cols[f"acc_bias_hat_{col}_y"] = bias[:, 1]
     half = _second_half(t)
     comp = None
     if "px4_wind_x" in log and "px4_wind_y" in log:
@@ -239,8 +271,12 @@ def drag_fusion_replay(
             "wind_process_variance_per_s": float(filt[1]),
             "initial_wind_variance": float(filt[2]),
             "gate_sigma": float(filt[3]),
+            "initial_bias_variance": float(filt[5]),
+            "bias_process_variance_per_s": float(filt[6]),
+            "bias_limit_m_s2": float(filt[7]),
         },
         v_w_hat_mean_last5s=w[last].mean(axis=0).tolist(),
+        accel_bias_last5s=bias[last].mean(axis=0).tolist() if bias_state else None,
         fused_fraction=frac,
         autopilot_wind=comp,
         wso_wind=vs_wso,
@@ -302,12 +338,15 @@ def drag_fusion_replays(
     air_density: float = RHO_SL,
     recommended: bool = True,
     wso: NDArray[np.float64] | None = None,
+    bias_state: bool = True,
 ) -> DragFusionRun:
     """The replica ``name`` with the vehicle's ``current`` parameters and, with
     ``recommended``, again with :func:`recommended_parameters` (columns
     ``v_w_hat_<name>_recommended_{x,y}``, ...): both in one run's columns, the second under the
     estimate's ``recommended`` (or the reason there is none under ``recommended_why``)."""
-    run = drag_fusion_replay(log, name, current, air_density=air_density, wso=wso)
+    run = drag_fusion_replay(
+        log, name, current, air_density=air_density, wso=wso, bias_state=bias_state
+    )
     if not recommended:
         return run
     try:
@@ -317,7 +356,13 @@ def drag_fusion_replays(
         est = dataclasses.replace(run.estimate, recommended_why=why)
         return DragFusionRun(run.columns, est, [*run.warnings, f"{name}: {why}"])
     second = drag_fusion_replay(
-        log, name, rec.parameters, air_density=air_density, label=f"{name}_recommended", wso=wso
+        log,
+        name,
+        rec.parameters,
+        air_density=air_density,
+        label=f"{name}_recommended",
+        wso=wso,
+        bias_state=bias_state,
     )
     est = dataclasses.replace(
         run.estimate,

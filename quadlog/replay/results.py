@@ -186,6 +186,7 @@ class DragFusionEstimate:
     v_w_hat_mean_last5s: list[float]
     fused_fraction: list[float]  # share of samples whose x / y innovation passed the gate
     autopilot_wind: ReplicaComparison | None = dataclasses.field(default=None, metadata=_OMIT)
+    accel_bias_last5s: list[float] | None = dataclasses.field(default=None, metadata=_OMIT)
     wso_wind: ReplicaVsWso | None = dataclasses.field(default=None, metadata=_OMIT)
     air_density_kg_m3: float = 1.225
     recommended: RecommendedReplica | None = dataclasses.field(default=None, metadata=_OMIT)
@@ -201,6 +202,8 @@ class DragFusionEstimate:
         out["settings"] = dict(self.settings)
         out["v_w_hat_mean_last5s"] = list(self.v_w_hat_mean_last5s)
         out["fused_fraction"] = list(self.fused_fraction)
+        if self.accel_bias_last5s is not None:
+            out["accel_bias_last5s"] = list(self.accel_bias_last5s)
         for k in ("autopilot_wind", "wso_wind", "recommended"):
             v = getattr(self, k)
             if v is not None:

@@ -506,6 +506,9 @@ REPLICA_PARAMS = {
         "EKF2_BCOEF_Y": 60.0,
         "EKF2_DRAG_NOISE": 0.5,
         "EKF2_WIND_NSD": 0.05,
+        "EKF2_ABIAS_INIT": 0.2,
+        "EKF2_ACC_B_NOISE": 0.003,
+        "EKF2_ABL_LIM": 0.4,
     },
     "ardupilot": {
         "EK3_DRAG_MCOEF": 0.18,
@@ -513,6 +516,7 @@ REPLICA_PARAMS = {
         "EK3_DRAG_BCOEF_Y": 60.0,
         "EK3_DRAG_M_NSE": 0.5,
         "EK3_WIND_P_NSE": 0.2,
+        "EK3_ABIAS_P_NSE": 0.003,
     },
 }
 
@@ -521,8 +525,7 @@ REPLICA_PARAMS = {
 def test_replica_converges_to_the_wind_of_a_flight_that_follows_its_model(autopilot: str) -> None:
     from quadlog.replay import drag_fusion_replay
 
-    f = _flight(autopilot, 11, n=6000, noise=0.3)
-    f["acc"][:, :2] -= np.array([0.05, -0.03])  # the replica has no accelerometer-bias state
+    f = _flight(autopilot, 11, n=6000, noise=0.3)  # with a bias (0.05, -0.03) m/s^2
     name = f"{autopilot}_drag"
     run = drag_fusion_replay(_log(f), name, REPLICA_PARAMS[autopilot])
     half = slice(3000, None)
@@ -536,7 +539,6 @@ def test_old_px4_without_mcoef_runs_the_ecl_per_axis_model() -> None:
     from quadlog.replay import drag_fusion_replay
 
     f = _flight("ardupilot", 12, n=6000, noise=0.3, coefs=(0.0, 40.0, 60.0))
-    f["acc"][:, :2] -= np.array([0.05, -0.03])
     prm = {"EKF2_BCOEF_X": 40.0, "EKF2_BCOEF_Y": 60.0, "EKF2_DRAG_NOISE": 0.5}
     run = drag_fusion_replay(_log(f), "px4_drag", {**prm, "EKF2_WIND_NOISE": 0.1})
     assert "ECL" in run.estimate.model

@@ -17,7 +17,7 @@ from quadlog.identify.autopilot import tune
 from quadlog.io import write_parquet
 from quadlog.io.params import format_qgc_params
 from quadlog.model.flightlog import FlightLog
-from quadlog.replay import drag_fusion_replays, gains_from_vehicle, replay
+from quadlog.replay import drag_fusion_replay, drag_fusion_replays, gains_from_vehicle, replay
 from tests.identify.test_autopilot import WIND, _flight, _log
 
 WRONG = {  # a vehicle tuned for another airframe: far too little drag
@@ -35,9 +35,7 @@ def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _model_flight(seed: int, coefs: tuple[float, float, float] = (0.18, 40.0, 60.0)) -> FlightLog:
-    f = _flight("px4", seed, n=6000, noise=0.3, coefs=coefs)
-    f["acc"][:, :2] -= np.array([0.05, -0.03])  # the replica has no accelerometer-bias state
-    return _log(f)
+    return _log(_flight("px4", seed, n=6000, noise=0.3, coefs=coefs))  # bias (0.05, -0.03)
 
 
 def test_recommended_run_finds_the_true_wind_where_the_current_parameters_do_not() -> None:
@@ -62,6 +60,29 @@ def test_recommended_run_finds_the_true_wind_where_the_current_parameters_do_not
     assert max(err_rec) < 0.2, err_rec
     assert max(err_cur) > 0.4, err_cur  # the wrong parameters miss it: the test can fail
     assert min(rec.estimate.fused_fraction) > 0.95
+
+
+def test_the_bias_state_learns_an_accelerometer_bias_the_wind_would_otherwise_absorb() -> None:
+    """As the onboard filters, the replica estimates the accelerometer bias on body x and y;
+    on a flight whose heading turns (3 pi) it separates from the wind."""
+    f = _flight("px4", 11, n=6000, noise=0.3)
+    f["acc"][:, :2] += np.array([0.20, -0.17])  # a bias of (0.25, -0.20) m/s^2 in all
+    prm = {**WRONG, "EKF2_MCOEF": 0.18, "EKF2_BCOEF_X": 40.0, "EKF2_BCOEF_Y": 60.0}
+    err = {}
+    for on in (True, False):
+        run = drag_fusion_replay(_log(f), "px4_drag", prm, bias_state=on)
+        w = [float(np.mean(run.columns[f"v_w_hat_px4_drag_{c}"][3000:])) for c in "xy"]
+        err[on] = np.abs(np.subtract(w, WIND))
+        if on:
+            b = run.estimate.accel_bias_last5s
+            assert b is not None
+            np.testing.assert_allclose(b, (0.25, -0.20), atol=0.05)
+            assert "acc_bias_hat_px4_drag_x" in run.columns
+            assert run.estimate.settings["bias_limit_m_s2"] == 0.4  # EKF2_ABL_LIM
+        else:
+            assert run.estimate.accel_bias_last5s is None
+    assert max(err[True]) < 0.2, err
+    assert max(err[False]) > 0.25, err  # without the state the wind takes the bias up
 
 
 def test_keep_current_and_disable_are_what_the_recommended_run_uses() -> None:

@@ -241,7 +241,7 @@ def test_view_opens_the_viewer_on_a_virtual_display(
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     port = _free_port()
     pids: list[int] = []
-    real_spawn, real_viewer = rr.spawn, rr_sinks._spawn_viewer
+    real_spawn, real_viewer = rr.spawn, rr_sinks._spawn_viewer  # type: ignore[attr-defined]
 
     def spawn_on_port(**kw: Any) -> None:
         real_spawn(**{**kw, "port": port})
