@@ -162,3 +162,62 @@ def test_cli_replay_json_has_the_recommended_run(tmp_path: Path) -> None:
     np.testing.assert_allclose(est["v_w_hat_mean_last5s"], WIND, atol=0.3)
     bx = next(r for r in d["recommended"]["recommendation"] if r["name"] == "EKF2_BCOEF_X")
     assert est["parameters"]["EKF2_BCOEF_X"] == bx["recommended"]
+
+
+@pytest.mark.data
+def test_auterion_replica_is_limited_by_the_logged_accelerometer_not_its_model() -> None:
+    """The v1.9 Auterion log (ECL drag fusion on): with the log's own accelerometer samples
+    (one 4 ms integral each, 9.6 Hz) the replica misses the logged wind by metres per second;
+    fed the drag samples the onboard filter fused (reconstructed from its logged innovations
+    and wind states: ``meas = pred(w_onboard) - innov``), the same replica tracks it. The
+    difference is in the data: the logged samples scatter 3.5-4.8 m/s^2 in the air, the
+    onboard's means of at least 5 filter-rate IMU samples under 1 m/s^2."""
+    from pyulog import ULog
+
+    from quadlog.core.rotations import quat_to_rot
+    from quadlog.io.ingest import open_log
+    from quadlog.io.params import read_ulog_parameters
+    from tests.paths import SHARED_DATA
+
+    path = SHARED_DATA / "ulog" / "auterion_quad_dragfusion.ulg"
+    if not path.is_file():
+        pytest.skip(f"{SHARED_DATA} is absent (real third-party logs are not in the repository)")
+    lg, prm = open_log(path), read_ulog_parameters(path)
+    topics = {d.name: d.data for d in ULog(str(path)).data_list if d.multi_id == 0}
+    es, inn, we = topics["estimator_status"], topics["ekf2_innovations"], topics["wind_estimate"]
+    # the boot time of the log's t = 0: where the wind_estimate topic matches its column
+    tw = we["timestamp"] / 1e6
+    cand = np.arange(tw[0] - 10.0, tw[0] + 10.0, 0.005)
+    miss = [
+        np.mean((np.interp(lg.t + o, tw, we["windspeed_north"]) - lg["px4_wind_x"]) ** 2)
+        for o in cand
+    ]
+    off = float(cand[int(np.argmin(miss))])
+    assert min(miss) < 1e-6
+
+    def at(t_us: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return np.asarray(np.interp(lg.t + off, t_us / 1e6, x))
+
+    w_on = np.stack(
+        [at(es["timestamp"], es["states[22]"]), at(es["timestamp"], es["states[23]"])], 1
+    )
+    rel = lg.v.copy()
+    rel[:, :2] -= w_on
+    ub = np.einsum("nji,nj->ni", quat_to_rot(lg.q), rel)
+    assert "EKF2_MCOEF" not in prm  # the ECL's per-axis bluff-body model
+    pred = -0.5 * 1.225 / prm["EKF2_BCOEF_X"] * ub[:, :2] * np.abs(ub[:, :2])
+    innov = np.stack([at(inn["timestamp"], inn[f"drag_innov[{a}]"]) for a in (0, 1)], 1)
+    onboard = pred - innov
+    air = (lg.t > 8.0) & (lg.t < 42.0)
+    logged_std = lg.vec("acc")[air, :2].std(axis=0)
+    assert np.all(logged_std > 3.0) and np.all(onboard[air].std(axis=0) < 1.3)
+    cols = lg.to_dict()
+    cols["acc_x"], cols["acc_y"] = onboard[:, 0], onboard[:, 1]
+    fed = FlightLog(cols, lg.meta, source=lg.source)
+    rms = {}
+    for what, flight in (("logged", lg), ("onboard", fed)):
+        comp = drag_fusion_replay(flight, "px4_drag", prm).estimate.autopilot_wind
+        assert comp is not None
+        rms[what] = np.array(comp.rms_difference)
+    assert rms["logged"][0] > 2.0, rms  # metres per second off on x with the logged samples
+    assert np.all(rms["onboard"] < 0.8) and rms["onboard"][0] < 0.25 * rms["logged"][0], rms
