@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from quadlog.cli import app
 from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
-from quadlog.report.figures import method_label
+from quadlog.report.figures import error_magnification, method_label
 from quadlog.sim import load_scenario, simulate
 from tests.report.browser import CHROMIUM, render
 
@@ -47,7 +47,10 @@ def test_numbers_agree_with_rmse_json(logs_dir: Path, tmp_path: Path) -> None:
     for row in d["logs"]:
         assert f"{row['rmse_m']:.4f}" in html
     assert "0.0972" in html  # the paper's Table II beside the simulated numbers
-    assert html.count("<svg") == 3  # tracking error, RMSE bars, improvement chart (Fig. 7)
+    # tracking error, the magnified top view, RMSE bars, improvement chart (Fig. 7)
+    assert html.count("<svg") == 4
+    k = error_magnification(g["median_rmse_m"])
+    assert k > 1 and f"with the error magnified {k:g} times" in html  # cm errors on a 1.8 m circle
     assert f"{len(paths)} log(s)" in html  # the header counts what it lists
 
 
@@ -78,4 +81,4 @@ def test_renders_in_headless_chromium(logs_dir: Path, tmp_path: Path) -> None:
     img, dom, errors = render(out, tmp_path, height=2400, timeout=120)
     assert not errors, errors
     assert img.shape[0] > 1000 and float(np.std(img[..., :3])) > 0.02  # not blank
-    assert dom.count("<svg") == 3  # every figure is in the rendered document
+    assert dom.count("<svg") == 4  # every figure is in the rendered document
