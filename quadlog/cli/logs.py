@@ -679,9 +679,17 @@ def replay(
                     runs.append(("recommended parameters", e.recommended.estimate))
                 for k_, (what, r_) in enumerate(runs):
                     w = ", ".join(f"{x:.2f}" for x in r_.v_w_hat_mean_last5s)
+                    b_ = r_.accel_bias_last5s
                     t.add_row(
                         name_ if k_ == 0 else "",
-                        f"{r_.model}, {what}: wind (N, E, last 5 s) [{w}] m/s",
+                        f"{r_.model}, {what}: wind (N, E, last 5 s) [{w}] m/s"
+                        + (
+                            ""
+                            if b_ is None
+                            else "; accelerometer bias (body x, y) ["
+                            + ", ".join(f"{x:+.3f}" for x in b_)
+                            + "] m/s^2"
+                        ),
                     )
                     refs = []
                     if r_.autopilot_wind is not None:

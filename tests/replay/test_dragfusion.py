@@ -62,6 +62,20 @@ def test_recommended_run_finds_the_true_wind_where_the_current_parameters_do_not
     assert min(rec.estimate.fused_fraction) > 0.95
 
 
+def test_ardupilot_recommended_run_finds_the_true_wind() -> None:
+    wrong = {"EK3_DRAG_MCOEF": 0.05, "EK3_DRAG_BCOEF_X": 300.0, "EK3_DRAG_BCOEF_Y": 300.0}
+    log = _log(_flight("ardupilot", 37, n=6000, noise=0.3))
+    run = drag_fusion_replays(log, "ardupilot_drag", wrong)
+    rec = run.estimate.recommended
+    assert rec is not None and rec.estimator == "ekf3" and "EKF3" in rec.estimate.model
+    rows = {r["name"]: r for r in rec.recommendation}
+    assert rows["EK3_DRAG_BCOEF_X"]["action"] == "set"
+    assert rec.parameters["EK3_DRAG_BCOEF_X"] == rows["EK3_DRAG_BCOEF_X"]["recommended"]
+    for c, true in zip("xy", WIND, strict=True):
+        w = run.columns[f"v_w_hat_ardupilot_drag_recommended_{c}"][3000:]
+        assert abs(float(np.mean(w)) - true) < 0.2
+
+
 def test_the_bias_state_learns_an_accelerometer_bias_the_wind_would_otherwise_absorb() -> None:
     """As the onboard filters, the replica estimates the accelerometer bias on body x and y;
     on a flight whose heading turns (3 pi) it separates from the wind."""
