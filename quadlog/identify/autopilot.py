@@ -18,6 +18,9 @@ in this toolkit's conventions (body FRD, NED world, ``u = R^T (v - w)`` with the
       acc_a = -0.5 k_a rho u_a |u| - m_eff u_a         a = x, y;  |u| the 3-D norm
       R_ACC = max(DRAG_NOISE, 0.5)                     DRAG_NOISE a VARIANCE, (m/s^2)^2
 
+  The density correction read again at commit 1b9f1b78e5287da9b5537f0e8cebff181a99e911 of the
+  same file: ``mcoef_corrrected = fmaxf(mcoef * sqrtf(rho / kAirDensitySeaLevelStandardAtmos),
+  0)`` with ``rho = fmaxf(_air_density, 0.1)``, as above (``tune --air-density``).
   An axis with neither term is not fused. Units from the yaml: BCOEF kg/m^2 (range 0..200),
   MCOEF 1/s (0..1), DRAG_NOISE (m/s^2)^2 (0.5..10).
 

@@ -4,7 +4,9 @@ named as missing with the reason (``quadlog report LOG...``).
 Per log: the data (signals, rate, gaps, the selection timeline), the drag identification (D
 with a constant wind, intervals, held-out fit, residuals), the wind (fitted, the WSO replayed
 with a known D, the autopilot's own estimate), the observers (adaptive d_hat with setpoints,
-the DO) and the tracking error (with setpoints). The science is identify's and replay's; this
+the DO), the autopilot tuning (``quadlog tune``'s recommendation for the log's drag fusion,
+and its replica run with the current and the recommended parameters) and the tracking error
+(with setpoints). The science is identify's and replay's; this
 module only runs them and hands their results to :mod:`quadlog.report.sections`.
 """
 
