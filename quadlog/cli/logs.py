@@ -506,9 +506,26 @@ def replay(
         bool,
         typer.Option(
             "--closed-loop",
-            help="Also fly --methods on the log's reference in the WSO's wind (simulator).",
+            help="Also re-fly the log's own method with the vehicle model (simulator) and, "
+            "when its RMSE is within --tolerance of the logged one, rank --methods on the "
+            "log's reference in the WSO's wind.",
         ),
     ] = False,
+    tolerance: Annotated[
+        float,
+        typer.Option(
+            "--tolerance",
+            help="--closed-loop: relative RMSE error of the re-flight within which the "
+            "methods are ranked (0.3 = 30 %).",
+        ),
+    ] = 0.3,
+    d_hat_bound: Annotated[
+        float,
+        typer.Option(
+            "--d-hat-bound",
+            help="An adaptive d_hat beyond this many times the prior D is marked diverged.",
+        ),
+    ] = 5.0,
     as_json: JsonOpt = False,
 ) -> None:
     """Replay a recorded flight through the observers and controllers of the paper.
@@ -552,8 +569,9 @@ def replay(
                 drag_from = where if not drag_params else f"{drag_from}; {where}"
         model = None
         thr_in = None
+        model_mass = None
         if drag is not None:
-            model, thr_in, _, _ = read_drag_model(drag)
+            model, thr_in, model_mass, _ = read_drag_model(drag)
             dd = np.clip(model.d, 0.0, None)
             if not model.theta_names:  # an old drag.toml: the paper's linear D only
                 model = None
@@ -597,6 +615,7 @@ def replay(
             thrust_input=thr_in,
             drag_params=drag_params,
             thrust_source=thrust_source,
+            d_hat_bound=d_hat_bound,
         )
         summ = res.summary
         if note and method_list:
@@ -615,9 +634,12 @@ def replay(
                 flight,
                 dd,
                 g.vehicle or "5inch",
-                mass=mass,
-                wind=summ.wso.v_w_hat_mean_last5s,
+                mass=mass if mass is not None else model_mass,
+                wind=summ.wso,
                 methods=[m for m in methods.split(",") if m],
+                model=model,
+                tolerance=tolerance,
+                d_hat_bound=d_hat_bound,
             )
         out = res.to_dict()
         if closed is not None:
@@ -680,7 +702,8 @@ def replay(
                     "adaptive",
                     "d_hat final ["
                     + ", ".join("-" if x is None else f"{x:.3f}" for x in e.d_hat_final)
-                    + "] 1/s",
+                    + "] 1/s"
+                    + (f"; DIVERGED ({', '.join(e.diverged_axes)})" if e.diverged else ""),
                 )
             else:
                 t.add_row(
@@ -701,20 +724,52 @@ def replay(
         err_console.print(t)
         if summ.thrust is not None:
             err_console.print(f"thrust ({summ.thrust_source}): {summ.thrust}", soft_wrap=True)
-        if "closed_loop" in out:
-            ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
-            for row in out["closed_loop"]["table"]:
-                v_ = row["rmse_m"]
-                ct.add_row(row["method"], "diverged" if v_ is None else f"{v_:.4f}")
-            err_console.print(ct)
-            for a_ in out["closed_loop"]["assumptions"]:
-                err_console.print(f"assumption: {a_}", soft_wrap=True)
+        if closed is not None:
+            _print_what_if(closed)
         for w_ in summ.warnings:
             _warn(str(w_))
         if output is not None:
             err_console.print(f"written: {output}")
 
     _run(body)
+
+
+def _print_what_if(closed: dict[str, Any]) -> None:
+    """The checked what-if on the console: the re-flight against the log, then the ranking
+    (or why there is none)."""
+    c = closed["check"]
+    pred = c["predicted_rmse_m"]
+    rel = c["relative_error"]
+    ck = Table("", "logged", "re-flown (simulated)", title=f"check: {c['method']} re-flown")
+    ck.add_row(
+        "RMSE (m)",
+        f"{c['logged_rmse_m']:.4f}",
+        "diverged"
+        if pred is None
+        else f"{pred:.4f} ({100 * rel:+.0f} %, range {c['predicted_range_m'][0]:.4f}-"
+        f"{c['predicted_range_m'][1]:.4f})",
+    )
+    for b in c["error_spectrum"]:
+        lo, pr = b["logged_rms_m"], b["predicted_rms_m"]
+        ck.add_row(
+            f"error {b['band_hz'][0]:g}-{b['band_hz'][1]:g} Hz (m)",
+            "-" if lo is None else f"{lo:.4f}",
+            "-" if pr is None else f"{pr:.4f}",
+        )
+    err_console.print(ck)
+    err_console.print(f"method: {c['method']} ({c['method_from']})", soft_wrap=True)
+    for z in closed["wind"]["zeroed"]:
+        err_console.print(f"wind {z['axis']} set to 0: {z['reason']}", soft_wrap=True)
+    if closed["table"] is not None:
+        ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
+        for row in closed["table"]:
+            v_ = row["rmse_m"]
+            ct.add_row(row["method"], "diverged" if v_ is None else f"{v_:.4f}")
+        err_console.print(ct)
+    if closed["reason"] is not None:
+        _warn(f"no ranking: {closed['reason']}")
+    for a_ in closed["assumptions"]:
+        err_console.print(f"assumption: {a_}", soft_wrap=True)
 
 
 @app.command()

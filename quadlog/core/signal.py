@@ -7,13 +7,21 @@ offline tools of :mod:`quadlog.replay` alike. Attitude interpolation is
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BLOCK", "by_rows", "derive_velocity", "gap_mask", "interp_linear", "same_times"]
+__all__ = [
+    "BLOCK",
+    "band_rms",
+    "by_rows",
+    "derive_velocity",
+    "gap_mask",
+    "interp_linear",
+    "same_times",
+]
 
 #: Rows per block of the row-wise steps (bounded temporaries; same values as one pass).
 BLOCK = 1 << 16
@@ -99,4 +107,41 @@ def derive_velocity(
     for j in range(3):
         padded = np.pad(v[:, j], pad, mode="edge")
         out[:, j] = np.convolve(padded, kernel, mode="valid")
+    return out
+
+
+def band_rms(
+    t: NDArray[np.float64],
+    e: NDArray[np.float64],
+    bands: Sequence[tuple[float, float]],
+    rate: float = 100.0,
+) -> list[float | None]:
+    """The RMS (units of ``e``) of the ``(n, k)`` series ``e`` in each frequency band (Hz).
+
+    ``e`` is resampled onto a uniform ``rate`` grid over ``[t[0], t[-1]]``, its one-sided power
+    spectral density summed over the ``k`` components is estimated by Welch's method (Hann
+    windows of up to 2048 samples, half overlap, no detrending: the mean error is in the
+    lowest band), and each band's RMS is the square root of the PSD integrated over
+    ``[lo, hi)``. Summed over bands covering ``[0, rate / 2]`` the squares give the mean square
+    of ``e`` up to the window's leakage. A band above the series' own Nyquist frequency (half
+    its median sample rate) or narrower than the frequency resolution is None.
+    """
+    from scipy.signal import welch
+
+    if t.shape[0] < 16:
+        return [None for _ in bands]
+    grid = np.arange(t[0], t[-1], 1.0 / rate)
+    y = interp_linear(t, e, grid).reshape(grid.shape[0], -1)
+    nper = min(2048, grid.shape[0])
+    f, pxx = welch(y, fs=rate, window="hann", nperseg=nper, detrend=False, axis=0)
+    psd = pxx.sum(axis=1)
+    df = float(f[1] - f[0])
+    nyq = 0.5 / float(np.median(np.diff(t)))
+    out: list[float | None] = []
+    for lo, hi in bands:
+        sel = (f >= lo) & (f < hi)
+        if hi > nyq * 1.001 or hi - lo < df or not sel.any():
+            out.append(None)
+            continue
+        out.append(float(np.sqrt(np.sum(psd[sel]) * df)))
     return out

@@ -9,22 +9,32 @@ from quadlog.replay.run import (
     gains_from_file,
     gains_from_spec,
     gains_from_vehicle,
-    reference_table_from_log,
     replay,
+)
+from quadlog.replay.whatif import (
+    D_HAT_BOUND,
+    TOLERANCE,
+    flown_method,
+    reference_table_from_log,
     what_if,
+    wind_for_simulator,
 )
 
 __all__ = [
     "DRAG_ESTIMATORS",
+    "D_HAT_BOUND",
     "ESTIMATORS",
     "ReplayError",
     "ReplayGains",
     "ReplayResult",
+    "TOLERANCE",
     "drag_fusion_replay",
+    "flown_method",
     "gains_from_file",
     "gains_from_spec",
     "gains_from_vehicle",
     "reference_table_from_log",
     "replay",
     "what_if",
+    "wind_for_simulator",
 ]

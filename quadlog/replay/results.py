@@ -98,11 +98,16 @@ class AutopilotWind:
 @dataclasses.dataclass(frozen=True)
 class AdaptiveEstimate:
     """The adaptive law's ``d_hat`` (1/s); None on an axis where it left the range of rotor
-    drag (``d_hat_final_raw`` keeps what it reached)."""
+    drag (``d_hat_final_raw`` keeps what it reached). ``diverged``: some axis went beyond
+    the plausible range ``plausible_max`` (a factor times the prior D), named in
+    ``diverged_axes``."""
 
     d_hat_final: list[float | None]
     convergence_time_s: list[float | None]
     d_hat_final_raw: list[float] = dataclasses.field(default_factory=list)
+    diverged: bool = False
+    diverged_axes: list[str] = dataclasses.field(default_factory=list)
+    plausible_max: list[float] = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return _plain(self)

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -46,6 +45,7 @@ from quadlog.replay.results import (
     ReplaySummary,
     WindEstimate,
 )
+from quadlog.replay.whatif import D_HAT_BOUND, d_hat_limits
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -272,6 +272,7 @@ def replay(
     thrust_input: str | None = None,
     drag_params: Mapping[str, float] | None = None,
     thrust_source: str = "auto",
+    d_hat_bound: float = D_HAT_BOUND,
 ) -> ReplayResult:
     """Replay ``log`` through the estimators and the desired force of every method.
 
@@ -283,7 +284,11 @@ def replay(
     with the vehicle's ``drag_params``. ``thrust_source``: where the applied thrust comes from
     (see :func:`_thrust_per_mass`): ``auto`` (measured rotor speeds, else ``-acc_z`` when
     ``d3 = 0``, else the command), ``rotor_speeds``, ``acc_z`` or ``command``; a calibrated
-    model's thrust map takes precedence (``thrust_source`` = ``calibrated_map``)."""
+    model's thrust map takes precedence (``thrust_source`` = ``calibrated_map``).
+    ``d_hat_bound``: an adaptive ``d_hat`` whose magnitude ever exceeds this many times the
+    prior ``d`` (per axis; the largest prior where an axis's is 0) is marked diverged."""
+    if not d_hat_bound > 1.0:
+        raise ReplayError("--d-hat-bound", f"must be a factor above 1, got {d_hat_bound}")
     dd = np.asarray(d, dtype=np.float64).reshape(-1)
     if dd.shape != (3,) or not np.all(np.isfinite(dd)) or np.any(dd < 0) or np.any(dd > MAX_DRAG_D):
         raise ReplayError(
@@ -395,6 +400,18 @@ def replay(
                 cols[f"d_hat_{j + 1}"] = est[:, j]
             final = est[-1].tolist()
             out_of_range = [j for j in range(3) if not 0.0 <= final[j] <= MAX_DRAG_D]
+            # beyond d_hat_bound x the prior D the law has diverged, whatever it reached
+            top = d_hat_limits(dd, d_hat_bound)
+            peak = np.max(np.abs(est), axis=0)
+            wild = [j for j in range(3) if not peak[j] <= top[j]]
+            if wild:
+                axes_ = ", ".join(
+                    f"d{j + 1} reached {peak[j]:.3g} (bound {top[j]:.3g})" for j in wild
+                )
+                warnings.append(
+                    f"adaptive: d_hat diverged: {axes_} 1/s, beyond {d_hat_bound:g}x the prior "
+                    f"D {[round(float(x), 4) for x in dd]}"
+                )
             if out_of_range:
                 axes_ = ", ".join(f"d{j + 1} = {final[j]:.3g}" for j in out_of_range)
                 warnings.append(
@@ -410,6 +427,9 @@ def replay(
                     for j in range(3)
                 ],
                 d_hat_final_raw=final,
+                diverged=bool(wild),
+                diverged_axes=[f"d{j + 1}" for j in wild],
+                plausible_max=top,
             )
         elif name in ("do", "du_do"):
             unit = "N" if mass is not None else "N per kg"
@@ -635,110 +655,3 @@ def gains_from_file(path: str) -> ReplayGains:
     return ReplayGains(
         vals["kp"], vals["kd"], vals["gamma"], vals["l_do"], vals["l_wso"], source=str(p)
     )
-
-
-def reference_table_from_log(log: FlightLog, rate: float = 100.0) -> NDArray[np.float64]:
-    """The log's setpoints as a sampled reference for the simulator (uniform ``rate`` grid).
-
-    Jerk and snap, which logs do not carry, are the gradients of the logged acceleration
-    setpoint smoothed over 0.1 s (they only feed the attitude feed-forward).
-    """
-    from quadlog.core.signal import derive_velocity, interp_linear
-
-    if not (log.has("p_d") and log.has("v_d") and log.has("a_d")):
-        raise ReplayError(
-            log.source or "log", "closed-loop what-if needs the setpoints p_d, v_d, a_d"
-        )
-    t = np.arange(log.t[0], log.t[-1], 1.0 / rate)
-    p = interp_linear(log.t, log.vec("p_d"), t)
-    v = interp_linear(log.t, log.vec("v_d"), t)
-    a = interp_linear(log.t, log.vec("a_d"), t)
-    j = derive_velocity(t, a, 0.1)
-    s = derive_velocity(t, j, 0.1)
-    yaw = np.interp(t, log.t, np.unwrap(log["yaw_d"])) if "yaw_d" in log else np.zeros_like(t)
-    yr = np.gradient(yaw, t)
-    ya = np.gradient(yr, t)
-    return np.column_stack([t - t[0], p, v, a, j, s, yaw, yr, ya])
-
-
-def _divergence_text(run: Any) -> str:
-    return f"seed {run.seed} at t = {run.diverged_at:.2f} s, {run.divergence_cause}"
-
-
-def what_if(
-    log: FlightLog,
-    d: NDArray[np.float64],
-    vehicle: str,
-    *,
-    mass: float | None,
-    wind: Sequence[float | None],
-    methods: Sequence[str],
-    seeds: Sequence[int] = (0, 1, 2),
-) -> dict[str, Any]:
-    """Fly every method on the log's reference with this vehicle's D and mass in the estimated
-    (constant) wind, through the engine's simulator: the predicted RMSE per method."""
-    from quadlog.sim import load_scenario, simulate
-    from quadlog.sim.scenario import load_vehicle
-
-    base = load_scenario("hover")  # sensors, rates and defaults; trajectory and wind replaced
-    veh = load_vehicle(vehicle)
-    m = mass if mass is not None else log.meta.mass
-    veh = dataclasses.replace(
-        veh, drag_d=np.asarray(d, dtype=np.float64), mass=float(m) if m is not None else veh.mass
-    )
-    w = np.array([0.0 if x is None else float(x) for x in wind])
-    tab = reference_table_from_log(log)
-    dur = float(tab[-1, 0])
-    sc = dataclasses.replace(
-        base,
-        id=f"what-if:{Path(log.source).name if log.source else 'log'}",
-        vehicle=veh,
-        methods=tuple(methods),
-        duration=dur,
-        metric_start=min(10.0, 0.3 * dur),
-        wind={"kind": "constant", "velocity": w.tolist()},
-        wind_base=np.array([w[0], w[1], w[2], 0.0, 0.0]),
-        wind_fans=np.zeros((0, 10)),
-        ref_table=tab,
-        title="closed-loop what-if on a recorded reference",
-    )
-    rows: list[dict[str, Any]] = []
-    for name in methods:
-        runs = [simulate(sc, name, seed=s) for s in seeds]
-        flown = [r.rmse for r in runs if not r.diverged]
-        div = [r for r in runs if r.diverged]
-        row: dict[str, Any] = {
-            "method": name,
-            "rmse_m": float(np.median(flown)) if flown else None,
-            "rmse_runs_m": [None if r.diverged else r.rmse for r in runs],
-            "diverged": bool(div),
-            "diverged_runs": len(div),
-            "divergences": [
-                {"seed": r.seed, "at_s": r.diverged_at, "cause": r.divergence_cause} for r in div
-            ],
-        }
-        if not flown:
-            row["rmse_reason"] = f"every run diverged (first: {_divergence_text(div[0])})"
-        elif div:
-            row["rmse_note"] = f"median of the {len(flown)} of {len(runs)} runs that flew"
-        rows.append(row)
-    ranked = sorted((r for r in rows if r["rmse_m"] is not None), key=lambda r: r["rmse_m"])
-    rows = ranked + [r for r in rows if r["rmse_m"] is None]
-    return {
-        "table": rows,
-        "best": ranked[0]["method"] if ranked else None,
-        "diverged_runs": sum(r["diverged_runs"] for r in rows),
-        "assumptions": [
-            f"vehicle model: {veh.name} ({veh.source}) with mass {veh.mass:g} kg and D = "
-            f"{[round(float(x), 4) for x in veh.drag_d]} 1/s; inertia, rotors, motor lag and "
-            "thrust-to-weight of that vehicle file",
-            f"constant wind {w.round(3).tolist()} m/s NED (the WSO's estimate; unobservable "
-            "components set to 0)",
-            "reference: the log's setpoints (jerk and snap from smoothed gradients)",
-            "sensors and loop rates: the simulator's defaults (50 Hz mocap with 20 ms latency, "
-            "complementary filter, 100 Hz / 1 kHz loops)",
-            f"RMSE over t >= {sc.metric_start:g} s of {dur:.1f} s, median of {len(seeds)} seeds "
-            "(runs that diverged are left out and counted; a method none of whose runs flew is "
-            "not ranked)",
-        ],
-    }

@@ -119,7 +119,9 @@ def test_rmse_table_leaves_diverged_runs_out_of_the_median() -> None:
     assert g["runs"] == {"a": 2, "b": 1} and g["diverged"] == {"a": 1, "b": 0}
 
 
-def test_what_if_reports_diverged_methods_and_ranks_none_of_them(unstable: Path) -> None:
+def test_what_if_whose_re_flight_diverges_ranks_nothing(unstable: Path) -> None:
+    """The check comes first: the log's own method (baseline) re-flown on the unstable
+    vehicle model flips on every seed, so no method is flown, ranked or named best."""
     from quadlog.replay import what_if
 
     log = simulate(load_scenario("test1"), "baseline", seed=0, duration=4.0).log
@@ -133,11 +135,13 @@ def test_what_if_reports_diverged_methods_and_ranks_none_of_them(unstable: Path)
         methods=["baseline", "drag_utilization"],
         seeds=(0, 1),
     )
-    assert out["best"] is None and out["diverged_runs"] == 4
-    for r in out["table"]:
-        assert r["rmse_m"] is None and r["rmse_runs_m"] == [None, None]
-        assert "every run diverged" in r["rmse_reason"]
-        assert [d["cause"] for d in r["divergences"]] == ["tilt beyond 90 deg"] * 2
+    assert out["best"] is None and out["table"] is None and out["ranked"] is False
+    c = out["check"]
+    assert c["method"] == "baseline" and c["predicted_rmse_m"] is None
+    assert c["predicted_runs_m"] == [None, None] and out["diverged_runs"] == 2
+    assert [d["cause"] for d in c["divergences"]] == ["tilt beyond 90 deg"] * 2
+    assert "diverged on every seed" in out["reason"] and "cannot be trusted" in out["reason"]
+    assert out["wind"]["zeroed"] == [{"axis": "z", "reason": "not given (None): set to 0"}]
 
 
 @pytest.mark.parametrize("latency", [0.06, 0.1, 0.15])

@@ -1,0 +1,428 @@
+"""The closed-loop what-if, checked against the flight it starts from.
+
+``quadlog replay LOG --closed-loop`` asks which method would have served this vehicle best. The
+answer is a simulation, and a simulation is only as good as its plant. So before ranking, the
+what-if re-flies the method the log was flown with (from the log's metadata; the baseline when
+it is unknown, which is what an autopilot's position controller is: no drag model) on the log's
+own reference, with the vehicle model (the calibrated one, ``--drag vehicle.toml``, else the
+identification's D), and compares the predicted RMSE with the logged one, and the two
+tracking-error spectra band by band. Only when the re-flight's median RMSE is within
+``tolerance`` (default 30 %) of the logged RMSE are the methods ranked; otherwise the ranking is
+None and the reason says by how much the prediction missed.
+
+What reaches the simulator, and what does not:
+
+* the wind: the WSO's last-5 s mean, a constant; a component the flight cannot tell
+  (unobservable: ``d3 = 0`` for the vertical) or whose value is not determined (beyond
+  identify's physical bounds) is set to zero, and the output lists each with its reason. The
+  WSO absorbs every force its model lacks; feeding an unobservable drift as a physical wind
+  once predicted 1.6-27 m RMSEs on a real log.
+* the controller D of the re-flight: the one the log's controller used where its metadata says
+  (a quadlog simulation records ``controller_d``; without it its controllers used the true D),
+  else the model's D. The ranking flies every method with the model's D in the controllers and
+  in the plant: the deployment being asked about.
+* the sensors: those a quadlog log records (``sensors`` in its metadata: mocap rate, latency,
+  noise, estimator), else the simulator's defaults (50 Hz mocap, 20 ms, complementary filter).
+
+An adaptive run whose ``d_hat`` leaves ``d_hat_bound`` times the prior D (per axis; an axis whose
+prior is 0 takes the largest prior) has diverged: its estimator, not its tracking, failed, and
+the run is left out and counted like a run that left the simulator's bounds.
+
+The RMSE on both sides is taken on the logged (onboard) position against the setpoint, over
+``t >= metric_start`` from the log's first sample: the recorded flight has no other position,
+so the prediction is scored the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quadlog.core.laws import METHODS
+from quadlog.core.signal import band_rms
+from quadlog.identify.models import DragModel
+from quadlog.model.flightlog import FlightLog
+from quadlog.replay.results import WindEstimate
+
+__all__ = [
+    "D_HAT_BOUND",
+    "ERROR_BANDS_HZ",
+    "TOLERANCE",
+    "d_hat_limits",
+    "flown_method",
+    "reference_table_from_log",
+    "what_if",
+    "wind_for_simulator",
+]
+
+TOLERANCE = 0.30  # relative RMSE error of the re-flight within which the ranking is given
+D_HAT_BOUND = 5.0  # an adaptive d_hat beyond this many times the prior D has diverged
+# tracking-error bands (Hz): the mean and slow drift, the lap frequencies of the paper's circles
+# (0.35 Hz for Test #1), the position loop, the attitude loop and noise
+ERROR_BANDS_HZ: tuple[tuple[float, float], ...] = (
+    (0.0, 0.1),
+    (0.1, 1.0),
+    (1.0, 5.0),
+    (5.0, 50.0),
+)
+SPECTRUM_RATE = 100.0  # Hz, the uniform grid both error series are resampled onto
+
+
+def reference_table_from_log(log: FlightLog, rate: float = 100.0) -> NDArray[np.float64]:
+    """The log's setpoints as a sampled reference for the simulator (uniform ``rate`` grid).
+
+    Jerk and snap, which logs do not carry, are the gradients of the logged acceleration
+    setpoint smoothed over 0.1 s (they only feed the attitude feed-forward).
+    """
+    from quadlog.core.signal import derive_velocity, interp_linear
+    from quadlog.replay.run import ReplayError
+
+    if not (log.has("p_d") and log.has("v_d") and log.has("a_d")):
+        raise ReplayError(
+            log.source or "log", "closed-loop what-if needs the setpoints p_d, v_d, a_d"
+        )
+    t = np.arange(log.t[0], log.t[-1], 1.0 / rate)
+    p = interp_linear(log.t, log.vec("p_d"), t)
+    v = interp_linear(log.t, log.vec("v_d"), t)
+    a = interp_linear(log.t, log.vec("a_d"), t)
+    j = derive_velocity(t, a, 0.1)
+    s = derive_velocity(t, j, 0.1)
+    yaw = np.interp(t, log.t, np.unwrap(log["yaw_d"])) if "yaw_d" in log else np.zeros_like(t)
+    yr = np.gradient(yaw, t)
+    ya = np.gradient(yr, t)
+    return np.column_stack([t - t[0], p, v, a, j, s, yaw, yr, ya])
+
+
+def flown_method(log: FlightLog) -> tuple[str, str]:
+    """The method the log was flown with and where that comes from."""
+    m = log.meta.method
+    if m in METHODS:
+        return str(m), "the log's metadata"
+    why = "no method in the log's metadata" if not m else f"the log's method {m!r} is not one of quadlog's"
+    return "baseline", f"{why}: the baseline assumed (an autopilot's controller has no drag model)"
+
+
+def wind_for_simulator(est: WindEstimate | None) -> tuple[list[float], list[dict[str, str]]]:
+    """The constant wind (NED, m/s) the simulator gets from the WSO's estimate, and each
+    component set to zero with the reason: unobservable on this flight, or not determined."""
+    if est is None:
+        return [0.0, 0.0, 0.0], [
+            {"axis": a, "reason": "no WSO estimate (wso not replayed)"} for a in "xyz"
+        ]
+    used: list[float] = []
+    zeroed: list[dict[str, str]] = []
+    for j, a in enumerate("xyz"):
+        x = est.v_w_hat_mean_last5s[j]
+        if x is not None:
+            used.append(float(x))
+            continue
+        used.append(0.0)
+        if not est.observable.world[j]:
+            reason = "unobservable on this flight (no drag axis turned towards it)"
+            if est.observable.body[2] is False and j == 2:
+                reason = "unobservable (d3 = 0: vertical wind exerts no modelled force)"
+        else:
+            raw = est.v_w_hat_mean_last5s_raw[j]
+            reason = (
+                f"not determined: the observer's {raw:.2f} m/s is beyond identify's physical "
+                "bounds"
+            )
+        zeroed.append({"axis": a, "reason": reason})
+    return used, zeroed
+
+
+def d_hat_limits(prior: Sequence[float] | NDArray[np.float64], factor: float) -> list[float]:
+    """Per-axis plausible maximum of an adaptive ``d_hat`` (1/s): ``factor`` times the prior D,
+    the largest prior for an axis whose prior is 0."""
+    d = np.asarray(prior, dtype=np.float64)
+    top = float(np.max(d)) if d.size and np.max(d) > 0 else 0.0
+    return [float(factor * (x if x > 0 else top)) for x in d]
+
+
+def _plant(
+    veh: Any, d: NDArray[np.float64], model: DragModel | None, mass: float | None
+) -> tuple[Any, str]:
+    """The simulator's vehicle with the model's drag (linear D; a calibrated quadratic or
+    rotor model carried over to the simulator's forms) and mass; and its description."""
+    kw: dict[str, Any] = {"drag_d": np.asarray(d, dtype=np.float64).copy()}
+    if mass is not None:
+        kw["mass"] = float(mass)
+    what = f"linear D = {[round(float(x), 4) for x in d]} 1/s"
+    if model is not None and model.form == "quadratic":
+        kw["drag_quadratic"] = np.clip(np.asarray(model.c, dtype=np.float64), 0.0, None)
+        kw["drag_quadratic_form"] = "norm"
+        what += f", quadratic c |u| u on the airspeed norm, c = {np.round(model.c, 4).tolist()} 1/m"
+    veh2 = dataclasses.replace(veh, **kw)
+    if model is not None and model.form == "rotor" and model.rotor_ref is not None:
+        # identify's rotor form: D sum(w) / rotor_ref; the simulator's: D sum(w) / (4 w_hover)
+        scale = 4.0 * veh2.hover_speed / model.rotor_ref
+        veh2 = dataclasses.replace(
+            veh2, drag_d=veh2.drag_d * scale, drag_rotor_speed_dependent=True
+        )
+        what += f", scaled by rotor speed (sum(w) / {model.rotor_ref:.1f} rad/s)"
+    return veh2, what
+
+
+def _logged_rmse(log: FlightLog, start: float) -> float | None:
+    sel = log.t - log.t[0] >= start
+    if not sel.any():
+        return None
+    e = log.vec("p_d")[sel] - log.p[sel]
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+
+
+def _error_bands(log: FlightLog, start: float) -> list[float | None]:
+    sel = log.t - log.t[0] >= start
+    return band_rms(
+        log.t[sel], log.vec("p_d")[sel] - log.p[sel], ERROR_BANDS_HZ, SPECTRUM_RATE
+    )
+
+
+def _fly(
+    sc: Any,
+    name: str,
+    seeds: Sequence[int],
+    controller_d: NDArray[np.float64],
+    d_hat_max: list[float],
+) -> tuple[list[Any], list[float | None], list[dict[str, Any]]]:
+    """Each seed's run, its RMSE on the onboard position (None: diverged) and the divergences
+    (the simulator's bounds, or an adaptive d_hat beyond ``d_hat_max``)."""
+    from quadlog.sim import simulate
+
+    runs = [simulate(sc, name, seed=s, controller_d=controller_d) for s in seeds]
+    rmses: list[float | None] = []
+    div: list[dict[str, Any]] = []
+    for r in runs:
+        if r.diverged:
+            div.append({"seed": r.seed, "at_s": r.diverged_at, "cause": r.divergence_cause})
+            rmses.append(None)
+            continue
+        dh = r.d_hat_final
+        if dh is not None:
+            off = [j for j in range(3) if not dh[j] <= d_hat_max[j]]
+            if off:
+                what = ", ".join(f"d{j + 1} = {dh[j]:.3g} > {d_hat_max[j]:.3g}" for j in off)
+                div.append(
+                    {"seed": r.seed, "at_s": None, "cause": f"adaptive d_hat diverged: {what} 1/s"}
+                )
+                rmses.append(None)
+                continue
+        rmses.append(_logged_rmse(r.log, sc.metric_start))
+    return runs, rmses, div
+
+
+def _cause_text(d: Mapping[str, Any]) -> str:
+    at = "" if d["at_s"] is None else f" at t = {d['at_s']:.2f} s"
+    return f"seed {d['seed']}{at}, {d['cause']}"
+
+
+def what_if(
+    log: FlightLog,
+    d: NDArray[np.float64],
+    vehicle: str,
+    *,
+    mass: float | None,
+    wind: Sequence[float | None] | WindEstimate | None,
+    methods: Sequence[str],
+    seeds: Sequence[int] = (0, 1, 2),
+    model: DragModel | None = None,
+    tolerance: float = TOLERANCE,
+    d_hat_bound: float = D_HAT_BOUND,
+    sensors_from_log: bool = True,
+) -> dict[str, Any]:
+    """Re-fly the log's own method with this vehicle model, compare it with the log, and rank
+    ``methods`` only when the re-flight's RMSE is within ``tolerance`` of the logged one.
+
+    ``d``: the model's linear D (1/s); ``model``: a calibrated model (its quadratic or rotor
+    form is carried into the plant); ``vehicle``: the simulator vehicle whose inertia, rotors,
+    motor lag and gains are used; ``wind``: the WSO's estimate (or a constant, None
+    components set to zero). Returns plain JSON types: ``check`` (the re-flight against the
+    log), ``ranked``, ``table`` (None when not ranked), ``best``, ``reason``, ``wind``,
+    ``diverged_runs`` and ``assumptions``.
+    """
+    from quadlog.replay.run import ReplayError
+    from quadlog.sim import load_scenario
+    from quadlog.sim.scenario import Sensors, load_vehicle
+
+    if not (0.0 < tolerance < 10.0):
+        raise ReplayError("--tolerance", f"must be a fraction above 0 (0.3 = 30 %), got {tolerance}")
+    if not d_hat_bound > 1.0:
+        raise ReplayError("--d-hat-bound", f"must be a factor above 1, got {d_hat_bound}")
+    dd = np.asarray(d, dtype=np.float64)
+    base = load_scenario("hover")  # sensors, rates and defaults; trajectory and wind replaced
+    m = mass if mass is not None else log.meta.mass
+    veh, plant_text = _plant(load_vehicle(vehicle), dd, model, m)
+    if isinstance(wind, WindEstimate) or wind is None:
+        w_used, zeroed = wind_for_simulator(wind)
+    else:
+        w_used = [0.0 if x is None else float(x) for x in wind]
+        zeroed = [
+            {"axis": a, "reason": "not given (None): set to 0"}
+            for a, x in zip("xyz", wind, strict=True)
+            if x is None
+        ]
+    w = np.asarray(w_used)
+    sensors = base.sensors
+    sensors_text = (
+        "the simulator's defaults (50 Hz mocap with 20 ms latency, complementary filter)"
+    )
+    logged_sensors = log.meta.extra.get("sensors")
+    if sensors_from_log and isinstance(logged_sensors, dict):
+        names = {f.name for f in dataclasses.fields(Sensors)}
+        kw = {k: v for k, v in logged_sensors.items() if k in names}
+        try:
+            sensors = dataclasses.replace(sensors, **kw)
+        except TypeError:
+            pass
+        else:
+            sensors_text = (
+                f"from the log's metadata: {sensors.mocap_rate:g} Hz mocap with "
+                f"{1000 * sensors.mocap_latency:g} ms latency, {sensors.estimator} estimator"
+            )
+    tab = reference_table_from_log(log)
+    dur = float(tab[-1, 0])
+    sc = dataclasses.replace(
+        base,
+        id=f"what-if:{Path(log.source).name if log.source else 'log'}",
+        vehicle=veh,
+        methods=tuple(methods),
+        duration=dur,
+        metric_start=min(10.0, 0.3 * dur),
+        wind={"kind": "constant", "velocity": w.tolist()},
+        wind_base=np.array([w[0], w[1], w[2], 0.0, 0.0]),
+        wind_fans=np.zeros((0, 10)),
+        ref_table=tab,
+        sensors=sensors,
+        title="closed-loop what-if on a recorded reference",
+    )
+    flown, flown_from = flown_method(log)
+    ctrl = log.meta.extra.get("controller_d")
+    if isinstance(ctrl, list) and len(ctrl) == 3:
+        flown_d = np.asarray(ctrl, dtype=np.float64)
+        flown_d_text = "the controller D the log's metadata records"
+    elif log.meta.extra.get("source") == "quadlog-sim" and log.meta.true_d is not None:
+        flown_d = np.asarray(log.meta.true_d, dtype=np.float64)
+        flown_d_text = "the log's true D (a quadlog simulation's controllers used it)"
+    else:
+        flown_d = dd
+        flown_d_text = "the model's D (the log does not say what its controller used)"
+    d_max = d_hat_limits(dd, d_hat_bound)
+    logged = _logged_rmse(log, sc.metric_start)
+    if logged is None or not logged > 0:
+        raise ReplayError(
+            log.source or "log", "closed-loop what-if: no tracking error to compare against"
+        )
+    runs, rmses, div = _fly(sc, flown, seeds, flown_d, d_hat_limits(flown_d, d_hat_bound))
+    flew = [x for x in rmses if x is not None]
+    predicted = float(np.median(flew)) if flew else None
+    rel = None if predicted is None else (predicted - logged) / logged
+    logged_bands = _error_bands(log, sc.metric_start)
+    pred_bands: list[float | None] = [None] * len(ERROR_BANDS_HZ)
+    flew_runs = [r for r, x in zip(runs, rmses, strict=True) if x is not None]
+    if flew_runs:
+        per = [_error_bands(r.log, sc.metric_start) for r in flew_runs]
+        pred_bands = [
+            None if any(p[k] is None for p in per) else float(np.median([p[k] for p in per]))
+            for k in range(len(ERROR_BANDS_HZ))
+        ]
+    spectra = [
+        {
+            "band_hz": list(b),
+            "logged_rms_m": lo,
+            "predicted_rms_m": pr,
+            "ratio": None if lo is None or pr is None or lo == 0 else pr / lo,
+        }
+        for b, lo, pr in zip(ERROR_BANDS_HZ, logged_bands, pred_bands, strict=True)
+    ]
+    trusted = rel is not None and abs(rel) <= tolerance
+    check: dict[str, Any] = {
+        "method": flown,
+        "method_from": flown_from,
+        "controller_d": flown_d.tolist(),
+        "controller_d_from": flown_d_text,
+        "logged_rmse_m": logged,
+        "predicted_rmse_m": predicted,
+        "predicted_runs_m": rmses,
+        "predicted_range_m": [min(flew), max(flew)] if flew else None,
+        "relative_error": rel,
+        "tolerance": tolerance,
+        "within_tolerance": trusted,
+        "divergences": div,
+        "error_spectrum": spectra,
+    }
+    if predicted is None:
+        reason: str | None = (
+            f"the re-flight of {flown} diverged on every seed (first: {_cause_text(div[0])}) "
+            f"against a logged RMSE of {logged:.4f} m: the prediction cannot be trusted"
+        )
+    elif not trusted:
+        reason = (
+            f"the re-flight's RMSE is {predicted:.4f} m against the logged {logged:.4f} m "
+            f"({100 * rel:+.0f} %, tolerance {100 * tolerance:.0f} %): the prediction cannot "
+            "be trusted"
+        )
+    else:
+        reason = None
+    rows: list[dict[str, Any]] | None = None
+    best = None
+    n_div = len(div)
+    if trusted:
+        rows = []
+        for name in methods:
+            _, rm, dv = _fly(sc, name, seeds, dd, d_max)
+            n_div += len(dv)
+            ok = [x for x in rm if x is not None]
+            row: dict[str, Any] = {
+                "method": name,
+                "rmse_m": float(np.median(ok)) if ok else None,
+                "rmse_runs_m": rm,
+                "diverged": bool(dv),
+                "diverged_runs": len(dv),
+                "divergences": dv,
+            }
+            if not ok:
+                row["rmse_reason"] = f"every run diverged (first: {_cause_text(dv[0])})"
+            elif dv:
+                row["rmse_note"] = f"median of the {len(ok)} of {len(rm)} runs that flew"
+            rows.append(row)
+        ranked = sorted((r for r in rows if r["rmse_m"] is not None), key=lambda r: r["rmse_m"])
+        rows = ranked + [r for r in rows if r["rmse_m"] is None]
+        best = ranked[0]["method"] if ranked else None
+        if not ranked:
+            reason = "every method's every run diverged: no ranking"
+    return {
+        "check": check,
+        "ranked": rows is not None and best is not None,
+        "table": rows,
+        "best": best,
+        "reason": reason,
+        "wind": {"used_m_s": w.tolist(), "zeroed": zeroed},
+        "d_hat_bound": {"factor": d_hat_bound, "max_1_s": d_max},
+        "diverged_runs": n_div,
+        "assumptions": [
+            f"vehicle model: {veh.name} ({veh.source}) with mass {veh.mass:g} kg and "
+            f"{plant_text}; inertia, rotors, motor lag and thrust-to-weight of that vehicle "
+            "file",
+            f"constant wind {w.round(3).tolist()} m/s NED (the WSO's estimate"
+            + (
+                "; set to 0: " + "; ".join(f"{z['axis']} {z['reason']}" for z in zeroed)
+                if zeroed
+                else ""
+            )
+            + ")",
+            "reference: the log's setpoints (jerk and snap from smoothed gradients)",
+            f"sensors: {sensors_text}; 100 Hz / 1 kHz loops",
+            f"check first: {flown} ({flown_from}) re-flown with {flown_d_text}; the ranking "
+            f"only when its RMSE is within {100 * tolerance:.0f} % of the logged one; every "
+            "method of the ranking flies with the model's D in its controllers",
+            f"RMSE of the onboard position against the setpoint over t >= {sc.metric_start:g} s "
+            f"of {dur:.1f} s, median of {len(seeds)} seeds (runs that diverged, or whose "
+            f"adaptive d_hat left {d_hat_bound:g}x the prior D, are left out and counted; a "
+            "method none of whose runs flew is not ranked)",
+        ],
+    }
