@@ -103,7 +103,11 @@ def flown_method(log: FlightLog) -> tuple[str, str]:
     m = log.meta.method
     if m in METHODS:
         return str(m), "the log's metadata"
-    why = "no method in the log's metadata" if not m else f"the log's method {m!r} is not one of quadlog's"
+    why = (
+        "no method in the log's metadata"
+        if not m
+        else f"the log's method {m!r} is not one of quadlog's"
+    )
     return "baseline", f"{why}: the baseline assumed (an autopilot's controller has no drag model)"
 
 
@@ -129,8 +133,7 @@ def wind_for_simulator(est: WindEstimate | None) -> tuple[list[float], list[dict
         else:
             raw = est.v_w_hat_mean_last5s_raw[j]
             reason = (
-                f"not determined: the observer's {raw:.2f} m/s is beyond identify's physical "
-                "bounds"
+                f"not determined: the observer's {raw:.2f} m/s is beyond identify's physical bounds"
             )
         zeroed.append({"axis": a, "reason": reason})
     return used, zeroed
@@ -178,9 +181,7 @@ def _logged_rmse(log: FlightLog, start: float) -> float | None:
 
 def _error_bands(log: FlightLog, start: float) -> list[float | None]:
     sel = log.t - log.t[0] >= start
-    return band_rms(
-        log.t[sel], log.vec("p_d")[sel] - log.p[sel], ERROR_BANDS_HZ, SPECTRUM_RATE
-    )
+    return band_rms(log.t[sel], log.vec("p_d")[sel] - log.p[sel], ERROR_BANDS_HZ, SPECTRUM_RATE)
 
 
 def _fly(
@@ -250,7 +251,9 @@ def what_if(
     from quadlog.sim.scenario import Sensors, load_vehicle
 
     if not (0.0 < tolerance < 10.0):
-        raise ReplayError("--tolerance", f"must be a fraction above 0 (0.3 = 30 %), got {tolerance}")
+        raise ReplayError(
+            "--tolerance", f"must be a fraction above 0 (0.3 = 30 %), got {tolerance}"
+        )
     if not d_hat_bound > 1.0:
         raise ReplayError("--d-hat-bound", f"must be a factor above 1, got {d_hat_bound}")
     dd = np.asarray(d, dtype=np.float64)
@@ -268,9 +271,7 @@ def what_if(
         ]
     w = np.asarray(w_used)
     sensors = base.sensors
-    sensors_text = (
-        "the simulator's defaults (50 Hz mocap with 20 ms latency, complementary filter)"
-    )
+    sensors_text = "the simulator's defaults (50 Hz mocap with 20 ms latency, complementary filter)"
     logged_sensors = log.meta.extra.get("sensors")
     if sensors_from_log and isinstance(logged_sensors, dict):
         names = {f.name for f in dataclasses.fields(Sensors)}
@@ -361,6 +362,7 @@ def what_if(
             f"against a logged RMSE of {logged:.4f} m: the prediction cannot be trusted"
         )
     elif not trusted:
+        assert rel is not None
         reason = (
             f"the re-flight's RMSE is {predicted:.4f} m against the logged {logged:.4f} m "
             f"({100 * rel:+.0f} %, tolerance {100 * tolerance:.0f} %): the prediction cannot "

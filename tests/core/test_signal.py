@@ -53,3 +53,27 @@ def test_other_times_are_interpolated() -> None:
     mask, thr = gap_mask(t, mid, None)
     assert not mask[24] and mask[:24].all() and mask[25:].all()  # the gap is masked
     assert thr == pytest.approx(max(5.0 * float(np.median(np.diff(t))), 0.05))
+
+
+def test_band_rms_finds_a_sinusoid_and_an_offset_in_their_bands() -> None:
+    """Parseval on a known signal: an offset c lies wholly in the lowest band (RMS c), a sine of
+    amplitude a at 0.35 Hz in the band holding 0.35 Hz (RMS a / sqrt 2), a second one at 3 Hz
+    in its own; the squares of the bands add up to the mean square of the signal."""
+    from quadlog.core.signal import band_rms
+
+    t = np.arange(0.0, 60.0, 0.01)
+    c, a1, a2 = 0.02, 0.05, 0.01
+    e = np.stack(
+        [c + a1 * np.sin(2 * np.pi * 0.35 * t), a2 * np.sin(2 * np.pi * 3.0 * t), 0 * t], axis=1
+    )
+    bands = [(0.0, 0.1), (0.1, 1.0), (1.0, 5.0), (5.0, 50.0)]
+    got = band_rms(t, e, bands)
+    assert got[0] == pytest.approx(c, rel=0.03)
+    assert got[1] == pytest.approx(a1 / np.sqrt(2), rel=0.03)
+    assert got[2] == pytest.approx(a2 / np.sqrt(2), rel=0.03)
+    assert got[3] is not None and got[3] < 1e-4
+    ms = float(np.mean(np.sum(e * e, axis=1)))
+    assert sum(x * x for x in got if x is not None) == pytest.approx(ms, rel=0.02)
+    # a 20 Hz log has nothing to say above its 10 Hz Nyquist frequency
+    slow = band_rms(t[::5], e[::5], bands)
+    assert slow[3] is None and slow[1] == pytest.approx(a1 / np.sqrt(2), rel=0.03)
