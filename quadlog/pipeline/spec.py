@@ -28,6 +28,7 @@ from quadlog.errors import QuadlogError
 from quadlog.pipeline.executor import BatchError
 from quadlog.pipeline.fleet import find_logs
 from quadlog.sim.scenario import MAX_RUNS
+from quadlog.sim.variants import variant_suffix
 
 if TYPE_CHECKING:
     from quadlog.sim import Scenario
@@ -90,6 +91,10 @@ class TestsPlan:
     scenarios: dict[str, Scenario]
     specs: dict[str, str]
     files: list[str]
+    # scenario id -> the sweep settings of a variant (``vary``; empty: the scenario as written)
+    variants: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    # scenario id -> the id of the scenario as written that a variant was made from
+    bases: dict[str, str] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,7 +148,7 @@ class PipelineSpec:
 
 _TOP_KEYS = ("identify", "logs", "runs", "tests", "title", "wind")
 _IDENTIFY_KEYS = ("axes", "scenario", "seed", "vehicle")
-_TESTS_KEYS = ("methods", "scenario", "seeds")
+_TESTS_KEYS = ("methods", "scenario", "seeds", "vary")
 _WIND_KEYS = ("runs", "scenario")
 
 
@@ -188,13 +193,21 @@ def _spec(path: Path, cfg: dict[str, Any]) -> PipelineSpec:
     # every scenario and vehicle is loaded and checked before any stage runs; each stage's key
     # covers the content of every file the stage reads
     ident_cfg, ident_files = _identify_plan(cfg)
-    tests_cfg, plan, scenarios, specs, tests_files = _tests_plan(cfg)
+    tests_cfg, plan, scenarios, specs, tests_files, variants = _tests_plan(cfg)
     wind_cfg, wind_plan, wind_files = _wind_plan(cfg)
     return PipelineSpec(
         path=path,
         title=title,
         identify=IdentifyPlan(ident_cfg, ident_files),
-        tests=TestsPlan(tests_cfg, plan, scenarios, specs, tests_files),
+        tests=TestsPlan(
+            tests_cfg,
+            plan,
+            scenarios,
+            specs,
+            tests_files,
+            variants,
+            {sid: sid[: len(sid) - len(variant_suffix(v))] for sid, v in variants.items()},
+        ),
         wind=WindPlan(
             wind_cfg,
             None if wind_plan is None else wind_plan[0],
@@ -384,12 +397,20 @@ def _identify_plan(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]
 def _tests_plan(
     cfg: dict[str, Any],
 ) -> tuple[
-    list[dict[str, Any]], list[tuple[str, str, int]], dict[str, Any], dict[str, str], list[str]
+    list[dict[str, Any]],
+    list[tuple[str, str, int]],
+    dict[str, Any],
+    dict[str, str],
+    list[str],
+    dict[str, dict[str, Any]],
 ]:
     """The ``[[tests]]`` runs as (scenario id, method, seed), checked: methods are method ids,
-    seeds whole numbers."""
+    seeds whole numbers. An entry's ``vary`` table (axis -> list of values, the axes of
+    :mod:`quadlog.sim.variants`) flies every combination, each as a scenario variant of its
+    own id."""
     from quadlog.core.laws import METHODS
     from quadlog.sim import load_scenario
+    from quadlog.sim.variants import apply_variation, expand_vary
 
     runs = cfg.get("runs")
     if runs is not None and (
@@ -409,29 +430,23 @@ def _tests_plan(
     scenarios: dict[str, Any] = {}
     specs: dict[str, str] = {}  # scenario id -> as the pipeline names it (a name or a file)
     files: list[str] = []
+    variants: dict[str, dict[str, Any]] = {}
     for i, item in enumerate(items):
         what = f"tests[{i}]"
         _refuse_unknown(item, _TESTS_KEYS, "tests", f"{what} ")
         if not isinstance(item.get("scenario"), str):
             raise PipelineError("tests", f"{what} scenario", "must be a scenario name or file")
+        vary = item.get("vary", {})
+        if not isinstance(vary, dict):
+            raise PipelineError("tests", f"{what} vary", "must be a table of axis = [values]")
         try:
-            sc = load_scenario(item["scenario"])
+            base = load_scenario(item["scenario"])
+            combos = expand_vary(vary, f"{what}")
+            flown = [apply_variation(base, c, what) for c in combos]
         except QuadlogError as err:
             raise PipelineError("tests", what, str(err)) from None
-        if (
-            sc.id in scenarios
-            and Path(sc.source).resolve() != Path(scenarios[sc.id].source).resolve()
-        ):
-            raise PipelineError(
-                "tests",
-                f"{what} scenario",
-                f"id {sc.id!r} is also the id of {scenarios[sc.id].source} (an id names the "
-                "run's files: give each scenario its own)",
-            )
-        scenarios[sc.id] = sc
-        specs[sc.id] = item["scenario"]
-        files += _scenario_files(sc)
-        methods = item.get("methods", list(sc.methods))
+        files += _scenario_files(base)
+        methods = item.get("methods", list(base.methods))
         if (
             not isinstance(methods, list)
             or not methods
@@ -440,39 +455,71 @@ def _tests_plan(
             raise PipelineError(
                 "tests", f"{what} methods", f"must be a list of method ids, got {methods!r}"
             )
-        for m in methods:
-            if m not in METHODS:
+        for sc, combo in zip(flown, combos, strict=True):
+            _plan_entry(item, what, sc, combo, methods, scenarios, specs, variants, plan, planned)
+    return items, plan, scenarios, specs, files, variants
+
+
+def _plan_entry(
+    item: dict[str, Any],
+    what: str,
+    sc: Any,
+    combo: dict[str, Any],
+    methods: list[str],
+    scenarios: dict[str, Any],
+    specs: dict[str, str],
+    variants: dict[str, dict[str, Any]],
+    plan: list[tuple[str, str, int]],
+    planned: set[tuple[str, str, int]],
+) -> None:
+    """The runs of one scenario (or variant) of a ``[[tests]]`` entry, appended to ``plan``."""
+    from quadlog.core.laws import METHODS
+
+    if sc.id in scenarios and (
+        Path(sc.source).resolve() != Path(scenarios[sc.id].source).resolve()
+        or variants.get(sc.id, {}) != combo
+    ):
+        raise PipelineError(
+            "tests",
+            f"{what} scenario",
+            f"id {sc.id!r} is also the id of {scenarios[sc.id].source} (an id names the "
+            "run's files: give each scenario its own)",
+        )
+    scenarios[sc.id] = sc
+    specs[sc.id] = item["scenario"]
+    variants[sc.id] = combo
+    for m in methods:
+        if m not in METHODS:
+            raise PipelineError(
+                "tests", f"{what} methods", f"unknown method {m!r}; known: {', '.join(METHODS)}"
+            )
+    seeds = item.get("seeds", list(range(sc.runs)))
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in seeds)
+    ):
+        raise PipelineError(
+            "tests", f"{what} seeds", f"must be a list of whole numbers >= 0, got {seeds!r}"
+        )
+    if len(seeds) > MAX_RUNS:
+        raise PipelineError(
+            "tests",
+            f"{what} seeds",
+            f"{len(seeds)} seeds: at most {MAX_RUNS} runs per scenario",
+        )
+    for m in methods:
+        for seed in seeds:
+            run = (sc.id, m, seed)
+            if run in planned:
                 raise PipelineError(
-                    "tests", f"{what} methods", f"unknown method {m!r}; known: {', '.join(METHODS)}"
+                    "tests",
+                    f"{what}",
+                    f"{sc.id} {m} seed {seed} is planned twice (repeated method, seed or "
+                    "[[tests]] entry): each run writes one file",
                 )
-        seeds = item.get("seeds", list(range(sc.runs)))
-        if (
-            not isinstance(seeds, list)
-            or not seeds
-            or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in seeds)
-        ):
-            raise PipelineError(
-                "tests", f"{what} seeds", f"must be a list of whole numbers >= 0, got {seeds!r}"
-            )
-        if len(seeds) > MAX_RUNS:
-            raise PipelineError(
-                "tests",
-                f"{what} seeds",
-                f"{len(seeds)} seeds: at most {MAX_RUNS} runs per scenario",
-            )
-        for m in methods:
-            for seed in seeds:
-                run = (sc.id, m, seed)
-                if run in planned:
-                    raise PipelineError(
-                        "tests",
-                        f"{what}",
-                        f"{sc.id} {m} seed {seed} is planned twice (repeated method, seed or "
-                        "[[tests]] entry): each run writes one file",
-                    )
-                plan.append(run)
-                planned.add(run)
-    return items, plan, scenarios, specs, files
+            plan.append(run)
+            planned.add(run)
 
 
 def _wind_plan(cfg: dict[str, Any]) -> tuple[Any, tuple[Any, int] | None, list[str]]:

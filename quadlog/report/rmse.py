@@ -50,6 +50,7 @@ __all__ = [
     "bootstrap_group",
     "log_rmse",
     "log_row",
+    "pairwise_differences",
     "rmse_table",
     "table_from_rows",
 ]
@@ -227,18 +228,21 @@ def _paired_t(a: NDArray[np.float64], b: NDArray[np.float64]) -> list[float]:
     return [float(d.mean() - half), float(d.mean() + half)]
 
 
-def bootstrap_group(
-    members: Sequence[dict[str, Any]],
-    proposed: str | None,
-    resamples: int = BOOTSTRAP_RESAMPLES,
-    rng_seed: int = BOOTSTRAP_RNG_SEED,
-) -> dict[str, Any]:
-    """95 % bootstrap intervals of one group's medians and improvements (see the module
-    docstring): ``median_rmse_ci95``, ``improvement_ci95`` (with ``improvement_distinguishable``),
-    ``lowest`` (the lowest median and the methods it is not distinguishable from),
-    ``paired_t_ci95_percent`` (below ``MIN_SEEDS_FOR_A_CLAIM`` seeds: the t-check, by method
-    and compared method) and ``bootstrap`` (how: paired by seed or not, resamples, RNG seed,
-    seeds)."""
+@dataclasses.dataclass(frozen=True)
+class _Resampled:
+    """One group's runs and the bootstrap draws of every method's median."""
+
+    methods: list[str]
+    runs: dict[str, list[float]]
+    paired: bool
+    vals: NDArray[np.float64]  # (methods, seeds) when paired
+    draws: dict[str, NDArray[np.float64]]
+    shared: set[Any]
+    n_seeds: int
+
+
+def _resample(members: Sequence[dict[str, Any]], resamples: int, rng_seed: int) -> _Resampled:
+    """The draws of :func:`bootstrap_group` (paired by seed where every method shares them)."""
     by_method: dict[str, dict[Any, float]] = {}
     runs: dict[str, list[float]] = {}
     for r in members:
@@ -267,8 +271,71 @@ def bootstrap_group(
             v = np.asarray(runs[m])
             if v.size >= 2:
                 draws[m] = np.median(v[rng.integers(0, v.size, size=(resamples, v.size))], axis=1)
-    med = {m: float(np.median(runs[m])) for m in methods}
     n_seeds = len(shared) if paired else min((len(v) for v in runs.values()), default=0)
+    return _Resampled(methods, runs, paired, vals, draws, shared, n_seeds)
+
+
+def pairwise_differences(
+    members: Sequence[dict[str, Any]],
+    pairs: Sequence[tuple[str, str]],
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    rng_seed: int = BOOTSTRAP_RNG_SEED,
+) -> dict[tuple[str, str], dict[str, Any]]:
+    """For each pair ``(a, b)``: the relative gap of the medians ``100 (mu_a - mu_b) / mu_b``
+    with its 95 % interval from the same paired bootstrap as :func:`bootstrap_group`, and its
+    sign where the data determine it (``"<"`` or ``">"``: the interval excludes zero, and below
+    ``MIN_SEEDS_FOR_A_CLAIM`` seeds the paired t-interval too), else None. A pair with a method
+    that has no run (every run diverged) is left out."""
+    rs = _resample(members, resamples, rng_seed)
+    med = {m: float(np.median(rs.runs[m])) for m in rs.methods}
+    out: dict[tuple[str, str], dict[str, Any]] = {}
+    for a, b in pairs:
+        if a not in med or b not in med or med[b] <= 0:
+            continue
+        gap = 100.0 * (med[a] - med[b]) / med[b]
+        ci = None
+        if a in rs.draws and b in rs.draws:
+            ci = _interval(100.0 * (rs.draws[a] - rs.draws[b]) / rs.draws[b])
+        sure = _excludes_zero(ci)
+        tci = None
+        if sure and rs.n_seeds < MIN_SEEDS_FOR_A_CLAIM:
+            if rs.paired:
+                tci = _paired_t(rs.vals[rs.methods.index(a)], rs.vals[rs.methods.index(b)])
+                sure = _excludes_zero(tci)
+            else:
+                sure = False
+        out[(a, b)] = {
+            "gap_percent": gap,
+            "ci95_percent": ci,
+            "paired_t_ci95_percent": tci,
+            "sign": ("<" if gap < 0 else ">") if sure else None,
+        }
+    return out
+
+
+def bootstrap_group(
+    members: Sequence[dict[str, Any]],
+    proposed: str | None,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    rng_seed: int = BOOTSTRAP_RNG_SEED,
+) -> dict[str, Any]:
+    """95 % bootstrap intervals of one group's medians and improvements (see the module
+    docstring): ``median_rmse_ci95``, ``improvement_ci95`` (with ``improvement_distinguishable``),
+    ``lowest`` (the lowest median and the methods it is not distinguishable from),
+    ``paired_t_ci95_percent`` (below ``MIN_SEEDS_FOR_A_CLAIM`` seeds: the t-check, by method
+    and compared method) and ``bootstrap`` (how: paired by seed or not, resamples, RNG seed,
+    seeds)."""
+    rs = _resample(members, resamples, rng_seed)
+    methods, runs, paired, vals, draws, shared = (
+        rs.methods,
+        rs.runs,
+        rs.paired,
+        rs.vals,
+        rs.draws,
+        rs.shared,
+    )
+    med = {m: float(np.median(runs[m])) for m in methods}
+    n_seeds = rs.n_seeds
     med_ci = {m: (_interval(draws[m]) if m in draws else None) for m in methods}
     small: dict[str, dict[str, list[float]]] = {}  # the paired t-check below MIN seeds
 

@@ -277,6 +277,9 @@ class Vehicle:
     # times 1 + thrust_scale_error: a normalised-thrust map that is off by that fraction)
     thrust_log: str = "newton"
     thrust_scale_error: float = 0.0
+    # the rotors deliver (1 - thrust_map_error) times the thrust the controller's map asks for
+    # (an optimistic map or a sagging battery); 0: the controller's map is exact
+    thrust_map_error: float = 0.0
 
     @property
     def k_f(self) -> float:
@@ -378,6 +381,8 @@ class Scenario:
         default_factory=lambda: np.zeros((0, 19))
     )  # a sampled reference (quadlog.sim.fields.TABLE_COLUMNS) replacing the sinusoids
     limits: Limits = dataclasses.field(default_factory=Limits)
+    # the settings a sweep changed (quadlog.sim.variants), empty for the scenario as written
+    variant: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def law_params(self, method: str) -> NDArray[np.float64]:
         g = self.vehicle.gains
@@ -439,6 +444,7 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
         drag_quadratic_form=drag.text("quadratic_form", "axis", ("axis", "norm")),
         thrust_log=ass.text("thrust_log", "newton", ("newton", "normalized")),
         thrust_scale_error=ass.num("thrust_scale_error", 0.0),
+        thrust_map_error=ass.num("thrust_map_error", 0.0),
     )
     for tab in (t, drag, ass):
         tab.check_unknown(("notes",))
@@ -446,6 +452,10 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
     if not lo <= v.mass <= hi:
         raise ScenarioError(
             str(p), f"'assumed.mass' must be from {lo:g} to {hi:g} kg, got {v.mass:g}"
+        )
+    if not -0.5 < v.thrust_map_error < 0.5:
+        raise ScenarioError(
+            str(p), f"'assumed.thrust_map_error' must be within +-0.5, got {v.thrust_map_error:g}"
         )
     if v.thrust_to_weight <= 1.0:
         raise ScenarioError(str(p), f"thrust_to_weight must exceed 1, got {v.thrust_to_weight}")

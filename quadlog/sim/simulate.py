@@ -217,6 +217,9 @@ def simulate(
         prm[7:10] = cd
     k_r, k_w = veh.gains.attitude_si(veh.inertia)
     alloc = veh.allocation()
+    # the controller's thrust map: rotor thrusts from the wrench it wants; a map error makes
+    # the rotors deliver (1 - e) of what it asks for (the plant's own thrust law is unchanged)
+    alloc_ctrl = np.asarray(np.linalg.inv(alloc), dtype=np.float64) * (1.0 - veh.thrust_map_error)
     dt = 1.0 / sc.physics_rate
     n_steps = round(dur * sc.physics_rate)
     att_div = round(sc.physics_rate / sc.attitude_rate)
@@ -228,7 +231,7 @@ def simulate(
         prm,
         _vehicle_array(sc),
         alloc,
-        np.asarray(np.linalg.inv(alloc), dtype=np.float64),
+        alloc_ctrl,
         k_r,
         k_w,
         _sensor_array(sc),
@@ -301,6 +304,8 @@ def simulate(
             "drag_quadratic_form": veh.drag_quadratic_form,
             "thrust_log": veh.thrust_log,
             "thrust_scale_error": veh.thrust_scale_error,
+            "thrust_map_error": veh.thrust_map_error,
+            "variant": dict(sc.variant),
             "gains": {
                 k: (v.tolist() if isinstance(v, np.ndarray) else v)
                 for k, v in dataclasses.asdict(veh.gains).items()

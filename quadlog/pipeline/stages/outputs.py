@@ -107,6 +107,22 @@ def run_outputs(
         key=lambda j: j[0] not in ("topview", "tracking_error"),
     )
     extra: list[dict[str, Any]] = []
+    if any(spec.tests.variants.values()):  # a sweep: how close each combination comes
+        from quadlog.report.gap import gap_section, paper_gap
+
+        info = {}
+        for sid, sc in scenarios.items():
+            base = spec.tests.bases.get(sid, sid)
+            test = str(sc.paper.get("test", base))  # a wind variant names the row it stands for
+            lead = {"scenario": base} if base != test else {}
+            info[sid] = {
+                "test": test,
+                "settings": lead | spec.tests.variants.get(sid, {}),
+                "paper": papers.get(sid, {}),
+            }
+        gap = paper_gap(tdict["logs"], tdict["groups"], info)
+        write_json(out / "tables" / "paper_gap.json", gap)
+        extra.append(gap_section(gap))
     ident_file = out / IDENTIFY_JSON
     if spec.identify.items and ident_file.is_file():
         extra.append(sections.identified_d_section(json.loads(ident_file.read_text())))

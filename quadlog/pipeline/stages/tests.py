@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -50,7 +51,14 @@ def run_tests(
         return TestsOutcome(k_tests, "skipped", paths)
     run.state.begin("tests")
     jobs = [
-        (plan.specs[sc_id], m, s, ident.get(plan.scenarios[sc_id].vehicle.name), str(lp))
+        (
+            plan.specs[sc_id],
+            m,
+            s,
+            ident.get(plan.scenarios[sc_id].vehicle.name),
+            str(lp),
+            plan.variants.get(sc_id, {}),
+        )
         for (sc_id, m, s), lp in zip(plan.runs, paths, strict=True)
     ]
     try:
@@ -63,15 +71,26 @@ def run_tests(
 
 
 def fly_and_write(
-    scenario: str, method: str, seed: int, controller_d: list[float] | None, path: str
+    scenario: str,
+    method: str,
+    seed: int,
+    controller_d: list[float] | None,
+    path: str,
+    variant: dict[str, Any] | None = None,
 ) -> str | None:
-    """One simulated run written to ``path`` (a Dask task); the error message, or None."""
+    """One simulated run written to ``path`` (a Dask task): the scenario with a sweep's
+    ``variant`` settings applied (:mod:`quadlog.sim.variants`; the controllers keep
+    ``controller_d``); the error message, or None."""
     from quadlog.io import write_parquet
     from quadlog.sim import load_scenario, simulate
+    from quadlog.sim.variants import apply_variation
 
     try:
+        base = load_scenario(scenario)
+        if controller_d is None and variant and "drag_scale" in variant:
+            controller_d = base.vehicle.drag_d.tolist()  # the mismatch: controllers nominal
         run = simulate(
-            load_scenario(scenario),
+            apply_variation(base, variant or {}),
             method,
             seed=seed,
             controller_d=None if controller_d is None else np.asarray(controller_d),

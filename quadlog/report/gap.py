@@ -1,0 +1,225 @@
+"""The paper's gap, measured: which plant and sensing assumptions bring the simulated RMSEs
+closest to the paper's Table II, in magnitude and in ordering.
+
+Per scenario (or sweep variant, :mod:`quadlog.sim.variants`) with the paper's values:
+
+* **magnitude**: the ratio of each method's median RMSE to the paper's, their geometric mean
+  (``scale``: 1 is the paper's level, 0.3 a third of it) and the geometric mean of the
+  ratios' distance from 1 in either direction (``factor = exp(mean |log(ratio)|)``, >= 1);
+* **orderings**: for every pair of methods the paper orders (``a`` below ``b`` in Table II;
+  a tie in the paper orders nothing), the simulated gap ``100 (mu_a - mu_b) / mu_b`` with its
+  95 % interval from the paired bootstrap of :mod:`quadlog.report.rmse`
+  (:func:`~quadlog.report.rmse.pairwise_differences`): *agrees* when the interval lies below
+  zero, *contradicts* when it lies above, *undetermined* otherwise (and, below six seeds, when
+  the paired t-interval does not exclude zero too).
+
+Combinations (the same settings across tests) are summed over the tests they cover: the
+orderings agreed and contradicted, the mean ``|log(ratio)|``. The closest combination is named
+twice, by ordering (agreed minus contradicted, then magnitude) and by magnitude, for each set
+of tests: no weighting of one against the other is invented.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from quadlog.report.rmse import pairwise_differences
+
+__all__ = ["gap_section", "paper_gap", "settings_label"]
+
+
+def settings_label(settings: Mapping[str, Any]) -> str:
+    """The settings in one short line (``as written`` when a scenario is flown unchanged)."""
+    if not settings:
+        return "as written"
+    return ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in settings.items())
+
+
+def _group_gap(
+    members: Sequence[dict[str, Any]], medians: Mapping[str, float], paper: Mapping[str, float]
+) -> dict[str, Any]:
+    methods = [m for m in paper if m in medians and paper[m] > 0 and medians[m] > 0]
+    ratios = {m: medians[m] / paper[m] for m in methods}
+    logs = [math.log(r) for r in ratios.values()]
+    pairs: list[tuple[str, str]] = []
+    ties: list[list[str]] = []
+    for i, a in enumerate(methods):
+        for b in methods[i + 1 :]:
+            if paper[a] < paper[b]:
+                pairs.append((a, b))
+            elif paper[b] < paper[a]:
+                pairs.append((b, a))
+            else:
+                ties.append([a, b])
+    diffs = pairwise_differences(members, pairs)
+    rows = []
+    for a, b in pairs:
+        d = diffs.get((a, b))
+        verdict = "no run" if d is None else {"<": "agrees", ">": "contradicts"}.get(
+            d["sign"] or "", "undetermined"
+        )
+        rows.append(
+            {
+                "paper": f"{a} < {b}",
+                "paper_gap_percent": 100.0 * (paper[a] - paper[b]) / paper[b],
+                "sim_gap_percent": None if d is None else d["gap_percent"],
+                "ci95_percent": None if d is None else d["ci95_percent"],
+                "verdict": verdict,
+            }
+        )
+    count = {v: sum(r["verdict"] == v for r in rows) for v in ("agrees", "contradicts")}
+    return {
+        "methods": methods,
+        "ratio": ratios,
+        "scale": math.exp(sum(logs) / len(logs)) if logs else None,
+        "factor": math.exp(sum(abs(x) for x in logs) / len(logs)) if logs else None,
+        "mean_abs_log_ratio": sum(abs(x) for x in logs) / len(logs) if logs else None,
+        "orderings": rows,
+        "agreed": count["agrees"],
+        "contradicted": count["contradicts"],
+        "undetermined": len(rows) - count["agrees"] - count["contradicts"],
+        "paper_ties": ties,
+    }
+
+
+def paper_gap(
+    rows: Sequence[dict[str, Any]],
+    groups: Sequence[dict[str, Any]],
+    info: Mapping[str, Mapping[str, Any]],
+) -> dict[str, Any]:
+    """The gap per group and per combination. ``rows``/``groups``: an RMSE table's per-log
+    rows and groups (by scenario); ``info``: by scenario id, ``test`` (the paper's test it
+    stands for), ``settings`` (the sweep's) and ``paper`` (Table II's RMSE by method)."""
+    per: list[dict[str, Any]] = []
+    for g in groups:
+        sid = g["group"]
+        inf = info.get(sid)
+        if inf is None or not inf.get("paper"):
+            continue
+        members = [r for r in rows if r["scenario"] == sid]
+        gap = _group_gap(members, g["median_rmse_m"], inf["paper"])
+        per.append(
+            {
+                "scenario": sid,
+                "test": inf["test"],
+                "settings": dict(inf["settings"]),
+                "label": settings_label(inf["settings"]),
+                "median_rmse_m": {m: g["median_rmse_m"].get(m) for m in inf["paper"]},
+                "paper_rmse_m": dict(inf["paper"]),
+                "diverged": {m: n for m, n in (g.get("diverged") or {}).items() if n},
+                **gap,
+            }
+        )
+    combos: dict[str, dict[str, Any]] = {}
+    for p in per:
+        key = json.dumps(p["settings"], sort_keys=True)
+        c = combos.setdefault(
+            key,
+            {
+                "settings": p["settings"],
+                "label": p["label"],
+                "tests": [],
+                "agreed": 0,
+                "contradicted": 0,
+                "undetermined": 0,
+                "_logs": [],
+            },
+        )
+        c["tests"].append(p["test"])
+        for k in ("agreed", "contradicted", "undetermined"):
+            c[k] += p[k]
+        c["_logs"] += [math.log(r) for r in p["ratio"].values()]
+    table = []
+    for c in combos.values():
+        logs = c.pop("_logs")
+        c["tests"] = sorted(c["tests"])
+        c["scale"] = math.exp(sum(logs) / len(logs)) if logs else None
+        c["factor"] = math.exp(sum(abs(x) for x in logs) / len(logs)) if logs else None
+        table.append(c)
+    table.sort(key=lambda c: (c["tests"], c["factor"] if c["factor"] is not None else math.inf))
+    closest = []
+    for tests in sorted({tuple(c["tests"]) for c in table}):
+        cand = [c for c in table if tuple(c["tests"]) == tests and c["factor"] is not None]
+        if not cand:
+            continue
+        by_mag = min(cand, key=lambda c: c["factor"])
+        by_ord = min(cand, key=lambda c: (-(c["agreed"] - c["contradicted"]), c["factor"]))
+        closest.append(
+            {
+                "tests": list(tests),
+                "by_magnitude": by_mag["label"],
+                "by_magnitude_factor": by_mag["factor"],
+                "by_ordering": by_ord["label"],
+                "by_ordering_agreed": by_ord["agreed"],
+                "by_ordering_contradicted": by_ord["contradicted"],
+                "orderings_total": by_ord["agreed"]
+                + by_ord["contradicted"]
+                + by_ord["undetermined"],
+            }
+        )
+    return {
+        "groups": per,
+        "combinations": table,
+        "closest": closest,
+        "method": "magnitude: geometric mean of median RMSE / Table II (scale) and "
+        "exp(mean |log ratio|) (factor); orderings: the paired bootstrap's 95 % interval of "
+        "each gap the paper orders (agrees: below 0, contradicts: above 0, else undetermined; "
+        "below 6 seeds the paired t-interval must exclude 0 too)",
+    }
+
+
+def gap_section(gap: Mapping[str, Any]) -> dict[str, Any]:
+    """A report section (see :mod:`quadlog.report.sections`) of :func:`paper_gap`'s result:
+    one row per combination, the closest ones in the notes, and for each closest combination
+    its orderings with their intervals."""
+    rows = []
+    for c in gap["combinations"]:
+        total = c["agreed"] + c["contradicted"] + c["undetermined"]
+        rows.append(
+            [
+                ", ".join(c["tests"]),
+                c["label"],
+                "-" if c["scale"] is None else f"{c['scale']:.2f}",
+                "-" if c["factor"] is None else f"{c['factor']:.2f}",
+                f"{c['agreed']} / {c['contradicted']} / {c['undetermined']} of {total}",
+            ]
+        )
+    notes = []
+    for cl in gap["closest"]:
+        notes.append(
+            f"{', '.join(cl['tests'])}: closest in magnitude: {cl['by_magnitude']} (factor "
+            f"{cl['by_magnitude_factor']:.2f}); closest in ordering: {cl['by_ordering']} "
+            f"({cl['by_ordering_agreed']} of {cl['orderings_total']} agreed, "
+            f"{cl['by_ordering_contradicted']} contradicted)"
+        )
+        best = {cl["by_magnitude"], cl["by_ordering"]}
+        for g in gap["groups"]:
+            if g["label"] in best and g["test"] in cl["tests"]:
+                for o in g["orderings"]:
+                    ci = o["ci95_percent"]
+                    sim = o["sim_gap_percent"]
+                    notes.append(
+                        f"  {g['scenario']}: paper {o['paper']} ({o['paper_gap_percent']:+.0f} "
+                        "%), simulated "
+                        + ("-" if sim is None else f"{sim:+.0f} %")
+                        + ("" if ci is None else f" [{ci[0]:+.0f}, {ci[1]:+.0f}]")
+                        + f": {o['verdict']}"
+                    )
+    return {
+        "heading": "The paper's gap: which assumptions come closest to Table II",
+        "table": {
+            "header": [
+                "tests",
+                "settings",
+                "scale (sim / paper)",
+                "factor off",
+                "orderings agreed / contradicted / undetermined",
+            ],
+            "rows": rows,
+        },
+        "notes": notes,
+        "caption": gap["method"],
+    }
