@@ -441,7 +441,7 @@ def _tests_plan(
             raise PipelineError("tests", f"{what} vary", "must be a table of axis = [values]")
         try:
             base = load_scenario(item["scenario"])
-            combos = expand_vary(vary, f"{what}")
+            combos = expand_vary(vary, "")
             flown = [apply_variation(base, c, what) for c in combos]
         except QuadlogError as err:
             raise PipelineError("tests", what, str(err)) from None

@@ -35,7 +35,9 @@ def settings_label(settings: Mapping[str, Any]) -> str:
     """The settings in one short line (``as written`` when a scenario is flown unchanged)."""
     if not settings:
         return "as written"
-    return ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in settings.items())
+    return ", ".join(
+        f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in settings.items()
+    )
 
 
 def _group_gap(
@@ -58,8 +60,10 @@ def _group_gap(
     rows = []
     for a, b in pairs:
         d = diffs.get((a, b))
-        verdict = "no run" if d is None else {"<": "agrees", ">": "contradicts"}.get(
-            d["sign"] or "", "undetermined"
+        verdict = (
+            "no run"
+            if d is None
+            else {"<": "agrees", ">": "contradicts"}.get(d["sign"] or "", "undetermined")
         )
         rows.append(
             {

@@ -29,7 +29,14 @@ from typing import Any
 from quadlog.errors import ScenarioError
 from quadlog.sim.scenario import Scenario
 
-__all__ = ["VARY_AXES", "apply_variation", "describe", "expand_vary", "variant_id", "variant_suffix"]
+__all__ = [
+    "VARY_AXES",
+    "apply_variation",
+    "describe",
+    "expand_vary",
+    "variant_id",
+    "variant_suffix",
+]
 
 # axis -> (short label for the id, kind)
 VARY_AXES: dict[str, tuple[str, str]] = {
@@ -77,11 +84,12 @@ def expand_vary(vary: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
     axes: list[str] = []
     values: list[list[Any]] = []
     for axis, vals in vary.items():
+        name = f"{where} vary.{axis}" if where else f"vary.{axis}"
         if not isinstance(vals, list) or not vals:
-            raise ScenarioError(where, f"vary.{axis} must be a non-empty list, got {vals!r}")
-        checked = [_check(axis, v, f"{where} vary.{axis}") for v in vals]
+            raise ScenarioError(name, f"must be a non-empty list, got {vals!r}")
+        checked = [_check(axis, v, name) for v in vals]
         if len(set(map(str, checked))) != len(checked):
-            raise ScenarioError(where, f"vary.{axis} repeats a value: {vals!r}")
+            raise ScenarioError(name, f"repeats a value: {vals!r}")
         axes.append(axis)
         values.append(checked)
     return [dict(zip(axes, combo, strict=True)) for combo in itertools.product(*values)]

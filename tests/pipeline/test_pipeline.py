@@ -343,3 +343,41 @@ def test_an_unknown_method_is_refused_before_any_run(
     with pytest.raises(PipelineError, match=r"stage tests: tests\[0\] methods: unknown method"):
         run_pipeline(mini, tmp_path / "out")
     assert calls == [] and not (tmp_path / "out").exists()
+
+
+def test_a_sweep_flies_each_variant_and_scores_it_against_the_paper(tmp_path: Path) -> None:
+    """``[tests.vary]``: every combination a scenario of its own; the plant's D scaled while the
+    controllers keep the nominal one; runs that diverge (mocap differencing on Test #2) and
+    runs that fly share one CSV; ``tables/paper_gap.json`` scores each variant."""
+    p = tmp_path / "sweep.toml"
+    p.write_text(
+        '[[tests]]\nscenario = "test2"\nmethods = ["baseline", "drag_utilization"]\n'
+        'seeds = [0, 1]\n[tests.vary]\nestimator = ["complementary", "differentiate"]\n'
+        "drag_scale = [1.0, 1.5]\n"
+    )
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["run", str(p), "-o", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    rows = (out / "tables" / "rmse.csv").read_text().splitlines()
+    assert len(rows) == 1 + 16 and "divergence_cause" in rows[0]
+    from quadlog.io import read_log
+
+    lg = read_log(out / "logs" / "test2-comp-D1.5" / "baseline_s0.parquet")
+    assert lg.meta.extra["controller_d"] == [0.28, 0.26, 0.0]  # the controllers: nominal
+    assert lg.meta.true_d == pytest.approx([0.42, 0.39, 0.0])  # the plant: 1.5x
+    assert lg.meta.extra["variant"] == {"estimator": "complementary", "drag_scale": 1.5}
+    gap = json.loads((out / "tables" / "paper_gap.json").read_text())
+    g = {x["scenario"]: x for x in gap["groups"]}
+    assert set(g) == {"test2-comp-D1", "test2-comp-D1.5", "test2-diff-D1", "test2-diff-D1.5"}
+    assert (
+        g["test2-comp-D1.5"]["median_rmse_m"]["baseline"]
+        > (g["test2-comp-D1"]["median_rmse_m"]["baseline"])
+    )
+    paper = g["test2-comp-D1"]["paper_rmse_m"]
+    assert g["test2-comp-D1"]["ratio"]["baseline"] == pytest.approx(
+        g["test2-comp-D1"]["median_rmse_m"]["baseline"] / paper["baseline"]
+    )
+    for sid in ("test2-diff-D1", "test2-diff-D1.5"):  # every run diverged: nothing to score
+        assert g[sid]["diverged"] == {"baseline": 2, "drag_utilization": 2}
+        assert g[sid]["scale"] is None and g[sid]["orderings"] == []
+    assert "which assumptions come closest to Table II" in (out / "report.html").read_text()

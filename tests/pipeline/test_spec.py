@@ -36,11 +36,11 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         ),
         (
             TESTS + "seed = [0]\n",
-            "stage tests: tests[0] seed: unknown key; known: methods, scenario, seeds",
+            "stage tests: tests[0] seed: unknown key; known: methods, scenario, seeds, vary",
         ),
         (
             TESTS + TESTS + "method = ['wso']\n",
-            "stage tests: tests[1] method: unknown key; known: methods, scenario, seeds",
+            "stage tests: tests[1] method: unknown key; known: methods, scenario, seeds, vary",
         ),
         (WIND + "run = 2\n", "stage wind: [wind] run: unknown key; known: runs, scenario"),
         (
@@ -83,6 +83,16 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
             TESTS + "seeds = [true]\n",
             "stage tests: tests[0] seeds: must be a list of whole numbers >= 0, got [True]",
         ),
+        (
+            TESTS + "[tests.vary]\nwind_speed = [1.0]\n",
+            "stage tests: tests[0]: vary.wind_speed: unknown sweep axis 'wind_speed'; "
+            "known: drag_scale, estimator, latency, thrust_map_error, jet_radius",
+        ),
+        (
+            TESTS + "[tests.vary]\nlatency = [0.02, -1]\n",
+            "stage tests: tests[0]: vary.latency: latency must be a latency from 0 to 1 s, got -1",
+        ),
+        (TESTS + "vary = 3\n", "stage tests: tests[0] vary: must be a table of axis = [values]"),
         ('wind = "test5"\n', "stage wind: [wind] scenario: must be a scenario name or file"),
         (
             WIND + 'runs = "2"\n',
@@ -127,3 +137,20 @@ def test_the_bundled_pipeline_is_valid_and_planned() -> None:
     assert spec.logs.table is None and spec.logs.paths == []
     # every scenario and vehicle file read is an input (the stage keys hash their contents)
     assert all(f in spec.inputs() for f in spec.tests.files + spec.identify.files)
+
+
+def test_the_paper_gap_pipeline_plans_every_combination_once() -> None:
+    spec = load_spec("paper-gap")
+    runs = spec.tests.runs
+    assert len(runs) == len(set(runs)) == 2 * 16 * 5 * 3 + 2 * 4 * 3 * 5 + 2 * 3 * 5
+    ids = sorted(spec.tests.scenarios)
+    assert "test2-D1.5-diff-L60-T3" in ids and "test4-R0.6-D1.5" in ids
+    assert "test4-uniform-D1" in ids and len(ids) == 16 * 2 + 4 * 2 + 2
+    v = spec.tests.scenarios["test2-D1.5-diff-L60-T3"]
+    nominal = spec.tests.scenarios["test2-D1-comp-L20-T0"]
+    assert list(v.vehicle.drag_d) == [1.5 * x for x in nominal.vehicle.drag_d]
+    assert v.sensors.estimator == "differentiate" and v.sensors.mocap_latency == 0.06
+    assert v.vehicle.thrust_map_error == 0.03 and nominal.vehicle.thrust_map_error == 0.0
+    assert spec.tests.bases["test2-D1.5-diff-L60-T3"] == "test2"
+    assert spec.tests.bases["test4-uniform-D1"] == "test4-uniform"
+    assert spec.tests.variants["test4-R0.6-D1.5"] == {"jet_radius": 0.6, "drag_scale": 1.5}

@@ -83,7 +83,9 @@ def run_outputs(
     tdict = table.to_dict()
     write_json(out / "tables" / "rmse.json", tdict)
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(tdict["logs"][0]) if tdict["logs"] else ["log"])
+    # a diverged run's row has keys the others lack (its reason, time, cause): every key once
+    fields = list(dict.fromkeys(k for row in tdict["logs"] for k in row)) or ["log"]
+    w = csv.DictWriter(buf, fieldnames=fields, restval="")
     w.writeheader()
     for row in tdict["logs"]:
         w.writerow(row)
