@@ -408,7 +408,6 @@ def _tests_plan(
     seeds whole numbers. An entry's ``vary`` table (axis -> list of values, the axes of
     :mod:`quadlog.sim.variants`) flies every combination, each as a scenario variant of its
     own id."""
-    from quadlog.core.laws import METHODS
     from quadlog.sim import load_scenario
     from quadlog.sim.variants import apply_variation, expand_vary
 
