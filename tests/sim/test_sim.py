@@ -96,12 +96,24 @@ def test_paper_ordering_drag_utilization_and_compensation_beat_baseline(
 def test_paper_ordering_wso_beats_drag_utilization_in_wind(
     study: dict[tuple[str, str], MethodResult],
 ) -> None:
-    # Test #4 (4 m/s through the jets) gives no robust ordering in simulation: the observers'
-    # time constants (about 9 s for the WSO, 2.5 s for the DO at the paper's gains) are longer
-    # than a lap, see datasets/scenarios/README.md. Only Test #3 is asserted.
+    # Test #4 as written (4 m/s through two assumed 0.2 m jets) gives no robust ordering: the
+    # circle crosses each jet in about a tenth of a second, so there is little steady wind to
+    # estimate. It is the assumed narrow jets, not the observers' time constants: with the same
+    # gains a wind that fills the circle gives the paper's ordering (next test and
+    # datasets/scenarios/README.md). Test #3 is asserted here.
     assert study[("test3", "wso")].rmse < study[("test3", "drag_utilization")].rmse
     assert study[("test3", "du_do")].rmse < study[("test3", "drag_utilization")].rmse
     assert study[("test3", "wso")].rmse < study[("test3", "du_do")].rmse
+
+
+def test_test4_in_a_wind_that_fills_the_circle_orders_as_the_paper() -> None:
+    """test4-uniform (4 m/s over the whole circle, the broad-jet limit): the paper's Test #4
+    ordering wso < du_do < drag_utilization holds on every seed, with the observers' gains and
+    time constants unchanged."""
+    sc = load_scenario("test4-uniform")
+    for seed in (0, 1):
+        mu = {m: simulate(sc, m, seed=seed).rmse for m in ("drag_utilization", "du_do", "wso")}
+        assert mu["wso"] < mu["du_do"] < mu["drag_utilization"], (seed, mu)
 
 
 def test_table_beside_paper(
