@@ -184,3 +184,32 @@ def test_a_diverging_adaptive_d_hat_is_flagged(tmp_path: Path) -> None:
     assert res.exit_code == 0 and "DIVERGED (d1, d2)" in res.stderr
     res = CliRunner().invoke(app, ["replay", str(p), "--d", d_arg, "--d-hat-bound", "1"])
     assert res.exit_code == 2 and "--d-hat-bound" in res.stderr
+
+
+def test_winds_the_flight_cannot_tell_never_reach_the_simulator() -> None:
+    """In hover with d3 = 0 the vertical wind is unobservable: zeroed, and said so; a
+    component beyond identify's physical bounds (not determined) is zeroed with its figure."""
+    from quadlog.replay import wind_for_simulator
+    from quadlog.replay.results import WindEstimate
+
+    sc = load_scenario("hover")
+    log = simulate(sc, "wso", seed=0, duration=12.0).log
+    est = replay(log, sc.vehicle.drag_d, gains_from_vehicle("5inch"), estimators=["wso"]).summary
+    assert est.wso is not None
+    used, zeroed = wind_for_simulator(est.wso)
+    assert used[2] == 0.0 and used[:2] == est.wso.v_w_hat_mean_last5s[:2]
+    assert zeroed == [
+        {"axis": "z", "reason": "unobservable (d3 = 0: vertical wind exerts no modelled force)"}
+    ]
+    odd = dataclasses.replace(
+        est.wso,
+        v_w_hat_mean_last5s=[None, est.wso.v_w_hat_mean_last5s[1], None],
+        v_w_hat_mean_last5s_raw=[31.0, *est.wso.v_w_hat_mean_last5s_raw[1:]],
+    )
+    assert isinstance(odd, WindEstimate)
+    used, zeroed = wind_for_simulator(odd)
+    assert used[0] == 0.0 and zeroed[0]["axis"] == "x"
+    assert "not determined: the observer's 31.00 m/s" in zeroed[0]["reason"]
+    out = what_if(log, sc.vehicle.drag_d, "5inch", mass=None, wind=est.wso, methods=["wso"])
+    assert out["wind"]["used_m_s"][2] == 0.0 and out["wind"]["zeroed"][0]["axis"] == "z"
+    assert any("z unobservable (d3 = 0" in a for a in out["assumptions"])
