@@ -16,7 +16,9 @@ Per scenario (or sweep variant, :mod:`quadlog.sim.variants`) with the paper's va
 Combinations (the same settings across tests) are summed over the tests they cover: the
 orderings agreed and contradicted, the mean ``|log(ratio)|``. The closest combination is named
 twice, by ordering (agreed minus contradicted, then magnitude) and by magnitude, for each set
-of tests: no weighting of one against the other is invented.
+of tests: no weighting of one against the other is invented. A combination under which some
+method diverged on every run of some test (its pairs: ``no run``) is listed but does not
+compete: scored on the methods that happened to survive, it would look closer than it is.
 """
 
 from __future__ import annotations
@@ -43,13 +45,15 @@ def settings_label(settings: Mapping[str, Any]) -> str:
 def _group_gap(
     members: Sequence[dict[str, Any]], medians: Mapping[str, float], paper: Mapping[str, float]
 ) -> dict[str, Any]:
-    methods = [m for m in paper if m in medians and paper[m] > 0 and medians[m] > 0]
+    flown = {r["method"] for r in members}  # a method not planned here is not judged
+    ordered = [m for m in paper if paper[m] > 0 and m in flown]
+    methods = [m for m in ordered if medians.get(m) is not None and medians[m] > 0]
     ratios = {m: medians[m] / paper[m] for m in methods}
     logs = [math.log(r) for r in ratios.values()]
     pairs: list[tuple[str, str]] = []
     ties: list[list[str]] = []
-    for i, a in enumerate(methods):
-        for b in methods[i + 1 :]:
+    for i, a in enumerate(ordered):
+        for b in ordered[i + 1 :]:
             if paper[a] < paper[b]:
                 pairs.append((a, b))
             elif paper[b] < paper[a]:
@@ -61,7 +65,7 @@ def _group_gap(
     for a, b in pairs:
         d = diffs.get((a, b))
         verdict = (
-            "no run"
+            "no run"  # a method every run of which diverged
             if d is None
             else {"<": "agrees", ">": "contradicts"}.get(d["sign"] or "", "undetermined")
         )
@@ -74,9 +78,10 @@ def _group_gap(
                 "verdict": verdict,
             }
         )
-    count = {v: sum(r["verdict"] == v for r in rows) for v in ("agrees", "contradicts")}
+    count = {v: sum(r["verdict"] == v for r in rows) for v in ("agrees", "contradicts", "no run")}
     return {
         "methods": methods,
+        "complete": len(methods) == len(ordered),
         "ratio": ratios,
         "scale": math.exp(sum(logs) / len(logs)) if logs else None,
         "factor": math.exp(sum(abs(x) for x in logs) / len(logs)) if logs else None,
@@ -84,7 +89,8 @@ def _group_gap(
         "orderings": rows,
         "agreed": count["agrees"],
         "contradicted": count["contradicts"],
-        "undetermined": len(rows) - count["agrees"] - count["contradicts"],
+        "undetermined": len(rows) - count["agrees"] - count["contradicts"] - count["no run"],
+        "no_run": count["no run"],
         "paper_ties": ties,
     }
 
@@ -126,14 +132,18 @@ def paper_gap(
                 "settings": p["settings"],
                 "label": p["label"],
                 "tests": [],
+                "incomplete": [],
                 "agreed": 0,
                 "contradicted": 0,
                 "undetermined": 0,
+                "no_run": 0,
                 "_logs": [],
             },
         )
         c["tests"].append(p["test"])
-        for k in ("agreed", "contradicted", "undetermined"):
+        if not p["complete"]:
+            c["incomplete"].append(p["test"])
+        for k in ("agreed", "contradicted", "undetermined", "no_run"):
             c[k] += p[k]
         c["_logs"] += [math.log(r) for r in p["ratio"].values()]
     table = []
@@ -146,7 +156,13 @@ def paper_gap(
     table.sort(key=lambda c: (c["tests"], c["factor"] if c["factor"] is not None else math.inf))
     closest = []
     for tests in sorted({tuple(c["tests"]) for c in table}):
-        cand = [c for c in table if tuple(c["tests"]) == tests and c["factor"] is not None]
+        # only combinations that flew every method of every test compete: a test whose runs
+        # diverged would otherwise be scored on the methods that happened to survive
+        cand = [
+            c
+            for c in table
+            if tuple(c["tests"]) == tests and c["factor"] is not None and not c["incomplete"]
+        ]
         if not cand:
             continue
         by_mag = min(cand, key=lambda c: c["factor"])
@@ -162,6 +178,11 @@ def paper_gap(
                 "orderings_total": by_ord["agreed"]
                 + by_ord["contradicted"]
                 + by_ord["undetermined"],
+                "left_out": sorted(
+                    c["label"]
+                    for c in table
+                    if tuple(c["tests"]) == tests and (c["incomplete"] or c["factor"] is None)
+                ),
             }
         )
     return {
@@ -181,14 +202,15 @@ def gap_section(gap: Mapping[str, Any]) -> dict[str, Any]:
     its orderings with their intervals."""
     rows = []
     for c in gap["combinations"]:
-        total = c["agreed"] + c["contradicted"] + c["undetermined"]
+        total = c["agreed"] + c["contradicted"] + c["undetermined"] + c["no_run"]
         rows.append(
             [
                 ", ".join(c["tests"]),
                 c["label"],
                 "-" if c["scale"] is None else f"{c['scale']:.2f}",
                 "-" if c["factor"] is None else f"{c['factor']:.2f}",
-                f"{c['agreed']} / {c['contradicted']} / {c['undetermined']} of {total}",
+                f"{c['agreed']} / {c['contradicted']} / {c['undetermined']} of {total}"
+                + (f" ({c['no_run']} with a method that never flew)" if c["no_run"] else ""),
             ]
         )
     notes = []
@@ -198,6 +220,11 @@ def gap_section(gap: Mapping[str, Any]) -> dict[str, Any]:
             f"{cl['by_magnitude_factor']:.2f}); closest in ordering: {cl['by_ordering']} "
             f"({cl['by_ordering_agreed']} of {cl['orderings_total']} agreed, "
             f"{cl['by_ordering_contradicted']} contradicted)"
+            + (
+                f"; left out, some method diverged on every run: {'; '.join(cl['left_out'])}"
+                if cl["left_out"]
+                else ""
+            )
         )
         best = {cl["by_magnitude"], cl["by_ordering"]}
         for g in gap["groups"]:

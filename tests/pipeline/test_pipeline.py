@@ -379,5 +379,13 @@ def test_a_sweep_flies_each_variant_and_scores_it_against_the_paper(tmp_path: Pa
     )
     for sid in ("test2-diff-D1", "test2-diff-D1.5"):  # every run diverged: nothing to score
         assert g[sid]["diverged"] == {"baseline": 2, "drag_utilization": 2}
-        assert g[sid]["scale"] is None and g[sid]["orderings"] == []
+        assert g[sid]["scale"] is None and g[sid]["complete"] is False
+        assert [o["verdict"] for o in g[sid]["orderings"]] == ["no run"]
+    # a combination that lost a test to divergence does not compete for "closest"
+    (closest,) = gap["closest"]
+    assert closest["left_out"] == [
+        "estimator differentiate, drag_scale 1",
+        "estimator differentiate, drag_scale 1.5",
+    ]
+    assert "differentiate" not in closest["by_magnitude"]
     assert "which assumptions come closest to Table II" in (out / "report.html").read_text()

@@ -91,3 +91,24 @@ def test_below_six_seeds_the_t_check_must_agree_too() -> None:
     assert o["compensation < baseline"]["verdict"] == "undetermined"
     assert o["drag_utilization < baseline"]["verdict"] == "agrees"
     assert gap["groups"][0]["label"] == "as written"
+
+
+def test_a_method_that_never_flew_leaves_its_combination_out_of_the_race() -> None:
+    """Under "t-b" every drag-utilization run diverged: its pairs are "no run", the group is
+    incomplete, and the combination is listed but not named closest, however near the rest."""
+    good = {m: [PAPER[m] * (1 + 0.01 * k) for k in range(3)] for m in PAPER}
+    rows = _rows("t-a", {m: [0.5 * x for x in v] for m, v in good.items()}) + _rows("t-b", good)
+    for r in rows:
+        if r["scenario"] == "t-b" and r["method"] == "drag_utilization":
+            r["rmse_m"], r["diverged"] = None, True
+    table = table_from_rows(rows).to_dict()
+    info = {
+        "t-a": {"test": "t", "settings": {"drag_scale": 1.0}, "paper": PAPER},
+        "t-b": {"test": "t", "settings": {"drag_scale": 1.5}, "paper": PAPER},
+    }
+    gap = paper_gap(table["logs"], table["groups"], info)
+    gb = next(g for g in gap["groups"] if g["scenario"] == "t-b")
+    assert gb["complete"] is False and gb["no_run"] == 3  # du below baseline, comp and do
+    assert gb["factor"] == pytest.approx(1.01, rel=1e-9)  # the survivors match the paper
+    (closest,) = gap["closest"]
+    assert closest["by_magnitude"] == "drag_scale 1" and closest["left_out"] == ["drag_scale 1.5"]
