@@ -213,7 +213,8 @@ def _run_pipeline_cli(
     err_console.print(f"stages run: {ran}")
     if summary["skipped"]:
         err_console.print(f"unchanged, skipped: {', '.join(summary['skipped'])}")
-    for d in summary["diverged"]:
+    shown = 20  # a sweep can have hundreds: the first ones, then a count
+    for d in summary["diverged"][:shown]:
         at = d["diverged_at_s"]
         when = "" if at is None else f" at t = {at:.2f} s"
         err_console.print(
@@ -224,6 +225,24 @@ def _run_pipeline_cli(
             ),
             soft_wrap=True,
         )
+    if len(summary["diverged"]) > shown:
+        err_console.print(
+            Text(
+                f"... and {len(summary['diverged']) - shown} more diverged runs (tables/rmse.json)",
+                style="red",
+            )
+        )
+    gap = summary.get("paper_gap")
+    if gap is not None:
+        for c in gap["closest"]:
+            err_console.print(
+                f"paper's gap, {', '.join(c['tests'])}: closest in magnitude: "
+                f"{c['by_magnitude']} (x{c['by_magnitude_factor']:.2f} off); in ordering: "
+                f"{c['by_ordering']} ({c['by_ordering_agreed']} of {c['orderings_total']} "
+                f"agreed, {c['by_ordering_contradicted']} contradicted)",
+                soft_wrap=True,
+            )
+        err_console.print(f"paper's gap table: {gap['table']}")
     err_console.print(Text.assemble("report: ", (str(summary["report"]), "bold")))
 
 

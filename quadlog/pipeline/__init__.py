@@ -97,6 +97,14 @@ def run_pipeline(
     summary["report"] = str(out / "report.html")
     summary["identified_d"] = ident.d
     summary["diverged"] = _diverged_runs(out)
+    gap = out / "tables" / "paper_gap.json"
+    if any(spec.tests.variants.values()) and gap.is_file():  # a sweep: its verdict in short
+        import json
+
+        summary["paper_gap"] = {
+            "table": str(gap),
+            "closest": json.loads(gap.read_text())["closest"],
+        }
     return summary
 
 

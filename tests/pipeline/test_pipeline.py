@@ -358,6 +358,8 @@ def test_a_sweep_flies_each_variant_and_scores_it_against_the_paper(tmp_path: Pa
     out = tmp_path / "out"
     res = CliRunner().invoke(app, ["run", str(p), "-o", str(out), "--json"])
     assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary["paper_gap"]["table"] == str(out / "tables" / "paper_gap.json")
     rows = (out / "tables" / "rmse.csv").read_text().splitlines()
     assert len(rows) == 1 + 16 and "divergence_cause" in rows[0]
     from quadlog.io import read_log
@@ -389,3 +391,6 @@ def test_a_sweep_flies_each_variant_and_scores_it_against_the_paper(tmp_path: Pa
     ]
     assert "differentiate" not in closest["by_magnitude"]
     assert "which assumptions come closest to Table II" in (out / "report.html").read_text()
+    assert summary["paper_gap"]["closest"] == gap["closest"]
+    res = CliRunner().invoke(app, ["run", str(p), "-o", str(out)])  # the console says it too
+    assert res.exit_code == 0 and "paper's gap, test2: closest in magnitude" in res.stderr
