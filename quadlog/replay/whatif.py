@@ -3,7 +3,11 @@
 ``quadlog replay LOG --closed-loop`` asks which method would have served this vehicle best. The
 answer is a simulation, and a simulation is only as good as its plant. So before ranking, the
 what-if re-flies the method the log was flown with (from the log's metadata; the baseline when
-it is unknown, which is what an autopilot's position controller is: no drag model) on the log's
+it is unknown, the nearest of the methods to an autopilot's position controller: PX4's
+``PositionControl`` (PX4/PX4-Autopilot, src/modules/mc_pos_control/PositionControl/
+PositionControl.cpp at 0e548f07) is a P position loop into a PID velocity loop with the
+acceleration setpoint fed forward and no drag term; it has a velocity integral the baseline
+lacks, and the check below is what says whether the stand-in is close enough) on the log's
 own reference, with the vehicle model (the calibrated one, ``--drag vehicle.toml``, else the
 identification's D), and compares the predicted RMSE with the logged one, and the two
 tracking-error spectra band by band. Only when the re-flight's median RMSE is within
