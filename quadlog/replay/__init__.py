@@ -14,19 +14,28 @@ from quadlog.replay.run import (
     gains_from_file,
     gains_from_spec,
     gains_from_vehicle,
-    reference_table_from_log,
     replay,
+)
+from quadlog.replay.whatif import (
+    D_HAT_BOUND,
+    TOLERANCE,
+    flown_method,
+    reference_table_from_log,
     what_if,
+    wind_for_simulator,
 )
 
 __all__ = [
     "DRAG_ESTIMATORS",
+    "D_HAT_BOUND",
     "ESTIMATORS",
+    "TOLERANCE",
     "ReplayError",
     "ReplayGains",
     "ReplayResult",
     "drag_fusion_replay",
     "drag_fusion_replays",
+    "flown_method",
     "gains_from_file",
     "gains_from_spec",
     "gains_from_vehicle",
@@ -34,4 +43,5 @@ __all__ = [
     "reference_table_from_log",
     "replay",
     "what_if",
+    "wind_for_simulator",
 ]
