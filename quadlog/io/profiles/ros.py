@@ -43,11 +43,33 @@ def _every_row(rows: NDArray[np.int64], n: int) -> bool:
     return rows.shape[0] == n and (n == 0 or (rows[0] == 0 and bool(np.all(np.diff(rows) == 1))))
 
 
+def _side_by_side(cols: list[NDArray[Any]]) -> NDArray[np.float64] | None:
+    """The 1-D float64 ``cols`` as one read-only ``(n, k)`` view when they lie side by side in
+    one buffer (the compiled decoder writes a message's values as one row), else None."""
+    c0 = cols[0]
+    if c0.ndim != 1 or c0.dtype != np.float64 or c0.base is None:
+        return None
+    addr = c0.__array_interface__["data"][0]
+    for j, c in enumerate(cols):
+        same = c.ndim == 1 and c.dtype == c0.dtype and c.shape == c0.shape
+        if not same or c.strides != c0.strides or c.__array_interface__["data"][0] != addr + 8 * j:
+            return None
+    if len(cols) > 1 and abs(c0.strides[0]) < 8 * len(cols):
+        return None  # the rows would overlap
+    view: NDArray[np.float64] = np.lib.stride_tricks.as_strided(
+        c0, shape=(c0.shape[0], len(cols)), strides=(c0.strides[0], 8), writeable=False
+    )
+    return view
+
+
 def _stacked(s: Series, names: list[str], rows: Rows) -> NDArray[np.float64]:
     """Fields as the columns of one ``(n, k)`` array, only ``rows`` of them (None: all)."""
     cols = [s.field(name) for name in names]
     if rows is not None and _every_row(rows, cols[0].shape[0]):
         rows = None  # a strided copy, not a gather
+    side = _side_by_side(cols)
+    if side is not None:  # neighbours in the decoder's rows: one (n, k) view, no copy
+        return side if rows is None else side[rows]
     n = cols[0].shape[0] if rows is None else rows.shape[0]
     out = np.empty((n, len(cols)))
     for j, c in enumerate(cols):
