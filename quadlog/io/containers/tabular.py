@@ -239,6 +239,8 @@ def read_csv(path: str | os.PathLike[str]) -> FlightLog:
             bad = _first_bad(values)
             assert bad is not None
             msg = f"column {name!r} is not numeric: {bad[1]!r} at sample {bad[0]}"
+            if bad[1].lstrip().startswith("["):
+                msg += " (a list per cell: a lab export reads through --map with a [columns] table)"
             raise LogReadError(source, msg) from None
     return flightlog_from_columns(columns, meta, source)
 

@@ -217,3 +217,8 @@ def test_bad_maps_and_bad_cells_are_one_line_refusals(
     ragged.write_text("\n".join(rows) + "\n")
     line = _one_line_exit_2(cmd, str(ragged), "--map", str(SHIPPED_MAP))
     assert "ragged.csv" in line and "'quat' at sample 6" in line and "list of 3 numbers" in line
+
+
+def test_a_lab_export_without_a_column_map_says_how_to_read_it(lab_dir: Path) -> None:
+    line = _one_line_exit_2("info", str(lab_dir / "f0.csv"))
+    assert "column 'pos' is not numeric" in line and "--map with a [columns] table" in line
