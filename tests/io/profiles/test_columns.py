@@ -222,3 +222,39 @@ def test_bad_maps_and_bad_cells_are_one_line_refusals(
 def test_a_lab_export_without_a_column_map_says_how_to_read_it(lab_dir: Path) -> None:
     line = _one_line_exit_2("info", str(lab_dir / "f0.csv"))
     assert "column 'pos' is not numeric" in line and "--map with a [columns] table" in line
+
+
+def test_the_wind_of_a_lab_export_with_a_model_calibrated_on_lab_exports(
+    lab_dir: Path, tmp_path: Path
+) -> None:
+    """The wind-tunnel use: a quadratic model calibrated on the calm and 8 m/s lab exports
+    (known winds, no IMU), then the wind of a 4 m/s flight's export with that model held:
+    within the issue's 5 % of 4 m/s, and said to rest on a derived accelerometer."""
+    veh = tmp_path / "vehicle.toml"
+    res = runner.invoke(
+        app,
+        [
+            "identify",
+            str(lab_dir / "f0.csv"),
+            str(lab_dir / "f1.parquet"),
+            *("--map", str(SHIPPED_MAP)),
+            *("--known-wind", "0,0,0", "--known-wind", "8,0,0", "--model", "quadratic"),
+            *("-o", str(veh)),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    write_lab_csv(_wind_flight(4.0, 23), tmp_path / "f4.csv")
+    out = _cli_json(
+        "identify",
+        str(tmp_path / "f4.csv"),
+        "--map",
+        str(SHIPPED_MAP),
+        "--drag",
+        str(veh),
+        "--wind",
+        "--json",
+    )
+    wind = out["wind"]
+    assert isinstance(wind, list)
+    assert abs(wind[0] - 4.0) <= 0.05 * 4.0 and abs(wind[1]) <= 0.05 * 4.0, wind
+    assert any("accelerometer is derived" in w for w in out["warnings"])  # type: ignore[attr-defined]

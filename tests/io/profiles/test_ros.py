@@ -330,5 +330,5 @@ def test_a_topic_maps_vehicle_name_is_read(tmp_path: Path) -> None:
     p.write_text('[topics]\npose = "/p"\n[vehicle]\nmass = 1.0\nname = " bb-quad "\n')
     assert load_map(p).vehicle_name == "bb-quad"
     p.write_text('[topics]\npose = "/p"\n[vehicle]\nname = ""\n')
-    with pytest.raises(LogReadError, match="vehicle.name must be a non-empty string"):
+    with pytest.raises(LogReadError, match=r"vehicle\.name must be a non-empty string"):
         load_map(p)
