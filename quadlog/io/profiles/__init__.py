@@ -2,6 +2,7 @@
 
 - :mod:`.maps`: the topic map (which topic plays which role, in which frames) and the
   built-in ROS profiles detected from a log's topics;
+- :mod:`.columns`: a lab's CSV or Parquet export through the ``[columns]`` of a map;
 - :mod:`.ros`: ROS logs through a topic map and the aligner;
 - :mod:`.px4`: PX4 ULog;
 - :mod:`.quadlog`: quadlog's own MCAP and bags (the topic table the writers share).

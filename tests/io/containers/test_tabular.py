@@ -173,3 +173,37 @@ def test_errors_pickle() -> None:
     assert isinstance(back, LogReadError)
     assert isinstance(back, ValueError)
     assert (back.path, back.reason, str(back)) == (err.path, err.reason, str(err))
+
+
+def test_read_table_gives_list_columns_of_either_encoding(tmp_path: Path) -> None:
+    """A lab table's list-valued columns: Arrow lists and JSON text in Parquet, quoted JSON in
+    CSV, all the same ``(n, k)`` array; a ragged list and text that is not a list are refused
+    naming the column and the sample."""
+    from quadlog.io.containers.tabular import read_table
+
+    rows = [[0.1, 2.0, -3.0], [4.0, 5.5, 6.0]]
+    p = tmp_path / "t.parquet"
+    pq.write_table(
+        pa.table(
+            {
+                "t": [0.0, 0.01],
+                "arrow": pa.array(rows, type=pa.list_(pa.float64())),
+                "text": [json.dumps(r) for r in rows],
+                "ragged": pa.array([[1.0, 2.0], [1.0]], type=pa.list_(pa.float64())),
+            }
+        ),
+        str(p),
+    )
+    tab = read_table(p, "parquet")
+    np.testing.assert_array_equal(tab.column("arrow"), np.array(rows))
+    np.testing.assert_array_equal(tab.column("text"), np.array(rows))
+    np.testing.assert_array_equal(tab.column("t"), [0.0, 0.01])
+    with pytest.raises(LogReadError, match=r"column 'ragged' at sample 1: a list of 1 numbers"):
+        tab.column("ragged")
+    c = tmp_path / "t.csv"
+    c.write_text('t,v,mode\n0.0,"[0.1, 2.0, -3.0]",hover\n0.01,"[4.0, 5.5, 6.0]",hover\n')
+    tab = read_table(c, "csv")
+    np.testing.assert_array_equal(tab.column("v"), np.array(rows))
+    assert tab.names == ["t", "v", "mode"] and tab.n_rows == 2
+    with pytest.raises(LogReadError, match=r"column 'mode' is not numeric: 'hover' at sample 0"):
+        tab.column("mode")
