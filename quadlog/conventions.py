@@ -92,7 +92,27 @@ frd_to_flu = flu_to_frd
 """Body vectors FRD -> FLU (the map is an involution)."""
 
 
+_QMUL_COMPILED_FROM = 4096
+"""Rows from which :func:`_qmul` runs compiled (the same operations in the same order, so the
+same bits: a test holds it to that), sparing the numpy path's temporaries on long logs."""
+
+
 def _qmul(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The Hamilton product ``a * b`` of ``(..., 4)`` quaternions, scalar first."""
+    if (
+        a.ndim == 2
+        and a.shape == b.shape
+        and a.shape[0] >= _QMUL_COMPILED_FROM
+        and a.dtype == np.float64
+        and b.dtype == np.float64
+    ):
+        from quadlog.core.rotations import qmul_rows
+
+        return qmul_rows(a, b)
+    return _qmul_numpy(a, b)
+
+
+def _qmul_numpy(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
     aw, ax, ay, az = (a[..., i] for i in range(4))
     bw, bx, by, bz = (b[..., i] for i in range(4))
     return np.stack(

@@ -40,3 +40,32 @@ def test_the_general_frames_agree_with_the_ros_ones() -> None:
     v = np.random.default_rng(5).normal(size=(20, 3))
     np.testing.assert_array_equal(world_to_ned(v, "wsu"), v @ world_matrix("wsu").T)
     np.testing.assert_array_equal(body_to_frd(v, "rfu"), v @ body_matrix("rfu").T)
+
+
+def test_the_compiled_quaternion_product_gives_the_numpy_bits() -> None:
+    """Long logs multiply through the compiled kernel, short ones through numpy: the same
+    operations in the same order, so every bit agrees, signed zeros, infinities and
+    subnormals included (a fused multiply-add or another summation order would differ in the
+    last bits); a NaN is a NaN in both (its sign bit, which no comparison sees, may differ)."""
+    from quadlog import conventions
+    from quadlog.core.rotations import qmul_rows
+
+    rng = np.random.default_rng(11)
+    n = conventions._QMUL_COMPILED_FROM + 17
+    a = rng.normal(size=(n, 4)) * 10.0 ** rng.integers(-300, 300, size=(n, 1))
+    b = rng.normal(size=(n, 4))
+    special = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, -1e308, 1.0 / 3.0]
+    a[:64] = rng.choice(special, size=(64, 4))
+    b[32:96] = rng.choice(special, size=(64, 4))
+    a[100], b[100] = [-0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]  # products that are -0.0
+    with np.errstate(all="ignore"):
+        want = conventions._qmul_numpy(a, b)
+        got = qmul_rows(a, b)
+        # a broadcast constant (how the frame changes call it)
+        c = np.broadcast_to(np.array([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0]), a.shape)
+        want_c, got_c = conventions._qmul_numpy(c, a), conventions._qmul(c, a)
+    for g, w in ((got, want), (got_c, want_c)):
+        nan = np.isnan(w)
+        assert np.array_equal(np.isnan(g), nan)
+        assert g[~nan].tobytes() == w[~nan].tobytes()
+    assert np.isnan(want).any() and np.signbit(want[100, 0]) and want[100, 0] == 0  # they ran

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.table import Table
@@ -33,6 +33,9 @@ from quadlog.cli._app import (
     identify_spec,
 )
 from quadlog.errors import InvalidValueError
+
+if TYPE_CHECKING:
+    from quadlog.replay.whatif import WhatIf
 
 
 @app.command()
@@ -576,7 +579,7 @@ def replay(
             )
         out = res.to_dict()
         if closed is not None:
-            out["closed_loop"] = closed
+            out["closed_loop"] = closed.to_dict()
         if output is not None:
             write_log(res.to_flightlog(flight), output)
             out["output"] = str(output)
@@ -692,41 +695,39 @@ def replay(
     _run(body)
 
 
-def _print_what_if(closed: dict[str, Any]) -> None:
+def _print_what_if(closed: WhatIf) -> None:
     """The checked what-if on the console: the re-flight against the log, then the ranking
     (or why there is none)."""
-    c = closed["check"]
-    pred = c["predicted_rmse_m"]
-    rel = c["relative_error"]
-    ck = Table("", "logged", "re-flown (simulated)", title=f"check: {c['method']} re-flown")
+    c = closed.check
+    pred, rel, rng = c.predicted_rmse_m, c.relative_error, c.predicted_range_m
+    ck = Table("", "logged", "re-flown (simulated)", title=f"check: {c.method} re-flown")
     ck.add_row(
         "RMSE (m)",
-        f"{c['logged_rmse_m']:.4f}",
+        f"{c.logged_rmse_m:.4f}",
         "diverged"
-        if pred is None
-        else f"{pred:.4f} ({100 * rel:+.0f} %, range {c['predicted_range_m'][0]:.4f}-"
-        f"{c['predicted_range_m'][1]:.4f})",
+        if pred is None or rel is None or rng is None
+        else f"{pred:.4f} ({100 * rel:+.0f} %, range {rng[0]:.4f}-{rng[1]:.4f})",
     )
-    for b in c["error_spectrum"]:
-        lo, pr = b["logged_rms_m"], b["predicted_rms_m"]
+    for b in c.error_spectrum:
+        lo, pr = b.logged_rms_m, b.predicted_rms_m
         ck.add_row(
-            f"error {b['band_hz'][0]:g}-{b['band_hz'][1]:g} Hz (m)",
+            f"error {b.band_hz[0]:g}-{b.band_hz[1]:g} Hz (m)",
             "-" if lo is None else f"{lo:.4f}",
             "-" if pr is None else f"{pr:.4f}",
         )
     err_console.print(ck)
-    err_console.print(f"method: {c['method']} ({c['method_from']})", soft_wrap=True)
-    for z in closed["wind"]["zeroed"]:
+    err_console.print(f"method: {c.method} ({c.method_from})", soft_wrap=True)
+    for z in closed.wind_zeroed:
         err_console.print(f"wind {z['axis']} set to 0: {z['reason']}", soft_wrap=True)
-    if closed["table"] is not None:
+    if closed.table is not None:
         ct = Table("method", "predicted RMSE (m)", title="closed-loop what-if (simulated)")
-        for row in closed["table"]:
-            v_ = row["rmse_m"]
-            ct.add_row(row["method"], "diverged" if v_ is None else f"{v_:.4f}")
+        for row in closed.table:
+            v_ = row.rmse_m
+            ct.add_row(row.method, "diverged" if v_ is None else f"{v_:.4f}")
         err_console.print(ct)
-    if closed["reason"] is not None:
-        _warn(f"no ranking: {closed['reason']}")
-    for a_ in closed["assumptions"]:
+    if closed.reason is not None:
+        _warn(f"no ranking: {closed.reason}")
+    for a_ in closed.assumptions:
         err_console.print(f"assumption: {a_}", soft_wrap=True)
 
 

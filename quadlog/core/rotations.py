@@ -29,6 +29,7 @@ __all__ = [
     "mul3",
     "norm3",
     "quat_exp_integrate",
+    "qmul_rows",
     "quat_mul",
     "quat_to_rot",
     "quat_to_rot9",
@@ -295,3 +296,23 @@ def _slerp_block(
         w1 = np.where(small, u, np.sin(u * theta) / safe)
         out = w0 * q0 + w1 * q1
     return _normalised_w_positive(out)
+
+
+@jit
+def _qmul_rows_kernel(a: Any, b: Any, out: Any) -> None:
+    for i in range(a.shape[0]):
+        aw, ax, ay, az = a[i, 0], a[i, 1], a[i, 2], a[i, 3]
+        bw, bx, by, bz = b[i, 0], b[i, 1], b[i, 2], b[i, 3]
+        out[i, 0] = aw * bw - ax * bx - ay * by - az * bz
+        out[i, 1] = aw * bx + ax * bw + ay * bz - az * by
+        out[i, 2] = aw * by - ax * bz + ay * bw + az * bx
+        out[i, 3] = aw * bz + ax * by - ay * bx + az * bw
+
+
+def qmul_rows(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Row by row Hamilton products of ``(n, 4)`` quaternions (scalar first), compiled: the
+    numpy expression of :func:`quadlog.conventions._qmul` evaluated in the same order (no
+    fused multiply-adds), so bitwise the same values without its ``(n,)`` temporaries."""
+    out = np.empty(a.shape, dtype=np.float64)
+    _qmul_rows_kernel(a, b, out)
+    return out

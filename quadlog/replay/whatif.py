@@ -40,7 +40,7 @@ so the prediction is scored the same way.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -188,23 +188,165 @@ def _error_bands(log: FlightLog, start: float) -> list[float | None]:
     return band_rms(log.t[sel], log.vec("p_d")[sel] - log.p[sel], ERROR_BANDS_HZ, SPECTRUM_RATE)
 
 
+@dataclasses.dataclass(frozen=True)
+class Divergence:
+    """A run left out: the seed, when (None: judged at the end) and why."""
+
+    seed: int
+    at_s: float | None
+    cause: str
+
+    def text(self) -> str:
+        at = "" if self.at_s is None else f" at t = {self.at_s:.2f} s"
+        return f"seed {self.seed}{at}, {self.cause}"
+
+
+@dataclasses.dataclass(frozen=True)
+class BandError:
+    """The tracking error's RMS in one frequency band, logged and re-flown."""
+
+    band_hz: tuple[float, float]
+    logged_rms_m: float | None
+    predicted_rms_m: float | None
+
+    @property
+    def ratio(self) -> float | None:
+        lo, pr = self.logged_rms_m, self.predicted_rms_m
+        return None if lo is None or pr is None or lo == 0 else pr / lo
+
+
+@dataclasses.dataclass(frozen=True)
+class ReflightCheck:
+    """The log's own method re-flown with the model, against the log."""
+
+    method: str
+    method_from: str
+    controller_d: list[float]
+    controller_d_from: str
+    logged_rmse_m: float
+    predicted_rmse_m: float | None
+    predicted_runs_m: list[float | None]
+    predicted_range_m: tuple[float, float] | None
+    relative_error: float | None
+    tolerance: float
+    within_tolerance: bool
+    divergences: list[Divergence]
+    error_spectrum: list[BandError]
+
+
+@dataclasses.dataclass(frozen=True)
+class PredictedRun:
+    """One method of the ranking: its median predicted RMSE over the seeds that flew."""
+
+    method: str
+    rmse_m: float | None
+    rmse_runs_m: list[float | None]
+    divergences: list[Divergence]
+    rmse_reason: str | None = None
+    rmse_note: str | None = None
+
+    @property
+    def diverged(self) -> bool:
+        return bool(self.divergences)
+
+
+@dataclasses.dataclass(frozen=True)
+class WhatIf:
+    """The checked what-if (:func:`what_if`): the re-flight first, the ranking only when it is
+    within tolerance (``table`` and ``best`` None otherwise, ``reason`` says why)."""
+
+    check: ReflightCheck
+    table: list[PredictedRun] | None
+    best: str | None
+    reason: str | None
+    wind_used_m_s: list[float]
+    wind_zeroed: list[dict[str, str]]
+    d_hat_factor: float
+    d_hat_max_1_s: list[float]
+    diverged_runs: int
+    assumptions: list[str]
+
+    @property
+    def ranked(self) -> bool:
+        return self.table is not None and self.best is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON types (the ``closed_loop`` block of replay's JSON)."""
+
+        def div(d: Divergence) -> dict[str, Any]:
+            return {"seed": d.seed, "at_s": d.at_s, "cause": d.cause}
+
+        c = self.check
+        check = {
+            "method": c.method,
+            "method_from": c.method_from,
+            "controller_d": list(c.controller_d),
+            "controller_d_from": c.controller_d_from,
+            "logged_rmse_m": c.logged_rmse_m,
+            "predicted_rmse_m": c.predicted_rmse_m,
+            "predicted_runs_m": list(c.predicted_runs_m),
+            "predicted_range_m": None if c.predicted_range_m is None else list(c.predicted_range_m),
+            "relative_error": c.relative_error,
+            "tolerance": c.tolerance,
+            "within_tolerance": c.within_tolerance,
+            "divergences": [div(d) for d in c.divergences],
+            "error_spectrum": [
+                {
+                    "band_hz": list(b.band_hz),
+                    "logged_rms_m": b.logged_rms_m,
+                    "predicted_rms_m": b.predicted_rms_m,
+                    "ratio": b.ratio,
+                }
+                for b in c.error_spectrum
+            ],
+        }
+        table = None
+        if self.table is not None:
+            table = []
+            for r in self.table:
+                row: dict[str, Any] = {
+                    "method": r.method,
+                    "rmse_m": r.rmse_m,
+                    "rmse_runs_m": list(r.rmse_runs_m),
+                    "diverged": r.diverged,
+                    "diverged_runs": len(r.divergences),
+                    "divergences": [div(d) for d in r.divergences],
+                }
+                if r.rmse_reason is not None:
+                    row["rmse_reason"] = r.rmse_reason
+                if r.rmse_note is not None:
+                    row["rmse_note"] = r.rmse_note
+                table.append(row)
+        return {
+            "check": check,
+            "ranked": self.ranked,
+            "table": table,
+            "best": self.best,
+            "reason": self.reason,
+            "wind": {"used_m_s": list(self.wind_used_m_s), "zeroed": list(self.wind_zeroed)},
+            "d_hat_bound": {"factor": self.d_hat_factor, "max_1_s": list(self.d_hat_max_1_s)},
+            "diverged_runs": self.diverged_runs,
+            "assumptions": list(self.assumptions),
+        }
+
+
 def _fly(
     sc: Any,
     name: str,
     seeds: Sequence[int],
     controller_d: NDArray[np.float64],
     d_hat_max: list[float],
-) -> tuple[list[Any], list[float | None], list[dict[str, Any]]]:
+) -> tuple[list[Any], list[float | None], list[Divergence]]:
     """Each seed's run, its RMSE on the onboard position (None: diverged) and the divergences
     (the simulator's bounds, or an adaptive d_hat beyond ``d_hat_max``)."""
     from quadlog.sim import simulate
 
     runs = [simulate(sc, name, seed=s, controller_d=controller_d) for s in seeds]
     rmses: list[float | None] = []
-    div: list[dict[str, Any]] = []
+    div: list[Divergence] = []
     for r in runs:
         if r.diverged:
-            div.append({"seed": r.seed, "at_s": r.diverged_at, "cause": r.divergence_cause})
+            div.append(Divergence(r.seed, r.diverged_at, str(r.divergence_cause)))
             rmses.append(None)
             continue
         dh = r.d_hat_final
@@ -212,18 +354,11 @@ def _fly(
             off = [j for j in range(3) if not dh[j] <= d_hat_max[j]]
             if off:
                 what = ", ".join(f"d{j + 1} = {dh[j]:.3g} > {d_hat_max[j]:.3g}" for j in off)
-                div.append(
-                    {"seed": r.seed, "at_s": None, "cause": f"adaptive d_hat diverged: {what} 1/s"}
-                )
+                div.append(Divergence(r.seed, None, f"adaptive d_hat diverged: {what} 1/s"))
                 rmses.append(None)
                 continue
         rmses.append(_logged_rmse(r.log, sc.metric_start))
     return runs, rmses, div
-
-
-def _cause_text(d: Mapping[str, Any]) -> str:
-    at = "" if d["at_s"] is None else f" at t = {d['at_s']:.2f} s"
-    return f"seed {d['seed']}{at}, {d['cause']}"
 
 
 def what_if(
@@ -239,16 +374,14 @@ def what_if(
     tolerance: float = TOLERANCE,
     d_hat_bound: float = D_HAT_BOUND,
     sensors_from_log: bool = True,
-) -> dict[str, Any]:
+) -> WhatIf:
     """Re-fly the log's own method with this vehicle model, compare it with the log, and rank
     ``methods`` only when the re-flight's RMSE is within ``tolerance`` of the logged one.
 
     ``d``: the model's linear D (1/s); ``model``: a calibrated model (its quadratic or rotor
     form is carried into the plant); ``vehicle``: the simulator vehicle whose inertia, rotors,
     motor lag and gains are used; ``wind``: the WSO's estimate (or a constant, None
-    components set to zero). Returns plain JSON types: ``check`` (the re-flight against the
-    log), ``ranked``, ``table`` (None when not ranked), ``best``, ``reason``, ``wind``,
-    ``diverged_runs`` and ``assumptions``.
+    components set to zero). Returns a :class:`WhatIf` (``to_dict()`` for JSON).
     """
     from quadlog.replay.run import ReplayError
     from quadlog.sim import load_scenario
@@ -336,33 +469,28 @@ def what_if(
             for k in range(len(ERROR_BANDS_HZ))
         ]
     spectra = [
-        {
-            "band_hz": list(b),
-            "logged_rms_m": lo,
-            "predicted_rms_m": pr,
-            "ratio": None if lo is None or pr is None or lo == 0 else pr / lo,
-        }
+        BandError((float(b[0]), float(b[1])), lo, pr)
         for b, lo, pr in zip(ERROR_BANDS_HZ, logged_bands, pred_bands, strict=True)
     ]
     trusted = rel is not None and abs(rel) <= tolerance
-    check: dict[str, Any] = {
-        "method": flown,
-        "method_from": flown_from,
-        "controller_d": flown_d.tolist(),
-        "controller_d_from": flown_d_text,
-        "logged_rmse_m": logged,
-        "predicted_rmse_m": predicted,
-        "predicted_runs_m": rmses,
-        "predicted_range_m": [min(flew), max(flew)] if flew else None,
-        "relative_error": rel,
-        "tolerance": tolerance,
-        "within_tolerance": trusted,
-        "divergences": div,
-        "error_spectrum": spectra,
-    }
+    check = ReflightCheck(
+        method=flown,
+        method_from=flown_from,
+        controller_d=[float(x) for x in flown_d],
+        controller_d_from=flown_d_text,
+        logged_rmse_m=logged,
+        predicted_rmse_m=predicted,
+        predicted_runs_m=rmses,
+        predicted_range_m=(min(flew), max(flew)) if flew else None,
+        relative_error=rel,
+        tolerance=tolerance,
+        within_tolerance=trusted,
+        divergences=div,
+        error_spectrum=spectra,
+    )
     if predicted is None:
         reason: str | None = (
-            f"the re-flight of {flown} diverged on every seed (first: {_cause_text(div[0])}) "
+            f"the re-flight of {flown} diverged on every seed (first: {div[0].text()}) "
             f"against a logged RMSE of {logged:.4f} m: the prediction cannot be trusted"
         )
     elif not trusted:
@@ -374,7 +502,7 @@ def what_if(
         )
     else:
         reason = None
-    rows: list[dict[str, Any]] | None = None
+    rows: list[PredictedRun] | None = None
     best = None
     n_div = len(div)
     if trusted:
@@ -383,34 +511,36 @@ def what_if(
             _, rm, dv = _fly(sc, name, seeds, dd, d_max)
             n_div += len(dv)
             ok = [x for x in rm if x is not None]
-            row: dict[str, Any] = {
-                "method": name,
-                "rmse_m": float(np.median(ok)) if ok else None,
-                "rmse_runs_m": rm,
-                "diverged": bool(dv),
-                "diverged_runs": len(dv),
-                "divergences": dv,
-            }
-            if not ok:
-                row["rmse_reason"] = f"every run diverged (first: {_cause_text(dv[0])})"
-            elif dv:
-                row["rmse_note"] = f"median of the {len(ok)} of {len(rm)} runs that flew"
-            rows.append(row)
-        ranked = sorted((r for r in rows if r["rmse_m"] is not None), key=lambda r: r["rmse_m"])
-        rows = ranked + [r for r in rows if r["rmse_m"] is None]
-        best = ranked[0]["method"] if ranked else None
+            rows.append(
+                PredictedRun(
+                    method=name,
+                    rmse_m=float(np.median(ok)) if ok else None,
+                    rmse_runs_m=rm,
+                    divergences=dv,
+                    rmse_reason=None if ok else f"every run diverged (first: {dv[0].text()})",
+                    rmse_note=f"median of the {len(ok)} of {len(rm)} runs that flew"
+                    if ok and dv
+                    else None,
+                )
+            )
+        ranked = sorted(
+            (r for r in rows if r.rmse_m is not None), key=lambda r: float(r.rmse_m or 0.0)
+        )
+        rows = ranked + [r for r in rows if r.rmse_m is None]
+        best = ranked[0].method if ranked else None
         if not ranked:
             reason = "every method's every run diverged: no ranking"
-    return {
-        "check": check,
-        "ranked": rows is not None and best is not None,
-        "table": rows,
-        "best": best,
-        "reason": reason,
-        "wind": {"used_m_s": w.tolist(), "zeroed": zeroed},
-        "d_hat_bound": {"factor": d_hat_bound, "max_1_s": d_max},
-        "diverged_runs": n_div,
-        "assumptions": [
+    return WhatIf(
+        check=check,
+        table=rows,
+        best=best,
+        reason=reason,
+        wind_used_m_s=[float(x) for x in w],
+        wind_zeroed=zeroed,
+        d_hat_factor=d_hat_bound,
+        d_hat_max_1_s=d_max,
+        diverged_runs=n_div,
+        assumptions=[
             f"vehicle model: {veh.name} ({veh.source}) with mass {veh.mass:g} kg and "
             f"{plant_text}; inertia, rotors, motor lag and thrust-to-weight of that vehicle "
             "file",
@@ -431,4 +561,4 @@ def what_if(
             f"adaptive d_hat left {d_hat_bound:g}x the prior D, are left out and counted; a "
             "method none of whose runs flew is not ranked)",
         ],
-    }
+    )

@@ -132,7 +132,7 @@ def test_closed_loop_what_if_predicts_the_flight_it_came_from() -> None:
         wind=[0.0, 0.0, 0.0],
         methods=["baseline", "drag_utilization"],
         seeds=seeds,
-    )
+    ).to_dict()
     rows = {r["method"]: r for r in res["table"]}
     # same vehicle model, the reference re-sampled from the log: the same RMSE within 15 %
     # (the what-if's metric window is the first 30 % cut instead of 10 s, so not identical)

@@ -52,7 +52,7 @@ def flown() -> tuple[FlightLog, Scenario, np.ndarray]:
 
 def _what_if(log: FlightLog, d: np.ndarray) -> dict[str, object]:
     wso = replay(log, d, gains_from_vehicle("6inch"), estimators=["wso"], methods=[]).summary.wso
-    return what_if(log, d, "6inch", mass=None, wind=wso, methods=METHODS, seeds=SEEDS)
+    return what_if(log, d, "6inch", mass=None, wind=wso, methods=METHODS, seeds=SEEDS).to_dict()
 
 
 def test_the_nominal_model_is_caught_and_ranks_nothing(
@@ -210,6 +210,8 @@ def test_winds_the_flight_cannot_tell_never_reach_the_simulator() -> None:
     used, zeroed = wind_for_simulator(odd)
     assert used[0] == 0.0 and zeroed[0]["axis"] == "x"
     assert "not determined: the observer's 31.00 m/s" in zeroed[0]["reason"]
-    out = what_if(log, sc.vehicle.drag_d, "5inch", mass=None, wind=est.wso, methods=["wso"])
+    out = what_if(
+        log, sc.vehicle.drag_d, "5inch", mass=None, wind=est.wso, methods=["wso"]
+    ).to_dict()
     assert out["wind"]["used_m_s"][2] == 0.0 and out["wind"]["zeroed"][0]["axis"] == "z"
     assert any("z unobservable (d3 = 0" in a for a in out["assumptions"])

@@ -134,7 +134,7 @@ def test_what_if_whose_re_flight_diverges_ranks_nothing(unstable: Path) -> None:
         wind=[0.0, 0.0, None],
         methods=["baseline", "drag_utilization"],
         seeds=(0, 1),
-    )
+    ).to_dict()
     assert out["best"] is None and out["table"] is None and out["ranked"] is False
     c = out["check"]
     assert c["method"] == "baseline" and c["predicted_rmse_m"] is None
