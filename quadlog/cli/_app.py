@@ -123,13 +123,20 @@ def identify_spec(
     known_wind: list[tuple[float, float, float]] | None = None,
     drag: str | None = None,
     wind_window: float | None = None,
+    thrust_map: str = "scale",
+    thrust_model_factor: float = 0.0,
 ) -> dict[str, Any]:
     """The identify options that ``identify``, ``batch identify`` and a pipeline's ``[logs]``
     share, as plain values (:func:`quadlog.pipeline.fleet.run_identify` takes them, and
     :func:`quadlog.identify.options_from_dict` reads all but the drag-model family's
     ``known_wind``, ``drag`` and ``wind_window``, present only when given). ``model`` None:
-    linear, or the calibrated file's form with ``drag``."""
+    linear, or the calibrated file's form with ``drag``. ``thrust_map`` and
+    ``thrust_model_factor`` (calibration options) are present only when not the default."""
     family: dict[str, Any] = {}
+    if thrust_map != "scale":
+        family["thrust_map"] = thrust_map
+    if thrust_model_factor != 0.0:
+        family["thrust_model_factor"] = thrust_model_factor
     if known_wind:
         family["known_wind"] = [list(w) for w in known_wind]
     if drag is not None:

@@ -143,10 +143,24 @@ def _print_model_result(kind: str, res: Any, output: Path | None, as_json: bool)
                 "-" if d["offset"][i] is None else f"{d['offset'][i]:.3f}",
             )
         err_console.print(t)
+        if d.get("rotor_input"):
+            err_console.print(f"rotor form fed by {d['rotor_input']}", soft_wrap=True)
+        tm = d.get("thrust_map")
+        if tm is not None and tm["kind"] == "airspeed":
+            lo, hi = tm["k_u_ci95"]
+            err_console.print(
+                f"thrust map k_T (1 + k_u |u|) T: k_T {tm['k_T']:.5g}, k_u {tm['k_u']:.5f} "
+                f"1/(m/s) (95 % {lo:.5f} .. {hi:.5f})",
+                soft_wrap=True,
+            )
         if d["selection"] is not None:
             for f, v in d["selection"]["mean_heldout_rms"].items():
                 err_console.print(f"held-out RMS {f}: {v:.4f} m/s^2")
     else:
+        rin = d.get("rotor_input")
+        for r_ in rin if isinstance(rin, list) else [rin]:
+            if r_:
+                err_console.print(f"rotor form fed by {r_}", soft_wrap=True)
         for w_ in d["windows"] if isinstance(d["windows"][0], dict) else d["windows"][0]:
             if w_["wind"] is None:
                 err_console.print(
@@ -200,6 +214,22 @@ def identify(
         float | None,
         typer.Option("--wind-window", help="With --drag: one wind per this many seconds."),
     ] = None,
+    thrust_map: Annotated[
+        str,
+        typer.Option(
+            "--thrust-map",
+            help="With --known-wind: the z axis's thrust map, scale (k_T T) or airspeed "
+            "(k_T (1 + k_u |u|) T).",
+        ),
+    ] = "scale",
+    thrust_model_factor: Annotated[
+        float,
+        typer.Option(
+            "--thrust-model-factor",
+            help="--model rotor from motor commands x (no rotor speeds): thrust ~ (1-f) x + "
+            "f x^2 (PX4's THR_MDL_FAC); 0 for PX4's actuator_motors (already thrust).",
+        ),
+    ] = 0.0,
     axes: AxesOpt = "auto",
     loss: Annotated[
         str, typer.Option("--loss", help="l2, or huber (robust to outliers; cvxpy).")
@@ -267,6 +297,8 @@ def identify(
             known_wind=[_parse_wind(w) for w in known_wind or []],
             drag=None if drag is None else str(drag),
             wind_window=wind_window,
+            thrust_map=thrust_map,
+            thrust_model_factor=thrust_model_factor,
         )
         spec.update(
             {"windows": _parse_windows(window or []), "mass": mass, "loss": loss, "nonneg": nonneg}

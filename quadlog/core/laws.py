@@ -332,12 +332,15 @@ def wso_model_update(
     f_app: Vec3,
     x: Vec3,
     dt: float,
+    ku: float = 0.0,
 ) -> Vec3:
     """One forward-Euler step of the WSO on the force model ``h_i(u) = d_i s u_i + c_i |u| u_i``.
 
     ``c`` (1/m) the quadratic coefficients on the airspeed norm, ``s`` the rotor-speed scale
-    of the linear term (1 without it); ``d`` and ``L`` come from ``prm``. Reduces to the
-    ``wso`` branch of :func:`observer_update` when ``c = 0`` and ``s = 1``.
+    of the linear term (1 without it); ``d`` and ``L`` come from ``prm``. ``ku`` (1/(m/s)) the
+    airspeed thrust map's ``k_u``: the applied thrust is ``f_app (1 + k_u |u|)`` at the
+    estimated airspeed. Reduces to the ``wso`` branch of :func:`observer_update` when ``c =
+    0``, ``s = 1`` and ``ku = 0``.
     """
     m = prm[0]
     d = _v(prm, 7)
@@ -348,6 +351,8 @@ def wso_model_update(
     n = math.sqrt(uy[0] * uy[0] + uy[1] * uy[1] + uy[2] * uy[2])
     h = add3(scale3(s, mul3(d, uy)), scale3(n, mul3(c, uy)))
     a = mul3(l_w, matvec(r, h))
+    if ku != 0.0:
+        f_app = scale3(1.0 + ku * n, f_app)
     g = add3(f_app, (0.0, 0.0, m * G))
     mu_dot = sub3(scale3(-1.0, a), scale3(1.0 / m, mul3(l_w, g)))
     return add3(x, scale3(dt, mu_dot))
@@ -363,11 +368,12 @@ def run_wso_model(
     thrust: NDArray[np.float64],
     scale: NDArray[np.float64],
     x0: NDArray[np.float64],
+    ku: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Run :func:`wso_model_update` over recorded arrays: ``(N,)`` times (s), ``(N, 3)``
-    velocities, ``(N, 4)`` attitudes, ``(N,)`` applied collective thrust (N, along ``-b3``)
-    and rotor-speed scale ``s``. Returns ``(v_w_hat, x)``, each ``(N, 3)``, at each sample
-    before that sample's update."""
+    velocities, ``(N, 4)`` attitudes, ``(N,)`` collective thrust (N, along ``-b3``; times ``1
+    + ku |u|`` with the airspeed thrust map) and rotor-speed scale ``s``. Returns
+    ``(v_w_hat, x)``, each ``(N, 3)``, at each sample before that sample's update."""
     n = t.shape[0]
     est = np.empty((n, 3))
     xs = np.empty((n, 3))
@@ -383,7 +389,7 @@ def run_wso_model(
         if k + 1 < n:
             fk = thrust[k]
             f_app = (-fk * r[2], -fk * r[5], -fk * r[8])
-            x = wso_model_update(prm, cc, scale[k], vk, r, f_app, x, t[k + 1] - t[k])
+            x = wso_model_update(prm, cc, scale[k], vk, r, f_app, x, t[k + 1] - t[k], ku)
     return est, xs
 
 

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from quadlog.identify.models import (
     FORMS,
     SELECT_TOLERANCE,
+    THRUST_MAPS,
     DragModel,
     ModelData,
     ModelSelection,
@@ -29,6 +30,7 @@ from quadlog.identify.models import (
     fit_model,
     fit_wind,
     model_equation,
+    rotor_from_commands,
     select_model,
 )
 from quadlog.identify.plausible import Plausibility
@@ -76,16 +78,41 @@ def _thrust_input(log: FlightLog, use_z: bool, mass: float | None, source: str) 
     return None
 
 
-def _rotor_sum(log: FlightLog) -> NDArray[np.float64] | None:
-    cols = [c for c in log.columns if c.startswith("rotor_speed_")]
-    if not cols:
-        return None
-    out: NDArray[np.float64] = np.sum([log[c] for c in cols], axis=0)
-    return out
+def _numbered(log: FlightLog, prefix: str) -> list[str]:
+    cols: list[str] = []
+    while f"{prefix}{len(cols) + 1}" in log:
+        cols.append(f"{prefix}{len(cols) + 1}")
+    return cols
+
+
+def _rotor_sum(
+    log: FlightLog, factor: float = 0.0, rotor_input: str | None = None
+) -> tuple[NDArray[np.float64] | None, str | None]:
+    """The rotor form's input and what it came from: measured rotor speeds
+    (``rotor_speed_*``, rad/s) first, else motor commands (``motor_command_*``, 0..1) through
+    :func:`~quadlog.identify.models.rotor_from_commands` with the thrust model factor
+    ``factor``; ``rotor_input`` (a calibrated model's) forces one."""
+    speeds = _numbered(log, "rotor_speed_")
+    cmds = _numbered(log, "motor_command_")
+    if speeds and rotor_input in (None, "rotor_speeds"):
+        out: NDArray[np.float64] = np.sum([log[c] for c in speeds], axis=0)
+        return out, "rotor speeds"
+    if cmds and rotor_input in (None, "motor_commands"):
+        rot = rotor_from_commands(np.stack([log[c] for c in cmds]), factor)
+        return rot, (
+            f"motor commands via sqrt((1 - f) x + f x^2) per motor, f = {factor:g} "
+            f"({len(cmds)} motors; f is PX4's THR_MDL_FAC, 0 for actuator_motors)"
+        )
+    return None, None
 
 
 def _model_data(
-    log: FlightLog, opt: IdentifyOptions, use_z: bool, mass: float | None, source: str
+    log: FlightLog,
+    opt: IdentifyOptions,
+    use_z: bool,
+    mass: float | None,
+    source: str,
+    rotor_input: str | None = None,
 ) -> ModelData:
     why = implausible(log, mass)
     if why is not None:
@@ -100,7 +127,7 @@ def _model_data(
     d = _data_of(log, sel.mask, use_z, mass, source)
     if use_z and d.thrust is None:
         raise IdentifyError(log.source or "log", "the model's z axis needs a thrust input")
-    rot = _rotor_sum(log)
+    rot, rot_src = _rotor_sum(log, opt.thrust_model_factor, rotor_input)
     return ModelData(
         d.t,
         d.acc,
@@ -110,6 +137,7 @@ def _model_data(
         d.thrust_scale,
         None if rot is None else rot[sel.mask],
         log.source,
+        rot_src,
     )
 
 
@@ -132,6 +160,7 @@ class Calibration:
     vehicle: str | None
     sources: list[str]
     warnings: list[str]
+    rotor_source: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         m = self.model
@@ -150,6 +179,8 @@ class Calibration:
             "thrust_scale": m.thrust_scale,
             "thrust_input": self.thrust_input,
             "rotor_ref": m.rotor_ref,
+            "rotor_input": self.rotor_source,
+            "thrust_map": _thrust_map_dict(m),
             "offset": off,
             "offsets": m.offsets.tolist(),
             "bias": m.offsets.tolist() if len(m.offsets) > 1 else m.offsets[0].tolist(),
@@ -166,7 +197,7 @@ class Calibration:
             "model": {
                 "kind": m.form,
                 "form": m.form,
-                "equation": model_equation(m.form),
+                "equation": model_equation(m.form, m.thrust_map),
                 "axes": ["xyz"[a] for a in m.axes],
                 "wind": "held at the known values",
                 "units": {"d": "1/s", "c": "1/m", "offset": "m/s^2", "wind": "m/s NED"},
@@ -199,6 +230,25 @@ class Calibration:
 
     def to_toml(self) -> str:
         return model_to_toml(self.model, self.thrust_input, self.mass, self.vehicle)
+
+
+def _thrust_map_dict(m: DragModel) -> dict[str, Any] | None:
+    """The z axis's thrust map: ``k_T`` and, for the airspeed map, ``k_Tu`` and ``k_u = k_Tu /
+    k_T`` with its 95 % interval (delta method)."""
+    if m.thrust_scale is None:
+        return None
+    out: dict[str, Any] = {"kind": m.thrust_map, "k_T": m.thrust_scale}
+    rel = m.thrust_airspeed_relative()
+    if rel is not None:
+        ku, sd = rel
+        h = 1.959963984540054 * sd
+        out |= {
+            "k_Tu": m.thrust_airspeed,
+            "k_u": ku,
+            "k_u_ci95": [ku - h, ku + h],
+            "units": {"k_u": "1/(m/s): the map is k_T (1 + k_u |u|) T"},
+        }
+    return out
 
 
 def _fmt(x: float) -> str:
@@ -236,10 +286,18 @@ def model_to_toml(
     if m.thrust_scale is not None:
         lines.append(f"thrust_scale = {_fmt(m.thrust_scale)}")
         lines.append(f"thrust_scale_fitted = {'true' if m.thrust_scale_fitted else 'false'}")
+    if m.thrust_scale is not None:
+        lines.append(f'thrust_map = "{m.thrust_map}"')
+    if m.thrust_map == "airspeed":
+        lines.append(f"thrust_airspeed = {_fmt(m.thrust_airspeed)}")
     if thrust_input is not None:
         lines.append(f'thrust_input = "{thrust_input}"')
     if m.rotor_ref is not None:
         lines.append(f"rotor_ref = {_fmt(m.rotor_ref)}")
+    if m.rotor_input is not None:
+        lines.append(f'rotor_input = "{m.rotor_input}"')
+    if m.rotor_input == "motor_commands":
+        lines.append(f"thrust_model_factor = {_fmt(m.command_factor)}")
     lines += [
         f"offset = {_vec(m.offset)}",
         "offsets = [" + ", ".join(_vec(o) for o in m.offsets) + "]",
@@ -287,6 +345,14 @@ def calibrate(
         )
     if opt.wind:
         raise IdentifyError("--wind", "with --known-wind the wind is held, not fitted")
+    if opt.thrust_map not in THRUST_MAPS:
+        raise IdentifyError(
+            "--thrust-map", f"must be {' or '.join(THRUST_MAPS)}, got {opt.thrust_map!r}"
+        )
+    if not 0.0 <= opt.thrust_model_factor <= 1.0:
+        raise IdentifyError(
+            "--thrust-model-factor", f"must be from 0 to 1, got {opt.thrust_model_factor}"
+        )
     masses = [opt.mass if opt.mass is not None else lg.meta.mass for lg in logs]
     can_z = all(_can_z(lg, m) for lg, m in zip(logs, masses, strict=True))
     if opt.axes == "auto":
@@ -309,10 +375,26 @@ def calibrate(
         raise IdentifyError(
             "identify", f"the logs' thrust inputs differ ({sorted(map(str, inputs))}): one map"
         )
+    if opt.thrust_map == "airspeed" and 2 not in axes:
+        raise IdentifyError(
+            "--thrust-map airspeed", "the map is on the z axis: needs --axes xyz and a thrust"
+        )
     warnings: list[str] = derived_sensor_warnings(logs)
     winds = np.asarray(kw, dtype=np.float64)
-    if opt.model == "rotor" and any(d.rotor is None for d in data):
-        raise IdentifyError("--model rotor", "needs rotor speeds (rotor_speed_*) in every log")
+    if opt.model in ("rotor", "auto"):
+        no_rot = [lg.source or "log" for lg, d in zip(logs, data, strict=True) if d.rotor is None]
+        if no_rot and opt.model == "rotor":
+            raise IdentifyError(
+                no_rot[0],
+                "--model rotor needs rotor speeds (rotor_speed_*) or motor commands "
+                "(motor_command_*); the log has neither",
+            )
+        kinds = {(d.rotor_source or "").split(" ")[0] for d in data if d.rotor is not None}
+        if len(kinds) > 1:
+            raise IdentifyError(
+                "--model rotor",
+                "the logs' rotor inputs differ (rotor speeds in some, motor commands in others)",
+            )
     selection = None
     form = opt.model
     if form == "auto":
@@ -320,7 +402,7 @@ def calibrate(
             raise IdentifyError(
                 "--model auto", "needs at least two flights (it selects by held-out error)"
             )
-        selection = select_model(data, winds, axes)
+        selection = select_model(data, winds, axes, thrust_map=opt.thrust_map)
         form = selection.chosen
         for f, why in selection.skipped.items():
             warnings.append(f"--model auto: {f} not tried: {why}")
@@ -337,7 +419,14 @@ def calibrate(
                 f"(mean RMS {rms} m/s^2, within {100 * SELECT_TOLERANCE:.0f} %): these flights "
                 f"do not tell them apart; {form} is taken by the order of the list"
             )
-    model = fit_model(data, form, winds, axes)
+    model = fit_model(data, form, winds, axes, opt.thrust_map)
+    rot_src = data[0].rotor_source if form == "rotor" else None
+    if model.rotor_input == "motor_commands":
+        model = dataclasses.replace(model, command_factor=opt.thrust_model_factor)
+        warnings.append(
+            f"the rotor form's input is {rot_src}: no rotor speeds in the logs, so a motor's "
+            "lag behind its command and any error of the thrust model enter the scale"
+        )
     for a in model.axes:
         if model.d[a] < 0:
             warnings.append(
@@ -360,6 +449,7 @@ def calibrate(
         vehicle,
         [lg.source for lg in logs],
         warnings,
+        rot_src,
     )
 
 
@@ -387,6 +477,7 @@ class ModelWind:
     model_file: str
     warnings: list[str]
     bounds: Plausibility = dataclasses.field(default_factory=Plausibility)  # what is reported
+    rotor_sources: list[str | None] = dataclasses.field(default_factory=list)  # per log
 
     def _window(self, wf: WindFit, k: int) -> dict[str, Any]:
         b = self.bounds
@@ -474,12 +565,14 @@ class ModelWind:
             "d_ci95": _held_ci(m),
             "c": [float(x) for x in m.c] if m.form == "quadratic" else None,
             "bias": [float(x) for x in m.offset],
+            "thrust_map": _thrust_map_dict(m),
+            "rotor_input": self.rotor_sources[0] if single else self.rotor_sources,
             "rmse": rmse[0] if single else rmse,
             "n_samples": int(sum(int(wf.n_samples.sum()) for wf in self.fits)),
             "model": {
                 "kind": m.form,
                 "form": m.form,
-                "equation": model_equation(m.form),
+                "equation": model_equation(m.form, m.thrust_map),
                 "axes": ["xyz"[a] for a in m.axes],
                 "held": "coefficients, thrust map and offset from " + self.model_file,
                 "wind": "fitted (Gauss-Newton)",
@@ -508,6 +601,7 @@ def wind_with_model(
     if window is not None and not window > 0:
         raise IdentifyError("--wind-window", f"must be a positive number of seconds, got {window}")
     fits = []
+    rot_sources: list[str | None] = []
     for lg in logs:
         mass = opt.mass if opt.mass is not None else lg.meta.mass
         use_z = 2 in model.axes
@@ -519,9 +613,20 @@ def wind_with_model(
                     f"the model's thrust map is for {thrust_input}, the log gives "
                     f"{have or 'no thrust'}",
                 )
-        d = _model_data(lg, opt, use_z, mass, opt.thrust_source)
+        if model.form == "rotor":
+            opt = dataclasses.replace(opt, thrust_model_factor=model.command_factor)
+        rin = (model.rotor_input or "rotor_speeds") if model.form == "rotor" else None
+        d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin)
         if model.form == "rotor" and d.rotor is None:
-            raise IdentifyError(lg.source or "log", "the rotor model needs rotor speeds")
+            what = (
+                "motor commands (motor_command_*)"
+                if rin == "motor_commands"
+                else ("rotor speeds (rotor_speed_*)")
+            )
+            raise IdentifyError(
+                lg.source or "log", f"the rotor model was calibrated on {what}: not in the log"
+            )
+        rot_sources.append(d.rotor_source if model.form == "rotor" else None)
         if use_z and d.thrust_scale is not None and model.thrust_scale_fitted:
             d = dataclasses.replace(d, thrust_scale=None)
         fits.append(fit_wind(model, d, window))
@@ -532,4 +637,5 @@ def wind_with_model(
         model_file,
         derived_sensor_warnings(logs),
         opt.plausibility,
+        rot_sources,
     )

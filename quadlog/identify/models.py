@@ -15,7 +15,21 @@ quadratic    1                               fitted     (bluff-body term on ``|u
 rotor        ``sum(w) / rotor_ref``          0          (rotor drag scales with rotor speed)
 ============ =============================== ==============================================
 
-``acc`` is the body specific force, ``b_{k,a}`` the accelerometer offset of flight ``k``,
+============ ==================================================================================
+thrust map   the z axis's thrust term (``thrust_map`` of :func:`fit_model`)
+============ ==================================================================================
+scale        ``k_T T``                      (the default; every older file reads as this)
+airspeed     ``k_T T + k_Tu |u| T``         (``= k_T (1 + k_u |u|) T``, ``k_u = k_Tu / k_T``:
+                                            a rotor's thrust per command grows with airspeed)
+============ ==================================================================================
+
+The rotor form's ``w`` are measured rotor speeds (``rotor_speed_*``, rad/s), or, without them,
+motor commands (``motor_command_*``, 0..1) through :func:`rotor_from_commands`: a rotor's
+thrust is ``(1 - f) x + f x^2`` of its command ``x`` (PX4's ``THR_MDL_FAC`` = ``f``) and its
+speed is proportional to the square root of its thrust, so ``w_i ~ sqrt((1 - f) x_i + f
+x_i^2)``; only the ratio to ``rotor_ref`` enters, so the unknown constant cancels.
+
+``acc`` is the body specific force, ``b_{k,a}`` the accelerometer offset of flight ``k``.
 The quadratic term is fitted on the horizontal body axes only (as EKF2's ``BCOEF_X/Y``): on z
 it is nearly collinear with the thrust map over flights at constant heading. ``T`` is the z
 axis's thrust input (newtons with ``k_T = 1/m`` known, or a normalised thrust or
@@ -59,10 +73,12 @@ __all__ = [
     "fit_wind",
     "model_equation",
     "predict",
+    "rotor_from_commands",
     "select_model",
 ]
 
 FORMS = ("linear", "quadratic", "rotor")
+THRUST_MAPS = ("scale", "airspeed")
 SELECT_TOLERANCE = 0.02  # a richer form must lower the held-out RMS by more than 2 %
 Z95 = 1.959963984540054
 SINGULAR = 1e10  # condition number of G'G beyond which a window's wind is not determined
@@ -75,7 +91,8 @@ class ModelData:
     """Samples of one flight: ``t`` (N,) s, ``acc`` (N, 3) body specific force (m/s^2), ``v``
     (N, 3) world velocity (m/s), ``r`` (N, 3, 3) attitude, optional ``thrust`` (N,) the z
     axis's thrust input with ``thrust_scale`` (1/m for newtons, None to fit the map), optional
-    ``rotor`` (N,) sum of rotor speeds (rad/s, or of motor commands) for the rotor form."""
+    ``rotor`` (N,) sum of rotor speeds (rad/s, or of :func:`rotor_from_commands`) for the
+    rotor form, ``rotor_source`` what it was built from (said in the outputs)."""
 
     t: NDArray[np.float64]
     acc: NDArray[np.float64]
@@ -85,6 +102,7 @@ class ModelData:
     thrust_scale: float | None = None
     rotor: NDArray[np.float64] | None = None
     name: str = ""
+    rotor_source: str | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -97,7 +115,10 @@ class DragModel:
     ``offset`` (m/s^2) the accelerometer offset held for new flights (the calibration
     flights' mean; ``offsets`` per flight); ``cov`` the covariance of ``theta`` (named in
     ``theta_names``: coefficients, fitted thrust map, held offset); ``airspeed_range`` (m/s)
-    the range of ``|u|`` the model was calibrated over."""
+    the range of ``|u|`` the model was calibrated over. ``thrust_map`` ``"scale"`` or
+    ``"airspeed"`` (then ``thrust_airspeed`` is ``k_Tu``, the map's ``|u| T`` coefficient);
+    ``rotor_input`` ``"rotor_speeds"`` or ``"motor_commands"`` (with ``command_factor``, the
+    ``f`` of :func:`rotor_from_commands`) for the rotor form."""
 
     form: str
     axes: tuple[int, ...]
@@ -117,6 +138,24 @@ class DragModel:
     r2: tuple[float, ...] = ()
     flights: tuple[str, ...] = ()
     winds: NDArray[np.float64] | None = None
+    thrust_map: str = "scale"
+    thrust_airspeed: float = 0.0
+    rotor_input: str | None = None
+    command_factor: float = 0.0
+
+    def thrust_airspeed_relative(self) -> tuple[float, float] | None:
+        """``k_u = k_Tu / k_T`` (1/(m/s)) and its standard deviation (delta method from the
+        calibration's covariance); None without an airspeed map."""
+        if self.thrust_map != "airspeed" or not self.thrust_scale:
+            return None
+        kt = float(self.thrust_scale)
+        ku = self.thrust_airspeed / kt
+        j = np.zeros(len(self.theta_names))
+        j[self.theta_names.index("thrust_airspeed")] = 1.0 / kt
+        if "thrust_scale" in self.theta_names:
+            j[self.theta_names.index("thrust_scale")] = -self.thrust_airspeed / kt**2
+        var = float(j @ self.cov @ j) if self.cov.shape[0] == j.shape[0] else float("nan")
+        return ku, math.sqrt(max(var, 0.0))
 
     def coefficient_names(self) -> list[str]:
         out = []
@@ -133,6 +172,8 @@ class DragModel:
                 vals.append(float(self.offset["xyz".index(n[-1])]))
             elif n == "thrust_scale":
                 vals.append(float(self.thrust_scale or 0.0))
+            elif n == "thrust_airspeed":
+                vals.append(float(self.thrust_airspeed))
             else:
                 arr = self.d if n[0] == "d" else self.c
                 vals.append(float(arr[int(n[1]) - 1]))
@@ -161,6 +202,29 @@ class WindFit:
         out = np.stack([self.wind - Z95 * sd, self.wind + Z95 * sd], axis=2)
         out[:, self.components :, :] = np.nan
         return out
+
+
+def rotor_from_commands(
+    commands: NDArray[np.float64] | Sequence[NDArray[np.float64]], factor: float = 0.0
+) -> NDArray[np.float64]:
+    """``sum_i sqrt((1 - f) x_i + f x_i^2)`` over motor commands ``x_i`` (0..1, one row per
+    motor or ``(k, N)``): a quantity proportional to the rotor-speed sum.
+
+    PX4's thrust model (``THR_MDL_FAC`` = ``f``, ``src/lib/mixer_module/motor_params.c``):
+    ``rel_thrust = f x^2 + (1 - f) x`` for the motor signal ``x``; rotor thrust is ``k w^2``,
+    so ``w ~ sqrt(rel_thrust)``. PX4's ``actuator_motors.control[i]`` is already the relative
+    thrust: the mixer applies the inverse of the thrust model after it (``FunctionMotors::
+    updateValues``, ``src/lib/mixer_module/functions/FunctionMotors.hpp``, PX4-Autopilot
+    commit 2a26f9a6), so for those commands ``f = 0``. Commands below 0 (or a NaN: stopped)
+    count as 0.
+    """
+    if not 0.0 <= factor <= 1.0:
+        msg = f"the thrust model factor must be from 0 to 1, got {factor}"
+        raise ValueError(msg)
+    x = np.nan_to_num(np.asarray(commands, dtype=np.float64), nan=0.0)
+    x = np.clip(x, 0.0, None)
+    out: NDArray[np.float64] = np.sum(np.sqrt((1.0 - factor) * x + factor * x * x), axis=0)
+    return out
 
 
 def _check_form(form: str, data: Sequence[ModelData]) -> None:
@@ -201,8 +265,10 @@ def _axis_design(
     winds: NDArray[np.float64],
     rotor_ref: float | None,
     fit_scale: bool,
+    thrust_map: str = "scale",
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], list[str]]:
     nk = len(data)
+    airspeed_map = a == 2 and thrust_map == "airspeed"
     quad = form == "quadratic" and a < 2
     names = [f"d{a + 1}"] + ([f"c{a + 1}"] if quad else [])
     # the z offset and a fitted thrust map are collinear when the thrust barely varies (as in
@@ -213,6 +279,8 @@ def _axis_design(
         names += [f"offset_{'xyz'[a]}[{k}]" for k in range(nk)]
     if a == 2 and fit_scale:
         names.append("thrust_scale")
+    if airspeed_map:
+        names.append("thrust_airspeed")
     xs = []
     ys = []
     for k, d in enumerate(data):
@@ -228,6 +296,9 @@ def _axis_design(
         if a == 2 and fit_scale:
             assert d.thrust is not None
             x = np.column_stack([x, -d.thrust])
+        if airspeed_map:
+            assert d.thrust is not None
+            x = np.column_stack([x, -np.linalg.norm(u, axis=1) * d.thrust])
         xs.append(x)
         ys.append(_target(d, a, None if fit_scale or a != 2 else d.thrust_scale))
     return np.concatenate(xs), np.concatenate(ys), names
@@ -238,15 +309,23 @@ def fit_model(
     form: str,
     winds: NDArray[np.float64] | Sequence[Sequence[float]],
     axes: Sequence[int] = (0, 1),
+    thrust_map: str = "scale",
 ) -> DragModel:
     """Fit ``form`` on ``data`` with each flight's wind held at ``winds`` (K, 3) m/s NED.
 
+    ``thrust_map`` ``"scale"`` (``k_T T`` on z) or ``"airspeed"`` (``k_T T + k_Tu |u| T``).
     Every coefficient and offset enters linearly: one least-squares solve per axis; the
     covariance is the Newey-West sandwich over all parameters (lags within one flight, the
     bandwidth from the scores by Andrews' AR(1) rule).
     """
     _check_form(form, data)
+    if thrust_map not in THRUST_MAPS:
+        msg = f"thrust map must be one of {', '.join(THRUST_MAPS)}, got {thrust_map!r}"
+        raise ValueError(msg)
     ax = tuple(sorted({int(a) for a in axes}))
+    if thrust_map == "airspeed" and 2 not in ax:
+        msg = "the airspeed thrust map is on the z axis: fit it with the z axis"
+        raise ValueError(msg)
     w = np.asarray(winds, dtype=np.float64).reshape(len(data), 3)
     if 2 in ax and any(d.thrust is None for d in data):
         msg = "the z axis needs a thrust input in every log"
@@ -267,7 +346,7 @@ def fit_model(
     res = []
     r2: list[float] = []
     for a in ax:
-        x, y, nm = _axis_design(form, a, data, w, rotor_ref, fit_scale)
+        x, y, nm = _axis_design(form, a, data, w, rotor_ref, fit_scale, thrust_map)
         beta, *_ = np.linalg.lstsq(x, y, rcond=None)
         e = y - x @ beta
         names += nm
@@ -339,7 +418,23 @@ def fit_model(
         r2=tuple(r2),
         flights=tuple(dd.name for dd in data),
         winds=w,
+        thrust_map=thrust_map,
+        thrust_airspeed=float(val.get("thrust_airspeed", 0.0)),
+        rotor_input=_rotor_input(data) if form == "rotor" else None,
     )
+
+
+def _rotor_input(data: Sequence[ModelData]) -> str:
+    """``motor_commands`` when the rotor input came from commands, else ``rotor_speeds``;
+    the logs must agree (one ``rotor_ref``)."""
+    kinds = {
+        "motor_commands" if (dd.rotor_source or "").startswith("motor commands") else "rotor_speeds"
+        for dd in data
+    }
+    if len(kinds) > 1:
+        msg = "the logs' rotor inputs differ (rotor speeds in some, motor commands in others)"
+        raise ValueError(msg)
+    return kinds.pop()
 
 
 def predict(
@@ -354,7 +449,11 @@ def predict(
     ps = []
     for a in model.axes:
         ys.append(_target(d, a, model.thrust_scale))
-        ps.append(-(model.d[a] * s * u[:, a] + model.c[a] * quadratic_term(u, a)) + model.offset[a])
+        p = -(model.d[a] * s * u[:, a] + model.c[a] * quadratic_term(u, a)) + model.offset[a]
+        if a == 2 and model.thrust_airspeed != 0.0:
+            assert d.thrust is not None
+            p = p - model.thrust_airspeed * np.linalg.norm(u, axis=1) * d.thrust
+        ps.append(p)
     return np.stack(ys, axis=1), np.stack(ps, axis=1)
 
 
@@ -426,6 +525,9 @@ def fit_wind(
     s_c = np.ascontiguousarray(np.atleast_1d(np.asarray(s, dtype=np.float64)))
     dv = model.d[list(ax)]
     cv = model.c[list(ax)]
+    # the airspeed thrust map's k_Tu |u| T on z: e_z gains k_Tu T |u|, G_z gains k_Tu T (v-w)/|u|
+    ktu = np.asarray([model.thrust_airspeed if a == 2 else 0.0 for a in ax], dtype=np.float64)
+    nonlinear = model.form == "quadratic" or bool(np.any(ktu != 0.0))
     off = model.offset[list(ax)]
     axl = list(ax)
     wind = np.zeros((nw, 3))
@@ -442,6 +544,9 @@ def fit_wind(
         elif name == "thrust_scale":
             assert d.thrust is not None
             th_axis[j], th_kind[j] = axl.index(2), _TH_THRUST
+        elif name == "thrust_airspeed":
+            assert d.thrust is not None
+            th_axis[j], th_kind[j] = axl.index(2), _TH_THRUST_U
         else:
             th_axis[j] = axl.index(int(name[1]) - 1)
             th_kind[j] = _TH_D if name[0] == "d" else _TH_C
@@ -460,7 +565,7 @@ def fit_wind(
         for _ in range(max_iter):
             it += 1
             gtg, gte, cnt = _wind_normal(
-                d.r, d.v, y, s_c, win64, wind, dv, cv, off, ax_arr, nc, stride, nw
+                d.r, d.v, y, s_c, thrust, ktu, win64, wind, dv, cv, off, ax_arr, nc, stride, nw
             )
             if np.any(cnt < 3 * nc):  # a window the subsample misses: all samples
                 break
@@ -468,24 +573,40 @@ def fit_wind(
             wind[:, :nc] += step
             if float(np.max(np.abs(step))) < tol * (1.0 + float(np.max(np.abs(wind)))):
                 break
-            if model.form != "quadratic":  # linear in the wind: one step is the solution
+            if not nonlinear:  # linear in the wind: one step is the solution
                 break
     for _ in range(max_iter):
         it += 1
         sc, un, bread_all, gte, gj, sse = _wind_final(
-            d.r, d.v, y, s_c, thrust, win64, wind, dv, cv, off, ax_arr, nc, nw, th_axis, th_kind
+            d.r,
+            d.v,
+            y,
+            s_c,
+            thrust,
+            ktu,
+            win64,
+            wind,
+            dv,
+            cv,
+            off,
+            ax_arr,
+            nc,
+            nw,
+            th_axis,
+            th_kind,
         )
         step = np.einsum("wij,wj->wi", np.linalg.pinv(bread_all), gte)
         wind[:, :nc] += step
         if float(np.max(np.abs(step))) < tol * (1.0 + float(np.max(np.abs(wind)))):
             break
-        if model.form != "quadratic":  # one step is the solution: the statistics at it
+        if not nonlinear:  # one step is the solution: the statistics at it
             sc, un, bread_all, gte, gj, sse = _wind_final(
                 d.r,
                 d.v,
                 y,
                 s_c,
                 thrust,
+                ktu,
                 win64,
                 wind,
                 dv,
@@ -537,6 +658,8 @@ def _wind_normal(
     v: NDArray[np.float64],
     y: NDArray[np.float64],
     s: NDArray[np.float64],
+    thrust: NDArray[np.float64],
+    ktu: NDArray[np.float64],
     win: NDArray[np.int64],
     wind: NDArray[np.float64],
     dv: NDArray[np.float64],
@@ -550,8 +673,9 @@ def _wind_normal(
     """Per window ``G'G``, ``G'e`` and the sample count over every ``stride``-th sample: one
     pass of the Gauss-Newton step of :func:`fit_wind`. With ``slope_a = d_a s + c_a |u|``,
     ``pred_a = -slope_a u_a + b_a`` and ``G_a = d pred_a / d w = R (slope_a e_a + c_a u_a u /
-    |u|) = slope_a R e_a + c_a u_a / |u| (v - w)``; ``s`` has one entry per sample or one for
-    all."""
+    |u|) = slope_a R e_a + c_a u_a / |u| (v - w)``, plus ``k_Tu,a T (v - w) / |u|`` with the
+    airspeed thrust map (``pred_z`` has ``- k_Tu |u| T``; ``ktu`` is 0 on the other axes);
+    ``s`` has one entry per sample or one for all."""
     na = axl.shape[0]
     gtg = np.zeros((nw, nc, nc))
     gte = np.zeros((nw, nc))
@@ -572,8 +696,12 @@ def _wind_normal(
             a = axl[i]
             slope = dv[i] * s[k if s.shape[0] > 1 else 0] + cv[i] * un
             e = y[k, i] + slope * u[a] - off[i]
+            ct = 0.0
+            if ktu[i] != 0.0:
+                ct = ktu[i] * thrust[k]
+                e += ct * un
             for j in range(nc):
-                g[j] = slope * r[k, j, a] + cv[i] * u[a] * inv * va[j]
+                g[j] = slope * r[k, j, a] + (cv[i] * u[a] + ct) * inv * va[j]
             for j in range(nc):
                 gte[w, j] += g[j] * e
                 for m in range(nc):
@@ -582,7 +710,7 @@ def _wind_normal(
 
 
 # the kinds of calibrated parameter in ``theta`` (the column of J_theta each contributes)
-_TH_D, _TH_C, _TH_OFFSET, _TH_THRUST = 0, 1, 2, 3
+_TH_D, _TH_C, _TH_OFFSET, _TH_THRUST, _TH_THRUST_U = 0, 1, 2, 3, 4
 
 
 @jit
@@ -592,6 +720,7 @@ def _wind_final(
     y: NDArray[np.float64],
     s: NDArray[np.float64],
     thrust: NDArray[np.float64],
+    ktu: NDArray[np.float64],
     win: NDArray[np.int64],
     wind: NDArray[np.float64],
     dv: NDArray[np.float64],
@@ -614,7 +743,8 @@ def _wind_final(
     scores ``sum_a G_a e_a`` (N, nc), ``|u|`` (N,), per window ``G'G`` (W, nc, nc), ``G'e``
     (W, nc) and ``G' J_theta`` (W, nc, P), and the residual sum of squares per axis (A,).
     ``J_theta``'s column of parameter ``p`` on axis ``th_axis[p]`` is ``s u_a`` (d), ``|u|
-    u_a`` (c), ``-1`` (offset) or ``T`` (thrust map), by ``th_kind[p]``."""
+    u_a`` (c), ``-1`` (offset), ``T`` (thrust map) or ``|u| T`` (its airspeed term), by
+    ``th_kind[p]``."""
     n = r.shape[0]
     na = axl.shape[0]
     npar = th_axis.shape[0]
@@ -641,9 +771,13 @@ def _wind_final(
             a = axl[i]
             slope = dv[i] * sk + cv[i] * un
             e = y[k, i] + slope * u[a] - off[i]
+            ct = 0.0
+            if ktu[i] != 0.0:
+                ct = ktu[i] * thrust[k]
+                e += ct * un
             sse[i] += e * e
             for j in range(nc):
-                g[i, j] = slope * r[k, j, a] + cv[i] * u[a] * inv * va[j]
+                g[i, j] = slope * r[k, j, a] + (cv[i] * u[a] + ct) * inv * va[j]
                 sc[k, j] += g[i, j] * e
                 gte[w, j] += g[i, j] * e
             for j in range(nc):
@@ -658,8 +792,10 @@ def _wind_final(
                 col = un * u[axl[i]]
             elif kind == 2:
                 col = -1.0
-            else:
+            elif kind == 3:
                 col = thrust[k]
+            else:
+                col = un * thrust[k]
             for j in range(nc):
                 gj[w, j, p] += g[i, j] * col
     return sc, unorm, gtg, gte, gj, sse
@@ -688,6 +824,7 @@ def select_model(
     axes: Sequence[int] = (0, 1),
     forms: Sequence[str] = FORMS,
     tolerance: float = SELECT_TOLERANCE,
+    thrust_map: str = "scale",
 ) -> ModelSelection:
     """Choose the form by leave-one-flight-out error (needs at least two flights)."""
     if len(data) < 2:
@@ -705,7 +842,7 @@ def select_model(
         rms[form], werr[form], west[form] = [], [], []
         for k in range(len(data)):
             train = [dd for i, dd in enumerate(data) if i != k]
-            mdl = fit_model(train, form, np.delete(w, k, axis=0), axes)
+            mdl = fit_model(train, form, np.delete(w, k, axis=0), axes, thrust_map)
             y, p = predict(mdl, data[k], w[k])
             rms[form].append(float(np.sqrt(np.mean((y - p) ** 2))))
             wf = fit_wind(mdl, data[k])
@@ -718,8 +855,9 @@ def select_model(
     return ModelSelection(chosen, tuple(ranked), rms, werr, west, skipped)
 
 
-def model_equation(form: str) -> str:
+def model_equation(form: str, thrust_map: str = "scale") -> str:
     """The model's equation in words (for the JSON output)."""
     s = " sum(w)/rotor_ref" if form == "rotor" else ""
     q = " + c_a |u| u_a" if form == "quadratic" else ""
-    return f"acc_a [+ k_T T on z] = -(d_a{s} u_a{q}) + offset_a, u = R^T (v - w)"
+    t = "k_T T + k_Tu |u| T" if thrust_map == "airspeed" else "k_T T"
+    return f"acc_a [+ {t} on z] = -(d_a{s} u_a{q}) + offset_a, u = R^T (v - w)"

@@ -47,6 +47,11 @@ class IdentifyOptions:
     huber_delta: float | None = None  # m/s^2; None: 1.345 x the MAD scale of the residuals
     nonneg: bool = False  # constrain d >= 0 (cvxpy)
     thrust_source: str = "auto"  # z axis: "auto" (rotor speeds if logged), "rotor_speeds", "thrust"
+    # the drag-model family (calibrations): the z axis's thrust map, "scale" (k_T T) or
+    # "airspeed" (k_T T + k_Tu |u| T); the thrust model factor f of motor commands (PX4's
+    # THR_MDL_FAC; 0 for PX4's actuator_motors, already relative thrust) for the rotor form
+    thrust_map: str = "scale"
+    thrust_model_factor: float = 0.0
     # what is reported (quadlog.identify.plausible)
     plausibility: Plausibility = dataclasses.field(default_factory=Plausibility)
 

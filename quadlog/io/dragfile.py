@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import MAX_DRAG_D
-from quadlog.identify.models import FORMS, DragModel
+from quadlog.identify.models import FORMS, THRUST_MAPS, DragModel
 from quadlog.io.errors import LogReadError
 
 __all__ = ["read_drag_model", "read_drag_toml"]
@@ -124,6 +124,15 @@ def read_drag_model(
         need.append("rotor_ref")
     if 2 in axes:
         need.append("thrust_scale")
+    # old files have no thrust_map: they read as the scale-only map
+    tmap = tab.get("thrust_map", "scale")
+    if tmap not in THRUST_MAPS:
+        raise LogReadError(
+            str(p), f"[model] thrust_map must be one of {', '.join(THRUST_MAPS)}, got {tmap!r}"
+        )
+    assert isinstance(tmap, str)
+    if tmap == "airspeed":
+        need.append("thrust_airspeed")
     missing = [k for k in need if k not in tab]
     if missing:
         raise LogReadError(str(p), f"[model] ({f}) is missing {', '.join(missing)}")
@@ -160,6 +169,20 @@ def read_drag_model(
     except (TypeError, ValueError):
         raise LogReadError(str(p), "[model] offsets must be rows of 3 numbers") from None
     thr_in = tab.get("thrust_input")
+    k_tu = 0.0
+    if tmap == "airspeed":
+        x = tab["thrust_airspeed"]
+        if not (isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)):
+            raise LogReadError(str(p), f"[model] thrust_airspeed must be a number, got {x!r}")
+        k_tu = float(x)
+    rot_in = tab.get("rotor_input", "rotor_speeds" if f == "rotor" else None)
+    if rot_in not in (None, "rotor_speeds", "motor_commands"):
+        raise LogReadError(
+            str(p), f"[model] rotor_input must be rotor_speeds or motor_commands, got {rot_in!r}"
+        )
+    fac = tab.get("thrust_model_factor", 0.0)
+    if not (isinstance(fac, int | float) and not isinstance(fac, bool) and 0.0 <= fac <= 1.0):
+        raise LogReadError(str(p), f"[model] thrust_model_factor must be 0..1, got {fac!r}")
     m = DragModel(
         form=f,
         axes=axes,
@@ -174,5 +197,9 @@ def read_drag_model(
         cov=cov,
         airspeed_range=(rng[0], rng[1]),
         n_samples=int(tab.get("n_samples", 0)),
+        thrust_map=tmap,
+        thrust_airspeed=k_tu,
+        rotor_input=rot_in if isinstance(rot_in, str) else None,
+        command_factor=float(fac),
     )
     return m, thr_in if isinstance(thr_in, str) else None, mass_f, name

@@ -60,6 +60,10 @@ def _plan(spec: dict[str, Any], n_validate: int = 0) -> tuple[str, Any, Any, Any
     if drag is None and not known and model not in ("rotor", "auto"):
         if wind_window is not None:
             raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
+        if spec.get("thrust_map", "scale") != "scale":
+            raise InvalidValueError(
+                "--thrust-map", "a calibration option: needs --known-wind X,Y,Z"
+            )
         return "drag", options_from_dict({**spec, "model": model or "linear"}), None, None
     opts = options_from_dict({**spec, "model": model or ("linear" if drag is None else "auto")})
     if n_validate or not opts.bias or opts.loss != "l2" or opts.nonneg:

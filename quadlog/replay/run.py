@@ -29,7 +29,7 @@ from quadlog.conventions import MAX_DRAG_D
 from quadlog.core.laws import METHODS, law_params, method_id, run_law_into, run_wso_model
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
-from quadlog.identify.models import DragModel, default_components
+from quadlog.identify.models import DragModel, default_components, rotor_from_commands
 from quadlog.identify.plausible import Plausibility, wind_undetermined
 from quadlog.model.flightlog import FlightLog, implausible
 from quadlog.replay.dragfusion import DRAG_ESTIMATORS, drag_fusion_replays
@@ -205,9 +205,21 @@ def _calibrated_thrust(
 
 
 def _rotor_scale(log: FlightLog, model: DragModel) -> NDArray[np.float64]:
-    """``sum(w) / rotor_ref`` for the rotor form, else ones."""
+    """``sum(w) / rotor_ref`` for the rotor form, else ones; ``w`` from what the model was
+    calibrated on: rotor speeds, or motor commands through
+    :func:`quadlog.identify.models.rotor_from_commands`."""
     if model.form != "rotor":
         return np.ones(len(log))
+    if model.rotor_input == "motor_commands":
+        cmds = [c for c in log.columns if c.startswith("motor_command_")]
+        if not cmds or model.rotor_ref is None:
+            raise ReplayError(
+                log.source or "log", "the rotor model was calibrated on motor commands: none"
+            )
+        cmd: NDArray[np.float64] = rotor_from_commands(
+            np.stack([log[c] for c in cmds]), model.command_factor
+        )
+        return cmd / model.rotor_ref
     rotors = [c for c in log.columns if c.startswith("rotor_speed_")]
     if not rotors or model.rotor_ref is None:
         raise ReplayError(log.source or "log", "the rotor model needs rotor speeds")
@@ -387,8 +399,12 @@ def replay(
                     "the model's d3 is not clearly above zero (2 sigma and a tenth of the "
                     "horizontal d)"
                 )
+            # the airspeed thrust map's k_u, where the thrust is the calibrated map's
+            ku = 0.0
+            if thrust_kind == "calibrated_map" and model.thrust_scale:
+                ku = model.thrust_airspeed / model.thrust_scale
             e_buf[:], _ = run_wso_model(
-                prm_w, model.c, t, v, q, thrust, _rotor_scale(log, model), x_init
+                prm_w, model.c, t, v, q, thrust, _rotor_scale(log, model), x_init, ku
             )
         if name in methods:
             for j, c in enumerate("xyz"):

@@ -280,6 +280,14 @@ class Vehicle:
     # the rotors deliver (1 - thrust_map_error) times the thrust the controller's map asks for
     # (an optimistic map or a sagging battery); 0: the controller's map is exact
     thrust_map_error: float = 0.0
+    # the normalised thrust's map depends on airspeed: the log holds thrust / maximum thrust
+    # (times 1 + thrust_scale_error) divided by 1 + thrust_airspeed_error |u| (u the true
+    # airspeed, m/s), so that thrust = k_T (1 + k_u |u|) T with k_u = thrust_airspeed_error
+    thrust_airspeed_error: float = 0.0
+    # rotor columns logged: "speeds" (rotor_speed_*, rad/s), "commands" (motor_command_*,
+    # 0..1: each rotor's thrust over its maximum, (w / w_max)^2, as PX4's actuator_motors,
+    # from the rotor speed the motor has reached, i.e. without its lag) or "both"
+    motor_log: str = "speeds"
 
     @property
     def k_f(self) -> float:
@@ -445,6 +453,8 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
         thrust_log=ass.text("thrust_log", "newton", ("newton", "normalized")),
         thrust_scale_error=ass.num("thrust_scale_error", 0.0),
         thrust_map_error=ass.num("thrust_map_error", 0.0),
+        thrust_airspeed_error=ass.num("thrust_airspeed_error", 0.0),
+        motor_log=ass.text("motor_log", "speeds", ("speeds", "commands", "both")),
     )
     for tab in (t, drag, ass):
         tab.check_unknown(("notes",))

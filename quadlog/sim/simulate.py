@@ -275,6 +275,17 @@ def simulate(
         # what an autopilot logs: thrust over its maximum, through a map off by the error
         f_max = 4.0 * veh.k_f * veh.rotor_max_speed**2
         cols["thrust_normalized"] = cols.pop("thrust") / f_max * (1.0 + veh.thrust_scale_error)
+        if veh.thrust_airspeed_error != 0.0:
+            air = np.linalg.norm(
+                np.stack([cols[f"v_true_{a}"] - cols[f"wind_{a}"] for a in "xyz"], axis=1), axis=1
+            )
+            cols["thrust_normalized"] /= 1.0 + veh.thrust_airspeed_error * air
+    if veh.motor_log != "speeds":
+        for i in range(1, 5):
+            w = cols[f"rotor_speed_{i}"]
+            cols[f"motor_command_{i}"] = (w / veh.rotor_max_speed) ** 2
+            if veh.motor_log == "commands":
+                del cols[f"rotor_speed_{i}"]
     meta = LogMeta(
         vehicle=veh.name,
         mass=veh.mass,
@@ -305,6 +316,8 @@ def simulate(
             "thrust_log": veh.thrust_log,
             "thrust_scale_error": veh.thrust_scale_error,
             "thrust_map_error": veh.thrust_map_error,
+            "thrust_airspeed_error": veh.thrust_airspeed_error,
+            "motor_log": veh.motor_log,
             "variant": dict(sc.variant),
             "gains": {
                 k: (v.tolist() if isinstance(v, np.ndarray) else v)

@@ -8,6 +8,7 @@ See :func:`ulog_to_flightlog_columns` for the time base and the source of every 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
@@ -29,6 +30,7 @@ PX4_PROFILE_TOPICS: tuple[str, ...] = (
     "sensor_combined",
     "vehicle_thrust_setpoint",
     "actuator_controls_0",
+    "actuator_motors",
     "esc_status",
     "trajectory_setpoint",
     "wind",
@@ -307,6 +309,12 @@ def ulog_to_flightlog_columns(
           filled: converting needs the vehicle's thrust curve and mass.
         - ``rotor_speed_i`` (rad/s): ``esc_status.esc[i-1].esc_rpm`` * 2 pi / 60, for
           ``esc_count`` ESCs, when any is non-zero (sign as the ESC reports it).
+        - ``motor_command_i`` (0..1, relative thrust): ``actuator_motors.control[i-1]`` (PX4
+          >= 1.13), for the channels that are finite somewhere; a NaN (PX4: disarmed, motor
+          stopped) is 0. PX4 applies its thrust model (``THR_MDL_FAC``) after this topic
+          (``FunctionMotors::updateValues``, ``src/lib/mixer_module/functions/
+          FunctionMotors.hpp``, PX4-Autopilot commit 2a26f9a6), so these are thrust
+          fractions, not the PWM/ESC signal.
         - ``p_d_*``, ``v_d_*``, ``a_d_*``, ``yaw_d``: ``trajectory_setpoint`` (new array fields
           ``position[i]``, ``velocity[i]``, ``acceleration[i]``, ``yaw``, or the old split
           ``x``, ``vx``, ``acc_x``, ``yaw``), previous-sample hold. A group is left out when it
@@ -397,6 +405,7 @@ def ulog_to_flightlog_columns(
             b.continuous(("thrust_normalized",), *thrust)
 
     _rotor_speeds(b)
+    _motor_commands(b)
     _setpoints(b)
 
     flags = (
@@ -479,6 +488,26 @@ def _rotor_speeds(b: _Builder) -> None:
     names = [f"rotor_speed_{i + 1}" for i in range(len(fields))]
     if b.continuous(names, src, fields, scale=_RPM_TO_RAD_S):
         b.methods["rotor_speed"] += " (rpm to rad/s)"
+
+
+def _motor_commands(b: _Builder) -> None:
+    series = b.raw.series.get("actuator_motors")
+    if series is None or len(series) == 0:
+        return
+    fields = [
+        f
+        for f in (f"control[{i}]" for i in range(16))
+        if f in series.fields and bool(np.any(np.isfinite(series.field(f))))
+    ]
+    if not fields:
+        b.dropped["motor_command"] = "actuator_motors.control is NaN throughout (no motors)"
+        return
+    # NaN is PX4's "disarmed" (motor stopped): thrust 0, so that the column stays finite
+    zeroed = {f: np.nan_to_num(series.field(f), nan=0.0) for f in fields}
+    src = _Source(dataclasses.replace(series, fields=zeroed), b.t0_ns)
+    b.rates.setdefault("actuator_motors", src.summary())
+    names = [f"motor_command_{i + 1}" for i in range(len(fields))]
+    b.continuous(names, src, fields)
 
 
 def _setpoints(b: _Builder) -> None:
