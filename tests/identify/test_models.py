@@ -14,7 +14,14 @@ from numpy.typing import NDArray
 
 from quadlog.core.laws import WSO, law_params, run_law, run_wso_model
 from quadlog.core.rotations import quat_to_rot
-from quadlog.identify.models import ModelData, fit_model, fit_wind, select_model
+from quadlog.identify.models import (
+    ModelData,
+    fit_model,
+    fit_wind,
+    predict,
+    rotor_from_commands,
+    select_model,
+)
 
 
 def _flight(
@@ -26,6 +33,7 @@ def _flight(
     offset: tuple[float, float, float] = (0.04, -0.08, 0.02),
     n: int = 4000,
     noise: float = 0.05,
+    ku: float = 0.0,
 ) -> ModelData:
     """Figure-eights at constant heading with small tilts; specific force from the model."""
     rng = np.random.default_rng(seed)
@@ -53,7 +61,8 @@ def _flight(
     f_per_m = 9.80665 + 0.5 * np.sin(0.5 * t)
     acc[:, 2] = -(d[2] * s * u[:, 2]) + offset[2] - f_per_m
     acc += noise * rng.standard_normal(acc.shape)
-    thr = np.asarray(f_per_m / 23.8, dtype=np.float64)  # a normalised thrust: the fit finds the map
+    # a normalised thrust: the fit finds the map, f/m = 23.8 (1 + ku |u|) T
+    thr = np.asarray(f_per_m / (23.8 * (1.0 + ku * un)), dtype=np.float64)
     return ModelData(t, acc, v, r, thr, None, w_rot if rotor else None, f"f{seed}")
 
 
@@ -169,3 +178,160 @@ def test_vehicle_toml_round_trip(form: str, tmp_path: Path) -> None:
     # the held-model wind is the same from the file as from the fit
     new = _flight(3, (4.0, 0.0, 0.0), rotor=rotor)
     assert np.array_equal(fit_wind(back, new).wind, fit_wind(m, new).wind)
+
+
+@pytest.mark.parametrize("factor", [0.0, 0.3, 1.0])
+def test_rotor_from_commands_inverts_px4s_thrust_model(factor: float) -> None:
+    """Commands made from known rotor speeds through PX4's thrust model (rel_thrust = f x^2
+    + (1 - f) x, thrust ~ w^2, solved for x as FunctionMotors::updateValues does) give back
+    the rotor-speed sum over the maximum speed."""
+    rng = np.random.default_rng(7)
+    w_max = 1200.0
+    w = rng.uniform(300.0, 1150.0, (4, 500))
+    rel = (w / w_max) ** 2
+    if factor > 0:
+        a, b = factor, 1.0 - factor
+        x = -b / (2 * a) + np.sqrt(b * b / (4 * a * a) + rel / a)
+    else:
+        x = rel
+    got = rotor_from_commands(x, factor)
+    assert got == pytest.approx(w.sum(axis=0) / w_max, rel=1e-12)
+    # a NaN (PX4: disarmed) and a negative command count as a stopped motor
+    assert rotor_from_commands(np.array([[np.nan], [-0.1], [0.25], [1.0]]), 0.0)[0] == 1.5
+    with pytest.raises(ValueError, match="from 0 to 1"):
+        rotor_from_commands(x, 1.5)
+
+
+def test_rotor_form_from_commands_equals_rotor_speeds() -> None:
+    """The rotor form only sees sum(w) / rotor_ref: commands that are (w / w_max)^2 give the
+    same coefficients as the rotor speeds themselves (to rounding)."""
+    data = [_flight(1, (0.0, 0.0, 0.0), rotor=True), _flight(2, (8.0, 0.0, 0.0), rotor=True)]
+    m = fit_model(data, "rotor", [[0, 0, 0], [8, 0, 0]])
+    assert m.rotor_input == "rotor_speeds"
+    cmd = []
+    for dd in data:
+        assert dd.rotor is not None
+        x = np.tile(((dd.rotor / 4.0) / 1200.0) ** 2, (4, 1))  # four equal rotors
+        cmd.append(
+            ModelData(
+                dd.t,
+                dd.acc,
+                dd.v,
+                dd.r,
+                dd.thrust,
+                dd.thrust_scale,
+                rotor_from_commands(x),
+                dd.name,
+                "motor commands via ...",
+            )
+        )
+    mc = fit_model(cmd, "rotor", [[0, 0, 0], [8, 0, 0]])
+    assert mc.rotor_input == "motor_commands"
+    assert mc.d == pytest.approx(m.d, rel=1e-9)
+    assert mc.rotor_ref == pytest.approx(m.rotor_ref / 1200.0, rel=1e-12)
+    with pytest.raises(ValueError, match="rotor inputs differ"):
+        fit_model([data[0], cmd[1]], "rotor", [[0, 0, 0], [8, 0, 0]])
+
+
+WINDS3 = [[0.0, 0.0, 0.0], [6.0, 0.0, 0.0], [12.0, 0.0, 0.0]]
+
+
+def _ku_fit(ku: float) -> tuple[float, float, float]:
+    data = [_flight(40 + k, (w[0], 0.0, 0.0), ku=ku) for k, w in enumerate(WINDS3)]
+    m = fit_model(data, "quadratic", WINDS3, axes=(0, 1, 2), thrust_map="airspeed")
+    rel = m.thrust_airspeed_relative()
+    assert rel is not None
+    return rel[0], rel[1], float(m.thrust_scale or 0.0)
+
+
+def test_airspeed_thrust_map_recovered() -> None:
+    """f/m = k_T (1 + k_u |u|) T with k_u = 0.01 (1/(m/s)): recovered within its interval
+    (the data's own uncertainty; the z offset 0.02 m/s^2 the map absorbs moves k_T by
+    0.02 / g, 0.2 %)."""
+    ku, sd, kt = _ku_fit(0.01)
+    assert abs(ku - 0.01) < 1.96 * sd
+    assert sd < 0.001  # determined: the flights span 0 to 13 m/s of airspeed
+    assert kt == pytest.approx(23.8, rel=0.005)
+
+
+def test_airspeed_thrust_map_interval_covers_zero_without_it() -> None:
+    ku, sd, _ = _ku_fit(0.0)
+    assert abs(ku) < 1.96 * sd
+
+
+def test_airspeed_map_enters_the_wind_fit_and_the_prediction() -> None:
+    """The held airspeed map's |u| depends on the wind: the Gauss-Newton wind (a nonlinear
+    fit) finds the wind of a flight with the map, and the scale-only model of the same
+    flights predicts the z axis worse."""
+    data = [_flight(40 + k, (w[0], 0.0, 0.0), ku=0.01) for k, w in enumerate(WINDS3)]
+    m = fit_model(data, "quadratic", WINDS3, axes=(0, 1, 2), thrust_map="airspeed")
+    m0 = fit_model(data, "quadratic", WINDS3, axes=(0, 1, 2))
+    new = _flight(50, (9.0, 1.0, 0.0), ku=0.01)
+    wf = fit_wind(m, new, components=2)
+    lo, hi = wf.ci95()[0, 0]
+    assert lo < 9.0 < hi and wf.wind[0, 0] == pytest.approx(9.0, abs=0.1)
+    y, p = predict(m, new, [9.0, 1.0, 0.0])
+    y0, p0 = predict(m0, new, [9.0, 1.0, 0.0])
+    rms = float(np.sqrt(np.mean((y[:, 2] - p[:, 2]) ** 2)))
+    rms0 = float(np.sqrt(np.mean((y0[:, 2] - p0[:, 2]) ** 2)))
+    assert rms < 0.5 * rms0
+
+
+def test_airspeed_map_vehicle_toml_round_trip_and_old_files(tmp_path: Path) -> None:
+    from quadlog.identify.calibrate import model_to_toml
+    from quadlog.io.dragfile import read_drag_model
+    from quadlog.io.errors import LogReadError
+
+    data = [_flight(40 + k, (w[0], 0.0, 0.0), ku=0.01) for k, w in enumerate(WINDS3)]
+    m = fit_model(data, "quadratic", WINDS3, axes=(0, 1, 2), thrust_map="airspeed")
+    p = tmp_path / "vehicle.toml"
+    text = model_to_toml(m, "thrust_normalized", 2.5, None)
+    p.write_text(text)
+    back, *_ = read_drag_model(p, "quadratic")
+    assert (back.thrust_map, back.thrust_airspeed) == ("airspeed", m.thrust_airspeed)
+    assert back.theta_names == m.theta_names and np.array_equal(back.cov, m.cov)
+    new = _flight(51, (5.0, 0.0, 0.0), ku=0.01)
+    assert np.array_equal(fit_wind(back, new).wind, fit_wind(m, new).wind)
+    # a file without thrust_map (written before it existed) reads as the scale-only map
+    m0 = fit_model(data[:2], "quadratic", WINDS3[:2], axes=(0, 1, 2))
+    old = "".join(
+        ln for ln in model_to_toml(m0, None, None, None).splitlines(True) if "thrust_map" not in ln
+    )
+    p.write_text(old)
+    assert read_drag_model(p)[0].thrust_map == "scale"
+    # an airspeed map without its coefficient is refused, naming what is missing
+    p.write_text(text.replace("thrust_airspeed = ", "not_it = "))
+    with pytest.raises(LogReadError, match="missing thrust_airspeed"):
+        read_drag_model(p)
+    p.write_text(text.replace('thrust_map = "airspeed"', 'thrust_map = "cubic"'))
+    with pytest.raises(LogReadError, match="thrust_map must be one of scale, airspeed"):
+        read_drag_model(p)
+
+
+def test_model_wso_with_the_airspeed_thrust_map() -> None:
+    """A vehicle holds its position in a constant wind, tilted so that its thrust balances
+    drag and weight; its rotors deliver that thrust at a command the map reads low by 1 + k_u
+    |u| (the log holds F / (1 + k_u |u|)). The WSO step with k_u finds the wind; with the
+    scale map alone (k_u = 0) the estimate is off."""
+    from quadlog.core.rotations import rot_to_quat
+
+    m, d, w, ku = 2.5, np.array([0.25, 0.25, 0.1]), np.array([6.0, -3.0, 0.5]), 0.01
+    g = 9.80665
+    r = np.eye(3)
+    for _ in range(100):  # the attitude (yaw 0) whose b3 carries the force balance
+        a = g * np.array([0.0, 0.0, 1.0]) - r @ (d * (r.T @ -w))
+        b3 = a / np.linalg.norm(a)
+        b1 = np.array([1.0, 0.0, 0.0]) - b3[0] * b3
+        b1 /= np.linalg.norm(b1)
+        r = np.column_stack([b1, np.cross(b3, b1), b3])
+    f = m * float(np.linalg.norm(a))
+    n = 20000
+    t = np.asarray(np.arange(n) * 0.005, dtype=np.float64)
+    v = np.zeros((n, 3))
+    q = np.tile(rot_to_quat(r[None])[0], (n, 1))
+    thrust = np.full(n, f / (1.0 + ku * float(np.linalg.norm(w))))
+    prm = law_params(m, [1, 1, 1], [1, 1, 1], d, l_wso=[2.0, 2.0, 2.0])
+    est, _ = run_wso_model(prm, np.zeros(3), t, v, q, thrust, np.ones(n), np.zeros(3), ku)
+    assert est[-1] == pytest.approx(w, abs=0.01)
+    est0, _ = run_wso_model(prm, np.zeros(3), t, v, q, thrust, np.ones(n), np.zeros(3))
+    assert float(np.linalg.norm(est0[-1] - w)) > 1.0
