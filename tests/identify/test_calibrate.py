@@ -170,9 +170,8 @@ def test_airspeed_thrust_map_recovered_from_the_simulator(
     for ku, lgs in ku_logs.items():
         cal = calibrate([lgs[0], lgs[3]], opts, [[0, 0, 0], [12, 0, 0]])
         tm = cal.to_dict()["thrust_map"]
-        assert tm["kind"] == "airspeed" and tm["k_u"] == pytest.approx(
-            cal.model.thrust_airspeed / cal.model.thrust_scale
-        )
+        assert cal.model.thrust_scale is not None and tm["kind"] == "airspeed"
+        assert tm["k_u"] == pytest.approx(cal.model.thrust_airspeed / cal.model.thrust_scale)
         lo, hi = tm["k_u_ci95"]
         assert hi - lo < 0.005
         ku_fit[ku] = tm["k_u"]

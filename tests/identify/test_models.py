@@ -228,6 +228,7 @@ def test_rotor_form_from_commands_equals_rotor_speeds() -> None:
     mc = fit_model(cmd, "rotor", [[0, 0, 0], [8, 0, 0]])
     assert mc.rotor_input == "motor_commands"
     assert mc.d == pytest.approx(m.d, rel=1e-9)
+    assert mc.rotor_ref is not None and m.rotor_ref is not None
     assert mc.rotor_ref == pytest.approx(m.rotor_ref / 1200.0, rel=1e-12)
     with pytest.raises(ValueError, match="rotor inputs differ"):
         fit_model([data[0], cmd[1]], "rotor", [[0, 0, 0], [8, 0, 0]])
