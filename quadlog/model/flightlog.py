@@ -15,7 +15,8 @@ acc_x acc_y acc_z           m/s^2    body, specific force (what an accelerometer
                                      reads)
 thrust                      N        along -b3                                      no
 rotor_speed_1..n            rad/s    -                                              no
-motor_command_1..n          0..1     relative thrust per motor (PX4 actuator_motors) no
+motor_command_1..n          0..1     - (per motor: thrust over its maximum, as      no
+                                     PX4's actuator_motors)
 p_d_* v_d_* a_d_*, yaw_d    SI       world                                          no
 wind_x wind_y wind_z        m/s      world (ground truth, simulator only)           no
 ==========================  =======  ============================================  =========
