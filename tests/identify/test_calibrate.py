@@ -143,6 +143,57 @@ def test_rotor_form_refused_without_rotor_speeds_or_commands(
     _one_line_error(res, "--thrust-model-factor", "from 0 to 1")
 
 
+def test_cli_rotor_form_from_commands_file_and_replay(
+    rotor_logs: list[FlightLog], tmp_path: Path
+) -> None:
+    paths = []
+    for i, lg in enumerate(rotor_logs):
+        p = tmp_path / f"c{i}.parquet"
+        write_log(_without(lg, "rotor_speed_"), p)
+        paths.append(str(p))
+    veh = tmp_path / "vehicle.toml"
+    res = _run(
+        "identify",
+        paths[0],
+        paths[1],
+        "--known-wind",
+        "0,0,0",
+        "--known-wind",
+        "8,0,0",
+        "--model",
+        "rotor",
+        "--thrust-source",
+        "thrust",
+        "-o",
+        str(veh),
+    )
+    assert res.exit_code == 0, res.output
+    assert "rotor form fed by motor commands via sqrt((1 - f) x + f x^2)" in res.stderr
+    mdl, *_ = read_drag_model(veh, "rotor")
+    assert (mdl.rotor_input, mdl.command_factor) == ("motor_commands", 0.0)
+    res = _run("identify", paths[2], "--drag", str(veh), "--wind", "--thrust-source", "thrust")
+    assert res.exit_code == 0, res.output
+    assert "rotor form fed by motor commands" in res.stderr
+    gains = load_scenario("wind-study").vehicle.source
+    res = _run(
+        "replay",
+        paths[2],
+        "--drag",
+        str(veh),
+        "--gains",
+        gains,
+        "--estimators",
+        "wso",
+        "--methods",
+        "",
+        "--json",
+    )
+    assert res.exit_code == 0, res.output
+    rep = json.loads(res.stdout)
+    wso = rep["summary"]["estimators"]["wso"] if "summary" in rep else rep["estimators"]["wso"]
+    assert wso["v_w_hat_mean_last5s"][0] == pytest.approx(4.0, rel=0.05)
+
+
 KU = 0.01  # 1/(m/s): the rotors give 12 % more thrust per command at 12 m/s of airspeed
 
 
