@@ -88,10 +88,10 @@ def test_rotor_form_from_motor_commands_recovers_d(
     removed). The fit gives d at ``rotor_ref`` (the median command-derived sum); at the
     simulator's reference, the hover speed, it is ``d (4 w_hover / w_max) / rotor_ref``.
 
-    Tolerance 1 %: the fit's own noise is 0.2 % (sd 0.0005 1/s), and the commands give the
-    very coefficients the rotor speeds give (asserted to 1e-9), so what is left beyond the
-    noise (0.5 % on y) is the simulator's, not the commands'. The linear form on the same
-    flights misses by more on both axes: the rotor-speed scaling is what recovers d here."""
+    Tolerance 1 %: the fit's own standard deviations are 0.2 % and 0.35 % (0.0005 and 0.0009
+    1/s on x and y), and the commands give the very coefficients the rotor speeds give
+    (asserted to 1e-9), so the commands add nothing to that noise. The linear form on the
+    same flights misses by more on both axes: the rotor-speed scaling is what recovers d."""
     veh = rotor_scenario.vehicle
     opts = dataclasses.replace(OPTS, model="rotor")
     cmd = [_without(lg, "rotor_speed_") for lg in rotor_logs]
