@@ -212,10 +212,13 @@ def test_airspeed_thrust_map_recovered_from_the_simulator(
     ku_logs: dict[float, list[FlightLog]],
 ) -> None:
     """The same flights (seeds) with k_u = 0.01 and with k_u = 0, each calibrated on the calm
-    and the 12 m/s flight. On this simulator k_u = 0 fits to about -0.002 1/(m/s), outside its
-    own interval (an effect of the simulator's z axis that the scale-only map hides: see
-    issue 13's note); it is the same in both runs, so the difference of the two fits is the
-    k_u put in. Tolerance 0.002 1/(m/s): twice the fit's standard deviation (0.001)."""
+    and the 12 m/s flight. On this simulator k_u = 0 fits to -0.0024 1/(m/s), outside its
+    own interval: the logged thrust is the commanded collective (as PX4's
+    vehicle_thrust_setpoint), which the rotors follow with a 0.05 s lag (the ratio of specific
+    force to logged thrust correlates -0.45 with dT/dt / T at 12 m/s), and the airspeed term
+    takes up part of it (with the rotor speeds as thrust input the same flights give
+    +0.0006). The lag is the same in both runs, so the difference of the two fits is the k_u
+    put in. Tolerance 0.002 1/(m/s): twice the fit's standard deviation (0.001)."""
     opts = dataclasses.replace(OPTS, model="quadratic", thrust_map="airspeed")
     ku_fit = {}
     for ku, lgs in ku_logs.items():
