@@ -63,6 +63,8 @@ __all__ = [
     "LOG_COLUMNS",
     "N_STATE",
     "VEH_LAYOUT",
+    "body_wrench",
+    "plant_step",
     "run_closed_loop",
 ]
 
@@ -87,7 +89,20 @@ VEH_LAYOUT = (
     "c3",
     "w_hover",
     "quadratic_on_norm",
+    "rotor_aero",
+    "rotor_drag_x",
+    "rotor_drag_y",
+    "rotor_drag_z",
+    "flapping",
+    "translational_lift",
+    "thrust_gain",
+    "battery_sag",
 )
+"""The kernel's ``veh`` array. ``rotor_aero`` (0/1) switches on the per-rotor aerodynamics of
+:func:`body_wrench` (``rotor_drag_*`` kg/rad, ``flapping`` kg m/rad, ``translational_lift``
+kg/m, as RotorPy's ``k_d``, ``k_z``, ``k_flap``, ``k_h``); ``thrust_gain`` is the plant's
+thrust coefficient over the nominal one (``1 + thrust_map_error``); ``battery_sag`` (1/s) is
+the fraction of the commanded rotor speed lost per second of flight."""
 
 SENS_LAYOUT = (
     "mocap_div",
@@ -176,27 +191,36 @@ LOG_COLUMNS: tuple[str, ...] = (
 
 
 @jit_inline
-def _deriv(
+def _wrench(
     x: NDArray[np.float64],
-    out: NDArray[np.float64],
     t: float,
     veh: NDArray[np.float64],
     alloc: NDArray[np.float64],
-    cmd: NDArray[np.float64],
     w: tuple[float, float, float],
-) -> None:
-    """State derivative into ``out[:17]``; specific force (body) into ``out[17:20]``."""
+) -> tuple[float, float, float, float, float, float]:
+    """Body-frame force (N, gravity excluded) and moment (N m) on the vehicle at state ``x``.
+
+    Without the per-rotor aerodynamics (``veh[18] == 0``): rotor thrusts ``k_f w_i^2`` along
+    ``-b3``, moments from the allocation, the CoM drag of the module docstring. With them, each
+    rotor ``i`` at ``r_i`` (FRD, in the plane of the centre of mass, from the allocation's arm
+    geometry) sees the local airspeed ``u_i = u + w x r_i`` and produces, as RotorPy 3.0.0's
+    ``Multirotor.compute_body_wrench`` (``rotorpy/vehicles/multirotor.py``) does, rewritten
+    from its z-up FLU body into FRD (``B = diag(1, -1, -1)`` is a proper rotation, so cross
+    products carry over; RotorPy's ``+z`` thrust is ``-b3`` here):
+
+    - thrust ``T_i = k_f w_i^2 + k_h (u_ix^2 + u_iy^2)`` along ``-b3`` (translational lift);
+    - the H-force ``H_i = -w_i K u_i``, ``K = diag(k_dx, k_dy, k_dz)`` (rotor drag in the
+      disc plane, induced inflow along the axis), applied at the hub;
+    - the flapping moment ``k_flap w_i (u_i x b3)`` (RotorPy's ``-k_flap w_i (u_i x z_FLU)``,
+      its sign kept);
+    - the moment ``r_i x (H_i - T_i b3)`` and the yaw torque ``spin_i c k_f w_i^2``.
+
+    ``k_f`` is the plant's: the nominal one times ``1 + thrust_map_error`` (``veh[24]``); the
+    controllers' allocation keeps the nominal one.
+    """
     m = veh[0]
-    kf = veh[4]
+    kf = veh[4] * veh[24]
     r = quat_to_rot9(x[6], x[7], x[8], x[9])
-    t1 = kf * x[13] * x[13]
-    t2 = kf * x[14] * x[14]
-    t3 = kf * x[15] * x[15]
-    t4 = kf * x[16] * x[16]
-    f = t1 + t2 + t3 + t4
-    tx = alloc[1, 0] * t1 + alloc[1, 1] * t2 + alloc[1, 2] * t3 + alloc[1, 3] * t4
-    ty = alloc[2, 0] * t1 + alloc[2, 1] * t2 + alloc[2, 2] * t3 + alloc[2, 3] * t4
-    tz = alloc[3, 0] * t1 + alloc[3, 1] * t2 + alloc[3, 2] * t3 + alloc[3, 3] * t4
     vax = x[3] - w[0]
     vay = x[4] - w[1]
     vaz = x[5] - w[2]
@@ -216,9 +240,76 @@ def _deriv(
         nx = abs(bx)
         ny = abs(by)
         nz = abs(bz)
+    if veh[18] > 0.0:
+        kdx = veh[19]
+        kdy = veh[20]
+        kdz = veh[21]
+        kfl = veh[22]
+        kh = veh[23]
+        wx, wy, wz = x[10], x[11], x[12]
+        frx = 0.0
+        fry = 0.0
+        frz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        for i in range(4):
+            rx = alloc[2, i]
+            ry = -alloc[1, i]
+            # u_i = u + w x r_i with r_i = (rx, ry, 0)
+            ux = bx - wz * ry
+            uy = by + wz * rx
+            uz = bz + wx * ry - wy * rx
+            wi = x[13 + i]
+            ti0 = kf * wi * wi
+            fz_i = -wi * kdz * uz - (ti0 + kh * (ux * ux + uy * uy))
+            hx = -wi * kdx * ux
+            hy = -wi * kdy * uy
+            frx += hx
+            fry += hy
+            frz += fz_i
+            tx += ry * fz_i + kfl * wi * uy
+            ty += -rx * fz_i - kfl * wi * ux
+            tz += rx * hy - ry * hx + alloc[3, i] * ti0
+        fbx = -m * (ds * veh[10] * bx + veh[13] * nx * bx) + frx
+        fby = -m * (ds * veh[11] * by + veh[14] * ny * by) + fry
+        fbz = -m * (ds * veh[12] * bz + veh[15] * nz * bz) + frz
+        return (fbx, fby, fbz, tx, ty, tz)
+    t1 = kf * x[13] * x[13]
+    t2 = kf * x[14] * x[14]
+    t3 = kf * x[15] * x[15]
+    t4 = kf * x[16] * x[16]
+    f = t1 + t2 + t3 + t4
+    tx = alloc[1, 0] * t1 + alloc[1, 1] * t2 + alloc[1, 2] * t3 + alloc[1, 3] * t4
+    ty = alloc[2, 0] * t1 + alloc[2, 1] * t2 + alloc[2, 2] * t3 + alloc[2, 3] * t4
+    tz = alloc[3, 0] * t1 + alloc[3, 1] * t2 + alloc[3, 2] * t3 + alloc[3, 3] * t4
     fbx = -m * (ds * veh[10] * bx + veh[13] * nx * bx)
     fby = -m * (ds * veh[11] * by + veh[14] * ny * by)
     fbz = -m * (ds * veh[12] * bz + veh[15] * nz * bz) - f
+    return (fbx, fby, fbz, tx, ty, tz)
+
+
+@jit_inline
+def _motor_gain(veh: NDArray[np.float64], t: float) -> float:
+    """Battery sag: the rotor speed a command reaches, as a fraction of the command, at ``t``
+    (``1 - sag t``, floored at 0; exactly 1 without sag)."""
+    return max(1.0 - veh[25] * t, 0.0)
+
+
+@jit_inline
+def _deriv(
+    x: NDArray[np.float64],
+    out: NDArray[np.float64],
+    t: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    w: tuple[float, float, float],
+) -> None:
+    """State derivative into ``out[:17]``; specific force (body) into ``out[17:20]``."""
+    m = veh[0]
+    r = quat_to_rot9(x[6], x[7], x[8], x[9])
+    fbx, fby, fbz, tx, ty, tz = _wrench(x, t, veh, alloc, w)
     out[0] = x[3]
     out[1] = x[4]
     out[2] = x[5]
@@ -236,11 +327,83 @@ def _deriv(
     out[11] = (ty - (wz * jx * wx - wx * jz * wz)) / jy
     out[12] = (tz - (wx * jy * wy - wy * jx * wx)) / jz
     tau_m = veh[6]
+    gain = _motor_gain(veh, t)
     for i in range(4):
-        out[13 + i] = (cmd[i] - x[13 + i]) / tau_m
+        out[13 + i] = (cmd[i] * gain - x[13 + i]) / tau_m
     out[17] = fbx / m
     out[18] = fby / m
     out[19] = fbz / m
+
+
+@jit_inline
+def _rk4(
+    x: NDArray[np.float64],
+    kk: NDArray[np.float64],
+    xt: NDArray[np.float64],
+    t: float,
+    dt: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    w: tuple[float, float, float],
+) -> None:
+    """One RK4 step of ``x`` in place; stage 0 in ``kk[0]`` was computed with an earlier
+    rotor command (for the IMU), so its rotor part is refreshed here. One call site per stage
+    loop keeps the compiled code small."""
+    gain = _motor_gain(veh, t)
+    for i in range(4):
+        kk[0, 13 + i] = (cmd[i] * gain - x[13 + i]) / veh[6]
+    for sg in range(1, 4):
+        h = 0.5 * dt if sg < 3 else dt
+        for i in range(N_STATE):
+            xt[i] = x[i] + h * kk[sg - 1, i]
+        _deriv(xt, kk[sg], t + h, veh, alloc, cmd, w)
+    for i in range(N_STATE):
+        x[i] += dt / 6.0 * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
+    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= qn
+
+
+@jit
+def body_wrench(
+    x: NDArray[np.float64],
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    wind: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The plant's body-frame wrench ``[F_x, F_y, F_z, M_x, M_y, M_z]`` (N, N m; FRD; gravity
+    excluded) at state ``x`` (:data:`N_STATE` values: p, v, q, w, rotor speeds) in the world
+    wind ``wind`` (NED, m/s): the function the kernel integrates, for tests and validation."""
+    fw = _wrench(x, 0.0, veh, alloc, (wind[0], wind[1], wind[2]))
+    out = np.empty(6)
+    for i in range(6):
+        out[i] = fw[i]
+    return out
+
+
+@jit
+def plant_step(
+    x: NDArray[np.float64],
+    t: float,
+    dt: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    wind: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The state after one RK4 physics step of ``dt`` from ``x`` at ``t`` with rotor speed
+    commands ``cmd`` (rad/s) and the world wind ``wind`` held over the step: the kernel's own
+    integrator, for driving the plant from outside (validation against other simulators)."""
+    xs = np.zeros(20)
+    for i in range(N_STATE):
+        xs[i] = x[i]
+    kk = np.zeros((4, 20))
+    xt = np.zeros(20)
+    w = (wind[0], wind[1], wind[2])
+    _deriv(xs, kk[0], t, veh, alloc, cmd, w)
+    _rk4(xs, kk, xt, t, dt, veh, alloc, cmd, w)
+    return xs[:N_STATE].copy()
 
 
 @jit
@@ -579,20 +742,7 @@ def run_closed_loop(
             v_est = (v_est[0] + dt * aw[0], v_est[1] + dt * aw[1], v_est[2] + dt * aw[2])
             ph = (k + 1) % nh
             phat[ph, 0], phat[ph, 1], phat[ph, 2] = p_meas
-        # RK4 (stage 0 was computed with the previous rotor command: refresh its rotor part);
-        # one call site per stage loop keeps the compiled code small
-        for i in range(4):
-            kk[0, 13 + i] = (cmd[i] - x[13 + i]) / veh[6]
-        for sg in range(1, 4):
-            h = 0.5 * dt if sg < 3 else dt
-            for i in range(N_STATE):
-                xt[i] = x[i] + h * kk[sg - 1, i]
-            _deriv(xt, kk[sg], t + h, veh, alloc, cmd, wnow)
-        for i in range(N_STATE):
-            x[i] += dt / 6.0 * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
-        qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-        for i in range(6, 10):
-            x[i] /= qn
+        _rk4(x, kk, xt, t, dt, veh, alloc, cmd, wnow)
         if not (math.isfinite(x[0]) and math.isfinite(x[6])):
             status[0] = t + dt
             status[1] = 4.0

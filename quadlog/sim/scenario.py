@@ -27,6 +27,7 @@ from quadlog.sim.fields import MAX_TERMS
 __all__ = [
     "Gains",
     "Limits",
+    "Plant",
     "Scenario",
     "Sensors",
     "Vehicle",
@@ -254,6 +255,101 @@ class Gains:
 
 
 @dataclasses.dataclass(frozen=True)
+class Plant:
+    """What the simulated vehicle has beyond the model the laws assume (``[plant]``).
+
+    Every default is off, and with every option off the plant is bitwise the model of
+    :mod:`quadlog.sim.engine`'s docstring. The aerodynamic options follow RotorPy 3.0.0's
+    ``Multirotor.compute_body_wrench`` (``rotorpy/vehicles/multirotor.py``) and use its
+    coefficients and units, so that its vehicle files carry over unchanged:
+
+    - ``rotor_drag`` ``[k_dx, k_dy, k_dz]`` (kg/rad, RotorPy's ``k_d, k_d, k_z``): the H-force
+      ``-w_i K u_i`` of each rotor on its local airspeed ``u_i = u + w x r_i`` (rotor drag in
+      the disc plane, induced inflow along the axis), scaled by that rotor's speed, applied at
+      its hub. With it the plant has no centre-of-mass linear drag: ``drag.d`` is then what the
+      laws assume. ``"from_d"``: the H-force that equals ``drag.d`` in hover,
+      ``k_i = m d_i / (4 w_hover)``, taken from the vehicle's D when it is flown (so a
+      replaced D carries over).
+    - ``flapping`` (kg m/rad, ``k_flap``): the blade-flapping moment ``k_flap w_i (u_i x b3)``.
+    - ``translational_lift`` (kg/m, ``k_h``): thrust ``+ k_h (u_ix^2 + u_iy^2)`` per rotor.
+    - ``thrust_map_error``: the plant's thrust coefficient is ``1 + e`` times the one the
+      controllers' allocation uses (a wrong thrust map; -0.5 to 0.5).
+    - ``battery_sag`` (1/min): the fraction of the commanded rotor speed the motors lose per
+      minute of flight as the battery voltage drops (0 to 0.5; 0.02 is about a 4S pack going
+      from 16.4 V to 14.8 V in 5 min).
+
+    Quadratic body drag on the 3-D airspeed norm (RotorPy's ``c_D``) is ``drag.quadratic``
+    with ``drag.quadratic_form = "norm"`` (mass-normalised: ``c_D / m``).
+    """
+
+    rotor_drag: NDArray[np.float64] = dataclasses.field(
+        default_factory=lambda: np.zeros(3)
+    )  # kg/rad
+    rotor_drag_from_d: bool = False
+    flapping: float = 0.0  # kg m/rad
+    translational_lift: float = 0.0  # kg/m
+    thrust_map_error: float = 0.0
+    battery_sag: float = 0.0  # 1/min
+
+    @property
+    def rotor_aero(self) -> bool:
+        """Whether the per-rotor aerodynamics are on (any of the first three options)."""
+        return bool(
+            self.rotor_drag_from_d
+            or np.any(self.rotor_drag > 0)
+            or self.flapping > 0
+            or self.translational_lift > 0
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "rotor_drag": "from_d" if self.rotor_drag_from_d else self.rotor_drag.tolist(),
+            "flapping": self.flapping,
+            "translational_lift": self.translational_lift,
+            "thrust_map_error": self.thrust_map_error,
+            "battery_sag": self.battery_sag,
+        }
+
+
+def _plant(t: _Table, base: Plant) -> Plant:
+    """Parse a ``[plant]`` table over ``base`` (the vehicle's, for a scenario's override)."""
+    from_d = base.rotor_drag_from_d
+    rd = base.rotor_drag
+    if "rotor_drag" in t.data and t.data["rotor_drag"] == "from_d":
+        t.used.add("rotor_drag")
+        from_d = True
+        rd = np.zeros(3)
+    elif "rotor_drag" in t.data:
+        raw = t.data["rotor_drag"]
+        if isinstance(raw, str):
+            raise ScenarioError(
+                t.src, f"'{t.prefix}rotor_drag' must be 3 numbers >= 0 or \"from_d\", got {raw!r}"
+            )
+        rd = t.vec("rotor_drag", nonneg=True)
+        from_d = False
+    p = Plant(
+        rotor_drag=rd,
+        rotor_drag_from_d=from_d,
+        flapping=t.num("flapping", base.flapping, nonneg=True),
+        translational_lift=t.num("translational_lift", base.translational_lift, nonneg=True),
+        thrust_map_error=t.num("thrust_map_error", base.thrust_map_error),
+        battery_sag=t.num("battery_sag", base.battery_sag, nonneg=True),
+    )
+    t.check_unknown(("notes",))
+    if not -0.5 <= p.thrust_map_error <= 0.5:
+        raise ScenarioError(
+            t.src,
+            f"'{t.prefix}thrust_map_error' must be from -0.5 to 0.5, got {p.thrust_map_error:g}",
+        )
+    if p.battery_sag > 0.5:
+        raise ScenarioError(
+            t.src,
+            f"'{t.prefix}battery_sag' must be from 0 to 0.5 per minute, got {p.battery_sag:g}",
+        )
+    return p
+
+
+@dataclasses.dataclass(frozen=True)
 class Vehicle:
     """A quadrotor: mass, inertia, rotors, drag and gains. Units SI."""
 
@@ -277,11 +373,25 @@ class Vehicle:
     # times 1 + thrust_scale_error: a normalised-thrust map that is off by that fraction)
     thrust_log: str = "newton"
     thrust_scale_error: float = 0.0
+    plant: Plant = dataclasses.field(default_factory=Plant)
+    # N s^2/rad^2 when the file gives it (then thrust_to_weight is derived from it)
+    thrust_coefficient: float | None = None
+    rotor_min_speed: float | None = None  # rad/s; None: a tenth of rotor_max_speed
 
     @property
     def k_f(self) -> float:
-        """Rotor thrust coefficient, N s^2/rad^2, from the thrust-to-weight ratio."""
+        """Rotor thrust coefficient, N s^2/rad^2: as given, else from the thrust-to-weight
+        ratio."""
+        if self.thrust_coefficient is not None:
+            return self.thrust_coefficient
         return self.thrust_to_weight * self.mass * G / (4.0 * self.rotor_max_speed**2)
+
+    @property
+    def min_rotor_speed(self) -> float:
+        """The lowest rotor speed (rad/s) the motors run at."""
+        if self.rotor_min_speed is not None:
+            return self.rotor_min_speed
+        return 0.1 * self.rotor_max_speed
 
     @property
     def hover_speed(self) -> float:
@@ -404,6 +514,7 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
     drag = t.sub("drag")
     gains = t.sub("gains")
     ass = t.sub("assumed")
+    plant = _plant(t.sub("plant"), Plant())
     g = Gains(
         kp=gains.vec("kp", positive=True),
         kd=gains.vec("kd", positive=True),
@@ -421,15 +532,36 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
     gains.check_unknown()
     if g.attitude_form == "natural_frequency" and np.any(g.attitude_wn <= 0):
         raise ScenarioError(str(p), "'gains.attitude_natural_frequency' must be 3 positive numbers")
+    mass = ass.num("mass", positive=True)
+    w_max = ass.num("rotor_max_speed", positive=True)
+    k_thrust: float | None = None
+    if "thrust_coefficient" in ass.data:
+        if "thrust_to_weight" in ass.data:
+            raise ScenarioError(
+                str(p), "give 'assumed.thrust_coefficient' or 'assumed.thrust_to_weight', not both"
+            )
+        k_thrust = ass.num("thrust_coefficient", positive=True)
+        twr = 4.0 * k_thrust * w_max**2 / (mass * G)
+    else:
+        twr = ass.num("thrust_to_weight", positive=True)
+    w_lo: float | None = None
+    if "rotor_min_speed" in ass.data:
+        w_lo = ass.num("rotor_min_speed", nonneg=True)
+        if w_lo >= w_max:
+            raise ScenarioError(
+                str(p),
+                f"'assumed.rotor_min_speed' {w_lo:g} rad/s must be below "
+                f"'assumed.rotor_max_speed' {w_max:g} rad/s",
+            )
     v = Vehicle(
         name=t.text("name", p.stem),
         description=t.text("description", ""),
-        mass=ass.num("mass", positive=True),
+        mass=mass,
         inertia=ass.vec("inertia", positive=True),
         arm_length=ass.num("arm_length", positive=True),
-        thrust_to_weight=ass.num("thrust_to_weight", positive=True),
+        thrust_to_weight=twr,
         motor_time_constant=ass.num("motor_time_constant", positive=True),
-        rotor_max_speed=ass.num("rotor_max_speed", positive=True),
+        rotor_max_speed=w_max,
         torque_coefficient=ass.num("torque_coefficient", positive=True),
         drag_d=drag.vec("d", nonneg=True),
         drag_rotor_speed_dependent=drag.flag("rotor_speed_dependent", False),
@@ -439,6 +571,9 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
         drag_quadratic_form=drag.text("quadratic_form", "axis", ("axis", "norm")),
         thrust_log=ass.text("thrust_log", "newton", ("newton", "normalized")),
         thrust_scale_error=ass.num("thrust_scale_error", 0.0),
+        plant=plant,
+        thrust_coefficient=k_thrust,
+        rotor_min_speed=w_lo,
     )
     for tab in (t, drag, ass):
         tab.check_unknown(("notes",))
@@ -448,7 +583,11 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
             str(p), f"'assumed.mass' must be from {lo:g} to {hi:g} kg, got {v.mass:g}"
         )
     if v.thrust_to_weight <= 1.0:
-        raise ScenarioError(str(p), f"thrust_to_weight must exceed 1, got {v.thrust_to_weight}")
+        raise ScenarioError(
+            str(p),
+            f"thrust_to_weight must exceed 1, got {v.thrust_to_weight:g}"
+            + (" (from 'assumed.thrust_coefficient')" if k_thrust is not None else ""),
+        )
     return v
 
 
@@ -567,6 +706,8 @@ def load_scenario(name: str) -> Scenario:
             ),
         )
         dt_.check_unknown(("notes",))
+    if "plant" in data:  # per-scenario plant options over the vehicle's (e.g. a study's sweep)
+        vehicle = dataclasses.replace(vehicle, plant=_plant(t.sub("plant"), vehicle.plant))
     methods = data.get("methods", list(METHODS))
     t.used.add("methods")
     if not isinstance(methods, list) or not methods:

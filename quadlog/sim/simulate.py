@@ -15,9 +15,9 @@ from quadlog.core.random import rng_state
 from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.model.flightlog import FlightLog, LogMeta
 from quadlog.sim.engine import LOG_COLUMNS, run_closed_loop
-from quadlog.sim.scenario import Scenario, check_flight_size
+from quadlog.sim.scenario import Scenario, Vehicle, check_flight_size
 
-__all__ = ["SimRun", "rmse", "simulate"]
+__all__ = ["SimRun", "rmse", "simulate", "vehicle_array"]
 
 
 _EST_NAMES: dict[int, tuple[str, str, str]] = {
@@ -127,8 +127,14 @@ def rmse(log: FlightLog, start: float = 0.0, *, truth: bool = True) -> float:
     return float(np.sqrt(np.mean(np.sum(e[sel] ** 2, axis=1))))
 
 
-def _vehicle_array(sc: Scenario) -> NDArray[np.float64]:
-    v = sc.vehicle
+def vehicle_array(v: Vehicle) -> NDArray[np.float64]:
+    """The kernel's ``veh`` array (:data:`quadlog.sim.engine.VEH_LAYOUT`) for a vehicle."""
+    pl = v.plant
+    rd = pl.rotor_drag
+    if pl.rotor_drag_from_d:  # the H-force equal to D in hover: 4 k w_hover = m d
+        rd = v.mass * v.drag_d / (4.0 * v.hover_speed)
+    # the per-rotor H-force is the plant's rotor drag: no centre-of-mass linear drag beside it
+    d_plant = np.zeros(3) if pl.rotor_aero and np.any(rd > 0) else v.drag_d
     return np.array(
         [
             v.mass,
@@ -136,13 +142,19 @@ def _vehicle_array(sc: Scenario) -> NDArray[np.float64]:
             v.k_f,
             v.torque_coefficient,
             v.motor_time_constant,
-            0.1 * v.rotor_max_speed,
+            v.min_rotor_speed,
             v.rotor_max_speed,
             1.0 if v.drag_rotor_speed_dependent else 0.0,
-            *v.drag_d,
+            *d_plant,
             *v.drag_quadratic,
             v.hover_speed,
             1.0 if v.drag_quadratic_form == "norm" else 0.0,
+            1.0 if pl.rotor_aero else 0.0,
+            *rd,
+            pl.flapping,
+            pl.translational_lift,
+            1.0 + pl.thrust_map_error,
+            pl.battery_sag / 60.0,
         ]
     )
 
@@ -226,7 +238,7 @@ def simulate(
     raw = run_closed_loop(
         mid,
         prm,
-        _vehicle_array(sc),
+        vehicle_array(sc.vehicle),
         alloc,
         np.asarray(np.linalg.inv(alloc), dtype=np.float64),
         k_r,
@@ -301,6 +313,7 @@ def simulate(
             "drag_quadratic_form": veh.drag_quadratic_form,
             "thrust_log": veh.thrust_log,
             "thrust_scale_error": veh.thrust_scale_error,
+            "plant": veh.plant.to_dict(),
             "gains": {
                 k: (v.tolist() if isinstance(v, np.ndarray) else v)
                 for k, v in dataclasses.asdict(veh.gains).items()
