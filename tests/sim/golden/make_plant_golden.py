@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -54,5 +55,6 @@ def flights() -> dict[str, np.ndarray]:
 
 
 if __name__ == "__main__":
-    np.savez_compressed(OUT, **flights())
+    arrays: dict[str, Any] = flights()
+    np.savez_compressed(OUT, **arrays)
     sys.stdout.write(f"wrote {OUT}\n")
