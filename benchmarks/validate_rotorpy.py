@@ -59,7 +59,7 @@ if str(_REPO) not in sys.path:
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from quadlog.conventions import B_FLU_FRD, G, T_ENU_NED, quat_ned_frd_to_enu_flu  # noqa: E402
+from quadlog.conventions import B_FLU_FRD, T_ENU_NED, G, quat_ned_frd_to_enu_flu  # noqa: E402
 from quadlog.sim.engine import N_STATE, body_wrench, plant_step  # noqa: E402
 from quadlog.sim.scenario import Plant, Vehicle, load_vehicle  # noqa: E402
 from quadlog.sim.simulate import vehicle_array  # noqa: E402
@@ -351,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
         from importlib import metadata
 
         rp_version = metadata.version("rotorpy")
-    except Exception as exc:  # noqa: BLE001 - the one line says why
+    except Exception as exc:
         sys.stderr.write(f"validate_rotorpy: RotorPy is not installed ({exc}); extra 'bench'\n")
         return 2
     n = 50 if args.quick else args.states
