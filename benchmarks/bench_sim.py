@@ -13,7 +13,9 @@ It measures, in one process and one run:
    paper's Test #1 circle r = 1.8 m at 4 m/s, method ``drag_utilization``): simulated seconds
    per wall second, end to end (``simulate``) and for the compiled kernel alone
    (``quadlog.sim.engine.run_closed_loop``, timed by wrapping the name that
-   ``quadlog.sim.simulate`` calls for the duration of the benchmark);
+   ``quadlog.sim.simulate`` calls for the duration of the benchmark); once with the default
+   plant and once with every ``[plant]`` option on (per-rotor H-force with omega x r,
+   flapping, translational lift, thrust-map error, battery sag; quadratic drag on the norm);
 2. RotorPy (optional extra ``bench``) flying the same circle at the same 1 kHz step with its own
    SE3 controller and ``Multirotor`` model, normalised the same way;
 3. the eight compiled laws of ``quadlog.core.laws.run_law`` over recorded arrays (samples per
@@ -93,13 +95,50 @@ def _verdict(ok: bool | None) -> str:
 # 1. quadlog closed-loop simulator
 
 
-def bench_quadlog_sim(duration: float, repeats: int) -> dict[str, Any]:
+# Every plant option on (quadlog.sim.scenario.Plant), at magnitudes a 6-inch frame could have:
+# the per-rotor H-force equal to the vehicle's D in hover (with omega x r), blade flapping,
+# translational lift, a 3 % thrust-map error, battery sag, and quadratic drag on the airspeed norm.
+ALL_PLANT_OPTIONS = {
+    "rotor_drag": "from_d",
+    "flapping": 1e-6,  # kg m/rad
+    "translational_lift": 3e-3,  # kg/m
+    "thrust_map_error": 0.03,
+    "battery_sag": 0.02,  # 1/min
+}
+ALL_QUADRATIC = [0.01, 0.01, 0.02]  # 1/m, on the airspeed norm
+
+
+def with_all_plant_options(sc: Any) -> Any:
+    """Scenario ``sc`` with every aerodynamic and actuator option of the plant on."""
+    import dataclasses
+
+    from quadlog.sim.scenario import Plant
+
+    veh = dataclasses.replace(
+        sc.vehicle,
+        plant=Plant(
+            rotor_drag_from_d=True,
+            flapping=ALL_PLANT_OPTIONS["flapping"],
+            translational_lift=ALL_PLANT_OPTIONS["translational_lift"],
+            thrust_map_error=ALL_PLANT_OPTIONS["thrust_map_error"],
+            battery_sag=ALL_PLANT_OPTIONS["battery_sag"],
+        ),
+        drag_quadratic=np.array(ALL_QUADRATIC),
+        drag_quadratic_form="norm",
+    )
+    assert veh.plant.rotor_aero
+    return dataclasses.replace(sc, vehicle=veh)
+
+
+def bench_quadlog_sim(duration: float, repeats: int, all_options: bool = False) -> dict[str, Any]:
     from quadlog.sim import load_scenario, simulate
 
     sim_mod = sys.modules[
         "quadlog.sim.simulate"
     ]  # the attribute quadlog.sim.simulate is the function
     sc = load_scenario("test1")
+    if all_options:
+        sc = with_all_plant_options(sc)
     if abs(sc.physics_rate - PHYSICS_RATE) > 1e-9:
         msg = f"scenario test1 physics rate is {sc.physics_rate} Hz, the benchmark expects 1000 Hz"
         raise RuntimeError(msg)
@@ -130,12 +169,18 @@ def bench_quadlog_sim(duration: float, repeats: int) -> dict[str, Any]:
         msg = "kernel wrapper was not called once per simulate(); kernel time unavailable"
         raise RuntimeError(msg)
 
+    if run.diverged:  # a run cut short would time fewer steps than it claims
+        msg = f"the benchmark flight diverged at {run.diverged_at} s ({run.divergence_cause})"
+        raise RuntimeError(msg)
     sim_seconds = duration  # the kernel integrates exactly round(duration * physics_rate) steps
     se = _stats(e2e)
     sk = _stats(kernel_times)
     return {
         "scenario": sc.id,
         "vehicle": sc.vehicle.name,
+        "plant_options": ALL_PLANT_OPTIONS | {"quadratic_norm": ALL_QUADRATIC}
+        if all_options
+        else "off (the default plant)",
         "method": "drag_utilization",
         "physics_rate_hz": sc.physics_rate,
         "attitude_rate_hz": sc.attitude_rate,
@@ -490,6 +535,61 @@ def bench_laws(
 
 
 # --------------------------------------------------------------------------------------------
+# the same kernel at another revision (is the default plant slower than it was?)
+
+
+def bench_against_revision(rev: str, rounds: int, duration: float) -> dict[str, Any]:
+    """The default plant's kernel time at ``rev`` (a git revision of this repository, exported
+    with ``git archive`` to a temporary directory) and in this tree, measured in alternating
+    subprocesses (``--quick --no-rotorpy --json``, each tree's own bench_sim.py), ``rounds``
+    each: the medians of their kernel medians and the ratio."""
+    import subprocess
+    import tarfile
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="quadlog-rev-") as tmp:
+        arch = subprocess.run(
+            ["git", "-C", str(_REPO), "archive", "--format=tar", rev],
+            capture_output=True,
+            check=True,
+        ).stdout
+        with tarfile.open(fileobj=io.BytesIO(arch)) as tf:
+            tf.extractall(tmp, filter="data")
+        trees = {"this tree": _REPO, rev: Path(tmp)}
+        times: dict[str, list[float]] = {k: [] for k in trees}
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        for rnd in range(rounds + 1):  # round 0 compiles (numba caches beside each tree)
+            for label, root in trees.items():
+                out = subprocess.run(
+                    [
+                        sys.executable,
+                        str(root / "benchmarks" / "bench_sim.py"),
+                        "--quick",
+                        "--no-rotorpy",
+                        "--json",
+                        "--sim-duration",
+                        str(duration),
+                    ],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                    env=env | {"PYTHONPATH": str(root)},
+                    cwd=root,
+                )
+                if rnd > 0:
+                    rep = json.loads(out.stdout)
+                    times[label].append(rep["quadlog_sim"]["kernel"]["median_s"])
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {
+        "revision": rev,
+        "rounds": rounds,
+        "kernel_median_s": med,
+        "kernel_runs_s": times,
+        "this_over_revision": med["this tree"] / med[rev],
+    }
+
+
+# --------------------------------------------------------------------------------------------
 # report
 
 
@@ -533,7 +633,11 @@ def build_report(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
     sim = bench_quadlog_sim(args.sim_duration, args.sim_repeats)
     log = sim.pop("_log")
     report["quadlog_sim"] = sim
+    sim_all = bench_quadlog_sim(args.sim_duration, args.sim_repeats, all_options=True)
+    sim_all.pop("_log")
+    report["quadlog_sim_all_plant_options"] = sim_all
     e2e, ker = sim["end_to_end"], sim["kernel"]
+    e2e_all, ker_all = sim_all["end_to_end"], sim_all["kernel"]
     say(
         f"[1] quadlog closed-loop simulator: scenario {sim['scenario']} ({sim['vehicle']}, "
         f"{sim['method']}), circle r {CIRCLE_RADIUS} m at {CIRCLE_SPEED} m/s"
@@ -545,16 +649,22 @@ def build_report(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
         f"{e2e['n']} timed runs after 1 warm-up ({sim['warmup_s']:.2f} s)"
     )
     say(
-        f"    rmse {sim['rmse_m']:.4f} m, diverged {sim['diverged']}, "
-        f"repeat identical to warm-up {sim['same_as_warmup']}"
+        f"    rmse {sim['rmse_m']:.4f} m (every plant option on: {sim_all['rmse_m']:.4f} m), "
+        f"diverged {sim['diverged']}, repeat identical to warm-up {sim['same_as_warmup']}"
     )
+    say(f"    plant options on: {sim_all['plant_options']}")
     say(
-        f"    {'':<22}{'median wall':>12}{'min wall':>11}{'x real time (med)':>19}"
+        f"    {'':<34}{'median wall':>12}{'min wall':>11}{'x real time (med)':>19}"
         f"{'x real time (best)':>20}"
     )
-    for label, r in (("simulate() end-to-end", e2e), ("run_closed_loop kernel", ker)):
+    for label, r in (
+        ("simulate() end-to-end", e2e),
+        ("run_closed_loop kernel", ker),
+        ("simulate(), plant options on", e2e_all),
+        ("kernel, plant options on", ker_all),
+    ):
         say(
-            f"    {label:<22}{r['median_s'] * 1e3:>9.2f} ms{r['min_s'] * 1e3:>8.2f} ms"
+            f"    {label:<34}{r['median_s'] * 1e3:>9.2f} ms{r['min_s'] * 1e3:>8.2f} ms"
             f"{r['x_realtime_median']:>19.0f}{r['x_realtime_best']:>20.0f}"
         )
     say("")
@@ -639,8 +749,10 @@ def build_report(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
         val = "not measured" if value is None else f"{value:,.0f}{unit}"
         say(f"    [{_verdict(ok)}] {name:<44} {val:>18}   (target >= {target:,.0f}{unit}; {basis})")
 
-    ratio_med = ratio_best = ratio_kernel_loop = None
+    ratio_med = ratio_best = ratio_kernel_loop = ratio_all = ratio_all_kernel = None
     if rp is not None:
+        ratio_all = e2e_all["x_realtime_median"] / rp["end_to_end"]["x_realtime_median"]
+        ratio_all_kernel = ker_all["x_realtime_median"] / rp["simulate_loop"]["x_realtime_median"]
         ratio_med = e2e["x_realtime_median"] / rp["end_to_end"]["x_realtime_median"]
         ratio_best = e2e["x_realtime_best"] / rp["end_to_end"]["x_realtime_best"]
         ratio_kernel_loop = ker["x_realtime_median"] / rp["simulate_loop"]["x_realtime_median"]
@@ -648,6 +760,9 @@ def build_report(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
         "quadlog_vs_rotorpy_end_to_end_median": ratio_med,
         "quadlog_vs_rotorpy_end_to_end_best": ratio_best,
         "quadlog_kernel_vs_rotorpy_loop_median": ratio_kernel_loop,
+        "quadlog_all_plant_options_vs_rotorpy_end_to_end_median": ratio_all,
+        "quadlog_all_plant_options_kernel_vs_rotorpy_loop_median": ratio_all_kernel,
+        "plant_options_on_over_off_kernel_time_median": ker_all["median_s"] / ker["median_s"],
         "law_vs_numpy_median": {
             k: r["numpy"]["speedup_median"] for k, r in laws["methods"].items() if "numpy" in r
         },
@@ -656,11 +771,19 @@ def build_report(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
         },
     }
     say("Ratios (same run):")
+    say(
+        "    kernel time with every plant option on / off: "
+        f"{ker_all['median_s'] / ker['median_s']:.2f} (medians)"
+    )
     if rp is not None:
         say(
             f"    quadlog / RotorPy simulated-s per wall-s: {ratio_med:,.0f}x (medians, end to end), "
             f"{ratio_best:,.0f}x (best runs), {ratio_kernel_loop:,.0f}x (kernel vs RotorPy's "
             f"simulate loop, medians)"
+        )
+        say(
+            f"    with every plant option on: {ratio_all:,.0f}x (medians, end to end), "
+            f"{ratio_all_kernel:,.0f}x (kernel vs RotorPy's simulate loop, medians)"
         )
     else:
         say("    quadlog / RotorPy: not measured (see [2])")
@@ -695,6 +818,13 @@ def build_report(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
         "x",
         "median/median",
     )
+    check(
+        "simulator, every plant option on, vs RotorPy",
+        ratio_all,
+        TARGET_VS_ROTORPY,
+        "x",
+        "median/median, end to end",
+    )
     for k, r in laws["methods"].items():
         check(
             f"law {k}, samples/s",
@@ -702,6 +832,17 @@ def build_report(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
             TARGET_LAW_SAMPLES_PER_S,
             "",
             "median, reused output buffers",
+        )
+    if args.against_rev:
+        ar = bench_against_revision(args.against_rev, args.rounds, args.sim_duration)
+        report["against_revision"] = ar
+        say("")
+        say(
+            f"Default plant, kernel time, this tree / {ar['revision']}: "
+            f"{ar['this_over_revision']:.3f} (median of {ar['rounds']} alternating subprocess "
+            f"rounds: {ar['kernel_median_s']['this tree'] * 1e3:.2f} ms against "
+            f"{ar['kernel_median_s'][ar['revision']] * 1e3:.2f} ms per "
+            f"{args.sim_duration:g} s flight)"
         )
     report["checks"] = checks
     mism = [k for k, r in laws["methods"].items() if "numpy" in r and not r["numpy"]["matches"]]
@@ -738,6 +879,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="rotorpy.vehicles.<name>_params (default hummingbird, 0.5 kg)",
     )
     ap.add_argument("--no-rotorpy", action="store_true", help="skip the RotorPy comparison")
+    ap.add_argument(
+        "--against-rev",
+        default=None,
+        help="also time the default plant's kernel at this git revision (e.g. dd92f0b), in "
+        "alternating subprocesses",
+    )
+    ap.add_argument("--rounds", type=int, default=5, help="rounds for --against-rev (5)")
     ap.add_argument("--n-law", type=int, default=None, help="samples per law run (1e6; quick 2e5)")
     ap.add_argument("--law-repeats", type=int, default=None, help="timed runs per law (5; quick 3)")
     ap.add_argument(
