@@ -48,7 +48,7 @@ from quadlog.core._jit import jit, jit_called, jit_inline
 from quadlog.core.attitude import attitude_torque, force_to_attitude
 from quadlog.core.laws import observer_init
 from quadlog.core.random import std_normal
-from quadlog.core.rotations import quat_to_rot9, rot9_to_quat
+from quadlog.core.rotations import Mat9, quat_to_rot9, rot9_to_quat
 from quadlog.sim.fields import Ref, reference, reference_table, wind_at
 
 # the laws of quadlog.core.laws, called at the translational rate instead of inlined into the
@@ -191,17 +191,71 @@ LOG_COLUMNS: tuple[str, ...] = (
 
 
 @jit_inline
+def _rotor_wrench(
+    x: NDArray[np.float64],
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    kf: float,
+    bx: float,
+    by: float,
+    bz: float,
+    ds: float,
+    nx: float,
+    ny: float,
+    nz: float,
+) -> tuple[float, float, float, float, float, float]:
+    """The wrench with the per-rotor aerodynamics (see :func:`_wrench`), given the body
+    airspeed ``(bx, by, bz)`` and the centre-of-mass drag factors."""
+    m = veh[0]
+    kdx = veh[19]
+    kdy = veh[20]
+    kdz = veh[21]
+    kfl = veh[22]
+    kh = veh[23]
+    wx, wy, wz = x[10], x[11], x[12]
+    frx = 0.0
+    fry = 0.0
+    frz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    for i in range(4):
+        rx = alloc[2, i]
+        ry = -alloc[1, i]
+        # u_i = u + w x r_i with r_i = (rx, ry, 0)
+        ux = bx - wz * ry
+        uy = by + wz * rx
+        uz = bz + wx * ry - wy * rx
+        wi = x[13 + i]
+        ti0 = kf * wi * wi
+        fz_i = -wi * kdz * uz - (ti0 + kh * (ux * ux + uy * uy))
+        hx = -wi * kdx * ux
+        hy = -wi * kdy * uy
+        frx += hx
+        fry += hy
+        frz += fz_i
+        tx += ry * fz_i + kfl * wi * uy
+        ty += -rx * fz_i - kfl * wi * ux
+        tz += rx * hy - ry * hx + alloc[3, i] * ti0
+    fbx = -m * (ds * veh[10] * bx + veh[13] * nx * bx) + frx
+    fby = -m * (ds * veh[11] * by + veh[14] * ny * by) + fry
+    fbz = -m * (ds * veh[12] * bz + veh[15] * nz * bz) + frz
+    return (fbx, fby, fbz, tx, ty, tz)
+
+
+@jit_inline
 def _wrench(
     x: NDArray[np.float64],
-    t: float,
+    r: Mat9,
     veh: NDArray[np.float64],
     alloc: NDArray[np.float64],
     w: tuple[float, float, float],
+    aero: bool,
 ) -> tuple[float, float, float, float, float, float]:
     """Body-frame force (N, gravity excluded) and moment (N m) on the vehicle at state ``x``.
 
-    Without the per-rotor aerodynamics (``veh[18] == 0``): rotor thrusts ``k_f w_i^2`` along
-    ``-b3``, moments from the allocation, the CoM drag of the module docstring. With them, each
+    Without the per-rotor aerodynamics (``aero`` false; ``veh[18] == 0``): rotor thrusts
+    ``k_f w_i^2`` along ``-b3``, moments from the allocation, the CoM drag of the module docstring. With them, each
     rotor ``i`` at ``r_i`` (FRD, in the plane of the centre of mass, from the allocation's arm
     geometry) sees the local airspeed ``u_i = u + w x r_i`` and produces, as RotorPy 3.0.0's
     ``Multirotor.compute_body_wrench`` (``rotorpy/vehicles/multirotor.py``) does, rewritten
@@ -220,7 +274,6 @@ def _wrench(
     """
     m = veh[0]
     kf = veh[4] * veh[24]
-    r = quat_to_rot9(x[6], x[7], x[8], x[9])
     vax = x[3] - w[0]
     vay = x[4] - w[1]
     vaz = x[5] - w[2]
@@ -240,41 +293,8 @@ def _wrench(
         nx = abs(bx)
         ny = abs(by)
         nz = abs(bz)
-    if veh[18] > 0.0:
-        kdx = veh[19]
-        kdy = veh[20]
-        kdz = veh[21]
-        kfl = veh[22]
-        kh = veh[23]
-        wx, wy, wz = x[10], x[11], x[12]
-        frx = 0.0
-        fry = 0.0
-        frz = 0.0
-        tx = 0.0
-        ty = 0.0
-        tz = 0.0
-        for i in range(4):
-            rx = alloc[2, i]
-            ry = -alloc[1, i]
-            # u_i = u + w x r_i with r_i = (rx, ry, 0)
-            ux = bx - wz * ry
-            uy = by + wz * rx
-            uz = bz + wx * ry - wy * rx
-            wi = x[13 + i]
-            ti0 = kf * wi * wi
-            fz_i = -wi * kdz * uz - (ti0 + kh * (ux * ux + uy * uy))
-            hx = -wi * kdx * ux
-            hy = -wi * kdy * uy
-            frx += hx
-            fry += hy
-            frz += fz_i
-            tx += ry * fz_i + kfl * wi * uy
-            ty += -rx * fz_i - kfl * wi * ux
-            tz += rx * hy - ry * hx + alloc[3, i] * ti0
-        fbx = -m * (ds * veh[10] * bx + veh[13] * nx * bx) + frx
-        fby = -m * (ds * veh[11] * by + veh[14] * ny * by) + fry
-        fbz = -m * (ds * veh[12] * bz + veh[15] * nz * bz) + frz
-        return (fbx, fby, fbz, tx, ty, tz)
+    if aero:
+        return _rotor_wrench(x, veh, alloc, kf, bx, by, bz, ds, nx, ny, nz)
     t1 = kf * x[13] * x[13]
     t2 = kf * x[14] * x[14]
     t3 = kf * x[15] * x[15]
@@ -305,11 +325,12 @@ def _deriv(
     alloc: NDArray[np.float64],
     cmd: NDArray[np.float64],
     w: tuple[float, float, float],
+    aero: bool,
 ) -> None:
     """State derivative into ``out[:17]``; specific force (body) into ``out[17:20]``."""
     m = veh[0]
     r = quat_to_rot9(x[6], x[7], x[8], x[9])
-    fbx, fby, fbz, tx, ty, tz = _wrench(x, t, veh, alloc, w)
+    fbx, fby, fbz, tx, ty, tz = _wrench(x, r, veh, alloc, w, aero)
     out[0] = x[3]
     out[1] = x[4]
     out[2] = x[5]
@@ -346,6 +367,7 @@ def _rk4(
     alloc: NDArray[np.float64],
     cmd: NDArray[np.float64],
     w: tuple[float, float, float],
+    aero: bool,
 ) -> None:
     """One RK4 step of ``x`` in place; stage 0 in ``kk[0]`` was computed with an earlier
     rotor command (for the IMU), so its rotor part is refreshed here. One call site per stage
@@ -357,12 +379,47 @@ def _rk4(
         h = 0.5 * dt if sg < 3 else dt
         for i in range(N_STATE):
             xt[i] = x[i] + h * kk[sg - 1, i]
-        _deriv(xt, kk[sg], t + h, veh, alloc, cmd, w)
+        _deriv(xt, kk[sg], t + h, veh, alloc, cmd, w, aero)
     for i in range(N_STATE):
         x[i] += dt / 6.0 * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
     qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
     for i in range(6, 10):
         x[i] /= qn
+
+
+@jit
+def _deriv_aero(
+    x: NDArray[np.float64],
+    out: NDArray[np.float64],
+    t: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    w: tuple[float, float, float],
+) -> None:
+    """:func:`_deriv` with the per-rotor aerodynamics, compiled on its own and called.
+
+    The kernel chooses between this and the inlined default once per physics step: the
+    default derivative is then compiled with ``aero`` a constant false and is the code it was
+    before the options existed (a branch on ``veh`` inside the inlined derivative made the
+    default kernel 1.6x slower, 24 against 15 ms of CPU per 30 s flight)."""
+    _deriv(x, out, t, veh, alloc, cmd, w, True)
+
+
+@jit
+def _rk4_aero(
+    x: NDArray[np.float64],
+    kk: NDArray[np.float64],
+    xt: NDArray[np.float64],
+    t: float,
+    dt: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    w: tuple[float, float, float],
+) -> None:
+    """:func:`_rk4` with the per-rotor aerodynamics, compiled on its own and called."""
+    _rk4(x, kk, xt, t, dt, veh, alloc, cmd, w, True)
 
 
 @jit
@@ -375,7 +432,8 @@ def body_wrench(
     """The plant's body-frame wrench ``[F_x, F_y, F_z, M_x, M_y, M_z]`` (N, N m; FRD; gravity
     excluded) at state ``x`` (:data:`N_STATE` values: p, v, q, w, rotor speeds) in the world
     wind ``wind`` (NED, m/s): the function the kernel integrates, for tests and validation."""
-    fw = _wrench(x, 0.0, veh, alloc, (wind[0], wind[1], wind[2]))
+    r = quat_to_rot9(x[6], x[7], x[8], x[9])
+    fw = _wrench(x, r, veh, alloc, (wind[0], wind[1], wind[2]), veh[18] > 0.0)
     out = np.empty(6)
     for i in range(6):
         out[i] = fw[i]
@@ -401,8 +459,9 @@ def plant_step(
     kk = np.zeros((4, 20))
     xt = np.zeros(20)
     w = (wind[0], wind[1], wind[2])
-    _deriv(xs, kk[0], t, veh, alloc, cmd, w)
-    _rk4(xs, kk, xt, t, dt, veh, alloc, cmd, w)
+    aero = veh[18] > 0.0
+    _deriv(xs, kk[0], t, veh, alloc, cmd, w, aero)
+    _rk4(xs, kk, xt, t, dt, veh, alloc, cmd, w, aero)
     return xs[:N_STATE].copy()
 
 
@@ -525,6 +584,7 @@ def run_closed_loop(
     status[0] = np.nan
     status[1] = 0.0
     cos_tilt = math.cos(min(lim[2], math.pi))
+    aero = veh[18] > 0.0  # the per-rotor aerodynamics (called, see _deriv_aero)
     m = veh[0]
     kf = veh[4]
     w_min = veh[7]
@@ -614,7 +674,10 @@ def run_closed_loop(
                 gphi * gst[2] + gsig * n3g[2],
             )
         # IMU and attitude estimate
-        _deriv(x, kk[0], t, veh, alloc, cmd, wnow)
+        if aero:
+            _deriv_aero(x, kk[0], t, veh, alloc, cmd, wnow)
+        else:
+            _deriv(x, kk[0], t, veh, alloc, cmd, wnow, False)
         n3i = _normal3(st)
         gyro = (
             x[10] + gb[0] + n3i[0] * gyro_noise,
@@ -742,7 +805,10 @@ def run_closed_loop(
             v_est = (v_est[0] + dt * aw[0], v_est[1] + dt * aw[1], v_est[2] + dt * aw[2])
             ph = (k + 1) % nh
             phat[ph, 0], phat[ph, 1], phat[ph, 2] = p_meas
-        _rk4(x, kk, xt, t, dt, veh, alloc, cmd, wnow)
+        if aero:
+            _rk4_aero(x, kk, xt, t, dt, veh, alloc, cmd, wnow)
+        else:
+            _rk4(x, kk, xt, t, dt, veh, alloc, cmd, wnow, False)
         if not (math.isfinite(x[0]) and math.isfinite(x[6])):
             status[0] = t + dt
             status[1] = 4.0
