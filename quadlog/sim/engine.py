@@ -256,11 +256,12 @@ def _wrench(
 
     Without the per-rotor aerodynamics (``aero`` false; ``veh[18] == 0``): rotor thrusts
     ``k_f w_i^2`` along ``-b3``, moments from the allocation, the CoM drag of the module
-    docstring. With them, each rotor ``i`` at ``r_i`` (FRD, in the plane of the centre of mass, from the allocation's arm
-    geometry) sees the local airspeed ``u_i = u + w x r_i`` and produces, as RotorPy 3.0.0's
-    ``Multirotor.compute_body_wrench`` (``rotorpy/vehicles/multirotor.py``) does, rewritten
-    from its z-up FLU body into FRD (``B = diag(1, -1, -1)`` is a proper rotation, so cross
-    products carry over; RotorPy's ``+z`` thrust is ``-b3`` here):
+    docstring. With them, each rotor ``i`` at ``r_i`` (FRD, in the plane of the centre of
+    mass, from the allocation's arm geometry) sees the local airspeed ``u_i = u + w x r_i``
+    and produces, as RotorPy 3.0.0's ``Multirotor.compute_body_wrench``
+    (``rotorpy/vehicles/multirotor.py``) does, rewritten from its z-up FLU body into FRD
+    (``B = diag(1, -1, -1)`` is a proper rotation, so cross products carry over; RotorPy's
+    ``+z`` thrust is ``-b3`` here):
 
     - thrust ``T_i = k_f w_i^2 + k_h (u_ix^2 + u_iy^2)`` along ``-b3`` (translational lift);
     - the H-force ``H_i = -w_i K u_i``, ``K = diag(k_dx, k_dy, k_dz)`` (rotor drag in the
