@@ -102,7 +102,8 @@ def test_attitude_law_converges_from_90_degrees() -> None:
         np.array([1.0, 1.0, 1.0]) / math.sqrt(3),
     ):
         half = math.pi / 4
-        q0 = (math.cos(half), *(math.sin(half) * axis))
+        sx, sy, sz = (float(c) for c in math.sin(half) * axis)
+        q0 = (math.cos(half), sx, sy, sz)
         psi = _fly_attitude(q0, seconds=2.0)
         assert abs(psi[0] - 1.0) < 1e-9  # Psi = 1 - cos(90 deg)
         assert psi[-1] < 1e-6
