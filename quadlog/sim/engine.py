@@ -117,6 +117,11 @@ SENS_LAYOUT = (
     "estimator",
     "gain_p",
     "gain_v",
+    "acc_vibration",
+    "vib_phase_1",
+    "vib_phase_2",
+    "vib_phase_3",
+    "vib_phase_4",
 )
 
 LIM_LAYOUT = ("position_error_m", "estimate_error_m", "tilt_rad")
@@ -517,6 +522,33 @@ def _noisy_quat(
     return (w * n, x * n, y * n, z * n)
 
 
+@jit
+def _vibration(
+    x: NDArray[np.float64],
+    phase: NDArray[np.float64],
+    amp: float,
+    w_hover: float,
+    alloc: NDArray[np.float64],
+) -> tuple[float, float, float]:
+    """The rotors' vibration in the accelerometer (FRD, m/s^2): per rotor ``i`` at angle
+    ``phi_i``, ``amp (w_i / w_hover)^2 (cos phi_i, s_i sin phi_i, sin phi_i)`` with ``s_i`` its
+    spin direction (an imbalance force rotating in the disc plane, and its axial part).
+    Called, not inlined (only flights with vibration pay for it)."""
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    for i in range(4):
+        g = x[13 + i] / w_hover
+        a = amp * g * g
+        c = math.cos(phase[i])
+        sn = math.sin(phase[i])
+        s_i = 1.0 if alloc[3, i] > 0.0 else -1.0
+        ax += a * c
+        ay += a * s_i * sn
+        az += a * sn
+    return (ax, ay, az)
+
+
 @jit_inline
 def _bound_left(
     x: NDArray[np.float64],
@@ -600,6 +632,10 @@ def run_closed_loop(
     est_mode = int(sens[9])
     gain_p = sens[10]
     gain_v = sens[11]
+    vib = sens[12]
+    vib_ph = np.zeros(4)
+    for i in range(4):
+        vib_ph[i] = sens[13 + i]
     n3 = _normal3(st)
     gb = (n3[0] * sens[6], n3[1] * sens[6], n3[2] * sens[6])
     n3 = _normal3(st)
@@ -691,6 +727,11 @@ def run_closed_loop(
             kk[0, 18] + ab[1] + n3a[1] * acc_noise,
             kk[0, 19] + ab[2] + n3a[2] * acc_noise,
         )
+        if vib > 0.0:
+            av = _vibration(x, vib_ph, vib, veh[16], alloc)
+            acc = (acc[0] + av[0], acc[1] + av[1], acc[2] + av[2])
+            for i in range(4):  # rotor angles, advanced over the step
+                vib_ph[i] += x[13 + i] * dt
         q_est = _noisy_quat(x[6], x[7], x[8], x[9], att_noise, st)
         r_est = quat_to_rot9(q_est[0], q_est[1], q_est[2], q_est[3])
         b3 = (r_est[2], r_est[5], r_est[8])

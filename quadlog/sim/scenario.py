@@ -429,6 +429,10 @@ class Sensors:
     # "differentiate" (position held, velocity = low-passed finite difference of mocap)
     estimator: str = "complementary"
     estimator_bandwidth_hz: float = 2.0  # complementary filter bandwidth
+    # m/s^2: each rotor's vibration in the accelerometer at hover speed, at its rotation
+    # frequency (an imbalance: in the disc plane rotating with the rotor, and along its axis),
+    # scaling with (w / w_hover)^2 and sampled at the physics rate (no anti-alias filter)
+    acc_vibration: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

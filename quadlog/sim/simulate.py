@@ -17,7 +17,7 @@ from quadlog.model.flightlog import FlightLog, LogMeta
 from quadlog.sim.engine import LOG_COLUMNS, run_closed_loop
 from quadlog.sim.scenario import Scenario, Vehicle, check_flight_size
 
-__all__ = ["SimRun", "rmse", "simulate", "vehicle_array"]
+__all__ = ["SimRun", "rmse", "rotor_phases", "simulate", "vehicle_array"]
 
 
 _EST_NAMES: dict[int, tuple[str, str, str]] = {
@@ -159,7 +159,17 @@ def vehicle_array(v: Vehicle) -> NDArray[np.float64]:
     )
 
 
-def _sensor_array(sc: Scenario) -> NDArray[np.float64]:
+def rotor_phases(seed: int) -> NDArray[np.float64]:
+    """The rotors' angles (rad) at t = 0 for the accelerometer's vibration: drawn from their
+    own generator, so that the noise draws of a flight with vibration are those of the same
+    flight without it."""
+    out: NDArray[np.float64] = np.random.default_rng([int(seed), 0x766962]).uniform(
+        0.0, 2.0 * math.pi, 4
+    )
+    return out
+
+
+def _sensor_array(sc: Scenario, seed: int = 0) -> NDArray[np.float64]:
     s = sc.sensors
     dt = 1.0 / sc.physics_rate
     mocap_div = round(sc.physics_rate / s.mocap_rate)
@@ -189,6 +199,8 @@ def _sensor_array(sc: Scenario) -> NDArray[np.float64]:
             mode,
             gain_p,
             gain_v,
+            s.acc_vibration,
+            *rotor_phases(seed),
         ],
         dtype=np.float64,
     )
@@ -243,7 +255,7 @@ def simulate(
         np.asarray(np.linalg.inv(alloc), dtype=np.float64),
         k_r,
         k_w,
-        _sensor_array(sc),
+        _sensor_array(sc, seed),
         sc.traj_table,
         sc.ref_table,
         sc.wind_base,

@@ -249,3 +249,75 @@ def test_scenario_plant_table_overrides_the_vehicle_keys_it_names(tmp_path: Path
     sc = load_scenario(str(p))
     assert sc.vehicle.plant.thrust_map_error == 0.05
     assert sc.vehicle.plant.rotor_drag.tolist() == [1.19e-4, 1.19e-4, 2.32e-4]
+
+
+def _still_hover(tmp_path: Path, vibration: float, estimator: str) -> Path:
+    p = tmp_path / f"still-{vibration}-{estimator}.toml"
+    p.write_text(
+        f"""id = "still"
+vehicle = "5inch"
+methods = ["baseline"]
+duration = 3.0
+[trajectory]
+kind = "hover"
+position = [0.0, 0.0, -1.0]
+[wind]
+kind = "none"
+[sensors]
+pos_noise = 0.0
+att_noise = 0.0
+gyro_noise = 0.0
+gyro_bias = 0.0
+acc_noise = 0.0
+acc_bias = 0.0
+estimator = "{estimator}"
+acc_vibration = {vibration}
+"""
+    )
+    return p
+
+
+def test_imu_vibration_is_the_rotors_imbalance_at_their_angles(tmp_path: Path) -> None:
+    """Noise-free hover, velocity from mocap (the accelerometer is not fed back): the flight
+    is bit for bit the same with vibration, and the accelerometer differs by exactly
+    ``a sum_i (w_i / w_h)^2 (cos phi_i, s_i sin phi_i, sin phi_i)`` at the rotor angles
+    ``phi_i = phi_i0 + w_i t``."""
+    from quadlog.sim.simulate import rotor_phases
+
+    amp = 0.8
+    off = simulate(load_scenario(str(_still_hover(tmp_path, 0.0, "differentiate"))), "baseline")
+    on = simulate(load_scenario(str(_still_hover(tmp_path, amp, "differentiate"))), "baseline")
+    np.testing.assert_array_equal(on.log.vec("p_true"), off.log.vec("p_true"))
+    np.testing.assert_array_equal(
+        on.log.vec("rotor_speed", ("1", "2", "3", "4")),
+        off.log.vec("rotor_speed", ("1", "2", "3", "4")),
+    )
+    w = on.log.vec("rotor_speed", ("1", "2", "3", "4"))
+    v = load_vehicle("5inch")
+    assert np.ptp(w) < 1e-6 * v.hover_speed  # a still hover: the rotors' speeds are constant
+    phi = rotor_phases(0)[None, :] + w * on.log.t[:, None]
+    g2 = (w / v.hover_speed) ** 2
+    spin = np.sign(v.allocation()[3])
+    want = amp * np.column_stack(
+        [
+            np.sum(g2 * np.cos(phi), axis=1),
+            np.sum(g2 * spin * np.sin(phi), axis=1),
+            np.sum(g2 * np.sin(phi), axis=1),
+        ]
+    )
+    got = on.log.vec("acc") - off.log.vec("acc")
+    np.testing.assert_allclose(got, want, atol=1e-6 * amp)
+    assert np.sqrt(np.mean(got**2)) > 0.1 * amp
+
+
+def test_imu_vibration_reaches_the_estimate_through_the_filter(tmp_path: Path) -> None:
+    """With the IMU-propagated estimate the vibration is fed back: the estimate's error from
+    the truth grows over the noise-free flight's."""
+    runs = {
+        a: simulate(load_scenario(str(_still_hover(tmp_path, a, "complementary"))), "baseline")
+        for a in (0.0, 3.0)
+    }
+    err = {
+        a: float(np.sqrt(np.mean((r.log.p - r.log.vec("p_true")) ** 2))) for a, r in runs.items()
+    }
+    assert err[3.0] > 10 * max(err[0.0], 1e-9), err
