@@ -20,8 +20,9 @@ known input, so a correction ``(dp, dv)`` at the capture time ``t_c`` is ``(dp +
 dv, dv)`` at ``t``, and it is applied to the current estimate and to every buffered estimate
 since ``t_c`` (so the next innovation is taken against the corrected past). The filter's error
 dynamics are then those of the undelayed filter, whatever the latency. The IMU runs at the
-physics rate with white noise and a constant per-flight bias; the onboard attitude estimate is
-the truth with white noise.
+physics rate with white noise and a constant per-flight bias (and, as an option, the rotors'
+vibration in the accelerometer); the onboard attitude estimate is the truth with white noise,
+or (an option) a complementary filter: gyro-propagated and pulled towards that noisy attitude.
 
 Divergence: at every translational tick the run is checked against the bounds ``lim`` (true
 position error from the reference, onboard position estimate error from the truth, tilt of
@@ -122,6 +123,8 @@ SENS_LAYOUT = (
     "vib_phase_2",
     "vib_phase_3",
     "vib_phase_4",
+    "attitude_estimator",
+    "attitude_gain",
 )
 
 LIM_LAYOUT = ("position_error_m", "estimate_error_m", "tilt_rad")
@@ -523,6 +526,38 @@ def _noisy_quat(
 
 
 @jit
+def _attitude_filter_step(
+    q: tuple[float, float, float, float],
+    gyro: tuple[float, float, float],
+    q_m: tuple[float, float, float, float],
+    k: float,
+    dt: float,
+) -> tuple[float, float, float, float]:
+    """One step of the complementary attitude filter: ``q`` propagated over ``dt`` with the
+    body rate ``gyro + k e``, ``e`` the rotation vector (small angle) from ``q`` to the
+    measured attitude ``q_m``. Its error from the truth obeys ``d_dot = b - k d`` for a gyro
+    bias ``b``: a first-order lag of ``1/k`` and a steady offset ``b/k``."""
+    w, x, y, z = q
+    mw, mx, my, mz = q_m
+    # q_e = conj(q) * q_m
+    ew = w * mw + x * mx + y * my + z * mz
+    ex = w * mx - x * mw - y * mz + z * my
+    ey = w * my - y * mw - z * mx + x * mz
+    ez = w * mz - z * mw - x * my + y * mx
+    sg = 2.0 if ew >= 0.0 else -2.0
+    ox = gyro[0] + k * sg * ex
+    oy = gyro[1] + k * sg * ey
+    oz = gyro[2] + k * sg * ez
+    h = 0.5 * dt
+    nw = w + h * (-x * ox - y * oy - z * oz)
+    nx = x + h * (w * ox + y * oz - z * oy)
+    ny = y + h * (w * oy - x * oz + z * ox)
+    nz = z + h * (w * oz + x * oy - y * ox)
+    n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    return (nw * n, nx * n, ny * n, nz * n)
+
+
+@jit
 def _vibration(
     x: NDArray[np.float64],
     phase: NDArray[np.float64],
@@ -636,6 +671,8 @@ def run_closed_loop(
     vib_ph = np.zeros(4)
     for i in range(4):
         vib_ph[i] = sens[13 + i]
+    att_filter = sens[17] > 0.0
+    att_gain = sens[18]
     n3 = _normal3(st)
     gb = (n3[0] * sens[6], n3[1] * sens[6], n3[2] * sens[6])
     n3 = _normal3(st)
@@ -657,6 +694,7 @@ def run_closed_loop(
     fdd0 = (m * s0[0], m * s0[1], m * s0[2])
     thr0, rd0, wd0, _ = force_to_attitude(f_ff, fd0, fdd0, yaw0, yr0, ya0)
     q0 = rot9_to_quat(rd0)
+    q_f = q0  # the attitude filter's estimate (used when sensors.attitude_estimator is on)
     x = np.zeros(20)
     x[0], x[1], x[2] = p0
     x[3], x[4], x[5] = v0
@@ -732,7 +770,8 @@ def run_closed_loop(
             acc = (acc[0] + av[0], acc[1] + av[1], acc[2] + av[2])
             for i in range(4):  # rotor angles, advanced over the step
                 vib_ph[i] += x[13 + i] * dt
-        q_est = _noisy_quat(x[6], x[7], x[8], x[9], att_noise, st)
+        q_meas = _noisy_quat(x[6], x[7], x[8], x[9], att_noise, st)
+        q_est = q_f if att_filter else q_meas
         r_est = quat_to_rot9(q_est[0], q_est[1], q_est[2], q_est[3])
         b3 = (r_est[2], r_est[5], r_est[8])
         # delayed motion capture
@@ -832,6 +871,8 @@ def run_closed_loop(
             for i in range(4):
                 ti = min(max(tb[i] + lam * ty[i], t_min), t_max)
                 cmd[i] = math.sqrt(ti / kf)
+        if att_filter:
+            q_f = _attitude_filter_step(q_f, gyro, q_meas, att_gain, dt)
         if est_mode == 1:
             # propagate the estimate with the IMU: a = R acc + g e3
             aw = (

@@ -433,6 +433,11 @@ class Sensors:
     # frequency (an imbalance: in the disc plane rotating with the rotor, and along its axis),
     # scaling with (w / w_hover)^2 and sampled at the physics rate (no anti-alias filter)
     acc_vibration: float = 0.0
+    # onboard attitude: "truth" (the true attitude with white noise att_noise) or
+    # "complementary" (gyro-propagated, pulled towards that noisy attitude with the bandwidth
+    # below: the estimate then lags and carries the gyro bias as an offset bias / (2 pi f))
+    attitude_estimator: str = "truth"
+    attitude_bandwidth_hz: float = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -738,12 +743,18 @@ def load_scenario(name: str) -> Scenario:
     for f in dataclasses.fields(Sensors):
         if f.name == "estimator":
             kw[f.name] = sens_t.text(f.name, defaults.estimator, ("complementary", "differentiate"))
+        elif f.name == "attitude_estimator":
+            kw[f.name] = sens_t.text(
+                f.name, defaults.attitude_estimator, ("truth", "complementary")
+            )
         else:
             kw[f.name] = sens_t.num(f.name, getattr(defaults, f.name), nonneg=True)
     sensors = Sensors(**kw)
     sens_t.check_unknown(("notes",))
     if sensors.mocap_rate <= 0:
         raise ScenarioError(src, "'sensors.mocap_rate' must be positive")
+    if sensors.attitude_estimator == "complementary" and sensors.attitude_bandwidth_hz <= 0:
+        raise ScenarioError(src, "'sensors.attitude_bandwidth_hz' must be positive")
     physics = rates_t.num("physics", 1000.0, positive=True)
     if physics > MAX_PHYSICS_RATE_HZ:
         raise ScenarioError(

@@ -201,6 +201,8 @@ def _sensor_array(sc: Scenario, seed: int = 0) -> NDArray[np.float64]:
             gain_v,
             s.acc_vibration,
             *rotor_phases(seed),
+            1.0 if s.attitude_estimator == "complementary" else 0.0,
+            2.0 * math.pi * s.attitude_bandwidth_hz,
         ],
         dtype=np.float64,
     )

@@ -1,5 +1,6 @@
-"""The simulator's plant options (``[plant]``): exact identities of the per-rotor wrench, the
-actuator options, the loader's refusals, and the default plant held bit for bit."""
+"""The simulator's plant options (``[plant]``) and sensor options (IMU vibration, the attitude
+filter): exact identities of the per-rotor wrench, the actuator options, the loader's refusals,
+and the default plant held bit for bit."""
 
 from __future__ import annotations
 
@@ -251,8 +252,10 @@ def test_scenario_plant_table_overrides_the_vehicle_keys_it_names(tmp_path: Path
     assert sc.vehicle.plant.rotor_drag.tolist() == [1.19e-4, 1.19e-4, 2.32e-4]
 
 
-def _still_hover(tmp_path: Path, vibration: float, estimator: str) -> Path:
-    p = tmp_path / f"still-{vibration}-{estimator}.toml"
+def _still_hover(
+    tmp_path: Path, vibration: float, estimator: str, extra: str = "", gyro_bias: float = 0.0
+) -> Path:
+    p = tmp_path / f"still-{vibration}-{estimator}-{abs(hash(extra))}.toml"
     p.write_text(
         f"""id = "still"
 vehicle = "5inch"
@@ -267,12 +270,12 @@ kind = "none"
 pos_noise = 0.0
 att_noise = 0.0
 gyro_noise = 0.0
-gyro_bias = 0.0
+gyro_bias = {gyro_bias}
 acc_noise = 0.0
 acc_bias = 0.0
 estimator = "{estimator}"
 acc_vibration = {vibration}
-"""
+{extra}"""
     )
     return p
 
@@ -321,3 +324,44 @@ def test_imu_vibration_reaches_the_estimate_through_the_filter(tmp_path: Path) -
         a: float(np.sqrt(np.mean((r.log.p - r.log.vec("p_true")) ** 2))) for a, r in runs.items()
     }
     assert err[3.0] > 10 * max(err[0.0], 1e-9), err
+
+
+def test_attitude_filter_carries_the_gyro_bias_as_bias_over_gain(tmp_path: Path) -> None:
+    """A still hover with only a gyro bias: the filter's error from the true attitude settles
+    at ``b / k`` (``k = 2 pi f``), the first-order filter's steady state; the default estimate
+    (the truth, noise off) has none."""
+    f_hz = 0.5
+    k = 2.0 * math.pi * f_hz
+    extra = f'attitude_estimator = "complementary"\nattitude_bandwidth_hz = {f_hz}\n'
+    sc = load_scenario(str(_still_hover(tmp_path, 0.0, "complementary", extra, 0.02)))
+    sc = dataclasses.replace(sc, duration=12.0)
+    lg = simulate(sc, "baseline", seed=2).log
+    last = lg.t >= 10.0
+    q_est, q_true = lg.q[last], lg.vec("q_true", ("w", "x", "y", "z"))[last]
+    # rotation vector of conj(q_true) * q_est, small angle: 2 * vector part
+    w, x, y, z = q_true.T
+    mw, mx, my, mz = q_est.T
+    sgn = np.sign(w * mw + x * mx + y * my + z * mz)
+    err = (
+        2.0
+        * sgn[:, None]
+        * np.column_stack(
+            [
+                w * mx - x * mw - y * mz + z * my,
+                w * my - y * mw - z * mx + x * mz,
+                w * mz - z * mw - x * my + y * mx,
+            ]
+        )
+    )
+    bias = np.mean(lg.vec("omega")[last], axis=0)  # a still vehicle: the gyro reads its bias
+    assert np.all(np.abs(bias) > 1e-4), bias
+    np.testing.assert_allclose(np.mean(err, axis=0), bias / k, rtol=0.02, atol=1e-6)
+    plain = simulate(load_scenario(str(_still_hover(tmp_path, 0.0, "complementary"))), "baseline")
+    dq = plain.log.q - plain.log.vec("q_true", ("w", "x", "y", "z"))
+    assert np.max(np.abs(dq)) == 0.0
+
+
+def test_bad_attitude_estimator_is_refused(tmp_path: Path) -> None:
+    p = _still_hover(tmp_path, 0.0, "complementary", 'attitude_estimator = "ekf"\n')
+    with pytest.raises(ScenarioError, match=r"'sensors\.attitude_estimator' must be one of"):
+        load_scenario(str(p))
