@@ -1,6 +1,7 @@
 """The closed-loop simulator: scenarios, fields, the compiled engine and the run driver."""
 
 from quadlog.sim.scenario import (
+    Plant,
     Scenario,
     Vehicle,
     find_scenario,
@@ -11,6 +12,7 @@ from quadlog.sim.scenario import (
 from quadlog.sim.simulate import SimRun, rmse, simulate
 
 __all__ = [
+    "Plant",
     "Scenario",
     "SimRun",
     "Vehicle",
