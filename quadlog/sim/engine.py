@@ -198,7 +198,7 @@ LOG_COLUMNS: tuple[str, ...] = (
 """Columns of the kernel's log array, one row per translational-loop tick."""
 
 
-@jit_inline
+@jit
 def _rotor_wrench(
     x: NDArray[np.float64],
     veh: NDArray[np.float64],
@@ -213,7 +213,8 @@ def _rotor_wrench(
     nz: float,
 ) -> tuple[float, float, float, float, float, float]:
     """The wrench with the per-rotor aerodynamics (see :func:`_wrench`), given the body
-    airspeed ``(bx, by, bz)`` and the centre-of-mass drag factors."""
+    airspeed ``(bx, by, bz)`` and the centre-of-mass drag factors. Called, not inlined: the
+    default plant's code carries only a call in a branch that is never taken."""
     m = veh[0]
     kdx = veh[19]
     kdy = veh[20]
@@ -366,6 +367,40 @@ def _deriv(
 
 
 @jit_inline
+def _rk4_begin(
+    x: NDArray[np.float64],
+    kk: NDArray[np.float64],
+    t: float,
+    veh: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+) -> None:
+    """RK4 stage 0 in ``kk[0]`` was computed with an earlier rotor command (for the IMU): its
+    rotor part is refreshed."""
+    gain = _motor_gain(veh, t)
+    for i in range(4):
+        kk[0, 13 + i] = (cmd[i] * gain - x[13 + i]) / veh[6]
+
+
+@jit_inline
+def _rk4_stage(
+    x: NDArray[np.float64], kk: NDArray[np.float64], xt: NDArray[np.float64], sg: int, h: float
+) -> None:
+    """The state at which RK4 stage ``sg`` is evaluated, into ``xt``."""
+    for i in range(N_STATE):
+        xt[i] = x[i] + h * kk[sg - 1, i]
+
+
+@jit_inline
+def _rk4_end(x: NDArray[np.float64], kk: NDArray[np.float64], dt: float) -> None:
+    """The RK4 combination of the four stages into ``x``; the quaternion renormalised."""
+    for i in range(N_STATE):
+        x[i] += dt / 6.0 * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
+    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= qn
+
+
+@jit_inline
 def _rk4(
     x: NDArray[np.float64],
     kk: NDArray[np.float64],
@@ -376,24 +411,15 @@ def _rk4(
     alloc: NDArray[np.float64],
     cmd: NDArray[np.float64],
     w: tuple[float, float, float],
-    aero: bool,
 ) -> None:
-    """One RK4 step of ``x`` in place; stage 0 in ``kk[0]`` was computed with an earlier
-    rotor command (for the IMU), so its rotor part is refreshed here. One call site per stage
-    loop keeps the compiled code small."""
-    gain = _motor_gain(veh, t)
-    for i in range(4):
-        kk[0, 13 + i] = (cmd[i] * gain - x[13 + i]) / veh[6]
+    """One RK4 step of ``x`` in place with the default plant (stage 0 already in ``kk[0]``).
+    One call site per stage loop keeps the compiled code small."""
+    _rk4_begin(x, kk, t, veh, cmd)
     for sg in range(1, 4):
         h = 0.5 * dt if sg < 3 else dt
-        for i in range(N_STATE):
-            xt[i] = x[i] + h * kk[sg - 1, i]
-        _deriv(xt, kk[sg], t + h, veh, alloc, cmd, w, aero)
-    for i in range(N_STATE):
-        x[i] += dt / 6.0 * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
-    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-    for i in range(6, 10):
-        x[i] /= qn
+        _rk4_stage(x, kk, xt, sg, h)
+        _deriv(xt, kk[sg], t + h, veh, alloc, cmd, w, False)
+    _rk4_end(x, kk, dt)
 
 
 @jit
@@ -408,10 +434,12 @@ def _deriv_aero(
 ) -> None:
     """:func:`_deriv` with the per-rotor aerodynamics, compiled on its own and called.
 
-    The kernel chooses between this and the inlined default once per physics step: the
-    default derivative is then compiled with ``aero`` a constant false and is the code it was
-    before the options existed (a branch on ``veh`` inside the inlined derivative made the
-    default kernel 1.6x slower, 24 against 15 ms of CPU per 30 s flight)."""
+    The kernel chooses between the aerodynamic and the default step once per physics step, so
+    that its default derivative is compiled with ``aero`` a constant false and runs as it did
+    before the options existed (a runtime branch on ``veh`` inside the inlined derivative made
+    the default kernel 1.6x slower, 24 against 15 ms of CPU per 30 s flight); the aerodynamic
+    code is compiled once, here and in :func:`_rotor_wrench` (inlined into every derivative it
+    made the first compile 7.7 s of CPU longer; as it is, 4 s: 15.5 against 19.6 s)."""
     _deriv(x, out, t, veh, alloc, cmd, w, True)
 
 
@@ -427,8 +455,13 @@ def _rk4_aero(
     cmd: NDArray[np.float64],
     w: tuple[float, float, float],
 ) -> None:
-    """:func:`_rk4` with the per-rotor aerodynamics, compiled on its own and called."""
-    _rk4(x, kk, xt, t, dt, veh, alloc, cmd, w, True)
+    """:func:`_rk4` with the per-rotor aerodynamics (:func:`_deriv_aero`, called)."""
+    _rk4_begin(x, kk, t, veh, cmd)
+    for sg in range(1, 4):
+        h = 0.5 * dt if sg < 3 else dt
+        _rk4_stage(x, kk, xt, sg, h)
+        _deriv_aero(xt, kk[sg], t + h, veh, alloc, cmd, w)
+    _rk4_end(x, kk, dt)
 
 
 @jit
@@ -468,9 +501,12 @@ def plant_step(
     kk = np.zeros((4, 20))
     xt = np.zeros(20)
     w = (wind[0], wind[1], wind[2])
-    aero = veh[18] > 0.0
-    _deriv(xs, kk[0], t, veh, alloc, cmd, w, aero)
-    _rk4(xs, kk, xt, t, dt, veh, alloc, cmd, w, aero)
+    if veh[18] > 0.0:
+        _deriv_aero(xs, kk[0], t, veh, alloc, cmd, w)
+        _rk4_aero(xs, kk, xt, t, dt, veh, alloc, cmd, w)
+    else:
+        _deriv(xs, kk[0], t, veh, alloc, cmd, w, False)
+        _rk4(xs, kk, xt, t, dt, veh, alloc, cmd, w)
     return xs[:N_STATE].copy()
 
 
@@ -891,7 +927,7 @@ def run_closed_loop(
         if aero:
             _rk4_aero(x, kk, xt, t, dt, veh, alloc, cmd, wnow)
         else:
-            _rk4(x, kk, xt, t, dt, veh, alloc, cmd, wnow, False)
+            _rk4(x, kk, xt, t, dt, veh, alloc, cmd, wnow)
         if not (math.isfinite(x[0]) and math.isfinite(x[6])):
             status[0] = t + dt
             status[1] = 4.0
