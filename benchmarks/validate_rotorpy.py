@@ -20,7 +20,8 @@ against RotorPy's dictionary (matched parameters).
    force and moment (gravity excluded), RotorPy's computed in its z-up FLU frames and
    rotated into FRD. Printed: per component, the largest difference relative to that
    component's RMS over the samples, and the largest relative to the sample's own component
-   where it is not near zero. Target: within 1 %.
+   where it is not near zero. Target: within 1 %. RotorPy's vehicles have no flapping
+   (``k_flap = 0``), so a third case sets ``k_flap`` in both models.
 2. **Flight.** The same circle and constant wind flown by both plants under one controller,
    RotorPy's ``SE3Control`` (its own gains), at 1 kHz, from the same initial state: RotorPy
    integrates with ``solve_ivp`` (RK45, tightened tolerances so that its integrator error is
@@ -65,6 +66,7 @@ from quadlog.sim.scenario import Plant, Vehicle, load_vehicle  # noqa: E402
 from quadlog.sim.simulate import vehicle_array  # noqa: E402
 
 TARGET_REL = 0.01
+FLAP_CHECK = 2e-4  # kg m/rad: a flapping coefficient set in both models to check that term
 VEHICLES = ("hummingbird", "crazyflie")
 # quadlog rotor i is RotorPy rotor Q_TO_RP[i]: quadlog (FR, BL, FL, BR), RotorPy (FL, FR, BR, BL)
 Q_TO_RP = np.array([1, 3, 0, 2])
@@ -173,9 +175,15 @@ def from_rotorpy_state(s: dict[str, Vec]) -> Vec:
 # 1. wrench
 
 
-def compare_wrench(name: str, n: int, seed: int) -> dict[str, Any]:
+def compare_wrench(name: str, n: int, seed: int, k_flap: float | None = None) -> dict[str, Any]:
+    """Both wrenches on ``n`` sampled states; ``k_flap`` (kg m/rad) sets the flapping
+    coefficient in both models (RotorPy's vehicle files have 0, which would leave the term
+    unchecked)."""
     qp = rotorpy_params(name)
     v = load_vehicle(f"rotorpy-{name}")
+    if k_flap is not None:
+        qp["k_flap"] = k_flap
+        v = dataclasses.replace(v, plant=dataclasses.replace(v.plant, flapping=k_flap))
     mismatch = check_matched(v, qp)
     veh = vehicle_array(v)
     alloc = v.allocation()
@@ -213,6 +221,7 @@ def compare_wrench(name: str, n: int, seed: int) -> dict[str, Any]:
     worst = float(max(rel_rms.max(), rel_own.max()))
     return {
         "vehicle": name,
+        "k_flap_both": k_flap,
         "n_states": n,
         "parameter_mismatches": mismatch,
         "components": {
@@ -360,10 +369,13 @@ def main(argv: list[str] | None = None) -> int:
     say = (lambda s: None) if args.json else (lambda s: sys.stdout.write(s + "\n"))
     say(f"quadlog plant vs RotorPy {rp_version} (matched parameters, gravity {G} m/s^2)")
     out["wrench"] = []
-    for name in args.vehicle or VEHICLES:
-        r = compare_wrench(name, n, args.seed)
+    cases: list[tuple[str, float | None]] = [(name, None) for name in args.vehicle or VEHICLES]
+    cases.append((cases[0][0], FLAP_CHECK))
+    for name, kfl in cases:
+        r = compare_wrench(name, n, args.seed, kfl)
         out["wrench"].append(r)
-        say(f"\n[1] wrench, {name}, {n} sampled states: " + ("PASS" if r["pass"] else "FAIL"))
+        what = f"{name}" if kfl is None else f"{name} with k_flap = {kfl:g} kg m/rad in both"
+        say(f"\n[1] wrench, {what}, {n} sampled states: " + ("PASS" if r["pass"] else "FAIL"))
         for msg in r["parameter_mismatches"]:
             say(f"    parameter mismatch: {msg}")
         say("    comp     RMS(RotorPy)   max |diff|   max/RMS     max/own")

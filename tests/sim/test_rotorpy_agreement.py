@@ -25,11 +25,13 @@ def _validate() -> ModuleType:
     return mod
 
 
-@pytest.mark.parametrize("vehicle", ["hummingbird", "crazyflie"])
-def test_wrench_matches_rotorpy_with_matched_parameters(vehicle: str) -> None:
+@pytest.mark.parametrize(
+    ("vehicle", "k_flap"), [("hummingbird", None), ("crazyflie", None), ("hummingbird", 2e-4)]
+)
+def test_wrench_matches_rotorpy_with_matched_parameters(vehicle: str, k_flap: float | None) -> None:
     """The same formula in other frames: agreement to rounding (the target is 1 %), and the
-    vehicle file's coefficients are RotorPy's."""
-    r = _validate().compare_wrench(vehicle, 25, seed=7)
+    vehicle file's coefficients are RotorPy's (flapping, 0 in RotorPy's files, set in both)."""
+    r = _validate().compare_wrench(vehicle, 25, seed=7, k_flap=k_flap)
     assert r["parameter_mismatches"] == []
     for comp, d in r["components"].items():
         assert d["max_rel_to_rms"] < 1e-8, (comp, d)
