@@ -20,8 +20,9 @@ known input, so a correction ``(dp, dv)`` at the capture time ``t_c`` is ``(dp +
 dv, dv)`` at ``t``, and it is applied to the current estimate and to every buffered estimate
 since ``t_c`` (so the next innovation is taken against the corrected past). The filter's error
 dynamics are then those of the undelayed filter, whatever the latency. The IMU runs at the
-physics rate with white noise and a constant per-flight bias; the onboard attitude estimate is
-the truth with white noise.
+physics rate with white noise and a constant per-flight bias (and, as an option, the rotors'
+vibration in the accelerometer); the onboard attitude estimate is the truth with white noise,
+or (an option) a complementary filter: gyro-propagated and pulled towards that noisy attitude.
 
 Divergence: at every translational tick the run is checked against the bounds ``lim`` (true
 position error from the reference, onboard position estimate error from the truth, tilt of
@@ -48,7 +49,7 @@ from quadlog.core._jit import jit, jit_called, jit_inline
 from quadlog.core.attitude import attitude_torque, force_to_attitude
 from quadlog.core.laws import observer_init
 from quadlog.core.random import std_normal
-from quadlog.core.rotations import quat_to_rot9, rot9_to_quat
+from quadlog.core.rotations import Mat9, quat_to_rot9, rot9_to_quat
 from quadlog.sim.fields import Ref, reference, reference_table, wind_at
 
 # the laws of quadlog.core.laws, called at the translational rate instead of inlined into the
@@ -63,6 +64,8 @@ __all__ = [
     "LOG_COLUMNS",
     "N_STATE",
     "VEH_LAYOUT",
+    "body_wrench",
+    "plant_step",
     "run_closed_loop",
 ]
 
@@ -87,7 +90,20 @@ VEH_LAYOUT = (
     "c3",
     "w_hover",
     "quadratic_on_norm",
+    "rotor_aero",
+    "rotor_drag_x",
+    "rotor_drag_y",
+    "rotor_drag_z",
+    "flapping",
+    "translational_lift",
+    "thrust_gain",
+    "battery_sag",
 )
+"""The kernel's ``veh`` array. ``rotor_aero`` (0/1) switches on the per-rotor aerodynamics of
+:func:`body_wrench` (``rotor_drag_*`` kg/rad, ``flapping`` kg m/rad, ``translational_lift``
+kg/m, as RotorPy's ``k_d``, ``k_z``, ``k_flap``, ``k_h``); ``thrust_gain`` is the plant's
+thrust coefficient over the nominal one (``1 + thrust_map_error``); ``battery_sag`` (1/s) is
+the fraction of the commanded rotor speed lost per second of flight."""
 
 SENS_LAYOUT = (
     "mocap_div",
@@ -102,6 +118,13 @@ SENS_LAYOUT = (
     "estimator",
     "gain_p",
     "gain_v",
+    "acc_vibration",
+    "vib_phase_1",
+    "vib_phase_2",
+    "vib_phase_3",
+    "vib_phase_4",
+    "attitude_estimator",
+    "attitude_gain",
 )
 
 LIM_LAYOUT = ("position_error_m", "estimate_error_m", "tilt_rad")
@@ -175,28 +198,92 @@ LOG_COLUMNS: tuple[str, ...] = (
 """Columns of the kernel's log array, one row per translational-loop tick."""
 
 
-@jit_inline
-def _deriv(
+@jit
+def _rotor_wrench(
     x: NDArray[np.float64],
-    out: NDArray[np.float64],
-    t: float,
     veh: NDArray[np.float64],
     alloc: NDArray[np.float64],
-    cmd: NDArray[np.float64],
-    w: tuple[float, float, float],
-) -> None:
-    """State derivative into ``out[:17]``; specific force (body) into ``out[17:20]``."""
+    kf: float,
+    bx: float,
+    by: float,
+    bz: float,
+    ds: float,
+    nx: float,
+    ny: float,
+    nz: float,
+) -> tuple[float, float, float, float, float, float]:
+    """The wrench with the per-rotor aerodynamics (see :func:`_wrench`), given the body
+    airspeed ``(bx, by, bz)`` and the centre-of-mass drag factors. Called, not inlined: the
+    default plant's code carries only a call in a branch that is never taken."""
     m = veh[0]
-    kf = veh[4]
-    r = quat_to_rot9(x[6], x[7], x[8], x[9])
-    t1 = kf * x[13] * x[13]
-    t2 = kf * x[14] * x[14]
-    t3 = kf * x[15] * x[15]
-    t4 = kf * x[16] * x[16]
-    f = t1 + t2 + t3 + t4
-    tx = alloc[1, 0] * t1 + alloc[1, 1] * t2 + alloc[1, 2] * t3 + alloc[1, 3] * t4
-    ty = alloc[2, 0] * t1 + alloc[2, 1] * t2 + alloc[2, 2] * t3 + alloc[2, 3] * t4
-    tz = alloc[3, 0] * t1 + alloc[3, 1] * t2 + alloc[3, 2] * t3 + alloc[3, 3] * t4
+    kdx = veh[19]
+    kdy = veh[20]
+    kdz = veh[21]
+    kfl = veh[22]
+    kh = veh[23]
+    wx, wy, wz = x[10], x[11], x[12]
+    frx = 0.0
+    fry = 0.0
+    frz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    for i in range(4):
+        rx = alloc[2, i]
+        ry = -alloc[1, i]
+        # u_i = u + w x r_i with r_i = (rx, ry, 0)
+        ux = bx - wz * ry
+        uy = by + wz * rx
+        uz = bz + wx * ry - wy * rx
+        wi = x[13 + i]
+        ti0 = kf * wi * wi
+        fz_i = -wi * kdz * uz - (ti0 + kh * (ux * ux + uy * uy))
+        hx = -wi * kdx * ux
+        hy = -wi * kdy * uy
+        frx += hx
+        fry += hy
+        frz += fz_i
+        tx += ry * fz_i + kfl * wi * uy
+        ty += -rx * fz_i - kfl * wi * ux
+        tz += rx * hy - ry * hx + alloc[3, i] * ti0
+    fbx = -m * (ds * veh[10] * bx + veh[13] * nx * bx) + frx
+    fby = -m * (ds * veh[11] * by + veh[14] * ny * by) + fry
+    fbz = -m * (ds * veh[12] * bz + veh[15] * nz * bz) + frz
+    return (fbx, fby, fbz, tx, ty, tz)
+
+
+@jit_inline
+def _wrench(
+    x: NDArray[np.float64],
+    r: Mat9,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    w: tuple[float, float, float],
+    aero: bool,
+) -> tuple[float, float, float, float, float, float]:
+    """Body-frame force (N, gravity excluded) and moment (N m) on the vehicle at state ``x``.
+
+    Without the per-rotor aerodynamics (``aero`` false; ``veh[18] == 0``): rotor thrusts
+    ``k_f w_i^2`` along ``-b3``, moments from the allocation, the CoM drag of the module
+    docstring. With them, each rotor ``i`` at ``r_i`` (FRD, in the plane of the centre of
+    mass, from the allocation's arm geometry) sees the local airspeed ``u_i = u + w x r_i``
+    and produces, as RotorPy 3.0.0's ``Multirotor.compute_body_wrench``
+    (``rotorpy/vehicles/multirotor.py``) does, rewritten from its z-up FLU body into FRD
+    (``B = diag(1, -1, -1)`` is a proper rotation, so cross products carry over; RotorPy's
+    ``+z`` thrust is ``-b3`` here):
+
+    - thrust ``T_i = k_f w_i^2 + k_h (u_ix^2 + u_iy^2)`` along ``-b3`` (translational lift);
+    - the H-force ``H_i = -w_i K u_i``, ``K = diag(k_dx, k_dy, k_dz)`` (rotor drag in the
+      disc plane, induced inflow along the axis), applied at the hub;
+    - the flapping moment ``k_flap w_i (u_i x b3)`` (RotorPy's ``-k_flap w_i (u_i x z_FLU)``,
+      its sign kept);
+    - the moment ``r_i x (H_i - T_i b3)`` and the yaw torque ``spin_i c k_f w_i^2``.
+
+    ``k_f`` is the plant's: the nominal one times ``1 + thrust_map_error`` (``veh[24]``); the
+    controllers' allocation keeps the nominal one.
+    """
+    m = veh[0]
+    kf = veh[4] * veh[24]
     vax = x[3] - w[0]
     vay = x[4] - w[1]
     vaz = x[5] - w[2]
@@ -216,9 +303,44 @@ def _deriv(
         nx = abs(bx)
         ny = abs(by)
         nz = abs(bz)
+    if aero:
+        return _rotor_wrench(x, veh, alloc, kf, bx, by, bz, ds, nx, ny, nz)
+    t1 = kf * x[13] * x[13]
+    t2 = kf * x[14] * x[14]
+    t3 = kf * x[15] * x[15]
+    t4 = kf * x[16] * x[16]
+    f = t1 + t2 + t3 + t4
+    tx = alloc[1, 0] * t1 + alloc[1, 1] * t2 + alloc[1, 2] * t3 + alloc[1, 3] * t4
+    ty = alloc[2, 0] * t1 + alloc[2, 1] * t2 + alloc[2, 2] * t3 + alloc[2, 3] * t4
+    tz = alloc[3, 0] * t1 + alloc[3, 1] * t2 + alloc[3, 2] * t3 + alloc[3, 3] * t4
     fbx = -m * (ds * veh[10] * bx + veh[13] * nx * bx)
     fby = -m * (ds * veh[11] * by + veh[14] * ny * by)
     fbz = -m * (ds * veh[12] * bz + veh[15] * nz * bz) - f
+    return (fbx, fby, fbz, tx, ty, tz)
+
+
+@jit_inline
+def _motor_gain(veh: NDArray[np.float64], t: float) -> float:
+    """Battery sag: the rotor speed a command reaches, as a fraction of the command, at ``t``
+    (``1 - sag t``, floored at 0; exactly 1 without sag)."""
+    return max(1.0 - veh[25] * t, 0.0)
+
+
+@jit_inline
+def _deriv(
+    x: NDArray[np.float64],
+    out: NDArray[np.float64],
+    t: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    w: tuple[float, float, float],
+    aero: bool,
+) -> None:
+    """State derivative into ``out[:17]``; specific force (body) into ``out[17:20]``."""
+    m = veh[0]
+    r = quat_to_rot9(x[6], x[7], x[8], x[9])
+    fbx, fby, fbz, tx, ty, tz = _wrench(x, r, veh, alloc, w, aero)
     out[0] = x[3]
     out[1] = x[4]
     out[2] = x[5]
@@ -236,11 +358,156 @@ def _deriv(
     out[11] = (ty - (wz * jx * wx - wx * jz * wz)) / jy
     out[12] = (tz - (wx * jy * wy - wy * jx * wx)) / jz
     tau_m = veh[6]
+    gain = _motor_gain(veh, t)
     for i in range(4):
-        out[13 + i] = (cmd[i] - x[13 + i]) / tau_m
+        out[13 + i] = (cmd[i] * gain - x[13 + i]) / tau_m
     out[17] = fbx / m
     out[18] = fby / m
     out[19] = fbz / m
+
+
+@jit_inline
+def _rk4_begin(
+    x: NDArray[np.float64],
+    kk: NDArray[np.float64],
+    t: float,
+    veh: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+) -> None:
+    """RK4 stage 0 in ``kk[0]`` was computed with an earlier rotor command (for the IMU): its
+    rotor part is refreshed."""
+    gain = _motor_gain(veh, t)
+    for i in range(4):
+        kk[0, 13 + i] = (cmd[i] * gain - x[13 + i]) / veh[6]
+
+
+@jit_inline
+def _rk4_stage(
+    x: NDArray[np.float64], kk: NDArray[np.float64], xt: NDArray[np.float64], sg: int, h: float
+) -> None:
+    """The state at which RK4 stage ``sg`` is evaluated, into ``xt``."""
+    for i in range(N_STATE):
+        xt[i] = x[i] + h * kk[sg - 1, i]
+
+
+@jit_inline
+def _rk4_end(x: NDArray[np.float64], kk: NDArray[np.float64], dt: float) -> None:
+    """The RK4 combination of the four stages into ``x``; the quaternion renormalised."""
+    for i in range(N_STATE):
+        x[i] += dt / 6.0 * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
+    qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= qn
+
+
+@jit_inline
+def _rk4(
+    x: NDArray[np.float64],
+    kk: NDArray[np.float64],
+    xt: NDArray[np.float64],
+    t: float,
+    dt: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    w: tuple[float, float, float],
+) -> None:
+    """One RK4 step of ``x`` in place with the default plant (stage 0 already in ``kk[0]``).
+    One call site per stage loop keeps the compiled code small."""
+    _rk4_begin(x, kk, t, veh, cmd)
+    for sg in range(1, 4):
+        h = 0.5 * dt if sg < 3 else dt
+        _rk4_stage(x, kk, xt, sg, h)
+        _deriv(xt, kk[sg], t + h, veh, alloc, cmd, w, False)
+    _rk4_end(x, kk, dt)
+
+
+@jit
+def _deriv_aero(
+    x: NDArray[np.float64],
+    out: NDArray[np.float64],
+    t: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    w: tuple[float, float, float],
+) -> None:
+    """:func:`_deriv` with the per-rotor aerodynamics, compiled on its own and called.
+
+    The kernel chooses between the aerodynamic and the default step once per physics step, so
+    that its default derivative is compiled with ``aero`` a constant false and runs as it did
+    before the options existed (a runtime branch on ``veh`` inside the inlined derivative made
+    the default kernel 1.6x slower, 24 against 15 ms of CPU per 30 s flight); the aerodynamic
+    code is compiled once, here and in :func:`_rotor_wrench` (inlined into every derivative it
+    made the first compile 7.7 s of CPU longer; as it is, 4 s: 15.5 against 19.6 s)."""
+    _deriv(x, out, t, veh, alloc, cmd, w, True)
+
+
+@jit
+def _rk4_aero(
+    x: NDArray[np.float64],
+    kk: NDArray[np.float64],
+    xt: NDArray[np.float64],
+    t: float,
+    dt: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    w: tuple[float, float, float],
+) -> None:
+    """:func:`_rk4` with the per-rotor aerodynamics (:func:`_deriv_aero`, called)."""
+    _rk4_begin(x, kk, t, veh, cmd)
+    for sg in range(1, 4):
+        h = 0.5 * dt if sg < 3 else dt
+        _rk4_stage(x, kk, xt, sg, h)
+        _deriv_aero(xt, kk[sg], t + h, veh, alloc, cmd, w)
+    _rk4_end(x, kk, dt)
+
+
+@jit
+def body_wrench(
+    x: NDArray[np.float64],
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    wind: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The plant's body-frame wrench ``[F_x, F_y, F_z, M_x, M_y, M_z]`` (N, N m; FRD; gravity
+    excluded) at state ``x`` (:data:`N_STATE` values: p, v, q, w, rotor speeds) in the world
+    wind ``wind`` (NED, m/s): the function the kernel integrates, for tests and validation."""
+    r = quat_to_rot9(x[6], x[7], x[8], x[9])
+    fw = _wrench(x, r, veh, alloc, (wind[0], wind[1], wind[2]), veh[18] > 0.0)
+    out = np.empty(6)
+    for i in range(6):
+        out[i] = fw[i]
+    return out
+
+
+@jit
+def plant_step(
+    x: NDArray[np.float64],
+    t: float,
+    dt: float,
+    veh: NDArray[np.float64],
+    alloc: NDArray[np.float64],
+    cmd: NDArray[np.float64],
+    wind: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The state after one RK4 physics step of ``dt`` from ``x`` at ``t`` with rotor speed
+    commands ``cmd`` (rad/s) and the world wind ``wind`` held over the step: the kernel's own
+    integrator, for driving the plant from outside (validation against other simulators)."""
+    xs = np.zeros(20)
+    for i in range(N_STATE):
+        xs[i] = x[i]
+    kk = np.zeros((4, 20))
+    xt = np.zeros(20)
+    w = (wind[0], wind[1], wind[2])
+    if veh[18] > 0.0:
+        _deriv_aero(xs, kk[0], t, veh, alloc, cmd, w)
+        _rk4_aero(xs, kk, xt, t, dt, veh, alloc, cmd, w)
+    else:
+        _deriv(xs, kk[0], t, veh, alloc, cmd, w, False)
+        _rk4(xs, kk, xt, t, dt, veh, alloc, cmd, w)
+    return xs[:N_STATE].copy()
 
 
 @jit
@@ -292,6 +559,65 @@ def _noisy_quat(
     if w < 0.0:
         n = -n
     return (w * n, x * n, y * n, z * n)
+
+
+@jit
+def _attitude_filter_step(
+    q: tuple[float, float, float, float],
+    gyro: tuple[float, float, float],
+    q_m: tuple[float, float, float, float],
+    k: float,
+    dt: float,
+) -> tuple[float, float, float, float]:
+    """One step of the complementary attitude filter: ``q`` propagated over ``dt`` with the
+    body rate ``gyro + k e``, ``e`` the rotation vector (small angle) from ``q`` to the
+    measured attitude ``q_m``. Its error from the truth obeys ``d_dot = b - k d`` for a gyro
+    bias ``b``: a first-order lag of ``1/k`` and a steady offset ``b/k``."""
+    w, x, y, z = q
+    mw, mx, my, mz = q_m
+    # q_e = conj(q) * q_m
+    ew = w * mw + x * mx + y * my + z * mz
+    ex = w * mx - x * mw - y * mz + z * my
+    ey = w * my - y * mw - z * mx + x * mz
+    ez = w * mz - z * mw - x * my + y * mx
+    sg = 2.0 if ew >= 0.0 else -2.0
+    ox = gyro[0] + k * sg * ex
+    oy = gyro[1] + k * sg * ey
+    oz = gyro[2] + k * sg * ez
+    h = 0.5 * dt
+    nw = w + h * (-x * ox - y * oy - z * oz)
+    nx = x + h * (w * ox + y * oz - z * oy)
+    ny = y + h * (w * oy - x * oz + z * ox)
+    nz = z + h * (w * oz + x * oy - y * ox)
+    n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    return (nw * n, nx * n, ny * n, nz * n)
+
+
+@jit
+def _vibration(
+    x: NDArray[np.float64],
+    phase: NDArray[np.float64],
+    amp: float,
+    w_hover: float,
+    alloc: NDArray[np.float64],
+) -> tuple[float, float, float]:
+    """The rotors' vibration in the accelerometer (FRD, m/s^2): per rotor ``i`` at angle
+    ``phi_i``, ``amp (w_i / w_hover)^2 (cos phi_i, s_i sin phi_i, sin phi_i)`` with ``s_i`` its
+    spin direction (an imbalance force rotating in the disc plane, and its axial part).
+    Called, not inlined (only flights with vibration pay for it)."""
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    for i in range(4):
+        g = x[13 + i] / w_hover
+        a = amp * g * g
+        c = math.cos(phase[i])
+        sn = math.sin(phase[i])
+        s_i = 1.0 if alloc[3, i] > 0.0 else -1.0
+        ax += a * c
+        ay += a * s_i * sn
+        az += a * sn
+    return (ax, ay, az)
 
 
 @jit_inline
@@ -362,6 +688,7 @@ def run_closed_loop(
     status[0] = np.nan
     status[1] = 0.0
     cos_tilt = math.cos(min(lim[2], math.pi))
+    aero = veh[18] > 0.0  # the per-rotor aerodynamics (called, see _deriv_aero)
     m = veh[0]
     kf = veh[4]
     w_min = veh[7]
@@ -376,6 +703,12 @@ def run_closed_loop(
     est_mode = int(sens[9])
     gain_p = sens[10]
     gain_v = sens[11]
+    vib = sens[12]
+    vib_ph = np.zeros(4)
+    for i in range(4):
+        vib_ph[i] = sens[13 + i]
+    att_filter = sens[17] > 0.0
+    att_gain = sens[18]
     n3 = _normal3(st)
     gb = (n3[0] * sens[6], n3[1] * sens[6], n3[2] * sens[6])
     n3 = _normal3(st)
@@ -397,6 +730,7 @@ def run_closed_loop(
     fdd0 = (m * s0[0], m * s0[1], m * s0[2])
     thr0, rd0, wd0, _ = force_to_attitude(f_ff, fd0, fdd0, yaw0, yr0, ya0)
     q0 = rot9_to_quat(rd0)
+    q_f = q0  # the attitude filter's estimate (used when sensors.attitude_estimator is on)
     x = np.zeros(20)
     x[0], x[1], x[2] = p0
     x[3], x[4], x[5] = v0
@@ -451,7 +785,10 @@ def run_closed_loop(
                 gphi * gst[2] + gsig * n3g[2],
             )
         # IMU and attitude estimate
-        _deriv(x, kk[0], t, veh, alloc, cmd, wnow)
+        if aero:
+            _deriv_aero(x, kk[0], t, veh, alloc, cmd, wnow)
+        else:
+            _deriv(x, kk[0], t, veh, alloc, cmd, wnow, False)
         n3i = _normal3(st)
         gyro = (
             x[10] + gb[0] + n3i[0] * gyro_noise,
@@ -464,7 +801,13 @@ def run_closed_loop(
             kk[0, 18] + ab[1] + n3a[1] * acc_noise,
             kk[0, 19] + ab[2] + n3a[2] * acc_noise,
         )
-        q_est = _noisy_quat(x[6], x[7], x[8], x[9], att_noise, st)
+        if vib > 0.0:
+            av = _vibration(x, vib_ph, vib, veh[16], alloc)
+            acc = (acc[0] + av[0], acc[1] + av[1], acc[2] + av[2])
+            for i in range(4):  # rotor angles, advanced over the step
+                vib_ph[i] += x[13 + i] * dt
+        q_meas = _noisy_quat(x[6], x[7], x[8], x[9], att_noise, st)
+        q_est = q_f if att_filter else q_meas
         r_est = quat_to_rot9(q_est[0], q_est[1], q_est[2], q_est[3])
         b3 = (r_est[2], r_est[5], r_est[8])
         # delayed motion capture
@@ -564,6 +907,8 @@ def run_closed_loop(
             for i in range(4):
                 ti = min(max(tb[i] + lam * ty[i], t_min), t_max)
                 cmd[i] = math.sqrt(ti / kf)
+        if att_filter:
+            q_f = _attitude_filter_step(q_f, gyro, q_meas, att_gain, dt)
         if est_mode == 1:
             # propagate the estimate with the IMU: a = R acc + g e3
             aw = (
@@ -579,20 +924,10 @@ def run_closed_loop(
             v_est = (v_est[0] + dt * aw[0], v_est[1] + dt * aw[1], v_est[2] + dt * aw[2])
             ph = (k + 1) % nh
             phat[ph, 0], phat[ph, 1], phat[ph, 2] = p_meas
-        # RK4 (stage 0 was computed with the previous rotor command: refresh its rotor part);
-        # one call site per stage loop keeps the compiled code small
-        for i in range(4):
-            kk[0, 13 + i] = (cmd[i] - x[13 + i]) / veh[6]
-        for sg in range(1, 4):
-            h = 0.5 * dt if sg < 3 else dt
-            for i in range(N_STATE):
-                xt[i] = x[i] + h * kk[sg - 1, i]
-            _deriv(xt, kk[sg], t + h, veh, alloc, cmd, wnow)
-        for i in range(N_STATE):
-            x[i] += dt / 6.0 * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
-        qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-        for i in range(6, 10):
-            x[i] /= qn
+        if aero:
+            _rk4_aero(x, kk, xt, t, dt, veh, alloc, cmd, wnow)
+        else:
+            _rk4(x, kk, xt, t, dt, veh, alloc, cmd, wnow)
         if not (math.isfinite(x[0]) and math.isfinite(x[6])):
             status[0] = t + dt
             status[1] = 4.0

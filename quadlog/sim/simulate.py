@@ -15,9 +15,9 @@ from quadlog.core.random import rng_state
 from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.model.flightlog import FlightLog, LogMeta
 from quadlog.sim.engine import LOG_COLUMNS, run_closed_loop
-from quadlog.sim.scenario import Scenario, check_flight_size
+from quadlog.sim.scenario import Scenario, Vehicle, check_flight_size
 
-__all__ = ["SimRun", "rmse", "simulate"]
+__all__ = ["SimRun", "rmse", "rotor_phases", "simulate", "vehicle_array"]
 
 
 _EST_NAMES: dict[int, tuple[str, str, str]] = {
@@ -127,8 +127,14 @@ def rmse(log: FlightLog, start: float = 0.0, *, truth: bool = True) -> float:
     return float(np.sqrt(np.mean(np.sum(e[sel] ** 2, axis=1))))
 
 
-def _vehicle_array(sc: Scenario) -> NDArray[np.float64]:
-    v = sc.vehicle
+def vehicle_array(v: Vehicle) -> NDArray[np.float64]:
+    """The kernel's ``veh`` array (:data:`quadlog.sim.engine.VEH_LAYOUT`) for a vehicle."""
+    pl = v.plant
+    rd = pl.rotor_drag
+    if pl.rotor_drag_from_d:  # the H-force equal to D in hover: 4 k w_hover = m d
+        rd = v.mass * v.drag_d / (4.0 * v.hover_speed)
+    # the per-rotor H-force is the plant's rotor drag: no centre-of-mass linear drag beside it
+    d_plant = np.zeros(3) if pl.rotor_aero and np.any(rd > 0) else v.drag_d
     return np.array(
         [
             v.mass,
@@ -136,18 +142,34 @@ def _vehicle_array(sc: Scenario) -> NDArray[np.float64]:
             v.k_f,
             v.torque_coefficient,
             v.motor_time_constant,
-            0.1 * v.rotor_max_speed,
+            v.min_rotor_speed,
             v.rotor_max_speed,
             1.0 if v.drag_rotor_speed_dependent else 0.0,
-            *v.drag_d,
+            *d_plant,
             *v.drag_quadratic,
             v.hover_speed,
             1.0 if v.drag_quadratic_form == "norm" else 0.0,
+            1.0 if pl.rotor_aero else 0.0,
+            *rd,
+            pl.flapping,
+            pl.translational_lift,
+            1.0 + pl.thrust_map_error,
+            pl.battery_sag / 60.0,
         ]
     )
 
 
-def _sensor_array(sc: Scenario) -> NDArray[np.float64]:
+def rotor_phases(seed: int) -> NDArray[np.float64]:
+    """The rotors' angles (rad) at t = 0 for the accelerometer's vibration: drawn from their
+    own generator, so that the noise draws of a flight with vibration are those of the same
+    flight without it."""
+    out: NDArray[np.float64] = np.random.default_rng([int(seed), 0x766962]).uniform(
+        0.0, 2.0 * math.pi, 4
+    )
+    return out
+
+
+def _sensor_array(sc: Scenario, seed: int = 0) -> NDArray[np.float64]:
     s = sc.sensors
     dt = 1.0 / sc.physics_rate
     mocap_div = round(sc.physics_rate / s.mocap_rate)
@@ -177,6 +199,10 @@ def _sensor_array(sc: Scenario) -> NDArray[np.float64]:
             mode,
             gain_p,
             gain_v,
+            s.acc_vibration,
+            *rotor_phases(seed),
+            1.0 if s.attitude_estimator == "complementary" else 0.0,
+            2.0 * math.pi * s.attitude_bandwidth_hz,
         ],
         dtype=np.float64,
     )
@@ -217,9 +243,9 @@ def simulate(
         prm[7:10] = cd
     k_r, k_w = veh.gains.attitude_si(veh.inertia)
     alloc = veh.allocation()
-    # the controller's thrust map: rotor thrusts from the wrench it wants; a map error makes
-    # the rotors deliver (1 - e) of what it asks for (the plant's own thrust law is unchanged)
-    alloc_ctrl = np.asarray(np.linalg.inv(alloc), dtype=np.float64) * (1.0 - veh.thrust_map_error)
+    # the controller's thrust map: rotor thrusts from the wrench it wants (a map error is the
+    # plant's: [plant] thrust_map_error scales its thrust coefficient)
+    alloc_ctrl = np.asarray(np.linalg.inv(alloc), dtype=np.float64)
     dt = 1.0 / sc.physics_rate
     n_steps = round(dur * sc.physics_rate)
     att_div = round(sc.physics_rate / sc.attitude_rate)
@@ -229,12 +255,12 @@ def simulate(
     raw = run_closed_loop(
         mid,
         prm,
-        _vehicle_array(sc),
+        vehicle_array(sc.vehicle),
         alloc,
         alloc_ctrl,
         k_r,
         k_w,
-        _sensor_array(sc),
+        _sensor_array(sc, seed),
         sc.traj_table,
         sc.ref_table,
         sc.wind_base,
@@ -315,10 +341,10 @@ def simulate(
             "drag_quadratic_form": veh.drag_quadratic_form,
             "thrust_log": veh.thrust_log,
             "thrust_scale_error": veh.thrust_scale_error,
-            "thrust_map_error": veh.thrust_map_error,
             "thrust_airspeed_error": veh.thrust_airspeed_error,
             "motor_log": veh.motor_log,
             "variant": dict(sc.variant),
+            "plant": veh.plant.to_dict(),
             "gains": {
                 k: (v.tolist() if isinstance(v, np.ndarray) else v)
                 for k, v in dataclasses.asdict(veh.gains).items()

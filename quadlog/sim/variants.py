@@ -13,7 +13,8 @@ tables and figures stay apart. The axes:
   finite difference).
 * ``latency``: mocap capture-to-controller latency, s.
 * ``thrust_map_error``: the rotors deliver ``1 - e`` times the thrust the controller's map
-  asks for (an optimistic thrust map, or a sagging battery at a fixed map).
+  asks for (an optimistic thrust map, or a sagging battery at a fixed map): the plant's
+  ``[plant] thrust_map_error`` (its thrust coefficient over the allocation's) set to ``-e``.
 * ``jet_radius``: every fan jet's 1/e radius at the fan, m (the fan scenarios' narrow 0.2 m
   jets are an assumption; the paper's Fig. 5 field is not available numerically).
 """
@@ -135,7 +136,9 @@ def apply_variation(sc: Scenario, settings: Mapping[str, Any], where: str = "") 
         elif axis == "latency":
             sens = dataclasses.replace(sens, mocap_latency=v)
         elif axis == "thrust_map_error":
-            veh = dataclasses.replace(veh, thrust_map_error=v)
+            veh = dataclasses.replace(
+                veh, plant=dataclasses.replace(veh.plant, thrust_map_error=-v)
+            )
         elif axis == "jet_radius":
             if fans.shape[0] == 0:
                 raise ScenarioError(where or sc.source, "jet_radius: the scenario has no fans")

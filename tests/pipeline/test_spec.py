@@ -163,7 +163,8 @@ def test_the_paper_gap_pipeline_plans_every_combination_once() -> None:
     nominal = spec.tests.scenarios["test2-D1-comp-L20-T0"]
     assert list(v.vehicle.drag_d) == [1.5 * x for x in nominal.vehicle.drag_d]
     assert v.sensors.estimator == "differentiate" and v.sensors.mocap_latency == 0.06
-    assert v.vehicle.thrust_map_error == 0.03 and nominal.vehicle.thrust_map_error == 0.0
+    assert v.vehicle.plant.thrust_map_error == -0.03
+    assert nominal.vehicle.plant.thrust_map_error == 0.0
     assert spec.tests.bases["test2-D1.5-diff-L60-T3"] == "test2"
     assert spec.tests.bases["test4-uniform-D1"] == "test4-uniform"
     assert spec.tests.variants["test4-R0.6-D1.5"] == {"jet_radius": 0.6, "drag_scale": 1.5}

@@ -67,7 +67,7 @@ def test_each_setting_changes_what_it_names_and_nothing_else() -> None:
     assert v.id == "test4-D1.5-diff-L60-T3-R0.6"
     assert np.array_equal(v.vehicle.drag_d, 1.5 * sc.vehicle.drag_d)
     assert v.sensors.estimator == "differentiate" and v.sensors.mocap_latency == 0.06
-    assert v.vehicle.thrust_map_error == 0.03 and np.all(v.wind_fans[:, 8] == 0.6)
+    assert v.vehicle.plant.thrust_map_error == -0.03 and np.all(v.wind_fans[:, 8] == 0.6)
     assert np.array_equal(np.delete(v.wind_fans, 8, axis=1), np.delete(sc.wind_fans, 8, axis=1))
     same = dataclasses.replace(
         v,
@@ -102,5 +102,5 @@ def test_a_thrust_map_error_makes_the_baseline_hover_sag_as_predicted() -> None:
     veh = sc.vehicle
     want = -veh.mass * G * e / ((1 - e) * veh.gains.kd[2] * veh.gains.kp[2])
     assert ez[1] - ez[0] == pytest.approx(want, rel=0.01)
-    assert runs[1].log.meta.extra["thrust_map_error"] == e
+    assert runs[1].log.meta.extra["plant"]["thrust_map_error"] == -e
     assert runs[1].log.meta.extra["variant"] == {"thrust_map_error": e}
