@@ -17,6 +17,10 @@ tables and figures stay apart. The axes:
   ``[plant] thrust_map_error`` (its thrust coefficient over the allocation's) set to ``-e``.
 * ``jet_radius``: every fan jet's 1/e radius at the fan, m (the fan scenarios' narrow 0.2 m
   jets are an assumption; the paper's Fig. 5 field is not available numerically).
+* ``rotor_drag``: ``"none"`` (the plant's drag as the vehicle file says) or ``"from_d"``: the
+  per-rotor H-force on each rotor's own airspeed (RotorPy's model, ``[plant] rotor_drag =
+  "from_d"``) that equals the plant's D in hover, in place of the centre-of-mass drag; it grows
+  with rotor speed, so on a fast circle it acts as a larger D than the controllers assume.
 """
 
 from __future__ import annotations
@@ -46,7 +50,9 @@ VARY_AXES: dict[str, tuple[str, str]] = {
     "latency": ("L", "nonneg"),
     "thrust_map_error": ("T", "fraction"),
     "jet_radius": ("R", "positive"),
+    "rotor_drag": ("H", "rotor_drag"),
 }
+_ROTOR_DRAG = {"none": "0", "from_d": "1"}
 _ESTIMATORS = {"complementary": "comp", "differentiate": "diff"}
 
 
@@ -54,6 +60,12 @@ def _check(axis: str, value: Any, where: str) -> Any:
     if axis not in VARY_AXES:
         raise ScenarioError(where, f"unknown sweep axis {axis!r}; known: {', '.join(VARY_AXES)}")
     kind = VARY_AXES[axis][1]
+    if kind == "rotor_drag":
+        if value not in _ROTOR_DRAG:
+            raise ScenarioError(
+                where, f"{axis} must be one of {', '.join(_ROTOR_DRAG)}, got {value!r}"
+            )
+        return value
     if kind == "estimator":
         if value not in _ESTIMATORS:
             raise ScenarioError(
@@ -113,6 +125,8 @@ def variant_suffix(settings: Mapping[str, Any]) -> str:
             parts.append(f"{label}{1000 * v:g}")
         elif axis == "thrust_map_error":
             parts.append(f"{label}{100 * v:g}")
+        elif axis == "rotor_drag":
+            parts.append(f"{label}{_ROTOR_DRAG[v]}")
         else:
             parts.append(f"{label}{v:g}")
     return "-".join(parts)
@@ -138,6 +152,17 @@ def apply_variation(sc: Scenario, settings: Mapping[str, Any], where: str = "") 
         elif axis == "thrust_map_error":
             veh = dataclasses.replace(
                 veh, plant=dataclasses.replace(veh.plant, thrust_map_error=-v)
+            )
+        elif axis == "rotor_drag":
+            veh = dataclasses.replace(
+                veh,
+                plant=dataclasses.replace(
+                    veh.plant,
+                    rotor_drag_from_d=v == "from_d",
+                    rotor_drag=veh.plant.rotor_drag * 0.0
+                    if v == "from_d"
+                    else veh.plant.rotor_drag,
+                ),
             )
         elif axis == "jet_radius":
             if fans.shape[0] == 0:

@@ -99,7 +99,7 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         (
             TESTS + "[tests.vary]\nwind_speed = [1.0]\n",
             "stage tests: tests[0]: vary.wind_speed: unknown sweep axis 'wind_speed'; "
-            "known: drag_scale, estimator, latency, thrust_map_error, jet_radius",
+            "known: drag_scale, estimator, latency, thrust_map_error, jet_radius, rotor_drag",
         ),
         (
             TESTS + "[tests.vary]\nlatency = [0.02, -1]\n",
@@ -155,16 +155,18 @@ def test_the_bundled_pipeline_is_valid_and_planned() -> None:
 def test_the_paper_gap_pipeline_plans_every_combination_once() -> None:
     spec = load_spec("paper-gap")
     runs = spec.tests.runs
-    assert len(runs) == len(set(runs)) == 2 * 16 * 5 * 3 + 2 * 4 * 3 * 5 + 2 * 3 * 5
+    assert len(runs) == len(set(runs)) == 2 * 32 * 5 * 3 + 2 * 4 * 3 * 5 + 2 * 3 * 5
     ids = sorted(spec.tests.scenarios)
-    assert "test2-D1.5-diff-L60-T3" in ids and "test4-R0.6-D1.5" in ids
-    assert "test4-uniform-D1" in ids and len(ids) == 16 * 2 + 4 * 2 + 2
-    v = spec.tests.scenarios["test2-D1.5-diff-L60-T3"]
-    nominal = spec.tests.scenarios["test2-D1-comp-L20-T0"]
+    assert "test2-D1.5-diff-L60-T3-H0" in ids and "test4-R0.6-D1.5" in ids
+    assert "test4-uniform-D1" in ids and len(ids) == 32 * 2 + 4 * 2 + 2
+    v = spec.tests.scenarios["test2-D1.5-diff-L60-T3-H0"]
+    nominal = spec.tests.scenarios["test2-D1-comp-L20-T0-H0"]
     assert list(v.vehicle.drag_d) == [1.5 * x for x in nominal.vehicle.drag_d]
     assert v.sensors.estimator == "differentiate" and v.sensors.mocap_latency == 0.06
     assert v.vehicle.plant.thrust_map_error == -0.03
     assert nominal.vehicle.plant.thrust_map_error == 0.0
-    assert spec.tests.bases["test2-D1.5-diff-L60-T3"] == "test2"
+    h = spec.tests.scenarios["test2-D1.5-diff-L60-T3-H1"]
+    assert h.vehicle.plant.rotor_drag_from_d and not v.vehicle.plant.rotor_drag_from_d
+    assert spec.tests.bases["test2-D1.5-diff-L60-T3-H0"] == "test2"
     assert spec.tests.bases["test4-uniform-D1"] == "test4-uniform"
     assert spec.tests.variants["test4-R0.6-D1.5"] == {"jet_radius": 0.6, "drag_scale": 1.5}

@@ -104,3 +104,18 @@ def test_a_thrust_map_error_makes_the_baseline_hover_sag_as_predicted() -> None:
     assert ez[1] - ez[0] == pytest.approx(want, rel=0.01)
     assert runs[1].log.meta.extra["plant"]["thrust_map_error"] == -e
     assert runs[1].log.meta.extra["variant"] == {"thrust_map_error": e}
+
+
+def test_the_rotor_drag_axis_puts_the_h_force_in_the_plant() -> None:
+    """``rotor_drag = "from_d"``: the plant's per-rotor H-force that equals its D in hover (the
+    vehicle's plant table otherwise unchanged), named in the id; "none" leaves the plant as the
+    vehicle file has it; anything else is refused naming the axis."""
+    sc = load_scenario("test2")
+    on = apply_variation(sc, {"drag_scale": 1.5, "rotor_drag": "from_d"})
+    assert on.id == "test2-D1.5-H1"
+    assert on.vehicle.plant.rotor_drag_from_d and on.vehicle.plant.rotor_aero
+    assert list(on.vehicle.drag_d) == [1.5 * x for x in sc.vehicle.drag_d]  # what it follows
+    off = apply_variation(sc, {"rotor_drag": "none"})
+    assert off.id == "test2-H0" and off.vehicle.plant == sc.vehicle.plant
+    with pytest.raises(ScenarioError, match="rotor_drag must be one of none, from_d"):
+        expand_vary({"rotor_drag": ["on"]}, "p.toml")
