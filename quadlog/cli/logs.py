@@ -808,11 +808,11 @@ def rmse(
                 f"{method_label(g.proposed) if g.proposed else '-'} vs it [95 %]",
                 title=f"{group_by}: {g.group}",
             )
-            imp_ci = g.improvement_ci95 or {}
-            dist = g.improvement_distinguishable or {}
+            imp_ci = g.intervals.improvement_ci95 or {}
+            dist = g.intervals.improvement_distinguishable or {}
             for m, v in sorted(g.median_rmse_m.items(), key=lambda kv: kv[1]):
                 imp = (g.improvement_percent or {}).get(m)
-                ci = g.median_rmse_ci95.get(m)
+                ci = g.intervals.median_rmse_ci95.get(m)
                 t.add_row(
                     method_label(m),
                     f"{v:.4f}",
@@ -825,7 +825,7 @@ def rmse(
                     t.add_row(method_label(m), "diverged", "-", "0", "")
             err_console.print(t)
             err_console.print(summary_line(g, group_by), soft_wrap=True)
-            err_console.print(bootstrap_text(g.bootstrap), soft_wrap=True)
+            err_console.print(bootstrap_text(g.intervals.bootstrap), soft_wrap=True)
             for m, n in sorted(g.diverged.items()):
                 if n:
                     _warn(f"{m}: {n} run(s) diverged, left out of the median")

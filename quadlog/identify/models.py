@@ -575,9 +575,10 @@ def fit_wind(
                 break
             if not nonlinear:  # linear in the wind: one step is the solution
                 break
-    for _ in range(max_iter):
-        it += 1
-        sc, un, bread_all, gte, gj, sse = _wind_final(
+
+    def final() -> tuple[NDArray[np.float64], ...]:
+        """Scores, airspeeds, G'G, G'e, G'J_theta and the SSE at the current wind."""
+        return _wind_final(
             d.r,
             d.v,
             y,
@@ -595,29 +596,16 @@ def fit_wind(
             th_axis,
             th_kind,
         )
+
+    for _ in range(max_iter):
+        it += 1
+        sc, un, bread_all, gte, gj, sse = final()
         step = np.einsum("wij,wj->wi", np.linalg.pinv(bread_all), gte)
         wind[:, :nc] += step
         if float(np.max(np.abs(step))) < tol * (1.0 + float(np.max(np.abs(wind)))):
             break
         if not nonlinear:  # one step is the solution: the statistics at it
-            sc, un, bread_all, gte, gj, sse = _wind_final(
-                d.r,
-                d.v,
-                y,
-                s_c,
-                thrust,
-                ktu,
-                win64,
-                wind,
-                dv,
-                cv,
-                off,
-                ax_arr,
-                nc,
-                nw,
-                th_axis,
-                th_kind,
-            )
+            sc, un, bread_all, gte, gj, sse = final()
             break
     cov = np.zeros((nw, 3, 3))
     cov_data = np.zeros((nw, 3, 3))

@@ -58,7 +58,7 @@ def summary_line(g: RmseGroup, group_by: str) -> str:
         return f"{head}: every run diverged; no median RMSE, no winner"
     best, val = min(g.median_rmse_m.items(), key=lambda kv: kv[1])
     label = method_label(best)
-    low = g.lowest
+    low = g.intervals.lowest
     if low is None or len(g.median_rmse_m) < 2:
         return f"{head}: median RMSE {val:.4f} m with {label}"
     if any(ci is None for ci in low.gap_ci95_percent.values()):
@@ -67,7 +67,7 @@ def summary_line(g: RmseGroup, group_by: str) -> str:
             "interval, so no winner is named"
         )
     tied = [method_label(m) for m in low.not_distinguishable_from]
-    few = g.bootstrap.too_few_seeds
+    few = g.intervals.bootstrap.too_few_seeds
     if not tied:
         return (
             f"{head}: {label} has the lowest median RMSE ({val:.4f} m), distinguishable from "

@@ -178,7 +178,7 @@ def figure_jobs(
                     "median": dict(g.median_rmse_m),
                     "paper": paper or None,
                     "title": (titles or {}).get(name, ""),
-                    "ci95": dict(g.median_rmse_ci95),
+                    "ci95": dict(g.intervals.median_rmse_ci95),
                 },
             )
         )
@@ -190,7 +190,7 @@ def figure_jobs(
                     {
                         "improvement": {name: dict(g.improvement_percent)},
                         "proposed": g.proposed,
-                        "ci95": {name: dict(g.improvement_ci95 or {})},
+                        "ci95": {name: dict(g.intervals.improvement_ci95 or {})},
                         "title": (titles or {}).get(name, ""),
                     },
                 )
@@ -296,9 +296,9 @@ def build_report_from_rows(
     for g in table.groups:
         paper = _paper_of(g.group, group_by, papers)
         group_rows = []
-        med_ci = g.median_rmse_ci95
-        imp_ci = g.improvement_ci95 or {}
-        dist = g.improvement_distinguishable or {}
+        med_ci = g.intervals.median_rmse_ci95
+        imp_ci = g.intervals.improvement_ci95 or {}
+        dist = g.intervals.improvement_distinguishable or {}
         for m, v in sorted(g.median_rmse_m.items(), key=lambda kv: kv[1]):
             imp = (g.improvement_percent or {}).get(m)
             ci = med_ci.get(m)
@@ -369,7 +369,7 @@ def build_report_from_rows(
                 "paper": bool(paper),
                 "rows": group_rows,
                 "figures": figs,
-                "bootstrap": bootstrap_text(g.bootstrap),
+                "bootstrap": bootstrap_text(g.intervals.bootstrap),
             }
         )
     for sec in extra_sections:

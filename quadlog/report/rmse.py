@@ -175,15 +175,13 @@ class RmseGroup:
     diverged: dict[str, int]
     proposed: str | None
     improvement_percent: dict[str, float] | None
-    median_rmse_ci95: dict[str, list[float] | None]
-    improvement_ci95: dict[str, list[float] | None] | None
-    improvement_distinguishable: dict[str, bool | None] | None
-    paired_t_ci95_percent: dict[str, dict[str, list[float]]] | None
-    lowest: Lowest | None
-    bootstrap: Bootstrap
+    intervals: GroupIntervals
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """As rmse.json has it: the intervals' fields beside the group's own."""
+        d = dataclasses.asdict(self)
+        d.update(d.pop("intervals"))
+        return d
 
 
 @dataclasses.dataclass
@@ -288,7 +286,6 @@ def table_from_rows(
         impr = None
         if pro is not None and len(med) > 1:
             impr = {m: 100.0 * (med[pro] - v) / v for m, v in med.items() if m != pro and v > 0}
-        iv = bootstrap_group(members, pro if impr is not None else None)
         groups.append(
             RmseGroup(
                 key,
@@ -297,12 +294,7 @@ def table_from_rows(
                 n_div,
                 pro,
                 impr,
-                iv.median_rmse_ci95,
-                iv.improvement_ci95,
-                iv.improvement_distinguishable,
-                iv.paired_t_ci95_percent,
-                iv.lowest,
-                iv.bootstrap,
+                bootstrap_group(members, pro if impr is not None else None),
             )
         )
     return RmseTable(rows, groups)

@@ -15,6 +15,12 @@ fields come back as strided views of it, without per-field copies. Strings other
 (the general decoder then decides, with its UTF-8 check). Any walk that does not end exactly
 where rosbags would accept the message also gives up; the caller then uses the general
 decoder.
+
+Most topics repeat one layout: messages of one length whose counts and string lengths equal
+the first's share every byte position (CDR alignment is relative to the payload). The walk of a
+part's first message records where it read (:meth:`Runner._trace`); :func:`_gather` then
+checks those counts, lengths, terminators and text in every message and copies the wanted
+bytes as runs, and hands a part that does not fit back to the walk.
 """
 
 from __future__ import annotations
@@ -379,6 +385,27 @@ def _u32(buf: Any, p: int) -> Any:
     )
 
 
+# kinds of the walk's records (rows: kind, a, b, c, d)
+REC_U32, REC_ZERO, REC_TEXT, REC_COPY, REC_FRAME = 0, 1, 2, 3, 4
+_NO_RECORD = np.zeros((0, 5), dtype=np.int64)  # a walk that records nothing
+_NO_COUNT = np.zeros(1, dtype=np.int64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rec(rec: Any, nrec: Any, kind: int, a: int, b: int, c: int, d: int) -> bool:
+    """Append one record; False when ``rec`` is full. Called only while recording."""
+    k = nrec[0]
+    if k >= rec.shape[0]:
+        return False
+    rec[k, 0] = kind
+    rec[k, 1] = a
+    rec[k, 2] = b
+    rec[k, 3] = c
+    rec[k, 4] = d
+    nrec[0] = k + 1
+    return True
+
+
 @numba.njit(cache=True, nogil=True, boundscheck=False)
 def _walk(
     buf: Any,
@@ -394,12 +421,21 @@ def _walk(
     frame_flag: Any,
     cdr: bool,
     max_seq: int,
+    rec: Any,
+    nrec: Any,
 ) -> int:
-    """Walk every message; -1 when all fit, else the index of the first that does not."""
+    """Walk every message; -1 when all fit, else the index of the first that does not.
+
+    With a non-empty ``rec`` (rows of ``REC_*`` kind and values, ``nrec[0]`` of them used) the
+    walk also records where it read (the payload offsets of counts and string lengths with
+    their values, string bytes and terminators, the frame id, the wanted values): the layout
+    :meth:`Runner._trace` takes from one message for :func:`_gather`. A record that does not
+    fit ends the walk as a message that does not fit."""
     count: Any
     n: Any
     nops = ops.shape[0]
     nf = frame0.shape[0]
+    record = rec.shape[0] > 0
     for i in range(starts.shape[0]):
         start = starts[i]
         length = lengths[i]
@@ -424,6 +460,8 @@ def _walk(
                     return i
                 slot = ops[j, 2]
                 if slot >= 0:
+                    if record and not _rec(rec, nrec, REC_COPY, pos, size, slot, ops[j, 3]):
+                        return i
                     dst = row * stride + slot_off[slot]
                     if ops[j, 3] == 1:
                         out[dst] = 1 if buf[base + pos] != 0 else 0
@@ -439,6 +477,8 @@ def _walk(
                         return i
                     p = base + pos
                     count = _u32(buf, p)
+                    if record and not _rec(rec, nrec, REC_U32, pos, count, 0, 0):
+                        return i
                     pos += 4
                     if count > max_seq or pos + count * (5 if cdr else 4) > end:
                         return i
@@ -451,6 +491,8 @@ def _walk(
                         return i
                     p = base + pos
                     n = _u32(buf, p)
+                    if record and not _rec(rec, nrec, REC_U32, pos, n, 0, 0):
+                        return i
                     s0 = pos + 4
                     pos = s0 + n
                     if pos > end:
@@ -459,6 +501,14 @@ def _walk(
                         if n < 1 or buf[base + pos - 1] != 0:
                             return i
                         n -= 1
+                        if record and not _rec(rec, nrec, REC_ZERO, pos - 1, 0, 0, 0):
+                            return i
+                    if record:
+                        if not _rec(rec, nrec, REC_TEXT, s0, n, 0, 0):
+                            return i
+                        frame = code == 2 and ops[j, 1] == -2
+                        if frame and not _rec(rec, nrec, REC_FRAME, s0, n, 0, 0):
+                            return i
                     for b in range(n):
                         if buf[base + s0 + b] >= 128:
                             return i
@@ -477,12 +527,16 @@ def _walk(
                 n = _u32(buf, p)
                 if n != ops[j, 1]:
                     return i
+                if record and not _rec(rec, nrec, REC_U32, pos, n, 0, 0):
+                    return i
                 pos += 4
             elif code == 4:  # sequence of numbers
                 if pos + 4 > end:
                     return i
                 p = base + pos
                 n = _u32(buf, p)
+                if record and not _rec(rec, nrec, REC_U32, pos, n, 0, 0):
+                    return i
                 pos += 4
                 size = ops[j, 1]
                 if n > max_seq or pos + n * size > end:
@@ -497,6 +551,8 @@ def _walk(
                 elif ops[j, 4] >= 0:
                     s = ops[j, 4]
                     for e in range(n):
+                        if record and not _rec(rec, nrec, REC_COPY, pos + e * size, size, s + e, 0):
+                            return i
                         dst = row * stride + slot_off[s + e]
                         q = base + pos + e * size
                         for b in range(size):
@@ -526,120 +582,7 @@ class Layout:
     text: NDArray[np.int64]  # (m, 2): payload offset and length of each string's bytes
     frame: tuple[int, int]  # payload offset and length of header.frame_id, (-1, 0) if none
     copies: NDArray[np.int64]  # (c, 4): payload offset, size, slot, 1 for bool
-    varied: list[int]  # sequence ids whose count differs from the program's
     runs: NDArray[np.int64] | None = None  # the copies as runs of bytes (Runner._runs)
-
-
-def trace(prog: Program, msg: NDArray[np.uint8]) -> Layout | None:
-    """Follow :func:`_walk` over one message in Python, recording where it reads; None when
-    the walk would not accept the message."""
-    cdr = prog.cdr
-    if cdr:
-        if len(msg) < 4 or msg[0] != 0 or msg[1] != 1:
-            return None
-        base, end = 4, len(msg) - 4
-    else:
-        base, end = 0, len(msg)
-
-    def u32(p: int) -> int:
-        return int.from_bytes(msg[base + p : base + p + 4].tobytes(), "little")
-
-    u32s: list[tuple[int, int]] = []
-    zero: list[int] = []
-    text: list[tuple[int, int]] = []
-    copies: list[tuple[int, int, int, int]] = []
-    varied: list[int] = []
-    frame = (-1, 0)
-    pos = 0
-    for row in prog.ops.tolist():
-        code = row[0]
-        if code == OP_ALIGN:
-            a = row[1]
-            pos = (pos + a - 1) & -a
-        elif code == OP_PRIM:
-            size, slot = row[1], row[2]
-            if pos + size > end:
-                return None
-            if slot >= 0:
-                copies.append((pos, size, slot, row[3]))
-            pos += size
-        elif code in (OP_STR, OP_STRS):
-            count = 1
-            if code == OP_STRS:
-                if pos + 4 > end:
-                    return None
-                count = u32(pos)
-                u32s.append((pos, count))
-                pos += 4
-                if count > prog.max_sequence or pos + count * (5 if cdr else 4) > end:
-                    return None
-                if count != row[1]:
-                    varied.append(row[2])
-            for _ in range(count):
-                if code == OP_STRS and cdr:
-                    pos = (pos + 3) & -4
-                if pos + 4 > end:
-                    return None
-                n = u32(pos)
-                u32s.append((pos, n))
-                s0 = pos + 4
-                pos = s0 + n
-                if pos > end:
-                    return None
-                if cdr:
-                    if n < 1:
-                        return None
-                    zero.append(pos - 1)
-                    n -= 1
-                text.append((s0, n))
-                if code == OP_STR and row[1] == -2:
-                    frame = (s0, n)
-        elif code == OP_COUNT:
-            if pos + 4 > end:
-                return None
-            n = u32(pos)
-            if n != row[1]:
-                return None
-            u32s.append((pos, n))
-            pos += 4
-        elif code == OP_PSEQ:
-            if pos + 4 > end:
-                return None
-            n = u32(pos)
-            u32s.append((pos, n))
-            pos += 4
-            size = row[1]
-            if n > prog.max_sequence or pos + n * size > end:
-                return None
-            a = row[2]
-            if n and a:
-                pos = (pos + a - 1) & -a
-            if pos + n * size > end:
-                return None
-            if n != row[3]:
-                varied.append(row[5])
-            elif row[4] >= 0:
-                copies.extend((pos + e * size, size, row[4] + e, 0) for e in range(n))
-            pos += n * size
-        else:
-            pos += row[1]
-            if pos > end:
-                return None
-    if (cdr and (pos > end or end - pos > 3)) or (not cdr and pos != end):
-        return None
-
-    def arr(rows: Sequence[Any], width: int) -> NDArray[np.int64]:
-        return np.array(rows, dtype=np.int64).reshape(-1, width)
-
-    return Layout(
-        len(msg),
-        arr(u32s, 2),
-        np.array(zero, dtype=np.int64),
-        arr(text, 2),
-        frame,
-        arr(copies, 4),
-        varied,
-    )
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
@@ -775,6 +718,56 @@ class Runner:
             lay.runs = np.array(rows, dtype=np.int64).reshape(-1, 4)
         return lay.runs
 
+    def _walk(
+        self,
+        buf: NDArray[np.uint8],
+        starts: NDArray[np.int64],
+        lengths: NDArray[np.int64],
+        rec: NDArray[np.int64] = _NO_RECORD,
+        nrec: NDArray[np.int64] = _NO_COUNT,
+    ) -> int:
+        """:func:`_walk` of these messages into rows from :attr:`row` on."""
+        return int(
+            _walk(
+                buf,
+                starts,
+                lengths,
+                self.prog.ops,
+                self.slot_off,
+                self.stride,
+                self.row,
+                self.out,
+                self.vflags,
+                self.frame0,
+                self.frame_flag,
+                self.prog.cdr,
+                self.prog.max_sequence,
+                rec,
+                nrec,
+            )
+        )
+
+    def _trace(self, buf: NDArray[np.uint8], start: int, length: int) -> Layout | None:
+        """The layout of the message at ``buf[start:]``: the one walk, recording where it
+        reads (it also decodes that message into its row, and notes what any walk notes: a
+        varied sequence, another frame id); None when the walk does not accept it."""
+        rec = np.zeros((length + self.prog.ops.shape[0] + 8, 5), dtype=np.int64)
+        nrec = np.zeros(1, dtype=np.int64)
+        one = np.array([start], dtype=np.int64)
+        if self._walk(buf, one, np.array([length], dtype=np.int64), rec, nrec) >= 0:
+            return None
+        r = rec[: int(nrec[0])]
+        kind = r[:, 0]
+        fr = r[kind == REC_FRAME]
+        return Layout(
+            length,
+            np.ascontiguousarray(r[kind == REC_U32][:, 1:3]),
+            np.ascontiguousarray(r[kind == REC_ZERO][:, 1]),
+            np.ascontiguousarray(r[kind == REC_TEXT][:, 1:3]),
+            (int(fr[0, 1]), int(fr[0, 2])) if fr.shape[0] else (-1, 0),
+            np.ascontiguousarray(r[kind == REC_COPY][:, 1:5]),
+        )
+
     def _fixed(
         self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lengths: NDArray[np.int64]
     ) -> bool:
@@ -786,16 +779,14 @@ class Runner:
         lay = self.layout
         for attempt in range(2):
             if lay is None or lay.length != n0:
-                lay = trace(self.prog, buf[s0 : s0 + n0])
+                lay = self._trace(buf, s0, n0)
                 if lay is None:
                     break
             fr_off, fr_n = lay.frame
-            if fr_off >= 0 and fr_n != self.frame0.shape[0]:
-                self.frame_flag[0] = 1
             ok = _gather(
                 buf,
-                np.ascontiguousarray(starts, dtype=np.int64),
-                np.ascontiguousarray(lengths, dtype=np.int64),
+                starts,
+                lengths,
                 lay.length,
                 self.prog.cdr,
                 lay.u32,
@@ -811,8 +802,6 @@ class Runner:
                 self.out.view(np.uint64),
             )
             if ok:
-                for seq in lay.varied:
-                    self.vflags[seq] = 1
                 self.layout = lay
                 return True
             if attempt == 0 and lay is self.layout:
@@ -829,26 +818,10 @@ class Runner:
         if not self.ok or self.row + k > self.n:
             self.ok = False
             return False
-        if k and self._fixed(buf, starts, lengths):
-            self.row += k
-            return True
         if k:
-            bad = _walk(
-                buf,
-                np.ascontiguousarray(starts, dtype=np.int64),
-                np.ascontiguousarray(lengths, dtype=np.int64),
-                self.prog.ops,
-                self.slot_off,
-                self.stride,
-                self.row,
-                self.out,
-                self.vflags,
-                self.frame0,
-                self.frame_flag,
-                self.prog.cdr,
-                self.prog.max_sequence,
-            )
-            if bad >= 0:
+            starts = np.ascontiguousarray(starts, dtype=np.int64)
+            lengths = np.ascontiguousarray(lengths, dtype=np.int64)
+            if not self._fixed(buf, starts, lengths) and self._walk(buf, starts, lengths) >= 0:
                 self.ok = False
                 return False
         self.row += k

@@ -45,26 +45,21 @@ def tuning_table_rows(recommendation: Sequence[Mapping[str, Any]]) -> list[list[
 
 def _compare_note(what: str, est: Mapping[str, Any]) -> list[str]:
     out = []
-    ap = est.get("autopilot_wind")
-    if ap:
+    for key, other, mean in (
+        ("autopilot_wind", "the logged autopilot wind", "logged"),
+        ("wso_wind", "the WSO", "WSO"),
+    ):
+        c = est.get(key)
+        if not c:
+            continue
+        theirs = c["autopilot_mean" if key == "autopilot_wind" else "wso_mean"]
         out.append(
-            f"{what} against the logged autopilot wind ({ap['window']}): replica mean "
-            + ", ".join(f"{x:+.2f}" for x in ap["replica_mean"])
-            + ", logged mean "
-            + ", ".join(f"{x:+.2f}" for x in ap["autopilot_mean"])
+            f"{what} against {other} ({c['window']}): replica mean "
+            + ", ".join(f"{x:+.2f}" for x in c["replica_mean"])
+            + f", {mean} mean "
+            + ", ".join(f"{x:+.2f}" for x in theirs)
             + ", RMS difference "
-            + ", ".join(f"{x:.2f}" for x in ap["rms_difference"])
-            + " m/s (N, E)"
-        )
-    ws = est.get("wso_wind")
-    if ws:
-        out.append(
-            f"{what} against the WSO ({ws['window']}): replica mean "
-            + ", ".join(f"{x:+.2f}" for x in ws["replica_mean"])
-            + ", WSO mean "
-            + ", ".join(f"{x:+.2f}" for x in ws["wso_mean"])
-            + ", RMS difference "
-            + ", ".join(f"{x:.2f}" for x in ws["rms_difference"])
+            + ", ".join(f"{x:.2f}" for x in c["rms_difference"])
             + " m/s (N, E)"
         )
     return out
