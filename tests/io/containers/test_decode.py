@@ -12,23 +12,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rosbags.typesys import Stores, get_typestore
 
 from quadlog.io.containers import _decode as rd
+from tests.io.containers.rosmsgs import header as _header
+from tests.io.containers.rosmsgs import store as _store
 
 KINDS = ["cdr", "ros1"]
-
-
-def _store(kind: str) -> Any:
-    return get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
-
-
-def _header(store: Any, i: int, frame: str) -> Any:
-    t = store.types
-    stamp = t["builtin_interfaces/msg/Time"](sec=1_700_000_000 + i, nanosec=(7919 * i) % 10**9)
-    if store.fielddefs["std_msgs/msg/Header"][1][0][0] == "seq":
-        return t["std_msgs/msg/Header"](seq=i, stamp=stamp, frame_id=frame)
-    return t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
 
 
 def _raw(store: Any, kind: str, msgtype: str, msgs: list[Any], split: int = 0) -> Any:

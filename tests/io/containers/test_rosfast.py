@@ -14,25 +14,14 @@ from typing import Any, cast
 
 import numpy as np
 import pytest
-from rosbags.typesys import Stores, get_typestore
 
 from quadlog.io.containers import _decode as rd
 from quadlog.io.containers import _rosfast as rf
+from tests.io.containers.rosmsgs import header as _header
+from tests.io.containers.rosmsgs import store as _store
 
 ODOM = "nav_msgs/msg/Odometry"
 JOINTS = "sensor_msgs/msg/JointState"
-
-
-def _store(kind: str) -> Any:
-    return get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
-
-
-def _header(store: Any, i: int, frame: str) -> Any:
-    t = store.types
-    stamp = t["builtin_interfaces/msg/Time"](sec=1_700_000_000 + i, nanosec=(7919 * i) % 10**9)
-    if store.fielddefs["std_msgs/msg/Header"][1][0][0] == "seq":
-        return t["std_msgs/msg/Header"](seq=i, stamp=stamp, frame_id=frame)
-    return t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
 
 
 def _odom(store: Any, i: int, rng: Any, frame: str = "odom", child: str = "base_link") -> Any:
