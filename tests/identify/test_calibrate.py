@@ -10,9 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner, Result
 
-from quadlog.cli import app
 from quadlog.identify import IdentifyError, IdentifyOptions
 from quadlog.identify.calibrate import calibrate, wind_with_model
 from quadlog.io import write_log
@@ -20,21 +18,9 @@ from quadlog.io.dragfile import read_drag_model
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
 from quadlog.sim.scenario import Scenario
+from tests.identify.cli import one_line_error, replayed_wso, run
 
 OPTS = IdentifyOptions(thrust_source="thrust")  # z axis through the normalised-thrust map
-runner = CliRunner()
-
-
-def _run(*args: str) -> Result:
-    return runner.invoke(app, list(args))
-
-
-def _one_line_error(res: Result, *words: str) -> None:
-    assert res.exit_code == 2, res.output
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, res.stderr
-    for w in words:
-        assert w in lines[0], lines[0]
 
 
 def _without(lg: FlightLog, prefix: str) -> FlightLog:
@@ -126,11 +112,11 @@ def test_rotor_form_refused_without_rotor_speeds_or_commands(
     bare = _without(_without(rotor_logs[0], "rotor_speed_"), "motor_command_")
     p = tmp_path / "bare.parquet"
     write_log(bare, p)
-    res = _run(
+    res = run(
         "identify", str(p), "--known-wind", "0,0,0", "--model", "rotor", "--thrust-source", "thrust"
     )
-    _one_line_error(res, "bare.parquet", "rotor_speed_", "motor_command_", "neither")
-    res = _run(
+    one_line_error(res, "bare.parquet", "rotor_speed_", "motor_command_", "neither")
+    res = run(
         "identify",
         str(p),
         "--known-wind",
@@ -140,7 +126,7 @@ def test_rotor_form_refused_without_rotor_speeds_or_commands(
         "--thrust-model-factor",
         "1.5",
     )
-    _one_line_error(res, "--thrust-model-factor", "from 0 to 1")
+    one_line_error(res, "--thrust-model-factor", "from 0 to 1")
 
 
 def test_cli_rotor_form_from_commands_file_and_replay(
@@ -152,7 +138,7 @@ def test_cli_rotor_form_from_commands_file_and_replay(
         write_log(_without(lg, "rotor_speed_"), p)
         paths.append(str(p))
     veh = tmp_path / "vehicle.toml"
-    res = _run(
+    res = run(
         "identify",
         paths[0],
         paths[1],
@@ -171,26 +157,10 @@ def test_cli_rotor_form_from_commands_file_and_replay(
     assert "rotor form fed by motor commands via sqrt((1 - f) x + f x^2)" in res.stderr
     mdl, *_ = read_drag_model(veh, "rotor")
     assert (mdl.rotor_input, mdl.command_factor) == ("motor_commands", 0.0)
-    res = _run("identify", paths[2], "--drag", str(veh), "--wind", "--thrust-source", "thrust")
+    res = run("identify", paths[2], "--drag", str(veh), "--wind", "--thrust-source", "thrust")
     assert res.exit_code == 0, res.output
     assert "rotor form fed by motor commands" in res.stderr
-    gains = load_scenario("wind-study").vehicle.source
-    res = _run(
-        "replay",
-        paths[2],
-        "--drag",
-        str(veh),
-        "--gains",
-        gains,
-        "--estimators",
-        "wso",
-        "--methods",
-        "",
-        "--json",
-    )
-    assert res.exit_code == 0, res.output
-    rep = json.loads(res.stdout)
-    wso = rep["summary"]["estimators"]["wso"] if "summary" in rep else rep["estimators"]["wso"]
+    wso = replayed_wso(paths[2], veh)
     assert wso["v_w_hat_mean_last5s"][0] == pytest.approx(4.0, rel=0.05)
 
 
@@ -243,7 +213,7 @@ def test_cli_airspeed_map_calibration_file_wind_and_replay(
         paths.append(str(p))
     veh = tmp_path / "vehicle.toml"
     common = ("--model", "quadratic", "--thrust-source", "thrust")
-    res = _run(
+    res = run(
         "identify",
         paths[0],
         paths[3],
@@ -262,34 +232,18 @@ def test_cli_airspeed_map_calibration_file_wind_and_replay(
     mdl, *_ = read_drag_model(veh, "quadratic")
     assert mdl.thrust_map == "airspeed" and mdl.thrust_airspeed > 0
     assert "thrust_airspeed" in mdl.theta_names
-    res = _run("identify", paths[2], "--drag", str(veh), "--wind", *common, "--json")
+    res = run("identify", paths[2], "--drag", str(veh), "--wind", *common, "--json")
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)
     assert d["wind"][0] == pytest.approx(8.0, rel=0.05)
     assert d["thrust_map"]["kind"] == "airspeed"
     assert "k_Tu |u| T" in d["model"]["equation"]
-    gains = load_scenario("wind-study").vehicle.source
-    res = _run(
-        "replay",
-        paths[1],
-        "--drag",
-        str(veh),
-        "--gains",
-        gains,
-        "--estimators",
-        "wso",
-        "--methods",
-        "",
-        "--json",
-    )
-    assert res.exit_code == 0, res.output
-    rep = json.loads(res.stdout)
-    wso = rep["summary"]["estimators"]["wso"] if "summary" in rep else rep["estimators"]["wso"]
+    wso = replayed_wso(paths[1], veh)
     assert wso["v_w_hat_mean_last5s"][0] == pytest.approx(4.0, rel=0.05)
     # the thrust map is a calibration option
-    _one_line_error(_run("identify", paths[0], "--thrust-map", "airspeed"), "--thrust-map")
-    _one_line_error(
-        _run("identify", paths[0], "--known-wind", "0,0,0", "--thrust-map", "cubic"),
+    one_line_error(run("identify", paths[0], "--thrust-map", "airspeed"), "--thrust-map")
+    one_line_error(
+        run("identify", paths[0], "--known-wind", "0,0,0", "--thrust-map", "cubic"),
         "--thrust-map",
         "scale or airspeed",
     )

@@ -16,9 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner, Result
 
-from quadlog.cli import app
 from quadlog.identify import IdentifyOptions
 from quadlog.identify.calibrate import calibrate, wind_with_model
 from quadlog.io import write_log
@@ -26,10 +24,10 @@ from quadlog.io.dragfile import read_drag_model, read_drag_toml
 from quadlog.model.flightlog import FlightLog
 from quadlog.replay import gains_from_file, replay
 from quadlog.sim import load_scenario, simulate
+from tests.identify.cli import one_line_error, replayed_wso, run
 
 WINDS = (0.0, 4.0, 8.0, 12.0)
 OPTS = IdentifyOptions(thrust_source="thrust")  # z axis through the normalised-thrust map
-runner = CliRunner()
 
 
 def _fly(wind: float, seed: int) -> FlightLog:
@@ -107,18 +105,6 @@ def test_linear_d_right_inside_its_range_and_not_determined_outside(
         assert d["windows"][0]["raw"]["wind"][0] is not None  # kept apart, not printed
 
 
-def _run(*args: str) -> Result:
-    return runner.invoke(app, list(args))
-
-
-def _one_line_error(res: Result, *words: str) -> None:
-    assert res.exit_code == 2, res.output
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, res.stderr
-    for w in words:
-        assert w in lines[0], lines[0]
-
-
 def test_cli_calibrate_file_round_trip_wind_and_replay(
     logs: list[FlightLog], tmp_path: Path
 ) -> None:
@@ -128,7 +114,7 @@ def test_cli_calibrate_file_round_trip_wind_and_replay(
         write_log(lg, p)
         paths.append(str(p))
     veh = tmp_path / "vehicle.toml"
-    res = _run(
+    res = run(
         "identify",
         paths[0],
         paths[3],
@@ -157,13 +143,13 @@ def test_cli_calibrate_file_round_trip_wind_and_replay(
     assert out["d"] == direct.to_dict()["d"]
     # the old reader still reads the extended file: its linear part
     assert np.array_equal(read_drag_toml(veh), np.clip(direct.model.d, 0, None))
-    res = _run(
+    res = run(
         "identify", paths[1], "--drag", str(veh), "--wind", "--thrust-source", "thrust", "--json"
     )
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)
     assert d["wind"][0] == pytest.approx(4.0, rel=0.05) and d["wind"][2] is None
-    res = _run(
+    res = run(
         "identify",
         paths[1],
         "--drag",
@@ -177,28 +163,12 @@ def test_cli_calibrate_file_round_trip_wind_and_replay(
     )
     assert res.exit_code == 0, res.output
     assert len(json.loads(res.stdout)["windows"]) == 3
-    gains = load_scenario("wind-study").vehicle.source
-    res = _run(
-        "replay",
-        paths[2],
-        "--drag",
-        str(veh),
-        "--gains",
-        gains,
-        "--estimators",
-        "wso",
-        "--methods",
-        "",
-        "--json",
-    )
-    assert res.exit_code == 0, res.output
-    rep = json.loads(res.stdout)
-    wso = rep["summary"]["estimators"]["wso"] if "summary" in rep else rep["estimators"]["wso"]
+    wso = replayed_wso(paths[2], veh)
     assert wso["v_w_hat_mean_last5s"][0] == pytest.approx(8.0, rel=0.05)
 
     # bad input: exit 2 and one line naming what is wrong
-    _one_line_error(
-        _run(
+    one_line_error(
+        run(
             "identify",
             paths[0],
             paths[1],
@@ -212,9 +182,9 @@ def test_cli_calibrate_file_round_trip_wind_and_replay(
         "--known-wind",
         "3 times for 2 logs",
     )
-    _one_line_error(_run("identify", paths[0], "--known-wind", "0,0"), "--known-wind", "X,Y,Z")
-    _one_line_error(
-        _run("identify", paths[1], "--drag", str(veh), "--wind", "--model", "linear"),
+    one_line_error(run("identify", paths[0], "--known-wind", "0,0"), "--known-wind", "X,Y,Z")
+    one_line_error(
+        run("identify", paths[1], "--drag", str(veh), "--wind", "--model", "linear"),
         str(veh),
         "quadratic model, not the linear",
     )
@@ -222,10 +192,10 @@ def test_cli_calibrate_file_round_trip_wind_and_replay(
     bad.write_text(
         "\n".join(ln for ln in veh.read_text().splitlines() if not ln.startswith("c = "))
     )
-    _one_line_error(_run("identify", paths[1], "--drag", str(bad), "--wind"), str(bad), "missing c")
+    one_line_error(run("identify", paths[1], "--drag", str(bad), "--wind"), str(bad), "missing c")
     old = tmp_path / "drag.toml"
     old.write_text("[drag]\nd = [0.25, 0.25, 0.0]\n")
-    _one_line_error(
-        _run("identify", paths[1], "--drag", str(old), "--wind"), str(old), "old drag file"
+    one_line_error(
+        run("identify", paths[1], "--drag", str(old), "--wind"), str(old), "old drag file"
     )
-    _one_line_error(_run("identify", paths[0], "--model", "auto"), "--model auto", "--known-wind")
+    one_line_error(run("identify", paths[0], "--model", "auto"), "--model auto", "--known-wind")
