@@ -1,14 +1,21 @@
 """quadlog: quadrotor flight logs in, answers out (rotor drag, wind, tracking controllers).
 
-The public API, importable from the top level::
+The public API, importable from the top level in any order::
 
     import quadlog
 
     log = quadlog.open_log("flight.mcap")              # any supported log -> FlightLog
+    res = quadlog.identify([log], wind=True)           # D with 95 % intervals, and the wind
+    rep = quadlog.replay(log, d=(0.28, 0.26, 0.0))     # the paper's observers on the flight
+    rec = quadlog.tune(["flight.ulg"], autopilot="px4")  # drag-fusion parameters
     run = quadlog.simulate(quadlog.load_scenario("test3"), "wso", seed=1)
-    res = quadlog.identify([log])                      # D with 95 % intervals
-    rep = quadlog.replay(log, [0.28, 0.26, 0.0], quadlog.gains_from_vehicle("5inch"))
+    quadlog.report([log], "report.html")               # one self-contained HTML file
     quadlog.__version__
+
+Every function takes keyword options or the request object of its workflow
+(:mod:`quadlog.workflows`: ``IdentifyRequest``, ``ReplayRequest``, ``TuneRequest``,
+``ReportRequest``); every result has ``to_dict()`` (the command's JSON), ``to_frame()`` and a
+short repr, and ``plot()`` where a figure exists.
 
 Names are resolved on first use, so ``import quadlog`` stays cheap (the command line starts
 without loading numba, pyarrow or the readers it does not need).
@@ -17,21 +24,35 @@ without loading numba, pyarrow or the readers it does not need).
 from __future__ import annotations
 
 import importlib
+import sys
+import types
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from quadlog._version import software_version
 
 if TYPE_CHECKING:
-    from quadlog.identify import IdentifyOptions, identify
-    from quadlog.io import open_log, read_raw, write_log
+    from quadlog.identify import IdentifyOptions
+    from quadlog.io import read_raw, write_log
+    from quadlog.io.ingest import open_log
     from quadlog.model.flightlog import FlightLog, LogMeta
-    from quadlog.replay import gains_from_vehicle, replay
+    from quadlog.replay import gains_from_vehicle
     from quadlog.sim import load_scenario, load_vehicle, simulate
+    from quadlog.workflows.identify import IdentifyOutcome
+    from quadlog.workflows.logs import LogInput
+    from quadlog.workflows.replay import ReplayAnswer
+    from quadlog.workflows.requests import (
+        IdentifyRequest,
+        ReplayRequest,
+        ReportRequest,
+        TuneRequest,
+    )
+    from quadlog.workflows.tune import TuneAnswer
 
 __version__: str = software_version()
 
 _LAZY: dict[str, str] = {
-    "open_log": "quadlog.io",
+    "open_log": "quadlog.io.ingest",
     "read_raw": "quadlog.io",
     "write_log": "quadlog.io",
     "FlightLog": "quadlog.model.flightlog",
@@ -39,16 +60,22 @@ _LAZY: dict[str, str] = {
     "simulate": "quadlog.sim",
     "load_scenario": "quadlog.sim",
     "load_vehicle": "quadlog.sim",
-    "identify": "quadlog.identify",
     "IdentifyOptions": "quadlog.identify",
-    "replay": "quadlog.replay",
     "gains_from_vehicle": "quadlog.replay",
+    "IdentifyRequest": "quadlog.workflows.requests",
+    "ReplayRequest": "quadlog.workflows.requests",
+    "TuneRequest": "quadlog.workflows.requests",
+    "ReportRequest": "quadlog.workflows.requests",
 }
 
 __all__ = [
     "FlightLog",
     "IdentifyOptions",
+    "IdentifyRequest",
     "LogMeta",
+    "ReplayRequest",
+    "ReportRequest",
+    "TuneRequest",
     "__version__",
     "gains_from_vehicle",
     "identify",
@@ -57,9 +84,92 @@ __all__ = [
     "open_log",
     "read_raw",
     "replay",
+    "report",
     "simulate",
+    "tune",
     "write_log",
 ]
+
+
+def identify(
+    logs: Sequence[LogInput],
+    request: IdentifyRequest | None = None,
+    *,
+    validate: Sequence[LogInput] = (),
+    topic_map: str | None = None,
+    **options: Any,
+) -> IdentifyOutcome:
+    """The drag matrix D with 95 % intervals from logs of one vehicle (FlightLogs or paths),
+    as ``quadlog identify`` computes it: ``quadlog.identify(logs, wind=True)``; a calibration
+    with ``known_wind=[(0, 0, 0)]``; the wind with a calibrated model with
+    ``drag="vehicle.toml", wind=True``. See :func:`quadlog.workflows.identify.identify`."""
+    from quadlog.workflows.identify import identify as run
+
+    return run(logs, request, validate=validate, topic_map=topic_map, **options)
+
+
+def replay(
+    log: LogInput,
+    request: ReplayRequest | None = None,
+    *,
+    topic_map: str | None = None,
+    **options: Any,
+) -> ReplayAnswer:
+    """A recorded flight through the paper's observers and controllers, as ``quadlog
+    replay`` runs it: ``quadlog.replay(log, d=(0.3, 0.3, 0.0))``, ``drag="vehicle.toml"``,
+    ``estimators=("wso", "px4_drag")``. See :func:`quadlog.workflows.replay.replay`."""
+    from quadlog.workflows.replay import replay as run
+
+    return run(log, request, topic_map=topic_map, **options)
+
+
+def tune(
+    logs: Sequence[LogInput],
+    request: TuneRequest | None = None,
+    *,
+    topic_map: str | None = None,
+    **options: Any,
+) -> TuneAnswer:
+    """An autopilot's drag-fusion parameters from logs of one vehicle, as ``quadlog tune``
+    recommends them: ``quadlog.tune(["flight.ulg"], autopilot="px4")``. See
+    :func:`quadlog.workflows.tune.tune`."""
+    from quadlog.workflows.tune import tune as run
+
+    return run(logs, request, topic_map=topic_map, **options)
+
+
+def report(
+    logs: Sequence[LogInput],
+    output: str | None = None,
+    request: ReportRequest | None = None,
+    *,
+    topic_map: str | None = None,
+    fleet: str | None = None,
+    **options: Any,
+) -> str:
+    """The self-contained HTML report of ``logs`` (returned, and written to ``output`` when
+    given), as ``quadlog report`` writes it. See :func:`quadlog.workflows.report.report`."""
+    from quadlog.workflows.report import report as run
+
+    return run(logs, output, request, topic_map=topic_map, fleet=fleet, **options)
+
+
+_FUNCTIONS = frozenset({"identify", "replay", "tune", "report"})
+
+
+class _Package(types.ModuleType):
+    """The ``quadlog`` module. Importing a subpackage sets it as an attribute of its parent
+    (``import quadlog.identify`` would replace the function ``quadlog.identify`` with the
+    subpackage); for the public functions' names that attribute is not set, so the functions
+    stay whatever was imported before (the subpackages stay in ``sys.modules``)."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _FUNCTIONS and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name: str) -> Any:

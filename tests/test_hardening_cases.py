@@ -297,7 +297,7 @@ def test_names_from_logs_are_never_markup_or_mathtext(
     sc = tmp_path / "t.toml"
     sc.write_text('title = "[/b] odd"\nvehicle = "5inch"\nduration = 2.0\n' + HOVER)
     res = runner.invoke(app, ["sim", str(sc), "-o", str(tmp_path / "s.parquet")])
-    assert res.exit_code == 0 and "[/b] odd" in res.stderr
+    assert res.exit_code == 0 and "[/b] odd" in res.output
 
 
 def test_a_file_name_that_is_not_utf8(flight: dict[str, Path], tmp_path: Path) -> None:
@@ -504,7 +504,7 @@ def test_a_fit_lapack_cannot_finish_is_one_line(
 ) -> None:
     """Found by the harness: a mutated Parquet log gave 'LinAlgError: SVD did not converge in
     Linear Least Squares', exit 1."""
-    import quadlog.identify.run as run_mod
+    from quadlog.identify import run as run_mod
 
     def no_convergence(*a: Any, **k: Any) -> Any:
         raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")

@@ -1,5 +1,6 @@
-"""The ``quadlog`` command line: thin wrappers over the library, one error policy
-(:mod:`quadlog.cli._app`), one module per group of commands."""
+"""The ``quadlog`` command line: thin wrappers over the workflows (:mod:`quadlog.workflows`),
+one error policy (:mod:`quadlog.cli._app`), the console form of each result
+(:mod:`quadlog.cli.render`), one module per group of commands."""
 
 from __future__ import annotations
 

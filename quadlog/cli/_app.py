@@ -9,22 +9,38 @@ few), :mod:`quadlog.cli.flights` and :mod:`quadlog.cli.study` (pipelines and bat
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import json
 import math
 import os
 import sys
 import traceback
+import typing
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
+import typer.core
 from rich.console import Console
 from rich.text import Text
 
 from quadlog.errors import QuadlogError
+from quadlog.workflows.requests import (
+    Autopilot,
+    Axes,
+    GroupBy,
+    IdentifyRequest,
+    Loss,
+    Model,
+    ThrustMap,
+    ThrustSource,
+    parse_wind,
+    parse_windows,
+)
 
-__all__ = ["app", "err_console", "main"]
+__all__ = ["app", "err_console", "main", "out_console"]
 
 app = typer.Typer(
     name="quadlog",
@@ -33,62 +49,54 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts are plain text: "[gains]" prints as it is
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 # Text is data: nothing printed is parsed as rich markup (a topic "[/]", a directory "x[" or a
-# title "[/b]" from a log prints as it is); the few styled words are Text objects
+# title "[/b]" from a log prints as it is); the few styled words are Text objects. Answers
+# (tables, headlines) go to stdout; progress, warnings and refusals to stderr.
+out_console = Console(markup=False, highlight=False)
 err_console = Console(stderr=True, markup=False, highlight=False)
+
+
+def _no_flag_placeholder(self: typer.core.TyperOption, ctx: Any) -> str | None:
+    """A flag takes no value: its help line shows no type placeholder (no ``<bool>``)."""
+    if self.is_flag:
+        return None
+    return _option_type(self, ctx)
+
+
+def _no_argument_type(self: typer.core.TyperArgument, ctx: Any) -> str | None:
+    """An argument's help line names it (``LOG``), without a Python type (``<list[Path]>``)."""
+    return None
+
+
+_option_type = typer.core.TyperOption.display_type_rich
+typer.core.TyperOption.display_type_rich = _no_flag_placeholder  # type: ignore[method-assign]
+typer.core.TyperArgument.display_type_rich = _no_argument_type  # type: ignore[method-assign, assignment]
 
 # options shared by several commands: one declaration each
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 MapOpt = Annotated[
     Path | None,
     typer.Option(
-        "--map", help="Topic map (TOML) for ROS logs, instead of detection.", readable=False
+        "--map",
+        metavar="FILE",
+        help="Topic map (TOML) for ROS logs and CSV/Parquet exports, instead of detection.",
+        readable=False,
     ),
 ]
 MassOpt = Annotated[
-    float | None, typer.Option("--mass", help="Vehicle mass in kg (for thrust in newtons).")
+    float | None,
+    typer.Option("--mass", metavar="KG", help="Vehicle mass in kg (for thrust in newtons)."),
 ]
 WorkersOpt = Annotated[
-    int | None, typer.Option("--workers", help="Start a local Dask cluster of N processes.")
+    int | None,
+    typer.Option("--workers", metavar="N", help="Start a local Dask cluster of N processes."),
 ]
 SchedulerOpt = Annotated[
-    str | None, typer.Option("--scheduler", help="Use an existing scheduler, tcp://HOST:PORT.")
-]
-# identify and batch identify: the same options, the same defaults, the same fit
-WindOpt = Annotated[
-    bool, typer.Option("--wind", help="Estimate a constant wind per log jointly with D.")
-]
-NoBiasOpt = Annotated[bool, typer.Option("--no-bias", help="No per-axis accelerometer bias term.")]
-AxesOpt = Annotated[
-    str,
-    typer.Option(
-        "--axes", help="xy, xyz or auto (xyz when thrust allows, x and y when z does not fit)."
-    ),
-]
-ThrustSourceOpt = Annotated[
-    str,
-    typer.Option(
-        "--thrust-source", help="z axis: auto (rotor speeds if logged), rotor_speeds, thrust."
-    ),
-]
-MinSpeedOpt = Annotated[
-    float, typer.Option("--min-speed", help="Use samples above this ground speed (m/s).")
-]
-MaxWindHOpt = Annotated[
-    float,
-    typer.Option("--max-wind-horizontal", help="A faster horizontal wind is not determined (m/s)."),
-]
-MaxWindVOpt = Annotated[
-    float,
-    typer.Option("--max-wind-vertical", help="A faster vertical wind is not determined (m/s)."),
-]
-MaxWindCiOpt = Annotated[
-    float,
-    typer.Option(
-        "--max-wind-ci", help="A wind whose 95 % interval is wider than +- this is not determined."
-    ),
+    str | None,
+    typer.Option("--scheduler", metavar="ADDR", help="Use an existing scheduler, tcp://HOST:PORT."),
 ]
 AirDensityOpt = Annotated[
     float,
@@ -99,64 +107,226 @@ AirDensityOpt = Annotated[
         "sqrt(rho / 1.225)).",
     ),
 ]
-MaxOffsetOpt = Annotated[
-    float,
-    typer.Option(
-        "--max-offset",
-        help="An accelerometer offset beyond this (m/s^2): the model does not fit that axis.",
-    ),
+AutopilotOpt = Annotated[
+    Autopilot, typer.Option("--autopilot", help="px4 (EKF2) or ardupilot (EKF3).")
+]
+GroupByOpt = Annotated[
+    GroupBy, typer.Option("--group-by", help="Group runs by scenario, vehicle or none.")
 ]
 
 
-def identify_spec(
-    *,
-    axes: str,
-    no_bias: bool,
-    wind: bool,
-    model: str | None,
-    min_speed: float,
-    thrust_source: str,
-    max_wind_horizontal: float,
-    max_wind_vertical: float,
-    max_wind_ci: float,
-    max_offset: float,
-    known_wind: list[tuple[float, float, float]] | None = None,
-    drag: str | None = None,
-    wind_window: float | None = None,
-    thrust_map: str = "scale",
-    thrust_model_factor: float = 0.0,
-) -> dict[str, Any]:
-    """The identify options that ``identify``, ``batch identify`` and a pipeline's ``[logs]``
-    share, as plain values (:func:`quadlog.pipeline.fleet.run_identify` takes them, and
-    :func:`quadlog.identify.options_from_dict` reads all but the drag-model family's
-    ``known_wind``, ``drag`` and ``wind_window``, present only when given). ``model`` None:
-    linear, or the calibrated file's form with ``drag``. ``thrust_map`` and
-    ``thrust_model_factor`` (calibration options) are present only when not the default."""
-    family: dict[str, Any] = {}
-    if thrust_map != "scale":
-        family["thrust_map"] = thrust_map
-    if thrust_model_factor != 0.0:
-        family["thrust_model_factor"] = thrust_model_factor
-    if known_wind:
-        family["known_wind"] = [list(w) for w in known_wind]
-    if drag is not None:
-        family["drag"] = drag
-    if wind_window is not None:
-        family["wind_window"] = wind_window
-    return family | {
-        "axes": axes,
-        "bias": not no_bias,
-        "wind": wind,
-        "model": model,
-        "min_speed": min_speed,
-        "thrust_source": thrust_source,
-        "plausibility": {
-            "max_wind_horizontal": max_wind_horizontal,
-            "max_wind_vertical": max_wind_vertical,
-            "max_wind_ci": max_wind_ci,
-            "max_offset": max_offset,
-        },
-    }
+def _identify_parameters() -> list[inspect.Parameter]:
+    """identify's options, declared once: ``identify``, ``batch identify`` and ``report``
+    take them all (:func:`identify_options`)."""
+    kw = inspect.Parameter.KEYWORD_ONLY
+    d = IdentifyRequest()
+    b = d.plausibility
+
+    def opt(name: str, typ: Any, default: Any, *decl: str, **info: Any) -> inspect.Parameter:
+        return inspect.Parameter(
+            name, kw, default=default, annotation=Annotated[typ, typer.Option(*decl, **info)]
+        )
+
+    return [
+        opt(
+            "wind", bool, d.wind, "--wind", help="Estimate a constant wind per log jointly with D."
+        ),
+        opt("no_bias", bool, not d.bias, "--no-bias", help="No per-axis accelerometer bias term."),
+        opt(
+            "model",
+            Model | None,
+            None,
+            "--model",
+            help="linear (default), quadratic (adds the bluff-body term), rotor (rotor-speed "
+            "scaled) or auto (leave-one-flight-out choice); rotor and auto need --known-wind; "
+            "with --drag, the file's form.",
+        ),
+        opt(
+            "known_wind",
+            list[str] | None,
+            None,
+            "--known-wind",
+            metavar="X,Y,Z",
+            help="Calibration: the wind (NED, m/s) held during the fit; once for all logs or "
+            "once per log in order (0,0,0 for calm or indoor flights).",
+        ),
+        opt(
+            "drag",
+            Path | None,
+            None,
+            "--drag",
+            metavar="FILE",
+            help="A calibrated vehicle.toml: with --wind, fit only the wind.",
+            readable=False,
+        ),
+        opt(
+            "wind_window",
+            float | None,
+            None,
+            "--wind-window",
+            metavar="S",
+            help="With --drag: one wind per this many seconds.",
+        ),
+        opt(
+            "thrust_map",
+            ThrustMap,
+            d.thrust_map,
+            "--thrust-map",
+            help="With --known-wind: the z axis's thrust map, scale (k_T T) or airspeed "
+            "(k_T (1 + k_u |u|) T).",
+        ),
+        opt(
+            "thrust_model_factor",
+            float,
+            d.thrust_model_factor,
+            "--thrust-model-factor",
+            metavar="F",
+            help="--model rotor from motor commands x: thrust ~ (1-f) x + f x^2 (PX4's "
+            "THR_MDL_FAC); 0 for PX4's actuator_motors (already thrust).",
+        ),
+        opt(
+            "axes",
+            Axes,
+            d.axes,
+            "--axes",
+            help="xy, xyz or auto (xyz when thrust allows, x and y when z does not fit).",
+        ),
+        opt("loss", Loss, d.loss, "--loss", help="l2, or huber (robust to outliers; cvxpy)."),
+        opt("nonneg", bool, d.nonneg, "--nonneg", help="Constrain d >= 0 (cvxpy)."),
+        opt(
+            "thrust_source",
+            ThrustSource,
+            d.thrust_source,
+            "--thrust-source",
+            help="z axis: auto (rotor speeds if logged), rotor_speeds or thrust.",
+        ),
+        opt(
+            "min_speed",
+            float,
+            d.min_speed,
+            "--min-speed",
+            metavar="M_S",
+            help="Use samples above this ground speed (m/s).",
+        ),
+        opt(
+            "max_wind_horizontal",
+            float,
+            b.max_wind_horizontal,
+            "--max-wind-horizontal",
+            metavar="M_S",
+            help="A faster horizontal wind is not determined (m/s).",
+        ),
+        opt(
+            "max_wind_vertical",
+            float,
+            b.max_wind_vertical,
+            "--max-wind-vertical",
+            metavar="M_S",
+            help="A faster vertical wind is not determined (m/s).",
+        ),
+        opt(
+            "max_wind_ci",
+            float,
+            b.max_wind_ci,
+            "--max-wind-ci",
+            metavar="M_S",
+            help="A wind whose 95 % interval is wider than +- this is not determined (m/s).",
+        ),
+        opt(
+            "max_offset",
+            float,
+            b.max_offset,
+            "--max-offset",
+            metavar="M_S2",
+            help="An accelerometer offset beyond this (m/s^2): the model does not fit that axis.",
+        ),
+        opt(
+            "window",
+            list[str] | None,
+            None,
+            "--window",
+            metavar="START:END",
+            help="Time window in seconds; repeatable.",
+        ),
+        opt(
+            "mass",
+            float | None,
+            None,
+            "--mass",
+            metavar="KG",
+            help="Vehicle mass in kg (for thrust in newtons).",
+        ),
+    ]
+
+
+_IDENTIFY_PARAMETERS = _identify_parameters()
+IDENTIFY_OPTION_NAMES = tuple(p.name for p in _IDENTIFY_PARAMETERS)
+
+
+def identify_request(**kw: Any) -> IdentifyRequest:
+    """The :class:`IdentifyRequest` of identify's command-line options (paths made absolute,
+    for workers elsewhere)."""
+    import os
+
+    drag = kw["drag"]
+    bounds = ("max_wind_ci", "max_wind_horizontal", "max_wind_vertical", "max_offset")
+    plausibility: Any = {k: kw[k] for k in bounds}  # checked by the request, one line
+    return IdentifyRequest(
+        axes=kw["axes"],
+        bias=not kw["no_bias"],
+        wind=kw["wind"],
+        model=kw["model"],
+        min_speed=kw["min_speed"],
+        windows=parse_windows(kw["window"] or []),
+        mass=kw["mass"],
+        loss=kw["loss"],
+        nonneg=kw["nonneg"],
+        thrust_source=kw["thrust_source"],
+        thrust_map=kw["thrust_map"],
+        thrust_model_factor=kw["thrust_model_factor"],
+        plausibility=plausibility,
+        known_wind=tuple(parse_wind(w) for w in kw["known_wind"] or []),
+        drag=None if drag is None else os.path.abspath(drag),
+        wind_window=kw["wind_window"],
+    )
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+CALIBRATION_OPTIONS = ("known_wind", "drag", "wind_window", "thrust_map", "thrust_model_factor")
+"""identify's drag-model family options (calibration, the wind with a calibrated model)."""
+
+
+def identify_options(*, exclude: tuple[str, ...] = ()) -> Callable[[F], F]:
+    """Give a command identify's options (declared once, in :func:`_identify_parameters`),
+    but for ``exclude`` (left at their defaults): the command's own ``request`` parameter
+    receives a function that builds them into one :class:`IdentifyRequest` when the command
+    body runs (so a bad value is the command's one-line error)."""
+    given = [p for p in _IDENTIFY_PARAMETERS if p.name not in exclude]
+    defaults = {p.name: p.default for p in _IDENTIFY_PARAMETERS if p.name in exclude}
+
+    def decorate(fn: F) -> F:
+        sig = inspect.signature(fn)
+        own = [p for n, p in sig.parameters.items() if n != "request"]
+        hints = typing.get_type_hints(fn, include_extras=True)
+
+        @functools.wraps(fn)
+        def wrapper(**kw: Any) -> Any:
+            opts = {**defaults, **{p.name: kw.pop(p.name) for p in given}}
+            return fn(request=lambda: identify_request(**opts), **kw)
+
+        params = [
+            p.replace(
+                annotation=hints.get(p.name, p.annotation), kind=inspect.Parameter.KEYWORD_ONLY
+            )
+            for p in own
+        ]
+        wrapper.__signature__ = sig.replace(parameters=[*params, *given])  # type: ignore[attr-defined]
+        wrapper.__annotations__ = {p.name: p.annotation for p in [*params, *given]}
+        del wrapper.__wrapped__  # typer must read the wrapper's signature, not fn's
+        return typing.cast(F, wrapper)
+
+    return decorate
 
 
 @contextlib.contextmanager

@@ -16,7 +16,7 @@ from quadlog.cli._app import (
     _finite_or_none,
     _run,
     app,
-    err_console,
+    out_console,
 )
 
 
@@ -117,6 +117,6 @@ def sim(
             d = run.d_hat_final
             t.add_row("d_hat (final)", f"[{d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}] 1/s")
         t.add_row("log", str(output))
-        err_console.print(t)
+        out_console.print(t)
 
     _run(body)

@@ -712,6 +712,19 @@ class TuneResult:
         """The parameters to write (set or disabled), in the autopilot's names."""
         return {r.name: r.recommended for r in self.rows if r.recommended is not None}
 
+    def __repr__(self) -> str:
+        rows = "; ".join(
+            f"{r.name} {r.action}" + ("" if r.recommended is None else f" {r.recommended:.4g}")
+            for r in self.rows
+        )
+        return f"TuneResult({self.fit.autopilot} {self.fit.estimator})\n  {rows}"
+
+    def to_frame(self) -> Any:
+        """One row per parameter (``to_dict()["parameters"]``)."""
+        import pandas as pd
+
+        return pd.DataFrame([r.to_dict() for r in self.rows])
+
     def to_dict(self) -> dict[str, Any]:
         f = self.fit
         winds = [f.wind(k) for k in range(len(f.log_names))]

@@ -231,6 +231,26 @@ class Calibration:
     def to_toml(self) -> str:
         return model_to_toml(self.model, self.thrust_input, self.mass, self.vehicle)
 
+    def __repr__(self) -> str:
+        d = self.to_dict()
+        dd = ", ".join("-" if x is None else f"{x:.4f}" for x in d["d"])
+        return (
+            f"Calibration({d['model']['form']} model on {len(self.sources)} log(s), "
+            f"{d['n_samples']} samples)\n  d (1/s): [{dd}]; airspeed range "
+            f"{d['airspeed_range'][0]:.1f}-{d['airspeed_range'][1]:.1f} m/s"
+        )
+
+    def to_frame(self) -> Any:
+        """One row per model parameter: ``parameter``, ``value``, ``std``."""
+        import pandas as pd
+
+        m = self.model
+        sd = self.to_dict()["std"]
+        names = list(m.theta_names)
+        return pd.DataFrame(
+            {"parameter": names, "value": [float(v) for v in m.theta()], "std": [sd[n] for n in names]}
+        )
+
 
 def _thrust_map_dict(m: DragModel) -> dict[str, Any] | None:
     """The z axis's thrust map: ``k_T`` and, for the airspeed map, ``k_Tu`` and ``k_u = k_Tu /
@@ -530,6 +550,42 @@ class ModelWind:
             "airspeed_p95": float(wf.airspeed_p95[k]),
             "n_samples": int(wf.n_samples[k]),
         }
+
+    def __repr__(self) -> str:
+        d = self.to_dict()
+        rows = d["windows"] if isinstance(d["windows"][0], dict) else d["windows"][0]
+        shown = []
+        for w in rows[:3]:
+            if w["wind"] is None:
+                shown.append(f"t {w['t'][0]:.0f}-{w['t'][1]:.0f} s not determined")
+            else:
+                txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w["wind"])
+                shown.append(f"t {w['t'][0]:.0f}-{w['t'][1]:.0f} s [{txt}]")
+        more = f" (+{len(rows) - 3} more)" if len(rows) > 3 else ""
+        return (
+            f"ModelWind({self.model.form} model from {self.model_file}, {len(self.sources)} "
+            f"log(s))\n  wind (NED, m/s): " + "; ".join(shown) + more
+        )
+
+    def to_frame(self) -> Any:
+        """One row per log and wind window: ``log``, ``t0``, ``t1``, ``wind_x/y/z`` (None
+        where not determined), their 95 % intervals and ``not_determined``."""
+        import pandas as pd
+
+        rows = []
+        for k, wf in enumerate(self.fits):
+            for j in range(wf.wind.shape[0]):
+                w = self._window(wf, j)
+                vals = w["wind"] or [None, None, None]
+                cis = w["wind_ci95"] or [None, None, None]
+                row: dict[str, Any] = {"log": self.sources[k], "t0": w["t"][0], "t1": w["t"][1]}
+                for c, v, ci in zip("xyz", vals, cis, strict=True):
+                    row[f"wind_{c}"] = v
+                    row[f"wind_{c}_lo"] = None if ci is None else ci[0]
+                    row[f"wind_{c}_hi"] = None if ci is None else ci[1]
+                row["not_determined"] = w["not_determined"]
+                rows.append(row)
+        return pd.DataFrame(rows)
 
     def to_dict(self) -> dict[str, Any]:
         m = self.model

@@ -108,15 +108,84 @@ class IdentifyResult:
 
     @property
     def d(self) -> list[float | None]:
-        """The fitted d1, d2, d3 (1/s; None where not fitted), before any verdict: what a user
-        may act on is :meth:`to_dict`'s ``d`` (None where the data do not determine it)."""
-        return [self.fit.value(f"d{i}") if f"d{i}" in self.fit.names else None for i in (1, 2, 3)]
+        """d1, d2, d3 (1/s) as the answer gives them: None where not fitted or where the data
+        do not determine it (the reason in ``to_dict()["not_determined"]``), the same values
+        as the JSON and the console; the fitted figures are :attr:`raw_d`."""
+        return list(self.to_dict()["d"])
 
     @property
     def d_ci95(self) -> list[list[float] | None]:
-        """The 95 % interval of each of d1, d2, d3 (1/s); None where not identified."""
+        """The 95 % interval of each of d1, d2, d3 (1/s); None where :attr:`d` is None."""
+        return list(self.to_dict()["d_ci95"])
+
+    @property
+    def raw_d(self) -> list[float | None]:
+        """The fitted d1, d2, d3 (1/s; None where not fitted), before any verdict: what a user
+        may act on is :attr:`d`."""
+        return [self.fit.value(f"d{i}") if f"d{i}" in self.fit.names else None for i in (1, 2, 3)]
+
+    @property
+    def raw_d_ci95(self) -> list[list[float] | None]:
+        """The 95 % interval of each fitted d1, d2, d3 (1/s), before any verdict."""
         f = self.fit
         return [list(f.ci95(f"d{i}")) if f"d{i}" in f.names else None for i in (1, 2, 3)]
+
+    def __repr__(self) -> str:
+        d = self.to_dict()
+        parts = []
+        for i in range(3):
+            v, ci = d["d"][i], d["d_ci95"][i]
+            if v is None:
+                why = "not determined" if f"d{i + 1}" in d["not_determined"] else "not fitted"
+                parts.append(f"d{i + 1} {why}")
+            else:
+                parts.append(f"d{i + 1} {v:.4f} [{ci[0]:.4f}, {ci[1]:.4f}]")
+        lines = [f"IdentifyResult({len(self.sources)} log(s), {d['n_samples']} samples, "
+                 f"model {self.options.model})", "  D (1/s): " + "; ".join(parts)]
+        w = d["wind"]
+        if w is not None and not isinstance(w[0], list):
+            txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w)
+            lines.append(f"  wind (NED, m/s): [{txt}]")
+        if d["warnings"]:
+            lines.append(f"  {len(d['warnings'])} warning(s); .to_dict()['warnings']")
+        return "\n".join(lines)
+
+    def to_frame(self) -> Any:
+        """One row per reported quantity (d1..d3, the wind and bias of each log, the quadratic
+        terms): ``parameter``, ``value`` (None where not determined), ``ci_low``,
+        ``ci_high``, ``raw`` (the fitted figure) and ``not_determined`` (the reason)."""
+        import pandas as pd
+
+        d = self.to_dict()
+        raw = d["raw"]
+        why = d["not_determined"]
+        rows = []
+        for i in range(3):
+            ci = d["d_ci95"][i]
+            rows.append(
+                (f"d{i + 1}", d["d"][i], *(ci or (None, None)), raw["d"][i], why.get(f"d{i + 1}"))
+            )
+        nk = len(self.fit.log_names)
+        for key in ("wind", "bias"):
+            vals = d[key]
+            if vals is None:
+                continue
+            per = vals if nk > 1 else [vals]
+            raw_per = raw[key] if nk > 1 else [raw[key]]
+            cis = d.get(f"{key}_ci95")
+            cis_per = (cis if nk > 1 else [cis]) if cis is not None else [None] * nk
+            for k in range(nk):
+                for j, c in enumerate("xyz"):
+                    name = f"{key}_{c}" + (f"[{k}]" if nk > 1 else "")
+                    ci = cis_per[k][j] if cis_per[k] is not None else None
+                    rows.append(
+                        (name, per[k][j], *(ci or (None, None)), raw_per[k][j], why.get(name))
+                    )
+        for name, v in (d["quadratic"] or {}).items():
+            rows.append((name, v, None, None, (raw["quadratic"] or {}).get(name), why.get(name)))
+        return pd.DataFrame(
+            rows, columns=["parameter", "value", "ci_low", "ci_high", "raw", "not_determined"]
+        )
 
     def _raw(self) -> dict[str, Any]:
         """The fitted numbers as they came out of the fit, before any verdict (per log)."""
@@ -135,8 +204,8 @@ class IdentifyResult:
             ]
 
         return {
-            "d": self.d,
-            "d_ci95": self.d_ci95,
+            "d": self.raw_d,
+            "d_ci95": self.raw_d_ci95,
             "d_std": [f.std(f"d{i}") if f"d{i}" in f.names else None for i in (1, 2, 3)],
             "bias": per_log("bias") if f.bias else None,
             "wind": per_log("wind") if f.wind else None,

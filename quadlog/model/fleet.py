@@ -6,12 +6,13 @@ breaks loudly, not silently. ``quadlog.pipeline.fleet`` makes them; the report r
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Literal, TypedDict
 
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["DriftFlag", "FleetRow", "d_of", "fleet_frame"]
+__all__ = ["DriftFlag", "FleetRow", "d_of", "drift_check", "fleet_frame"]
 
 
 class FleetRow(TypedDict, total=False):
@@ -95,3 +96,54 @@ def fleet_frame(rows: list[FleetRow]) -> pd.DataFrame:
 
     cols = sorted({k for r in rows for k in r}, key=lambda k: (k != "log", k))
     return pd.DataFrame([{c: r.get(c) for c in cols} for r in rows], columns=cols)
+
+
+def drift_check(rows: Sequence[FleetRow], z: float = 3.0) -> list[DriftFlag]:
+    """Per vehicle, in time order: a flight whose d1 or d2 leaves the interval of the vehicle's
+    pooled estimate from the earlier flights by more than ``z`` combined standard errors.
+
+    Only flights of one known vehicle are compared (a row without a vehicle joins none), and
+    only flights with a start time (the log's own clock), in that order: "earlier" needs a
+    clock. A vehicle's flights without one are listed, not checked."""
+    import numpy as np
+
+    out: list[DriftFlag] = []
+    ok = [
+        r
+        for r in rows
+        if r.get("error") is None
+        and r.get("vehicle") is not None
+        and (r.get("d1") is not None or r.get("d2") is not None)
+    ]
+    for veh in sorted({str(r.get("vehicle")) for r in ok}):
+        mine = [r for r in ok if str(r.get("vehicle")) == veh]
+        for r in mine:
+            if not r.get("start_time_ns"):
+                out.append(
+                    DriftFlag(
+                        veh, r["log"], False, "not checked: the log has no start time, so no order"
+                    )
+                )
+        flights = sorted(
+            (r for r in mine if r.get("start_time_ns")),
+            key=lambda r: (int(r.get("start_time_ns") or 0), r["log"]),
+        )
+        for k in range(1, len(flights)):
+            cur = flights[k]
+            prev = flights[:k]
+            flags = []
+            for name in ("d1", "d2"):
+                v, lo, hi = d_of(cur, name)
+                prev_n = [d_of(p, name) for p in prev if d_of(p, name)[0] is not None]
+                if v is None or lo is None or hi is None or not prev_n:
+                    continue  # not determined on this flight or on every earlier one
+                sd = [(float(ph or 0.0) - float(pl or 0.0)) / 3.92 for _, pl, ph in prev_n]
+                w = np.array([1 / max(x, 1e-9) ** 2 for x in sd])
+                pooled = float(np.sum(w * np.array([pv for pv, _, _ in prev_n])) / w.sum())
+                se_pool = float(1 / np.sqrt(w.sum()))
+                se_cur = (hi - lo) / 3.92
+                score = (v - pooled) / float(np.hypot(se_pool, se_cur))
+                if abs(score) > z:
+                    flags.append(f"{name} {v:.3f} vs {pooled:.3f} before (z = {score:+.1f})")
+            out.append(DriftFlag(veh, cur["log"], bool(flags), "; ".join(flags)))
+    return out

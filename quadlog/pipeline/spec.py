@@ -335,11 +335,14 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
             except QuadlogError as err:
                 raise PipelineError("logs", f"[logs] {key}", str(err)) from None
     try:
-        from quadlog.pipeline.fleet import check_identify_spec
+        from quadlog.workflows.identify import check_drag_file
+        from quadlog.workflows.requests import IdentifyRequest
 
-        check_identify_spec(
+        req = IdentifyRequest.from_dict(
             {"axes": axes, "wind": wind, "model": model, "plausibility": bounds, **family}
         )
+        req.check()
+        check_drag_file(req)
     except QuadlogError as err:
         raise PipelineError("logs", "[logs]", str(err)) from None
     spec = {

@@ -252,6 +252,14 @@ class ReplayResult:
     columns: dict[str, NDArray[np.float64]]
     summary: ReplaySummary
 
+    def __repr__(self) -> str:
+        est = ", ".join(self.summary.estimators) or "none"
+        span = f"{self.t[0]:.1f}-{self.t[-1]:.1f} s" if self.t.size else "empty"
+        return (
+            f"ReplayResult({self.t.size} samples, {span}; estimators: {est}; "
+            f"{len(self.columns)} columns; .to_frame(), .plot())"
+        )
+
     def to_dict(self) -> dict[str, Any]:
         return self.summary.to_dict()
 

@@ -66,18 +66,6 @@ def _sha256(path: str) -> tuple[str | None, int | None]:
     return h.hexdigest(), p.stat().st_size
 
 
-def _paper_rmse(scenario: str | None) -> dict[str, float]:
-    if not scenario:
-        return {}
-    try:
-        from quadlog.sim import load_scenario
-
-        paper = load_scenario(scenario).paper.get("rmse", {})
-    except Exception:
-        return {}
-    return dict(paper) if isinstance(paper, dict) else {}
-
-
 def log_facts(log: FlightLog) -> dict[str, Any]:
     """What the report lists about one input: its path, SHA-256, size and reader warnings."""
     digest, size = _sha256(log.source)
@@ -96,8 +84,10 @@ def build_report(
     settings: dict[str, Any] | None = None,
     extra_sections: Sequence[dict[str, Any]] = (),
     log_blocks: Sequence[dict[str, Any]] = (),
+    papers: Mapping[str, Mapping[str, float]] | None = None,
 ) -> str:
-    """The report as one HTML string; ``extra_sections`` add figures (heading, svg, caption);
+    """The report as one HTML string; ``papers``: the paper's RMSE per group, shown beside the
+    simulated ones; ``extra_sections`` add figures (heading, svg, caption);
     ``log_blocks`` are per-log sections (``{"log", "sections"}``, see
     :mod:`quadlog.report.sections`). The RMSE comparison is over the simulated runs (logs with
     a method and setpoints); a recorded flight's tracking error is in its own block."""
@@ -111,6 +101,7 @@ def build_report(
         settings,
         extra_sections,
         log_blocks=log_blocks,
+        papers=papers,
     )
 
 
@@ -138,7 +129,7 @@ def _paper_of(
 ) -> dict[str, float]:
     if papers is not None and group in papers:
         return dict(papers[group])
-    return _paper_rmse(group) if group_by == "scenario" else {}
+    return {}
 
 
 def figure_jobs(
@@ -150,7 +141,7 @@ def figure_jobs(
 ) -> list[FigureJob]:
     """The figures of the report on ``table`` (grouped by ``group_by``), in the order it
     shows them: per group the tracking error over time of each method's median run, the RMSE
-    bars (beside ``papers[group]``, or the bundled scenario's Table II values) and the
+    bars (beside ``papers[group]``, the paper's Table II values the caller gives) and the
     improvement chart (Fig. 7) of its proposed method. Each is
     drawn by :func:`draw_figure`, in this process or as a Dask task."""
     jobs: list[FigureJob] = []

@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from quadlog.cli import app
-from quadlog.cli.logs import _quadratic_warnings
+from quadlog.cli.render import _quadratic_warnings
 from quadlog.io import write_parquet
 from quadlog.sim import load_scenario, simulate
 
@@ -37,7 +37,7 @@ def test_identify_console_shows_validation_and_quadratic_terms(
     d = json.loads(runner.invoke(app, [*args, "--json"]).stdout)
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
-    text = res.stderr
+    text = res.stdout
     (val,) = d["validation"]["logs"]
     line = next(ln for ln in text.splitlines() if ln.startswith("held-out R^2 " + str(b)))
     for r2 in val["r2"]:
@@ -54,7 +54,7 @@ def test_identify_console_shows_validation_and_quadratic_terms(
 def test_identify_console_keeps_the_time_split_score(two_flights: tuple[Path, Path]) -> None:
     a, _ = two_flights
     d = json.loads(runner.invoke(app, ["identify", str(a), "--json"]).stdout)
-    text = runner.invoke(app, ["identify", str(a)]).stderr
+    text = runner.invoke(app, ["identify", str(a)]).stdout
     ho = d["validation"]["holdout"]
     assert "held-out R^2 (" + ho["method"] + "): " + ", ".join(f"{x:.3f}" for x in ho["r2"]) in text
 
@@ -69,7 +69,7 @@ def test_replay_console_shows_time_constants_and_convergence(tmp_path: Path) -> 
     p = tmp_path / "t3.parquet"
     write_parquet(simulate(load_scenario("test3"), "wso", seed=0, duration=20.0).log, p)
     d = json.loads(runner.invoke(app, ["replay", str(p), "--json"]).stdout)
-    text = runner.invoke(app, ["replay", str(p)]).stderr
+    text = runner.invoke(app, ["replay", str(p)]).stdout
     wso = d["estimators"]["wso"]
     taus = ", ".join("-" if x is None else f"{x:.1f}" for x in wso["time_constant_s"])
     assert f"time constant 1/(L d) [{taus}] s" in " ".join(text.split())

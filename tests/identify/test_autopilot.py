@@ -315,7 +315,7 @@ def test_cli_tune_px4_and_ardupilot_files_parse_back(tmp_path: Path) -> None:
     rec = read_ardupilot_params(out2)
     assert rec["EK3_DRAG_MCOEF"] == pytest.approx(0.18, rel=0.03)
     assert rec["EK3_DRAG_BCOEF_X"] == pytest.approx(40.0, rel=0.05)
-    assert "param set EK3_DRAG_MCOEF" in res.stdout and "0.1" in res.stderr  # current shown
+    assert "param set EK3_DRAG_MCOEF" in res.stdout and "0.1" in res.stdout  # current shown
     # identify --export prints the same recommendation
     res = CliRunner().invoke(app, ["identify", str(lg), "--export", "px4", "--json"])
     assert res.exit_code == 0, res.output
@@ -456,10 +456,11 @@ def _real_logs() -> list[Path]:
 def test_real_logs_never_get_a_negative_insignificant_or_unit_wrong_parameter(
     autopilot: str,
 ) -> None:
-    from quadlog.cli.tune import autopilot_recommendation
     from quadlog.identify.autopilot import specs_of
     from quadlog.identify.run import IdentifyError
     from quadlog.io.ingest import open_log
+    from quadlog.workflows.requests import TuneRequest
+    from quadlog.workflows.tune import tune_logs
 
     logs = _real_logs()
     if not logs:
@@ -467,7 +468,7 @@ def test_real_logs_never_get_a_negative_insignificant_or_unit_wrong_parameter(
     refused: list[str] = []
     for path in logs:
         try:
-            d = autopilot_recommendation([open_log(path)], [path], autopilot)
+            d = tune_logs([open_log(path)], TuneRequest(autopilot)).to_dict()
         except IdentifyError as err:  # refused (e.g. no valid velocity): no numbers at all
             refused.append(str(err))
             continue

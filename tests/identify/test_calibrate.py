@@ -154,12 +154,12 @@ def test_cli_rotor_form_from_commands_file_and_replay(
         str(veh),
     )
     assert res.exit_code == 0, res.output
-    assert "rotor form fed by motor commands via sqrt((1 - f) x + f x^2)" in res.stderr
+    assert "rotor form fed by motor commands via sqrt((1 - f) x + f x^2)" in res.stdout
     mdl, *_ = read_drag_model(veh, "rotor")
     assert (mdl.rotor_input, mdl.command_factor) == ("motor_commands", 0.0)
     res = run("identify", paths[2], "--drag", str(veh), "--wind", "--thrust-source", "thrust")
     assert res.exit_code == 0, res.output
-    assert "rotor form fed by motor commands" in res.stderr
+    assert "rotor form fed by motor commands" in res.stdout
     wso = replayed_wso(paths[2], veh)
     assert wso["v_w_hat_mean_last5s"][0] == pytest.approx(4.0, rel=0.05)
 
@@ -228,7 +228,7 @@ def test_cli_airspeed_map_calibration_file_wind_and_replay(
         str(veh),
     )
     assert res.exit_code == 0, res.output
-    assert "thrust map k_T (1 + k_u |u|) T" in res.stderr
+    assert "thrust map k_T (1 + k_u |u|) T" in res.stdout
     mdl, *_ = read_drag_model(veh, "quadratic")
     assert mdl.thrust_map == "airspeed" and mdl.thrust_airspeed > 0
     assert "thrust_airspeed" in mdl.theta_names

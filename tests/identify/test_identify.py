@@ -268,7 +268,7 @@ def test_a_wind_left_out_of_the_fit_is_detected_and_named() -> None:
 
 
 def test_the_wind_check_of_a_long_log_uses_strided_samples(monkeypatch: pytest.MonkeyPatch) -> None:
-    import quadlog.identify.run as run
+    from quadlog.identify import run
 
     monkeypatch.setattr(run, "WIND_CHECK_SAMPLES", 500)
     r = identify([_fly("excitation-wind", seed=3)], IdentifyOptions(axes="xy"))

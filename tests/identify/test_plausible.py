@@ -96,12 +96,12 @@ def test_console_prints_no_undetermined_wind(windy: FlightLog, tmp_path: Path) -
     args = ["identify", str(p), "--axes", "xy", "--wind", "--max-wind-horizontal", "1"]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
-    assert "wind (NED, m/s): [not determined, not determined, not determined]" in res.stderr
-    assert "wind_x not determined: the fitted horizontal wind is faster than" in res.stderr
+    assert "wind (NED, m/s): [not determined, not determined, not determined]" in res.stdout
+    assert "wind_x not determined: the fitted horizontal wind is faster than" in res.stdout
     js = CliRunner().invoke(app, [*args, "--json"])
     raw = json.loads(js.stdout)["raw"]["wind"]
     for x in raw[:2]:
-        assert f"{x:.2f}" not in res.stderr  # the raw figure is nowhere on the console
+        assert f"{x:.2f}" not in res.output  # the raw figure is nowhere on the console
     bad = CliRunner().invoke(app, [*args[:-1], "-3"])
     assert bad.exit_code == 2 and "max_wind_horizontal must be a positive number" in bad.stderr
 
@@ -144,15 +144,16 @@ def test_an_offset_beyond_an_accelerometer_leaves_the_axis_out_of_every_export(
 def test_fleet_rows_apply_the_same_verdicts_to_the_wso_wind(
     windy: FlightLog, tmp_path: Path
 ) -> None:
-    from quadlog.pipeline.fleet import identify_one
+    from quadlog.workflows.fleet import identify_row
+    from quadlog.workflows.requests import IdentifyRequest
 
     p = tmp_path / "w.parquet"
     write_parquet(windy, p)
-    ok = identify_one(str(p), {"axes": "xy"}, None, replay_gains="5inch")
+    ok = identify_row(str(p), IdentifyRequest(axes="xy"), replay_gains="5inch")
     assert ok["error"] is None and ok["wso_wind_x"] is not None
     assert ok["wso_wind_x"] == ok["raw_wso_wind_x"] and ok["wso_not_determined"] == ""
     tight = {"axes": "xy", "plausibility": {"max_wind_horizontal": 1.0}}
-    row = identify_one(str(p), tight, None, replay_gains="5inch")
+    row = identify_row(str(p), IdentifyRequest.from_dict(tight), replay_gains="5inch")
     assert row["wso_wind_x"] is None and row["wso_wind_y"] is None
     assert row["raw_wso_wind_x"] == ok["raw_wso_wind_x"]
     assert "physical bound (1 m/s)" in row["wso_not_determined"]

@@ -22,8 +22,8 @@ from typer.testing import CliRunner
 
 from quadlog.cli import app
 from quadlog.io import write_parquet
-from quadlog.model.fleet import FleetRow
-from quadlog.pipeline.fleet import drift_check, run_batch_identify
+from quadlog.model.fleet import FleetRow, drift_check
+from quadlog.pipeline.fleet import run_batch_identify
 from quadlog.sim import load_scenario, simulate
 from tests.paths import REPO, SHARED_DATA
 

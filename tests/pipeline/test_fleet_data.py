@@ -15,8 +15,8 @@ import pytest
 from typer.testing import CliRunner
 
 from quadlog.cli import app
-from quadlog.model.fleet import FleetRow
-from quadlog.pipeline.fleet import drift_check, run_batch_identify
+from quadlog.model.fleet import FleetRow, drift_check
+from quadlog.pipeline.fleet import run_batch_identify
 from tests.paths import REPO
 
 ROOT = REPO

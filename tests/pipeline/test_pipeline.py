@@ -403,4 +403,4 @@ def test_a_sweep_flies_each_variant_and_scores_it_against_the_paper(tmp_path: Pa
     assert "which assumptions come closest to Table II" in (out / "report.html").read_text()
     assert summary["paper_gap"]["closest"] == gap["closest"]
     res = CliRunner().invoke(app, ["run", str(p), "-o", str(out)])  # the console says it too
-    assert res.exit_code == 0 and "paper's gap, test2: closest in magnitude" in res.stderr
+    assert res.exit_code == 0 and "paper's gap, test2: closest in magnitude" in res.stdout

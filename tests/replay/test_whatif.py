@@ -130,7 +130,7 @@ def test_cli_refuses_to_rank_on_the_nominal_model_and_ranks_on_the_identified_on
     )
     assert run.exit_code == 0, run.output
     assert "no ranking: the re-flight's RMSE is" in run.stderr
-    assert "closed-loop what-if (simulated)" not in run.stderr
+    assert "closed-loop what-if (simulated)" not in run.output
     js = CliRunner().invoke(
         app, ["replay", str(p), "--d", d_arg, "--closed-loop", "--json", "--tolerance", "0.9"]
     )
@@ -181,7 +181,7 @@ def test_a_diverging_adaptive_d_hat_is_flagged(tmp_path: Path) -> None:
     write_parquet(log, p)
     d_arg = ",".join(f"{x:g}" for x in small)
     res = CliRunner().invoke(app, ["replay", str(p), "--d", d_arg, "--estimators", "adaptive"])
-    assert res.exit_code == 0 and "DIVERGED (d1, d2)" in res.stderr
+    assert res.exit_code == 0 and "DIVERGED (d1, d2)" in res.stdout
     res = CliRunner().invoke(app, ["replay", str(p), "--d", d_arg, "--d-hat-bound", "1"])
     assert res.exit_code == 2 and "--d-hat-bound" in res.stderr
 

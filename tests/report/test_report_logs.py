@@ -18,8 +18,9 @@ from quadlog.cli import app
 from quadlog.identify import identify
 from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
-from quadlog.pipeline.logreport import REPORT_IDENTIFY, model_residuals, selection_timeline
 from quadlog.sim import load_scenario, simulate
+from quadlog.workflows.analyse import model_residuals, selection_timeline
+from quadlog.workflows.requests import IdentifyRequest
 from tests.paths import REPO, SHARED_DATA
 from tests.report.browser import CHROMIUM, render
 
@@ -42,9 +43,9 @@ def flight() -> FlightLog:
 
 def test_residuals_are_the_fits_own_on_the_used_samples(flight: FlightLog) -> None:
     lg = FlightLog(flight.to_dict(), dataclasses.replace(flight.meta, method=None), source="sim")
-    res = identify([lg], REPORT_IDENTIFY)
+    res = identify([lg], IdentifyRequest(wind=True).options())
     _, r, names = model_residuals(lg, res.to_dict())
-    used = selection_timeline(lg)["used for the fit"]
+    used = selection_timeline(lg, IdentifyRequest(wind=True).options())["used for the fit"]
     assert names == ["x", "y"]
     for k, a in enumerate((0, 1)):
         j = res.fit.axes.index(a)

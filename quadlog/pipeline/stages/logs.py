@@ -49,14 +49,17 @@ def run_logs(plan: LogsPlan, run: StageRun) -> LogsOutcome:
         return LogsOutcome(k_logs, None, None)
     if run.state.done("logs", k_logs) and fleet_file.is_file():
         return LogsOutcome(k_logs, "skipped", fleet_file)
-    from quadlog.pipeline.fleet import drift_check, run_batch_identify, write_fleet
+    from quadlog.io.fleet import write_fleet
+    from quadlog.model.fleet import drift_check
+    from quadlog.pipeline.fleet import run_batch_identify
+    from quadlog.workflows.requests import IdentifyRequest
 
     run.state.begin("logs")
     spec = plan.options
+    request = IdentifyRequest.from_dict({**spec["identify"], "mass": spec["mass"]})
     fleet_rows = run_batch_identify(
         plan.paths,
-        spec["identify"],
-        spec["mass"],
+        request,
         run.client,
         topic_map=spec["map"],
         replay_gains=spec["replay"],

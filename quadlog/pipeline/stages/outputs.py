@@ -131,7 +131,8 @@ def run_outputs(
     if spec.identify.items and ident_file.is_file():
         extra.append(sections.identified_d_section(json.loads(ident_file.read_text())))
     if logs.fleet is not None and logs.fleet.is_file():
-        from quadlog.pipeline.fleet import drift_check, read_fleet
+        from quadlog.io.fleet import read_fleet
+        from quadlog.model.fleet import drift_check
 
         rows = read_fleet(logs.fleet)
         drift = drift_check(rows, float(spec.logs.options["drift_z"]))

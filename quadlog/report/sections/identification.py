@@ -40,7 +40,11 @@ def identification_section(
         rows.append(
             [
                 f"d{i + 1} ({axis})",
-                "not identified" if d is None else _num(d),
+                _num(d)
+                if d is not None
+                else "not determined"
+                if f"d{i + 1}" in (result.get("not_determined") or {})
+                else "not identified",
                 "-" if ci is None else f"{ci[0]:.4f} .. {ci[1]:.4f}",
                 _num(r2[fitted.index(axis)], ".3f") if axis in fitted and r2 else "-",
             ]

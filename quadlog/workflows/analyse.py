@@ -1,20 +1,24 @@
-"""One recorded flight's report sections: what the log's data allow, each section built or
-named as missing with the reason (``quadlog report LOG...``).
+"""``analyse``: one recorded flight's every estimate, and the report sections they make
+(``quadlog report LOG...``, ``quadlog view``): what the log's data allow, each section built or
+named as missing with the reason.
 
 Per log: the data (signals, rate, gaps, the selection timeline), the drag identification (D
 with a constant wind, intervals, held-out fit, residuals), the wind (fitted, the WSO replayed
 with a known D, the autopilot's own estimate), the observers (adaptive d_hat with setpoints,
 the DO), the autopilot tuning (``quadlog tune``'s recommendation for the log's drag fusion,
 and its replica run with the current and the recommended parameters) and the tracking error
-(with setpoints). The science is identify's and replay's; this
-module only runs them and hands their results to :mod:`quadlog.report.sections`.
+(with setpoints). The science is identify's and replay's, asked through the same workflows as
+the commands (:mod:`quadlog.workflows.identify` with the same :class:`IdentifyRequest`, the
+gains rule of :func:`quadlog.workflows.replay.choose_gains`, the parameters of
+:func:`quadlog.workflows.tune.log_parameters`), so a report and a command given the same
+options give the same numbers; this module hands their results to
+:mod:`quadlog.report.sections`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,11 +26,11 @@ from numpy.typing import NDArray
 
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import QuadlogError
-from quadlog.identify import IdentifyOptions, identify
+from quadlog.identify import IdentifyOptions
 from quadlog.identify.fit import quadratic_term
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog
-from quadlog.replay import ReplayResult, drag_fusion_replays, gains_from_vehicle, replay
+from quadlog.replay import ReplayResult, drag_fusion_replays, replay
 from quadlog.replay.dragfusion import DragFusionRun
 from quadlog.report.sections import (
     data_section,
@@ -36,29 +40,28 @@ from quadlog.report.sections import (
     tuning_section,
     wind_estimates_section,
 )
+from quadlog.workflows.identify import run_identify
+from quadlog.workflows.replay import choose_gains
+from quadlog.workflows.requests import IdentifyRequest
+from quadlog.workflows.tune import log_parameters
 
 __all__ = [
-    "REPORT_IDENTIFY",
     "LogAnalysis",
     "analyse_log",
-    "log_parameters",
     "log_sections",
     "model_residuals",
     "report_blocks",
     "selection_timeline",
 ]
 
-REPORT_IDENTIFY = IdentifyOptions(wind=True)
-"""How the report identifies D: a constant wind fitted jointly (a recorded flight is rarely in
-still air), a per-axis bias, the last 30 % of the log held out."""
-
 
 def selection_timeline(
-    log: FlightLog, opt: IdentifyOptions = REPORT_IDENTIFY
+    log: FlightLog, opt: IdentifyOptions | None = None
 ) -> dict[str, NDArray[np.bool_]]:
     """Per-sample masks of the selection stages identify applies: airborne (thrust or
     height alone), valid (airborne and not flagged invalid or dead-reckoned), used for the
     fit (the first part of the valid samples, the rest held out: ``opt.holdout``)."""
+    opt = opt if opt is not None else IdentifyRequest().options()
     cols = log.to_dict()
     mass = opt.mass if opt.mass is not None else log.meta.mass
     keys: tuple[str, ...] = ("t", "p_z", "thrust", "thrust_normalized")
@@ -169,24 +172,6 @@ class LogAnalysis:
 TUNED = "px4_drag"  # the replica the report tunes: PX4's (quadlog reads PX4 ULogs)
 
 
-def log_parameters(log: FlightLog) -> tuple[dict[str, float] | None, str]:
-    """The autopilot parameters a log carries (a PX4 ULog's initial parameters) and where
-    from; a log of another format carries none (``{}``: the replica then runs PX4 EKF2's
-    defaults, and says so); None and why when a ULog's parameters cannot be read."""
-    src = Path(log.source) if log.source else None
-    if src is None or src.suffix.lower() != ".ulg" or not src.is_file():
-        return {}, (
-            "none in this log (only PX4 ULogs carry them): the current run uses PX4 EKF2's "
-            "defaults (params_drag.yaml); quadlog tune LOG --params FILE reads a vehicle's own"
-        )
-    try:
-        from quadlog.io.params import read_ulog_parameters
-
-        return read_ulog_parameters(src), f"{src.name} (initial parameters)"
-    except QuadlogError as err:
-        return None, str(err)
-
-
 def _tuning(
     log: FlightLog,
     params: Mapping[str, float] | None,
@@ -195,9 +180,14 @@ def _tuning(
 ) -> tuple[DragFusionRun | None, str | None, str | None]:
     where = "given"
     if params is None:
-        found, where = log_parameters(log)
+        found, where = log_parameters(log, "px4")
         if found is None:
             return None, where, None
+        if not found:
+            where = (
+                f"{where}: the current run uses PX4 EKF2's defaults (params_drag.yaml); "
+                "quadlog tune LOG --params FILE reads a vehicle's own"
+            )
         params = found
     if not log.has("acc"):
         return None, "the drag-fusion replica needs the accelerometer (acc_x, acc_y)", where
@@ -216,14 +206,17 @@ def analyse_log(
     drag: NDArray[np.float64] | None = None,
     params: Mapping[str, float] | None = None,
     air_density: float = 1.225,
+    identify: IdentifyRequest | None = None,
 ) -> LogAnalysis:
-    """Identify D (with a constant wind), replay the observers and the autopilot's drag
+    """Identify D (as ``quadlog identify`` does with ``identify``, its defaults by default),
+    replay the observers and the autopilot's drag
     fusion (with ``params``, by default the ULog's own, and with the recommended ones) over one
     recorded flight; every step that the log's data do not allow gives its reason instead."""
+    request = identify if identify is not None else IdentifyRequest()
     timeline: dict[str, NDArray[np.bool_]] = {}
     note = None
     try:
-        timeline = selection_timeline(log)
+        timeline = selection_timeline(log, request.options())
     except (QuadlogError, KeyError) as err:
         note = f"no selection timeline: {err}"
     result: dict[str, Any] | None = None
@@ -231,7 +224,7 @@ def analyse_log(
     residuals = None
     axes_names: list[str] = []
     try:
-        result = identify([log], REPORT_IDENTIFY).to_dict()
+        result = run_identify([log], request).to_dict()
     except QuadlogError as err:
         why = str(err)
     if result is not None and timeline:
@@ -245,17 +238,14 @@ def analyse_log(
             }
     dd, d_note = _replay_drag(log, drag, result)
     estimators = ["adaptive", "do"] + (["du_do", "wso"] if dd is not None else [])
-    gains_note = None
-    vehicle = log.meta.vehicle if log.meta.vehicle in ("5inch", "6inch") else None
-    if vehicle is None:
-        gains_note = "observer gains: the paper's 5-inch Table I values (assumed)"
+    gains, gains_note = choose_gains(log)
     rep = None
     rep_why = None
     try:
         rep = replay(
             log,
             dd if dd is not None else np.zeros(3),  # the adaptive law and the DO use no D
-            gains_from_vehicle(vehicle or "5inch"),
+            gains,
             estimators=estimators,
             methods=[],
         )
@@ -279,9 +269,13 @@ def analyse_log(
     )
 
 
-def log_sections(log: FlightLog, drag: NDArray[np.float64] | None = None) -> list[dict[str, Any]]:
+def log_sections(
+    log: FlightLog,
+    drag: NDArray[np.float64] | None = None,
+    identify: IdentifyRequest | None = None,
+) -> list[dict[str, Any]]:
     """The sections of one log, each built or ``{"heading", "missing": reason}``."""
-    an = analyse_log(log, drag)
+    an = analyse_log(log, drag, identify=identify)
     rep, result = an.replayed, an.identified
     sections = [
         data_section(log, an.timeline, [an.timeline_note] if an.timeline_note else []),
@@ -340,7 +334,9 @@ def _tuning_section(
 
 
 def report_blocks(
-    logs: Sequence[FlightLog], drag: NDArray[np.float64] | None = None
+    logs: Sequence[FlightLog],
+    drag: NDArray[np.float64] | None = None,
+    identify: IdentifyRequest | None = None,
 ) -> list[dict[str, Any]]:
     """One block per log: ``{"log": source, "sections": [...]}``."""
-    return [{"log": lg.source, "sections": log_sections(lg, drag)} for lg in logs]
+    return [{"log": lg.source, "sections": log_sections(lg, drag, identify)} for lg in logs]
