@@ -4,8 +4,10 @@ with ``ast``:
 - numerics (``core``, ``model``, ``identify``, ``replay``, ``sim``) import no ``io``,
   ``pipeline``, ``batch`` or ``cli``, and ``report`` only inside a function (a result's
   ``plot()``);
-- ``report`` imports no ``pipeline``, ``batch`` or ``cli``; ``io`` imports no ``report``,
-  ``pipeline``, ``batch`` or ``cli``;
+- ``report`` imports no ``pipeline``, ``batch``, ``workflows`` or ``cli``; ``io`` imports no
+  ``report``, ``pipeline``, ``batch``, ``workflows`` or ``cli``;
+- ``workflows`` (one module per user question) import no ``pipeline`` or ``cli``, and
+  ``pipeline`` no ``cli``: the command line and the pipelines call the workflows;
 - inside ``io``, containers (file -> RawLog) import no profile, writer or the facade; profiles
   (RawLog -> columns) no writer or facade; writers no facade;
 - module-level imports form no cycle.
@@ -97,10 +99,16 @@ def _violations() -> list[str]:
                     out.append(f"{where} (numerics import no I/O, pipeline or CLI)")
                 if dest == "report" and top:
                     out.append(f"{where} (numerics import report only inside a function)")
-            if area == "report" and dest in ("pipeline", "batch", "cli"):
-                out.append(f"{where} (report imports no pipeline, batch or CLI)")
-            if area == "io" and dest in ("report", "pipeline", "batch", "cli"):
-                out.append(f"{where} (io imports no report, pipeline, batch or CLI)")
+            if area == "report" and dest in ("pipeline", "batch", "cli", "workflows"):
+                out.append(f"{where} (report imports no pipeline, batch, workflows or CLI)")
+            if area == "io" and dest in ("report", "pipeline", "batch", "cli", "workflows"):
+                out.append(f"{where} (io imports no report, pipeline, batch, workflows or CLI)")
+            if area in NUMERICS and dest == "workflows":
+                out.append(f"{where} (numerics import no workflow)")
+            if area == "workflows" and dest in ("pipeline", "cli"):
+                out.append(f"{where} (workflows import no pipeline or CLI: they call up to it)")
+            if area == "pipeline" and dest == "cli":
+                out.append(f"{where} (pipeline imports no CLI)")
             room, dest_room = _io_room(mod), _io_room(target)
             if room == "containers" and dest_room in ("profiles", "writers", "facade"):
                 out.append(f"{where} (containers read files: no profile, writer or facade)")

@@ -42,8 +42,38 @@ from quadlog.workflows.requests import (
 
 __all__ = ["app", "err_console", "main", "out_console"]
 
+class _Group(typer.core.TyperGroup):
+    """The command group, whose usage errors (an unknown option, a missing argument, a value
+    that is not one of the choices) are one line like every other refusal, exit code 2."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        # typer vendors click (typer._click); its exception classes are click's own API
+        from typer._click import exceptions as click_exc
+
+        if not standalone_mode:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        try:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except click_exc.UsageError as err:
+            if type(err).__name__ == "NoArgsIsHelpError":  # a bare group: its help, as click
+                sys.stderr.write(err.format_message() + "\n")
+                sys.exit(2)
+            msg = err.format_message().replace("Value error, ", "")
+            cmd = err.ctx.command_path if err.ctx is not None else "quadlog"
+            _fail(f"{msg} (see {cmd} --help)")
+            sys.exit(2)
+        except click_exc.Abort:
+            _fail("interrupted")
+            sys.exit(130)
+        except click_exc.ClickException as err:
+            _fail(err.format_message())
+            sys.exit(err.exit_code)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
 app = typer.Typer(
     name="quadlog",
+    cls=_Group,
     help="Quadrotor flight logs: rotor drag, wind and drag-aware tracking controllers.\n\n"
     "Example: quadlog sim test1 -o flight.mcap --method drag_utilization",
     no_args_is_help=True,

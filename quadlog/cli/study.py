@@ -77,7 +77,7 @@ def batch_identify(
     *,
     request: Callable[[], IdentifyRequest],
 ) -> None:
-    """Identify D for every log: a table row per log, drift per vehicle.
+    """Identify D for every log, one table row per log.
 
     On Dask (in this process, local workers or a cluster).
     The options, their defaults and the numbers are those of quadlog identify, one log at a

@@ -53,7 +53,7 @@ def _cli(log: Path, tmap: Path | None, *extra: str) -> tuple[int, dict[str, Any]
     args = ["identify", str(log), *(["--map", str(tmap)] if tmap else []), *extra]
     res = CliRunner().invoke(app, args)
     doc = json.loads(res.stdout) if res.exit_code == 0 and "--json" in extra else None
-    return res.exit_code, doc, res.stderr
+    return res.exit_code, doc, res.output  # the console: answers (stdout) and warnings
 
 
 def _as_row(d: dict[str, Any]) -> dict[str, Any]:

@@ -140,16 +140,21 @@ def test_a_real_logs_recording_carries_its_wind_estimates_and_residuals(tmp_path
     assert res.exit_code == 0, res.output
     out = _print(rrd)
     name = "auterion_quad_dragfusion"
-    # the autopilot's wind and d_hat; no fitted wind and no drag-model residual (identify says
-    # this log determines neither D nor the wind: d2 < 0, a z offset of -21 m/s^2) and no WSO
-    # (no D, and no --drag given)
+    # the autopilot's wind and d_hat; no fitted wind (identify's defaults: no --wind), the
+    # drag-model residual of exactly the axes quadlog identify determines on this log, and no
+    # WSO (identify leaves d2 undetermined here, and no --drag is given)
+    import quadlog
+
+    ident = quadlog.identify([ulg]).to_dict()
     for ent in ("plots/wind/{n}/autopilot_x", "world/{n}/autopilot_wind", "plots/d_hat/{n}/1"):
         assert ent.format(n=name) in out
+    for k, c in enumerate("xy"):
+        assert (f"plots/residual/{name}/{c}" in out) == (ident["d"][k] is not None), c
     # the replica of its drag fusion, with the log's and with the recommended parameters
     for run in ("px4_drag", "px4_drag_recommended"):
         for c in "xy":
             assert f"plots/wind/{name}/{run}_{c}" in out
-    for ent in ("plots/wind/{n}/fitted_x", "plots/residual/{n}/x", "plots/wind/{n}/x"):
+    for ent in ("plots/wind/{n}/fitted_x", "plots/wind/{n}/x"):
         assert ent.format(n=name) not in out
     drag = tmp_path / "d.toml"
     drag.write_text("[drag]\nd = [0.3, 0.3, 0.0]\n")

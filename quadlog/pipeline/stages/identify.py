@@ -67,15 +67,16 @@ def run_identify(plan: IdentifyPlan, run: StageRun) -> IdentifyOutcome:
 def identify_item(item: dict[str, Any]) -> dict[str, Any]:
     """One ``[[identify]]`` entry (a Dask task): the excitation flight simulated and D fitted;
     ``{"vehicle", "result"}`` or ``{"error"}``."""
-    from quadlog.identify import IdentifyOptions, identify
     from quadlog.sim import load_scenario, load_vehicle, simulate
+    from quadlog.workflows.identify import run_identify
+    from quadlog.workflows.requests import IdentifyRequest
 
     try:
         sc = load_scenario(str(item["scenario"]))
         veh = load_vehicle(str(item["vehicle"]))
         sc = dataclasses.replace(sc, vehicle=veh)
         lg = simulate(sc, sc.proposed, seed=int(item.get("seed", 0))).log
-        r = identify([lg], IdentifyOptions(axes=str(item.get("axes", "xy"))))
+        r = run_identify([lg], IdentifyRequest(axes=str(item.get("axes", "xy")))).to_dict()
     except QuadlogError as err:
         return {"error": str(err)}
     except KeyError as err:
@@ -83,10 +84,10 @@ def identify_item(item: dict[str, Any]) -> dict[str, Any]:
     return {
         "vehicle": veh.name,
         "result": {
-            "d": [x if x is not None else 0.0 for x in r.d],
-            "d_ci95": r.d_ci95,
+            "d": [x if x is not None else 0.0 for x in r["d"]],
+            "d_ci95": r["d_ci95"],
             "true_d": veh.drag_d.tolist(),
             "scenario": sc.id,
-            "warnings": r.warnings,
+            "warnings": r["warnings"],
         },
     }
