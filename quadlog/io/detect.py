@@ -1,6 +1,7 @@
 """The one sniffer: which format a path holds, from its content (checked against its suffix).
 
 Formats: ``rosbag2`` (a directory with ``metadata.yaml``, or its ``.db3``), ``ulog`` (PX4),
+``dataflash`` (ArduPilot ``.BIN``: it starts with its first FMT record, ``a3 95 80``),
 ``mcap``, ``ros1bag``, and the project's own ``parquet`` and ``csv``. Every reader, the facade
 and ``quadlog info`` ask this module; nothing else looks at magic bytes.
 """
@@ -18,10 +19,12 @@ __all__ = ["FORMAT_SUFFIXES", "Format", "LogFormat", "detect_format"]
 
 LogFormat = Literal["mcap", "ros1bag", "parquet", "csv"]
 """The formats quadlog writes (the suffix of ``-o`` picks one)."""
-Format = Literal["mcap", "ros1bag", "rosbag2", "ulog", "parquet", "csv"]
+Format = Literal["mcap", "ros1bag", "rosbag2", "ulog", "dataflash", "parquet", "csv"]
 """Every format quadlog reads."""
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
+DATAFLASH_MAGIC = b"\xa3\x95\x80"  # a record header and the FMT type: a DataFlash log's first bytes
+DATAFLASH_SUFFIXES = (".bin",)
 
 FORMAT_SUFFIXES: dict[str, LogFormat] = {
     ".mcap": "mcap",
@@ -93,6 +96,14 @@ def detect_format(path: str | os.PathLike[str]) -> Format:
         raise LogReadError(str(path), f"cannot read: {err.strerror or err}") from None
     if head.startswith(ULOG_MAGIC):
         return "ulog"
+    if head.startswith(DATAFLASH_MAGIC):
+        return "dataflash"
+    if p.suffix.lower() in DATAFLASH_SUFFIXES:
+        raise LogReadError(
+            str(path),
+            f"has suffix {p.suffix!r} but is not an ArduPilot DataFlash log (first bytes "
+            f"{head[:3].hex(' ')}, a DataFlash log starts with a3 95 80)",
+        )
     if p.suffix.lower() == ".ulg":
         raise LogReadError(str(path), "has suffix '.ulg' but is not a PX4 ULog (bad magic bytes)")
     if p.suffix.lower() == ".db3":
@@ -107,7 +118,11 @@ def detect_format(path: str | os.PathLike[str]) -> Format:
     expected = FORMAT_SUFFIXES.get(p.suffix.lower())
     if found is None:
         what = f"not {_NAMES[expected]}" if expected else "unknown format"
-        raise LogReadError(str(path), f"{what} (content is not MCAP, ROS 1 bag, Parquet or CSV)")
+        raise LogReadError(
+            str(path),
+            f"{what} (content is not MCAP, ROS 1 bag, PX4 ULog, ArduPilot DataFlash, Parquet "
+            "or CSV)",
+        )
     if expected is not None and expected != found:
         msg = f"has suffix {p.suffix!r} but the content is {_NAMES[found]}"
         raise LogReadError(str(path), msg)

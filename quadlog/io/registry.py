@@ -67,11 +67,27 @@ class _Ulog:
         return read_ulog(path, topics)  # a ULog's topics are flat already: fields are cheap
 
 
+@dataclass(frozen=True)
+class _DataFlash:
+    name: str = "dataflash"
+
+    def scan(self, path: Path_) -> RawLog:
+        from quadlog.io.containers.dataflash import scan_dataflash
+
+        return scan_dataflash(path)
+
+    def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog:
+        from quadlog.io.containers.dataflash import read_dataflash
+
+        return read_dataflash(path, topics)  # one type is one fixed layout: fields are cheap
+
+
 READERS: dict[str, ContainerReader] = {
     "mcap": _Ros("mcap"),
     "ros1bag": _Ros("ros1bag"),
     "rosbag2": _Ros("rosbag2"),
     "ulog": _Ulog(),
+    "dataflash": _DataFlash(),
 }
 
 
