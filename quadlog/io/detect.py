@@ -23,8 +23,8 @@ Format = Literal["mcap", "ros1bag", "rosbag2", "ulog", "dataflash", "parquet", "
 """Every format quadlog reads."""
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
-DATAFLASH_MAGIC = b"\xa3\x95\x80"  # a record header and the FMT type: a DataFlash log's first bytes
-DATAFLASH_SUFFIXES = (".bin",)
+DATAFLASH_MAGIC = b"\xa3\x95\x80"  # a record header and the FMT type, a DataFlash log's start
+# (by content only: ".bin" is too common a suffix to claim a file by)
 
 FORMAT_SUFFIXES: dict[str, LogFormat] = {
     ".mcap": "mcap",
@@ -98,12 +98,6 @@ def detect_format(path: str | os.PathLike[str]) -> Format:
         return "ulog"
     if head.startswith(DATAFLASH_MAGIC):
         return "dataflash"
-    if p.suffix.lower() in DATAFLASH_SUFFIXES:
-        raise LogReadError(
-            str(path),
-            f"has suffix {p.suffix!r} but is not an ArduPilot DataFlash log (first bytes "
-            f"{head[:3].hex(' ')}, a DataFlash log starts with a3 95 80)",
-        )
     if p.suffix.lower() == ".ulg":
         raise LogReadError(str(path), "has suffix '.ulg' but is not a PX4 ULog (bad magic bytes)")
     if p.suffix.lower() == ".db3":

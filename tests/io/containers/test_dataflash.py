@@ -313,8 +313,10 @@ def test_bad_input(tmp_path: Path) -> None:
         read_raw(empty)
     other = tmp_path / "other.BIN"
     other.write_bytes(b"\x00\x01\x02" * 100)
+    with pytest.raises(LogReadError, match="unknown format"):
+        detect_format(other)  # by content: .BIN is too common a suffix to claim a file by
     with pytest.raises(LogReadError, match="not an ArduPilot DataFlash log"):
-        detect_format(other)
+        read_dataflash(other)
     only_fmt = tmp_path / "fmt.BIN"
     only_fmt.write_bytes(_fmt(0x81, "X", "Qf", "TimeUS,X"))
     with pytest.raises(LogReadError, match="without data records"):
