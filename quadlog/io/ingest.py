@@ -1,9 +1,10 @@
 """``open_log``: any supported log into a validated FlightLog, saying what it chose and why.
 
 Formats: the project's own Parquet/CSV (exact), MCAP (ROS 2 CDR, ROS 1, JSON), ROS 1 bags,
-rosbag2 directories and PX4 ULog. ROS logs go through a :class:`~quadlog.io.profiles.maps.TopicMap`
-(a built-in profile detected from the topics, or a user map) and the explicit alignment of
-:mod:`quadlog.io.align`; every choice is recorded in ``meta.extra``.
+rosbag2 directories, PX4 ULog and ArduPilot DataFlash (``.BIN``, the ArduPilot profile). ROS
+logs go through a :class:`~quadlog.io.profiles.maps.TopicMap` (a built-in profile detected from
+the topics, or a user map) and the explicit alignment of :mod:`quadlog.io.align`; every choice
+is recorded in ``meta.extra``.
 """
 
 from __future__ import annotations
@@ -79,6 +80,12 @@ def _through_columns(
     return log
 
 
+def _ardupilot_vehicle(metadata: dict[str, object]) -> str | None:
+    """The firmware and frame a DataFlash log names (ArduPilot logs no airframe id)."""
+    parts = [str(metadata[k]) for k in ("firmware", "frame") if metadata.get(k)]
+    return " ".join(parts) or None
+
+
 def open_log(
     path: str | os.PathLike[str],
     tmap: TopicMap | None = None,
@@ -150,6 +157,35 @@ def open_log(
                 "profile_reason": "PX4 ULog file",
                 "ulog": info,
                 "start_time_source": clock,
+                "reader_warnings": list(raw.warnings),
+            },
+        )
+        log = FlightLog(cols, meta, source=str(path))
+    elif fmt == "dataflash":
+        from quadlog.io.containers.dataflash import read_dataflash
+        from quadlog.io.profiles.ardupilot import (
+            ARDUPILOT_PROFILE_TOPICS,
+            dataflash_to_flightlog_columns,
+        )
+
+        raw = read_dataflash(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
+        cols, info = dataflash_to_flightlog_columns(raw)
+        sim_wind = info.get("sim_wind")
+        meta = LogMeta(
+            vehicle=_ardupilot_vehicle(raw.metadata),
+            mass=mass,
+            true_wind=sim_wind,
+            extra={
+                "source": str(path),
+                "format": "dataflash",
+                "profile": "ardupilot",
+                "profile_reason": "ArduPilot DataFlash log",
+                "vehicle_class": info["vehicle_class"],
+                "vehicle_description": info["vehicle_description"],
+                "airborne_s": info["airborne_s"],
+                "ardupilot": info,
+                "parameters": raw.metadata.get("parameters") or {},
+                "start_time_source": "none: the log's boot clock (TimeUS)",
                 "reader_warnings": list(raw.warnings),
             },
         )

@@ -221,7 +221,24 @@ def frames_evidence(log: FlightLog) -> str | None:
 
 def implausible(log: FlightLog, mass: float | None = None) -> str | None:
     """Why ``log`` holds values no flying vehicle has (naming the column, the sample, the value
-    and the limit), or None. Thrust is checked against ``mass`` (else ``log.meta.mass``)."""
+    and the limit), or None. Thrust is checked against ``mass`` (else ``log.meta.mass``).
+
+    A log whose reader names its vehicle (``meta.extra["vehicle_class"]``, the ArduPilot
+    profile) is refused unless it is a multicopter's, naming the vehicle; one that says it never
+    left the ground (``meta.extra["airborne_s"] == 0``) is refused too."""
+    kind = log.meta.extra.get("vehicle_class")
+    if kind is not None and kind != "multicopter":
+        what = log.meta.extra.get("vehicle_description") or "no firmware named"
+        article = "an" if str(kind)[:1] in "aeiou" else "a"
+        return (
+            f"the log is {article} {kind}'s ({what}), not a multicopter's: quadlog identifies, "
+            "replays and tunes multicopters only ('quadlog info' describes the log)"
+        )
+    if log.meta.extra.get("airborne_s") == 0:
+        return (
+            "the vehicle never leaves the ground in this log (airborne 0 s: never more than "
+            "1 m above its ground level): there is no flight to fit"
+        )
     for prefix, (limit, unit) in PLAUSIBLE_LIMITS.items():
         for c in ("x", "y", "z"):
             name = f"{prefix}_{c}"

@@ -187,7 +187,7 @@ def test_one_registry_reads_every_raw_format_and_takes_a_reader_of_ones_own(
     from quadlog.io.raw import RawLog, TopicInfo
     from quadlog.sim import load_scenario, simulate
 
-    assert set(registry.READERS) == {"mcap", "ros1bag", "rosbag2", "ulog"}
+    assert set(registry.READERS) == {"mcap", "ros1bag", "rosbag2", "ulog", "dataflash"}
     log = simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log
     p = tmp_path / "f.mcap"
     write_log(log, p)

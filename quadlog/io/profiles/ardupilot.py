@@ -3,10 +3,13 @@ into FlightLog columns (:func:`dataflash_to_flightlog_columns`).
 
 ArduPilot is natively NED world (relative to the EKF origin) / FRD body, like PX4 and
 :mod:`quadlog.conventions`: no frame conversion, only the choice of sources and alignment (the
-PX4 profile's builder, :mod:`quadlog.io.profiles.px4`). Only multicopters are profiled: a log
-of another vehicle (Rover, Plane, Sub, ...) is refused in one line naming it
-(:func:`check_multicopter`), which is what ``identify``, ``replay`` and ``tune`` meet through
-:func:`quadlog.io.open_log`, while ``quadlog info`` describes the file with the reason.
+PX4 profile's builder, :mod:`quadlog.io.profiles.px4`). A log of a vehicle that is not a
+multicopter (Rover, Plane, Sub, ...) is profiled all the same, so that ``info`` and ``report``
+describe it, with ``vehicle_class`` and ``vehicle_description`` in the log's metadata; the
+plausibility check every fit runs first (:func:`quadlog.model.flightlog.implausible`: identify,
+replay, tune) refuses it in one line naming the vehicle type, and so it refuses a log that never
+leaves the ground (``airborne_s`` 0: height above the ground level less than 1 m throughout,
+the ground level being the 95th percentile of ``p_z``).
 
 Which EKF, which core
     ``AHRS_EKF_TYPE`` (3: EKF3, the ``XKF*`` / ``XKQ`` messages; 2: EKF2, ``NKF*`` / ``NKQ*``),
@@ -80,7 +83,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.conventions import G
 from quadlog.core.rotations import slerp
 from quadlog.io.align import gaps
 from quadlog.io.containers.dataflash import instance_mask
@@ -91,9 +93,9 @@ from quadlog.io.raw import RawLog, Series
 __all__ = [
     "ARDUPILOT_PROFILE_TOPICS",
     "MULTICOPTER",
-    "check_multicopter",
     "dataflash_to_flightlog_columns",
     "sitl_wind_ned",
+    "vehicle_class",
 ]
 
 ARDUPILOT_PROFILE_TOPICS: tuple[str, ...] = (
@@ -104,6 +106,7 @@ ARDUPILOT_PROFILE_TOPICS: tuple[str, ...] = (
 """Message types :func:`dataflash_to_flightlog_columns` can use."""
 
 MULTICOPTER = "copter"
+_AIRBORNE_M = 1.0  # m above the ground level (the 95th percentile of p_z) counts as airborne
 _R_AIR = 287.05  # J/(kg K), dry air
 _RPM_TO_RAD_S = 2.0 * np.pi / 60.0
 _EKF_MSGS = {
@@ -112,19 +115,15 @@ _EKF_MSGS = {
 }
 
 
-def check_multicopter(raw: RawLog) -> None:
-    """LogReadError (one line, naming the vehicle) unless ``raw`` is a multicopter's log."""
+def vehicle_class(raw: RawLog) -> tuple[str, str]:
+    """``("multicopter", ...)`` for a Copter log, else the vehicle type the firmware names
+    (``"rover"``, ``"plane"``, ...; ``"unknown"``), with the firmware string."""
     md = raw.metadata
-    vehicle = md.get("vehicle_type")
-    if vehicle == MULTICOPTER:
-        return
-    what = md.get("firmware") or "firmware not named in the log"
-    kind = f"a {vehicle}" if vehicle else "a vehicle of unknown type"
-    raise LogReadError(
-        raw.path,
-        f"{kind} log ({what}), not a multicopter: quadlog identifies, replays and tunes "
-        "multicopters only ('quadlog info' describes it)",
-    )
+    kind = md.get("vehicle_type")
+    what = str(md.get("firmware") or "firmware not named in the log")
+    if kind == MULTICOPTER:
+        return "multicopter", what
+    return (str(kind) if kind else "unknown"), what
 
 
 def _params(raw: RawLog) -> dict[str, float]:
@@ -170,10 +169,7 @@ def _choose_ekf(raw: RawLog) -> dict[str, Any]:
         why = f"AHRS_EKF_TYPE = {int(etype)}"
     elif have3 or have2:
         ekf = 3 if have3 else 2
-        why = (
-            f"AHRS_EKF_TYPE = {etype!r} names no logged EKF; "
-            f"EKF{ekf} is the one the log holds"
-        )
+        why = f"AHRS_EKF_TYPE = {etype!r} names no logged EKF; EKF{ekf} is the one the log holds"
     else:
         raise LogReadError(
             raw.path,
@@ -219,7 +215,9 @@ def _imu_series(raw: RawLog, imu: int) -> Series | None:
     return s if s is not None and len(s) else None
 
 
-def _euler_to_quat(roll: NDArray[np.float64], pitch: NDArray[np.float64], yaw: NDArray[np.float64]) -> NDArray[np.float64]:
+def _euler_to_quat(
+    roll: NDArray[np.float64], pitch: NDArray[np.float64], yaw: NDArray[np.float64]
+) -> NDArray[np.float64]:
     cr, sr = np.cos(roll / 2), np.sin(roll / 2)
     cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
@@ -272,10 +270,14 @@ def sitl_wind_ned(
     return w, desc
 
 
-def _time_base(raw: RawLog, ekf: dict[str, Any]) -> tuple[NDArray[np.int64], Series, Series | None, str]:
+def _time_base(
+    raw: RawLog, ekf: dict[str, Any]
+) -> tuple[NDArray[np.int64], Series, Series | None, str]:
     kf1 = _core_series(raw, ekf["messages"]["kf1"], ekf["core"])
     if kf1 is None:
-        raise LogReadError(raw.path, f"no {ekf['messages']['kf1']} samples of EKF core {ekf['core']}")
+        raise LogReadError(
+            raw.path, f"no {ekf['messages']['kf1']} samples of EKF core {ekf['core']}"
+        )
     qname = ekf["messages"]["q"]
     qs = _core_series(raw, qname, ekf["core"])
     att_src = "quaternion"
@@ -291,7 +293,9 @@ def _time_base(raw: RawLog, ekf: dict[str, Any]) -> tuple[NDArray[np.int64], Ser
     hi = min(int(ns[ok][-1]) if ok.any() else 0, int(qs.stamp_ns.max()))
     keep = ok & (ns >= lo) & (ns <= hi)
     if np.count_nonzero(keep) < 2:
-        raise LogReadError(raw.path, f"{kf1.topic} and the attitude overlap in fewer than 2 samples")
+        raise LogReadError(
+            raw.path, f"{kf1.topic} and the attitude overlap in fewer than 2 samples"
+        )
     idx = src.index[keep]
     sub = _subset(kf1, np.isin(np.arange(len(kf1)), idx))
     return sub.stamp_ns, sub, qs, att_src
@@ -306,10 +310,13 @@ def dataflash_to_flightlog_columns(
     Raises
     ------
     LogReadError
-        Not a multicopter; no EKF position/velocity or attitude; they do not overlap.
+        No EKF position/velocity or attitude; they do not overlap. (A log of another vehicle
+        than a multicopter is profiled all the same, for ``info`` and ``report``;
+        ``info["vehicle_class"]`` names it and the plausibility check that identify, replay and
+        tune run first, :func:`quadlog.model.flightlog.implausible`, refuses it.)
     """
-    check_multicopter(raw)
     p = _params(raw)
+    kind, firmware = vehicle_class(raw)
     ekf = _choose_ekf(raw)
     tb, kf1, qs, att_src = _time_base(raw, ekf)
     b = _Builder(raw, tb)
@@ -333,7 +340,7 @@ def dataflash_to_flightlog_columns(
     else:
         e = np.radians(q_src.values(("Roll", "Pitch", "Yaw")))
         qv = _euler_to_quat(e[:, 0], e[:, 1], e[:, 2])
-        names = [f"ATT.{f} (ZYX Euler, degrees)" for f in ("Roll", "Pitch", "Pitch", "Yaw")]
+        names = ["ATT.Roll,Pitch,Yaw (ZYX Euler, degrees)"] * 4
     ok = np.all(np.isfinite(qv), axis=1) & (np.linalg.norm(qv, axis=1) > 0.5)
     b.put(("q_w", "q_x", "q_y", "q_z"), slerp(q_src.t[ok], qv[ok], b.t), names,
           "slerp, normalised, w >= 0")  # fmt: skip
@@ -349,7 +356,11 @@ def dataflash_to_flightlog_columns(
 
     thrust_sources: list[str] = []
     ctun = b.source("CTUN")
-    if ctun is not None and "ThO" in ctun.series.fields and b.continuous(("thrust_normalized",), ctun, ("ThO",)):
+    if (
+        ctun is not None
+        and "ThO" in ctun.series.fields
+        and b.continuous(("thrust_normalized",), ctun, ("ThO",))
+    ):
         thrust_sources.append("thrust_normalized from CTUN.ThO (collective, thrust space)")
     motor = _motor_model(p)
     if _motor_commands(b, p, motor):
@@ -361,8 +372,16 @@ def dataflash_to_flightlog_columns(
     rho = _air_density(b, raw)
     sim = _truth(b, raw, p)
 
+    ground = float(np.percentile(b.cols["p_z"], 95))  # NED: the lowest heights flown
+    up = (ground - b.cols["p_z"]) > _AIRBORNE_M
+    dt = np.diff(b.t, append=b.t[-1])
+    airborne_s = float(np.sum(dt[up]))
     info: dict[str, Any] = {
         "profile": "ardupilot",
+        "vehicle_class": kind,
+        "vehicle_description": firmware,
+        "airborne_s": airborne_s,
+        "airborne_rule": f"more than {_AIRBORNE_M:g} m above the 95th percentile of p_z",
         "frames": "NED world (EKF origin) / FRD body (ArduPilot native, no conversion)",
         "vehicle": {
             "firmware": raw.metadata.get("firmware"),
@@ -402,8 +421,8 @@ def dataflash_to_flightlog_columns(
         )
     if raw.metadata.get("is_simulation"):
         b.warnings.append("simulated flight (ArduPilot SITL), not a real vehicle")
-    if raw.metadata.get("truncated") or raw.metadata.get("skipped_bytes"):
-        b.warnings.append("the DataFlash file is damaged or cut: see the reader's warnings")
+    if raw.metadata.get("skipped_bytes"):
+        b.warnings.append("the DataFlash file is damaged: see the reader's warning")
     return b.cols, info
 
 
@@ -438,7 +457,9 @@ def _motor_commands(b: _Builder, p: dict[str, float], motor: dict[str, Any]) -> 
     expo = p.get("MOT_THST_EXPO", 0.65)
     chans = [c for c in _motor_channels(p) if f"C{c}" in rc.fields]
     if not chans or pmax <= pmin or smax <= smin:
-        b.dropped["motor_command"] = "no motor channels or an empty PWM/spin range in the parameters"
+        b.dropped["motor_command"] = (
+            "no motor channels or an empty PWM/spin range in the parameters"
+        )
         return False
     motor["pwm_range_used"] = [pmin, pmax]
     motor["channels"] = chans
@@ -478,7 +499,9 @@ def _rotor_speeds(b: _Builder, raw: RawLog) -> bool:
 
 def _setpoints(b: _Builder, raw: RawLog, ekf: dict[str, Any]) -> None:
     att = b.source("ATT")
-    if all(b.raw.series.get(t) is not None and len(b.raw.series[t]) for t in ("PSCN", "PSCE", "PSCD")):
+    if all(
+        b.raw.series.get(t) is not None and len(b.raw.series[t]) for t in ("PSCN", "PSCE", "PSCD")
+    ):
         srcs = [b.source(t) for t in ("PSCN", "PSCE", "PSCD")]
         for group, pre in (("p_d", "TP"), ("v_d", "TV"), ("a_d", "TA")):
             cols = []
@@ -499,18 +522,15 @@ def _setpoints(b: _Builder, raw: RawLog, ekf: dict[str, Any]) -> None:
             offset = float(np.median(-pd_at - alt))
             dalt = ctun.values(("DAlt",))[:, 0]
             dcrt = ctun.values(("DCRt",))[:, 0] * _mult(raw, "CTUN", "DCRt")
-            _put_setpoint(
-                b, "p_d",
-                [_hold(b, psc.t, psc.values(("TPX",))[:, 0]), _hold(b, psc.t, psc.values(("TPY",))[:, 0]),
-                 _hold(b, ctun.t, -(dalt + offset))],
-                ["PSC.TPX", "PSC.TPY", f"-(CTUN.DAlt + {offset:.3f} m, home to EKF origin)"],
-            )  # fmt: skip
-            _put_setpoint(
-                b, "v_d",
-                [_hold(b, psc.t, psc.values(("TVX",))[:, 0]), _hold(b, psc.t, psc.values(("TVY",))[:, 0]),
-                 _hold(b, ctun.t, -dcrt)],
-                ["PSC.TVX", "PSC.TVY", "-CTUN.DCRt"],
-            )  # fmt: skip
+
+            def held(src: _Source, f: str) -> NDArray[np.float64]:
+                return _hold(b, src.t, src.values((f,))[:, 0])
+
+            z_src = f"-(CTUN.DAlt + {offset:.3f} m, home to EKF origin)"
+            p_cols = [held(psc, "TPX"), held(psc, "TPY"), _hold(b, ctun.t, -(dalt + offset))]
+            _put_setpoint(b, "p_d", p_cols, ["PSC.TPX", "PSC.TPY", z_src])
+            v_cols = [held(psc, "TVX"), held(psc, "TVY"), _hold(b, ctun.t, -dcrt)]
+            _put_setpoint(b, "v_d", v_cols, ["PSC.TVX", "PSC.TVY", "-CTUN.DCRt"])
             b.dropped["a_d"] = "PSC has no vertical acceleration target"
     else:
         b.dropped["setpoints"] = "no PSCN/PSCE/PSCD or PSC messages"
@@ -548,7 +568,9 @@ def _put_setpoint(b: _Builder, group: str, cols: list[NDArray[np.float64]], src:
     b.put(names, y, src, "previous (zero-order hold)")
 
 
-def _autopilot_wind(b: _Builder, raw: RawLog, p: dict[str, float], ekf: dict[str, Any]) -> dict[str, Any]:
+def _autopilot_wind(
+    b: _Builder, raw: RawLog, p: dict[str, float], ekf: dict[str, Any]
+) -> dict[str, Any]:
     name = ekf["messages"]["kf2"]
     drag_on = ekf["ekf"] == 3 and any(
         p.get(k, 0.0) > 0 for k in ("EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y", "EK3_DRAG_MCOEF")
@@ -559,14 +581,25 @@ def _autopilot_wind(b: _Builder, raw: RawLog, p: dict[str, float], ekf: dict[str
     if kf2 is None or not {"VWN", "VWE"} <= set(kf2.fields):
         reason = f"{name}.VWN/VWE not logged"
     elif not drag_on and not airspeed:
-        why_drag = "EKF2 has no drag fusion" if ekf["ekf"] == 2 else "EK3_DRAG_BCOEF_X/Y and EK3_DRAG_MCOEF are 0"
-        reason = f"drag fusion off ({why_drag}) and no airspeed sensor (ARSPD_TYPE 0): the EKF keeps its wind at 0"
+        why_drag = (
+            "EKF2 has no drag fusion"
+            if ekf["ekf"] == 2
+            else "EK3_DRAG_BCOEF_X/Y and EK3_DRAG_MCOEF are 0"
+        )
+        reason = (
+            f"drag fusion off ({why_drag}) and no airspeed sensor (ARSPD_TYPE 0): "
+            "the EKF keeps its wind at 0"
+        )
     elif not (np.any(kf2.field("VWN") != 0) or np.any(kf2.field("VWE") != 0)):
         reason = f"{name}.VWN/VWE are exactly 0 throughout"
     if reason is not None:
         b.dropped["px4_wind"] = f"not estimated by the autopilot: {reason}"
-        return {"status": "not estimated by the autopilot", "reason": reason, "drag_fusion": drag_on,
-                "airspeed_sensor": airspeed}  # fmt: skip
+        return {
+            "status": "not estimated by the autopilot",
+            "reason": reason,
+            "drag_fusion": drag_on,
+            "airspeed_sensor": airspeed,
+        }
     assert kf2 is not None
     src = _Source(kf2, b.t0_ns)
     b.continuous(("px4_wind_x", "px4_wind_y"), src, ("VWN", "VWE"))
@@ -595,11 +628,21 @@ def _truth(b: _Builder, raw: RawLog, p: dict[str, float]) -> dict[str, Any] | No
     sim2 = b.source("SIM2")
     if sim2 is not None:
         pt = sim2.values(("PN", "PE", "PD"))  # relative to home: moved onto the EKF origin
-        at = np.interp(sim2.t, b.t, b.cols["p_x"]), np.interp(sim2.t, b.t, b.cols["p_y"]), np.interp(sim2.t, b.t, b.cols["p_z"])
+        at = (
+            np.interp(sim2.t, b.t, b.cols["p_x"]),
+            np.interp(sim2.t, b.t, b.cols["p_y"]),
+            np.interp(sim2.t, b.t, b.cols["p_z"]),
+        )
         off = np.median(np.stack(at, axis=1) - pt, axis=0)
         fields = {f"p{i}": pt[:, i] + off[i] for i in range(3)}
         fields.update({f"v{i}": sim2.values((f,))[:, 0] for i, f in enumerate(("VN", "VE", "VD"))})
-        s = Series("SIM2", "ardupilot/SIM2", sim2.series.stamp_ns[sim2.index], sim2.series.stamp_ns[sim2.index], fields)
+        s = Series(
+            "SIM2",
+            "ardupilot/SIM2",
+            sim2.series.stamp_ns[sim2.index],
+            sim2.series.stamp_ns[sim2.index],
+            fields,
+        )
         src = _Source(s, b.t0_ns)
         b.continuous(("p_true_x", "p_true_y", "p_true_z"), src, ("p0", "p1", "p2"))
         b.continuous(("v_true_x", "v_true_y", "v_true_z"), src, ("v0", "v1", "v2"))
@@ -626,7 +669,3 @@ def _truth(b: _Builder, raw: RawLog, p: dict[str, float]) -> dict[str, Any] | No
     if desc.get("SIM_WIND_TURB"):
         b.warnings.append(f"SIM_WIND_TURB = {desc['SIM_WIND_TURB']}: turbulence is not in wind_*")
     return desc
-
-
-def _g() -> float:
-    return G
