@@ -229,6 +229,53 @@ def _describe_through_columns(path: str | os.PathLike[str], fmt: str, tmap: Any)
     }
 
 
+def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, Any]) -> None:
+    """An ArduPilot log: message types with their rates, firmware, vehicle and EKF, airborne
+    time, and the FlightLog columns the ArduPilot profile fills (a Rover's too: it is described,
+    the fits refuse it)."""
+    from quadlog.io.containers.dataflash import read_dataflash
+    from quadlog.io.profiles.ardupilot import (
+        ARDUPILOT_PROFILE_TOPICS,
+        dataflash_to_flightlog_columns,
+    )
+
+    md = raw.metadata
+    dur = raw.duration_s
+    for t in out["topics"]:
+        t["rate_hz"] = round(t["count"] / dur, 3) if dur > 0 else None
+    params = md.get("parameters") or {}
+    out["ardupilot"] = {
+        "firmware": md.get("firmware"),
+        "vehicle_type": md.get("vehicle_type"),
+        "frame": md.get("frame"),
+        "ekf_type": params.get("AHRS_EKF_TYPE"),
+        "is_simulation": md.get("is_simulation"),
+        "n_parameters": len(params),
+    }
+    out["profile"] = "ardupilot"
+    try:
+        cols, info = dataflash_to_flightlog_columns(
+            read_dataflash(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
+        )
+    except QuadlogError as err:
+        out["profile_reason"] = str(err)
+        return
+    out["profile_reason"] = "ArduPilot DataFlash log"
+    out["columns"] = list(cols)
+    out["ardupilot"].update(
+        {
+            "vehicle_class": info["vehicle_class"],
+            "airborne_s": info["airborne_s"],
+            "ekf": info["ekf"],
+            "thrust": info["thrust"],
+            "autopilot_wind": info["autopilot_wind"],
+            "air_density": info["air_density"],
+            "sim_wind": info["sim_wind"],
+        }
+    )
+    out["warnings"] += [w for w in info.get("warnings", []) if w not in out["warnings"]]
+
+
 def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str, Any]:
     """Describe any supported log: the project's own files via :func:`describe`; ROS logs and
     PX4 ULog by their topics (the file's own counts), the profile that would be used and why,
@@ -293,6 +340,8 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         out["profile_reason"] = "PX4 ULog file"
         out["columns"] = list(cols_px4)
         out["warnings"] += [w for w in ulog_info.get("warnings", []) if w not in out["warnings"]]
+    elif fmt == "dataflash":
+        _describe_dataflash(path, raw, out)
     else:
         try:
             chosen = tmap if tmap is not None else detect_profile(raw)

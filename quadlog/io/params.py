@@ -4,8 +4,9 @@
   ``.params`` files: ``#`` comment lines, then one tab-separated line per parameter,
   ``vehicle-id  component-id  name  value  type`` (type 9 = MAV_PARAM_TYPE_REAL32,
   6 = INT32).
-- ArduPilot: ``.param`` (Mission Planner, ``NAME,VALUE``) and ``.parm`` (MAVProxy,
-  ``NAME VALUE``) files, ``#`` comments.
+- ArduPilot: a DataFlash log's ``PARM`` records (the values it starts with), and ``.param``
+  (Mission Planner, ``NAME,VALUE``) and ``.parm`` (MAVProxy, ``NAME VALUE``) files, ``#``
+  comments.
 - ``param set NAME VALUE`` lines (PX4's shell and MAVProxy both read them).
 
 Every reader raises :class:`~quadlog.errors.InvalidValueError` naming the file and line of what
@@ -26,6 +27,8 @@ __all__ = [
     "format_param_set",
     "format_qgc_params",
     "read_ardupilot_params",
+    "read_dataflash_parameters",
+    "read_log_parameters",
     "read_params_file",
     "read_qgc_params",
     "read_ulog_parameters",
@@ -117,6 +120,33 @@ def read_ulog_parameters(path: str | Path) -> dict[str, float]:
     except Exception as err:  # pyulog raises bare exceptions on a damaged header
         raise InvalidValueError(str(path), f"cannot read the ULog's parameters: {err}") from None
     return {str(k): float(v) for k, v in ulog.initial_parameters.items()}
+
+
+def read_dataflash_parameters(path: str | Path) -> dict[str, float]:
+    """The parameters an ArduPilot DataFlash log starts with (its first ``PARM`` of each name)."""
+    from quadlog.io.containers.dataflash import scan_dataflash
+    from quadlog.io.errors import LogReadError
+
+    try:
+        params: dict[str, float] = scan_dataflash(path).metadata["parameters"]
+    except LogReadError as err:
+        raise InvalidValueError(
+            str(path), f"cannot read the log's parameters: {err.reason}"
+        ) from None
+    return dict(params)
+
+
+def read_log_parameters(path: str | Path) -> dict[str, float] | None:
+    """The parameters a flight log records (PX4 ULog, ArduPilot DataFlash), None for a format
+    that records none."""
+    from quadlog.io.detect import detect_format
+
+    fmt = detect_format(path)
+    if fmt == "ulog":
+        return read_ulog_parameters(path)
+    if fmt == "dataflash":
+        return read_dataflash_parameters(path)
+    return None
 
 
 def _num(v: float) -> str:
