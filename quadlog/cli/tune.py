@@ -30,7 +30,8 @@ def _current_params(
     logs: list[Path], autopilot: str, params: Path | None
 ) -> tuple[dict[str, float], str]:
     """The vehicle's current parameters: from ``--params`` when given, else from the first
-    ULog's initial parameters (PX4); empty with the reason when neither exists."""
+    ULog's initial parameters (PX4) or the first DataFlash log's PARM records (ArduPilot);
+    empty with the reason when neither exists."""
     from quadlog.io.params import read_params_file, read_ulog_parameters
 
     if params is not None:
@@ -40,6 +41,11 @@ def _current_params(
     ulogs = [p for p in logs if p.suffix.lower() == ".ulg"]
     if autopilot == "px4" and ulogs:
         return read_ulog_parameters(ulogs[0]), f"{ulogs[0]} (initial parameters)"
+    bins = [p for p in logs if p.suffix.lower() == ".bin"]
+    if autopilot == "ardupilot" and bins:
+        from quadlog.io.params import read_dataflash_parameters
+
+        return read_dataflash_parameters(bins[0]), f"{bins[0]} (PARM records at its start)"
     return {}, "unknown (give --params)"
 
 
