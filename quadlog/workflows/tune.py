@@ -44,11 +44,15 @@ def log_parameters(log: FlightLog, autopilot: str) -> tuple[dict[str, float] | N
     if src is None or not src.is_file():
         return {}, f"{log.source or 'the log'}: its file is not at hand to read parameters from"
     try:
-        from quadlog.io.params import read_ulog_parameters
+        from quadlog.io.params import read_log_parameters
 
-        return read_ulog_parameters(src), f"{log.source} (initial parameters)"
+        found = read_log_parameters(src)
     except QuadlogError as err:
         return None, str(err)
+    if found is None:
+        return {}, f"{log.source} records no parameters"
+    what = "initial parameters" if autopilot == "px4" else "PARM records at its start"
+    return found, f"{log.source} ({what})"
 
 
 def current_parameters(
