@@ -26,7 +26,6 @@ from __future__ import annotations
 import importlib
 import sys
 import types
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from quadlog._version import software_version
@@ -38,16 +37,16 @@ if TYPE_CHECKING:
     from quadlog.model.flightlog import FlightLog, LogMeta
     from quadlog.replay import gains_from_vehicle
     from quadlog.sim import load_scenario, load_vehicle, simulate
-    from quadlog.workflows.identify import IdentifyOutcome
-    from quadlog.workflows.logs import LogInput
-    from quadlog.workflows.replay import ReplayAnswer
+    from quadlog.workflows.identify import identify
+    from quadlog.workflows.replay import replay
+    from quadlog.workflows.report import report
     from quadlog.workflows.requests import (
         IdentifyRequest,
         ReplayRequest,
         ReportRequest,
         TuneRequest,
     )
-    from quadlog.workflows.tune import TuneAnswer
+    from quadlog.workflows.tune import tune
 
 __version__: str = software_version()
 
@@ -66,6 +65,12 @@ _LAZY: dict[str, str] = {
     "ReplayRequest": "quadlog.workflows.requests",
     "TuneRequest": "quadlog.workflows.requests",
     "ReportRequest": "quadlog.workflows.requests",
+    # the workflows' functions (the subpackages identify, replay and report share their names:
+    # _Package keeps an import of those from replacing the functions)
+    "identify": "quadlog.workflows.identify",
+    "replay": "quadlog.workflows.replay",
+    "tune": "quadlog.workflows.tune",
+    "report": "quadlog.workflows.report",
 }
 
 __all__ = [
@@ -91,77 +96,15 @@ __all__ = [
 ]
 
 
-def identify(
-    logs: Sequence[LogInput],
-    request: IdentifyRequest | None = None,
-    *,
-    validate: Sequence[LogInput] = (),
-    topic_map: str | None = None,
-    **options: Any,
-) -> IdentifyOutcome:
-    """The drag matrix D with 95 % intervals from logs of one vehicle (FlightLogs or paths),
-    as ``quadlog identify`` computes it: ``quadlog.identify(logs, wind=True)``; a calibration
-    with ``known_wind=[(0, 0, 0)]``; the wind with a calibrated model with
-    ``drag="vehicle.toml", wind=True``. See :func:`quadlog.workflows.identify.identify`."""
-    from quadlog.workflows.identify import identify as run
-
-    return run(logs, request, validate=validate, topic_map=topic_map, **options)
-
-
-def replay(
-    log: LogInput,
-    request: ReplayRequest | None = None,
-    *,
-    topic_map: str | None = None,
-    **options: Any,
-) -> ReplayAnswer:
-    """A recorded flight through the paper's observers and controllers, as ``quadlog
-    replay`` runs it: ``quadlog.replay(log, d=(0.3, 0.3, 0.0))``, ``drag="vehicle.toml"``,
-    ``estimators=("wso", "px4_drag")``. See :func:`quadlog.workflows.replay.replay`."""
-    from quadlog.workflows.replay import replay as run
-
-    return run(log, request, topic_map=topic_map, **options)
-
-
-def tune(
-    logs: Sequence[LogInput],
-    request: TuneRequest | None = None,
-    *,
-    topic_map: str | None = None,
-    **options: Any,
-) -> TuneAnswer:
-    """An autopilot's drag-fusion parameters from logs of one vehicle, as ``quadlog tune``
-    recommends them: ``quadlog.tune(["flight.ulg"], autopilot="px4")``. See
-    :func:`quadlog.workflows.tune.tune`."""
-    from quadlog.workflows.tune import tune as run
-
-    return run(logs, request, topic_map=topic_map, **options)
-
-
-def report(
-    logs: Sequence[LogInput],
-    output: str | None = None,
-    request: ReportRequest | None = None,
-    *,
-    topic_map: str | None = None,
-    fleet: str | None = None,
-    **options: Any,
-) -> str:
-    """The self-contained HTML report of ``logs`` (returned, and written to ``output`` when
-    given), as ``quadlog report`` writes it. See :func:`quadlog.workflows.report.report`."""
-    from quadlog.workflows.report import report as run
-
-    return run(logs, output, request, topic_map=topic_map, fleet=fleet, **options)
-
-
 _FUNCTIONS = frozenset({"identify", "replay", "tune", "report"})
 
 
 class _Package(types.ModuleType):
     """The ``quadlog`` module. Importing a subpackage sets it as an attribute of its parent
     (``import quadlog.identify`` would replace the function ``quadlog.identify`` with the
-    subpackage); for the public functions' names that attribute is not set, so the functions
-    stay whatever was imported before (the subpackages stay in ``sys.modules``)."""
+    subpackage); for the public functions' names that attribute is not set, so the names
+    always resolve to the functions (the subpackages stay in ``sys.modules``: use ``from
+    quadlog.identify import run``, not ``import quadlog.identify.run as run``)."""
 
     def __setattr__(self, name: str, value: Any) -> None:
         if name in _FUNCTIONS and isinstance(value, types.ModuleType):

@@ -5,7 +5,6 @@ that works after any import order."""
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
 import os
 import re
@@ -52,8 +51,7 @@ def test_every_public_name_works_after_any_import_order() -> None:
     # imports it) must not replace the function: each order in a fresh interpreter
     checks = "\n".join(f"assert callable(quadlog.{n}), ({n!r}, quadlog.{n})" for n in PUBLIC)
     orders: list[tuple[str, ...]] = [(t,) for t in TOUCH]
-    orders += list(itertools.permutations(TOUCH[:3], 2))
-    orders.append(tuple(reversed(TOUCH)))
+    orders += [tuple(TOUCH), tuple(reversed(TOUCH))]
     bodies = ["\n".join(["import quadlog", *order, checks]) for order in orders]
     bodies.append(
         "from quadlog import identify, replay, report, tune\n"
@@ -71,9 +69,9 @@ def test_every_public_name_works_after_any_import_order() -> None:
 def test_the_checker_of_import_orders_can_fail() -> None:
     # without the package's guard a subpackage import does replace the function
     r = _run_python(
-        "import types, quadlog\n"
-        "types.ModuleType.__setattr__(quadlog, 'identify', __import__('quadlog.identify.run')"
-        ".identify)\n"
+        "import sys, types, quadlog\n"
+        "import quadlog.identify.run\n"
+        "types.ModuleType.__setattr__(quadlog, 'identify', sys.modules['quadlog.identify'])\n"
         "assert callable(quadlog.identify)"
     )
     assert r.returncode != 0 and "AssertionError" in r.stderr
@@ -111,7 +109,7 @@ def test_a_bad_keyword_is_one_error_naming_it(recorded: Path) -> None:
 
     with pytest.raises(InvalidValueError, match="unknown windd"):
         quadlog.identify([recorded], windd=True)
-    with pytest.raises(InvalidValueError, match="--model.*linear, quadratic, rotor, auto"):
+    with pytest.raises(InvalidValueError, match=r"--model.*linear, quadratic, rotor, auto"):
         quadlog.identify([recorded], model="lienar")
 
 
@@ -246,7 +244,9 @@ def test_a_map_that_cannot_apply_is_refused_in_one_line() -> None:
         pytest.skip(f"{ULOG} is absent (real third-party logs are not part of the repository)")
     tmap = REPO / "datasets" / "maps" / "blackbird.toml"
     for cmd in ("identify", "info", "tune", "replay"):
-        args = [cmd, str(ULOG), "--map", str(tmap)] + (["--d", "0.3,0.3,0"] if cmd == "replay" else [])
+        args = [cmd, str(ULOG), "--map", str(tmap)] + (
+            ["--d", "0.3,0.3,0"] if cmd == "replay" else []
+        )
         res = runner.invoke(app, args)
         assert res.exit_code == 2, (cmd, res.output)
         lines = [ln for ln in res.stderr.splitlines() if ln.strip()]

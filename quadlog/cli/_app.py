@@ -42,6 +42,7 @@ from quadlog.workflows.requests import (
 
 __all__ = ["app", "err_console", "main", "out_console"]
 
+
 class _Group(typer.core.TyperGroup):
     """The command group, whose usage errors (an unknown option, a missing argument, a value
     that is not one of the choices) are one line like every other refusal, exit code 2."""
@@ -51,9 +52,9 @@ class _Group(typer.core.TyperGroup):
         from typer._click import exceptions as click_exc
 
         if not standalone_mode:
-            return super().main(*args, standalone_mode=False, **kwargs)
+            return super().main(*args, standalone_mode=False, **kwargs)  # type: ignore[misc]
         try:
-            rv = super().main(*args, standalone_mode=False, **kwargs)
+            rv = super().main(*args, standalone_mode=False, **kwargs)  # type: ignore[misc]
         except click_exc.UsageError as err:
             if type(err).__name__ == "NoArgsIsHelpError":  # a bare group: its help, as click
                 sys.stderr.write(err.format_message() + "\n")
@@ -62,7 +63,7 @@ class _Group(typer.core.TyperGroup):
             cmd = err.ctx.command_path if err.ctx is not None else "quadlog"
             _fail(f"{msg} (see {cmd} --help)")
             sys.exit(2)
-        except click_exc.Abort:
+        except click_exc.Abort:  # type: ignore[attr-defined]
             _fail("interrupted")
             sys.exit(130)
         except click_exc.ClickException as err:

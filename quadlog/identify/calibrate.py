@@ -248,7 +248,11 @@ class Calibration:
         sd = self.to_dict()["std"]
         names = list(m.theta_names)
         return pd.DataFrame(
-            {"parameter": names, "value": [float(v) for v in m.theta()], "std": [sd[n] for n in names]}
+            {
+                "parameter": names,
+                "value": [float(v) for v in m.theta()],
+                "std": [sd[n] for n in names],
+            }
         )
 
 

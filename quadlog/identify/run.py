@@ -140,8 +140,11 @@ class IdentifyResult:
                 parts.append(f"d{i + 1} {why}")
             else:
                 parts.append(f"d{i + 1} {v:.4f} [{ci[0]:.4f}, {ci[1]:.4f}]")
-        lines = [f"IdentifyResult({len(self.sources)} log(s), {d['n_samples']} samples, "
-                 f"model {self.options.model})", "  D (1/s): " + "; ".join(parts)]
+        lines = [
+            f"IdentifyResult({len(self.sources)} log(s), {d['n_samples']} samples, "
+            f"model {self.options.model})",
+            "  D (1/s): " + "; ".join(parts),
+        ]
         w = d["wind"]
         if w is not None and not isinstance(w[0], list):
             txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w)
@@ -173,11 +176,12 @@ class IdentifyResult:
             per = vals if nk > 1 else [vals]
             raw_per = raw[key] if nk > 1 else [raw[key]]
             cis = d.get(f"{key}_ci95")
-            cis_per = (cis if nk > 1 else [cis]) if cis is not None else [None] * nk
+            cis_per: list[Any] = (cis if nk > 1 else [cis]) if cis is not None else [None] * nk
             for k in range(nk):
                 for j, c in enumerate("xyz"):
                     name = f"{key}_{c}" + (f"[{k}]" if nk > 1 else "")
-                    ci = cis_per[k][j] if cis_per[k] is not None else None
+                    row_ci = cis_per[k]
+                    ci = row_ci[j] if row_ci is not None else None
                     rows.append(
                         (name, per[k][j], *(ci or (None, None)), raw_per[k][j], why.get(name))
                     )

@@ -168,7 +168,7 @@ def replay_log(flight: FlightLog, request: ReplayRequest) -> ReplayAnswer:
         model=choice.model,
         thrust_input=choice.thrust_input,
         drag_params=drag_params,
-        thrust_source=request.thrust_source.value,
+        thrust_source=str(request.thrust_source),
         air_density=request.air_density,
         d_hat_bound=request.d_hat_bound,
     )

@@ -67,7 +67,7 @@ def report_html(
     return build_report(
         logs,
         request.title,
-        request.group_by.value,
+        str(request.group_by),
         settings=_settings(request, inputs, topic_map, fleet, bool(recorded)),
         extra_sections=extra,
         log_blocks=blocks,
@@ -84,7 +84,7 @@ def _settings(
 ) -> dict[str, Any]:
     out: dict[str, Any] = {
         "inputs": list(inputs),
-        "group_by": request.group_by.value,
+        "group_by": str(request.group_by),
         "map": topic_map,
         "fleet": fleet,
         "drag": request.drag,

@@ -191,17 +191,17 @@ class IdentifyRequest:
 
     ``model`` None means linear, or the calibrated file's form with ``drag``."""
 
-    axes: Axes = Axes.auto
+    axes: Axes | str = Axes.auto
     bias: bool = True
     wind: bool = False
-    model: Model | None = None
+    model: Model | str | None = None
     min_speed: float = 0.0
     windows: tuple[tuple[float, float], ...] = ()
     mass: float | None = None
-    loss: Loss = Loss.l2
+    loss: Loss | str = Loss.l2
     nonneg: bool = False
-    thrust_source: ThrustSource = ThrustSource.auto
-    thrust_map: ThrustMap = ThrustMap.scale
+    thrust_source: ThrustSource | str = ThrustSource.auto
+    thrust_map: ThrustMap | str = ThrustMap.scale
     thrust_model_factor: float = 0.0
     plausibility: Plausibility = dataclasses.field(default_factory=Plausibility)
     known_wind: tuple[tuple[float, float, float], ...] = ()
@@ -243,21 +243,21 @@ class IdentifyRequest:
     def options(self) -> IdentifyOptions:
         """The fit's options (:class:`quadlog.identify.IdentifyOptions`), after the checks of
         :meth:`check`; with ``drag``, ``model`` None means the file's form (``auto``)."""
-        model = self.model.value if self.model is not None else None
+        model = str(self.model) if self.model is not None else None
         if model is None:
             model = "auto" if self.kind == "model_wind" else "linear"
         return IdentifyOptions(
-            axes=self.axes.value,
+            axes=str(self.axes),
             bias=self.bias,
             wind=self.wind,
             model=model,
             min_speed=self.min_speed,
             windows=self.windows,
             mass=self.mass,
-            loss=self.loss.value,
+            loss=str(self.loss),
             nonneg=self.nonneg,
-            thrust_source=self.thrust_source.value,
-            thrust_map=self.thrust_map.value,
+            thrust_source=str(self.thrust_source),
+            thrust_map=str(self.thrust_map),
             thrust_model_factor=self.thrust_model_factor,
             plausibility=self.plausibility,
         )
@@ -297,17 +297,17 @@ class IdentifyRequest:
     def to_dict(self) -> dict[str, Any]:
         """Plain values (JSON, a report's settings); :meth:`from_dict` reads them back."""
         return {
-            "axes": self.axes.value,
+            "axes": str(self.axes),
             "bias": self.bias,
             "wind": self.wind,
-            "model": None if self.model is None else self.model.value,
+            "model": None if self.model is None else str(self.model),
             "min_speed": self.min_speed,
             "windows": [list(w) for w in self.windows],
             "mass": self.mass,
-            "loss": self.loss.value,
+            "loss": str(self.loss),
             "nonneg": self.nonneg,
-            "thrust_source": self.thrust_source.value,
-            "thrust_map": self.thrust_map.value,
+            "thrust_source": str(self.thrust_source),
+            "thrust_map": str(self.thrust_map),
             "thrust_model_factor": self.thrust_model_factor,
             "plausibility": dataclasses.asdict(self.plausibility),
             "known_wind": [list(w) for w in self.known_wind],
@@ -384,7 +384,7 @@ class TuneRequest:
     autopilot, the current parameters' file (over the log's own), the air density the
     autopilot computes in flight."""
 
-    autopilot: Autopilot = Autopilot.px4
+    autopilot: Autopilot | str = Autopilot.px4
     params: str | None = None
     air_density: float = 1.225
 
@@ -412,7 +412,7 @@ class ReplayRequest:
     params: str | None = None
     air_density: float = 1.225
     mass: float | None = None
-    thrust_source: ReplayThrustSource = ReplayThrustSource.auto
+    thrust_source: ReplayThrustSource | str = ReplayThrustSource.auto
     closed_loop: bool = False
     tolerance: float = 0.3
     d_hat_bound: float = 5.0
@@ -454,7 +454,7 @@ class ReportRequest:
     drag: str | None = None
     tune: TuneRequest = dataclasses.field(default_factory=TuneRequest)
     title: str = "quadlog report"
-    group_by: GroupBy = GroupBy.scenario
+    group_by: GroupBy | str = GroupBy.scenario
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "group_by", _enum(GroupBy, "--group-by", self.group_by))

@@ -147,7 +147,7 @@ def tune_logs(flights: Sequence[FlightLog], request: TuneRequest) -> TuneAnswer:
     """Fit and recommend on opened logs (``identify --export`` and ``tune`` alike)."""
     from quadlog.identify.autopilot import tune as fit_tune
 
-    ap = request.autopilot.value
+    ap = str(request.autopilot)
     current, where = current_parameters(flights, ap, request.params)
     res = fit_tune(flights, ap, current, air_density=request.air_density)
     return TuneAnswer(res, where)

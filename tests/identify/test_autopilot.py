@@ -337,7 +337,7 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path: Path) -> None:
     cases = [
         (["tune", str(no_acc)], "no accelerometer"),
         (["tune", str(no_vel)], "novel.csv"),
-        (["tune", str(good), "--autopilot", "inav"], "--autopilot: must be px4 or ardupilot"),
+        (["tune", str(good), "--autopilot", "inav"], "'inav' is not one of 'px4', 'ardupilot'"),
         (
             ["tune", str(good), "--autopilot", "ardupilot", "--params", str(bad_params)],
             "bad.param:1",

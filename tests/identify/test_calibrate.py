@@ -245,5 +245,5 @@ def test_cli_airspeed_map_calibration_file_wind_and_replay(
     one_line_error(
         run("identify", paths[0], "--known-wind", "0,0,0", "--thrust-map", "cubic"),
         "--thrust-map",
-        "scale or airspeed",
+        "'scale', 'airspeed'",
     )
