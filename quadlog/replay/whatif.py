@@ -32,9 +32,10 @@ An adaptive run whose ``d_hat`` leaves ``d_hat_bound`` times the prior D (per ax
 prior is 0 takes the largest prior) has diverged: its estimator, not its tracking, failed, and
 the run is left out and counted like a run that left the simulator's bounds.
 
-The RMSE on both sides is taken on the logged (onboard) position against the setpoint, over
-``t >= metric_start`` from the log's first sample: the recorded flight has no other position,
-so the prediction is scored the same way.
+The RMSE on both sides (eq. (28), :func:`quadlog.core.tracking.tracking_rmse`) is taken on the
+logged (onboard) position against the setpoint, over the metric window (``metric_start``
+seconds from the log's first sample): the recorded flight has no other position, so the
+prediction is scored the same way.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ from numpy.typing import NDArray
 
 from quadlog.core.laws import METHODS
 from quadlog.core.signal import band_rms
+from quadlog.core.tracking import metric_window, tracking_rmse
 from quadlog.identify.models import DragModel
 from quadlog.model.flightlog import FlightLog
 from quadlog.replay.results import WindEstimate
@@ -175,16 +177,8 @@ def _plant(
     return veh2, what
 
 
-def _logged_rmse(log: FlightLog, start: float) -> float | None:
-    sel = log.t - log.t[0] >= start
-    if not sel.any():
-        return None
-    e = log.vec("p_d")[sel] - log.p[sel]
-    return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
-
-
 def _error_bands(log: FlightLog, start: float) -> list[float | None]:
-    sel = log.t - log.t[0] >= start
+    sel = metric_window(log.t, start)
     return band_rms(log.t[sel], log.vec("p_d")[sel] - log.p[sel], ERROR_BANDS_HZ, SPECTRUM_RATE)
 
 
@@ -357,7 +351,7 @@ def _fly(
                 div.append(Divergence(r.seed, None, f"adaptive d_hat diverged: {what} 1/s"))
                 rmses.append(None)
                 continue
-        rmses.append(_logged_rmse(r.log, sc.metric_start))
+        rmses.append(tracking_rmse(r.log.t, r.log.p, r.log.vec("p_d"), sc.metric_start))
     return runs, rmses, div
 
 
@@ -450,7 +444,7 @@ def what_if(
         flown_d = dd
         flown_d_text = "the model's D (the log does not say what its controller used)"
     d_max = d_hat_limits(dd, d_hat_bound)
-    logged = _logged_rmse(log, sc.metric_start)
+    logged = tracking_rmse(log.t, log.p, log.vec("p_d"), sc.metric_start)
     if logged is None or not logged > 0:
         raise ReplayError(
             log.source or "log", "closed-loop what-if: no tracking error to compare against"

@@ -1,7 +1,8 @@
 """RMSE tables: the paper's eq. (28) per log, medians over repeats, and Fig. 7's improvement.
 
-``mu = sqrt(mean ||p - p_d||^2)`` over the metric window (the true position when a simulated
-log carries it, else the logged one), per log; per group (scenario by default) and method the
+``mu = sqrt(mean ||p - p_d||^2)`` over the metric window (``quadlog.core.tracking``: ``start``
+seconds from the log's first sample; the true position when a simulated log carries it, else
+the logged one), per log; per group (scenario by default) and method the
 median over repeats (as the paper keeps the median of three runs); and the improvement of the
 proposed method over each compared one, ``(mu_proposed - mu_compared) / mu_compared * 100 %``
 (negative = better).
@@ -35,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.core.tracking import metric_window, tracking_rmse
 from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
 
@@ -78,15 +80,13 @@ def log_rmse(log: FlightLog, start: float | None = None) -> tuple[float, str, fl
             "no setpoints (p_d_x, p_d_y, p_d_z): RMSE needs the desired trajectory",
         )
     s = start if start is not None else float(log.meta.extra.get("metric_start", 0.0) or 0.0)
-    sel = log.t >= s
-    if not sel.any():
+    truth = "p_true_x" in log
+    mu = tracking_rmse(log.t, log.vec("p_true") if truth else log.p, log.vec("p_d"), s)
+    if mu is None:
         raise RmseError(
             log.source or "log", f"no samples at or after t = {s} s (it ends at {log.t[-1]:.2f} s)"
         )
-    truth = "p_true_x" in log
-    p = log.vec("p_true") if truth else log.p
-    e = p[sel] - log.vec("p_d")[sel]
-    return float(np.sqrt(np.mean(np.sum(e * e, axis=1)))), ("true" if truth else "logged"), s
+    return mu, ("true" if truth else "logged"), s
 
 
 GROUP_BY = ("scenario", "vehicle", "none")
@@ -215,7 +215,7 @@ def log_row(log: FlightLog, start: float | None = None) -> RmseRow:
         s = start if start is not None else float(ex.get("metric_start", 0.0) or 0.0)
         mu_raw: float | None = None
         src = "true" if "p_true_x" in log else "logged"
-        if log.has("p_d") and bool(np.any(log.t >= s)):
+        if log.has("p_d") and bool(metric_window(log.t, s).any()):
             mu_raw = log_rmse(log, start)[0]  # up to the divergence: not a tracking figure
         cause = ex.get("divergence_cause")
         return RmseRow(

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from quadlog._version import software_version
 from quadlog.core.laws import ADAPTIVE, DO, DU_DO, METHODS, WSO, method_id
 from quadlog.core.random import rng_state
+from quadlog.core.tracking import metric_window, tracking_rmse
 from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.model.flightlog import FlightLog, LogMeta
 from quadlog.sim.engine import LOG_COLUMNS, run_closed_loop
@@ -69,7 +70,7 @@ class SimRun:
 
     @property
     def max_position_error_m(self) -> float | None:
-        win = self.log.t >= self.metric_start
+        win = metric_window(self.log.t, self.metric_start)
         return float(np.max(_err_norm(self.log)[win])) if win.any() else None
 
     def summary(self) -> dict[str, Any]:
@@ -114,17 +115,17 @@ def _err_norm(lg: FlightLog) -> NDArray[np.float64]:
 
 
 def rmse(log: FlightLog, start: float = 0.0, *, truth: bool = True) -> float:
-    """The paper's eq. (28): RMS of the 3-D position error norm over ``t >= start``.
+    """The paper's eq. (28) (:func:`quadlog.core.tracking.tracking_rmse`): RMS of the 3-D
+    position error norm over the metric window, ``start`` seconds from the first sample.
 
     Uses the true position when the log has it (``truth=True``), else the logged position.
     """
     p = log.vec("p_true") if truth and "p_true_x" in log else log.p
-    e = p - log.vec("p_d")
-    sel = log.t >= start
-    if not sel.any():
+    mu = tracking_rmse(log.t, p, log.vec("p_d"), start)
+    if mu is None:
         msg = f"no samples at or after t = {start} s (log ends at {log.t[-1]:.3f} s)"
         raise ScenarioError("metric window", msg)
-    return float(np.sqrt(np.mean(np.sum(e[sel] ** 2, axis=1))))
+    return mu
 
 
 def vehicle_array(v: Vehicle) -> NDArray[np.float64]:
@@ -359,7 +360,7 @@ def simulate(
         },
     )
     log = FlightLog(cols, meta, source=f"sim:{sc.id}:{method}:{seed}")
-    err = rmse(log, sc.metric_start) if log.t[-1] >= sc.metric_start else float("inf")
+    err = rmse(log, sc.metric_start) if metric_window(log.t, sc.metric_start).any() else math.inf
     if diverged:
         err = float("inf")
     return SimRun(sc.id, method, int(seed), log, err, sc.metric_start, diverged, diverged_at, why)
