@@ -8,7 +8,7 @@ with ``ast``:
   ``pipeline``, ``batch`` or ``cli``;
 - inside ``io``, containers (file -> RawLog) import no profile, writer or the facade; profiles
   (RawLog -> columns) no writer or facade; writers no facade;
-- module-level imports form no cycle.
+- imports form no cycle, at any level (an import inside a function counts).
 """
 
 from __future__ import annotations
@@ -24,18 +24,28 @@ ROOT = REPO / "quadlog"
 NUMERICS = ("core", "model", "identify", "replay", "sim")
 
 
-def _module_name(path: Path) -> str:
-    rel = path.relative_to(ROOT.parent).with_suffix("")
+def _module_name(path: Path, root: Path = ROOT) -> str:
+    rel = path.relative_to(root.parent).with_suffix("")
     parts = list(rel.parts)
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
 
 
-def _imports(path: Path) -> list[tuple[str, bool, int]]:
+def _resolve(node: ast.ImportFrom, package: str) -> str:
+    """The absolute module a ``from ... import`` names (relative imports resolved)."""
+    base = node.module or ""
+    if node.level:
+        anchor = package.split(".")
+        anchor = anchor[: len(anchor) - node.level + 1]
+        base = ".".join([*anchor, base]) if base else ".".join(anchor)
+    return base
+
+
+def _imports(path: Path, root: Path = ROOT) -> list[tuple[str, bool, int]]:
     """(imported quadlog module, at module level?, line) for every import in the file."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    here = _module_name(path)
+    here = _module_name(path, root)
     package = here if path.name == "__init__.py" else here.rpartition(".")[0]
     found: list[tuple[str, bool, int]] = []
 
@@ -49,11 +59,7 @@ def _imports(path: Path) -> list[tuple[str, bool, int]]:
                 if isinstance(child, ast.Import):
                     names = [a.name for a in child.names]
                 else:
-                    base = child.module or ""
-                    if child.level:
-                        anchor = package.split(".")
-                        anchor = anchor[: len(anchor) - child.level + 1]
-                        base = ".".join([*anchor, base]) if base else ".".join(anchor)
+                    base = _resolve(child, package)
                     names = [base] + [f"{base}.{a.name}" for a in child.names]
                 for n in names:
                     if n == "quadlog" or n.startswith("quadlog."):
@@ -65,13 +71,17 @@ def _imports(path: Path) -> list[tuple[str, bool, int]]:
     return found
 
 
-MODULES = {_module_name(p): p for p in sorted(ROOT.rglob("*.py"))}
+def _modules(root: Path) -> dict[str, Path]:
+    return {_module_name(p, root): p for p in sorted(root.rglob("*.py"))}
 
 
-def _existing(name: str) -> str | None:
+MODULES = _modules(ROOT)
+
+
+def _existing(name: str, modules: dict[str, Path] = MODULES) -> str | None:
     """The quadlog module an import names (``quadlog.io.ingest.open_log`` -> the module)."""
     while name:
-        if name in MODULES:
+        if name in modules:
             return name
         name = name.rpartition(".")[0]
     return None
@@ -128,12 +138,17 @@ def test_dependencies_point_one_way() -> None:
     assert _violations() == []
 
 
-def _graph() -> dict[str, set[str]]:
-    g: dict[str, set[str]] = {m: set() for m in MODULES}
-    for mod, path in MODULES.items():
-        for name, top, _ in _imports(path):
-            target = _existing(name)
-            if top and target is not None and target != mod:
+def _graph(
+    modules: dict[str, Path] = MODULES, root: Path = ROOT, *, top_only: bool = False
+) -> dict[str, set[str]]:
+    """Module -> the quadlog modules it imports: at every level (inside functions too), or
+    only at module level with ``top_only``. ``TYPE_CHECKING`` imports are left out (they do
+    not run)."""
+    g: dict[str, set[str]] = {m: set() for m in modules}
+    for mod, path in modules.items():
+        for name, top, _ in _imports(path, root):
+            target = _existing(name, modules)
+            if (top or not top_only) and target is not None and target != mod:
                 g[mod].add(target)
     return g
 
@@ -175,17 +190,43 @@ def _cycles(g: dict[str, set[str]]) -> list[list[str]]:
     return comps
 
 
-def _without_package_inits(g: dict[str, set[str]]) -> dict[str, set[str]]:
+def _without_package_inits(
+    g: dict[str, set[str]], modules: dict[str, Path] = MODULES
+) -> dict[str, set[str]]:
     """A package's ``__init__`` re-exporting its submodules is not a cycle of its own: an edge
     from a submodule to its own package's ``__init__`` is left out."""
     return {
-        m: {t for t in ts if not (m.startswith(t + ".") and Path(MODULES[t]).name == "__init__.py")}
+        m: {t for t in ts if not (m.startswith(t + ".") and modules[t].name == "__init__.py")}
         for m, ts in g.items()
     }
 
 
 def test_no_import_cycles() -> None:
+    """No cycle at any level: a function-level import is a dependency too (it only runs
+    later), so a circle closed inside a function is a circle."""
     assert _cycles(_without_package_inits(_graph())) == []
+
+
+def test_the_cycle_check_sees_a_planted_function_level_cycle(tmp_path: Path) -> None:
+    """A copy of the package with one import planted inside a function of core/rotations
+    (signal imports rotations and conventions at module level, conventions imports rotations
+    in a function): the module-level graph has no cycle, the graph of every level has exactly
+    that one, through the three modules."""
+    copy = tmp_path / "quadlog"
+    for p in ROOT.rglob("*.py"):
+        (copy / p.relative_to(ROOT)).parent.mkdir(parents=True, exist_ok=True)
+        (copy / p.relative_to(ROOT)).write_text(p.read_text(encoding="utf-8"), encoding="utf-8")
+    rot = copy / "core" / "rotations.py"
+    rot.write_text(
+        rot.read_text(encoding="utf-8")
+        + "\n\ndef _planted() -> None:\n    from quadlog.core.signal import slerp  # noqa\n",
+        encoding="utf-8",
+    )
+    mods = _modules(copy)
+    assert sorted(mods) == sorted(MODULES)
+    assert _cycles(_without_package_inits(_graph(mods, copy, top_only=True), mods)) == []
+    found = _cycles(_without_package_inits(_graph(mods, copy), mods))
+    assert found == [["quadlog.conventions", "quadlog.core.rotations", "quadlog.core.signal"]]
 
 
 def test_the_checker_sees_a_violation_and_a_cycle() -> None:

@@ -1,8 +1,9 @@
-"""Signal helpers on sampled series: linear interpolation, gap masks, smoothed derivatives.
+"""Signal helpers on sampled series: linear and spherical (attitude) interpolation, gap masks,
+smoothed derivatives, band RMS.
 
 Pure functions on arrays (no I/O), used by the aligner of :mod:`quadlog.io.align` and by the
-offline tools of :mod:`quadlog.replay` alike. Attitude interpolation is
-:func:`quadlog.core.rotations.slerp`.
+offline tools of :mod:`quadlog.replay` alike. They build on :mod:`quadlog.core.rotations` and
+:mod:`quadlog.conventions`, which import nothing from here.
 """
 
 from __future__ import annotations
@@ -13,6 +14,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.conventions import G
+from quadlog.core.rotations import quat_to_rot
+
 __all__ = [
     "BLOCK",
     "band_rms",
@@ -22,6 +26,7 @@ __all__ = [
     "gap_mask",
     "interp_linear",
     "same_times",
+    "slerp",
     "smoothed_derivative",
 ]
 
@@ -66,6 +71,66 @@ def interp_linear(
     if y.ndim == 1:
         return np.interp(t, t_src, y)
     return np.stack([np.interp(t, t_src, y[:, j]) for j in range(y.shape[1])], axis=1)
+
+
+def slerp(
+    t_src: NDArray[np.floating[Any]],
+    q_src: NDArray[np.floating[Any]],
+    t: NDArray[np.floating[Any]],
+) -> NDArray[np.float64]:
+    """Spherical linear interpolation of unit quaternions (scalar first) at the times ``t``.
+
+    ``t_src`` must be strictly increasing, ``q_src`` has shape ``(n, 4)``; ``q`` and ``-q``
+    are the same rotation, and each interval takes the shorter arc. Times outside the span hold
+    the end attitude. The result is normalised and has ``w >= 0`` (as in
+    :mod:`quadlog.conventions`). Evaluated in blocks of ``t`` (each row depends only on its own
+    time), so its temporaries stay small on an hour-long log.
+    """
+    ts = np.asarray(t_src, dtype=np.float64)
+    qs = np.asarray(q_src, dtype=np.float64)
+    tq = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    if qs.ndim != 2 or qs.shape[1] != 4 or ts.shape != (qs.shape[0],) or qs.shape[0] < 1:
+        msg = f"need t_src (n,) and q_src (n, 4) with n >= 1, got {ts.shape} and {qs.shape}"
+        raise ValueError(msg)
+    qs = qs / np.linalg.norm(qs, axis=1, keepdims=True)
+    # at the knots: the samples themselves, as the general evaluation gives them there (up to
+    # the sign of zeros, and of the whole quaternion where w is exactly 0 at the last knot:
+    # q and -q, the same rotation)
+    if same_times(ts, tq):
+        on: NDArray[np.float64] = by_rows(_normalised_w_positive, qs)
+        return on
+    out: NDArray[np.float64] = by_rows(lambda tb: _slerp_block(ts, qs, tb), tq)
+    return out
+
+
+def _normalised_w_positive(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    out = q / np.linalg.norm(q, axis=1, keepdims=True)
+    result: NDArray[np.float64] = np.where(out[:, :1] < 0.0, -out, out)
+    return result
+
+
+def _slerp_block(
+    ts: NDArray[np.float64], qs: NDArray[np.float64], tq: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    if qs.shape[0] == 1:
+        out = np.repeat(qs, tq.shape[0], axis=0)
+    else:
+        i = np.clip(np.searchsorted(ts, tq, side="right") - 1, 0, ts.shape[0] - 2)
+        u = np.clip((tq - ts[i]) / (ts[i + 1] - ts[i]), 0.0, 1.0)[:, None]
+        q0 = qs[i]
+        q1 = qs[i + 1]
+        dot = np.sum(q0 * q1, axis=1, keepdims=True)
+        q1 = np.where(dot < 0.0, -q1, q1)
+        dot = np.abs(dot)
+        # angle between q0 and q1 from atan2 (accurate for tiny angles, unlike arccos)
+        theta = np.arctan2(np.linalg.norm(q1 - dot * q0, axis=1, keepdims=True), dot)
+        sin_t = np.sin(theta)
+        small = sin_t < 1e-12
+        safe = np.where(small, 1.0, sin_t)
+        w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
+        w1 = np.where(small, u, np.sin(u * theta) / safe)
+        out = w0 * q0 + w1 * q1
+    return _normalised_w_positive(out)
 
 
 def gap_mask(
@@ -135,9 +200,6 @@ def derive_specific_force(
     ``f = R^T (dv/dt - g e3)``, the derivative by :func:`smoothed_derivative` over ``window``
     seconds. For a log without an IMU (motion capture only); it carries the smoothing's lag
     and attenuation and none of an accelerometer's own offset."""
-    from quadlog.conventions import G
-    from quadlog.core.rotations import quat_to_rot
-
     a = smoothed_derivative(t, v, window)
     a[:, 2] -= G
     out: NDArray[np.float64] = np.einsum("nji,nj->ni", quat_to_rot(q), a)

@@ -25,8 +25,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core.rotations import slerp
-from quadlog.core.signal import BLOCK, by_rows, derive_velocity, gap_mask, interp_linear
+from quadlog.core.signal import (
+    BLOCK,
+    by_rows,
+    derive_velocity,
+    gap_mask,
+    interp_linear,
+    slerp,
+)
 from quadlog.errors import InvalidValueError
 
 __all__ = [

@@ -7,6 +7,7 @@ from quadlog.replay.dragfusion import (
     recommended_parameters,
 )
 from quadlog.replay.run import (
+    D_HAT_BOUND,
     ESTIMATORS,
     ReplayError,
     ReplayGains,
@@ -17,7 +18,6 @@ from quadlog.replay.run import (
     replay,
 )
 from quadlog.replay.whatif import (
-    D_HAT_BOUND,
     TOLERANCE,
     flown_method,
     reference_table_from_log,

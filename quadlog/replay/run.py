@@ -45,27 +45,37 @@ from quadlog.replay.results import (
     ReplaySummary,
     WindEstimate,
 )
-from quadlog.replay.whatif import D_HAT_BOUND, d_hat_limits
 
 if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
+    "D_HAT_BOUND",
     "ESTIMATORS",
     "THRUST_SOURCES",
     "ReplayError",
     "ReplayGains",
     "ReplayResult",
+    "d_hat_limits",
     "gains_from_spec",
     "gains_from_vehicle",
     "replay",
 ]
 
 ESTIMATORS = ("adaptive", "do", "du_do", "wso")
+D_HAT_BOUND = 5.0  # an adaptive d_hat beyond this many times the prior D has diverged
 
 
 class ReplayError(InvalidValueError):
     """Bad input to replay: names the value or file and the reason."""
+
+
+def d_hat_limits(prior: Sequence[float] | NDArray[np.float64], factor: float) -> list[float]:
+    """Per-axis plausible maximum of an adaptive ``d_hat`` (1/s): ``factor`` times the prior D,
+    the largest prior for an axis whose prior is 0."""
+    d = np.asarray(prior, dtype=np.float64)
+    top = float(np.max(d)) if d.size and np.max(d) > 0 else 0.0
+    return [float(factor * (x if x > 0 else top)) for x in d]
 
 
 @dataclasses.dataclass(frozen=True)

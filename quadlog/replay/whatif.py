@@ -49,17 +49,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.laws import METHODS
-from quadlog.core.signal import band_rms
+from quadlog.core.signal import band_rms, derive_velocity, interp_linear
 from quadlog.core.tracking import metric_window, tracking_rmse
 from quadlog.identify.models import DragModel
 from quadlog.model.flightlog import FlightLog
 from quadlog.replay.results import WindEstimate
+from quadlog.replay.run import D_HAT_BOUND, ReplayError, d_hat_limits
 
 __all__ = [
-    "D_HAT_BOUND",
     "ERROR_BANDS_HZ",
     "TOLERANCE",
-    "d_hat_limits",
     "flown_method",
     "reference_table_from_log",
     "what_if",
@@ -67,7 +66,6 @@ __all__ = [
 ]
 
 TOLERANCE = 0.30  # relative RMSE error of the re-flight within which the ranking is given
-D_HAT_BOUND = 5.0  # an adaptive d_hat beyond this many times the prior D has diverged
 # tracking-error bands (Hz): the mean and slow drift, the lap frequencies of the paper's circles
 # (0.35 Hz for Test #1), the position loop, the attitude loop and noise
 ERROR_BANDS_HZ: tuple[tuple[float, float], ...] = (
@@ -85,9 +83,6 @@ def reference_table_from_log(log: FlightLog, rate: float = 100.0) -> NDArray[np.
     Jerk and snap, which logs do not carry, are the gradients of the logged acceleration
     setpoint smoothed over 0.1 s (they only feed the attitude feed-forward).
     """
-    from quadlog.core.signal import derive_velocity, interp_linear
-    from quadlog.replay.run import ReplayError
-
     if not (log.has("p_d") and log.has("v_d") and log.has("a_d")):
         raise ReplayError(
             log.source or "log", "closed-loop what-if needs the setpoints p_d, v_d, a_d"
@@ -143,14 +138,6 @@ def wind_for_simulator(est: WindEstimate | None) -> tuple[list[float], list[dict
             )
         zeroed.append({"axis": a, "reason": reason})
     return used, zeroed
-
-
-def d_hat_limits(prior: Sequence[float] | NDArray[np.float64], factor: float) -> list[float]:
-    """Per-axis plausible maximum of an adaptive ``d_hat`` (1/s): ``factor`` times the prior D,
-    the largest prior for an axis whose prior is 0."""
-    d = np.asarray(prior, dtype=np.float64)
-    top = float(np.max(d)) if d.size and np.max(d) > 0 else 0.0
-    return [float(factor * (x if x > 0 else top)) for x in d]
 
 
 def _plant(
@@ -377,7 +364,6 @@ def what_if(
     motor lag and gains are used; ``wind``: the WSO's estimate (or a constant, None
     components set to zero). Returns a :class:`WhatIf` (``to_dict()`` for JSON).
     """
-    from quadlog.replay.run import ReplayError
     from quadlog.sim import load_scenario
     from quadlog.sim.scenario import Sensors, load_vehicle
 

@@ -1,4 +1,4 @@
-"""core.signal and core.rotations.slerp: a source sampled on the time base is copied, not
+"""core.signal (its slerp too): a source sampled on the time base is copied, not
 searched, and the copy is exactly what the general evaluation gives at the knots."""
 
 from __future__ import annotations
@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from quadlog.core.rotations import _slerp_block, slerp
-from quadlog.core.signal import BLOCK, gap_mask, interp_linear, same_times
+from quadlog.core.signal import BLOCK, _slerp_block, gap_mask, interp_linear, same_times, slerp
 
 
 def _times(n: int, seed: int) -> np.ndarray:

@@ -4,6 +4,7 @@
   built-in ROS profiles detected from a log's topics;
 - :mod:`.columns`: a lab's CSV or Parquet export through the ``[columns]`` of a map;
 - :mod:`.ros`: ROS logs through a topic map and the aligner;
+- :mod:`.thrust`: a declared thrust unit into the thrust columns (ros and columns share it);
 - :mod:`.px4`: PX4 ULog;
 - :mod:`.quadlog`: quadlog's own MCAP and bags (the topic table the writers share).
 """

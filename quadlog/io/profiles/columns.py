@@ -60,6 +60,7 @@ from quadlog.core.rotations import quat_to_rot
 from quadlog.core.signal import derive_specific_force, derive_velocity
 from quadlog.io.containers.tabular import RawTable
 from quadlog.io.errors import LogReadError
+from quadlog.io.profiles.thrust import THRUST_UNITS, thrust_columns
 from quadlog.model.flightlog import FlightLog, LogMeta
 
 __all__ = ["COLUMN_ROLES", "ColumnMap", "flightlog_from_table", "parse_column_map"]
@@ -184,7 +185,7 @@ def parse_column_map(src: str, data: dict[str, Any]) -> ColumnMap:
         src,
         "units.thrust",
         units.get("thrust", "normalized" if "hover_throttle" in cols else "newton"),
-        ("newton", "mass_normalized", "normalized"),
+        THRUST_UNITS,
     )
     if "hover_throttle" in cols and thrust_units != "normalized":
         raise LogReadError(
@@ -271,8 +272,6 @@ def flightlog_from_table(
     a column the file lacks, a list of the wrong length, text where numbers are expected, an
     attitude that is not a unit quaternion, or a thrust the declared units cannot be.
     """
-    from quadlog.io.profiles.ros import thrust_columns
-
     path = table.path
     if table.n_rows < 2:
         raise LogReadError(path, f"the table has {table.n_rows} rows; a flight needs at least 2")

@@ -42,6 +42,7 @@ from typing import Any
 
 from quadlog.io.errors import LogReadError
 from quadlog.io.profiles.columns import ColumnMap, parse_column_map
+from quadlog.io.profiles.thrust import THRUST_UNITS
 from quadlog.io.raw import RawLog, TopicInfo
 from quadlog.model.flightlog import MASS_RANGE
 
@@ -184,7 +185,7 @@ def load_map(path: str | Path) -> TopicMap:
             src,
             "units.thrust",
             units.get("thrust", "newton"),
-            ("newton", "mass_normalized", "normalized"),
+            THRUST_UNITS,
         )
     )
     mass = data.get("vehicle", {}).get("mass")

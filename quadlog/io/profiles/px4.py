@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core.rotations import slerp
+from quadlog.core.signal import slerp
 from quadlog.io.align import clean_stamps, gaps, interp_linear, previous_sample, window_mean
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog, Series

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from pyulog import ULog
 
-from quadlog.core.rotations import quat_to_rot, slerp  # the slerp the ULog reader uses
+from quadlog.core.rotations import quat_to_rot
+from quadlog.core.signal import slerp  # the slerp the ULog reader uses
 from quadlog.io.containers.ulog import read_ulog, scan_ulog
 from quadlog.io.errors import LogReadError
 from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
