@@ -69,6 +69,7 @@ from numpy.typing import NDArray
 
 from quadlog.conventions import G
 from quadlog.core._jit import jit, jit_inline
+from quadlog.core.layout import entries, pack
 from quadlog.core.rotations import (
     Mat9,
     Vec3,
@@ -96,6 +97,14 @@ __all__ = [
     "FAESSLER",
     "METHODS",
     "N_PARAMS",
+    "PARAM_LAYOUT",
+    "P_D",
+    "P_GAMMA",
+    "P_KD",
+    "P_KP",
+    "P_L_DO",
+    "P_L_WSO",
+    "P_MASS",
     "WSO",
     "desired_force",
     "drag_specific_force",
@@ -133,7 +142,21 @@ METHODS: tuple[str, ...] = (
 )
 """Method ids in the order of their integer codes."""
 
-N_PARAMS = 19
+PARAM_LAYOUT: tuple[str, ...] = (
+    "mass",
+    *(f"{gain}_{axis}" for gain in ("kp", "kd", "d", "gamma", "l_do", "l_wso") for axis in "xyz"),
+)
+"""The laws' ``prm`` vector (:func:`law_params`): the mass (kg), then the diagonals of ``K_P``,
+``K_D``, ``D``, ``Gamma``, ``L_DO`` and the WSO's ``L``, x y z each. The kernels read it
+through the indices below (the first entry of each diagonal)."""
+P_MASS = PARAM_LAYOUT.index("mass")
+P_KP = PARAM_LAYOUT.index("kp_x")
+P_KD = PARAM_LAYOUT.index("kd_x")
+P_D = PARAM_LAYOUT.index("d_x")
+P_GAMMA = PARAM_LAYOUT.index("gamma_x")
+P_L_DO = PARAM_LAYOUT.index("l_do_x")
+P_L_WSO = PARAM_LAYOUT.index("l_wso_x")
+N_PARAMS = len(PARAM_LAYOUT)
 
 
 def method_id(name: str) -> int:
@@ -178,7 +201,10 @@ def law_params(
         if not np.all(np.isfinite(a)):
             msg = f"{name} must be finite, got {a.tolist()}"
             raise ValueError(msg)
-    return np.concatenate([[float(mass)], *parts])
+    values = {"mass": float(mass)}
+    for gain, a in zip(("kp", "kd", "d", "gamma", "l_do", "l_wso"), parts, strict=True):
+        values.update(entries([f"{gain}_{axis}" for axis in "xyz"], a))
+    return pack(PARAM_LAYOUT, values)
 
 
 @jit_inline
@@ -238,10 +264,10 @@ def desired_force(
     Returns ``(F, est)``: ``F`` in N (world); ``est`` is ``d_hat`` (adaptive, 1/s), the
     disturbance estimate ``dhat`` (do, du_do; N), ``v_w_hat`` (wso; m/s) and zeros otherwise.
     """
-    m = prm[0]
-    kp = _v(prm, 1)
-    kd = _v(prm, 4)
-    d = _v(prm, 7)
+    m = prm[P_MASS]
+    kp = _v(prm, P_KP)
+    kd = _v(prm, P_KD)
+    d = _v(prm, P_D)
     e_p = sub3(p_d, p)
     v_r = add3(v_d, mul3(kp, e_p))
     a_r = add3(a_d, mul3(kp, sub3(v_d, v)))
@@ -259,13 +285,13 @@ def desired_force(
         qd = mul3(mattvec(r, v_r), x)
         return add3(f0, scale3(m, matvec(r, qd))), x
     if method == DO or method == DU_DO:
-        l_do = _v(prm, 13)
+        l_do = _v(prm, P_L_DO)
         dhat = add3(x, scale3(m, mul3(l_do, v)))
         if method == DO:
             return sub3(f0, dhat), dhat
         return sub3(f1, dhat), dhat
     if method == WSO:
-        l_w = _v(prm, 16)
+        l_w = _v(prm, P_L_WSO)
         vw_hat = add3(x, mul3(l_w, v))
         # F1 - Lambda v_w_hat = F0 + Lambda (v_r - v_w_hat): one rotation pair instead of two
         return add3(f0, lambda_times(m, r, d, sub3(v_r, vw_hat))), vw_hat
@@ -293,25 +319,25 @@ def observer_update(
     ``f_app`` is the applied force ``-f b3`` (N, world) held over the step. Methods without an
     observer return ``x`` unchanged.
     """
-    m = prm[0]
+    m = prm[P_MASS]
     if method == ADAPTIVE:
-        kp = _v(prm, 1)
-        gamma = _v(prm, 10)
+        kp = _v(prm, P_KP)
+        gamma = _v(prm, P_GAMMA)
         v_r = add3(v_d, mul3(kp, sub3(p_d, p)))
         s = sub3(v_r, v)
         rate = mul3(gamma, mul3(mattvec(r, v_r), mattvec(r, s)))
         nx = add3(x, scale3(dt, rate))
         return (max(nx[0], 0.0), max(nx[1], 0.0), max(nx[2], 0.0))
     if method == DO or method == DU_DO:
-        l_do = _v(prm, 13)
+        l_do = _v(prm, P_L_DO)
         pred = add3(add3(scale3(m, mul3(l_do, v)), f_app), (0.0, 0.0, m * G))
         if method == DU_DO:
-            pred = sub3(pred, lambda_times(m, r, _v(prm, 7), v))
+            pred = sub3(pred, lambda_times(m, r, _v(prm, P_D), v))
         z_dot = sub3(scale3(-1.0, mul3(l_do, x)), mul3(l_do, pred))
         return add3(x, scale3(dt, z_dot))
     if method == WSO:
-        d = _v(prm, 7)
-        l_w = _v(prm, 16)
+        d = _v(prm, P_D)
+        l_w = _v(prm, P_L_WSO)
         # (1/m) L Lambda y = L R D R^T y, so
         # mu_dot = -L R D R^T (mu + L v - v) - (1/m) L (F_app + m g e3)
         y = add3(x, sub3(mul3(l_w, v), v))
@@ -342,9 +368,9 @@ def wso_model_update(
     estimated airspeed. Reduces to the ``wso`` branch of :func:`observer_update` when ``c =
     0``, ``s = 1`` and ``ku = 0``.
     """
-    m = prm[0]
-    d = _v(prm, 7)
-    l_w = _v(prm, 16)
+    m = prm[P_MASS]
+    d = _v(prm, P_D)
+    l_w = _v(prm, P_L_WSO)
     # y = v_w_hat - v = -(v - v_w_hat), so R^T y = -u and h(-u) = -h(u) (h is odd)
     y = add3(x, sub3(mul3(l_w, v), v))
     uy = mattvec(r, y)
@@ -378,7 +404,7 @@ def run_wso_model(
     est = np.empty((n, 3))
     xs = np.empty((n, 3))
     cc = (c[0], c[1], c[2])
-    l_w = _v(prm, 16)
+    l_w = _v(prm, P_L_WSO)
     x = (x0[0], x0[1], x0[2])
     for k in range(n):
         r = quat_to_rot9(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
@@ -396,11 +422,11 @@ def run_wso_model(
 @jit
 def observer_init(method: int, prm: NDArray[np.float64], v: Vec3, est0: Vec3) -> Vec3:
     """Observer state whose estimate output equals ``est0`` at velocity ``v``."""
-    m = prm[0]
+    m = prm[P_MASS]
     if method == DO or method == DU_DO:
-        return sub3(est0, scale3(m, mul3(_v(prm, 13), v)))
+        return sub3(est0, scale3(m, mul3(_v(prm, P_L_DO), v)))
     if method == WSO:
-        return sub3(est0, mul3(_v(prm, 16), v))
+        return sub3(est0, mul3(_v(prm, P_L_WSO), v))
     return est0
 
 

@@ -26,7 +26,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import MAX_DRAG_D
-from quadlog.core.laws import METHODS, law_params, method_id, run_law_into, run_wso_model
+from quadlog.core.laws import (
+    METHODS,
+    P_L_WSO,
+    law_params,
+    method_id,
+    run_law_into,
+    run_wso_model,
+)
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.identify.models import DragModel, default_components, rotor_from_commands
@@ -401,7 +408,7 @@ def replay(
                 # d3 about 0: the vertical wind does not change the modelled forces, yet it
                 # enters |u| of the quadratic term; left free it drifts and drags x, y along
                 prm_w = prm.copy()
-                prm_w[18] = 0.0
+                prm_w[P_L_WSO + 2] = 0.0  # the WSO gain on z
                 x_init = x_init.copy()
                 x_init[2] = 0.0
                 warnings.append(

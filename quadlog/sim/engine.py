@@ -104,6 +104,23 @@ VEH_LAYOUT = (
 kg/m, as RotorPy's ``k_d``, ``k_z``, ``k_flap``, ``k_h``); ``thrust_gain`` is the plant's
 thrust coefficient over the nominal one (``1 + thrust_map_error``); ``battery_sag`` (1/s) is
 the fraction of the commanded rotor speed lost per second of flight."""
+VEH_MASS = VEH_LAYOUT.index("mass")
+VEH_J = VEH_LAYOUT.index("jx")  # jx, jy, jz
+VEH_K_F = VEH_LAYOUT.index("k_f")
+VEH_MOTOR_TAU = VEH_LAYOUT.index("motor_tau")
+VEH_W_MIN = VEH_LAYOUT.index("w_min")
+VEH_W_MAX = VEH_LAYOUT.index("w_max")
+VEH_ROTOR_DEPENDENT = VEH_LAYOUT.index("rotor_dependent")
+VEH_D = VEH_LAYOUT.index("d1")  # d1, d2, d3
+VEH_C = VEH_LAYOUT.index("c1")  # c1, c2, c3
+VEH_W_HOVER = VEH_LAYOUT.index("w_hover")
+VEH_QUADRATIC_ON_NORM = VEH_LAYOUT.index("quadratic_on_norm")
+VEH_ROTOR_AERO = VEH_LAYOUT.index("rotor_aero")
+VEH_ROTOR_DRAG = VEH_LAYOUT.index("rotor_drag_x")  # x, y, z
+VEH_FLAPPING = VEH_LAYOUT.index("flapping")
+VEH_TRANSLATIONAL_LIFT = VEH_LAYOUT.index("translational_lift")
+VEH_THRUST_GAIN = VEH_LAYOUT.index("thrust_gain")
+VEH_BATTERY_SAG = VEH_LAYOUT.index("battery_sag")
 
 SENS_LAYOUT = (
     "mocap_div",
@@ -126,9 +143,29 @@ SENS_LAYOUT = (
     "attitude_estimator",
     "attitude_gain",
 )
+"""The kernel's ``sens`` array (:func:`quadlog.sim.simulate.sensor_array`)."""
+SENS_MOCAP_DIV = SENS_LAYOUT.index("mocap_div")
+SENS_LATENCY_STEPS = SENS_LAYOUT.index("latency_steps")
+SENS_POS_NOISE = SENS_LAYOUT.index("pos_noise")
+SENS_VEL_ALPHA = SENS_LAYOUT.index("vel_alpha")
+SENS_ATT_NOISE = SENS_LAYOUT.index("att_noise")
+SENS_GYRO_NOISE = SENS_LAYOUT.index("gyro_noise")
+SENS_GYRO_BIAS = SENS_LAYOUT.index("gyro_bias")
+SENS_ACC_NOISE = SENS_LAYOUT.index("acc_noise")
+SENS_ACC_BIAS = SENS_LAYOUT.index("acc_bias")
+SENS_ESTIMATOR = SENS_LAYOUT.index("estimator")
+SENS_GAIN_P = SENS_LAYOUT.index("gain_p")
+SENS_GAIN_V = SENS_LAYOUT.index("gain_v")
+SENS_ACC_VIBRATION = SENS_LAYOUT.index("acc_vibration")
+SENS_VIB_PHASE = SENS_LAYOUT.index("vib_phase_1")  # rotors 1..4
+SENS_ATTITUDE_ESTIMATOR = SENS_LAYOUT.index("attitude_estimator")
+SENS_ATTITUDE_GAIN = SENS_LAYOUT.index("attitude_gain")
 
 LIM_LAYOUT = ("position_error_m", "estimate_error_m", "tilt_rad")
 """The kernel's ``lim`` array: the bounds a run must stay within."""
+LIM_POSITION_ERROR = LIM_LAYOUT.index("position_error_m")
+LIM_ESTIMATE_ERROR = LIM_LAYOUT.index("estimate_error_m")
+LIM_TILT = LIM_LAYOUT.index("tilt_rad")
 
 DIVERGENCE_CAUSES: tuple[str, ...] = (
     "",
@@ -215,12 +252,12 @@ def _rotor_wrench(
     """The wrench with the per-rotor aerodynamics (see :func:`_wrench`), given the body
     airspeed ``(bx, by, bz)`` and the centre-of-mass drag factors. Called, not inlined: the
     default plant's code carries only a call in a branch that is never taken."""
-    m = veh[0]
-    kdx = veh[19]
-    kdy = veh[20]
-    kdz = veh[21]
-    kfl = veh[22]
-    kh = veh[23]
+    m = veh[VEH_MASS]
+    kdx = veh[VEH_ROTOR_DRAG]
+    kdy = veh[VEH_ROTOR_DRAG + 1]
+    kdz = veh[VEH_ROTOR_DRAG + 2]
+    kfl = veh[VEH_FLAPPING]
+    kh = veh[VEH_TRANSLATIONAL_LIFT]
     wx, wy, wz = x[10], x[11], x[12]
     frx = 0.0
     fry = 0.0
@@ -246,9 +283,9 @@ def _rotor_wrench(
         tx += ry * fz_i + kfl * wi * uy
         ty += -rx * fz_i - kfl * wi * ux
         tz += rx * hy - ry * hx + alloc[3, i] * ti0
-    fbx = -m * (ds * veh[10] * bx + veh[13] * nx * bx) + frx
-    fby = -m * (ds * veh[11] * by + veh[14] * ny * by) + fry
-    fbz = -m * (ds * veh[12] * bz + veh[15] * nz * bz) + frz
+    fbx = -m * (ds * veh[VEH_D] * bx + veh[VEH_C] * nx * bx) + frx
+    fby = -m * (ds * veh[VEH_D + 1] * by + veh[VEH_C + 1] * ny * by) + fry
+    fbz = -m * (ds * veh[VEH_D + 2] * bz + veh[VEH_C + 2] * nz * bz) + frz
     return (fbx, fby, fbz, tx, ty, tz)
 
 
@@ -263,8 +300,8 @@ def _wrench(
 ) -> tuple[float, float, float, float, float, float]:
     """Body-frame force (N, gravity excluded) and moment (N m) on the vehicle at state ``x``.
 
-    Without the per-rotor aerodynamics (``aero`` false; ``veh[18] == 0``): rotor thrusts
-    ``k_f w_i^2`` along ``-b3``, moments from the allocation, the CoM drag of the module
+    Without the per-rotor aerodynamics (``aero`` false; ``veh[VEH_ROTOR_AERO] == 0``): rotor
+    thrusts ``k_f w_i^2`` along ``-b3``, moments from the allocation, the CoM drag of the module
     docstring. With them, each rotor ``i`` at ``r_i`` (FRD, in the plane of the centre of
     mass, from the allocation's arm geometry) sees the local airspeed ``u_i = u + w x r_i``
     and produces, as RotorPy 3.0.0's ``Multirotor.compute_body_wrench``
@@ -279,11 +316,11 @@ def _wrench(
       its sign kept);
     - the moment ``r_i x (H_i - T_i b3)`` and the yaw torque ``spin_i c k_f w_i^2``.
 
-    ``k_f`` is the plant's: the nominal one times ``1 + thrust_map_error`` (``veh[24]``); the
-    controllers' allocation keeps the nominal one.
+    ``k_f`` is the plant's: the nominal one times ``1 + thrust_map_error``
+    (``veh[VEH_THRUST_GAIN]``); the controllers' allocation keeps the nominal one.
     """
-    m = veh[0]
-    kf = veh[4] * veh[24]
+    m = veh[VEH_MASS]
+    kf = veh[VEH_K_F] * veh[VEH_THRUST_GAIN]
     vax = x[3] - w[0]
     vay = x[4] - w[1]
     vaz = x[5] - w[2]
@@ -292,9 +329,9 @@ def _wrench(
     by = r[1] * vax + r[4] * vay + r[7] * vaz
     bz = r[2] * vax + r[5] * vay + r[8] * vaz
     ds = 1.0
-    if veh[9] > 0.0:
-        ds = (x[13] + x[14] + x[15] + x[16]) / (4.0 * veh[16])
-    if veh[17] > 0.0:  # quadratic term on the airspeed norm, c_i |u| u_i
+    if veh[VEH_ROTOR_DEPENDENT] > 0.0:
+        ds = (x[13] + x[14] + x[15] + x[16]) / (4.0 * veh[VEH_W_HOVER])
+    if veh[VEH_QUADRATIC_ON_NORM] > 0.0:  # quadratic term on the airspeed norm, c_i |u| u_i
         un = math.sqrt(bx * bx + by * by + bz * bz)
         nx = un
         ny = un
@@ -313,9 +350,9 @@ def _wrench(
     tx = alloc[1, 0] * t1 + alloc[1, 1] * t2 + alloc[1, 2] * t3 + alloc[1, 3] * t4
     ty = alloc[2, 0] * t1 + alloc[2, 1] * t2 + alloc[2, 2] * t3 + alloc[2, 3] * t4
     tz = alloc[3, 0] * t1 + alloc[3, 1] * t2 + alloc[3, 2] * t3 + alloc[3, 3] * t4
-    fbx = -m * (ds * veh[10] * bx + veh[13] * nx * bx)
-    fby = -m * (ds * veh[11] * by + veh[14] * ny * by)
-    fbz = -m * (ds * veh[12] * bz + veh[15] * nz * bz) - f
+    fbx = -m * (ds * veh[VEH_D] * bx + veh[VEH_C] * nx * bx)
+    fby = -m * (ds * veh[VEH_D + 1] * by + veh[VEH_C + 1] * ny * by)
+    fbz = -m * (ds * veh[VEH_D + 2] * bz + veh[VEH_C + 2] * nz * bz) - f
     return (fbx, fby, fbz, tx, ty, tz)
 
 
@@ -323,7 +360,7 @@ def _wrench(
 def _motor_gain(veh: NDArray[np.float64], t: float) -> float:
     """Battery sag: the rotor speed a command reaches, as a fraction of the command, at ``t``
     (``1 - sag t``, floored at 0; exactly 1 without sag)."""
-    return max(1.0 - veh[25] * t, 0.0)
+    return max(1.0 - veh[VEH_BATTERY_SAG] * t, 0.0)
 
 
 @jit_inline
@@ -338,7 +375,7 @@ def _deriv(
     aero: bool,
 ) -> None:
     """State derivative into ``out[:17]``; specific force (body) into ``out[17:20]``."""
-    m = veh[0]
+    m = veh[VEH_MASS]
     r = quat_to_rot9(x[6], x[7], x[8], x[9])
     fbx, fby, fbz, tx, ty, tz = _wrench(x, r, veh, alloc, w, aero)
     out[0] = x[3]
@@ -353,11 +390,11 @@ def _deriv(
     out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
     out[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
     out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
-    jx, jy, jz = veh[1], veh[2], veh[3]
+    jx, jy, jz = veh[VEH_J], veh[VEH_J + 1], veh[VEH_J + 2]
     out[10] = (tx - (wy * jz * wz - wz * jy * wy)) / jx
     out[11] = (ty - (wz * jx * wx - wx * jz * wz)) / jy
     out[12] = (tz - (wx * jy * wy - wy * jx * wx)) / jz
-    tau_m = veh[6]
+    tau_m = veh[VEH_MOTOR_TAU]
     gain = _motor_gain(veh, t)
     for i in range(4):
         out[13 + i] = (cmd[i] * gain - x[13 + i]) / tau_m
@@ -378,7 +415,7 @@ def _rk4_begin(
     rotor part is refreshed."""
     gain = _motor_gain(veh, t)
     for i in range(4):
-        kk[0, 13 + i] = (cmd[i] * gain - x[13 + i]) / veh[6]
+        kk[0, 13 + i] = (cmd[i] * gain - x[13 + i]) / veh[VEH_MOTOR_TAU]
 
 
 @jit_inline
@@ -475,7 +512,7 @@ def body_wrench(
     excluded) at state ``x`` (:data:`N_STATE` values: p, v, q, w, rotor speeds) in the world
     wind ``wind`` (NED, m/s): the function the kernel integrates, for tests and validation."""
     r = quat_to_rot9(x[6], x[7], x[8], x[9])
-    fw = _wrench(x, r, veh, alloc, (wind[0], wind[1], wind[2]), veh[18] > 0.0)
+    fw = _wrench(x, r, veh, alloc, (wind[0], wind[1], wind[2]), veh[VEH_ROTOR_AERO] > 0.0)
     out = np.empty(6)
     for i in range(6):
         out[i] = fw[i]
@@ -501,7 +538,7 @@ def plant_step(
     kk = np.zeros((4, 20))
     xt = np.zeros(20)
     w = (wind[0], wind[1], wind[2])
-    if veh[18] > 0.0:
+    if veh[VEH_ROTOR_AERO] > 0.0:
         _deriv_aero(xs, kk[0], t, veh, alloc, cmd, w)
         _rk4_aero(xs, kk, xt, t, dt, veh, alloc, cmd, w)
     else:
@@ -640,12 +677,12 @@ def _bound_left(
     ex = x[0] - pd[0]
     ey = x[1] - pd[1]
     ez = x[2] - pd[2]
-    if ex * ex + ey * ey + ez * ez > lim[0] * lim[0]:
+    if ex * ex + ey * ey + ez * ez > lim[LIM_POSITION_ERROR] * lim[LIM_POSITION_ERROR]:
         return 1
     ex = p_est[0] - x[0]
     ey = p_est[1] - x[1]
     ez = p_est[2] - x[2]
-    if ex * ex + ey * ey + ez * ez > lim[1] * lim[1]:
+    if ex * ex + ey * ey + ez * ez > lim[LIM_ESTIMATE_ERROR] * lim[LIM_ESTIMATE_ERROR]:
         return 2
     # R33 = 1 - 2 (qx^2 + qy^2) for a unit quaternion: the world z of b3
     r33 = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
@@ -687,33 +724,33 @@ def run_closed_loop(
     """
     status[0] = np.nan
     status[1] = 0.0
-    cos_tilt = math.cos(min(lim[2], math.pi))
-    aero = veh[18] > 0.0  # the per-rotor aerodynamics (called, see _deriv_aero)
-    m = veh[0]
-    kf = veh[4]
-    w_min = veh[7]
-    w_max = veh[8]
-    mocap_div = int(sens[0])
-    lat = int(sens[1])
-    pos_noise = sens[2]
-    vel_alpha = sens[3]
-    att_noise = sens[4]
-    gyro_noise = sens[5]
-    acc_noise = sens[7]
-    est_mode = int(sens[9])
-    gain_p = sens[10]
-    gain_v = sens[11]
-    vib = sens[12]
+    cos_tilt = math.cos(min(lim[LIM_TILT], math.pi))
+    aero = veh[VEH_ROTOR_AERO] > 0.0  # the per-rotor aerodynamics (called, see _deriv_aero)
+    m = veh[VEH_MASS]
+    kf = veh[VEH_K_F]
+    w_min = veh[VEH_W_MIN]
+    w_max = veh[VEH_W_MAX]
+    mocap_div = int(sens[SENS_MOCAP_DIV])
+    lat = int(sens[SENS_LATENCY_STEPS])
+    pos_noise = sens[SENS_POS_NOISE]
+    vel_alpha = sens[SENS_VEL_ALPHA]
+    att_noise = sens[SENS_ATT_NOISE]
+    gyro_noise = sens[SENS_GYRO_NOISE]
+    acc_noise = sens[SENS_ACC_NOISE]
+    est_mode = int(sens[SENS_ESTIMATOR])
+    gain_p = sens[SENS_GAIN_P]
+    gain_v = sens[SENS_GAIN_V]
+    vib = sens[SENS_ACC_VIBRATION]
     vib_ph = np.zeros(4)
     for i in range(4):
-        vib_ph[i] = sens[13 + i]
-    att_filter = sens[17] > 0.0
-    att_gain = sens[18]
+        vib_ph[i] = sens[SENS_VIB_PHASE + i]
+    att_filter = sens[SENS_ATTITUDE_ESTIMATOR] > 0.0
+    att_gain = sens[SENS_ATTITUDE_GAIN]
     n3 = _normal3(st)
-    gb = (n3[0] * sens[6], n3[1] * sens[6], n3[2] * sens[6])
+    gb = (n3[0] * sens[SENS_GYRO_BIAS], n3[1] * sens[SENS_GYRO_BIAS], n3[2] * sens[SENS_GYRO_BIAS])
     n3 = _normal3(st)
-    ab = (n3[0] * sens[8], n3[1] * sens[8], n3[2] * sens[8])
-    j = (veh[1], veh[2], veh[3])
+    ab = (n3[0] * sens[SENS_ACC_BIAS], n3[1] * sens[SENS_ACC_BIAS], n3[2] * sens[SENS_ACC_BIAS])
+    j = (veh[VEH_J], veh[VEH_J + 1], veh[VEH_J + 2])
     gphi = math.exp(-dt / gust_time_scale)
     gsig = math.sqrt(1.0 - gphi * gphi)
     gusty = wbase[3] > 0.0 or wbase[4] > 0.0
@@ -802,7 +839,7 @@ def run_closed_loop(
             kk[0, 19] + ab[2] + n3a[2] * acc_noise,
         )
         if vib > 0.0:
-            av = _vibration(x, vib_ph, vib, veh[16], alloc)
+            av = _vibration(x, vib_ph, vib, veh[VEH_W_HOVER], alloc)
             acc = (acc[0] + av[0], acc[1] + av[1], acc[2] + av[2])
             for i in range(4):  # rotor angles, advanced over the step
                 vib_ph[i] += x[13 + i] * dt

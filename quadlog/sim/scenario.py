@@ -20,8 +20,10 @@ from numpy.typing import NDArray
 
 from quadlog.conventions import G
 from quadlog.core.laws import METHODS, law_params
+from quadlog.core.layout import pack
 from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.model.flightlog import MASS_RANGE
+from quadlog.sim.engine import LIM_LAYOUT
 from quadlog.sim.fields import MAX_TERMS
 
 __all__ = [
@@ -462,8 +464,15 @@ class Limits:
     tilt: float = 90.0  # deg, b3 from the vertical (beyond 90: upside down)
 
     def as_array(self) -> NDArray[np.float64]:
-        """The kernel's ``lim`` array (``quadlog.sim.engine.LIM_LAYOUT``)."""
-        return np.array([self.position_error, self.estimate_error, math.radians(self.tilt)])
+        """The kernel's ``lim`` array (:data:`quadlog.sim.engine.LIM_LAYOUT`)."""
+        return pack(
+            LIM_LAYOUT,
+            {
+                "position_error_m": self.position_error,
+                "estimate_error_m": self.estimate_error,
+                "tilt_rad": math.radians(self.tilt),
+            },
+        )
 
     def describe(self, cause: int) -> str:
         """The bound a cause code (``quadlog.sim.engine.DIVERGENCE_CAUSES``) stands for."""

@@ -10,15 +10,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog._version import software_version
-from quadlog.core.laws import ADAPTIVE, DO, DU_DO, METHODS, WSO, method_id
+from quadlog.core.laws import ADAPTIVE, DO, DU_DO, METHODS, P_D, WSO, method_id
+from quadlog.core.layout import entries, pack
 from quadlog.core.random import rng_state
 from quadlog.core.tracking import metric_window, tracking_rmse
 from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.model.flightlog import FlightLog, LogMeta
-from quadlog.sim.engine import LOG_COLUMNS, run_closed_loop
+from quadlog.sim.engine import LOG_COLUMNS, SENS_LAYOUT, VEH_LAYOUT, run_closed_loop
 from quadlog.sim.scenario import Scenario, Vehicle, check_flight_size
 
-__all__ = ["SimRun", "rmse", "rotor_phases", "simulate", "vehicle_array"]
+__all__ = ["SimRun", "rmse", "rotor_phases", "sensor_array", "simulate", "vehicle_array"]
 
 
 _EST_NAMES: dict[int, tuple[str, str, str]] = {
@@ -136,27 +137,28 @@ def vehicle_array(v: Vehicle) -> NDArray[np.float64]:
         rd = v.mass * v.drag_d / (4.0 * v.hover_speed)
     # the per-rotor H-force is the plant's rotor drag: no centre-of-mass linear drag beside it
     d_plant = np.zeros(3) if pl.rotor_aero and np.any(rd > 0) else v.drag_d
-    return np.array(
-        [
-            v.mass,
-            *v.inertia,
-            v.k_f,
-            v.torque_coefficient,
-            v.motor_time_constant,
-            v.min_rotor_speed,
-            v.rotor_max_speed,
-            1.0 if v.drag_rotor_speed_dependent else 0.0,
-            *d_plant,
-            *v.drag_quadratic,
-            v.hover_speed,
-            1.0 if v.drag_quadratic_form == "norm" else 0.0,
-            1.0 if pl.rotor_aero else 0.0,
-            *rd,
-            pl.flapping,
-            pl.translational_lift,
-            1.0 + pl.thrust_map_error,
-            pl.battery_sag / 60.0,
-        ]
+    return pack(
+        VEH_LAYOUT,
+        {
+            "mass": v.mass,
+            **entries(("jx", "jy", "jz"), v.inertia),
+            "k_f": v.k_f,
+            "torque_coefficient": v.torque_coefficient,
+            "motor_tau": v.motor_time_constant,
+            "w_min": v.min_rotor_speed,
+            "w_max": v.rotor_max_speed,
+            "rotor_dependent": 1.0 if v.drag_rotor_speed_dependent else 0.0,
+            **entries(("d1", "d2", "d3"), d_plant),
+            **entries(("c1", "c2", "c3"), v.drag_quadratic),
+            "w_hover": v.hover_speed,
+            "quadratic_on_norm": 1.0 if v.drag_quadratic_form == "norm" else 0.0,
+            "rotor_aero": 1.0 if pl.rotor_aero else 0.0,
+            **entries(("rotor_drag_x", "rotor_drag_y", "rotor_drag_z"), rd),
+            "flapping": pl.flapping,
+            "translational_lift": pl.translational_lift,
+            "thrust_gain": 1.0 + pl.thrust_map_error,
+            "battery_sag": pl.battery_sag / 60.0,
+        },
     )
 
 
@@ -170,7 +172,8 @@ def rotor_phases(seed: int) -> NDArray[np.float64]:
     return out
 
 
-def _sensor_array(sc: Scenario, seed: int = 0) -> NDArray[np.float64]:
+def sensor_array(sc: Scenario, seed: int = 0) -> NDArray[np.float64]:
+    """The kernel's ``sens`` array (:data:`quadlog.sim.engine.SENS_LAYOUT`) for a scenario."""
     s = sc.sensors
     dt = 1.0 / sc.physics_rate
     mocap_div = round(sc.physics_rate / s.mocap_rate)
@@ -186,26 +189,26 @@ def _sensor_array(sc: Scenario, seed: int = 0) -> NDArray[np.float64]:
     gain_p = min(2.0 * 0.7 * w * md, 1.0)
     gain_v = w * w * md
     mode = 1.0 if s.estimator == "complementary" else 0.0
-    return np.array(
-        [
-            mocap_div,
-            lat,
-            s.pos_noise,
-            alpha,
-            s.att_noise,
-            s.gyro_noise,
-            s.gyro_bias,
-            s.acc_noise,
-            s.acc_bias,
-            mode,
-            gain_p,
-            gain_v,
-            s.acc_vibration,
-            *rotor_phases(seed),
-            1.0 if s.attitude_estimator == "complementary" else 0.0,
-            2.0 * math.pi * s.attitude_bandwidth_hz,
-        ],
-        dtype=np.float64,
+    return pack(
+        SENS_LAYOUT,
+        {
+            "mocap_div": mocap_div,
+            "latency_steps": lat,
+            "pos_noise": s.pos_noise,
+            "vel_alpha": alpha,
+            "att_noise": s.att_noise,
+            "gyro_noise": s.gyro_noise,
+            "gyro_bias": s.gyro_bias,
+            "acc_noise": s.acc_noise,
+            "acc_bias": s.acc_bias,
+            "estimator": mode,
+            "gain_p": gain_p,
+            "gain_v": gain_v,
+            "acc_vibration": s.acc_vibration,
+            **entries([f"vib_phase_{i}" for i in (1, 2, 3, 4)], rotor_phases(seed)),
+            "attitude_estimator": 1.0 if s.attitude_estimator == "complementary" else 0.0,
+            "attitude_gain": 2.0 * math.pi * s.attitude_bandwidth_hz,
+        },
     )
 
 
@@ -241,7 +244,7 @@ def simulate(
         if cd.shape != (3,) or not np.all(np.isfinite(cd)) or np.any(cd < 0):
             raise ScenarioError("controller D", f"must be 3 finite numbers >= 0, got {cd.tolist()}")
         prm = prm.copy()
-        prm[7:10] = cd
+        prm[P_D : P_D + 3] = cd
     k_r, k_w = veh.gains.attitude_si(veh.inertia)
     alloc = veh.allocation()
     # the controller's thrust map: rotor thrusts from the wrench it wants (a map error is the
@@ -261,7 +264,7 @@ def simulate(
         alloc_ctrl,
         k_r,
         k_w,
-        _sensor_array(sc, seed),
+        sensor_array(sc, seed),
         sc.traj_table,
         sc.ref_table,
         sc.wind_base,
