@@ -72,7 +72,7 @@ def sim(
         if drag is not None:
             import dataclasses
 
-            from quadlog.io.dragfile import read_drag_toml
+            from quadlog.identify.dragfile import read_drag_toml
 
             sc = dataclasses.replace(
                 sc, vehicle=dataclasses.replace(sc.vehicle, drag_d=read_drag_toml(drag))

@@ -500,9 +500,9 @@ def replay(
     def body() -> None:
         import numpy as np
 
+        from quadlog.identify.dragfile import read_drag_model
         from quadlog.io import write_log
         from quadlog.io.atomic import check_output_path
-        from quadlog.io.dragfile import read_drag_model
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
         from quadlog.replay import DRAG_ESTIMATORS, gains_from_file, gains_from_vehicle
@@ -870,8 +870,8 @@ def report(
     """
 
     def body() -> None:
+        from quadlog.identify.dragfile import read_drag_toml
         from quadlog.io.atomic import atomic_output, check_output_path
-        from quadlog.io.dragfile import read_drag_toml
         from quadlog.io.ingest import open_log
         from quadlog.io.profiles import load_map
         from quadlog.pipeline.logreport import report_blocks
@@ -963,7 +963,7 @@ def view(
                 raise InvalidValueError("--save", f"expected a .rrd file, got {save.name!r}")
         dd = None
         if drag is not None:
-            from quadlog.io.dragfile import read_drag_toml
+            from quadlog.identify.dragfile import read_drag_toml
 
             dd = read_drag_toml(drag)
         tmap = load_map(topic_map) if topic_map is not None else None

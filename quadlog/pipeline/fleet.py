@@ -83,7 +83,7 @@ def _plan(spec: dict[str, Any], n_validate: int = 0) -> tuple[str, Any, Any, Any
         if opts.wind:
             raise InvalidValueError("--wind", "with --known-wind the wind is held, not fitted")
         return "calibration", opts, known, None
-    from quadlog.io.dragfile import read_drag_model
+    from quadlog.identify.dragfile import read_drag_model
 
     if not opts.wind:
         raise InvalidValueError("--drag", "with identify it fits the wind: add --wind")

@@ -13,8 +13,8 @@ import pytest
 
 from quadlog.identify import IdentifyError, IdentifyOptions
 from quadlog.identify.calibrate import calibrate, wind_with_model
+from quadlog.identify.dragfile import read_drag_model
 from quadlog.io import write_log
-from quadlog.io.dragfile import read_drag_model
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
 from quadlog.sim.scenario import Scenario

@@ -19,8 +19,8 @@ import pytest
 
 from quadlog.identify import IdentifyOptions
 from quadlog.identify.calibrate import calibrate, wind_with_model
+from quadlog.identify.dragfile import read_drag_model, read_drag_toml
 from quadlog.io import write_log
-from quadlog.io.dragfile import read_drag_model, read_drag_toml
 from quadlog.model.flightlog import FlightLog
 from quadlog.replay import gains_from_file, replay
 from quadlog.sim import load_scenario, simulate

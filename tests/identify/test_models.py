@@ -161,7 +161,7 @@ def test_model_wso_converges_to_a_constant_wind_on_the_quadratic_model() -> None
 @pytest.mark.parametrize("form", ["linear", "quadratic", "rotor"])
 def test_vehicle_toml_round_trip(form: str, tmp_path: Path) -> None:
     from quadlog.identify.calibrate import model_to_toml
-    from quadlog.io.dragfile import read_drag_model
+    from quadlog.identify.dragfile import read_drag_model
 
     rotor = form == "rotor"
     data = [_flight(1, (0.0, 0.0, 0.0), rotor=rotor), _flight(2, (8.0, 0.0, 0.0), rotor=rotor)]
@@ -280,8 +280,7 @@ def test_airspeed_map_enters_the_wind_fit_and_the_prediction() -> None:
 
 def test_airspeed_map_vehicle_toml_round_trip_and_old_files(tmp_path: Path) -> None:
     from quadlog.identify.calibrate import model_to_toml
-    from quadlog.io.dragfile import read_drag_model
-    from quadlog.io.errors import LogReadError
+    from quadlog.identify.dragfile import DragFileError, read_drag_model
 
     data = [_flight(40 + k, (w[0], 0.0, 0.0), ku=0.01) for k, w in enumerate(WINDS3)]
     m = fit_model(data, "quadratic", WINDS3, axes=(0, 1, 2), thrust_map="airspeed")
@@ -302,10 +301,10 @@ def test_airspeed_map_vehicle_toml_round_trip_and_old_files(tmp_path: Path) -> N
     assert read_drag_model(p)[0].thrust_map == "scale"
     # an airspeed map without its coefficient is refused, naming what is missing
     p.write_text(text.replace("thrust_airspeed = ", "not_it = "))
-    with pytest.raises(LogReadError, match="missing thrust_airspeed"):
+    with pytest.raises(DragFileError, match="missing thrust_airspeed"):
         read_drag_model(p)
     p.write_text(text.replace('thrust_map = "airspeed"', 'thrust_map = "cubic"'))
-    with pytest.raises(LogReadError, match="thrust_map must be one of scale, airspeed"):
+    with pytest.raises(DragFileError, match="thrust_map must be one of scale, airspeed"):
         read_drag_model(p)
 
 

@@ -1,5 +1,10 @@
 """``drag.toml``: the file ``quadlog identify -o`` writes and the simulator and replay read;
-``vehicle.toml``: its extension with a calibrated drag model (``identify --known-wind -o``)."""
+``vehicle.toml``: its extension with a calibrated drag model (``identify --known-wind -o``).
+
+The readers, beside their writers (:meth:`quadlog.identify.run.IdentifyResult.to_toml` and
+:func:`quadlog.identify.calibrate.model_to_toml`). Errors are :class:`DragFileError`, one
+line naming the file and what is wrong.
+"""
 
 from __future__ import annotations
 
@@ -12,10 +17,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import MAX_DRAG_D
+from quadlog.errors import InvalidValueError
 from quadlog.identify.models import FORMS, THRUST_MAPS, DragModel
-from quadlog.io.errors import LogReadError
 
-__all__ = ["read_drag_model", "read_drag_toml"]
+__all__ = ["DragFileError", "read_drag_model", "read_drag_toml"]
+
+
+class DragFileError(InvalidValueError):
+    """A drag or vehicle file that cannot be read: ``str()`` names the file and the reason."""
 
 
 def read_drag_toml(path: str | os.PathLike[str]) -> NDArray[np.float64]:
@@ -25,11 +34,11 @@ def read_drag_toml(path: str | os.PathLike[str]) -> NDArray[np.float64]:
         with p.open("rb") as fh:
             data = tomllib.load(fh)
     except FileNotFoundError:
-        raise LogReadError(str(p), "drag file does not exist") from None
+        raise DragFileError(str(p), "drag file does not exist") from None
     except OSError as err:
-        raise LogReadError(str(p), f"cannot read drag file: {err.strerror}") from None
+        raise DragFileError(str(p), f"cannot read drag file: {err.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:  # TOML is UTF-8
-        raise LogReadError(str(p), f"drag file is not valid TOML: {err}") from None
+        raise DragFileError(str(p), f"drag file is not valid TOML: {err}") from None
     d = data.get("drag", {}).get("d") if isinstance(data.get("drag"), dict) else None
     ok = (
         isinstance(d, list)
@@ -39,10 +48,10 @@ def read_drag_toml(path: str | os.PathLike[str]) -> NDArray[np.float64]:
         )
     )
     if not ok:
-        raise LogReadError(str(p), f"[drag] d must be 3 finite numbers (1/s), got {d!r}")
+        raise DragFileError(str(p), f"[drag] d must be 3 finite numbers (1/s), got {d!r}")
     arr = np.asarray(d, dtype=np.float64)
     if np.any(arr < 0) or np.any(arr > MAX_DRAG_D):
-        raise LogReadError(
+        raise DragFileError(
             str(p), f"[drag] d must be from 0 to {MAX_DRAG_D:g} (mass-normalised, 1/s), got {d!r}"
         )
     return arr
@@ -59,7 +68,7 @@ def _num_list(p: Path, tab: dict[str, object], key: str, n: int | None = 3) -> l
     )
     if not ok:
         want = f"{n} finite numbers" if n is not None else "a list of finite numbers"
-        raise LogReadError(str(p), f"[model] {key} must be {want}, got {x!r}")
+        raise DragFileError(str(p), f"[model] {key} must be {want}, got {x!r}")
     assert isinstance(x, list)
     return [float(v) for v in x]
 
@@ -83,7 +92,7 @@ def read_drag_model(
     name = veh.get("name") if isinstance(veh.get("name"), str) else None
     if tab is None:
         if form is not None and form != "linear":
-            raise LogReadError(
+            raise DragFileError(
                 str(p), f"an old drag file (linear D, no [model] table), not a {form} model"
             )
         z3 = np.zeros(3)
@@ -104,18 +113,18 @@ def read_drag_model(
         )
         return m, None, mass_f, name
     if not isinstance(tab, dict):
-        raise LogReadError(str(p), "[model] must be a table")
+        raise DragFileError(str(p), "[model] must be a table")
     f = tab.get("form")
     if f not in FORMS:
-        raise LogReadError(str(p), f"[model] form must be one of {', '.join(FORMS)}, got {f!r}")
+        raise DragFileError(str(p), f"[model] form must be one of {', '.join(FORMS)}, got {f!r}")
     assert isinstance(f, str)
     if form is not None and form != f:
-        raise LogReadError(str(p), f"holds a {f} model, not the {form} model asked for")
+        raise DragFileError(str(p), f"holds a {f} model, not the {form} model asked for")
     axes_raw = tab.get("axes")
     if not (
         isinstance(axes_raw, list) and axes_raw and all(a in ("x", "y", "z") for a in axes_raw)
     ):
-        raise LogReadError(str(p), f"[model] axes must be a list of x, y, z, got {axes_raw!r}")
+        raise DragFileError(str(p), f"[model] axes must be a list of x, y, z, got {axes_raw!r}")
     axes = tuple(sorted("xyz".index(a) for a in axes_raw))
     need = ["d", "offset", "airspeed_range", "covariance_names", "covariance"]
     if f == "quadratic":
@@ -127,7 +136,7 @@ def read_drag_model(
     # old files have no thrust_map: they read as the scale-only map
     tmap = tab.get("thrust_map", "scale")
     if tmap not in THRUST_MAPS:
-        raise LogReadError(
+        raise DragFileError(
             str(p), f"[model] thrust_map must be one of {', '.join(THRUST_MAPS)}, got {tmap!r}"
         )
     assert isinstance(tmap, str)
@@ -135,21 +144,23 @@ def read_drag_model(
         need.append("thrust_airspeed")
     missing = [k for k in need if k not in tab]
     if missing:
-        raise LogReadError(str(p), f"[model] ({f}) is missing {', '.join(missing)}")
+        raise DragFileError(str(p), f"[model] ({f}) is missing {', '.join(missing)}")
     d = np.asarray(_num_list(p, tab, "d"))
     c = np.asarray(_num_list(p, tab, "c")) if f == "quadratic" else np.zeros(3)
     off = np.asarray(_num_list(p, tab, "offset"))
     rng = _num_list(p, tab, "airspeed_range", 2)
     names = tab.get("covariance_names")
     if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
-        raise LogReadError(str(p), "[model] covariance_names must be a list of names")
+        raise DragFileError(str(p), "[model] covariance_names must be a list of names")
     cov_raw = tab.get("covariance")
     try:
         cov = np.asarray(cov_raw, dtype=np.float64)
     except (TypeError, ValueError):
-        raise LogReadError(str(p), "[model] covariance must be a square table of numbers") from None
+        raise DragFileError(
+            str(p), "[model] covariance must be a square table of numbers"
+        ) from None
     if cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
-        raise LogReadError(
+        raise DragFileError(
             str(p), f"[model] covariance must be {len(names)} x {len(names)} finite numbers"
         )
 
@@ -160,29 +171,29 @@ def read_drag_model(
         if not (
             isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) and x > 0
         ):
-            raise LogReadError(str(p), f"[model] {key} must be a positive number, got {x!r}")
+            raise DragFileError(str(p), f"[model] {key} must be a positive number, got {x!r}")
         return float(x)
 
     offs_raw = tab.get("offsets", [list(off)])
     try:
         offs = np.asarray(offs_raw, dtype=np.float64).reshape(-1, 3)
     except (TypeError, ValueError):
-        raise LogReadError(str(p), "[model] offsets must be rows of 3 numbers") from None
+        raise DragFileError(str(p), "[model] offsets must be rows of 3 numbers") from None
     thr_in = tab.get("thrust_input")
     k_tu = 0.0
     if tmap == "airspeed":
         x = tab["thrust_airspeed"]
         if not (isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)):
-            raise LogReadError(str(p), f"[model] thrust_airspeed must be a number, got {x!r}")
+            raise DragFileError(str(p), f"[model] thrust_airspeed must be a number, got {x!r}")
         k_tu = float(x)
     rot_in = tab.get("rotor_input", "rotor_speeds" if f == "rotor" else None)
     if rot_in not in (None, "rotor_speeds", "motor_commands"):
-        raise LogReadError(
+        raise DragFileError(
             str(p), f"[model] rotor_input must be rotor_speeds or motor_commands, got {rot_in!r}"
         )
     fac = tab.get("thrust_model_factor", 0.0)
     if not (isinstance(fac, int | float) and not isinstance(fac, bool) and 0.0 <= fac <= 1.0):
-        raise LogReadError(str(p), f"[model] thrust_model_factor must be 0..1, got {fac!r}")
+        raise DragFileError(str(p), f"[model] thrust_model_factor must be 0..1, got {fac!r}")
     m = DragModel(
         form=f,
         axes=axes,
