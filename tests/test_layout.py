@@ -8,7 +8,13 @@ with ``ast``:
   ``pipeline``, ``batch`` or ``cli``;
 - inside ``io``, containers (file -> RawLog) import no profile, writer or the facade; profiles
   (RawLog -> columns) no writer or facade; writers no facade;
-- imports form no cycle, at any level (an import inside a function counts).
+- imports form no cycle, at any level (an import inside a function counts);
+- private names stay private: a ``_name`` (not a dunder) is used only in the module that
+  defines it (no ``from M import _name``, no ``M._name`` elsewhere); a private module (a file
+  or package whose name starts with ``_``, e.g. ``core/_x.py``, ``io/containers/_decode.py``,
+  ``quadlog/_version.py``) may be imported only from inside the package that holds it (its
+  siblings and their subpackages), and its names meant for them are public (no underscore):
+  the module's underscore already says they are internal to that package.
 """
 
 from __future__ import annotations
@@ -236,6 +242,107 @@ def test_the_checker_sees_a_violation_and_a_cycle() -> None:
     src = "from quadlog.io import open_log\n"
     tree_imports = [n.module for n in ast.walk(ast.parse(src)) if isinstance(n, ast.ImportFrom)]
     assert tree_imports == ["quadlog.io"]
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def _private_scope(module: str) -> str | None:
+    """The package a private module is private to (``quadlog.core._x`` -> ``quadlog.core``,
+    ``quadlog._version`` -> ``quadlog``; the outermost private part decides); None for a
+    public module."""
+    parts = module.split(".")
+    for i, p in enumerate(parts):
+        if _private(p):
+            return ".".join(parts[:i])
+    return None
+
+
+def _private_imports(modules: dict[str, Path] = MODULES, root: Path = ROOT) -> list[str]:
+    """Cross-module uses of private names (the rule of this file's docstring)."""
+    out: list[str] = []
+    for mod, path in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        bound: dict[str, str] = {}  # local name -> the quadlog module it is bound to
+        where = f"{path.relative_to(root.parent)}"
+        for node in ast.walk(tree):
+            targets: list[tuple[str, str | None, int]] = []  # (module, name or None, line)
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    targets.append((a.name, None, node.lineno))
+                    if a.asname and a.name in modules:
+                        bound[a.asname] = a.name
+            elif isinstance(node, ast.ImportFrom):
+                base = _resolve(node, package)
+                for a in node.names:
+                    full = f"{base}.{a.name}"
+                    if full in modules:  # a module imported by name
+                        targets.append((full, None, node.lineno))
+                        bound[a.asname or a.name] = full
+                    else:
+                        targets.append((base, a.name, node.lineno))
+            for target, name, line in targets:
+                if not (target == "quadlog" or target.startswith("quadlog.")):
+                    continue
+                scope = _private_scope(target)
+                outside = f"{where}:{line} imports {target}, private to {scope}"
+                if scope is not None and not (mod == scope or mod.startswith(scope + ".")):
+                    out += [] if outside in out else [outside]
+                if name is not None and _private(name) and target != mod:
+                    out.append(f"{where}:{line} imports the private {name} from {target}")
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Attribute)
+                and _private(node.attr)
+                and isinstance(node.value, ast.Name)
+                and bound.get(node.value.id, mod) != mod
+            ):
+                m = bound[node.value.id]
+                out.append(f"{where}:{node.lineno} reads the private {node.attr} of {m}")
+    return out
+
+
+# The lead's rewrite of these floors (issue 22) removes their private imports; until it lands
+# they are not checked. Remove an entry when its floor is done.
+PRIVATE_IMPORTS_PENDING = ("quadlog.cli", "quadlog.pipeline")
+
+
+def _pending(line: str) -> bool:
+    rel = line.split(":", 1)[0].removesuffix(".py").replace("/", ".")
+    return any(rel == f or rel.startswith(f + ".") for f in PRIVATE_IMPORTS_PENDING)
+
+
+def test_no_module_imports_a_private_name_of_another() -> None:
+    assert [v for v in _private_imports() if not _pending(v)] == []
+
+
+def test_the_private_name_check_sees_each_kind(tmp_path: Path) -> None:
+    """A made-up package: a private name imported from a sibling, read as an attribute, and a
+    private module imported from outside its package fail; the same module imported inside
+    its package, a private name used in its own module and dunders pass."""
+    pkg = tmp_path / "quadlog"
+    files = {
+        "__init__.py": "from quadlog._version import __version__\n",
+        "_version.py": "__version__ = '1'\n",
+        "a/__init__.py": "",
+        "a/_kern.py": "def jit(): pass\n",
+        "a/x.py": "from quadlog.a._kern import jit\n_helper = 1\nprint(_helper)\n",
+        "a/y.py": "from quadlog.a.x import _helper\n",
+        "a/z.py": "from quadlog.a import x\nprint(x._helper)\n",
+        "b/__init__.py": "",
+        "b/w.py": "from quadlog.a._kern import jit\nfrom quadlog import _version\n",
+    }
+    for rel, text in files.items():
+        (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
+        (pkg / rel).write_text(text, encoding="utf-8")
+    found = _private_imports(_modules(pkg), pkg)
+    assert found == [
+        "quadlog/a/y.py:1 imports the private _helper from quadlog.a.x",
+        "quadlog/a/z.py:2 reads the private _helper of quadlog.a.x",
+        "quadlog/b/w.py:1 imports quadlog.a._kern, private to quadlog.a",
+    ]
 
 
 @pytest.mark.parametrize("name", ["open_log", "simulate", "identify", "replay", "__version__"])

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from quadlog.core._jit import jit
+from quadlog.core.jit import jit
 from quadlog.core.rotations import (
     Mat9,
     Vec3,

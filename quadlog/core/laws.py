@@ -68,7 +68,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import G
-from quadlog.core._jit import jit, jit_inline
+from quadlog.core.jit import jit, jit_inline
 from quadlog.core.layout import entries, pack
 from quadlog.core.rotations import (
     Mat9,

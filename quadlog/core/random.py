@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core._jit import jit_inline
+from quadlog.core.jit import jit_inline
 
 __all__ = ["rng_state", "std_normal", "uniform01"]
 

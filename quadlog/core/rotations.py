@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core._jit import jit
+from quadlog.core.jit import jit
 
 __all__ = [
     "add3",

@@ -72,8 +72,8 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, drag_specific_force
-from quadlog.identify.fit import Z95, DragData, _andrews_bandwidth, hac_covariance, hac_from_scores
-from quadlog.identify.run import MIN_SAMPLES, IdentifyError, _data_of, _heading_span
+from quadlog.identify.fit import Z95, DragData, andrews_bandwidth, hac_covariance, hac_from_scores
+from quadlog.identify.run import MIN_SAMPLES, IdentifyError, data_of, heading_span
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
 
@@ -285,7 +285,7 @@ class AutopilotFit:
         e2 = np.mean(self.residuals**2, axis=1)
         mean = float(e2.mean())
         sc = (e2 - mean)[:, None]
-        bw = _andrews_bandwidth(sc)
+        bw = andrews_bandwidth(sc)
         var = float(hac_covariance(np.ones((len(e2), 1)), sc[:, 0], bw)[0, 0])
         s = math.sqrt(max(var, 0.0))
         return mean, mean - Z95 * s, mean + Z95 * s
@@ -351,7 +351,7 @@ def _prewhitened_hac(
     Bartlett bandwidth (samples)."""
     sc = (j * e[:, None]).reshape(-1, 2, j.shape[1]).sum(axis=1)
     bread = np.linalg.pinv(j.T @ j)
-    bw = _andrews_bandwidth(e.reshape(-1, 2))
+    bw = andrews_bandwidth(e.reshape(-1, 2))
     cov_nw = bread @ hac_from_scores(sc, bw, groups, np.eye(sc.shape[1])) @ bread
     a = np.zeros(sc.shape[1])
     first = np.r_[True, np.diff(groups) != 0]
@@ -362,7 +362,7 @@ def _prewhitened_hac(
     eta = sc.copy()
     eta[1:] -= a * sc[:-1]
     eta[first] = sc[first]
-    s_eta = hac_from_scores(eta, _andrews_bandwidth(eta), groups, np.eye(sc.shape[1]))
+    s_eta = hac_from_scores(eta, andrews_bandwidth(eta), groups, np.eye(sc.shape[1]))
     recolor = np.diag(1.0 / (1.0 - a))
     cov_pw = bread @ (recolor @ s_eta @ recolor) @ bread
     sd_pw = np.sqrt(np.maximum(np.diag(cov_pw), 0.0))
@@ -779,7 +779,7 @@ def tune(
             raise IdentifyError(
                 lg.source or "log", f"only {n} usable samples of {len(lg)}; need {MIN_SAMPLES}"
             )
-        d = _data_of(lg, sel.mask, False, None)
+        d = data_of(lg, sel.mask, False, None)
         vb = np.einsum("nji,nj->ni", d.r, d.v)
         p90 = float(np.percentile(np.hypot(vb[:, 0], vb[:, 1]), 90))
         if p90 < 0.5:
@@ -793,7 +793,7 @@ def tune(
     )
     rows = recommend(fit, current or {})
     for lg in logs:
-        span = _heading_span(lg.q)
+        span = heading_span(lg.q)
         if wind and bias and span < 90:
             warnings.append(
                 f"{lg.source or 'log'}: heading spans only {span:.0f} deg: its wind and the "

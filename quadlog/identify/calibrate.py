@@ -38,7 +38,7 @@ from quadlog.identify.run import (
     MIN_SAMPLES,
     IdentifyError,
     IdentifyOptions,
-    _data_of,
+    data_of,
     derived_sensor_warnings,
 )
 from quadlog.identify.select import select_samples
@@ -65,7 +65,7 @@ EXTRAPOLATION = _BOUNDS.extrapolation  # airspeed (p95) more than this above the
 
 
 def _thrust_input(log: FlightLog, use_z: bool, mass: float | None, source: str) -> str | None:
-    """Which column the z axis's thrust comes from (the rule of ``run._data_of``)."""
+    """Which column the z axis's thrust comes from (the rule of ``run.data_of``)."""
     if not use_z:
         return None
     rotors = "rotor_speed_1" in log
@@ -124,7 +124,7 @@ def _model_data(
             log.source or "log",
             f"only {n_kept} usable samples of {len(log)}; need at least {MIN_SAMPLES}",
         )
-    d = _data_of(log, sel.mask, use_z, mass, source)
+    d = data_of(log, sel.mask, use_z, mass, source)
     if use_z and d.thrust is None:
         raise IdentifyError(log.source or "log", "the model's z axis needs a thrust input")
     rot, rot_src = _rotor_sum(log, opt.thrust_model_factor, rotor_input)

@@ -39,6 +39,7 @@ from scipy.optimize import least_squares
 __all__ = [
     "DragData",
     "DragFit",
+    "andrews_bandwidth",
     "fit_drag",
     "fit_drag_convex",
     "hac_covariance",
@@ -112,7 +113,7 @@ def _segments(groups: NDArray[np.int64] | None, n: int) -> list[tuple[int, int]]
     return [(int(a), int(b)) for a, b in itertools.pairwise(cuts)]
 
 
-def _andrews_bandwidth(sc: NDArray[np.float64], groups: NDArray[np.int64] | None = None) -> int:
+def andrews_bandwidth(sc: NDArray[np.float64], groups: NDArray[np.int64] | None = None) -> int:
     """Bartlett-kernel bandwidth by Andrews' (1991) AR(1) plug-in rule.
 
     ``sc`` are the per-sample scores ``x_t e_t`` (``(n, p)``), the series whose long-run
@@ -362,7 +363,7 @@ def fit_drag(
         for i, ((x, _, _), (s0, s1)) in enumerate(zip(designs, blocks, strict=True)):
             sc[:, s0:s1] = x * res[:, i : i + 1]
             jtj[s0:s1, s0:s1] = x.T @ x
-        bw = _andrews_bandwidth(sc, prob.groups)
+        bw = andrews_bandwidth(sc, prob.groups)
         cov = hac_from_scores(sc, bw, prob.groups, jtj)
     else:
         jac = np.zeros((n * len(ax), p))
@@ -383,7 +384,7 @@ def fit_drag(
                 off += len(d)
         jtj = jac.T @ jac
         sc = sample_scores(jac, e, len(ax))
-        bw = _andrews_bandwidth(sc, prob.groups)
+        bw = andrews_bandwidth(sc, prob.groups)
         cov = hac_from_scores(sc, bw, prob.groups, jtj)
     dof = max(e.shape[0] - p, 1)
     cov_iid = np.linalg.pinv(jtj) * float(e @ e) / dof
@@ -517,7 +518,7 @@ def fit_drag_convex(
         psi[i :: len(ax)] = psi_cols[i]
     bread = (jac * wts[:, None]).T @ jac
     sc = sample_scores(jac, psi, len(ax))
-    bw = _andrews_bandwidth(sc, prob.groups)
+    bw = andrews_bandwidth(sc, prob.groups)
     cov = hac_from_scores(sc, bw, prob.groups, bread)
     for i, (s0, _) in enumerate(blocks):
         if active[i]:

@@ -57,8 +57,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core._jit import jit
-from quadlog.identify.fit import _andrews_bandwidth, hac_from_scores, quadratic_term
+from quadlog.core.jit import jit
+from quadlog.identify.fit import andrews_bandwidth, hac_from_scores, quadratic_term
 
 __all__ = [
     "FORMS",
@@ -364,7 +364,7 @@ def fit_model(
         bread[i0 : i0 + b.shape[0], i0 : i0 + b.shape[0]] = b
         i0 += b.shape[0]
     coef_cols = [i for i, n in enumerate(names) if n[0] in "dc" and not n.startswith("offset")]
-    bw = _andrews_bandwidth(sc[:, coef_cols])
+    bw = andrews_bandwidth(sc[:, coef_cols])
     cov_all = hac_from_scores(sc, bw, groups, bread)
     theta = np.concatenate(params)
     val = dict(zip(names, theta, strict=True))
@@ -621,7 +621,7 @@ def fit_wind(
             cov_data[k, :nc, :nc] = np.diag(np.full(nc, np.inf))
             cov[k, :nc, :nc] = cov_data[k, :nc, :nc]
             continue
-        cd = hac_from_scores(sk, _andrews_bandwidth(sk), None, bread)
+        cd = hac_from_scores(sk, andrews_bandwidth(sk), None, bread)
         m = np.linalg.solve(bread, gj[k])
         cov_data[k, :nc, :nc] = cd
         cov[k, :nc, :nc] = cd + m @ model.cov @ m.T

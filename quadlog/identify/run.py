@@ -24,7 +24,15 @@ from quadlog.identify.plausible import Plausibility, axis_misfit, wind_undetermi
 from quadlog.identify.select import Selection, select_samples
 from quadlog.model.flightlog import FlightLog, implausible
 
-__all__ = ["IdentifyError", "IdentifyOptions", "IdentifyResult", "identify", "options_from_dict"]
+__all__ = [
+    "IdentifyError",
+    "IdentifyOptions",
+    "IdentifyResult",
+    "data_of",
+    "heading_span",
+    "identify",
+    "options_from_dict",
+]
 
 MIN_SAMPLES = 200
 
@@ -310,7 +318,7 @@ def _toml_str(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def _heading_span(q: NDArray[np.float64]) -> float:
+def heading_span(q: NDArray[np.float64]) -> float:
     """Smallest arc (deg) that contains every heading of the log."""
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     yaw = np.sort(np.mod(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)), 2 * np.pi))
@@ -329,7 +337,7 @@ def _rotor_columns(log: FlightLog) -> list[str]:
     return cols
 
 
-def _data_of(
+def data_of(
     log: FlightLog, mask: NDArray[np.bool_], use_z: bool, mass: float | None, source: str = "auto"
 ) -> DragData:
     """Samples for the fit. The z axis's thrust comes, with ``source="auto"``, from measured
@@ -445,7 +453,7 @@ def _identify(
                 lg.source or "log",
                 f"only {n_kept} usable samples of {len(lg)}; need at least {MIN_SAMPLES}{why}",
             )
-        data = _data_of(lg, sel.mask, 2 in axes, m, opt.thrust_source)
+        data = data_of(lg, sel.mask, 2 in axes, m, opt.thrust_source)
         vb = np.einsum("nji,nj->ni", data.r, data.v)
         p90 = float(np.percentile(np.hypot(vb[:, 0], vb[:, 1]), 90))
         if p90 < 0.5:
@@ -509,7 +517,7 @@ def _identify(
     diag: dict[str, Any] = {
         "z_axis_dropped": z_dropped,
         "condition_number": fit.condition_number,
-        "heading_span_deg": [_heading_span(lg.q) for lg in logs],
+        "heading_span_deg": [heading_span(lg.q) for lg in logs],
         "correlations": fit.correlations,
         "bandwidth_samples": fit.bandwidth,
         "iid_std_d": [
@@ -794,7 +802,7 @@ def _validate(
                 {"source": lg.source, "error": "too few usable samples"}
             )
             continue
-        d = _data_of(lg, sel.mask, 2 in axes, m, opt.thrust_source)
+        d = data_of(lg, sel.mask, 2 in axes, m, opt.thrust_source)
         bias, wind = _refit_offsets(fit, d)
         out.setdefault("logs", []).append(
             {

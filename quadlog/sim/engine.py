@@ -45,8 +45,8 @@ from numpy.typing import NDArray
 
 from quadlog.conventions import G
 from quadlog.core import laws
-from quadlog.core._jit import jit, jit_called, jit_inline
 from quadlog.core.attitude import attitude_torque, force_to_attitude
+from quadlog.core.jit import jit, jit_called, jit_inline
 from quadlog.core.laws import observer_init
 from quadlog.core.random import std_normal
 from quadlog.core.rotations import Mat9, quat_to_rot9, rot9_to_quat

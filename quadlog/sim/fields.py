@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core._jit import jit_inline
+from quadlog.core.jit import jit_inline
 from quadlog.core.rotations import Vec3
 
 __all__ = ["MAX_TERMS", "TABLE_COLUMNS", "reference", "reference_table", "wind_at"]

@@ -8,7 +8,7 @@ import pytest
 from numpy.typing import NDArray
 
 from quadlog.core.rotations import quat_to_rot
-from quadlog.identify.fit import DragData, _andrews_bandwidth, fit_drag, hac_from_scores
+from quadlog.identify.fit import DragData, andrews_bandwidth, fit_drag, hac_from_scores
 from quadlog.identify.run import _predict, _refit_offsets
 
 
@@ -53,8 +53,8 @@ def test_bandwidth_comes_from_the_scores_not_the_residuals() -> None:
     for t in range(1, n):
         e[t] = 0.9 * e[t - 1] + rng.normal()
     x = rng.choice([-1.0, 1.0], size=n)
-    assert _andrews_bandwidth(e[:, None]) > 60  # what the residuals would give
-    assert _andrews_bandwidth((x * e)[:, None]) <= 3
+    assert andrews_bandwidth(e[:, None]) > 60  # what the residuals would give
+    assert andrews_bandwidth((x * e)[:, None]) <= 3
     # the same through fit_drag: body x airspeed flips sign, the noise is AR(1)
     speed = 2.0 * x
     zero = np.zeros(n)

@@ -46,7 +46,7 @@ ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
 #: Message encodings that can be decoded, by MCAP channel ``message_encoding``.
 SUPPORTED_ENCODINGS = ("cdr", "ros1", "json")
 
-_OP_NAMES = {
+OP_NAMES = {
     0x01: "Header",
     0x02: "Footer",
     0x03: "Schema",
@@ -65,17 +65,17 @@ _OP_NAMES = {
 }
 
 
-class _ReadError(Exception):
+class ReadError(Exception):
     """The input cannot be read; ``str()`` is the plain reason (becomes a LogReadError)."""
 
 
-class _BadIndexError(Exception):
+class BadIndexError(Exception):
     """A message index does not match its chunk (the chunk is walked instead)."""
 
 
 # -- what a container holds -------------------------------------------------------------------
 @dataclasses.dataclass
-class _Conn:
+class Conn:
     """One connection (MCAP channel, bag connection, rosbag2 topic of one storage)."""
 
     id: int
@@ -92,12 +92,12 @@ class _Conn:
 
 
 @dataclasses.dataclass
-class _Source:
+class Source:
     """What a container reader found: connections, messages read, metadata, warnings."""
 
     path: str
     format: str
-    conns: list[_Conn]
+    conns: list[Conn]
     raw: dict[int, RawMessages] = dataclasses.field(default_factory=dict)
     read_counts: dict[int, int] = dataclasses.field(default_factory=dict)
     metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
@@ -112,13 +112,13 @@ class _Source:
 
 
 Want = Callable[[str], bool]
-Streamer = Callable[[_Conn, int], "StreamDecoder | None"]
+Streamer = Callable[[Conn, int], "StreamDecoder | None"]
 
 #: Typestores built from the files' definitions, shared by every read of the process.
-_TYPES = TypeLibrary()
+TYPES = TypeLibrary()
 
 
-def _first_line(err: BaseException) -> str:
+def first_line(err: BaseException) -> str:
     text = str(err).strip()
     return text.splitlines()[0] if text else type(err).__name__
 
@@ -133,25 +133,25 @@ def _zstd() -> Callable[[bytes | memoryview], bytes]:
     return fn
 
 
-def _zstd_decompress(data: bytes | memoryview) -> bytes:
+def zstd_decompress(data: bytes | memoryview) -> bytes:
     """Decompress zstd frames (content size in the header or not)."""
     return _zstd()(data)
 
 
 #: The largest chunk read (uncompressed bytes): a stated size beyond it is refused before
 #: anything is allocated. MCAP writers cut chunks of 1-64 MiB.
-_MAX_CHUNK = 1 << 30
+MAX_CHUNK = 1 << 30
 # the most one compressed byte can expand to: zstd (an RLE block: 4 bytes for 128 KiB) and
 # LZ4 (about 255)
 _RATIO = {"": 1, "zstd": 1 << 15, "lz4": 256}
 
 
-def _max_uncompressed(compression: str, n: int) -> int:
+def max_uncompressed(compression: str, n: int) -> int:
     """The largest uncompressed size ``n`` stored bytes of ``compression`` can give."""
-    return min(_MAX_CHUNK, _RATIO.get(compression, 1 << 15) * n + 1024)
+    return min(MAX_CHUNK, _RATIO.get(compression, 1 << 15) * n + 1024)
 
 
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
+def decompress_chunk(compression: str, data: bytes, size: int) -> bytes:
     """A chunk's records; zstd through ``zstandard`` (mcap's own dependency) when present.
 
     Never produces more than ``size`` bytes (the caller has checked ``size`` against the
@@ -165,49 +165,49 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 
             out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
         except ImportError:
-            out = _zstd_decompress(data)
+            out = zstd_decompress(data)
     elif compression == "lz4":
         import lz4.frame
 
         dec = lz4.frame.LZ4FrameDecompressor()
         out = dec.decompress(data, max_length=size)
         if not dec.eof or dec.unused_data:
-            raise _ReadError(f"chunk does not decompress to the {size} bytes its header says")
+            raise ReadError(f"chunk does not decompress to the {size} bytes its header says")
     else:
-        raise _ReadError(f"unsupported chunk compression {compression!r}")
+        raise ReadError(f"unsupported chunk compression {compression!r}")
     if len(out) != size:
-        raise _ReadError(f"chunk decompresses to {len(out)} bytes, its header says {size}")
+        raise ReadError(f"chunk decompresses to {len(out)} bytes, its header says {size}")
     return out
 
 
-def _check_file(path: Path) -> int:
+def check_file(path: Path) -> int:
     """The size of an existing regular file; refuses missing, directories and empty files."""
     if not path.exists():
-        raise _ReadError("file does not exist")
+        raise ReadError("file does not exist")
     if path.is_dir():
-        raise _ReadError("is a directory, not a file")
+        raise ReadError("is a directory, not a file")
     size = path.stat().st_size
     if size == 0:
-        raise _ReadError("file is empty")
+        raise ReadError("file is empty")
     return size
 
 
 @contextmanager
-def _mapped(path: Path) -> Iterator[mmap.mmap]:
+def mapped(path: Path) -> Iterator[mmap.mmap]:
     with path.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         yield mm
 
 
 # -- assembling the RawLog --------------------------------------------------------------------
-def _want(topics: Collection[str] | None) -> Want:
+def topic_filter(topics: Collection[str] | None) -> Want:
     if topics is None:
         return lambda _t: True
     chosen = frozenset(topics)
     return lambda t: t in chosen
 
 
-def _topic_infos(conns: list[_Conn]) -> list[TopicInfo]:
-    groups: dict[str, list[_Conn]] = {}
+def _topic_infos(conns: list[Conn]) -> list[TopicInfo]:
+    groups: dict[str, list[Conn]] = {}
     for c in conns:
         groups.setdefault(c.topic, []).append(c)
     return [
@@ -222,7 +222,7 @@ def _topic_infos(conns: list[_Conn]) -> list[TopicInfo]:
     ]
 
 
-def _check_encodings(src: _Source, topics: Collection[str] | None) -> None:
+def check_encodings(src: Source, topics: Collection[str] | None) -> None:
     """Refuse when nothing could be decoded because of the encoding; else leave it to warnings."""
     conns = src.conns if topics is None else [c for c in src.conns if c.topic in topics]
     bad = [c for c in conns if not c.supported]
@@ -231,12 +231,12 @@ def _check_encodings(src: _Source, topics: Collection[str] | None) -> None:
         what = "serialization format" if src.format == "rosbag2" else "message encoding"
         names = ", ".join(sorted({c.topic for c in bad})[:5])
         supported = "cdr" if src.format == "rosbag2" else ", ".join(SUPPORTED_ENCODINGS)
-        raise _ReadError(f"unsupported {what} {encodings} (topics {names}); supported: {supported}")
+        raise ReadError(f"unsupported {what} {encodings} (topics {names}); supported: {supported}")
 
 
 def _decode_group(
     lib: TypeLibrary,
-    conns: list[_Conn],
+    conns: list[Conn],
     raw: RawMessages,
     zstd_payloads: bool,
     notes: list[str],
@@ -253,9 +253,9 @@ def _decode_group(
         zstd_payloads = heads == {ZSTD_MAGIC}
     if zstd_payloads:
         try:
-            raw = raw.map_payloads(_zstd_decompress)
+            raw = raw.map_payloads(zstd_decompress)
         except Exception as err:
-            raise DecodeError(f"payloads cannot be zstd-decompressed ({_first_line(err)})") from err
+            raise DecodeError(f"payloads cannot be zstd-decompressed ({first_line(err)})") from err
     if c.encoding == "json":
         return select_fields(decode_json(raw), fields)
     if not c.msgtype:
@@ -298,8 +298,8 @@ def _combine(parts: list[Decoded]) -> Decoded:
     return Decoded(fields, stamp, first.frame_id, varies, skipped)
 
 
-def _assemble(
-    src: _Source,
+def assemble(
+    src: Source,
     topics: Collection[str] | None,
     decode_topics: bool,
     fields: Fields | None = None,
@@ -317,11 +317,11 @@ def _assemble(
         log.start_ns = log.end_ns = None
     if not decode_topics:
         return log
-    by_topic: dict[str, list[_Conn]] = {}
+    by_topic: dict[str, list[Conn]] = {}
     for c in src.conns:
         if topics is None or c.topic in topics:
             by_topic.setdefault(c.topic, []).append(c)
-    lib = _TYPES
+    lib = TYPES
     failed: list[str] = []
     varying: list[str] = []
     skipped: dict[str, list[str]] = {}
@@ -336,7 +336,7 @@ def _assemble(
         if bad:
             failed.append(f"{topic} (unsupported encoding {', '.join(map(repr, bad))})")
             continue
-        groups: dict[tuple[str, str, str, str], list[_Conn]] = {}
+        groups: dict[tuple[str, str, str, str], list[Conn]] = {}
         for c in conns:
             groups.setdefault((c.msgtype, c.encoding, c.schema_encoding, c.schema), []).append(c)
         parts: list[Decoded] = []
@@ -360,7 +360,7 @@ def _assemble(
             failed.append(f"{topic} ({conns[0].msgtype or 'no type'}: {err})")
             continue
         except Exception as err:  # a decoder bug must not cost the other topics
-            reason = f"decoder error {type(err).__name__}: {_first_line(err)}"
+            reason = f"decoder error {type(err).__name__}: {first_line(err)}"
             failed.append(f"{topic} ({conns[0].msgtype or 'no type'}: {reason})")
             continue
         log_time = np.concatenate(logs) if logs else np.zeros(0, dtype=np.int64)
@@ -405,28 +405,28 @@ def _assemble(
     return log
 
 
-def _run(path: str | os.PathLike[str], read: Callable[[], RawLog]) -> RawLog:
+def guarded_read(path: str | os.PathLike[str], read: Callable[[], RawLog]) -> RawLog:
     try:
         return read()
     except LogReadError:
         raise
-    except _ReadError as err:
+    except ReadError as err:
         raise LogReadError(str(path), str(err)) from err
     except OSError as err:
-        raise LogReadError(str(path), f"cannot read ({err.strerror or _first_line(err)})") from err
+        raise LogReadError(str(path), f"cannot read ({err.strerror or first_line(err)})") from err
     except sqlite3.Error as err:
-        raise LogReadError(str(path), f"unreadable sqlite3 storage ({_first_line(err)})") from err
+        raise LogReadError(str(path), f"unreadable sqlite3 storage ({first_line(err)})") from err
     except Exception as err:  # a reader must not leak anything but LogReadError
-        reason = f"corrupt or unreadable file ({type(err).__name__}: {_first_line(err)})"
+        reason = f"corrupt or unreadable file ({type(err).__name__}: {first_line(err)})"
         raise LogReadError(str(path), reason) from err
 
 
-def _check_topics(src: _Source, topics: Collection[str] | None) -> None:
+def check_topics(src: Source, topics: Collection[str] | None) -> None:
     """Requested topics the file does not have are named in a warning (as the ULog reader)."""
     if topics is None:
         return
     if isinstance(topics, str):
-        raise _ReadError("topics must be a collection of topic names, not one string")
+        raise ReadError("topics must be a collection of topic names, not one string")
     have = {c.topic for c in src.conns}
     if missing := sorted(set(topics) - have):
         src.warnings.append(f"requested topics not in the log: {', '.join(missing)}")

@@ -17,38 +17,38 @@ from quadlog.io.containers._decode import (
 )
 from quadlog.io.containers._roscommon import (
     BAG_MAGIC,
+    Conn,
     Fields,
+    ReadError,
+    Source,
     Want,
-    _assemble,
-    _check_file,
-    _check_topics,
-    _Conn,
-    _first_line,
-    _ReadError,
-    _run,
-    _Source,
-    _want,
+    assemble,
+    check_file,
+    check_topics,
+    first_line,
+    guarded_read,
+    topic_filter,
 )
 from quadlog.io.raw import RawLog
 
 __all__ = ["read_bag", "scan_bag"]
 
 
-def _bag_source(path: Path, want: Want | None) -> _Source:
+def _bag_source(path: Path, want: Want | None) -> Source:
     from rosbags.rosbag1 import Reader, ReaderError
 
-    _check_file(path)
+    check_file(path)
     with path.open("rb") as fh:
         head = fh.read(len(BAG_MAGIC))
     if not head.startswith(b"#ROSBAG V"):
-        raise _ReadError("not a ROS 1 bag (no '#ROSBAG V2.0' magic)")
+        raise ReadError("not a ROS 1 bag (no '#ROSBAG V2.0' magic)")
     if head != BAG_MAGIC:
         version = head.decode("ascii", "replace").strip()
-        raise _ReadError(f"unsupported bag version {version!r} (only V2.0 is read)")
+        raise ReadError(f"unsupported bag version {version!r} (only V2.0 is read)")
     try:
         with Reader(path) as reader:
             conns = [
-                _Conn(
+                Conn(
                     c.id,
                     c.topic,
                     normalize_msgtype(c.msgtype),
@@ -59,7 +59,7 @@ def _bag_source(path: Path, want: Want | None) -> _Source:
                 )
                 for c in reader.connections
             ]
-            src = _Source(str(path), "ros1bag", conns)
+            src = Source(str(path), "ros1bag", conns)
             times = [t.time for idx in reader.indexes.values() for t in idx[:1] + idx[-1:]]
             if times:
                 src.start_ns, src.end_ns = min(times), max(times)
@@ -77,10 +77,10 @@ def _bag_source(path: Path, want: Want | None) -> _Source:
                 }
                 src.read_counts = {c.id: len(payloads[c.id]) for c in chosen}
     except ReaderError as err:
-        raise _ReadError(f"unreadable ROS 1 bag ({_first_line(err)})") from err
+        raise ReadError(f"unreadable ROS 1 bag ({first_line(err)})") from err
     except (struct.error, AssertionError) as err:  # rosbags' own checks of the records
-        reason = _first_line(err) if str(err) else "a record is not as the format says"
-        raise _ReadError(f"unreadable ROS 1 bag ({reason})") from err
+        reason = first_line(err) if str(err) else "a record is not as the format says"
+        raise ReadError(f"unreadable ROS 1 bag ({reason})") from err
     return src
 
 
@@ -93,7 +93,9 @@ def scan_bag(path: str | os.PathLike[str]) -> RawLog:
     LogReadError
         Missing, empty, not a v2.0 bag, or an unreadable index.
     """
-    return _run(path, lambda: _assemble(_bag_source(Path(path), None), None, decode_topics=False))
+    return guarded_read(
+        path, lambda: assemble(_bag_source(Path(path), None), None, decode_topics=False)
+    )
 
 
 def read_bag(
@@ -110,8 +112,8 @@ def read_bag(
     """
 
     def run() -> RawLog:
-        src = _bag_source(Path(path), _want(topics))
-        _check_topics(src, topics)
-        return _assemble(src, topics, decode_topics=True, fields=fields)
+        src = _bag_source(Path(path), topic_filter(topics))
+        check_topics(src, topics)
+        return assemble(src, topics, decode_topics=True, fields=fields)
 
-    return _run(path, run)
+    return guarded_read(path, run)

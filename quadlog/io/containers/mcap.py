@@ -37,31 +37,36 @@ from quadlog.io.containers._decode import (
     normalize_msgtype,
 )
 from quadlog.io.containers._roscommon import (
-    _MAX_CHUNK,
-    _OP_NAMES,
-    _TYPES,
+    MAX_CHUNK,
     MCAP_MAGIC,
+    OP_NAMES,
+    TYPES,
+    BadIndexError,
+    Conn,
     Fields,
+    ReadError,
+    Source,
     Streamer,
     Want,
-    _assemble,
-    _BadIndexError,
-    _check_encodings,
-    _check_file,
-    _check_topics,
-    _Conn,
-    _decompress,
-    _first_line,
-    _mapped,
-    _max_uncompressed,
-    _ReadError,
-    _run,
-    _Source,
-    _want,
+    assemble,
+    check_encodings,
+    check_file,
+    check_topics,
+    decompress_chunk,
+    first_line,
+    guarded_read,
+    mapped,
+    max_uncompressed,
+    topic_filter,
 )
 from quadlog.io.raw import RawLog
 
-__all__ = ["read_mcap", "scan_mcap"]
+__all__ = [
+    "mcap_file_source",
+    "mcap_source",
+    "read_mcap",
+    "scan_mcap",
+]
 
 
 # -- MCAP -------------------------------------------------------------------------------------
@@ -89,10 +94,10 @@ class _Buf:
         """(start, end) of the ``what`` whose u32 length is at ``pos``, inside ``limit``."""
         limit = self.size if limit is None else min(limit, self.size)
         if pos + 4 > limit:
-            raise _ReadError(f"the length of a {what} runs past its record")
+            raise ReadError(f"the length of a {what} runs past its record")
         end = pos + 4 + self.u32(pos)
         if end > limit:
-            raise _ReadError(f"a {what} of {end - pos - 4} bytes runs past its record")
+            raise ReadError(f"a {what} of {end - pos - 4} bytes runs past its record")
         return pos + 4, end
 
     def string(self, pos: int, limit: int | None = None) -> tuple[str, int]:
@@ -116,7 +121,7 @@ class _Buf:
         _, end = self._length(pos, limit, "map")
         n = end - pos - 4
         if n % 10:
-            raise _ReadError("malformed map in a summary record")
+            raise ReadError("malformed map in a summary record")
         out = {}
         for p in range(pos + 4, end, 10):
             out[self.u16(p)] = self.u64(p + 2)
@@ -140,7 +145,7 @@ def _cut(chunk: NDArray[np.uint8], pos: NDArray[np.int64], cid: int, check: bool
     if not len(pos):
         return chunk, pos, pos, pos
     if int(pos[0]) < 0 or int(pos[-1]) + 31 > n:
-        raise _BadIndexError
+        raise BadIndexError
     lens = gather(chunk, pos + 1, 8).view("<u8")[:, 0].astype(np.int64)
     if check:
         channel = gather(chunk, pos + 9, 2).view("<u2")[:, 0]
@@ -150,7 +155,7 @@ def _cut(chunk: NDArray[np.uint8], pos: NDArray[np.int64], cid: int, check: bool
             or np.any(lens < 22)
             or np.any(pos + 9 + lens > n)
         ):
-            raise _BadIndexError
+            raise BadIndexError
     log = gather(chunk, pos + 15, 8).view("<u8")[:, 0].astype(np.int64)
     return chunk, pos + 31, lens - 22, log
 
@@ -217,7 +222,7 @@ class _Mcap:
         self.sinks: dict[int, StreamDecoder] = {}
         self.decoded: dict[int, tuple[Decoded, NDArray[np.int64]]] = {}
         self.schemas: dict[int, tuple[str, str, bytes]] = {}
-        self.conns: dict[int, _Conn] = {}
+        self.conns: dict[int, Conn] = {}
         self.want_ids: set[int] = set()
         self.stats: dict[int, int] | None = None
         self.stat_times: tuple[int, int] | None = None
@@ -238,7 +243,7 @@ class _Mcap:
     def _schema(self, p: int, end: int, buf: _Buf | None = None) -> None:
         buf = buf or self.buf
         if p + 2 > end:
-            raise _ReadError("record too short for its fields")
+            raise ReadError("record too short for its fields")
         sid = buf.u16(p)
         name, p = buf.string(p + 2, end)
         enc, p = buf.string(p, end)
@@ -248,7 +253,7 @@ class _Mcap:
     def _channel(self, p: int, end: int, buf: _Buf | None = None) -> None:
         buf = buf or self.buf
         if p + 4 > end:
-            raise _ReadError("record too short for its fields")
+            raise ReadError("record too short for its fields")
         cid = buf.u16(p)
         if cid in self.conns:
             return
@@ -258,7 +263,7 @@ class _Mcap:
         name, senc, data = self.schemas.get(sid, ("", "", b""))
         msgtype = normalize_msgtype(name) if name else ""
         text = data.decode("utf-8", "replace")
-        self.conns[cid] = _Conn(cid, topic, msgtype, enc, senc, text, None)
+        self.conns[cid] = Conn(cid, topic, msgtype, enc, senc, text, None)
         if self.want is not None and self.want(topic):
             self.want_ids.add(cid)
 
@@ -272,18 +277,18 @@ class _Mcap:
         """``parse(body, nxt)`` of the record at ``pos``; a bad length in it names the record."""
         try:
             parse(body, nxt)
-        except (_ReadError, struct.error) as err:
-            what = _OP_NAMES.get(op, f"opcode 0x{op:02x}")
-            raise _ReadError(f"{what} record at offset {pos}: {_first_line(err)}") from None
+        except (ReadError, struct.error) as err:
+            what = OP_NAMES.get(op, f"opcode 0x{op:02x}")
+            raise ReadError(f"{what} record at offset {pos}: {first_line(err)}") from None
 
     def _record_at(self, pos: int, end: int) -> tuple[int, int, int]:
-        """(opcode, body start, next record) of the record at ``pos``; _ReadError if cut."""
+        """(opcode, body start, next record) of the record at ``pos``; ReadError if cut."""
         if pos + 9 > end:
-            raise _ReadError(f"{self._name(pos)} record at offset {pos} runs past its section")
+            raise ReadError(f"{self._name(pos)} record at offset {pos} runs past its section")
         op = self.buf.data[pos]
         nxt = pos + 9 + self.buf.u64(pos + 1)
         if nxt > end:
-            raise _ReadError(
+            raise ReadError(
                 f"{self._name(pos)} record at offset {pos} states a length of "
                 f"{nxt - pos - 9} bytes, past the end of its section"
             )
@@ -292,24 +297,24 @@ class _Mcap:
     def _name(self, pos: int) -> str:
         """The record type at ``pos`` (as the specification names it)."""
         op = self.buf.data[pos] if 0 <= pos < self.buf.size else -1
-        return _OP_NAMES.get(op, "unknown")
+        return OP_NAMES.get(op, "unknown")
 
     # opening
     def open(self) -> None:
         size = self.buf.size
         if bytes(self.buf.data[:8]) != MCAP_MAGIC:
-            raise _ReadError("not an MCAP file (no MCAP magic bytes)")
+            raise ReadError("not an MCAP file (no MCAP magic bytes)")
         try:
             op, body, self.data_start = self._record_at(8, size)
-        except _ReadError:
-            raise _ReadError("truncated MCAP file: no complete header record") from None
+        except ReadError:
+            raise ReadError("truncated MCAP file: no complete header record") from None
         if op != 0x01:
-            raise _ReadError("not a valid MCAP file: the first record is not a header")
+            raise ReadError("not a valid MCAP file: the first record is not a header")
         try:
             self.profile, p = self.buf.string(body, self.data_start)
             self.library, _ = self.buf.string(p, self.data_start)
-        except _ReadError as err:
-            raise _ReadError(f"Header record at offset 8: {err}") from None
+        except ReadError as err:
+            raise ReadError(f"Header record at offset 8: {err}") from None
         self.data_end = size
         if size >= 8 + 9 + 20 + 8 and bytes(self.buf.data[size - 8 :]) == MCAP_MAGIC:
             footer = size - 8 - 29
@@ -320,9 +325,9 @@ class _Mcap:
                         self._read_summary(summary, footer)
                         self.has_summary = True
                         self.data_end = summary
-                    except (_ReadError, struct.error, IndexError) as err:
+                    except (ReadError, struct.error, IndexError) as err:
                         self.warnings.append(
-                            f"the MCAP summary is unreadable ({_first_line(err)}); "
+                            f"the MCAP summary is unreadable ({first_line(err)}); "
                             "the file was read as a stream"
                         )
                         self.schemas.clear()
@@ -334,7 +339,7 @@ class _Mcap:
     def _read_summary(self, start: int, end: int) -> None:
         pos = start
         if not 0 < start <= end:
-            raise _ReadError("summary offset outside the file")
+            raise ReadError("summary offset outside the file")
         while pos < end:
             op, body, nxt = self._record_at(pos, end)
             if op == 0x03:
@@ -347,7 +352,7 @@ class _Mcap:
                 self._parse(op, pos, body, nxt, self._chunk_index)
             elif op == 0x0D:
                 if body + 8 > nxt:
-                    raise _ReadError(f"MetadataIndex record at offset {pos} is too short")
+                    raise ReadError(f"MetadataIndex record at offset {pos} is too short")
                 self.metadata_offsets.append(self.buf.u64(body))
             pos = nxt
         for off in self.metadata_offsets:
@@ -357,17 +362,17 @@ class _Mcap:
 
     def _statistics(self, p: int, end: int) -> None:
         if p + 42 > end:
-            raise _ReadError("record too short for its fields")
+            raise ReadError("record too short for its fields")
         count, _, _, _, _, _, t0, t1 = struct.unpack_from("<QHIIIIQQ", self.buf.data, p)
         self.stats, _ = self.buf.id_map(p + 42, end)
         self.stat_times = (t0, t1) if count else None
 
     def _chunk_index(self, p: int, end: int) -> None:
         if p + 32 > end:
-            raise _ReadError("record too short for its fields")
+            raise ReadError("record too short for its fields")
         t0, t1, offset, length = struct.unpack_from("<QQQQ", self.buf.data, p)
         if offset + length > self.buf.size:
-            raise _ReadError(f"it points at a chunk of {length} bytes at {offset}, past the file")
+            raise ReadError(f"it points at a chunk of {length} bytes at {offset}, past the file")
         offsets, p = self.buf.id_map(p + 32, end)
         comp, _ = self.buf.string(p + 8, end)
         self.compressions.add(comp or "none")
@@ -385,12 +390,12 @@ class _Mcap:
                     for cid, off in ci.index_offsets.items():
                         op, body, _ = self._record_at(off, self.buf.size)
                         if op != 0x07 or self.buf.u16(body) != cid:
-                            raise _BadIndexError
+                            raise BadIndexError
                         self.counts[cid] += self.buf.u32(body + 2) // 16
                     if self.counts.total() > before:
                         self.times += [ci.start_ns, ci.end_ns]
                 return
-            except (_BadIndexError, _ReadError, struct.error):
+            except (BadIndexError, ReadError, struct.error):
                 self.counts.clear()
                 self.times.clear()
         self._walk(self.data_start, self.data_end)
@@ -459,7 +464,7 @@ class _Mcap:
                         self.raw[cid].add(*part)
             for cid in self.decoded:
                 self.raw.pop(cid, None)
-        except _BadIndexError:
+        except BadIndexError:
             self.sinks.clear()
             self.decoded.clear()
             return False
@@ -488,7 +493,7 @@ class _Mcap:
         offset, wanted = job
         op, body, nxt = self._record_at(offset, self.buf.size)
         if op != 0x06:
-            raise _ReadError(f"chunk index points at a {_OP_NAMES.get(op, 'unknown')} record")
+            raise ReadError(f"chunk index points at a {OP_NAMES.get(op, 'unknown')} record")
         chunk = np.frombuffer(self._chunk_body(body, nxt, offset)[1], dtype=np.uint8)
         parts = {cid: _cut(chunk, pos, cid, check=True) for cid, pos in wanted.items()}
         streamed = {cid: p for cid, p in parts.items() if cid in self.sinks}
@@ -499,7 +504,7 @@ class _Mcap:
         op, body, nxt = self._record_at(off, self.buf.size)
         n = self.buf.u32(body + 2)
         if op != 0x07 or n % 16 or body + 6 + n > nxt:
-            raise _BadIndexError
+            raise BadIndexError
         entries = np.frombuffer(bytes(self.buf.data[body + 6 : body + 6 + n]), dtype="<u8")
         positions = entries.reshape(-1, 2)[:, 1].astype(np.int64)
         positions.sort(kind="stable")  # file order
@@ -508,29 +513,29 @@ class _Mcap:
     def _chunk_body(self, body: int, nxt: int, pos: int) -> tuple[str, bytes]:
         """Compression and decompressed records of the chunk record at ``pos``."""
         if body + 32 > nxt:
-            raise _ReadError(f"chunk at offset {pos} is malformed (too short for its fields)")
+            raise ReadError(f"chunk at offset {pos} is malformed (too short for its fields)")
         usize = self.buf.u64(body + 16)
         try:
             comp, p = self.buf.string(body + 28, nxt)
-        except _ReadError as err:
-            raise _ReadError(f"chunk at offset {pos} is malformed: {err}") from None
+        except ReadError as err:
+            raise ReadError(f"chunk at offset {pos} is malformed: {err}") from None
         n = self.buf.u64(p) if p + 8 <= nxt else nxt
         if p + 8 + n > nxt:
-            raise _ReadError(f"chunk at offset {pos} is malformed: its records run past it")
-        if usize > _max_uncompressed(comp, n):
-            raise _ReadError(
+            raise ReadError(f"chunk at offset {pos} is malformed: its records run past it")
+        if usize > max_uncompressed(comp, n):
+            raise ReadError(
                 f"chunk at offset {pos} states {usize} uncompressed bytes, which {n} bytes of "
-                f"{comp or 'uncompressed'} records cannot hold (limit {_MAX_CHUNK} bytes)"
+                f"{comp or 'uncompressed'} records cannot hold (limit {MAX_CHUNK} bytes)"
             )
         try:
-            records = _decompress(comp, self.buf.data[p + 8 : p + 8 + n], usize)
-        except _ReadError:
+            records = decompress_chunk(comp, self.buf.data[p + 8 : p + 8 + n], usize)
+        except ReadError:
             raise
         except Exception as err:
-            raise _ReadError(f"chunk at offset {pos} cannot be decompressed ({comp})") from err
+            raise ReadError(f"chunk at offset {pos} cannot be decompressed ({comp})") from err
         crc = self.buf.u32(body + 24)  # of the uncompressed records; 0: not computed
         if crc and zlib.crc32(records) != crc:
-            raise _ReadError(f"chunk at offset {pos} fails its CRC check (the file is damaged)")
+            raise ReadError(f"chunk at offset {pos} fails its CRC check (the file is damaged)")
         return comp, records
 
     def _walk(self, start: int, end: int) -> None:
@@ -541,7 +546,7 @@ class _Mcap:
         while pos < end:
             if pos + 9 > end or pos + 9 + buf.u64(pos + 1) > end:
                 if self.has_summary:
-                    raise _ReadError(
+                    raise ReadError(
                         f"{self._name(pos)} record at offset {pos} runs into the summary section"
                     )
                 self._truncated(pos, end)
@@ -551,7 +556,7 @@ class _Mcap:
             nxt = body + buf.u64(pos + 1)
             if op == 0x05:
                 if nxt - body < 22:
-                    raise _ReadError(
+                    raise ReadError(
                         f"Message record at offset {pos}: {nxt - body} bytes, shorter than its "
                         "22 bytes of fields"
                     )
@@ -569,11 +574,11 @@ class _Mcap:
                     comp, data = self._chunk_body(body, nxt, pos)
                     self.compressions.add(comp or "none")
                     self._walk_chunk(data)
-                except (_ReadError, struct.error) as err:
+                except (ReadError, struct.error) as err:
                     if self.has_summary:
                         raise
                     self.warnings.append(
-                        f"chunk at offset {pos} is corrupt ({_first_line(err)}); the "
+                        f"chunk at offset {pos} is corrupt ({first_line(err)}); the "
                         f"{end - pos} bytes from there on were not read, topic counts are "
                         "those of the readable part"
                     )
@@ -601,14 +606,14 @@ class _Mcap:
         sub = _Buf(data)
         while pos < n:
             if pos + 9 > n:
-                raise _ReadError("chunk records run past the chunk")
+                raise ReadError("chunk records run past the chunk")
             op = data[pos]
             nxt = pos + 9 + unpack("<Q", data, pos + 1)[0]
             if nxt > n:
-                raise _ReadError("chunk records run past the chunk")
+                raise ReadError("chunk records run past the chunk")
             if op == 0x05:
                 if nxt - pos - 9 < 22:
-                    raise _ReadError(
+                    raise ReadError(
                         f"Message record at chunk offset {pos}: {nxt - pos - 9} bytes, shorter "
                         "than its 22 bytes of fields"
                     )
@@ -634,14 +639,14 @@ class _Mcap:
     def _chunk_record(op: int, pos: int, nxt: int, parse: Callable[[int, int], None]) -> None:
         try:
             parse(pos + 9, nxt)
-        except (_ReadError, struct.error) as err:
-            what = _OP_NAMES.get(op, f"opcode 0x{op:02x}")
-            raise _ReadError(f"{what} record at chunk offset {pos}: {_first_line(err)}") from None
+        except (ReadError, struct.error) as err:
+            what = OP_NAMES.get(op, f"opcode 0x{op:02x}")
+            raise ReadError(f"{what} record at chunk offset {pos}: {first_line(err)}") from None
 
     def _truncated(self, pos: int, end: int) -> None:
         self.truncated = True
         lost = end - pos
-        what = _OP_NAMES.get(self.buf.data[pos], "unknown") if pos < end else "unknown"
+        what = OP_NAMES.get(self.buf.data[pos], "unknown") if pos < end else "unknown"
         total = sum(self.counts.values())
         self.warnings.append(
             f"file is truncated: the last {lost} bytes (from offset {pos}, an incomplete "
@@ -674,9 +679,9 @@ class _Mcap:
         }
 
 
-def _mcap_source(
+def mcap_source(
     data: bytes | mmap.mmap, source: str, want: Want | None, stream: Streamer | None = None
-) -> _Source:
+) -> Source:
     m = _Mcap(data, want, stream)
     m.open()
     if want is None:
@@ -687,7 +692,7 @@ def _mcap_source(
     for c in conns:
         c.count = m.count(c.id)
     start, end = m.time_range()
-    src = _Source(source, "mcap", conns, metadata=m.metadata(), warnings=m.warnings)
+    src = Source(source, "mcap", conns, metadata=m.metadata(), warnings=m.warnings)
     src.start_ns, src.end_ns = start, end
     src.counts_checked = m.stats is not None and not m.truncated
     if want is not None:
@@ -699,21 +704,21 @@ def _mcap_source(
     return src
 
 
-def _mcap_file_source(path: Path, want: Want | None, stream: Streamer | None = None) -> _Source:
-    _check_file(path)
-    with _mapped(path) as mm:
-        return _mcap_source(mm, str(path), want, stream)
+def mcap_file_source(path: Path, want: Want | None, stream: Streamer | None = None) -> Source:
+    check_file(path)
+    with mapped(path) as mm:
+        return mcap_source(mm, str(path), want, stream)
 
 
 def _streamer(fields: Fields | None) -> Streamer:
     """StreamDecoders for CDR and ROS 1 channels whose type resolves (else None)."""
 
-    def make(c: _Conn, n: int) -> StreamDecoder | None:
+    def make(c: Conn, n: int) -> StreamDecoder | None:
         if c.encoding not in ("cdr", "ros1") or not c.msgtype or n <= 0:
             return None
         ros1 = c.encoding == "ros1"
         try:
-            resolved = _TYPES.resolve(c.msgtype, c.schema_encoding, c.schema, ros1)
+            resolved = TYPES.resolve(c.msgtype, c.schema_encoding, c.schema, ros1)
         except DecodeError:
             return None
         wanted = None if fields is None else fields.get(c.topic)
@@ -733,11 +738,11 @@ def scan_mcap(path: str | os.PathLike[str]) -> RawLog:
     """
 
     def run() -> RawLog:
-        src = _mcap_file_source(Path(path), None)
-        _check_encodings(src, None)
-        return _assemble(src, None, decode_topics=False)
+        src = mcap_file_source(Path(path), None)
+        check_encodings(src, None)
+        return assemble(src, None, decode_topics=False)
 
-    return _run(path, run)
+    return guarded_read(path, run)
 
 
 def read_mcap(
@@ -754,9 +759,9 @@ def read_mcap(
     """
 
     def run() -> RawLog:
-        src = _mcap_file_source(Path(path), _want(topics), _streamer(fields))
-        _check_topics(src, topics)
-        _check_encodings(src, topics)
-        return _assemble(src, topics, decode_topics=True, fields=fields)
+        src = mcap_file_source(Path(path), topic_filter(topics), _streamer(fields))
+        check_topics(src, topics)
+        check_encodings(src, topics)
+        return assemble(src, topics, decode_topics=True, fields=fields)
 
-    return _run(path, run)
+    return guarded_read(path, run)

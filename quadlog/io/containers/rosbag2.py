@@ -26,23 +26,23 @@ from quadlog.io.containers._decode import (
 )
 from quadlog.io.containers._roscommon import (
     SQLITE_MAGIC,
+    Conn,
     Fields,
+    ReadError,
+    Source,
     Want,
-    _assemble,
-    _check_encodings,
-    _check_file,
-    _check_topics,
-    _Conn,
-    _first_line,
-    _ReadError,
-    _run,
-    _Source,
-    _want,
-    _zstd_decompress,
+    assemble,
+    check_encodings,
+    check_file,
+    check_topics,
+    first_line,
+    guarded_read,
+    topic_filter,
+    zstd_decompress,
 )
 from quadlog.io.containers.mcap import (
-    _mcap_file_source,
-    _mcap_source,
+    mcap_file_source,
+    mcap_source,
 )
 from quadlog.io.raw import RawLog
 
@@ -64,9 +64,9 @@ def _load_metadata(path: Path) -> dict[str, Any]:
     try:
         doc = YAML(typ="safe").load(path.read_text(encoding="utf-8"))
     except (YAMLError, UnicodeDecodeError) as err:
-        raise _ReadError(f"metadata.yaml is not valid YAML ({_first_line(err)})") from err
+        raise ReadError(f"metadata.yaml is not valid YAML ({first_line(err)})") from err
     if not isinstance(doc, dict) or not isinstance(doc.get("rosbag2_bagfile_information"), dict):
-        raise _ReadError("metadata.yaml has no 'rosbag2_bagfile_information' mapping")
+        raise ReadError("metadata.yaml has no 'rosbag2_bagfile_information' mapping")
     info: dict[str, Any] = doc["rosbag2_bagfile_information"]
     return info
 
@@ -85,7 +85,7 @@ def _meta_topics(info: dict[str, Any]) -> list[_MetaTopic]:
                 )
             )
     except (KeyError, TypeError, ValueError) as err:
-        raise _ReadError(f"metadata.yaml: malformed topic entry ({_first_line(err)})") from err
+        raise ReadError(f"metadata.yaml: malformed topic entry ({first_line(err)})") from err
     return out
 
 
@@ -94,7 +94,7 @@ def _sqlite(path: Path) -> Iterator[sqlite3.Connection]:
     """A read-only connection; a database with a non-empty WAL is opened as a temporary copy."""
     with path.open("rb") as fh:
         if fh.read(16) != SQLITE_MAGIC:
-            raise _ReadError(f"{path.name} is not an sqlite3 database")
+            raise ReadError(f"{path.name} is not an sqlite3 database")
     wal = path.with_name(path.name + "-wal")
     with ExitStack() as stack:
         if wal.exists() and wal.stat().st_size > 0:
@@ -114,12 +114,12 @@ def _sqlite_source(
     path: Path,
     want: Want | None,
     ids: Iterator[int],
-) -> tuple[list[_Conn], dict[int, RawMessages], dict[int, tuple[int, int]]]:
+) -> tuple[list[Conn], dict[int, RawMessages], dict[int, tuple[int, int]]]:
     """Connections (with the database's own counts), messages read, time range per conn."""
     with _sqlite(path) as db:
         tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if not {"topics", "messages"} <= tables:
-            raise _ReadError(f"{path.name} has no rosbag2 'topics' and 'messages' tables")
+            raise ReadError(f"{path.name} has no rosbag2 'topics' and 'messages' tables")
         defs: dict[str, tuple[str, str]] = {}
         if "message_definitions" in tables:
             for name, enc, text in db.execute(
@@ -134,13 +134,13 @@ def _sqlite_source(
                 "GROUP BY topic_id"
             )
         }
-        conns: list[_Conn] = []
-        local: dict[int, _Conn] = {}
+        conns: list[Conn] = []
+        local: dict[int, Conn] = {}
         for tid, name, typ, fmt in db.execute(
             "SELECT id, name, type, serialization_format FROM topics ORDER BY id"
         ):
             senc, text = defs.get(str(typ), ("", ""))
-            conn = _Conn(
+            conn = Conn(
                 next(ids),
                 str(name),
                 normalize_msgtype(str(typ)),
@@ -174,14 +174,14 @@ def _storage_files(directory: Path) -> list[Path]:
     return sorted(p for p in directory.iterdir() if p.is_file() and p.suffix in (".db3", ".mcap"))
 
 
-def _rosbag2_source(path: Path, want: Want | None) -> _Source:
+def _rosbag2_source(path: Path, want: Want | None) -> Source:
     if not path.exists():
-        raise _ReadError("does not exist")
+        raise ReadError("does not exist")
     if path.is_file() and path.name == "metadata.yaml":
         path = path.parent
     if path.is_file():
         if path.suffix not in (".db3", ".mcap"):
-            raise _ReadError(
+            raise ReadError(
                 "not a rosbag2 bag (expected a directory with metadata.yaml, "
                 "or a .db3 or .mcap storage file)"
             )
@@ -194,7 +194,7 @@ def _rosbag2_source(path: Path, want: Want | None) -> _Source:
             if _storage_files(path)
             else ""
         )
-        raise _ReadError(f"not a rosbag2 bag: the directory has no metadata.yaml{hint}")
+        raise ReadError(f"not a rosbag2 bag: the directory has no metadata.yaml{hint}")
     info = _load_metadata(meta_path)
     try:
         storage = str(info["storage_identifier"])
@@ -203,30 +203,30 @@ def _rosbag2_source(path: Path, want: Want | None) -> _Source:
         start = int(info["starting_time"]["nanoseconds_since_epoch"])
         duration = int(info["duration"]["nanoseconds"])
     except (KeyError, TypeError, ValueError) as err:
-        raise _ReadError(f"metadata.yaml: missing or malformed key ({_first_line(err)})") from err
+        raise ReadError(f"metadata.yaml: missing or malformed key ({first_line(err)})") from err
     if storage not in ("sqlite3", "mcap"):
-        raise _ReadError(f"unsupported rosbag2 storage {storage!r} (sqlite3 and mcap are read)")
+        raise ReadError(f"unsupported rosbag2 storage {storage!r} (sqlite3 and mcap are read)")
     mode = str(info.get("compression_mode") or "").lower()
     mode = "" if mode == "none" else mode
     fmt = str(info.get("compression_format") or "")
     if mode and (mode not in ("file", "message") or fmt != "zstd"):
-        raise _ReadError(f"unsupported rosbag2 compression {fmt!r} (mode {mode!r})")
+        raise ReadError(f"unsupported rosbag2 compression {fmt!r} (mode {mode!r})")
     files = [path / PurePath(n).name for n in names]
     if missing := [f.name for f in files if not f.is_file()]:
-        raise _ReadError(f"storage file(s) listed in metadata.yaml are missing: {missing}")
+        raise ReadError(f"storage file(s) listed in metadata.yaml are missing: {missing}")
     topics = _meta_topics(info)
     bad = sorted({t.serialization_format for t in topics} - {"cdr"})
     if bad and all(t.serialization_format != "cdr" for t in topics):
         listed = ", ".join(repr(b) for b in bad)
-        raise _ReadError(f"unsupported serialization format {listed} (only 'cdr' is read)")
+        raise ReadError(f"unsupported serialization format {listed} (only 'cdr' is read)")
 
-    conns: list[_Conn] = []
-    by_key: dict[tuple[str, str], _Conn] = {}
+    conns: list[Conn] = []
+    by_key: dict[tuple[str, str], Conn] = {}
     for i, t in enumerate(topics):
-        conn = _Conn(i, t.name, t.msgtype, t.serialization_format, "", "", t.count)
+        conn = Conn(i, t.name, t.msgtype, t.serialization_format, "", "", t.count)
         conns.append(conn)
         by_key.setdefault((t.name, t.msgtype), conn)
-    src = _Source(str(path), "rosbag2", conns)
+    src = Source(str(path), "rosbag2", conns)
     src.metadata = {
         "version": info.get("version"),
         "storage_identifier": storage,
@@ -266,21 +266,21 @@ def _rosbag2_source(path: Path, want: Want | None) -> _Source:
     return src
 
 
-def _read_counts(conns: list[_Conn], raw: dict[int, RawMessages], want: Want) -> dict[int, int]:
+def _read_counts(conns: list[Conn], raw: dict[int, RawMessages], want: Want) -> dict[int, int]:
     return {c.id: len(raw.get(c.id, RawMessages())) for c in conns if want(c.topic) and c.supported}
 
 
 def _read_storage(
     file: Path, storage: str, compressed: bool, want: Want, ids: Iterator[int]
-) -> tuple[list[_Conn], dict[int, RawMessages], list[str]]:
+) -> tuple[list[Conn], dict[int, RawMessages], list[str]]:
     """Connections, messages and warnings of one storage file (zstd-decompressed first if
     ``compressed``)."""
-    _check_file(file)
+    check_file(file)
     if storage == "mcap":
         if compressed:
-            src = _mcap_source(_zstd_decompress(file.read_bytes()), str(file), want)
+            src = mcap_source(zstd_decompress(file.read_bytes()), str(file), want)
         else:
-            src = _mcap_file_source(file, want)
+            src = mcap_file_source(file, want)
         remap = {c.id: next(ids) for c in src.conns}
         for c in src.conns:
             c.id = remap[c.id]
@@ -288,23 +288,23 @@ def _read_storage(
     if compressed:
         with tempfile.TemporaryDirectory() as tmp:
             plain = Path(tmp) / file.with_suffix("").name
-            plain.write_bytes(_zstd_decompress(file.read_bytes()))
+            plain.write_bytes(zstd_decompress(file.read_bytes()))
             conns, raw, _ = _sqlite_source(plain, want, ids)
         return conns, raw, []
     conns, raw, _ = _sqlite_source(file, want, ids)
     return conns, raw, []
 
 
-def _storage_only(path: Path, want: Want | None) -> _Source:
+def _storage_only(path: Path, want: Want | None) -> Source:
     """One storage file without metadata.yaml: everything from the file itself."""
-    _check_file(path)
+    check_file(path)
     if path.suffix == ".mcap":
-        src = _mcap_file_source(path, want)
+        src = mcap_file_source(path, want)
         src.format = "rosbag2"
         src.metadata["storage_identifier"] = "mcap"
         return src
     conns, raw, times = _sqlite_source(path, want, iter(range(1 << 62)))
-    src = _Source(str(path), "rosbag2", conns, metadata={"storage_identifier": "sqlite3"})
+    src = Source(str(path), "rosbag2", conns, metadata={"storage_identifier": "sqlite3"})
     if stamps := [t for pair in times.values() for t in pair]:
         src.start_ns, src.end_ns = min(stamps), max(stamps)
     if want is not None:
@@ -329,10 +329,10 @@ def scan_rosbag2(path: str | os.PathLike[str]) -> RawLog:
 
     def run() -> RawLog:
         src = _rosbag2_source(Path(path), None)
-        _check_encodings(src, None)
-        return _assemble(src, None, decode_topics=False)
+        check_encodings(src, None)
+        return assemble(src, None, decode_topics=False)
 
-    return _run(path, run)
+    return guarded_read(path, run)
 
 
 def read_rosbag2(
@@ -354,9 +354,9 @@ def read_rosbag2(
     """
 
     def run() -> RawLog:
-        src = _rosbag2_source(Path(path), _want(topics))
-        _check_topics(src, topics)
-        _check_encodings(src, topics)
-        return _assemble(src, topics, decode_topics=True, fields=fields)
+        src = _rosbag2_source(Path(path), topic_filter(topics))
+        check_topics(src, topics)
+        check_encodings(src, topics)
+        return assemble(src, topics, decode_topics=True, fields=fields)
 
-    return _run(path, run)
+    return guarded_read(path, run)

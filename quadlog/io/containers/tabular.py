@@ -40,6 +40,7 @@ __all__ = [
     "CSV_META_PREFIX",
     "PARQUET_META_KEY",
     "RawTable",
+    "arrow_can_name",
     "check_input_file",
     "flightlog_from_columns",
     "flightlog_from_parquet_bytes",
@@ -106,7 +107,7 @@ def flightlog_from_columns(
         raise
 
 
-def _arrow_can_name(p: Path) -> bool:
+def arrow_can_name(p: Path) -> bool:
     try:
         str(p).encode("utf-8")
     except UnicodeEncodeError:
@@ -155,7 +156,7 @@ def read_parquet(path: str | os.PathLike[str]) -> FlightLog:
         head = fh.read(4)
     if head != PARQUET_MAGIC:
         raise LogReadError(str(path), "not a Parquet file (no 'PAR1' magic)")
-    if _arrow_can_name(p):
+    if arrow_can_name(p):
         return _table_to_flightlog(_read_table(str(p), str(path)), str(path))
     with p.open("rb") as fh:
         return _table_to_flightlog(_read_table(pa.PythonFile(fh, mode="r"), str(path)), str(path))
@@ -356,7 +357,7 @@ def read_table(path: str | os.PathLike[str], fmt: str) -> RawTable:
     source = str(path)
     if fmt == "parquet":
         p = check_input_file(path)
-        if _arrow_can_name(p):
+        if arrow_can_name(p):
             table = _read_table(str(p), source)
         else:
             with p.open("rb") as fh:

@@ -79,12 +79,20 @@ __all__ = [
     "ATTACHMENT_MEDIA_TYPE",
     "ATTACHMENT_NAME",
     "FRAMES",
+    "IMU_COLUMNS",
+    "MSGTYPES",
+    "POSE_TOPICS",
+    "SETPOINT_COLUMNS",
     "TOPIC_COLUMNS",
     "TOPIC_EXTRA",
     "TOPIC_META",
     "TOPIC_POSE",
+    "TWIST_TOPICS",
+    "VEC3_TOPICS",
+    "WXYZ",
     "Messages",
     "bag_texts",
+    "column_names",
     "flightlog_from_ros_topics",
     "read_quadlog_ros",
 ]
@@ -150,10 +158,10 @@ FRAME_BODY = "base_link"
 _XYZ = ("x", "y", "z")
 
 
-_WXYZ = ("w", "x", "y", "z")
+WXYZ = ("w", "x", "y", "z")
 
 
-def _cols(prefix: str, suffixes: Sequence[str] = _XYZ) -> tuple[str, ...]:
+def column_names(prefix: str, suffixes: Sequence[str] = _XYZ) -> tuple[str, ...]:
     return tuple(f"{prefix}_{s}" for s in suffixes)
 
 
@@ -179,38 +187,44 @@ class _Vec3Topic:
     world: bool  # True: NED <-> ENU conversion; False: values written as they are
 
 
-_POSE_TOPICS = (
-    _PoseTopic(TOPIC_POSE, _cols("p"), _cols("q", _WXYZ)),
-    _PoseTopic("/quadlog/ground_truth/pose", _cols("p_true"), _cols("q_true", _WXYZ)),
+POSE_TOPICS = (
+    _PoseTopic(TOPIC_POSE, column_names("p"), column_names("q", WXYZ)),
+    _PoseTopic("/quadlog/ground_truth/pose", column_names("p_true"), column_names("q_true", WXYZ)),
 )
 
 
-_TWIST_TOPICS = (
-    _TwistTopic(TOPIC_VELOCITY, _cols("v"), _cols("omega")),
-    _TwistTopic("/quadlog/ground_truth/velocity", _cols("v_true"), _cols("omega_true")),
+TWIST_TOPICS = (
+    _TwistTopic(TOPIC_VELOCITY, column_names("v"), column_names("omega")),
+    _TwistTopic(
+        "/quadlog/ground_truth/velocity", column_names("v_true"), column_names("omega_true")
+    ),
 )
 
 
-_VEC3_TOPICS = (
-    _Vec3Topic("/quadlog/wind_truth", _cols("wind"), FRAME_WORLD, world=True),
-    _Vec3Topic("/quadlog/desired_force", _cols("f_des"), FRAME_WORLD, world=True),
-    _Vec3Topic("/quadlog/estimate/wind", _cols("v_w_hat"), FRAME_WORLD, world=True),
-    _Vec3Topic("/quadlog/estimate/disturbance", _cols("dist_hat"), FRAME_WORLD, world=True),
-    _Vec3Topic("/quadlog/estimate/drag", _cols("d_hat", "123"), "drag_coefficients", world=False),
-    _Vec3Topic("/quadlog/estimate/observer_state", _cols("obs", "123"), "ned_raw", world=False),
+VEC3_TOPICS = (
+    _Vec3Topic("/quadlog/wind_truth", column_names("wind"), FRAME_WORLD, world=True),
+    _Vec3Topic("/quadlog/desired_force", column_names("f_des"), FRAME_WORLD, world=True),
+    _Vec3Topic("/quadlog/estimate/wind", column_names("v_w_hat"), FRAME_WORLD, world=True),
+    _Vec3Topic("/quadlog/estimate/disturbance", column_names("dist_hat"), FRAME_WORLD, world=True),
+    _Vec3Topic(
+        "/quadlog/estimate/drag", column_names("d_hat", "123"), "drag_coefficients", world=False
+    ),
+    _Vec3Topic(
+        "/quadlog/estimate/observer_state", column_names("obs", "123"), "ned_raw", world=False
+    ),
 )
 
 
-_IMU = (_cols("omega"), _cols("acc"))
+IMU_COLUMNS = (column_names("omega"), column_names("acc"))
 
 
-_SETPOINT = (_cols("p_d"), _cols("v_d"), _cols("a_d"))
+SETPOINT_COLUMNS = (column_names("p_d"), column_names("v_d"), column_names("a_d"))
 
 
-_MSGTYPES: dict[str, str] = {
-    **{t.topic: "geometry_msgs/msg/PoseStamped" for t in _POSE_TOPICS},
-    **{t.topic: "geometry_msgs/msg/TwistStamped" for t in _TWIST_TOPICS},
-    **{t.topic: "geometry_msgs/msg/Vector3Stamped" for t in _VEC3_TOPICS},
+MSGTYPES: dict[str, str] = {
+    **{t.topic: "geometry_msgs/msg/PoseStamped" for t in POSE_TOPICS},
+    **{t.topic: "geometry_msgs/msg/TwistStamped" for t in TWIST_TOPICS},
+    **{t.topic: "geometry_msgs/msg/Vector3Stamped" for t in VEC3_TOPICS},
     TOPIC_IMU: "sensor_msgs/msg/Imu",
     TOPIC_THRUST: "geometry_msgs/msg/WrenchStamped",
     TOPIC_ROTORS: "sensor_msgs/msg/JointState",
@@ -342,7 +356,7 @@ def columns_from_json(text: str, source: str) -> list[str]:
 
 
 def _wrong_type(source: str, topic: str, got: str) -> LogReadError:
-    return LogReadError(source, f"topic {topic!r} has type {got!r}, expected {_MSGTYPES[topic]!r}")
+    return LogReadError(source, f"topic {topic!r} has type {got!r}, expected {MSGTYPES[topic]!r}")
 
 
 def _verified_attachment(fh: Any, reader: Any, source: str) -> bytes | None:
@@ -417,7 +431,7 @@ def bag_texts(path: Path) -> dict[str, str]:
     with Reader(path) as reader:
         singles = [c for c in reader.connections if c.topic in (TOPIC_META, TOPIC_COLUMNS)]
         for conn in singles:
-            if conn.msgtype != _MSGTYPES[conn.topic]:
+            if conn.msgtype != MSGTYPES[conn.topic]:
                 raise _wrong_type(str(path), conn.topic, conn.msgtype)
         if singles:
             m = Messages(ros1=True)
@@ -461,13 +475,13 @@ def _topics_raw(path: Path) -> RawLog:
 
     source = str(path)
     scanned = scan_raw(path)
-    wanted = [t for t in _MSGTYPES if t not in (TOPIC_META, TOPIC_COLUMNS)]
+    wanted = [t for t in MSGTYPES if t not in (TOPIC_META, TOPIC_COLUMNS)]
     present = []
     for topic in wanted:
         info = scanned.topic_info(topic)
         if info is None:
             continue
-        if info.msgtype != _MSGTYPES[topic]:
+        if info.msgtype != MSGTYPES[topic]:
             raise _wrong_type(source, topic, info.msgtype)
         if info.connections > 1:
             msg = f"topic {topic!r} has {info.connections} connections; quadlog writes one"
@@ -534,14 +548,14 @@ def _rebuild(raw: RawLog, written: _Written, source: str) -> FlightLog:
         for j, name in enumerate(names):
             cols[name] = np.ascontiguousarray(values[:, j])
 
-    for pt in _POSE_TOPICS:
+    for pt in POSE_TOPICS:
         s = of(pt.topic)
         if s is not None:
             put(pt.position, enu_to_ned(vec(s, "pose.position")))
-            put(pt.orientation, quat_enu_flu_to_ned_frd(vec(s, "pose.orientation", _WXYZ)))
+            put(pt.orientation, quat_enu_flu_to_ned_frd(vec(s, "pose.orientation", WXYZ)))
 
     listed = set(written.columns) if written.columns is not None else None
-    for tt in _TWIST_TOPICS:
+    for tt in TWIST_TOPICS:
         s = of(tt.topic)
         if s is not None:
             put(tt.linear, enu_to_ned(vec(s, "twist.linear")))
@@ -552,8 +566,8 @@ def _rebuild(raw: RawLog, written: _Written, source: str) -> FlightLog:
 
     s = of(TOPIC_IMU)
     if s is not None:
-        put(_IMU[0], flu_to_frd(vec(s, "angular_velocity")))
-        put(_IMU[1], flu_to_frd(vec(s, "linear_acceleration")))
+        put(IMU_COLUMNS[0], flu_to_frd(vec(s, "angular_velocity")))
+        put(IMU_COLUMNS[1], flu_to_frd(vec(s, "linear_acceleration")))
 
     s = of(TOPIC_THRUST)
     if s is not None:
@@ -569,14 +583,14 @@ def _rebuild(raw: RawLog, written: _Written, source: str) -> FlightLog:
     s = of(TOPIC_SETPOINT)
     if s is not None:
         pt0 = "points[0]"
-        put(_SETPOINT[0], enu_to_ned(vec(s, f"{pt0}.transforms[0].translation")))
-        put(_SETPOINT[1], enu_to_ned(vec(s, f"{pt0}.velocities[0].linear")))
-        put(_SETPOINT[2], enu_to_ned(vec(s, f"{pt0}.accelerations[0].linear")))
+        put(SETPOINT_COLUMNS[0], enu_to_ned(vec(s, f"{pt0}.transforms[0].translation")))
+        put(SETPOINT_COLUMNS[1], enu_to_ned(vec(s, f"{pt0}.velocities[0].linear")))
+        put(SETPOINT_COLUMNS[2], enu_to_ned(vec(s, f"{pt0}.accelerations[0].linear")))
         if listed is None or "yaw_d" in listed:
-            q = quat_enu_flu_to_ned_frd(vec(s, f"{pt0}.transforms[0].rotation", _WXYZ))
+            q = quat_enu_flu_to_ned_frd(vec(s, f"{pt0}.transforms[0].rotation", WXYZ))
             cols["yaw_d"] = _quat_yaw(q)
 
-    for vt in _VEC3_TOPICS:
+    for vt in VEC3_TOPICS:
         s = of(vt.topic)
         if s is not None:
             vals = vec(s, "vector")

@@ -26,21 +26,18 @@ from quadlog.conventions import (
 from quadlog.errors import OutputError
 from quadlog.io.atomic import atomic_output, check_output_path
 from quadlog.io.profiles.quadlog import (
-    _IMU,
-    _MSGTYPES,
-    _POSE_TOPICS,
-    _SETPOINT,
-    _TWIST_TOPICS,
-    _VEC3_TOPICS,
-    _WXYZ,
     ATTACHMENT_MEDIA_TYPE,
     ATTACHMENT_NAME,
     FORMAT,
     FRAME_BODY,
     FRAME_WORLD,
     FRAMES,
+    IMU_COLUMNS,
     META_RECORD,
+    MSGTYPES,
+    POSE_TOPICS,
     SCENARIO_RECORD,
+    SETPOINT_COLUMNS,
     TOPIC_COLUMNS,
     TOPIC_EXTRA,
     TOPIC_IMU,
@@ -48,8 +45,11 @@ from quadlog.io.profiles.quadlog import (
     TOPIC_ROTORS,
     TOPIC_SETPOINT,
     TOPIC_THRUST,
+    TWIST_TOPICS,
+    VEC3_TOPICS,
+    WXYZ,
     Messages,
-    _cols,
+    column_names,
 )
 from quadlog.io.writers.tabular import parquet_bytes
 from quadlog.model.flightlog import FlightLog, LogMeta
@@ -87,7 +87,7 @@ class _TopicData:
 
     @property
     def msgtype(self) -> str:
-        return _MSGTYPES[self.topic]
+        return MSGTYPES[self.topic]
 
 
 _SEC_PROBE = 0x3A5B7C1D
@@ -181,7 +181,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
         position = m.Point(x=r[0], y=r[1], z=r[2])
         return m.PoseStamped(header=h, pose=m.Pose(position=position, orientation=m.quat(r[3:])))
 
-    for pt in _POSE_TOPICS:
+    for pt in POSE_TOPICS:
         if _has(log, pt.position) and _has(log, pt.orientation):
             pos = ned_to_enu(_stack(log, pt.position))
             quat = quat_ned_frd_to_enu_flu(_stack(log, pt.orientation))
@@ -191,7 +191,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
     def twist(h: Any, r: list[float]) -> Any:
         return m.TwistStamped(header=h, twist=m.Twist(linear=m.vec3(r), angular=m.vec3(r[3:])))
 
-    for tt in _TWIST_TOPICS:
+    for tt in TWIST_TOPICS:
         if _has(log, tt.linear):
             ang = np.zeros((n, 3))
             if tt.angular is not None and _has(log, tt.angular):
@@ -214,9 +214,9 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
             linear_acceleration_covariance=cov,
         )
 
-    omega_c, acc_c = _IMU
+    omega_c, acc_c = IMU_COLUMNS
     if _has(log, omega_c) and _has(log, acc_c):
-        quat = quat_ned_frd_to_enu_flu(_stack(log, _cols("q", _WXYZ)))
+        quat = quat_ned_frd_to_enu_flu(_stack(log, column_names("q", WXYZ)))
         gyro = frd_to_flu(_stack(log, omega_c))
         accel = frd_to_flu(_stack(log, acc_c))
         out.append(_TopicData(TOPIC_IMU, FRAME_BODY, np.hstack([quat, gyro, accel]), imu))
@@ -253,7 +253,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
         )
         return m.MultiDOFJointTrajectory(header=h, joint_names=[FRAME_BODY], points=[point])
 
-    pd_c, vd_c, ad_c = _SETPOINT
+    pd_c, vd_c, ad_c = SETPOINT_COLUMNS
     if _has(log, pd_c) and _has(log, vd_c) and _has(log, ad_c):
         yaw = log["yaw_d"] if "yaw_d" in log else np.zeros(n)
         vals = np.hstack(
@@ -272,7 +272,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
     def vector(h: Any, r: list[float]) -> Any:
         return m.Vector3Stamped(header=h, vector=m.vec3(r))
 
-    for vt in _VEC3_TOPICS:
+    for vt in VEC3_TOPICS:
         if _has(log, vt.columns):
             vals = _stack(log, vt.columns)
             vals = ned_to_enu(vals) if vt.world else vals

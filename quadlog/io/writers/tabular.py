@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 
 from quadlog.errors import OutputError
 from quadlog.io.atomic import atomic_output
-from quadlog.io.containers.tabular import CSV_META_PREFIX, PARQUET_META_KEY, _arrow_can_name
+from quadlog.io.containers.tabular import CSV_META_PREFIX, PARQUET_META_KEY, arrow_can_name
 from quadlog.model.flightlog import FlightLog
 
 __all__ = ["parquet_bytes", "write_csv", "write_parquet"]
@@ -45,7 +45,7 @@ def parquet_bytes(log: FlightLog) -> bytes:
 def write_parquet(log: FlightLog, path: str | os.PathLike[str]) -> None:
     """Write ``log`` to a Parquet file (atomically), metadata under the key ``quadlog``."""
     with atomic_output(path) as tmp:
-        if _arrow_can_name(tmp):
+        if arrow_can_name(tmp):
             _write_parquet_to(log, str(tmp))
         else:  # Arrow takes UTF-8 paths only; any name the OS allows goes through a file
             with tmp.open("wb") as fh:

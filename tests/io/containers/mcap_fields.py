@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import struct
 
-from quadlog.io.containers._roscommon import _OP_NAMES, MCAP_MAGIC
+from quadlog.io.containers._roscommon import MCAP_MAGIC, OP_NAMES
 
 __all__ = ["MCAP_MAGIC", "Field", "length_fields"]
 
 Field = tuple[str, int, str, int, int]
-NAMES = _OP_NAMES  # the opcodes' names, as the reader says them
+NAMES = OP_NAMES  # the opcodes' names, as the reader says them
 
 
 def _u32(b: bytes, p: int) -> int:
