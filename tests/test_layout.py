@@ -10,7 +10,13 @@ with ``ast``:
   ``pipeline`` no ``cli``: the command line and the pipelines call the workflows;
 - inside ``io``, containers (file -> RawLog) import no profile, writer or the facade; profiles
   (RawLog -> columns) no writer or facade; writers no facade;
-- module-level imports form no cycle.
+- imports form no cycle, at any level (an import inside a function counts);
+- private names stay private: a ``_name`` (not a dunder) is used only in the module that
+  defines it (no ``from M import _name``, no ``M._name`` elsewhere); a private module (a file
+  or package whose name starts with ``_``, e.g. ``core/_x.py``, ``io/containers/_decode.py``,
+  ``quadlog/_version.py``) may be imported only from inside the package that holds it (its
+  siblings and their subpackages), and its names meant for them are public (no underscore):
+  the module's underscore already says they are internal to that package.
 """
 
 from __future__ import annotations
@@ -26,18 +32,28 @@ ROOT = REPO / "quadlog"
 NUMERICS = ("core", "model", "identify", "replay", "sim")
 
 
-def _module_name(path: Path) -> str:
-    rel = path.relative_to(ROOT.parent).with_suffix("")
+def _module_name(path: Path, root: Path = ROOT) -> str:
+    rel = path.relative_to(root.parent).with_suffix("")
     parts = list(rel.parts)
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
 
 
-def _imports(path: Path) -> list[tuple[str, bool, int]]:
+def _resolve(node: ast.ImportFrom, package: str) -> str:
+    """The absolute module a ``from ... import`` names (relative imports resolved)."""
+    base = node.module or ""
+    if node.level:
+        anchor = package.split(".")
+        anchor = anchor[: len(anchor) - node.level + 1]
+        base = ".".join([*anchor, base]) if base else ".".join(anchor)
+    return base
+
+
+def _imports(path: Path, root: Path = ROOT) -> list[tuple[str, bool, int]]:
     """(imported quadlog module, at module level?, line) for every import in the file."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    here = _module_name(path)
+    here = _module_name(path, root)
     package = here if path.name == "__init__.py" else here.rpartition(".")[0]
     found: list[tuple[str, bool, int]] = []
 
@@ -51,11 +67,7 @@ def _imports(path: Path) -> list[tuple[str, bool, int]]:
                 if isinstance(child, ast.Import):
                     names = [a.name for a in child.names]
                 else:
-                    base = child.module or ""
-                    if child.level:
-                        anchor = package.split(".")
-                        anchor = anchor[: len(anchor) - child.level + 1]
-                        base = ".".join([*anchor, base]) if base else ".".join(anchor)
+                    base = _resolve(child, package)
                     names = [base] + [f"{base}.{a.name}" for a in child.names]
                 for n in names:
                     if n == "quadlog" or n.startswith("quadlog."):
@@ -67,13 +79,17 @@ def _imports(path: Path) -> list[tuple[str, bool, int]]:
     return found
 
 
-MODULES = {_module_name(p): p for p in sorted(ROOT.rglob("*.py"))}
+def _modules(root: Path) -> dict[str, Path]:
+    return {_module_name(p, root): p for p in sorted(root.rglob("*.py"))}
 
 
-def _existing(name: str) -> str | None:
+MODULES = _modules(ROOT)
+
+
+def _existing(name: str, modules: dict[str, Path] = MODULES) -> str | None:
     """The quadlog module an import names (``quadlog.io.ingest.open_log`` -> the module)."""
     while name:
-        if name in MODULES:
+        if name in modules:
             return name
         name = name.rpartition(".")[0]
     return None
@@ -136,12 +152,17 @@ def test_dependencies_point_one_way() -> None:
     assert _violations() == []
 
 
-def _graph() -> dict[str, set[str]]:
-    g: dict[str, set[str]] = {m: set() for m in MODULES}
-    for mod, path in MODULES.items():
-        for name, top, _ in _imports(path):
-            target = _existing(name)
-            if top and target is not None and target != mod:
+def _graph(
+    modules: dict[str, Path] = MODULES, root: Path = ROOT, *, top_only: bool = False
+) -> dict[str, set[str]]:
+    """Module -> the quadlog modules it imports: at every level (inside functions too), or
+    only at module level with ``top_only``. ``TYPE_CHECKING`` imports are left out (they do
+    not run)."""
+    g: dict[str, set[str]] = {m: set() for m in modules}
+    for mod, path in modules.items():
+        for name, top, _ in _imports(path, root):
+            target = _existing(name, modules)
+            if (top or not top_only) and target is not None and target != mod:
                 g[mod].add(target)
     return g
 
@@ -183,17 +204,43 @@ def _cycles(g: dict[str, set[str]]) -> list[list[str]]:
     return comps
 
 
-def _without_package_inits(g: dict[str, set[str]]) -> dict[str, set[str]]:
+def _without_package_inits(
+    g: dict[str, set[str]], modules: dict[str, Path] = MODULES
+) -> dict[str, set[str]]:
     """A package's ``__init__`` re-exporting its submodules is not a cycle of its own: an edge
     from a submodule to its own package's ``__init__`` is left out."""
     return {
-        m: {t for t in ts if not (m.startswith(t + ".") and Path(MODULES[t]).name == "__init__.py")}
+        m: {t for t in ts if not (m.startswith(t + ".") and modules[t].name == "__init__.py")}
         for m, ts in g.items()
     }
 
 
 def test_no_import_cycles() -> None:
+    """No cycle at any level: a function-level import is a dependency too (it only runs
+    later), so a circle closed inside a function is a circle."""
     assert _cycles(_without_package_inits(_graph())) == []
+
+
+def test_the_cycle_check_sees_a_planted_function_level_cycle(tmp_path: Path) -> None:
+    """A copy of the package with one import planted inside a function of core/rotations
+    (signal imports rotations and conventions at module level, conventions imports rotations
+    in a function): the module-level graph has no cycle, the graph of every level has exactly
+    that one, through the three modules."""
+    copy = tmp_path / "quadlog"
+    for p in ROOT.rglob("*.py"):
+        (copy / p.relative_to(ROOT)).parent.mkdir(parents=True, exist_ok=True)
+        (copy / p.relative_to(ROOT)).write_text(p.read_text(encoding="utf-8"), encoding="utf-8")
+    rot = copy / "core" / "rotations.py"
+    rot.write_text(
+        rot.read_text(encoding="utf-8")
+        + "\n\ndef _planted() -> None:\n    from quadlog.core.signal import slerp  # noqa\n",
+        encoding="utf-8",
+    )
+    mods = _modules(copy)
+    assert sorted(mods) == sorted(MODULES)
+    assert _cycles(_without_package_inits(_graph(mods, copy, top_only=True), mods)) == []
+    found = _cycles(_without_package_inits(_graph(mods, copy), mods))
+    assert found == [["quadlog.conventions", "quadlog.core.rotations", "quadlog.core.signal"]]
 
 
 def test_the_checker_sees_a_violation_and_a_cycle() -> None:
@@ -203,6 +250,107 @@ def test_the_checker_sees_a_violation_and_a_cycle() -> None:
     src = "from quadlog.io import open_log\n"
     tree_imports = [n.module for n in ast.walk(ast.parse(src)) if isinstance(n, ast.ImportFrom)]
     assert tree_imports == ["quadlog.io"]
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def _private_scope(module: str) -> str | None:
+    """The package a private module is private to (``quadlog.core._x`` -> ``quadlog.core``,
+    ``quadlog._version`` -> ``quadlog``; the outermost private part decides); None for a
+    public module."""
+    parts = module.split(".")
+    for i, p in enumerate(parts):
+        if _private(p):
+            return ".".join(parts[:i])
+    return None
+
+
+def _private_imports(modules: dict[str, Path] = MODULES, root: Path = ROOT) -> list[str]:
+    """Cross-module uses of private names (the rule of this file's docstring)."""
+    out: list[str] = []
+    for mod, path in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        bound: dict[str, str] = {}  # local name -> the quadlog module it is bound to
+        where = f"{path.relative_to(root.parent)}"
+        for node in ast.walk(tree):
+            targets: list[tuple[str, str | None, int]] = []  # (module, name or None, line)
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    targets.append((a.name, None, node.lineno))
+                    if a.asname and a.name in modules:
+                        bound[a.asname] = a.name
+            elif isinstance(node, ast.ImportFrom):
+                base = _resolve(node, package)
+                for a in node.names:
+                    full = f"{base}.{a.name}"
+                    if full in modules:  # a module imported by name
+                        targets.append((full, None, node.lineno))
+                        bound[a.asname or a.name] = full
+                    else:
+                        targets.append((base, a.name, node.lineno))
+            for target, name, line in targets:
+                if not (target == "quadlog" or target.startswith("quadlog.")):
+                    continue
+                scope = _private_scope(target)
+                outside = f"{where}:{line} imports {target}, private to {scope}"
+                if scope is not None and not (mod == scope or mod.startswith(scope + ".")):
+                    out += [] if outside in out else [outside]
+                if name is not None and _private(name) and target != mod:
+                    out.append(f"{where}:{line} imports the private {name} from {target}")
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Attribute)
+                and _private(node.attr)
+                and isinstance(node.value, ast.Name)
+                and bound.get(node.value.id, mod) != mod
+            ):
+                m = bound[node.value.id]
+                out.append(f"{where}:{node.lineno} reads the private {node.attr} of {m}")
+    return out
+
+
+# The lead's rewrite of these floors (issue 22) removes their private imports; until it lands
+# they are not checked. Remove an entry when its floor is done.
+PRIVATE_IMPORTS_PENDING = ("quadlog.cli", "quadlog.pipeline")
+
+
+def _pending(line: str) -> bool:
+    rel = line.split(":", 1)[0].removesuffix(".py").replace("/", ".")
+    return any(rel == f or rel.startswith(f + ".") for f in PRIVATE_IMPORTS_PENDING)
+
+
+def test_no_module_imports_a_private_name_of_another() -> None:
+    assert [v for v in _private_imports() if not _pending(v)] == []
+
+
+def test_the_private_name_check_sees_each_kind(tmp_path: Path) -> None:
+    """A made-up package: a private name imported from a sibling, read as an attribute, and a
+    private module imported from outside its package fail; the same module imported inside
+    its package, a private name used in its own module and dunders pass."""
+    pkg = tmp_path / "quadlog"
+    files = {
+        "__init__.py": "from quadlog._version import __version__\n",
+        "_version.py": "__version__ = '1'\n",
+        "a/__init__.py": "",
+        "a/_kern.py": "def jit(): pass\n",
+        "a/x.py": "from quadlog.a._kern import jit\n_helper = 1\nprint(_helper)\n",
+        "a/y.py": "from quadlog.a.x import _helper\n",
+        "a/z.py": "from quadlog.a import x\nprint(x._helper)\n",
+        "b/__init__.py": "",
+        "b/w.py": "from quadlog.a._kern import jit\nfrom quadlog import _version\n",
+    }
+    for rel, text in files.items():
+        (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
+        (pkg / rel).write_text(text, encoding="utf-8")
+    found = _private_imports(_modules(pkg), pkg)
+    assert found == [
+        "quadlog/a/y.py:1 imports the private _helper from quadlog.a.x",
+        "quadlog/a/z.py:2 reads the private _helper of quadlog.a.x",
+        "quadlog/b/w.py:1 imports quadlog.a._kern, private to quadlog.a",
+    ]
 
 
 @pytest.mark.parametrize("name", ["open_log", "simulate", "identify", "replay", "__version__"])

@@ -115,8 +115,10 @@ def test_a_bad_keyword_is_one_error_naming_it(recorded: Path) -> None:
 
 def test_identify_results_gate_d_in_python_as_in_json(recorded: Path) -> None:
     import quadlog
+    from quadlog.identify import IdentifyResult
 
     res = quadlog.identify([recorded], axes="xy")
+    assert isinstance(res, IdentifyResult)
     d = res.to_dict()
     assert res.d == d["d"]  # the attribute is the gated value, as JSON and console show it
     assert res.raw_d[:2] == d["raw"]["d"][:2]

@@ -400,8 +400,8 @@ def report(
     """
 
     def body() -> None:
+        from quadlog.identify.dragfile import read_drag_toml
         from quadlog.io.atomic import atomic_output, check_output_path
-        from quadlog.io.dragfile import read_drag_toml
         from quadlog.workflows.logs import open_logs
         from quadlog.workflows.report import report_html
         from quadlog.workflows.requests import ReportRequest
@@ -485,7 +485,7 @@ def view(
                 raise InvalidValueError("--save", f"expected a .rrd file, got {save.name!r}")
         dd = None
         if drag is not None:
-            from quadlog.io.dragfile import read_drag_toml
+            from quadlog.identify.dragfile import read_drag_toml
 
             dd = read_drag_toml(drag)
         flights = {}

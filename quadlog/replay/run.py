@@ -26,7 +26,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import MAX_DRAG_D
-from quadlog.core.laws import METHODS, law_params, method_id, run_law_into, run_wso_model
+from quadlog.core.laws import (
+    METHODS,
+    P_L_WSO,
+    law_params,
+    method_id,
+    run_law_into,
+    run_wso_model,
+)
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.identify.models import DragModel, default_components, rotor_from_commands
@@ -45,27 +52,37 @@ from quadlog.replay.results import (
     ReplaySummary,
     WindEstimate,
 )
-from quadlog.replay.whatif import D_HAT_BOUND, d_hat_limits
 
 if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
+    "D_HAT_BOUND",
     "ESTIMATORS",
     "THRUST_SOURCES",
     "ReplayError",
     "ReplayGains",
     "ReplayResult",
+    "d_hat_limits",
     "gains_from_spec",
     "gains_from_vehicle",
     "replay",
 ]
 
 ESTIMATORS = ("adaptive", "do", "du_do", "wso")
+D_HAT_BOUND = 5.0  # an adaptive d_hat beyond this many times the prior D has diverged
 
 
 class ReplayError(InvalidValueError):
     """Bad input to replay: names the value or file and the reason."""
+
+
+def d_hat_limits(prior: Sequence[float] | NDArray[np.float64], factor: float) -> list[float]:
+    """Per-axis plausible maximum of an adaptive ``d_hat`` (1/s): ``factor`` times the prior D,
+    the largest prior for an axis whose prior is 0."""
+    d = np.asarray(prior, dtype=np.float64)
+    top = float(np.max(d)) if d.size and np.max(d) > 0 else 0.0
+    return [float(factor * (x if x > 0 else top)) for x in d]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -399,7 +416,7 @@ def replay(
                 # d3 about 0: the vertical wind does not change the modelled forces, yet it
                 # enters |u| of the quadratic term; left free it drifts and drags x, y along
                 prm_w = prm.copy()
-                prm_w[18] = 0.0
+                prm_w[P_L_WSO + 2] = 0.0  # the WSO gain on z
                 x_init = x_init.copy()
                 x_init[2] = 0.0
                 warnings.append(

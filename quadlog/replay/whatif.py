@@ -32,9 +32,10 @@ An adaptive run whose ``d_hat`` leaves ``d_hat_bound`` times the prior D (per ax
 prior is 0 takes the largest prior) has diverged: its estimator, not its tracking, failed, and
 the run is left out and counted like a run that left the simulator's bounds.
 
-The RMSE on both sides is taken on the logged (onboard) position against the setpoint, over
-``t >= metric_start`` from the log's first sample: the recorded flight has no other position,
-so the prediction is scored the same way.
+The RMSE on both sides (eq. (28), :func:`quadlog.core.tracking.tracking_rmse`) is taken on the
+logged (onboard) position against the setpoint, over the metric window (``metric_start``
+seconds from the log's first sample): the recorded flight has no other position, so the
+prediction is scored the same way.
 """
 
 from __future__ import annotations
@@ -48,16 +49,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.laws import METHODS
-from quadlog.core.signal import band_rms
+from quadlog.core.signal import band_rms, derive_velocity, interp_linear
+from quadlog.core.tracking import metric_window, tracking_rmse
 from quadlog.identify.models import DragModel
 from quadlog.model.flightlog import FlightLog
 from quadlog.replay.results import WindEstimate
+from quadlog.replay.run import D_HAT_BOUND, ReplayError, d_hat_limits
 
 __all__ = [
-    "D_HAT_BOUND",
     "ERROR_BANDS_HZ",
     "TOLERANCE",
-    "d_hat_limits",
     "flown_method",
     "reference_table_from_log",
     "what_if",
@@ -65,7 +66,6 @@ __all__ = [
 ]
 
 TOLERANCE = 0.30  # relative RMSE error of the re-flight within which the ranking is given
-D_HAT_BOUND = 5.0  # an adaptive d_hat beyond this many times the prior D has diverged
 # tracking-error bands (Hz): the mean and slow drift, the lap frequencies of the paper's circles
 # (0.35 Hz for Test #1), the position loop, the attitude loop and noise
 ERROR_BANDS_HZ: tuple[tuple[float, float], ...] = (
@@ -83,9 +83,6 @@ def reference_table_from_log(log: FlightLog, rate: float = 100.0) -> NDArray[np.
     Jerk and snap, which logs do not carry, are the gradients of the logged acceleration
     setpoint smoothed over 0.1 s (they only feed the attitude feed-forward).
     """
-    from quadlog.core.signal import derive_velocity, interp_linear
-    from quadlog.replay.run import ReplayError
-
     if not (log.has("p_d") and log.has("v_d") and log.has("a_d")):
         raise ReplayError(
             log.source or "log", "closed-loop what-if needs the setpoints p_d, v_d, a_d"
@@ -143,14 +140,6 @@ def wind_for_simulator(est: WindEstimate | None) -> tuple[list[float], list[dict
     return used, zeroed
 
 
-def d_hat_limits(prior: Sequence[float] | NDArray[np.float64], factor: float) -> list[float]:
-    """Per-axis plausible maximum of an adaptive ``d_hat`` (1/s): ``factor`` times the prior D,
-    the largest prior for an axis whose prior is 0."""
-    d = np.asarray(prior, dtype=np.float64)
-    top = float(np.max(d)) if d.size and np.max(d) > 0 else 0.0
-    return [float(factor * (x if x > 0 else top)) for x in d]
-
-
 def _plant(
     veh: Any, d: NDArray[np.float64], model: DragModel | None, mass: float | None
 ) -> tuple[Any, str]:
@@ -175,16 +164,8 @@ def _plant(
     return veh2, what
 
 
-def _logged_rmse(log: FlightLog, start: float) -> float | None:
-    sel = log.t - log.t[0] >= start
-    if not sel.any():
-        return None
-    e = log.vec("p_d")[sel] - log.p[sel]
-    return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
-
-
 def _error_bands(log: FlightLog, start: float) -> list[float | None]:
-    sel = log.t - log.t[0] >= start
+    sel = metric_window(log.t, start)
     return band_rms(log.t[sel], log.vec("p_d")[sel] - log.p[sel], ERROR_BANDS_HZ, SPECTRUM_RATE)
 
 
@@ -357,7 +338,7 @@ def _fly(
                 div.append(Divergence(r.seed, None, f"adaptive d_hat diverged: {what} 1/s"))
                 rmses.append(None)
                 continue
-        rmses.append(_logged_rmse(r.log, sc.metric_start))
+        rmses.append(tracking_rmse(r.log.t, r.log.p, r.log.vec("p_d"), sc.metric_start))
     return runs, rmses, div
 
 
@@ -383,7 +364,6 @@ def what_if(
     motor lag and gains are used; ``wind``: the WSO's estimate (or a constant, None
     components set to zero). Returns a :class:`WhatIf` (``to_dict()`` for JSON).
     """
-    from quadlog.replay.run import ReplayError
     from quadlog.sim import load_scenario
     from quadlog.sim.scenario import Sensors, load_vehicle
 
@@ -450,7 +430,7 @@ def what_if(
         flown_d = dd
         flown_d_text = "the model's D (the log does not say what its controller used)"
     d_max = d_hat_limits(dd, d_hat_bound)
-    logged = _logged_rmse(log, sc.metric_start)
+    logged = tracking_rmse(log.t, log.p, log.vec("p_d"), sc.metric_start)
     if logged is None or not logged > 0:
         raise ReplayError(
             log.source or "log", "closed-loop what-if: no tracking error to compare against"

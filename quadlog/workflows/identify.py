@@ -50,7 +50,7 @@ def run_identify(
     elif kind == "calibration":
         res = calibrate(flights, opts, [tuple(w) for w in request.known_wind])
     else:
-        from quadlog.io.dragfile import read_drag_model
+        from quadlog.identify.dragfile import read_drag_model
 
         assert request.drag is not None
         form = opts.model if opts.model != "auto" else None
@@ -76,7 +76,7 @@ def check_drag_file(request: IdentifyRequest) -> None:
         return
     request.check()
     from quadlog.errors import InvalidValueError
-    from quadlog.io.dragfile import read_drag_model
+    from quadlog.identify.dragfile import read_drag_model
 
     opts = request.options()
     mdl, _, _, _ = read_drag_model(request.drag, opts.model if opts.model != "auto" else None)

@@ -79,7 +79,7 @@ def choose_d(log: FlightLog, request: ReplayRequest) -> DragChoice:
     from quadlog.replay import DRAG_ESTIMATORS
 
     if request.drag is not None:
-        from quadlog.io.dragfile import read_drag_model
+        from quadlog.identify.dragfile import read_drag_model
 
         model, thr_in, model_mass, _ = read_drag_model(request.drag)
         dd = np.clip(model.d, 0.0, None)

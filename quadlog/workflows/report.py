@@ -44,7 +44,7 @@ def report_html(
     fleet: str | None = None,
 ) -> str:
     """The report of opened logs as one HTML string."""
-    from quadlog.io.dragfile import read_drag_toml
+    from quadlog.identify.dragfile import read_drag_toml
     from quadlog.report.html import build_report
     from quadlog.workflows.analyse import report_blocks
 
@@ -132,7 +132,7 @@ def report(
         req = ReportRequest(**{**fields, **own})
     inputs = [lg.source if isinstance(lg, FlightLog) else str(lg) for lg in logs]
     if req.drag is not None:
-        from quadlog.io.dragfile import read_drag_toml
+        from quadlog.identify.dragfile import read_drag_toml
 
         read_drag_toml(req.drag)  # a bad drag file is refused before any log is read
     flights = open_logs(logs, topic_map)

@@ -79,7 +79,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core._jit import jit
+from quadlog.core.jit import jit
 from quadlog.io.containers.tabular import check_input_file
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog, Series, TopicInfo

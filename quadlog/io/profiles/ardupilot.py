@@ -83,11 +83,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core.rotations import slerp
+from quadlog.core.signal import slerp
 from quadlog.io.align import gaps
 from quadlog.io.containers.dataflash import instance_mask
 from quadlog.io.errors import LogReadError
-from quadlog.io.profiles.px4 import _Builder, _Source
+from quadlog.io.profiles.px4 import SampledSource, SourceBuilder
 from quadlog.io.raw import RawLog, Series
 
 __all__ = [
@@ -286,7 +286,7 @@ def _time_base(
         att_src = "euler"
         if qs is None or len(qs) == 0:
             raise LogReadError(raw.path, f"no attitude: neither {qname} nor ATT is logged")
-    src = _Source(kf1, 0)
+    src = SampledSource(kf1, 0)
     ok = np.all(np.isfinite(src.values(("PN", "PE", "PD", "VN", "VE", "VD"))), axis=1)
     ns = kf1.stamp_ns[src.index]
     lo = max(int(ns[ok][0]) if ok.any() else 0, int(qs.stamp_ns.min()))
@@ -319,7 +319,7 @@ def dataflash_to_flightlog_columns(
     kind, firmware = vehicle_class(raw)
     ekf = _choose_ekf(raw)
     tb, kf1, qs, att_src = _time_base(raw, ekf)
-    b = _Builder(raw, tb)
+    b = SourceBuilder(raw, tb)
     core = ekf["core"]
     b.cols["t"] = b.t.copy()
     b.sources["t"] = f"{kf1.topic}.TimeUS (core {core})"
@@ -329,10 +329,10 @@ def dataflash_to_flightlog_columns(
         b.sources[f"p_{axis}"] = f"{kf1.topic}.{pf}"
         b.sources[f"v_{axis}"] = f"{kf1.topic}.{vf}"
     b.methods["p"] = b.methods["v"] = "exact (time base)"
-    b.rates[kf1.topic] = _Source(kf1, b.t0_ns).summary()
+    b.rates[kf1.topic] = SampledSource(kf1, b.t0_ns).summary()
 
     assert qs is not None
-    q_src = _Source(qs, b.t0_ns)
+    q_src = SampledSource(qs, b.t0_ns)
     b.rates.setdefault(qs.topic, q_src.summary())
     if att_src == "quaternion":
         qv = q_src.values(("Q1", "Q2", "Q3", "Q4"))
@@ -347,7 +347,7 @@ def dataflash_to_flightlog_columns(
 
     imu = _imu_series(raw, ekf["imu"])
     if imu is not None:
-        isrc = _Source(imu, b.t0_ns)
+        isrc = SampledSource(imu, b.t0_ns)
         b.rates.setdefault(f"{imu.topic}[{ekf['imu']}]", isrc.summary())
         b.continuous(("omega_x", "omega_y", "omega_z"), isrc, ("GyrX", "GyrY", "GyrZ"))
         b.continuous(("acc_x", "acc_y", "acc_z"), isrc, ("AccX", "AccY", "AccZ"))
@@ -447,7 +447,7 @@ def _motor_channels(p: dict[str, float]) -> list[int]:
     return [1, 2, 3, 4]
 
 
-def _motor_commands(b: _Builder, p: dict[str, float], motor: dict[str, Any]) -> bool:
+def _motor_commands(b: SourceBuilder, p: dict[str, float], motor: dict[str, Any]) -> bool:
     rc = b.raw.series.get("RCOU")
     if rc is None or len(rc) == 0:
         return False
@@ -468,7 +468,7 @@ def _motor_commands(b: _Builder, p: dict[str, float], motor: dict[str, Any]) -> 
         a = (rc.field(f"C{c}") - pmin) / (pmax - pmin)
         s = np.clip((a - smin) / (smax - smin), 0.0, 1.0)
         fields[f"m{i}"] = (1.0 - expo) * s + expo * s * s
-    src = _Source(Series(rc.topic, rc.msgtype, rc.stamp_ns, rc.log_time_ns, fields), b.t0_ns)
+    src = SampledSource(Series(rc.topic, rc.msgtype, rc.stamp_ns, rc.log_time_ns, fields), b.t0_ns)
     b.rates.setdefault("RCOU", src.summary())
     names = [f"motor_command_{i + 1}" for i in range(len(chans))]
     ok = b.continuous(names, src, list(fields))
@@ -477,7 +477,7 @@ def _motor_commands(b: _Builder, p: dict[str, float], motor: dict[str, Any]) -> 
     return ok
 
 
-def _rotor_speeds(b: _Builder, raw: RawLog) -> bool:
+def _rotor_speeds(b: SourceBuilder, raw: RawLog) -> bool:
     esc = raw.series.get("ESC")
     if esc is None or len(esc) == 0 or "RPM" not in esc.fields:
         return False
@@ -489,7 +489,7 @@ def _rotor_speeds(b: _Builder, raw: RawLog) -> bool:
     done = []
     for k in ids:
         s = _subset(esc, inst == k)
-        src = _Source(s, b.t0_ns)
+        src = SampledSource(s, b.t0_ns)
         if b.continuous((f"rotor_speed_{k + 1}",), src, ("RPM",), scale=_RPM_TO_RAD_S):
             done.append(k)
     if done:
@@ -497,7 +497,7 @@ def _rotor_speeds(b: _Builder, raw: RawLog) -> bool:
     return bool(done)
 
 
-def _setpoints(b: _Builder, raw: RawLog, ekf: dict[str, Any]) -> None:
+def _setpoints(b: SourceBuilder, raw: RawLog, ekf: dict[str, Any]) -> None:
     att = b.source("ATT")
     if all(
         b.raw.series.get(t) is not None and len(b.raw.series[t]) for t in ("PSCN", "PSCE", "PSCD")
@@ -523,7 +523,7 @@ def _setpoints(b: _Builder, raw: RawLog, ekf: dict[str, Any]) -> None:
             dalt = ctun.values(("DAlt",))[:, 0]
             dcrt = ctun.values(("DCRt",))[:, 0] * _mult(raw, "CTUN", "DCRt")
 
-            def held(src: _Source, f: str) -> NDArray[np.float64]:
+            def held(src: SampledSource, f: str) -> NDArray[np.float64]:
                 return _hold(b, src.t, src.values((f,))[:, 0])
 
             z_src = f"-(CTUN.DAlt + {offset:.3f} m, home to EKF origin)"
@@ -545,7 +545,7 @@ def _mult(raw: RawLog, topic: str, col: str) -> float:
     return float(m) if m not in (None, 0.0) else 1.0
 
 
-def _hold(b: _Builder, ts: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+def _hold(b: SourceBuilder, ts: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
     """Previous-sample hold onto the time base; NaN before the first sample and where the
     source is silent for more than max(2 s, 10 periods) (not controlled then)."""
     from quadlog.io.align import previous_sample
@@ -555,7 +555,9 @@ def _hold(b: _Builder, ts: NDArray[np.float64], y: NDArray[np.float64]) -> NDArr
     return np.where(fresh, y[ic], np.nan)
 
 
-def _put_setpoint(b: _Builder, group: str, cols: list[NDArray[np.float64]], src: list[str]) -> None:
+def _put_setpoint(
+    b: SourceBuilder, group: str, cols: list[NDArray[np.float64]], src: list[str]
+) -> None:
     names = [group] if group == "yaw_d" else [f"{group}_{a}" for a in "xyz"]
     y = np.stack(cols, axis=1)
     finite = np.all(np.isfinite(y), axis=1)
@@ -569,7 +571,7 @@ def _put_setpoint(b: _Builder, group: str, cols: list[NDArray[np.float64]], src:
 
 
 def _autopilot_wind(
-    b: _Builder, raw: RawLog, p: dict[str, float], ekf: dict[str, Any]
+    b: SourceBuilder, raw: RawLog, p: dict[str, float], ekf: dict[str, Any]
 ) -> dict[str, Any]:
     name = ekf["messages"]["kf2"]
     drag_on = ekf["ekf"] == 3 and any(
@@ -601,20 +603,22 @@ def _autopilot_wind(
             "airspeed_sensor": airspeed,
         }
     assert kf2 is not None
-    src = _Source(kf2, b.t0_ns)
+    src = SampledSource(kf2, b.t0_ns)
     b.continuous(("px4_wind_x", "px4_wind_y"), src, ("VWN", "VWE"))
     return {"status": "estimated", "source": f"{name}.VWN,VWE core {ekf['core']}",
             "drag_fusion": drag_on, "airspeed_sensor": airspeed}  # fmt: skip
 
 
-def _air_density(b: _Builder, raw: RawLog) -> dict[str, Any] | None:
+def _air_density(b: SourceBuilder, raw: RawLog) -> dict[str, Any] | None:
     baro = raw.series.get("BARO")
     if baro is None or len(baro) == 0 or not {"Press", "Temp"} <= set(baro.fields):
         b.dropped["air_density"] = "BARO Press/Temp not logged"
         return None
     s = _subset(baro, instance_mask(baro, 0, raw))
     rho = s.field("Press") / (_R_AIR * (s.field("Temp") + 273.15))
-    src = _Source(Series(s.topic, s.msgtype, s.stamp_ns, s.log_time_ns, {"rho": rho}), b.t0_ns)
+    src = SampledSource(
+        Series(s.topic, s.msgtype, s.stamp_ns, s.log_time_ns, {"rho": rho}), b.t0_ns
+    )
     if not b.continuous(("air_density",), src, ("rho",)):
         return None
     b.sources["air_density"] = "BARO[0].Press / (287.05 (BARO[0].Temp + 273.15))"
@@ -622,7 +626,7 @@ def _air_density(b: _Builder, raw: RawLog) -> dict[str, Any] | None:
             "source": b.sources["air_density"]}  # fmt: skip
 
 
-def _truth(b: _Builder, raw: RawLog, p: dict[str, float]) -> dict[str, Any] | None:
+def _truth(b: SourceBuilder, raw: RawLog, p: dict[str, float]) -> dict[str, Any] | None:
     if not raw.metadata.get("is_simulation"):
         return None
     sim2 = b.source("SIM2")
@@ -643,7 +647,7 @@ def _truth(b: _Builder, raw: RawLog, p: dict[str, float]) -> dict[str, Any] | No
             sim2.series.stamp_ns[sim2.index],
             fields,
         )
-        src = _Source(s, b.t0_ns)
+        src = SampledSource(s, b.t0_ns)
         b.continuous(("p_true_x", "p_true_y", "p_true_z"), src, ("p0", "p1", "p2"))
         b.continuous(("v_true_x", "v_true_y", "v_true_z"), src, ("v0", "v1", "v2"))
     sim = b.source("SIM")

@@ -15,12 +15,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core.rotations import slerp
+from quadlog.core.signal import slerp
 from quadlog.io.align import clean_stamps, gaps, interp_linear, previous_sample, window_mean
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog, Series
 
-__all__ = ["PX4_PROFILE_TOPICS", "ulog_identity", "ulog_to_flightlog_columns"]
+__all__ = [
+    "PX4_PROFILE_TOPICS",
+    "SampledSource",
+    "SourceBuilder",
+    "ulog_identity",
+    "ulog_to_flightlog_columns",
+]
 
 PX4_PROFILE_TOPICS: tuple[str, ...] = (
     "vehicle_local_position",
@@ -53,7 +59,7 @@ _STALE_MIN_S = 2.0  # ... and this long means "no longer published", i.e. not co
 _WINDOW_BELOW = 0.75  # sources with a period below 0.75 time-base periods are window-averaged
 
 
-class _Source:
+class SampledSource:
     """A topic's times (s from the time-base origin), sorted and strictly increasing
     (:func:`quadlog.io.align.clean_stamps`: repeated stamps keep the first sample)."""
 
@@ -98,7 +104,7 @@ def _vec(prefix: str, n: int = 3) -> list[str]:
     return [f"{prefix}[{i}]" for i in range(n)]
 
 
-class _Builder:
+class SourceBuilder:
     """Collects columns on the time base, plus the info dict that documents each of them."""
 
     def __init__(self, raw: RawLog, tb_ns: NDArray[np.int64]) -> None:
@@ -114,11 +120,11 @@ class _Builder:
         self.held: dict[str, list[float]] = {}
         self.warnings: list[str] = []
 
-    def source(self, topic: str, stamp_ns: NDArray[np.int64] | None = None) -> _Source | None:
+    def source(self, topic: str, stamp_ns: NDArray[np.int64] | None = None) -> SampledSource | None:
         series = self.raw.series.get(topic)
         if series is None or len(series) == 0:
             return None
-        src = _Source(series, self.t0_ns, stamp_ns)
+        src = SampledSource(series, self.t0_ns, stamp_ns)
         self.rates.setdefault(topic, src.summary())
         return src
 
@@ -134,7 +140,7 @@ class _Builder:
     def continuous(
         self,
         names: Sequence[str],
-        src: _Source,
+        src: SampledSource,
         fields: Sequence[str],
         scale: float = 1.0,
     ) -> bool:
@@ -177,7 +183,7 @@ class _Builder:
         self.put(names, out, [f"{src.series.topic}.{f}" for f in fields], how)
         return True
 
-    def setpoint(self, names: Sequence[str], src: _Source, fields: Sequence[str]) -> bool:
+    def setpoint(self, names: Sequence[str], src: SampledSource, fields: Sequence[str]) -> bool:
         """Zero-order hold (previous sample). NaN, no sample yet, or a stale one (the topic is
         no longer published for max(2 s, 10 periods)) mean "not controlled": the group is
         left out and the reason reported, since FlightLog columns must be finite."""
@@ -204,8 +210,8 @@ class _Builder:
 
 
 def _first_source(
-    b: _Builder, options: Sequence[tuple[str, Sequence[str]]]
-) -> tuple[_Source, Sequence[str]] | None:
+    b: SourceBuilder, options: Sequence[tuple[str, Sequence[str]]]
+) -> tuple[SampledSource, Sequence[str]] | None:
     for topic, fields in options:
         series = b.raw.series.get(topic)
         if series is not None and len(series) > 0 and _fields_present(series, fields):
@@ -237,8 +243,8 @@ def _time_base(
             msg = f"topic {series.topic!r} lacks fields {list(fields)} (has: {have})"
             raise LogReadError(raw.path, msg)
 
-    lp_src = _Source(lp, 0)
-    att_src = _Source(att, 0)
+    lp_src = SampledSource(lp, 0)
+    att_src = SampledSource(att, 0)
     q_ok = np.all(np.isfinite(att_src.values(_vec("q", 4))), axis=1)
     lp_ok = np.all(np.isfinite(lp_src.values(("x", "y", "z", "vx", "vy", "vz"))), axis=1)
     lp_ns = lp.stamp_ns[lp_src.index]
@@ -349,7 +355,7 @@ def ulog_to_flightlog_columns(
         overlap.
     """
     tb, lp_idx, tb_info, lp, att = _time_base(raw)
-    b = _Builder(raw, tb)
+    b = SourceBuilder(raw, tb)
     lp_src = b.source("vehicle_local_position")
     att_src = b.source("vehicle_attitude")
     assert lp_src is not None and att_src is not None
@@ -470,7 +476,7 @@ def ulog_to_flightlog_columns(
     return b.cols, info
 
 
-def _rotor_speeds(b: _Builder) -> None:
+def _rotor_speeds(b: SourceBuilder) -> None:
     series = b.raw.series.get("esc_status")
     if series is None or len(series) == 0:
         return
@@ -490,7 +496,7 @@ def _rotor_speeds(b: _Builder) -> None:
         b.methods["rotor_speed"] += " (rpm to rad/s)"
 
 
-def _motor_commands(b: _Builder) -> None:
+def _motor_commands(b: SourceBuilder) -> None:
     series = b.raw.series.get("actuator_motors")
     if series is None or len(series) == 0:
         return
@@ -504,13 +510,13 @@ def _motor_commands(b: _Builder) -> None:
         return
     # NaN is PX4's "disarmed" (motor stopped): thrust 0, so that the column stays finite
     zeroed = {f: np.nan_to_num(series.field(f), nan=0.0) for f in fields}
-    src = _Source(dataclasses.replace(series, fields=zeroed), b.t0_ns)
+    src = SampledSource(dataclasses.replace(series, fields=zeroed), b.t0_ns)
     b.rates.setdefault("actuator_motors", src.summary())
     names = [f"motor_command_{i + 1}" for i in range(len(fields))]
     b.continuous(names, src, fields)
 
 
-def _setpoints(b: _Builder) -> None:
+def _setpoints(b: SourceBuilder) -> None:
     series = b.raw.series.get("trajectory_setpoint")
     if series is None or len(series) == 0:
         b.dropped["setpoints"] = "no trajectory_setpoint topic"
@@ -534,7 +540,7 @@ def _setpoints(b: _Builder) -> None:
         b.dropped["yaw_d"] = "trajectory_setpoint has no yaw field"
 
 
-def _gps_summary(b: _Builder) -> dict[str, Any] | None:
+def _gps_summary(b: SourceBuilder) -> dict[str, Any] | None:
     for topic in ("vehicle_gps_position", "sensor_gps"):
         series = b.raw.series.get(topic)
         if series is not None and len(series) > 0 and "fix_type" in series.fields:
@@ -555,7 +561,7 @@ def _gps_summary(b: _Builder) -> dict[str, Any] | None:
     return None
 
 
-def _validity(b: _Builder, lp: Series, lp_idx: NDArray[np.intp]) -> dict[str, Any]:
+def _validity(b: SourceBuilder, lp: Series, lp_idx: NDArray[np.intp]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for name in ("xy_valid", "z_valid", "v_xy_valid", "v_z_valid"):
         if name in lp.fields:
