@@ -314,7 +314,7 @@ def _private_imports(modules: dict[str, Path] = MODULES, root: Path = ROOT) -> l
 
 # The lead's rewrite of these floors (issue 22) removes their private imports; until it lands
 # they are not checked. Remove an entry when its floor is done.
-PRIVATE_IMPORTS_PENDING = ("quadlog.cli", "quadlog.pipeline")
+PRIVATE_IMPORTS_PENDING: tuple[str, ...] = ()
 
 
 def _pending(line: str) -> bool:

@@ -5,6 +5,6 @@ one error policy (:mod:`quadlog.cli._app`), the console form of each result
 from __future__ import annotations
 
 from quadlog.cli import flights, logs, study, tune  # noqa: F401  (registers the commands, in order)
-from quadlog.cli._app import _emit_json, app, main
+from quadlog.cli._app import app, emit_json, main
 
-__all__ = ["_emit_json", "app", "main"]
+__all__ = ["app", "emit_json", "main"]

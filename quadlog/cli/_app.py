@@ -361,7 +361,7 @@ def identify_options(*, exclude: tuple[str, ...] = ()) -> Callable[[F], F]:
 
 
 @contextlib.contextmanager
-def _stage_progress() -> Iterator[Callable[[str, int, int], None]]:
+def stage_progress() -> Iterator[Callable[[str, int, int], None]]:
     """Progress bars on stderr, one per stage: yields ``tick(stage, i, n)`` (item i of n done)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -410,11 +410,11 @@ def _fail(msg: str) -> None:
     )
 
 
-def _warn(msg: str) -> None:
+def warn(msg: str) -> None:
     err_console.print(Text.assemble(("warning: ", "yellow"), msg), soft_wrap=True)
 
 
-def _run(fn: Callable[[], T]) -> T:
+def run_command(fn: Callable[[], T]) -> T:
     """Run a command body under the project's error policy (numpy's floating-point warnings
     never reach the user: a result they would concern is flagged in the output instead)."""
     import warnings
@@ -440,7 +440,7 @@ def _run(fn: Callable[[], T]) -> T:
         raise typer.Exit(1) from None
 
 
-def _emit_json(obj: Any) -> None:
+def emit_json(obj: Any) -> None:
     """One JSON object on stdout; always valid JSON (a non-finite number is written ``null``)."""
     text = json.dumps(
         _finite(obj), indent=2, sort_keys=False, default=_json_default, allow_nan=False
@@ -476,13 +476,13 @@ def _json_default(o: Any) -> Any:
     raise TypeError(msg)
 
 
-def _existing(*paths: str | Path | None) -> list[Path]:
+def existing_paths(*paths: str | Path | None) -> list[Path]:
     """The given paths that name existing files or directories (inputs an output must not
     overwrite; a bundled name such as ``test1`` or ``5inch`` is no file and is left out)."""
     return [Path(p) for p in paths if p is not None and Path(p).exists()]
 
 
-def _finite_or_none(x: float) -> float | None:
+def finite_or_none(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 

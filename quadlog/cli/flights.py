@@ -11,12 +11,12 @@ from rich.text import Text
 
 from quadlog.cli._app import (
     JsonOpt,
-    _emit_json,
-    _existing,
-    _finite_or_none,
-    _run,
     app,
+    emit_json,
+    existing_paths,
+    finite_or_none,
     out_console,
+    run_command,
 )
 
 
@@ -67,7 +67,7 @@ def sim(
         from quadlog.io.atomic import check_output_path
         from quadlog.sim import load_scenario, simulate
 
-        check_output_path(output, _existing(scenario, drag))
+        check_output_path(output, existing_paths(scenario, drag))
         sc = load_scenario(scenario)
         if drag is not None:
             import dataclasses
@@ -81,11 +81,11 @@ def sim(
         run = simulate(sc, m, seed=seed, duration=duration)
         write_log(run.log, output)
         summary = run.summary()
-        summary["rmse_m"] = _finite_or_none(run.rmse)
+        summary["rmse_m"] = finite_or_none(run.rmse)
         summary["output"] = str(output)
         summary["title"] = sc.title
         if as_json:
-            _emit_json(summary)
+            emit_json(summary)
             return
         t = Table(title=sc.title, show_header=False)
         t.add_row("method", m)
@@ -119,4 +119,4 @@ def sim(
         t.add_row("log", str(output))
         out_console.print(t)
 
-    _run(body)
+    run_command(body)

@@ -18,11 +18,11 @@ from quadlog.cli._app import (
     JsonOpt,
     MapOpt,
     MassOpt,
-    _emit_json,
-    _existing,
-    _run,
     app,
+    emit_json,
+    existing_paths,
     identify_options,
+    run_command,
 )
 from quadlog.errors import InvalidValueError
 from quadlog.workflows.requests import (
@@ -78,11 +78,11 @@ def info(
         tmap = load_map(topic_map) if topic_map is not None else None
         d = describe_source(log, tmap)
         if as_json:
-            _emit_json(d)
+            emit_json(d)
         else:
             render_info(d, str(log))
 
-    _run(body)
+    run_command(body)
 
 
 @app.command()
@@ -145,7 +145,9 @@ def identify(
         if req.drag is not None and output is not None:
             raise InvalidValueError("-o", "not with --drag (the model is held, nothing is fitted)")
         if output is not None:
-            check_output_path(output, [*logs, *(validate or []), *_existing(topic_map, req.drag)])
+            check_output_path(
+                output, [*logs, *(validate or []), *existing_paths(topic_map, req.drag)]
+            )
         flights = open_logs(logs, _str(topic_map), req.mass)
         held = open_logs(validate or [], _str(topic_map), req.mass)
         res = run_identify(flights, req, held)
@@ -158,11 +160,11 @@ def identify(
         if tune_req is not None:
             ans.export = tune_logs(flights, tune_req)
         if as_json:
-            _emit_json(ans.to_dict())
+            emit_json(ans.to_dict())
         else:
             render_identify(ans)
 
-    _run(body)
+    run_command(body)
 
 
 @app.command()
@@ -295,18 +297,18 @@ def replay(
             d_hat_bound=d_hat_bound,
         )
         if output is not None:
-            check_output_path(output, [log, *_existing(drag, gains, topic_map, params)])
+            check_output_path(output, [log, *existing_paths(drag, gains, topic_map, params)])
         (flight,) = open_logs([log], _str(topic_map), mass)
         ans = replay_log(flight, req)
         if output is not None:
             write_log(ans.result.to_flightlog(flight), output)
             ans.output = str(output)
         if as_json:
-            _emit_json(ans.to_dict())
+            emit_json(ans.to_dict())
         else:
             render_replay(ans, str(log))
 
-    _run(body)
+    run_command(body)
 
 
 @app.command()
@@ -343,11 +345,11 @@ def rmse(
 
         table = rmse_table(open_logs(logs, _str(topic_map)), group_by.value, proposed, start)
         if as_json:
-            _emit_json(table.to_dict())
+            emit_json(table.to_dict())
         else:
             render_rmse(table, group_by.value)
 
-    _run(body)
+    run_command(body)
 
 
 @app.command()
@@ -409,7 +411,7 @@ def report(
         ident = request()
         ident.check()
         req = ReportRequest(ident, _str(report_drag), title=title, group_by=group_by)
-        check_output_path(output, [*inputs, *_existing(topic_map, fleet, report_drag)])
+        check_output_path(output, [*inputs, *existing_paths(topic_map, fleet, report_drag)])
         if report_drag is not None:
             read_drag_toml(report_drag)  # before any log is read
         flights = open_logs(inputs, _str(topic_map), ident.mass)
@@ -426,7 +428,7 @@ def report(
 
         say(f"report written: {output}")
 
-    _run(body)
+    run_command(body)
 
 
 @app.command()
@@ -480,7 +482,7 @@ def view(
         if save is None:
             viewer_or_error()  # no display or no viewer: say so before reading any log
         else:
-            check_output_path(save, [*logs, *_existing(topic_map)])
+            check_output_path(save, [*logs, *existing_paths(topic_map)])
             if save.suffix != ".rrd":
                 raise InvalidValueError("--save", f"expected a .rrd file, got {save.name!r}")
         dd = None
@@ -512,4 +514,4 @@ def view(
 
         say(f"recording written: {save}")
 
-    _run(body)
+    run_command(body)

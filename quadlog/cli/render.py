@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 from rich.table import Table
 from rich.text import Text
 
-from quadlog.cli._app import _warn, out_console
+from quadlog.cli._app import out_console, warn
 
 if TYPE_CHECKING:
     from quadlog.replay.whatif import WhatIf
@@ -57,7 +57,7 @@ def render_info(d: dict[str, Any], title: str) -> None:
             tt.add_row(str(tp["topic"]), str(tp["type"]), str(tp["count"]))
         out_console.print(tt)
     for w in d.get("warnings", []):
-        _warn(str(w))
+        warn(str(w))
     say("columns: " + (", ".join(d.get("columns", [])) or "none"))
 
 
@@ -111,7 +111,7 @@ def render_identify(ans: IdentifyAnswer) -> None:
     else:
         _render_model_wind(d)
     for w_ in [*d["warnings"], *_quadratic_warnings(d)]:
-        _warn(str(w_))
+        warn(str(w_))
     if ans.output is not None:
         say(f"written: {ans.output}")
     if ans.export is not None:
@@ -208,7 +208,7 @@ def render_tune(ans: TuneAnswer) -> None:
         f"samples; R^2 (x, y): {r2}; current values: {d['current_from']}"
     )
     for w in d["warnings"]:
-        _warn(str(w))
+        warn(str(w))
     say(ans.summary)
     if ans.output is not None:
         say(f"written: {ans.output}" + ("" if ans.recommended else " (no parameter to change)"))
@@ -256,7 +256,7 @@ def render_replay(ans: ReplayAnswer, title: str) -> None:
     if ans.what_if is not None:
         _render_what_if(ans.what_if)
     for w_ in summ.warnings:
-        _warn(str(w_))
+        warn(str(w_))
     if ans.output is not None:
         say(f"written: {ans.output}")
 
@@ -355,7 +355,7 @@ def _render_what_if(closed: WhatIf) -> None:
             ct.add_row(row.method, "diverged" if v_ is None else f"{v_:.4f}")
         out_console.print(ct)
     if closed.reason is not None:
-        _warn(f"no ranking: {closed.reason}")
+        warn(f"no ranking: {closed.reason}")
     for a_ in closed.assumptions:
         say(f"assumption: {a_}")
 
@@ -393,10 +393,10 @@ def render_rmse(table: RmseTable, group_by: str) -> None:
         say(bootstrap_text(g.intervals.bootstrap))
         for m, n in sorted(g.diverged.items()):
             if n:
-                _warn(f"{m}: {n} run(s) diverged, left out of the median")
+                warn(f"{m}: {n} run(s) diverged, left out of the median")
     for row in table.rows:
         if row.diverged:
-            _warn(f"{row.log}: {row.rmse_reason}")
+            warn(f"{row.log}: {row.rmse_reason}")
 
 
 def render_batch(rows: Sequence[Any], drift: Sequence[Any], title: str) -> None:

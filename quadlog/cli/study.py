@@ -14,13 +14,13 @@ from quadlog.cli._app import (
     MapOpt,
     SchedulerOpt,
     WorkersOpt,
-    _emit_json,
-    _existing,
-    _run,
-    _stage_progress,
-    _warn,
     app,
+    emit_json,
+    existing_paths,
     identify_options,
+    run_command,
+    stage_progress,
+    warn,
 )
 from quadlog.errors import InvalidValueError
 from quadlog.model.fleet import FleetRow
@@ -110,7 +110,7 @@ def batch_identify(
             raise InvalidValueError("--vehicle", "must be a vehicle name, got an empty string")
         check_output_path(output)
         paths = find_logs(logs, Path.cwd())
-        check_output_path(output, [*paths, *_existing(topic_map, replay_gains, req.drag)])
+        check_output_path(output, [*paths, *existing_paths(topic_map, replay_gains, req.drag)])
         if topic_map is not None:
             from quadlog.io.profiles import load_map
 
@@ -119,7 +119,7 @@ def batch_identify(
             from quadlog.replay import gains_from_spec
 
             gains_from_spec(replay_gains)  # likewise bad gains
-        with dask_client(workers, scheduler) as client, _stage_progress() as tick:
+        with dask_client(workers, scheduler) as client, stage_progress() as tick:
             rows = run_batch_identify(
                 paths,
                 req,
@@ -142,18 +142,18 @@ def batch_identify(
         }
         failed = [r for r in rows if r.get("error") is not None]
         if as_json:
-            _emit_json(doc)
+            emit_json(doc)
         else:
             render_batch(rows, drift, str(output))
         if failed and strict:
             raise InvalidValueError("--strict", _failed_line(failed, len(rows), output))
         if failed and not as_json:
-            _warn(
+            warn(
                 f"{len(failed)} of {len(rows)} logs failed (their rows say why; --strict "
                 f"makes that exit code 2); the table is {output}"
             )
 
-    _run(body)
+    run_command(body)
 
 
 def _failed_line(failed: list[FleetRow], n: int, table: Path) -> str:
@@ -174,10 +174,10 @@ def _run_pipeline_cli(
     from quadlog.pipeline import run_pipeline
     from quadlog.pipeline.executor import dask_client
 
-    with dask_client(workers, scheduler) as client, _stage_progress() as tick:
+    with dask_client(workers, scheduler) as client, stage_progress() as tick:
         summary = run_pipeline(pipeline, output, tick, client)
     if as_json:
-        _emit_json(summary)
+        emit_json(summary)
     else:
         render_pipeline(summary)
 
@@ -202,7 +202,7 @@ def run(
 
     Example: quadlog run pipelines/paper.toml -o study
     """
-    _run(lambda: _run_pipeline_cli(pipeline, output, as_json, workers, scheduler))
+    run_command(lambda: _run_pipeline_cli(pipeline, output, as_json, workers, scheduler))
 
 
 @app.command()
@@ -219,4 +219,4 @@ def demo(
 
     Example: quadlog demo -o quadlog-demo
     """
-    _run(lambda: _run_pipeline_cli("paper", output, as_json))
+    run_command(lambda: _run_pipeline_cli("paper", output, as_json))

@@ -12,10 +12,10 @@ from quadlog.cli._app import (
     AutopilotOpt,
     JsonOpt,
     MapOpt,
-    _emit_json,
-    _existing,
-    _run,
     app,
+    emit_json,
+    existing_paths,
+    run_command,
 )
 from quadlog.workflows.requests import Autopilot
 
@@ -70,15 +70,15 @@ def tune(
 
         req = TuneRequest(autopilot, None if params is None else str(params), air_density)
         if output is not None:
-            check_output_path(output, [*logs, *_existing(topic_map, params)])
+            check_output_path(output, [*logs, *existing_paths(topic_map, params)])
         ans = tune_logs(open_logs(logs, None if topic_map is None else str(topic_map)), req)
         if output is not None:
             with atomic_output(output) as tmp:
                 tmp.write_text(ans.file_text())
             ans.output = str(output)
         if as_json:
-            _emit_json(ans.to_dict())
+            emit_json(ans.to_dict())
         else:
             render_tune(ans)
 
-    _run(body)
+    run_command(body)

@@ -26,7 +26,7 @@ from typing import Any
 
 from quadlog.pipeline.spec import (
     PipelineError,
-    _check_outputs_apart,
+    check_outputs_apart,
     find_pipeline,
     load_spec,
 )
@@ -55,7 +55,7 @@ def run_pipeline(
 
     spec = load_spec(pipeline)
     out = Path(out).resolve()
-    _check_outputs_apart(out, spec.inputs())
+    check_outputs_apart(out, spec.inputs())
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:

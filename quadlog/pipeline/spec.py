@@ -3,7 +3,7 @@
 Every table and key is typed: an unknown key, or a value of the wrong type, stops the run with
 one line naming the key (:class:`PipelineError`). Every scenario and vehicle is loaded here,
 so a bad one is named before any flight is flown, and each plan lists the files its stage
-reads (the stage key covers their contents, :func:`_contents`).
+reads (the stage key covers their contents, :func:`file_contents`).
 
 The tables: ``title`` (a string), ``runs`` (seeds per test: seeds ``0 .. runs - 1`` for every
 ``[[tests]]`` entry without its own ``seeds``; default: the scenario's ``runs``),
@@ -377,7 +377,7 @@ def _check_gains(spec: str) -> None:
 _MANAGED = ("logs", "tables", "figures", "report.html", "study.rrd", ".quadlog-state.json")
 
 
-def _check_outputs_apart(out: Path, inputs: list[str]) -> None:
+def check_outputs_apart(out: Path, inputs: list[str]) -> None:
     """Refuse a pipeline whose inputs lie where ``quadlog run -o DIR`` writes (``DIR/logs``,
     ``DIR/tables``, ``DIR/figures``, the report, the recording, the state file)."""
     from quadlog.io.atomic import is_same_or_inside
@@ -393,7 +393,7 @@ def _check_outputs_apart(out: Path, inputs: list[str]) -> None:
                 )
 
 
-def _check_inside(out: Path, p: Path) -> None:
+def check_inside(out: Path, p: Path) -> None:
     """Every file a run writes lies inside its output directory."""
     if out != p.resolve() and out not in p.resolve().parents:
         raise PipelineError("load", str(p), f"would be written outside the output {out}")
@@ -593,12 +593,12 @@ def _wind_plan(cfg: dict[str, Any]) -> tuple[Any, tuple[Any, int] | None, list[s
     return wind_cfg, (sc5, int(runs_v)), _scenario_files(sc5)
 
 
-def _contents(files: list[str]) -> list[tuple[str, str]]:
+def file_contents(files: list[str]) -> list[tuple[str, str]]:
     """Each file read by a stage with the SHA-256 of its content, sorted, once each."""
-    return sorted({(f, _content(f)) for f in files})
+    return sorted({(f, file_content(f)) for f in files})
 
 
-def _content(p: str) -> str:
+def file_content(p: str) -> str:
     """SHA-256 of a small input file (topic map, gains); a bundled name stands for itself."""
     f = Path(p)
     if not f.is_file():

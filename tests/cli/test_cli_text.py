@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from quadlog.cli import _emit_json, app
+from quadlog.cli import app, emit_json
 from quadlog.io import write_log
 from quadlog.sim import load_scenario, simulate
 
@@ -32,7 +32,7 @@ def test_markup_like_names_print_as_they_are(tmp_path: Path) -> None:
 
 
 def test_json_is_always_valid(capsys: pytest.CaptureFixture[str]) -> None:
-    _emit_json(
+    emit_json(
         {"a": math.nan, "b": [1.0, math.inf, np.float64("-inf")], "c": np.array([np.nan, 2])}
     )
     text = capsys.readouterr().out

@@ -16,7 +16,7 @@ from typing import Any
 
 from quadlog.errors import QuadlogError
 from quadlog.pipeline.executor import JobError, map_jobs
-from quadlog.pipeline.spec import IdentifyPlan, PipelineError, _contents
+from quadlog.pipeline.spec import IdentifyPlan, PipelineError, file_contents
 from quadlog.pipeline.state import Outcome, StageRun, error_of, stage_key, write_json
 
 __all__ = ["OUTPUT", "IdentifyOutcome", "identify_item", "identify_key", "run_identify"]
@@ -33,7 +33,7 @@ class IdentifyOutcome(Outcome):
 
 
 def identify_key(plan: IdentifyPlan) -> str:
-    return stage_key("identify", plan.items, _contents(plan.files))
+    return stage_key("identify", plan.items, file_contents(plan.files))
 
 
 def run_identify(plan: IdentifyPlan, run: StageRun) -> IdentifyOutcome:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from quadlog.pipeline.spec import LogsPlan, _content
+from quadlog.pipeline.spec import LogsPlan, file_content
 from quadlog.pipeline.state import Outcome, StageRun, stage_key, write_json
 
 __all__ = ["OUTPUT", "LogsOutcome", "logs_key", "run_logs"]
@@ -35,10 +35,10 @@ def logs_key(plan: LogsPlan) -> str:
 
     spec = plan.options
     stats = [(p, fingerprint(p)) for p in plan.paths]
-    option_files = {k: _content(spec[k]) for k in ("map", "replay") if spec[k]}
+    option_files = {k: file_content(spec[k]) for k in ("map", "replay") if spec[k]}
     drag = spec["identify"].get("drag")
     if drag:  # the calibrated vehicle.toml whose model the wind fits hold
-        option_files["drag"] = _content(drag)
+        option_files["drag"] = file_content(drag)
     return stage_key("logs", spec, stats, option_files)
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from quadlog.errors import QuadlogError
 from quadlog.pipeline.executor import JobError, map_jobs
-from quadlog.pipeline.spec import PipelineError, TestsPlan, _check_inside, _contents
+from quadlog.pipeline.spec import PipelineError, TestsPlan, check_inside, file_contents
 from quadlog.pipeline.state import Outcome, StageRun, stage_key
 
 __all__ = ["TestsOutcome", "fly_and_write", "log_paths", "run_tests", "tests_key"]
@@ -30,7 +30,7 @@ class TestsOutcome(Outcome):
 
 
 def tests_key(plan: TestsPlan, k_ident: str) -> str:
-    return stage_key("tests", plan.items, k_ident, _contents(plan.files))
+    return stage_key("tests", plan.items, k_ident, file_contents(plan.files))
 
 
 def log_paths(plan: TestsPlan, out: Path) -> list[Path]:
@@ -44,7 +44,7 @@ def run_tests(
     k_tests = tests_key(plan, k_ident)
     paths = log_paths(plan, run.out)
     for lp in paths:
-        _check_inside(run.out, lp)
+        check_inside(run.out, lp)
     if not plan.runs:
         return TestsOutcome(k_tests, None, paths)
     if run.state.done("tests", k_tests) and all(p.is_file() for p in paths):

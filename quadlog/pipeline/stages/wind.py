@@ -19,7 +19,7 @@ import numpy as np
 
 from quadlog.errors import QuadlogError
 from quadlog.pipeline.executor import JobError, map_jobs
-from quadlog.pipeline.spec import PipelineError, WindPlan, _contents
+from quadlog.pipeline.spec import PipelineError, WindPlan, file_contents
 from quadlog.pipeline.state import Outcome, StageRun, error_of, stage_key, write_json
 
 __all__ = ["OUTPUT", "WindOutcome", "run_wind", "wind_key", "wind_run"]
@@ -35,7 +35,7 @@ class WindOutcome(Outcome):
 
 
 def wind_key(plan: WindPlan, k_ident: str) -> str:
-    return stage_key("wind", plan.table, k_ident, _contents(plan.files))
+    return stage_key("wind", plan.table, k_ident, file_contents(plan.files))
 
 
 def run_wind(
