@@ -312,6 +312,57 @@ def replay(
 
 
 @app.command()
+@identify_options(exclude=CALIBRATION_OPTIONS)
+def analyse(
+    log: LogArg,
+    topic_map: MapOpt = None,
+    drag: Annotated[
+        Path | None,
+        typer.Option(
+            "--drag",
+            metavar="FILE",
+            help="drag.toml (D, 1/s) for the WSO (else the D identified from the log).",
+            readable=False,
+        ),
+    ] = None,
+    air_density: AirDensityOpt = 1.225,
+    as_json: JsonOpt = False,
+    *,
+    request: Callable[[], IdentifyRequest],
+) -> None:
+    """Every wind estimate of one flight side by side, and whether they agree.
+
+    The fitted wind (identify --wind with these options), the WSO, the autopilot's logged
+    wind and the replica of its drag fusion, each with its 95 % interval; per pair and
+    component "agree", or "disagree by X m/s (beyond both intervals)" with the likely cause
+    the data show (an accelerometer offset, an unsettled observer, replica inputs, invalid
+    velocity, a small heading span).
+
+    Example: quadlog analyse flight.ulg --json
+    """
+
+    def body() -> None:
+        from quadlog.cli.render import render_analysis
+        from quadlog.identify.dragfile import read_drag_toml
+        from quadlog.workflows.analyse import analyse_log
+        from quadlog.workflows.logs import open_logs
+        from quadlog.workflows.requests import check_air_density
+
+        ident = request()
+        ident.check()
+        check_air_density(air_density)
+        dd = read_drag_toml(drag) if drag is not None else None
+        (flight,) = open_logs([log], _str(topic_map), ident.mass)
+        an = analyse_log(flight, dd, air_density=air_density, identify=ident)
+        if as_json:
+            emit_json(an.to_dict())
+        else:
+            render_analysis(an, str(log))
+
+    run_command(body)
+
+
+@app.command()
 def rmse(
     logs: Annotated[
         list[Path],

@@ -454,3 +454,35 @@ def render_pipeline(summary: dict[str, Any]) -> None:
             )
         say(f"paper's gap table: {gap['table']}")
     say(Text.assemble("report: ", (str(summary["report"]), "bold")))
+
+
+def render_analysis(an: Any, title: str) -> None:
+    """``quadlog analyse``: the winds with their intervals, then the verdict per pair."""
+    t = Table("estimate", "x (m/s)", "y (m/s)", "z (m/s)", "how", title=f"winds of {title}")
+    for s in an.wind_sources:
+        if s.missing is not None:
+            t.add_row(s.name, "-", "-", "-", f"none: {s.missing}")
+            continue
+        cells = [
+            "-" if v is None else f"{v:+.2f}" + ("" if h is None else f" +- {h:.2f}")
+            for v, h in zip(s.value, s.half_width, strict=True)
+        ]
+        t.add_row(s.name, *cells, s.how)
+    out_console.print(t)
+    if an.wind_checks:
+        c = Table("pair", "axis", "verdict", "likely cause", title="cross-checks (NED)")
+        for k in an.wind_checks:
+            c.add_row(f"{k.a} / {k.b}", k.component, k.verdict, "; ".join(k.causes))
+        out_console.print(c)
+    bad = [k for k in an.wind_checks if not k.agree]
+    say(
+        f"{len(bad)} of {len(an.wind_checks)} comparisons disagree beyond both intervals"
+        if bad
+        else f"all {len(an.wind_checks)} comparisons agree within their intervals"
+        if an.wind_checks
+        else "fewer than two wind estimates: nothing to compare"
+    )
+    for note in (an.drag_note, an.gains_note, an.replay_why, an.tuning_why):
+        if note:
+            warn(str(note))
+

@@ -395,17 +395,23 @@ def run_wso_model(
     scale: NDArray[np.float64],
     x0: NDArray[np.float64],
     ku: float = 0.0,
+    offset: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Run :func:`wso_model_update` over recorded arrays: ``(N,)`` times (s), ``(N, 3)``
     velocities, ``(N, 4)`` attitudes, ``(N,)`` collective thrust (N, along ``-b3``; times ``1
-    + ku |u|`` with the airspeed thrust map) and rotor-speed scale ``s``. Returns
-    ``(v_w_hat, x)``, each ``(N, 3)``, at each sample before that sample's update."""
+    + ku |u|`` with the airspeed thrust map) and rotor-speed scale ``s``. ``offset`` (m/s^2,
+    body frame): the calibrated model's specific-force offset ``b`` (``acc = ... + b``), a
+    force the model holds, applied as ``m R b`` beside the thrust (the model used whole, as
+    identify's wind fit uses it). Returns ``(v_w_hat, x)``, each ``(N, 3)``, at each sample
+    before that sample's update."""
     n = t.shape[0]
     est = np.empty((n, 3))
     xs = np.empty((n, 3))
     cc = (c[0], c[1], c[2])
     l_w = _v(prm, P_L_WSO)
     x = (x0[0], x0[1], x0[2])
+    m = prm[P_MASS]
+    b = (0.0, 0.0, 0.0) if offset is None else (offset[0], offset[1], offset[2])
     for k in range(n):
         r = quat_to_rot9(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
         vk = (v[k, 0], v[k, 1], v[k, 2])
@@ -414,7 +420,11 @@ def run_wso_model(
         est[k, 0], est[k, 1], est[k, 2] = w_hat
         if k + 1 < n:
             fk = thrust[k]
-            f_app = (-fk * r[2], -fk * r[5], -fk * r[8])
+            f_app = (
+                -fk * r[2] + m * (r[0] * b[0] + r[1] * b[1] + r[2] * b[2]),
+                -fk * r[5] + m * (r[3] * b[0] + r[4] * b[1] + r[5] * b[2]),
+                -fk * r[8] + m * (r[6] * b[0] + r[7] * b[1] + r[8] * b[2]),
+            )
             x = wso_model_update(prm, cc, scale[k], vk, r, f_app, x, t[k + 1] - t[k], ku)
     return est, xs
 

@@ -139,6 +139,8 @@ class WindEstimate:
     time_constant_s: list[float | None]
     unsettled_fraction: float | None = dataclasses.field(default=None, metadata=_OMIT)
     autopilot_wind: AutopilotWind | None = dataclasses.field(default=None, metadata=_OMIT)
+    # why a component is None though observable (the gates identify's winds pass too)
+    not_determined: dict[str, str] | None = dataclasses.field(default=None, metadata=_OMIT)
 
     def to_dict(self) -> dict[str, Any]:
         out = _plain(self)

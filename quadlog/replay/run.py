@@ -428,8 +428,10 @@ def replay(
             ku = 0.0
             if thrust_kind == "calibrated_map" and model.thrust_scale:
                 ku = model.thrust_airspeed / model.thrust_scale
+            # the model used whole: its specific-force offset is a force the model holds
+            offset = np.asarray(model.offset, dtype=np.float64)
             e_buf[:], _ = run_wso_model(
-                prm_w, model.c, t, v, q, thrust, _rotor_scale(log, model), x_init, ku
+                prm_w, model.c, t, v, q, thrust, _rotor_scale(log, model), x_init, ku, offset
             )
         if name in methods:
             for j, c in enumerate("xyz"):
@@ -521,10 +523,40 @@ def replay(
                 autopilot = _compare_autopilot(t, est, log, obs)
                 cols["px4_wind_x"] = log["px4_wind_x"]
                 cols["px4_wind_y"] = log["px4_wind_y"]
-            # a wind no flying vehicle meets (identify's physical bounds) is not determined:
-            # null, its figure kept under v_w_hat_mean_last5s_raw, the reason said
+            # the gates every wind passes (identify's): a wind no flying vehicle meets, an
+            # observer that has not settled, an airspeed beyond the calibrated range: null,
+            # the figure kept under v_w_hat_mean_last5s_raw, the reason said
             seen = [float(mean[j]) if obs.world[j] else None for j in range(3)]
-            beyond = wind_undetermined(seen, [None] * 3, [None] * 3, Plausibility())
+            bounds = Plausibility()
+            beyond = wind_undetermined(seen, [None] * 3, [None] * 3, bounds)
+            tau_z = taus[2]
+            unsettled = [
+                frac,
+                frac,
+                None if tau_z is None else math.exp(-(t[last][0] - t[0]) / tau_z),
+            ]
+            for j in range(3):
+                f_j = unsettled[j]
+                if beyond[j] is None and f_j is not None and f_j > UNSETTLED_GATE:
+                    beyond[j] = (
+                        "the observer has not settled: its time constant is longer than the "
+                        "flight before the last-5 s mean, which still misses up to "
+                        f"{100 * f_j:.0f} % of a constant wind"
+                    )
+            if model is not None and any(x is not None for x in seen):
+                speed = np.linalg.norm(v[last] - est[last], axis=1)
+                p95 = float(np.percentile(speed, 95))
+                hi = float(model.airspeed_range[1])
+                if p95 > (1.0 + bounds.extrapolation) * hi:
+                    for j in range(3):
+                        if beyond[j] is None:
+                            beyond[j] = (
+                                f"airspeed {p95:.1f} m/s (95th percentile, with this wind) is "
+                                f"beyond the calibrated range (up to {hi:.1f} m/s) by more "
+                                f"than {100 * bounds.extrapolation:.0f} %: the {model.form} "
+                                "model would be extrapolated"
+                            )
+            gated: dict[str, str] = {}
             for j in range(3):
                 if seen[j] is not None and beyond[j] is not None:
                     warnings.append(
@@ -532,6 +564,7 @@ def replay(
                         f"(the observer's figure, {seen[j]:.1f} m/s, is under "
                         "v_w_hat_mean_last5s_raw)"
                     )
+                    gated[f"wind_{'xyz'[j]}"] = str(beyond[j])
                     seen[j] = None
             estimates[name] = WindEstimate(
                 v_w_hat_mean_last5s=seen,
@@ -542,6 +575,7 @@ def replay(
                 time_constant_s=taus,
                 unsettled_fraction=frac,
                 autopilot_wind=autopilot,
+                not_determined=gated or None,
             )
     wso_xy = (
         np.stack([cols["v_w_hat_x"], cols["v_w_hat_y"]], axis=1) if "v_w_hat_x" in cols else None
@@ -632,6 +666,9 @@ def _gain_condition(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> GainC
 
 CONVERGENCE_TOL = 0.05  # the relative band of _convergence_time
 UNSETTLED_WARN = 0.02  # warn when the WSO's start-up error left in the last-5 s mean exceeds this
+UNSETTLED_GATE = math.exp(-1.0)
+"""No last-5 s mean from an observer whose time constant exceeds the flight before that window
+(the start-up error left in it is then above 1/e of the wind): not determined."""
 
 
 def _time_constants(l_wso: NDArray[np.float64], d: NDArray[np.float64]) -> list[float | None]:

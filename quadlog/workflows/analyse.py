@@ -33,6 +33,7 @@ from quadlog.model.flightlog import FlightLog
 from quadlog.replay import ReplayResult, drag_fusion_replays, replay
 from quadlog.replay.dragfusion import DragFusionRun
 from quadlog.report.sections import (
+    cross_check_section,
     data_section,
     identification_section,
     observers_section,
@@ -40,6 +41,7 @@ from quadlog.report.sections import (
     tuning_section,
     wind_estimates_section,
 )
+from quadlog.workflows.crosscheck import CrossCheck, WindSource, cross_checks
 from quadlog.workflows.identify import run_identify
 from quadlog.workflows.replay import choose_gains
 from quadlog.workflows.requests import IdentifyRequest
@@ -146,6 +148,29 @@ class LogAnalysis:
     tuning: DragFusionRun | None = None  # the px4_drag replica, current and recommended
     tuning_why: str | None = None
     tuning_from: str | None = None  # where the current parameters came from
+    # every wind estimate side by side, and the verdict per pair (quadlog.workflows.crosscheck)
+    wind_sources: list[WindSource] = dataclasses.field(default_factory=list)
+    wind_checks: list[CrossCheck] = dataclasses.field(default_factory=list)
+    wso_d: NDArray[np.float64] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The analysis as JSON (``quadlog analyse --json``): identify's answer, the replay's
+        summary, the replica's, and the cross-checks of every wind."""
+        rep = self.replayed.to_dict() if self.replayed is not None else None
+        return {
+            "identify": self.identified,
+            "identify_why": self.identify_why,
+            "replay": rep,
+            "replay_why": self.replay_why,
+            "wso_d": None if self.wso_d is None else [float(x) for x in self.wso_d],
+            "drag_note": self.drag_note,
+            "gains_note": self.gains_note,
+            "replica": None if self.tuning is None else self.tuning.estimate.to_dict(),
+            "replica_why": self.tuning_why,
+            "replica_parameters_from": self.tuning_from,
+            "winds": [w.to_dict() for w in self.wind_sources],
+            "cross_checks": [c.to_dict() for c in self.wind_checks],
+        }
 
     def extra_columns(self) -> dict[str, NDArray[np.float64]]:
         """Per-sample columns a recording adds to the log: the replay's (``v_w_hat_*``,
@@ -252,6 +277,29 @@ def analyse_log(
     except QuadlogError as err:
         rep_why = f"no replay: {err}"
     tun, tun_why, tun_from = _tuning(log, params, rep, air_density)
+    # the cross-checks compare a fitted wind: identify's with the request's options and --wind
+    fitted, fitted_why = result, why
+    if not request.wind:
+        fitted, fitted_why = None, None
+        try:
+            fitted = run_identify([log], dataclasses.replace(request, wind=True)).to_dict()
+        except QuadlogError as err:
+            fitted_why = str(err)
+    replicas: dict[str, Mapping[str, NDArray[np.float64]]] = {}
+    if tun is not None:
+        replicas = {TUNED: tun.columns, f"{TUNED}_recommended": tun.columns}
+    wso_summary = None
+    if rep is not None:
+        wso_summary = rep.to_dict().get("estimators", {}).get("wso")
+    sources, checks = cross_checks(
+        log,
+        fitted,
+        fitted_why,
+        rep.columns if rep is not None else None,
+        wso_summary,
+        dd,
+        replicas,
+    )
     return LogAnalysis(
         timeline,
         note,
@@ -266,6 +314,9 @@ def analyse_log(
         tun,
         tun_why,
         tun_from,
+        sources,
+        checks,
+        dd,
     )
 
 
@@ -297,6 +348,7 @@ def log_sections(
     if auto is None:
         reasons.append("no autopilot wind estimate in this log")
     sections.append(wind_estimates_section(log.t, result, wso_xyz, wso_summary, auto, reasons))
+    sections.append(cross_check_section(an.wind_sources, an.wind_checks))
     obs_notes = [n for n in (an.gains_note, *(summ or {}).get("warnings", [])) if n]
     sections.append(
         observers_section(

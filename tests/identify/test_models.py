@@ -135,6 +135,28 @@ def test_model_wso_is_eq20_when_c_is_zero_bitwise() -> None:
     assert np.array_equal(x, x2)
 
 
+def test_model_wso_applies_the_models_offset_as_a_force_beside_the_thrust() -> None:
+    """A body-z offset b_z is the force m b_z along b3: the same as a thrust of T - m b_z
+    (to rounding); a zero offset changes nothing, bit for bit; a horizontal offset moves the
+    estimate (it is applied, not ignored)."""
+    t, v, q, thrust = _wso_inputs(3)
+    m = 2.5
+    prm = law_params(m, [1, 1, 1], [1, 1, 1], [0.3, 0.25, 0.1], l_wso=[2.0, 1.5, 1.0])
+    x0 = np.array([0.3, -0.2, 0.1])
+    c = np.zeros(3)
+    s = np.ones(len(t))
+    bz = 0.7
+    est_b, x_b = run_wso_model(prm, c, t, v, q, thrust, s, x0, 0.0, np.array([0.0, 0.0, bz]))
+    est_t, x_t = run_wso_model(prm, c, t, v, q, thrust - m * bz, s, x0)
+    np.testing.assert_allclose(est_b, est_t, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(x_b, x_t, rtol=0, atol=1e-9)
+    est_0, _ = run_wso_model(prm, c, t, v, q, thrust, s, x0, 0.0, np.zeros(3))
+    est_n, _ = run_wso_model(prm, c, t, v, q, thrust, s, x0)
+    assert np.array_equal(est_0, est_n)
+    est_x, _ = run_wso_model(prm, c, t, v, q, thrust, s, x0, 0.0, np.array([0.5, 0.0, 0.0]))
+    assert float(np.max(np.abs(est_x - est_n))) > 0.01
+
+
 def test_model_wso_converges_to_a_constant_wind_on_the_quadratic_model() -> None:
     """Integrate the true dynamics of the quadratic model; the observer finds the wind."""
     m, d, c, w = (

@@ -193,8 +193,17 @@ def test_winds_the_flight_cannot_tell_never_reach_the_simulator() -> None:
     from quadlog.replay.results import WindEstimate
 
     sc = load_scenario("hover")
-    log = simulate(sc, "wso", seed=0, duration=12.0).log
-    est = replay(log, sc.vehicle.drag_d, gains_from_vehicle("5inch"), estimators=["wso"]).summary
+    g = gains_from_vehicle("5inch")
+    # 12 s: the last-5 s window starts 7 s in, before the WSO's 8.9 s time constant: its
+    # horizontal wind is not determined (not settled), and the simulator gets none of it
+    short = simulate(sc, "wso", seed=0, duration=12.0).log
+    early = replay(short, sc.vehicle.drag_d, g, estimators=["wso"]).summary.wso
+    assert early is not None and early.v_w_hat_mean_last5s == [None, None, None]
+    assert early.not_determined is not None and "not settled" in early.not_determined["wind_x"]
+    used, zeroed = wind_for_simulator(early)
+    assert used == [0.0, 0.0, 0.0] and [z["axis"] for z in zeroed] == ["x", "y", "z"]
+    log = simulate(sc, "wso", seed=0, duration=30.0).log
+    est = replay(log, sc.vehicle.drag_d, g, estimators=["wso"]).summary
     assert est.wso is not None
     used, zeroed = wind_for_simulator(est.wso)
     assert used[2] == 0.0 and used[:2] == est.wso.v_w_hat_mean_last5s[:2]

@@ -3,6 +3,7 @@
 :func:`quadlog.report.html.build_report_from_rows`'s ``extra_sections``. Nothing here reads a
 pipeline's files or computes its science: the caller passes the results in."""
 
+from quadlog.report.sections.crosscheck import cross_check_section
 from quadlog.report.sections.data import data_section
 from quadlog.report.sections.fleet import fleet_section
 from quadlog.report.sections.identification import identification_section
@@ -13,6 +14,7 @@ from quadlog.report.sections.tuning import tuning_section
 from quadlog.report.sections.wind import wind_band_section, wind_estimates_section
 
 __all__ = [
+    "cross_check_section",
     "data_section",
     "fleet_section",
     "identification_section",

@@ -106,8 +106,12 @@ def wind_estimates_section(
     panels: list[tuple[str, Mapping[str, NDArray[np.float64] | float]]] = []
     for i, c in enumerate(("north", "east")):
         curves: dict[str, NDArray[np.float64] | float] = {}
-        if wso is not None:
+        shown = (wso_summary or {}).get("v_w_hat_mean_last5s") or [None, None, None]
+        if wso is not None and shown[i] is not None:  # a wind the gates refuse is not plotted
             curves["WSO"] = wso[:, i]
+        elif wso is not None:
+            why = ((wso_summary or {}).get("not_determined") or {}).get(f"wind_{'xy'[i]}")
+            notes.append(f"WSO {c}: not plotted ({why or 'not observable on this flight'})")
         if autopilot is not None:
             curves["autopilot"] = autopilot[:, i]
         if f"fitted {'xy'[i]}" in const:
