@@ -330,7 +330,7 @@ def analyse(
     *,
     request: Callable[[], IdentifyRequest],
 ) -> None:
-    """Every wind estimate of one flight side by side, and whether they agree.
+    """Compare every wind estimate of one flight, with intervals.
 
     The fitted wind (identify --wind with these options), the WSO, the autopilot's logged
     wind and the replica of its drag fusion, each with its 95 % interval; per pair and

@@ -226,7 +226,15 @@ def cross_checks(
                 dinv = np.array([1.0 / x if x > 0 else 0.0 for x in wso_d])
                 r = quat_to_rot(log.q[last])
                 shift = np.einsum("nij,j->ni", r, dinv * bb).mean(axis=0)
-                if float(np.max(np.abs(shift))) > 0.1:
+                fw = fitted.get("wind") or [None] * 3
+                # named only where it explains the difference: wso - fitted near R D^-1 b
+                explains = [
+                    abs((float(mean[j]) - float(fw[j])) - shift[j])
+                    < 0.5 * abs(float(mean[j]) - float(fw[j]))
+                    for j in range(3)
+                    if mean[j] is not None and fw[j] is not None and abs(shift[j]) > 0.1
+                ]
+                if explains and any(explains):
                     wso_causes.append(
                         "offset: identify fits an accelerometer offset "
                         f"[{', '.join(f'{x:+.2f}' for x in bb)}] m/s^2 that the linear WSO does "

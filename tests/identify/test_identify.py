@@ -29,8 +29,9 @@ def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _di(r: IdentifyResult, i: int) -> float:
-    """The fitted coefficient ``d[i]`` (None is an axis that was not fitted)."""
-    d = r.d[i]
+    """The fitted coefficient ``d[i]`` before any verdict (``raw_d``; None is an axis that was
+    not fitted)."""
+    d = r.raw_d[i]
     assert d is not None, f"d{i + 1} was not fitted"
     return d
 
@@ -224,7 +225,8 @@ def test_nonneg_constraint_is_exact_and_said() -> None:
     free = identify([lg], opts)
     assert _di(free, 2) < 0  # commanded thrust lags the motors: d3 comes out negative
     con = identify([lg], dataclasses.replace(opts, nonneg=True))
-    assert con.d[2] == 0.0
+    assert con.raw_d[2] == 0.0
+    assert free.d[2] is None  # the gated answer: a negative d3 is no drag (not determined)
     np.testing.assert_allclose(
         [_di(con, 0), _di(con, 1)], [_di(free, 0), _di(free, 1)], rtol=1e-6
     )  # inactive constraints
