@@ -14,6 +14,7 @@ See :mod:`quadlog.io.containers._roscommon` for what every ROS reader returns an
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import mmap
 import os
@@ -218,6 +219,9 @@ class _Mcap:
         self.decoded: dict[int, tuple[Decoded, NDArray[np.int64]]] = {}
         self.schemas: dict[int, tuple[str, str, bytes]] = {}
         self.conns: dict[int, _Conn] = {}
+        self.channel_schema: dict[int, int] = {}  # channel id -> schema id
+        self.attachments: dict[int, dict[str, Any]] = {}  # by record offset
+        self.stat_record: tuple[int, int, int, int] | None = None  # messages/attach/meta/chunks
         self.want_ids: set[int] = set()
         self.stats: dict[int, int] | None = None
         self.stat_times: tuple[int, int] | None = None
@@ -233,6 +237,7 @@ class _Mcap:
         self.library = ""
         self.has_summary = False
         self.truncated = False
+        self.index_problem = ""
 
     # records
     def _schema(self, p: int, end: int, buf: _Buf | None = None) -> None:
@@ -255,12 +260,62 @@ class _Mcap:
         sid = buf.u16(p + 2)
         topic, p = buf.string(p + 4, end)
         enc, p = buf.string(p, end)
-        name, senc, data = self.schemas.get(sid, ("", "", b""))
-        msgtype = normalize_msgtype(name) if name else ""
-        text = data.decode("utf-8", "replace")
-        self.conns[cid] = _Conn(cid, topic, msgtype, enc, senc, text, None)
+        self.conns[cid] = _Conn(cid, topic, "", enc, "", "", None)
+        self.channel_schema[cid] = sid
+        self._resolve(cid)
         if self.want is not None and self.want(topic):
             self.want_ids.add(cid)
+
+    def _resolve(self, cid: int) -> None:
+        """Fill in a channel's type and definition from its schema, once that is known (the
+        schema may come after the channel: in the data section after a summary without it)."""
+        c = self.conns[cid]
+        if c.msgtype or self.channel_schema.get(cid, 0) not in self.schemas:
+            return
+        name, senc, data = self.schemas[self.channel_schema[cid]]
+        c.msgtype = normalize_msgtype(name) if name else ""
+        c.schema_encoding = senc
+        c.schema = data.decode("utf-8", "replace")
+
+    def _resolve_all(self) -> None:
+        for cid in self.conns:
+            self._resolve(cid)
+
+    def _attachment(self, pos: int, p: int, end: int) -> None:
+        """An Attachment record at ``pos`` (body ``p`` to ``end``): listed, its data not read."""
+        if p + 16 > end:
+            raise _ReadError("record too short for its fields")
+        log, create = struct.unpack_from("<QQ", self.buf.data, p)
+        name, p = self.buf.string(p + 16, end)
+        media, p = self.buf.string(p, end)
+        if p + 8 > end:
+            raise _ReadError("record too short for its fields")
+        size = self.buf.u64(p)
+        if p + 8 + size + 4 > end:
+            raise _ReadError(f"its {size} bytes of data run past the record")
+        self._add_attachment(pos, name, media, log, create, size)
+
+    def _attachment_index(self, p: int, end: int) -> None:
+        if p + 40 > end:
+            raise _ReadError("record too short for its fields")
+        offset, _, log, create, size = struct.unpack_from("<QQQQQ", self.buf.data, p)
+        name, p = self.buf.string(p + 40, end)
+        media, _ = self.buf.string(p, end)
+        self._add_attachment(offset, name, media, log, create, size)
+
+    def _add_attachment(
+        self, offset: int, name: str, media: str, log: int, create: int, size: int
+    ) -> None:
+        self.attachments.setdefault(
+            offset,
+            {
+                "name": name,
+                "media_type": media,
+                "log_time": log,
+                "create_time": create,
+                "size": size,
+            },
+        )
 
     def _metadata(self, p: int, end: int) -> None:
         name, p = self.buf.string(p, end)
@@ -327,9 +382,14 @@ class _Mcap:
                         )
                         self.schemas.clear()
                         self.conns.clear()
+                        self.channel_schema.clear()
                         self.want_ids.clear()
                         self.stats = None
+                        self.stat_record = None
                         self.chunk_indexes.clear()
+                        self.attachments.clear()
+                        self.metadata_offsets.clear()
+                        self.records.clear()
 
     def _read_summary(self, start: int, end: int) -> None:
         pos = start
@@ -349,6 +409,8 @@ class _Mcap:
                 if body + 8 > nxt:
                     raise _ReadError(f"MetadataIndex record at offset {pos} is too short")
                 self.metadata_offsets.append(self.buf.u64(body))
+            elif op == 0x0A:
+                self._parse(op, pos, body, nxt, self._attachment_index)
             pos = nxt
         for off in self.metadata_offsets:
             op, body, nxt = self._record_at(off, self.buf.size)
@@ -358,9 +420,12 @@ class _Mcap:
     def _statistics(self, p: int, end: int) -> None:
         if p + 42 > end:
             raise _ReadError("record too short for its fields")
-        count, _, _, _, _, _, t0, t1 = struct.unpack_from("<QHIIIIQQ", self.buf.data, p)
+        count, _, _, attachments, metadata, chunks, t0, t1 = struct.unpack_from(
+            "<QHIIIIQQ", self.buf.data, p
+        )
         self.stats, _ = self.buf.id_map(p + 42, end)
         self.stat_times = (t0, t1) if count else None
+        self.stat_record = (count, attachments, metadata, chunks)
 
     def _chunk_index(self, p: int, end: int) -> None:
         if p + 32 > end:
@@ -375,35 +440,165 @@ class _Mcap:
 
     # reading
     def scan(self) -> None:
-        """Counts without decoding: statistics, else message indexes, else a stream walk."""
-        if self.stats is not None:
-            return
-        if self.chunk_indexes and all(ci.index_offsets for ci in self.chunk_indexes):
-            try:
-                for ci in self.chunk_indexes:
-                    before = self.counts.total()
-                    for cid, off in ci.index_offsets.items():
-                        op, body, _ = self._record_at(off, self.buf.size)
-                        if op != 0x07 or self.buf.u16(body) != cid:
-                            raise _BadIndexError
-                        self.counts[cid] += self.buf.u32(body + 2) // 16
-                    if self.counts.total() > before:
-                        self.times += [ci.start_ns, ci.end_ns]
+        """Counts without decoding: from the summary where it holds them (statistics, and the
+        channels and schemas they count), else from the message indexes, else from a walk of
+        the data section. Statistics and message indexes are compared where both exist; when
+        they disagree the data section is walked and a warning says so."""
+        described = self._summary_describes()
+        indexed, problem = self._index_counts() if described else (None, "")
+        if described and self.stats is not None:
+            problem = problem or self._stats_disagree(indexed)
+            if not problem:
+                self._list_records()
                 return
-            except (_BadIndexError, _ReadError, struct.error):
-                self.counts.clear()
-                self.times.clear()
+        elif described and indexed is not None:
+            self.counts = indexed
+            for ci in self.chunk_indexes:
+                if any(indexed[c] for c in ci.index_offsets):
+                    self.times += [ci.start_ns, ci.end_ns]
+            self._list_records()
+            return
+        if problem:
+            self._distrust(problem)
         self._walk(self.data_start, self.data_end)
+        self._after_walk()
 
     def read(self) -> None:
-        if self.has_summary and self.chunk_indexes and self._read_indexed():
-            return
+        if self._summary_describes() and self.chunk_indexes:
+            problem = self._stats_disagree(None) if self.stats is not None else ""
+            if not problem and self._read_indexed():
+                self._list_records()
+                return
+            if problem or self.index_problem:
+                self._distrust(problem or self.index_problem)
         self.raw.clear()
         self.sinks.clear()
         self.decoded.clear()
         self.counts.clear()
         self.times.clear()
         self._walk(self.data_start, self.data_end)
+        self._after_walk()
+
+    def _summary_describes(self) -> bool:
+        """Whether the summary names every channel its statistics or indexes count, with the
+        schemas of those channels (channels and schemas in the summary are optional)."""
+        if not self.has_summary:
+            return False
+        counted: set[int] = set()
+        if self.stats is not None:
+            counted |= {c for c, n in self.stats.items() if n}
+        elif self.chunk_indexes and all(ci.index_offsets for ci in self.chunk_indexes):
+            counted |= {c for ci in self.chunk_indexes for c in ci.index_offsets}
+        else:
+            return False  # nothing in the summary counts the messages
+        if not counted <= set(self.conns):
+            return False
+        return all(self.channel_schema.get(c, 0) in (0, *self.schemas) for c in counted)
+
+    def _index_counts(self) -> tuple[Counter[int] | None, str]:
+        """Message counts of the message indexes (None: not every chunk has them), and what is
+        wrong with an index that cannot be read."""
+        if not self.chunk_indexes or not all(ci.index_offsets for ci in self.chunk_indexes):
+            return None, ""
+        counts: Counter[int] = Counter()
+        for ci in self.chunk_indexes:
+            for cid, off in ci.index_offsets.items():
+                try:
+                    op, body, nxt = self._record_at(off, self.buf.size)
+                    ok = op == 0x07 and body + 6 <= nxt and self.buf.u16(body) == cid
+                except (_ReadError, struct.error):
+                    ok = False
+                if not ok:
+                    return None, f"the message index at offset {off} is not one"
+                counts[cid] += self.buf.u32(body + 2) // 16
+        return counts, ""
+
+    def _stats_disagree(self, indexed: Counter[int] | None) -> str:
+        """What in the statistics contradicts itself or the indexes ("" when nothing)."""
+        assert self.stats is not None
+        stated = {c: n for c, n in self.stats.items() if n}
+        if self.stat_record is not None:
+            total, _, _, chunks = self.stat_record
+            if total != sum(stated.values()):
+                return (
+                    f"its statistics count {total} messages but {sum(stated.values())} "
+                    "over the channels"
+                )
+            if self.chunk_indexes and chunks != len(self.chunk_indexes):
+                return (
+                    f"its statistics count {chunks} chunks, its chunk indexes "
+                    f"{len(self.chunk_indexes)}"
+                )
+            spans = [(ci.start_ns, ci.end_ns) for ci in self.chunk_indexes]
+            if total and spans:
+                span = (min(a for a, _ in spans), max(b for _, b in spans))
+                if self.stat_times != span:
+                    return (
+                        f"its statistics give the log times {self.stat_times}, its chunk "
+                        f"indexes {span}"
+                    )
+        if indexed is not None:
+            found = {c: n for c, n in indexed.items() if n}
+            if found != stated:
+                return (
+                    f"its statistics count {sum(stated.values())} messages, the message "
+                    f"indexes {sum(found.values())}"
+                )
+        return ""
+
+    def _distrust(self, problem: str) -> None:
+        self.warnings.append(
+            f"the MCAP summary disagrees with the file ({problem}); topics and counts are those "
+            "of the data section"
+        )
+        self.stats = None
+        self.stat_times = None
+
+    def _after_walk(self) -> None:
+        """After a walk of the data section: channels get the schemas found there, and the
+        statistics (if any) are checked against what was found."""
+        self._resolve_all()
+        if self.stats is None or self.truncated:
+            return
+        stated = {c: n for c, n in self.stats.items() if n}
+        found = {c: n for c, n in self.counts.items() if n}
+        times = (min(self.times), max(self.times)) if self.times else None
+        if found != stated or (found and times != self.stat_times):
+            what = (
+                f"its statistics count {sum(stated.values())} messages, the data section holds "
+                f"{sum(found.values())}"
+                if found != stated
+                else f"its statistics give the log times {self.stat_times}, the data section "
+                f"{times}"
+            )
+            self.warnings.append(
+                f"the MCAP summary disagrees with the file ({what}); topics and counts are "
+                "those of the data section"
+            )
+            self.stats = None
+            self.stat_times = None
+
+    def _list_records(self) -> None:
+        """Metadata and attachments the summary does not index: from the data section's
+        top-level records (chunks are skipped, not decompressed)."""
+        if self.stat_record is not None:
+            _, attachments, metadata, _ = self.stat_record
+            if attachments <= len(self.attachments) and metadata <= len(self.metadata_offsets):
+                return
+        pos, end = self.data_start, self.data_end
+        while pos < end:
+            if pos + 9 > end or pos + 9 + self.buf.u64(pos + 1) > end:
+                raise _ReadError(
+                    f"{self._name(pos)} record at offset {pos} runs into the summary section"
+                )
+            op, body, nxt = self.buf.data[pos], pos + 9, pos + 9 + self.buf.u64(pos + 1)
+            if op == 0x0C:
+                self._parse(op, pos, body, nxt, self._metadata)
+            elif op == 0x09:
+                self._parse(op, pos, body, nxt, functools.partial(self._attachment, pos))
+            elif op in (0x0F, 0x02):
+                break
+            pos = nxt
 
     def _read_indexed(self) -> bool:
         """Chunks via their message indexes; False when the result disagrees with the stats.
@@ -463,8 +658,11 @@ class _Mcap:
             self.sinks.clear()
             self.decoded.clear()
             return False
-        if self.stats is not None:
-            return all(self.counts[c] == self.stats.get(c, 0) for c in self.conns)
+        if self.stats is not None and any(
+            self.counts[c] != self.stats.get(c, 0) for c in self.conns
+        ):
+            self.index_problem = "its statistics and its message indexes count other messages"
+            return False
         return True
 
     def _open_sinks(self) -> None:
@@ -564,7 +762,6 @@ class _Mcap:
                     payloads.append(bytes(buf.data[body + 22 : nxt]))
                     logs.append(log)
             elif op == 0x06:
-                before = self.counts.total()
                 try:
                     comp, data = self._chunk_body(body, nxt, pos)
                     self.compressions.add(comp or "none")
@@ -579,8 +776,8 @@ class _Mcap:
                     )
                     self.truncated = True
                     break
-                if self.counts.total() > before:
-                    self.times += [buf.u64(body), buf.u64(body + 8)]
+            elif op == 0x09:
+                self._parse(op, pos, body, nxt, functools.partial(self._attachment, pos))
             elif op == 0x03:
                 self._parse(op, pos, body, nxt, self._schema)
             elif op == 0x04:
@@ -599,6 +796,7 @@ class _Mcap:
         unpack = struct.unpack_from
         found: dict[int, list[int]] = defaultdict(list)
         sub = _Buf(data)
+        lo, hi = 1 << 64, -1
         while pos < n:
             if pos + 9 > n:
                 raise _ReadError("chunk records run past the chunk")
@@ -612,8 +810,9 @@ class _Mcap:
                         f"Message record at chunk offset {pos}: {nxt - pos - 9} bytes, shorter "
                         "than its 22 bytes of fields"
                     )
-                cid = unpack("<H", data, pos + 9)[0]
+                cid, log = unpack("<H4xQ", data, pos + 9)
                 self.counts[cid] += 1
+                lo, hi = min(lo, log), max(hi, log)
                 if cid in self.want_ids:
                     found[cid].append(pos)
             elif op == 0x03:
@@ -621,6 +820,8 @@ class _Mcap:
             elif op == 0x04:
                 self._chunk_record(op, pos, nxt, lambda p, e: self._channel(p, e, sub))
             pos = nxt
+        if hi >= 0:
+            self.times += [lo, hi]
         if found:
             chunk = np.frombuffer(data, dtype=np.uint8)
             parts = {
@@ -671,6 +872,7 @@ class _Mcap:
             "summary": self.has_summary,
             "chunk_compression": sorted(self.compressions),
             "records": dict(self.records),
+            "attachments": [self.attachments[k] for k in sorted(self.attachments)],
         }
 
 
@@ -724,17 +926,18 @@ def _streamer(fields: Fields | None) -> Streamer:
 
 # -- public API -------------------------------------------------------------------------------
 def scan_mcap(path: str | os.PathLike[str]) -> RawLog:
-    """Topics and counts of an MCAP file (statistics; counted from the stream if it has none).
+    """Topics and counts of an MCAP file, whatever its message encoding: the summary's where it
+    holds them (statistics and the channels they count), else the message indexes', else those
+    of a walk of the data section (and a warning when the summary disagrees with the file).
 
     Raises
     ------
     LogReadError
-        Missing, empty, not MCAP, no readable header, or no topic in a supported encoding.
+        Missing, empty, not MCAP, no readable header, or a malformed record.
     """
 
     def run() -> RawLog:
         src = _mcap_file_source(Path(path), None)
-        _check_encodings(src, None)
         return _assemble(src, None, decode_topics=False)
 
     return _run(path, run)

@@ -215,10 +215,6 @@ def _rosbag2_source(path: Path, want: Want | None) -> _Source:
     if missing := [f.name for f in files if not f.is_file()]:
         raise _ReadError(f"storage file(s) listed in metadata.yaml are missing: {missing}")
     topics = _meta_topics(info)
-    bad = sorted({t.serialization_format for t in topics} - {"cdr"})
-    if bad and all(t.serialization_format != "cdr" for t in topics):
-        listed = ", ".join(repr(b) for b in bad)
-        raise _ReadError(f"unsupported serialization format {listed} (only 'cdr' is read)")
 
     conns: list[_Conn] = []
     by_key: dict[tuple[str, str], _Conn] = {}
@@ -235,34 +231,59 @@ def _rosbag2_source(path: Path, want: Want | None) -> _Source:
         "ros_distro": info.get("ros_distro"),
         "files": [f.name for f in files],
     }
-    if message_count:
-        src.start_ns, src.end_ns = start, start + max(duration, 0)
     if mode == "message":
         src.zstd_payloads = {c.id for c in conns}
-    if want is None:
-        return src  # scan: metadata.yaml has everything
 
+    # counts and times are the storage files' own (metadata.yaml is checked against them)
     extra_ids = iter(range(len(conns), 1 << 62))
     read: dict[int, RawMessages] = defaultdict(RawMessages)
+    stored_counts: dict[int, int] = defaultdict(int)
+    spans: list[tuple[int, int]] = []
     for file in files:
-        stored, raw, notes = _read_storage(file, storage, mode == "file", want, extra_ids)
+        stored, raw, span, notes = _read_storage(file, storage, mode == "file", want, extra_ids)
         src.warnings += [f"{file.name}: {note}" for note in notes]
+        if span is not None:
+            spans.append(span)
         for sc in stored:
             target = by_key.get((sc.topic, sc.msgtype)) or next(
                 (c for c in conns if c.topic == sc.topic), None
             )
             if target is None:  # in the storage but not in metadata.yaml
-                target = dataclasses.replace(sc, count=sc.count)
+                target = dataclasses.replace(sc, count=0)
                 conns.append(target)
                 by_key[(sc.topic, sc.msgtype)] = target
                 note = f"topic {sc.topic!r} is in {file.name} but not in metadata.yaml"
                 src.warnings.append(note)
             elif not target.schema_encoding and sc.schema_encoding:
                 target.schema, target.schema_encoding = sc.schema, sc.schema_encoding
+            stored_counts[target.id] += sc.count or 0
             if sc.id in raw:
                 read[target.id].extend(raw[sc.id])
-    src.raw = dict(read)
-    src.read_counts = _read_counts(conns, read, want)
+    differ = [
+        f"{c.topic} ({c.count} in metadata.yaml, {stored_counts[c.id]} stored)"
+        for c in conns
+        if c.id < len(topics) and c.count != stored_counts[c.id]
+    ]
+    if differ:
+        src.warnings.append(
+            "metadata.yaml disagrees with the storage files on the message counts of "
+            + "; ".join(differ)
+            + "; the counts are the storage's"
+        )
+    for c in conns:
+        c.count = stored_counts[c.id]
+    if spans:
+        src.start_ns, src.end_ns = min(a for a, _ in spans), max(b for _, b in spans)
+        stated = (start, start + max(duration, 0)) if message_count else None
+        if stated != (src.start_ns, src.end_ns):
+            src.warnings.append(
+                "metadata.yaml disagrees with the storage files on the time span "
+                f"({stated} stated, {(src.start_ns, src.end_ns)} stored, ns); the span is "
+                "the storage's"
+            )
+    if want is not None:
+        src.raw = dict(read)
+        src.read_counts = _read_counts(conns, read, want)
     return src
 
 
@@ -271,10 +292,11 @@ def _read_counts(conns: list[_Conn], raw: dict[int, RawMessages], want: Want) ->
 
 
 def _read_storage(
-    file: Path, storage: str, compressed: bool, want: Want, ids: Iterator[int]
-) -> tuple[list[_Conn], dict[int, RawMessages], list[str]]:
-    """Connections, messages and warnings of one storage file (zstd-decompressed first if
-    ``compressed``)."""
+    file: Path, storage: str, compressed: bool, want: Want | None, ids: Iterator[int]
+) -> tuple[list[_Conn], dict[int, RawMessages], tuple[int, int] | None, list[str]]:
+    """Connections (with the file's own counts), messages (none when ``want`` is None: a
+    scan), the span of log times and the warnings of one storage file (zstd-decompressed
+    first if ``compressed``)."""
     _check_file(file)
     if storage == "mcap":
         if compressed:
@@ -284,15 +306,16 @@ def _read_storage(
         remap = {c.id: next(ids) for c in src.conns}
         for c in src.conns:
             c.id = remap[c.id]
-        return src.conns, {remap[k]: v for k, v in src.raw.items()}, src.warnings
-    if compressed:
-        with tempfile.TemporaryDirectory() as tmp:
-            plain = Path(tmp) / file.with_suffix("").name
+        span = None if src.start_ns is None or src.end_ns is None else (src.start_ns, src.end_ns)
+        return src.conns, {remap[k]: v for k, v in src.raw.items()}, span, src.warnings
+    with ExitStack() as stack:
+        if compressed:
+            plain = Path(stack.enter_context(tempfile.TemporaryDirectory())) / file.stem
             plain.write_bytes(_zstd_decompress(file.read_bytes()))
-            conns, raw, _ = _sqlite_source(plain, want, ids)
-        return conns, raw, []
-    conns, raw, _ = _sqlite_source(file, want, ids)
-    return conns, raw, []
+            file = plain
+        conns, raw, times = _sqlite_source(file, want, ids)
+    stamps = [t for pair in times.values() for t in pair]
+    return conns, raw, ((min(stamps), max(stamps)) if stamps else None), []
 
 
 def _storage_only(path: Path, want: Want | None) -> _Source:
@@ -315,7 +338,9 @@ def _storage_only(path: Path, want: Want | None) -> _Source:
 
 # -- public API -------------------------------------------------------------------------------
 def scan_rosbag2(path: str | os.PathLike[str]) -> RawLog:
-    """Topics and counts (from ``metadata.yaml``) of a rosbag2 bag.
+    """Topics and counts of a rosbag2 bag: the storage files' own (their statistics, their
+    tables), with a warning where ``metadata.yaml`` says other counts or another time span.
+    Topics in any serialisation format are listed.
 
     ``path`` is the bag directory (or its ``metadata.yaml``); a single ``.db3``/``.mcap``
     storage file or a directory of them without metadata is read from the storage itself.
@@ -323,14 +348,12 @@ def scan_rosbag2(path: str | os.PathLike[str]) -> RawLog:
     Raises
     ------
     LogReadError
-        Missing, not a rosbag2 bag, malformed metadata, missing storage files, unsupported
-        storage, compression or serialization format.
+        Missing, not a rosbag2 bag, malformed metadata, missing or unreadable storage files,
+        unsupported storage or compression.
     """
 
     def run() -> RawLog:
-        src = _rosbag2_source(Path(path), None)
-        _check_encodings(src, None)
-        return _assemble(src, None, decode_topics=False)
+        return _assemble(_rosbag2_source(Path(path), None), None, decode_topics=False)
 
     return _run(path, run)
 
@@ -343,8 +366,9 @@ def read_rosbag2(
     """Topics, counts and decoded series of a rosbag2 bag (all topics when ``topics`` is None).
 
     Messages are read from every storage file directly and attributed to the metadata's
-    topics by topic name and type (not by QoS). Counts are those of ``metadata.yaml``; a
-    warning says so when the storage holds a different number.
+    topics by topic name and type (not by QoS). Counts and times are the storage files' (a
+    warning says so when ``metadata.yaml`` states others). Topics in a serialisation format
+    other than CDR are not decoded (refused when nothing else was asked for).
 
     Raises
     ------

@@ -269,6 +269,29 @@ _NAMED_PROFILES: tuple[tuple[str, dict[str, str], dict[str, Any]], ...] = (
 )
 
 
+#: What the readers' warnings say when part of a file could not be read: a refusal for a
+#: missing topic names it, since the topic may be in the part that was lost.
+_DAMAGE = ("truncated", "corrupt", "beyond", "too large", "disagrees")
+
+
+def _no_pose(raw: RawLog) -> str:
+    """One line: no pose topic; what the log has (with the encodings quadlog cannot decode,
+    and which it can), and the damage that may have cost the pose topic."""
+    from quadlog.io.containers._roscommon import SUPPORTED_ENCODINGS
+
+    decodable = (*SUPPORTED_ENCODINGS, "ulog")
+    parts = []
+    for t in raw.topics:
+        enc = "" if t.encoding in decodable else f", message encoding {t.encoding!r}"
+        parts.append(f"{t.topic} ({t.msgtype or 'no schema'}{enc})")
+    have = ", ".join(parts) or "no topics"
+    text = f"no pose topic (PoseStamped, Odometry, ...) found; the log has: {have}"
+    if any(t.encoding not in decodable for t in raw.topics):
+        text += f"; quadlog decodes the message encodings {', '.join(SUPPORTED_ENCODINGS)}"
+    damage = [w for w in raw.warnings if any(k in w for k in _DAMAGE)]
+    return text + "".join(f" ({w})" for w in damage)
+
+
 def detect_profile(raw: RawLog) -> TopicMap:
     """Choose a built-in profile from the topics present; ``reason`` says which and why.
 
@@ -283,12 +306,7 @@ def detect_profile(raw: RawLog) -> TopicMap:
         raw, POSE_TYPES, ("pose", "odom", "mocap", "vicon", "optitrack", "ground_truth")
     )
     if pose is None:
-        have = ", ".join(f"{t.topic} ({t.msgtype})" for t in raw.topics) or "no topics"
-        raise LogReadError(
-            raw.path,
-            f"no pose topic (PoseStamped, Odometry, ...) found; the log has: {have}"
-            + "".join(f" ({w})" for w in raw.warnings if "truncated" in w),
-        )
+        raise LogReadError(raw.path, _no_pose(raw))
     topics = {"pose": pose.topic}
     vel = _by_type(
         raw,

@@ -80,6 +80,11 @@ READERS: dict[str, tuple[Reader, Reader]] = {
 # Units that must be refused, with a word the reason must contain.
 REFUSED = {
     "bags/ros1_rosbagjs/empty-file.bag": "file is empty",
+}
+# Units listed by a scan (their topics and counts, as `quadlog info` shows them) whose messages
+# cannot be decoded: reading them is refused with a reason naming the encoding and the ones
+# quadlog decodes.
+DECODE_REFUSED = {
     "bags/ros2_rosbag2/rosbag2_tests/resources/mcap/wrong_rmw_test": "wrong_format",
     "bags/ros2_rosbag2/rosbag2_tests/resources/sqlite3/wrong_rmw_test": "wrong_format",
     "bags/ros2_rosbag2/rosbag2_tests/resources/mcap/wrong_rmw_test/wrong_rmw_test_0.mcap": (
@@ -185,6 +190,13 @@ def test_every_shared_file_loads_with_its_own_counts_or_is_refused(kind: str, pa
             assert "\n" not in str(info.value)
         return
     expected = _own_counts(kind, path)
+    if rel in DECODE_REFUSED:
+        assert {t.topic: t.count for t in scan(path).topics} == expected
+        with pytest.raises(LogReadError) as info:
+            read(path)
+        assert DECODE_REFUSED[rel] in info.value.reason and "supported: cdr" in info.value.reason
+        assert "\n" not in str(info.value)
+        return
     scanned = scan(path)
     log = read(path)
     for raw in (scanned, log):
@@ -684,3 +696,55 @@ def test_a_log_cut_before_its_first_message_says_it_is_truncated(tmp_path: Path)
     cut.write_bytes(full.read_bytes()[:3000])  # header and schemas, no complete chunk
     with pytest.raises(LogReadError, match=r"no pose topic .*\(file is truncated: the last \d+ b"):
         open_log(cut, cache=False)
+
+
+def _rosbag2_of(path: Path, n: int, storage: str, fmt: str = "cdr") -> Path:
+    """A rosbag2 bag (rosbags' writer) of ``n`` std_msgs/String on /chatter at 1..n ms."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=8, storage_plugin=plugin) as w:
+        conn = w.add_connection(
+            "/chatter", "std_msgs/msg/String", typestore=store, serialization_format=fmt
+        )
+        for i in range(n):
+            msg = store.types["std_msgs/msg/String"](data=f"hello {i}")
+            w.write(conn, (i + 1) * 1_000_000, store.serialize_cdr(msg, "std_msgs/msg/String"))
+    return path
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_rosbag2_counts_and_times_are_the_storage_files_not_metadata_yaml(
+    storage: str, tmp_path: Path
+) -> None:
+    """A metadata.yaml claiming 99 messages (and another span) on a topic that holds 10 is
+    listed as 10 with the storage's span, and one warning each says the metadata disagrees."""
+    bag = _rosbag2_of(tmp_path / "bag", 10, storage)
+    meta = bag / "metadata.yaml"
+    text = meta.read_text()
+    assert "message_count: 10" in text and "nanoseconds_since_epoch: 1000000" in text
+    text = text.replace("message_count: 10", "message_count: 99")
+    text = text.replace("nanoseconds_since_epoch: 1000000", "nanoseconds_since_epoch: 5")
+    meta.write_text(text)
+    for raw in (scan_rosbag2(bag), read_rosbag2(bag)):
+        assert [(t.topic, t.count) for t in raw.topics] == [("/chatter", 10)]
+        assert (raw.start_ns, raw.end_ns) == (1_000_000, 10_000_000)
+        (counts,) = [w for w in raw.warnings if "message counts" in w]
+        assert "/chatter (99 in metadata.yaml, 10 stored)" in counts
+        (span,) = [w for w in raw.warnings if "time span" in w]
+        assert "(5, 9000005) stated, (1000000, 10000000) stored" in span
+    assert len(read_rosbag2(bag).series["/chatter"]) == 10
+
+
+def test_a_rosbag2_bag_in_another_serialisation_is_listed_and_refused_for_decoding(
+    tmp_path: Path,
+) -> None:
+    bag = _rosbag2_of(tmp_path / "bag", 4, "sqlite3", fmt="protobuf")
+    assert [(t.topic, t.count, t.encoding) for t in scan_rosbag2(bag).topics] == [
+        ("/chatter", 4, "protobuf")
+    ]
+    with pytest.raises(LogReadError) as info:
+        read_rosbag2(bag)
+    assert "unsupported serialization format 'protobuf' (topics /chatter)" in info.value.reason
+    assert "supported: cdr" in info.value.reason
