@@ -103,6 +103,32 @@ def test_read_parquet_rejects_garbage_and_truncation(tmp_path: Path, make_log: M
     _err(exc, cut)
 
 
+def test_a_damaged_column_name_in_a_parquet_footer_is_one_line_naming_the_file(
+    tmp_path: Path, make_log: MakeLog
+) -> None:
+    """One byte of a column name flipped to 0xdf (not UTF-8 there): Arrow reads the footer but
+    cannot name the column (it raised UnicodeDecodeError, an internal error in the CLI)."""
+    from typer.testing import CliRunner
+
+    from quadlog.cli import app
+    from quadlog.io.info import describe_source
+
+    good = tmp_path / "good.parquet"
+    write_parquet(make_log(n=50), good)
+    data = good.read_bytes()
+    footer = len(data) - 8 - int.from_bytes(data[-8:-4], "little")
+    at = data.index(b"omega_y", footer)  # the thrift schema's name, not the base64 Arrow one
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(data[:at] + b"\xdf" + data[at + 1 :])
+    for read in (read_parquet, describe_source):
+        with pytest.raises(LogReadError) as exc:
+            read(bad)
+        assert "a column name is not UTF-8 (byte 0xdf): the file is damaged" in _err(exc, bad)
+    result = CliRunner().invoke(app, ["identify", str(bad)])
+    assert result.exit_code == 2
+    assert result.output.count("\n") == 1 and str(bad) in result.output
+
+
 def test_read_parquet_non_numeric_and_missing_columns(tmp_path: Path) -> None:
     base = {c: [0.0, 1.0] for c in ("t", "p_x", "p_y", "p_z", "v_x", "v_y", "v_z")}
     quat = {"q_w": [1.0, 1.0], "q_x": [0.0, 0.0], "q_y": [0.0, 0.0], "q_z": [0.0, 0.0]}
