@@ -530,9 +530,12 @@ class _Mcap:
                     f"{len(self.chunk_indexes)}"
                 )
             spans = [(ci.start_ns, ci.end_ns) for ci in self.chunk_indexes]
-            if total and spans:
+            if total and spans and self.stat_times is not None:
+                # the chunks' spans bound the messages' times (a writer may start a chunk's
+                # span at 0: rosbag2's does), so only statistics outside them contradict
                 span = (min(a for a, _ in spans), max(b for _, b in spans))
-                if self.stat_times != span:
+                t0, t1 = self.stat_times
+                if not span[0] <= t0 <= t1 <= span[1]:
                     return (
                         f"its statistics give the log times {self.stat_times}, its chunk "
                         f"indexes {span}"

@@ -271,7 +271,7 @@ _NAMED_PROFILES: tuple[tuple[str, dict[str, str], dict[str, Any]], ...] = (
 
 #: What the readers' warnings say when part of a file could not be read: a refusal for a
 #: missing topic names it, since the topic may be in the part that was lost.
-_DAMAGE = ("truncated", "corrupt", "beyond", "too large", "disagrees")
+_DAMAGE = ("truncated", "corrupt", "beyond", "too large")
 
 
 def _no_pose(raw: RawLog) -> str:
