@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 
+from quadlog.errors import LogValidationError
 from quadlog.io.align import (
     AlignSettings,
 )
@@ -17,7 +18,7 @@ from quadlog.io.errors import LogReadError
 from quadlog.io.profiles.maps import TopicMap, detect_profile
 from quadlog.io.profiles.ros import build_flightlog, used_fields
 from quadlog.io.raw import RawLog
-from quadlog.model.flightlog import FlightLog, LogMeta, frames_evidence
+from quadlog.model.flightlog import FlightLog, LogMeta, check_log, time_base_evidence
 
 __all__ = ["open_log"]
 
@@ -45,6 +46,14 @@ def _written_by_quadlog(scanned: RawLog, chosen: TopicMap) -> bool:
     return scanned.topic_info("/quadlog/metadata") is not None
 
 
+def _check_time_base(log: FlightLog, path: str | os.PathLike[str]) -> None:
+    """The time-base check of :func:`~quadlog.model.flightlog.check_log`, worded as for the
+    project's own files (whose readers run it before the FlightLog is built)."""
+    why = time_base_evidence(log.t)
+    if why is not None:
+        raise LogValidationError("t", None, why, str(path))
+
+
 def _quadlog_own(path: str | os.PathLike[str], mass: float | None) -> FlightLog:
     """A log quadlog wrote: restored exactly from its attachment (MCAP, CRC checked), else
     rebuilt from its topics with the metadata it recorded (ROS 1 bag). Either way it is the
@@ -69,7 +78,8 @@ def _through_columns(
         table, tmap.columns, mass if mass is not None else tmap.mass, tmap.vehicle_name
     )
     st = AlignSettings.from_table(tmap.align)
-    why = frames_evidence(log) if st.frame_check else None
+    _check_time_base(log, path)
+    why = check_log(log, st.frame_check)
     if why is not None:
         raise LogReadError(
             str(path),
@@ -168,7 +178,8 @@ def open_log(
                 str(path), f"{what}; does the topic map give each role the right topic?"
             ) from None
     st = settings or (AlignSettings.from_table(tmap.align) if tmap is not None else None)
-    why = frames_evidence(log) if st is None or st.frame_check else None
+    _check_time_base(log, path)
+    why = check_log(log, st is None or st.frame_check)
     if why is not None:
         raise LogReadError(
             str(path),

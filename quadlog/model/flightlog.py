@@ -51,8 +51,10 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "FlightLog",
     "LogMeta",
+    "check_log",
     "frames_evidence",
     "implausible",
+    "time_base_evidence",
 ]
 
 REQUIRED_COLUMNS: tuple[str, ...] = (
@@ -161,6 +163,9 @@ PLAUSIBLE_LIMITS: dict[str, tuple[float, str]] = {
 MAX_THRUST_TO_WEIGHT = 100.0
 MAX_SAMPLE_PERIOD_S = 10.0  # a median step over this: t is not seconds (ns, ms?) or not a flight
 MIN_SAMPLE_PERIOD_S = 1e-5
+MAX_GAP_S = 3600.0
+"""The longest gap between two samples of one flight log (s): a sample further from every other
+is a damaged time stamp (or two logs in one), not a pause in a flight."""
 
 
 SPECIFIC_FORCE_Z = (-13.0, -6.5)
@@ -219,6 +224,46 @@ def frames_evidence(log: FlightLog) -> str | None:
     return None
 
 
+def time_base_evidence(t: NDArray[np.float64]) -> str | None:
+    """Why the time base ``t`` (seconds) cannot be a flight log's, or None: a median sample
+    period that is not a flight log's (t not in seconds), or a gap over :data:`MAX_GAP_S`
+    between two samples adjacent in time.
+
+    The times are taken as a set (sorted), so a damaged stamp gives the same answer whether the
+    container kept the samples in their written order (a CSV row, an MCAP message) or sorted
+    them by time (a ROS 1 bag's index). Non-finite times are left to the FlightLog's own
+    check, which names the sample.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if t.shape[0] < 2 or not np.all(np.isfinite(t)):
+        return None
+    ts = np.sort(t, kind="stable")
+    gaps = np.diff(ts)
+    step = float(np.median(gaps))
+    if not MIN_SAMPLE_PERIOD_S <= step <= MAX_SAMPLE_PERIOD_S:
+        return (
+            f"the median sample period is {step:.3g} s, not a flight log's "
+            f"({MIN_SAMPLE_PERIOD_S:g} .. {MAX_SAMPLE_PERIOD_S:g} s); is t in seconds?"
+        )
+    k = int(np.argmax(gaps))
+    if gaps[k] <= MAX_GAP_S:
+        return None
+    return (
+        f"the time base jumps by {gaps[k]:.6g} s, from t = {ts[k]:.3f} to t = {ts[k + 1]:.3f} s: "
+        f"a damaged time stamp (no flight log has a gap over {MAX_GAP_S:g} s)"
+    )
+
+
+def check_log(log: FlightLog, frame_check: bool = True) -> str | None:
+    """The checks every log gets after its container and profile, whichever they were: the
+    time base (:func:`time_base_evidence`; monotonic and finite are the FlightLog's own) and,
+    when ``frame_check``, the frames by physics (:func:`frames_evidence`). None: it passes."""
+    why = time_base_evidence(log.t)
+    if why is not None:
+        return f"column 't': {why}"
+    return frames_evidence(log) if frame_check else None
+
+
 def implausible(log: FlightLog, mass: float | None = None) -> str | None:
     """Why ``log`` holds values no flying vehicle has (naming the column, the sample, the value
     and the limit), or None. Thrust is checked against ``mass`` (else ``log.meta.mass``)."""
@@ -242,15 +287,8 @@ def implausible(log: FlightLog, mass: float | None = None) -> str | None:
                 f"column 'thrust': {ratio:.3g} x the weight of {m:g} kg "
                 f"(over {MAX_THRUST_TO_WEIGHT:g} x); is it in newtons?"
             )
-    t = log.t
-    if t.shape[0] > 1:
-        step = float(np.median(np.diff(t)))
-        if not MIN_SAMPLE_PERIOD_S <= step <= MAX_SAMPLE_PERIOD_S:
-            return (
-                f"column 't': the median sample period is {step:.3g} s, not a flight log's "
-                f"({MIN_SAMPLE_PERIOD_S:g} .. {MAX_SAMPLE_PERIOD_S:g} s); is t in seconds?"
-            )
-    return None
+    why = time_base_evidence(log.t)
+    return None if why is None else f"column 't': {why}"
 
 
 MASS_RANGE = (1e-3, 1e4)

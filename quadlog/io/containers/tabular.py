@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from quadlog.errors import LogValidationError, MetadataError
 from quadlog.io.errors import LogReadError
-from quadlog.model.flightlog import FlightLog, LogMeta
+from quadlog.model.flightlog import FlightLog, LogMeta, time_base_evidence
 
 __all__ = [
     "CSV_META_PREFIX",
@@ -97,7 +97,14 @@ def meta_from_json(text: str | bytes, source: str, where: str) -> LogMeta:
 def flightlog_from_columns(
     columns: dict[str, NDArray[Any]], meta: LogMeta, source: str
 ) -> FlightLog:
-    """Construct a FlightLog; LogValidationError names ``source``."""
+    """Construct a FlightLog; LogValidationError names ``source``. The time base is checked
+    first (:func:`~quadlog.model.flightlog.time_base_evidence`), so a damaged stamp is named the
+    same way whatever order the container kept the samples in."""
+    if "t" in columns:
+        t = np.asarray(columns["t"])
+        why = time_base_evidence(t) if t.ndim == 1 and t.dtype.kind in "fiu" else None
+        if why is not None:
+            raise LogValidationError("t", None, why, source)
     try:
         return FlightLog(columns, meta, source=source)
     except LogValidationError as err:
