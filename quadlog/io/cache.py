@@ -15,6 +15,11 @@ so does ``touch``. XXH3 hashes several GB/s, so a one-hour log costs a fraction 
 Integrity: each entry ``KEY.arrow`` has a checksum beside it (``KEY.arrow.xxh3``, the XXH3-128
 of the entry's bytes), checked on every load; an entry that fails it (damaged, or rewritten by
 hand) is removed and the log is read again from its source. Entries are written atomically.
+
+Privacy: the folder is used only when it is one the user owns with mode 0700 (checked with
+``lstat``: a directory, not a symlink, not writable by group or others; created so when
+absent), else there is no cache at all: an entry another local user could plant would be read
+as the user's flight log.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from typing import Any
 
 import xxhash
 
+from quadlog._private_dir import private_dir
 from quadlog._version import code_version
 from quadlog.model.flightlog import FlightLog
 
@@ -106,7 +112,7 @@ def load_cached(key: str) -> FlightLog | None:
 
     p = _entry(key)
     try:
-        if not p.is_file():
+        if not private_dir(p.parent, create=False) or not p.is_file():
             return None
     except OSError:  # a cache directory the user cannot enter: no cache
         return None
@@ -138,7 +144,8 @@ def store_cached(key: str, log: FlightLog) -> None:
 
     d = cache_dir()
     try:
-        d.mkdir(parents=True, exist_ok=True)
+        if not private_dir(d):
+            return
         schema = pa.schema(
             [pa.field(n, pa.float64(), nullable=False) for n in log.columns],
             metadata={"quadlog": log.meta.to_json()},

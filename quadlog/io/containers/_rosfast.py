@@ -29,6 +29,9 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, cast
 
+from quadlog.core._jit import CACHE  # first: it settles numba's cache folder, read on import
+
+# isort: split
 import numba
 import numpy as np
 from numpy.typing import NDArray
@@ -373,7 +376,7 @@ def build_program(
     )
 
 
-@numba.njit(cache=True, nogil=True, boundscheck=False, inline="always")
+@numba.njit(cache=CACHE, nogil=True, boundscheck=False, inline="always")
 def _u32(buf: Any, p: int) -> Any:
     """The little-endian uint32 at ``buf[p]`` (as int64). Inlined at numba's IR level: a call
     that passes the array would cost reference counting per message."""
@@ -391,7 +394,7 @@ _NO_RECORD = np.zeros((0, 5), dtype=np.int64)  # a walk that records nothing
 _NO_COUNT = np.zeros(1, dtype=np.int64)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=CACHE, nogil=True)
 def _rec(rec: Any, nrec: Any, kind: int, a: int, b: int, c: int, d: int) -> bool:
     """Append one record; False when ``rec`` is full. Called only while recording."""
     k = nrec[0]
@@ -406,7 +409,7 @@ def _rec(rec: Any, nrec: Any, kind: int, a: int, b: int, c: int, d: int) -> bool
     return True
 
 
-@numba.njit(cache=True, nogil=True, boundscheck=False)
+@numba.njit(cache=CACHE, nogil=True, boundscheck=False)
 def _walk(
     buf: Any,
     starts: Any,
@@ -585,7 +588,7 @@ class Layout:
     runs: NDArray[np.int64] | None = None  # the copies as runs of bytes (Runner._runs)
 
 
-@numba.njit(cache=True, nogil=True, boundscheck=False)
+@numba.njit(cache=CACHE, nogil=True, boundscheck=False)
 def _gather(
     buf: Any,
     starts: Any,
