@@ -12,6 +12,7 @@ import functools
 import mmap
 import os
 import sqlite3
+import threading
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -67,6 +68,11 @@ _OP_NAMES = {
 
 class _ReadError(Exception):
     """The input cannot be read; ``str()`` is the plain reason (becomes a LogReadError)."""
+
+
+class _TooLargeError(_ReadError):
+    """The input would expand beyond the budget (:class:`Budget`): refused whole, never read
+    up to that point like a truncated file."""
 
 
 class _BadIndexError(Exception):
@@ -145,10 +151,99 @@ _MAX_CHUNK = 1 << 30
 # LZ4 (about 255)
 _RATIO = {"": 1, "zstd": 1 << 15, "lz4": 256}
 
+#: The environment variable that sets how many times its stored size a compressed chunk may
+#: expand to (default :data:`DEFAULT_MAX_EXPANSION`); the CLI's ``--max-expansion``.
+MAX_EXPANSION_ENV = "QUADLOG_MAX_EXPANSION"
+DEFAULT_MAX_EXPANSION = 64.0
+#: Any chunk may expand to this many bytes, whatever its ratio (a writer's chunk of zeros or
+#: of a repeated message compresses far beyond 64x: rosbag cuts 768 KiB, MCAP 1-64 MiB).
+CHUNK_FLOOR = 64 << 20
+
+
+def max_expansion() -> float:
+    """The expansion limit: ``$QUADLOG_MAX_EXPANSION`` (a number >= 1), else the default."""
+    text = os.environ.get(MAX_EXPANSION_ENV, "").strip()
+    if not text:
+        return DEFAULT_MAX_EXPANSION
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value >= 1.0 or value == float("inf"):
+        raise _ReadError(f"{MAX_EXPANSION_ENV}={text!r} is not a number of times (>= 1)")
+    return value
+
+
+class Budget:
+    """How much a container's compressed chunks may expand to: each chunk at most
+    ``max_expansion()`` times its stored size (or :data:`CHUNK_FLOOR`), all of them together at
+    most that many times the file's size (or four floors). A chunk beyond either is refused
+    before it is decompressed, in one line naming it."""
+
+    def __init__(self, file_size: int) -> None:
+        self.ratio = max_expansion()
+        self.total = max(self.ratio * file_size, 4 * CHUNK_FLOOR)
+        self.used = 0
+        self._seen: set[int] = set()
+        self._lock = threading.Lock()
+
+    def limit(self) -> str:
+        return f"limit {self.ratio:g}x, {MAX_EXPANSION_ENV} or --max-expansion"
+
+    def take(self, key: int, what: str, stored: int, declared: int) -> None:
+        """Account for the chunk at ``key`` (its offset; counted once however often it is
+        read), ``what`` (``chunk 3``): ``stored`` bytes said to expand to ``declared``."""
+        if declared > max(self.ratio * stored, CHUNK_FLOOR):
+            raise _TooLargeError(
+                f"{what} expands beyond {self.ratio:g}x its size ({declared} bytes stated "
+                f"for {stored}; {self.limit()})"
+            )
+        with self._lock:
+            if key not in self._seen:
+                self._seen.add(key)
+                self.used += declared
+            used = self.used
+        if used > self.total:
+            raise _TooLargeError(
+                f"{what} takes the decompressed chunks beyond {self.ratio:g}x the file's size "
+                f"({used} bytes; {self.limit()})"
+            )
+
 
 def _max_uncompressed(compression: str, n: int) -> int:
     """The largest uncompressed size ``n`` stored bytes of ``compression`` can give."""
     return min(_MAX_CHUNK, _RATIO.get(compression, 1 << 15) * n + 1024)
+
+
+def bounded_decompress(compression: str, data: bytes, size: int, what: str) -> bytes:
+    """``data`` decompressed (``bz2``, ``lz4``, ``none``/empty), never to more than ``size``
+    bytes (the size the record states): a stream that holds more is refused, not expanded."""
+    if compression in ("", "none"):
+        out = data
+    elif compression == "bz2":
+        import bz2
+
+        parts: list[bytes] = []
+        left, rest = size + 1, data
+        while rest and left > 0:  # one stream after another, as bz2.decompress reads them
+            dec = bz2.BZ2Decompressor()
+            parts.append(dec.decompress(rest, max_length=left))
+            left -= len(parts[-1])
+            if not dec.eof:
+                break
+            rest = dec.unused_data
+        out = b"".join(parts)
+    elif compression == "lz4":
+        import lz4.frame
+
+        out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+    else:
+        raise _ReadError(f"{what}: unsupported compression {compression!r}")
+    if len(out) > size:
+        raise _TooLargeError(
+            f"{what} expands beyond the {size} bytes it states (a damaged or hostile chunk)"
+        )
+    return out
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:

@@ -10,6 +10,7 @@ import struct
 from collections import defaultdict
 from collections.abc import Collection
 from pathlib import Path
+from typing import Any
 
 from quadlog.io.containers._decode import (
     RawMessages,
@@ -17,6 +18,7 @@ from quadlog.io.containers._decode import (
 )
 from quadlog.io.containers._roscommon import (
     BAG_MAGIC,
+    Budget,
     Fields,
     Want,
     _assemble,
@@ -28,10 +30,44 @@ from quadlog.io.containers._roscommon import (
     _run,
     _Source,
     _want,
+    bounded_decompress,
 )
+from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog
 
 __all__ = ["read_bag", "scan_bag"]
+
+
+def bound_chunks(reader: Any, path: Path) -> None:
+    """Give every chunk of an open rosbags reader a decompressor bounded by the chunk's own
+    stated ``size`` and by the expansion budget (:class:`Budget`), checked before anything is
+    decompressed: rosbags decompresses a chunk whole, whatever it expands to."""
+    from rosbags.rosbag1.reader import Chunk, Header, RecordType
+
+    try:
+        budget = Budget(path.stat().st_size)
+    except _ReadError as err:
+        raise LogReadError(str(path), str(err)) from None
+    bio = reader.bio
+    for k, (pos, chunk) in enumerate(sorted(reader.chunks.items()), start=1):
+        what = f"chunk {k} of {path.name}"
+        bio.seek(pos)
+        header = Header.read(bio, RecordType.CHUNK)
+        compression = header.get_string("compression")
+        size = header.get_uint32("size")
+        if compression != "none":
+            try:
+                budget.take(pos, what, chunk.datasize, size)
+            except _ReadError as err:
+                raise LogReadError(str(path), str(err)) from None
+
+        def decompress(data: bytes, c: str = compression, n: int = size, w: str = what) -> bytes:
+            try:
+                return bounded_decompress(c, data, n, w)
+            except _ReadError as err:
+                raise LogReadError(str(path), str(err)) from None
+
+        reader.chunks[pos] = Chunk(chunk.datasize, chunk.datapos, decompress)
 
 
 def _bag_source(path: Path, want: Want | None) -> _Source:
@@ -47,6 +83,7 @@ def _bag_source(path: Path, want: Want | None) -> _Source:
         raise _ReadError(f"unsupported bag version {version!r} (only V2.0 is read)")
     try:
         with Reader(path) as reader:
+            bound_chunks(reader, path)
             conns = [
                 _Conn(
                     c.id,

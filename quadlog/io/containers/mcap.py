@@ -42,6 +42,7 @@ from quadlog.io.containers._roscommon import (
     _OP_NAMES,
     _TYPES,
     MCAP_MAGIC,
+    Budget,
     Fields,
     Streamer,
     Want,
@@ -58,6 +59,7 @@ from quadlog.io.containers._roscommon import (
     _ReadError,
     _run,
     _Source,
+    _TooLargeError,
     _want,
 )
 from quadlog.io.raw import RawLog
@@ -213,6 +215,7 @@ class _Mcap:
         self, data: bytes | mmap.mmap, want: Want | None, stream: Streamer | None = None
     ) -> None:
         self.buf = _Buf(data)
+        self.budget = Budget(len(data))
         self.want = want  # None: scan only
         self.stream = stream
         self.sinks: dict[int, StreamDecoder] = {}
@@ -723,6 +726,8 @@ class _Mcap:
                 f"chunk at offset {pos} states {usize} uncompressed bytes, which {n} bytes of "
                 f"{comp or 'uncompressed'} records cannot hold (limit {_MAX_CHUNK} bytes)"
             )
+        if comp:
+            self.budget.take(pos, f"chunk at offset {pos}", n, usize)
         try:
             records = _decompress(comp, self.buf.data[p + 8 : p + 8 + n], usize)
         except _ReadError:
@@ -770,7 +775,7 @@ class _Mcap:
                     self.compressions.add(comp or "none")
                     self._walk_chunk(data)
                 except (_ReadError, struct.error) as err:
-                    if self.has_summary:
+                    if self.has_summary or isinstance(err, _TooLargeError):
                         raise
                     self.warnings.append(
                         f"chunk at offset {pos} is corrupt ({_first_line(err)}); the "

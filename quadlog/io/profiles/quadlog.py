@@ -413,8 +413,11 @@ def bag_texts(path: Path) -> dict[str, str]:
     (one message each, at the first stamp), by topic."""
     from rosbags.rosbag1 import Reader
 
+    from quadlog.io.containers.bag import bound_chunks
+
     texts: dict[str, str] = {}
     with Reader(path) as reader:
+        bound_chunks(reader, path)
         singles = [c for c in reader.connections if c.topic in (TOPIC_META, TOPIC_COLUMNS)]
         for conn in singles:
             if conn.msgtype != _MSGTYPES[conn.topic]:
