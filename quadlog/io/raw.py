@@ -23,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RawLog", "Series", "StampSource", "TopicInfo"]
+__all__ = ["SUPPORTED_ENCODINGS", "RawLog", "Series", "StampSource", "TopicInfo"]
 
 StampSource = Literal["header", "log_time", "ulog_timestamp"]
 
@@ -94,3 +94,8 @@ class RawLog:
 
     def message_count(self) -> int:
         return sum(t.count for t in self.topics)
+
+
+SUPPORTED_ENCODINGS = ("cdr", "ros1", "json")
+"""The message encodings quadlog's ROS readers decode (every other is listed, not decoded)."""
+

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from quadlog.errors import LogValidationError, MetadataError
 from quadlog.io.errors import LogReadError
-from quadlog.model.flightlog import FlightLog, LogMeta
+from quadlog.model.flightlog import FlightLog, LogMeta, time_base_evidence
 
 __all__ = [
     "CSV_META_PREFIX",
@@ -98,7 +98,14 @@ def meta_from_json(text: str | bytes, source: str, where: str) -> LogMeta:
 def flightlog_from_columns(
     columns: dict[str, NDArray[Any]], meta: LogMeta, source: str
 ) -> FlightLog:
-    """Construct a FlightLog; LogValidationError names ``source``."""
+    """Construct a FlightLog; LogValidationError names ``source``. The time base is checked
+    first (:func:`~quadlog.model.flightlog.time_base_evidence`), so a damaged stamp is named the
+    same way whatever order the container kept the samples in."""
+    if "t" in columns:
+        t = np.asarray(columns["t"])
+        why = time_base_evidence(t) if t.ndim == 1 and t.dtype.kind in "fiu" else None
+        if why is not None:
+            raise LogValidationError("t", None, why, source)
     try:
         return FlightLog(columns, meta, source=source)
     except LogValidationError as err:
@@ -134,11 +141,20 @@ def _table_to_flightlog(table: pa.Table, source: str) -> FlightLog:
 
 
 def _read_table(where: str | pa.NativeFile, source: str) -> pa.Table:
+    """The whole table; LogReadError for a file Arrow cannot read, or whose schema holds a
+    name that is not UTF-8 (a damaged footer: Arrow reads it but cannot name the column)."""
     try:
-        return pq.read_table(where)
+        table = pq.read_table(where)
     except (pa.ArrowException, OSError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise LogReadError(source, f"not a readable Parquet file ({first})") from err
+    try:
+        table.column_names  # noqa: B018 - decodes every field name
+    except UnicodeDecodeError as err:
+        byte = err.object[err.start]
+        reason = f"a column name is not UTF-8 (byte 0x{byte:02x}): the file is damaged"
+        raise LogReadError(source, f"not a readable Parquet file ({reason})") from None
+    return table
 
 
 def read_parquet(path: str | os.PathLike[str]) -> FlightLog:
