@@ -1,0 +1,178 @@
+"""The documentation is current: docs/commands/*.md is what docs/generate.py writes from the
+command line today, and every command has its page."""
+
+from __future__ import annotations
+
+import enum
+import importlib.util
+import re
+import types
+from pathlib import Path
+from typing import Annotated
+
+import pytest
+import typer
+
+from quadlog.cli import app
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = REPO / "docs"
+COMMANDS = DOCS / "commands"
+
+
+def _generator() -> types.ModuleType:
+    spec = importlib.util.spec_from_file_location("docs_generate", DOCS / "generate.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+gen = _generator()
+
+
+def test_the_committed_command_pages_are_what_the_generator_writes(tmp_path: Path) -> None:
+    gen.write_pages(tmp_path, app)
+    fresh = {p.name: p.read_text("utf-8") for p in tmp_path.glob("*.md")}
+    committed = {p.name: p.read_text("utf-8") for p in COMMANDS.glob("*.md")}
+    hint = "run `python docs/generate.py` and commit docs/commands/"
+    assert sorted(committed) == sorted(fresh), hint
+    stale = [name for name in fresh if committed[name] != fresh[name]]
+    assert not stale, f"{', '.join(stale)} differ from the command line: {hint}"
+
+
+def test_every_command_has_a_page_and_a_line_in_the_index() -> None:
+    paths = gen.leaf_command_paths(app)
+    assert ["quadlog", "batch", "identify"] in paths  # a group's commands are walked
+    assert ["quadlog", "batch"] not in paths  # a group itself is no page
+    index = (COMMANDS / "README.md").read_text("utf-8")
+    for path in paths:
+        name = gen.page_name(path)
+        assert (COMMANDS / name).is_file(), f"{' '.join(path)} has no page docs/commands/{name}"
+        assert f"]({name})" in index, f"the index does not link {name}"
+
+
+def test_every_option_of_a_command_is_a_row_of_its_page() -> None:
+    root = typer.main.get_command(app)
+    cmd = root.get_command(root.context_class(root), "identify")  # type: ignore[attr-defined]
+    assert cmd is not None
+    page = (COMMANDS / "identify.md").read_text("utf-8")
+    rows = [ln for ln in page.splitlines() if ln.startswith("| `-")]
+    options = [p for p in cmd.params if p.param_type_name == "option"]
+    assert len(rows) == len(options) + 1  # and --help
+    for p in options:
+        assert any(ln.startswith(f"| `{p.opts[0]}`") for ln in rows), p.opts[0]
+
+
+# -- the generator on a small app of its own ---------------------------------------------
+
+
+class Colour(enum.Enum):
+    red = "red"
+    dark_blue = "dark-blue"
+
+
+SEED_OPTION = typer.Option("--seed", help="Noise seed.")  # a test changes its help
+
+
+def _toy_app() -> typer.Typer:
+    toy = typer.Typer(name="toy", help="A toy.", add_completion=False, rich_markup_mode=None)
+
+    @toy.command()
+    def paint(
+        wall: Annotated[Path, typer.Argument(metavar="WALL", help="The wall to paint.")],
+        output: Annotated[Path, typer.Option("-o", "--output", help="Where | to write.")],
+        colour: Annotated[Colour, typer.Option("--colour", help="Paint colour.")] = Colour.red,
+        seed: Annotated[int, SEED_OPTION] = 0,
+        coats: Annotated[
+            list[str] | None, typer.Option("--coat", metavar="NAME", help="A coat.")
+        ] = None,
+        dry: Annotated[bool, typer.Option("--dry/--wet", help="Dry run.")] = False,
+        as_json: Annotated[bool, typer.Option("--json", help="JSON out.")] = False,
+    ) -> None:
+        """Paint a wall.
+
+        The paint goes on in coats; the raw_* files
+        stay.
+
+        Example: toy paint kitchen -o out.png --colour dark-blue
+        """
+
+    sub = typer.Typer(help="Groups of walls.")
+    toy.add_typer(sub, name="many")
+
+    @sub.command("paint")
+    def many_paint(walls: Annotated[list[str], typer.Argument(help="Walls.")]) -> None:
+        """Paint many walls."""
+
+    @toy.command()
+    def other() -> None:
+        """Another command, to keep the group a group."""
+
+    return toy
+
+
+def _row(page: str, option: str) -> list[str]:
+    (line,) = [ln for ln in page.splitlines() if ln.startswith(f"| `{option}`")]
+    cells = re.split(r"(?<!\\)\|", line)[1:-1]  # an escaped | stays in its cell
+    return [c.strip() for c in cells]
+
+
+def test_a_page_has_the_usage_summary_description_example_and_every_option() -> None:
+    pages = gen.command_pages(_toy_app(), "toy")
+    assert sorted(pages) == ["README.md", "many-paint.md", "other.md", "paint.md"]
+    page = pages["paint.md"]
+    lines = page.splitlines()
+    assert lines[0] == "# toy paint"
+    assert "Paint a wall." in lines
+    assert "toy paint [OPTIONS] WALL" in lines
+    assert "The paint goes on in coats; the raw\\_\\* files\nstay." in page
+    assert "```sh\ntoy paint kitchen -o out.png --colour dark-blue\n```" in page
+    assert "Example: toy" not in page  # the example is not also description
+    assert _row(page, "--colour") == ["`--colour`", "`COLOUR`", "`red`", "Paint colour.",
+                                      "`red`, `dark-blue`"]  # fmt: skip
+    assert _row(page, "-o") == ["`-o`, `--output`", "`<path>`", "required",
+                                "Where \\| to write.", ""]  # fmt: skip
+    assert _row(page, "--seed") == ["`--seed`", "`<int>`", "`0`", "Noise seed.", ""]
+    assert _row(page, "--coat") == ["`--coat`", "`NAME` (repeatable)", "", "A coat.", ""]
+    assert _row(page, "--dry") == ["`--dry`, `--wet`", "", "`--wet`", "Dry run.", ""]
+    assert _row(page, "--json") == ["`--json`", "", "off", "JSON out.", ""]
+    assert "| `WALL` | The wall to paint. | yes |" in lines
+    many = pages["many-paint.md"]
+    assert "toy many paint [OPTIONS] WALLS..." not in many  # no options but --help
+    assert "toy many paint WALLS..." in many.splitlines()
+    index = pages["README.md"]
+    assert "| [`toy paint`](paint.md) | Paint a wall. |" in index
+    assert "| [`toy many paint`](many-paint.md) | Paint many walls. |" in index
+
+
+def test_a_changed_help_text_changes_exactly_its_page_and_row(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    before = gen.command_pages(_toy_app(), "toy")
+    monkeypatch.setattr(SEED_OPTION, "help", "Seed of the noise.")
+    after = gen.command_pages(_toy_app(), "toy")
+    assert [n for n in before if before[n] != after[n]] == ["paint.md"]
+    a, b = before["paint.md"].splitlines(), after["paint.md"].splitlines()
+    changed = [(x, y) for x, y in zip(a, b, strict=True) if x != y]
+    assert changed == [
+        ("| `--seed` | `<int>` | `0` | Noise seed. |  |",
+         "| `--seed` | `<int>` | `0` | Seed of the noise. |  |")
+    ]  # fmt: skip
+
+
+def test_the_pages_do_not_depend_on_the_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("COLUMNS", "200")
+    wide = gen.command_pages(app)
+    monkeypatch.setenv("COLUMNS", "30")
+    assert gen.command_pages(app) == wide
+
+
+def test_writing_removes_the_page_of_a_command_that_is_gone(tmp_path: Path) -> None:
+    (tmp_path / "gone.md").write_text("# toy gone\n")
+    (tmp_path / "notes.txt").write_text("not a page\n")
+    written = gen.write_pages(tmp_path, _toy_app(), "toy")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["README.md", "many-paint.md", "other.md", "paint.md", "notes.txt"]
+    )
+    assert len(written) == 4
