@@ -1,5 +1,6 @@
 """The documentation is current: docs/commands/*.md is what docs/generate.py writes from the
-command line today, and every command has its page."""
+command line today, every command has its page, and the facts docs/ states are the code's
+(the Dask settings, the links)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import importlib.util
 import re
 import types
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import pytest
 import typer
@@ -176,3 +177,35 @@ def test_writing_removes_the_page_of_a_command_that_is_gone(tmp_path: Path) -> N
         ["README.md", "many-paint.md", "other.md", "paint.md", "notes.txt"]
     )
     assert len(written) == 4
+
+
+# -- docs/ ------------------------------------------------------------------------------
+
+
+def test_the_dask_settings_in_the_paper_study_page_are_the_local_clusters_own() -> None:
+    import yaml
+
+    from quadlog.pipeline.executor import LOCAL_CLUSTER_CONFIG
+
+    page = (DOCS / "paper-study.md").read_text("utf-8")
+    (block,) = re.findall(r"```yaml\n(.*?)```", page, re.S)
+
+    def flat(d: dict[str, Any], pre: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{pre}{k}.") if isinstance(v, dict) else {f"{pre}{k}": v})
+        return out
+
+    assert flat(yaml.safe_load(block)) == LOCAL_CLUSTER_CONFIG
+
+
+def _markdown_files() -> list[Path]:
+    return [*sorted(DOCS.glob("*.md")), *sorted(COMMANDS.glob("*.md"))]
+
+
+@pytest.mark.parametrize("page", _markdown_files(), ids=lambda p: str(p.relative_to(REPO)))
+def test_every_relative_link_names_a_file_of_the_repository(page: Path) -> None:
+    text = re.sub(r"```.*?```", "", page.read_text("utf-8"), flags=re.S)
+    targets = re.findall(r"\]\(([^)\s#]+)(?:#[^)]*)?\)", text)
+    missing = [t for t in targets if "://" not in t and not (page.parent / t).exists()]
+    assert not missing, f"{page.relative_to(REPO)} links to missing files: {missing}"
