@@ -1,6 +1,7 @@
 """The documentation is current: docs/commands/*.md is what docs/generate.py writes from the
-command line today, every command has its page, and the facts docs/ states are the code's
-(the Dask settings, the links)."""
+command line today, every command has its page and the README its line, and the facts the
+README and docs/ state are the code's (the test command, the first ULog's numbers, the Python
+example, the Dask settings, the links)."""
 
 from __future__ import annotations
 
@@ -15,10 +16,13 @@ import pytest
 import typer
 
 from quadlog.cli import app
+from tests.paths import SHARED_DATA
 
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
 COMMANDS = DOCS / "commands"
+README = REPO / "README.md"
+FIRST_ULOG = SHARED_DATA / "ulog" / "fsyrh_octo_log123.ulg"  # the README's flight.ulg
 
 
 def _generator() -> types.ModuleType:
@@ -179,6 +183,86 @@ def test_writing_removes_the_page_of_a_command_that_is_gone(tmp_path: Path) -> N
     assert len(written) == 4
 
 
+# -- the README and docs/ ------------------------------------------------------------------
+
+
+def test_the_readme_has_one_short_line_per_command_linking_its_page() -> None:
+    readme = README.read_text("utf-8").splitlines()
+    assert len(readme) <= 120, f"README.md has {len(readme)} lines"
+    for path in gen.leaf_command_paths(app):
+        link = f"(docs/commands/{gen.page_name(path)})"
+        lines = [ln for ln in readme if link in ln]
+        assert len(lines) == 1, f"README.md: {' '.join(path)} needs one line linking {link}"
+        assert len(lines[0]) <= 100, f"README.md: {' '.join(path)}'s line is {len(lines[0])} long"
+
+
+def test_the_readme_test_command_is_the_one_ci_runs() -> None:
+    readme = README.read_text("utf-8")
+    blocks = re.findall(r"```sh\n(.*?)```", readme, re.S)
+    commands = [ln for b in blocks for ln in b.splitlines() if "pytest" in ln]
+    assert commands == [".venv/bin/python -m pytest -q"]
+    ci = (REPO / ".ci" / "run").read_text("utf-8").splitlines()
+    assert commands[0] in [ln.strip() for ln in ci]
+
+
+_NUMBER = re.compile(r"(?<![\w.])-?\d+\.\d+|(?<![\w.])\d{3,}(?![\w.])")
+
+
+def _readme_output(command: str) -> str:
+    """What the README shows for ``$ quadlog COMMAND`` (up to the next ``$`` line)."""
+    text = README.read_text("utf-8")
+    start = text.index(f"$ quadlog {command}\n") + len(f"$ quadlog {command}\n")
+    end = min(i for i in (text.find("\n$ ", start), text.find("```", start)) if i >= 0)
+    return text[start:end]
+
+
+@pytest.mark.data
+def test_the_readme_first_ulog_numbers_are_the_commands_own(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every number the README's "first ULog" shows is one the commands print today."""
+    from typer.testing import CliRunner
+
+    (tmp_path / "flight.ulg").symlink_to(FIRST_ULOG)
+    monkeypatch.chdir(tmp_path)
+    printed = {}
+    for command in ("info flight.ulg", "identify flight.ulg --wind"):
+        res = CliRunner().invoke(app, command.split())
+        assert res.exit_code == 0, res.output
+        printed[command] = res.output
+        lines = _readme_output(command).splitlines()
+        shown = _NUMBER.findall("\n".join(ln for ln in lines if "more topics" not in ln))
+        assert len(shown) >= 3, shown  # the pattern finds the numbers it is meant to
+        stale = sorted(set(shown) - set(_NUMBER.findall(res.output)))
+        assert not stale, f"README.md's `quadlog {command}` shows numbers it no longer prints"
+    info = _readme_output("info flight.ulg").splitlines()
+    (columns,) = [ln for ln in info if ln.startswith("columns:")]
+    assert columns in printed["info flight.ulg"].splitlines()
+    # the elided topic rows: as many as the command prints
+    (elided,) = [int(m) for ln in info for m in re.findall(r"\.\.\. (\d+) more topics", ln)]
+    rows = [ln for ln in printed["info flight.ulg"].splitlines() if " px4/" in ln]
+    shown_rows = [ln for ln in info if " px4/" in ln]
+    assert len(rows) == len(shown_rows) + elided
+
+
+@pytest.mark.data
+def test_the_readme_python_example_runs_and_gives_the_readme_numbers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (block,) = re.findall(r"```python\n(.*?)```", README.read_text("utf-8"), re.S)
+    assert len(block.splitlines()) <= 10
+    (tmp_path / "flight.ulg").symlink_to(FIRST_ULOG)
+    monkeypatch.chdir(tmp_path)
+    names: dict[str, Any] = {}
+    exec(compile(block, "README.md", "exec"), names)
+    d = names["res"].to_dict()
+    shown = _readme_output("identify flight.ulg --wind")
+    assert f"{d['d'][0]:.4f}" in shown and f"{d['d'][1]:.4f}" in shown
+    assert d["d"][2] is None and "not determined" in shown  # gated alike in Python and console
+    assert (tmp_path / "report.html").read_text("utf-8").startswith("<!")
+    assert names["rec"].summary.startswith(("recommended: ", "keep current: "))
+
+
 # -- docs/ ------------------------------------------------------------------------------
 
 
@@ -200,7 +284,7 @@ def test_the_dask_settings_in_the_paper_study_page_are_the_local_clusters_own() 
 
 
 def _markdown_files() -> list[Path]:
-    return [*sorted(DOCS.glob("*.md")), *sorted(COMMANDS.glob("*.md"))]
+    return [README, *sorted(DOCS.glob("*.md")), *sorted(COMMANDS.glob("*.md"))]
 
 
 @pytest.mark.parametrize("page", _markdown_files(), ids=lambda p: str(p.relative_to(REPO)))
