@@ -263,7 +263,8 @@ def _index(prog: str, root: Any, ctx: Any, rows: list[tuple[str, str, str]]) -> 
             out.append(f"| {names} | {_cell(p.help or '')} |")
     help_names, help_text = _help_option(root, ctx)
     if help_names:
-        out.append(f"| {help_names} | {_cell(help_text)} (also after any command) |")
+        out.append(f"| {help_names} | {_cell(help_text)} |")
+        out += ["", f"Every command takes {help_names} too."]
     out.append("")
     return "\n".join(out)
 
