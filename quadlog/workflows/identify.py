@@ -10,6 +10,7 @@ from typing import Any
 
 from quadlog.identify import IdentifyResult
 from quadlog.identify.calibrate import Calibration, ModelWind
+from quadlog.identify.models import DragModel
 from quadlog.model.flightlog import FlightLog
 from quadlog.workflows.logs import LogInput, open_logs, reader_warnings
 from quadlog.workflows.requests import IdentifyRequest
@@ -38,7 +39,6 @@ def run_identify(
 ) -> IdentifyOutcome:
     """The computation itself, on opened logs; bad combinations are an
     :class:`~quadlog.errors.InvalidValueError` naming the options."""
-    from quadlog.errors import InvalidValueError
     from quadlog.identify import identify as fit_identify
     from quadlog.identify.calibrate import calibrate, wind_with_model
 
@@ -50,42 +50,42 @@ def run_identify(
     elif kind == "calibration":
         res = calibrate(flights, opts, [tuple(w) for w in request.known_wind])
     else:
-        from quadlog.identify.dragfile import read_drag_model
-
-        assert request.drag is not None
-        form = opts.model if opts.model != "auto" else None
-        mdl, thr_in, m_file, _ = read_drag_model(request.drag, form)
-        if not mdl.theta_names:
-            raise InvalidValueError(
-                request.drag,
-                "an old drag file (no offsets, no covariance): calibrate with --known-wind "
-                "-o vehicle.toml first",
-            )
+        mdl, thr_in, m_file = _held_model(request)
         if opts.mass is None and m_file is not None:
             opts = dataclasses.replace(opts, mass=m_file)
-        res = wind_with_model(flights, opts, mdl, request.drag, thr_in, request.wind_window)
+        held = str(request.drag)
+        res = wind_with_model(flights, opts, mdl, held, thr_in, request.wind_window)
     # what a reader found (a truncated file, skipped messages) belongs beside the answer
     res.warnings[:0] = reader_warnings(flights)
     return res
 
 
-def check_drag_file(request: IdentifyRequest) -> None:
-    """A ``drag`` vehicle.toml that is not a calibrated one is refused before any log is
-    read (one error for a batch, not one per log)."""
-    if request.drag is None:
-        return
-    request.check()
+def _held_model(request: IdentifyRequest) -> tuple[DragModel, str | None, float | None]:
+    """The calibrated model of ``request.drag`` (its form checked against ``--model``), its
+    thrust input and mass; an old drag file (no offsets, no covariance) is refused."""
     from quadlog.errors import InvalidValueError
     from quadlog.identify.dragfile import read_drag_model
 
+    assert request.drag is not None
     opts = request.options()
-    mdl, _, _, _ = read_drag_model(request.drag, opts.model if opts.model != "auto" else None)
+    mdl, thr_in, m_file, _ = read_drag_model(
+        request.drag, opts.model if opts.model != "auto" else None
+    )
     if not mdl.theta_names:
         raise InvalidValueError(
             request.drag,
             "an old drag file (no offsets, no covariance): calibrate with --known-wind "
             "-o vehicle.toml first",
         )
+    return mdl, thr_in, m_file
+
+
+def check_drag_file(request: IdentifyRequest) -> None:
+    """A ``drag`` vehicle.toml that is not a calibrated one is refused before any log is
+    read (one error for a batch, not one per log)."""
+    if request.drag is not None:
+        request.check()
+        _held_model(request)
 
 
 def identify(
