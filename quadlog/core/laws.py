@@ -562,60 +562,62 @@ def run_drag_fusion(
     t: NDArray[np.float64],
     v: NDArray[np.float64],
     q: NDArray[np.float64],
-    acc: NDArray[np.float64],
+    meas: NDArray[np.float64],
+    count: NDArray[np.float64],
+    w0: NDArray[np.float64],
+    p0: NDArray[np.float64],
     w_out: NDArray[np.float64],
     var_out: NDArray[np.float64],
     innov_out: NDArray[np.float64],
     fused_out: NDArray[np.float64],
-    bias_out: NDArray[np.float64],
 ) -> None:
-    """A Kalman filter with an autopilot's drag measurement model on four states: the north
-    and east wind and, as the onboard filters have, the accelerometer bias on the body x and y
-    axes (the measurement is ``acc_a - b_a``, as EKF2's ``mea_acc = accelXY - accel_bias``).
-    Fed by recorded velocity ``v`` (N, 3), attitude ``q`` (N, 4) and body specific force
-    ``acc`` (N, 2). ``filt = [r_acc, q_rate, p0, gate, stop_on_reject, p0_bias, q_bias_rate,
-    bias_limit]``: the measurement variance ((m/s^2)^2, as the estimator computes it from its
-    parameter), the wind process variance per second (m^2/s^3), the initial wind variance
-    (m^2/s^2), the innovation gate (sigmas), 1 when a rejected x sample skips y as well (EKF3),
-    the initial bias variance ((m/s^2)^2; 0: no bias state, the bias stays 0 exactly), its
-    process variance per second ((m/s^2)^2/s) and the limit its estimate is held within
-    (m/s^2). Each sample: predict (``P += q dt`` on the diagonal), then fuse x then y
-    sequentially, each gated by ``innov^2 < gate^2 S``. The observation Jacobian on the wind
-    is EKF2's (the derivative of its predicted force with the blended coefficient held fixed)
-    or, for the per-axis model, the EKF3/ECL one: ``-Kacc du_a/dw`` with ``Kacc`` the slope at
-    the airspeed the measured force implies; on the bias it is 1. Writes the wind and bias
-    before each sample's update, the wind variance, the innovations (NaN where an axis is not
-    fused) and 1 where the sample was fused (0 where the gate rejected it)."""
+    """A Kalman filter on the north and east wind with an autopilot's drag measurement model, as
+    the onboard filters fuse it: Kalman gains on the wind states only (PX4-ECL
+    ``EKF/drag_fusion.cpp`` and ArduPilot EKF3 ``FuseDragForces``: "Don't allow modification of
+    any states other than wind velocity"), the measurement already corrected for the
+    accelerometer bias the EKF estimated from its other aiding (no bias state is learned here).
+
+    Fed by recorded velocity ``v`` (N, 3), attitude ``q`` (N, 4) and ``meas`` (N, 2), the body x
+    and y drag measurement ``accel - bias`` (m/s^2): at each sample the mean of ``count`` of the
+    firmware's drag samples (0: none, the sample is predicted across and not fused). The mean of
+    ``n`` samples of variance ``r_acc`` is fused with variance ``r_acc / n``: for a wind that
+    changes little over a sample interval this is the information of the ``n`` samples fused
+    one by one. ``filt = [r_acc, q_rate, gate, stop_on_reject]``: the measurement variance
+    ((m/s^2)^2, as the estimator computes it from its parameter), the wind process variance per
+    second (m^2/s^3), the innovation gate (sigmas) and 1 when a rejected x sample skips y as well
+    (EKF3). ``w0``, ``p0``: the wind (m/s) and its variance (m^2/s^2) at the first sample. Each
+    sample: predict (``P += q dt`` on the diagonal), then fuse x then y sequentially, each gated
+    by ``innov^2 < gate^2 S``. The observation Jacobian is EKF2's (the derivative of its predicted
+    force with the blended coefficient held fixed) or, for the per-axis model, the EKF3/ECL one:
+    ``-Kacc du_a/dw`` with ``Kacc`` the slope at the airspeed the measured force implies. Writes
+    the wind before each sample's update, the wind variance, the innovations (NaN where an axis
+    is not fused) and 1 where the sample was fused (0 where the gate rejected it or there was
+    none)."""
     n = t.shape[0]
-    x = np.zeros(4)
-    pm = np.zeros((4, 4))
-    pm[0, 0] = filt[2]
-    pm[1, 1] = filt[2]
-    pm[2, 2] = filt[5]
-    pm[3, 3] = filt[5]
+    x = np.zeros(2)
+    x[0] = w0[0]
+    x[1] = w0[1]
+    pm = np.zeros((2, 2))
+    pm[0, 0] = p0[0]
+    pm[1, 1] = p0[1]
     r_acc = filt[0]
-    gate2 = filt[3] * filt[3]
-    lim = filt[7]
-    hv = np.zeros(4)
-    ph = np.zeros(4)
+    gate2 = filt[2] * filt[2]
     for k in range(n):
         if k > 0:
             dt = t[k] - t[k - 1]
             pm[0, 0] += filt[1] * dt
             pm[1, 1] += filt[1] * dt
-            if filt[5] > 0:
-                pm[2, 2] += filt[6] * dt
-                pm[3, 3] += filt[6] * dt
         w_out[k, 0] = x[0]
         w_out[k, 1] = x[1]
-        bias_out[k, 0] = x[2]
-        bias_out[k, 1] = x[3]
         var_out[k, 0] = pm[0, 0]
         var_out[k, 1] = pm[1, 1]
         innov_out[k, 0] = np.nan
         innov_out[k, 1] = np.nan
         fused_out[k, 0] = 0.0
         fused_out[k, 1] = 0.0
+        if not count[k] > 0:
+            continue
+        r_k = r_acc / count[k]
         r = quat_to_rot9(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
         for a in range(2):
             if model[4] < 0.5 and model[5 + a] < 0.5:
@@ -623,7 +625,7 @@ def run_drag_fusion(
             rel = (v[k, 0] - x[0], v[k, 1] - x[1], v[k, 2])
             u = mattvec(r, rel)
             pred = _drag_one(model, u[0], u[1], u[2])
-            meas = acc[k, a] - x[2 + a]
+            m_a = meas[k, a]
             # d u_b / d w_j = -R[j, b]
             h0 = 0.0
             h1 = 0.0
@@ -647,7 +649,7 @@ def run_drag_fusion(
             else:
                 dr = np.sqrt(model[7])
                 rho = max(RHO_SL * dr, 0.1)
-                mabs = abs(meas)
+                mabs = abs(m_a)
                 m = model[1] * dr if model[4] > 0.5 else 0.0
                 if model[5 + a] > 0.5:
                     bc = 1.0 / model[2 + a]
@@ -662,30 +664,19 @@ def run_drag_fusion(
                     kacc = max(0.1, m)
                 h0 = kacc * r[0 * 3 + a]
                 h1 = kacc * r[1 * 3 + a]
-            innov = pred[a] - meas
-            hv[0] = h0
-            hv[1] = h1
-            hv[2] = 1.0 if a == 0 else 0.0
-            hv[3] = 1.0 if a == 1 else 0.0
-            s = r_acc
-            for i in range(4):
-                ph[i] = 0.0
-                for j in range(4):
-                    ph[i] += pm[i, j] * hv[j]
-                s += hv[i] * ph[i]
+            innov = pred[a] - m_a
+            ph0 = pm[0, 0] * h0 + pm[0, 1] * h1
+            ph1 = pm[1, 0] * h0 + pm[1, 1] * h1
+            s = r_k + h0 * ph0 + h1 * ph1
             innov_out[k, a] = innov
-            if not s >= r_acc or innov * innov >= gate2 * s:
-                if filt[4] > 0.5:
+            if not s >= r_k or innov * innov >= gate2 * s:
+                if filt[3] > 0.5:
                     break
                 continue
             fused_out[k, a] = 1.0
-            for i in range(4):
-                x[i] -= ph[i] / s * innov
-            for i in range(4):
-                for j in range(4):
-                    pm[i, j] -= ph[i] * ph[j] / s
-            for i in (2, 3):
-                if x[i] > lim:
-                    x[i] = lim
-                elif x[i] < -lim:
-                    x[i] = -lim
+            x[0] -= ph0 / s * innov
+            x[1] -= ph1 / s * innov
+            pm[0, 0] -= ph0 * ph0 / s
+            pm[0, 1] -= ph0 * ph1 / s
+            pm[1, 0] -= ph1 * ph0 / s
+            pm[1, 1] -= ph1 * ph1 / s

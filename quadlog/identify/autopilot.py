@@ -79,18 +79,24 @@ from quadlog.model.flightlog import FlightLog, implausible
 
 __all__ = [
     "AUTOPILOTS",
+    "EKF3_RHO_FIX",
     "ESTIMATORS",
     "ESTIMATOR_LABELS",
     "PARAMETERS",
     "RHO_SL",
     "AutopilotFit",
+    "DragInput",
     "ParamRow",
     "TuneResult",
     "ardupilot_predicted_specific_force",
+    "drag_input",
+    "ekf3_density_form",
     "estimator_density",
     "fit_autopilot_model",
+    "log_air_density",
     "predicted_specific_force",
     "px4_estimator",
+    "px4_firmware_specific_force",
     "px4_predicted_specific_force",
     "recommend",
     "specs_of",
@@ -152,15 +158,52 @@ def px4_estimator(params: Mapping[str, float] | None) -> str:
     return "ecl" if params and "EKF2_MCOEF" not in params else "ekf2"
 
 
-def estimator_density(estimator: str, air_density: float) -> float:
+EKF3_RHO_FIX = (4, 6)
+"""The first ArduPilot release whose EKF3 computes the air density as the barometer does:
+``density_ratio = 1 / EAS2TAS^2``, ``rho = 1.225 density_ratio`` (ArduPilot/ardupilot pull
+request 28495, "AP_NavEKF3: fix computation of rho", merged 2024-11-26, after the 4.5 branch).
+Before it (``libraries/AP_NavEKF3/AP_NavEKF3_AirDataFusion.cpp`` ``FuseDragForces`` at commit
+031de060998969664a78390930c70f5c2b1b6b7e): ``density_ratio = sqrt(EAS2TAS)``,
+``rho = 1.225 density_ratio``, i.e. ``1.225 (1.225 / rho)^(1/4)``, 21 % above the true density
+at 1.05 kg/m^3. The momentum term is ``MCOEF density_ratio`` in both."""
+
+
+def ekf3_density_form(firmware: str | None) -> tuple[str, str]:
+    """Which density mapping an ArduPilot ``firmware`` string (``"ArduCopter V4.5.7
+    (...)"``) runs: ``"rho"`` (4.6 and later, see :data:`EKF3_RHO_FIX`) or
+    ``"sqrt_eas2tas"`` (before), and why; an unknown version is taken as the newest, and the
+    reason says so."""
+    import re
+
+    m = re.search(r"V(\d+)\.(\d+)", firmware or "")
+    if m is None:
+        return "rho", (
+            f"firmware version not known ({firmware!r}): EKF3's current density mapping "
+            "(rho = 1.225 / EAS2TAS^2, 4.6 and later) assumed"
+        )
+    ver = (int(m.group(1)), int(m.group(2)))
+    if ver >= EKF3_RHO_FIX:
+        return "rho", f"{firmware}: rho = 1.225 / EAS2TAS^2 (4.6 and later)"
+    return "sqrt_eas2tas", (
+        f"{firmware}: rho = 1.225 sqrt(EAS2TAS) (before 4.6; ArduPilot pull request 28495)"
+    )
+
+
+def estimator_density(estimator: str, air_density: float, ekf3_form: str = "rho") -> float:
     """The density figure of :func:`quadlog.core.laws.drag_specific_force`'s model vector for
-    an air density ``air_density`` (kg/m^3): EKF2's rho itself; for the per-axis kernel (ECL,
-    EKF3) the EAS2TAS that makes its ``rho = 1.225 sqrt(EAS2TAS)`` equal to it (EKF3 at commit
-    031de060 computes the density that way), i.e. ``(rho / 1.225)^2``."""
+    an air density ``air_density`` (kg/m^3): EKF2's rho itself; for the per-axis kernel, whose
+    ``rho = 1.225 sqrt(figure)`` and momentum factor ``sqrt(figure)``: the ECL's rho (it uses
+    the density directly, so the figure is ``(rho / 1.225)^2``) and EKF3's by ``ekf3_form``
+    (:func:`ekf3_density_form`): ``"rho"`` as the ECL, ``"sqrt_eas2tas"`` the figure
+    ``EAS2TAS = sqrt(1.225 / rho)`` (its ``density_ratio = sqrt(EAS2TAS)``)."""
     if not (math.isfinite(air_density) and air_density > 0):
         msg = f"must be a positive number of kg/m^3, got {air_density}"
         raise IdentifyError("--air-density", msg)
-    return air_density if estimator == "ekf2" else (air_density / RHO_SL) ** 2
+    if estimator == "ekf2":
+        return air_density
+    if estimator == "ekf3" and ekf3_form == "sqrt_eas2tas":
+        return math.sqrt(RHO_SL / air_density)
+    return (air_density / RHO_SL) ** 2
 
 
 def _check_autopilot(autopilot: str) -> None:
@@ -230,6 +273,29 @@ def ardupilot_predicted_specific_force(
     return _fused_mask(_terms("ardupilot", u, mcoef, kx, ky, use, eas2tas), use)
 
 
+def px4_firmware_specific_force(
+    u: NDArray[np.float64], params: Mapping[str, float], rho: float = RHO_SL
+) -> NDArray[np.float64]:
+    """The body x, y specific force (N, 2; m/s^2) PX4's estimator predicts for the body
+    airspeed ``u`` (N, 3) with a vehicle's own ``params`` (which estimator: :func:`px4_estimator`)
+    at the air density ``rho`` (kg/m^3): EKF2's model, or the ECL's per-axis bluff body, fused
+    only when both BCOEF are at least 1; NaN on an axis the estimator does not fuse. Raises
+    :class:`IdentifyError` when ``params`` lack the coefficients the model needs."""
+    need = ("EKF2_BCOEF_X", "EKF2_BCOEF_Y") + (
+        () if px4_estimator(params) == "ecl" else ("EKF2_MCOEF",)
+    )
+    missing = [k for k in need if k not in params]
+    if missing:
+        raise IdentifyError("parameters", f"the log's parameters lack {', '.join(missing)}")
+    bx, by = float(params["EKF2_BCOEF_X"]), float(params["EKF2_BCOEF_Y"])
+    if px4_estimator(params) == "ekf2":
+        return px4_predicted_specific_force(u, float(params["EKF2_MCOEF"]), bx, by, rho)
+    on = bx >= 1.0 and by >= 1.0
+    use = (False, on, on)
+    kx, ky = (1.0 / bx, 1.0 / by) if on else (0.0, 0.0)
+    return _fused_mask(_terms("ecl", u, 0.0, kx, ky, use, estimator_density("ecl", rho)), use)
+
+
 def predicted_specific_force(
     autopilot: str,
     u: NDArray[np.float64],
@@ -281,7 +347,10 @@ class AutopilotFit:
         return (self.value(f"wind_n[{k}]"), self.value(f"wind_e[{k}]"))
 
     def noise_variance(self) -> tuple[float, float, float]:
-        """Mean squared residual over x and y (m/s^2)^2 with its HAC 95 % interval."""
+        """Mean squared residual over x and y (m/s^2)^2 with its HAC 95 % interval. With
+        weights (a sample the mean of ``n`` firmware samples) the residuals are weighted by
+        ``sqrt(n)``: this is then the variance of one firmware sample, the figure the
+        estimator's noise parameter is."""
         e2 = np.mean(self.residuals**2, axis=1)
         mean = float(e2.mean())
         sc = (e2 - mean)[:, None]
@@ -324,6 +393,8 @@ def _solve(
             e = d.acc[:, :2] - _terms(autopilot, u, float(m), float(kx), float(ky), use, density)
             if bias:
                 e = e - np.array([p[idx[f"bias_x[{k}]"]], p[idx[f"bias_y[{k}]"]]])
+            if d.weight is not None:  # a mean of n samples has 1/n of their variance
+                e = e * np.sqrt(d.weight)[:, None]
             out.append(e)
         return np.concatenate(out).ravel()  # x, y interleaved per sample
 
@@ -513,9 +584,11 @@ def fit_autopilot_model(
         for t in ("k_x", "k_y"):
             p[names.index(t)] = abs(p[names.index(t)])  # the elliptic blend sees only |k|
     r2 = []
+    wt = np.concatenate([d.weight if d.weight is not None else np.ones(len(d)) for d in data])
     for a in (0, 1):
         y = np.concatenate([d.acc[:, a] for d in data])
-        ss = float(np.sum((y - y.mean()) ** 2))
+        ybar = float(np.sum(wt * y) / np.sum(wt))
+        ss = float(np.sum(wt * (y - ybar) ** 2))  # res is weighted: weigh the total alike
         r2.append(1.0 - float(np.sum(res[:, a] ** 2)) / ss if ss > 0 else float("nan"))
     return AutopilotFit(
         autopilot=autopilot,
@@ -756,43 +829,163 @@ class TuneResult:
         }
 
 
+@dataclasses.dataclass(frozen=True)
+class DragInput:
+    """What a replica fuses (see the module docstring): ``meas`` (N, 2) the bias-corrected
+    drag measurement, ``count`` (N,) how many firmware samples each is the mean of (0: none,
+    or not fused: on the ground, invalid velocity), ``usable`` (N,) the samples the replica is
+    defined on, the bias it subtracted, and what each came from."""
+
+    meas: NDArray[np.float64]
+    count: NDArray[np.float64]
+    usable: NDArray[np.bool_]
+    bias: NDArray[np.float64] | None
+    facts: dict[str, str]
+    trusted: bool
+    untrusted_why: str | None
+
+
+def log_air_density(log: FlightLog, air_density: float | None) -> tuple[float, str]:
+    """The density a replica or fit uses: ``air_density`` when given (``--air-density``), else
+    the median of the log's ``air_density`` column over its in-air samples, else 1.225."""
+    if air_density is not None:
+        return float(air_density), "given (--air-density)"
+    if "air_density" in log:
+        rho = log["air_density"]
+        air = log["landed"] == 0 if "landed" in log else np.ones(len(log), dtype=bool)
+        sel = rho[air] if air.any() else rho
+        return float(np.median(sel)), "the log's air density (median in air)"
+    return RHO_SL, "1.225 kg/m^3 (the log has no air density)"
+
+
+def _untrusted_ulog(log: FlightLog) -> str | None:
+    info = (log.meta.extra.get("ulog") or {}).get("drag_samples")
+    if isinstance(info, dict) and not info.get("trusted", True):
+        return str(info.get("why_not") or "the log does not hold the samples the EKF fuses")
+    return None
+
+
+def drag_input(log: FlightLog, name: str) -> DragInput:
+    """The drag measurement a replica (or ``tune``) fuses from ``log``, with its counts, its
+    bias and the in-air, valid-velocity samples (module docstring)."""
+    n = len(log)
+    bias = np.stack([log["acc_bias_x"], log["acc_bias_y"]], 1) if "acc_bias_x" in log else None
+    facts: dict[str, str] = {}
+    untrusted = None
+    if name == "px4_drag" and "drag_acc_x" in log:
+        raw = np.stack([log["drag_acc_x"], log["drag_acc_y"]], 1)
+        count = np.asarray(log["drag_acc_n"], dtype=np.float64).copy()
+        facts["drag_samples"] = (
+            "the EKF's drag samples rebuilt from sensor_combined at rate (means of 5 IMU "
+            "samples, none clipping), drag_acc_x/y"
+        )
+    elif name == "px4_drag" and "px4_drag_meas_x" in log:
+        raw = np.stack([log["px4_drag_meas_x"], log["px4_drag_meas_y"]], 1)
+        count = np.asarray(log["px4_drag_meas_n"], dtype=np.float64).copy()
+        bias = None  # the EKF removed its own bias from this measurement
+        facts["drag_samples"] = (
+            "the EKF's own drag measurement rebuilt from its logged innovations and states "
+            "(pred - innov, bias already removed), px4_drag_meas_x/y"
+        )
+        untrusted = _untrusted_ulog(log)
+    else:
+        if not log.has("acc"):
+            raise IdentifyError(
+                log.source or "log",
+                f"no accelerometer columns (acc_x, acc_y, acc_z): {name} needs the IMU's "
+                "specific force",
+            )
+        raw = np.ascontiguousarray(log.vec("acc")[:, :2])
+        count = np.ones(n)
+        facts["drag_samples"] = "the log's accelerometer at its time base (acc_x, acc_y)"
+        if name == "px4_drag":
+            untrusted = _untrusted_ulog(log)
+        else:
+            facts["drag_samples"] += (
+                " (EKF3 fuses 0.2 s means of the IMU, AP_NavEKF3 SampleDragData)"
+            )
+    if bias is not None:
+        meas = raw - bias
+        facts["bias"] = "the EKF's logged accelerometer bias (acc_bias_x/y), subtracted"
+    else:
+        meas = raw
+        facts["bias"] = (
+            "removed by the EKF itself"
+            if "px4_drag_meas_x" in facts["drag_samples"]
+            else "none subtracted (the log has no EKF bias estimate)"
+        )
+    usable = np.ones(n, dtype=bool)
+    if "landed" in log:
+        usable &= log["landed"] == 0
+        facts["in_air"] = "the log's land detector (landed == 0)"
+    else:
+        facts["in_air"] = "no land detector in the log: every sample"
+    if "valid_v_xy" in log:
+        usable &= log["valid_v_xy"] != 0
+        facts["velocity"] = "only where the horizontal velocity is valid (valid_v_xy)"
+    count[~usable] = 0.0
+    return DragInput(meas, count, usable, bias, facts, untrusted is None, untrusted)
+
+
 def tune(
     logs: Sequence[FlightLog],
     autopilot: str,
     current: Mapping[str, float] | None = None,
     *,
-    air_density: float = RHO_SL,
+    air_density: float | None = None,
     wind: bool = True,
     bias: bool = True,
     estimator: str | None = None,
 ) -> TuneResult:
-    """Fit ``autopilot``'s drag model on the airborne samples of ``logs`` (one vehicle) and
-    recommend its parameters against ``current`` (the vehicle's values, by name).
+    """Fit ``autopilot``'s drag model on the samples the replica fuses (:func:`drag_input`:
+    the firmware's drag samples where the log holds them, the EKF's bias removed, in air, with
+    valid velocity; each weighted by the number of firmware samples it is the mean of) that
+    are also airborne by :func:`quadlog.identify.select.select_samples`, in ``logs`` (one
+    vehicle), and recommend its parameters against ``current`` (the vehicle's values, by
+    name). The noise parameter is the residual variance of one firmware sample.
 
     ``air_density`` (kg/m^3): the density the estimator computes in flight (EKF2 scales MCOEF
-    by ``sqrt(rho / 1.225)``; see :func:`estimator_density` for the per-axis models).
+    by ``sqrt(rho / 1.225)``; see :func:`estimator_density` for the per-axis models); None:
+    the first log's (:func:`log_air_density`). EKF3's mapping follows the first log's
+    firmware version (:func:`ekf3_density_form`).
     ``estimator``: for PX4 ``ekf2`` or ``ecl``; by default the one ``current`` implies
     (:func:`px4_estimator`: ECL when the parameters are known and have no ``EKF2_MCOEF``)."""
     _check_autopilot(autopilot)
     if estimator is None:
         estimator = px4_estimator(current) if autopilot == "px4" else "ekf3"
-    density = air_density if estimator != "ekf3" else estimator_density("ekf3", air_density)
-    estimator_density(estimator, air_density)  # refuses a non-positive or non-finite density
     if not logs:
         raise IdentifyError("tune", "no logs given")
-    data = []
+    rho, _ = log_air_density(logs[0], air_density)
+    form = "rho"
     warnings: list[str] = []
+    if estimator == "ekf3":
+        fw = ((logs[0].meta.extra.get("ardupilot") or {}).get("vehicle") or {}).get("firmware")
+        form, form_why = ekf3_density_form(None if fw is None else str(fw))
+        warnings.append(f"EKF3 air density mapping: {form_why}")
+    density = rho if estimator != "ekf3" else estimator_density("ekf3", rho, form)
+    estimator_density(estimator, rho)  # refuses a non-positive or non-finite density
+    replica = "px4_drag" if autopilot == "px4" else "ardupilot_drag"
+    data = []
     for lg in logs:
         why = implausible(lg, lg.meta.mass)
         if why is not None:
             raise IdentifyError(lg.source or "log", f"refused before the fit: {why}")
+        inp = drag_input(lg, replica)
+        if not inp.trusted:
+            warnings.append(f"{lg.source or 'log'}: the fit cannot be trusted: {inp.untrusted_why}")
         sel = select_samples(lg.to_dict(), lg.meta.mass)
-        n = int(sel.mask.sum())
+        mask = sel.mask & (inp.count > 0)
+        n = int(mask.sum())
         if n < MIN_SAMPLES:
             raise IdentifyError(
-                lg.source or "log", f"only {n} usable samples of {len(lg)}; need {MIN_SAMPLES}"
+                lg.source or "log",
+                f"only {n} usable samples of {len(lg)} (airborne, in air by the land detector, "
+                f"valid velocity, with a drag sample); need {MIN_SAMPLES}",
             )
-        d = data_of(lg, sel.mask, False, None)
+        d = data_of(lg, mask, False, None)
+        acc = d.acc.copy()
+        acc[:, :2] = inp.meas[mask]
+        d = dataclasses.replace(d, acc=acc, weight=inp.count[mask].copy())
         vb = np.einsum("nji,nj->ni", d.r, d.v)
         p90 = float(np.percentile(np.hypot(vb[:, 0], vb[:, 1]), 90))
         if p90 < 0.5:
@@ -819,4 +1012,4 @@ def tune(
             "the parameters have no EKF2_MCOEF: the firmware runs the older ECL EKF (bluff body "
             "only, both BCOEF or neither), and the fit is for that model"
         )
-    return TuneResult(fit, rows, warnings, [lg.source for lg in logs], air_density)
+    return TuneResult(fit, rows, warnings, [lg.source for lg in logs], rho)

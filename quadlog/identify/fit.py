@@ -56,7 +56,10 @@ Z95 = 1.959963984540054
 class DragData:
     """Samples of one log: ``acc`` (N,3) body specific force, ``v`` (N,3) world velocity,
     ``r`` (N,3,3) attitude, optional ``thrust`` (N,) with ``thrust_scale`` (1/m, or None to
-    estimate it), and ``t`` (N,) seconds (for the time split and diagnostics)."""
+    estimate it), and ``t`` (N,) seconds (for the time split and diagnostics). ``weight``
+    (N,), where given, weighs each sample's squared residual
+    (:func:`quadlog.identify.autopilot.fit_autopilot_model`: the number of the firmware's drag
+    samples a sample is the mean of)."""
 
     t: NDArray[np.float64]
     acc: NDArray[np.float64]
@@ -65,6 +68,7 @@ class DragData:
     thrust: NDArray[np.float64] | None = None
     thrust_scale: float | None = None
     name: str = ""
+    weight: NDArray[np.float64] | None = None  # per sample (autopilot fits: firmware samples)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])

@@ -1,7 +1,7 @@
 """Offline replicas of the autopilots' drag-fusion wind estimates (``px4_drag``,
-``ardupilot_drag``): a two-state wind filter (:func:`quadlog.core.laws.run_drag_fusion`) with
-the autopilot's measurement model, run with a vehicle's parameters on a log's velocity,
-attitude and accelerometer at their logged rates.
+``ardupilot_drag``): the two-state wind filter :func:`quadlog.core.laws.run_drag_fusion` with
+the autopilot's measurement model, run with a vehicle's parameters and fed what the firmware
+fuses, as far as the log holds it.
 
 Which model and noise settings, from the parameters (sources in
 :mod:`quadlog.identify.autopilot`):
@@ -14,20 +14,37 @@ Which model and noise settings, from the parameters (sources in
   BCOEF are at least 1, ``R = EKF2_DRAG_NOISE`` with no floor, wind process variance
   ``(EKF2_WIND_NOISE dt)^2`` per 10 ms filter step.
 - ArduPilot EKF3: per axis, ``R = max(EK3_DRAG_M_NSE, 0.5)^2``, wind process variance
-  ``(EK3_WIND_P_NSE dt)^2`` per 12 ms filter step (EKF3's target period).
+  ``(EK3_WIND_P_NSE dt)^2`` per 12 ms filter step (EKF3's target period); the air density
+  mapped as the log's firmware version maps it
+  (:func:`quadlog.identify.autopilot.ekf3_density_form`).
 
-Both start at zero wind with variance 1 (m/s)^2 and gate innovations at 5 sigma. As the
-onboard filters, the replica carries an accelerometer-bias state on body x and y (the
-measurement is ``acc - bias``): switch-on 1-sigma ``EKF2_ABIAS_INIT`` (0.2 m/s^2), process
-noise ``EKF2_ACC_B_NOISE`` (0.003 m/s^3) per filter step, held within ``EKF2_ABL_LIM``
-(0.4 m/s^2); EKF3: ``EK3_ABIAS_P_NSE`` with an assumed 0.2 m/s^2 and 1 m/s^2. Onboard, that
-bias is learned mostly from GPS velocity fusion; here only drag fusion and its prior inform
-it, so it separates from the wind only as the heading turns. What the replica leaves out:
-the estimator's other states (velocity and attitude uncertainty enter its innovation
-variance), its drag samples (the estimators fuse the mean of at least 5 filter-rate IMU
-samples, PX4-ECL ``EKF/estimator_interface.cpp`` ``setIMUData``; the replica the log's own
-accelerometer samples, a 4 ms integral each in the v1.9 Auterion log), its fusion rate and
-its in-air switch (the replica runs over the whole log).
+What the replica is fed (``estimate.inputs`` records each choice):
+
+- **Drag samples.** The firmware fuses means of at least 5 IMU samples (PX4-ECL
+  ``EKF/estimator_interface.cpp`` ``setIMUData``, commit
+  199634e6b66feb189754b7c113f0bc33a4bcc247; EKF2 ``setDragData``, PX4/PX4-Autopilot
+  ``src/modules/ekf2/EKF/estimator_interface.cpp``, which also drops clipping samples;
+  ArduPilot EKF3 ``SampleDragData``, 0.2 s means). In order of preference: ``drag_acc_x/y``
+  (those means rebuilt from ``sensor_combined`` logged at rate, :mod:`quadlog.io.profiles.px4`)
+  minus the EKF's logged bias; ``px4_drag_meas_x/y`` (the firmware's own, bias-corrected
+  measurement rebuilt from its logged innovations and states, ``pred - innov``); else the log's
+  accelerometer, which for a PX4 ULog that holds only single 4 ms integrals at log rate is not
+  what the firmware fuses: the estimate is then marked ``trusted = False`` with the reason in
+  one sentence (``untrusted_why``). Each time-base sample carries the mean of ``n`` firmware
+  samples, fused with the variance ``R / n``.
+- **Accelerometer bias**: the EKF's logged estimate (``acc_bias_x/y``, PX4's
+  ``estimator_sensor_bias``), subtracted as the firmware subtracts its bias state; never
+  estimated from drag: the onboard drag fusions put Kalman gain on the wind states only.
+- **Air density**: ``air_density`` given, else the log's (``vehicle_air_data.rho``, median in
+  air), else 1.225 kg/m^3.
+- **In air**: fusion only on samples the log's land detector says are in air (``landed``
+  0) and whose horizontal velocity is valid (``valid_v_xy``); there is no replica (NaN) on any
+  other sample. It starts at the first such sample from the logged wind state (``px4_wind_*``
+  with its variance) where the log has one, else from zero wind with variance 1.
+
+What it leaves out: the estimator's other states (velocity and attitude uncertainty enter
+the onboard innovation variance; EKF2 since 2024 also lets drag correct them), the exact
+phase of the firmware's sample windows, and a wind reset at a second take-off.
 """
 
 from __future__ import annotations
@@ -43,9 +60,11 @@ from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, run_drag_fusion
 from quadlog.errors import InvalidValueError, QuadlogError
 from quadlog.identify.autopilot import (
     ESTIMATOR_LABELS,
-    RHO_SL,
     ParamRow,
+    drag_input,
+    ekf3_density_form,
     estimator_density,
+    log_air_density,
     px4_estimator,
     tune,
 )
@@ -80,14 +99,9 @@ DEFAULTS = {  # each parameter's default in the sources read, used when a log la
     "EK3_DRAG_BCOEF_X": 0.0,
     "EK3_DRAG_BCOEF_Y": 0.0,
     "EK3_WIND_P_NSE": 0.2,
-    # the accelerometer-bias state: ekf2_params.c / params yaml (PX4, ECL and EKF2 alike)
-    "EKF2_ABIAS_INIT": 0.2,  # 1-sigma switch-on bias, m/s^2
-    "EKF2_ACC_B_NOISE": 0.003,  # bias process noise, m/s^3
-    "EKF2_ABL_LIM": 0.4,  # bias learning limit, m/s^2
-    "EK3_ABIAS_P_NSE": 0.003,  # AP_NavEKF3.cpp ABIAS_P_NSE (m/s^3)
 }
-EK3_BIAS_INIT = 0.2  # m/s^2, assumed (EKF3's initial bias variance is not read here)
-EK3_BIAS_LIM = 1.0  # m/s^2, assumed
+ECL_DEFAULTS = {"EKF2_BCOEF_X": 25.0, "EKF2_BCOEF_Y": 25.0}  # ekf2_params.c (the ECL era)
+INITIAL_WIND_VARIANCE = 1.0  # (m/s)^2: both estimators' initial wind uncertainty (1 m/s)
 
 
 @dataclasses.dataclass
@@ -95,9 +109,6 @@ class DragFusionRun:
     columns: dict[str, NDArray[np.float64]]
     estimate: DragFusionEstimate
     warnings: list[str]
-
-
-ECL_DEFAULTS = {"EKF2_BCOEF_X": 25.0, "EKF2_BCOEF_Y": 25.0}  # ekf2_params.c (the ECL era)
 
 
 def _get(
@@ -112,7 +123,7 @@ def _get(
 
 
 def _settings(
-    name: str, params: Mapping[str, float], air_density: float = RHO_SL, bias_state: bool = True
+    name: str, params: Mapping[str, float], air_density: float, ekf3_form: str = "rho"
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], str, dict[str, float | None], list[str]]:
     used: dict[str, float | None] = {}
     warnings: list[str] = []
@@ -144,16 +155,7 @@ def _settings(
         kind, label = DRAG_PER_AXIS, ESTIMATOR_LABELS["ekf3"]
         r_acc = max(_get(params, "EK3_DRAG_M_NSE", used), 0.5) ** 2
         q_rate = _get(params, "EK3_WIND_P_NSE", used) ** 2 * EKF_DT["ekf3"]
-        dens = estimator_density("ekf3", air_density)
-    if bias_state and name == "px4_drag":
-        b0 = _get(params, "EKF2_ABIAS_INIT", used) ** 2
-        qb = _get(params, "EKF2_ACC_B_NOISE", used) ** 2 * EKF_DT["ecl"]
-        blim = _get(params, "EKF2_ABL_LIM", used)
-    elif bias_state:
-        b0, blim = EK3_BIAS_INIT**2, EK3_BIAS_LIM
-        qb = _get(params, "EK3_ABIAS_P_NSE", used) ** 2 * EKF_DT["ekf3"]
-    else:
-        b0 = qb = blim = 0.0
+        dens = estimator_density("ekf3", air_density, ekf3_form)
     missing = sorted(k for k, v in used.items() if v is None)
     if missing:
         warnings.append(
@@ -163,13 +165,33 @@ def _settings(
     ky = 1.0 / by if use[2] else 0.0
     model = np.array([kind, m, kx, ky, *(1.0 if on else 0.0 for on in use), dens])
     stop = 1.0 if name == "ardupilot_drag" else 0.0
-    filt = np.array([r_acc, q_rate, 1.0, 5.0, stop, b0, qb, blim])
+    filt = np.array([r_acc, q_rate, 5.0, stop])
     return model, filt, label, used, warnings
 
 
-def _second_half(t: NDArray[np.float64]) -> NDArray[np.bool_]:
-    out: NDArray[np.bool_] = t >= t[0] + 0.5 * (t[-1] - t[0])
+def _second_half(t: NDArray[np.float64], ok: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The second half of the span of the samples ``ok`` (the replica's in-air flight)."""
+    if not ok.any():
+        return ok
+    t0, t1 = float(t[ok][0]), float(t[ok][-1])
+    out: NDArray[np.bool_] = ok & (t >= t0 + 0.5 * (t1 - t0))
     return out
+
+
+def _start_state(log: FlightLog, k0: int) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+    if "px4_wind_x" in log and "px4_wind_y" in log:
+        w0 = np.array([log["px4_wind_x"][k0], log["px4_wind_y"][k0]])
+        if "px4_wind_var_x" in log and "px4_wind_var_y" in log:
+            p0 = np.array([log["px4_wind_var_x"][k0], log["px4_wind_var_y"][k0]])
+            p0 = np.where(np.isfinite(p0) & (p0 > 0), p0, INITIAL_WIND_VARIANCE)
+        else:
+            p0 = np.full(2, INITIAL_WIND_VARIANCE)
+        return w0, p0, f"the logged wind state at t = {log.t[k0]:.2f} s (px4_wind_*)"
+    return (
+        np.zeros(2),
+        np.full(2, INITIAL_WIND_VARIANCE),
+        f"zero wind, variance 1 (m/s)^2, at t = {log.t[k0]:.2f} s (no logged wind state)",
+    )
 
 
 def drag_fusion_replay(
@@ -177,52 +199,76 @@ def drag_fusion_replay(
     name: str,
     params: Mapping[str, float],
     *,
-    air_density: float = RHO_SL,
+    air_density: float | None = None,
     label: str | None = None,
     wso: NDArray[np.float64] | None = None,
-    bias_state: bool = True,
 ) -> DragFusionRun:
     """Run the replica ``name`` (``px4_drag`` or ``ardupilot_drag``) over ``log`` with the
     vehicle's ``params`` (autopilot names; missing ones take the source's defaults, and the
-    result says which) at ``air_density`` (kg/m^3). Columns are named after ``label``
-    (default ``name``): ``v_w_hat_<label>_{x,y}``, ``wind_var_...``, ``drag_innov_...``.
-    ``wso``: the WSO's horizontal wind (N, 2; NED) to compare with over the second half.
-    ``bias_state``: estimate the accelerometer bias on body x and y as well (as the onboard
-    filters do; columns ``acc_bias_hat_<label>_{x,y}``), with the estimator's switch-on
-    uncertainty, process noise and learning limit."""
+    result says which), fed as the module docstring says, at ``air_density`` (kg/m^3; None: the
+    log's). Columns are named after ``label`` (default ``name``): ``v_w_hat_<label>_{x,y}``,
+    ``wind_var_...``, ``drag_innov_...`` (NaN where the replica is not defined: on the ground,
+    invalid velocity). ``wso``: the WSO's horizontal wind (N, 2; NED) to compare with over the
+    second half of the in-air samples."""
     if name not in DRAG_ESTIMATORS:
         msg = f"unknown {name!r}; known: {', '.join(DRAG_ESTIMATORS)}"
         raise InvalidValueError("--estimators", msg)
-    if not log.has("acc"):
-        raise InvalidValueError(
-            log.source or "log", f"{name} needs the accelerometer (acc_x, acc_y, acc_z)"
-        )
     col = label or name
-    model, filt, model_label, used, warnings = _settings(name, params, air_density, bias_state)
+    inp = drag_input(log, name)
+    rho, rho_from = log_air_density(log, air_density)
+    form = "rho"
+    inputs = {**inp.facts, "air_density": f"{rho:.4g} kg/m^3, {rho_from}"}
+    if name == "ardupilot_drag":
+        fw = ((log.meta.extra.get("ardupilot") or {}).get("vehicle") or {}).get("firmware")
+        form, why = ekf3_density_form(None if fw is None else str(fw))
+        inputs["density_mapping"] = why
+    model, filt, model_label, used, warnings = _settings(name, params, rho, form)
     if not (model[4] > 0.5 or model[5] > 0.5 or model[6] > 0.5):
         warnings.append(f"{col}: with these parameters the estimator fuses no drag at all")
     n = len(log)
-    w = np.empty((n, 2))
-    var = np.empty((n, 2))
-    innov = np.empty((n, 2))
-    fused = np.empty((n, 2))
-    bias = np.empty((n, 2))
-    acc = np.ascontiguousarray(log.vec("acc")[:, :2])
-    run_drag_fusion(
-        model,
-        filt,
-        log.t,
-        np.ascontiguousarray(log.v),
-        np.ascontiguousarray(log.q),
-        acc,
-        w,
-        var,
-        innov,
-        fused,
-        bias,
-    )
     t = log.t
-    last = t >= t[-1] - 5.0
+    w = np.full((n, 2), np.nan)
+    var = np.full((n, 2), np.nan)
+    innov = np.full((n, 2), np.nan)
+    fused = np.zeros((n, 2))
+    fed = inp.usable & (inp.count > 0)
+    refused = None
+    if not fed.any():
+        why = []
+        if "valid_v_xy" in log and not np.any(log["valid_v_xy"] != 0):
+            why.append("the horizontal velocity is invalid on every sample")
+        if "landed" in log and not np.any(log["landed"] == 0):
+            why.append("the land detector never says in air")
+        refused = f"{col}: no replica: " + (
+            "; ".join(why) or "no drag sample on the in-air, valid-velocity samples"
+        )
+        warnings.append(refused)
+    else:
+        k0 = int(np.flatnonzero(fed)[0])
+        w0, p0, start = _start_state(log, k0)
+        inputs["start"] = start
+        sl = slice(k0, None)
+        run_drag_fusion(
+            model,
+            filt,
+            np.ascontiguousarray(t[sl]),
+            np.ascontiguousarray(log.v[sl]),
+            np.ascontiguousarray(log.q[sl]),
+            np.ascontiguousarray(inp.meas[sl]),
+            np.ascontiguousarray(inp.count[sl]),
+            w0,
+            p0,
+            w[sl],
+            var[sl],
+            innov[sl],
+            fused[sl],
+        )
+        off = ~inp.usable
+        w[off] = np.nan
+        var[off] = np.nan
+        innov[off] = np.nan
+    defined = np.all(np.isfinite(w), axis=1)
+    last = defined & (t >= t[defined][-1] - 5.0) if defined.any() else defined
     tried = np.isfinite(innov)
     frac = [
         float(fused[:, a].sum() / tried[:, a].sum()) if tried[:, a].any() else 0.0 for a in (0, 1)
@@ -235,12 +281,9 @@ def drag_fusion_replay(
         f"drag_innov_{col}_x": innov[:, 0],
         f"drag_innov_{col}_y": innov[:, 1],
     }
-    if bias_state:
-        cols[f"acc_bias_hat_{col}_x"] = bias[:, 0]
-        cols[f"acc_bias_hat_{col}_y"] = bias[:, 1]
-    half = _second_half(t)
+    half = _second_half(t, defined)
     comp = None
-    if "px4_wind_x" in log and "px4_wind_y" in log:
+    if "px4_wind_x" in log and "px4_wind_y" in log and half.any():
         ap = np.stack([log["px4_wind_x"], log["px4_wind_y"]], axis=1)
         diff = w[half] - ap[half]
         comp = ReplicaComparison(
@@ -249,7 +292,7 @@ def drag_fusion_replay(
             replica_mean=w[half].mean(axis=0).tolist(),
             mean_difference=diff.mean(axis=0).tolist(),
             rms_difference=np.sqrt(np.mean(diff**2, axis=0)).tolist(),
-            window="second half of the flight",
+            window="second half of the in-air flight",
         )
     vs_wso = None
     if wso is not None:
@@ -261,28 +304,43 @@ def drag_fusion_replay(
                 replica_mean=w[ok].mean(axis=0).tolist(),
                 mean_difference=diff.mean(axis=0).tolist(),
                 rms_difference=np.sqrt(np.mean(diff**2, axis=0)).tolist(),
-                window="second half of the flight",
+                window="second half of the in-air flight",
             )
+    mean_last: list[float | None] = (
+        [float(x) for x in w[last].mean(axis=0)] if last.any() else [None, None]
+    )
+    mean_raw = None
+    if refused is None and not inp.trusted:
+        # a replica that cannot be trusted gives no wind: its figure is kept as raw
+        refused = f"{col}: refused: the replica cannot be trusted: {inp.untrusted_why}"
+        mean_raw = [float(x) for x in mean_last if x is not None] or None
+        mean_last = [None, None]
     est = DragFusionEstimate(
         model=model_label,
         parameters=used,
         settings={
             "r_acc_m2_s4": float(filt[0]),
             "wind_process_variance_per_s": float(filt[1]),
-            "initial_wind_variance": float(filt[2]),
-            "gate_sigma": float(filt[3]),
-            "initial_bias_variance": float(filt[5]),
-            "bias_process_variance_per_s": float(filt[6]),
-            "bias_limit_m_s2": float(filt[7]),
+            "initial_wind_variance": INITIAL_WIND_VARIANCE,
+            "gate_sigma": float(filt[2]),
         },
-        v_w_hat_mean_last5s=w[last].mean(axis=0).tolist(),
-        accel_bias_last5s=bias[last].mean(axis=0).tolist() if bias_state else None,
+        v_w_hat_mean_last5s=mean_last,
         fused_fraction=frac,
         autopilot_wind=comp,
         wso_wind=vs_wso,
-        air_density_kg_m3=float(air_density),
+        air_density_kg_m3=float(rho),
+        inputs=inputs,
+        trusted=inp.trusted,
+        untrusted_why=inp.untrusted_why,
+        refused=refused,
+        v_w_hat_mean_last5s_raw=mean_raw,
+        accel_bias_used_last5s=(
+            inp.bias[last].mean(axis=0).tolist() if inp.bias is not None and last.any() else None
+        ),
     )
-    if not math.isfinite(float(np.sum(w[-1]))):
+    if refused is not None and refused not in warnings:
+        warnings.append(refused)
+    if defined.any() and not math.isfinite(float(np.sum(w[defined][-1]))):
         warnings.append(f"{col}: the replica diverged (non-finite wind)")
     return DragFusionRun(cols, est, warnings)
 
@@ -301,12 +359,12 @@ class RecommendedParameters:
 
 
 def recommended_parameters(
-    log: FlightLog, name: str, current: Mapping[str, float], air_density: float = RHO_SL
+    log: FlightLog, name: str, current: Mapping[str, float], air_density: float | None = None
 ) -> RecommendedParameters:
     """The parameters ``quadlog tune`` recommends for the vehicle of ``log`` (the same fit,
-    :func:`quadlog.identify.autopilot.tune`, on this log alone), as the replica ``name`` runs
-    them. Raises the fit's error (a :class:`quadlog.errors.QuadlogError`) when the log does
-    not allow one."""
+    :func:`quadlog.identify.autopilot.tune`, on this log alone, on the samples the replica
+    fuses), as the replica ``name`` runs them. Raises the fit's error (a
+    :class:`quadlog.errors.QuadlogError`) when the log does not allow one."""
     autopilot = "px4" if name == "px4_drag" else "ardupilot"
     res = tune([log], autopilot, current, air_density=air_density)
     out = dict(current)
@@ -335,20 +393,21 @@ def drag_fusion_replays(
     name: str,
     current: Mapping[str, float],
     *,
-    air_density: float = RHO_SL,
+    air_density: float | None = None,
     recommended: bool = True,
     wso: NDArray[np.float64] | None = None,
-    bias_state: bool = True,
 ) -> DragFusionRun:
     """The replica ``name`` with the vehicle's ``current`` parameters and, with
     ``recommended``, again with :func:`recommended_parameters` (columns
     ``v_w_hat_<name>_recommended_{x,y}``, ...): both in one run's columns, the second under the
     estimate's ``recommended`` (or the reason there is none under ``recommended_why``)."""
-    run = drag_fusion_replay(
-        log, name, current, air_density=air_density, wso=wso, bias_state=bias_state
-    )
+    run = drag_fusion_replay(log, name, current, air_density=air_density, wso=wso)
     if not recommended:
         return run
+    if run.estimate.refused is not None:
+        why = "no recommended run: no replica on this log"
+        est = dataclasses.replace(run.estimate, recommended_why=why)
+        return DragFusionRun(run.columns, est, run.warnings)
     try:
         rec = recommended_parameters(log, name, current, air_density)
     except QuadlogError as err:
@@ -362,7 +421,6 @@ def drag_fusion_replays(
         air_density=air_density,
         label=f"{name}_recommended",
         wso=wso,
-        bias_state=bias_state,
     )
     est = dataclasses.replace(
         run.estimate,
@@ -374,5 +432,7 @@ def drag_fusion_replays(
             estimate=second.estimate,
         ),
     )
-    warnings = run.warnings + [w for w in second.warnings if "defaults used" not in w]
+    warnings = run.warnings + [
+        w for w in second.warnings if "defaults used" not in w and "cannot be trusted" not in w
+    ]
     return DragFusionRun({**run.columns, **second.columns}, est, warnings)

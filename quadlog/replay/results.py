@@ -188,14 +188,27 @@ class DragFusionEstimate:
     model: str
     parameters: dict[str, float | None]
     settings: dict[str, float]  # r_acc, q_rate, p0, gate as the replica used them
-    v_w_hat_mean_last5s: list[float]
-    fused_fraction: list[float]  # share of samples whose x / y innovation passed the gate
+    v_w_hat_mean_last5s: list[float | None]  # None: no replica (refused, see ``refused``)
+    fused_fraction: list[float]  # share of drag samples whose x / y innovation passed the gate
     autopilot_wind: ReplicaComparison | None = dataclasses.field(default=None, metadata=_OMIT)
+    # no firmware learns its accelerometer bias from drag, nor does the replica: always None
+    # (kept for readers of older JSON); the EKF's logged bias it used is ``accel_bias_used_last5s``
     accel_bias_last5s: list[float] | None = dataclasses.field(default=None, metadata=_OMIT)
     wso_wind: ReplicaVsWso | None = dataclasses.field(default=None, metadata=_OMIT)
     air_density_kg_m3: float = 1.225
     recommended: RecommendedReplica | None = dataclasses.field(default=None, metadata=_OMIT)
     recommended_why: str | None = dataclasses.field(default=None, metadata=_OMIT)
+    # what the replica was fed and from where: the drag samples, the bias, the density, the
+    # in-air samples and the start (``inputs``); ``trusted`` False with ``untrusted_why`` (one
+    # sentence) when the log does not hold what the firmware fuses; ``refused``: why no sample
+    # was fused at all (then every wind is None)
+    inputs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    trusted: bool = True
+    untrusted_why: str | None = dataclasses.field(default=None, metadata=_OMIT)
+    refused: str | None = dataclasses.field(default=None, metadata=_OMIT)
+    accel_bias_used_last5s: list[float] | None = dataclasses.field(default=None, metadata=_OMIT)
+    # the replica's figure where ``v_w_hat_mean_last5s`` is None because it was refused
+    v_w_hat_mean_last5s_raw: list[float] | None = dataclasses.field(default=None, metadata=_OMIT)
 
     def to_dict(self) -> dict[str, Any]:
         out = {
@@ -209,6 +222,11 @@ class DragFusionEstimate:
         out["fused_fraction"] = list(self.fused_fraction)
         if self.accel_bias_last5s is not None:
             out["accel_bias_last5s"] = list(self.accel_bias_last5s)
+        if self.accel_bias_used_last5s is not None:
+            out["accel_bias_used_last5s"] = list(self.accel_bias_used_last5s)
+        out["inputs"] = dict(self.inputs)
+        if self.v_w_hat_mean_last5s_raw is not None:
+            out["v_w_hat_mean_last5s_raw"] = list(self.v_w_hat_mean_last5s_raw)
         for k in ("autopilot_wind", "wso_wind", "recommended"):
             v = getattr(self, k)
             if v is not None:

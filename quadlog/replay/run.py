@@ -309,7 +309,7 @@ def replay(
     thrust_input: str | None = None,
     drag_params: Mapping[str, float] | None = None,
     thrust_source: str = "auto",
-    air_density: float = 1.225,
+    air_density: float | None = None,
     drag_recommended: bool = True,
     d_hat_bound: float = D_HAT_BOUND,
 ) -> ReplayResult:
@@ -320,7 +320,7 @@ def replay(
     (:func:`quadlog.core.laws.run_wso_model`) with the thrust through the calibrated map;
     ``d`` stays the linear part the other laws use. ``px4_drag`` and ``ardupilot_drag`` in
     ``estimators`` run the autopilots' drag-fusion replicas (:mod:`quadlog.replay.dragfusion`)
-    with the vehicle's ``drag_params`` at ``air_density`` (kg/m^3) and, with
+    with the vehicle's ``drag_params`` at ``air_density`` (kg/m^3; None: the log's own) and, with
     ``drag_recommended``, again with the parameters ``quadlog tune`` recommends for this log
     (:func:`quadlog.replay.dragfusion.drag_fusion_replays`). ``thrust_source``: where the
     applied thrust comes from (see :func:`_thrust_per_mass`): ``auto`` (measured rotor

@@ -494,8 +494,13 @@ def test_real_logs_never_get_a_negative_insignificant_or_unit_wrong_parameter(
                     assert v > 1.0  # a BCOEF at or below 1 is off in both estimators
             else:
                 assert v >= 0.5  # both estimators floor the noise at 0.5
-    # only the no-GPS log is refused (its horizontal velocity is flagged invalid)
-    assert all("auterion_quad_nogps" in r and "usable samples" in r for r in refused), refused
+    # refused: the no-GPS log (its horizontal velocity is flagged invalid) and, for PX4, the
+    # v1.9 Auterion log, whose 164 in-air drag samples (the EKF's own, rebuilt from its
+    # innovations logged at 4.6 Hz) are fewer than a fit needs
+    allowed = ("auterion_quad_nogps",) + (
+        ("auterion_quad_dragfusion",) if autopilot == "px4" else ()
+    )
+    assert all(any(a in r for a in allowed) and "usable samples" in r for r in refused), refused
 
 
 # --- the drag-fusion replicas (replay --estimators px4_drag,ardupilot_drag) ---------------------

@@ -76,27 +76,107 @@ def test_ardupilot_recommended_run_finds_the_true_wind() -> None:
         assert abs(float(np.mean(w)) - true) < 0.2
 
 
-def test_the_bias_state_learns_an_accelerometer_bias_the_wind_would_otherwise_absorb() -> None:
-    """As the onboard filters, the replica estimates the accelerometer bias on body x and y;
-    on a flight whose heading turns (3 pi) it separates from the wind."""
+def _with(log: FlightLog, **cols: np.ndarray) -> FlightLog:
+    return FlightLog({**log.to_dict(), **cols}, log.meta, source=log.source)
+
+
+def test_the_logged_bias_is_subtracted_and_no_bias_is_learned_from_drag() -> None:
+    """As the firmware (its drag fusion puts gain on the wind states only), the replica takes
+    the EKF's logged accelerometer bias and subtracts it: with the bias logged the true wind
+    comes out; without it the same run's wind takes the bias up (the test can fail)."""
     f = _flight("px4", 11, n=6000, noise=0.3)
     f["acc"][:, :2] += np.array([0.20, -0.17])  # a bias of (0.25, -0.20) m/s^2 in all
     prm = {**WRONG, "EKF2_MCOEF": 0.18, "EKF2_BCOEF_X": 40.0, "EKF2_BCOEF_Y": 60.0}
+    n = len(f["t"])
     err = {}
-    for on in (True, False):
-        run = drag_fusion_replay(_log(f), "px4_drag", prm, bias_state=on)
+    for logged in (True, False):
+        log = _log(f)
+        if logged:
+            log = _with(
+                log,
+                acc_bias_x=np.full(n, 0.25),
+                acc_bias_y=np.full(n, -0.20),
+                acc_bias_z=np.zeros(n),
+            )
+        run = drag_fusion_replay(log, "px4_drag", prm)
         w = [float(np.mean(run.columns[f"v_w_hat_px4_drag_{c}"][3000:])) for c in "xy"]
-        err[on] = np.abs(np.subtract(w, WIND))
-        if on:
-            b = run.estimate.accel_bias_last5s
-            assert b is not None
-            np.testing.assert_allclose(b, (0.25, -0.20), atol=0.05)
-            assert "acc_bias_hat_px4_drag_x" in run.columns
-            assert run.estimate.settings["bias_limit_m_s2"] == 0.4  # EKF2_ABL_LIM
-        else:
-            assert run.estimate.accel_bias_last5s is None
+        err[logged] = np.abs(np.subtract(w, WIND))
+        assert run.estimate.accel_bias_last5s is None  # no bias state
+        assert not any(k.startswith("acc_bias_hat") for k in run.columns)
+        if logged:
+            assert run.estimate.accel_bias_used_last5s == pytest.approx([0.25, -0.20])
+            assert "logged accelerometer bias" in run.estimate.inputs["bias"]
     assert max(err[True]) < 0.2, err
-    assert max(err[False]) > 0.25, err  # without the state the wind takes the bias up
+    assert max(err[False]) > 0.25, err
+
+
+def test_firmware_samples_are_fused_with_their_count_and_only_in_air() -> None:
+    """Drag samples given as means of n firmware samples (drag_acc_*, drag_acc_n): a time-base
+    sample with n = 0 is not fused, the replica is NaN on the ground (landed) and where the
+    velocity is invalid, and it starts from the logged wind state at the first in-air
+    sample."""
+    f = _flight("px4", 12, n=6000, noise=0.3)
+    n = len(f["t"])
+    landed = np.zeros(n)
+    landed[:500] = 1.0  # on the ground for the first 10 s
+    valid = np.ones(n)
+    valid[4000:4200] = 0.0
+    count = np.full(n, 2.0)
+    count[1::7] = 0.0  # no drag sample there
+    log = _with(
+        _log(f),
+        drag_acc_x=f["acc"][:, 0],
+        drag_acc_y=f["acc"][:, 1],
+        drag_acc_n=count,
+        landed=landed,
+        valid_v_xy=valid,
+        px4_wind_x=np.full(n, 0.7),
+        px4_wind_y=np.full(n, -0.5),
+        px4_wind_var_x=np.full(n, 0.04),
+        px4_wind_var_y=np.full(n, 0.04),
+    )
+    prm = {**WRONG, "EKF2_MCOEF": 0.18, "EKF2_BCOEF_X": 40.0, "EKF2_BCOEF_Y": 60.0}
+    run = drag_fusion_replay(log, "px4_drag", prm)
+    wx = run.columns["v_w_hat_px4_drag_x"]
+    assert np.all(np.isnan(wx[:500])) and np.all(np.isnan(wx[4000:4200]))
+    assert np.all(np.isfinite(wx[500:4000])) and np.all(np.isfinite(wx[4200:]))
+    assert wx[500] == 0.7 and run.columns["v_w_hat_px4_drag_y"][500] == -0.5  # logged start
+    assert run.columns["wind_var_px4_drag_x"][500] == 0.04
+    innov = run.columns["drag_innov_px4_drag_x"]
+    none = (count == 0) & (np.arange(n) >= 500)
+    assert np.all(np.isnan(innov[none])) and np.all(
+        np.isfinite(innov[~none & (landed == 0) & (valid != 0)])
+    )
+    assert "drag_acc_x/y" in run.estimate.inputs["drag_samples"]
+    w = [float(np.nanmean(run.columns[f"v_w_hat_px4_drag_{c}"][3000:])) for c in "xy"]
+    np.testing.assert_allclose(w, WIND, atol=0.2)
+    comp = run.estimate.autopilot_wind
+    assert comp is not None and comp.window == "second half of the in-air flight"
+    # the mean of n samples is fused with r / n: the wind variance falls faster with n = 4
+    quad = drag_fusion_replay(_with(log, drag_acc_n=2.0 * count), "px4_drag", prm)
+    assert quad.columns["wind_var_px4_drag_x"][-1] < run.columns["wind_var_px4_drag_x"][-1]
+
+
+def test_no_replica_where_the_velocity_is_never_valid() -> None:
+    f = _flight("px4", 13, n=3000)
+    n = len(f["t"])
+    run = drag_fusion_replays(_with(_log(f), valid_v_xy=np.zeros(n)), "px4_drag", WRONG)
+    assert np.all(np.isnan(run.columns["v_w_hat_px4_drag_x"]))
+    e = run.estimate
+    assert e.v_w_hat_mean_last5s == [None, None] and e.autopilot_wind is None
+    assert e.refused is not None and "velocity is invalid on every sample" in e.refused
+    assert e.recommended is None and e.recommended_why is not None
+
+
+def test_the_air_density_is_the_logs_unless_given() -> None:
+    f = _flight("px4", 14, n=3000)
+    n = len(f["t"])
+    log = _with(_log(f), air_density=np.full(n, 1.1))
+    assert drag_fusion_replay(log, "px4_drag", WRONG).estimate.air_density_kg_m3 == 1.1
+    given = drag_fusion_replay(log, "px4_drag", WRONG, air_density=1.0).estimate
+    assert given.air_density_kg_m3 == 1.0 and "given" in given.inputs["air_density"]
+    none = drag_fusion_replay(_log(f), "px4_drag", WRONG).estimate
+    assert none.air_density_kg_m3 == 1.225
 
 
 def test_keep_current_and_disable_are_what_the_recommended_run_uses() -> None:
@@ -148,7 +228,7 @@ def test_replay_summary_holds_both_runs_beside_the_wso() -> None:
     d = res.to_dict()["estimators"]["px4_drag"]
     assert set(d) >= {"recommended", "wso_wind", "air_density_kg_m3"}
     rec = d["recommended"]["estimate"]
-    assert rec["wso_wind"]["window"] == "second half of the flight"
+    assert rec["wso_wind"]["window"] == "second half of the in-air flight"
     # the comparison is the replica's mean minus the WSO's over the same samples
     np.testing.assert_allclose(
         np.subtract(rec["wso_wind"]["replica_mean"], rec["wso_wind"]["wso_mean"]),
@@ -178,60 +258,71 @@ def test_cli_replay_json_has_the_recommended_run(tmp_path: Path) -> None:
     assert est["parameters"]["EKF2_BCOEF_X"] == bx["recommended"]
 
 
-@pytest.mark.data
-def test_auterion_replica_is_limited_by_the_logged_accelerometer_not_its_model() -> None:
-    """The v1.9 Auterion log (ECL drag fusion on): with the log's own accelerometer samples
-    (one 4 ms integral each, 9.6 Hz) the replica misses the logged wind by metres per second;
-    fed the drag samples the onboard filter fused (reconstructed from its logged innovations
-    and wind states: ``meas = pred(w_onboard) - innov``), the same replica tracks it. The
-    difference is in the data: the logged samples scatter 3.5-4.8 m/s^2 in the air, the
-    onboard's means of at least 5 filter-rate IMU samples under 1 m/s^2."""
-    from pyulog import ULog
-
-    from quadlog.core.rotations import quat_to_rot
-    from quadlog.io.ingest import open_log
-    from quadlog.io.params import read_ulog_parameters
+def _ulog(name: str) -> Path:
     from tests.paths import SHARED_DATA
 
-    path = SHARED_DATA / "ulog" / "auterion_quad_dragfusion.ulg"
+    path = SHARED_DATA / "ulog" / name
     if not path.is_file():
         pytest.skip(f"{SHARED_DATA} is absent (real third-party logs are not in the repository)")
+    return path
+
+
+@pytest.mark.data
+def test_auterion_replica_is_fed_the_ekfs_own_measurement_and_refused_with_the_reason() -> None:
+    """The v1.9 Auterion log (ECL drag fusion on) holds single 4 ms integrals at 9 Hz, not the
+    IMU means the EKF fuses: the profile rebuilds the EKF's own measurement from its logged
+    innovations and states (pred - innov). At the logged wind the replica's innovations are
+    then the logged ones (mean within 0.02 m/s^2 of theirs), and its scatter that of the EKF's
+    samples (under 1.3 m/s^2, where the logged accelerometer scatters 3.9 / 5.7). The replica,
+    fed 1 in 4 of those samples, comes within 0.3 m/s of the logged wind north but not east
+    (the ECL's wind also moves with GPS velocity fusion): it is refused with that reason."""
+    from quadlog.core.rotations import quat_to_rot
+    from quadlog.identify.autopilot import px4_firmware_specific_force
+    from quadlog.io.ingest import open_log
+    from quadlog.io.params import read_ulog_parameters
+
+    path = _ulog("auterion_quad_dragfusion.ulg")
     lg, prm = open_log(path), read_ulog_parameters(path)
-    topics = {d.name: d.data for d in ULog(str(path)).data_list if d.multi_id == 0}
-    es, inn, we = topics["estimator_status"], topics["ekf2_innovations"], topics["wind_estimate"]
-    # the boot time of the log's t = 0: where the wind_estimate topic matches its column
-    tw = we["timestamp"] / 1e6
-    cand = np.arange(tw[0] - 10.0, tw[0] + 10.0, 0.005)
-    miss = [
-        np.mean((np.interp(lg.t + o, tw, we["windspeed_north"]) - lg["px4_wind_x"]) ** 2)
-        for o in cand
-    ]
-    off = float(cand[int(np.argmin(miss))])
-    assert min(miss) < 1e-6
-
-    def at(t_us: np.ndarray, x: np.ndarray) -> np.ndarray:
-        return np.asarray(np.interp(lg.t + off, t_us / 1e6, x))
-
-    w_on = np.stack(
-        [at(es["timestamp"], es["states[22]"]), at(es["timestamp"], es["states[23]"])], 1
-    )
+    info = lg.meta.extra["ulog"]["drag_samples"]
+    assert info["source"] == "rebuilt" and info["sensor_combined"]["coverage"] < 0.05
+    n = lg["px4_drag_meas_n"] > 0
+    assert int(lg["px4_drag_meas_n"].sum()) == info["rebuilt"]["n_samples"]
+    meas = np.stack([lg["px4_drag_meas_x"], lg["px4_drag_meas_y"]], 1)[n]
+    air = lg["landed"][n] == 0
+    assert np.all(meas[air].std(axis=0) < 1.3)
+    assert np.all(lg.vec("acc")[lg["landed"] == 0, :2].std(axis=0) > 3.5)
     rel = lg.v.copy()
-    rel[:, :2] -= w_on
-    ub = np.einsum("nji,nj->ni", quat_to_rot(lg.q), rel)
-    assert "EKF2_MCOEF" not in prm  # the ECL's per-axis bluff-body model
-    pred = -0.5 * 1.225 / prm["EKF2_BCOEF_X"] * ub[:, :2] * np.abs(ub[:, :2])
-    innov = np.stack([at(inn["timestamp"], inn[f"drag_innov[{a}]"]) for a in (0, 1)], 1)
-    onboard = pred - innov
-    air = (lg.t > 8.0) & (lg.t < 42.0)
-    logged_std = lg.vec("acc")[air, :2].std(axis=0)
-    assert np.all(logged_std > 3.0) and np.all(onboard[air].std(axis=0) < 1.3)
-    cols = lg.to_dict()
-    cols["acc_x"], cols["acc_y"] = onboard[:, 0], onboard[:, 1]
-    fed = FlightLog(cols, lg.meta, source=lg.source)
-    rms = {}
-    for what, flight in (("logged", lg), ("onboard", fed)):
-        comp = drag_fusion_replay(flight, "px4_drag", prm).estimate.autopilot_wind
-        assert comp is not None
-        rms[what] = np.array(comp.rms_difference)
-    assert rms["logged"][0] > 2.0, rms  # metres per second off on x with the logged samples
-    assert np.all(rms["onboard"] < 0.8) and rms["onboard"][0] < 0.25 * rms["logged"][0], rms
+    rel[:, 0] -= lg["px4_wind_x"]
+    rel[:, 1] -= lg["px4_wind_y"]
+    u = np.einsum("nji,nj->ni", quat_to_rot(lg.q), rel)
+    innov = px4_firmware_specific_force(u, prm, lg["air_density"].mean())[n] - meas
+    assert np.all(np.abs(innov.mean(axis=0)) < 0.06)
+    assert np.sqrt(np.mean(innov**2, axis=0)) == pytest.approx([0.95, 1.21], abs=0.1)
+    run = drag_fusion_replays(lg, "px4_drag", prm)
+    e = run.estimate
+    assert e.air_density_kg_m3 == pytest.approx(1.1645, abs=1e-3)  # vehicle_air_data.rho
+    comp = e.autopilot_wind
+    assert comp is not None
+    diff = np.abs(comp.mean_difference)
+    assert diff[0] < 0.3 and diff[1] > 0.5, diff
+    assert e.trusted is False and e.v_w_hat_mean_last5s == [None, None]
+    assert e.refused is not None and "1 in 4 of the drag samples" in e.refused
+    assert any("cannot be trusted" in w for w in run.warnings)
+
+
+@pytest.mark.data
+def test_no_replica_on_the_dead_reckoned_velocity_of_the_no_gps_log() -> None:
+    """The no-GPS log dead-reckons (valid_v_xy 0 throughout): no replica anywhere, where the
+    replica used to climb to 12 m/s on the drifting velocity."""
+    from quadlog.io.ingest import open_log
+    from quadlog.io.params import read_ulog_parameters
+
+    path = _ulog("auterion_quad_nogps.ulg")
+    lg, prm = open_log(path), read_ulog_parameters(path)
+    assert not np.any(lg["valid_v_xy"])
+    assert lg.meta.extra["ulog"]["drag_samples"]["source"] == "sensor_combined"
+    run = drag_fusion_replays(lg, "px4_drag", prm)
+    for c in ("x", "y"):
+        assert np.all(np.isnan(run.columns[f"v_w_hat_px4_drag_{c}"]))
+    assert run.estimate.refused is not None
+    assert "velocity is invalid on every sample" in run.estimate.refused

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.signal import slerp
+from quadlog.errors import QuadlogError
 from quadlog.io.align import clean_stamps, gaps, interp_linear, previous_sample, window_mean
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog, Series
@@ -43,6 +44,14 @@ PX4_PROFILE_TOPICS: tuple[str, ...] = (
     "wind_estimate",
     "vehicle_gps_position",
     "sensor_gps",
+    "vehicle_air_data",
+    "vehicle_land_detected",
+    "estimator_selector_status",
+    "estimator_sensor_bias",
+    "estimator_innovations",
+    "ekf2_innovations",
+    "estimator_states",
+    "estimator_status",
 )
 """Topics :func:`ulog_to_flightlog_columns` can use: ``read_ulog(path, PX4_PROFILE_TOPICS)``."""
 
@@ -444,6 +453,11 @@ def ulog_to_flightlog_columns(
                 ("px4_wind_var_x", "px4_wind_var_y"), src, ("variance_north", "variance_east")
             )
 
+    _air_density(b)
+    _land_detector(b)
+    _accel_bias(b)
+    drag = _drag_samples(b)
+
     validity = _validity(b, lp, lp_idx)
     info: dict[str, Any] = {
         "profile": "px4",
@@ -459,6 +473,7 @@ def ulog_to_flightlog_columns(
         "validity": validity,
         "gaps": gaps(b.t, _GAP_FACTOR),
         "estimator_resets": _resets(lp, att, lp_idx, tb),
+        "drag_samples": drag,
         "warnings": b.warnings,
         "raw_warnings": list(raw.warnings),
     }
@@ -629,3 +644,339 @@ def ulog_identity(metadata: dict[str, Any], info: dict[str, Any]) -> tuple[str |
     if offset is not None:
         return vehicle, int(offset) + boot_start, f"GPS time ({gps.get('topic')}.time_utc_usec)"
     return vehicle, 0, "none: no GPS time in the log (its boot clock only)"
+
+
+# --- what the EKF's drag fusion is fed, and what it estimated alongside ---------------------
+
+DRAG_WINDOW_IMU_SAMPLES = 5
+"""IMU samples per drag sample: EKF2's ``setDragData`` (PX4/PX4-Autopilot
+``src/modules/ekf2/EKF/estimator_interface.cpp``, the versions read with
+``CONFIG_EKF2_DRAG_FUSION``) accumulates the delta velocity of every IMU sample it receives,
+resets on a clipping sample, and pushes the mean ``sum(dv) / sum(dt)`` once
+``min_sample_ratio = max(ceil(imu_buffer_length / obs_buffer_length), 5)`` samples are in; with
+these logs' delays the buffer ratio is 2, so 5. PX4-ECL ``EKF/estimator_interface.cpp``
+``setIMUData`` (commit 199634e6b66feb189754b7c113f0bc33a4bcc247) does the same on the
+filter-rate (down-sampled) IMU samples."""
+_AT_RATE_COVERAGE = 0.5  # sensor_combined whose integrals cover this much of the log: at rate
+_DRAG_FUSION_AID_BIT = 1 << 5  # EKF2_AID_MASK bit 5 (MASK_USE_DRAG, PX4-ECL EKF/common.h)
+_REBUILT_COVERAGE = 0.5  # rebuilt samples at least half the EKF's fused ones: trusted
+_WIND_STATES = (22, 23)  # north, east wind in the EKF's state vector (ECL and EKF2 alike)
+
+
+def _positive_series(series: Series, field: str) -> Series:
+    """``series`` with ``field`` NaN where it is not a positive number (skipped downstream)."""
+    x = np.asarray(series.field(field), dtype=np.float64)
+    fixed = np.where(np.isfinite(x) & (x > 0), x, np.nan)
+    return dataclasses.replace(series, fields={**series.fields, field: fixed})
+
+
+def _air_density(b: SourceBuilder) -> None:
+    """``air_density`` (kg/m^3): ``vehicle_air_data.rho``, the density the EKF's drag fusion
+    uses (EKF2 and the ECL: ``rho = max(_air_density, 0.1)``), linear."""
+    series = b.raw.series.get("vehicle_air_data")
+    if series is None or len(series) == 0 or "rho" not in series.fields:
+        b.dropped["air_density"] = "no vehicle_air_data.rho (the density the EKF uses)"
+        return
+    src = SampledSource(_positive_series(series, "rho"), b.t0_ns)
+    b.rates.setdefault("vehicle_air_data", src.summary())
+    b.continuous(("air_density",), src, ("rho",))
+
+
+def _land_detector(b: SourceBuilder) -> None:
+    """``landed`` (0/1): ``vehicle_land_detected.landed``, the flag the EKF takes its in-air
+    state from (it fuses drag only in air), previous-sample hold (the topic is published on
+    change and about once a second); before its first message, that message's value."""
+    series = b.raw.series.get("vehicle_land_detected")
+    if series is None or len(series) == 0 or "landed" not in series.fields:
+        b.dropped["landed"] = "no vehicle_land_detected.landed"
+        return
+    src = b.source("vehicle_land_detected")
+    assert src is not None
+    y = (src.series.field("landed")[src.index] != 0).astype(np.float64)
+    ic, have = previous_sample(src.t, b.t, np.inf)
+    b.cols["landed"] = np.where(have, y[ic], y[0])
+    b.sources["landed"] = "vehicle_land_detected.landed"
+    b.methods["landed"] = "previous (zero-order hold); before the first message, its value"
+
+
+def _primary(b: SourceBuilder, topic: str) -> tuple[str, str]:
+    """The series key of the primary estimator's instance of ``topic`` (multi-EKF: the
+    ``estimator_selector_status.primary_instance`` most often selected) and how it was chosen."""
+    sel = b.raw.series.get("estimator_selector_status")
+    if sel is None or len(sel) == 0 or "primary_instance" not in sel.fields:
+        return topic, "instance 0 (no estimator_selector_status)"
+    inst, counts = np.unique(sel.field("primary_instance").astype(np.int64), return_counts=True)
+    k = int(inst[int(np.argmax(counts))])
+    if inst.size > 1:
+        b.warnings.append(
+            f"the primary estimator changed during the log (instances {inst.tolist()}): the "
+            f"EKF's bias and drag innovations are read from instance {k}, primary most often"
+        )
+    return (topic if k == 0 else f"{topic}_{k}"), f"instance {k} (estimator_selector_status)"
+
+
+def _accel_bias(b: SourceBuilder) -> None:
+    """``acc_bias_x/y/z`` (m/s^2, FRD): the primary EKF's accelerometer bias,
+    ``estimator_sensor_bias.accel_bias`` (PX4 v1.12+), linear; the drag measurement the EKF
+    fuses is ``accel - accel_bias``."""
+    key, how = _primary(b, "estimator_sensor_bias")
+    series = b.raw.series.get(key)
+    fields = _vec("accel_bias")
+    if series is None or len(series) == 0 or not _fields_present(series, fields):
+        b.dropped["acc_bias"] = (
+            "no estimator_sensor_bias.accel_bias (PX4 before v1.12 logs the delta-velocity "
+            "bias per filter step, estimator_status.states[13..15], not its period)"
+        )
+        return
+    src = SampledSource(series, b.t0_ns)
+    b.rates.setdefault(key, src.summary())
+    if b.continuous(("acc_bias_x", "acc_bias_y", "acc_bias_z"), src, fields):
+        b.methods["acc_bias"] += f"; {how}"
+
+
+def _bin_events(
+    t: NDArray[np.float64], te: NDArray[np.float64], ye: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Events at times ``te`` with values ``ye`` (n, k), each given to its nearest time-base
+    sample: per sample the mean of its events (0 where none) and their count."""
+    n = t.shape[0]
+    half = 0.5 * float(np.median(np.diff(t))) if n > 1 else 0.0
+    keep = (te >= t[0] - half) & (te <= t[-1] + half)
+    te, ye = te[keep], ye[keep]
+    idx = np.searchsorted(0.5 * (t[1:] + t[:-1]), te) if n > 1 else np.zeros(te.size, np.intp)
+    count = np.bincount(idx, minlength=n).astype(np.float64)
+    out = np.zeros((n, ye.shape[1]))
+    for j in range(ye.shape[1]):
+        out[:, j] = np.bincount(idx, weights=ye[:, j], minlength=n)
+    np.divide(out, count[:, None], out=out, where=count[:, None] > 0)
+    return out, count
+
+
+def _at_rate_samples(b: SourceBuilder) -> dict[str, Any]:
+    """``drag_acc_x/y`` (m/s^2, FRD, the raw specific force: bias not removed) and
+    ``drag_acc_n``: the drag samples the EKF forms from the IMU (see
+    :data:`DRAG_WINDOW_IMU_SAMPLES`), rebuilt from ``sensor_combined`` where it is logged at its
+    rate: windows of that many consecutive samples, none containing a clipping sample
+    (``accelerometer_clipping``) or a logging gap (a sample the log dropped), each the
+    ``sum(a dt) / sum(dt)`` over its samples at the mean of their times; given to the nearest
+    time-base sample (mean and count there)."""
+    sc = b.raw.series.get("sensor_combined")
+    need = (*_vec("accelerometer_m_s2"), "accelerometer_integral_dt")
+    if sc is None or len(sc) < 2 or not _fields_present(sc, need):
+        return {"why": "no sensor_combined with accelerometer_m_s2 and its integral_dt"}
+    stamp = sc.stamp_ns
+    if "accelerometer_timestamp_relative" in sc.fields:
+        rel = sc.fields["accelerometer_timestamp_relative"].astype(np.int64)
+        stamp = stamp + np.where(rel == _INT32_MAX, 0, rel) * 1000
+    src = SampledSource(sc, b.t0_ns, stamp)
+    acc = src.values(_vec("accelerometer_m_s2"))[:, :2]
+    dt = src.values(("accelerometer_integral_dt",))[:, 0] * 1e-6
+    ts = src.t
+    span = float(ts[-1] - ts[0])
+    coverage = float(np.sum(dt[dt > 0]) / span) if span > 0 else 0.0
+    rate = (ts.shape[0] - 1) / span if span > 0 else 0.0
+    period = float(np.median(dt)) if dt.size else 0.0
+    facts: dict[str, Any] = {"rate_hz": rate, "coverage": coverage, "integral_s": period}
+    if coverage < _AT_RATE_COVERAGE:
+        facts["why"] = (
+            f"sensor_combined is logged at {rate:.1f} Hz, one {1000 * period:.0f} ms integral "
+            f"per sample ({100 * coverage:.0f} % of the time covered): not the IMU samples "
+            "whose means the EKF fuses"
+        )
+        return facts
+    clip = np.zeros(ts.shape[0], dtype=bool)
+    if "accelerometer_clipping" in sc.fields:
+        clip = src.values(("accelerometer_clipping",))[:, 0] != 0
+    bad = clip | ~np.all(np.isfinite(acc), axis=1) | ~(dt > 0)
+    gap = np.zeros(ts.shape[0], dtype=bool)
+    gap[1:] = np.diff(ts) > 1.5 * np.maximum(dt[1:], 1e-6)  # a logged sample is missing
+    # a run of good samples starts after a bad sample or at a gap; windows are counted inside
+    # each run from its start, as the EKF's accumulator after its reset
+    start = bad | gap
+    start[0] = True
+    run = np.cumsum(start)
+    first = np.flatnonzero(start)
+    # a bad sample only ever opens a run (it resets the accumulator and is left out)
+    pos = np.arange(ts.shape[0]) - first[run - 1] - bad[first].astype(np.int64)[run - 1]
+    ok = ~bad
+    win = np.where(ok, run * (ts.shape[0] + 1) + pos // DRAG_WINDOW_IMU_SAMPLES, -1)
+    _, inv, cnt = np.unique(win[ok], return_inverse=True, return_counts=True)
+    full = cnt == DRAG_WINDOW_IMU_SAMPLES
+    dv = np.stack([np.bincount(inv, weights=acc[ok, j] * dt[ok]) for j in (0, 1)], axis=1)
+    sdt = np.bincount(inv, weights=dt[ok])
+    tm = np.bincount(inv, weights=ts[ok]) / cnt
+    mean = dv[full] / sdt[full, None]
+    vals, count = _bin_events(b.t, tm[full], mean)
+    b.put(
+        ("drag_acc_x", "drag_acc_y", "drag_acc_n"),
+        np.column_stack([vals, count]),
+        [
+            "sensor_combined.accelerometer_m_s2[0]",
+            "sensor_combined.accelerometer_m_s2[1]",
+            "sensor_combined (drag samples per time-base sample)",
+        ],
+        f"the EKF's drag samples: means of {DRAG_WINDOW_IMU_SAMPLES} consecutive IMU samples "
+        "(none clipping, no logging gap), each at its mean time, given to the nearest "
+        "time-base sample (mean there; 0 where drag_acc_n is 0)",
+    )
+    facts.update(
+        {
+            "window_imu_samples": DRAG_WINDOW_IMU_SAMPLES,
+            "n_samples": int(np.count_nonzero(full)),
+            "clipping_imu_samples": int(np.count_nonzero(clip)),
+            "logging_gaps": int(np.count_nonzero(gap)),
+        }
+    )
+    return facts
+
+
+def _drag_fusion_on(params: dict[str, Any]) -> bool:
+    ctrl = params.get("EKF2_DRAG_CTRL")
+    if ctrl is not None:
+        return float(ctrl) > 0
+    mask = params.get("EKF2_AID_MASK")
+    return mask is not None and (int(mask) & _DRAG_FUSION_AID_BIT) != 0
+
+
+def _horizon_lag(
+    b: SourceBuilder, states: SampledSource, innov: Series, innov_idx: NDArray[np.intp]
+) -> tuple[float, str]:
+    """How far the EKF's fusion time horizon lies behind the innovations' publication: their
+    ``timestamp - timestamp_sample`` where logged, else the lag at which the logged delayed
+    velocity states (``states[4..5]``) best match the local position velocity (least squares
+    over 0 .. 0.5 s in 5 ms steps)."""
+    if "timestamp_sample" in innov.fields:
+        lag = (innov.stamp_ns[innov_idx] - innov.field("timestamp_sample")[innov_idx]) / 1e9
+        return float(np.median(lag)), "timestamp - timestamp_sample of the innovations"
+    lp = b.raw.series["vehicle_local_position"]
+    lps = SampledSource(lp, b.t0_ns)
+    v_out = lps.values(("vx", "vy"))
+    v_st = states.values(("states[4]", "states[5]"))
+    inside = (states.t > lps.t[0] + 0.5) & (states.t < lps.t[-1])
+    lags = np.arange(0.0, 0.5001, 0.005)
+    miss = [
+        float(np.mean((interp_linear(lps.t, v_out, states.t[inside] - g) - v_st[inside]) ** 2))
+        for g in lags
+    ]
+    return float(lags[int(np.argmin(miss))]), (
+        "the lag at which the delayed velocity states best match vehicle_local_position "
+        "(least squares, 0 .. 0.5 s)"
+    )
+
+
+def _rebuilt_samples(b: SourceBuilder) -> dict[str, Any]:
+    """``px4_drag_meas_x/y`` (m/s^2, FRD, bias already removed by the EKF) and
+    ``px4_drag_meas_n``: the drag measurement the EKF fused, rebuilt from its logged innovation
+    and states, ``mea_acc = pred_acc - innov`` (PX4-ECL ``EKF/drag_fusion.cpp``, commit
+    005df7a88196cae6f95e29f83a486b5e832c8da8, and EKF2 ``drag_fusion.cpp``:
+    ``innovation = pred_acc - mea_acc``), with the prediction from the logged delayed-horizon
+    states (quaternion ``states[0..3]``, velocity ``states[4..6]``, wind ``states[22..23]``,
+    linear between their samples) and the log's own parameters at the median logged air
+    density; each at its fusion time (publication minus the time-horizon lag, see
+    :func:`_horizon_lag`), given to the nearest time-base sample. Only innovations whose
+    axes are not both exactly 0 (never computed) are used."""
+    from quadlog.core.rotations import quat_to_rot
+    from quadlog.identify.autopilot import px4_firmware_specific_force
+
+    params = b.raw.metadata.get("parameters") or {}
+    if not _drag_fusion_on(params):
+        return {"why": "drag fusion was off (EKF2_DRAG_CTRL / EKF2_AID_MASK bit 5)"}
+    for topic, fields in (
+        ("ekf2_innovations", ("drag_innov[0]", "drag_innov[1]")),
+        ("estimator_innovations", ("drag[0]", "drag[1]")),
+    ):
+        key = topic if topic == "ekf2_innovations" else _primary(b, topic)[0]
+        inn = b.raw.series.get(key)
+        if inn is not None and len(inn) > 0 and _fields_present(inn, fields):
+            break
+    else:
+        return {"why": "no drag innovations logged (ekf2_innovations / estimator_innovations)"}
+    st_fields = (*_vec("states", 7), *(f"states[{i}]" for i in _WIND_STATES))
+    st = None
+    for topic in ("estimator_status", "estimator_states"):
+        key_s = topic if topic == "estimator_status" else _primary(b, topic)[0]
+        cand = b.raw.series.get(key_s)
+        if cand is not None and len(cand) > 1 and _fields_present(cand, st_fields):
+            st = SampledSource(cand, b.t0_ns)
+            break
+    if st is None:
+        return {"why": "no EKF states logged (estimator_status / estimator_states .states)"}
+    isrc = SampledSource(inn, b.t0_ns)
+    innov = isrc.values(fields)
+    used = np.all(np.isfinite(innov), axis=1) & np.any(innov != 0, axis=1)
+    used &= (isrc.t >= st.t[0]) & (isrc.t <= st.t[-1])
+    if not used.any():
+        return {"why": f"{inn.topic}: no drag innovation was computed"}
+    te = isrc.t[used]
+    x = interp_linear(st.t, st.values(st_fields), te)
+    q = x[:, :4] / np.linalg.norm(x[:, :4], axis=1, keepdims=True)
+    rel = x[:, 4:7].copy()
+    rel[:, :2] -= x[:, 7:9]
+    u = np.einsum("nji,nj->ni", quat_to_rot(q), rel)
+    rho = b.cols.get("air_density")
+    rho_used = float(np.median(rho)) if rho is not None else 1.225
+    try:
+        pred = px4_firmware_specific_force(u, params, rho_used)
+    except QuadlogError as err:
+        return {"why": f"cannot predict the EKF's drag: {err}"}
+    meas = pred - innov[used]
+    ok = np.all(np.isfinite(meas), axis=1)
+    lag, lag_how = _horizon_lag(b, st, inn, isrc.index[used])
+    vals, count = _bin_events(b.t, te[ok] - lag, meas[ok])
+    b.put(
+        ("px4_drag_meas_x", "px4_drag_meas_y", "px4_drag_meas_n"),
+        np.column_stack([vals, count]),
+        [f"{inn.topic}.{fields[0]}", f"{inn.topic}.{fields[1]}", f"{inn.topic} (per sample)"],
+        f"the EKF's drag measurement rebuilt as pred - innov from {inn.topic} and "
+        f"{st.series.topic}.states at the log's parameters and {rho_used:.4g} kg/m^3, at the "
+        f"fusion time ({lag:.3f} s before publication), given to the nearest time-base sample",
+    )
+    # the EKF fuses a drag sample every 5 filter steps at least (module constant); its step:
+    # EKF2_PREDICT_US, else the slowest of the ECL's FILTER_UPDATE_PERIOD_MS read (8, 10 and
+    # 12 ms: PX4-ECL EKF/estimator_interface.h, e.g. 12 at 39ed74ea6d9b8601df323564296ede2caeb6d6e0)
+    step = float(params.get("EKF2_PREDICT_US", 12000.0)) * 1e-6
+    fused_hz = 1.0 / (DRAG_WINDOW_IMU_SAMPLES * step)
+    air = te[ok]
+    span = float(air[-1] - air[0]) if air.size > 1 else 0.0
+    logged_hz = (air.size - 1) / span if span > 0 else 0.0
+    coverage = logged_hz / fused_hz
+    return {
+        "innovations": inn.topic,
+        "states": st.series.topic,
+        "logged_rate_hz": logged_hz,
+        "fused_rate_hz_at_least": fused_hz,
+        "coverage": coverage,
+        "n_samples": int(np.count_nonzero(ok)),
+        "horizon_lag_s": lag,
+        "horizon_lag_from": lag_how,
+        "air_density_kg_m3": rho_used,
+        "air_density_from": "vehicle_air_data.rho (median)" if rho is not None else "1.225",
+    }
+
+
+def _drag_samples(b: SourceBuilder) -> dict[str, Any]:
+    """The drag samples the EKF fuses, as far as the log holds them (see
+    :func:`_at_rate_samples` and :func:`_rebuilt_samples`), and whether a replica fed from this
+    log can be trusted (``trusted``; ``why_not`` in one sentence when it cannot)."""
+    at_rate = _at_rate_samples(b)
+    rebuilt = _rebuilt_samples(b)
+    out: dict[str, Any] = {"sensor_combined": at_rate, "rebuilt": rebuilt}
+    out["trusted"] = True
+    if "drag_acc_x" in b.cols:
+        out["source"] = "sensor_combined"
+    elif "px4_drag_meas_x" in b.cols:
+        out["source"] = "rebuilt"
+        if rebuilt["coverage"] < _REBUILT_COVERAGE:
+            out["trusted"] = False
+            out["why_not"] = (
+                f"it is fed 1 in {1 / rebuilt['coverage']:.0f} of the drag samples the EKF "
+                f"fused ({rebuilt['innovations']} logged at {rebuilt['logged_rate_hz']:.1f} Hz, "
+                f"fusion at {rebuilt['fused_rate_hz_at_least']:.0f} Hz or more), and the EKF's "
+                "wind also moves with its GPS velocity fusion through the wind-velocity "
+                "covariance, which a two-state replica does not carry"
+            )
+    else:
+        out["source"] = None
+        out["trusted"] = False
+        out["why_not"] = f"{at_rate['why']}, and {rebuilt['why']}"
+    return out
