@@ -232,15 +232,15 @@ def drag_fusion_replay(
     innov = np.full((n, 2), np.nan)
     fused = np.zeros((n, 2))
     fed = inp.usable & (inp.count > 0)
-    refused = None
+    refused: str | None = None
     if not fed.any():
-        why = []
+        causes: list[str] = []
         if "valid_v_xy" in log and not np.any(log["valid_v_xy"] != 0):
-            why.append("the horizontal velocity is invalid on every sample")
+            causes.append("the horizontal velocity is invalid on every sample")
         if "landed" in log and not np.any(log["landed"] == 0):
-            why.append("the land detector never says in air")
+            causes.append("the land detector never says in air")
         refused = f"{col}: no replica: " + (
-            "; ".join(why) or "no drag sample on the in-air, valid-velocity samples"
+            "; ".join(causes) or "no drag sample on the in-air, valid-velocity samples"
         )
         warnings.append(refused)
     else:

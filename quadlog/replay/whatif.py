@@ -11,8 +11,13 @@ lacks, and the check below is what says whether the stand-in is close enough) on
 own reference, with the vehicle model (the calibrated one, ``--drag vehicle.toml``, else the
 identification's D), and compares the predicted RMSE with the logged one, and the two
 tracking-error spectra band by band. Only when the re-flight's median RMSE is within
-``tolerance`` (default 30 %) of the logged RMSE are the methods ranked; otherwise the ranking is
-None and the reason says by how much the prediction missed.
+``tolerance`` (default 30 %) of the logged RMSE, and so is its RMS in every band that carries
+at least ``BAND_SHARE`` (20 %) of the logged error's energy (:func:`judge_reflight`: a right
+total from wrong parts is refused), are the methods ranked; otherwise the ranking is None and
+the reason says by how much and where the prediction missed. The ranking carries, for each
+method against the lowest median, the relative gap with a 95 % interval paired over the seeds
+and says "not distinguishable" where that interval (below six seeds, the paired t-interval
+too) covers zero, the rule of ``quadlog rmse`` (:mod:`quadlog.core.intervals`).
 
 What reaches the simulator, and what does not:
 
@@ -48,6 +53,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.core.intervals import paired_gap
 from quadlog.core.laws import METHODS
 from quadlog.core.signal import band_rms, derive_velocity, interp_linear
 from quadlog.core.tracking import metric_window, tracking_rmse
@@ -57,9 +63,11 @@ from quadlog.replay.results import WindEstimate
 from quadlog.replay.run import D_HAT_BOUND, ReplayError, d_hat_limits
 
 __all__ = [
+    "BAND_SHARE",
     "ERROR_BANDS_HZ",
     "TOLERANCE",
     "flown_method",
+    "judge_reflight",
     "reference_table_from_log",
     "what_if",
     "wind_for_simulator",
@@ -75,6 +83,7 @@ ERROR_BANDS_HZ: tuple[tuple[float, float], ...] = (
     (5.0, 50.0),
 )
 SPECTRUM_RATE = 100.0  # Hz, the uniform grid both error series are resampled onto
+BAND_SHARE = 0.20  # a band with this share of the logged error's energy must match too
 
 
 def reference_table_from_log(log: FlightLog, rate: float = 100.0) -> NDArray[np.float64]:
@@ -196,6 +205,59 @@ class BandError:
         return None if lo is None or pr is None or lo == 0 else pr / lo
 
 
+def judge_reflight(
+    logged_rmse: float,
+    predicted_rmse: float | None,
+    spectrum: list[BandError],
+    tolerance: float,
+) -> tuple[bool, str | None, list[tuple[float, float]]]:
+    """Whether a re-flight matches its log: its RMSE within ``tolerance`` of the logged one,
+    and in every band that carries at least :data:`BAND_SHARE` of the logged error's energy
+    (``rms_band^2 / sum of rms_band^2``) its band RMS too. Returns the verdict, the reason
+    when it fails (None when it passes) and the bands that were judged."""
+    if predicted_rmse is None:
+        return False, None, []
+    rel = (predicted_rmse - logged_rmse) / logged_rmse
+    energy = [b.logged_rms_m**2 if b.logged_rms_m is not None else 0.0 for b in spectrum]
+    total = sum(energy)
+    judged = [
+        b for b, e in zip(spectrum, energy, strict=True) if total > 0 and e >= BAND_SHARE * total
+    ]
+    off = [b for b in judged if b.ratio is None or abs(b.ratio - 1.0) > tolerance]
+    if abs(rel) > tolerance:
+        return (
+            False,
+            (
+                f"the re-flight's RMSE is {predicted_rmse:.4f} m against the logged "
+                f"{logged_rmse:.4f} m "
+                f"({100 * rel:+.0f} %, tolerance {100 * tolerance:.0f} %): the prediction cannot "
+                "be trusted"
+            ),
+            [b.band_hz for b in judged],
+        )
+    if off:
+        parts = "; ".join(
+            f"{b.band_hz[0]:g}-{b.band_hz[1]:g} Hz "
+            + (
+                "not predicted"
+                if b.ratio is None
+                else f"{b.ratio:.2f}x the logged {b.logged_rms_m:.4f} m"
+            )
+            for b in off
+        )
+        return (
+            False,
+            (
+                f"the re-flight's RMSE {predicted_rmse:.4f} m is within {100 * tolerance:.0f} % "
+                f"of the logged {logged_rmse:.4f} m ({100 * rel:+.0f} %), but not its error by "
+                f"band ({parts}; each band with {100 * BAND_SHARE:.0f} % or more of the logged "
+                "error's energy must be within the tolerance too): the prediction cannot be trusted"
+            ),
+            [b.band_hz for b in judged],
+        )
+    return True, None, [b.band_hz for b in judged]
+
+
 @dataclasses.dataclass(frozen=True)
 class ReflightCheck:
     """The log's own method re-flown with the model, against the log."""
@@ -213,6 +275,7 @@ class ReflightCheck:
     within_tolerance: bool
     divergences: list[Divergence]
     error_spectrum: list[BandError]
+    bands_judged_hz: list[tuple[float, float]] = dataclasses.field(default_factory=list)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -225,6 +288,11 @@ class PredictedRun:
     divergences: list[Divergence]
     rmse_reason: str | None = None
     rmse_note: str | None = None
+    # against the lowest median (None for that method itself, or where no interval exists)
+    gap_to_lowest_percent: float | None = None
+    gap_ci95_percent: list[float] | None = None
+    paired_t_ci95_percent: list[float] | None = None
+    distinguishable_from_lowest: bool | None = None
 
     @property
     def diverged(self) -> bool:
@@ -238,7 +306,7 @@ class WhatIf:
 
     check: ReflightCheck
     table: list[PredictedRun] | None
-    best: str | None
+    best: str | None  # the lowest median; a winner only where ``not_distinguishable_from`` is empty
     reason: str | None
     wind_used_m_s: list[float]
     wind_zeroed: list[dict[str, str]]
@@ -246,6 +314,8 @@ class WhatIf:
     d_hat_max_1_s: list[float]
     diverged_runs: int
     assumptions: list[str]
+    not_distinguishable_from: list[str] = dataclasses.field(default_factory=list)
+    claim: str | None = None
 
     @property
     def ranked(self) -> bool:
@@ -270,6 +340,7 @@ class WhatIf:
             "relative_error": c.relative_error,
             "tolerance": c.tolerance,
             "within_tolerance": c.within_tolerance,
+            "bands_judged_hz": [list(b) for b in c.bands_judged_hz],
             "divergences": [div(d) for d in c.divergences],
             "error_spectrum": [
                 {
@@ -297,12 +368,19 @@ class WhatIf:
                     row["rmse_reason"] = r.rmse_reason
                 if r.rmse_note is not None:
                     row["rmse_note"] = r.rmse_note
+                if r.gap_to_lowest_percent is not None:
+                    row["gap_to_lowest_percent"] = r.gap_to_lowest_percent
+                    row["gap_ci95_percent"] = r.gap_ci95_percent
+                    row["paired_t_ci95_percent"] = r.paired_t_ci95_percent
+                    row["distinguishable_from_lowest"] = r.distinguishable_from_lowest
                 table.append(row)
         return {
             "check": check,
             "ranked": self.ranked,
             "table": table,
             "best": self.best,
+            "not_distinguishable_from": list(self.not_distinguishable_from),
+            "claim": self.claim,
             "reason": self.reason,
             "wind": {"used_m_s": list(self.wind_used_m_s), "zeroed": list(self.wind_zeroed)},
             "d_hat_bound": {"factor": self.d_hat_factor, "max_1_s": list(self.d_hat_max_1_s)},
@@ -340,6 +418,47 @@ def _fly(
                 continue
         rmses.append(tracking_rmse(r.log.t, r.log.p, r.log.vec("p_d"), sc.metric_start))
     return runs, rmses, div
+
+
+def _intervals(
+    ranked: list[PredictedRun], seeds: Sequence[int]
+) -> tuple[list[PredictedRun], list[str], str]:
+    """Each method against the lowest median: its gap with the 95 % interval paired over the
+    seeds (:func:`quadlog.core.intervals.paired_gap`), and the claim the intervals allow."""
+
+    def by_seed(r: PredictedRun) -> dict[int, float]:
+        return {s: float(x) for s, x in zip(seeds, r.rmse_runs_m, strict=True) if x is not None}
+
+    low = ranked[0]
+    out = [low]
+    tied = []
+    for r in ranked[1:]:
+        g = paired_gap(by_seed(r), by_seed(low))
+        out.append(
+            dataclasses.replace(
+                r,
+                gap_to_lowest_percent=g.gap_percent,
+                gap_ci95_percent=g.ci95_percent,
+                paired_t_ci95_percent=g.paired_t_ci95_percent,
+                distinguishable_from_lowest=g.distinguishable,
+            )
+        )
+        if not g.distinguishable:
+            tied.append(r.method)
+    if len(ranked) < 2:
+        claim = f"{low.method}: the only method ranked"
+    elif tied:
+        claim = (
+            f"no winner: the lowest median RMSE ({low.method}, {low.rmse_m:.4f} m) is not "
+            f"distinguishable from {', '.join(tied)} (95 % intervals paired over "
+            f"{len(seeds)} seeds cover zero)"
+        )
+    else:
+        claim = (
+            f"{low.method} has the lowest median RMSE ({low.rmse_m:.4f} m), distinguishable "
+            f"from every other method (95 % intervals paired over {len(seeds)} seeds)"
+        )
+    return out, tied, claim
 
 
 def what_if(
@@ -452,7 +571,7 @@ def what_if(
         BandError((float(b[0]), float(b[1])), lo, pr)
         for b, lo, pr in zip(ERROR_BANDS_HZ, logged_bands, pred_bands, strict=True)
     ]
-    trusted = rel is not None and abs(rel) <= tolerance
+    trusted, reason, judged = judge_reflight(logged, predicted, spectra, tolerance)
     check = ReflightCheck(
         method=flown,
         method_from=flown_from,
@@ -467,23 +586,17 @@ def what_if(
         within_tolerance=trusted,
         divergences=div,
         error_spectrum=spectra,
+        bands_judged_hz=judged,
     )
     if predicted is None:
-        reason: str | None = (
+        reason = (
             f"the re-flight of {flown} diverged on every seed (first: {div[0].text()}) "
             f"against a logged RMSE of {logged:.4f} m: the prediction cannot be trusted"
         )
-    elif not trusted:
-        assert rel is not None
-        reason = (
-            f"the re-flight's RMSE is {predicted:.4f} m against the logged {logged:.4f} m "
-            f"({100 * rel:+.0f} %, tolerance {100 * tolerance:.0f} %): the prediction cannot "
-            "be trusted"
-        )
-    else:
-        reason = None
     rows: list[PredictedRun] | None = None
     best = None
+    tied: list[str] = []
+    claim = None
     n_div = len(div)
     if trusted:
         rows = []
@@ -506,8 +619,10 @@ def what_if(
         ranked = sorted(
             (r for r in rows if r.rmse_m is not None), key=lambda r: float(r.rmse_m or 0.0)
         )
-        rows = ranked + [r for r in rows if r.rmse_m is None]
         best = ranked[0].method if ranked else None
+        if ranked:
+            ranked, tied, claim = _intervals(ranked, seeds)
+        rows = ranked + [r for r in rows if r.rmse_m is None]
         if not ranked:
             reason = "every method's every run diverged: no ranking"
     return WhatIf(
@@ -520,6 +635,8 @@ def what_if(
         d_hat_factor=d_hat_bound,
         d_hat_max_1_s=d_max,
         diverged_runs=n_div,
+        not_distinguishable_from=tied,
+        claim=claim,
         assumptions=[
             f"vehicle model: {veh.name} ({veh.source}) with mass {veh.mass:g} kg and "
             f"{plant_text}; inertia, rotors, motor lag and thrust-to-weight of that vehicle "
