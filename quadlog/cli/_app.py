@@ -130,12 +130,12 @@ SchedulerOpt = Annotated[
     typer.Option("--scheduler", metavar="ADDR", help="Use an existing scheduler, tcp://HOST:PORT."),
 ]
 AirDensityOpt = Annotated[
-    float,
+    float | None,
     typer.Option(
         "--air-density",
         metavar="KG_M3",
         help="Air density the autopilot computes in flight (kg/m^3; EKF2 scales MCOEF by "
-        "sqrt(rho / 1.225)).",
+        "sqrt(rho / 1.225)); default: the log's own (PX4 vehicle_air_data.rho), else 1.225.",
     ),
 ]
 AutopilotOpt = Annotated[

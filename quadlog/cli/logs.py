@@ -110,7 +110,7 @@ def identify(
         Autopilot | None,
         typer.Option("--export", help="Also print autopilot parameters, as quadlog tune does."),
     ] = None,
-    air_density: AirDensityOpt = 1.225,
+    air_density: AirDensityOpt = None,
     as_json: JsonOpt = False,
     *,
     request: Callable[[], IdentifyRequest],
@@ -218,7 +218,7 @@ def replay(
             readable=False,
         ),
     ] = None,
-    air_density: AirDensityOpt = 1.225,
+    air_density: AirDensityOpt = None,
     methods: Annotated[
         str,
         typer.Option(

@@ -39,7 +39,7 @@ def tune(
         ),
     ] = None,
     topic_map: MapOpt = None,
-    air_density: AirDensityOpt = 1.225,
+    air_density: AirDensityOpt = None,
     output: Annotated[
         Path | None,
         typer.Option(

@@ -176,7 +176,7 @@ def _tuning(
     log: FlightLog,
     params: Mapping[str, float] | None,
     rep: ReplayResult | None,
-    air_density: float,
+    air_density: float | None,
 ) -> tuple[DragFusionRun | None, str | None, str | None]:
     where = "given"
     if params is None:
@@ -205,7 +205,7 @@ def analyse_log(
     log: FlightLog,
     drag: NDArray[np.float64] | None = None,
     params: Mapping[str, float] | None = None,
-    air_density: float = 1.225,
+    air_density: float | None = None,
     identify: IdentifyRequest | None = None,
 ) -> LogAnalysis:
     """Identify D (as ``quadlog identify`` does with ``identify``, its defaults by default),

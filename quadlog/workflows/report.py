@@ -103,8 +103,12 @@ def _settings(
             "paper's 5-inch Table I values"
         )
         out["autopilot parameters"] = (
-            f"the log's own PX4 parameters, else PX4 EKF2's defaults; air density "
-            f"{request.tune.air_density:g} kg/m^3"
+            "the log's own PX4 parameters, else PX4 EKF2's defaults; air density "
+            + (
+                "the log's own"
+                if request.tune.air_density is None
+                else f"{request.tune.air_density:g} kg/m^3"
+            )
         )
     return out
 

@@ -164,8 +164,11 @@ def parse_d(text: str) -> tuple[float, float, float]:
     return (vals[0], vals[1], vals[2])
 
 
-def check_air_density(rho: float) -> float:
-    """``--air-density``: a positive, finite number of kg/m^3 (else a one-line user error)."""
+def check_air_density(rho: float | None) -> float | None:
+    """``--air-density``: a positive, finite number of kg/m^3 (else a one-line user error);
+    None: the log's own air density (else 1.225)."""
+    if rho is None:
+        return None
     if isinstance(rho, bool) or not (
         isinstance(rho, int | float) and math.isfinite(rho) and rho > 0
     ):
@@ -386,7 +389,7 @@ class TuneRequest:
 
     autopilot: Autopilot | str = Autopilot.px4
     params: str | None = None
-    air_density: float = 1.225
+    air_density: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "autopilot", _enum(Autopilot, "--autopilot", self.autopilot))
@@ -410,7 +413,7 @@ class ReplayRequest:
     estimators: tuple[str, ...] = DEFAULT_ESTIMATORS
     methods: tuple[str, ...] = DEFAULT_METHODS
     params: str | None = None
-    air_density: float = 1.225
+    air_density: float | None = None
     mass: float | None = None
     thrust_source: ReplayThrustSource | str = ReplayThrustSource.auto
     closed_loop: bool = False
