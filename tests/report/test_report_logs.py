@@ -128,13 +128,13 @@ def test_the_auterion_report_tunes_the_ecl_model_its_firmware_runs(tmp_path: Pat
     res = runner.invoke(app, ["report", str(ulg), "-o", str(out)])
     assert res.exit_code == 0, res.output
     sec = _section(out.read_text(), "Autopilot tuning")
+    # the fit takes the EKF's own drag samples (rebuilt from its 4.6 Hz innovations): too few
+    # in this 39 s flight for a fit, so tune refuses in one line, and the replica fed them is
+    # refused with its reason (issue 23); the section still shows it against the logged wind
     res = runner.invoke(app, ["tune", str(ulg), "--json"])
-    tuned = json.loads(res.stdout)
-    assert tuned["estimator"] == "ecl"
-    names = [c[0] for c in _cells(sec)[1:]]
-    assert names == ["EKF2_BCOEF_X", "EKF2_BCOEF_Y", "EKF2_DRAG_NOISE"]
+    assert res.exit_code == 2 and "usable samples" in res.stderr, res.stderr
     assert "PX4 ECL EKF" in sec and "against the logged autopilot wind" in sec
-    assert sec.count("<svg") == 1
+    assert "cannot be trusted" in sec
 
 
 @pytest.mark.parametrize(
