@@ -292,8 +292,16 @@ class ReplayResult:
         return plot_replay(self)
 
     def to_flightlog(self, log: FlightLog) -> FlightLog:
-        cols = {**log.to_dict(), **self.columns}
-        meta = dataclasses.replace(log.meta, extra={**log.meta.extra, "replay": self.to_dict()})
+        """The log with the replay's columns; a column that is not finite throughout (a
+        replica is NaN where it is not defined: on the ground, invalid velocity) is left out
+        and named in ``meta.extra["replay_columns_left_out"]`` (FlightLog columns are finite)."""
+        keep = {k: v for k, v in self.columns.items() if bool(np.all(np.isfinite(v)))}
+        out = sorted(set(self.columns) - set(keep))
+        cols = {**log.to_dict(), **keep}
+        extra = {**log.meta.extra, "replay": self.to_dict()}
+        if out:
+            extra["replay_columns_left_out"] = out
+        meta = dataclasses.replace(log.meta, extra=extra)
         return FlightLog(cols, meta, source=log.source)
 
 
