@@ -292,8 +292,16 @@ class ReplayResult:
         return plot_replay(self)
 
     def to_flightlog(self, log: FlightLog) -> FlightLog:
-        cols = {**log.to_dict(), **self.columns}
-        meta = dataclasses.replace(log.meta, extra={**log.meta.extra, "replay": self.to_dict()})
+        """The log with the replay's columns; a column that is not finite throughout (a
+        replica is NaN where it is not defined: on the ground, invalid velocity) is left out
+        and named in ``meta.extra["replay_columns_left_out"]`` (FlightLog columns are finite)."""
+        keep = {k: v for k, v in self.columns.items() if bool(np.all(np.isfinite(v)))}
+        out = sorted(set(self.columns) - set(keep))
+        cols = {**log.to_dict(), **keep}
+        extra = {**log.meta.extra, "replay": self.to_dict()}
+        if out:
+            extra["replay_columns_left_out"] = out
+        meta = dataclasses.replace(log.meta, extra=extra)
         return FlightLog(cols, meta, source=log.source)
 
 
@@ -309,7 +317,7 @@ def replay(
     thrust_input: str | None = None,
     drag_params: Mapping[str, float] | None = None,
     thrust_source: str = "auto",
-    air_density: float = 1.225,
+    air_density: float | None = None,
     drag_recommended: bool = True,
     d_hat_bound: float = D_HAT_BOUND,
 ) -> ReplayResult:
@@ -320,7 +328,7 @@ def replay(
     (:func:`quadlog.core.laws.run_wso_model`) with the thrust through the calibrated map;
     ``d`` stays the linear part the other laws use. ``px4_drag`` and ``ardupilot_drag`` in
     ``estimators`` run the autopilots' drag-fusion replicas (:mod:`quadlog.replay.dragfusion`)
-    with the vehicle's ``drag_params`` at ``air_density`` (kg/m^3) and, with
+    with the vehicle's ``drag_params`` at ``air_density`` (kg/m^3; None: the log's own) and, with
     ``drag_recommended``, again with the parameters ``quadlog tune`` recommends for this log
     (:func:`quadlog.replay.dragfusion.drag_fusion_replays`). ``thrust_source``: where the
     applied thrust comes from (see :func:`_thrust_per_mass`): ``auto`` (measured rotor
