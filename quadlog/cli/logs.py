@@ -526,6 +526,9 @@ def view(
     """
 
     def body() -> None:
+        import numpy as np
+        from numpy.typing import NDArray
+
         from quadlog.io.atomic import atomic_output, check_output_path
         from quadlog.report.view import record_flights, viewer_or_error
         from quadlog.workflows.logs import open_logs
@@ -542,23 +545,30 @@ def view(
 
             dd = read_drag_toml(drag)
         flights = {}
+        gappy: dict[str, dict[str, NDArray[np.float64]]] = {}
         for p, lg in zip(logs, open_logs(logs, _str(topic_map)), strict=True):
+            more: dict[str, NDArray[np.float64]] = {}
             if estimates and lg.meta.method is None:
                 from quadlog.model.flightlog import FlightLog
                 from quadlog.workflows.analyse import analyse_log
 
                 extra = analyse_log(lg, dd).extra_columns()
                 extra = {k: v for k, v in extra.items() if k not in lg}
-                lg = FlightLog({**lg.to_dict(), **extra}, lg.meta, source=lg.source)
+                # series undefined on some samples (a replica outside the flight) go beside
+                # the log: a FlightLog's columns are finite
+                more = {k: v for k, v in extra.items() if not np.all(np.isfinite(v))}
+                kept = {k: v for k, v in extra.items() if k not in more}
+                lg = FlightLog({**lg.to_dict(), **kept}, lg.meta, source=lg.source)
             name = lg.meta.method or p.stem
             while name in flights:
                 name += "_"
             flights[name] = lg
+            gappy[name] = more
         if save is None:
-            record_flights(flights, spawn=True)
+            record_flights(flights, spawn=True, extras=gappy)
             return
         with atomic_output(save) as tmp:
-            rec = record_flights(flights, save=tmp)
+            rec = record_flights(flights, save=tmp, extras=gappy)
             rec.flush()
             rec.disconnect()  # closes the file sink before the rename
         from quadlog.cli.render import say

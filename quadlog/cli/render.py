@@ -306,6 +306,9 @@ def _drag_fusion_rows(t: Table, name_: str, e: Any) -> None:
                 else f"; accelerometer bias (body x, y) [{_nums(b_, '+.3f')}] m/s^2"
             ),
         )
+        why = r_.refused or r_.untrusted_why
+        if why:
+            t.add_row("", f"  {why}")
         refs = []
         if r_.autopilot_wind is not None:
             a_w = r_.autopilot_wind

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
@@ -83,10 +84,15 @@ def viewer_or_error() -> Path:
 
 
 def record_flights(
-    flights: Mapping[str, FlightLog], save: str | Path | None = None, spawn: bool = False
+    flights: Mapping[str, FlightLog],
+    save: str | Path | None = None,
+    spawn: bool = False,
+    extras: Mapping[str, Mapping[str, NDArray[np.float64]]] | None = None,
 ) -> Any:
     """Log ``flights`` (name -> FlightLog) to a rerun recording; save to ``save`` (.rrd) or
     spawn the viewer (:func:`find_viewer`; a user error without a display or a viewer).
+    ``extras`` (name -> columns on the log's time base): series that are undefined on some
+    samples (NaN), such as a drag-fusion replica outside the flight, shown with their gaps.
     Returns the RecordingStream."""
     import rerun as rr
     import rerun.blueprint as rrb
@@ -185,14 +191,19 @@ def record_flights(
                 indexes=[times],
                 columns=rr.Arrows3D.columns(origins=p[idx], vectors=0.2 * ww),
             )
+        more = (extras or {}).get(raw_name, {})
         for rep in ("px4_drag", "ardupilot_drag"):  # the drag-fusion replicas (N, E)
             for run in (rep, f"{rep}_recommended"):
                 for c in "xy":
-                    if f"v_w_hat_{run}_{c}" in lg:
+                    key = f"v_w_hat_{run}_{c}"
+                    series = more.get(key)
+                    if series is None and key in lg:
+                        series = lg[key]
+                    if series is not None:
                         rec.send_columns(
                             f"plots/wind/{name}/{run}_{c}",
                             indexes=full,
-                            columns=rr.Scalars.columns(scalars=lg[f"v_w_hat_{run}_{c}"]),
+                            columns=rr.Scalars.columns(scalars=series),
                         )
         if "wind_fit_x" in lg:  # the constant wind fitted with D (a recorded flight)
             for c in "xyz":

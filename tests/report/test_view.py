@@ -151,9 +151,15 @@ def test_a_real_logs_recording_carries_its_wind_estimates_and_residuals(tmp_path
     for k, c in enumerate("xy"):
         assert (f"plots/residual/{name}/{c}" in out) == (ident["d"][k] is not None), c
     # the replica of its drag fusion, with the log's and with the recommended parameters
-    for run in ("px4_drag", "px4_drag_recommended"):
-        for c in "xy":
-            assert f"plots/wind/{name}/{run}_{c}" in out
+    from quadlog.io import open_log
+    from quadlog.workflows.analyse import analyse_log
+
+    an = analyse_log(open_log(ulg))
+    assert an.tuning is not None
+    recommended = f"v_w_hat_{'px4_drag'}_recommended_x" in an.tuning.columns
+    for c in "xy":
+        assert f"plots/wind/{name}/px4_drag_{c}" in out
+        assert (f"plots/wind/{name}/px4_drag_recommended_{c}" in out) == recommended
     for ent in ("plots/wind/{n}/fitted_x", "plots/wind/{n}/x"):
         assert ent.format(n=name) not in out
     drag = tmp_path / "d.toml"

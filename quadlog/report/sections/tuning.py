@@ -113,13 +113,16 @@ def tuning_section(
     if rec is not None:
         out_notes += _compare_note("replica, recommended parameters", rec["estimate"])
     for what, est in (("current", summary), ("recommended", (rec or {}).get("estimate"))):
-        b = (est or {}).get("accel_bias_last5s")
+        b = (est or {}).get("accel_bias_used_last5s")
         if b is not None:
             out_notes.append(
-                f"replica's accelerometer-bias state, {what} parameters (last 5 s, body x, y): "
-                + ", ".join(f"{x:+.3f}" for x in b)
-                + " m/s^2"
+                f"accelerometer bias the replica subtracts ({what} parameters; the EKF's logged "
+                "bias, last 5 s, body x, y): " + ", ".join(f"{x:+.3f}" for x in b) + " m/s^2"
             )
+        e_ = est or {}
+        why = e_.get("refused") or e_.get("untrusted_why")
+        if why:
+            out_notes.append(f"replica, {what} parameters: {why}")
     panels: list[tuple[str, Mapping[str, NDArray[np.float64] | float]]] = []
     for i, (c, axis) in enumerate((("x", "north"), ("y", "east"))):
         curves: dict[str, NDArray[np.float64] | float] = {}
