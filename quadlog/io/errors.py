@@ -2,9 +2,27 @@
 
 from __future__ import annotations
 
+import re
+
 from quadlog.errors import QuadlogError
 
-__all__ = ["LogReadError"]
+__all__ = ["LogReadError", "escape_controls"]
+
+# what a terminal acts on rather than shows: C0/C1 controls (ESC starts the sequences that set
+# a window's title or clear the screen), DEL, line and paragraph separators, and the bidi
+# overrides that reorder what is shown
+_CONTROLS = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\u200e\u200f\u202a-\u202e\u2066-\u2069]")
+
+
+def _escape_one(m: re.Match[str]) -> str:
+    c = ord(m.group())
+    return f"\\u{c:04x}"  # as the CLI and JSON write them
+
+
+def escape_controls(text: str) -> str:
+    """``text`` with every control character written as its escape (``\\x1b``, ``\\u2028``):
+    names from a log (topics, types, vehicles, metadata) are shown, never acted on."""
+    return _CONTROLS.sub(_escape_one, text)
 
 
 class LogReadError(QuadlogError, ValueError):
@@ -19,4 +37,5 @@ class LogReadError(QuadlogError, ValueError):
         super().__init__(path, reason)
 
     def __str__(self) -> str:
-        return f"{self.path}: cannot read log: {self.reason}"
+        # names from a log (topics, types) end up in reasons: shown, never acted on
+        return escape_controls(f"{self.path}: cannot read log: {self.reason}")

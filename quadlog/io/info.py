@@ -19,11 +19,36 @@ from quadlog.io.containers.tabular import (
     read_parquet,
 )
 from quadlog.io.detect import detect_format
-from quadlog.io.errors import LogReadError
+from quadlog.io.errors import LogReadError, escape_controls
 from quadlog.io.profiles import quadlog as ros
 from quadlog.model.flightlog import OPTIONAL_GROUPS, REQUIRED_COLUMNS
 
-__all__ = ["PROFILE_QUADLOG", "describe"]
+__all__ = ["PROFILE_QUADLOG", "describe", "describe_source"]
+
+
+def _cleaned(x: Any) -> Any:
+    if isinstance(x, str):
+        return escape_controls(x)
+    if isinstance(x, dict):
+        return {_cleaned(k): _cleaned(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_cleaned(v) for v in x]
+    return x
+
+
+def _clean(d: dict[str, Any]) -> dict[str, Any]:
+    """``d`` with the names a log gives escaped (:func:`escape_controls`): topics, types and
+    encodings, the warnings and the profile's reason (which quote them), and the vehicle's
+    name. The metadata's values stay the data they are (JSON escapes them anyway)."""
+    out = dict(d)
+    for key in ("topics", "warnings", "profile_reason", "topic_map"):
+        if key in out:
+            out[key] = _cleaned(out[key])
+    meta = out.get("meta")
+    if isinstance(meta, dict) and isinstance(meta.get("vehicle"), str):
+        out["meta"] = {**meta, "vehicle": escape_controls(meta["vehicle"])}
+    return out
+
 
 PROFILE_QUADLOG = "quadlog-sim"
 """Profile name of files written by quadlog's own writers."""
@@ -188,6 +213,7 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
             raise LogReadError(
                 str(path), f"corrupt or truncated {what} ({ros.first_line(err)})"
             ) from err
+    out = _clean(out)
     json.dumps(out)  # fail here, not in the caller, if something is not serialisable
     return out
 
@@ -211,22 +237,24 @@ def _describe_through_columns(path: str | os.PathLike[str], fmt: str, tmap: Any)
 
     log = open_log(path, tmap)
     p = Path(path)
-    return {
-        "path": str(path),
-        "format": fmt,
-        "size_bytes": p.stat().st_size,
-        "sha256": _sha256(p),
-        "profile": log.meta.extra.get("profile"),
-        "profile_reason": log.meta.extra.get("profile_reason"),
-        "duration_s": log.duration,
-        "start_time_ns": int(log.meta.start_time_ns),
-        "n_samples": len(log),
-        "topics": [],
-        "columns": log.columns,
-        "derived": list(log.meta.derived),
-        "warnings": list(log.meta.extra.get("warnings", [])),
-        "meta": log.meta.to_dict(),
-    }
+    return _clean(
+        {
+            "path": str(path),
+            "format": fmt,
+            "size_bytes": p.stat().st_size,
+            "sha256": _sha256(p),
+            "profile": log.meta.extra.get("profile"),
+            "profile_reason": log.meta.extra.get("profile_reason"),
+            "duration_s": log.duration,
+            "start_time_ns": int(log.meta.start_time_ns),
+            "n_samples": len(log),
+            "topics": [],
+            "columns": log.columns,
+            "derived": list(log.meta.derived),
+            "warnings": list(log.meta.extra.get("warnings", [])),
+            "meta": log.meta.to_dict(),
+        }
+    )
 
 
 def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str, Any]:
@@ -314,5 +342,6 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
                 cols += ["v_x", "v_y", "v_z"]
                 out["derived"] = ["v_x", "v_y", "v_z"]
             out["columns"] = cols
+    out = _clean(out)
     json.dumps(out, default=str)
     return out

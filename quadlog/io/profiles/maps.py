@@ -276,7 +276,8 @@ _DAMAGE = ("truncated", "corrupt", "beyond", "too large")
 
 def _no_pose(raw: RawLog) -> str:
     """One line: no pose topic; what the log has (with the encodings quadlog cannot decode,
-    and which it can), and the damage that may have cost the pose topic."""
+    and which it can). When part of the file could not be read (a truncation, a corrupt
+    chunk) that is the cause named first: the pose topic may be in the part that was lost."""
     from quadlog.io.containers._roscommon import SUPPORTED_ENCODINGS
 
     decodable = (*SUPPORTED_ENCODINGS, "ulog")
@@ -289,7 +290,9 @@ def _no_pose(raw: RawLog) -> str:
     if any(t.encoding not in decodable for t in raw.topics):
         text += f"; quadlog decodes the message encodings {', '.join(SUPPORTED_ENCODINGS)}"
     damage = [w for w in raw.warnings if any(k in w for k in _DAMAGE)]
-    return text + "".join(f" ({w})" for w in damage)
+    if damage:
+        return "; ".join(damage) + f"; in what was read, {text}"
+    return text
 
 
 def detect_profile(raw: RawLog) -> TopicMap:

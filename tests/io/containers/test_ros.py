@@ -694,7 +694,10 @@ def test_a_log_cut_before_its_first_message_says_it_is_truncated(tmp_path: Path)
     write_mcap(simulate(load_scenario("hover"), "wso", seed=0, duration=5.0).log, full)
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(full.read_bytes()[:3000])  # header and schemas, no complete chunk
-    with pytest.raises(LogReadError, match=r"no pose topic .*\(file is truncated: the last \d+ b"):
+    with pytest.raises(
+        LogReadError,
+        match=r"log: file is truncated: the last \d+ b.*; in what was read, no pose topic",
+    ):
         open_log(cut, cache=False)
 
 
