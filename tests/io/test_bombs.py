@@ -249,3 +249,54 @@ def test_zstd_chunks_of_1_gib_are_refused_under_1_gb(
     _one_line(err, bomb, f"expands beyond {DEFAULT_MAX_EXPANSION:g}x its size", "1073741824")
     assert "no pose topic" not in err
     assert peak < GB, f"peak {peak / 1e6:.0f} MB"
+
+
+# -- ULog -------------------------------------------------------------------------------------
+def _ulog(path: Path, *formats: str, subscribe: str) -> Path:
+    """A ULog: header, flag bits, the format messages, one subscription (``A``) and one data
+    message of the subscribed type."""
+
+    def msg(typ: bytes, body: bytes) -> bytes:
+        return struct.pack("<HB", len(body), typ[0]) + body
+
+    out = b"ULog\x01\x12\x35\x01" + struct.pack("<Q", 1000)
+    out += msg(b"B", bytes(40))
+    for f in formats:
+        out += msg(b"F", f.encode())
+    out += msg(b"A", struct.pack("<BH", 0, 1) + subscribe.encode())
+    out += msg(b"D", struct.pack("<HQ", 1, 2000) + bytes(8))
+    path.write_bytes(out)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("formats", "said"),
+    [
+        (
+            (
+                "inner:uint64_t timestamp;uint8_t[65535] x;",
+                "outer:uint64_t timestamp;inner[65535] y;",
+            ),
+            "ULog message type 'outer' expands beyond 100000 fields (nested arrays): the log is "
+            "too large to read",
+        ),
+        (
+            ("loop:uint64_t timestamp;loop[2] again;",),
+            "not a readable ULog: message type 'loop' contains itself (loop -> loop)",
+        ),
+    ],
+    ids=["nested-65535x65535", "contains-itself"],
+)
+def test_ulog_types_that_expand_without_bound_are_refused_under_1_gb(
+    formats: tuple[str, ...], said: str, tmp_path: Path
+) -> None:
+    """164 bytes whose nested struct arrays flatten to 4.3e9 fields (pyulog grew past 3.4 GB
+    in 120 s), and a type that contains itself (RecursionError, exit 1)."""
+    name = formats[-1].partition(":")[0]
+    path = _ulog(tmp_path / "bomb.ulg", *formats, subscribe=name)
+    assert path.stat().st_size < 300
+    for command in ("info", "identify"):
+        code, err, peak = _run_measured(command, str(path))
+        assert code == 2, err
+        _one_line(err, path, said)
+        assert peak < GB

@@ -139,7 +139,73 @@ def _walk_framing(path: Path) -> tuple[int, int]:
 
 
 _DEFINITION_TYPES = frozenset(b"BIMFPQ")  # flag bits, info, info multiple, format, parameters
+_BASIC_TYPES = frozenset(
+    {"int8_t", "uint8_t", "int16_t", "uint16_t", "int32_t", "uint32_t", "int64_t", "uint64_t"}
+    | {"float", "double", "bool", "char"}
+)
+#: The most fields one ULog message type may flatten to (nested struct arrays multiply:
+#: 65535 x 65535 in a 164-byte file made pyulog grow past 3 GB). PX4's largest topics have a
+#: few hundred.
+MAX_ULOG_FIELDS = 100_000
+_MAX_NESTING = 32
 _DATA_TYPES = frozenset(b"ALC")  # the first of these ends the definitions section
+
+
+def _format_fields(body: bytes) -> tuple[str, list[tuple[str, int]]]:
+    """(name, [(type, count)]) of a format message's text, as pyulog splits it."""
+    text = body.decode("ascii", "replace").rstrip("\0")
+    name, _, spec = text.partition(":")
+    fields: list[tuple[str, int]] = []
+    for part in spec.split(";"):
+        if not part:
+            continue
+        typ = part.split(" ")[0]
+        count = 1
+        if "[" in typ:
+            head, _, rest = typ.partition("[")
+            try:
+                count = max(int(rest.partition("]")[0]), 1)
+            except ValueError:
+                count = 1  # pyulog refuses it itself
+            typ = head
+        fields.append((typ, count))
+    return name, fields
+
+
+def _check_formats(formats: dict[str, list[tuple[str, int]]], source: str) -> None:
+    """Refuse a message type that contains itself or flattens to more than
+    :data:`MAX_ULOG_FIELDS` fields, before pyulog expands it."""
+    sizes: dict[str, int] = {}
+
+    def fields_of(name: str, chain: tuple[str, ...]) -> int:
+        if name in sizes:
+            return sizes[name]
+        if name in chain:
+            loop = " -> ".join((*chain[chain.index(name) :], name))
+            raise LogReadError(
+                source, f"not a readable ULog: message type {name!r} contains itself ({loop})"
+            )
+        if len(chain) > _MAX_NESTING:
+            raise LogReadError(
+                source, f"ULog message type {chain[0]!r} nests deeper than {_MAX_NESTING} types"
+            )
+        total = 0
+        for typ, count in formats.get(name, ()):
+            inner = (
+                1 if typ in _BASIC_TYPES or typ not in formats else fields_of(typ, (*chain, name))
+            )
+            total += count * inner
+            if total > MAX_ULOG_FIELDS:
+                raise LogReadError(
+                    source,
+                    f"ULog message type {name!r} expands beyond {MAX_ULOG_FIELDS} fields "
+                    "(nested arrays): the log is too large to read",
+                )
+        sizes[name] = total
+        return total
+
+    for name in formats:
+        fields_of(name, ())
 
 
 def _check_definitions(path: Path, source: str) -> None:
@@ -155,12 +221,13 @@ def _check_definitions(path: Path, source: str) -> None:
         size = os.fstat(fh.fileno()).st_size
         if size <= _HEADER_SIZE:
             return
+        formats: dict[str, list[tuple[str, int]]] = {}
         with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
             pos = _HEADER_SIZE
             while pos + 3 <= size:
                 msg_size, typ = struct.unpack_from("<HB", buf, pos)
                 if typ in _DATA_TYPES:
-                    return
+                    break
                 if typ not in _DEFINITION_TYPES:
                     shown = repr(chr(typ)) if 32 <= typ < 127 else f"0x{typ:02x}"
                     raise LogReadError(
@@ -174,7 +241,11 @@ def _check_definitions(path: Path, source: str) -> None:
                         f"truncated ULog: the definitions section is cut at offset {pos} "
                         f"({size} bytes), before any data",
                     )
+                if typ == ord("F"):
+                    name, fields = _format_fields(bytes(buf[pos + 3 : pos + 3 + msg_size]))
+                    formats[name] = fields
                 pos += 3 + msg_size
+    _check_formats(formats, source)
 
 
 def _parse(path: Path, source: str) -> tuple[ULog, list[str]]:
