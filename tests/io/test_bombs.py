@@ -300,3 +300,19 @@ def test_ulog_types_that_expand_without_bound_are_refused_under_1_gb(
         assert code == 2, err
         _one_line(err, path, said)
         assert peak < GB
+
+
+# -- CSV --------------------------------------------------------------------------------------
+def test_a_200_mb_csv_line_is_refused_under_1_gb(tmp_path: Path) -> None:
+    """One line of 200 MB (main held 7-11 copies of the text: 3.5-5.4 GB for 500 MB)."""
+    from quadlog.io.containers.tabular import MAX_CSV_LINE
+
+    path = tmp_path / "long.csv"
+    with path.open("wb") as fh:
+        fh.write(b"t,p_x,p_y,p_z,v_x,v_y,v_z,q_w,q_x,q_y,q_z\n0,0,0,0,0,0,0,1,0,0,0\n")
+        fh.write(b"0.01," + b"1" * (200 * 10**6) + b"\n")
+    for command in ("info", "identify"):
+        code, err, peak = _run_measured(command, str(path))
+        assert code == 2
+        _one_line(err, path, f"line 3 is longer than {MAX_CSV_LINE} bytes")
+        assert peak < GB, f"peak {peak / 1e6:.0f} MB"

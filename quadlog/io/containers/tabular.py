@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import itertools
 import json
 import os
 import stat
@@ -191,11 +192,32 @@ def _first_bad(values: list[str]) -> tuple[int, str] | None:
     return None
 
 
+#: The longest line a CSV flight log may have (bytes). A flight log's row is a few hundred
+#: bytes, a lab export's with list cells some KB; one 500 MB line took 3.5-5.4 GB to refuse.
+MAX_CSV_LINE = 1 << 20
+
+
+def _check_line_lengths(p: Path, source: str) -> None:
+    """Refuse a line longer than :data:`MAX_CSV_LINE`, reading at most that much at a time."""
+    with p.open("rb") as fh:
+        for n in itertools.count(1):
+            line = fh.readline(MAX_CSV_LINE + 1)
+            if not line:
+                return
+            if len(line.rstrip(b"\r\n")) > MAX_CSV_LINE:
+                raise LogReadError(
+                    source,
+                    f"line {n} is longer than {MAX_CSV_LINE} bytes: not a CSV flight log (too "
+                    "large to read)",
+                )
+
+
 def _csv_rows(path: str | os.PathLike[str]) -> tuple[LogMeta, list[str], list[list[str]], int]:
     """(metadata, header, rows, line number of the header) of a CSV file; LogReadError for a
     file that is not a CSV table (not text, no header, ragged rows, repeated names)."""
     p = check_input_file(path)
     source = str(path)
+    _check_line_lengths(p, source)
     try:
         text = p.read_bytes().decode("utf-8")
     except UnicodeDecodeError as err:
@@ -203,6 +225,7 @@ def _csv_rows(path: str | os.PathLike[str]) -> tuple[LogMeta, list[str], list[li
     if "\x00" in text:
         raise LogReadError(source, "not a text CSV file (contains NUL bytes)")
     lines = text.splitlines()
+    del text  # one copy of the text at a time from here on
     meta = LogMeta()
     start = 0
     if lines and lines[0].startswith(CSV_META_PREFIX):
@@ -212,8 +235,10 @@ def _csv_rows(path: str | os.PathLike[str]) -> tuple[LogMeta, list[str], list[li
         start += 1
     if start >= len(lines):
         raise LogReadError(source, "no header line with column names")
+    body_text = "\n".join(lines[start:])
+    del lines[start:]
     try:
-        rows = list(csv.reader(io.StringIO("\n".join(lines[start:]))))
+        rows = list(csv.reader(io.StringIO(body_text)))
     except csv.Error as err:  # a field over csv's limit (131,072 characters), a stray quote
         raise LogReadError(source, f"not a CSV flight log ({err})") from None
     header = [h.strip() for h in rows[0]]
