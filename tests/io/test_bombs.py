@@ -316,3 +316,60 @@ def test_a_200_mb_csv_line_is_refused_under_1_gb(tmp_path: Path) -> None:
         assert code == 2
         _one_line(err, path, f"line 3 is longer than {MAX_CSV_LINE} bytes")
         assert peak < GB, f"peak {peak / 1e6:.0f} MB"
+
+
+# -- rosbag2 ----------------------------------------------------------------------------------
+def _rosbag2_poses(path: Path, mode: str) -> Path:
+    """A rosbag2 bag (rosbags' writer, sqlite3) of 20 PoseStamped on /pose, zstd-compressed
+    per message or per file."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    typ = "geometry_msgs/msg/PoseStamped"
+    w = Writer(path, version=8)
+    w.set_compression(getattr(CompressionMode, mode.upper()), CompressionFormat.ZSTD)
+    with w:
+        conn = w.add_connection("/pose", typ, typestore=store)
+        for i in range(20):
+            ns = (i + 1) * 10_000_000
+            msg = T[typ](
+                header=T["std_msgs/msg/Header"](
+                    stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=ns), frame_id="map"
+                ),
+                pose=T["geometry_msgs/msg/Pose"](
+                    position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=1.0),
+                    orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                ),
+            )
+            w.write(conn, ns, bytes(store.serialize_cdr(msg, typ)))
+    return path
+
+
+def test_a_rosbag2_message_that_expands_to_1_gib_is_refused_under_1_gb(tmp_path: Path) -> None:
+    import sqlite3
+
+    bag = _rosbag2_poses(tmp_path / "bag", "message")
+    (db,) = bag.glob("*.db3")
+    with sqlite3.connect(db) as con:
+        con.execute("UPDATE messages SET data = ? WHERE id = 3", (_zstd_zeros(1024),))
+    assert sum(f.stat().st_size for f in bag.iterdir()) < 200_000
+    code, err, peak = _run_measured("identify", str(bag))
+    assert code == 2
+    _one_line(err, bag, "a message of /pose expands beyond 67108864 bytes")
+    assert peak < GB, f"peak {peak / 1e6:.0f} MB"
+
+
+def test_a_rosbag2_storage_file_that_expands_to_1_gib_is_refused_under_1_gb(
+    tmp_path: Path,
+) -> None:
+    bag = _rosbag2_poses(tmp_path / "bag", "file")
+    (stored,) = [f for f in bag.iterdir() if f.name != "metadata.yaml"]
+    stored.write_bytes(_zstd_zeros(1024))
+    for command in ("info", "identify"):
+        code, err, peak = _run_measured(command, str(bag))
+        assert code == 2
+        _one_line(err, bag, f"storage file {stored.name} expands beyond 67108864 bytes")
+        assert peak < GB, f"peak {peak / 1e6:.0f} MB"

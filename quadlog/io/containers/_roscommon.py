@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import mmap
 import os
 import sqlite3
@@ -142,6 +143,44 @@ def _zstd() -> Callable[[bytes | memoryview], bytes]:
 def _zstd_decompress(data: bytes | memoryview) -> bytes:
     """Decompress zstd frames (content size in the header or not)."""
     return _zstd()(data)
+
+
+def zstd_bounded(data: bytes | memoryview, limit: int, what: str) -> bytes:
+    """zstd frames decompressed, one after another, to at most ``limit`` bytes: a stream that
+    holds more is refused (:class:`_TooLargeError`) having produced ``limit + 1`` bytes."""
+    try:
+        from compression import zstd  # Python >= 3.14
+    except ImportError:
+        from backports import zstd
+    parts: list[bytes] = []
+    left, rest = limit + 1, bytes(data)
+    while rest and left > 0:
+        dec = zstd.ZstdDecompressor()
+        try:
+            parts.append(dec.decompress(rest, max_length=left))
+            left -= len(parts[-1])
+            while not dec.eof and left > 0 and not dec.needs_input:
+                parts.append(dec.decompress(b"", max_length=left))
+                left -= len(parts[-1])
+        except zstd.ZstdError as err:
+            raise _ReadError(f"{what} cannot be zstd-decompressed ({_first_line(err)})") from err
+        if left <= 0:
+            break
+        if not dec.eof:
+            raise _ReadError(f"{what} is not a complete zstd stream (the file is damaged)")
+        rest = dec.unused_data
+    out = b"".join(parts)
+    if len(out) > limit:
+        raise _TooLargeError(
+            f"{what} expands beyond {limit} bytes ({len(data)} stored; limit "
+            f"{max_expansion():g}x, {MAX_EXPANSION_ENV} or --max-expansion)"
+        )
+    return out
+
+
+def expansion_limit(stored: int) -> int:
+    """The most ``stored`` compressed bytes may expand to (:class:`Budget`'s rule for one)."""
+    return int(max(max_expansion() * stored, CHUNK_FLOOR))
 
 
 #: The largest chunk read (uncompressed bytes): a stated size beyond it is refused before
@@ -347,8 +386,19 @@ def _decode_group(
         heads = {bytes(p[:4]) for p in raw.pick(range(min(len(raw), 8)))}
         zstd_payloads = heads == {ZSTD_MAGIC}
     if zstd_payloads:
+        budget = Budget(sum(len(p) for p in raw.payloads()))
+        keys = itertools.count()
+
+        def one(payload: bytes | memoryview) -> bytes:
+            n = len(payload)
+            out = zstd_bounded(payload, expansion_limit(n), f"a message of {c.topic}")
+            budget.take(next(keys), f"a message of {c.topic}", n, len(out))
+            return out
+
         try:
-            raw = raw.map_payloads(_zstd_decompress)
+            raw = raw.map_payloads(one)
+        except _TooLargeError:
+            raise
         except Exception as err:
             raise DecodeError(f"payloads cannot be zstd-decompressed ({_first_line(err)})") from err
     if c.encoding == "json":
@@ -454,6 +504,8 @@ def _assemble(
         except DecodeError as err:
             failed.append(f"{topic} ({conns[0].msgtype or 'no type'}: {err})")
             continue
+        except _TooLargeError:
+            raise  # the file is refused whole, not one topic of it
         except Exception as err:  # a decoder bug must not cost the other topics
             reason = f"decoder error {type(err).__name__}: {_first_line(err)}"
             failed.append(f"{topic} ({conns[0].msgtype or 'no type'}: {reason})")

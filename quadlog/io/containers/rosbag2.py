@@ -38,7 +38,8 @@ from quadlog.io.containers._roscommon import (
     _run,
     _Source,
     _want,
-    _zstd_decompress,
+    expansion_limit,
+    zstd_bounded,
 )
 from quadlog.io.containers.mcap import (
     _mcap_file_source,
@@ -291,6 +292,13 @@ def _read_counts(conns: list[_Conn], raw: dict[int, RawMessages], want: Want) ->
     return {c.id: len(raw.get(c.id, RawMessages())) for c in conns if want(c.topic) and c.supported}
 
 
+def _unzstd(file: Path) -> bytes:
+    """A zstd-compressed storage file (compression mode ``file``), expanded at most as far as
+    the expansion limit allows (:func:`zstd_bounded`)."""
+    data = file.read_bytes()
+    return zstd_bounded(data, expansion_limit(len(data)), f"storage file {file.name}")
+
+
 def _read_storage(
     file: Path, storage: str, compressed: bool, want: Want | None, ids: Iterator[int]
 ) -> tuple[list[_Conn], dict[int, RawMessages], tuple[int, int] | None, list[str]]:
@@ -300,7 +308,7 @@ def _read_storage(
     _check_file(file)
     if storage == "mcap":
         if compressed:
-            src = _mcap_source(_zstd_decompress(file.read_bytes()), str(file), want)
+            src = _mcap_source(_unzstd(file), str(file), want)
         else:
             src = _mcap_file_source(file, want)
         remap = {c.id: next(ids) for c in src.conns}
@@ -311,7 +319,7 @@ def _read_storage(
     with ExitStack() as stack:
         if compressed:
             plain = Path(stack.enter_context(tempfile.TemporaryDirectory())) / file.stem
-            plain.write_bytes(_zstd_decompress(file.read_bytes()))
+            plain.write_bytes(_unzstd(file))
             file = plain
         conns, raw, times = _sqlite_source(file, want, ids)
     stamps = [t for pair in times.values() for t in pair]
