@@ -91,16 +91,32 @@ def list_scenarios() -> list[str]:
     return sorted(names)
 
 
+def _is_file(p: Path) -> bool:
+    """``p.is_file()``, False for a name the system cannot look up (over NAME_MAX: ENAMETOOLONG,
+    which ``Path.is_file`` raises) rather than an internal error."""
+    try:
+        return p.is_file()
+    except OSError:
+        return False
+
+
+def _exists(p: Path) -> bool:
+    try:
+        return p.exists()
+    except OSError:
+        return False
+
+
 def find_scenario(name: str) -> Path:
     """Path of a scenario given its id (``test1``) or a path to a TOML file."""
     p = Path(name)
-    if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
+    if p.suffix == ".toml" or _exists(p):
+        if not _is_file(p):
             raise ScenarioError(name, "scenario file does not exist")
         return p
     for d in _data_dirs("scenarios"):
         cand = d / f"{name}.toml"
-        if cand.is_file():
+        if _is_file(cand):
             return cand
     known = ", ".join(list_scenarios()) or "none found"
     raise ScenarioError(name, f"unknown scenario; known scenarios: {known}")
@@ -521,9 +537,9 @@ class Scenario:
 def load_vehicle(name: str, src: str = "") -> Vehicle:
     """Load ``datasets/vehicles/NAME.toml`` (or a path to a vehicle TOML)."""
     p = Path(name)
-    if not (p.suffix == ".toml" and p.is_file()):
+    if not (p.suffix == ".toml" and _is_file(p)):
         for d in _data_dirs("vehicles"):
-            if (d / f"{name}.toml").is_file():
+            if _is_file(d / f"{name}.toml"):
                 p = d / f"{name}.toml"
                 break
         else:

@@ -179,3 +179,16 @@ def test_faessler_flies_as_the_baseline_when_d_is_zero_and_cancels_drag_otherwis
     base = simulate(sc, "baseline", seed=2, duration=14.0)
     fa = simulate(sc, "faessler", seed=2, duration=14.0)
     assert not fa.diverged and fa.rmse < 0.5 * base.rmse
+
+
+@pytest.mark.parametrize("kind", ["vehicle", "scenario"])
+def test_a_name_longer_than_the_system_allows_is_unknown_not_an_internal_error(
+    kind: str,
+) -> None:
+    """The harness (seed 27004): a scenario naming a 300-character vehicle made Path.is_file
+    raise ENAMETOOLONG, an internal error."""
+    from quadlog.sim.scenario import find_scenario, load_vehicle
+
+    name = "x" * 300
+    with pytest.raises(ScenarioError, match=f"unknown {kind}"):
+        load_vehicle(name) if kind == "vehicle" else find_scenario(name)
