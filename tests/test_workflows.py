@@ -267,3 +267,15 @@ def test_the_workflows_floor_is_the_only_way_commands_reach_the_numerics() -> No
     ):
         assert banned not in text, banned
     assert not re.search(r"gains_from_vehicle\(", text)
+
+
+def test_max_expansion_is_a_global_option_checked_in_one_line(recorded: Path) -> None:
+    bad = runner.invoke(app, ["--max-expansion", "0.5", "info", str(recorded)])
+    assert bad.exit_code == 2
+    assert bad.stderr.strip().splitlines() == [
+        "quadlog: error: --max-expansion: must be a number of times >= 1, got 0.5"
+    ]
+    ok = runner.invoke(app, ["--max-expansion", "128", "info", str(recorded), "--json"])
+    assert ok.exit_code == 0 and json.loads(ok.stdout)["format"] == "parquet"
+    assert os.environ.get("QUADLOG_MAX_EXPANSION") == "128.0"
+    os.environ.pop("QUADLOG_MAX_EXPANSION", None)

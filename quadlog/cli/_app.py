@@ -63,7 +63,7 @@ class _Group(typer.core.TyperGroup):
             cmd = err.ctx.command_path if err.ctx is not None else "quadlog"
             _fail(f"{msg} (see {cmd} --help)")
             sys.exit(2)
-        except click_exc.Abort:  # type: ignore[attr-defined]
+        except typer.Abort:
             _fail("interrupted")
             sys.exit(130)
         except click_exc.ClickException as err:
@@ -494,6 +494,19 @@ def _print_version(value: bool) -> None:
         raise typer.Exit(0)
 
 
+def _set_max_expansion(value: float | None) -> float | None:
+    """``--max-expansion N``: how many times its stored size a compressed chunk may expand to
+    (every container's decompression budget, :mod:`quadlog.io.containers`), for this run."""
+    if value is not None:
+        if not (math.isfinite(value) and value >= 1.0):
+            _fail(f"--max-expansion: must be a number of times >= 1, got {value}")
+            raise typer.Exit(2)
+        from quadlog.io.raw import MAX_EXPANSION_ENV
+
+        os.environ[MAX_EXPANSION_ENV] = repr(float(value))
+    return value
+
+
 @app.callback()
 def _main_options(
     version: Annotated[
@@ -505,6 +518,16 @@ def _main_options(
             is_eager=True,
         ),
     ] = False,
+    max_expansion: Annotated[
+        float | None,
+        typer.Option(
+            "--max-expansion",
+            metavar="N",
+            help="A compressed chunk may expand to at most N times its stored size "
+            "(default 64; also QUADLOG_MAX_EXPANSION).",
+            callback=_set_max_expansion,
+        ),
+    ] = None,
 ) -> None:
     """Quadrotor flight logs: rotor drag, wind and drag-aware tracking controllers.
 

@@ -23,7 +23,14 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SUPPORTED_ENCODINGS", "RawLog", "Series", "StampSource", "TopicInfo"]
+__all__ = [
+    "MAX_EXPANSION_ENV",
+    "SUPPORTED_ENCODINGS",
+    "RawLog",
+    "Series",
+    "StampSource",
+    "TopicInfo",
+]
 
 StampSource = Literal["header", "log_time", "ulog_timestamp"]
 
@@ -99,3 +106,6 @@ class RawLog:
 SUPPORTED_ENCODINGS = ("cdr", "ros1", "json")
 """The message encodings quadlog's ROS readers decode (every other is listed, not decoded)."""
 
+MAX_EXPANSION_ENV = "QUADLOG_MAX_EXPANSION"
+"""The environment variable that sets how many times its stored size a compressed chunk may
+expand to (every container's decompression budget); the CLI's ``--max-expansion``."""

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from quadlog.io.containers._roscommon import DEFAULT_MAX_EXPANSION, MAX_EXPANSION_ENV
+from quadlog.io.containers._roscommon import DEFAULT_MAX_EXPANSION
+from quadlog.io.raw import MAX_EXPANSION_ENV
 from tests.paths import REPO
 
 GB = 10**9
@@ -249,3 +250,127 @@ def test_zstd_chunks_of_1_gib_are_refused_under_1_gb(
     _one_line(err, bomb, f"expands beyond {DEFAULT_MAX_EXPANSION:g}x its size", "1073741824")
     assert "no pose topic" not in err
     assert peak < GB, f"peak {peak / 1e6:.0f} MB"
+
+
+# -- ULog -------------------------------------------------------------------------------------
+def _ulog(path: Path, *formats: str, subscribe: str) -> Path:
+    """A ULog: header, flag bits, the format messages, one subscription (``A``) and one data
+    message of the subscribed type."""
+
+    def msg(typ: bytes, body: bytes) -> bytes:
+        return struct.pack("<HB", len(body), typ[0]) + body
+
+    out = b"ULog\x01\x12\x35\x01" + struct.pack("<Q", 1000)
+    out += msg(b"B", bytes(40))
+    for f in formats:
+        out += msg(b"F", f.encode())
+    out += msg(b"A", struct.pack("<BH", 0, 1) + subscribe.encode())
+    out += msg(b"D", struct.pack("<HQ", 1, 2000) + bytes(8))
+    path.write_bytes(out)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("formats", "said"),
+    [
+        (
+            (
+                "inner:uint64_t timestamp;uint8_t[65535] x;",
+                "outer:uint64_t timestamp;inner[65535] y;",
+            ),
+            "ULog message type 'outer' expands beyond 100000 fields (nested arrays): the log is "
+            "too large to read",
+        ),
+        (
+            ("loop:uint64_t timestamp;loop[2] again;",),
+            "not a readable ULog: message type 'loop' contains itself (loop -> loop)",
+        ),
+    ],
+    ids=["nested-65535x65535", "contains-itself"],
+)
+def test_ulog_types_that_expand_without_bound_are_refused_under_1_gb(
+    formats: tuple[str, ...], said: str, tmp_path: Path
+) -> None:
+    """164 bytes whose nested struct arrays flatten to 4.3e9 fields (pyulog grew past 3.4 GB
+    in 120 s), and a type that contains itself (RecursionError, exit 1)."""
+    name = formats[-1].partition(":")[0]
+    path = _ulog(tmp_path / "bomb.ulg", *formats, subscribe=name)
+    assert path.stat().st_size < 300
+    for command in ("info", "identify"):
+        code, err, peak = _run_measured(command, str(path))
+        assert code == 2, err
+        _one_line(err, path, said)
+        assert peak < GB
+
+
+# -- CSV --------------------------------------------------------------------------------------
+def test_a_200_mb_csv_line_is_refused_under_1_gb(tmp_path: Path) -> None:
+    """One line of 200 MB (main held 7-11 copies of the text: 3.5-5.4 GB for 500 MB)."""
+    from quadlog.io.containers.tabular import MAX_CSV_LINE
+
+    path = tmp_path / "long.csv"
+    with path.open("wb") as fh:
+        fh.write(b"t,p_x,p_y,p_z,v_x,v_y,v_z,q_w,q_x,q_y,q_z\n0,0,0,0,0,0,0,1,0,0,0\n")
+        fh.write(b"0.01," + b"1" * (200 * 10**6) + b"\n")
+    for command in ("info", "identify"):
+        code, err, peak = _run_measured(command, str(path))
+        assert code == 2
+        _one_line(err, path, f"line 3 is longer than {MAX_CSV_LINE} bytes")
+        assert peak < GB, f"peak {peak / 1e6:.0f} MB"
+
+
+# -- rosbag2 ----------------------------------------------------------------------------------
+def _rosbag2_poses(path: Path, mode: str) -> Path:
+    """A rosbag2 bag (rosbags' writer, sqlite3) of 20 PoseStamped on /pose, zstd-compressed
+    per message or per file."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    typ = "geometry_msgs/msg/PoseStamped"
+    w = Writer(path, version=8)
+    w.set_compression(getattr(CompressionMode, mode.upper()), CompressionFormat.ZSTD)
+    with w:
+        conn = w.add_connection("/pose", typ, typestore=store)
+        for i in range(20):
+            ns = (i + 1) * 10_000_000
+            msg = T[typ](
+                header=T["std_msgs/msg/Header"](
+                    stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=ns), frame_id="map"
+                ),
+                pose=T["geometry_msgs/msg/Pose"](
+                    position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=1.0),
+                    orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                ),
+            )
+            w.write(conn, ns, bytes(store.serialize_cdr(msg, typ)))
+    return path
+
+
+def test_a_rosbag2_message_that_expands_to_1_gib_is_refused_under_1_gb(tmp_path: Path) -> None:
+    import sqlite3
+
+    bag = _rosbag2_poses(tmp_path / "bag", "message")
+    (db,) = bag.glob("*.db3")
+    with sqlite3.connect(db) as con:
+        con.execute("UPDATE messages SET data = ? WHERE id = 3", (_zstd_zeros(1024),))
+    assert sum(f.stat().st_size for f in bag.iterdir()) < 200_000
+    code, err, peak = _run_measured("identify", str(bag))
+    assert code == 2
+    _one_line(err, bag, "a message of /pose expands beyond 67108864 bytes")
+    assert peak < GB, f"peak {peak / 1e6:.0f} MB"
+
+
+def test_a_rosbag2_storage_file_that_expands_to_1_gib_is_refused_under_1_gb(
+    tmp_path: Path,
+) -> None:
+    bag = _rosbag2_poses(tmp_path / "bag", "file")
+    (stored,) = [f for f in bag.iterdir() if f.name != "metadata.yaml"]
+    stored.write_bytes(_zstd_zeros(1024))
+    for command in ("info", "identify"):
+        code, err, peak = _run_measured(command, str(bag))
+        assert code == 2
+        _one_line(err, bag, f"storage file {stored.name} expands beyond 67108864 bytes")
+        assert peak < GB, f"peak {peak / 1e6:.0f} MB"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import mmap
 import os
 import sqlite3
@@ -33,7 +34,7 @@ from quadlog.io.containers._decode import (
     select_fields,
 )
 from quadlog.io.errors import LogReadError
-from quadlog.io.raw import SUPPORTED_ENCODINGS, RawLog, Series, TopicInfo
+from quadlog.io.raw import MAX_EXPANSION_ENV, SUPPORTED_ENCODINGS, RawLog, Series, TopicInfo
 
 #: Per topic, prefixes of the field names to decode (topics not named: every field).
 Fields = Mapping[str, Sequence[str]]
@@ -143,6 +144,44 @@ def zstd_decompress(data: bytes | memoryview) -> bytes:
     return _zstd()(data)
 
 
+def zstd_bounded(data: bytes | memoryview, limit: int, what: str) -> bytes:
+    """zstd frames decompressed, one after another, to at most ``limit`` bytes: a stream that
+    holds more is refused (:class:`TooLargeError`) having produced ``limit + 1`` bytes."""
+    try:
+        from compression import zstd  # Python >= 3.14
+    except ImportError:
+        from backports import zstd
+    parts: list[bytes] = []
+    left, rest = limit + 1, bytes(data)
+    while rest and left > 0:
+        dec = zstd.ZstdDecompressor()
+        try:
+            parts.append(dec.decompress(rest, max_length=left))
+            left -= len(parts[-1])
+            while not dec.eof and left > 0 and not dec.needs_input:
+                parts.append(dec.decompress(b"", max_length=left))
+                left -= len(parts[-1])
+        except zstd.ZstdError as err:
+            raise ReadError(f"{what} cannot be zstd-decompressed ({first_line(err)})") from err
+        if left <= 0:
+            break
+        if not dec.eof:
+            raise ReadError(f"{what} is not a complete zstd stream (the file is damaged)")
+        rest = dec.unused_data
+    out = b"".join(parts)
+    if len(out) > limit:
+        raise TooLargeError(
+            f"{what} expands beyond {limit} bytes ({len(data)} stored; limit "
+            f"{max_expansion():g}x, {MAX_EXPANSION_ENV} or --max-expansion)"
+        )
+    return out
+
+
+def expansion_limit(stored: int) -> int:
+    """The most ``stored`` compressed bytes may expand to (:class:`Budget`'s rule for one)."""
+    return int(max(max_expansion() * stored, CHUNK_FLOOR))
+
+
 #: The largest chunk read (uncompressed bytes): a stated size beyond it is refused before
 #: anything is allocated. MCAP writers cut chunks of 1-64 MiB.
 MAX_CHUNK = 1 << 30
@@ -150,9 +189,6 @@ MAX_CHUNK = 1 << 30
 # LZ4 (about 255)
 _RATIO = {"": 1, "zstd": 1 << 15, "lz4": 256}
 
-#: The environment variable that sets how many times its stored size a compressed chunk may
-#: expand to (default :data:`DEFAULT_MAX_EXPANSION`); the CLI's ``--max-expansion``.
-MAX_EXPANSION_ENV = "QUADLOG_MAX_EXPANSION"
 DEFAULT_MAX_EXPANSION = 64.0
 #: Any chunk may expand to this many bytes, whatever its ratio (a writer's chunk of zeros or
 #: of a repeated message compresses far beyond 64x: rosbag cuts 768 KiB, MCAP 1-64 MiB).
@@ -346,8 +382,19 @@ def _decode_group(
         heads = {bytes(p[:4]) for p in raw.pick(range(min(len(raw), 8)))}
         zstd_payloads = heads == {ZSTD_MAGIC}
     if zstd_payloads:
+        budget = Budget(sum(len(p) for p in raw.payloads()))
+        keys = itertools.count()
+
+        def one(payload: bytes | memoryview) -> bytes:
+            n = len(payload)
+            out = zstd_bounded(payload, expansion_limit(n), f"a message of {c.topic}")
+            budget.take(next(keys), f"a message of {c.topic}", n, len(out))
+            return out
+
         try:
-            raw = raw.map_payloads(zstd_decompress)
+            raw = raw.map_payloads(one)
+        except TooLargeError:
+            raise
         except Exception as err:
             raise DecodeError(f"payloads cannot be zstd-decompressed ({first_line(err)})") from err
     if c.encoding == "json":
@@ -453,6 +500,8 @@ def assemble(
         except DecodeError as err:
             failed.append(f"{topic} ({conns[0].msgtype or 'no type'}: {err})")
             continue
+        except TooLargeError:
+            raise  # the file is refused whole, not one topic of it
         except Exception as err:  # a decoder bug must not cost the other topics
             reason = f"decoder error {type(err).__name__}: {first_line(err)}"
             failed.append(f"{topic} ({conns[0].msgtype or 'no type'}: {reason})")

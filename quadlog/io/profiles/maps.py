@@ -42,7 +42,6 @@ from typing import Any
 
 from quadlog.io.errors import LogReadError
 from quadlog.io.profiles.columns import ColumnMap, parse_column_map
-from quadlog.io.profiles.thrust import THRUST_UNITS
 from quadlog.io.raw import RawLog, TopicInfo
 from quadlog.model.flightlog import MASS_RANGE
 
@@ -185,7 +184,7 @@ def load_map(path: str | Path) -> TopicMap:
             src,
             "units.thrust",
             units.get("thrust", "newton"),
-            THRUST_UNITS,
+            ("newton", "mass_normalized", "normalized"),
         )
     )
     mass = data.get("vehicle", {}).get("mass")
@@ -277,7 +276,8 @@ _DAMAGE = ("truncated", "corrupt", "beyond", "too large")
 
 def _no_pose(raw: RawLog) -> str:
     """One line: no pose topic; what the log has (with the encodings quadlog cannot decode,
-    and which it can), and the damage that may have cost the pose topic."""
+    and which it can). When part of the file could not be read (a truncation, a corrupt
+    chunk) that is the cause named first: the pose topic may be in the part that was lost."""
     from quadlog.io.raw import SUPPORTED_ENCODINGS
 
     decodable = (*SUPPORTED_ENCODINGS, "ulog")
@@ -290,7 +290,9 @@ def _no_pose(raw: RawLog) -> str:
     if any(t.encoding not in decodable for t in raw.topics):
         text += f"; quadlog decodes the message encodings {', '.join(SUPPORTED_ENCODINGS)}"
     damage = [w for w in raw.warnings if any(k in w for k in _DAMAGE)]
-    return text + "".join(f" ({w})" for w in damage)
+    if damage:
+        return "; ".join(damage) + f"; in what was read, {text}"
+    return text
 
 
 def detect_profile(raw: RawLog) -> TopicMap:
