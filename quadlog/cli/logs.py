@@ -530,7 +530,7 @@ def view(
         from numpy.typing import NDArray
 
         from quadlog.io.atomic import atomic_output, check_output_path
-        from quadlog.report.view import record_flights, viewer_or_error
+        from quadlog.report.view import record_flights, save_recording, viewer_or_error
         from quadlog.workflows.logs import open_logs
 
         if save is None:
@@ -568,9 +568,7 @@ def view(
             record_flights(flights, spawn=True, extras=gappy)
             return
         with atomic_output(save) as tmp:
-            rec = record_flights(flights, save=tmp, extras=gappy)
-            rec.flush()
-            rec.disconnect()  # closes the file sink before the rename
+            save_recording(flights, tmp, extras=gappy, target=save)
         from quadlog.cli.render import say
 
         say(f"recording written: {save}")

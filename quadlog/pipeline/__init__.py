@@ -26,6 +26,7 @@ from typing import Any
 
 from quadlog.pipeline.spec import (
     PipelineError,
+    check_output_folder,
     check_outputs_apart,
     find_pipeline,
     load_spec,
@@ -62,6 +63,7 @@ def run_pipeline(
         raise PipelineError(
             "load", str(out), f"cannot create the output directory: {err.strerror}"
         ) from None
+    check_output_folder(out)
     summary: dict[str, Any] = {
         "pipeline": str(spec.path),
         "output": str(out),

@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import os
 import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -391,6 +392,32 @@ def check_outputs_apart(out: Path, inputs: list[str]) -> None:
                     f"is an input but lies in {out / name}, which this run writes; "
                     "move it or choose another -o",
                 )
+
+
+def check_output_folder(out: Path) -> None:
+    """Before the first stage: every path a run writes (``logs/``, ``tables/``, ``figures/``,
+    the report, the recording, the state file) lies inside ``out`` once resolved (a symbolic
+    link there, to anywhere, is refused: the run writes only inside ``-o``), and ``out`` can be
+    written (a read-only folder fails now, not after the first stage)."""
+    import tempfile
+
+    for name in _MANAGED:
+        p = out / name
+        if p.is_symlink():
+            raise PipelineError(
+                "load",
+                str(p),
+                f"is a symbolic link (to {os.readlink(p)}): quadlog run writes only inside "
+                f"{out}; remove the link or choose another -o",
+            )
+        check_inside(out, p)
+    try:
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".quadlog-probe-"):
+            pass
+    except OSError as err:
+        raise PipelineError(
+            "load", str(out), f"the output directory cannot be written: {err.strerror}"
+        ) from None
 
 
 def check_inside(out: Path, p: Path) -> None:

@@ -243,5 +243,50 @@ def record_flights(
         collapse_panels=True,
     )
     rec.send_blueprint(blueprint)
-    rec.flush()
+    if save is None:
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
     return rec
+
+
+FLUSH_TIMEOUT_S = 60.0
+"""How long a recording's flush may wait for its sink (a full disk must not hang a run)."""
+
+_RRD_FOOTER = b"RRF2FOOT"  # rerun's .rrd ends with its footer (``save(..., write_footer=True)``)
+
+
+def save_recording(
+    flights: Mapping[str, FlightLog],
+    path: str | Path,
+    extras: Mapping[str, Mapping[str, NDArray[np.float64]]] | None = None,
+    target: str | Path | None = None,
+) -> None:
+    """Write the recording of ``flights`` to ``path`` (a temporary the caller renames to
+    ``target``, the name errors give) and
+    check that it is whole: the flush waits at most :data:`FLUSH_TIMEOUT_S`, and a file the
+    sink could not finish (a full disk, a size limit: rerun only logs the sink's error) is an
+    :class:`~quadlog.errors.OutputError`, never a truncated recording put in place."""
+    from quadlog.errors import OutputError
+
+    name = str(target if target is not None else path)
+    # rerun's own log lines (its file sink's errors) would follow the one-line refusal: its
+    # logger is off for a recording written to a file (set before rerun is first imported)
+    os.environ.setdefault("RUST_LOG", "off")
+    rec = record_flights(flights, save=path, extras=extras)
+    try:
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+    except Exception as err:  # rerun raises its own error type on a timeout
+        raise OutputError(name, f"the recording's sink did not finish: {err}") from None
+    rec.disconnect()  # closes the file sink
+    p = Path(path)
+    size = p.stat().st_size if p.is_file() else 0
+    tail = b""
+    if size:
+        with p.open("rb") as fh:
+            fh.seek(max(0, size - 32))
+            tail = fh.read()
+    if _RRD_FOOTER not in tail:
+        raise OutputError(
+            name,
+            f"the recording is incomplete ({size} bytes written, no closing footer): the disk "
+            "is full or a file-size limit cut it",
+        )

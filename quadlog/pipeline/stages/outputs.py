@@ -205,10 +205,8 @@ def _write_rrd(path: Path, logs: dict[str, str]) -> None:
     """One rerun recording of ``logs`` (name: path), side by side."""
     from quadlog.io import read_log
     from quadlog.io.atomic import atomic_output
-    from quadlog.report.view import record_flights
+    from quadlog.report.view import save_recording
 
     chosen = {k: read_log(src) for k, src in logs.items()}
     with atomic_output(path) as tmp:
-        rec = record_flights(chosen, save=tmp)
-        rec.flush()
-        rec.disconnect()  # closes the file sink before the rename
+        save_recording(chosen, tmp, target=path)
