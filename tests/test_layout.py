@@ -10,6 +10,12 @@ with ``ast``:
   ``pipeline`` no ``cli``: the command line and the pipelines call the workflows;
 - inside ``io``, containers (file -> RawLog) import no profile, writer or the facade; profiles
   (RawLog -> columns) no writer or facade; writers no facade;
+- profiles open no log: they import no file-reading module (mcap's and rosbags' readers,
+  pyulog, pymavlink, pyarrow's file readers, sqlite3, mmap; quadlog's registry, sniffer and
+  facade; a container's ``read_*``/``scan_*``/``check_*`` functions) and call no ``open``,
+  ``read_bytes`` or ``read_text``: what a file holds beside its topics (metadata records,
+  attachments, String topics) reaches them in the RawLog. The one file a profile reads is the
+  user's topic map (``maps.load_map``, TOML configuration, not a log);
 - imports form no cycle, at any level (an import inside a function counts);
 - private names stay private: a ``_name`` (not a dunder) is used only in the module that
   defines it (no ``from M import _name``, no ``M._name`` elsewhere); a private module (a file
@@ -150,6 +156,131 @@ def _io_room(module: str) -> str:
 
 def test_dependencies_point_one_way() -> None:
     assert _violations() == []
+
+
+# modules that read files: third-party log readers, and quadlog's doors to the containers
+FILE_READERS = (
+    "mcap.reader",
+    "mcap.stream_reader",
+    "mcap.records",
+    "mcap_ros1",
+    "mcap_ros2",
+    "rosbags.rosbag1",
+    "rosbags.rosbag2",
+    "rosbags.highlevel",
+    "rosbags.convert",
+    "pyulog",
+    "pymavlink",
+    "pyarrow.parquet",
+    "pyarrow.csv",
+    "pyarrow.feather",
+    "pyarrow.ipc",
+    "pandas",
+    "sqlite3",
+    "mmap",
+    "io",
+    "quadlog.io.registry",
+    "quadlog.io.detect",
+    "quadlog.io.ingest",
+    "quadlog.io.info",
+    "quadlog.io.cache",
+)
+READ_CALLS = ("open", "read_bytes", "read_text", "fdopen")
+# (file, function) of profiles that read a file, and why: configuration, never a log
+PROFILE_FILE_READS = {("maps.py", "load_map"): "the user's topic map (TOML)"}
+
+
+def _reads_files(path: Path, root: Path = ROOT) -> list[str]:
+    """Where a profile module reads a file itself: an import of a file-reading module (or of a
+    container's reading function) and every ``open``/``read_bytes``/``read_text`` call."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    package = _module_name(path, root).rpartition(".")[0]
+    out: list[str] = []
+
+    def visit(node: ast.AST, func: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            where = f"{path.name}:{getattr(child, 'lineno', 0)}"
+            names: list[str] = []
+            if isinstance(child, ast.Import):
+                names = [a.name for a in child.names]
+            elif isinstance(child, ast.ImportFrom):
+                base = _resolve(child, package)
+                names = [base]
+                if base.startswith("quadlog.io.containers"):
+                    names += [
+                        f"{base}.{a.name}"
+                        for a in child.names
+                        if a.name.startswith(("read_", "scan_", "check_", "mapped"))
+                    ]
+                else:
+                    names += [f"{base}.{a.name}" for a in child.names]
+            for n in names:
+                if any(n == m or n.startswith(m + ".") for m in FILE_READERS):
+                    out.append(f"{where} imports {n}")
+                elif n.startswith("quadlog.io.containers.") and n.rpartition(".")[2].startswith(
+                    ("read_", "scan_", "check_", "mapped")
+                ):
+                    out.append(f"{where} imports the container reader {n}")
+            if isinstance(child, ast.Call):
+                f = child.func
+                called = (
+                    f.id
+                    if isinstance(f, ast.Name)
+                    else f.attr
+                    if isinstance(f, ast.Attribute)
+                    else ""
+                )
+                if called in READ_CALLS and (path.name, func) not in PROFILE_FILE_READS:
+                    out.append(f"{where} calls {called}()")
+            name = func
+            if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef) and not func:
+                name = child.name
+            visit(child, name)
+
+    visit(tree, "")
+    return out
+
+
+def test_profiles_open_no_files() -> None:
+    """Profiles interpret the RawLog they are handed; the containers read the file."""
+    found = []
+    for path in sorted((ROOT / "io" / "profiles").glob("*.py")):
+        found += _reads_files(path)
+    assert found == []
+
+
+def test_the_file_reading_check_sees_each_kind(tmp_path: Path) -> None:
+    """A made-up profile that reads its file every way the check knows is caught each time;
+    the topic map's reader is the one exception, and only in its own function."""
+    prof = tmp_path / "quadlog" / "io" / "profiles"
+    prof.mkdir(parents=True)
+    (prof / "own.py").write_text(
+        "from mcap.reader import make_reader\n"
+        "import rosbags.rosbag1\n"
+        "from quadlog.io.registry import read_raw\n"
+        "from quadlog.io.containers.bag import read_bag, STRING_TYPE\n"
+        "def f(p):\n"
+        "    with open(p) as fh:\n"
+        "        return fh.read(), p.read_bytes()\n",
+        encoding="utf-8",
+    )
+    (prof / "maps.py").write_text(
+        "def load_map(p):\n    return p.open('rb')\ndef other(p):\n    return p.read_text()\n",
+        encoding="utf-8",
+    )
+    own = _reads_files(prof / "own.py", tmp_path / "quadlog")
+    maps = _reads_files(prof / "maps.py", tmp_path / "quadlog")
+    assert own == [
+        "own.py:1 imports mcap.reader",
+        "own.py:1 imports mcap.reader.make_reader",
+        "own.py:2 imports rosbags.rosbag1",
+        "own.py:3 imports quadlog.io.registry",
+        "own.py:3 imports quadlog.io.registry.read_raw",
+        "own.py:4 imports the container reader quadlog.io.containers.bag.read_bag",
+        "own.py:6 calls open()",
+        "own.py:7 calls read_bytes()",
+    ]
+    assert maps == ["maps.py:4 calls read_text()"]
 
 
 def _graph(

@@ -379,7 +379,7 @@ def test_mcap_chunk_damage_is_an_error_not_data(tmp_path: Path) -> None:
         raw[ci.chunk_start_offset + ci.chunk_length // 2] ^= 0x40
     q = tmp_path / "chunk.mcap"
     q.write_bytes(bytes(raw))
-    from quadlog.io.profiles.quadlog import flightlog_from_ros_topics
+    from quadlog.io import flightlog_from_ros_topics
 
     with pytest.raises(LogReadError):
         flightlog_from_ros_topics(q)

@@ -23,9 +23,8 @@ from quadlog.io.containers.tabular import read_csv, read_parquet
 from quadlog.io.detect import FORMAT_SUFFIXES, LogFormat, detect_format
 from quadlog.io.errors import LogReadError
 from quadlog.io.info import describe
-from quadlog.io.ingest import open_log
+from quadlog.io.ingest import flightlog_from_ros_topics, open_log, read_quadlog_ros
 from quadlog.io.profiles.maps import TopicMap, load_map
-from quadlog.io.profiles.quadlog import flightlog_from_ros_topics, read_quadlog_ros
 from quadlog.io.registry import read_raw, scan_raw
 from quadlog.io.writers.ros import write_bag, write_mcap
 from quadlog.io.writers.tabular import write_csv, write_parquet

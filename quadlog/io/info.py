@@ -57,8 +57,10 @@ def _describe_table(path: Path, fmt: str, out: dict[str, Any]) -> None:
 def _describe_mcap(path: Path, out: dict[str, Any]) -> None:
     from mcap.reader import make_reader
 
+    from quadlog.io.containers.mcap import check_mcap_complete
+
     source = str(path)
-    ros.check_mcap_complete(path)
+    check_mcap_complete(path)
     with path.open("rb") as fh:
         reader = make_reader(fh)
         header = reader.get_header()
@@ -119,7 +121,9 @@ def _describe_bag(path: Path, out: dict[str, Any]) -> None:
             # rosbags reports end_time one nanosecond after the last message.
             out["duration_s"] = (reader.end_time - 1 - reader.start_time) / 1e9
             out["start_time_ns"] = int(reader.start_time)
-    texts = ros.bag_texts(path)
+    from quadlog.io.containers.bag import read_bag
+
+    texts = read_bag(path, (), texts=ros.TEXT_TOPICS).texts
     if ros.TOPIC_META in texts:
         meta = meta_from_json(texts[ros.TOPIC_META], source, f"topic {ros.TOPIC_META}")
         out["profile"] = PROFILE_QUADLOG

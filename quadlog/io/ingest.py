@@ -21,7 +21,7 @@ from quadlog.io.profiles.ros import build_flightlog, used_fields
 from quadlog.io.raw import RawLog
 from quadlog.model.flightlog import FlightLog, LogMeta, check_log, time_base_evidence
 
-__all__ = ["open_log"]
+__all__ = ["flightlog_from_ros_topics", "open_log", "read_quadlog_ros"]
 
 
 def _with_mass(log: FlightLog, mass: float | None) -> FlightLog:
@@ -38,13 +38,14 @@ def _written_by_quadlog(scanned: RawLog, chosen: TopicMap) -> bool:
     the bag's ``/quadlog/metadata`` topic), not merely topics that happen to be named so."""
     if scanned.format not in ("mcap", "ros1bag") or chosen.profile != "quadlog-sim":
         return False
+    from quadlog.io.profiles.quadlog import META_RECORD, TOPIC_META
+
     if scanned.format == "mcap":
         # a complete file only: a truncated one is read from its topics, up to the cut, with
         # the reader's warning (its exact table, at the end of the file, is lost anyway)
-        records = scanned.metadata.get("records") or {}
         complete = scanned.metadata.get("summary") is True
-        return complete and isinstance(records, dict) and "quadlog" in records
-    return scanned.topic_info("/quadlog/metadata") is not None
+        return complete and META_RECORD in scanned.metadata_records
+    return scanned.topic_info(TOPIC_META) is not None
 
 
 def _check_time_base(log: FlightLog, path: str | os.PathLike[str]) -> None:
@@ -55,13 +56,62 @@ def _check_time_base(log: FlightLog, path: str | os.PathLike[str]) -> None:
         raise LogValidationError("t", None, why, str(path))
 
 
+def _read_own(path: str | os.PathLike[str], exact: bool) -> FlightLog:
+    """quadlog's own MCAP or ROS 1 bag through the containers: the attachment (CRC checked),
+    the metadata records, the bag's String topics and the numeric topics are read here and
+    handed to the quadlog profile in a RawLog; the profile opens nothing."""
+    from quadlog.errors import QuadlogError
+    from quadlog.io.containers.mcap import check_mcap_complete
+    from quadlog.io.containers.tabular import check_input_file
+    from quadlog.io.detect import detect_format
+    from quadlog.io.profiles import quadlog as own
+    from quadlog.io.registry import read_raw, scan_raw
+
+    p = check_input_file(path)
+    kind = detect_format(p)
+    if kind not in ("mcap", "ros1bag"):
+        raise LogReadError(str(path), f"not an MCAP file or ROS 1 bag (the content is {kind})")
+    try:
+        if kind == "mcap":
+            check_mcap_complete(p)
+            head = read_raw(p, (), attachments=(own.ATTACHMENT_NAME,) if exact else ())
+            log = own.restore_exact(head) if exact else None
+            if log is not None:
+                return log
+        else:
+            head = scan_raw(p)
+        raw = read_raw(p, own.numeric_topics(head), texts=own.TEXT_TOPICS)
+        return own.flightlog_from_quadlog_topics(raw)
+    except QuadlogError:
+        raise
+    except Exception as err:  # a reader leaks nothing but LogReadError (lz4 raises RuntimeError)
+        what = "MCAP file" if kind == "mcap" else "ROS 1 bag"
+        reason = f"corrupt or truncated {what} ({own.first_line(err)})"
+        raise LogReadError(str(path), reason) from err
+
+
+def read_quadlog_ros(path: str | os.PathLike[str]) -> FlightLog:
+    """Read a file written by :func:`~quadlog.io.writers.ros.write_mcap` or ``write_bag``.
+
+    MCAP: the ``flightlog.parquet`` attachment restores the log exactly (bitwise, with its
+    metadata); without it the log is rebuilt from the topics. Bag: rebuilt from the topics and
+    the ``/quadlog/metadata`` message (see :func:`flightlog_from_ros_topics`).
+    """
+    return _read_own(path, exact=True)
+
+
+def flightlog_from_ros_topics(path: str | os.PathLike[str]) -> FlightLog:
+    """Rebuild a FlightLog from quadlog's ROS topics alone (ENU/FLU -> NED/FRD), MCAP or ROS 1
+    bag, ignoring the MCAP attachment (see
+    :func:`~quadlog.io.profiles.quadlog.flightlog_from_quadlog_topics`)."""
+    return _read_own(path, exact=False)
+
+
 def _quadlog_own(path: str | os.PathLike[str], mass: float | None) -> FlightLog:
     """A log quadlog wrote: restored exactly from its attachment (MCAP, CRC checked), else
     rebuilt from its topics with the metadata it recorded (ROS 1 bag). Either way it is the
     FlightLog that was written, columns and metadata, as through every other door; nothing is
     added to its metadata, so that it stays equal to the Parquet of the same flight."""
-    from quadlog.io.profiles.quadlog import read_quadlog_ros
-
     return _with_mass(read_quadlog_ros(path), mass)
 
 

@@ -71,7 +71,14 @@ class TopicInfo:
 
 @dataclasses.dataclass
 class RawLog:
-    """What a reader returns: topics, decoded series, metadata and warnings."""
+    """What a reader returns: topics, decoded series, metadata and warnings.
+
+    Beside the series, what a container holds for a profile to interpret, so that profiles
+    never open the file: ``metadata_records`` (an MCAP file's metadata records, name -> its
+    string map; every one the file has), ``attachments`` (the data of the MCAP attachments
+    asked for by name, each handed over only once its CRC is checked) and ``texts`` (the first
+    ``std_msgs/String`` of each topic asked for, ROS 1 bags).
+    """
 
     path: str
     format: str  # "mcap", "ros1bag", "rosbag2", "ulog"
@@ -81,6 +88,9 @@ class RawLog:
     warnings: list[str] = dataclasses.field(default_factory=list)
     start_ns: int | None = None  # earliest log time, None when the file has no messages
     end_ns: int | None = None  # latest log time
+    metadata_records: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
+    attachments: dict[str, bytes] = dataclasses.field(default_factory=dict)
+    texts: dict[str, str] = dataclasses.field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
@@ -98,4 +108,3 @@ class RawLog:
 
 SUPPORTED_ENCODINGS = ("cdr", "ros1", "json")
 """The message encodings quadlog's ROS readers decode (every other is listed, not decoded)."""
-

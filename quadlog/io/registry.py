@@ -32,7 +32,19 @@ class ContainerReader(Protocol):
 
     def scan(self, path: Path_) -> RawLog: ...
 
-    def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog: ...
+    def read(
+        self,
+        path: Path_,
+        topics: Collection[str] | None,
+        fields: Fields,
+        *,
+        attachments: Collection[str] = (),
+        texts: Collection[str] = (),
+    ) -> RawLog:
+        """``attachments``: names of attachments whose data to hand over (CRC checked; MCAP);
+        ``texts``: topics whose first ``std_msgs/String`` to hand over (ROS 1 bags). A format
+        that holds neither ignores them."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -45,11 +57,22 @@ class _Ros:
         scan = {"mcap": mcap.scan_mcap, "ros1bag": bag.scan_bag, "rosbag2": rosbag2.scan_rosbag2}
         return scan[self.name](path)
 
-    def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog:
+    def read(
+        self,
+        path: Path_,
+        topics: Collection[str] | None,
+        fields: Fields,
+        *,
+        attachments: Collection[str] = (),
+        texts: Collection[str] = (),
+    ) -> RawLog:
         from quadlog.io.containers import bag, mcap, rosbag2
 
-        read = {"mcap": mcap.read_mcap, "ros1bag": bag.read_bag, "rosbag2": rosbag2.read_rosbag2}
-        return read[self.name](path, topics, fields)
+        if self.name == "mcap":
+            return mcap.read_mcap(path, topics, fields, attachments=attachments)
+        if self.name == "ros1bag":
+            return bag.read_bag(path, topics, fields, texts=texts)
+        return rosbag2.read_rosbag2(path, topics, fields)
 
 
 @dataclass(frozen=True)
@@ -61,7 +84,15 @@ class _Ulog:
 
         return scan_ulog(path)
 
-    def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog:
+    def read(
+        self,
+        path: Path_,
+        topics: Collection[str] | None,
+        fields: Fields,
+        *,
+        attachments: Collection[str] = (),
+        texts: Collection[str] = (),
+    ) -> RawLog:
         from quadlog.io.containers.ulog import read_ulog
 
         return read_ulog(path, topics)  # a ULog's topics are flat already: fields are cheap
@@ -76,7 +107,15 @@ class _DataFlash:
 
         return scan_dataflash(path)
 
-    def read(self, path: Path_, topics: Collection[str] | None, fields: Fields) -> RawLog:
+    def read(
+        self,
+        path: Path_,
+        topics: Collection[str] | None,
+        fields: Fields,
+        *,
+        attachments: Collection[str] = (),
+        texts: Collection[str] = (),
+    ) -> RawLog:
         from quadlog.io.containers.dataflash import read_dataflash
 
         return read_dataflash(path, topics)  # one type is one fixed layout: fields are cheap
@@ -110,10 +149,19 @@ def scan_raw(path: Path_) -> RawLog:
     return reader_for(path).scan(path)
 
 
-def read_raw(path: Path_, topics: Collection[str] | None = None, fields: Fields = None) -> RawLog:
+def read_raw(
+    path: Path_,
+    topics: Collection[str] | None = None,
+    fields: Fields = None,
+    *,
+    attachments: Collection[str] = (),
+    texts: Collection[str] = (),
+) -> RawLog:
     """Decode ``topics`` (all decodable ones when None) into per-topic series.
 
     ``fields``: for ROS logs, per topic, the prefixes of the field names to decode (the
-    others are not decoded at all); topics it does not name get every field.
+    others are not decoded at all); topics it does not name get every field. ``attachments``
+    and ``texts``: what else the file holds for a profile, handed over in the RawLog
+    (:class:`~quadlog.io.raw.RawLog`), so that no profile opens a file.
     """
-    return reader_for(path).read(path, topics, fields)
+    return reader_for(path).read(path, topics, fields, attachments=attachments, texts=texts)

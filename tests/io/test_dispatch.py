@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
 
 import numpy as np
@@ -200,7 +200,15 @@ def test_one_registry_reads_every_raw_format_and_takes_a_reader_of_ones_own(
             seen.append("scan")
             return RawLog(str(path), "mcap", [TopicInfo("/x", "std_msgs/msg/Empty", 7, "cdr")])
 
-        def read(self, path: object, topics: object, fields: object) -> RawLog:
+        def read(
+            self,
+            path: object,
+            topics: object,
+            fields: object,
+            *,
+            attachments: Collection[str] = (),
+            texts: Collection[str] = (),
+        ) -> RawLog:
             seen.append("read")
             return self.scan(path)
 

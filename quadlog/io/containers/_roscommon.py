@@ -114,6 +114,9 @@ class Source:
     decoded: dict[int, tuple[Decoded, NDArray[np.int64]]] = dataclasses.field(
         default_factory=dict
     )  # conn ids decoded while reading (StreamDecoder), with their log times
+    metadata_records: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
+    attachments: dict[str, bytes] = dataclasses.field(default_factory=dict)  # CRC checked
+    texts: dict[str, str] = dataclasses.field(default_factory=dict)  # std_msgs/String by topic
 
 
 Want = Callable[[str], bool]
@@ -406,6 +409,9 @@ def assemble(
         warnings=list(src.warnings),
         start_ns=src.start_ns,
         end_ns=src.end_ns,
+        metadata_records=dict(src.metadata_records),
+        attachments=dict(src.attachments),
+        texts=dict(src.texts),
     )
     if log.start_ns is not None and log.end_ns is not None and log.end_ns < log.start_ns:
         log.start_ns = log.end_ns = None

@@ -35,7 +35,7 @@ from quadlog.io.containers._roscommon import (
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog
 
-__all__ = ["read_bag", "scan_bag"]
+__all__ = ["STRING_TYPE", "read_bag", "scan_bag", "string_data"]
 
 
 def bound_chunks(reader: Any, path: Path) -> None:
@@ -70,7 +70,34 @@ def bound_chunks(reader: Any, path: Path) -> None:
         reader.chunks[pos] = Chunk(chunk.datasize, chunk.datapos, decompress)
 
 
-def _bag_source(path: Path, want: Want | None) -> Source:
+STRING_TYPE = "std_msgs/msg/String"
+
+
+def string_data(data: bytes | memoryview) -> str:
+    """The ``data`` of one ROS 1 ``std_msgs/String`` message (rosbags' deserialiser)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    msg: Any = get_typestore(Stores.ROS1_NOETIC).deserialize_ros1(data, STRING_TYPE)
+    return str(msg.data)
+
+
+def _texts(reader: Any, texts: Collection[str]) -> dict[str, str]:
+    """The first ``std_msgs/String`` of each topic in ``texts`` the bag has, by topic; a topic
+    of another type is refused (ReadError)."""
+    singles = [c for c in reader.connections if c.topic in texts]
+    for conn in singles:
+        if normalize_msgtype(conn.msgtype) != STRING_TYPE:
+            msg = f"topic {conn.topic!r} has type {conn.msgtype!r}, expected {STRING_TYPE!r}"
+            raise ReadError(msg)
+    out: dict[str, str] = {}
+    if singles:
+        for conn, _, raw in reader.messages(connections=singles):
+            if conn.topic not in out:
+                out[conn.topic] = string_data(raw)
+    return out
+
+
+def _bag_source(path: Path, want: Want | None, texts: Collection[str] = ()) -> Source:
     from rosbags.rosbag1 import Reader, ReaderError
 
     check_file(path)
@@ -113,6 +140,8 @@ def _bag_source(path: Path, want: Want | None) -> Source:
                     c.id: RawMessages.from_payloads(payloads[c.id], logs[c.id]) for c in chosen
                 }
                 src.read_counts = {c.id: len(payloads[c.id]) for c in chosen}
+            if texts:
+                src.texts = _texts(reader, texts)
     except ReaderError as err:
         raise ReadError(f"unreadable ROS 1 bag ({first_line(err)})") from err
     except (struct.error, AssertionError) as err:  # rosbags' own checks of the records
@@ -139,17 +168,22 @@ def read_bag(
     path: str | os.PathLike[str],
     topics: Collection[str] | None = None,
     fields: Fields | None = None,
+    *,
+    texts: Collection[str] = (),
 ) -> RawLog:
-    """Topics, counts and decoded series of a ROS 1 bag (all topics when ``topics`` is None).
+    """Topics, counts and decoded series of a ROS 1 bag (all topics when ``topics`` is None),
+    with the first ``std_msgs/String`` of each topic in ``texts`` the bag has
+    (``RawLog.texts``).
 
     Raises
     ------
     LogReadError
-        As :func:`scan_bag`. Requested topics the bag does not have are named in a warning.
+        As :func:`scan_bag`; a topic of ``texts`` that is not a String. Requested topics the
+        bag does not have are named in a warning.
     """
 
     def run() -> RawLog:
-        src = _bag_source(Path(path), topic_filter(topics))
+        src = _bag_source(Path(path), topic_filter(topics), texts)
         check_topics(src, topics)
         return assemble(src, topics, decode_topics=True, fields=fields)
 

@@ -62,9 +62,10 @@ from quadlog.io.containers._roscommon import (
     max_uncompressed,
     topic_filter,
 )
+from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog
 
-__all__ = ["read_mcap", "scan_mcap"]
+__all__ = ["check_mcap_complete", "read_mcap", "scan_mcap"]
 
 
 # -- MCAP -------------------------------------------------------------------------------------
@@ -224,6 +225,7 @@ class _Mcap:
         self.conns: dict[int, Conn] = {}
         self.channel_schema: dict[int, int] = {}  # channel id -> schema id
         self.attachments: dict[int, dict[str, Any]] = {}  # by record offset
+        self.attachment_lengths: dict[int, int] = {}  # by record offset, as its index states
         self.stat_record: tuple[int, int, int, int] | None = None  # messages/attach/meta/chunks
         self.want_ids: set[int] = set()
         self.stats: dict[int, int] | None = None
@@ -301,10 +303,11 @@ class _Mcap:
     def _attachment_index(self, p: int, end: int) -> None:
         if p + 40 > end:
             raise ReadError("record too short for its fields")
-        offset, _, log, create, size = struct.unpack_from("<QQQQQ", self.buf.data, p)
+        offset, length, log, create, size = struct.unpack_from("<QQQQQ", self.buf.data, p)
         name, p = self.buf.string(p + 40, end)
         media, _ = self.buf.string(p, end)
         self._add_attachment(offset, name, media, log, create, size)
+        self.attachment_lengths.setdefault(offset, length)
 
     def _add_attachment(
         self, offset: int, name: str, media: str, log: int, create: int, size: int
@@ -391,6 +394,7 @@ class _Mcap:
                         self.stat_record = None
                         self.chunk_indexes.clear()
                         self.attachments.clear()
+                        self.attachment_lengths.clear()
                         self.metadata_offsets.clear()
                         self.records.clear()
 
@@ -858,6 +862,43 @@ class _Mcap:
             f"prefix ({total} messages)"
         )
 
+    def attachment_data(self, name: str) -> bytes | None:
+        """The data of the attachment ``name`` once its CRC is checked, or None when the file
+        has none (or its record states no CRC: nobody vouched for those bytes, and a warning
+        says so). ReadError when the record is not where its index says, or fails its CRC.
+
+        The CRC covers everything in the record after its opcode and length, up to the CRC
+        itself (the ``mcap`` library skips attachment CRCs when reading, mcap 1.6
+        ``records.Attachment.read``).
+        """
+        size = self.buf.size
+        for off in sorted(self.attachments):
+            if self.attachments[off]["name"] != name:
+                continue
+            length = self.attachment_lengths.get(off)
+            if length is None and off >= 0 and off + 9 <= size:
+                length = 9 + self.buf.u64(off + 1)  # listed from the data section
+            if length is None or off < 0 or length < 9 + 32 or off + length > size:
+                raise ReadError(f"attachment {name!r}: index points outside the file")
+            rec = bytes(self.buf.data[off : off + length])
+            body = memoryview(rec)[9:]
+            if rec[0] != 0x09 or int.from_bytes(rec[1:9], "little") != len(body):
+                raise ReadError(f"attachment {name!r}: index points at another record")
+            stored = int.from_bytes(body[-4:], "little")
+            if stored == 0:
+                self.warnings.append(f"attachment {name!r} states no CRC; its data is not used")
+                return None
+            if zlib.crc32(body[:-4]) != stored:
+                raise ReadError(f"attachment {name!r} fails its CRC check (the file is damaged)")
+            pos = 16  # log_time, create_time
+            for _ in range(2):  # name, media type
+                pos += 4 + int.from_bytes(body[pos : pos + 4], "little")
+            n = int.from_bytes(body[pos : pos + 8], "little")
+            if pos + 8 + n + 4 != len(body):
+                raise ReadError(f"attachment {name!r}: its lengths do not add up")
+            return bytes(body[pos + 8 : pos + 8 + n])
+        return None
+
     # results
     def count(self, cid: int) -> int:
         if self.stats is not None:
@@ -885,7 +926,11 @@ class _Mcap:
 
 
 def mcap_source(
-    data: bytes | mmap.mmap, source: str, want: Want | None, stream: Streamer | None = None
+    data: bytes | mmap.mmap,
+    source: str,
+    want: Want | None,
+    stream: Streamer | None = None,
+    attachments: Collection[str] = (),
 ) -> Source:
     m = _Mcap(data, want, stream)
     m.open()
@@ -893,11 +938,14 @@ def mcap_source(
         m.scan()
     else:
         m.read()
+    found = {name: m.attachment_data(name) for name in attachments}
     conns = list(m.conns.values())
     for c in conns:
         c.count = m.count(c.id)
     start, end = m.time_range()
     src = Source(source, "mcap", conns, metadata=m.metadata(), warnings=m.warnings)
+    src.metadata_records = {name: dict(values) for name, values in m.records.items()}
+    src.attachments = {name: data for name, data in found.items() if data is not None}
     src.start_ns, src.end_ns = start, end
     src.counts_checked = m.stats is not None and not m.truncated
     if want is not None:
@@ -909,10 +957,27 @@ def mcap_source(
     return src
 
 
-def mcap_file_source(path: Path, want: Want | None, stream: Streamer | None = None) -> Source:
+def mcap_file_source(
+    path: Path,
+    want: Want | None,
+    stream: Streamer | None = None,
+    attachments: Collection[str] = (),
+) -> Source:
     check_file(path)
     with mapped(path) as mm:
-        return mcap_source(mm, str(path), want, stream)
+        return mcap_source(mm, str(path), want, stream, attachments)
+
+
+def check_mcap_complete(path: str | os.PathLike[str]) -> None:
+    """Refuse an MCAP file that does not end with its closing magic (cut, or unfinished)."""
+    p = Path(path)
+    size = p.stat().st_size
+    with p.open("rb") as fh:
+        if size < 2 * len(MCAP_MAGIC) + 9:
+            raise LogReadError(str(path), "truncated MCAP file (shorter than header + footer)")
+        fh.seek(-len(MCAP_MAGIC), os.SEEK_END)
+        if fh.read() != MCAP_MAGIC:
+            raise LogReadError(str(path), "truncated MCAP file (no closing magic; unfinished?)")
 
 
 def _streamer(fields: Fields | None) -> Streamer:
@@ -955,17 +1020,23 @@ def read_mcap(
     path: str | os.PathLike[str],
     topics: Collection[str] | None = None,
     fields: Fields | None = None,
+    *,
+    attachments: Collection[str] = (),
 ) -> RawLog:
-    """Topics, counts and decoded series of an MCAP file (all topics when ``topics`` is None).
+    """Topics, counts and decoded series of an MCAP file (all topics when ``topics`` is None),
+    with every metadata record (``RawLog.metadata_records``) and the data of the attachments
+    named in ``attachments`` (``RawLog.attachments``; each CRC checked, left out when the file
+    has none of that name or its record states no CRC).
 
     Raises
     ------
     LogReadError
-        As :func:`scan_mcap`. Requested topics the file does not have are named in a warning.
+        As :func:`scan_mcap`; an attachment asked for that fails its CRC or is not where its
+        index says. Requested topics the file does not have are named in a warning.
     """
 
     def run() -> RawLog:
-        src = mcap_file_source(Path(path), topic_filter(topics), _streamer(fields))
+        src = mcap_file_source(Path(path), topic_filter(topics), _streamer(fields), attachments)
         check_topics(src, topics)
         check_encodings(src, topics)
         return assemble(src, topics, decode_topics=True, fields=fields)

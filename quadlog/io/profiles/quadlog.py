@@ -39,20 +39,21 @@ Metadata. MCAP: a metadata record ``quadlog`` holding every LogMeta field JSON-e
 own key, plus ``frames``, ``software``, ``columns`` (JSON list of the FlightLog columns) and
 ``format``; a record ``scenario`` with ``toml`` when ``meta.extra['scenario_toml']`` exists; and
 the full NED FlightLog as the attachment ``flightlog.parquet``, from which
-:func:`read_quadlog_ros` restores the log exactly. ROS 1 bags have no metadata records: the
+:func:`restore_exact` restores the log exactly. ROS 1 bags have no metadata records: the
 LogMeta JSON is one ``std_msgs/String`` on ``/quadlog/metadata`` and the column list (JSON) one
 on ``/quadlog/columns``, both at the first stamp; reading a bag rebuilds the log from topics.
+
+This profile opens no file: the containers hand over the metadata records, the attachment
+(its CRC checked) and the bag's String topics in the :class:`~quadlog.io.raw.RawLog`, and
+:func:`quadlog.io.ingest.read_quadlog_ros` is the door that reads them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -64,9 +65,8 @@ from quadlog.conventions import (
     flu_to_frd,
     quat_enu_flu_to_ned_frd,
 )
-from quadlog.errors import MetadataError, QuadlogError
+from quadlog.errors import MetadataError
 from quadlog.io.containers.tabular import (
-    check_input_file,
     flightlog_from_columns,
     flightlog_from_parquet_bytes,
     meta_from_json,
@@ -83,6 +83,7 @@ __all__ = [
     "MSGTYPES",
     "POSE_TOPICS",
     "SETPOINT_COLUMNS",
+    "TEXT_TOPICS",
     "TOPIC_COLUMNS",
     "TOPIC_EXTRA",
     "TOPIC_META",
@@ -91,10 +92,12 @@ __all__ = [
     "VEC3_TOPICS",
     "WXYZ",
     "Messages",
-    "bag_texts",
+    "Written",
     "column_names",
-    "flightlog_from_ros_topics",
-    "read_quadlog_ros",
+    "flightlog_from_quadlog_topics",
+    "numeric_topics",
+    "restore_exact",
+    "written_from_raw",
 ]
 
 
@@ -303,9 +306,9 @@ class Messages:
 
 
 @dataclass
-class _Written:
+class Written:
     """What quadlog recorded beside its topics: the metadata, the column list, the exact table
-    (MCAP only, its CRC checked; None when the file has none)."""
+    (MCAP only, its CRC checked by the container; None when the file has none)."""
 
     meta: LogMeta | None
     columns: list[str] | None
@@ -316,16 +319,6 @@ def first_line(err: BaseException) -> str:
     """The first line of an exception's message (its type name when the message is empty)."""
     text = str(err).strip()
     return text.splitlines()[0] if text else type(err).__name__
-
-
-def check_mcap_complete(path: Path) -> None:
-    size = path.stat().st_size
-    with path.open("rb") as fh:
-        if size < 2 * len(MCAP_MAGIC) + 9:
-            raise LogReadError(str(path), "truncated MCAP file (shorter than header + footer)")
-        fh.seek(-len(MCAP_MAGIC), os.SEEK_END)
-        if fh.read() != MCAP_MAGIC:
-            raise LogReadError(str(path), "truncated MCAP file (no closing magic; unfinished?)")
 
 
 def meta_from_record(record: dict[str, str], source: str) -> LogMeta:
@@ -359,128 +352,38 @@ def _wrong_type(source: str, topic: str, got: str) -> LogReadError:
     return LogReadError(source, f"topic {topic!r} has type {got!r}, expected {MSGTYPES[topic]!r}")
 
 
-def _verified_attachment(fh: Any, reader: Any, source: str) -> bytes | None:
-    """The data of the ``flightlog.parquet`` attachment once its CRC is checked, or None when
-    the file has none (or no summary to find it by, or no CRC to check it with: the log is
-    then rebuilt from its topics, never restored from bytes nobody vouched for).
-
-    The ``mcap`` library skips attachment CRCs when reading (mcap 1.6
-    ``records.Attachment.read``), so the record is read and checked here: the CRC covers
-    everything in the record after its opcode and length, up to the CRC itself.
-    """
-    summary = reader.get_summary()
-    if summary is None:
-        return None
-    size = os.fstat(fh.fileno()).st_size
-    for idx in summary.attachment_indexes:
-        if idx.name != ATTACHMENT_NAME:
-            continue
-        if idx.offset < 0 or idx.length < 9 + 32 or idx.offset + idx.length > size:
-            raise LogReadError(
-                source, f"attachment {ATTACHMENT_NAME!r}: index points outside the file"
-            )
-        fh.seek(idx.offset)
-        rec = fh.read(idx.length)
-        body = memoryview(rec)[9:]
-        if rec[0] != 0x09 or int.from_bytes(rec[1:9], "little") != len(body):
-            raise LogReadError(
-                source, f"attachment {ATTACHMENT_NAME!r}: index points at another record"
-            )
-        stored = int.from_bytes(body[-4:], "little")
-        if stored == 0:
-            return None
-        if zlib.crc32(body[:-4]) != stored:
-            raise LogReadError(
-                source,
-                f"attachment {ATTACHMENT_NAME!r} fails its CRC check (the file is damaged)",
-            )
-        pos = 16  # log_time, create_time
-        for _ in range(2):  # name, media type
-            pos += 4 + int.from_bytes(body[pos : pos + 4], "little")
-        n = int.from_bytes(body[pos : pos + 8], "little")
-        if pos + 8 + n + 4 != len(body):
-            raise LogReadError(source, f"attachment {ATTACHMENT_NAME!r}: its lengths do not add up")
-        return bytes(body[pos + 8 : pos + 8 + n])
-    return None
+TEXT_TOPICS = (TOPIC_META, TOPIC_COLUMNS)
+"""The ROS 1 bag's String topics (metadata, column list) a reader hands over as text."""
 
 
-def _written_mcap(path: Path) -> _Written:
-    from mcap.reader import make_reader
-
-    source = str(path)
-    check_mcap_complete(path)
+def written_from_raw(raw: RawLog) -> Written:
+    """What quadlog recorded, from what the container handed over: the MCAP metadata record
+    ``quadlog`` and the ``flightlog.parquet`` attachment, or the bag's two String topics."""
+    source = raw.path
     meta: LogMeta | None = None
     columns: list[str] | None = None
-    with path.open("rb") as fh:
-        reader = make_reader(fh, validate_crcs=True)
-        for record in reader.iter_metadata():
-            if record.name == META_RECORD:
-                meta = meta_from_record(dict(record.metadata), source)
-                if "columns" in record.metadata:
-                    columns = columns_from_json(record.metadata["columns"], source)
-        attachment = _verified_attachment(fh, reader, source)
-    return _Written(meta, columns, attachment)
+    if raw.format == "mcap":
+        record = raw.metadata_records.get(META_RECORD)
+        if record is not None:
+            meta = meta_from_record(record, source)
+            if "columns" in record:
+                columns = columns_from_json(record["columns"], source)
+        return Written(meta, columns, raw.attachments.get(ATTACHMENT_NAME))
+    if TOPIC_META in raw.texts:
+        meta = meta_from_json(raw.texts[TOPIC_META], source, f"topic {TOPIC_META}")
+    if TOPIC_COLUMNS in raw.texts:
+        columns = columns_from_json(raw.texts[TOPIC_COLUMNS], source)
+    return Written(meta, columns, None)
 
 
-def bag_texts(path: Path) -> dict[str, str]:
-    """The ``std_msgs/String`` of ``/quadlog/metadata`` and ``/quadlog/columns`` in a ROS 1 bag
-    (one message each, at the first stamp), by topic."""
-    from rosbags.rosbag1 import Reader
-
-    from quadlog.io.containers.bag import bound_chunks
-
-    texts: dict[str, str] = {}
-    with Reader(path) as reader:
-        bound_chunks(reader, path)
-        singles = [c for c in reader.connections if c.topic in (TOPIC_META, TOPIC_COLUMNS)]
-        for conn in singles:
-            if conn.msgtype != MSGTYPES[conn.topic]:
-                raise _wrong_type(str(path), conn.topic, conn.msgtype)
-        if singles:
-            m = Messages(ros1=True)
-            for conn, _, raw in reader.messages(connections=singles):
-                texts.setdefault(conn.topic, str(m.deserialize(raw, conn.msgtype).data))
-    return texts
-
-
-def _written_bag(path: Path) -> _Written:
-    source = str(path)
-    texts = bag_texts(path)
-    meta = None
-    columns = None
-    if TOPIC_META in texts:
-        meta = meta_from_json(texts[TOPIC_META], source, f"topic {TOPIC_META}")
-    if TOPIC_COLUMNS in texts:
-        columns = columns_from_json(texts[TOPIC_COLUMNS], source)
-    return _Written(meta, columns, None)
-
-
-def _written(path: str | os.PathLike[str]) -> tuple[Path, _Written]:
-    p = check_input_file(path)
-    from quadlog.io.detect import detect_format
-
-    kind = detect_format(p)
-    if kind not in ("mcap", "ros1bag"):
-        raise LogReadError(str(path), f"not an MCAP file or ROS 1 bag (the content is {kind})")
-    try:
-        return p, (_written_mcap(p) if kind == "mcap" else _written_bag(p))
-    except QuadlogError:
-        raise
-    except Exception as err:  # a reader leaks nothing but LogReadError (lz4 raises RuntimeError)
-        what = "MCAP file" if kind == "mcap" else "ROS 1 bag"
-        raise LogReadError(str(path), f"corrupt or truncated {what} ({first_line(err)})") from err
-
-
-def _topics_raw(path: Path) -> RawLog:
-    """quadlog's numeric topics through the one reader path (the containers' fast decoding),
-    each checked to have the type the writer gives it."""
-    from quadlog.io.registry import read_raw, scan_raw
-
-    source = str(path)
-    scanned = scan_raw(path)
-    wanted = [t for t in MSGTYPES if t not in (TOPIC_META, TOPIC_COLUMNS)]
+def numeric_topics(scanned: RawLog) -> list[str]:
+    """quadlog's numeric topics the file has, each checked to have the type the writer gives
+    it and one connection; LogReadError when ``/quadlog/pose`` is missing."""
+    source = scanned.path
     present = []
-    for topic in wanted:
+    for topic in MSGTYPES:
+        if topic in TEXT_TOPICS:
+            continue
         info = scanned.topic_info(topic)
         if info is None:
             continue
@@ -492,9 +395,13 @@ def _topics_raw(path: Path) -> RawLog:
         present.append(topic)
     if TOPIC_POSE not in present:
         raise LogReadError(source, f"no messages on {TOPIC_POSE}; not a quadlog ROS log")
-    raw = read_raw(path, present)
-    # quadlog wrote every message of these topics: one that does not decode, or a count that
-    # is not the file's own, is a damaged file, not a topic to leave out
+    return present
+
+
+def _check_decoded(raw: RawLog, present: Sequence[str]) -> None:
+    """quadlog wrote every message of its topics: one that does not decode, or a count that
+    is not the file's own, is a damaged file, not a topic to leave out."""
+    source = raw.path
     for w in raw.warnings:
         if "could not be decoded" in w or "message counts differ" in w:
             raise LogReadError(source, f"damaged quadlog log: {w}")
@@ -507,10 +414,9 @@ def _topics_raw(path: Path) -> RawLog:
         raise LogReadError(
             source, f"damaged quadlog log: array lengths vary between messages: {fields}"
         )
-    return raw
 
 
-def _rebuild(raw: RawLog, written: _Written, source: str) -> FlightLog:
+def _rebuild(raw: RawLog, written: Written, source: str) -> FlightLog:
     """Columns (NED/FRD) from the decoded topics, aligned on the stamps of ``/quadlog/pose``."""
     series = raw.series
     pose = series.get(TOPIC_POSE)
@@ -622,31 +528,27 @@ def _rebuild(raw: RawLog, written: _Written, source: str) -> FlightLog:
     return flightlog_from_columns(cols, meta, source)
 
 
-def flightlog_from_ros_topics(path: str | os.PathLike[str]) -> FlightLog:
-    """Rebuild a FlightLog from the ROS topics alone (ENU/FLU -> NED/FRD), MCAP or ROS 1 bag.
+def restore_exact(raw: RawLog) -> FlightLog | None:
+    """The log exactly as written, from the ``flightlog.parquet`` attachment the container
+    handed over (CRC checked) with the metadata record; None when there is none."""
+    written = written_from_raw(raw)
+    if written.attachment is None:
+        return None
+    log = flightlog_from_parquet_bytes(written.attachment, raw.path)
+    if written.meta is not None and log.meta.to_dict() == LogMeta().to_dict():
+        log.meta = written.meta
+    return log
 
-    Ignores the MCAP attachment. The topics are decoded by the containers' one reader path
-    (:func:`quadlog.io.registry.read_raw`). ``t`` is ``(stamp - meta.start_time_ns) / 1e9``
-    (within 1 ns of the original), ``yaw_d`` comes back wrapped to (-pi, pi], quaternions with
-    a non-negative scalar part; everything else equals the original up to rounding of the
-    frame conversion (about 1e-16 relative). Columns come back in the writer's order.
+
+def flightlog_from_quadlog_topics(raw: RawLog) -> FlightLog:
+    """Rebuild a FlightLog from quadlog's decoded ROS topics (ENU/FLU -> NED/FRD), MCAP or
+    ROS 1 bag, with what the writer recorded beside them (:func:`written_from_raw`).
+
+    ``raw`` holds the series of :func:`numeric_topics` (and, for a bag, the texts of
+    :data:`TEXT_TOPICS`). ``t`` is ``(stamp - meta.start_time_ns) / 1e9`` (within 1 ns of
+    the original), ``yaw_d`` comes back wrapped to (-pi, pi], quaternions with a non-negative
+    scalar part; everything else equals the original up to rounding of the frame conversion
+    (about 1e-16 relative). Columns come back in the writer's order.
     """
-    p, written = _written(path)
-    return _rebuild(_topics_raw(p), written, str(path))
-
-
-def read_quadlog_ros(path: str | os.PathLike[str]) -> FlightLog:
-    """Read a file written by :func:`~quadlog.io.writers.ros.write_mcap` or ``write_bag``.
-
-    MCAP: the ``flightlog.parquet`` attachment restores the log exactly (bitwise, with its
-    metadata); without it the log is rebuilt from the topics. Bag: rebuilt from the topics and
-    the ``/quadlog/metadata`` message (see :func:`flightlog_from_ros_topics`).
-    """
-    source = str(path)
-    p, written = _written(path)
-    if written.attachment is not None:
-        log = flightlog_from_parquet_bytes(written.attachment, source)
-        if written.meta is not None and log.meta.to_dict() == LogMeta().to_dict():
-            log.meta = written.meta
-        return log
-    return _rebuild(_topics_raw(p), written, source)
+    _check_decoded(raw, numeric_topics(raw))
+    return _rebuild(raw, written_from_raw(raw), raw.path)

@@ -291,18 +291,18 @@ def test_own_topics_come_through_the_one_reader_path(
     bag_path: Path, mcap_path: Path, log: FlightLog, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """quadlog's own bag (and an MCAP read from its topics) is decoded by the containers' one
-    path, the compiled walk, not message by message: rosbags deserialises only the bag's two
-    String messages (metadata, column list), and the log is the one that was written."""
-    import quadlog.io.profiles.quadlog as own
+    path, the compiled walk, not message by message: the bag reader hands over only its two
+    String messages (metadata, column list) as text, and the log is the one that was written."""
+    import quadlog.io.containers.bag as bag
 
     calls: list[str] = []
-    real = own.Messages.deserialize
+    real = bag.string_data
 
-    def counting(self: own.Messages, data: bytes | memoryview, msgtype: str) -> object:
-        calls.append(msgtype)
-        return real(self, data, msgtype)
+    def counting(data: bytes | memoryview) -> str:
+        calls.append(bag.STRING_TYPE)
+        return real(data)
 
-    monkeypatch.setattr(own.Messages, "deserialize", counting)
+    monkeypatch.setattr(bag, "string_data", counting)
     back = read_quadlog_ros(bag_path)
     assert calls == ["std_msgs/msg/String"] * 2
     assert back.columns == log.columns
