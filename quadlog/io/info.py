@@ -21,6 +21,7 @@ from quadlog.io.containers.tabular import (
 from quadlog.io.detect import detect_format
 from quadlog.io.errors import LogReadError
 from quadlog.io.profiles import quadlog as ros
+from quadlog.io.registry import read_raw
 from quadlog.model.flightlog import OPTIONAL_GROUPS, REQUIRED_COLUMNS
 
 __all__ = ["PROFILE_QUADLOG", "describe"]
@@ -237,7 +238,6 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     """An ArduPilot log: message types with their rates, firmware, vehicle and EKF, airborne
     time, and the FlightLog columns the ArduPilot profile fills (a Rover's too: it is described,
     the fits refuse it)."""
-    from quadlog.io.containers.dataflash import read_dataflash
     from quadlog.io.profiles.ardupilot import (
         ARDUPILOT_PROFILE_TOPICS,
         dataflash_to_flightlog_columns,
@@ -259,7 +259,7 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     out["profile"] = "ardupilot"
     try:
         cols, info = dataflash_to_flightlog_columns(
-            read_dataflash(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
+            read_raw(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
         )
     except QuadlogError as err:
         out["profile_reason"] = str(err)
@@ -334,11 +334,10 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         "metadata": {k: v for k, v in raw.metadata.items() if k != "parameters"},
     }
     if fmt == "ulog":
-        from quadlog.io.containers.ulog import read_ulog
         from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
 
         cols_px4, ulog_info = ulog_to_flightlog_columns(
-            read_ulog(path, PX4_PROFILE_TOPICS, candidates=True)
+            read_raw(path, PX4_PROFILE_TOPICS, candidates=True)
         )
         out["profile"] = "px4-ulog"
         out["profile_reason"] = "PX4 ULog file"

@@ -1,10 +1,12 @@
 """``open_log``: any supported log into a validated FlightLog, saying what it chose and why.
 
 Formats: the project's own Parquet/CSV (exact), MCAP (ROS 2 CDR, ROS 1, JSON), ROS 1 bags,
-rosbag2 directories, PX4 ULog and ArduPilot DataFlash (``.BIN``, the ArduPilot profile). ROS
-logs go through a :class:`~quadlog.io.profiles.maps.TopicMap` (a built-in profile detected from
-the topics, or a user map) and the explicit alignment of :mod:`quadlog.io.align`; every choice
-is recorded in ``meta.extra``.
+rosbag2 directories, PX4 ULog and ArduPilot DataFlash (``.BIN``, the ArduPilot profile), every
+one read through the reader registry (:func:`quadlog.io.registry.read_raw`) and made a
+FlightLog by a profile from the RawLog it returns. ROS logs go through a
+:class:`~quadlog.io.profiles.maps.TopicMap` (a built-in profile detected from the topics, or a
+user map) and the explicit alignment of :mod:`quadlog.io.align`; every choice is recorded in
+``meta.extra``.
 """
 
 from __future__ import annotations
@@ -115,25 +117,22 @@ def _quadlog_own(path: str | os.PathLike[str], mass: float | None) -> FlightLog:
     return _with_mass(read_quadlog_ros(path), mass)
 
 
-def _through_columns(
-    path: str | os.PathLike[str], fmt: str, tmap: TopicMap, mass: float | None
-) -> FlightLog:
+def _through_columns(raw: RawLog, tmap: TopicMap, mass: float | None) -> FlightLog:
     """A lab's table (CSV or Parquet) through the ``[columns]`` of its map, checked against
     physics like every log read through a map."""
-    from quadlog.io.containers.tabular import read_table
     from quadlog.io.profiles.columns import flightlog_from_table
+    from quadlog.io.profiles.tables import table_of
 
     assert tmap.columns is not None
-    table = read_table(path, fmt)
     log = flightlog_from_table(
-        table, tmap.columns, mass if mass is not None else tmap.mass, tmap.vehicle_name
+        table_of(raw), tmap.columns, mass if mass is not None else tmap.mass, tmap.vehicle_name
     )
     st = AlignSettings.from_table(tmap.align)
-    _check_time_base(log, path)
+    _check_time_base(log, raw.path)
     why = check_log(log, st.frame_check)
     if why is not None:
         raise LogReadError(
-            str(path),
+            raw.path,
             f"frames look wrong: {why}; check [frames] in the column map {tmap.columns.source} "
             "([align] frame_check = false reads it as declared)",
         )
@@ -167,16 +166,13 @@ def open_log(
     from quadlog.io.registry import read_raw, scan_raw
 
     fmt = detect_format(path)
-    if fmt in ("parquet", "csv") and tmap is not None and tmap.columns is not None:
-        return _through_columns(path, fmt, tmap, mass)
-    if fmt == "parquet":
-        from quadlog.io.containers.tabular import read_parquet
+    if fmt in ("parquet", "csv"):
+        table = read_raw(path)
+        if tmap is not None and tmap.columns is not None:
+            return _through_columns(table, tmap, mass)
+        from quadlog.io.profiles.tables import flightlog_from_own_table
 
-        return _with_mass(read_parquet(path), mass)
-    if fmt == "csv":
-        from quadlog.io.containers.tabular import read_csv
-
-        return _with_mass(read_csv(path), mass)
+        return _with_mass(flightlog_from_own_table(table), mass)
     key = None
     if cache:
         from quadlog.io.cache import cache_key, load_cached
@@ -196,14 +192,13 @@ def open_log(
             hit.source = str(path)
             return hit
     if fmt == "ulog":
-        from quadlog.io.containers.ulog import read_ulog
         from quadlog.io.profiles.px4 import (
             PX4_PROFILE_TOPICS,
             ulog_identity,
             ulog_to_flightlog_columns,
         )
 
-        raw = read_ulog(path, PX4_PROFILE_TOPICS, candidates=True)
+        raw = read_raw(path, PX4_PROFILE_TOPICS, candidates=True)
         cols, info = ulog_to_flightlog_columns(raw)
         vehicle, start_ns, clock = ulog_identity(raw.metadata, info)
         meta = LogMeta(
@@ -222,13 +217,12 @@ def open_log(
         )
         log = FlightLog(cols, meta, source=str(path))
     elif fmt == "dataflash":
-        from quadlog.io.containers.dataflash import read_dataflash
         from quadlog.io.profiles.ardupilot import (
             ARDUPILOT_PROFILE_TOPICS,
             dataflash_to_flightlog_columns,
         )
 
-        raw = read_dataflash(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
+        raw = read_raw(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
         cols, info = dataflash_to_flightlog_columns(raw)
         sim_wind = info.get("sim_wind")
         meta = LogMeta(

@@ -18,10 +18,13 @@ ULog topics have the type ``px4/<topic name>``.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from quadlog.io.containers.tabular import RawTable
 
 __all__ = ["SUPPORTED_ENCODINGS", "RawLog", "Series", "StampSource", "TopicInfo"]
 
@@ -77,11 +80,13 @@ class RawLog:
     never open the file: ``metadata_records`` (an MCAP file's metadata records, name -> its
     string map; every one the file has), ``attachments`` (the data of the MCAP attachments
     asked for by name, each handed over only once its CRC is checked) and ``texts`` (the first
-    ``std_msgs/String`` of each topic asked for, ROS 1 bags).
+    ``std_msgs/String`` of each topic asked for, ROS 1 bags). A table (Parquet, CSV) lists its
+    columns as topics, each with the file's row count, and, once read, holds its content in
+    ``table``.
     """
 
     path: str
-    format: str  # "mcap", "ros1bag", "rosbag2", "ulog"
+    format: str  # "mcap", "ros1bag", "rosbag2", "ulog", "dataflash", "parquet", "csv"
     topics: list[TopicInfo]
     series: dict[str, Series] = dataclasses.field(default_factory=dict)
     metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
@@ -91,6 +96,7 @@ class RawLog:
     metadata_records: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
     attachments: dict[str, bytes] = dataclasses.field(default_factory=dict)
     texts: dict[str, str] = dataclasses.field(default_factory=dict)
+    table: RawTable | None = None
 
     @property
     def duration_s(self) -> float:

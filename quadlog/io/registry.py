@@ -2,9 +2,11 @@
 reader answers (``scan``: topics and the file's own counts, nothing decoded; ``read``: the
 topics asked for, decoded into :class:`~quadlog.io.raw.Series`).
 
-The format comes from :func:`quadlog.io.detect.detect_format` (the one sniffer); the project's
-own Parquet and CSV hold an aligned FlightLog and have no raw reader. Tests (or a plugin) can
-register a reader of their own with :func:`register`.
+The format comes from :func:`quadlog.io.detect.detect_format` (the one sniffer), and every
+format it knows has a reader here: the ROS containers, PX4 ULog, ArduPilot DataFlash, and
+tables (Parquet, CSV: their columns as topics with the file's row count, the table itself in
+``RawLog.table`` once read). Tests (or a plugin) can register a reader of their own with
+:func:`register`.
 """
 
 from __future__ import annotations
@@ -40,10 +42,12 @@ class ContainerReader(Protocol):
         *,
         attachments: Collection[str] = (),
         texts: Collection[str] = (),
+        candidates: bool = False,
     ) -> RawLog:
         """``attachments``: names of attachments whose data to hand over (CRC checked; MCAP);
-        ``texts``: topics whose first ``std_msgs/String`` to hand over (ROS 1 bags). A format
-        that holds neither ignores them."""
+        ``texts``: topics whose first ``std_msgs/String`` to hand over (ROS 1 bags);
+        ``candidates``: ``topics`` are a profile's candidates, those the file lacks are not
+        warned about (ULog, DataFlash). A format that has no such thing ignores them."""
         ...
 
 
@@ -65,6 +69,7 @@ class _Ros:
         *,
         attachments: Collection[str] = (),
         texts: Collection[str] = (),
+        candidates: bool = False,
     ) -> RawLog:
         from quadlog.io.containers import bag, mcap, rosbag2
 
@@ -92,10 +97,12 @@ class _Ulog:
         *,
         attachments: Collection[str] = (),
         texts: Collection[str] = (),
+        candidates: bool = False,
     ) -> RawLog:
         from quadlog.io.containers.ulog import read_ulog
 
-        return read_ulog(path, topics)  # a ULog's topics are flat already: fields are cheap
+        # a ULog's topics are flat already: fields are cheap
+        return read_ulog(path, topics, candidates=candidates)
 
 
 @dataclass(frozen=True)
@@ -115,10 +122,37 @@ class _DataFlash:
         *,
         attachments: Collection[str] = (),
         texts: Collection[str] = (),
+        candidates: bool = False,
     ) -> RawLog:
         from quadlog.io.containers.dataflash import read_dataflash
 
-        return read_dataflash(path, topics)  # one type is one fixed layout: fields are cheap
+        # one type is one fixed layout: fields are cheap
+        return read_dataflash(path, topics, candidates=candidates)
+
+
+@dataclass(frozen=True)
+class _Table:
+    name: str  # "parquet" or "csv"
+
+    def scan(self, path: Path_) -> RawLog:
+        from quadlog.io.containers.tabular import scan_table
+
+        return scan_table(path, self.name)
+
+    def read(
+        self,
+        path: Path_,
+        topics: Collection[str] | None,
+        fields: Fields,
+        *,
+        attachments: Collection[str] = (),
+        texts: Collection[str] = (),
+        candidates: bool = False,
+    ) -> RawLog:
+        from quadlog.io.containers.tabular import read_table_raw
+
+        # columns are converted when a profile asks for them: the whole table is handed over
+        return read_table_raw(path, self.name)
 
 
 READERS: dict[str, ContainerReader] = {
@@ -127,6 +161,8 @@ READERS: dict[str, ContainerReader] = {
     "rosbag2": _Ros("rosbag2"),
     "ulog": _Ulog(),
     "dataflash": _DataFlash(),
+    "parquet": _Table("parquet"),
+    "csv": _Table("csv"),
 }
 
 
@@ -136,11 +172,11 @@ def register(fmt: str, reader: ContainerReader) -> None:
 
 
 def reader_for(path: Path_) -> ContainerReader:
-    """The reader of the raw format at ``path``; LogReadError for quadlog's own tables."""
+    """The reader of the format at ``path`` (LogReadError when none is registered)."""
     fmt: Format = detect_format(path)
     reader = READERS.get(fmt)
     if reader is None:
-        raise LogReadError(str(path), f"{fmt} files hold an aligned FlightLog, not raw topics")
+        raise LogReadError(str(path), f"no reader is registered for {fmt} files")
     return reader
 
 
@@ -156,12 +192,17 @@ def read_raw(
     *,
     attachments: Collection[str] = (),
     texts: Collection[str] = (),
+    candidates: bool = False,
 ) -> RawLog:
     """Decode ``topics`` (all decodable ones when None) into per-topic series.
 
     ``fields``: for ROS logs, per topic, the prefixes of the field names to decode (the
     others are not decoded at all); topics it does not name get every field. ``attachments``
     and ``texts``: what else the file holds for a profile, handed over in the RawLog
-    (:class:`~quadlog.io.raw.RawLog`), so that no profile opens a file.
+    (:class:`~quadlog.io.raw.RawLog`), so that no profile opens a file. ``candidates``: the
+    topics are a profile's candidates (ULog, DataFlash: those missing are not warned about).
     """
-    return reader_for(path).read(path, topics, fields, attachments=attachments, texts=texts)
+    reader = reader_for(path)
+    return reader.read(
+        path, topics, fields, attachments=attachments, texts=texts, candidates=candidates
+    )

@@ -181,13 +181,22 @@ def test_mcap_without_scenario_or_extra(tmp_path: Path, log: FlightLog) -> None:
 def test_one_registry_reads_every_raw_format_and_takes_a_reader_of_ones_own(
     tmp_path: Path,
 ) -> None:
-    """Each raw format has its reader in the registry; a registered reader replaces it (the
-    facade, open_log and info all go through it), and quadlog's tables have none."""
+    """Each format has its reader in the registry; a registered reader replaces it (the
+    facade, open_log and info all go through it); quadlog's tables list their columns as
+    topics with the file's row count, and read back to the log that was written."""
     from quadlog.io import registry
     from quadlog.io.raw import RawLog, TopicInfo
     from quadlog.sim import load_scenario, simulate
 
-    assert set(registry.READERS) == {"mcap", "ros1bag", "rosbag2", "ulog", "dataflash"}
+    assert set(registry.READERS) == {
+        "mcap",
+        "ros1bag",
+        "rosbag2",
+        "ulog",
+        "dataflash",
+        "parquet",
+        "csv",
+    }
     log = simulate(load_scenario("hover"), "baseline", seed=0, duration=1.0).log
     p = tmp_path / "f.mcap"
     write_log(log, p)
@@ -208,6 +217,7 @@ def test_one_registry_reads_every_raw_format_and_takes_a_reader_of_ones_own(
             *,
             attachments: Collection[str] = (),
             texts: Collection[str] = (),
+            candidates: bool = False,
         ) -> RawLog:
             seen.append("read")
             return self.scan(path)
@@ -219,7 +229,16 @@ def test_one_registry_reads_every_raw_format_and_takes_a_reader_of_ones_own(
     finally:
         registry.register("mcap", real)
     assert registry.scan_raw(p).topics[0].topic.startswith("/quadlog")
-    q = tmp_path / "f.parquet"
-    write_log(log, q)
-    with pytest.raises(LogReadError, match="hold an aligned FlightLog"):
-        registry.scan_raw(q)
+    from quadlog.io.profiles.tables import flightlog_from_own_table
+
+    for suffix in ("parquet", "csv"):
+        q = tmp_path / f"f.{suffix}"
+        write_log(log, q)
+        scanned = registry.scan_raw(q)
+        assert scanned.format == suffix and scanned.table is None
+        assert [t.topic for t in scanned.topics] == log.columns
+        assert {t.count for t in scanned.topics} == {len(log)}
+        with pytest.raises(LogReadError, match="scanned, not read"):
+            flightlog_from_own_table(scanned)
+        back = flightlog_from_own_table(registry.read_raw(q))
+        assert back.equals(log) and back.meta.to_dict() == log.meta.to_dict()

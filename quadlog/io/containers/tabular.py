@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from quadlog.errors import LogValidationError, MetadataError
 from quadlog.io.errors import LogReadError
+from quadlog.io.raw import RawLog, TopicInfo
 from quadlog.model.flightlog import FlightLog, LogMeta, time_base_evidence
 
 __all__ = [
@@ -48,6 +49,8 @@ __all__ = [
     "read_csv",
     "read_parquet",
     "read_table",
+    "read_table_raw",
+    "scan_table",
 ]
 
 
@@ -123,21 +126,15 @@ def arrow_can_name(p: Path) -> bool:
 
 
 def _table_to_flightlog(table: pa.Table, source: str) -> FlightLog:
+    return flightlog_from_columns(*_arrow_table(table, source).exact(), source)
+
+
+def _arrow_table(table: pa.Table, source: str) -> RawTable:
     names = list(table.column_names)
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
         raise LogReadError(source, f"column {dup!r} appears more than once")
-    columns: dict[str, NDArray[Any]] = {}
-    for name, col in zip(names, table.columns, strict=True):
-        typ = col.type
-        if not (pa.types.is_floating(typ) or pa.types.is_integer(typ) or pa.types.is_boolean(typ)):
-            raise LogReadError(source, f"column {name!r} is not numeric (type {typ})")
-        if col.null_count:
-            raise LogReadError(source, f"column {name!r} has {col.null_count} missing values")
-        columns[name] = col.to_numpy()
-    raw = (table.schema.metadata or {}).get(PARQUET_META_KEY.encode())
-    meta = meta_from_json(raw, source, "metadata 'quadlog'") if raw is not None else LogMeta()
-    return flightlog_from_columns(columns, meta, source)
+    return RawTable(source, "parquet", names, table.num_rows, _arrow=table)
 
 
 def _read_table(where: str | pa.NativeFile, source: str) -> pa.Table:
@@ -167,15 +164,7 @@ def read_parquet(path: str | os.PathLike[str]) -> FlightLog:
     LogValidationError
         The table does not make a valid FlightLog (e.g. a required column is missing).
     """
-    p = check_input_file(path)
-    with p.open("rb") as fh:
-        head = fh.read(4)
-    if head != PARQUET_MAGIC:
-        raise LogReadError(str(path), "not a Parquet file (no 'PAR1' magic)")
-    if arrow_can_name(p):
-        return _table_to_flightlog(_read_table(str(p), str(path)), str(path))
-    with p.open("rb") as fh:
-        return _table_to_flightlog(_read_table(pa.PythonFile(fh, mode="r"), str(path)), str(path))
+    return flightlog_from_columns(*read_table(path, "parquet").exact(), str(path))
 
 
 def flightlog_from_parquet_bytes(data: bytes, source: str) -> FlightLog:
@@ -192,9 +181,12 @@ def _first_bad(values: list[str]) -> tuple[int, str] | None:
     return None
 
 
-def _csv_rows(path: str | os.PathLike[str]) -> tuple[LogMeta, list[str], list[list[str]], int]:
-    """(metadata, header, rows, line number of the header) of a CSV file; LogReadError for a
-    file that is not a CSV table (not text, no header, ragged rows, repeated names)."""
+def _csv_rows(
+    path: str | os.PathLike[str],
+) -> tuple[LogMeta | None, list[str], list[list[str]], int]:
+    """(metadata, None without a quadlog-meta line; header, rows, line number of the header)
+    of a CSV file; LogReadError for a file that is not a CSV table (not text, no header,
+    ragged rows, repeated names)."""
     p = check_input_file(path)
     source = str(path)
     try:
@@ -204,7 +196,7 @@ def _csv_rows(path: str | os.PathLike[str]) -> tuple[LogMeta, list[str], list[li
     if "\x00" in text:
         raise LogReadError(source, "not a text CSV file (contains NUL bytes)")
     lines = text.splitlines()
-    meta = LogMeta()
+    meta = None
     start = 0
     if lines and lines[0].startswith(CSV_META_PREFIX):
         meta = meta_from_json(lines[0][len(CSV_META_PREFIX) :], source, "the quadlog-meta line")
@@ -245,21 +237,7 @@ def read_csv(path: str | os.PathLike[str]) -> FlightLog:
     LogValidationError
         The table does not make a valid FlightLog (e.g. a required column is missing).
     """
-    source = str(path)
-    meta, header, body, _ = _csv_rows(path)
-    columns: dict[str, NDArray[Any]] = {}
-    for j, name in enumerate(header):
-        values = [row[j] for row in body]
-        try:
-            columns[name] = np.array([float(v) for v in values], dtype=np.float64)
-        except ValueError:
-            bad = _first_bad(values)
-            assert bad is not None
-            msg = f"column {name!r} is not numeric: {bad[1]!r} at sample {bad[0]}"
-            if bad[1].lstrip().startswith("["):
-                msg += " (a list per cell: a lab export reads through --map with a [columns] table)"
-            raise LogReadError(source, msg) from None
-    return flightlog_from_columns(columns, meta, source)
+    return flightlog_from_columns(*read_table(path, "csv").exact(), str(path))
 
 
 def _json_lists(values: list[str], name: str, source: str) -> NDArray[np.float64]:
@@ -304,6 +282,50 @@ class RawTable:
     n_rows: int
     _csv: dict[str, list[str]] = dataclasses.field(default_factory=dict, repr=False)
     _arrow: pa.Table | None = dataclasses.field(default=None, repr=False)
+    _csv_meta: LogMeta | None = dataclasses.field(default=None, repr=False)
+
+    @property
+    def by_quadlog(self) -> bool:
+        """Whether the file carries quadlog's metadata (Parquet key ``quadlog``, the CSV's
+        ``# quadlog-meta:`` line)."""
+        if self._arrow is not None:
+            return PARQUET_META_KEY.encode() in (self._arrow.schema.metadata or {})
+        return self._csv_meta is not None
+
+    def exact(self) -> tuple[dict[str, NDArray[Any]], LogMeta]:
+        """Every column as the file holds it (Parquet: its own numeric dtype; CSV: float64,
+        correctly rounded) and the LogMeta it records (default when none): the project's own
+        table, exactly. LogReadError names the first column that is not numeric."""
+        columns: dict[str, NDArray[Any]] = {}
+        if self._arrow is not None:
+            for name, col in zip(self.names, self._arrow.columns, strict=True):
+                typ = col.type
+                numeric = pa.types.is_floating(typ) or pa.types.is_integer(typ)
+                if not (numeric or pa.types.is_boolean(typ)):
+                    raise LogReadError(self.path, f"column {name!r} is not numeric (type {typ})")
+                if col.null_count:
+                    msg = f"column {name!r} has {col.null_count} missing values"
+                    raise LogReadError(self.path, msg)
+                columns[name] = col.to_numpy()
+            raw = (self._arrow.schema.metadata or {}).get(PARQUET_META_KEY.encode())
+            where = "metadata 'quadlog'"
+            meta = meta_from_json(raw, self.path, where) if raw is not None else LogMeta()
+            return columns, meta
+        for name in self.names:
+            values = self._csv[name]
+            try:
+                columns[name] = np.array([float(v) for v in values], dtype=np.float64)
+            except ValueError:
+                bad = _first_bad(values)
+                assert bad is not None
+                msg = f"column {name!r} is not numeric: {bad[1]!r} at sample {bad[0]}"
+                if bad[1].lstrip().startswith("["):
+                    msg += (
+                        " (a list per cell: a lab export reads through --map with a [columns]"
+                        " table)"
+                    )
+                raise LogReadError(self.path, msg) from None
+        return columns, self._csv_meta if self._csv_meta is not None else LogMeta()
 
     def column(self, name: str) -> NDArray[np.float64]:
         """Column ``name`` as float64: ``(n,)`` numbers or ``(n, k)`` lists. LogReadError
@@ -363,7 +385,8 @@ class RawTable:
 
 
 def read_table(path: str | os.PathLike[str], fmt: str) -> RawTable:
-    """A CSV (``fmt="csv"``) or Parquet file's columns by name, for a column map.
+    """A CSV (``fmt="csv"``) or Parquet file's columns by name: for a column map
+    (:meth:`RawTable.column`), or exactly as quadlog wrote them (:meth:`RawTable.exact`).
 
     Raises
     ------
@@ -373,16 +396,68 @@ def read_table(path: str | os.PathLike[str], fmt: str) -> RawTable:
     source = str(path)
     if fmt == "parquet":
         p = check_input_file(path)
+        with p.open("rb") as fh:
+            head = fh.read(4)
+        if head != PARQUET_MAGIC:
+            raise LogReadError(source, "not a Parquet file (no 'PAR1' magic)")
         if arrow_can_name(p):
             table = _read_table(str(p), source)
         else:
             with p.open("rb") as fh:
                 table = _read_table(pa.PythonFile(fh, mode="r"), source)
-        names = list(table.column_names)
-        if len(set(names)) != len(names):
-            dup = next(n for n in names if names.count(n) > 1)
-            raise LogReadError(source, f"column {dup!r} appears more than once")
-        return RawTable(source, "parquet", names, table.num_rows, _arrow=table)
-    _, header, body, _ = _csv_rows(path)
+        return _arrow_table(table, source)
+    meta, header, body, _ = _csv_rows(path)
     cols = {name: [row[j] for row in body] for j, name in enumerate(header)}
-    return RawTable(source, "csv", header, len(body), _csv=cols)
+    return RawTable(source, "csv", header, len(body), _csv=cols, _csv_meta=meta)
+
+
+def _parquet_schema(path: str | os.PathLike[str]) -> tuple[list[str], int]:
+    """A Parquet file's column names and row count from its footer (no data read)."""
+    source = str(path)
+    p = check_input_file(path)
+    with p.open("rb") as fh:
+        if fh.read(4) != PARQUET_MAGIC:
+            raise LogReadError(source, "not a Parquet file (no 'PAR1' magic)")
+        try:
+            md = pq.ParquetFile(pa.PythonFile(fh, mode="r")).metadata
+            names = list(md.schema.to_arrow_schema().names)
+        except (pa.ArrowException, OSError) as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise LogReadError(source, f"not a readable Parquet file ({first})") from err
+        except UnicodeDecodeError as err:
+            byte = err.object[err.start]
+            reason = f"a column name is not UTF-8 (byte 0x{byte:02x}): the file is damaged"
+            raise LogReadError(source, f"not a readable Parquet file ({reason})") from None
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise LogReadError(source, f"column {dup!r} appears more than once")
+    return names, int(md.num_rows)
+
+
+def _table_raw(path: str | os.PathLike[str], fmt: str, names: list[str], n: int) -> RawLog:
+    return RawLog(
+        path=str(path),
+        format=fmt,
+        topics=[TopicInfo(name, "column", n, fmt) for name in names],
+        metadata={"rows": n},
+    )
+
+
+def scan_table(path: str | os.PathLike[str], fmt: str) -> RawLog:
+    """A table's columns as topics, each with the file's row count (Parquet: from its footer,
+    nothing decoded; CSV: its header and rows)."""
+    if fmt == "parquet":
+        names, n = _parquet_schema(path)
+    else:
+        _, names, body, _ = _csv_rows(path)
+        n = len(body)
+    return _table_raw(path, fmt, names, n)
+
+
+def read_table_raw(path: str | os.PathLike[str], fmt: str) -> RawLog:
+    """As :func:`scan_table`, with the table itself in ``RawLog.table`` (:class:`RawTable`):
+    the tabular profile (:mod:`quadlog.io.profiles.tables`) makes the FlightLog of it."""
+    table = read_table(path, fmt)
+    raw = _table_raw(path, fmt, table.names, table.n_rows)
+    raw.table = table
+    return raw
