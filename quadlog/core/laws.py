@@ -63,6 +63,7 @@ The parameter vector ``prm`` (see :func:`law_params`) is laid out as
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -88,8 +89,22 @@ __all__ = [
     "ADAPTIVE",
     "BASELINE",
     "COMPENSATION",
+    "DF_GATE",
+    "DF_Q_RATE",
+    "DF_R_ACC",
+    "DF_STOP",
+    "DM_DENSITY",
+    "DM_KIND",
+    "DM_K_X",
+    "DM_K_Y",
+    "DM_MCOEF",
+    "DM_USE_BX",
+    "DM_USE_BY",
+    "DM_USE_M",
     "DO",
     "DRAG_EKF2",
+    "DRAG_FILTER_LAYOUT",
+    "DRAG_MODEL_LAYOUT",
     "DRAG_MODEL_LEN",
     "DRAG_PER_AXIS",
     "DRAG_UTILIZATION",
@@ -107,6 +122,8 @@ __all__ = [
     "P_MASS",
     "WSO",
     "desired_force",
+    "drag_filter",
+    "drag_model",
     "drag_specific_force",
     "lambda_times",
     "law_params",
@@ -516,23 +533,71 @@ def run_law(
 DRAG_EKF2 = 0  # PX4 EKF2 (v1.13+): momentum + elliptic-blend bluff body, |u| the 3-D norm
 DRAG_PER_AXIS = 1  # ArduPilot EKF3, and PX4's ECL EKF before MCOEF: per-axis u_a |u_a|
 RHO_SL = 1.225  # kg/m^3, both estimators' sea-level density
-DRAG_MODEL_LEN = 8
-"""``model`` vector: ``[kind, mcoef, k_x, k_y, use_m, use_bx, use_by, density]`` with
-``k = 1/BCOEF`` (m^2/kg), the ``use_*`` switches 0/1 and ``density`` EKF2's rho (kg/m^3) or
-EKF3's EAS2TAS."""
+DRAG_MODEL_LAYOUT: tuple[str, ...] = (
+    "kind",
+    "mcoef",
+    "k_x",
+    "k_y",
+    "use_m",
+    "use_bx",
+    "use_by",
+    "density",
+)
+"""The ``model`` vector (:func:`drag_model`): the kind (``DRAG_EKF2`` or ``DRAG_PER_AXIS``),
+MCOEF (1/s), ``k = 1/BCOEF`` on x and y (m^2/kg), the switches of the momentum and the two
+bluff-body terms (0/1), and ``density``: EKF2's rho (kg/m^3) or the per-axis kernel's figure
+(:func:`quadlog.identify.autopilot.estimator_density`). The kernels read it through the
+indices below; an axis ``a`` (0 x, 1 y) adds to the x entry."""
+DM_KIND = DRAG_MODEL_LAYOUT.index("kind")
+DM_MCOEF = DRAG_MODEL_LAYOUT.index("mcoef")
+DM_K_X = DRAG_MODEL_LAYOUT.index("k_x")
+DM_K_Y = DRAG_MODEL_LAYOUT.index("k_y")
+DM_USE_M = DRAG_MODEL_LAYOUT.index("use_m")
+DM_USE_BX = DRAG_MODEL_LAYOUT.index("use_bx")
+DM_USE_BY = DRAG_MODEL_LAYOUT.index("use_by")
+DM_DENSITY = DRAG_MODEL_LAYOUT.index("density")
+DRAG_MODEL_LEN = len(DRAG_MODEL_LAYOUT)
+assert DM_K_Y == DM_K_X + 1 and DM_USE_BY == DM_USE_BX + 1  # indexed by axis in the kernels
+
+DRAG_FILTER_LAYOUT: tuple[str, ...] = ("r_acc", "q_rate", "gate", "stop_on_reject")
+"""The ``filt`` vector (:func:`drag_filter`) of :func:`run_drag_fusion`."""
+DF_R_ACC = DRAG_FILTER_LAYOUT.index("r_acc")
+DF_Q_RATE = DRAG_FILTER_LAYOUT.index("q_rate")
+DF_GATE = DRAG_FILTER_LAYOUT.index("gate")
+DF_STOP = DRAG_FILTER_LAYOUT.index("stop_on_reject")
+
+
+def drag_model(
+    kind: int, mcoef: float, k_x: float, k_y: float, use: Sequence[bool], density: float
+) -> NDArray[np.float64]:
+    """The ``model`` vector of :func:`drag_specific_force` and :func:`run_drag_fusion`;
+    ``use`` switches the (momentum, bluff-body x, bluff-body y) terms."""
+    use_m, use_bx, use_by = (1.0 if on else 0.0 for on in use)
+    values = {"kind": float(kind), "mcoef": mcoef, "k_x": k_x, "k_y": k_y}
+    values.update(use_m=use_m, use_bx=use_bx, use_by=use_by, density=density)
+    return pack(DRAG_MODEL_LAYOUT, values)
+
+
+def drag_filter(
+    r_acc: float, q_rate: float, gate: float, stop_on_reject: bool
+) -> NDArray[np.float64]:
+    """The ``filt`` vector of :func:`run_drag_fusion` (see there)."""
+    values = {"r_acc": r_acc, "q_rate": q_rate, "gate": gate}
+    values["stop_on_reject"] = 1.0 if stop_on_reject else 0.0
+    return pack(DRAG_FILTER_LAYOUT, values)
 
 
 @jit_inline
 def _drag_one(model: NDArray[np.float64], u0: float, u1: float, u2: float) -> Vec3:
     """Predicted x, y specific force (m/s^2) and the momentum factor for body airspeed u."""
-    kind = model[0]
-    m = model[1] if model[4] > 0.5 else 0.0
-    kx = model[2] if model[5] > 0.5 else 0.0
-    ky = model[3] if model[6] > 0.5 else 0.0
+    kind = model[DM_KIND]
+    m = model[DM_MCOEF] if model[DM_USE_M] > 0.5 else 0.0
+    kx = model[DM_K_X] if model[DM_USE_BX] > 0.5 else 0.0
+    ky = model[DM_K_Y] if model[DM_USE_BY] > 0.5 else 0.0
     if kind == DRAG_EKF2:
-        rho = max(model[7], 0.1)
+        rho = max(model[DM_DENSITY], 0.1)
         m_eff = m * np.sqrt(rho / RHO_SL)
-        if model[5] > 0.5 and model[6] > 0.5:
+        if model[DM_USE_BX] > 0.5 and model[DM_USE_BY] > 0.5:
             nxy = np.sqrt(u0 * u0 + u1 * u1)
             blend = np.sqrt((kx * u0) ** 2 + (ky * u1) ** 2) / nxy if nxy > 0 else 0.0
             kx = blend
@@ -543,7 +608,7 @@ def _drag_one(model: NDArray[np.float64], u0: float, u1: float, u2: float) -> Ve
             -0.5 * ky * rho * u1 * speed - m_eff * u1,
             m_eff,
         )
-    dr = np.sqrt(model[7])
+    dr = np.sqrt(model[DM_DENSITY])
     rho = max(RHO_SL * dr, 0.1)
     return (
         -0.5 * kx * rho * u0 * abs(u0) - m * dr * u0,
@@ -555,7 +620,7 @@ def _drag_one(model: NDArray[np.float64], u0: float, u1: float, u2: float) -> Ve
 @jit
 def drag_specific_force(model: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
     """The autopilot's predicted body specific force on x and y, ``(N, 2)`` (m/s^2), for body
-    airspeeds ``u`` ``(N, 3)`` (m/s, FRD) and a ``model`` vector (see ``DRAG_MODEL_LEN``)."""
+    airspeeds ``u`` ``(N, 3)`` (m/s, FRD) and a ``model`` vector (:func:`drag_model`)."""
     n = u.shape[0]
     out = np.empty((n, 2))
     for k in range(n):
@@ -592,7 +657,8 @@ def run_drag_fusion(
     firmware's drag samples (0: none, the sample is predicted across and not fused). The mean of
     ``n`` samples of variance ``r_acc`` is fused with variance ``r_acc / n``: for a wind that
     changes little over a sample interval this is the information of the ``n`` samples fused
-    one by one. ``filt = [r_acc, q_rate, gate, stop_on_reject]``: the measurement variance
+    one by one. ``filt`` (:func:`drag_filter`: r_acc, q_rate, gate, stop_on_reject): the
+    measurement variance
     ((m/s^2)^2, as the estimator computes it from its parameter), the wind process variance per
     second (m^2/s^3), the innovation gate (sigmas) and 1 when a rejected x sample skips y as well
     (EKF3). ``w0``, ``p0``: the wind (m/s) and its variance (m^2/s^2) at the first sample. Each
@@ -610,13 +676,13 @@ def run_drag_fusion(
     pm = np.zeros((2, 2))
     pm[0, 0] = p0[0]
     pm[1, 1] = p0[1]
-    r_acc = filt[0]
-    gate2 = filt[2] * filt[2]
+    r_acc = filt[DF_R_ACC]
+    gate2 = filt[DF_GATE] * filt[DF_GATE]
     for k in range(n):
         if k > 0:
             dt = t[k] - t[k - 1]
-            pm[0, 0] += filt[1] * dt
-            pm[1, 1] += filt[1] * dt
+            pm[0, 0] += filt[DF_Q_RATE] * dt
+            pm[1, 1] += filt[DF_Q_RATE] * dt
         w_out[k, 0] = x[0]
         w_out[k, 1] = x[1]
         var_out[k, 0] = pm[0, 0]
@@ -630,7 +696,7 @@ def run_drag_fusion(
         r_k = r_acc / count[k]
         r = quat_to_rot9(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
         for a in range(2):
-            if model[4] < 0.5 and model[5 + a] < 0.5:
+            if model[DM_USE_M] < 0.5 and model[DM_USE_BX + a] < 0.5:
                 continue  # the estimator does not fuse this axis
             rel = (v[k, 0] - x[0], v[k, 1] - x[1], v[k, 2])
             u = mattvec(r, rel)
@@ -639,13 +705,13 @@ def run_drag_fusion(
             # d u_b / d w_j = -R[j, b]
             h0 = 0.0
             h1 = 0.0
-            if model[0] == DRAG_EKF2:
-                rho = max(model[7], 0.1)
-                k_a = model[2 + a] if model[5 + a] > 0.5 else 0.0
-                if model[5] > 0.5 and model[6] > 0.5:
+            if model[DM_KIND] == DRAG_EKF2:
+                rho = max(model[DM_DENSITY], 0.1)
+                k_a = model[DM_K_X + a] if model[DM_USE_BX + a] > 0.5 else 0.0
+                if model[DM_USE_BX] > 0.5 and model[DM_USE_BY] > 0.5:
                     nxy = np.sqrt(u[0] * u[0] + u[1] * u[1])
                     k_a = (
-                        np.sqrt((model[2] * u[0]) ** 2 + (model[3] * u[1]) ** 2) / nxy
+                        np.sqrt((model[DM_K_X] * u[0]) ** 2 + (model[DM_K_Y] * u[1]) ** 2) / nxy
                         if nxy > 0
                         else 0.0
                     )
@@ -657,16 +723,15 @@ def run_drag_fusion(
                     h0 -= dpdu * r[0 * 3 + b]
                     h1 -= dpdu * r[1 * 3 + b]
             else:
-                dr = np.sqrt(model[7])
+                dr = np.sqrt(model[DM_DENSITY])
                 rho = max(RHO_SL * dr, 0.1)
                 mabs = abs(m_a)
-                m = model[1] * dr if model[4] > 0.5 else 0.0
-                if model[5 + a] > 0.5:
-                    bc = 1.0 / model[2 + a]
+                mcoef = model[DM_MCOEF]
+                m = mcoef * dr if model[DM_USE_M] > 0.5 else 0.0
+                if model[DM_USE_BX + a] > 0.5:
+                    bc = 1.0 / model[DM_K_X + a]
                     if m > 0:
-                        spd = (bc / rho) * (
-                            -model[1] + np.sqrt(model[1] ** 2 + 2 * (rho / bc) * mabs)
-                        )
+                        spd = (bc / rho) * (-mcoef + np.sqrt(mcoef**2 + 2 * (rho / bc) * mabs))
                     else:
                         spd = np.sqrt(2.0 * bc * mabs / rho)
                     kacc = max(0.1, (rho / bc) * spd + m)
@@ -680,7 +745,7 @@ def run_drag_fusion(
             s = r_k + h0 * ph0 + h1 * ph1
             innov_out[k, a] = innov
             if not s >= r_k or innov * innov >= gate2 * s:
-                if filt[3] > 0.5:
+                if filt[DF_STOP] > 0.5:
                     break
                 continue
             fused_out[k, a] = 1.0

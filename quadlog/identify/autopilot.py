@@ -71,7 +71,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, drag_specific_force
+from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, drag_model, drag_specific_force
 from quadlog.identify.fit import Z95, DragData, andrews_bandwidth, hac_covariance, hac_from_scores
 from quadlog.identify.run import MIN_SAMPLES, IdentifyError, data_of, heading_span
 from quadlog.identify.select import select_samples
@@ -217,7 +217,7 @@ def _model(
     """The model vector of :func:`quadlog.core.laws.drag_specific_force` (``k = 1/BCOEF``;
     ``dens`` EKF2's rho or EKF3's EAS2TAS)."""
     kind = DRAG_EKF2 if autopilot == "px4" else DRAG_PER_AXIS
-    return np.array([kind, m, kx, ky, *(1.0 if on else 0.0 for on in use), dens])
+    return drag_model(kind, m, kx, ky, use, dens)
 
 
 def _terms(

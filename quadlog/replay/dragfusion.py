@@ -56,7 +56,19 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, run_drag_fusion
+from quadlog.core.laws import (
+    DF_GATE,
+    DF_Q_RATE,
+    DF_R_ACC,
+    DM_USE_BX,
+    DM_USE_BY,
+    DM_USE_M,
+    DRAG_EKF2,
+    DRAG_PER_AXIS,
+    drag_filter,
+    drag_model,
+    run_drag_fusion,
+)
 from quadlog.errors import InvalidValueError, QuadlogError
 from quadlog.identify.autopilot import (
     ESTIMATOR_LABELS,
@@ -163,9 +175,8 @@ def _settings(
         )
     kx = 1.0 / bx if use[1] else 0.0
     ky = 1.0 / by if use[2] else 0.0
-    model = np.array([kind, m, kx, ky, *(1.0 if on else 0.0 for on in use), dens])
-    stop = 1.0 if name == "ardupilot_drag" else 0.0
-    filt = np.array([r_acc, q_rate, 5.0, stop])
+    model = drag_model(kind, m, kx, ky, use, dens)
+    filt = drag_filter(r_acc, q_rate, 5.0, stop_on_reject=name == "ardupilot_drag")
     return model, filt, label, used, warnings
 
 
@@ -223,7 +234,7 @@ def drag_fusion_replay(
         form, why = ekf3_density_form(None if fw is None else str(fw))
         inputs["density_mapping"] = why
     model, filt, model_label, used, warnings = _settings(name, params, rho, form)
-    if not (model[4] > 0.5 or model[5] > 0.5 or model[6] > 0.5):
+    if not (model[DM_USE_M] > 0.5 or model[DM_USE_BX] > 0.5 or model[DM_USE_BY] > 0.5):
         warnings.append(f"{col}: with these parameters the estimator fuses no drag at all")
     n = len(log)
     t = log.t
@@ -319,10 +330,10 @@ def drag_fusion_replay(
         model=model_label,
         parameters=used,
         settings={
-            "r_acc_m2_s4": float(filt[0]),
-            "wind_process_variance_per_s": float(filt[1]),
+            "r_acc_m2_s4": float(filt[DF_R_ACC]),
+            "wind_process_variance_per_s": float(filt[DF_Q_RATE]),
             "initial_wind_variance": INITIAL_WIND_VARIANCE,
-            "gate_sigma": float(filt[2]),
+            "gate_sigma": float(filt[DF_GATE]),
         },
         v_w_hat_mean_last5s=mean_last,
         fused_fraction=frac,

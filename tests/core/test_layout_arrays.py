@@ -55,3 +55,22 @@ def test_the_simulators_arrays_hold_the_scenario_by_name() -> None:
     lim = sc.limits.as_array()
     assert lim[engine.LIM_POSITION_ERROR] == sc.limits.position_error
     assert lim[engine.LIM_TILT] == pytest.approx(np.radians(sc.limits.tilt))
+
+
+def test_the_drag_fusion_arrays_hold_each_setting_where_the_kernels_read_it() -> None:
+    model = laws.drag_model(laws.DRAG_PER_AXIS, 0.15, 0.02, 0.04, (True, False, True), 0.81)
+    assert model.shape == (laws.DRAG_MODEL_LEN,)
+    assert model[laws.DM_KIND] == laws.DRAG_PER_AXIS and model[laws.DM_MCOEF] == 0.15
+    assert model[laws.DM_K_X] == 0.02 and model[laws.DM_K_Y] == 0.04
+    assert [model[laws.DM_USE_M], model[laws.DM_USE_BX], model[laws.DM_USE_BY]] == [1, 0, 1]
+    assert model[laws.DM_DENSITY] == 0.81
+    filt = laws.drag_filter(0.25, 1e-3, 5.0, stop_on_reject=True)
+    assert filt.tolist() == [0.25, 1e-3, 5.0, 1.0]
+    assert [laws.DF_R_ACC, laws.DF_Q_RATE, laws.DF_GATE, laws.DF_STOP] == [0, 1, 2, 3]
+    # the kernel reads them by name: a bluff-body term on one axis only, k = 0.02 m^2/kg, at
+    # EAS2TAS 1 (rho 1.225): -0.5 k rho u |u| = -1.225 m/s^2 at 10 m/s on that axis, 0 on the other
+    u = np.array([[10.0, 0.0, 0.0], [0.0, 10.0, 0.0]])
+    only_x = laws.drag_model(laws.DRAG_PER_AXIS, 0.0, 0.02, 0.5, (False, True, False), 1.0)
+    only_y = laws.drag_model(laws.DRAG_PER_AXIS, 0.0, 0.5, 0.02, (False, False, True), 1.0)
+    assert laws.drag_specific_force(only_x, u).tolist() == [[-1.225, 0.0], [0.0, 0.0]]
+    assert laws.drag_specific_force(only_y, u).tolist() == [[0.0, 0.0], [0.0, -1.225]]
