@@ -372,3 +372,56 @@ def test_a_damaged_message_in_an_own_bag_is_refused_not_dropped(
     bad = _edited_bag(bag_path, tmp_path / "nocols.bag", no_columns)
     with pytest.raises(LogReadError, match="no column list"):
         read_quadlog_ros(bad)
+
+
+def test_the_containers_hand_over_what_the_profile_interprets(
+    mcap_path: Path, bag_path: Path, tmp_path: Path
+) -> None:
+    """The MCAP reader hands over every metadata record and the named attachment's data, as
+    mcap's own reader gives them; the bag reader the two String topics, as rosbags decodes
+    them. A flipped byte of the attachment is refused by its CRC, a record that states no CRC
+    is not handed over (and a warning says so): the profile then rebuilds from the topics."""
+    from quadlog.io import LogReadError
+    from quadlog.io.containers.bag import read_bag
+    from quadlog.io.containers.mcap import read_mcap
+
+    raw = read_mcap(mcap_path, (), attachments=("flightlog.parquet", "no such"))
+    with mcap_path.open("rb") as fh:
+        reader = make_reader(fh)
+        records = {r.name: dict(r.metadata) for r in reader.iter_metadata()}
+        (att,) = list(reader.iter_attachments())
+        idx = reader.get_summary().attachment_indexes[0]  # type: ignore[union-attr]
+    assert raw.metadata_records == records and "quadlog" in records
+    assert list(raw.attachments) == ["flightlog.parquet"]
+    assert raw.attachments["flightlog.parquet"] == att.data and not raw.series
+    assert read_mcap(mcap_path, ()).attachments == {}  # only what is asked for
+
+    data = bytearray(mcap_path.read_bytes())
+    data[idx.offset + idx.length - 40] ^= 0x10
+    flipped = tmp_path / "flipped.mcap"
+    flipped.write_bytes(bytes(data))
+    with pytest.raises(LogReadError, match=r"attachment 'flightlog\.parquet' fails its CRC"):
+        read_mcap(flipped, (), attachments=("flightlog.parquet",))
+    assert read_mcap(flipped, ()).metadata_records == records  # not asked for: not checked
+    data = bytearray(mcap_path.read_bytes())
+    data[idx.offset + idx.length - 4 : idx.offset + idx.length] = bytes(4)
+    no_crc = tmp_path / "nocrc.mcap"
+    no_crc.write_bytes(bytes(data))
+    raw = read_mcap(no_crc, (), attachments=("flightlog.parquet",))
+    assert raw.attachments == {} and any("states no CRC" in w for w in raw.warnings)
+    assert read_quadlog_ros(no_crc).columns == flightlog_from_ros_topics(mcap_path).columns
+
+    texts = read_bag(bag_path, (), texts=("/quadlog/metadata", "/quadlog/columns", "/nope")).texts
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    with Reader1(bag_path) as bag:
+        conns = [c for c in bag.connections if c.topic in texts]
+        want = {
+            c.topic: cast(ros1.std_msgs__msg__String, ts.deserialize_ros1(d, c.msgtype)).data
+            for c, _, d in bag.messages(connections=conns)
+        }
+    assert texts == want and set(texts) == {"/quadlog/metadata", "/quadlog/columns"}
+    assert json.loads(texts["/quadlog/columns"]) == read_quadlog_ros(bag_path).columns
+    with pytest.raises(LogReadError, match=r"topic '/quadlog/pose' has type .*PoseStamped"):
+        read_bag(bag_path, (), texts=("/quadlog/pose",))
