@@ -1036,7 +1036,11 @@ def read_mcap(
     """
 
     def run() -> RawLog:
-        src = mcap_file_source(Path(path), topic_filter(topics), _streamer(fields), attachments)
+        if topics is not None and not isinstance(topics, str) and len(topics) == 0:
+            # nothing to decode: the summary's counts, as a scan (no message index is walked)
+            src = mcap_file_source(Path(path), None, None, attachments)
+        else:
+            src = mcap_file_source(Path(path), topic_filter(topics), _streamer(fields), attachments)
         check_topics(src, topics)
         check_encodings(src, topics)
         return assemble(src, topics, decode_topics=True, fields=fields)

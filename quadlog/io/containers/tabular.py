@@ -280,7 +280,7 @@ class RawTable:
     format: str  # "csv" or "parquet"
     names: list[str]
     n_rows: int
-    _csv: dict[str, list[str]] = dataclasses.field(default_factory=dict, repr=False)
+    _csv_rows: list[list[str]] = dataclasses.field(default_factory=list, repr=False)
     _arrow: pa.Table | None = dataclasses.field(default=None, repr=False)
     _csv_meta: LogMeta | None = dataclasses.field(default=None, repr=False)
 
@@ -312,7 +312,7 @@ class RawTable:
             meta = meta_from_json(raw, self.path, where) if raw is not None else LogMeta()
             return columns, meta
         for name in self.names:
-            values = self._csv[name]
+            values = self._csv_values(name)
             try:
                 columns[name] = np.array([float(v) for v in values], dtype=np.float64)
             except ValueError:
@@ -334,7 +334,7 @@ class RawTable:
             raise KeyError(name)
         if self._arrow is not None:
             return self._arrow_column(name)
-        values = self._csv[name]
+        values = self._csv_values(name)
         try:
             return np.array([float(v) for v in values], dtype=np.float64)
         except ValueError:
@@ -346,6 +346,10 @@ class RawTable:
         raise LogReadError(
             self.path, f"column {name!r} is not numeric: {bad[1]!r} at sample {bad[0]}"
         )
+
+    def _csv_values(self, name: str) -> list[str]:
+        j = self.names.index(name)
+        return [row[j] for row in self._csv_rows]
 
     def _arrow_column(self, name: str) -> NDArray[np.float64]:
         assert self._arrow is not None
@@ -407,8 +411,7 @@ def read_table(path: str | os.PathLike[str], fmt: str) -> RawTable:
                 table = _read_table(pa.PythonFile(fh, mode="r"), source)
         return _arrow_table(table, source)
     meta, header, body, _ = _csv_rows(path)
-    cols = {name: [row[j] for row in body] for j, name in enumerate(header)}
-    return RawTable(source, "csv", header, len(body), _csv=cols, _csv_meta=meta)
+    return RawTable(source, "csv", header, len(body), _csv_rows=body, _csv_meta=meta)
 
 
 def _parquet_schema(path: str | os.PathLike[str]) -> tuple[list[str], int]:
