@@ -21,6 +21,7 @@ from quadlog.io.containers.tabular import (
 from quadlog.io.detect import detect_format
 from quadlog.io.errors import LogReadError, escape_controls
 from quadlog.io.profiles import quadlog as ros
+from quadlog.io.registry import read_raw
 from quadlog.model.flightlog import OPTIONAL_GROUPS, REQUIRED_COLUMNS
 
 __all__ = ["PROFILE_QUADLOG", "describe", "describe_source"]
@@ -82,8 +83,10 @@ def _describe_table(path: Path, fmt: str, out: dict[str, Any]) -> None:
 def _describe_mcap(path: Path, out: dict[str, Any]) -> None:
     from mcap.reader import make_reader
 
+    from quadlog.io.containers.mcap import check_mcap_complete
+
     source = str(path)
-    ros.check_mcap_complete(path)
+    check_mcap_complete(path)
     with path.open("rb") as fh:
         reader = make_reader(fh)
         header = reader.get_header()
@@ -144,7 +147,9 @@ def _describe_bag(path: Path, out: dict[str, Any]) -> None:
             # rosbags reports end_time one nanosecond after the last message.
             out["duration_s"] = (reader.end_time - 1 - reader.start_time) / 1e9
             out["start_time_ns"] = int(reader.start_time)
-    texts = ros.bag_texts(path)
+    from quadlog.io.containers.bag import read_bag
+
+    texts = read_bag(path, (), texts=ros.TEXT_TOPICS).texts
     if ros.TOPIC_META in texts:
         meta = meta_from_json(texts[ros.TOPIC_META], source, f"topic {ros.TOPIC_META}")
         out["profile"] = PROFILE_QUADLOG
@@ -261,7 +266,6 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     """An ArduPilot log: message types with their rates, firmware, vehicle and EKF, airborne
     time, and the FlightLog columns the ArduPilot profile fills (a Rover's too: it is described,
     the fits refuse it)."""
-    from quadlog.io.containers.dataflash import read_dataflash
     from quadlog.io.profiles.ardupilot import (
         ARDUPILOT_PROFILE_TOPICS,
         dataflash_to_flightlog_columns,
@@ -283,7 +287,7 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     out["profile"] = "ardupilot"
     try:
         cols, info = dataflash_to_flightlog_columns(
-            read_dataflash(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
+            read_raw(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
         )
     except QuadlogError as err:
         out["profile_reason"] = str(err)
@@ -358,11 +362,10 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         "metadata": {k: v for k, v in raw.metadata.items() if k != "parameters"},
     }
     if fmt == "ulog":
-        from quadlog.io.containers.ulog import read_ulog
         from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
 
         cols_px4, ulog_info = ulog_to_flightlog_columns(
-            read_ulog(path, PX4_PROFILE_TOPICS, candidates=True)
+            read_raw(path, PX4_PROFILE_TOPICS, candidates=True)
         )
         out["profile"] = "px4-ulog"
         out["profile_reason"] = "PX4 ULog file"
