@@ -107,6 +107,17 @@ typer.core.TyperOption.display_type_rich = _no_flag_placeholder  # type: ignore[
 typer.core.TyperArgument.display_type_rich = _no_argument_type  # type: ignore[method-assign, assignment]
 
 # options shared by several commands: one declaration each
+LogsArg = Annotated[
+    list[Path],
+    typer.Argument(metavar="LOG", help="One or more logs of the same vehicle.", readable=False),
+]
+LogArg = Annotated[
+    Path, typer.Argument(metavar="LOG", help="A flight log (any supported format).", readable=False)
+]
+FlightLogsArg = Annotated[
+    list[Path],
+    typer.Argument(metavar="LOG", help="Flight logs (any supported format).", readable=False),
+]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 MapOpt = Annotated[
     Path | None,

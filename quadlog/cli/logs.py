@@ -14,8 +14,11 @@ import typer
 from quadlog.cli._app import (
     CALIBRATION_OPTIONS,
     AirDensityOpt,
+    FlightLogsArg,
     GroupByOpt,
     JsonOpt,
+    LogArg,
+    LogsArg,
     MapOpt,
     MassOpt,
     app,
@@ -33,14 +36,6 @@ from quadlog.workflows.requests import (
     IdentifyRequest,
     ReplayThrustSource,
 )
-
-LogsArg = Annotated[
-    list[Path],
-    typer.Argument(metavar="LOG", help="One or more logs of the same vehicle.", readable=False),
-]
-LogArg = Annotated[
-    Path, typer.Argument(metavar="LOG", help="A flight log (any supported format).", readable=False)
-]
 
 
 def _str(p: Path | None) -> str | None:
@@ -364,10 +359,7 @@ def analyse(
 
 @app.command()
 def rmse(
-    logs: Annotated[
-        list[Path],
-        typer.Argument(metavar="LOG", help="Flight logs (any supported format).", readable=False),
-    ],
+    logs: FlightLogsArg,
     group_by: GroupByOpt = GroupBy.scenario,
     proposed: Annotated[
         str | None,
@@ -406,10 +398,7 @@ def rmse(
 @app.command()
 @identify_options(exclude=CALIBRATION_OPTIONS)
 def report(
-    inputs: Annotated[
-        list[Path],
-        typer.Argument(metavar="LOG", help="Flight logs (any supported format).", readable=False),
-    ],
+    inputs: FlightLogsArg,
     output: Annotated[
         Path,
         typer.Option(
@@ -484,10 +473,7 @@ def report(
 
 @app.command()
 def view(
-    logs: Annotated[
-        list[Path],
-        typer.Argument(metavar="LOG", help="Flight logs (any supported format).", readable=False),
-    ],
+    logs: FlightLogsArg,
     save: Annotated[
         Path | None,
         typer.Option(

@@ -488,4 +488,3 @@ def render_analysis(an: Any, title: str) -> None:
     for note in (an.drag_note, an.gains_note, an.replay_why, an.tuning_why):
         if note:
             warn(str(note))
-

@@ -11,6 +11,7 @@ from quadlog.cli._app import (
     AirDensityOpt,
     AutopilotOpt,
     JsonOpt,
+    LogsArg,
     MapOpt,
     app,
     emit_json,
@@ -24,10 +25,7 @@ __all__ = ["tune"]
 
 @app.command()
 def tune(
-    logs: Annotated[
-        list[Path],
-        typer.Argument(metavar="LOG", help="One or more logs of the same vehicle.", readable=False),
-    ],
+    logs: LogsArg,
     autopilot: AutopilotOpt = Autopilot.px4,
     params: Annotated[
         Path | None,
