@@ -108,6 +108,13 @@ def executor(
     # Ctrl-C is the client's to answer: the workers it starts ignore it (not those of a
     # cluster started by hand, which are stopped with it)
     local_only = {"distributed.worker.preload": ["quadlog._dask_worker"]}
+    # A local cluster closes a worker's nanny for good when, 15 s after the worker died, no
+    # worker of its name is connected (dask/distributed#2990). The nanny restarts its worker
+    # itself; one that is down again at that instant (a log that takes down every worker it
+    # lands on, each restart slow on a loaded machine) would be closed, and with the last
+    # nanny gone the stage's tasks would wait for a worker forever. Dask reads this when a
+    # worker is lost, not when the cluster starts: set for the process, not in the block below.
+    dask.config.set({"distributed.deploy.lost-worker-timeout": "3650 days"})
     with dask.config.set({**LOCAL_CLUSTER_CONFIG, **local_only}):
         # the client owns its cluster: closing it stops the workers
         return Client(
