@@ -153,17 +153,59 @@ def _dask_cluster(
     try:
         for _ in range(2):
             procs.append(start("worker", addr, "--nthreads", "1", "--no-dashboard"))
-        # distributed's Client.__init__ has no annotations
-        with Client(addr, timeout="60s") as probe:  # type: ignore[no-untyped-call]
-            probe.wait_for_workers(2, timeout=60)
+        # distributed's Client.__init__ has no annotations; three processes start at once, each
+        # importing distributed (and the workers quadlog): tens of seconds on a loaded machine
+        with Client(addr, timeout=f"{SLOW_START}s") as probe:  # type: ignore[no-untyped-call]
+            probe.wait_for_workers(2, timeout=SLOW_START)
         yield addr, procs
     finally:
         for p in procs:
             p.kill()
         for p in procs:
-            p.wait(timeout=30)
+            p.wait(timeout=SLOW_START)
 
 
+SLOW_START = 240.0
+"""Seconds a Dask process, or a condition a test waits for, may take on a loaded machine: a
+bound that ends a hang, never a duration a test relies on."""
+
+
+class _KillWhenBusy:
+    """Kills a ``dask worker`` process (the nanny first, or it would restart its worker) and
+    its worker process as soon as the scheduler says the worker is running a task: the kill
+    lands during the run however slow the machine is, not after a fixed delay. ``tasks``:
+    what the worker was running when it was killed."""
+
+    def __init__(self, client: Any, nanny: subprocess.Popen[bytes]) -> None:
+        import psutil
+
+        pids = client.run(os.getpid)
+        (self.addr,) = [a for a, pid in pids.items() if psutil.Process(pid).ppid() == nanny.pid]
+        self.pid, self.nanny, self.client = pids[self.addr], nanny, client
+        self.tasks: list[str] = []
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._watch, daemon=True)
+        self.thread.start()
+
+    def _watch(self) -> None:
+        deadline = time.monotonic() + SLOW_START
+        while not self.done.is_set() and time.monotonic() < deadline:
+            busy = self.client.processing([self.addr]).get(self.addr)
+            if busy:
+                self.tasks = list(busy)
+                self.nanny.send_signal(signal.SIGKILL)
+                os.kill(self.pid, signal.SIGKILL)
+                return
+            time.sleep(0.005)
+
+    def join(self) -> list[str]:
+        """After the run: what the worker was running when it was killed (empty: never)."""
+        self.done.set()
+        self.thread.join(timeout=SLOW_START)
+        return self.tasks
+
+
+@pytest.mark.slow
 def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_worker(
     fleet: list[str], tmp_path: Path
 ) -> None:
@@ -172,11 +214,10 @@ def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_work
     env = {**os.environ, "QUADLOG_CACHE_DIR": str(tmp_path / "cache")}
     local = run_batch_identify(fleet, {"axes": "xy"}, replay_gains="5inch")
     with _dask_cluster(env) as (addr, procs), contextlib.closing(executor(scheduler=addr)) as c:
-        # kill one worker while the batch runs: its tasks are run again on the other
-        killer = threading.Timer(0.5, lambda: procs[1].send_signal(signal.SIGKILL))
-        killer.start()
+        # kill one worker once it runs a task of the batch: its tasks are run again on the other
+        killer = _KillWhenBusy(c, procs[1])
         remote = run_batch_identify(fleet, {"axes": "xy"}, client=c, replay_gains="5inch")
-        killer.cancel()
+        assert killer.join(), "the worker was never given a task to be killed in"
         assert procs[1].poll() is not None  # the worker did die during the batch
     assert len(remote) == len(local)
     for a, b in zip(local, remote, strict=True):
@@ -186,6 +227,7 @@ def test_real_scheduler_and_workers_give_identical_results_despite_a_killed_work
                 assert np.float64(a[k]) == np.float64(b[k])  # bitwise identical
 
 
+@pytest.mark.slow
 def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path: Path) -> None:
     from quadlog.io import read_log
     from quadlog.pipeline import run_pipeline
@@ -202,11 +244,9 @@ def test_pipeline_on_a_real_scheduler_matches_the_in_process_run(tmp_path: Path)
 
     with _dask_cluster() as (addr, procs), contextlib.closing(executor(scheduler=addr)) as c:
         remote = tmp_path / "remote"  # executor: as --scheduler does, both workers checked
-        killer = threading.Timer(1.0, lambda: procs[2].send_signal(signal.SIGKILL))
-        killer.start()
+        killer = _KillWhenBusy(c, procs[2])
         summary = run_pipeline(pl, remote, client=c)
-        killer.cancel()
-        killed_during_run = procs[2].poll() is not None
+        killed_during_run = bool(killer.join()) and procs[2].poll() is not None
     assert summary["ran"] == ["identify", "tests", "wind", "outputs"]
     assert killed_during_run  # the study finished on the surviving worker
     # every stage ran as Dask tasks, and each gives what the in-process run gave
@@ -273,9 +313,12 @@ def test_unreachable_scheduler_and_bad_workers_are_named() -> None:
     assert res.exit_code == 2 and "--workers" in res.stderr
 
 
+@pytest.mark.slow
 def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line() -> None:
     """A task that takes down each worker it lands on (as an out-of-memory kill would) ends
-    the stage with an error naming it, after Dask's retries, instead of hanging."""
+    the stage with an error naming it, after Dask's retries, instead of hanging; the cluster
+    keeps its worker for the next stage. Each death is a real worker process exiting and its
+    nanny starting another (seconds each on a loaded machine): nothing here waits on time."""
     from quadlog.pipeline.executor import BatchError, executor, map_jobs
 
     with contextlib.closing(executor(workers=1)) as client:
@@ -307,8 +350,13 @@ def test_a_task_that_kills_every_worker_fails_the_stage_in_one_line() -> None:
         with pytest.raises(JobError) as failed:  # a failing result stops the stage
             map_jobs(client, operator.call, [(abs, -1), (str, "bad"), (abs, -2)], failure=why)
         assert failed.value.index == 1 and failed.value.reason == "bad"
+        # the nanny restarted its worker after every death (none was given up for lost, as
+        # Dask's local cluster does 15 s after a death when the worker is down again then)
+        assert map_jobs(client, abs, [(-5,)], stage="next") == [5]
+        assert len(client.cluster.workers) == 1
 
 
+@pytest.mark.slow
 def test_local_workers_give_the_in_process_rows_and_use_quadlogs_dask_settings(
     fleet: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -355,6 +403,7 @@ def test_readme_dask_config_for_clusters_is_the_local_clusters_own() -> None:
     assert flat(yaml.safe_load(block)) == LOCAL_CLUSTER_CONFIG
 
 
+@pytest.mark.slow
 def test_workers_running_another_quadlog_version_are_named(monkeypatch: pytest.MonkeyPatch) -> None:
     from quadlog.pipeline import executor as ex
 
@@ -379,6 +428,7 @@ def test_workers_running_another_quadlog_version_are_named(monkeypatch: pytest.M
             ex.map_jobs(local, abs, [(-1,), (-2,)], stage="tests")
 
 
+@pytest.mark.slow
 def test_closing_stops_a_local_clusters_workers_before_its_scheduler_and_leaves_others_alone() -> (
     None
 ):
@@ -399,11 +449,12 @@ def test_closing_stops_a_local_clusters_workers_before_its_scheduler_and_leaves_
         close()
 
     local.close = counting_close
-    close_executor(local)
+    close_executor(local, timeout=SLOW_START)  # the workers' exits, however slow, are waited for
     del local.close  # the class's own again (Client.__del__ calls it)
     assert seen == [0] and local.status == "closed"
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_run_on_local_workers_is_one_line_and_leaves_nothing_running(
     tmp_path: Path,
 ) -> None:
@@ -423,15 +474,17 @@ def test_ctrl_c_during_a_run_on_local_workers_is_one_line_and_leaves_nothing_run
         text=True,
         start_new_session=True,  # its own process group, as a terminal's job
     )
-    deadline = time.monotonic() + 120
+    # interrupted once the first flight is written (its 600 flights take minutes)
+    deadline = time.monotonic() + SLOW_START
     while not list(out.glob("logs/test1/*.parquet")) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert proc.poll() is None, "the run ended before it could be interrupted"
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=SLOW_START)
     assert proc.returncode == 130 and err.strip() == "quadlog: error: interrupted", err
     # no process of the group is left running (an exited one may wait a moment to be reaped)
     left = ["?"]
+    deadline = time.monotonic() + SLOW_START
     while left and time.monotonic() < deadline:
         ps = subprocess.run(["ps", "-o", "stat=", "-g", str(proc.pid)], capture_output=True)
         left = [s for s in ps.stdout.decode().split() if not s.startswith("Z")]
@@ -462,30 +515,56 @@ def test_batch_names_a_missing_log_or_a_plain_directory_before_any_work(
         assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_failed_stage_stops_the_chunks_still_running_between_their_jobs(tmp_path: Path) -> None:
     """Dask cannot stop a running task: a chunk whose task was cancelled stops itself before
     its next job, so a failure (or Ctrl-C) does not wait for, or write, the rest of it."""
     from quadlog.pipeline.executor import JobError, chunk_sizes, executor, map_jobs
 
-    def job(i: int, where: str) -> str | None:
+    def job(i: int, where: str, bound: float) -> str | None:
         import pathlib
         import time
 
+        from distributed import get_worker
+
         if i == 10:
             return "bad"  # the first job of the second chunk fails at once
+        if i == 0:
+            # the first chunk's first job, on the other worker, runs until the failure has
+            # cancelled its task there (the worker's own record of it): the other nine jobs
+            # of its chunk are all still to come when it ends
+            w = get_worker()
+            key = w.get_current_task()
+            end = time.monotonic() + bound
+
+            def running() -> bool:
+                ts = w.state.tasks.get(key)
+                return ts is not None and ts.state == "executing"
+
+            while running() and time.monotonic() < end:
+                time.sleep(0.01)
+            if running():
+                pathlib.Path(where, "never-cancelled").touch()
         if i < 10:
-            time.sleep(0.3)  # the first chunk: ten slow jobs on the other worker
             pathlib.Path(where, f"{i}.done").touch()
         return None
 
+    def executing(dask_worker: Any) -> int:
+        return len(dask_worker.state.executing)
+
     assert chunk_sizes(40, 2)[:2] == [10, 8]
+    jobs = [(i, str(tmp_path), SLOW_START) for i in range(40)]
     with contextlib.closing(executor(workers=2)) as client:
         with pytest.raises(JobError) as failed:
-            map_jobs(client, job, [(i, str(tmp_path)) for i in range(40)], failure=lambda r: r)
+            map_jobs(client, job, jobs, failure=lambda r: r)
         assert failed.value.index == 10
-        time.sleep(1.5)  # the first chunk would have written 5 more by now had it gone on
-    done = sorted(int(p.stem) for p in tmp_path.glob("*.done"))
-    assert done == list(range(len(done))) and len(done) <= 3, done
+        # the first chunk has returned (had it gone on, it would have written 1..9 at once)
+        end = time.monotonic() + SLOW_START
+        while any(client.run(executing).values()) and time.monotonic() < end:
+            time.sleep(0.05)
+        assert not any(client.run(executing).values())
+    assert not (tmp_path / "never-cancelled").exists()
+    assert sorted(int(p.stem) for p in tmp_path.glob("*.done")) == [0]
 
 
 @pytest.mark.data
