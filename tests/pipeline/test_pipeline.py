@@ -38,9 +38,29 @@ def mini(tmp_path: Path) -> Path:
     return p
 
 
-def test_study_outputs_and_numbers_agree(mini: Path, tmp_path: Path) -> None:
-    out = tmp_path / "study"
-    s = run_pipeline(mini, out)
+@pytest.fixture(scope="module")
+def mini_study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    """The mini study run once for the module: its folder (``mini.toml`` and the output
+    ``study/``, not to be changed) and the run's summary."""
+    d = tmp_path_factory.mktemp("mini")
+    p = d / "mini.toml"
+    p.write_text(MINI.format(methods='["drag_utilization", "wso"]'))
+    return d, run_pipeline(p, d / "study")
+
+
+@pytest.fixture
+def mini_done(mini_study: tuple[Path, dict[str, Any]], tmp_path: Path) -> Path:
+    """``mini.toml`` beside ``study/``, the output of a finished run of it (a copy of the
+    module's run, as a run in this folder leaves it: its state holds no path)."""
+    import shutil
+
+    shutil.copytree(mini_study[0], tmp_path, dirs_exist_ok=True)
+    return tmp_path / "mini.toml"
+
+
+def test_study_outputs_and_numbers_agree(mini_study: tuple[Path, dict[str, Any]]) -> None:
+    out = mini_study[0] / "study"
+    s = mini_study[1]
     assert s["ran"] == ["identify", "tests", "wind", "outputs"]
     d_id = s["identified_d"]["5inch"]
     assert abs(d_id[0] / 0.28 - 1) < 0.02
@@ -87,9 +107,10 @@ def test_study_outputs_and_numbers_agree(mini: Path, tmp_path: Path) -> None:
     assert f"time constant 1 / (l_wso d) is {max(wind['time_constant_s']):.1f} s" in html
 
 
-def test_rerun_skips_unchanged_stages_and_redoes_dependents(mini: Path, tmp_path: Path) -> None:
-    out = tmp_path / "study"
-    run_pipeline(mini, out)
+def test_rerun_skips_unchanged_stages_and_redoes_dependents(
+    mini_done: Path, tmp_path: Path
+) -> None:
+    mini, out = mini_done, tmp_path / "study"
     again = run_pipeline(mini, out)
     assert again["ran"] == [] and again["skipped"] == ["identify", "tests", "wind", "outputs"]
     mini.write_text(MINI.format(methods='["drag_utilization", "du_do", "wso"]'))
@@ -117,9 +138,10 @@ def test_failing_input_names_the_stage_and_keeps_finished_outputs(tmp_path: Path
     assert res.exit_code == 2 and "stage tests" in res.stderr
 
 
-def test_report_shows_the_identification_with_intervals(mini: Path, tmp_path: Path) -> None:
-    out = tmp_path / "study"
-    run_pipeline(mini, out)
+def test_report_shows_the_identification_with_intervals(
+    mini_study: tuple[Path, dict[str, Any]],
+) -> None:
+    out = mini_study[0] / "study"
     html = (out / "report.html").read_text()
     ident = json.loads((out / "tables" / "identify.json").read_text())["5inch"]
     assert "Drag identified from the excitation flights" in html
@@ -280,9 +302,8 @@ def test_bad_logs_table_stops_the_run_before_any_stage(tmp_path: Path) -> None:
     assert not (tmp_path / "out" / "logs").exists()  # no flight was simulated first
 
 
-def test_stale_identification_is_not_reported_once_removed(mini: Path, tmp_path: Path) -> None:
-    out = tmp_path / "study"
-    run_pipeline(mini, out)
+def test_stale_identification_is_not_reported_once_removed(mini_done: Path, tmp_path: Path) -> None:
+    mini, out = mini_done, tmp_path / "study"
     text = mini.read_text()  # the [[identify]] table removed
     mini.write_text(text[: text.index("[[identify]]")] + text[text.index("[[tests]]") :])
     s = run_pipeline(mini, out)
@@ -318,11 +339,11 @@ def _failing_run(
 
 
 def test_a_stage_that_failed_half_way_is_never_skipped_later(
-    mini: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    mini_done: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    out = tmp_path / "study"
+    mini, out = mini_done, tmp_path / "study"
     good = mini.read_text()
-    run_pipeline(mini, out)
+    assert run_pipeline(mini, out)["ran"] == []  # the finished run
     mini.write_text(MINI.format(methods='["drag_utilization", "du_do"]'))
     with monkeypatch.context() as m:
         _failing_run(m, "du_do")
@@ -355,6 +376,7 @@ def test_an_unknown_method_is_refused_before_any_run(
     assert calls == [] and not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_a_sweep_flies_each_variant_and_scores_it_against_the_paper(tmp_path: Path) -> None:
     """``[tests.vary]``: every combination a scenario of its own; the plant's D scaled while the
     controllers keep the nominal one; runs that diverge (mocap differencing on Test #2) and
