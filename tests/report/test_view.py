@@ -208,15 +208,16 @@ def xvfb_display() -> Iterator[str]:
         num = f.readline().strip()
     if not num.isdigit():
         proc.kill()
-        err = proc.communicate(timeout=10)[1].decode(errors="replace").strip()
+        err = proc.communicate(timeout=60)[1].decode(errors="replace").strip()
         pytest.skip(f"Xvfb did not start: {err.splitlines()[-1] if err else 'no display number'}")
     try:
         yield f":{num}"
     finally:
         proc.terminate()
-        proc.wait(timeout=20)
+        proc.wait(timeout=60)
 
 
+@pytest.mark.slow
 def test_view_opens_the_viewer_on_a_virtual_display(
     xvfb_display: str,
     tmp_path: Path,
@@ -259,21 +260,30 @@ def test_view_opens_the_viewer_on_a_virtual_display(
         assert res.exit_code == 0, res.output
         assert len(pids) == 1
         pid = pids[0]
-        # an adapter that cannot draw exits within a second (GL on llvmpipe): wait past that
+        # the renderer comes up on an adapter (a line on stderr), or the viewer exits (GL on
+        # llvmpipe: within a second of that line); bounds that end a hang, however slow the
+        # machine, not durations relied on
         err = ""
-        for _ in range(50):
+        deadline = time.monotonic() + 240
+        while "wgpu adapter backend" not in err and _alive(pid) and time.monotonic() < deadline:
             err += capfd.readouterr().err
-            if "wgpu adapter backend" in err or not _alive(pid):
-                break
-            time.sleep(0.2)
-        assert _alive(pid), f"the viewer exited: {err[-2000:]}"
-        time.sleep(1.0)
-        err += capfd.readouterr().err
+            time.sleep(0.05)
         assert _alive(pid), f"the viewer exited: {err[-2000:]}"
         adapter = next(x for x in err.splitlines() if "wgpu adapter backend" in x)
         assert "device_type" in adapter  # the renderer is up, on this adapter
-        with socket.create_connection(("127.0.0.1", port), timeout=10):
-            pass  # its gRPC server accepts connections
+        # its gRPC server accepts connections, and the viewer is still alive after the
+        # connection (an adapter that cannot draw would have ended it after the line above)
+        connected = False
+        while not connected and _alive(pid) and time.monotonic() < deadline:
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=10):
+                    connected = True
+            except OSError:
+                time.sleep(0.1)
+        assert connected, "the viewer's gRPC port never accepted a connection"
+        time.sleep(1.0)  # the GL failure's exit comes within a second of the adapter line
+        err += capfd.readouterr().err
+        assert _alive(pid), f"the viewer exited: {err[-2000:]}"
         assert " ERROR " not in err and "Exiting because of error" not in err, err[-2000:]
     finally:
         for pid in pids:
