@@ -14,6 +14,9 @@ import pytest
 
 from tests.fuzz import harness
 
+# a pool of worker processes, each case run against a time budget
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def results(tmp_path_factory: pytest.TempPathFactory) -> list[harness.Result]:
@@ -22,7 +25,8 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> list[harness.Result]:
     cases = harness.generate(0, seed=20261216, tmp=tmp, with_shared=False)
     n_fixed = len(cases)
     cases = harness.generate(n_fixed + 40, seed=20261216, tmp=tmp, with_shared=False)
-    return harness.run_cases(cases, workers=2, timeout=60.0)
+    # the budget ends a hang; a case takes seconds even on a loaded machine
+    return harness.run_cases(cases, workers=2, timeout=240.0)
 
 
 def test_no_case_breaks_the_promise(results: list[harness.Result]) -> None:

@@ -194,6 +194,7 @@ def test_two_logs_share_one_mcoef_with_their_own_wind() -> None:
     np.testing.assert_allclose(w1, (-1.5, 0.5), atol=0.05)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_intervals_cover_the_truth_at_about_the_nominal_rate(autopilot: str) -> None:
     hits = 0

@@ -24,7 +24,8 @@ DATA = ROOT.parent / "shared" / "data"
 BB_MAP = ROOT / "datasets" / "maps" / "blackbird.toml"
 BB = DATA / "flights" / "blackbird" / "mcap"
 
-pytestmark = pytest.mark.data
+# a sweep of identify, batch identify and the [logs] stage over every shared flight log
+pytestmark = [pytest.mark.data, pytest.mark.slow]
 
 # (log, topic map): the flights, and a simulator bag without an IMU (an error on every path)
 LOGS: list[tuple[Path, Path | None]] = [

@@ -74,6 +74,7 @@ def test_report_is_self_contained(logs_dir: Path, tmp_path: Path) -> None:
     assert "@import" not in html and "url(http" not in html and "<script" not in html
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (.ci/run installs it)")
 def test_renders_in_headless_chromium(logs_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "r.html"

@@ -179,6 +179,7 @@ def _loadable() -> tuple[list[Path], list[Path]]:
     return plain, sorted((d / "flights/blackbird/mcap").iterdir())
 
 
+@pytest.mark.slow
 @pytest.mark.data
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (.ci/run installs it)")
 def test_every_loadable_real_log_has_a_report(tmp_path: Path) -> None:
