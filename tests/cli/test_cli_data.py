@@ -31,6 +31,7 @@ def _inputs() -> list[Path]:
 INPUTS = _inputs()
 
 
+@pytest.mark.slow
 @pytest.mark.data
 @pytest.mark.skipif(not INPUTS, reason="../shared/data is absent (real logs are not shipped)")
 @pytest.mark.parametrize("path", INPUTS, ids=[str(p.relative_to(DATA)) for p in INPUTS] or None)

@@ -116,6 +116,7 @@ def _as_nobody(args: list[str], env: dict[str, str], cwd: Path) -> tuple[int, li
     return res.returncode, [x for x in res.stderr.splitlines() if x.strip()]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     not hasattr(os, "geteuid") or os.geteuid() != 0 or shutil.which("setpriv") is None,
     reason="needs root and setpriv to run the CLI as another user",

@@ -51,14 +51,21 @@ def test_residuals_are_the_fits_own_on_the_used_samples(flight: FlightLog) -> No
         np.testing.assert_allclose(r[used, k], res.fit.residuals[:, j], rtol=0, atol=1e-9)
 
 
-def test_a_recorded_flight_gets_every_section(flight: FlightLog, tmp_path: Path) -> None:
-    p = _recorded(flight, tmp_path / "rec.parquet")
-    drag = tmp_path / "d.toml"
+@pytest.fixture(scope="module")
+def full_report(flight: FlightLog, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """``quadlog report`` of the recorded flight with a drag file: (the log, the report)."""
+    d = tmp_path_factory.mktemp("full")
+    p = _recorded(flight, d / "rec.parquet")
+    drag = d / "d.toml"
     drag.write_text("[drag]\nd = [0.32, 0.31, 0.0]\n")
-    out = tmp_path / "r.html"
+    out = d / "r.html"
     res = runner.invoke(app, ["report", str(p), "-o", str(out), "--drag", str(drag)])
     assert res.exit_code == 0, res.output
-    html = out.read_text()
+    return p, out
+
+
+def test_a_recorded_flight_gets_every_section(full_report: tuple[Path, Path]) -> None:
+    html = full_report[1].read_text()
     for h in HEADINGS:
         assert f"<h3>{h}</h3>" in html
     assert "Not possible:" not in html
@@ -91,18 +98,13 @@ def _cells(section: str) -> list[list[str]]:
     ]
 
 
-def test_the_tuning_section_table_is_tunes_json(flight: FlightLog, tmp_path: Path) -> None:
+def test_the_tuning_section_table_is_tunes_json(full_report: tuple[Path, Path]) -> None:
     """The section's current -> recommended table holds exactly what ``quadlog tune --json``
     gives for the log, and its figure the four winds (logged, replica with the current and
     with the recommended parameters, WSO)."""
     from quadlog.report.sections.tuning import tuning_table_rows
 
-    p = _recorded(flight, tmp_path / "rec.parquet")
-    drag = tmp_path / "d.toml"
-    drag.write_text("[drag]\nd = [0.32, 0.31, 0.0]\n")
-    out = tmp_path / "r.html"
-    res = runner.invoke(app, ["report", str(p), "-o", str(out), "--drag", str(drag)])
-    assert res.exit_code == 0, res.output
+    p, out = full_report
     sec = _section(out.read_text(), "Autopilot tuning")
     res = runner.invoke(app, ["tune", str(p), "--json"])
     assert res.exit_code == 0, res.output

@@ -166,6 +166,7 @@ def _own_counts(kind: str, path: Path) -> dict[str, int]:
     return _metadata_counts(path)
 
 
+@pytest.mark.slow
 @pytest.mark.data
 @pytest.mark.parametrize(
     ("kind", "path"),
