@@ -46,6 +46,7 @@ def _run_python(code: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow  # a fresh interpreter per order: about 20 imports of the package
 def test_every_public_name_works_after_any_import_order() -> None:
     # touching a subpackage that shares a public function's name (or a lazy name that
     # imports it) must not replace the function: each order in a fresh interpreter
