@@ -202,7 +202,9 @@ def test_the_readme_test_command_is_the_one_ci_runs() -> None:
     commands = [ln for b in blocks for ln in b.splitlines() if "pytest" in ln]
     assert commands == [".venv/bin/python -m pytest -q"]
     ci = (REPO / ".ci" / "run").read_text("utf-8").splitlines()
-    assert commands[0] in [ln.strip() for ln in ci]
+    # the default step runs exactly the README's command (the slow step adds -m slow)
+    runs = [ln.strip() for ln in ci if "-m pytest" in ln and not ln.lstrip().startswith("#")]
+    assert any(ln.endswith(commands[0] + " || rc=1") or ln == commands[0] for ln in runs), runs
 
 
 _NUMBER = re.compile(r"(?<![\w.])-?\d+\.\d+|(?<![\w.])\d{3,}(?![\w.])")
