@@ -280,3 +280,22 @@ def test_max_expansion_is_a_global_option_checked_in_one_line(recorded: Path) ->
     assert ok.exit_code == 0 and json.loads(ok.stdout)["format"] == "parquet"
     assert os.environ.get("QUADLOG_MAX_EXPANSION") == "128.0"
     os.environ.pop("QUADLOG_MAX_EXPANSION", None)
+
+
+def test_drag_files_hold_any_name_and_read_back(tmp_path: Path) -> None:
+    """A vehicle or file name with a newline, ESC, quotes and backslashes from a log is written
+    escaped: quadlog reads its own drag.toml back, the name intact."""
+    import tomllib
+
+    from quadlog.identify.run import toml_string
+
+    odd = 'quad "x"\n\x1b]0;title\x07\\path\ttab\x7f'
+    assert tomllib.loads(f"name = {toml_string(odd)}\n")["name"] == odd
+    lg = simulate(load_scenario("excitation"), "drag_utilization", seed=0, duration=20.0).log
+    src = tmp_path / f"we{chr(10)}ird.parquet"
+    write_parquet(FlightLog(lg.to_dict(), lg.meta, source=str(src)), src)
+    import quadlog
+
+    res = quadlog.identify([src], axes="xy")
+    text = res.to_toml()
+    assert tomllib.loads(text)["drag"]["sources"] == [str(src)]

@@ -40,6 +40,7 @@ from quadlog.identify.run import (
     IdentifyOptions,
     data_of,
     derived_sensor_warnings,
+    toml_string,
 )
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
@@ -283,10 +284,6 @@ def _vec(xs: Sequence[float] | NDArray[np.float64]) -> str:
     return "[" + ", ".join(_fmt(x) for x in xs) + "]"
 
 
-def _toml_str(s: str) -> str:
-    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
 def model_to_toml(
     m: DragModel, thrust_input: str | None, mass: float | None, vehicle: str | None
 ) -> str:
@@ -331,7 +328,7 @@ def model_to_toml(
         f"n_samples = {m.n_samples}",
         "",
         "[calibration]",
-        "flights = [" + ", ".join(_toml_str(s) for s in m.flights) + "]",
+        "flights = [" + ", ".join(toml_string(s) for s in m.flights) + "]",
         "known_wind = ["
         + ", ".join(_vec(w) for w in (m.winds if m.winds is not None else []))
         + "]",
@@ -339,7 +336,7 @@ def model_to_toml(
         "[vehicle]",
     ]
     if vehicle:
-        lines.append(f"name = {_toml_str(vehicle)}")
+        lines.append(f"name = {toml_string(vehicle)}")
     if mass is not None:
         lines.append(f"mass = {_fmt(mass)}")
     return "\n".join(lines) + "\n"

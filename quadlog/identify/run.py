@@ -9,6 +9,7 @@ diagnoses what the data can and cannot separate, validates on held-out data, and
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -378,17 +379,20 @@ class IdentifyResult:
             + "]",
             f'model = "{self.options.model}"',
             f"n_samples = {d['n_samples']}",
-            "sources = [" + ", ".join(_toml_str(s) for s in self.sources) + "]",
+            "sources = [" + ", ".join(toml_string(s) for s in self.sources) + "]",
         ]
         reasons = {k: v for k, v in d["not_determined"].items() if k.startswith("d")}
         if reasons:
             lines.append("[drag.not_determined]")
-            lines += [f"{k} = {_toml_str(v)}" for k, v in reasons.items()]
+            lines += [f"{k} = {toml_string(v)}" for k, v in reasons.items()]
         return "\n".join(lines) + "\n"
 
 
-def _toml_str(s: str) -> str:
-    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+def toml_string(s: str) -> str:
+    """``s`` as a TOML basic string with every character it cannot hold raw escaped: quote,
+    backslash, and every control character (a newline or ESC from a log's vehicle or file name)
+    as ``\\uXXXX`` (JSON's escapes are TOML's), so quadlog can always read its own file."""
+    return json.dumps(s, ensure_ascii=False).replace("\x7f", "\\u007f")  # TOML forbids DEL raw
 
 
 def heading_span(q: NDArray[np.float64]) -> float:
