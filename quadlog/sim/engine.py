@@ -142,6 +142,9 @@ SENS_LAYOUT = (
     "vib_phase_4",
     "attitude_estimator",
     "attitude_gain",
+    "acc_offset_x",
+    "acc_offset_y",
+    "acc_offset_z",
 )
 """The kernel's ``sens`` array (:func:`quadlog.sim.simulate.sensor_array`)."""
 SENS_MOCAP_DIV = SENS_LAYOUT.index("mocap_div")
@@ -160,6 +163,7 @@ SENS_ACC_VIBRATION = SENS_LAYOUT.index("acc_vibration")
 SENS_VIB_PHASE = SENS_LAYOUT.index("vib_phase_1")  # rotors 1..4
 SENS_ATTITUDE_ESTIMATOR = SENS_LAYOUT.index("attitude_estimator")
 SENS_ATTITUDE_GAIN = SENS_LAYOUT.index("attitude_gain")
+SENS_ACC_OFFSET = SENS_LAYOUT.index("acc_offset_x")  # x, y, z: a constant accelerometer offset
 
 LIM_LAYOUT = ("position_error_m", "estimate_error_m", "tilt_rad")
 """The kernel's ``lim`` array: the bounds a run must stay within."""
@@ -749,7 +753,12 @@ def run_closed_loop(
     n3 = _normal3(st)
     gb = (n3[0] * sens[SENS_GYRO_BIAS], n3[1] * sens[SENS_GYRO_BIAS], n3[2] * sens[SENS_GYRO_BIAS])
     n3 = _normal3(st)
-    ab = (n3[0] * sens[SENS_ACC_BIAS], n3[1] * sens[SENS_ACC_BIAS], n3[2] * sens[SENS_ACC_BIAS])
+    # the per-flight random bias plus the constant offset of the IMU's mounting/calibration
+    ab = (
+        n3[0] * sens[SENS_ACC_BIAS] + sens[SENS_ACC_OFFSET],
+        n3[1] * sens[SENS_ACC_BIAS] + sens[SENS_ACC_OFFSET + 1],
+        n3[2] * sens[SENS_ACC_BIAS] + sens[SENS_ACC_OFFSET + 2],
+    )
     j = (veh[VEH_J], veh[VEH_J + 1], veh[VEH_J + 2])
     gphi = math.exp(-dt / gust_time_scale)
     gsig = math.sqrt(1.0 - gphi * gphi)

@@ -47,6 +47,7 @@ MAX_DURATION_S = 4 * 3600.0  # one flight: four hours
 MAX_PHYSICS_RATE_HZ = 100_000.0
 MAX_PHYSICS_STEPS = 150_000_000  # duration x physics rate: 4 h at 10 kHz
 MAX_RUNS = 1000  # repeats of one scenario in a study
+MOTOR_LOGS = ("speeds", "commands", "both", "none")  # which rotor columns a log holds
 MAX_LOG_SAMPLES = 4_000_000  # duration x translation (log) rate: 54 columns, 1.7 GB
 
 
@@ -381,7 +382,8 @@ class Vehicle:
     thrust_airspeed_error: float = 0.0
     # rotor columns logged: "speeds" (rotor_speed_*, rad/s), "commands" (motor_command_*,
     # 0..1: each rotor's thrust over its maximum, (w / w_max)^2, as PX4's actuator_motors,
-    # from the rotor speed the motor has reached, i.e. without its lag) or "both"
+    # from the rotor speed the motor has reached, i.e. without its lag), "both" or "none"
+    # (neither: only the collective thrust, as many logs); a scenario's motor_log overrides
     motor_log: str = "speeds"
     plant: Plant = dataclasses.field(default_factory=Plant)
     # N s^2/rad^2 when the file gives it (then thrust_to_weight is derived from it)
@@ -434,6 +436,9 @@ class Sensors:
     gyro_bias: float = 0.005  # rad/s, std of the per-flight constant bias
     acc_noise: float = 0.05  # m/s^2, std per sample
     acc_bias: float = 0.05  # m/s^2, std of the per-flight constant bias
+    # m/s^2, body FRD: a constant accelerometer offset on top of that bias, the same on every
+    # flight of the scenario (one IMU's mounting and calibration: a vehicle configuration's)
+    acc_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     # onboard position/velocity estimate: "complementary" (IMU-propagated, corrected by the
     # delayed mocap against the estimate at capture time, as flight controllers do) or
     # "differentiate" (position held, velocity = low-passed finite difference of mocap)
@@ -600,7 +605,7 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
         thrust_log=ass.text("thrust_log", "newton", ("newton", "normalized")),
         thrust_scale_error=ass.num("thrust_scale_error", 0.0),
         thrust_airspeed_error=ass.num("thrust_airspeed_error", 0.0),
-        motor_log=ass.text("motor_log", "speeds", ("speeds", "commands", "both")),
+        motor_log=ass.text("motor_log", "speeds", MOTOR_LOGS),
         plant=plant,
         thrust_coefficient=k_thrust,
         rotor_min_speed=w_lo,
@@ -738,6 +743,10 @@ def load_scenario(name: str) -> Scenario:
         dt_.check_unknown(("notes",))
     if "plant" in data:  # per-scenario plant options over the vehicle's (e.g. a study's sweep)
         vehicle = dataclasses.replace(vehicle, plant=_plant(t.sub("plant"), vehicle.plant))
+    if "motor_log" in data:  # which rotor columns the log holds, over the vehicle's
+        vehicle = dataclasses.replace(
+            vehicle, motor_log=t.text("motor_log", vehicle.motor_log, MOTOR_LOGS)
+        )
     methods = data.get("methods", list(METHODS))
     t.used.add("methods")
     if not isinstance(methods, list) or not methods:
@@ -768,6 +777,9 @@ def load_scenario(name: str) -> Scenario:
             kw[f.name] = sens_t.text(
                 f.name, defaults.attitude_estimator, ("truth", "complementary")
             )
+        elif f.name == "acc_offset":
+            off = sens_t.vec(f.name, list(defaults.acc_offset))
+            kw[f.name] = (float(off[0]), float(off[1]), float(off[2]))
         else:
             kw[f.name] = sens_t.num(f.name, getattr(defaults, f.name), nonneg=True)
     sensors = Sensors(**kw)

@@ -208,6 +208,7 @@ def sensor_array(sc: Scenario, seed: int = 0) -> NDArray[np.float64]:
             **entries([f"vib_phase_{i}" for i in (1, 2, 3, 4)], rotor_phases(seed)),
             "attitude_estimator": 1.0 if s.attitude_estimator == "complementary" else 0.0,
             "attitude_gain": 2.0 * math.pi * s.attitude_bandwidth_hz,
+            **entries(("acc_offset_x", "acc_offset_y", "acc_offset_z"), s.acc_offset),
         },
     )
 
@@ -313,8 +314,9 @@ def simulate(
     if veh.motor_log != "speeds":
         for i in range(1, 5):
             w = cols[f"rotor_speed_{i}"]
-            cols[f"motor_command_{i}"] = (w / veh.rotor_max_speed) ** 2
-            if veh.motor_log == "commands":
+            if veh.motor_log != "none":
+                cols[f"motor_command_{i}"] = (w / veh.rotor_max_speed) ** 2
+            if veh.motor_log in ("commands", "none"):
                 del cols[f"rotor_speed_{i}"]
     meta = LogMeta(
         vehicle=veh.name,
