@@ -31,6 +31,7 @@ from quadlog.identify.models import (
     fit_wind,
     model_equation,
     rotor_from_commands,
+    rotor_kind,
     select_model,
 )
 from quadlog.identify.plausible import Plausibility
@@ -45,7 +46,10 @@ from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
 
 __all__ = [
+    "DEFAULT_GROUP",
     "EXTRAPOLATION",
+    "OFFSET_MODES",
+    "ROTOR_INPUTS",
     "WIND_CI_MAX",
     "WIND_MAX_HORIZONTAL",
     "WIND_MAX_VERTICAL",
@@ -53,6 +57,8 @@ __all__ = [
     "ModelWind",
     "calibrate",
     "model_to_toml",
+    "offset_groups",
+    "rotor_sum",
     "wind_with_model",
 ]
 
@@ -85,25 +91,52 @@ def _numbered(log: FlightLog, prefix: str) -> list[str]:
     return cols
 
 
-def _rotor_sum(
-    log: FlightLog, factor: float = 0.0, rotor_input: str | None = None
-) -> tuple[NDArray[np.float64] | None, str | None]:
-    """The rotor form's input and what it came from: measured rotor speeds
-    (``rotor_speed_*``, rad/s) first, else motor commands (``motor_command_*``, 0..1) through
-    :func:`~quadlog.identify.models.rotor_from_commands` with the thrust model factor
-    ``factor``; ``rotor_input`` (a calibrated model's) forces one."""
+ROTOR_INPUTS = ("rotor_speeds", "motor_commands", "thrust")
+THRUST_COLUMNS = ("thrust", "thrust_normalized")
+
+
+def rotor_sum(
+    log: FlightLog,
+    factor: float = 0.0,
+    rotor_input: str | None = None,
+    thrust_column: str | None = None,
+) -> tuple[NDArray[np.float64] | None, str | None, str | None]:
+    """The rotor form's input, what it came from (said in the outputs) and, for the thrust,
+    its column: measured rotor speeds (``rotor_speed_*``, rad/s) first, else motor commands
+    (``motor_command_*``, 0..1) through :func:`~quadlog.identify.models.rotor_from_commands`
+    with the thrust model factor ``factor``, else the collective thrust (``thrust`` or
+    ``thrust_normalized``): a rotor's thrust is ``k w^2``, so ``w ~ sqrt(T / T_hover)``
+    (the constant cancels against ``rotor_ref``, the calibration's median). ``rotor_input``
+    (a calibrated model's, one of :data:`ROTOR_INPUTS`) forces one, ``thrust_column`` the
+    thrust's column."""
     speeds = _numbered(log, "rotor_speed_")
     cmds = _numbered(log, "motor_command_")
     if speeds and rotor_input in (None, "rotor_speeds"):
         out: NDArray[np.float64] = np.sum([log[c] for c in speeds], axis=0)
-        return out, "rotor speeds"
+        return out, "rotor speeds", None
     if cmds and rotor_input in (None, "motor_commands"):
         rot = rotor_from_commands(np.stack([log[c] for c in cmds]), factor)
-        return rot, (
-            f"motor commands via sqrt((1 - f) x + f x^2) per motor, f = {factor:g} "
-            f"({len(cmds)} motors; f is PX4's THR_MDL_FAC, 0 for actuator_motors)"
+        return (
+            rot,
+            (
+                f"motor commands via sqrt((1 - f) x + f x^2) per motor, f = {factor:g} "
+                f"({len(cmds)} motors; f is PX4's THR_MDL_FAC, 0 for actuator_motors)"
+            ),
+            None,
         )
-    return None, None
+    if rotor_input in (None, "thrust"):
+        cols = [thrust_column] if thrust_column is not None else list(THRUST_COLUMNS)
+        col = next((c for c in cols if c in log), None)
+        if col is not None:
+            thr = np.sqrt(np.clip(np.asarray(log[col], dtype=np.float64), 0.0, None))
+            return (
+                thr,
+                f"thrust ({col}) via omega ~ sqrt(T / T_hover), T_hover the calibration "
+                "flights' median: no rotor speeds or motor commands in the log, so the "
+                "rotors' lag and a thrust the map misses enter the scale",
+                col,
+            )
+    return None, None, None
 
 
 def _model_data(
@@ -113,6 +146,7 @@ def _model_data(
     mass: float | None,
     source: str,
     rotor_input: str | None = None,
+    thrust_column: str | None = None,
 ) -> ModelData:
     why = implausible(log, mass)
     if why is not None:
@@ -127,7 +161,7 @@ def _model_data(
     d = data_of(log, sel.mask, use_z, mass, source)
     if use_z and d.thrust is None:
         raise IdentifyError(log.source or "log", "the model's z axis needs a thrust input")
-    rot, rot_src = _rotor_sum(log, opt.thrust_model_factor, rotor_input)
+    rot, rot_src, _ = rotor_sum(log, opt.thrust_model_factor, rotor_input, thrust_column)
     return ModelData(
         d.t,
         d.acc,
@@ -139,6 +173,75 @@ def _model_data(
         log.source,
         rot_src,
     )
+
+
+DEFAULT_GROUP = "default"
+OFFSET_MODES = ("group", "per-flight")
+
+
+def offset_groups(opt: IdentifyOptions, n_logs: int) -> list[str] | None:
+    """Each log's offset group (``opt.offset_group`` once for all logs or once per log; none
+    given: one group, :data:`DEFAULT_GROUP`), or None for ``--offsets per-flight``."""
+    if opt.offsets not in OFFSET_MODES:
+        raise IdentifyError(
+            "--offsets", f"must be {' or '.join(OFFSET_MODES)}, got {opt.offsets!r}"
+        )
+    given = list(opt.offset_group)
+    if opt.offsets == "per-flight":
+        if given:
+            raise IdentifyError(
+                "--offset-group",
+                "names a configuration's shared offset: not with --offsets "
+                "per-flight (each flight its own)",
+            )
+        return None
+    if not given:
+        return [DEFAULT_GROUP] * n_logs
+    if len(given) == 1:
+        return given * n_logs
+    if len(given) != n_logs:
+        raise IdentifyError(
+            "--offset-group",
+            f"given {len(given)} times for {n_logs} logs: give it once for all logs or once "
+            "per log, in order",
+        )
+    return given
+
+
+def _tie_warnings(
+    sel: ModelSelection, sources: Sequence[str], winds: NDArray[np.float64]
+) -> list[str]:
+    """What the user is told when forms tie on the selection's score: that they tie, and
+    where their held-out winds differ beyond both intervals, every tied form's wind."""
+    tied = sel.tied()
+    if len(tied) < 2:
+        return []
+    unit = "m/s" if sel.score == "wind" else "m/s^2"
+    what = "mean held-out wind error" if sel.score == "wind" else "mean held-out RMS"
+    figs = ", ".join(f"{f} {sel.mean_score(f):.4f}" for f in tied)
+    out = []
+    if sel.chosen != "linear" or len(tied) > 2:  # a richer form tied with another one
+        out.append(
+            f"--model auto: {' and '.join(tied)} score alike ({what} {figs} {unit}, within "
+            f"{sel.margin():.3g} {unit} of the best): these flights do not tell them apart; "
+            f"{sel.chosen} is taken as the simplest"
+        )
+    apart = sel.disagreements(tied)
+    if apart:
+        folds = sorted({k for _, _, k, _ in apart})
+        for k in folds:
+            i = sel.folds.index(k)
+            txt = "; ".join(
+                f"{f} [{', '.join(f'{x:.2f}' for x in sel.wind_estimate[f][i][:2])}]" for f in tied
+            )
+            out.append(
+                f"--model auto: the tied forms' winds differ beyond their 95 % intervals on "
+                f"{sources[k]} (held out; known "
+                f"{', '.join(f'{x:g}' for x in winds[k][:2])}): {txt} m/s: the "
+                "choice of form moves the wind; compare every tied form's (selection."
+                "tied_winds in the JSON)"
+            )
+    return out
 
 
 def _can_z(log: FlightLog, mass: float | None) -> bool:
@@ -171,7 +274,33 @@ class Calibration:
             h = 1.959963984540054 * sd.get(f"d{a + 1}", 0.0)
             ci.append(None if x is None else [x - h, x + h])
         # the z offset is absorbed by a fitted thrust map: not an estimate of its own
-        off = [float(m.offset[a]) if f"offset_{'xyz'[a]}" in sd else None for a in range(3)]
+        grouped = m.group_offsets is not None
+        g0 = f"[{m.offset_groups[0]}]" if grouped else ""
+        held = [f"offset_{'xyz'[a]}{g0}" in sd for a in range(3)]
+        single = not grouped or len(m.offset_groups) == 1
+        off = [float(m.offset[a]) if held[a] and single else None for a in range(3)]
+        groups: dict[str, Any] | None = None
+        if m.group_offsets is not None:
+            groups = {
+                g: {
+                    "offset": [float(m.group_offsets[i, a]) if held[a] else None for a in range(3)],
+                    "std": [sd.get(f"offset_{'xyz'[a]}[{g}]") for a in range(3)],
+                    "flights": [
+                        src
+                        for src, fg in zip(self.sources, m.flight_groups, strict=True)
+                        if fg == g
+                    ],
+                }
+                for i, g in enumerate(m.offset_groups)
+            }
+        scatter = (
+            None
+            if m.offset_scatter is None
+            else [
+                float(x) if held[a] and math.isfinite(x) else None
+                for a, x in enumerate(m.offset_scatter)
+            ]
+        )
         out: dict[str, Any] = {
             "d": d,
             "d_ci95": ci,
@@ -182,6 +311,9 @@ class Calibration:
             "rotor_input": self.rotor_source,
             "thrust_map": _thrust_map_dict(m),
             "offset": off,
+            "offset_mode": m.offset_mode,
+            "offset_groups": groups,
+            "offset_scatter": scatter,
             "offsets": m.offsets.tolist(),
             "bias": m.offsets.tolist() if len(m.offsets) > 1 else m.offsets[0].tolist(),
             "wind": None
@@ -199,12 +331,22 @@ class Calibration:
                 "form": m.form,
                 "equation": model_equation(m.form, m.thrust_map),
                 "axes": ["xyz"[a] for a in m.axes],
+                "rotor_input": m.rotor_input,
+                "offsets": m.offset_mode,
                 "wind": "held at the known values",
                 "units": {"d": "1/s", "c": "1/m", "offset": "m/s^2", "wind": "m/s NED"},
             },
             "uncertainty": {
                 "method": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth of the scores; "
-                "the held offset's variance includes the spread between flights",
+                + (
+                    "one offset per group fitted jointly with the coefficients: the HAC on "
+                    "the residuals within each flight plus the flight-to-flight scatter of "
+                    "the offset (the residual flight means), which also widens each held "
+                    "group offset for a new flight"
+                    if grouped
+                    else "each flight its own offset; the held offset (their mean) has the "
+                    "spread between flights in its variance"
+                ),
                 "level": 0.95,
             },
             "selection": None,
@@ -215,15 +357,50 @@ class Calibration:
         }
         if self.selection is not None:
             s = self.selection
+            tied = s.tied()
+            apart = s.disagreements(tied)
             out["selection"] = {
                 "method": "leave one flight out: fit on the others with their known winds, "
-                "predict the left-out flight's specific force (its known wind, the others' "
-                f"mean offset); simplest form within {100 * 0.02:.0f} % of the best",
+                "hold the left-out flight's offset (its group's; per flight, the others' "
+                "mean) and estimate its wind with the held model; ranked by "
+                + (
+                    "the mean error of that wind against the known one"
+                    if s.score == "wind"
+                    else "the held-out specific-force RMS (with the known wind)"
+                )
+                + f"; the simplest form within {100 * SELECT_TOLERANCE:.0f} % of the best"
+                + (
+                    " or within the standard error of a mean held-out wind error"
+                    if s.score == "wind"
+                    else ""
+                ),
+                "tie_margin": s.margin(),
+                "score": s.score,
+                "score_note": s.score_note,
                 "chosen": s.chosen,
+                "folds": [self.sources[k] for k in s.folds],
                 "heldout_rms": s.heldout_rms,
                 "mean_heldout_rms": {f: s.mean_rms(f) for f in s.forms},
                 "wind_error_m_s": s.wind_error,
+                "mean_wind_error_m_s": {f: s.mean_wind_error(f) for f in s.forms},
                 "wind_estimate": s.wind_estimate,
+                "wind_ci95": s.wind_ci95,
+                "tied": tied,
+                "tied_winds_differ": bool(apart),
+                "tied_winds": {
+                    f: [
+                        {
+                            "flight": self.sources[k],
+                            "known_wind": m.winds[k].tolist() if m.winds is not None else None,
+                            "wind": s.wind_estimate[f][i],
+                            "wind_ci95": s.wind_ci95[f][i],
+                        }
+                        for i, k in enumerate(s.folds)
+                    ]
+                    for f in tied
+                }
+                if apart
+                else None,
                 "skipped": s.skipped,
             }
         return out
@@ -322,11 +499,27 @@ def model_to_toml(
         lines.append(f'rotor_input = "{m.rotor_input}"')
     if m.rotor_input == "motor_commands":
         lines.append(f"thrust_model_factor = {_fmt(m.command_factor)}")
+    if m.rotor_input == "thrust" and m.rotor_thrust is not None:
+        lines.append(f'rotor_thrust = "{m.rotor_thrust}"')
     lines += [
         f"offset = {_vec(m.offset)}",
         "offsets = [" + ", ".join(_vec(o) for o in m.offsets) + "]",
+        f'offset_mode = "{m.offset_mode}"',
+    ]
+    if m.group_offsets is not None:
+        assert m.offset_scatter is not None
+        lines += [
+            "# one accelerometer offset per vehicle configuration (--offset-group), held for"
+            " its new flights",
+            "offset_groups = [" + ", ".join(_toml_str(g) for g in m.offset_groups) + "]",
+            "group_offsets = [" + ", ".join(_vec(o) for o in m.group_offsets) + "]",
+            "flight_groups = [" + ", ".join(_toml_str(g) for g in m.flight_groups) + "]",
+            "# m/s^2: sd of a flight's own offset about its group's (nan: not estimated)",
+            "offset_scatter = [" + ", ".join(_fmt(x) for x in m.offset_scatter) + "]",
+        ]
+    lines += [
         f"airspeed_range = {_vec(m.airspeed_range)}",
-        "covariance_names = [" + ", ".join(f'"{n}"' for n in m.theta_names) + "]",
+        "covariance_names = [" + ", ".join(_toml_str(n) for n in m.theta_names) + "]",
         "covariance = [" + ", ".join(_vec(row) for row in m.cov) + "]",
         f"n_samples = {m.n_samples}",
         "",
@@ -377,6 +570,7 @@ def calibrate(
         raise IdentifyError(
             "--thrust-model-factor", f"must be from 0 to 1, got {opt.thrust_model_factor}"
         )
+    groups = offset_groups(opt, len(logs))
     masses = [opt.mass if opt.mass is not None else lg.meta.mass for lg in logs]
     can_z = all(_can_z(lg, m) for lg, m in zip(logs, masses, strict=True))
     if opt.axes == "auto":
@@ -410,14 +604,16 @@ def calibrate(
         if no_rot and opt.model == "rotor":
             raise IdentifyError(
                 no_rot[0],
-                "--model rotor needs rotor speeds (rotor_speed_*) or motor commands "
-                "(motor_command_*); the log has neither",
+                "--model rotor needs rotor speeds (rotor_speed_*), motor commands "
+                "(motor_command_*) or a thrust (thrust, thrust_normalized); the log has none",
             )
-        kinds = {(d.rotor_source or "").split(" ")[0] for d in data if d.rotor is not None}
-        if len(kinds) > 1:
+        kinds = {rotor_kind(d.rotor_source) for d in data if d.rotor is not None}
+        cols = {d.rotor_source for d in data if rotor_kind(d.rotor_source) == "thrust"}
+        if len(kinds) > 1 or len(cols) > 1:
             raise IdentifyError(
                 "--model rotor",
-                "the logs' rotor inputs differ (rotor speeds in some, motor commands in others)",
+                "the logs' rotor inputs differ (" + ", ".join(sorted(kinds)) + "): one "
+                "rotor_ref needs one input in every log",
             )
     selection = None
     form = opt.model
@@ -426,24 +622,18 @@ def calibrate(
             raise IdentifyError(
                 "--model auto", "needs at least two flights (it selects by held-out error)"
             )
-        selection = select_model(data, winds, axes, thrust_map=opt.thrust_map)
+        try:
+            selection = select_model(data, winds, axes, thrust_map=opt.thrust_map, groups=groups)
+        except ValueError as err:
+            raise IdentifyError("--model auto", str(err)) from None
         form = selection.chosen
         for f, why in selection.skipped.items():
             warnings.append(f"--model auto: {f} not tried: {why}")
-        best = min(selection.mean_rms(f) for f in selection.forms)
-        tied = [
-            f
-            for f in selection.forms
-            if f != "linear" and selection.mean_rms(f) <= best * (1.0 + SELECT_TOLERANCE)
-        ]
-        if form != "linear" and len(tied) > 1:
-            rms = ", ".join(f"{f} {selection.mean_rms(f):.4f}" for f in tied)
-            warnings.append(
-                f"--model auto: {' and '.join(tied)} predict the held-out flights equally well "
-                f"(mean RMS {rms} m/s^2, within {100 * SELECT_TOLERANCE:.0f} %): these flights "
-                f"do not tell them apart; {form} is taken by the order of the list"
-            )
-    model = fit_model(data, form, winds, axes, opt.thrust_map)
+        warnings += _tie_warnings(selection, [lg.source or "log" for lg in logs], winds)
+    try:
+        model = fit_model(data, form, winds, axes, opt.thrust_map, groups)
+    except ValueError as err:
+        raise IdentifyError("identify", str(err)) from None
     rot_src = data[0].rotor_source if form == "rotor" else None
     if model.rotor_input == "motor_commands":
         model = dataclasses.replace(model, command_factor=opt.thrust_model_factor)
@@ -451,6 +641,29 @@ def calibrate(
             f"the rotor form's input is {rot_src}: no rotor speeds in the logs, so a motor's "
             "lag behind its command and any error of the thrust model enter the scale"
         )
+    if model.rotor_input == "thrust":
+        col = rotor_sum(logs[0], rotor_input="thrust")[2]
+        model = dataclasses.replace(model, rotor_thrust=col)
+        warnings.append(
+            f"the rotor form's input is the thrust ({col}), omega ~ sqrt(T / T_hover): no "
+            "rotor speeds or motor commands in the logs, so the rotors' lag and any thrust "
+            "the logged one misses (translational lift, a thrust-map error) enter the scale"
+        )
+    if model.offset_mode == "group" and model.offset_scatter is not None:
+        g0 = model.offset_groups[0]
+        lonely = [
+            a
+            for a in model.axes
+            if f"offset_{'xyz'[a]}[{g0}]" in model.theta_names
+            and not math.isfinite(model.offset_scatter[a])
+        ]
+        if lonely:
+            warnings.append(
+                "the flight-to-flight scatter of the offset (axis "
+                + ", ".join("xyz"[a] for a in lonely)
+                + ") is not estimated: too few flights per offset group for the parameters, "
+                "so the intervals carry no part for it"
+            )
     for a in model.axes:
         if model.d[a] < 0:
             warnings.append(
@@ -502,6 +715,8 @@ class ModelWind:
     warnings: list[str]
     bounds: Plausibility = dataclasses.field(default_factory=Plausibility)  # what is reported
     rotor_sources: list[str | None] = dataclasses.field(default_factory=list)  # per log
+    groups: list[str | None] = dataclasses.field(default_factory=list)  # per log (None: per-flight)
+    offsets: list[NDArray[np.float64]] = dataclasses.field(default_factory=list)  # held, per log
 
     def _window(self, wf: WindFit, k: int) -> dict[str, Any]:
         b = self.bounds
@@ -524,11 +739,28 @@ class ModelWind:
                 f"beyond the physical bound ({h_max:g} m/s horizontal, {v_max:g} m/s vertical)"
             )
         hi = self.model.airspeed_range[1]
-        if wf.airspeed_p95[k] > (1.0 + extrapolation) * hi:
+        # judged at the far end of the wind's interval: an underestimated wind must not
+        # pass with the airspeed it implies
+        far = wf.airspeed_p95[k] if wf.airspeed_p95_far is None else wf.airspeed_p95_far[k]
+        if far > (1.0 + extrapolation) * hi:
+            at = (
+                "with the wind at the far end of its 95 % interval"
+                if math.isfinite(far)
+                else "the wind's interval is not finite"
+            )
             reasons.append(
-                f"airspeed {wf.airspeed_p95[k]:.1f} m/s (95th percentile) is beyond the "
-                f"calibrated range (up to {hi:.1f} m/s) by more than {100 * extrapolation:.0f} "
-                f"%: the {self.model.form} model would be extrapolated"
+                f"airspeed {far:.1f} m/s (95th percentile, {at}) is beyond the calibrated "
+                f"range (up to {hi:.1f} m/s) by more than {100 * extrapolation:.0f} %: the "
+                f"{self.model.form} model would be extrapolated"
+            )
+        lo = self.model.airspeed_range[0]
+        low = wf.airspeed_p5_far[k] if wf.airspeed_p5_far is not None else math.inf
+        if math.isfinite(far) and low < lo / (1.0 + extrapolation):
+            reasons.append(
+                f"airspeed {low:.1f} m/s (5th percentile, with the wind at the far end of its "
+                f"95 % interval) is below the calibrated range (from {lo:.1f} m/s) by more "
+                f"than {100 * extrapolation:.0f} %: the {self.model.form} model would be "
+                "extrapolated (to airspeeds no calibration flight had)"
             )
         vals: list[float | None] = [float(x) for x in w[:nc]] + [None] * (3 - nc)
         cis: list[list[float] | None] = [
@@ -552,6 +784,10 @@ class ModelWind:
                 ],
             },
             "airspeed_p95": float(wf.airspeed_p95[k]),
+            "airspeed_p95_far": None
+            if wf.airspeed_p95_far is None
+            else float(wf.airspeed_p95_far[k]),
+            "airspeed_p5_far": None if wf.airspeed_p5_far is None else float(wf.airspeed_p5_far[k]),
             "n_samples": int(wf.n_samples[k]),
         }
 
@@ -624,7 +860,11 @@ class ModelWind:
             "d": [float(x) if a in m.axes else None for a, x in enumerate(m.d)],
             "d_ci95": _held_ci(m),
             "c": [float(x) for x in m.c] if m.form == "quadratic" else None,
-            "bias": [float(x) for x in m.offset],
+            "bias": [float(x) for x in (self.offsets[0] if self.offsets else m.offset)]
+            if single
+            else [[float(x) for x in o] for o in self.offsets],
+            "offset_mode": m.offset_mode,
+            "offset_group": (self.groups[0] if self.groups else None) if single else self.groups,
             "thrust_map": _thrust_map_dict(m),
             "rotor_input": self.rotor_sources[0] if single else self.rotor_sources,
             "rmse": rmse[0] if single else rmse,
@@ -635,6 +875,8 @@ class ModelWind:
                 "equation": model_equation(m.form, m.thrust_map),
                 "axes": ["xyz"[a] for a in m.axes],
                 "held": "coefficients, thrust map and offset from " + self.model_file,
+                "rotor_input": m.rotor_input,
+                "offsets": m.offset_mode,
                 "wind": "fitted (Gauss-Newton)",
                 "calibrated_airspeed_range": list(m.airspeed_range),
                 "units": {"wind": "m/s NED", "airspeed": "m/s"},
@@ -657,12 +899,35 @@ def wind_with_model(
     thrust_input: str | None,
     window: float | None = None,
 ) -> ModelWind:
-    """The wind of each log with ``model`` held (constant, or per ``window`` seconds)."""
+    """The wind of each log with ``model`` held (constant, or per ``window`` seconds), each
+    log with its offset group's offset (``opt.offset_group``, once for all logs or once per
+    log; none: the model's one group, or the per-flight model's mean offset)."""
     if window is not None and not window > 0:
         raise IdentifyError("--wind-window", f"must be a positive number of seconds, got {window}")
+    given = list(opt.offset_group)
+    if given and len(given) not in (1, len(logs)):
+        raise IdentifyError(
+            "--offset-group",
+            f"given {len(given)} times for {len(logs)} logs: give it once for all logs or "
+            "once per log, in order",
+        )
+    per_log: list[str | None] = [None] * len(logs)
+    if given:
+        per_log = list(given * len(logs) if len(given) == 1 else given)
     fits = []
     rot_sources: list[str | None] = []
-    for lg in logs:
+    groups: list[str | None] = []
+    held: list[NDArray[np.float64]] = []
+    for lg, group in zip(logs, per_log, strict=True):
+        try:
+            view = model.for_group(group)
+        except ValueError as err:
+            raise IdentifyError(
+                f"--offset-group {group}" if group is not None else "--offset-group",
+                f"{model_file} {err}",
+            ) from None
+        groups.append(None if model.group_offsets is None else group or model.offset_groups[0])
+        held.append(view.offset)
         mass = opt.mass if opt.mass is not None else lg.meta.mass
         use_z = 2 in model.axes
         if use_z:
@@ -676,20 +941,19 @@ def wind_with_model(
         if model.form == "rotor":
             opt = dataclasses.replace(opt, thrust_model_factor=model.command_factor)
         rin = (model.rotor_input or "rotor_speeds") if model.form == "rotor" else None
-        d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin)
+        d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin, model.rotor_thrust)
         if model.form == "rotor" and d.rotor is None:
-            what = (
-                "motor commands (motor_command_*)"
-                if rin == "motor_commands"
-                else ("rotor speeds (rotor_speed_*)")
-            )
+            what = {
+                "motor_commands": "motor commands (motor_command_*)",
+                "thrust": f"the thrust ({model.rotor_thrust})",
+            }.get(rin or "", "rotor speeds (rotor_speed_*)")
             raise IdentifyError(
                 lg.source or "log", f"the rotor model was calibrated on {what}: not in the log"
             )
         rot_sources.append(d.rotor_source if model.form == "rotor" else None)
         if use_z and d.thrust_scale is not None and model.thrust_scale_fitted:
             d = dataclasses.replace(d, thrust_scale=None)
-        fits.append(fit_wind(model, d, window))
+        fits.append(fit_wind(view, d, window))
     return ModelWind(
         model,
         fits,
@@ -698,4 +962,6 @@ def wind_with_model(
         derived_sensor_warnings(logs),
         opt.plausibility,
         rot_sources,
+        groups,
+        held,
     )

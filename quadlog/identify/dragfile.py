@@ -12,6 +12,7 @@ import math
 import os
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -187,10 +188,19 @@ def read_drag_model(
             raise DragFileError(str(p), f"[model] thrust_airspeed must be a number, got {x!r}")
         k_tu = float(x)
     rot_in = tab.get("rotor_input", "rotor_speeds" if f == "rotor" else None)
-    if rot_in not in (None, "rotor_speeds", "motor_commands"):
+    if rot_in not in (None, "rotor_speeds", "motor_commands", "thrust"):
         raise DragFileError(
-            str(p), f"[model] rotor_input must be rotor_speeds or motor_commands, got {rot_in!r}"
+            str(p),
+            f"[model] rotor_input must be rotor_speeds, motor_commands or thrust, got {rot_in!r}",
         )
+    rot_thr = tab.get("rotor_thrust")
+    if rot_in == "thrust" and rot_thr not in ("thrust", "thrust_normalized"):
+        raise DragFileError(
+            str(p),
+            "[model] rotor_thrust (the rotor form's thrust column) must be thrust or "
+            f"thrust_normalized, got {rot_thr!r}",
+        )
+    groups = _groups(p, tab, offs.shape[0], list(names))
     fac = tab.get("thrust_model_factor", 0.0)
     if not (isinstance(fac, int | float) and not isinstance(fac, bool) and 0.0 <= fac <= 1.0):
         raise DragFileError(str(p), f"[model] thrust_model_factor must be 0..1, got {fac!r}")
@@ -212,5 +222,57 @@ def read_drag_model(
         thrust_airspeed=k_tu,
         rotor_input=rot_in if isinstance(rot_in, str) else None,
         command_factor=float(fac),
+        rotor_thrust=rot_thr if rot_in == "thrust" and isinstance(rot_thr, str) else None,
+        **groups,
     )
     return m, thr_in if isinstance(thr_in, str) else None, mass_f, name
+
+
+def _groups(p: Path, tab: dict[str, object], n_flights: int, names: list[str]) -> dict[str, Any]:
+    """The offset groups of a ``vehicle.toml`` (``offset_mode = "group"``) as
+    :class:`DragModel`'s fields; none for per-flight offsets (every older file)."""
+    mode = tab.get("offset_mode", "per-flight")
+    if mode not in ("group", "per-flight"):
+        raise DragFileError(
+            str(p), f"[model] offset_mode must be group or per-flight, got {mode!r}"
+        )
+    if mode == "per-flight":
+        return {}
+    gs = tab.get("offset_groups")
+    if not (isinstance(gs, list) and gs and all(isinstance(g, str) and g for g in gs)):
+        raise DragFileError(str(p), "[model] offset_groups must be a list of group names")
+    if len(set(gs)) != len(gs):
+        raise DragFileError(str(p), f"[model] offset_groups repeats a name: {gs!r}")
+    try:
+        offs = np.asarray(tab.get("group_offsets"), dtype=np.float64)
+    except (TypeError, ValueError):
+        offs = np.zeros((0, 0))
+    if offs.shape != (len(gs), 3) or not np.all(np.isfinite(offs)):
+        raise DragFileError(
+            str(p), f"[model] group_offsets must be {len(gs)} rows of 3 finite numbers"
+        )
+    fg = tab.get("flight_groups", [])
+    if not (isinstance(fg, list) and all(g in gs for g in fg) and len(fg) in (0, n_flights)):
+        raise DragFileError(
+            str(p), "[model] flight_groups must name one of offset_groups per calibration flight"
+        )
+    sc = tab.get("offset_scatter", [math.nan] * 3)
+    ok = (
+        isinstance(sc, list)
+        and len(sc) == 3
+        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in sc)
+    )
+    if not ok:
+        raise DragFileError(str(p), f"[model] offset_scatter must be 3 numbers, got {sc!r}")
+    assert isinstance(sc, list)
+    for n in names:
+        if n.startswith("offset_") and (not n.endswith("]") or n[len("offset_x[") : -1] not in gs):
+            raise DragFileError(
+                str(p), f"[model] covariance_names has {n!r}: not an offset of offset_groups"
+            )
+    return {
+        "offset_groups": tuple(gs),
+        "group_offsets": offs,
+        "flight_groups": tuple(str(g) for g in fg),
+        "offset_scatter": np.asarray(sc, dtype=np.float64),
+    }

@@ -192,14 +192,41 @@ def hac_from_scores(
     jtj_inv = np.linalg.pinv(bread)
     s = sc.T @ sc
     segs = _segments(groups, int(sc.shape[0]))
-    for lag in range(1, min(bandwidth, sc.shape[0] - 1) + 1):
-        w = 1.0 - lag / (bandwidth + 1.0)
+    top = min(bandwidth, sc.shape[0] - 1)
+    if top > FFT_LAGS:  # many lags: all of them at once, by FFT, per log
         g = np.zeros_like(s)
         for a, b in segs:
-            if b - a > lag:
-                g += sc[a + lag : b].T @ sc[a : b - lag]
-        s += w * (g + g.T)
+            g += _weighted_lag_sum(sc[a:b], bandwidth, min(top, b - a - 1))
+        s += g + g.T
+    else:
+        for lag in range(1, top + 1):
+            w = 1.0 - lag / (bandwidth + 1.0)
+            g = np.zeros_like(s)
+            for a, b in segs:
+                if b - a > lag:
+                    g += sc[a + lag : b].T @ sc[a : b - lag]
+            s += w * (g + g.T)
     out: NDArray[np.float64] = jtj_inv @ s @ jtj_inv
+    return out
+
+
+FFT_LAGS = 64  # beyond this many lags the sandwich's lag sums are taken by FFT
+
+
+def _weighted_lag_sum(x: NDArray[np.float64], bandwidth: int, top: int) -> NDArray[np.float64]:
+    """``sum_{l=1}^{top} (1 - l / (bandwidth + 1)) sum_t x_{t+l} x_t'`` (``(p, p)``) for one
+    log's scores ``x`` (``(m, p)``): every lag's cross-products from one cross-spectrum
+    (zero-padded, so no lag wraps round), the same sums as the direct loop to rounding."""
+    m, p = x.shape
+    if top < 1 or m < 2:
+        return np.zeros((p, p))
+    nfft = 1 << (2 * m - 1).bit_length()  # a power of two, at least 2 m
+    f = np.fft.rfft(x, n=nfft, axis=0)
+    w = 1.0 - np.arange(1, top + 1) / (bandwidth + 1.0)
+    out = np.zeros((p, p))
+    for i in range(p):  # a column at a time: (nfft, p) in memory, not (nfft, p, p)
+        r = np.fft.irfft(f[:, i : i + 1] * np.conj(f), n=nfft, axis=0)  # r[l, j]: x_i(t+l) x_j(t)
+        out[i, :] = w @ r[1 : top + 1]
     return out
 
 

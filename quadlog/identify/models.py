@@ -51,6 +51,7 @@ whose mean held-out RMS is within ``SELECT_TOLERANCE`` of the best is chosen.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -74,6 +75,7 @@ __all__ = [
     "model_equation",
     "predict",
     "rotor_from_commands",
+    "rotor_kind",
     "select_model",
 ]
 
@@ -142,6 +144,61 @@ class DragModel:
     thrust_airspeed: float = 0.0
     rotor_input: str | None = None
     command_factor: float = 0.0
+    # offsets per vehicle configuration (``fit_model(groups=...)``): the group names, each
+    # group's offset (G, 3), each calibration flight's group, and the sd (m/s^2, per axis;
+    # NaN where the flights do not tell) of a flight's own offset about its group's; empty
+    # and None for per-flight offsets (``offset`` is then their mean)
+    offset_groups: tuple[str, ...] = ()
+    group_offsets: NDArray[np.float64] | None = None
+    flight_groups: tuple[str, ...] = ()
+    offset_scatter: NDArray[np.float64] | None = None
+    rotor_thrust: str | None = None  # rotor_input "thrust": the thrust column it was fed
+
+    @property
+    def offset_mode(self) -> str:
+        """``group`` (one offset per vehicle configuration) or ``per-flight``."""
+        return "group" if self.group_offsets is not None else "per-flight"
+
+    def for_group(self, group: str | None) -> DragModel:
+        """The model with ``group``'s offset held (``theta`` and ``cov`` restricted to that
+        offset, named as a per-flight model's held offset), as :func:`fit_wind` takes it;
+        ``None`` is the one group when there is one. A per-flight model is returned as it is
+        for ``None``; naming a group for it, or a group it does not have, is a ValueError."""
+        if self.group_offsets is None:
+            if group is None:
+                return self
+            msg = (
+                f"holds an offset per calibration flight (a new flight gets their mean), "
+                f"no offset groups: there is no group {group!r}"
+            )
+            raise ValueError(msg)
+        if group is None:
+            if len(self.offset_groups) != 1:
+                msg = (
+                    f"holds an offset for each of the groups {', '.join(self.offset_groups)}: "
+                    "name the new flight's"
+                )
+                raise ValueError(msg)
+            group = self.offset_groups[0]
+        if group not in self.offset_groups:
+            msg = f"has no offset group {group!r} (its groups: {', '.join(self.offset_groups)})"
+            raise ValueError(msg)
+        g = self.offset_groups.index(group)
+        keep: list[int] = []
+        names: list[str] = []
+        for i, n in enumerate(self.theta_names):
+            if not n.startswith("offset_"):
+                keep.append(i)
+                names.append(n)
+            elif n == f"offset_{n[7]}[{group}]":
+                keep.append(i)
+                names.append(n[:8])
+        return dataclasses.replace(
+            self,
+            offset=self.group_offsets[g].copy(),
+            theta_names=names,
+            cov=self.cov[np.ix_(keep, keep)],
+        )
 
     def thrust_airspeed_relative(self) -> tuple[float, float] | None:
         """``k_u = k_Tu / k_T`` (1/(m/s)) and its standard deviation (delta method from the
@@ -168,7 +225,11 @@ class DragModel:
     def theta(self) -> NDArray[np.float64]:
         vals = []
         for n in self.theta_names:
-            if n.startswith("offset_"):
+            if n.startswith("offset_") and n.endswith("]"):  # a group's: offset_x[name]
+                assert self.group_offsets is not None
+                g = self.offset_groups.index(n[len("offset_x[") : -1])
+                vals.append(float(self.group_offsets[g, "xyz".index(n[7])]))
+            elif n.startswith("offset_"):
                 vals.append(float(self.offset["xyz".index(n[-1])]))
             elif n == "thrust_scale":
                 vals.append(float(self.thrust_scale or 0.0))
@@ -195,6 +256,13 @@ class WindFit:
     rmse: tuple[float, ...]
     n_samples: NDArray[np.int64]
     iterations: int
+    # (W,) m/s: the 95th percentile of the airspeed with the wind at the corner of its 95 %
+    # box that gives the highest one (inf where the interval is not finite): what the
+    # calibrated-range gate judges, so that an underestimated wind cannot pass it
+    airspeed_p95_far: NDArray[np.float64] | None = None
+    # (W,) m/s: likewise the 5th percentile at the corner that gives the lowest (0 where the
+    # interval is not finite): the gate at the calibrated range's low end
+    airspeed_p5_far: NDArray[np.float64] | None = None
 
     def ci95(self) -> NDArray[np.float64]:
         """(W, 3, 2) intervals; NaN for components not estimated."""
@@ -266,8 +334,14 @@ def _axis_design(
     rotor_ref: float | None,
     fit_scale: bool,
     thrust_map: str = "scale",
+    offset_of: Sequence[int] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], list[str]]:
+    """Design matrix, left-hand side and parameter names of axis ``a`` over all flights;
+    ``offset_of[k]`` the offset column of flight ``k`` (its own by default; one per offset
+    group, shared by the group's flights)."""
     nk = len(data)
+    col_of = list(range(nk)) if offset_of is None else [int(g) for g in offset_of]
+    n_off = max(col_of) + 1 if col_of else 0
     airspeed_map = a == 2 and thrust_map == "airspeed"
     quad = form == "quadratic" and a < 2
     names = [f"d{a + 1}"] + ([f"c{a + 1}"] if quad else [])
@@ -276,7 +350,7 @@ def _axis_design(
     # for an accelerometer), so that the map itself stays the applied thrust the WSO needs
     z_off = not (a == 2 and fit_scale)
     if z_off:
-        names += [f"offset_{'xyz'[a]}[{k}]" for k in range(nk)]
+        names += [f"offset_{'xyz'[a]}[{g}]" for g in range(n_off)]
     if a == 2 and fit_scale:
         names.append("thrust_scale")
     if airspeed_map:
@@ -289,9 +363,9 @@ def _axis_design(
         cols = [-s * u[:, a]]
         if quad:
             cols.append(-quadratic_term(u, a))
-        one = np.zeros((len(d), nk if z_off else 0))
+        one = np.zeros((len(d), n_off if z_off else 0))
         if z_off:
-            one[:, k] = 1.0
+            one[:, col_of[k]] = 1.0
         x = np.column_stack([*cols, one])
         if a == 2 and fit_scale:
             assert d.thrust is not None
@@ -310,13 +384,19 @@ def fit_model(
     winds: NDArray[np.float64] | Sequence[Sequence[float]],
     axes: Sequence[int] = (0, 1),
     thrust_map: str = "scale",
+    groups: Sequence[str] | None = None,
 ) -> DragModel:
     """Fit ``form`` on ``data`` with each flight's wind held at ``winds`` (K, 3) m/s NED.
 
     ``thrust_map`` ``"scale"`` (``k_T T`` on z) or ``"airspeed"`` (``k_T T + k_Tu |u| T``).
+    ``groups``: the offset group of each flight (a vehicle configuration: one accelerometer
+    offset shared by its flights, fitted jointly with the coefficients); None gives each
+    flight an offset of its own (``per-flight``: a new flight then gets their mean).
     Every coefficient and offset enters linearly: one least-squares solve per axis; the
     covariance is the Newey-West sandwich over all parameters (lags within one flight, the
-    bandwidth from the scores by Andrews' AR(1) rule).
+    bandwidth from the scores by Andrews' AR(1) rule); with groups, on the residuals within
+    each flight plus the flight-to-flight scatter of the offset (from the residual flight
+    means), which also widens each held group offset for a new flight.
     """
     _check_form(form, data)
     if thrust_map not in THRUST_MAPS:
@@ -330,6 +410,13 @@ def fit_model(
     if 2 in ax and any(d.thrust is None for d in data):
         msg = "the z axis needs a thrust input in every log"
         raise ValueError(msg)
+    nk = len(data)
+    if groups is not None and len(groups) != nk:
+        msg = f"{len(groups)} offset groups for {nk} flights"
+        raise ValueError(msg)
+    group_names = tuple(dict.fromkeys(str(g) for g in groups)) if groups is not None else ()
+    col_of = [group_names.index(str(g)) for g in groups] if groups is not None else list(range(nk))
+    n_off = max(col_of) + 1
     fit_scale = 2 in ax and any(d.thrust_scale is None for d in data)
     rotor_ref = None
     if form == "rotor":
@@ -337,64 +424,101 @@ def fit_model(
         if not rotor_ref > 0:
             msg = "the rotor speeds' median is not positive"
             raise ValueError(msg)
-    nk = len(data)
-    groups = np.concatenate([np.full(len(d), k) for k, d in enumerate(data)])
+    flight = np.concatenate([np.full(len(d), k) for k, d in enumerate(data)])
+    bounds = np.cumsum([0, *(len(d) for d in data)])
     names: list[str] = []
     params: list[NDArray[np.float64]] = []
     scores: list[NDArray[np.float64]] = []
     breads: list[NDArray[np.float64]] = []
+    between: list[NDArray[np.float64]] = []  # per axis: the flight-level part of the meat
+    scatter = np.full(3, np.nan)  # m/s^2: sd of a flight's offset about its group's
     res = []
     r2: list[float] = []
     for a in ax:
-        x, y, nm = _axis_design(form, a, data, w, rotor_ref, fit_scale, thrust_map)
+        x, y, nm = _axis_design(form, a, data, w, rotor_ref, fit_scale, thrust_map, col_of)
         beta, *_ = np.linalg.lstsq(x, y, rcond=None)
         e = y - x @ beta
         names += nm
         params.append(np.asarray(beta, dtype=np.float64))
+        meat_b = np.zeros((x.shape[1], x.shape[1]))
+        has_off = any(n.startswith("offset_") for n in nm)
+        if groups is not None and has_off:
+            # a two-level error: each flight's own offset about its group's (constant over
+            # the flight) and the noise within the flight; the first from the residual
+            # flight means, with the degrees of freedom the flight-level parameters take
+            means = np.array([e[i0:i1].mean() for i0, i1 in itertools.pairwise(bounds)])
+            n_coef = len([n for n in nm if not n.startswith("offset_")])
+            dof = nk - n_off - n_coef
+            if dof > 0:
+                scatter[a] = math.sqrt(float(np.sum(means**2)) / dof)
+                sums = np.stack([x[i0:i1].sum(axis=0) for i0, i1 in itertools.pairwise(bounds)])
+                meat_b = scatter[a] ** 2 * (sums.T @ sums)
+            e = e - means[flight]  # the HAC on the residuals within each flight
         scores.append(x * e[:, None])
         breads.append(x.T @ x)
-        res.append(e)
+        between.append(meat_b)
+        res.append(y - x @ beta)
         ss = float(np.sum((y - y.mean()) ** 2))
-        r2.append(1.0 - float(e @ e) / ss if ss > 0 else float("nan"))
+        ee = res[-1]
+        r2.append(1.0 - float(ee @ ee) / ss if ss > 0 else float("nan"))
     sc = np.concatenate(scores, axis=1)
     p = sc.shape[1]
     bread = np.zeros((p, p))
+    meat_between = np.zeros((p, p))
     i0 = 0
-    for b in breads:
+    for b, mb in zip(breads, between, strict=True):
         bread[i0 : i0 + b.shape[0], i0 : i0 + b.shape[0]] = b
+        meat_between[i0 : i0 + b.shape[0], i0 : i0 + b.shape[0]] = mb
         i0 += b.shape[0]
     coef_cols = [i for i, n in enumerate(names) if n[0] in "dc" and not n.startswith("offset")]
     bw = andrews_bandwidth(sc[:, coef_cols])
-    cov_all = hac_from_scores(sc, bw, groups, bread)
+    cov_all = hac_from_scores(sc, bw, flight, bread)
+    if np.any(meat_between):
+        b_inv = np.linalg.pinv(bread)
+        cov_all = cov_all + b_inv @ meat_between @ b_inv
     theta = np.concatenate(params)
     val = dict(zip(names, theta, strict=True))
     d = np.zeros(3)
     c = np.zeros(3)
-    offs = np.zeros((nk, 3))
+    col_offs = np.zeros((n_off, 3))
     for a in ax:
         d[a] = val[f"d{a + 1}"]
         if form == "quadratic" and a < 2:
             c[a] = val[f"c{a + 1}"]
-        for k in range(nk):
-            offs[k, a] = val.get(f"offset_{'xyz'[a]}[{k}]", 0.0)
+        for g in range(n_off):
+            col_offs[g, a] = val.get(f"offset_{'xyz'[a]}[{g}]", 0.0)
+    offs = col_offs[col_of]
     scale = None
     if 2 in ax:
         scale = float(val["thrust_scale"]) if fit_scale else data[0].thrust_scale
-    # theta = coefficients, thrust map, mean offset: a linear map T of all parameters
+    # theta = coefficients, thrust map, held offsets (per-flight: their mean; with groups,
+    # each group's): a linear map T of all parameters
     tnames = [n for n in names if not n.startswith("offset")]
-    tnames += [f"offset_{'xyz'[a]}" for a in ax if f"offset_{'xyz'[a]}[0]" in names]
+    off_axes = [a for a in ax if f"offset_{'xyz'[a]}[0]" in names]
+    if groups is None:
+        tnames += [f"offset_{'xyz'[a]}" for a in off_axes]
+    else:
+        tnames += [f"offset_{'xyz'[a]}[{g}]" for a in off_axes for g in group_names]
     t_map = np.zeros((len(tnames), p))
     for i, n in enumerate(tnames):
-        if n.startswith("offset_"):
+        if n.startswith("offset_") and groups is None:
             for k in range(nk):
                 t_map[i, names.index(f"{n}[{k}]")] = 1.0 / nk
+        elif n.startswith("offset_"):
+            g = group_names.index(n[len("offset_x[") : -1])
+            t_map[i, names.index(f"{n[: len('offset_x')]}[{g}]")] = 1.0
         else:
             t_map[i, names.index(n)] = 1.0
     cov = t_map @ cov_all @ t_map.T
-    if nk > 1:  # a new flight's offset is as uncertain as the flights' offsets differ
-        for a in (a for a in ax if f"offset_{'xyz'[a]}" in tnames):
+    if groups is None and nk > 1:  # a new flight's offset is as uncertain as theirs differ
+        for a in off_axes:
             i = tnames.index(f"offset_{'xyz'[a]}")
             cov[i, i] += float(np.var(offs[:, a], ddof=1))
+    elif groups is not None:  # a new flight's own offset scatters about its group's
+        for a in (a for a in off_axes if math.isfinite(scatter[a])):
+            for gname in group_names:
+                i = tnames.index(f"offset_{'xyz'[a]}[{gname}]")
+                cov[i, i] += float(scatter[a] ** 2)
     speeds = np.concatenate(
         [np.linalg.norm(_airspeed(dd, w[k]), axis=1) for k, dd in enumerate(data)]
     )
@@ -407,7 +531,7 @@ def fit_model(
         thrust_scale=scale,
         thrust_scale_fitted=fit_scale,
         rotor_ref=rotor_ref,
-        offset=offs.mean(axis=0),
+        offset=offs.mean(axis=0) if groups is None else col_offs.mean(axis=0),
         offsets=offs,
         theta_names=tnames,
         cov=cov,
@@ -421,18 +545,29 @@ def fit_model(
         thrust_map=thrust_map,
         thrust_airspeed=float(val.get("thrust_airspeed", 0.0)),
         rotor_input=_rotor_input(data) if form == "rotor" else None,
+        offset_groups=group_names,
+        group_offsets=col_offs if groups is not None else None,
+        flight_groups=tuple(str(g) for g in groups) if groups is not None else (),
+        offset_scatter=scatter if groups is not None else None,
     )
 
 
+def rotor_kind(source: str | None) -> str:
+    """``motor_commands``, ``thrust`` or ``rotor_speeds``: what a rotor input came from."""
+    src = source or ""
+    if src.startswith("motor commands"):
+        return "motor_commands"
+    if src.startswith("thrust"):
+        return "thrust"
+    return "rotor_speeds"
+
+
 def _rotor_input(data: Sequence[ModelData]) -> str:
-    """``motor_commands`` when the rotor input came from commands, else ``rotor_speeds``;
-    the logs must agree (one ``rotor_ref``)."""
-    kinds = {
-        "motor_commands" if (dd.rotor_source or "").startswith("motor commands") else "rotor_speeds"
-        for dd in data
-    }
+    """``motor_commands`` when the rotor input came from commands, ``thrust`` from the
+    collective thrust, else ``rotor_speeds``; the logs must agree (one ``rotor_ref``)."""
+    kinds = {rotor_kind(dd.rotor_source) for dd in data}
     if len(kinds) > 1:
-        msg = "the logs' rotor inputs differ (rotor speeds in some, motor commands in others)"
+        msg = f"the logs' rotor inputs differ ({', '.join(sorted(kinds))})"
         raise ValueError(msg)
     return kinds.pop()
 
@@ -625,6 +760,12 @@ def fit_wind(
         m = np.linalg.solve(bread, gj[k])
         cov_data[k, :nc, :nc] = cd
         cov[k, :nc, :nc] = cd + m @ model.cov @ m.T
+    far = np.full(nw, np.inf)
+    far_low = np.zeros(nw)
+    for k, (i0, i1) in enumerate(zip(starts.tolist(), ends, strict=True)):
+        sd = np.sqrt(np.clip(np.diag(cov[k])[:nc], 0.0, None))
+        if np.all(np.isfinite(sd)):
+            far[k], far_low[k] = _far_airspeeds(d.v[i0:i1], wind[k], Z95 * sd)
     t0 = d.t[starts]
     t1 = d.t[np.asarray(ends) - 1]
     return WindFit(
@@ -637,7 +778,25 @@ def fit_wind(
         rmse=tuple(float(x) for x in np.sqrt(sse / max(n_all, 1))),
         n_samples=counts,
         iterations=it,
+        airspeed_p95_far=far,
+        airspeed_p5_far=far_low,
     )
+
+
+def _far_airspeeds(
+    v: NDArray[np.float64], wind: NDArray[np.float64], half: NDArray[np.float64]
+) -> tuple[float, float]:
+    """The highest 95th-percentile and the lowest 5th-percentile airspeed ``|v - w'|`` (m/s;
+    the body norm is the world norm) over the corners ``w'`` of the box ``wind +- half``
+    (``half`` on the estimated components, the first ``len(half)``)."""
+    nc = half.shape[0]
+    high, low = 0.0, math.inf
+    for signs in itertools.product((-1.0, 1.0), repeat=nc):
+        w = wind.copy()
+        w[:nc] += np.asarray(signs) * half
+        p5, p95 = np.percentile(np.linalg.norm(v - w, axis=1), [5, 95])
+        high, low = max(high, float(p95)), min(low, float(p5))
+    return high, low
 
 
 @jit
@@ -792,8 +951,11 @@ def _wind_final(
 @dataclasses.dataclass(frozen=True)
 class ModelSelection:
     """Leave-one-flight-out scores: per form, per left-out flight, the held-out RMS of the
-    specific force (m/s^2, over the fitted axes) and the wind error ``|w_hat - w|`` (m/s) of a
-    wind fit with the held model; ``chosen`` the selected form."""
+    specific force (m/s^2, over the fitted axes), the wind error ``|w_hat - w|`` (m/s) of a
+    wind fit with the held model, that wind and its 95 % interval; ``score`` what ranked the
+    forms (``wind``: the mean wind error, or ``force``: the mean RMS), ``chosen`` the
+    selected form, ``folds`` the left-out flights scored (a flight whose offset group has no
+    other flight cannot be: its offset is unknown without it)."""
 
     chosen: str
     forms: tuple[str, ...]
@@ -801,9 +963,59 @@ class ModelSelection:
     wind_error: dict[str, list[float]]
     wind_estimate: dict[str, list[list[float]]]
     skipped: dict[str, str]
+    score: str = "force"
+    wind_ci95: dict[str, list[list[list[float]]]] = dataclasses.field(default_factory=dict)
+    folds: tuple[int, ...] = ()
+    score_note: str = ""
 
     def mean_rms(self, form: str) -> float:
         return float(np.mean(self.heldout_rms[form]))
+
+    def mean_wind_error(self, form: str) -> float:
+        return float(np.mean(self.wind_error[form]))
+
+    def mean_score(self, form: str) -> float:
+        """The figure the forms are ranked by (m/s for ``wind``, m/s^2 for ``force``)."""
+        return self.mean_wind_error(form) if self.score == "wind" else self.mean_rms(form)
+
+    def margin(self, tolerance: float = SELECT_TOLERANCE) -> float:
+        """How far above the best score a form still ties with it: ``tolerance`` of the
+        best, and with the wind score at least the standard error of a mean wind error (the
+        best form's held-out winds' mean standard deviation over the root of the number of
+        folds): a difference the held-out winds' own noise makes is no difference."""
+        best_form = min(self.forms, key=self.mean_score)
+        best = self.mean_score(best_form)
+        out = tolerance * best
+        if self.score == "wind" and self.folds:
+            sds = [
+                (ci[1] - ci[0]) / (2.0 * Z95)
+                for fold in self.wind_ci95[best_form]
+                for ci in fold
+                if all(math.isfinite(x) for x in ci)
+            ]
+            if sds:
+                out = max(out, float(np.mean(sds)) / math.sqrt(len(self.folds)))
+        return out
+
+    def tied(self, tolerance: float = SELECT_TOLERANCE) -> list[str]:
+        """The forms within :meth:`margin` of the best score (the chosen one among them)."""
+        best = min(self.mean_score(f) for f in self.forms)
+        lim = best + self.margin(tolerance)
+        return [f for f in self.forms if self.mean_score(f) <= lim]
+
+    def disagreements(self, forms: Sequence[str]) -> list[tuple[str, str, int, int]]:
+        """``(form_a, form_b, fold, component)`` wherever two of ``forms`` give a left-out
+        flight winds whose 95 % intervals do not overlap (their difference beyond both)."""
+        out = []
+        for fa, fb in itertools.combinations(forms, 2):
+            for i in range(len(self.folds)):
+                for j in range(3):
+                    ca, cb = self.wind_ci95[fa][i][j], self.wind_ci95[fb][i][j]
+                    if not (all(map(math.isfinite, ca)) and all(map(math.isfinite, cb))):
+                        continue
+                    if ca[0] > cb[1] or cb[0] > ca[1]:
+                        out.append((fa, fb, self.folds[i], j))
+        return out
 
 
 def select_model(
@@ -813,34 +1025,72 @@ def select_model(
     forms: Sequence[str] = FORMS,
     tolerance: float = SELECT_TOLERANCE,
     thrust_map: str = "scale",
+    groups: Sequence[str] | None = None,
 ) -> ModelSelection:
-    """Choose the form by leave-one-flight-out error (needs at least two flights)."""
+    """Choose the form by leave-one-flight-out error (needs at least two flights).
+
+    Each flight in turn is left out, every form is fitted on the others (``groups`` as in
+    :func:`fit_model`) and holds its offset (its group's; per flight, the others' mean):
+    the left-out flight's wind is fitted with the held model and compared with its known
+    wind. The forms are ranked by the mean of that wind error when every fold gives a finite
+    wind, else by the held-out specific-force RMS (with the known wind); the simplest form
+    within ``tolerance`` of the best is chosen."""
     if len(data) < 2:
         msg = "model selection by held-out error needs at least two flights"
         raise ValueError(msg)
     w = np.asarray(winds, dtype=np.float64).reshape(len(data), 3)
+    labels = None if groups is None else [str(g) for g in groups]
+    folds = [
+        k
+        for k in range(len(data))
+        if labels is None or labels.count(labels[k]) > 1  # its group's offset without it
+    ]
+    if not folds:
+        msg = (
+            "model selection by held-out error needs an offset group with at least two "
+            "flights (a left-out flight's offset is its group's)"
+        )
+        raise ValueError(msg)
     rms: dict[str, list[float]] = {}
     werr: dict[str, list[float]] = {}
     west: dict[str, list[list[float]]] = {}
+    wci: dict[str, list[list[list[float]]]] = {}
     skipped: dict[str, str] = {}
     for form in forms:
         if form == "rotor" and any(dd.rotor is None for dd in data):
-            skipped[form] = "no rotor speeds (or motor commands) in every log"
+            skipped[form] = "no rotor speeds, motor commands or thrust in every log"
             continue
-        rms[form], werr[form], west[form] = [], [], []
-        for k in range(len(data)):
+        rms[form], werr[form], west[form], wci[form] = [], [], [], []
+        for k in folds:
             train = [dd for i, dd in enumerate(data) if i != k]
-            mdl = fit_model(train, form, np.delete(w, k, axis=0), axes, thrust_map)
-            y, p = predict(mdl, data[k], w[k])
+            tg = None if labels is None else [g for i, g in enumerate(labels) if i != k]
+            mdl = fit_model(train, form, np.delete(w, k, axis=0), axes, thrust_map, tg)
+            held = mdl.for_group(None if labels is None else labels[k])
+            y, p = predict(held, data[k], w[k])
             rms[form].append(float(np.sqrt(np.mean((y - p) ** 2))))
-            wf = fit_wind(mdl, data[k])
+            wf = fit_wind(held, data[k])
             nc = wf.components
             west[form].append(wf.wind[0].tolist())
+            wci[form].append(wf.ci95()[0].tolist())
             werr[form].append(float(np.linalg.norm(wf.wind[0, :nc] - w[k, :nc])))
     ranked = list(rms)
-    best = min(float(np.mean(rms[f])) for f in ranked)
-    chosen = next(f for f in ranked if float(np.mean(rms[f])) <= best * (1.0 + tolerance))
-    return ModelSelection(chosen, tuple(ranked), rms, werr, west, skipped)
+    finite = all(
+        math.isfinite(x) and all(math.isfinite(c) for c in ci[j])
+        for f in ranked
+        for x, ci in zip(werr[f], wci[f], strict=True)
+        for j in range(2)
+    )
+    score = "wind" if finite else "force"
+    note = (
+        "the left-out flights' winds with the held model against their known winds"
+        if finite
+        else "a left-out flight's wind is not determined by some form (singular fit): "
+        "ranked by the held-out specific force instead"
+    )
+    sel = ModelSelection(
+        ranked[0], tuple(ranked), rms, werr, west, skipped, score, wci, tuple(folds), note
+    )
+    return dataclasses.replace(sel, chosen=sel.tied(tolerance)[0])
 
 
 def model_equation(form: str, thrust_map: str = "scale") -> str:

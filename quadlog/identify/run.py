@@ -60,6 +60,12 @@ class IdentifyOptions:
     # THR_MDL_FAC; 0 for PX4's actuator_motors, already relative thrust) for the rotor form
     thrust_map: str = "scale"
     thrust_model_factor: float = 0.0
+    # the accelerometer offsets of a calibration: "group" (one per vehicle configuration,
+    # shared by its flights and held for its new flights) or "per-flight" (each calibration
+    # flight its own, a new flight their mean); offset_group the group label of each log
+    # (once for all logs or once per log; empty: one group for all)
+    offsets: str = "group"
+    offset_group: tuple[str, ...] = ()
     # what is reported (quadlog.identify.plausible)
     plausibility: Plausibility = dataclasses.field(default_factory=Plausibility)
 
@@ -101,6 +107,8 @@ def options_from_dict(spec: dict[str, Any]) -> IdentifyOptions:
         raise IdentifyError("plausibility bounds", str(err)) from None
     if "windows" in spec:
         spec["windows"] = tuple(tuple(w) for w in spec["windows"])
+    if "offset_group" in spec:
+        spec["offset_group"] = tuple(str(g) for g in spec["offset_group"])
     return IdentifyOptions(**spec, plausibility=plaus)
 
 

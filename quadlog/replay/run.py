@@ -36,6 +36,7 @@ from quadlog.core.laws import (
 )
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
+from quadlog.identify.calibrate import rotor_sum
 from quadlog.identify.models import DragModel, default_components, rotor_from_commands
 from quadlog.identify.plausible import Plausibility, wind_undetermined
 from quadlog.model.flightlog import FlightLog, implausible
@@ -227,6 +228,15 @@ def _rotor_scale(log: FlightLog, model: DragModel) -> NDArray[np.float64]:
     :func:`quadlog.identify.models.rotor_from_commands`."""
     if model.form != "rotor":
         return np.ones(len(log))
+    if model.rotor_input == "thrust":  # omega ~ sqrt(T / T_hover), no rotor columns logged
+        thr, _, _ = rotor_sum(log, rotor_input="thrust", thrust_column=model.rotor_thrust)
+        if thr is None or model.rotor_ref is None:
+            raise ReplayError(
+                log.source or "log",
+                f"the rotor model was calibrated on the thrust ({model.rotor_thrust}): not in "
+                "the log",
+            )
+        return thr / model.rotor_ref
     if model.rotor_input == "motor_commands":
         cmds = [c for c in log.columns if c.startswith("motor_command_")]
         if not cmds or model.rotor_ref is None:

@@ -106,16 +106,15 @@ def test_rotor_form_from_motor_commands_recovers_d(
         )
 
 
-def test_rotor_form_refused_without_rotor_speeds_or_commands(
+def test_rotor_form_refused_without_rotor_speeds_commands_or_thrust(
     rotor_logs: list[FlightLog], tmp_path: Path
 ) -> None:
     bare = _without(_without(rotor_logs[0], "rotor_speed_"), "motor_command_")
+    bare = _without(bare, "thrust")
     p = tmp_path / "bare.parquet"
     write_log(bare, p)
-    res = run(
-        "identify", str(p), "--known-wind", "0,0,0", "--model", "rotor", "--thrust-source", "thrust"
-    )
-    one_line_error(res, "bare.parquet", "rotor_speed_", "motor_command_", "neither")
+    res = run("identify", str(p), "--known-wind", "0,0,0", "--model", "rotor")
+    one_line_error(res, "bare.parquet", "rotor_speed_", "motor_command_", "thrust", "none")
     res = run(
         "identify",
         str(p),
@@ -127,6 +126,37 @@ def test_rotor_form_refused_without_rotor_speeds_or_commands(
         "1.5",
     )
     one_line_error(res, "--thrust-model-factor", "from 0 to 1")
+
+
+def test_rotor_form_from_the_thrust_recovers_d(
+    rotor_scenario: Scenario, rotor_logs: list[FlightLog]
+) -> None:
+    """Neither rotor speeds nor commands logged: the rotor form's input is the logged
+    (normalised) thrust, ``omega ~ sqrt(T / T_hover)``. At hover the simulator's drag is
+    ``D``, so ``d sqrt(T_hover) / rotor_ref`` must be the true 0.25 1/s (``T_hover`` the
+    normalised hover thrust, ``m g / f_max`` through the log's 3 % map). Tolerance 3 %: the
+    thrust is the command (the rotors lag it by 50 ms) and ``sqrt`` of the collective is the
+    rotor-speed sum only while the four rotors share the thrust equally (the attitude
+    torques part them); measured 0.2487 and 0.2509 1/s. The linear form on the same flights
+    misses by more on its worse axis (0.2416 1/s on y, 3.4 %)."""
+    veh = rotor_scenario.vehicle
+    bare = [_without(_without(lg, "rotor_speed_"), "motor_command_") for lg in rotor_logs]
+    cal = calibrate(bare[:2], dataclasses.replace(OPTS, model="rotor"), [[0, 0, 0], [8, 0, 0]])
+    m = cal.model
+    assert (m.rotor_input, m.rotor_thrust) == ("thrust", "thrust_normalized")
+    assert m.rotor_ref is not None
+    t_hover = veh.mass * 9.80665 / (4 * veh.k_f * veh.rotor_max_speed**2) * 1.03
+    d_hover = m.d[:2] * np.sqrt(t_hover) / m.rotor_ref
+    assert d_hover == pytest.approx([0.25, 0.25], rel=0.03)
+    out = cal.to_dict()
+    assert out["model"]["rotor_input"] == "thrust"
+    assert out["rotor_input"].startswith("thrust (thrust_normalized) via omega ~ sqrt(T / T_hover)")
+    assert any("the rotor form's input is the thrust" in w for w in cal.warnings)
+    lin = calibrate(bare[:2], dataclasses.replace(OPTS, model="linear"), [[0, 0, 0], [8, 0, 0]])
+    assert np.max(np.abs(lin.model.d[:2] - 0.25)) > np.max(np.abs(d_hover - 0.25))
+    mw = wind_with_model([bare[2]], OPTS, m, "vehicle.toml", cal.thrust_input).to_dict()
+    assert mw["rotor_input"] == out["rotor_input"]
+    assert mw["wind"][0] == pytest.approx(4.0, rel=0.05)
 
 
 def test_cli_rotor_form_from_commands_file_and_replay(
