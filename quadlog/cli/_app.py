@@ -34,6 +34,7 @@ from quadlog.workflows.requests import (
     IdentifyRequest,
     Loss,
     Model,
+    Offsets,
     ThrustMap,
     ThrustSource,
     parse_wind,
@@ -199,6 +200,24 @@ def _identify_parameters() -> list[inspect.Parameter]:
             help="With --drag: one wind per this many seconds.",
         ),
         opt(
+            "offset_group",
+            list[str] | None,
+            None,
+            "--offset-group",
+            metavar="NAME",
+            help="With --known-wind or --drag: the vehicle configuration (sensor mounting, "
+            "firmware, controller) whose one accelerometer offset the log shares; once for "
+            "all logs or once per log in order (default: one for all).",
+        ),
+        opt(
+            "offsets",
+            Offsets,
+            d.offsets,
+            "--offsets",
+            help="With --known-wind: group (one offset per --offset-group, held for its new "
+            "flights) or per-flight (each flight its own, a new flight their mean).",
+        ),
+        opt(
             "thrust_map",
             ThrustMap,
             d.thrust_map,
@@ -272,6 +291,16 @@ def _identify_parameters() -> list[inspect.Parameter]:
             help="An accelerometer offset beyond this (m/s^2): the model does not fit that axis.",
         ),
         opt(
+            "extrapolation",
+            float,
+            b.extrapolation,
+            "--extrapolation",
+            metavar="FRACTION",
+            help="With --drag: a flight whose airspeed (95th percentile, the wind at the far "
+            "end of its interval) exceeds the calibrated range by more than this: not "
+            "determined.",
+        ),
+        opt(
             "window",
             list[str] | None,
             None,
@@ -300,7 +329,13 @@ def identify_request(**kw: Any) -> IdentifyRequest:
     import os
 
     drag = kw["drag"]
-    bounds = ("max_wind_ci", "max_wind_horizontal", "max_wind_vertical", "max_offset")
+    bounds = (
+        "max_wind_ci",
+        "max_wind_horizontal",
+        "max_wind_vertical",
+        "max_offset",
+        "extrapolation",
+    )
     plausibility: Any = {k: kw[k] for k in bounds}  # checked by the request, one line
     return IdentifyRequest(
         axes=kw["axes"],
@@ -319,12 +354,23 @@ def identify_request(**kw: Any) -> IdentifyRequest:
         known_wind=tuple(parse_wind(w) for w in kw["known_wind"] or []),
         drag=None if drag is None else os.path.abspath(drag),
         wind_window=kw["wind_window"],
+        offsets=kw["offsets"],
+        offset_group=tuple(kw["offset_group"] or ()),
     )
 
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-CALIBRATION_OPTIONS = ("known_wind", "drag", "wind_window", "thrust_map", "thrust_model_factor")
+CALIBRATION_OPTIONS = (
+    "known_wind",
+    "drag",
+    "wind_window",
+    "thrust_map",
+    "thrust_model_factor",
+    "offset_group",
+    "offsets",
+    "extrapolation",
+)
 """identify's drag-model family options (calibration, the wind with a calibrated model)."""
 
 

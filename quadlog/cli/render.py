@@ -167,9 +167,17 @@ def _render_calibration(d: dict[str, Any]) -> None:
             f"thrust map k_T (1 + k_u |u|) T: k_T {tm['k_T']:.5g}, k_u {tm['k_u']:.5f} "
             f"1/(m/s) (95 % {lo:.5f} .. {hi:.5f})"
         )
-    if d["selection"] is not None:
-        for f, v in d["selection"]["mean_heldout_rms"].items():
-            say(f"held-out RMS {f}: {v:.4f} m/s^2")
+    for g, e in (d.get("offset_groups") or {}).items():
+        txt = ", ".join("-" if x is None else f"{x:.3f}" for x in e["offset"])
+        say(f"offset of group {g} (m/s^2): [{txt}] ({len(e['flights'])} flight(s))")
+    if d.get("offset_mode") == "per-flight":
+        say("offsets per flight: a new flight gets their mean")
+    sel = d["selection"]
+    if sel is not None:
+        for f, v in sel["mean_heldout_rms"].items():
+            werr = sel["mean_wind_error_m_s"][f]
+            say(f"held-out RMS {f}: {v:.4f} m/s^2; held-out wind error {werr:.3f} m/s")
+        say(f"--model auto chose {sel['chosen']} by the held-out {sel['score']} error")
 
 
 def _render_model_wind(d: dict[str, Any]) -> None:
@@ -177,13 +185,20 @@ def _render_model_wind(d: dict[str, Any]) -> None:
     for r_ in rin if isinstance(rin, list) else [rin]:
         if r_:
             say(f"rotor form fed by {r_}")
+    grp = d.get("offset_group")
+    for g in grp if isinstance(grp, list) else [grp]:
+        if g is not None:
+            say(f"offset held: group {g}'s")
     for w_ in d["windows"] if isinstance(d["windows"][0], dict) else d["windows"][0]:
         span = f"{w_['t'][0]:.1f}-{w_['t'][1]:.1f} s"
         if w_["wind"] is None:
             say(f"wind t {span}: not determined ({w_['not_determined']})")
         else:
             txt = ", ".join("-" if x is None else f"{x:.2f}" for x in w_["wind"])
-            say(f"wind t {span} (NED, m/s): [{txt}]")
+            cis = "; ".join(
+                "-" if c is None else f"{c[0]:.2f} .. {c[1]:.2f}" for c in w_["wind_ci95"]
+            )
+            say(f"wind t {span} (NED, m/s): [{txt}] (95 %: {cis})")
 
 
 def render_tune(ans: TuneAnswer) -> None:

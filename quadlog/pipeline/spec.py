@@ -234,6 +234,8 @@ _LOGS_KEYS = (
     "max_wind_horizontal",
     "max_wind_vertical",
     "model",
+    "offset_group",
+    "offsets",
     "paths",
     "replay",
     "vehicle",
@@ -306,6 +308,9 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
         family["known_wind"] = [[float(x) for x in kw]]
     if cfg.get("drag") is not None:
         family["drag"] = rel("drag")
+    for key in ("offsets", "offset_group"):  # checked by the request, one line
+        if cfg.get(key) is not None:
+            family[key] = cfg[key]
     ww = cfg.get("wind_window")
     if ww is not None:
         if isinstance(ww, bool) or not isinstance(ww, int | float) or not ww > 0:

@@ -28,6 +28,7 @@ __all__ = [
     "IdentifyRequest",
     "Loss",
     "Model",
+    "Offsets",
     "ReplayRequest",
     "ReplayThrustSource",
     "ReportRequest",
@@ -57,6 +58,14 @@ class Model(_Choice):
 class ThrustMap(_Choice):
     scale = "scale"
     airspeed = "airspeed"
+
+
+class Offsets(_Choice):
+    """A calibration's accelerometer offsets: one per vehicle configuration (``group``,
+    shared by its flights and held for its new ones) or one per flight (``per-flight``)."""
+
+    group = "group"
+    per_flight = "per-flight"
 
 
 class ThrustSource(_Choice):
@@ -173,6 +182,24 @@ def check_air_density(rho: float) -> float:
     return float(rho)
 
 
+def _group_name(g: Any) -> str:
+    """``--offset-group``: a configuration's label, 1-64 printable characters."""
+    ok = (
+        isinstance(g, str)
+        and 0 < len(g) <= 64
+        and g.isprintable()
+        and g == g.strip()
+        and not set(g) & set("[]")
+    )
+    if not ok:
+        raise InvalidValueError(
+            "--offset-group",
+            f"must be a name of 1-64 printable characters (no brackets, no surrounding "
+            f"spaces), got {g!r}",
+        )
+    return str(g)
+
+
 def _enum(kind: type[_Choice], name: str, v: Any) -> Any:
     try:
         return kind(str(v.value if isinstance(v, enum.Enum) else v))
@@ -207,6 +234,8 @@ class IdentifyRequest:
     known_wind: tuple[tuple[float, float, float], ...] = ()
     drag: str | None = None
     wind_window: float | None = None
+    offsets: Offsets | str = Offsets.group
+    offset_group: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise plain values once, here
@@ -229,6 +258,9 @@ class IdentifyRequest:
             set_(self, "wind_window", _positive("--wind-window", self.wind_window))
         if self.drag is not None:
             set_(self, "drag", str(self.drag))
+        set_(self, "offsets", _enum(Offsets, "--offsets", self.offsets))
+        groups = (self.offset_group,) if isinstance(self.offset_group, str) else self.offset_group
+        set_(self, "offset_group", tuple(_group_name(g) for g in groups))
 
     @property
     def kind(self) -> str:
@@ -260,11 +292,23 @@ class IdentifyRequest:
             thrust_map=str(self.thrust_map),
             thrust_model_factor=self.thrust_model_factor,
             plausibility=self.plausibility,
+            offsets=str(self.offsets),
+            offset_group=self.offset_group,
         )
 
     def check(self, n_validate: int = 0) -> None:
         """Every combination rule, before any log is read (one error naming the options)."""
         kind = self.kind
+        if kind == "drag" and (self.offset_group or self.offsets != Offsets.group):
+            raise InvalidValueError(
+                "--offset-group/--offsets",
+                "options of a calibration (--known-wind) or of the wind with a calibrated "
+                "model (--drag vehicle.toml --wind)",
+            )
+        if kind == "model_wind" and self.offsets != Offsets.group:
+            raise InvalidValueError(
+                "--offsets", "a calibration option: with --drag the file's offsets are held"
+            )
         if kind == "drag":
             if self.wind_window is not None:
                 raise InvalidValueError("--wind-window", "needs --drag vehicle.toml and --wind")
@@ -313,6 +357,8 @@ class IdentifyRequest:
             "known_wind": [list(w) for w in self.known_wind],
             "drag": self.drag,
             "wind_window": self.wind_window,
+            "offsets": str(self.offsets),
+            "offset_group": list(self.offset_group),
         }
 
     @classmethod
@@ -334,6 +380,9 @@ class IdentifyRequest:
                 spec[key] = tuple(tuple(w) for w in spec[key])
             elif key in spec:
                 spec[key] = ()
+        if "offset_group" in spec:
+            g = spec["offset_group"]
+            spec["offset_group"] = () if g is None else ((g,) if isinstance(g, str) else tuple(g))
         return cls(**spec)
 
     def command_line(self) -> str:
@@ -365,7 +414,17 @@ class IdentifyRequest:
             parts.append(f"--thrust-map {self.thrust_map}")
         if self.thrust_model_factor:
             parts.append(f"--thrust-model-factor {self.thrust_model_factor:g}")
-        for f in ("max_wind_horizontal", "max_wind_vertical", "max_wind_ci", "max_offset"):
+        if self.offsets != d.offsets:
+            parts.append(f"--offsets {self.offsets}")
+        for g in self.offset_group:
+            parts.append(f"--offset-group {g}")
+        for f in (
+            "max_wind_horizontal",
+            "max_wind_vertical",
+            "max_wind_ci",
+            "max_offset",
+            "extrapolation",
+        ):
             v = getattr(self.plausibility, f)
             if v != getattr(d.plausibility, f):
                 parts.append(f"--{f.replace('_', '-')} {v:g}")
