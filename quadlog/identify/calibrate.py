@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from quadlog.identify.models import (
     FORMS,
+    MIN_FOLDS,
     SELECT_TOLERANCE,
     THRUST_MAPS,
     DragModel,
@@ -29,6 +30,9 @@ from quadlog.identify.models import (
     WindFit,
     fit_model,
     fit_wind,
+    fold_winds,
+    heldout_wind_rms,
+    loo_folds,
     model_equation,
     rotor_from_commands,
     rotor_kind,
@@ -244,6 +248,27 @@ def _tie_warnings(
     return out
 
 
+def _heldout(
+    data: Sequence[ModelData],
+    form: str,
+    winds: NDArray[np.float64],
+    axes: tuple[int, ...],
+    thrust_map: str,
+    groups: list[str] | None,
+    selection: ModelSelection | None,
+) -> NDArray[np.float64] | None:
+    """The RMS of the left-out flights' wind errors with ``form`` (the selection's folds
+    when ``--model auto`` ran them), or None with fewer than ``MIN_FOLDS`` folds."""
+    if selection is not None and form in selection.wind_estimate:
+        folds = list(selection.folds)
+        est, ci = selection.wind_estimate[form], selection.wind_ci95[form]
+    else:
+        if len(loo_folds(len(data), groups)) < MIN_FOLDS:
+            return None
+        folds, _, est, ci = fold_winds(data, form, winds, axes, thrust_map, groups)
+    return heldout_wind_rms(folds, est, ci, winds)
+
+
 def _can_z(log: FlightLog, mass: float | None) -> bool:
     return (
         ("thrust" in log and mass is not None)
@@ -314,6 +339,9 @@ class Calibration:
             "offset_mode": m.offset_mode,
             "offset_groups": groups,
             "offset_scatter": scatter,
+            "heldout_wind_rms": None
+            if m.heldout_wind_rms is None
+            else [float(x) if math.isfinite(x) else None for x in m.heldout_wind_rms],
             "offsets": m.offsets.tolist(),
             "bias": m.offsets.tolist() if len(m.offsets) > 1 else m.offsets[0].tolist(),
             "wind": None
@@ -346,7 +374,10 @@ class Calibration:
                     if grouped
                     else "each flight its own offset; the held offset (their mean) has the "
                     "spread between flights in its variance"
-                ),
+                )
+                + "; a new flight's wind variance is at least the square of the "
+                "leave-one-flight-out wind error (heldout_wind_rms, from 3 left-out flights "
+                "on)",
                 "level": 0.95,
             },
             "selection": None,
@@ -517,6 +548,12 @@ def model_to_toml(
             "# m/s^2: sd of a flight's own offset about its group's (nan: not estimated)",
             "offset_scatter = [" + ", ".join(_fmt(x) for x in m.offset_scatter) + "]",
         ]
+    if m.heldout_wind_rms is not None:
+        lines += [
+            "# m/s: RMS of the calibration's leave-one-flight-out wind errors (x, y, z; nan:",
+            "# not estimated): a new flight's wind variance is at least its square",
+            "heldout_wind_rms = [" + ", ".join(_fmt(x) for x in m.heldout_wind_rms) + "]",
+        ]
     lines += [
         f"airspeed_range = {_vec(m.airspeed_range)}",
         "covariance_names = [" + ", ".join(_toml_str(n) for n in m.theta_names) + "]",
@@ -634,6 +671,9 @@ def calibrate(
         model = fit_model(data, form, winds, axes, opt.thrust_map, groups)
     except ValueError as err:
         raise IdentifyError("identify", str(err)) from None
+    model = dataclasses.replace(
+        model, heldout_wind_rms=_heldout(data, form, winds, axes, opt.thrust_map, groups, selection)
+    )
     rot_src = data[0].rotor_source if form == "rotor" else None
     if model.rotor_input == "motor_commands":
         model = dataclasses.replace(model, command_factor=opt.thrust_model_factor)
@@ -753,9 +793,13 @@ class ModelWind:
                 f"range (up to {hi:.1f} m/s) by more than {100 * extrapolation:.0f} %: the "
                 f"{self.model.form} model would be extrapolated"
             )
+        # the low end: below the calibrated range every form still gives no force at no
+        # airspeed, so an airspeed band [0, lo) no calibration flight had can move the wind
+        # by about lo at most: judged only where lo exceeds the wind's own half-interval
         lo = self.model.airspeed_range[0]
         low = wf.airspeed_p5_far[k] if wf.airspeed_p5_far is not None else math.inf
-        if math.isfinite(far) and low < lo / (1.0 + extrapolation):
+        widest = float(np.max(half)) if np.all(np.isfinite(half)) else math.inf
+        if math.isfinite(far) and low < lo / (1.0 + extrapolation) and lo > widest:
             reasons.append(
                 f"airspeed {low:.1f} m/s (5th percentile, with the wind at the far end of its "
                 f"95 % interval) is below the calibrated range (from {lo:.1f} m/s) by more "
@@ -866,7 +910,9 @@ class ModelWind:
             "offset_mode": m.offset_mode,
             "offset_group": (self.groups[0] if self.groups else None) if single else self.groups,
             "thrust_map": _thrust_map_dict(m),
-            "rotor_input": self.rotor_sources[0] if single else self.rotor_sources,
+            "rotor_input": (self.rotor_sources[0] if self.rotor_sources else None)
+            if single
+            else self.rotor_sources,
             "rmse": rmse[0] if single else rmse,
             "n_samples": int(sum(int(wf.n_samples.sum()) for wf in self.fits)),
             "model": {
@@ -883,7 +929,13 @@ class ModelWind:
             },
             "uncertainty": {
                 "method": "Newey-West HAC of the wind's scores plus the calibration's "
-                "covariance propagated (dw/dtheta)",
+                "covariance propagated (dw/dtheta); each component's variance at least the "
+                "square of the calibration's leave-one-flight-out wind error "
+                + (
+                    "(" + ", ".join(f"{x:.3g}" for x in m.heldout_wind_rms) + " m/s)"
+                    if m.heldout_wind_rms is not None
+                    else "(none: fewer than 3 left-out flights)"
+                ),
                 "level": 0.95,
             },
             "warnings": warnings,

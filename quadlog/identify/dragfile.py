@@ -201,6 +201,16 @@ def read_drag_model(
             f"thrust_normalized, got {rot_thr!r}",
         )
     groups = _groups(p, tab, offs.shape[0], list(names))
+    ho = tab.get("heldout_wind_rms")
+    if ho is not None and not (
+        isinstance(ho, list)
+        and len(ho) == 3
+        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in ho)
+        and all(not x < 0 for x in ho)
+    ):
+        raise DragFileError(
+            str(p), f"[model] heldout_wind_rms must be 3 numbers >= 0 (or nan), got {ho!r}"
+        )
     fac = tab.get("thrust_model_factor", 0.0)
     if not (isinstance(fac, int | float) and not isinstance(fac, bool) and 0.0 <= fac <= 1.0):
         raise DragFileError(str(p), f"[model] thrust_model_factor must be 0..1, got {fac!r}")
@@ -223,6 +233,7 @@ def read_drag_model(
         rotor_input=rot_in if isinstance(rot_in, str) else None,
         command_factor=float(fac),
         rotor_thrust=rot_thr if rot_in == "thrust" and isinstance(rot_thr, str) else None,
+        heldout_wind_rms=None if ho is None else np.asarray(ho, dtype=np.float64),
         **groups,
     )
     return m, thr_in if isinstance(thr_in, str) else None, mass_f, name

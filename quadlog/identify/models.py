@@ -63,6 +63,7 @@ from quadlog.identify.fit import andrews_bandwidth, hac_from_scores, quadratic_t
 
 __all__ = [
     "FORMS",
+    "MIN_FOLDS",
     "SELECT_TOLERANCE",
     "VERTICAL_MIN_RATIO",
     "DragModel",
@@ -72,6 +73,9 @@ __all__ = [
     "default_components",
     "fit_model",
     "fit_wind",
+    "fold_winds",
+    "heldout_wind_rms",
+    "loo_folds",
     "model_equation",
     "predict",
     "rotor_from_commands",
@@ -86,6 +90,7 @@ Z95 = 1.959963984540054
 SINGULAR = 1e10  # condition number of G'G beyond which a window's wind is not determined
 SUBSAMPLE = 100_000  # Gauss-Newton iterates on about this many samples before the full log
 VERTICAL_MIN_RATIO = 0.1  # d3 below a tenth of the horizontal d: vertical wind not estimated
+MIN_FOLDS = 3  # left-out flights for a held-out wind error to floor a new flight's interval
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,6 +158,11 @@ class DragModel:
     flight_groups: tuple[str, ...] = ()
     offset_scatter: NDArray[np.float64] | None = None
     rotor_thrust: str | None = None  # rotor_input "thrust": the thrust column it was fed
+    # (3,) m/s: the RMS of the calibration's leave-one-flight-out wind errors per world
+    # component (NaN where not estimated; None: too few folds): a new flight's wind variance
+    # is at least its square, so that the interval carries the form's misfit the
+    # calibration flights themselves show
+    heldout_wind_rms: NDArray[np.float64] | None = None
 
     @property
     def offset_mode(self) -> str:
@@ -760,6 +770,9 @@ def fit_wind(
         m = np.linalg.solve(bread, gj[k])
         cov_data[k, :nc, :nc] = cd
         cov[k, :nc, :nc] = cd + m @ model.cov @ m.T
+        if model.heldout_wind_rms is not None:  # the held-out errors' floor (stays PSD)
+            floor = np.nan_to_num(model.heldout_wind_rms[:nc] ** 2, nan=0.0)
+            cov[k, :nc, :nc] += np.diag(np.clip(floor - np.diag(cov[k, :nc, :nc]), 0.0, None))
     far = np.full(nw, np.inf)
     far_low = np.zeros(nw)
     for k, (i0, i1) in enumerate(zip(starts.tolist(), ends, strict=True)):
@@ -1018,6 +1031,66 @@ class ModelSelection:
         return out
 
 
+def loo_folds(n: int, groups: Sequence[str] | None) -> list[int]:
+    """The flights a leave-one-flight-out can score: all of them with per-flight offsets;
+    with groups, those whose group has another flight (the left-out flight's offset is its
+    group's, unknown without one)."""
+    labels = None if groups is None else [str(g) for g in groups]
+    return [k for k in range(n) if labels is None or labels.count(labels[k]) > 1]
+
+
+def fold_winds(
+    data: Sequence[ModelData],
+    form: str,
+    winds: NDArray[np.float64] | Sequence[Sequence[float]],
+    axes: Sequence[int] = (0, 1),
+    thrust_map: str = "scale",
+    groups: Sequence[str] | None = None,
+) -> tuple[list[int], list[float], list[list[float]], list[list[list[float]]]]:
+    """Leave one flight out with ``form``: each scorable flight (:func:`loo_folds`) is left
+    out, the form fitted on the others with their known winds, and the left-out flight's
+    wind fitted with the held model (its offset: its group's, or the others' mean). Returns
+    the folds, each fold's held-out specific-force RMS (m/s^2, with its known wind), wind
+    (3,) and that wind's 95 % interval (3, 2; NaN where not estimated)."""
+    w = np.asarray(winds, dtype=np.float64).reshape(len(data), 3)
+    labels = None if groups is None else [str(g) for g in groups]
+    folds = loo_folds(len(data), labels)
+    rms: list[float] = []
+    est: list[list[float]] = []
+    ci: list[list[list[float]]] = []
+    for k in folds:
+        train = [dd for i, dd in enumerate(data) if i != k]
+        tg = None if labels is None else [g for i, g in enumerate(labels) if i != k]
+        mdl = fit_model(train, form, np.delete(w, k, axis=0), axes, thrust_map, tg)
+        held = mdl.for_group(None if labels is None else labels[k])
+        y, p = predict(held, data[k], w[k])
+        rms.append(float(np.sqrt(np.mean((y - p) ** 2))))
+        wf = fit_wind(held, data[k])
+        est.append(wf.wind[0].tolist())
+        ci.append(wf.ci95()[0].tolist())
+    return folds, rms, est, ci
+
+
+def heldout_wind_rms(
+    folds: Sequence[int],
+    estimates: Sequence[Sequence[float]],
+    ci95: Sequence[Sequence[Sequence[float]]],
+    winds: NDArray[np.float64] | Sequence[Sequence[float]],
+) -> NDArray[np.float64] | None:
+    """Per world component the RMS (m/s) of the left-out flights' wind errors (NaN for a
+    component not estimated): the calibration's own measure of how far a new flight's wind
+    is off, form misfit included. None with fewer than :data:`MIN_FOLDS` folds."""
+    if len(folds) < MIN_FOLDS:
+        return None
+    w = np.asarray(winds, dtype=np.float64).reshape(-1, 3)
+    out = np.full(3, np.nan)
+    for j in range(3):
+        if all(math.isfinite(c[j][0]) and math.isfinite(c[j][1]) for c in ci95):
+            err = [e[j] - w[k, j] for k, e in zip(folds, estimates, strict=True)]
+            out[j] = math.sqrt(float(np.mean(np.square(err))))
+    return out
+
+
 def select_model(
     data: Sequence[ModelData],
     winds: NDArray[np.float64] | Sequence[Sequence[float]],
@@ -1032,19 +1105,14 @@ def select_model(
     Each flight in turn is left out, every form is fitted on the others (``groups`` as in
     :func:`fit_model`) and holds its offset (its group's; per flight, the others' mean):
     the left-out flight's wind is fitted with the held model and compared with its known
-    wind. The forms are ranked by the mean of that wind error when every fold gives a finite
-    wind, else by the held-out specific-force RMS (with the known wind); the simplest form
-    within ``tolerance`` of the best is chosen."""
+    wind (:func:`fold_winds`). The forms are ranked by the mean of that wind error when every
+    fold gives a finite wind, else by the held-out specific-force RMS (with the known wind);
+    the simplest form within :meth:`ModelSelection.margin` of the best is chosen."""
     if len(data) < 2:
         msg = "model selection by held-out error needs at least two flights"
         raise ValueError(msg)
     w = np.asarray(winds, dtype=np.float64).reshape(len(data), 3)
-    labels = None if groups is None else [str(g) for g in groups]
-    folds = [
-        k
-        for k in range(len(data))
-        if labels is None or labels.count(labels[k]) > 1  # its group's offset without it
-    ]
+    folds = loo_folds(len(data), groups)
     if not folds:
         msg = (
             "model selection by held-out error needs an offset group with at least two "
@@ -1060,19 +1128,11 @@ def select_model(
         if form == "rotor" and any(dd.rotor is None for dd in data):
             skipped[form] = "no rotor speeds, motor commands or thrust in every log"
             continue
-        rms[form], werr[form], west[form], wci[form] = [], [], [], []
-        for k in folds:
-            train = [dd for i, dd in enumerate(data) if i != k]
-            tg = None if labels is None else [g for i, g in enumerate(labels) if i != k]
-            mdl = fit_model(train, form, np.delete(w, k, axis=0), axes, thrust_map, tg)
-            held = mdl.for_group(None if labels is None else labels[k])
-            y, p = predict(held, data[k], w[k])
-            rms[form].append(float(np.sqrt(np.mean((y - p) ** 2))))
-            wf = fit_wind(held, data[k])
-            nc = wf.components
-            west[form].append(wf.wind[0].tolist())
-            wci[form].append(wf.ci95()[0].tolist())
-            werr[form].append(float(np.linalg.norm(wf.wind[0, :nc] - w[k, :nc])))
+        _, rms[form], west[form], wci[form] = fold_winds(data, form, w, axes, thrust_map, groups)
+        werr[form] = [
+            float(np.linalg.norm([e[j] - w[k, j] for j in range(3) if math.isfinite(ci[j][0])]))
+            for k, e, ci in zip(folds, west[form], wci[form], strict=True)
+        ]
     ranked = list(rms)
     finite = all(
         math.isfinite(x) and all(math.isfinite(c) for c in ci[j])
