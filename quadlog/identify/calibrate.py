@@ -701,8 +701,15 @@ def calibrate(
             warnings.append(
                 "the flight-to-flight scatter of the offset (axis "
                 + ", ".join("xyz"[a] for a in lonely)
-                + ") is not estimated: too few flights per offset group for the parameters, "
-                "so the intervals carry no part for it"
+                + ") is not estimated: every offset group has one flight, so the intervals "
+                "carry no part for it"
+            )
+        n_coef = 2 if model.form == "quadratic" else 1
+        if len(data) - len(model.offset_groups) - n_coef <= 0 and len(lonely) < len(model.axes):
+            warnings.append(
+                "too few flights for the parameters to tell the flight-to-flight scatter of "
+                "the offset from the residuals: the spread of per-flight offsets stands in for "
+                "it (an upper bound: a flight's own offset also takes up drag)"
             )
     for a in model.axes:
         if model.d[a] < 0:

@@ -444,6 +444,7 @@ def fit_model(
     scatter = np.full(3, np.nan)  # m/s^2: sd of a flight's offset about its group's
     res = []
     r2: list[float] = []
+    spread = None  # the per-flight fit's offsets, when the residuals cannot tell the scatter
     for a in ax:
         x, y, nm = _axis_design(form, a, data, w, rotor_ref, fit_scale, thrust_map, col_of)
         beta, *_ = np.linalg.lstsq(x, y, rcond=None)
@@ -461,6 +462,20 @@ def fit_model(
             dof = nk - n_off - n_coef
             if dof > 0:
                 scatter[a] = math.sqrt(float(np.sum(means**2)) / dof)
+            elif n_off < nk:
+                # too few flights to tell it from the residuals: the spread of per-flight
+                # offsets about their group's mean stands in (an upper bound: a flight's own
+                # offset also takes up drag), pooled over the groups
+                if spread is None:
+                    spread = fit_model(data, form, w, ax, thrust_map).offsets
+                dev = spread[:, a] - np.array(
+                    [
+                        spread[[j for j in range(nk) if col_of[j] == col_of[k]], a].mean()
+                        for k in range(nk)
+                    ]
+                )
+                scatter[a] = math.sqrt(float(np.sum(dev**2)) / (nk - n_off))
+            if math.isfinite(scatter[a]):
                 sums = np.stack([x[i0:i1].sum(axis=0) for i0, i1 in itertools.pairwise(bounds)])
                 meat_b = scatter[a] ** 2 * (sums.T @ sums)
             e = e - means[flight]  # the HAC on the residuals within each flight

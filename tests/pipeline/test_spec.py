@@ -46,8 +46,8 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         (
             LOGS + "mas = 1.0\n",
             "stage logs: [logs] mas: unknown key; known: axes, drag, drift_z, known_wind, map, "
-            "mass, max_offset, max_wind_ci, max_wind_horizontal, max_wind_vertical, model, paths, "
-            "replay, vehicle, wind, wind_window",
+            "mass, max_offset, max_wind_ci, max_wind_horizontal, max_wind_vertical, model, "
+            "offset_group, offsets, paths, replay, vehicle, wind, wind_window",
         ),
         (
             LOGS + 'model = "cubic"\n',
