@@ -29,7 +29,18 @@ thrust is ``(1 - f) x + f x^2`` of its command ``x`` (PX4's ``THR_MDL_FAC`` = ``
 speed is proportional to the square root of its thrust, so ``w_i ~ sqrt((1 - f) x_i + f
 x_i^2)``; only the ratio to ``rotor_ref`` enters, so the unknown constant cancels.
 
-``acc`` is the body specific force, ``b_{k,a}`` the accelerometer offset of flight ``k``.
+The rotor form's ``w`` without rotor speeds or commands is the collective thrust's square
+root, ``w ~ sqrt(T / T_hover)`` (``rotor_input = "thrust"``; the logged thrust is the command,
+so the rotors' lag and any thrust it misses enter the scale).
+
+``acc`` is the body specific force, ``b_{k,a}`` the accelerometer offset of flight ``k``: its
+own (``per-flight``), or that of its offset group ``g(k)`` (a vehicle configuration: sensor
+mounting, firmware, controller), shared by the group's flights and fitted jointly with the
+coefficients in the same least-squares solve (``fit_model(groups=...)``), then held for the
+group's new flights. With groups the covariance has two levels: the HAC of the residuals
+within each flight and the flight-to-flight scatter of a flight's own offset about its
+group's (from the residual flight means), which also widens each held offset for a new
+flight.
 The quadratic term is fitted on the horizontal body axes only (as EKF2's ``BCOEF_X/Y``): on z
 it is nearly collinear with the thrust map over flights at constant heading. ``T`` is the z
 axis's thrust input (newtons with ``k_T = 1/m`` known, or a normalised thrust or
@@ -43,9 +54,15 @@ wind's own scores plus the calibration's uncertainty propagated through
 variance includes the spread between calibration flights).
 
 Model selection (:func:`select_model`) is by held-out error across flights: each calibration
-flight in turn is left out, every form is fitted on the others and predicts the left-out
-flight's specific force with its known wind and the others' mean offset. The simplest form
-whose mean held-out RMS is within ``SELECT_TOLERANCE`` of the best is chosen.
+flight in turn is left out, every form is fitted on the others, holds the left-out flight's
+offset (its group's, or the others' mean) and fits its wind, which is compared with the known
+one; the forms are ranked by that mean wind error (by the held-out specific-force RMS when a
+fold's wind is not determined). The simplest form within the tie margin of the best is
+chosen (``SELECT_TOLERANCE`` of it, and at least the standard error of a mean wind error);
+tied forms whose held-out winds differ beyond both intervals are reported. The same held-out
+wind errors floor a new flight's wind variance (``heldout_wind_rms``). A wind's airspeed is
+judged against the calibrated range at the corner of its 95 % box that gives the highest (and
+the lowest) airspeed (:attr:`WindFit.airspeed_p95_far`), not at the estimate.
 """
 
 from __future__ import annotations
