@@ -295,7 +295,9 @@ def test_drag_files_hold_any_name_and_read_back(tmp_path: Path) -> None:
     src = tmp_path / f"we{chr(10)}ird.parquet"
     write_parquet(FlightLog(lg.to_dict(), lg.meta, source=str(src)), src)
     import quadlog
+    from quadlog.identify import IdentifyResult
 
     res = quadlog.identify([src], axes="xy")
+    assert isinstance(res, IdentifyResult)
     text = res.to_toml()
     assert tomllib.loads(text)["drag"]["sources"] == [str(src)]
