@@ -269,14 +269,22 @@ def save_recording(
 
     name = str(target if target is not None else path)
     # rerun's own log lines (its file sink's errors) would follow the one-line refusal: its
-    # logger is off for a recording written to a file (set before rerun is first imported)
-    os.environ.setdefault("RUST_LOG", "off")
-    rec = record_flights(flights, save=path, extras=extras)
+    # logger is off for a recording written to a file. The logger reads RUST_LOG once, when
+    # the SDK starts; the variable is put back afterwards, so a viewer spawned later in this
+    # process (quadlog view without --save) still logs
+    unset = "RUST_LOG" not in os.environ
+    if unset:
+        os.environ["RUST_LOG"] = "off"
     try:
-        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
-    except Exception as err:  # rerun raises its own error type on a timeout
-        raise OutputError(name, f"the recording's sink did not finish: {err}") from None
-    rec.disconnect()  # closes the file sink
+        rec = record_flights(flights, save=path, extras=extras)
+        try:
+            rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except Exception as err:  # rerun raises its own error type on a timeout
+            raise OutputError(name, f"the recording's sink did not finish: {err}") from None
+        rec.disconnect()  # closes the file sink
+    finally:
+        if unset:
+            os.environ.pop("RUST_LOG", None)
     p = Path(path)
     size = p.stat().st_size if p.is_file() else 0
     tail = b""
