@@ -301,3 +301,11 @@ def test_drag_files_hold_any_name_and_read_back(tmp_path: Path) -> None:
     assert isinstance(res, IdentifyResult)
     text = res.to_toml()
     assert tomllib.loads(text)["drag"]["sources"] == [str(src)]
+
+
+def test_the_default_methods_are_the_papers_seven() -> None:
+    from quadlog.core.laws import METHODS
+    from quadlog.workflows.requests import DEFAULT_METHODS
+
+    assert DEFAULT_METHODS == tuple(m for m in METHODS if m != "faessler")
+    assert len(DEFAULT_METHODS) == 7

@@ -103,6 +103,9 @@ class GroupBy(_Choice):
 
 
 DEFAULT_ESTIMATORS = ("adaptive", "do", "du_do", "wso")
+# the paper's seven methods (quadlog.core.laws.METHODS but for "faessler"), written out here
+# so that building a request (the command line's start) does not import numba; a test holds
+# the two equal
 DEFAULT_METHODS = (
     "baseline",
     "compensation",
