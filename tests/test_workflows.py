@@ -307,5 +307,5 @@ def test_the_default_methods_are_the_papers_seven() -> None:
     from quadlog.core.laws import METHODS
     from quadlog.workflows.requests import DEFAULT_METHODS
 
-    assert DEFAULT_METHODS == tuple(m for m in METHODS if m != "faessler")
+    assert tuple(m for m in METHODS if m != "faessler") == DEFAULT_METHODS
     assert len(DEFAULT_METHODS) == 7
