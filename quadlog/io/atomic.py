@@ -144,6 +144,15 @@ def clean_stale_temporaries(target: Path) -> list[Path]:
     return removed
 
 
+_NO_ROOM = {
+    errno.ENOSPC: "no space left on the device (the old file, if any, is left as it was)",
+    errno.EDQUOT: "the disk quota is exceeded (the old file, if any, is left as it was)",
+    errno.EFBIG: "the file is larger than the file-size limit allows (ulimit -f)",
+    errno.EROFS: "the file system is read-only",
+}
+"""Write errors that mean there is no room for the output, and how a refusal says them."""
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path in the directory of ``path``; rename it over ``path`` on success.
@@ -163,7 +172,13 @@ def atomic_output(path: str | os.PathLike[str]) -> Iterator[Path]:
     clean_stale_temporaries(target)
     tmp = _temp_name(target)
     try:
-        yield tmp
+        try:
+            yield tmp
+        except OSError as err:
+            # the disk filled or a limit cut the write: the output named, in one line
+            if isinstance(err, OutputError) or err.errno not in _NO_ROOM:
+                raise
+            raise OutputError(str(path), _NO_ROOM[err.errno]) from err
         if not tmp.exists():
             raise OutputError(str(path), "the writer produced no file")
         try:

@@ -118,7 +118,7 @@ def test_failure_mid_mcap_write_leaves_no_file(
     monkeypatch.setattr(Writer, "add_attachment", fail)
     target = tmp_path / "out.mcap"
     target.write_bytes(b"previous content")
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(OSError, match="no space left"):
         write_mcap(make_log(n=50), target)
     assert [p.name for p in seen if p.name.startswith(".out.tmp-")]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.mcap"]
@@ -159,3 +159,29 @@ def test_output_error_pickles() -> None:
     err = OutputError("/a/b.mcap", "directory does not exist")
     back = pickle.loads(pickle.dumps(err))
     assert str(back) == str(err)
+
+
+def test_a_write_with_no_room_is_one_output_error_naming_the_file(tmp_path: Path) -> None:
+    import errno
+
+    from quadlog.errors import OutputError
+    from quadlog.io.atomic import atomic_output
+
+    target = tmp_path / "x.parquet"
+    target.write_text("old")
+    for code, words in ((errno.ENOSPC, "no space left"), (errno.EFBIG, "file-size limit")):
+        def cut(code: int = code) -> None:
+            with atomic_output(target) as tmp:
+                tmp.write_text("partial")
+                raise OSError(code, "cut")
+
+        with pytest.raises(OutputError) as info:
+            cut()
+        assert str(target) in str(info.value) and words in str(info.value)
+        assert target.read_text() == "old" and list(tmp_path.glob(".*")) == []
+    def refused() -> None:
+        with atomic_output(target):
+            raise PermissionError(errno.EACCES, "no")
+
+    with pytest.raises(PermissionError):  # not about room: the error as it was
+        refused()

@@ -95,3 +95,35 @@ def test_a_recording_cut_by_a_size_limit_fails_the_stage_and_keeps_the_old_outpu
     assert leftovers == []
     again = _limited_run(_pipeline(tmp_path, "tiny, again"), out, resource.RLIM_INFINITY)
     assert again.returncode == 0 and "outputs" in again.stdout  # not marked done: it reruns
+
+
+@pytest.mark.slow
+def test_a_full_disk_ends_the_run_within_seconds_in_one_line(tmp_path: Path) -> None:
+    """On a 1.8 MB file system the logs fit and the recording does not: the run ends in
+    seconds (no flush that waits forever), exit 2, one line naming the output, no temporary."""
+    import shutil
+    import time
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mount = shutil.which("mount")
+    ok = mount is not None and (
+        subprocess.run(
+            [mount, "-t", "tmpfs", "-o", "size=1800k", "tmpfs", str(disk)], capture_output=True
+        ).returncode
+        == 0
+    )
+    if not ok:
+        pytest.skip("cannot mount a small tmpfs here (needs root): no full disk to test on")
+    try:
+        t0 = time.monotonic()
+        r = _limited_run(_pipeline(tmp_path), disk / "out", resource.RLIM_INFINITY)
+        took = time.monotonic() - t0
+        assert r.returncode == 2, r.stderr[-2000:]
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1 and "cannot write output" in lines[0], lines
+        assert took < 120  # a bound that ends a hang, not a timing
+        hidden = [p.name for p in (disk / "out").rglob(".*")]
+        assert hidden in ([], [".quadlog-state.json"]), hidden  # no temporary left
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True)
