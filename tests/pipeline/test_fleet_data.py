@@ -193,3 +193,51 @@ def test_fleet_rows_know_their_vehicle_and_clock() -> None:
     forced = run_batch_identify(paths[:2], {"axes": "xy"}, None, vehicle="octo-1")
     assert [r["vehicle"] for r in forced] == ["octo-1", "octo-1"]
     assert {r["vehicle_source"] for r in forced} == {"--vehicle"}
+
+
+def _within_bounds(w: list[float | None] | None, where: str) -> None:
+    """A wind given as a number is one a flying vehicle meets (identify's bounds)."""
+    if w is None:
+        return
+    x, y = [*w, None, None][:2]
+    z = w[2] if len(w) > 2 else None
+    if x is not None and y is not None:
+        assert math.hypot(x, y) <= 25.0, (where, w)
+    for v in (x, y):
+        assert v is None or abs(v) <= 25.0, (where, w)
+    assert z is None or abs(z) <= 5.0, (where, w)
+
+
+def test_no_wind_beyond_the_bounds_in_replay_analyse_or_batch_on_any_log(tmp_path: Path) -> None:
+    """The WSO's, the replicas' and the autopilot's winds in ``replay --json`` and ``analyse
+    --json``, and the WSO column of ``batch identify --replay``, on every shared flight: every
+    number inside the bounds identify's winds keep (a D of 0.3 1/s that fits none of these
+    vehicles makes the WSO explain the misfit as wind: the gates must say not determined)."""
+    runner = CliRunner()
+    checked = 0
+    for log, tmap in LOGS:
+        args = [*(["--map", str(tmap)] if tmap else [])]
+        res = runner.invoke(app, ["replay", str(log), *args, "--d", "0.3,0.3,0", "--json"])
+        if res.exit_code != 0:
+            continue  # refused in one line (checked elsewhere): no numbers at all
+        d = json.loads(res.stdout)
+        wso = d["estimators"].get("wso")
+        if wso is not None:
+            _within_bounds(wso["v_w_hat_mean_last5s"], f"{log.name} replay wso")
+            checked += 1
+        res = runner.invoke(app, ["analyse", str(log), *args, "--json"])
+        if res.exit_code == 0:
+            for src in json.loads(res.stdout)["winds"]:
+                _within_bounds(src["wind"], f"{log.name} analyse {src['name']}")
+                checked += src["missing"] is None
+    assert checked >= 8, checked  # the sweep saw numbers: the WSO on every flight, and more
+    out = tmp_path / "fleet.parquet"
+    paths = [str(p) for p, tm in LOGS if tm is None]
+    res = runner.invoke(
+        app, ["batch", "identify", *paths, "-o", str(out), "--wind", "--replay", "5inch", "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    for row in json.loads(res.stdout)["rows"]:
+        for pre in ("wind", "wso_wind"):
+            w = [row.get(f"{pre}_{c}") for c in "xyz"]
+            _within_bounds(w, f"{row['log']} batch {pre}")
