@@ -249,6 +249,15 @@ def replay(
             "methods are ranked (0.3 = 30 %).",
         ),
     ] = 0.3,
+    offset_group: Annotated[
+        str | None,
+        typer.Option(
+            "--offset-group",
+            metavar="NAME",
+            help="With a calibrated --drag vehicle.toml: this flight's offset group (as "
+            "identify --drag --wind --offset-group).",
+        ),
+    ] = None,
     d_hat_bound: Annotated[
         float,
         typer.Option(
@@ -290,6 +299,7 @@ def replay(
             closed_loop=closed_loop,
             tolerance=tolerance,
             d_hat_bound=d_hat_bound,
+            offset_group=offset_group,
         )
         if output is not None:
             check_output_path(output, [log, *existing_paths(drag, gains, topic_map, params)])

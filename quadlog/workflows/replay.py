@@ -84,7 +84,19 @@ def choose_d(log: FlightLog, request: ReplayRequest) -> DragChoice:
         model, thr_in, model_mass, _ = read_drag_model(request.drag)
         dd = np.clip(model.d, 0.0, None)
         if not model.theta_names:  # an old drag.toml: the paper's linear D only
+            if request.offset_group is not None:
+                raise InvalidValueError(
+                    "--offset-group", f"{request.drag} is an old drag file: it has no offsets"
+                )
             return DragChoice(dd, f"D from {request.drag}", None, thr_in, model_mass)
+        try:  # the flight's configuration's offset, as identify --drag --wind holds it
+            model = model.for_group(request.offset_group)
+        except ValueError as err:
+            name = request.offset_group
+            raise InvalidValueError(
+                f"--offset-group {name}" if name is not None else "--offset-group",
+                f"{request.drag} {err}",
+            ) from None
         return DragChoice(dd, f"model from {request.drag}", model, thr_in, model_mass)
     if request.d is not None:
         return DragChoice(np.asarray(request.d, dtype=float), "D from --d")

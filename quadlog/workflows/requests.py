@@ -481,6 +481,7 @@ class ReplayRequest:
     closed_loop: bool = False
     tolerance: float = 0.3
     d_hat_bound: float = 5.0
+    offset_group: str | None = None  # the calibrated model's offset group of this flight
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__

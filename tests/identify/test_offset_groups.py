@@ -271,3 +271,51 @@ def test_calibrate_refuses_bad_offset_groups() -> None:
     assert offset_groups(IdentifyOptions(offsets="per-flight"), 2) is None
     with pytest.raises(IdentifyError, match="not with --offsets per-flight"):
         offset_groups(IdentifyOptions(offsets="per-flight", offset_group=("A",)), 2)
+
+
+def test_replay_holds_the_named_groups_offset_in_the_wso(tmp_path: Path) -> None:
+    """``replay --drag vehicle.toml --offset-group G``: the WSO holds G's offset ``b`` as a force
+    ``m R b``, so on a plant without it the observer settles at ``w - R D^-1 b``: two groups'
+    WSO winds differ by the mean of ``-R D^-1 (b_A - b_B)`` over its window; a model of several
+    groups with no group named, or an unknown group, is one line, exit 2."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from quadlog.cli import app
+    from quadlog.core.rotations import quat_to_rot
+    from quadlog.io import open_log, write_parquet
+    from quadlog.sim import load_scenario, simulate
+
+    data, winds, groups = _group_flights()
+    m = fit_model(data, "linear", winds, axes=(0, 1), groups=groups)
+    veh = tmp_path / "vehicle.toml"
+    veh.write_text(model_to_toml(m, None, 2.5, "v"))
+    log = tmp_path / "hover.parquet"
+    write_parquet(simulate(load_scenario("hover"), "wso", seed=0, duration=40.0).log, log)
+    run = CliRunner()
+
+    def wso(*extra: str) -> list[float]:
+        res = run.invoke(
+            app, ["replay", str(log), "--drag", str(veh), "--estimators", "wso", *extra, "--json"]
+        )
+        assert res.exit_code == 0, res.output
+        return list(json.loads(res.stdout)["estimators"]["wso"]["v_w_hat_mean_last5s_raw"])
+
+    wa, wb = np.array(wso("--offset-group", "A")), np.array(wso("--offset-group", "B"))
+    lg = open_log(log)
+    last = lg.t >= lg.t[-1] - 5.0
+    r = quat_to_rot(lg.q[last])
+    back, *_ = read_drag_model(veh)
+    dinv = np.array([1.0 / x if x > 0 else 0.0 for x in back.d])
+    gap = np.asarray(back.for_group("A").offset) - np.asarray(back.for_group("B").offset)
+    expect = -np.einsum("nij,j->ni", r, dinv * gap).mean(axis=0)
+    np.testing.assert_allclose((wa - wb)[:2], expect[:2], rtol=0.1, atol=0.05)
+    assert float(np.hypot(*expect[:2])) > 2.0  # the groups really differ here
+    for extra, words in (([], "name the new flight's"), (["--offset-group", "Q"], "'Q'")):
+        res = run.invoke(
+            app, ["replay", str(log), "--drag", str(veh), "--estimators", "wso", *extra]
+        )
+        assert res.exit_code == 2, res.output
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1 and "--offset-group" in lines[0] and words in lines[0], lines
