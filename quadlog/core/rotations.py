@@ -21,6 +21,7 @@ __all__ = [
     "add3",
     "cross3",
     "dot3",
+    "euler_to_quat",
     "hat_vee_error",
     "matmul9",
     "mattmul9",
@@ -253,3 +254,24 @@ def qmul_rows(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.floa
     out = np.empty(a.shape, dtype=np.float64)
     _qmul_rows_kernel(a, b, out)
     return out
+
+
+def euler_to_quat(
+    roll: NDArray[np.float64], pitch: NDArray[np.float64], yaw: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Scalar-first quaternions ``(N, 4)`` of ZYX (yaw, pitch, roll) Euler angles in radians,
+    body FRD to world NED: the attitude convention of PX4 and ArduPilot's logged angles."""
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    out: NDArray[np.float64] = np.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        axis=1,
+    )
+    return out
+

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from quadlog.cli import app
 from quadlog.conventions import G
-from quadlog.core.rotations import quat_to_rot
+from quadlog.core.rotations import euler_to_quat, quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.identify.autopilot import (
     RHO_SL,
@@ -47,21 +47,6 @@ def _private_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
 
 
-def _quat(roll: NDArray[np.float64], pitch: NDArray[np.float64], yaw: NDArray[np.float64]) -> Any:
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.stack(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ],
-        axis=1,
-    )
-
-
 def _flight(
     autopilot: str,
     seed: int,
@@ -83,7 +68,7 @@ def _flight(
             v[:, a] += amp * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
     v[:, 2] = 0.5 * np.sin(2 * np.pi * 0.07 * t)
     yaw = 3 * np.pi * t / t[-1] + 0.3 * np.sin(0.2 * t)
-    q = _quat(0.1 * np.sin(0.5 * t + 1), 0.1 * np.sin(0.4 * t), yaw)
+    q: Any = euler_to_quat(0.1 * np.sin(0.5 * t + 1), 0.1 * np.sin(0.4 * t), yaw)
     r = quat_to_rot(q)
     u = np.einsum("nji,nj->ni", r, v - np.array([wind[0], wind[1], 0.0]))
     pred = PREDICT[autopilot](u, *coefs)

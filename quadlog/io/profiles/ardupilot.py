@@ -83,6 +83,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.core.rotations import euler_to_quat
 from quadlog.core.signal import slerp
 from quadlog.io.align import gaps
 from quadlog.io.containers.dataflash import instance_mask
@@ -215,23 +216,6 @@ def _imu_series(raw: RawLog, imu: int) -> Series | None:
     return s if s is not None and len(s) else None
 
 
-def _euler_to_quat(
-    roll: NDArray[np.float64], pitch: NDArray[np.float64], yaw: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.stack(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ],
-        axis=1,
-    )
-
-
 def sitl_wind_ned(
     params: dict[str, float], height: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], dict[str, Any]] | None:
@@ -339,7 +323,7 @@ def dataflash_to_flightlog_columns(
         names = [f"{qs.topic}.Q{i}" for i in range(1, 5)]
     else:
         e = np.radians(q_src.values(("Roll", "Pitch", "Yaw")))
-        qv = _euler_to_quat(e[:, 0], e[:, 1], e[:, 2])
+        qv = euler_to_quat(e[:, 0], e[:, 1], e[:, 2])
         names = ["ATT.Roll,Pitch,Yaw (ZYX Euler, degrees)"] * 4
     ok = np.all(np.isfinite(qv), axis=1) & (np.linalg.norm(qv, axis=1) > 0.5)
     b.put(("q_w", "q_x", "q_y", "q_z"), slerp(q_src.t[ok], qv[ok], b.t), names,
