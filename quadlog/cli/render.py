@@ -140,6 +140,7 @@ def _render_drag(d: dict[str, Any], res: Any) -> None:
             say(f"wind{who} (NED, m/s): [{txt}]")
     for key, reason in d["not_determined"].items():
         say(f"{key} not determined: {reason}")
+    _what_to_fly(d.get("what_to_fly"))
     for line in _identify_headlines(d):
         say(line)
     say(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
@@ -201,6 +202,14 @@ def _render_model_wind(d: dict[str, Any]) -> None:
             say(f"wind t {span} (NED, m/s): [{txt}] (95 %: {cis})")
 
 
+def _what_to_fly(w: Any) -> None:
+    """The ``what_to_fly`` of an answer: the plan command, and what to replace in it."""
+    if isinstance(w, dict) and w.get("command"):
+        say(f"what to fly: {w['command']}")
+        if w.get("replace"):
+            say(f"  (replace {w['replace']})")
+
+
 def render_tune(ans: TuneAnswer) -> None:
     d = ans.to_dict()
     t = Table("parameter", "current", "recommended", "95 % interval", "action", title=ans.autopilot)
@@ -216,6 +225,7 @@ def render_tune(ans: TuneAnswer) -> None:
     out_console.print(t)
     for r in d["parameters"]:
         say(f"{r['name']}: {r['action']}: {r['reason']}")
+    _what_to_fly(d.get("what_to_fly"))
     m = d["model"]
     r2 = ", ".join(f"{x:.3f}" for x in m["r2"])
     say(

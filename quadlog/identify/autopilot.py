@@ -72,6 +72,15 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, drag_model, drag_specific_force
+from quadlog.identify.excitation import (
+    Excitation,
+    Flight,
+    Predict,
+    Target,
+    analyse,
+    reference,
+    too_little,
+)
 from quadlog.identify.fit import Z95, DragData, andrews_bandwidth, hac_covariance, hac_from_scores
 from quadlog.identify.run import MIN_SAMPLES, IdentifyError, data_of, heading_span
 from quadlog.identify.select import select_samples
@@ -331,6 +340,8 @@ class AutopilotFit:
     dropped: list[str]  # why terms were switched off
     log_names: list[str]
     full: dict[str, tuple[float, float, float]]  # term -> (value, lo, hi) of the first fit
+    # the fit of every term allowed (names, values, HAC covariance), before any was dropped
+    first: tuple[list[str], NDArray[np.float64], NDArray[np.float64]] | None = None
 
     def value(self, name: str) -> float:
         return float(self.params[self.names.index(name)])
@@ -605,6 +616,7 @@ def fit_autopilot_model(
         dropped=dropped,
         log_names=[d.name for d in data],
         full=full,
+        first=(list(first[0]), first[1].copy(), first[2]),
     )
 
 
@@ -621,6 +633,7 @@ class ParamRow:
     action: str  # "set", "keep current" or "disable (0)"
     reason: str
     raw: float | None = None  # the fitted figure when it is not recommended
+    what_to_fly: str | None = None  # the quadlog plan command that would determine it
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -632,6 +645,7 @@ class ParamRow:
             "action": self.action,
             "reason": self.reason,
             "raw": self.raw,
+            "what_to_fly": self.what_to_fly,
         }
 
 
@@ -780,10 +794,19 @@ class TuneResult:
     warnings: list[str]
     sources: list[str]
     air_density: float = RHO_SL  # kg/m^3, the density the fit assumed
+    excitation: Excitation | None = None  # what the flight lacks (identify.excitation)
 
     def recommended(self) -> dict[str, float]:
         """The parameters to write (set or disabled), in the autopilot's names."""
         return {r.name: r.recommended for r in self.rows if r.recommended is not None}
+
+    def what_to_fly(self) -> dict[str, object] | None:
+        """The plan command and the needs of every parameter the flight leaves at its current
+        value for want of excitation (None: none)."""
+        if self.excitation is None:
+            return None
+        names = [t for r in self.rows if r.what_to_fly for t in _row_terms(r.name)]
+        return self.excitation.what_to_fly(names)
 
     def __repr__(self) -> str:
         rows = "; ".join(
@@ -807,6 +830,7 @@ class TuneResult:
             "estimator_model": ESTIMATOR_LABELS[f.estimator],
             "air_density_kg_m3": self.air_density,
             "parameters": [r.to_dict() for r in self.rows],
+            "what_to_fly": self.what_to_fly(),
             "model": {
                 "terms_on": dict(zip(("mcoef", "bcoef_x", "bcoef_y"), f.use, strict=True)),
                 "terms_dropped": f.dropped,
@@ -977,10 +1001,17 @@ def tune(
         mask = sel.mask & (inp.count > 0)
         n = int(mask.sum())
         if n < MIN_SAMPLES:
+            t_used = lg.t[mask]
+            rate = (
+                (n - 1) / float(t_used[-1] - t_used[0]) if n > 1 and t_used[-1] > t_used[0] else 0
+            )
+            air = MIN_SAMPLES / rate if rate > 0 else None
+            head = f"about {air:.0f} s airborne at this log's rate; " if air else ""
             raise IdentifyError(
                 lg.source or "log",
                 f"only {n} usable samples of {len(lg)} (airborne, in air by the land detector, "
-                f"valid velocity, with a drag sample); need {MIN_SAMPLES}",
+                f"valid velocity, with a drag sample); need {MIN_SAMPLES}: {head}"
+                + too_little(lg.meta.vehicle, autopilot, "tune", air),
             )
         d = data_of(lg, mask, False, None)
         acc = d.acc.copy()
@@ -991,13 +1022,19 @@ def tune(
         if p90 < 0.5:
             raise IdentifyError(
                 lg.source or "log",
-                f"no speed excitation: 90 % of the horizontal body speed is below {p90:.2f} m/s",
+                f"no speed excitation: 90 % of the horizontal body speed is below {p90:.2f} m/s; "
+                + too_little(lg.meta.vehicle, autopilot, "tune"),
             )
         data.append(d)
     fit = fit_autopilot_model(
         data, autopilot, density=density, wind=wind, bias=bias, estimator=estimator
     )
     rows = recommend(fit, current or {})
+    exc = tune_excitation(fit, data, current or {})
+    if exc is not None:
+        exc.vehicle = next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None)
+        exc.autopilot = autopilot
+        rows = _with_hints(rows, exc)
     for lg in logs:
         span = heading_span(lg.q)
         if wind and bias and span < 90:
@@ -1012,4 +1049,128 @@ def tune(
             "the parameters have no EKF2_MCOEF: the firmware runs the older ECL EKF (bluff body "
             "only, both BCOEF or neither), and the fit is for that model"
         )
-    return TuneResult(fit, rows, warnings, [lg.source for lg in logs], rho)
+    return TuneResult(fit, rows, warnings, [lg.source for lg in logs], rho, exc)
+
+
+_ROW_TERM = {"mcoef": "mcoef", "bcoef_x": "k_x", "bcoef_y": "k_y"}
+
+
+def _row_terms(name: str) -> list[str]:
+    """The fitted terms behind a parameter's name (the noise row: none)."""
+    for sp in (*PARAMETERS["px4"], *PARAMETERS["ardupilot"]):
+        if sp.name == name and sp.kind in _ROW_TERM:
+            return [_ROW_TERM[sp.kind]]
+    return []
+
+
+def _with_hints(rows: list[ParamRow], exc: Excitation) -> list[ParamRow]:
+    """Each row left at its current value (or disabled) whose term the flight does not
+    determine, with what is missing in its reason and the plan command; the noise row, kept
+    for want of a drag term, with the same command."""
+    out = []
+    for r in rows:
+        terms = _row_terms(r.name)
+        clause = exc.clause(terms) if r.action != "set" else None
+        if clause is not None:
+            r = dataclasses.replace(
+                r, reason=f"{r.reason}; {clause}", what_to_fly=exc.command(terms)
+            )
+        out.append(r)
+    hinted = [t for r in out if r.what_to_fly for t in _row_terms(r.name)]
+    if hinted and not any(r.action == "set" for r in out if _row_terms(r.name)):
+        out = [
+            dataclasses.replace(r, what_to_fly=exc.command(hinted))
+            if not _row_terms(r.name) and r.action == "keep current"
+            else r
+            for r in out
+        ]
+    return out
+
+
+def tune_predict(kernel: str, use: tuple[bool, bool, bool], density: float) -> Predict:
+    """The autopilot's model as :data:`quadlog.identify.excitation.Predict`: ``_terms`` on ``u =
+    R^T (v - (wind_n, wind_e, 0))`` plus the offsets."""
+
+    def predict(
+        th: Mapping[str, float], r: NDArray[np.float64], v: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        w = np.array([th.get("wind_n", 0.0), th.get("wind_e", 0.0), 0.0])
+        u = np.einsum("nji,nj->ni", r, v - w)
+        m, kx, ky = (th.get(t, 0.0) for t in _TERM_NAMES)
+        out = _terms(kernel, u, m, kx, ky, use, density)
+        return out + np.array([th.get("bias_x", 0.0), th.get("bias_y", 0.0)])
+
+    return predict
+
+
+MCOEF_DEFAULT = 0.15  # 1/s: PX4's EKF2_MCOEF default
+BCOEF_DEFAULT = 100.0  # kg/m^2: PX4's EKF2_BCOEF_X/Y default
+
+
+def tune_excitation(
+    fit: AutopilotFit, data: Sequence[DragData], current: Mapping[str, float]
+) -> Excitation | None:
+    """The needs of the drag terms of ``fit``'s first fit (every term allowed) on ``data``:
+    each term's 95 % half-width at most half of its reference value (its fitted value, or the
+    vehicle's current parameter when that is larger, or the default)."""
+
+    if fit.first is None:
+        return None
+    names, p, cov = fit.first
+    theta = {n: float(v) for n, v in zip(names, p, strict=True)}
+    kernel = "ecl" if fit.estimator == "ecl" else fit.autopilot
+    use = (_TERM_NAMES[0] in names, _TERM_NAMES[1] in names, _TERM_NAMES[2] in names)
+    specs = {sp.kind: sp for sp in specs_of(fit.estimator)}
+    flights = []
+    for k, d in enumerate(data):
+        w = np.zeros(3)
+        known = f"wind_n[{k}]" in names
+        if known:
+            w[:2] = [theta[f"wind_n[{k}]"], theta[f"wind_e[{k}]"]]
+            halves = [
+                Z95 * math.sqrt(max(float(cov[names.index(n), names.index(n)]), 0.0))
+                for n in (f"wind_n[{k}]", f"wind_e[{k}]")
+            ]
+            known = max(halves) <= 5.0 and math.hypot(w[0], w[1]) <= 25.0
+            if not known:
+                w = np.zeros(3)
+        dt = float(np.median(np.diff(d.t))) if len(d) > 1 else 0.0
+        flights.append(Flight(d.r, d.v, w, d.weight, dt * len(d), known))
+    design = dict(theta)
+    for n in names:
+        if n.startswith("wind_"):
+            design[n] = float(flights[0].wind["ne".index(n[5])])
+    targets = []
+    for kind, t in _ROW_TERM.items():
+        if t not in names or kind not in specs:
+            continue
+        sp = specs[kind]
+        cur = current.get(sp.name)
+        if t == "mcoef":
+            prior = cur if cur is not None and cur > 0.001 else MCOEF_DEFAULT
+            src = "the current value" if prior == cur else "PX4's default"
+            ref, why = reference(theta[t], prior, f"{sp.name} {prior:g}, {src}")
+            what, unit = f"the momentum term ({sp.name})", "1/s"
+        else:
+            b = cur if cur is not None and cur > 1.0 else BCOEF_DEFAULT
+            src = "the current value" if b == cur else "PX4's default"
+            ref, why = reference(abs(theta[t]), 1.0 / b, f"1/{sp.name}, {sp.name} {b:g} {src}")
+            what, unit = f"the bluff-body term 1/{sp.name}", "m^2/kg"
+        design[t] = ref
+        targets.append(
+            Target(
+                t,
+                what,
+                0.5 * ref,
+                unit,
+                f"half of {ref:.3g} {unit} ({why}), so that its interval excludes zero",
+                "drag",
+            )
+        )
+    res = fit.residuals
+    sigma = [float(np.sqrt(np.mean(res[:, a] ** 2))) for a in (0, 1)]
+    exc = analyse(
+        tune_predict(kernel, use, fit.density), names, theta, cov, flights, sigma, targets, design
+    )
+    exc.purpose = "tune"
+    return exc

@@ -20,6 +20,7 @@ from scipy.optimize import least_squares
 
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
+from quadlog.identify.excitation import Excitation, heading_span, identify_excitation, log_autopilot
 from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex, quadratic_term
 from quadlog.identify.plausible import Plausibility, axis_misfit, wind_undetermined
 from quadlog.identify.select import Selection, select_samples
@@ -122,6 +123,9 @@ class IdentifyResult:
     diagnostics: dict[str, Any]
     validation: dict[str, Any]
     sources: list[str]
+    # what the flight lacks for each quantity it leaves undetermined (identify.excitation)
+    excitation: Excitation | None = None
+    hinted: list[str] = dataclasses.field(default_factory=list)  # warned, not nulled
 
     @property
     def d(self) -> list[float | None]:
@@ -321,6 +325,16 @@ class IdentifyResult:
                 wind[k][j] = None
                 wind_ci[k][j] = None
 
+        exc = self.excitation
+        hinted = list(self.hinted)
+        if exc is not None:
+            for key in list(why):
+                names = _quantities(key)
+                clause = exc.clause(names)
+                if clause is not None:
+                    why[key] = f"{why[key]}; {clause}"
+                    hinted += names
+
         def one(x: Any) -> Any:
             return x if nk > 1 or x is None else x[0]
 
@@ -336,6 +350,7 @@ class IdentifyResult:
             "wind_ci95": one(wind_ci),
             "quadratic": quad,
             "not_determined": why,
+            "what_to_fly": None if exc is None else exc.what_to_fly(hinted),
             "raw": raw_out,
             "plausibility": dataclasses.asdict(self.options.plausibility),
             "r2": f.r2,
@@ -396,21 +411,20 @@ class IdentifyResult:
         return "\n".join(lines) + "\n"
 
 
+def _quantities(key: str) -> list[str]:
+    """The fitted parameters behind a ``not_determined`` key: ``d1`` -> d1, c1 and the offset
+    of axis x (an axis is not reported for any of them); ``wind_x[0]`` -> itself."""
+    if key in ("d1", "d2", "d3"):
+        a = int(key[1]) - 1
+        return [key, f"c{a + 1}", f"bias_{'xyz'[a]}"]
+    return [key]
+
+
 def toml_string(s: str) -> str:
     """``s`` as a TOML basic string with every character it cannot hold raw escaped: quote,
     backslash, and every control character (a newline or ESC from a log's vehicle or file name)
     as ``\\uXXXX`` (JSON's escapes are TOML's), so quadlog can always read its own file."""
     return json.dumps(s, ensure_ascii=False).replace("\x7f", "\\u007f")  # TOML forbids DEL raw
-
-
-def heading_span(q: NDArray[np.float64]) -> float:
-    """Smallest arc (deg) that contains every heading of the log."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    yaw = np.sort(np.mod(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)), 2 * np.pi))
-    if yaw.size < 2:
-        return 0.0
-    gaps = np.diff(np.r_[yaw, yaw[0] + 2 * np.pi])
-    return float(np.degrees(2 * np.pi - np.max(gaps)))
 
 
 def _rotor_columns(log: FlightLog) -> list[str]:
@@ -536,7 +550,8 @@ def _identify(
             why = f" (most removed: {worst[0]}, {worst[1]} samples)" if worst[1] else ""
             raise IdentifyError(
                 lg.source or "log",
-                f"only {n_kept} usable samples of {len(lg)}; need at least {MIN_SAMPLES}{why}",
+                f"only {n_kept} usable samples of {len(lg)}; need at least {MIN_SAMPLES}{why}"
+                f"; {_too_little(lg, 'all' if opt.wind else 'drag', MIN_SAMPLES)}",
             )
         data = data_of(lg, sel.mask, 2 in axes, m, opt.thrust_source)
         vb = np.einsum("nji,nj->ni", data.r, data.v)
@@ -545,7 +560,8 @@ def _identify(
             raise IdentifyError(
                 lg.source or "log",
                 f"no speed excitation: 90 % of the horizontal "
-                f"body speed is below {p90:.2f} m/s (need > 0.5)",
+                f"body speed is below {p90:.2f} m/s (need > 0.5); "
+                f"{_too_little(lg, 'all' if opt.wind else 'drag')}",
             )
         if len(logs) == 1 and opt.holdout > 0 and not validate:
             cut = int(len(data) * (1 - opt.holdout))
@@ -599,6 +615,8 @@ def _identify(
                 f"{name} is at its bound 0 (d >= 0 active): the data would prefer a "
                 "negative value; its interval is not meaningful"
             )
+    exc = _excitation(fit, train, logs, opt)
+    hinted: list[str] = []
     diag: dict[str, Any] = {
         "z_axis_dropped": z_dropped,
         "condition_number": fit.condition_number,
@@ -637,10 +655,13 @@ def _identify(
         warnings.append("vertical wind not estimated (held at 0): it needs the z axis (thrust)")
     for i, span in enumerate(diag["heading_span_deg"]):
         if opt.wind and opt.bias and span < 90:
+            more = exc.clause(["wind_x", "wind_y"]) if exc is not None else None
             warnings.append(
                 f"{logs[i].source}: heading spans only {span:.0f} deg: a constant wind "
                 "and an accelerometer bias look alike and cannot be separated well"
+                + (f" ({more})" if more else "")
             )
+            hinted += ["wind_x", "wind_y"] if more else []
     bad_corr = {k: v for k, v in fit.correlations.items() if "wind" in k and abs(v) > 0.9}
     if bad_corr:
         k, v = max(bad_corr.items(), key=lambda kv: abs(kv[1]))
@@ -651,9 +672,12 @@ def _identify(
         if f"d{i}" in fit.names:
             lo, hi = fit.ci95(f"d{i}")
             if fit.value(f"d{i}") >= 0 and lo <= 0:
+                more = exc.clause([f"d{i}"]) if exc is not None else None
                 warnings.append(
                     f"d{i} is not distinguishable from zero (95 % interval {lo:.3f} .. {hi:.3f})"
+                    + (f": {more}" if more else "")
                 )
+                hinted += [f"d{i}"] if more else []
     if opt.wind and "d3" in fit.names and fit.ci95("d3")[0] <= 0:
         warnings.append(
             "vertical wind unreliable: d3 is not clearly above zero, so the vertical "
@@ -663,8 +687,51 @@ def _identify(
         warnings.append(f"ill-conditioned fit (condition number {fit.condition_number:.0f})")
     validation = _validate(fit, train, held, validate, opt, axes, masses)
     return IdentifyResult(
-        fit, opt, selections, warnings, diag, validation, [lg.source for lg in logs]
+        fit, opt, selections, warnings, diag, validation, [lg.source for lg in logs], exc, hinted
     )
+
+
+def _too_little(
+    log: FlightLog, purpose: str, samples: int | None = None, autopilot: str | None = None
+) -> str:
+    """What to fly when ``log`` is too short (``samples`` needed: the airborne time they take
+    at the log's rate) or too slow to fit: :func:`quadlog.identify.excitation.too_little`."""
+    from quadlog.identify.excitation import too_little
+
+    airborne = None
+    t = log.t
+    if samples is not None and len(t) > 1 and t[-1] > t[0]:
+        airborne = samples / ((len(t) - 1) / float(t[-1] - t[0]))
+    ap = autopilot or log_autopilot(log.meta.extra.get("format"), log.meta.extra.get("autopilot"))
+    head = f"about {airborne:.0f} s airborne at this log's rate; " if airborne else ""
+    return head + too_little(log.meta.vehicle, ap, purpose, airborne)
+
+
+def _excitation(
+    fit: DragFit, train: Sequence[DragData], logs: Sequence[FlightLog], opt: IdentifyOptions
+) -> Excitation | None:
+    """What the fitted samples lack (:mod:`quadlog.identify.excitation`), with the plan
+    command's vehicle, autopilot and expected wind from the logs and the fit."""
+    if fit.extra:  # a convex fit: its covariance is not the least-squares one
+        return None
+    b = opt.plausibility
+    exc = identify_excitation(fit, train, b.max_wind_ci, b.max_offset, b.max_wind_horizontal)
+    if exc is None:
+        return None
+    exc.vehicle = next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None)
+    exc.autopilot = next(
+        (
+            ap
+            for lg in logs
+            if (ap := log_autopilot(lg.meta.extra.get("format"), lg.meta.extra.get("autopilot")))
+        ),
+        None,
+    )
+    if fit.wind:
+        speeds = [math.hypot(*_wind_vec(fit, k)[:2]) for k in range(len(train))]
+        mean = float(np.mean(speeds))
+        exc.expected_wind = mean if mean <= b.max_wind_horizontal else None
+    return exc
 
 
 def _z_misfit(fit: DragFit, bounds: Plausibility) -> str | None:

@@ -23,13 +23,9 @@ __all__ = ["TuneAnswer", "current_parameters", "log_parameters", "tune", "tune_l
 
 def _log_autopilot(log: FlightLog) -> str | None:
     """The autopilot that wrote ``log`` (its parameters are that autopilot's), if known."""
-    fmt = log.meta.extra.get("format")
-    if fmt == "ulog":
-        return "px4"
-    if fmt == "dataflash":
-        return "ardupilot"
-    ap = log.meta.extra.get("autopilot")
-    return str(ap) if isinstance(ap, str) else None
+    from quadlog.identify.excitation import log_autopilot
+
+    return log_autopilot(log.meta.extra.get("format"), log.meta.extra.get("autopilot"))
 
 
 def log_parameters(log: FlightLog, autopilot: str) -> tuple[dict[str, float] | None, str]:
