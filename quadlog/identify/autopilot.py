@@ -1097,8 +1097,10 @@ def tune_predict(kernel: str, use: tuple[bool, bool, bool], density: float) -> P
         w = np.array([th.get("wind_n", 0.0), th.get("wind_e", 0.0), 0.0])
         u = np.einsum("nji,nj->ni", r, v - w)
         m, kx, ky = (th.get(t, 0.0) for t in _TERM_NAMES)
-        out = _terms(kernel, u, m, kx, ky, use, density)
-        return out + np.array([th.get("bias_x", 0.0), th.get("bias_y", 0.0)])
+        out: NDArray[np.float64] = _terms(kernel, u, m, kx, ky, use, density) + np.array(
+            [th.get("bias_x", 0.0), th.get("bias_y", 0.0)]
+        )
+        return out
 
     return predict
 

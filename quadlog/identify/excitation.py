@@ -568,12 +568,18 @@ def analyse(
                 word,
             )
 
+        def over_h(x: float, t: Target = t) -> float:
+            return by_heading(x)[t.name] - t.target
+
+        def over_v(x: float, t: Target = t) -> float:
+            return by_speed(x)[t.name] - t.target
+
         if span < 355.0 and by_heading(360.0)[t.name] <= t.target:
-            s = _bisect(lambda x, t=t: by_heading(x)[t.name] - t.target, span, 360.0)
+            s = _bisect(over_h, span, 360.0)
             s = min(360.0, math.ceil(s / 5.0) * 5.0)
             needs[t.name] = need("heading", s, by_heading(s)[t.name])
         elif by_speed(MAX_AIRSPEED)[t.name] <= t.target:
-            v = _bisect(lambda x, t=t: by_speed(x)[t.name] - t.target, 0.5, MAX_AIRSPEED)
+            v = _bisect(over_v, 0.5, MAX_AIRSPEED)
             v = min(MAX_AIRSPEED, math.ceil(v * 2.0) / 2.0)
             if v <= speeds[1]:  # the speeds flown do: the directions and headings do not
                 needs[t.name] = need("directions", speeds[1], by_speed(speeds[1])[t.name])

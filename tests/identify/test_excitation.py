@@ -1,0 +1,190 @@
+"""'Not determined' says what to fly (quadlog.identify.excitation): the figures a reason quotes
+are the flight's own, the figures it asks for follow the estimator's noise, and a flight that
+determines everything gets no hint."""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from quadlog.conventions import G
+from quadlog.core.rotations import euler_to_quat, quat_to_rot
+from quadlog.identify import IdentifyError, IdentifyOptions, identify
+from quadlog.identify.autopilot import px4_predicted_specific_force, tune
+from quadlog.model.flightlog import FlightLog, LogMeta
+
+MASS = 1.2
+D = (0.3, 0.28)
+
+
+def _log(
+    *,
+    seed: int = 0,
+    n: int = 3000,
+    speed: float = 5.0,
+    yaw_span: float = 6.0,
+    wind: tuple[float, float] = (2.0, -1.0),
+    noise: float = 0.2,
+    model: str = "linear",
+) -> FlightLog:
+    """A flight at 50 Hz whose x/y specific force follows identify's linear model (or PX4's
+    EKF2 model) exactly plus an offset and AR(1) noise; thrust m g throughout (every sample
+    airborne). ``yaw_span`` (rad) is the peak-to-peak heading."""
+    rng = np.random.default_rng(seed)
+    dt = 0.02
+    t = np.arange(n) * dt
+    v = np.zeros((n, 3))
+    for a in range(2):
+        for f, amp in ((0.05, 1.0), (0.13, 0.5), (0.31, 0.2)):
+            v[:, a] += speed * amp * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    yaw = 0.5 * yaw_span * np.sin(2 * np.pi * t / t[-1] * 1.5) + 0.4
+    q: Any = euler_to_quat(0.05 * np.sin(0.5 * t + 1), 0.05 * np.sin(0.4 * t), yaw)
+    r = quat_to_rot(q)
+    u = np.einsum("nji,nj->ni", r, v - np.array([wind[0], wind[1], 0.0]))
+    if model == "px4":
+        pred = np.nan_to_num(px4_predicted_specific_force(u, 0.18, 40.0, 60.0))
+    else:
+        pred = -np.asarray(D) * u[:, :2]
+    e = np.zeros((n, 2))
+    ar = 0.8
+    white = rng.normal(0.0, noise * math.sqrt(1 - ar**2), (n, 2))
+    e[0] = rng.normal(0.0, noise, 2)
+    for i in range(1, n):
+        e[i] = ar * e[i - 1] + white[i]
+    acc = np.zeros((n, 3))
+    acc[:, :2] = pred + e + np.array([0.1, -0.05])
+    acc[:, 2] = -G
+    p = np.cumsum(v, axis=0) * dt
+    p[:, 2] = -10.0
+    cols = {"t": t, "thrust": np.full(n, MASS * G)}
+    for i, c in enumerate("xyz"):
+        cols[f"p_{c}"] = p[:, i]
+        cols[f"v_{c}"] = v[:, i]
+        cols[f"acc_{c}"] = acc[:, i]
+    for i, c in enumerate("wxyz"):
+        cols[f"q_{c}"] = q[:, i]
+    return FlightLog(cols, LogMeta(vehicle="synthetic", mass=MASS))
+
+
+def _yaw(lg: FlightLog) -> NDArray[np.float64]:
+    r = quat_to_rot(lg.q)
+    return np.unwrap(np.arctan2(r[:, 1, 0], r[:, 0, 0]))
+
+
+def _span_deg(lg: FlightLog) -> float:
+    y = _yaw(lg)
+    return float(np.degrees(y.max() - y.min()))
+
+
+def _body_speed(lg: FlightLog, wind: NDArray[np.float64] | None = None) -> tuple[float, float]:
+    r = quat_to_rot(lg.q)
+    w = np.zeros(3) if wind is None else wind
+    u = np.einsum("nji,nj->ni", r, lg.v - w)
+    h = np.hypot(u[:, 0], u[:, 1])
+    return float(np.percentile(h, 5)), float(np.percentile(h, 95))
+
+
+OPT = IdentifyOptions(axes="xy", wind=True, holdout=0.0)
+
+
+def _needs(d: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    w = d["what_to_fly"]
+    return {n["quantity"]: n for n in w["needs"]} if w else {}
+
+
+def test_wind_reason_quotes_the_flights_heading_span_and_asks_for_more() -> None:
+    lg = _log(yaw_span=0.06, noise=0.3)
+    d = identify([lg], OPT).to_dict()
+    span = _span_deg(lg)
+    lo, hi = _body_speed(lg)  # the wind is not determined: the figures are the ground speed's
+    for c in "xy":
+        why = d["not_determined"][f"wind_{c}"]
+        assert f"heading span {span:.0f} deg, ground speed {lo:.1f}-{hi:.1f} m/s" in why, why
+        m = re.search(r"at least (\d+) deg needed for the wind", why)
+        assert m is not None, why
+        need = _needs(d)[f"wind_{c}"]
+        assert need["missing"] == "heading" and float(m.group(1)) == need["needed"] > span
+        assert need["half_width_now"] > 5.0 >= need["half_width_predicted"]
+        assert abs(need["heading_span_deg"] - span) < 1e-6
+    cmd = d["what_to_fly"]["command"]
+    assert cmd.startswith("quadlog plan --vehicle synthetic --for wind ")
+    assert "-o plan.csv" in cmd and "--autopilot" not in cmd  # no autopilot wrote this log
+
+
+def test_the_span_asked_for_grows_with_the_noise() -> None:
+    quiet = _needs(identify([_log(yaw_span=0.06, noise=0.3)], OPT).to_dict())
+    loud = _needs(identify([_log(yaw_span=0.06, noise=0.9)], OPT).to_dict())
+    for c in "xy":
+        q, lo = quiet[f"wind_{c}"], loud[f"wind_{c}"]
+        assert q["missing"] == lo["missing"] == "heading"
+        # the same gate (+-5 m/s), three times the noise: a wider span
+        assert q["half_width_needed"] == lo["half_width_needed"] == 5.0
+        assert lo["half_width_now"] > 2.0 * q["half_width_now"]
+        assert lo["needed"] > q["needed"]
+
+
+def test_d_reason_quotes_the_flights_airspeed_range() -> None:
+    lg = _log(speed=0.6, noise=1.0, yaw_span=6.0, wind=(0.0, 0.0))
+    r = identify([lg], IdentifyOptions(axes="xy", holdout=0.0))
+    d = r.to_dict()
+    lo, hi = _body_speed(lg)
+    hinted = [w for w in d["warnings"] if "is not distinguishable from zero" in w]
+    assert hinted, d["warnings"]
+    for w in hinted:
+        assert f"airspeed {lo:.1f}-{hi:.1f} m/s" in w, w
+        assert f"heading span {_span_deg(lg):.0f} deg" in w
+        m = re.search(r"d(\d) needs airspeeds up to ([\d.]+) m/s", w)
+        assert m is not None, w
+        need = _needs(d)[f"d{m.group(1)}"]
+        assert float(m.group(2)) == need["needed"] > hi
+        assert need["airspeed_p5_p95_m_s"] == pytest.approx([lo, hi])
+    assert (
+        f"--max-speed {max(n['needed'] for n in _needs(d).values()):g}"
+        in (d["what_to_fly"]["command"])
+    )
+
+
+def test_a_flight_that_determines_everything_gets_no_hint() -> None:
+    d = identify([_log(yaw_span=6.0, noise=0.2)], OPT).to_dict()
+    assert d["wind"][:2] == pytest.approx([2.0, -1.0], abs=0.2)
+    assert d["what_to_fly"] is None
+    assert set(d["not_determined"]) == {"wind_z"}  # no z axis fitted: not excitation
+    hint = re.compile(r"deg needed for|needs airspeeds up to|this airborne time|every direction")
+    assert not any(hint.search(w) for w in d["warnings"]), d["warnings"]
+    t = tune([_log(yaw_span=6.0, noise=0.2, model="px4")], "px4", {})
+    td = t.to_dict()
+    assert all(p["action"] == "set" for p in td["parameters"]), td["parameters"]
+    assert td["what_to_fly"] is None and all(p["what_to_fly"] is None for p in td["parameters"])
+
+
+def test_tune_keep_current_names_what_to_fly() -> None:
+    lg = _log(speed=1.0, yaw_span=0.1, noise=0.6, model="px4")
+    res = tune([lg], "px4", {"EKF2_MCOEF": 0.15, "EKF2_BCOEF_X": 100.0, "EKF2_BCOEF_Y": 100.0})
+    d = res.to_dict()
+    kept = [p for p in d["parameters"] if p["action"] != "set" and p["what_to_fly"]]
+    assert kept, d["parameters"]
+    noise = kept.pop()  # kept for want of a drag term: the same command, no need of its own
+    assert noise["name"] == "EKF2_DRAG_NOISE" and noise["reason"] == "no drag term recommended"
+    assert noise["what_to_fly"] == d["what_to_fly"]["command"]
+    assert kept
+    w = d["model"]["wind"][0]
+    for p in kept:
+        assert f"heading span {_span_deg(lg):.0f} deg" in p["reason"], p["reason"]
+        assert p["what_to_fly"].startswith("quadlog plan --vehicle synthetic --for tune ")
+        assert "--autopilot px4 -o plan.plan" in p["what_to_fly"]
+    need = d["what_to_fly"]["needs"][0]
+    if need["airspeed_is"] == "airspeed":  # a determined wind: the figures are airspeeds
+        lo, hi = _body_speed(lg, np.array([w[0], w[1], 0.0]))
+        assert need["airspeed_p5_p95_m_s"] == pytest.approx([lo, hi])
+
+
+def test_too_short_a_log_says_how_long_to_fly() -> None:
+    with pytest.raises(
+        IdentifyError, match=r"about 4 s airborne .* quadlog plan --vehicle synthetic"
+    ):
+        identify([_log(n=150)], IdentifyOptions(axes="xy"))
