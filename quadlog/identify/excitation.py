@@ -47,6 +47,7 @@ __all__ = [
     "MAX_AIRSPEED",
     "Excitation",
     "Flight",
+    "Information",
     "Need",
     "Predict",
     "Target",
@@ -245,7 +246,7 @@ class Excitation:
     autopilot: str | None = None
     purpose: str = "identify"  # "identify" or "tune"
     drag_file: str | None = None
-    expected_wind: float | None = None
+    expected_wind: float | None = None  # m/s: the mean horizontal wind the fit determined
 
     def need(self, name: str) -> Need | None:
         """The need of the parameter ``name`` (a per-log suffix ``[k]`` is ignored)."""
@@ -451,6 +452,60 @@ def _subsample(f: Flight, n: int) -> Flight:
     )
 
 
+class Information:
+    """The information of a fit of ``predict`` (parameters ``names`` at ``theta``, HAC
+    covariance ``cov``, residual RMS ``sigma`` on x and y) on ``flights``, and what a
+    hypothetical flight would give (module docstring): :meth:`half_widths`."""
+
+    def __init__(
+        self,
+        predict: Predict,
+        names: Sequence[str],
+        theta: Mapping[str, float],
+        cov: NDArray[np.float64],
+        flights: Sequence[Flight],
+        sigma: Sequence[float],
+        design_theta: Mapping[str, float] | None = None,
+    ) -> None:
+        sig = np.asarray(sigma, dtype=np.float64)
+        self.sigma = np.where(np.isfinite(sig) & (sig > 0), sig, 1.0)
+        self.predict = predict
+        names = list(names)
+        self.n_total = sum(f.v.shape[0] for f in flights)
+        # the flight's own information (subsampled alike when long, scaled back)
+        cap = max(DESIGN_SAMPLES * 4 // max(len(flights), 1), 256)
+        subs = [_subsample(f, cap) for f in flights]
+        n_sub = sum(f.v.shape[0] for f in subs)
+        jac = _jacobian(predict, names, theta, subs, self.sigma)
+        inv_now = _inv_diag(jac) * (n_sub / self.n_total)
+        var = np.diag(cov)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kappa = np.where((inv_now > 0) & np.isfinite(var), var / inv_now, np.nan)
+        # one hypothetical flight: shared parameters, and one set of the per-log ones
+        self.plan_names = list(dict.fromkeys(_key(n)[0] for n in names))
+        self.kappa: dict[str, float] = {}
+        for b in self.plan_names:
+            ks = [kappa[i] for i, n in enumerate(names) if _key(n)[0] == b]
+            ks = [k for k in ks if np.isfinite(k)]
+            self.kappa[b] = float(np.mean(ks)) if ks else 1.0
+        th_d = dict(design_theta or theta)
+        self.theta = {
+            b: float(np.mean([th_d[n] for n in names if _key(n)[0] == b])) for b in self.plan_names
+        }
+
+    def half_widths(self, flight: Flight) -> dict[str, float]:
+        """The 95 % half-width of each parameter (per-log ones without their suffix) that the
+        hypothetical ``flight`` (any number of samples: scaled to as many as the fit had) would
+        give; the fitted flight itself gives back the fit's own."""
+        inv = _inv_diag(_jacobian(self.predict, self.plan_names, self.theta, [flight], self.sigma))
+        inv = inv * (flight.v.shape[0] / self.n_total)
+        z = 1.959963984540054
+        return {
+            b: z * math.sqrt(max(self.kappa[b] * float(inv[i]), 0.0))
+            for i, b in enumerate(self.plan_names)
+        }
+
+
 def analyse(
     predict: Predict,
     names: Sequence[str],
@@ -466,29 +521,9 @@ def analyse(
     order), on ``flights`` (the samples fitted, one per log) with residual RMS ``sigma`` (x, y).
     ``design_theta``: the parameters the hypothetical flights are evaluated at (a drag term
     at its reference value where the fit's is not positive); default ``theta``."""
-    sig = np.asarray(sigma, dtype=np.float64)
-    sig = np.where(np.isfinite(sig) & (sig > 0), sig, 1.0)
     names = list(names)
-    n_total = sum(f.v.shape[0] for f in flights)
-    # the flight's own information (subsampled alike when long, scaled back)
-    cap = max(DESIGN_SAMPLES * 4 // max(len(flights), 1), 256)
-    subs = [_subsample(f, cap) for f in flights]
-    n_sub = sum(f.v.shape[0] for f in subs)
-    inv_now = _inv_diag(_jacobian(predict, names, theta, subs, sig)) * (n_sub / n_total)
+    info = Information(predict, names, theta, cov, flights, sigma, design_theta)
     var = np.diag(cov)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        kappa = np.where((inv_now > 0) & np.isfinite(var), var / inv_now, np.nan)
-    # one hypothetical flight: shared parameters, and one set of the per-log ones
-    plan_names = list(dict.fromkeys(_key(n)[0] for n in names))
-    kap: dict[str, float] = {}
-    for b in plan_names:
-        ks = [kappa[i] for i, n in enumerate(names) if _key(n)[0] == b and np.isfinite(kappa[i])]
-        kap[b] = float(np.mean(ks)) if ks else 1.0
-    th_d = dict(design_theta or theta)
-    plan_theta = {}
-    for b in plan_names:
-        vals = [th_d[n] for n in names if _key(n)[0] == b]
-        plan_theta[b] = float(np.mean(vals))
     pooled = Flight(
         np.concatenate([f.r for f in flights]),
         np.concatenate([f.v for f in flights]),
@@ -503,7 +538,6 @@ def analyse(
     u_all = np.concatenate([np.einsum("nji,nj->ni", f.r, f.v - f.wind) for f in flights])
     pooled = dataclasses.replace(pooled, v=np.einsum("nij,nj->ni", pooled.r, u_all) + pooled.wind)
     pooled = _subsample(pooled, DESIGN_SAMPLES)
-    n_design = pooled.v.shape[0]
     mean_w = float(np.mean(pooled.weight)) if pooled.weight is not None else 1.0
     airborne = sum(f.duration for f in flights)
     span = _span(yaw_of(np.concatenate([f.r for f in flights])))
@@ -514,13 +548,6 @@ def analyse(
     word = "airspeed" if all(f.wind_known for f in flights) else "ground speed"
     z = 1.959963984540054
 
-    def half(flight: Flight, nd: int) -> dict[str, float]:
-        inv = _inv_diag(_jacobian(predict, plan_names, plan_theta, [flight], sig))
-        inv = inv * (nd / n_total)
-        return {
-            b: z * math.sqrt(max(kap[b] * float(inv[i]), 0.0)) for i, b in enumerate(plan_names)
-        }
-
     needs: dict[str, Need] = {}
     todo = []
     for t in targets:
@@ -530,20 +557,22 @@ def analyse(
         h_now = max(z * math.sqrt(max(float(var[i]), 0.0)) for i in idx)
         if not math.isfinite(h_now) or h_now > t.target:
             todo.append((t, h_now))
+    known = [f.wind for f in flights if f.wind_known and np.any(f.wind != 0)]
+    expected = float(np.mean([math.hypot(w[0], w[1]) for w in known])) if known else None
     if not todo:
-        return Excitation({}, span, speeds, airborne)
+        return Excitation({}, span, speeds, airborne, expected_wind=expected)
     cache: dict[tuple[str, float], dict[str, float]] = {}
 
     def by_heading(s: float) -> dict[str, float]:
         key = ("h", round(s, 3))
         if key not in cache:
-            cache[key] = half(_turned(pooled, s), n_design)
+            cache[key] = info.half_widths(_turned(pooled, s))
         return cache[key]
 
     def by_speed(v: float) -> dict[str, float]:
         key = ("v", round(v, 3))
         if key not in cache:
-            cache[key] = half(_level(v, DESIGN_SAMPLES, pooled.wind, mean_w), DESIGN_SAMPLES)
+            cache[key] = info.half_widths(_level(v, DESIGN_SAMPLES, pooled.wind, mean_w))
         return cache[key]
 
     for t, h_now in todo:
@@ -589,7 +618,7 @@ def analyse(
             h_max = by_speed(MAX_AIRSPEED)[t.name]
             factor = (h_max / t.target) ** 2 if math.isfinite(h_max) else math.inf
             needs[t.name] = need("duration", factor, t.target)
-    return Excitation(needs, span, speeds, airborne)
+    return Excitation(needs, span, speeds, airborne, expected_wind=expected)
 
 
 def _bisect(f: Callable[[float], float], lo: float, hi: float, steps: int = 30) -> float:

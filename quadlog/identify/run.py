@@ -727,10 +727,6 @@ def _excitation(
         ),
         None,
     )
-    if fit.wind:
-        speeds = [math.hypot(*_wind_vec(fit, k)[:2]) for k in range(len(train))]
-        mean = float(np.mean(speeds))
-        exc.expected_wind = mean if mean <= b.max_wind_horizontal else None
     return exc
 
 

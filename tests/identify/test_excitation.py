@@ -31,10 +31,12 @@ def _log(
     wind: tuple[float, float] = (2.0, -1.0),
     noise: float = 0.2,
     model: str = "linear",
+    ramp: bool = False,
 ) -> FlightLog:
     """A flight at 50 Hz whose x/y specific force follows identify's linear model (or PX4's
     EKF2 model) exactly plus an offset and AR(1) noise; thrust m g throughout (every sample
-    airborne). ``yaw_span`` (rad) is the peak-to-peak heading."""
+    airborne). ``yaw_span`` (rad) is the peak-to-peak heading (``ramp``: turned through it at
+    a constant rate, the headings evenly spread)."""
     rng = np.random.default_rng(seed)
     dt = 0.02
     t = np.arange(n) * dt
@@ -43,6 +45,8 @@ def _log(
         for f, amp in ((0.05, 1.0), (0.13, 0.5), (0.31, 0.2)):
             v[:, a] += speed * amp * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
     yaw = 0.5 * yaw_span * np.sin(2 * np.pi * t / t[-1] * 1.5) + 0.4
+    if ramp:
+        yaw = yaw_span * (t / t[-1] - 0.5) + 0.4
     q: Any = euler_to_quat(0.05 * np.sin(0.5 * t + 1), 0.05 * np.sin(0.4 * t), yaw)
     r = quat_to_rot(q)
     u = np.einsum("nji,nj->ni", r, v - np.array([wind[0], wind[1], 0.0]))
@@ -188,3 +192,45 @@ def test_too_short_a_log_says_how_long_to_fly() -> None:
         IdentifyError, match=r"about 4 s airborne .* quadlog plan --vehicle synthetic"
     ):
         identify([_log(n=150)], IdentifyOptions(axes="xy"))
+
+
+def test_the_fitted_flight_gives_back_its_own_intervals() -> None:
+    """The calibration of the information on the estimator's covariance: the flight itself as
+    the hypothetical flight predicts exactly the half-widths the fit reports."""
+    from quadlog.identify.excitation import Flight, Information, identify_predict
+
+    lg = _log(yaw_span=1.0, noise=0.4)
+    r = identify([lg], OPT)
+    f = r.fit
+    names = [n for n in f.names if n[:2] in ("d1", "d2") or n[:6] in ("bias_x", "bias_y")]
+    names += [n for n in f.names if n[:6] in ("wind_x", "wind_y")]
+    idx = [f.names.index(n) for n in names]
+    theta = {n: f.value(n) for n in names}
+    w = np.array([theta["wind_x[0]"], theta["wind_y[0]"], 0.0])
+    flight = Flight(quat_to_rot(lg.q), lg.v, w)
+    sigma = np.sqrt(np.mean(f.residuals**2, axis=0))
+    info = Information(
+        identify_predict(False), names, theta, f.cov[np.ix_(idx, idx)], [flight], sigma
+    )
+    got = info.half_widths(flight)
+    for n in names:
+        lo, hi = f.ci95(n)
+        assert got[n.split("[")[0]] == pytest.approx(0.5 * (hi - lo), rel=1e-6), n
+
+
+def test_flying_the_span_it_asks_for_determines_the_wind() -> None:
+    """Fly the heading span the hint asks for (evenly, a new noise realisation): the wind is
+    then determined and no hint remains, at about the half-width the hint predicted."""
+    d = identify([_log(yaw_span=0.06, noise=0.9)], OPT).to_dict()
+    needs = _needs(d)
+    span = max(n["needed"] for n in needs.values() if n["missing"] == "heading")
+    again = identify([_log(yaw_span=math.radians(span), noise=0.9, seed=7, ramp=True)], OPT)
+    a = again.to_dict()
+    assert a["wind"][0] is not None and a["wind"][1] is not None
+    assert a["what_to_fly"] is None
+    for j, c in enumerate("xy"):
+        lo, hi = a["wind_ci95"][j]
+        half = 0.5 * (hi - lo)
+        assert half <= 5.0
+        if needs[f"wind_{c}"]["needed"] == span:  # flown at exactly its span
+            assert half == pytest.approx(needs[f"wind_{c}"]["half_width_predicted"], rel=0.5)
