@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.identify.excitation import log_autopilot
+from quadlog.identify.fit import Z95
 from quadlog.identify.models import (
     FORMS,
     MIN_FOLDS,
@@ -761,6 +763,8 @@ class ModelWind:
     rotor_sources: list[str | None] = dataclasses.field(default_factory=list)  # per log
     groups: list[str | None] = dataclasses.field(default_factory=list)  # per log (None: per-flight)
     offsets: list[NDArray[np.float64]] = dataclasses.field(default_factory=list)  # held, per log
+    vehicle: str | None = None  # the logs' vehicle and autopilot, for the plan command
+    autopilot: str | None = None
 
     def _window(self, wf: WindFit, k: int) -> dict[str, Any]:
         b = self.bounds
@@ -810,6 +814,9 @@ class ModelWind:
                 f"than {100 * extrapolation:.0f} %: the {self.model.form} model would be "
                 "extrapolated (to airspeeds no calibration flight had)"
             )
+        fly = self._what_to_fly(wf, k, half, far, low) if reasons else None
+        if fly is not None:
+            reasons.append(fly[0])
         vals: list[float | None] = [float(x) for x in w[:nc]] + [None] * (3 - nc)
         cis: list[list[float] | None] = [
             [float(a), float(b)] if math.isfinite(a) and math.isfinite(b) else None
@@ -821,6 +828,7 @@ class ModelWind:
             "wind": None if reasons else vals,
             "wind_ci95": None if reasons else cis,
             "not_determined": "; ".join(reasons) if reasons else None,
+            "what_to_fly": None if fly is None else fly[1],
             "raw": {
                 "wind": vals,
                 "wind_ci95": cis,
@@ -838,6 +846,80 @@ class ModelWind:
             "airspeed_p5_far": None if wf.airspeed_p5_far is None else float(wf.airspeed_p5_far[k]),
             "n_samples": int(wf.n_samples[k]),
         }
+
+    def _what_to_fly(
+        self, wf: WindFit, k: int, half: NDArray[np.float64], far: float, low: float
+    ) -> tuple[str, str] | None:
+        """What a window whose wind is not determined lacks, and the plan command: the
+        calibrated airspeed range a flight beyond it needs (a calibration flight), or, for an
+        interval wider than the gate, the airborne time that brings this flight's part of
+        the variance (``cov_data``, which falls as 1/N) below what the gate leaves beside the
+        calibration's part (which no new flight of this kind changes)."""
+        from quadlog.identify.excitation import plan_command
+
+        b = self.bounds
+        e = b.extrapolation
+        lo_cal, hi_cal = self.model.airspeed_range
+        nc = wf.components
+        t0, t1 = (float(x) for x in wf.windows[k])
+
+        def plan(purpose: str, speed: float | None, airborne: float | None) -> str:
+            return plan_command(
+                [],
+                None if speed is None else (0.0, speed),
+                airborne,
+                vehicle=self.vehicle,
+                autopilot=self.autopilot,
+                purpose=purpose,
+                drag_file=self.model_file,
+            )
+
+        widest = float(np.max(half)) if np.all(np.isfinite(half)) else math.inf
+        if math.isfinite(far) and far > (1.0 + e) * hi_cal:
+            need = far / (1.0 + e)
+            cmd = plan("drag", need, None)
+            return (
+                f"the calibration needs airspeeds up to {need:.1f} m/s (it has "
+                f"{lo_cal:.1f}-{hi_cal:.1f}): calibrate on such a flight, {cmd}",
+                cmd,
+            )
+        if math.isfinite(far) and low < lo_cal / (1.0 + e) and lo_cal > widest:
+            need = low * (1.0 + e)
+            cmd = plan("drag", hi_cal, None)
+            return (
+                f"the calibration needs airspeeds down to {need:.1f} m/s (it has "
+                f"{lo_cal:.1f}-{hi_cal:.1f}): calibrate on such a flight, {cmd}",
+                cmd,
+            )
+        gate = (b.max_wind_ci / Z95) ** 2
+        worst = int(np.argmax(np.where(np.isfinite(half), half, np.inf)))
+        if not (worst < nc and half[worst] > b.max_wind_ci):
+            return None
+        var = float(wf.cov[k, worst, worst])
+        var_data = float(wf.cov_data[k, worst, worst])
+        var_cal = var - var_data
+        c = "xyz"[worst]
+        if not (math.isfinite(var) and math.isfinite(var_data)):
+            return None
+        if var_cal >= gate:
+            cmd = plan("drag", None, None)
+            return (
+                f"the calibration's own part of wind_{c}'s interval is +-"
+                f"{Z95 * math.sqrt(var_cal):.1f} m/s, beyond the gate +-{b.max_wind_ci:g} m/s "
+                f"whatever this flight does: calibrate on more flights, {cmd}",
+                cmd,
+            )
+        factor = var_data / (gate - var_cal)
+        span = t1 - t0
+        cmd = plan("wind", None, factor * span)
+        return (
+            f"wind_{c}'s interval +-{half[worst]:.1f} m/s (this flight's part +-"
+            f"{Z95 * math.sqrt(var_data):.1f}, the calibration's +-"
+            f"{Z95 * math.sqrt(max(var_cal, 0.0)):.1f}) needs {factor:.1f} x this "
+            f"{'window' if wf.windows.shape[0] > 1 else 'flight'}'s {span:.0f} s for the gate "
+            f"+-{b.max_wind_ci:g} m/s: {cmd}",
+            cmd,
+        )
 
     def __repr__(self) -> str:
         d = self.to_dict()
@@ -901,9 +983,11 @@ class ModelWind:
                 "above zero (2 sigma and a tenth of the horizontal d), so the vertical "
                 "airspeed barely changes the forces"
             )
+        cmds = list(dict.fromkeys(x["what_to_fly"] for w in per_log for x in w if x["what_to_fly"]))
         return {
             "wind": wind[0] if single else wind,
             "wind_ci95": wind_ci[0] if single else wind_ci,
+            "what_to_fly": {"command": cmds[0], "commands": cmds} if cmds else None,
             "windows": per_log[0] if single else per_log,
             "d": [float(x) if a in m.axes else None for a, x in enumerate(m.d)],
             "d_ci95": _held_ci(m),
@@ -1020,4 +1104,15 @@ def wind_with_model(
         rot_sources,
         groups,
         held,
+        next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None),
+        next(
+            (
+                ap
+                for lg in logs
+                if (
+                    ap := log_autopilot(lg.meta.extra.get("format"), lg.meta.extra.get("autopilot"))
+                )
+            ),
+            None,
+        ),
     )

@@ -4,6 +4,7 @@ determines everything gets no hint."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from typing import Any
@@ -234,3 +235,29 @@ def test_flying_the_span_it_asks_for_determines_the_wind() -> None:
         assert half <= 5.0
         if needs[f"wind_{c}"]["needed"] == span:  # flown at exactly its span
             assert half == pytest.approx(needs[f"wind_{c}"]["half_width_predicted"], rel=0.5)
+
+
+def test_a_wind_beyond_the_calibrated_range_asks_for_a_calibration_that_covers_it() -> None:
+    """identify --drag --wind: a flight faster than the calibration flights (the linear D of a
+    calm flight, a 8 m/s wind) names the airspeed the calibration must reach (the flight's
+    95th percentile at the far end of the wind's interval, less the tolerated extrapolation)
+    and a calibration flight's plan command."""
+    from quadlog.identify.calibrate import calibrate, wind_with_model
+    from tests.identify.test_model_study import OPTS as STUDY
+    from tests.identify.test_model_study import _fly
+
+    cal = calibrate([_fly(0.0, 20)], dataclasses.replace(STUDY, model="linear"), [[0, 0, 0]])
+    d = wind_with_model([_fly(8.0, 22)], STUDY, cal.model, "cal.toml", cal.thrust_input)
+    w = d.to_dict()["windows"][0]
+    assert d.to_dict()["wind"] is None
+    need = w["airspeed_p95_far"] / (1.0 + STUDY.plausibility.extrapolation)
+    lo, hi = cal.model.airspeed_range
+    assert (
+        f"the calibration needs airspeeds up to {need:.1f} m/s (it has {lo:.1f}-{hi:.1f})"
+        in (w["not_determined"])
+    )
+    assert w["what_to_fly"].startswith("quadlog plan --vehicle ")
+    assert f"--for drag --drag cal.toml --max-speed {math.ceil(need * 2) / 2:g}" in w["what_to_fly"]
+    assert d.to_dict()["what_to_fly"]["command"] == w["what_to_fly"]
+    calm = wind_with_model([_fly(0.0, 77)], STUDY, cal.model, "cal.toml", cal.thrust_input)
+    assert calm.to_dict()["what_to_fly"] is None  # inside the range: determined, no hint
