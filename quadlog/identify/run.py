@@ -665,9 +665,14 @@ def _identify(
     bad_corr = {k: v for k, v in fit.correlations.items() if "wind" in k and abs(v) > 0.9}
     if bad_corr:
         k, v = max(bad_corr.items(), key=lambda kv: abs(kv[1]))
+        more = exc.clause(["wind_x", "wind_y"]) if exc is not None else None
+        if more and ("wind_x" in hinted or "wind_y" in hinted):
+            more = None  # said with the heading span above
         warnings.append(
             f"wind and bias strongly correlated ({k}: {v:+.2f}); their split is unreliable"
+            + (f" ({more})" if more else "")
         )
+        hinted += ["wind_x", "wind_y"] if more else []
     for i in (1, 2, 3):
         if f"d{i}" in fit.names:
             lo, hi = fit.ci95(f"d{i}")

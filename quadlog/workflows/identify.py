@@ -126,5 +126,6 @@ class IdentifyAnswer:
             d["export"] = rec["param_set"]
             d["export_parameters"] = rec["parameters"]
             d["export_summary"] = rec["summary"]
+            d["export_what_to_fly"] = rec["what_to_fly"]
             d["warnings"] = list(d["warnings"]) + list(rec["warnings"])
         return d
