@@ -261,3 +261,27 @@ def test_a_wind_beyond_the_calibrated_range_asks_for_a_calibration_that_covers_i
     assert d.to_dict()["what_to_fly"]["command"] == w["what_to_fly"]
     calm = wind_with_model([_fly(0.0, 77)], STUDY, cal.model, "cal.toml", cal.thrust_input)
     assert calm.to_dict()["what_to_fly"] is None  # inside the range: determined, no hint
+
+
+def test_flying_the_airspeed_tune_asks_for_sets_every_parameter() -> None:
+    """A slow flight over every heading: the bluff-body terms are disabled for want of
+    airspeed, and the hint names the airspeed; a flight that reaches it (95th percentile) sets
+    every parameter, with no hint."""
+    cur = {"EKF2_MCOEF": 0.15, "EKF2_BCOEF_X": 100.0, "EKF2_BCOEF_Y": 100.0}
+    slow = tune([_log(speed=2.0, yaw_span=6.0, noise=0.6, model="px4")], "px4", cur).to_dict()
+    rows = {p["name"]: p for p in slow["parameters"]}
+    assert rows["EKF2_MCOEF"]["action"] == "set" and rows["EKF2_MCOEF"]["what_to_fly"] is None
+    needs = _needs(slow)
+    assert set(needs) == {"k_x", "k_y"}
+    for name, t in (("EKF2_BCOEF_X", "k_x"), ("EKF2_BCOEF_Y", "k_y")):
+        assert rows[name]["action"] == "disable (0)"
+        assert needs[t]["missing"] == "airspeed"
+        assert f"needs airspeeds up to {needs[t]['needed']:.1f} m/s" in rows[name]["reason"]
+    asked = max(n["needed"] for n in needs.values())
+    assert f"--max-speed {asked:g}" in slow["what_to_fly"]["command"]
+    lg = _log(speed=8.0, yaw_span=2 * math.pi, ramp=True, noise=0.6, model="px4", seed=3)
+    fast = tune([lg], "px4", cur).to_dict()
+    w = fast["model"]["wind"][0]
+    assert _body_speed(lg, np.array([w[0], w[1], 0.0]))[1] >= asked
+    assert all(p["action"] == "set" for p in fast["parameters"]), fast["parameters"]
+    assert fast["what_to_fly"] is None
