@@ -274,3 +274,4 @@ def euler_to_quat(
         axis=1,
     )
     return out
+
