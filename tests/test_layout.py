@@ -1,7 +1,7 @@
 """The package's import rules (DESIGN.md section 6), checked by walking every module's imports
 with ``ast``:
 
-- numerics (``core``, ``model``, ``identify``, ``replay``, ``sim``) import no ``io``,
+- numerics (``core``, ``model``, ``identify``, ``replay``, ``sim``, ``plan``) import no ``io``,
   ``pipeline``, ``batch`` or ``cli``, and ``report`` only inside a function (a result's
   ``plot()``);
 - ``report`` imports no ``pipeline``, ``batch``, ``workflows`` or ``cli``; ``io`` imports no
@@ -35,7 +35,7 @@ import pytest
 from tests.paths import REPO
 
 ROOT = REPO / "quadlog"
-NUMERICS = ("core", "model", "identify", "replay", "sim")
+NUMERICS = ("core", "model", "identify", "replay", "sim", "plan")
 
 
 def _module_name(path: Path, root: Path = ROOT) -> str:

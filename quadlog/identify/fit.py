@@ -40,6 +40,7 @@ __all__ = [
     "DragData",
     "DragFit",
     "andrews_bandwidth",
+    "drag_jacobian",
     "fit_drag",
     "fit_drag_convex",
     "hac_covariance",
@@ -397,22 +398,7 @@ def fit_drag(
         bw = andrews_bandwidth(sc, prob.groups)
         cov = hac_from_scores(sc, bw, prob.groups, jtj)
     else:
-        jac = np.zeros((n * len(ax), p))
-        for i, (a, (x, _, _), (s0, s1)) in enumerate(zip(ax, designs, blocks, strict=True)):
-            jac[i :: len(ax), s0:s1] = x
-            d_a = coefs[i][0]
-            w0 = len(names) - nw * nk
-            off = 0
-            for k, d in enumerate(prob.data):
-                # d model / d w_k = d_a (R^T)_{a,:} (+ the quadratic term's derivative)
-                g = d_a * d.r[:, :nw, a]
-                if quadratic and a < 2:
-                    vrel = d.v - winds[k]
-                    uu = np.einsum("nji,nj->ni", d.r, vrel)
-                    g = g + coefs[i][1] * quadratic_term_wind_gradient(uu, vrel, d.r, a, nw)
-                rows = np.arange(off, off + len(d)) * len(ax) + i
-                jac[rows, w0 + nw * k : w0 + nw * (k + 1)] = g
-                off += len(d)
+        jac = _jacobian(prob, coefs, designs, blocks, winds, len(names), nw)
         jtj = jac.T @ jac
         sc = sample_scores(jac, e, len(ax))
         bw = andrews_bandwidth(sc, prob.groups)
@@ -459,6 +445,87 @@ def fit_drag(
         quadratic=quadratic,
         log_names=[d.name for d in prob.data],
     )
+
+
+def _jacobian(
+    prob: _Problem,
+    coefs: list[NDArray[np.float64]],
+    designs: list[tuple[NDArray[np.float64], NDArray[np.float64], list[str]]],
+    blocks: list[tuple[int, int]],
+    winds: NDArray[np.float64],
+    p: int,
+    nw: int,
+) -> NDArray[np.float64]:
+    """The model's Jacobian (``(n * n_axes, p)``, the axes of a sample interleaved) over the
+    linear parameters of every axis and then the winds (``nw`` components per log, last)."""
+    ax = prob.axes
+    n = sum(len(d) for d in prob.data)
+    nk = prob.nk
+    jac = np.zeros((n * len(ax), p))
+    for i, (a, (x, _, _), (s0, s1)) in enumerate(zip(ax, designs, blocks, strict=True)):
+        jac[i :: len(ax), s0:s1] = x
+        d_a = coefs[i][0]
+        w0 = p - nw * nk
+        off = 0
+        for k, d in enumerate(prob.data):
+            # d model / d w_k = d_a (R^T)_{a,:} (+ the quadratic term's derivative)
+            g = d_a * d.r[:, :nw, a]
+            if prob.quadratic and a < 2:
+                vrel = d.v - winds[k]
+                uu = np.einsum("nji,nj->ni", d.r, vrel)
+                g = g + coefs[i][1] * quadratic_term_wind_gradient(uu, vrel, d.r, a, nw)
+            rows = np.arange(off, off + len(d)) * len(ax) + i
+            jac[rows, w0 + nw * k : w0 + nw * (k + 1)] = g
+            off += len(d)
+    return jac
+
+
+def drag_jacobian(
+    data: Sequence[DragData],
+    axes: Sequence[int],
+    winds: NDArray[np.float64],
+    *,
+    bias: bool = True,
+    wind: bool = False,
+    quadratic: bool = False,
+    d: Sequence[float] | None = None,
+    c: Sequence[float] | None = None,
+) -> tuple[list[str], NDArray[np.float64], NDArray[np.float64]]:
+    """The parameters' names, their least-squares values and the Jacobian of :func:`fit_drag`'s
+    model at the winds ``winds`` (``(n_logs, 3)``, m/s NED): the matrix whose ``J'J`` is the
+    bread of :func:`fit_drag`'s covariance (rows: the fitted axes of each sample, interleaved;
+    columns: ``names``, the winds last when ``wind``). The linear parameters are solved at
+    ``winds`` (on noise-free samples of a known model, the model's own values): the expected
+    Fisher information of a planned flight is ``J'J`` over the residual variance
+    (:mod:`quadlog.plan`). ``d`` and ``c`` (per axis x, y, z), where given, replace the
+    solved drag coefficients in the wind columns (the model's own values, for samples too few
+    to solve them, such as one leg of a plan)."""
+    ax = tuple(sorted({int(a) for a in axes}))
+    prob = _Problem(data, ax, bias, quadratic)
+    nw = 3 if 2 in ax else 2
+    w = np.asarray(winds, dtype=np.float64).reshape(prob.nk, 3)
+    coefs, _, designs = prob.solve(w)
+    for i, a in enumerate(ax):
+        if d is not None:
+            coefs[i][0] = float(d[a])
+        if c is not None and quadratic and a < 2:
+            coefs[i][1] = float(c[a])
+    names: list[str] = []
+    blocks: list[tuple[int, int]] = []
+    for _, _, nm in designs:
+        start = len(names)
+        names += nm
+        blocks.append((start, len(names)))
+    values = np.concatenate(coefs)
+    if wind:
+        names += [f"wind_{c}[{k}]" for k in range(prob.nk) for c in "xyz"[:nw]]
+        values = np.concatenate([values, w[:, :nw].ravel()])
+        jac = _jacobian(prob, coefs, designs, blocks, w, len(names), nw)
+    else:
+        jac = np.zeros((sum(len(d) for d in prob.data) * len(ax), len(names)))
+        for i, ((x, _, _), (s0, s1)) in enumerate(zip(designs, blocks, strict=True)):
+            jac[i :: len(ax), s0:s1] = x
+    return names, values, jac
 
 
 def fit_drag_convex(

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import G
+from quadlog.core.knots import check_knots, sample_knots
 from quadlog.core.laws import METHODS, law_params
 from quadlog.core.layout import pack
 from quadlog.errors import ScenarioError, UnknownMethodError
@@ -650,10 +651,40 @@ def _sines(terms: list[tuple[float, float, float]]) -> list[float]:
     return row
 
 
-def _trajectory(t: _Table) -> NDArray[np.float64]:
-    kind = t.text("kind", choices=("hover", "circle", "lemniscate"))
+def _knots(t: _Table) -> NDArray[np.float64]:
+    """``[trajectory] kind = "knots"``: the reference through ``knots`` (rows of
+    :data:`quadlog.core.knots.KNOT_COLUMNS` numbers, as ``quadlog plan`` writes them), sampled
+    at ``rate`` Hz (default 100) by :func:`quadlog.core.knots.sample_knots`."""
+    raw = t.data.get("knots")
+    t.used.add("knots")
+    rows = raw if isinstance(raw, list) else []
+    ok = all(
+        isinstance(r, list)
+        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in r)
+        for r in rows
+    )
+    arr = np.asarray(rows if ok and rows else [], dtype=np.float64)
+    why = check_knots(arr) if ok else "every knot must be a list of numbers"
+    if why is not None:
+        raise ScenarioError(t.src, f"'trajectory.knots': {why}")
+    rate = t.num("rate", 100.0, positive=True)
+    return sample_knots(arr, rate)
+
+
+def _trajectory(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The sinusoid table, and the sampled reference (0 rows unless ``kind = "knots"``)."""
+    kind = t.text("kind", choices=("hover", "circle", "lemniscate", "knots"))
     tab = np.zeros((4, 2 + 3 * MAX_TERMS))
-    if kind == "hover":
+    ref = np.zeros((0, 19))
+    if kind == "knots":
+        ref = _knots(t)
+        tab[0, :] = _sines([])
+        tab[1, :] = _sines([])
+        tab[2, :] = _sines([])
+        tab[3, :] = _sines([])
+        tab[:3, 0] = ref[0, 1:4]
+        tab[3, 0] = ref[0, 16]
+    elif kind == "hover":
         pos = t.vec("position")
         tab[0, :] = _sines([])
         tab[1, :] = _sines([])
@@ -691,7 +722,7 @@ def _trajectory(t: _Table) -> NDArray[np.float64]:
         tab[2, 0] = -h
         tab[3, 0] = t.num("yaw", 0.0)
     t.check_unknown(("notes",))
-    return tab
+    return tab, ref
 
 
 def _wind(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
@@ -822,7 +853,7 @@ def load_scenario(name: str) -> Scenario:
             raise ScenarioError(
                 src, f"'{label}' rate {r} Hz must divide the physics rate {physics} Hz"
             )
-    traj = _trajectory(traj_t)
+    traj, ref = _trajectory(traj_t)
     base, fans, scale = _wind(wind_t)
     paper = data.get("paper", {})
     t.used.add("paper")
@@ -867,6 +898,7 @@ def load_scenario(name: str) -> Scenario:
         paper=paper if isinstance(paper, dict) else {},
         source=src,
         toml_text=text,
+        ref_table=ref,
         limits=limits,
     )
     t.check_unknown(("notes", "description"))
