@@ -48,6 +48,7 @@ __all__ = [
     "quadratic_term",
     "quadratic_term_wind_gradient",
     "sample_scores",
+    "scaled_pinv",
 ]
 
 Z95 = 1.959963984540054
@@ -194,7 +195,7 @@ def hac_from_scores(
     entry per sample, constant over each log's run of samples): a lag never crosses a
     boundary, however short a log is against the lag window.
     """
-    jtj_inv = np.linalg.pinv(bread)
+    jtj_inv = scaled_pinv(bread)
     s = sc.T @ sc
     segs = _segments(groups, int(sc.shape[0]))
     top = min(bandwidth, sc.shape[0] - 1)
@@ -212,6 +213,18 @@ def hac_from_scores(
                     g += sc[a + lag : b].T @ sc[a : b - lag]
             s += w * (g + g.T)
     out: NDArray[np.float64] = jtj_inv @ s @ jtj_inv
+    return out
+
+
+def scaled_pinv(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The pseudo-inverse of the symmetric ``a`` (a ``J'J``) computed on its unit-diagonal
+    form, ``S pinv(S a S) S`` with ``S = diag(a)^-1/2``: a regressor in other units (a thrust
+    of ``sum w^2`` ~ 1e7 beside offsets ~ 1) would otherwise put the small singular values of
+    the plain matrix below ``pinv``'s cut-off, and the directions they carry (the wind's, when
+    the thrust column is in the fit) would get a covariance of zero."""
+    dg = np.diag(a).copy()
+    sc = np.where(dg > 0, 1.0 / np.sqrt(np.where(dg > 0, dg, 1.0)), 0.0)
+    out: NDArray[np.float64] = sc[:, None] * np.linalg.pinv(a * np.outer(sc, sc)) * sc[None, :]
     return out
 
 
@@ -404,7 +417,7 @@ def fit_drag(
         bw = andrews_bandwidth(sc, prob.groups)
         cov = hac_from_scores(sc, bw, prob.groups, jtj)
     dof = max(e.shape[0] - p, 1)
-    cov_iid = np.linalg.pinv(jtj) * float(e @ e) / dof
+    cov_iid = scaled_pinv(jtj) * float(e @ e) / dof
     sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
     corr_m = cov / np.outer(sd, sd)
     corrs: dict[str, float] = {}
@@ -623,7 +636,7 @@ def fit_drag_convex(
             cov[s0, :] = 0.0
             cov[:, s0] = 0.0
     dof = max(psi.shape[0] - len(names), 1)
-    cov_iid = np.linalg.pinv(bread) * float(psi @ psi) / dof
+    cov_iid = scaled_pinv(bread) * float(psi @ psi) / dof
     r2 = []
     for i, (_x, y, _) in enumerate(designs):
         ss = float(np.sum((y - y.mean()) ** 2))
