@@ -172,50 +172,84 @@ def _identify_jacobian(
     return names, jac
 
 
-def _tune_model(ap: str, p: NDArray[np.float64]) -> NDArray[np.float64]:
+def _tune_model(
+    ap: str, p: NDArray[np.float64], use: tuple[bool, bool, bool] = (True, True, True)
+) -> NDArray[np.float64]:
     kind = DRAG_EKF2 if ap == "px4" else DRAG_PER_AXIS
     dens = RHO_SL if ap == "px4" else 1.0
-    return drag_model(kind, float(p[0]), float(p[1]), float(p[2]), (True, True, True), dens)
+    return drag_model(kind, float(p[0]), float(p[1]), float(p[2]), use, dens)
 
 
+TUNE_TERMS = ("mcoef", "k_x", "k_y")
 TUNE_NAMES = ("mcoef", "k_x", "k_y", "bias_x[0]", "bias_y[0]", "wind_n[0]", "wind_e[0]")
 
 
 def _tune_jacobian(
-    d: DragData, v: PlanVehicle, m: Model, wind: NDArray[np.float64]
+    d: DragData,
+    ap: str,
+    p0: NDArray[np.float64],
+    wind: NDArray[np.float64],
+    use: tuple[bool, bool, bool] = (True, True, True),
 ) -> tuple[list[str], NDArray[np.float64]]:
-    """Central differences of the autopilot's predicted x, y specific force in its three drag
-    parameters and the horizontal wind; a bias per axis (columns of ones)."""
-    mc, kx, ky = _tune_expected(v)
-    p0 = np.array([mc, max(kx, 1e-3), max(ky, 1e-3)])  # the blend needs k > 0 to be smooth
+    """Central differences of the autopilot's predicted x, y specific force in its drag
+    parameters (those ``use`` switches on, at ``p0`` = MCOEF, k_x, k_y) and the horizontal
+    wind; a bias per axis (columns of ones)."""
     n = len(d)
-    jac = np.zeros((2 * n, 7))
+    names = [t for t, on in zip(TUNE_TERMS, use, strict=True) if on] + list(TUNE_NAMES[3:])
+    jac = np.zeros((2 * n, len(names)))
 
     def pred(p: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
         u = np.einsum("nji,nj->ni", d.r, d.v - w)
         out: NDArray[np.float64] = drag_specific_force(
-            _tune_model(m.autopilot, p), np.ascontiguousarray(u)
+            _tune_model(ap, p, use), np.ascontiguousarray(u)
         )
         return out
 
+    col = 0
     for j in range(3):
+        if not use[j]:
+            continue
         h = 1e-4 * max(abs(p0[j]), 1e-3)
         dp = np.zeros(3)
         dp[j] = h
-        jac[:, j] = ((pred(p0 + dp, wind) - pred(p0 - dp, wind)) / (2 * h)).ravel()
-    jac[0::2, 3] = 1.0
-    jac[1::2, 4] = 1.0
+        jac[:, col] = ((pred(p0 + dp, wind) - pred(p0 - dp, wind)) / (2 * h)).ravel()
+        col += 1
+    jac[0::2, col] = 1.0
+    jac[1::2, col + 1] = 1.0
     for j in range(2):
         dw = np.zeros(3)
         dw[j] = 1e-4
-        jac[:, 5 + j] = ((pred(p0, wind + dw) - pred(p0, wind - dw)) / 2e-4).ravel()
-    return list(TUNE_NAMES), jac
+        jac[:, col + 2 + j] = ((pred(p0, wind + dw) - pred(p0, wind - dw)) / 2e-4).ravel()
+    return names, jac
+
+
+def _simple_tune_point(v: PlanVehicle) -> NDArray[np.float64]:
+    mc, kx, ky = _tune_expected(v)
+    return np.array([mc, max(kx, 1e-3), max(ky, 1e-3)])  # the blend needs k > 0 to be smooth
+
+
+def tune_pseudo_true(d: DragData, ap: str, wind: NDArray[np.float64]) -> tuple[float, float, float]:
+    """MCOEF, k_x, k_y that tune's fit (:func:`quadlog.identify.autopilot.fit_autopilot_model`,
+    all three terms, the wind and a bias fitted) gives on the noise-free samples ``d``: the
+    autopilot model closest to the vehicle's drag on this flight (it cannot hold D exactly:
+    one MCOEF serves both axes, and the bluff-body term is quadratic)."""
+    from quadlog.identify.autopilot import fit_autopilot_model
+
+    fit = fit_autopilot_model([d], ap, wind=True, bias=True, select_terms=False)
+    vals = [fit.value(t) if t in fit.names else 0.0 for t in TUNE_TERMS]
+    return float(vals[0]), abs(float(vals[1])), abs(float(vals[2]))
 
 
 def _information(
-    d: DragData, v: PlanVehicle, m: Model, wind: NDArray[np.float64], upto: float | None = None
+    d: DragData,
+    v: PlanVehicle,
+    m: Model,
+    wind: NDArray[np.float64],
+    upto: float | None = None,
+    tune_at: tuple[NDArray[np.float64], tuple[bool, bool, bool]] | None = None,
 ) -> tuple[list[str], NDArray[np.float64]]:
-    """The information matrix (named) of the samples of ``d`` before ``upto`` (s)."""
+    """The information matrix (named) of the samples of ``d`` before ``upto`` (s); tune's at
+    ``tune_at`` (the point and the terms on; default the vehicle's simple expectation)."""
     if upto is not None:
         keep = d.t < upto
         d = DragData(
@@ -230,7 +264,9 @@ def _information(
     if m.kind == "identify":
         names, jac = _identify_jacobian(d, v, m, wind)
     else:
-        names, jac = _tune_jacobian(d, v, m, wind)
+        p0 = _simple_tune_point(v) if tune_at is None else tune_at[0]
+        use = (True, True, True) if tune_at is None else tune_at[1]
+        names, jac = _tune_jacobian(d, m.autopilot, p0, wind, use)
     scale = 1.0 / (v.noise**2 * _ar_factor(v, 1.0 / PLAN_RATE))
     return names, scale * (jac.T @ jac)
 
@@ -266,6 +302,8 @@ class Prediction:
     value: float
     half_width: float
     target: float
+    note: str = ""  # "switched off": tune is predicted to leave the term out (its interval
+    # reaches zero); the half-width is then the full model's
 
     @property
     def met(self) -> bool:
@@ -624,6 +662,9 @@ def evaluate(
     preds: list[Prediction] = []
     expected = _expected(v, wind)
     for m in models:
+        if m.kind == "tune":
+            preds += _tune_predictions(data, v, m, wind)
+            continue
         upto = t_end * m.fraction if m.fraction < 1.0 else None
         nm, info = _information(data, v, m, wind, upto)
         cov = np.linalg.inv(info + _prior(nm))
@@ -632,13 +673,6 @@ def evaluate(
             preds.append(
                 Prediction(m.kind, q, expected.get(q, 0.0), Z95 * math.sqrt(cov[i, i]), tg)
             )
-        if m.kind == "tune":  # every drag parameter, targeted or not
-            for q in ("k_x", "k_y"):
-                if q not in m.quantities:
-                    i = nm.index(q)
-                    preds.append(
-                        Prediction(m.kind, q, expected[q], Z95 * math.sqrt(cov[i, i]), math.inf)
-                    )
     air = np.linalg.norm(data.v - wind, axis=1)
     b3 = data.r[:, :, 2]
     tilt = float(np.degrees(np.max(np.arccos(np.clip(b3[:, 2], -1.0, 1.0)))))
@@ -658,6 +692,35 @@ def evaluate(
         outside=space.outside(tab[:, 1:4]),
         notes=list(notes or []),
     )
+
+
+def _tune_predictions(
+    data: DragData, v: PlanVehicle, m: Model, wind: NDArray[np.float64]
+) -> list[Prediction]:
+    """tune's three drag terms at their pseudo-true values (:func:`tune_pseudo_true`): a term
+    whose predicted interval reaches zero is predicted switched off (tune keeps only
+    significant terms), and the others are predicted for the model without it."""
+    pt = np.asarray(tune_pseudo_true(data, m.autopilot, wind))
+    at = np.array([pt[0], max(pt[1], 1e-4), max(pt[2], 1e-4)])
+    use = (True, True, True)
+    nm, info = _information(data, v, m, wind, None, (at, use))
+    cov = np.linalg.inv(info + _prior(nm))
+    sd = {t: math.sqrt(cov[nm.index(t), nm.index(t)]) for t in TUNE_TERMS}
+    on = [bool(pt[k] - Z95 * sd[t] > 0) for k, t in enumerate(TUNE_TERMS)]
+    use = (on[0], on[1], on[2])
+    if any(use) and not all(use):
+        nm, info = _information(data, v, m, wind, None, (at, use))
+        cov = np.linalg.inv(info + _prior(nm))
+    targets = dict(zip(m.quantities, m.targets, strict=True))
+    out = []
+    for j, t in enumerate(TUNE_TERMS):
+        tg = targets.get(t, math.inf)
+        if use[j] and t in nm:
+            i = nm.index(t)
+            out.append(Prediction(m.kind, t, float(pt[j]), Z95 * math.sqrt(cov[i, i]), tg))
+        else:
+            out.append(Prediction(m.kind, t, float(pt[j]), Z95 * sd[t], tg, "switched off"))
+    return out
 
 
 def _expected(v: PlanVehicle, wind: NDArray[np.float64]) -> dict[str, float]:
