@@ -5,9 +5,11 @@ m/s, m/s^2 in NED; rad, rad/s). Between two knots every position channel is the 
 meets both knots' position, velocity and acceleration, and yaw the quintic that meets both
 knots' yaw and yaw rate with zero yaw acceleration at the knots. A quintic reproduces every
 polynomial up to degree 5, so a straight constant-velocity leg (consistent positions, equal
-velocities, zero accelerations) is flown exactly straight, and a change of velocity ``dv``
-over ``T`` seconds with zero end accelerations has the peak acceleration
-``ACCEL_PEAK * |dv| / T`` (the minimum-jerk profile). Every derivative up to the snap is
+velocities, zero accelerations) is flown exactly straight; a change of velocity ``dv`` over
+``T`` seconds with zero end accelerations (and the displacement ``(v0 + v1) T / 2``) has the
+velocity ``v0 + dv (3 s^2 - 2 s^3)``, ``s = t / T``, and the peak acceleration ``ACCEL_PEAK
+|dv| / T``; a move of ``L`` from rest to rest peaks at ``REST_SPEED L / T`` and ``REST_ACCEL L /
+T^2``. Every derivative up to the snap is
 exact (no numerical differentiation).
 
 The samples are rows of :data:`quadlog.sim.fields.TABLE_COLUMNS` (``[t, p(3), v(3), a(3),
@@ -21,10 +23,19 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ACCEL_PEAK", "KNOT_COLUMNS", "check_knots", "sample_knots"]
+__all__ = [
+    "ACCEL_PEAK",
+    "KNOT_COLUMNS",
+    "REST_ACCEL",
+    "REST_SPEED",
+    "check_knots",
+    "sample_knots",
+]
 
 KNOT_COLUMNS = 12
-ACCEL_PEAK = 1.875  # peak |a| of a minimum-jerk change of velocity dv over T: 1.875 dv / T
+ACCEL_PEAK = 1.5  # peak |a| of a change of velocity dv over T: 1.5 |dv| / T
+REST_SPEED = 1.875  # peak speed of a rest-to-rest move of L in T: 1.875 L / T
+REST_ACCEL = 5.773502691896258  # its peak |a|: 10 / sqrt(3) L / T^2
 
 
 def check_knots(knots: NDArray[np.float64]) -> str | None:
@@ -74,9 +85,9 @@ def _derivatives(c: NDArray[np.float64], tau: NDArray[np.float64]) -> NDArray[np
 
 
 def sample_knots(knots: NDArray[np.float64], rate: float) -> NDArray[np.float64]:
-    """The reference through ``knots`` sampled at ``rate`` Hz from the first knot's time to
-    the last's (the last sample at the last knot): ``(n, 19)`` rows as the module docstring
-    says. Raises ValueError on knots :func:`check_knots` refuses or a rate that is not
+    """The reference through ``knots`` sampled at ``rate`` Hz on a uniform grid from the first
+    knot's time (the last sample the last grid point at or before the last knot): ``(n, 19)``
+    rows as the module docstring says. Raises ValueError on knots :func:`check_knots` refuses or a rate that is not
     positive."""
     k = np.asarray(knots, dtype=np.float64)
     why = check_knots(k)
@@ -88,7 +99,6 @@ def sample_knots(knots: NDArray[np.float64], rate: float) -> NDArray[np.float64]
     t0, t1 = float(k[0, 0]), float(k[-1, 0])
     n = int(np.floor((t1 - t0) * rate + 1e-9)) + 1
     t = t0 + np.arange(n) / rate
-    t[-1] = min(t[-1], t1)
     seg = np.clip(np.searchsorted(k[:, 0], t, side="right") - 1, 0, k.shape[0] - 2)
     tau = t - k[seg, 0]
     h = np.diff(k[:, 0])

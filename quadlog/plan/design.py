@@ -585,42 +585,55 @@ def design(
     t_used = 0.0
     pos, yaw = start, 0.0
     transit_speed = min(lim.max_speed, 3.0)
-    while True:
-        cur = _objective(infos, idx, targets)
-        if duration is None and _all_met(infos, idx, targets):
-            break
-        best, best_gain, best_t = -1, 0.0, 0.0
-        for j, leg in enumerate(cands):
-            tr = 0.0
-            if float(np.linalg.norm(leg.start - pos)) > 1e-6 or abs(leg.yaw - yaw) > 1e-6:
-                tr = transit(pos, yaw, leg.start, leg.yaw, lim, transit_speed).duration
-            cost = leg.duration + tr
-            if t_used + cost > budget + 1e-9:
-                continue
-            new = [inf + ci[j] for inf, ci in zip(infos, cinfo, strict=True)]
-            gain = (cur - _objective(new, idx, targets)) / cost
-            if gain > best_gain:
-                best, best_gain, best_t = j, gain, cost
-        if best < 0:
-            break
-        leg = cands[best]
-        chosen.append(leg)
-        infos = [inf + ci[best] for inf, ci in zip(infos, cinfo, strict=True)]
-        t_used += best_t
-        pos, yaw = leg.end, leg.end_yaw
-    if not chosen:
-        raise PlanError(
-            "--duration",
-            f"{budget:g} s holds no leg (the shortest takes "
-            f"{min(c.duration for c in cands):.1f} s)",
-        )
     notes = [
         f"residual noise {v.noise:g} m/s^2 with a {v.noise_time:g} s correlation time "
         f"({v.noise_source})",
         f"identify holds out the last {100 * HOLDOUT:.0f} % of a single log: its half-widths "
         "are predicted on the first part",
     ]
-    return evaluate(v, space, lim, purpose, models, chosen, start, notes)
+    scale = 1.0
+    result: Plan | None = None
+    for _ in range(6):  # the greedy's information is approximate (identify's fit fraction as a
+        # weight): where the exact prediction misses a target, go on with tighter ones
+        goal = [tg * scale for tg in targets]
+        while True:
+            cur = _objective(infos, idx, goal)
+            if duration is None and _all_met(infos, idx, goal):
+                break
+            best, best_gain, best_t = -1, 0.0, 0.0
+            for j, leg in enumerate(cands):
+                tr = 0.0
+                if float(np.linalg.norm(leg.start - pos)) > 1e-6 or abs(leg.yaw - yaw) > 1e-6:
+                    tr = transit(pos, yaw, leg.start, leg.yaw, lim, transit_speed).duration
+                cost = leg.duration + tr
+                if t_used + cost > budget + 1e-9:
+                    continue
+                new = [inf + ci[j] for inf, ci in zip(infos, cinfo, strict=True)]
+                gain = (cur - _objective(new, idx, goal)) / cost
+                if gain > best_gain:
+                    best, best_gain, best_t = j, gain, cost
+            if best < 0:
+                break
+            leg = cands[best]
+            chosen.append(leg)
+            infos = [inf + ci[best] for inf, ci in zip(infos, cinfo, strict=True)]
+            t_used += best_t
+            pos, yaw = leg.end, leg.end_yaw
+        if not chosen:
+            break
+        result = evaluate(v, space, lim, purpose, models, chosen, start, notes)
+        unmet = [q for q in result.predictions if not q.met and not q.note]
+        if duration is not None or not unmet or t_used >= budget - 1e-9:
+            break
+        scale *= 0.85
+    if not chosen:
+        raise PlanError(
+            "--duration",
+            f"{budget:g} s holds no leg (the shortest takes "
+            f"{min(c.duration for c in cands):.1f} s)",
+        )
+    assert result is not None
+    return result
 
 
 def _all_met(

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import G
-from quadlog.core.knots import ACCEL_PEAK, KNOT_COLUMNS
+from quadlog.core.knots import ACCEL_PEAK, KNOT_COLUMNS, REST_ACCEL, REST_SPEED
 
 __all__ = [
     "CRUISE_MIN",
@@ -39,7 +39,6 @@ __all__ = [
 ]
 
 CRUISE_MIN = 1.0  # s at constant speed on every pass (the part the accelerations do not blur)
-REST_TO_REST = 5.773502691896258  # peak |a| of a minimum-jerk move of L in T: 5.77 L / T^2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -216,16 +215,16 @@ def transit(
     length = float(np.linalg.norm(end - start))
     dyaw = (yaw1 - yaw0 + math.pi) % (2 * math.pi) - math.pi
     t = max(
-        math.sqrt(REST_TO_REST * length / lim.accel) if length > 0 else 0.0,
-        ACCEL_PEAK * length / speed if length > 0 else 0.0,
-        ACCEL_PEAK * abs(dyaw) / lim.yaw_rate,
+        math.sqrt(REST_ACCEL * length / lim.accel) if length > 0 else 0.0,
+        REST_SPEED * length / speed if length > 0 else 0.0,
+        REST_SPEED * abs(dyaw) / lim.yaw_rate,
         1.0,
     )
     zero = np.zeros(3)
     kn = np.stack([knot(0.0, start, zero, yaw0), knot(t, end, zero, yaw0 + dyaw)])
     d = end - start
     course = math.atan2(d[1], d[0]) if length > 0 else 0.0
-    return Leg("transit", kn, course, length * ACCEL_PEAK / t, yaw0, "transit between legs")
+    return Leg("transit", kn, course, length * REST_SPEED / t, yaw0, "transit between legs")
 
 
 def join_legs(
@@ -266,7 +265,7 @@ def ideal_states(
     table: NDArray[np.float64],
     v: PlanVehicle,
     wind: NDArray[np.float64] | tuple[float, float, float],
-    iterations: int = 4,
+    iterations: int = 50,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """``(acc, vel, r, thrust)`` of the vehicle flying the sampled reference ``table``
     (:func:`quadlog.core.knots.sample_knots` rows) exactly in the constant ``wind`` (m/s NED):
@@ -282,12 +281,19 @@ def ideal_states(
     vrel = vel - w
     r = _attitude(acc_w, yaw)
     drag_b = np.zeros_like(vrel)
-    for _ in range(iterations):
+    for _ in range(iterations):  # a contraction by about |D| / g per step
         u = np.einsum("nji,nj->ni", r, vrel)
         un = np.linalg.norm(u, axis=1, keepdims=True)
         drag_b = dd * u + cc * un * u  # mass-normalised drag (body), opposite to the force
         t = acc_w + np.einsum("nij,nj->ni", r, drag_b)
-        r = _attitude(t, yaw)
+        r_new = _attitude(t, yaw)
+        done = float(np.max(np.abs(r_new - r))) < 1e-14
+        r = r_new
+        if done:
+            break
+    u = np.einsum("nji,nj->ni", r, vrel)
+    un = np.linalg.norm(u, axis=1, keepdims=True)
+    drag_b = dd * u + cc * un * u
     thrust = np.linalg.norm(acc_w + np.einsum("nij,nj->ni", r, drag_b), axis=1)
     acc_b = np.einsum("nji,nj->ni", r, acc_w)
     return acc_b, vel, r, thrust
