@@ -87,8 +87,8 @@ def _derivatives(c: NDArray[np.float64], tau: NDArray[np.float64]) -> NDArray[np
 def sample_knots(knots: NDArray[np.float64], rate: float) -> NDArray[np.float64]:
     """The reference through ``knots`` sampled at ``rate`` Hz on a uniform grid from the first
     knot's time (the last sample the last grid point at or before the last knot): ``(n, 19)``
-    rows as the module docstring says. Raises ValueError on knots :func:`check_knots` refuses or a rate that is not
-    positive."""
+    rows as the module docstring says. Raises ValueError on knots :func:`check_knots` refuses
+    or a rate that is not positive."""
     k = np.asarray(knots, dtype=np.float64)
     why = check_knots(k)
     if why is not None:
