@@ -63,11 +63,13 @@ __all__ = [
     "Plan",
     "PlanError",
     "Prediction",
+    "candidates",
     "check_limits",
     "design",
     "evaluate",
     "models_for",
     "pass_leg",
+    "predict",
 ]
 
 PURPOSES = ("drag", "wind", "tune", "all")
@@ -153,6 +155,22 @@ def _states(
     tab = sample_knots(knots, PLAN_RATE)
     acc, vel, r, thrust = ideal_states(tab, v, wind)
     return tab, DragData(tab[:, 0], acc, vel, r, thrust, None, "plan")
+
+
+def _many_states(
+    knots: list[NDArray[np.float64]], v: PlanVehicle, wind: NDArray[np.float64]
+) -> list[DragData]:
+    """:func:`_states` of many legs in one pass (one fixed-point iteration for all samples)."""
+    tabs = [sample_knots(k, PLAN_RATE) for k in knots]
+    allt = np.concatenate(tabs)
+    acc, vel, r, thrust = ideal_states(allt, v, wind)
+    out = []
+    i = 0
+    for tab in tabs:
+        j = i + tab.shape[0]
+        out.append(DragData(tab[:, 0], acc[i:j], vel[i:j], r[i:j], thrust[i:j], None, "plan"))
+        i = j
+    return out
 
 
 def _identify_jacobian(
@@ -267,7 +285,8 @@ def _information(
         p0 = _simple_tune_point(v) if tune_at is None else tune_at[0]
         use = (True, True, True) if tune_at is None else tune_at[1]
         names, jac = _tune_jacobian(d, m.autopilot, p0, wind, use)
-    scale = 1.0 / (v.noise**2 * _ar_factor(v, 1.0 / PLAN_RATE))
+    dt = float(np.median(np.diff(d.t))) if len(d) > 1 else 1.0 / PLAN_RATE
+    scale = 1.0 / (v.noise**2 * _ar_factor(v, dt))
     return names, scale * (jac.T @ jac)
 
 
@@ -567,11 +586,11 @@ def design(
     # weight: a leg is in the fitted part of identify's log with that probability)
     names: list[list[str]] = []
     cinfo: list[list[NDArray[np.float64]]] = []
+    states = _many_states([leg.knots for leg in cands], v, wind)
     for m in models:
         per = []
         nm: list[str] = []
-        for leg in cands:
-            _, data = _states(leg.knots, v, wind)
+        for data in states:
             nm, info = _information(data, v, m, wind)
             per.append(m.fraction * info)
         names.append(nm)
@@ -646,6 +665,45 @@ def _all_met(
     return True
 
 
+def _predictions(
+    data: DragData, v: PlanVehicle, models: list[Model], wind: NDArray[np.float64]
+) -> list[Prediction]:
+    t_end = float(data.t[-1])
+    preds: list[Prediction] = []
+    expected = _expected(v, wind)
+    for m in models:
+        if m.kind == "tune":
+            preds += _tune_predictions(data, v, m, wind)
+            continue
+        upto = data.t[0] + (t_end - data.t[0]) * m.fraction if m.fraction < 1.0 else None
+        nm, info = _information(data, v, m, wind, upto)
+        cov = np.linalg.inv(info + _prior(nm))
+        for q, tg in zip(m.quantities, m.targets, strict=True):
+            i = nm.index(q)
+            preds.append(
+                Prediction(m.kind, q, expected.get(q, 0.0), Z95 * math.sqrt(cov[i, i]), tg)
+            )
+    return preds
+
+
+def predict(
+    v: PlanVehicle,
+    table: NDArray[np.float64],
+    purpose: str,
+    wind: tuple[float, float, float],
+    autopilot: str = "px4",
+) -> list[Prediction]:
+    """The predictions (as a plan's) for any reference ``table`` (rows of
+    :func:`quadlog.core.knots.sample_knots`, on a :data:`PLAN_RATE` grid or not) flown in
+    ``wind``: what identify and tune will give on a flight that was not planned."""
+    w = np.asarray(wind, dtype=np.float64)
+    sub = table[:: max(1, round((table[1, 0] - table[0, 0]) ** -1 / PLAN_RATE))]
+    acc, vel, r, thrust = ideal_states(sub, v, w)
+    data = DragData(sub[:, 0], acc, vel, r, thrust, None, "flight")
+    models = models_for(purpose, v, autopilot, bool(np.hypot(w[0], w[1]) > 0))
+    return _predictions(data, v, models, w)
+
+
 def _heading_span(yaw: NDArray[np.float64]) -> float:
     """The smallest arc (deg) holding every heading (as identify's ``heading_span``)."""
     y = np.sort(np.mod(yaw, 2 * np.pi))
@@ -671,21 +729,7 @@ def evaluate(
     kn, flown = join_legs(legs, lim, start, start_yaw, min(lim.max_speed, 3.0))
     wind = np.asarray(lim.wind, dtype=np.float64)
     tab, data = _states(kn, v, wind)
-    t_end = float(tab[-1, 0])
-    preds: list[Prediction] = []
-    expected = _expected(v, wind)
-    for m in models:
-        if m.kind == "tune":
-            preds += _tune_predictions(data, v, m, wind)
-            continue
-        upto = t_end * m.fraction if m.fraction < 1.0 else None
-        nm, info = _information(data, v, m, wind, upto)
-        cov = np.linalg.inv(info + _prior(nm))
-        for q, tg in zip(m.quantities, m.targets, strict=True):
-            i = nm.index(q)
-            preds.append(
-                Prediction(m.kind, q, expected.get(q, 0.0), Z95 * math.sqrt(cov[i, i]), tg)
-            )
+    preds = _predictions(data, v, models, wind)
     air = np.linalg.norm(data.v - wind, axis=1)
     b3 = data.r[:, :, 2]
     tilt = float(np.degrees(np.max(np.arccos(np.clip(b3[:, 2], -1.0, 1.0)))))

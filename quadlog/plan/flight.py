@@ -287,7 +287,7 @@ def ideal_states(
         drag_b = dd * u + cc * un * u  # mass-normalised drag (body), opposite to the force
         t = acc_w + np.einsum("nij,nj->ni", r, drag_b)
         r_new = _attitude(t, yaw)
-        done = float(np.max(np.abs(r_new - r))) < 1e-14
+        done = float(np.max(np.abs(r_new - r))) < 1e-13
         r = r_new
         if done:
             break
@@ -302,10 +302,18 @@ def ideal_states(
 def _attitude(t: NDArray[np.float64], yaw: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rotations (n, 3, 3) with ``b3 = -t / |t|`` and heading ``yaw`` (the geometric
     controller's construction: ``b2 = b3 x b1c / |.|``, ``b1 = b2 x b3``)."""
-    b3 = -t / np.linalg.norm(t, axis=1, keepdims=True)
-    b1c = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
-    b2 = np.cross(b3, b1c)
-    b2 /= np.linalg.norm(b2, axis=1, keepdims=True)
-    b1 = np.cross(b2, b3)
+    b3 = -t / np.sqrt(np.einsum("ni,ni->n", t, t))[:, None]
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    # b2 = b3 x (cos yaw, sin yaw, 0), normalised; b1 = b2 x b3
+    b2 = np.stack([-b3[:, 2] * sy, b3[:, 2] * cy, b3[:, 0] * sy - b3[:, 1] * cy], axis=1)
+    b2 /= np.sqrt(np.einsum("ni,ni->n", b2, b2))[:, None]
+    b1 = np.stack(
+        [
+            b2[:, 1] * b3[:, 2] - b2[:, 2] * b3[:, 1],
+            b2[:, 2] * b3[:, 0] - b2[:, 0] * b3[:, 2],
+            b2[:, 0] * b3[:, 1] - b2[:, 1] * b3[:, 0],
+        ],
+        axis=1,
+    )
     out: NDArray[np.float64] = np.stack([b1, b2, b3], axis=2)
     return out
