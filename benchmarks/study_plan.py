@@ -93,13 +93,25 @@ def _hw(ci: object) -> float | None:
     return (float(ci[1]) - float(ci[0])) / 2
 
 
+MODEL = {"linear": "linear"}
+
+
 def _fits(log: object) -> tuple[dict[str, object], list[dict[str, object]]]:
+    from quadlog.errors import QuadlogError
     from quadlog.workflows.identify import identify
     from quadlog.workflows.requests import TuneRequest
     from quadlog.workflows.tune import tune_logs
 
-    ident = identify([log], wind=True).to_dict()  # type: ignore[list-item]
-    tune = tune_logs([log], TuneRequest("px4")).to_dict()  # type: ignore[list-item]
+    try:
+        ident = identify([log], wind=True, model=MODEL["linear"]).to_dict()  # type: ignore[list-item]
+    except QuadlogError as err:  # a flight identify refuses is a row, not a crash
+        print(f"  identify refused: {err}")
+        ident = {"d": [None] * 3, "d_ci95": [None] * 3, "wind": None, "wind_ci95": None}
+    try:
+        tune = tune_logs([log], TuneRequest("px4")).to_dict()  # type: ignore[list-item]
+    except QuadlogError as err:
+        print(f"  tune refused: {err}")
+        return ident, []
     return ident, tune["parameters"]
 
 
@@ -190,6 +202,10 @@ def study(vehicle: str, work: Path) -> list[dict[str, object]]:
 
     rows = []
     box = Space(*BOX)
+    from quadlog.sim.scenario import load_vehicle
+
+    MODEL["linear"] = "quadratic" if max(load_vehicle(vehicle).drag_quadratic[:2]) > 0 else "linear"
+    print(f"{vehicle}: identify --wind --model {MODEL['linear']}")
     for wind in (WIND, (0.0, 0.0, 0.0)):
         t0 = time.perf_counter()
         ans = plan(

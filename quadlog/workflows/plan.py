@@ -206,7 +206,9 @@ def _vehicle(req: PlanRequest) -> tuple[PlanVehicle, str]:
         raise InvalidValueError("--vehicle", str(err).removeprefix("--vehicle: ")) from None
     d = tuple(float(x) for x in veh.drag_d)
     c = tuple(float(x) for x in veh.drag_quadratic)
-    form = "linear"
+    # a vehicle with a bluff-body term is fitted with it (identify --model quadratic): a linear
+    # fit would fold it into D
+    form = "quadratic" if max(c[0], c[1]) > 0 else "linear"
     noise, tau = DEFAULT_NOISE
     source = (
         f"default {noise:g} m/s^2, {1000 * tau:g} ms: no calibrated vehicle file "
@@ -406,6 +408,11 @@ def plan(req: PlanRequest) -> PlanAnswer:
     except PlanError as err:
         raise InvalidValueError(err.key, err.reason) from None
     result.notes.extend(notes)
+    if veh.form == "quadratic":
+        result.notes.append(
+            "the vehicle has a quadratic (bluff-body) drag term: the identify half-widths are "
+            "for identify --wind --model quadratic"
+        )
     if req.expected_wind == (0.0, 0.0, 0.0):
         result.notes.append(
             "calm air expected (no --expected-wind): the wind is fitted all the same"
