@@ -408,7 +408,7 @@ def plan(req: PlanRequest) -> PlanAnswer:
     except PlanError as err:
         raise InvalidValueError(err.key, err.reason) from None
     result.notes.extend(notes)
-    if veh.form == "quadratic":
+    if veh.form == "quadratic" and req.purpose != "tune":
         result.notes.append(
             "the vehicle has a quadratic (bluff-body) drag term: the identify half-widths are "
             "for identify --wind --model quadratic"
