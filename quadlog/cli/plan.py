@@ -95,7 +95,7 @@ def plan(
     ] = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Plan a flight that determines D, the wind and the drag-fusion parameters.
+    """Plan the flight that determines D, the wind and tune's values.
 
     Chooses legs (speeds, headings, yaw, accelerations) inside the room and the vehicle's
     limits by the expected Fisher information of the models identify and tune fit, and
