@@ -75,7 +75,12 @@ __all__ = [
 PURPOSES = ("drag", "wind", "tune", "all")
 PLAN_RATE = 20.0  # Hz: the planning grid of ideal states
 HOLDOUT = 0.3  # identify holds out the last 30 % of a single log (IdentifyOptions.holdout)
-ACCEL_CAP = 5.0  # m/s^2: the passes' peak acceleration at most
+# m/s^2: the passes' peak acceleration at most. Harder accelerations leave residuals the fits'
+# models do not hold (a rotor's drag grows with its speed, which the thrust of an acceleration
+# raises; the velocity estimate lags): on the simulated 5-inch in a (2, 1, 0) m/s wind the
+# intervals identify and tune gave were 1.2-1.9 times the prediction at 5 m/s^2, 0.7-1.25 at 3
+# and 0.87-1.22 at 2 (benchmarks/study_plan.py)
+ACCEL_CAP = 2.0
 RHO_SL = 1.225
 PRIOR_SD = {"d": 10.0, "c": 1.0, "bias": 5.0, "thrust_scale": 10.0, "wind": 20.0, "k": 1.0}
 SPEEDS = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0, 15.0)

@@ -393,7 +393,7 @@ def plan(req: PlanRequest) -> PlanAnswer:
         yaw_rate=math.radians(DEFAULT_YAW_RATE),
         wind=req.expected_wind,
     )
-    from quadlog.plan import design
+    from quadlog.plan.design import design
 
     try:
         result = design(

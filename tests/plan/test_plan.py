@@ -16,8 +16,8 @@ from typer.testing import CliRunner
 from quadlog.cli import app
 from quadlog.core.knots import ACCEL_PEAK, sample_knots
 from quadlog.identify.fit import DragData, drag_jacobian, fit_drag
-from quadlog.plan import Limits, PlanError, PlanVehicle, Space, design
-from quadlog.plan.design import pass_leg
+from quadlog.plan import Limits, PlanError, PlanVehicle, Space
+from quadlog.plan.design import design, pass_leg
 from quadlog.plan.flight import ideal_states, knot
 from quadlog.plan.mission import WGS84_A, WGS84_E2, ned_to_geodetic
 
