@@ -3,9 +3,10 @@ coordinates round a home position.
 
 Numerics only. Local NED metres are mapped to latitude and longitude on the tangent plane at
 home with the WGS-84 radii of curvature there (north: the meridian radius ``M``, east: the
-prime-vertical radius ``N cos(lat)``): a flat-earth approximation whose horizontal error is
-below a millimetre over the few hundred metres of a plan (it grows as the square of the
-distance: about 8 cm at 1 km; not for plans over 1 km). Altitudes are relative to home
+prime-vertical radius ``N cos(lat)``): a flat-earth approximation whose horizontal error grows
+as the square of the distance ``r`` from home, about ``r^2 (1 + |tan(lat)|) / (2 a)``
+(:func:`tangent_error`): below a millimetre within 60 m at mid latitudes, about 4 cm at 500 m
+and 16 cm at 1 km at 47 deg (not for plans beyond 1 km). Altitudes are relative to home
 (``MAV_FRAME_GLOBAL_RELATIVE_ALT``).
 
 A waypoint mission is flown by the autopilot's own position controller, not on the planned
@@ -25,7 +26,15 @@ from numpy.typing import NDArray
 
 from quadlog.plan.design import Plan
 
-__all__ = ["WGS84_A", "WGS84_E2", "Waypoint", "check_home", "ned_to_geodetic", "waypoints"]
+__all__ = [
+    "WGS84_A",
+    "WGS84_E2",
+    "Waypoint",
+    "check_home",
+    "ned_to_geodetic",
+    "tangent_error",
+    "waypoints",
+]
 
 WGS84_A = 6378137.0  # m, semi-major axis
 WGS84_E2 = 6.69437999014e-3  # first eccentricity squared
@@ -62,6 +71,12 @@ def ned_to_geodetic(
     lon = (lon + 180.0) % 360.0 - 180.0
     out: NDArray[np.float64] = np.stack([lat, lon, -p[:, 2]], axis=1)
     return out
+
+
+def tangent_error(lat: float, distance: float) -> float:
+    """The order (m) of the tangent plane's horizontal error ``distance`` (m) from a home at
+    latitude ``lat`` (deg): the second-order terms the plane leaves out."""
+    return distance**2 * (1.0 + abs(math.tan(math.radians(lat)))) / (2.0 * WGS84_A)
 
 
 @dataclasses.dataclass(frozen=True)

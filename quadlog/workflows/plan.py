@@ -428,6 +428,18 @@ def _write(ans: PlanAnswer, vehicle_name: str) -> None:
     req = ans.request
     for out in req.outputs:
         check_output_path(out, [p for p in (req.drag, req.vehicle) if p and Path(p).exists()])
+    if any(Path(o).suffix.lower() in (".plan", ".waypoints", ".txt") for o in req.outputs):
+        from quadlog.plan.mission import tangent_error
+
+        far = float(np.max(np.linalg.norm(ans.plan.knots[:, 1:3], axis=1)))
+        assert req.home is not None
+        err = tangent_error(req.home[0], far)
+        ans.plan.notes.append(
+            "mission: local NED to latitude/longitude on the tangent plane at home (flat "
+            f"earth, WGS-84 radii; {far:.0f} m from home at most, an error of about "
+            f"{1000 * err:.2g} mm); the autopilot flies the waypoints with its own "
+            "accelerations, close to the planned reference (the .csv and .toml carry it exactly)"
+        )
     for out in req.outputs:
         suffix = Path(out).suffix.lower()
         if suffix == ".plan":

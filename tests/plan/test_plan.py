@@ -389,3 +389,49 @@ def test_the_scenario_flies_and_identify_recovers_d_and_the_wind(
     assert res["d"][0] == pytest.approx(0.28, rel=0.03)
     assert res["d"][1] == pytest.approx(0.26, rel=0.03)
     assert abs(res["wind"][0] - 2.0) < 0.3 and abs(res["wind"][1] - 1.0) < 0.3
+
+
+def _ecef(lat: float, lon: float, h: float) -> np.ndarray:
+    la, lo = math.radians(lat), math.radians(lon)
+    n = WGS84_A / math.sqrt(1 - WGS84_E2 * math.sin(la) ** 2)
+    return np.array(
+        [
+            (n + h) * math.cos(la) * math.cos(lo),
+            (n + h) * math.cos(la) * math.sin(lo),
+            (n * (1 - WGS84_E2) + h) * math.sin(la),
+        ]
+    )
+
+
+def _geodetic(x: np.ndarray) -> tuple[float, float]:
+    """Latitude and longitude (deg) of an ECEF point, by Bowring's fixed-point iteration."""
+    p = math.hypot(x[0], x[1])
+    lat = math.atan2(x[2], p * (1 - WGS84_E2))
+    for _ in range(10):
+        n = WGS84_A / math.sqrt(1 - WGS84_E2 * math.sin(lat) ** 2)
+        h = p / math.cos(lat) - n
+        lat = math.atan2(x[2], p * (1 - WGS84_E2 * n / (n + h)))
+    return math.degrees(lat), math.degrees(math.atan2(x[1], x[0]))
+
+
+@pytest.mark.parametrize("r", [30.0, 200.0, 1000.0])
+def test_tangent_plane_error_is_within_its_stated_bound(r: float) -> None:
+    """Points on the tangent plane at home (exact, through ECEF) against the linear mapping: the
+    horizontal difference stays within :func:`tangent_error` (a millimetre near 60 m)."""
+    from quadlog.plan.mission import tangent_error
+
+    home = (47.397742, 8.545594, 0.0)
+    la, lo = math.radians(home[0]), math.radians(home[1])
+    east = np.array([-math.sin(lo), math.cos(lo), 0.0])
+    north = np.array([-math.sin(la) * math.cos(lo), -math.sin(la) * math.sin(lo), math.cos(la)])
+    o = _ecef(*home)
+    worst = 0.0
+    for ang in np.linspace(0, 2 * np.pi, 16, endpoint=False):
+        n_, e_ = r * math.cos(ang), r * math.sin(ang)
+        exact = _geodetic(o + n_ * north + e_ * east)
+        lin = ned_to_geodetic(home, np.array([[n_, e_, 0.0]]))[0]
+        dn = math.radians(lin[0] - exact[0]) * 6.37e6
+        de = math.radians(lin[1] - exact[1]) * 6.37e6 * math.cos(la)
+        worst = max(worst, math.hypot(dn, de))
+    assert worst <= tangent_error(home[0], r)
+    assert worst > 0.05 * tangent_error(home[0], r)  # the bound is the error's order, not loose
