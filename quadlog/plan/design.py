@@ -73,7 +73,7 @@ __all__ = [
 ]
 
 PURPOSES = ("drag", "wind", "tune", "all")
-PLAN_RATE = 20.0  # Hz: the planning grid of ideal states
+PLAN_RATE = 10.0  # Hz: the planning grid of ideal states (regressors change over seconds)
 HOLDOUT = 0.3  # identify holds out the last 30 % of a single log (IdentifyOptions.holdout)
 # m/s^2: the passes' peak acceleration at most. Harder accelerations leave residuals the fits'
 # models do not hold (a rotor's drag grows with its speed, which the thrust of an acceleration
@@ -258,6 +258,9 @@ def tune_pseudo_true(d: DragData, ap: str, wind: NDArray[np.float64]) -> tuple[f
     one MCOEF serves both axes, and the bluff-body term is quadratic)."""
     from quadlog.identify.autopilot import fit_autopilot_model
 
+    step = max(1, len(d) // 1500)  # the point, not its interval: a subsample is enough
+    if step > 1:
+        d = DragData(d.t[::step], d.acc[::step], d.v[::step], d.r[::step], None, None, d.name)
     fit = fit_autopilot_model([d], ap, wind=True, bias=True, select_terms=False)
     vals = [fit.value(t) if t in fit.names else 0.0 for t in TUNE_TERMS]
     return float(vals[0]), abs(float(vals[1])), abs(float(vals[2]))
@@ -645,11 +648,18 @@ def design(
             pos, yaw = leg.end, leg.end_yaw
         if not chosen:
             break
-        result = evaluate(v, space, lim, purpose, models, chosen, start, notes)
-        unmet = [q for q in result.predictions if not q.met and not q.note]
-        if duration is not None or not unmet or t_used >= budget - 1e-9:
+        if duration is not None or t_used >= budget - 1e-9:
+            break
+        # identify's exact prediction on the joined flight (its fitted part); tune's own is
+        # computed once, at the end (its pseudo-true point is a nonlinear fit)
+        kn, _ = join_legs(chosen, lim, start, 0.0, transit_speed)
+        _, data = _states(kn, v, wind)
+        quick = [m for m in models if m.kind != "tune"]
+        if all(q.met for q in _predictions(data, v, quick, wind)):
             break
         scale *= 0.85
+    if chosen:
+        result = evaluate(v, space, lim, purpose, models, chosen, start, notes)
     if not chosen:
         raise PlanError(
             "--duration",
