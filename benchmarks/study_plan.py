@@ -140,20 +140,25 @@ def _row(
     if isinstance(w, list) and w[0] is not None and w[1] is not None:
         werr = math.hypot(w[0] - wind[0], w[1] - wind[1])
     ratios: dict[str, float | None] = {}
+    got: dict[str, float | None] = {}
     for a, name in enumerate(("d1", "d2", "d3")):
         h = _hw(d_ci[a])
+        got[name] = h
         ratios[name] = None if h is None or name not in pred else h / pred[name]
     for a, name in enumerate(("wind_x", "wind_y")):
         h = _hw(w_ci[a]) if isinstance(w_ci, list) else None
+        got[name] = h
         ratios[name] = None if h is None or name not in pred else h / pred[name]
     acts = {}
     for p in params:
         acts[str(p["name"])] = p
     mc = acts.get("EKF2_MCOEF", {})
     h = _hw(mc.get("ci95"))
+    got["MCOEF"] = h
     ratios["MCOEF"] = None if h is None or "mcoef" not in pred else h / pred["mcoef"]
     bx = acts.get("EKF2_BCOEF_X", {})
     hb = _hw(bx.get("ci95"))
+    got["BCOEF_X"] = hb
     ratios["BCOEF_X"] = None if hb is None or "bcoef_x" not in pred else hb / pred["bcoef_x"]
     tune_txt = "/".join(
         {"set": "set", "keep current": "keep", "disable (0)": "off"}.get(
@@ -171,6 +176,7 @@ def _row(
         "w_err": werr,
         "tune": tune_txt,
         "ratios": ratios,
+        "got": got,
         "mcoef": mc.get("recommended"),
         "bcoef_x": bx.get("recommended"),
     }
@@ -326,6 +332,19 @@ def main() -> None:
                 f"{_f(q.get(k), '5.2f'):>5s}"
                 for k in ("d1", "d2", "d3", "wind_x", "wind_y", "MCOEF", "BCOEF_X")
             )
+        )
+
+    print()
+    print("achieved 95 % half-widths (d 1/s, wind m/s, MCOEF 1/s, BCOEF_X kg/m^2)")
+    for r in rows:
+        g = r["got"]
+        assert isinstance(g, dict)
+        print(
+            f"{r['vehicle']:20s} {r['flight']:12s} {r['wind']:5s} {r['s']:5.0f} s  "
+            + " ".join(
+                f"{k} {_f(g.get(k), '.4f')}" for k in ("d1", "d2", "wind_x", "wind_y", "MCOEF")
+            )
+            + f" BCOEF_X {_f(g.get('BCOEF_X'), '.1f')}"
         )
 
 
