@@ -175,8 +175,21 @@ def _render(d: dict[str, object]) -> None:
     legs = d["legs"]
     assert isinstance(legs, list)
     lt = Table("start s", "time s", "leg", "why", title="legs")
-    for leg in legs:
-        lt.add_row(f"{leg['start_s']:.1f}", f"{leg['duration_s']:.1f}", leg["kind"], leg["reason"])
+    groups: list[list[dict[str, object]]] = []
+    for leg in legs:  # repeats of one leg in a row: one line
+        if groups and groups[-1][0]["reason"] == leg["reason"]:
+            groups[-1].append(leg)
+        else:
+            groups.append([leg])
+    for g in groups:
+        total = sum(float(str(x["duration_s"])) for x in g)
+        times = f" (x{len(g)})" if len(g) > 1 else ""
+        lt.add_row(
+            f"{float(str(g[0]['start_s'])):.1f}",
+            f"{total:.1f}",
+            str(g[0]["kind"]),
+            f"{g[0]['reason']}{times}",
+        )
     out_console.print(lt)
     air = d["airspeed_range_m_s"]
     assert isinstance(air, list)
