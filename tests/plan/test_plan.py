@@ -435,3 +435,38 @@ def test_tangent_plane_error_is_within_its_stated_bound(r: float) -> None:
         worst = max(worst, math.hypot(dn, de))
     assert worst <= tangent_error(home[0], r)
     assert worst > 0.05 * tangent_error(home[0], r)  # the bound is the error's order, not loose
+
+
+def test_drag_file_and_radius_are_used(tmp_path: Path) -> None:
+    drag = tmp_path / "drag.toml"
+    drag.write_text("[drag]\nd = [0.35, 0.31, 0.0]\n")
+    res = runner.invoke(
+        app,
+        [
+            "plan",
+            "--vehicle",
+            "5inch",
+            "--drag",
+            str(drag),
+            "--for",
+            "drag",
+            "--radius",
+            "12",
+            "--expected-wind",
+            "1.5",
+            "--noise",
+            "0.1,0.01",
+            "-o",
+            str(tmp_path / "r.csv"),
+            "--json",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    exp = {q["quantity"]: q["expected"] for q in d["predicted"]}
+    assert exp["d1"] == 0.35 and exp["d2"] == 0.31
+    assert d["noise"]["sd_m_s2"] == 0.1 and d["noise"]["correlation_time_s"] == 0.01
+    assert d["expected_wind_m_s"] == [1.5, 0.0, 0.0] and d["inside_room"] is True
+    n_head = sum(ln.startswith("#") for ln in (tmp_path / "r.csv").read_text().splitlines())
+    arr = np.loadtxt(tmp_path / "r.csv", delimiter=",", skiprows=n_head + 1)
+    assert np.hypot(arr[:, 1], arr[:, 2]).max() <= 12.0 - 1.0 + 1e-9  # the 1 m margin
