@@ -66,6 +66,7 @@ __all__ = [
 MAX_AIRSPEED = 20.0  # m/s: the fastest airspeed a hint asks for
 DESIGN_SAMPLES = 2048  # samples of a hypothetical flight (scaled to the flight's count)
 PLACEHOLDER = "VEHICLE"  # --vehicle when the log does not name one plan can use
+HOME_PLACEHOLDER = "LAT,LON,ALT"  # --home: a mission is laid out round the take-off point
 
 Predict = Callable[
     [Mapping[str, float], NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]
@@ -293,11 +294,20 @@ class Excitation:
             "autocorrelation of the residuals (the estimator's HAC covariance), headings or "
             "airspeeds spread evenly",
         }
+        replace = []
         if PLACEHOLDER in cmd.split():
-            out["replace"] = (
+            replace.append(
                 f"{PLACEHOLDER}: the vehicle's name (datasets/vehicles) or its vehicle TOML; the "
                 "log does not name one"
             )
+        if HOME_PLACEHOLDER in cmd.split():
+            replace.append(
+                f"{HOME_PLACEHOLDER}: the take-off point (deg, deg, m AMSL) the mission is laid "
+                "out round; add --box X,Y,Z or --radius R for the room you have (plan says how "
+                "long a leg at the speed asked for needs)"
+            )
+        if replace:
+            out["replace"] = "; ".join(replace)
         return out
 
 
@@ -344,7 +354,7 @@ def plan_command(
         if math.isfinite(factor):
             parts.append(f"--duration {max(10.0, math.ceil(factor * airborne_s / 10.0) * 10.0):g}")
     if autopilot in ("px4", "ardupilot"):
-        parts += [f"--autopilot {autopilot}", "-o plan.plan"]
+        parts += [f"--autopilot {autopilot}", f"--home {HOME_PLACEHOLDER}", "-o plan.plan"]
     else:
         parts.append("-o plan.csv")
     return " ".join(parts)

@@ -4,6 +4,8 @@ determines everything gets no hint."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import dataclasses
 import math
 import re
@@ -181,7 +183,8 @@ def test_tune_keep_current_names_what_to_fly() -> None:
     for p in kept:
         assert f"heading span {_span_deg(lg):.0f} deg" in p["reason"], p["reason"]
         assert p["what_to_fly"].startswith("quadlog plan --vehicle synthetic --for tune ")
-        assert "--autopilot px4 -o plan.plan" in p["what_to_fly"]
+        assert "--autopilot px4 --home LAT,LON,ALT -o plan.plan" in p["what_to_fly"]
+    assert "LAT,LON,ALT" in d["what_to_fly"]["replace"]
     need = d["what_to_fly"]["needs"][0]
     if need["airspeed_is"] == "airspeed":  # a determined wind: the figures are airspeeds
         lo, hi = _body_speed(lg, np.array([w[0], w[1], 0.0]))
@@ -285,3 +288,25 @@ def test_flying_the_airspeed_tune_asks_for_sets_every_parameter() -> None:
     assert _body_speed(lg, np.array([w[0], w[1], 0.0]))[1] >= asked
     assert all(p["action"] == "set" for p in fast["parameters"]), fast["parameters"]
     assert fast["what_to_fly"] is None
+
+
+def test_the_hint_is_a_command_plan_runs(tmp_path: Path) -> None:
+    """The hinted command, its placeholders filled in and a room given, is one ``quadlog plan``
+    accepts: every option it names exists and is spelled as plan spells it."""
+    import shlex
+
+    from typer.testing import CliRunner
+
+    from quadlog.cli import app
+
+    lg = _log(speed=1.0, yaw_span=0.1, noise=0.6, model="px4")
+    res = tune([lg], "px4", {"EKF2_MCOEF": 0.15, "EKF2_BCOEF_X": 100.0, "EKF2_BCOEF_Y": 100.0})
+    cmd = res.to_dict()["what_to_fly"]["command"]
+    argv = shlex.split(cmd)[2:]  # past "quadlog plan"
+    argv = ["5inch" if a == "synthetic" else a for a in argv]
+    argv = ["47.397742,8.545594,488" if a == "LAT,LON,ALT" else a for a in argv]
+    argv = [str(tmp_path / a) if a.startswith("plan.") else a for a in argv]
+    argv += ["--radius", "3000", "--max-tilt", "45", "--json"]
+    out = CliRunner().invoke(app, ["plan", *argv])
+    assert out.exit_code == 0, (cmd, out.output)
+    assert (tmp_path / "plan.plan").is_file()
