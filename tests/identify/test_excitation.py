@@ -4,11 +4,10 @@ determines everything gets no hint."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import dataclasses
 import math
 import re
+from pathlib import Path
 from typing import Any
 
 import numpy as np
