@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from quadlog.identify.models import (
     FORMS,
     MIN_FOLDS,
+    ROTOR_FORMS,
     SELECT_TOLERANCE,
     THRUST_MAPS,
     DragModel,
@@ -331,6 +332,7 @@ class Calibration:
             "d": d,
             "d_ci95": ci,
             "c": [float(m.c[a]) if f"c{a + 1}" in sd else None for a in range(3)],
+            "lift": float(m.lift) if "lift" in sd else None,
             "thrust_scale": m.thrust_scale,
             "thrust_input": self.thrust_input,
             "rotor_ref": m.rotor_ref,
@@ -363,7 +365,13 @@ class Calibration:
                 "rotor_input": m.rotor_input,
                 "offsets": m.offset_mode,
                 "wind": "held at the known values",
-                "units": {"d": "1/s", "c": "1/m", "offset": "m/s^2", "wind": "m/s NED"},
+                "units": {
+                    "d": "1/s",
+                    "c": "1/m",
+                    "lift": "1/m",
+                    "offset": "m/s^2",
+                    "wind": "m/s NED",
+                },
             },
             "uncertainty": {
                 "method": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth of the scores; "
@@ -510,8 +518,10 @@ def model_to_toml(
         "axes = [" + ", ".join(f'"{"xyz"[a]}"' for a in m.axes) + "]",
         f"d = {_vec(m.d)}",
     ]
-    if m.form == "quadratic":
+    if m.form in ("quadratic", "aero"):
         lines.append(f"c = {_vec(m.c)}")
+    if m.form == "aero":
+        lines.append(f"lift = {_fmt(m.lift)}")
     if m.thrust_scale is not None:
         lines.append(f"thrust_scale = {_fmt(m.thrust_scale)}")
         lines.append(f"thrust_scale_fitted = {'true' if m.thrust_scale_fitted else 'false'}")
@@ -591,9 +601,7 @@ def calibrate(
             "logs or once per log, in order",
         )
     if opt.model not in (*FORMS, "auto"):
-        raise IdentifyError(
-            "--model", f"must be linear, quadratic, rotor or auto, got {opt.model!r}"
-        )
+        raise IdentifyError("--model", f"must be {', '.join(FORMS)} or auto, got {opt.model!r}")
     if opt.wind:
         raise IdentifyError("--wind", "with --known-wind the wind is held, not fitted")
     if opt.thrust_map not in THRUST_MAPS:
@@ -633,19 +641,19 @@ def calibrate(
         )
     warnings: list[str] = derived_sensor_warnings(logs)
     winds = np.asarray(kw, dtype=np.float64)
-    if opt.model in ("rotor", "auto"):
+    if opt.model in (*ROTOR_FORMS, "auto"):
         no_rot = [lg.source or "log" for lg, d in zip(logs, data, strict=True) if d.rotor is None]
-        if no_rot and opt.model == "rotor":
+        if no_rot and opt.model in ROTOR_FORMS:
             raise IdentifyError(
                 no_rot[0],
-                "--model rotor needs rotor speeds (rotor_speed_*), motor commands "
+                f"--model {opt.model} needs rotor speeds (rotor_speed_*), motor commands "
                 "(motor_command_*) or a thrust (thrust, thrust_normalized); the log has none",
             )
         kinds = {rotor_kind(d.rotor_source) for d in data if d.rotor is not None}
         cols = {d.rotor_source for d in data if rotor_kind(d.rotor_source) == "thrust"}
         if len(kinds) > 1 or len(cols) > 1:
             raise IdentifyError(
-                "--model rotor",
+                f"--model {opt.model}",
                 "the logs' rotor inputs differ (" + ", ".join(sorted(kinds)) + "): one "
                 "rotor_ref needs one input in every log",
             )
@@ -671,7 +679,7 @@ def calibrate(
     model = dataclasses.replace(
         model, heldout_wind_rms=_heldout(data, form, winds, axes, opt.thrust_map, groups, selection)
     )
-    rot_src = data[0].rotor_source if form == "rotor" else None
+    rot_src = data[0].rotor_source if form in ROTOR_FORMS else None
     if model.rotor_input == "motor_commands":
         model = dataclasses.replace(model, command_factor=opt.thrust_model_factor)
         warnings.append(
@@ -682,9 +690,9 @@ def calibrate(
         col = rotor_sum(logs[0], rotor_input="thrust")[2]
         model = dataclasses.replace(model, rotor_thrust=col)
         warnings.append(
-            f"the rotor form's input is the thrust ({col}), omega ~ sqrt(T / T_hover): no "
-            "rotor speeds or motor commands in the logs, so the rotors' lag and any thrust "
-            "the logged one misses (translational lift, a thrust-map error) enter the scale"
+            f"the {form} form's input is the thrust ({col}), omega ~ sqrt(T / T_hover): no "
+            "rotor speeds or motor commands in the logs, so the rotors' lag and a thrust-map "
+            "error enter the scale"
         )
     if model.offset_mode == "group" and model.offset_scatter is not None:
         g0 = model.offset_groups[0]
@@ -701,7 +709,15 @@ def calibrate(
                 + ") is not estimated: every offset group has one flight, so the intervals "
                 "carry no part for it"
             )
-        n_coef = 2 if model.form == "quadratic" else 1
+        # the most flight-level coefficients on one axis (as fit_model counts them)
+        z_terms = ("thrust_scale", "thrust_airspeed", "lift")
+        n_coef = max(
+            sum(
+                n in (f"d{a + 1}", f"c{a + 1}") or (a == 2 and n in z_terms)
+                for n in model.theta_names
+            )
+            for a in model.axes
+        )
         if len(data) - len(model.offset_groups) - n_coef <= 0 and len(lonely) < len(model.axes):
             warnings.append(
                 "too few flights for the parameters to tell the flight-to-flight scatter of "
@@ -714,11 +730,11 @@ def calibrate(
                 f"d{a + 1} is negative ({model.d[a]:.3f} 1/s): the model does not fit this "
                 "axis; it is written as 0 in [drag] d"
             )
-    if model.form == "quadratic":
-        for a in (a for a in model.axes if a < 2 and model.c[a] < 0):
+    if model.form in ("quadratic", "aero"):
+        for a in (a for a in model.axes if f"c{a + 1}" in model.theta_names and model.c[a] < 0):
             warnings.append(
                 f"c{a + 1} is negative ({model.c[a]:.4f} 1/m): bluff-body drag cannot be, so "
-                "the quadratic form does not fit this axis (wrong known wind, frames, or an "
+                f"the {model.form} form does not fit this axis (wrong known wind, frames, or an "
                 "airspeed range too small to tell); compare with --model auto"
             )
     vehicle = next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None)
@@ -907,7 +923,8 @@ class ModelWind:
             "windows": per_log[0] if single else per_log,
             "d": [float(x) if a in m.axes else None for a, x in enumerate(m.d)],
             "d_ci95": _held_ci(m),
-            "c": [float(x) for x in m.c] if m.form == "quadratic" else None,
+            "c": [float(x) for x in m.c] if m.form in ("quadratic", "aero") else None,
+            "lift": float(m.lift) if m.form == "aero" else None,
             "bias": [float(x) for x in (self.offsets[0] if self.offsets else m.offset)]
             if single
             else [[float(x) for x in o] for o in self.offsets],
@@ -994,19 +1011,21 @@ def wind_with_model(
                     f"the model's thrust map is for {thrust_input}, the log gives "
                     f"{have or 'no thrust'}",
                 )
-        if model.form == "rotor":
+        rotor = model.form in ROTOR_FORMS
+        if rotor:
             opt = dataclasses.replace(opt, thrust_model_factor=model.command_factor)
-        rin = (model.rotor_input or "rotor_speeds") if model.form == "rotor" else None
+        rin = (model.rotor_input or "rotor_speeds") if rotor else None
         d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin, model.rotor_thrust)
-        if model.form == "rotor" and d.rotor is None:
+        if rotor and d.rotor is None:
             what = {
                 "motor_commands": "motor commands (motor_command_*)",
                 "thrust": f"the thrust ({model.rotor_thrust})",
             }.get(rin or "", "rotor speeds (rotor_speed_*)")
             raise IdentifyError(
-                lg.source or "log", f"the rotor model was calibrated on {what}: not in the log"
+                lg.source or "log",
+                f"the {model.form} model was calibrated on {what}: not in the log",
             )
-        rot_sources.append(d.rotor_source if model.form == "rotor" else None)
+        rot_sources.append(d.rotor_source if rotor else None)
         if use_z and d.thrust_scale is not None and model.thrust_scale_fitted:
             d = dataclasses.replace(d, thrust_scale=None)
         fits.append(fit_wind(view, d, window))

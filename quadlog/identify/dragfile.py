@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from quadlog.conventions import MAX_DRAG_D
 from quadlog.errors import InvalidValueError
-from quadlog.identify.models import FORMS, THRUST_MAPS, DragModel
+from quadlog.identify.models import FORMS, ROTOR_FORMS, THRUST_MAPS, DragModel
 
 __all__ = ["DragFileError", "read_drag_model", "read_drag_toml"]
 
@@ -128,10 +128,12 @@ def read_drag_model(
         raise DragFileError(str(p), f"[model] axes must be a list of x, y, z, got {axes_raw!r}")
     axes = tuple(sorted("xyz".index(a) for a in axes_raw))
     need = ["d", "offset", "airspeed_range", "covariance_names", "covariance"]
-    if f == "quadratic":
+    if f in ("quadratic", "aero"):
         need.append("c")
-    if f == "rotor":
+    if f in ROTOR_FORMS:
         need.append("rotor_ref")
+    if f == "aero" and 2 in axes:
+        need.append("lift")
     if 2 in axes:
         need.append("thrust_scale")
     # old files have no thrust_map: they read as the scale-only map
@@ -147,7 +149,13 @@ def read_drag_model(
     if missing:
         raise DragFileError(str(p), f"[model] ({f}) is missing {', '.join(missing)}")
     d = np.asarray(_num_list(p, tab, "d"))
-    c = np.asarray(_num_list(p, tab, "c")) if f == "quadratic" else np.zeros(3)
+    c = np.asarray(_num_list(p, tab, "c")) if f in ("quadratic", "aero") else np.zeros(3)
+    lift = 0.0
+    if "lift" in need:
+        x = tab["lift"]
+        if not (isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)):
+            raise DragFileError(str(p), f"[model] lift must be a number (1/m), got {x!r}")
+        lift = float(x)
     off = np.asarray(_num_list(p, tab, "offset"))
     rng = _num_list(p, tab, "airspeed_range", 2)
     names = tab.get("covariance_names")
@@ -187,7 +195,7 @@ def read_drag_model(
         if not (isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)):
             raise DragFileError(str(p), f"[model] thrust_airspeed must be a number, got {x!r}")
         k_tu = float(x)
-    rot_in = tab.get("rotor_input", "rotor_speeds" if f == "rotor" else None)
+    rot_in = tab.get("rotor_input", "rotor_speeds" if f in ROTOR_FORMS else None)
     if rot_in not in (None, "rotor_speeds", "motor_commands", "thrust"):
         raise DragFileError(
             str(p),
@@ -230,6 +238,7 @@ def read_drag_model(
         n_samples=int(tab.get("n_samples", 0)),
         thrust_map=tmap,
         thrust_airspeed=k_tu,
+        lift=lift,
         rotor_input=rot_in if isinstance(rot_in, str) else None,
         command_factor=float(fac),
         rotor_thrust=rot_thr if rot_in == "thrust" and isinstance(rot_thr, str) else None,

@@ -13,7 +13,19 @@ form         ``s``                           ``c_a``
 linear       1                               0          (the paper's ``D``)
 quadratic    1                               fitted     (bluff-body term on ``|u|``, x, y)
 rotor        ``sum(w) / rotor_ref``          0          (rotor drag scales with rotor speed)
+aero         ``sum(w) / rotor_ref``          fitted     (x, y, z) and translational lift on z
 ============ =============================== ==============================================
+
+``aero`` is the RotorPy-class rotor aerodynamics: each rotor's H-force ``-w_i K u_i`` sums to
+``-K sum(w) u`` (the rotor form's term), the parasitic drag ``-c |u| u`` on the airspeed norm,
+and each rotor's translational lift ``k_h (u_x^2 + u_y^2)`` along ``-b3``, which adds
+``-k_L (u_x^2 + u_y^2)`` to ``acc_z`` (``k_L = 4 k_h / m``, 1/m; the rotors' own offsets
+from the centre of mass add only terms in the body rate, ``w x r_i``, that the form leaves
+out). The lift is a thrust the logged (commanded) thrust does not hold: the mixer maps a
+commanded thrust to rotor speeds by ``k w^2`` alone, so ``sqrt(T)`` still gives the rotor
+speeds and the lift is a force of its own on z. The equation of z is then
+
+    acc_z + k_T T = -(d_3 s u_z + c_3 |u| u_z + k_L (u_x^2 + u_y^2)) + b_z
 
 ============ ==================================================================================
 thrust map   the z axis's thrust term (``thrust_map`` of :func:`fit_model`)
@@ -81,6 +93,7 @@ from quadlog.identify.fit import andrews_bandwidth, hac_from_scores, quadratic_t
 __all__ = [
     "FORMS",
     "MIN_FOLDS",
+    "ROTOR_FORMS",
     "SELECT_TOLERANCE",
     "VERTICAL_MIN_RATIO",
     "DragModel",
@@ -100,7 +113,8 @@ __all__ = [
     "select_model",
 ]
 
-FORMS = ("linear", "quadratic", "rotor")
+FORMS = ("linear", "quadratic", "rotor", "aero")
+ROTOR_FORMS = ("rotor", "aero")  # the forms whose linear term scales with the rotor speed
 THRUST_MAPS = ("scale", "airspeed")
 SELECT_TOLERANCE = 0.02  # a richer form must lower the held-out RMS by more than 2 %
 Z95 = 1.959963984540054
@@ -175,6 +189,8 @@ class DragModel:
     flight_groups: tuple[str, ...] = ()
     offset_scatter: NDArray[np.float64] | None = None
     rotor_thrust: str | None = None  # rotor_input "thrust": the thrust column it was fed
+    # 1/m: the aero form's translational lift k_L on z (acc_z gains -k_L (u_x^2 + u_y^2))
+    lift: float = 0.0
     # (3,) m/s: the RMS of the calibration's leave-one-flight-out wind errors per world
     # component (NaN where not estimated; None: too few folds): a new flight's wind variance
     # is at least its square, so that the interval carries the form's misfit the
@@ -245,8 +261,10 @@ class DragModel:
         out = []
         for a in self.axes:
             out.append(f"d{a + 1}")
-            if self.form == "quadratic" and a < 2:
+            if (self.form == "quadratic" and a < 2) or self.form == "aero":
                 out.append(f"c{a + 1}")
+            if self.form == "aero" and a == 2:
+                out.append("lift")
         return out
 
     def theta(self) -> NDArray[np.float64]:
@@ -262,6 +280,8 @@ class DragModel:
                 vals.append(float(self.thrust_scale or 0.0))
             elif n == "thrust_airspeed":
                 vals.append(float(self.thrust_airspeed))
+            elif n == "lift":
+                vals.append(float(self.lift))
             else:
                 arr = self.d if n[0] == "d" else self.c
                 vals.append(float(arr[int(n[1]) - 1]))
@@ -326,8 +346,8 @@ def _check_form(form: str, data: Sequence[ModelData]) -> None:
     if form not in FORMS:
         msg = f"model form must be one of {', '.join(FORMS)}, got {form!r}"
         raise ValueError(msg)
-    if form == "rotor" and any(d.rotor is None for d in data):
-        msg = "the rotor form needs rotor speeds (or motor commands) in every log"
+    if form in ROTOR_FORMS and any(d.rotor is None for d in data):
+        msg = f"the {form} form needs rotor speeds (or motor commands) in every log"
         raise ValueError(msg)
 
 
@@ -336,8 +356,15 @@ def _airspeed(d: ModelData, w: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def lift_term(u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The translational lift's regressor: ``u_x^2 + u_y^2``, the body airspeed in the rotor
+    disc plane squared (``(n, 3)`` in, ``(n,)`` out)."""
+    out: NDArray[np.float64] = u[:, 0] ** 2 + u[:, 1] ** 2
+    return out
+
+
 def _scale(d: ModelData, form: str, rotor_ref: float | None) -> NDArray[np.float64] | float:
-    if form == "rotor":
+    if form in ROTOR_FORMS:
         assert d.rotor is not None and rotor_ref is not None
         out: NDArray[np.float64] = d.rotor / rotor_ref
         return out
@@ -370,7 +397,8 @@ def _axis_design(
     col_of = list(range(nk)) if offset_of is None else [int(g) for g in offset_of]
     n_off = max(col_of) + 1 if col_of else 0
     airspeed_map = a == 2 and thrust_map == "airspeed"
-    quad = form == "quadratic" and a < 2
+    quad = (form == "quadratic" and a < 2) or form == "aero"
+    lift = form == "aero" and a == 2
     names = [f"d{a + 1}"] + ([f"c{a + 1}"] if quad else [])
     # the z offset and a fitted thrust map are collinear when the thrust barely varies (as in
     # level flight): the map absorbs the z offset instead (an error of b_z / g, well under 1 %
@@ -382,6 +410,8 @@ def _axis_design(
         names.append("thrust_scale")
     if airspeed_map:
         names.append("thrust_airspeed")
+    if lift:
+        names.append("lift")
     xs = []
     ys = []
     for k, d in enumerate(data):
@@ -400,6 +430,8 @@ def _axis_design(
         if airspeed_map:
             assert d.thrust is not None
             x = np.column_stack([x, -np.linalg.norm(u, axis=1) * d.thrust])
+        if lift:
+            x = np.column_stack([x, -lift_term(u)])
         xs.append(x)
         ys.append(_target(d, a, None if fit_scale or a != 2 else d.thrust_scale))
     return np.concatenate(xs), np.concatenate(ys), names
@@ -446,7 +478,7 @@ def fit_model(
     n_off = max(col_of) + 1
     fit_scale = 2 in ax and any(d.thrust_scale is None for d in data)
     rotor_ref = None
-    if form == "rotor":
+    if form in ROTOR_FORMS:
         rotor_ref = float(np.median(np.concatenate([np.asarray(d.rotor) for d in data])))
         if not rotor_ref > 0:
             msg = "the rotor speeds' median is not positive"
@@ -525,8 +557,7 @@ def fit_model(
     col_offs = np.zeros((n_off, 3))
     for a in ax:
         d[a] = val[f"d{a + 1}"]
-        if form == "quadratic" and a < 2:
-            c[a] = val[f"c{a + 1}"]
+        c[a] = val.get(f"c{a + 1}", 0.0)
         for g in range(n_off):
             col_offs[g, a] = val.get(f"offset_{'xyz'[a]}[{g}]", 0.0)
     offs = col_offs[col_of]
@@ -586,7 +617,8 @@ def fit_model(
         winds=w,
         thrust_map=thrust_map,
         thrust_airspeed=float(val.get("thrust_airspeed", 0.0)),
-        rotor_input=_rotor_input(data) if form == "rotor" else None,
+        lift=float(val.get("lift", 0.0)),
+        rotor_input=_rotor_input(data) if form in ROTOR_FORMS else None,
         offset_groups=group_names,
         group_offsets=col_offs if groups is not None else None,
         flight_groups=tuple(str(g) for g in groups) if groups is not None else (),
@@ -630,6 +662,8 @@ def predict(
         if a == 2 and model.thrust_airspeed != 0.0:
             assert d.thrust is not None
             p = p - model.thrust_airspeed * np.linalg.norm(u, axis=1) * d.thrust
+        if a == 2 and model.lift != 0.0:
+            p = p - model.lift * lift_term(u)
         ps.append(p)
     return np.stack(ys, axis=1), np.stack(ps, axis=1)
 
@@ -673,8 +707,8 @@ def fit_wind(
     if d.thrust is None and 2 in model.axes:
         msg = "the model has a z axis and the log no thrust input"
         raise ValueError(msg)
-    if model.form == "rotor" and d.rotor is None:
-        msg = "the rotor form needs rotor speeds (or motor commands) in the log"
+    if model.form in ROTOR_FORMS and d.rotor is None:
+        msg = f"the {model.form} form needs rotor speeds (or motor commands) in the log"
         raise ValueError(msg)
     nc = components if components is not None else default_components(model)
     win = _window_index(d.t, window)
@@ -704,7 +738,10 @@ def fit_wind(
     cv = model.c[list(ax)]
     # the airspeed thrust map's k_Tu |u| T on z: e_z gains k_Tu T |u|, G_z gains k_Tu T (v-w)/|u|
     ktu = np.asarray([model.thrust_airspeed if a == 2 else 0.0 for a in ax], dtype=np.float64)
-    nonlinear = model.form == "quadratic" or bool(np.any(ktu != 0.0))
+    # the aero form's translational lift k_L (u_x^2 + u_y^2) on z: e_z gains k_L (u_x^2 +
+    # u_y^2), G_z gains 2 k_L (u_x R[:, 0] + u_y R[:, 1])
+    klv = np.asarray([model.lift if a == 2 else 0.0 for a in ax], dtype=np.float64)
+    nonlinear = model.form in ("quadratic", "aero") or bool(np.any(ktu != 0.0))
     off = model.offset[list(ax)]
     axl = list(ax)
     wind = np.zeros((nw, 3))
@@ -724,6 +761,8 @@ def fit_wind(
         elif name == "thrust_airspeed":
             assert d.thrust is not None
             th_axis[j], th_kind[j] = axl.index(2), _TH_THRUST_U
+        elif name == "lift":
+            th_axis[j], th_kind[j] = axl.index(2), _TH_LIFT
         else:
             th_axis[j] = axl.index(int(name[1]) - 1)
             th_kind[j] = _TH_D if name[0] == "d" else _TH_C
@@ -742,7 +781,7 @@ def fit_wind(
         for _ in range(max_iter):
             it += 1
             gtg, gte, cnt = _wind_normal(
-                d.r, d.v, y, s_c, thrust, ktu, win64, wind, dv, cv, off, ax_arr, nc, stride, nw
+                d.r, d.v, y, s_c, thrust, ktu, klv, win64, wind, dv, cv, off, ax_arr, nc, stride, nw
             )
             if np.any(cnt < 3 * nc):  # a window the subsample misses: all samples
                 break
@@ -762,6 +801,7 @@ def fit_wind(
             s_c,
             thrust,
             ktu,
+            klv,
             win64,
             wind,
             dv,
@@ -852,6 +892,7 @@ def _wind_normal(
     s: NDArray[np.float64],
     thrust: NDArray[np.float64],
     ktu: NDArray[np.float64],
+    klv: NDArray[np.float64],
     win: NDArray[np.int64],
     wind: NDArray[np.float64],
     dv: NDArray[np.float64],
@@ -866,7 +907,9 @@ def _wind_normal(
     pass of the Gauss-Newton step of :func:`fit_wind`. With ``slope_a = d_a s + c_a |u|``,
     ``pred_a = -slope_a u_a + b_a`` and ``G_a = d pred_a / d w = R (slope_a e_a + c_a u_a u /
     |u|) = slope_a R e_a + c_a u_a / |u| (v - w)``, plus ``k_Tu,a T (v - w) / |u|`` with the
-    airspeed thrust map (``pred_z`` has ``- k_Tu |u| T``; ``ktu`` is 0 on the other axes);
+    airspeed thrust map (``pred_z`` has ``- k_Tu |u| T``; ``ktu`` is 0 on the other axes), and
+    ``2 k_L (u_x R e_x + u_y R e_y)`` with the aero form's lift (``pred_z`` has ``- k_L (u_x^2 +
+    u_y^2)``; ``klv`` is ``k_L`` on z, 0 on the other axes);
     ``s`` has one entry per sample or one for all."""
     na = axl.shape[0]
     gtg = np.zeros((nw, nc, nc))
@@ -892,8 +935,10 @@ def _wind_normal(
             if ktu[i] != 0.0:
                 ct = ktu[i] * thrust[k]
                 e += ct * un
+            e += klv[i] * (u[0] * u[0] + u[1] * u[1])
             for j in range(nc):
                 g[j] = slope * r[k, j, a] + (cv[i] * u[a] + ct) * inv * va[j]
+                g[j] += 2.0 * klv[i] * (u[0] * r[k, j, 0] + u[1] * r[k, j, 1])
             for j in range(nc):
                 gte[w, j] += g[j] * e
                 for m in range(nc):
@@ -902,7 +947,7 @@ def _wind_normal(
 
 
 # the kinds of calibrated parameter in ``theta`` (the column of J_theta each contributes)
-_TH_D, _TH_C, _TH_OFFSET, _TH_THRUST, _TH_THRUST_U = 0, 1, 2, 3, 4
+_TH_D, _TH_C, _TH_OFFSET, _TH_THRUST, _TH_THRUST_U, _TH_LIFT = 0, 1, 2, 3, 4, 5
 
 
 @jit
@@ -913,6 +958,7 @@ def _wind_final(
     s: NDArray[np.float64],
     thrust: NDArray[np.float64],
     ktu: NDArray[np.float64],
+    klv: NDArray[np.float64],
     win: NDArray[np.int64],
     wind: NDArray[np.float64],
     dv: NDArray[np.float64],
@@ -935,8 +981,8 @@ def _wind_final(
     scores ``sum_a G_a e_a`` (N, nc), ``|u|`` (N,), per window ``G'G`` (W, nc, nc), ``G'e``
     (W, nc) and ``G' J_theta`` (W, nc, P), and the residual sum of squares per axis (A,).
     ``J_theta``'s column of parameter ``p`` on axis ``th_axis[p]`` is ``s u_a`` (d), ``|u|
-    u_a`` (c), ``-1`` (offset), ``T`` (thrust map) or ``|u| T`` (its airspeed term), by
-    ``th_kind[p]``."""
+    u_a`` (c), ``-1`` (offset), ``T`` (thrust map), ``|u| T`` (its airspeed term) or ``u_x^2 +
+    u_y^2`` (the lift), by ``th_kind[p]``."""
     n = r.shape[0]
     na = axl.shape[0]
     npar = th_axis.shape[0]
@@ -967,9 +1013,11 @@ def _wind_final(
             if ktu[i] != 0.0:
                 ct = ktu[i] * thrust[k]
                 e += ct * un
+            e += klv[i] * (u[0] * u[0] + u[1] * u[1])
             sse[i] += e * e
             for j in range(nc):
                 g[i, j] = slope * r[k, j, a] + (cv[i] * u[a] + ct) * inv * va[j]
+                g[i, j] += 2.0 * klv[i] * (u[0] * r[k, j, 0] + u[1] * r[k, j, 1])
                 sc[k, j] += g[i, j] * e
                 gte[w, j] += g[i, j] * e
             for j in range(nc):
@@ -986,8 +1034,10 @@ def _wind_final(
                 col = -1.0
             elif kind == 3:
                 col = thrust[k]
-            else:
+            elif kind == 4:
                 col = un * thrust[k]
+            else:
+                col = u[0] * u[0] + u[1] * u[1]
             for j in range(nc):
                 gj[w, j, p] += g[i, j] * col
     return sc, unorm, gtg, gte, gj, sse
@@ -1157,7 +1207,7 @@ def select_model(
     wci: dict[str, list[list[list[float]]]] = {}
     skipped: dict[str, str] = {}
     for form in forms:
-        if form == "rotor" and any(dd.rotor is None for dd in data):
+        if form in ROTOR_FORMS and any(dd.rotor is None for dd in data):
             skipped[form] = "no rotor speeds, motor commands or thrust in every log"
             continue
         _, rms[form], west[form], wci[form] = fold_winds(data, form, w, axes, thrust_map, groups)
@@ -1187,7 +1237,8 @@ def select_model(
 
 def model_equation(form: str, thrust_map: str = "scale") -> str:
     """The model's equation in words (for the JSON output)."""
-    s = " sum(w)/rotor_ref" if form == "rotor" else ""
-    q = " + c_a |u| u_a" if form == "quadratic" else ""
+    s = " sum(w)/rotor_ref" if form in ROTOR_FORMS else ""
+    q = " + c_a |u| u_a" if form in ("quadratic", "aero") else ""
+    lift = " [+ k_L (u_x^2 + u_y^2) on z: translational lift]" if form == "aero" else ""
     t = "k_T T + k_Tu |u| T" if thrust_map == "airspeed" else "k_T T"
-    return f"acc_a [+ {t} on z] = -(d_a{s} u_a{q}) + offset_a, u = R^T (v - w)"
+    return f"acc_a [+ {t} on z] = -(d_a{s} u_a{q}{lift}) + offset_a, u = R^T (v - w)"

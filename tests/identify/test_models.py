@@ -180,19 +180,19 @@ def test_model_wso_converges_to_a_constant_wind_on_the_quadratic_model() -> None
     assert est[-1] == pytest.approx(w, abs=0.02)
 
 
-@pytest.mark.parametrize("form", ["linear", "quadratic", "rotor"])
+@pytest.mark.parametrize("form", ["linear", "quadratic", "rotor", "aero"])
 def test_vehicle_toml_round_trip(form: str, tmp_path: Path) -> None:
     from quadlog.identify.calibrate import model_to_toml
     from quadlog.identify.dragfile import read_drag_model
 
-    rotor = form == "rotor"
+    rotor = form in ("rotor", "aero")
     data = [_flight(1, (0.0, 0.0, 0.0), rotor=rotor), _flight(2, (8.0, 0.0, 0.0), rotor=rotor)]
     m = fit_model(data, form, [[0, 0, 0], [8, 0, 0]], axes=(0, 1, 2))
     p = tmp_path / "vehicle.toml"
     p.write_text(model_to_toml(m, "thrust_normalized", 2.5, 'x "quoted"'))
     back, thr_in, mass, name = read_drag_model(p, form)
     assert (thr_in, mass, name) == ("thrust_normalized", 2.5, 'x "quoted"')
-    for f in ("d", "c", "offset", "cov"):
+    for f in ("d", "c", "offset", "cov", "lift"):
         assert np.array_equal(getattr(back, f), getattr(m, f)), f
     assert back.theta_names == m.theta_names and back.axes == m.axes
     assert (back.thrust_scale, back.rotor_ref) == (m.thrust_scale, m.rotor_ref)
