@@ -181,7 +181,8 @@ def _identify_parameters() -> list[inspect.Parameter]:
             None,
             "--model",
             help="linear (default), quadratic (adds the bluff-body term), rotor (rotor-speed "
-            "scaled) or auto (leave-one-flight-out choice); rotor and auto need --known-wind; "
+            "scaled), aero (rotor-speed scaled, bluff-body term and translational lift on z) "
+            "or auto (leave-one-flight-out choice); rotor, aero and auto need --known-wind; "
             "with --drag, the file's form.",
         ),
         opt(

@@ -290,9 +290,9 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     if not isinstance(wind, bool):
         raise PipelineError("logs", "[logs] wind", f"must be true or false, got {wind!r}")
     model = cfg.get("model")
-    if model is not None and model not in ("linear", "quadratic", "rotor", "auto"):
+    if model is not None and model not in ("linear", "quadratic", "rotor", "aero", "auto"):
         raise PipelineError(
-            "logs", "[logs] model", f"must be linear, quadratic, rotor or auto, got {model!r}"
+            "logs", "[logs] model", f"must be linear, quadratic, rotor, aero or auto, got {model!r}"
         )
     family: dict[str, Any] = {}
     kw = cfg.get("known_wind")

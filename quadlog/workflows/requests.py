@@ -52,6 +52,7 @@ class Model(_Choice):
     linear = "linear"
     quadratic = "quadratic"
     rotor = "rotor"
+    aero = "aero"
     auto = "auto"
 
 
@@ -271,10 +272,10 @@ class IdentifyRequest:
     @property
     def kind(self) -> str:
         """``drag`` (the paper's D, linear or quadratic), ``calibration`` (known winds, or
-        ``--model rotor|auto`` which need them) or ``model_wind`` (with ``drag``)."""
+        ``--model rotor|aero|auto`` which need them) or ``model_wind`` (with ``drag``)."""
         if self.drag is not None:
             return "model_wind"
-        if self.known_wind or self.model in (Model.rotor, Model.auto):
+        if self.known_wind or self.model in (Model.rotor, Model.aero, Model.auto):
             return "calibration"
         return "drag"
 

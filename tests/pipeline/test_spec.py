@@ -51,7 +51,7 @@ LOGS = '[logs]\npaths = ["f.parquet"]\n'
         ),
         (
             LOGS + 'model = "cubic"\n',
-            "stage logs: [logs] model: must be linear, quadratic, rotor or auto, got 'cubic'",
+            "stage logs: [logs] model: must be linear, quadratic, rotor, aero or auto, got 'cubic'",
         ),
         (
             LOGS + "known_wind = [1, 2]\n",
