@@ -376,14 +376,16 @@ def wso_model_update(
     x: Vec3,
     dt: float,
     ku: float = 0.0,
+    kl: float = 0.0,
 ) -> Vec3:
-    """One forward-Euler step of the WSO on the force model ``h_i(u) = d_i s u_i + c_i |u| u_i``.
+    """One forward-Euler step of the WSO on the force model ``h_i(u) = d_i s u_i + c_i |u| u_i``
+    (``+ k_L (u_x^2 + u_y^2)`` on z: the aero form's translational lift, ``kl`` 1/m).
 
     ``c`` (1/m) the quadratic coefficients on the airspeed norm, ``s`` the rotor-speed scale
     of the linear term (1 without it); ``d`` and ``L`` come from ``prm``. ``ku`` (1/(m/s)) the
     airspeed thrust map's ``k_u``: the applied thrust is ``f_app (1 + k_u |u|)`` at the
     estimated airspeed. Reduces to the ``wso`` branch of :func:`observer_update` when ``c =
-    0``, ``s = 1`` and ``ku = 0``.
+    0``, ``s = 1``, ``ku = 0`` and ``kl = 0``.
     """
     m = prm[P_MASS]
     d = _v(prm, P_D)
@@ -393,6 +395,8 @@ def wso_model_update(
     uy = mattvec(r, y)
     n = math.sqrt(uy[0] * uy[0] + uy[1] * uy[1] + uy[2] * uy[2])
     h = add3(scale3(s, mul3(d, uy)), scale3(n, mul3(c, uy)))
+    if kl != 0.0:  # the lift is even in u: h_z(u) = -(h_z(-u)) needs its sign turned
+        h = (h[0], h[1], h[2] - kl * (uy[0] * uy[0] + uy[1] * uy[1]))
     a = mul3(l_w, matvec(r, h))
     if ku != 0.0:
         f_app = scale3(1.0 + ku * n, f_app)
@@ -413,14 +417,15 @@ def run_wso_model(
     x0: NDArray[np.float64],
     ku: float = 0.0,
     offset: NDArray[np.float64] | None = None,
+    kl: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Run :func:`wso_model_update` over recorded arrays: ``(N,)`` times (s), ``(N, 3)``
     velocities, ``(N, 4)`` attitudes, ``(N,)`` collective thrust (N, along ``-b3``; times ``1
     + ku |u|`` with the airspeed thrust map) and rotor-speed scale ``s``. ``offset`` (m/s^2,
     body frame): the calibrated model's specific-force offset ``b`` (``acc = ... + b``), a
     force the model holds, applied as ``m R b`` beside the thrust (the model used whole, as
-    identify's wind fit uses it). Returns ``(v_w_hat, x)``, each ``(N, 3)``, at each sample
-    before that sample's update."""
+    identify's wind fit uses it); ``kl`` (1/m) the aero form's translational lift. Returns
+    ``(v_w_hat, x)``, each ``(N, 3)``, at each sample before that sample's update."""
     n = t.shape[0]
     est = np.empty((n, 3))
     xs = np.empty((n, 3))
@@ -442,7 +447,7 @@ def run_wso_model(
                 -fk * r[5] + m * (r[3] * b[0] + r[4] * b[1] + r[5] * b[2]),
                 -fk * r[8] + m * (r[6] * b[0] + r[7] * b[1] + r[8] * b[2]),
             )
-            x = wso_model_update(prm, cc, scale[k], vk, r, f_app, x, t[k + 1] - t[k], ku)
+            x = wso_model_update(prm, cc, scale[k], vk, r, f_app, x, t[k + 1] - t[k], ku, kl)
     return est, xs
 
 

@@ -37,7 +37,12 @@ from quadlog.core.laws import (
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.identify.calibrate import rotor_sum
-from quadlog.identify.models import DragModel, default_components, rotor_from_commands
+from quadlog.identify.models import (
+    ROTOR_FORMS,
+    DragModel,
+    default_components,
+    rotor_from_commands,
+)
 from quadlog.identify.plausible import Plausibility, wind_undetermined
 from quadlog.model.flightlog import FlightLog, implausible
 from quadlog.replay.dragfusion import DRAG_ESTIMATORS, drag_fusion_replays
@@ -226,7 +231,7 @@ def _rotor_scale(log: FlightLog, model: DragModel) -> NDArray[np.float64]:
     """``sum(w) / rotor_ref`` for the rotor form, else ones; ``w`` from what the model was
     calibrated on: rotor speeds, or motor commands through
     :func:`quadlog.identify.models.rotor_from_commands`."""
-    if model.form != "rotor":
+    if model.form not in ROTOR_FORMS:
         return np.ones(len(log))
     if model.rotor_input == "thrust":  # omega ~ sqrt(T / T_hover), no rotor columns logged
         thr, _, _ = rotor_sum(log, rotor_input="thrust", thrust_column=model.rotor_thrust)
@@ -449,7 +454,17 @@ def replay(
             # the model used whole: its specific-force offset is a force the model holds
             offset = np.asarray(model.offset, dtype=np.float64)
             e_buf[:], _ = run_wso_model(
-                prm_w, model.c, t, v, q, thrust, _rotor_scale(log, model), x_init, ku, offset
+                prm_w,
+                model.c,
+                t,
+                v,
+                q,
+                thrust,
+                _rotor_scale(log, model),
+                x_init,
+                ku,
+                offset,
+                model.lift,
             )
         if name in methods:
             for j, c in enumerate("xyz"):

@@ -46,6 +46,7 @@ prediction is scored the same way.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.conventions import G
 from quadlog.core.intervals import paired_gap
 from quadlog.core.laws import METHODS
 from quadlog.core.signal import band_rms, derive_velocity, interp_linear
@@ -158,18 +160,34 @@ def _plant(
     if mass is not None:
         kw["mass"] = float(mass)
     what = f"linear D = {[round(float(x), 4) for x in d]} 1/s"
-    if model is not None and model.form == "quadratic":
+    if model is not None and model.form in ("quadratic", "aero"):
         kw["drag_quadratic"] = np.clip(np.asarray(model.c, dtype=np.float64), 0.0, None)
         kw["drag_quadratic_form"] = "norm"
         what += f", quadratic c |u| u on the airspeed norm, c = {np.round(model.c, 4).tolist()} 1/m"
     veh2 = dataclasses.replace(veh, **kw)
-    if model is not None and model.form == "rotor" and model.rotor_ref is not None:
-        # identify's rotor form: D sum(w) / rotor_ref; the simulator's: D sum(w) / (4 w_hover)
-        scale = 4.0 * veh2.hover_speed / model.rotor_ref
+    if model is not None and model.form in ("rotor", "aero") and model.rotor_ref is not None:
+        # identify's rotor form: D s with s = sum(w) / rotor_ref; the simulator's: D sum(w) /
+        # (4 w_hover). From the thrust s = sqrt(T) / rotor_ref (T in the column's unit) and
+        # sum(w) / (4 w_hover) = sqrt(T / T_hover), so the factor is sqrt(T_hover) / rotor_ref
+        if model.rotor_input == "thrust":
+            t_hover = veh2.mass * G
+            if model.rotor_thrust == "thrust_normalized":
+                t_hover /= 4.0 * veh2.k_f * veh2.rotor_max_speed**2
+            scale = math.sqrt(t_hover) / model.rotor_ref
+            unit = f"sqrt(T) / {model.rotor_ref:.4g}"
+        else:
+            scale = 4.0 * veh2.hover_speed / model.rotor_ref
+            unit = f"sum(w) / {model.rotor_ref:.1f} rad/s"
         veh2 = dataclasses.replace(
             veh2, drag_d=veh2.drag_d * scale, drag_rotor_speed_dependent=True
         )
-        what += f", scaled by rotor speed (sum(w) / {model.rotor_ref:.1f} rad/s)"
+        what += f", scaled by rotor speed ({unit})"
+    if model is not None and model.form == "aero" and model.lift > 0:
+        # the aero form's k_L (u_x^2 + u_y^2) on z is the plant's per-rotor translational lift
+        # k_h (u_ix^2 + u_iy^2), k_L = 4 k_h / m
+        plant = dataclasses.replace(veh2.plant, translational_lift=model.lift * veh2.mass / 4.0)
+        veh2 = dataclasses.replace(veh2, plant=plant)
+        what += f", translational lift k_L = {model.lift:.4g} 1/m"
     return veh2, what
 
 
