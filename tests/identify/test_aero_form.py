@@ -24,6 +24,7 @@ import pytest
 from numpy.typing import NDArray
 
 from quadlog.conventions import G
+from quadlog.core.laws import law_params, run_wso_model
 from quadlog.core.rotations import quat_to_rot
 from quadlog.identify.calibrate import Calibration
 from quadlog.identify.models import ModelData, fit_model, fit_wind, predict
@@ -168,3 +169,44 @@ def test_noise_free_flights_recover_the_plant_and_extrapolate(tmp_path: Path) ->
             err[form][w] = abs(raw - w) / w
     assert err["aero"][4.0] < 0.01 and err["aero"][12.0] < 0.01, err
     assert err["rotor"][12.0] > 0.05, err
+
+
+def test_model_wso_holds_the_true_wind_on_the_aero_force_exactly() -> None:
+    """The WSO on the aero force (lift included) started at the true wind stays there to
+    rounding on velocities integrated (forward Euler, the observer's own step) from that
+    force: ``mu`` then moves by ``-L (v_{k+1} - v_k)`` exactly. The lift is even in the
+    airspeed, the rest odd: with its sign wrong (or the lift left out) the estimate moves."""
+    m, dt, n = 0.5, 0.002, 4000
+    d = np.array([0.45, 0.45, 0.88])
+    c = np.array([0.01, 0.01, 0.02])
+    kl, w = 0.027, np.array([8.0, -2.0, 0.3])
+    t = np.asarray(np.arange(n) * dt, dtype=np.float64)
+    roll, pitch = 0.1 * np.sin(2.1 * t), -0.3 + 0.1 * np.sin(1.3 * t)
+    q = np.stack(
+        [
+            np.cos(roll / 2) * np.cos(pitch / 2),
+            np.sin(roll / 2) * np.cos(pitch / 2),
+            np.cos(roll / 2) * np.sin(pitch / 2),
+            -np.sin(roll / 2) * np.sin(pitch / 2),
+        ],
+        axis=1,
+    )
+    r = quat_to_rot(q)
+    s = np.asarray(1.0 + 0.1 * np.sin(0.7 * t), dtype=np.float64)
+    thrust = np.asarray(m * G * (1.1 + 0.1 * np.sin(1.7 * t)), dtype=np.float64)
+    v = np.zeros((n, 3))
+    v[0] = [1.0, 0.5, 0.0]
+    for k in range(n - 1):
+        u = r[k].T @ (v[k] - w)
+        h = d * s[k] * u + c * np.linalg.norm(u) * u
+        h[2] += kl * (u[0] ** 2 + u[1] ** 2)
+        f = -m * r[k] @ h - thrust[k] * r[k][:, 2] + np.array([0.0, 0.0, m * G])
+        v[k + 1] = v[k] + dt * f / m
+    l_w = np.array([0.5, 0.6, 0.7])
+    prm = law_params(m, [1, 1, 1], [1, 1, 1], d, l_wso=l_w.tolist())
+    x0 = w - l_w * v[0]
+    est, _ = run_wso_model(prm, c, t, v, q, thrust, s, x0, 0.0, None, kl)
+    assert float(np.max(np.abs(est - w))) < 1e-9
+    for wrong in (0.0, -kl):
+        est_w, _ = run_wso_model(prm, c, t, v, q, thrust, s, x0, 0.0, None, wrong)
+        assert float(np.max(np.abs(est_w - w))) > 0.05
