@@ -26,11 +26,12 @@ from quadlog.identify.models import (
     SELECT_TOLERANCE,
     THRUST_MAPS,
     DragModel,
+    FormsWind,
     ModelData,
     ModelSelection,
     WindFit,
     fit_model,
-    fit_wind,
+    fit_wind_forms,
     fold_winds,
     heldout_wind_rms,
     loo_folds,
@@ -364,6 +365,9 @@ class Calibration:
                 "axes": ["xyz"[a] for a in m.axes],
                 "rotor_input": m.rotor_input,
                 "offsets": m.offset_mode,
+                # written with the model (vehicle.toml [model.tied.FORM]): a new flight's
+                # wind is fitted with each too and its interval widened to cover theirs
+                "tied_forms": [t.form for t in m.tied],
                 "wind": "held at the known values",
                 "units": {
                     "d": "1/s",
@@ -504,7 +508,8 @@ def model_to_toml(
     m: DragModel, thrust_input: str | None, mass: float | None, vehicle: str | None
 ) -> str:
     """``vehicle.toml``: an extended ``drag.toml`` (its ``[drag] d`` is the linear part, so
-    readers of the old file still read it), with the model in ``[model]``."""
+    readers of the old file still read it), with the model in ``[model]`` and each form
+    that tied with it in ``--model auto``'s selection in ``[model.tied.FORM]``."""
     lin = [max(float(x), 0.0) if a in m.axes else 0.0 for a, x in enumerate(m.d)]
     lines = [
         "# Vehicle drag model calibrated by quadlog identify --known-wind.",
@@ -514,6 +519,36 @@ def model_to_toml(
         f'model = "{m.form}"',
         "",
         "[model]",
+        *_model_lines(m, thrust_input),
+    ]
+    for t in m.tied:
+        lines += [
+            "",
+            "# a form that scored alike in the selection: a new flight's wind is fitted with it",
+            "# too and the interval widened to cover its (identify --drag --wind)",
+            f"[model.tied.{t.form}]",
+            *_model_lines(t, thrust_input),
+        ]
+    lines += [
+        "",
+        "[calibration]",
+        "flights = [" + ", ".join(toml_string(s) for s in m.flights) + "]",
+        "known_wind = ["
+        + ", ".join(_vec(w) for w in (m.winds if m.winds is not None else []))
+        + "]",
+        "",
+        "[vehicle]",
+    ]
+    if vehicle:
+        lines.append(f"name = {toml_string(vehicle)}")
+    if mass is not None:
+        lines.append(f"mass = {_fmt(mass)}")
+    return "\n".join(lines) + "\n"
+
+
+def _model_lines(m: DragModel, thrust_input: str | None) -> list[str]:
+    """The keys of one model's table in ``vehicle.toml``."""
+    lines = [
         f'form = "{m.form}"',
         "axes = [" + ", ".join(f'"{"xyz"[a]}"' for a in m.axes) + "]",
         f"d = {_vec(m.d)}",
@@ -566,20 +601,8 @@ def model_to_toml(
         "covariance_names = [" + ", ".join(toml_string(n) for n in m.theta_names) + "]",
         "covariance = [" + ", ".join(_vec(row) for row in m.cov) + "]",
         f"n_samples = {m.n_samples}",
-        "",
-        "[calibration]",
-        "flights = [" + ", ".join(toml_string(s) for s in m.flights) + "]",
-        "known_wind = ["
-        + ", ".join(_vec(w) for w in (m.winds if m.winds is not None else []))
-        + "]",
-        "",
-        "[vehicle]",
     ]
-    if vehicle:
-        lines.append(f"name = {toml_string(vehicle)}")
-    if mass is not None:
-        lines.append(f"mass = {_fmt(mass)}")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def calibrate(
@@ -672,27 +695,37 @@ def calibrate(
         for f, why in selection.skipped.items():
             warnings.append(f"--model auto: {f} not tried: {why}")
         warnings += _tie_warnings(selection, [lg.source or "log" for lg in logs], winds)
-    try:
-        model = fit_model(data, form, winds, axes, opt.thrust_map, groups)
-    except ValueError as err:
-        raise IdentifyError("identify", str(err)) from None
-    model = dataclasses.replace(
-        model, heldout_wind_rms=_heldout(data, form, winds, axes, opt.thrust_map, groups, selection)
-    )
+
+    def fitted(f: str) -> DragModel:
+        try:
+            out = fit_model(data, f, winds, axes, opt.thrust_map, groups)
+        except ValueError as err:
+            raise IdentifyError("identify", str(err)) from None
+        held = _heldout(data, f, winds, axes, opt.thrust_map, groups, selection)
+        out = dataclasses.replace(out, heldout_wind_rms=held)
+        if out.rotor_input == "motor_commands":
+            out = dataclasses.replace(out, command_factor=opt.thrust_model_factor)
+        if out.rotor_input == "thrust":
+            out = dataclasses.replace(out, rotor_thrust=rotor_sum(logs[0], rotor_input="thrust")[2])
+        return out
+
+    model = fitted(form)
+    if selection is not None:
+        # the forms that tie with the chosen one travel with it: a new flight's wind is
+        # fitted with each and the interval carries their spread (fit_wind_forms)
+        others = [f for f in selection.tied() if f != form]
+        model = dataclasses.replace(model, tied=tuple(fitted(f) for f in others))
     rot_src = data[0].rotor_source if form in ROTOR_FORMS else None
     if model.rotor_input == "motor_commands":
-        model = dataclasses.replace(model, command_factor=opt.thrust_model_factor)
         warnings.append(
             f"the rotor form's input is {rot_src}: no rotor speeds in the logs, so a motor's "
             "lag behind its command and any error of the thrust model enter the scale"
         )
     if model.rotor_input == "thrust":
-        col = rotor_sum(logs[0], rotor_input="thrust")[2]
-        model = dataclasses.replace(model, rotor_thrust=col)
         warnings.append(
-            f"the {form} form's input is the thrust ({col}), omega ~ sqrt(T / T_hover): no "
-            "rotor speeds or motor commands in the logs, so the rotors' lag and a thrust-map "
-            "error enter the scale"
+            f"the {form} form's input is the thrust ({model.rotor_thrust}), omega ~ "
+            "sqrt(T / T_hover): no rotor speeds or motor commands in the logs, so the rotors' "
+            "lag and a thrust-map error enter the scale"
         )
     if model.offset_mode == "group" and model.offset_scatter is not None:
         g0 = model.offset_groups[0]
@@ -777,8 +810,42 @@ class ModelWind:
     rotor_sources: list[str | None] = dataclasses.field(default_factory=list)  # per log
     groups: list[str | None] = dataclasses.field(default_factory=list)  # per log (None: per-flight)
     offsets: list[NDArray[np.float64]] = dataclasses.field(default_factory=list)  # held, per log
+    # per log: the wind with the chosen form and each tied one (fits[i] is forms[i].fit)
+    forms: list[FormsWind] = dataclasses.field(default_factory=list)
 
-    def _window(self, wf: WindFit, k: int) -> dict[str, Any]:
+    def _forms(self, fw: FormsWind | None, k: int) -> dict[str, Any] | None:
+        """Window ``k``'s winds with the forms tied with the chosen one, and the chosen
+        form's own interval before it was widened to cover theirs."""
+        if fw is None or not fw.tied:
+            return None
+        nc = fw.own.components
+        b = self.bounds
+
+        def one(wf: WindFit) -> dict[str, Any] | None:
+            ci = wf.ci95()[k]
+            w = wf.wind[k]
+            if math.hypot(w[0], w[1]) > b.max_wind_horizontal or abs(w[2]) > b.max_wind_vertical:
+                return None  # beyond the physical bounds: no number
+            return {
+                "wind": [float(x) for x in wf.wind[k, :nc]] + [None] * (3 - nc),
+                "wind_ci95": [
+                    [float(a), float(b)] if math.isfinite(a) and math.isfinite(b) else None
+                    for a, b in ci[:nc]
+                ]
+                + [None] * (3 - nc),
+            }
+
+        return {
+            "chosen": self.model.form,
+            "chosen_own": one(fw.own),
+            "tied": {f: one(wf) for f, wf in fw.tied.items()},
+            "note": "a tied form's entry is null where its wind is beyond the physical bounds",
+            "interval": "the chosen form's 95 % interval widened (symmetrically about its "
+            "wind) to cover every tied form's: the forms scored alike on the calibration's "
+            "held-out winds, so which of them holds here is not known",
+        }
+
+    def _window(self, wf: WindFit, k: int, fw: FormsWind | None = None) -> dict[str, Any]:
         b = self.bounds
         ci_max, h_max, v_max = b.max_wind_ci, b.max_wind_horizontal, b.max_wind_vertical
         extrapolation = b.extrapolation
@@ -846,6 +913,7 @@ class ModelWind:
                     else None
                     for i in range(nc)
                 ],
+                "forms": self._forms(fw, k),
             },
             "airspeed_p95": float(wf.airspeed_p95[k]),
             "airspeed_p95_far": None
@@ -853,6 +921,8 @@ class ModelWind:
             else float(wf.airspeed_p95_far[k]),
             "airspeed_p5_far": None if wf.airspeed_p5_far is None else float(wf.airspeed_p5_far[k]),
             "n_samples": int(wf.n_samples[k]),
+            # the tied forms' winds beside a printed wind only (else under raw)
+            "forms": None if reasons else self._forms(fw, k),
         }
 
     def __repr__(self) -> str:
@@ -878,8 +948,9 @@ class ModelWind:
 
         rows = []
         for k, wf in enumerate(self.fits):
+            fw = self.forms[k] if self.forms else None
             for j in range(wf.wind.shape[0]):
-                w = self._window(wf, j)
+                w = self._window(wf, j, fw)
                 vals = w["wind"] or [None, None, None]
                 cis = w["wind_ci95"] or [None, None, None]
                 row: dict[str, Any] = {"log": self.sources[k], "t0": w["t"][0], "t1": w["t"][1]}
@@ -894,8 +965,9 @@ class ModelWind:
     def to_dict(self) -> dict[str, Any]:
         m = self.model
         per_log = []
-        for wf in self.fits:
-            wins = [self._window(wf, k) for k in range(wf.wind.shape[0])]
+        for i, wf in enumerate(self.fits):
+            fw = self.forms[i] if self.forms else None
+            wins = [self._window(wf, k, fw) for k in range(wf.wind.shape[0])]
             per_log.append(wins)
         one = [w[0] if len(w) == 1 else None for w in per_log]
         windowed = any(len(w) > 1 for w in per_log)
@@ -944,6 +1016,7 @@ class ModelWind:
                 "held": "coefficients, thrust map and offset from " + self.model_file,
                 "rotor_input": m.rotor_input,
                 "offsets": m.offset_mode,
+                "tied_forms": [t.form for t in m.tied],
                 "wind": "fitted (Gauss-Newton)",
                 "calibrated_airspeed_range": list(m.airspeed_range),
                 "units": {"wind": "m/s NED", "airspeed": "m/s"},
@@ -956,6 +1029,12 @@ class ModelWind:
                     "(" + ", ".join(f"{x:.3g}" for x in m.heldout_wind_rms) + " m/s)"
                     if m.heldout_wind_rms is not None
                     else "(none: fewer than 3 left-out flights)"
+                )
+                + (
+                    "; widened to cover the 95 % intervals of the forms tied with it in the "
+                    "selection (" + ", ".join(t.form for t in m.tied) + "; each window's forms)"
+                    if m.tied
+                    else ""
                 ),
                 "level": 0.95,
             },
@@ -991,6 +1070,7 @@ def wind_with_model(
     rot_sources: list[str | None] = []
     groups: list[str | None] = []
     held: list[NDArray[np.float64]] = []
+    forms: list[FormsWind] = []
     for lg, group in zip(logs, per_log, strict=True):
         try:
             view = model.for_group(group)
@@ -1011,24 +1091,31 @@ def wind_with_model(
                     f"the model's thrust map is for {thrust_input}, the log gives "
                     f"{have or 'no thrust'}",
                 )
-        rotor = model.form in ROTOR_FORMS
-        if rotor:
-            opt = dataclasses.replace(opt, thrust_model_factor=model.command_factor)
-        rin = (model.rotor_input or "rotor_speeds") if rotor else None
-        d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin, model.rotor_thrust)
+        # the rotor input of the rotor-scaled form among the chosen and the tied ones (all
+        # calibrated on the same flights: one input)
+        rm = next((x for x in (model, *model.tied) if x.form in ROTOR_FORMS), None)
+        rotor = rm is not None
+        if rm is not None:
+            opt = dataclasses.replace(opt, thrust_model_factor=rm.command_factor)
+        rin = (rm.rotor_input or "rotor_speeds") if rm is not None else None
+        rthr = rm.rotor_thrust if rm is not None else None
+        d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin, rthr)
         if rotor and d.rotor is None:
             what = {
                 "motor_commands": "motor commands (motor_command_*)",
-                "thrust": f"the thrust ({model.rotor_thrust})",
+                "thrust": f"the thrust ({rthr})",
             }.get(rin or "", "rotor speeds (rotor_speed_*)")
             raise IdentifyError(
                 lg.source or "log",
-                f"the {model.form} model was calibrated on {what}: not in the log",
+                f"the {rm.form if rm else model.form} model was calibrated on {what}: not in "
+                "the log",
             )
-        rot_sources.append(d.rotor_source if rotor else None)
+        rot_sources.append(d.rotor_source if model.form in ROTOR_FORMS else None)
         if use_z and d.thrust_scale is not None and model.thrust_scale_fitted:
             d = dataclasses.replace(d, thrust_scale=None)
-        fits.append(fit_wind(view, d, window))
+        fw = fit_wind_forms(view, d, window)
+        fits.append(fw.fit)
+        forms.append(fw)
     return ModelWind(
         model,
         fits,
@@ -1039,4 +1126,5 @@ def wind_with_model(
         rot_sources,
         groups,
         held,
+        forms,
     )

@@ -8,6 +8,7 @@ line naming the file and what is wrong.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tomllib
@@ -115,6 +116,28 @@ def read_drag_model(
         return m, None, mass_f, name
     if not isinstance(tab, dict):
         raise DragFileError(str(p), "[model] must be a table")
+    m, thr_in = _parse_model(p, tab, form)
+    tied_tab = tab.get("tied", {})
+    if not isinstance(tied_tab, dict):
+        raise DragFileError(str(p), "[model] tied must be a table of [model.tied.FORM] tables")
+    tied = []
+    for key, sub in tied_tab.items():
+        where = f"[model.tied.{key}]"
+        if not isinstance(sub, dict):
+            raise DragFileError(str(p), f"{where} must be a table")
+        try:
+            t, _ = _parse_model(p, sub, key)
+        except DragFileError as err:  # the same checks, named for the tied form's table
+            raise DragFileError(str(p), err.reason.replace("[model]", where)) from None
+        if t.axes != m.axes or t.offset_groups != m.offset_groups:
+            raise DragFileError(str(p), f"{where} must have the axes and offset groups of [model]")
+        tied.append(t)
+    return dataclasses.replace(m, tied=tuple(tied)), thr_in, mass_f, name
+
+
+def _parse_model(p: Path, tab: dict[str, Any], form: str | None) -> tuple[DragModel, str | None]:
+    """One model table of ``vehicle.toml`` (``[model]`` or a tied form's) and its thrust
+    input column."""
     f = tab.get("form")
     if f not in FORMS:
         raise DragFileError(str(p), f"[model] form must be one of {', '.join(FORMS)}, got {f!r}")
@@ -245,7 +268,7 @@ def read_drag_model(
         heldout_wind_rms=None if ho is None else np.asarray(ho, dtype=np.float64),
         **groups,
     )
-    return m, thr_in if isinstance(thr_in, str) else None, mass_f, name
+    return m, thr_in if isinstance(thr_in, str) else None
 
 
 def _groups(p: Path, tab: dict[str, object], n_flights: int, names: list[str]) -> dict[str, Any]:

@@ -97,12 +97,14 @@ __all__ = [
     "SELECT_TOLERANCE",
     "VERTICAL_MIN_RATIO",
     "DragModel",
+    "FormsWind",
     "ModelData",
     "ModelSelection",
     "WindFit",
     "default_components",
     "fit_model",
     "fit_wind",
+    "fit_wind_forms",
     "fold_winds",
     "heldout_wind_rms",
     "loo_folds",
@@ -196,6 +198,10 @@ class DragModel:
     # is at least its square, so that the interval carries the form's misfit the
     # calibration flights themselves show
     heldout_wind_rms: NDArray[np.float64] | None = None
+    # the forms that tied with this one in ``--model auto``'s selection (each calibrated on
+    # the same flights): a new flight's wind is fitted with each of them too, and this
+    # form's interval widened to cover theirs (:func:`fit_wind_forms`)
+    tied: tuple[DragModel, ...] = ()
 
     @property
     def offset_mode(self) -> str:
@@ -241,6 +247,7 @@ class DragModel:
             offset=self.group_offsets[g].copy(),
             theta_names=names,
             cov=self.cov[np.ix_(keep, keep)],
+            tied=tuple(t.for_group(group) for t in self.tied),
         )
 
     def thrust_airspeed_relative(self) -> tuple[float, float] | None:
@@ -866,6 +873,59 @@ def fit_wind(
         airspeed_p95_far=far,
         airspeed_p5_far=far_low,
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class FormsWind:
+    """A flight's wind with the chosen form and with each form tied with it: ``fit`` the
+    chosen form's, its interval widened (where the tied forms reach beyond it) to cover
+    every tied form's 95 % interval, the far-end airspeeds judged with that interval;
+    ``own`` the chosen form's before the widening; ``tied`` each tied form's (by name)."""
+
+    fit: WindFit
+    own: WindFit
+    tied: dict[str, WindFit]
+
+
+def fit_wind_forms(model: DragModel, d: ModelData, window: float | None = None) -> FormsWind:
+    """:func:`fit_wind` with ``model`` and with each of ``model.tied``; the model-form
+    uncertainty carried into the interval: per window and component, the chosen form's
+    standard deviation is raised to ``max_f (|w_f - w| + z sd_f) / z`` (``z`` the 95 %
+    quantile), the smallest symmetric interval about the chosen wind that covers every tied
+    form's 95 % interval (the covariance scaled by it, so its correlations stay), and the
+    calibrated-range gate's far-end airspeeds recomputed with it. Without tied forms ``fit``
+    is ``own``."""
+    own = fit_wind(model, d, window)
+    tied = {t.form: fit_wind(t, d, window, components=own.components) for t in model.tied}
+    if not tied:
+        return FormsWind(own, own, {})
+    nc = own.components
+    cov = own.cov.copy()
+    assert own.airspeed_p95_far is not None and own.airspeed_p5_far is not None
+    far, far_low = own.airspeed_p95_far.copy(), own.airspeed_p5_far.copy()
+    ends = np.cumsum(own.n_samples)
+    starts = ends - own.n_samples
+    for k in range(own.wind.shape[0]):
+        sd = np.sqrt(np.clip(np.diag(cov[k])[:nc], 0.0, None))
+        if not np.all(np.isfinite(sd)):
+            continue
+        need = sd.copy()
+        for tf in tied.values():
+            sd_t = np.sqrt(np.clip(np.diag(tf.cov[k])[:nc], 0.0, None))
+            reach = (np.abs(tf.wind[k, :nc] - own.wind[k, :nc]) + Z95 * sd_t) / Z95
+            need = np.where(np.isfinite(reach), np.maximum(need, reach), np.inf)
+        if not np.all(np.isfinite(need)):
+            cov[k, :nc, :nc] = np.diag(np.full(nc, np.inf))
+            far[k], far_low[k] = np.inf, 0.0
+            continue
+        f = np.divide(need, sd, out=np.ones(nc), where=sd > 0)
+        cov[k, :nc, :nc] *= np.outer(f, f)
+        for j in np.flatnonzero(sd == 0):  # no variance of its own: the tied forms' reach
+            cov[k, j, j] = need[j] ** 2
+        i0, i1 = int(starts[k]), int(ends[k])
+        far[k], far_low[k] = _far_airspeeds(d.v[i0:i1], own.wind[k], Z95 * need)
+    fit = dataclasses.replace(own, cov=cov, airspeed_p95_far=far, airspeed_p5_far=far_low)
+    return FormsWind(fit, own, tied)
 
 
 def _far_airspeeds(
