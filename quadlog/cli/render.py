@@ -178,6 +178,12 @@ def _render_calibration(d: dict[str, Any]) -> None:
             werr = sel["mean_wind_error_m_s"][f]
             say(f"held-out RMS {f}: {v:.4f} m/s^2; held-out wind error {werr:.3f} m/s")
         say(f"--model auto chose {sel['chosen']} by the held-out {sel['score']} error")
+    tied = d["model"].get("tied_forms") or []
+    if tied:
+        say(
+            f"tied with {d['model']['form']} and written with it: {', '.join(tied)} (a new "
+            "flight's wind is fitted with each too, its interval widened to cover theirs)"
+        )
 
 
 def _render_model_wind(d: dict[str, Any]) -> None:
@@ -199,6 +205,18 @@ def _render_model_wind(d: dict[str, Any]) -> None:
                 "-" if c is None else f"{c[0]:.2f} .. {c[1]:.2f}" for c in w_["wind_ci95"]
             )
             say(f"wind t {span} (NED, m/s): [{txt}] (95 %: {cis})")
+        forms = w_.get("forms")
+        if forms:
+            for f, e in [(forms["chosen"] + " alone", forms["chosen_own"]), *forms["tied"].items()]:
+                if e is None:
+                    say(f"  form {f}: beyond the physical bounds")
+                    continue
+                txt = ", ".join("-" if x is None else f"{x:.2f}" for x in e["wind"])
+                cis = "; ".join(
+                    "-" if c is None else f"{c[0]:.2f} .. {c[1]:.2f}" for c in e["wind_ci95"]
+                )
+                say(f"  form {f}: [{txt}] (95 %: {cis})")
+            say("  the interval covers every tied form's: the calibration cannot tell them apart")
 
 
 def render_tune(ans: TuneAnswer) -> None:
