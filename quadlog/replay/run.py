@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.conventions import MAX_DRAG_D
+from quadlog.conventions import MAX_DRAG_D, G
 from quadlog.core.laws import (
     METHODS,
     P_L_WSO,
@@ -225,6 +225,23 @@ def _calibrated_thrust(
     return raw * model.thrust_scale, (
         f"{thrust_input} x {model.thrust_scale:.6g}, the calibrated thrust map"
     )
+
+
+def sensor_offset(
+    t: NDArray[np.float64],
+    v: NDArray[np.float64],
+    r: NDArray[np.float64],
+    acc: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The accelerometer's own constant offset on a flight (m/s^2, body): the time mean of
+    ``acc - R^T (dv/dt - g e3)``. The specific force is ``R^T (dv/dt - g e3)`` whatever the
+    forces are, so what the accelerometer reads beyond it is a sensor error, not a force;
+    needs no force model (``dv/dt`` by central differences)."""
+    vdot = np.gradient(v, t, axis=0)
+    sf = np.einsum("nji,nj->ni", r, vdot - np.array([0.0, 0.0, G]))
+    dt = np.gradient(t)
+    out: NDArray[np.float64] = np.sum((acc - sf) * dt[:, None], axis=0) / float(np.sum(dt))
+    return out
 
 
 def _rotor_scale(log: FlightLog, model: DragModel) -> NDArray[np.float64]:
@@ -451,8 +468,23 @@ def replay(
             ku = 0.0
             if thrust_kind == "calibrated_map" and model.thrust_scale:
                 ku = model.thrust_airspeed / model.thrust_scale
-            # the model used whole: its specific-force offset is a force the model holds
+            # the model used whole: its specific-force offset, less the part that is the
+            # accelerometer's own (a sensor error moves no air: the WSO sees forces through
+            # the velocity), is a force the model holds (a thrust-map error, a thrust axis
+            # off the body axis)
             offset = np.asarray(model.offset, dtype=np.float64)
+            if log.has("acc"):
+                own = sensor_offset(t, v, r, np.asarray(log.vec("acc"), dtype=np.float64))
+                own = np.where([a in model.axes for a in range(3)], own, 0.0)
+                warnings.append(
+                    "wso (calibrated model): of the model's offset ["
+                    + ", ".join(f"{x:.3f}" for x in offset)
+                    + "] m/s^2 the accelerometer's own on this flight (the mean of acc - R^T "
+                    "(dv/dt - g e3)), ["
+                    + ", ".join(f"{x:.3f}" for x in own)
+                    + "], is a sensor error; the rest is applied as a force"
+                )
+                offset = offset - own
             e_buf[:], _ = run_wso_model(
                 prm_w,
                 model.c,

@@ -111,10 +111,15 @@ def test_aero_vehicle_toml_round_trip(tmp_path: Path) -> None:
         read_drag_model(p)
 
 
-def _noise_free(winds: tuple[float, ...]) -> dict[float, FlightLog]:
-    """The calibration study's flights (baseline controller, its offset) without any noise
-    or random bias: only the collective thrust logged."""
+def _noise_free(
+    winds: tuple[float, ...], offset: NDArray[np.float64] = OFFSET, thrust_error: float = 0.0
+) -> dict[float, FlightLog]:
+    """The calibration study's flights (baseline controller, an accelerometer offset) without
+    any noise or random bias: only the collective thrust logged; ``thrust_error`` the plant's
+    thrust over the one the controller's map assumes, less 1 (``[plant] thrust_map_error``)."""
     sc = load_scenario("calibration-study")
+    plant = dataclasses.replace(sc.vehicle.plant, thrust_map_error=thrust_error)
+    sc = dataclasses.replace(sc, vehicle=dataclasses.replace(sc.vehicle, plant=plant))
     sens = dataclasses.replace(
         sc.sensors,
         pos_noise=0.0,
@@ -123,7 +128,7 @@ def _noise_free(winds: tuple[float, ...]) -> dict[float, FlightLog]:
         gyro_bias=0.0,
         acc_noise=0.0,
         acc_bias=0.0,
-        acc_offset=tuple(OFFSET.tolist()),
+        acc_offset=tuple(offset.tolist()),
     )
     out = {}
     for w in winds:
@@ -210,3 +215,38 @@ def test_model_wso_holds_the_true_wind_on_the_aero_force_exactly() -> None:
     for wrong in (0.0, -kl):
         est_w, _ = run_wso_model(prm, c, t, v, q, thrust, s, x0, 0.0, None, wrong)
         assert float(np.max(np.abs(est_w - w))) > 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["accelerometer", "thrust"])
+def test_the_wso_holds_only_the_part_of_the_offset_that_is_a_force(
+    case: str, tmp_path: Path
+) -> None:
+    """An accelerometer offset moves no air: the WSO (which sees forces through the velocity)
+    must not apply it, while a thrust-map error (the plant's thrust 5 % above the logged
+    one: a z offset of -0.48 m/s^2 in the fit, a real force) it must. The calibration cannot
+    tell the two apart, the flight's own velocity can (replay.run.sensor_offset): the WSO's
+    calm wind within 0.05 m/s in both cases (applying the whole offset gave -0.82, +0.68,
+    -0.28 m/s with the accelerometer offset; applying none, -0.54 m/s vertical with the
+    thrust error)."""
+    from quadlog.workflows.replay import replay_log
+    from quadlog.workflows.requests import ReplayRequest
+
+    if case == "accelerometer":
+        logs = _noise_free((0.0, 4.0))
+    else:
+        logs = _noise_free((0.0, 4.0), offset=np.zeros(3), thrust_error=0.05)
+    kw = ((0.0, 0.0, 0.0), (4.0, 0.0, 0.0))
+    cal = run_identify([logs[0.0], logs[4.0]], IdentifyRequest(model="aero", known_wind=kw))
+    assert isinstance(cal, Calibration)
+    if case == "thrust":
+        assert cal.model.offset[2] == pytest.approx(-0.05 * G, rel=0.05)
+    path = tmp_path / "vehicle.toml"
+    path.write_text(cal.to_toml())
+    gains = load_scenario("calibration-study").vehicle.source
+    rep = replay_log(
+        logs[0.0], ReplayRequest(drag=str(path), estimators=("wso",), methods=(), gains=gains)
+    )
+    wso = rep.result.summary.wso
+    assert wso is not None
+    assert np.abs(np.asarray(wso.v_w_hat_mean_last5s_raw)).max() < 0.05
