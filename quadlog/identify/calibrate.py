@@ -595,6 +595,13 @@ def _model_lines(m: DragModel, thrust_input: str | None) -> list[str]:
             "# m/s: RMS of the calibration's leave-one-flight-out wind errors (x, y, z; nan:",
             "# not estimated): a new flight's wind variance is at least its square",
             "heldout_wind_rms = [" + ", ".join(_fmt(x) for x in m.heldout_wind_rms) + "]",
+            f"heldout_folds = {m.heldout_folds}",
+        ]
+    if m.offset_dof is not None:
+        lines += [
+            "# degrees of freedom of a new flight's own offset variance (x, y, z; nan: none):",
+            "# a new flight's interval is Student's t with the Satterthwaite degrees of freedom",
+            "offset_dof = [" + ", ".join(_fmt(x) for x in m.offset_dof) + "]",
         ]
     lines += [
         f"airspeed_range = {_vec(m.airspeed_range)}",
@@ -702,7 +709,8 @@ def calibrate(
         except ValueError as err:
             raise IdentifyError("identify", str(err)) from None
         held = _heldout(data, f, winds, axes, opt.thrust_map, groups, selection)
-        out = dataclasses.replace(out, heldout_wind_rms=held)
+        n_folds = len(loo_folds(len(data), groups)) if held is not None else 0
+        out = dataclasses.replace(out, heldout_wind_rms=held, heldout_folds=n_folds)
         if out.rotor_input == "motor_commands":
             out = dataclasses.replace(out, command_factor=opt.thrust_model_factor)
         if out.rotor_input == "thrust":
@@ -921,6 +929,9 @@ class ModelWind:
             else float(wf.airspeed_p95_far[k]),
             "airspeed_p5_far": None if wf.airspeed_p5_far is None else float(wf.airspeed_p5_far[k]),
             "n_samples": int(wf.n_samples[k]),
+            "dof": None
+            if wf.dof is None
+            else [float(x) if math.isfinite(x) else None for x in wf.dof[k, :nc]],
             # the tied forms' winds beside a printed wind only (else under raw)
             "forms": None if reasons else self._forms(fw, k),
         }
@@ -1023,7 +1034,9 @@ class ModelWind:
             },
             "uncertainty": {
                 "method": "Newey-West HAC of the wind's scores plus the calibration's "
-                "covariance propagated (dw/dtheta); each component's variance at least the "
+                "covariance propagated (dw/dtheta); Student's t with the Satterthwaite "
+                "degrees of freedom of the new flight's own offset variance (each window's "
+                "dof; null: the normal's); each component's variance at least the "
                 "square of the calibration's leave-one-flight-out wind error "
                 + (
                     "(" + ", ".join(f"{x:.3g}" for x in m.heldout_wind_rms) + " m/s)"

@@ -242,6 +242,19 @@ def _parse_model(p: Path, tab: dict[str, Any], form: str | None) -> tuple[DragMo
         raise DragFileError(
             str(p), f"[model] heldout_wind_rms must be 3 numbers >= 0 (or nan), got {ho!r}"
         )
+    odof = tab.get("offset_dof")
+    if odof is not None and not (
+        isinstance(odof, list)
+        and len(odof) == 3
+        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in odof)
+        and all(not x <= 0 for x in odof)
+    ):
+        raise DragFileError(
+            str(p), f"[model] offset_dof must be 3 numbers > 0 (or nan), got {odof!r}"
+        )
+    folds = tab.get("heldout_folds", 0)
+    if not (isinstance(folds, int) and not isinstance(folds, bool) and folds >= 0):
+        raise DragFileError(str(p), f"[model] heldout_folds must be a count, got {folds!r}")
     fac = tab.get("thrust_model_factor", 0.0)
     if not (isinstance(fac, int | float) and not isinstance(fac, bool) and 0.0 <= fac <= 1.0):
         raise DragFileError(str(p), f"[model] thrust_model_factor must be 0..1, got {fac!r}")
@@ -266,6 +279,8 @@ def _parse_model(p: Path, tab: dict[str, Any], form: str | None) -> tuple[DragMo
         command_factor=float(fac),
         rotor_thrust=rot_thr if rot_in == "thrust" and isinstance(rot_thr, str) else None,
         heldout_wind_rms=None if ho is None else np.asarray(ho, dtype=np.float64),
+        heldout_folds=folds,
+        offset_dof=None if odof is None else np.asarray(odof, dtype=np.float64),
         **groups,
     )
     return m, thr_in if isinstance(thr_in, str) else None

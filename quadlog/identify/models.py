@@ -190,6 +190,10 @@ class DragModel:
     group_offsets: NDArray[np.float64] | None = None
     flight_groups: tuple[str, ...] = ()
     offset_scatter: NDArray[np.float64] | None = None
+    # the degrees of freedom of a new flight's own offset variance, per axis (NaN: none):
+    # the group scatter's (flights less the flight-level parameters), or per flight the
+    # flights' spread's (flights - 1); None for older files (the normal quantile)
+    offset_dof: NDArray[np.float64] | None = None
     rotor_thrust: str | None = None  # rotor_input "thrust": the thrust column it was fed
     # 1/m: the aero form's translational lift k_L on z (acc_z gains -k_L (u_x^2 + u_y^2))
     lift: float = 0.0
@@ -198,6 +202,7 @@ class DragModel:
     # is at least its square, so that the interval carries the form's misfit the
     # calibration flights themselves show
     heldout_wind_rms: NDArray[np.float64] | None = None
+    heldout_folds: int = 0  # the left-out flights heldout_wind_rms is the RMS of
     # the forms that tied with this one in ``--model auto``'s selection (each calibrated on
     # the same flights): a new flight's wind is fitted with each of them too, and this
     # form's interval widened to cover theirs (:func:`fit_wind_forms`)
@@ -317,13 +322,37 @@ class WindFit:
     # (W,) m/s: likewise the 5th percentile at the corner that gives the lowest (0 where the
     # interval is not finite): the gate at the calibrated range's low end
     airspeed_p5_far: NDArray[np.float64] | None = None
+    # (W, 3): the effective degrees of freedom of each component's variance (Satterthwaite;
+    # inf where every part is known or estimated from many samples): the 95 % interval is
+    # Student's t with them, since a new flight's offset variance comes from few flights
+    dof: NDArray[np.float64] | None = None
+
+    def quantile(self) -> NDArray[np.float64]:
+        """(W, 3) the 97.5 % quantile each component's interval takes: Student's t with
+        :attr:`dof` (the normal's where it is infinite or not given)."""
+        out = np.full(self.wind.shape, Z95)
+        if self.dof is not None:
+            out = t_quantile(self.dof)
+        return out
 
     def ci95(self) -> NDArray[np.float64]:
         """(W, 3, 2) intervals; NaN for components not estimated."""
         sd = np.sqrt(np.clip(np.einsum("wii->wi", self.cov), 0.0, None))
-        out = np.stack([self.wind - Z95 * sd, self.wind + Z95 * sd], axis=2)
+        q = self.quantile()
+        out = np.stack([self.wind - q * sd, self.wind + q * sd], axis=2)
         out[:, self.components :, :] = np.nan
         return out
+
+
+def t_quantile(dof: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Student's t 97.5 % quantile for each of ``dof`` (the normal's, 1.96, where infinite)."""
+    from scipy.stats import t as student_t  # numerics' own dependency; loaded when needed
+
+    d = np.asarray(dof, dtype=np.float64)
+    out = np.full(d.shape, Z95)
+    fin = np.isfinite(d) & (d > 0)
+    out[fin] = student_t.ppf(0.975, d[fin])
+    return out
 
 
 def rotor_from_commands(
@@ -498,6 +527,7 @@ def fit_model(
     breads: list[NDArray[np.float64]] = []
     between: list[NDArray[np.float64]] = []  # per axis: the flight-level part of the meat
     scatter = np.full(3, np.nan)  # m/s^2: sd of a flight's offset about its group's
+    scatter_dof = np.full(3, np.nan)  # the degrees of freedom it is estimated with
     res = []
     r2: list[float] = []
     spread = None  # the per-flight fit's offsets, when the residuals cannot tell the scatter
@@ -518,6 +548,7 @@ def fit_model(
             dof = nk - n_off - n_coef
             if dof > 0:
                 scatter[a] = math.sqrt(float(np.sum(means**2)) / dof)
+                scatter_dof[a] = dof
             elif n_off < nk:
                 # too few flights to tell it from the residuals: the spread of per-flight
                 # offsets about their group's mean stands in (an upper bound: a flight's own
@@ -531,6 +562,7 @@ def fit_model(
                     ]
                 )
                 scatter[a] = math.sqrt(float(np.sum(dev**2)) / (nk - n_off))
+                # an upper bound already: no Student widening on top (scatter_dof stays NaN)
             if math.isfinite(scatter[a]):
                 sums = np.stack([x[i0:i1].sum(axis=0) for i0, i1 in itertools.pairwise(bounds)])
                 meat_b = scatter[a] ** 2 * (sums.T @ sums)
@@ -630,6 +662,7 @@ def fit_model(
         group_offsets=col_offs if groups is not None else None,
         flight_groups=tuple(str(g) for g in groups) if groups is not None else (),
         offset_scatter=scatter if groups is not None else None,
+        offset_dof=scatter_dof if groups is not None else np.full(3, float(nk - 1)),
     )
 
 
@@ -833,6 +866,8 @@ def fit_wind(
             break
     cov = np.zeros((nw, 3, 3))
     cov_data = np.zeros((nw, 3, 3))
+    dof = np.full((nw, 3), np.inf)
+    new_offset = _new_offset_parts(model)
     counts = np.zeros(nw, dtype=np.int64)
     p95 = np.zeros(nw)
     ends = [*starts[1:].tolist(), n_all]
@@ -849,15 +884,32 @@ def fit_wind(
         m = np.linalg.solve(bread, gj[k])
         cov_data[k, :nc, :nc] = cd
         cov[k, :nc, :nc] = cd + m @ model.cov @ m.T
+        # Satterthwaite: a new flight's own offset variance is estimated from few flights
+        # (offset_dof[a] degrees of freedom), and so, through the flight-to-flight scatter
+        # in the calibration's sandwich, is the rest of the calibration's part (taken with
+        # the fewest of those degrees of freedom); the data's own part is known
+        den = np.zeros(nc)
+        rest = np.diag(m @ model.cov @ m.T).copy()
+        for i_th, var_i, dof_i in new_offset:
+            part = m[:, i_th] ** 2 * var_i
+            den += part**2 / dof_i
+            rest -= part
+        if new_offset:
+            den += np.clip(rest, 0.0, None) ** 2 / min(x[2] for x in new_offset)
+        total = np.diag(cov[k, :nc, :nc]).copy()
+        dof[k, :nc] = np.where(den > 0, total**2 / np.where(den > 0, den, 1.0), np.inf)
         if model.heldout_wind_rms is not None:  # the held-out errors' floor (stays PSD)
             floor = np.nan_to_num(model.heldout_wind_rms[:nc] ** 2, nan=0.0)
             cov[k, :nc, :nc] += np.diag(np.clip(floor - np.diag(cov[k, :nc, :nc]), 0.0, None))
+            if model.heldout_folds > 0:  # where the floor holds, its folds are the dof
+                dof[k, :nc] = np.where(floor > total, model.heldout_folds, dof[k, :nc])
     far = np.full(nw, np.inf)
     far_low = np.zeros(nw)
+    quant = t_quantile(dof)
     for k, (i0, i1) in enumerate(zip(starts.tolist(), ends, strict=True)):
         sd = np.sqrt(np.clip(np.diag(cov[k])[:nc], 0.0, None))
         if np.all(np.isfinite(sd)):
-            far[k], far_low[k] = _far_airspeeds(d.v[i0:i1], wind[k], Z95 * sd)
+            far[k], far_low[k] = _far_airspeeds(d.v[i0:i1], wind[k], quant[k, :nc] * sd)
     t0 = d.t[starts]
     t1 = d.t[np.asarray(ends) - 1]
     return WindFit(
@@ -872,7 +924,31 @@ def fit_wind(
         iterations=it,
         airspeed_p95_far=far,
         airspeed_p5_far=far_low,
+        dof=dof,
     )
+
+
+def _new_offset_parts(model: DragModel) -> list[tuple[int, float, float]]:
+    """``(theta index, variance, dof)`` of a new flight's own offset per held offset axis:
+    the group scatter's square, or per flight the flights' offsets' variance (what
+    :func:`fit_model` adds to the held offset's variance), with their degrees of freedom."""
+    if model.offset_dof is None:
+        return []
+    out = []
+    for i, n in enumerate(model.theta_names):
+        if not (n.startswith("offset_") and len(n) == len("offset_x")):
+            continue
+        a = "xyz".index(n[-1])
+        dof_a = float(model.offset_dof[a])
+        if model.offset_scatter is not None:
+            var_a = float(model.offset_scatter[a]) ** 2
+        elif len(model.offsets) > 1:
+            var_a = float(np.var(model.offsets[:, a], ddof=1))
+        else:
+            continue
+        if math.isfinite(var_a) and math.isfinite(dof_a) and dof_a > 0 and var_a > 0:
+            out.append((i, var_a, dof_a))
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -890,11 +966,11 @@ class FormsWind:
 def fit_wind_forms(model: DragModel, d: ModelData, window: float | None = None) -> FormsWind:
     """:func:`fit_wind` with ``model`` and with each of ``model.tied``; the model-form
     uncertainty carried into the interval: per window and component, the chosen form's
-    standard deviation is raised to ``max_f (|w_f - w| + z sd_f) / z`` (``z`` the 95 %
-    quantile), the smallest symmetric interval about the chosen wind that covers every tied
-    form's 95 % interval (the covariance scaled by it, so its correlations stay), and the
-    calibrated-range gate's far-end airspeeds recomputed with it. Without tied forms ``fit``
-    is ``own``."""
+    standard deviation is raised to ``max_f (|w_f - w| + q_f sd_f) / q`` (``q`` each fit's
+    97.5 % quantile, :meth:`WindFit.quantile`), the smallest symmetric interval about the
+    chosen wind that covers every tied form's 95 % interval (the covariance scaled by it,
+    so its correlations stay), and the calibrated-range gate's far-end airspeeds recomputed
+    with it. Without tied forms ``fit`` is ``own``."""
     own = fit_wind(model, d, window)
     tied = {t.form: fit_wind(t, d, window, components=own.components) for t in model.tied}
     if not tied:
@@ -905,25 +981,28 @@ def fit_wind_forms(model: DragModel, d: ModelData, window: float | None = None) 
     far, far_low = own.airspeed_p95_far.copy(), own.airspeed_p5_far.copy()
     ends = np.cumsum(own.n_samples)
     starts = ends - own.n_samples
+    q_own = own.quantile()[:, :nc]
+    q_tied = {f: tf.quantile()[:, :nc] for f, tf in tied.items()}
     for k in range(own.wind.shape[0]):
         sd = np.sqrt(np.clip(np.diag(cov[k])[:nc], 0.0, None))
         if not np.all(np.isfinite(sd)):
             continue
-        need = sd.copy()
-        for tf in tied.values():
+        half = q_own[k] * sd
+        for f, tf in tied.items():
             sd_t = np.sqrt(np.clip(np.diag(tf.cov[k])[:nc], 0.0, None))
-            reach = (np.abs(tf.wind[k, :nc] - own.wind[k, :nc]) + Z95 * sd_t) / Z95
-            need = np.where(np.isfinite(reach), np.maximum(need, reach), np.inf)
-        if not np.all(np.isfinite(need)):
+            reach = np.abs(tf.wind[k, :nc] - own.wind[k, :nc]) + q_tied[f][k] * sd_t
+            half = np.where(np.isfinite(reach), np.maximum(half, reach), np.inf)
+        if not np.all(np.isfinite(half)):
             cov[k, :nc, :nc] = np.diag(np.full(nc, np.inf))
             far[k], far_low[k] = np.inf, 0.0
             continue
+        need = half / q_own[k]  # the standard deviation whose interval is that half-width
         f = np.divide(need, sd, out=np.ones(nc), where=sd > 0)
         cov[k, :nc, :nc] *= np.outer(f, f)
         for j in np.flatnonzero(sd == 0):  # no variance of its own: the tied forms' reach
             cov[k, j, j] = need[j] ** 2
         i0, i1 = int(starts[k]), int(ends[k])
-        far[k], far_low[k] = _far_airspeeds(d.v[i0:i1], own.wind[k], Z95 * need)
+        far[k], far_low[k] = _far_airspeeds(d.v[i0:i1], own.wind[k], half)
     fit = dataclasses.replace(own, cov=cov, airspeed_p95_far=far, airspeed_p5_far=far_low)
     return FormsWind(fit, own, tied)
 

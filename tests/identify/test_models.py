@@ -192,8 +192,8 @@ def test_vehicle_toml_round_trip(form: str, tmp_path: Path) -> None:
     p.write_text(model_to_toml(m, "thrust_normalized", 2.5, 'x "quoted"'))
     back, thr_in, mass, name = read_drag_model(p, form)
     assert (thr_in, mass, name) == ("thrust_normalized", 2.5, 'x "quoted"')
-    for f in ("d", "c", "offset", "cov", "lift"):
-        assert np.array_equal(getattr(back, f), getattr(m, f)), f
+    for f in ("d", "c", "offset", "cov", "lift", "offset_dof"):
+        assert np.array_equal(getattr(back, f), getattr(m, f), equal_nan=True), f
     assert back.theta_names == m.theta_names and back.axes == m.axes
     assert (back.thrust_scale, back.rotor_ref) == (m.thrust_scale, m.rotor_ref)
     assert back.airspeed_range == m.airspeed_range

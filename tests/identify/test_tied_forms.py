@@ -15,7 +15,7 @@ import pytest
 
 from quadlog.identify.calibrate import Calibration, model_to_toml
 from quadlog.identify.dragfile import DragFileError, read_drag_model
-from quadlog.identify.models import Z95, fit_model, fit_wind, fit_wind_forms
+from quadlog.identify.models import ModelData, fit_model, fit_wind, fit_wind_forms
 from quadlog.io import write_log
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim.scenario import load_scenario
@@ -55,7 +55,7 @@ def test_the_interval_is_the_smallest_symmetric_one_covering_every_tied_forms() 
     # the correlations are kept: the covariance is scaled by the sd ratios
     f = np.sqrt(np.diag(fw.fit.cov[0])[:nc] / np.diag(own.cov[0])[:nc])
     assert fw.fit.cov[0, :nc, :nc] == pytest.approx(own.cov[0, :nc, :nc] * np.outer(f, f))
-    assert half == pytest.approx(Z95 * np.sqrt(np.diag(fw.fit.cov[0])[:nc]))
+    assert half == pytest.approx(fw.fit.quantile()[0, :nc] * np.sqrt(np.diag(fw.fit.cov[0])[:nc]))
     # the calibrated-range gate judges the widened interval's far end
     assert fw.fit.airspeed_p95_far is not None and own.airspeed_p95_far is not None
     assert fw.fit.airspeed_p95_far[0] > own.airspeed_p95_far[0]
@@ -139,3 +139,34 @@ def test_a_new_flights_json_and_console_hold_every_tied_forms_wind(tmp_path: Pat
     con = run("identify", str(files[4.0]), "--drag", str(both), "--wind")
     assert con.exit_code == 0, con.output
     assert "form rotor:" in con.output and "form linear alone:" in con.output
+
+
+@pytest.mark.slow
+def test_intervals_cover_over_repeated_seeds_with_students_t() -> None:
+    """Three offset groups of two flights (calm, 8 m/s), each flight's offset its group's plus
+    its own (0.1 m/s^2 sd), a new flight of group A at 4 m/s; 200 seeds. The new flight's
+    offset variance comes from 2 degrees of freedom (6 flights less 3 offsets and d), so
+    the normal quantile covers 158/200 (79 %); Student's t with the Satterthwaite degrees of
+    freedom 179/200 (89.5 %, measured; the interval's variance itself matches the errors:
+    RMS error 0.51 m/s against an RMS standard deviation of 0.48)."""
+    from quadlog.identify.models import Z95
+
+    groups = ["A", "A", "B", "B", "C", "C"]
+    goff = {"A": (0.3, -0.2, 0.1), "B": (-0.3, 0.4, 0.0), "C": (0.1, 0.1, 0.0)}
+    hit_t = hit_z = 0
+    n = 200
+    for rep in range(n):
+        rng = np.random.default_rng(1000 + rep)
+
+        def fl(seed: int, w: float, g: str, rng: np.random.Generator = rng) -> ModelData:
+            off = np.array(goff[g]) + 0.1 * rng.standard_normal(3)
+            return _flight(seed, (w, 0.0, 0.0), c=(0.0, 0.0, 0.0), offset=tuple(off), n=1500)
+
+        pairs = zip([0.0, 8.0] * 3, groups, strict=True)
+        cal = [fl(10 * rep + i, w, g) for i, (w, g) in enumerate(pairs)]
+        m = fit_model(cal, "linear", [[w, 0, 0] for w in [0.0, 8.0] * 3], groups=groups)
+        wf = fit_wind(m.for_group("A"), fl(10 * rep + 9, 4.0, "A"))
+        lo, hi = wf.ci95()[0, 0]
+        hit_t += lo <= 4.0 <= hi
+        hit_z += abs(wf.wind[0, 0] - 4.0) <= Z95 * np.sqrt(wf.cov[0, 0, 0])
+    assert hit_z < 0.85 * n <= hit_t, (hit_t, hit_z)
