@@ -9,9 +9,10 @@ Measured with these 20 s flights and the default axes (x, y, z), rotor form from
 calibrated on 0 + 8 m/s: one offset per configuration gives the 4 m/s winds -6.1, -2.0, -3.6 %
 and the 12 m/s winds +11.4, +12.4, +12.2 % (raw: not printed, the calibrated-range gate refuses
 them at the far end of their intervals, 14.4-16 m/s against 12.3); per-flight offsets give
-+5.4, -29.7, +12.7 % and +5.1, -4.7, +6.9 %. The 12 m/s shortfall is the z axis: translational
-lift (k_h |u_h|^2 on the rotor thrust) is in no form of the family, and with ``--axes xy`` the
-same calibration gives +4.4 to +5.5 % (benchmarks/study_calibration.py prints both).
++5.4, -29.7, +12.7 % and +5.1, -4.7, +6.9 %. The rotor form's 12 m/s shortfall is the plant's
+terms it lacks: the parasitic drag c |u| u (22 % of the H-force at 12 m/s) and the translational
+lift k_h |u_h|^2 on the rotor thrust (2.3 m/s^2 on z); the aero form carries both (its own
+test below; tests/identify/test_aero_form.py compares it with the plant term by term).
 """
 
 from __future__ import annotations
@@ -104,6 +105,26 @@ def test_leave_one_wind_out_prints_only_what_the_calibration_spans(
         else:
             assert e.printed is not None and abs(e.error(e.printed)) < 10.0, e
     assert sum(e.covered for e in ests if e.printed is not None) >= 5
+
+
+@pytest.mark.slow
+def test_the_aero_form_carries_the_plants_terms_to_12_m_s(
+    logs: dict[tuple[str, float], FlightLog], tmp_path: Path
+) -> None:
+    """The aero form (rotor-scaled H-force, parasitic drag, translational lift) calibrated on
+    0 + 8 with one offset per configuration: the 4 m/s winds printed within 10 % by identify
+    and by the WSO (which holds only the part of the offset that is a force: here none) with
+    intervals covering the truth; the 12 m/s winds within 5 % raw (the rotor form's are 11-12 %
+    off) and still not printed: their airspeed lies beyond the calibrated range (the gate is
+    the user's choice, --extrapolation, not the form's)."""
+    path, cal = S.calibrate(logs, (0.0, 8.0), "aero", "group", tmp_path)
+    assert cal.model.form == "aero" and cal.model.lift > 0
+    for m in S.CONFIGS:
+        e4 = S.estimate(path, logs[(m, 4.0)], m, "group", 4.0)
+        assert e4.printed is not None and abs(e4.error(e4.printed)) < 10.0 and e4.covered, e4
+        assert e4.wso is not None and abs(e4.error(e4.wso)) < 10.0, e4
+        e12 = S.estimate(path, logs[(m, 12.0)], m, "group", 12.0, wso=False)
+        assert abs(e12.error(e12.raw)) < 5.0 and e12.printed is None, e12
 
 
 def test_offset_options_through_the_request() -> None:
