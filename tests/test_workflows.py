@@ -110,7 +110,7 @@ def test_a_bad_keyword_is_one_error_naming_it(recorded: Path) -> None:
 
     with pytest.raises(InvalidValueError, match="unknown windd"):
         quadlog.identify([recorded], windd=True)
-    with pytest.raises(InvalidValueError, match=r"--model.*linear, quadratic, rotor, auto"):
+    with pytest.raises(InvalidValueError, match=r"--model.*linear, quadratic, rotor, aero, auto"):
         quadlog.identify([recorded], model="lienar")
 
 

@@ -29,9 +29,10 @@ from tests.identify.test_models import _flight
 def test_the_interval_is_the_smallest_symmetric_one_covering_every_tied_forms() -> None:
     cal = [_flight(1, (0.0, 0.0, 0.0), rotor=True), _flight(2, (8.0, 0.0, 0.0), rotor=True)]
     winds = [[0.0, 0, 0], [8.0, 0, 0]]
-    lin = fit_model(cal, "linear", winds)
-    quad = fit_model(cal, "quadratic", winds)
-    rot = fit_model(cal, "rotor", winds)
+    g = ["g", "g"]  # one offset group (the flights' spread bounds its scatter)
+    lin = fit_model(cal, "linear", winds, groups=g).for_group("g")
+    quad = fit_model(cal, "quadratic", winds, groups=g).for_group("g")
+    rot = fit_model(cal, "rotor", winds, groups=g).for_group("g")
     new = _flight(3, (12.0, 0.0, 0.0), rotor=True)
     alone = fit_wind_forms(lin, new)
     assert alone.fit is alone.own and not alone.tied
