@@ -8,7 +8,10 @@ speeds, no motor commands. Three controllers (baseline, drag_utilization, du_do)
 vehicle configuration of its own constant accelerometer offset (0.3-0.5 m/s^2 per axis, on top
 of the simulator's per-flight bias of 0.05 m/s^2 sd): 12 flights.
 
-Everything goes through the workflows the command line runs (``identify --known-wind ...
+The forms: linear, rotor, quadratic, aero (rotor-scaled H-force, parasitic drag on the airspeed
+norm, translational lift on z: the plant's terms, see tests/identify/test_aero_form.py) and
+auto (which carries the forms tied with its choice into vehicle.toml: a new flight's interval
+covers theirs). Everything goes through the workflows the command line runs (``identify --known-wind ...
 --offset-group NAME -o vehicle.toml``, ``identify --drag vehicle.toml --wind --offset-group
 NAME``, ``replay --drag vehicle.toml --estimators wso``), each calibration through a written
 and re-read ``vehicle.toml``. Printed:
@@ -55,7 +58,7 @@ CONFIGS: dict[str, tuple[float, float, float]] = {
     "drag_utilization": (-0.3, 0.45, -0.4),
     "du_do": (0.5, 0.3, 0.35),
 }
-FORMS = ("linear", "rotor", "quadratic", "auto")
+FORMS = ("linear", "rotor", "quadratic", "aero", "auto")
 MODES = ("group", "per-flight")
 SCENARIO = "calibration-study"
 
@@ -141,7 +144,14 @@ def estimate(
     if wso:
         gains = load_scenario(SCENARIO).vehicle.source
         rep = replay_log(
-            log, ReplayRequest(drag=str(path), estimators=("wso",), methods=(), gains=gains)
+            log,
+            ReplayRequest(
+                drag=str(path),
+                estimators=("wso",),
+                methods=(),
+                gains=gains,
+                offset_group=config if offsets == "group" else None,
+            ),
         )
         w = rep.result.summary.wso
         north = None if w is None else w.v_w_hat_mean_last5s[0]
@@ -193,7 +203,12 @@ def calibration_table(
                     )
             chosen = cal.model.form
             d = ", ".join(f"{x:.3f}" for x in cal.model.d)
-            print(f"{'':10s} {'':11s} (model {chosen}, d = [{d}] 1/s)")
+            tied = ", ".join(t.form for t in cal.model.tied)
+            extra = f"; tied with {tied}: intervals cover theirs" if tied else ""
+            if chosen == "aero":
+                c = ", ".join(f"{x:.4f}" for x in cal.model.c)
+                extra = f", c = [{c}] 1/m, lift k_L {cal.model.lift:.4f} 1/m" + extra
+            print(f"{'':10s} {'':11s} (model {chosen}, d = [{d}] 1/s{extra})")
             rows[(form, mode)] = ests
     for r in sorted(reasons):
         print(f"  n/d: {r}")
