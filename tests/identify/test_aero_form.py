@@ -250,3 +250,31 @@ def test_the_wso_holds_only_the_part_of_the_offset_that_is_a_force(
     wso = rep.result.summary.wso
     assert wso is not None
     assert np.abs(np.asarray(wso.v_w_hat_mean_last5s_raw)).max() < 0.05
+
+
+def test_what_if_plant_from_a_thrust_fed_aero_model() -> None:
+    """The what-if flies the calibrated model on the simulator's plant: a thrust-fed rotor
+    scale ``sqrt(T) / rotor_ref`` is the simulator's ``sum(w) / (4 w_hover) = sqrt(T /
+    T_hover)`` times ``sqrt(T_hover) / rotor_ref`` (it was scaled by ``4 w_hover /
+    rotor_ref``, rad/s over sqrt(N)), and the aero form's lift is the plant's ``k_h = k_L m /
+    4``."""
+    from quadlog.replay.whatif import _plant
+
+    sc = load_scenario("calibration-study")
+    m = sc.vehicle.mass
+    cal = [_samples(1, 0.0), _samples(2, 8.0)]
+    fed = [
+        dataclasses.replace(d, rotor=np.sqrt(np.asarray(d.thrust)), rotor_source="thrust (thrust)")
+        for d in cal
+    ]
+    mdl = fit_model(fed, "aero", [[0.0, 0, 0], [8.0, 0, 0]], axes=(0, 1, 2), groups=["a", "a"])
+    assert mdl.rotor_input == "thrust" and mdl.rotor_ref is not None
+    ref = mdl.rotor_ref
+    mdl = dataclasses.replace(mdl, rotor_thrust="thrust")
+    veh2, what = _plant(sc.vehicle, np.clip(mdl.d, 0.0, None), mdl, m)
+    for thrust in (0.7 * m * G, m * G, 1.6 * m * G):
+        sim = veh2.drag_d * math.sqrt(thrust / (m * G))  # the simulator's D sum(w) / (4 w_h)
+        assert sim == pytest.approx(mdl.d * math.sqrt(thrust) / ref, rel=1e-12)
+    assert veh2.drag_rotor_speed_dependent
+    assert veh2.plant.translational_lift == pytest.approx(mdl.lift * m / 4.0, rel=1e-12)
+    assert "translational lift" in what
