@@ -24,14 +24,16 @@ from quadlog.identify.fit import Z95
 from quadlog.identify.models import (
     FORMS,
     MIN_FOLDS,
+    ROTOR_FORMS,
     SELECT_TOLERANCE,
     THRUST_MAPS,
     DragModel,
+    FormsWind,
     ModelData,
     ModelSelection,
     WindFit,
     fit_model,
-    fit_wind,
+    fit_wind_forms,
     fold_winds,
     heldout_wind_rms,
     loo_folds,
@@ -333,6 +335,7 @@ class Calibration:
             "d": d,
             "d_ci95": ci,
             "c": [float(m.c[a]) if f"c{a + 1}" in sd else None for a in range(3)],
+            "lift": float(m.lift) if "lift" in sd else None,
             "thrust_scale": m.thrust_scale,
             "thrust_input": self.thrust_input,
             "rotor_ref": m.rotor_ref,
@@ -364,8 +367,17 @@ class Calibration:
                 "axes": ["xyz"[a] for a in m.axes],
                 "rotor_input": m.rotor_input,
                 "offsets": m.offset_mode,
+                # written with the model (vehicle.toml [model.tied.FORM]): a new flight's
+                # wind is fitted with each too and its interval widened to cover theirs
+                "tied_forms": [t.form for t in m.tied],
                 "wind": "held at the known values",
-                "units": {"d": "1/s", "c": "1/m", "offset": "m/s^2", "wind": "m/s NED"},
+                "units": {
+                    "d": "1/s",
+                    "c": "1/m",
+                    "lift": "1/m",
+                    "offset": "m/s^2",
+                    "wind": "m/s NED",
+                },
             },
             "uncertainty": {
                 "method": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth of the scores; "
@@ -498,7 +510,8 @@ def model_to_toml(
     m: DragModel, thrust_input: str | None, mass: float | None, vehicle: str | None
 ) -> str:
     """``vehicle.toml``: an extended ``drag.toml`` (its ``[drag] d`` is the linear part, so
-    readers of the old file still read it), with the model in ``[model]``."""
+    readers of the old file still read it), with the model in ``[model]`` and each form
+    that tied with it in ``--model auto``'s selection in ``[model.tied.FORM]``."""
     lin = [max(float(x), 0.0) if a in m.axes else 0.0 for a, x in enumerate(m.d)]
     lines = [
         "# Vehicle drag model calibrated by quadlog identify --known-wind.",
@@ -508,12 +521,44 @@ def model_to_toml(
         f'model = "{m.form}"',
         "",
         "[model]",
+        *_model_lines(m, thrust_input),
+    ]
+    for t in m.tied:
+        lines += [
+            "",
+            "# a form that scored alike in the selection: a new flight's wind is fitted with it",
+            "# too and the interval widened to cover its (identify --drag --wind)",
+            f"[model.tied.{t.form}]",
+            *_model_lines(t, thrust_input),
+        ]
+    lines += [
+        "",
+        "[calibration]",
+        "flights = [" + ", ".join(toml_string(s) for s in m.flights) + "]",
+        "known_wind = ["
+        + ", ".join(_vec(w) for w in (m.winds if m.winds is not None else []))
+        + "]",
+        "",
+        "[vehicle]",
+    ]
+    if vehicle:
+        lines.append(f"name = {toml_string(vehicle)}")
+    if mass is not None:
+        lines.append(f"mass = {_fmt(mass)}")
+    return "\n".join(lines) + "\n"
+
+
+def _model_lines(m: DragModel, thrust_input: str | None) -> list[str]:
+    """The keys of one model's table in ``vehicle.toml``."""
+    lines = [
         f'form = "{m.form}"',
         "axes = [" + ", ".join(f'"{"xyz"[a]}"' for a in m.axes) + "]",
         f"d = {_vec(m.d)}",
     ]
-    if m.form == "quadratic":
+    if m.form in ("quadratic", "aero"):
         lines.append(f"c = {_vec(m.c)}")
+    if m.form == "aero":
+        lines.append(f"lift = {_fmt(m.lift)}")
     if m.thrust_scale is not None:
         lines.append(f"thrust_scale = {_fmt(m.thrust_scale)}")
         lines.append(f"thrust_scale_fitted = {'true' if m.thrust_scale_fitted else 'false'}")
@@ -552,26 +597,21 @@ def model_to_toml(
             "# m/s: RMS of the calibration's leave-one-flight-out wind errors (x, y, z; nan:",
             "# not estimated): a new flight's wind variance is at least its square",
             "heldout_wind_rms = [" + ", ".join(_fmt(x) for x in m.heldout_wind_rms) + "]",
+            f"heldout_folds = {m.heldout_folds}",
+        ]
+    if m.offset_dof is not None:
+        lines += [
+            "# degrees of freedom of a new flight's own offset variance (x, y, z; nan: none):",
+            "# a new flight's interval is Student's t with the Satterthwaite degrees of freedom",
+            "offset_dof = [" + ", ".join(_fmt(x) for x in m.offset_dof) + "]",
         ]
     lines += [
         f"airspeed_range = {_vec(m.airspeed_range)}",
         "covariance_names = [" + ", ".join(toml_string(n) for n in m.theta_names) + "]",
         "covariance = [" + ", ".join(_vec(row) for row in m.cov) + "]",
         f"n_samples = {m.n_samples}",
-        "",
-        "[calibration]",
-        "flights = [" + ", ".join(toml_string(s) for s in m.flights) + "]",
-        "known_wind = ["
-        + ", ".join(_vec(w) for w in (m.winds if m.winds is not None else []))
-        + "]",
-        "",
-        "[vehicle]",
     ]
-    if vehicle:
-        lines.append(f"name = {toml_string(vehicle)}")
-    if mass is not None:
-        lines.append(f"mass = {_fmt(mass)}")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def calibrate(
@@ -593,9 +633,7 @@ def calibrate(
             "logs or once per log, in order",
         )
     if opt.model not in (*FORMS, "auto"):
-        raise IdentifyError(
-            "--model", f"must be linear, quadratic, rotor or auto, got {opt.model!r}"
-        )
+        raise IdentifyError("--model", f"must be {', '.join(FORMS)} or auto, got {opt.model!r}")
     if opt.wind:
         raise IdentifyError("--wind", "with --known-wind the wind is held, not fitted")
     if opt.thrust_map not in THRUST_MAPS:
@@ -635,19 +673,19 @@ def calibrate(
         )
     warnings: list[str] = derived_sensor_warnings(logs)
     winds = np.asarray(kw, dtype=np.float64)
-    if opt.model in ("rotor", "auto"):
+    if opt.model in (*ROTOR_FORMS, "auto"):
         no_rot = [lg.source or "log" for lg, d in zip(logs, data, strict=True) if d.rotor is None]
-        if no_rot and opt.model == "rotor":
+        if no_rot and opt.model in ROTOR_FORMS:
             raise IdentifyError(
                 no_rot[0],
-                "--model rotor needs rotor speeds (rotor_speed_*), motor commands "
+                f"--model {opt.model} needs rotor speeds (rotor_speed_*), motor commands "
                 "(motor_command_*) or a thrust (thrust, thrust_normalized); the log has none",
             )
         kinds = {rotor_kind(d.rotor_source) for d in data if d.rotor is not None}
         cols = {d.rotor_source for d in data if rotor_kind(d.rotor_source) == "thrust"}
         if len(kinds) > 1 or len(cols) > 1:
             raise IdentifyError(
-                "--model rotor",
+                f"--model {opt.model}",
                 "the logs' rotor inputs differ (" + ", ".join(sorted(kinds)) + "): one "
                 "rotor_ref needs one input in every log",
             )
@@ -666,27 +704,38 @@ def calibrate(
         for f, why in selection.skipped.items():
             warnings.append(f"--model auto: {f} not tried: {why}")
         warnings += _tie_warnings(selection, [lg.source or "log" for lg in logs], winds)
-    try:
-        model = fit_model(data, form, winds, axes, opt.thrust_map, groups)
-    except ValueError as err:
-        raise IdentifyError("identify", str(err)) from None
-    model = dataclasses.replace(
-        model, heldout_wind_rms=_heldout(data, form, winds, axes, opt.thrust_map, groups, selection)
-    )
-    rot_src = data[0].rotor_source if form == "rotor" else None
+
+    def fitted(f: str) -> DragModel:
+        try:
+            out = fit_model(data, f, winds, axes, opt.thrust_map, groups)
+        except ValueError as err:
+            raise IdentifyError("identify", str(err)) from None
+        held = _heldout(data, f, winds, axes, opt.thrust_map, groups, selection)
+        n_folds = len(loo_folds(len(data), groups)) if held is not None else 0
+        out = dataclasses.replace(out, heldout_wind_rms=held, heldout_folds=n_folds)
+        if out.rotor_input == "motor_commands":
+            out = dataclasses.replace(out, command_factor=opt.thrust_model_factor)
+        if out.rotor_input == "thrust":
+            out = dataclasses.replace(out, rotor_thrust=rotor_sum(logs[0], rotor_input="thrust")[2])
+        return out
+
+    model = fitted(form)
+    if selection is not None:
+        # the forms that tie with the chosen one travel with it: a new flight's wind is
+        # fitted with each and the interval carries their spread (fit_wind_forms)
+        others = [f for f in selection.tied() if f != form]
+        model = dataclasses.replace(model, tied=tuple(fitted(f) for f in others))
+    rot_src = data[0].rotor_source if form in ROTOR_FORMS else None
     if model.rotor_input == "motor_commands":
-        model = dataclasses.replace(model, command_factor=opt.thrust_model_factor)
         warnings.append(
             f"the rotor form's input is {rot_src}: no rotor speeds in the logs, so a motor's "
             "lag behind its command and any error of the thrust model enter the scale"
         )
     if model.rotor_input == "thrust":
-        col = rotor_sum(logs[0], rotor_input="thrust")[2]
-        model = dataclasses.replace(model, rotor_thrust=col)
         warnings.append(
-            f"the rotor form's input is the thrust ({col}), omega ~ sqrt(T / T_hover): no "
-            "rotor speeds or motor commands in the logs, so the rotors' lag and any thrust "
-            "the logged one misses (translational lift, a thrust-map error) enter the scale"
+            f"the {form} form's input is the thrust ({model.rotor_thrust}), omega ~ "
+            "sqrt(T / T_hover): no rotor speeds or motor commands in the logs, so the rotors' "
+            "lag and a thrust-map error enter the scale"
         )
     if model.offset_mode == "group" and model.offset_scatter is not None:
         g0 = model.offset_groups[0]
@@ -703,7 +752,15 @@ def calibrate(
                 + ") is not estimated: every offset group has one flight, so the intervals "
                 "carry no part for it"
             )
-        n_coef = 2 if model.form == "quadratic" else 1
+        # the most flight-level coefficients on one axis (as fit_model counts them)
+        z_terms = ("thrust_scale", "thrust_airspeed", "lift")
+        n_coef = max(
+            sum(
+                n in (f"d{a + 1}", f"c{a + 1}") or (a == 2 and n in z_terms)
+                for n in model.theta_names
+            )
+            for a in model.axes
+        )
         if len(data) - len(model.offset_groups) - n_coef <= 0 and len(lonely) < len(model.axes):
             warnings.append(
                 "too few flights for the parameters to tell the flight-to-flight scatter of "
@@ -716,11 +773,11 @@ def calibrate(
                 f"d{a + 1} is negative ({model.d[a]:.3f} 1/s): the model does not fit this "
                 "axis; it is written as 0 in [drag] d"
             )
-    if model.form == "quadratic":
-        for a in (a for a in model.axes if a < 2 and model.c[a] < 0):
+    if model.form in ("quadratic", "aero"):
+        for a in (a for a in model.axes if f"c{a + 1}" in model.theta_names and model.c[a] < 0):
             warnings.append(
                 f"c{a + 1} is negative ({model.c[a]:.4f} 1/m): bluff-body drag cannot be, so "
-                "the quadratic form does not fit this axis (wrong known wind, frames, or an "
+                f"the {model.form} form does not fit this axis (wrong known wind, frames, or an "
                 "airspeed range too small to tell); compare with --model auto"
             )
     vehicle = next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None)
@@ -765,8 +822,42 @@ class ModelWind:
     offsets: list[NDArray[np.float64]] = dataclasses.field(default_factory=list)  # held, per log
     vehicle: str | None = None  # the logs' vehicle and autopilot, for the plan command
     autopilot: str | None = None
+    # per log: the wind with the chosen form and each tied one (fits[i] is forms[i].fit)
+    forms: list[FormsWind] = dataclasses.field(default_factory=list)
 
-    def _window(self, wf: WindFit, k: int) -> dict[str, Any]:
+    def _forms(self, fw: FormsWind | None, k: int) -> dict[str, Any] | None:
+        """Window ``k``'s winds with the forms tied with the chosen one, and the chosen
+        form's own interval before it was widened to cover theirs."""
+        if fw is None or not fw.tied:
+            return None
+        nc = fw.own.components
+        b = self.bounds
+
+        def one(wf: WindFit) -> dict[str, Any] | None:
+            ci = wf.ci95()[k]
+            w = wf.wind[k]
+            if math.hypot(w[0], w[1]) > b.max_wind_horizontal or abs(w[2]) > b.max_wind_vertical:
+                return None  # beyond the physical bounds: no number
+            return {
+                "wind": [float(x) for x in wf.wind[k, :nc]] + [None] * (3 - nc),
+                "wind_ci95": [
+                    [float(a), float(b)] if math.isfinite(a) and math.isfinite(b) else None
+                    for a, b in ci[:nc]
+                ]
+                + [None] * (3 - nc),
+            }
+
+        return {
+            "chosen": self.model.form,
+            "chosen_own": one(fw.own),
+            "tied": {f: one(wf) for f, wf in fw.tied.items()},
+            "note": "a tied form's entry is null where its wind is beyond the physical bounds",
+            "interval": "the chosen form's 95 % interval widened (symmetrically about its "
+            "wind) to cover every tied form's: the forms scored alike on the calibration's "
+            "held-out winds, so which of them holds here is not known",
+        }
+
+    def _window(self, wf: WindFit, k: int, fw: FormsWind | None = None) -> dict[str, Any]:
         b = self.bounds
         ci_max, h_max, v_max = b.max_wind_ci, b.max_wind_horizontal, b.max_wind_vertical
         extrapolation = b.extrapolation
@@ -838,6 +929,7 @@ class ModelWind:
                     else None
                     for i in range(nc)
                 ],
+                "forms": self._forms(fw, k),
             },
             "airspeed_p95": float(wf.airspeed_p95[k]),
             "airspeed_p95_far": None
@@ -845,6 +937,11 @@ class ModelWind:
             else float(wf.airspeed_p95_far[k]),
             "airspeed_p5_far": None if wf.airspeed_p5_far is None else float(wf.airspeed_p5_far[k]),
             "n_samples": int(wf.n_samples[k]),
+            "dof": None
+            if wf.dof is None
+            else [float(x) if math.isfinite(x) else None for x in wf.dof[k, :nc]],
+            # the tied forms' winds beside a printed wind only (else under raw)
+            "forms": None if reasons else self._forms(fw, k),
         }
 
     def _what_to_fly(
@@ -944,8 +1041,9 @@ class ModelWind:
 
         rows = []
         for k, wf in enumerate(self.fits):
+            fw = self.forms[k] if self.forms else None
             for j in range(wf.wind.shape[0]):
-                w = self._window(wf, j)
+                w = self._window(wf, j, fw)
                 vals = w["wind"] or [None, None, None]
                 cis = w["wind_ci95"] or [None, None, None]
                 row: dict[str, Any] = {"log": self.sources[k], "t0": w["t"][0], "t1": w["t"][1]}
@@ -960,8 +1058,9 @@ class ModelWind:
     def to_dict(self) -> dict[str, Any]:
         m = self.model
         per_log = []
-        for wf in self.fits:
-            wins = [self._window(wf, k) for k in range(wf.wind.shape[0])]
+        for i, wf in enumerate(self.fits):
+            fw = self.forms[i] if self.forms else None
+            wins = [self._window(wf, k, fw) for k in range(wf.wind.shape[0])]
             per_log.append(wins)
         one = [w[0] if len(w) == 1 else None for w in per_log]
         windowed = any(len(w) > 1 for w in per_log)
@@ -991,7 +1090,8 @@ class ModelWind:
             "windows": per_log[0] if single else per_log,
             "d": [float(x) if a in m.axes else None for a, x in enumerate(m.d)],
             "d_ci95": _held_ci(m),
-            "c": [float(x) for x in m.c] if m.form == "quadratic" else None,
+            "c": [float(x) for x in m.c] if m.form in ("quadratic", "aero") else None,
+            "lift": float(m.lift) if m.form == "aero" else None,
             "bias": [float(x) for x in (self.offsets[0] if self.offsets else m.offset)]
             if single
             else [[float(x) for x in o] for o in self.offsets],
@@ -1011,18 +1111,27 @@ class ModelWind:
                 "held": "coefficients, thrust map and offset from " + self.model_file,
                 "rotor_input": m.rotor_input,
                 "offsets": m.offset_mode,
+                "tied_forms": [t.form for t in m.tied],
                 "wind": "fitted (Gauss-Newton)",
                 "calibrated_airspeed_range": list(m.airspeed_range),
                 "units": {"wind": "m/s NED", "airspeed": "m/s"},
             },
             "uncertainty": {
                 "method": "Newey-West HAC of the wind's scores plus the calibration's "
-                "covariance propagated (dw/dtheta); each component's variance at least the "
+                "covariance propagated (dw/dtheta); Student's t with the Satterthwaite "
+                "degrees of freedom of the new flight's own offset variance (each window's "
+                "dof; null: the normal's); each component's variance at least the "
                 "square of the calibration's leave-one-flight-out wind error "
                 + (
                     "(" + ", ".join(f"{x:.3g}" for x in m.heldout_wind_rms) + " m/s)"
                     if m.heldout_wind_rms is not None
                     else "(none: fewer than 3 left-out flights)"
+                )
+                + (
+                    "; widened to cover the 95 % intervals of the forms tied with it in the "
+                    "selection (" + ", ".join(t.form for t in m.tied) + "; each window's forms)"
+                    if m.tied
+                    else ""
                 ),
                 "level": 0.95,
             },
@@ -1058,6 +1167,7 @@ def wind_with_model(
     rot_sources: list[str | None] = []
     groups: list[str | None] = []
     held: list[NDArray[np.float64]] = []
+    forms: list[FormsWind] = []
     for lg, group in zip(logs, per_log, strict=True):
         try:
             view = model.for_group(group)
@@ -1078,22 +1188,31 @@ def wind_with_model(
                     f"the model's thrust map is for {thrust_input}, the log gives "
                     f"{have or 'no thrust'}",
                 )
-        if model.form == "rotor":
-            opt = dataclasses.replace(opt, thrust_model_factor=model.command_factor)
-        rin = (model.rotor_input or "rotor_speeds") if model.form == "rotor" else None
-        d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin, model.rotor_thrust)
-        if model.form == "rotor" and d.rotor is None:
+        # the rotor input of the rotor-scaled form among the chosen and the tied ones (all
+        # calibrated on the same flights: one input)
+        rm = next((x for x in (model, *model.tied) if x.form in ROTOR_FORMS), None)
+        rotor = rm is not None
+        if rm is not None:
+            opt = dataclasses.replace(opt, thrust_model_factor=rm.command_factor)
+        rin = (rm.rotor_input or "rotor_speeds") if rm is not None else None
+        rthr = rm.rotor_thrust if rm is not None else None
+        d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin, rthr)
+        if rotor and d.rotor is None:
             what = {
                 "motor_commands": "motor commands (motor_command_*)",
-                "thrust": f"the thrust ({model.rotor_thrust})",
+                "thrust": f"the thrust ({rthr})",
             }.get(rin or "", "rotor speeds (rotor_speed_*)")
             raise IdentifyError(
-                lg.source or "log", f"the rotor model was calibrated on {what}: not in the log"
+                lg.source or "log",
+                f"the {rm.form if rm else model.form} model was calibrated on {what}: not in "
+                "the log",
             )
-        rot_sources.append(d.rotor_source if model.form == "rotor" else None)
+        rot_sources.append(d.rotor_source if model.form in ROTOR_FORMS else None)
         if use_z and d.thrust_scale is not None and model.thrust_scale_fitted:
             d = dataclasses.replace(d, thrust_scale=None)
-        fits.append(fit_wind(view, d, window))
+        fw = fit_wind_forms(view, d, window)
+        fits.append(fw.fit)
+        forms.append(fw)
     return ModelWind(
         model,
         fits,
@@ -1115,4 +1234,5 @@ def wind_with_model(
             ),
             None,
         ),
+        forms,
     )

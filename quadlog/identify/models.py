@@ -13,7 +13,19 @@ form         ``s``                           ``c_a``
 linear       1                               0          (the paper's ``D``)
 quadratic    1                               fitted     (bluff-body term on ``|u|``, x, y)
 rotor        ``sum(w) / rotor_ref``          0          (rotor drag scales with rotor speed)
+aero         ``sum(w) / rotor_ref``          fitted     (x, y, z) and translational lift on z
 ============ =============================== ==============================================
+
+``aero`` is the RotorPy-class rotor aerodynamics: each rotor's H-force ``-w_i K u_i`` sums to
+``-K sum(w) u`` (the rotor form's term), the parasitic drag ``-c |u| u`` on the airspeed norm,
+and each rotor's translational lift ``k_h (u_x^2 + u_y^2)`` along ``-b3``, which adds
+``-k_L (u_x^2 + u_y^2)`` to ``acc_z`` (``k_L = 4 k_h / m``, 1/m; the rotors' own offsets
+from the centre of mass add only terms in the body rate, ``w x r_i``, that the form leaves
+out). The lift is a thrust the logged (commanded) thrust does not hold: the mixer maps a
+commanded thrust to rotor speeds by ``k w^2`` alone, so ``sqrt(T)`` still gives the rotor
+speeds and the lift is a force of its own on z. The equation of z is then
+
+    acc_z + k_T T = -(d_3 s u_z + c_3 |u| u_z + k_L (u_x^2 + u_y^2)) + b_z
 
 ============ ==================================================================================
 thrust map   the z axis's thrust term (``thrust_map`` of :func:`fit_model`)
@@ -81,15 +93,18 @@ from quadlog.identify.fit import andrews_bandwidth, hac_from_scores, quadratic_t
 __all__ = [
     "FORMS",
     "MIN_FOLDS",
+    "ROTOR_FORMS",
     "SELECT_TOLERANCE",
     "VERTICAL_MIN_RATIO",
     "DragModel",
+    "FormsWind",
     "ModelData",
     "ModelSelection",
     "WindFit",
     "default_components",
     "fit_model",
     "fit_wind",
+    "fit_wind_forms",
     "fold_winds",
     "heldout_wind_rms",
     "loo_folds",
@@ -100,7 +115,8 @@ __all__ = [
     "select_model",
 ]
 
-FORMS = ("linear", "quadratic", "rotor")
+FORMS = ("linear", "quadratic", "rotor", "aero")
+ROTOR_FORMS = ("rotor", "aero")  # the forms whose linear term scales with the rotor speed
 THRUST_MAPS = ("scale", "airspeed")
 SELECT_TOLERANCE = 0.02  # a richer form must lower the held-out RMS by more than 2 %
 Z95 = 1.959963984540054
@@ -174,12 +190,23 @@ class DragModel:
     group_offsets: NDArray[np.float64] | None = None
     flight_groups: tuple[str, ...] = ()
     offset_scatter: NDArray[np.float64] | None = None
+    # the degrees of freedom of a new flight's own offset variance, per axis (NaN: none):
+    # the group scatter's (flights less the flight-level parameters), or per flight the
+    # flights' spread's (flights - 1); None for older files (the normal quantile)
+    offset_dof: NDArray[np.float64] | None = None
     rotor_thrust: str | None = None  # rotor_input "thrust": the thrust column it was fed
+    # 1/m: the aero form's translational lift k_L on z (acc_z gains -k_L (u_x^2 + u_y^2))
+    lift: float = 0.0
     # (3,) m/s: the RMS of the calibration's leave-one-flight-out wind errors per world
     # component (NaN where not estimated; None: too few folds): a new flight's wind variance
     # is at least its square, so that the interval carries the form's misfit the
     # calibration flights themselves show
     heldout_wind_rms: NDArray[np.float64] | None = None
+    heldout_folds: int = 0  # the left-out flights heldout_wind_rms is the RMS of
+    # the forms that tied with this one in ``--model auto``'s selection (each calibrated on
+    # the same flights): a new flight's wind is fitted with each of them too, and this
+    # form's interval widened to cover theirs (:func:`fit_wind_forms`)
+    tied: tuple[DragModel, ...] = ()
 
     @property
     def offset_mode(self) -> str:
@@ -225,6 +252,7 @@ class DragModel:
             offset=self.group_offsets[g].copy(),
             theta_names=names,
             cov=self.cov[np.ix_(keep, keep)],
+            tied=tuple(t.for_group(group) for t in self.tied),
         )
 
     def thrust_airspeed_relative(self) -> tuple[float, float] | None:
@@ -245,8 +273,10 @@ class DragModel:
         out = []
         for a in self.axes:
             out.append(f"d{a + 1}")
-            if self.form == "quadratic" and a < 2:
+            if (self.form == "quadratic" and a < 2) or self.form == "aero":
                 out.append(f"c{a + 1}")
+            if self.form == "aero" and a == 2:
+                out.append("lift")
         return out
 
     def theta(self) -> NDArray[np.float64]:
@@ -262,6 +292,8 @@ class DragModel:
                 vals.append(float(self.thrust_scale or 0.0))
             elif n == "thrust_airspeed":
                 vals.append(float(self.thrust_airspeed))
+            elif n == "lift":
+                vals.append(float(self.lift))
             else:
                 arr = self.d if n[0] == "d" else self.c
                 vals.append(float(arr[int(n[1]) - 1]))
@@ -290,13 +322,37 @@ class WindFit:
     # (W,) m/s: likewise the 5th percentile at the corner that gives the lowest (0 where the
     # interval is not finite): the gate at the calibrated range's low end
     airspeed_p5_far: NDArray[np.float64] | None = None
+    # (W, 3): the effective degrees of freedom of each component's variance (Satterthwaite;
+    # inf where every part is known or estimated from many samples): the 95 % interval is
+    # Student's t with them, since a new flight's offset variance comes from few flights
+    dof: NDArray[np.float64] | None = None
+
+    def quantile(self) -> NDArray[np.float64]:
+        """(W, 3) the 97.5 % quantile each component's interval takes: Student's t with
+        :attr:`dof` (the normal's where it is infinite or not given)."""
+        out = np.full(self.wind.shape, Z95)
+        if self.dof is not None:
+            out = t_quantile(self.dof)
+        return out
 
     def ci95(self) -> NDArray[np.float64]:
         """(W, 3, 2) intervals; NaN for components not estimated."""
         sd = np.sqrt(np.clip(np.einsum("wii->wi", self.cov), 0.0, None))
-        out = np.stack([self.wind - Z95 * sd, self.wind + Z95 * sd], axis=2)
+        q = self.quantile()
+        out = np.stack([self.wind - q * sd, self.wind + q * sd], axis=2)
         out[:, self.components :, :] = np.nan
         return out
+
+
+def t_quantile(dof: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Student's t 97.5 % quantile for each of ``dof`` (the normal's, 1.96, where infinite)."""
+    from scipy.stats import t as student_t  # numerics' own dependency; loaded when needed
+
+    d = np.asarray(dof, dtype=np.float64)
+    out = np.full(d.shape, Z95)
+    fin = np.isfinite(d) & (d > 0)
+    out[fin] = student_t.ppf(0.975, d[fin])
+    return out
 
 
 def rotor_from_commands(
@@ -326,8 +382,8 @@ def _check_form(form: str, data: Sequence[ModelData]) -> None:
     if form not in FORMS:
         msg = f"model form must be one of {', '.join(FORMS)}, got {form!r}"
         raise ValueError(msg)
-    if form == "rotor" and any(d.rotor is None for d in data):
-        msg = "the rotor form needs rotor speeds (or motor commands) in every log"
+    if form in ROTOR_FORMS and any(d.rotor is None for d in data):
+        msg = f"the {form} form needs rotor speeds (or motor commands) in every log"
         raise ValueError(msg)
 
 
@@ -336,8 +392,15 @@ def _airspeed(d: ModelData, w: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def lift_term(u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The translational lift's regressor: ``u_x^2 + u_y^2``, the body airspeed in the rotor
+    disc plane squared (``(n, 3)`` in, ``(n,)`` out)."""
+    out: NDArray[np.float64] = u[:, 0] ** 2 + u[:, 1] ** 2
+    return out
+
+
 def _scale(d: ModelData, form: str, rotor_ref: float | None) -> NDArray[np.float64] | float:
-    if form == "rotor":
+    if form in ROTOR_FORMS:
         assert d.rotor is not None and rotor_ref is not None
         out: NDArray[np.float64] = d.rotor / rotor_ref
         return out
@@ -370,7 +433,8 @@ def _axis_design(
     col_of = list(range(nk)) if offset_of is None else [int(g) for g in offset_of]
     n_off = max(col_of) + 1 if col_of else 0
     airspeed_map = a == 2 and thrust_map == "airspeed"
-    quad = form == "quadratic" and a < 2
+    quad = (form == "quadratic" and a < 2) or form == "aero"
+    lift = form == "aero" and a == 2
     names = [f"d{a + 1}"] + ([f"c{a + 1}"] if quad else [])
     # the z offset and a fitted thrust map are collinear when the thrust barely varies (as in
     # level flight): the map absorbs the z offset instead (an error of b_z / g, well under 1 %
@@ -382,6 +446,8 @@ def _axis_design(
         names.append("thrust_scale")
     if airspeed_map:
         names.append("thrust_airspeed")
+    if lift:
+        names.append("lift")
     xs = []
     ys = []
     for k, d in enumerate(data):
@@ -400,6 +466,8 @@ def _axis_design(
         if airspeed_map:
             assert d.thrust is not None
             x = np.column_stack([x, -np.linalg.norm(u, axis=1) * d.thrust])
+        if lift:
+            x = np.column_stack([x, -lift_term(u)])
         xs.append(x)
         ys.append(_target(d, a, None if fit_scale or a != 2 else d.thrust_scale))
     return np.concatenate(xs), np.concatenate(ys), names
@@ -446,7 +514,7 @@ def fit_model(
     n_off = max(col_of) + 1
     fit_scale = 2 in ax and any(d.thrust_scale is None for d in data)
     rotor_ref = None
-    if form == "rotor":
+    if form in ROTOR_FORMS:
         rotor_ref = float(np.median(np.concatenate([np.asarray(d.rotor) for d in data])))
         if not rotor_ref > 0:
             msg = "the rotor speeds' median is not positive"
@@ -459,6 +527,7 @@ def fit_model(
     breads: list[NDArray[np.float64]] = []
     between: list[NDArray[np.float64]] = []  # per axis: the flight-level part of the meat
     scatter = np.full(3, np.nan)  # m/s^2: sd of a flight's offset about its group's
+    scatter_dof = np.full(3, np.nan)  # the degrees of freedom it is estimated with
     res = []
     r2: list[float] = []
     spread = None  # the per-flight fit's offsets, when the residuals cannot tell the scatter
@@ -479,6 +548,7 @@ def fit_model(
             dof = nk - n_off - n_coef
             if dof > 0:
                 scatter[a] = math.sqrt(float(np.sum(means**2)) / dof)
+                scatter_dof[a] = dof
             elif n_off < nk:
                 # too few flights to tell it from the residuals: the spread of per-flight
                 # offsets about their group's mean stands in (an upper bound: a flight's own
@@ -492,6 +562,7 @@ def fit_model(
                     ]
                 )
                 scatter[a] = math.sqrt(float(np.sum(dev**2)) / (nk - n_off))
+                # an upper bound already: no Student widening on top (scatter_dof stays NaN)
             if math.isfinite(scatter[a]):
                 sums = np.stack([x[i0:i1].sum(axis=0) for i0, i1 in itertools.pairwise(bounds)])
                 meat_b = scatter[a] ** 2 * (sums.T @ sums)
@@ -525,8 +596,7 @@ def fit_model(
     col_offs = np.zeros((n_off, 3))
     for a in ax:
         d[a] = val[f"d{a + 1}"]
-        if form == "quadratic" and a < 2:
-            c[a] = val[f"c{a + 1}"]
+        c[a] = val.get(f"c{a + 1}", 0.0)
         for g in range(n_off):
             col_offs[g, a] = val.get(f"offset_{'xyz'[a]}[{g}]", 0.0)
     offs = col_offs[col_of]
@@ -586,11 +656,13 @@ def fit_model(
         winds=w,
         thrust_map=thrust_map,
         thrust_airspeed=float(val.get("thrust_airspeed", 0.0)),
-        rotor_input=_rotor_input(data) if form == "rotor" else None,
+        lift=float(val.get("lift", 0.0)),
+        rotor_input=_rotor_input(data) if form in ROTOR_FORMS else None,
         offset_groups=group_names,
         group_offsets=col_offs if groups is not None else None,
         flight_groups=tuple(str(g) for g in groups) if groups is not None else (),
         offset_scatter=scatter if groups is not None else None,
+        offset_dof=scatter_dof if groups is not None else np.full(3, float(nk - 1)),
     )
 
 
@@ -630,6 +702,8 @@ def predict(
         if a == 2 and model.thrust_airspeed != 0.0:
             assert d.thrust is not None
             p = p - model.thrust_airspeed * np.linalg.norm(u, axis=1) * d.thrust
+        if a == 2 and model.lift != 0.0:
+            p = p - model.lift * lift_term(u)
         ps.append(p)
     return np.stack(ys, axis=1), np.stack(ps, axis=1)
 
@@ -673,8 +747,8 @@ def fit_wind(
     if d.thrust is None and 2 in model.axes:
         msg = "the model has a z axis and the log no thrust input"
         raise ValueError(msg)
-    if model.form == "rotor" and d.rotor is None:
-        msg = "the rotor form needs rotor speeds (or motor commands) in the log"
+    if model.form in ROTOR_FORMS and d.rotor is None:
+        msg = f"the {model.form} form needs rotor speeds (or motor commands) in the log"
         raise ValueError(msg)
     nc = components if components is not None else default_components(model)
     win = _window_index(d.t, window)
@@ -704,7 +778,10 @@ def fit_wind(
     cv = model.c[list(ax)]
     # the airspeed thrust map's k_Tu |u| T on z: e_z gains k_Tu T |u|, G_z gains k_Tu T (v-w)/|u|
     ktu = np.asarray([model.thrust_airspeed if a == 2 else 0.0 for a in ax], dtype=np.float64)
-    nonlinear = model.form == "quadratic" or bool(np.any(ktu != 0.0))
+    # the aero form's translational lift k_L (u_x^2 + u_y^2) on z: e_z gains k_L (u_x^2 +
+    # u_y^2), G_z gains 2 k_L (u_x R[:, 0] + u_y R[:, 1])
+    klv = np.asarray([model.lift if a == 2 else 0.0 for a in ax], dtype=np.float64)
+    nonlinear = model.form in ("quadratic", "aero") or bool(np.any(ktu != 0.0))
     off = model.offset[list(ax)]
     axl = list(ax)
     wind = np.zeros((nw, 3))
@@ -724,6 +801,8 @@ def fit_wind(
         elif name == "thrust_airspeed":
             assert d.thrust is not None
             th_axis[j], th_kind[j] = axl.index(2), _TH_THRUST_U
+        elif name == "lift":
+            th_axis[j], th_kind[j] = axl.index(2), _TH_LIFT
         else:
             th_axis[j] = axl.index(int(name[1]) - 1)
             th_kind[j] = _TH_D if name[0] == "d" else _TH_C
@@ -742,7 +821,7 @@ def fit_wind(
         for _ in range(max_iter):
             it += 1
             gtg, gte, cnt = _wind_normal(
-                d.r, d.v, y, s_c, thrust, ktu, win64, wind, dv, cv, off, ax_arr, nc, stride, nw
+                d.r, d.v, y, s_c, thrust, ktu, klv, win64, wind, dv, cv, off, ax_arr, nc, stride, nw
             )
             if np.any(cnt < 3 * nc):  # a window the subsample misses: all samples
                 break
@@ -762,6 +841,7 @@ def fit_wind(
             s_c,
             thrust,
             ktu,
+            klv,
             win64,
             wind,
             dv,
@@ -786,6 +866,8 @@ def fit_wind(
             break
     cov = np.zeros((nw, 3, 3))
     cov_data = np.zeros((nw, 3, 3))
+    dof = np.full((nw, 3), np.inf)
+    new_offset = _new_offset_parts(model)
     counts = np.zeros(nw, dtype=np.int64)
     p95 = np.zeros(nw)
     ends = [*starts[1:].tolist(), n_all]
@@ -802,15 +884,32 @@ def fit_wind(
         m = np.linalg.solve(bread, gj[k])
         cov_data[k, :nc, :nc] = cd
         cov[k, :nc, :nc] = cd + m @ model.cov @ m.T
+        # Satterthwaite: a new flight's own offset variance is estimated from few flights
+        # (offset_dof[a] degrees of freedom), and so, through the flight-to-flight scatter
+        # in the calibration's sandwich, is the rest of the calibration's part (taken with
+        # the fewest of those degrees of freedom); the data's own part is known
+        den = np.zeros(nc)
+        rest = np.diag(m @ model.cov @ m.T).copy()
+        for i_th, var_i, dof_i in new_offset:
+            part = m[:, i_th] ** 2 * var_i
+            den += part**2 / dof_i
+            rest -= part
+        if new_offset:
+            den += np.clip(rest, 0.0, None) ** 2 / min(x[2] for x in new_offset)
+        total = np.diag(cov[k, :nc, :nc]).copy()
+        dof[k, :nc] = np.where(den > 0, total**2 / np.where(den > 0, den, 1.0), np.inf)
         if model.heldout_wind_rms is not None:  # the held-out errors' floor (stays PSD)
             floor = np.nan_to_num(model.heldout_wind_rms[:nc] ** 2, nan=0.0)
             cov[k, :nc, :nc] += np.diag(np.clip(floor - np.diag(cov[k, :nc, :nc]), 0.0, None))
+            if model.heldout_folds > 0:  # where the floor holds, its folds are the dof
+                dof[k, :nc] = np.where(floor > total, model.heldout_folds, dof[k, :nc])
     far = np.full(nw, np.inf)
     far_low = np.zeros(nw)
+    quant = t_quantile(dof)
     for k, (i0, i1) in enumerate(zip(starts.tolist(), ends, strict=True)):
         sd = np.sqrt(np.clip(np.diag(cov[k])[:nc], 0.0, None))
         if np.all(np.isfinite(sd)):
-            far[k], far_low[k] = _far_airspeeds(d.v[i0:i1], wind[k], Z95 * sd)
+            far[k], far_low[k] = _far_airspeeds(d.v[i0:i1], wind[k], quant[k, :nc] * sd)
     t0 = d.t[starts]
     t1 = d.t[np.asarray(ends) - 1]
     return WindFit(
@@ -825,7 +924,87 @@ def fit_wind(
         iterations=it,
         airspeed_p95_far=far,
         airspeed_p5_far=far_low,
+        dof=dof,
     )
+
+
+def _new_offset_parts(model: DragModel) -> list[tuple[int, float, float]]:
+    """``(theta index, variance, dof)`` of a new flight's own offset per held offset axis:
+    the group scatter's square, or per flight the flights' offsets' variance (what
+    :func:`fit_model` adds to the held offset's variance), with their degrees of freedom."""
+    if model.offset_dof is None:
+        return []
+    out = []
+    for i, n in enumerate(model.theta_names):
+        if not (n.startswith("offset_") and len(n) == len("offset_x")):
+            continue
+        a = "xyz".index(n[-1])
+        dof_a = float(model.offset_dof[a])
+        if model.offset_scatter is not None:
+            var_a = float(model.offset_scatter[a]) ** 2
+        elif len(model.offsets) > 1:
+            var_a = float(np.var(model.offsets[:, a], ddof=1))
+        else:
+            continue
+        if math.isfinite(var_a) and math.isfinite(dof_a) and dof_a > 0 and var_a > 0:
+            out.append((i, var_a, dof_a))
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class FormsWind:
+    """A flight's wind with the chosen form and with each form tied with it: ``fit`` the
+    chosen form's, its interval widened (where the tied forms reach beyond it) to cover
+    every tied form's 95 % interval, the far-end airspeeds judged with that interval;
+    ``own`` the chosen form's before the widening; ``tied`` each tied form's (by name)."""
+
+    fit: WindFit
+    own: WindFit
+    tied: dict[str, WindFit]
+
+
+def fit_wind_forms(model: DragModel, d: ModelData, window: float | None = None) -> FormsWind:
+    """:func:`fit_wind` with ``model`` and with each of ``model.tied``; the model-form
+    uncertainty carried into the interval: per window and component, the chosen form's
+    standard deviation is raised to ``max_f (|w_f - w| + q_f sd_f) / q`` (``q`` each fit's
+    97.5 % quantile, :meth:`WindFit.quantile`), the smallest symmetric interval about the
+    chosen wind that covers every tied form's 95 % interval (the covariance scaled by it,
+    so its correlations stay), and the calibrated-range gate's far-end airspeeds recomputed
+    with it. Without tied forms ``fit`` is ``own``."""
+    own = fit_wind(model, d, window)
+    tied = {t.form: fit_wind(t, d, window, components=own.components) for t in model.tied}
+    if not tied:
+        return FormsWind(own, own, {})
+    nc = own.components
+    cov = own.cov.copy()
+    assert own.airspeed_p95_far is not None and own.airspeed_p5_far is not None
+    far, far_low = own.airspeed_p95_far.copy(), own.airspeed_p5_far.copy()
+    ends = np.cumsum(own.n_samples)
+    starts = ends - own.n_samples
+    q_own = own.quantile()[:, :nc]
+    q_tied = {f: tf.quantile()[:, :nc] for f, tf in tied.items()}
+    for k in range(own.wind.shape[0]):
+        sd = np.sqrt(np.clip(np.diag(cov[k])[:nc], 0.0, None))
+        if not np.all(np.isfinite(sd)):
+            continue
+        half = q_own[k] * sd
+        for f, tf in tied.items():
+            sd_t = np.sqrt(np.clip(np.diag(tf.cov[k])[:nc], 0.0, None))
+            reach = np.abs(tf.wind[k, :nc] - own.wind[k, :nc]) + q_tied[f][k] * sd_t
+            half = np.where(np.isfinite(reach), np.maximum(half, reach), np.inf)
+        if not np.all(np.isfinite(half)):
+            cov[k, :nc, :nc] = np.diag(np.full(nc, np.inf))
+            far[k], far_low[k] = np.inf, 0.0
+            continue
+        need = half / q_own[k]  # the standard deviation whose interval is that half-width
+        f = np.divide(need, sd, out=np.ones(nc), where=sd > 0)
+        cov[k, :nc, :nc] *= np.outer(f, f)
+        for j in np.flatnonzero(sd == 0):  # no variance of its own: the tied forms' reach
+            cov[k, j, j] = need[j] ** 2
+        i0, i1 = int(starts[k]), int(ends[k])
+        far[k], far_low[k] = _far_airspeeds(d.v[i0:i1], own.wind[k], half)
+    fit = dataclasses.replace(own, cov=cov, airspeed_p95_far=far, airspeed_p5_far=far_low)
+    return FormsWind(fit, own, tied)
 
 
 def _far_airspeeds(
@@ -852,6 +1031,7 @@ def _wind_normal(
     s: NDArray[np.float64],
     thrust: NDArray[np.float64],
     ktu: NDArray[np.float64],
+    klv: NDArray[np.float64],
     win: NDArray[np.int64],
     wind: NDArray[np.float64],
     dv: NDArray[np.float64],
@@ -866,7 +1046,9 @@ def _wind_normal(
     pass of the Gauss-Newton step of :func:`fit_wind`. With ``slope_a = d_a s + c_a |u|``,
     ``pred_a = -slope_a u_a + b_a`` and ``G_a = d pred_a / d w = R (slope_a e_a + c_a u_a u /
     |u|) = slope_a R e_a + c_a u_a / |u| (v - w)``, plus ``k_Tu,a T (v - w) / |u|`` with the
-    airspeed thrust map (``pred_z`` has ``- k_Tu |u| T``; ``ktu`` is 0 on the other axes);
+    airspeed thrust map (``pred_z`` has ``- k_Tu |u| T``; ``ktu`` is 0 on the other axes), and
+    ``2 k_L (u_x R e_x + u_y R e_y)`` with the aero form's lift (``pred_z`` has ``- k_L (u_x^2 +
+    u_y^2)``; ``klv`` is ``k_L`` on z, 0 on the other axes);
     ``s`` has one entry per sample or one for all."""
     na = axl.shape[0]
     gtg = np.zeros((nw, nc, nc))
@@ -892,8 +1074,10 @@ def _wind_normal(
             if ktu[i] != 0.0:
                 ct = ktu[i] * thrust[k]
                 e += ct * un
+            e += klv[i] * (u[0] * u[0] + u[1] * u[1])
             for j in range(nc):
                 g[j] = slope * r[k, j, a] + (cv[i] * u[a] + ct) * inv * va[j]
+                g[j] += 2.0 * klv[i] * (u[0] * r[k, j, 0] + u[1] * r[k, j, 1])
             for j in range(nc):
                 gte[w, j] += g[j] * e
                 for m in range(nc):
@@ -902,7 +1086,7 @@ def _wind_normal(
 
 
 # the kinds of calibrated parameter in ``theta`` (the column of J_theta each contributes)
-_TH_D, _TH_C, _TH_OFFSET, _TH_THRUST, _TH_THRUST_U = 0, 1, 2, 3, 4
+_TH_D, _TH_C, _TH_OFFSET, _TH_THRUST, _TH_THRUST_U, _TH_LIFT = 0, 1, 2, 3, 4, 5
 
 
 @jit
@@ -913,6 +1097,7 @@ def _wind_final(
     s: NDArray[np.float64],
     thrust: NDArray[np.float64],
     ktu: NDArray[np.float64],
+    klv: NDArray[np.float64],
     win: NDArray[np.int64],
     wind: NDArray[np.float64],
     dv: NDArray[np.float64],
@@ -935,8 +1120,8 @@ def _wind_final(
     scores ``sum_a G_a e_a`` (N, nc), ``|u|`` (N,), per window ``G'G`` (W, nc, nc), ``G'e``
     (W, nc) and ``G' J_theta`` (W, nc, P), and the residual sum of squares per axis (A,).
     ``J_theta``'s column of parameter ``p`` on axis ``th_axis[p]`` is ``s u_a`` (d), ``|u|
-    u_a`` (c), ``-1`` (offset), ``T`` (thrust map) or ``|u| T`` (its airspeed term), by
-    ``th_kind[p]``."""
+    u_a`` (c), ``-1`` (offset), ``T`` (thrust map), ``|u| T`` (its airspeed term) or ``u_x^2 +
+    u_y^2`` (the lift), by ``th_kind[p]``."""
     n = r.shape[0]
     na = axl.shape[0]
     npar = th_axis.shape[0]
@@ -967,9 +1152,11 @@ def _wind_final(
             if ktu[i] != 0.0:
                 ct = ktu[i] * thrust[k]
                 e += ct * un
+            e += klv[i] * (u[0] * u[0] + u[1] * u[1])
             sse[i] += e * e
             for j in range(nc):
                 g[i, j] = slope * r[k, j, a] + (cv[i] * u[a] + ct) * inv * va[j]
+                g[i, j] += 2.0 * klv[i] * (u[0] * r[k, j, 0] + u[1] * r[k, j, 1])
                 sc[k, j] += g[i, j] * e
                 gte[w, j] += g[i, j] * e
             for j in range(nc):
@@ -986,8 +1173,10 @@ def _wind_final(
                 col = -1.0
             elif kind == 3:
                 col = thrust[k]
-            else:
+            elif kind == 4:
                 col = un * thrust[k]
+            else:
+                col = u[0] * u[0] + u[1] * u[1]
             for j in range(nc):
                 gj[w, j, p] += g[i, j] * col
     return sc, unorm, gtg, gte, gj, sse
@@ -1157,7 +1346,7 @@ def select_model(
     wci: dict[str, list[list[list[float]]]] = {}
     skipped: dict[str, str] = {}
     for form in forms:
-        if form == "rotor" and any(dd.rotor is None for dd in data):
+        if form in ROTOR_FORMS and any(dd.rotor is None for dd in data):
             skipped[form] = "no rotor speeds, motor commands or thrust in every log"
             continue
         _, rms[form], west[form], wci[form] = fold_winds(data, form, w, axes, thrust_map, groups)
@@ -1187,7 +1376,8 @@ def select_model(
 
 def model_equation(form: str, thrust_map: str = "scale") -> str:
     """The model's equation in words (for the JSON output)."""
-    s = " sum(w)/rotor_ref" if form == "rotor" else ""
-    q = " + c_a |u| u_a" if form == "quadratic" else ""
+    s = " sum(w)/rotor_ref" if form in ROTOR_FORMS else ""
+    q = " + c_a |u| u_a" if form in ("quadratic", "aero") else ""
+    lift = " [+ k_L (u_x^2 + u_y^2) on z: translational lift]" if form == "aero" else ""
     t = "k_T T + k_Tu |u| T" if thrust_map == "airspeed" else "k_T T"
-    return f"acc_a [+ {t} on z] = -(d_a{s} u_a{q}) + offset_a, u = R^T (v - w)"
+    return f"acc_a [+ {t} on z] = -(d_a{s} u_a{q}{lift}) + offset_a, u = R^T (v - w)"
