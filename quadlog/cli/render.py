@@ -50,15 +50,64 @@ def render_info(d: dict[str, Any], title: str) -> None:
     ):
         if key in d:
             t.add_row(key, str(d.get(key)))
+    for key, value in _autopilot_rows(d):
+        t.add_row(key, value)
     out_console.print(t)
     if d.get("topics"):
-        tt = Table("topic", "type", "count")
+        rates = any("rate_hz" in tp for tp in d["topics"])
+        tt = Table("topic", "type", "count", *(["rate (Hz)"] if rates else []))
         for tp in d["topics"]:
-            tt.add_row(str(tp["topic"]), str(tp["type"]), str(tp["count"]))
+            row = [str(tp["topic"]), str(tp["type"]), str(tp["count"])]
+            if rates:
+                r = tp.get("rate_hz")
+                row.append("-" if r is None else f"{r:g}")
+                if tp.get("instances", 1) > 1 and tp.get("rate_hz_per_instance") is not None:
+                    row[-1] += f" ({tp['instances']} x {tp['rate_hz_per_instance']:g})"
+            tt.add_row(*row)
         out_console.print(tt)
     for w in d.get("warnings", []):
         warn(str(w))
     say("columns: " + (", ".join(d.get("columns", [])) or "none"))
+
+
+def _autopilot_rows(d: dict[str, Any]) -> list[tuple[str, str]]:
+    """The rows an ArduPilot log's ``info`` adds: firmware, vehicle, EKF, airborne time, and
+    whether the autopilot estimated the wind."""
+    ap = d.get("ardupilot")
+    if not isinstance(ap, dict):
+        return []
+    rows = [("firmware", str(ap.get("firmware") or "not named in the log"))]
+    kind = ap.get("vehicle_class") or ap.get("vehicle_type") or "unknown"
+    frame = f", frame {ap['frame']}" if ap.get("frame") else ""
+    sim = " (simulator, SITL)" if ap.get("is_simulation") else ""
+    rows.append(("vehicle", f"{kind}{frame}{sim}"))
+    ekf = ap.get("ekf")
+    if isinstance(ekf, dict):
+        rows.append(
+            (
+                "ekf",
+                f"EKF{ekf.get('ekf')} ({ekf.get('ekf_reason')}), core {ekf.get('core')} "
+                f"({ekf.get('core_reason')}), IMU {ekf.get('imu')}",
+            )
+        )
+    elif ap.get("ekf_type") is not None:
+        rows.append(("ekf", f"AHRS_EKF_TYPE = {ap['ekf_type']:g}"))
+    if ap.get("airborne_s") is not None:
+        rows.append(("airborne_s", f"{float(ap['airborne_s']):.1f}"))
+    wind = ap.get("autopilot_wind")
+    if isinstance(wind, dict):
+        why = f": {wind['reason']}" if wind.get("reason") else ""
+        rows.append(("autopilot_wind", f"{wind.get('status')}{why}"))
+    sw = ap.get("sim_wind")
+    if isinstance(sw, dict) and sw.get("SIM_WIND_SPD") is not None:
+        rows.append(
+            (
+                "sim_wind",
+                f"{sw['SIM_WIND_SPD']:g} m/s from {sw.get('SIM_WIND_DIR', 0):g} deg, "
+                f"{sw.get('model')}",
+            )
+        )
+    return rows
 
 
 def _fmt_r2(r2: list[float | None] | None) -> str:

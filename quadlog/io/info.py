@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow.parquet as pq
 
 from quadlog.errors import LogValidationError, QuadlogError
@@ -286,9 +287,9 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     }
     out["profile"] = "ardupilot"
     try:
-        cols, info = dataflash_to_flightlog_columns(
-            read_raw(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
-        )
+        prof = read_raw(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
+        _instance_rates(out["topics"], prof, dur)
+        cols, info = dataflash_to_flightlog_columns(prof)
     except QuadlogError as err:
         out["profile_reason"] = str(err)
         return
@@ -306,6 +307,24 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
         }
     )
     out["warnings"] += [w for w in info.get("warnings", []) if w not in out["warnings"]]
+
+
+def _instance_rates(topics: list[dict[str, Any]], raw: Any, dur: float) -> None:
+    """For a topic logged per instance (IMU ``I``, EKF core ``C``, ``ESC.Instance``) among
+    those ``raw`` read: how many instances, and the rate of each (the count over the
+    instances, per second)."""
+    fields = raw.metadata.get("instance_fields") or {}
+    for t in topics:
+        s = raw.series.get(t["topic"])
+        f = fields.get(t["topic"]) or next(
+            (c for c in ("I", "C", "Instance") if s is not None and c in s.fields), None
+        )
+        if s is None or f is None or f not in s.fields or len(s) == 0:
+            continue
+        ids, counts = np.unique(np.asarray(s.fields[f]), return_counts=True)
+        t["instances"] = int(ids.shape[0])
+        if dur > 0:
+            t["rate_hz_per_instance"] = round(float(counts.mean()) / dur, 3)
 
 
 def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str, Any]:

@@ -437,7 +437,12 @@ def drag_fusion_replays(
         run.estimate,
         recommended=RecommendedReplica(
             estimator=rec.estimator,
-            parameters=rec.parameters,
+            # the estimator's own parameters only (an ArduPilot log carries ~1300)
+            parameters={
+                k: v
+                for k, v in rec.parameters.items()
+                if k in second.estimate.parameters or k in {r.name for r in rec.rows}
+            },
             recommendation=[r.to_dict() for r in rec.rows],
             notes=rec.notes,
             estimate=second.estimate,

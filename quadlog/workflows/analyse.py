@@ -45,7 +45,7 @@ from quadlog.workflows.crosscheck import CrossCheck, WindSource, cross_checks
 from quadlog.workflows.identify import run_identify
 from quadlog.workflows.replay import choose_gains
 from quadlog.workflows.requests import IdentifyRequest
-from quadlog.workflows.tune import log_parameters
+from quadlog.workflows.tune import log_autopilot, log_parameters
 
 __all__ = [
     "LogAnalysis",
@@ -194,7 +194,15 @@ class LogAnalysis:
         return cols
 
 
-TUNED = "px4_drag"  # the replica the report tunes: PX4's (quadlog reads PX4 ULogs)
+TUNED = "px4_drag"  # the replica the report tunes by default: PX4's
+
+
+def tuned_replica(log: FlightLog) -> tuple[str, str]:
+    """The drag-fusion replica the report runs on ``log`` and its autopilot: ArduPilot's for a
+    DataFlash log, else PX4's."""
+    if log_autopilot(log) == "ardupilot":
+        return "ardupilot_drag", "ardupilot"
+    return TUNED, "px4"
 
 
 def _tuning(
@@ -204,13 +212,19 @@ def _tuning(
     air_density: float | None,
 ) -> tuple[DragFusionRun | None, str | None, str | None]:
     where = "given"
+    name, autopilot = tuned_replica(log)
     if params is None:
-        found, where = log_parameters(log, "px4")
+        found, where = log_parameters(log, autopilot)
         if found is None:
             return None, where, None
         if not found:
+            dflt = (
+                "PX4 EKF2's defaults (params_drag.yaml)"
+                if autopilot == "px4"
+                else "ArduPilot EKF3's defaults (AP_NavEKF3.cpp)"
+            )
             where = (
-                f"{where}: the current run uses PX4 EKF2's defaults (params_drag.yaml); "
+                f"{where}: the current run uses {dflt}; "
                 "quadlog tune LOG --params FILE reads a vehicle's own"
             )
         params = found
@@ -220,10 +234,22 @@ def _tuning(
     if rep is not None and "v_w_hat_x" in rep.columns:
         wso = np.stack([rep.columns["v_w_hat_x"], rep.columns["v_w_hat_y"]], axis=1)
     try:
-        run = drag_fusion_replays(log, TUNED, params, air_density=air_density, wso=wso)
+        run = drag_fusion_replays(log, name, params, air_density=air_density, wso=wso)
     except QuadlogError as err:
         return None, f"no drag-fusion replica: {err}", where
     return run, None, where
+
+
+def no_autopilot_wind(log: FlightLog) -> str:
+    """Why ``log`` gives no autopilot wind to compare with: the profile's reason where it left
+    the logged wind out (an ArduPilot EKF that does not estimate it keeps it at exactly 0)."""
+    aw = (log.meta.extra.get("ardupilot") or {}).get("autopilot_wind")
+    if isinstance(aw, Mapping) and aw.get("status") == "not estimated by the autopilot":
+        return (
+            f"the autopilot's logged wind is not estimated by the autopilot ({aw.get('reason')}):"
+            " not a reference"
+        )
+    return "no autopilot wind estimate in this log"
 
 
 def analyse_log(
@@ -287,7 +313,8 @@ def analyse_log(
             fitted_why = str(err)
     replicas: dict[str, Mapping[str, NDArray[np.float64]]] = {}
     if tun is not None:
-        replicas = {TUNED: tun.columns, f"{TUNED}_recommended": tun.columns}
+        tuned = tuned_replica(log)[0]
+        replicas = {tuned: tun.columns, f"{tuned}_recommended": tun.columns}
     wso_summary = None
     if rep is not None:
         wso_summary = rep.to_dict().get("estimators", {}).get("wso")
@@ -346,7 +373,7 @@ def log_sections(
     else:
         reasons.append(an.drag_note)
     if auto is None:
-        reasons.append("no autopilot wind estimate in this log")
+        reasons.append(no_autopilot_wind(log))
     sections.append(wind_estimates_section(log.t, result, wso_xyz, wso_summary, auto, reasons))
     sections.append(cross_check_section(an.wind_sources, an.wind_checks))
     obs_notes = [n for n in (an.gains_note, *(summ or {}).get("warnings", [])) if n]
@@ -373,12 +400,14 @@ def _tuning_section(
     if an.replayed is not None and "v_w_hat_x" in an.replayed.columns:
         wso = np.stack([an.replayed.columns["v_w_hat_x"], an.replayed.columns["v_w_hat_y"]], 1)
     notes = [f"current parameters: {an.tuning_from}"]
+    if auto is None and "ardupilot" in log.meta.extra:
+        notes.append(no_autopilot_wind(log))
     notes += [w for w in an.tuning.warnings if "no recommended run" not in w]
     return tuning_section(
         an.tuning.estimate.to_dict(),
         log.t,
         cols,
-        name=TUNED,
+        name=tuned_replica(log)[0],
         autopilot=auto,
         wso=wso,
         notes=notes,

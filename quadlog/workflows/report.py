@@ -103,7 +103,8 @@ def _settings(
             "paper's 5-inch Table I values"
         )
         out["autopilot parameters"] = (
-            "the log's own PX4 parameters, else PX4 EKF2's defaults; air density "
+            "the log's own (a PX4 ULog's or an ArduPilot log's PARM), else the autopilot "
+            "estimator's defaults (PX4 EKF2 or ArduPilot EKF3); air density "
             + (
                 "the log's own"
                 if request.tune.air_density is None

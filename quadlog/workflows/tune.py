@@ -18,10 +18,17 @@ from quadlog.model.flightlog import FlightLog
 from quadlog.workflows.logs import LogInput, open_logs
 from quadlog.workflows.requests import TuneRequest
 
-__all__ = ["TuneAnswer", "current_parameters", "log_parameters", "tune", "tune_logs"]
+__all__ = [
+    "TuneAnswer",
+    "current_parameters",
+    "log_autopilot",
+    "log_parameters",
+    "tune",
+    "tune_logs",
+]
 
 
-def _log_autopilot(log: FlightLog) -> str | None:
+def log_autopilot(log: FlightLog) -> str | None:
     """The autopilot that wrote ``log`` (its parameters are that autopilot's), if known."""
     fmt = log.meta.extra.get("format")
     if fmt == "ulog":
@@ -35,7 +42,7 @@ def _log_autopilot(log: FlightLog) -> str | None:
 def log_parameters(log: FlightLog, autopilot: str) -> tuple[dict[str, float] | None, str]:
     """The ``autopilot`` parameters ``log`` carries and where from: ``{}`` with the reason when
     it carries none for that autopilot; None with the reason when they cannot be read."""
-    if _log_autopilot(log) != autopilot:
+    if log_autopilot(log) != autopilot:
         return {}, f"{Path(log.source).name or 'the log'} carries no {autopilot} parameters"
     held = log.meta.extra.get("parameters")
     if isinstance(held, Mapping) and held:

@@ -135,7 +135,7 @@ def tuning_section(
         if wso is not None:
             curves["WSO"] = wso[:, i]
         panels.append((f"wind {axis} (m/s)", curves))
-    if autopilot is None:
+    if autopilot is None and not any("autopilot's logged wind" in n for n in out_notes):
         out_notes.append("no autopilot wind estimate in this log")
     if wso is None:
         out_notes.append("no WSO wind (see the wind section for why)")
