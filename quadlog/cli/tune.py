@@ -48,6 +48,15 @@ def tune(
             readable=False,
         ),
     ] = None,
+    known_wind: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--known-wind",
+            metavar="X,Y,Z|fit",
+            help="The wind (NED, m/s) held during the fit, once for all logs or once per log "
+            "in order; fit: that log's wind is fitted (the default).",
+        ),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Recommend an autopilot's drag-fusion parameters.
@@ -57,16 +66,22 @@ def tune(
     always stated ("keep current" with the reason when nothing is).
 
     Example: quadlog tune flight.ulg --autopilot px4 -o drag.params
+
+    Calm flights hold their wind: quadlog tune calm1.BIN calm2.BIN windy.BIN --autopilot
+    ardupilot --known-wind 0,0,0 --known-wind 0,0,0 --known-wind fit
     """
 
     def body() -> None:
         from quadlog.cli.render import render_tune
         from quadlog.io.atomic import atomic_output, check_output_path
         from quadlog.workflows.logs import open_logs
-        from quadlog.workflows.requests import TuneRequest
+        from quadlog.workflows.requests import TuneRequest, parse_wind
         from quadlog.workflows.tune import tune_logs
 
-        req = TuneRequest(autopilot, None if params is None else str(params), air_density)
+        winds = tuple(None if w == "fit" else parse_wind(w) for w in known_wind or [])
+        req = TuneRequest(
+            autopilot, None if params is None else str(params), air_density, known_wind=winds
+        )
         if output is not None:
             check_output_path(output, [*logs, *existing_paths(topic_map, params)])
         ans = tune_logs(open_logs(logs, None if topic_map is None else str(topic_map)), req)

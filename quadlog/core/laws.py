@@ -645,6 +645,7 @@ def run_drag_fusion(
     var_out: NDArray[np.float64],
     innov_out: NDArray[np.float64],
     fused_out: NDArray[np.float64],
+    q_scale: NDArray[np.float64] | None = None,
 ) -> None:
     """A Kalman filter on the north and east wind with an autopilot's drag measurement model, as
     the onboard filters fuse it: Kalman gains on the wind states only (PX4-ECL
@@ -668,7 +669,8 @@ def run_drag_fusion(
     ``-Kacc du_a/dw`` with ``Kacc`` the slope at the airspeed the measured force implies. Writes
     the wind before each sample's update, the wind variance, the innovations (NaN where an axis
     is not fused) and 1 where the sample was fused (0 where the gate rejected it or there was
-    none)."""
+    none). ``q_scale`` (N,), optional: a factor on the process variance of the step into each
+    sample (EKF3 raises it with the height rate, ``EK3_WIND_PSCALE``)."""
     n = t.shape[0]
     x = np.zeros(2)
     x[0] = w0[0]
@@ -681,8 +683,9 @@ def run_drag_fusion(
     for k in range(n):
         if k > 0:
             dt = t[k] - t[k - 1]
-            pm[0, 0] += filt[DF_Q_RATE] * dt
-            pm[1, 1] += filt[DF_Q_RATE] * dt
+            qk = filt[DF_Q_RATE] * dt * (1.0 if q_scale is None else q_scale[k])
+            pm[0, 0] += qk
+            pm[1, 1] += qk
         w_out[k, 0] = x[0]
         w_out[k, 1] = x[1]
         var_out[k, 0] = pm[0, 0]

@@ -371,13 +371,15 @@ def _solve(
     wind: bool,
     bias: bool,
     x0: dict[str, float],
+    known: Sequence[tuple[float, float] | None] | None = None,
 ) -> tuple[list[str], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int]:
     nk = len(data)
+    held = list(known) if known is not None else [None] * nk
     names = [n for n, on in zip(_TERM_NAMES, use, strict=True) if on]
     if bias:
         names += [f"bias_{c}[{k}]" for k in range(nk) for c in "xy"]
     if wind:
-        names += [f"wind_{c}[{k}]" for k in range(nk) for c in "ne"]
+        names += [f"wind_{c}[{k}]" for k in range(nk) if held[k] is None for c in "ne"]
     idx = {n: i for i, n in enumerate(names)}
 
     def resid(p: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -387,7 +389,10 @@ def _solve(
         out = []
         for k, d in enumerate(data):
             w = np.zeros(3)
-            if wind:
+            hk = held[k]
+            if hk is not None:
+                w[0], w[1] = hk
+            elif wind:
                 w[0], w[1] = p[idx[f"wind_n[{k}]"]], p[idx[f"wind_e[{k}]"]]
             u = np.einsum("nji,nj->ni", d.r, d.v - w)
             e = d.acc[:, :2] - _terms(autopilot, u, float(m), float(kx), float(ky), use, density)
@@ -526,8 +531,12 @@ def fit_autopilot_model(
     use: tuple[bool, bool, bool] = (True, True, True),
     select_terms: bool = True,
     estimator: str | None = None,
+    known_wind: Sequence[tuple[float, float] | None] | None = None,
 ) -> AutopilotFit:
     """Fit ``autopilot``'s drag model jointly over the logs ``data`` (one vehicle).
+
+    ``known_wind``: per log the horizontal wind (north, east; m/s) held during the fit (a
+    calibration flight of known wind), or None to fit that log's wind (with ``wind``).
 
     ``estimator``: ``ekf2`` (PX4's default), ``ecl`` (PX4's older ECL EKF: bluff body only,
     both BCOEF or neither) or ``ekf3`` (ArduPilot's). ``density``: PX4's air density rho
@@ -555,7 +564,10 @@ def fit_autopilot_model(
     if not any(use):
         raise IdentifyError("tune", "no drag term to fit (all three switched off)")
     x0 = _start(data, dens, kernel)
-    first = _solve(data, kernel, use, dens, wind, bias, x0)
+    if known_wind is not None and len(known_wind) != len(data):
+        msg = f"{len(known_wind)} known winds for {len(data)} logs"
+        raise IdentifyError("--known-wind", msg)
+    first = _solve(data, kernel, use, dens, wind, bias, x0, known_wind)
     x0 = dict(zip(first[0], (float(v) for v in first[1]), strict=True))
     full = _term_intervals(first, kernel, use)
     best, cur = first, use
@@ -569,7 +581,9 @@ def fit_autopilot_model(
         for sub in subsets:
             if any(on and not allowed for on, allowed in zip(sub, use, strict=True)):
                 continue
-            fit_s = first if sub == use else _solve(data, kernel, sub, dens, wind, bias, x0)
+            fit_s = (
+                first if sub == use else _solve(data, kernel, sub, dens, wind, bias, x0, known_wind)
+            )
             ivs = _term_intervals(fit_s, kernel, sub)
             rss = float(np.sum(fit_s[3] ** 2))
             if all(_significant(iv) for iv in ivs.values()) and rss < best_rss:
@@ -879,6 +893,13 @@ def drag_input(log: FlightLog, name: str) -> DragInput:
             "the EKF's drag samples rebuilt from sensor_combined at rate (means of 5 IMU "
             "samples, none clipping), drag_acc_x/y"
         )
+    elif name == "ardupilot_drag" and "drag_acc_x" in log and "ardupilot" in log.meta.extra:
+        raw = np.stack([log["drag_acc_x"], log["drag_acc_y"]], 1)
+        count = np.asarray(log["drag_acc_n"], dtype=np.float64).copy()
+        facts["drag_samples"] = (
+            "EKF3's drag samples rebuilt from the primary core's IMU (0.2 s means, "
+            "AP_NavEKF3 SampleDragData), drag_acc_x/y"
+        )
     elif name == "px4_drag" and "px4_drag_meas_x" in log:
         raw = np.stack([log["px4_drag_meas_x"], log["px4_drag_meas_y"]], 1)
         count = np.asarray(log["px4_drag_meas_n"], dtype=np.float64).copy()
@@ -936,6 +957,7 @@ def tune(
     wind: bool = True,
     bias: bool = True,
     estimator: str | None = None,
+    known_wind: Sequence[tuple[float, float] | None] | None = None,
 ) -> TuneResult:
     """Fit ``autopilot``'s drag model on the samples the replica fuses (:func:`drag_input`:
     the firmware's drag samples where the log holds them, the EKF's bias removed, in air, with
@@ -949,7 +971,9 @@ def tune(
     the first log's (:func:`log_air_density`). EKF3's mapping follows the first log's
     firmware version (:func:`ekf3_density_form`).
     ``estimator``: for PX4 ``ekf2`` or ``ecl``; by default the one ``current`` implies
-    (:func:`px4_estimator`: ECL when the parameters are known and have no ``EKF2_MCOEF``)."""
+    (:func:`px4_estimator`: ECL when the parameters are known and have no ``EKF2_MCOEF``).
+    ``known_wind``: per log the horizontal wind (north, east; m/s) held, or None to fit it
+    (:func:`fit_autopilot_model`)."""
     _check_autopilot(autopilot)
     if estimator is None:
         estimator = px4_estimator(current) if autopilot == "px4" else "ekf3"
@@ -995,11 +1019,19 @@ def tune(
             )
         data.append(d)
     fit = fit_autopilot_model(
-        data, autopilot, density=density, wind=wind, bias=bias, estimator=estimator
+        data,
+        autopilot,
+        density=density,
+        wind=wind,
+        bias=bias,
+        estimator=estimator,
+        known_wind=known_wind,
     )
     rows = recommend(fit, current or {})
-    for lg in logs:
+    for k, lg in enumerate(logs):
         span = heading_span(lg.q)
+        if known_wind is not None and known_wind[k] is not None:
+            continue  # its wind is held, not fitted
         if wind and bias and span < 90:
             warnings.append(
                 f"{lg.source or 'log'}: heading spans only {span:.0f} deg: its wind and the "

@@ -14,9 +14,15 @@ Which model and noise settings, from the parameters (sources in
   BCOEF are at least 1, ``R = EKF2_DRAG_NOISE`` with no floor, wind process variance
   ``(EKF2_WIND_NOISE dt)^2`` per 10 ms filter step.
 - ArduPilot EKF3: per axis, ``R = max(EK3_DRAG_M_NSE, 0.5)^2``, wind process variance
-  ``(EK3_WIND_P_NSE dt)^2`` per 12 ms filter step (EKF3's target period); the air density
-  mapped as the log's firmware version maps it
-  (:func:`quadlog.identify.autopilot.ekf3_density_form`).
+  ``(EK3_WIND_P_NSE dt (1 + EK3_WIND_PSCALE |hgtRate|))^2`` per 12 ms filter step (EKF3's
+  target period; ``hgtRate`` the climb rate through EKF3's 10 s filter, ``CovariancePrediction``);
+  the air density mapped as the log's firmware version maps it
+  (:func:`quadlog.identify.autopilot.ekf3_density_form`); on an ArduPilot log the drag samples
+  are EKF3's 0.2 s window means rebuilt from the IMU (``drag_acc_x/y``,
+  :data:`quadlog.io.profiles.ardupilot.EKF3_DRAG_WINDOW_S`, from ``SampleDragData``), the bias
+  ``XKF2.AX/AY`` (``acc_bias_x/y``), in air by the land detector's events (``landed``), and the
+  start is the logged wind state (exactly 0 where the EKF did not estimate it) with EKF3's
+  opening variance (:data:`EKF3_INITIAL_WIND_VARIANCE`).
 
 What the replica is fed (``estimate.inputs`` records each choice):
 
@@ -111,9 +117,17 @@ DEFAULTS = {  # each parameter's default in the sources read, used when a log la
     "EK3_DRAG_BCOEF_X": 0.0,
     "EK3_DRAG_BCOEF_Y": 0.0,
     "EK3_WIND_P_NSE": 0.2,
+    "EK3_WIND_PSCALE": 0.5,
 }
 ECL_DEFAULTS = {"EKF2_BCOEF_X": 25.0, "EKF2_BCOEF_Y": 25.0}  # ekf2_params.c (the ECL era)
-INITIAL_WIND_VARIANCE = 1.0  # (m/s)^2: both estimators' initial wind uncertainty (1 m/s)
+INITIAL_WIND_VARIANCE = 1.0  # (m/s)^2: PX4's initial wind uncertainty (1 m/s)
+EKF3_INITIAL_WIND_VARIANCE = 400.0
+"""(m/s)^2: EKF3 opens its wind states without airspeed at ``sq(WIND_VEL_VARIANCE_MAX)``
+(``setWindMagStateLearningMode``, ``libraries/AP_NavEKF3/AP_NavEKF3_Control.cpp``, commit
+003a5c9c65d036ac54f93f1fbdf3ccab312a4707; ``WIND_VEL_VARIANCE_MAX = 400``,
+``AP_NavEKF3_core.h``), "a typical max wind speed for small UAV operation"; the replica starts
+at that limit, 400 (the EKF's variance constraint on the wind states, not read, would clamp the
+square to it)."""
 
 
 @dataclasses.dataclass
@@ -167,6 +181,7 @@ def _settings(
         kind, label = DRAG_PER_AXIS, ESTIMATOR_LABELS["ekf3"]
         r_acc = max(_get(params, "EK3_DRAG_M_NSE", used), 0.5) ** 2
         q_rate = _get(params, "EK3_WIND_P_NSE", used) ** 2 * EKF_DT["ekf3"]
+        _get(params, "EK3_WIND_PSCALE", used)  # the height-rate factor: see _ekf3_q_scale
         dens = estimator_density("ekf3", air_density, ekf3_form)
     missing = sorted(k for k, v in used.items() if v is None)
     if missing:
@@ -180,6 +195,22 @@ def _settings(
     return model, filt, label, used, warnings
 
 
+def _ekf3_q_scale(
+    t: NDArray[np.float64], vz: NDArray[np.float64], pscale: float
+) -> NDArray[np.float64]:
+    """EKF3's factor on its wind process variance: ``(1 + PSCALE |hgtRate|)^2``, ``hgtRate`` the
+    climb rate through a 10 s first-order filter (``hgtRate = hgtRate (1 - 0.1 dt) - v_d 0.1
+    dt``), PSCALE clipped to 0..1 (``NavEKF3_core::CovariancePrediction``: ``windVelVar =
+    sq(dt * WIND_P_NSE * (1 + WIND_PSCALE * fabs(hgtRate)))``)."""
+    from scipy.signal import lfilter
+
+    dt = float(np.median(np.diff(t))) if t.shape[0] > 1 else 0.0
+    alpha = min(0.1 * dt, 1.0)
+    rate = lfilter([alpha], [1.0, -(1.0 - alpha)], -np.nan_to_num(vz))
+    out: NDArray[np.float64] = (1.0 + min(max(pscale, 0.0), 1.0) * np.abs(rate)) ** 2
+    return out
+
+
 def _second_half(t: NDArray[np.float64], ok: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """The second half of the span of the samples ``ok`` (the replica's in-air flight)."""
     if not ok.any():
@@ -189,7 +220,22 @@ def _second_half(t: NDArray[np.float64], ok: NDArray[np.bool_]) -> NDArray[np.bo
     return out
 
 
-def _start_state(log: FlightLog, k0: int) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+def _start_state(
+    log: FlightLog, k0: int, name: str = "px4_drag"
+) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+    if name == "ardupilot_drag" and "px4_wind_x" not in log:
+        aw = (log.meta.extra.get("ardupilot") or {}).get("autopilot_wind") or {}
+        logged = (
+            "the logged wind, exactly 0 (not estimated by the autopilot)"
+            if aw.get("status") == "not estimated by the autopilot"
+            else "zero wind (no logged wind state)"
+        )
+        return (
+            np.zeros(2),
+            np.full(2, EKF3_INITIAL_WIND_VARIANCE),
+            f"{logged}, variance {EKF3_INITIAL_WIND_VARIANCE:g} (m/s)^2 (EKF3 opening its "
+            f"wind states), at t = {log.t[k0]:.2f} s, the first in-air sample",
+        )
     if "px4_wind_x" in log and "px4_wind_y" in log:
         w0 = np.array([log["px4_wind_x"][k0], log["px4_wind_y"][k0]])
         if "px4_wind_var_x" in log and "px4_wind_var_y" in log:
@@ -244,6 +290,7 @@ def drag_fusion_replay(
     fused = np.zeros((n, 2))
     fed = inp.usable & (inp.count > 0)
     refused: str | None = None
+    p_start = EKF3_INITIAL_WIND_VARIANCE if name == "ardupilot_drag" else INITIAL_WIND_VARIANCE
     if not fed.any():
         causes: list[str] = []
         if "valid_v_xy" in log and not np.any(log["valid_v_xy"] != 0):
@@ -256,9 +303,19 @@ def drag_fusion_replay(
         warnings.append(refused)
     else:
         k0 = int(np.flatnonzero(fed)[0])
-        w0, p0, start = _start_state(log, k0)
+        w0, p0, start = _start_state(log, k0, name)
         inputs["start"] = start
         sl = slice(k0, None)
+        q_scale = np.ones(n)
+        if name == "ardupilot_drag":
+            ps = used.get("EK3_WIND_PSCALE")
+            q_scale = _ekf3_q_scale(
+                t, log["v_z"], DEFAULTS["EK3_WIND_PSCALE"] if ps is None else ps
+            )
+            inputs["wind_process_noise"] = (
+                "EK3_WIND_P_NSE per 12 ms step, times (1 + EK3_WIND_PSCALE |climb rate, 10 s "
+                "filter|)^2 (EKF3 CovariancePrediction)"
+            )
         run_drag_fusion(
             model,
             filt,
@@ -273,6 +330,7 @@ def drag_fusion_replay(
             var[sl],
             innov[sl],
             fused[sl],
+            np.ascontiguousarray(q_scale[sl]),
         )
         off = ~inp.usable
         w[off] = np.nan
@@ -332,7 +390,7 @@ def drag_fusion_replay(
         settings={
             "r_acc_m2_s4": float(filt[DF_R_ACC]),
             "wind_process_variance_per_s": float(filt[DF_Q_RATE]),
-            "initial_wind_variance": INITIAL_WIND_VARIANCE,
+            "initial_wind_variance": p_start,
             "gate_sigma": float(filt[DF_GATE]),
         },
         v_w_hat_mean_last5s=mean_last,

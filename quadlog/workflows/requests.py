@@ -452,12 +452,31 @@ class TuneRequest:
     autopilot: Autopilot | str = Autopilot.px4
     params: str | None = None
     air_density: float | None = None
+    # per log the wind (NED, m/s) held during the fit, None: fitted; one entry: for every log
+    known_wind: tuple[tuple[float, float, float] | None, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "autopilot", _enum(Autopilot, "--autopilot", self.autopilot))
         object.__setattr__(self, "air_density", check_air_density(self.air_density))
         if self.params is not None:
             object.__setattr__(self, "params", str(self.params))
+        object.__setattr__(
+            self,
+            "known_wind",
+            tuple(None if w is None else _wind3("--known-wind", w) for w in self.known_wind),
+        )
+
+    def winds_for(self, n_logs: int) -> list[tuple[float, float] | None] | None:
+        """The horizontal known wind per log (None: fitted), or None when none is held."""
+        if not self.known_wind:
+            return None
+        kw = list(self.known_wind)
+        if len(kw) == 1:
+            kw = kw * n_logs
+        if len(kw) != n_logs:
+            msg = f"give it once for all logs or once per log: {len(kw)} for {n_logs} logs"
+            raise InvalidValueError("--known-wind", msg)
+        return [None if w is None else (w[0], w[1]) for w in kw]
 
 
 @dataclasses.dataclass(frozen=True)

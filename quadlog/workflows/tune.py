@@ -156,7 +156,13 @@ def tune_logs(flights: Sequence[FlightLog], request: TuneRequest) -> TuneAnswer:
 
     ap = str(request.autopilot)
     current, where = current_parameters(flights, ap, request.params)
-    res = fit_tune(flights, ap, current, air_density=request.air_density)
+    res = fit_tune(
+        flights,
+        ap,
+        current,
+        air_density=request.air_density,
+        known_wind=request.winds_for(len(flights)),
+    )
     return TuneAnswer(res, where)
 
 

@@ -175,3 +175,22 @@ def test_batch_rows_equal_identify(monkeypatch: pytest.MonkeyPatch, tmp_path: Pa
     assert rows.loc[paths[0], "d1"] == pytest.approx(d["d"][0], rel=1e-12)
     assert rows.loc[paths[0], "d2"] == pytest.approx(d["d"][1], rel=1e-12)
     assert "rover" in str(rows.loc[paths[1], "error"])
+
+
+@pytest.mark.data
+def test_tune_known_wind_per_log(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    calm = [str(_path(n)) for n in ("delorean_calm_01.BIN", "delorean_calm_92.BIN")]
+    args = ["tune", *calm, "--autopilot", "ardupilot", "--json"]
+    held = _invoke([*args, "--known-wind", "0,0,0"], monkeypatch, tmp_path)
+    assert held.exit_code == 0, held.output
+    d = json.loads(held.stdout)
+    assert d["model"]["wind"] is None  # both winds held, none fitted
+    rows = {r["name"]: r for r in d["parameters"]}
+    assert rows["EK3_DRAG_MCOEF"]["action"] == "set"
+    mixed = _invoke([*args, "--known-wind", "0,0,0", "--known-wind", "fit"], monkeypatch, tmp_path)
+    winds = json.loads(mixed.stdout)["model"]["wind"]
+    assert winds[0] is None and winds[1] is not None  # the second log's wind is fitted
+    bad = _invoke([*args, *["--known-wind", "0,0,0"] * 3], monkeypatch, tmp_path)
+    assert bad.exit_code == 2
+    lines = [ln for ln in bad.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "--known-wind" in lines[0] and "3 for 2 logs" in lines[0]

@@ -508,6 +508,7 @@ REPLICA_PARAMS = {
         "EK3_DRAG_BCOEF_Y": 60.0,
         "EK3_DRAG_M_NSE": 0.5,
         "EK3_WIND_P_NSE": 0.2,
+        "EK3_WIND_PSCALE": 0.5,
         "EK3_ABIAS_P_NSE": 0.003,
     },
 }

@@ -58,6 +58,13 @@ Columns (source, method)
       ``EK3_DRAG_MCOEF`` 0, or EKF2, which has none) and no airspeed sensor is fitted
       (``ARSPD_TYPE`` 0 or absent), or where the logged wind is exactly 0 throughout: the EKF
       then does not estimate wind, and its zeros are no reference.
+    - ``drag_acc_x/y``, ``drag_acc_n``: EKF3's drag samples, 0.2 s means of the primary
+      core's IMU (:data:`EKF3_DRAG_WINDOW_S`, :func:`_drag_samples`), what ``ardupilot_drag``
+      and ``tune --autopilot ardupilot`` fuse; ``info["drag_samples"]`` says how many.
+    - ``acc_bias_x/y/z`` (m/s^2): EKF3's accelerometer bias, ``XKF2.AX/AY/AZ`` of the primary
+      core, which the EKF subtracts from each drag sample (EKF2 logs none).
+    - ``landed`` (0/1): the land detector's events, ``EV`` 18/11 landed, 28 in air; the EKF's
+      wind states are inhibited on the ground. ``info["land_state"]`` lists the events.
     - ``air_density`` (kg/m^3): ``BARO.Press / (287.05 (BARO.Temp + 273.15))`` of the first
       barometer, linear; its mean is ``info["air_density"]``.
     - Simulator logs (SITL): the simulator's own state as a separate truth stream,
@@ -88,7 +95,7 @@ from quadlog.core.signal import slerp
 from quadlog.io.align import gaps
 from quadlog.io.containers.dataflash import instance_mask
 from quadlog.io.errors import LogReadError
-from quadlog.io.profiles.px4 import SampledSource, SourceBuilder
+from quadlog.io.profiles.px4 import SampledSource, SourceBuilder, bin_events
 from quadlog.io.raw import RawLog, Series
 
 __all__ = [
@@ -102,7 +109,7 @@ __all__ = [
 ARDUPILOT_PROFILE_TOPICS: tuple[str, ...] = (
     "XKF1", "XKF2", "XKF4", "XKQ", "NKF1", "NKF2", "NKF4", "NKF6", "NKF7", "NKQ", "NKQ1",
     "NKQ2", "ATT", "IMU", "IMU2", "IMU3", "CTUN", "RCOU", "ESC", "PSCN", "PSCE", "PSCD", "PSC",
-    "BARO", "SIM", "SIM2", "ORGN",
+    "BARO", "SIM", "SIM2", "ORGN", "EV",
 )  # fmt: skip
 """Message types :func:`dataflash_to_flightlog_columns` can use."""
 
@@ -335,8 +342,12 @@ def dataflash_to_flightlog_columns(
         b.rates.setdefault(f"{imu.topic}[{ekf['imu']}]", isrc.summary())
         b.continuous(("omega_x", "omega_y", "omega_z"), isrc, ("GyrX", "GyrY", "GyrZ"))
         b.continuous(("acc_x", "acc_y", "acc_z"), isrc, ("AccX", "AccY", "AccZ"))
+        drag_facts = _drag_samples(b, imu, p)
     else:
         b.dropped["acc"] = b.dropped["omega"] = f"IMU {ekf['imu']} is not logged"
+        drag_facts = {"why": f"IMU {ekf['imu']} is not logged"}
+    _ekf_accel_bias(b, raw, ekf)
+    landed_facts = _land_state(b, raw)
 
     thrust_sources: list[str] = []
     ctun = b.source("CTUN")
@@ -386,6 +397,8 @@ def dataflash_to_flightlog_columns(
         "thrust": thrust_sources or ["none logged"],
         "motor_model": motor,
         "autopilot_wind": wind_info,
+        "drag_samples": drag_facts,
+        "land_state": landed_facts,
         "air_density": rho,
         "sim_wind": sim,
         "columns": b.sources,
@@ -408,6 +421,126 @@ def dataflash_to_flightlog_columns(
     if raw.metadata.get("skipped_bytes"):
         b.warnings.append("the DataFlash file is damaged: see the reader's warning")
     return b.cols, info
+
+
+EKF3_DT = 0.012
+"""s: EKF3's target filter period (``EKF_TARGET_DT``, AP_NavEKF3_core.h)."""
+EKF3_DRAG_WINDOW_S = 0.2 - 0.5 * EKF3_DT
+"""s: EKF3's drag-sample window. ``NavEKF3_core::SampleDragData``
+(``libraries/AP_NavEKF3/AP_NavEKF3_Measurements.cpp``, ArduPilot/ardupilot commit
+8b65b877ff9b105b5efb7fc57d40ee4b92e11a33) accumulates the x and y delta velocity of every IMU
+sample it is given and their ``delVelDT``, and once the summed time exceeds
+``0.2 - 0.5 EKF_TARGET_DT`` pushes the mean ``sum(dv) / sum(dt)`` (at the mean of the samples'
+times) and resets; ``FuseDragForces`` (``AP_NavEKF3_AirDataFusion.cpp``, commit
+11adc5b2533ace26f93607e50d1f6f5386f953d3) fuses each such sample once, less
+``accel_bias / dtEkfAvg`` (the bias the EKF logs as ``XKF2.AX/AY``, m/s^2), and only while its
+wind states are not inhibited (in air). It samples only while a drag coefficient is set
+(``BCOEF > 1`` or ``MCOEF > 0.001``); the replica forms the same samples whatever the
+parameters, so that a recommended setting can be replayed."""
+_EV_LANDED = {18: 1.0, 11: 1.0, 28: 0.0}  # LAND_COMPLETE, DISARMED -> landed; NOT_LANDED -> air
+
+
+def _drag_samples(b: SourceBuilder, imu: Series, p: dict[str, float]) -> dict[str, Any]:
+    """``drag_acc_x/y`` (m/s^2, FRD, the raw specific force: bias not removed) and
+    ``drag_acc_n``: EKF3's drag samples (:data:`EKF3_DRAG_WINDOW_S`) rebuilt from the IMU the
+    primary core uses, as logged: windows of consecutive ``IMU`` samples whose summed periods
+    first exceed the window (a logging gap, a period over 1.5 times the median, starts a new
+    window), each ``sum(a dt) / sum(dt)`` at its samples' mean time, given to the nearest
+    time-base sample (mean and count there). The log's ``IMU.AccX/AccY`` are the
+    accelerometer's filtered output at the log rate (``INS_ACCEL_FILTER``), not the EKF's delta
+    velocities; their mean over the window is what the EKF's mean over the same 0.2 s is, up to
+    the filter's few-millisecond lag."""
+    src = SampledSource(imu, b.t0_ns)
+    acc = src.values(("AccX", "AccY"))
+    ts = src.t
+    if ts.shape[0] < 2:
+        return {"why": f"{imu.topic}: fewer than 2 samples"}
+    step = np.diff(ts)
+    period = float(np.median(step))
+    dt = np.r_[period, step]
+    gap = np.zeros(ts.shape[0], dtype=bool)
+    gap[1:] = step > 1.5 * period
+    bad = ~np.all(np.isfinite(acc), axis=1)
+    k = int(np.floor(EKF3_DRAG_WINDOW_S / period)) + 1 if period > 0 else 1
+    start = bad | gap
+    start[0] = True
+    run = np.cumsum(start)
+    first = np.flatnonzero(start)
+    pos = np.arange(ts.shape[0]) - first[run - 1] - bad[first].astype(np.int64)[run - 1]
+    ok = ~bad
+    win = np.where(ok, run * (ts.shape[0] + 1) + pos // k, -1)
+    _, inv, cnt = np.unique(win[ok], return_inverse=True, return_counts=True)
+    full = cnt == k
+    dv = np.stack([np.bincount(inv, weights=acc[ok, j] * dt[ok]) for j in (0, 1)], axis=1)
+    sdt = np.bincount(inv, weights=dt[ok])
+    tm = np.bincount(inv, weights=ts[ok]) / cnt
+    vals, count = bin_events(b.t, tm[full], dv[full] / sdt[full, None])
+    b.put(
+        ("drag_acc_x", "drag_acc_y", "drag_acc_n"),
+        np.column_stack([vals, count]),
+        [f"{imu.topic}.AccX", f"{imu.topic}.AccY", f"{imu.topic} (drag samples per sample)"],
+        f"EKF3's drag samples (SampleDragData): means of {k} consecutive logged IMU samples "
+        f"({k * period:.3f} s > {EKF3_DRAG_WINDOW_S:.3f} s), each at its mean time, given to the "
+        "nearest time-base sample (mean there; 0 where drag_acc_n is 0)",
+    )
+    on = any(p.get(n, 0.0) > 1.0 for n in ("EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y")) or (
+        p.get("EK3_DRAG_MCOEF", 0.0) > 0.001
+    )
+    return {
+        "source": f"{imu.topic} AccX/AccY of the primary core's IMU",
+        "imu_rate_hz": 1.0 / period if period > 0 else None,
+        "window_imu_samples": k,
+        "window_s": k * period,
+        "firmware_window_s": EKF3_DRAG_WINDOW_S,
+        "n_samples": int(np.count_nonzero(full)),
+        "logging_gaps": int(np.count_nonzero(gap)),
+        "fused_onboard": on,
+        "note": "the logged IMU is the filtered accelerometer at the log rate; the window mean "
+        "stands for EKF3's mean of its delta velocities over the same window",
+    }
+
+
+def _ekf_accel_bias(b: SourceBuilder, raw: RawLog, ekf: dict[str, Any]) -> None:
+    """``acc_bias_x/y/z`` (m/s^2, FRD): EKF3's accelerometer bias, ``XKF2.AX/AY/AZ`` of the
+    primary core (``getAccelBias``: ``accel_bias / dtEkfAvg``, logged in 0.01 m/s^2), linear.
+    EKF2 logs only ``NKF2.AZbias``: no horizontal bias, the group is left out."""
+    if ekf["ekf"] != 3:
+        b.dropped["acc_bias"] = "EKF2 logs no horizontal accelerometer bias (NKF2.AZbias only)"
+        return
+    kf2 = _core_series(raw, "XKF2", ekf["core"])
+    if kf2 is None or not {"AX", "AY", "AZ"} <= set(kf2.fields):
+        b.dropped["acc_bias"] = "XKF2.AX/AY/AZ not logged"
+        return
+    src = SampledSource(kf2, b.t0_ns)
+    if b.continuous(("acc_bias_x", "acc_bias_y", "acc_bias_z"), src, ("AX", "AY", "AZ")):
+        b.methods["acc_bias"] += f"; XKF2 core {ekf['core']}"
+
+
+def _land_state(b: SourceBuilder, raw: RawLog) -> dict[str, Any]:
+    """``landed`` (0/1): the vehicle's land detector as its events log it, ``EV.Id``
+    ``LAND_COMPLETE`` (18) and ``DISARMED`` (11) landed, ``NOT_LANDED`` (28) in air (AP_Logger
+    ``LogEvent``), previous-event hold, landed before the first (a vehicle starts on the
+    ground). The EKF's in-air state (``onGround``, which inhibits its wind states) follows the
+    vehicle's ``get_likely_flying``, which Copter's land detector sets."""
+    ev = raw.series.get("EV")
+    if ev is None or len(ev) == 0 or "Id" not in ev.fields:
+        b.dropped["landed"] = "no EV (event) records"
+        return {"why": "no EV records"}
+    ids = np.asarray(ev.fields["Id"]).astype(np.int64)
+    m = np.isin(ids, list(_EV_LANDED))
+    if not m.any():
+        b.dropped["landed"] = "no land-detector event (EV 18, 28, 11) in the log"
+        return {"why": "no land-detector event"}
+    te = (ev.stamp_ns[m] - b.t0_ns) / 1e9
+    ye = np.array([_EV_LANDED[int(i)] for i in ids[m]])
+    ic = np.searchsorted(te, b.t, side="right") - 1
+    b.cols["landed"] = np.where(ic >= 0, ye[np.maximum(ic, 0)], 1.0)
+    b.sources["landed"] = "EV.Id (18 LAND_COMPLETE, 11 DISARMED: landed; 28 NOT_LANDED: in air)"
+    b.methods["landed"] = "previous event held; landed before the first"
+    return {
+        "events": [[float(t), int(i)] for t, i in zip(te, ids[m], strict=True)],
+        "in_air_s": float(np.sum(np.diff(b.t, append=b.t[-1])[b.cols["landed"] == 0])),
+    }
 
 
 def _motor_model(p: dict[str, float]) -> dict[str, Any]:

@@ -25,6 +25,7 @@ __all__ = [
     "PX4_PROFILE_TOPICS",
     "SampledSource",
     "SourceBuilder",
+    "bin_events",
     "ulog_identity",
     "ulog_to_flightlog_columns",
 ]
@@ -734,7 +735,7 @@ def _accel_bias(b: SourceBuilder) -> None:
         b.methods["acc_bias"] += f"; {how}"
 
 
-def _bin_events(
+def bin_events(
     t: NDArray[np.float64], te: NDArray[np.float64], ye: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Events at times ``te`` with values ``ye`` (n, k), each given to its nearest time-base
@@ -806,7 +807,7 @@ def _at_rate_samples(b: SourceBuilder) -> dict[str, Any]:
     sdt = np.bincount(inv, weights=dt[ok])
     tm = np.bincount(inv, weights=ts[ok]) / cnt
     mean = dv[full] / sdt[full, None]
-    vals, count = _bin_events(b.t, tm[full], mean)
+    vals, count = bin_events(b.t, tm[full], mean)
     b.put(
         ("drag_acc_x", "drag_acc_y", "drag_acc_n"),
         np.column_stack([vals, count]),
@@ -922,7 +923,7 @@ def _rebuilt_samples(b: SourceBuilder) -> dict[str, Any]:
     meas = pred - innov[used]
     ok = np.all(np.isfinite(meas), axis=1)
     lag, lag_how = _horizon_lag(b, st, inn, isrc.index[used])
-    vals, count = _bin_events(b.t, te[ok] - lag, meas[ok])
+    vals, count = bin_events(b.t, te[ok] - lag, meas[ok])
     b.put(
         ("px4_drag_meas_x", "px4_drag_meas_y", "px4_drag_meas_n"),
         np.column_stack([vals, count]),
