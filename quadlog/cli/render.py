@@ -187,11 +187,48 @@ def _render_drag(d: dict[str, Any], res: Any) -> None:
             txt = ", ".join("not determined" if x is None else f"{x:.2f}" for x in w)
             who = f" {res.sources[k]}" if len(rows) > 1 else ""
             say(f"wind{who} (NED, m/s): [{txt}]")
+    wbh = d.get("wind_by_height")
+    if wbh is not None:
+        profiles = wbh if len(res.fit.log_names) > 1 else [wbh]
+        for k, prof in enumerate(profiles):
+            _render_height_bands(prof, f" {res.sources[k]}" if len(profiles) > 1 else "")
     for key, reason in d["not_determined"].items():
         say(f"{key} not determined: {reason}")
     for line in _identify_headlines(d):
         say(line)
     say(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
+
+
+def _render_height_bands(prof: dict[str, Any], who: str) -> None:
+    """The wind per height band of one log (identify --wind), its verdict and power law."""
+    if "bands" not in prof:
+        say(f"wind by height{who}: not determined: {prof.get('not_determined')}")
+        return
+    t = Table(
+        "heights (m)", "samples", "wind (NED, m/s)", "95 % intervals", "speed (m/s)",
+        title=f"wind by height{who}",
+    )  # fmt: skip
+    for b in prof["bands"]:
+        comps = [x for x in b["wind"] if x is not None]
+        cis = [c for c in b["ci95"] if c is not None]
+        t.add_row(
+            f"{b['lo']:.1f} .. {b['hi']:.1f} (median {b['h']:.1f})",
+            str(b["n"]),
+            "[" + ", ".join(f"{x:.2f}" for x in comps) + "]",
+            "; ".join(f"{lo:.2f} .. {hi:.2f}" for lo, hi in cis),
+            f"{b['speed']:.2f} ({b['speed_ci95'][0]:.2f} .. {b['speed_ci95'][1]:.2f})",
+        )
+    out_console.print(t)
+    say(prof["verdict"])
+    pr = prof["profile"]
+    if pr.get("alpha") is not None:
+        lo, hi = pr["alpha_ci95"]
+        say(
+            f"power law: |w| = {pr['speed_ref']:.2f} m/s (h / {pr['h_ref']:.1f} m)^alpha, "
+            f"alpha {pr['alpha']:.3f} ({lo:.3f} .. {hi:.3f}; ArduPilot SITL's square law is 0.5)"
+        )
+    else:
+        say(f"power law not determined: {pr.get('not_determined')}")
 
 
 def _render_calibration(d: dict[str, Any]) -> None:

@@ -21,6 +21,7 @@ from scipy.optimize import least_squares
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
 from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex, quadratic_term
+from quadlog.identify.gradient import WindProfile, wind_by_height
 from quadlog.identify.plausible import Plausibility, axis_misfit, wind_undetermined
 from quadlog.identify.select import Selection, select_samples
 from quadlog.model.flightlog import FlightLog, implausible
@@ -324,6 +325,9 @@ class IdentifyResult:
         def one(x: Any) -> Any:
             return x if nk > 1 or x is None else x[0]
 
+        by_height = self.diagnostics.get("wind_by_height")
+        if by_height is not None and wind is not None:
+            by_height = [_bands_as_wind(prof, wind[k]) for k, prof in enumerate(by_height)]
         rmse = float(np.sqrt(np.mean(f.residuals**2, axis=0))[0]) if f.residuals.size else None
         raw_out = {**raw, "bias": one(raw["bias"]), "wind": one(raw["wind"])}
         raw_out["wind_ci95"] = one(raw["wind_ci95"])
@@ -334,6 +338,7 @@ class IdentifyResult:
             "bias": one(bias),
             "wind": one(wind),
             "wind_ci95": one(wind_ci),
+            "wind_by_height": one(by_height),
             "quadratic": quad,
             "not_determined": why,
             "raw": raw_out,
@@ -661,10 +666,38 @@ def _identify(
         )
     if fit.condition_number > 1e3:
         warnings.append(f"ill-conditioned fit (condition number {fit.condition_number:.0f})")
+    if opt.wind and not convex:
+        # wind that changes with height: a wind per height band beside the constant one
+        grounds = [max(0.0, float(np.percentile(lg["p_z"], 95))) for lg in logs]
+        heights = [
+            g - np.interp(d.t, lg.t, lg["p_z"])
+            for d, lg, g in zip(train, logs, grounds, strict=True)
+        ]
+        profiles = wind_by_height(train, heights, fit, grounds)
+        diag["wind_by_height"] = [
+            p.to_dict() if isinstance(p, WindProfile) else {"not_determined": p} for p in profiles
+        ]
+        for lg, prof in zip(logs, profiles, strict=True):
+            if isinstance(prof, WindProfile) and prof.changes_with_height:
+                warnings.append(f"{lg.source or 'log'}: {prof.verdict}")
     validation = _validate(fit, train, held, validate, opt, axes, masses)
     return IdentifyResult(
         fit, opt, selections, warnings, diag, validation, [lg.source for lg in logs]
     )
+
+
+def _bands_as_wind(prof: dict[str, Any], wind: list[float | None]) -> dict[str, Any]:
+    """A log's wind per height band as its constant wind is reported: none where that wind is
+    not determined horizontally, no vertical component where its vertical one is not."""
+    if "bands" not in prof:
+        return prof
+    if any(x is None for x in wind[:2]):
+        return {"not_determined": "the log's constant wind is not determined: no bands"}
+    if wind[2] is not None:
+        return prof
+    bands = [{**b, "wind": [*b["wind"][:2], None], "ci95": [*b["ci95"][:2], None]}
+             for b in prof["bands"]]  # fmt: skip
+    return {**prof, "bands": bands}
 
 
 def _z_misfit(fit: DragFit, bounds: Plausibility) -> str | None:

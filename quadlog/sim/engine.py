@@ -820,7 +820,8 @@ def run_closed_loop(
         hist[slot, 0] = x[0]
         hist[slot, 1] = x[1]
         hist[slot, 2] = x[2]
-        # wind at the vehicle, held over the physics step; gusts are a first-order
+        # wind at the vehicle, held over the physics step (its constant part scaled with the
+        # height where the scenario has a height law); gusts are a first-order
         # Gauss-Markov (Dryden-type) process of unit variance per axis
         wnow = wind_at(wbase, fans, gst, (x[0], x[1], x[2]))
         if gusty:

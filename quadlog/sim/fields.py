@@ -5,7 +5,8 @@ Both are parameterised by small arrays built in :mod:`quadlog.sim.scenario`:
 - A reference is a sum of sinusoids per channel (x, y, z in NED metres and yaw in radians):
   ``c + sum_k A_k sin(w_k t + phi_k)``. Circles, hover and figure-eights are special cases, and
   every derivative is exact: ``d^n/dt^n sin(w t + phi) = w^n sin(w t + phi + n pi/2)``.
-- A wind field is ``base + sum of fan jets(p) + (sigma_gust + turb |jets(p)|) g(t)`` where
+- A wind field is ``f(h) base + sum of fan jets(p) + (sigma_gust + turb |jets(p)|) g(t)``
+  (``f(h)`` a power law in the height below a reference height, 1 above it or without one) where
   ``g`` is a unit-variance first-order Gauss-Markov process per axis (the Dryden form for the
   longitudinal component) with the scenario's gust time scale, advanced by the simulator.
   A fan jet is a round free jet: zero behind the
@@ -23,7 +24,14 @@ from numpy.typing import NDArray
 from quadlog.core.jit import jit_inline
 from quadlog.core.rotations import Vec3
 
-__all__ = ["MAX_TERMS", "TABLE_COLUMNS", "reference", "reference_table", "wind_at"]
+__all__ = [
+    "MAX_TERMS",
+    "TABLE_COLUMNS",
+    "height_factor",
+    "reference",
+    "reference_table",
+    "wind_at",
+]
 
 MAX_TERMS = 4
 """Sinusoid terms per reference channel."""
@@ -147,18 +155,35 @@ def wind_at(
 ) -> Vec3:
     """Wind velocity (m/s, NED world) at position ``p`` given the gust process value ``g``.
 
-    ``base = [wx, wy, wz, sigma_gust, turbulence]``; ``fans`` is ``(n, 10)`` rows
-    ``[px, py, pz, dx, dy, dz, u_max, core, b0, spread]`` (unit direction); ``g`` is the
-    unit-variance gust process (one value per axis) at the current time.
+    ``base = [wx, wy, wz, sigma_gust, turbulence, exponent, ref_height, ground_z]``;
+    ``fans`` is ``(n, 10)`` rows ``[px, py, pz, dx, dy, dz, u_max, core, b0, spread]`` (unit
+    direction); ``g`` is the unit-variance gust process (one value per axis) at the current
+    time. With ``ref_height > 0`` the constant wind ``(wx, wy, wz)`` grows with the height
+    ``h = ground_z - p_z`` as ``(max(h, 0) / ref_height)^exponent`` below ``ref_height`` and
+    is constant above (:func:`height_factor`; exponent 0.5 is ArduPilot SITL's square law).
     """
     j = _jets(fans, p) if fans.shape[0] > 0 else (0.0, 0.0, 0.0)
+    f = height_factor(base, p[2])
     sig = base[3]
     if base[4] > 0.0:
         sig += base[4] * math.sqrt(j[0] * j[0] + j[1] * j[1] + j[2] * j[2])
     if sig > 0.0:
         return (
-            base[0] + j[0] + sig * g[0],
-            base[1] + j[1] + sig * g[1],
-            base[2] + j[2] + sig * g[2],
+            f * base[0] + j[0] + sig * g[0],
+            f * base[1] + j[1] + sig * g[1],
+            f * base[2] + j[2] + sig * g[2],
         )
-    return (base[0] + j[0], base[1] + j[1], base[2] + j[2])
+    return (f * base[0] + j[0], f * base[1] + j[1], f * base[2] + j[2])
+
+
+@jit_inline
+def height_factor(base: NDArray[np.float64], z: float) -> float:
+    """The factor on the constant wind at NED height ``z`` (1 without a height law)."""
+    if base.shape[0] < 8 or not base[6] > 0.0:
+        return 1.0
+    h = base[7] - z
+    if h >= base[6]:
+        return 1.0
+    if h <= 0.0:
+        return 0.0
+    return float((h / base[6]) ** base[5])

@@ -696,7 +696,7 @@ def _trajectory(t: _Table) -> NDArray[np.float64]:
 
 def _wind(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     kind = t.text("kind", "none", ("none", "constant", "gusty", "fans"))
-    base = np.zeros(5)
+    base = np.zeros(8)
     fans = np.zeros((0, 10))
     scale = t.num("gust_time_scale", 1.0, positive=True)
     if kind in ("constant", "gusty"):
@@ -731,6 +731,12 @@ def _wind(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
         base[:3] = t.vec("velocity", [0.0, 0.0, 0.0])
         base[3] = t.num("gust_std", 0.0, nonneg=True)
         base[4] = t.num("turbulence", 0.0, nonneg=True)
+    # a wind that grows with height (ArduPilot SITL's SIM_WIND_T = 0: exponent 0.5, 60 m)
+    law = t.text("height_law", "none", ("none", "power"))
+    if law == "power":
+        base[5] = t.num("exponent", 0.5, positive=True)
+        base[6] = t.num("ref_height", positive=True)
+        base[7] = t.num("ground_z", 0.0)
     t.check_unknown(("notes",))
     return base, fans, scale
 
