@@ -1,7 +1,8 @@
 """The one sniffer: which format a path holds, from its content (checked against its suffix).
 
 Formats: ``rosbag2`` (a directory with ``metadata.yaml``, or its ``.db3``), ``ulog`` (PX4),
-``dataflash`` (ArduPilot ``.BIN``: it starts with its first FMT record, ``a3 95 80``),
+``dataflash`` (ArduPilot ``.BIN``: it starts with its first FMT record, ``a3 95 80``), ``tlog``
+(MAVLink telemetry: records of a big-endian microsecond Unix time and a MAVLink packet),
 ``mcap``, ``ros1bag``, and the project's own ``parquet`` and ``csv``. Every reader, the facade
 and ``quadlog info`` ask this module; nothing else looks at magic bytes.
 """
@@ -13,13 +14,14 @@ from pathlib import Path
 from typing import Literal
 
 from quadlog.io.containers.tabular import check_input_file
+from quadlog.io.containers.tlog import looks_like_tlog
 from quadlog.io.errors import LogReadError
 
 __all__ = ["FORMAT_SUFFIXES", "Format", "LogFormat", "detect_format"]
 
 LogFormat = Literal["mcap", "ros1bag", "parquet", "csv"]
 """The formats quadlog writes (the suffix of ``-o`` picks one)."""
-Format = Literal["mcap", "ros1bag", "rosbag2", "ulog", "dataflash", "parquet", "csv"]
+Format = Literal["mcap", "ros1bag", "rosbag2", "ulog", "dataflash", "tlog", "parquet", "csv"]
 """Every format quadlog reads."""
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -98,6 +100,12 @@ def detect_format(path: str | os.PathLike[str]) -> Format:
         return "ulog"
     if head.startswith(DATAFLASH_MAGIC):
         return "dataflash"
+    if looks_like_tlog(head):
+        return "tlog"
+    if p.suffix.lower() == ".tlog":
+        raise LogReadError(
+            str(path), "has suffix '.tlog' but is not a MAVLink telemetry log (no timed packets)"
+        )
     if p.suffix.lower() == ".ulg":
         raise LogReadError(str(path), "has suffix '.ulg' but is not a PX4 ULog (bad magic bytes)")
     if p.suffix.lower() == ".db3":
@@ -114,8 +122,8 @@ def detect_format(path: str | os.PathLike[str]) -> Format:
         what = f"not {_NAMES[expected]}" if expected else "unknown format"
         raise LogReadError(
             str(path),
-            f"{what} (content is not MCAP, ROS 1 bag, PX4 ULog, ArduPilot DataFlash, Parquet "
-            "or CSV)",
+            f"{what} (content is not MCAP, ROS 1 bag, PX4 ULog, ArduPilot DataFlash, MAVLink "
+            "telemetry, Parquet or CSV)",
         )
     if expected is not None and expected != found:
         msg = f"has suffix {p.suffix!r} but the content is {_NAMES[found]}"

@@ -309,6 +309,30 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     out["warnings"] += [w for w in info.get("warnings", []) if w not in out["warnings"]]
 
 
+def _describe_tlog(path: str | os.PathLike[str], raw: Any, out: dict[str, Any]) -> None:
+    """A telemetry log: the vehicle's messages with their rates, and whether they allow an
+    identification (else the profile's one-line refusal with the rates)."""
+    from quadlog.io.profiles.mavlink import (
+        TLOG_PROFILE_TOPICS,
+        tlog_rates,
+        tlog_to_flightlog_columns,
+    )
+
+    rates = tlog_rates(raw)
+    for t in out["topics"]:
+        t["rate_hz"] = round(rates.get(t["topic"], 0.0), 3)
+    out["profile"] = "mavlink-tlog"
+    try:
+        cols, info = tlog_to_flightlog_columns(read_raw(path, TLOG_PROFILE_TOPICS))
+    except LogReadError as err:
+        out["profile_reason"] = err.reason
+        out["identification"] = {"possible": False, "why": err.reason}
+        return
+    out["profile_reason"] = "MAVLink telemetry log"
+    out["columns"] = list(cols)
+    out["identification"] = {"possible": True, "messages": info["messages"]}
+
+
 def _instance_rates(topics: list[dict[str, Any]], raw: Any, dur: float) -> None:
     """For a topic logged per instance (IMU ``I``, EKF core ``C``, ``ESC.Instance``) among
     those ``raw`` read: how many instances, and the rate of each (the count over the
@@ -392,6 +416,8 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         out["warnings"] += [w for w in ulog_info.get("warnings", []) if w not in out["warnings"]]
     elif fmt == "dataflash":
         _describe_dataflash(path, raw, out)
+    elif fmt == "tlog":
+        _describe_tlog(path, raw, out)
     else:
         try:
             chosen = tmap if tmap is not None else detect_profile(raw)

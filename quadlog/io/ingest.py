@@ -244,6 +244,26 @@ def open_log(
             },
         )
         log = FlightLog(cols, meta, source=str(path))
+    elif fmt == "tlog":
+        from quadlog.io.profiles.mavlink import TLOG_PROFILE_TOPICS, tlog_to_flightlog_columns
+
+        raw = read_raw(path, TLOG_PROFILE_TOPICS)
+        cols, info = tlog_to_flightlog_columns(raw)
+        meta = LogMeta(
+            vehicle=f"MAVLink system {info.get('vehicle_system')}",
+            mass=mass,
+            start_time_ns=int(info["start_time_ns"]),
+            extra={
+                "source": str(path),
+                "format": "tlog",
+                "profile": "mavlink-tlog",
+                "profile_reason": "MAVLink telemetry log",
+                "mavlink": info,
+                "start_time_source": "the ground station's receive time (Unix)",
+                "reader_warnings": list(raw.warnings),
+            },
+        )
+        log = FlightLog(cols, meta, source=str(path))
     else:
         scanned = scan_raw(path)
         chosen = tmap if tmap is not None else detect_profile(scanned)

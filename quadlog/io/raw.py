@@ -93,7 +93,7 @@ class RawLog:
     """
 
     path: str
-    format: str  # "mcap", "ros1bag", "rosbag2", "ulog", "dataflash", "parquet", "csv"
+    format: str  # "mcap", "ros1bag", "rosbag2", "ulog", "dataflash", "tlog", "parquet", "csv"
     topics: list[TopicInfo]
     series: dict[str, Series] = dataclasses.field(default_factory=dict)
     metadata: dict[str, Any] = dataclasses.field(default_factory=dict)

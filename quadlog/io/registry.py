@@ -3,7 +3,8 @@ reader answers (``scan``: topics and the file's own counts, nothing decoded; ``r
 topics asked for, decoded into :class:`~quadlog.io.raw.Series`).
 
 The format comes from :func:`quadlog.io.detect.detect_format` (the one sniffer), and every
-format it knows has a reader here: the ROS containers, PX4 ULog, ArduPilot DataFlash, and
+format it knows has a reader here: the ROS containers, PX4 ULog, ArduPilot DataFlash, MAVLink
+telemetry (``.tlog``), and
 tables (Parquet, CSV: their columns as topics with the file's row count, the table itself in
 ``RawLog.table`` once read). Tests (or a plugin) can register a reader of their own with
 :func:`register`.
@@ -131,6 +132,30 @@ class _DataFlash:
 
 
 @dataclass(frozen=True)
+class _Tlog:
+    name: str = "tlog"
+
+    def scan(self, path: Path_) -> RawLog:
+        from quadlog.io.containers.tlog import scan_tlog
+
+        return scan_tlog(path)
+
+    def read(
+        self,
+        path: Path_,
+        topics: Collection[str] | None,
+        fields: Fields,
+        *,
+        attachments: Collection[str] = (),
+        texts: Collection[str] = (),
+        candidates: bool = False,
+    ) -> RawLog:
+        from quadlog.io.containers.tlog import read_tlog
+
+        return read_tlog(path, topics)
+
+
+@dataclass(frozen=True)
 class _Table:
     name: str  # "parquet" or "csv"
 
@@ -161,6 +186,7 @@ READERS: dict[str, ContainerReader] = {
     "rosbag2": _Ros("rosbag2"),
     "ulog": _Ulog(),
     "dataflash": _DataFlash(),
+    "tlog": _Tlog(),
     "parquet": _Table("parquet"),
     "csv": _Table("csv"),
 }

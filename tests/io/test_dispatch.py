@@ -194,6 +194,7 @@ def test_one_registry_reads_every_raw_format_and_takes_a_reader_of_ones_own(
         "rosbag2",
         "ulog",
         "dataflash",
+        "tlog",
         "parquet",
         "csv",
     }
