@@ -285,6 +285,11 @@ def _render_model_wind(d: dict[str, Any]) -> None:
                 "-" if c is None else f"{c[0]:.2f} .. {c[1]:.2f}" for c in w_["wind_ci95"]
             )
             say(f"wind t {span} (NED, m/s): [{txt}] (95 %: {cis})")
+    wbh = d.get("wind_by_height")
+    if wbh is not None:
+        srcs = d.get("sources") or []
+        for k, prof in enumerate(wbh if isinstance(wbh, list) else [wbh]):
+            _render_height_bands(prof, f" {srcs[k]}" if isinstance(wbh, list) else "")
 
 
 def render_tune(ans: TuneAnswer) -> None:

@@ -22,14 +22,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.identify.fit import Z95, DragData, DragFit, andrews_bandwidth, hac_from_scores
 
-__all__ = ["MIN_BAND_SAMPLES", "MIN_HEIGHT_SPAN_M", "HeightBand", "WindProfile", "wind_by_height"]
+__all__ = [
+    "MIN_BAND_SAMPLES",
+    "MIN_HEIGHT_SPAN_M",
+    "BandSolver",
+    "HeightBand",
+    "WindProfile",
+    "height_bands",
+    "profile_of",
+    "wind_by_height",
+]
 
 MIN_HEIGHT_SPAN_M = 5.0
 """m: a log whose fitted samples span less height (5th to 95th percentile) has no bands."""
@@ -131,6 +140,98 @@ def _solve_band(
     return w, cov
 
 
+def height_bands(h: NDArray[np.float64]) -> tuple[NDArray[np.int64], int] | str:
+    """Equal-count band labels of the samples' heights ``h`` and their number, or why there
+    are none (too little height, too few samples)."""
+    lo, hi = np.percentile(h, [5.0, 95.0])
+    if hi - lo < MIN_HEIGHT_SPAN_M:
+        return (
+            f"the log spans only {hi - lo:.1f} m of height (5th to 95th percentile; "
+            f"need {MIN_HEIGHT_SPAN_M:g} m): no wind per height band"
+        )
+    nb = min(MAX_BANDS, h.shape[0] // MIN_BAND_SAMPLES)
+    if nb < 2:
+        return f"{h.shape[0]} samples: too few for two bands of {MIN_BAND_SAMPLES}"
+    edges = np.quantile(h, np.linspace(0.0, 1.0, nb + 1))
+    label = np.clip(np.searchsorted(edges, h, side="right") - 1, 0, nb - 1).astype(np.int64)
+    return label, nb
+
+
+BandSolver = Callable[[NDArray[np.intp]], tuple[NDArray[np.float64], NDArray[np.float64], int]]
+"""The wind (3,) and covariance (3, 3) of the samples ``idx`` with the model held, and how many
+components were fitted (2: z not estimated)."""
+
+
+def profile_of(
+    h: NDArray[np.float64],
+    solve: BandSolver,
+    ground_z: float,
+    constant_wind: list[float | None] | None,
+) -> WindProfile | str:
+    """The bands of one log: ``solve`` each band's samples (heights ``h``, m above ground
+    level), test their horizontal winds for equality and fit the power law."""
+    lab = height_bands(h)
+    if isinstance(lab, str):
+        return lab
+    label, nb = lab
+    bands: list[HeightBand] = []
+    ws: list[NDArray[np.float64]] = []
+    band_h: list[NDArray[np.float64]] = []
+    covs: list[NDArray[np.float64]] = []
+    for b in range(nb):
+        idx = np.flatnonzero(label == b)
+        w, cov, nw = solve(idx)
+        s = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        speed = float(np.hypot(w[0], w[1]))
+        g = np.array([w[0], w[1]]) / speed if speed > 0 else np.zeros(2)
+        s_sd = float(math.sqrt(max(float(g @ cov[:2, :2] @ g), 0.0)))
+        wind: list[float | None] = [float(w[0]), float(w[1]), float(w[2]) if nw == 3 else None]
+        ci: list[list[float] | None] = [
+            [float(w[j] - Z95 * s[j]), float(w[j] + Z95 * s[j])] if j < nw else None
+            for j in range(3)
+        ]
+        bands.append(
+            HeightBand(
+                float(h[idx].min()),
+                float(h[idx].max()),
+                float(np.median(h[idx])),
+                int(idx.size),
+                wind,
+                ci,
+                speed,
+                [speed - Z95 * s_sd, speed + Z95 * s_sd],
+            )
+        )
+        ws.append(w[:2])
+        covs.append(cov[:2, :2])
+        band_h.append(h[idx])
+    p, stat = _equal_winds(ws, covs)
+    changes = p < GRADIENT_P
+    lo_b, hi_b = bands[0], bands[-1]
+    verdict = (
+        f"the wind changes with height: {lo_b.speed:.2f} m/s at {lo_b.h:.0f} m to "
+        f"{hi_b.speed:.2f} m/s at {hi_b.h:.0f} m (equal winds in the {nb} bands: chi^2 "
+        f"{stat:.1f}, p = {p:.2g}); the constant wind is an average over the heights flown"
+        if changes
+        else f"no change of the wind with height shown over {lo_b.lo:.0f}..{hi_b.hi:.0f} m "
+        f"(equal winds in the {nb} bands: p = {p:.2g})"
+    )
+    alpha, alpha_ci, s_ref, h_ref, why = _power_law(bands, band_h)
+    return WindProfile(
+        bands,
+        changes,
+        p,
+        verdict,
+        alpha,
+        alpha_ci,
+        s_ref,
+        h_ref,
+        why,
+        float(ground_z),
+        constant_wind,
+    )
+
+
 def wind_by_height(
     data: Sequence[DragData],
     heights: Sequence[NDArray[np.float64]],
@@ -149,81 +250,22 @@ def wind_by_height(
         if any(f"d{a + 1}" not in fit.names for a in fit.axes):
             out.append("the fit has no D on every axis")
             continue
-        lo, hi = np.percentile(h, [5.0, 95.0])
-        if hi - lo < MIN_HEIGHT_SPAN_M:
-            out.append(
-                f"the log spans only {hi - lo:.1f} m of height (5th to 95th percentile; "
-                f"need {MIN_HEIGHT_SPAN_M:g} m): no wind per height band"
-            )
-            continue
-        nb = min(MAX_BANDS, len(d) // MIN_BAND_SAMPLES)
-        if nb < 2:
-            out.append(f"{len(d)} samples: too few for two bands of {MIN_BAND_SAMPLES}")
-            continue
-        edges = np.quantile(h, np.linspace(0.0, 1.0, nb + 1))
-        label = np.clip(np.searchsorted(edges, h, side="right") - 1, 0, nb - 1)
-        bands: list[HeightBand] = []
-        ws: list[NDArray[np.float64]] = []
-        band_h: list[NDArray[np.float64]] = []
-        covs: list[NDArray[np.float64]] = []
-        for b in range(nb):
-            idx = np.flatnonzero(label == b)
-            w, cov = _solve_band(d, idx, fit, k, nw)
-            s = np.sqrt(np.maximum(np.diag(cov), 0.0))
-            speed = float(np.hypot(w[0], w[1]))
-            g = np.array([w[0], w[1]]) / speed if speed > 0 else np.zeros(2)
-            s_sd = float(math.sqrt(max(float(g @ cov[:2, :2] @ g), 0.0)))
-            wind: list[float | None] = [float(w[0]), float(w[1]), float(w[2]) if nw == 3 else None]
-            ci: list[list[float] | None] = [
-                [float(w[j] - Z95 * s[j]), float(w[j] + Z95 * s[j])] if j < nw else None
-                for j in range(3)
-            ]
-            bands.append(
-                HeightBand(
-                    float(h[idx].min()),
-                    float(h[idx].max()),
-                    float(np.median(h[idx])),
-                    int(idx.size),
-                    wind,
-                    ci,
-                    speed,
-                    [speed - Z95 * s_sd, speed + Z95 * s_sd],
-                )
-            )
-            ws.append(w[:2])
-            covs.append(cov[:2, :2])
-            band_h.append(h[idx])
-        p, stat = _equal_winds(ws, covs)
-        changes = p < GRADIENT_P
         const = None
         if fit.wind and f"wind_x[{k}]" in fit.names:
             const = [fit.value(f"wind_{c}[{k}]") if f"wind_{c}[{k}]" in fit.names else None
                      for c in "xyz"]  # fmt: skip
-        lo_b, hi_b = bands[0], bands[-1]
-        verdict = (
-            f"the wind changes with height: {lo_b.speed:.2f} m/s at {lo_b.h:.0f} m to "
-            f"{hi_b.speed:.2f} m/s at {hi_b.h:.0f} m (equal winds in the {nb} bands: chi^2 "
-            f"{stat:.1f}, p = {p:.2g}); the constant wind is an average over the heights flown"
-            if changes
-            else f"no change of the wind with height shown over {lo_b.lo:.0f}..{hi_b.hi:.0f} m "
-            f"(equal winds in the {nb} bands: p = {p:.2g})"
-        )
-        alpha, alpha_ci, s_ref, h_ref, why = _power_law(bands, band_h)
-        out.append(
-            WindProfile(
-                bands,
-                changes,
-                p,
-                verdict,
-                alpha,
-                alpha_ci,
-                s_ref,
-                h_ref,
-                why,
-                float(ground_z[k]),
-                const,
-            )
-        )
+
+        def solve(
+            idx: NDArray[np.intp], d: DragData = d, k: int = k
+        ) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+            w, cov = _solve_band(d, idx, fit, k, nw)
+            w3 = np.zeros(3)
+            c3 = np.zeros((3, 3))
+            w3[:nw] = w
+            c3[:nw, :nw] = cov
+            return w3, c3, nw
+
+        out.append(profile_of(h, solve, ground_z[k], const))
     return out
 
 
@@ -252,17 +294,10 @@ def _power_law(
 
     sp = np.array([b.speed for b in bands])
     sd = np.array([(b.speed_ci95[1] - b.speed_ci95[0]) / (2 * Z95) for b in bands])
-    if np.any(sp <= 2 * sd) or np.any(sd <= 0) or any(np.any(h <= 0) for h in band_h):
-        return (
-            None,
-            None,
-            None,
-            None,
-            (
-                "a band's speed is not clearly above zero (or it holds samples at or below the "
-                "ground level): no power law"
-            ),
-        )
+    if np.any(sp <= 2 * sd) or np.any(sd <= 0):
+        return None, None, None, None, "a band's speed is not clearly above zero: no power law"
+    # samples at the ground level or below it (take-off, landing) count as 0.1 m high
+    band_h = [np.maximum(h, 0.1) for h in band_h]
     h_ref = float(np.median(np.concatenate(list(band_h))))
     logs_h = [np.log(h / h_ref) for h in band_h]
 
