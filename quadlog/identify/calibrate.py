@@ -761,6 +761,8 @@ class ModelWind:
     rotor_sources: list[str | None] = dataclasses.field(default_factory=list)  # per log
     groups: list[str | None] = dataclasses.field(default_factory=list)  # per log (None: per-flight)
     offsets: list[NDArray[np.float64]] = dataclasses.field(default_factory=list)  # held, per log
+    # per log: the wind per height band (quadlog.identify.gradient), or why there is none
+    by_height: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
     def _window(self, wf: WindFit, k: int) -> dict[str, Any]:
         b = self.bounds
@@ -895,6 +897,13 @@ class ModelWind:
         rmse = [list(wf.rmse) for wf in self.fits]
         vertical = [wf.components == 3 for wf in self.fits]
         warnings = list(self.warnings)
+        by_height: list[dict[str, Any]] = []
+        for k, prof in enumerate(self.by_height):
+            if "bands" in prof and any(o is None or o["wind"] is None for o in [one[k]]):
+                prof = {"not_determined": "the log's constant wind is not determined: no bands"}
+            elif prof.get("changes_with_height"):
+                warnings.append(f"{self.sources[k] or 'log'}: {prof['verdict']}")
+            by_height.append(prof)
         if not all(vertical):
             warnings.append(
                 "vertical wind not estimated (held at 0): the model's d3 is not clearly "
@@ -905,6 +914,7 @@ class ModelWind:
             "wind": wind[0] if single else wind,
             "wind_ci95": wind_ci[0] if single else wind_ci,
             "windows": per_log[0] if single else per_log,
+            "wind_by_height": (by_height[0] if single else by_height) if by_height else None,
             "d": [float(x) if a in m.axes else None for a, x in enumerate(m.d)],
             "d_ci95": _held_ci(m),
             "c": [float(x) for x in m.c] if m.form == "quadratic" else None,
@@ -971,6 +981,7 @@ def wind_with_model(
     if given:
         per_log = list(given * len(logs) if len(given) == 1 else given)
     fits = []
+    by_height: list[dict[str, Any]] = []
     rot_sources: list[str | None] = []
     groups: list[str | None] = []
     held: list[NDArray[np.float64]] = []
@@ -1010,6 +1021,8 @@ def wind_with_model(
         if use_z and d.thrust_scale is not None and model.thrust_scale_fitted:
             d = dataclasses.replace(d, thrust_scale=None)
         fits.append(fit_wind(view, d, window))
+        if window is None:
+            by_height.append(_height_profile(lg, view, d, fits[-1]))
     return ModelWind(
         model,
         fits,
@@ -1020,4 +1033,32 @@ def wind_with_model(
         rot_sources,
         groups,
         held,
+        by_height,
     )
+
+
+def _height_profile(lg: FlightLog, view: DragModel, d: ModelData, whole: WindFit) -> dict[str, Any]:
+    """The wind per height band of one flight with the calibrated model held (each band's
+    samples fitted as a flight of their own, the calibration's uncertainty propagated as for
+    the whole flight; the bands are not judged by the calibrated-range gate), or why there are
+    none (:mod:`quadlog.identify.gradient`)."""
+    from quadlog.identify.gradient import WindProfile, profile_of
+
+    ground = max(0.0, float(np.percentile(lg["p_z"], 95)))
+    h = ground - np.interp(d.t, lg.t, lg["p_z"])
+
+    def solve(idx: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+        sub = dataclasses.replace(
+            d,
+            t=d.t[idx],
+            acc=d.acc[idx],
+            v=d.v[idx],
+            r=d.r[idx],
+            thrust=None if d.thrust is None else d.thrust[idx],
+            rotor=None if d.rotor is None else d.rotor[idx],
+        )
+        wf = fit_wind(view, sub, None, whole.components)
+        return wf.wind[0], wf.cov[0], wf.components
+
+    prof = profile_of(h, solve, ground, [float(x) for x in whole.wind[0]])
+    return prof.to_dict() if isinstance(prof, WindProfile) else {"not_determined": prof}

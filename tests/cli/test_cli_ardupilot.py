@@ -7,6 +7,7 @@ used as a reference, and ``tune``/``replay``/``report``/``view``/``batch`` on th
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -194,3 +195,33 @@ def test_tune_known_wind_per_log(monkeypatch: pytest.MonkeyPatch, tmp_path: Path
     assert bad.exit_code == 2
     lines = [ln for ln in bad.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "--known-wind" in lines[0] and "3 for 2 logs" in lines[0]
+
+
+@pytest.mark.data
+def test_wind_by_height_on_the_windy_log(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Calibrated on the calm logs, the 10 m/s log's wind per height band: SITL's square law
+    (SIM_WIND_SPD * sqrt(h / 60 m)) inside each band's interval at its median height."""
+    calm = [str(_path(n)) for n in ("delorean_calm_01.BIN", "delorean_calm_92.BIN")]
+    veh = tmp_path / "veh.toml"
+    cal = _invoke(
+        ["identify", *calm, "--known-wind", "0,0,0", "--axes", "xy", "--model", "quadratic",
+         "-o", str(veh)],
+        monkeypatch,
+        tmp_path,
+    )  # fmt: skip
+    assert cal.exit_code == 0, cal.output
+    res = _invoke(
+        ["identify", str(_path(WINDY)), "--drag", str(veh), "--wind", "--json"],
+        monkeypatch,
+        tmp_path,
+    )
+    assert res.exit_code == 0, res.output
+    prof = json.loads(res.stdout)["wind_by_height"]
+    assert prof["changes_with_height"]
+    for b in prof["bands"]:
+        sitl = 10.0 * math.sqrt(max(b["h"], 0.0) / 60.0)
+        lo, hi = b["ci95"][0]  # north: SIM_WIND_DIR 180, the wind blows towards the north
+        assert lo < sitl < hi, (b, sitl)
+        assert abs(b["wind"][1]) < 0.7
+    pr = prof["profile"]
+    assert pr["alpha_ci95"][0] < 0.5 < pr["alpha_ci95"][1]
