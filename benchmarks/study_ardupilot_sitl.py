@@ -50,6 +50,13 @@ def main() -> int:
             current,
             known_wind=[(0.0, 0.0), (0.0, 0.0), None],
         ),
+        "3 logs: calm wind held 0, windy one wind per height band": tune(
+            [logs[n] for n in (*CALM, WINDY)],
+            "ardupilot",
+            current,
+            known_wind=[(0.0, 0.0), (0.0, 0.0), None],
+            wind_by_height=True,
+        ),
         "2 calm logs, wind held 0": tune(
             [logs[n] for n in CALM], "ardupilot", current, known_wind=[(0.0, 0.0), (0.0, 0.0)]
         ),

@@ -73,6 +73,7 @@ from scipy.optimize import least_squares
 
 from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, drag_model, drag_specific_force
 from quadlog.identify.fit import Z95, DragData, andrews_bandwidth, hac_covariance, hac_from_scores
+from quadlog.identify.gradient import height_bands
 from quadlog.identify.run import MIN_SAMPLES, IdentifyError, data_of, heading_span
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
@@ -372,14 +373,23 @@ def _solve(
     bias: bool,
     x0: dict[str, float],
     known: Sequence[tuple[float, float] | None] | None = None,
+    bands: Sequence[NDArray[np.int64] | None] | None = None,
 ) -> tuple[list[str], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int]:
     nk = len(data)
     held = list(known) if known is not None else [None] * nk
+    band = list(bands) if bands is not None else [None] * nk
     names = [n for n, on in zip(_TERM_NAMES, use, strict=True) if on]
     if bias:
         names += [f"bias_{c}[{k}]" for k in range(nk) for c in "xy"]
     if wind:
-        names += [f"wind_{c}[{k}]" for k in range(nk) if held[k] is None for c in "ne"]
+        for k in range(nk):
+            lab = band[k]
+            if held[k] is not None:
+                continue
+            if lab is None:
+                names += [f"wind_{c}[{k}]" for c in "ne"]
+            else:
+                names += [f"wind_{c}[{k}.{g}]" for g in range(int(lab.max()) + 1) for c in "ne"]
     idx = {n: i for i, n in enumerate(names)}
 
     def resid(p: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -388,10 +398,18 @@ def _solve(
         ky = p[idx["k_y"]] if use[2] else 0.0
         out = []
         for k, d in enumerate(data):
-            w = np.zeros(3)
+            w: NDArray[np.float64] = np.zeros(3)
             hk = held[k]
+            lab = band[k]
             if hk is not None:
                 w[0], w[1] = hk
+            elif wind and lab is not None:  # a wind per height band: (n, 3)
+                ng = int(lab.max()) + 1
+                wg = np.zeros((ng, 3))
+                for g in range(ng):
+                    wg[g, 0] = p[idx[f"wind_n[{k}.{g}]"]]
+                    wg[g, 1] = p[idx[f"wind_e[{k}.{g}]"]]
+                w = wg[lab]
             elif wind:
                 w[0], w[1] = p[idx[f"wind_n[{k}]"]], p[idx[f"wind_e[{k}]"]]
             u = np.einsum("nji,nj->ni", d.r, d.v - w)
@@ -532,11 +550,14 @@ def fit_autopilot_model(
     select_terms: bool = True,
     estimator: str | None = None,
     known_wind: Sequence[tuple[float, float] | None] | None = None,
+    wind_bands: Sequence[NDArray[np.int64] | None] | None = None,
 ) -> AutopilotFit:
     """Fit ``autopilot``'s drag model jointly over the logs ``data`` (one vehicle).
 
     ``known_wind``: per log the horizontal wind (north, east; m/s) held during the fit (a
     calibration flight of known wind), or None to fit that log's wind (with ``wind``).
+    ``wind_bands``: per log, a band label per sample (0, 1, ...) to fit one wind per band
+    (``wind_n[k.g]``: a wind that changes with height), or None for one wind.
 
     ``estimator``: ``ekf2`` (PX4's default), ``ecl`` (PX4's older ECL EKF: bluff body only,
     both BCOEF or neither) or ``ekf3`` (ArduPilot's). ``density``: PX4's air density rho
@@ -567,7 +588,7 @@ def fit_autopilot_model(
     if known_wind is not None and len(known_wind) != len(data):
         msg = f"{len(known_wind)} known winds for {len(data)} logs"
         raise IdentifyError("--known-wind", msg)
-    first = _solve(data, kernel, use, dens, wind, bias, x0, known_wind)
+    first = _solve(data, kernel, use, dens, wind, bias, x0, known_wind, wind_bands)
     x0 = dict(zip(first[0], (float(v) for v in first[1]), strict=True))
     full = _term_intervals(first, kernel, use)
     best, cur = first, use
@@ -582,7 +603,9 @@ def fit_autopilot_model(
             if any(on and not allowed for on, allowed in zip(sub, use, strict=True)):
                 continue
             fit_s = (
-                first if sub == use else _solve(data, kernel, sub, dens, wind, bias, x0, known_wind)
+                first
+                if sub == use
+                else _solve(data, kernel, sub, dens, wind, bias, x0, known_wind, wind_bands)
             )
             ivs = _term_intervals(fit_s, kernel, sub)
             rss = float(np.sum(fit_s[3] ** 2))
@@ -958,6 +981,7 @@ def tune(
     bias: bool = True,
     estimator: str | None = None,
     known_wind: Sequence[tuple[float, float] | None] | None = None,
+    wind_by_height: bool = False,
 ) -> TuneResult:
     """Fit ``autopilot``'s drag model on the samples the replica fuses (:func:`drag_input`:
     the firmware's drag samples where the log holds them, the EKF's bias removed, in air, with
@@ -973,7 +997,8 @@ def tune(
     ``estimator``: for PX4 ``ekf2`` or ``ecl``; by default the one ``current`` implies
     (:func:`px4_estimator`: ECL when the parameters are known and have no ``EKF2_MCOEF``).
     ``known_wind``: per log the horizontal wind (north, east; m/s) held, or None to fit it
-    (:func:`fit_autopilot_model`)."""
+    (:func:`fit_autopilot_model`); ``wind_by_height``: a fitted wind is one per height band
+    (:func:`quadlog.identify.gradient.height_bands`) where the log spans the height for it."""
     _check_autopilot(autopilot)
     if estimator is None:
         estimator = px4_estimator(current) if autopilot == "px4" else "ekf3"
@@ -990,6 +1015,7 @@ def tune(
     estimator_density(estimator, rho)  # refuses a non-positive or non-finite density
     replica = "px4_drag" if autopilot == "px4" else "ardupilot_drag"
     data = []
+    bands: list[NDArray[np.int64] | None] = []
     for lg in logs:
         why = implausible(lg, lg.meta.mass)
         if why is not None:
@@ -1018,6 +1044,20 @@ def tune(
                 f"no speed excitation: 90 % of the horizontal body speed is below {p90:.2f} m/s",
             )
         data.append(d)
+        lab: NDArray[np.int64] | None = None
+        fitted = known_wind is None or known_wind[len(data) - 1] is None
+        if wind_by_height and wind and fitted:
+            ground = max(0.0, float(np.percentile(lg["p_z"], 95)))
+            got = height_bands(ground - lg["p_z"][mask])
+            if isinstance(got, str):
+                warnings.append(f"{lg.source or 'log'}: one wind: {got}")
+            else:
+                lab = got[0]
+                warnings.append(
+                    f"{lg.source or 'log'}: a wind per height band ({got[1]} bands of equal "
+                    "samples), for a wind that changes with height"
+                )
+        bands.append(lab)
     fit = fit_autopilot_model(
         data,
         autopilot,
@@ -1026,6 +1066,7 @@ def tune(
         bias=bias,
         estimator=estimator,
         known_wind=known_wind,
+        wind_bands=bands,
     )
     rows = recommend(fit, current or {})
     for k, lg in enumerate(logs):

@@ -556,3 +556,24 @@ def test_cli_replay_with_drag_replicas(tmp_path: Path) -> None:
     np.testing.assert_allclose(d["v_w_hat_mean_last5s"], WIND, atol=0.3)
     res = CliRunner().invoke(app, ["replay", str(lg), "--d", "0.3,0.3,0", "--estimators", "inav"])
     assert res.exit_code == 2 and "px4_drag" in res.stderr
+
+
+def test_a_wind_per_height_band_is_fitted_where_asked() -> None:
+    """``wind_bands``: one wind per band label of a log (a wind that changes with height), the
+    drag terms shared; the two halves of this log had different winds, and one wind for both
+    fits worse."""
+    lo = _flight("ardupilot", 21, n=3000, noise=0.05, wind=(3.0, 1.0))
+    hi = _flight("ardupilot", 22, n=3000, noise=0.05, wind=(6.0, -1.0))
+    cat = {k: np.concatenate([lo[k], hi[k]]) for k in ("acc", "v", "q")}
+    r = quat_to_rot(cat["q"])
+    d = DragData(
+        np.arange(6000, dtype=np.float64) * 0.02, cat["acc"], cat["v"], r, name="two winds"
+    )
+    labels = np.r_[np.zeros(3000), np.ones(3000)].astype(np.int64)
+    fit = fit_autopilot_model([d], "ardupilot", wind=True, wind_bands=[labels])
+    assert fit.wind(0) is None  # no single wind
+    for g, (wn, we) in enumerate(((3.0, 1.0), (6.0, -1.0))):
+        assert abs(fit.value(f"wind_n[0.{g}]") - wn) < 0.15
+        assert abs(fit.value(f"wind_e[0.{g}]") - we) < 0.15
+    one = fit_autopilot_model([d], "ardupilot", wind=True)
+    assert float(np.mean(one.residuals**2)) > 2 * float(np.mean(fit.residuals**2))
