@@ -50,15 +50,64 @@ def render_info(d: dict[str, Any], title: str) -> None:
     ):
         if key in d:
             t.add_row(key, str(d.get(key)))
+    for key, value in _autopilot_rows(d):
+        t.add_row(key, value)
     out_console.print(t)
     if d.get("topics"):
-        tt = Table("topic", "type", "count")
+        rates = any("rate_hz" in tp for tp in d["topics"])
+        tt = Table("topic", "type", "count", *(["rate (Hz)"] if rates else []))
         for tp in d["topics"]:
-            tt.add_row(str(tp["topic"]), str(tp["type"]), str(tp["count"]))
+            row = [str(tp["topic"]), str(tp["type"]), str(tp["count"])]
+            if rates:
+                r = tp.get("rate_hz")
+                row.append("-" if r is None else f"{r:g}")
+                if tp.get("instances", 1) > 1 and tp.get("rate_hz_per_instance") is not None:
+                    row[-1] += f" ({tp['instances']} x {tp['rate_hz_per_instance']:g})"
+            tt.add_row(*row)
         out_console.print(tt)
     for w in d.get("warnings", []):
         warn(str(w))
     say("columns: " + (", ".join(d.get("columns", [])) or "none"))
+
+
+def _autopilot_rows(d: dict[str, Any]) -> list[tuple[str, str]]:
+    """The rows an ArduPilot log's ``info`` adds: firmware, vehicle, EKF, airborne time, and
+    whether the autopilot estimated the wind."""
+    ap = d.get("ardupilot")
+    if not isinstance(ap, dict):
+        return []
+    rows = [("firmware", str(ap.get("firmware") or "not named in the log"))]
+    kind = ap.get("vehicle_class") or ap.get("vehicle_type") or "unknown"
+    frame = f", frame {ap['frame']}" if ap.get("frame") else ""
+    sim = " (simulator, SITL)" if ap.get("is_simulation") else ""
+    rows.append(("vehicle", f"{kind}{frame}{sim}"))
+    ekf = ap.get("ekf")
+    if isinstance(ekf, dict):
+        rows.append(
+            (
+                "ekf",
+                f"EKF{ekf.get('ekf')} ({ekf.get('ekf_reason')}), core {ekf.get('core')} "
+                f"({ekf.get('core_reason')}), IMU {ekf.get('imu')}",
+            )
+        )
+    elif ap.get("ekf_type") is not None:
+        rows.append(("ekf", f"AHRS_EKF_TYPE = {ap['ekf_type']:g}"))
+    if ap.get("airborne_s") is not None:
+        rows.append(("airborne_s", f"{float(ap['airborne_s']):.1f}"))
+    wind = ap.get("autopilot_wind")
+    if isinstance(wind, dict):
+        why = f": {wind['reason']}" if wind.get("reason") else ""
+        rows.append(("autopilot_wind", f"{wind.get('status')}{why}"))
+    sw = ap.get("sim_wind")
+    if isinstance(sw, dict) and sw.get("SIM_WIND_SPD") is not None:
+        rows.append(
+            (
+                "sim_wind",
+                f"{sw['SIM_WIND_SPD']:g} m/s from {sw.get('SIM_WIND_DIR', 0):g} deg, "
+                f"{sw.get('model')}",
+            )
+        )
+    return rows
 
 
 def _fmt_r2(r2: list[float | None] | None) -> str:
@@ -138,12 +187,49 @@ def _render_drag(d: dict[str, Any], res: Any) -> None:
             txt = ", ".join("not determined" if x is None else f"{x:.2f}" for x in w)
             who = f" {res.sources[k]}" if len(rows) > 1 else ""
             say(f"wind{who} (NED, m/s): [{txt}]")
+    wbh = d.get("wind_by_height")
+    if wbh is not None:
+        profiles = wbh if len(res.fit.log_names) > 1 else [wbh]
+        for k, prof in enumerate(profiles):
+            _render_height_bands(prof, f" {res.sources[k]}" if len(profiles) > 1 else "")
     for key, reason in d["not_determined"].items():
         say(f"{key} not determined: {reason}")
     _what_to_fly(d.get("what_to_fly"))
     for line in _identify_headlines(d):
         say(line)
     say(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
+
+
+def _render_height_bands(prof: dict[str, Any], who: str) -> None:
+    """The wind per height band of one log (identify --wind), its verdict and power law."""
+    if "bands" not in prof:
+        say(f"wind by height{who}: not determined: {prof.get('not_determined')}")
+        return
+    t = Table(
+        "heights (m)", "samples", "wind (NED, m/s)", "95 % intervals", "speed (m/s)",
+        title=f"wind by height{who}",
+    )  # fmt: skip
+    for b in prof["bands"]:
+        comps = [x for x in b["wind"] if x is not None]
+        cis = [c for c in b["ci95"] if c is not None]
+        t.add_row(
+            f"{b['lo']:.1f} .. {b['hi']:.1f} (median {b['h']:.1f})",
+            str(b["n"]),
+            "[" + ", ".join(f"{x:.2f}" for x in comps) + "]",
+            "; ".join(f"{lo:.2f} .. {hi:.2f}" for lo, hi in cis),
+            f"{b['speed']:.2f} ({b['speed_ci95'][0]:.2f} .. {b['speed_ci95'][1]:.2f})",
+        )
+    out_console.print(t)
+    say(prof["verdict"])
+    pr = prof["profile"]
+    if pr.get("alpha") is not None:
+        lo, hi = pr["alpha_ci95"]
+        say(
+            f"power law: |w| = {pr['speed_ref']:.2f} m/s (h / {pr['h_ref']:.1f} m)^alpha, "
+            f"alpha {pr['alpha']:.3f} ({lo:.3f} .. {hi:.3f}; ArduPilot SITL's square law is 0.5)"
+        )
+    else:
+        say(f"power law not determined: {pr.get('not_determined')}")
 
 
 def _render_calibration(d: dict[str, Any]) -> None:
@@ -218,6 +304,12 @@ def _render_model_wind(d: dict[str, Any]) -> None:
                 )
                 say(f"  form {f}: [{txt}] (95 %: {cis})")
             say("  the interval covers every tied form's: the calibration cannot tell them apart")
+
+    wbh = d.get("wind_by_height")
+    if wbh is not None:
+        srcs = d.get("sources") or []
+        for k, prof in enumerate(wbh if isinstance(wbh, list) else [wbh]):
+            _render_height_bands(prof, f" {srcs[k]}" if isinstance(wbh, list) else "")
 
 
 def _what_to_fly(w: Any) -> None:

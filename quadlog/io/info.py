@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow.parquet as pq
 
 from quadlog.errors import LogValidationError, QuadlogError
@@ -286,9 +287,9 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     }
     out["profile"] = "ardupilot"
     try:
-        cols, info = dataflash_to_flightlog_columns(
-            read_raw(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
-        )
+        prof = read_raw(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
+        _instance_rates(out["topics"], prof, dur)
+        cols, info = dataflash_to_flightlog_columns(prof)
     except QuadlogError as err:
         out["profile_reason"] = str(err)
         return
@@ -306,6 +307,48 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
         }
     )
     out["warnings"] += [w for w in info.get("warnings", []) if w not in out["warnings"]]
+
+
+def _describe_tlog(path: str | os.PathLike[str], raw: Any, out: dict[str, Any]) -> None:
+    """A telemetry log: the vehicle's messages with their rates, and whether they allow an
+    identification (else the profile's one-line refusal with the rates)."""
+    from quadlog.io.profiles.mavlink import (
+        TLOG_PROFILE_TOPICS,
+        tlog_rates,
+        tlog_to_flightlog_columns,
+    )
+
+    rates = tlog_rates(raw)
+    for t in out["topics"]:
+        t["rate_hz"] = round(rates.get(t["topic"], 0.0), 3)
+    out["profile"] = "mavlink-tlog"
+    try:
+        cols, info = tlog_to_flightlog_columns(read_raw(path, TLOG_PROFILE_TOPICS))
+    except LogReadError as err:
+        out["profile_reason"] = err.reason
+        out["identification"] = {"possible": False, "why": err.reason}
+        return
+    out["profile_reason"] = "MAVLink telemetry log"
+    out["columns"] = list(cols)
+    out["identification"] = {"possible": True, "messages": info["messages"]}
+
+
+def _instance_rates(topics: list[dict[str, Any]], raw: Any, dur: float) -> None:
+    """For a topic logged per instance (IMU ``I``, EKF core ``C``, ``ESC.Instance``) among
+    those ``raw`` read: how many instances, and the rate of each (the count over the
+    instances, per second)."""
+    fields = raw.metadata.get("instance_fields") or {}
+    for t in topics:
+        s = raw.series.get(t["topic"])
+        f = fields.get(t["topic"]) or next(
+            (c for c in ("I", "C", "Instance") if s is not None and c in s.fields), None
+        )
+        if s is None or f is None or f not in s.fields or len(s) == 0:
+            continue
+        ids, counts = np.unique(np.asarray(s.fields[f]), return_counts=True)
+        t["instances"] = int(ids.shape[0])
+        if dur > 0:
+            t["rate_hz_per_instance"] = round(float(counts.mean()) / dur, 3)
 
 
 def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str, Any]:
@@ -373,6 +416,8 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         out["warnings"] += [w for w in ulog_info.get("warnings", []) if w not in out["warnings"]]
     elif fmt == "dataflash":
         _describe_dataflash(path, raw, out)
+    elif fmt == "tlog":
+        _describe_tlog(path, raw, out)
     else:
         try:
             chosen = tmap if tmap is not None else detect_profile(raw)
