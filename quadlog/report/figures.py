@@ -6,9 +6,12 @@ display); :func:`to_svg` renders one to an SVG string for self-contained HTML.
 
 from __future__ import annotations
 
+import html
 import io
 import math
+import re
 import textwrap
+import weakref
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -16,6 +19,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.model.fleet import FleetRow, d_of
+from quadlog.report.decimate import (
+    BUCKETS,
+    CELLS,
+    PATH_CELLS,
+    Decimation,
+    cell_indices,
+    describe,
+    minmax_indices,
+    segment_indices,
+)
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -25,6 +38,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "STYLE",
+    "captioned",
+    "decimation_note",
     "error_magnification",
     "error_over_time",
     "fleet_drift",
@@ -35,6 +50,7 @@ __all__ = [
     "rmse_bars",
     "selection_timeline",
     "series_panels",
+    "svg_note",
     "to_svg",
     "tracking_error_by_method",
     "trajectory_topview",
@@ -79,7 +95,8 @@ def _figure(w: float, h: float, rows: int = 1, cols: int = 1) -> tuple[Figure, N
 
 
 def to_svg(fig: Figure) -> str:
-    """The figure as an SVG document (text)."""
+    """The figure as an SVG document (text); a figure drawn from decimated series says how in
+    its description (``<dc:description>``, read back by :func:`svg_note`)."""
     from matplotlib import rc_context
     from matplotlib.text import Text
 
@@ -89,24 +106,85 @@ def to_svg(fig: Figure) -> str:
         text.set_parse_math(False)
     buf = io.StringIO()
     with rc_context(STYLE):  # type: ignore[arg-type]
-        fig.savefig(buf, format="svg", metadata={"Date": None})
+        meta: dict[str, str | None] = {"Date": None}
+        note = decimation_note(fig)
+        if note:
+            meta["Description"] = note
+        fig.savefig(buf, format="svg", metadata=meta)
     return buf.getvalue()
 
 
-PATH_POINTS = 500
-"""Points drawn per path: a 2.6-inch panel shows no more detail, and the SVG stays small (the
-numbers in tables always come from every sample)."""
+_DECIMATED: weakref.WeakKeyDictionary[Figure, list[Decimation]] = weakref.WeakKeyDictionary()
 
 
-def _thin(x: NDArray[Any], n: int = PATH_POINTS) -> NDArray[Any]:
-    """Every k-th row so that at most about ``n`` are left, the last row always kept."""
-    k = max(1, -(-x.shape[0] // n))
-    if k == 1:
-        return x
-    idx = np.arange(0, x.shape[0], k)
-    if idx[-1] != x.shape[0] - 1:
-        idx = np.append(idx, x.shape[0] - 1)
-    return x[idx]
+def _record(fig: Figure, kind: str, samples: int, drawn: int, buckets: int) -> None:
+    """Note on ``fig`` that one of its curves was drawn from ``drawn`` of ``samples``."""
+    _DECIMATED.setdefault(fig, []).append(Decimation(kind, samples, drawn, buckets))
+
+
+def decimation_note(fig: Figure) -> str | None:
+    """The caption sentence for how ``fig``'s curves were decimated (None: every sample drawn)."""
+    return describe(_DECIMATED.get(fig, []))
+
+
+def svg_note(svg: str | None) -> str | None:
+    """The decimation sentence :func:`to_svg` wrote into an SVG's description (None: none)."""
+    if not svg:
+        return None
+    m = re.search(r"<dc:description>(.*?)</dc:description>", svg, re.S)
+    return None if m is None else html.unescape(m.group(1))
+
+
+def captioned(svg: str, caption: str) -> dict[str, str]:
+    """A report figure: the SVG and its caption, with the decimation sentence of the SVG."""
+    note = svg_note(svg)
+    return {"svg": svg, "caption": f"{caption} {note}".strip() if note else caption}
+
+
+def _minmax(
+    fig: Figure, x: NDArray[np.float64], ys: Sequence[NDArray[np.float64]]
+) -> NDArray[np.intp]:
+    """The samples that draw the curves ``ys`` over ``x`` (min/max per pixel bucket)."""
+    idx = minmax_indices(x, ys, BUCKETS)
+    _record(fig, "minmax", int(x.shape[0]), int(idx.shape[0]), BUCKETS)
+    return idx
+
+
+def _dots(fig: Figure, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.intp]:
+    """The samples that draw the dots ``(x, y)`` (one per occupied pixel cell)."""
+    n = int(x.shape[0])
+    if n <= 4 * CELLS:
+        return np.arange(n, dtype=np.intp)
+    idx = cell_indices(x, y, CELLS)
+    _record(fig, "cells", n, int(idx.shape[0]), CELLS)
+    return idx
+
+
+def _path(
+    fig: Figure, x: NDArray[np.float64], y: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The path ``(x, y)`` to draw: in full when short, else its segments on a pixel grid
+    (:func:`~quadlog.report.decimate.segment_indices`) chained into polylines, NaN between."""
+    n = int(x.shape[0])
+    if n <= 4 * CELLS:
+        return x, y
+    seg = segment_indices(x, y, PATH_CELLS)
+    _record(fig, "segments", n, int(seg.shape[0]), PATH_CELLS)
+    if seg.shape[0] == 0:
+        return x[:0], y[:0]
+    # a segment that starts where the previous one ended continues its polyline; another
+    # starts a new one, after a NaN (-1): rows (break, start, end), -2 where there is none
+    new = np.concatenate(([True], seg[1:, 0] != seg[:-1, 1]))
+    rows = np.full((seg.shape[0], 3), -2, dtype=np.intp)
+    rows[new, 0] = -1
+    rows[0, 0] = -2
+    rows[new, 1] = seg[new, 0]
+    rows[:, 2] = seg[:, 1]
+    idx = rows.ravel()
+    idx = idx[idx != -2]
+    xs = np.where(idx >= 0, x[idx], np.nan)
+    ys = np.where(idx >= 0, y[idx], np.nan)
+    return xs, ys
 
 
 def error_magnification(median_rmse_m: Mapping[str, float], target_m: float = 0.25) -> float:
@@ -132,12 +210,12 @@ def trajectory_topview(
     fig, axes = _figure(2.6 * n, 2.8, 1, max(n, 1))
     label = "actual" if magnify == 1.0 else f"desired + {magnify:g} x error"
     for ax, (method, lg) in zip(axes[0], logs.items(), strict=False):
-        p = _thin(lg.vec("p_true") if "p_true_x" in lg else lg.p)
-        pd = _thin(lg.vec("p_d"))
+        p = lg.vec("p_true") if "p_true_x" in lg else lg.p
+        pd = lg.vec("p_d")
         if magnify != 1.0:
             p = pd + magnify * (p - pd)
-        ax.plot(pd[:, 1], pd[:, 0], "k--", lw=0.8, label="desired")
-        ax.plot(p[:, 1], p[:, 0], lw=1.0, label=label)
+        ax.plot(*_path(fig, pd[:, 1], pd[:, 0]), "k--", lw=0.8, label="desired")
+        ax.plot(*_path(fig, p[:, 1], p[:, 0]), lw=1.0, label=label)
         ax.set_aspect("equal")
         ax.set_title(method_label(method))
         ax.set_xlabel("east (m)")
@@ -179,15 +257,11 @@ def tracking_error_by_method(logs: Mapping[str, FlightLog], title: str = "") -> 
         pd = lg.vec("p_d")
         centre = pd[:, :2].mean(axis=0)
         radial = np.hypot(*(p[:, :2] - centre).T) - np.hypot(*(pd[:, :2] - centre).T)
-        t = _thin(lg.t)
-        axes[0][0].plot(
-            t,
-            _thin(np.linalg.norm(pd - p, axis=1)),
-            lw=0.9,
-            color=f"C{k}",
-            label=method_label(method),
-        )
-        axes[1][0].plot(t, _thin(radial), lw=0.9, color=f"C{k}")
+        err = np.linalg.norm(pd - p, axis=1)
+        idx = _minmax(fig, lg.t, [err, radial])
+        t = lg.t[idx]
+        axes[0][0].plot(t, err[idx], lw=0.9, color=f"C{k}", label=method_label(method))
+        axes[1][0].plot(t, radial[idx], lw=0.9, color=f"C{k}")
     axes[0][0].set_ylabel("|p_d - p| (m)")
     axes[1][0].set_ylabel("radial error (m)")
     axes[1][0].axhline(0, color="k", lw=0.6)
@@ -279,6 +353,8 @@ def wind_band(
     s = r.std(axis=0, ddof=1) if r.shape[0] > 1 else np.zeros_like(m)
     fig, axes = _figure(5.0, 2.8)
     ax = axes[0][0]
+    idx = _minmax(fig, t, [m - s, m + s, m])
+    t, m, s = t[idx], m[idx], s[idx]
     ax.fill_between(t, m - s, m + s, alpha=0.3, label="+-1 std over runs")
     ax.plot(t, m, label=f"{label} estimate (mean of {r.shape[0]})")
     if truth is not None:
@@ -295,8 +371,9 @@ def error_over_time(log: FlightLog, title: str = "") -> Figure:
     e = log.vec("p_d") - p
     fig, axes = _figure(5.5, 2.6)
     ax = axes[0][0]
+    idx = _minmax(fig, log.t, list(e.T))
     for j, c in enumerate("xyz"):
-        ax.plot(log.t, e[:, j], lw=0.8, label=f"e_{c}")
+        ax.plot(log.t[idx], e[idx, j], lw=0.8, label=f"e_{c}")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("position error (m)")
     _legend_outside(ax)
@@ -379,13 +456,15 @@ def series_panels(
     constant (a fitted value) drawn as a dashed line. Legends sit outside the data, right."""
     n = max(len(panels), 1)
     fig, axes = _figure(7.0, 0.6 + 1.7 * n, n, 1)
-    tt = _thin(t)
     for ax, (ylabel, curves) in zip(axes[:, 0], panels, strict=False):
+        arrays = [np.asarray(y) for y in curves.values() if not isinstance(y, float)]
+        idx = _minmax(fig, t, arrays)
+        tt = t[idx]
         for k, (label, y) in enumerate(curves.items()):
             if isinstance(y, float):
                 ax.axhline(y, color=f"C{k}", ls="--", lw=1.0, label=label)
             else:
-                ax.plot(tt, _thin(np.asarray(y)), color=f"C{k}", lw=0.9, label=label)
+                ax.plot(tt, np.asarray(y)[idx], color=f"C{k}", lw=0.9, label=label)
         ax.set_ylabel(ylabel)
         _legend_outside(ax)
     axes[-1][0].set_xlabel("t (s)")
@@ -408,8 +487,11 @@ def residual_panels(
     for i, name in enumerate(axes_names):
         ax, sx = axes[i]
         for sel, kw in ((~used, {"color": "0.75"}), (used, {"color": "C0"})):
-            ax.plot(_thin(t[sel]), _thin(residual[sel, i]), ".", ms=1.5, **kw)
-            sx.plot(_thin(airspeed[sel, i]), _thin(residual[sel, i]), ".", ms=1.5, **kw)
+            ts, rs, us = t[sel], residual[sel, i], airspeed[sel, i]
+            k = _dots(fig, ts, rs)
+            ax.plot(ts[k], rs[k], ".", ms=1.5, **kw)
+            k = _dots(fig, us, rs)
+            sx.plot(us[k], rs[k], ".", ms=1.5, **kw)
         ax.axhline(0, color="k", lw=0.6)
         sx.axhline(0, color="k", lw=0.6)
         ax.set_ylabel(f"residual {name} (m/s^2)")

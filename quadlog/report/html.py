@@ -107,9 +107,11 @@ def build_report(
 
 def _block(sec: dict[str, Any]) -> dict[str, Any]:
     """A section dict as the template shows it (one ``figures`` list, ``missing`` or not)."""
-    figs = list(sec.get("figures") or [])
+    figs = [
+        {**f, **figures.captioned(f["svg"], f.get("caption", ""))} for f in sec.get("figures") or []
+    ]
     if sec.get("svg"):
-        figs.append({"svg": sec["svg"], "caption": sec.get("caption", "")})
+        figs.append(figures.captioned(sec["svg"], sec.get("caption", "")))
     return {
         "heading": sec["heading"],
         "missing": sec.get("missing"),
@@ -309,24 +311,24 @@ def build_report_from_rows(
         top = svgs.get(f"error_{g.group}")
         if top:
             figs.append(
-                {
-                    "svg": top,
-                    "caption": "Tracking error over time of the median run of each method: "
+                figures.captioned(
+                    top,
+                    "Tracking error over time of the median run of each method: "
                     "the 3-D error norm and the radial error (outside the circle positive).",
-                }
+                )
             )
         view = svgs.get(f"topview_{g.group}")
         if view:
             k = figures.error_magnification(g.median_rmse_m)
             figs.append(
-                {
-                    "svg": view,
-                    "caption": "Top view (east right, north up) of the median run of each "
+                figures.captioned(
+                    view,
+                    "Top view (east right, north up) of the median run of each "
                     f"method with the error magnified {k:g} times: the dashed line is the "
                     f"desired path p_d, the solid one p_d + {k:g} (p - p_d), so an error of "
                     f"1 cm is drawn as {k:g} cm (k = {k:g} shows the largest median RMSE "
                     "as at most 0.25 m).",
-                }
+                )
             )
         bars = svgs.get(f"rmse_{g.group}")
         if bars:
@@ -373,7 +375,7 @@ def build_report_from_rows(
                 "rows": [],
                 "table": sec.get("table"),
                 "notes": sec.get("notes", []),
-                "figures": [{"svg": sec["svg"], "caption": sec["caption"]}]
+                "figures": [figures.captioned(sec["svg"], sec["caption"])]
                 if sec.get("svg")
                 else [],
             }
