@@ -880,8 +880,14 @@ class _Mcap:
                 length = 9 + self.buf.u64(off + 1)  # listed from the data section
             if length is None or off < 0 or length < 9 + 32 or off + length > size:
                 raise ReadError(f"attachment {name!r}: index points outside the file")
-            rec = bytes(self.buf.data[off : off + length])
-            body = memoryview(rec)[9:]
+            # a view of the record, released before the mmap closes: only the data is copied
+            # (the record was copied whole, then its data again: 2 x 100 MB for a one-hour log)
+            with memoryview(self.buf.data) as whole:
+                return self._attachment_body(name, whole[off : off + length])
+        return None
+
+    def _attachment_body(self, name: str, rec: memoryview) -> bytes | None:
+        with rec, rec[9:] as body:
             if rec[0] != 0x09 or int.from_bytes(rec[1:9], "little") != len(body):
                 raise ReadError(f"attachment {name!r}: index points at another record")
             stored = int.from_bytes(body[-4:], "little")
@@ -897,7 +903,6 @@ class _Mcap:
             if pos + 8 + n + 4 != len(body):
                 raise ReadError(f"attachment {name!r}: its lengths do not add up")
             return bytes(body[pos + 8 : pos + 8 + n])
-        return None
 
     # results
     def count(self, cid: int) -> int:

@@ -138,11 +138,25 @@ def _arrow_table(table: pa.Table, source: str) -> RawTable:
     return RawTable(source, "parquet", names, table.num_rows, _arrow=table)
 
 
+def _decode(where: str | pa.NativeFile) -> pa.Table:
+    """The whole table, one chunk per column and row group (``ParquetFile.read``; the dataset
+    reader behind ``pq.read_table`` cuts columns into 131,072-row chunks, which numpy can
+    only take as a copy), decoded on the C library's allocator: Arrow's default, mimalloc,
+    keeps the decoder's scratch resident (about 110 MB beside a one-hour log's 138 MB). The
+    buffers remember their pool, so the default is put back at once."""
+    before = pa.default_memory_pool()
+    pa.set_memory_pool(pa.system_memory_pool())
+    try:
+        return pq.ParquetFile(where).read()
+    finally:
+        pa.set_memory_pool(before)
+
+
 def _read_table(where: str | pa.NativeFile, source: str) -> pa.Table:
     """The whole table; LogReadError for a file Arrow cannot read, or whose schema holds a
     name that is not UTF-8 (a damaged footer: Arrow reads it but cannot name the column)."""
     try:
-        table = pq.read_table(where)
+        table = _decode(where)
     except (pa.ArrowException, OSError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise LogReadError(source, f"not a readable Parquet file ({first})") from err
@@ -296,6 +310,17 @@ def _json_lists(values: list[str], name: str, source: str) -> NDArray[np.float64
     return arr.reshape(len(values), width or 0)
 
 
+def _column_array(col: pa.ChunkedArray) -> NDArray[Any]:
+    """A numeric column without nulls as numpy: a one-chunk column is a read-only view of
+    Arrow's buffer (no copy: a one-hour log's 138 MB are not held twice), like a cached log's
+    memory-mapped columns; else a copy joining the chunks."""
+    if col.num_chunks == 1 and not pa.types.is_boolean(col.type):
+        out: NDArray[Any] = col.chunk(0).to_numpy(zero_copy_only=True)
+        return out
+    joined: NDArray[Any] = col.to_numpy()
+    return joined
+
+
 @dataclasses.dataclass
 class RawTable:
     """A table's columns by name, converted when asked for (:meth:`column`): ``(n,)`` for a
@@ -331,7 +356,7 @@ class RawTable:
                 if col.null_count:
                     msg = f"column {name!r} has {col.null_count} missing values"
                     raise LogReadError(self.path, msg)
-                columns[name] = col.to_numpy()
+                columns[name] = _column_array(col)
             raw = (self._arrow.schema.metadata or {}).get(PARQUET_META_KEY.encode())
             where = "metadata 'quadlog'"
             meta = meta_from_json(raw, self.path, where) if raw is not None else LogMeta()
