@@ -8,7 +8,7 @@ from matplotlib.patches import Rectangle
 
 from quadlog.identify import IdentifyOptions, identify
 from quadlog.model.flightlog import FlightLog
-from quadlog.report import figures
+from quadlog.report import decimate, figures
 from quadlog.sim import load_scenario, simulate
 
 
@@ -33,15 +33,14 @@ def test_trajectory_topview_one_panel_per_method_desired_and_actual() -> None:
     assert [ln.get_label() for ln in axes[0].get_lines()] == ["desired", "actual"]
     x, y = map(np.asarray, axes[0].get_lines()[1].get_data())
     lg = logs["drag_utilization"]
-    # east to the right, north up; long paths drawn from evenly spaced samples, ends kept
-    n = len(lg)
-    k = -(-n // figures.PATH_POINTS)
-    idx = np.unique(np.r_[np.arange(0, n, k), n - 1])
-    assert len(x) <= figures.PATH_POINTS + 1 and (k > 1) == (n > figures.PATH_POINTS)
-    np.testing.assert_array_equal(x, lg["p_true_y"][idx])
-    np.testing.assert_array_equal(y, lg["p_true_x"][idx])
+    # east to the right, north up; a short path is drawn from every sample (long ones from
+    # their pixel-cell segments: tests/report/test_decimate.py)
+    assert len(lg) <= 4 * decimate.PATH_CELLS
+    np.testing.assert_array_equal(x, lg["p_true_y"])
+    np.testing.assert_array_equal(y, lg["p_true_x"])
     svg = figures.to_svg(fig)
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
+    assert figures.svg_note(svg) is None  # nothing decimated, nothing said
 
 
 def test_magnified_top_view_draws_desired_plus_k_times_the_error() -> None:
@@ -56,10 +55,7 @@ def test_magnified_top_view_draws_desired_plus_k_times_the_error() -> None:
     desired, actual = ax.get_lines()
     assert actual.get_label() == "desired + 10 x error"
     lg = logs["drag_utilization"]
-    n = len(lg)
-    step = -(-n // figures.PATH_POINTS)
-    idx = np.unique(np.r_[np.arange(0, n, step), n - 1])
-    pd, p = lg.vec("p_d")[idx], lg.vec("p_true")[idx]
+    pd, p = lg.vec("p_d"), lg.vec("p_true")
     x, y = map(np.asarray, actual.get_data())
     np.testing.assert_allclose(x, pd[:, 1] + k * (p[:, 1] - pd[:, 1]), rtol=0, atol=1e-12)
     np.testing.assert_allclose(y, pd[:, 0] + k * (p[:, 0] - pd[:, 0]), rtol=0, atol=1e-12)
