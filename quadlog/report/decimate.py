@@ -42,8 +42,9 @@ __all__ = [
 BUCKETS = 1000
 """Time buckets per panel: about one per pixel column of a 7-inch figure shown 150 px/inch."""
 
-CELLS = 600
-"""Cells per axis of the grid for dots: about one per pixel of a 7-inch figure's panel."""
+CELLS = 300
+"""Cells per axis of the grid for dots: about one per pixel of a half-width (3-inch) panel
+shown at 100 px/inch, each dot (1.5 pt) about a cell wide."""
 
 PATH_CELLS = 300
 """Cells along the longer side of a top view's path: about one per pixel of its 2.6-inch

@@ -6,10 +6,14 @@ Jinja2's autoescaping; only the SVG the project renders itself is inserted as ma
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import json
+import os
+import threading
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +32,7 @@ __all__ = [
     "draw_figure",
     "figure_jobs",
     "log_facts",
+    "prefetch",
     "template_dir",
 ]
 
@@ -55,15 +60,67 @@ def magnitudes_note() -> str | None:
     return None if m is None else "Beside the paper: " + " ".join(m.group(1).split())
 
 
-def _sha256(path: str) -> tuple[str | None, int | None]:
-    p = Path(path)
-    if not p.is_file():
-        return None, None
+def _hash_file(p: Path) -> str:
     h = hashlib.sha256()
     with p.open("rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
-    return h.hexdigest(), p.stat().st_size
+    return h.hexdigest()
+
+
+_DIGESTS: dict[tuple[str, int, int], Future[str]] = {}
+_DIGESTS_LOCK = threading.Lock()
+
+
+def _digest(p: Path) -> Future[str]:
+    """The SHA-256 of ``p`` as a future: begun by :func:`prefetch` (beside reading the logs),
+    else now; keyed by the file's path, size and modification time."""
+    st = p.stat()
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    with _DIGESTS_LOCK:
+        fut = _DIGESTS.get(key)
+        if fut is not None:
+            return fut
+        fut = Future()
+        _DIGESTS[key] = fut
+    try:
+        fut.set_result(_hash_file(p))
+    except OSError as err:
+        fut.set_exception(err)
+    return fut
+
+
+def _sha256(path: str) -> tuple[str | None, int | None]:
+    p = Path(path)
+    if not p.is_file():
+        return None, None
+    try:
+        return _digest(p).result(), p.stat().st_size
+    finally:
+        with _DIGESTS_LOCK:  # kept only until used: a later report hashes the file again
+            for k in [k for k, f in _DIGESTS.items() if k[0] == str(p.resolve()) and f.done()]:
+                del _DIGESTS[k]
+
+
+def _prefetch_work(paths: Sequence[str]) -> None:
+    import matplotlib.backends.backend_svg
+    import matplotlib.figure  # noqa: F401
+
+    for path in paths:
+        p = Path(path)
+        with contextlib.suppress(OSError):
+            if p.is_file():
+                _digest(p)
+
+
+def prefetch(paths: Sequence[str | os.PathLike[str]]) -> None:
+    """Begin, in a background thread, what a report of ``paths`` needs that does not depend
+    on reading them: importing matplotlib and the SHA-256 of each input file (the provenance
+    table). Reading a log spends its time in Arrow, numpy and hashlib code that releases the
+    GIL, so on two cores this runs beside it (about 1 s of a one-hour log's report)."""
+    threading.Thread(
+        target=_prefetch_work, args=([os.fspath(p) for p in paths],), name="quadlog-prefetch"
+    ).start()
 
 
 def log_facts(log: FlightLog) -> dict[str, Any]:

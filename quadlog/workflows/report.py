@@ -16,7 +16,15 @@ from quadlog.model.flightlog import FlightLog
 from quadlog.workflows.logs import LogInput, open_logs
 from quadlog.workflows.requests import IdentifyRequest, ReportRequest
 
-__all__ = ["paper_numbers", "report", "report_html"]
+__all__ = ["paper_numbers", "prefetch", "report", "report_html"]
+
+
+def prefetch(inputs: Sequence[LogInput]) -> None:
+    """Begin beside reading ``inputs`` what their report needs regardless (matplotlib's
+    import, the inputs' SHA-256): :func:`quadlog.report.html.prefetch`."""
+    from quadlog.report.html import prefetch as start
+
+    start([lg for lg in inputs if not isinstance(lg, FlightLog)])
 
 
 def paper_numbers(logs: Sequence[FlightLog]) -> dict[str, dict[str, float]]:
@@ -139,6 +147,7 @@ def report(
         from quadlog.identify.dragfile import read_drag_toml
 
         read_drag_toml(req.drag)  # a bad drag file is refused before any log is read
+    prefetch(logs)
     flights = open_logs(logs, topic_map)
     html = report_html(flights, req, inputs=inputs, topic_map=topic_map, fleet=fleet)
     if output is not None:
