@@ -455,7 +455,7 @@ def report(
         from quadlog.identify.dragfile import read_drag_toml
         from quadlog.io.atomic import atomic_output, check_output_path
         from quadlog.workflows.logs import open_logs
-        from quadlog.workflows.report import report_html
+        from quadlog.workflows.report import prefetch, report_html
         from quadlog.workflows.requests import ReportRequest
 
         ident = request()
@@ -464,6 +464,7 @@ def report(
         check_output_path(output, [*inputs, *existing_paths(topic_map, fleet, report_drag)])
         if report_drag is not None:
             read_drag_toml(report_drag)  # before any log is read
+        prefetch(inputs)  # matplotlib's import and the inputs' SHA-256, beside the reading
         flights = open_logs(inputs, _str(topic_map), ident.mass)
         html = report_html(
             flights,
