@@ -116,7 +116,8 @@ def read_ulog_parameters(path: str | Path) -> dict[str, float]:
     from pyulog import ULog
 
     try:
-        ulog = ULog(str(path), message_name_filter_list=[])
+        # the definitions section holds them: its data (a ten-minute log's 1 s) is not read
+        ulog = ULog(str(path), message_name_filter_list=[], parse_header_only=True)
     except Exception as err:  # pyulog raises bare exceptions on a damaged header
         raise InvalidValueError(str(path), f"cannot read the ULog's parameters: {err}") from None
     return {str(k): float(v) for k, v in ulog.initial_parameters.items()}
