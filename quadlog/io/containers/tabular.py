@@ -156,12 +156,11 @@ def _read_table(where: str | pa.NativeFile, source: str) -> pa.Table:
     """The whole table; LogReadError for a file Arrow cannot read, or whose schema holds a
     name that is not UTF-8 (a damaged footer: Arrow reads it but cannot name the column)."""
     try:
-        table = _decode(where)
+        table = _decode(where)  # ParquetFile names the columns as it opens
+        table.column_names  # noqa: B018 - decodes every field name
     except (pa.ArrowException, OSError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise LogReadError(source, f"not a readable Parquet file ({first})") from err
-    try:
-        table.column_names  # noqa: B018 - decodes every field name
     except UnicodeDecodeError as err:
         byte = err.object[err.start]
         reason = f"a column name is not UTF-8 (byte 0x{byte:02x}): the file is damaged"
