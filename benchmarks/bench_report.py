@@ -12,13 +12,16 @@ on-disk cache and the page cache warm for both), then ``--rounds`` times, taking
 round it prints the load average, the wall time and the child's peak resident memory
 (``wait4``'s ``ru_maxrss``: the child alone); then the medians, the largest peak and the ratios.
 ``--ulog FILE`` adds the same for a ULog (its aligned log cached after the warm-up run, as for
-any second report of a log). The report's text outside its figures is compared between the
+any second report of a log); with ``--ulog-minutes 10`` the ULog is first made ten minutes long
+by repeating its data with shifted timestamps (the shared ULogs last 44-93 s; PX4 Flight Review
+serves a ten-minute log's report in seconds). The report's text outside its figures is compared between the
 sides too: the numbers must not move.
 
 Targets (issue 26): the one-hour log to ``report.html`` in under 3 s and under 500 MB peak.
 The machine is shared (2 cores, other jobs): compare the ratios, measured in the same rounds.
 
-Usage: python benchmarks/bench_report.py [--rounds 3] [--base-rev 68375e4] [--ulog F] [--json]
+Usage: python benchmarks/bench_report.py [--rounds 3] [--base-rev 68375e4] [--json]
+       [--ulog ../shared/data/ulog/fsyrh_octo_log61.ulg --ulog-minutes 10]
 """
 
 from __future__ import annotations
@@ -50,6 +53,38 @@ def export_tree(rev: str, into: Path) -> Path:
         tar.extractall(into, filter="data")
     archive.unlink()
     return into
+
+
+def tiled_ulog(src: Path, minutes: float, directory: Path) -> Path:
+    """A real ULog made ``minutes`` long by repeating its data (pyulog, every ``timestamp``
+    and ``timestamp_sample`` field shifted by the copies before it); made once."""
+    import numpy as np
+    from pyulog import ULog
+
+    u = ULog(str(src))
+    span = u.last_timestamp - u.start_timestamp + 1_000_000
+    k = max(1, round(minutes * 60e6 / span))
+    path = directory / f"{src.stem}_x{k}.ulg"
+    if path.exists():
+        return path
+    for d in u.data_list:
+        d.data = {
+            name: np.concatenate(
+                [
+                    arr + np.asarray(i * span, dtype=arr.dtype)
+                    if name in ("timestamp", "timestamp_sample")
+                    else arr
+                    for i in range(k)
+                ]
+            )
+            for name, arr in d.data.items()
+        }
+    u._last_timestamp = u.last_timestamp + (k - 1) * span  # pyulog's own field: the new end
+    directory.mkdir(parents=True, exist_ok=True)
+    part = path.with_suffix(".part")
+    u.write_ulog(str(part))
+    part.replace(path)
+    return path
 
 
 def run_report(tree: Path, log: Path, out: Path, cache: Path) -> tuple[float, float, int]:
@@ -95,7 +130,7 @@ def compare(name: str, log: Path, trees: dict[str, Path], rounds: int, tmp: Path
     for r in range(rounds):
         load = os.getloadavg()[0]
         cells = []
-        for k, tree in (trees.items() if r % 2 == 0 else reversed(trees.items())):
+        for k, tree in trees.items() if r % 2 == 0 else reversed(trees.items()):
             dt, mb, code = run_report(tree, log, out[k], cache[k])
             if code != 0:
                 raise SystemExit(1)
@@ -130,6 +165,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--base-rev", default="68375e4", help="the revision to compare with")
     ap.add_argument("--ulog", type=Path, help="also the report of this ULog")
+    ap.add_argument(
+        "--ulog-minutes",
+        type=float,
+        default=0.0,
+        help="made this long by repeating its data (the shared ULogs last 44-93 s)",
+    )
     ap.add_argument("--json", action="store_true")
     ARGS = ap.parse_args(argv)
     say = print if not ARGS.json else (lambda s: print(s, file=sys.stderr))
@@ -144,7 +185,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     results = {"hour": compare("one-hour MCAP", hour, trees, ARGS.rounds, tmp)}
     if ARGS.ulog is not None:
-        results["ulog"] = compare("ULog", ARGS.ulog, trees, ARGS.rounds, tmp)
+        ulog = ARGS.ulog
+        if ARGS.ulog_minutes > 0:
+            ulog = tiled_ulog(
+                ulog, ARGS.ulog_minutes, Path(tempfile.gettempdir()) / "quadlog-bench-ulog"
+            )
+        results["ulog"] = compare("ULog", ulog, trees, ARGS.rounds, tmp)
     h = results["hour"]["after"]
     assert isinstance(h, dict)
     checks = {
