@@ -310,11 +310,18 @@ def _json_lists(values: list[str], name: str, source: str) -> NDArray[np.float64
 
 
 def _column_array(col: pa.ChunkedArray) -> NDArray[Any]:
-    """A numeric column without nulls as numpy: a one-chunk column is a read-only view of
-    Arrow's buffer (no copy: a one-hour log's 138 MB are not held twice), like a cached log's
-    memory-mapped columns; else a copy joining the chunks."""
-    if col.num_chunks == 1 and not pa.types.is_boolean(col.type):
-        out: NDArray[Any] = col.chunk(0).to_numpy(zero_copy_only=True)
+    """A numeric column without nulls as numpy: a one-chunk column is a view of Arrow's
+    buffer (no copy: a one-hour log's 138 MB are not held twice; the table, decoded for this
+    log alone, is kept alive by the view), else a copy joining the chunks."""
+    typ = col.type
+    if col.num_chunks == 1 and (pa.types.is_floating(typ) or pa.types.is_integer(typ)):
+        # the data buffer itself (Array.to_numpy would import pandas: half a second)
+        chunk = col.chunk(0)
+        kind = "f" if pa.types.is_floating(typ) else "i" if pa.types.is_signed_integer(typ) else "u"
+        dtype = np.dtype(f"={kind}{typ.bit_width // 8}")
+        out: NDArray[Any] = np.frombuffer(
+            chunk.buffers()[1], dtype=dtype, count=len(chunk), offset=chunk.offset * dtype.itemsize
+        )
         return out
     joined: NDArray[Any] = col.to_numpy()
     return joined
