@@ -69,6 +69,14 @@ __all__ = ["check_mcap_complete", "read_mcap", "scan_mcap"]
 
 
 # -- MCAP -------------------------------------------------------------------------------------
+def _drop_mapped_pages(data: bytes | mmap.mmap) -> None:
+    """Give back the pages of a mapped file read so far (they count as the process's memory
+    while mapped; a one-hour log's message indexes are 75 MB): the file is read-only and
+    in the page cache, so a page needed again is mapped again."""
+    if isinstance(data, mmap.mmap) and hasattr(mmap, "MADV_DONTNEED"):
+        data.madvise(mmap.MADV_DONTNEED)
+
+
 class _Buf:
     """Little-endian field access on bytes / mmap.
 
@@ -882,6 +890,7 @@ class _Mcap:
                 raise ReadError(f"attachment {name!r}: index points outside the file")
             # a view of the record, released before the mmap closes: only the data is copied
             # (the record was copied whole, then its data again: 2 x 100 MB for a one-hour log)
+            _drop_mapped_pages(self.buf.data)
             with memoryview(self.buf.data) as whole:
                 return self._attachment_body(name, whole[off : off + length])
         return None
