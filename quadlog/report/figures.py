@@ -110,7 +110,7 @@ def to_svg(fig: Figure) -> str:
         note = decimation_note(fig)
         if note:
             meta["Description"] = note
-        fig.savefig(buf, format="svg", metadata=meta)
+        fig.savefig(buf, format="svg", metadata=meta, dpi=SVG_DPI)
     return buf.getvalue()
 
 
@@ -148,6 +148,14 @@ def _minmax(
     idx = minmax_indices(x, ys, BUCKETS)
     _record(fig, "minmax", int(x.shape[0]), int(idx.shape[0]), BUCKETS)
     return idx
+
+
+RASTER_DOTS = 1500
+"""Above this many dots an artist is drawn as an image inside the SVG (at ``SVG_DPI``): each
+vector dot is an element, 12,000 of them were 1.3 MB and 3 s of a ten-minute log's report."""
+
+SVG_DPI = 150
+"""The resolution of what an SVG holds as an image (rasterized dots); lines stay vectors."""
 
 
 def _dots(fig: Figure, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.intp]:
@@ -489,9 +497,9 @@ def residual_panels(
         for sel, kw in ((~used, {"color": "0.75"}), (used, {"color": "C0"})):
             ts, rs, us = t[sel], residual[sel, i], airspeed[sel, i]
             k = _dots(fig, ts, rs)
-            ax.plot(ts[k], rs[k], ".", ms=1.5, **kw)
+            ax.plot(ts[k], rs[k], ".", ms=1.5, rasterized=k.size > RASTER_DOTS, **kw)
             k = _dots(fig, us, rs)
-            sx.plot(us[k], rs[k], ".", ms=1.5, **kw)
+            sx.plot(us[k], rs[k], ".", ms=1.5, rasterized=k.size > RASTER_DOTS, **kw)
         ax.axhline(0, color="k", lw=0.6)
         sx.axhline(0, color="k", lw=0.6)
         ax.set_ylabel(f"residual {name} (m/s^2)")
