@@ -9,8 +9,9 @@ sides run with the same interpreter, packages and machine, in the same run.
 
 Each side runs ``python -m quadlog report LOG -o OUT`` in a child process: once untimed (numba's
 on-disk cache and the page cache warm for both), then ``--rounds`` times, taking turns. Per
-round it prints the load average, the wall time and the child's peak resident memory
-(``wait4``'s ``ru_maxrss``: the child alone); then the medians, the largest peak and the ratios.
+round it prints the load average, the wall time, the CPU time (user + system) and the child's
+peak resident memory (``wait4``'s ``ru_maxrss`` and ``ru_utime``/``ru_stime``: the child
+alone); then the medians, the largest peak and the ratios.
 ``--ulog FILE`` adds the same for a ULog (its aligned log cached after the warm-up run, as for
 any second report of a log); with ``--ulog-minutes 10`` the ULog is first made ten minutes long
 by repeating its data with shifted timestamps (the shared ULogs last 44-93 s; PX4 Flight Review
@@ -87,8 +88,9 @@ def tiled_ulog(src: Path, minutes: float, directory: Path) -> Path:
     return path
 
 
-def run_report(tree: Path, log: Path, out: Path, cache: Path) -> tuple[float, float, int]:
-    """Wall time (s), peak RSS (MB) and exit code of ``quadlog report`` in a child."""
+def run_report(tree: Path, log: Path, out: Path, cache: Path) -> tuple[float, float, float, int]:
+    """Wall time (s), CPU time (s, user + system: less shaken by other jobs than the wall
+    time), peak RSS (MB) and exit code of ``quadlog report`` in a child."""
     env = dict(os.environ, PYTHONPATH=str(tree), QUADLOG_CACHE_DIR=str(cache))
     t0 = time.perf_counter()
     child = subprocess.Popen(
@@ -106,7 +108,7 @@ def run_report(tree: Path, log: Path, out: Path, cache: Path) -> tuple[float, fl
     code = os.waitstatus_to_exitcode(status)
     if code != 0:
         print(f"report failed ({tree}): {err.strip()[-400:]}", file=sys.stderr)
-    return dt, usage.ru_maxrss / 1024, code
+    return dt, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024, code
 
 
 def report_text(html: str) -> str:
@@ -124,27 +126,30 @@ def compare(name: str, log: Path, trees: dict[str, Path], rounds: int, tmp: Path
     for k, tree in trees.items():
         cache[k].mkdir(mode=0o700, exist_ok=True)
         run_report(tree, log, out[k], cache[k])  # untimed: compile cache, page cache
-    rows: dict[str, list[tuple[float, float]]] = {k: [] for k in trees}
+    rows: dict[str, list[tuple[float, float, float]]] = {k: [] for k in trees}
     say(f"\n{name}: {log} ({log.stat().st_size / 1e6:.0f} MB)")
-    say(f"{'round':>5}  {'load':>5}  " + "  ".join(f"{k:>20}" for k in trees))
+    say(
+        f"{'round':>5}  {'load':>5}  " + "  ".join(f"{k + ' (wall, CPU, peak)':>28}" for k in trees)
+    )
     for r in range(rounds):
         load = os.getloadavg()[0]
         cells = []
         for k, tree in trees.items() if r % 2 == 0 else reversed(trees.items()):
-            dt, mb, code = run_report(tree, log, out[k], cache[k])
+            dt, cpu, mb, code = run_report(tree, log, out[k], cache[k])
             if code != 0:
                 raise SystemExit(1)
-            rows[k].append((dt, mb))
+            rows[k].append((dt, cpu, mb))
         for k in trees:
-            dt, mb = rows[k][-1]
-            cells.append(f"{dt:7.2f} s {mb:7.0f} MB")
-        say(f"{r + 1:>5}  {load:5.2f}  " + "  ".join(f"{c:>20}" for c in cells))
+            dt, cpu, mb = rows[k][-1]
+            cells.append(f"{dt:6.2f} s {cpu:6.2f} s {mb:5.0f} MB")
+        say(f"{r + 1:>5}  {load:5.2f}  " + "  ".join(f"{c:>28}" for c in cells))
     res: dict[str, object] = {"log": str(log), "load_end": os.getloadavg()[0]}
     for k in trees:
         res[k] = {
-            "median_s": statistics.median(dt for dt, _ in rows[k]),
-            "best_s": min(dt for dt, _ in rows[k]),
-            "peak_mb": max(mb for _, mb in rows[k]),
+            "median_s": statistics.median(dt for dt, _, _ in rows[k]),
+            "best_s": min(dt for dt, _, _ in rows[k]),
+            "median_cpu_s": statistics.median(cpu for _, cpu, _ in rows[k]),
+            "peak_mb": max(mb for _, _, mb in rows[k]),
         }
     base, new = res["before"], res["after"]
     assert isinstance(base, dict) and isinstance(new, dict)
@@ -153,7 +158,8 @@ def compare(name: str, log: Path, trees: dict[str, Path], rounds: int, tmp: Path
     say(
         f"median {base['median_s']:.2f} s -> {new['median_s']:.2f} s "
         f"({base['median_s'] / new['median_s']:.2f}x faster; best {base['best_s']:.2f} -> "
-        f"{new['best_s']:.2f} s); peak {base['peak_mb']:.0f} MB -> {new['peak_mb']:.0f} MB; "
+        f"{new['best_s']:.2f} s); CPU {base['median_cpu_s']:.2f} s -> {new['median_cpu_s']:.2f} s; "
+        f"peak {base['peak_mb']:.0f} MB -> {new['peak_mb']:.0f} MB; "
         f"report text outside the figures {'identical' if same else 'DIFFERS'}"
     )
     return res
