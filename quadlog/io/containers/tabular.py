@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
@@ -421,6 +420,8 @@ class RawTable:
                 raise LogReadError(
                     self.path, f"column {name!r} is a list of {inner}, not of numbers"
                 )
+            import pyarrow.compute as pc  # only for list columns: 0.3-0.8 s to import
+
             lengths = pc.list_value_length(col).to_numpy(zero_copy_only=False)
             if lengths.size and np.any(lengths != lengths[0]):
                 i = int(np.flatnonzero(lengths != lengths[0])[0])
