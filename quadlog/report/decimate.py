@@ -46,9 +46,10 @@ CELLS = 300
 """Cells per axis of the grid for dots: about one per pixel of a half-width (3-inch) panel
 shown at 100 px/inch, each dot (1.5 pt) about a cell wide."""
 
-PATH_CELLS = 300
-"""Cells along the longer side of a top view's path: about one per pixel of its 2.6-inch
-panel shown at 120 px/inch."""
+PATH_CELLS = 200
+"""Cells along the longer side of a top view's path: about one per pixel of its panel (the
+axes about 2 inches on their longer side, shown at a browser's 96 px/inch). An hour of
+figure-eights: 20,000 segments, a 550 kB SVG (300 cells: 49,000, 1.3 MB)."""
 
 Index = NDArray[np.intp]
 
