@@ -150,9 +150,10 @@ def _minmax(
     return idx
 
 
-RASTER_DOTS = 1500
+RASTER_DOTS = 500
 """Above this many dots an artist is drawn as an image inside the SVG (at ``SVG_DPI``): each
-vector dot is an element, 12,000 of them were 1.3 MB and 3 s of a ten-minute log's report."""
+vector dot is an element, and a ten-minute ULog's residual figure was 1.3 MB of them (as
+images: 106 kB, drawn in 0.30 s of CPU instead of 0.46 s)."""
 
 SVG_DPI = 150
 """The resolution of what an SVG holds as an image (rasterized dots); lines stay vectors."""
