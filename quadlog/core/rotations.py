@@ -10,7 +10,6 @@ work on ``(N, 4)`` quaternions and ``(N, 3, 3)`` matrices.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -237,7 +236,9 @@ def rot_to_quat(r: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 @jit
-def _qmul_rows_kernel(a: Any, b: Any, out: Any) -> None:
+def _qmul_rows_kernel(
+    a: NDArray[np.float64], b: NDArray[np.float64], out: NDArray[np.float64]
+) -> None:
     for i in range(a.shape[0]):
         aw, ax, ay, az = a[i, 0], a[i, 1], a[i, 2], a[i, 3]
         bw, bx, by, bz = b[i, 0], b[i, 1], b[i, 2], b[i, 3]

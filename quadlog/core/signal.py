@@ -9,7 +9,7 @@ offline tools of :mod:`quadlog.replay` alike. They build on :mod:`quadlog.core.r
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,11 +30,14 @@ __all__ = [
     "smoothed_derivative",
 ]
 
+#: The element type a row-wise step returns.
+ScalarT = TypeVar("ScalarT", bound=np.generic)
+
 #: Rows per block of the row-wise steps (bounded temporaries; same values as one pass).
 BLOCK = 1 << 16
 
 
-def by_rows(fn: Callable[..., NDArray[Any]], *arrays: NDArray[Any]) -> NDArray[Any]:
+def by_rows(fn: Callable[..., NDArray[ScalarT]], *arrays: NDArray[np.generic]) -> NDArray[ScalarT]:
     """``fn(*arrays)`` for a row-wise ``fn``, computed in blocks of :data:`BLOCK` rows.
 
     Every output row depends only on the same rows of the inputs, so the result is the one
@@ -74,9 +77,9 @@ def interp_linear(
 
 
 def slerp(
-    t_src: NDArray[np.floating[Any]],
-    q_src: NDArray[np.floating[Any]],
-    t: NDArray[np.floating[Any]],
+    t_src: NDArray[np.float64],
+    q_src: NDArray[np.float64],
+    t: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """Spherical linear interpolation of unit quaternions (scalar first) at the times ``t``.
 
