@@ -87,7 +87,7 @@ QUAT_NORM_TOL = 1e-5
 
 
 @dataclasses.dataclass
-class LogMeta(Mapping[str, Any]):
+class LogMeta(Mapping[str, object]):
     """Metadata that travels with a log (Parquet key-value metadata, MCAP metadata records).
 
     ``true_d`` (1/s, the diagonal of D) and ``true_wind`` are ground truth, known only for
@@ -120,7 +120,7 @@ class LogMeta(Mapping[str, Any]):
             self.mass = float(self.mass)
 
     # the read-only mapping: the dataclass fields, in their order
-    def __getitem__(self, key: str) -> Any:
+    def __getitem__(self, key: str) -> object:
         if key not in _META_FIELDS:
             msg = f"LogMeta has no field {key!r} (fields: {', '.join(_META_FIELDS)})"
             raise KeyError(msg)
@@ -132,9 +132,9 @@ class LogMeta(Mapping[str, Any]):
     def __len__(self) -> int:
         return len(_META_FIELDS)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         """Plain JSON types (tuples become lists), so equality survives a file round trip."""
-        out: dict[str, Any] = json.loads(self.to_json())
+        out: dict[str, object] = json.loads(self.to_json())
         return out
 
     def to_json(self) -> str:
@@ -391,7 +391,7 @@ class FlightLog:
 
     def __init__(
         self,
-        columns: Mapping[str, NDArray[Any] | list[float]],
+        columns: Mapping[str, NDArray[np.generic] | list[float]],
         meta: LogMeta | None = None,
         source: str = "",
     ) -> None:
@@ -467,12 +467,10 @@ class FlightLog:
     def __getitem__(self, key: str) -> NDArray[np.float64]: ...
 
     @overload
-    def __getitem__(
-        self, key: slice | NDArray[np.bool_] | NDArray[np.integer[Any]]
-    ) -> FlightLog: ...
+    def __getitem__(self, key: slice | NDArray[np.bool_] | NDArray[np.integer]) -> FlightLog: ...
 
     def __getitem__(
-        self, key: str | slice | NDArray[np.bool_] | NDArray[np.integer[Any]]
+        self, key: str | slice | NDArray[np.bool_] | NDArray[np.integer]
     ) -> NDArray[np.float64] | FlightLog:
         """A column by name (``log["p_x"]``), or the samples of a slice, boolean mask or index
         array as a new FlightLog (``log[100:200]``, ``log[log.t > 5]``; times and metadata kept
@@ -485,7 +483,7 @@ class FlightLog:
                 raise KeyError(msg) from None
         return self._select(key)
 
-    def _select(self, key: slice | NDArray[Any]) -> FlightLog:
+    def _select(self, key: slice | NDArray[np.bool_] | NDArray[np.integer]) -> FlightLog:
         if isinstance(key, slice):
             if key.step is not None and key.step <= 0:
                 msg = f"a slice keeps time increasing: step must be positive, got {key.step}"

@@ -12,6 +12,7 @@ the largest difference. When a change is meant, regenerate and review the diff::
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 from typing import Any
@@ -241,7 +242,7 @@ def test_container_opens_to_its_golden_flightlog(
     if os.environ.get("QUADLOG_REGENERATE_GOLDEN"):
         GOLDEN.mkdir(exist_ok=True)
         keep = log.meta
-        log.meta = type(keep)(**{**keep.to_dict(), "extra": {}})  # no paths in the golden file
+        log.meta = dataclasses.replace(keep, extra={})  # no paths in the golden file
         write_parquet(log, golden)
         log.meta = keep
     want = read_parquet(golden)
