@@ -65,7 +65,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -76,6 +76,9 @@ from quadlog.identify.fit import Z95, DragData, andrews_bandwidth, hac_covarianc
 from quadlog.identify.run import MIN_SAMPLES, IdentifyError, data_of, heading_span
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "AUTOPILOTS",
@@ -792,7 +795,7 @@ class TuneResult:
         )
         return f"TuneResult({self.fit.autopilot} {self.fit.estimator})\n  {rows}"
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         """One row per parameter (``to_dict()["parameters"]``)."""
         import pandas as pd
 

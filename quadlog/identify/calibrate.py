@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +49,9 @@ from quadlog.identify.run import (
 )
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "DEFAULT_GROUP",
@@ -449,7 +452,7 @@ class Calibration:
             f"{d['airspeed_range'][0]:.1f}-{d['airspeed_range'][1]:.1f} m/s"
         )
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         """One row per model parameter: ``parameter``, ``value``, ``std``."""
         import pandas as pd
 
@@ -465,7 +468,7 @@ class Calibration:
         )
 
 
-def _thrust_map_dict(m: DragModel) -> dict[str, Any] | None:
+def _thrust_map_dict(m: DragModel) -> dict[str, object] | None:
     """The z axis's thrust map: ``k_T`` and, for the airspeed map, ``k_Tu`` and ``k_u = k_Tu /
     k_T`` with its 95 % interval (delta method)."""
     if m.thrust_scale is None:
@@ -855,7 +858,7 @@ class ModelWind:
             f"log(s))\n  wind (NED, m/s): " + "; ".join(shown) + more
         )
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         """One row per log and wind window: ``log``, ``t0``, ``t1``, ``wind_x/y/z`` (None
         where not determined), their 95 % intervals and ``not_determined``."""
         import pandas as pd

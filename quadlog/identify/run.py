@@ -12,7 +12,7 @@ import dataclasses
 import json
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +24,9 @@ from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex, q
 from quadlog.identify.plausible import Plausibility, axis_misfit, wind_undetermined
 from quadlog.identify.select import Selection, select_samples
 from quadlog.model.flightlog import FlightLog, implausible
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "IdentifyError",
@@ -170,7 +173,7 @@ class IdentifyResult:
             lines.append(f"  {len(d['warnings'])} warning(s); .to_dict()['warnings']")
         return "\n".join(lines)
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         """One row per reported quantity (d1..d3, the wind and bias of each log, the quadratic
         terms): ``parameter``, ``value`` (None where not determined), ``ci_low``,
         ``ci_high``, ``raw`` (the fitted figure) and ``not_determined`` (the reason)."""
@@ -213,7 +216,7 @@ class IdentifyResult:
         f = self.fit
         nk = len(f.log_names)
 
-        def per_log(pre: str, ci: bool = False) -> list[list[Any]]:
+        def per_log(pre: str, ci: bool = False) -> list[list[list[float] | float | None]]:
             return [
                 [
                     (list(f.ci95(n)) if ci else f.value(n))
@@ -321,7 +324,7 @@ class IdentifyResult:
                 wind[k][j] = None
                 wind_ci[k][j] = None
 
-        def one(x: Any) -> Any:
+        def one(x: Sequence[object] | None) -> object:
             return x if nk > 1 or x is None else x[0]
 
         rmse = float(np.sqrt(np.mean(f.residuals**2, axis=0))[0]) if f.residuals.size else None
@@ -701,9 +704,23 @@ WIND_CHECK_RMS = 0.9  # ... and lower the residual RMS to this fraction or below
 WIND_CHECK_SAMPLES = 20_000  # per log: longer logs are checked on evenly strided samples
 
 
+class WindCheck(TypedDict):
+    """One log's answer of :func:`_wind_check` (``diagnostics["wind_check"]``)."""
+
+    log: str
+    samples: int
+    wind_m_s: list[float] | None
+    not_determined: str | None
+    raw: dict[str, list[float]]
+    z: float
+    rms_without: float
+    rms_with: float
+    flag: bool
+
+
 def _wind_check(
     train: list[DragData], axes: tuple[int, ...], opt: IdentifyOptions, fit: DragFit
-) -> list[dict[str, Any]]:
+) -> list[WindCheck]:
     """Does a constant wind explain the data that the no-wind fit left? Per log: the wind a
     wind fit finds, its z-score, the residual RMS with and without it, and whether all three
     say so (then D without wind is biased, and the user is told). Logs longer than
@@ -715,7 +732,7 @@ def _wind_check(
         alt = fit_drag(sub, axes, bias=opt.bias, wind=True, quadratic=opt.model == "quadratic")
     except (ValueError, np.linalg.LinAlgError):
         return []
-    out = []
+    out: list[WindCheck] = []
     off = off_sub = 0
     nw = 3 if 2 in axes else 2
     # the no-wind fit's residuals on the same samples (a convex fit keeps the same layout)
@@ -806,7 +823,7 @@ def _predict(
     return np.stack(ys, axis=1), np.stack(ps, axis=1)
 
 
-def _scores(y: NDArray[np.float64], p: NDArray[np.float64]) -> dict[str, Any]:
+def _scores(y: NDArray[np.float64], p: NDArray[np.float64]) -> dict[str, object]:
     e = y - p
     ss = np.sum((y - y.mean(axis=0)) ** 2, axis=0)
     return {
@@ -865,7 +882,7 @@ def _validate(
     opt: IdentifyOptions,
     axes: tuple[int, ...],
     masses: list[float | None],
-) -> dict[str, Any]:
+) -> dict[str, object]:
     out: dict[str, Any] = {}
     if held:
         bias = None
