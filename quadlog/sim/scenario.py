@@ -125,7 +125,7 @@ def find_scenario(name: str) -> Path:
     raise ScenarioError(name, f"unknown scenario; known scenarios: {known}")
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def _read_toml(path: Path) -> dict[str, object]:
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
@@ -138,7 +138,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
 class _Table:
     """Typed access to one TOML table, with errors that name the file and the key."""
 
-    def __init__(self, data: dict[str, Any], src: str, prefix: str = "") -> None:
+    def __init__(self, data: dict[str, object], src: str, prefix: str = "") -> None:
         self.data = data
         self.src = src
         self.prefix = prefix
@@ -320,7 +320,7 @@ class Plant:
             or self.translational_lift > 0
         )
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return {
             "rotor_drag": "from_d" if self.rotor_drag_from_d else self.rotor_drag.tolist(),
             "flapping": self.flapping,
@@ -544,7 +544,7 @@ class Scenario:
             self.vehicle.mass, g.kp, g.kd, self.vehicle.drag_d, g.gamma, g.l_do, g.l_wso
         )
 
-    def true_wind_summary(self) -> dict[str, Any]:
+    def true_wind_summary(self) -> dict[str, object]:
         return dict(self.wind)
 
 

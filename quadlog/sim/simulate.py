@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,6 +18,9 @@ from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.model.flightlog import FlightLog, LogMeta
 from quadlog.sim.engine import LOG_COLUMNS, SENS_LAYOUT, VEH_LAYOUT, run_closed_loop
 from quadlog.sim.scenario import Scenario, Vehicle, check_flight_size
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["SimRun", "rmse", "rotor_phases", "sensor_array", "simulate", "vehicle_array"]
 
@@ -101,10 +104,10 @@ class SimRun:
         out["max_position_error_m"] = self.max_position_error_m
         return out
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return self.summary()
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         """The flight's log as a pandas DataFrame."""
         return self.log.to_frame()
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
 
@@ -34,7 +33,7 @@ class MethodResult:
         """Median over the runs (m)."""
         return float(np.median(self.rmse_runs))
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return {
             "scenario": self.scenario,
             "method": self.method,
@@ -71,7 +70,7 @@ class WindEstimateResult:
     estimates: np.ndarray  # (runs, 3) mean v_w_hat over the last 5 s, m/s
     truth: np.ndarray  # (runs, 3) mean true wind over the same window
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         est = self.estimates
         tru = self.truth
         err = horizontal_relative_error(est, tru)

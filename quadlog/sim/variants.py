@@ -89,7 +89,7 @@ def _check(axis: str, value: Any, where: str) -> Any:
     return float(value)
 
 
-def expand_vary(vary: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
+def expand_vary(vary: Mapping[str, object], where: str) -> list[dict[str, Any]]:
     """Every combination of a ``vary`` table (axis -> list of values), in the table's order
     with the last axis fastest; each value checked."""
     if not vary:
@@ -108,7 +108,7 @@ def expand_vary(vary: Mapping[str, Any], where: str) -> list[dict[str, Any]]:
     return [dict(zip(axes, combo, strict=True)) for combo in itertools.product(*values)]
 
 
-def variant_id(base: str, settings: Mapping[str, Any]) -> str:
+def variant_id(base: str, settings: Mapping[str, object]) -> str:
     """The id of a variant: the base id and each setting, short (``test2-D1.5-diff-L60-T3``:
     latency in ms, thrust-map error in %)."""
     return base + variant_suffix(settings)
@@ -180,6 +180,6 @@ def apply_variation(sc: Scenario, settings: Mapping[str, Any], where: str = "") 
     )
 
 
-def describe(settings: Mapping[str, Any]) -> Sequence[str]:
+def describe(settings: Mapping[str, object]) -> Sequence[str]:
     """The settings in words, one per axis."""
     return [f"{k} = {v}" for k, v in settings.items()]

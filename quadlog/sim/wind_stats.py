@@ -9,7 +9,6 @@ seconds, which begins ``duration - window`` s in, therefore still misses
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -59,7 +58,7 @@ def wso_hover_summary(
     d: ArrayLike,
     duration: float,
     window: float = 5.0,
-) -> dict[str, Any]:
+) -> dict[str, object]:
     """Test #5 over runs: the (runs, 3) last-``window`` means of the WSO's estimate and of the
     true wind, with the observer's gains ``l_wso`` and the ``d`` it ran with. Mean and spread
     (None for one run) of the estimate, the truth's mean, the mean horizontal relative error,
