@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 __all__ = [
     "AdaptiveEstimate",
@@ -28,7 +31,7 @@ __all__ = [
 ]
 
 
-def _plain(obj: Any) -> dict[str, Any]:
+def _plain(obj: DataclassInstance) -> dict[str, object]:
     """``dataclasses.asdict`` without the fields left at None that the JSON never had."""
     out: dict[str, Any] = dataclasses.asdict(obj)
     for f in dataclasses.fields(obj):
@@ -59,7 +62,7 @@ class Observability:
     world: list[bool]
     notes: list[str]
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return _plain(self)
 
 
@@ -74,7 +77,7 @@ class GainCondition:
     # with some d_i = 0: the condition restricted to the axes that have drag
     on_axes_with_drag: dict[str, Any] | None = dataclasses.field(default=None, metadata=_OMIT)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         out = _plain(self)
         if self.reason is not None:  # the JSON always had this key beside the reason
             out.setdefault("on_axes_with_drag", None)
@@ -93,7 +96,7 @@ class AutopilotWind:
     window: str
     observable: list[bool]
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return _plain(self)
 
 
@@ -111,7 +114,7 @@ class AdaptiveEstimate:
     diverged_axes: list[str] = dataclasses.field(default_factory=list)
     plausible_max: list[float] = dataclasses.field(default_factory=list)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return _plain(self)
 
 
@@ -123,7 +126,7 @@ class DisturbanceEstimate:
     unit: str  # "N", or "N per kg" without a mass
     convergence_time_s: list[float | None]
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return _plain(self)
 
 
@@ -142,7 +145,7 @@ class WindEstimate:
     # why a component is None though observable (the gates identify's winds pass too)
     not_determined: dict[str, str] | None = dataclasses.field(default=None, metadata=_OMIT)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         out = _plain(self)
         out["gain_condition"] = self.gain_condition.to_dict()
         out["observable"] = self.observable.to_dict()
@@ -162,7 +165,7 @@ class ReplicaComparison:
     rms_difference: list[float]
     window: str
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return _plain(self)
 
 
@@ -176,7 +179,7 @@ class ReplicaVsWso:
     rms_difference: list[float]
     window: str
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return _plain(self)
 
 
@@ -212,7 +215,7 @@ class DragFusionEstimate:
     # the replica's figure where ``v_w_hat_mean_last5s`` is None because it was refused
     v_w_hat_mean_last5s_raw: list[float] | None = dataclasses.field(default=None, metadata=_OMIT)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         out = {
             f.name: getattr(self, f.name)
             for f in dataclasses.fields(self)
@@ -249,7 +252,7 @@ class RecommendedReplica:
     notes: list[str]
     estimate: DragFusionEstimate
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return {
             "estimator": self.estimator,
             "parameters": dict(self.parameters),
@@ -268,7 +271,7 @@ class MethodForce:
 
     mean_force_difference_N: float | None  # noqa: N815 (unit N; a JSON key)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return _plain(self)
 
 
@@ -281,7 +284,7 @@ class ReplayGainsInfo:
     l_wso: list[float]
     source: str
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return _plain(self)
 
 
@@ -314,7 +317,7 @@ class ReplaySummary:
         out: dict[str, Any] = _finite(self._dict())
         return out
 
-    def _dict(self) -> dict[str, Any]:
+    def _dict(self) -> dict[str, object]:
         return {
             "estimators": {k: v.to_dict() for k, v in self.estimators.items()},
             "methods": {k: v.to_dict() for k, v in self.methods.items()},

@@ -56,6 +56,7 @@ from quadlog.replay.results import (
 
 if TYPE_CHECKING:
     import pandas as pd
+    from matplotlib.figure import Figure
 
 __all__ = [
     "D_HAT_BOUND",
@@ -295,7 +296,7 @@ class ReplayResult:
 
         return pd.DataFrame({"t": self.t, **self.columns})
 
-    def plot(self) -> Any:
+    def plot(self) -> Figure:
         """A matplotlib Figure of the estimates over time (see :mod:`quadlog.report.plots`)."""
         from quadlog.report.plots import plot_replay
 

@@ -48,7 +48,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +61,10 @@ from quadlog.identify.models import DragModel
 from quadlog.model.flightlog import FlightLog
 from quadlog.replay.results import WindEstimate
 from quadlog.replay.run import D_HAT_BOUND, ReplayError, d_hat_limits
+
+if TYPE_CHECKING:
+    from quadlog.sim.scenario import Scenario, Vehicle
+    from quadlog.sim.simulate import SimRun
 
 __all__ = [
     "BAND_SHARE",
@@ -150,8 +154,8 @@ def wind_for_simulator(est: WindEstimate | None) -> tuple[list[float], list[dict
 
 
 def _plant(
-    veh: Any, d: NDArray[np.float64], model: DragModel | None, mass: float | None
-) -> tuple[Any, str]:
+    veh: Vehicle, d: NDArray[np.float64], model: DragModel | None, mass: float | None
+) -> tuple[Vehicle, str]:
     """The simulator's vehicle with the model's drag (linear D; a calibrated quadratic or
     rotor model carried over to the simulator's forms) and mass; and its description."""
     kw: dict[str, Any] = {"drag_d": np.asarray(d, dtype=np.float64).copy()}
@@ -324,7 +328,7 @@ class WhatIf:
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON types (the ``closed_loop`` block of replay's JSON)."""
 
-        def div(d: Divergence) -> dict[str, Any]:
+        def div(d: Divergence) -> dict[str, object]:
             return {"seed": d.seed, "at_s": d.at_s, "cause": d.cause}
 
         c = self.check
@@ -390,12 +394,12 @@ class WhatIf:
 
 
 def _fly(
-    sc: Any,
+    sc: Scenario,
     name: str,
     seeds: Sequence[int],
     controller_d: NDArray[np.float64],
     d_hat_max: list[float],
-) -> tuple[list[Any], list[float | None], list[Divergence]]:
+) -> tuple[list[SimRun], list[float | None], list[Divergence]]:
     """Each seed's run, its RMSE on the onboard position (None: diverged) and the divergences
     (the simulator's bounds, or an adaptive d_hat beyond ``d_hat_max``)."""
     from quadlog.sim import simulate
