@@ -68,7 +68,7 @@ METHOD_LABELS = {
 }
 
 
-def _figure(w: float, h: float, rows: int = 1, cols: int = 1) -> tuple[Figure, NDArray[Any]]:
+def _figure(w: float, h: float, rows: int = 1, cols: int = 1) -> tuple[Figure, NDArray[np.generic]]:
     from matplotlib import rc_context
     from matplotlib.figure import Figure
 
@@ -98,7 +98,7 @@ PATH_POINTS = 500
 numbers in tables always come from every sample)."""
 
 
-def _thin(x: NDArray[Any], n: int = PATH_POINTS) -> NDArray[Any]:
+def _thin(x: NDArray[np.float64], n: int = PATH_POINTS) -> NDArray[np.float64]:
     """Every k-th row so that at most about ``n`` are left, the last row always kept."""
     k = max(1, -(-x.shape[0] // n))
     if k == 1:

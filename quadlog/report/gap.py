@@ -26,9 +26,12 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from quadlog.report.rmse import RmseGroup, RmseRow, pairwise_differences
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section
 
 __all__ = ["gap_section", "paper_gap", "settings_label"]
 
@@ -44,7 +47,7 @@ def settings_label(settings: Mapping[str, Any]) -> str:
 
 def _group_gap(
     members: Sequence[RmseRow], medians: Mapping[str, float], paper: Mapping[str, float]
-) -> dict[str, Any]:
+) -> dict[str, object]:
     flown = {r.method for r in members}  # a method not planned here is not judged
     ordered = [m for m in paper if paper[m] > 0 and m in flown]
     methods = [m for m in ordered if medians.get(m) is not None and medians[m] > 0]
@@ -196,7 +199,7 @@ def paper_gap(
     }
 
 
-def gap_section(gap: Mapping[str, Any]) -> dict[str, Any]:
+def gap_section(gap: Mapping[str, Any]) -> Section:
     """A report section (see :mod:`quadlog.report.sections`) of :func:`paper_gap`'s result:
     one row per combination, the closest ones in the notes, and for each closest combination
     its orderings with their intervals."""

@@ -11,7 +11,7 @@ import hashlib
 import json
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,6 +20,9 @@ from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
 from quadlog.report.claims import bootstrap_text, improvement_text, summary_line
 from quadlog.report.rmse import RmseRow, RmseTable, log_row, table_from_rows
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import LogBlock, Section
 
 __all__ = [
     "FigureJob",
@@ -66,7 +69,7 @@ def _sha256(path: str) -> tuple[str | None, int | None]:
     return h.hexdigest(), p.stat().st_size
 
 
-def log_facts(log: FlightLog) -> dict[str, Any]:
+def log_facts(log: FlightLog) -> dict[str, object]:
     """What the report lists about one input: its path, SHA-256, size and reader warnings."""
     digest, size = _sha256(log.source)
     return {
@@ -82,8 +85,8 @@ def build_report(
     title: str = "quadlog report",
     group_by: str = "scenario",
     settings: dict[str, Any] | None = None,
-    extra_sections: Sequence[dict[str, Any]] = (),
-    log_blocks: Sequence[dict[str, Any]] = (),
+    extra_sections: Sequence[Section] = (),
+    log_blocks: Sequence[LogBlock] = (),
     papers: Mapping[str, Mapping[str, float]] | None = None,
 ) -> str:
     """The report as one HTML string; ``papers``: the paper's RMSE per group, shown beside the
@@ -105,7 +108,7 @@ def build_report(
     )
 
 
-def _block(sec: dict[str, Any]) -> dict[str, Any]:
+def _block(sec: Section) -> dict[str, object]:
     """A section dict as the template shows it (one ``figures`` list, ``missing`` or not)."""
     figs = list(sec.get("figures") or [])
     if sec.get("svg"):
@@ -263,12 +266,12 @@ def build_report_from_rows(
     title: str = "quadlog report",
     group_by: str = "scenario",
     settings: dict[str, Any] | None = None,
-    extra_sections: Sequence[dict[str, Any]] = (),
+    extra_sections: Sequence[Section] = (),
     *,
     papers: Mapping[str, Mapping[str, float]] | None = None,
     titles: Mapping[str, str] | None = None,
     svgs: Mapping[str, str | None] | None = None,
-    log_blocks: Sequence[dict[str, Any]] = (),
+    log_blocks: Sequence[LogBlock] = (),
 ) -> str:
     """The report from per-log rows (``log_row``) and facts (``log_facts``), computed wherever
     the logs are (Dask workers in a pipeline). ``svgs`` are the :func:`figure_jobs` figures

@@ -121,7 +121,7 @@ class RmseRow:
             return "all"
         return str((self.scenario if group_by == "scenario" else self.vehicle) or "unknown")
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         if not self.diverged:  # the divergence's fields only where there was one
             for k in ("diverged_at_s", "divergence_cause", "rmse_reason", "raw_rmse_m"):
@@ -177,7 +177,7 @@ class RmseGroup:
     improvement_percent: dict[str, float] | None
     intervals: GroupIntervals
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         """As rmse.json has it: the intervals' fields beside the group's own."""
         d = dataclasses.asdict(self)
         d.update(d.pop("intervals"))

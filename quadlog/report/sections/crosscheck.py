@@ -4,7 +4,10 @@ verdict per pair and component (:mod:`quadlog.workflows.crosscheck` computes the
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section
 
 __all__ = ["cross_check_section"]
 
@@ -13,7 +16,7 @@ def _num(x: float | None) -> str:
     return "-" if x is None else f"{x:+.2f}"
 
 
-def cross_check_section(sources: Sequence[Any], checks: Sequence[Any]) -> dict[str, Any]:
+def cross_check_section(sources: Sequence[Any], checks: Sequence[Any]) -> Section:
     """``sources``: :class:`~quadlog.workflows.crosscheck.WindSource`-like objects (``name``,
     ``value``, ``half_width``, ``how``, ``missing``); ``checks``: the verdicts (``a``, ``b``,
     ``component``, ``verdict``, ``causes``)."""

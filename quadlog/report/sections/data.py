@@ -5,13 +5,16 @@ selection (airborne, valid, used), the masks given by the caller."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section, SectionFigure
 
 __all__ = ["SIGNALS", "data_section"]
 
@@ -58,7 +61,7 @@ def _origin(log: FlightLog, cols: tuple[str, ...]) -> tuple[str, str]:
 
 def data_section(
     log: FlightLog, timeline: Mapping[str, NDArray[np.bool_]], notes: list[str] | None = None
-) -> dict[str, Any]:
+) -> Section:
     """The section: signal table, rate and gaps of the aligned log, and the selection timeline
     (``timeline``: stage name -> per-sample mask, in order; empty: no timeline)."""
     rows = []
@@ -94,7 +97,7 @@ def data_section(
             out_notes.append(f"{k.replace('_', ' ')}: {log.meta.extra[k]}")
     for w in log.meta.extra.get("reader_warnings") or []:
         out_notes.append(f"reader: {w}")
-    figs = []
+    figs: list[SectionFigure] = []
     if timeline and len(t) > 1:
         figs.append(
             {

@@ -6,10 +6,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 from quadlog.model.fleet import DriftFlag, FleetRow, d_of
 from quadlog.report import figures
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section
 
 __all__ = ["fleet_section"]
 
@@ -19,7 +22,7 @@ def _not_determined(r: FleetRow) -> str:
     return f"ok; not determined: {why}" if why else "ok"
 
 
-def fleet_section(rows: Sequence[FleetRow], drift: Sequence[DriftFlag]) -> dict[str, Any]:
+def fleet_section(rows: Sequence[FleetRow], drift: Sequence[DriftFlag]) -> Section:
     """A report section from the fleet table's ``rows`` (one per log, errors included) and the
     drift check's verdicts."""
     by_log = {d.log: d for d in drift}

@@ -5,12 +5,15 @@ residuals over time and against the airspeed (arrays the caller computed)."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.report import figures
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section, SectionFigure
 
 __all__ = ["identification_section"]
 
@@ -24,7 +27,7 @@ def identification_section(
     reason: str | None = None,
     residuals: Mapping[str, NDArray[Any]] | None = None,
     axes_names: Sequence[str] = ("x", "y"),
-) -> dict[str, Any]:
+) -> Section:
     """The section from identify's JSON dict, or the ``reason`` it was not possible.
     ``residuals`` (optional): ``t`` (N,), ``airspeed`` and ``residual`` (N, k) on the body
     axes ``axes_names``, ``used`` (N,) the samples of the fit."""
@@ -78,7 +81,7 @@ def identification_section(
             + (v.get("error") or "R^2 " + ", ".join(_num(x, ".3f") for x in v.get("r2") or []))
         )
     notes += [f"warning: {w}" for w in result.get("warnings") or []]
-    figs = []
+    figs: list[SectionFigure] = []
     if residuals is not None and residuals["t"].shape[0] > 1:
         used = residuals["used"]
         figs.append(

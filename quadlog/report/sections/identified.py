@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section
 
 __all__ = ["identified_d_section"]
 
 
-def identified_d_section(results: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+def identified_d_section(results: Mapping[str, Mapping[str, Any]]) -> Section:
     """A section from identification results by vehicle (each with ``d``, ``d_ci95``,
     ``true_d`` and ``warnings``, as a pipeline's ``tables/identify.json`` holds them)."""
     rows = []

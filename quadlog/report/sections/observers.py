@@ -4,12 +4,15 @@ estimates over time, from a replay's per-step columns and summary (given by the 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.report import figures
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section
 
 __all__ = ["observers_section"]
 
@@ -19,7 +22,7 @@ def observers_section(
     columns: Mapping[str, NDArray[np.float64]] | None,
     notes: Sequence[str] = (),
     reason: str | None = None,
-) -> dict[str, Any]:
+) -> Section:
     """The section from a replay's ``t`` and ``columns`` (``d_hat_*``, ``dist_hat_do_*``,
     ``dist_hat_du_do_*``), or the ``reason`` there is none."""
     if t is None or columns is None:

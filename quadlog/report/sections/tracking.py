@@ -3,16 +3,19 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
 from quadlog.report.rmse import log_rmse
 
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section
+
 __all__ = ["tracking_section"]
 
 
-def tracking_section(log: FlightLog) -> dict[str, Any]:
+def tracking_section(log: FlightLog) -> Section:
     """The section, or what is missing: a log without setpoints has no tracking error."""
     if not log.has("p_d"):
         return {

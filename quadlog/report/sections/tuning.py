@@ -7,12 +7,15 @@ replica with the recommended ones, and the WSO. The fit and the replicas are
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.report import figures
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section, SectionFigure, SectionTable
 
 __all__ = ["tuning_section", "tuning_table_rows"]
 
@@ -75,7 +78,7 @@ def tuning_section(
     wso: NDArray[np.float64] | None = None,
     notes: Sequence[str] = (),
     reason: str | None = None,
-) -> dict[str, Any]:
+) -> Section:
     """The section from a replica's summary (``DragFusionEstimate.to_dict()`` of ``name``, with
     its ``recommended`` run) and columns (``v_w_hat_<name>_{x,y}``,
     ``v_w_hat_<name>_recommended_{x,y}``), the autopilot's logged wind and the WSO's (N, 2;
@@ -88,7 +91,7 @@ def tuning_section(
         f"replica of the autopilot's drag fusion: {summary['model']} at "
         f"{summary.get('air_density_kg_m3', 1.225):g} kg/m^3"
     )
-    table = None
+    table: SectionTable | None = None
     if rec is not None:
         table = {
             "header": [
@@ -139,13 +142,13 @@ def tuning_section(
         out_notes.append("no autopilot wind estimate in this log")
     if wso is None:
         out_notes.append("no WSO wind (see the wind section for why)")
-    fig = {
+    fig: SectionFigure = {
         "svg": figures.to_svg(figures.series_panels(t, panels)),
         "caption": "Wind (NED, horizontal) over time: the autopilot's logged estimate, the "
         "offline replica of its drag fusion with the log's parameters and with the "
         "recommended ones, and the WSO.",
     }
-    sec: dict[str, Any] = {"heading": HEADING, "notes": out_notes, "figures": [fig]}
+    sec: Section = {"heading": HEADING, "notes": out_notes, "figures": [fig]}
     if table is not None:
         sec["table"] = table
     return sec

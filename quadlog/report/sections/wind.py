@@ -4,17 +4,20 @@ log's wind estimates (fitted, WSO, autopilot) over time."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.report import figures
 
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section, SectionFigure
+
 __all__ = ["wind_band_section", "wind_estimates_section"]
 
 
-def wind_band_section(wind: Mapping[str, Any], svg: str) -> dict[str, Any]:
+def wind_band_section(wind: Mapping[str, Any], svg: str | None) -> Section:
     """A section from the wind results (``runs``, ``estimate_std_m_s``,
     ``horizontal_relative_error_mean``, ``time_constant_s``, ``unsettled_fraction``, as a
     pipeline's ``tables/test5.json`` holds them) and the band figure's SVG."""
@@ -55,7 +58,7 @@ def wind_estimates_section(
     wso_summary: Mapping[str, Any] | None,
     autopilot: NDArray[np.float64] | None,
     reasons: Sequence[str] = (),
-) -> dict[str, Any]:
+) -> Section:
     """One log's wind: the constant wind fitted with D (from identify's dict: ``wind``,
     ``wind_ci95`` and whatever verdict keys it carries), the WSO's estimate over time (N, 3)
     with its summary (observability, gain condition, comparison with the autopilot), and the
@@ -120,7 +123,7 @@ def wind_estimates_section(
             panels.append((f"wind {c} (m/s)", curves))
     if not panels and not const and len(notes) == len(reasons):
         return {"heading": "Wind", "missing": "; ".join(reasons) or "no wind estimate possible"}
-    figs = []
+    figs: list[SectionFigure] = []
     if panels:
         figs.append(
             {
