@@ -24,7 +24,6 @@ here (``quadlog.workflows.IdentifyRequest``). This package imports nothing heavy
 from __future__ import annotations
 
 import importlib
-from typing import Any
 
 __all__ = [
     "IdentifyRequest",
@@ -41,7 +40,7 @@ _WHERE = {
 }
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     module = _WHERE.get(name)
     if module is None:
         msg = f"module 'quadlog.workflows' has no attribute {name!r}"

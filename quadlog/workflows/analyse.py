@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +46,9 @@ from quadlog.workflows.identify import run_identify
 from quadlog.workflows.replay import choose_gains
 from quadlog.workflows.requests import IdentifyRequest
 from quadlog.workflows.tune import log_parameters
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import LogBlock, Section
 
 __all__ = [
     "LogAnalysis",
@@ -153,7 +156,7 @@ class LogAnalysis:
     wind_checks: list[CrossCheck] = dataclasses.field(default_factory=list)
     wso_d: NDArray[np.float64] | None = None
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         """The analysis as JSON (``quadlog analyse --json``): identify's answer, the replay's
         summary, the replica's, and the cross-checks of every wind."""
         rep = self.replayed.to_dict() if self.replayed is not None else None
@@ -324,7 +327,7 @@ def log_sections(
     log: FlightLog,
     drag: NDArray[np.float64] | None = None,
     identify: IdentifyRequest | None = None,
-) -> list[dict[str, Any]]:
+) -> list[Section]:
     """The sections of one log, each built or ``{"heading", "missing": reason}``."""
     an = analyse_log(log, drag, identify=identify)
     rep, result = an.replayed, an.identified
@@ -365,7 +368,7 @@ def log_sections(
 
 def _tuning_section(
     log: FlightLog, an: LogAnalysis, auto: NDArray[np.float64] | None
-) -> dict[str, Any]:
+) -> Section:
     if an.tuning is None:
         return tuning_section(None, reason=an.tuning_why)
     cols = an.tuning.columns
@@ -389,6 +392,6 @@ def report_blocks(
     logs: Sequence[FlightLog],
     drag: NDArray[np.float64] | None = None,
     identify: IdentifyRequest | None = None,
-) -> list[dict[str, Any]]:
+) -> list[LogBlock]:
     """One block per log: ``{"log": source, "sections": [...]}``."""
     return [{"log": lg.source, "sections": log_sections(lg, drag, identify)} for lg in logs]

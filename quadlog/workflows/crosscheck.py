@@ -49,7 +49,7 @@ class WindSource:
     how: str
     missing: str | None = None
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return {
             "name": self.name,
             "wind": list(self.value),
@@ -72,7 +72,7 @@ class CrossCheck:
     verdict: str
     causes: tuple[str, ...] = ()
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return {
             "a": self.a,
             "b": self.b,

@@ -22,7 +22,7 @@ IdentifyOutcome = IdentifyResult | Calibration | ModelWind
 winds (:class:`Calibration`) or the wind with a calibrated model held (:class:`ModelWind`)."""
 
 
-def identify_request(request: IdentifyRequest | None = None, **options: Any) -> IdentifyRequest:
+def identify_request(request: IdentifyRequest | None = None, **options: object) -> IdentifyRequest:
     """``request`` with ``options`` (:class:`IdentifyRequest`'s fields as keywords) over it."""
     base = request or IdentifyRequest()
     if not options:
@@ -30,7 +30,7 @@ def identify_request(request: IdentifyRequest | None = None, **options: Any) -> 
     return IdentifyRequest.from_dict({**_fields(base), **options})
 
 
-def _fields(r: IdentifyRequest) -> dict[str, Any]:
+def _fields(r: IdentifyRequest) -> dict[str, object]:
     return {f.name: getattr(r, f.name) for f in dataclasses.fields(r)}
 
 
@@ -94,7 +94,7 @@ def identify(
     *,
     validate: Sequence[LogInput] = (),
     topic_map: str | None = None,
-    **options: Any,
+    **options: object,
 ) -> IdentifyOutcome:
     """Identify D (with 95 % intervals) from ``logs`` of one vehicle: FlightLogs or paths.
 

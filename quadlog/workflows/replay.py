@@ -8,7 +8,7 @@ workflow's :func:`quadlog.workflows.tune.current_parameters`)."""
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +20,9 @@ from quadlog.workflows.logs import LogInput, open_logs
 from quadlog.workflows.requests import ReplayRequest
 
 if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
+
     from quadlog.identify.models import DragModel
     from quadlog.replay.whatif import WhatIf
 
@@ -120,7 +123,7 @@ class ReplayAnswer:
     drag: DragChoice | None = None
     output: str | None = None
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         out = self.result.to_dict()
         if self.what_if is not None:
             out["closed_loop"] = self.what_if.to_dict()
@@ -128,10 +131,10 @@ class ReplayAnswer:
             out["output"] = self.output
         return out
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         return self.result.to_frame()
 
-    def plot(self) -> Any:
+    def plot(self) -> Figure:
         return self.result.plot()
 
     def __repr__(self) -> str:
@@ -216,7 +219,7 @@ def replay(
     request: ReplayRequest | None = None,
     *,
     topic_map: str | None = None,
-    **options: Any,
+    **options: object,
 ) -> ReplayAnswer:
     """Replay one log (a FlightLog or a path) through the paper's observers and controllers:
     ``quadlog.replay("flight.ulg", d=(0.3, 0.3, 0.0))``, ``drag="vehicle.toml"``,

@@ -81,7 +81,7 @@ def _settings(
     topic_map: str | None,
     fleet: str | None,
     recorded: bool,
-) -> dict[str, Any]:
+) -> dict[str, object]:
     out: dict[str, Any] = {
         "inputs": list(inputs),
         "group_by": str(request.group_by),
@@ -120,7 +120,7 @@ def report(
     *,
     topic_map: str | None = None,
     fleet: str | None = None,
-    **options: Any,
+    **options: object,
 ) -> str:
     """The report of ``logs`` (FlightLogs or paths) as HTML text, also written to ``output``
     (atomically) when given. Options: a :class:`ReportRequest`, or its fields as keywords

@@ -13,7 +13,7 @@ import dataclasses
 import enum
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 from quadlog.errors import InvalidValueError
 from quadlog.identify import IdentifyOptions, Plausibility
@@ -40,6 +40,10 @@ __all__ = [
 
 class _Choice(enum.StrEnum):
     """A closed set of option values (a typo on the command line lists them)."""
+
+
+ChoiceT = TypeVar("ChoiceT", bound=_Choice)
+"""One of the choice enums below."""
 
 
 class Axes(_Choice):
@@ -119,7 +123,7 @@ AUTOPILOT_ESTIMATORS = {"px4": "px4_drag", "ardupilot": "ardupilot_drag"}
 """The drag-fusion replica of each autopilot (``replay --estimators``)."""
 
 
-def _positive(name: str, v: Any) -> float:
+def _positive(name: str, v: object) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
         raise InvalidValueError(name, f"must be a positive number, got {v!r}")
     return float(v)
@@ -188,7 +192,7 @@ def check_air_density(rho: float | None) -> float | None:
     return float(rho)
 
 
-def _group_name(g: Any) -> str:
+def _group_name(g: object) -> str:
     """``--offset-group``: a configuration's label, 1-64 printable characters."""
     ok = (
         isinstance(g, str)
@@ -206,7 +210,7 @@ def _group_name(g: Any) -> str:
     return str(g)
 
 
-def _enum(kind: type[_Choice], name: str, v: Any) -> Any:
+def _enum(kind: type[ChoiceT], name: str, v: object) -> ChoiceT:
     try:
         return kind(str(v.value if isinstance(v, enum.Enum) else v))
     except ValueError:
@@ -344,7 +348,7 @@ class IdentifyRequest:
         if not self.wind:
             raise InvalidValueError("--drag", "with identify it fits the wind: add --wind")
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         """Plain values (JSON, a report's settings); :meth:`from_dict` reads them back."""
         return {
             "axes": str(self.axes),

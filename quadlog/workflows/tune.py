@@ -10,13 +10,16 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from quadlog.errors import InvalidValueError, QuadlogError
 from quadlog.identify.autopilot import TuneResult
 from quadlog.model.flightlog import FlightLog
 from quadlog.workflows.logs import LogInput, open_logs
 from quadlog.workflows.requests import TuneRequest
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["TuneAnswer", "current_parameters", "log_parameters", "tune", "tune_logs"]
 
@@ -139,7 +142,7 @@ class TuneAnswer:
     def __repr__(self) -> str:
         return f"TuneAnswer({self.autopilot}: {self.summary})"
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         return self.result.to_frame()
 
 
@@ -158,7 +161,7 @@ def tune(
     request: TuneRequest | None = None,
     *,
     topic_map: str | None = None,
-    **options: Any,
+    **options: object,
 ) -> TuneAnswer:
     """Drag-fusion parameters for ``autopilot`` (``px4`` or ``ardupilot``) from ``logs`` of one
     vehicle (FlightLogs or paths), with 95 % intervals; only what the data determine is
