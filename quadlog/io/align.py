@@ -108,7 +108,7 @@ class AlignSettings:
             )
         return cls(**table)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return dataclasses.asdict(self)
 
 

@@ -27,8 +27,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import xxhash
 
@@ -49,7 +49,7 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "quadlog"
 
 
-def _hash_file(p: Path, h: Any, name: str) -> None:
+def _hash_file(p: Path, h: xxhash.xxh3_128, name: str) -> None:
     with p.open("rb") as fh:
         st = os.fstat(fh.fileno())
         h.update(f"{name}:{st.st_size}:{st.st_mtime_ns};".encode("utf-8", "surrogateescape"))
@@ -82,7 +82,7 @@ def fingerprint(path: str | os.PathLike[str]) -> str:
     return str(h.hexdigest())
 
 
-def cache_key(path: str | os.PathLike[str], settings: dict[str, Any]) -> str:
+def cache_key(path: str | os.PathLike[str], settings: Mapping[str, object]) -> str:
     h = xxhash.xxh3_128()
     h.update(fingerprint(path).encode())
     h.update(json.dumps(settings, sort_keys=True, default=str).encode())

@@ -6,7 +6,7 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pyarrow.parquet as pq
 
@@ -24,10 +24,16 @@ from quadlog.io.profiles import quadlog as ros
 from quadlog.io.registry import read_raw
 from quadlog.model.flightlog import OPTIONAL_GROUPS, REQUIRED_COLUMNS
 
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from quadlog.io.profiles.maps import TopicMap
+    from quadlog.io.raw import RawLog
+
 __all__ = ["PROFILE_QUADLOG", "describe", "describe_source"]
 
 
-def _cleaned(x: Any) -> Any:
+def _cleaned(x: object) -> object:
     if isinstance(x, str):
         return escape_controls(x)
     if isinstance(x, dict):
@@ -37,7 +43,7 @@ def _cleaned(x: Any) -> Any:
     return x
 
 
-def _clean(d: dict[str, Any]) -> dict[str, Any]:
+def _clean(d: Mapping[str, object]) -> dict[str, object]:
     """``d`` with the names a log gives escaped (:func:`escape_controls`): topics, types and
     encodings, the warnings and the profile's reason (which quote them), and the vehicle's
     name. The metadata's values stay the data they are (JSON escapes them anyway)."""
@@ -235,7 +241,9 @@ _ROLE_COLUMNS: dict[str, list[str]] = {
 }
 
 
-def _describe_through_columns(path: str | os.PathLike[str], fmt: str, tmap: Any) -> dict[str, Any]:
+def _describe_through_columns(
+    path: str | os.PathLike[str], fmt: str, tmap: TopicMap
+) -> dict[str, object]:
     """A lab's table read through the ``[columns]`` of its map: the FlightLog columns it fills,
     which of them are derived, and the reader's warnings."""
     from quadlog.io.ingest import open_log
@@ -262,7 +270,9 @@ def _describe_through_columns(path: str | os.PathLike[str], fmt: str, tmap: Any)
     )
 
 
-def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, Any]) -> None:
+def _describe_dataflash(
+    path: str | os.PathLike[str], raw: RawLog, out: dict[str, Any]
+) -> None:
     """An ArduPilot log: message types with their rates, firmware, vehicle and EKF, airborne
     time, and the FlightLog columns the ArduPilot profile fills (a Rover's too: it is described,
     the fits refuse it)."""
@@ -308,7 +318,9 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     out["warnings"] += [w for w in info.get("warnings", []) if w not in out["warnings"]]
 
 
-def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str, Any]:
+def describe_source(
+    path: str | os.PathLike[str], tmap: TopicMap | None = None
+) -> dict[str, Any]:
     """Describe any supported log: the project's own files via :func:`describe`; ROS logs and
     PX4 ULog by their topics (the file's own counts), the profile that would be used and why,
     and the FlightLog columns it can fill. ``tmap`` is a :class:`~quadlog.io.profiles.TopicMap`.

@@ -365,7 +365,7 @@ def _attr(name: str) -> str:
     return f"{name}_" if keyword.iskeyword(name) else name
 
 
-def _column(values: list[Any], dtype: type[np.generic]) -> NDArray[Any]:
+def _column(values: list[Any], dtype: type[np.generic]) -> NDArray[np.generic]:
     try:
         return np.array(values, dtype=dtype)
     except (OverflowError, ValueError, TypeError):
@@ -377,7 +377,7 @@ def _flatten(
     fields: Sequence[tuple[str, Any]],
     objs: list[Any],
     prefix: str,
-    out: dict[str, NDArray[Any]],
+    out: dict[str, NDArray[np.generic]],
     skipped: list[str],
 ) -> None:
     """Column-wise flattening of ``objs`` (messages with ``fields``) into ``out``."""
@@ -719,7 +719,7 @@ _MISSING = object()
 
 
 def _json_scalars(
-    vals: list[Any], name: str, out: dict[str, NDArray[Any]], skipped: list[str]
+    vals: list[Any], name: str, out: dict[str, NDArray[np.generic]], skipped: list[str]
 ) -> None:
     """A column from JSON scalars: all bools, or all numbers (int64 if all ints)."""
     first = vals[0]
@@ -737,7 +737,9 @@ def _json_scalars(
             out[name] = np.array([float(v) for v in vals], dtype=np.float64)
 
 
-def _json_dotted(vals: list[Any], prefix: str, out: dict[str, NDArray[Any]], sk: list[str]) -> None:
+def _json_dotted(
+    vals: list[Any], prefix: str, out: dict[str, NDArray[np.generic]], sk: list[str]
+) -> None:
     first = vals[0]
     if isinstance(first, dict):
         for key in first:

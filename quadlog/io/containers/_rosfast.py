@@ -144,11 +144,11 @@ class _Builder:
     def op(self, *row: int) -> None:
         self.ops.append(row + (0,) * (6 - len(row)))
 
-    def slot(self, dtype: np.dtype[Any]) -> int:
+    def slot(self, dtype: np.dtype[np.generic]) -> int:
         self.slot_dtypes.append(dtype)
         return len(self.slot_dtypes) - 1
 
-    def column(self, name: str, dtype: np.dtype[Any], seq: int = -1) -> int:
+    def column(self, name: str, dtype: np.dtype[np.generic], seq: int = -1) -> int:
         if not self.want(name):
             return -1
         s = self.slot(dtype)
@@ -232,7 +232,7 @@ class _Builder:
         self.op(OP_PRIM, size, slot, int(typ == "bool"))
         return size
 
-    def _elem_dtype(self, typ: str) -> np.dtype[Any]:
+    def _elem_dtype(self, typ: str) -> np.dtype[np.generic]:
         from rosbags.serde.utils import ndtype
 
         dtype: np.dtype[Any] = np.dtype(getattr(np, ndtype(typ)))
@@ -377,7 +377,7 @@ def build_program(
 
 
 @numba.njit(cache=CACHE, nogil=True, boundscheck=False, inline="always")
-def _u32(buf: Any, p: int) -> Any:
+def _u32(buf: NDArray[np.uint8], p: int) -> np.int64:
     """The little-endian uint32 at ``buf[p]`` (as int64). Inlined at numba's IR level: a call
     that passes the array would cost reference counting per message."""
     return (
@@ -395,7 +395,9 @@ _NO_COUNT = np.zeros(1, dtype=np.int64)
 
 
 @numba.njit(cache=CACHE, nogil=True)
-def _rec(rec: Any, nrec: Any, kind: int, a: int, b: int, c: int, d: int) -> bool:
+def _rec(
+    rec: NDArray[np.int64], nrec: NDArray[np.int64], kind: int, a: int, b: int, c: int, d: int
+) -> bool:
     """Append one record; False when ``rec`` is full. Called only while recording."""
     k = nrec[0]
     if k >= rec.shape[0]:
@@ -411,21 +413,21 @@ def _rec(rec: Any, nrec: Any, kind: int, a: int, b: int, c: int, d: int) -> bool
 
 @numba.njit(cache=CACHE, nogil=True, boundscheck=False)
 def _walk(
-    buf: Any,
-    starts: Any,
-    lengths: Any,
-    ops: Any,
-    slot_off: Any,
+    buf: NDArray[np.uint8],
+    starts: NDArray[np.int64],
+    lengths: NDArray[np.int64],
+    ops: NDArray[np.int64],
+    slot_off: NDArray[np.int64],
     stride: int,
     row0: int,
-    out: Any,
-    vflags: Any,
-    frame0: Any,
-    frame_flag: Any,
+    out: NDArray[np.uint8],
+    vflags: NDArray[np.int8],
+    frame0: NDArray[np.uint8],
+    frame_flag: NDArray[np.int8],
     cdr: bool,
     max_seq: int,
-    rec: Any,
-    nrec: Any,
+    rec: NDArray[np.int64],
+    nrec: NDArray[np.int64],
 ) -> int:
     """Walk every message; -1 when all fit, else the index of the first that does not.
 
@@ -590,22 +592,22 @@ class Layout:
 
 @numba.njit(cache=CACHE, nogil=True, boundscheck=False)
 def _gather(
-    buf: Any,
-    starts: Any,
-    lengths: Any,
+    buf: NDArray[np.uint8],
+    starts: NDArray[np.int64],
+    lengths: NDArray[np.int64],
     length: int,
     cdr: bool,
-    u32s: Any,
-    zero: Any,
-    text: Any,
+    u32s: NDArray[np.int64],
+    zero: NDArray[np.int64],
+    text: NDArray[np.int64],
     frame_off: int,
-    frame0: Any,
-    frame_flag: Any,
-    runs: Any,
+    frame0: NDArray[np.uint8],
+    frame_flag: NDArray[np.int8],
+    runs: NDArray[np.int64],
     stride: int,
     row0: int,
-    out: Any,
-    o8: Any,
+    out: NDArray[np.uint8],
+    o8: NDArray[np.uint64],
 ) -> bool:
     """Every message of one fixed layout: check what decides the layout and copy the wanted
     values; False (nothing decided) at the first message that does not share it."""
@@ -852,7 +854,11 @@ class Runner:
         return Walked(fields, stamp, bool(self.frame_flag[0]), skipped)
 
 
-def run_program(prog: Program, parts: Sequence[tuple[Any, Any, Any]], n: int) -> Walked | None:
+def run_program(
+    prog: Program,
+    parts: Sequence[tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.int64]]],
+    n: int,
+) -> Walked | None:
     """Run ``prog`` over ``(buffer, starts, lengths)`` parts holding ``n`` messages."""
     r = Runner(prog, n)
     for buf, starts, lengths in parts:

@@ -234,7 +234,7 @@ def _gather(
     return out
 
 
-def text(values: NDArray[Any] | bytes) -> list[str] | str:
+def text(values: NDArray[np.generic] | bytes) -> list[str] | str:
     """pymavlink's text of ``n N Z`` bytes: cut at the first NUL, UTF-8, else Latin-1."""
 
     def one(b: bytes) -> str:
@@ -316,7 +316,7 @@ def _definition_at(buf: NDArray[np.uint8], ofs: int) -> _Definition:
     )
 
 
-def _dtype(d: _Definition) -> np.dtype[Any]:
+def _dtype(d: _Definition) -> np.dtype[np.generic]:
     """The packed little-endian record layout of a definition (columns beyond the format
     characters, or characters beyond the columns, take positional names)."""
     names = []
@@ -432,7 +432,7 @@ def _first_gap(
     return int(prev_end[gap[0]]) if gap.shape[0] else None
 
 
-def _columns(w: _Walked, d: _Definition, idx: NDArray[np.intp]) -> dict[str, NDArray[Any]]:
+def _columns(w: _Walked, d: _Definition, idx: NDArray[np.intp]) -> dict[str, NDArray[np.generic]]:
     block = _gather(w.buf, w.offs[idx], 3, d.length - 3)
     rec = block.view(_dtype(d)).reshape(idx.shape[0])
     out: dict[str, NDArray[Any]] = {}
@@ -446,7 +446,7 @@ def _columns(w: _Walked, d: _Definition, idx: NDArray[np.intp]) -> dict[str, NDA
     return out
 
 
-def _time_us(cols: dict[str, NDArray[Any]]) -> NDArray[np.int64] | None:
+def _time_us(cols: dict[str, NDArray[np.generic]]) -> NDArray[np.int64] | None:
     if "TimeUS" in cols:
         return cols["TimeUS"].astype(np.int64)
     if "TimeMS" in cols:
@@ -473,7 +473,7 @@ _VEHICLE = {
 }
 
 
-def _units(w: _Walked, decoded: dict[str, dict[str, NDArray[Any]]]) -> dict[str, Any]:
+def _units(w: _Walked, decoded: dict[str, dict[str, NDArray[np.generic]]]) -> dict[str, object]:
     """Units, multipliers and instance fields from FMTU / UNIT / MULT (pymavlink's reading)."""
     unit_of: dict[str, str] = {}
     mult_of: dict[str, float] = {}
@@ -513,7 +513,7 @@ def _units(w: _Walked, decoded: dict[str, dict[str, NDArray[Any]]]) -> dict[str,
     return {"units": units, "multipliers": mults, "instance_fields": inst}
 
 
-def _metadata(w: _Walked, decoded: dict[str, dict[str, NDArray[Any]]]) -> dict[str, Any]:
+def _metadata(w: _Walked, decoded: dict[str, dict[str, NDArray[np.generic]]]) -> dict[str, object]:
     params: dict[str, float] = {}
     changed: list[list[Any]] = []
     if "PARM" in decoded:
@@ -661,7 +661,9 @@ def _read(
     )
 
 
-def _columns_one(w: _Walked, d: _Definition, idx: NDArray[np.intp], col: str) -> NDArray[Any]:
+def _columns_one(
+    w: _Walked, d: _Definition, idx: NDArray[np.intp], col: str
+) -> NDArray[np.generic]:
     """One column of a type, gathering only its bytes."""
     dt, at = _dtype(d).fields[col][:2]  # type: ignore[index]
     block = _gather(w.buf, w.offs[idx], 3 + int(at), int(dt.itemsize))

@@ -914,7 +914,7 @@ class _Mcap:
             return None, None
         return min(self.times), max(self.times)
 
-    def metadata(self) -> dict[str, Any]:
+    def metadata(self) -> dict[str, object]:
         return {
             "profile": self.profile,
             "library": self.library,

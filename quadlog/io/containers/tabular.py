@@ -24,6 +24,7 @@ import itertools
 import json
 import os
 import stat
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -100,7 +101,7 @@ def meta_from_json(text: str | bytes, source: str, where: str) -> LogMeta:
 
 
 def flightlog_from_columns(
-    columns: dict[str, NDArray[Any]], meta: LogMeta, source: str
+    columns: Mapping[str, NDArray[np.generic]], meta: LogMeta, source: str
 ) -> FlightLog:
     """Construct a FlightLog; LogValidationError names ``source``. The time base is checked
     first (:func:`~quadlog.model.flightlog.time_base_evidence`), so a damaged stamp is named the
@@ -317,7 +318,7 @@ class RawTable:
             return PARQUET_META_KEY.encode() in (self._arrow.schema.metadata or {})
         return self._csv_meta is not None
 
-    def exact(self) -> tuple[dict[str, NDArray[Any]], LogMeta]:
+    def exact(self) -> tuple[dict[str, NDArray[np.generic]], LogMeta]:
         """Every column as the file holds it (Parquet: its own numeric dtype; CSV: float64,
         correctly rounded) and the LogMeta it records (default when none): the project's own
         table, exactly. LogReadError names the first column that is not numeric."""

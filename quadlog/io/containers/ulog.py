@@ -106,7 +106,7 @@ def _is_padding(field: str) -> bool:
     return any(part.startswith("_padding") for part in field.split("."))
 
 
-def _plain(value: Any) -> Any:
+def _plain(value: object) -> object:
     """JSON-friendly python scalars (pyulog mostly returns them already; numpy ones slip in)."""
     if isinstance(value, np.generic):
         value = value.item()

@@ -410,7 +410,7 @@ def dataflash_to_flightlog_columns(
     return b.cols, info
 
 
-def _motor_model(p: dict[str, float]) -> dict[str, Any]:
+def _motor_model(p: dict[str, float]) -> dict[str, object]:
     keys = ("MOT_THST_HOVER", "MOT_THST_EXPO", "MOT_SPIN_ARM", "MOT_SPIN_MIN", "MOT_SPIN_MAX",
             "MOT_PWM_MIN", "MOT_PWM_MAX", "MOT_HOVER_LEARN", "MOT_BAT_VOLT_MAX")  # fmt: skip
     out: dict[str, Any] = {k: p[k] for k in keys if k in p}
@@ -556,7 +556,7 @@ def _put_setpoint(
 
 def _autopilot_wind(
     b: SourceBuilder, raw: RawLog, p: dict[str, float], ekf: dict[str, Any]
-) -> dict[str, Any]:
+) -> dict[str, object]:
     name = ekf["messages"]["kf2"]
     drag_on = ekf["ekf"] == 3 and any(
         p.get(k, 0.0) > 0 for k in ("EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y", "EK3_DRAG_MCOEF")
@@ -593,7 +593,7 @@ def _autopilot_wind(
             "drag_fusion": drag_on, "airspeed_sensor": airspeed}  # fmt: skip
 
 
-def _air_density(b: SourceBuilder, raw: RawLog) -> dict[str, Any] | None:
+def _air_density(b: SourceBuilder, raw: RawLog) -> dict[str, object] | None:
     baro = raw.series.get("BARO")
     if baro is None or len(baro) == 0 or not {"Press", "Temp"} <= set(baro.fields):
         b.dropped["air_density"] = "BARO Press/Temp not logged"
@@ -610,7 +610,7 @@ def _air_density(b: SourceBuilder, raw: RawLog) -> dict[str, Any] | None:
             "source": b.sources["air_density"]}  # fmt: skip
 
 
-def _truth(b: SourceBuilder, raw: RawLog, p: dict[str, float]) -> dict[str, Any] | None:
+def _truth(b: SourceBuilder, raw: RawLog, p: dict[str, float]) -> dict[str, object] | None:
     if not raw.metadata.get("is_simulation"):
         return None
     sim2 = b.source("SIM2")

@@ -118,7 +118,7 @@ def _frame(src: str, key: str, value: Any, kind: str) -> str:
     return out
 
 
-def _choice(src: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
+def _choice(src: str, key: str, value: object, allowed: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in allowed:
         raise LogReadError(src, f"'{key}' must be one of {', '.join(allowed)}, got {value!r}")
     return value

@@ -92,17 +92,17 @@ class TopicMap:
         o = self.per_source.get(role, {})
         return o.get("world", self.world), o.get("body", self.body)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return dataclasses.asdict(self)
 
 
-def _choice(src: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
+def _choice(src: str, key: str, value: object, allowed: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in allowed:
         raise LogReadError(src, f"'{key}' must be one of {', '.join(allowed)}, got {value!r}")
     return value
 
 
-def _short(value: Any) -> str:
+def _short(value: object) -> str:
     """``repr(value)``, cut to a readable length (a value can be a huge string)."""
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."

@@ -86,7 +86,7 @@ class SampledSource:
     def period(self) -> float | None:
         return float(np.median(np.diff(self.t))) if self.t.shape[0] > 1 else None
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> dict[str, object]:
         n = int(self.t.shape[0])
         span = float(self.t[-1] - self.t[0]) if n > 1 else 0.0
         out: dict[str, Any] = {"n": n, "rate_hz": (n - 1) / span if span > 0 else None}
@@ -286,7 +286,7 @@ def _time_base(
     return tb, lp_idx, info, lp, att
 
 
-def _frac(x: NDArray[Any]) -> float:
+def _frac(x: NDArray[np.bool_]) -> float:
     return float(np.mean(x)) if x.size else 0.0
 
 
@@ -555,7 +555,7 @@ def _setpoints(b: SourceBuilder) -> None:
         b.dropped["yaw_d"] = "trajectory_setpoint has no yaw field"
 
 
-def _gps_summary(b: SourceBuilder) -> dict[str, Any] | None:
+def _gps_summary(b: SourceBuilder) -> dict[str, object] | None:
     for topic in ("vehicle_gps_position", "sensor_gps"):
         series = b.raw.series.get(topic)
         if series is not None and len(series) > 0 and "fix_type" in series.fields:
@@ -576,7 +576,7 @@ def _gps_summary(b: SourceBuilder) -> dict[str, Any] | None:
     return None
 
 
-def _validity(b: SourceBuilder, lp: Series, lp_idx: NDArray[np.intp]) -> dict[str, Any]:
+def _validity(b: SourceBuilder, lp: Series, lp_idx: NDArray[np.intp]) -> dict[str, object]:
     out: dict[str, Any] = {}
     for name in ("xy_valid", "z_valid", "v_xy_valid", "v_z_valid"):
         if name in lp.fields:
@@ -752,7 +752,7 @@ def _bin_events(
     return out, count
 
 
-def _at_rate_samples(b: SourceBuilder) -> dict[str, Any]:
+def _at_rate_samples(b: SourceBuilder) -> dict[str, object]:
     """``drag_acc_x/y`` (m/s^2, FRD, the raw specific force: bias not removed) and
     ``drag_acc_n``: the drag samples the EKF forms from the IMU (see
     :data:`DRAG_WINDOW_IMU_SAMPLES`), rebuilt from ``sensor_combined`` where it is logged at its
@@ -954,7 +954,7 @@ def _rebuilt_samples(b: SourceBuilder) -> dict[str, Any]:
     }
 
 
-def _drag_samples(b: SourceBuilder) -> dict[str, Any]:
+def _drag_samples(b: SourceBuilder) -> dict[str, object]:
     """The drag samples the EKF fuses, as far as the log holds them (see
     :func:`_at_rate_samples` and :func:`_rebuilt_samples`), and whether a replica fed from this
     log can be trusted (``trusted``; ``why_not`` in one sentence when it cannot)."""

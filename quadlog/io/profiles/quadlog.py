@@ -54,7 +54,7 @@ import dataclasses
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -74,6 +74,9 @@ from quadlog.io.containers.tabular import (
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog, Series
 from quadlog.model.flightlog import REQUIRED_COLUMNS, FlightLog, LogMeta
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import MsgType
 
 __all__ = [
     "ATTACHMENT_MEDIA_TYPE",
@@ -288,19 +291,19 @@ class Messages:
     def serialize(self, msg: object, msgtype: str) -> bytes:
         return bytes(self._serialize(msg, msgtype))
 
-    def deserialize(self, data: bytes | memoryview, msgtype: str) -> Any:
+    def deserialize(self, data: bytes | memoryview, msgtype: str) -> object:
         return self._deserialize(data, msgtype)
 
-    def header(self, seq: int, stamp_ns: int, frame_id: str) -> Any:
+    def header(self, seq: int, stamp_ns: int, frame_id: str) -> MsgType:
         stamp = self.Time(sec=stamp_ns // NS_PER_S, nanosec=stamp_ns % NS_PER_S)
         if self.ros1:
             return self.Header(seq=seq, stamp=stamp, frame_id=frame_id)
         return self.Header(stamp=stamp, frame_id=frame_id)
 
-    def vec3(self, v: Sequence[float]) -> Any:
+    def vec3(self, v: Sequence[float]) -> MsgType:
         return self.Vector3(x=v[0], y=v[1], z=v[2])
 
-    def quat(self, q: Sequence[float]) -> Any:
+    def quat(self, q: Sequence[float]) -> MsgType:
         """A geometry_msgs Quaternion from scalar-first ``(w, x, y, z)``."""
         return self.Quaternion(x=q[1], y=q[2], z=q[3], w=q[0])
 

@@ -8,6 +8,7 @@ from the best source, and every choice recorded in ``meta.extra``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -44,7 +45,7 @@ def _every_row(rows: NDArray[np.int64], n: int) -> bool:
     return rows.shape[0] == n and (n == 0 or (rows[0] == 0 and bool(np.all(np.diff(rows) == 1))))
 
 
-def _side_by_side(cols: list[NDArray[Any]]) -> NDArray[np.float64] | None:
+def _side_by_side(cols: Sequence[NDArray[np.generic]]) -> NDArray[np.float64] | None:
     """The 1-D float64 ``cols`` as one read-only ``(n, k)`` view when they lie side by side in
     one buffer (the compiled decoder writes a message's values as one row), else None."""
     c0 = cols[0]

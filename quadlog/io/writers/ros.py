@@ -11,7 +11,7 @@ import os
 import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,6 +53,9 @@ from quadlog.io.profiles.quadlog import (
 )
 from quadlog.io.writers.tabular import parquet_bytes
 from quadlog.model.flightlog import FlightLog, LogMeta
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import MsgType
 
 __all__ = ["write_bag", "write_mcap"]
 
@@ -177,7 +180,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
     used: set[str] = {"t"}
     zero = m.vec3((0.0, 0.0, 0.0))
 
-    def pose(h: Any, r: list[float]) -> Any:
+    def pose(h: MsgType, r: list[float]) -> MsgType:
         position = m.Point(x=r[0], y=r[1], z=r[2])
         return m.PoseStamped(header=h, pose=m.Pose(position=position, orientation=m.quat(r[3:])))
 
@@ -188,7 +191,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
             out.append(_TopicData(pt.topic, FRAME_WORLD, np.hstack([pos, quat]), pose))
             used.update(pt.position + pt.orientation)
 
-    def twist(h: Any, r: list[float]) -> Any:
+    def twist(h: MsgType, r: list[float]) -> MsgType:
         return m.TwistStamped(header=h, twist=m.Twist(linear=m.vec3(r), angular=m.vec3(r[3:])))
 
     for tt in TWIST_TOPICS:
@@ -203,7 +206,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
 
     cov = np.zeros(9, dtype=np.float64)
 
-    def imu(h: Any, r: list[float]) -> Any:
+    def imu(h: MsgType, r: list[float]) -> MsgType:
         return m.Imu(
             header=h,
             orientation=m.quat(r),
@@ -222,7 +225,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
         out.append(_TopicData(TOPIC_IMU, FRAME_BODY, np.hstack([quat, gyro, accel]), imu))
         used.update(omega_c + acc_c)
 
-    def wrench(h: Any, r: list[float]) -> Any:
+    def wrench(h: MsgType, r: list[float]) -> MsgType:
         force = m.Vector3(x=0.0, y=0.0, z=r[0])  # +z FLU = -b3 FRD
         return m.WrenchStamped(header=h, wrench=m.Wrench(force=force, torque=zero))
 
@@ -234,7 +237,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
     names = [f"rotor_{i + 1}" for i in range(len(rotors))]
     empty = np.zeros(0, dtype=np.float64)
 
-    def joints(h: Any, r: list[float]) -> Any:
+    def joints(h: MsgType, r: list[float]) -> MsgType:
         speed = np.array(r, dtype=np.float64)
         return m.JointState(header=h, name=names, position=empty, velocity=speed, effort=empty)
 
@@ -244,7 +247,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
 
     dt0 = m.Duration(sec=0, nanosec=0)
 
-    def setpoint(h: Any, r: list[float]) -> Any:
+    def setpoint(h: MsgType, r: list[float]) -> MsgType:
         point = m.MultiDOFJointTrajectoryPoint(
             transforms=[m.Transform(translation=m.vec3(r), rotation=m.quat(r[3:]))],
             velocities=[m.Twist(linear=m.vec3(r[7:]), angular=zero)],
@@ -269,7 +272,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
         if "yaw_d" in log:
             used.add("yaw_d")
 
-    def vector(h: Any, r: list[float]) -> Any:
+    def vector(h: MsgType, r: list[float]) -> MsgType:
         return m.Vector3Stamped(header=h, vector=m.vec3(r))
 
     for vt in VEC3_TOPICS:
@@ -284,7 +287,7 @@ def _topics_of(log: FlightLog, m: Messages) -> list[_TopicData]:
     dim = [m.MultiArrayDimension(label=label, size=len(rest), stride=len(rest))]
     layout = m.MultiArrayLayout(dim=dim, data_offset=0)
 
-    def extra(h: Any, r: list[float]) -> Any:
+    def extra(h: MsgType, r: list[float]) -> MsgType:
         return m.Float64MultiArray(layout=layout, data=np.array(r, dtype=np.float64))
 
     if rest:
