@@ -15,10 +15,13 @@ from __future__ import annotations
 import contextlib
 import itertools
 import logging
-from collections.abc import Callable, Iterator
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from quadlog.errors import InvalidValueError
+
+if TYPE_CHECKING:
+    from distributed import Worker
 
 __all__ = [
     "GUIDED",
@@ -34,6 +37,10 @@ __all__ = [
 ]
 
 
+R = TypeVar("R")
+"""What a job of :func:`map_jobs` gives."""
+
+
 class BatchError(InvalidValueError):
     """Bad input to batch: names the value or file and the reason."""
 
@@ -41,7 +48,7 @@ class BatchError(InvalidValueError):
 class JobError(Exception):
     """A job of :func:`map_jobs` gave a failing result: its index, the job and why."""
 
-    def __init__(self, index: int, job: tuple[Any, ...], reason: str) -> None:
+    def __init__(self, index: int, job: tuple[object, ...], reason: str) -> None:
         super().__init__(index, job, reason)
         self.index, self.job, self.reason = index, job, reason
 
@@ -156,13 +163,15 @@ def close_executor(client: Any, timeout: float = 10.0) -> None:
         client.close()
 
 
-def _executing(dask_worker: Any) -> int:
+def _executing(dask_worker: Worker) -> int:
     """How many tasks the worker is running now (``client.run`` passes the worker)."""
     return len(dask_worker.state.executing)
 
 
 @contextlib.contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+def dask_client(
+    workers: int | None = None, scheduler: str | None = None
+) -> Iterator[Any]:
     """:func:`executor` as a context: yields the client (None: in process) and closes it with
     :func:`close_executor`, whether the body finished, failed or was interrupted."""
     client = executor(workers, scheduler)
@@ -233,14 +242,16 @@ def chunk_sizes(n: int, threads: int) -> list[int]:
 _MISMATCH = "quadlog version mismatch:"
 
 
-def _chunk_task(version: str) -> Callable[[Callable[..., Any], list[tuple[Any, ...]]], list[Any]]:
+def _chunk_task(
+    version: str,
+) -> Callable[[Callable[..., object], Sequence[tuple[object, ...]]], list[object]]:
     """The Dask task that runs a chunk of jobs, after checking that its worker runs quadlog
     ``version``: every worker is checked, also those that join after the client connected.
 
     A closure, so Dask sends its code with the task (cloudpickle, by value): the check runs
     whatever quadlog the worker has installed, or none."""
 
-    def run_chunk(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> list[Any]:
+    def run_chunk(fn: Callable[..., object], jobs: Sequence[tuple[object, ...]]) -> list[object]:
         try:
             from quadlog._version import software_version
 
@@ -279,15 +290,15 @@ def _chunk_task(version: str) -> Callable[[Callable[..., Any], list[tuple[Any, .
 
 def map_jobs(
     client: Any,
-    fn: Callable[..., Any],
-    jobs: list[tuple[Any, ...]],
+    fn: Callable[..., R],
+    jobs: Sequence[tuple[object, ...]],
     tick: Callable[[str, int, int], None] = lambda _s, _i, _n: None,
     stage: str = "",
     *,
     per_task: int | None = None,
-    lost: Callable[[tuple[Any, ...]], Any] | None = None,
-    failure: Callable[[Any], str | None] | None = None,
-) -> list[Any]:
+    lost: Callable[[tuple[object, ...]], R] | None = None,
+    failure: Callable[[R], str | None] | None = None,
+) -> list[R]:
     """``[fn(*job) for job in jobs]``, in order: in this process without a client, else as
     Dask tasks.
 

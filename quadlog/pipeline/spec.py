@@ -23,6 +23,7 @@ import hashlib
 import math
 import os
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -157,7 +158,9 @@ _TESTS_KEYS = ("methods", "scenario", "seeds", "vary")
 _WIND_KEYS = ("runs", "scenario")
 
 
-def _refuse_unknown(table: dict[str, Any], known: tuple[str, ...], stage: str, prefix: str) -> None:
+def _refuse_unknown(
+    table: Mapping[str, object], known: tuple[str, ...], stage: str, prefix: str
+) -> None:
     unknown = sorted(set(table) - set(known))
     if unknown:
         raise PipelineError(
@@ -252,7 +255,7 @@ _BOUNDS = {
 }
 
 
-def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
+def _recorded_logs(cfg: object, base: Path) -> tuple[list[str], dict[str, Any]]:
     """The ``[logs]`` table: the files its globs match (relative to the pipeline file) and
     its options, checked; errors name the key or the pattern."""
     if not isinstance(cfg, dict) or not cfg:
@@ -438,7 +441,7 @@ def _table_list(cfg: dict[str, Any], key: str) -> list[dict[str, Any]]:
     return v
 
 
-def _scenario_files(sc: Any) -> list[str]:
+def _scenario_files(sc: Scenario) -> list[str]:
     return [str(sc.source), str(sc.vehicle.source)]
 
 
@@ -479,7 +482,7 @@ def _tests_plan(
 ) -> tuple[
     list[dict[str, Any]],
     list[tuple[str, str, int]],
-    dict[str, Any],
+    dict[str, Scenario],
     dict[str, str],
     list[str],
     dict[str, dict[str, Any]],
@@ -506,7 +509,7 @@ def _tests_plan(
     ]  # the seeds each entry flies, as the stage key hashes them
     planned: set[tuple[str, str, int]] = set()
     plan: list[tuple[str, str, int]] = []
-    scenarios: dict[str, Any] = {}
+    scenarios: dict[str, Scenario] = {}
     specs: dict[str, str] = {}  # scenario id -> as the pipeline names it (a name or a file)
     files: list[str] = []
     variants: dict[str, dict[str, Any]] = {}
@@ -542,10 +545,10 @@ def _tests_plan(
 def _plan_entry(
     item: dict[str, Any],
     what: str,
-    sc: Any,
+    sc: Scenario,
     combo: dict[str, Any],
     methods: list[str],
-    scenarios: dict[str, Any],
+    scenarios: dict[str, Scenario],
     specs: dict[str, str],
     variants: dict[str, dict[str, Any]],
     plan: list[tuple[str, str, int]],
@@ -601,7 +604,7 @@ def _plan_entry(
             planned.add(run)
 
 
-def _wind_plan(cfg: dict[str, Any]) -> tuple[Any, tuple[Any, int] | None, list[str]]:
+def _wind_plan(cfg: dict[str, Any]) -> tuple[object, tuple[Scenario, int] | None, list[str]]:
     from quadlog.sim import load_scenario
 
     wind_cfg = cfg.get("wind")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +23,7 @@ __all__ = ["Outcome", "StageRun", "State", "error_of", "stage_key", "write_json"
 Tick = Callable[[str, int, int], None]
 
 
-def stage_key(*parts: Any) -> str:
+def stage_key(*parts: object) -> str:
     h = hashlib.sha256()
     h.update(json.dumps([code_version(), *parts], sort_keys=True, default=str).encode())
     return h.hexdigest()[:16]
@@ -37,11 +37,11 @@ def write_text(path: Path, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
-def write_json(path: Path, obj: Any) -> None:
+def write_json(path: Path, obj: object) -> None:
     write_text(path, json.dumps(obj, indent=2, default=_np) + "\n")
 
 
-def _np(o: Any) -> Any:
+def _np(o: object) -> object:
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, np.floating | np.integer):
@@ -101,6 +101,7 @@ class Outcome:
     status: str | None
 
 
-def error_of(result: dict[str, Any]) -> str | None:
+def error_of(result: Mapping[str, object]) -> str | None:
     """Why a task's result is a failure (its ``error``), or None: ``map_jobs``'s ``failure``."""
-    return result.get("error")
+    err = result.get("error")
+    return None if err is None else str(err)

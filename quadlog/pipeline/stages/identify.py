@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 from quadlog.errors import QuadlogError
 from quadlog.pipeline.executor import JobError, map_jobs
@@ -64,7 +64,25 @@ def run_identify(plan: IdentifyPlan, run: StageRun) -> IdentifyOutcome:
     return IdentifyOutcome(k_ident, "ran", ident)
 
 
-def identify_item(item: dict[str, Any]) -> dict[str, Any]:
+class IdentifiedDrag(TypedDict):
+    """One vehicle's D as the identify stage records it (``identify.json``)."""
+
+    d: list[float]
+    d_ci95: list[list[float] | None]
+    true_d: list[float]
+    scenario: str
+    warnings: list[str]
+
+
+class IdentifyItem(TypedDict, total=False):
+    """What :func:`identify_item` gives: the vehicle and its D, or the error."""
+
+    vehicle: str
+    result: IdentifiedDrag
+    error: str
+
+
+def identify_item(item: dict[str, Any]) -> IdentifyItem:
     """One ``[[identify]]`` entry (a Dask task): the excitation flight simulated and D fitted;
     ``{"vehicle", "result"}`` or ``{"error"}``."""
     from quadlog.sim import load_scenario, load_vehicle, simulate

@@ -15,7 +15,7 @@ import dataclasses
 import io
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -35,6 +35,9 @@ from quadlog.pipeline.state import (
     write_text,
 )
 from quadlog.report.rmse import RmseRow
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section
 
 __all__ = ["OUTPUT", "log_metrics", "output_task", "outputs_key", "run_outputs"]
 
@@ -110,7 +113,7 @@ def run_outputs(
         ((kind, spec_, str(figdir / key)) for key, kind, spec_ in fig_jobs),
         key=lambda j: j[0] not in ("topview", "tracking_error"),
     )
-    extra: list[dict[str, Any]] = []
+    extra: list[Section] = []
     if any(spec.tests.variants.values()):  # a sweep: how close each combination comes
         from quadlog.report.gap import gap_section, paper_gap
 
@@ -167,7 +170,15 @@ def run_outputs(
     return Outcome(k_out, "ran")
 
 
-def log_metrics(path: str) -> dict[str, Any]:
+class LogMetrics(TypedDict, total=False):
+    """What :func:`log_metrics` gives: the run's RMSE row and report facts, or its error."""
+
+    row: RmseRow
+    facts: dict[str, object]
+    error: str
+
+
+def log_metrics(path: str) -> LogMetrics:
     """Per-run metrics of one written log (a Dask task): its RMSE row and the facts the report
     lists (checksum, size, reader warnings); or ``{"error"}``."""
     from quadlog.io import read_log

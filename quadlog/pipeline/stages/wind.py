@@ -90,7 +90,7 @@ def run_wind(
     return WindOutcome(k_wind, "ran", wind)
 
 
-def wind_run(scenario: str, seed: int, controller_d: list[float] | None) -> dict[str, Any]:
+def wind_run(scenario: str, seed: int, controller_d: list[float] | None) -> dict[str, object]:
     """One hover run of the wind stage (a Dask task): the WSO's estimate over time (every 10th
     sample), its mean over the last 5 s and the true wind's; or ``{"error"}``."""
     from quadlog.sim import load_scenario, simulate
