@@ -19,7 +19,7 @@ import traceback
 import typing
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 import typer.core
@@ -40,6 +40,9 @@ from quadlog.workflows.requests import (
     parse_wind,
     parse_windows,
 )
+
+if TYPE_CHECKING:
+    from typer._click import Context as ClickContext
 
 __all__ = ["app", "err_console", "main", "out_console"]
 
@@ -91,14 +94,14 @@ out_console = Console(markup=False, highlight=False)
 err_console = Console(stderr=True, markup=False, highlight=False)
 
 
-def _no_flag_placeholder(self: typer.core.TyperOption, ctx: Any) -> str | None:
+def _no_flag_placeholder(self: typer.core.TyperOption, ctx: ClickContext) -> str | None:
     """A flag takes no value: its help line shows no type placeholder (no ``<bool>``)."""
     if self.is_flag:
         return None
     return _option_type(self, ctx)
 
 
-def _no_argument_type(self: typer.core.TyperArgument, ctx: Any) -> str | None:
+def _no_argument_type(self: typer.core.TyperArgument, ctx: ClickContext) -> str | None:
     """An argument's help line names it (``LOG``), without a Python type (``<list[Path]>``)."""
     return None
 
@@ -165,7 +168,7 @@ def _identify_parameters() -> list[inspect.Parameter]:
     d = IdentifyRequest()
     b = d.plausibility
 
-    def opt(name: str, typ: Any, default: Any, *decl: str, **info: Any) -> inspect.Parameter:
+    def opt(name: str, typ: object, default: object, *decl: str, **info: Any) -> inspect.Parameter:
         return inspect.Parameter(
             name, kw, default=default, annotation=Annotated[typ, typer.Option(*decl, **info)]
         )
@@ -370,7 +373,7 @@ def identify_request(**kw: Any) -> IdentifyRequest:
     )
 
 
-F = TypeVar("F", bound=Callable[..., Any])
+F = TypeVar("F", bound=Callable[..., object])
 
 CALIBRATION_OPTIONS = (
     "known_wind",
@@ -399,7 +402,7 @@ def identify_options(*, exclude: tuple[str, ...] = ()) -> Callable[[F], F]:
         hints = typing.get_type_hints(fn, include_extras=True)
 
         @functools.wraps(fn)
-        def wrapper(**kw: Any) -> Any:
+        def wrapper(**kw: object) -> object:
             opts = {**defaults, **{p.name: kw.pop(p.name) for p in given}}
             return fn(request=lambda: identify_request(**opts), **kw)
 
@@ -497,7 +500,7 @@ def run_command(fn: Callable[[], T]) -> T:
         raise typer.Exit(1) from None
 
 
-def emit_json(obj: Any) -> None:
+def emit_json(obj: object) -> None:
     """One JSON object on stdout; always valid JSON (a non-finite number is written ``null``)."""
     text = json.dumps(
         _finite(obj), indent=2, sort_keys=False, default=_json_default, allow_nan=False
@@ -505,7 +508,7 @@ def emit_json(obj: Any) -> None:
     sys.stdout.write(text + "\n")
 
 
-def _finite(o: Any) -> Any:
+def _finite(o: object) -> object:
     """``o`` with every non-finite float (NaN, +-inf, numpy ones too) replaced by None."""
     import numpy as np
 
@@ -520,7 +523,7 @@ def _finite(o: Any) -> Any:
     return o
 
 
-def _json_default(o: Any) -> Any:
+def _json_default(o: object) -> object:
     import numpy as np
 
     if isinstance(o, np.ndarray):

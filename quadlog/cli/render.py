@@ -13,8 +13,12 @@ from rich.text import Text
 from quadlog.cli._app import out_console, warn
 
 if TYPE_CHECKING:
+    from quadlog.identify import IdentifyResult
+    from quadlog.model.fleet import DriftFlag, FleetRow
+    from quadlog.replay.results import DragFusionEstimate, WindEstimate
     from quadlog.replay.whatif import WhatIf
     from quadlog.report.rmse import RmseTable
+    from quadlog.workflows.analyse import LogAnalysis
     from quadlog.workflows.identify import IdentifyAnswer
     from quadlog.workflows.replay import ReplayAnswer
     from quadlog.workflows.tune import TuneAnswer
@@ -120,7 +124,7 @@ def render_identify(ans: IdentifyAnswer) -> None:
             out_console.out(d["export"], end="")
 
 
-def _render_drag(d: dict[str, Any], res: Any) -> None:
+def _render_drag(d: dict[str, Any], res: IdentifyResult) -> None:
     t = Table("axis", "d (1/s)", "95 % interval", "R^2", title="drag (mass-normalised)")
     for i in range(3):
         val = d["d"][i]
@@ -280,7 +284,7 @@ def _nums(xs: Sequence[float | None], fmt: str = ".2f", none: str = "-") -> str:
     return ", ".join(none if x is None else format(x, fmt) for x in xs)
 
 
-def _wind_rows(t: Table, e: Any) -> None:
+def _wind_rows(t: Table, e: WindEstimate) -> None:
     w = ", ".join(
         f"{x:.2f}" if x is not None else "not determined" if ok else "unobservable"
         for x, ok in zip(e.v_w_hat_mean_last5s, e.observable.world, strict=True)
@@ -306,7 +310,7 @@ def _wind_rows(t: Table, e: Any) -> None:
     )
 
 
-def _drag_fusion_rows(t: Table, name_: str, e: Any) -> None:
+def _drag_fusion_rows(t: Table, name_: str, e: DragFusionEstimate) -> None:
     runs = [("current parameters", e)]
     if e.recommended is not None:
         runs.append(("recommended parameters", e.recommended.estimate))
@@ -417,7 +421,7 @@ def render_rmse(table: RmseTable, group_by: str) -> None:
             warn(f"{row.log}: {row.rmse_reason}")
 
 
-def render_batch(rows: Sequence[Any], drift: Sequence[Any], title: str) -> None:
+def render_batch(rows: Sequence[FleetRow], drift: Sequence[DriftFlag], title: str) -> None:
     from pathlib import Path
 
     def num(x: float | None) -> str:
@@ -474,7 +478,7 @@ def render_pipeline(summary: dict[str, Any]) -> None:
     say(Text.assemble("report: ", (str(summary["report"]), "bold")))
 
 
-def render_analysis(an: Any, title: str) -> None:
+def render_analysis(an: LogAnalysis, title: str) -> None:
     """``quadlog analyse``: the winds with their intervals, then the verdict per pair."""
     t = Table("estimate", "x (m/s)", "y (m/s)", "z (m/s)", "how", title=f"winds of {title}")
     for s in an.wind_sources:
