@@ -26,7 +26,7 @@ from __future__ import annotations
 import importlib
 import sys
 import types
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from quadlog._version import software_version
 
@@ -106,7 +106,7 @@ class _Package(types.ModuleType):
     always resolve to the functions (the subpackages stay in ``sys.modules``: use ``from
     quadlog.identify import run``, not ``import quadlog.identify.run as run``)."""
 
-    def __setattr__(self, name: str, value: Any) -> None:
+    def __setattr__(self, name: str, value: object) -> None:
         if name in _FUNCTIONS and isinstance(value, types.ModuleType):
             return
         super().__setattr__(name, value)
@@ -115,7 +115,7 @@ class _Package(types.ModuleType):
 sys.modules[__name__].__class__ = _Package
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     module = _LAZY.get(name)
     if module is None:
         msg = f"module 'quadlog' has no attribute {name!r}"

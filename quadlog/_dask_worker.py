@@ -6,9 +6,8 @@ also prints a ``KeyboardInterrupt`` traceback."""
 from __future__ import annotations
 
 import signal
-from typing import Any
 
 
-def dask_setup(worker: Any) -> None:
+def dask_setup(worker: object) -> None:
     """Called by Dask in the worker process, in its main thread, before it takes tasks."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
