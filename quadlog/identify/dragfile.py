@@ -12,7 +12,7 @@ import math
 import os
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -239,7 +239,16 @@ def read_drag_model(
     return m, thr_in if isinstance(thr_in, str) else None, mass_f, name
 
 
-def _groups(p: Path, tab: dict[str, object], n_flights: int, names: list[str]) -> dict[str, Any]:
+class OffsetGroups(TypedDict, total=False):
+    """:class:`DragModel`'s offset-group fields as a ``vehicle.toml`` gives them."""
+
+    offset_groups: tuple[str, ...]
+    group_offsets: NDArray[np.float64]
+    flight_groups: tuple[str, ...]
+    offset_scatter: NDArray[np.float64]
+
+
+def _groups(p: Path, tab: dict[str, object], n_flights: int, names: list[str]) -> OffsetGroups:
     """The offset groups of a ``vehicle.toml`` (``offset_mode = "group"``) as
     :class:`DragModel`'s fields; none for per-flight offsets (every older file)."""
     mode = tab.get("offset_mode", "per-flight")
