@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, overload
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
+
+    from quadlog.identify.autopilot import ParamRowDict
 
 __all__ = [
     "AdaptiveEstimate",
@@ -43,7 +45,11 @@ def _plain(obj: DataclassInstance) -> dict[str, object]:
 _OMIT = {"omit_none": True}
 
 
-def _finite(o: Any) -> Any:
+@overload
+def _finite(o: dict[str, object]) -> dict[str, object]: ...
+@overload
+def _finite(o: object) -> object: ...
+def _finite(o: object) -> object:
     if isinstance(o, float):
         return o if math.isfinite(o) else None
     if isinstance(o, dict):
@@ -248,7 +254,7 @@ class RecommendedReplica:
 
     estimator: str  # ekf2, ecl or ekf3: the model the fit and the run used
     parameters: dict[str, float]
-    recommendation: list[dict[str, Any]]
+    recommendation: list[ParamRowDict]
     notes: list[str]
     estimate: DragFusionEstimate
 
