@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from quadlog.model.fleet import FleetRow, d_of
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from quadlog.identify.run import IdentifyResult
@@ -164,7 +165,7 @@ def _yerr(
     return np.array([lo, hi], dtype=np.float64)
 
 
-def _legend_outside(ax: Any) -> None:
+def _legend_outside(ax: Axes) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 __all__ = ["gap_section", "paper_gap", "settings_label"]
 
 
-def settings_label(settings: Mapping[str, Any]) -> str:
+def settings_label(settings: Mapping[str, object]) -> str:
     """The settings in one short line (``as written`` when a scenario is flown unchanged)."""
     if not settings:
         return "as written"

@@ -11,7 +11,7 @@ import hashlib
 import json
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -69,7 +69,16 @@ def _sha256(path: str) -> tuple[str | None, int | None]:
     return h.hexdigest(), p.stat().st_size
 
 
-def log_facts(log: FlightLog) -> dict[str, object]:
+class LogFacts(TypedDict):
+    """What the report lists about one input (:func:`log_facts`)."""
+
+    path: str
+    sha256: str
+    size: int | str
+    warnings: list[str]
+
+
+def log_facts(log: FlightLog) -> LogFacts:
     """What the report lists about one input: its path, SHA-256, size and reader warnings."""
     digest, size = _sha256(log.source)
     return {
@@ -84,7 +93,7 @@ def build_report(
     logs: Sequence[FlightLog],
     title: str = "quadlog report",
     group_by: str = "scenario",
-    settings: dict[str, Any] | None = None,
+    settings: Mapping[str, object] | None = None,
     extra_sections: Sequence[Section] = (),
     log_blocks: Sequence[LogBlock] = (),
     papers: Mapping[str, Mapping[str, float]] | None = None,
@@ -261,11 +270,11 @@ def _improvement_class(imp: float | None, distinguishable: bool | None) -> str:
 
 def build_report_from_rows(
     rows: Sequence[RmseRow],
-    facts: Sequence[dict[str, Any]],
+    facts: Sequence[LogFacts],
     load: Callable[[str], FlightLog | None],
     title: str = "quadlog report",
     group_by: str = "scenario",
-    settings: dict[str, Any] | None = None,
+    settings: Mapping[str, object] | None = None,
     extra_sections: Sequence[Section] = (),
     *,
     papers: Mapping[str, Mapping[str, float]] | None = None,

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -363,12 +363,22 @@ def _resample(members: Sequence[RmseRow], resamples: int, rng_seed: int) -> _Res
     return _Resampled(methods, runs, paired, vals, draws, shared, n_seeds)
 
 
+class PairDifference(TypedDict):
+    """One pair of :func:`pairwise_differences`: the relative gap of the medians (%), its
+    bootstrap and paired-t 95 % intervals, and its sign where the data determine it."""
+
+    gap_percent: float
+    ci95_percent: list[float] | None
+    paired_t_ci95_percent: list[float] | None
+    sign: Literal["<", ">"] | None
+
+
 def pairwise_differences(
     members: Sequence[RmseRow],
     pairs: Sequence[tuple[str, str]],
     resamples: int = BOOTSTRAP_RESAMPLES,
     rng_seed: int = BOOTSTRAP_RNG_SEED,
-) -> dict[tuple[str, str], dict[str, Any]]:
+) -> dict[tuple[str, str], PairDifference]:
     """For each pair ``(a, b)``: the relative gap of the medians ``100 (mu_a - mu_b) / mu_b``
     with its 95 % interval from the same paired bootstrap as :func:`bootstrap_group`, and its
     sign where the data determine it (``"<"`` or ``">"``: the interval excludes zero, and below
@@ -376,7 +386,7 @@ def pairwise_differences(
     that has no run (every run diverged) is left out."""
     rs = _resample(members, resamples, rng_seed)
     med = {m: float(np.median(rs.runs[m])) for m in rs.methods}
-    out: dict[tuple[str, str], dict[str, Any]] = {}
+    out: dict[tuple[str, str], PairDifference] = {}
     for a, b in pairs:
         if a not in med or b not in med or med[b] <= 0:
             continue

@@ -24,13 +24,16 @@ import sys
 import sysconfig
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.errors import InvalidValueError
 from quadlog.model.flightlog import FlightLog
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 __all__ = ["find_viewer", "has_display", "record_flights", "viewer_or_error"]
 
@@ -88,7 +91,7 @@ def record_flights(
     save: str | Path | None = None,
     spawn: bool = False,
     extras: Mapping[str, Mapping[str, NDArray[np.float64]]] | None = None,
-) -> Any:
+) -> rr.RecordingStream:
     """Log ``flights`` (name -> FlightLog) to a rerun recording; save to ``save`` (.rrd) or
     spawn the viewer (:func:`find_viewer`; a user error without a display or a viewer).
     ``extras`` (name -> columns on the log's time base): series that are undefined on some

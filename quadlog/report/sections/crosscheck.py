@@ -4,19 +4,52 @@ verdict per pair and component (:mod:`quadlog.workflows.crosscheck` computes the
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Protocol
 
 if TYPE_CHECKING:
     from quadlog.report.sections.section import Section
 
-__all__ = ["cross_check_section"]
+__all__ = ["CheckLike", "SourceLike", "cross_check_section"]
+
+
+class SourceLike(Protocol):
+    """What is read of one wind estimate (:class:`~quadlog.workflows.crosscheck.WindSource`):
+    per component the value and 95 % half-width (NED, m/s), how it was found, or why not."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def value(self) -> Sequence[float | None]: ...
+    @property
+    def half_width(self) -> Sequence[float | None]: ...
+    @property
+    def how(self) -> str: ...
+    @property
+    def missing(self) -> str | None: ...
+
+
+class CheckLike(Protocol):
+    """What is read of one verdict (:class:`~quadlog.workflows.crosscheck.CrossCheck`)."""
+
+    @property
+    def a(self) -> str: ...
+    @property
+    def b(self) -> str: ...
+    @property
+    def component(self) -> str: ...
+    @property
+    def agree(self) -> bool: ...
+    @property
+    def verdict(self) -> str: ...
+    @property
+    def causes(self) -> Sequence[str]: ...
 
 
 def _num(x: float | None) -> str:
     return "-" if x is None else f"{x:+.2f}"
 
 
-def cross_check_section(sources: Sequence[Any], checks: Sequence[Any]) -> Section:
+def cross_check_section(sources: Sequence[SourceLike], checks: Sequence[CheckLike]) -> Section:
     """``sources``: :class:`~quadlog.workflows.crosscheck.WindSource`-like objects (``name``,
     ``value``, ``half_width``, ``how``, ``missing``); ``checks``: the verdicts (``a``, ``b``,
     ``component``, ``verdict``, ``causes``)."""

@@ -5,7 +5,7 @@ residuals over time and against the airspeed (arrays the caller computed)."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, SupportsFloat, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,17 +15,27 @@ from quadlog.report import figures
 if TYPE_CHECKING:
     from quadlog.report.sections.section import Section, SectionFigure
 
-__all__ = ["identification_section"]
+__all__ = ["Residuals", "identification_section"]
 
 
-def _num(x: Any, fmt: str = ".4f") -> str:
+class Residuals(TypedDict):
+    """The model's residuals of one log: ``t`` (N,), ``airspeed`` and ``residual`` (N, k) on
+    the body axes fitted, and ``used`` (N,), the samples the fit used."""
+
+    t: NDArray[np.float64]
+    airspeed: NDArray[np.float64]
+    residual: NDArray[np.float64]
+    used: NDArray[np.bool_]
+
+
+def _num(x: SupportsFloat | None, fmt: str = ".4f") -> str:
     return "-" if x is None else format(float(x), fmt)
 
 
 def identification_section(
     result: Mapping[str, Any] | None,
     reason: str | None = None,
-    residuals: Mapping[str, NDArray[Any]] | None = None,
+    residuals: Residuals | None = None,
     axes_names: Sequence[str] = ("x", "y"),
 ) -> Section:
     """The section from identify's JSON dict, or the ``reason`` it was not possible.

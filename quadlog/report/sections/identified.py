@@ -3,15 +3,25 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, TypedDict
 
 if TYPE_CHECKING:
     from quadlog.report.sections.section import Section
 
-__all__ = ["identified_d_section"]
+__all__ = ["IdentifiedDrag", "identified_d_section"]
 
 
-def identified_d_section(results: Mapping[str, Mapping[str, Any]]) -> Section:
+class IdentifiedDrag(TypedDict):
+    """One vehicle's D as a pipeline's identify stage records it (``tables/identify.json``)."""
+
+    d: list[float]
+    d_ci95: list[list[float] | None]
+    true_d: list[float]
+    scenario: str
+    warnings: list[str]
+
+
+def identified_d_section(results: Mapping[str, IdentifiedDrag]) -> Section:
     """A section from identification results by vehicle (each with ``d``, ``d_ci95``,
     ``true_d`` and ``warnings``, as a pipeline's ``tables/identify.json`` holds them)."""
     rows = []

@@ -7,7 +7,7 @@ replica with the recommended ones, and the WSO. The fit and the replicas are
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, SupportsFloat
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from quadlog.report import figures
 
 if TYPE_CHECKING:
+    from quadlog.identify.autopilot import ParamRowDict
     from quadlog.report.sections.section import Section, SectionFigure, SectionTable
 
 __all__ = ["tuning_section", "tuning_table_rows"]
@@ -22,11 +23,11 @@ __all__ = ["tuning_section", "tuning_table_rows"]
 HEADING = "Autopilot tuning"
 
 
-def _fmt(x: Any) -> str:
+def _fmt(x: SupportsFloat | None) -> str:
     return "-" if x is None else f"{float(x):.4g}"
 
 
-def tuning_table_rows(recommendation: Sequence[Mapping[str, Any]]) -> list[list[str]]:
+def tuning_table_rows(recommendation: Sequence[ParamRowDict]) -> list[list[str]]:
     """The table rows of tune's rows (``name, unit, current, recommended, ci95, action,
     reason``): parameter, unit, current, recommended, 95 % interval, action, reason."""
     rows = []

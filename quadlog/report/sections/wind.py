@@ -4,7 +4,7 @@ log's wind estimates (fitted, WSO, autopilot) over time."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, SupportsFloat
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,7 +47,7 @@ def _transient_note(wind: Mapping[str, Any]) -> str:
     )
 
 
-def _vec(x: Sequence[Any] | None) -> str:
+def _vec(x: Sequence[SupportsFloat | None] | None) -> str:
     return "[" + ", ".join("-" if v is None else f"{float(v):+.2f}" for v in (x or [])) + "]"
 
 
