@@ -48,6 +48,7 @@ from quadlog.workflows.requests import IdentifyRequest
 from quadlog.workflows.tune import log_parameters
 
 if TYPE_CHECKING:
+    from quadlog.report.sections.identification import Residuals
     from quadlog.report.sections.section import LogBlock, Section
 
 __all__ = [
@@ -142,7 +143,7 @@ class LogAnalysis:
     timeline_note: str | None
     identified: dict[str, Any] | None
     identify_why: str | None
-    residuals: dict[str, Any] | None
+    residuals: Residuals | None
     residual_axes: list[str]
     replayed: ReplayResult | None
     replay_why: str | None
@@ -249,7 +250,7 @@ def analyse_log(
         note = f"no selection timeline: {err}"
     result: dict[str, Any] | None = None
     why = None
-    residuals = None
+    residuals: Residuals | None = None
     axes_names: list[str] = []
     try:
         result = run_identify([log], request).to_dict()
