@@ -45,6 +45,8 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
+    from quadlog.io.containers._rosfast import Program, Walked
+
 __all__ = [
     "MAX_ARRAY",
     "DecodeError",
@@ -365,7 +367,7 @@ def _attr(name: str) -> str:
     return f"{name}_" if keyword.iskeyword(name) else name
 
 
-def _column(values: list[Any], dtype: type[np.generic]) -> NDArray[np.generic]:
+def _column(values: list[object], dtype: type[np.generic]) -> NDArray[np.generic]:
     try:
         return np.array(values, dtype=dtype)
     except (OverflowError, ValueError, TypeError):
@@ -375,7 +377,7 @@ def _column(values: list[Any], dtype: type[np.generic]) -> NDArray[np.generic]:
 def _flatten(
     store: Typestore,
     fields: Sequence[tuple[str, Any]],
-    objs: list[Any],
+    objs: list[object],
     prefix: str,
     out: dict[str, NDArray[np.generic]],
     skipped: list[str],
@@ -583,10 +585,10 @@ def decode_fast(
 
 def _checked(
     resolved: _Resolved,
-    prog: Any,
-    walked: Any,
+    prog: Program,
+    walked: Walked | None,
     idx: Sequence[int],
-    objs: list[Any],
+    objs: list[object],
     fields: Sequence[str] | None,
 ) -> Decoded | None:
     """The compiled result when it matches rosbags on the sampled messages, else None."""
@@ -630,7 +632,7 @@ class StreamDecoder:
         self.prog: Any = None
         self.runner: Any = None
 
-    def _deser(self, payload: bytes) -> Any:
+    def _deser(self, payload: bytes) -> object:
         store = self.resolved.store
         deser = store.deserialize_cdr if self.kind == "cdr" else store.deserialize_ros1
         return deser(payload, self.resolved.root)
@@ -760,7 +762,7 @@ def _json_dotted(
         _json_scalars(vals, prefix, out, sk)
 
 
-def _json_stamp(header: Any) -> int | None:
+def _json_stamp(header: object) -> int | None:
     if not isinstance(header, dict) or not isinstance(header.get("stamp"), dict):
         return None
     stamp = header["stamp"]

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 from quadlog.core.jit import CACHE  # first: it settles numba's cache folder, read on import
 
@@ -93,6 +93,13 @@ class Program:
     max_sequence: int
 
 
+class _Items(Protocol):
+    """A message field's array or sequence value (a list, or a numpy array)."""
+
+    def __len__(self) -> int: ...
+    def __getitem__(self, i: int, /) -> object: ...
+
+
 def _align(desc: Any, store: Typestore) -> int:
     node, detail = desc
     if node == _BASE:
@@ -155,7 +162,9 @@ class _Builder:
         self.columns.append((name, s, seq))
         return s
 
-    def fields(self, fields: Sequence[tuple[str, Any]], obj: Any, prefix: str, top: bool) -> None:
+    def fields(
+        self, fields: Sequence[tuple[str, Any]], obj: object, prefix: str, top: bool
+    ) -> None:
         """Ops for a message's fields (rosbags: every generated function starts aligned 8)."""
         aligned = 8
         items = list(fields)
@@ -183,7 +192,7 @@ class _Builder:
                     self.op(OP_ALIGN, nxt)
                     aligned = nxt
 
-    def header(self, value: Any) -> None:
+    def header(self, value: object) -> None:
         """std_msgs/Header: stamp into slots 0 and 1, frame_id noted, the rest stepped over."""
         hdr = self.store.fielddefs[HEADER_TYPE][1]
         names = [f for f, _ in hdr]
@@ -238,7 +247,7 @@ class _Builder:
         dtype: np.dtype[Any] = np.dtype(getattr(np, ndtype(typ)))
         return dtype
 
-    def array(self, detail: Any, value: Any, name: str) -> int:
+    def array(self, detail: Any, value: _Items, name: str) -> int:
         inner, k = detail
         if inner[0] == _BASE:
             typ = inner[1][0]
@@ -279,7 +288,7 @@ class _Builder:
             self.skipped.append((name, -1))
         return after
 
-    def sequence(self, detail: Any, value: Any, name: str) -> int:
+    def sequence(self, detail: Any, value: _Items, name: str) -> int:
         inner = detail[0]
         k = len(value)
         aligned = 4

@@ -10,7 +10,7 @@ import struct
 from collections import defaultdict
 from collections.abc import Collection
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from quadlog.io.containers._decode import (
     RawMessages,
@@ -34,6 +34,9 @@ from quadlog.io.containers._roscommon import (
 )
 from quadlog.io.errors import LogReadError
 from quadlog.io.raw import RawLog
+
+if TYPE_CHECKING:
+    from rosbags.rosbag1 import Reader
 
 __all__ = ["STRING_TYPE", "read_bag", "scan_bag", "string_data"]
 
@@ -81,7 +84,7 @@ def string_data(data: bytes | memoryview) -> str:
     return str(msg.data)
 
 
-def _texts(reader: Any, texts: Collection[str]) -> dict[str, str]:
+def _texts(reader: Reader, texts: Collection[str]) -> dict[str, str]:
     """The first ``std_msgs/String`` of each topic in ``texts`` the bag has, by topic; a topic
     of another type is refused (ReadError)."""
     singles = [c for c in reader.connections if c.topic in texts]

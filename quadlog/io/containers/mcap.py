@@ -23,7 +23,7 @@ import zlib
 from collections import Counter, defaultdict, deque
 from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -136,6 +136,8 @@ class _ChunkIndex:
 
 
 _Part = tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]
+JobT = TypeVar("JobT")
+"""One job of :func:`_ordered_map`."""
 
 
 def _cut(chunk: NDArray[np.uint8], pos: NDArray[np.int64], cid: int, check: bool) -> _Part:
@@ -188,7 +190,7 @@ def _compact(chunk: NDArray[np.uint8], parts: dict[int, _Part]) -> dict[int, _Pa
 
 
 def _ordered_map(
-    fn: Callable[[Any], dict[int, _Part]], jobs: list[Any]
+    fn: Callable[[JobT], dict[int, _Part]], jobs: list[JobT]
 ) -> Iterator[dict[int, _Part]]:
     """``map(fn, jobs)`` in order, on a few threads with a bounded look-ahead."""
     workers = min(4, os.cpu_count() or 1, len(jobs))

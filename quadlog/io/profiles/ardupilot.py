@@ -78,7 +78,7 @@ PX4 profile's ``rates``/``dropped``/``interpolation``/``columns`` records.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -160,7 +160,20 @@ def _subset(s: Series, m: NDArray[np.bool_]) -> Series:
     )
 
 
-def _choose_ekf(raw: RawLog) -> dict[str, Any]:
+class EkfChoice(TypedDict):
+    """The EKF whose states the profile reads, its core and IMU, and why each."""
+
+    ekf: int
+    ekf_reason: str
+    core: int
+    core_reason: str
+    primary_switches: int
+    imu: int
+    imu_reason: str
+    messages: dict[str, str]
+
+
+def _choose_ekf(raw: RawLog) -> EkfChoice:
     p = _params(raw)
     etype = p.get("AHRS_EKF_TYPE")
     have3 = "XKF1" in raw.series and len(raw.series["XKF1"]) > 0
@@ -255,7 +268,7 @@ def sitl_wind_ned(
 
 
 def _time_base(
-    raw: RawLog, ekf: dict[str, Any]
+    raw: RawLog, ekf: EkfChoice
 ) -> tuple[NDArray[np.int64], Series, Series | None, str]:
     kf1 = _core_series(raw, ekf["messages"]["kf1"], ekf["core"])
     if kf1 is None:
@@ -431,7 +444,7 @@ def _motor_channels(p: dict[str, float]) -> list[int]:
     return [1, 2, 3, 4]
 
 
-def _motor_commands(b: SourceBuilder, p: dict[str, float], motor: dict[str, Any]) -> bool:
+def _motor_commands(b: SourceBuilder, p: dict[str, float], motor: dict[str, object]) -> bool:
     rc = b.raw.series.get("RCOU")
     if rc is None or len(rc) == 0:
         return False
@@ -481,7 +494,7 @@ def _rotor_speeds(b: SourceBuilder, raw: RawLog) -> bool:
     return bool(done)
 
 
-def _setpoints(b: SourceBuilder, raw: RawLog, ekf: dict[str, Any]) -> None:
+def _setpoints(b: SourceBuilder, raw: RawLog, ekf: EkfChoice) -> None:
     att = b.source("ATT")
     if all(
         b.raw.series.get(t) is not None and len(b.raw.series[t]) for t in ("PSCN", "PSCE", "PSCD")
@@ -555,7 +568,7 @@ def _put_setpoint(
 
 
 def _autopilot_wind(
-    b: SourceBuilder, raw: RawLog, p: dict[str, float], ekf: dict[str, Any]
+    b: SourceBuilder, raw: RawLog, p: dict[str, float], ekf: EkfChoice
 ) -> dict[str, object]:
     name = ekf["messages"]["kf2"]
     drag_on = ekf["ekf"] == 3 and any(

@@ -9,7 +9,7 @@ See :func:`ulog_to_flightlog_columns` for the time base and the source of every 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -232,7 +232,7 @@ def _first_source(
 
 def _time_base(
     raw: RawLog,
-) -> tuple[NDArray[np.int64], NDArray[np.intp], dict[str, Any], Series, Series]:
+) -> tuple[NDArray[np.int64], NDArray[np.intp], dict[str, object], Series, Series]:
     for topic in ("vehicle_local_position", "vehicle_attitude"):
         listed = raw.topic_info(topic)
         if listed is None:
@@ -830,7 +830,7 @@ def _at_rate_samples(b: SourceBuilder) -> dict[str, object]:
     return facts
 
 
-def _drag_fusion_on(params: dict[str, Any]) -> bool:
+def _drag_fusion_on(params: Mapping[str, float]) -> bool:
     ctrl = params.get("EKF2_DRAG_CTRL")
     if ctrl is not None:
         return float(ctrl) > 0
