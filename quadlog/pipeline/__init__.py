@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from quadlog.pipeline.spec import (
     PipelineError,
@@ -32,6 +32,9 @@ from quadlog.pipeline.spec import (
     load_spec,
 )
 
+if TYPE_CHECKING:
+    from quadlog.pipeline.executor import DaskClient
+
 __all__ = ["PipelineError", "find_pipeline", "run_pipeline"]
 
 
@@ -39,7 +42,7 @@ def run_pipeline(
     pipeline: str | Path,
     out: Path,
     progress: Callable[[str, int, int], None] | None = None,
-    client: Any = None,
+    client: DaskClient | None = None,
 ) -> dict[str, Any]:
     """Run a pipeline into ``out``; returns a summary (what ran, what was skipped, where).
 
@@ -110,7 +113,18 @@ def run_pipeline(
     return summary
 
 
-def _diverged_runs(out: Path) -> list[dict[str, Any]]:
+class DivergedRun(TypedDict):
+    """One simulated run of the study that diverged: which, when (s) and why."""
+
+    log: str
+    scenario: str
+    method: str
+    seed: int
+    diverged_at_s: float | None
+    divergence_cause: str | None
+
+
+def _diverged_runs(out: Path) -> list[DivergedRun]:
     """The simulated runs of the study that diverged (from its RMSE table), when and why."""
     import json
 

@@ -16,7 +16,7 @@ import contextlib
 import itertools
 import logging
 from collections.abc import Callable, Iterator, Sequence
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 from quadlog.errors import InvalidValueError
 
@@ -39,6 +39,30 @@ __all__ = [
 
 R = TypeVar("R")
 """What a job of :func:`map_jobs` gives."""
+J = TypeVar("J", bound=tuple[object, ...])
+"""A job of :func:`map_jobs`: the arguments of one call."""
+
+
+T = TypeVar("T")
+
+
+class DaskFuture(Protocol):
+    """What :func:`map_jobs` reads of a ``distributed.Future``: its key."""
+
+    @property
+    def key(self) -> object: ...
+
+
+class DaskClient(Protocol):
+    """What quadlog calls on a ``distributed.Client`` (:func:`executor` gives one)."""
+
+    def run(self, function: Callable[..., T], /) -> dict[str, T]: ...
+    def nthreads(self) -> dict[str, int]: ...
+    def map(
+        self, func: Callable[..., object], /, *iterables: Sequence[object], pure: bool = ...
+    ) -> list[DaskFuture]: ...
+    def cancel(self, futures: list[DaskFuture], /) -> object: ...
+    def close(self) -> object: ...
 
 
 class BatchError(InvalidValueError):
@@ -138,7 +162,7 @@ def executor(
         )
 
 
-def close_executor(client: Any, timeout: float = 10.0) -> None:
+def close_executor(client: DaskClient, timeout: float = 10.0) -> None:
     """Close a client from :func:`executor`. A local cluster's workers are stopped first, each
     after the task it is running (up to ``timeout`` seconds; after Ctrl-C the stage's other
     tasks are already cancelled): a worker killed mid-task would leave its output's temporary
@@ -188,7 +212,7 @@ def _worker_version() -> str:
     return software_version()
 
 
-def check_workers(client: Any, scheduler: str) -> None:
+def check_workers(client: DaskClient, scheduler: str) -> None:
     """Every worker connected now runs this quadlog version (results are only the same
     wherever they ran if the code is); a worker without quadlog, or with another version, is
     named. Workers that join later are checked by each task :func:`map_jobs` gives them."""
@@ -289,14 +313,14 @@ def _chunk_task(
 
 
 def map_jobs(
-    client: Any,
+    client: DaskClient | None,
     fn: Callable[..., R],
-    jobs: Sequence[tuple[object, ...]],
+    jobs: Sequence[J],
     tick: Callable[[str, int, int], None] = lambda _s, _i, _n: None,
     stage: str = "",
     *,
     per_task: int | None = None,
-    lost: Callable[[tuple[object, ...]], R] | None = None,
+    lost: Callable[[J], R] | None = None,
     failure: Callable[[R], str | None] | None = None,
 ) -> list[R]:
     """``[fn(*job) for job in jobs]``, in order: in this process without a client, else as

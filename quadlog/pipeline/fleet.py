@@ -9,11 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 from quadlog.errors import QuadlogError
 from quadlog.model.fleet import FleetRow
-from quadlog.pipeline.executor import BatchError, map_jobs
+from quadlog.pipeline.executor import BatchError, DaskClient, map_jobs
 from quadlog.workflows.fleet import identify_row
 from quadlog.workflows.requests import IdentifyRequest
 
@@ -61,8 +60,8 @@ def find_logs(patterns: Sequence[str], base: Path) -> list[str]:
 
 def run_batch_identify(
     paths: Sequence[str],
-    request: IdentifyRequest | Mapping[str, Any] | None = None,
-    client: Any = None,
+    request: IdentifyRequest | Mapping[str, object] | None = None,
+    client: DaskClient | None = None,
     *,
     topic_map: str | None = None,
     replay_gains: str | None = None,
@@ -89,7 +88,7 @@ def run_batch_identify(
     )
 
 
-def _lost_row(job: tuple[Any, ...]) -> FleetRow:
+def _lost_row(job: tuple[str, IdentifyRequest, str | None, str | None, str | None]) -> FleetRow:
     return FleetRow(
         log=str(job[0]),
         vehicle=job[4] if len(job) > 4 else None,

@@ -187,7 +187,7 @@ def load_spec(pipeline: str | Path) -> PipelineSpec:
         raise
 
 
-def _spec(path: Path, cfg: dict[str, Any]) -> PipelineSpec:
+def _spec(path: Path, cfg: Mapping[str, object]) -> PipelineSpec:
     _refuse_unknown(cfg, _TOP_KEYS, "load", "")
     title = cfg.get("title")
     if title is not None and not isinstance(title, str):
@@ -434,7 +434,7 @@ def check_inside(out: Path, p: Path) -> None:
         raise PipelineError("load", str(p), f"would be written outside the output {out}")
 
 
-def _table_list(cfg: dict[str, Any], key: str) -> list[dict[str, Any]]:
+def _table_list(cfg: Mapping[str, object], key: str) -> list[dict[str, Any]]:
     v = cfg.get(key, [])
     if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
         raise PipelineError("load", f"[[{key}]]", "must be an array of tables ([[" + key + "]])")
@@ -445,7 +445,7 @@ def _scenario_files(sc: Scenario) -> list[str]:
     return [str(sc.source), str(sc.vehicle.source)]
 
 
-def _identify_plan(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
+def _identify_plan(cfg: Mapping[str, object]) -> tuple[list[dict[str, Any]], list[str]]:
     from quadlog.sim import load_scenario, load_vehicle
 
     items = _table_list(cfg, "identify")
@@ -478,7 +478,7 @@ def _identify_plan(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]
 
 
 def _tests_plan(
-    cfg: dict[str, Any],
+    cfg: Mapping[str, object],
 ) -> tuple[
     list[dict[str, Any]],
     list[tuple[str, str, int]],
@@ -604,7 +604,7 @@ def _plan_entry(
             planned.add(run)
 
 
-def _wind_plan(cfg: dict[str, Any]) -> tuple[object, tuple[Scenario, int] | None, list[str]]:
+def _wind_plan(cfg: Mapping[str, object]) -> tuple[object, tuple[Scenario, int] | None, list[str]]:
     from quadlog.sim import load_scenario
 
     wind_cfg = cfg.get("wind")

@@ -12,12 +12,15 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from typing import Any, TypedDict
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from quadlog.errors import QuadlogError
 from quadlog.pipeline.executor import JobError, map_jobs
 from quadlog.pipeline.spec import IdentifyPlan, PipelineError, file_contents
 from quadlog.pipeline.state import Outcome, StageRun, error_of, stage_key, write_json
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.identified import IdentifiedDrag
 
 __all__ = ["OUTPUT", "IdentifyOutcome", "identify_item", "identify_key", "run_identify"]
 
@@ -62,16 +65,6 @@ def run_identify(plan: IdentifyPlan, run: StageRun) -> IdentifyOutcome:
     write_json(ident_file, results)
     run.state.mark("identify", k_ident)
     return IdentifyOutcome(k_ident, "ran", ident)
-
-
-class IdentifiedDrag(TypedDict):
-    """One vehicle's D as the identify stage records it (``identify.json``)."""
-
-    d: list[float]
-    d_ci95: list[list[float] | None]
-    true_d: list[float]
-    scenario: str
-    warnings: list[str]
 
 
 class IdentifyItem(TypedDict, total=False):

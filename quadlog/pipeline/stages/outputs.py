@@ -37,6 +37,7 @@ from quadlog.pipeline.state import (
 from quadlog.report.rmse import RmseRow
 
 if TYPE_CHECKING:
+    from quadlog.report.html import LogFacts
     from quadlog.report.sections.section import Section
 
 __all__ = ["OUTPUT", "log_metrics", "output_task", "outputs_key", "run_outputs"]
@@ -174,7 +175,7 @@ class LogMetrics(TypedDict, total=False):
     """What :func:`log_metrics` gives: the run's RMSE row and report facts, or its error."""
 
     row: RmseRow
-    facts: dict[str, object]
+    facts: LogFacts
     error: str
 
 

@@ -9,8 +9,8 @@ each checked to lie inside the output directory.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -76,7 +76,7 @@ def fly_and_write(
     seed: int,
     controller_d: list[float] | None,
     path: str,
-    variant: dict[str, Any] | None = None,
+    variant: Mapping[str, object] | None = None,
 ) -> str | None:
     """One simulated run written to ``path`` (a Dask task): the scenario with a sweep's
     ``variant`` settings applied (:mod:`quadlog.sim.variants`; the controllers keep
