@@ -19,7 +19,7 @@ import traceback
 import typing
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypedDict, TypeVar, Unpack
 
 import typer
 import typer.core
@@ -161,6 +161,14 @@ GroupByOpt = Annotated[
 ]
 
 
+class _OptionInfo(TypedDict, total=False):
+    """The ``typer.Option`` settings identify's options use."""
+
+    help: str
+    metavar: str
+    readable: bool
+
+
 def _identify_parameters() -> list[inspect.Parameter]:
     """identify's options, declared once: ``identify``, ``batch identify`` and ``report``
     take them all (:func:`identify_options`)."""
@@ -168,7 +176,9 @@ def _identify_parameters() -> list[inspect.Parameter]:
     d = IdentifyRequest()
     b = d.plausibility
 
-    def opt(name: str, typ: object, default: object, *decl: str, **info: Any) -> inspect.Parameter:
+    def opt(
+        name: str, typ: object, default: object, *decl: str, **info: Unpack[_OptionInfo]
+    ) -> inspect.Parameter:
         return inspect.Parameter(
             name, kw, default=default, annotation=Annotated[typ, typer.Option(*decl, **info)]
         )
