@@ -109,6 +109,8 @@ class _Counter:
             return self.count(module.aliases[name], module, seen | {key})
         if name in module.imported:
             source, original = module.imported[name]
+            if source in ("typing", "typing_extensions"):
+                return 1 if original == "Any" else 0  # ``from typing import Any as A``
             other = self.modules.get(source)
             if other is not None:
                 return self._name(original, other, seen | {key})
@@ -162,6 +164,8 @@ def test_the_count_sees_each_kind(tmp_path: Path) -> None:
         "    async def m(self, /, z: 'Payload') -> None: ...\n"
         "def clean(x: object, y: dict[str, object]) -> Literal['Any', 'a b']: ...\n"
         "def meta(x: Annotated[int, 'Any'], y: Annotated['Any', 'x']) -> None: ...\n"
+        "from typing import Any as Anything\n"
+        "def renamed(x: Anything) -> None: ...\n"
     )
     per_file = any_in_signatures(pkg)
-    assert per_file == {pkg / "sub" / "user.py": 5 + 2 + 1 + 1}
+    assert per_file == {pkg / "sub" / "user.py": 5 + 2 + 1 + 1 + 1}
