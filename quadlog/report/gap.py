@@ -26,14 +26,29 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from quadlog.report.rmse import RmseGroup, RmseRow, pairwise_differences
 
 if TYPE_CHECKING:
     from quadlog.report.sections.section import Section
 
-__all__ = ["gap_section", "paper_gap", "settings_label"]
+__all__ = ["GapClosest", "gap_section", "paper_gap", "settings_label"]
+
+
+class GapClosest(TypedDict):
+    """The combinations closest to the paper for one set of tests (``paper_gap``'s
+    ``closest``): in magnitude (with its factor) and in ordering (agreed, contradicted, of
+    how many), and the combinations left out (a run diverged)."""
+
+    tests: list[str]
+    by_magnitude: str
+    by_magnitude_factor: float
+    by_ordering: str
+    by_ordering_agreed: int
+    by_ordering_contradicted: int
+    orderings_total: int
+    left_out: list[str]
 
 
 def settings_label(settings: Mapping[str, object]) -> str:
@@ -157,7 +172,7 @@ def paper_gap(
         c["factor"] = math.exp(sum(abs(x) for x in logs) / len(logs)) if logs else None
         table.append(c)
     table.sort(key=lambda c: (c["tests"], c["factor"] if c["factor"] is not None else math.inf))
-    closest = []
+    closest: list[GapClosest] = []
     for tests in sorted({tuple(c["tests"]) for c in table}):
         # only combinations that flew every method of every test compete: a test whose runs
         # diverged would otherwise be scored on the methods that happened to survive
