@@ -15,6 +15,7 @@ from quadlog.cli._app import out_console, warn
 if TYPE_CHECKING:
     from quadlog.identify import IdentifyResult
     from quadlog.model.fleet import DriftFlag, FleetRow
+    from quadlog.pipeline import PipelineSummary
     from quadlog.replay.results import DragFusionEstimate, WindEstimate
     from quadlog.replay.whatif import WhatIf
     from quadlog.report.rmse import RmseTable
@@ -442,7 +443,7 @@ def render_batch(rows: Sequence[FleetRow], drift: Sequence[DriftFlag], title: st
             say(Text.assemble(("drift: ", "yellow"), f"{d_.vehicle} {d_.log}: {d_.detail}"))
 
 
-def render_pipeline(summary: dict[str, Any]) -> None:
+def render_pipeline(summary: PipelineSummary) -> None:
     ran = ", ".join(summary["ran"]) or "nothing (all stages up to date)"
     say(f"stages run: {ran}")
     if summary["skipped"]:

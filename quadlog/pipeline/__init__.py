@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypedDict
+from typing import TYPE_CHECKING, NotRequired, TypedDict
 
 from quadlog.pipeline.spec import (
     PipelineError,
@@ -34,8 +34,9 @@ from quadlog.pipeline.spec import (
 
 if TYPE_CHECKING:
     from quadlog.pipeline.executor import DaskClient
+    from quadlog.report.gap import GapClosest
 
-__all__ = ["PipelineError", "find_pipeline", "run_pipeline"]
+__all__ = ["PipelineError", "PipelineSummary", "find_pipeline", "run_pipeline"]
 
 
 def run_pipeline(
@@ -43,7 +44,7 @@ def run_pipeline(
     out: Path,
     progress: Callable[[str, int, int], None] | None = None,
     client: DaskClient | None = None,
-) -> dict[str, Any]:
+) -> PipelineSummary:
     """Run a pipeline into ``out``; returns a summary (what ran, what was skipped, where).
 
     With a Dask ``client`` every run and every log is a Dask task; the results (files) are
@@ -67,7 +68,7 @@ def run_pipeline(
             "load", str(out), f"cannot create the output directory: {err.strerror}"
         ) from None
     check_output_folder(out)
-    summary: dict[str, Any] = {
+    summary: PipelineSummary = {
         "pipeline": str(spec.path),
         "output": str(out),
         "ran": [],
@@ -111,6 +112,30 @@ def run_pipeline(
             "closest": json.loads(gap.read_text())["closest"],
         }
     return summary
+
+
+class PaperGapBrief(TypedDict):
+    """A sweep's verdict in short: the paper-gap table's path and its closest combinations."""
+
+    table: str
+    closest: list[GapClosest]
+
+
+class PipelineSummary(TypedDict):
+    """What :func:`run_pipeline` returns: the pipeline and output, the stages that ran and
+    were skipped, seconds per stage; after the run the report, the fleet table, the D
+    identified per vehicle, the runs that diverged and (a sweep) the paper's gap."""
+
+    pipeline: str
+    output: str
+    ran: list[str]
+    skipped: list[str]
+    seconds: dict[str, float]
+    fleet: NotRequired[str]
+    report: NotRequired[str]
+    identified_d: NotRequired[dict[str, list[float]]]
+    diverged: NotRequired[list[DivergedRun]]
+    paper_gap: NotRequired[PaperGapBrief]
 
 
 class DivergedRun(TypedDict):

@@ -12,7 +12,7 @@ import hashlib
 import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -98,7 +98,7 @@ class Outcome:
     table)."""
 
     key: str
-    status: str | None
+    status: Literal["ran", "skipped"] | None
 
 
 def error_of(result: Mapping[str, object]) -> str | None:

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from quadlog.cli import app
-from quadlog.pipeline import PipelineError, run_pipeline
+from quadlog.pipeline import PipelineError, PipelineSummary, run_pipeline
 from quadlog.report.figures import method_label
 from quadlog.sim.scenario import Scenario
 
@@ -39,7 +39,7 @@ def mini(tmp_path: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def mini_study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+def mini_study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, PipelineSummary]:
     """The mini study run once for the module: its folder (``mini.toml`` and the output
     ``study/``, not to be changed) and the run's summary."""
     d = tmp_path_factory.mktemp("mini")
@@ -49,7 +49,7 @@ def mini_study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str
 
 
 @pytest.fixture
-def mini_done(mini_study: tuple[Path, dict[str, Any]], tmp_path: Path) -> Path:
+def mini_done(mini_study: tuple[Path, PipelineSummary], tmp_path: Path) -> Path:
     """``mini.toml`` beside ``study/``, the output of a finished run of it (a copy of the
     module's run, as a run in this folder leaves it: its state holds no path)."""
     import shutil
@@ -58,7 +58,7 @@ def mini_done(mini_study: tuple[Path, dict[str, Any]], tmp_path: Path) -> Path:
     return tmp_path / "mini.toml"
 
 
-def test_study_outputs_and_numbers_agree(mini_study: tuple[Path, dict[str, Any]]) -> None:
+def test_study_outputs_and_numbers_agree(mini_study: tuple[Path, PipelineSummary]) -> None:
     out = mini_study[0] / "study"
     s = mini_study[1]
     assert s["ran"] == ["identify", "tests", "wind", "outputs"]
@@ -139,7 +139,7 @@ def test_failing_input_names_the_stage_and_keeps_finished_outputs(tmp_path: Path
 
 
 def test_report_shows_the_identification_with_intervals(
-    mini_study: tuple[Path, dict[str, Any]],
+    mini_study: tuple[Path, PipelineSummary],
 ) -> None:
     out = mini_study[0] / "study"
     html = (out / "report.html").read_text()
