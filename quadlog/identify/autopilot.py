@@ -65,7 +65,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, TypedDict
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -611,47 +611,6 @@ def fit_autopilot_model(
     )
 
 
-class ParamRowDict(TypedDict):
-    """:meth:`ParamRow.to_dict`: one parameter of ``tune``'s JSON."""
-
-    name: str
-    unit: str
-    current: float | None
-    recommended: float | None
-    ci95: list[float] | None
-    action: str
-    reason: str
-    raw: float | None
-
-
-class TuneModelDict(TypedDict):
-    """The ``model`` of ``tune``'s JSON: the fitted terms, density, fit quality, winds."""
-
-    terms_on: dict[str, bool]
-    terms_dropped: list[str]
-    density: float
-    density_kind: str
-    r2: list[float]
-    rmse: list[float]
-    n_samples: int
-    wind: list[tuple[float, float] | None] | None
-    uncertainty: str
-    bandwidth_samples: int
-
-
-class TuneDict(TypedDict):
-    """:meth:`TuneResult.to_dict`: ``tune``'s JSON (DESIGN.md section 5)."""
-
-    autopilot: str
-    estimator: str
-    estimator_model: str
-    air_density_kg_m3: float
-    parameters: list[ParamRowDict]
-    model: TuneModelDict
-    warnings: list[str]
-    sources: list[str]
-
-
 @dataclasses.dataclass(frozen=True)
 class ParamRow:
     """One parameter: its current value (None: unknown), the recommendation (None: keep the
@@ -666,7 +625,7 @@ class ParamRow:
     reason: str
     raw: float | None = None  # the fitted figure when it is not recommended
 
-    def to_dict(self) -> ParamRowDict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "name": self.name,
             "unit": self.unit,
@@ -842,7 +801,7 @@ class TuneResult:
 
         return pd.DataFrame([r.to_dict() for r in self.rows])
 
-    def to_dict(self) -> TuneDict:
+    def to_dict(self) -> dict[str, Any]:
         f = self.fit
         winds = [f.wind(k) for k in range(len(f.log_names))]
         return {

@@ -14,8 +14,6 @@ from typing import TYPE_CHECKING, Any, overload
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
 
-    from quadlog.identify.autopilot import ParamRowDict
-
 __all__ = [
     "AdaptiveEstimate",
     "AutopilotWind",
@@ -254,7 +252,7 @@ class RecommendedReplica:
 
     estimator: str  # ekf2, ecl or ekf3: the model the fit and the run used
     parameters: dict[str, float]
-    recommendation: list[ParamRowDict]
+    recommendation: list[dict[str, Any]]
     notes: list[str]
     estimate: DragFusionEstimate
 

@@ -130,7 +130,7 @@ class TuneAnswer:
         return text
 
     def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = dict(self.result.to_dict())
+        d = self.result.to_dict()
         d["current_from"] = self.current_from
         d["summary"] = self.summary
         d["param_set"] = self.param_set()

@@ -15,7 +15,6 @@ from numpy.typing import NDArray
 from quadlog.report import figures
 
 if TYPE_CHECKING:
-    from quadlog.identify.autopilot import ParamRowDict
     from quadlog.report.sections.section import Section, SectionFigure, SectionTable
 
 __all__ = ["tuning_section", "tuning_table_rows"]
@@ -27,7 +26,7 @@ def _fmt(x: SupportsFloat | None) -> str:
     return "-" if x is None else f"{float(x):.4g}"
 
 
-def tuning_table_rows(recommendation: Sequence[ParamRowDict]) -> list[list[str]]:
+def tuning_table_rows(recommendation: Sequence[Mapping[str, Any]]) -> list[list[str]]:
     """The table rows of tune's rows (``name, unit, current, recommended, ci95, action,
     reason``): parameter, unit, current, recommended, 95 % interval, action, reason."""
     rows = []
