@@ -13,7 +13,7 @@ import math
 import os
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -135,7 +135,7 @@ def read_drag_model(
     return dataclasses.replace(m, tied=tuple(tied)), thr_in, mass_f, name
 
 
-def _parse_model(p: Path, tab: dict[str, Any], form: str | None) -> tuple[DragModel, str | None]:
+def _parse_model(p: Path, tab: dict[str, object], form: str | None) -> tuple[DragModel, str | None]:
     """One model table of ``vehicle.toml`` (``[model]`` or a tied form's) and its thrust
     input column."""
     f = tab.get("form")
@@ -271,7 +271,7 @@ def _parse_model(p: Path, tab: dict[str, Any], form: str | None) -> tuple[DragMo
         theta_names=list(names),
         cov=cov,
         airspeed_range=(rng[0], rng[1]),
-        n_samples=int(tab.get("n_samples", 0)),
+        n_samples=int(ns) if isinstance(ns := tab.get("n_samples", 0), (int, float)) else 0,
         thrust_map=tmap,
         thrust_airspeed=k_tu,
         lift=lift,
@@ -286,7 +286,16 @@ def _parse_model(p: Path, tab: dict[str, Any], form: str | None) -> tuple[DragMo
     return m, thr_in if isinstance(thr_in, str) else None
 
 
-def _groups(p: Path, tab: dict[str, object], n_flights: int, names: list[str]) -> dict[str, Any]:
+class OffsetGroups(TypedDict, total=False):
+    """:class:`DragModel`'s offset-group fields as a ``vehicle.toml`` gives them."""
+
+    offset_groups: tuple[str, ...]
+    group_offsets: NDArray[np.float64]
+    flight_groups: tuple[str, ...]
+    offset_scatter: NDArray[np.float64]
+
+
+def _groups(p: Path, tab: dict[str, object], n_flights: int, names: list[str]) -> OffsetGroups:
     """The offset groups of a ``vehicle.toml`` (``offset_mode = "group"``) as
     :class:`DragModel`'s fields; none for per-flight offsets (every older file)."""
     mode = tab.get("offset_mode", "per-flight")

@@ -31,6 +31,7 @@ from quadlog.report.decimate import (
 )
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from quadlog.identify.run import IdentifyResult
@@ -84,7 +85,7 @@ METHOD_LABELS = {
 }
 
 
-def _figure(w: float, h: float, rows: int = 1, cols: int = 1) -> tuple[Figure, NDArray[Any]]:
+def _figure(w: float, h: float, rows: int = 1, cols: int = 1) -> tuple[Figure, NDArray[np.generic]]:
     from matplotlib import rc_context
     from matplotlib.figure import Figure
 
@@ -135,7 +136,7 @@ def svg_note(svg: str | None) -> str | None:
     return None if m is None else html.unescape(m.group(1))
 
 
-def captioned(svg: str, caption: str) -> dict[str, str]:
+def captioned(svg: str | None, caption: str) -> dict[str, object]:
     """A report figure: the SVG and its caption, with the decimation sentence of the SVG."""
     note = svg_note(svg)
     return {"svg": svg, "caption": f"{caption} {note}".strip() if note else caption}
@@ -251,7 +252,7 @@ def _yerr(
     return np.array([lo, hi], dtype=np.float64)
 
 
-def _legend_outside(ax: Any) -> None:
+def _legend_outside(ax: Axes) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 

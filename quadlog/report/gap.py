@@ -26,14 +26,32 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from quadlog.report.rmse import RmseGroup, RmseRow, pairwise_differences
 
-__all__ = ["gap_section", "paper_gap", "settings_label"]
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section
+
+__all__ = ["GapClosest", "gap_section", "paper_gap", "settings_label"]
 
 
-def settings_label(settings: Mapping[str, Any]) -> str:
+class GapClosest(TypedDict):
+    """The combinations closest to the paper for one set of tests (``paper_gap``'s
+    ``closest``): in magnitude (with its factor) and in ordering (agreed, contradicted, of
+    how many), and the combinations left out (a run diverged)."""
+
+    tests: list[str]
+    by_magnitude: str
+    by_magnitude_factor: float
+    by_ordering: str
+    by_ordering_agreed: int
+    by_ordering_contradicted: int
+    orderings_total: int
+    left_out: list[str]
+
+
+def settings_label(settings: Mapping[str, object]) -> str:
     """The settings in one short line (``as written`` when a scenario is flown unchanged)."""
     if not settings:
         return "as written"
@@ -44,7 +62,7 @@ def settings_label(settings: Mapping[str, Any]) -> str:
 
 def _group_gap(
     members: Sequence[RmseRow], medians: Mapping[str, float], paper: Mapping[str, float]
-) -> dict[str, Any]:
+) -> dict[str, object]:
     flown = {r.method for r in members}  # a method not planned here is not judged
     ordered = [m for m in paper if paper[m] > 0 and m in flown]
     methods = [m for m in ordered if medians.get(m) is not None and medians[m] > 0]
@@ -154,7 +172,7 @@ def paper_gap(
         c["factor"] = math.exp(sum(abs(x) for x in logs) / len(logs)) if logs else None
         table.append(c)
     table.sort(key=lambda c: (c["tests"], c["factor"] if c["factor"] is not None else math.inf))
-    closest = []
+    closest: list[GapClosest] = []
     for tests in sorted({tuple(c["tests"]) for c in table}):
         # only combinations that flew every method of every test compete: a test whose runs
         # diverged would otherwise be scored on the methods that happened to survive
@@ -196,7 +214,7 @@ def paper_gap(
     }
 
 
-def gap_section(gap: Mapping[str, Any]) -> dict[str, Any]:
+def gap_section(gap: Mapping[str, Any]) -> Section:
     """A report section (see :mod:`quadlog.report.sections`) of :func:`paper_gap`'s result:
     one row per combination, the closest ones in the notes, and for each closest combination
     its orderings with their intervals."""

@@ -15,7 +15,7 @@ import threading
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from quadlog.model.flightlog import FlightLog
 from quadlog.report import figures
 from quadlog.report.claims import bootstrap_text, improvement_text, summary_line
 from quadlog.report.rmse import RmseRow, RmseTable, log_row, table_from_rows
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import LogBlock, Section
 
 __all__ = [
     "FigureJob",
@@ -123,7 +126,16 @@ def prefetch(paths: Sequence[str | os.PathLike[str]]) -> None:
     ).start()
 
 
-def log_facts(log: FlightLog) -> dict[str, Any]:
+class LogFacts(TypedDict):
+    """What the report lists about one input (:func:`log_facts`)."""
+
+    path: str
+    sha256: str
+    size: int | str
+    warnings: list[str]
+
+
+def log_facts(log: FlightLog) -> LogFacts:
     """What the report lists about one input: its path, SHA-256, size and reader warnings."""
     digest, size = _sha256(log.source)
     return {
@@ -138,9 +150,9 @@ def build_report(
     logs: Sequence[FlightLog],
     title: str = "quadlog report",
     group_by: str = "scenario",
-    settings: dict[str, Any] | None = None,
-    extra_sections: Sequence[dict[str, Any]] = (),
-    log_blocks: Sequence[dict[str, Any]] = (),
+    settings: Mapping[str, object] | None = None,
+    extra_sections: Sequence[Section] = (),
+    log_blocks: Sequence[LogBlock] = (),
     papers: Mapping[str, Mapping[str, float]] | None = None,
 ) -> str:
     """The report as one HTML string; ``papers``: the paper's RMSE per group, shown beside the
@@ -162,9 +174,9 @@ def build_report(
     )
 
 
-def _block(sec: dict[str, Any]) -> dict[str, Any]:
+def _block(sec: Section) -> dict[str, object]:
     """A section dict as the template shows it (one ``figures`` list, ``missing`` or not)."""
-    figs = [
+    figs: list[dict[str, object]] = [
         {**f, **figures.captioned(f["svg"], f.get("caption", ""))} for f in sec.get("figures") or []
     ]
     if sec.get("svg"):
@@ -317,17 +329,17 @@ def _improvement_class(imp: float | None, distinguishable: bool | None) -> str:
 
 def build_report_from_rows(
     rows: Sequence[RmseRow],
-    facts: Sequence[dict[str, Any]],
+    facts: Sequence[LogFacts],
     load: Callable[[str], FlightLog | None],
     title: str = "quadlog report",
     group_by: str = "scenario",
-    settings: dict[str, Any] | None = None,
-    extra_sections: Sequence[dict[str, Any]] = (),
+    settings: Mapping[str, object] | None = None,
+    extra_sections: Sequence[Section] = (),
     *,
     papers: Mapping[str, Mapping[str, float]] | None = None,
     titles: Mapping[str, str] | None = None,
     svgs: Mapping[str, str | None] | None = None,
-    log_blocks: Sequence[dict[str, Any]] = (),
+    log_blocks: Sequence[LogBlock] = (),
 ) -> str:
     """The report from per-log rows (``log_row``) and facts (``log_facts``), computed wherever
     the logs are (Dask workers in a pipeline). ``svgs`` are the :func:`figure_jobs` figures

@@ -85,7 +85,7 @@ PX4 profile's ``rates``/``dropped``/``interpolation``/``columns`` records.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -167,7 +167,20 @@ def _subset(s: Series, m: NDArray[np.bool_]) -> Series:
     )
 
 
-def _choose_ekf(raw: RawLog) -> dict[str, Any]:
+class EkfChoice(TypedDict):
+    """The EKF whose states the profile reads, its core and IMU, and why each."""
+
+    ekf: int
+    ekf_reason: str
+    core: int
+    core_reason: str
+    primary_switches: int
+    imu: int
+    imu_reason: str
+    messages: dict[str, str]
+
+
+def _choose_ekf(raw: RawLog) -> EkfChoice:
     p = _params(raw)
     etype = p.get("AHRS_EKF_TYPE")
     have3 = "XKF1" in raw.series and len(raw.series["XKF1"]) > 0
@@ -262,7 +275,7 @@ def sitl_wind_ned(
 
 
 def _time_base(
-    raw: RawLog, ekf: dict[str, Any]
+    raw: RawLog, ekf: EkfChoice
 ) -> tuple[NDArray[np.int64], Series, Series | None, str]:
     kf1 = _core_series(raw, ekf["messages"]["kf1"], ekf["core"])
     if kf1 is None:
@@ -500,7 +513,7 @@ def _drag_samples(b: SourceBuilder, imu: Series, p: dict[str, float]) -> dict[st
     }
 
 
-def _ekf_accel_bias(b: SourceBuilder, raw: RawLog, ekf: dict[str, Any]) -> None:
+def _ekf_accel_bias(b: SourceBuilder, raw: RawLog, ekf: EkfChoice) -> None:
     """``acc_bias_x/y/z`` (m/s^2, FRD): EKF3's accelerometer bias, ``XKF2.AX/AY/AZ`` of the
     primary core (``getAccelBias``: ``accel_bias / dtEkfAvg``, logged in 0.01 m/s^2), linear.
     EKF2 logs only ``NKF2.AZbias``: no horizontal bias, the group is left out."""
@@ -543,7 +556,7 @@ def _land_state(b: SourceBuilder, raw: RawLog) -> dict[str, Any]:
     }
 
 
-def _motor_model(p: dict[str, float]) -> dict[str, Any]:
+def _motor_model(p: dict[str, float]) -> dict[str, object]:
     keys = ("MOT_THST_HOVER", "MOT_THST_EXPO", "MOT_SPIN_ARM", "MOT_SPIN_MIN", "MOT_SPIN_MAX",
             "MOT_PWM_MIN", "MOT_PWM_MAX", "MOT_HOVER_LEARN", "MOT_BAT_VOLT_MAX")  # fmt: skip
     out: dict[str, Any] = {k: p[k] for k in keys if k in p}
@@ -564,7 +577,7 @@ def _motor_channels(p: dict[str, float]) -> list[int]:
     return [1, 2, 3, 4]
 
 
-def _motor_commands(b: SourceBuilder, p: dict[str, float], motor: dict[str, Any]) -> bool:
+def _motor_commands(b: SourceBuilder, p: dict[str, float], motor: dict[str, object]) -> bool:
     rc = b.raw.series.get("RCOU")
     if rc is None or len(rc) == 0:
         return False
@@ -614,7 +627,7 @@ def _rotor_speeds(b: SourceBuilder, raw: RawLog) -> bool:
     return bool(done)
 
 
-def _setpoints(b: SourceBuilder, raw: RawLog, ekf: dict[str, Any]) -> None:
+def _setpoints(b: SourceBuilder, raw: RawLog, ekf: EkfChoice) -> None:
     att = b.source("ATT")
     if all(
         b.raw.series.get(t) is not None and len(b.raw.series[t]) for t in ("PSCN", "PSCE", "PSCD")
@@ -688,8 +701,8 @@ def _put_setpoint(
 
 
 def _autopilot_wind(
-    b: SourceBuilder, raw: RawLog, p: dict[str, float], ekf: dict[str, Any]
-) -> dict[str, Any]:
+    b: SourceBuilder, raw: RawLog, p: dict[str, float], ekf: EkfChoice
+) -> dict[str, object]:
     name = ekf["messages"]["kf2"]
     drag_on = ekf["ekf"] == 3 and any(
         p.get(k, 0.0) > 0 for k in ("EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y", "EK3_DRAG_MCOEF")
@@ -726,7 +739,7 @@ def _autopilot_wind(
             "drag_fusion": drag_on, "airspeed_sensor": airspeed}  # fmt: skip
 
 
-def _air_density(b: SourceBuilder, raw: RawLog) -> dict[str, Any] | None:
+def _air_density(b: SourceBuilder, raw: RawLog) -> dict[str, object] | None:
     baro = raw.series.get("BARO")
     if baro is None or len(baro) == 0 or not {"Press", "Temp"} <= set(baro.fields):
         b.dropped["air_density"] = "BARO Press/Temp not logged"
@@ -743,7 +756,7 @@ def _air_density(b: SourceBuilder, raw: RawLog) -> dict[str, Any] | None:
             "source": b.sources["air_density"]}  # fmt: skip
 
 
-def _truth(b: SourceBuilder, raw: RawLog, p: dict[str, float]) -> dict[str, Any] | None:
+def _truth(b: SourceBuilder, raw: RawLog, p: dict[str, float]) -> dict[str, object] | None:
     if not raw.metadata.get("is_simulation"):
         return None
     sim2 = b.source("SIM2")
