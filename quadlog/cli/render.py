@@ -317,7 +317,7 @@ def _render_model_wind(d: dict[str, Any]) -> None:
             _render_height_bands(prof, f" {srcs[k]}" if isinstance(wbh, list) else "")
 
 
-def _what_to_fly(w: Any) -> None:
+def _what_to_fly(w: object) -> None:
     """The ``what_to_fly`` of an answer: the plan command, and what to replace in it."""
     if isinstance(w, dict) and w.get("command"):
         say(f"what to fly: {w['command']}")

@@ -829,9 +829,9 @@ class ModelWind:
     # per log: the wind with the chosen form and each tied one (fits[i] is forms[i].fit)
     forms: list[FormsWind] = dataclasses.field(default_factory=list)
     # per log: the wind per height band (quadlog.identify.gradient), or why there is none
-    by_height: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    by_height: list[dict[str, object]] = dataclasses.field(default_factory=list)
 
-    def _forms(self, fw: FormsWind | None, k: int) -> dict[str, Any] | None:
+    def _forms(self, fw: FormsWind | None, k: int) -> dict[str, object] | None:
         """Window ``k``'s winds with the forms tied with the chosen one, and the chosen
         form's own interval before it was widened to cover theirs."""
         if fw is None or not fw.tied:
@@ -839,7 +839,7 @@ class ModelWind:
         nc = fw.own.components
         b = self.bounds
 
-        def one(wf: WindFit) -> dict[str, Any] | None:
+        def one(wf: WindFit) -> dict[str, object] | None:
             ci = wf.ci95()[k]
             w = wf.wind[k]
             if math.hypot(w[0], w[1]) > b.max_wind_horizontal or abs(w[2]) > b.max_wind_vertical:
@@ -1256,7 +1256,9 @@ def wind_with_model(
     )
 
 
-def _height_profile(lg: FlightLog, view: DragModel, d: ModelData, whole: WindFit) -> dict[str, Any]:
+def _height_profile(
+    lg: FlightLog, view: DragModel, d: ModelData, whole: WindFit
+) -> dict[str, object]:
     """The wind per height band of one flight with the calibrated model held (each band's
     samples fitted as a flight of their own, the calibration's uncertainty propagated as for
     the whole flight; the bands are not judged by the calibrated-range gate), or why there are

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
@@ -757,17 +757,17 @@ def _excitation(
     return exc
 
 
-def _bands_as_wind(prof: dict[str, Any], wind: list[float | None]) -> dict[str, Any]:
+def _bands_as_wind(prof: Mapping[str, object], wind: list[float | None]) -> Mapping[str, object]:
     """A log's wind per height band as its constant wind is reported: none where that wind is
     not determined horizontally, no vertical component where its vertical one is not."""
-    if "bands" not in prof:
+    rows = prof.get("bands")
+    if not isinstance(rows, list):
         return prof
     if any(x is None for x in wind[:2]):
         return {"not_determined": "the log's constant wind is not determined: no bands"}
     if wind[2] is not None:
         return prof
-    bands = [{**b, "wind": [*b["wind"][:2], None], "ci95": [*b["ci95"][:2], None]}
-             for b in prof["bands"]]  # fmt: skip
+    bands = [{**b, "wind": [*b["wind"][:2], None], "ci95": [*b["ci95"][:2], None]} for b in rows]
     return {**prof, "bands": bands}
 
 

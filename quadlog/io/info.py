@@ -319,7 +319,7 @@ def _describe_dataflash(
     out["warnings"] += [w for w in info.get("warnings", []) if w not in out["warnings"]]
 
 
-def _describe_tlog(path: str | os.PathLike[str], raw: Any, out: dict[str, Any]) -> None:
+def _describe_tlog(path: str | os.PathLike[str], raw: RawLog, out: dict[str, Any]) -> None:
     """A telemetry log: the vehicle's messages with their rates, and whether they allow an
     identification (else the profile's one-line refusal with the rates)."""
     from quadlog.io.profiles.mavlink import (
@@ -343,7 +343,7 @@ def _describe_tlog(path: str | os.PathLike[str], raw: Any, out: dict[str, Any]) 
     out["identification"] = {"possible": True, "messages": info["messages"]}
 
 
-def _instance_rates(topics: list[dict[str, Any]], raw: Any, dur: float) -> None:
+def _instance_rates(topics: list[dict[str, Any]], raw: RawLog, dur: float) -> None:
     """For a topic logged per instance (IMU ``I``, EKF core ``C``, ``ESC.Instance``) among
     those ``raw`` read: how many instances, and the rate of each (the count over the
     instances, per second)."""

@@ -252,7 +252,7 @@ def open_log(
         meta = LogMeta(
             vehicle=f"MAVLink system {info.get('vehicle_system')}",
             mass=mass,
-            start_time_ns=int(info["start_time_ns"]),
+            start_time_ns=t0 if isinstance(t0 := info["start_time_ns"], int) else 0,
             extra={
                 "source": str(path),
                 "format": "tlog",

@@ -132,7 +132,7 @@ def variant_suffix(settings: Mapping[str, Any]) -> str:
     return "-".join(parts)
 
 
-def apply_variation(sc: Scenario, settings: Mapping[str, Any], where: str = "") -> Scenario:
+def apply_variation(sc: Scenario, settings: Mapping[str, object], where: str = "") -> Scenario:
     """``sc`` with ``settings`` applied (see the module docstring) and the variant's id."""
     if not settings:
         return sc

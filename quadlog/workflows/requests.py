@@ -130,17 +130,13 @@ def _positive(name: str, v: object) -> float:
     return float(v)
 
 
-def _wind3(name: str, w: Any) -> tuple[float, float, float]:
-    ok = (
-        isinstance(w, Sequence)
-        and not isinstance(w, str)
-        and len(w) == 3
-        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in w)
-        and all(math.isfinite(float(x)) for x in w)
-    )
-    if not ok:
+def _wind3(name: str, w: object) -> tuple[float, float, float]:
+    if not isinstance(w, Sequence) or isinstance(w, str) or len(w) != 3:
         raise InvalidValueError(name, f"expected X,Y,Z in m/s (NED), got {w!r}")
-    return (float(w[0]), float(w[1]), float(w[2]))
+    vals = [float(x) for x in w if isinstance(x, int | float) and not isinstance(x, bool)]
+    if len(vals) != 3 or not all(math.isfinite(x) for x in vals):
+        raise InvalidValueError(name, f"expected X,Y,Z in m/s (NED), got {w!r}")
+    return (vals[0], vals[1], vals[2])
 
 
 def parse_wind(text: str, name: str = "--known-wind") -> tuple[float, float, float]:

@@ -18,7 +18,8 @@ import os
 import struct
 from collections.abc import Collection
 from pathlib import Path
-from typing import Any
+from types import ModuleType
+from typing import Any, Protocol, TypedDict
 
 import numpy as np
 
@@ -61,16 +62,33 @@ def looks_like_tlog(head: bytes) -> bool:
     return True
 
 
-def _mavutil() -> Any:
+def _mavutil() -> ModuleType:
     try:
         from pymavlink import mavutil
     except ImportError:
         msg = "reading .tlog needs pymavlink: pip install 'quadlog[tlog]'"
         raise LogReadError("tlog", msg) from None
-    return mavutil
+    mod: ModuleType = mavutil
+    return mod
 
 
-def _parse(path: str | os.PathLike[str]) -> tuple[dict[str, list[Any]], dict[str, Any]]:
+class _MavMessage(Protocol):
+    """What is read of a pymavlink message."""
+
+    _timestamp: float
+
+    def get_type(self) -> str: ...
+    def get_srcSystem(self) -> int: ...
+    def get_fieldnames(self) -> list[str]: ...
+
+
+class _Facts(TypedDict):
+    systems: dict[str, int]
+    vehicle_system: int | None
+    skipped_packets: int
+
+
+def _parse(path: str | os.PathLike[str]) -> tuple[dict[str, list[_MavMessage]], _Facts]:
     """Every message of the file: per (system, type) the list of messages, and the facts."""
     mavutil = _mavutil()
     p = Path(path)
@@ -78,7 +96,7 @@ def _parse(path: str | os.PathLike[str]) -> tuple[dict[str, list[Any]], dict[str
         conn = mavutil.mavlink_connection(str(p), dialect="ardupilotmega", notimestamps=False)
     except OSError as err:
         raise LogReadError(str(path), f"cannot read: {err.strerror or err}") from None
-    by: dict[str, list[Any]] = {}
+    by: dict[str, list[_MavMessage]] = {}
     systems: dict[int, int] = {}
     bad = 0
     try:
@@ -103,7 +121,7 @@ def _parse(path: str | os.PathLike[str]) -> tuple[dict[str, list[Any]], dict[str
     finally:
         conn.close()
     vehicle = max((s for s in systems if s != _GCS_SYSTEM), key=lambda s: systems[s], default=None)
-    facts = {
+    facts: _Facts = {
         "systems": {str(k): v for k, v in sorted(systems.items())},
         "vehicle_system": vehicle,
         "skipped_packets": bad,
@@ -111,7 +129,7 @@ def _parse(path: str | os.PathLike[str]) -> tuple[dict[str, list[Any]], dict[str
     return by, facts
 
 
-def _series(kind: str, msgs: list[Any]) -> Series:
+def _series(kind: str, msgs: list[_MavMessage]) -> Series:
     stamps = np.array([round(float(m._timestamp) * 1e9) for m in msgs], dtype=np.int64)
     fields: dict[str, Any] = {}
     for name in msgs[0].get_fieldnames():
@@ -152,8 +170,8 @@ def _raw(path: str | os.PathLike[str], topics: Collection[str] | None, decode: b
         )
     if vid is None:
         warnings.append("no vehicle messages: only the ground station's own (system 255)")
-    facts["format"] = "tlog"
-    return RawLog(str(path), "tlog", infos, series, facts, warnings, start_ns=t_lo, end_ns=t_hi)
+    meta = {**facts, "format": "tlog"}
+    return RawLog(str(path), "tlog", infos, series, meta, warnings, start_ns=t_lo, end_ns=t_hi)
 
 
 def scan_tlog(path: str | os.PathLike[str]) -> RawLog:

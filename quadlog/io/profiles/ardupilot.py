@@ -453,7 +453,7 @@ parameters, so that a recommended setting can be replayed."""
 _EV_LANDED = {18: 1.0, 11: 1.0, 28: 0.0}  # LAND_COMPLETE, DISARMED -> landed; NOT_LANDED -> air
 
 
-def _drag_samples(b: SourceBuilder, imu: Series, p: dict[str, float]) -> dict[str, Any]:
+def _drag_samples(b: SourceBuilder, imu: Series, p: dict[str, float]) -> dict[str, object]:
     """``drag_acc_x/y`` (m/s^2, FRD, the raw specific force: bias not removed) and
     ``drag_acc_n``: EKF3's drag samples (:data:`EKF3_DRAG_WINDOW_S`) rebuilt from the IMU the
     primary core uses, as logged: windows of consecutive ``IMU`` samples whose summed periods
@@ -529,7 +529,7 @@ def _ekf_accel_bias(b: SourceBuilder, raw: RawLog, ekf: EkfChoice) -> None:
         b.methods["acc_bias"] += f"; XKF2 core {ekf['core']}"
 
 
-def _land_state(b: SourceBuilder, raw: RawLog) -> dict[str, Any]:
+def _land_state(b: SourceBuilder, raw: RawLog) -> dict[str, object]:
     """``landed`` (0/1): the vehicle's land detector as its events log it, ``EV.Id``
     ``LAND_COMPLETE`` (18) and ``DISARMED`` (11) landed, ``NOT_LANDED`` (28) in air (AP_Logger
     ``LogEvent``), previous-event hold, landed before the first (a vehicle starts on the

@@ -72,7 +72,7 @@ def _need(raw: RawLog) -> tuple[str, str, str]:
 
 def tlog_to_flightlog_columns(
     raw: RawLog,
-) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
+) -> tuple[dict[str, NDArray[np.float64]], dict[str, object]]:
     """FlightLog columns from a telemetry log read with (at least)
     :data:`TLOG_PROFILE_TOPICS`; raises :class:`LogReadError` (one line, with the rates) when
     the log's streams are too slow or missing."""
