@@ -9,7 +9,6 @@ import typer
 
 from quadlog.cli._app import (
     AirDensityOpt,
-    AutopilotOpt,
     JsonOpt,
     LogsArg,
     MapOpt,
@@ -26,7 +25,14 @@ __all__ = ["tune"]
 @app.command()
 def tune(
     logs: LogsArg,
-    autopilot: AutopilotOpt = Autopilot.px4,
+    autopilot: Annotated[
+        Autopilot | None,
+        typer.Option(
+            "--autopilot",
+            help="px4 (EKF2) or ardupilot (EKF3); default: the autopilot that wrote the logs "
+            "(px4 for logs no autopilot wrote).",
+        ),
+    ] = None,
     params: Annotated[
         Path | None,
         typer.Option(

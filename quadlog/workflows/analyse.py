@@ -45,7 +45,7 @@ from quadlog.workflows.crosscheck import CrossCheck, WindSource, cross_checks
 from quadlog.workflows.identify import run_identify
 from quadlog.workflows.replay import choose_gains
 from quadlog.workflows.requests import IdentifyRequest
-from quadlog.workflows.tune import log_autopilot, log_parameters
+from quadlog.workflows.tune import choose_autopilot, log_parameters
 
 if TYPE_CHECKING:
     from quadlog.report.sections.identification import Residuals
@@ -202,9 +202,10 @@ TUNED = "px4_drag"  # the replica the report tunes by default: PX4's
 
 
 def tuned_replica(log: FlightLog) -> tuple[str, str]:
-    """The drag-fusion replica the report runs on ``log`` and its autopilot: ArduPilot's for a
-    DataFlash log, else PX4's."""
-    if log_autopilot(log) == "ardupilot":
+    """The drag-fusion replica the report runs on ``log`` and its autopilot, as ``quadlog tune``
+    chooses it (:func:`quadlog.workflows.tune.choose_autopilot`): the log's own autopilot,
+    PX4's for a log no autopilot wrote."""
+    if choose_autopilot([log], None) == "ardupilot":
         return "ardupilot_drag", "ardupilot"
     return TUNED, "px4"
 

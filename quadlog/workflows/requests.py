@@ -447,17 +447,18 @@ class IdentifyRequest:
 @dataclasses.dataclass(frozen=True)
 class TuneRequest:
     """``quadlog tune`` (and ``identify --export``, the report's tuning section): which
-    autopilot, the current parameters' file (over the log's own), the air density the
-    autopilot computes in flight."""
+    autopilot (None: the one that wrote the logs, PX4 for logs no autopilot wrote), the current
+    parameters' file (over the log's own), the air density the autopilot computes in flight."""
 
-    autopilot: Autopilot | str = Autopilot.px4
+    autopilot: Autopilot | str | None = None
     params: str | None = None
     air_density: float | None = None
     # per log the wind (NED, m/s) held during the fit, None: fitted; one entry: for every log
     known_wind: tuple[tuple[float, float, float] | None, ...] = ()
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "autopilot", _enum(Autopilot, "--autopilot", self.autopilot))
+        if self.autopilot is not None:
+            object.__setattr__(self, "autopilot", _enum(Autopilot, "--autopilot", self.autopilot))
         object.__setattr__(self, "air_density", check_air_density(self.air_density))
         if self.params is not None:
             object.__setattr__(self, "params", str(self.params))

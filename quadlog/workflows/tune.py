@@ -16,13 +16,14 @@ from quadlog.errors import InvalidValueError, QuadlogError
 from quadlog.identify.autopilot import TuneResult
 from quadlog.model.flightlog import FlightLog
 from quadlog.workflows.logs import LogInput, open_logs
-from quadlog.workflows.requests import TuneRequest
+from quadlog.workflows.requests import Autopilot, TuneRequest
 
 if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
     "TuneAnswer",
+    "choose_autopilot",
     "current_parameters",
     "log_autopilot",
     "log_parameters",
@@ -149,11 +150,37 @@ class TuneAnswer:
         return self.result.to_frame()
 
 
+def choose_autopilot(flights: Sequence[FlightLog], asked: object) -> str:
+    """The autopilot to tune: ``asked``, or (None) the one that wrote the logs, PX4's EKF2 for
+    logs no autopilot wrote (simulated, motion capture). A log an autopilot wrote is tuned for
+    that autopilot only: asking for the other, or logs of both, is a one-line refusal (their
+    parameter names and measurement models differ, and a file of the other's names would be
+    loaded into nothing)."""
+    known = {
+        str(Path(lg.source).name or "log"): a for lg in flights if (a := log_autopilot(lg))
+    }
+    if len(set(known.values())) > 1:
+        both = ", ".join(f"{n} ({a})" for n, a in known.items())
+        raise InvalidValueError("--autopilot", f"the logs come from different autopilots: {both}")
+    own = next(iter(known.values()), None)
+    if asked is None:
+        return own or "px4"
+    ap = str(asked.value if isinstance(asked, Autopilot) else asked)
+    if own is not None and ap != own:
+        name = next(iter(known))
+        raise InvalidValueError(
+            "--autopilot",
+            f"{ap} asked for, but {name} was written by {own}: tune it with --autopilot {own} "
+            "(or leave --autopilot out)",
+        )
+    return ap
+
+
 def tune_logs(flights: Sequence[FlightLog], request: TuneRequest) -> TuneAnswer:
     """Fit and recommend on opened logs (``identify --export`` and ``tune`` alike)."""
     from quadlog.identify.autopilot import tune as fit_tune
 
-    ap = str(request.autopilot)
+    ap = choose_autopilot(flights, request.autopilot)
     current, where = current_parameters(flights, ap, request.params)
     res = fit_tune(
         flights,

@@ -225,3 +225,21 @@ def test_wind_by_height_on_the_windy_log(monkeypatch: pytest.MonkeyPatch, tmp_pa
         assert abs(b["wind"][1]) < 0.7
     pr = prof["profile"]
     assert pr["alpha_ci95"][0] < 0.5 < pr["alpha_ci95"][1]
+
+
+@pytest.mark.data
+def test_tune_takes_the_logs_autopilot_and_refuses_the_other(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Without --autopilot an ArduPilot log is tuned for EKF3 (EK3_* names), never PX4's EKF2;
+    --autopilot px4 on it is one line naming the log and the autopilot that wrote it."""
+    path = _path(WINDY)
+    res = _invoke(["tune", str(path), "--json"], monkeypatch, tmp_path)
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert d["autopilot"] == "ardupilot"
+    assert d["parameters"] and all(r["name"].startswith("EK3_") for r in d["parameters"])
+    bad = _invoke(["tune", str(path), "--autopilot", "px4"], monkeypatch, tmp_path)
+    assert bad.exit_code == 2
+    lines = [ln for ln in bad.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and path.name in lines[0] and "written by ardupilot" in lines[0]

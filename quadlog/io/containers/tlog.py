@@ -96,6 +96,12 @@ def _parse(path: str | os.PathLike[str]) -> tuple[dict[str, list[_MavMessage]], 
         conn = mavutil.mavlink_connection(str(p), dialect="ardupilotmega", notimestamps=False)
     except OSError as err:
         raise LogReadError(str(path), f"cannot read: {err.strerror or err}") from None
+    except Exception as err:  # pymavlink parses the whole file here and raises bare errors
+        raise LogReadError(
+            str(path),
+            f"not readable as MAVLink telemetry (cut or damaged near its start: "
+            f"{type(err).__name__})",
+        ) from None
     by: dict[str, list[_MavMessage]] = {}
     systems: dict[int, int] = {}
     bad = 0

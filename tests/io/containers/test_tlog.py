@@ -121,3 +121,25 @@ def test_info_rates_and_identify_where_they_allow(
         lo, hi = d["d_ci95"][i]
         assert lo - 0.02 < truth_d[i] < hi + 0.02, (i, d["d_ci95"][i], truth_d)
     assert abs(d["wind"][0] - 1.5) < 0.3 and abs(d["wind"][1] + 1.0) < 0.3
+
+
+def test_a_cut_tlog_is_one_line_at_every_length(tmp_path: Path) -> None:
+    """A telemetry log cut anywhere in its first few hundred bytes (where pymavlink's own parse
+    raised AttributeError) is a one-line LogReadError naming the file, or reads; never another
+    exception."""
+    from typer.testing import CliRunner
+
+    from quadlog.cli import app
+
+    whole = tmp_path / "whole.tlog"
+    write_tlog(whole, _flight(), 50.0)
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.tlog"
+    runner = CliRunner()
+    for n in range(16, 400, 3):
+        cut.write_bytes(data[:n])
+        res = runner.invoke(app, ["info", str(cut)])
+        assert res.exit_code in (0, 2), (n, res.output)
+        if res.exit_code == 2:
+            lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+            assert len(lines) == 1 and "cut.tlog" in lines[0], (n, res.stderr)
