@@ -1181,6 +1181,13 @@ def tune_predict(kernel: str, use: tuple[bool, bool, bool], density: float) -> P
     return predict
 
 
+def _prior_source(name: str) -> str:
+    """What the hint's reference value is when the vehicle has none of its own."""
+    if name.startswith("EK3_"):
+        return "a typical value, PX4's default (EKF3's default 0 turns the term off)"
+    return "PX4's default"
+
+
 MCOEF_DEFAULT = 0.15  # 1/s: PX4's EKF2_MCOEF default
 BCOEF_DEFAULT = 100.0  # kg/m^2: PX4's EKF2_BCOEF_X/Y default
 
@@ -1226,12 +1233,12 @@ def tune_excitation(
         cur = current.get(sp.name)
         if t == "mcoef":
             prior = cur if cur is not None and cur > 0.001 else MCOEF_DEFAULT
-            src = "the current value" if prior == cur else "PX4's default"
+            src = "the current value" if prior == cur else _prior_source(sp.name)
             ref, why = reference(theta[t], prior, f"{sp.name} {prior:g}, {src}")
             what, unit = f"the momentum term ({sp.name})", "1/s"
         else:
             b = cur if cur is not None and cur > 1.0 else BCOEF_DEFAULT
-            src = "the current value" if b == cur else "PX4's default"
+            src = "the current value" if b == cur else _prior_source(sp.name)
             ref, why = reference(abs(theta[t]), 1.0 / b, f"1/{sp.name}, {sp.name} {b:g} {src}")
             what, unit = f"the bluff-body term 1/{sp.name}", "m^2/kg"
         design[t] = ref
