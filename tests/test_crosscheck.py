@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -92,3 +93,12 @@ def test_no_replica_wind_from_invalid_velocity_and_disagreements_carry_a_cause()
     for c in d["cross_checks"]:
         if not c["agree"]:
             assert c["likely_causes"] and c["likely_causes"] != ["no cause this log shows"], c
+
+
+def test_a_source_without_a_number_is_not_compared() -> None:
+    """A NaN on either side (a replica that fused nothing) gives no verdict, never
+    'disagree by nan'."""
+    a = WindSource("a", (1.0, math.nan, None), (0.2, 0.2, None), "a")
+    b = WindSource("b", (1.1, 2.0, None), (0.2, 0.2, None), "b")
+    got = compare_winds([a, b])
+    assert [c.component for c in got] == ["x"] and got[0].agree

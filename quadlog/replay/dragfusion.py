@@ -105,6 +105,8 @@ __all__ = [
 
 DRAG_ESTIMATORS = ("px4_drag", "ardupilot_drag")
 EKF_DT = {"ecl": 0.01, "ekf3": 0.012}  # s: the filter period the per-step noise assumes
+NOTHING_FUSED = "no drag sample was fused"  # a refusal for the parameters, not the log
+
 DEFAULTS = {  # each parameter's default in the sources read, used when a log lacks it
     "EKF2_DRAG_NOISE": 2.5,
     "EKF2_MCOEF": 0.15,  # params_drag.yaml; unknown parameters are taken as EKF2 (v1.13+)
@@ -379,6 +381,17 @@ def drag_fusion_replay(
         [float(x) for x in w[last].mean(axis=0)] if last.any() else [None, None]
     )
     mean_raw = None
+    if refused is None and not np.any(fused):
+        # nothing fused: the replica only held its starting wind, which is no estimate
+        zero = [k for k, v in used.items() if "COEF" in k and v is not None and v <= 0.0]
+        refused = f"{col}: {NOTHING_FUSED}: " + (
+            f"{', '.join(zero)} 0 turn its terms off (drag fusion off with these parameters)"
+            if zero
+            else "every innovation failed the gate"
+        )
+        mean_raw = [float(x) for x in mean_last if x is not None] or None
+        mean_last = [None, None]
+        w[:] = np.nan  # its columns too (views of w): no wind was estimated
     if refused is None and not inp.trusted:
         # a replica that cannot be trusted gives no wind: its figure is kept as raw
         refused = f"{col}: refused: the replica cannot be trusted: {inp.untrusted_why}"
@@ -473,7 +486,8 @@ def drag_fusion_replays(
     run = drag_fusion_replay(log, name, current, air_density=air_density, wso=wso)
     if not recommended:
         return run
-    if run.estimate.refused is not None:
+    if run.estimate.refused is not None and NOTHING_FUSED not in run.estimate.refused:
+        # (a replica refused for its parameters, drag fusion off, still gets its recommended run)
         why = "no recommended run: no replica on this log"
         est = dataclasses.replace(run.estimate, recommended_why=why)
         return DragFusionRun(run.columns, est, run.warnings)

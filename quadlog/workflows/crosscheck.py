@@ -101,6 +101,8 @@ def compare_winds(
                 ha, hb = sa.half_width[j], sb.half_width[j]
                 if va is None or vb is None or ha is None or hb is None:
                     continue
+                if not all(math.isfinite(x) for x in (va, vb, ha, hb)):
+                    continue  # no number on one side: nothing to compare
                 diff = float(va - vb)
                 lim = float(ha + hb)
                 ok = abs(diff) <= lim
@@ -280,6 +282,19 @@ def cross_checks(
             )
             continue
         rw = full[use]
+        rw = rw[np.all(np.isfinite(rw), axis=1)]
+        if rw.shape[0] == 0:
+            sources.append(
+                WindSource(
+                    name,
+                    (None,) * 3,
+                    (None,) * 3,
+                    f"replica of the autopilot's drag fusion ({name})",
+                    "the replica gives no wind on the second half (nothing fused: see replay's "
+                    "warnings for why)",
+                )
+            )
+            continue
         sources.append(
             WindSource(
                 name,

@@ -126,6 +126,11 @@ def test_replay_and_tune_read_the_logs_parameters_and_never_its_zero_wind(
     for k in ("EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y", "EK3_DRAG_MCOEF", "EK3_DRAG_M_NSE"):
         assert est["parameters"][k] == pytest.approx(parm[k])
     assert est.get("autopilot_wind") is None  # the logged zeros are no reference
+    # this log flies with drag fusion off: the replica with its parameters fuses nothing, and
+    # its starting wind is no estimate
+    assert all(parm[k] == 0 for k in ("EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y", "EK3_DRAG_MCOEF"))
+    assert est["v_w_hat_mean_last5s"] == [None, None]
+    assert "no drag sample was fused" in est["refused"] and "EK3_DRAG_MCOEF" in est["refused"]
     rec = est["recommended"]
     assert set(rec["parameters"]) <= set(est["parameters"]) | {
         r["name"] for r in rec["recommendation"]
