@@ -274,4 +274,3 @@ def euler_to_quat(
         axis=1,
     )
     return out
-

@@ -69,7 +69,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, drag_model, drag_specific_force
 from quadlog.identify.fit import Z95, DragData, andrews_bandwidth, hac_covariance, hac_from_scores
@@ -399,6 +398,8 @@ def _solve(
         return np.concatenate(out).ravel()  # x, y interleaved per sample
 
     p0 = np.array([x0.get(n, 0.0) for n in names])
+    from scipy.optimize import least_squares  # scipy only when a fit runs
+
     sol = least_squares(resid, p0, method="lm", x_scale="jac")
     e = sol.fun
     j = sol.jac

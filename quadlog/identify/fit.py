@@ -34,7 +34,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 __all__ = [
     "DragData",
@@ -369,6 +368,8 @@ def fit_drag(
         def resid(wflat: NDArray[np.float64]) -> NDArray[np.float64]:
             _, r, _ = prob.solve(full(wflat))
             return r.ravel()
+
+        from scipy.optimize import least_squares  # scipy only when a fit runs
 
         sol = least_squares(resid, np.zeros(nk * nw), method="lm", xtol=1e-10, ftol=1e-12)
         winds = full(sol.x)

@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
@@ -844,6 +843,8 @@ def _refit_offsets(
 
     wind = None
     if fit.wind:
+        from scipy.optimize import least_squares  # scipy only when a fit runs
+
         sol = least_squares(
             lambda wv: resid(wv).ravel(), np.zeros(nw), method="lm", xtol=1e-10, ftol=1e-12
         )

@@ -12,8 +12,7 @@ import os
 from pathlib import Path
 from typing import Literal
 
-from quadlog.io.containers.tabular import check_input_file
-from quadlog.io.errors import LogReadError
+from quadlog.io.errors import LogReadError, check_input_file
 
 __all__ = ["FORMAT_SUFFIXES", "Format", "LogFormat", "detect_format"]
 

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import re
+import stat
+from pathlib import Path
 
 from quadlog.errors import QuadlogError
 
-__all__ = ["LogReadError", "escape_controls"]
+__all__ = ["LogReadError", "check_input_file", "escape_controls"]
 
 # what a terminal acts on rather than shows: C0/C1 controls (ESC starts the sequences that set
 # a window's title or clear the screen), DEL, line and paragraph separators, and the bidi
@@ -39,3 +42,20 @@ class LogReadError(QuadlogError, ValueError):
     def __str__(self) -> str:
         # names from a log (topics, types) end up in reasons: shown, never acted on
         return escape_controls(f"{self.path}: cannot read log: {self.reason}")
+
+
+def check_input_file(path: str | os.PathLike[str]) -> Path:
+    """The path as :class:`Path` if it is an existing, non-empty regular file, else LogReadError."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise LogReadError(str(path), "file does not exist") from None
+    except OSError as err:  # a name over NAME_MAX, a symlink loop, no permission
+        raise LogReadError(str(path), f"cannot access file: {err.strerror or err}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise LogReadError(str(path), "is a directory, not a log file")
+    size = st.st_size
+    if size == 0:
+        raise LogReadError(str(path), "file is empty")
+    return p

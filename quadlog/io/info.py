@@ -8,20 +8,13 @@ import os
 from pathlib import Path
 from typing import Any
 
-import pyarrow.parquet as pq
-
 from quadlog.errors import LogValidationError, QuadlogError
-from quadlog.io.containers.tabular import (
-    CSV_META_PREFIX,
-    PARQUET_META_KEY,
-    meta_from_json,
-    read_csv,
-    read_parquet,
-)
 from quadlog.io.detect import detect_format
 from quadlog.io.errors import LogReadError, escape_controls
-from quadlog.io.profiles import quadlog as ros
 from quadlog.io.registry import read_raw
+
+# the readers of one format (pyarrow for tables, mcap, rosbags) are imported by the functions
+# that describe that format: `quadlog info` on a ULog loads none of them
 from quadlog.model.flightlog import OPTIONAL_GROUPS, REQUIRED_COLUMNS
 
 __all__ = ["PROFILE_QUADLOG", "describe", "describe_source"]
@@ -64,6 +57,15 @@ def _sha256(path: Path) -> str:
 
 
 def _describe_table(path: Path, fmt: str, out: dict[str, Any]) -> None:
+    import pyarrow.parquet as pq
+
+    from quadlog.io.containers.tabular import (
+        CSV_META_PREFIX,
+        PARQUET_META_KEY,
+        read_csv,
+        read_parquet,
+    )
+
     if fmt == "parquet":
         log = read_parquet(path)
         schema_meta = pq.read_schema(path).metadata or {}
@@ -84,6 +86,7 @@ def _describe_mcap(path: Path, out: dict[str, Any]) -> None:
     from mcap.reader import make_reader
 
     from quadlog.io.containers.mcap import check_mcap_complete
+    from quadlog.io.profiles import quadlog as ros
 
     source = str(path)
     check_mcap_complete(path)
@@ -128,6 +131,9 @@ def _describe_mcap(path: Path, out: dict[str, Any]) -> None:
 
 def _describe_bag(path: Path, out: dict[str, Any]) -> None:
     from rosbags.rosbag1 import Reader
+
+    from quadlog.io.containers.tabular import meta_from_json
+    from quadlog.io.profiles import quadlog as ros
 
     source = str(path)
     with Reader(path) as reader:
@@ -214,9 +220,11 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
         except QuadlogError:
             raise
         except Exception as err:  # nothing but LogReadError leaves a reader (lz4: RuntimeError)
+            from quadlog.io.profiles.quadlog import first_line
+
             what = "MCAP file" if fmt == "mcap" else "ROS 1 bag"
             raise LogReadError(
-                str(path), f"corrupt or truncated {what} ({ros.first_line(err)})"
+                str(path), f"corrupt or truncated {what} ({first_line(err)})"
             ) from err
     out = _clean(out)
     json.dumps(out)  # fail here, not in the caller, if something is not serialisable
@@ -330,7 +338,17 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         if own.get("profile") == "quadlog-sim":
             own["profile_reason"] = "written by quadlog (metadata record)"
             return own
-    raw = scan_raw(path)
+    profile_raw = None
+    if fmt == "ulog":
+        # a ULog has no index: its scan parses the whole file, as the read does. The read of
+        # the profile's topics lists every topic with its count, the metadata and warnings the
+        # scan would (scan_ulog is that read without series): one parse, not two
+        from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS
+
+        profile_raw = read_raw(path, PX4_PROFILE_TOPICS, candidates=True)
+        raw = profile_raw
+    else:
+        raw = scan_raw(path)
     p = Path(path)
     size = (
         p.stat().st_size
@@ -361,12 +379,10 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         "columns": [],
         "metadata": {k: v for k, v in raw.metadata.items() if k != "parameters"},
     }
-    if fmt == "ulog":
-        from quadlog.io.profiles.px4 import PX4_PROFILE_TOPICS, ulog_to_flightlog_columns
+    if profile_raw is not None:
+        from quadlog.io.profiles.px4 import ulog_to_flightlog_columns
 
-        cols_px4, ulog_info = ulog_to_flightlog_columns(
-            read_raw(path, PX4_PROFILE_TOPICS, candidates=True)
-        )
+        cols_px4, ulog_info = ulog_to_flightlog_columns(profile_raw)
         out["profile"] = "px4-ulog"
         out["profile_reason"] = "PX4 ULog file"
         out["columns"] = list(cols_px4)

@@ -64,8 +64,8 @@ def _read_own(path: str | os.PathLike[str], exact: bool) -> FlightLog:
     handed to the quadlog profile in a RawLog; the profile opens nothing."""
     from quadlog.errors import QuadlogError
     from quadlog.io.containers.mcap import check_mcap_complete
-    from quadlog.io.containers.tabular import check_input_file
     from quadlog.io.detect import detect_format
+    from quadlog.io.errors import check_input_file
     from quadlog.io.profiles import quadlog as own
     from quadlog.io.registry import read_raw, scan_raw
 

@@ -13,10 +13,13 @@ import dataclasses
 import enum
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from quadlog.errors import InvalidValueError
-from quadlog.identify import IdentifyOptions, Plausibility
+from quadlog.identify.plausible import Plausibility
+
+if TYPE_CHECKING:
+    from quadlog.identify.run import IdentifyOptions
 
 __all__ = [
     "AUTOPILOT_ESTIMATORS",
@@ -281,6 +284,8 @@ class IdentifyRequest:
     def options(self) -> IdentifyOptions:
         """The fit's options (:class:`quadlog.identify.IdentifyOptions`), after the checks of
         :meth:`check`; with ``drag``, ``model`` None means the file's form (``auto``)."""
+        from quadlog.identify.run import IdentifyOptions  # the fit (scipy) only when it runs
+
         model = str(self.model) if self.model is not None else None
         if model is None:
             model = "auto" if self.kind == "model_wind" else "linear"

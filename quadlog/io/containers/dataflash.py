@@ -80,8 +80,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.jit import jit
-from quadlog.io.containers.tabular import check_input_file
-from quadlog.io.errors import LogReadError
+from quadlog.io.errors import LogReadError, check_input_file
 from quadlog.io.raw import RawLog, Series, TopicInfo
 
 __all__ = [

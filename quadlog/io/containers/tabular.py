@@ -23,7 +23,6 @@ import io
 import itertools
 import json
 import os
-import stat
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +33,7 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from quadlog.errors import LogValidationError, MetadataError
-from quadlog.io.errors import LogReadError
+from quadlog.io.errors import LogReadError, check_input_file
 from quadlog.io.raw import RawLog, TopicInfo
 from quadlog.model.flightlog import FlightLog, LogMeta, time_base_evidence
 
@@ -64,23 +63,6 @@ CSV_META_PREFIX = "# quadlog-meta: "
 
 
 PARQUET_MAGIC = b"PAR1"
-
-
-def check_input_file(path: str | os.PathLike[str]) -> Path:
-    """The path as :class:`Path` if it is an existing, non-empty regular file, else LogReadError."""
-    p = Path(path)
-    try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise LogReadError(str(path), "file does not exist") from None
-    except OSError as err:  # a name over NAME_MAX, a symlink loop, no permission
-        raise LogReadError(str(path), f"cannot access file: {err.strerror or err}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise LogReadError(str(path), "is a directory, not a log file")
-    size = st.st_size
-    if size == 0:
-        raise LogReadError(str(path), "file is empty")
-    return p
 
 
 def meta_from_json(text: str | bytes, source: str, where: str) -> LogMeta:

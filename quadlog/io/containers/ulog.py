@@ -44,8 +44,7 @@ import numpy as np
 from pyulog import ULog
 from pyulog.exceptions import ULogException
 
-from quadlog.io.containers.tabular import check_input_file
-from quadlog.io.errors import LogReadError
+from quadlog.io.errors import LogReadError, check_input_file
 from quadlog.io.raw import RawLog, Series, TopicInfo
 
 __all__ = ["ULOG_MAGIC", "read_ulog", "scan_ulog"]

@@ -875,9 +875,6 @@ def _rebuilt_samples(b: SourceBuilder) -> dict[str, Any]:
     density; each at its fusion time (publication minus the time-horizon lag, see
     :func:`_horizon_lag`), given to the nearest time-base sample. Only innovations whose
     axes are not both exactly 0 (never computed) are used."""
-    from quadlog.core.rotations import quat_to_rot
-    from quadlog.identify.autopilot import px4_firmware_specific_force
-
     params = b.raw.metadata.get("parameters") or {}
     if not _drag_fusion_on(params):
         return {"why": "drag fusion was off (EKF2_DRAG_CTRL / EKF2_AID_MASK bit 5)"}
@@ -907,6 +904,10 @@ def _rebuilt_samples(b: SourceBuilder) -> dict[str, Any]:
     used &= (isrc.t >= st.t[0]) & (isrc.t <= st.t[-1])
     if not used.any():
         return {"why": f"{inn.topic}: no drag innovation was computed"}
+    # the firmware's model (compiled kernels) only for a log that fused drag
+    from quadlog.core.rotations import quat_to_rot
+    from quadlog.identify.autopilot import px4_firmware_specific_force
+
     te = isrc.t[used]
     x = interp_linear(st.t, st.values(st_fields), te)
     q = x[:, :4] / np.linalg.norm(x[:, :4], axis=1, keepdims=True)
