@@ -7,10 +7,13 @@ reference-counts it, which costs more than the helper's arithmetic on a per-samp
 
 from __future__ import annotations
 
+import functools
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from types import ModuleType
+from typing import TypeVar, cast
 
 from quadlog._private_dir import private_dir
 
@@ -49,23 +52,96 @@ def _compile_cache() -> bool:
 CACHE = _compile_cache()
 """Whether compiled kernels are cached on disk (``cache=`` of every ``numba.njit``)."""
 
-import numba  # noqa: E402  (after the cache directory is settled: numba reads it on import)
-
-__all__ = ["CACHE", "jit", "jit_called", "jit_inline"]
+__all__ = ["CACHE", "Kernel", "jit", "jit_called", "jit_inline", "numba_module"]
 
 F = TypeVar("F")
+
+_numba: ModuleType | None = None
+
+
+def numba_module() -> ModuleType:
+    """numba, imported on first use (after the cache folder is settled: numba reads it on
+    import), with :class:`Kernel` made known to its type inference."""
+    global _numba
+    if _numba is None:
+        import numba
+        from numba.extending import typeof_impl
+
+        @typeof_impl.register(Kernel)
+        def _typeof_kernel(val: Kernel, c: object) -> object:
+            # a kernel that calls another sees the other's dispatcher: its type, its
+            # inlining (InlineInlinables reads ``targetoptions`` and ``py_func``), its cache
+            return typeof_impl(val.dispatcher, c)
+
+        _numba = numba
+    return _numba
+
+
+class Kernel:
+    """A compiled kernel whose numba dispatcher is made on first use.
+
+    Decorating a function imports nothing: numba (about a quarter of a second) is imported,
+    and the dispatcher made, when the kernel is first called, when another kernel that calls
+    it is compiled, or when one of the dispatcher's attributes (``signatures``, ``stats``,
+    ...) is read. So a module of kernels (``quadlog.core.rotations``) can be imported by code
+    that uses only its numpy functions, and a command that calls no kernel never loads numba.
+    Compilation is lazy as with a plain ``numba.njit``: per signature, on the first call.
+    """
+
+    def __init__(self, fn: Callable[..., object], options: dict[str, object]) -> None:
+        functools.update_wrapper(self, fn)
+        self._fn = fn
+        self._options = options
+        self._dispatcher: Callable[..., object] | None = None
+
+    @property
+    def py_func(self) -> Callable[..., object]:
+        """The Python function (as numba's ``py_func``), without making the dispatcher."""
+        return self._fn
+
+    @property
+    def dispatcher(self) -> Callable[..., object]:
+        """numba's dispatcher of the kernel (made now if not yet)."""
+        if self._dispatcher is None:
+            self._dispatcher = numba_module().njit(**self._options)(self._fn)
+        return self._dispatcher
+
+    def __call__(self, *args: object, **kwargs: object) -> object:
+        return self.dispatcher(*args, **kwargs)
+
+    def __getattr__(self, name: str) -> object:
+        if name.startswith("__") or name in ("_fn", "_options", "_dispatcher"):
+            raise AttributeError(name)
+        return getattr(self.dispatcher, name)
+
+    def __reduce__(self) -> tuple[Callable[[str, str], object], tuple[str, str]]:
+        # pickled by reference, as a plain function is: the module attribute is this kernel
+        return (_kernel_named, (self._fn.__module__, self._fn.__qualname__))
+
+    def __repr__(self) -> str:
+        return f"<kernel {self._fn.__module__}.{self._fn.__qualname__}>"
+
+
+def _kernel_named(module: str, qualname: str) -> object:
+    import importlib
+
+    obj: object = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+_OPTIONS: dict[str, object] = {"cache": CACHE, "nogil": True, "error_model": "numpy"}
 
 
 def jit(fn: F) -> F:
     """Compile ``fn`` with numba (nopython, cached on disk, no GIL, numpy error model)."""
-    compiled: Any = numba.njit(cache=CACHE, nogil=True, error_model="numpy")(fn)
-    return compiled  # type: ignore[no-any-return]
+    return cast(F, Kernel(cast(Callable[..., object], fn), dict(_OPTIONS)))
 
 
 def jit_inline(fn: F) -> F:
     """As :func:`jit`, and inlined into compiled callers."""
-    compiled: Any = numba.njit(cache=CACHE, nogil=True, error_model="numpy", inline="always")(fn)
-    return compiled  # type: ignore[no-any-return]
+    return cast(F, Kernel(cast(Callable[..., object], fn), {**_OPTIONS, "inline": "always"}))
 
 
 def jit_called(fn: F) -> F:
@@ -74,7 +150,5 @@ def jit_called(fn: F) -> F:
     For a caller that runs it rarely (a kernel's translational-rate tick) the call costs
     nothing measurable, while an inlined copy makes the caller's compile slower.
     """
-    compiled: Any = numba.njit(cache=CACHE, nogil=True, error_model="numpy")(
-        getattr(fn, "py_func", fn)
-    )
-    return compiled  # type: ignore[no-any-return]
+    py = cast(Callable[..., object], getattr(fn, "py_func", fn))
+    return cast(F, Kernel(py, dict(_OPTIONS)))

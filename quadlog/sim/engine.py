@@ -718,9 +718,18 @@ def run_closed_loop(
     st: NDArray[np.uint64],
     lim: NDArray[np.float64],
     status: NDArray[np.float64],
+    rotor_aero: bool | None,
 ) -> NDArray[np.float64]:
     """Fly one closed-loop run; returns the log array (rows per translational tick,
     columns :data:`LOG_COLUMNS`).
+
+    ``rotor_aero``: ``True`` for a plant with the per-rotor aerodynamics
+    (``veh[VEH_ROTOR_AERO] > 0``), ``None`` for one without. It selects the kernel's
+    specialisation by its type: numba removes the branches ``rotor_aero is not None`` while
+    compiling (its dead-branch pruning of arguments that are None), so the default plant's
+    kernel is compiled without :func:`_deriv_aero`, :func:`_rk4_aero` and
+    :func:`_rotor_wrench` (about a fifth of the kernel's compile time), and the aerodynamic
+    one is a second specialisation, compiled only by a run that flies it.
 
     ``lim`` holds the bounds (:data:`LIM_LAYOUT`); ``status`` (2,) receives the time (s) and
     the cause code (:data:`DIVERGENCE_CAUSES`) of a divergence, ``(nan, 0)`` when none. A
@@ -729,7 +738,6 @@ def run_closed_loop(
     status[0] = np.nan
     status[1] = 0.0
     cos_tilt = math.cos(min(lim[LIM_TILT], math.pi))
-    aero = veh[VEH_ROTOR_AERO] > 0.0  # the per-rotor aerodynamics (called, see _deriv_aero)
     m = veh[VEH_MASS]
     kf = veh[VEH_K_F]
     w_min = veh[VEH_W_MIN]
@@ -831,7 +839,7 @@ def run_closed_loop(
                 gphi * gst[2] + gsig * n3g[2],
             )
         # IMU and attitude estimate
-        if aero:
+        if rotor_aero is not None:  # the per-rotor aerodynamics (called, see _deriv_aero)
             _deriv_aero(x, kk[0], t, veh, alloc, cmd, wnow)
         else:
             _deriv(x, kk[0], t, veh, alloc, cmd, wnow, False)
@@ -970,7 +978,7 @@ def run_closed_loop(
             v_est = (v_est[0] + dt * aw[0], v_est[1] + dt * aw[1], v_est[2] + dt * aw[2])
             ph = (k + 1) % nh
             phat[ph, 0], phat[ph, 1], phat[ph, 2] = p_meas
-        if aero:
+        if rotor_aero is not None:
             _rk4_aero(x, kk, xt, t, dt, veh, alloc, cmd, wnow)
         else:
             _rk4(x, kk, xt, t, dt, veh, alloc, cmd, wnow)

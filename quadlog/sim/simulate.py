@@ -16,7 +16,13 @@ from quadlog.core.random import rng_state
 from quadlog.core.tracking import metric_window, tracking_rmse
 from quadlog.errors import ScenarioError, UnknownMethodError
 from quadlog.model.flightlog import FlightLog, LogMeta
-from quadlog.sim.engine import LOG_COLUMNS, SENS_LAYOUT, VEH_LAYOUT, run_closed_loop
+from quadlog.sim.engine import (
+    LOG_COLUMNS,
+    SENS_LAYOUT,
+    VEH_LAYOUT,
+    VEH_ROTOR_AERO,
+    run_closed_loop,
+)
 from quadlog.sim.scenario import Scenario, Vehicle, check_flight_size
 
 __all__ = ["SimRun", "rmse", "rotor_phases", "sensor_array", "simulate", "vehicle_array"]
@@ -257,10 +263,11 @@ def simulate(
     ctrl_div = round(sc.physics_rate / sc.translation_rate)
     est0 = np.zeros(3)
     status = np.array([np.nan, 0.0])
+    veh_arr = vehicle_array(sc.vehicle)
     raw = run_closed_loop(
         mid,
         prm,
-        vehicle_array(sc.vehicle),
+        veh_arr,
         alloc,
         alloc_ctrl,
         k_r,
@@ -279,6 +286,7 @@ def simulate(
         rng_state(seed),
         sc.limits.as_array(),
         status,
+        True if veh_arr[VEH_ROTOR_AERO] > 0.0 else None,  # the kernel's specialisation
     )
     cause = int(status[1])
     good = np.all(np.isfinite(raw), axis=1)

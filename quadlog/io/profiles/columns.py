@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,10 +58,12 @@ from quadlog.conventions import (
 )
 from quadlog.core.rotations import quat_to_rot
 from quadlog.core.signal import derive_specific_force, derive_velocity
-from quadlog.io.containers.tabular import RawTable
 from quadlog.io.errors import LogReadError
 from quadlog.io.profiles.thrust import THRUST_UNITS, thrust_columns
 from quadlog.model.flightlog import FlightLog, LogMeta
+
+if TYPE_CHECKING:  # pyarrow's tables only where a table is read
+    from quadlog.io.containers.tabular import RawTable
 
 __all__ = ["COLUMN_ROLES", "ColumnMap", "flightlog_from_table", "parse_column_map"]
 
