@@ -108,6 +108,7 @@ def load_cached(key: str) -> FlightLog | None:
     """The cached log for ``key``, or None (a damaged entry is removed and ignored)."""
     import pyarrow as pa
 
+    from quadlog.io.containers.tabular import float64_values
     from quadlog.model.flightlog import LogMeta
 
     p = _entry(key)
@@ -127,8 +128,7 @@ def load_cached(key: str) -> FlightLog | None:
         table = pa.ipc.open_file(data).read_all()
         meta = LogMeta.from_dict(json.loads((table.schema.metadata or {})[b"quadlog"]))
         cols = {
-            n: (c.chunk(0).to_numpy(zero_copy_only=True) if c.num_chunks == 1 else c.to_numpy())
-            for n, c in zip(table.column_names, table.columns, strict=True)
+            n: float64_values(c) for n, c in zip(table.column_names, table.columns, strict=True)
         }
         return FlightLog.from_validated(cols, meta, source=str(meta.extra.get("source", "")))
     except Exception:
@@ -141,6 +141,7 @@ def store_cached(key: str, log: FlightLog) -> None:
     import pyarrow as pa
 
     from quadlog.io.atomic import atomic_output
+    from quadlog.io.writers.tabular import float64_array
 
     d = cache_dir()
     try:
@@ -150,7 +151,7 @@ def store_cached(key: str, log: FlightLog) -> None:
             [pa.field(n, pa.float64(), nullable=False) for n in log.columns],
             metadata={"quadlog": log.meta.to_json()},
         )
-        table = pa.Table.from_arrays([pa.array(log[n]) for n in log.columns], schema=schema)
+        table = pa.Table.from_arrays([float64_array(log[n]) for n in log.columns], schema=schema)
         entry = _entry(key)
         with atomic_output(entry) as tmp:
             with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, schema) as writer:

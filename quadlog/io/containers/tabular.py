@@ -45,6 +45,7 @@ __all__ = [
     "check_input_file",
     "flightlog_from_columns",
     "flightlog_from_parquet_bytes",
+    "float64_values",
     "meta_from_json",
     "read_csv",
     "read_parquet",
@@ -63,6 +64,25 @@ CSV_META_PREFIX = "# quadlog-meta: "
 
 
 PARQUET_MAGIC = b"PAR1"
+
+
+def float64_values(col: pa.Array | pa.ChunkedArray) -> NDArray[Any]:
+    """The values of an Arrow column as numpy, as ``col.to_numpy()`` gives them (one chunk:
+    a read-only view of its buffer; several: one array), without ``to_numpy``'s import of
+    pandas (half a second in a command that reads one table). For a float64 column without
+    nulls; any other column goes through ``to_numpy``."""
+    if col.type != pa.float64() or col.null_count:
+        return np.asarray(col.to_numpy())
+    chunks = col.chunks if isinstance(col, pa.ChunkedArray) else [col]
+    parts = [
+        np.frombuffer(ch.buffers()[1], dtype=np.float64, count=len(ch), offset=ch.offset * 8)
+        if len(ch)
+        else np.empty(0)
+        for ch in chunks
+    ]
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.empty(0)
 
 
 def meta_from_json(text: str | bytes, source: str, where: str) -> LogMeta:
@@ -313,7 +333,7 @@ class RawTable:
                 if col.null_count:
                     msg = f"column {name!r} has {col.null_count} missing values"
                     raise LogReadError(self.path, msg)
-                columns[name] = col.to_numpy()
+                columns[name] = float64_values(col)
             raw = (self._arrow.schema.metadata or {}).get(PARQUET_META_KEY.encode())
             where = "metadata 'quadlog'"
             meta = meta_from_json(raw, self.path, where) if raw is not None else LogMeta()
@@ -365,7 +385,7 @@ class RawTable:
         if col.null_count:
             raise LogReadError(self.path, f"column {name!r} has {col.null_count} missing values")
         if pa.types.is_floating(typ) or pa.types.is_integer(typ) or pa.types.is_boolean(typ):
-            return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+            return np.asarray(float64_values(col), dtype=np.float64)
         if pa.types.is_list(typ) or pa.types.is_large_list(typ) or pa.types.is_fixed_size_list(typ):
             inner = typ.value_type
             if not (pa.types.is_floating(inner) or pa.types.is_integer(inner)):

@@ -6,21 +6,32 @@ writer goes through :func:`~quadlog.io.atomic.atomic_output`.
 from __future__ import annotations
 
 import os
-from typing import IO
+from typing import IO, Any
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from numpy.typing import NDArray
 
 from quadlog.errors import OutputError
 from quadlog.io.atomic import atomic_output
 from quadlog.io.containers.tabular import CSV_META_PREFIX, PARQUET_META_KEY, arrow_can_name
 from quadlog.model.flightlog import FlightLog
 
-__all__ = ["parquet_bytes", "write_csv", "write_parquet"]
+__all__ = ["float64_array", "parquet_bytes", "write_csv", "write_parquet"]
+
+
+def float64_array(values: NDArray[Any]) -> pa.Array:
+    """``values`` as an Arrow float64 array without nulls (NaN stays NaN): what
+    ``pa.array(values, type=pa.float64())`` gives, made from the values' buffer instead.
+    ``pa.array`` imports pandas on its first call (to ask whether the values are a pandas
+    object), half a second of a command that writes one log."""
+    a = np.ascontiguousarray(values, dtype=np.float64)
+    return pa.Array.from_buffers(pa.float64(), len(a), [None, pa.py_buffer(a)])
 
 
 def _arrow_table(log: FlightLog) -> pa.Table:
-    arrays = [pa.array(log[name], type=pa.float64()) for name in log.columns]
+    arrays = [float64_array(log[name]) for name in log.columns]
     schema = pa.schema(
         [pa.field(name, pa.float64(), nullable=False) for name in log.columns],
         metadata={PARQUET_META_KEY: log.meta.to_json()},
