@@ -28,8 +28,6 @@ import sys
 import types
 from typing import TYPE_CHECKING, Any
 
-from quadlog._version import software_version
-
 if TYPE_CHECKING:
     from quadlog.identify import IdentifyOptions
     from quadlog.io import read_raw, write_log
@@ -48,7 +46,8 @@ if TYPE_CHECKING:
     )
     from quadlog.workflows.tune import tune
 
-__version__: str = software_version()
+__version__: str
+"""The installed version (looked up on first use: ``importlib.metadata`` is not free)."""
 
 _LAZY: dict[str, str] = {
     "open_log": "quadlog.io.ingest",
@@ -116,6 +115,11 @@ sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name: str) -> Any:
+    if name == "__version__":
+        from quadlog._version import software_version
+
+        globals()[name] = software_version()
+        return globals()[name]
     module = _LAZY.get(name)
     if module is None:
         msg = f"module 'quadlog' has no attribute {name!r}"
@@ -126,4 +130,4 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *_LAZY})
+    return sorted({*globals(), *_LAZY, "__version__"})
