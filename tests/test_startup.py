@@ -176,3 +176,30 @@ def test_compiling_the_default_kernel_compiles_no_aerodynamic_code(tmp_path: Pat
     assert {"quadlog.sim.engine._normal3", "quadlog.core.laws.desired_force"} <= used
     assert not _AERO & used
     assert "quadlog.sim.engine._rotor_wrench" not in used
+
+
+def test_a_log_from_the_cache_runs_the_kernel_compiled_for_a_fresh_one(tmp_path: Path) -> None:
+    """The same flight replayed as simulated (writable arrays) and as the log cache gives it
+    back (read-only views of the cache file) runs one compiled replay kernel, not one per
+    origin, with the same estimates."""
+    got = _child(
+        """
+        import json
+        import quadlog
+        from quadlog.core import laws
+        from quadlog.io.cache import load_cached, store_cached
+        run = quadlog.simulate(quadlog.load_scenario("test3"), "wso", seed=1, duration=2.0)
+        store_cached("k" * 32, run.log)
+        back = load_cached("k" * 32)
+        a = quadlog.replay(run.log, d=(0.28, 0.26, 0.0)).to_dict()
+        b = quadlog.replay(back, d=(0.28, 0.26, 0.0)).to_dict()
+        print(json.dumps({"writable": [bool(run.log.t.flags.writeable),
+                                       bool(back.t.flags.writeable)],
+                          "sigs": len(laws.run_law_into.signatures),
+                          "same": json.dumps(a["estimators"]) == json.dumps(b["estimators"])}))
+        """,
+        {"QUADLOG_CACHE_DIR": str(tmp_path / "cache")},
+    )
+    assert got["writable"] == [True, False]  # the two origins differ as numba sees them
+    assert got["sigs"] == 1
+    assert got["same"] is True

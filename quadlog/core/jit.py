@@ -15,6 +15,9 @@ from pathlib import Path
 from types import ModuleType
 from typing import TypeVar, cast
 
+import numpy as np
+from numpy.typing import NDArray
+
 from quadlog._private_dir import private_dir
 
 
@@ -52,7 +55,7 @@ def _compile_cache() -> bool:
 CACHE = _compile_cache()
 """Whether compiled kernels are cached on disk (``cache=`` of every ``numba.njit``)."""
 
-__all__ = ["CACHE", "Kernel", "jit", "jit_called", "jit_inline", "numba_module"]
+__all__ = ["CACHE", "Kernel", "frozen", "jit", "jit_called", "jit_inline", "numba_module"]
 
 F = TypeVar("F")
 
@@ -152,3 +155,18 @@ def jit_called(fn: F) -> F:
     """
     py = cast(Callable[..., object], getattr(fn, "py_func", fn))
     return cast(F, Kernel(py, dict(_OPTIONS)))
+
+
+def frozen(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """An input array of a kernel in the one numba type it is compiled for, whatever made it:
+    float64, C-contiguous, read-only (a view; copied only when not C-contiguous float64).
+
+    numba compiles a kernel once per argument type, and an array's type holds its layout
+    and whether it is writable: the same log's time column is writable when just decoded and
+    read-only when it comes from the log cache (a view of the cache file), so a kernel fed
+    both compiled twice, and a cached replay of a log compiled its kernel again. Passing every
+    input through this, the first compile is the only one. The values are the same.
+    """
+    view = np.ascontiguousarray(values, dtype=np.float64).view()
+    view.flags.writeable = False
+    return view

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadlog.core.jit import jit
+from quadlog.core.jit import frozen, jit
 
 __all__ = [
     "add3",
@@ -252,7 +252,7 @@ def qmul_rows(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.floa
     numpy expression of :func:`quadlog.conventions._qmul` evaluated in the same order (no
     fused multiply-adds), so bitwise the same values without its ``(n,)`` temporaries."""
     out = np.empty(a.shape, dtype=np.float64)
-    _qmul_rows_kernel(a, b, out)
+    _qmul_rows_kernel(frozen(a), frozen(b), out)  # one signature, whatever made a and b
     return out
 
 

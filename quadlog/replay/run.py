@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import MAX_DRAG_D
+from quadlog.core.jit import frozen
 from quadlog.core.laws import (
     METHODS,
     P_L_WSO,
@@ -413,6 +414,10 @@ def replay(
         for j, c in enumerate("xyz"):
             cols[f"f_applied_{c}"] = f_log[:, j]
     f_buf, e_buf, x_buf = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    # the kernel's inputs in one type (read-only C float64): a log from the cache (read-only
+    # views) and a log just decoded (writable) run the same compiled kernel
+    k_t, k_p, k_v, k_q = frozen(t), frozen(p), frozen(v), frozen(q)
+    k_pd, k_vd, k_ad, k_thrust = frozen(p_d), frozen(v_d), frozen(a_d), frozen(thrust)
     estimates: dict[str, Estimate] = {}
     forces: dict[str, MethodForce] = {}
     x0 = np.zeros(3)
@@ -427,7 +432,9 @@ def replay(
             x_init = -gains.l_wso * v[0]  # zero wind estimate at the first sample
         else:
             x_init = x0
-        run_law_into(mid, prm, t, p, v, q, p_d, v_d, a_d, thrust, x_init, f_buf, e_buf, x_buf)
+        run_law_into(
+            mid, prm, k_t, k_p, k_v, k_q, k_pd, k_vd, k_ad, k_thrust, x_init, f_buf, e_buf, x_buf
+        )
         if name == "wso" and model is not None and name in estimators:
             prm_w = prm
             if default_components(model) == 2:
@@ -449,7 +456,16 @@ def replay(
             # the model used whole: its specific-force offset is a force the model holds
             offset = np.asarray(model.offset, dtype=np.float64)
             e_buf[:], _ = run_wso_model(
-                prm_w, model.c, t, v, q, thrust, _rotor_scale(log, model), x_init, ku, offset
+                prm_w,
+                frozen(model.c),
+                k_t,
+                k_v,
+                k_q,
+                k_thrust,
+                frozen(_rotor_scale(log, model)),
+                x_init,
+                ku,
+                offset,
             )
         if name in methods:
             for j, c in enumerate("xyz"):
