@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import os
 import tempfile
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -60,6 +61,7 @@ __all__ = ["CACHE", "Kernel", "frozen", "jit", "jit_called", "jit_inline", "numb
 F = TypeVar("F")
 
 _numba: ModuleType | None = None
+_MAKING = threading.RLock()
 
 
 def numba_module() -> ModuleType:
@@ -106,7 +108,9 @@ class Kernel:
     def dispatcher(self) -> Callable[..., object]:
         """numba's dispatcher of the kernel (made now if not yet)."""
         if self._dispatcher is None:
-            self._dispatcher = numba_module().njit(**self._options)(self._fn)
+            with _MAKING:  # two threads at a first call: one dispatcher (one compile)
+                if self._dispatcher is None:
+                    self._dispatcher = numba_module().njit(**self._options)(self._fn)
         return self._dispatcher
 
     def __call__(self, *args: object, **kwargs: object) -> object:
