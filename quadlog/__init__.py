@@ -26,7 +26,7 @@ from __future__ import annotations
 import importlib
 import sys
 import types
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from quadlog.identify import IdentifyOptions
@@ -105,7 +105,7 @@ class _Package(types.ModuleType):
     always resolve to the functions (the subpackages stay in ``sys.modules``: use ``from
     quadlog.identify import run``, not ``import quadlog.identify.run as run``)."""
 
-    def __setattr__(self, name: str, value: Any) -> None:
+    def __setattr__(self, name: str, value: object) -> None:
         if name in _FUNCTIONS and isinstance(value, types.ModuleType):
             return
         super().__setattr__(name, value)
@@ -114,7 +114,7 @@ class _Package(types.ModuleType):
 sys.modules[__name__].__class__ = _Package
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     if name == "__version__":
         from quadlog._version import software_version
 

@@ -21,7 +21,8 @@ def __getattr__(name: str) -> object:
     if name not in ("app", "emit_json"):
         msg = f"module {__name__!r} has no attribute {name!r}"
         raise AttributeError(msg)
-    from quadlog.cli import _app, flights, logs, study, tune  # noqa: F401  (registers the commands, in order)
+    # the command modules register their commands, in order
+    from quadlog.cli import _app, flights, logs, plan, study, tune  # noqa: F401
 
     value: object = getattr(_app, name)
     globals()[name] = value
@@ -35,6 +36,7 @@ def main() -> None:
 
         sys.stdout.write(f"quadlog {software_version()}\n")
         sys.exit(0)
-    from quadlog.cli import _app, flights, logs, study, tune  # noqa: F401  (registers the commands, in order)
+    # the command modules register their commands, in order
+    from quadlog.cli import _app, flights, logs, plan, study, tune  # noqa: F401
 
     _app.main()

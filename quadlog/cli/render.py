@@ -13,8 +13,13 @@ from rich.text import Text
 from quadlog.cli._app import out_console, warn
 
 if TYPE_CHECKING:
+    from quadlog.identify import IdentifyResult
+    from quadlog.model.fleet import DriftFlag, FleetRow
+    from quadlog.pipeline import PipelineSummary
+    from quadlog.replay.results import DragFusionEstimate, WindEstimate
     from quadlog.replay.whatif import WhatIf
     from quadlog.report.rmse import RmseTable
+    from quadlog.workflows.analyse import LogAnalysis
     from quadlog.workflows.identify import IdentifyAnswer
     from quadlog.workflows.replay import ReplayAnswer
     from quadlog.workflows.tune import TuneAnswer
@@ -50,15 +55,64 @@ def render_info(d: dict[str, Any], title: str) -> None:
     ):
         if key in d:
             t.add_row(key, str(d.get(key)))
+    for key, value in _autopilot_rows(d):
+        t.add_row(key, value)
     out_console.print(t)
     if d.get("topics"):
-        tt = Table("topic", "type", "count")
+        rates = any("rate_hz" in tp for tp in d["topics"])
+        tt = Table("topic", "type", "count", *(["rate (Hz)"] if rates else []))
         for tp in d["topics"]:
-            tt.add_row(str(tp["topic"]), str(tp["type"]), str(tp["count"]))
+            row = [str(tp["topic"]), str(tp["type"]), str(tp["count"])]
+            if rates:
+                r = tp.get("rate_hz")
+                row.append("-" if r is None else f"{r:g}")
+                if tp.get("instances", 1) > 1 and tp.get("rate_hz_per_instance") is not None:
+                    row[-1] += f" ({tp['instances']} x {tp['rate_hz_per_instance']:g})"
+            tt.add_row(*row)
         out_console.print(tt)
     for w in d.get("warnings", []):
         warn(str(w))
     say("columns: " + (", ".join(d.get("columns", [])) or "none"))
+
+
+def _autopilot_rows(d: dict[str, Any]) -> list[tuple[str, str]]:
+    """The rows an ArduPilot log's ``info`` adds: firmware, vehicle, EKF, airborne time, and
+    whether the autopilot estimated the wind."""
+    ap = d.get("ardupilot")
+    if not isinstance(ap, dict):
+        return []
+    rows = [("firmware", str(ap.get("firmware") or "not named in the log"))]
+    kind = ap.get("vehicle_class") or ap.get("vehicle_type") or "unknown"
+    frame = f", frame {ap['frame']}" if ap.get("frame") else ""
+    sim = " (simulator, SITL)" if ap.get("is_simulation") else ""
+    rows.append(("vehicle", f"{kind}{frame}{sim}"))
+    ekf = ap.get("ekf")
+    if isinstance(ekf, dict):
+        rows.append(
+            (
+                "ekf",
+                f"EKF{ekf.get('ekf')} ({ekf.get('ekf_reason')}), core {ekf.get('core')} "
+                f"({ekf.get('core_reason')}), IMU {ekf.get('imu')}",
+            )
+        )
+    elif ap.get("ekf_type") is not None:
+        rows.append(("ekf", f"AHRS_EKF_TYPE = {ap['ekf_type']:g}"))
+    if ap.get("airborne_s") is not None:
+        rows.append(("airborne_s", f"{float(ap['airborne_s']):.1f}"))
+    wind = ap.get("autopilot_wind")
+    if isinstance(wind, dict):
+        why = f": {wind['reason']}" if wind.get("reason") else ""
+        rows.append(("autopilot_wind", f"{wind.get('status')}{why}"))
+    sw = ap.get("sim_wind")
+    if isinstance(sw, dict) and sw.get("SIM_WIND_SPD") is not None:
+        rows.append(
+            (
+                "sim_wind",
+                f"{sw['SIM_WIND_SPD']:g} m/s from {sw.get('SIM_WIND_DIR', 0):g} deg, "
+                f"{sw.get('model')}",
+            )
+        )
+    return rows
 
 
 def _fmt_r2(r2: list[float | None] | None) -> str:
@@ -120,7 +174,7 @@ def render_identify(ans: IdentifyAnswer) -> None:
             out_console.out(d["export"], end="")
 
 
-def _render_drag(d: dict[str, Any], res: Any) -> None:
+def _render_drag(d: dict[str, Any], res: IdentifyResult) -> None:
     t = Table("axis", "d (1/s)", "95 % interval", "R^2", title="drag (mass-normalised)")
     for i in range(3):
         val = d["d"][i]
@@ -138,11 +192,49 @@ def _render_drag(d: dict[str, Any], res: Any) -> None:
             txt = ", ".join("not determined" if x is None else f"{x:.2f}" for x in w)
             who = f" {res.sources[k]}" if len(rows) > 1 else ""
             say(f"wind{who} (NED, m/s): [{txt}]")
+    wbh = d.get("wind_by_height")
+    if wbh is not None:
+        profiles = wbh if len(res.fit.log_names) > 1 else [wbh]
+        for k, prof in enumerate(profiles):
+            _render_height_bands(prof, f" {res.sources[k]}" if len(profiles) > 1 else "")
     for key, reason in d["not_determined"].items():
         say(f"{key} not determined: {reason}")
+    _what_to_fly(d.get("what_to_fly"))
     for line in _identify_headlines(d):
         say(line)
     say(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
+
+
+def _render_height_bands(prof: dict[str, Any], who: str) -> None:
+    """The wind per height band of one log (identify --wind), its verdict and power law."""
+    if "bands" not in prof:
+        say(f"wind by height{who}: not determined: {prof.get('not_determined')}")
+        return
+    t = Table(
+        "heights (m)", "samples", "wind (NED, m/s)", "95 % intervals", "speed (m/s)",
+        title=f"wind by height{who}",
+    )  # fmt: skip
+    for b in prof["bands"]:
+        comps = [x for x in b["wind"] if x is not None]
+        cis = [c for c in b["ci95"] if c is not None]
+        t.add_row(
+            f"{b['lo']:.1f} .. {b['hi']:.1f} (median {b['h']:.1f})",
+            str(b["n"]),
+            "[" + ", ".join(f"{x:.2f}" for x in comps) + "]",
+            "; ".join(f"{lo:.2f} .. {hi:.2f}" for lo, hi in cis),
+            f"{b['speed']:.2f} ({b['speed_ci95'][0]:.2f} .. {b['speed_ci95'][1]:.2f})",
+        )
+    out_console.print(t)
+    say(prof["verdict"])
+    pr = prof["profile"]
+    if pr.get("alpha") is not None:
+        lo, hi = pr["alpha_ci95"]
+        say(
+            f"power law: |w| = {pr['speed_ref']:.2f} m/s (h / {pr['h_ref']:.1f} m)^alpha, "
+            f"alpha {pr['alpha']:.3f} ({lo:.3f} .. {hi:.3f}; ArduPilot SITL's square law is 0.5)"
+        )
+    else:
+        say(f"power law not determined: {pr.get('not_determined')}")
 
 
 def _render_calibration(d: dict[str, Any]) -> None:
@@ -178,6 +270,12 @@ def _render_calibration(d: dict[str, Any]) -> None:
             werr = sel["mean_wind_error_m_s"][f]
             say(f"held-out RMS {f}: {v:.4f} m/s^2; held-out wind error {werr:.3f} m/s")
         say(f"--model auto chose {sel['chosen']} by the held-out {sel['score']} error")
+    tied = d["model"].get("tied_forms") or []
+    if tied:
+        say(
+            f"tied with {d['model']['form']} and written with it: {', '.join(tied)} (a new "
+            "flight's wind is fitted with each too, its interval widened to cover theirs)"
+        )
 
 
 def _render_model_wind(d: dict[str, Any]) -> None:
@@ -199,6 +297,32 @@ def _render_model_wind(d: dict[str, Any]) -> None:
                 "-" if c is None else f"{c[0]:.2f} .. {c[1]:.2f}" for c in w_["wind_ci95"]
             )
             say(f"wind t {span} (NED, m/s): [{txt}] (95 %: {cis})")
+        forms = w_.get("forms")
+        if forms:
+            for f, e in [(forms["chosen"] + " alone", forms["chosen_own"]), *forms["tied"].items()]:
+                if e is None:
+                    say(f"  form {f}: beyond the physical bounds")
+                    continue
+                txt = ", ".join("-" if x is None else f"{x:.2f}" for x in e["wind"])
+                cis = "; ".join(
+                    "-" if c is None else f"{c[0]:.2f} .. {c[1]:.2f}" for c in e["wind_ci95"]
+                )
+                say(f"  form {f}: [{txt}] (95 %: {cis})")
+            say("  the interval covers every tied form's: the calibration cannot tell them apart")
+
+    wbh = d.get("wind_by_height")
+    if wbh is not None:
+        srcs = d.get("sources") or []
+        for k, prof in enumerate(wbh if isinstance(wbh, list) else [wbh]):
+            _render_height_bands(prof, f" {srcs[k]}" if isinstance(wbh, list) else "")
+
+
+def _what_to_fly(w: object) -> None:
+    """The ``what_to_fly`` of an answer: the plan command, and what to replace in it."""
+    if isinstance(w, dict) and w.get("command"):
+        say(f"what to fly: {w['command']}")
+        if w.get("replace"):
+            say(f"  (replace {w['replace']})")
 
 
 def render_tune(ans: TuneAnswer) -> None:
@@ -216,6 +340,7 @@ def render_tune(ans: TuneAnswer) -> None:
     out_console.print(t)
     for r in d["parameters"]:
         say(f"{r['name']}: {r['action']}: {r['reason']}")
+    _what_to_fly(d.get("what_to_fly"))
     m = d["model"]
     r2 = ", ".join(f"{x:.3f}" for x in m["r2"])
     say(
@@ -280,7 +405,7 @@ def _nums(xs: Sequence[float | None], fmt: str = ".2f", none: str = "-") -> str:
     return ", ".join(none if x is None else format(x, fmt) for x in xs)
 
 
-def _wind_rows(t: Table, e: Any) -> None:
+def _wind_rows(t: Table, e: WindEstimate) -> None:
     w = ", ".join(
         f"{x:.2f}" if x is not None else "not determined" if ok else "unobservable"
         for x, ok in zip(e.v_w_hat_mean_last5s, e.observable.world, strict=True)
@@ -306,7 +431,7 @@ def _wind_rows(t: Table, e: Any) -> None:
     )
 
 
-def _drag_fusion_rows(t: Table, name_: str, e: Any) -> None:
+def _drag_fusion_rows(t: Table, name_: str, e: DragFusionEstimate) -> None:
     runs = [("current parameters", e)]
     if e.recommended is not None:
         runs.append(("recommended parameters", e.recommended.estimate))
@@ -417,7 +542,7 @@ def render_rmse(table: RmseTable, group_by: str) -> None:
             warn(f"{row.log}: {row.rmse_reason}")
 
 
-def render_batch(rows: Sequence[Any], drift: Sequence[Any], title: str) -> None:
+def render_batch(rows: Sequence[FleetRow], drift: Sequence[DriftFlag], title: str) -> None:
     from pathlib import Path
 
     def num(x: float | None) -> str:
@@ -438,7 +563,7 @@ def render_batch(rows: Sequence[Any], drift: Sequence[Any], title: str) -> None:
             say(Text.assemble(("drift: ", "yellow"), f"{d_.vehicle} {d_.log}: {d_.detail}"))
 
 
-def render_pipeline(summary: dict[str, Any]) -> None:
+def render_pipeline(summary: PipelineSummary) -> None:
     ran = ", ".join(summary["ran"]) or "nothing (all stages up to date)"
     say(f"stages run: {ran}")
     if summary["skipped"]:
@@ -474,7 +599,7 @@ def render_pipeline(summary: dict[str, Any]) -> None:
     say(Text.assemble("report: ", (str(summary["report"]), "bold")))
 
 
-def render_analysis(an: Any, title: str) -> None:
+def render_analysis(an: LogAnalysis, title: str) -> None:
     """``quadlog analyse``: the winds with their intervals, then the verdict per pair."""
     t = Table("estimate", "x (m/s)", "y (m/s)", "z (m/s)", "how", title=f"winds of {title}")
     for s in an.wind_sources:

@@ -65,16 +65,29 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.laws import DRAG_EKF2, DRAG_PER_AXIS, drag_model, drag_specific_force
+from quadlog.identify.excitation import (
+    Excitation,
+    Flight,
+    Predict,
+    Target,
+    analyse,
+    reference,
+    too_little,
+)
 from quadlog.identify.fit import Z95, DragData, andrews_bandwidth, hac_covariance, hac_from_scores
+from quadlog.identify.gradient import height_bands
 from quadlog.identify.run import MIN_SAMPLES, IdentifyError, data_of, heading_span
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "AUTOPILOTS",
@@ -330,6 +343,8 @@ class AutopilotFit:
     dropped: list[str]  # why terms were switched off
     log_names: list[str]
     full: dict[str, tuple[float, float, float]]  # term -> (value, lo, hi) of the first fit
+    # the fit of every term allowed (names, values, HAC covariance), before any was dropped
+    first: tuple[list[str], NDArray[np.float64], NDArray[np.float64]] | None = None
 
     def value(self, name: str) -> float:
         return float(self.params[self.names.index(name)])
@@ -370,13 +385,24 @@ def _solve(
     wind: bool,
     bias: bool,
     x0: dict[str, float],
+    known: Sequence[tuple[float, float] | None] | None = None,
+    bands: Sequence[NDArray[np.int64] | None] | None = None,
 ) -> tuple[list[str], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int]:
     nk = len(data)
+    held = list(known) if known is not None else [None] * nk
+    band = list(bands) if bands is not None else [None] * nk
     names = [n for n, on in zip(_TERM_NAMES, use, strict=True) if on]
     if bias:
         names += [f"bias_{c}[{k}]" for k in range(nk) for c in "xy"]
     if wind:
-        names += [f"wind_{c}[{k}]" for k in range(nk) for c in "ne"]
+        for k in range(nk):
+            lab = band[k]
+            if held[k] is not None:
+                continue
+            if lab is None:
+                names += [f"wind_{c}[{k}]" for c in "ne"]
+            else:
+                names += [f"wind_{c}[{k}.{g}]" for g in range(int(lab.max()) + 1) for c in "ne"]
     idx = {n: i for i, n in enumerate(names)}
 
     def resid(p: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -385,8 +411,19 @@ def _solve(
         ky = p[idx["k_y"]] if use[2] else 0.0
         out = []
         for k, d in enumerate(data):
-            w = np.zeros(3)
-            if wind:
+            w: NDArray[np.float64] = np.zeros(3)
+            hk = held[k]
+            lab = band[k]
+            if hk is not None:
+                w[0], w[1] = hk
+            elif wind and lab is not None:  # a wind per height band: (n, 3)
+                ng = int(lab.max()) + 1
+                wg = np.zeros((ng, 3))
+                for g in range(ng):
+                    wg[g, 0] = p[idx[f"wind_n[{k}.{g}]"]]
+                    wg[g, 1] = p[idx[f"wind_e[{k}.{g}]"]]
+                w = wg[lab]
+            elif wind:
                 w[0], w[1] = p[idx[f"wind_n[{k}]"]], p[idx[f"wind_e[{k}]"]]
             u = np.einsum("nji,nj->ni", d.r, d.v - w)
             e = d.acc[:, :2] - _terms(autopilot, u, float(m), float(kx), float(ky), use, density)
@@ -527,8 +564,15 @@ def fit_autopilot_model(
     use: tuple[bool, bool, bool] = (True, True, True),
     select_terms: bool = True,
     estimator: str | None = None,
+    known_wind: Sequence[tuple[float, float] | None] | None = None,
+    wind_bands: Sequence[NDArray[np.int64] | None] | None = None,
 ) -> AutopilotFit:
     """Fit ``autopilot``'s drag model jointly over the logs ``data`` (one vehicle).
+
+    ``known_wind``: per log the horizontal wind (north, east; m/s) held during the fit (a
+    calibration flight of known wind), or None to fit that log's wind (with ``wind``).
+    ``wind_bands``: per log, a band label per sample (0, 1, ...) to fit one wind per band
+    (``wind_n[k.g]``: a wind that changes with height), or None for one wind.
 
     ``estimator``: ``ekf2`` (PX4's default), ``ecl`` (PX4's older ECL EKF: bluff body only,
     both BCOEF or neither) or ``ekf3`` (ArduPilot's). ``density``: PX4's air density rho
@@ -556,7 +600,10 @@ def fit_autopilot_model(
     if not any(use):
         raise IdentifyError("tune", "no drag term to fit (all three switched off)")
     x0 = _start(data, dens, kernel)
-    first = _solve(data, kernel, use, dens, wind, bias, x0)
+    if known_wind is not None and len(known_wind) != len(data):
+        msg = f"{len(known_wind)} known winds for {len(data)} logs"
+        raise IdentifyError("--known-wind", msg)
+    first = _solve(data, kernel, use, dens, wind, bias, x0, known_wind, wind_bands)
     x0 = dict(zip(first[0], (float(v) for v in first[1]), strict=True))
     full = _term_intervals(first, kernel, use)
     best, cur = first, use
@@ -570,7 +617,11 @@ def fit_autopilot_model(
         for sub in subsets:
             if any(on and not allowed for on, allowed in zip(sub, use, strict=True)):
                 continue
-            fit_s = first if sub == use else _solve(data, kernel, sub, dens, wind, bias, x0)
+            fit_s = (
+                first
+                if sub == use
+                else _solve(data, kernel, sub, dens, wind, bias, x0, known_wind, wind_bands)
+            )
             ivs = _term_intervals(fit_s, kernel, sub)
             rss = float(np.sum(fit_s[3] ** 2))
             if all(_significant(iv) for iv in ivs.values()) and rss < best_rss:
@@ -606,6 +657,7 @@ def fit_autopilot_model(
         dropped=dropped,
         log_names=[d.name for d in data],
         full=full,
+        first=(list(first[0]), first[1].copy(), first[2]),
     )
 
 
@@ -622,6 +674,7 @@ class ParamRow:
     action: str  # "set", "keep current" or "disable (0)"
     reason: str
     raw: float | None = None  # the fitted figure when it is not recommended
+    what_to_fly: str | None = None  # the quadlog plan command that would determine it
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -633,6 +686,7 @@ class ParamRow:
             "action": self.action,
             "reason": self.reason,
             "raw": self.raw,
+            "what_to_fly": self.what_to_fly,
         }
 
 
@@ -781,10 +835,19 @@ class TuneResult:
     warnings: list[str]
     sources: list[str]
     air_density: float = RHO_SL  # kg/m^3, the density the fit assumed
+    excitation: Excitation | None = None  # what the flight lacks (identify.excitation)
 
     def recommended(self) -> dict[str, float]:
         """The parameters to write (set or disabled), in the autopilot's names."""
         return {r.name: r.recommended for r in self.rows if r.recommended is not None}
+
+    def what_to_fly(self) -> dict[str, object] | None:
+        """The plan command and the needs of every parameter the flight leaves at its current
+        value for want of excitation (None: none)."""
+        if self.excitation is None:
+            return None
+        names = [t for r in self.rows if r.what_to_fly for t in _row_terms(r.name)]
+        return self.excitation.what_to_fly(names)
 
     def __repr__(self) -> str:
         rows = "; ".join(
@@ -793,7 +856,7 @@ class TuneResult:
         )
         return f"TuneResult({self.fit.autopilot} {self.fit.estimator})\n  {rows}"
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         """One row per parameter (``to_dict()["parameters"]``)."""
         import pandas as pd
 
@@ -808,6 +871,7 @@ class TuneResult:
             "estimator_model": ESTIMATOR_LABELS[f.estimator],
             "air_density_kg_m3": self.air_density,
             "parameters": [r.to_dict() for r in self.rows],
+            "what_to_fly": self.what_to_fly(),
             "model": {
                 "terms_on": dict(zip(("mcoef", "bcoef_x", "bcoef_y"), f.use, strict=True)),
                 "terms_dropped": f.dropped,
@@ -880,6 +944,13 @@ def drag_input(log: FlightLog, name: str) -> DragInput:
             "the EKF's drag samples rebuilt from sensor_combined at rate (means of 5 IMU "
             "samples, none clipping), drag_acc_x/y"
         )
+    elif name == "ardupilot_drag" and "drag_acc_x" in log and "ardupilot" in log.meta.extra:
+        raw = np.stack([log["drag_acc_x"], log["drag_acc_y"]], 1)
+        count = np.asarray(log["drag_acc_n"], dtype=np.float64).copy()
+        facts["drag_samples"] = (
+            "EKF3's drag samples rebuilt from the primary core's IMU (0.2 s means, "
+            "AP_NavEKF3 SampleDragData), drag_acc_x/y"
+        )
     elif name == "px4_drag" and "px4_drag_meas_x" in log:
         raw = np.stack([log["px4_drag_meas_x"], log["px4_drag_meas_y"]], 1)
         count = np.asarray(log["px4_drag_meas_n"], dtype=np.float64).copy()
@@ -937,6 +1008,8 @@ def tune(
     wind: bool = True,
     bias: bool = True,
     estimator: str | None = None,
+    known_wind: Sequence[tuple[float, float] | None] | None = None,
+    wind_by_height: bool = False,
 ) -> TuneResult:
     """Fit ``autopilot``'s drag model on the samples the replica fuses (:func:`drag_input`:
     the firmware's drag samples where the log holds them, the EKF's bias removed, in air, with
@@ -950,7 +1023,10 @@ def tune(
     the first log's (:func:`log_air_density`). EKF3's mapping follows the first log's
     firmware version (:func:`ekf3_density_form`).
     ``estimator``: for PX4 ``ekf2`` or ``ecl``; by default the one ``current`` implies
-    (:func:`px4_estimator`: ECL when the parameters are known and have no ``EKF2_MCOEF``)."""
+    (:func:`px4_estimator`: ECL when the parameters are known and have no ``EKF2_MCOEF``).
+    ``known_wind``: per log the horizontal wind (north, east; m/s) held, or None to fit it
+    (:func:`fit_autopilot_model`); ``wind_by_height``: a fitted wind is one per height band
+    (:func:`quadlog.identify.gradient.height_bands`) where the log spans the height for it."""
     _check_autopilot(autopilot)
     if estimator is None:
         estimator = px4_estimator(current) if autopilot == "px4" else "ekf3"
@@ -967,6 +1043,7 @@ def tune(
     estimator_density(estimator, rho)  # refuses a non-positive or non-finite density
     replica = "px4_drag" if autopilot == "px4" else "ardupilot_drag"
     data = []
+    bands: list[NDArray[np.int64] | None] = []
     for lg in logs:
         why = implausible(lg, lg.meta.mass)
         if why is not None:
@@ -978,10 +1055,17 @@ def tune(
         mask = sel.mask & (inp.count > 0)
         n = int(mask.sum())
         if n < MIN_SAMPLES:
+            t_used = lg.t[mask]
+            rate = (
+                (n - 1) / float(t_used[-1] - t_used[0]) if n > 1 and t_used[-1] > t_used[0] else 0
+            )
+            air = MIN_SAMPLES / rate if rate > 0 else None
+            head = f"about {air:.0f} s airborne at this log's rate; " if air else ""
             raise IdentifyError(
                 lg.source or "log",
                 f"only {n} usable samples of {len(lg)} (airborne, in air by the land detector, "
-                f"valid velocity, with a drag sample); need {MIN_SAMPLES}",
+                f"valid velocity, with a drag sample); need {MIN_SAMPLES}: {head}"
+                + too_little(lg.meta.vehicle, autopilot, "tune", air),
             )
         d = data_of(lg, mask, False, None)
         acc = d.acc.copy()
@@ -992,15 +1076,44 @@ def tune(
         if p90 < 0.5:
             raise IdentifyError(
                 lg.source or "log",
-                f"no speed excitation: 90 % of the horizontal body speed is below {p90:.2f} m/s",
+                f"no speed excitation: 90 % of the horizontal body speed is below {p90:.2f} m/s; "
+                + too_little(lg.meta.vehicle, autopilot, "tune"),
             )
         data.append(d)
+        lab: NDArray[np.int64] | None = None
+        fitted = known_wind is None or known_wind[len(data) - 1] is None
+        if wind_by_height and wind and fitted:
+            ground = max(0.0, float(np.percentile(lg["p_z"], 95)))
+            got = height_bands(ground - lg["p_z"][mask])
+            if isinstance(got, str):
+                warnings.append(f"{lg.source or 'log'}: one wind: {got}")
+            else:
+                lab = got[0]
+                warnings.append(
+                    f"{lg.source or 'log'}: a wind per height band ({got[1]} bands of equal "
+                    "samples), for a wind that changes with height"
+                )
+        bands.append(lab)
     fit = fit_autopilot_model(
-        data, autopilot, density=density, wind=wind, bias=bias, estimator=estimator
+        data,
+        autopilot,
+        density=density,
+        wind=wind,
+        bias=bias,
+        estimator=estimator,
+        known_wind=known_wind,
+        wind_bands=bands,
     )
     rows = recommend(fit, current or {})
-    for lg in logs:
+    exc = tune_excitation(fit, data, current or {})
+    if exc is not None:
+        exc.vehicle = next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None)
+        exc.autopilot = autopilot
+        rows = _with_hints(rows, exc)
+    for k, lg in enumerate(logs):
         span = heading_span(lg.q)
+        if known_wind is not None and known_wind[k] is not None:
+            continue  # its wind is held, not fitted
         if wind and bias and span < 90:
             warnings.append(
                 f"{lg.source or 'log'}: heading spans only {span:.0f} deg: its wind and the "
@@ -1013,4 +1126,130 @@ def tune(
             "the parameters have no EKF2_MCOEF: the firmware runs the older ECL EKF (bluff body "
             "only, both BCOEF or neither), and the fit is for that model"
         )
-    return TuneResult(fit, rows, warnings, [lg.source for lg in logs], rho)
+    return TuneResult(fit, rows, warnings, [lg.source for lg in logs], rho, exc)
+
+
+_ROW_TERM = {"mcoef": "mcoef", "bcoef_x": "k_x", "bcoef_y": "k_y"}
+
+
+def _row_terms(name: str) -> list[str]:
+    """The fitted terms behind a parameter's name (the noise row: none)."""
+    for sp in (*PARAMETERS["px4"], *PARAMETERS["ardupilot"]):
+        if sp.name == name and sp.kind in _ROW_TERM:
+            return [_ROW_TERM[sp.kind]]
+    return []
+
+
+def _with_hints(rows: list[ParamRow], exc: Excitation) -> list[ParamRow]:
+    """Each row left at its current value (or disabled) whose term the flight does not
+    determine, with what is missing in its reason and the plan command; the noise row, kept
+    for want of a drag term, with the same command."""
+    out = []
+    for r in rows:
+        terms = _row_terms(r.name)
+        clause = exc.clause(terms) if r.action != "set" else None
+        if clause is not None:
+            r = dataclasses.replace(
+                r, reason=f"{r.reason}; {clause}", what_to_fly=exc.command(terms)
+            )
+        out.append(r)
+    hinted = [t for r in out if r.what_to_fly for t in _row_terms(r.name)]
+    if hinted and not any(r.action == "set" for r in out if _row_terms(r.name)):
+        out = [
+            dataclasses.replace(r, what_to_fly=exc.command(hinted))
+            if not _row_terms(r.name) and r.action == "keep current"
+            else r
+            for r in out
+        ]
+    return out
+
+
+def tune_predict(kernel: str, use: tuple[bool, bool, bool], density: float) -> Predict:
+    """The autopilot's model as :data:`quadlog.identify.excitation.Predict`: ``_terms`` on ``u =
+    R^T (v - (wind_n, wind_e, 0))`` plus the offsets."""
+
+    def predict(
+        th: Mapping[str, float], r: NDArray[np.float64], v: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        w = np.array([th.get("wind_n", 0.0), th.get("wind_e", 0.0), 0.0])
+        u = np.einsum("nji,nj->ni", r, v - w)
+        m, kx, ky = (th.get(t, 0.0) for t in _TERM_NAMES)
+        out: NDArray[np.float64] = _terms(kernel, u, m, kx, ky, use, density) + np.array(
+            [th.get("bias_x", 0.0), th.get("bias_y", 0.0)]
+        )
+        return out
+
+    return predict
+
+
+MCOEF_DEFAULT = 0.15  # 1/s: PX4's EKF2_MCOEF default
+BCOEF_DEFAULT = 100.0  # kg/m^2: PX4's EKF2_BCOEF_X/Y default
+
+
+def tune_excitation(
+    fit: AutopilotFit, data: Sequence[DragData], current: Mapping[str, float]
+) -> Excitation | None:
+    """The needs of the drag terms of ``fit``'s first fit (every term allowed) on ``data``:
+    each term's 95 % half-width at most half of its reference value (its fitted value, or the
+    vehicle's current parameter when that is larger, or the default)."""
+
+    if fit.first is None:
+        return None
+    names, p, cov = fit.first
+    theta = {n: float(v) for n, v in zip(names, p, strict=True)}
+    kernel = "ecl" if fit.estimator == "ecl" else fit.autopilot
+    use = (_TERM_NAMES[0] in names, _TERM_NAMES[1] in names, _TERM_NAMES[2] in names)
+    specs = {sp.kind: sp for sp in specs_of(fit.estimator)}
+    flights = []
+    for k, d in enumerate(data):
+        w = np.zeros(3)
+        known = f"wind_n[{k}]" in names
+        if known:
+            w[:2] = [theta[f"wind_n[{k}]"], theta[f"wind_e[{k}]"]]
+            halves = [
+                Z95 * math.sqrt(max(float(cov[names.index(n), names.index(n)]), 0.0))
+                for n in (f"wind_n[{k}]", f"wind_e[{k}]")
+            ]
+            known = max(halves) <= 5.0 and math.hypot(w[0], w[1]) <= 25.0
+            if not known:
+                w = np.zeros(3)
+        dt = float(np.median(np.diff(d.t))) if len(d) > 1 else 0.0
+        flights.append(Flight(d.r, d.v, w, d.weight, dt * len(d), known))
+    design = dict(theta)
+    for n in names:
+        if n.startswith("wind_"):
+            design[n] = float(flights[0].wind["ne".index(n[5])])
+    targets = []
+    for kind, t in _ROW_TERM.items():
+        if t not in names or kind not in specs:
+            continue
+        sp = specs[kind]
+        cur = current.get(sp.name)
+        if t == "mcoef":
+            prior = cur if cur is not None and cur > 0.001 else MCOEF_DEFAULT
+            src = "the current value" if prior == cur else "PX4's default"
+            ref, why = reference(theta[t], prior, f"{sp.name} {prior:g}, {src}")
+            what, unit = f"the momentum term ({sp.name})", "1/s"
+        else:
+            b = cur if cur is not None and cur > 1.0 else BCOEF_DEFAULT
+            src = "the current value" if b == cur else "PX4's default"
+            ref, why = reference(abs(theta[t]), 1.0 / b, f"1/{sp.name}, {sp.name} {b:g} {src}")
+            what, unit = f"the bluff-body term 1/{sp.name}", "m^2/kg"
+        design[t] = ref
+        targets.append(
+            Target(
+                t,
+                what,
+                0.5 * ref,
+                unit,
+                f"half of {ref:.3g} {unit} ({why}), so that its interval excludes zero",
+                "drag",
+            )
+        )
+    res = fit.residuals
+    sigma = [float(np.sqrt(np.mean(res[:, a] ** 2))) for a in (0, 1)]
+    exc = analyse(
+        tune_predict(kernel, use, fit.density), names, theta, cov, flights, sigma, targets, design
+    )
+    exc.purpose = "tune"
+    return exc

@@ -14,22 +14,27 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.identify.excitation import log_autopilot
+from quadlog.identify.fit import Z95
 from quadlog.identify.models import (
     FORMS,
     MIN_FOLDS,
+    ROTOR_FORMS,
     SELECT_TOLERANCE,
     THRUST_MAPS,
     DragModel,
+    FormsWind,
     ModelData,
     ModelSelection,
     WindFit,
     fit_model,
     fit_wind,
+    fit_wind_forms,
     fold_winds,
     heldout_wind_rms,
     loo_folds,
@@ -49,6 +54,9 @@ from quadlog.identify.run import (
 )
 from quadlog.identify.select import select_samples
 from quadlog.model.flightlog import FlightLog, implausible
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "DEFAULT_GROUP",
@@ -331,6 +339,7 @@ class Calibration:
             "d": d,
             "d_ci95": ci,
             "c": [float(m.c[a]) if f"c{a + 1}" in sd else None for a in range(3)],
+            "lift": float(m.lift) if "lift" in sd else None,
             "thrust_scale": m.thrust_scale,
             "thrust_input": self.thrust_input,
             "rotor_ref": m.rotor_ref,
@@ -362,8 +371,17 @@ class Calibration:
                 "axes": ["xyz"[a] for a in m.axes],
                 "rotor_input": m.rotor_input,
                 "offsets": m.offset_mode,
+                # written with the model (vehicle.toml [model.tied.FORM]): a new flight's
+                # wind is fitted with each too and its interval widened to cover theirs
+                "tied_forms": [t.form for t in m.tied],
                 "wind": "held at the known values",
-                "units": {"d": "1/s", "c": "1/m", "offset": "m/s^2", "wind": "m/s NED"},
+                "units": {
+                    "d": "1/s",
+                    "c": "1/m",
+                    "lift": "1/m",
+                    "offset": "m/s^2",
+                    "wind": "m/s NED",
+                },
             },
             "uncertainty": {
                 "method": "Newey-West HAC (Bartlett), Andrews AR(1) bandwidth of the scores; "
@@ -449,7 +467,7 @@ class Calibration:
             f"{d['airspeed_range'][0]:.1f}-{d['airspeed_range'][1]:.1f} m/s"
         )
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         """One row per model parameter: ``parameter``, ``value``, ``std``."""
         import pandas as pd
 
@@ -465,7 +483,7 @@ class Calibration:
         )
 
 
-def _thrust_map_dict(m: DragModel) -> dict[str, Any] | None:
+def _thrust_map_dict(m: DragModel) -> dict[str, object] | None:
     """The z axis's thrust map: ``k_T`` and, for the airspeed map, ``k_Tu`` and ``k_u = k_Tu /
     k_T`` with its 95 % interval (delta method)."""
     if m.thrust_scale is None:
@@ -496,7 +514,8 @@ def model_to_toml(
     m: DragModel, thrust_input: str | None, mass: float | None, vehicle: str | None
 ) -> str:
     """``vehicle.toml``: an extended ``drag.toml`` (its ``[drag] d`` is the linear part, so
-    readers of the old file still read it), with the model in ``[model]``."""
+    readers of the old file still read it), with the model in ``[model]`` and each form
+    that tied with it in ``--model auto``'s selection in ``[model.tied.FORM]``."""
     lin = [max(float(x), 0.0) if a in m.axes else 0.0 for a, x in enumerate(m.d)]
     lines = [
         "# Vehicle drag model calibrated by quadlog identify --known-wind.",
@@ -506,12 +525,44 @@ def model_to_toml(
         f'model = "{m.form}"',
         "",
         "[model]",
+        *_model_lines(m, thrust_input),
+    ]
+    for t in m.tied:
+        lines += [
+            "",
+            "# a form that scored alike in the selection: a new flight's wind is fitted with it",
+            "# too and the interval widened to cover its (identify --drag --wind)",
+            f"[model.tied.{t.form}]",
+            *_model_lines(t, thrust_input),
+        ]
+    lines += [
+        "",
+        "[calibration]",
+        "flights = [" + ", ".join(toml_string(s) for s in m.flights) + "]",
+        "known_wind = ["
+        + ", ".join(_vec(w) for w in (m.winds if m.winds is not None else []))
+        + "]",
+        "",
+        "[vehicle]",
+    ]
+    if vehicle:
+        lines.append(f"name = {toml_string(vehicle)}")
+    if mass is not None:
+        lines.append(f"mass = {_fmt(mass)}")
+    return "\n".join(lines) + "\n"
+
+
+def _model_lines(m: DragModel, thrust_input: str | None) -> list[str]:
+    """The keys of one model's table in ``vehicle.toml``."""
+    lines = [
         f'form = "{m.form}"',
         "axes = [" + ", ".join(f'"{"xyz"[a]}"' for a in m.axes) + "]",
         f"d = {_vec(m.d)}",
     ]
-    if m.form == "quadratic":
+    if m.form in ("quadratic", "aero"):
         lines.append(f"c = {_vec(m.c)}")
+    if m.form == "aero":
+        lines.append(f"lift = {_fmt(m.lift)}")
     if m.thrust_scale is not None:
         lines.append(f"thrust_scale = {_fmt(m.thrust_scale)}")
         lines.append(f"thrust_scale_fitted = {'true' if m.thrust_scale_fitted else 'false'}")
@@ -550,26 +601,21 @@ def model_to_toml(
             "# m/s: RMS of the calibration's leave-one-flight-out wind errors (x, y, z; nan:",
             "# not estimated): a new flight's wind variance is at least its square",
             "heldout_wind_rms = [" + ", ".join(_fmt(x) for x in m.heldout_wind_rms) + "]",
+            f"heldout_folds = {m.heldout_folds}",
+        ]
+    if m.offset_dof is not None:
+        lines += [
+            "# degrees of freedom of a new flight's own offset variance (x, y, z; nan: none):",
+            "# a new flight's interval is Student's t with the Satterthwaite degrees of freedom",
+            "offset_dof = [" + ", ".join(_fmt(x) for x in m.offset_dof) + "]",
         ]
     lines += [
         f"airspeed_range = {_vec(m.airspeed_range)}",
         "covariance_names = [" + ", ".join(toml_string(n) for n in m.theta_names) + "]",
         "covariance = [" + ", ".join(_vec(row) for row in m.cov) + "]",
         f"n_samples = {m.n_samples}",
-        "",
-        "[calibration]",
-        "flights = [" + ", ".join(toml_string(s) for s in m.flights) + "]",
-        "known_wind = ["
-        + ", ".join(_vec(w) for w in (m.winds if m.winds is not None else []))
-        + "]",
-        "",
-        "[vehicle]",
     ]
-    if vehicle:
-        lines.append(f"name = {toml_string(vehicle)}")
-    if mass is not None:
-        lines.append(f"mass = {_fmt(mass)}")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def calibrate(
@@ -591,9 +637,7 @@ def calibrate(
             "logs or once per log, in order",
         )
     if opt.model not in (*FORMS, "auto"):
-        raise IdentifyError(
-            "--model", f"must be linear, quadratic, rotor or auto, got {opt.model!r}"
-        )
+        raise IdentifyError("--model", f"must be {', '.join(FORMS)} or auto, got {opt.model!r}")
     if opt.wind:
         raise IdentifyError("--wind", "with --known-wind the wind is held, not fitted")
     if opt.thrust_map not in THRUST_MAPS:
@@ -633,19 +677,19 @@ def calibrate(
         )
     warnings: list[str] = derived_sensor_warnings(logs)
     winds = np.asarray(kw, dtype=np.float64)
-    if opt.model in ("rotor", "auto"):
+    if opt.model in (*ROTOR_FORMS, "auto"):
         no_rot = [lg.source or "log" for lg, d in zip(logs, data, strict=True) if d.rotor is None]
-        if no_rot and opt.model == "rotor":
+        if no_rot and opt.model in ROTOR_FORMS:
             raise IdentifyError(
                 no_rot[0],
-                "--model rotor needs rotor speeds (rotor_speed_*), motor commands "
+                f"--model {opt.model} needs rotor speeds (rotor_speed_*), motor commands "
                 "(motor_command_*) or a thrust (thrust, thrust_normalized); the log has none",
             )
         kinds = {rotor_kind(d.rotor_source) for d in data if d.rotor is not None}
         cols = {d.rotor_source for d in data if rotor_kind(d.rotor_source) == "thrust"}
         if len(kinds) > 1 or len(cols) > 1:
             raise IdentifyError(
-                "--model rotor",
+                f"--model {opt.model}",
                 "the logs' rotor inputs differ (" + ", ".join(sorted(kinds)) + "): one "
                 "rotor_ref needs one input in every log",
             )
@@ -664,27 +708,38 @@ def calibrate(
         for f, why in selection.skipped.items():
             warnings.append(f"--model auto: {f} not tried: {why}")
         warnings += _tie_warnings(selection, [lg.source or "log" for lg in logs], winds)
-    try:
-        model = fit_model(data, form, winds, axes, opt.thrust_map, groups)
-    except ValueError as err:
-        raise IdentifyError("identify", str(err)) from None
-    model = dataclasses.replace(
-        model, heldout_wind_rms=_heldout(data, form, winds, axes, opt.thrust_map, groups, selection)
-    )
-    rot_src = data[0].rotor_source if form == "rotor" else None
+
+    def fitted(f: str) -> DragModel:
+        try:
+            out = fit_model(data, f, winds, axes, opt.thrust_map, groups)
+        except ValueError as err:
+            raise IdentifyError("identify", str(err)) from None
+        held = _heldout(data, f, winds, axes, opt.thrust_map, groups, selection)
+        n_folds = len(loo_folds(len(data), groups)) if held is not None else 0
+        out = dataclasses.replace(out, heldout_wind_rms=held, heldout_folds=n_folds)
+        if out.rotor_input == "motor_commands":
+            out = dataclasses.replace(out, command_factor=opt.thrust_model_factor)
+        if out.rotor_input == "thrust":
+            out = dataclasses.replace(out, rotor_thrust=rotor_sum(logs[0], rotor_input="thrust")[2])
+        return out
+
+    model = fitted(form)
+    if selection is not None:
+        # the forms that tie with the chosen one travel with it: a new flight's wind is
+        # fitted with each and the interval carries their spread (fit_wind_forms)
+        others = [f for f in selection.tied() if f != form]
+        model = dataclasses.replace(model, tied=tuple(fitted(f) for f in others))
+    rot_src = data[0].rotor_source if form in ROTOR_FORMS else None
     if model.rotor_input == "motor_commands":
-        model = dataclasses.replace(model, command_factor=opt.thrust_model_factor)
         warnings.append(
             f"the rotor form's input is {rot_src}: no rotor speeds in the logs, so a motor's "
             "lag behind its command and any error of the thrust model enter the scale"
         )
     if model.rotor_input == "thrust":
-        col = rotor_sum(logs[0], rotor_input="thrust")[2]
-        model = dataclasses.replace(model, rotor_thrust=col)
         warnings.append(
-            f"the rotor form's input is the thrust ({col}), omega ~ sqrt(T / T_hover): no "
-            "rotor speeds or motor commands in the logs, so the rotors' lag and any thrust "
-            "the logged one misses (translational lift, a thrust-map error) enter the scale"
+            f"the {form} form's input is the thrust ({model.rotor_thrust}), omega ~ "
+            "sqrt(T / T_hover): no rotor speeds or motor commands in the logs, so the rotors' "
+            "lag and a thrust-map error enter the scale"
         )
     if model.offset_mode == "group" and model.offset_scatter is not None:
         g0 = model.offset_groups[0]
@@ -701,7 +756,15 @@ def calibrate(
                 + ") is not estimated: every offset group has one flight, so the intervals "
                 "carry no part for it"
             )
-        n_coef = 2 if model.form == "quadratic" else 1
+        # the most flight-level coefficients on one axis (as fit_model counts them)
+        z_terms = ("thrust_scale", "thrust_airspeed", "lift")
+        n_coef = max(
+            sum(
+                n in (f"d{a + 1}", f"c{a + 1}") or (a == 2 and n in z_terms)
+                for n in model.theta_names
+            )
+            for a in model.axes
+        )
         if len(data) - len(model.offset_groups) - n_coef <= 0 and len(lonely) < len(model.axes):
             warnings.append(
                 "too few flights for the parameters to tell the flight-to-flight scatter of "
@@ -714,11 +777,11 @@ def calibrate(
                 f"d{a + 1} is negative ({model.d[a]:.3f} 1/s): the model does not fit this "
                 "axis; it is written as 0 in [drag] d"
             )
-    if model.form == "quadratic":
-        for a in (a for a in model.axes if a < 2 and model.c[a] < 0):
+    if model.form in ("quadratic", "aero"):
+        for a in (a for a in model.axes if f"c{a + 1}" in model.theta_names and model.c[a] < 0):
             warnings.append(
                 f"c{a + 1} is negative ({model.c[a]:.4f} 1/m): bluff-body drag cannot be, so "
-                "the quadratic form does not fit this axis (wrong known wind, frames, or an "
+                f"the {model.form} form does not fit this axis (wrong known wind, frames, or an "
                 "airspeed range too small to tell); compare with --model auto"
             )
     vehicle = next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None)
@@ -761,8 +824,46 @@ class ModelWind:
     rotor_sources: list[str | None] = dataclasses.field(default_factory=list)  # per log
     groups: list[str | None] = dataclasses.field(default_factory=list)  # per log (None: per-flight)
     offsets: list[NDArray[np.float64]] = dataclasses.field(default_factory=list)  # held, per log
+    vehicle: str | None = None  # the logs' vehicle and autopilot, for the plan command
+    autopilot: str | None = None
+    # per log: the wind with the chosen form and each tied one (fits[i] is forms[i].fit)
+    forms: list[FormsWind] = dataclasses.field(default_factory=list)
+    # per log: the wind per height band (quadlog.identify.gradient), or why there is none
+    by_height: list[dict[str, object]] = dataclasses.field(default_factory=list)
 
-    def _window(self, wf: WindFit, k: int) -> dict[str, Any]:
+    def _forms(self, fw: FormsWind | None, k: int) -> dict[str, object] | None:
+        """Window ``k``'s winds with the forms tied with the chosen one, and the chosen
+        form's own interval before it was widened to cover theirs."""
+        if fw is None or not fw.tied:
+            return None
+        nc = fw.own.components
+        b = self.bounds
+
+        def one(wf: WindFit) -> dict[str, object] | None:
+            ci = wf.ci95()[k]
+            w = wf.wind[k]
+            if math.hypot(w[0], w[1]) > b.max_wind_horizontal or abs(w[2]) > b.max_wind_vertical:
+                return None  # beyond the physical bounds: no number
+            return {
+                "wind": [float(x) for x in wf.wind[k, :nc]] + [None] * (3 - nc),
+                "wind_ci95": [
+                    [float(a), float(b)] if math.isfinite(a) and math.isfinite(b) else None
+                    for a, b in ci[:nc]
+                ]
+                + [None] * (3 - nc),
+            }
+
+        return {
+            "chosen": self.model.form,
+            "chosen_own": one(fw.own),
+            "tied": {f: one(wf) for f, wf in fw.tied.items()},
+            "note": "a tied form's entry is null where its wind is beyond the physical bounds",
+            "interval": "the chosen form's 95 % interval widened (symmetrically about its "
+            "wind) to cover every tied form's: the forms scored alike on the calibration's "
+            "held-out winds, so which of them holds here is not known",
+        }
+
+    def _window(self, wf: WindFit, k: int, fw: FormsWind | None = None) -> dict[str, Any]:
         b = self.bounds
         ci_max, h_max, v_max = b.max_wind_ci, b.max_wind_horizontal, b.max_wind_vertical
         extrapolation = b.extrapolation
@@ -810,6 +911,9 @@ class ModelWind:
                 f"than {100 * extrapolation:.0f} %: the {self.model.form} model would be "
                 "extrapolated (to airspeeds no calibration flight had)"
             )
+        fly = self._what_to_fly(wf, k, half, far, low) if reasons else None
+        if fly is not None:
+            reasons.append(fly[0])
         vals: list[float | None] = [float(x) for x in w[:nc]] + [None] * (3 - nc)
         cis: list[list[float] | None] = [
             [float(a), float(b)] if math.isfinite(a) and math.isfinite(b) else None
@@ -821,6 +925,7 @@ class ModelWind:
             "wind": None if reasons else vals,
             "wind_ci95": None if reasons else cis,
             "not_determined": "; ".join(reasons) if reasons else None,
+            "what_to_fly": None if fly is None else fly[1],
             "raw": {
                 "wind": vals,
                 "wind_ci95": cis,
@@ -830,6 +935,7 @@ class ModelWind:
                     else None
                     for i in range(nc)
                 ],
+                "forms": self._forms(fw, k),
             },
             "airspeed_p95": float(wf.airspeed_p95[k]),
             "airspeed_p95_far": None
@@ -837,7 +943,86 @@ class ModelWind:
             else float(wf.airspeed_p95_far[k]),
             "airspeed_p5_far": None if wf.airspeed_p5_far is None else float(wf.airspeed_p5_far[k]),
             "n_samples": int(wf.n_samples[k]),
+            "dof": None
+            if wf.dof is None
+            else [float(x) if math.isfinite(x) else None for x in wf.dof[k, :nc]],
+            # the tied forms' winds beside a printed wind only (else under raw)
+            "forms": None if reasons else self._forms(fw, k),
         }
+
+    def _what_to_fly(
+        self, wf: WindFit, k: int, half: NDArray[np.float64], far: float, low: float
+    ) -> tuple[str, str] | None:
+        """What a window whose wind is not determined lacks, and the plan command: the
+        calibrated airspeed range a flight beyond it needs (a calibration flight), or, for an
+        interval wider than the gate, the airborne time that brings this flight's part of
+        the variance (``cov_data``, which falls as 1/N) below what the gate leaves beside the
+        calibration's part (which no new flight of this kind changes)."""
+        from quadlog.identify.excitation import plan_command
+
+        b = self.bounds
+        e = b.extrapolation
+        lo_cal, hi_cal = self.model.airspeed_range
+        nc = wf.components
+        t0, t1 = (float(x) for x in wf.windows[k])
+
+        def plan(purpose: str, speed: float | None, airborne: float | None) -> str:
+            return plan_command(
+                [],
+                None if speed is None else (0.0, speed),
+                airborne,
+                vehicle=self.vehicle,
+                autopilot=self.autopilot,
+                purpose=purpose,
+                drag_file=self.model_file,
+            )
+
+        widest = float(np.max(half)) if np.all(np.isfinite(half)) else math.inf
+        if math.isfinite(far) and far > (1.0 + e) * hi_cal:
+            need = far / (1.0 + e)
+            cmd = plan("drag", need, None)
+            return (
+                f"the calibration needs airspeeds up to {need:.1f} m/s (it has "
+                f"{lo_cal:.1f}-{hi_cal:.1f}): calibrate on such a flight, {cmd}",
+                cmd,
+            )
+        if math.isfinite(far) and low < lo_cal / (1.0 + e) and lo_cal > widest:
+            need = low * (1.0 + e)
+            cmd = plan("drag", hi_cal, None)
+            return (
+                f"the calibration needs airspeeds down to {need:.1f} m/s (it has "
+                f"{lo_cal:.1f}-{hi_cal:.1f}): calibrate on such a flight, {cmd}",
+                cmd,
+            )
+        gate = (b.max_wind_ci / Z95) ** 2
+        worst = int(np.argmax(np.where(np.isfinite(half), half, np.inf)))
+        if not (worst < nc and half[worst] > b.max_wind_ci):
+            return None
+        var = float(wf.cov[k, worst, worst])
+        var_data = float(wf.cov_data[k, worst, worst])
+        var_cal = var - var_data
+        c = "xyz"[worst]
+        if not (math.isfinite(var) and math.isfinite(var_data)):
+            return None
+        if var_cal >= gate:
+            cmd = plan("drag", None, None)
+            return (
+                f"the calibration's own part of wind_{c}'s interval is +-"
+                f"{Z95 * math.sqrt(var_cal):.1f} m/s, beyond the gate +-{b.max_wind_ci:g} m/s "
+                f"whatever this flight does: calibrate on more flights, {cmd}",
+                cmd,
+            )
+        factor = var_data / (gate - var_cal)
+        span = t1 - t0
+        cmd = plan("wind", None, factor * span)
+        return (
+            f"wind_{c}'s interval +-{half[worst]:.1f} m/s (this flight's part +-"
+            f"{Z95 * math.sqrt(var_data):.1f}, the calibration's +-"
+            f"{Z95 * math.sqrt(max(var_cal, 0.0)):.1f}) needs {factor:.1f} x this "
+            f"{'window' if wf.windows.shape[0] > 1 else 'flight'}'s {span:.0f} s for the gate "
+            f"+-{b.max_wind_ci:g} m/s: {cmd}",
+            cmd,
+        )
 
     def __repr__(self) -> str:
         d = self.to_dict()
@@ -855,15 +1040,16 @@ class ModelWind:
             f"log(s))\n  wind (NED, m/s): " + "; ".join(shown) + more
         )
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         """One row per log and wind window: ``log``, ``t0``, ``t1``, ``wind_x/y/z`` (None
         where not determined), their 95 % intervals and ``not_determined``."""
         import pandas as pd
 
         rows = []
         for k, wf in enumerate(self.fits):
+            fw = self.forms[k] if self.forms else None
             for j in range(wf.wind.shape[0]):
-                w = self._window(wf, j)
+                w = self._window(wf, j, fw)
                 vals = w["wind"] or [None, None, None]
                 cis = w["wind_ci95"] or [None, None, None]
                 row: dict[str, Any] = {"log": self.sources[k], "t0": w["t"][0], "t1": w["t"][1]}
@@ -878,8 +1064,9 @@ class ModelWind:
     def to_dict(self) -> dict[str, Any]:
         m = self.model
         per_log = []
-        for wf in self.fits:
-            wins = [self._window(wf, k) for k in range(wf.wind.shape[0])]
+        for i, wf in enumerate(self.fits):
+            fw = self.forms[i] if self.forms else None
+            wins = [self._window(wf, k, fw) for k in range(wf.wind.shape[0])]
             per_log.append(wins)
         one = [w[0] if len(w) == 1 else None for w in per_log]
         windowed = any(len(w) > 1 for w in per_log)
@@ -895,19 +1082,30 @@ class ModelWind:
         rmse = [list(wf.rmse) for wf in self.fits]
         vertical = [wf.components == 3 for wf in self.fits]
         warnings = list(self.warnings)
+        by_height: list[dict[str, Any]] = []
+        for k, prof in enumerate(self.by_height):
+            if "bands" in prof and any(o is None or o["wind"] is None for o in [one[k]]):
+                prof = {"not_determined": "the log's constant wind is not determined: no bands"}
+            elif prof.get("changes_with_height"):
+                warnings.append(f"{self.sources[k] or 'log'}: {prof['verdict']}")
+            by_height.append(prof)
         if not all(vertical):
             warnings.append(
                 "vertical wind not estimated (held at 0): the model's d3 is not clearly "
                 "above zero (2 sigma and a tenth of the horizontal d), so the vertical "
                 "airspeed barely changes the forces"
             )
+        cmds = list(dict.fromkeys(x["what_to_fly"] for w in per_log for x in w if x["what_to_fly"]))
         return {
             "wind": wind[0] if single else wind,
             "wind_ci95": wind_ci[0] if single else wind_ci,
+            "what_to_fly": {"command": cmds[0], "commands": cmds} if cmds else None,
             "windows": per_log[0] if single else per_log,
+            "wind_by_height": (by_height[0] if single else by_height) if by_height else None,
             "d": [float(x) if a in m.axes else None for a, x in enumerate(m.d)],
             "d_ci95": _held_ci(m),
-            "c": [float(x) for x in m.c] if m.form == "quadratic" else None,
+            "c": [float(x) for x in m.c] if m.form in ("quadratic", "aero") else None,
+            "lift": float(m.lift) if m.form == "aero" else None,
             "bias": [float(x) for x in (self.offsets[0] if self.offsets else m.offset)]
             if single
             else [[float(x) for x in o] for o in self.offsets],
@@ -927,18 +1125,27 @@ class ModelWind:
                 "held": "coefficients, thrust map and offset from " + self.model_file,
                 "rotor_input": m.rotor_input,
                 "offsets": m.offset_mode,
+                "tied_forms": [t.form for t in m.tied],
                 "wind": "fitted (Gauss-Newton)",
                 "calibrated_airspeed_range": list(m.airspeed_range),
                 "units": {"wind": "m/s NED", "airspeed": "m/s"},
             },
             "uncertainty": {
                 "method": "Newey-West HAC of the wind's scores plus the calibration's "
-                "covariance propagated (dw/dtheta); each component's variance at least the "
+                "covariance propagated (dw/dtheta); Student's t with the Satterthwaite "
+                "degrees of freedom of the new flight's own offset variance (each window's "
+                "dof; null: the normal's); each component's variance at least the "
                 "square of the calibration's leave-one-flight-out wind error "
                 + (
                     "(" + ", ".join(f"{x:.3g}" for x in m.heldout_wind_rms) + " m/s)"
                     if m.heldout_wind_rms is not None
                     else "(none: fewer than 3 left-out flights)"
+                )
+                + (
+                    "; widened to cover the 95 % intervals of the forms tied with it in the "
+                    "selection (" + ", ".join(t.form for t in m.tied) + "; each window's forms)"
+                    if m.tied
+                    else ""
                 ),
                 "level": 0.95,
             },
@@ -971,9 +1178,11 @@ def wind_with_model(
     if given:
         per_log = list(given * len(logs) if len(given) == 1 else given)
     fits = []
+    by_height: list[dict[str, Any]] = []
     rot_sources: list[str | None] = []
     groups: list[str | None] = []
     held: list[NDArray[np.float64]] = []
+    forms: list[FormsWind] = []
     for lg, group in zip(logs, per_log, strict=True):
         try:
             view = model.for_group(group)
@@ -994,22 +1203,33 @@ def wind_with_model(
                     f"the model's thrust map is for {thrust_input}, the log gives "
                     f"{have or 'no thrust'}",
                 )
-        if model.form == "rotor":
-            opt = dataclasses.replace(opt, thrust_model_factor=model.command_factor)
-        rin = (model.rotor_input or "rotor_speeds") if model.form == "rotor" else None
-        d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin, model.rotor_thrust)
-        if model.form == "rotor" and d.rotor is None:
+        # the rotor input of the rotor-scaled form among the chosen and the tied ones (all
+        # calibrated on the same flights: one input)
+        rm = next((x for x in (model, *model.tied) if x.form in ROTOR_FORMS), None)
+        rotor = rm is not None
+        if rm is not None:
+            opt = dataclasses.replace(opt, thrust_model_factor=rm.command_factor)
+        rin = (rm.rotor_input or "rotor_speeds") if rm is not None else None
+        rthr = rm.rotor_thrust if rm is not None else None
+        d = _model_data(lg, opt, use_z, mass, opt.thrust_source, rin, rthr)
+        if rotor and d.rotor is None:
             what = {
                 "motor_commands": "motor commands (motor_command_*)",
-                "thrust": f"the thrust ({model.rotor_thrust})",
+                "thrust": f"the thrust ({rthr})",
             }.get(rin or "", "rotor speeds (rotor_speed_*)")
             raise IdentifyError(
-                lg.source or "log", f"the rotor model was calibrated on {what}: not in the log"
+                lg.source or "log",
+                f"the {rm.form if rm else model.form} model was calibrated on {what}: not in "
+                "the log",
             )
-        rot_sources.append(d.rotor_source if model.form == "rotor" else None)
+        rot_sources.append(d.rotor_source if model.form in ROTOR_FORMS else None)
         if use_z and d.thrust_scale is not None and model.thrust_scale_fitted:
             d = dataclasses.replace(d, thrust_scale=None)
-        fits.append(fit_wind(view, d, window))
+        fw = fit_wind_forms(view, d, window)
+        fits.append(fw.fit)
+        forms.append(fw)
+        if window is None:
+            by_height.append(_height_profile(lg, view, d, fits[-1]))
     return ModelWind(
         model,
         fits,
@@ -1020,4 +1240,46 @@ def wind_with_model(
         rot_sources,
         groups,
         held,
+        next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None),
+        next(
+            (
+                ap
+                for lg in logs
+                if (
+                    ap := log_autopilot(lg.meta.extra.get("format"), lg.meta.extra.get("autopilot"))
+                )
+            ),
+            None,
+        ),
+        forms,
+        by_height,
     )
+
+
+def _height_profile(
+    lg: FlightLog, view: DragModel, d: ModelData, whole: WindFit
+) -> dict[str, object]:
+    """The wind per height band of one flight with the calibrated model held (each band's
+    samples fitted as a flight of their own, the calibration's uncertainty propagated as for
+    the whole flight; the bands are not judged by the calibrated-range gate), or why there are
+    none (:mod:`quadlog.identify.gradient`)."""
+    from quadlog.identify.gradient import WindProfile, profile_of
+
+    ground = max(0.0, float(np.percentile(lg["p_z"], 95)))
+    h = ground - np.interp(d.t, lg.t, lg["p_z"])
+
+    def solve(idx: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+        sub = dataclasses.replace(
+            d,
+            t=d.t[idx],
+            acc=d.acc[idx],
+            v=d.v[idx],
+            r=d.r[idx],
+            thrust=None if d.thrust is None else d.thrust[idx],
+            rotor=None if d.rotor is None else d.rotor[idx],
+        )
+        wf = fit_wind(view, sub, None, whole.components)
+        return wf.wind[0], wf.cov[0], wf.components
+
+    prof = profile_of(h, solve, ground, [float(x) for x in whole.wind[0]])
+    return prof.to_dict() if isinstance(prof, WindProfile) else {"not_determined": prof}

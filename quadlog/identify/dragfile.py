@@ -8,18 +8,19 @@ line naming the file and what is wrong.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import MAX_DRAG_D
 from quadlog.errors import InvalidValueError
-from quadlog.identify.models import FORMS, THRUST_MAPS, DragModel
+from quadlog.identify.models import FORMS, ROTOR_FORMS, THRUST_MAPS, DragModel
 
 __all__ = ["DragFileError", "read_drag_model", "read_drag_toml"]
 
@@ -115,6 +116,28 @@ def read_drag_model(
         return m, None, mass_f, name
     if not isinstance(tab, dict):
         raise DragFileError(str(p), "[model] must be a table")
+    m, thr_in = _parse_model(p, tab, form)
+    tied_tab = tab.get("tied", {})
+    if not isinstance(tied_tab, dict):
+        raise DragFileError(str(p), "[model] tied must be a table of [model.tied.FORM] tables")
+    tied = []
+    for key, sub in tied_tab.items():
+        where = f"[model.tied.{key}]"
+        if not isinstance(sub, dict):
+            raise DragFileError(str(p), f"{where} must be a table")
+        try:
+            t, _ = _parse_model(p, sub, key)
+        except DragFileError as err:  # the same checks, named for the tied form's table
+            raise DragFileError(str(p), err.reason.replace("[model]", where)) from None
+        if t.axes != m.axes or t.offset_groups != m.offset_groups:
+            raise DragFileError(str(p), f"{where} must have the axes and offset groups of [model]")
+        tied.append(t)
+    return dataclasses.replace(m, tied=tuple(tied)), thr_in, mass_f, name
+
+
+def _parse_model(p: Path, tab: dict[str, object], form: str | None) -> tuple[DragModel, str | None]:
+    """One model table of ``vehicle.toml`` (``[model]`` or a tied form's) and its thrust
+    input column."""
     f = tab.get("form")
     if f not in FORMS:
         raise DragFileError(str(p), f"[model] form must be one of {', '.join(FORMS)}, got {f!r}")
@@ -128,10 +151,12 @@ def read_drag_model(
         raise DragFileError(str(p), f"[model] axes must be a list of x, y, z, got {axes_raw!r}")
     axes = tuple(sorted("xyz".index(a) for a in axes_raw))
     need = ["d", "offset", "airspeed_range", "covariance_names", "covariance"]
-    if f == "quadratic":
+    if f in ("quadratic", "aero"):
         need.append("c")
-    if f == "rotor":
+    if f in ROTOR_FORMS:
         need.append("rotor_ref")
+    if f == "aero" and 2 in axes:
+        need.append("lift")
     if 2 in axes:
         need.append("thrust_scale")
     # old files have no thrust_map: they read as the scale-only map
@@ -147,7 +172,13 @@ def read_drag_model(
     if missing:
         raise DragFileError(str(p), f"[model] ({f}) is missing {', '.join(missing)}")
     d = np.asarray(_num_list(p, tab, "d"))
-    c = np.asarray(_num_list(p, tab, "c")) if f == "quadratic" else np.zeros(3)
+    c = np.asarray(_num_list(p, tab, "c")) if f in ("quadratic", "aero") else np.zeros(3)
+    lift = 0.0
+    if "lift" in need:
+        x = tab["lift"]
+        if not (isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)):
+            raise DragFileError(str(p), f"[model] lift must be a number (1/m), got {x!r}")
+        lift = float(x)
     off = np.asarray(_num_list(p, tab, "offset"))
     rng = _num_list(p, tab, "airspeed_range", 2)
     names = tab.get("covariance_names")
@@ -187,7 +218,7 @@ def read_drag_model(
         if not (isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)):
             raise DragFileError(str(p), f"[model] thrust_airspeed must be a number, got {x!r}")
         k_tu = float(x)
-    rot_in = tab.get("rotor_input", "rotor_speeds" if f == "rotor" else None)
+    rot_in = tab.get("rotor_input", "rotor_speeds" if f in ROTOR_FORMS else None)
     if rot_in not in (None, "rotor_speeds", "motor_commands", "thrust"):
         raise DragFileError(
             str(p),
@@ -211,6 +242,19 @@ def read_drag_model(
         raise DragFileError(
             str(p), f"[model] heldout_wind_rms must be 3 numbers >= 0 (or nan), got {ho!r}"
         )
+    odof = tab.get("offset_dof")
+    if odof is not None and not (
+        isinstance(odof, list)
+        and len(odof) == 3
+        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in odof)
+        and all(not x <= 0 for x in odof)
+    ):
+        raise DragFileError(
+            str(p), f"[model] offset_dof must be 3 numbers > 0 (or nan), got {odof!r}"
+        )
+    folds = tab.get("heldout_folds", 0)
+    if not (isinstance(folds, int) and not isinstance(folds, bool) and folds >= 0):
+        raise DragFileError(str(p), f"[model] heldout_folds must be a count, got {folds!r}")
     fac = tab.get("thrust_model_factor", 0.0)
     if not (isinstance(fac, int | float) and not isinstance(fac, bool) and 0.0 <= fac <= 1.0):
         raise DragFileError(str(p), f"[model] thrust_model_factor must be 0..1, got {fac!r}")
@@ -227,19 +271,31 @@ def read_drag_model(
         theta_names=list(names),
         cov=cov,
         airspeed_range=(rng[0], rng[1]),
-        n_samples=int(tab.get("n_samples", 0)),
+        n_samples=int(ns) if isinstance(ns := tab.get("n_samples", 0), (int, float)) else 0,
         thrust_map=tmap,
         thrust_airspeed=k_tu,
+        lift=lift,
         rotor_input=rot_in if isinstance(rot_in, str) else None,
         command_factor=float(fac),
         rotor_thrust=rot_thr if rot_in == "thrust" and isinstance(rot_thr, str) else None,
         heldout_wind_rms=None if ho is None else np.asarray(ho, dtype=np.float64),
+        heldout_folds=folds,
+        offset_dof=None if odof is None else np.asarray(odof, dtype=np.float64),
         **groups,
     )
-    return m, thr_in if isinstance(thr_in, str) else None, mass_f, name
+    return m, thr_in if isinstance(thr_in, str) else None
 
 
-def _groups(p: Path, tab: dict[str, object], n_flights: int, names: list[str]) -> dict[str, Any]:
+class OffsetGroups(TypedDict, total=False):
+    """:class:`DragModel`'s offset-group fields as a ``vehicle.toml`` gives them."""
+
+    offset_groups: tuple[str, ...]
+    group_offsets: NDArray[np.float64]
+    flight_groups: tuple[str, ...]
+    offset_scatter: NDArray[np.float64]
+
+
+def _groups(p: Path, tab: dict[str, object], n_flights: int, names: list[str]) -> OffsetGroups:
     """The offset groups of a ``vehicle.toml`` (``offset_mode = "group"``) as
     :class:`DragModel`'s fields; none for per-flight offsets (every older file)."""
     mode = tab.get("offset_mode", "per-flight")

@@ -11,18 +11,23 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.core.rotations import quat_to_rot
 from quadlog.errors import InvalidValueError
+from quadlog.identify.excitation import Excitation, heading_span, identify_excitation, log_autopilot
 from quadlog.identify.fit import DragData, DragFit, fit_drag, fit_drag_convex, quadratic_term
+from quadlog.identify.gradient import WindProfile, wind_by_height
 from quadlog.identify.plausible import Plausibility, axis_misfit, wind_undetermined
 from quadlog.identify.select import Selection, select_samples
 from quadlog.model.flightlog import FlightLog, implausible
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "IdentifyError",
@@ -121,6 +126,9 @@ class IdentifyResult:
     diagnostics: dict[str, Any]
     validation: dict[str, Any]
     sources: list[str]
+    # what the flight lacks for each quantity it leaves undetermined (identify.excitation)
+    excitation: Excitation | None = None
+    hinted: list[str] = dataclasses.field(default_factory=list)  # warned, not nulled
 
     @property
     def d(self) -> list[float | None]:
@@ -169,7 +177,7 @@ class IdentifyResult:
             lines.append(f"  {len(d['warnings'])} warning(s); .to_dict()['warnings']")
         return "\n".join(lines)
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         """One row per reported quantity (d1..d3, the wind and bias of each log, the quadratic
         terms): ``parameter``, ``value`` (None where not determined), ``ci_low``,
         ``ci_high``, ``raw`` (the fitted figure) and ``not_determined`` (the reason)."""
@@ -212,7 +220,7 @@ class IdentifyResult:
         f = self.fit
         nk = len(f.log_names)
 
-        def per_log(pre: str, ci: bool = False) -> list[list[Any]]:
+        def per_log(pre: str, ci: bool = False) -> list[list[list[float] | float | None]]:
             return [
                 [
                     (list(f.ci95(n)) if ci else f.value(n))
@@ -320,9 +328,22 @@ class IdentifyResult:
                 wind[k][j] = None
                 wind_ci[k][j] = None
 
-        def one(x: Any) -> Any:
+        exc = self.excitation
+        hinted = list(self.hinted)
+        if exc is not None:
+            for key in list(why):
+                names = _quantities(key)
+                clause = exc.clause(names)
+                if clause is not None:
+                    why[key] = f"{why[key]}; {clause}"
+                    hinted += names
+
+        def one(x: Sequence[object] | None) -> object:
             return x if nk > 1 or x is None else x[0]
 
+        by_height = self.diagnostics.get("wind_by_height")
+        if by_height is not None and wind is not None:
+            by_height = [_bands_as_wind(prof, wind[k]) for k, prof in enumerate(by_height)]
         rmse = float(np.sqrt(np.mean(f.residuals**2, axis=0))[0]) if f.residuals.size else None
         raw_out = {**raw, "bias": one(raw["bias"]), "wind": one(raw["wind"])}
         raw_out["wind_ci95"] = one(raw["wind_ci95"])
@@ -333,8 +354,10 @@ class IdentifyResult:
             "bias": one(bias),
             "wind": one(wind),
             "wind_ci95": one(wind_ci),
+            "wind_by_height": one(by_height),
             "quadratic": quad,
             "not_determined": why,
+            "what_to_fly": None if exc is None else exc.what_to_fly(hinted),
             "raw": raw_out,
             "plausibility": dataclasses.asdict(self.options.plausibility),
             "r2": f.r2,
@@ -395,21 +418,20 @@ class IdentifyResult:
         return "\n".join(lines) + "\n"
 
 
+def _quantities(key: str) -> list[str]:
+    """The fitted parameters behind a ``not_determined`` key: ``d1`` -> d1, c1 and the offset
+    of axis x (an axis is not reported for any of them); ``wind_x[0]`` -> itself."""
+    if key in ("d1", "d2", "d3"):
+        a = int(key[1]) - 1
+        return [key, f"c{a + 1}", f"bias_{'xyz'[a]}"]
+    return [key]
+
+
 def toml_string(s: str) -> str:
     """``s`` as a TOML basic string with every character it cannot hold raw escaped: quote,
     backslash, and every control character (a newline or ESC from a log's vehicle or file name)
     as ``\\uXXXX`` (JSON's escapes are TOML's), so quadlog can always read its own file."""
     return json.dumps(s, ensure_ascii=False).replace("\x7f", "\\u007f")  # TOML forbids DEL raw
-
-
-def heading_span(q: NDArray[np.float64]) -> float:
-    """Smallest arc (deg) that contains every heading of the log."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    yaw = np.sort(np.mod(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)), 2 * np.pi))
-    if yaw.size < 2:
-        return 0.0
-    gaps = np.diff(np.r_[yaw, yaw[0] + 2 * np.pi])
-    return float(np.degrees(2 * np.pi - np.max(gaps)))
 
 
 def _rotor_columns(log: FlightLog) -> list[str]:
@@ -535,7 +557,8 @@ def _identify(
             why = f" (most removed: {worst[0]}, {worst[1]} samples)" if worst[1] else ""
             raise IdentifyError(
                 lg.source or "log",
-                f"only {n_kept} usable samples of {len(lg)}; need at least {MIN_SAMPLES}{why}",
+                f"only {n_kept} usable samples of {len(lg)}; need at least {MIN_SAMPLES}{why}"
+                f"; {_too_little(lg, 'all' if opt.wind else 'drag', MIN_SAMPLES)}",
             )
         data = data_of(lg, sel.mask, 2 in axes, m, opt.thrust_source)
         vb = np.einsum("nji,nj->ni", data.r, data.v)
@@ -544,7 +567,8 @@ def _identify(
             raise IdentifyError(
                 lg.source or "log",
                 f"no speed excitation: 90 % of the horizontal "
-                f"body speed is below {p90:.2f} m/s (need > 0.5)",
+                f"body speed is below {p90:.2f} m/s (need > 0.5); "
+                f"{_too_little(lg, 'all' if opt.wind else 'drag')}",
             )
         if len(logs) == 1 and opt.holdout > 0 and not validate:
             cut = int(len(data) * (1 - opt.holdout))
@@ -598,6 +622,8 @@ def _identify(
                 f"{name} is at its bound 0 (d >= 0 active): the data would prefer a "
                 "negative value; its interval is not meaningful"
             )
+    exc = _excitation(fit, train, logs, opt)
+    hinted: list[str] = []
     diag: dict[str, Any] = {
         "z_axis_dropped": z_dropped,
         "condition_number": fit.condition_number,
@@ -636,23 +662,34 @@ def _identify(
         warnings.append("vertical wind not estimated (held at 0): it needs the z axis (thrust)")
     for i, span in enumerate(diag["heading_span_deg"]):
         if opt.wind and opt.bias and span < 90:
+            more = exc.clause(["wind_x", "wind_y"]) if exc is not None else None
             warnings.append(
                 f"{logs[i].source}: heading spans only {span:.0f} deg: a constant wind "
                 "and an accelerometer bias look alike and cannot be separated well"
+                + (f" ({more})" if more else "")
             )
+            hinted += ["wind_x", "wind_y"] if more else []
     bad_corr = {k: v for k, v in fit.correlations.items() if "wind" in k and abs(v) > 0.9}
     if bad_corr:
         k, v = max(bad_corr.items(), key=lambda kv: abs(kv[1]))
+        more = exc.clause(["wind_x", "wind_y"]) if exc is not None else None
+        if more and ("wind_x" in hinted or "wind_y" in hinted):
+            more = None  # said with the heading span above
         warnings.append(
             f"wind and bias strongly correlated ({k}: {v:+.2f}); their split is unreliable"
+            + (f" ({more})" if more else "")
         )
+        hinted += ["wind_x", "wind_y"] if more else []
     for i in (1, 2, 3):
         if f"d{i}" in fit.names:
             lo, hi = fit.ci95(f"d{i}")
             if fit.value(f"d{i}") >= 0 and lo <= 0:
+                more = exc.clause([f"d{i}"]) if exc is not None else None
                 warnings.append(
                     f"d{i} is not distinguishable from zero (95 % interval {lo:.3f} .. {hi:.3f})"
+                    + (f": {more}" if more else "")
                 )
+                hinted += [f"d{i}"] if more else []
     if opt.wind and "d3" in fit.names and fit.ci95("d3")[0] <= 0:
         warnings.append(
             "vertical wind unreliable: d3 is not clearly above zero, so the vertical "
@@ -660,10 +697,77 @@ def _identify(
         )
     if fit.condition_number > 1e3:
         warnings.append(f"ill-conditioned fit (condition number {fit.condition_number:.0f})")
+    if opt.wind and not convex:
+        # wind that changes with height: a wind per height band beside the constant one
+        grounds = [max(0.0, float(np.percentile(lg["p_z"], 95))) for lg in logs]
+        heights = [
+            g - np.interp(d.t, lg.t, lg["p_z"])
+            for d, lg, g in zip(train, logs, grounds, strict=True)
+        ]
+        profiles = wind_by_height(train, heights, fit, grounds)
+        diag["wind_by_height"] = [
+            p.to_dict() if isinstance(p, WindProfile) else {"not_determined": p} for p in profiles
+        ]
+        for lg, prof in zip(logs, profiles, strict=True):
+            if isinstance(prof, WindProfile) and prof.changes_with_height:
+                warnings.append(f"{lg.source or 'log'}: {prof.verdict}")
     validation = _validate(fit, train, held, validate, opt, axes, masses)
     return IdentifyResult(
-        fit, opt, selections, warnings, diag, validation, [lg.source for lg in logs]
+        fit, opt, selections, warnings, diag, validation, [lg.source for lg in logs], exc, hinted
     )
+
+
+def _too_little(
+    log: FlightLog, purpose: str, samples: int | None = None, autopilot: str | None = None
+) -> str:
+    """What to fly when ``log`` is too short (``samples`` needed: the airborne time they take
+    at the log's rate) or too slow to fit: :func:`quadlog.identify.excitation.too_little`."""
+    from quadlog.identify.excitation import too_little
+
+    airborne = None
+    t = log.t
+    if samples is not None and len(t) > 1 and t[-1] > t[0]:
+        airborne = samples / ((len(t) - 1) / float(t[-1] - t[0]))
+    ap = autopilot or log_autopilot(log.meta.extra.get("format"), log.meta.extra.get("autopilot"))
+    head = f"about {airborne:.0f} s airborne at this log's rate; " if airborne else ""
+    return head + too_little(log.meta.vehicle, ap, purpose, airborne)
+
+
+def _excitation(
+    fit: DragFit, train: Sequence[DragData], logs: Sequence[FlightLog], opt: IdentifyOptions
+) -> Excitation | None:
+    """What the fitted samples lack (:mod:`quadlog.identify.excitation`), with the plan
+    command's vehicle, autopilot and expected wind from the logs and the fit."""
+    if fit.extra:  # a convex fit: its covariance is not the least-squares one
+        return None
+    b = opt.plausibility
+    exc = identify_excitation(fit, train, b.max_wind_ci, b.max_offset, b.max_wind_horizontal)
+    if exc is None:
+        return None
+    exc.vehicle = next((lg.meta.vehicle for lg in logs if lg.meta.vehicle), None)
+    exc.autopilot = next(
+        (
+            ap
+            for lg in logs
+            if (ap := log_autopilot(lg.meta.extra.get("format"), lg.meta.extra.get("autopilot")))
+        ),
+        None,
+    )
+    return exc
+
+
+def _bands_as_wind(prof: Mapping[str, object], wind: list[float | None]) -> Mapping[str, object]:
+    """A log's wind per height band as its constant wind is reported: none where that wind is
+    not determined horizontally, no vertical component where its vertical one is not."""
+    rows = prof.get("bands")
+    if not isinstance(rows, list):
+        return prof
+    if any(x is None for x in wind[:2]):
+        return {"not_determined": "the log's constant wind is not determined: no bands"}
+    if wind[2] is not None:
+        return prof
+    bands = [{**b, "wind": [*b["wind"][:2], None], "ci95": [*b["ci95"][:2], None]} for b in rows]
+    return {**prof, "bands": bands}
 
 
 def _z_misfit(fit: DragFit, bounds: Plausibility) -> str | None:
@@ -700,9 +804,23 @@ WIND_CHECK_RMS = 0.9  # ... and lower the residual RMS to this fraction or below
 WIND_CHECK_SAMPLES = 20_000  # per log: longer logs are checked on evenly strided samples
 
 
+class WindCheck(TypedDict):
+    """One log's answer of :func:`_wind_check` (``diagnostics["wind_check"]``)."""
+
+    log: str
+    samples: int
+    wind_m_s: list[float] | None
+    not_determined: str | None
+    raw: dict[str, list[float]]
+    z: float
+    rms_without: float
+    rms_with: float
+    flag: bool
+
+
 def _wind_check(
     train: list[DragData], axes: tuple[int, ...], opt: IdentifyOptions, fit: DragFit
-) -> list[dict[str, Any]]:
+) -> list[WindCheck]:
     """Does a constant wind explain the data that the no-wind fit left? Per log: the wind a
     wind fit finds, its z-score, the residual RMS with and without it, and whether all three
     say so (then D without wind is biased, and the user is told). Logs longer than
@@ -714,7 +832,7 @@ def _wind_check(
         alt = fit_drag(sub, axes, bias=opt.bias, wind=True, quadratic=opt.model == "quadratic")
     except (ValueError, np.linalg.LinAlgError):
         return []
-    out = []
+    out: list[WindCheck] = []
     off = off_sub = 0
     nw = 3 if 2 in axes else 2
     # the no-wind fit's residuals on the same samples (a convex fit keeps the same layout)
@@ -805,7 +923,7 @@ def _predict(
     return np.stack(ys, axis=1), np.stack(ps, axis=1)
 
 
-def _scores(y: NDArray[np.float64], p: NDArray[np.float64]) -> dict[str, Any]:
+def _scores(y: NDArray[np.float64], p: NDArray[np.float64]) -> dict[str, object]:
     e = y - p
     ss = np.sum((y - y.mean(axis=0)) ** 2, axis=0)
     return {
@@ -866,7 +984,7 @@ def _validate(
     opt: IdentifyOptions,
     axes: tuple[int, ...],
     masses: list[float | None],
-) -> dict[str, Any]:
+) -> dict[str, object]:
     out: dict[str, Any] = {}
     if held:
         bias = None

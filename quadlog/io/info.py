@@ -6,7 +6,9 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from quadlog.errors import LogValidationError, QuadlogError
 from quadlog.io.detect import detect_format
@@ -17,10 +19,16 @@ from quadlog.io.registry import read_raw
 # that describe that format: `quadlog info` on a ULog loads none of them
 from quadlog.model.flightlog import OPTIONAL_GROUPS, REQUIRED_COLUMNS
 
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from quadlog.io.profiles.maps import TopicMap
+    from quadlog.io.raw import RawLog
+
 __all__ = ["PROFILE_QUADLOG", "describe", "describe_source"]
 
 
-def _cleaned(x: Any) -> Any:
+def _cleaned(x: object) -> object:
     if isinstance(x, str):
         return escape_controls(x)
     if isinstance(x, dict):
@@ -30,7 +38,7 @@ def _cleaned(x: Any) -> Any:
     return x
 
 
-def _clean(d: dict[str, Any]) -> dict[str, Any]:
+def _clean(d: Mapping[str, object]) -> dict[str, object]:
     """``d`` with the names a log gives escaped (:func:`escape_controls`): topics, types and
     encodings, the warnings and the profile's reason (which quote them), and the vehicle's
     name. The metadata's values stay the data they are (JSON escapes them anyway)."""
@@ -243,7 +251,9 @@ _ROLE_COLUMNS: dict[str, list[str]] = {
 }
 
 
-def _describe_through_columns(path: str | os.PathLike[str], fmt: str, tmap: Any) -> dict[str, Any]:
+def _describe_through_columns(
+    path: str | os.PathLike[str], fmt: str, tmap: TopicMap
+) -> dict[str, object]:
     """A lab's table read through the ``[columns]`` of its map: the FlightLog columns it fills,
     which of them are derived, and the reader's warnings."""
     from quadlog.io.ingest import open_log
@@ -270,7 +280,7 @@ def _describe_through_columns(path: str | os.PathLike[str], fmt: str, tmap: Any)
     )
 
 
-def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, Any]) -> None:
+def _describe_dataflash(path: str | os.PathLike[str], raw: RawLog, out: dict[str, Any]) -> None:
     """An ArduPilot log: message types with their rates, firmware, vehicle and EKF, airborne
     time, and the FlightLog columns the ArduPilot profile fills (a Rover's too: it is described,
     the fits refuse it)."""
@@ -294,9 +304,9 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     }
     out["profile"] = "ardupilot"
     try:
-        cols, info = dataflash_to_flightlog_columns(
-            read_raw(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
-        )
+        prof = read_raw(path, ARDUPILOT_PROFILE_TOPICS, candidates=True)
+        _instance_rates(out["topics"], prof, dur)
+        cols, info = dataflash_to_flightlog_columns(prof)
     except QuadlogError as err:
         out["profile_reason"] = str(err)
         return
@@ -316,7 +326,49 @@ def _describe_dataflash(path: str | os.PathLike[str], raw: Any, out: dict[str, A
     out["warnings"] += [w for w in info.get("warnings", []) if w not in out["warnings"]]
 
 
-def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str, Any]:
+def _describe_tlog(path: str | os.PathLike[str], raw: RawLog, out: dict[str, Any]) -> None:
+    """A telemetry log: the vehicle's messages with their rates, and whether they allow an
+    identification (else the profile's one-line refusal with the rates)."""
+    from quadlog.io.profiles.mavlink import (
+        TLOG_PROFILE_TOPICS,
+        tlog_rates,
+        tlog_to_flightlog_columns,
+    )
+
+    rates = tlog_rates(raw)
+    for t in out["topics"]:
+        t["rate_hz"] = round(rates.get(t["topic"], 0.0), 3)
+    out["profile"] = "mavlink-tlog"
+    try:
+        cols, info = tlog_to_flightlog_columns(read_raw(path, TLOG_PROFILE_TOPICS))
+    except LogReadError as err:
+        out["profile_reason"] = err.reason
+        out["identification"] = {"possible": False, "why": err.reason}
+        return
+    out["profile_reason"] = "MAVLink telemetry log"
+    out["columns"] = list(cols)
+    out["identification"] = {"possible": True, "messages": info["messages"]}
+
+
+def _instance_rates(topics: list[dict[str, Any]], raw: RawLog, dur: float) -> None:
+    """For a topic logged per instance (IMU ``I``, EKF core ``C``, ``ESC.Instance``) among
+    those ``raw`` read: how many instances, and the rate of each (the count over the
+    instances, per second)."""
+    fields = raw.metadata.get("instance_fields") or {}
+    for t in topics:
+        s = raw.series.get(t["topic"])
+        f = fields.get(t["topic"]) or next(
+            (c for c in ("I", "C", "Instance") if s is not None and c in s.fields), None
+        )
+        if s is None or f is None or f not in s.fields or len(s) == 0:
+            continue
+        ids, counts = np.unique(np.asarray(s.fields[f]), return_counts=True)
+        t["instances"] = int(ids.shape[0])
+        if dur > 0:
+            t["rate_hz_per_instance"] = round(float(counts.mean()) / dur, 3)
+
+
+def describe_source(path: str | os.PathLike[str], tmap: TopicMap | None = None) -> dict[str, Any]:
     """Describe any supported log: the project's own files via :func:`describe`; ROS logs and
     PX4 ULog by their topics (the file's own counts), the profile that would be used and why,
     and the FlightLog columns it can fill. ``tmap`` is a :class:`~quadlog.io.profiles.TopicMap`.
@@ -389,6 +441,8 @@ def describe_source(path: str | os.PathLike[str], tmap: Any = None) -> dict[str,
         out["warnings"] += [w for w in ulog_info.get("warnings", []) if w not in out["warnings"]]
     elif fmt == "dataflash":
         _describe_dataflash(path, raw, out)
+    elif fmt == "tlog":
+        _describe_tlog(path, raw, out)
     else:
         try:
             chosen = tmap if tmap is not None else detect_profile(raw)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, NotRequired, TypedDict
 
 from quadlog.pipeline.spec import (
     PipelineError,
@@ -32,15 +32,19 @@ from quadlog.pipeline.spec import (
     load_spec,
 )
 
-__all__ = ["PipelineError", "find_pipeline", "run_pipeline"]
+if TYPE_CHECKING:
+    from quadlog.pipeline.executor import DaskClient
+    from quadlog.report.gap import GapClosest
+
+__all__ = ["PipelineError", "PipelineSummary", "find_pipeline", "run_pipeline"]
 
 
 def run_pipeline(
     pipeline: str | Path,
     out: Path,
     progress: Callable[[str, int, int], None] | None = None,
-    client: Any = None,
-) -> dict[str, Any]:
+    client: DaskClient | None = None,
+) -> PipelineSummary:
     """Run a pipeline into ``out``; returns a summary (what ran, what was skipped, where).
 
     With a Dask ``client`` every run and every log is a Dask task; the results (files) are
@@ -64,7 +68,7 @@ def run_pipeline(
             "load", str(out), f"cannot create the output directory: {err.strerror}"
         ) from None
     check_output_folder(out)
-    summary: dict[str, Any] = {
+    summary: PipelineSummary = {
         "pipeline": str(spec.path),
         "output": str(out),
         "ran": [],
@@ -110,7 +114,42 @@ def run_pipeline(
     return summary
 
 
-def _diverged_runs(out: Path) -> list[dict[str, Any]]:
+class PaperGapBrief(TypedDict):
+    """A sweep's verdict in short: the paper-gap table's path and its closest combinations."""
+
+    table: str
+    closest: list[GapClosest]
+
+
+class PipelineSummary(TypedDict):
+    """What :func:`run_pipeline` returns: the pipeline and output, the stages that ran and
+    were skipped, seconds per stage; after the run the report, the fleet table, the D
+    identified per vehicle, the runs that diverged and (a sweep) the paper's gap."""
+
+    pipeline: str
+    output: str
+    ran: list[str]
+    skipped: list[str]
+    seconds: dict[str, float]
+    fleet: NotRequired[str]
+    report: NotRequired[str]
+    identified_d: NotRequired[dict[str, list[float]]]
+    diverged: NotRequired[list[DivergedRun]]
+    paper_gap: NotRequired[PaperGapBrief]
+
+
+class DivergedRun(TypedDict):
+    """One simulated run of the study that diverged: which, when (s) and why."""
+
+    log: str
+    scenario: str
+    method: str
+    seed: int
+    diverged_at_s: float | None
+    divergence_cause: str | None
+
+
+def _diverged_runs(out: Path) -> list[DivergedRun]:
     """The simulated runs of the study that diverged (from its RMSE table), when and why."""
     import json
 

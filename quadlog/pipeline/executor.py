@@ -15,10 +15,13 @@ from __future__ import annotations
 import contextlib
 import itertools
 import logging
-from collections.abc import Callable, Iterator
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 from quadlog.errors import InvalidValueError
+
+if TYPE_CHECKING:
+    from distributed import Worker
 
 __all__ = [
     "GUIDED",
@@ -34,6 +37,34 @@ __all__ = [
 ]
 
 
+R = TypeVar("R")
+"""What a job of :func:`map_jobs` gives."""
+J = TypeVar("J", bound=tuple[object, ...])
+"""A job of :func:`map_jobs`: the arguments of one call."""
+
+
+T = TypeVar("T")
+
+
+class DaskFuture(Protocol):
+    """What :func:`map_jobs` reads of a ``distributed.Future``: its key."""
+
+    @property
+    def key(self) -> object: ...
+
+
+class DaskClient(Protocol):
+    """What quadlog calls on a ``distributed.Client`` (:func:`executor` gives one)."""
+
+    def run(self, function: Callable[..., T], /) -> dict[str, T]: ...
+    def nthreads(self) -> dict[str, int]: ...
+    def map(
+        self, func: Callable[..., object], /, *iterables: Sequence[object], pure: bool = ...
+    ) -> list[DaskFuture]: ...
+    def cancel(self, futures: list[DaskFuture], /) -> object: ...
+    def close(self) -> object: ...
+
+
 class BatchError(InvalidValueError):
     """Bad input to batch: names the value or file and the reason."""
 
@@ -41,7 +72,7 @@ class BatchError(InvalidValueError):
 class JobError(Exception):
     """A job of :func:`map_jobs` gave a failing result: its index, the job and why."""
 
-    def __init__(self, index: int, job: tuple[Any, ...], reason: str) -> None:
+    def __init__(self, index: int, job: tuple[object, ...], reason: str) -> None:
         super().__init__(index, job, reason)
         self.index, self.job, self.reason = index, job, reason
 
@@ -131,7 +162,7 @@ def executor(
         )
 
 
-def close_executor(client: Any, timeout: float = 10.0) -> None:
+def close_executor(client: DaskClient, timeout: float = 10.0) -> None:
     """Close a client from :func:`executor`. A local cluster's workers are stopped first, each
     after the task it is running (up to ``timeout`` seconds; after Ctrl-C the stage's other
     tasks are already cancelled): a worker killed mid-task would leave its output's temporary
@@ -156,13 +187,15 @@ def close_executor(client: Any, timeout: float = 10.0) -> None:
         client.close()
 
 
-def _executing(dask_worker: Any) -> int:
+def _executing(dask_worker: Worker) -> int:
     """How many tasks the worker is running now (``client.run`` passes the worker)."""
     return len(dask_worker.state.executing)
 
 
 @contextlib.contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+def dask_client(
+    workers: int | None = None, scheduler: str | None = None
+) -> Iterator[Any]:
     """:func:`executor` as a context: yields the client (None: in process) and closes it with
     :func:`close_executor`, whether the body finished, failed or was interrupted."""
     client = executor(workers, scheduler)
@@ -179,7 +212,7 @@ def _worker_version() -> str:
     return software_version()
 
 
-def check_workers(client: Any, scheduler: str) -> None:
+def check_workers(client: DaskClient, scheduler: str) -> None:
     """Every worker connected now runs this quadlog version (results are only the same
     wherever they ran if the code is); a worker without quadlog, or with another version, is
     named. Workers that join later are checked by each task :func:`map_jobs` gives them."""
@@ -233,14 +266,16 @@ def chunk_sizes(n: int, threads: int) -> list[int]:
 _MISMATCH = "quadlog version mismatch:"
 
 
-def _chunk_task(version: str) -> Callable[[Callable[..., Any], list[tuple[Any, ...]]], list[Any]]:
+def _chunk_task(
+    version: str,
+) -> Callable[[Callable[..., object], Sequence[tuple[object, ...]]], list[object]]:
     """The Dask task that runs a chunk of jobs, after checking that its worker runs quadlog
     ``version``: every worker is checked, also those that join after the client connected.
 
     A closure, so Dask sends its code with the task (cloudpickle, by value): the check runs
     whatever quadlog the worker has installed, or none."""
 
-    def run_chunk(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> list[Any]:
+    def run_chunk(fn: Callable[..., object], jobs: Sequence[tuple[object, ...]]) -> list[object]:
         try:
             from quadlog._version import software_version
 
@@ -278,16 +313,16 @@ def _chunk_task(version: str) -> Callable[[Callable[..., Any], list[tuple[Any, .
 
 
 def map_jobs(
-    client: Any,
-    fn: Callable[..., Any],
-    jobs: list[tuple[Any, ...]],
+    client: DaskClient | None,
+    fn: Callable[..., R],
+    jobs: Sequence[J],
     tick: Callable[[str, int, int], None] = lambda _s, _i, _n: None,
     stage: str = "",
     *,
     per_task: int | None = None,
-    lost: Callable[[tuple[Any, ...]], Any] | None = None,
-    failure: Callable[[Any], str | None] | None = None,
-) -> list[Any]:
+    lost: Callable[[J], R] | None = None,
+    failure: Callable[[R], str | None] | None = None,
+) -> list[R]:
     """``[fn(*job) for job in jobs]``, in order: in this process without a client, else as
     Dask tasks.
 

@@ -23,6 +23,7 @@ import hashlib
 import math
 import os
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -157,7 +158,9 @@ _TESTS_KEYS = ("methods", "scenario", "seeds", "vary")
 _WIND_KEYS = ("runs", "scenario")
 
 
-def _refuse_unknown(table: dict[str, Any], known: tuple[str, ...], stage: str, prefix: str) -> None:
+def _refuse_unknown(
+    table: Mapping[str, object], known: tuple[str, ...], stage: str, prefix: str
+) -> None:
     unknown = sorted(set(table) - set(known))
     if unknown:
         raise PipelineError(
@@ -184,7 +187,7 @@ def load_spec(pipeline: str | Path) -> PipelineSpec:
         raise
 
 
-def _spec(path: Path, cfg: dict[str, Any]) -> PipelineSpec:
+def _spec(path: Path, cfg: Mapping[str, object]) -> PipelineSpec:
     _refuse_unknown(cfg, _TOP_KEYS, "load", "")
     title = cfg.get("title")
     if title is not None and not isinstance(title, str):
@@ -252,7 +255,7 @@ _BOUNDS = {
 }
 
 
-def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
+def _recorded_logs(cfg: object, base: Path) -> tuple[list[str], dict[str, Any]]:
     """The ``[logs]`` table: the files its globs match (relative to the pipeline file) and
     its options, checked; errors name the key or the pattern."""
     if not isinstance(cfg, dict) or not cfg:
@@ -290,9 +293,9 @@ def _recorded_logs(cfg: Any, base: Path) -> tuple[list[str], dict[str, Any]]:
     if not isinstance(wind, bool):
         raise PipelineError("logs", "[logs] wind", f"must be true or false, got {wind!r}")
     model = cfg.get("model")
-    if model is not None and model not in ("linear", "quadratic", "rotor", "auto"):
+    if model is not None and model not in ("linear", "quadratic", "rotor", "aero", "auto"):
         raise PipelineError(
-            "logs", "[logs] model", f"must be linear, quadratic, rotor or auto, got {model!r}"
+            "logs", "[logs] model", f"must be linear, quadratic, rotor, aero or auto, got {model!r}"
         )
     family: dict[str, Any] = {}
     kw = cfg.get("known_wind")
@@ -431,18 +434,18 @@ def check_inside(out: Path, p: Path) -> None:
         raise PipelineError("load", str(p), f"would be written outside the output {out}")
 
 
-def _table_list(cfg: dict[str, Any], key: str) -> list[dict[str, Any]]:
+def _table_list(cfg: Mapping[str, object], key: str) -> list[dict[str, Any]]:
     v = cfg.get(key, [])
     if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
         raise PipelineError("load", f"[[{key}]]", "must be an array of tables ([[" + key + "]])")
     return v
 
 
-def _scenario_files(sc: Any) -> list[str]:
+def _scenario_files(sc: Scenario) -> list[str]:
     return [str(sc.source), str(sc.vehicle.source)]
 
 
-def _identify_plan(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
+def _identify_plan(cfg: Mapping[str, object]) -> tuple[list[dict[str, Any]], list[str]]:
     from quadlog.sim import load_scenario, load_vehicle
 
     items = _table_list(cfg, "identify")
@@ -475,11 +478,11 @@ def _identify_plan(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]
 
 
 def _tests_plan(
-    cfg: dict[str, Any],
+    cfg: Mapping[str, object],
 ) -> tuple[
     list[dict[str, Any]],
     list[tuple[str, str, int]],
-    dict[str, Any],
+    dict[str, Scenario],
     dict[str, str],
     list[str],
     dict[str, dict[str, Any]],
@@ -506,7 +509,7 @@ def _tests_plan(
     ]  # the seeds each entry flies, as the stage key hashes them
     planned: set[tuple[str, str, int]] = set()
     plan: list[tuple[str, str, int]] = []
-    scenarios: dict[str, Any] = {}
+    scenarios: dict[str, Scenario] = {}
     specs: dict[str, str] = {}  # scenario id -> as the pipeline names it (a name or a file)
     files: list[str] = []
     variants: dict[str, dict[str, Any]] = {}
@@ -542,10 +545,10 @@ def _tests_plan(
 def _plan_entry(
     item: dict[str, Any],
     what: str,
-    sc: Any,
+    sc: Scenario,
     combo: dict[str, Any],
     methods: list[str],
-    scenarios: dict[str, Any],
+    scenarios: dict[str, Scenario],
     specs: dict[str, str],
     variants: dict[str, dict[str, Any]],
     plan: list[tuple[str, str, int]],
@@ -601,7 +604,7 @@ def _plan_entry(
             planned.add(run)
 
 
-def _wind_plan(cfg: dict[str, Any]) -> tuple[Any, tuple[Any, int] | None, list[str]]:
+def _wind_plan(cfg: Mapping[str, object]) -> tuple[object, tuple[Scenario, int] | None, list[str]]:
     from quadlog.sim import load_scenario
 
     wind_cfg = cfg.get("wind")

@@ -46,13 +46,15 @@ prediction is scored the same way.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from quadlog.conventions import G
 from quadlog.core.intervals import paired_gap
 from quadlog.core.laws import METHODS
 from quadlog.core.signal import band_rms, derive_velocity, interp_linear
@@ -61,6 +63,10 @@ from quadlog.identify.models import DragModel
 from quadlog.model.flightlog import FlightLog
 from quadlog.replay.results import WindEstimate
 from quadlog.replay.run import D_HAT_BOUND, ReplayError, d_hat_limits
+
+if TYPE_CHECKING:
+    from quadlog.sim.scenario import Scenario, Vehicle
+    from quadlog.sim.simulate import SimRun
 
 __all__ = [
     "BAND_SHARE",
@@ -150,26 +156,42 @@ def wind_for_simulator(est: WindEstimate | None) -> tuple[list[float], list[dict
 
 
 def _plant(
-    veh: Any, d: NDArray[np.float64], model: DragModel | None, mass: float | None
-) -> tuple[Any, str]:
+    veh: Vehicle, d: NDArray[np.float64], model: DragModel | None, mass: float | None
+) -> tuple[Vehicle, str]:
     """The simulator's vehicle with the model's drag (linear D; a calibrated quadratic or
     rotor model carried over to the simulator's forms) and mass; and its description."""
     kw: dict[str, Any] = {"drag_d": np.asarray(d, dtype=np.float64).copy()}
     if mass is not None:
         kw["mass"] = float(mass)
     what = f"linear D = {[round(float(x), 4) for x in d]} 1/s"
-    if model is not None and model.form == "quadratic":
+    if model is not None and model.form in ("quadratic", "aero"):
         kw["drag_quadratic"] = np.clip(np.asarray(model.c, dtype=np.float64), 0.0, None)
         kw["drag_quadratic_form"] = "norm"
         what += f", quadratic c |u| u on the airspeed norm, c = {np.round(model.c, 4).tolist()} 1/m"
     veh2 = dataclasses.replace(veh, **kw)
-    if model is not None and model.form == "rotor" and model.rotor_ref is not None:
-        # identify's rotor form: D sum(w) / rotor_ref; the simulator's: D sum(w) / (4 w_hover)
-        scale = 4.0 * veh2.hover_speed / model.rotor_ref
+    if model is not None and model.form in ("rotor", "aero") and model.rotor_ref is not None:
+        # identify's rotor form: D s with s = sum(w) / rotor_ref; the simulator's: D sum(w) /
+        # (4 w_hover). From the thrust s = sqrt(T) / rotor_ref (T in the column's unit) and
+        # sum(w) / (4 w_hover) = sqrt(T / T_hover), so the factor is sqrt(T_hover) / rotor_ref
+        if model.rotor_input == "thrust":
+            t_hover = veh2.mass * G
+            if model.rotor_thrust == "thrust_normalized":
+                t_hover /= 4.0 * veh2.k_f * veh2.rotor_max_speed**2
+            scale = math.sqrt(t_hover) / model.rotor_ref
+            unit = f"sqrt(T) / {model.rotor_ref:.4g}"
+        else:
+            scale = 4.0 * veh2.hover_speed / model.rotor_ref
+            unit = f"sum(w) / {model.rotor_ref:.1f} rad/s"
         veh2 = dataclasses.replace(
             veh2, drag_d=veh2.drag_d * scale, drag_rotor_speed_dependent=True
         )
-        what += f", scaled by rotor speed (sum(w) / {model.rotor_ref:.1f} rad/s)"
+        what += f", scaled by rotor speed ({unit})"
+    if model is not None and model.form == "aero" and model.lift > 0:
+        # the aero form's k_L (u_x^2 + u_y^2) on z is the plant's per-rotor translational lift
+        # k_h (u_ix^2 + u_iy^2), k_L = 4 k_h / m
+        plant = dataclasses.replace(veh2.plant, translational_lift=model.lift * veh2.mass / 4.0)
+        veh2 = dataclasses.replace(veh2, plant=plant)
+        what += f", translational lift k_L = {model.lift:.4g} 1/m"
     return veh2, what
 
 
@@ -324,7 +346,7 @@ class WhatIf:
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON types (the ``closed_loop`` block of replay's JSON)."""
 
-        def div(d: Divergence) -> dict[str, Any]:
+        def div(d: Divergence) -> dict[str, object]:
             return {"seed": d.seed, "at_s": d.at_s, "cause": d.cause}
 
         c = self.check
@@ -390,12 +412,12 @@ class WhatIf:
 
 
 def _fly(
-    sc: Any,
+    sc: Scenario,
     name: str,
     seeds: Sequence[int],
     controller_d: NDArray[np.float64],
     d_hat_max: list[float],
-) -> tuple[list[Any], list[float | None], list[Divergence]]:
+) -> tuple[list[SimRun], list[float | None], list[Divergence]]:
     """Each seed's run, its RMSE on the onboard position (None: diverged) and the divergences
     (the simulator's bounds, or an adaptive d_hat beyond ``d_hat_max``)."""
     from quadlog.sim import simulate

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.conventions import G
+from quadlog.core.knots import check_knots, sample_knots
 from quadlog.core.laws import METHODS, law_params
 from quadlog.core.layout import pack
 from quadlog.errors import ScenarioError, UnknownMethodError
@@ -125,7 +126,7 @@ def find_scenario(name: str) -> Path:
     raise ScenarioError(name, f"unknown scenario; known scenarios: {known}")
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def _read_toml(path: Path) -> dict[str, object]:
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
@@ -138,7 +139,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
 class _Table:
     """Typed access to one TOML table, with errors that name the file and the key."""
 
-    def __init__(self, data: dict[str, Any], src: str, prefix: str = "") -> None:
+    def __init__(self, data: dict[str, object], src: str, prefix: str = "") -> None:
         self.data = data
         self.src = src
         self.prefix = prefix
@@ -320,7 +321,7 @@ class Plant:
             or self.translational_lift > 0
         )
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return {
             "rotor_drag": "from_d" if self.rotor_drag_from_d else self.rotor_drag.tolist(),
             "flapping": self.flapping,
@@ -544,7 +545,7 @@ class Scenario:
             self.vehicle.mass, g.kp, g.kd, self.vehicle.drag_d, g.gamma, g.l_do, g.l_wso
         )
 
-    def true_wind_summary(self) -> dict[str, Any]:
+    def true_wind_summary(self) -> dict[str, object]:
         return dict(self.wind)
 
 
@@ -650,10 +651,40 @@ def _sines(terms: list[tuple[float, float, float]]) -> list[float]:
     return row
 
 
-def _trajectory(t: _Table) -> NDArray[np.float64]:
-    kind = t.text("kind", choices=("hover", "circle", "lemniscate"))
+def _knots(t: _Table) -> NDArray[np.float64]:
+    """``[trajectory] kind = "knots"``: the reference through ``knots`` (rows of
+    :data:`quadlog.core.knots.KNOT_COLUMNS` numbers, as ``quadlog plan`` writes them), sampled
+    at ``rate`` Hz (default 100) by :func:`quadlog.core.knots.sample_knots`."""
+    raw = t.data.get("knots")
+    t.used.add("knots")
+    rows = raw if isinstance(raw, list) else []
+    ok = all(
+        isinstance(r, list)
+        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in r)
+        for r in rows
+    )
+    arr = np.asarray(rows if ok and rows else [], dtype=np.float64)
+    why = check_knots(arr) if ok else "every knot must be a list of numbers"
+    if why is not None:
+        raise ScenarioError(t.src, f"'trajectory.knots': {why}")
+    rate = t.num("rate", 100.0, positive=True)
+    return sample_knots(arr, rate)
+
+
+def _trajectory(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The sinusoid table, and the sampled reference (0 rows unless ``kind = "knots"``)."""
+    kind = t.text("kind", choices=("hover", "circle", "lemniscate", "knots"))
     tab = np.zeros((4, 2 + 3 * MAX_TERMS))
-    if kind == "hover":
+    ref = np.zeros((0, 19))
+    if kind == "knots":
+        ref = _knots(t)
+        tab[0, :] = _sines([])
+        tab[1, :] = _sines([])
+        tab[2, :] = _sines([])
+        tab[3, :] = _sines([])
+        tab[:3, 0] = ref[0, 1:4]
+        tab[3, 0] = ref[0, 16]
+    elif kind == "hover":
         pos = t.vec("position")
         tab[0, :] = _sines([])
         tab[1, :] = _sines([])
@@ -691,12 +722,12 @@ def _trajectory(t: _Table) -> NDArray[np.float64]:
         tab[2, 0] = -h
         tab[3, 0] = t.num("yaw", 0.0)
     t.check_unknown(("notes",))
-    return tab
+    return tab, ref
 
 
 def _wind(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     kind = t.text("kind", "none", ("none", "constant", "gusty", "fans"))
-    base = np.zeros(5)
+    base = np.zeros(8)
     fans = np.zeros((0, 10))
     scale = t.num("gust_time_scale", 1.0, positive=True)
     if kind in ("constant", "gusty"):
@@ -731,6 +762,12 @@ def _wind(t: _Table) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
         base[:3] = t.vec("velocity", [0.0, 0.0, 0.0])
         base[3] = t.num("gust_std", 0.0, nonneg=True)
         base[4] = t.num("turbulence", 0.0, nonneg=True)
+    # a wind that grows with height (ArduPilot SITL's SIM_WIND_T = 0: exponent 0.5, 60 m)
+    law = t.text("height_law", "none", ("none", "power"))
+    if law == "power":
+        base[5] = t.num("exponent", 0.5, positive=True)
+        base[6] = t.num("ref_height", positive=True)
+        base[7] = t.num("ground_z", 0.0)
     t.check_unknown(("notes",))
     return base, fans, scale
 
@@ -822,7 +859,7 @@ def load_scenario(name: str) -> Scenario:
             raise ScenarioError(
                 src, f"'{label}' rate {r} Hz must divide the physics rate {physics} Hz"
             )
-    traj = _trajectory(traj_t)
+    traj, ref = _trajectory(traj_t)
     base, fans, scale = _wind(wind_t)
     paper = data.get("paper", {})
     t.used.add("paper")
@@ -867,6 +904,7 @@ def load_scenario(name: str) -> Scenario:
         paper=paper if isinstance(paper, dict) else {},
         source=src,
         toml_text=text,
+        ref_table=ref,
         limits=limits,
     )
     t.check_unknown(("notes", "description"))

@@ -16,7 +16,15 @@ from quadlog.model.flightlog import FlightLog
 from quadlog.workflows.logs import LogInput, open_logs
 from quadlog.workflows.requests import IdentifyRequest, ReportRequest
 
-__all__ = ["paper_numbers", "report", "report_html"]
+__all__ = ["paper_numbers", "prefetch", "report", "report_html"]
+
+
+def prefetch(inputs: Sequence[LogInput]) -> None:
+    """Begin beside reading ``inputs`` what their report needs regardless (matplotlib's
+    import, the inputs' SHA-256): :func:`quadlog.report.html.prefetch`."""
+    from quadlog.report.html import prefetch as start
+
+    start([lg for lg in inputs if not isinstance(lg, FlightLog)])
 
 
 def paper_numbers(logs: Sequence[FlightLog]) -> dict[str, dict[str, float]]:
@@ -81,7 +89,7 @@ def _settings(
     topic_map: str | None,
     fleet: str | None,
     recorded: bool,
-) -> dict[str, Any]:
+) -> dict[str, object]:
     out: dict[str, Any] = {
         "inputs": list(inputs),
         "group_by": str(request.group_by),
@@ -103,7 +111,8 @@ def _settings(
             "paper's 5-inch Table I values"
         )
         out["autopilot parameters"] = (
-            "the log's own PX4 parameters, else PX4 EKF2's defaults; air density "
+            "the log's own (a PX4 ULog's or an ArduPilot log's PARM), else the autopilot "
+            "estimator's defaults (PX4 EKF2 or ArduPilot EKF3); air density "
             + (
                 "the log's own"
                 if request.tune.air_density is None
@@ -120,7 +129,7 @@ def report(
     *,
     topic_map: str | None = None,
     fleet: str | None = None,
-    **options: Any,
+    **options: object,
 ) -> str:
     """The report of ``logs`` (FlightLogs or paths) as HTML text, also written to ``output``
     (atomically) when given. Options: a :class:`ReportRequest`, or its fields as keywords
@@ -139,6 +148,7 @@ def report(
         from quadlog.identify.dragfile import read_drag_toml
 
         read_drag_toml(req.drag)  # a bad drag file is refused before any log is read
+    prefetch(logs)
     flights = open_logs(logs, topic_map)
     html = report_html(flights, req, inputs=inputs, topic_map=topic_map, fleet=fleet)
     if output is not None:

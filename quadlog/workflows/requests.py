@@ -13,7 +13,7 @@ import dataclasses
 import enum
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from quadlog.errors import InvalidValueError
 from quadlog.identify.plausible import Plausibility
@@ -45,6 +45,10 @@ class _Choice(enum.StrEnum):
     """A closed set of option values (a typo on the command line lists them)."""
 
 
+ChoiceT = TypeVar("ChoiceT", bound=_Choice)
+"""One of the choice enums below."""
+
+
 class Axes(_Choice):
     auto = "auto"
     xy = "xy"
@@ -55,6 +59,7 @@ class Model(_Choice):
     linear = "linear"
     quadratic = "quadratic"
     rotor = "rotor"
+    aero = "aero"
     auto = "auto"
 
 
@@ -122,23 +127,19 @@ AUTOPILOT_ESTIMATORS = {"px4": "px4_drag", "ardupilot": "ardupilot_drag"}
 """The drag-fusion replica of each autopilot (``replay --estimators``)."""
 
 
-def _positive(name: str, v: Any) -> float:
+def _positive(name: str, v: object) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
         raise InvalidValueError(name, f"must be a positive number, got {v!r}")
     return float(v)
 
 
-def _wind3(name: str, w: Any) -> tuple[float, float, float]:
-    ok = (
-        isinstance(w, Sequence)
-        and not isinstance(w, str)
-        and len(w) == 3
-        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in w)
-        and all(math.isfinite(float(x)) for x in w)
-    )
-    if not ok:
+def _wind3(name: str, w: object) -> tuple[float, float, float]:
+    if not isinstance(w, Sequence) or isinstance(w, str) or len(w) != 3:
         raise InvalidValueError(name, f"expected X,Y,Z in m/s (NED), got {w!r}")
-    return (float(w[0]), float(w[1]), float(w[2]))
+    vals = [float(x) for x in w if isinstance(x, int | float) and not isinstance(x, bool)]
+    if len(vals) != 3 or not all(math.isfinite(x) for x in vals):
+        raise InvalidValueError(name, f"expected X,Y,Z in m/s (NED), got {w!r}")
+    return (vals[0], vals[1], vals[2])
 
 
 def parse_wind(text: str, name: str = "--known-wind") -> tuple[float, float, float]:
@@ -191,7 +192,7 @@ def check_air_density(rho: float | None) -> float | None:
     return float(rho)
 
 
-def _group_name(g: Any) -> str:
+def _group_name(g: object) -> str:
     """``--offset-group``: a configuration's label, 1-64 printable characters."""
     ok = (
         isinstance(g, str)
@@ -209,7 +210,7 @@ def _group_name(g: Any) -> str:
     return str(g)
 
 
-def _enum(kind: type[_Choice], name: str, v: Any) -> Any:
+def _enum(kind: type[ChoiceT], name: str, v: object) -> ChoiceT:
     try:
         return kind(str(v.value if isinstance(v, enum.Enum) else v))
     except ValueError:
@@ -274,10 +275,10 @@ class IdentifyRequest:
     @property
     def kind(self) -> str:
         """``drag`` (the paper's D, linear or quadratic), ``calibration`` (known winds, or
-        ``--model rotor|auto`` which need them) or ``model_wind`` (with ``drag``)."""
+        ``--model rotor|aero|auto`` which need them) or ``model_wind`` (with ``drag``)."""
         if self.drag is not None:
             return "model_wind"
-        if self.known_wind or self.model in (Model.rotor, Model.auto):
+        if self.known_wind or self.model in (Model.rotor, Model.aero, Model.auto):
             return "calibration"
         return "drag"
 
@@ -349,7 +350,7 @@ class IdentifyRequest:
         if not self.wind:
             raise InvalidValueError("--drag", "with identify it fits the wind: add --wind")
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         """Plain values (JSON, a report's settings); :meth:`from_dict` reads them back."""
         return {
             "axes": str(self.axes),
@@ -457,12 +458,31 @@ class TuneRequest:
     autopilot: Autopilot | str = Autopilot.px4
     params: str | None = None
     air_density: float | None = None
+    # per log the wind (NED, m/s) held during the fit, None: fitted; one entry: for every log
+    known_wind: tuple[tuple[float, float, float] | None, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "autopilot", _enum(Autopilot, "--autopilot", self.autopilot))
         object.__setattr__(self, "air_density", check_air_density(self.air_density))
         if self.params is not None:
             object.__setattr__(self, "params", str(self.params))
+        object.__setattr__(
+            self,
+            "known_wind",
+            tuple(None if w is None else _wind3("--known-wind", w) for w in self.known_wind),
+        )
+
+    def winds_for(self, n_logs: int) -> list[tuple[float, float] | None] | None:
+        """The horizontal known wind per log (None: fitted), or None when none is held."""
+        if not self.known_wind:
+            return None
+        kw = list(self.known_wind)
+        if len(kw) == 1:
+            kw = kw * n_logs
+        if len(kw) != n_logs:
+            msg = f"give it once for all logs or once per log: {len(kw)} for {n_logs} logs"
+            raise InvalidValueError("--known-wind", msg)
+        return [None if w is None else (w[0], w[1]) for w in kw]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from quadlog.errors import InvalidValueError, QuadlogError
 from quadlog.identify.autopilot import TuneResult
@@ -18,24 +18,30 @@ from quadlog.model.flightlog import FlightLog
 from quadlog.workflows.logs import LogInput, open_logs
 from quadlog.workflows.requests import TuneRequest
 
-__all__ = ["TuneAnswer", "current_parameters", "log_parameters", "tune", "tune_logs"]
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = [
+    "TuneAnswer",
+    "current_parameters",
+    "log_autopilot",
+    "log_parameters",
+    "tune",
+    "tune_logs",
+]
 
 
-def _log_autopilot(log: FlightLog) -> str | None:
+def log_autopilot(log: FlightLog) -> str | None:
     """The autopilot that wrote ``log`` (its parameters are that autopilot's), if known."""
-    fmt = log.meta.extra.get("format")
-    if fmt == "ulog":
-        return "px4"
-    if fmt == "dataflash":
-        return "ardupilot"
-    ap = log.meta.extra.get("autopilot")
-    return str(ap) if isinstance(ap, str) else None
+    from quadlog.identify.excitation import log_autopilot
+
+    return log_autopilot(log.meta.extra.get("format"), log.meta.extra.get("autopilot"))
 
 
 def log_parameters(log: FlightLog, autopilot: str) -> tuple[dict[str, float] | None, str]:
     """The ``autopilot`` parameters ``log`` carries and where from: ``{}`` with the reason when
     it carries none for that autopilot; None with the reason when they cannot be read."""
-    if _log_autopilot(log) != autopilot:
+    if log_autopilot(log) != autopilot:
         return {}, f"{Path(log.source).name or 'the log'} carries no {autopilot} parameters"
     held = log.meta.extra.get("parameters")
     if isinstance(held, Mapping) and held:
@@ -139,7 +145,7 @@ class TuneAnswer:
     def __repr__(self) -> str:
         return f"TuneAnswer({self.autopilot}: {self.summary})"
 
-    def to_frame(self) -> Any:
+    def to_frame(self) -> pd.DataFrame:
         return self.result.to_frame()
 
 
@@ -149,7 +155,13 @@ def tune_logs(flights: Sequence[FlightLog], request: TuneRequest) -> TuneAnswer:
 
     ap = str(request.autopilot)
     current, where = current_parameters(flights, ap, request.params)
-    res = fit_tune(flights, ap, current, air_density=request.air_density)
+    res = fit_tune(
+        flights,
+        ap,
+        current,
+        air_density=request.air_density,
+        known_wind=request.winds_for(len(flights)),
+    )
     return TuneAnswer(res, where)
 
 
@@ -158,7 +170,7 @@ def tune(
     request: TuneRequest | None = None,
     *,
     topic_map: str | None = None,
-    **options: Any,
+    **options: object,
 ) -> TuneAnswer:
     """Drag-fusion parameters for ``autopilot`` (``px4`` or ``ardupilot``) from ``logs`` of one
     vehicle (FlightLogs or paths), with 95 % intervals; only what the data determine is

@@ -23,12 +23,12 @@ import io
 import itertools
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
@@ -102,7 +102,7 @@ def meta_from_json(text: str | bytes, source: str, where: str) -> LogMeta:
 
 
 def flightlog_from_columns(
-    columns: dict[str, NDArray[Any]], meta: LogMeta, source: str
+    columns: Mapping[str, NDArray[np.generic]], meta: LogMeta, source: str
 ) -> FlightLog:
     """Construct a FlightLog; LogValidationError names ``source``. The time base is checked
     first (:func:`~quadlog.model.flightlog.time_base_evidence`), so a damaged stamp is named the
@@ -140,16 +140,29 @@ def _arrow_table(table: pa.Table, source: str) -> RawTable:
     return RawTable(source, "parquet", names, table.num_rows, _arrow=table)
 
 
+def _decode(where: str | pa.NativeFile) -> pa.Table:
+    """The whole table, one chunk per column and row group (``ParquetFile.read``; the dataset
+    reader behind ``pq.read_table`` cuts columns into 131,072-row chunks, which numpy can
+    only take as a copy), decoded on the C library's allocator: Arrow's default, mimalloc,
+    keeps the decoder's scratch resident (about 110 MB beside a one-hour log's 138 MB). The
+    buffers remember their pool, so the default is put back at once."""
+    before = pa.default_memory_pool()
+    pa.set_memory_pool(pa.system_memory_pool())
+    try:
+        return pq.ParquetFile(where).read()
+    finally:
+        pa.set_memory_pool(before)
+
+
 def _read_table(where: str | pa.NativeFile, source: str) -> pa.Table:
     """The whole table; LogReadError for a file Arrow cannot read, or whose schema holds a
     name that is not UTF-8 (a damaged footer: Arrow reads it but cannot name the column)."""
     try:
-        table = pq.read_table(where)
+        table = _decode(where)  # ParquetFile names the columns as it opens
+        table.column_names  # noqa: B018 - decodes every field name
     except (pa.ArrowException, OSError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise LogReadError(source, f"not a readable Parquet file ({first})") from err
-    try:
-        table.column_names  # noqa: B018 - decodes every field name
     except UnicodeDecodeError as err:
         byte = err.object[err.start]
         reason = f"a column name is not UTF-8 (byte 0x{byte:02x}): the file is damaged"
@@ -298,6 +311,24 @@ def _json_lists(values: list[str], name: str, source: str) -> NDArray[np.float64
     return arr.reshape(len(values), width or 0)
 
 
+def _column_array(col: pa.ChunkedArray) -> NDArray[Any]:
+    """A numeric column without nulls as numpy: a one-chunk column is a view of Arrow's
+    buffer (no copy: a one-hour log's 138 MB are not held twice; the table, decoded for this
+    log alone, is kept alive by the view), else a copy joining the chunks."""
+    typ = col.type
+    if col.num_chunks == 1 and (pa.types.is_floating(typ) or pa.types.is_integer(typ)):
+        # the data buffer itself (Array.to_numpy would import pandas: half a second)
+        chunk = col.chunk(0)
+        kind = "f" if pa.types.is_floating(typ) else "i" if pa.types.is_signed_integer(typ) else "u"
+        dtype = np.dtype(f"={kind}{typ.bit_width // 8}")
+        out: NDArray[Any] = np.frombuffer(
+            chunk.buffers()[1], dtype=dtype, count=len(chunk), offset=chunk.offset * dtype.itemsize
+        )
+        return out
+    joined: NDArray[Any] = col.to_numpy()
+    return joined
+
+
 @dataclasses.dataclass
 class RawTable:
     """A table's columns by name, converted when asked for (:meth:`column`): ``(n,)`` for a
@@ -319,7 +350,7 @@ class RawTable:
             return PARQUET_META_KEY.encode() in (self._arrow.schema.metadata or {})
         return self._csv_meta is not None
 
-    def exact(self) -> tuple[dict[str, NDArray[Any]], LogMeta]:
+    def exact(self) -> tuple[dict[str, NDArray[np.generic]], LogMeta]:
         """Every column as the file holds it (Parquet: its own numeric dtype; CSV: float64,
         correctly rounded) and the LogMeta it records (default when none): the project's own
         table, exactly. LogReadError names the first column that is not numeric."""
@@ -333,7 +364,7 @@ class RawTable:
                 if col.null_count:
                     msg = f"column {name!r} has {col.null_count} missing values"
                     raise LogReadError(self.path, msg)
-                columns[name] = float64_values(col)
+                columns[name] = _column_array(col)
             raw = (self._arrow.schema.metadata or {}).get(PARQUET_META_KEY.encode())
             where = "metadata 'quadlog'"
             meta = meta_from_json(raw, self.path, where) if raw is not None else LogMeta()
@@ -392,6 +423,8 @@ class RawTable:
                 raise LogReadError(
                     self.path, f"column {name!r} is a list of {inner}, not of numbers"
                 )
+            import pyarrow.compute as pc  # only for list columns: 0.3-0.8 s to import
+
             lengths = pc.list_value_length(col).to_numpy(zero_copy_only=False)
             if lengths.size and np.any(lengths != lengths[0]):
                 i = int(np.flatnonzero(lengths != lengths[0])[0])

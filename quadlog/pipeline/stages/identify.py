@@ -12,12 +12,15 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from quadlog.errors import QuadlogError
 from quadlog.pipeline.executor import JobError, map_jobs
 from quadlog.pipeline.spec import IdentifyPlan, PipelineError, file_contents
 from quadlog.pipeline.state import Outcome, StageRun, error_of, stage_key, write_json
+
+if TYPE_CHECKING:
+    from quadlog.report.sections.identified import IdentifiedDrag
 
 __all__ = ["OUTPUT", "IdentifyOutcome", "identify_item", "identify_key", "run_identify"]
 
@@ -64,7 +67,15 @@ def run_identify(plan: IdentifyPlan, run: StageRun) -> IdentifyOutcome:
     return IdentifyOutcome(k_ident, "ran", ident)
 
 
-def identify_item(item: dict[str, Any]) -> dict[str, Any]:
+class IdentifyItem(TypedDict, total=False):
+    """What :func:`identify_item` gives: the vehicle and its D, or the error."""
+
+    vehicle: str
+    result: IdentifiedDrag
+    error: str
+
+
+def identify_item(item: dict[str, Any]) -> IdentifyItem:
     """One ``[[identify]]`` entry (a Dask task): the excitation flight simulated and D fitted;
     ``{"vehicle", "result"}`` or ``{"error"}``."""
     from quadlog.sim import load_scenario, load_vehicle, simulate

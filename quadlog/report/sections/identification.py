@@ -5,26 +5,39 @@ residuals over time and against the airspeed (arrays the caller computed)."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, SupportsFloat, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadlog.report import figures
 
-__all__ = ["identification_section"]
+if TYPE_CHECKING:
+    from quadlog.report.sections.section import Section, SectionFigure
+
+__all__ = ["Residuals", "identification_section"]
 
 
-def _num(x: Any, fmt: str = ".4f") -> str:
+class Residuals(TypedDict):
+    """The model's residuals of one log: ``t`` (N,), ``airspeed`` and ``residual`` (N, k) on
+    the body axes fitted, and ``used`` (N,), the samples the fit used."""
+
+    t: NDArray[np.float64]
+    airspeed: NDArray[np.float64]
+    residual: NDArray[np.float64]
+    used: NDArray[np.bool_]
+
+
+def _num(x: SupportsFloat | None, fmt: str = ".4f") -> str:
     return "-" if x is None else format(float(x), fmt)
 
 
 def identification_section(
     result: Mapping[str, Any] | None,
     reason: str | None = None,
-    residuals: Mapping[str, NDArray[Any]] | None = None,
+    residuals: Residuals | None = None,
     axes_names: Sequence[str] = ("x", "y"),
-) -> dict[str, Any]:
+) -> Section:
     """The section from identify's JSON dict, or the ``reason`` it was not possible.
     ``residuals`` (optional): ``t`` (N,), ``airspeed`` and ``residual`` (N, k) on the body
     axes ``axes_names``, ``used`` (N,) the samples of the fit."""
@@ -78,7 +91,7 @@ def identification_section(
             + (v.get("error") or "R^2 " + ", ".join(_num(x, ".3f") for x in v.get("r2") or []))
         )
     notes += [f"warning: {w}" for w in result.get("warnings") or []]
-    figs = []
+    figs: list[SectionFigure] = []
     if residuals is not None and residuals["t"].shape[0] > 1:
         used = residuals["used"]
         figs.append(
