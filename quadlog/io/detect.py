@@ -13,9 +13,8 @@ import os
 from pathlib import Path
 from typing import Literal
 
-from quadlog.io.containers.tabular import check_input_file
 from quadlog.io.containers.tlog import looks_like_tlog
-from quadlog.io.errors import LogReadError
+from quadlog.io.errors import LogReadError, check_input_file
 
 __all__ = ["FORMAT_SUFFIXES", "Format", "LogFormat", "detect_format"]
 
