@@ -6,7 +6,7 @@ writer goes through :func:`~quadlog.io.atomic.atomic_output`.
 from __future__ import annotations
 
 import os
-from typing import IO, Any
+from typing import IO
 
 import numpy as np
 import pyarrow as pa
@@ -21,7 +21,7 @@ from quadlog.model.flightlog import FlightLog
 __all__ = ["float64_array", "parquet_bytes", "write_csv", "write_parquet"]
 
 
-def float64_array(values: NDArray[Any]) -> pa.Array:
+def float64_array(values: NDArray[np.generic]) -> pa.Array:
     """``values`` as an Arrow float64 array without nulls (NaN stays NaN): what
     ``pa.array(values, type=pa.float64())`` gives, made from the values' buffer instead.
     ``pa.array`` imports pandas on its first call (to ask whether the values are a pandas
