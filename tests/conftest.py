@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
 
 from quadlog.model.flightlog import FlightLog, LogMeta
+from tests.children import QuadlogServer
 from tests.paths import SHARED_DATA
 
 
@@ -84,3 +85,15 @@ def synthetic_log(n: int = 500, seed: int = 0) -> FlightLog:
 def make_log() -> Callable[..., FlightLog]:
     """Factory for synthetic flight logs: ``make_log(n=500, seed=0)``."""
     return synthetic_log
+
+
+@pytest.fixture(scope="session")
+def quadlog_child() -> Iterator[QuadlogServer]:
+    """``quadlog_child.run(*args)``: ``python -m quadlog ARGS`` in a child process of its own
+    (exit code, stdout, stderr, peak resident memory), forked from one that imported the CLI
+    once (``tests/children.py``)."""
+    server = QuadlogServer()
+    try:
+        yield server
+    finally:
+        server.close()

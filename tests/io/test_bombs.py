@@ -2,50 +2,39 @@
 here, a few KB each) are refused in one line before they are decompressed, and the command
 that meets one stays under 1 GB (the child process's peak resident memory, ``ru_maxrss``).
 
-Each command runs in a child with an address-space limit well above 1 GB (so a regression
-fails the test by a MemoryError, not by taking the machine's memory).
+Each command runs in a child of its own (forked from a process that imported the CLI once:
+``tests/children.py``) with an address-space limit well above 1 GB (so a regression fails the
+test by a MemoryError, not by taking the machine's memory).
 """
 
 from __future__ import annotations
 
 import bz2
-import os
-import resource
 import struct
-import subprocess
-import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from quadlog.io.containers._roscommon import DEFAULT_MAX_EXPANSION
 from quadlog.io.raw import MAX_EXPANSION_ENV
-from tests.paths import REPO
+from tests.children import QuadlogServer
 
 GB = 10**9
 ZEROS = b"\0" * (1 << 20)
+Measured = Callable[..., tuple[int, str, int]]
 
 
-def _run_measured(*args: str, env: dict[str, str] | None = None) -> tuple[int, str, int]:
+@pytest.fixture
+def run_measured(quadlog_child: QuadlogServer) -> Measured:
     """(exit code, stderr, peak resident bytes) of ``python -m quadlog ARGS`` in a child: the
     peak of this very child (``wait4``), not of every child so far."""
 
-    def limit() -> None:
-        resource.setrlimit(resource.RLIMIT_AS, (12 * GB, 12 * GB))
+    def run(*args: str, env: dict[str, str] | None = None) -> tuple[int, str, int]:
+        done = quadlog_child.run(*args, env=env)
+        return done.code, done.stderr, done.peak
 
-    with open(os.devnull, "wb") as null:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "quadlog", *args],
-            env={**os.environ, "PYTHONPATH": str(REPO), **(env or {})},
-            stdout=null,
-            stderr=subprocess.PIPE,
-            preexec_fn=limit,
-        )
-        assert proc.stderr is not None
-        err = proc.stderr.read().decode()
-        _, status, usage = os.wait4(proc.pid, 0)
-        proc.returncode = os.waitstatus_to_exitcode(status)
-    return proc.returncode, err, usage.ru_maxrss * 1024
+    return run
 
 
 def _one_line(err: str, path: Path, *needles: str) -> str:
@@ -134,7 +123,7 @@ def test_a_valid_bag_with_the_bounded_chunks_reads_as_before(tmp_path: Path) -> 
 
 
 def test_a_bz2_chunk_that_ignores_its_stated_size_is_refused_under_1_gb(
-    bz2_bomb: bytes, tmp_path: Path
+    bz2_bomb: bytes, tmp_path: Path, run_measured: Measured
 ) -> None:
     """6 GiB from a 10 KB bag (rosbags decompresses a chunk whole: this peaked at 6.3 GB).
     ``info`` lists the bag from its index without decompressing anything; ``identify`` must
@@ -142,9 +131,9 @@ def test_a_bz2_chunk_that_ignores_its_stated_size_is_refused_under_1_gb(
     bag = _bag(tmp_path / "pose.bag", "bz2")
     bomb = _with_chunk(bag, tmp_path / "bomb.bag", bz2_bomb)
     assert bomb.stat().st_size < 20_000
-    code, err, peak = _run_measured("info", str(bomb))
+    code, err, peak = run_measured("info", str(bomb))
     assert code == 0 and peak < GB, (code, err, peak)
-    code, err, peak = _run_measured("identify", str(bomb))
+    code, err, peak = run_measured("identify", str(bomb))
     assert code == 2
     _one_line(err, bomb, "chunk 1 of bomb.bag expands beyond the", "bytes it states")
     assert "no pose topic" not in err
@@ -152,11 +141,11 @@ def test_a_bz2_chunk_that_ignores_its_stated_size_is_refused_under_1_gb(
 
 
 def test_a_bz2_chunk_stating_4_gib_is_refused_before_it_is_decompressed(
-    bz2_bomb: bytes, tmp_path: Path
+    bz2_bomb: bytes, tmp_path: Path, run_measured: Measured
 ) -> None:
     bag = _bag(tmp_path / "pose.bag", "bz2")
     bomb = _with_chunk(bag, tmp_path / "bomb.bag", bz2_bomb, declared=(1 << 32) - 1)
-    code, err, peak = _run_measured("identify", str(bomb))
+    code, err, peak = run_measured("identify", str(bomb))
     assert code == 2
     _one_line(
         err,
@@ -167,31 +156,35 @@ def test_a_bz2_chunk_stating_4_gib_is_refused_before_it_is_decompressed(
     assert peak < GB
 
 
-def test_an_lz4_chunk_that_ignores_its_stated_size_is_refused(tmp_path: Path) -> None:
+def test_an_lz4_chunk_that_ignores_its_stated_size_is_refused(
+    tmp_path: Path, run_measured: Measured
+) -> None:
     """LZ4 expands at most about 255 times, so its bomb is the stated size it ignores."""
     import lz4.frame
 
     bag = _bag(tmp_path / "pose.bag", "lz4")
     payload = lz4.frame.compress(ZEROS * 64)  # 64 MiB from about 260 KB
     bomb = _with_chunk(bag, tmp_path / "bomb.bag", payload)
-    code, err, peak = _run_measured("identify", str(bomb))
+    code, err, peak = run_measured("identify", str(bomb))
     assert code == 2
     _one_line(err, bomb, "chunk 1 of bomb.bag expands beyond the", "bytes it states")
     assert peak < GB
 
 
-def test_the_expansion_limit_is_the_environment_s(bz2_bomb: bytes, tmp_path: Path) -> None:
+def test_the_expansion_limit_is_the_environment_s(
+    bz2_bomb: bytes, tmp_path: Path, run_measured: Measured
+) -> None:
     """The stated 4 GiB is checked when the bag is opened (info too): refused at the default
     limit, let through when the limit is raised past it (info then lists the bag from its
     index, decompressing nothing). A limit that is not a number is refused."""
     bag = _bag(tmp_path / "pose.bag", "bz2")
     bomb = _with_chunk(bag, tmp_path / "bomb.bag", bz2_bomb, declared=(1 << 32) - 1)
-    code, err, _ = _run_measured("info", str(bomb))
+    code, err, _ = run_measured("info", str(bomb))
     assert code == 2
     _one_line(err, bomb, f"expands beyond {DEFAULT_MAX_EXPANSION:g}x its size")
-    code, err, peak = _run_measured("info", str(bomb), env={MAX_EXPANSION_ENV: "1e9"})
+    code, err, peak = run_measured("info", str(bomb), env={MAX_EXPANSION_ENV: "1e9"})
     assert code == 0 and peak < GB, err
-    code, err, _ = _run_measured("info", str(bag), env={MAX_EXPANSION_ENV: "many"})
+    code, err, _ = run_measured("info", str(bag), env={MAX_EXPANSION_ENV: "many"})
     assert code == 2
     _one_line(err, bag, f"{MAX_EXPANSION_ENV}='many' is not a number of times")
 
@@ -241,11 +234,11 @@ def _mcap_bomb(path: Path, chunks: int) -> Path:
 
 @pytest.mark.parametrize(("chunks", "command"), [(3, "info"), (3, "identify"), (8, "identify")])
 def test_zstd_chunks_of_1_gib_are_refused_under_1_gb(
-    chunks: int, command: str, tmp_path: Path
+    chunks: int, command: str, tmp_path: Path, run_measured: Measured
 ) -> None:
     bomb = _mcap_bomb(tmp_path / "bomb.mcap", chunks)
     assert bomb.stat().st_size < 300_000
-    code, err, peak = _run_measured(command, str(bomb))
+    code, err, peak = run_measured(command, str(bomb))
     assert code == 2
     _one_line(err, bomb, f"expands beyond {DEFAULT_MAX_EXPANSION:g}x its size", "1073741824")
     assert "no pose topic" not in err
@@ -289,7 +282,7 @@ def _ulog(path: Path, *formats: str, subscribe: str) -> Path:
     ids=["nested-65535x65535", "contains-itself"],
 )
 def test_ulog_types_that_expand_without_bound_are_refused_under_1_gb(
-    formats: tuple[str, ...], said: str, tmp_path: Path
+    formats: tuple[str, ...], said: str, tmp_path: Path, run_measured: Measured
 ) -> None:
     """164 bytes whose nested struct arrays flatten to 4.3e9 fields (pyulog grew past 3.4 GB
     in 120 s), and a type that contains itself (RecursionError, exit 1)."""
@@ -297,14 +290,14 @@ def test_ulog_types_that_expand_without_bound_are_refused_under_1_gb(
     path = _ulog(tmp_path / "bomb.ulg", *formats, subscribe=name)
     assert path.stat().st_size < 300
     for command in ("info", "identify"):
-        code, err, peak = _run_measured(command, str(path))
+        code, err, peak = run_measured(command, str(path))
         assert code == 2, err
         _one_line(err, path, said)
         assert peak < GB
 
 
 # -- CSV --------------------------------------------------------------------------------------
-def test_a_200_mb_csv_line_is_refused_under_1_gb(tmp_path: Path) -> None:
+def test_a_200_mb_csv_line_is_refused_under_1_gb(tmp_path: Path, run_measured: Measured) -> None:
     """One line of 200 MB (main held 7-11 copies of the text: 3.5-5.4 GB for 500 MB)."""
     from quadlog.io.containers.tabular import MAX_CSV_LINE
 
@@ -313,7 +306,7 @@ def test_a_200_mb_csv_line_is_refused_under_1_gb(tmp_path: Path) -> None:
         fh.write(b"t,p_x,p_y,p_z,v_x,v_y,v_z,q_w,q_x,q_y,q_z\n0,0,0,0,0,0,0,1,0,0,0\n")
         fh.write(b"0.01," + b"1" * (200 * 10**6) + b"\n")
     for command in ("info", "identify"):
-        code, err, peak = _run_measured(command, str(path))
+        code, err, peak = run_measured(command, str(path))
         assert code == 2
         _one_line(err, path, f"line 3 is longer than {MAX_CSV_LINE} bytes")
         assert peak < GB, f"peak {peak / 1e6:.0f} MB"
@@ -349,7 +342,9 @@ def _rosbag2_poses(path: Path, mode: str) -> Path:
     return path
 
 
-def test_a_rosbag2_message_that_expands_to_1_gib_is_refused_under_1_gb(tmp_path: Path) -> None:
+def test_a_rosbag2_message_that_expands_to_1_gib_is_refused_under_1_gb(
+    tmp_path: Path, run_measured: Measured
+) -> None:
     import sqlite3
 
     bag = _rosbag2_poses(tmp_path / "bag", "message")
@@ -357,20 +352,20 @@ def test_a_rosbag2_message_that_expands_to_1_gib_is_refused_under_1_gb(tmp_path:
     with sqlite3.connect(db) as con:
         con.execute("UPDATE messages SET data = ? WHERE id = 3", (_zstd_zeros(1024),))
     assert sum(f.stat().st_size for f in bag.iterdir()) < 200_000
-    code, err, peak = _run_measured("identify", str(bag))
+    code, err, peak = run_measured("identify", str(bag))
     assert code == 2
     _one_line(err, bag, "a message of /pose expands beyond 67108864 bytes")
     assert peak < GB, f"peak {peak / 1e6:.0f} MB"
 
 
 def test_a_rosbag2_storage_file_that_expands_to_1_gib_is_refused_under_1_gb(
-    tmp_path: Path,
+    tmp_path: Path, run_measured: Measured
 ) -> None:
     bag = _rosbag2_poses(tmp_path / "bag", "file")
     (stored,) = [f for f in bag.iterdir() if f.name != "metadata.yaml"]
     stored.write_bytes(_zstd_zeros(1024))
     for command in ("info", "identify"):
-        code, err, peak = _run_measured(command, str(bag))
+        code, err, peak = run_measured(command, str(bag))
         assert code == 2
         _one_line(err, bag, f"storage file {stored.name} expands beyond 67108864 bytes")
         assert peak < GB, f"peak {peak / 1e6:.0f} MB"

@@ -1,0 +1,46 @@
+"""The child server of ``tests/children.py`` against a fresh ``python -m quadlog``: the same exit
+code and the same lines on stdout and stderr, and a peak resident memory that is not lower (the
+memory tests bound it)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from tests.children import QuadlogServer
+from tests.paths import REPO
+
+
+def _fresh(*args: str, cwd: Path) -> tuple[int, str, str, int]:
+    with (cwd / "out").open("wb") as out, (cwd / "err").open("wb") as err:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "quadlog", *args],
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+            stdout=out,
+            stderr=err,
+            cwd=cwd,
+        )
+        _, status, usage = os.wait4(proc.pid, 0)
+    texts = [(cwd / s).read_text() for s in ("out", "err")]
+    return os.waitstatus_to_exitcode(status), texts[0], texts[1], usage.ru_maxrss * 1024
+
+
+def test_a_forked_command_is_the_fresh_command(
+    quadlog_child: QuadlogServer, tmp_path: Path
+) -> None:
+    csv = tmp_path / "bad.csv"
+    csv.write_text("t,p_x\n0,0\nx,1\n")
+    code, out, err, peak = _fresh("info", str(csv), cwd=tmp_path)
+    done = quadlog_child.run("info", str(csv), cwd=tmp_path)
+    assert code == done.code == 2
+    assert (out, err) == (done.stdout, done.stderr)
+    assert len(err.strip().splitlines()) == 1 and str(csv) in err
+    assert done.peak >= 0.97 * peak, (done.peak, peak)
+    # the working directory is the one given (the environment per command: test_bombs.py's
+    # QUADLOG_MAX_EXPANSION)
+    code, out, err, _ = _fresh("info", "bad.csv", cwd=tmp_path)
+    done = quadlog_child.run("info", "bad.csv", cwd=tmp_path)
+    assert (code, out, err) == (done.code, done.stdout, done.stderr)
+    assert code == 2 and "bad.csv" in err
