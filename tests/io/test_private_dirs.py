@@ -133,17 +133,20 @@ def _probe(tmp: Path) -> list[str]:
     return out.stdout.split()
 
 
-@pytest.mark.parametrize("kind", ["writable", "other-owner", "symlink"])
-def test_the_compile_cache_falls_back_only_to_a_private_folder(kind: str, tmp_path: Path) -> None:
+def test_the_compile_cache_falls_back_to_a_private_folder_it_makes(tmp_path: Path) -> None:
     """With the package folder and ~/.cache read-only, numba's cache goes to
-    ``$TMPDIR/quadlog-numba-<uid>``: made 0700 and used when absent; when another user planted
-    it (or can write into it), not used at all, and nothing is written or read there."""
+    ``$TMPDIR/quadlog-numba-<uid>``: made 0700 and used when absent."""
     fallback = tmp_path / f"quadlog-numba-{os.getuid()}"
     assert _probe(tmp_path) == ["True", str(fallback)]
     assert _mode(fallback) == 0o700
     assert any(f.suffix == ".nbi" for f in fallback.rglob("*"))  # numba's index files
 
-    shutil.rmtree(fallback)
-    planted = _planted(kind, fallback)
+
+@pytest.mark.parametrize("kind", ["writable", "other-owner", "symlink"])
+def test_a_compile_cache_fallback_others_planted_is_not_used(kind: str, tmp_path: Path) -> None:
+    """When another user planted ``$TMPDIR/quadlog-numba-<uid>`` (or can write into it), it is
+    not used at all: no disk cache, and nothing is written or read there (the folder it makes
+    when absent: the test above, once, not once per kind)."""
+    planted = _planted(kind, tmp_path / f"quadlog-numba-{os.getuid()}")
     assert _probe(tmp_path) == ["False"]  # no disk cache: compiled in memory
     assert not any(planted.resolve().rglob("*"))
