@@ -28,6 +28,7 @@ with ``ast``:
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -36,6 +37,17 @@ from tests.paths import REPO
 
 ROOT = REPO / "quadlog"
 NUMERICS = ("core", "model", "identify", "replay", "sim")
+
+
+@functools.cache
+def _parse_text(text: str) -> ast.Module:
+    """A module's syntax tree, parsed once per text in a run (the checks below walk every
+    module several times; nothing mutates a tree)."""
+    return ast.parse(text)
+
+
+def _parse(path: Path) -> ast.Module:
+    return _parse_text(path.read_text(encoding="utf-8"))
 
 
 def _module_name(path: Path, root: Path = ROOT) -> str:
@@ -58,9 +70,15 @@ def _resolve(node: ast.ImportFrom, package: str) -> str:
 
 def _imports(path: Path, root: Path = ROOT) -> list[tuple[str, bool, int]]:
     """(imported quadlog module, at module level?, line) for every import in the file."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
     here = _module_name(path, root)
     package = here if path.name == "__init__.py" else here.rpartition(".")[0]
+    return list(_imports_of(path.read_text(encoding="utf-8"), package))
+
+
+@functools.cache
+def _imports_of(text: str, package: str) -> tuple[tuple[str, bool, int], ...]:
+    """``_imports`` of a module's text in ``package``, found once per run."""
+    tree = _parse_text(text)
     found: list[tuple[str, bool, int]] = []
 
     def visit(node: ast.AST, top: bool, in_type_checking: bool) -> None:
@@ -82,7 +100,7 @@ def _imports(path: Path, root: Path = ROOT) -> list[tuple[str, bool, int]]:
             visit(child, top and not inner, in_type_checking)
 
     visit(tree, True, False)
-    return found
+    return tuple(found)
 
 
 def _modules(root: Path) -> dict[str, Path]:
@@ -193,7 +211,7 @@ PROFILE_FILE_READS = {("maps.py", "load_map"): "the user's topic map (TOML)"}
 def _reads_files(path: Path, root: Path = ROOT) -> list[str]:
     """Where a profile module reads a file itself: an import of a file-reading module (or of a
     container's reading function) and every ``open``/``read_bytes``/``read_text`` call."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
+    tree = _parse(path)
     package = _module_name(path, root).rpartition(".")[0]
     out: list[str] = []
 
@@ -402,7 +420,7 @@ def _private_imports(modules: dict[str, Path] = MODULES, root: Path = ROOT) -> l
     """Cross-module uses of private names (the rule of this file's docstring)."""
     out: list[str] = []
     for mod, path in modules.items():
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+        tree = _parse(path)
         package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
         bound: dict[str, str] = {}  # local name -> the quadlog module it is bound to
         where = f"{path.relative_to(root.parent)}"
