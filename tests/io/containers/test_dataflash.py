@@ -107,8 +107,16 @@ def _assert_equal(
                 assert ours.astype(object).tolist() == ref, where  # exact, uint64 included
 
 
+# delorean_calm_01 whole runs with the slow tests (DFReader reads it at ~1.9 s of CPU): the
+# default run compares every record of it with DFReader's already, in the garbage test below
+# (the whole file with 1 kB inserted) and the cut test (its first half)
+SLOW_LOGS = ("delorean_calm_01.BIN",)
+
+
 @pytest.mark.data
-@pytest.mark.parametrize("name", LOGS)
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_LOGS else n for n in LOGS]
+)
 def test_every_record_equals_dfreader(name: str) -> None:
     path = _path(name)
     rows, fmts, _ = _reference(path)
