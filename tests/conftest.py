@@ -1,15 +1,25 @@
-"""Shared fixtures."""
+"""Shared fixtures, and one thread for BLAS in the tests (set before numpy is first imported)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import os
 
-import numpy as np
-import pytest
+# OpenBLAS runs a dot product or lstsq over a few thousand samples on every core, and its threads
+# busy-wait for work: on a loaded machine (2 cores, load 8-10) that made tests/identify's model
+# selection 5.5 s of CPU and 27 s of wall instead of 1.0 s and 7 s. The tests assert numbers,
+# never speed (their tolerances hold for any summation order); children inherit it. A value
+# already set wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from quadlog.model.flightlog import FlightLog, LogMeta
-from tests.children import QuadlogServer
-from tests.paths import SHARED_DATA
+from collections.abc import Callable, Iterator  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from quadlog.model.flightlog import FlightLog, LogMeta  # noqa: E402
+from tests.children import QuadlogServer  # noqa: E402
+from tests.paths import SHARED_DATA  # noqa: E402
 
 
 def pytest_runtest_setup(item: pytest.Item) -> None:

@@ -21,6 +21,7 @@ from quadlog.io import write_parquet
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim import load_scenario, simulate
 from quadlog.workflows.requests import IdentifyRequest, ReplayRequest, TuneRequest
+from tests.children import QuadlogServer
 from tests.paths import REPO, SHARED_DATA
 
 runner = CliRunner()
@@ -149,19 +150,13 @@ def test_the_report_and_identify_give_the_same_numbers_and_say_how(
         assert ("a constant wind fitted jointly" in html) == bool(extra)
 
 
-def test_answers_go_to_stdout_and_warnings_to_stderr(recorded: Path, tmp_path: Path) -> None:
-    out = tmp_path / "out.txt"
-    err = tmp_path / "err.txt"
-    with out.open("w") as fo, err.open("w") as fe:
-        r = subprocess.run(
-            [sys.executable, "-m", "quadlog", "identify", str(recorded)],
-            stdout=fo,
-            stderr=fe,
-            env={**os.environ, "PYTHONPATH": str(REPO)},
-            timeout=300,
-        )
-    assert r.returncode == 0
-    text = out.read_text()
+def test_answers_go_to_stdout_and_warnings_to_stderr(
+    recorded: Path, quadlog_child: QuadlogServer
+) -> None:
+    # a process of its own, so stdout and stderr are the real file descriptors
+    r = quadlog_child.run("identify", str(recorded))
+    assert r.code == 0
+    text = r.stdout
     assert "drag (mass-normalised)" in text and "samples; uncertainty" in text
     assert "warning:" not in text  # warnings are on stderr only
 
