@@ -17,6 +17,12 @@ held count twice: the figure errs high, not low (measured: ``--version`` 143 MB 
 here; ``info`` on a ULog 245 and 271 MB; ``identify`` on it 233 and 238 MB; a refused ``info``
 196 and 198 MB).
 
+It also measures the command, not pytest: Linux keeps the resident high-water mark of the
+process that forks (and execs) in the child's ``ru_maxrss``, so ``python -m quadlog`` started
+from pytest itself reported pytest's own size once that was larger (``python -c pass`` from a
+parent holding 800 MB: 810 MB), and the memory tests' bound depended on what had run before
+them. The server is small (143 MB) and does nothing between commands.
+
 Variables read when a command runs (``QUADLOG_MAX_EXPANSION``, ``QUADLOG_CACHE_DIR``, ``HOME``)
 may differ per command; those read on import (``NUMBA_*``) cannot and are refused. A test whose
 point is a fresh interpreter (import-time decisions, the ``quadlog`` script, ``-m`` itself)

@@ -16,10 +16,37 @@ from collections.abc import Callable, Iterator  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+import typer  # noqa: E402
+import typer.main  # noqa: E402
+import typer.testing  # noqa: E402
+from typer._click import Command  # noqa: E402  (typer vendors click: its Command)
 
 from quadlog.model.flightlog import FlightLog, LogMeta  # noqa: E402
 from tests.children import QuadlogServer  # noqa: E402
 from tests.paths import SHARED_DATA  # noqa: E402
+
+_QUADLOG_COMMAND: list[Command] = []
+
+
+def _command_once(typer_instance: typer.Typer) -> Command:
+    """The click command of quadlog's CLI, built once per run.
+
+    ``CliRunner.invoke`` rebuilds the command tree from every command's signature on each call
+    (typer's ``get_command``: 14 ms at load 10, over a thousand calls in the default run).
+    quadlog's ``app`` is never changed after import, and a click command is made to be invoked
+    any number of times (each call gets its own context); any other Typer app is built as
+    before, on every call.
+    """
+    from quadlog.cli import app
+
+    if typer_instance is not app:
+        return typer.main.get_command(typer_instance)
+    if not _QUADLOG_COMMAND:
+        _QUADLOG_COMMAND.append(typer.main.get_command(app))
+    return _QUADLOG_COMMAND[0]
+
+
+typer.testing._get_command = _command_once  # type: ignore[attr-defined]
 
 
 def pytest_runtest_setup(item: pytest.Item) -> None:

@@ -12,19 +12,31 @@ from pathlib import Path
 from tests.children import QuadlogServer
 from tests.paths import REPO
 
+_MEASURE = """
+import os, subprocess, sys
+with open(sys.argv[1], "wb") as out, open(sys.argv[2], "wb") as err:
+    cmd = [sys.executable, "-m", "quadlog", *sys.argv[3:]]
+    proc = subprocess.Popen(cmd, stdout=out, stderr=err)
+    _, status, usage = os.wait4(proc.pid, 0)
+print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
+"""
+
 
 def _fresh(*args: str, cwd: Path) -> tuple[int, str, str, int]:
-    with (cwd / "out").open("wb") as out, (cwd / "err").open("wb") as err:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "quadlog", *args],
-            env={**os.environ, "PYTHONPATH": str(REPO)},
-            stdout=out,
-            stderr=err,
-            cwd=cwd,
-        )
-        _, status, usage = os.wait4(proc.pid, 0)
+    """A fresh ``python -m quadlog ARGS``, started by a small Python process: Linux keeps the
+    resident high-water mark of the process that forks (and execs) in the child's
+    ``ru_maxrss``, so a command started from pytest itself would report pytest's size."""
+    res = subprocess.run(
+        [sys.executable, "-c", _MEASURE, str(cwd / "out"), str(cwd / "err"), *args],
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    code, maxrss = (int(v) for v in res.stdout.split())
     texts = [(cwd / s).read_text() for s in ("out", "err")]
-    return os.waitstatus_to_exitcode(status), texts[0], texts[1], usage.ru_maxrss * 1024
+    return code, texts[0], texts[1], maxrss * 1024
 
 
 def test_a_forked_command_is_the_fresh_command(
