@@ -52,7 +52,6 @@ def test_a_forked_command_is_the_fresh_command(
     assert done.peak >= 0.97 * peak, (done.peak, peak)
     # the working directory is the one given (the environment per command: test_bombs.py's
     # QUADLOG_MAX_EXPANSION)
-    code, out, err, _ = _fresh("info", "bad.csv", cwd=tmp_path)
-    done = quadlog_child.run("info", "bad.csv", cwd=tmp_path)
-    assert (code, out, err) == (done.code, done.stdout, done.stderr)
-    assert code == 2 and "bad.csv" in err
+    here = quadlog_child.run("info", "bad.csv", cwd=tmp_path)
+    assert (here.code, here.stdout) == (2, "")
+    assert here.stderr == err.replace(str(csv), "bad.csv")

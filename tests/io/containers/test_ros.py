@@ -295,7 +295,12 @@ def test_bag_with_several_connections_per_topic_sums_them() -> None:
 def test_same_flight_decodes_identically_from_bag_ros1_mcap_and_rosbag2() -> None:
     """waypoint_example as ROS 1 bag, ros1-profile MCAPs (first 12 s), rosbag2 zstd messages."""
     bag = read_bag(need(ROTORS_BAG))
-    rosbag2 = read_rosbag2(VARIANTS / "waypoint_example_ros2_mcap_zstdmsg")
+    zstdmsg = VARIANTS / "waypoint_example_ros2_mcap_zstdmsg"
+    before = _fingerprint(zstdmsg)
+    rosbag2 = read_rosbag2(zstdmsg)
+    # opened read-only, nothing created (test_inputs_are_opened_read_only's check for this
+    # bag, made here where it is read anyway: reading it takes ~2.5 s of CPU)
+    assert _fingerprint(zstdmsg) == before
     variants = [
         read_mcap(VARIANTS / f"waypoint_example_{v}.mcap")
         for v in ("chunked_lz4", "chunked_zstd", "chunked_none", "unchunked")
@@ -633,7 +638,8 @@ def _fingerprint(path: Path) -> dict[str, tuple[int, str]]:
         (read_bag, "bags/ros1_rotors/waypoint_example.bag"),
         (read_rosbag2, "bags/ros2_rosbag2/ros2bag/test/resources/empty_bag"),
         (read_rosbag2, "bags/ros2_rosbag2/rosbag2_py/test/resources/sqlite3/wbag"),
-        (read_rosbag2, "bags/mcap_variants/waypoint_example_ros2_mcap_zstdmsg"),
+        # bags/mcap_variants/waypoint_example_ros2_mcap_zstdmsg: checked in
+        # test_same_flight_decodes_identically_from_bag_ros1_mcap_and_rosbag2
     ],
 )
 def test_inputs_are_opened_read_only(reader: Reader, rel: str) -> None:
