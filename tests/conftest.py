@@ -1,14 +1,52 @@
-"""Shared fixtures."""
+"""Shared fixtures, and one thread for BLAS in the tests (set before numpy is first imported)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
 
-import numpy as np
-import pytest
+# OpenBLAS runs a dot product or lstsq over a few thousand samples on every core, and its threads
+# busy-wait for work: on a loaded machine (2 cores, load 8-10) that made tests/identify's model
+# selection 5.5 s of CPU and 27 s of wall instead of 1.0 s and 7 s. The tests assert numbers,
+# never speed (their tolerances hold for any summation order); children inherit it. A value
+# already set wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from quadlog.model.flightlog import FlightLog, LogMeta
-from tests.paths import SHARED_DATA
+from collections.abc import Callable, Iterator  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import typer  # noqa: E402
+import typer.main  # noqa: E402
+import typer.testing  # noqa: E402
+from typer._click import Command  # noqa: E402  (typer vendors click: its Command)
+
+from quadlog.model.flightlog import FlightLog, LogMeta  # noqa: E402
+from tests.children import QuadlogServer  # noqa: E402
+from tests.paths import SHARED_DATA  # noqa: E402
+
+_QUADLOG_COMMAND: list[Command] = []
+
+
+def _command_once(typer_instance: typer.Typer) -> Command:
+    """The click command of quadlog's CLI, built once per run.
+
+    ``CliRunner.invoke`` rebuilds the command tree from every command's signature on each call
+    (typer's ``get_command``: 14 ms at load 10, over a thousand calls in the default run).
+    quadlog's ``app`` is never changed after import, and a click command is made to be invoked
+    any number of times (each call gets its own context); any other Typer app is built as
+    before, on every call.
+    """
+    from quadlog.cli import app
+
+    if typer_instance is not app:
+        return typer.main.get_command(typer_instance)
+    if not _QUADLOG_COMMAND:
+        _QUADLOG_COMMAND.append(typer.main.get_command(app))
+    return _QUADLOG_COMMAND[0]
+
+
+typer.testing._get_command = _command_once  # type: ignore[attr-defined]
 
 
 def pytest_runtest_setup(item: pytest.Item) -> None:
@@ -84,3 +122,15 @@ def synthetic_log(n: int = 500, seed: int = 0) -> FlightLog:
 def make_log() -> Callable[..., FlightLog]:
     """Factory for synthetic flight logs: ``make_log(n=500, seed=0)``."""
     return synthetic_log
+
+
+@pytest.fixture(scope="session")
+def quadlog_child() -> Iterator[QuadlogServer]:
+    """``quadlog_child.run(*args)``: ``python -m quadlog ARGS`` in a child process of its own
+    (exit code, stdout, stderr, peak resident memory), forked from one that imported the CLI
+    once (``tests/children.py``)."""
+    server = QuadlogServer()
+    try:
+        yield server
+    finally:
+        server.close()
