@@ -245,14 +245,22 @@ def join_legs(
         if gap > 1e-6 or turn > 1e-6:
             tr = transit(pos, yaw, leg.start, leg.yaw, lim, speed)
             kn = tr.knots.copy()
-            # the transit ends at the leg's yaw exactly (not yaw + 2 pi k)
-            kn[-1, 10] = leg.yaw
             kn[:, 0] += t
             rows.append(kn if not rows else kn[1:])
             flown.append((dataclasses.replace(tr, knots=kn), t))
             t = float(kn[-1, 0])
+            yaw = float(kn[-1, 10])  # yaw0 + the shorter turn: the leg's yaw + 2 pi k
         kn = leg.knots.copy()
         kn[:, 0] += t - kn[0, 0]
+        # the leg's yaw moved by the whole turns that make it continue from where the vehicle
+        # points (a leg that turned a full turn ends 2 pi past its start; unwinding that
+        # would spin the vehicle back round at several times the yaw-rate limit)
+        wind = 2 * math.pi * round((yaw - float(kn[0, 10])) / (2 * math.pi))
+        if wind != 0.0:
+            kn[:, 10] += wind
+            wound = leg.knots.copy()
+            wound[:, 10] += wind
+            leg = dataclasses.replace(leg, knots=wound, yaw=leg.yaw + wind)
         rows.append(kn if not rows else kn[1:])
         flown.append((leg, t))
         t = float(kn[-1, 0])

@@ -5,6 +5,8 @@ format, the WPL file through a reader written here, the CSV, the scenario in the
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import json
 import math
 from pathlib import Path
@@ -470,3 +472,54 @@ def test_drag_file_and_radius_are_used(tmp_path: Path) -> None:
     n_head = sum(ln.startswith("#") for ln in (tmp_path / "r.csv").read_text().splitlines())
     arr = np.loadtxt(tmp_path / "r.csv", delimiter=",", skiprows=n_head + 1)
     assert np.hypot(arr[:, 1], arr[:, 2]).max() <= 12.0 - 1.0 + 1e-9  # the 1 m margin
+
+
+def _yaw_rate_and_steps(tab: np.ndarray) -> tuple[float, float]:
+    """The largest |yaw rate| of a sampled reference (rad/s, the table's own column and the
+    differences of its yaw) and the largest step of yaw between samples (rad)."""
+    dy = np.diff(tab[:, 16])
+    fd = np.abs(dy) / np.diff(tab[:, 0])
+    return max(float(np.max(np.abs(tab[:, 17]))), float(np.max(fd))), float(np.max(np.abs(dy)))
+
+
+@pytest.mark.parametrize(
+    ("purpose", "space", "wind"),
+    [
+        ("all", Space(30, 20, 10), (2.0, 1.0, 0.0)),
+        ("wind", Space(30, 30, 10), (3.0, -1.0, 0.0)),
+        ("drag", Space(24, 24, 10, radius=12.0), (1.5, 0.0, 0.0)),
+        ("tune", Space(40, 30, 12), (0.0, 0.0, 0.0)),
+    ],
+)
+def test_yaw_is_continuous_and_within_the_yaw_rate_limit(
+    purpose: str, space: Space, wind: tuple[float, float, float]
+) -> None:
+    """Every leg and every transit turns at most at the planner's yaw-rate limit: a pass that
+    turned a full turn is not unwound by the next transit (which was sized for the short way
+    round), and where legs meet yaw does not jump by a whole turn."""
+    lim = dataclasses.replace(LIM, wind=wind)
+    p = design(FIVE, space, lim, purpose)
+    rate, step = _yaw_rate_and_steps(p.table(200.0))
+    assert rate <= lim.yaw_rate * (1 + 1e-9)
+    assert step <= lim.yaw_rate / 200.0 * (1 + 1e-9)
+    # the knots themselves: consecutive yaws no farther apart than the limit allows in between
+    kn = p.knots
+    assert np.all(np.abs(kn[:, 11]) <= lim.yaw_rate * (1 + 1e-9))
+    assert np.all(np.abs(np.diff(kn[:, 10])) <= lim.yaw_rate * np.diff(kn[:, 0]) + 1e-9)
+    # the legs flown line up: each starts where the one before ended, yaw included
+    for (a, _), (b, _) in itertools.pairwise(p.legs):
+        assert float(b.knots[0, 10]) == pytest.approx(a.end_yaw, abs=1e-9)
+
+
+def test_the_repro_trajectory_csv_keeps_the_yaw_rate_limit(tmp_path: Path) -> None:
+    """The reviewer's command: its CSV spun back 2 pi at 4.19 rad/s (t = 44.8-46.8 s)."""
+    out = tmp_path / "f.csv"
+    args = ["plan", "--vehicle", "5inch", "--for", "all", "--box", "30,20,10"]
+    args += ["--expected-wind", "2,1,0", "-o", str(out)]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    n_head = sum(ln.startswith("#") for ln in out.read_text().splitlines())
+    arr = np.loadtxt(out, delimiter=",", skiprows=n_head + 1)
+    dy = np.diff(arr[:, 10])
+    assert float(np.max(np.abs(dy) / np.diff(arr[:, 0]))) <= math.radians(90.0) * (1 + 1e-9)
+    assert float(np.ptp(arr[:, 10])) > 2 * math.pi  # a full turn kept, not unwound
