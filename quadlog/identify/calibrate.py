@@ -609,6 +609,17 @@ def _model_lines(m: DragModel, thrust_input: str | None) -> list[str]:
             "# a new flight's interval is Student's t with the Satterthwaite degrees of freedom",
             "offset_dof = [" + ", ".join(_fmt(x) for x in m.offset_dof) + "]",
         ]
+    if m.rmse:
+        lines += [
+            "# m/s^2: in-sample RMS of the specific-force residual per fitted axis (as axes)",
+            "rmse = [" + ", ".join(_fmt(x) for x in m.rmse) + "]",
+        ]
+    if m.heldout_rms is not None:
+        lines += [
+            "# m/s^2: mean held-out RMS of the specific force over the left-out flights",
+            "# (--model auto's leave-one-flight-out selection, over the fitted axes)",
+            f"heldout_rms = {_fmt(m.heldout_rms)}",
+        ]
     lines += [
         f"airspeed_range = {_vec(m.airspeed_range)}",
         "covariance_names = [" + ", ".join(toml_string(n) for n in m.theta_names) + "]",
@@ -717,6 +728,8 @@ def calibrate(
         held = _heldout(data, f, winds, axes, opt.thrust_map, groups, selection)
         n_folds = len(loo_folds(len(data), groups)) if held is not None else 0
         out = dataclasses.replace(out, heldout_wind_rms=held, heldout_folds=n_folds)
+        if selection is not None and selection.heldout_rms.get(f):
+            out = dataclasses.replace(out, heldout_rms=selection.mean_rms(f))
         if out.rotor_input == "motor_commands":
             out = dataclasses.replace(out, command_factor=opt.thrust_model_factor)
         if out.rotor_input == "thrust":

@@ -255,6 +255,16 @@ def _parse_model(p: Path, tab: dict[str, object], form: str | None) -> tuple[Dra
     folds = tab.get("heldout_folds", 0)
     if not (isinstance(folds, int) and not isinstance(folds, bool) and folds >= 0):
         raise DragFileError(str(p), f"[model] heldout_folds must be a count, got {folds!r}")
+    rmse = tab.get("rmse", [])  # optional: files before it read without a residual RMS
+    if not (
+        isinstance(rmse, list)
+        and len(rmse) in (0, len(axes))
+        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in rmse)
+        and all(math.isfinite(x) and x >= 0 for x in rmse)
+    ):
+        raise DragFileError(
+            str(p), f"[model] rmse must be {len(axes)} numbers >= 0 (m/s^2, per axis), got {rmse!r}"
+        )
     fac = tab.get("thrust_model_factor", 0.0)
     if not (isinstance(fac, int | float) and not isinstance(fac, bool) and 0.0 <= fac <= 1.0):
         raise DragFileError(str(p), f"[model] thrust_model_factor must be 0..1, got {fac!r}")
@@ -281,6 +291,8 @@ def _parse_model(p: Path, tab: dict[str, object], form: str | None) -> tuple[Dra
         heldout_wind_rms=None if ho is None else np.asarray(ho, dtype=np.float64),
         heldout_folds=folds,
         offset_dof=None if odof is None else np.asarray(odof, dtype=np.float64),
+        rmse=tuple(float(x) for x in rmse),
+        heldout_rms=scalar("heldout_rms"),
         **groups,
     )
     return m, thr_in if isinstance(thr_in, str) else None

@@ -203,6 +203,10 @@ class DragModel:
     # calibration flights themselves show
     heldout_wind_rms: NDArray[np.float64] | None = None
     heldout_folds: int = 0  # the left-out flights heldout_wind_rms is the RMS of
+    # m/s^2: the mean over ``--model auto``'s left-out flights of the held-out RMS of the
+    # specific force (over the fitted axes; :attr:`ModelSelection.heldout_rms`); None
+    # without a selection. ``rmse`` is the in-sample RMS per fitted axis
+    heldout_rms: float | None = None
     # the forms that tied with this one in ``--model auto``'s selection (each calibrated on
     # the same flights): a new flight's wind is fitted with each of them too, and this
     # form's interval widened to cover theirs (:func:`fit_wind_forms`)
