@@ -59,6 +59,8 @@ class PlanVehicle:
     noise_time: float = 0.02
     noise_source: str = "default"
     z_axis: bool = True  # identify fits d3 (the log has thrust or rotor speeds)
+    calibrated_form: str | None = None  # the form of the calibrated file planned from
+    form_note: str | None = None  # what of that form the plan leaves out
 
     @property
     def tilt_limit(self) -> float:

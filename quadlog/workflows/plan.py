@@ -210,20 +210,37 @@ def _vehicle(req: PlanRequest) -> tuple[PlanVehicle, str]:
     # fit would fold it into D
     form = "quadratic" if max(c[0], c[1]) > 0 else "linear"
     noise, tau = DEFAULT_NOISE
-    source = (
-        f"default {noise:g} m/s^2, {1000 * tau:g} ms: no calibrated vehicle file "
-        "(give --drag vehicle.toml or --noise)"
-    )
+    default = f"default {noise:g} m/s^2, {1000 * tau:g} ms"
+    source = f"{default}: no calibrated vehicle file (give --drag vehicle.toml or --noise)"
+    model_note = None
+    calibrated = None
     if req.drag is not None:
         from quadlog.identify.dragfile import read_drag_model
 
         model, _, _, _ = read_drag_model(req.drag)
         d = tuple(float(x) for x in model.d)
         c = tuple(float(x) for x in model.c)
-        form = "quadratic" if model.form == "quadratic" else "linear"
-        if model.rmse:
+        form = "quadratic" if model.form in ("quadratic", "aero") else "linear"
+        model_note = _model_note(model.form, req.drag)
+        calibrated = model.form
+        assumed = f"{1000 * tau:g} ms correlation time assumed"
+        if model.heldout_rms is not None:
+            noise = model.heldout_rms
+            source = (
+                f"the held-out residual RMS of {req.drag} (the mean over --model auto's "
+                f"left-out calibration flights, fitted axes), {assumed}"
+            )
+        elif model.rmse:
             noise = float(np.sqrt(np.mean(np.square(model.rmse))))
-            source = f"the residual RMS of {req.drag}, {1000 * tau:g} ms correlation time assumed"
+            source = (
+                f"the in-sample residual RMS of {req.drag} (fitted axes; no held-out RMS: "
+                f"not calibrated with --model auto), {assumed}"
+            )
+        else:
+            source = (
+                f"{default}: {req.drag} has no residual RMS (a drag.toml, or a vehicle.toml "
+                "written before quadlog kept it; give --noise)"
+            )
     if req.noise is not None:
         noise, tau = req.noise
         source = f"--noise {noise:g},{tau:g}"
@@ -237,12 +254,32 @@ def _vehicle(req: PlanRequest) -> tuple[PlanVehicle, str]:
         noise=noise,
         noise_time=tau,
         noise_source=source,
+        calibrated_form=calibrated,
+        form_note=model_note,
         # identify leaves z out when d3 comes out below zero: a vehicle without vertical drag
         # (d3 = 0) is planned on x and y
         z_axis=d[2] > 0,
     )
     bundled = not (Path(req.vehicle).suffix == ".toml" and Path(req.vehicle).is_file())
     return pv, req.vehicle if bundled else str(Path(req.vehicle).resolve())
+
+
+def _model_note(form: str, path: str) -> str | None:
+    """What of a calibrated ``form`` the plan leaves out (None: the whole model is planned)."""
+    if form == "rotor":
+        return (
+            f"{path} holds a rotor model (D scaled by sum(w)/rotor_ref): planned as linear "
+            "with the scale at 1 (rotor_ref is the calibration's median rotor-speed sum); the "
+            "half-widths are for identify --model linear"
+        )
+    if form == "aero":
+        return (
+            f"{path} holds an aero model (D scaled by sum(w)/rotor_ref, c |u| u, lift on z): "
+            "planned as quadratic with the scale at 1 (rotor_ref is the calibration's median "
+            "rotor-speed sum) and without the lift term; the half-widths are for identify "
+            "--model quadratic"
+        )
+    return None
 
 
 @dataclasses.dataclass
@@ -273,6 +310,11 @@ class PlanAnswer:
                 "accel_m_s2": p.limits.accel,
             },
             "inside_room": p.outside == 0.0,
+            "model": {
+                "planned": p.vehicle.form,
+                "calibrated": p.vehicle.calibrated_form,
+                "note": p.vehicle.form_note,
+            },
             "noise": {
                 "sd_m_s2": p.vehicle.noise,
                 "correlation_time_s": p.vehicle.noise_time,
@@ -408,6 +450,8 @@ def plan(req: PlanRequest) -> PlanAnswer:
     except PlanError as err:
         raise InvalidValueError(err.key, err.reason) from None
     result.notes.extend(notes)
+    if veh.form_note is not None:
+        result.notes.append(veh.form_note)
     if veh.form == "quadratic" and req.purpose != "tune":
         result.notes.append(
             "the vehicle has a quadratic (bluff-body) drag term: the identify half-widths are "

@@ -277,3 +277,29 @@ def test_cli_airspeed_map_calibration_file_wind_and_replay(
         "--thrust-map",
         "'scale', 'airspeed'",
     )
+
+
+def test_model_auto_writes_the_residual_rms_and_plan_uses_it(
+    rotor_logs: list[FlightLog], tmp_path: Path
+) -> None:
+    """``--model auto`` keeps each form's in-sample residual RMS per axis and its held-out
+    RMS (the selection's mean over left-out flights) in vehicle.toml, and ``plan --drag``
+    plans with the held-out one (the simulator's accelerometer noise is 0.05 m/s^2 a
+    sample: the residual is at least that)."""
+    winds = [[0, 0, 0], [8, 0, 0], [4, 0, 0]]
+    cal = calibrate(rotor_logs, dataclasses.replace(OPTS, model="auto"), winds)
+    sel = cal.selection
+    assert sel is not None
+    for m in (cal.model, *cal.model.tied):
+        assert m.heldout_rms == sel.mean_rms(m.form)
+        assert len(m.rmse) == len(m.axes) and min(m.rmse) > 0.05
+    veh = tmp_path / "vehicle.toml"
+    veh.write_text(cal.to_toml())
+    back, *_ = read_drag_model(veh)
+    assert back.rmse == cal.model.rmse and back.heldout_rms == cal.model.heldout_rms
+    assert [t.heldout_rms for t in back.tied] == [t.heldout_rms for t in cal.model.tied]
+    res = run("plan", "--vehicle", "5inch", "--drag", str(veh), "--for", "wind", "--json")
+    assert res.exit_code == 0, res.output
+    noise = json.loads(res.stdout)["noise"]
+    assert noise["sd_m_s2"] == cal.model.heldout_rms
+    assert "held-out residual RMS" in noise["source"]

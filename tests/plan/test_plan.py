@@ -523,3 +523,105 @@ def test_the_repro_trajectory_csv_keeps_the_yaw_rate_limit(tmp_path: Path) -> No
     dy = np.diff(arr[:, 10])
     assert float(np.max(np.abs(dy) / np.diff(arr[:, 0]))) <= math.radians(90.0) * (1 + 1e-9)
     assert float(np.ptp(arr[:, 10])) > 2 * math.pi  # a full turn kept, not unwound
+
+
+def _plan_json(tmp_path: Path, drag: Path, *extra: str) -> dict[str, object]:
+    res = runner.invoke(
+        app, ["plan", "--vehicle", "5inch", "--drag", str(drag), "--for", "wind", *extra, "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    out: dict[str, object] = json.loads(res.stdout)
+    return out
+
+
+def _noise(d: dict[str, object]) -> tuple[float, str]:
+    n = d["noise"]
+    assert isinstance(n, dict)
+    return float(n["sd_m_s2"]), str(n["source"])
+
+
+def test_calibrated_vehicle_file_gives_the_residual_rms(tmp_path: Path) -> None:
+    """identify's fit on flights with a known 0.05 m/s^2 noise: its in-sample residual RMS
+    per axis is written to vehicle.toml, read back and planned with (their RMS over the
+    axes, near the truth); the held-out RMS, when the file has one, is preferred; a file
+    without either (written before quadlog kept them) says exactly that and plans with the
+    default."""
+    from quadlog.identify.calibrate import model_to_toml
+    from quadlog.identify.dragfile import read_drag_model
+    from quadlog.identify.models import fit_model
+    from tests.identify.test_models import _flight
+
+    data = [_flight(1, (0.0, 0.0, 0.0), c=(0, 0, 0)), _flight(2, (6.0, 0.0, 0.0), c=(0, 0, 0))]
+    m = fit_model(data, "linear", [[0, 0, 0], [6, 0, 0]], axes=(0, 1))
+    assert m.rmse == pytest.approx((0.05, 0.05), rel=0.05)  # the noise the flights were made with
+    veh = tmp_path / "vehicle.toml"
+    veh.write_text(model_to_toml(m, None, 0.65, "5inch"))
+    back, *_ = read_drag_model(veh)
+    assert back.rmse == m.rmse and back.heldout_rms is None
+    sd, src = _noise(_plan_json(tmp_path, veh))
+    assert sd == float(np.sqrt(np.mean(np.square(m.rmse))))
+    assert "in-sample residual RMS of" in src and "no held-out RMS" in src
+    # the default noise (0.3) over-states this vehicle's: the planned flight is longer there
+    assert sd < 0.3
+    held = tmp_path / "held.toml"
+    held.write_text(model_to_toml(dataclasses.replace(m, heldout_rms=0.0731), None, 0.65, None))
+    sd, src = _noise(_plan_json(tmp_path, held))
+    assert sd == 0.0731 and "held-out residual RMS of" in src
+    # an older vehicle.toml: no rmse, no heldout_rms
+    old = tmp_path / "old.toml"
+    text = veh.read_text()
+    lines = [ln for ln in text.splitlines() if not ln.startswith("rmse")]
+    old.write_text("\n".join(lines) + "\n")
+    assert len(lines) == len(text.splitlines()) - 1
+    assert read_drag_model(old)[0].rmse == ()
+    sd, src = _noise(_plan_json(tmp_path, old))
+    assert sd == 0.3 and f"{old} has no residual RMS" in src and "no calibrated vehicle" not in src
+    # --noise still overrides the file
+    sd, src = _noise(_plan_json(tmp_path, veh, "--noise", "0.2"))
+    assert sd == 0.2 and src.startswith("--noise")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("rmse = [", "rmse = [-1.0, "))
+    res = runner.invoke(app, ["plan", "--vehicle", "5inch", "--drag", str(bad)])
+    assert res.exit_code == 2 and "[model] rmse must be 2 numbers >= 0" in res.output
+
+
+@pytest.mark.parametrize(
+    ("form", "planned"), [("linear", "linear"), ("rotor", "linear"), ("aero", "quadratic")]
+)
+def test_a_rotor_or_aero_model_says_how_it_is_planned(
+    form: str, planned: str, tmp_path: Path
+) -> None:
+    """The rotor and aero forms are planned at the calibration's rotor-speed scale (1) as the
+    linear and quadratic forms, and the answer says so (``model`` and a note); aero's c is
+    planned."""
+    from quadlog.identify.calibrate import model_to_toml
+    from quadlog.identify.models import fit_model
+    from tests.identify.test_models import _flight
+
+    rotor = form != "linear"
+    data = [_flight(1, (0.0, 0.0, 0.0), rotor=rotor), _flight(2, (8.0, 0.0, 0.0), rotor=rotor)]
+    m = fit_model(data, form, [[0, 0, 0], [8, 0, 0]], axes=(0, 1, 2))
+    veh = tmp_path / "vehicle.toml"
+    veh.write_text(model_to_toml(m, "thrust_normalized", 0.65, None))
+    d = _plan_json(tmp_path, veh)
+    model = d["model"]
+    assert isinstance(model, dict)
+    assert (max(m.c[0], m.c[1]) > 0) == (form == "aero")
+    assert model["planned"] == planned and model["calibrated"] == form
+    notes = d["notes"]
+    assert isinstance(notes, list)
+    if form == "linear":
+        assert model["note"] is None
+        return
+    note = str(model["note"])
+    holds = f"holds {'an' if form == 'aero' else 'a'} {form} model"
+    assert holds in note and f"planned as {planned}" in note
+    assert note in notes
+    res = runner.invoke(app, ["plan", "--vehicle", "5inch", "--drag", str(veh), "--for", "drag"])
+    assert res.exit_code == 0 and holds in " ".join(res.output.split())
+    # aero's c |u| u is planned (fitted beside D, identify --model quadratic), rotor's is not
+    drag = _plan_json(tmp_path, veh, "--for", "drag")
+    notes = drag["notes"]
+    assert isinstance(notes, list)
+    bluff = [n for n in notes if "quadratic (bluff-body) drag term" in n]
+    assert len(bluff) == (form == "aero")
