@@ -630,7 +630,8 @@ def design(
             best, best_gain, best_t = -1, 0.0, 0.0
             for j, leg in enumerate(cands):
                 tr = 0.0
-                if float(np.linalg.norm(leg.start - pos)) > 1e-6 or abs(leg.yaw - yaw) > 1e-6:
+                turn = abs((leg.yaw - yaw + math.pi) % (2 * math.pi) - math.pi)
+                if float(np.linalg.norm(leg.start - pos)) > 1e-6 or turn > 1e-6:  # as join_legs
                     tr = transit(pos, yaw, leg.start, leg.yaw, lim, transit_speed).duration
                 cost = leg.duration + tr
                 if t_used + cost > budget + 1e-9:
