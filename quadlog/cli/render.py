@@ -215,6 +215,15 @@ def _render_height_bands(prof: dict[str, Any], who: str) -> None:
         title=f"wind by height{who}",
     )  # fmt: skip
     for b in prof["bands"]:
+        if b["speed"] is None:
+            t.add_row(
+                f"{b['lo']:.1f} .. {b['hi']:.1f} (median {b['h']:.1f})",
+                str(b["n"]),
+                "not determined",
+                "",
+                "",
+            )
+            continue
         comps = [x for x in b["wind"] if x is not None]
         cis = [c for c in b["ci95"] if c is not None]
         t.add_row(
@@ -225,6 +234,10 @@ def _render_height_bands(prof: dict[str, Any], who: str) -> None:
             f"{b['speed']:.2f} ({b['speed_ci95'][0]:.2f} .. {b['speed_ci95'][1]:.2f})",
         )
     out_console.print(t)
+    for i, b in enumerate(prof["bands"]):
+        if b["speed"] is None:
+            why = next(x for x in b["not_determined"] if x is not None)
+            say(f"  band {i + 1} ({b['lo']:.1f} .. {b['hi']:.1f} m): not determined: {why}")
     say(prof["verdict"])
     pr = prof["profile"]
     if pr.get("alpha") is not None:

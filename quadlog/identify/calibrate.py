@@ -33,7 +33,6 @@ from quadlog.identify.models import (
     ModelSelection,
     WindFit,
     fit_model,
-    fit_wind,
     fit_wind_forms,
     fold_winds,
     heldout_wind_rms,
@@ -1085,7 +1084,10 @@ class ModelWind:
         by_height: list[dict[str, Any]] = []
         for k, prof in enumerate(self.by_height):
             if "bands" in prof and any(o is None or o["wind"] is None for o in [one[k]]):
-                prof = {"not_determined": "the log's constant wind is not determined: no bands"}
+                prof = {
+                    "not_determined": "the log's constant wind is not determined: no bands",
+                    "raw": prof,
+                }
             elif prof.get("changes_with_height"):
                 warnings.append(f"{self.sources[k] or 'log'}: {prof['verdict']}")
             by_height.append(prof)
@@ -1229,7 +1231,7 @@ def wind_with_model(
         fits.append(fw.fit)
         forms.append(fw)
         if window is None:
-            by_height.append(_height_profile(lg, view, d, fits[-1]))
+            by_height.append(_height_profile(lg, view, d, fits[-1], opt.plausibility))
     return ModelWind(
         model,
         fits,
@@ -1257,18 +1259,22 @@ def wind_with_model(
 
 
 def _height_profile(
-    lg: FlightLog, view: DragModel, d: ModelData, whole: WindFit
+    lg: FlightLog, view: DragModel, d: ModelData, whole: WindFit, bounds: Plausibility
 ) -> dict[str, object]:
     """The wind per height band of one flight with the calibrated model held (each band's
-    samples fitted as a flight of their own, the calibration's uncertainty propagated as for
-    the whole flight; the bands are not judged by the calibrated-range gate), or why there are
-    none (:mod:`quadlog.identify.gradient`)."""
-    from quadlog.identify.gradient import WindProfile, profile_of
+    samples fitted as a flight of their own by :func:`fit_wind_forms`, the calibration's
+    uncertainty propagated and the interval widened for the tied forms as for the whole
+    flight; each band gated by ``bounds`` as a wind is, not by the calibrated-range gate), or
+    why there are none (:mod:`quadlog.identify.gradient`). The calibration's error is common
+    to the bands, but :func:`quadlog.identify.models.fit_wind` gives no factor of it: the
+    bands are tested as independent, which overstates the variance of their differences (the
+    test is conservative here)."""
+    from quadlog.identify.gradient import BandFit, WindProfile, profile_of
 
     ground = max(0.0, float(np.percentile(lg["p_z"], 95)))
     h = ground - np.interp(d.t, lg.t, lg["p_z"])
 
-    def solve(idx: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+    def solve(idx: NDArray[np.intp]) -> BandFit:
         sub = dataclasses.replace(
             d,
             t=d.t[idx],
@@ -1278,8 +1284,8 @@ def _height_profile(
             thrust=None if d.thrust is None else d.thrust[idx],
             rotor=None if d.rotor is None else d.rotor[idx],
         )
-        wf = fit_wind(view, sub, None, whole.components)
-        return wf.wind[0], wf.cov[0], wf.components
+        wf = fit_wind_forms(view, sub, None, whole.components).fit
+        return BandFit(wf.wind[0], wf.cov[0], wf.components, wf.cov_data[0])
 
-    prof = profile_of(h, solve, ground, [float(x) for x in whole.wind[0]])
+    prof = profile_of(h, solve, ground, [float(x) for x in whole.wind[0]], bounds)
     return prof.to_dict() if isinstance(prof, WindProfile) else {"not_determined": prof}

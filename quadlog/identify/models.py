@@ -963,15 +963,17 @@ class FormsWind:
     tied: dict[str, WindFit]
 
 
-def fit_wind_forms(model: DragModel, d: ModelData, window: float | None = None) -> FormsWind:
+def fit_wind_forms(
+    model: DragModel, d: ModelData, window: float | None = None, components: int | None = None
+) -> FormsWind:
     """:func:`fit_wind` with ``model`` and with each of ``model.tied``; the model-form
     uncertainty carried into the interval: per window and component, the chosen form's
     standard deviation is raised to ``max_f (|w_f - w| + q_f sd_f) / q`` (``q`` each fit's
     97.5 % quantile, :meth:`WindFit.quantile`), the smallest symmetric interval about the
     chosen wind that covers every tied form's 95 % interval (the covariance scaled by it,
     so its correlations stay), and the calibrated-range gate's far-end airspeeds recomputed
-    with it. Without tied forms ``fit`` is ``own``."""
-    own = fit_wind(model, d, window)
+    with it. Without tied forms ``fit`` is ``own``. ``components`` as :func:`fit_wind`'s."""
+    own = fit_wind(model, d, window, components=components)
     tied = {t.form: fit_wind(t, d, window, components=own.components) for t in model.tied}
     if not tied:
         return FormsWind(own, own, {})

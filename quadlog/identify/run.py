@@ -698,24 +698,46 @@ def _identify(
         )
     if fit.condition_number > 1e3:
         warnings.append(f"ill-conditioned fit (condition number {fit.condition_number:.0f})")
-    if opt.wind and not convex:
-        # wind that changes with height: a wind per height band beside the constant one
-        grounds = [max(0.0, float(np.percentile(lg["p_z"], 95))) for lg in logs]
-        heights = [
-            g - np.interp(d.t, lg.t, lg["p_z"])
-            for d, lg, g in zip(train, logs, grounds, strict=True)
-        ]
-        profiles = wind_by_height(train, heights, fit, grounds)
-        diag["wind_by_height"] = [
-            p.to_dict() if isinstance(p, WindProfile) else {"not_determined": p} for p in profiles
-        ]
-        for lg, prof in zip(logs, profiles, strict=True):
-            if isinstance(prof, WindProfile) and prof.changes_with_height:
-                warnings.append(f"{lg.source or 'log'}: {prof.verdict}")
     validation = _validate(fit, train, held, validate, opt, axes, masses)
-    return IdentifyResult(
+    res = IdentifyResult(
         fit, opt, selections, warnings, diag, validation, [lg.source for lg in logs], exc, hinted
     )
+    if opt.wind and not convex:
+        _add_bands(res, train, logs)
+    return res
+
+
+def _add_bands(res: IdentifyResult, train: Sequence[DragData], logs: Sequence[FlightLog]) -> None:
+    """The wind per height band beside the constant wind (:mod:`quadlog.identify.gradient`),
+    into ``res``'s diagnostics and warnings: each band gated as the constant wind is, and
+    none (their figures under ``raw``) for a log whose constant wind is not determined
+    horizontally."""
+    grounds = [max(0.0, float(np.percentile(lg["p_z"], 95))) for lg in logs]
+    heights = [
+        g - np.interp(d.t, lg.t, lg["p_z"]) for d, lg, g in zip(train, logs, grounds, strict=True)
+    ]
+    winds_why = res.verdicts()[1]
+    held = [[None, None, w[2]] for w in winds_why] if winds_why else None
+    bounds = res.options.plausibility
+    profiles = wind_by_height(train, heights, res.fit, grounds, bounds, held)
+    out: list[dict[str, object]] = []
+    for k, (lg, prof) in enumerate(zip(logs, profiles, strict=True)):
+        if not isinstance(prof, WindProfile):
+            out.append({"not_determined": prof})
+            continue
+        why = winds_why[k][:2] if winds_why else ["no constant wind", None]
+        if any(x is not None for x in why):
+            out.append(
+                {
+                    "not_determined": "the log's constant wind is not determined: no bands",
+                    "raw": prof.to_dict(),
+                }
+            )
+            continue
+        out.append(prof.to_dict())
+        if prof.changes_with_height:
+            res.warnings.append(f"{lg.source or 'log'}: {prof.verdict}")
+    res.diagnostics["wind_by_height"] = out
 
 
 def _too_little(
@@ -767,7 +789,18 @@ def _bands_as_wind(prof: Mapping[str, object], wind: list[float | None]) -> Mapp
         return {"not_determined": "the log's constant wind is not determined: no bands"}
     if wind[2] is not None:
         return prof
-    bands = [{**b, "wind": [*b["wind"][:2], None], "ci95": [*b["ci95"][:2], None]} for b in rows]
+    bands = [
+        {
+            **b,
+            "wind": [*b["wind"][:2], None],
+            "ci95": [*b["ci95"][:2], None],
+            "not_determined": [
+                *b["not_determined"][:2],
+                b["not_determined"][2] or "the log's constant vertical wind is not determined",
+            ],
+        }
+        for b in rows
+    ]
     return {**prof, "bands": bands}
 
 
