@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from quadlog.identify import IdentifyOptions, identify
 from quadlog.identify.fit import DragData, fit_drag
-from quadlog.identify.gradient import BandFit, WindProfile, band_fit, profile_of
+from quadlog.identify.gradient import BandFit, BandSolver, WindProfile, band_fit, profile_of
 from quadlog.identify.plausible import Plausibility
 from quadlog.model.flightlog import FlightLog
 from quadlog.sim.scenario import load_scenario
@@ -74,7 +74,7 @@ def _synthetic(n: int = 3000, seed: int = 1) -> DragData:
     """A flight of known D (0.3, 0.35 1/s), offsets (0.1, -0.05 m/s^2) and wind (3, -2 m/s)
     through the linear model, every heading flown, 0.05 m/s^2 noise."""
     rng = np.random.default_rng(seed)
-    t = np.arange(n) * 0.02
+    t: NDArray[np.float64] = np.arange(n, dtype=np.float64) * 0.02
     yaw = np.linspace(0.0, 4 * np.pi, n)
     r = Rotation.from_euler("zyx", np.c_[yaw, 0.1 * np.sin(t), 0.1 * np.cos(0.7 * t)]).as_matrix()
     v = np.c_[5 * np.sin(0.3 * t), 4 * np.cos(0.23 * t), 0.5 * np.sin(t)]
@@ -124,7 +124,7 @@ def test_band_intervals_cover_the_simulators_wind() -> None:
     assert len(misses) <= 4, misses
 
 
-def _solver(winds: list[list[float]], sd: float) -> tuple[NDArray[np.float64], object]:
+def _solver(winds: list[list[float]], sd: float) -> tuple[NDArray[np.float64], BandSolver]:
     h = np.linspace(1.0, 41.0, 800)
 
     def solve(idx: NDArray[np.intp]) -> BandFit:
@@ -145,7 +145,7 @@ def test_a_band_beyond_the_bounds_has_no_wind_and_no_verdict() -> None:
         ([[2.0, 0.0, 0.0], [2.5, 0.0, 0.0], [3.0, 0.0, 0.0], [3.5, 0.0, 0.0]], 3.0, "wider"),
     ):
         h, solve = _solver(winds, sd)
-        prof = profile_of(h, solve, 0.0, None, bounds)  # type: ignore[arg-type]
+        prof = profile_of(h, solve, 0.0, None, bounds)
         assert isinstance(prof, WindProfile)
         bad = [b for b in prof.bands if b.speed is None]
         assert bad and all(b.wind[0] is None and b.ci95[0] is None for b in bad)
@@ -154,5 +154,5 @@ def test_a_band_beyond_the_bounds_has_no_wind_and_no_verdict() -> None:
         assert not prof.changes_with_height and prof.p_value is None and prof.alpha is None
         assert "not determined" in prof.verdict
     h, solve = _solver([[2.0, 0.0, 0.0], [2.5, 0.0, 0.0], [3.0, 0.0, 0.0], [3.5, 0.0, 0.0]], 0.1)
-    prof = profile_of(h, solve, 0.0, None, bounds)  # type: ignore[arg-type]
+    prof = profile_of(h, solve, 0.0, None, bounds)
     assert isinstance(prof, WindProfile) and prof.changes_with_height
