@@ -1285,7 +1285,9 @@ def _height_profile(
             rotor=None if d.rotor is None else d.rotor[idx],
         )
         wf = fit_wind_forms(view, sub, None, whole.components).fit
-        return BandFit(wf.wind[0], wf.cov[0], wf.components, wf.cov_data[0])
+        return BandFit(
+            wf.wind[0], wf.cov[0], wf.components, wf.cov_data[0], quantile=wf.quantile()[0]
+        )
 
     prof = profile_of(h, solve, ground, [float(x) for x in whole.wind[0]], bounds)
     return prof.to_dict() if isinstance(prof, WindProfile) else {"not_determined": prof}

@@ -208,13 +208,16 @@ class BandFit:
     the number of components fitted (2: z not estimated), the data's own part of the
     covariance ``cov_data``, and ``shared`` (3, m) or None: the factor of the part of the error
     every band of the log shares (the held parameters'), so that the covariance of bands ``b``
-    and ``c`` is ``shared_b shared_c'`` (None: the bands' errors taken as independent)."""
+    and ``c`` is ``shared_b shared_c'`` (None: the bands' errors taken as independent);
+    ``quantile`` per component the interval's 97.5 % quantile (Student's t of a calibrated
+    model's few flights; None: the normal's)."""
 
     wind: NDArray[np.float64]
     cov: NDArray[np.float64]
     components: int
     cov_data: NDArray[np.float64]
     shared: NDArray[np.float64] | None = None
+    quantile: NDArray[np.float64] | None = None  # (3,) the 97.5 % quantile (None: normal)
 
 
 BandSolver = Callable[[NDArray[np.intp]], BandFit]
@@ -236,13 +239,15 @@ def _band(
     g = np.array([w[0], w[1]]) / speed if speed > 0 else np.zeros(2)
     s_sd = float(math.sqrt(max(float(g @ cov[:2, :2] @ g), 0.0)))
     wind: list[float | None] = [float(w[0]), float(w[1]), float(w[2]) if nw == 3 else None]
+    q = np.full(3, Z95) if bf.quantile is None else bf.quantile
     ci: list[list[float] | None] = [
-        [float(w[j] - Z95 * s[j]), float(w[j] + Z95 * s[j])] if j < nw else None
+        [float(w[j] - q[j] * s[j]), float(w[j] + q[j] * s[j])] if j < nw else None
         for j in range(3)
     ]
     why = wind_undetermined(wind, ci, [None, None, None], bounds)
     why = [hj or wj for hj, wj in zip(held, why, strict=True)]
-    sp_ci = [speed - Z95 * s_sd, speed + Z95 * s_sd]
+    qs = float(max(q[0], q[1]))
+    sp_ci = [speed - qs * s_sd, speed + qs * s_sd]
     ok = why[0] is None and why[1] is None
     sd_data = np.sqrt(np.maximum(np.diag(bf.cov_data), 0.0))
     return HeightBand(

@@ -66,3 +66,51 @@ def test_band_intervals_carry_the_held_parameters(
     assert not prof["changes_with_height"]
     pr = prof["profile"]
     assert pr["alpha"] is None or pr["alpha_ci95"][1] - pr["alpha_ci95"][0] > 0.5
+
+
+@pytest.mark.data
+def test_calibrated_bands_are_widened_for_the_tied_forms(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """With a calibrated model (the calm SITL logs) the 10 m/s log's bands are fitted as the
+    whole flight is (fit_wind_forms, the whole flight's components): each band's interval
+    holds every tied form's interval of that band."""
+    from quadlog.identify import calibrate as cal
+    from quadlog.identify.models import FormsWind
+
+    ap = SHARED_DATA / "ardupilot"
+    names = ("delorean_calm_01.BIN", "delorean_calm_92.BIN", "delorean_wind10_166.BIN")
+    if not all((ap / n).is_file() for n in names):
+        pytest.skip(f"ArduPilot test data not available in {ap} (see MANIFEST-ardupilot.md)")
+    monkeypatch.setenv("QUADLOG_CACHE_DIR", str(tmp_path / "cache"))
+    veh = tmp_path / "veh.toml"
+    res = CliRunner().invoke(
+        app,
+        ["identify", str(ap / names[0]), str(ap / names[1]), "--known-wind", "0,0,0",
+         "--axes", "xy", "--model", "auto", "-o", str(veh)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    calls: list[tuple[int | None, FormsWind]] = []
+    real = cal.fit_wind_forms
+
+    def record(*args: object, **kwargs: object) -> FormsWind:
+        fw = real(*args, **kwargs)  # type: ignore[arg-type]
+        comps = args[3] if len(args) > 3 else kwargs.get("components")
+        calls.append((comps if isinstance(comps, int) else None, fw))
+        return fw
+
+    monkeypatch.setattr(cal, "fit_wind_forms", record)
+    args = ["identify", str(ap / names[2]), "--drag", str(veh), "--wind", "--json"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    prof = json.loads(res.stdout)["wind_by_height"]
+    bands = prof["bands"]
+    assert len(calls) == 1 + len(bands)  # the whole flight, then each band
+    whole = calls[0][1].fit
+    for b, (comps, fw) in zip(bands, calls[1:], strict=True):
+        assert comps == whole.components
+        assert fw.tied  # the calm logs tie the aero form with the chosen quadratic one
+        for tf in fw.tied.values():
+            for j in range(whole.components):
+                lo, hi = tf.ci95()[0, j]
+                assert b["ci95"][j][0] <= lo + 1e-9 and hi - 1e-9 <= b["ci95"][j][1], (b, j)
