@@ -76,7 +76,7 @@ def test_calibrated_bands_are_widened_for_the_tied_forms(
     whole flight is (fit_wind_forms, the whole flight's components): each band's interval
     holds every tied form's interval of that band."""
     from quadlog.identify import calibrate as cal
-    from quadlog.identify.models import FormsWind
+    from quadlog.identify.models import FormsWind, fit_wind_forms
 
     ap = SHARED_DATA / "ardupilot"
     names = ("delorean_calm_01.BIN", "delorean_calm_92.BIN", "delorean_wind10_166.BIN")
@@ -91,7 +91,7 @@ def test_calibrated_bands_are_widened_for_the_tied_forms(
     )  # fmt: skip
     assert res.exit_code == 0, res.output
     calls: list[tuple[int | None, FormsWind]] = []
-    real = cal.fit_wind_forms
+    real = fit_wind_forms
 
     def record(*args: object, **kwargs: object) -> FormsWind:
         fw = real(*args, **kwargs)  # type: ignore[arg-type]
