@@ -6,7 +6,14 @@ Numerics only. With the drag ``D``, the accelerometer offset and the thrust map 
 the linear model ``acc_a = -d_a (R^T (v - w))_a + b_a`` is linear in the wind: per band
 ``y_a = acc_a - b_a (+ k_T T on z) + d_a (R^T v)_a = d_a sum_j R[j, a] w_j``, solved by least
 squares with the HAC sandwich of the rest of the toolkit (lags never cross a break in a band's
-samples: a band is visited again on each climb). Heights are above the ground level
+samples: a band is visited again on each climb), plus the held parameters' uncertainty by the
+delta method (:func:`band_fit`: ``S Sigma S'``, ``S = dw/dtheta``, ``Sigma`` the fit's
+covariance of D, offsets and thrust map). That part is one error common to every band of a log:
+it widens each band's interval (a band cannot be known better than the D it is computed with)
+but largely cancels in the bands' differences, so the test of equal winds and the power law use
+the bands' full covariance, cross-band terms included. Each band is then gated as the constant
+wind is (:func:`quadlog.identify.plausible.wind_undetermined`); a band not determined
+horizontally leaves no verdict and no law. Heights are above the ground level
 ``max(0, p_z's 95th percentile)`` (NED): the log's origin (the EKF's origin where the vehicle
 armed, the simulator's ground) unless the vehicle flew below it, then the lowest heights flown
 (as the ArduPilot profile's airborne rule takes them). Bands hold equal numbers of the fit's
