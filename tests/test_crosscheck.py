@@ -86,13 +86,26 @@ def test_no_replica_wind_from_invalid_velocity_and_disagreements_carry_a_cause()
     assert res.exit_code == 0, res.output
     src = {w["name"]: w for w in json.loads(res.stdout)["winds"]}
     assert src["px4_drag"]["wind"] == [None, None, None]
-    assert "invalid or dead-reckoned" in src["px4_drag"]["missing"]
+    assert "velocity is invalid" in src["px4_drag"]["missing"]
     res = runner.invoke(app, ["analyse", str(DRAGFUSION), "--json"])
     assert res.exit_code == 0, res.output
     d = json.loads(res.stdout)
     for c in d["cross_checks"]:
         if not c["agree"]:
             assert c["likely_causes"] and c["likely_causes"] != ["no cause this log shows"], c
+    # the replica replay refuses here (fed 1 in 4 of the fused drag samples) gives no wind to
+    # compare either: one set of gates for replay and the cross-checks
+    rep = runner.invoke(
+        app, ["replay", str(DRAGFUSION), "--d", "0.3,0.3,0", "--estimators", "px4_drag", "--json"]
+    )
+    est = json.loads(rep.stdout)["estimators"]["px4_drag"]
+    src = {w["name"]: w for w in d["winds"]}
+    if est.get("refused"):
+        assert src["px4_drag"]["wind"] == [None, None, None]
+        assert src["px4_drag"]["missing"] == est["refused"]
+        assert not any("px4_drag" in (c["a"], c["b"]) for c in d["cross_checks"])
+    else:
+        assert src["px4_drag"]["wind"][:2] == pytest.approx(est["v_w_hat_mean_last5s"], abs=1.0)
 
 
 def test_a_source_without_a_number_is_not_compared() -> None:

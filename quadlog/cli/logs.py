@@ -330,7 +330,7 @@ def analyse(
             readable=False,
         ),
     ] = None,
-    air_density: AirDensityOpt = 1.225,
+    air_density: AirDensityOpt = None,
     as_json: JsonOpt = False,
     *,
     request: Callable[[], IdentifyRequest],

@@ -205,6 +205,11 @@ def _render_drag(d: dict[str, Any], res: IdentifyResult) -> None:
     say(f"{d['n_samples']} samples; uncertainty: {d['uncertainty']['method']}")
 
 
+def _h(x: float) -> str:
+    """A height to 0.1 m, never "-0.0"."""
+    return f"{x if abs(x) >= 0.05 else 0.0:.1f}"
+
+
 def _render_height_bands(prof: dict[str, Any], who: str) -> None:
     """The wind per height band of one log (identify --wind), its verdict and power law."""
     if "bands" not in prof:
@@ -217,7 +222,7 @@ def _render_height_bands(prof: dict[str, Any], who: str) -> None:
     for b in prof["bands"]:
         if b["speed"] is None:
             t.add_row(
-                f"{b['lo']:.1f} .. {b['hi']:.1f} (median {b['h']:.1f})",
+                f"{_h(b['lo'])} .. {_h(b['hi'])} (median {_h(b['h'])})",
                 str(b["n"]),
                 "not determined",
                 "",
@@ -227,7 +232,7 @@ def _render_height_bands(prof: dict[str, Any], who: str) -> None:
         comps = [x for x in b["wind"] if x is not None]
         cis = [c for c in b["ci95"] if c is not None]
         t.add_row(
-            f"{b['lo']:.1f} .. {b['hi']:.1f} (median {b['h']:.1f})",
+            f"{_h(b['lo'])} .. {_h(b['hi'])} (median {_h(b['h'])})",
             str(b["n"]),
             "[" + ", ".join(f"{x:.2f}" for x in comps) + "]",
             "; ".join(f"{lo:.2f} .. {hi:.2f}" for lo, hi in cis),
@@ -237,7 +242,7 @@ def _render_height_bands(prof: dict[str, Any], who: str) -> None:
     for i, b in enumerate(prof["bands"]):
         if b["speed"] is None:
             why = next(x for x in b["not_determined"] if x is not None)
-            say(f"  band {i + 1} ({b['lo']:.1f} .. {b['hi']:.1f} m): not determined: {why}")
+            say(f"  band {i + 1} ({_h(b['lo'])} .. {_h(b['hi'])} m): not determined: {why}")
     say(prof["verdict"])
     pr = prof["profile"]
     if pr.get("alpha") is not None:

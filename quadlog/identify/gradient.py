@@ -58,6 +58,11 @@ MAX_BANDS = 4
 GRADIENT_P = 0.01  # the bands' winds differ when equal winds would be this unlikely or less
 
 
+def _m(h: float) -> str:
+    """A height in whole metres, never "-0" (a band starting a few mm below the ground)."""
+    return f"{round(h) + 0:d}" if abs(h) >= 0.5 else "0"
+
+
 @dataclasses.dataclass(frozen=True)
 class HeightBand:
     """One band: the heights it holds for (``lo``..``hi``, median ``h``; m above ground level),
@@ -322,10 +327,12 @@ def profile_of(
     verdict = (
         f"the wind changes with height: {lo_b.speed:.2f} m/s at {lo_b.h:.0f} m to "
         f"{hi_b.speed:.2f} m/s at {hi_b.h:.0f} m (equal winds in the {nb} bands: chi^2 "
-        f"{stat:.1f}, p = {p:.2g}); the constant wind is an average over the heights flown"
+        f"{stat:.1f}, p = {p:.2g} < {GRADIENT_P:g}); the constant wind is an average over the "
+        "heights flown"
         if changes
-        else f"no change of the wind with height shown over {lo_b.lo:.0f}..{hi_b.hi:.0f} m "
-        f"(equal winds in the {nb} bands: p = {p:.2g})"
+        else f"no change of the wind with height shown over {_m(lo_b.lo)}..{_m(hi_b.hi)} m "
+        f"(equal winds in the {nb} bands: p = {p:.2g}; a change is claimed below "
+        f"p = {GRADIENT_P:g})"
     )
     alpha, alpha_ci, s_ref, h_ref, law_why = _power_law(fits, v, band_h)
     return WindProfile(

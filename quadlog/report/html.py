@@ -458,9 +458,9 @@ def build_report_from_rows(
         built = [sec["heading"] for sec in b["sections"] if not sec.get("missing")]
         missing = [sec["heading"] for sec in b["sections"] if sec.get("missing")]
         summary.append(
-            f"{b['log']}: "
+            f"{b['log']}: sections "
             + ", ".join(built)
-            + (f" (not possible: {', '.join(missing)})" if missing else "")
+            + (f"; not possible on this log: {', '.join(missing)}" if missing else "")
         )
     for r in table.rows:
         if r.diverged:

@@ -317,9 +317,15 @@ def analyse_log(
         except QuadlogError as err:
             fitted_why = str(err)
     replicas: dict[str, Mapping[str, NDArray[np.float64]]] = {}
+    refused: dict[str, str] = {}  # a replica replay refused gives no wind here either
     if tun is not None:
         tuned = tuned_replica(log)[0]
         replicas = {tuned: tun.columns, f"{tuned}_recommended": tun.columns}
+        if tun.estimate.refused is not None:
+            refused[tuned] = tun.estimate.refused
+        rec = tun.estimate.recommended
+        if rec is not None and rec.estimate.refused is not None:
+            refused[f"{tuned}_recommended"] = rec.estimate.refused
     wso_summary = None
     if rep is not None:
         wso_summary = rep.to_dict().get("estimators", {}).get("wso")
@@ -331,6 +337,7 @@ def analyse_log(
         wso_summary,
         dd,
         replicas,
+        refused,
     )
     return LogAnalysis(
         timeline,

@@ -143,13 +143,15 @@ def cross_checks(
     wso_summary: Mapping[str, Any] | None,
     wso_d: NDArray[np.float64] | None,
     replicas: Mapping[str, Mapping[str, NDArray[np.float64]]],
+    refused: Mapping[str, str] | None = None,
 ) -> tuple[list[WindSource], list[CrossCheck]]:
     """The sources of one flight and their cross-checks.
 
     ``fitted``: identify's JSON with ``--wind`` (None and ``fitted_why`` when it could not);
     ``replay_columns``/``wso_summary``: the replay's per-sample columns and its WSO summary
     (``v_w_hat_*``), run with the linear D ``wso_d``; ``replicas``: per replica name its
-    columns (``v_w_hat_<name>_x/y``)."""
+    columns (``v_w_hat_<name>_x/y``); ``refused``: per replica name why replay gives it no
+    wind (untrusted inputs, nothing fused), so that it gives none here either."""
     t = log.t
     sources: list[WindSource] = []
     causes: dict[tuple[str, str], list[str]] = {}
@@ -268,6 +270,17 @@ def cross_checks(
         if any(np.array_equal(full, other) for other in shown):
             continue  # the same run (the recommended parameters are the current ones)
         shown.append(full)
+        if refused and name in refused:
+            sources.append(
+                WindSource(
+                    name,
+                    (None,) * 3,
+                    (None,) * 3,
+                    f"replica of the autopilot's drag fusion ({name})",
+                    refused[name],
+                )
+            )
+            continue
         use = half & ok_v
         if not use.any():
             sources.append(
@@ -304,7 +317,9 @@ def cross_checks(
             )
         )
         rc: list[str] = []
-        if acc_rate is not None and acc_rate < 50.0:
+        fed_at_rate = any(c in log for c in ("drag_acc_x", "px4_drag_meas_x"))
+        if acc_rate is not None and acc_rate < 50.0 and not fed_at_rate:
+            # (a replica fed the firmware's own drag samples is not fed the log-rate values)
             rc.append(
                 f"replica inputs: the accelerometer is logged at {acc_rate:.0f} Hz, not the "
                 "filter-rate mean the firmware fuses"

@@ -430,11 +430,19 @@ def test_cli_tune_at_another_density_says_so(tmp_path: Path) -> None:
 # --- real logs -----------------------------------------------------------------------------------
 
 
-def _real_logs() -> list[Path]:
+def _real_logs(autopilot: str = "px4") -> list[Path]:
+    """The real logs an autopilot's fit may be asked of: its own autopilot's logs (a log is
+    tuned for the autopilot that wrote it, ``workflows.tune.choose_autopilot``) and the
+    motion-capture flight no autopilot wrote."""
     if not DATA.is_dir():
         return []
     bb = DATA / "flights" / "blackbird" / "mcap" / "clover_yawForward_5p0_train_zstd"
-    return sorted((DATA / "ulog").glob("*.ulg")) + ([bb] if bb.exists() else [])
+    own = (
+        sorted((DATA / "ulog").glob("*.ulg"))
+        if autopilot == "px4"
+        else sorted((DATA / "ardupilot").glob("delorean_*.BIN"))
+    )
+    return own + ([bb] if bb.exists() else [])
 
 
 @pytest.mark.data
@@ -448,7 +456,7 @@ def test_real_logs_never_get_a_negative_insignificant_or_unit_wrong_parameter(
     from quadlog.workflows.requests import TuneRequest
     from quadlog.workflows.tune import tune_logs
 
-    logs = _real_logs()
+    logs = _real_logs(autopilot)
     if not logs:
         pytest.skip(f"{DATA} is absent (real third-party logs are not part of the repository)")
     refused: list[str] = []
@@ -483,9 +491,7 @@ def test_real_logs_never_get_a_negative_insignificant_or_unit_wrong_parameter(
     # refused: the no-GPS log (its horizontal velocity is flagged invalid) and, for PX4, the
     # v1.9 Auterion log, whose 164 in-air drag samples (the EKF's own, rebuilt from its
     # innovations logged at 4.6 Hz) are fewer than a fit needs
-    allowed = ("auterion_quad_nogps",) + (
-        ("auterion_quad_dragfusion",) if autopilot == "px4" else ()
-    )
+    allowed = ("auterion_quad_nogps", "auterion_quad_dragfusion") if autopilot == "px4" else ()
     assert all(any(a in r for a in allowed) and "usable samples" in r for r in refused), refused
 
 

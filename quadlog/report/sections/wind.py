@@ -35,6 +35,41 @@ def wind_band_section(wind: Mapping[str, Any], svg: str | None) -> Section:
     }
 
 
+def _h(x: float) -> str:
+    return f"{x if abs(x) >= 0.05 else 0.0:.1f}"
+
+
+def height_band_notes(prof: Mapping[str, object]) -> list[str]:
+    """identify's wind per height band as the report's sentences: one per band (heights,
+    samples, wind and 95 % intervals, or why not determined), the verdict, the power law."""
+    bands = prof.get("bands")
+    if not isinstance(bands, list):
+        return [f"wind by height: not determined: {prof.get('not_determined')}"]
+    out = []
+    for b in bands:
+        where = f"wind at {_h(b['lo'])}-{_h(b['hi'])} m ({b['n']} samples)"
+        if b.get("speed") is None:
+            why = next((x for x in b.get("not_determined") or [] if x is not None), "")
+            out.append(f"{where}: not determined: {why}")
+            continue
+        comps = [
+            f"{c} {w:+.2f} [{ci[0]:+.2f}, {ci[1]:+.2f}]"
+            for c, w, ci in zip("xyz", b["wind"], b["ci95"], strict=True)
+            if w is not None and ci is not None
+        ]
+        out.append(f"{where} (NED, m/s, 95 %): " + ", ".join(comps))
+    if prof.get("verdict"):
+        out.append(str(prof["verdict"]))
+    pr = prof.get("profile")
+    if isinstance(pr, Mapping) and pr.get("alpha") is not None:
+        lo, hi = pr["alpha_ci95"]
+        out.append(
+            f"power law: |w| = {pr['speed_ref']:.2f} m/s (h / {pr['h_ref']:.1f} m)^alpha, "
+            f"alpha {pr['alpha']:.3f} ({lo:.3f} .. {hi:.3f})"
+        )
+    return out
+
+
 def _transient_note(wind: Mapping[str, Any]) -> str:
     taus = [x for x in wind.get("time_constant_s") or [] if x is not None]
     frac = wind.get("unsettled_fraction")
@@ -82,9 +117,10 @@ def wind_estimates_section(
                     const[f"fitted {c}"] = float(w[i])
         elif "wind" in identified:
             notes.append("fitted wind: not determined by this log (identify gives null)")
-        for k, v in identified.items():
-            if k.startswith("wind") and k not in ("wind", "wind_ci95") and v is not None:
-                notes.append(f"identify {k}: {v}")
+        by_height = identified.get("wind_by_height")
+        for prof in by_height if isinstance(by_height, list) else [by_height]:
+            if isinstance(prof, Mapping):
+                notes += height_band_notes(prof)
         notes += [
             f"identify: {x}" for x in identified.get("warnings") or [] if "wind" in str(x).lower()
         ]
