@@ -204,7 +204,10 @@ def test_every_loadable_real_log_has_a_report(tmp_path: Path) -> None:
     # what each kind of log allows, and why not where not
     blocks = _blocks((tmp_path / "plain.html").read_text(encoding="utf-8"))
     aut = blocks["auterion_quad_dragfusion.ulg"]
-    assert "Not possible" not in aut  # setpoints, thrust, IMU, the autopilot's wind
+    # setpoints, thrust, IMU, the autopilot's wind: every section but the cross-checks, which
+    # need two wind estimates (the PX4 replica is refused here: fed 1 in 4 of the drag samples)
+    assert aut.count("Not possible") == aut.count("Not possible: fewer than two wind estimates")
+    assert aut.count("Not possible") <= 1
     assert "WSO against the autopilot" in aut or "WSO: no D" in aut
     assert "valid_xy = 0" in blocks["auterion_quad_nogps.ulg"]  # identification refused
     assert "no setpoints" in blocks["fsyrh_octo_log61.ulg"]
