@@ -48,7 +48,8 @@ def info(
         Path,
         typer.Argument(
             metavar="LOG",
-            help="A log: MCAP, ROS 1 bag, rosbag2 directory, PX4 ULog, or quadlog Parquet/CSV.",
+            help="A log: MCAP, ROS 1 bag, rosbag2 directory, PX4 ULog, ArduPilot .BIN or .tlog, or "
+            "quadlog Parquet/CSV.",
             readable=False,
         ),
     ],

@@ -96,8 +96,10 @@ def _figure(w: float, h: float, rows: int = 1, cols: int = 1) -> tuple[Figure, N
 
 
 def to_svg(fig: Figure) -> str:
-    """The figure as an SVG document (text); a figure drawn from decimated series says how in
-    its description (``<dc:description>``, read back by :func:`svg_note`)."""
+    """The figure as an SVG ``<svg>`` element (text), without the XML declaration and DOCTYPE
+    matplotlib writes first: it is inlined in HTML, where those are not allowed, and an SVG file
+    is valid without them (UTF-8). A figure drawn from decimated series says how in its
+    description (``<dc:description>``, read back by :func:`svg_note`)."""
     from matplotlib import rc_context
     from matplotlib.text import Text
 
@@ -112,7 +114,8 @@ def to_svg(fig: Figure) -> str:
         if note:
             meta["Description"] = note
         fig.savefig(buf, format="svg", metadata=meta, dpi=SVG_DPI)
-    return buf.getvalue()
+    doc = buf.getvalue()
+    return doc[doc.find("<svg") :] if "<svg" in doc else doc
 
 
 _DECIMATED: weakref.WeakKeyDictionary[Figure, list[Decimation]] = weakref.WeakKeyDictionary()

@@ -558,7 +558,12 @@ def load_vehicle(name: str, src: str = "") -> Vehicle:
                 p = d / f"{name}.toml"
                 break
         else:
-            raise ScenarioError(src or name, f"unknown vehicle {name!r}")
+            known = sorted({f.stem for d in _data_dirs("vehicles") for f in d.glob("*.toml")})
+            raise ScenarioError(
+                src or name,
+                f"unknown vehicle {name!r} (bundled: {', '.join(known) or 'none'}; or a path to "
+                "a vehicle TOML)",
+            )
     data = _read_toml(p)
     t = _Table(data, str(p))
     drag = t.sub("drag")

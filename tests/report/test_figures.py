@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from xml.etree import ElementTree
+
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.patches import Rectangle
@@ -39,7 +41,8 @@ def test_trajectory_topview_one_panel_per_method_desired_and_actual() -> None:
     np.testing.assert_array_equal(x, lg["p_true_y"])
     np.testing.assert_array_equal(y, lg["p_true_x"])
     svg = figures.to_svg(fig)
-    assert svg.lstrip().startswith("<?xml") and "<svg" in svg
+    assert svg.startswith("<svg") and "<?xml" not in svg and "<!DOCTYPE" not in svg
+    assert ElementTree.fromstring(svg).tag == "{http://www.w3.org/2000/svg}svg"  # well-formed
     assert figures.svg_note(svg) is None  # nothing decimated, nothing said
 
 
