@@ -12,8 +12,9 @@ tables (Parquet, CSV: their columns as topics with the file's row count, the tab
 
 from __future__ import annotations
 
+import importlib
 import os
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -82,13 +83,22 @@ class _Ros:
 
 
 @dataclass(frozen=True)
-class _Ulog:
-    name: str = "ulog"
+class _Flat:
+    """A log of flat records (PX4 ULog, ArduPilot DataFlash, MAVLink telemetry): a record's
+    fields are cheap, so ``fields`` is not needed. Read by ``scan_<name>`` and ``read_<name>``
+    of ``quadlog.io.containers.<name>``, imported when first asked; ``candidates`` is passed
+    where the reader warns of missing topics."""
+
+    name: str
+    candidates: bool = True
+
+    def _call(self, what: str) -> Callable[..., RawLog]:
+        mod = importlib.import_module(f"quadlog.io.containers.{self.name}")
+        fn: Callable[..., RawLog] = getattr(mod, f"{what}_{self.name}")
+        return fn
 
     def scan(self, path: Path_) -> RawLog:
-        from quadlog.io.containers.ulog import scan_ulog
-
-        return scan_ulog(path)
+        return self._call("scan")(path)
 
     def read(
         self,
@@ -100,59 +110,9 @@ class _Ulog:
         texts: Collection[str] = (),
         candidates: bool = False,
     ) -> RawLog:
-        from quadlog.io.containers.ulog import read_ulog
-
-        # a ULog's topics are flat already: fields are cheap
-        return read_ulog(path, topics, candidates=candidates)
-
-
-@dataclass(frozen=True)
-class _DataFlash:
-    name: str = "dataflash"
-
-    def scan(self, path: Path_) -> RawLog:
-        from quadlog.io.containers.dataflash import scan_dataflash
-
-        return scan_dataflash(path)
-
-    def read(
-        self,
-        path: Path_,
-        topics: Collection[str] | None,
-        fields: Fields,
-        *,
-        attachments: Collection[str] = (),
-        texts: Collection[str] = (),
-        candidates: bool = False,
-    ) -> RawLog:
-        from quadlog.io.containers.dataflash import read_dataflash
-
-        # one type is one fixed layout: fields are cheap
-        return read_dataflash(path, topics, candidates=candidates)
-
-
-@dataclass(frozen=True)
-class _Tlog:
-    name: str = "tlog"
-
-    def scan(self, path: Path_) -> RawLog:
-        from quadlog.io.containers.tlog import scan_tlog
-
-        return scan_tlog(path)
-
-    def read(
-        self,
-        path: Path_,
-        topics: Collection[str] | None,
-        fields: Fields,
-        *,
-        attachments: Collection[str] = (),
-        texts: Collection[str] = (),
-        candidates: bool = False,
-    ) -> RawLog:
-        from quadlog.io.containers.tlog import read_tlog
-
-        return read_tlog(path, topics)
+        if self.candidates:
+            return self._call("read")(path, topics, candidates=candidates)
+        return self._call("read")(path, topics)
 
 
 @dataclass(frozen=True)
@@ -184,9 +144,9 @@ READERS: dict[str, ContainerReader] = {
     "mcap": _Ros("mcap"),
     "ros1bag": _Ros("ros1bag"),
     "rosbag2": _Ros("rosbag2"),
-    "ulog": _Ulog(),
-    "dataflash": _DataFlash(),
-    "tlog": _Tlog(),
+    "ulog": _Flat("ulog"),
+    "dataflash": _Flat("dataflash"),
+    "tlog": _Flat("tlog", candidates=False),
     "parquet": _Table("parquet"),
     "csv": _Table("csv"),
 }

@@ -95,7 +95,7 @@ from quadlog.core.signal import slerp
 from quadlog.io.align import gaps
 from quadlog.io.containers.dataflash import instance_mask
 from quadlog.io.errors import LogReadError
-from quadlog.io.profiles.px4 import SampledSource, SourceBuilder, bin_events
+from quadlog.io.profiles.px4 import SampledSource, SourceBuilder, bin_events, window_means
 from quadlog.io.raw import RawLog, Series
 
 __all__ = [
@@ -475,19 +475,8 @@ def _drag_samples(b: SourceBuilder, imu: Series, p: dict[str, float]) -> dict[st
     gap[1:] = step > 1.5 * period
     bad = ~np.all(np.isfinite(acc), axis=1)
     k = int(np.floor(EKF3_DRAG_WINDOW_S / period)) + 1 if period > 0 else 1
-    start = bad | gap
-    start[0] = True
-    run = np.cumsum(start)
-    first = np.flatnonzero(start)
-    pos = np.arange(ts.shape[0]) - first[run - 1] - bad[first].astype(np.int64)[run - 1]
-    ok = ~bad
-    win = np.where(ok, run * (ts.shape[0] + 1) + pos // k, -1)
-    _, inv, cnt = np.unique(win[ok], return_inverse=True, return_counts=True)
-    full = cnt == k
-    dv = np.stack([np.bincount(inv, weights=acc[ok, j] * dt[ok]) for j in (0, 1)], axis=1)
-    sdt = np.bincount(inv, weights=dt[ok])
-    tm = np.bincount(inv, weights=ts[ok]) / cnt
-    vals, count = bin_events(b.t, tm[full], dv[full] / sdt[full, None])
+    tm, mean = window_means(ts, acc, dt, bad, gap, k)
+    vals, count = bin_events(b.t, tm, mean)
     b.put(
         ("drag_acc_x", "drag_acc_y", "drag_acc_n"),
         np.column_stack([vals, count]),
@@ -505,7 +494,7 @@ def _drag_samples(b: SourceBuilder, imu: Series, p: dict[str, float]) -> dict[st
         "window_imu_samples": k,
         "window_s": k * period,
         "firmware_window_s": EKF3_DRAG_WINDOW_S,
-        "n_samples": int(np.count_nonzero(full)),
+        "n_samples": int(tm.shape[0]),
         "logging_gaps": int(np.count_nonzero(gap)),
         "fused_onboard": on,
         "note": "the logged IMU is the filtered accelerometer at the log rate; the window mean "

@@ -28,6 +28,7 @@ __all__ = [
     "bin_events",
     "ulog_identity",
     "ulog_to_flightlog_columns",
+    "window_means",
 ]
 
 PX4_PROFILE_TOPICS: tuple[str, ...] = (
@@ -735,6 +736,38 @@ def _accel_bias(b: SourceBuilder) -> None:
         b.methods["acc_bias"] += f"; {how}"
 
 
+def window_means(
+    ts: NDArray[np.float64],
+    acc: NDArray[np.float64],
+    dt: NDArray[np.float64],
+    bad: NDArray[np.bool_],
+    gap: NDArray[np.bool_],
+    k: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A firmware's drag samples from IMU samples ``acc`` at ``ts`` (periods ``dt``): the mean
+    ``sum(a dt) / sum(dt)`` of each window of ``k`` consecutive good samples, at the mean time
+    of its samples, as the EKF's accumulator forms them (PX4 EKF2 ``setDragData``, ArduPilot
+    EKF3 ``SampleDragData``). A run of good samples starts after a bad sample or at a logging
+    ``gap``, and windows are counted inside each run from its start (the accumulator after its
+    reset); a bad sample only ever opens a run and is left out; a window cut short by the next
+    run is dropped. Returns (times, means), one row per complete window."""
+    start = bad | gap
+    start[0] = True
+    run = np.cumsum(start)
+    first = np.flatnonzero(start)
+    pos = np.arange(ts.shape[0]) - first[run - 1] - bad[first].astype(np.int64)[run - 1]
+    ok = ~bad
+    win = np.where(ok, run * (ts.shape[0] + 1) + pos // k, -1)
+    _, inv, cnt = np.unique(win[ok], return_inverse=True, return_counts=True)
+    full = cnt == k
+    dv = np.stack([np.bincount(inv, weights=acc[ok, j] * dt[ok]) for j in (0, 1)], axis=1)
+    sdt = np.bincount(inv, weights=dt[ok])
+    tm = np.bincount(inv, weights=ts[ok]) / cnt
+    means: NDArray[np.float64] = dv[full] / sdt[full, None]
+    times: NDArray[np.float64] = tm[full]
+    return times, means
+
+
 def bin_events(
     t: NDArray[np.float64], te: NDArray[np.float64], ye: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -791,23 +824,8 @@ def _at_rate_samples(b: SourceBuilder) -> dict[str, object]:
     bad = clip | ~np.all(np.isfinite(acc), axis=1) | ~(dt > 0)
     gap = np.zeros(ts.shape[0], dtype=bool)
     gap[1:] = np.diff(ts) > 1.5 * np.maximum(dt[1:], 1e-6)  # a logged sample is missing
-    # a run of good samples starts after a bad sample or at a gap; windows are counted inside
-    # each run from its start, as the EKF's accumulator after its reset
-    start = bad | gap
-    start[0] = True
-    run = np.cumsum(start)
-    first = np.flatnonzero(start)
-    # a bad sample only ever opens a run (it resets the accumulator and is left out)
-    pos = np.arange(ts.shape[0]) - first[run - 1] - bad[first].astype(np.int64)[run - 1]
-    ok = ~bad
-    win = np.where(ok, run * (ts.shape[0] + 1) + pos // DRAG_WINDOW_IMU_SAMPLES, -1)
-    _, inv, cnt = np.unique(win[ok], return_inverse=True, return_counts=True)
-    full = cnt == DRAG_WINDOW_IMU_SAMPLES
-    dv = np.stack([np.bincount(inv, weights=acc[ok, j] * dt[ok]) for j in (0, 1)], axis=1)
-    sdt = np.bincount(inv, weights=dt[ok])
-    tm = np.bincount(inv, weights=ts[ok]) / cnt
-    mean = dv[full] / sdt[full, None]
-    vals, count = bin_events(b.t, tm[full], mean)
+    tm, mean = window_means(ts, acc, dt, bad, gap, DRAG_WINDOW_IMU_SAMPLES)
+    vals, count = bin_events(b.t, tm, mean)
     b.put(
         ("drag_acc_x", "drag_acc_y", "drag_acc_n"),
         np.column_stack([vals, count]),
@@ -823,7 +841,7 @@ def _at_rate_samples(b: SourceBuilder) -> dict[str, object]:
     facts.update(
         {
             "window_imu_samples": DRAG_WINDOW_IMU_SAMPLES,
-            "n_samples": int(np.count_nonzero(full)),
+            "n_samples": int(tm.shape[0]),
             "clipping_imu_samples": int(np.count_nonzero(clip)),
             "logging_gaps": int(np.count_nonzero(gap)),
         }
